@@ -1,0 +1,264 @@
+"""Triangle meshes: loading, validation and the connectivity facts the solver needs.
+
+A :class:`Mesh` holds ``vertices`` ``(n,3) float64`` and ``faces`` ``(m,3) int64``, both
+C-contiguous. Construction validates and cleans: non-finite coordinates and out-of-range
+indices are errors; degenerate and duplicate faces are dropped with a warning; unreferenced
+vertices, open boundaries and connected components are reported in :attr:`Mesh.report`.
+"""
+
+import logging
+import os
+from dataclasses import dataclass, field
+from functools import cached_property
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.csgraph import connected_components
+
+from engine.errors import MeshError
+
+log = logging.getLogger(__name__)
+
+#: File formats :meth:`Mesh.load` reads, by lower-case extension.
+FORMATS = (".obj", ".ply", ".off", ".stl")
+#: Formats whose readers split a vertex per face corner (UV seams, STL's triangle soup):
+#: vertices at exactly the same position are welded back into one after reading.
+_WELDED_FORMATS = (".obj", ".stl")
+
+
+@dataclass
+class MeshReport:
+    """What validation found and did; every count refers to the input as given."""
+
+    degenerate_faces_dropped: int = 0
+    duplicate_faces_dropped: int = 0
+    vertices_welded: int = 0
+    unreferenced_vertices: list = field(default_factory=list)
+    boundary_edges: int = 0
+    components: int = 0
+
+    def to_dict(self):
+        """The report as a plain dict (unreferenced vertices as a count and a sample)."""
+        return {
+            "degenerate_faces_dropped": self.degenerate_faces_dropped,
+            "duplicate_faces_dropped": self.duplicate_faces_dropped,
+            "vertices_welded": self.vertices_welded,
+            "unreferenced_vertices": len(self.unreferenced_vertices),
+            "boundary_edges": self.boundary_edges,
+            "components": self.components,
+        }
+
+
+class Mesh:
+    """A validated triangle mesh.
+
+    Parameters
+    ----------
+    vertices : (n,3) array_like of float
+        Vertex positions; must be finite.
+    faces : (m,3) array_like of int
+        Triangles as vertex indices in ``[0, n)``.
+    name : str, optional
+        A label for messages and scene files.
+
+    Raises
+    ------
+    MeshError
+        ``mesh_empty``, ``mesh_bad_shape``, ``mesh_non_finite`` or
+        ``mesh_index_out_of_range``.
+
+    Examples
+    --------
+    >>> m = Mesh([[0, 0, 0], [1, 0, 0], [0, 1, 0]], [[0, 1, 2]])
+    >>> m.vertices.shape, m.faces.shape
+    ((3, 3), (1, 3))
+    """
+
+    def __init__(self, vertices, faces, name=None, report=None):
+        self.name = name
+        self.report = report or MeshReport()
+        self.vertices = _checked_vertices(vertices)
+        self.faces = self._cleaned_faces(_checked_faces(faces, len(self.vertices)))
+        self._report_topology()
+
+    @classmethod
+    def load(cls, path, name=None):
+        """Read an OBJ, PLY, OFF or STL file.
+
+        Parameters
+        ----------
+        path : str or os.PathLike
+            The file; its extension picks the reader.
+        name : str, optional
+            Defaults to the file's stem.
+
+        Raises
+        ------
+        MeshError
+            ``mesh_file_not_found``, ``mesh_format_unsupported``, ``mesh_parse_error``,
+            or any code of the constructor.
+        """
+        import trimesh  # I/O stays at the edge: the solver never needs it
+
+        path = os.fspath(path)
+        ext = os.path.splitext(path)[1].lower()
+        if ext not in FORMATS:
+            raise MeshError(f"cannot read '{path}': supported formats are {', '.join(FORMATS)}",
+                            code="mesh_format_unsupported")
+        if not os.path.isfile(path):
+            raise MeshError(f"no mesh file at '{path}'", code="mesh_file_not_found")
+        try:
+            loaded = trimesh.load(path, process=False, skip_materials=True, force="mesh")
+            vertices = np.asarray(loaded.vertices, dtype=np.float64)
+            faces = np.asarray(loaded.faces, dtype=np.int64).reshape(-1, 3)
+        except Exception as exc:  # any reader failure is a parse error for the user
+            raise MeshError(f"cannot parse '{path}' as {ext[1:].upper()}: {exc}",
+                            code="mesh_parse_error") from exc
+        report = MeshReport()
+        if ext in _WELDED_FORMATS and len(vertices):
+            vertices, faces, report.vertices_welded = _weld_identical(vertices, faces)
+        stem = os.path.splitext(os.path.basename(path))[0]
+        return cls(vertices, faces, name=name or stem, report=report)
+
+    def save(self, path, vertices=None):
+        """Write the mesh (or the same faces with other ``vertices`` ``(n,3)``) to ``path``."""
+        import trimesh
+
+        positions = self.vertices if vertices is None else np.asarray(vertices)
+        trimesh.Trimesh(positions, self.faces, process=False).export(os.fspath(path))
+
+    # -- connectivity -------------------------------------------------------------------
+
+    @property
+    def n_vertices(self):
+        return len(self.vertices)
+
+    @cached_property
+    def edges(self):
+        """Unique undirected edges, ``(e,2) int64`` with ``edges[:,0] < edges[:,1]``."""
+        return np.unique(np.sort(self._half_edges, axis=1), axis=0)
+
+    @cached_property
+    def adjacency(self):
+        """Symmetric vertex adjacency, ``(n,n)`` CSR matrix of ones."""
+        n = self.n_vertices
+        i, j = self.edges[:, 0], self.edges[:, 1]
+        data = np.ones(2 * len(i))
+        return sp.csr_matrix((data, (np.concatenate([i, j]), np.concatenate([j, i]))), shape=(n, n))
+
+    @cached_property
+    def component_labels(self):
+        """Connected component of each vertex, ``(n,) int``; isolated vertices get their own."""
+        return connected_components(self.adjacency, directed=False)[1]
+
+    @property
+    def n_components(self):
+        return int(self.component_labels.max()) + 1 if self.n_vertices else 0
+
+    @cached_property
+    def bbox_diagonal(self):
+        """Length of the bounding-box diagonal, in mesh units."""
+        return float(np.linalg.norm(self.vertices.max(axis=0) - self.vertices.min(axis=0)))
+
+    def face_areas(self, vertices=None):
+        """Triangle areas ``(m,)`` for the rest positions or for ``vertices`` ``(n,3)``."""
+        return triangle_areas(self.vertices if vertices is None else vertices, self.faces)
+
+    def surface_area(self, vertices=None):
+        return float(self.face_areas(vertices).sum())
+
+    @property
+    def _half_edges(self):
+        F = self.faces
+        return np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
+
+    # -- validation ---------------------------------------------------------------------
+
+    def _cleaned_faces(self, faces):
+        """Drop degenerate and duplicate faces, keeping the first of each duplicate set."""
+        repeated = (faces[:, 0] == faces[:, 1]) | (faces[:, 1] == faces[:, 2]) | (faces[:, 0] == faces[:, 2])
+        areas = triangle_areas(self.vertices, faces)
+        scale = float(np.ptp(self.vertices, axis=0).max()) or 1.0
+        degenerate = repeated | (areas <= 1e-14 * scale * scale)
+        if degenerate.any():
+            log.warning("%s: dropped %d degenerate face(s), e.g. face %d",
+                        self.name or "mesh", int(degenerate.sum()), int(np.flatnonzero(degenerate)[0]))
+        faces = faces[~degenerate]
+        _, first = np.unique(np.sort(faces, axis=1), axis=0, return_index=True)
+        duplicates = len(faces) - len(first)
+        if duplicates:
+            log.warning("%s: dropped %d duplicate face(s)", self.name or "mesh", duplicates)
+            faces = faces[np.sort(first)]
+        if not len(faces):
+            raise MeshError("the mesh has no usable (non-degenerate) triangle", code="mesh_empty")
+        self.report.degenerate_faces_dropped = int(degenerate.sum())
+        self.report.duplicate_faces_dropped = duplicates
+        return np.ascontiguousarray(faces)
+
+    def _report_topology(self):
+        referenced = np.zeros(self.n_vertices, dtype=bool)
+        referenced[self.faces.ravel()] = True
+        self.report.unreferenced_vertices = np.flatnonzero(~referenced).tolist()
+        if self.report.unreferenced_vertices:
+            log.warning("%s: %d unreferenced vertex(es), e.g. %d", self.name or "mesh",
+                        len(self.report.unreferenced_vertices), self.report.unreferenced_vertices[0])
+        _, counts = np.unique(np.sort(self._half_edges, axis=1), axis=0, return_counts=True)
+        self.report.boundary_edges = int((counts == 1).sum())
+        self.report.components = self.n_components
+
+
+def triangle_areas(V, F):
+    """Areas ``(m,)`` of triangles ``F`` ``(m,3)`` over positions ``V`` ``(n,3)``."""
+    a, b, c = (V[np.ascontiguousarray(F[:, k])] for k in range(3))
+    return 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
+
+
+def _checked_vertices(vertices):
+    try:
+        V = np.ascontiguousarray(vertices, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise MeshError(f"vertices are not numbers: {exc}", code="mesh_bad_shape") from exc
+    if V.ndim != 2 or V.shape[1] != 3:
+        raise MeshError(f"vertices must have shape (n,3), got {V.shape}", code="mesh_bad_shape")
+    if not len(V):
+        raise MeshError("the mesh has no vertices", code="mesh_empty")
+    bad = ~np.isfinite(V).all(axis=1)
+    if bad.any():
+        raise MeshError(f"{int(bad.sum())} vertex(es) have NaN or infinite coordinates, "
+                        f"e.g. vertex {int(np.flatnonzero(bad)[0])}",
+                        code="mesh_non_finite", count=int(bad.sum()))
+    return V
+
+
+def _checked_faces(faces, n):
+    try:
+        F = np.asarray(faces)
+    except (TypeError, ValueError) as exc:
+        raise MeshError(f"faces are not integers: {exc}", code="mesh_bad_shape") from exc
+    if F.size == 0:
+        raise MeshError("the mesh has no faces", code="mesh_empty")
+    if F.ndim != 2 or F.shape[1] != 3:
+        raise MeshError(f"faces must have shape (m,3) (triangles only), got {F.shape}",
+                        code="mesh_bad_shape")
+    if not np.issubdtype(F.dtype, np.integer):
+        if not (np.isfinite(F).all() and (F == np.round(F)).all()):
+            raise MeshError("face indices must be integers", code="mesh_bad_shape")
+    F = np.ascontiguousarray(F, dtype=np.int64)
+    bad = (F < 0) | (F >= n)
+    if bad.any():
+        row = int(np.flatnonzero(bad.any(axis=1))[0])
+        raise MeshError(f"face {row} refers to vertex {int(F[row][bad[row]][0])}, "
+                        f"but the mesh has {n} vertices", code="mesh_index_out_of_range")
+    return F
+
+
+def _weld_identical(vertices, faces):
+    """Merge vertices with bit-identical positions; returns ``(V, F, merged_count)``."""
+    unique, first, inverse = np.unique(vertices, axis=0, return_index=True, return_inverse=True)
+    if len(unique) == len(vertices):
+        return vertices, faces, 0
+    # keep the surviving vertices in their original order so ids stay predictable
+    order = np.argsort(first)
+    rank = np.empty_like(order)
+    rank[order] = np.arange(len(order))
+    return vertices[first[order]], rank[inverse.ravel()][faces], len(vertices) - len(unique)

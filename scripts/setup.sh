@@ -1,0 +1,37 @@
+#!/usr/bin/env bash
+# Set up rigless on Debian/Ubuntu: system libraries (when root), .venv, the project and its
+# test extras. Called by `make`; safe to re-run. Prints what to install by hand when apt is
+# not usable, and then falls back to cholespy/scipy so the library still works.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+PACKAGES="libsuitesparse-dev libusb-1.0-0 libgomp1 libvulkan1 mesa-vulkan-drivers"
+missing=""
+for p in $PACKAGES; do
+    dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing="$missing $p"
+done
+if [ -n "$missing" ]; then
+    if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
+        echo "setup: installing system packages:$missing"
+        apt-get update -qq
+        DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $missing >/dev/null
+    elif command -v sudo >/dev/null && sudo -n true 2>/dev/null; then
+        echo "setup: installing system packages with sudo:$missing"
+        sudo apt-get update -qq
+        sudo DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $missing >/dev/null
+    else
+        echo "setup: cannot install system packages (not root, no sudo). Please run:"
+        echo "    sudo apt-get install$missing"
+        echo "setup: continuing without them: the solver falls back to cholespy, rendering may not work"
+    fi
+fi
+
+PYTHON=${PYTHON:-python3}
+[ -x .venv/bin/python ] || "$PYTHON" -m venv .venv
+.venv/bin/python -m pip install -q --upgrade pip
+extras="test"
+if dpkg-query -W -f='${Status}' libsuitesparse-dev 2>/dev/null | grep -q "install ok installed"; then
+    extras="test,cholmod"
+fi
+.venv/bin/python -m pip install -q -e ".[$extras]"
+echo "setup: .venv ready (extras: $extras)"
