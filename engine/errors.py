@@ -63,3 +63,9 @@ class ArgumentError(RiglessError):
     """A request argument of the wrong type, shape or value."""
 
     code = "bad_argument"
+
+
+class SelectionError(RiglessError):
+    """A selection rule, camera, brush stroke or centre that cannot be used (``selection_*``, ``paint_*``)."""
+
+    code = "selection_invalid"

@@ -1,0 +1,163 @@
+"""What the engine may touch and who may talk to it: workspace paths, loopback binds, CurveZMQ.
+
+File paths in commands resolve inside one workspace root; binding anything but loopback
+requires CURVE keys and a ZAP authenticator that admits only known client public keys.
+"""
+
+import ipaddress
+import logging
+import os
+from pathlib import Path
+from urllib.parse import urlsplit
+
+from engine.errors import RiglessError
+
+log = logging.getLogger(__name__)
+
+
+class SecurityError(RiglessError):
+    """A path outside the workspace or an unsafe bind (``path_outside_workspace``, ``insecure_bind``)."""
+
+    code = "path_outside_workspace"
+
+
+class Workspace:
+    """The directory every command path resolves inside.
+
+    Parameters
+    ----------
+    root : str or os.PathLike
+        Resolved (symlinks followed) once at construction.
+
+    Examples
+    --------
+    >>> Workspace("/tmp").resolve("a/b.obj")            # doctest: +SKIP
+    PosixPath('/tmp/a/b.obj')
+    """
+
+    def __init__(self, root):
+        self.root = Path(root).resolve()
+
+    def resolve(self, path):
+        """``path`` (relative to the root, or absolute) as an absolute path inside the root.
+
+        Symlinks are followed before the check, so a link pointing out is refused too.
+
+        Raises
+        ------
+        SecurityError
+            ``path_outside_workspace``.
+        """
+        if not isinstance(path, (str, os.PathLike)) or not str(path):
+            raise SecurityError("a path must be a non-empty string", code="bad_argument")
+        if "\x00" in str(path):
+            raise SecurityError("a path must not contain NUL bytes", code="bad_argument")
+        resolved = (self.root / path).resolve()
+        if resolved != self.root and self.root not in resolved.parents:
+            raise SecurityError(f"'{path}' is outside the workspace {self.root}; "
+                                "paths must stay inside it (see --workspace)")
+        return resolved
+
+    def relative(self, path):
+        """``path`` (inside the root) relative to the root, as a POSIX string."""
+        return Path(path).resolve().relative_to(self.root).as_posix()
+
+
+def is_loopback(endpoint):
+    """Whether a ZeroMQ ``endpoint`` is reachable only from this machine.
+
+    ``ipc://`` and ``inproc://`` count as local; ``tcp://`` hosts must be loopback addresses
+    or ``localhost``; anything else (``*``, ``0.0.0.0``, interface names, public addresses) is not.
+    """
+    parts = urlsplit(endpoint)
+    if parts.scheme in ("ipc", "inproc"):
+        return True
+    host = parts.hostname or ""
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
+def check_binds(endpoints, curve):
+    """Refuse non-loopback ``endpoints`` unless ``curve`` (a :class:`Curve`) is configured.
+
+    Raises
+    ------
+    SecurityError
+        ``insecure_bind``, naming the endpoint and how to fix it.
+    """
+    exposed = [e for e in endpoints if not is_loopback(e)]
+    if exposed and curve is None:
+        raise SecurityError(
+            f"refusing to bind {', '.join(exposed)}: non-loopback addresses need CURVE encryption. "
+            "Create keys with `rigless keys DIR` and start with --curve-secret DIR/server.key_secret "
+            "--curve-clients DIR/clients, or bind 127.0.0.1", code="insecure_bind")
+
+
+class Curve:
+    """Server CURVE keys plus the directory of client public keys a ZAP authenticator admits.
+
+    Parameters
+    ----------
+    secret_file : path
+        A ``.key_secret`` certificate written by ``rigless keys`` (``zmq.auth`` format).
+    clients_dir : path
+        Directory of client ``.key`` public certificates.
+    """
+
+    def __init__(self, secret_file, clients_dir):
+        import zmq.auth
+
+        if not os.path.isfile(secret_file):
+            raise SecurityError(f"no CURVE secret key file at '{secret_file}'", code="curve_keys_missing")
+        if not os.path.isdir(clients_dir):
+            raise SecurityError(f"no CURVE clients directory at '{clients_dir}'", code="curve_keys_missing")
+        self.public, self.secret = zmq.auth.load_certificate(secret_file)
+        if self.secret is None:
+            raise SecurityError(f"'{secret_file}' holds no secret key", code="curve_keys_missing")
+        self.clients_dir = os.fspath(clients_dir)
+        self._auth = None
+
+    def start(self, context):
+        """Start the ZAP authenticator thread on ``context``."""
+        from zmq.auth.thread import ThreadAuthenticator
+
+        self._auth = ThreadAuthenticator(context)
+        self._auth.start()
+        self._auth.configure_curve(domain="*", location=self.clients_dir)
+        log.info("CURVE enabled; admitting client keys from %s", self.clients_dir)
+
+    def apply(self, socket):
+        """Make ``socket`` a CURVE server with these keys (before ``bind``)."""
+        socket.curve_secretkey = self.secret
+        socket.curve_publickey = self.public
+        socket.curve_server = True
+
+    def stop(self):
+        if self._auth is not None:
+            self._auth.stop()
+
+
+def generate_keys(directory):
+    """Write a server pair and one client pair under ``directory``; returns their paths.
+
+    Layout: ``server.key`` / ``server.key_secret``, ``client.key`` / ``client.key_secret``, and
+    ``clients/client.key`` (the public keys the engine admits).
+    """
+    import shutil
+
+    import zmq.auth
+
+    directory = Path(directory)
+    (directory / "clients").mkdir(parents=True, exist_ok=True)
+    server_public, server_secret = zmq.auth.create_certificates(directory, "server")
+    client_public, client_secret = zmq.auth.create_certificates(directory, "client")
+    shutil.copy(client_public, directory / "clients" / "client.key")
+    os.chmod(server_secret, 0o600)
+    os.chmod(client_secret, 0o600)
+    return {"server_public": server_public, "server_secret": server_secret,
+            "client_public": client_public, "client_secret": client_secret,
+            "clients_dir": os.fspath(directory / "clients")}
