@@ -15,9 +15,11 @@ which leaves a single 3-column sparse back-substitution per frame.
 
 import logging
 import time
+from functools import lru_cache
 
 import numpy as np
 import scipy.sparse as sp
+from threadpoolctl import ThreadpoolController
 
 from engine.errors import DeformError, HandleError
 from engine.frames import FrameBuilder, to_global, to_local
@@ -113,11 +115,12 @@ class Deformer:
         -------
         (n,3) float64 array
         """
-        smooth = self.smooth(transforms)
-        if not self.rotation_invariant:
-            return smooth + self._fixed_detail
-        delta = to_global(self._local, self._frames.frames(smooth))
-        return smooth + self._factor.solve(self._LT @ delta)
+        with _blas_controller().limit(limits=1, user_api="blas"):
+            smooth = self.smooth(transforms)
+            if not self.rotation_invariant:
+                return smooth + self._fixed_detail
+            delta = to_global(self._local, self._frames.frames(smooth))
+            return smooth + self._factor.solve(self._LT @ delta)
 
     def smooth(self, transforms):
         """The smoothed mesh ``(n,3)``: eq. (3) with ``D = 0``, by one dense product."""
@@ -156,6 +159,13 @@ class Deformer:
                 "or build the deformer with pin_unconstrained=True",
                 code="unconstrained_component", vertices=len(members), sample_vertex=int(members[0]))
         return (free | isolated).astype(np.float64)
+
+
+@lru_cache(maxsize=1)
+def _blas_controller():
+    """Threaded BLAS only slows the per-frame products (n x 4H by 4H x 3): they are too small
+    to split, and on a busy machine spinning threads cost 50x. Limit it inside ``deform``."""
+    return ThreadpoolController()
 
 
 def checked_matrix(M, name="transform"):

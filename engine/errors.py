@@ -69,3 +69,9 @@ class SelectionError(RiglessError):
     """A selection rule, camera, brush stroke or centre that cannot be used (``selection_*``, ``paint_*``)."""
 
     code = "selection_invalid"
+
+
+class ExportError(RiglessError):
+    """An animation that cannot be written: bad frames, faces, frame rate or format (``export_*``)."""
+
+    code = "export_invalid"

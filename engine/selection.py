@@ -19,7 +19,6 @@ visible_only?}}``, ``{"component": seed}`` or ``{"component": {seed, within?}}``
 import inspect
 
 import numpy as np
-import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
 from engine.errors import SelectionError
@@ -73,14 +72,14 @@ def as_ids(mesh, ids):
 
 def sphere(mesh, center, radius):
     """Vertices within Euclidean ``radius`` (mesh units, > 0) of ``center`` ``(3,)``."""
-    c = _point(center, "center")
-    r = _radius(radius)
+    c = checked_point(center, "center")
+    r = checked_radius(radius)
     return _where(((mesh.vertices - c) ** 2).sum(axis=1) <= r * r)
 
 
 def box(mesh, min, max):  # noqa: A002 - the protocol names the corners min and max
     """Vertices inside the axis-aligned box with corners ``min`` ``(3,)`` and ``max`` ``(3,)``."""
-    lo, hi = _point(min, "min"), _point(max, "max")
+    lo, hi = checked_point(min, "min"), checked_point(max, "max")
     if (lo > hi).any():
         raise SelectionError(f"box min {lo.tolist()} exceeds max {hi.tolist()}",
                              code="selection_bad_box")
@@ -100,8 +99,8 @@ def oriented_box(mesh, center, half_extents, axes=None):
     axes : (3,3) array_like, optional
         Rows are the box's orthonormal axes in mesh space; default the identity.
     """
-    c = _point(center, "center")
-    half = _point(half_extents, "half_extents")
+    c = checked_point(center, "center")
+    half = checked_point(half_extents, "half_extents")
     R = np.eye(3) if axes is None else np.asarray(axes, dtype=np.float64)
     if (half < 0).any():
         raise SelectionError("half_extents must be >= 0", code="selection_bad_box")
@@ -446,7 +445,8 @@ def _vertex(mesh, v):
     return int(as_ids(mesh, [v])[0])
 
 
-def _point(p, name):
+def checked_point(p, name="point"):
+    """``p`` as a finite ``(3,) float64`` point, or ``selection_bad_point``."""
     try:
         a = np.asarray(p, dtype=np.float64)
     except (TypeError, ValueError) as exc:
@@ -456,7 +456,8 @@ def _point(p, name):
     return a
 
 
-def _radius(r):
+def checked_radius(r):
+    """``r`` as a finite float > 0, or ``selection_bad_radius``."""
     try:
         r = float(r)
     except (TypeError, ValueError) as exc:
