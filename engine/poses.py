@@ -83,6 +83,7 @@ class PoseLibrary:
     def __init__(self, centers):
         self.centers = {name: np.asarray(c, dtype=np.float64) for name, c in centers.items()}
         self._poses = {}
+        self.revision = 0  # bumped by every change, so compiled forms know when to rebuild
 
     @property
     def names(self):
@@ -106,6 +107,7 @@ class PoseLibrary:
         if name in self._poses:
             raise PoseError(f"a pose named '{name}' already exists", code="pose_exists")
         self._poses[name] = Pose(name)
+        self.revision += 1
         return self._poses[name]
 
     def get(self, name):
@@ -117,12 +119,14 @@ class PoseLibrary:
     def delete(self, name):
         self.get(name)
         del self._poses[name]
+        self.revision += 1
 
     def reorder(self, names):
         """Set the library order to ``names``, which must list every pose exactly once."""
         if sorted(names) != sorted(self._poses):
             raise PoseError(f"a new order must list every pose once: {self.names}", code="pose_bad_order")
         self._poses = {n: self._poses[n] for n in names}
+        self.revision += 1
 
     def step(self, pose, handles, rotate=None, translate=None):
         """Append a step to ``pose``: rotate and/or translate the selected handles.
@@ -151,6 +155,7 @@ class PoseLibrary:
                               translation=translate)
         step = Step(selection, transform)
         target.steps.append(step)
+        self.revision += 1
         return step
 
     def add_step(self, pose, handles, transform):
@@ -158,6 +163,7 @@ class PoseLibrary:
         target = self.get(pose)
         step = Step(self._checked_selection(handles), transform)
         target.steps.append(step)
+        self.revision += 1
         return step
 
     def undo(self, pose):
@@ -165,6 +171,7 @@ class PoseLibrary:
         target = self.get(pose)
         if not target.steps:
             raise PoseError(f"pose '{pose}' has no step to undo", code="pose_nothing_to_undo")
+        self.revision += 1
         return target.steps.pop()
 
     def blend(self, weights, order=None):
@@ -180,7 +187,8 @@ class PoseLibrary:
         Returns
         -------
         dict of str to (4,4) float64 array
-            A matrix for every handle some weighted pose moves, ready for ``Deformer.deform``.
+            A matrix for every handle some pose in the order moves (identity where the weights
+            are zero), ready for ``Deformer.deform``.
         """
         order = self.checked_order(order)
         weights = self.checked_weights(weights)
@@ -188,13 +196,12 @@ class PoseLibrary:
         if missing:
             raise PoseError(f"poses {missing} have weights but are not in the order",
                             code="pose_bad_order")
-        out = {}
+        out = {h: np.eye(4) for name in order for h in self._poses[name].handles}
         for name in order:
             t = weights.get(name, 0.0)
-            if t == 0.0:
-                continue
-            for h, M in self._poses[name].matrices(t).items():
-                out[h] = out[h] @ M if h in out else M
+            if t != 0.0:
+                for h, M in self._poses[name].matrices(t).items():
+                    out[h] = out[h] @ M
         return out
 
     def checked_order(self, order):

@@ -110,6 +110,7 @@ class DragSearch:
                         for mode, smallest in zip(MODES, (min_step, converge_min_step))}
         self.bounds = bounds
         self.tolerance = tolerance
+        self._compiled = None
 
     def resolve(self, constraints):
         """Constraints as ``(handle names (c,), rest points (c,3), targets (c,3))``, checked."""
@@ -157,15 +158,19 @@ class DragSearch:
             raise PoseError(f"mode must be one of {MODES}, got {mode!r}", code="bad_argument")
         lam = _checked_energy(DEFAULT_ENERGY if energy is None else energy)
         names, points, targets = self.resolve(constraints)
-        problem = _Problem(lib, names, points, targets, self.scale)
+        problem = _Problem(self._chains(), list(self.handles), names, points, targets, self.scale)
         start_w = lib.checked_weights(start or {})
-        order = problem.greedy_order() if order is None else lib.checked_order(order)
-        missing = [p for p in lib.names if p not in order]
-        order = order + missing  # poses left out of a given order still get a weight
+        if order is None:
+            order = [lib.names[i] for i in problem.greedy_order()]
+        else:
+            order = lib.checked_order(order)
+            order += [p for p in lib.names if p not in order]  # left-out poses still get a weight
+        position = {p: i for i, p in enumerate(lib.names)}
+        order_idx = np.array([position[p] for p in order])
         t = np.array([start_w.get(p, 0.0) for p in order])
         last_w = lib.checked_weights(last) if last is not None else start_w
         t_last = np.array([last_w.get(p, 0.0) for p in order])
-        energy_of = _Energy(problem, order, lam, t_last)
+        energy_of = _Energy(problem, order_idx, lam, t_last)
 
         E = energy_of.full(t)
         passes = 0
@@ -175,35 +180,47 @@ class DragSearch:
             E = E_new
             if converged:
                 break
-        errors = problem.errors(order, t)
+        points_now = problem.points_at(order_idx, t)
+        errors = np.linalg.norm(points_now - targets, axis=1)
         return DragResult(
             weights={p: float(w) for p, w in zip(order, t)}, order=order,
             error=float(errors.max()), errors=errors,
             reached=bool(errors.max() <= self.tolerance * self.scale),
             tolerance=self.tolerance * self.scale, energy=float(E), passes=passes,
-            evaluations=energy_of.evaluations, points=problem.points_at(order, t))
+            evaluations=energy_of.evaluations, points=points_now)
 
-    def _one_pass(self, energy_of, t, E, full_ladder):
-        """One coordinate pass over the poses in order; returns the new ``(t, E)``."""
+    def _chains(self):
+        """The library compiled to padded step arrays, rebuilt when the library changed."""
+        key = self.library.revision
+        if self._compiled is None or self._compiled[0] != key:
+            self._compiled = (key, _Chains(self.library, list(self.handles)))
+        return self._compiled[1]
+
+    def _one_pass(self, energy_of, t, E, ladder):
+        """One coordinate pass over the poses in order; returns the new ``(t, E)``.
+
+        Per pose, the first batch holds the whole halving ladder upwards then downwards:
+        the sequential method takes the first improving upward step, and tries downward
+        steps only when no upward step improves. Later batches continue in the chosen
+        direction from the accepted step size.
+        """
         t = t.copy()
-        prefix, suffix = energy_of.prefixes_and_suffixes(t)
+        R_suffix, x_suffix = energy_of.suffixes(t)
+        prefix = energy_of.identity()
         lo, hi = self.bounds
+        both = np.concatenate([ladder, -ladder])
         for k in range(len(t)):
-            batch = energy_of.coordinate(k, prefix, suffix[k], t)
-            moved = False
-            for direction in (1.0, -1.0):
-                ladder = full_ladder
-                while len(ladder):
-                    candidates = np.clip(t[k] + direction * ladder, lo, hi)
-                    values = batch(candidates)
-                    better = np.flatnonzero(values < E - 1e-15 * max(1.0, abs(E)))
-                    if not len(better):
-                        break
-                    j = better[0]  # the sequential search accepts the first (largest) improving step
-                    t[k], E, moved = candidates[j], values[j], True
-                    ladder = ladder[j:]
-                if moved:
-                    break  # decreasing is only tried when increasing did not help
+            batch = energy_of.coordinate(k, prefix, (R_suffix[k], x_suffix[k]), t)
+            steps = both
+            while len(steps):
+                candidates = np.clip(t[k] + steps, lo, hi)
+                values = batch(candidates)
+                better = np.flatnonzero(values < E - 1e-15 * max(1.0, abs(E)))
+                if not len(better):
+                    break
+                j = better[0]  # upward steps come first, largest first
+                t[k], E = candidates[j], values[j]
+                steps = np.sign(steps[j]) * ladder[ladder <= abs(steps[j])]
             prefix = energy_of.advance(prefix, k, t[k])
         return t, E
 
@@ -227,81 +244,108 @@ class DragSearch:
         return int(active[np.argmin(np.linalg.norm(self.rest[active] - point, axis=1))])
 
 
-class _Problem:
-    """The constrained points grouped by handle, and each pose's steps on those handles."""
+class _Chains:
+    """Every pose's steps on every handle, padded to one step count, for batched evaluation.
 
-    def __init__(self, library, names, points, targets, scale):
+    ``angles (P,H,S)`` radians, ``K``/``K2 (P,H,S,3,3)`` cross-product matrices of the unit
+    axes and their squares, ``centers``/``translations (P,H,S,3)``; padding steps have zero
+    angle and translation, i.e. they are identities. Poses are in library order.
+    """
+
+    def __init__(self, library, handle_names):
+        column = {h: k for k, h in enumerate(handle_names)}
+        P, H = len(library), len(handle_names)
+        per = [[[] for _ in range(H)] for _ in range(P)]
+        for p, pose in enumerate(library.poses):
+            for step in pose.steps:
+                for h in step.handles:
+                    if h in column:
+                        per[p][column[h]].append(step.transform)
+        S = max([1] + [len(chain) for row in per for chain in row])
+        self.angles = np.zeros((P, H, S))
+        axes = np.zeros((P, H, S, 3))
+        self.centers = np.zeros((P, H, S, 3))
+        self.translations = np.zeros((P, H, S, 3))
+        for p, row in enumerate(per):
+            for h, chain in enumerate(row):
+                for s, tr in enumerate(chain):
+                    self.angles[p, h, s] = np.radians(tr.angle)
+                    axes[p, h, s], self.centers[p, h, s], self.translations[p, h, s] = (
+                        tr.axis, tr.center, tr.translation)
+        K = np.zeros((P, H, S, 3, 3))
+        K[..., 0, 1], K[..., 0, 2], K[..., 1, 2] = -axes[..., 2], axes[..., 1], -axes[..., 0]
+        self.K = K - np.swapaxes(K, -1, -2)
+        self.K2 = self.K @ self.K
+
+    def select(self, columns):
+        """The same chains restricted to handle ``columns`` ``(h,)``."""
+        out = object.__new__(_Chains)
+        for name in ("angles", "centers", "translations", "K", "K2"):
+            setattr(out, name, getattr(self, name)[:, columns])
+        return out
+
+    def at(self, poses, t):
+        """``(R (m,H,3,3), x (m,H,3))`` of pose ``poses[i]``'s steps scaled by ``t[i]``, ``(m,)`` each.
+
+        The steps compose left to right, ``M_0 M_1 ... M_last`` (eq. 4 within a pose).
+        """
+        theta = t[:, None, None] * self.angles[poses]                        # (m,H,S)
+        R = (_I3 + np.sin(theta)[..., None, None] * self.K[poses]
+             + (1.0 - np.cos(theta))[..., None, None] * self.K2[poses])       # (m,H,S,3,3)
+        c = self.centers[poses]
+        x = c - (R @ c[..., None])[..., 0] + t[:, None, None, None] * self.translations[poses]
+        R_total, x_total = R[:, :, -1], x[:, :, -1]
+        for s in range(R.shape[2] - 2, -1, -1):
+            x_total = (R[:, :, s] @ x_total[..., None])[..., 0] + x[:, :, s]
+            R_total = R[:, :, s] @ R_total
+        return R_total, x_total
+
+
+_I3 = np.eye(3)
+
+
+class _Problem:
+    """The constraints of one solve: points by handle, targets and the poses' chains on them."""
+
+    def __init__(self, chains_by_handle, handle_names, names, points, targets, scale):
         self.scale2 = scale * scale
-        self.handle_names = list(dict.fromkeys(names))
-        rows = np.array(names)
-        self.points = [points[rows == h] for h in self.handle_names]   # per handle (p,3)
-        self.targets = [targets[rows == h] for h in self.handle_names]
-        self.order_of_rows = np.concatenate([np.flatnonzero(rows == h) for h in self.handle_names])
-        self.chains = {p.name: [_StepChain([s.transform for s in p.steps if h in s.handles])
-                                for h in self.handle_names] for p in library.poses}
+        used = list(dict.fromkeys(names))
+        self.hidx = np.array([used.index(n) for n in names])
+        self.points, self.targets = points, targets
+        self.chains = chains_by_handle.select(np.array([handle_names.index(h) for h in used]))
+        self.n_handles = len(used)
+
+    def moved(self, R, x, Q):
+        """Points ``Q`` ``(c,3)`` moved by their handle's ``(R (m,H,3,3), x (m,H,3))`` -> ``(m,c,3)``."""
+        return (R[:, self.hidx] @ Q[None, :, :, None])[..., 0] + x[:, self.hidx]
+
+    def sq_error(self, R, x, Q):
+        """Sum of squared target distances ``(m,)`` of ``Q`` moved by each transform set."""
+        return ((self.moved(R, x, Q) - self.targets) ** 2).sum(axis=(1, 2))
 
     def greedy_order(self):
-        """Pose names sorted by the constraint error of each pose alone at weight 1."""
-        names = list(self.chains)
-        cost = [sum(_sq_error(*chain.at(np.ones(1)), P, T)[0]
-                    for chain, P, T in zip(self.chains[n], self.points, self.targets)) for n in names]
-        return [names[i] for i in np.argsort(cost, kind="stable")]
+        """Pose indices (library order) sorted by the error of each pose alone at weight 1."""
+        P = len(self.chains.angles)
+        cost = self.sq_error(*self.chains.at(np.arange(P), np.ones(P)), self.points)
+        return np.argsort(cost, kind="stable")
 
     def composite(self, order, t):
-        """Per handle, ``(R (3,3), x (3,))`` of ``M_h(t)`` for weights ``t`` in ``order``."""
-        out = []
-        for h in range(len(self.handle_names)):
-            R, x = np.eye(3), np.zeros(3)
-            for name, w in zip(order, t):
-                Rk, xk = self.chains[name][h].at(np.array([w]))
-                R, x = R @ Rk[0], R @ xk[0] + x
-            out.append((R, x))
-        return out
+        """``(R (H,3,3), x (H,3))`` of ``M_h(t)`` with pose indices ``order`` and weights ``t``."""
+        R_all, x_all = self.chains.at(order, t)
+        R, x = R_all[0], x_all[0]
+        for k in range(1, len(order)):
+            R, x = _compose(R, x, R_all[k], x_all[k])
+        return R, x
 
     def points_at(self, order, t):
-        """Constrained points ``(c,3)`` moved by ``M_h(t)``, in the constraints' order."""
-        moved = np.concatenate([P @ R.T + x for (R, x), P in zip(self.composite(order, t), self.points)])
-        out = np.empty_like(moved)
-        out[self.order_of_rows] = moved
-        return out
-
-    def errors(self, order, t):
-        moved = np.concatenate([P @ R.T + x for (R, x), P in zip(self.composite(order, t), self.points)])
-        dist = np.linalg.norm(moved - np.concatenate(self.targets), axis=1)
-        out = np.empty_like(dist)
-        out[self.order_of_rows] = dist
-        return out
+        """Constrained points ``(c,3)`` moved by ``M_h(t)``."""
+        R, x = self.composite(order, t)
+        return self.moved(R[None], x[None], self.points)[0]
 
 
-class _StepChain:
-    """The steps of one pose on one handle, evaluated for a batch of weights at once."""
-
-    def __init__(self, transforms):
-        self.empty = not transforms
-        axes = np.array([tr.axis for tr in transforms]).reshape(-1, 3)
-        self.angles = np.radians([tr.angle for tr in transforms])
-        K = np.zeros((len(axes), 3, 3))
-        K[:, 0, 1], K[:, 0, 2], K[:, 1, 2] = -axes[:, 2], axes[:, 1], -axes[:, 0]
-        K -= K.transpose(0, 2, 1)
-        self.K, self.K2 = K, K @ K
-        self.centers = np.array([tr.center for tr in transforms]).reshape(-1, 3)
-        self.translations = np.array([tr.translation for tr in transforms]).reshape(-1, 3)
-
-    def at(self, t):
-        """``(R (k,3,3), x (k,3))`` of the product of the steps scaled by each ``t`` ``(k,)``."""
-        k = len(t)
-        if self.empty:
-            return np.broadcast_to(np.eye(3), (k, 3, 3)), np.zeros((k, 3))
-        theta = t[:, None] * self.angles[None, :]                                # (k,s)
-        R = (np.eye(3) + np.sin(theta)[..., None, None] * self.K
-             + (1.0 - np.cos(theta))[..., None, None] * self.K2)                  # (k,s,3,3)
-        x = (self.centers - np.einsum("ksij,sj->ksi", R, self.centers)
-             + t[:, None, None] * self.translations)                             # (k,s,3)
-        R_total, x_total = R[:, -1], x[:, -1]
-        for s in range(R.shape[1] - 2, -1, -1):  # left-to-right product: M_0 M_1 ... M_last
-            x_total = np.einsum("kij,kj->ki", R[:, s], x_total) + x[:, s]
-            R_total = R[:, s] @ R_total
-        return R_total, x_total
+def _compose(RA, xA, RB, xB):
+    """``A B`` for batches of rigid maps ``(..., 3, 3)``, ``(..., 3)``: B acts first."""
+    return RA @ RB, (RA @ xB[..., None])[..., 0] + xA
 
 
 class _Energy:
@@ -316,47 +360,44 @@ class _Energy:
 
     def full(self, t):
         self.evaluations += 1
-        err = sum(_sq_error(R[None], x[None], P, T)[0] for (R, x), P, T in
-                  zip(self.problem.composite(self.order, t), self.problem.points, self.problem.targets))
+        R, x = self.problem.composite(self.order, t)
+        err = self.problem.sq_error(R[None], x[None], self.problem.points)[0]
         return float(err / self.problem.scale2 + self._regulariser(t[None, :])[0])
 
-    def prefixes_and_suffixes(self, t):
-        """Per handle, the product of poses before pose 0 (identity) and after each pose ``k``."""
-        n_h = len(self.problem.handle_names)
-        prefix = [(np.eye(3), np.zeros(3)) for _ in range(n_h)]
-        suffix = [None] * len(t)
-        acc = [(np.eye(3), np.zeros(3)) for _ in range(n_h)]
-        for k in range(len(t) - 1, -1, -1):
-            suffix[k] = list(acc)
-            for h in range(n_h):
-                Rk, xk = self.problem.chains[self.order[k]][h].at(t[k:k + 1])
-                R, x = acc[h]
-                acc[h] = (Rk[0] @ R, Rk[0] @ x + xk[0])
-        return prefix, suffix
+    def suffixes(self, t):
+        """Per pose position ``k``, the product of the poses after it, ``(P,H,3,3)``, ``(P,H,3)``."""
+        R_all, x_all = self.problem.chains.at(self.order, t)
+        P, H = len(t), self.problem.n_handles
+        R_suffix, x_suffix = np.empty((P, H, 3, 3)), np.empty((P, H, 3))
+        R, x = np.broadcast_to(_I3, (H, 3, 3)), np.zeros((H, 3))
+        for k in range(P - 1, -1, -1):
+            R_suffix[k], x_suffix[k] = R, x
+            R, x = _compose(R_all[k], x_all[k], R, x)
+        return R_suffix, x_suffix
+
+    def identity(self):
+        H = self.problem.n_handles
+        return np.broadcast_to(_I3, (H, 3, 3)), np.zeros((H, 3))
 
     def advance(self, prefix, k, t_k):
-        """The prefix for pose ``k+1`` once pose ``k``'s weight is fixed at ``t_k``."""
-        out = []
-        for h, (R, x) in enumerate(prefix):
-            Rk, xk = self.problem.chains[self.order[k]][h].at(np.array([t_k]))
-            out.append((R @ Rk[0], R @ xk[0] + x))
-        return out
+        """The prefix for pose position ``k+1`` once pose ``k``'s weight is fixed at ``t_k``."""
+        Rk, xk = self.problem.chains.at(self.order[k:k + 1], np.array([t_k]))
+        return _compose(prefix[0], prefix[1], Rk[0], xk[0])
 
     def coordinate(self, k, prefix, suffix, t):
-        """A function: candidate weights ``(m,)`` for pose ``k`` -> energies ``(m,)``."""
-        chains = [self.problem.chains[self.order[k]][h] for h in range(len(prefix))]
-        moved = [P @ R.T + x for (R, x), P in zip(suffix, self.problem.points)]
+        """A function: candidate weights ``(m,)`` for pose position ``k`` -> energies ``(m,)``."""
+        problem = self.problem
+        Q = problem.moved(suffix[0][None], suffix[1][None], problem.points)[0]   # B p
+        pose = self.order[k]
         base = t.copy()
 
         def energies(candidates):
             self.evaluations += len(candidates)
-            err = np.zeros(len(candidates))
-            for chain, (RA, xA), Q, T in zip(chains, prefix, moved, self.problem.targets):
-                Rk, xk = chain.at(candidates)
-                err += _sq_error(RA @ Rk, np.einsum("ij,kj->ki", RA, xk) + xA, Q, T)
+            R, x = problem.chains.at(np.full(len(candidates), pose), candidates)
+            R, x = _compose(prefix[0], prefix[1], R, x)
             W = np.repeat(base[None, :], len(candidates), axis=0)
             W[:, k] = candidates
-            return err / self.problem.scale2 + self._regulariser(W)
+            return problem.sq_error(R, x, Q) / problem.scale2 + self._regulariser(W)
 
         return energies
 
@@ -374,12 +415,6 @@ class _Energy:
         if lam.get("last"):
             out += lam["last"] * ((W - self.t_last) ** 2).sum(axis=1)
         return out
-
-
-def _sq_error(R, x, P, T):
-    """Sum of squared distances ``(k,)`` of points ``P`` ``(p,3)`` moved by each ``(R, x)`` to ``T``."""
-    moved = np.einsum("kij,pj->kpi", R, P) + x[:, None, :]
-    return ((moved - T) ** 2).sum(axis=(1, 2))
 
 
 def _checked_energy(energy):
