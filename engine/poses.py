@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from engine import kernels
 from engine.errors import PoseError
 from engine.transforms import Transform
 
@@ -46,15 +47,6 @@ class Pose:
     def handles(self):
         """Names of every handle some step of this pose moves, in first-use order."""
         return list(dict.fromkeys(h for s in self.steps for h in s.handles))
-
-    def matrices(self, t=1.0):
-        """``{handle: (4,4)}`` of this pose alone at weight ``t``."""
-        out = {}
-        for step in self.steps:
-            M = step.transform.scaled(t).matrix()
-            for h in step.handles:
-                out[h] = out[h] @ M if h in out else M
-        return out
 
     def to_dict(self):
         return {"name": self.name, "steps": [s.to_dict() for s in self.steps]}
@@ -83,7 +75,8 @@ class PoseLibrary:
     def __init__(self, centers):
         self.centers = {name: np.asarray(c, dtype=np.float64) for name, c in centers.items()}
         self._poses = {}
-        self.revision = 0  # bumped by every change, so compiled forms know when to rebuild
+        self.revision = 0  # bumped by every change, so the compiled form knows when to rebuild
+        self._compiled = None
 
     @property
     def names(self):
@@ -196,13 +189,23 @@ class PoseLibrary:
         if missing:
             raise PoseError(f"poses {missing} have weights but are not in the order",
                             code="pose_bad_order")
-        out = {h: np.eye(4) for name in order for h in self._poses[name].handles}
-        for name in order:
-            t = weights.get(name, 0.0)
-            if t != 0.0:
-                for h, M in self._poses[name].matrices(t).items():
-                    out[h] = out[h] @ M
-        return out
+        compiled = self.compiled()
+        poses = self.indices(order)
+        t = np.array([weights.get(name, 0.0) for name in order])
+        maps = kernels.blend_maps(*compiled.arrays, poses, t)
+        moved = compiled.n_steps[poses].sum(axis=0) > 0
+        return {h: _homogeneous(maps[j]) for j, h in enumerate(compiled.handles) if moved[j]}
+
+    def compiled(self):
+        """The library as :class:`CompiledPoses` over every handle, rebuilt after changes."""
+        if self._compiled is None or self._compiled[0] != self.revision:
+            self._compiled = (self.revision, CompiledPoses(self, list(self.centers)))
+        return self._compiled[1]
+
+    def indices(self, names):
+        """Library positions ``(k,) int64`` of pose ``names``."""
+        position = {name: i for i, name in enumerate(self._poses)}
+        return np.array([position[name] for name in names], dtype=np.int64)
 
     def checked_order(self, order):
         """``order`` (default the library order) as a list of known, distinct pose names."""
@@ -257,3 +260,55 @@ class PoseLibrary:
             for step in pose["steps"]:
                 lib.add_step(pose["name"], step["handles"], Transform.from_dict(step["transform"]))
         return lib
+
+
+class CompiledPoses:
+    """A pose library as padded arrays for :mod:`engine.kernels`, one column per handle.
+
+    ``n_steps (P,H)`` counts pose ``p``'s steps moving handle ``h``; ``angles (P,H,S)``
+    (radians), ``axes``, ``centers``, ``translations (P,H,S,3)`` hold those steps in order,
+    padded with identities. Poses are in library order, handles in ``handles`` order.
+    """
+
+    def __init__(self, library, handles):
+        self.handles = list(handles)
+        column = {h: k for k, h in enumerate(self.handles)}
+        chains = [[[] for _ in self.handles] for _ in range(len(library))]
+        for p, pose in enumerate(library.poses):
+            for step in pose.steps:
+                for h in step.handles:
+                    if h in column:
+                        chains[p][column[h]].append(step.transform)
+        P, H = len(chains), len(self.handles)
+        S = max([1] + [len(chain) for row in chains for chain in row])
+        self.n_steps = np.zeros((P, H), dtype=np.int64)
+        self.angles = np.zeros((P, H, S))
+        self.axes, self.centers, self.translations = (np.zeros((P, H, S, 3)) for _ in range(3))
+        for p, row in enumerate(chains):
+            for h, chain in enumerate(row):
+                self.n_steps[p, h] = len(chain)
+                for s, tr in enumerate(chain):
+                    self.angles[p, h, s] = np.radians(tr.angle)
+                    self.axes[p, h, s], self.centers[p, h, s] = tr.axis, tr.center
+                    self.translations[p, h, s] = tr.translation
+
+    @property
+    def arrays(self):
+        """``(n_steps, angles, axes, centers, translations)``, the kernels' leading arguments."""
+        return self.n_steps, self.angles, self.axes, self.centers, self.translations
+
+    def select(self, handles):
+        """The same poses restricted to ``handles`` (names), in that order."""
+        columns = [self.handles.index(h) for h in handles]
+        out = object.__new__(CompiledPoses)
+        out.handles = list(handles)
+        for name in ("n_steps", "angles", "axes", "centers", "translations"):
+            setattr(out, name, np.ascontiguousarray(getattr(self, name)[:, columns]))
+        return out
+
+
+def _homogeneous(rigid):
+    """``(4,4)`` matrix of a ``(3,4)`` map ``[R | x]``."""
+    M = np.eye(4)
+    M[:3] = rigid
+    return M
