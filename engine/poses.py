@@ -253,6 +253,17 @@ class PoseLibrary:
         return {"poses": [p.to_dict() for p in self.poses]}
 
     @classmethod
+    def from_steps(cls, poses, centers):
+        """A library from poses given as API steps: ``[{"name", "steps": [{"handles",
+        "rotate"?: {axis, angle, center?}, "translate"?}]}]`` (centres default per :meth:`step`)."""
+        lib = cls(centers)
+        for pose in poses:
+            lib.create(pose["name"])
+            for step in pose["steps"]:
+                lib.step(pose["name"], step["handles"], rotate=step.get("rotate"), translate=step.get("translate"))
+        return lib
+
+    @classmethod
     def from_dict(cls, data, centers):
         lib = cls(centers)
         for pose in data.get("poses", []):

@@ -1,0 +1,416 @@
+"""Animation: drag constraints moved along paths, and walk cycles, deformed frame by frame.
+
+Each frame, every constraint has a target. Two ways to reach it:
+
+- ``mode="pose"`` (the paper's method): the drag search finds example-pose weights that
+  bring the constrained handle points to their targets (warm-started from the previous
+  frame, continuity term on, blend order fixed at the first frame), then eq. (4) blends
+  the handle transforms and the deformer deforms. An optional root map (the body's travel
+  along its path) is applied on top of every handle; targets are taken into its frame.
+- ``mode="direct"``: each constrained handle follows its target rigidly (translation plus
+  an optional orientation); an optional root handle follows the root map; every other
+  handle stays at rest and the surface in between follows by Laplacian editing. Needs no
+  example poses.
+"""
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from engine.errors import ArgumentError, RiglessError
+from engine.paths import Path
+from engine.posespace import DEFAULT_ENERGY, Constraint, DragSearch
+from engine.transforms import rotation_matrix
+
+MODES = ("pose", "direct")
+#: Per-frame energy in pose mode: term (2) as for dragging, plus term (4) for continuity.
+ANIMATION_ENERGY = {**DEFAULT_ENERGY, "last": 1e-3}
+
+
+class Cancelled(RiglessError):
+    """The caller cancelled a running animation."""
+
+    code = "cancelled"
+
+
+@dataclass
+class Track:
+    """A drag constraint on ``vertex`` of ``handle`` moved along ``path`` from ``start`` to ``end`` seconds."""
+
+    handle: str
+    vertex: int
+    path: Path
+    start: float = 0.0
+    end: float = 1.0
+
+    def target(self, t):
+        span = max(self.end - self.start, 1e-12)
+        return self.path.at((t - self.start) / span)[0]
+
+
+@dataclass
+class Animation:
+    """Frames of a deformed mesh and what drove them.
+
+    ``vertices (N,n,3) float32``; ``times (N,)`` seconds; ``targets``/``points (N,c,3)``:
+    each constraint's target and where its vertex really went; ``weights``: per-frame pose
+    weights (pose mode) or ``None``.
+    """
+
+    vertices: np.ndarray
+    fps: float
+    times: np.ndarray
+    targets: np.ndarray
+    points: np.ndarray
+    mode: str
+    weights: list = None
+    handles: list = field(default_factory=list)
+
+    @property
+    def frames(self):
+        return len(self.vertices)
+
+    @property
+    def errors(self):
+        """``(N,c)`` distance of each constrained vertex from its target, mesh units."""
+        return np.linalg.norm(self.points - self.targets, axis=2)
+
+
+def animate(deformer, tracks, duration, fps=30.0, mode="pose", library=None, energy=None,
+            progress=None, cancel=None):
+    """Move constraints along their paths and deform every frame.
+
+    Parameters
+    ----------
+    deformer : engine.deformer.Deformer
+    tracks : list of Track
+    duration : float
+        Seconds; the animation has ``round(duration * fps) + 1`` frames.
+    fps : float
+    mode : {"pose", "direct"}
+    library : engine.poses.PoseLibrary
+        Required in pose mode.
+    energy : dict, optional
+        Drag-search energy terms in pose mode; default :data:`ANIMATION_ENERGY`.
+    progress : callable(fraction, frame, message), optional
+    cancel : callable or threading.Event, optional
+        Checked every frame; when set, raises :class:`Cancelled`.
+    """
+    if not tracks:
+        raise ArgumentError("an animation needs at least one track", code="animation_no_tracks")
+    times = _frame_times(duration, fps)
+    driver = _Driver(deformer, [t.handle for t in tracks], [t.vertex for t in tracks], mode, library, energy)
+    targets = np.array([[tr.target(t) for tr in tracks] for t in times])
+    return driver.run(times, fps, targets, None, None, progress, cancel)
+
+
+class _Driver:
+    """Per-frame constraint solving and deformation shared by :func:`animate` and :func:`walk`."""
+
+    def __init__(self, deformer, handles, vertices, mode, library, energy, root_handle=None):
+        if mode not in MODES:
+            raise ArgumentError(f"mode must be one of {MODES}, got {mode!r}", code="animation_bad_mode")
+        by_name = {h.name: h for h in deformer.handles}
+        for name in handles + ([root_handle] if root_handle else []):
+            if name not in by_name:
+                raise ArgumentError(f"no handle named '{name}'; handles are {sorted(by_name)}",
+                                    code="unknown_handle")
+        if mode == "pose" and (library is None or not len(library)):
+            raise ArgumentError("pose mode needs example poses; use mode='direct' without them",
+                                code="pose_library_empty")
+        self.deformer, self.mode, self.library = deformer, mode, library
+        self.handles, self.root_handle = list(handles), root_handle
+        self.vertices = np.array([int(v) for v in vertices])
+        for name, v in zip(self.handles, self.vertices):
+            if v not in set(by_name[name].vertices.tolist()):
+                raise ArgumentError(f"vertex {v} is not in handle '{name}'", code="constraint_vertex_not_in_handle")
+        self.rest_points = deformer.mesh.vertices[self.vertices]
+        self.energy = ANIMATION_ENERGY if energy is None else energy
+        self.search = DragSearch(library, deformer.mesh.vertices, deformer.handles) if mode == "pose" else None
+
+    def run(self, times, fps, targets, rotations, roots, progress, cancel):
+        """Deform every frame; ``targets (N,c,3)``, ``rotations (N,c,3,3)`` or None, ``roots (N,4,4)`` or None."""
+        N, n = len(times), self.deformer.mesh.n_vertices
+        frames = np.empty((N, n, 3), dtype=np.float32)
+        points = np.empty_like(targets)
+        weights_log = [] if self.mode == "pose" else None
+        weights, order = {}, None
+        for f in range(N):
+            if cancel is not None and (cancel.is_set() if hasattr(cancel, "is_set") else cancel()):
+                raise Cancelled(f"cancelled at frame {f} of {N}")
+            root = np.eye(4) if roots is None else roots[f]
+            if self.mode == "direct":
+                transforms = self._direct(targets[f], None if rotations is None else rotations[f], root)
+            else:
+                transforms, weights, order = self._pose(targets[f], root, weights, order)
+                weights_log.append(weights)
+            P = self.deformer.deform(transforms)
+            frames[f] = P
+            points[f] = P[self.vertices]
+            if progress is not None:
+                progress((f + 1) / N, f, f"frame {f + 1}/{N}")
+        return Animation(frames, fps, times, targets, points, self.mode, weights_log, self.handles)
+
+    def _direct(self, targets, rotations, root):
+        transforms = {}
+        for i, (name, p, target) in enumerate(zip(self.handles, self.rest_points, targets)):
+            R = np.eye(3) if rotations is None else rotations[i]
+            M = np.eye(4)
+            M[:3, :3], M[:3, 3] = R, target - R @ p
+            transforms[name] = M
+        if self.root_handle:
+            transforms[self.root_handle] = root
+        return transforms
+
+    def _pose(self, targets, root, weights, order):
+        inverse = np.linalg.inv(root)
+        local = targets @ inverse[:3, :3].T + inverse[:3, 3]
+        constraints = [Constraint(h, x, vertex=int(v)) for h, v, x in zip(self.handles, self.vertices, local)]
+        r = self.search.solve(constraints, energy=self.energy, mode="converge", start=weights,
+                              last=weights, order=order, max_passes=8)
+        blended = self.library.blend(r.weights, r.order)
+        transforms = {h.name: root @ blended.get(h.name, np.eye(4)) for h in self.deformer.handles}
+        return transforms, r.weights, r.order
+
+
+def _frame_times(duration, fps):
+    if not np.isfinite(duration) or duration <= 0 or not np.isfinite(fps) or fps <= 0:
+        raise ArgumentError("duration and fps must be positive", code="animation_bad_timing")
+    return np.arange(int(round(duration * fps)) + 1) / fps
+
+
+# -- walking ------------------------------------------------------------------------------
+
+
+@dataclass
+class Walk(Animation):
+    """A walk: an :class:`Animation` plus its gait facts.
+
+    ``stance (N,2) bool`` says when each foot (left, right) is planted; ``max_foot_slide``
+    is the largest distance a planted foot's vertex moved during one stance, and
+    ``max_foot_error`` the largest distance of a foot vertex from its target, mesh units.
+    """
+
+    stance: np.ndarray = None
+    leg_length: float = 0.0
+
+    @property
+    def max_foot_slide(self):
+        slide = 0.0
+        for foot in range(2):
+            planted = self.stance[:, foot]
+            start = None
+            for f in range(len(planted)):
+                if planted[f] and start is None:
+                    start = f
+                elif not planted[f]:
+                    start = None
+                if start is not None:
+                    slide = max(slide, float(np.linalg.norm(self.points[f, foot] - self.points[start, foot])))
+        return slide
+
+    @property
+    def max_foot_error(self):
+        return float(self.errors.max())
+
+
+def walk(deformer, left_foot, right_foot, steps=4, step_length=None, slope_deg=0.0, cadence=1.8,
+         lift=None, stance=0.6, fps=30.0, direction=(0.0, 0.0, 1.0), up=(0.0, 1.0, 0.0),
+         ground=None, path=None, root=None, mode="direct", library=None, energy=None,
+         progress=None, cancel=None):
+    """Walk a biped: alternate foot tracks on a ground, and deform every frame.
+
+    Parameters
+    ----------
+    deformer : engine.deformer.Deformer
+        Built with at least the two foot handles (direct mode: usually only feet and an
+        optional root, since every other handle stays at rest).
+    left_foot, right_foot : str
+        Foot handle names; the left foot steps first.
+    steps : int
+        Number of steps (each moves one foot).
+    step_length : float, optional
+        Distance between the feet at double support, mesh units; default 0.45 leg lengths.
+    slope_deg : float
+        Ground slope along the walking direction, degrees; positive walks downhill.
+    cadence : float
+        Steps per second.
+    lift : float, optional
+        Foot clearance at mid-swing, mesh units; default 0.1 leg lengths.
+    stance : float in [0.5, 1)
+        Fraction of a foot's gait cycle spent planted.
+    fps : float
+    direction, up : (3,) array_like
+        Walking direction (projected level) and the up axis.
+    ground : callable, optional
+        ``ground(P (m,3)) -> (m,)`` height along ``up`` at level positions; replaces the slope.
+    path : engine.paths.Path or (k,3) array_like, optional
+        Route of the body on the ground (level); default a straight line along ``direction``.
+    root : str, optional
+        A pelvis/root handle that travels with the body.
+    mode : {"direct", "pose"}
+    library : engine.poses.PoseLibrary, optional
+        Example poses for pose mode.
+    energy, progress, cancel
+        As for :func:`animate`.
+
+    Returns
+    -------
+    Walk
+    """
+    if not (isinstance(steps, (int, np.integer)) and steps >= 1):
+        raise ArgumentError("steps must be a positive integer", code="walk_bad_steps")
+    if not 0.5 <= stance < 1.0:
+        raise ArgumentError("stance must be in [0.5, 1): a walk always has a foot down", code="walk_bad_stance")
+    if not (np.isfinite(cadence) and cadence > 0):
+        raise ArgumentError("cadence (steps per second) must be positive", code="walk_bad_cadence")
+    if not (np.isfinite(slope_deg) and abs(slope_deg) < 60):
+        raise ArgumentError("slope_deg must be finite and below 60 degrees", code="walk_bad_slope")
+    frame = _GroundFrame(deformer, left_foot, right_foot, direction, up, root)
+    leg = frame.leg_length
+    step_length = 0.45 * leg if step_length is None else float(step_length)
+    lift = 0.1 * leg if lift is None else float(lift)
+    if not (np.isfinite(step_length) and step_length > 0 and np.isfinite(lift) and lift >= 0):
+        raise ArgumentError("step_length must be positive and lift non-negative", code="walk_bad_gait")
+    height = ground if ground is not None else frame.slope(slope_deg)
+    route = frame.route(path, (steps + 2) * step_length)
+
+    T = 1.0 / cadence
+    swing = 2.0 * T * (1.0 - stance)
+    delay = 0.25 * T
+    times = _frame_times(delay + (steps - 1) * T + swing + 0.25 * T, fps)
+    schedule = _FootSchedule(steps, step_length, T, swing, delay)
+
+    N = len(times)
+    targets, rotations = np.empty((N, 2, 3)), np.empty((N, 2, 3, 3))
+    planted = np.empty((N, 2), dtype=bool)
+    s_feet = np.empty((N, 2))
+    for foot in range(2):
+        s, u, planted[:, foot] = schedule.progress(foot, times)
+        s_feet[:, foot] = s
+        targets[:, foot], rotations[:, foot] = frame.foot_targets(foot, s, u, route, height, lift)
+    roots = frame.root_maps(s_feet.mean(axis=1), np.abs(s_feet[:, 0] - s_feet[:, 1]), route, height)
+    driver = _Driver(deformer, [left_foot, right_foot], frame.foot_vertices, mode, library, energy,
+                     root_handle=root if mode == "direct" else None)
+    anim = driver.run(times, fps, targets, rotations, roots, progress, cancel)
+    return Walk(**vars(anim), stance=planted, leg_length=leg)
+
+
+class _FootSchedule:
+    """When each foot swings and how far along the route it is (arc length ``s``)."""
+
+    def __init__(self, steps, step_length, T, swing, delay):
+        self.windows = [[], []]  # per foot: (t0, t1, s_from, s_to)
+        landed = [0.0, 0.0]
+        for k in range(steps):
+            foot = k % 2
+            target = (k + 1) * step_length
+            t0 = delay + k * T
+            self.windows[foot].append((t0, t0 + swing, landed[foot], target))
+            landed[foot] = target
+
+    def progress(self, foot, times):
+        """``(s (N,), lift fraction u (N,) in [0,1] or 0, planted (N,) bool)`` for one foot."""
+        s, u = np.zeros(len(times)), np.zeros(len(times))
+        planted = np.ones(len(times), dtype=bool)
+        for t0, t1, a, b in self.windows[foot]:
+            s[times >= t1] = b
+            swinging = (times > t0) & (times < t1)
+            phase = (times[swinging] - t0) / (t1 - t0)
+            s[swinging] = a + (b - a) * phase * phase * (3 - 2 * phase)
+            u[swinging] = phase
+            planted[swinging] = False
+        return s, u, planted
+
+
+class _GroundFrame:
+    """The biped's rest layout relative to the ground: feet points, directions, leg length."""
+
+    def __init__(self, deformer, left_foot, right_foot, direction, up, root):
+        by_name = {h.name: h for h in deformer.handles}
+        for name in (left_foot, right_foot) + ((root,) if root else ()):
+            if name not in by_name:
+                raise ArgumentError(f"no handle named '{name}'; handles are {sorted(by_name)}",
+                                    code="unknown_handle")
+        V = deformer.mesh.vertices
+        self.up = _unit(up, "up")
+        forward = np.asarray(direction, dtype=np.float64)
+        forward = forward - (forward @ self.up) * self.up
+        self.forward = _unit(forward, "direction")
+        self.foot_vertices = [_sole_vertex(V, by_name[name], self.up) for name in (left_foot, right_foot)]
+        feet = V[self.foot_vertices]
+        self.base = feet.mean(axis=0)            # rest midpoint between the soles
+        self.offsets = feet - self.base           # each sole relative to it
+        mesh_height = float(np.ptp(V @ self.up))
+        if root:
+            self.leg_length = float((deformer.centers[root] - self.base) @ self.up)
+        else:
+            self.leg_length = 0.5 * mesh_height
+        if not self.leg_length > 0:
+            self.leg_length = 0.5 * mesh_height
+
+    def slope(self, slope_deg):
+        """Height function of a plane sloping down along the walking direction."""
+        grade = np.tan(np.radians(slope_deg))
+        base, forward = self.base, self.forward
+        return lambda P: -grade * ((P - base) @ forward)
+
+    def route(self, path, length):
+        """The body's level route as a Path starting at the rest midpoint."""
+        if path is None:
+            return Path([self.base, self.base + length * self.forward])
+        route = path if isinstance(path, Path) else Path(path)
+        level = route.points - np.outer((route.points - self.base) @ self.up, self.up)
+        return Path(level - level[0] + self.base, route.kind, "none")
+
+    def _on_route(self, route, s, height):
+        """Level point ``(m,3)``, heading rotation ``(m,3,3)`` and ground height ``(m,)`` at arc length ``s``."""
+        u = np.clip(s / max(route.length, 1e-12), 0.0, 1.0)
+        point, tangent = route.at(u), route.tangent(u)
+        tangent = tangent - np.outer(tangent @ self.up, self.up)
+        tangent /= np.maximum(np.linalg.norm(tangent, axis=1, keepdims=True), 1e-12)
+        angle = np.arctan2(np.cross(self.forward, tangent) @ self.up, tangent @ self.forward)
+        heading = np.array([rotation_matrix(self.up, a) for a in angle])
+        return point, heading, height(point) - height(self.base[None])[0]
+
+    def foot_targets(self, foot, s, lift_phase, route, height, lift):
+        """Targets ``(N,3)`` and orientations ``(N,3,3)`` of one foot's sole vertex."""
+        point, heading, _ = self._on_route(route, s, height)
+        offset = np.einsum("nij,j->ni", heading, self.offsets[foot])
+        level = point + offset
+        rise = height(level) - height(self.base[None])[0]
+        lateral = np.cross(self.up, np.einsum("nij,j->ni", heading, self.forward))
+        ahead = level + 1e-3 * np.einsum("nij,j->ni", heading, self.forward) * self.leg_length
+        grade = (height(ahead) - height(level)) / (1e-3 * self.leg_length)
+        pitch = np.array([rotation_matrix(a, -np.arctan(g)) for a, g in zip(lateral, grade)])
+        clearance = lift * np.sin(np.pi * lift_phase)
+        return level + np.outer(rise + clearance, self.up), pitch @ heading
+
+    def root_maps(self, s, spread, route, height):
+        """``(N,4,4)`` body maps: travel along the route, follow the ground, sink as the stride opens."""
+        point, heading, rise = self._on_route(route, s, height)
+        leg = self.leg_length
+        sink = leg - np.sqrt(np.maximum(leg * leg - (0.5 * spread) ** 2, 0.0))
+        maps = np.tile(np.eye(4), (len(s), 1, 1))
+        maps[:, :3, :3] = heading
+        lifted = point + np.outer(rise - sink, self.up)
+        maps[:, :3, 3] = lifted - np.einsum("nij,j->ni", heading, self.base)
+        return maps
+
+
+def _sole_vertex(V, handle, up):
+    """The constrained vertex of ``handle`` nearest the bottom of its centroid: the foot's contact point."""
+    active = handle.vertices[handle.weights > 0]
+    P = V[active]
+    centroid = P.mean(axis=0)
+    bottom = centroid - ((centroid - P[np.argmin(P @ up)]) @ up) * up
+    return int(active[np.argmin(np.linalg.norm(P - bottom, axis=1))])
+
+
+def _unit(v, what):
+    v = np.asarray(v, dtype=np.float64)
+    norm = np.linalg.norm(v) if v.shape == (3,) and np.isfinite(v).all() else 0.0
+    if norm < 1e-12:
+        raise ArgumentError(f"{what} must be a non-zero 3-vector", code="walk_bad_direction")
+    return v / norm
+
