@@ -81,6 +81,7 @@ class Deformer:
         self._basis = np.ascontiguousarray(solved[:, :-3])   # (n, 4H)
         self._pinned_part = np.ascontiguousarray(solved[:, -3:])  # (n, 3)
         self._LT = L.T.tocsr()
+        self._blas = _blas_controller()  # found once here, not in the first frame
 
         rest_smooth = self.smooth({})
         self._frames = FrameBuilder(mesh.faces, n, rest_smooth)
@@ -115,7 +116,7 @@ class Deformer:
         -------
         (n,3) float64 array
         """
-        with _blas_controller().limit(limits=1, user_api="blas"):
+        with self._blas.limit(limits=1, user_api="blas"):
             smooth = self.smooth(transforms)
             if not self.rotation_invariant:
                 return smooth + self._fixed_detail

@@ -1,11 +1,21 @@
-"""``make demo``: bend a generated tube with two handles and write the result to ``out/``."""
+"""``make demo``: generate a biped, walk it six steps down a slope, export and summarise.
 
+Runs with no external data: the character is generated (:mod:`engine.characters`).
+Writes ``out/demo_walk.usda`` and ``out/demo_walk.pc2`` (plus a bent tube as PLY), and
+prints what it did and how fast.
+"""
+
+import logging
+import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
+from engine.animation import walk
+from engine.characters import biped
 from engine.deformer import Deformer
+from engine.export import export_pc2, export_usd
 from engine.handles import Handle
 from engine.mesh import Mesh
 from engine.transforms import Transform
@@ -19,28 +29,67 @@ def tube(radius=0.1, height=1.0, resolution=32, split=24):
     return Mesh(np.asarray(cyl.vertices), np.asarray(cyl.triangles), name="tube")
 
 
-def main(out_dir="out"):
-    out = Path(out_dir)
-    out.mkdir(exist_ok=True)
+def bend_tube(out):
+    """Two handles on a tube, the tip rotated 90 degrees: the deformer in one picture."""
     mesh = tube()
     z = mesh.vertices[:, 2]
-    base = Handle("base", np.flatnonzero(z < z.min() + 0.1))
-    tip = Handle("tip", np.flatnonzero(z > z.max() - 0.1))
-    start = time.perf_counter()
+    base, tip = Handle("base", np.flatnonzero(z < z.min() + 0.1)), Handle("tip", np.flatnonzero(z > z.max() - 0.1))
     deformer = Deformer(mesh, [base, tip])
-    precompute = time.perf_counter() - start
-    bend = Transform(axis=(0, 1, 0), angle=90.0, center=deformer.centers["tip"] - (0, 0, 0.4),
-                     translation=(0.0, 0.0, 0.0))
+    bend = Transform(axis=(0, 1, 0), angle=90.0, center=deformer.centers["tip"] - (0, 0, 0.4))
     start = time.perf_counter()
     P = deformer.deform({"tip": bend.matrix()})
-    frame = time.perf_counter() - start
     path = out / "demo_bend.ply"
     mesh.save(path, P)
-    print(f"rigless demo: tube with {mesh.n_vertices} vertices, {len(mesh.faces)} faces")
-    print(f"  handles: base ({len(base.vertices)} vertices, fixed), tip ({len(tip.vertices)} vertices, "
-          "rotated 90 degrees about y)")
-    print(f"  precompute {precompute * 1e3:.1f} ms ({deformer.backend}), deform {frame * 1e3:.1f} ms")
-    print(f"  wrote {path}")
+    return mesh, deformer, time.perf_counter() - start, path
+
+
+class _Bar:
+    """A one-line text progress bar on stderr."""
+
+    def __init__(self, label, width=30):
+        self.label, self.width = label, width
+
+    def __call__(self, fraction, frame, message):
+        done = int(self.width * fraction)
+        sys.stderr.write(f"\r  {self.label} [{'#' * done}{'.' * (self.width - done)}] {message}")
+        if fraction >= 1.0:
+            sys.stderr.write("\n")
+        sys.stderr.flush()
+
+
+def main(out_dir="out", steps=6, slope_deg=12.0):
+    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    out = Path(out_dir)
+    out.mkdir(exist_ok=True)
+    print("rigless demo")
+    mesh, bender, bend_seconds, bend_path = bend_tube(out)
+    print(f"  tube ({mesh.n_vertices} vertices): tip bent 90 degrees in {bend_seconds * 1e3:.1f} ms -> {bend_path}")
+
+    start = time.perf_counter()
+    character = biped()
+    generated = time.perf_counter() - start
+    c = character
+    start = time.perf_counter()
+    deformer = Deformer(c.mesh, [c.handle("left_foot"), c.handle("right_foot"), c.handle("pelvis")])
+    precompute = time.perf_counter() - start
+    start = time.perf_counter()
+    anim = walk(deformer, "left_foot", "right_foot", steps=steps, slope_deg=slope_deg, root="pelvis",
+                progress=_Bar("walk"))
+    walking = time.perf_counter() - start
+    usd = export_usd(out / "demo_walk.usda", c.mesh.faces, anim.vertices, anim.fps)[0]
+    pc2 = export_pc2(out / "demo_walk.pc2", c.mesh.faces, anim.vertices, anim.fps)[0]
+
+    rows = [("character", f"{c.mesh.n_vertices} vertices, {len(c.mesh.faces)} faces, generated in {generated:.2f} s"),
+            ("walk", f"{steps} steps down a {slope_deg:g} degree slope, feet + pelvis handles (direct mode)"),
+            ("frames", f"{anim.frames} at {anim.fps:g} fps ({anim.frames / anim.fps:.1f} s of animation)"),
+            ("precompute", f"{precompute * 1e3:.0f} ms ({deformer.backend})"),
+            ("solve speed", f"{anim.frames / walking:.0f} frames/s"),
+            ("max foot sliding", f"{anim.max_foot_slide * 1e3:.3f} mm ({100 * anim.max_foot_slide / anim.leg_length:.4f}% of leg)"),
+            ("max foot error", f"{anim.max_foot_error * 1e3:.3f} mm"),
+            ("wrote", f"{usd}, {pc2}")]
+    width = max(len(k) for k, _ in rows)
+    for key, value in rows:
+        print(f"  {key:<{width}}  {value}")
 
 
 if __name__ == "__main__":
