@@ -149,6 +149,18 @@ class Args:
             return value
         return as_array(value, key, shape, integer)
 
+    def array_map(self, key, default=_MISSING):
+        """A map of name -> ndarray (values decoded but not otherwise checked)."""
+        value, given = self._given(key, default)
+        if not given:
+            return value
+        if not isinstance(value, dict) or not all(isinstance(k, str) for k in value):
+            raise ArgumentError(f"'{key}' must be a map from names to arrays, got {_show(value)}")
+        try:
+            return {k: decode_array(v) for k, v in value.items()}
+        except CodecError as exc:
+            raise ArgumentError(f"'{key}': {exc}", code=exc.code) from exc
+
     def sub(self, key, default=_MISSING):
         """The nested map ``key`` as :class:`Args`."""
         value = self.map(key, default)

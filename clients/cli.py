@@ -1,0 +1,280 @@
+"""The ``rigless`` command line: run the engine, call any command, and the common flows.
+
+Imports stay light (numpy, msgpack, pyzmq) so every subcommand starts fast; ``rigless serve``
+imports the engine only when it runs.
+"""
+
+import argparse
+import json
+import os
+import sys
+
+EXAMPLES = """\
+examples:
+  rigless serve --state ./state --workspace .          run an engine (loopback only)
+  rigless load arm meshes/arm.obj                      load a mesh from the workspace
+  rigless select arm hand --sphere 0.4,0.1,0,0.08      make handle 'hand' from a sphere
+  rigless pose arm wave --handles hand --rotate 0,0,1,45
+  rigless drag arm hand 120 0.5,0.2,0                  drag vertex 120 of 'hand' to a point
+  rigless walk man --left left_foot --right right_foot --steps 4 --step-length 0.3
+  rigless save scenes/arm.json                         write a scene file
+  rigless call mesh.list                               any protocol command ...
+  rigless call handle.select mesh=arm 'sphere={"center":[0,0,0],"radius":0.1}' --json
+
+Endpoints default to tcp://127.0.0.1:5557 (requests) and :5558 (events), or $RIGLESS_ENDPOINT
+and $RIGLESS_EVENTS. The protocol is documented in docs/protocol.md.
+"""
+
+
+def main(argv=None):
+    parser = _parser()
+    opts = parser.parse_args(argv)
+    if opts.command is None:
+        parser.print_help()
+        return 2
+    if opts.command == "serve":
+        return _serve(opts)
+    if opts.command == "keys":
+        return _keys(opts)
+    from clients.python.client import Client, RemoteError
+
+    try:
+        with Client(opts.endpoint, opts.events, timeout=opts.timeout) as client:
+            return opts.run(client, opts) or 0
+    except RemoteError as exc:
+        print(f"rigless: {exc.code}: {exc.message}", file=sys.stderr)
+        return 3 if exc.code == "timeout" else 1
+    except KeyboardInterrupt:
+        return 130
+
+
+def _parser():
+    parser = argparse.ArgumentParser(prog="rigless", description="Skeleton-free pose editing engine and client.",
+                                     epilog=EXAMPLES, formatter_class=argparse.RawDescriptionHelpFormatter)
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument("--endpoint", default=os.environ.get("RIGLESS_ENDPOINT", "tcp://127.0.0.1:5557"),
+                        help="engine request endpoint")
+    common.add_argument("--events", default=os.environ.get("RIGLESS_EVENTS", "tcp://127.0.0.1:5558"),
+                        help="engine event endpoint")
+    common.add_argument("--timeout", type=float, default=60.0, help="seconds to wait for a reply (default 60)")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+
+    def add(name, run, help, example):
+        p = sub.add_parser(name, help=help, description=f"{help}\n\nexample:\n  {example}",
+                           parents=[] if run is None else [common],
+                           formatter_class=argparse.RawDescriptionHelpFormatter)
+        p.set_defaults(run=run)
+        return p
+
+    p = add("serve", None, "run the engine", "rigless serve --state ./state --workspace .")
+    p.add_argument("--endpoint", default="tcp://127.0.0.1:5557", help="request socket (ROUTER)")
+    p.add_argument("--events", default="tcp://127.0.0.1:5558", help="event socket (PUB)")
+    p.add_argument("--state", help="directory for the journal and snapshots (durable state)")
+    p.add_argument("--workspace", default=".", help="root that every file path must stay inside")
+    p.add_argument("--plugins", help="directory of plugin *.py files")
+    p.add_argument("--max-message", type=int, default=256 << 20, help="largest request in bytes")
+    p.add_argument("--max-vertices", type=int, default=2_000_000, help="largest mesh")
+    p.add_argument("--max-jobs", type=int, default=4, help="queued + running jobs allowed")
+    p.add_argument("--curve-secret", help="server .key_secret from `rigless keys` (needed off loopback)")
+    p.add_argument("--curve-clients", help="directory of admitted client .key files")
+
+    p = add("keys", None, "generate CURVE key pairs for a non-loopback engine", "rigless keys ./keys")
+    p.add_argument("directory")
+
+    p = add("call", _call, "send any protocol command with key=value arguments (values are JSON)",
+            "rigless call deform mesh=arm 'transforms={\"hand\": [[1,0,0,0],[0,1,0,0],[0,0,1,0.1],[0,0,0,1]]}'")
+    p.add_argument("cmd")
+    p.add_argument("args", nargs="*", metavar="key=value")
+    p.add_argument("--json", action="store_true", help="print the full result as JSON (arrays as lists)")
+
+    p = add("load", _load, "load a mesh file from the workspace", "rigless load arm meshes/arm.obj")
+    p.add_argument("mesh")
+    p.add_argument("path")
+
+    p = add("select", _select, "make a handle from a selection rule",
+            "rigless select arm hand --sphere 0.4,0.1,0,0.08")
+    p.add_argument("mesh")
+    p.add_argument("handle")
+    rule = p.add_mutually_exclusive_group(required=True)
+    rule.add_argument("--sphere", metavar="X,Y,Z,R")
+    rule.add_argument("--box", metavar="X0,Y0,Z0,X1,Y1,Z1")
+    rule.add_argument("--component", type=int, metavar="VERTEX")
+
+    p = add("pose", _pose, "create a pose (if new) and add a step: rotate and/or translate handles",
+            "rigless pose arm wave --handles hand --rotate 0,0,1,45 --center 0.3,0,0")
+    p.add_argument("mesh")
+    p.add_argument("pose")
+    p.add_argument("--handles", required=True, help="comma-separated handle names")
+    p.add_argument("--rotate", metavar="AX,AY,AZ,DEGREES")
+    p.add_argument("--center", metavar="X,Y,Z")
+    p.add_argument("--translate", metavar="X,Y,Z")
+
+    p = add("drag", _drag, "drag one vertex of a handle to a target; poses are blended to follow",
+            "rigless drag arm hand 120 0.5,0.2,0 --mode converge")
+    p.add_argument("mesh")
+    p.add_argument("handle")
+    p.add_argument("vertex", type=int)
+    p.add_argument("target", metavar="X,Y,Z")
+    p.add_argument("--mode", choices=("step", "converge"), default="converge")
+
+    p = add("walk", _walk, "generate a walk cycle (a job, with a progress bar)",
+            "rigless walk man --left left_foot --right right_foot --steps 4 --step-length 0.3")
+    p.add_argument("mesh")
+    p.add_argument("--left", required=True, help="left foot handle")
+    p.add_argument("--right", required=True, help="right foot handle")
+    p.add_argument("--steps", type=int, default=4)
+    p.add_argument("--step-length", type=float, default=0.3)
+    p.add_argument("--slope", type=float, default=0.0, help="ground slope in degrees")
+
+    p = add("render", _render, "render (a job, with a progress bar); arguments as key=value JSON",
+            "rigless render mesh=arm path=out/arm.png")
+    p.add_argument("args", nargs="*", metavar="key=value")
+
+    p = add("save", _save, "write the engine's meshes, handles and poses to a scene file",
+            "rigless save scenes/arm.json")
+    p.add_argument("path")
+    p.add_argument("--meshes", help="comma-separated mesh names (default all)")
+    return parser
+
+
+# -- subcommands -------------------------------------------------------------------------
+
+def _serve(opts):
+    from engine.server import Config, serve  # the engine (scipy, ...) loads only here
+
+    return serve(Config(endpoint=opts.endpoint, events=opts.events, state=opts.state,
+                        workspace=opts.workspace, plugins=opts.plugins, max_message=opts.max_message,
+                        max_vertices=opts.max_vertices, max_jobs=opts.max_jobs,
+                        curve_secret=opts.curve_secret, curve_clients=opts.curve_clients))
+
+
+def _keys(opts):
+    from engine.security import generate_keys
+
+    paths = generate_keys(opts.directory)
+    print(f"server: --curve-secret {paths['server_secret']} --curve-clients {paths['clients_dir']}")
+    print(f"client: server public key {paths['server_public']}, client secret {paths['client_secret']}")
+    return 0
+
+
+def _call(client, opts):
+    result = client.call(opts.cmd, **_key_values(opts.args))
+    print(json.dumps(result, default=_full if opts.json else _summary, indent=None if opts.json else 1))
+
+
+def _load(client, opts):
+    r = client.load(opts.mesh, opts.path)
+    print(f"{r['mesh']}: {r['vertices']} vertices, {r['faces']} faces")
+
+
+def _select(client, opts):
+    if opts.sphere:
+        x, y, z, r = _floats(opts.sphere, 4, "--sphere")
+        rule = {"sphere": {"center": [x, y, z], "radius": r}}
+    elif opts.box:
+        b = _floats(opts.box, 6, "--box")
+        rule = {"box": {"min": b[:3], "max": b[3:]}}
+    else:
+        rule = {"component": opts.component}
+    ids = client.select(opts.mesh, **rule)
+    client.set_handle(opts.mesh, opts.handle, ids)
+    print(f"{opts.mesh}: handle '{opts.handle}' with {len(ids)} vertices")
+
+
+def _pose(client, opts):
+    if opts.pose not in client.poses(opts.mesh):
+        client.pose_create(opts.mesh, opts.pose)
+    rotate = None
+    if opts.rotate:
+        ax, ay, az, angle = _floats(opts.rotate, 4, "--rotate")
+        rotate = {"axis": [ax, ay, az], "angle": angle}
+        if opts.center:
+            rotate["center"] = _floats(opts.center, 3, "--center")
+    translate = _floats(opts.translate, 3, "--translate") if opts.translate else None
+    client.pose_step(opts.mesh, opts.pose, opts.handles.split(","), rotate=rotate, translate=translate)
+    print(f"{opts.mesh}: pose '{opts.pose}' updated")
+
+
+def _drag(client, opts):
+    r = client.drag(opts.mesh, [{"handle": opts.handle, "vertex": opts.vertex,
+                                 "target": _floats(opts.target, 3, "target")}], mode=opts.mode)
+    weights = ", ".join(f"{k}={v:.3f}" for k, v in r["weights"].items())
+    print(f"{opts.mesh}: error {r['error']:.4g}{'' if r.get('reached') else ' (not reached)'}; {weights}")
+
+
+def _walk(client, opts):
+    job = client.walk(opts.mesh, opts.left, opts.right, opts.steps, opts.step_length, opts.slope)
+    return _follow(client, job, lambda r: f"{r['frames']} frames at {r['fps']:g} fps, "
+                                          f"max foot slide {r.get('max_foot_slide', 0):.3g}")
+
+
+def _render(client, opts):
+    job = client.call("render", **_key_values(opts.args))["job"]
+    return _follow(client, job, lambda r: json.dumps(r, default=_summary))
+
+
+def _save(client, opts):
+    r = client.save_scene(opts.path, opts.meshes.split(",") if opts.meshes else None)
+    print(f"wrote {r['path']} ({', '.join(r['meshes'])})")
+
+
+# -- helpers -----------------------------------------------------------------------------
+
+def _follow(client, job, describe):
+    """Draw a progress bar from the job's events; print the result line; exit status."""
+    status = client.wait(job, on_progress=_bar)
+    sys.stderr.write("\n")
+    if status["state"] != "done":
+        error = status.get("error", {})
+        print(f"rigless: job {job} {status['state']}: {error.get('message', '')}".rstrip(": "), file=sys.stderr)
+        return 1
+    print(describe(client.job_result(job, vertices=False)))
+
+
+def _bar(status, width=30):
+    filled = int(status.get("progress", 0) * width)
+    sys.stderr.write(f"\r[{'#' * filled}{'.' * (width - filled)}] {status.get('progress', 0):4.0%} "
+                     f"{status.get('message') or status['state']:<24}")
+    sys.stderr.flush()
+
+
+def _key_values(pairs):
+    args = {}
+    for pair in pairs:
+        key, sep, value = pair.partition("=")
+        if not sep or not key:
+            raise SystemExit(f"rigless: arguments are key=value, got '{pair}'")
+        try:
+            args[key] = json.loads(value)
+        except ValueError:
+            args[key] = value  # a bare word is a string
+    return args
+
+
+def _floats(text, count, what):
+    try:
+        values = [float(v) for v in text.split(",")]
+    except ValueError:
+        values = []
+    if len(values) != count:
+        raise SystemExit(f"rigless: {what} needs {count} comma-separated numbers, got '{text}'")
+    return values
+
+
+def _summary(value):
+    """JSON stand-in for arrays in human output: dtype and shape only."""
+    import numpy as np
+
+    if isinstance(value, np.ndarray):
+        return value.tolist() if value.size <= 12 else f"<array {value.dtype} {list(value.shape)}>"
+    return str(value)
+
+
+def _full(value):
+    import numpy as np
+
+    return value.tolist() if isinstance(value, np.ndarray) else str(value)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,119 @@
+"""Job commands: ``animate``, ``walk`` and ``render`` start jobs; ``job.*`` inspect and stop them.
+
+Arguments are checked before the job is queued, so a bad request fails at once with a coded
+error instead of producing a failed job. A job works on the deformer (and library) of the
+moment it was started; later edits do not affect it.
+"""
+
+import inspect
+
+import numpy as np
+
+from clients.python.codec import decode_arrays
+
+from engine.commands import command
+from engine.commands.pose import checked_weights
+from engine.errors import ArgumentError, RiglessError
+from engine.jobs import JobCancelled
+from engine.protocol import Args
+
+
+@command("animate")
+def animate(ctx, args):
+    """Deform a sequence of frames, each a transform map or a pose-weight map."""
+    entry = ctx.state.entry(args.str("mesh"))
+    deformer = entry.deformer()
+    fps = args.number("fps", 24.0, positive=True)
+    if "frames" in args:
+        frames = [Args({"t": f}).array_map("t") for f in args.list("frames")]
+    elif "weights" in args:
+        lib = entry.library()
+        frames = [lib.blend(checked_weights(Args({"w": w}).map("w"))) for w in args.list("weights")]
+    else:
+        raise ArgumentError("animate needs 'frames' (transform maps) or 'weights' (pose-weight maps)",
+                            code="missing_argument")
+    if not frames:
+        raise ArgumentError("animate needs at least one frame")
+    for transforms in frames:
+        deformer.stack(transforms)  # raises the coded transform error now, not inside the job
+
+    def work(progress, cancelled):
+        out = np.empty((len(frames), deformer.mesh.n_vertices, 3))
+        for k, transforms in enumerate(frames):
+            if cancelled():
+                raise JobCancelled()
+            out[k] = deformer.deform(transforms)
+            progress((k + 1) / len(frames), frame=k, message=f"frame {k + 1}/{len(frames)}")
+        return {"frames": len(frames), "fps": fps, "vertices": out}
+
+    return {"job": ctx.jobs.submit("animate", work).id}
+
+
+@command("walk")
+def walk(ctx, args):
+    """A walk cycle; arguments beyond the contract's are passed to :func:`engine.animation.walk`."""
+    entry = ctx.state.entry(args.str("mesh"))
+    try:
+        from engine.animation import walk as walk_cycle
+    except ImportError as exc:
+        raise RiglessError(f"walk is not available in this build ({exc})", code="not_available") from exc
+    for foot in ("left_foot", "right_foot"):
+        if args.str(foot) not in entry.handles:
+            raise RiglessError(f"'{foot}': mesh has no handle '{args.str(foot)}'", code="unknown_handle")
+    options = {k: v for k, v in decode_arrays(args.values).items() if k not in ("mesh", "precision")}
+    accepted = set(inspect.signature(walk_cycle).parameters) - {"deformer", "ground", "library", "progress",
+                                                                "cancel"}
+    unknown = sorted(set(options) - accepted)
+    if unknown:
+        raise ArgumentError(f"walk does not take {unknown}; it takes {sorted(accepted)}")
+    options["steps"] = args.number("steps", integer=True, positive=True)
+    if "step_length" in args:
+        options["step_length"] = args.number("step_length", positive=True)
+    options["slope_deg"] = args.number("slope_deg", 0.0)
+    deformer = entry.deformer()
+    if options.get("mode") == "pose":
+        options["library"] = entry.library()
+
+    def work(progress, cancelled):
+        result = walk_cycle(deformer, progress=progress, cancel=cancelled, **options)
+        return {"frames": int(result.frames), "fps": float(result.fps), "vertices": result.vertices,
+                "max_foot_slide": float(result.max_foot_slide),
+                "max_foot_error": float(result.max_foot_error)}
+
+    return {"job": ctx.jobs.submit("walk", work).id}
+
+
+@command("render")
+def render(ctx, args):
+    raise RiglessError("render is not available in this build yet", code="not_available")
+
+
+@command("job.status")
+def job_status(ctx, args):
+    return ctx.jobs.get(args.str("job")).status()
+
+
+@command("job.result")
+def job_result(ctx, args):
+    job = ctx.jobs.get(args.str("job"))
+    if job.state == "failed":
+        raise RiglessError(job.error["message"], code=job.error["code"])
+    if job.state == "cancelled":
+        raise RiglessError(f"job '{job.id}' was cancelled", code="job_cancelled")
+    if job.state != "done":
+        raise RiglessError(f"job '{job.id}' is {job.state} ({job.progress:.0%}); poll job.status "
+                           f"or listen on topic job.{job.id}", code="job_not_done")
+    if args.bool("vertices", True):
+        return job.result
+    return {k: v for k, v in job.result.items() if k != "vertices"}
+
+
+@command("job.cancel")
+def job_cancel(ctx, args):
+    job = ctx.jobs.cancel(args.str("job"))
+    return {"job": job.id, "state": job.state}
+
+
+@command("job.list")
+def job_list(ctx, args):
+    return {"jobs": ctx.jobs.list()}
