@@ -420,6 +420,8 @@ _SET_OPS = {"union": union, "intersect": intersect, "subtract": subtract}
 _RING_OPS = {"grow": grow, "shrink": shrink}
 _LEAVES = {"vertices": as_ids, "sphere": sphere, "box": box, "oriented_box": oriented_box,
            "screen_box": screen_box, "component": component, "weights": by_weights}
+#: Every key a rule's top level may have (the protocol picks these out of a request).
+RULE_KEYS = frozenset(_LEAVES) | {"grow", "shrink", "op", "of"}
 
 
 # -- checks ---------------------------------------------------------------------------------

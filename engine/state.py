@@ -72,6 +72,15 @@ class MeshEntry:
         self.weights = None
         self.search = None
         self._deformer = None
+        self._geodesics = None
+
+    def geodesics(self):
+        """The geodesic distance solver for rigidity brushes, built on first use."""
+        if self._geodesics is None:
+            from engine.brush import Geodesics
+
+            self._geodesics = Geodesics(self.mesh)
+        return self._geodesics
 
     @property
     def centers(self):

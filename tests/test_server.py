@@ -88,10 +88,10 @@ def test_select_by_sphere_box_and_component(client, grid_mesh):
     box = client.select(name, box={"min": [0.5, -1, -1], "max": [2, 2, 2]})
     np.testing.assert_array_equal(box, np.flatnonzero(V[:, 0] >= 0.5))
     assert len(client.select(name, component=3)) == len(V)
-    assert error_code(client.select, name, component=len(V)) == "handle_vertex_out_of_range"
+    assert error_code(client.select, name, component=len(V)) == "selection_bad_vertex"
     assert error_code(client.select, name) == "bad_argument"
-    assert error_code(client.select, name, sphere={"center": [0, 0], "radius": 1}) == "bad_argument"
-    assert error_code(client.select, name, sphere={"center": [0, 0, 0], "radius": -1}) == "bad_argument"
+    assert error_code(client.select, name, sphere={"center": [0, 0], "radius": 1}) == "selection_bad_point"
+    assert error_code(client.select, name, sphere={"center": [0, 0, 0], "radius": -1}) == "selection_bad_radius"
 
 
 def test_handles_set_list_and_delete(client, grid_mesh):
@@ -199,15 +199,6 @@ def test_render_is_not_available_yet(client):
     assert error_code(client.call, "render", mesh="x") == "not_available"
 
 
-def test_walk_is_not_available_until_animation_lands(client, grid_mesh):
-    import importlib.util
-
-    if importlib.util.find_spec("engine.animation") is not None:
-        pytest.skip("engine.animation exists: covered by test_server_poses")
-    code = error_code(client.walk, grid_mesh[0], "left", "right", steps=2, step_length=0.1)
-    assert code == "not_available"
-
-
 def test_cli_call_load_select_and_errors(engine, tmp_path):
     import subprocess
     import sys
@@ -266,3 +257,19 @@ def test_plugins_add_commands_and_broken_ones_are_reported(tmp_path):
             assert error_code(c.call, "hello") == "unknown_command"
     finally:
         engine.stop()
+
+
+def test_richer_selection_rules_and_rigidity_painting_over_the_protocol(client, grid_mesh):
+    name, V, _ = grid_mesh
+    near = client.select(name, sphere={"center": V[0].tolist(), "radius": 0.15})
+    grown = client.select(name, grow=1, of={"sphere": {"center": V[0].tolist(), "radius": 0.15}})
+    assert set(near) < set(grown)
+    both = client.select(name, op="subtract", of=[{"vertices": grown.tolist()}, {"vertices": near.tolist()}])
+    assert set(both) == set(grown) - set(near)
+    assert error_code(client.select, name, sphere={"center": [9, 9, 9], "radius": 0.01}) == "selection_empty"
+    assert error_code(client.select, name, sphere={"center": [0, 0, 0], "radius": -1}) == "selection_bad_radius"
+    painted = client.call("handle.paint", mesh=name, handle="brushed", at=0, radius=0.3, value=1.0)
+    assert painted["vertices"] > 1 and painted["weights"]["max"] == pytest.approx(1.0)
+    faded = client.call("handle.paint", mesh=name, handle="brushed", at=0, radius=0.3, value=0.0)
+    assert faded["vertices"] < painted["vertices"]  # painting 0 removes vertices from the handle
+    assert error_code(client.call, "handle.paint", mesh=name, handle="brushed", at=0, radius=0) == "selection_bad_radius"

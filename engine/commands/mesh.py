@@ -1,7 +1,7 @@
 """Commands on meshes, handles and plain deformation: ``mesh.*``, ``handle.*``, ``deform``."""
 
-import numpy as np
-
+from clients.python.codec import decode_arrays
+from engine import brush, selection
 from engine.commands import command
 from engine.errors import HandleError, RiglessError
 from engine.mesh import Mesh
@@ -89,36 +89,37 @@ def deform(ctx, args):
 
 
 def select(mesh, args):
-    """Vertex ids ``(k,) int`` chosen by a ``sphere``, ``box``, ``component`` or ``vertices`` rule.
+    """Vertex ids ``(k,) int64`` chosen by the selection rule in ``args`` (an :class:`Args`).
 
-    Parameters
-    ----------
-    mesh : engine.mesh.Mesh
-    args : engine.protocol.Args
-        Exactly one of ``sphere: {center (3,), radius}``, ``box: {min (3,), max (3,)}``,
-        ``component: vertex_id``, ``vertices: ids``.
+    The rule is the request's rule keys (``sphere``, ``box``, ``oriented_box``,
+    ``screen_box``, ``component``, ``weights``, ``vertices``, ``grow``/``shrink`` + ``of``,
+    ``op`` + ``of``), evaluated by :func:`engine.selection.select`; an empty result is
+    ``selection_empty``.
     """
-    rules = [k for k in ("sphere", "box", "component", "vertices") if k in args]
-    if len(rules) != 1:
-        raise RiglessError("handle.select needs exactly one of sphere, box, component, vertices",
-                           code="bad_argument")
-    V = mesh.vertices
-    if rules[0] == "sphere":
-        sphere = args.sub("sphere")
-        center, radius = sphere.array("center", (3,)), sphere.number("radius", positive=True)
-        ids = np.flatnonzero(((V - center) ** 2).sum(axis=1) <= radius * radius)
-    elif rules[0] == "box":
-        box = args.sub("box")
-        lo, hi = box.array("min", (3,)), box.array("max", (3,))
-        ids = np.flatnonzero(((V >= lo) & (V <= hi)).all(axis=1))
-    elif rules[0] == "component":
-        seed = args.number("component", integer=True)
-        _check_ids(np.array([seed]), mesh.n_vertices, "component")
-        ids = np.flatnonzero(mesh.component_labels == mesh.component_labels[seed])
-    else:
-        ids = np.unique(args.array("vertices", (None,), integer=True))
-        _check_ids(ids, mesh.n_vertices, "vertices")
-    return ids
+    return selection.select(mesh, rule_of(args))
+
+
+def rule_of(args):
+    """The selection rule held by request ``args``, with array maps decoded."""
+    rule = {k: decode_arrays(v) for k, v in args.values.items() if k in selection.RULE_KEYS}
+    if not rule:
+        raise RiglessError(f"give a selection rule: one of {sorted(selection.RULE_KEYS)}", code="bad_argument")
+    return rule
+
+
+@command("handle.paint", mutates=True)
+def handle_paint(ctx, args):
+    """One rigidity brush stroke on a handle (created if new); see :func:`engine.brush.paint`."""
+    entry = ctx.state.entry(args.str("mesh"))
+    name = args.str("handle")
+    at = args.raw("at")
+    at = int(args.number("at", integer=True)) if isinstance(at, (int, float)) else args.array("at", (3,))
+    painted = brush.paint(entry.mesh, entry.handles.get(name, name), at, args.number("radius"),
+                          value=args.number("value", 1.0), falloff=args.str("falloff", "smooth"),
+                          mode=args.str("mode", "set"), geodesics=entry.geodesics())
+    ctx.state.commit({"op": "handle.put", "mesh": args.str("mesh"), "handle": painted.to_dict()})
+    return {"handle": name, "vertices": len(painted.vertices),
+            "weights": {"min": float(painted.weights.min()), "max": float(painted.weights.max())}}
 
 
 def _put_mesh(ctx, args, name, mesh, source=None):
