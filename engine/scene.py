@@ -90,10 +90,19 @@ def _mesh_entry(state, name, scene_dir, workspace):
         out["faces"] = entry.mesh.faces.tolist()
     if entry.pin_unconstrained:
         out["pin_unconstrained"] = True
-    out["handles"] = [h.to_dict() for h in entry.handles.values()]
+    out["handles"] = [_handle_entry(entry.handle_spec(h)) for h in entry.handles]
     if entry.poses is not None:
         out["poses"] = entry.poses.to_dict()
     return out
+
+
+def _handle_entry(spec):
+    """A handle as a scene writes it: the rule it came from (so the scene stays editable), else ids."""
+    if "select" in spec:
+        del spec["vertices"]
+        if all(w == 1.0 for w in spec["weights"]):
+            del spec["weights"]
+    return spec
 
 
 def _mesh_ops(spec, k, scene_dir, workspace, select):
@@ -115,7 +124,7 @@ def _mesh_ops(spec, k, scene_dir, workspace, select):
         if "select" not in handle and "vertices" not in handle:
             raise SceneError(f"mesh '{name}': handle '{h['name']}' needs 'vertices' or 'select'")
         if "select" in handle:
-            handle["vertices"] = select(mesh, Args(handle.pop("select"))).tolist()
+            handle["vertices"] = select(mesh, Args(handle["select"])).tolist()
         yield {"op": "handle.put", "mesh": name, "handle": handle}
     if "poses" in spec:
         yield {"op": "poses.put", "mesh": name, "library": spec["poses"]}

@@ -67,12 +67,20 @@ class MeshEntry:
         self.source = source
         self.pin_unconstrained = pin_unconstrained
         self.handles = {}
+        self.rules = {}  # handle name -> the selection rule it was made from, kept for scenes
         self.poses = None
         self.last = None
         self.weights = None
         self.search = None
         self._deformer = None
         self._geodesics = None
+
+    def handle_spec(self, name):
+        """Plain data of handle ``name``: ids, weights, centre, and its selection rule if any."""
+        spec = self.handles[name].to_dict()
+        if name in self.rules:
+            spec["select"] = self.rules[name]
+        return spec
 
     def geodesics(self):
         """The geodesic distance solver for rigidity brushes, built on first use."""
@@ -177,7 +185,7 @@ class State:
         for name in names or self.meshes:
             entry = self.entry(name)
             out.append(mesh_op(name, entry.mesh, entry.source, entry.pin_unconstrained))
-            out += [{"op": "handle.put", "mesh": name, "handle": h.to_dict()}
+            out += [{"op": "handle.put", "mesh": name, "handle": entry.handle_spec(h.name)}
                     for h in entry.handles.values()]
             if entry.poses is not None:
                 out.append({"op": "poses.put", "mesh": name, "library": entry.poses.to_dict()})
@@ -198,12 +206,16 @@ class State:
             handle = Handle.from_dict(op["handle"])
             handle.check_against(entry.mesh.n_vertices)
             entry.handles[handle.name] = handle
+            entry.rules.pop(handle.name, None)
+            if "select" in op["handle"]:
+                entry.rules[handle.name] = op["handle"]["select"]
             entry.layout_changed()
         elif kind == "handle.delete":
             entry = self.entry(op["mesh"])
             if entry.handles.pop(op["handle"], None) is None:
                 raise HandleError(f"mesh '{op['mesh']}' has no handle '{op['handle']}'",
                                   code="unknown_handle")
+            entry.rules.pop(op["handle"], None)
             entry.layout_changed()
         elif kind == "poses.put":
             entry = self.entry(op["mesh"])

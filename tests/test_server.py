@@ -175,7 +175,11 @@ def test_scene_with_a_file_reference_and_a_selection_rule(engine, client):
     assert client.load_scene("arm.toml")["meshes"] == ["armscene"]
     assert client.handles("armscene")[0]["vertices"] == client.meshes()[-1]["vertices"]
     client.save_scene("arm2.json", meshes=["armscene"])
-    assert json.loads((engine.workspace / "arm2.json").read_text())["meshes"][0]["path"] == "arm.obj"
+    saved = json.loads((engine.workspace / "arm2.json").read_text())["meshes"][0]
+    assert saved["path"] == "arm.obj"
+    assert saved["handles"][0]["select"] == {"component": 0} and "vertices" not in saved["handles"][0]
+    assert client.load_scene("arm2.json")["meshes"] == ["armscene"]  # the rule survives a round trip
+    assert client.handles("armscene")[0]["vertices"] == client.meshes()[-1]["vertices"]
 
 
 def test_bad_scenes_change_nothing(engine, client):
