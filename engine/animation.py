@@ -96,12 +96,20 @@ def animate(deformer, tracks, duration, fps=30.0, mode="pose", library=None, ene
     cancel : callable or threading.Event, optional
         Checked every frame; when set, raises :class:`Cancelled`.
     """
+    return prepare(deformer, tracks, duration, fps, mode, library, energy)(progress, cancel)
+
+
+def prepare(deformer, tracks, duration, fps=30.0, mode="pose", library=None, energy=None):
+    """Check everything :func:`animate` would, then return ``run(progress, cancel) -> Animation``.
+
+    Lets a caller (the engine's job system) refuse bad arguments before queuing the work.
+    """
     if not tracks:
         raise ArgumentError("an animation needs at least one track", code="animation_no_tracks")
     times = _frame_times(duration, fps)
     driver = _Driver(deformer, [t.handle for t in tracks], [t.vertex for t in tracks], mode, library, energy)
     targets = np.array([[tr.target(t) for tr in tracks] for t in times])
-    return driver.run(times, fps, targets, None, None, progress, cancel)
+    return lambda progress=None, cancel=None: driver.run(times, fps, targets, None, None, progress, cancel)
 
 
 class _Driver:

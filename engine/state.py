@@ -212,6 +212,10 @@ class State:
             entry.layout_changed()
         elif kind == "handle.delete":
             entry = self.entry(op["mesh"])
+            users = [p.name for p in entry.poses.poses if op["handle"] in p.handles] if entry.poses else []
+            if users:
+                raise HandleError(f"handle '{op['handle']}' is used by poses {users}: delete or undo "
+                                  "those steps first", code="handle_in_use", poses=users)
             if entry.handles.pop(op["handle"], None) is None:
                 raise HandleError(f"mesh '{op['mesh']}' has no handle '{op['handle']}'",
                                   code="unknown_handle")

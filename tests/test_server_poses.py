@@ -6,9 +6,6 @@ import pytest
 from clients.python.client import RemoteError
 from conftest import EngineProcess
 
-pytest.importorskip("engine.poses")
-pytest.importorskip("engine.posespace")
-
 Y = [0.0, 1.0, 0.0]
 
 
@@ -123,7 +120,6 @@ def test_animate_with_pose_weights(client):
 
 
 def test_walk_job_reports_frames_and_foot_slide(client):
-    pytest.importorskip("engine.animation")
     from engine.characters import biped
 
     character = biped()
@@ -141,3 +137,25 @@ def test_walk_job_reports_frames_and_foot_slide(client):
     r = client.job_result(job)
     assert r["vertices"].shape == (r["frames"], len(V), 3) and r["fps"] == 12
     assert 0 <= r["max_foot_slide"] < 0.05
+
+
+def test_animate_moves_a_constraint_along_a_path_through_the_poses(client):
+    V = limb(client, "p6")
+    sculpt(client, "p6")
+    end = int(np.flatnonzero(V[:, 2] > 0.45)[0])
+    goal = client.blend("p6", {"bend": 0.8})[end]
+    track = {"handle": "end", "vertex": end, "path": {"points": [V[end].tolist(), goal.tolist()]}}
+    assert error_code(client.call, "animate", mesh="p6", tracks=[{**track, "handle": "nope"}]) == "unknown_handle"
+    job = client.call("animate", mesh="p6", tracks=[track], duration=1.0, fps=10)["job"]
+    assert client.wait(job, timeout=60)["state"] == "done"
+    r = client.job_result(job)
+    assert r["frames"] == 11 and r["vertices"].shape == (11, len(V), 3)
+    assert np.linalg.norm(r["vertices"][-1][end] - goal) < 0.02
+    assert error_code(client.call, "handle.delete", mesh="p6", handle="end") == "handle_in_use"
+    client.call("pose.delete", mesh="p6", pose="bend")
+    client.call("pose.delete", mesh="p6", pose="lift")
+    client.call("handle.delete", mesh="p6", handle="end")  # direct mode: no overlapping handle at rest
+    track["handle"] = "tip"
+    direct = client.call("animate", mesh="p6", tracks=[track], duration=1.0, fps=10, mode="direct")["job"]
+    assert client.wait(direct, timeout=60)["state"] == "done"
+    assert np.linalg.norm(client.job_result(direct)["vertices"][-1][end] - goal) < 1e-3

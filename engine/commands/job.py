@@ -20,18 +20,20 @@ from engine.protocol import Args
 
 @command("animate")
 def animate(ctx, args):
-    """Deform a sequence of frames, each a transform map or a pose-weight map."""
+    """Deform a sequence of frames: transform maps, pose-weight maps, or constraint tracks."""
     entry = ctx.state.entry(args.str("mesh"))
     deformer = entry.deformer()
     fps = args.number("fps", 24.0, positive=True)
+    if "tracks" in args:
+        return {"job": _track_job(ctx, entry, deformer, args, fps).id}
     if "frames" in args:
         frames = [Args({"t": f}).array_map("t") for f in args.list("frames")]
     elif "weights" in args:
         lib = entry.library()
         frames = [lib.blend(checked_weights(Args({"w": w}).map("w"))) for w in args.list("weights")]
     else:
-        raise ArgumentError("animate needs 'frames' (transform maps) or 'weights' (pose-weight maps)",
-                            code="missing_argument")
+        raise ArgumentError("animate needs 'frames' (transform maps), 'weights' (pose-weight maps) "
+                            "or 'tracks' (constraints on paths)", code="missing_argument")
     if not frames:
         raise ArgumentError("animate needs at least one frame")
     for transforms in frames:
@@ -47,6 +49,34 @@ def animate(ctx, args):
         return {"frames": len(frames), "fps": fps, "vertices": out}
 
     return {"job": ctx.jobs.submit("animate", work).id}
+
+
+def _track_job(ctx, entry, deformer, args, fps):
+    """``tracks: [{handle, vertex, path: {points (k,3), kind?, ease?}, start?, end?}]``, ``duration``."""
+    from engine.animation import Track, prepare
+    from engine.paths import Path
+
+    tracks = []
+    for k, spec in enumerate(args.list("tracks")):
+        track = Args(spec) if isinstance(spec, dict) else None
+        if track is None:
+            raise ArgumentError(f"tracks[{k}] must be a map {{handle, vertex, path, start?, end?}}")
+        path = track.sub("path")
+        tracks.append(Track(track.str("handle"), track.number("vertex", integer=True),
+                            Path(path.array("points", (None, 3)), path.str("kind", "polyline"),
+                                 path.str("ease", "none")),
+                            track.number("start", 0.0), track.number("end", 1.0)))
+    duration = args.number("duration", max(t.end for t in tracks), positive=True)
+    mode = args.str("mode", "pose")
+    run = prepare(deformer, tracks, duration, fps, mode=mode, library=entry.library() if mode == "pose" else None,
+                  energy=args.map("energy", None))
+
+    def work(progress, cancelled):
+        result = run(progress, cancelled)
+        return {"frames": result.frames, "fps": fps, "vertices": result.vertices,
+                "errors": result.errors, "weights": result.weights}
+
+    return ctx.jobs.submit("animate", work)
 
 
 @command("walk")
