@@ -16,6 +16,7 @@ demo: $(STAMP)
 	$(VENV)/bin/python -m engine.demo
 
 test: $(STAMP)
+	@bash scripts/blender-venv.sh
 	@$(VENV)/bin/python -m pytest -q; rc=$$?; \
 	if [ $$rc = 5 ]; then echo "make test: pytest collected no tests, which counts as a failure"; fi; \
 	exit $$rc
@@ -24,4 +25,4 @@ bench: $(STAMP)
 	$(VENV)/bin/python bench/deform.py
 
 clean:
-	rm -rf $(VENV) out .pytest_cache
+	rm -rf $(VENV) .venv-blender out .pytest_cache

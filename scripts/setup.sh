@@ -5,7 +5,10 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-PACKAGES="libsuitesparse-dev libusb-1.0-0 libgomp1 libvulkan1 mesa-vulkan-drivers"
+# CHOLMOD; Open3D (import, and offscreen rendering on the CPU through Vulkan/llvmpipe);
+# the X11/GL client libraries bpy (Blender as a module, for the bridge tests) links against.
+PACKAGES="libsuitesparse-dev libusb-1.0-0 libgomp1 libvulkan1 mesa-vulkan-drivers \
+libx11-6 libxrender1 libxfixes3 libxi6 libxkbcommon0 libxext6 libsm6 libgl1"
 missing=""
 for p in $PACKAGES; do
     dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing="$missing $p"

@@ -1,0 +1,53 @@
+"""Handle transforms from empties, in the mesh object's space (numpy only, no bpy).
+
+An empty bound to a handle records its rest matrix in the mesh object's space; the handle's
+transform is where the empty is now relative to that rest, also in the mesh object's space, so
+moving the mesh object together with its empties changes nothing.
+"""
+
+import math
+
+import numpy as np
+
+
+def rest_local(mesh_world, empty_world):
+    """``(4,4)``: the empty's matrix in the mesh object's space (store it at bind time)."""
+    return np.linalg.inv(np.asarray(mesh_world, float)) @ np.asarray(empty_world, float)
+
+
+def handle_transform(mesh_world, empty_world, rest):
+    """``(4,4)`` map of rest positions (object space) to posed ones for a handle.
+
+    Parameters
+    ----------
+    mesh_world, empty_world : (4,4) array_like
+        Current world matrices of the mesh object and of the handle's empty.
+    rest : (4,4) array_like
+        The empty's rest matrix in the mesh object's space (:func:`rest_local`).
+    """
+    return rest_local(mesh_world, empty_world) @ np.linalg.inv(np.asarray(rest, float))
+
+
+def pose_step(M, center):
+    """``pose.step`` arguments ``(rotate | None, translate | None)`` for a rigid ``M (4,4)``.
+
+    ``M x = R (x - c) + c + t``: a rotation about ``center (3,)`` (axis, degrees) then ``t``.
+    Scale or shear in ``M`` is dropped (poses are rigid).
+    """
+    M = np.asarray(M, float)
+    U, _, Vt = np.linalg.svd(M[:3, :3])
+    R = U @ Vt
+    if np.linalg.det(R) < 0:
+        R = U @ np.diag([1.0, 1.0, -1.0]) @ Vt
+    c = np.asarray(center, float)
+    t = M[:3, :3] @ c + M[:3, 3] - c
+    angle = math.degrees(math.acos(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0)))
+    rotate = None
+    if angle > 1e-6:
+        axis = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+        if np.linalg.norm(axis) < 1e-9:  # 180 degrees: the axis is R's eigenvector for 1
+            w, v = np.linalg.eigh(R + R.T)
+            axis = v[:, np.argmax(w)]
+        rotate = {"axis": (axis / np.linalg.norm(axis)).tolist(), "angle": angle, "center": c.tolist()}
+    translate = t.tolist() if np.linalg.norm(t) > 1e-9 else None
+    return rotate, translate
