@@ -37,14 +37,15 @@ class FrameBuilder:
 
     def normals(self, P):
         """Unit area-weighted vertex normals ``(n,3)`` of positions ``P`` ``(n,3)``."""
-        a, b, c = (P[idx] for idx in self._corners)
+        # np.take is several times faster than P[idx] for row gathers of this size
+        a, b, c = (np.take(P, idx, axis=0) for idx in self._corners)
         N = self._face_to_vertex @ np.cross(b - a, c - a)
         return N / np.maximum(np.linalg.norm(N, axis=1, keepdims=True), _EPS)
 
     def frames(self, P):
         """Frames of positions ``P`` ``(n,3)`` as three ``(n,3)`` arrays ``(t, b, n)``."""
         n = self.normals(P)
-        e = P[self.neighbour] - P
+        e = np.take(P, self.neighbour, axis=0) - P
         t = e - np.einsum("ij,ij->i", e, n)[:, None] * n
         t /= np.maximum(np.linalg.norm(t, axis=1, keepdims=True), _EPS)
         return t, np.cross(n, t), n
