@@ -18,6 +18,7 @@ examples:
   rigless drag arm hand 120 0.5,0.2,0                  drag vertex 120 of 'hand' to a point
   rigless walk man --left left_foot --right right_foot --steps 4 --step-length 0.3
   rigless save scenes/arm.json                         write a scene file
+  rigless batch walks.toml --workers 4                 scenes x walk variations on Dask (no engine needed)
   rigless call mesh.list                               any protocol command ...
   rigless call handle.select mesh=arm 'sphere={"center":[0,0,0],"radius":0.1}' --json
 
@@ -36,6 +37,8 @@ def main(argv=None):
         return _serve(opts)
     if opts.command == "keys":
         return _keys(opts)
+    if opts.command == "batch":
+        return _batch(opts)
     from clients.python.client import Client, RemoteError
 
     try:
@@ -134,6 +137,14 @@ def _parser():
             "rigless save scenes/arm.json")
     p.add_argument("path")
     p.add_argument("--meshes", help="comma-separated mesh names (default all)")
+
+    p = add("batch", None, "run a batch job file (scenes x walk variations x outputs) on Dask, in-process",
+            "rigless batch walks.toml --out out/walks --scheduler tcp://farm:8786")
+    p.add_argument("jobfile", help="job file (.toml or .json), see docs/batch.md")
+    p.add_argument("--out", help="output directory (default: the job file's 'out')")
+    p.add_argument("--workspace", help="root the job's paths must stay inside (default: the job file's directory)")
+    p.add_argument("--scheduler", help="Dask scheduler address, e.g. tcp://host:8786 (default: a LocalCluster)")
+    p.add_argument("--workers", type=int, help="LocalCluster worker processes (default: the machine's cores)")
     return parser
 
 
@@ -155,6 +166,29 @@ def _keys(opts):
     print(f"server: --curve-secret {paths['server_secret']} --curve-clients {paths['clients_dir']}")
     print(f"client: server public key {paths['server_public']}, client secret {paths['client_secret']}")
     return 0
+
+
+def _batch(opts):
+    from engine.batch import load_job, run_batch, summary  # the engine and dask load only here
+    from engine.errors import RiglessError
+
+    def bar(done, total, record):
+        failed[0] += record["status"] == "failed"
+        _bar({"progress": done / total, "message": f"{done}/{total} tasks, {failed[0]} failed"})
+
+    failed = [0]
+    try:
+        job = load_job(opts.jobfile, opts.workspace)
+        report = run_batch(job, opts.out, opts.scheduler, opts.workers, progress=bar)
+    except RiglessError as exc:
+        print(f"\nrigless: {exc.code}: {exc.message}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        return 130
+    sys.stderr.write("\n")
+    print(summary(report))
+    print(f"reports: {report.json}, {report.csv}")
+    return 1 if report.failed else 0
 
 
 def _call(client, opts):

@@ -272,50 +272,108 @@ def walk(deformer, left_foot, right_foot, steps=4, step_length=None, slope_deg=0
         raise ArgumentError("stance must be in [0.5, 1): a walk always has a foot down", code="walk_bad_stance")
     if not (np.isfinite(cadence) and cadence > 0):
         raise ArgumentError("cadence (steps per second) must be positive", code="walk_bad_cadence")
+    T = 1.0 / cadence
+
+    def schedule(leg):
+        length = 0.45 * leg if step_length is None else float(step_length)
+        if not (np.isfinite(length) and length > 0):
+            raise ArgumentError("step_length must be positive and lift non-negative", code="walk_bad_gait")
+        return FootSchedule.alternating(steps, length, T, 2.0 * T * (1.0 - stance), 0.25 * T)
+
+    return gait(deformer, left_foot, right_foot, schedule, lift, slope_deg, fps, direction, up, ground, path,
+                root, mode, library, energy, progress, cancel)
+
+
+def gait(deformer, left_foot, right_foot, schedule, lift=None, slope_deg=0.0, fps=30.0,
+         direction=(0.0, 0.0, 1.0), up=(0.0, 1.0, 0.0), ground=None, path=None, root=None, mode="direct",
+         library=None, energy=None, progress=None, cancel=None):
+    """Feet moved over a ground by a foot schedule, deformed every frame: :func:`walk`'s machinery
+    for any gait (runs, hops: see the shipped ``gaits`` plugin).
+
+    Parameters
+    ----------
+    schedule : callable(leg_length: float) -> FootSchedule
+        Called once the character's leg length (mesh units) is known, so strides can scale with it.
+    lift : float, optional
+        Foot clearance at mid-swing, mesh units; default 0.1 leg lengths.
+    deformer, left_foot, right_foot, slope_deg, fps, direction, up, ground, path, root, mode,
+    library, energy, progress, cancel
+        As for :func:`walk`.
+
+    Returns
+    -------
+    Walk
+    """
     if not (np.isfinite(slope_deg) and abs(slope_deg) < 60):
         raise ArgumentError("slope_deg must be finite and below 60 degrees", code="walk_bad_slope")
     frame = _GroundFrame(deformer, left_foot, right_foot, direction, up, root)
     leg = frame.leg_length
-    step_length = 0.45 * leg if step_length is None else float(step_length)
+    plan = schedule(leg)
     lift = 0.1 * leg if lift is None else float(lift)
-    if not (np.isfinite(step_length) and step_length > 0 and np.isfinite(lift) and lift >= 0):
+    if not (np.isfinite(lift) and lift >= 0):
         raise ArgumentError("step_length must be positive and lift non-negative", code="walk_bad_gait")
     height = ground if ground is not None else frame.slope(slope_deg)
-    route = frame.route(path, (steps + 2) * step_length)
-
-    T = 1.0 / cadence
-    swing = 2.0 * T * (1.0 - stance)
-    delay = 0.25 * T
-    times = _frame_times(delay + (steps - 1) * T + swing + 0.25 * T, fps)
-    schedule = _FootSchedule(steps, step_length, T, swing, delay)
+    route = frame.route(path, plan.length)
+    times = _frame_times(plan.duration, fps)
 
     N = len(times)
     targets, rotations = np.empty((N, 2, 3)), np.empty((N, 2, 3, 3))
     planted = np.empty((N, 2), dtype=bool)
     s_feet = np.empty((N, 2))
     for foot in range(2):
-        s, u, planted[:, foot] = schedule.progress(foot, times)
+        s, u, planted[:, foot] = plan.progress(foot, times)
         s_feet[:, foot] = s
         targets[:, foot], rotations[:, foot] = frame.foot_targets(foot, s, u, route, height, lift)
-    roots = frame.root_maps(s_feet.mean(axis=1), np.abs(s_feet[:, 0] - s_feet[:, 1]), route, height)
+    roots = frame.root_maps(s_feet.mean(axis=1), np.abs(s_feet[:, 0] - s_feet[:, 1]), route, height,
+                            plan.bounce(times))
     driver = _Driver(deformer, [left_foot, right_foot], frame.foot_vertices, mode, library, energy,
                      root_handle=root if mode == "direct" else None)
     anim = driver.run(times, fps, targets, rotations, roots, progress, cancel)
     return Walk(**vars(anim), stance=planted, leg_length=leg)
 
 
-class _FootSchedule:
-    """When each foot swings and how far along the route it is (arc length ``s``)."""
+class FootSchedule:
+    """When each foot swings and where it lands, as arc length ``s`` along the route.
 
-    def __init__(self, steps, step_length, T, swing, delay):
-        self.windows = [[], []]  # per foot: (t0, t1, s_from, s_to)
+    Parameters
+    ----------
+    windows : [list, list]
+        Per foot (left, right), its swings in time order as ``(t0, t1, s_from, s_to)``: seconds
+        and mesh units.
+    duration : float
+        Length of the clip, seconds.
+    length : float
+        Route length the clip needs, mesh units.
+    hang : float
+        How high the body rises at the top of a flight phase (both feet off the ground), mesh units.
+    """
+
+    def __init__(self, windows, duration, length, hang=0.0):
+        self.windows, self.duration, self.length, self.hang = windows, duration, length, hang
+
+    @classmethod
+    def alternating(cls, steps, step_length, T, swing, delay, hang=0.0):
+        """Feet taking turns: step ``k`` moves foot ``k % 2`` to ``(k+1) step_length`` during
+        ``[delay + k T, delay + k T + swing]``; swings longer than ``T`` overlap into flight."""
+        windows = [[], []]
         landed = [0.0, 0.0]
         for k in range(steps):
             foot = k % 2
             target = (k + 1) * step_length
             t0 = delay + k * T
-            self.windows[foot].append((t0, t0 + swing, landed[foot], target))
+            windows[foot].append((t0, t0 + swing, landed[foot], target))
             landed[foot] = target
+        return cls(windows, delay + (steps - 1) * T + swing + 0.25 * T, (steps + 2) * step_length, hang)
+
+    def bounce(self, times):
+        """``(N,)`` rise of the body: ``hang`` times a sine arch over every flight phase."""
+        out = np.zeros(len(times))
+        for a0, a1, _, _ in self.windows[0]:
+            for b0, b1, _, _ in self.windows[1]:
+                lo, hi = max(a0, b0), min(a1, b1)
+                inside = (times > lo) & (times < hi)
+                out[inside] = self.hang * np.sin(np.pi * (times[inside] - lo) / (hi - lo))
+        return out
 
     def progress(self, foot, times):
         """``(s (N,), lift fraction u (N,) in [0,1] or 0, planted (N,) bool)`` for one foot."""
@@ -394,14 +452,15 @@ class _GroundFrame:
         clearance = lift * np.sin(np.pi * lift_phase)
         return level + np.outer(rise + clearance, self.up), pitch @ heading
 
-    def root_maps(self, s, spread, route, height):
-        """``(N,4,4)`` body maps: travel along the route, follow the ground, sink as the stride opens."""
+    def root_maps(self, s, spread, route, height, bounce):
+        """``(N,4,4)`` body maps: travel along the route, follow the ground, sink as the stride opens,
+        rise by ``bounce (N,)`` in flight."""
         point, heading, rise = self._on_route(route, s, height)
         leg = self.leg_length
         sink = leg - np.sqrt(np.maximum(leg * leg - (0.5 * spread) ** 2, 0.0))
         maps = np.tile(np.eye(4), (len(s), 1, 1))
         maps[:, :3, :3] = heading
-        lifted = point + np.outer(rise - sink, self.up)
+        lifted = point + np.outer(rise - sink + bounce, self.up)
         maps[:, :3, 3] = lifted - np.einsum("nij,j->ni", heading, self.base)
         return maps
 

@@ -67,10 +67,13 @@ class Jobs:
         Jobs running at the same time; the others wait as ``queued``.
     keep : int
         Finished jobs remembered for ``job.result`` (oldest forgotten first).
+    on_finish : callable(Job), optional
+        Called once a job is done, failed or cancelled (the engine's ``after_job`` plugin hooks).
     """
 
-    def __init__(self, publish, max_jobs=4, workers=2, keep=100):
+    def __init__(self, publish, max_jobs=4, workers=2, keep=100, on_finish=None):
         self.publish = publish
+        self.on_finish = on_finish
         self.max_jobs = max_jobs
         self.keep = keep
         self._jobs = {}
@@ -155,6 +158,8 @@ class Jobs:
         if state != "done":
             job.result = None
         self._announce(job)
+        if self.on_finish is not None:
+            self.on_finish(job)
 
     def _announce(self, job):
         self.publish(f"job.{job.id}", job.status())

@@ -13,7 +13,8 @@ mesh. The search is the paper's Hooke-Jeeves-style coordinate descent: poses ord
 greedily by how close each alone brings the constraints to their targets; per pose, the
 weight is increased by a step that halves on failure down to a threshold, and decreased if
 increasing never helped; then the next pose. The pass runs compiled
-(:func:`engine.kernels.search_pass`).
+(:func:`engine.kernels.search_pass`); with plugin energy terms (``extra_terms``) it runs as
+:func:`batched_pass`, which makes the same choices while evaluating candidates in batches.
 """
 
 from dataclasses import dataclass, field
@@ -132,7 +133,7 @@ class DragSearch:
         return names, np.array(points), np.array(targets)
 
     def solve(self, constraints, energy=None, mode="step", start=None, order=None, last=None,
-              max_passes=100):
+              max_passes=100, extra_terms=()):
         """Find pose weights for ``constraints``.
 
         Parameters
@@ -149,6 +150,11 @@ class DragSearch:
             Fixed blend order; default the greedy order (each pose alone vs the targets).
         last : dict, optional
             The previous solution for term (4); default ``start``.
+        extra_terms : sequence of callable, optional
+            More energy terms (plugins'), each ``term(points (m,c,3), weights (m,P)) -> (m,)``:
+            for ``m`` candidate weight vectors (columns in the returned ``order``) and the
+            constrained points each moves to, the energy added to each. Any given switches the
+            pass to :func:`batched_pass`.
         """
         lib = self.library
         if not len(lib):
@@ -175,18 +181,32 @@ class DragSearch:
         lam = np.array([lam.get(term, 0.0) for term in ENERGY_TERMS])
         problem = (hidx, points, targets, self.scale ** 2, lam, t_last)
 
-        E = kernels.energy(*arrays, poses, t, *problem)
-        passes = evaluations = 0
         lo, hi = self.bounds
+        ladder = self.ladders[mode]
+        if extra_terms:
+            def energies(T):
+                base = np.array([kernels.energy(*arrays, poses, w, *problem) for w in T])
+                moved = np.array([_moved(kernels.blend_maps(*arrays, poses, w), hidx, points) for w in T])
+                return base + sum(_checked_term(term(moved, T), len(T)) for term in extra_terms)
+
+            def search_pass(E):
+                return batched_pass(energies, t, E, ladder, lo, hi)
+
+            E = float(energies(t[None])[0])
+        else:
+            def search_pass(E):
+                return kernels.search_pass(*arrays, poses, t, E, *problem, ladder, lo, hi)
+
+            E = kernels.energy(*arrays, poses, t, *problem)
+        passes = evaluations = 0
         for passes in range(1, (1 if mode == "step" else max_passes) + 1):
-            E_new, count = kernels.search_pass(*arrays, poses, t, E, *problem, self.ladders[mode], lo, hi)
+            E_new, count = search_pass(E)
             evaluations += count
             converged = E - E_new <= 1e-14 * max(1.0, abs(E))
             E = E_new
             if converged:
                 break
-        maps = kernels.blend_maps(*arrays, poses, t)
-        points_now = np.einsum("cij,cj->ci", maps[hidx, :, :3], points) + maps[hidx, :, 3]
+        points_now = _moved(kernels.blend_maps(*arrays, poses, t), hidx, points)
         errors = np.linalg.norm(points_now - targets, axis=1)
         return DragResult(
             weights={p: float(w) for p, w in zip(order, t)}, order=order,
@@ -213,6 +233,58 @@ class DragSearch:
             raise PoseError(f"constraint on '{handle.name}' needs a vertex id or a rest point (3,)",
                             code="constraint_bad_vertex")
         return int(active[np.argmin(np.linalg.norm(self.rest[active] - point, axis=1))])
+
+
+def batched_pass(energies, t, E, ladder, lo, hi):
+    """One coordinate pass making :func:`engine.kernels.search_pass`'s choices, in batches.
+
+    Parameters
+    ----------
+    energies : callable(T (m,P)) -> (m,)
+        Energy of each of ``m`` candidate weight vectors.
+    t : (P,) float array
+        Weights in blend order, updated in place.
+    E : float
+        Energy of ``t``.
+    ladder : (L,) float array
+        Decreasing positive steps.
+    lo, hi : float
+        Weight bounds.
+
+    For each pose the first batch holds the whole ladder upwards, then downwards; the first
+    improving candidate is taken and the next batch continues from it with that step and the
+    finer ones in the same direction, until a batch brings no improvement: exactly the
+    sequential search's path. Returns ``(E, evaluations)``.
+    """
+    eps = 1e-15 * max(1.0, abs(E))
+    evaluations = 0
+    for k in range(len(t)):
+        steps = np.concatenate([ladder, -ladder])
+        while len(steps):
+            T = np.repeat(t[None], len(steps), axis=0)
+            T[:, k] = np.clip(t[k] + steps, lo, hi)
+            e = energies(T)
+            evaluations += len(steps)
+            better = np.flatnonzero(e < E - eps)
+            if not len(better):
+                break
+            i = better[0]
+            t[k], E = T[i, k], float(e[i])
+            steps = steps[i:][np.sign(steps[i:]) == np.sign(steps[i])]
+    return E, evaluations
+
+
+def _moved(maps, hidx, points):
+    """``(c,3)``: constrained rest ``points`` moved by their handles' blended ``maps (H,3,4)``."""
+    return np.einsum("cij,cj->ci", maps[hidx, :, :3], points) + maps[hidx, :, 3]
+
+
+def _checked_term(values, m):
+    values = np.asarray(values, dtype=np.float64)
+    if values.shape != (m,) or not np.isfinite(values).all():
+        raise PoseError(f"an extra energy term must return {m} finite values, got shape {values.shape}",
+                        code="bad_energy")
+    return values
 
 
 def _checked_energy(energy):

@@ -7,6 +7,7 @@ reply; the loop itself never stops on bad input.
 """
 
 import logging
+import os
 import queue
 import signal
 import sys
@@ -16,8 +17,8 @@ from dataclasses import dataclass
 import zmq
 
 from clients.python.codec import pack
+from engine import plugins
 from engine.commands import MUTATING, Context, Limits, dispatch
-from engine.commands.system import load_plugins
 from engine.errors import RiglessError
 from engine.jobs import Jobs
 from engine.protocol import Args, decode_request, encode_error, encode_reply
@@ -40,7 +41,7 @@ class Config:
     events: str = DEFAULT_EVENTS
     state: str = None
     workspace: str = "."
-    plugins: str = None
+    plugins: object = None  # a directory, several joined by os.pathsep, or a list of them
     max_message: int = Limits.max_message
     max_vertices: int = Limits.max_vertices
     max_jobs: int = Limits.max_jobs
@@ -109,10 +110,12 @@ class Server:
         self._log_handler = _EventLogHandler(self.events)
         logging.getLogger("engine").addHandler(self._log_handler)
         limits = Limits(config.max_message, config.max_vertices, config.max_jobs)
-        self.ctx = Context(state=state, jobs=Jobs(self.events.publish, config.max_jobs, config.workers),
-                           workspace=Workspace(config.workspace), publish=self.events.publish,
-                           limits=limits, plugins_dir=config.plugins)
-        load_plugins(self.ctx)
+        self.plugins = plugins.registry()
+        self.plugins.publish = self.events.publish
+        jobs = Jobs(self.events.publish, config.max_jobs, config.workers, on_finish=self._after_job)
+        self.ctx = Context(state=state, jobs=jobs, workspace=Workspace(config.workspace),
+                           publish=self.events.publish, limits=limits, plugins_dir=config.plugins)
+        self.plugins.reload(_directories(config.plugins))
         recovery = self.ctx.state.recovery
         if recovery["corrupt_tail"]:
             log.error("state: a corrupt journal tail was set aside, see %s", recovery["corrupt_tail"]["moved_to"])
@@ -152,12 +155,21 @@ class Server:
             result = dispatch(self.ctx, cmd, Args(args))
             if cmd in MUTATING:
                 self.events.publish("state", {"cmd": cmd, "mesh": args.get("mesh")})
+            if cmd in plugins.DEFORMING and self.plugins.wants("after_deform"):
+                self.plugins.emit("after_deform", {"cmd": cmd, "mesh": args.get("mesh"),
+                                                   "vertices": plugins.frozen(result["vertices"])})
             return encode_reply(request_id, result, args.get("precision"))
         except RiglessError as exc:
             return encode_error(getattr(exc, "request_id", request_id), exc.to_dict())
         except Exception as exc:  # a bug in one command must not stop the engine
             log.exception("internal error")
             return encode_error(request_id, {"code": "internal_error", "message": f"{type(exc).__name__}: {exc}"})
+
+    def _after_job(self, job):
+        if self.plugins.wants("after_job"):
+            result = job.result if job.state == "done" else None
+            self.plugins.emit("after_job", {"job": job.status(),
+                                            "result": None if result is None else plugins.frozen_map(result)})
 
     def stop(self, *_):
         self.ctx.stopping = True
@@ -173,6 +185,13 @@ class Server:
             self.curve.stop()
         self.context.term()
         log.info("rigless engine stopped")
+
+
+def _directories(spec):
+    """Plugin directories from ``Config.plugins``: None, a path (or several joined by os.pathsep), or a list."""
+    if not spec:
+        return []
+    return [d for d in (spec.split(os.pathsep) if isinstance(spec, str) else spec) if d]
 
 
 def serve(config):

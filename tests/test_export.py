@@ -8,8 +8,8 @@ import pytest
 import trimesh
 
 from engine.errors import ExportError
-from engine.export import (EXPORTERS, export, export_gltf, export_obj_sequence, export_pc2,
-                           export_ply_sequence, export_usd)
+from engine.export import export, exporters
+from plugins.exporters import export_gltf, export_obj_sequence, export_pc2, export_ply_sequence, export_usd
 
 FPS = 24.0
 
@@ -135,12 +135,20 @@ def test_gltf_morph_targets_and_weights_rebuild_every_frame(tmp_path, animation,
 
 def test_export_dispatches_on_the_extension(tmp_path, animation):
     F, frames = animation
-    assert set(EXPORTERS) >= {".obj", ".ply", ".pc2", ".usda", ".usdc", ".glb", ".gltf"}
+    assert set(exporters()) >= {".obj", ".ply", ".pc2", ".usda", ".usdc", ".glb", ".gltf"}
     (path,) = export(tmp_path / "walk.PC2", F, frames, FPS)
     assert path.read_bytes()[:12] == b"POINTCACHE2\0"
     with pytest.raises(ExportError) as err:
         export(tmp_path / "walk.fbx", F, frames, FPS)
     assert err.value.code == "export_format_unsupported"
+
+
+def test_exporters_that_moved_to_the_plugin_are_still_importable_from_engine_export():
+    from engine.export import EXPORTERS
+    from engine.export import export_pc2 as moved_pc2
+    from engine.export import export_usd as moved_usd
+
+    assert moved_pc2 is export_pc2 and moved_usd is export_usd and EXPORTERS[".obj"] is export_obj_sequence
 
 
 @pytest.mark.parametrize("faces, frames, fps, code", [

@@ -194,9 +194,11 @@ def test_bad_scenes_change_nothing(engine, client):
     assert error_code(client.save_scene, "x.txt") == "scene_invalid"
 
 
-def test_plugins_list_is_empty_without_a_plugin_dir(client):
-    assert client.call("plugin.list") == {"plugins": []}
-    assert client.call("plugin.reload") == {"plugins": []}
+def test_only_shipped_plugins_are_listed_without_a_plugin_dir(client):
+    plugins = client.call("plugin.list")["plugins"]
+    assert {p["name"] for p in plugins} == {"exporters", "gaits", "ground", "stats"}
+    assert all(p["source"] == "shipped" and p["state"] == "loaded" for p in plugins)
+    assert client.call("plugin.reload") == client.call("plugin.list")
 
 
 def test_render_is_not_available_yet(client):

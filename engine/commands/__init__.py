@@ -63,4 +63,4 @@ def dispatch(ctx, cmd, args):
     return handler(ctx, args)
 
 
-from engine.commands import job, mesh, pose, system  # noqa: E402,F401  (registration side effect)
+from engine.commands import batch, job, mesh, pose, system  # noqa: E402,F401  (registration side effect)

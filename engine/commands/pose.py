@@ -83,18 +83,33 @@ def drag(ctx, args):
                    for k, c in enumerate(args.list("constraints"))]
     if not constraints:
         raise ArgumentError("drag needs at least one constraint", code="bad_argument")
-    energy = checked_weights(args.map("energy")) if "energy" in args else None
+    energy, extra_terms = _energy(args.map("energy")) if "energy" in args else (None, None)
     mode = args.str("mode", "step")
     if mode not in ("step", "converge"):
         raise ArgumentError(f"mode must be 'step' or 'converge', got {mode!r}")
     order = args.names("order", None)
     if entry.search is None or entry.search[0] is not lib:
         entry.search = (lib, DragSearch(lib, entry.mesh.vertices, entry.handles))
-    result = entry.search[1].solve(constraints, energy=energy, mode=mode, start=entry.weights, order=order)
+    result = entry.search[1].solve(constraints, energy=energy, mode=mode, start=entry.weights, order=order,
+                                   extra_terms=extra_terms)
     entry.weights = dict(result.weights)
     entry.last = entry.deformer().deform(lib.blend(entry.weights, order=result.order))
     return {"weights": entry.weights, "order": result.order, "error": float(result.error),
             "reached": bool(result.reached), "vertices": entry.last}
+
+
+def _energy(spec):
+    """``(built-in term weights, plugin terms or None)`` from a drag's ``energy`` map.
+
+    Built-in terms (``sum``, ``one_minus_sum``, ``example``, ``last``) take a number; any
+    other name is a plugin energy term and takes a map of its parameters.
+    """
+    from engine import plugins
+    from engine.posespace import ENERGY_TERMS
+
+    builtin = checked_weights({k: v for k, v in spec.items() if k in ENERGY_TERMS})
+    extra = {k: v for k, v in spec.items() if k not in ENERGY_TERMS}
+    return builtin, (plugins.registry().energy_terms(extra) if extra else None)
 
 
 def _constraint(Constraint, spec, n, k):

@@ -1,19 +1,20 @@
-"""Engine-level commands: ``ping``, ``shutdown``, ``scene.save`` / ``scene.load``, ``plugin.*``.
+"""Engine-level commands: ``ping``, ``shutdown``, ``scene.*``, and the plugin surface.
 
-A plugin is a ``*.py`` file in the ``--plugins`` directory with a ``register(register)``
-function; it calls ``register(name, handler, mutates=False)`` for each command it adds. A
-plugin that fails to import or register is reported by ``plugin.list`` and skipped.
+``plugin.list`` / ``plugin.reload`` show and reload the plugins of :mod:`engine.plugins`;
+``motion`` runs a plugin's motion generator as a job and ``plugin.select`` a plugin's
+selection tool. Plugin commands themselves are registered by the plugin registry.
 """
 
-import importlib.util
-import logging
-from pathlib import Path
+import inspect
 
-from engine import scene
-from engine.commands import COMMANDS, MUTATING, command, register
+import numpy as np
+
+from clients.python.codec import decode_arrays
+
+from engine import plugins, scene
+from engine.commands import COMMANDS, command
 from engine.commands.mesh import select
-
-log = logging.getLogger(__name__)
+from engine.errors import ArgumentError
 
 VERSION = "0.1.0"
 
@@ -48,36 +49,57 @@ def scene_load(ctx, args):
 
 @command("plugin.list")
 def plugin_list(ctx, args):
-    return {"plugins": ctx.plugins}
+    return {"plugins": plugins.registry().list()}
 
 
 @command("plugin.reload")
 def plugin_reload(ctx, args):
-    load_plugins(ctx)
-    return {"plugins": ctx.plugins}
+    """Re-import changed (and failed) plugins; meshes, poses and jobs are untouched."""
+    return {"plugins": plugins.registry().reload()}
 
 
-def load_plugins(ctx):
-    """(Re)import every plugin in ``ctx.plugins_dir``, replacing the commands they added before."""
-    for info in ctx.plugins:
-        for name in info["commands"]:
-            COMMANDS.pop(name, None)
-            MUTATING.discard(name)
-    ctx.plugins = []
-    if ctx.plugins_dir is None:
-        return
-    for path in sorted(Path(ctx.plugins_dir).glob("*.py")):
-        if path.name.startswith("_"):
-            continue
-        before = set(COMMANDS)
-        info = {"name": path.stem, "commands": []}
-        try:
-            spec = importlib.util.spec_from_file_location(f"rigless_plugin_{path.stem}", path)
-            module = importlib.util.module_from_spec(spec)
-            spec.loader.exec_module(module)
-            module.register(register)
-        except Exception as exc:  # a broken plugin is reported and skipped, never fatal
-            log.error("plugin %s failed to load: %s: %s", path.name, type(exc).__name__, exc)
-            info["error"] = f"{type(exc).__name__}: {exc}"
-        info["commands"] = sorted(set(COMMANDS) - before)
-        ctx.plugins.append(info)
+@command("motion")
+def motion(ctx, args):
+    """A plugin motion generator as a job: ``mesh``, ``generator`` and the generator's options."""
+    entry = ctx.state.entry(args.str("mesh"))
+    owner, generator = plugins.registry().motion(args.str("generator"))
+    options = {k: v for k, v in decode_arrays(args.values).items() if k not in ("mesh", "generator", "precision")}
+    accepted = set(inspect.signature(generator).parameters) - {"deformer", "library", "progress", "cancel"}
+    unknown = sorted(set(options) - accepted)
+    if unknown:
+        raise ArgumentError(f"motion '{args.str('generator')}' does not take {unknown}; it takes {sorted(accepted)}")
+    deformer = entry.deformer()
+    if options.get("mode") == "pose" and "library" in inspect.signature(generator).parameters:
+        options["library"] = entry.library()
+
+    def run(view):
+        anim = generator(deformer, progress=view.progress, cancel=view.cancelled, **options)
+        out = {"frames": int(anim.frames), "fps": float(anim.fps), "vertices": anim.vertices}
+        for fact in ("max_foot_slide", "max_foot_error"):
+            if hasattr(anim, fact):
+                out[fact] = float(getattr(anim, fact))
+        return out
+
+    job = plugins.registry().submit(ctx, "motion", owner, f"motion '{args.str('generator')}'", run)
+    return {"job": job.id}
+
+
+@command("plugin.select")
+def plugin_select(ctx, args):
+    """Vertex ids from a plugin selection tool: ``mesh``, ``tool`` and the tool's parameters."""
+    name = args.str("tool")
+    owner, tool = plugins.registry().selection(name)
+    view = plugins.EngineView(ctx).mesh(args.str("mesh"))
+    params = {k: v for k, v in decode_arrays(args.values).items() if k not in ("mesh", "tool", "precision")}
+    try:
+        inspect.signature(tool).bind(view, **params)
+    except TypeError as exc:
+        raise ArgumentError(f"selection '{name}': {exc}") from None
+    ids = plugins.run_isolated(lambda: tool(view, **params), owner, f"selection '{name}'",
+                               timeout=plugins.COMMAND_TIMEOUT)
+    ids = np.asarray(ids)
+    if ids.ndim != 1 or (ids.size and (not np.issubdtype(ids.dtype, np.integer) or ids.min() < 0
+                                       or ids.max() >= len(view.vertices))):
+        raise plugins.PluginError(f"plugin '{owner}': selection '{name}' must return vertex ids below "
+                                  f"{len(view.vertices)}", plugin=owner)
+    return {"vertices": np.unique(ids).astype(np.int64)}
