@@ -74,7 +74,8 @@ def _parser():
     p.add_argument("--events", default="tcp://127.0.0.1:5558", help="event socket (PUB)")
     p.add_argument("--state", help="directory for the journal and snapshots (durable state)")
     p.add_argument("--workspace", default=".", help="root that every file path must stay inside")
-    p.add_argument("--plugins", help="directory of plugin *.py files")
+    p.add_argument("--plugins", action="append", metavar="DIR",
+                   help="a directory of plugin modules/packages (repeatable); see docs/plugins.md")
     p.add_argument("--max-message", type=int, default=256 << 20, help="largest request in bytes")
     p.add_argument("--max-vertices", type=int, default=2_000_000, help="largest mesh")
     p.add_argument("--max-jobs", type=int, default=4, help="queued + running jobs allowed")

@@ -114,7 +114,7 @@ class Server:
         self.plugins.publish = self.events.publish
         jobs = Jobs(self.events.publish, config.max_jobs, config.workers, on_finish=self._after_job)
         self.ctx = Context(state=state, jobs=jobs, workspace=Workspace(config.workspace),
-                           publish=self.events.publish, limits=limits, plugins_dir=config.plugins)
+                           publish=self.events.publish, limits=limits)
         self.plugins.reload(_directories(config.plugins))
         recovery = self.ctx.state.recovery
         if recovery["corrupt_tail"]:

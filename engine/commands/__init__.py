@@ -50,8 +50,6 @@ class Context:
     workspace: object
     publish: object
     limits: Limits = field(default_factory=Limits)
-    plugins_dir: object = None
-    plugins: list = field(default_factory=list)
     stopping: bool = False
 
 
