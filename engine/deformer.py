@@ -22,7 +22,7 @@ import scipy.sparse as sp
 from threadpoolctl import ThreadpoolController
 
 from engine.errors import DeformError, HandleError
-from engine.frames import FrameBuilder, to_global, to_local
+from engine.frames import FrameBuilder, to_local
 from engine.laplacian import laplacian as build_laplacian
 from engine.linsolve import factorize
 
@@ -120,7 +120,7 @@ class Deformer:
             smooth = self.smooth(transforms)
             if not self.rotation_invariant:
                 return smooth + self._fixed_detail
-            delta = to_global(self._local, self._frames.frames(smooth))
+            delta = self._frames.rotate(self._local, smooth)
             return smooth + self._factor.solve(self._LT @ delta)
 
     def smooth(self, transforms):

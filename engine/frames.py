@@ -8,7 +8,7 @@ therefore turn with the surface (the paper's section 2, after Lipman et al.).
 """
 
 import numpy as np
-import scipy.sparse as sp
+from numba import njit
 
 _EPS = 1e-300
 
@@ -28,32 +28,30 @@ class FrameBuilder:
     """
 
     def __init__(self, F, n, V_ref):
-        self._corners = [np.ascontiguousarray(F[:, k]) for k in range(3)]
-        m = len(F)
-        rows = np.concatenate(self._corners)
-        self._face_to_vertex = sp.csr_matrix((np.ones(3 * m), (rows, np.tile(np.arange(m), 3))),
-                                             shape=(n, m))
-        self.neighbour = self._pick_neighbours(F, n, V_ref)
+        self.faces = np.ascontiguousarray(F, dtype=np.int64)
+        self.n = n
+        self.neighbour = self._pick_neighbours(self.faces, n, V_ref)
 
     def normals(self, P):
         """Unit area-weighted vertex normals ``(n,3)`` of positions ``P`` ``(n,3)``."""
-        # np.take is several times faster than P[idx] for row gathers of this size
-        a, b, c = (np.take(P, idx, axis=0) for idx in self._corners)
-        N = self._face_to_vertex @ np.cross(b - a, c - a)
-        return N / np.maximum(np.linalg.norm(N, axis=1, keepdims=True), _EPS)
+        return _normals(np.ascontiguousarray(P, dtype=np.float64), self.faces, self.n)
 
     def frames(self, P):
         """Frames of positions ``P`` ``(n,3)`` as three ``(n,3)`` arrays ``(t, b, n)``."""
-        n = self.normals(P)
-        e = np.take(P, self.neighbour, axis=0) - P
-        t = e - np.einsum("ij,ij->i", e, n)[:, None] * n
-        t /= np.maximum(np.linalg.norm(t, axis=1, keepdims=True), _EPS)
-        return t, np.cross(n, t), n
+        out = np.empty((3, self.n, 3))
+        _frames(np.ascontiguousarray(P, dtype=np.float64), self.faces, self.neighbour, out)
+        return out[0], out[1], out[2]
+
+    def rotate(self, local, P):
+        """``to_global(local, self.frames(P))`` ``(n,3)`` in one compiled pass (the per-frame path)."""
+        out = np.empty((self.n, 3))
+        _rotate(local, np.ascontiguousarray(P, dtype=np.float64), self.faces, self.neighbour, out)
+        return out
 
     def _pick_neighbours(self, F, n, V):
-        i = np.concatenate(self._corners)
-        j = np.concatenate([self._corners[1], self._corners[2], self._corners[0]])
-        nrm = self.normals(V)
+        i = np.concatenate([F[:, 0], F[:, 1], F[:, 2]])
+        j = np.concatenate([F[:, 1], F[:, 2], F[:, 0]])
+        nrm = _normals(np.ascontiguousarray(V, dtype=np.float64), F, n)
         e = V[j] - V[i]
         tangential = np.linalg.norm(e - np.einsum("ij,ij->i", e, nrm[i])[:, None] * nrm[i], axis=1)
         order = np.lexsort((-tangential, i))
@@ -73,3 +71,65 @@ def to_global(local, frames):
     """Vectors ``(n,3)`` from local coordinates ``(n,3)`` in ``frames`` ``(t, b, n)``."""
     t, b, n = frames
     return local[:, 0:1] * t + local[:, 1:2] * b + local[:, 2:3] * n
+
+
+# -- compiled kernels: one pass over the faces, one over the vertices -------------------------
+
+
+@njit(cache=True)
+def _normals(P, F, n):
+    N = np.zeros((n, 3))
+    for f in range(len(F)):
+        a, b, c = F[f, 0], F[f, 1], F[f, 2]
+        ux, uy, uz = P[b, 0] - P[a, 0], P[b, 1] - P[a, 1], P[b, 2] - P[a, 2]
+        vx, vy, vz = P[c, 0] - P[a, 0], P[c, 1] - P[a, 1], P[c, 2] - P[a, 2]
+        nx, ny, nz = uy * vz - uz * vy, uz * vx - ux * vz, ux * vy - uy * vx  # twice the area
+        N[a, 0] += nx
+        N[a, 1] += ny
+        N[a, 2] += nz
+        N[b, 0] += nx
+        N[b, 1] += ny
+        N[b, 2] += nz
+        N[c, 0] += nx
+        N[c, 1] += ny
+        N[c, 2] += nz
+    for i in range(n):
+        inv = 1.0 / max(np.sqrt(N[i, 0] ** 2 + N[i, 1] ** 2 + N[i, 2] ** 2), _EPS)
+        N[i, 0] *= inv
+        N[i, 1] *= inv
+        N[i, 2] *= inv
+    return N
+
+
+@njit(cache=True)
+def _frame(P, N, neighbour, i):
+    """``(t, b, n)`` of vertex ``i`` as nine scalars, given the unit normals ``N``."""
+    nx, ny, nz = N[i, 0], N[i, 1], N[i, 2]
+    j = neighbour[i]
+    ex, ey, ez = P[j, 0] - P[i, 0], P[j, 1] - P[i, 1], P[j, 2] - P[i, 2]
+    d = ex * nx + ey * ny + ez * nz
+    tx, ty, tz = ex - d * nx, ey - d * ny, ez - d * nz
+    inv = 1.0 / max(np.sqrt(tx * tx + ty * ty + tz * tz), _EPS)
+    tx, ty, tz = tx * inv, ty * inv, tz * inv
+    return tx, ty, tz, ny * tz - nz * ty, nz * tx - nx * tz, nx * ty - ny * tx, nx, ny, nz
+
+
+@njit(cache=True)
+def _frames(P, F, neighbour, out):
+    N = _normals(P, F, len(P))
+    for i in range(len(P)):
+        tx, ty, tz, bx, by, bz, nx, ny, nz = _frame(P, N, neighbour, i)
+        out[0, i, 0], out[0, i, 1], out[0, i, 2] = tx, ty, tz
+        out[1, i, 0], out[1, i, 1], out[1, i, 2] = bx, by, bz
+        out[2, i, 0], out[2, i, 1], out[2, i, 2] = nx, ny, nz
+
+
+@njit(cache=True)
+def _rotate(local, P, F, neighbour, out):
+    N = _normals(P, F, len(P))
+    for i in range(len(P)):
+        tx, ty, tz, bx, by, bz, nx, ny, nz = _frame(P, N, neighbour, i)
+        l0, l1, l2 = local[i, 0], local[i, 1], local[i, 2]
+        out[i, 0] = l0 * tx + l1 * bx + l2 * nx
+        out[i, 1] = l0 * ty + l1 * by + l2 * ny
+        out[i, 2] = l0 * tz + l1 * bz + l2 * nz
