@@ -61,12 +61,19 @@ def naive_two_solve(deformer, transforms):
 
 
 def median_ms(fn, runs):
-    times = []
+    return interleaved_ms([fn], runs)[0]
+
+
+def interleaved_ms(fns, runs):
+    """Median ms of each of ``fns`` (called with the run index), timed in turn within each run
+    so a noisy machine slows all of them alike and their ratios stay meaningful."""
+    times = np.empty((runs, len(fns)))
     for k in range(runs):
-        start = time.perf_counter()
-        fn(k)
-        times.append(time.perf_counter() - start)
-    return 1e3 * float(np.median(times))
+        for j, fn in enumerate(fns):
+            start = time.perf_counter()
+            fn(k)
+            times[k, j] = time.perf_counter() - start
+    return 1e3 * np.median(times, axis=0)
 
 
 def arap_ms(mesh, deformer, frames, runs):
@@ -90,12 +97,12 @@ def arap_ms(mesh, deformer, frames, runs):
 
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--frames", type=int, default=20)
+    parser.add_argument("--frames", type=int, default=30)
     parser.add_argument("--arap-runs", type=int, default=3)
     parser.add_argument("--meshes", default=",".join(MESHES))
     args = parser.parse_args()
     print(f"# deform benchmark, {os.cpu_count()} cores, {time.strftime('%Y-%m-%d')}, "
-          f"median of {args.frames} frames (ARAP: {args.arap_runs} runs)\n")
+          f"median of {args.frames} frames, per-frame, bare and naive timed in turn (ARAP: {args.arap_runs} runs)\n")
     print("| mesh | vertices | backend | precompute s | per frame ms | bare 3-col solve ms | frame / bare "
           "| naive two-solve ms | Open3D ARAP (10 it) ms | ARAP / ours |")
     print("|---|---:|---|---:|---:|---:|---:|---:|---:|---:|")
@@ -105,10 +112,10 @@ def main():
         precompute = min(Deformer(mesh, handles).precompute_seconds for _ in range(3))
         d = Deformer(mesh, handles)
         d.deform(edit(d, 0))  # warm up
-        frame = median_ms(lambda k: d.deform(edit(d, k)), args.frames)
         B = np.random.default_rng(0).standard_normal((mesh.n_vertices, 3))
-        bare = median_ms(lambda k: d._factor.solve(B), args.frames)
-        naive = median_ms(lambda k: naive_two_solve(d, edit(d, k)), args.frames)
+        edits = [edit(d, k) for k in range(args.frames)]
+        frame, bare, naive = interleaved_ms([lambda k: d.deform(edits[k]), lambda k: d._factor.solve(B),
+                                             lambda k: naive_two_solve(d, edits[k])], args.frames)
         arap = arap_ms(mesh, d, args.frames, args.arap_runs)
         print(f"| {name} | {mesh.n_vertices} | {d.backend} | {precompute:.3f} | {frame:.1f} | {bare:.1f} "
               f"| {frame / bare:.2f} | {naive:.1f} | {arap:.0f} | {arap / frame:.0f}x |", flush=True)
