@@ -130,9 +130,20 @@ def _parser():
     p.add_argument("--step-length", type=float, default=0.3)
     p.add_argument("--slope", type=float, default=0.0, help="ground slope in degrees")
 
-    p = add("render", _render, "render (a job, with a progress bar); arguments as key=value JSON",
-            "rigless render mesh=arm path=out/arm.png")
-    p.add_argument("args", nargs="*", metavar="key=value")
+    p = add("render", _render, "render a mesh, a scene or an animation job to MP4/PNG (a job, with a progress bar)",
+            "rigless render man --job 3f2a --out review.mp4 --camera three-quarter --size 1280x720 --fps 30\n"
+            "  rigless render scenes/arm.json --out arm.png --camera front")
+    p.add_argument("target", metavar="SCENE_OR_MESH",
+                   help="a mesh name, or a scene file (.json/.toml) whose first mesh is rendered")
+    p.add_argument("--out", required=True,
+                   help="output path in the workspace: .mp4 video, .png still, or a folder for a PNG sequence")
+    p.add_argument("--camera", default="three-quarter", choices=("front", "side", "three-quarter", "top"))
+    p.add_argument("--size", default="640x480", metavar="WxH")
+    p.add_argument("--fps", type=float, default=30.0)
+    p.add_argument("--job", help="render every frame of this finished animate/walk job")
+    p.add_argument("--contact-sheet", metavar="PNG", help="also write a grid of frames")
+    p.add_argument("--follow", action="store_true", help="camera follows the mesh (walks)")
+    p.add_argument("--turntable", action="store_true", help="orbit the camera once over the frames")
 
     p = add("save", _save, "write the engine's meshes, handles and poses to a scene file",
             "rigless save scenes/arm.json")
@@ -244,8 +255,24 @@ def _walk(client, opts):
 
 
 def _render(client, opts):
-    job = client.call("render", **_key_values(opts.args))["job"]
-    return _follow(client, job, lambda r: json.dumps(r, default=_summary))
+    mesh = opts.target
+    if mesh.lower().endswith((".json", ".toml")):
+        mesh = client.load_scene(opts.target)["meshes"][0]
+    try:
+        width, height = (int(x) for x in opts.size.lower().split("x"))
+    except ValueError:
+        raise SystemExit(f"rigless: --size is WIDTHxHEIGHT, got '{opts.size}'") from None
+    kind = {".mp4": "mp4", ".png": "png"}.get(os.path.splitext(opts.out)[1].lower(), "png_sequence")
+    outputs = {kind: opts.out}
+    if opts.contact_sheet:
+        outputs["contact_sheet"] = opts.contact_sheet
+    args = {"mesh": mesh, "outputs": outputs, "camera": opts.camera, "size": [width, height],
+            "fps": opts.fps, "follow": opts.follow, "turntable": opts.turntable}
+    if opts.job:
+        args["job"] = opts.job
+    job = client.call("render", **args)["job"]
+    return _follow(client, job, lambda r: f"{r['frames']} frame(s) at {r['size'][0]}x{r['size'][1]}: "
+                                          + ", ".join(f"{k} {v}" for k, v in r["outputs"].items()))
 
 
 def _save(client, opts):

@@ -65,6 +65,13 @@ class ArgumentError(RiglessError):
     code = "bad_argument"
 
 
+class RenderError(RiglessError):
+    """A render job that failed in its worker (``render_failed``, ``render_timeout``,
+    ``render_cancelled``, ``render_output_failed``)."""
+
+    code = "render_failed"
+
+
 class SelectionError(RiglessError):
     """A selection rule, camera, brush stroke or centre that cannot be used (``selection_*``, ``paint_*``)."""
 

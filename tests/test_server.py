@@ -201,10 +201,6 @@ def test_only_shipped_plugins_are_listed_without_a_plugin_dir(client):
     assert client.call("plugin.reload") == client.call("plugin.list")
 
 
-def test_render_is_not_available_yet(client):
-    assert error_code(client.call, "render", mesh="x") == "not_available"
-
-
 def test_cli_call_load_select_and_errors(engine, tmp_path):
     import subprocess
     import sys

@@ -113,9 +113,59 @@ def walk(ctx, args):
     return {"job": ctx.jobs.submit("walk", work).id}
 
 
+#: Output kinds of ``render`` and the workspace paths they take.
+RENDER_OUTPUTS = ("png", "png_sequence", "mp4", "contact_sheet")
+#: Renderer options a request may pass through unchanged (see :mod:`engine.render`).
+RENDER_OPTIONS = ("size", "fps", "camera", "up", "fov", "follow", "turntable", "color", "background",
+                  "ground", "targets", "paths", "scene_name", "burn_in", "contact_frames",
+                  "contact_columns", "frame_timeout")
+
+
 @command("render")
 def render(ctx, args):
-    raise RiglessError("render is not available in this build yet", code="not_available")
+    """Render a mesh (its deformed state, a pose blend, or every frame of a finished job) to files.
+
+    ``mesh``; frames from ``job`` (an animate/walk job id), ``weights`` (a pose blend) or the
+    last deformed state; ``outputs: {png?, png_sequence?, mp4?, contact_sheet?}`` workspace
+    paths; ``handles?`` (default true) colours the handles by rigidity; renderer options
+    as in :mod:`engine.render`.
+    """
+    from engine.render import render_job
+
+    entry = ctx.state.entry(args.str("mesh"))
+    if "job" in args:
+        source = ctx.jobs.get(args.str("job"))
+        if source.state != "done" or "vertices" not in (source.result or {}):
+            raise RiglessError(f"job '{source.id}' has no finished frames to render ({source.state})",
+                               code="job_not_done")
+        frames = source.result["vertices"]
+    elif "weights" in args:
+        frames = entry.deformer().deform(entry.library().blend(checked_weights(args.map("weights"))))
+    else:
+        frames = entry.last if entry.last is not None else entry.mesh.vertices
+    outputs = args.map("outputs")
+    unknown = sorted(set(outputs) - set(RENDER_OUTPUTS))
+    if not outputs or unknown:
+        raise ArgumentError(f"outputs must map some of {list(RENDER_OUTPUTS)} to workspace paths",
+                            code="render_no_outputs")
+    resolved = {}
+    for kind, path in outputs.items():
+        if not isinstance(path, str):
+            raise ArgumentError(f"outputs.{kind} must be a path")
+        resolved[kind] = str(ctx.workspace.resolve(path))
+    spec = {k: decode_arrays(args.values[k]) for k in RENDER_OPTIONS if k in args}
+    spec.update(faces=entry.mesh.faces, vertices=frames, outputs=resolved)
+    spec.setdefault("scene_name", entry.mesh.name or args.str("mesh"))
+    if args.bool("handles", True):
+        spec["handles"] = [{"name": h.name, "vertices": h.vertices, "weights": h.weights}
+                           for h in entry.handles.values()]
+
+    def work(progress, cancelled):
+        result = render_job(spec, progress=progress, cancelled=cancelled)
+        result["outputs"] = {k: ctx.workspace.relative(v) for k, v in result["outputs"].items()}
+        return result
+
+    return {"job": ctx.jobs.submit("render", work).id}
 
 
 @command("job.status")
