@@ -1,8 +1,9 @@
-"""``make demo``: generate a biped, walk it six steps down a slope, export and summarise.
+"""``make demo``: generate a biped, walk it six steps down a slope, export, render and summarise.
 
 Runs with no external data: the character is generated (:mod:`engine.characters`).
-Writes ``out/demo_walk.usda`` and ``out/demo_walk.pc2`` (plus a bent tube as PLY), and
-prints what it did and how fast.
+Writes ``out/demo_walk.usda`` and ``out/demo_walk.pc2``, the review video
+``out/demo_walk.mp4`` and its contact sheet ``out/demo_walk.png`` (plus a bent tube as PLY),
+and prints what it did and how fast.
 """
 
 import logging
@@ -18,6 +19,7 @@ from engine.deformer import Deformer
 from engine.export import export_pc2, export_usd
 from engine.handles import Handle
 from engine.mesh import Mesh
+from engine.render import render_job
 from engine.transforms import Transform
 
 
@@ -78,6 +80,13 @@ def main(out_dir="out", steps=6, slope_deg=12.0):
     walking = time.perf_counter() - start
     usd = export_usd(out / "demo_walk.usda", c.mesh.faces, anim.vertices, anim.fps)[0]
     pc2 = export_pc2(out / "demo_walk.pc2", c.mesh.faces, anim.vertices, anim.fps)[0]
+    # the feet's constraint targets as balls; handle colouring stays off for long clips, where
+    # it makes Filament on llvmpipe stall (see engine.render_worker)
+    review = render_job({"faces": c.mesh.faces, "vertices": anim.vertices, "fps": anim.fps, "size": [640, 480],
+                         "camera": "three-quarter", "follow": True, "targets": anim.targets,
+                         "scene_name": "rigless demo walk",
+                         "outputs": {"mp4": out / "demo_walk.mp4", "contact_sheet": out / "demo_walk.png"}},
+                        progress=_Bar("render"))
 
     rows = [("character", f"{c.mesh.n_vertices} vertices, {len(c.mesh.faces)} faces, generated in {generated:.2f} s"),
             ("walk", f"{steps} steps down a {slope_deg:g} degree slope, feet + pelvis handles (direct mode)"),
@@ -86,7 +95,10 @@ def main(out_dir="out", steps=6, slope_deg=12.0):
             ("solve speed", f"{anim.frames / walking:.0f} frames/s"),
             ("max foot sliding", f"{anim.max_foot_slide * 1e3:.3f} mm ({100 * anim.max_foot_slide / anim.leg_length:.4f}% of leg)"),
             ("max foot error", f"{anim.max_foot_error * 1e3:.3f} mm"),
-            ("wrote", f"{usd}, {pc2}")]
+            ("render", f"{review['frames']} frames at 640x480, {review['render_fps']:.1f} frames/s "
+                       f"after a {review['startup_seconds']:.1f} s start"),
+            ("wrote", f"{usd}, {pc2}"),
+            ("review", f"{review['outputs']['mp4']} (H.264), {review['outputs']['contact_sheet']} (contact sheet)")]
     width = max(len(k) for k, _ in rows)
     for key, value in rows:
         print(f"  {key:<{width}}  {value}")
