@@ -13,7 +13,7 @@ $(STAMP): pyproject.toml scripts/setup.sh
 	touch $(STAMP)
 
 demo: $(STAMP)
-	$(VENV)/bin/python -m engine.demo
+	$(VENV)/bin/python scripts/demo.py
 
 test: $(STAMP)
 	@bash scripts/blender-venv.sh

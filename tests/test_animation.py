@@ -6,7 +6,7 @@ import pytest
 from engine.animation import Cancelled, Track, animate, walk
 from engine.characters import biped
 from engine.deformer import Deformer
-from engine.demo import tube
+from engine.shapes import tube
 from engine.errors import ArgumentError
 from engine.handles import Handle
 from engine.mesh import Mesh

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from engine.deformer import Deformer
-from engine.demo import tube
+from engine.shapes import tube
 from engine.errors import PoseError
 from engine.handles import Handle
 from engine.poses import PoseLibrary

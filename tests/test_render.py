@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from engine.deformer import Deformer
-from engine.demo import tube
+from engine.shapes import tube
 from engine.errors import RenderError
 from engine.handles import Handle
 from engine.render import camera_path, project, render_frames, render_job

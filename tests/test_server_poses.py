@@ -17,7 +17,7 @@ def error_code(call, *args, **kwargs):
 
 def limb(client, name):
     """A tube along z: fixed 'base', rigid 'tip' half rotating about the origin, 'end' cap."""
-    from engine.demo import tube
+    from engine.shapes import tube
 
     mesh = tube(radius=0.08, height=1.0, resolution=16, split=20)
     V, F = mesh.vertices, mesh.faces

@@ -1,3 +1,4 @@
+#!/usr/bin/env python3
 """``make demo``: generate a biped, walk it six steps down a slope, export, render and summarise.
 
 Runs with no external data: the character is generated (:mod:`engine.characters`).
@@ -18,17 +19,9 @@ from engine.characters import biped
 from engine.deformer import Deformer
 from engine.export import export_pc2, export_usd
 from engine.handles import Handle
-from engine.mesh import Mesh
+from engine.shapes import tube
 from engine.render import render_job
 from engine.transforms import Transform
-
-
-def tube(radius=0.1, height=1.0, resolution=32, split=24):
-    """A closed cylinder along z (Open3D's primitive), as a :class:`Mesh`."""
-    import open3d as o3d
-
-    cyl = o3d.geometry.TriangleMesh.create_cylinder(radius, height, resolution, split)
-    return Mesh(np.asarray(cyl.vertices), np.asarray(cyl.triangles), name="tube")
 
 
 def bend_tube(out):
