@@ -17,6 +17,7 @@ from pathlib import Path
 
 from clients.python.codec import decode_arrays, pack, unpack
 from engine.deformer import Deformer
+from engine.poses import PoseLibrary
 from engine.errors import HandleError, RiglessError
 from engine.handles import Handle
 from engine.mesh import Mesh
@@ -33,15 +34,6 @@ class StateError(RiglessError):
     """The state directory cannot be read or written (``state_*`` codes)."""
 
     code = "state_corrupt"
-
-
-def pose_library_class():
-    """:class:`engine.poses.PoseLibrary`, or ``not_available`` while the module is missing."""
-    try:
-        from engine.poses import PoseLibrary
-    except ImportError as exc:
-        raise RiglessError(f"poses are not available in this build ({exc})", code="not_available") from exc
-    return PoseLibrary
 
 
 class MeshEntry:
@@ -108,7 +100,7 @@ class MeshEntry:
     def library(self):
         """The pose library, created (empty) on first use."""
         if self.poses is None:
-            self.poses = pose_library_class()(self.centers)
+            self.poses = PoseLibrary(self.centers)
         return self.poses
 
     def layout_changed(self):
@@ -223,7 +215,7 @@ class State:
             entry.layout_changed()
         elif kind == "poses.put":
             entry = self.entry(op["mesh"])
-            entry.poses = pose_library_class().from_dict(op["library"], entry.centers)
+            entry.poses = PoseLibrary.from_dict(op["library"], entry.centers)
             entry.weights = None
         else:
             raise StateError(f"unknown state op '{kind}'")

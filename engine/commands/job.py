@@ -11,6 +11,7 @@ import numpy as np
 
 from clients.python.codec import decode_arrays
 
+from engine.animation import walk as walk_cycle
 from engine.commands import command
 from engine.commands.pose import checked_weights
 from engine.errors import ArgumentError, RiglessError
@@ -83,10 +84,6 @@ def _track_job(ctx, entry, deformer, args, fps):
 def walk(ctx, args):
     """A walk cycle; arguments beyond the contract's are passed to :func:`engine.animation.walk`."""
     entry = ctx.state.entry(args.str("mesh"))
-    try:
-        from engine.animation import walk as walk_cycle
-    except ImportError as exc:
-        raise RiglessError(f"walk is not available in this build ({exc})", code="not_available") from exc
     for foot in ("left_foot", "right_foot"):
         if args.str(foot) not in entry.handles:
             raise RiglessError(f"'{foot}': mesh has no handle '{args.str(foot)}'", code="unknown_handle")

@@ -1,12 +1,14 @@
 """Commands on example poses: ``pose.*`` (create, step, undo, list, delete, blend) and ``drag``.
 
-The pose library itself is :mod:`engine.poses` and the drag search :mod:`engine.posespace`;
-while either is missing these commands reply ``not_available``. Each change commits the
+The pose library itself is :mod:`engine.poses` and the drag search :mod:`engine.posespace`.
+Each change commits the
 whole library as one ``poses.put`` op, so a pose is durable as soon as its reply arrives.
 """
 
+from engine import plugins
 from engine.commands import command
-from engine.errors import ArgumentError, RiglessError
+from engine.errors import ArgumentError
+from engine.posespace import ENERGY_TERMS, Constraint, DragSearch
 from engine.protocol import Args
 
 
@@ -40,11 +42,7 @@ def pose_step(ctx, args):
 
 @command("pose.undo", mutates=True)
 def pose_undo(ctx, args):
-    entry, name = ctx.state.entry(args.str("mesh")), args.str("pose")
-    lib = entry.library()
-    lib.undo(name)
-    _commit(ctx, args, lib)
-    return {"pose": name}
+    return _edit(ctx, args, "undo")
 
 
 @command("pose.list")
@@ -54,9 +52,14 @@ def pose_list(ctx, args):
 
 @command("pose.delete", mutates=True)
 def pose_delete(ctx, args):
-    entry, name = ctx.state.entry(args.str("mesh")), args.str("pose")
-    lib = entry.library()
-    lib.delete(name)
+    return _edit(ctx, args, "delete")
+
+
+def _edit(ctx, args, method):
+    """Apply ``PoseLibrary.<method>(pose)`` and commit the library."""
+    name = args.str("pose")
+    lib = ctx.state.entry(args.str("mesh")).library()
+    getattr(lib, method)(name)
     _commit(ctx, args, lib)
     return {"pose": name}
 
@@ -74,12 +77,8 @@ def pose_blend(ctx, args):
 @command("drag")
 def drag(ctx, args):
     entry = ctx.state.entry(args.str("mesh"))
-    try:
-        from engine.posespace import Constraint, DragSearch
-    except ImportError as exc:
-        raise RiglessError(f"drag is not available in this build ({exc})", code="not_available") from exc
     lib = entry.library()
-    constraints = [_constraint(Constraint, c, entry.mesh.n_vertices, k)
+    constraints = [_constraint(c, entry.mesh.n_vertices, k)
                    for k, c in enumerate(args.list("constraints"))]
     if not constraints:
         raise ArgumentError("drag needs at least one constraint", code="bad_argument")
@@ -104,15 +103,12 @@ def _energy(spec):
     Built-in terms (``sum``, ``one_minus_sum``, ``example``, ``last``) take a number; any
     other name is a plugin energy term and takes a map of its parameters.
     """
-    from engine import plugins
-    from engine.posespace import ENERGY_TERMS
-
     builtin = checked_weights({k: v for k, v in spec.items() if k in ENERGY_TERMS})
     extra = {k: v for k, v in spec.items() if k not in ENERGY_TERMS}
     return builtin, (plugins.registry().energy_terms(extra) if extra else None)
 
 
-def _constraint(Constraint, spec, n, k):
+def _constraint(spec, n, k):
     if not isinstance(spec, dict):
         raise ArgumentError(f"constraint {k} must be a map {{handle, vertex, target}}")
     spec = Args(spec)
