@@ -17,11 +17,11 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path[:0] = [str(ROOT), str(ROOT / "bench"), str(ROOT / "tests")]
 
 from clients.python.client import Client, RemoteError  # noqa: E402
-from clients.python.codec import pack, unpack  # noqa: E402
+from engine.wire.codec import pack, unpack  # noqa: E402
 from conftest import free_port  # noqa: E402
 from deform import SHARED, edit, edit_handles  # noqa: E402
-from engine.deformer import Deformer  # noqa: E402
-from engine.mesh import Mesh  # noqa: E402
+from engine.core.deformer import Deformer  # noqa: E402
+from engine.core.mesh import Mesh  # noqa: E402
 
 
 def start_engine(workspace):

@@ -1,13 +1,25 @@
-"""The ``rigless`` command line: run the engine, call any command, and the common flows.
+"""The ``rigless`` command line: call any engine command, and the common flows, over the protocol.
 
-Imports stay light (numpy, msgpack, pyzmq) so every subcommand starts fast; ``rigless serve``
-imports the engine only when it runs.
+Imports stay light (numpy, msgpack, pyzmq and :mod:`engine.wire`) so every subcommand starts
+fast. The subcommands that are not clients of a running engine (``serve``, ``keys``,
+``batch``) belong to the engine and are handed over whole to their modules in
+:data:`ENGINE_SUBCOMMANDS`, which load only then.
 """
 
 import argparse
+import importlib
 import json
 import os
 import sys
+
+from engine.wire import DEFAULT_ENDPOINT, DEFAULT_EVENTS, endpoints
+
+#: Subcommand -> (module whose ``main(name, argv)`` runs it, one-line help).
+ENGINE_SUBCOMMANDS = {
+    "serve": ("engine.server.cli", "run the engine"),
+    "keys": ("engine.server.cli", "generate CURVE key pairs for a non-loopback engine"),
+    "batch": ("engine.batch.cli", "run a batch job file (scenes x walk variations x outputs) on Dask, in-process"),
+}
 
 EXAMPLES = """\
 examples:
@@ -22,23 +34,20 @@ examples:
   rigless call mesh.list                               any protocol command ...
   rigless call handle.select mesh=arm 'sphere={"center":[0,0,0],"radius":0.1}' --json
 
-Endpoints default to tcp://127.0.0.1:5557 (requests) and :5558 (events), or $RIGLESS_ENDPOINT
+Endpoints default to @requests (requests) and @events (events), or $RIGLESS_ENDPOINT
 and $RIGLESS_EVENTS. The protocol is documented in docs/protocol.md.
-"""
+""".replace("@requests", DEFAULT_ENDPOINT).replace("@events", DEFAULT_EVENTS)
 
 
 def main(argv=None):
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv and argv[0] in ENGINE_SUBCOMMANDS:
+        return importlib.import_module(ENGINE_SUBCOMMANDS[argv[0]][0]).main(argv[0], argv[1:])
     parser = _parser()
     opts = parser.parse_args(argv)
     if opts.command is None:
         parser.print_help()
         return 2
-    if opts.command == "serve":
-        return _serve(opts)
-    if opts.command == "keys":
-        return _keys(opts)
-    if opts.command == "batch":
-        return _batch(opts)
     from clients.python.client import Client, RemoteError
 
     try:
@@ -55,12 +64,13 @@ def _parser():
     parser = argparse.ArgumentParser(prog="rigless", description="Skeleton-free pose editing engine and client.",
                                      epilog=EXAMPLES, formatter_class=argparse.RawDescriptionHelpFormatter)
     common = argparse.ArgumentParser(add_help=False)
-    common.add_argument("--endpoint", default=os.environ.get("RIGLESS_ENDPOINT", "tcp://127.0.0.1:5557"),
-                        help="engine request endpoint")
-    common.add_argument("--events", default=os.environ.get("RIGLESS_EVENTS", "tcp://127.0.0.1:5558"),
-                        help="engine event endpoint")
+    endpoint, events = endpoints()
+    common.add_argument("--endpoint", default=endpoint, help="engine request endpoint")
+    common.add_argument("--events", default=events, help="engine event endpoint")
     common.add_argument("--timeout", type=float, default=60.0, help="seconds to wait for a reply (default 60)")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name, (_, help) in ENGINE_SUBCOMMANDS.items():
+        sub.add_parser(name, help=help, add_help=False)  # handed to the engine's module before parsing
 
     def add(name, run, help, example):
         p = sub.add_parser(name, help=help, description=f"{help}\n\nexample:\n  {example}",
@@ -68,22 +78,6 @@ def _parser():
                            formatter_class=argparse.RawDescriptionHelpFormatter)
         p.set_defaults(run=run)
         return p
-
-    p = add("serve", None, "run the engine", "rigless serve --state ./state --workspace .")
-    p.add_argument("--endpoint", default="tcp://127.0.0.1:5557", help="request socket (ROUTER)")
-    p.add_argument("--events", default="tcp://127.0.0.1:5558", help="event socket (PUB)")
-    p.add_argument("--state", help="directory for the journal and snapshots (durable state)")
-    p.add_argument("--workspace", default=".", help="root that every file path must stay inside")
-    p.add_argument("--plugins", action="append", metavar="DIR",
-                   help="a directory of plugin modules/packages (repeatable); see docs/plugins.md")
-    p.add_argument("--max-message", type=int, default=256 << 20, help="largest request in bytes")
-    p.add_argument("--max-vertices", type=int, default=2_000_000, help="largest mesh")
-    p.add_argument("--max-jobs", type=int, default=4, help="queued + running jobs allowed")
-    p.add_argument("--curve-secret", help="server .key_secret from `rigless keys` (needed off loopback)")
-    p.add_argument("--curve-clients", help="directory of admitted client .key files")
-
-    p = add("keys", None, "generate CURVE key pairs for a non-loopback engine", "rigless keys ./keys")
-    p.add_argument("directory")
 
     p = add("call", _call, "send any protocol command with key=value arguments (values are JSON)",
             "rigless call deform mesh=arm 'transforms={\"hand\": [[1,0,0,0],[0,1,0,0],[0,0,1,0.1],[0,0,0,1]]}'")
@@ -150,58 +144,10 @@ def _parser():
     p.add_argument("path")
     p.add_argument("--meshes", help="comma-separated mesh names (default all)")
 
-    p = add("batch", None, "run a batch job file (scenes x walk variations x outputs) on Dask, in-process",
-            "rigless batch walks.toml --out out/walks --scheduler tcp://farm:8786")
-    p.add_argument("jobfile", help="job file (.toml or .json), see docs/batch.md")
-    p.add_argument("--out", help="output directory (default: the job file's 'out')")
-    p.add_argument("--workspace", help="root the job's paths must stay inside (default: the job file's directory)")
-    p.add_argument("--scheduler", help="Dask scheduler address, e.g. tcp://host:8786 (default: a LocalCluster)")
-    p.add_argument("--workers", type=int, help="LocalCluster worker processes (default: the machine's cores)")
     return parser
 
 
 # -- subcommands -------------------------------------------------------------------------
-
-def _serve(opts):
-    from engine.server import Config, serve  # the engine (scipy, ...) loads only here
-
-    return serve(Config(endpoint=opts.endpoint, events=opts.events, state=opts.state,
-                        workspace=opts.workspace, plugins=opts.plugins, max_message=opts.max_message,
-                        max_vertices=opts.max_vertices, max_jobs=opts.max_jobs,
-                        curve_secret=opts.curve_secret, curve_clients=opts.curve_clients))
-
-
-def _keys(opts):
-    from engine.security import generate_keys
-
-    paths = generate_keys(opts.directory)
-    print(f"server: --curve-secret {paths['server_secret']} --curve-clients {paths['clients_dir']}")
-    print(f"client: server public key {paths['server_public']}, client secret {paths['client_secret']}")
-    return 0
-
-
-def _batch(opts):
-    from engine.batch import load_job, run_batch, summary  # the engine and dask load only here
-    from engine.errors import RiglessError
-
-    def bar(done, total, record):
-        failed[0] += record["status"] == "failed"
-        _bar({"progress": done / total, "message": f"{done}/{total} tasks, {failed[0]} failed"})
-
-    failed = [0]
-    try:
-        job = load_job(opts.jobfile, opts.workspace)
-        report = run_batch(job, opts.out, opts.scheduler, opts.workers, progress=bar)
-    except RiglessError as exc:
-        print(f"\nrigless: {exc.code}: {exc.message}", file=sys.stderr)
-        return 1
-    except KeyboardInterrupt:
-        return 130
-    sys.stderr.write("\n")
-    print(summary(report))
-    print(f"reports: {report.json}, {report.csv}")
-    return 1 if report.failed else 0
-
 
 def _call(client, opts):
     result = client.call(opts.cmd, **_key_values(opts.args))

@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """``make demo``: generate a biped, walk it six steps down a slope, export, render and summarise.
 
-Runs with no external data: the character is generated (:mod:`engine.characters`).
+Runs with no external data: the character is generated (:mod:`engine.core.characters`).
 Writes ``out/demo_walk.usda`` and ``out/demo_walk.pc2``, the review video
 ``out/demo_walk.mp4`` and its contact sheet ``out/demo_walk.png`` (plus a bent tube as PLY),
 and prints what it did and how fast.
@@ -14,14 +14,9 @@ from pathlib import Path
 
 import numpy as np
 
-from engine.animation import walk
-from engine.characters import biped
-from engine.deformer import Deformer
-from engine.export import export_pc2, export_usd
-from engine.handles import Handle
-from engine.shapes import tube
+from engine import Deformer, Handle, Transform, biped, export, walk
+from engine.core.shapes import tube
 from engine.render import render_job
-from engine.transforms import Transform
 
 
 def bend_tube(out):
@@ -71,10 +66,10 @@ def main(out_dir="out", steps=6, slope_deg=12.0):
     anim = walk(deformer, "left_foot", "right_foot", steps=steps, slope_deg=slope_deg, root="pelvis",
                 progress=_Bar("walk"))
     walking = time.perf_counter() - start
-    usd = export_usd(out / "demo_walk.usda", c.mesh.faces, anim.vertices, anim.fps)[0]
-    pc2 = export_pc2(out / "demo_walk.pc2", c.mesh.faces, anim.vertices, anim.fps)[0]
+    usd = export(out / "demo_walk.usda", c.mesh.faces, anim.vertices, anim.fps)[0]
+    pc2 = export(out / "demo_walk.pc2", c.mesh.faces, anim.vertices, anim.fps)[0]
     # the feet's constraint targets as balls; handle colouring stays off for long clips, where
-    # it makes Filament on llvmpipe stall (see engine.render_worker)
+    # it makes Filament on llvmpipe stall (see engine.render.worker)
     review = render_job({"faces": c.mesh.faces, "vertices": anim.vertices, "fps": anim.fps, "size": [640, 480],
                          "camera": "three-quarter", "follow": True, "targets": anim.targets,
                          "scene_name": "rigless demo walk",

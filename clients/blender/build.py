@@ -1,8 +1,10 @@
 """Build the installable add-on: ``out/rigless_bridge.zip`` (Blender: Install from Disk).
 
-The zip holds the ``rigless_bridge`` package plus the project's Python client and codec
-(``clients/python/client.py`` and ``codec.py``) as its submodules ``rigless_bridge.client`` and
-``rigless_bridge.codec``, so the add-on needs nothing from the repository.
+The zip holds the ``rigless_bridge`` package plus the project's one Python client and wire
+codec as its submodules (``rigless_bridge.client``, ``.wire``, ``.codec`` and ``.errors``, from
+``clients/python/client.py``, ``engine/wire/__init__.py``, ``engine/wire/codec.py`` and
+``engine/errors.py``), their imports made relative, so the add-on needs nothing from the
+repository.
 
 Usage: ``python clients/blender/build.py [--out PATH]``
 """
@@ -15,23 +17,31 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parents[1]
 PACKAGE = HERE / "rigless_bridge"
-CLIENT = REPO / "clients" / "python"
-#: The one absolute import in the client that must point inside the add-on once bundled.
-CODEC_IMPORT = ("from clients.python.codec import", "from .codec import")
+#: Bundled module name -> (source file, the absolute imports it has and their relative form).
+BUNDLED = {
+    "client.py": (REPO / "clients" / "python" / "client.py",
+                  (("from engine.wire.codec import", "from .codec import"), ("from engine.wire import", "from .wire import"))),
+    "wire.py": (REPO / "engine" / "wire" / "__init__.py", ()),
+    "codec.py": (REPO / "engine" / "wire" / "codec.py", (("from engine.errors import", "from .errors import"),)),
+    "errors.py": (REPO / "engine" / "errors.py", ()),
+}
 
 
 def bundled_client():
     """``{name: source}`` of the client modules as they go into the add-on."""
-    codec = (CLIENT / "codec.py").read_text()
-    client = (CLIENT / "client.py").read_text()
-    if CODEC_IMPORT[0] not in client:
-        raise SystemExit(f"build.py: {CLIENT / 'client.py'} no longer has '{CODEC_IMPORT[0]}'; update build.py")
-    client = client.replace(*CODEC_IMPORT)
-    for name, source in (("client.py", client), ("codec.py", codec)):
-        leftover = [line for line in source.splitlines() if "import" in line and "clients." in line]
+    out = {}
+    for name, (path, rewrites) in BUNDLED.items():
+        source = path.read_text()
+        for absolute, relative in rewrites:
+            if absolute not in source:
+                raise SystemExit(f"build.py: {path} no longer has '{absolute}'; update build.py")
+            source = source.replace(absolute, relative)
+        leftover = [line for line in source.splitlines()
+                    if line.lstrip().startswith(("import ", "from ")) and ("engine" in line or "clients" in line)]
         if leftover:
             raise SystemExit(f"build.py: {name} still imports from the repository: {leftover}")
-    return {"client.py": client, "codec.py": codec}
+        out[name] = source
+    return out
 
 
 def build(out):
@@ -40,7 +50,7 @@ def build(out):
     out.parent.mkdir(parents=True, exist_ok=True)
     with zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as z:
         for path in sorted(PACKAGE.glob("*.py")):
-            if path.name in ("client.py", "codec.py"):
+            if path.name in BUNDLED:
                 raise SystemExit(f"build.py: {path} would shadow the bundled client; remove it")
             z.write(path, f"rigless_bridge/{path.name}")
         for name, source in bundled_client().items():

@@ -1,6 +1,6 @@
 """A small synchronous client for the rigless engine (numpy in, numpy out).
 
-Only numpy, msgpack and pyzmq are needed. One :class:`Client` per thread.
+Only numpy, msgpack and pyzmq are needed (and :mod:`engine.wire`, which needs no more). One :class:`Client` per thread.
 
 Examples
 --------
@@ -15,10 +15,8 @@ import time
 
 import zmq
 
-from clients.python.codec import decode_arrays, pack, unpack
-
-DEFAULT_ENDPOINT = "tcp://127.0.0.1:5557"
-DEFAULT_EVENTS = "tcp://127.0.0.1:5558"
+from engine.wire import DEFAULT_ENDPOINT, DEFAULT_EVENTS
+from engine.wire.codec import decode_arrays, pack, unpack
 FINISHED = ("done", "failed", "cancelled")
 
 

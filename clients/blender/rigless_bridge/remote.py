@@ -22,7 +22,7 @@ def _import_client():
     repo = Path(__file__).resolve().parents[3]
     if importlib.util.find_spec("clients") is None and (repo / "clients" / "python" / "client.py").exists():
         sys.path.append(str(repo))
-    return importlib.import_module("clients.python.client"), importlib.import_module("clients.python.codec")
+    return importlib.import_module("clients.python.client"), importlib.import_module("engine.wire.codec")
 
 
 client, codec = _import_client()

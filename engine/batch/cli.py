@@ -1,0 +1,48 @@
+"""``rigless batch``: run a batch job file on Dask in this process (no engine needed).
+
+The client CLI (:mod:`clients.cli`) hands the subcommand to :func:`main`.
+"""
+
+import argparse
+import sys
+
+HELP = "run a batch job file (scenes x walk variations x outputs) on Dask, in-process"
+
+
+def parser():
+    p = argparse.ArgumentParser(prog="rigless batch", description=HELP,
+                                epilog="example: rigless batch walks.toml --out out/walks --scheduler tcp://farm:8786")
+    p.add_argument("jobfile", help="job file (.toml or .json), see docs/batch.md")
+    p.add_argument("--out", help="output directory (default: the job file's 'out')")
+    p.add_argument("--workspace", help="root the job's paths must stay inside (default: the job file's directory)")
+    p.add_argument("--scheduler", help="Dask scheduler address, e.g. tcp://host:8786 (default: a LocalCluster)")
+    p.add_argument("--workers", type=int, help="LocalCluster worker processes (default: the machine's cores)")
+    return p
+
+
+def main(name, argv):
+    """Run ``rigless batch`` (``name``) with arguments ``argv``; returns the exit status."""
+    from engine.batch import load_job, run_batch, summary
+    from engine.errors import RiglessError
+
+    opts = parser().parse_args(argv)
+    failed = [0]
+
+    def bar(done, total, record):
+        failed[0] += record["status"] == "failed"
+        filled = int(done / total * 30)
+        sys.stderr.write(f"\r[{'#' * filled}{'.' * (30 - filled)}] {done}/{total} tasks, {failed[0]} failed ")
+        sys.stderr.flush()
+
+    try:
+        job = load_job(opts.jobfile, opts.workspace)
+        report = run_batch(job, opts.out, opts.scheduler, opts.workers, progress=bar)
+    except RiglessError as exc:
+        print(f"\nrigless: {exc.code}: {exc.message}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        return 130
+    sys.stderr.write("\n")
+    print(summary(report))
+    print(f"reports: {report.json}, {report.csv}")
+    return 1 if report.failed else 0

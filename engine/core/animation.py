@@ -1,0 +1,182 @@
+"""Animation: drag constraints moved along paths, deformed frame by frame.
+
+Each frame, every constraint has a target. Two ways to reach it:
+
+- ``mode="pose"`` (the paper's method): the drag search finds example-pose weights that
+  bring the constrained handle points to their targets (warm-started from the previous
+  frame, continuity term on, blend order fixed at the first frame), then eq. (4) blends
+  the handle transforms and the deformer deforms. An optional root map (the body's travel
+  along its path) is applied on top of every handle; targets are taken into its frame.
+- ``mode="direct"``: each constrained handle follows its target rigidly (translation plus
+  an optional orientation); an optional root handle follows the root map; every other
+  handle stays at rest and the surface in between follows by Laplacian editing. Needs no
+  example poses.
+"""
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from engine.errors import ArgumentError, Cancelled
+from engine.core.paths import Path
+from engine.core.posespace import DEFAULT_ENERGY, Constraint, DragSearch
+
+MODES = ("pose", "direct")
+#: Frames per second of every animation, walk and export unless told otherwise.
+DEFAULT_FPS = 24.0
+#: Per-frame energy in pose mode: term (2) as for dragging, plus term (4) for continuity.
+ANIMATION_ENERGY = {**DEFAULT_ENERGY, "last": 1e-3}
+
+
+@dataclass
+class Track:
+    """A drag constraint on ``vertex`` of ``handle`` moved along ``path`` from ``start`` to ``end`` seconds."""
+
+    handle: str
+    vertex: int
+    path: Path
+    start: float = 0.0
+    end: float = 1.0
+
+    def target(self, t):
+        span = max(self.end - self.start, 1e-12)
+        return self.path.at((t - self.start) / span)[0]
+
+
+@dataclass
+class Animation:
+    """Frames of a deformed mesh and what drove them.
+
+    ``vertices (N,n,3) float32``; ``times (N,)`` seconds; ``targets``/``points (N,c,3)``:
+    each constraint's target and where its vertex really went; ``weights``: per-frame pose
+    weights (pose mode) or ``None``.
+    """
+
+    vertices: np.ndarray
+    fps: float
+    times: np.ndarray
+    targets: np.ndarray
+    points: np.ndarray
+    mode: str
+    weights: list = None
+    handles: list = field(default_factory=list)
+
+    @property
+    def frames(self):
+        return len(self.vertices)
+
+    @property
+    def errors(self):
+        """``(N,c)`` distance of each constrained vertex from its target, mesh units."""
+        return np.linalg.norm(self.points - self.targets, axis=2)
+
+
+def animate(deformer, tracks, duration, fps=DEFAULT_FPS, mode="pose", library=None, energy=None,
+            progress=None, cancel=None):
+    """Move constraints along their paths and deform every frame.
+
+    Parameters
+    ----------
+    deformer : engine.core.deformer.Deformer
+    tracks : list of Track
+    duration : float
+        Seconds; the animation has ``round(duration * fps) + 1`` frames.
+    fps : float
+    mode : {"pose", "direct"}
+    library : engine.core.poses.PoseLibrary
+        Required in pose mode.
+    energy : dict, optional
+        Drag-search energy terms in pose mode; default :data:`ANIMATION_ENERGY`.
+    progress : callable(fraction, frame, message), optional
+    cancel : callable or threading.Event, optional
+        Checked every frame; when set, raises :class:`Cancelled`.
+    """
+    return prepare(deformer, tracks, duration, fps, mode, library, energy)(progress, cancel)
+
+
+def prepare(deformer, tracks, duration, fps=DEFAULT_FPS, mode="pose", library=None, energy=None):
+    """Check everything :func:`animate` would, then return ``run(progress, cancel) -> Animation``.
+
+    Lets a caller (the engine's job system) refuse bad arguments before queuing the work.
+    """
+    if not tracks:
+        raise ArgumentError("an animation needs at least one track", code="animation_no_tracks")
+    times = frame_times(duration, fps)
+    driver = Driver(deformer, [t.handle for t in tracks], [t.vertex for t in tracks], mode, library, energy)
+    targets = np.array([[tr.target(t) for tr in tracks] for t in times])
+    return lambda progress=None, cancel=None: driver.run(times, fps, targets, None, None, progress, cancel)
+
+
+class Driver:
+    """Per-frame constraint solving and deformation shared by :func:`animate` and :func:`engine.core.gait.walk`."""
+
+    def __init__(self, deformer, handles, vertices, mode, library, energy, root_handle=None):
+        if mode not in MODES:
+            raise ArgumentError(f"mode must be one of {MODES}, got {mode!r}", code="animation_bad_mode")
+        by_name = {h.name: h for h in deformer.handles}
+        for name in handles + ([root_handle] if root_handle else []):
+            if name not in by_name:
+                raise ArgumentError(f"no handle named '{name}'; handles are {sorted(by_name)}",
+                                    code="unknown_handle")
+        if mode == "pose" and (library is None or not len(library)):
+            raise ArgumentError("pose mode needs example poses; use mode='direct' without them",
+                                code="pose_library_empty")
+        self.deformer, self.mode, self.library = deformer, mode, library
+        self.handles, self.root_handle = list(handles), root_handle
+        self.vertices = np.array([int(v) for v in vertices])
+        for name, v in zip(self.handles, self.vertices):
+            if v not in set(by_name[name].vertices.tolist()):
+                raise ArgumentError(f"vertex {v} is not in handle '{name}'", code="constraint_vertex_not_in_handle")
+        self.rest_points = deformer.mesh.vertices[self.vertices]
+        self.energy = ANIMATION_ENERGY if energy is None else energy
+        self.search = DragSearch(library, deformer.mesh.vertices, deformer.handles) if mode == "pose" else None
+
+    def run(self, times, fps, targets, rotations, roots, progress, cancel):
+        """Deform every frame; ``targets (N,c,3)``, ``rotations (N,c,3,3)`` or None, ``roots (N,4,4)`` or None."""
+        N, n = len(times), self.deformer.mesh.n_vertices
+        frames = np.empty((N, n, 3), dtype=np.float32)
+        points = np.empty_like(targets)
+        weights_log = [] if self.mode == "pose" else None
+        weights, order = {}, None
+        for f in range(N):
+            if cancel is not None and (cancel.is_set() if hasattr(cancel, "is_set") else cancel()):
+                raise Cancelled(f"cancelled at frame {f} of {N}")
+            root = np.eye(4) if roots is None else roots[f]
+            if self.mode == "direct":
+                transforms = self._direct(targets[f], None if rotations is None else rotations[f], root)
+            else:
+                transforms, weights, order = self._pose(targets[f], root, weights, order)
+                weights_log.append(weights)
+            P = self.deformer.deform(transforms)
+            frames[f] = P
+            points[f] = P[self.vertices]
+            if progress is not None:
+                progress((f + 1) / N, f, f"frame {f + 1}/{N}")
+        return Animation(frames, fps, times, targets, points, self.mode, weights_log, self.handles)
+
+    def _direct(self, targets, rotations, root):
+        transforms = {}
+        for i, (name, p, target) in enumerate(zip(self.handles, self.rest_points, targets)):
+            R = np.eye(3) if rotations is None else rotations[i]
+            M = np.eye(4)
+            M[:3, :3], M[:3, 3] = R, target - R @ p
+            transforms[name] = M
+        if self.root_handle:
+            transforms[self.root_handle] = root
+        return transforms
+
+    def _pose(self, targets, root, weights, order):
+        inverse = np.linalg.inv(root)
+        local = targets @ inverse[:3, :3].T + inverse[:3, 3]
+        constraints = [Constraint(h, x, vertex=int(v)) for h, v, x in zip(self.handles, self.vertices, local)]
+        r = self.search.solve(constraints, energy=self.energy, mode="converge", start=weights,
+                              last=weights, order=order, max_passes=8)
+        blended = self.library.blend(r.weights, r.order)
+        transforms = {h.name: root @ blended.get(h.name, np.eye(4)) for h in self.deformer.handles}
+        return transforms, r.weights, r.order
+
+
+def frame_times(duration, fps):
+    if not np.isfinite(duration) or duration <= 0 or not np.isfinite(fps) or fps <= 0:
+        raise ArgumentError("duration and fps must be positive", code="animation_bad_timing")
+    return np.arange(int(round(duration * fps)) + 1) / fps

@@ -1,0 +1,122 @@
+"""Checked values: the one place where user input becomes arrays and numbers, or coded errors.
+
+Every function takes ``what`` (the name the message uses) and the error class and code to
+raise, so each caller keeps its own code (``selection_bad_point``, ``pose_bad_transform``, ...)
+while the checking itself is written once. None of them accepts booleans as numbers, NaN
+or infinity.
+
+Examples
+--------
+>>> vector([1, 2, 3], "center")
+array([1., 2., 3.])
+>>> scalar(2, "radius", positive=True)
+2.0
+>>> options({"steps": 4}, lambda deformer, steps=1: None, exclude={"deformer"}, what="walk")
+{'steps': 4}
+"""
+
+import inspect
+import math
+
+import numpy as np
+
+from engine.errors import ArgumentError
+
+
+def array(value, what, shape=None, error=ArgumentError, code=None):
+    """``value`` as a finite float64 array, shape-checked (``shape`` uses ``None`` for any length)."""
+    try:
+        a = np.array(value, dtype=np.float64)
+    except (TypeError, ValueError, OverflowError) as exc:
+        raise error(f"{what} must be numbers, got {_show(value)}", code=code) from exc
+    if shape is not None and (a.ndim != len(shape) or any(s is not None and s != d for s, d in zip(shape, a.shape))):
+        want = "(" + ",".join("n" if s is None else str(s) for s in shape) + ")"
+        raise error(f"{what} must have shape {want}, got {a.shape}", code=code)
+    if not np.isfinite(a).all():
+        raise error(f"{what} has NaN or infinite values", code=code)
+    return a
+
+
+def vector(value, what, error=ArgumentError, code=None, size=3):
+    """``value`` as a finite ``(size,) float64`` vector."""
+    if isinstance(value, (str, bytes, dict)):
+        raise error(f"{what} must be {size} numbers, got {_show(value)}", code=code)
+    return array(value, what, (size,), error, code)
+
+
+def unit_vector(value, what, error=ArgumentError, code=None):
+    """``value`` as a finite, non-zero 3-vector scaled to length 1."""
+    v = vector(value, what, error, code)
+    norm = float(np.linalg.norm(v))
+    if norm < 1e-12:
+        raise error(f"{what} must be a non-zero 3-vector", code=code)
+    return v / norm
+
+
+def scalar(value, what, error=ArgumentError, code=None, positive=False, minimum=None,
+           maximum=None, integer=False):
+    """``value`` as a finite float (``int`` with ``integer``) within the given bounds."""
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        try:
+            if isinstance(value, (bool, str, bytes)) or value is None:
+                raise TypeError
+            value = float(value)
+        except (TypeError, ValueError):
+            raise error(f"{what} must be a number, got {_show(value)}", code=code) from None
+    if not math.isfinite(value):
+        raise error(f"{what} must be finite, got {value}", code=code)
+    if integer and value != int(value):
+        raise error(f"{what} must be an integer, got {value}", code=code)
+    if positive and value <= 0:
+        raise error(f"{what} must be positive, got {value}", code=code)
+    if minimum is not None and value < minimum:
+        raise error(f"{what} must be at least {minimum}, got {value}", code=code)
+    if maximum is not None and value > maximum:
+        raise error(f"{what} must be at most {maximum}, got {value}", code=code)
+    return int(value) if integer else float(value)
+
+
+def number_map(values, what, error=ArgumentError, code=None, known=None, minimum=None):
+    """``values`` as ``{name: finite float}``; names must be in ``known`` when it is given."""
+    if not isinstance(values, dict):
+        raise error(f"{what} must be a map of names to numbers, got {_show(values)}", code=code)
+    out = {}
+    for name, value in values.items():
+        if not isinstance(name, str) or (known is not None and name not in known):
+            raise error(f"{what}: unknown name {name!r}" + (f"; names are {sorted(known)}" if known else ""),
+                        code=code)
+        out[name] = scalar(value, f"{what}['{name}']", error, code, minimum=minimum)
+    return out
+
+
+def options(given, fn, exclude=(), what=None, error=ArgumentError, code=None):
+    """The keyword arguments in ``given`` that ``fn`` accepts, refusing any it does not.
+
+    Parameters
+    ----------
+    given : dict
+    fn : callable
+        Its keyword parameters, less ``exclude``, are what may be given.
+    exclude : iterable of str
+        Parameters the caller supplies itself (a deformer, callbacks).
+    what : str, optional
+        How messages name ``fn``; default its ``__name__``.
+    """
+    accepted = set(inspect.signature(fn).parameters) - set(exclude)
+    unknown = sorted(set(given) - accepted)
+    if unknown:
+        raise error(f"{what or fn.__name__} does not take {unknown}; it takes {sorted(accepted)}", code=code)
+    return dict(given)
+
+
+def bind(fn, what, *args, error=ArgumentError, code=None, **kwargs):
+    """Raise a coded error unless ``fn(*args, **kwargs)`` would bind to ``fn``'s signature."""
+    try:
+        inspect.signature(fn).bind(*args, **kwargs)
+    except TypeError as exc:
+        raise error(f"{what}: {exc}", code=code) from None
+
+
+def _show(value):
+    text = repr(value)
+    return text if len(text) <= 40 else text[:37] + "..."

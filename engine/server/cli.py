@@ -1,0 +1,56 @@
+"""``rigless serve`` and ``rigless keys``: the engine's own subcommands.
+
+The client CLI (:mod:`clients.cli`) hands these to :func:`main` without importing anything
+else of the engine, so client subcommands stay fast.
+"""
+
+import argparse
+import sys
+
+from engine.server.context import MAX_JOBS, MAX_MESSAGE, MAX_VERTICES
+from engine.wire import DEFAULT_ENDPOINT, DEFAULT_EVENTS
+
+#: Subcommand -> one-line help, as ``rigless --help`` lists them.
+SUBCOMMANDS = {"serve": "run the engine", "keys": "generate CURVE key pairs for a non-loopback engine"}
+
+
+def parser(name):
+    """The argument parser of subcommand ``name`` (``serve`` or ``keys``)."""
+    p = argparse.ArgumentParser(prog=f"rigless {name}", description=SUBCOMMANDS[name])
+    if name == "keys":
+        p.add_argument("directory", help="where to write server and client key pairs")
+        return p
+    p.add_argument("--endpoint", default=DEFAULT_ENDPOINT, help="request socket (ROUTER)")
+    p.add_argument("--events", default=DEFAULT_EVENTS, help="event socket (PUB)")
+    p.add_argument("--state", help="directory for the journal and snapshots (durable state)")
+    p.add_argument("--workspace", default=".", help="root that every file path must stay inside")
+    p.add_argument("--plugins", action="append", metavar="DIR",
+                   help="a directory of plugin modules/packages (repeatable); see docs/plugins.md")
+    p.add_argument("--max-message", type=int, default=MAX_MESSAGE, help="largest request in bytes")
+    p.add_argument("--max-vertices", type=int, default=MAX_VERTICES, help="largest mesh")
+    p.add_argument("--max-jobs", type=int, default=MAX_JOBS, help="queued + running jobs allowed")
+    p.add_argument("--curve-secret", help="server .key_secret from `rigless keys` (needed off loopback)")
+    p.add_argument("--curve-clients", help="directory of admitted client .key files")
+    return p
+
+
+def main(name, argv):
+    """Run subcommand ``name`` with arguments ``argv``; returns the exit status."""
+    opts = parser(name).parse_args(argv)
+    if name == "keys":
+        from engine.server.security import generate_keys
+
+        paths = generate_keys(opts.directory)
+        print(f"server: --curve-secret {paths['server_secret']} --curve-clients {paths['clients_dir']}")
+        print(f"client: server public key {paths['server_public']}, client secret {paths['client_secret']}")
+        return 0
+    from engine.server.server import Config, serve
+
+    return serve(Config(endpoint=opts.endpoint, events=opts.events, state=opts.state,
+                        workspace=opts.workspace, plugins=opts.plugins, max_message=opts.max_message,
+                        max_vertices=opts.max_vertices, max_jobs=opts.max_jobs,
+                        curve_secret=opts.curve_secret, curve_clients=opts.curve_clients))
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1], sys.argv[2:]))

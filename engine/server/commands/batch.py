@@ -1,0 +1,28 @@
+"""The ``batch`` command: run a batch job file (``docs/batch.md``) on Dask as an engine job.
+
+The job file is read and checked before the job is queued, so a bad file fails at once with
+a coded error. Progress (tasks finished out of all tasks) goes out on ``job.<id>``; the result
+is the batch report without per-frame data.
+"""
+
+from engine import batch
+from engine.server.commands.table import command
+
+
+@command("batch")
+def run(ctx, args):
+    """``path`` (job file), ``out?``, ``scheduler?`` (``tcp://host:8786``), ``workers?``."""
+    job = batch.load_job(ctx.workspace.resolve(args.str("path")), ctx.workspace)
+    out = ctx.workspace.resolve(args.str("out")) if "out" in args else None
+    scheduler = args.str("scheduler", None)
+    workers = args.number("workers", None, integer=True, positive=True)
+
+    def work(progress, cancelled):
+        def report(done, total, record):
+            progress(done / total, message=f"{done}/{total} tasks ({record['scene']}/{record['key']}: "
+                                           f"{record['status']})")
+
+        result = batch.run_batch(job, out, scheduler, workers, progress=report, cancelled=cancelled)
+        return result.to_dict()
+
+    return {"job": ctx.jobs.submit("batch", work).id}

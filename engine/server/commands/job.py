@@ -1,0 +1,187 @@
+"""Job commands: ``animate``, ``walk`` and ``render`` start jobs; ``job.*`` inspect and stop them.
+
+Arguments are checked before the job is queued, so a bad request fails at once with a coded
+error instead of producing a failed job. A job works on the deformer (and library) of the
+moment it was started; later edits do not affect it.
+"""
+
+import numpy as np
+
+from engine.core import checks
+from engine.core.animation import DEFAULT_FPS, Track, prepare
+from engine.core.gait import walk as walk_cycle
+from engine.core.paths import Path
+from engine.errors import ArgumentError, Cancelled, RiglessError
+from engine.render import render_job
+from engine.server.commands.pose import checked_weights
+from engine.server.commands.table import command
+from engine.server.protocol import Args
+from engine.wire.codec import decode_arrays
+
+
+@command("animate")
+def animate(ctx, args):
+    """Deform a sequence of frames: transform maps, pose-weight maps, or constraint tracks."""
+    entry = ctx.state.entry(args.str("mesh"))
+    deformer = entry.deformer()
+    fps = args.number("fps", DEFAULT_FPS, positive=True)
+    if "tracks" in args:
+        return {"job": _track_job(ctx, entry, deformer, args, fps).id}
+    if "frames" in args:
+        frames = [Args({"t": f}).array_map("t") for f in args.list("frames")]
+    elif "weights" in args:
+        lib = entry.library()
+        frames = [lib.blend(checked_weights(Args({"w": w}).map("w"))) for w in args.list("weights")]
+    else:
+        raise ArgumentError("animate needs 'frames' (transform maps), 'weights' (pose-weight maps) "
+                            "or 'tracks' (constraints on paths)", code="missing_argument")
+    if not frames:
+        raise ArgumentError("animate needs at least one frame")
+    for transforms in frames:
+        deformer.stack(transforms)  # raises the coded transform error now, not inside the job
+
+    def work(progress, cancelled):
+        out = np.empty((len(frames), deformer.mesh.n_vertices, 3))
+        for k, transforms in enumerate(frames):
+            if cancelled():
+                raise Cancelled(f"cancelled at frame {k} of {len(frames)}")
+            out[k] = deformer.deform(transforms)
+            progress((k + 1) / len(frames), frame=k, message=f"frame {k + 1}/{len(frames)}")
+        return {"frames": len(frames), "fps": fps, "vertices": out}
+
+    return {"job": ctx.jobs.submit("animate", work).id}
+
+
+def _track_job(ctx, entry, deformer, args, fps):
+    """``tracks: [{handle, vertex, path: {points (k,3), kind?, ease?}, start?, end?}]``, ``duration``."""
+    tracks = []
+    for k, spec in enumerate(args.list("tracks")):
+        track = Args(spec) if isinstance(spec, dict) else None
+        if track is None:
+            raise ArgumentError(f"tracks[{k}] must be a map {{handle, vertex, path, start?, end?}}")
+        path = track.sub("path")
+        tracks.append(Track(track.str("handle"), track.number("vertex", integer=True),
+                            Path(path.array("points", (None, 3)), path.str("kind", "polyline"),
+                                 path.str("ease", "none")),
+                            track.number("start", 0.0), track.number("end", 1.0)))
+    duration = args.number("duration", max(t.end for t in tracks), positive=True)
+    mode = args.str("mode", "pose")
+    run = prepare(deformer, tracks, duration, fps, mode=mode, library=entry.library() if mode == "pose" else None,
+                  energy=args.map("energy", None))
+
+    def work(progress, cancelled):
+        result = run(progress, cancelled)
+        return {"frames": result.frames, "fps": fps, "vertices": result.vertices,
+                "errors": result.errors, "weights": result.weights}
+
+    return ctx.jobs.submit("animate", work)
+
+
+@command("walk")
+def walk(ctx, args):
+    """A walk cycle; arguments beyond the contract's are passed to :func:`engine.core.gait.walk`."""
+    entry = ctx.state.entry(args.str("mesh"))
+    for foot in ("left_foot", "right_foot"):
+        if args.str(foot) not in entry.handles:
+            raise RiglessError(f"'{foot}': mesh has no handle '{args.str(foot)}'", code="unknown_handle")
+    given = {k: v for k, v in decode_arrays(args.values).items() if k not in ("mesh", "precision")}
+    options = checks.options(given, walk_cycle, exclude={"deformer", "ground", "library", "progress", "cancel"})
+    options["steps"] = args.number("steps", integer=True, positive=True)
+    if "step_length" in args:
+        options["step_length"] = args.number("step_length", positive=True)
+    options["slope_deg"] = args.number("slope_deg", 0.0)
+    deformer = entry.deformer()
+    if options.get("mode") == "pose":
+        options["library"] = entry.library()
+
+    def work(progress, cancelled):
+        result = walk_cycle(deformer, progress=progress, cancel=cancelled, **options)
+        return {"frames": int(result.frames), "fps": float(result.fps), "vertices": result.vertices,
+                "max_foot_slide": float(result.max_foot_slide),
+                "max_foot_error": float(result.max_foot_error)}
+
+    return {"job": ctx.jobs.submit("walk", work).id}
+
+
+#: Output kinds of ``render`` and the workspace paths they take.
+RENDER_OUTPUTS = ("png", "png_sequence", "mp4", "contact_sheet")
+#: Renderer options a request may pass through unchanged (see :mod:`engine.render.review`).
+RENDER_OPTIONS = ("size", "fps", "camera", "up", "fov", "follow", "turntable", "color", "background",
+                  "ground", "targets", "paths", "scene_name", "burn_in", "contact_frames",
+                  "contact_columns", "frame_timeout")
+
+
+@command("render")
+def render(ctx, args):
+    """Render a mesh (its deformed state, a pose blend, or every frame of a finished job) to files.
+
+    ``mesh``; frames from ``job`` (an animate/walk job id), ``weights`` (a pose blend) or the
+    last deformed state; ``outputs: {png?, png_sequence?, mp4?, contact_sheet?}`` workspace
+    paths; ``handles?`` (default true) colours the handles by rigidity; renderer options
+    as in :mod:`engine.render.review`.
+    """
+    entry = ctx.state.entry(args.str("mesh"))
+    if "job" in args:
+        source = ctx.jobs.get(args.str("job"))
+        if source.state != "done" or "vertices" not in (source.result or {}):
+            raise RiglessError(f"job '{source.id}' has no finished frames to render ({source.state})",
+                               code="job_not_done")
+        frames = source.result["vertices"]
+    elif "weights" in args:
+        frames = entry.deformer().deform(entry.library().blend(checked_weights(args.map("weights"))))
+    else:
+        frames = entry.last if entry.last is not None else entry.mesh.vertices
+    outputs = args.map("outputs")
+    unknown = sorted(set(outputs) - set(RENDER_OUTPUTS))
+    if not outputs or unknown:
+        raise ArgumentError(f"outputs must map some of {list(RENDER_OUTPUTS)} to workspace paths",
+                            code="render_no_outputs")
+    resolved = {}
+    for kind, path in outputs.items():
+        if not isinstance(path, str):
+            raise ArgumentError(f"outputs.{kind} must be a path")
+        resolved[kind] = str(ctx.workspace.resolve(path))
+    spec = {k: decode_arrays(args.values[k]) for k in RENDER_OPTIONS if k in args}
+    spec.update(faces=entry.mesh.faces, vertices=frames, outputs=resolved)
+    spec.setdefault("scene_name", entry.mesh.name or args.str("mesh"))
+    if args.bool("handles", True):
+        spec["handles"] = [{"name": h.name, "vertices": h.vertices, "weights": h.weights}
+                           for h in entry.handles.values()]
+
+    def work(progress, cancelled):
+        result = render_job(spec, progress=progress, cancelled=cancelled)
+        result["outputs"] = {k: ctx.workspace.relative(v) for k, v in result["outputs"].items()}
+        return result
+
+    return {"job": ctx.jobs.submit("render", work).id}
+
+
+@command("job.status")
+def job_status(ctx, args):
+    return ctx.jobs.get(args.str("job")).status()
+
+
+@command("job.result")
+def job_result(ctx, args):
+    job = ctx.jobs.get(args.str("job"))
+    if job.state == "failed":
+        raise RiglessError(job.error["message"], code=job.error["code"])
+    if job.state == "cancelled":
+        raise RiglessError(f"job '{job.id}' was cancelled", code="job_cancelled")
+    if job.state != "done":
+        raise RiglessError(f"job '{job.id}' is {job.state} ({job.progress:.0%}); poll job.status "
+                           f"or listen on topic job.{job.id}", code="job_not_done")
+    if args.bool("vertices", True):
+        return job.result
+    return {k: v for k, v in job.result.items() if k != "vertices"}
+
+
+@command("job.cancel")
+def job_cancel(ctx, args):
+    job = ctx.jobs.cancel(args.str("job"))
+    return {"job": job.id, "state": job.state}
+
+
+@command("job.list")
+def job_list(ctx, args):
+    return {"jobs": ctx.jobs.list()}

@@ -1,0 +1,143 @@
+"""Commands on meshes, handles and plain deformation: ``mesh.*``, ``handle.*``, ``deform``."""
+
+from engine.wire.codec import decode_arrays
+from engine.core import brush, selection
+from engine.server.commands.table import command
+from engine.errors import HandleError, RiglessError
+from engine.core.mesh import Mesh
+from engine.server.state import mesh_op
+
+
+@command("mesh.load", mutates=True)
+def mesh_load(ctx, args):
+    name, path = args.str("mesh"), ctx.workspace.resolve(args.str("path"))
+    mesh = Mesh.load(path, name=name)
+    return _put_mesh(ctx, args, name, mesh, source=ctx.workspace.relative(path))
+
+
+@command("mesh.upload", mutates=True)
+def mesh_upload(ctx, args):
+    name = args.str("mesh")
+    vertices = args.array("vertices", (None, 3))
+    _check_size(ctx, len(vertices))
+    faces = args.array("faces", (None, 3), integer=True)
+    return _put_mesh(ctx, args, name, Mesh(vertices, faces, name=name))
+
+
+@command("mesh.get")
+def mesh_get(ctx, args):
+    entry = ctx.state.entry(args.str("mesh"))
+    deformed = args.bool("deformed", True) and entry.last is not None
+    return {"vertices": entry.last if deformed else entry.mesh.vertices, "faces": entry.mesh.faces}
+
+
+@command("mesh.list")
+def mesh_list(ctx, args):
+    return {"meshes": [{"mesh": name, "vertices": e.mesh.n_vertices, "faces": len(e.mesh.faces),
+                        "handles": list(e.handles), "poses": e.poses.names if e.poses else [],
+                        "source": e.source}
+                       for name, e in ctx.state.meshes.items()]}
+
+
+@command("mesh.delete", mutates=True)
+def mesh_delete(ctx, args):
+    name = args.str("mesh")
+    ctx.state.commit({"op": "mesh.delete", "mesh": name})
+    return {"mesh": name}
+
+
+@command("handle.set", mutates=True)
+def handle_set(ctx, args):
+    entry = ctx.state.entry(args.str("mesh"))
+    name = args.str("handle")
+    ids = args.array("vertices", (None,), integer=True)
+    spec = {"name": name, "vertices": ids.tolist()}
+    if "weights" in args:
+        spec["weights"] = args.array("weights", (len(ids),)).tolist()
+    if "center" in args:
+        spec["center"] = args.array("center", (3,)).tolist()
+    _check_ids(ids, entry.mesh.n_vertices, "vertices")
+    ctx.state.commit({"op": "handle.put", "mesh": args.str("mesh"), "handle": spec})
+    return {"handle": name, "vertices": len(ids)}
+
+
+@command("handle.select")
+def handle_select(ctx, args):
+    return {"vertices": select(ctx.state.entry(args.str("mesh")).mesh, args)}
+
+
+@command("handle.list")
+def handle_list(ctx, args):
+    entry = ctx.state.entry(args.str("mesh"))
+    centers = entry.centers
+    return {"handles": [{"handle": name, "vertices": len(h.vertices), "center": centers[name]}
+                        for name, h in entry.handles.items()]}
+
+
+@command("handle.delete", mutates=True)
+def handle_delete(ctx, args):
+    name = args.str("handle")
+    ctx.state.commit({"op": "handle.delete", "mesh": args.str("mesh"), "handle": name})
+    return {"handle": name}
+
+
+@command("deform")
+def deform(ctx, args):
+    entry = ctx.state.entry(args.str("mesh"))
+    entry.last = entry.deformer().deform(args.array_map("transforms"))
+    return {"vertices": entry.last}
+
+
+def select(mesh, args):
+    """Vertex ids ``(k,) int64`` chosen by the selection rule in ``args`` (an :class:`Args`).
+
+    The rule is the request's rule keys (``sphere``, ``box``, ``oriented_box``,
+    ``screen_box``, ``component``, ``weights``, ``vertices``, ``grow``/``shrink`` + ``of``,
+    ``op`` + ``of``), evaluated by :func:`engine.core.selection.select`; an empty result is
+    ``selection_empty``.
+    """
+    return selection.select(mesh, rule_of(args))
+
+
+def rule_of(args):
+    """The selection rule held by request ``args``, with array maps decoded."""
+    rule = {k: decode_arrays(v) for k, v in args.values.items() if k in selection.RULE_KEYS}
+    if not rule:
+        raise RiglessError(f"give a selection rule: one of {sorted(selection.RULE_KEYS)}", code="bad_argument")
+    return rule
+
+
+@command("handle.paint", mutates=True)
+def handle_paint(ctx, args):
+    """One rigidity brush stroke on a handle (created if new); see :func:`engine.core.brush.paint`."""
+    entry = ctx.state.entry(args.str("mesh"))
+    name = args.str("handle")
+    at = args.raw("at")
+    at = int(args.number("at", integer=True)) if isinstance(at, (int, float)) else args.array("at", (3,))
+    painted = brush.paint(entry.mesh, entry.handles.get(name, name), at, args.number("radius"),
+                          value=args.number("value", 1.0), falloff=args.str("falloff", "smooth"),
+                          mode=args.str("mode", "set"), geodesics=entry.geodesics())
+    ctx.state.commit({"op": "handle.put", "mesh": args.str("mesh"), "handle": painted.to_dict()})
+    return {"handle": name, "vertices": len(painted.vertices),
+            "weights": {"min": float(painted.weights.min()), "max": float(painted.weights.max())}}
+
+
+def _put_mesh(ctx, args, name, mesh, source=None):
+    _check_size(ctx, mesh.n_vertices)
+    op = mesh_op(name, mesh, source, args.bool("pin_unconstrained", False))
+    ctx.state.commit(op)
+    return {"mesh": name, "vertices": mesh.n_vertices, "faces": len(mesh.faces),
+            "report": mesh.report.to_dict()}
+
+
+def _check_size(ctx, n):
+    if n > ctx.limits.max_vertices:
+        raise RiglessError(f"{n} vertices is more than this engine's limit of {ctx.limits.max_vertices} "
+                           "(see --max-vertices)", code="too_many_vertices")
+
+
+def _check_ids(ids, n, what):
+    bad = (ids < 0) | (ids >= n)
+    if bad.any():
+        raise HandleError(f"'{what}': vertex {int(ids[bad][0])} is out of range (the mesh has {n} vertices)",
+                          code="handle_vertex_out_of_range")

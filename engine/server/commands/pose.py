@@ -1,0 +1,131 @@
+"""Commands on example poses: ``pose.*`` (create, step, undo, list, delete, blend) and ``drag``.
+
+The pose library itself is :mod:`engine.core.poses` and the drag search :mod:`engine.core.posespace`.
+Each change commits the
+whole library as one ``poses.put`` op, so a pose is durable as soon as its reply arrives.
+"""
+
+from engine.server.commands.table import command
+from engine.core import checks
+from engine.errors import ArgumentError
+from engine.core.posespace import ENERGY_TERMS, Constraint, DragSearch
+from engine.server.protocol import Args
+
+
+@command("pose.create", mutates=True)
+def pose_create(ctx, args):
+    entry, name = ctx.state.entry(args.str("mesh")), args.str("pose")
+    lib = entry.library()
+    lib.create(name)
+    _commit(ctx, args, lib)
+    return {"pose": name, "poses": lib.names}
+
+
+@command("pose.step", mutates=True)
+def pose_step(ctx, args):
+    entry, name = ctx.state.entry(args.str("mesh")), args.str("pose")
+    handles = args.names("handles")
+    rotate = None
+    if "rotate" in args:
+        spec = args.sub("rotate")
+        rotate = {"axis": spec.array("axis", (3,)).tolist(), "angle": spec.number("angle")}
+        if "center" in spec:
+            rotate["center"] = spec.array("center", (3,)).tolist()
+    translate = args.array("translate", (3,)).tolist() if "translate" in args else None
+    if rotate is None and translate is None:
+        raise ArgumentError("pose.step needs 'rotate', 'translate' or both", code="missing_argument")
+    lib = entry.library()
+    lib.step(name, handles, rotate=rotate, translate=translate)
+    _commit(ctx, args, lib)
+    return {"pose": name}
+
+
+@command("pose.undo", mutates=True)
+def pose_undo(ctx, args):
+    return _edit(ctx, args, "undo")
+
+
+@command("pose.list")
+def pose_list(ctx, args):
+    return {"poses": ctx.state.entry(args.str("mesh")).library().names}
+
+
+@command("pose.delete", mutates=True)
+def pose_delete(ctx, args):
+    return _edit(ctx, args, "delete")
+
+
+def _edit(ctx, args, method):
+    """Apply ``PoseLibrary.<method>(pose)`` and commit the library."""
+    name = args.str("pose")
+    lib = ctx.state.entry(args.str("mesh")).library()
+    getattr(lib, method)(name)
+    _commit(ctx, args, lib)
+    return {"pose": name}
+
+
+@command("pose.blend")
+def pose_blend(ctx, args):
+    entry = ctx.state.entry(args.str("mesh"))
+    weights = checked_weights(args.map("weights"))
+    order = args.names("order", None)
+    transforms = entry.library().blend(weights, order=order)
+    entry.last = entry.deformer().deform(transforms)
+    return {"vertices": entry.last}
+
+
+@command("drag")
+def drag(ctx, args):
+    entry = ctx.state.entry(args.str("mesh"))
+    lib = entry.library()
+    constraints = [_constraint(c, entry.mesh.n_vertices, k)
+                   for k, c in enumerate(args.list("constraints"))]
+    if not constraints:
+        raise ArgumentError("drag needs at least one constraint", code="bad_argument")
+    energy, extra_terms = _energy(ctx, args.map("energy")) if "energy" in args else (None, None)
+    mode = args.str("mode", "step")
+    if mode not in ("step", "converge"):
+        raise ArgumentError(f"mode must be 'step' or 'converge', got {mode!r}")
+    order = args.names("order", None)
+    if entry.search is None or entry.search[0] is not lib:
+        entry.search = (lib, DragSearch(lib, entry.mesh.vertices, entry.handles))
+    result = entry.search[1].solve(constraints, energy=energy, mode=mode, start=entry.weights, order=order,
+                                   extra_terms=extra_terms)
+    entry.weights = dict(result.weights)
+    entry.last = entry.deformer().deform(lib.blend(entry.weights, order=result.order))
+    return {"weights": entry.weights, "order": result.order, "error": float(result.error),
+            "reached": bool(result.reached), "vertices": entry.last}
+
+
+def _energy(ctx, spec):
+    """``(built-in term weights, plugin terms or None)`` from a drag's ``energy`` map.
+
+    Built-in terms (``sum``, ``one_minus_sum``, ``example``, ``last``) take a number; any
+    other name is a plugin energy term and takes a map of its parameters.
+    """
+    builtin = checked_weights({k: v for k, v in spec.items() if k in ENERGY_TERMS})
+    extra = {k: v for k, v in spec.items() if k not in ENERGY_TERMS}
+    return builtin, (ctx.plugins.energy_terms(extra) if extra else None)
+
+
+def _constraint(spec, n, k):
+    if not isinstance(spec, dict):
+        raise ArgumentError(f"constraint {k} must be a map {{handle, vertex, target}}")
+    spec = Args(spec)
+    target = spec.array("target", (3,))
+    if "point" in spec and "vertex" not in spec:
+        return Constraint(handle=spec.str("handle"), target=target, point=spec.array("point", (3,)))
+    vertex = spec.number("vertex", integer=True)
+    if not 0 <= vertex < n:
+        raise ArgumentError(f"constraint {k}: vertex {vertex} is out of range (the mesh has {n} vertices)",
+                            code="handle_vertex_out_of_range")
+    return Constraint(handle=spec.str("handle"), target=target, vertex=vertex)
+
+
+def checked_weights(values):
+    """A ``{name: finite number}`` map, checked."""
+    return checks.number_map(values, "weights")
+
+
+def _commit(ctx, args, lib):
+    ctx.state.commit({"op": "poses.put", "mesh": args.str("mesh"), "library": lib.to_dict()})

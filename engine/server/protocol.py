@@ -1,0 +1,193 @@
+"""The request/reply envelope of ``docs/protocol.md`` and typed access to request arguments.
+
+The array codec itself lives in :mod:`engine.wire.codec` so clients and engine share one
+implementation; this module turns decoding failures into :class:`engine.errors.ArgumentError`
+codes and gives command handlers checked arguments (``args.array("vertices", (None, 3))``).
+"""
+
+import math
+
+import numpy as np
+
+from engine.wire.codec import CodecError, decode_array, pack, unpack
+from engine.errors import ArgumentError
+
+_MISSING = object()
+
+
+def decode_request(frame):
+    """``(id, cmd, args)`` from one request frame.
+
+    Raises
+    ------
+    ArgumentError
+        ``bad_message`` when the frame is not a msgpack map with a string ``cmd`` and a map
+        (or absent) ``args``; the exception's ``request_id`` holds the id if one was readable.
+    """
+    try:
+        message = unpack(frame)
+    except CodecError as exc:
+        raise ArgumentError(str(exc), code="bad_message") from exc
+    if not isinstance(message, dict):
+        raise ArgumentError(f"a request must be a msgpack map, got {type(message).__name__}",
+                            code="bad_message")
+    request_id = message.get("id")
+    cmd, args = message.get("cmd"), message.get("args", {})
+    if args is None:
+        args = {}
+    if not isinstance(cmd, str) or not isinstance(args, dict):
+        error = ArgumentError("a request needs a string 'cmd' and a map 'args'", code="bad_message")
+        error.request_id = request_id
+        raise error
+    return request_id, cmd, args
+
+
+def encode_reply(request_id, result, precision="f4"):
+    """The ``ok`` reply frame; float arrays in ``result`` go as ``<f4`` unless ``precision="f8"``."""
+    return pack({"id": request_id, "ok": True, "result": result},
+                float_dtype="<f8" if precision == "f8" else "<f4")
+
+
+def encode_error(request_id, error):
+    """The error reply frame for ``error``, a ``{"code", "message", "details"?}`` map."""
+    return pack({"id": request_id, "ok": False, "error": error})
+
+
+class Args:
+    """Checked, typed access to a request's ``args`` map; every failure is a coded error.
+
+    Examples
+    --------
+    >>> Args({"mesh": "arm", "radius": 2}).number("radius", positive=True)
+    2.0
+    """
+
+    def __init__(self, values):
+        self.values = values
+
+    def __contains__(self, key):
+        return self.values.get(key) is not None
+
+    def raw(self, key, default=_MISSING):
+        value = self.values.get(key)
+        if value is None:
+            if default is _MISSING:
+                raise ArgumentError(f"missing argument '{key}'", code="missing_argument")
+            return default
+        return value
+
+    def _given(self, key, default):
+        """``(value, True)`` if the argument is present, ``(default, False)`` if not."""
+        if self.values.get(key) is None:
+            return self.raw(key, default), False
+        return self.values[key], True
+
+    def str(self, key, default=_MISSING):
+        value, given = self._given(key, default)
+        if not given:
+            return value
+        if not isinstance(value, str) or not value:
+            raise ArgumentError(f"'{key}' must be a non-empty string, got {_show(value)}")
+        return value
+
+    def bool(self, key, default=_MISSING):
+        value, given = self._given(key, default)
+        if not given:
+            return value
+        if not isinstance(value, bool):
+            raise ArgumentError(f"'{key}' must be true or false, got {_show(value)}")
+        return value
+
+    def number(self, key, default=_MISSING, positive=False, integer=False, minimum=None):
+        value, given = self._given(key, default)
+        if not given:
+            return value
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ArgumentError(f"'{key}' must be a number, got {_show(value)}")
+        if not math.isfinite(value):
+            raise ArgumentError(f"'{key}' must be finite, got {value}", code="bad_argument")
+        if integer and value != int(value):
+            raise ArgumentError(f"'{key}' must be an integer, got {value}")
+        if positive and value <= 0:
+            raise ArgumentError(f"'{key}' must be positive, got {value}")
+        if minimum is not None and value < minimum:
+            raise ArgumentError(f"'{key}' must be at least {minimum}, got {value}")
+        return int(value) if integer else float(value)
+
+    def map(self, key, default=_MISSING):
+        value, given = self._given(key, default)
+        if not given:
+            return value
+        if not isinstance(value, dict):
+            raise ArgumentError(f"'{key}' must be a map, got {_show(value)}")
+        return value
+
+    def list(self, key, default=_MISSING):
+        value, given = self._given(key, default)
+        if not given:
+            return value
+        if not isinstance(value, list):
+            raise ArgumentError(f"'{key}' must be a list, got {_show(value)}")
+        return value
+
+    def names(self, key, default=_MISSING):
+        """A list of non-empty strings."""
+        value = self.list(key, default)
+        if value is default:
+            return value
+        if not all(isinstance(v, str) and v for v in value):
+            raise ArgumentError(f"'{key}' must be a list of names (strings)")
+        return value
+
+    def array(self, key, shape=None, default=_MISSING, integer=False):
+        """A finite float64 (or int64 with ``integer``) array, shape-checked.
+
+        ``shape`` is a tuple with ``None`` for any length, e.g. ``(None, 3)``.
+        """
+        value, given = self._given(key, default)
+        if not given:
+            return value
+        return as_array(value, key, shape, integer)
+
+    def array_map(self, key, default=_MISSING):
+        """A map of name -> ndarray (values decoded but not otherwise checked)."""
+        value, given = self._given(key, default)
+        if not given:
+            return value
+        if not isinstance(value, dict) or not all(isinstance(k, str) for k in value):
+            raise ArgumentError(f"'{key}' must be a map from names to arrays, got {_show(value)}")
+        try:
+            return {k: decode_array(v) for k, v in value.items()}
+        except CodecError as exc:
+            raise ArgumentError(f"'{key}': {exc}", code=exc.code) from exc
+
+    def sub(self, key, default=_MISSING):
+        """The nested map ``key`` as :class:`Args`."""
+        value = self.map(key, default)
+        return Args(value) if isinstance(value, dict) else value
+
+
+def as_array(value, what, shape=None, integer=False):
+    """``value`` (array map or lists) as a checked, writable ndarray; see :meth:`Args.array`."""
+    try:
+        a = decode_array(value)
+    except CodecError as exc:
+        raise ArgumentError(f"'{what}': {exc}", code=exc.code) from exc
+    if shape is not None and (a.ndim != len(shape)
+                              or any(s is not None and s != d for s, d in zip(shape, a.shape))):
+        want = "(" + ",".join("n" if s is None else str(s) for s in shape) + ")"
+        raise ArgumentError(f"'{what}' must have shape {want}, got {a.shape}")
+    if integer:
+        if a.dtype.kind == "f":
+            if not (np.isfinite(a).all() and (a == np.round(a)).all()):
+                raise ArgumentError(f"'{what}' must hold integers")
+        return np.array(a, dtype=np.int64)
+    a = np.array(a, dtype=np.float64)
+    if not np.isfinite(a).all():
+        raise ArgumentError(f"'{what}' has NaN or infinite values", code="bad_argument_non_finite")
+    return a
+
+
+def _show(value):
+    text = repr(value)
+    return text if len(text) <= 40 else text[:37] + "..."

@@ -1,0 +1,127 @@
+"""Offscreen review rendering: pixels, overlays, videos and a worker that can die safely."""
+
+import os
+import signal
+import threading
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from engine.core.deformer import Deformer
+from engine.core.shapes import tube
+from engine.errors import RenderError
+from engine.core.handles import Handle
+from engine.render.review import camera_path, project, render_frames, render_job
+from engine.core.transforms import Transform
+
+BACKGROUND = (1.0, 1.0, 1.0)
+
+
+@pytest.fixture(scope="module")
+def bent_tube():
+    """A tube's faces, its handles and two poses ``(2,n,3)``: at rest and tip bent 90 degrees."""
+    mesh = tube()
+    z = mesh.vertices[:, 2]
+    base = Handle("base", np.flatnonzero(z < z.min() + 0.1))
+    tip = Handle("tip", np.flatnonzero(z > z.max() - 0.1))
+    deformer = Deformer(mesh, [base, tip])
+    bend = Transform(axis=(0, 1, 0), angle=90.0, center=deformer.centers["tip"] - (0, 0, 0.4))
+    frames = np.stack([deformer.deform({}), deformer.deform({"tip": bend.matrix()})])
+    return mesh.faces, tip, frames
+
+
+def _foreground(image):
+    """Pixels ``(h,w) bool`` that differ from the background (read at a corner, after tone mapping)."""
+    return np.abs(image.astype(int) - image[0, 0].astype(int)).max(axis=2) > 30
+
+
+def test_still_is_not_blank_and_silhouette_follows_a_moved_handle(bent_tube):
+    faces, _, frames = bent_tube
+    images = render_frames(faces, frames, size=(320, 240), up="z", camera="front",
+                           ground=False, background=BACKGROUND, burn_in=False)
+    assert images.shape == (2, 240, 320, 3)
+    rest, bent = _foreground(images[0]), _foreground(images[1])
+    assert 0.01 < rest.mean() < 0.6
+    assert 0.01 < bent.mean() < 0.6
+    assert (rest ^ bent).mean() > 0.01
+
+
+def test_24_frame_mp4_decodes_with_requested_size_and_sheet_is_written(bent_tube, tmp_path):
+    import imageio.v3 as iio
+
+    faces, _, frames = bent_tube
+    t = np.linspace(0, 1, 24)[:, None, None]
+    animation = (1 - t) * frames[0] + t * frames[1]
+    seen = []
+    result = render_job({"faces": faces, "vertices": animation, "size": [320, 240], "up": "z",
+                         "fps": 24, "scene_name": "bend",
+                         "outputs": {"mp4": tmp_path / "bend.mp4", "contact_sheet": tmp_path / "sheet.png"}},
+                        progress=lambda fraction, frame, message: seen.append(frame))
+    video = iio.imread(result["outputs"]["mp4"], plugin="pyav" if _has_pyav() else None)
+    assert video.shape == (24, 240, 320, 3)
+    assert Path(result["outputs"]["contact_sheet"]).stat().st_size > 0
+    assert result["frames"] == 24 and seen[-1] == 23
+
+
+def test_handle_overlay_colours_pixels_where_the_handle_projects(bent_tube):
+    faces, tip, frames = bent_tube
+    size = (320, 240)
+    image = render_frames(faces, frames[0], size=size, up="z", camera="front", ground=False,
+                          background=BACKGROUND, burn_in=False,
+                          handles=[{"vertices": tip.vertices, "color": (1.0, 0.0, 0.0)}])[0]
+    cam = camera_path(frames[:1], "front", "z", size)
+    x, y = project(frames[0][tip.vertices].mean(axis=0)[None], cam["eyes"][0], cam["centers"][0],
+                   cam["up"], cam["fov"], size)[0].round().astype(int)
+    rgb = image.astype(int)
+    red = (rgb[..., 0] > rgb[..., 1] + 60) & (rgb[..., 0] > rgb[..., 2] + 60)
+    assert red.sum() > 50
+    assert red[max(y - 6, 0):y + 7, max(x - 6, 0):x + 7].any()
+    assert not red[size[1] // 2 + 20:].any()  # the lower tube, far from the handle, stays uncoloured
+
+
+def test_killed_worker_fails_the_job_and_the_caller_carries_on(bent_tube, tmp_path):
+    faces, _, frames = bent_tube
+    many = np.repeat(frames[:1], 40, axis=0)
+
+    def kill_worker_at_frame_2(fraction, frame, message):
+        if frame == 2:
+            for pid in _render_workers():
+                os.kill(pid, signal.SIGKILL)
+
+    with pytest.raises(RenderError) as failure:
+        render_job({"faces": faces, "vertices": many, "size": [160, 120], "up": "z",
+                    "outputs": {"png_sequence": tmp_path / "frames"}}, progress=kill_worker_at_frame_2)
+    assert failure.value.code == "render_failed"
+    assert not _render_workers()
+    again = render_frames(faces, frames[0], size=(160, 120), up="z")
+    assert again.shape == (1, 120, 160, 3)
+
+
+def test_cancel_stops_the_worker_with_render_cancelled(bent_tube):
+    faces, _, frames = bent_tube
+    stop = threading.Event()
+    with pytest.raises(RenderError) as failure:
+        render_frames(faces, np.repeat(frames[:1], 40, axis=0), size=(160, 120), up="z",
+                      cancelled=stop, progress=lambda fraction, frame, message: frame == 1 and stop.set())
+    assert failure.value.code == "render_cancelled"
+    assert not _render_workers()
+
+
+def _render_workers():
+    """Pids of this process's live render-worker children."""
+    pids = []
+    for task in Path(f"/proc/{os.getpid()}/task").iterdir():
+        for pid in (task / "children").read_text().split():
+            cmdline = Path(f"/proc/{pid}/cmdline")
+            if cmdline.exists() and b"engine.render.worker" in cmdline.read_bytes():
+                pids.append(int(pid))
+    return pids
+
+
+def _has_pyav():
+    try:
+        import av  # noqa: F401
+    except ImportError:
+        return False
+    return True

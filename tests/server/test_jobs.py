@@ -1,0 +1,128 @@
+"""Concurrency and jobs: many clients at once, job progress events, cancel, limits."""
+
+import threading
+import time
+
+import numpy as np
+import pytest
+import zmq
+
+from clients.python.client import RemoteError
+from engine.wire.codec import pack, unpack
+from tests.helpers import grid
+
+
+def lift(z):
+    M = np.eye(4)
+    M[2, 3] = z
+    return M
+
+
+def test_eight_clients_of_two_hundred_requests_get_their_own_replies(engine):
+    failures = []
+
+    def run(k):
+        ctx = zmq.Context.instance()
+        s = ctx.socket(zmq.DEALER)
+        s.setsockopt(zmq.LINGER, 0)
+        s.connect(engine.endpoint)
+        try:
+            ids = [f"c{k}-{i}" for i in range(200)]
+            for i, rid in enumerate(ids):  # pipelined: all sent before any reply is read
+                s.send(pack({"id": rid, "cmd": "ping" if i % 2 else "mesh.list"}))
+            seen = []
+            for _ in ids:
+                if not s.poll(20000):
+                    failures.append(f"client {k}: timeout after {len(seen)} replies")
+                    return
+                reply = unpack(s.recv())
+                assert reply["ok"], reply
+                seen.append(reply["id"])
+            if seen != ids:
+                failures.append(f"client {k}: replies out of order or mismatched")
+        finally:
+            s.close()
+
+    threads = [threading.Thread(target=run, args=(k,)) for k in range(8)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(60)
+    assert not failures
+
+
+def test_a_req_socket_works_too(engine):
+    s = zmq.Context.instance().socket(zmq.REQ)
+    s.connect(engine.endpoint)
+    s.send(pack({"id": 1, "cmd": "ping"}))
+    assert s.poll(5000) and unpack(s.recv())["result"]["pong"]
+    s.close(0)
+
+
+@pytest.fixture
+def animated(client):
+    V, F = grid(20)
+    client.upload("anim", V, F)
+    client.set_handle("anim", "left", np.flatnonzero(V[:, 0] < 1e-9))
+    client.set_handle("anim", "right", np.flatnonzero(V[:, 0] > 1 - 1e-9))
+    return V
+
+
+def test_animate_job_reports_progress_events_and_its_result(client, animated):
+    frames = [{"right": lift(z)} for z in np.linspace(0, 0.5, 40)]
+    client.subscribe(["job."])
+    time.sleep(0.2)  # let the subscription reach the engine before the job starts
+    job = client.animate("anim", frames, fps=30)
+    seen = []
+    status = client.wait(job, on_progress=seen.append, timeout=30)
+    assert status["state"] == "done"
+    assert seen and seen[-1]["state"] == "done"
+    assert all(0 <= e["progress"] <= 1 for e in seen)
+    result = client.job_result(job)
+    assert (result["frames"], result["fps"], result["vertices"].shape) == (40, 30.0, (40, len(animated), 3))
+    np.testing.assert_allclose(result["vertices"][-1], client.deform("anim", frames[-1]), atol=1e-5)
+    assert "vertices" not in client.job_result(job, vertices=False)
+    assert client.job_status(job)["progress"] == 1.0
+
+
+def test_ping_answers_while_a_job_runs_and_cancel_stops_it(client, animated):
+    job = client.animate("anim", [{"right": lift(z)} for z in np.linspace(0, 1, 20000)])
+    latencies = []
+    for _ in range(50):
+        start = time.perf_counter()
+        client.ping()
+        latencies.append(time.perf_counter() - start)
+    assert client.job_status(job)["state"] in ("queued", "running")
+    with pytest.raises(RemoteError) as info:
+        client.job_result(job)
+    assert info.value.code == "job_not_done"
+    client.job_cancel(job)
+    assert client.wait(job, timeout=10)["state"] == "cancelled"
+    with pytest.raises(RemoteError) as info:
+        client.job_result(job)
+    assert info.value.code == "job_cancelled"
+    assert np.percentile(latencies, 50) < 0.05
+
+
+def test_job_errors_are_coded(client, animated):
+    for args, code in [({"frames": [{"nope": np.eye(4)}]}, "unknown_handle"), ({}, "missing_argument"),
+                       ({"frames": []}, "bad_argument")]:
+        with pytest.raises(RemoteError) as info:
+            client.call("animate", mesh="anim", **args)
+        assert info.value.code == code
+    with pytest.raises(RemoteError) as info:
+        client.job_status("nope")
+    assert info.value.code == "unknown_job"
+
+
+def test_too_many_jobs_is_a_coded_error(client, animated):
+    long = [{"right": lift(z)} for z in np.linspace(0, 1, 5000)]
+    jobs = []
+    with pytest.raises(RemoteError) as info:
+        for _ in range(10):
+            jobs.append(client.animate("anim", long))
+    assert info.value.code == "too_many_jobs" and len(jobs) == 4
+    for job in jobs:
+        client.job_cancel(job)
+    for job in jobs:
+        client.wait(job, timeout=20)

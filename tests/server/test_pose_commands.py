@@ -1,0 +1,161 @@
+"""Pose, blend, drag and walk commands over the protocol, and poses surviving a restart."""
+
+import numpy as np
+import pytest
+
+from clients.python.client import RemoteError
+from tests.helpers import EngineProcess
+
+Y = [0.0, 1.0, 0.0]
+
+
+def error_code(call, *args, **kwargs):
+    with pytest.raises(RemoteError) as info:
+        call(*args, **kwargs)
+    return info.value.code
+
+
+def limb(client, name):
+    """A tube along z: fixed 'base', rigid 'tip' half rotating about the origin, 'end' cap."""
+    from engine.core.shapes import tube
+
+    mesh = tube(radius=0.08, height=1.0, resolution=16, split=20)
+    V, F = mesh.vertices, mesh.faces
+    z = V[:, 2]
+    client.upload(name, V, F)
+    client.set_handle(name, "base", np.flatnonzero(z < -0.35))
+    client.set_handle(name, "tip", np.flatnonzero(z > 0.1), center=[0, 0, 0])
+    client.set_handle(name, "end", np.flatnonzero(z > 0.45))
+    return V
+
+
+def sculpt(client, name):
+    client.pose_create(name, "bend")
+    client.pose_step(name, "bend", ["tip", "end"], rotate={"axis": Y, "angle": 60})
+    client.pose_create(name, "lift")
+    client.pose_step(name, "lift", ["tip", "end"], translate=[0.2, 0.1, 0.0])
+
+
+def test_pose_create_step_undo_list_delete(client):
+    limb(client, "p1")
+    sculpt(client, "p1")
+    assert client.poses("p1") == ["bend", "lift"]
+    client.pose_step("p1", "lift", ["end"], rotate={"axis": Y, "angle": 10, "center": [0, 0, 0.5]})
+    client.pose_undo("p1", "lift")
+    client.pose_delete("p1", "lift")
+    assert client.poses("p1") == ["bend"]
+    assert error_code(client.pose_create, "p1", "bend") == "pose_exists"
+    assert error_code(client.pose_step, "p1", "nope", ["tip"], translate=[0, 0, 1]) == "unknown_pose"
+    assert error_code(client.pose_step, "p1", "bend", ["nope"], translate=[0, 0, 1]) == "unknown_handle"
+    assert error_code(client.pose_step, "p1", "bend", ["tip"]) == "missing_argument"
+    assert error_code(client.pose_step, "p1", "bend", ["tip"], rotate={"axis": [0, 0, 0], "angle": 5}) \
+        == "pose_zero_axis"
+    client.pose_create("p1", "empty")
+    assert error_code(client.pose_undo, "p1", "empty") == "pose_nothing_to_undo"
+
+
+def test_blend_of_one_pose_rotates_the_tip(client):
+    V = limb(client, "p2")
+    sculpt(client, "p2")
+    rest = client.blend("p2", {"bend": 0.0})
+    np.testing.assert_allclose(rest, V, atol=1e-4)
+    bent = client.blend("p2", {"bend": 1.0})
+    end = V[:, 2] > 0.45
+    assert bent[end, 0].mean() > 0.3  # 60 degrees about y at the origin swings the end along +x
+    ordered = client.blend("p2", {"bend": 1, "lift": 1}, order=["lift", "bend"])
+    assert np.abs(ordered - client.blend("p2", {"bend": 1, "lift": 1}, order=["bend", "lift"])).max() > 0.01
+    assert error_code(client.blend, "p2", {"nope": 1}) == "unknown_pose"
+    assert error_code(client.blend, "p2", {"bend": "x"}) == "bad_argument"
+
+
+def test_drag_finds_the_weights_of_a_sculpted_pose(client):
+    V = limb(client, "p3")
+    sculpt(client, "p3")
+    v = int(np.flatnonzero(V[:, 2] > 0.45)[0])
+    target = client.blend("p3", {"bend": 0.5}, order=["bend"])[v].astype(float)
+    r = client.drag("p3", [{"handle": "end", "vertex": v, "target": target}], energy={}, mode="converge")
+    assert r["error"] < 0.01 and r["reached"]
+    np.testing.assert_allclose(r["vertices"][v], target, atol=0.01)
+    assert set(r["weights"]) == {"bend", "lift"}
+    assert error_code(client.drag, "p3", [{"handle": "end", "vertex": 10 ** 9, "target": [0, 0, 0]}]) \
+        == "handle_vertex_out_of_range"
+    assert error_code(client.drag, "p3", []) == "bad_argument"
+    assert error_code(client.drag, "p3", [{"handle": "end", "vertex": v, "target": [0, 0, 0]}],
+                      energy={"bogus": 1}) == "bad_energy"
+
+
+def test_poses_survive_kill_9(tmp_path):
+    engine = EngineProcess(tmp_path, state=tmp_path / "state").start()
+    with engine.client() as c:
+        limb(c, "limb")
+        sculpt(c, "limb")
+        before = c.blend("limb", {"bend": 0.7, "lift": 0.3})
+    engine.kill()
+    engine.start()
+    try:
+        with engine.client() as c:
+            assert c.poses("limb") == ["bend", "lift"]
+            np.testing.assert_allclose(c.blend("limb", {"bend": 0.7, "lift": 0.3}), before, atol=1e-6)
+    finally:
+        engine.stop()
+
+
+def test_scene_round_trip_keeps_poses(client):
+    limb(client, "p4")
+    sculpt(client, "p4")
+    before = client.blend("p4", {"bend": 0.4, "lift": 1.0})
+    client.save_scene("poses.json", meshes=["p4"])
+    client.delete_mesh("p4")
+    client.load_scene("poses.json")
+    np.testing.assert_array_equal(client.blend("p4", {"bend": 0.4, "lift": 1.0}), before)
+
+
+def test_animate_with_pose_weights(client):
+    limb(client, "p5")
+    sculpt(client, "p5")
+    job = client.call("animate", mesh="p5", weights=[{"bend": t} for t in np.linspace(0, 1, 5)])["job"]
+    assert client.wait(job, timeout=30)["state"] == "done"
+    frames = client.job_result(job)["vertices"]
+    np.testing.assert_allclose(frames[-1], client.blend("p5", {"bend": 1.0}), atol=1e-5)
+
+
+def test_walk_job_reports_frames_and_foot_slide(client):
+    from engine.core.characters import biped
+
+    character = biped()
+    V = character.mesh.vertices
+    client.upload("man", V, character.mesh.faces)
+    for h in character.handles:
+        if h.name in ("left_foot", "right_foot", "pelvis"):
+            client.set_handle("man", h.name, h.vertices, weights=h.weights, center=h.center)
+    assert error_code(client.walk, "man", "left_foot", "right_foot", 2, 0.3, bogus=1) == "bad_argument"
+    assert error_code(client.walk, "man", "left_foot", "nope", 2, 0.3) == "unknown_handle"
+    job = client.walk("man", "left_foot", "right_foot", steps=2, step_length=0.3, slope_deg=0.0,
+                      root="pelvis", fps=12)
+    seen = []
+    assert client.wait(job, on_progress=seen.append, timeout=60)["state"] == "done"
+    r = client.job_result(job)
+    assert r["vertices"].shape == (r["frames"], len(V), 3) and r["fps"] == 12
+    assert 0 <= r["max_foot_slide"] < 0.05
+
+
+def test_animate_moves_a_constraint_along_a_path_through_the_poses(client):
+    V = limb(client, "p6")
+    sculpt(client, "p6")
+    end = int(np.flatnonzero(V[:, 2] > 0.45)[0])
+    goal = client.blend("p6", {"bend": 0.8})[end]
+    track = {"handle": "end", "vertex": end, "path": {"points": [V[end].tolist(), goal.tolist()]}}
+    assert error_code(client.call, "animate", mesh="p6", tracks=[{**track, "handle": "nope"}]) == "unknown_handle"
+    job = client.call("animate", mesh="p6", tracks=[track], duration=1.0, fps=10)["job"]
+    assert client.wait(job, timeout=60)["state"] == "done"
+    r = client.job_result(job)
+    assert r["frames"] == 11 and r["vertices"].shape == (11, len(V), 3)
+    assert np.linalg.norm(r["vertices"][-1][end] - goal) < 0.02
+    assert error_code(client.call, "handle.delete", mesh="p6", handle="end") == "handle_in_use"
+    client.call("pose.delete", mesh="p6", pose="bend")
+    client.call("pose.delete", mesh="p6", pose="lift")
+    client.call("handle.delete", mesh="p6", handle="end")  # direct mode: no overlapping handle at rest
+    track["handle"] = "tip"
+    direct = client.call("animate", mesh="p6", tracks=[track], duration=1.0, fps=10, mode="direct")["job"]
+    assert client.wait(direct, timeout=60)["state"] == "done"
+    assert np.linalg.norm(client.job_result(direct)["vertices"][-1][end] - goal) < 1e-3
