@@ -29,6 +29,8 @@ examples:
   rigless pose arm wave --handles hand --rotate 0,0,1,45
   rigless drag arm hand 120 0.5,0.2,0                  drag vertex 120 of 'hand' to a point
   rigless walk man --left left_foot --right right_foot --steps 4 --step-length 0.3
+  rigless scene load scenes/biped_walk.json            load a ready scene (meshes, handles, poses)
+  rigless walk biped                                   walk it with the scene's stored walk settings
   rigless save scenes/arm.json                         write a scene file
   rigless batch walks.toml --workers 4                 scenes x walk variations on Dask (no engine needed)
   rigless call mesh.list                               any protocol command ...
@@ -118,14 +120,14 @@ def _parser():
     p = add("walk", _walk, "generate a walk cycle (a job, with a progress bar)",
             "rigless walk man --left left_foot --right right_foot --steps 4 --step-length 0.3")
     p.add_argument("mesh")
-    p.add_argument("--left", required=True, help="left foot handle")
-    p.add_argument("--right", required=True, help="right foot handle")
-    p.add_argument("--steps", type=int, default=4)
-    p.add_argument("--step-length", type=float, default=0.3)
-    p.add_argument("--slope", type=float, default=0.0, help="ground slope in degrees")
+    p.add_argument("--left", help="left foot handle (default: the mesh's stored walk settings)")
+    p.add_argument("--right", help="right foot handle (default: the mesh's stored walk settings)")
+    p.add_argument("--steps", type=int, help="number of steps (default 4)")
+    p.add_argument("--step-length", type=float, help="stride in mesh units (default 0.45 leg lengths)")
+    p.add_argument("--slope", type=float, help="ground slope in degrees (default 0)")
 
     p = add("render", _render, "render a mesh, a scene or an animation job to MP4/PNG (a job, with a progress bar)",
-            "rigless render man --job 3f2a --out review.mp4 --camera three-quarter --size 1280x720 --fps 30\n"
+            "rigless render man --job 3f2a --out review.mp4 --camera three-quarter --size 1280x720\n"
             "  rigless render scenes/arm.json --out arm.png --camera front")
     p.add_argument("target", metavar="SCENE_OR_MESH",
                    help="a mesh name, or a scene file (.json/.toml) whose first mesh is rendered")
@@ -133,7 +135,7 @@ def _parser():
                    help="output path in the workspace: .mp4 video, .png still, or a folder for a PNG sequence")
     p.add_argument("--camera", default="three-quarter", choices=("front", "side", "three-quarter", "top"))
     p.add_argument("--size", default="640x480", metavar="WxH")
-    p.add_argument("--fps", type=float, default=30.0)
+    p.add_argument("--fps", type=float, help="video frame rate (default: the job's, else the engine's 24)")
     p.add_argument("--job", help="render every frame of this finished animate/walk job")
     p.add_argument("--contact-sheet", metavar="PNG", help="also write a grid of frames")
     p.add_argument("--follow", action="store_true", help="camera follows the mesh (walks)")
@@ -143,6 +145,12 @@ def _parser():
             "rigless save scenes/arm.json")
     p.add_argument("path")
     p.add_argument("--meshes", help="comma-separated mesh names (default all)")
+
+    p = add("scene", _scene, "load a scene file into the engine, or save the engine's meshes to one",
+            "rigless scene load scenes/biped_walk.json")
+    p.add_argument("action", choices=("load", "save"))
+    p.add_argument("path", help="scene file in the workspace (.json; .toml too for load)")
+    p.add_argument("--meshes", help="save: comma-separated mesh names (default all)")
 
     return parser
 
@@ -195,7 +203,10 @@ def _drag(client, opts):
 
 
 def _walk(client, opts):
-    job = client.walk(opts.mesh, opts.left, opts.right, opts.steps, opts.step_length, opts.slope)
+    given = {"left_foot": opts.left, "right_foot": opts.right, "steps": opts.steps,
+             "step_length": opts.step_length, "slope_deg": opts.slope}
+    job = client.call("walk", mesh=opts.mesh, **{k: v for k, v in given.items() if v is not None})["job"]
+    print(f"job {job}", file=sys.stderr)
     return _follow(client, job, lambda r: f"{r['frames']} frames at {r['fps']:g} fps, "
                                           f"max foot slide {r.get('max_foot_slide', 0):.3g}")
 
@@ -213,7 +224,9 @@ def _render(client, opts):
     if opts.contact_sheet:
         outputs["contact_sheet"] = opts.contact_sheet
     args = {"mesh": mesh, "outputs": outputs, "camera": opts.camera, "size": [width, height],
-            "fps": opts.fps, "follow": opts.follow, "turntable": opts.turntable}
+            "follow": opts.follow, "turntable": opts.turntable}
+    if opts.fps is not None:
+        args["fps"] = opts.fps
     if opts.job:
         args["job"] = opts.job
     job = client.call("render", **args)["job"]
@@ -224,6 +237,13 @@ def _render(client, opts):
 def _save(client, opts):
     r = client.save_scene(opts.path, opts.meshes.split(",") if opts.meshes else None)
     print(f"wrote {r['path']} ({', '.join(r['meshes'])})")
+
+
+def _scene(client, opts):
+    if opts.action == "save":
+        return _save(client, opts)
+    r = client.load_scene(opts.path)
+    print(f"loaded {r['path']}: {', '.join(r['meshes']) or 'no meshes'}")
 
 
 # -- helpers -----------------------------------------------------------------------------

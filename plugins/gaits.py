@@ -7,6 +7,7 @@ route and deforms every frame exactly as :func:`engine.core.gait.walk` does.
 
 import numpy as np
 
+from engine.core.animation import DEFAULT_FPS
 from engine.core.gait import FootSchedule, gait
 from engine.errors import ArgumentError
 

@@ -223,8 +223,10 @@ class Client:
             args["energy"] = energy
         return self.call("drag", **args)
 
-    def animate(self, mesh, frames, fps=24):
-        return self.call("animate", mesh=mesh, frames=frames, fps=fps)["job"]
+    def animate(self, mesh, frames, fps=None):
+        """Start an ``animate`` job of transform maps ``frames``; ``fps`` default the engine's."""
+        extra = {} if fps is None else {"fps": fps}
+        return self.call("animate", mesh=mesh, frames=frames, **extra)["job"]
 
     def walk(self, mesh, left_foot, right_foot, steps, step_length, slope_deg=0.0, **extra):
         return self.call("walk", mesh=mesh, left_foot=left_foot, right_foot=right_foot, steps=steps,

@@ -28,19 +28,25 @@ def array(value, what, shape=None, error=ArgumentError, code=None):
     try:
         a = np.array(value, dtype=np.float64)
     except (TypeError, ValueError, OverflowError) as exc:
-        raise error(f"{what} must be numbers, got {_show(value)}", code=code) from exc
+        raise error(f"{what} must be numbers, got {show(value)}", code=code) from exc
+    shaped(a, what, shape, error, code)
+    if not np.isfinite(a).all():
+        raise error(f"{what} has NaN or infinite values", code=code)
+    return a
+
+
+def shaped(a, what, shape, error=ArgumentError, code=None):
+    """Raise unless array ``a`` has ``shape`` (a tuple, ``None`` for any length); returns ``a``."""
     if shape is not None and (a.ndim != len(shape) or any(s is not None and s != d for s, d in zip(shape, a.shape))):
         want = "(" + ",".join("n" if s is None else str(s) for s in shape) + ")"
         raise error(f"{what} must have shape {want}, got {a.shape}", code=code)
-    if not np.isfinite(a).all():
-        raise error(f"{what} has NaN or infinite values", code=code)
     return a
 
 
 def vector(value, what, error=ArgumentError, code=None, size=3):
     """``value`` as a finite ``(size,) float64`` vector."""
     if isinstance(value, (str, bytes, dict)):
-        raise error(f"{what} must be {size} numbers, got {_show(value)}", code=code)
+        raise error(f"{what} must be {size} numbers, got {show(value)}", code=code)
     return array(value, what, (size,), error, code)
 
 
@@ -62,7 +68,7 @@ def scalar(value, what, error=ArgumentError, code=None, positive=False, minimum=
                 raise TypeError
             value = float(value)
         except (TypeError, ValueError):
-            raise error(f"{what} must be a number, got {_show(value)}", code=code) from None
+            raise error(f"{what} must be a number, got {show(value)}", code=code) from None
     if not math.isfinite(value):
         raise error(f"{what} must be finite, got {value}", code=code)
     if integer and value != int(value):
@@ -79,7 +85,7 @@ def scalar(value, what, error=ArgumentError, code=None, positive=False, minimum=
 def number_map(values, what, error=ArgumentError, code=None, known=None, minimum=None):
     """``values`` as ``{name: finite float}``; names must be in ``known`` when it is given."""
     if not isinstance(values, dict):
-        raise error(f"{what} must be a map of names to numbers, got {_show(values)}", code=code)
+        raise error(f"{what} must be a map of names to numbers, got {show(values)}", code=code)
     out = {}
     for name, value in values.items():
         if not isinstance(name, str) or (known is not None and name not in known):
@@ -117,6 +123,7 @@ def bind(fn, what, *args, error=ArgumentError, code=None, **kwargs):
         raise error(f"{what}: {exc}", code=code) from None
 
 
-def _show(value):
+def show(value):
+    """``repr(value)``, clipped to 40 characters for messages."""
     text = repr(value)
     return text if len(text) <= 40 else text[:37] + "..."

@@ -251,7 +251,7 @@ class _GroundFrame:
         """The body's level route as a Path starting at the rest midpoint."""
         if path is None:
             return Path([self.base, self.base + length * self.forward])
-        route = path if isinstance(path, Path) else Path(path)
+        route = Path.of(path)
         level = route.points - np.outer((route.points - self.base) @ self.up, self.up)
         return Path(level - level[0] + self.base, route.kind, "none")
 

@@ -60,6 +60,23 @@ class Path:
         return {"points": self.points.tolist(), "kind": self.kind, "ease": self.ease}
 
     @classmethod
+    def of(cls, spec):
+        """A :class:`Path` from a Path, ``(k,3)`` points, or ``{"points", "kind"?, "ease"?}`` (scene files).
+
+        >>> Path.of({"points": [[0, 0, 0], [0, 0, 2]], "kind": "catmull-rom"}).length
+        2.0
+        """
+        if isinstance(spec, cls):
+            return spec
+        if isinstance(spec, dict):
+            unknown = sorted(set(spec) - {"points", "kind", "ease"})
+            if unknown or "points" not in spec:
+                raise ArgumentError(f"a path map has 'points' and optionally 'kind' and 'ease', got {sorted(spec)}",
+                                    code="path_bad_points")
+            return cls(spec["points"], spec.get("kind", "polyline"), spec.get("ease", "none"))
+        return cls(spec)
+
+    @classmethod
     def from_dict(cls, data):
         return cls(data["points"], data.get("kind", "polyline"), data.get("ease", "none"))
 

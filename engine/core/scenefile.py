@@ -31,20 +31,11 @@ SETTINGS = ("deform", "walk")
 class SceneMesh:
     """One mesh of a scene with everything attached to it.
 
-    Attributes
-    ----------
-    name : str
-    mesh : engine.core.mesh.Mesh
-    source : pathlib.Path or None
-        Absolute path of the mesh file, or None for inline geometry.
-    handles : list of engine.core.handles.Handle
-    rules : dict of str to dict
-        Handle name -> the selection rule it was made from (kept so scenes stay editable).
-    poses : dict or None
-        The pose library as :meth:`engine.core.poses.PoseLibrary.to_dict` data.
-    pin_unconstrained : bool
-    settings : dict
-        Keys of :data:`SETTINGS`, each a plain map.
+    ``source`` is the absolute path of the mesh file (None for inline geometry); ``handles`` the
+    :class:`~engine.core.handles.Handle` list in scene order; ``rules`` maps a handle name to
+    the selection rule it was made from (kept so scenes stay editable); ``poses`` is the pose
+    library as :meth:`~engine.core.poses.PoseLibrary.to_dict` data; ``settings`` holds the
+    keys of :data:`SETTINGS`, each a plain map.
     """
 
     name: str

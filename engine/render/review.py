@@ -28,7 +28,7 @@ Spec keys (plain data; arrays may be nested lists):
 
 - ``faces`` ``(m,3)`` int and ``vertices`` ``(n,3)`` or ``(N,n,3)`` float, mesh units (required).
 - ``size`` ``[width, height]`` pixels, default ``[640, 480]``; even numbers for ``mp4``.
-- ``fps`` frames per second of the video, default 30.
+- ``fps`` frames per second of the video, default :data:`engine.core.animation.DEFAULT_FPS`.
 - ``camera`` one of :data:`CAMERAS`, default ``"three-quarter"``; ``up`` ``"x"``, ``"y"``
   or ``"z"``, default ``"y"``; ``fov`` vertical field of view in degrees, default 40;
   ``follow`` (bool) keeps the animation's per-frame centre in view horizontally (walks);
@@ -64,6 +64,7 @@ from pathlib import Path
 
 import numpy as np
 
+from engine.core.animation import DEFAULT_FPS
 from engine.errors import ArgumentError, RenderError
 from engine.render.worker import WorkerProcess, write_job
 
@@ -75,7 +76,7 @@ _FORWARD = {"x": (0.0, 0.0, 1.0), "y": (0.0, 0.0, 1.0), "z": (0.0, -1.0, 0.0)}
 #: Per-handle colours, cycled (a qualitative palette that stays apart under shading).
 PALETTE = np.array([[0.90, 0.16, 0.16], [0.13, 0.45, 0.90], [0.15, 0.70, 0.25],
                     [0.95, 0.65, 0.05], [0.60, 0.25, 0.80], [0.05, 0.75, 0.80]])
-_DEFAULTS = {"size": (640, 480), "fps": 30, "camera": "three-quarter", "up": "y", "fov": 40.0,
+_DEFAULTS = {"size": (640, 480), "fps": DEFAULT_FPS, "camera": "three-quarter", "up": "y", "fov": 40.0,
              "follow": False, "turntable": False, "color": (0.78, 0.78, 0.80),
              "background": (0.93, 0.94, 0.96), "ground": True, "handles": (), "targets": None,
              "target_colors": None, "paths": (), "path_colors": None, "scene_name": "",

@@ -5,11 +5,10 @@ implementation; this module turns decoding failures into :class:`engine.errors.A
 codes and gives command handlers checked arguments (``args.array("vertices", (None, 3))``).
 """
 
-import math
-
 import numpy as np
 
 from engine.wire.codec import CodecError, decode_array, pack, unpack
+from engine.core import checks
 from engine.errors import ArgumentError
 
 _MISSING = object()
@@ -82,53 +81,31 @@ class Args:
             return self.raw(key, default), False
         return self.values[key], True
 
-    def str(self, key, default=_MISSING):
+    def _typed(self, key, default, types, what, ok=lambda value: True):
         value, given = self._given(key, default)
-        if not given:
-            return value
-        if not isinstance(value, str) or not value:
-            raise ArgumentError(f"'{key}' must be a non-empty string, got {_show(value)}")
+        if given and (not isinstance(value, types) or not ok(value)):
+            raise ArgumentError(f"'{key}' must be {what}, got {checks.show(value)}")
         return value
+
+    def str(self, key, default=_MISSING):
+        return self._typed(key, default, str, "a non-empty string", ok=bool)
 
     def bool(self, key, default=_MISSING):
-        value, given = self._given(key, default)
-        if not given:
-            return value
-        if not isinstance(value, bool):
-            raise ArgumentError(f"'{key}' must be true or false, got {_show(value)}")
-        return value
-
-    def number(self, key, default=_MISSING, positive=False, integer=False, minimum=None):
-        value, given = self._given(key, default)
-        if not given:
-            return value
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ArgumentError(f"'{key}' must be a number, got {_show(value)}")
-        if not math.isfinite(value):
-            raise ArgumentError(f"'{key}' must be finite, got {value}", code="bad_argument")
-        if integer and value != int(value):
-            raise ArgumentError(f"'{key}' must be an integer, got {value}")
-        if positive and value <= 0:
-            raise ArgumentError(f"'{key}' must be positive, got {value}")
-        if minimum is not None and value < minimum:
-            raise ArgumentError(f"'{key}' must be at least {minimum}, got {value}")
-        return int(value) if integer else float(value)
+        return self._typed(key, default, bool, "true or false")
 
     def map(self, key, default=_MISSING):
-        value, given = self._given(key, default)
-        if not given:
-            return value
-        if not isinstance(value, dict):
-            raise ArgumentError(f"'{key}' must be a map, got {_show(value)}")
-        return value
+        return self._typed(key, default, dict, "a map")
 
     def list(self, key, default=_MISSING):
+        return self._typed(key, default, list, "a list")
+
+    def number(self, key, default=_MISSING, positive=False, integer=False, minimum=None, maximum=None):
+        """A finite number (``int`` with ``integer``) within the bounds; see :func:`engine.core.checks.scalar`."""
         value, given = self._given(key, default)
         if not given:
             return value
-        if not isinstance(value, list):
-            raise ArgumentError(f"'{key}' must be a list, got {_show(value)}")
-        return value
+        return checks.scalar(value, f"'{key}'", positive=positive, minimum=minimum, maximum=maximum,
+                             integer=integer)
 
     def names(self, key, default=_MISSING):
         """A list of non-empty strings."""
@@ -155,7 +132,7 @@ class Args:
         if not given:
             return value
         if not isinstance(value, dict) or not all(isinstance(k, str) for k in value):
-            raise ArgumentError(f"'{key}' must be a map from names to arrays, got {_show(value)}")
+            raise ArgumentError(f"'{key}' must be a map from names to arrays, got {checks.show(value)}")
         try:
             return {k: decode_array(v) for k, v in value.items()}
         except CodecError as exc:
@@ -173,10 +150,7 @@ def as_array(value, what, shape=None, integer=False):
         a = decode_array(value)
     except CodecError as exc:
         raise ArgumentError(f"'{what}': {exc}", code=exc.code) from exc
-    if shape is not None and (a.ndim != len(shape)
-                              or any(s is not None and s != d for s, d in zip(shape, a.shape))):
-        want = "(" + ",".join("n" if s is None else str(s) for s in shape) + ")"
-        raise ArgumentError(f"'{what}' must have shape {want}, got {a.shape}")
+    checks.shaped(a, f"'{what}'", shape)
     if integer:
         if a.dtype.kind == "f":
             if not (np.isfinite(a).all() and (a == np.round(a)).all()):
@@ -186,8 +160,3 @@ def as_array(value, what, shape=None, integer=False):
     if not np.isfinite(a).all():
         raise ArgumentError(f"'{what}' has NaN or infinite values", code="bad_argument_non_finite")
     return a
-
-
-def _show(value):
-    text = repr(value)
-    return text if len(text) <= 40 else text[:37] + "..."

@@ -79,17 +79,21 @@ def _track_job(ctx, entry, deformer, args, fps):
 
 @command("walk")
 def walk(ctx, args):
-    """A walk cycle; arguments beyond the contract's are passed to :func:`engine.core.gait.walk`."""
+    """A walk cycle: any argument of :func:`engine.core.gait.walk`; the mesh's stored walk
+    settings (``settings.walk`` of its scene) fill in what the request does not give."""
     entry = ctx.state.entry(args.str("mesh"))
-    for foot in ("left_foot", "right_foot"):
-        if args.str(foot) not in entry.handles:
-            raise RiglessError(f"'{foot}': mesh has no handle '{args.str(foot)}'", code="unknown_handle")
     given = {k: v for k, v in decode_arrays(args.values).items() if k not in ("mesh", "precision")}
-    options = checks.options(given, walk_cycle, exclude={"deformer", "ground", "library", "progress", "cancel"})
-    options["steps"] = args.number("steps", integer=True, positive=True)
-    if "step_length" in args:
-        options["step_length"] = args.number("step_length", positive=True)
-    options["slope_deg"] = args.number("slope_deg", 0.0)
+    options = checks.options({**entry.settings.get("walk", {}), **given}, walk_cycle,
+                             exclude={"deformer", "ground", "library", "progress", "cancel"})
+    for foot in ("left_foot", "right_foot"):
+        name = Args(options).str(foot)
+        if name not in entry.handles:
+            raise RiglessError(f"'{foot}': mesh has no handle '{name}'", code="unknown_handle")
+    checked = Args(options)
+    options["steps"] = checked.number("steps", 4, integer=True, positive=True)
+    if "step_length" in checked:
+        options["step_length"] = checked.number("step_length", positive=True)
+    options["slope_deg"] = checked.number("slope_deg", 0.0)
     deformer = entry.deformer()
     if options.get("mode") == "pose":
         options["library"] = entry.library()
@@ -121,12 +125,13 @@ def render(ctx, args):
     as in :mod:`engine.render.review`.
     """
     entry = ctx.state.entry(args.str("mesh"))
+    job_fps = None
     if "job" in args:
         source = ctx.jobs.get(args.str("job"))
         if source.state != "done" or "vertices" not in (source.result or {}):
             raise RiglessError(f"job '{source.id}' has no finished frames to render ({source.state})",
                                code="job_not_done")
-        frames = source.result["vertices"]
+        frames, job_fps = source.result["vertices"], source.result.get("fps")
     elif "weights" in args:
         frames = entry.deformer().deform(entry.library().blend(checked_weights(args.map("weights"))))
     else:
@@ -144,6 +149,8 @@ def render(ctx, args):
     spec = {k: decode_arrays(args.values[k]) for k in RENDER_OPTIONS if k in args}
     spec.update(faces=entry.mesh.faces, vertices=frames, outputs=resolved)
     spec.setdefault("scene_name", entry.mesh.name or args.str("mesh"))
+    if job_fps is not None:
+        spec.setdefault("fps", job_fps)  # a 24 fps walk plays at 24 fps unless told otherwise
     if args.bool("handles", True):
         spec["handles"] = [{"name": h.name, "vertices": h.vertices, "weights": h.weights}
                            for h in entry.handles.values()]
