@@ -133,3 +133,8 @@ def documented_commands():
     text = (REPO / "docs" / "protocol.md").read_text()
     section = text.split("\n## Commands", 1)[1].split("\n## ", 1)[0]
     return set(re.findall(r"^\| `([a-z_.]+)` \|", section, flags=re.M))
+
+
+def apply(M, P):
+    """Points ``P`` ``(k,3)`` moved by the affine ``M`` ``(4,4)``."""
+    return P @ M[:3, :3].T + M[:3, 3]

@@ -42,8 +42,9 @@ def cotangent_laplacian(V, F):
     V : (n,3) float array
     F : (m,3) int array
 
-    Rows whose cotangent weights do not sum to a positive number (very obtuse fans) fall
-    back to umbrella weights so the operator stays well defined.
+    A row with a negative weight (an edge whose two opposite angles add up to more than
+    180 degrees) falls back to umbrella weights, so every row stays a convex combination of
+    the neighbours and ``D = 0`` still places a vertex inside its ring.
     """
     n = len(V)
     rows, cols, weights = [], [], []
@@ -57,8 +58,10 @@ def cotangent_laplacian(V, F):
     W = sp.csr_matrix((np.concatenate(weights), (np.concatenate(rows), np.concatenate(cols))), shape=(n, n))
     ones = W.copy()
     ones.data[:] = 1.0
-    positive = np.asarray(W.sum(axis=1)).ravel() > 1e-12
-    W = sp.diags(positive.astype(float)) @ W + sp.diags((~positive).astype(float)) @ ones
+    W.sum_duplicates()
+    negative = np.zeros(n, dtype=bool)
+    negative[np.repeat(np.arange(n), np.diff(W.indptr))[W.data < 0]] = True
+    W = sp.diags((~negative).astype(float)) @ W + sp.diags(negative.astype(float)) @ ones
     return _normalised(W)
 
 

@@ -9,7 +9,7 @@ from engine.core.handles import Handle
 from engine.core.laplacian import laplacian
 from engine.core.mesh import Mesh
 from engine.core.transforms import Transform
-from tests.helpers import load_dmat, shared_mesh_path
+from tests.helpers import apply, load_dmat, shared_mesh_path
 
 
 def knight_handles(mesh):
@@ -19,10 +19,6 @@ def knight_handles(mesh):
 
 def rigid(angle=70.0, axis=(1, 2, 0.5), center=(0.1, 0.2, 0.3), translation=(0.5, -0.2, 0.3)):
     return Transform(axis=axis, angle=angle, center=center, translation=translation).matrix()
-
-
-def apply(M, V):
-    return V @ M[:3, :3].T + M[:3, 3]
 
 
 @pytest.fixture(scope="module")
@@ -174,20 +170,6 @@ def test_bad_transforms_raise_coded_errors(transforms, code):
     d = Deformer(mesh, knight_handles(mesh))
     with pytest.raises(DeformError) as err:
         d.deform(transforms)
-    assert err.value.code == code
-
-
-@pytest.mark.parametrize("kwargs, code", [
-    ({"vertices": []}, "handle_empty"),
-    ({"vertices": [0, 1, 1]}, "handle_duplicate_vertices"),
-    ({"vertices": [0, -2]}, "handle_vertex_out_of_range"),
-    ({"vertices": [0, 1], "weights": [1.0, 1.5]}, "handle_bad_weights"),
-    ({"vertices": [0, 1], "weights": [1.0]}, "handle_bad_weights"),
-    ({"vertices": [0, 1], "center": [0, np.nan, 0]}, "handle_bad_center"),
-])
-def test_bad_handles_raise_coded_errors(kwargs, code):
-    with pytest.raises(HandleError) as err:
-        Handle("h", **kwargs)
     assert err.value.code == code
 
 

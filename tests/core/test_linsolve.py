@@ -1,0 +1,70 @@
+"""Sparse Cholesky backends: each installed one against a dense solve, and the fallback order."""
+
+import logging
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+from engine.core import linsolve
+from engine.core.laplacian import laplacian
+from engine.core.mesh import Mesh
+from tests.helpers import shared_mesh_path
+
+MODULES = {"cholmod": "sksparse", "cholespy": "cholespy", "scipy": "scipy"}
+
+
+@pytest.fixture(scope="module")
+def system():
+    """The deformer's kind of matrix, ``L^T L`` plus constraint weights, and a 3-column right side."""
+    mesh = Mesh.load(shared_mesh_path("decimated-knight.off"))
+    L = laplacian(mesh)
+    w = np.zeros(mesh.n_vertices)
+    w[:40] = 1.0
+    A = (L.T @ L + sp.diags(w)).tocsc()
+    B = np.random.default_rng(0).normal(size=(mesh.n_vertices, 3))
+    return A, B, np.linalg.solve(A.toarray(), B)
+
+
+@pytest.mark.parametrize("backend", linsolve.BACKENDS)
+def test_each_installed_backend_matches_a_dense_solve(system, backend):
+    pytest.importorskip(MODULES[backend])
+    A, B, dense = system
+    factor = linsolve.factorize(A, backend)
+    assert factor.backend == backend
+    scale = np.abs(dense).max()
+    np.testing.assert_allclose(factor.solve(B), dense, atol=1e-9 * scale)
+    np.testing.assert_allclose(factor.solve(B[:, 0]), dense[:, 0], atol=1e-9 * scale)
+
+
+def test_the_first_installed_backend_is_used_in_order(system, monkeypatch, caplog):
+    A, B, dense = system
+    installed = [b for b in linsolve.BACKENDS if _importable(MODULES[b])]
+    assert linsolve.factorize(A).backend == installed[0]
+
+    def missing(A):
+        raise ImportError("not here")
+
+    monkeypatch.setitem(linsolve._FACTORIZERS, "cholmod", missing)
+    monkeypatch.setitem(linsolve._FACTORIZERS, "cholespy", missing)
+    with caplog.at_level(logging.WARNING, logger="engine.core.linsolve"):
+        factor = linsolve.factorize(A)
+    assert factor.backend == "scipy" and "slower" in caplog.text
+    np.testing.assert_allclose(factor.solve(B), dense, atol=1e-9 * np.abs(dense).max())
+
+
+def test_forcing_a_backend_that_is_not_installed_is_an_import_error(system, monkeypatch):
+    def missing(A):
+        raise ImportError("not here")
+
+    monkeypatch.setitem(linsolve._FACTORIZERS, "cholespy", missing)
+    with pytest.raises(ImportError, match="cholespy"):
+        linsolve.factorize(system[0], "cholespy")
+
+
+def _importable(name):
+    try:
+        __import__(name)
+    except ImportError:
+        return False
+    return True
