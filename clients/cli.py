@@ -141,6 +141,13 @@ def _parser():
     p.add_argument("--follow", action="store_true", help="camera follows the mesh (walks)")
     p.add_argument("--turntable", action="store_true", help="orbit the camera once over the frames")
 
+    p = add("export", _export, "write a finished animate/walk job to USD, PC2, glTF or OBJ/PLY sequences",
+            "rigless export 3f2a out/walk.usdc --start-frame 1001")
+    p.add_argument("job")
+    p.add_argument("path", help="output path in the workspace; its extension picks the format")
+    p.add_argument("--format", help="usda, usdc, pc2, glb, gltf, obj, ply (adds the extension)")
+    p.add_argument("--start-frame", type=int, help="number of the first frame")
+
     p = add("save", _save, "write the engine's meshes, handles and poses to a scene file",
             "rigless save scenes/arm.json")
     p.add_argument("path")
@@ -232,6 +239,13 @@ def _render(client, opts):
     job = client.call("render", **args)["job"]
     return _follow(client, job, lambda r: f"{r['frames']} frame(s) at {r['size'][0]}x{r['size'][1]}: "
                                           + ", ".join(f"{k} {v}" for k, v in r["outputs"].items()))
+
+
+def _export(client, opts):
+    given = {"format": opts.format, "start_frame": opts.start_frame}
+    r = client.call("export", job=opts.job, path=opts.path, **{k: v for k, v in given.items() if v is not None})
+    print(f"{r['frames']} frames at {r['fps']:g} fps -> {', '.join(r['paths'][:3])}"
+          + (f" (+{len(r['paths']) - 3} more)" if len(r["paths"]) > 3 else ""))
 
 
 def _save(client, opts):

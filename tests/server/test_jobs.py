@@ -126,3 +126,28 @@ def test_too_many_jobs_is_a_coded_error(client, animated):
         client.job_cancel(job)
     for job in jobs:
         client.wait(job, timeout=20)
+
+
+def test_a_finished_job_exports_through_the_protocol_and_the_cli(client, animated, engine):
+    import subprocess
+    import sys
+
+    from tests.helpers import REPO
+
+    frames = [{"right": lift(z)} for z in np.linspace(0, 0.3, 6)]
+    job = client.animate("anim", frames, fps=12)
+    assert client.wait(job, timeout=30)["state"] == "done"
+    r = client.call("export", job=job, path="exports/anim", format="pc2", start_frame=5)
+    assert r["paths"] == ["exports/anim.pc2"] and (r["frames"], r["fps"]) == (6, 12.0)
+    data = (engine.workspace / "exports" / "anim.pc2").read_bytes()
+    assert data[:12] == b"POINTCACHE2\0" and np.frombuffer(data[20:24], "<f4")[0] == 5.0
+    cli = subprocess.run([sys.executable, "-m", "clients.cli", "export", job, "exports/anim.usda",
+                          "--endpoint", engine.endpoint, "--events", engine.events],
+                         cwd=REPO, capture_output=True, text=True, timeout=60)
+    assert cli.returncode == 0 and "exports/anim.usda" in cli.stdout, cli.stderr
+    for args, code in [({"job": job, "path": "a.fbx"}, "export_format_unsupported"),
+                       ({"job": job, "path": "../out.pc2"}, "path_outside_workspace"),
+                       ({"job": "nope", "path": "a.pc2"}, "unknown_job")]:
+        with pytest.raises(RemoteError) as info:
+            client.call("export", **args)
+        assert info.value.code == code

@@ -9,6 +9,7 @@ import numpy as np
 
 from engine.core import checks
 from engine.core.animation import DEFAULT_FPS, Track, prepare
+from engine.core.export import export
 from engine.core.gait import walk as walk_cycle
 from engine.core.paths import Path
 from engine.errors import ArgumentError, Cancelled, RiglessError
@@ -49,7 +50,7 @@ def animate(ctx, args):
             progress((k + 1) / len(frames), frame=k, message=f"frame {k + 1}/{len(frames)}")
         return {"frames": len(frames), "fps": fps, "vertices": out}
 
-    return {"job": ctx.jobs.submit("animate", work).id}
+    return {"job": ctx.jobs.submit("animate", work, entry.mesh.faces).id}
 
 
 def _track_job(ctx, entry, deformer, args, fps):
@@ -74,7 +75,7 @@ def _track_job(ctx, entry, deformer, args, fps):
         return {"frames": result.frames, "fps": fps, "vertices": result.vertices,
                 "errors": result.errors, "weights": result.weights}
 
-    return ctx.jobs.submit("animate", work)
+    return ctx.jobs.submit("animate", work, entry.mesh.faces)
 
 
 @command("walk")
@@ -104,7 +105,7 @@ def walk(ctx, args):
                 "max_foot_slide": float(result.max_foot_slide),
                 "max_foot_error": float(result.max_foot_error)}
 
-    return {"job": ctx.jobs.submit("walk", work).id}
+    return {"job": ctx.jobs.submit("walk", work, entry.mesh.faces).id}
 
 
 #: Output kinds of ``render`` and the workspace paths they take.
@@ -127,10 +128,7 @@ def render(ctx, args):
     entry = ctx.state.entry(args.str("mesh"))
     job_fps = None
     if "job" in args:
-        source = ctx.jobs.get(args.str("job"))
-        if source.state != "done" or "vertices" not in (source.result or {}):
-            raise RiglessError(f"job '{source.id}' has no finished frames to render ({source.state})",
-                               code="job_not_done")
+        source = _finished_frames(ctx, args.str("job"))
         frames, job_fps = source.result["vertices"], source.result.get("fps")
     elif "weights" in args:
         frames = entry.deformer().deform(entry.library().blend(checked_weights(args.map("weights"))))
@@ -161,6 +159,31 @@ def render(ctx, args):
         return result
 
     return {"job": ctx.jobs.submit("render", work).id}
+
+
+@command("export")
+def export_job(ctx, args):
+    """Write a finished animate/walk job's frames to ``path`` (format by extension, or ``format``)."""
+    job = _finished_frames(ctx, args.str("job"))
+    path = args.str("path")
+    if "format" in args:
+        ext = "." + args.str("format").lower().lstrip(".")
+        path = path if path.lower().endswith(ext) else path + ext
+    target = ctx.workspace.resolve(path)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    options = {"start_frame": args.number("start_frame", integer=True)} if "start_frame" in args else {}
+    written = export(target, job.faces, job.result["vertices"], job.result["fps"],
+                     exporters=ctx.plugins.exporters(), **options)
+    return {"job": job.id, "paths": [ctx.workspace.relative(p) for p in written],
+            "frames": len(job.result["vertices"]), "fps": float(job.result["fps"])}
+
+
+def _finished_frames(ctx, job_id):
+    """The finished animate/walk job ``job_id`` (``job_not_done`` otherwise)."""
+    job = ctx.jobs.get(job_id)
+    if job.state != "done" or "vertices" not in (job.result or {}) or job.faces is None:
+        raise RiglessError(f"job '{job.id}' has no finished frames ({job.state}, {job.kind})", code="job_not_done")
+    return job
 
 
 @command("job.status")
