@@ -115,7 +115,11 @@ def _parser():
     p.add_argument("handle")
     p.add_argument("vertex", type=int)
     p.add_argument("target", metavar="X,Y,Z")
-    p.add_argument("--mode", choices=("step", "converge"), default="converge")
+    p.add_argument("--mode", choices=("step", "converge", "settle"), default="settle",
+                   help="settle (default): passes until nothing improves or --budget-ms runs out")
+    p.add_argument("--bounds", default="0,1", metavar="LO,HI",
+                   help="pose weight bounds (default 0,1), or 'none' for the unbounded search")
+    p.add_argument("--budget-ms", type=float, help="time budget of settle, milliseconds (default 50)")
 
     p = add("walk", _walk, "generate a walk cycle (a job, with a progress bar)",
             "rigless walk man --left left_foot --right right_foot --steps 4 --step-length 0.3")
@@ -203,9 +207,11 @@ def _pose(client, opts):
 
 
 def _drag(client, opts):
+    bounds = None if opts.bounds.lower() == "none" else _floats(opts.bounds, 2, "--bounds")
     r = client.drag(opts.mesh, [{"handle": opts.handle, "vertex": opts.vertex,
-                                 "target": _floats(opts.target, 3, "target")}], mode=opts.mode)
-    weights = ", ".join(f"{k}={v:.3f}" for k, v in r["weights"].items())
+                                 "target": _floats(opts.target, 3, "target")}], mode=opts.mode,
+                    bounds=bounds, budget_ms=opts.budget_ms)
+    weights = ", ".join(f"{k}={r['weights'][k]:.3f}" for k in r.get("moved", r["weights"]))
     print(f"{opts.mesh}: error {r['error']:.4g}{'' if r.get('reached') else ' (not reached)'}; {weights}")
 
 

@@ -217,10 +217,19 @@ class Client:
             args["order"] = order
         return self.call("pose.blend", **args)["vertices"]
 
-    def drag(self, mesh, constraints, energy=None, mode="step"):
-        args = {"mesh": mesh, "constraints": constraints, "mode": mode}
+    def drag(self, mesh, constraints, energy=None, mode="step", bounds=(0.0, 1.0), budget_ms=None):
+        """Drag constraints ``[{handle, vertex, target}]`` through the pose library.
+
+        ``mode``: ``"step"`` (one pass, per move of the target), ``"converge"``, or ``"settle"``
+        (passes until nothing improves or ``budget_ms`` runs out: once the target stops).
+        ``bounds``: weight bounds, ``None`` for the paper's unbounded search.
+        """
+        args = {"mesh": mesh, "constraints": constraints, "mode": mode,
+                "bounds": None if bounds is None else list(bounds)}
         if energy is not None:
             args["energy"] = energy
+        if budget_ms is not None:
+            args["budget_ms"] = budget_ms
         return self.call("drag", **args)
 
     def animate(self, mesh, frames, fps=None):

@@ -122,7 +122,8 @@ def search_pass(n_steps, angles, axes, centers, translations, order, t, E, hidx,
                 scale2, lam, t_last, ladder, lo, hi):
     """One Hooke-Jeeves-style coordinate pass (section 4.1); updates ``t`` in place.
 
-    For each pose in ``order``: raise its weight by the first step of ``ladder`` while that
+    ``lo``, ``hi`` ``(P,)`` bound each pose's weight; a pose with ``lo == hi`` is held. For
+    each other pose in ``order``: raise its weight by the first step of ``ladder`` while that
     improves the energy, halving the step (next ladder entry) when it does not, down to the
     last entry; if raising never helped, lower it the same way. Poses after the current one
     are folded into a per-handle suffix map, poses before it into a prefix map, so one trial
@@ -159,28 +160,29 @@ def search_pass(n_steps, angles, axes, centers, translations, order, t, E, hidx,
         total, total_abs, total_sq = others.sum(), np.abs(others).sum(), (others ** 2).sum()
         top = others.max() if len(others) else -np.inf
         last_sq = (others_last ** 2).sum()
-        for direction in (1.0, -1.0):
-            moved = False
-            s = 0
-            while s < len(ladder):
-                v = min(max(t[k] + direction * ladder[s], lo), hi)
-                for h in range(H):
-                    pose_map(n_steps, angles, axes, centers, translations, order[k], h, v, M)
-                    _compose(prefix[h], M, trial[h])
-                err = 0.0
-                for c in range(C):
-                    _apply(trial[hidx[c]], Q[c], q)
-                    r[:] = q - targets[c]
-                    err += (r ** 2).sum()
-                e = err / scale2 + _regulariser(lam, total + v, total_abs + abs(v), total_sq + v * v,
-                                                max(top, v), last_sq + (v - t_last[k]) ** 2)
-                evaluations += 1
-                if e < E - eps:
-                    t[k], E, moved = v, e, True
-                else:
-                    s += 1
-            if moved:
-                break
+        if lo[k] < hi[k]:  # a held pose keeps its weight
+            for direction in (1.0, -1.0):
+                moved = False
+                s = 0
+                while s < len(ladder):
+                    v = min(max(t[k] + direction * ladder[s], lo[k]), hi[k])
+                    for h in range(H):
+                        pose_map(n_steps, angles, axes, centers, translations, order[k], h, v, M)
+                        _compose(prefix[h], M, trial[h])
+                    err = 0.0
+                    for c in range(C):
+                        _apply(trial[hidx[c]], Q[c], q)
+                        r[:] = q - targets[c]
+                        err += (r ** 2).sum()
+                    e = err / scale2 + _regulariser(lam, total + v, total_abs + abs(v), total_sq + v * v,
+                                                    max(top, v), last_sq + (v - t_last[k]) ** 2)
+                    evaluations += 1
+                    if e < E - eps:
+                        t[k], E, moved = v, e, True
+                    else:
+                        s += 1
+                if moved:
+                    break
         for h in range(H):
             pose_map(n_steps, angles, axes, centers, translations, order[k], h, t[k], M)
             _compose(prefix[h], M, tmp)

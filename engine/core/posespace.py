@@ -9,7 +9,15 @@ The energy of weights ``t`` is, with ``d`` the rest bounding-box diagonal::
          + w_last          * |t - t_last|^2           (4) distance from the last solution
 
 It is evaluated in handle space: only the constrained points are transformed, never the
-mesh. The search is the paper's Hooke-Jeeves-style coordinate descent: poses ordered
+mesh. Two choices beyond the paper keep a drag from moving what it must not:
+
+- A pose whose steps move none of the constrained handles cannot help reach a target, so it
+  is *held*: it keeps its weight from before the drag whatever the energy terms say (term (2)
+  would otherwise pull it in to make the weights sum to one). :attr:`DragResult.moved` lists
+  the poses the search was free to change.
+- Weights are searched within ``bounds``, ``[0, 1]`` by default (between rest and the
+  example); ``None`` is the paper's unbounded search. An unreachable target then ends at the
+  nearest reachable pose within the bounds, with ``reached`` false and the remaining error. The search is the paper's Hooke-Jeeves-style coordinate descent: poses ordered
 greedily by how close each alone brings the constraints to their targets; per pose, the
 weight is increased by a step that halves on failure down to a threshold, and decreased if
 increasing never helped; then the next pose. The pass runs compiled
@@ -17,6 +25,7 @@ increasing never helped; then the next pose. The pass runs compiled
 :func:`batched_pass`, which makes the same choices while evaluating candidates in batches.
 """
 
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -28,7 +37,12 @@ from engine.errors import PoseError
 ENERGY_TERMS = ("sum", "one_minus_sum", "example", "last")
 #: Term (2), the paper's recommendation, with a weight that leaves reachable targets reached.
 DEFAULT_ENERGY = {"one_minus_sum": 1e-4}
-MODES = ("step", "converge")
+MODES = ("step", "converge", "settle")
+#: Weight bounds of a search unless told otherwise: from rest (0) to the example pose (1).
+DEFAULT_BOUNDS = (0.0, 1.0)
+#: Time budget of a ``"settle"`` search, milliseconds.
+SETTLE_BUDGET_MS = 50.0
+_UNSET = object()
 
 
 @dataclass
@@ -60,7 +74,9 @@ class DragResult:
     ``weights`` maps pose name to weight; ``order`` is the blend order the weights were
     found for (pass both to ``PoseLibrary.blend``); ``errors`` ``(c,)`` are the distances of
     the constrained points from their targets in mesh units, ``error`` their maximum;
-    ``reached`` says whether every constraint is within ``tolerance``.
+    ``reached`` says whether every constraint is within ``tolerance``; ``moved`` lists the
+    poses the search could change (the others move no constrained handle and kept their
+    weight); ``seconds`` is the search's wall time.
     """
 
     weights: dict
@@ -73,6 +89,8 @@ class DragResult:
     passes: int
     evaluations: int
     points: np.ndarray = field(repr=False, default=None)
+    moved: list = field(default_factory=list)
+    seconds: float = 0.0
 
     @property
     def message(self):
@@ -97,21 +115,21 @@ class DragSearch:
         The search on a pose stops once the step falls below this (one pass, ``"step"``).
     converge_min_step : float
         The same threshold for ``"converge"`` mode, finer, since offline time is cheap.
-    bounds : (float, float)
-        Weights are searched within these bounds (extrapolation beyond [0, 1] allowed).
+    bounds : (float, float) or None
+        Default weight bounds of :meth:`solve` (:data:`DEFAULT_BOUNDS`); None is unbounded.
     tolerance : float
         A constraint counts as reached within ``tolerance * bbox diagonal``.
     """
 
     def __init__(self, library, rest_vertices, handles, step=0.5, min_step=1.0 / 256,
-                 converge_min_step=1e-6, bounds=(-1.0, 2.0), tolerance=1e-3):
+                 converge_min_step=1e-6, bounds=DEFAULT_BOUNDS, tolerance=1e-3):
         self.library = library
         self.rest = np.asarray(rest_vertices, dtype=np.float64)
         self.handles = handles if isinstance(handles, dict) else {h.name: h for h in handles}
         self.scale = float(np.linalg.norm(np.ptp(self.rest, axis=0))) or 1.0
         self.ladders = {mode: step * 0.5 ** np.arange(int(np.floor(np.log2(step / smallest))) + 1)
-                        for mode, smallest in zip(MODES, (min_step, converge_min_step))}
-        self.bounds = bounds
+                        for mode, smallest in zip(MODES, (min_step, converge_min_step, converge_min_step))}
+        self.bounds = _checked_bounds(bounds)
         self.tolerance = tolerance
 
     def resolve(self, constraints):
@@ -134,7 +152,7 @@ class DragSearch:
         return names, np.array(points), np.array(targets)
 
     def solve(self, constraints, energy=None, mode="step", start=None, order=None, last=None,
-              max_passes=100, extra_terms=()):
+              max_passes=100, extra_terms=(), bounds=_UNSET, budget_ms=SETTLE_BUDGET_MS):
         """Find pose weights for ``constraints``.
 
         Parameters
@@ -143,8 +161,10 @@ class DragSearch:
         energy : dict, optional
             Weights of the extra terms by name (``sum``, ``one_minus_sum``, ``example``,
             ``last``); default :data:`DEFAULT_ENERGY`. Missing terms are off.
-        mode : {"step", "converge"}
-            One coordinate pass (interactive) or passes until nothing improves (offline).
+        mode : {"step", "converge", "settle"}
+            One coordinate pass (interactive, per move of the target), passes until nothing
+            improves (offline), or passes until nothing improves or ``budget_ms`` runs out
+            (when the target stops moving).
         start : dict, optional
             Warm start ``{pose: t}``; default all zero.
         order : list of str, optional
@@ -156,7 +176,13 @@ class DragSearch:
             for ``m`` candidate weight vectors (columns in the returned ``order``) and the
             constrained points each moves to, the energy added to each. Any given switches the
             pass to :func:`batched_pass`.
+        bounds : (float, float) or None, optional
+            Weight bounds of this search; default the search's ``bounds``; None is unbounded.
+            Start weights of free poses are clipped into them; held poses keep theirs.
+        budget_ms : float
+            Time budget of ``"settle"``, milliseconds (a pass that has started finishes).
         """
+        clock = time.perf_counter()
         lib = self.library
         if not len(lib):
             raise PoseError("the pose library is empty: sculpt example poses first",
@@ -182,7 +208,12 @@ class DragSearch:
         lam = np.array([lam.get(term, 0.0) for term in ENERGY_TERMS])
         problem = (hidx, points, targets, self.scale ** 2, lam, t_last)
 
-        lo, hi = self.bounds
+        lo, hi = self.bounds if bounds is _UNSET else _checked_bounds(bounds)
+        free = arrays[0][poses].sum(axis=1) > 0  # the pose moves a constrained handle
+        lo = np.where(free, lo, t)
+        hi = np.where(free, hi, t)
+        t[:] = np.clip(t, lo, hi)
+        budget = checks.scalar(budget_ms, "budget_ms", PoseError, "bad_argument", positive=True) / 1e3
         ladder = self.ladders[mode]
         if extra_terms:
             def energies(T):
@@ -205,7 +236,7 @@ class DragSearch:
             evaluations += count
             converged = E - E_new <= 1e-14 * max(1.0, abs(E))
             E = E_new
-            if converged:
+            if converged or (mode == "settle" and time.perf_counter() - clock >= budget):
                 break
         points_now = _moved(kernels.blend_maps(*arrays, poses, t), hidx, points)
         errors = np.linalg.norm(points_now - targets, axis=1)
@@ -214,7 +245,8 @@ class DragSearch:
             error=float(errors.max()), errors=errors,
             reached=bool(errors.max() <= self.tolerance * self.scale),
             tolerance=self.tolerance * self.scale, energy=float(E), passes=passes,
-            evaluations=evaluations, points=points_now)
+            evaluations=evaluations, points=points_now, moved=[p for p, f in zip(order, free) if f],
+            seconds=time.perf_counter() - clock)
 
     def _constrained_vertex(self, handle, c):
         active = handle.vertices[handle.weights > 0]
@@ -249,8 +281,8 @@ def batched_pass(energies, t, E, ladder, lo, hi):
         Energy of ``t``.
     ladder : (L,) float array
         Decreasing positive steps.
-    lo, hi : float
-        Weight bounds.
+    lo, hi : (P,) float arrays
+        Weight bounds per pose; a pose with ``lo == hi`` is held.
 
     For each pose the first batch holds the whole ladder upwards, then downwards; the first
     improving candidate is taken and the next batch continues from it with that step and the
@@ -259,11 +291,11 @@ def batched_pass(energies, t, E, ladder, lo, hi):
     """
     eps = 1e-15 * max(1.0, abs(E))
     evaluations = 0
-    for k in range(len(t)):
+    for k in np.flatnonzero(lo < hi):
         steps = np.concatenate([ladder, -ladder])
         while len(steps):
             T = np.repeat(t[None], len(steps), axis=0)
-            T[:, k] = np.clip(t[k] + steps, lo, hi)
+            T[:, k] = np.clip(t[k] + steps, lo[k], hi[k])
             e = energies(T)
             evaluations += len(steps)
             better = np.flatnonzero(e < E - eps)
@@ -290,3 +322,15 @@ def _checked_term(values, m):
 
 def _checked_energy(energy):
     return checks.number_map(energy, "energy", PoseError, "bad_energy", known=ENERGY_TERMS, minimum=0.0)
+
+
+def _checked_bounds(bounds):
+    """``(lo, hi)`` floats with ``lo <= hi``; ``None`` is ``(-inf, inf)``."""
+    if bounds is None:
+        return -np.inf, np.inf
+    if isinstance(bounds, (str, bytes, dict)) or np.ndim(bounds) != 1 or len(bounds) != 2:
+        raise PoseError(f"bounds must be [lo, hi] or null, got {bounds!r}", code="bad_argument")
+    lo, hi = (checks.scalar(b, "bounds", PoseError, "bad_argument") for b in bounds)
+    if lo > hi:
+        raise PoseError(f"bounds must have lo <= hi, got {[lo, hi]}", code="bad_argument")
+    return lo, hi

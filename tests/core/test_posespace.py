@@ -74,7 +74,7 @@ def test_continuity_term_keeps_consecutive_solutions_close_on_a_moving_target(li
     assert jumps({"last": 1e-3}) < jumps({})
 
 
-def test_one_minus_sum_term_keeps_the_weight_sum_near_one(limb):
+def test_a_pose_that_moves_no_constrained_handle_keeps_its_weight_whatever_the_energy(limb):
     mesh, handles, d = limb
     lib = library(d)
     lib.create("wave")  # moves only the base, which is not constrained
@@ -82,11 +82,13 @@ def test_one_minus_sum_term_keeps_the_weight_sum_near_one(limb):
     v = int(handles[2].vertices[0])
     search = DragSearch(lib, mesh.vertices, handles)
     at_rest = [Constraint("end", mesh.vertices[v], vertex=v)]
+    for energy in ({}, {"one_minus_sum": 1e-2}, {"sum": 1e-2}, {"example": 1e-2}):
+        r = search.solve(at_rest, energy=energy, mode="converge", start={"wave": 0.3})
+        assert r.weights["wave"] == 0.3 and sorted(r.moved) == ["bend", "lift"]
     free = search.solve(at_rest, energy={}, mode="converge")
     kept = search.solve(at_rest, energy={"one_minus_sum": 1e-2}, mode="converge")
     assert abs(sum(free.weights.values())) < 1e-6
-    assert sum(kept.weights.values()) == pytest.approx(1.0, abs=1e-3)
-    assert kept.reached
+    assert sum(kept.weights.values()) > 0.1 and kept.weights["wave"] == 0.0  # term (2) acts on the free poses
 
 
 def test_one_pass_mode_improves_and_warm_starts_continue(limb):
@@ -138,3 +140,70 @@ def test_an_empty_pose_library_is_a_coded_error(limb):
     with pytest.raises(PoseError) as err:
         search.solve([Constraint("end", (0, 0, 0), vertex=int(handles[2].vertices[0]))])
     assert err.value.code == "pose_library_empty"
+
+
+@pytest.fixture(scope="module")
+def smpl():
+    """The SMPL man with hand, foot and head handles and poses ``arm_raise`` and ``knee_bend``."""
+    from engine.core.handles import Handle
+    from engine.core.mesh import Mesh
+    from tests.helpers import shared_mesh_path
+
+    mesh = Mesh.load(shared_mesh_path("human-smpl-man.obj"))
+    V = mesh.vertices
+    handles = [Handle("hand", np.flatnonzero(V[:, 0] > 0.75), center=(0.18, 1.43, -0.02)),
+               Handle("foot", np.flatnonzero((V[:, 1] < 0.12) & (V[:, 0] > 0)), center=(0.1, 0.5, 0.0)),
+               Handle("other_foot", np.flatnonzero((V[:, 1] < 0.12) & (V[:, 0] < 0))),
+               Handle("head", np.flatnonzero(V[:, 1] > 1.6))]
+    lib = PoseLibrary({h.name: h.center_in(V) for h in handles})
+    lib.create("arm_raise")
+    lib.step("arm_raise", ["hand"], rotate={"axis": (0, 0, 1), "angle": 90})
+    lib.create("knee_bend")
+    lib.step("knee_bend", ["foot"], rotate={"axis": (1, 0, 0), "angle": 60})
+    return mesh, handles, lib
+
+
+def test_on_smpl_a_hand_drag_leaves_the_knee_and_a_foot_drag_leaves_the_arm_exactly(smpl):
+    mesh, handles, lib = smpl
+    search = DragSearch(lib, mesh.vertices, handles)
+    hand, foot = (int(h.vertices[0]) for h in handles[:2])
+    raised = lib.blend({"arm_raise": 0.6})["hand"]
+    target = apply(raised, mesh.vertices[hand:hand + 1])[0]
+    start = {"arm_raise": 0.1, "knee_bend": 0.25}
+    for mode in ("step", "converge", "settle"):
+        r = search.solve([Constraint("hand", target, vertex=hand)], mode=mode, start=start)
+        assert r.weights["knee_bend"] == 0.25 and r.moved == ["arm_raise"]
+    assert r.reached and r.weights["arm_raise"] == pytest.approx(0.6, abs=1e-3)
+    bent = apply(lib.blend({"knee_bend": 0.5})["foot"], mesh.vertices[foot:foot + 1])[0]
+    r = search.solve([Constraint("foot", bent, vertex=foot)], mode="converge", start=start)
+    assert r.weights["arm_raise"] == 0.1 and r.moved == ["knee_bend"] and r.reached
+
+
+def test_on_smpl_an_unreachable_target_stays_within_the_bounds(smpl):
+    mesh, handles, lib = smpl
+    search = DragSearch(lib, mesh.vertices, handles)
+    hand = int(handles[0].vertices[0])
+    far = mesh.vertices[hand] + (0.0, 3.0, 0.0)
+    bounded = search.solve([Constraint("hand", far, vertex=hand)], mode="converge")
+    assert 0.0 <= bounded.weights["arm_raise"] <= 1.0 and not bounded.reached and bounded.error > 1.0
+    unbounded = search.solve([Constraint("hand", far, vertex=hand)], mode="converge", bounds=None)
+    assert unbounded.error <= bounded.error
+    lo = search.solve([Constraint("hand", far, vertex=hand)], mode="converge", bounds=(-0.2, 0.3))
+    assert -0.2 <= lo.weights["arm_raise"] <= 0.3
+    with pytest.raises(PoseError) as err:
+        search.solve([Constraint("hand", far, vertex=hand)], bounds=(1.0, 0.0))
+    assert err.value.code == "bad_argument"
+
+
+def test_settle_reaches_the_converge_error_within_its_budget(smpl):
+    mesh, handles, lib = smpl
+    search = DragSearch(lib, mesh.vertices, handles)
+    hand = int(handles[0].vertices[0])
+    target = apply(lib.blend({"arm_raise": 0.83})["hand"], mesh.vertices[hand:hand + 1])[0]
+    drag = [Constraint("hand", target, vertex=hand)]
+    search.solve(drag, mode="settle")  # compile
+    converged = search.solve(drag, mode="converge")
+    one_pass = search.solve(drag, mode="step")
+    settled = search.solve(drag, mode="settle", budget_ms=50)
+    assert settled.seconds <= 0.05 + 0.02 and settled.passes >= 1
+    assert settled.error <= max(1.01 * converged.error, 1e-6) < one_pass.error

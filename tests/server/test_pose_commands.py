@@ -84,6 +84,25 @@ def test_drag_finds_the_weights_of_a_sculpted_pose(client):
                       energy={"bogus": 1}) == "bad_energy"
 
 
+def test_drag_holds_poses_off_the_constraints_bounds_weights_and_settles(client):
+    V = limb(client, "p9")
+    sculpt(client, "p9")
+    client.pose_create("p9", "wave")
+    client.pose_step("p9", "wave", ["base"], translate=[0.0, 0.0, -0.05])
+    v = int(np.flatnonzero(V[:, 2] > 0.45)[0])
+    far = (V[v] + [1.0, 0.5, 0.0]).tolist()  # lift at weight 5: out of the default bounds
+    r = client.drag("p9", [{"handle": "end", "vertex": v, "target": far}], mode="settle", budget_ms=30)
+    assert r["moved"] == ["bend", "lift"] or sorted(r["moved"]) == ["bend", "lift"]
+    assert r["weights"]["wave"] == 0.0 and not r["reached"] and r["seconds"] < 0.5
+    assert all(0.0 <= w <= 1.0 for w in r["weights"].values())
+    free = client.drag("p9", [{"handle": "end", "vertex": v, "target": far}], mode="converge", bounds=None)
+    assert free["error"] < 0.05 * r["error"] and free["weights"]["lift"] > 4
+    assert error_code(client.drag, "p9", [{"handle": "end", "vertex": v, "target": far}], bounds=[1, 0]) \
+        == "bad_argument"
+    assert error_code(client.drag, "p9", [{"handle": "end", "vertex": v, "target": far}], mode="gently") \
+        == "bad_argument"
+
+
 def test_poses_survive_kill_9(tmp_path):
     engine = EngineProcess(tmp_path, state=tmp_path / "state").start()
     with engine.client() as c:

@@ -5,11 +5,14 @@ Each change commits the
 whole library as one ``poses.put`` op, so a pose is durable as soon as its reply arrives.
 """
 
-from engine.server.commands.table import command
 from engine.core import checks
+from engine.core.posespace import DEFAULT_BOUNDS, ENERGY_TERMS, MODES, SETTLE_BUDGET_MS, Constraint, DragSearch
 from engine.errors import ArgumentError
-from engine.core.posespace import ENERGY_TERMS, Constraint, DragSearch
+from engine.server.commands.table import command
 from engine.server.protocol import Args
+
+#: Longest time budget a ``settle`` drag may ask for, milliseconds (it runs on the request loop).
+MAX_BUDGET_MS = 1000.0
 
 
 @command("pose.create", mutates=True)
@@ -84,17 +87,29 @@ def drag(ctx, args):
         raise ArgumentError("drag needs at least one constraint", code="bad_argument")
     energy, extra_terms = _energy(ctx, args.map("energy")) if "energy" in args else (None, None)
     mode = args.str("mode", "step")
-    if mode not in ("step", "converge"):
-        raise ArgumentError(f"mode must be 'step' or 'converge', got {mode!r}")
+    if mode not in MODES:
+        raise ArgumentError(f"mode must be one of {list(MODES)}, got {mode!r}")
     order = args.names("order", None)
+    bounds = search_bounds(args)
+    budget = args.number("budget_ms", SETTLE_BUDGET_MS, positive=True, maximum=MAX_BUDGET_MS)
     if entry.search is None or entry.search[0] is not lib:
         entry.search = (lib, DragSearch(lib, entry.mesh.vertices, entry.handles))
     result = entry.search[1].solve(constraints, energy=energy, mode=mode, start=entry.weights, order=order,
-                                   extra_terms=extra_terms)
+                                   extra_terms=extra_terms, bounds=bounds, budget_ms=budget)
     entry.weights = dict(result.weights)
     entry.last = entry.deformer().deform(lib.blend(entry.weights, order=result.order))
-    return {"weights": entry.weights, "order": result.order, "error": float(result.error),
-            "reached": bool(result.reached), "vertices": entry.last}
+    return {"weights": entry.weights, "order": result.order, "moved": result.moved, "error": float(result.error),
+            "reached": bool(result.reached), "passes": result.passes, "seconds": result.seconds,
+            "vertices": entry.last}
+
+
+def search_bounds(args):
+    """The ``bounds`` of a pose-space search in ``args``: ``[lo, hi]``, ``null`` (unbounded) or
+    absent (:data:`engine.core.posespace.DEFAULT_BOUNDS`)."""
+    if "bounds" not in args.values:
+        return DEFAULT_BOUNDS
+    bounds = args.values["bounds"]
+    return None if bounds is None else tuple(checks.array(bounds, "'bounds'", (2,)))
 
 
 def _energy(ctx, spec):
