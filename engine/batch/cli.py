@@ -17,6 +17,8 @@ def parser():
     p.add_argument("--workspace", help="root the job's paths must stay inside (default: the job file's directory)")
     p.add_argument("--scheduler", help="Dask scheduler address, e.g. tcp://host:8786 (default: a LocalCluster)")
     p.add_argument("--workers", type=int, help="LocalCluster worker processes (default: the machine's cores)")
+    p.add_argument("--host", help="LocalCluster scheduler address to listen on (default loopback)")
+    p.add_argument("--port", type=int, help="LocalCluster scheduler port (default a free one)")
     return p
 
 
@@ -36,7 +38,7 @@ def main(name, argv):
 
     try:
         job = load_job(opts.jobfile, opts.workspace)
-        report = run_batch(job, opts.out, opts.scheduler, opts.workers, progress=bar)
+        report = run_batch(job, opts.out, opts.scheduler, opts.workers, progress=bar, host=opts.host, port=opts.port)
     except RiglessError as exc:
         print(f"\nrigless: {exc.code}: {exc.message}", file=sys.stderr)
         return 1

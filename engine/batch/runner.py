@@ -19,7 +19,8 @@ from engine.batch.report import write_report
 from engine.batch.tasks import base_record, run_task
 from engine.errors import Cancelled, RiglessError
 
-def run_batch(job, out=None, scheduler=None, workers=None, client=None, progress=None, cancelled=None):
+def run_batch(job, out=None, scheduler=None, workers=None, client=None, progress=None, cancelled=None,
+              host=None, port=None):
     """Run every unfinished task of ``job`` on Dask and write the reports.
 
     Parameters
@@ -31,6 +32,8 @@ def run_batch(job, out=None, scheduler=None, workers=None, client=None, progress
         Address of a running Dask scheduler (``tcp://host:8786``); default a ``LocalCluster``.
     workers : int, optional
         ``LocalCluster`` worker processes; default the machine's cores.
+    host, port : str, int, optional
+        Where the ``LocalCluster``'s scheduler listens (see :func:`cluster`).
     client : distributed.Client, optional
         Use this client instead of connecting (``scheduler`` and ``workers`` are then unused).
     progress : callable(done, total, record), optional
@@ -52,7 +55,7 @@ def run_batch(job, out=None, scheduler=None, workers=None, client=None, progress
         if progress is not None:
             progress(done, len(tasks), record)
     if pending:
-        with nullcontext(client) if client is not None else cluster(scheduler, workers) as dask:
+        with nullcontext(client) if client is not None else cluster(scheduler, workers, host, port) as dask:
             for i, record in _submit(dask, [tasks[i] for i in pending], pending, cancelled):
                 records[i] = record
                 done += 1
@@ -79,7 +82,7 @@ def _submit(dask, tasks, indices, cancelled):
     """Yield ``(index, record)`` as the tasks finish on the cluster, in completion order."""
     from distributed import as_completed
 
-    futures = {dask.submit(run_task, t, retries=1, pure=False): (i, t) for i, t in zip(indices, tasks)}
+    futures = {dask.submit(attempt, t, retries=1, pure=False): (i, t) for i, t in zip(indices, tasks)}
     finished = as_completed(futures)
     try:
         while not finished.is_empty():
@@ -98,12 +101,24 @@ def _submit(dask, tasks, indices, cancelled):
         dask.cancel(list(futures))
 
 
+def attempt(task):
+    """:func:`run_task` on a worker; a coded error (a bad scene, walk or export: it would fail
+    the same way again) is returned as the failed record, so Dask retries only lost workers
+    and bugs."""
+    try:
+        return run_task(task)
+    except RiglessError as exc:
+        return _failed(task, exc)
+
+
 @contextmanager
-def cluster(scheduler=None, workers=None):
+def cluster(scheduler=None, workers=None, host=None, port=None):
     """A ``distributed.Client`` on the scheduler at ``scheduler``, or on a new ``LocalCluster``.
 
     The local cluster has ``workers`` processes (default: the machine's cores) of one thread
-    each: the solvers release the GIL only partly, so processes give the parallelism.
+    each: the solvers release the GIL only partly, so processes give the parallelism. ``host``
+    and ``port`` place its scheduler (default: loopback and a free port), e.g. so workers on
+    other machines can join it.
     """
     try:
         from distributed import Client, LocalCluster
@@ -114,13 +129,15 @@ def cluster(scheduler=None, workers=None):
             yield dask
         return
     # workers' own error logs are silenced: every failure is in the report, with its traceback
+    placed = {k: v for k, v in (("host", host), ("scheduler_port", port)) if v is not None}
     with LocalCluster(n_workers=workers or os.cpu_count(), threads_per_worker=1, processes=True,
-                      dashboard_address=None, silence_logs=logging.CRITICAL) as local, Client(local) as dask:
+                      dashboard_address=None, silence_logs=logging.CRITICAL, **placed) as local, \
+            Client(local) as dask:
         yield dask
 
 
 def _failed(task, exc, tb=None):
-    """The record of a task that raised ``exc`` (twice: it was retried); bugs keep their traceback."""
+    """The record of a task that raised ``exc``; bugs (retried once) keep their traceback."""
     if isinstance(exc, RiglessError):
         error = exc.to_dict()
     else:

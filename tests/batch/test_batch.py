@@ -97,6 +97,21 @@ def test_a_failing_variation_is_reported_and_the_others_complete(tmp_path, dask)
     assert "walk_bad_slope" in batch.summary(report)
 
 
+def test_coded_task_errors_are_records_so_dask_never_retries_them(tmp_path, monkeypatch):
+    from engine.batch import runner
+
+    (task,) = batch.plan(batch.load_job(write_job(tmp_path, {"slope_deg": [75]})))
+    record = runner.attempt(task)  # no exception reaches Dask, so retries=1 does not run it again
+    assert record["status"] == "failed" and record["error"]["code"] == "walk_bad_slope"
+
+    def bug(task):
+        raise ZeroDivisionError("a bug")
+
+    monkeypatch.setattr(runner, "run_task", bug)
+    with pytest.raises(ZeroDivisionError):  # a bug (or a lost worker) is still Dask's to retry
+        runner.attempt(task)
+
+
 def test_resume_skips_finished_tasks_and_redoes_only_missing_work(tmp_path, dask):
     path = write_job(tmp_path, {"step_length": [0.3, 0.35, 0.4]})
     first = batch.run_batch(batch.load_job(path), client=dask)

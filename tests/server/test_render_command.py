@@ -39,6 +39,27 @@ def test_render_a_still_and_an_animation_job(engine, client, grid_mesh):
 def test_render_refuses_bad_requests_before_queuing(client, grid_mesh):
     name = grid_mesh[0]
     assert error_code(client.call, "render", mesh=name, outputs={}) == "render_no_outputs"
-    assert error_code(client.call, "render", mesh=name, outputs={"gif": "a.gif"}) == "render_no_outputs"
+    assert error_code(client.call, "render", mesh=name, outputs={"gif": "a.gif"}) == "render_no_outputs"  # no such kind
     assert error_code(client.call, "render", mesh=name, outputs={"png": "../escape.png"}) == "path_outside_workspace"
     assert error_code(client.call, "render", mesh=name, job="nope", outputs={"png": "a.png"}) == "unknown_job"
+
+
+def test_output_paths_must_match_their_kind(client, grid_mesh):
+    name, _, _ = grid_mesh
+    for outputs in ({"png": "a.gif"}, {"mp4": "a.gif"}, {"png_sequence": "frames.png"}, {"contact_sheet": "s.jpg"}):
+        assert error_code(client.call, "render", mesh=name, outputs=outputs) == "render_bad_spec"
+
+
+def test_rendering_a_scene_file_leaves_the_engines_meshes_untouched(engine, client, grid_mesh):
+    import shutil
+
+    from tests.helpers import REPO
+
+    shutil.copytree(REPO / "scenes", engine.workspace / "scenes", dirs_exist_ok=True)
+    name, V, _ = grid_mesh
+    before = client.meshes()
+    job = client.call("render", scene="scenes/tube_bend.json", weights={"bend": 1.0}, size=[160, 120],
+                      outputs={"png": "renders/scene.png"})["job"]
+    assert client.wait(job, timeout=120)["state"] == "done"
+    assert iio.imread(engine.workspace / "renders/scene.png").shape == (120, 160, 3)
+    assert client.meshes() == before and "tube" not in [m["mesh"] for m in client.meshes()]

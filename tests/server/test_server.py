@@ -199,31 +199,6 @@ def test_only_shipped_plugins_are_listed_without_a_plugin_dir(client):
     assert client.call("plugin.reload") == client.call("plugin.list")
 
 
-def test_cli_call_load_select_and_errors(engine, tmp_path):
-    import subprocess
-    import sys
-
-    from tests.helpers import REPO
-
-    (engine.workspace / "arm.obj").write_bytes((SHARED_MESHES / "arm.obj").read_bytes())
-
-    def cli(*args):
-        return subprocess.run([sys.executable, "-m", "clients.cli", *args, "--endpoint", engine.endpoint,
-                               "--events", engine.events, "--timeout", "20"],
-                              cwd=REPO, capture_output=True, text=True, timeout=60)
-
-    assert "vertices" in cli("load", "cliarm", "arm.obj").stdout
-    out = cli("select", "cliarm", "all", "--component", "0")
-    assert out.returncode == 0 and "handle 'all'" in out.stdout
-    listed = json.loads(cli("call", "handle.list", "mesh=cliarm", "--json").stdout)
-    assert listed["handles"][0]["handle"] == "all"
-    bad = cli("call", "mesh.get", "mesh=nope")
-    assert bad.returncode == 1 and bad.stderr.strip().startswith("rigless: unknown_mesh:")
-    assert len(bad.stderr.strip().splitlines()) == 1
-    assert "example" in subprocess.run([sys.executable, "-m", "clients.cli", "pose", "--help"], cwd=REPO,
-                                       capture_output=True, text=True).stdout
-
-
 def test_plugins_add_commands_and_broken_ones_are_reported(tmp_path):
     from tests.helpers import EngineProcess
 

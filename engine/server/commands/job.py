@@ -5,13 +5,17 @@ error instead of producing a failed job. A job works on the deformer (and librar
 moment it was started; later edits do not affect it.
 """
 
+from pathlib import Path
+
 import numpy as np
 
 from engine.core import checks
 from engine.core.animation import DEFAULT_FPS, Track, prepare
+from engine.core.deformer import Deformer
 from engine.core.export import export
 from engine.core.gait import walk as walk_cycle
-from engine.core.paths import Path
+from engine.core.paths import Path as Route
+from engine.core.scenefile import read_scene
 from engine.errors import ArgumentError, Cancelled, RiglessError
 from engine.render import render_job
 from engine.server.commands.pose import checked_weights
@@ -62,7 +66,7 @@ def _track_job(ctx, entry, deformer, args, fps):
             raise ArgumentError(f"tracks[{k}] must be a map {{handle, vertex, path, start?, end?}}")
         path = track.sub("path")
         tracks.append(Track(track.str("handle"), track.number("vertex", integer=True),
-                            Path(path.array("points", (None, 3)), path.str("kind", "polyline"),
+                            Route(path.array("points", (None, 3)), path.str("kind", "polyline"),
                                  path.str("ease", "none")),
                             track.number("start", 0.0), track.number("end", 1.0)))
     duration = args.number("duration", max(t.end for t in tracks), positive=True)
@@ -108,8 +112,8 @@ def walk(ctx, args):
     return {"job": ctx.jobs.submit("walk", work, entry.mesh.faces).id}
 
 
-#: Output kinds of ``render`` and the workspace paths they take.
-RENDER_OUTPUTS = ("png", "png_sequence", "mp4", "contact_sheet")
+#: Output kinds of ``render`` and the file extension each must have (``""``: a folder).
+RENDER_OUTPUTS = {"png": ".png", "png_sequence": "", "mp4": ".mp4", "contact_sheet": ".png"}
 #: Renderer options a request may pass through unchanged (see :mod:`engine.render.review`).
 RENDER_OPTIONS = ("size", "fps", "camera", "up", "fov", "follow", "turntable", "color", "background",
                   "ground", "targets", "paths", "scene_name", "burn_in", "contact_frames",
@@ -118,22 +122,23 @@ RENDER_OPTIONS = ("size", "fps", "camera", "up", "fov", "follow", "turntable", "
 
 @command("render")
 def render(ctx, args):
-    """Render a mesh (its deformed state, a pose blend, or every frame of a finished job) to files.
+    """Render a mesh (its deformed state, a pose blend, or every frame of a finished job) or a
+    scene file (its first mesh, or ``mesh``, at rest or a pose blend) to files.
 
-    ``mesh``; frames from ``job`` (an animate/walk job id), ``weights`` (a pose blend) or the
-    last deformed state; ``outputs: {png?, png_sequence?, mp4?, contact_sheet?}`` workspace
-    paths; ``handles?`` (default true) colours the handles by rigidity; renderer options
-    as in :mod:`engine.render.review`.
+    ``outputs: {png?, png_sequence?, mp4?, contact_sheet?}`` workspace paths (``.png``, a
+    folder, ``.mp4``, ``.png``); ``handles?`` (default true) colours the handles by rigidity;
+    renderer options as in :mod:`engine.render.review`. A scene is read on its own: the
+    engine's meshes are left as they are.
     """
-    entry = ctx.state.entry(args.str("mesh"))
+    mesh, handles, deformer, library, last = _render_subject(ctx, args)
     job_fps = None
     if "job" in args:
         source = _finished_frames(ctx, args.str("job"))
         frames, job_fps = source.result["vertices"], source.result.get("fps")
     elif "weights" in args:
-        frames = entry.deformer().deform(entry.library().blend(checked_weights(args.map("weights"))))
+        frames = deformer().deform(library().blend(checked_weights(args.map("weights"))))
     else:
-        frames = entry.last if entry.last is not None else entry.mesh.vertices
+        frames = mesh.vertices if last is None else last
     outputs = args.map("outputs")
     unknown = sorted(set(outputs) - set(RENDER_OUTPUTS))
     if not outputs or unknown:
@@ -141,17 +146,17 @@ def render(ctx, args):
                             code="render_no_outputs")
     resolved = {}
     for kind, path in outputs.items():
-        if not isinstance(path, str):
-            raise ArgumentError(f"outputs.{kind} must be a path")
+        if not isinstance(path, str) or Path(path).suffix.lower() != RENDER_OUTPUTS[kind]:
+            want = f"end in {RENDER_OUTPUTS[kind]}" if RENDER_OUTPUTS[kind] else "be a folder (no extension)"
+            raise ArgumentError(f"outputs.{kind} must {want}, got {path!r}", code="render_bad_spec")
         resolved[kind] = str(ctx.workspace.resolve(path))
     spec = {k: decode_arrays(args.values[k]) for k in RENDER_OPTIONS if k in args}
-    spec.update(faces=entry.mesh.faces, vertices=frames, outputs=resolved)
-    spec.setdefault("scene_name", entry.mesh.name or args.str("mesh"))
+    spec.update(faces=mesh.faces, vertices=frames, outputs=resolved)
+    spec.setdefault("scene_name", mesh.name)
     if job_fps is not None:
         spec.setdefault("fps", job_fps)  # a 24 fps walk plays at 24 fps unless told otherwise
     if args.bool("handles", True):
-        spec["handles"] = [{"name": h.name, "vertices": h.vertices, "weights": h.weights}
-                           for h in entry.handles.values()]
+        spec["handles"] = [{"name": h.name, "vertices": h.vertices, "weights": h.weights} for h in handles]
 
     def work(progress, cancelled):
         result = render_job(spec, progress=progress, cancelled=cancelled)
@@ -159,6 +164,22 @@ def render(ctx, args):
         return result
 
     return {"job": ctx.jobs.submit("render", work).id}
+
+
+def _render_subject(ctx, args):
+    """``(mesh, handles, deformer(), library(), last deformed or None)`` of a render: a scene
+    file's mesh (read on its own) or one of the engine's meshes."""
+    if "scene" not in args:
+        entry = ctx.state.entry(args.str("mesh"))
+        return entry.mesh, list(entry.handles.values()), entry.deformer, entry.library, entry.last
+    meshes = read_scene(args.str("scene"), ctx.workspace)
+    name = args.str("mesh", meshes[0].name if meshes else None)
+    found = next((m for m in meshes if m.name == name), None)
+    if found is None:
+        raise RiglessError(f"scene '{args.str('scene')}' has no mesh '{name}'; it has {[m.name for m in meshes]}",
+                           code="unknown_mesh")
+    deformer = lambda: Deformer(found.mesh, found.handles, pin_unconstrained=found.pin_unconstrained)  # noqa: E731
+    return found.mesh, found.handles, deformer, found.library, None
 
 
 @command("export")

@@ -1,0 +1,387 @@
+"""The client subcommands of ``rigless``: each sends protocol commands and returns ``(result, text)``.
+
+``result`` is the map ``--json`` prints; ``text`` the line for people. Jobs (walk, render) draw
+a progress bar on stderr from the job's events and return the job's result.
+"""
+
+import json
+import os
+import sys
+
+
+class JobFailed(Exception):
+    """A job the CLI followed ended failed or cancelled."""
+
+
+# -- subcommands -------------------------------------------------------------------------
+
+def call(client, opts):
+    result = client.call(opts.cmd, **_key_values(opts.args))
+    return result, json.dumps(result, default=_summary, indent=1)
+
+
+def load(client, opts):
+    r = client.load(opts.mesh, opts.path)
+    return r, f"{r['mesh']}: {r['vertices']} vertices, {r['faces']} faces"
+
+
+def select(client, opts):
+    if opts.sphere:
+        x, y, z, r = floats(opts.sphere, 4, "--sphere")
+        rule = {"sphere": {"center": [x, y, z], "radius": r}}
+    elif opts.box:
+        b = floats(opts.box, 6, "--box")
+        rule = {"box": {"min": b[:3], "max": b[3:]}}
+    else:
+        rule = {"component": opts.component}
+    ids = client.select(opts.mesh, **rule)
+    r = client.set_handle(opts.mesh, opts.handle, ids)
+    return r, f"{opts.mesh}: handle '{opts.handle}' with {len(ids)} vertices"
+
+
+def paint(client, opts):
+    at = int(opts.at) if opts.at.lstrip("-").isdigit() else floats(opts.at, 3, "--at")
+    given = {"value": opts.value, "falloff": opts.falloff, "mode": opts.mode}
+    r = client.call("handle.paint", mesh=opts.mesh, handle=opts.handle, at=at, radius=opts.radius,
+                    **{k: v for k, v in given.items() if v is not None})
+    w = r["weights"]
+    return r, f"{opts.mesh}: handle '{opts.handle}' has {r['vertices']} vertices, rigidity {w['min']:.3g}..{w['max']:.3g}"
+
+
+def pose(client, opts):
+    if opts.pose not in client.poses(opts.mesh):
+        client.pose_create(opts.mesh, opts.pose)
+    rotate = None
+    if opts.rotate:
+        ax, ay, az, angle = floats(opts.rotate, 4, "--rotate")
+        rotate = {"axis": [ax, ay, az], "angle": angle}
+        if opts.center:
+            rotate["center"] = floats(opts.center, 3, "--center")
+    translate = floats(opts.translate, 3, "--translate") if opts.translate else None
+    r = client.pose_step(opts.mesh, opts.pose, opts.handles.split(","), rotate=rotate, translate=translate)
+    return r, f"{opts.mesh}: pose '{opts.pose}' updated"
+
+
+def blend(client, opts):
+    weights = {}
+    for pair in opts.weights:
+        name, sep, value = pair.partition("=")
+        weights[name] = floats(value, 1, f"weight of '{name}'")[0] if sep else 1.0
+    r = client.call("pose.blend", mesh=opts.mesh, weights=weights,
+                    **({"order": opts.order.split(",")} if opts.order else {}))
+    return r, f"{opts.mesh}: deformed to {', '.join(f'{k}={v:g}' for k, v in weights.items())}"
+
+
+def drag(client, opts):
+    bounds = None if opts.bounds.lower() == "none" else floats(opts.bounds, 2, "--bounds")
+    r = client.drag(opts.mesh, [{"handle": opts.handle, "vertex": opts.vertex,
+                                 "target": floats(opts.target, 3, "target")}], mode=opts.mode,
+                    bounds=bounds, budget_ms=opts.budget_ms)
+    weights = ", ".join(f"{k}={r['weights'][k]:.3f}" for k in r.get("moved", r["weights"]))
+    return r, f"{opts.mesh}: error {r['error']:.4g}{'' if r.get('reached') else ' (not reached)'}; {weights}"
+
+
+def walk(client, opts):
+    given = {"left_foot": opts.left, "right_foot": opts.right, "steps": opts.steps,
+             "step_length": opts.step_length, "slope_deg": opts.slope, "root": opts.root, "fps": opts.fps,
+             "cadence": opts.cadence, "mode": opts.mode,
+             "handles": opts.handles.split(",") if opts.handles else None,
+             "direction": floats(opts.direction, 3, "--direction") if opts.direction else None,
+             "up": floats(opts.up, 3, "--up") if opts.up else None, "in_place": opts.in_place or None}
+    job = client.call("walk", mesh=opts.mesh, **{k: v for k, v in given.items() if v is not None})["job"]
+    print(f"job {job}", file=sys.stderr)
+    r = follow(client, job)
+    figures = [f"{r['frames']} frames at {r['fps']:g} fps"]
+    figures += [f"{label} {r[key] * scale:.3g}{unit}" for key, label, scale, unit in (
+        ("max_strain", "max strain", 1, ""), ("max_foot_slide", "max foot slide", 1e3, " mm"),
+        ("knee_flexion", "knee flexion", 1, " deg")) if r.get(key) is not None]
+    if r.get("strained"):
+        figures.append("STRAINED: edges stretch by more than 30%")
+    return r, f"job {job}: " + ", ".join(figures)
+
+
+def render(client, opts):
+    try:
+        width, height = (int(x) for x in opts.size.lower().split("x"))
+    except ValueError:
+        raise SystemExit(f"rigless: --size is WIDTHxHEIGHT, got '{opts.size}'") from None
+    kind = {".mp4": "mp4", ".png": "png", "": "png_sequence"}.get(os.path.splitext(opts.out)[1].lower())
+    if kind is None:
+        raise SystemExit(f"rigless: --out must end in .mp4 or .png, or be a folder for a PNG sequence, got '{opts.out}'")
+    outputs = {kind: opts.out}
+    if opts.contact_sheet:
+        outputs["contact_sheet"] = opts.contact_sheet
+    args = {"outputs": outputs, "camera": opts.camera, "size": [width, height], "follow": opts.follow,
+            "turntable": opts.turntable}
+    if opts.target.lower().endswith((".json", ".toml")):
+        args["scene"] = opts.target  # rendered from the file: the engine's meshes stay as they are
+    else:
+        args["mesh"] = opts.target
+    for key in ("fps", "job"):
+        if getattr(opts, key) is not None:
+            args[key] = getattr(opts, key)
+    job = client.call("render", **args)["job"]
+    r = follow(client, job)
+    return r, (f"job {job}: {r['frames']} frame(s) at {r['size'][0]}x{r['size'][1]}: "
+               + ", ".join(f"{k} {v}" for k, v in r["outputs"].items()))
+
+
+def export(client, opts):
+    given = {"format": opts.format, "start_frame": opts.start_frame}
+    r = client.call("export", job=opts.job, path=opts.path, **{k: v for k, v in given.items() if v is not None})
+    more = f" (+{len(r['paths']) - 3} more)" if len(r["paths"]) > 3 else ""
+    return r, f"{r['frames']} frames at {r['fps']:g} fps -> {', '.join(r['paths'][:3])}{more}"
+
+
+def save(client, opts):
+    r = client.save_scene(opts.path, opts.meshes.split(",") if opts.meshes else None)
+    return r, f"wrote {r['path']} ({', '.join(r['meshes'])})"
+
+
+def scene(client, opts):
+    if opts.action == "save":
+        return save(client, opts)
+    r = client.load_scene(opts.path)
+    return r, f"loaded {r['path']}: {', '.join(r['meshes']) or 'no meshes'}"
+
+
+def listing(client, opts):
+    if opts.what in ("handles", "poses") and not opts.mesh:
+        raise SystemExit(f"rigless: list {opts.what} needs a MESH")
+    r = client.call({"meshes": "mesh.list", "handles": "handle.list", "poses": "pose.list", "jobs": "job.list"}[opts.what],
+                    **({"mesh": opts.mesh} if opts.what in ("handles", "poses") else {}))
+    rows = {"meshes": lambda m: f"{m['mesh']}: {m['vertices']} vertices, handles {', '.join(m['handles']) or '-'}, "
+                                f"poses {', '.join(m['poses']) or '-'}",
+            "handles": lambda h: f"{h['handle']}: {h['vertices']} vertices",
+            "poses": str, "jobs": lambda j: f"{j['job']} {j['kind']} {j['state']} {j['progress']:.0%}"}[opts.what]
+    return r, "\n".join(rows(item) for item in r[opts.what]) or f"no {opts.what}"
+
+
+def undo(client, opts):
+    r = client.pose_undo(opts.mesh, opts.pose)
+    return r, f"{opts.mesh}: removed the last step of pose '{opts.pose}'"
+
+
+def delete(client, opts):
+    if opts.what != "mesh" and not opts.name:
+        raise SystemExit(f"rigless: delete {opts.what} needs MESH and NAME")
+    call_for = {"mesh": lambda: client.delete_mesh(opts.mesh), "handle": lambda: client.delete_handle(opts.mesh, opts.name),
+                "pose": lambda: client.pose_delete(opts.mesh, opts.name)}
+    r = call_for[opts.what]()
+    return r, f"deleted {opts.what} {opts.name or opts.mesh}"
+
+
+# -- arguments ---------------------------------------------------------------------------
+
+def _call_args(p):
+    p.add_argument("cmd")
+    p.add_argument("args", nargs="*", metavar="key=value")
+
+
+def _load_args(p):
+    p.add_argument("mesh")
+    p.add_argument("path")
+
+
+def _select_args(p):
+    p.add_argument("mesh")
+    p.add_argument("handle")
+    rule = p.add_mutually_exclusive_group(required=True)
+    rule.add_argument("--sphere", metavar="X,Y,Z,R")
+    rule.add_argument("--box", metavar="X0,Y0,Z0,X1,Y1,Z1")
+    rule.add_argument("--component", type=int, metavar="VERTEX")
+
+
+def _paint_args(p):
+    p.add_argument("mesh")
+    p.add_argument("handle", help="the handle painted (created if new)")
+    p.add_argument("--at", required=True, metavar="VERTEX|X,Y,Z", help="brush centre: a vertex id or a point")
+    p.add_argument("--radius", type=float, required=True, help="geodesic radius, mesh units")
+    p.add_argument("--value", type=float, help="rigidity painted, 0..1 (default 1)")
+    p.add_argument("--falloff", choices=("constant", "linear", "smooth"), help="default smooth")
+    p.add_argument("--mode", choices=("set", "scale", "add"), help="default set")
+
+
+def _pose_args(p):
+    p.add_argument("mesh")
+    p.add_argument("pose")
+    p.add_argument("--handles", required=True, help="comma-separated handle names")
+    p.add_argument("--rotate", metavar="AX,AY,AZ,DEGREES")
+    p.add_argument("--center", metavar="X,Y,Z")
+    p.add_argument("--translate", metavar="X,Y,Z")
+
+
+def _blend_args(p):
+    p.add_argument("mesh")
+    p.add_argument("weights", nargs="+", metavar="pose=weight")
+    p.add_argument("--order", help="comma-separated blend order (default the library's)")
+
+
+def _drag_args(p):
+    p.add_argument("mesh")
+    p.add_argument("handle")
+    p.add_argument("vertex", type=int)
+    p.add_argument("target", metavar="X,Y,Z")
+    p.add_argument("--mode", choices=("step", "converge", "settle"), default="settle",
+                   help="settle (default): passes until nothing improves or --budget-ms runs out")
+    p.add_argument("--bounds", default="0,1", metavar="LO,HI",
+                   help="pose weight bounds (default 0,1), or 'none' for the unbounded search")
+    p.add_argument("--budget-ms", type=float, help="time budget of settle, milliseconds (default 50)")
+
+
+def _walk_args(p):
+    p.add_argument("mesh")
+    p.add_argument("--left", help="left foot handle (default: the mesh's stored walk settings)")
+    p.add_argument("--right", help="right foot handle (default: the mesh's stored walk settings)")
+    p.add_argument("--root", help="pelvis/root handle that carries the body")
+    p.add_argument("--handles", help="comma-separated handles the walk drives (default all)")
+    p.add_argument("--mode", choices=("direct", "pose"), help="direct (default) or pose (through example poses)")
+    p.add_argument("--steps", type=int, help="number of steps (default 4)")
+    p.add_argument("--step-length", type=float, help="stride in mesh units (default 0.45 leg lengths)")
+    p.add_argument("--slope", type=float, help="ground slope in degrees (default 0)")
+    p.add_argument("--fps", type=float, help="frames per second (default 24)")
+    p.add_argument("--cadence", type=float, help="steps per second (default 1.8)")
+    p.add_argument("--direction", metavar="X,Y,Z", help="walking direction (default +z)")
+    p.add_argument("--up", metavar="X,Y,Z", help="up axis (default +y)")
+    p.add_argument("--in-place", action="store_true", help="a cycle that loops, root travel removed")
+
+
+def _render_args(p):
+    p.add_argument("target", metavar="SCENE_OR_MESH",
+                   help="a mesh name, or a scene file (.json/.toml) whose first mesh is rendered at rest")
+    p.add_argument("--out", required=True,
+                   help="output path in the workspace: .mp4 video, .png still, or a folder (no extension) for PNGs")
+    p.add_argument("--camera", default="three-quarter", choices=("front", "side", "three-quarter", "top"))
+    p.add_argument("--size", default="640x480", metavar="WxH")
+    p.add_argument("--fps", type=float, help="video frame rate (default: the job's, else the engine's 24)")
+    p.add_argument("--job", help="render every frame of this finished animate/walk job")
+    p.add_argument("--contact-sheet", metavar="PNG", help="also write a grid of frames")
+    p.add_argument("--follow", action="store_true", help="camera follows the mesh (walks)")
+    p.add_argument("--turntable", action="store_true", help="orbit the camera once over the frames")
+
+
+def _export_args(p):
+    p.add_argument("job")
+    p.add_argument("path", help="output path in the workspace; its extension picks the format")
+    p.add_argument("--format", help="usda, usdc, pc2, glb, gltf, obj, ply (adds the extension)")
+    p.add_argument("--start-frame", type=int, help="number of the first frame")
+
+
+def _save_args(p):
+    p.add_argument("path")
+    p.add_argument("--meshes", help="comma-separated mesh names (default all)")
+
+
+def _scene_args(p):
+    p.add_argument("action", choices=("load", "save"))
+    _save_args(p)
+
+
+def _list_args(p):
+    p.add_argument("what", choices=("meshes", "handles", "poses", "jobs"))
+    p.add_argument("mesh", nargs="?", help="the mesh, for handles and poses")
+
+
+def _undo_args(p):
+    p.add_argument("mesh")
+    p.add_argument("pose")
+
+
+def _delete_args(p):
+    p.add_argument("what", choices=("mesh", "handle", "pose"))
+    p.add_argument("mesh")
+    p.add_argument("name", nargs="?", help="the handle or pose")
+
+
+#: ``(name, run, help, example, arguments)`` of every client subcommand, in ``--help`` order.
+SUBCOMMANDS = [
+    ("call", call, "send any protocol command with key=value arguments (values are JSON)",
+     "rigless call deform mesh=arm 'transforms={\"hand\": [[1,0,0,0],[0,1,0,0],[0,0,1,0.1],[0,0,0,1]]}'", _call_args),
+    ("load", load, "load a mesh file from the workspace", "rigless load arm meshes/arm.obj", _load_args),
+    ("select", select, "make a handle from a selection rule", "rigless select arm hand --box -0.3,0,-1,0.3,1,1",
+     _select_args),
+    ("paint", paint, "paint rigidity on a handle with a geodesic brush (the handle is created if new)",
+     "rigless paint arm hand --at 120 --radius 0.05 --value 0.5 --falloff smooth", _paint_args),
+    ("pose", pose, "create a pose (if new) and add a step: rotate and/or translate handles",
+     "rigless pose arm wave --handles hand --rotate 0,0,1,45 --center 0.3,0,0", _pose_args),
+    ("blend", blend, "deform the mesh to a blend of example poses",
+     "rigless blend arm wave=0.5 lift=0.25", _blend_args),
+    ("drag", drag, "drag one vertex of a handle to a target; poses are blended to follow",
+     "rigless drag arm hand 120 -0.5,0.2,0 --mode settle", _drag_args),
+    ("walk", walk, "generate a walk cycle (a job, with a progress bar and quality figures)",
+     "rigless walk man --left left_foot --right right_foot --root pelvis --steps 4 --in-place", _walk_args),
+    ("render", render, "render a mesh, a scene file or an animation job to MP4/PNG (a job, with a progress bar)",
+     "rigless render man --job 3f2a --out review.mp4 --camera three-quarter --size 1280x720", _render_args),
+    ("export", export, "write a finished animate/walk job to USD, PC2, glTF or OBJ/PLY sequences",
+     "rigless export 3f2a out/walk.usdc --start-frame 1001", _export_args),
+    ("save", save, "write the engine's meshes, handles and poses to a scene file", "rigless save scenes/arm.json",
+     _save_args),
+    ("scene", scene, "load a scene file into the engine, or save the engine's meshes to one",
+     "rigless scene load scenes/biped_walk.json", _scene_args),
+    ("list", listing, "list meshes, a mesh's handles or poses, or jobs", "rigless list poses arm", _list_args),
+    ("undo", undo, "remove the last step of a pose", "rigless undo arm wave", _undo_args),
+    ("delete", delete, "delete a mesh, a handle or a pose", "rigless delete pose arm wave", _delete_args),
+]
+
+
+# -- helpers -----------------------------------------------------------------------------
+
+def follow(client, job):
+    """Draw a progress bar from the job's events until it ends; its result (no vertices)."""
+    status = client.wait(job, on_progress=_bar)
+    sys.stderr.write("\n")
+    if status["state"] != "done":
+        error = status.get("error", {})
+        raise JobFailed(f"job {job} {status['state']}: {error.get('code', '')} {error.get('message', '')}".rstrip())
+    return client.job_result(job, vertices=False)
+
+
+def _bar(status, width=30):
+    filled = int(status.get("progress", 0) * width)
+    sys.stderr.write(f"\r[{'#' * filled}{'.' * (width - filled)}] {status.get('progress', 0):4.0%} "
+                     f"{status.get('message') or status['state']:<24}")
+    sys.stderr.flush()
+
+
+def _key_values(pairs):
+    args = {}
+    for pair in pairs:
+        key, sep, value = pair.partition("=")
+        if not sep or not key:
+            raise SystemExit(f"rigless: arguments are key=value, got '{pair}'")
+        try:
+            args[key] = json.loads(value)
+        except ValueError:
+            args[key] = value  # a bare word is a string
+    return args
+
+
+def floats(text, count, what):
+    """``count`` comma-separated numbers from ``text``, or exit with a message naming ``what``."""
+    try:
+        values = [float(v) for v in text.split(",")]
+    except ValueError:
+        values = []
+    if len(values) != count:
+        raise SystemExit(f"rigless: {what} needs {count} comma-separated numbers, got '{text}'")
+    return values
+
+
+def as_json(result):
+    """``result`` as JSON text, arrays as lists."""
+    return json.dumps(result, default=_full)
+
+
+def _summary(value):
+    """JSON stand-in for arrays in human output: dtype and shape only."""
+    import numpy as np
+
+    if isinstance(value, np.ndarray):
+        return value.tolist() if value.size <= 12 else f"<array {value.dtype} {list(value.shape)}>"
+    return str(value)
+
+
+def _full(value):
+    import numpy as np
+
+    return value.tolist() if isinstance(value, np.ndarray) else str(value)

@@ -1,0 +1,75 @@
+"""The ``rigless`` CLI against a real engine, run in-process: every client subcommand, --json, negative numbers."""
+
+import json
+
+import numpy as np
+import pytest
+
+from clients.cli import _parser, main
+from clients.cli.commands import SUBCOMMANDS
+from tests.helpers import SHARED_MESHES, grid
+
+
+@pytest.fixture
+def cli(engine, capsys):
+    def run(*args):
+        code = main([*args, "--endpoint", engine.endpoint, "--events", engine.events, "--timeout", "20"])
+        out, err = capsys.readouterr()
+        return code, out, err
+    return run
+
+
+@pytest.fixture
+def arm(engine, client):
+    (engine.workspace / "arm.obj").write_bytes((SHARED_MESHES / "arm.obj").read_bytes())
+    return "cliarm"
+
+
+@pytest.mark.parametrize("name", [s[0] for s in SUBCOMMANDS])
+def test_every_client_subcommand_takes_json_and_the_endpoint_options(name):
+    sub = next(a for a in _parser()._actions if a.dest == "command").choices[name]
+    options = {o for a in sub._actions for o in a.option_strings}
+    assert {"--json", "--endpoint", "--events", "--timeout"} <= options
+    assert "example" in sub.description
+
+
+def test_load_select_paint_and_list_with_negative_numbers(cli, arm):
+    assert cli("load", arm, "arm.obj")[0] == 0
+    code, out, _ = cli("select", arm, "shoulder", "--box", "-1,-1,-1,-0.5,1,1")
+    assert code == 0 and "handle 'shoulder'" in out
+    code, out, err = cli("select", arm, "hand", "--box", "0.7,-1,-1,1,1,1", "--json")
+    assert code == 0, err
+    assert json.loads(out)["handle"] == "hand"
+    code, out, _ = cli("paint", arm, "hand", "--at", "0.8,0,0", "--radius", "0.05", "--value", "0.5", "--json")
+    assert code == 0 and 0.0 <= json.loads(out)["weights"]["min"] <= 0.5
+    code, out, _ = cli("list", "handles", arm)
+    assert code == 0 and "shoulder:" in out and "hand:" in out
+    code, out, _ = cli("list", "meshes", "--json")
+    assert arm in [m["mesh"] for m in json.loads(out)["meshes"]]
+
+
+def test_pose_blend_drag_undo_and_delete(cli, client):
+    V, F = grid(8)
+    client.upload("g", V, F)
+    client.set_handle("g", "left", np.flatnonzero(V[:, 0] < 1e-9))
+    client.set_handle("g", "right", np.flatnonzero(V[:, 0] > 1 - 1e-9))
+    assert cli("pose", "g", "lift", "--handles", "right", "--translate", "0,0,-0.2")[0] == 0
+    assert cli("pose", "g", "lift", "--handles", "right", "--translate", "0,0,0.1")[0] == 0
+    code, out, _ = cli("blend", "g", "lift=0.5", "--json")
+    assert code == 0 and np.asarray(json.loads(out)["vertices"]).shape == (64, 3)
+    v = int(np.flatnonzero(V[:, 0] > 1 - 1e-9)[0])
+    code, out, _ = cli("drag", "g", "right", str(v), f"{V[v, 0]},{V[v, 1]},-0.05", "--json")
+    r = json.loads(out)
+    assert code == 0 and r["moved"] == ["lift"] and r["weights"]["lift"] == pytest.approx(0.5, abs=0.02)
+    assert cli("undo", "g", "lift")[0] == 0
+    assert len(client.call("pose.list", mesh="g")["poses"]) == 1
+    assert cli("delete", "pose", "g", "lift")[0] == 0 and cli("list", "poses", "g")[1].strip() == "no poses"
+    assert cli("delete", "handle", "g", "left")[0] == 0
+    assert cli("delete", "mesh", "g")[0] == 0 and "g" not in [m["mesh"] for m in client.meshes()]
+
+
+def test_errors_are_one_line_with_the_code(cli):
+    code, _, err = cli("call", "mesh.get", "mesh=nope")
+    assert code == 1 and err.strip().startswith("rigless: unknown_mesh:") and len(err.strip().splitlines()) == 1
+    with pytest.raises(SystemExit, match="must end in .mp4 or .png"):
+        cli("render", "m", "--out", "x.gif")
