@@ -1,9 +1,10 @@
 """Review-render frame rate at 640x480 through the real pipeline (worker process, ground and
-shadows, burn-in, H.264 encode), against the 3 frames/s target.
+shadows, burn-in, H.264 encode): plain, and with handles coloured by rigidity.
 
-Usage: ``.venv/bin/python bench/render.py [--frames 60] [--runs 3]``. Prints a table: frames
-per second after start-up (``render_job``'s ``render_fps``), start-up seconds and overall
-frames per second, medians over the runs.
+Usage: ``.venv/bin/python bench/render.py [--frames 60] [--runs 3]``. Prints a table per
+variant: frames per second after start-up (``render_job``'s ``render_fps``), start-up seconds
+and overall frames per second, medians over the runs, and the coloured/plain ratio of the
+same run. Targets: plain >= 3 frames/s; rigidity-coloured >= 5 frames/s and within 1.5x of plain.
 """
 
 import argparse
@@ -22,7 +23,10 @@ from engine.core.mesh import Mesh  # noqa: E402
 from engine.render.review import render_job  # noqa: E402
 
 MESH = ROOT.parent / "shared" / "meshes" / "elephant.obj"
-TARGET_FPS = 3.0
+TARGET_FPS = {"plain": 3.0, "rigidity-coloured": 5.0}
+#: Handles for the coloured variant: bands of the elephant by height, rigidity falling off
+#: from 1 at each band's centre to 0 at its edges.
+BANDS = 4
 
 
 def animation(mesh, frames):
@@ -35,6 +39,18 @@ def animation(mesh, frames):
     return out
 
 
+def rigidity_handles(mesh):
+    """``BANDS`` handles across the mesh's height, each with graded rigidity (many colour levels)."""
+    V = mesh.vertices
+    h = (V[:, 1] - V[:, 1].min()) / np.ptp(V[:, 1])
+    out = []
+    for k in range(BANDS):
+        centre = (k + 0.5) / BANDS
+        ids = np.flatnonzero(np.abs(h - centre) < 0.5 / BANDS)
+        out.append({"vertices": ids, "weights": 1.0 - np.abs(h[ids] - centre) * 2 * BANDS})
+    return out
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=60)
@@ -42,21 +58,26 @@ def main():
     args = parser.parse_args()
     mesh = Mesh.load(MESH)
     frames = animation(mesh, args.frames)
-    rates, starts, overall = [], [], []
+    variants = {"plain": {}, "rigidity-coloured": {"handles": rigidity_handles(mesh)}}
+    stats = {name: {"rate": [], "start": [], "overall": []} for name in variants}
     with tempfile.TemporaryDirectory() as tmp:
         for _ in range(args.runs):
-            start = time.perf_counter()
-            stats = render_job({"faces": mesh.faces, "vertices": frames, "size": [640, 480],
-                                "scene_name": "bench", "outputs": {"mp4": os.path.join(tmp, "bench.mp4")}})
-            overall.append(args.frames / (time.perf_counter() - start))
-            rates.append(stats["render_fps"])
-            starts.append(stats["startup_seconds"])
+            for name, extra in variants.items():  # interleaved, so load changes hit both alike
+                start = time.perf_counter()
+                r = render_job({"faces": mesh.faces, "vertices": frames, "size": [640, 480], "scene_name": "bench",
+                                "outputs": {"mp4": os.path.join(tmp, "bench.mp4")}, **extra})
+                stats[name]["overall"].append(args.frames / (time.perf_counter() - start))
+                stats[name]["rate"].append(r["render_fps"])
+                stats[name]["start"].append(r["startup_seconds"])
     print(f"# render benchmark: {MESH.name} ({mesh.n_vertices} vertices), {args.frames} frames at 640x480, "
           f"median of {args.runs} runs, {os.cpu_count()} cores, {time.strftime('%Y-%m-%d')}\n")
-    print("| frames/s after start-up | start-up s | overall frames/s | target | x target |")
-    print("|---:|---:|---:|---:|---:|")
-    rate = float(np.median(rates))
-    print(f"| {rate:.2f} | {np.median(starts):.2f} | {np.median(overall):.2f} | {TARGET_FPS:g} | {rate / TARGET_FPS:.1f}x |")
+    print("| variant | frames/s after start-up | start-up s | overall frames/s | target | x target | plain / variant |")
+    print("|---|---:|---:|---:|---:|---:|---:|")
+    plain = float(np.median(stats["plain"]["rate"]))
+    for name, s in stats.items():
+        rate = float(np.median(s["rate"]))
+        print(f"| {name} | {rate:.2f} | {np.median(s['start']):.2f} | {np.median(s['overall']):.2f} | "
+              f"{TARGET_FPS[name]:g} | {rate / TARGET_FPS[name]:.1f}x | {plain / rate:.2f} |")
 
 
 if __name__ == "__main__":

@@ -194,18 +194,20 @@ class ReviewScene:
 
         Two habits of Filament on llvmpipe shape this: it stalls for seconds whenever
         geometry is removed or added between rendered frames (buffers still in flight),
-        and vertex colours make it crawl. So every frame's geometry goes in before the first
-        render, :meth:`render` only toggles which frame is visible, and colours are
-        materials: faces are grouped by colour (handles shaded by rigidity), one submesh each.
+        and vertex colours (or several submeshes a frame) make it crawl. So every frame's
+        geometry goes in before the first render, :meth:`render` only toggles which frame is
+        visible, and colours come from a texture: each face samples its colour from a small
+        palette image (handles shaded by rigidity), one mesh and one material a frame.
         (Normals handed in rather than computed by Open3D stall it too.)
         """
         job = self.job
-        mesh_groups = _colour_groups(job["faces"], job["colors"])
+        mesh_material, mesh_uvs = self._palette(job["faces"], job["colors"])
         for i in frames:
-            self._frames[i] = self._add_groups(f"mesh{i}", job["vertices"][i], mesh_groups)
+            self._frames[i] = [self._add(f"mesh{i}", job["vertices"][i], job["faces"], mesh_material, mesh_uvs)]
             if job["targets"].shape[1]:
                 V, F, colors = self._spheres(job["targets"][i])
-                self._frames[i] += self._add_groups(f"targets{i}", V, _colour_groups(F, colors))
+                material, uvs = self._palette(F, colors)
+                self._frames[i].append(self._add(f"targets{i}", V, F, material, uvs))
 
     def render(self, i):
         """Frame ``i`` (uploaded before) as an ``(h,w,3) uint8`` image."""
@@ -221,27 +223,29 @@ class ReviewScene:
                                    job["up"].astype(np.float32), near, far)
         return np.asarray(self.renderer.render_to_image())
 
-    def _add_groups(self, prefix, V, groups):
-        """Add one hidden submesh per colour group; returns their names."""
-        o3d, scene, names = self._o3d, self.renderer.scene, []
-        for g, (color, ids, F) in enumerate(groups):
-            part = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(V[ids]), o3d.utility.Vector3iVector(F))
-            part.compute_vertex_normals()
-            name = f"{prefix}.{g}"
-            scene.add_geometry(name, part, self._material(color), False)
-            scene.show_geometry(name, False)
-            names.append(name)
-        return names
+    def _add(self, name, V, F, material, uvs):
+        """Add one hidden mesh ``V (n,3)``, ``F (m,3)`` with per-corner ``uvs (3m,2)``; returns its name."""
+        o3d = self._o3d
+        mesh = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(V), o3d.utility.Vector3iVector(F.astype(np.int32)))
+        mesh.compute_vertex_normals()
+        mesh.triangle_uvs = o3d.utility.Vector2dVector(uvs)
+        scene = self.renderer.scene
+        scene.add_geometry(name, mesh, material, False)
+        scene.show_geometry(name, False)
+        return name
 
-    def _material(self, color):
-        key = tuple(np.round(color, 3))
+    def _palette(self, faces, colors):
+        """``(material, per-corner uvs (3m,2))``: a lit material whose albedo is a one-row image
+        of the faces' colours (:func:`palette`), and each corner's texel centre."""
+        image, uvs = palette(faces, colors)
+        key = image.tobytes()
         if key not in self._materials:
             material = self._o3d.visualization.rendering.MaterialRecord()
             material.shader = "defaultLit"
             material.base_roughness = 0.7
-            material.base_color = np.append(key, 1.0).astype(np.float32)
+            material.albedo_img = self._o3d.geometry.Image(image)
             self._materials[key] = material
-        return self._materials[key]
+        return self._materials[key], uvs
 
     def _spheres(self, centers):
         """Balls at ``centers (k,3)``: ``V (k*s,3)``, ``F``, per-vertex target colours."""
@@ -276,21 +280,21 @@ class ReviewScene:
         self.renderer.scene.add_geometry("paths", paths, material, False)
 
 
-def _colour_groups(faces, colors, levels=16):
-    """Faces grouped by colour: ``[(rgb (3,), vertex ids (k,), local faces (f,3))]``.
+def palette(faces, colors, levels=16):
+    """A face-colour palette: ``(image (2,K,3) uint8, uvs (3m,2))`` for ``faces (m,3)``.
 
-    A face takes its first vertex's colour, quantised to ``levels`` steps per channel, so
-    rigidity shading becomes a handful of bands rather than one group per shade.
+    A face takes its first vertex's colour ``colors (n,3)`` in [0, 1], quantised to ``levels``
+    steps per channel, so rigidity shading becomes a handful of bands; the ``K`` distinct
+    colours are the image's columns (two rows: a texture needs some height) and every corner
+    of a face samples the centre of its colour's texel, so filtering never mixes colours.
     """
     faces = np.asarray(faces)
     quantised = np.round(np.asarray(colors)[faces[:, 0]] * (levels - 1)) / (levels - 1)
     keys, group = np.unique(quantised, axis=0, return_inverse=True)
-    out = []
-    for g, key in enumerate(keys):
-        F = faces[group.ravel() == g]
-        ids, local = np.unique(F, return_inverse=True)
-        out.append((key, ids, local.reshape(-1, 3).astype(np.int32)))
-    return out
+    image = np.ascontiguousarray(np.repeat(np.round(keys * 255).astype(np.uint8)[None], 2, axis=0))
+    u = (group.ravel() + 0.5) / len(keys)
+    uvs = np.repeat(np.stack([u, np.full_like(u, 0.5)], axis=1), 3, axis=0)
+    return image, uvs
 
 
 def _send(fd, header, payload):
