@@ -4,8 +4,9 @@ A record is ``<u32 length><u32 CRC32>`` then the msgpack payload of one op with 
 number ``seq``. :meth:`Journal.append` returns only once the record is on disk, so an op
 the engine acknowledged survives ``kill -9``. :meth:`Journal.snapshot` writes every op that
 rebuilds the state to ``snapshot`` atomically and empties the journal. On start-up
-:meth:`Journal.recover` returns the snapshot's ops and the journal's newer ones; a truncated
-or corrupt journal tail is never replayed: it is moved aside and reported.
+:meth:`Journal.recover` replays the snapshot's ops and the journal's newer ones; the journal
+is replayed up to its first bad record (truncated, failing its CRC, empty, not a msgpack op,
+or an op that does not apply), and everything from there on is moved aside and reported.
 """
 
 import logging
@@ -16,7 +17,7 @@ import zlib
 from pathlib import Path
 
 from engine.core.files import atomic_write
-from engine.errors import StateError
+from engine.errors import CodecError, StateError
 from engine.wire.codec import decode_arrays, pack, unpack
 
 log = logging.getLogger(__name__)
@@ -36,7 +37,8 @@ class Journal:
     Attributes
     ----------
     corrupt_tail : dict or None
-        After :meth:`recover`: ``{"offset", "bytes", "moved_to"}`` of a journal tail set aside.
+        After :meth:`recover`: ``{"offset", "bytes", "moved_to", "reason"}`` of a journal tail
+        set aside.
     """
 
     def __init__(self, directory):
@@ -50,8 +52,12 @@ class Journal:
     def path(self):
         return self.directory / "journal"
 
-    def recover(self):
-        """``(snapshot ops, journal ops)`` to replay in that order; opens the journal for appending.
+    def recover(self, apply):
+        """Replay the snapshot, then the journal, through ``apply(op)``; opens the journal for appending.
+
+        Returns ``(snapshot ops, journal ops)``, the counts replayed. A journal record that
+        cannot be read or whose op ``apply`` refuses ends the replay: it and everything after
+        it are set aside (:attr:`corrupt_tail`), so the engine starts on the good prefix.
 
         Raises
         ------
@@ -60,9 +66,14 @@ class Journal:
             so that means outside interference: the engine refuses to guess).
         """
         snapshot_ops = self._read_snapshot()
-        journal_ops = self._read_journal() if self.path.exists() else []
+        try:
+            for op in snapshot_ops:
+                apply(op)
+        except Exception as exc:  # noqa: BLE001 - a snapshot that does not replay is damaged
+            raise self._corrupt_snapshot(f"{type(exc).__name__}: {exc}") from exc
+        replayed = self._replay_journal(apply) if self.path.exists() else 0
         self._file = open(self.path, "ab")
-        return snapshot_ops, journal_ops
+        return len(snapshot_ops), replayed
 
     def append(self, op):
         """Write ``op`` (a plain-data map) as the next record and fsync it."""
@@ -93,42 +104,75 @@ class Journal:
         data = snapshot.read_bytes()
         body = data[len(_SNAPSHOT_MAGIC) + _HEADER.size:]
         if not data.startswith(_SNAPSHOT_MAGIC) or not _frame_ok(data[len(_SNAPSHOT_MAGIC):]):
-            raise StateError(f"the snapshot {snapshot} is corrupt; refusing to start on it "
-                             "(move it away to start from the journal alone)")
-        saved = decode_arrays(unpack(body))
+            raise self._corrupt_snapshot("bad header or CRC")
+        try:
+            saved = decode_arrays(unpack(body))
+        except CodecError as exc:
+            raise self._corrupt_snapshot(exc.message) from exc
+        if not (isinstance(saved, dict) and isinstance(saved.get("seq"), int) and isinstance(saved.get("ops"), list)):
+            raise self._corrupt_snapshot("not a snapshot map with 'seq' and 'ops'")
         self._seq = saved["seq"]
         return saved["ops"]
 
-    def _read_journal(self):
-        """The journal's ops newer than the snapshot; sets a bad tail aside."""
-        data = self.path.read_bytes()
-        ops, offset = [], 0
-        while offset < len(data):
-            record = data[offset:]
-            if not _frame_ok(record):
-                self._set_aside(data, offset)
-                break
-            length = _HEADER.unpack_from(record)[0]
-            op = decode_arrays(unpack(record[_HEADER.size:_HEADER.size + length]))
-            if op.get("seq", 0) > self._seq:  # older ones are already in the snapshot
-                ops.append(op)
-                self._seq = op["seq"]
-            offset += _HEADER.size + length
-        return ops
+    def _corrupt_snapshot(self, reason):
+        return StateError(f"the snapshot {self.directory / 'snapshot'} is corrupt ({reason}); refusing to "
+                          "start on it (move it away to start from the journal alone)")
 
-    def _set_aside(self, data, offset):
+    def _replay_journal(self, apply):
+        """Apply the journal's ops newer than the snapshot; sets a bad tail aside. Returns the count."""
+        data = self.path.read_bytes()
+        replayed, offset = 0, 0
+        while offset < len(data):
+            op, reason = _record(data, offset)
+            if op is not None and op["seq"] > self._seq:  # older ones are already in the snapshot
+                try:
+                    apply(op)
+                except Exception as exc:  # noqa: BLE001 - any op that does not replay ends the good prefix
+                    op, reason = None, f"op {op.get('op')!r} does not apply ({type(exc).__name__}: {exc})"
+                else:
+                    replayed += 1
+                    self._seq = op["seq"]
+            if op is None:
+                self._set_aside(data, offset, reason)
+                break
+            offset += _HEADER.size + _HEADER.unpack_from(data, offset)[0]
+        return replayed
+
+    def _set_aside(self, data, offset, reason):
         """Move the bad tail of the journal to ``journal.corrupt-<time>`` and keep the good part."""
-        aside = self.path.with_name(f"journal.corrupt-{time.strftime('%Y%m%dT%H%M%S')}")
+        aside = self.path.with_name(f"journal.corrupt-{time.strftime('%Y%m%dT%H%M%S')}-{offset}")
         atomic_write(aside, data[offset:], durable=True)
         atomic_write(self.path, data[:offset], durable=True)
-        self.corrupt_tail = {"offset": offset, "bytes": len(data) - offset, "moved_to": str(aside)}
-        log.error("journal %s: %d corrupt or truncated byte(s) at offset %d were NOT loaded; "
-                  "moved to %s", self.path, len(data) - offset, offset, aside)
+        self.corrupt_tail = {"offset": offset, "bytes": len(data) - offset, "moved_to": str(aside),
+                             "reason": reason}
+        log.error("journal %s: %d corrupt or truncated byte(s) at offset %d were NOT loaded (%s); "
+                  "moved to %s", self.path, len(data) - offset, offset, reason, aside)
 
 
 def _frame_ok(record):
+    """Whether ``record`` starts with a whole frame: a non-empty payload matching its CRC32.
+
+    An empty payload never comes from :meth:`Journal.append` (every op is a msgpack map), and
+    zero length with CRC 0 is exactly what a block of zero bytes looks like.
+    """
     if len(record) < _HEADER.size:
         return False
     length, crc = _HEADER.unpack_from(record)
     payload = record[_HEADER.size:_HEADER.size + length]
-    return len(payload) == length and zlib.crc32(payload) == crc
+    return length > 0 and len(payload) == length and zlib.crc32(payload) == crc
+
+
+def _record(data, offset):
+    """``(op, None)`` for the journal record at ``offset``, or ``(None, reason)`` if it is bad."""
+    record = memoryview(data)[offset:]
+    if not _frame_ok(record):
+        whole = len(record) >= _HEADER.size and len(record) - _HEADER.size >= _HEADER.unpack_from(record)[0]
+        return None, "bad frame (empty, or CRC mismatch)" if whole else "truncated record"
+    length = _HEADER.unpack_from(record)[0]
+    try:
+        op = decode_arrays(unpack(bytes(record[_HEADER.size:_HEADER.size + length])))
+    except CodecError as exc:
+        return None, f"payload is not a msgpack op ({exc.message})"
+    if not (isinstance(op, dict) and isinstance(op.get("op"), str) and isinstance(op.get("seq"), int)):
+        return None, "payload is not an op map with 'op' and 'seq'"
+    return op, None

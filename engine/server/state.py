@@ -116,11 +116,9 @@ class State:
         self._journal = None if directory is None else Journal(directory)
         self._since_snapshot = 0
         if self._journal is not None:
-            snapshot_ops, journal_ops = self._journal.recover()
-            for op in snapshot_ops + journal_ops:
-                self._apply(op)
-            self._since_snapshot = len(journal_ops)
-            self.recovery = {"snapshot_ops": len(snapshot_ops), "journal_ops": len(journal_ops),
+            snapshot_ops, journal_ops = self._journal.recover(self._apply)
+            self._since_snapshot = journal_ops
+            self.recovery = {"snapshot_ops": snapshot_ops, "journal_ops": journal_ops,
                              "corrupt_tail": self._journal.corrupt_tail}
 
     def entry(self, name):

@@ -98,3 +98,66 @@ def test_a_failed_change_is_not_journaled(tmp_path):
         s.commit({"op": "handle.put", "mesh": "none", "handle": {"name": "h", "vertices": [0]}})
     s._journal.close()
     assert (tmp_path / "journal").read_bytes() == b""
+
+
+def _frame(payload):
+    import struct
+    import zlib
+
+    return struct.pack("<II", len(payload), zlib.crc32(payload)) + payload
+
+
+@pytest.mark.parametrize("tail, reason", [
+    (b"\0" * 8, "bad frame"),                                  # length 0 and CRC32 0 pass a bare CRC check
+    (b"\0" * 4096, "bad frame"),                               # a zeroed block after a crash
+    (_frame(b"\xc1\xc1\xc1 not msgpack"), "not a msgpack op"),  # a valid CRC around garbage
+    (_frame(b"\x93\x01\x02\x03"), "not an op map"),            # msgpack, but a list
+    (_frame(b"\x82\xa2op\xa5bogus\xa3seq\x63"), "does not apply"),  # an op the state does not know
+], ids=["8 zero bytes", "4 KiB of zeros", "CRC-valid garbage", "msgpack list", "unknown op"])
+def test_every_kind_of_corrupt_tail_is_set_aside_and_the_good_prefix_loads(tmp_path, tail, reason):
+    s = State(tmp_path)
+    s.commit(_grid_op("a"))
+    s._journal.close()
+    journal = tmp_path / "journal"
+    good = journal.read_bytes()
+    journal.write_bytes(good + tail)
+    restored = State(tmp_path)
+    assert list(restored.meshes) == ["a"]
+    corrupt = restored.recovery["corrupt_tail"]
+    assert (corrupt["offset"], corrupt["bytes"]) == (len(good), len(tail)) and reason in corrupt["reason"]
+    assert (tmp_path / corrupt["moved_to"].split("/")[-1]).read_bytes() == tail
+    assert journal.read_bytes() == good
+    restored.commit(_grid_op("b"))  # the engine goes on journaling after the good prefix
+    restored._journal.close()
+    assert list(State(tmp_path).meshes) == ["a", "b"]
+
+
+def test_the_engine_starts_on_a_journal_with_a_zeroed_tail(tmp_path):
+    state = tmp_path / "state"
+    engine = EngineProcess(tmp_path, state=state).start()
+    V, F = grid(4)
+    with engine.client() as c:
+        c.upload("kept", V, F)
+    engine.kill()
+    with open(state / "journal", "ab") as f:
+        f.write(b"\0" * 4096)
+    engine.start()
+    try:
+        with engine.client() as c:
+            assert [m["mesh"] for m in c.meshes()] == ["kept"]
+            assert c.ping()["state"]["recovery"]["corrupt_tail"]["bytes"] == 4096
+    finally:
+        engine.stop()
+
+
+def test_a_snapshot_that_is_not_msgpack_is_state_corrupt_not_a_traceback(tmp_path):
+    import struct
+    import zlib
+
+    from engine.server.journal import _SNAPSHOT_MAGIC
+
+    body = b"\xc1 garbage"
+    (tmp_path / "snapshot").write_bytes(_SNAPSHOT_MAGIC + struct.pack("<II", len(body), zlib.crc32(body)) + body)
+    with pytest.raises(RiglessError) as info:
+        State(tmp_path)
+    assert info.value.code == "state_corrupt"
