@@ -239,6 +239,12 @@ class PoseLibrary:
             raise PoseError("a handle is selected twice in one step", code="pose_bad_selection")
         return selection
 
+    def copy(self):
+        """An independent library with the same poses (steps are immutable, so they are shared)."""
+        out = PoseLibrary(self.centers)
+        out._poses = {name: Pose(name, pose.steps) for name, pose in self._poses.items()}
+        return out
+
     def to_dict(self):
         """Plain data: ``{"poses": [{"name", "steps": [...]}, ...]}`` in library order."""
         return {"poses": [p.to_dict() for p in self.poses]}

@@ -1,7 +1,9 @@
 """The engine's state: meshes with their handles, pose libraries and lazily built deformers.
 
 Every change goes through :meth:`State.commit` as a plain-data *op* (``mesh.put``,
-``mesh.delete``, ``handle.put``, ``handle.delete``, ``poses.put``). With a state directory
+``mesh.delete``, ``handle.put``, ``handle.delete``, ``poses.put``, and the pose edits
+``pose.create``, ``pose.step``, ``pose.undo``, ``pose.delete``, which carry only the change,
+so a record stays small however large the library grows). With a state directory
 the op is made durable by the :class:`engine.server.journal.Journal` before ``commit``
 returns, so a change the engine acknowledged survives ``kill -9``; every
 :data:`SNAPSHOT_EVERY` ops the whole state is snapshotted and the journal restarts.
@@ -16,6 +18,8 @@ from engine.core.mesh import Mesh
 
 #: Ops between snapshots.
 SNAPSHOT_EVERY = 200
+#: Pose-edit ops and the :class:`~engine.core.poses.PoseLibrary` method each applies.
+POSE_EDITS = {"pose.create": "create", "pose.step": "step", "pose.undo": "undo", "pose.delete": "delete"}
 
 
 class MeshEntry:
@@ -197,7 +201,15 @@ class State:
         elif kind == "poses.put":
             entry = self.entry(op["mesh"])
             entry.poses = PoseLibrary.from_dict(op["library"], entry.centers)
-            entry.weights = None
+            entry.weights = entry.search = None
+        elif kind in POSE_EDITS:
+            entry = self.entry(op["mesh"])
+            lib = entry.library()
+            if kind == "pose.step":
+                lib.step(op["pose"], op["handles"], rotate=op.get("rotate"), translate=op.get("translate"))
+            else:
+                getattr(lib, POSE_EDITS[kind])(op["pose"])
+            entry.weights = entry.search = None
         else:
             raise StateError(f"unknown state op '{kind}'")
 

@@ -161,3 +161,29 @@ def test_a_snapshot_that_is_not_msgpack_is_state_corrupt_not_a_traceback(tmp_pat
     with pytest.raises(RiglessError) as info:
         State(tmp_path)
     assert info.value.code == "state_corrupt"
+
+
+def test_pose_edits_journal_only_the_change_and_replay_to_the_same_library(tmp_path):
+    from tests.helpers import local_context
+
+    ctx = local_context(tmp_path)
+    ctx.state = State(tmp_path / "state")
+    journal = tmp_path / "state" / "journal"
+    V, F = grid(4)
+    ctx.call("mesh.upload", {"mesh": "m", "vertices": V, "faces": F})
+    ctx.call("handle.set", {"mesh": "m", "handle": "h", "vertices": [0, 1, 4]})
+    growth = []
+    for k in range(60):
+        size = journal.stat().st_size
+        ctx.call("pose.create", {"mesh": "m", "pose": f"p{k}"})
+        ctx.call("pose.step", {"mesh": "m", "pose": f"p{k}", "handles": ["h"], "translate": [0, 0, 0.01 * k],
+                               "rotate": {"axis": [0, 0, 1], "angle": k}})
+        growth.append(journal.stat().st_size - size)
+    assert max(growth) < 600 and growth[-1] <= growth[0] + 16  # not the whole library each time
+    ctx.call("pose.undo", {"mesh": "m", "pose": "p3"})
+    ctx.call("pose.delete", {"mesh": "m", "pose": "p5"})
+    expected = ctx.state.entry("m").poses.to_dict()
+    ctx.state._journal.close()
+    restored = State(tmp_path / "state")
+    assert restored.recovery["journal_ops"] == 2 + 120 + 2
+    assert restored.meshes["m"].poses.to_dict() == expected

@@ -71,7 +71,7 @@ def _track_job(ctx, entry, deformer, args, fps):
                             track.number("start", 0.0), track.number("end", 1.0)))
     duration = args.number("duration", max(t.end for t in tracks), positive=True)
     mode = args.str("mode", "pose")
-    run = prepare(deformer, tracks, duration, fps, mode=mode, library=entry.library() if mode == "pose" else None,
+    run = prepare(deformer, tracks, duration, fps, mode=mode, library=entry.library().copy() if mode == "pose" else None,
                   energy=args.map("energy", None))
 
     def work(progress, cancelled):
@@ -101,7 +101,7 @@ def walk(ctx, args):
     options["slope_deg"] = checked.number("slope_deg", 0.0)
     deformer = entry.deformer()
     if options.get("mode") == "pose":
-        options["library"] = entry.library()
+        options["library"] = entry.library().copy()
 
     def work(progress, cancelled):
         result = walk_cycle(deformer, progress=progress, cancel=cancelled, **options)

@@ -1,8 +1,8 @@
 """Commands on example poses: ``pose.*`` (create, step, undo, list, delete, blend) and ``drag``.
 
 The pose library itself is :mod:`engine.core.poses` and the drag search :mod:`engine.core.posespace`.
-Each change commits the
-whole library as one ``poses.put`` op, so a pose is durable as soon as its reply arrives.
+Each edit commits one op holding only the change (``pose.create``, ``pose.step``, ...; see
+:mod:`engine.server.state`), so a pose is durable as soon as its reply arrives.
 """
 
 from engine.core import checks
@@ -17,29 +17,25 @@ MAX_BUDGET_MS = 1000.0
 
 @command("pose.create", mutates=True)
 def pose_create(ctx, args):
-    entry, name = ctx.state.entry(args.str("mesh")), args.str("pose")
-    lib = entry.library()
-    lib.create(name)
-    _commit(ctx, args, lib)
-    return {"pose": name, "poses": lib.names}
+    name = args.str("pose")
+    _commit(ctx, args, "pose.create", pose=name)
+    return {"pose": name, "poses": ctx.state.entry(args.str("mesh")).library().names}
 
 
 @command("pose.step", mutates=True)
 def pose_step(ctx, args):
-    entry, name = ctx.state.entry(args.str("mesh")), args.str("pose")
-    handles = args.names("handles")
-    rotate = None
+    name = args.str("pose")
+    step = {"handles": args.names("handles")}
     if "rotate" in args:
         spec = args.sub("rotate")
-        rotate = {"axis": spec.array("axis", (3,)).tolist(), "angle": spec.number("angle")}
+        step["rotate"] = {"axis": spec.array("axis", (3,)).tolist(), "angle": spec.number("angle")}
         if "center" in spec:
-            rotate["center"] = spec.array("center", (3,)).tolist()
-    translate = args.array("translate", (3,)).tolist() if "translate" in args else None
-    if rotate is None and translate is None:
+            step["rotate"]["center"] = spec.array("center", (3,)).tolist()
+    if "translate" in args:
+        step["translate"] = args.array("translate", (3,)).tolist()
+    if len(step) == 1:
         raise ArgumentError("pose.step needs 'rotate', 'translate' or both", code="missing_argument")
-    lib = entry.library()
-    lib.step(name, handles, rotate=rotate, translate=translate)
-    _commit(ctx, args, lib)
+    _commit(ctx, args, "pose.step", pose=name, **step)
     return {"pose": name}
 
 
@@ -59,11 +55,9 @@ def pose_delete(ctx, args):
 
 
 def _edit(ctx, args, method):
-    """Apply ``PoseLibrary.<method>(pose)`` and commit the library."""
+    """Commit ``pose.<method>`` (``PoseLibrary.<method>(pose)``) on the named pose."""
     name = args.str("pose")
-    lib = ctx.state.entry(args.str("mesh")).library()
-    getattr(lib, method)(name)
-    _commit(ctx, args, lib)
+    _commit(ctx, args, f"pose.{method}", pose=name)
     return {"pose": name}
 
 
@@ -142,5 +136,6 @@ def checked_weights(values):
     return checks.number_map(values, "weights")
 
 
-def _commit(ctx, args, lib):
-    ctx.state.commit({"op": "poses.put", "mesh": args.str("mesh"), "library": lib.to_dict()})
+def _commit(ctx, args, op, **change):
+    """Commit the pose edit ``op`` on the request's mesh."""
+    ctx.state.commit({"op": op, "mesh": args.str("mesh"), **change})

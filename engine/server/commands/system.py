@@ -72,7 +72,7 @@ def motion(ctx, args):
                              what=f"motion '{name}'")
     deformer = entry.deformer()
     if options.get("mode") == "pose" and "library" in inspect.signature(generator).parameters:
-        options["library"] = entry.library()
+        options["library"] = entry.library().copy()
 
     def run(view):
         anim = generator(deformer, progress=view.progress, cancel=view.cancelled, **options)
