@@ -85,6 +85,11 @@ class Cancelled(RiglessError, code="cancelled"):
     """The caller cancelled running work: an animation, a job, a batch."""
 
 
+class Interrupted(BaseException):
+    """Raised asynchronously inside work that did not stop when asked (a cancelled job, a plugin
+    past its time limit); a BaseException, so the work's own ``except Exception`` lets it pass."""
+
+
 # -- the wire, the engine and its helpers -----------------------------------------------------
 
 class CodecError(RiglessError, ValueError, code="bad_array"):

@@ -17,6 +17,7 @@ array([1., 2., 3.])
 
 import inspect
 import math
+import reprlib
 
 import numpy as np
 
@@ -95,6 +96,18 @@ def number_map(values, what, error=ArgumentError, code=None, known=None, minimum
     return out
 
 
+def nesting(value, what, limit, error=ArgumentError, code=None):
+    """``value`` if its lists and maps nest at most ``limit`` levels deep (``value`` itself is 1)."""
+    stack = [(value, 1)] if isinstance(value, (dict, list)) else []
+    while stack:
+        item, depth = stack.pop()
+        if depth > limit:
+            raise error(f"{what} nests lists and maps more than {limit} levels deep", code=code)
+        children = item.values() if isinstance(item, dict) else item
+        stack.extend((child, depth + 1) for child in children if isinstance(child, (dict, list)))
+    return value
+
+
 def options(given, fn, exclude=(), what=None, error=ArgumentError, code=None):
     """The keyword arguments in ``given`` that ``fn`` accepts, refusing any it does not.
 
@@ -124,6 +137,10 @@ def bind(fn, what, *args, error=ArgumentError, code=None, **kwargs):
 
 
 def show(value):
-    """``repr(value)``, clipped to 40 characters for messages."""
-    text = repr(value)
+    """A short ``repr`` of ``value`` for messages: at most 40 characters, in time independent of its size."""
+    text = _SHORT.repr(value)
     return text if len(text) <= 40 else text[:37] + "..."
+
+
+_SHORT = reprlib.Repr()
+_SHORT.maxlevel, _SHORT.maxstring, _SHORT.maxother = 2, 40, 40

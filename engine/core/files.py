@@ -11,6 +11,9 @@ from pathlib import Path
 
 from engine.errors import SecurityError
 
+#: Longest path and longest single name a user may give, bytes (Linux's PATH_MAX and NAME_MAX).
+MAX_PATH, MAX_NAME = 4096, 255
+
 
 class Workspace:
     """The directory every user-given path resolves inside.
@@ -37,13 +40,20 @@ class Workspace:
         Raises
         ------
         SecurityError
-            ``path_outside_workspace``; ``bad_argument`` for an empty path or one with NUL bytes.
+            ``path_outside_workspace``; ``bad_argument`` for an empty or over-long path, one with
+            NUL bytes, or one that cannot be resolved (a symlink loop).
         """
         if not isinstance(path, (str, os.PathLike)) or not str(path):
             raise SecurityError("a path must be a non-empty string", code="bad_argument")
         if "\x00" in str(path):
             raise SecurityError("a path must not contain NUL bytes", code="bad_argument")
-        resolved = (self.root / path).resolve()
+        if len(os.fsencode(path)) > MAX_PATH or any(len(os.fsencode(p)) > MAX_NAME for p in Path(path).parts):
+            raise SecurityError(f"a path may have {MAX_PATH} bytes and {MAX_NAME} per name, "
+                                f"got {len(os.fsencode(path))}", code="bad_argument")
+        try:
+            resolved = (self.root / path).resolve()
+        except (OSError, RuntimeError) as exc:  # a symlink loop, a name the file system refuses
+            raise SecurityError(f"'{str(path):.80}' cannot be resolved: {exc}", code="bad_argument") from exc
         if resolved != self.root and self.root not in resolved.parents:
             raise SecurityError(f"'{path}' is outside the workspace {self.root}; "
                                 "paths must stay inside it (see --workspace)")

@@ -19,7 +19,7 @@ visible_only?}}``, ``{"component": seed}`` or ``{"component": {seed, within?}}``
 import inspect
 
 import numpy as np
-from scipy.sparse.csgraph import connected_components
+from scipy.sparse.csgraph import connected_components, dijkstra
 
 from engine.core import checks
 from engine.errors import SelectionError
@@ -55,10 +55,13 @@ def as_ids(mesh, ids):
     SelectionError
         ``selection_bad_vertex`` for non-integer or out-of-range ids.
     """
-    a = np.asarray(ids)
+    try:
+        a = np.asarray(ids)
+    except (TypeError, ValueError) as exc:
+        raise SelectionError(f"vertex ids must be a list of integers: {exc}", code="selection_bad_vertex") from exc
     if a.size and not (np.issubdtype(a.dtype, np.integer)
                        or (np.issubdtype(a.dtype, np.floating) and np.isfinite(a).all()
-                           and (a == np.round(a)).all())):
+                           and (a == np.round(a)).all() and (np.abs(a) < 2.0 ** 62).all())):
         raise SelectionError("vertex ids must be integers", code="selection_bad_vertex")
     a = _ids(a)
     bad = (a < 0) | (a >= mesh.n_vertices)
@@ -102,10 +105,10 @@ def oriented_box(mesh, center, half_extents, axes=None):
     """
     c = checked_point(center, "center")
     half = checked_point(half_extents, "half_extents")
-    R = np.eye(3) if axes is None else np.asarray(axes, dtype=np.float64)
+    R = np.eye(3) if axes is None else checks.array(axes, "axes", (3, 3), SelectionError, "selection_bad_box")
     if (half < 0).any():
         raise SelectionError("half_extents must be >= 0", code="selection_bad_box")
-    if R.shape != (3, 3) or not np.isfinite(R).all() or not np.allclose(R @ R.T, np.eye(3), atol=1e-6):
+    if not np.allclose(R @ R.T, np.eye(3), atol=1e-6):
         raise SelectionError("axes must be a 3x3 matrix with orthonormal rows",
                              code="selection_bad_box")
     local = (mesh.vertices - c) @ R.T
@@ -136,6 +139,9 @@ def screen_box(mesh, camera, rect, visible_only=False):
     inside = (depth > 0) & (pixels[:, 0] >= r[0]) & (pixels[:, 0] <= r[2]) \
         & (pixels[:, 1] >= r[1]) & (pixels[:, 1] <= r[3])
     ids = _where(inside)
+    if not isinstance(visible_only, bool):
+        raise SelectionError(f"visible_only must be true or false, got {visible_only!r:.40}",
+                             code="selection_bad_rule")
     if visible_only and len(ids):
         ids = ids[visible(mesh, cam.position, ids)]
     return ids
@@ -297,11 +303,17 @@ def component(mesh, seed, within=None):
 
 
 def grow(mesh, ids, rings=1):
-    """``ids`` plus every vertex within ``rings`` (int >= 0) edges of them."""
-    mask = _mask(mesh, ids)
-    for _ in range(_rings(rings)):
-        mask = mask | (mesh.adjacency @ mask.astype(np.float64) > 0)
-    return _where(mask)
+    """``ids`` plus every vertex within ``rings`` (int >= 0) edges of them.
+
+    One breadth-first search from all of ``ids`` at once, cut off at ``rings`` edges: the work
+    is at most ``O(E log n)`` for any ``rings``, however large.
+    """
+    seeds = as_ids(mesh, ids)
+    rings = _rings(rings)
+    if not len(seeds) or rings == 0:
+        return seeds
+    hops = dijkstra(mesh.adjacency, unweighted=True, indices=seeds, min_only=True, limit=float(rings))
+    return _where(np.isfinite(hops))
 
 
 def shrink(mesh, ids, rings=1):
@@ -322,31 +334,23 @@ def by_weights(mesh, values, threshold=0.0):
         Strict lower bound on the selected weights.
     """
     w = weight_array(mesh, values)
-    t = float(threshold)
-    if not np.isfinite(t):
-        raise SelectionError("threshold must be finite", code="selection_bad_weights")
+    t = checks.scalar(threshold, "threshold", SelectionError, "selection_bad_weights")
     return _where(w > t)
 
 
 def weight_array(mesh, values):
     """Per-vertex weights ``(n,) float64`` from an array ``(n,)`` or a ``{id: weight}`` dict."""
-    if isinstance(values, dict):
-        try:
-            ids = np.array([int(k) for k in values], dtype=np.int64)
-            w = np.array([float(v) for v in values.values()])
-        except (TypeError, ValueError) as exc:
-            raise SelectionError(f"weights must map vertex ids to numbers: {exc}",
-                                 code="selection_bad_weights") from exc
-        as_ids(mesh, ids)  # range check; dict keys are unique already
-        out = np.zeros(mesh.n_vertices)
-        out[ids] = w
-    else:
-        out = np.asarray(values, dtype=np.float64)
-        if out.shape != (mesh.n_vertices,):
-            raise SelectionError(f"weights need one value per vertex ({mesh.n_vertices}), got "
-                                 f"shape {out.shape}", code="selection_bad_weights")
-    if not np.isfinite(out).all():
-        raise SelectionError("weights must be finite", code="selection_bad_weights")
+    if not isinstance(values, dict):
+        return checks.array(values, "weights", (mesh.n_vertices,), SelectionError, "selection_bad_weights")
+    try:
+        ids = np.array([int(k) for k in values], dtype=np.int64)
+    except (TypeError, ValueError, OverflowError) as exc:
+        raise SelectionError(f"weights must map vertex ids to numbers: {exc}",
+                             code="selection_bad_weights") from exc
+    w = checks.array(list(values.values()), "weights", (len(ids),), SelectionError, "selection_bad_weights")
+    as_ids(mesh, ids)  # range check; dict keys are unique already
+    out = np.zeros(mesh.n_vertices)
+    out[ids] = w
     return out
 
 
@@ -363,6 +367,10 @@ def select(mesh, rule):
         unknown rule or operation, ``selection_bad_rule`` for a malformed one, or any code
         of the selection it names.
     """
+    size = _size(rule)
+    if size > MAX_RULES:
+        raise SelectionError(f"a selection rule may combine at most {MAX_RULES} rules, this one has {size}",
+                             code="selection_bad_rule")
     ids = evaluate(mesh, rule)
     if not len(ids):
         raise SelectionError(f"the selection is empty: {_short(rule)}", code="selection_empty")
@@ -375,7 +383,7 @@ def evaluate(mesh, rule):
         raise SelectionError(f"a selection rule is a dict, got {type(rule).__name__}",
                              code="selection_bad_rule")
     if "op" in rule:
-        op = _SET_OPS.get(rule["op"])
+        op = _SET_OPS.get(rule["op"]) if isinstance(rule["op"], str) else None
         if op is None:
             raise SelectionError(f"unknown selection op {rule['op']!r}; use one of "
                                  f"{sorted(_SET_OPS)}", code="selection_unknown_op")
@@ -386,7 +394,7 @@ def evaluate(mesh, rule):
         return op(*(evaluate(mesh, r) for r in parts))
     kinds = [k for k in rule if k != "of"]
     if len(kinds) != 1:
-        raise SelectionError(f"a selection rule names one kind, got {sorted(rule)}",
+        raise SelectionError(f"a selection rule names one kind, got {sorted(map(str, rule))}",
                              code="selection_bad_rule")
     kind = kinds[0]
     if kind in ("grow", "shrink"):
@@ -423,9 +431,26 @@ _LEAVES = {"vertices": as_ids, "sphere": sphere, "box": box, "oriented_box": ori
            "screen_box": screen_box, "component": component, "weights": by_weights}
 #: Every key a rule's top level may have (the protocol picks these out of a request).
 RULE_KEYS = frozenset(_LEAVES) | {"grow", "shrink", "op", "of"}
+#: Most rules one selection may combine (each costs up to one pass over the mesh).
+MAX_RULES = 64
 
 
 # -- checks ---------------------------------------------------------------------------------
+
+
+def _size(rule):
+    """How many rules ``rule`` combines (itself, its ``of`` and ``within`` rules), without evaluating it."""
+    count, stack = 0, [rule]
+    while stack and count <= MAX_RULES:
+        item = stack.pop()
+        count += 1
+        if isinstance(item, dict):
+            nested = item.get("of")
+            stack += nested if isinstance(nested, list) else [nested] if isinstance(nested, dict) else []
+            leaf = item.get("component")
+            if isinstance(leaf, dict) and isinstance(leaf.get("within"), dict):
+                stack.append(leaf["within"])
+    return count
 
 
 def _ids(a):

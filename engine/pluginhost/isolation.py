@@ -9,15 +9,11 @@ import ctypes
 import threading
 from contextlib import contextmanager
 
-from engine.errors import PluginError, RiglessError
+from engine.errors import Interrupted, PluginError, RiglessError
 from engine.wire.codec import pack
 
 #: Seconds a cancelled plugin job gets to stop by itself before it is interrupted.
 CANCEL_GRACE = 0.5
-
-
-class _Interrupted(BaseException):
-    """Raised asynchronously inside abandoned plugin work; a BaseException so ``except Exception`` lets it pass."""
 
 
 @contextmanager
@@ -45,7 +41,7 @@ def run_isolated(fn, plugin, what, timeout=None, cancelled=None, on_cancel=None)
         try:
             with guard(plugin, what):
                 box["value"] = fn()
-        except _Interrupted:
+        except Interrupted:
             pass
         except BaseException as exc:  # noqa: BLE001 - handed to the waiting thread
             box["error"] = exc
@@ -59,10 +55,10 @@ def run_isolated(fn, plugin, what, timeout=None, cancelled=None, on_cancel=None)
         if cancelled is not None and cancel_seen is None and cancelled():
             cancel_seen = waited
         if cancel_seen is not None and waited - cancel_seen >= CANCEL_GRACE and thread.is_alive():
-            _interrupt(thread)
+            interrupt(thread)
             raise on_cancel()
         if timeout is not None and waited >= timeout and thread.is_alive():
-            _interrupt(thread)
+            interrupt(thread)
             raise PluginError(f"plugin '{plugin}': {what} ran longer than {timeout:g} s and was abandoned",
                               code="plugin_timeout", plugin=plugin)
     if "error" in box:
@@ -70,9 +66,10 @@ def run_isolated(fn, plugin, what, timeout=None, cancelled=None, on_cancel=None)
     return box.get("value")
 
 
-def _interrupt(thread):
-    """Raise :class:`_Interrupted` inside ``thread`` at its next bytecode (pure-Python loops stop)."""
-    ctypes.pythonapi.PyThreadState_SetAsyncExc(ctypes.c_ulong(thread.ident), ctypes.py_object(_Interrupted))
+def interrupt(thread):
+    """Raise :class:`~engine.errors.Interrupted` inside ``thread`` at its next bytecode (pure-Python
+    loops stop; a call into compiled code finishes first)."""
+    ctypes.pythonapi.PyThreadState_SetAsyncExc(ctypes.c_ulong(thread.ident), ctypes.py_object(Interrupted))
 
 
 def checked_result(result, plugin, what):

@@ -64,6 +64,7 @@ from pathlib import Path
 
 import numpy as np
 
+from engine.core import checks
 from engine.core.animation import DEFAULT_FPS
 from engine.errors import ArgumentError, RenderError
 from engine.render.worker import WorkerProcess, write_job
@@ -241,37 +242,93 @@ def _run(spec, progress, cancelled, deliver):
             "render_fps": (count - 1) / (end - first) if count > 1 else None}
 
 
-def _checked_spec(spec):
-    unknown = set(spec) - set(_DEFAULTS) - {"faces", "vertices"}
+#: Largest image side, pixels; most frames a turntable may orbit a still over.
+MAX_SIZE, MAX_TURNTABLE = 4096, 3600
+
+
+def check_options(spec):
+    """``spec``'s renderer options (every key but ``faces`` and ``vertices``) with defaults, checked.
+
+    Cheap (the frames are not touched), so a caller can refuse a bad render before queuing it.
+
+    Raises
+    ------
+    ArgumentError
+        ``render_bad_spec`` (or ``render_bad_camera``, ``render_bad_up``) naming the option.
+    """
+    def fail(message, code="render_bad_spec"):
+        raise ArgumentError(message, code=code)
+
+    def number(key, **bounds):
+        return checks.scalar(out[key], key, ArgumentError, "render_bad_spec", **bounds)
+
+    def colour(value, key, shape):
+        return checks.array(value, key, shape, ArgumentError, "render_bad_spec")
+
+    unknown = sorted(map(str, set(spec) - set(_DEFAULTS) - {"faces", "vertices"}))
     if unknown:
-        raise ArgumentError(f"unknown render option(s) {sorted(unknown)}", code="render_bad_spec")
-    out = dict(_DEFAULTS, **spec)
+        fail(f"unknown render option(s) {unknown}")
+    out = dict(_DEFAULTS, **{k: v for k, v in spec.items() if k not in ("faces", "vertices")})
+    size = tuple(checks.scalar(v, "size", ArgumentError, "render_bad_spec", integer=True, minimum=16, maximum=MAX_SIZE)
+                 for v in checks.vector(out["size"], "size", ArgumentError, "render_bad_spec", size=2))
+    if not (isinstance(out["camera"], str) and out["camera"] in CAMERAS):
+        fail(f"unknown camera {checks.show(out['camera'])}; use one of {sorted(CAMERAS)}", "render_bad_camera")
+    if not (isinstance(out["up"], str) and out["up"] in _FORWARD):
+        fail(f"up must be 'x', 'y' or 'z', got {checks.show(out['up'])}", "render_bad_up")
+    for key in ("follow", "ground", "burn_in"):
+        if not isinstance(out[key], bool):
+            fail(f"{key} must be true or false, got {checks.show(out[key])}")
+    if not isinstance(out["turntable"], bool):
+        out["turntable"] = number("turntable", integer=True, minimum=1, maximum=MAX_TURNTABLE)
+    if not isinstance(out["scene_name"], str):
+        fail(f"scene_name must be a string, got {checks.show(out['scene_name'])}")
+    outputs = out["outputs"]
+    if not (isinstance(outputs, dict) and all(k in _OUTPUTS and isinstance(v, str) for k, v in outputs.items())):
+        fail(f"outputs must map some of {_OUTPUTS} to paths")
+    if not isinstance(out["paths"], (list, tuple)) or not isinstance(out["handles"], (list, tuple)):
+        fail("paths and handles must be lists")
+    out.update(
+        size=size, fps=number("fps", positive=True, maximum=1000), fov=number("fov", minimum=1, maximum=170),
+        color=colour(out["color"], "color", (3,)), background=colour(out["background"], "background", (3,)),
+        targets=None if out["targets"] is None else colour(out["targets"], "targets", None),
+        target_colors=None if out["target_colors"] is None else colour(out["target_colors"], "target_colors", None),
+        paths=[colour(p, f"paths[{k}]", (None, 3)) for k, p in enumerate(out["paths"])],
+        path_colors=None if out["path_colors"] is None else colour(out["path_colors"], "path_colors", (None, 3)),
+        contact_frames=number("contact_frames", integer=True, minimum=1, maximum=256),
+        contact_columns=number("contact_columns", integer=True, minimum=1, maximum=64),
+        frame_timeout=number("frame_timeout", positive=True, maximum=3600),
+        startup_timeout=number("startup_timeout", positive=True, maximum=3600),
+        restarts=number("restarts", integer=True, minimum=0, maximum=10))
+    if out["targets"] is not None and (out["targets"].ndim not in (2, 3) or out["targets"].shape[-1] != 3):
+        fail(f"targets must be (k,3) or (N,k,3), got shape {out['targets'].shape}")
+    if out["target_colors"] is not None:
+        k = 0 if out["targets"] is None else out["targets"].shape[-2]
+        if out["target_colors"].shape not in ((3,), (k, 3)):
+            fail(f"target_colors must be one RGB or one per target ({k}), got shape {out['target_colors'].shape}")
+    if "mp4" in outputs and (size[0] % 2 or size[1] % 2):
+        fail(f"H.264 needs even sizes, got {size[0]}x{size[1]}")
+    return out
+
+
+def _checked_spec(spec):
+    out = check_options(spec)
     for key in ("faces", "vertices"):
         if key not in spec:
             raise ArgumentError(f"a render needs '{key}'", code="render_bad_spec")
-    V = np.asarray(out["vertices"], dtype=np.float64)
+    V = np.asarray(spec["vertices"], dtype=np.float64)
     if V.ndim == 2:
         V = V[None]
     if V.ndim != 3 or V.shape[2] != 3 or not V.size or not np.isfinite(V).all():
         raise ArgumentError(f"vertices must be finite (n,3) or (N,n,3), got shape {V.shape}",
                             code="render_bad_spec")
-    F = np.asarray(out["faces"])
+    F = np.asarray(spec["faces"])
     if F.ndim != 2 or F.shape[1] != 3 or not len(F) or F.min() < 0 or F.max() >= V.shape[1]:
         raise ArgumentError(f"faces must be (m,3) indices into {V.shape[1]} vertices",
                             code="render_bad_spec")
     turntable = out["turntable"]
     if turntable is not True and turntable and len(V) == 1:
-        V = np.repeat(V, int(turntable), axis=0)
-    width, height = (int(v) for v in out["size"])
-    if width < 16 or height < 16:
-        raise ArgumentError(f"size must be at least 16x16 pixels, got {width}x{height}",
-                            code="render_bad_spec")
-    if "mp4" in out["outputs"] and (width % 2 or height % 2):
-        raise ArgumentError(f"H.264 needs even sizes, got {width}x{height}", code="render_bad_spec")
-    bad = set(out["outputs"]) - set(_OUTPUTS)
-    if bad:
-        raise ArgumentError(f"unknown output(s) {sorted(bad)}; use {_OUTPUTS}", code="render_bad_spec")
-    out.update(vertices=V, faces=F.astype(np.int64), size=(width, height))
+        V = np.repeat(V, turntable, axis=0)
+    out.update(vertices=V, faces=F.astype(np.int64))
     return out
 
 

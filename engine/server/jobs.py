@@ -1,18 +1,29 @@
-"""Long work as jobs on worker threads, so the request loop keeps answering while they run.
+"""Long work as jobs on worker threads, so requests keep being answered while they run.
 
 A job is a function ``work(progress, cancelled) -> dict``: it reports with
 ``progress(fraction, frame=None, message=None)`` and polls ``cancelled()`` (a
 :class:`threading.Event`'s ``is_set``) to stop early. Its state goes
 ``queued -> running -> done | failed | cancelled``; every change and (throttled) progress is
 published on the ``job.<id>`` topic.
+
+``job.cancel`` sets the event; work that has not stopped by itself :data:`CANCEL_GRACE`
+seconds later is interrupted (an :class:`~engine.errors.Interrupted` raised in its thread at
+the next Python bytecode), so a job stops within about a second unless a single call into
+compiled code takes longer. A job that ends cancelled or failed drops its work and result
+at once. Finished results are kept under :class:`ResultPolicy` (count, total bytes, age);
+an evicted job keeps its status (``"evicted": true``) but its result is gone (``job_evicted``).
 """
 
 import logging
 import threading
 import time
 import uuid
+from dataclasses import dataclass
 
-from engine.errors import Cancelled, RiglessError
+import numpy as np
+
+from engine.errors import Cancelled, Interrupted, RiglessError
+from engine.pluginhost.isolation import CANCEL_GRACE, interrupt
 
 log = logging.getLogger(__name__)
 
@@ -20,6 +31,30 @@ STATES = ("queued", "running", "done", "failed", "cancelled")
 _ACTIVE = ("queued", "running")
 #: Seconds between two progress events of one job (state changes are always sent).
 PROGRESS_INTERVAL = 0.05
+#: Finished jobs whose status is remembered (their results go by :class:`ResultPolicy` first).
+KEEP_STATUS = 1000
+
+
+@dataclass
+class ResultPolicy:
+    """How long finished job results stay in memory; the oldest go first when a limit is passed.
+
+    The most recent result is always kept, whatever its size: its job was bounded when it
+    was accepted (see ``docs/protocol.md``, Limits).
+
+    Attributes
+    ----------
+    max_results : int
+        Finished results kept (``--max-job-results``).
+    max_bytes : int
+        Total bytes of the arrays in kept results (``--max-job-bytes``).
+    max_age : float
+        Seconds a result is kept after its job finished (``--job-result-seconds``).
+    """
+
+    max_results: int = 16
+    max_bytes: int = 2 << 30
+    max_age: float = 3600.0
 
 
 class Job:
@@ -35,8 +70,13 @@ class Job:
         self.message = None
         self.result = None
         self.error = None
+        self.evicted = False
         self.created = time.time()
+        self.finished = None
         self.cancel_event = threading.Event()
+        self.lock = threading.Lock()
+        self.working = False  # inside work(): the only time an interrupt may be sent
+        self.thread = None
         self._work = work
 
     def status(self):
@@ -48,6 +88,8 @@ class Job:
             out["message"] = self.message
         if self.error is not None:
             out["error"] = self.error
+        if self.evicted:
+            out["evicted"] = True
         return out
 
 
@@ -62,17 +104,17 @@ class Jobs:
         Queued plus running jobs allowed at once; beyond that ``submit`` raises ``too_many_jobs``.
     workers : int
         Jobs running at the same time; the others wait as ``queued``.
-    keep : int
-        Finished jobs remembered for ``job.result`` (oldest forgotten first).
+    policy : ResultPolicy, optional
+        When finished results are evicted.
     on_finish : callable(Job), optional
         Called once a job is done, failed or cancelled (the engine's ``after_job`` plugin hooks).
     """
 
-    def __init__(self, publish, max_jobs=4, workers=2, keep=100, on_finish=None):
+    def __init__(self, publish, max_jobs=4, workers=2, policy=None, on_finish=None):
         self.publish = publish
         self.on_finish = on_finish
         self.max_jobs = max_jobs
-        self.keep = keep
+        self.policy = policy or ResultPolicy()
         self._jobs = {}
         self._lock = threading.Lock()
         self._slots = threading.Semaphore(workers)
@@ -89,82 +131,173 @@ class Jobs:
                                    "wait for one to finish or cancel one", code="too_many_jobs")
             job = Job(kind, work, faces)
             self._jobs[job.id] = job
-            self._forget_old()
-        threading.Thread(target=self._run, args=(job,), name=f"job-{job.id}", daemon=True).start()
         self._announce(job)
+        self._start(job)
         return job
 
     def get(self, job_id):
+        """The :class:`Job` ``job_id``; ``unknown_job`` if there is none (or it was forgotten)."""
+        self.evict()
         job = self._jobs.get(job_id) if isinstance(job_id, str) else None
         if job is None:
-            raise RiglessError(f"no job '{job_id}' (finished jobs are kept for the last {self.keep})",
+            raise RiglessError(f"no job '{job_id}' (the status of the last {KEEP_STATUS} finished jobs is kept)",
                                code="unknown_job")
         return job
 
-    def cancel(self, job_id):
-        """Ask a job to stop; a queued job is cancelled at once, a running one at its next check."""
+    def result(self, job_id):
+        """The result map of the finished job ``job_id``.
+
+        Raises
+        ------
+        RiglessError
+            The job's own error if it failed, ``job_cancelled``, ``job_not_done`` while it is
+            queued or running, ``job_evicted`` once its result was dropped, ``unknown_job``.
+        """
         job = self.get(job_id)
-        job.cancel_event.set()
+        if job.state == "failed":
+            raise RiglessError(job.error["message"], code=job.error["code"])
+        if job.state == "cancelled":
+            raise RiglessError(f"job '{job.id}' was cancelled", code="job_cancelled")
+        if job.state != "done":
+            raise RiglessError(f"job '{job.id}' is {job.state} ({job.progress:.0%}); poll job.status "
+                               f"or listen on topic job.{job.id}", code="job_not_done")
+        result = job.result
+        if result is None:
+            raise RiglessError(f"the result of job '{job.id}' was evicted (finished results are kept by "
+                               "count, total size and age: see --max-job-results)", code="job_evicted")
+        return result
+
+    def cancel(self, job_id):
+        """Ask a job to stop: a queued job is cancelled at once, a running one within about a second."""
+        job = self.get(job_id)
+        with job.lock:
+            job.cancel_event.set()
+            queued = job.state == "queued"
+        if queued:  # its thread, once it gets a slot, sees the event and leaves it cancelled
+            self._finish(job, "cancelled")
+        elif job.state == "running":
+            timer = threading.Timer(CANCEL_GRACE, self._interrupt, (job,))
+            timer.daemon = True
+            timer.start()
         return job
 
     def list(self):
+        self.evict()
         return [j.status() for j in list(self._jobs.values())]
 
     def shutdown(self, timeout=5.0):
         """Cancel every active job and wait up to ``timeout`` seconds for them."""
         for job in list(self._jobs.values()):
-            job.cancel_event.set()
+            if job.state in _ACTIVE:
+                self.cancel(job.id)
         deadline = time.monotonic() + timeout
-        for thread in threading.enumerate():
-            if thread.name.startswith("job-"):
-                thread.join(max(0.0, deadline - time.monotonic()))
+        for job in list(self._jobs.values()):
+            if job.thread is not None:
+                job.thread.join(max(0.0, deadline - time.monotonic()))
+
+    def evict(self):
+        """Apply the :class:`ResultPolicy` to finished results; forget the oldest statuses."""
+        with self._lock:
+            now = time.time()
+            kept = sorted((j for j in self._jobs.values() if j.result is not None and j.state == "done"),
+                          key=lambda j: j.finished)
+            total = sum(result_bytes(j.result) for j in kept)
+            for k, job in enumerate(kept[:-1]):
+                over = len(kept) - k > self.policy.max_results or total > self.policy.max_bytes
+                if over or now - job.finished > self.policy.max_age:
+                    total -= result_bytes(job.result)
+                    self._drop_result(job)
+            if kept and now - kept[-1].finished > self.policy.max_age:
+                self._drop_result(kept[-1])
+            finished = [j for j in self._jobs.values() if j.state not in _ACTIVE]
+            for job in sorted(finished, key=lambda j: j.finished)[:max(0, len(finished) - KEEP_STATUS)]:
+                del self._jobs[job.id]
+
+    def _drop_result(self, job):
+        job.result, job.evicted = None, True
+        self._announce(job)
+
+    def _start(self, job):
+        job.thread = threading.Thread(target=self._run, args=(job,), name=f"job-{job.id}", daemon=True)
+        job.thread.start()
 
     def _run(self, job):
-        with self._slots:
-            if job.cancel_event.is_set():
-                return self._finish(job, "cancelled")
-            job.state = "running"
-            self._announce(job)
-            last = [0.0]
+        try:
+            with self._slots:
+                with job.lock:
+                    if job.cancel_event.is_set():
+                        return  # cancel() finished it while it was queued
+                    job.state = "running"
+                self._announce(job)
+                self._finish(job, *self._work(job))
+        except Interrupted:  # landed after the work returned, before the job was finished
+            self._finish(job, "cancelled")
 
-            def progress(fraction, frame=None, message=None):
-                job.progress = min(1.0, max(0.0, float(fraction)))
-                job.frame, job.message = frame, message
-                now = time.monotonic()
-                if now - last[0] >= PROGRESS_INTERVAL:
-                    last[0] = now
-                    self._announce(job)
+    def _work(self, job):
+        """Run the job's work; ``(state, result, error)``."""
+        last = [0.0]
 
+        def progress(fraction, frame=None, message=None):
+            job.progress = min(1.0, max(0.0, float(fraction)))
+            job.frame, job.message = frame, message
+            now = time.monotonic()
+            if now - last[0] >= PROGRESS_INTERVAL:
+                last[0] = now
+                self._announce(job)
+
+        try:
+            job.working = True
             try:
-                job.result = job._work(progress, job.cancel_event.is_set)
-            except Cancelled:
-                return self._finish(job, "cancelled")
-            except RiglessError as exc:
-                if job.cancel_event.is_set():  # the work's own cancellation error
-                    return self._finish(job, "cancelled")
-                job.error = exc.to_dict()
-                return self._finish(job, "failed")
-            except Exception as exc:  # a job's bug must not take the engine down
-                log.exception("job %s (%s) failed", job.id, job.kind)
-                job.error = {"code": "internal_error", "message": f"{type(exc).__name__}: {exc}"}
-                return self._finish(job, "failed")
-            if job.cancel_event.is_set():
-                return self._finish(job, "cancelled")
-            job.progress = 1.0
-            self._finish(job, "done")
+                result = job._work(progress, job.cancel_event.is_set)
+            finally:
+                with job.lock:
+                    job.working = False
+            _checkpoint()
+        except (Cancelled, Interrupted):
+            return "cancelled", None, None
+        except RiglessError as exc:
+            if job.cancel_event.is_set():  # the work's own cancellation error
+                return "cancelled", None, None
+            return "failed", None, exc.to_dict()
+        except Exception as exc:  # a job's bug must not take the engine down
+            log.exception("job %s (%s) failed", job.id, job.kind)
+            return "failed", None, {"code": "internal_error", "message": f"{type(exc).__name__}: {exc}"}
+        if job.cancel_event.is_set():
+            return "cancelled", None, None
+        return "done", result, None
 
-    def _finish(self, job, state):
+    def _finish(self, job, state, result=None, error=None):
+        job._work = None  # the closure holds the job's inputs (deformer, frames): free them now
+        job.result, job.error, job.finished = result, error, time.time()
+        if state == "done":
+            job.progress = 1.0
         job.state = state
-        if state != "done":
-            job.result = None
         self._announce(job)
         if self.on_finish is not None:
             self.on_finish(job)
+        self.evict()
+
+    def _interrupt(self, job):
+        with job.lock:
+            if job.working and job.thread is not None and job.thread.is_alive():
+                log.warning("job %s (%s) did not stop within %.1f s of job.cancel: interrupting it",
+                            job.id, job.kind, CANCEL_GRACE)
+                interrupt(job.thread)
 
     def _announce(self, job):
         self.publish(f"job.{job.id}", job.status())
 
-    def _forget_old(self):
-        finished = [j for j in self._jobs.values() if j.state not in _ACTIVE]
-        for job in sorted(finished, key=lambda j: j.created)[:max(0, len(finished) - self.keep)]:
-            del self._jobs[job.id]
+
+def _checkpoint():
+    """A Python call: an interrupt still pending after the work returned is raised here."""
+
+
+def result_bytes(result):
+    """Bytes held by the arrays of a result map (top level and inside lists of maps)."""
+    total = 0
+    for value in result.values():
+        if isinstance(value, np.ndarray):
+            total += value.nbytes
+        elif isinstance(value, list):
+            total += sum(v.nbytes for v in value if isinstance(v, np.ndarray))
+    return total

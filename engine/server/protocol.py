@@ -12,6 +12,8 @@ from engine.core import checks
 from engine.errors import ArgumentError
 
 _MISSING = object()
+#: Deepest nesting of lists and maps a request's ``args`` may have (``args`` itself is level 1).
+MAX_DEPTH = 32
 
 
 def decode_request(frame):
@@ -21,7 +23,8 @@ def decode_request(frame):
     ------
     ArgumentError
         ``bad_message`` when the frame is not a msgpack map with a string ``cmd`` and a map
-        (or absent) ``args``; the exception's ``request_id`` holds the id if one was readable.
+        (or absent) ``args``; ``bad_argument`` when ``args`` nest deeper than :data:`MAX_DEPTH`.
+        The exception's ``request_id`` holds the id if one was readable.
     """
     try:
         message = unpack(frame)
@@ -30,7 +33,7 @@ def decode_request(frame):
     if not isinstance(message, dict):
         raise ArgumentError(f"a request must be a msgpack map, got {type(message).__name__}",
                             code="bad_message")
-    request_id = message.get("id")
+    request_id = checks.nesting(message.get("id"), "the request id", MAX_DEPTH, code="bad_message")
     cmd, args = message.get("cmd"), message.get("args", {})
     if args is None:
         args = {}
@@ -38,6 +41,11 @@ def decode_request(frame):
         error = ArgumentError("a request needs a string 'cmd' and a map 'args'", code="bad_message")
         error.request_id = request_id
         raise error
+    try:
+        checks.nesting(args, "args", MAX_DEPTH)
+    except ArgumentError as error:
+        error.request_id = request_id
+        raise
     return request_id, cmd, args
 
 

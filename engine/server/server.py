@@ -18,12 +18,12 @@ import zmq
 
 from engine.core.files import Workspace
 from engine.errors import RiglessError
-from engine.pluginhost.registry import DEFORMING, Registry
-from engine.pluginhost.views import frozen, frozen_map
+from engine.pluginhost.registry import Registry
+from engine.pluginhost.views import frozen_map
 from engine.server.commands import builtin_commands
 from engine.server.context import MAX_JOBS, MAX_MESSAGE, MAX_VERTICES, Context, Limits
 from engine.server.jobs import Jobs
-from engine.server.protocol import Args, decode_request, encode_error, encode_reply
+from engine.server.requests import answer
 from engine.server.security import Curve, check_binds
 from engine.server.state import State
 from engine.wire import DEFAULT_ENDPOINT, DEFAULT_EVENTS
@@ -149,24 +149,7 @@ class Server:
 
     def handle(self, frame):
         """The reply frame for one request frame; never raises."""
-        request_id = None
-        try:
-            request_id, cmd, args = decode_request(frame)
-            if len(frame) > self.config.max_message:
-                raise RiglessError(f"request of {len(frame)} bytes is larger than the limit of "
-                                   f"{self.config.max_message} (see --max-message)", code="message_too_large")
-            result = self.commands.dispatch(self.ctx, cmd, Args(args))
-            if cmd in self.commands.mutating:
-                self.events.publish("state", {"cmd": cmd, "mesh": args.get("mesh")})
-            if cmd in DEFORMING and self.plugins.wants("after_deform"):
-                self.plugins.emit("after_deform", {"cmd": cmd, "mesh": args.get("mesh"),
-                                                   "vertices": frozen(result["vertices"])})
-            return encode_reply(request_id, result, args.get("precision"))
-        except RiglessError as exc:
-            return encode_error(getattr(exc, "request_id", request_id), exc.to_dict())
-        except Exception as exc:  # a bug in one command must not stop the engine
-            log.exception("internal error")
-            return encode_error(request_id, {"code": "internal_error", "message": f"{type(exc).__name__}: {exc}"})
+        return answer(self.ctx, frame)
 
     def _after_job(self, job):
         if self.plugins.wants("after_job"):

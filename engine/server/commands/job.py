@@ -17,7 +17,7 @@ from engine.core.gait import walk as walk_cycle
 from engine.core.paths import Path as Route
 from engine.core.scenefile import read_scene
 from engine.errors import ArgumentError, Cancelled, RiglessError
-from engine.render import render_job
+from engine.render import check_options, render_job
 from engine.server.commands.pose import checked_weights
 from engine.server.commands.table import command
 from engine.server.protocol import Args
@@ -69,6 +69,8 @@ def _track_job(ctx, entry, deformer, args, fps):
                             Route(path.array("points", (None, 3)), path.str("kind", "polyline"),
                                  path.str("ease", "none")),
                             track.number("start", 0.0), track.number("end", 1.0)))
+    if not tracks:
+        raise ArgumentError("animate needs at least one track", code="animation_no_tracks")
     duration = args.number("duration", max(t.end for t in tracks), positive=True)
     mode = args.str("mode", "pose")
     run = prepare(deformer, tracks, duration, fps, mode=mode, library=entry.library().copy() if mode == "pose" else None,
@@ -112,6 +114,8 @@ def walk(ctx, args):
     return {"job": ctx.jobs.submit("walk", work, entry.mesh.faces).id}
 
 
+#: Largest ``start_frame`` magnitude an export takes (frame numbers are stored as float32 or int32).
+MAX_START = 1 << 24
 #: Output kinds of ``render`` and the file extension each must have (``""``: a folder).
 RENDER_OUTPUTS = {"png": ".png", "png_sequence": "", "mp4": ".mp4", "contact_sheet": ".png"}
 #: Renderer options a request may pass through unchanged (see :mod:`engine.render.review`).
@@ -133,14 +137,14 @@ def render(ctx, args):
     mesh, handles, deformer, library, last = _render_subject(ctx, args)
     job_fps = None
     if "job" in args:
-        source = _finished_frames(ctx, args.str("job"))
-        frames, job_fps = source.result["vertices"], source.result.get("fps")
+        _, source = _finished_frames(ctx, args.str("job"))
+        frames, job_fps = source["vertices"], source.get("fps")
     elif "weights" in args:
         frames = deformer().deform(library().blend(checked_weights(args.map("weights"))))
     else:
         frames = mesh.vertices if last is None else last
     outputs = args.map("outputs")
-    unknown = sorted(set(outputs) - set(RENDER_OUTPUTS))
+    unknown = [kind for kind in outputs if kind not in RENDER_OUTPUTS]
     if not outputs or unknown:
         raise ArgumentError(f"outputs must map some of {list(RENDER_OUTPUTS)} to workspace paths",
                             code="render_no_outputs")
@@ -157,6 +161,7 @@ def render(ctx, args):
         spec.setdefault("fps", job_fps)  # a 24 fps walk plays at 24 fps unless told otherwise
     if args.bool("handles", True):
         spec["handles"] = [{"name": h.name, "vertices": h.vertices, "weights": h.weights} for h in handles]
+    check_options(spec)
 
     def work(progress, cancelled):
         result = render_job(spec, progress=progress, cancelled=cancelled)
@@ -185,26 +190,28 @@ def _render_subject(ctx, args):
 @command("export")
 def export_job(ctx, args):
     """Write a finished animate/walk job's frames to ``path`` (format by extension, or ``format``)."""
-    job = _finished_frames(ctx, args.str("job"))
+    job, result = _finished_frames(ctx, args.str("job"))
     path = args.str("path")
     if "format" in args:
         ext = "." + args.str("format").lower().lstrip(".")
         path = path if path.lower().endswith(ext) else path + ext
     target = ctx.workspace.resolve(path)
     target.parent.mkdir(parents=True, exist_ok=True)
-    options = {"start_frame": args.number("start_frame", integer=True)} if "start_frame" in args else {}
-    written = export(target, job.faces, job.result["vertices"], job.result["fps"],
+    options = ({"start_frame": args.number("start_frame", integer=True, minimum=-MAX_START, maximum=MAX_START)}
+               if "start_frame" in args else {})
+    written = export(target, job.faces, result["vertices"], result["fps"],
                      exporters=ctx.plugins.exporters(), **options)
     return {"job": job.id, "paths": [ctx.workspace.relative(p) for p in written],
-            "frames": len(job.result["vertices"]), "fps": float(job.result["fps"])}
+            "frames": len(result["vertices"]), "fps": float(result["fps"])}
 
 
 def _finished_frames(ctx, job_id):
-    """The finished animate/walk job ``job_id`` (``job_not_done`` otherwise)."""
-    job = ctx.jobs.get(job_id)
-    if job.state != "done" or "vertices" not in (job.result or {}) or job.faces is None:
-        raise RiglessError(f"job '{job.id}' has no finished frames ({job.state}, {job.kind})", code="job_not_done")
-    return job
+    """``(job, result)`` of the finished animate/walk job ``job_id`` (its own error, ``job_not_done``
+    or ``job_evicted`` otherwise)."""
+    result, job = ctx.jobs.result(job_id), ctx.jobs.get(job_id)
+    if "vertices" not in result or job.faces is None:
+        raise RiglessError(f"job '{job.id}' ({job.kind}) has no frames", code="job_not_done")
+    return job, result
 
 
 @command("job.status")
@@ -214,17 +221,10 @@ def job_status(ctx, args):
 
 @command("job.result")
 def job_result(ctx, args):
-    job = ctx.jobs.get(args.str("job"))
-    if job.state == "failed":
-        raise RiglessError(job.error["message"], code=job.error["code"])
-    if job.state == "cancelled":
-        raise RiglessError(f"job '{job.id}' was cancelled", code="job_cancelled")
-    if job.state != "done":
-        raise RiglessError(f"job '{job.id}' is {job.state} ({job.progress:.0%}); poll job.status "
-                           f"or listen on topic job.{job.id}", code="job_not_done")
+    result = ctx.jobs.result(args.str("job"))
     if args.bool("vertices", True):
-        return job.result
-    return {k: v for k, v in job.result.items() if k != "vertices"}
+        return result
+    return {k: v for k, v in result.items() if k != "vertices"}
 
 
 @command("job.cancel")
