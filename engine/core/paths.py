@@ -2,6 +2,7 @@
 
 import numpy as np
 
+from engine.core import checks
 from engine.errors import ArgumentError
 
 KINDS = ("polyline", "catmull-rom")
@@ -29,8 +30,8 @@ class Path:
     """
 
     def __init__(self, points, kind="polyline", ease="none", samples=64):
-        P = np.asarray(points, dtype=np.float64)
-        if P.ndim != 2 or P.shape[1] != 3 or len(P) < 2 or not np.isfinite(P).all():
+        P = checks.array(points, "path points", (None, 3), ArgumentError, "path_bad_points")
+        if len(P) < 2:
             raise ArgumentError("a path needs at least two finite 3D points", code="path_bad_points")
         if kind not in KINDS:
             raise ArgumentError(f"path kind must be one of {KINDS}", code="path_bad_kind")
@@ -71,7 +72,8 @@ class Path:
         if isinstance(spec, dict):
             unknown = sorted(set(spec) - {"points", "kind", "ease"})
             if unknown or "points" not in spec:
-                raise ArgumentError(f"a path map has 'points' and optionally 'kind' and 'ease', got {sorted(spec)}",
+                raise ArgumentError(f"a path map has 'points' and optionally 'kind' and 'ease', got "
+                                    f"{sorted(map(str, spec))}",
                                     code="path_bad_points")
             return cls(spec["points"], spec.get("kind", "polyline"), spec.get("ease", "none"))
         return cls(spec)

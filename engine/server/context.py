@@ -2,21 +2,51 @@
 
 from dataclasses import dataclass, field
 
+from engine.errors import RiglessError
+
 #: Largest request frame, bytes (``--max-message``).
 MAX_MESSAGE = 256 << 20
 #: Largest mesh, vertices (``--max-vertices``).
 MAX_VERTICES = 2_000_000
 #: Queued plus running jobs (``--max-jobs``).
 MAX_JOBS = 4
+#: Most frames one animation job may have (``--max-frames``).
+MAX_FRAMES = 100_000
+#: Largest estimated result of one job, bytes: frames x vertices x 3 coordinates (``--max-job-bytes``).
+MAX_JOB_BYTES = 2 << 30
+#: Most steps (or hops) of a walk or a motion.
+MAX_STEPS = 10_000
+#: Highest frame rate of an animation, frames per second.
+MAX_FPS = 1000.0
 
 
 @dataclass
 class Limits:
-    """Request limits; exceeding one is a coded error (see ``docs/protocol.md``)."""
+    """Request and job limits; exceeding one is a coded error (see ``docs/protocol.md``)."""
 
     max_message: int = MAX_MESSAGE
     max_vertices: int = MAX_VERTICES
     max_jobs: int = MAX_JOBS
+    max_frames: int = MAX_FRAMES
+    max_job_bytes: int = MAX_JOB_BYTES
+    max_steps: int = MAX_STEPS
+    max_fps: float = MAX_FPS
+
+    def check_job(self, frames, vertices, itemsize):
+        """Refuse a job of ``frames`` frames of ``vertices`` vertices stored ``itemsize`` bytes a
+        coordinate, before it is queued.
+
+        Raises
+        ------
+        RiglessError
+            ``job_too_large``, with the estimate and the limit in the message.
+        """
+        size = frames * vertices * 3 * itemsize
+        if frames > self.max_frames or size > self.max_job_bytes:
+            raise RiglessError(f"this job would make {frames} frames of {vertices} vertices ({size / 2**20:.0f} MiB); "
+                               f"the limits are {self.max_frames} frames and {self.max_job_bytes / 2**20:.0f} MiB "
+                               "(see --max-frames, --max-job-bytes): use fewer frames or steps",
+                               code="job_too_large", frames=int(frames), bytes=int(size))
 
 
 @dataclass

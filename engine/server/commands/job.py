@@ -5,6 +5,7 @@ error instead of producing a failed job. A job works on the deformer (and librar
 moment it was started; later edits do not affect it.
 """
 
+import inspect
 from pathlib import Path
 
 import numpy as np
@@ -15,6 +16,7 @@ from engine.core.deformer import Deformer
 from engine.core.export import export
 from engine.core.gait import walk as walk_cycle
 from engine.core.paths import Path as Route
+from engine.core.posespace import ENERGY_TERMS
 from engine.core.scenefile import read_scene
 from engine.errors import ArgumentError, Cancelled, RiglessError
 from engine.render import check_options, render_job
@@ -28,10 +30,9 @@ from engine.wire.codec import decode_arrays
 def animate(ctx, args):
     """Deform a sequence of frames: transform maps, pose-weight maps, or constraint tracks."""
     entry = ctx.state.entry(args.str("mesh"))
-    deformer = entry.deformer()
-    fps = args.number("fps", DEFAULT_FPS, positive=True)
+    fps = args.number("fps", DEFAULT_FPS, positive=True, maximum=ctx.limits.max_fps)
     if "tracks" in args:
-        return {"job": _track_job(ctx, entry, deformer, args, fps).id}
+        return {"job": _track_job(ctx, entry, args, fps).id}
     if "frames" in args:
         frames = [Args({"t": f}).array_map("t") for f in args.list("frames")]
     elif "weights" in args:
@@ -42,6 +43,8 @@ def animate(ctx, args):
                             "or 'tracks' (constraints on paths)", code="missing_argument")
     if not frames:
         raise ArgumentError("animate needs at least one frame")
+    ctx.limits.check_job(len(frames), entry.mesh.n_vertices, 8)
+    deformer = entry.deformer()
     for transforms in frames:
         deformer.stack(transforms)  # raises the coded transform error now, not inside the job
 
@@ -57,7 +60,7 @@ def animate(ctx, args):
     return {"job": ctx.jobs.submit("animate", work, entry.mesh.faces).id}
 
 
-def _track_job(ctx, entry, deformer, args, fps):
+def _track_job(ctx, entry, args, fps):
     """``tracks: [{handle, vertex, path: {points (k,3), kind?, ease?}, start?, end?}]``, ``duration``."""
     tracks = []
     for k, spec in enumerate(args.list("tracks")):
@@ -67,14 +70,17 @@ def _track_job(ctx, entry, deformer, args, fps):
         path = track.sub("path")
         tracks.append(Track(track.str("handle"), track.number("vertex", integer=True),
                             Route(path.array("points", (None, 3)), path.str("kind", "polyline"),
-                                 path.str("ease", "none")),
+                                  path.str("ease", "none")),
                             track.number("start", 0.0), track.number("end", 1.0)))
     if not tracks:
         raise ArgumentError("animate needs at least one track", code="animation_no_tracks")
     duration = args.number("duration", max(t.end for t in tracks), positive=True)
+    ctx.limits.check_job(round(duration * fps) + 1, entry.mesh.n_vertices, 4)
     mode = args.str("mode", "pose")
-    run = prepare(deformer, tracks, duration, fps, mode=mode, library=entry.library().copy() if mode == "pose" else None,
-                  energy=args.map("energy", None))
+    energy = args.map("energy", None)
+    run = prepare(entry.deformer(), tracks, duration, fps, mode=mode,
+                  library=entry.library().copy() if mode == "pose" else None,
+                  energy=None if energy is None else checked_energy(energy))
 
     def work(progress, cancelled):
         result = run(progress, cancelled)
@@ -96,11 +102,7 @@ def walk(ctx, args):
         name = Args(options).str(foot)
         if name not in entry.handles:
             raise RiglessError(f"'{foot}': mesh has no handle '{name}'", code="unknown_handle")
-    checked = Args(options)
-    options["steps"] = checked.number("steps", 4, integer=True, positive=True)
-    if "step_length" in checked:
-        options["step_length"] = checked.number("step_length", positive=True)
-    options["slope_deg"] = checked.number("slope_deg", 0.0)
+    checked_gait(ctx.limits, options, walk_cycle, entry.mesh.n_vertices)
     deformer = entry.deformer()
     if options.get("mode") == "pose":
         options["library"] = entry.library().copy()
@@ -112,6 +114,58 @@ def walk(ctx, args):
                 "max_foot_error": float(result.max_foot_error)}
 
     return {"job": ctx.jobs.submit("walk", work, entry.mesh.faces).id}
+
+
+#: Gait arguments (of :func:`engine.core.gait.walk` and plugin motions) checked before a job is
+#: queued: name -> (error code, bounds for :func:`engine.core.checks.scalar`). ``steps``/``hops``
+#: are also bounded by ``Limits.max_steps`` and ``fps`` by ``Limits.max_fps``.
+GAIT_NUMBERS = {
+    "steps": ("walk_bad_steps", {"integer": True, "minimum": 1}), "hops": ("walk_bad_steps", {"integer": True, "minimum": 1}),
+    "cadence": ("walk_bad_cadence", {"positive": True}), "rate": ("walk_bad_cadence", {"positive": True}),
+    "fps": ("animation_bad_timing", {"positive": True}),
+    "step_length": ("walk_bad_gait", {"positive": True}), "hop_length": ("walk_bad_gait", {"positive": True}),
+    "lift": ("walk_bad_gait", {"minimum": 0}), "hang": ("walk_bad_gait", {"minimum": 0}),
+    "stance": ("walk_bad_stance", {}), "air": ("walk_bad_stance", {}), "slope_deg": ("walk_bad_slope", {}),
+}
+
+
+def checked_gait(limits, options, fn, n_vertices):
+    """Check the gait arguments in ``options`` (in place) for generator ``fn`` and bound its job.
+
+    Numbers by :data:`GAIT_NUMBERS`, ``direction``/``up`` as 3-vectors, ``path`` as a route,
+    ``root``/``mode`` as names and ``energy`` as built-in term weights. The frame count is at
+    most ``(steps + 1) / cadence * fps + 1`` (a foot schedule never outlasts one step period per
+    step and one more), which with ``n_vertices`` goes to :meth:`Limits.check_job`.
+    """
+    maxima = {"steps": limits.max_steps, "hops": limits.max_steps, "fps": limits.max_fps}
+    for key, (code, bounds) in GAIT_NUMBERS.items():
+        if options.get(key) is not None:
+            options[key] = checks.scalar(options[key], f"'{key}'", ArgumentError, code, maximum=maxima.get(key),
+                                         **bounds)
+    for key in ("direction", "up"):
+        if options.get(key) is not None:
+            options[key] = checks.vector(options[key], f"'{key}'", ArgumentError, "walk_bad_direction")
+    if options.get("path") is not None:
+        options["path"] = Route.of(options["path"])
+    for key in ("root", "mode"):
+        if options.get(key) is not None:
+            Args(options).str(key)
+    if options.get("energy") is not None:
+        options["energy"] = checked_energy(options["energy"])
+    given = {**_defaults(fn), **{k: v for k, v in options.items() if v is not None}}
+    count, per_second = given.get("steps", given.get("hops")), given.get("cadence", given.get("rate"))
+    if count is not None and per_second is not None and given.get("fps") is not None:
+        limits.check_job(int((count + 1) / per_second * given["fps"]) + 2, n_vertices, 4)
+
+
+def checked_energy(values):
+    """Built-in drag-search energy term weights (``bad_energy`` for anything else)."""
+    return checks.number_map(values, "energy", known=ENERGY_TERMS, code="bad_energy")
+
+
+def _defaults(fn):
+    """``fn``'s keyword defaults, ``{name: value}``."""
+    return {name: p.default for name, p in inspect.signature(fn).parameters.items() if p.default is not p.empty}
 
 
 #: Largest ``start_frame`` magnitude an export takes (frame numbers are stored as float32 or int32).

@@ -16,6 +16,7 @@ from engine.errors import PluginError
 from engine.pluginhost.isolation import run_isolated
 from engine.pluginhost.views import EngineView
 from engine.server import scenes
+from engine.server.commands.job import checked_gait
 from engine.server.commands.table import command
 from engine.wire.codec import decode_arrays
 
@@ -70,6 +71,7 @@ def motion(ctx, args):
     given = {k: v for k, v in decode_arrays(args.values).items() if k not in ("mesh", "generator", "precision")}
     options = checks.options(given, generator, exclude={"deformer", "library", "progress", "cancel"},
                              what=f"motion '{name}'")
+    checked_gait(ctx.limits, options, generator, entry.mesh.n_vertices)
     deformer = entry.deformer()
     if options.get("mode") == "pose" and "library" in inspect.signature(generator).parameters:
         options["library"] = entry.library().copy()
