@@ -8,6 +8,7 @@ deterministic output directory ``OUT/<scene>/<variation key>/``.
 import hashlib
 import itertools
 import json
+import os
 import re
 import tomllib
 from dataclasses import dataclass
@@ -50,7 +51,8 @@ class Task:
     """One scene walked with one variation, written to ``directory``.
 
     ``scene`` is the resolved scene entry (absolute paths), ``walk`` the full keyword
-    arguments of :func:`engine.core.gait.walk` beyond the deformer and feet.
+    arguments of :func:`engine.core.gait.walk` beyond the deformer and feet; ``anchor`` is the
+    folder every write of the task goes through (see :func:`output_root`).
     """
 
     scene: dict
@@ -61,6 +63,7 @@ class Task:
     render: dict
     directory: str
     run: str = ""
+    anchor: str = "/"
 
     @property
     def label(self):
@@ -128,7 +131,7 @@ def plan(job, out=None, run=""):
     ``out`` overrides the job's output directory; ``run`` tags the tasks of one run (workers
     cache a scene's deformer per run).
     """
-    root = Path(out).resolve() if out is not None else job.out
+    root, anchor = output_root(job, out)
     tasks = []
     for scene in job.scenes:
         seen = set()
@@ -139,8 +142,19 @@ def plan(job, out=None, run=""):
             seen.add(key)
             walk = {**job.walk, **scene["walk"], **variation}
             tasks.append(Task(scene=scene, variation=variation, key=key, walk=walk, outputs=tuple(job.outputs),
-                              render=job.render, directory=str(root / _safe(scene["name"]) / key), run=run))
+                              render=job.render, directory=str(root / _safe(scene["name"]) / key), run=run,
+                              anchor=str(anchor)))
     return tasks
+
+
+def output_root(job, out=None):
+    """``(output folder, anchor)`` of ``job``: ``out`` (default the job's ``out``) and the folder
+    writes are checked from, the job's workspace when the output is inside it, else the output
+    folder itself (``rigless batch --out`` elsewhere); see :class:`engine.core.files.Workspace`.
+    ``out`` is taken as written (made absolute, links not followed): a folder swapped for a link
+    after the job was accepted is then refused when written, not followed."""
+    root = Path(os.path.abspath(out)) if out is not None else job.out
+    return root, job.workspace if job.workspace in (root, *root.parents) else root
 
 
 def variation_key(variation):

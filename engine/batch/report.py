@@ -1,11 +1,11 @@
 """Batch reports: ``report.json`` and ``report.csv``, and a plain-text summary table."""
 
 import csv
+import io
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from engine.core.files import write_json
 from engine.batch.jobfile import FORMAT
 
 @dataclass
@@ -27,17 +27,17 @@ class Report:
                 "report": str(self.json), "csv": str(self.csv), "records": self.records}
 
 
-def write_report(records, out, seconds):
-    """Write ``out/report.json`` and ``out/report.csv``; returns the :class:`Report`."""
+def write_report(records, out, seconds, workspace):
+    """Write ``out/report.json`` and ``out/report.csv`` through ``workspace`` (an
+    :class:`engine.core.files.Workspace` holding ``out``); returns the :class:`Report`."""
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     counts = {s: sum(r["status"] == s for r in records) for s in ("done", "failed", "skipped")}
     report = Report(records, out / "report.json", out / "report.csv", seconds, counts)
-    write_json(report.json, {"rigless_batch_report": FORMAT, **report.to_dict()})
+    workspace.write_json(report.json, {"rigless_batch_report": FORMAT, **report.to_dict()})
     params = sorted({k for r in records for k in r["variation"]})
     columns = ["scene", "key", "status", "frames", "fps", "max_foot_slide", "max_foot_error", "seconds",
                "outputs", "error_code", "error_message"] + params
-    with open(report.csv, "w", newline="") as f:
+    with io.StringIO(newline="") as f:
         writer = csv.writer(f)
         writer.writerow(columns)
         for r in records:
@@ -47,6 +47,7 @@ def write_report(records, out, seconds):
                              r.get("seconds", {}).get("total", ""), ";".join(r["outputs"]),
                              error.get("code", ""), error.get("message", "")]
                             + [_csv_value(r["variation"].get(p, "")) for p in params])
+        workspace.write(report.csv, f.getvalue())
     return report
 
 

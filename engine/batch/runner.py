@@ -14,9 +14,10 @@ import traceback
 from contextlib import contextmanager, nullcontext
 from pathlib import Path
 
-from engine.batch.jobfile import RESULT, plan
+from engine.batch.jobfile import RESULT, output_root, plan
 from engine.batch.report import write_report
 from engine.batch.tasks import base_record, run_task
+from engine.core.files import Workspace
 from engine.errors import Cancelled, RiglessError
 
 def run_batch(job, out=None, scheduler=None, workers=None, client=None, progress=None, cancelled=None,
@@ -61,8 +62,8 @@ def run_batch(job, out=None, scheduler=None, workers=None, client=None, progress
                 done += 1
                 if progress is not None:
                     progress(done, len(tasks), record)
-    root = Path(out).resolve() if out is not None else job.out
-    return write_report(records, root, time.perf_counter() - start)
+    root, anchor = output_root(job, out)
+    return write_report(records, root, time.perf_counter() - start, Workspace(anchor))
 
 
 def _finished(task):

@@ -14,7 +14,7 @@ from pathlib import Path
 from engine.core.characters import biped
 from engine.core.deformer import Deformer
 from engine.core.export import export
-from engine.core.files import Workspace, write_json
+from engine.core.files import Workspace, staging
 from engine.core.gait import walk
 from engine.core.poses import PoseLibrary
 from engine.core.scenefile import SceneMesh, read_scene
@@ -25,8 +25,9 @@ from engine.batch.jobfile import BIPED, RESULT
 def run_task(task):
     """Load ``task``'s scene, walk it, write its outputs; returns the task's record.
 
-    Outputs are written under temporary names and renamed into place, and ``result.json`` is
-    written last, so an interrupted task is never mistaken for a finished one.
+    Outputs are written in a private folder, then put in place whole through the task's anchor
+    (never following a link swapped in on the way), and ``result.json`` is written last, so an
+    interrupted task is never mistaken for a finished one.
 
     Raises
     ------
@@ -41,31 +42,26 @@ def run_task(task):
         options["library"] = library
     anim = walk(deformer, task.scene["left_foot"], task.scene["right_foot"], **options)
     walked = time.perf_counter()
-    directory = Path(task.directory)
-    directory.mkdir(parents=True, exist_ok=True)
+    directory, place = Path(task.directory), Workspace(task.anchor)
     seconds = {"load": loaded - start, "walk": walked - loaded, "export": 0.0, "render": 0.0}
     outputs = []
     for fmt in task.outputs:
         clock = time.perf_counter()
-        target = directory / f"walk.{fmt}"
-        partial = directory / f"walk.partial.{fmt}"
-        try:
+        with staging() as folder:
+            staged = folder / f"walk.{fmt}"
             if fmt == "mp4":
-                render_video(partial, faces, anim.vertices, anim.fps, task.render, task.label)
+                render_video(staged, faces, anim.vertices, anim.fps, task.render, task.label)
                 seconds["render"] += time.perf_counter() - clock
             else:
-                export(partial, faces, anim.vertices, anim.fps)
+                export(staged, faces, anim.vertices, anim.fps)
                 seconds["export"] += time.perf_counter() - clock
-            os.replace(partial, target)
-        finally:
-            partial.unlink(missing_ok=True)
-        outputs.append(str(target))
+            outputs.append(str(place.publish(staged, directory / staged.name)))
     seconds["total"] = time.perf_counter() - start
     record = {**base_record(task), "status": "done", "outputs": outputs, "frames": int(anim.frames),
               "fps": float(anim.fps), "max_foot_slide": float(anim.max_foot_slide),
               "max_foot_error": float(anim.max_foot_error), "seconds": seconds,
               "worker": f"{socket.gethostname()}:{os.getpid()}", "error": None}
-    write_json(directory / RESULT, record)
+    place.write_json(directory / RESULT, record)
     return record
 
 

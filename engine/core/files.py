@@ -1,12 +1,21 @@
 """Files the library reads and writes: paths kept inside a root, and atomic writes.
 
 A :class:`Workspace` is the one directory every user-given path must resolve inside (the
-engine's ``--workspace``, a batch job's folder); :func:`atomic_write` replaces a file
-all at once, so readers and crash recovery never see half of it.
+engine's ``--workspace``, a batch job's folder). Its writers (:meth:`Workspace.write`,
+:meth:`Workspace.publish`) check the path and then reach the file through directory
+descriptors, one folder at a time from the root and never following a symlink, so a folder
+swapped for a link to somewhere else after the check cannot redirect the write: it fails
+with ``path_outside_workspace`` instead. Files appear whole (a temporary name, then a rename).
+Writers that can only take a path (USD, glTF, ffmpeg) write into :func:`staging` first.
+:func:`atomic_write` replaces a file all at once outside any workspace (the engine's state).
 """
 
 import json
 import os
+import secrets
+import shutil
+import tempfile
+from contextlib import contextmanager
 from pathlib import Path
 
 from engine.errors import SecurityError
@@ -63,6 +72,81 @@ class Workspace:
         """``path`` (inside the root) relative to the root, as a POSIX string."""
         return Path(path).resolve().relative_to(self.root).as_posix()
 
+    def write(self, path, data, mode=0o644):
+        """Write ``data`` (bytes or str) to ``path`` in the workspace, whole and without following links.
+
+        Missing folders are created. Returns the absolute path written.
+
+        Raises
+        ------
+        SecurityError
+            ``path_outside_workspace`` if the path leaves the workspace, now or while it is written.
+        """
+        return self._place(path, lambda out: out.write(data.encode() if isinstance(data, str) else data), mode)
+
+    def write_json(self, path, data):
+        """Write ``data`` as indented JSON (ending in a newline) to ``path``; see :meth:`write`."""
+        return self.write(path, json.dumps(data, indent=1) + "\n")
+
+    def publish(self, staged, path, mode=0o644):
+        """Copy the finished file ``staged`` (outside the workspace, e.g. in :func:`staging`) to
+        ``path`` in the workspace; see :meth:`write`."""
+        with open(staged, "rb") as source:
+            return self._place(path, lambda out: shutil.copyfileobj(source, out, 1 << 20), mode)
+
+    def _place(self, path, fill, mode):
+        """Check ``path``, open its folder by descriptors, ``fill(file)`` a temporary there and rename it."""
+        target = self.resolve(path)
+        if target == self.root:
+            raise SecurityError("cannot write over the workspace folder itself", code="bad_argument")
+        folder = self._open_folder(target.parent)
+        try:
+            tmp = f".{target.name[:200]}.{secrets.token_hex(8)}.tmp"
+            fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW | os.O_CLOEXEC, mode,
+                         dir_fd=folder)
+            try:
+                with os.fdopen(fd, "wb") as out:
+                    fill(out)
+                os.replace(tmp, target.name, src_dir_fd=folder, dst_dir_fd=folder)
+            except BaseException:
+                os.unlink(tmp, dir_fd=folder)
+                raise
+        finally:
+            os.close(folder)
+        return target
+
+    def _open_folder(self, folder):
+        """A descriptor of ``folder`` (inside the root), opened one name at a time without following
+        links; missing folders are created."""
+        fd = os.open(self.root, os.O_RDONLY | os.O_DIRECTORY | os.O_CLOEXEC)
+        try:
+            for name in folder.relative_to(self.root).parts:
+                try:
+                    os.mkdir(name, 0o755, dir_fd=fd)
+                except FileExistsError:
+                    pass
+                try:
+                    inner = os.open(name, os.O_RDONLY | os.O_DIRECTORY | os.O_NOFOLLOW | os.O_CLOEXEC, dir_fd=fd)
+                except OSError as exc:  # ELOOP or ENOTDIR: a symlink (or a file) where a folder was
+                    raise SecurityError(f"'{folder.relative_to(self.root)}' is no longer a folder inside the workspace "
+                                        f"('{name}' became a link or a file); nothing was written") from exc
+                os.close(fd)
+                fd = inner
+        except BaseException:
+            os.close(fd)
+            raise
+        return fd
+
+
+@contextmanager
+def staging():
+    """A private temporary folder for writers that need a file path; removed afterwards."""
+    folder = tempfile.mkdtemp(prefix="rigless-out-")
+    try:
+        yield Path(folder)
+    finally:
+        shutil.rmtree(folder, ignore_errors=True)
+
 
 def atomic_write(path, data, durable=False):
     """Replace ``path`` by ``data`` (bytes or str) via a temporary file and a rename.
@@ -85,7 +169,3 @@ def atomic_write(path, data, durable=False):
         finally:
             os.close(fd)
 
-
-def write_json(path, data):
-    """Write ``data`` as indented JSON (ending in a newline) atomically to ``path``."""
-    atomic_write(path, json.dumps(data, indent=1) + "\n")

@@ -13,7 +13,6 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from engine.core.files import atomic_write
 from engine.core.handles import Handle
 from engine.core.mesh import Mesh
 from engine.core.poses import PoseLibrary
@@ -88,9 +87,7 @@ def write_scene(path, meshes, workspace):
     if path.suffix.lower() != ".json":
         raise SceneError(f"scene files are written as JSON: use a .json path, not '{path.name}'")
     scene = {"rigless_scene": FORMAT, "meshes": [_entry(m, path.parent) for m in meshes]}
-    path.parent.mkdir(parents=True, exist_ok=True)
-    atomic_write(path, json.dumps(scene, indent=1) + "\n")
-    return path
+    return workspace.write_json(path, scene)
 
 
 def _parse(path):

@@ -57,15 +57,17 @@ Example
 ...                      "outputs": {"mp4": "out/walk.mp4", "contact_sheet": "out/walk.png"}})
 """
 
+import io
 import shutil
 import tempfile
 import time
-from pathlib import Path
+from pathlib import Path, PurePath
 
 import numpy as np
 
 from engine.core import checks
 from engine.core.animation import DEFAULT_FPS
+from engine.core.files import Workspace
 from engine.errors import ArgumentError, RenderError
 from engine.render.worker import WorkerProcess, write_job
 
@@ -94,13 +96,17 @@ def render_frames(faces, vertices, progress=None, cancelled=None, **options):
     return np.stack(frames)
 
 
-def render_job(spec, progress=None, cancelled=None):
-    """Render ``spec`` to its ``outputs``; returns output paths and timing (module docstring)."""
+def render_job(spec, progress=None, cancelled=None, workspace=None):
+    """Render ``spec`` to its ``outputs``; returns output paths and timing (module docstring).
+
+    Outputs are written through ``workspace`` (an :class:`engine.core.files.Workspace`; by
+    default one rooted at ``/``), so no folder on their way can be redirected while the job runs.
+    """
     spec = _checked_spec(spec)
     if not spec["outputs"]:
         raise ArgumentError(f"a render job needs outputs, one or more of {_OUTPUTS}",
                             code="render_no_outputs")
-    sink = _Outputs(spec)
+    sink = _Outputs(spec, workspace or Workspace("/"))
     try:
         stats = _run(spec, progress, cancelled, sink.add)
         outputs = sink.finish()
@@ -283,7 +289,7 @@ def check_options(spec):
     if not isinstance(out["scene_name"], str):
         fail(f"scene_name must be a string, got {checks.show(out['scene_name'])}")
     outputs = out["outputs"]
-    if not (isinstance(outputs, dict) and all(k in _OUTPUTS and isinstance(v, str) for k, v in outputs.items())):
+    if not (isinstance(outputs, dict) and all(k in _OUTPUTS and isinstance(v, (str, PurePath)) for k, v in outputs.items())):
         fail(f"outputs must map some of {_OUTPUTS} to paths")
     if not isinstance(out["paths"], (list, tuple)) or not isinstance(out["handles"], (list, tuple)):
         fail("paths and handles must be lists")
@@ -405,9 +411,11 @@ def _rotated_about(v, axis, angles):
 
 
 class _Outputs:
-    """Streams frames to the requested files; keeps only contact-sheet thumbnails in memory."""
+    """Streams frames to the requested files through ``workspace`` (see
+    :meth:`engine.core.files.Workspace.write`); keeps only contact-sheet thumbnails in memory."""
 
-    def __init__(self, spec):
+    def __init__(self, spec, workspace):
+        self.workspace = workspace
         self.paths = {kind: Path(path) for kind, path in spec["outputs"].items()}
         self.count = len(spec["vertices"])
         self.fps = spec["fps"]
@@ -416,27 +424,26 @@ class _Outputs:
         self.columns = int(spec["contact_columns"])
         self.thumbs = []
         self.video = None
-        try:
-            for kind, path in self.paths.items():
-                (path if kind == "png_sequence" else path.parent).mkdir(parents=True, exist_ok=True)
-            if "mp4" in self.paths:
-                import imageio.v2 as imageio
+        self.staging = Path(tempfile.mkdtemp(prefix="rigless-render-out-"))  # ffmpeg needs a path
+        if "mp4" in self.paths:
+            import imageio.v2 as imageio
 
+            try:
                 self.video = imageio.get_writer(
-                    self.paths["mp4"], format="FFMPEG", fps=self.fps, codec="libx264",
+                    self.staging / "video.mp4", format="FFMPEG", fps=self.fps, codec="libx264",
                     pixelformat="yuv420p", macro_block_size=2,
                     ffmpeg_params=["-preset", "veryfast", "-crf", "20"])
-        except OSError as exc:
-            raise RenderError(f"cannot write render outputs: {exc}", code="render_output_failed") from exc
+            except OSError as exc:
+                raise RenderError(f"cannot start the video encoder: {exc}", code="render_output_failed") from exc
 
     def add(self, i, image):
         from PIL import Image
 
         try:
             if i == 0 and "png" in self.paths:
-                Image.fromarray(image).save(self.paths["png"])
+                self.workspace.write(self.paths["png"], _png(image))
             if "png_sequence" in self.paths:
-                Image.fromarray(image).save(self.paths["png_sequence"] / f"frame_{i:04d}.png")
+                self.workspace.write(self.paths["png_sequence"] / f"frame_{i:04d}.png", _png(image))
             if self.video is not None:
                 self.video.append_data(image)
         except OSError as exc:
@@ -447,19 +454,31 @@ class _Outputs:
             self.thumbs.append(np.asarray(thumb))
 
     def finish(self):
-        """Close the video, write the contact sheet; returns ``{kind: path str}``."""
-        if self.video is not None:
-            self.video.close()
-            self.video = None
-        if "contact_sheet" in self.paths:
-            from PIL import Image
-
-            Image.fromarray(contact_sheet(self.thumbs, self.columns)).save(self.paths["contact_sheet"])
+        """Close the video, write it and the contact sheet; returns ``{kind: path str}``."""
+        try:
+            if self.video is not None:
+                self.video.close()
+                self.video = None
+                self.workspace.publish(self.staging / "video.mp4", self.paths["mp4"])
+            if "contact_sheet" in self.paths:
+                self.workspace.write(self.paths["contact_sheet"], _png(contact_sheet(self.thumbs, self.columns)))
+        except OSError as exc:
+            raise RenderError(f"cannot write render outputs: {exc}", code="render_output_failed") from exc
         return {kind: str(path) for kind, path in self.paths.items()}
 
     def close(self):
         if self.video is not None:
             self.video.close()
+        shutil.rmtree(self.staging, ignore_errors=True)
+
+
+def _png(image):
+    """PNG file bytes of ``image (h,w,3) uint8``."""
+    from PIL import Image
+
+    buffer = io.BytesIO()
+    Image.fromarray(image).save(buffer, format="PNG")
+    return buffer.getvalue()
 
 
 def contact_sheet(images, columns=4, gap=4, color=255):

@@ -11,6 +11,7 @@ import os
 from pathlib import Path
 from urllib.parse import urlsplit
 
+from engine.core.files import Workspace, staging
 from engine.errors import SecurityError
 
 log = logging.getLogger(__name__)
@@ -98,19 +99,19 @@ def generate_keys(directory):
     """Write a server pair and one client pair under ``directory``; returns their paths.
 
     Layout: ``server.key`` / ``server.key_secret``, ``client.key`` / ``client.key_secret``, and
-    ``clients/client.key`` (the public keys the engine admits).
+    ``clients/client.key`` (the public keys the engine admits). The pairs are made in a private
+    folder and then written through :class:`engine.core.files.Workspace` (secrets with mode
+    0600 from the start), so no folder on the way can be redirected meanwhile.
     """
-    import shutil
-
     import zmq.auth
 
-    directory = Path(directory)
-    (directory / "clients").mkdir(parents=True, exist_ok=True)
-    server_public, server_secret = zmq.auth.create_certificates(directory, "server")
-    client_public, client_secret = zmq.auth.create_certificates(directory, "client")
-    shutil.copy(client_public, directory / "clients" / "client.key")
-    os.chmod(server_secret, 0o600)
-    os.chmod(client_secret, 0o600)
-    return {"server_public": server_public, "server_secret": server_secret,
-            "client_public": client_public, "client_secret": client_secret,
-            "clients_dir": os.fspath(directory / "clients")}
+    Path(directory).mkdir(parents=True, exist_ok=True)
+    place = Workspace(directory)
+    written = {}
+    with staging() as folder:
+        for who in ("server", "client"):
+            public, secret = zmq.auth.create_certificates(folder, who)
+            written[f"{who}_public"] = place.publish(public, Path(public).name)
+            written[f"{who}_secret"] = place.publish(secret, Path(secret).name, mode=0o600)
+        place.publish(public, "clients/client.key")
+    return {**{k: str(v) for k, v in written.items()}, "clients_dir": os.fspath(place.root / "clients")}

@@ -14,6 +14,7 @@ from engine.core import checks
 from engine.core.animation import DEFAULT_FPS, Track, prepare
 from engine.core.deformer import Deformer
 from engine.core.export import export
+from engine.core.files import staging
 from engine.core.gait import walk as walk_cycle
 from engine.core.paths import Path as Route
 from engine.core.posespace import ENERGY_TERMS
@@ -218,8 +219,8 @@ def render(ctx, args):
     check_options(spec)
 
     def work(progress, cancelled):
-        result = render_job(spec, progress=progress, cancelled=cancelled)
-        result["outputs"] = {k: ctx.workspace.relative(v) for k, v in result["outputs"].items()}
+        result = render_job(spec, progress=progress, cancelled=cancelled, workspace=ctx.workspace)
+        result["outputs"] = {k: ctx.workspace.relative(resolved[k]) for k in result["outputs"]}
         return result
 
     return {"job": ctx.jobs.submit("render", work).id}
@@ -250,11 +251,14 @@ def export_job(ctx, args):
         ext = "." + args.str("format").lower().lstrip(".")
         path = path if path.lower().endswith(ext) else path + ext
     target = ctx.workspace.resolve(path)
-    target.parent.mkdir(parents=True, exist_ok=True)
     options = ({"start_frame": args.number("start_frame", integer=True, minimum=-MAX_START, maximum=MAX_START)}
                if "start_frame" in args else {})
-    written = export(target, job.faces, result["vertices"], result["fps"],
-                     exporters=ctx.plugins.exporters(), **options)
+    with staging() as folder:  # writers take paths; the files then go in through the workspace
+        written = export(folder / target.name, job.faces, result["vertices"], result["fps"],
+                         exporters=ctx.plugins.exporters(), **options)
+        if any(Path(f).parent != folder for f in written):
+            raise RiglessError(f"the {target.suffix} exporter wrote outside its folder", code="export_write_failed")
+        written = [ctx.workspace.publish(f, target.parent / Path(f).name) for f in written]
     return {"job": job.id, "paths": [ctx.workspace.relative(p) for p in written],
             "frames": len(result["vertices"]), "fps": float(result["fps"])}
 
