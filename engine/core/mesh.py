@@ -133,10 +133,14 @@ class Mesh:
     def n_vertices(self):
         return len(self.vertices)
 
-    @cached_property
+    @property
     def edges(self):
-        """Unique undirected edges, ``(e,2) int64`` with ``edges[:,0] < edges[:,1]``."""
-        return np.unique(np.sort(self._half_edges, axis=1), axis=0)
+        """Unique undirected edges, ``(e,2) int64`` with ``edges[:,0] < edges[:,1]``, sorted."""
+        return self._edge_uses[0]
+
+    @cached_property
+    def _edge_uses(self):
+        return edge_uses(self.faces)
 
     @cached_property
     def adjacency(self):
@@ -167,11 +171,6 @@ class Mesh:
     def surface_area(self, vertices=None):
         return float(self.face_areas(vertices).sum())
 
-    @property
-    def _half_edges(self):
-        F = self.faces
-        return np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
-
     # -- validation ---------------------------------------------------------------------
 
     def _cleaned_faces(self, faces):
@@ -184,7 +183,7 @@ class Mesh:
             log.warning("%s: dropped %d degenerate face(s), e.g. face %d",
                         self.name or "mesh", int(degenerate.sum()), int(np.flatnonzero(degenerate)[0]))
         faces = faces[~degenerate]
-        _, first = np.unique(np.sort(faces, axis=1), axis=0, return_index=True)
+        first = unique_rows(np.sort(faces, axis=1))[0]
         duplicates = len(faces) - len(first)
         if duplicates:
             log.warning("%s: dropped %d duplicate face(s)", self.name or "mesh", duplicates)
@@ -202,8 +201,7 @@ class Mesh:
         if self.report.unreferenced_vertices:
             log.warning("%s: %d unreferenced vertex(es), e.g. %d", self.name or "mesh",
                         len(self.report.unreferenced_vertices), self.report.unreferenced_vertices[0])
-        _, counts = np.unique(np.sort(self._half_edges, axis=1), axis=0, return_counts=True)
-        self.report.boundary_edges = int((counts == 1).sum())
+        self.report.boundary_edges = int((self._edge_uses[1] == 1).sum())
         self.report.components = self.n_components
 
 
@@ -252,13 +250,66 @@ def _checked_faces(faces, n):
     return F
 
 
+def edge_uses(F):
+    """``(edges (e,2) int64, faces using each edge (e,))`` of triangles ``F (m,3)``; each edge
+    has its smaller id first, edges in sorted order."""
+    half = np.sort(np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1)
+    first, _, counts = unique_rows(half)
+    return half[first], counts
+
+
+def unique_rows(rows):
+    """The distinct rows of ``rows (k,c)`` (numbers), in lexicographic order, by one stable sort.
+
+    Returns
+    -------
+    first : (u,) int64
+        Position of each distinct row's first occurrence.
+    inverse : (k,) int64
+        Which distinct row each row is.
+    counts : (u,) int64
+        How often each distinct row occurs.
+
+    ``np.unique(rows, axis=0)`` gives the same but compares rows as opaque records, which at
+    millions of rows is tens of times slower. Integer rows whose range allows it are sorted as
+    one packed ``int64`` key.
+
+    Examples
+    --------
+    >>> unique_rows(np.array([[2, 1], [0, 5], [2, 1]]))[0].tolist()
+    [1, 0]
+    """
+    keys = _packed(rows)
+    order = np.lexsort(rows.T[::-1]) if keys is None else np.argsort(keys, kind="stable")
+    ordered = rows[order] if keys is None else keys[order][:, None]
+    starts = np.ones(len(rows), dtype=bool)
+    starts[1:] = (ordered[1:] != ordered[:-1]).any(axis=1)
+    inverse = np.empty(len(rows), dtype=np.int64)
+    inverse[order] = np.cumsum(starts) - 1
+    first = np.flatnonzero(starts)
+    return order[first], inverse, np.diff(np.append(first, len(rows)))
+
+
+def _packed(rows):
+    """Integer rows ``(k,c)`` as one ``int64`` key each, ordered like the rows; None if they do not fit."""
+    if rows.dtype.kind not in "iu" or not rows.size:
+        return None
+    lo, span = int(rows.min()), int(rows.max()) - int(rows.min()) + 1
+    if span ** rows.shape[1] >= 1 << 62:
+        return None
+    keys = np.zeros(len(rows), dtype=np.int64)
+    for column in rows.T:
+        keys = keys * span + (column.astype(np.int64) - lo)
+    return keys
+
+
 def _weld_identical(vertices, faces):
-    """Merge vertices with bit-identical positions; returns ``(V, F, merged_count)``."""
-    unique, first, inverse = np.unique(vertices, axis=0, return_index=True, return_inverse=True)
-    if len(unique) == len(vertices):
+    """Merge vertices with identical positions; returns ``(V, F, merged_count)``."""
+    first, inverse, _ = unique_rows(vertices)
+    if len(first) == len(vertices):
         return vertices, faces, 0
     # keep the surviving vertices in their original order so ids stay predictable
     order = np.argsort(first)
     rank = np.empty_like(order)
     rank[order] = np.arange(len(order))
-    return vertices[first[order]], rank[inverse.ravel()][faces], len(vertices) - len(unique)
+    return vertices[first[order]], rank[inverse][faces], len(vertices) - len(first)

@@ -8,6 +8,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from engine.core.mesh import edge_uses
+
 
 def frozen(array):
     """A read-only copy of ``array`` (a plugin writing into it changes nothing in the engine)."""
@@ -35,9 +37,7 @@ class MeshView:
     @property
     def edges(self):
         """Unique undirected edges ``(e,2)`` of the faces, smaller id first."""
-        F = self.faces
-        pairs = np.sort(np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1)
-        return np.unique(pairs, axis=0)
+        return edge_uses(self.faces)[0]
 
 
 class EngineView:

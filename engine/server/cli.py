@@ -7,7 +7,8 @@ else of the engine, so client subcommands stay fast.
 import argparse
 import sys
 
-from engine.server.context import MAX_JOBS, MAX_MESSAGE, MAX_VERTICES
+from engine.server.context import (MAX_FRAMES, MAX_JOB_BYTES, MAX_JOB_RESULTS, MAX_JOBS, MAX_MESSAGE, MAX_RESULT_BYTES,
+                                   MAX_VERTICES, RESULT_SECONDS)
 from engine.wire import DEFAULT_ENDPOINT, DEFAULT_EVENTS
 
 #: Subcommand -> one-line help, as ``rigless --help`` lists them.
@@ -29,6 +30,15 @@ def parser(name):
     p.add_argument("--max-message", type=int, default=MAX_MESSAGE, help="largest request in bytes")
     p.add_argument("--max-vertices", type=int, default=MAX_VERTICES, help="largest mesh")
     p.add_argument("--max-jobs", type=int, default=MAX_JOBS, help="queued + running jobs allowed")
+    p.add_argument("--max-frames", type=int, default=MAX_FRAMES, help="most frames of one animation job")
+    p.add_argument("--max-job-bytes", type=int, default=MAX_JOB_BYTES,
+                   help="largest estimated result of one job (frames x vertices x 3 coordinates), bytes")
+    p.add_argument("--max-job-results", type=int, default=MAX_JOB_RESULTS,
+                   help="finished job results kept in memory (the oldest are evicted first)")
+    p.add_argument("--max-result-bytes", type=int, default=MAX_RESULT_BYTES,
+                   help="total bytes of finished job results kept in memory")
+    p.add_argument("--result-seconds", type=float, default=RESULT_SECONDS,
+                   help="seconds a finished job's result is kept")
     p.add_argument("--curve-secret", help="server .key_secret from `rigless keys` (needed off loopback)")
     p.add_argument("--curve-clients", help="directory of admitted client .key files")
     return p
@@ -48,7 +58,10 @@ def main(name, argv):
 
     return serve(Config(endpoint=opts.endpoint, events=opts.events, state=opts.state,
                         workspace=opts.workspace, plugins=opts.plugins, max_message=opts.max_message,
-                        max_vertices=opts.max_vertices, max_jobs=opts.max_jobs,
+                        max_vertices=opts.max_vertices, max_jobs=opts.max_jobs, max_frames=opts.max_frames,
+                        max_job_bytes=opts.max_job_bytes,
+                        max_job_results=opts.max_job_results, max_result_bytes=opts.max_result_bytes,
+                        result_seconds=opts.result_seconds,
                         curve_secret=opts.curve_secret, curve_clients=opts.curve_clients))
 
 

@@ -18,6 +18,9 @@ MAX_JOB_BYTES = 2 << 30
 MAX_STEPS = 10_000
 #: Highest frame rate of an animation, frames per second.
 MAX_FPS = 1000.0
+#: Finished job results kept in memory (``--max-job-results``), their total bytes
+#: (``--max-result-bytes``) and seconds each is kept (``--result-seconds``).
+MAX_JOB_RESULTS, MAX_RESULT_BYTES, RESULT_SECONDS = 16, 2 << 30, 3600.0
 
 
 @dataclass

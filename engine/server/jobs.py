@@ -24,6 +24,7 @@ import numpy as np
 
 from engine.errors import Cancelled, Interrupted, RiglessError
 from engine.pluginhost.isolation import CANCEL_GRACE, interrupt
+from engine.server.context import MAX_JOB_RESULTS, MAX_RESULT_BYTES, RESULT_SECONDS
 
 log = logging.getLogger(__name__)
 
@@ -52,9 +53,9 @@ class ResultPolicy:
         Seconds a result is kept after its job finished (``--job-result-seconds``).
     """
 
-    max_results: int = 16
-    max_bytes: int = 2 << 30
-    max_age: float = 3600.0
+    max_results: int = MAX_JOB_RESULTS
+    max_bytes: int = MAX_RESULT_BYTES
+    max_age: float = RESULT_SECONDS
 
 
 class Job:
@@ -108,11 +109,14 @@ class Jobs:
         When finished results are evicted.
     on_finish : callable(Job), optional
         Called once a job is done, failed or cancelled (the engine's ``after_job`` plugin hooks).
+    on_forget : callable(list of str), optional
+        Called with the ids of finished jobs whose status is no longer kept.
     """
 
-    def __init__(self, publish, max_jobs=4, workers=2, policy=None, on_finish=None):
+    def __init__(self, publish, max_jobs=4, workers=2, policy=None, on_finish=None, on_forget=None):
         self.publish = publish
         self.on_finish = on_finish
+        self.on_forget = on_forget
         self.max_jobs = max_jobs
         self.policy = policy or ResultPolicy()
         self._jobs = {}
@@ -210,8 +214,11 @@ class Jobs:
             if kept and now - kept[-1].finished > self.policy.max_age:
                 self._drop_result(kept[-1])
             finished = [j for j in self._jobs.values() if j.state not in _ACTIVE]
-            for job in sorted(finished, key=lambda j: j.finished)[:max(0, len(finished) - KEEP_STATUS)]:
-                del self._jobs[job.id]
+            forgotten = [j.id for j in sorted(finished, key=lambda j: j.finished)[:max(0, len(finished) - KEEP_STATUS)]]
+            for job_id in forgotten:
+                del self._jobs[job_id]
+        if forgotten and self.on_forget is not None:
+            self.on_forget(forgotten)
 
     def _drop_result(self, job):
         job.result, job.evicted = None, True

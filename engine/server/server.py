@@ -1,38 +1,55 @@
-"""The engine process: a ROUTER socket answering requests and a PUB socket broadcasting events.
+"""The engine process: state, commands and jobs, behind a gateway process that owns the sockets.
 
-One thread runs the request loop (decode, dispatch through :mod:`engine.server.commands`, reply);
-jobs run on worker threads and publish through :class:`Events`, whose own thread owns the PUB
-socket (ZeroMQ sockets are not thread-safe). Any failure inside a command becomes an error
-reply; the loop itself never stops on bad input.
+``rigless serve`` starts :class:`Server`, which recovers the state, starts the gateway
+(:mod:`engine.server.gateway`: the ``ROUTER`` and ``PUB`` sockets, ordering, the cheap
+commands) and then serves what the gateway forwards. The main thread receives from the
+gateway; one worker thread answers the forwarded requests one at a time in arrival order
+(:func:`engine.server.requests.answer`), so every command sees the state as the previous one
+left it and replies to a connection keep the order of its requests; jobs run on their own
+threads (:mod:`engine.server.jobs`). Replies and events go back through one
+:class:`~engine.server.outbox.Outbox`. Any failure inside a command becomes an error reply.
 """
 
+import json
 import logging
 import os
 import queue
+import shutil
 import signal
+import subprocess
 import sys
+import tempfile
 import threading
 from dataclasses import dataclass
+from pathlib import Path
 
 import zmq
 
+import engine
 from engine.core.files import Workspace
 from engine.errors import RiglessError
 from engine.pluginhost.registry import Registry
 from engine.pluginhost.views import frozen_map
 from engine.server.commands import builtin_commands
-from engine.server.context import MAX_JOBS, MAX_MESSAGE, MAX_VERTICES, Context, Limits
-from engine.server.jobs import Jobs
+from engine.server.context import (MAX_FRAMES, MAX_JOB_BYTES, MAX_JOB_RESULTS, MAX_JOBS, MAX_MESSAGE, MAX_RESULT_BYTES,
+                                   MAX_VERTICES, RESULT_SECONDS, Context, Limits)
+from engine.server.gateway import CANCEL, FAILED, READY, REQUEST
+from engine.server.jobs import Jobs, ResultPolicy
+from engine.server.outbox import Outbox
+from engine.server.protocol import Args
 from engine.server.requests import answer
 from engine.server.security import Curve, check_binds
 from engine.server.state import State
 from engine.wire import DEFAULT_ENDPOINT, DEFAULT_EVENTS
-from engine.wire.codec import pack
 
 log = logging.getLogger(__name__)
 
-#: Seconds the request loop waits before re-checking whether it should stop.
+#: Seconds the main loop waits before re-checking whether it should stop.
 POLL_SECONDS = 0.1
+#: Seconds the gateway may take to bind its sockets.
+GATEWAY_START = 30.0
+#: Seconds a request still running at shutdown may take before the engine stops without a snapshot.
+SHUTDOWN_WAIT = 30.0
 
 
 @dataclass
@@ -47,109 +64,161 @@ class Config:
     max_message: int = MAX_MESSAGE
     max_vertices: int = MAX_VERTICES
     max_jobs: int = MAX_JOBS
+    max_frames: int = MAX_FRAMES
+    max_job_bytes: int = MAX_JOB_BYTES
+    max_job_results: int = MAX_JOB_RESULTS
+    max_result_bytes: int = MAX_RESULT_BYTES
+    result_seconds: float = RESULT_SECONDS
     workers: int = 2
     curve_secret: str = None
     curve_clients: str = None
 
 
-class Events:
-    """Thread-safe publisher: ``publish(topic, payload)`` from any thread; one thread sends."""
-
-    def __init__(self, socket):
-        self._socket = socket
-        self._queue = queue.SimpleQueue()
-        self._thread = threading.Thread(target=self._send_all, name="events", daemon=True)
-        self._thread.start()
-
-    def publish(self, topic, payload):
-        self._queue.put((topic, payload))
-
-    def close(self):
-        self._queue.put(None)
-        self._thread.join(2.0)
-
-    def _send_all(self):
-        while (item := self._queue.get()) is not None:
-            topic, payload = item
-            try:
-                self._socket.send_multipart([topic.encode(), pack(payload)])
-            except (zmq.ZMQError, TypeError) as exc:
-                log.warning("could not publish on %s: %s", topic, exc)
-
-
 class _EventLogHandler(logging.Handler):
-    """Forwards engine warnings and errors to the ``log`` topic."""
+    """Forwards engine warnings and errors to the ``log`` topic; a record's ``extra`` ``event``
+    map is added to the payload, and ``sticky`` makes it reach later subscribers too."""
 
-    def __init__(self, events):
+    def __init__(self, publish):
         super().__init__(logging.WARNING)
-        self.events = events
+        self.publish = publish
 
     def emit(self, record):
-        self.events.publish("log", {"level": record.levelname.lower(), "message": record.getMessage()})
+        payload = {"level": record.levelname.lower(), "message": record.getMessage(), **getattr(record, "event", {})}
+        self.publish("log", payload, sticky=getattr(record, "sticky", False))
 
 
 class Server:
-    """Binds the sockets and answers requests until ``shutdown`` or a signal.
+    """Recovers the state, starts the gateway and serves until ``shutdown`` or a signal.
 
     Raises
     ------
     SecurityError
-        ``insecure_bind`` for a non-loopback endpoint without CURVE keys.
+        ``insecure_bind`` for a non-loopback endpoint without CURVE keys, ``curve_keys_missing``.
+    StateError
+        ``state_corrupt`` for a damaged snapshot.
+    RiglessError
+        ``gateway_failed`` when the sockets cannot be bound.
     """
 
     def __init__(self, config):
         curve = Curve(config.curve_secret, config.curve_clients) if config.curve_secret else None
-        check_binds([config.endpoint, config.events], curve)
+        check_binds([config.endpoint, config.events], curve)  # the gateway binds and applies the keys
         state = State(config.state)
         self.config = config
         self.context = zmq.Context()
-        self.curve = curve
-        if curve is not None:
-            curve.start(self.context)
-        self.router = self._socket(zmq.ROUTER, config.endpoint, {zmq.MAXMSGSIZE: 2 * config.max_message})
-        self.pub = self._socket(zmq.PUB, config.events)
-        self.events = Events(self.pub)
-        self._log_handler = _EventLogHandler(self.events)
+        self.inbox, outbox, self.gateway = self._start_gateway(config)
+        self.outbox = Outbox(outbox)
+        self._log_handler = _EventLogHandler(self.outbox.publish)
         logging.getLogger("engine").addHandler(self._log_handler)
-        limits = Limits(config.max_message, config.max_vertices, config.max_jobs)
+        limits = Limits(config.max_message, config.max_vertices, config.max_jobs, config.max_frames,
+                        config.max_job_bytes)
         self.commands = builtin_commands()
-        self.plugins = Registry(self.commands, _directories(config.plugins), publish=self.events.publish)
-        jobs = Jobs(self.events.publish, config.max_jobs, config.workers, on_finish=self._after_job)
+        self.plugins = Registry(self.commands, _directories(config.plugins), publish=self.outbox.publish)
+        results = ResultPolicy(config.max_job_results, config.max_result_bytes, config.result_seconds)
+        jobs = Jobs(self.outbox.publish, config.max_jobs, config.workers, results, on_finish=self._after_job,
+                    on_forget=lambda ids: self.outbox.meta({"forget": ids}))
         self.ctx = Context(state=state, jobs=jobs, workspace=Workspace(config.workspace),
-                           publish=self.events.publish, commands=self.commands, plugins=self.plugins,
+                           publish=self.outbox.publish, commands=self.commands, plugins=self.plugins,
                            limits=limits)
         self.plugins.reload()
-        recovery = self.ctx.state.recovery
-        if recovery["corrupt_tail"]:
-            log.error("state: a corrupt journal tail was set aside, see %s", recovery["corrupt_tail"]["moved_to"])
+        tail = state.recovery["corrupt_tail"]
+        if tail:
+            message = (f"state: {tail['bytes']} byte(s) of the journal at offset {tail['offset']} were set aside "
+                       f"({tail['reason']}), see {tail['moved_to']}")
+            log.error("%s", message, extra={"event": {"recovery": tail}, "sticky": True})
+        self._ping = None
+        self._send_ping()
+        self._requests = queue.SimpleQueue()
+        self._worker = threading.Thread(target=self._serve_requests, name="requests", daemon=True)
+        self._worker.start()
 
-    def _socket(self, kind, endpoint, options=None):
-        socket = self.context.socket(kind)
-        socket.setsockopt(zmq.LINGER, 1000)
-        for option, value in (options or {}).items():
-            socket.setsockopt(option, value)
-        if self.curve is not None:
-            self.curve.apply(socket)
-        socket.bind(endpoint)
-        return socket
+    def _start_gateway(self, config):
+        """Bind the private link, start the gateway process, wait until it has bound the client
+        sockets; ``(inbox PULL, outbox PUSH, process)``."""
+        folder = tempfile.mkdtemp(prefix="rigless-link-")  # mode 0700: only this user can connect
+        addresses = {name: f"ipc://{folder}/{name}" for name in ("to_engine", "from_engine")}
+        inbox, outbox = self.context.socket(zmq.PULL), self.context.socket(zmq.PUSH)
+        try:
+            for socket, name in ((inbox, "to_engine"), (outbox, "from_engine")):
+                socket.setsockopt(zmq.LINGER, 2000)
+                socket.setsockopt(zmq.SNDHWM, 0)
+                socket.setsockopt(zmq.RCVHWM, 0)
+                socket.bind(addresses[name])
+            spec = {**addresses, "endpoint": config.endpoint, "events": config.events, "parent": os.getpid(),
+                    "max_message": config.max_message, "curve_secret": config.curve_secret,
+                    "curve_clients": config.curve_clients}
+            package = str(Path(engine.__file__).resolve().parents[1])  # the gateway runs this same code
+            env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [package, os.environ.get("PYTHONPATH")]))}
+            process = subprocess.Popen([sys.executable, "-m", "engine.server.gateway"], stdin=subprocess.PIPE, env=env)
+            process.stdin.write(json.dumps(spec).encode())
+            process.stdin.close()
+            self._await_gateway(inbox, process)
+        except BaseException:
+            inbox.close(0)
+            outbox.close(0)
+            self.context.term()
+            raise
+        finally:
+            shutil.rmtree(folder, ignore_errors=True)  # both ends are connected: the names are not needed
+        return inbox, outbox, process
+
+    def _await_gateway(self, inbox, process):
+        waited = 0.0
+        while not inbox.poll(POLL_SECONDS * 1000):
+            waited += POLL_SECONDS
+            if process.poll() is not None or waited > GATEWAY_START:
+                process.kill()
+                raise RiglessError("the gateway process did not start", code="gateway_failed")
+        message = inbox.recv_multipart()
+        if message[0] == FAILED:
+            process.wait(10)
+            raise RiglessError(message[1].decode(), code="gateway_failed")
+        assert message[0] == READY, message
 
     def run(self):
-        """Serve until ``shutdown``; returns after a clean snapshot."""
+        """Serve until ``shutdown`` or a signal; returns after a clean snapshot."""
         log.info("rigless engine: requests on %s, events on %s, workspace %s%s", self.config.endpoint,
                  self.config.events, self.ctx.workspace.root,
                  f", state in {self.config.state}" if self.config.state else "")
         try:
             while not self.ctx.stopping:
-                if not self.router.poll(POLL_SECONDS * 1000):
+                if self.gateway.poll() is not None:
+                    log.error("the gateway process exited (status %s); stopping", self.gateway.returncode)
+                    break
+                if not self.inbox.poll(POLL_SECONDS * 1000):
                     continue
-                frames = self.router.recv_multipart()
-                self.router.send_multipart(frames[:-1] + [self.handle(frames[-1])])
+                message = self.inbox.recv_multipart(copy=False)
+                kind = message[0].bytes
+                if kind == REQUEST:
+                    self._requests.put((message[1], message[2]))
+                elif kind == CANCEL:
+                    self._cancel(message[1].bytes.decode())
         finally:
             self.close()
 
-    def handle(self, frame):
-        """The reply frame for one request frame; never raises."""
-        return answer(self.ctx, frame)
+    def _serve_requests(self):
+        """The request worker: answer forwarded requests in arrival order until ``shutdown``."""
+        while not self.ctx.stopping:
+            item = self._requests.get()
+            if item is None:
+                return
+            envelope, frame = item
+            reply = answer(self.ctx, frame.buffer)
+            self._send_ping()  # before the reply, so a ping that follows it sees this request's effect
+            self.outbox.reply(envelope, reply)
+
+    def _cancel(self, job_id):
+        """``job.cancel`` answered by the gateway: stop the job (gone already is fine)."""
+        try:
+            self.ctx.jobs.cancel(job_id)
+        except RiglessError:
+            pass
+
+    def _send_ping(self):
+        ping = self.commands.dispatch(self.ctx, "ping", Args({}))
+        if ping != self._ping:
+            self._ping = ping
+            self.outbox.meta({"ping": ping})
 
     def _after_job(self, job):
         if self.plugins.wants("after_job"):
@@ -161,14 +230,21 @@ class Server:
         self.ctx.stopping = True
 
     def close(self):
+        self.ctx.stopping = True
+        self._requests.put(None)
+        self._worker.join(SHUTDOWN_WAIT)
         self.ctx.jobs.shutdown()
-        self.ctx.state.close()
+        if self._worker.is_alive():  # every acknowledged change is in the journal already
+            log.warning("a request was still running at shutdown; stopping without a snapshot")
+        else:
+            self.ctx.state.close()
         logging.getLogger("engine").removeHandler(self._log_handler)
-        self.events.close()
-        self.router.close()
-        self.pub.close()
-        if self.curve is not None:
-            self.curve.stop()
+        self.outbox.stop()
+        try:
+            self.gateway.wait(5)
+        except subprocess.TimeoutExpired:
+            self.gateway.kill()
+        self.inbox.close()
         self.context.term()
         log.info("rigless engine stopped")
 
@@ -184,14 +260,11 @@ def serve(config):
     """Run an engine in this process for ``config``; returns the exit status for ``rigless serve``."""
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s",
                         stream=sys.stderr)
-    sys.setswitchinterval(0.001)  # keep the request loop responsive while job threads compute
+    sys.setswitchinterval(0.001)  # keep the request worker responsive while job threads compute
     try:
         server = Server(config)
     except RiglessError as exc:
         log.error("%s", exc.message)
-        return 2
-    except zmq.ZMQError as exc:
-        log.error("cannot bind %s / %s: %s", config.endpoint, config.events, exc)
         return 2
     signal.signal(signal.SIGTERM, server.stop)
     signal.signal(signal.SIGINT, server.stop)

@@ -236,3 +236,33 @@ def test_richer_selection_rules_and_rigidity_painting_over_the_protocol(client, 
     faded = client.call("handle.paint", mesh=name, handle="brushed", at=0, radius=0.3, value=0.0)
     assert faded["vertices"] < painted["vertices"]  # painting 0 removes vertices from the handle
     assert error_code(client.call, "handle.paint", mesh=name, handle="brushed", at=0, radius=0) == "selection_bad_radius"
+
+
+def test_slow_requests_run_off_the_request_loop_and_ping_never_waits(engine):
+    """A 300k-vertex upload and its first deform (the deformer build) run while another client pings."""
+    import threading
+    import time
+
+    V, F = grid(550)
+    done, latencies = threading.Event(), []
+
+    def slow():
+        with engine.client(timeout=120) as c:
+            c.upload("big", V, F)
+            c.set_handle("big", "left", np.flatnonzero(V[:, 0] < 1e-9))
+            c.set_handle("big", "right", np.flatnonzero(V[:, 0] > 1 - 1e-9))
+            c.deform("big", {"right": lift(0.1)})
+        done.set()
+
+    with engine.client() as c:
+        c.ping()
+        worker = threading.Thread(target=slow)
+        worker.start()
+        while not done.is_set():
+            start = time.perf_counter()
+            c.ping()
+            latencies.append(time.perf_counter() - start)
+            time.sleep(0.005)
+        worker.join()
+    assert len(latencies) > 50
+    assert max(latencies) < 0.1, f"slowest ping {max(latencies) * 1e3:.0f} ms of {len(latencies)}"

@@ -187,3 +187,32 @@ def test_pose_edits_journal_only_the_change_and_replay_to_the_same_library(tmp_p
     restored = State(tmp_path / "state")
     assert restored.recovery["journal_ops"] == 2 + 120 + 2
     assert restored.meshes["m"].poses.to_dict() == expected
+
+
+def test_the_recovery_event_reaches_a_subscriber_connected_before_start_up(tmp_path):
+    import zmq
+
+    from engine.wire.codec import unpack
+
+    state = tmp_path / "state"
+    engine = EngineProcess(tmp_path, state=state).start()
+    with engine.client() as c:
+        c.upload("kept", *grid(4))
+    engine.kill()
+    with open(state / "journal", "ab") as f:
+        f.write(b"\0" * 8)
+    sub = zmq.Context.instance().socket(zmq.SUB)
+    sub.setsockopt(zmq.LINGER, 0)
+    sub.setsockopt(zmq.SUBSCRIBE, b"log")
+    sub.connect(engine.events)  # before the engine is there
+    engine.start()
+    try:
+        assert sub.poll(10_000), "no log event arrived"
+        topic, payload = sub.recv_multipart()
+        event = unpack(payload)
+        assert topic == b"log" and event["recovery"]["bytes"] == 8 and "set aside" in event["message"]
+        with engine.client() as c:
+            assert c.ping()["state"]["recovery"]["corrupt_tail"]["reason"].startswith("bad frame")
+    finally:
+        sub.close()
+        engine.stop()
