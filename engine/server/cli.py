@@ -8,7 +8,7 @@ import argparse
 import sys
 
 from engine.server.context import (MAX_FRAMES, MAX_JOB_BYTES, MAX_JOB_RESULTS, MAX_JOBS, MAX_MESSAGE, MAX_RESULT_BYTES,
-                                   MAX_VERTICES, RESULT_SECONDS)
+                                   MAX_VERTICES, RESULT_SECONDS, Limits)
 from engine.wire import DEFAULT_ENDPOINT, DEFAULT_EVENTS
 
 #: Subcommand -> one-line help, as ``rigless --help`` lists them.
@@ -56,14 +56,12 @@ def main(name, argv):
         return 0
     from engine.server.server import Config, serve
 
-    return serve(Config(endpoint=opts.endpoint, events=opts.events, state=opts.state,
-                        workspace=opts.workspace, plugins=opts.plugins, max_message=opts.max_message,
-                        max_vertices=opts.max_vertices, max_jobs=opts.max_jobs, max_frames=opts.max_frames,
-                        max_job_bytes=opts.max_job_bytes,
-                        max_job_results=opts.max_job_results, max_result_bytes=opts.max_result_bytes,
-                        result_seconds=opts.result_seconds,
-                        curve_secret=opts.curve_secret, curve_clients=opts.curve_clients))
-
+    limits = Limits(max_message=opts.max_message, max_vertices=opts.max_vertices, max_jobs=opts.max_jobs,
+                    max_frames=opts.max_frames, max_job_bytes=opts.max_job_bytes, max_job_results=opts.max_job_results,
+                    max_result_bytes=opts.max_result_bytes, result_seconds=opts.result_seconds)
+    return serve(Config(endpoint=opts.endpoint, events=opts.events, state=opts.state, workspace=opts.workspace,
+                        plugins=opts.plugins, limits=limits, curve_secret=opts.curve_secret,
+                        curve_clients=opts.curve_clients))
 
 if __name__ == "__main__":
     sys.exit(main(sys.argv[1], sys.argv[2:]))

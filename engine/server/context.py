@@ -25,7 +25,8 @@ MAX_JOB_RESULTS, MAX_RESULT_BYTES, RESULT_SECONDS = 16, 2 << 30, 3600.0
 
 @dataclass
 class Limits:
-    """Request and job limits; exceeding one is a coded error (see ``docs/protocol.md``)."""
+    """Request and job limits (see ``docs/protocol.md``): exceeding one is a coded error, except the
+    last three, which say how long finished job results are kept (:class:`engine.server.jobs.Jobs`)."""
 
     max_message: int = MAX_MESSAGE
     max_vertices: int = MAX_VERTICES
@@ -34,6 +35,9 @@ class Limits:
     max_job_bytes: int = MAX_JOB_BYTES
     max_steps: int = MAX_STEPS
     max_fps: float = MAX_FPS
+    max_job_results: int = MAX_JOB_RESULTS
+    max_result_bytes: int = MAX_RESULT_BYTES
+    result_seconds: float = RESULT_SECONDS
 
     def check_job(self, frames, vertices, itemsize):
         """Refuse a job of ``frames`` frames of ``vertices`` vertices stored ``itemsize`` bytes a

@@ -10,7 +10,8 @@ published on the ``job.<id>`` topic.
 seconds later is interrupted (an :class:`~engine.errors.Interrupted` raised in its thread at
 the next Python bytecode), so a job stops within about a second unless a single call into
 compiled code takes longer. A job that ends cancelled or failed drops its work and result
-at once. Finished results are kept under :class:`ResultPolicy` (count, total bytes, age);
+at once. Finished results are kept by count, total bytes and age (``Limits.max_job_results``,
+``max_result_bytes``, ``result_seconds``), the oldest going first and the newest always kept;
 an evicted job keeps its status (``"evicted": true``) but its result is gone (``job_evicted``).
 """
 
@@ -18,13 +19,11 @@ import logging
 import threading
 import time
 import uuid
-from dataclasses import dataclass
-
 import numpy as np
 
 from engine.errors import Cancelled, Interrupted, RiglessError
 from engine.pluginhost.isolation import CANCEL_GRACE, interrupt
-from engine.server.context import MAX_JOB_RESULTS, MAX_RESULT_BYTES, RESULT_SECONDS
+from engine.server.context import Limits
 
 log = logging.getLogger(__name__)
 
@@ -32,30 +31,8 @@ STATES = ("queued", "running", "done", "failed", "cancelled")
 _ACTIVE = ("queued", "running")
 #: Seconds between two progress events of one job (state changes are always sent).
 PROGRESS_INTERVAL = 0.05
-#: Finished jobs whose status is remembered (their results go by :class:`ResultPolicy` first).
+#: Finished jobs whose status is remembered (their results are evicted sooner).
 KEEP_STATUS = 1000
-
-
-@dataclass
-class ResultPolicy:
-    """How long finished job results stay in memory; the oldest go first when a limit is passed.
-
-    The most recent result is always kept, whatever its size: its job was bounded when it
-    was accepted (see ``docs/protocol.md``, Limits).
-
-    Attributes
-    ----------
-    max_results : int
-        Finished results kept (``--max-job-results``).
-    max_bytes : int
-        Total bytes of the arrays in kept results (``--max-job-bytes``).
-    max_age : float
-        Seconds a result is kept after its job finished (``--job-result-seconds``).
-    """
-
-    max_results: int = MAX_JOB_RESULTS
-    max_bytes: int = MAX_RESULT_BYTES
-    max_age: float = RESULT_SECONDS
 
 
 class Job:
@@ -101,24 +78,22 @@ class Jobs:
     ----------
     publish : callable(topic: str, payload: dict)
         Thread-safe event sink (the engine's PUB socket).
-    max_jobs : int
-        Queued plus running jobs allowed at once; beyond that ``submit`` raises ``too_many_jobs``.
+    limits : engine.server.context.Limits, optional
+        ``max_jobs`` queued plus running jobs at once (beyond that ``submit`` raises
+        ``too_many_jobs``) and when finished results are evicted.
     workers : int
         Jobs running at the same time; the others wait as ``queued``.
-    policy : ResultPolicy, optional
-        When finished results are evicted.
     on_finish : callable(Job), optional
         Called once a job is done, failed or cancelled (the engine's ``after_job`` plugin hooks).
     on_forget : callable(list of str), optional
         Called with the ids of finished jobs whose status is no longer kept.
     """
 
-    def __init__(self, publish, max_jobs=4, workers=2, policy=None, on_finish=None, on_forget=None):
+    def __init__(self, publish, limits=None, workers=2, on_finish=None, on_forget=None):
         self.publish = publish
         self.on_finish = on_finish
         self.on_forget = on_forget
-        self.max_jobs = max_jobs
-        self.policy = policy or ResultPolicy()
+        self.limits = limits or Limits()
         self._jobs = {}
         self._lock = threading.Lock()
         self._slots = threading.Semaphore(workers)
@@ -130,8 +105,8 @@ class Jobs:
         """
         with self._lock:
             active = sum(j.state in _ACTIVE for j in self._jobs.values())
-            if active >= self.max_jobs:
-                raise RiglessError(f"{active} jobs are already queued or running (limit {self.max_jobs}); "
+            if active >= self.limits.max_jobs:
+                raise RiglessError(f"{active} jobs are already queued or running (limit {self.limits.max_jobs}); "
                                    "wait for one to finish or cancel one", code="too_many_jobs")
             job = Job(kind, work, faces)
             self._jobs[job.id] = job
@@ -200,18 +175,18 @@ class Jobs:
                 job.thread.join(max(0.0, deadline - time.monotonic()))
 
     def evict(self):
-        """Apply the :class:`ResultPolicy` to finished results; forget the oldest statuses."""
+        """Evict finished results past the limits, oldest first; forget the oldest statuses."""
         with self._lock:
             now = time.time()
             kept = sorted((j for j in self._jobs.values() if j.result is not None and j.state == "done"),
                           key=lambda j: j.finished)
             total = sum(result_bytes(j.result) for j in kept)
             for k, job in enumerate(kept[:-1]):
-                over = len(kept) - k > self.policy.max_results or total > self.policy.max_bytes
-                if over or now - job.finished > self.policy.max_age:
+                over = len(kept) - k > self.limits.max_job_results or total > self.limits.max_result_bytes
+                if over or now - job.finished > self.limits.result_seconds:
                     total -= result_bytes(job.result)
                     self._drop_result(job)
-            if kept and now - kept[-1].finished > self.policy.max_age:
+            if kept and now - kept[-1].finished > self.limits.result_seconds:
                 self._drop_result(kept[-1])
             finished = [j for j in self._jobs.values() if j.state not in _ACTIVE]
             forgotten = [j.id for j in sorted(finished, key=lambda j: j.finished)[:max(0, len(finished) - KEEP_STATUS)]]

@@ -20,7 +20,7 @@ import subprocess
 import sys
 import tempfile
 import threading
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import zmq
@@ -31,10 +31,9 @@ from engine.errors import RiglessError
 from engine.pluginhost.registry import Registry
 from engine.pluginhost.views import frozen_map
 from engine.server.commands import builtin_commands
-from engine.server.context import (MAX_FRAMES, MAX_JOB_BYTES, MAX_JOB_RESULTS, MAX_JOBS, MAX_MESSAGE, MAX_RESULT_BYTES,
-                                   MAX_VERTICES, RESULT_SECONDS, Context, Limits)
+from engine.server.context import Context, Limits
 from engine.server.gateway import CANCEL, FAILED, READY, REQUEST
-from engine.server.jobs import Jobs, ResultPolicy
+from engine.server.jobs import Jobs
 from engine.server.outbox import Outbox
 from engine.server.protocol import Args
 from engine.server.requests import answer
@@ -61,14 +60,7 @@ class Config:
     state: str = None
     workspace: str = "."
     plugins: object = None  # a directory, several joined by os.pathsep, or a list of them
-    max_message: int = MAX_MESSAGE
-    max_vertices: int = MAX_VERTICES
-    max_jobs: int = MAX_JOBS
-    max_frames: int = MAX_FRAMES
-    max_job_bytes: int = MAX_JOB_BYTES
-    max_job_results: int = MAX_JOB_RESULTS
-    max_result_bytes: int = MAX_RESULT_BYTES
-    result_seconds: float = RESULT_SECONDS
+    limits: Limits = field(default_factory=Limits)
     workers: int = 2
     curve_secret: str = None
     curve_clients: str = None
@@ -110,16 +102,13 @@ class Server:
         self.outbox = Outbox(outbox)
         self._log_handler = _EventLogHandler(self.outbox.publish)
         logging.getLogger("engine").addHandler(self._log_handler)
-        limits = Limits(config.max_message, config.max_vertices, config.max_jobs, config.max_frames,
-                        config.max_job_bytes)
         self.commands = builtin_commands()
         self.plugins = Registry(self.commands, _directories(config.plugins), publish=self.outbox.publish)
-        results = ResultPolicy(config.max_job_results, config.max_result_bytes, config.result_seconds)
-        jobs = Jobs(self.outbox.publish, config.max_jobs, config.workers, results, on_finish=self._after_job,
+        jobs = Jobs(self.outbox.publish, config.limits, config.workers, on_finish=self._after_job,
                     on_forget=lambda ids: self.outbox.meta({"forget": ids}))
         self.ctx = Context(state=state, jobs=jobs, workspace=Workspace(config.workspace),
                            publish=self.outbox.publish, commands=self.commands, plugins=self.plugins,
-                           limits=limits)
+                           limits=config.limits)
         self.plugins.reload()
         tail = state.recovery["corrupt_tail"]
         if tail:
@@ -145,7 +134,7 @@ class Server:
                 socket.setsockopt(zmq.RCVHWM, 0)
                 socket.bind(addresses[name])
             spec = {**addresses, "endpoint": config.endpoint, "events": config.events, "parent": os.getpid(),
-                    "max_message": config.max_message, "curve_secret": config.curve_secret,
+                    "max_message": config.limits.max_message, "curve_secret": config.curve_secret,
                     "curve_clients": config.curve_clients}
             package = str(Path(engine.__file__).resolve().parents[1])  # the gateway runs this same code
             env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [package, os.environ.get("PYTHONPATH")]))}

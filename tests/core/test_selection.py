@@ -164,3 +164,48 @@ def test_bad_rules_give_coded_errors(hand, rule, code):
         sel.select(hand, rule)
     assert err.value.code == code
     assert err.value.to_dict()["code"] == code
+
+
+def _finishes(fn, seconds):
+    """``fn()``'s value if it returns within ``seconds`` (on a thread), else fail."""
+    import threading
+
+    box = {}
+
+    def run():
+        try:
+            box["value"] = fn()
+        except Exception as exc:  # noqa: BLE001 - raised again in the test's thread
+            box["error"] = exc
+
+    worker = threading.Thread(target=run, daemon=True)
+    worker.start()
+    worker.join(seconds)
+    assert not worker.is_alive(), f"still running after {seconds} s"
+    if "error" in box:
+        raise box["error"]
+    return box["value"]
+
+
+def test_grow_and_shrink_by_huge_ring_counts_finish_at_once():
+    from engine.core.shapes import tube
+
+    mesh = tube(radius=0.1, height=1.0, resolution=12, split=40)  # ~500 vertices, a long diameter
+    everything = _finishes(lambda: sel.select(mesh, {"grow": 1_000_000_000, "of": {"vertices": [0]}}), 5)
+    assert len(everything) == mesh.n_vertices
+    with pytest.raises(SelectionError) as info:
+        _finishes(lambda: sel.select(mesh, {"shrink": 2 ** 64 - 1, "of": {"vertices": list(range(100))}}), 5)
+    assert info.value.code == "selection_empty"
+    near = sel.select(mesh, {"grow": 2, "of": {"vertices": [0]}})
+    ring = set(mesh.adjacency[0].indices)
+    assert ring <= set(near) and len(near) > len(ring) + 1
+
+
+def test_a_rule_combining_too_many_rules_is_refused_before_any_work():
+    from engine.core.shapes import tube
+
+    mesh = tube(radius=0.1, height=1.0, resolution=8, split=4)
+    rule = {"op": "union", "of": [{"sphere": {"center": [0, 0, 0], "radius": 1}}] * 100}
+    with pytest.raises(SelectionError) as info:
+        sel.select(mesh, rule)
+    assert info.value.code == "selection_bad_rule"

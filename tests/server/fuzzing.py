@@ -18,7 +18,7 @@ import numpy as np
 from engine.core.files import Workspace
 from engine.pluginhost.registry import Registry
 from engine.server.commands import builtin_commands
-from engine.server.context import Context
+from engine.server.context import Context, Limits
 from engine.server.jobs import Jobs
 from engine.server.state import State
 from tests.helpers import grid
@@ -44,7 +44,7 @@ def engine_context(workspace):
     commands = builtin_commands()
     publish = lambda topic, payload: None  # noqa: E731
     plugins = Registry(commands, shipped=True, entry_points=False)
-    ctx = Context(state=State(), jobs=AcceptedJobs(publish, max_jobs=1 << 30), workspace=Workspace(workspace),
+    ctx = Context(state=State(), jobs=AcceptedJobs(publish, Limits(max_jobs=1 << 30)), workspace=Workspace(workspace),
                   publish=publish, commands=commands, plugins=plugins)
     plugins.reload()
     (workspace / "job.json").write_text(json.dumps({"rigless_batch": 1, "outputs": ["pc2"], "walk": {"steps": 1},

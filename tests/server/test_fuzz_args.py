@@ -6,6 +6,7 @@ import time
 import warnings
 
 import msgpack
+import pytest
 
 from engine.server.requests import answer
 from engine.wire.codec import unpack
@@ -36,3 +37,46 @@ def test_twenty_thousand_mutated_requests_never_get_internal_error(tmp_path):
     finally:
         logging.disable(logging.NOTSET)
     assert not internal, internal.most_common(10)
+
+
+BAD = {"dtype": "<f2", "shape": [3], "data": b"\0" * 6}  # an array map the codec refuses
+RAGGED = [[1, 2], [3]]
+LONG = "x" * 10_000
+FEET = {"mesh": "m", "left_foot": "left", "right_foot": "right"}
+
+
+def _nested(depth):
+    value = 1
+    for _ in range(depth):
+        value = [value]
+    return value
+
+
+@pytest.mark.parametrize("cmd, args, code", [
+    ("handle.select", {"mesh": "m", "sphere": {"center": BAD, "radius": 1}}, "bad_array"),
+    ("handle.select", {"mesh": "m", "sphere": {"center": RAGGED, "radius": 1}}, "selection_bad_point"),
+    ("handle.select", {"mesh": "m", "box": {"min": BAD, "max": [1, 1, 1]}}, "bad_array"),
+    ("handle.select", {"mesh": "m", "oriented_box": {"center": [0, 0, 0], "half_extents": [1, 1, 1],
+                                                     "axes": [[1, 0, 0], [0, "a", 0], None]}}, "selection_bad_box"),
+    ("handle.select", {"mesh": "m", "weights": {"values": RAGGED}}, "selection_bad_weights"),
+    ("handle.select", {"mesh": "m", "weights": {"values": {"1": [1]}}}, "selection_bad_weights"),
+    ("handle.select", {"mesh": "m", "grow": 10 ** 9, "of": {"vertices": [0]}}, None),
+    ("plugin.select", {"mesh": "m", "tool": "below", "up": BAD}, "bad_array"),
+    ("render", {"mesh": "m", "outputs": {"png": "a.png"}, "size": BAD}, "bad_array"),
+    ("render", {"mesh": "m", "outputs": {"png": "a.png"}, "size": [float("nan"), float("nan")]}, "render_bad_spec"),
+    ("render", {"mesh": "m", "outputs": {"png": "a.png"}, "size": [float("inf"), 32]}, "render_bad_spec"),
+    ("walk", {**FEET, "direction": BAD}, "bad_array"),
+    ("walk", {**FEET, "direction": RAGGED}, "walk_bad_direction"),
+    ("walk", {**FEET, "cadence": "x"}, "walk_bad_cadence"),
+    ("motion", {**FEET, "generator": "hop", "up": BAD}, "bad_array"),
+    ("motion", {**FEET, "generator": "hop", "up": "x"}, "walk_bad_direction"),
+    ("animate", {"mesh": "m", "tracks": []}, "animation_no_tracks"),
+    ("mesh.list", {"deep": _nested(1000)}, "bad_argument"),
+    ("scene.load", {"path": LONG}, "bad_argument"),
+    ("scene.save", {"path": LONG + ".json"}, "bad_argument"),
+    ("batch", {"path": LONG}, "bad_argument"),
+])
+def test_the_issues_internal_errors_are_coded(tmp_path, cmd, args, code):
+    ctx = engine_context(tmp_path)
+    reply = unpack(answer(ctx, msgpack.packb({"id": 1, "cmd": cmd, "args": args}, use_bin_type=True)))
+    assert reply["ok"] if code is None else reply["error"]["code"] == code, reply

@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from engine.errors import RiglessError
-from engine.server.jobs import Jobs, ResultPolicy
+from engine.server.context import Limits
+from engine.server.jobs import Jobs
 from tests.helpers import grid, local_context
 
 
@@ -90,7 +91,7 @@ def test_a_motion_plugin_gets_the_same_bounds(tmp_path):
 
 
 def test_cancel_stops_a_job_that_never_checks_within_a_second_and_frees_its_slot():
-    jobs = Jobs(lambda topic, payload: None, max_jobs=1)
+    jobs = Jobs(lambda topic, payload: None, Limits(max_jobs=1))
     job = jobs.submit("spin", spin)
     assert wait_until(lambda: job.state == "running", 5)
     with pytest.raises(RiglessError) as info:
@@ -106,7 +107,7 @@ def test_cancel_stops_a_job_that_never_checks_within_a_second_and_frees_its_slot
 
 
 def test_a_queued_job_is_cancelled_at_once():
-    jobs = Jobs(lambda topic, payload: None, max_jobs=3, workers=1)
+    jobs = Jobs(lambda topic, payload: None, Limits(max_jobs=3), workers=1)
     running, queued = jobs.submit("spin", spin), jobs.submit("spin", spin)
     assert wait_until(lambda: running.state == "running", 5)
     assert jobs.cancel(queued.id).state == "cancelled"
@@ -150,7 +151,7 @@ def finished(jobs, nbytes):
 
 
 def test_results_are_evicted_by_count_then_answer_job_evicted():
-    jobs = Jobs(lambda topic, payload: None, policy=ResultPolicy(max_results=2))
+    jobs = Jobs(lambda topic, payload: None, Limits(max_job_results=2))
     ids = [finished(jobs, 10) for _ in range(3)]
     assert code_of(jobs.result, ids[0]) == "job_evicted"
     assert jobs.get(ids[0]).status()["evicted"] is True and jobs.get(ids[0]).status()["state"] == "done"
@@ -158,7 +159,7 @@ def test_results_are_evicted_by_count_then_answer_job_evicted():
 
 
 def test_results_are_evicted_by_total_bytes_but_the_newest_is_kept():
-    jobs = Jobs(lambda topic, payload: None, policy=ResultPolicy(max_bytes=15 << 20))
+    jobs = Jobs(lambda topic, payload: None, Limits(max_result_bytes=15 << 20))
     first, second = finished(jobs, 10 << 20), finished(jobs, 10 << 20)
     assert code_of(jobs.result, first) == "job_evicted"
     assert len(jobs.result(second)["vertices"]) == 10 << 20
@@ -167,7 +168,7 @@ def test_results_are_evicted_by_total_bytes_but_the_newest_is_kept():
 
 
 def test_results_are_evicted_by_age():
-    jobs = Jobs(lambda topic, payload: None, policy=ResultPolicy(max_age=0.2))
+    jobs = Jobs(lambda topic, payload: None, Limits(result_seconds=0.2))
     job = finished(jobs, 10)
     time.sleep(0.3)
     assert code_of(jobs.result, job) == "job_evicted"

@@ -151,3 +151,22 @@ def test_a_finished_job_exports_through_the_protocol_and_the_cli(client, animate
         with pytest.raises(RemoteError) as info:
             client.call("export", **args)
         assert info.value.code == code
+
+
+def test_cancel_stops_a_long_walk_within_a_second_and_frees_its_slot(client, animated):
+    V = animated
+    client.set_handle("anim", "left", np.flatnonzero((V[:, 0] < 0.1) & (V[:, 1] < 0.1)))
+    client.set_handle("anim", "right", np.flatnonzero((V[:, 0] > 0.9) & (V[:, 1] < 0.1)))
+    job = client.call("walk", mesh="anim", left_foot="left", right_foot="right", steps=5000, up=[0, 1, 0],
+                      direction=[0, 0, 1])["job"]
+    while client.job_status(job)["state"] == "queued":
+        time.sleep(0.01)
+    time.sleep(0.3)  # well into its planning loops, which never look at the cancel flag
+    start = time.monotonic()
+    client.job_cancel(job)
+    while client.job_status(job)["state"] != "cancelled":
+        assert time.monotonic() - start < 1.0, "the walk was still running a second after job.cancel"
+        time.sleep(0.01)
+    others = [client.animate("anim", [{"right": lift(0.1)}]) for _ in range(4)]  # every slot is free again
+    for other in others:
+        assert client.wait(other, timeout=30)["state"] == "done"
