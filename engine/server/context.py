@@ -18,9 +18,11 @@ MAX_JOB_BYTES = 2 << 30
 MAX_STEPS = 10_000
 #: Highest frame rate of an animation, frames per second.
 MAX_FPS = 1000.0
+#: Most tasks (scenes x variations) of one batch job.
+MAX_TASKS = 10_000
 #: Finished job results kept in memory (``--max-job-results``), their total bytes
 #: (``--max-result-bytes``) and seconds each is kept (``--result-seconds``).
-MAX_JOB_RESULTS, MAX_RESULT_BYTES, RESULT_SECONDS = 16, 2 << 30, 3600.0
+MAX_JOB_RESULTS, MAX_RESULT_BYTES, RESULT_SECONDS = 16, 1 << 30, 3600.0
 
 
 @dataclass
@@ -35,6 +37,7 @@ class Limits:
     max_job_bytes: int = MAX_JOB_BYTES
     max_steps: int = MAX_STEPS
     max_fps: float = MAX_FPS
+    max_tasks: int = MAX_TASKS
     max_job_results: int = MAX_JOB_RESULTS
     max_result_bytes: int = MAX_RESULT_BYTES
     result_seconds: float = RESULT_SECONDS

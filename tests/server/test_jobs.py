@@ -170,3 +170,30 @@ def test_cancel_stops_a_long_walk_within_a_second_and_frees_its_slot(client, ani
     others = [client.animate("anim", [{"right": lift(0.1)}]) for _ in range(4)]  # every slot is free again
     for other in others:
         assert client.wait(other, timeout=30)["state"] == "done"
+
+
+def test_finished_results_are_evicted_by_the_engines_policy(tmp_path):
+    from tests.helpers import EngineProcess
+
+    engine = EngineProcess(tmp_path, extra=["--max-job-results", "1"]).start()
+    try:
+        with engine.client() as c:
+            V, F = grid(6)
+            c.upload("m", V, F)
+            c.set_handle("m", "h", [0, 1])
+            first, second = (c.animate("m", [{"h": lift(z)}]) for z in (0.1, 0.2))
+            for job in (first, second):
+                assert c.wait(job, timeout=30)["state"] == "done"
+            deadline = time.monotonic() + 5  # the eviction is announced just after the second job's end
+            while not c.job_status(first).get("evicted"):
+                assert time.monotonic() < deadline
+                time.sleep(0.01)
+            with pytest.raises(RemoteError) as info:
+                c.job_result(first)
+            assert info.value.code == "job_evicted"
+            with pytest.raises(RemoteError) as info:
+                c.call("export", job=first, path="a.pc2")
+            assert info.value.code == "job_evicted"
+            assert c.job_result(second)["frames"] == 1
+    finally:
+        engine.stop()

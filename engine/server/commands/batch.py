@@ -1,11 +1,16 @@
 """The ``batch`` command: run a batch job file (``docs/batch.md``) on Dask as an engine job.
 
 The job file is read and checked before the job is queued, so a bad file fails at once with
-a coded error. Progress (tasks finished out of all tasks) goes out on ``job.<id>``; the result
-is the batch report without per-frame data.
+a coded error; so is every task's walk, against the same bounds as ``walk`` (its frame count:
+the meshes of scene files are read only by the workers), and the number of tasks. Progress
+(tasks finished out of all tasks) goes out on ``job.<id>``; the result is the batch report
+without per-frame data.
 """
 
 from engine import batch
+from engine.core.gait import walk
+from engine.errors import BatchError
+from engine.server.commands.job import checked_gait
 from engine.server.commands.table import command
 
 
@@ -15,7 +20,12 @@ def run(ctx, args):
     job = batch.load_job(ctx.workspace.resolve(args.str("path")), ctx.workspace)
     out = ctx.workspace.resolve(args.str("out")) if "out" in args else None
     scheduler = args.str("scheduler", None)
-    workers = args.number("workers", None, integer=True, positive=True)
+    workers = args.number("workers", None, integer=True, positive=True, maximum=256)
+    tasks = batch.plan(job, out)
+    if len(tasks) > ctx.limits.max_tasks:
+        raise BatchError(f"the job has {len(tasks)} tasks; the limit is {ctx.limits.max_tasks}", code="job_too_large")
+    for task in tasks:
+        checked_gait(ctx.limits, dict(task.walk), walk, 1)
 
     def work(progress, cancelled):
         def report(done, total, record):
