@@ -1,29 +1,28 @@
-"""Triangle meshes: loading, validation and the connectivity facts the solver needs.
+"""Triangle meshes: validation, per-corner attributes and the connectivity facts the solver needs.
 
 A :class:`Mesh` holds ``vertices`` ``(n,3) float64`` and ``faces`` ``(m,3) int64``, both
-C-contiguous. Construction validates and cleans: non-finite coordinates and out-of-range
-indices are errors; degenerate and duplicate faces are dropped with a warning; unreferenced
+C-contiguous, and optionally ``uv`` ``(m,3,2)`` and ``corner_normals`` ``(m,3,3)`` per face
+corner (positions stay welded; a UV seam is two corners of one vertex with different UVs).
+Construction validates and cleans: non-finite values and out-of-range indices are errors;
+degenerate and duplicate faces are dropped with a warning (with their corners); unreferenced
 vertices, open boundaries and connected components are reported in :attr:`Mesh.report`.
+Reading and writing files is :mod:`engine.core.meshio`.
 """
 
 import logging
 import os
 from dataclasses import dataclass, field
 from functools import cached_property
+from pathlib import Path
 
 import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
+from engine.core import checks, meshio
 from engine.errors import MeshError
 
 log = logging.getLogger(__name__)
-
-#: File formats :meth:`Mesh.load` reads, by lower-case extension.
-FORMATS = (".obj", ".ply", ".off", ".stl")
-#: Formats whose readers split a vertex per face corner (UV seams, STL's triangle soup):
-#: vertices at exactly the same position are welded back into one after reading.
-_WELDED_FORMATS = (".obj", ".stl")
 
 
 @dataclass
@@ -59,7 +58,18 @@ class Mesh:
     faces : (m,3) array_like of int
         Triangles as vertex indices in ``[0, n)``.
     name : str, optional
-        A label for messages and scene files.
+        A label for messages, scene files and exported prims.
+    report : MeshReport, optional
+        What reading the file did (welding); validation adds to it.
+    uv : (m,3,2) array_like of float, optional
+        Texture coordinates per face corner (OBJ/USD convention: ``v`` up from the bottom).
+    corner_normals : (m,3,3) array_like of float, optional
+        Normals per face corner, as read from a file (rest pose).
+
+    Attributes
+    ----------
+    uv, corner_normals : numpy.ndarray of float64 or None
+        The corner attributes of the kept faces, row for row with ``faces``.
 
     Raises
     ------
@@ -74,16 +84,21 @@ class Mesh:
     ((3, 3), (1, 3))
     """
 
-    def __init__(self, vertices, faces, name=None, report=None):
+    def __init__(self, vertices, faces, name=None, report=None, uv=None, corner_normals=None):
         self.name = name
         self.report = report or MeshReport()
         self.vertices = _checked_vertices(vertices)
-        self.faces = self._cleaned_faces(_checked_faces(faces, len(self.vertices)))
+        F = _checked_faces(faces, len(self.vertices))
+        corners = [_checked_corners(values, len(F), width, what)
+                   for values, width, what in ((uv, 2, "uv"), (corner_normals, 3, "corner_normals"))]
+        kept = self._kept_faces(F)
+        self.faces = np.ascontiguousarray(F[kept])
+        self.uv, self.corner_normals = (None if c is None else np.ascontiguousarray(c[kept]) for c in corners)
         self._report_topology()
 
     @classmethod
     def load(cls, path, name=None):
-        """Read an OBJ, PLY, OFF or STL file.
+        """Read an OBJ, PLY, OFF, STL or glTF file, with its UVs and normals (:func:`meshio.read`).
 
         Parameters
         ----------
@@ -98,33 +113,24 @@ class Mesh:
             ``mesh_file_not_found``, ``mesh_format_unsupported``, ``mesh_parse_error``,
             or any code of the constructor.
         """
-        import trimesh  # I/O stays at the edge: the solver never needs it
-
-        path = os.fspath(path)
-        ext = os.path.splitext(path)[1].lower()
-        if ext not in FORMATS:
-            raise MeshError(f"cannot read '{path}': supported formats are {', '.join(FORMATS)}",
-                            code="mesh_format_unsupported")
-        if not os.path.isfile(path):
-            raise MeshError(f"no mesh file at '{path}'", code="mesh_file_not_found")
-        try:
-            loaded = trimesh.load(path, process=False, skip_materials=True, force="mesh")
-            vertices = np.asarray(loaded.vertices, dtype=np.float64)
-            faces = np.asarray(loaded.faces, dtype=np.int64).reshape(-1, 3)
-        except Exception as exc:  # any reader failure is a parse error for the user
-            raise MeshError(f"cannot parse '{path}' as {ext[1:].upper()}: {exc}",
-                            code="mesh_parse_error") from exc
-        report = MeshReport()
-        if ext in _WELDED_FORMATS and len(vertices):
-            vertices, faces, report.vertices_welded = _weld_identical(vertices, faces)
-        stem = os.path.splitext(os.path.basename(path))[0]
-        return cls(vertices, faces, name=name or stem, report=report)
+        found = meshio.read(path)
+        stem = os.path.splitext(os.path.basename(os.fspath(path)))[0]
+        return cls(found.vertices, found.faces, name=name or stem, report=MeshReport(vertices_welded=found.welded),
+                   uv=found.uv, corner_normals=found.corner_normals)
 
     def save(self, path, vertices=None):
-        """Write the mesh (or the same faces with other ``vertices`` ``(n,3)``) to ``path``."""
+        """Write the mesh (or the same faces with other ``vertices`` ``(n,3)``) to ``path``.
+
+        An OBJ keeps the UVs, and the corner normals when it holds the rest positions (for
+        other positions they would be stale); other formats hold positions and faces.
+        """
+        positions = self.vertices if vertices is None else np.asarray(vertices)
+        if Path(path).suffix.lower() == ".obj":
+            normals = self.corner_normals if vertices is None else None
+            Path(path).write_text(meshio.obj_text(positions, self.faces, self.uv, normals, comment="rigless mesh"))
+            return
         import trimesh
 
-        positions = self.vertices if vertices is None else np.asarray(vertices)
         trimesh.Trimesh(positions, self.faces, process=False).export(os.fspath(path))
 
     # -- connectivity -------------------------------------------------------------------
@@ -174,8 +180,8 @@ class Mesh:
 
     # -- validation ---------------------------------------------------------------------
 
-    def _cleaned_faces(self, faces):
-        """Drop degenerate and duplicate faces, keeping the first of each duplicate set."""
+    def _kept_faces(self, faces):
+        """Ids of the faces to keep: degenerate ones dropped, the first of each duplicate set kept."""
         repeated = (faces[:, 0] == faces[:, 1]) | (faces[:, 1] == faces[:, 2]) | (faces[:, 0] == faces[:, 2])
         areas = triangle_areas(self.vertices, faces)
         scale = float(np.ptp(self.vertices, axis=0).max()) or 1.0
@@ -183,17 +189,17 @@ class Mesh:
         if degenerate.any():
             log.warning("%s: dropped %d degenerate face(s), e.g. face %d",
                         self.name or "mesh", int(degenerate.sum()), int(np.flatnonzero(degenerate)[0]))
-        faces = faces[~degenerate]
-        _, first = np.unique(np.sort(faces, axis=1), axis=0, return_index=True)
-        duplicates = len(faces) - len(first)
+        kept = np.flatnonzero(~degenerate)
+        _, first = np.unique(np.sort(faces[kept], axis=1), axis=0, return_index=True)
+        duplicates = len(kept) - len(first)
         if duplicates:
             log.warning("%s: dropped %d duplicate face(s)", self.name or "mesh", duplicates)
-            faces = faces[np.sort(first)]
-        if not len(faces):
+        kept = kept[np.sort(first)]
+        if not len(kept):
             raise MeshError("the mesh has no usable (non-degenerate) triangle", code="mesh_empty")
         self.report.degenerate_faces_dropped = int(degenerate.sum())
         self.report.duplicate_faces_dropped = duplicates
-        return np.ascontiguousarray(faces)
+        return kept
 
     def _report_topology(self):
         referenced = np.zeros(self.n_vertices, dtype=bool)
@@ -252,13 +258,15 @@ def _checked_faces(faces, n):
     return F
 
 
-def _weld_identical(vertices, faces):
-    """Merge vertices with bit-identical positions; returns ``(V, F, merged_count)``."""
-    unique, first, inverse = np.unique(vertices, axis=0, return_index=True, return_inverse=True)
-    if len(unique) == len(vertices):
-        return vertices, faces, 0
-    # keep the surviving vertices in their original order so ids stay predictable
-    order = np.argsort(first)
-    rank = np.empty_like(order)
-    rank[order] = np.arange(len(order))
-    return vertices[first[order]], rank[inverse.ravel()][faces], len(vertices) - len(unique)
+def _checked_corners(values, m, width, what):
+    """``values`` as ``(m,3,width) float64`` (or ``None``), or a coded :class:`MeshError`."""
+    if values is None:
+        return None
+    try:
+        A = np.asarray(values, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise MeshError(f"{what} are not numbers: {exc}", code="mesh_bad_shape") from exc
+    checks.shaped(A, what, (m, 3, width), MeshError, "mesh_bad_shape")
+    if not np.isfinite(A).all():
+        raise MeshError(f"{what} contain NaN or infinite values", code="mesh_non_finite")
+    return A

@@ -91,3 +91,72 @@ def test_bad_files_raise_coded_errors(tmp_path, content, suffix, code):
         Mesh.load(path)
     assert err.value.code == code
     assert err.value.message
+
+
+def test_obj_uvs_are_kept_per_face_corner_across_the_welded_seams():
+    import trimesh
+
+    mesh = Mesh.load(shared_mesh_path("spot.obj"))
+    split = trimesh.load(shared_mesh_path("spot.obj"), process=False, skip_materials=True)
+    assert mesh.uv.shape == (5856, 3, 2) and mesh.corner_normals is None  # spot has no vn lines
+    np.testing.assert_array_equal(mesh.vertices[mesh.faces], split.vertices[split.faces])
+    np.testing.assert_array_equal(mesh.uv, split.visual.uv[split.faces])
+    corners = np.unique(np.c_[mesh.faces.reshape(-1, 1), mesh.uv.reshape(-1, 2)], axis=0)
+    assert len(corners) == 3225, "a seam vertex keeps one UV per side"
+
+
+def test_obj_normals_are_kept_per_corner_so_hard_edges_survive(tmp_path):
+    path = tmp_path / "fold.obj"
+    path.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nv 1 1 1\nvt 0 0\nvt 1 0\nvt 0 1\nvt 1 1\n"
+                    "vn 0 0 1\nvn 0 -2 2\nf 1/1/1 2/2/1 3/3/1\nf 2/2/2 4/4/2 3/3/2\n")
+    mesh = Mesh.load(path)
+    assert mesh.n_vertices == 4 and mesh.report.vertices_welded == 2
+    np.testing.assert_allclose(mesh.corner_normals[0], [[0, 0, 1]] * 3)
+    np.testing.assert_allclose(mesh.corner_normals[1], [[0, -0.5 ** 0.5, 0.5 ** 0.5]] * 3)
+    np.testing.assert_array_equal(mesh.uv[1], [[1, 0], [1, 1], [0, 1]])
+
+
+def test_ply_vertex_normals_are_kept_at_unit_length():
+    mesh = Mesh.load(shared_mesh_path("horse.ply"))
+    assert mesh.uv is None and mesh.report.vertices_welded == 0
+    np.testing.assert_allclose(np.linalg.norm(mesh.corner_normals, axis=2), 1.0)
+    # horse's faces and stored normals both point inward (see the meshes' README)
+    faces = mesh.vertices[mesh.faces]
+    face_normals = np.cross(faces[:, 1] - faces[:, 0], faces[:, 2] - faces[:, 0])
+    assert (np.einsum("fc,fc->f", face_normals, mesh.corner_normals.mean(axis=1)) > 0).mean() > 0.99
+
+
+def test_saving_an_obj_keeps_uvs_and_normals(tmp_path):
+    spot = Mesh.load(shared_mesh_path("spot.obj"))
+    normals = np.repeat(np.eye(3)[None, [2]], len(spot.faces), axis=0).repeat(3, axis=1)
+    mesh = Mesh(spot.vertices, spot.faces, uv=spot.uv, corner_normals=normals)
+    mesh.save(tmp_path / "a.obj")
+    again = Mesh.load(tmp_path / "a.obj")
+    np.testing.assert_array_equal(again.vertices, mesh.vertices)
+    np.testing.assert_array_equal(again.uv, mesh.uv)
+    np.testing.assert_array_equal(again.corner_normals, normals)
+    mesh.save(tmp_path / "posed.obj", vertices=2 * mesh.vertices)
+    assert Mesh.load(tmp_path / "posed.obj").corner_normals is None, "rest normals would be stale"
+
+
+def test_corner_attributes_follow_the_faces_that_are_kept():
+    V = [[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0]]
+    F = [[0, 1, 2], [0, 0, 1], [1, 3, 2], [2, 1, 0]]  # keep, degenerate, keep, duplicate
+    uv = np.arange(24.0).reshape(4, 3, 2)
+    mesh = Mesh(V, F, uv=uv, corner_normals=np.ones((4, 3, 3)))
+    np.testing.assert_array_equal(mesh.uv, uv[[0, 2]])
+    assert mesh.corner_normals.shape == (2, 3, 3)
+
+
+@pytest.mark.parametrize("options, code", [
+    ({"uv": np.zeros((1, 3))}, "mesh_bad_shape"),
+    ({"uv": np.zeros((2, 3, 2))}, "mesh_bad_shape"),
+    ({"uv": [[["a", "b"]] * 3]}, "mesh_bad_shape"),
+    ({"corner_normals": np.zeros((1, 3, 2))}, "mesh_bad_shape"),
+    ({"uv": np.full((1, 3, 2), np.nan)}, "mesh_non_finite"),
+    ({"corner_normals": np.full((1, 3, 3), np.inf)}, "mesh_non_finite"),
+])
+def test_bad_corner_attributes_raise_coded_errors(options, code):
+    with pytest.raises(MeshError) as err:
+        Mesh(TRIANGLE, [[0, 1, 2]], **options)
+    assert err.value.code == code

@@ -1,0 +1,195 @@
+"""Mesh files: reading OBJ, PLY, OFF, STL and glTF with their UVs and normals; writing OBJ and PLY.
+
+Reading goes through trimesh, whose readers split a vertex wherever a corner's UV or normal
+differs (UV seams, hard edges, STL's triangle soup, glTF's per-vertex attributes). The
+attributes are taken per face corner, ``(m,3,k)``, before the positions are welded back
+(bit-identical positions become one vertex), so seams keep their UVs and the solver sees one
+connected surface. The writers are the ones the exporters use for mesh sequences.
+"""
+
+import io
+import os
+from typing import NamedTuple
+
+import numpy as np
+
+from engine.errors import MeshError
+
+#: File formats :func:`read` reads, by lower-case extension.
+FORMATS = (".obj", ".ply", ".off", ".stl", ".glb", ".gltf")
+#: Formats whose readers split a vertex per face corner; a PLY file is welded too when it
+#: carries UVs or normals (its vertices were split for them when it was written).
+_WELDED_FORMATS = (".obj", ".stl", ".glb", ".gltf")
+
+
+class MeshFile(NamedTuple):
+    """What :func:`read` found: welded positions, faces and per-corner attributes."""
+
+    vertices: np.ndarray  #: (n,3) float64
+    faces: np.ndarray  #: (m,3) int64
+    uv: np.ndarray | None  #: (m,3,2) float64 texture coordinates, origin bottom-left
+    corner_normals: np.ndarray | None  #: (m,3,3) float64 unit normals from the file
+    welded: int  #: how many vertices welding merged
+
+
+def read(path):
+    """Read a mesh file; the extension picks the reader.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+
+    Returns
+    -------
+    MeshFile
+        ``uv`` and ``corner_normals`` are ``None`` unless every part of the file has them.
+        UVs follow the OBJ/USD convention (``v`` up from the bottom; glTF's are flipped on
+        reading). Normals are scaled to unit length.
+
+    Raises
+    ------
+    MeshError
+        ``mesh_format_unsupported``, ``mesh_file_not_found`` or ``mesh_parse_error``.
+    """
+    import trimesh  # I/O stays at the edge: the solver never needs it
+
+    path = os.fspath(path)
+    ext = os.path.splitext(path)[1].lower()
+    if ext not in FORMATS:
+        raise MeshError(f"cannot read '{path}': supported formats are {', '.join(FORMATS)}",
+                        code="mesh_format_unsupported")
+    if not os.path.isfile(path):
+        raise MeshError(f"no mesh file at '{path}'", code="mesh_file_not_found")
+    try:
+        # OBJ materials would load texture images; glTF's carry the UVs, so they stay
+        loaded = trimesh.load(path, process=False, skip_materials=ext == ".obj")
+        vertices, faces, uv, normals = _joined([_part(g, matrix) for g, matrix in _placed(loaded)])
+    except Exception as exc:  # any reader failure is a parse error for the user
+        raise MeshError(f"cannot parse '{path}' as {ext[1:].upper()}: {exc}",
+                        code="mesh_parse_error") from exc
+    welded = 0
+    if len(vertices) and (ext in _WELDED_FORMATS or uv is not None or normals is not None):
+        vertices, faces, welded = _weld_identical(vertices, faces)
+    return MeshFile(vertices, faces, uv, normals, welded)
+
+
+def obj_text(V, F, uv=None, normals=None, comment=""):
+    """A Wavefront OBJ as text: ``v``, optional ``vt`` and ``vn``, and ``f v/vt/vn`` faces.
+
+    Parameters
+    ----------
+    V : (n,3) array_like of float
+    F : (m,3) array_like of int
+    uv : (m,3,2) array_like of float, optional
+        Texture coordinates per face corner.
+    normals : (n,3) or (m,3,3) array_like of float, optional
+        Normals per vertex or per face corner.
+    comment : str
+        A first line, after ``#``.
+
+    Returns
+    -------
+    str
+        Numbers round-trip exactly: 9 significant digits for float32 arrays, 17 for others.
+        Each distinct UV and corner normal is written once.
+    """
+    F = np.asarray(F, dtype=np.int64)
+    columns, blocks = [F + 1], [_exact_text("v", V)]
+    if uv is not None:
+        uv = np.asarray(uv)
+        values, ids = np.unique(uv.reshape(-1, 2), axis=0, return_inverse=True)
+        blocks.append(_exact_text("vt", values))
+        columns.append(ids.reshape(F.shape) + 1)
+    if normals is not None:
+        normals = np.asarray(normals)
+        values, ids = ((normals, F) if normals.ndim == 2 else
+                       np.unique(normals.reshape(-1, 3), axis=0, return_inverse=True))
+        blocks.append(_exact_text("vn", values))
+        columns.append(np.reshape(ids, F.shape) + 1)
+    corner = "%d//%d" if normals is not None and uv is None else "/".join(["%d"] * len(columns))
+    faces = _text(np.stack(columns, axis=2).reshape(len(F), -1), "f " + " ".join([corner] * 3))
+    return f"# {comment}\n" + "".join(blocks) + faces
+
+
+def ply_bytes(V, F, normals=None, comment=""):
+    """A binary little-endian PLY: float32 ``x y z`` (and ``nx ny nz``) per vertex, int32 faces.
+
+    Parameters
+    ----------
+    V : (n,3) array_like of float
+    F : (m,3) array_like of int
+    normals : (n,3) array_like of float, optional
+        Per-vertex normals (PLY has no per-corner attributes).
+    comment : str
+        A header comment line.
+    """
+    columns = [np.asarray(V, dtype="<f4")] + ([] if normals is None else [np.asarray(normals, dtype="<f4")])
+    vertex_block = np.ascontiguousarray(np.concatenate(columns, axis=1))
+    names = ["x", "y", "z"] + ([] if normals is None else ["nx", "ny", "nz"])
+    face_block = np.empty(len(F), dtype=[("n", "u1"), ("ids", "<i4", (3,))])
+    face_block["n"] = 3
+    face_block["ids"] = F
+    header = ("ply\nformat binary_little_endian 1.0\n" + (f"comment {comment}\n" if comment else "")
+              + f"element vertex {len(vertex_block)}\n" + "".join(f"property float {p}\n" for p in names)
+              + f"element face {len(F)}\nproperty list uchar int vertex_indices\nend_header\n")
+    return header.encode("ascii") + vertex_block.tobytes() + face_block.tobytes()
+
+
+def _placed(loaded):
+    """``[(trimesh.Trimesh, (4,4) matrix)]``: a mesh as it is, or a scene's meshes with their node transforms."""
+    if not hasattr(loaded, "graph"):
+        return [(loaded, np.eye(4))]
+    placed = [loaded.graph[node] for node in loaded.graph.nodes_geometry]
+    return [(loaded.geometry[name], matrix) for matrix, name in placed if hasattr(loaded.geometry[name], "faces")]
+
+
+def _part(geometry, matrix):
+    """``(V (k,3), F (m,3), uv (m,3,2) or None, normals (m,3,3) or None)`` of one placed mesh."""
+    V = np.asarray(geometry.vertices, dtype=np.float64) @ matrix[:3, :3].T + matrix[:3, 3]
+    F = np.asarray(geometry.faces, dtype=np.int64).reshape(-1, 3)
+    uv = getattr(geometry.visual, "uv", None)
+    uv = None if uv is None or len(uv) != len(V) else np.asarray(uv, dtype=np.float64)[F]
+    # trimesh keeps normals read from the file in its cache; asking for them would compute some
+    normals = geometry._cache["vertex_normals"] if "vertex_normals" in geometry._cache else None
+    if normals is not None:
+        normals = np.asarray(normals, dtype=np.float64) @ np.linalg.inv(matrix[:3, :3])
+        length = np.linalg.norm(normals, axis=1, keepdims=True)
+        normals = (normals / np.where(length > 0, length, 1.0))[F]
+    return V, F, uv, normals
+
+
+def _joined(parts):
+    """One ``(V, F, uv, normals)`` of several parts; an attribute survives if every part has it."""
+    if not parts:
+        return np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int64), None, None
+    offsets = np.cumsum([0] + [len(p[0]) for p in parts[:-1]])
+    V = np.concatenate([p[0] for p in parts])
+    F = np.concatenate([p[1] + offset for p, offset in zip(parts, offsets)])
+    uv, normals = (None if any(p[k] is None for p in parts) else np.concatenate([p[k] for p in parts])
+                   for k in (2, 3))
+    return V, F, uv, normals
+
+
+def _weld_identical(vertices, faces):
+    """Merge vertices with bit-identical positions; returns ``(V, F, merged_count)``."""
+    unique, first, inverse = np.unique(vertices, axis=0, return_index=True, return_inverse=True)
+    if len(unique) == len(vertices):
+        return vertices, faces, 0
+    # keep the surviving vertices in their original order so ids stay predictable
+    order = np.argsort(first)
+    rank = np.empty_like(order)
+    rank[order] = np.arange(len(order))
+    return vertices[first[order]], rank[inverse.ravel()][faces], len(vertices) - len(unique)
+
+
+def _exact_text(keyword, rows):
+    """``rows`` ``(k,d)`` as ``keyword x y ...`` lines with the digits that round-trip their dtype."""
+    rows = np.asarray(rows)
+    digits = 9 if rows.dtype == np.float32 else 17
+    return _text(rows, " ".join([keyword] + [f"%.{digits}g"] * rows.shape[1]))
+
+
+def _text(rows, fmt):
+    buffer = io.StringIO()
+    np.savetxt(buffer, rows, fmt=fmt)
+    return buffer.getvalue()
