@@ -10,6 +10,7 @@ from engine.core.deformer import Deformer
 from engine.core.handles import Handle
 from engine.core.mesh import Mesh
 from engine.core.shapes import tube
+from tests.core import gltfplay
 from tests.helpers import SHARED_MESHES
 
 
@@ -45,3 +46,9 @@ def fingers(hand):
     k = int(np.argmin(gap))
     neighbour = sel.component(hand, int(others[j[k]]), within=tips)
     return finger, neighbour, int(finger[k]), float(gap[k])
+
+
+@pytest.fixture(scope="session")
+def gltf_validator():
+    """The Khronos glTF validator, ``issues(path) -> dict`` (see ``tests/core/gltfplay.py``)."""
+    return gltfplay.validator()

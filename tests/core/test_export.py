@@ -1,18 +1,17 @@
-"""Animation exporters, each read back by an independent reader and compared to what was written."""
-
-import base64
-import json
+"""Animation exporters, each read back by an independent reader and compared to what was written
+(USD and glTF have their own modules); the one start frame default; dispatch and input checks."""
 
 import numpy as np
 import pytest
 import trimesh
 
-from engine.errors import ExportError
-from engine.core.export import BUILTIN, export
-from engine.core.export.gltf import export_gltf
+from engine.core.corners import vertex_normals
+from engine.core.export import BUILTIN, START_FRAME, export
 from engine.core.export.pc2 import export_pc2
 from engine.core.export.sequences import export_obj_sequence, export_ply_sequence
-from engine.core.export.usd import export_usd
+from engine.core.mesh import Mesh
+from engine.errors import ExportError
+from tests.helpers import shared_mesh_path
 
 FPS = 24.0
 
@@ -42,6 +41,44 @@ def test_mesh_sequences_write_numbered_files_that_trimesh_reads_back(tmp_path, a
         np.testing.assert_allclose(mesh.vertices, as_float32(expected), rtol=0, atol=1e-7)
 
 
+@pytest.mark.parametrize("exporter, ext", [(export_obj_sequence, ".obj"), (export_ply_sequence, ".ply")])
+def test_mesh_sequences_carry_each_frames_own_normals(tmp_path, animation, exporter, ext):
+    F, frames = animation
+    for path, expected in zip(exporter(tmp_path / f"walk{ext}", F, frames, FPS), frames):
+        mesh = trimesh.load(path, process=False)  # a Trimesh that keeps the file's normals
+        np.testing.assert_array_equal(mesh.faces, F)
+        np.testing.assert_allclose(mesh.vertex_normals, vertex_normals(expected, F), rtol=0, atol=1e-6)
+
+
+def test_obj_sequences_keep_the_uvs_of_a_real_mesh(tmp_path):
+    spot = Mesh.load(shared_mesh_path("spot.obj"))
+    frames = np.stack([spot.vertices, spot.vertices * 1.5])
+    written = export_obj_sequence(tmp_path / "spot.obj", spot.faces, frames, FPS, uv=spot.uv)
+    for path, expected in zip(written, frames):
+        again = Mesh.load(path)
+        assert again.report.vertices_welded == 3225 - 2930
+        np.testing.assert_array_equal(again.faces, spot.faces)
+        np.testing.assert_allclose(again.vertices, expected, rtol=0, atol=1e-6)
+        np.testing.assert_allclose(again.uv, spot.uv, rtol=0, atol=1e-7)
+        np.testing.assert_allclose(again.corner_normals, vertex_normals(expected, spot.faces)[spot.faces], atol=1e-6)
+
+
+def test_every_writer_numbers_the_first_frame_start_frame_by_default(tmp_path, animation):
+    from pxr import Usd
+    import pygltflib
+
+    F, frames = animation
+    assert START_FRAME == 1
+    for ext in (".obj", ".ply"):
+        assert export(tmp_path / f"walk{ext}", F, frames, FPS)[0].name == f"walk_0001{ext}"
+    (pc2,) = export(tmp_path / "walk.pc2", F, frames, FPS)
+    assert np.frombuffer(pc2.read_bytes()[20:24], dtype="<f4")[0] == START_FRAME
+    (usd,) = export(tmp_path / "walk.usda", F, frames, FPS)
+    assert Usd.Stage.Open(str(usd)).GetStartTimeCode() == START_FRAME
+    (glb,) = export(tmp_path / "walk.glb", F, frames, FPS)
+    assert pygltflib.GLTF2().load(str(glb)).animations[0].extras["start_frame"] == START_FRAME
+
+
 def test_mesh_sequence_numbering_follows_the_options(tmp_path, animation):
     F, frames = animation
     written = export_obj_sequence(tmp_path / "a.obj", F, frames[:2], FPS, start_frame=0, digits=6)
@@ -62,78 +99,6 @@ def test_pc2_header_and_samples_parse_with_numpy(tmp_path, animation):
     assert len(raw) == 32 + 12 * frames.shape[0] * frames.shape[1]
     positions = np.frombuffer(raw[32:], dtype="<f4").reshape(frames.shape)
     np.testing.assert_array_equal(positions, frames.astype(np.float32))
-
-
-@pytest.mark.parametrize("ext", [".usda", ".usdc"])
-def test_usd_stage_reads_back_time_sampled_points_at_the_frame_rate(tmp_path, animation, ext):
-    from pxr import Usd, UsdGeom
-
-    F, frames = animation
-    (path,) = export_usd(tmp_path / f"walk{ext}", F, frames, FPS, start_frame=1)
-    if ext == ".usda":
-        assert path.read_text().startswith("#usda")
-    else:
-        assert path.read_bytes()[:8] == b"PXR-USDC"
-    stage = Usd.Stage.Open(str(path))
-    assert stage.GetTimeCodesPerSecond() == FPS and stage.GetFramesPerSecond() == FPS
-    assert (stage.GetStartTimeCode(), stage.GetEndTimeCode()) == (1, 5)
-    assert UsdGeom.GetStageUpAxis(stage) == UsdGeom.Tokens.y
-    assert UsdGeom.GetStageMetersPerUnit(stage) == 1.0
-    mesh = UsdGeom.Mesh(stage.GetPrimAtPath("/Root/Mesh"))
-    assert stage.GetDefaultPrim().GetPath() == "/Root"
-    np.testing.assert_array_equal(np.asarray(mesh.GetFaceVertexCountsAttr().Get()), 3)
-    np.testing.assert_array_equal(np.asarray(mesh.GetFaceVertexIndicesAttr().Get()).reshape(-1, 3), F)
-    points = mesh.GetPointsAttr()
-    assert points.GetTimeSamples() == [1.0, 2.0, 3.0, 4.0, 5.0]
-    for k, expected in enumerate(frames):
-        np.testing.assert_array_equal(np.asarray(points.Get(Usd.TimeCode(1 + k))), expected.astype(np.float32))
-        extent = np.asarray(mesh.GetExtentAttr().Get(Usd.TimeCode(1 + k)))
-        np.testing.assert_allclose(extent, [expected.min(axis=0), expected.max(axis=0)], atol=1e-6)
-
-
-def read_accessor(doc, blob, index):
-    """Decode accessor ``index`` of a loaded glTF with numpy, ``(count,)`` or ``(count, 3)``."""
-    accessor = doc.accessors[index]
-    view = doc.bufferViews[accessor.bufferView]
-    dtype = {5125: "<u4", 5126: "<f4"}[accessor.componentType]
-    width = {"SCALAR": 1, "VEC3": 3}[accessor.type]
-    start = (view.byteOffset or 0) + (accessor.byteOffset or 0)
-    data = np.frombuffer(blob, dtype=dtype, count=accessor.count * width, offset=start)
-    return data.reshape(accessor.count, width) if width > 1 else data
-
-
-@pytest.mark.parametrize("ext", [".glb", ".gltf"])
-def test_gltf_morph_targets_and_weights_rebuild_every_frame(tmp_path, animation, ext):
-    import pygltflib
-
-    F, frames = animation
-    (path,) = export_gltf(tmp_path / f"walk{ext}", F, frames, FPS)
-    doc = pygltflib.GLTF2().load(str(path))
-    if ext == ".glb":
-        blob = doc.binary_blob()
-    else:
-        uri = json.loads(path.read_text())["buffers"][0]["uri"]
-        assert uri.startswith("data:application/octet-stream;base64,")
-        blob = base64.b64decode(uri.split(",", 1)[1])
-    primitive = doc.meshes[doc.nodes[0].mesh].primitives[0]
-    np.testing.assert_array_equal(read_accessor(doc, blob, primitive.indices).reshape(-1, 3), F)
-    base = read_accessor(doc, blob, primitive.attributes.POSITION).astype(np.float64)
-    # pygltflib loads morph targets as plain dicts
-    targets = np.stack([read_accessor(doc, blob, t["POSITION"]) for t in primitive.targets]).astype(np.float64)
-    (animation_,) = doc.animations
-    (channel,) = animation_.channels
-    assert channel.target.node == 0 and channel.target.path == "weights"
-    sampler = animation_.samplers[channel.sampler]
-    assert sampler.interpolation == "LINEAR"
-    times = read_accessor(doc, blob, sampler.input)
-    np.testing.assert_allclose(times, np.arange(len(frames)) / FPS, rtol=1e-6)
-    weights = read_accessor(doc, blob, sampler.output).reshape(len(times), len(targets))
-    rebuilt = base + np.einsum("ft,tnc->fnc", weights, targets)
-    np.testing.assert_allclose(rebuilt, frames, rtol=0, atol=1e-6)
-    for accessor in [primitive.attributes.POSITION] + [t["POSITION"] for t in primitive.targets]:
-        data = read_accessor(doc, blob, accessor)
-        np.testing.assert_allclose(doc.accessors[accessor].min, data.min(axis=0))
-        np.testing.assert_allclose(doc.accessors[accessor].max, data.max(axis=0))
 
 
 def test_export_dispatches_on_the_extension(tmp_path, animation):
@@ -168,8 +133,18 @@ def test_extra_exporters_are_consulted_before_the_builtin_ones(tmp_path, animati
     ([[0, 1, 2]], np.zeros((2, 3, 3)), 0, "export_bad_fps"),
 ])
 def test_exporters_reject_bad_input_with_a_code(tmp_path, faces, frames, fps, code):
-    for ext in (".obj", ".pc2", ".usda", ".glb"):
+    for ext in BUILTIN:
         with pytest.raises(ExportError) as err:
             export(tmp_path / f"bad{ext}", faces, frames, fps)
         assert err.value.code == code
+    assert not list(tmp_path.iterdir()), "nothing is written for bad input"
+
+
+@pytest.mark.parametrize("uv", [np.zeros((320, 3)), np.zeros((319, 3, 2)), np.full((320, 3, 2), np.inf), "uv"])
+def test_every_writer_rejects_bad_uvs_before_writing(tmp_path, animation, uv):
+    F, frames = animation
+    for ext in BUILTIN:
+        with pytest.raises(ExportError) as err:
+            export(tmp_path / f"bad{ext}", F, frames, FPS, uv=uv)
+        assert err.value.code == "export_bad_uv"
     assert not list(tmp_path.iterdir()), "nothing is written for bad input"

@@ -126,6 +126,20 @@ def test_ply_vertex_normals_are_kept_at_unit_length():
     assert (np.einsum("fc,fc->f", face_normals, mesh.corner_normals.mean(axis=1)) > 0).mean() > 0.99
 
 
+def test_gltf_files_read_back_welded_with_their_uvs_and_normals(tmp_path):
+    from engine.core.corners import vertex_normals
+    from engine.core.export import export
+
+    spot = Mesh.load(shared_mesh_path("spot.obj"))
+    (path,) = export(tmp_path / "spot.glb", spot.faces, spot.vertices[None], 24, uv=spot.uv)
+    again = Mesh.load(path)
+    assert again.name == "spot" and again.n_vertices == 2930 and again.report.vertices_welded == 3225 - 2930
+    np.testing.assert_array_equal(again.faces, spot.faces)
+    np.testing.assert_allclose(again.vertices, spot.vertices, atol=1e-7)
+    np.testing.assert_allclose(again.uv, spot.uv, atol=1e-7)
+    np.testing.assert_allclose(again.corner_normals, vertex_normals(spot.vertices, spot.faces)[spot.faces], atol=1e-6)
+
+
 def test_saving_an_obj_keeps_uvs_and_normals(tmp_path):
     spot = Mesh.load(shared_mesh_path("spot.obj"))
     normals = np.repeat(np.eye(3)[None, [2]], len(spot.faces), axis=0).repeat(3, axis=1)

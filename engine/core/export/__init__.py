@@ -1,9 +1,14 @@
 """Animation export: one function, :func:`export`, that picks a writer by file extension.
 
-Every writer shares one signature, ``export_X(path, faces, frames_vertices, fps, **options)
--> [paths]``, with ``faces`` ``(m,3)`` vertex ids and ``frames_vertices`` ``(N,n,3)``
-positions in metres (Y up). The built-in writers are OBJ/PLY sequences, PC2, USD and glTF;
-a caller (the engine's plugin host) may pass more in ``exporters``.
+Every writer shares one signature, ``export_X(path, faces, frames_vertices, fps,
+start_frame=START_FRAME, uv=None, name=None, **options) -> [paths]``, with ``faces``
+``(m,3)`` vertex ids, ``frames_vertices`` ``(N,n,3)`` positions in metres (Y up), ``uv``
+``(m,3,2)`` texture coordinates per face corner (:attr:`engine.core.mesh.Mesh.uv`) and
+``name`` the mesh's name; a writer whose format cannot hold UVs or names checks and skips them.
+Normals are each frame's own (:func:`engine.core.corners.vertex_normals`). The first frame is
+numbered :data:`START_FRAME` (1) everywhere unless ``start_frame`` says otherwise. The
+built-in writers are OBJ/PLY sequences, PC2, USD and glTF; a caller (the engine's plugin
+host) may pass more in ``exporters``. ``docs/export.md`` describes what each file holds.
 
 Examples
 --------
@@ -14,6 +19,7 @@ Examples
 
 from pathlib import Path
 
+from engine.core.export.common import START_FRAME  # noqa: F401  (the one default, for callers)
 from engine.core.export.gltf import export_gltf
 from engine.core.export.pc2 import export_pc2
 from engine.core.export.sequences import export_obj_sequence, export_ply_sequence
@@ -32,13 +38,18 @@ def export(path, faces, frames_vertices, fps, exporters=None, **options):
     Parameters
     ----------
     path : str or os.PathLike
+        The file (or, for sequences, the name pattern) to write.
     faces : (m,3) array_like of int
+        Triangles as vertex ids.
     frames_vertices : (N,n,3) array_like of float
+        Positions per frame, metres, Y up.
     fps : float
+        Frames per second.
     exporters : dict of str to callable, optional
         Extra writers by lower-case extension (``".abc"``: ...), consulted before the built-ins.
     **options
-        Passed to the writer (e.g. ``start_frame``).
+        Passed to the writer: ``start_frame``, ``uv``, ``name`` for every writer, and the
+        writer's own (``loop``, ``interpolation`` for glTF, ...).
 
     Returns
     -------

@@ -1,10 +1,17 @@
-"""What every animation writer checks and names: frames, faces and fps; per-frame file names."""
+"""What every animation writer shares: its defaults, the checks of frames, faces, fps and UVs, file names."""
 
 from pathlib import Path
 
 import numpy as np
 
+from engine.core import checks
 from engine.errors import ExportError
+
+#: The number of the first frame in every writer (USD time code, PC2 header, file numbers,
+#: glTF ``extras``), as in Blender and Maya scenes.
+START_FRAME = 1
+#: The mesh's name in a file (USD prim, glTF node and mesh) when the caller gives none.
+MESH_NAME = "Mesh"
 
 
 def frame_path(path, frame, digits):
@@ -33,3 +40,8 @@ def checked_frames(faces, frames_vertices, fps):
     if not np.isfinite(fps) or fps <= 0:
         raise ExportError(f"fps must be a positive number, got {fps}", code="export_bad_fps")
     return F.astype(np.int64), frames, fps
+
+
+def checked_uv(uv, faces):
+    """``uv`` as ``(m,3,2) float64`` per corner of ``faces`` ``(m,3)``, ``None`` for none, or ``export_bad_uv``."""
+    return None if uv is None else checks.array(uv, "uv", (len(faces), 3, 2), ExportError, "export_bad_uv")

@@ -1,71 +1,171 @@
-"""glTF 2.0 (``.glb`` / ``.gltf``): one morph target per frame, animated weights (needs ``pygltflib``)."""
+"""glTF 2.0 (``.glb`` / ``.gltf``): frames as morph targets, a few per node, with normals and UVs (needs ``pygltflib``).
+
+A morph target per frame on one mesh needs an ``N x N`` weights animation (one weight per
+target per key), so the file grew with the square of the frame count. Here the frames are
+cut into chunks of ``K`` consecutive frames (``targets_per_node``), each a mesh of its own on
+a child node of one ``<name>`` node, and only one chunk is shown at a time:
+
+* every chunk mesh shares the base attributes, frame 0's ``POSITION`` and ``NORMAL``, the
+  ``TEXCOORD_0`` and the indices; its targets are its frames' displacements from frame 0
+  (``POSITION`` and ``NORMAL``), and its weights animation is one-hot at its own key times;
+* consecutive chunks share one frame (chunk ``c`` holds frames ``c(K-1) .. c(K-1)+K-1``), so
+  the interpolation from a chunk's last-but-one frame to the next chunk's first stays inside
+  one mesh;
+* a ``STEP`` animation of each chunk node's ``scale`` (1 while it plays, 0 otherwise) switches
+  chunks at their shared frame. Without animation only chunk 0 shows (frame 0).
+
+The size is therefore linear in the frame count: ``N + N/(K-1)`` targets and ``N K``
+weights. At most two weights are non-zero at any time (one with ``"STEP"``), so players that
+apply only a few targets at once (three.js without morph textures: 8, 4 with normals) play it
+too. Morph targets, node ``scale`` and ``weights`` animations are core glTF 2.0: three.js,
+Blender and the Khronos validator read them.
+"""
 
 from pathlib import Path
 
 import numpy as np
 
+from engine.core.corners import split_corners, vertex_normals
+from engine.core.export.common import MESH_NAME, START_FRAME, checked_frames, checked_uv
 from engine.errors import ExportError
-from engine.core.export.common import checked_frames
+
+#: Morph targets per chunk node: few enough for any player, enough to keep the node count low.
+TARGETS_PER_NODE = 16
+_INTERPOLATIONS = ("LINEAR", "STEP")
 
 
-def export_gltf(path, faces, frames_vertices, fps, interpolation="LINEAR"):
-    """glTF 2.0 with one morph target per frame and an animation of the node's ``weights``.
+def export_gltf(path, faces, frames_vertices, fps, start_frame=START_FRAME, uv=None, name=None,
+                interpolation="LINEAR", loop=False, targets_per_node=TARGETS_PER_NODE):
+    """glTF 2.0 with the frames as morph targets in chunks of nodes (see the module docstring).
 
-    The base mesh is frame 0; target ``k`` holds the displacements ``frames[k] - frames[0]``
-    and the weights are one-hot at frame ``k`` (time ``k / fps`` seconds). With ``"LINEAR"``
-    interpolation a player blends consecutive frames between key times, so playback at any
-    rate is smooth (at most two targets are non-zero at once); ``"STEP"`` holds each frame.
-    ``.glb`` writes a binary container, ``.gltf`` JSON with the buffer embedded as a data URI.
+    Frame ``k`` plays at time ``k / fps`` seconds. Vertices are split where corners have
+    different UVs (glTF attributes are per vertex); normals are each frame's area-weighted
+    vertex normals (:func:`engine.core.corners.vertex_normals`), so split vertices share them
+    and seams stay smooth. ``.glb`` writes a binary container, ``.gltf`` JSON with the buffer
+    embedded as a data URI.
 
-    Returns
-    -------
-    list of pathlib.Path
+    Parameters
+    ----------
+    path, faces, frames_vertices, fps
+        As for :func:`engine.core.export.export`.
+    start_frame : int
+        The frame number of time 0, recorded in the animation's ``extras`` (glTF times are in
+        seconds and start at 0); default :data:`~engine.core.export.common.START_FRAME`.
+    uv : (m,3,2) array_like of float, optional
+        Texture coordinates per face corner, ``v`` up from the bottom; written as
+        ``TEXCOORD_0`` with glTF's ``v`` down from the top.
+    name : str, optional
+        Name of the node, meshes and animation; default :data:`~engine.core.export.common.MESH_NAME`.
+    interpolation : {"LINEAR", "STEP"}
+        ``"LINEAR"`` blends consecutive frames between key times, so playback at any rate is
+        smooth; ``"STEP"`` holds each frame.
+    loop : bool
+        Add frame 0 again at time ``N / fps``, so the clip's last frame interpolates back to
+        the first and a player looping the clip (duration ``N / fps``) shows no jump.
+    targets_per_node : int
+        ``K``, at least 2.
+
+    Returns ``[path]`` as a :class:`pathlib.Path`; raises :class:`~engine.errors.ExportError`
+    (``export_format_unsupported``, ``export_bad_option``, ``export_bad_uv`` or a frames, faces
+    or fps code) before writing anything.
     """
     import pygltflib as gl
 
     F, frames, fps = checked_frames(faces, frames_vertices, fps)
+    uv = checked_uv(uv, F)
     out = Path(path)
     if out.suffix.lower() not in (".glb", ".gltf"):
         raise ExportError(f"a glTF file must end in .glb or .gltf, got '{out.name}'",
                           code="export_format_unsupported")
-    if interpolation not in ("LINEAR", "STEP"):
+    if interpolation not in _INTERPOLATIONS:
         raise ExportError(f"interpolation must be 'LINEAR' or 'STEP', got {interpolation!r}",
                           code="export_bad_option")
-    n_frames = len(frames)
-    base = frames[0].astype(np.float32)
-    displacements = (frames.astype(np.float32) - base).astype(np.float32)
-    times = (np.arange(n_frames) / fps).astype(np.float32)
-    weights = np.eye(n_frames, dtype=np.float32)
+    if not isinstance(targets_per_node, (int, np.integer)) or targets_per_node < 2:
+        raise ExportError(f"targets_per_node must be an integer of at least 2, got {targets_per_node!r}",
+                          code="export_bad_option")
+    name = name or MESH_NAME
+    played = np.concatenate([frames, frames[:1]]) if loop else frames
+    ids, split_faces, texcoords = (split_corners(F, uv) if uv is not None else
+                                   (np.arange(frames.shape[1]), F, []))
+    positions = played[:, ids]
+    normals = vertex_normals(played, F)[:, ids]
+    times = np.arange(len(played)) / fps
 
-    doc = gl.GLTF2(scene=0, scenes=[gl.Scene(nodes=[0])], nodes=[gl.Node(mesh=0, name="rigless")])
-    blob = bytearray()
-
-    def add(array, kind, target=None, bounds=False):
-        """Append ``array`` as a buffer view and an accessor; returns the accessor's index."""
-        data = np.ascontiguousarray(array)
-        doc.bufferViews.append(gl.BufferView(buffer=0, byteOffset=len(blob), byteLength=data.nbytes,
-                                             target=target))
-        blob.extend(data.tobytes())
-        component = gl.UNSIGNED_INT if data.dtype == np.uint32 else gl.FLOAT
-        width = 3 if kind == gl.VEC3 else 1
-        flat = data.reshape(-1, width)
-        extent = {"min": flat.min(axis=0).tolist(), "max": flat.max(axis=0).tolist()} if bounds else {}
-        doc.accessors.append(gl.Accessor(bufferView=len(doc.bufferViews) - 1, componentType=component,
-                                         count=len(flat), type=kind, **extent))
-        return len(doc.accessors) - 1
-
-    indices = add(F.astype(np.uint32).ravel(), gl.SCALAR, gl.ELEMENT_ARRAY_BUFFER)
-    position = add(base, gl.VEC3, gl.ARRAY_BUFFER, bounds=True)
-    targets = [gl.Attributes(POSITION=add(d, gl.VEC3, gl.ARRAY_BUFFER, bounds=True)) for d in displacements]
-    primitive = gl.Primitive(attributes=gl.Attributes(POSITION=position), indices=indices, targets=targets)
-    doc.meshes.append(gl.Mesh(primitives=[primitive], weights=weights[0].tolist(), name="rigless"))
-    sampler = gl.AnimationSampler(input=add(times, gl.SCALAR, bounds=True), output=add(weights, gl.SCALAR),
-                                  interpolation=interpolation)
-    channel = gl.AnimationChannel(sampler=0, target=gl.AnimationChannelTarget(node=0, path="weights"))
-    doc.animations.append(gl.Animation(samplers=[sampler], channels=[channel], name="rigless"))
-    doc.buffers.append(gl.Buffer(byteLength=len(blob)))
-    doc.set_binary_blob(bytes(blob))
+    blob = _Blob(gl)
+    base = gl.Attributes(POSITION=blob.add(positions[0], gl.ARRAY_BUFFER, bounds=True),
+                         NORMAL=blob.add(normals[0], gl.ARRAY_BUFFER))
+    if uv is not None:
+        st = texcoords[0]
+        base.TEXCOORD_0 = blob.add(np.column_stack([st[:, 0], 1.0 - st[:, 1]]), gl.ARRAY_BUFFER)
+    indices = blob.add(split_faces.astype(np.uint32).ravel(), gl.ELEMENT_ARRAY_BUFFER)
+    chunks = _chunks(len(played), targets_per_node - 1)
+    # a plain grey material: players show the same surface, and readers keep TEXCOORD_0 (trimesh
+    # reads UVs of primitives with a material only)
+    material = gl.Material(name=name, pbrMetallicRoughness=gl.PbrMetallicRoughness(
+        baseColorFactor=[0.8, 0.8, 0.8, 1.0], metallicFactor=0.0, roughnessFactor=0.8))
+    doc = gl.GLTF2(scene=0, scenes=[gl.Scene(nodes=[0])], materials=[material],
+                   nodes=[gl.Node(name=name, children=list(range(1, len(chunks) + 1)))])
+    samplers, channels = [], []
+    for c, J in enumerate(chunks):
+        targets = [gl.Attributes(POSITION=blob.add(positions[j] - positions[0], gl.ARRAY_BUFFER, bounds=True),
+                                 NORMAL=blob.add(normals[j] - normals[0], gl.ARRAY_BUFFER)) for j in J]
+        primitive = gl.Primitive(attributes=base, indices=indices, targets=targets, material=0)
+        doc.meshes.append(gl.Mesh(primitives=[primitive], weights=[0.0] * len(J), name=f"{name}_{c}",
+                                  extras={"targetNames": [f"frame_{start_frame + j}" for j in J]}))
+        doc.nodes.append(gl.Node(mesh=c, name=f"{name}_{c}", scale=[1.0 if c == 0 else 0.0] * 3))
+        animated = (("weights", interpolation, times[J], np.eye(len(J)).ravel()),
+                    ("scale", "STEP", *_shown(times, J, first=c == 0, last=c == len(chunks) - 1)))
+        for target, mode, key_times, values in animated:
+            samplers.append(gl.AnimationSampler(input=blob.add(key_times, bounds=True), output=blob.add(values),
+                                                interpolation=mode))
+            channels.append(gl.AnimationChannel(sampler=len(samplers) - 1,
+                                                target=gl.AnimationChannelTarget(node=c + 1, path=target)))
+    doc.animations.append(gl.Animation(samplers=samplers, channels=channels, name=name,
+                                       extras={"fps": fps, "start_frame": start_frame, "frames": len(frames),
+                                               "loop": bool(loop)}))
+    blob.attach(doc)
     if out.suffix.lower() == ".gltf":
         doc.convert_buffers(gl.BufferFormat.DATAURI)
     doc.save(str(out))
     return [out]
+
+
+def _chunks(count, stride):
+    """Frame ids of each chunk: ``stride + 1`` consecutive frames, consecutive chunks sharing one."""
+    starts = range(0, max(count - 1, 1), stride)
+    return [np.arange(s, min(s + stride, count - 1) + 1) for s in starts]
+
+
+def _shown(times, J, first, last):
+    """``(key times (k,), scales (k,3))`` of a chunk's ``STEP`` visibility: scale 1 from its first
+    frame until its last (the next chunk's first), 0 before and after."""
+    keys = ([(0.0, 0.0)] if not first else []) + [(times[J[0]], 1.0)] + ([(times[J[-1]], 0.0)] if not last else [])
+    key_times, scales = np.array(keys).T
+    return key_times, np.repeat(scales[:, None], 3, axis=1)
+
+
+class _Blob:
+    """The binary buffer of a glTF document, with a buffer view and an accessor per array."""
+
+    def __init__(self, gl):
+        self.gl, self.data, self.views, self.accessors = gl, bytearray(), [], []
+
+    def add(self, array, target=None, bounds=False):
+        """Append ``array`` (``(k,)`` scalars, ``(k,2)`` or ``(k,3)`` vectors; uint32 stays, the rest
+        becomes float32); returns its accessor's index. ``bounds`` records ``min``/``max``."""
+        gl = self.gl
+        data = np.ascontiguousarray(array if array.dtype == np.uint32 else array.astype(np.float32))
+        flat = data.reshape(len(data), -1)
+        self.views.append(gl.BufferView(buffer=0, byteOffset=len(self.data), byteLength=data.nbytes, target=target))
+        self.data.extend(data.tobytes())
+        extent = {"min": flat.min(axis=0).tolist(), "max": flat.max(axis=0).tolist()} if bounds else {}
+        self.accessors.append(gl.Accessor(
+            bufferView=len(self.views) - 1, count=len(flat), **extent,
+            componentType=gl.UNSIGNED_INT if data.dtype == np.uint32 else gl.FLOAT,
+            type={1: gl.SCALAR, 2: gl.VEC2, 3: gl.VEC3}[flat.shape[1]]))
+        return len(self.accessors) - 1
+
+    def attach(self, doc):
+        doc.bufferViews, doc.accessors = self.views, self.accessors
+        doc.buffers = [self.gl.Buffer(byteLength=len(self.data))]
+        doc.set_binary_blob(bytes(self.data))

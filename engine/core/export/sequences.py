@@ -1,66 +1,64 @@
-"""Mesh sequences: one Wavefront OBJ or one binary PLY file per frame."""
-
-import io
+"""Mesh sequences: one Wavefront OBJ or one binary PLY file per frame, with that frame's normals."""
 
 import numpy as np
 
-from engine.core.export.common import checked_frames, frame_path
+from engine.core.corners import vertex_normals
+from engine.core.export.common import START_FRAME, checked_frames, checked_uv, frame_path
+from engine.core.meshio import obj_text, ply_bytes
 
 
-def export_obj_sequence(path, faces, frames_vertices, fps, start_frame=1, digits=4):
+def export_obj_sequence(path, faces, frames_vertices, fps, start_frame=START_FRAME, digits=4, uv=None,
+                        name=None):
     """One Wavefront OBJ per frame: ``walk.obj`` -> ``walk_0001.obj``, ``walk_0002.obj``, ...
+
+    Each file holds float32 positions, that frame's vertex normals (``vn``, area-weighted, see
+    :func:`engine.core.corners.vertex_normals`), the UVs (``vt``) when given, and faces
+    ``f v/vt/vn`` (``f v//vn`` without UVs).
 
     Parameters
     ----------
-    path : str or os.PathLike
-        Name pattern; the frame number is inserted before the extension.
-    faces : (m,3) array_like of int
-    frames_vertices : (N,n,3) array_like of float
-    fps : float
-        Frames per second; OBJ has no timing, so it is only recorded in a comment.
+    path, faces, frames_vertices, fps
+        As for :func:`engine.core.export.export`; ``path`` is a name pattern (the frame number
+        goes before the extension), and ``fps`` only goes into a comment (OBJ has no timing).
     start_frame : int
-        Number of the first file.
+        Number of the first file (default :data:`~engine.core.export.common.START_FRAME`).
     digits : int
         Zero padding of the frame number.
+    uv : (m,3,2) array_like of float, optional
+        Texture coordinates per face corner.
+    name : str, optional
+        Accepted for every writer's shared call; OBJ sequences name nothing.
 
     Returns
     -------
     list of pathlib.Path
     """
     F, frames, fps = checked_frames(faces, frames_vertices, fps)
-    face_lines = _text(F + 1, "f %d %d %d")
+    uv = checked_uv(uv, F)
     written = []
     for k, V in enumerate(frames):
         out = frame_path(path, start_frame + k, digits)
-        # 9 significant digits round-trip a float32 exactly
-        vertex_lines = _text(V.astype(np.float32), "v %.9g %.9g %.9g")
-        out.write_text(f"# rigless frame {start_frame + k} at {fps:g} fps\n" + vertex_lines + face_lines)
+        out.write_text(obj_text(V.astype(np.float32), F, uv, vertex_normals(V, F).astype(np.float32),
+                                comment=f"rigless frame {start_frame + k} at {fps:g} fps"))
         written.append(out)
     return written
 
 
-def export_ply_sequence(path, faces, frames_vertices, fps, start_frame=1, digits=4):
-    """One binary little-endian PLY per frame, named like :func:`export_obj_sequence`.
+def export_ply_sequence(path, faces, frames_vertices, fps, start_frame=START_FRAME, digits=4, uv=None,
+                        name=None):
+    """One binary little-endian PLY per frame (positions, vertex normals, faces), named like
+    :func:`export_obj_sequence`.
 
-    ``fps`` is recorded in a header comment. Returns the list of files written.
+    PLY stores attributes per vertex only: writing the per-corner ``uv`` would split vertices
+    at every seam and break the vertex order other files of the animation share (PC2, the
+    rest mesh), so ``uv`` is accepted for the shared call and not written; use OBJ, USD or
+    glTF for UVs. ``fps`` is recorded in a header comment. Returns the list of files written.
     """
     F, frames, fps = checked_frames(faces, frames_vertices, fps)
-    face_block = np.empty(len(F), dtype=[("n", "u1"), ("ids", "<i4", (3,))])
-    face_block["n"] = 3
-    face_block["ids"] = F
+    checked_uv(uv, F)
     written = []
     for k, V in enumerate(frames):
         out = frame_path(path, start_frame + k, digits)
-        header = (f"ply\nformat binary_little_endian 1.0\ncomment rigless frame {start_frame + k} "
-                  f"at {fps:g} fps\nelement vertex {len(V)}\nproperty float x\nproperty float y\n"
-                  f"property float z\nelement face {len(F)}\nproperty list uchar int vertex_indices\n"
-                  "end_header\n")
-        out.write_bytes(header.encode("ascii") + V.astype("<f4").tobytes() + face_block.tobytes())
+        out.write_bytes(ply_bytes(V, F, vertex_normals(V, F), comment=f"rigless frame {start_frame + k} at {fps:g} fps"))
         written.append(out)
     return written
-
-
-def _text(rows, fmt):
-    buffer = io.StringIO()
-    np.savetxt(buffer, rows, fmt=fmt)
-    return buffer.getvalue()
