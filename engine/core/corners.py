@@ -14,18 +14,18 @@ FALLBACK_NORMAL = (0.0, 1.0, 0.0)
 
 
 def vertex_normals(V, F):
-    """Area-weighted unit vertex normals of one frame or of every frame at once.
+    """Area-weighted unit vertex normals of one frame.
 
     Parameters
     ----------
-    V : (n,3) or (N,n,3) array_like of float
-        Positions of one frame, or of ``N`` frames of the same mesh.
+    V : (n,3) array_like of float
+        Positions.
     F : (m,3) array_like of int
         Triangles.
 
     Returns
     -------
-    (n,3) or (N,n,3) numpy.ndarray of float64
+    (n,3) numpy.ndarray of float64
         Unit normals, the sum of the adjacent faces' normals weighted by their areas. A vertex
         without such a face (unreferenced, or only degenerate faces) gets
         :data:`FALLBACK_NORMAL`, so every normal has unit length.
@@ -37,12 +37,12 @@ def vertex_normals(V, F):
     """
     V = np.asarray(V, dtype=np.float64)
     F = np.asarray(F, dtype=np.int64)
-    a, b, c = (V[..., F[:, k], :] for k in range(3))
-    face = np.moveaxis(np.cross(b - a, c - a), -2, 0)  # (m,...,3), length twice the area
-    n, m = V.shape[-2], len(F)
-    incidence = sp.csr_matrix((np.ones(3 * m), (F.ravel(), np.repeat(np.arange(m), 3))), shape=(n, m))
-    summed = np.moveaxis((incidence @ face.reshape(m, -1)).reshape((n,) + face.shape[1:]), 0, -2)
-    length = np.linalg.norm(summed, axis=-1, keepdims=True)
+    a, b, c = (V[F[:, k]] for k in range(3))
+    face = np.cross(b - a, c - a)  # length twice the area
+    incidence = sp.csr_matrix((np.ones(F.size), (F.ravel(), np.repeat(np.arange(len(F)), 3))),
+                              shape=(len(V), len(F)))
+    summed = incidence @ face
+    length = np.linalg.norm(summed, axis=1, keepdims=True)
     return np.where(length > 0, summed / np.where(length > 0, length, 1.0), FALLBACK_NORMAL)
 
 

@@ -127,7 +127,8 @@ class Mesh:
         positions = self.vertices if vertices is None else np.asarray(vertices)
         if Path(path).suffix.lower() == ".obj":
             normals = self.corner_normals if vertices is None else None
-            Path(path).write_text(meshio.obj_text(positions, self.faces, self.uv, normals, comment="rigless mesh"))
+            Path(path).write_text("# rigless mesh\n" + meshio.obj_points(positions)
+                                  + meshio.obj_corners(self.faces, self.uv, normals))
             return
         import trimesh
 

@@ -73,42 +73,46 @@ def read(path):
     return MeshFile(vertices, faces, uv, normals, welded)
 
 
-def obj_text(V, F, uv=None, normals=None, comment=""):
-    """A Wavefront OBJ as text: ``v``, optional ``vt`` and ``vn``, and ``f v/vt/vn`` faces.
+def obj_points(V, normals=None):
+    """The ``v`` lines of a Wavefront OBJ, and ``vn`` lines of per-vertex ``normals`` ``(n,3)``.
+
+    Numbers round-trip exactly: 9 significant digits for float32 arrays, 17 for others.
+    """
+    return _exact_text("v", V) + ("" if normals is None else _exact_text("vn", normals))
+
+
+def obj_corners(F, uv=None, normals=None, vertex_normals=False):
+    """The ``vt`` (and ``vn``) lines and the ``f v/vt/vn`` faces of a Wavefront OBJ.
 
     Parameters
     ----------
-    V : (n,3) array_like of float
     F : (m,3) array_like of int
     uv : (m,3,2) array_like of float, optional
-        Texture coordinates per face corner.
-    normals : (n,3) or (m,3,3) array_like of float, optional
-        Normals per vertex or per face corner.
-    comment : str
-        A first line, after ``#``.
+        Texture coordinates per face corner; each distinct one is written once.
+    normals : (m,3,3) array_like of float, optional
+        Normals per face corner; each distinct one is written once.
+    vertex_normals : bool
+        Instead of ``normals``: each corner's normal is its vertex's, written by
+        :func:`obj_points` (``vn`` number = ``v`` number).
 
     Returns
     -------
     str
-        Numbers round-trip exactly: 9 significant digits for float32 arrays, 17 for others.
-        Each distinct UV and corner normal is written once.
+        To follow :func:`obj_points`; faces are ``f v/vt/vn``, ``f v//vn``, ``f v/vt`` or ``f v``.
     """
     F = np.asarray(F, dtype=np.int64)
-    columns, blocks = [F + 1], [_exact_text("v", V)]
-    if uv is not None:
-        uv = np.asarray(uv)
-        values, ids = np.unique(uv.reshape(-1, 2), axis=0, return_inverse=True)
-        blocks.append(_exact_text("vt", values))
-        columns.append(ids.reshape(F.shape) + 1)
-    if normals is not None:
-        normals = np.asarray(normals)
-        values, ids = ((normals, F) if normals.ndim == 2 else
-                       np.unique(normals.reshape(-1, 3), axis=0, return_inverse=True))
-        blocks.append(_exact_text("vn", values))
-        columns.append(np.reshape(ids, F.shape) + 1)
-    corner = "%d//%d" if normals is not None and uv is None else "/".join(["%d"] * len(columns))
-    faces = _text(np.stack(columns, axis=2).reshape(len(F), -1), "f " + " ".join([corner] * 3))
-    return f"# {comment}\n" + "".join(blocks) + faces
+    columns, blocks = [F + 1], []
+    for keyword, values in (("vt", uv), ("vn", normals)):
+        if values is not None:
+            values = np.asarray(values)
+            distinct, ids = np.unique(values.reshape(-1, values.shape[-1]), axis=0, return_inverse=True)
+            blocks.append(_exact_text(keyword, distinct))
+            columns.append(ids.reshape(F.shape) + 1)
+    if vertex_normals:
+        columns.append(F + 1)
+    with_normals = vertex_normals or normals is not None
+    corner = "%d//%d" if with_normals and uv is None else "/".join(["%d"] * len(columns))
+    return "".join(blocks) + _text(np.stack(columns, axis=2).reshape(len(F), -1), "f " + " ".join([corner] * 3))
 
 
 def ply_bytes(V, F, normals=None, comment=""):

@@ -10,12 +10,12 @@ a child node of one ``<name>`` node, and only one chunk is shown at a time:
   (``POSITION`` and ``NORMAL``), and its weights animation is one-hot at its own key times;
 * consecutive chunks share one frame (chunk ``c`` holds frames ``c(K-1) .. c(K-1)+K-1``), so
   the interpolation from a chunk's last-but-one frame to the next chunk's first stays inside
-  one mesh;
+  one mesh; the shared frame's target is one accessor pair, referenced by both chunks;
 * a ``STEP`` animation of each chunk node's ``scale`` (1 while it plays, 0 otherwise) switches
   chunks at their shared frame. Without animation only chunk 0 shows (frame 0).
 
-The size is therefore linear in the frame count: ``N + N/(K-1)`` targets and ``N K``
-weights. At most two weights are non-zero at any time (one with ``"STEP"``), so players that
+The size is therefore linear in the frame count: ``N`` targets (a ``POSITION`` and a
+``NORMAL`` displacement per vertex each) and about ``N K`` weights. At most two weights are non-zero at any time (one with ``"STEP"``), so players that
 apply only a few targets at once (three.js without morph textures: 8, 4 with normals) play it
 too. Morph targets, node ``scale`` and ``weights`` animations are core glTF 2.0: three.js,
 Blender and the Khronos validator read them.
@@ -84,12 +84,12 @@ def export_gltf(path, faces, frames_vertices, fps, start_frame=START_FRAME, uv=N
         raise ExportError(f"targets_per_node must be an integer of at least 2, got {targets_per_node!r}",
                           code="export_bad_option")
     name = name or MESH_NAME
-    played = np.concatenate([frames, frames[:1]]) if loop else frames
+    shown = np.arange(len(frames) + bool(loop)) % len(frames)  # the frame at each key time
+    times = np.arange(len(shown)) / fps
     ids, split_faces, texcoords = (split_corners(F, uv) if uv is not None else
                                    (np.arange(frames.shape[1]), F, []))
-    positions = played[:, ids]
-    normals = vertex_normals(played, F)[:, ids]
-    times = np.arange(len(played)) / fps
+    positions = frames[:, ids]
+    normals = np.stack([vertex_normals(V, F)[ids] for V in frames])
 
     blob = _Blob(gl)
     base = gl.Attributes(POSITION=blob.add(positions[0], gl.ARRAY_BUFFER, bounds=True),
@@ -98,7 +98,11 @@ def export_gltf(path, faces, frames_vertices, fps, start_frame=START_FRAME, uv=N
         st = texcoords[0]
         base.TEXCOORD_0 = blob.add(np.column_stack([st[:, 0], 1.0 - st[:, 1]]), gl.ARRAY_BUFFER)
     indices = blob.add(split_faces.astype(np.uint32).ravel(), gl.ELEMENT_ARRAY_BUFFER)
-    chunks = _chunks(len(played), targets_per_node - 1)
+    # one target per frame, referenced by every chunk that shows the frame (a chunk's last
+    # frame is the next one's first; a loop ends on frame 0 again)
+    targets = [gl.Attributes(POSITION=blob.add(P - positions[0], gl.ARRAY_BUFFER, bounds=True),
+                             NORMAL=blob.add(N - normals[0], gl.ARRAY_BUFFER)) for P, N in zip(positions, normals)]
+    chunks = _chunks(len(shown), targets_per_node - 1)
     # a plain grey material: players show the same surface, and readers keep TEXCOORD_0 (trimesh
     # reads UVs of primitives with a material only)
     material = gl.Material(name=name, pbrMetallicRoughness=gl.PbrMetallicRoughness(
@@ -107,14 +111,12 @@ def export_gltf(path, faces, frames_vertices, fps, start_frame=START_FRAME, uv=N
                    nodes=[gl.Node(name=name, children=list(range(1, len(chunks) + 1)))])
     samplers, channels = [], []
     for c, J in enumerate(chunks):
-        targets = [gl.Attributes(POSITION=blob.add(positions[j] - positions[0], gl.ARRAY_BUFFER, bounds=True),
-                                 NORMAL=blob.add(normals[j] - normals[0], gl.ARRAY_BUFFER)) for j in J]
-        primitive = gl.Primitive(attributes=base, indices=indices, targets=targets, material=0)
+        primitive = gl.Primitive(attributes=base, indices=indices, targets=[targets[j] for j in shown[J]], material=0)
         doc.meshes.append(gl.Mesh(primitives=[primitive], weights=[0.0] * len(J), name=f"{name}_{c}",
-                                  extras={"targetNames": [f"frame_{start_frame + j}" for j in J]}))
+                                  extras={"targetNames": [f"frame_{start_frame + j}" for j in shown[J]]}))
         doc.nodes.append(gl.Node(mesh=c, name=f"{name}_{c}", scale=[1.0 if c == 0 else 0.0] * 3))
         animated = (("weights", interpolation, times[J], np.eye(len(J)).ravel()),
-                    ("scale", "STEP", *_shown(times, J, first=c == 0, last=c == len(chunks) - 1)))
+                    ("scale", "STEP", *_visibility(times, J, first=c == 0, last=c == len(chunks) - 1)))
         for target, mode, key_times, values in animated:
             samplers.append(gl.AnimationSampler(input=blob.add(key_times, bounds=True), output=blob.add(values),
                                                 interpolation=mode))
@@ -131,12 +133,12 @@ def export_gltf(path, faces, frames_vertices, fps, start_frame=START_FRAME, uv=N
 
 
 def _chunks(count, stride):
-    """Frame ids of each chunk: ``stride + 1`` consecutive frames, consecutive chunks sharing one."""
+    """Key ids of each chunk: ``stride + 1`` consecutive keys, consecutive chunks sharing one."""
     starts = range(0, max(count - 1, 1), stride)
     return [np.arange(s, min(s + stride, count - 1) + 1) for s in starts]
 
 
-def _shown(times, J, first, last):
+def _visibility(times, J, first, last):
     """``(key times (k,), scales (k,3))`` of a chunk's ``STEP`` visibility: scale 1 from its first
     frame until its last (the next chunk's first), 0 before and after."""
     keys = ([(0.0, 0.0)] if not first else []) + [(times[J[0]], 1.0)] + ([(times[J[-1]], 0.0)] if not last else [])

@@ -4,7 +4,7 @@ import numpy as np
 
 from engine.core.corners import vertex_normals
 from engine.core.export.common import START_FRAME, checked_frames, checked_uv, frame_path
-from engine.core.meshio import obj_text, ply_bytes
+from engine.core.meshio import obj_corners, obj_points, ply_bytes
 
 
 def export_obj_sequence(path, faces, frames_vertices, fps, start_frame=START_FRAME, digits=4, uv=None,
@@ -35,11 +35,12 @@ def export_obj_sequence(path, faces, frames_vertices, fps, start_frame=START_FRA
     """
     F, frames, fps = checked_frames(faces, frames_vertices, fps)
     uv = checked_uv(uv, F)
+    corners = obj_corners(F, uv, vertex_normals=True)  # the same in every frame
     written = []
     for k, V in enumerate(frames):
         out = frame_path(path, start_frame + k, digits)
-        out.write_text(obj_text(V.astype(np.float32), F, uv, vertex_normals(V, F).astype(np.float32),
-                                comment=f"rigless frame {start_frame + k} at {fps:g} fps"))
+        points = obj_points(V.astype(np.float32), vertex_normals(V, F).astype(np.float32))
+        out.write_text(f"# rigless frame {start_frame + k} at {fps:g} fps\n" + points + corners)
         written.append(out)
     return written
 
