@@ -13,6 +13,9 @@ from engine.core.shapes import tube
 from tests.core import gltfplay
 from tests.helpers import SHARED_MESHES
 
+#: Run by Blender's Python, not importable here (doctest collection would try).
+collect_ignore = ["blender_gltf_play.py"]
+
 
 @pytest.fixture(scope="module")
 def limb():
@@ -52,3 +55,15 @@ def fingers(hand):
 def gltf_validator():
     """The Khronos glTF validator, ``issues(path) -> dict`` (see ``tests/core/gltfplay.py``)."""
     return gltfplay.validator()
+
+
+@pytest.fixture(scope="session")
+def three_player():
+    """three.js playing a glTF in node, ``play(path, times) -> [...]`` (see ``tests/core/gltfplay.py``)."""
+    return gltfplay.three_player()
+
+
+@pytest.fixture(scope="session")
+def blender_player():
+    """Blender importing and playing a glTF, ``play(path, frames) -> [...]`` (see ``tests/core/gltfplay.py``)."""
+    return gltfplay.blender_player()

@@ -1,6 +1,6 @@
-"""A small glTF player for the export tests: numpy accessors, the animation sampled at a time as a
-viewer samples it (glTF 2.0 spec: STEP/LINEAR samplers, clamped outside their keys), and the
-Khronos glTF validator installed with npm into ``out/`` (git ignores it)."""
+"""glTF players for the export tests: our own (numpy accessors, the animation sampled at a time as
+the glTF 2.0 spec says: STEP/LINEAR samplers, clamped outside their keys), three.js's, and the
+Khronos glTF validator; the npm packages install into ``out/`` (git ignores it)."""
 
 import base64
 import json
@@ -14,7 +14,7 @@ import pytest
 from tests.helpers import REPO
 
 VALIDATOR = "gltf-validator@2.0.0-dev.3.10"
-VALIDATOR_DIR = REPO / "out" / "gltf-validator"
+THREE = "three@0.187.0"
 
 
 class Played:
@@ -74,22 +74,57 @@ class Played:
         return P, N / np.linalg.norm(N, axis=1, keepdims=True)
 
 
+def npm_package(spec):
+    """``(node, folder)``: ``spec`` (``name@version``) installed with npm into ``out/<name>`` on first
+    use (git ignores ``out/``); skips the test when node or npm is missing."""
+    node, npm = shutil.which("node"), shutil.which("npm")
+    if not (node and npm):
+        pytest.skip(f"{spec} needs node and npm on PATH")
+    name = spec.rsplit("@", 1)[0]
+    folder = REPO / "out" / name
+    if not (folder / "node_modules" / name).is_dir():
+        done = subprocess.run([npm, "install", "--prefix", str(folder), "--no-audit", "--no-fund", "--no-save", spec],
+                              capture_output=True, text=True, timeout=300)
+        assert done.returncode == 0, f"npm install {spec} failed: {done.stderr[-2000:]}"
+    return node, folder
+
+
+def output(*command):
+    """What ``command`` prints; it must succeed."""
+    done = subprocess.run([str(a) for a in command], capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-2000:]
+    return done.stdout
+
+
+def played(text):
+    """The JSON a player script prints after ``PLAYED ``."""
+    (line,) = [x for x in text.splitlines() if x.startswith("PLAYED ")]
+    return json.loads(line[len("PLAYED "):])
+
+
 def validator():
     """``issues(path) -> dict`` of the Khronos glTF validator (``numErrors``, ``numWarnings``,
     ``messages``), installed on first use; skips the test when node or npm is missing."""
-    node, npm = shutil.which("node"), shutil.which("npm")
-    if not (node and npm):
-        pytest.skip("the Khronos glTF validator needs node and npm on PATH")
-    if not (VALIDATOR_DIR / "node_modules" / "gltf-validator").is_dir():
-        done = subprocess.run([npm, "install", "--prefix", str(VALIDATOR_DIR), "--no-audit", "--no-fund",
-                               "--no-save", VALIDATOR], capture_output=True, text=True, timeout=300)
-        assert done.returncode == 0, f"npm install {VALIDATOR} failed: {done.stderr[-2000:]}"
+    node, folder = npm_package(VALIDATOR)
     script = Path(__file__).with_name("gltf_validate.js")
+    return lambda path: json.loads(output(node, script, folder, path))
 
-    def issues(path):
-        done = subprocess.run([node, str(script), str(VALIDATOR_DIR), str(path)], capture_output=True, text=True,
-                              timeout=300)
-        assert done.returncode == 0, done.stderr
-        return json.loads(done.stdout)
 
-    return issues
+def three_player():
+    """``play(path, times (s)) -> [{"time", "shown", "positions"}]``: three.js's GLTFLoader and
+    AnimationMixer in node (``tests/core/three_gltf_play.mjs``); skips without node or npm."""
+    node, folder = npm_package(THREE)
+    script = Path(__file__).with_name("three_gltf_play.mjs")
+
+    return lambda path, times: played(output(node, script, folder, path, *times))["frames"]
+
+
+def blender_player():
+    """``play(path, frames) -> [{"frame", "shown", "positions"}]``: Blender's glTF importer, in the
+    Blender environment ``.venv-blender`` (tests/clients/test_blender.py); skips when it is missing.
+    Blender maps glTF time 0 to its frame 0 and turns Y up into Z up."""
+    python = REPO / ".venv-blender" / "bin" / "python"
+    if not python.exists():
+        pytest.skip(f"no Blender Python at {python} (scripts/blender-venv.sh makes it)")
+    script = Path(__file__).with_name("blender_gltf_play.py")
+    return lambda path, frames: played(output(python, script, path, *frames))["frames"]

@@ -1,5 +1,6 @@
-"""The glTF writer, played back by a small independent player (tests/core/gltfplay.py) and checked
-by the Khronos glTF validator: frames, blends, loops, normals, UVs, chunk layout, size."""
+"""The glTF writer, played back by a small independent player (tests/core/gltfplay.py), by three.js
+and by Blender, and checked by the Khronos glTF validator: frames, blends, loops, normals, UVs,
+chunk layout, size."""
 
 import numpy as np
 import pytest
@@ -10,6 +11,8 @@ from engine.core.export import START_FRAME, export
 from engine.core.export.gltf import export_gltf
 from engine.core.mesh import Mesh
 from engine.errors import ExportError
+from scipy.spatial import cKDTree
+
 from tests.core.gltfplay import Played
 from tests.helpers import shared_mesh_path
 
@@ -163,3 +166,42 @@ def test_a_single_frame_is_a_valid_still(tmp_path, ball, gltf_validator):
     np.testing.assert_allclose(Played(path).pose(0.0)[0], frames[0], atol=1e-7)
     issues = gltf_validator(path)
     assert (issues["numErrors"], issues["numWarnings"]) == (0, 0), issues["messages"]
+
+
+@pytest.fixture(scope="module")
+def looped(tmp_path_factory):
+    """A 20-frame looping clip in chunks of 4: ``(path, expected (21,n,3) positions per key)``."""
+    sphere = trimesh.creation.icosphere(subdivisions=2, radius=0.3)
+    V, F = np.asarray(sphere.vertices), np.asarray(sphere.faces, dtype=np.int64)
+    frames = wobble(V, 20)
+    (path,) = export_gltf(tmp_path_factory.mktemp("looped") / "walk.glb", F, frames, FPS, loop=True,
+                          targets_per_node=4)
+    return path, np.concatenate([frames, frames[:1]])
+
+
+def assert_plays(results, expected, to_file=lambda P: P):
+    """Each player result shows one chunk whose positions match ``expected`` (in any vertex order)."""
+    for result, positions in zip(results, expected, strict=True):
+        assert result["shown"] == 1, f"{result['shown']} chunks shown at {result}"
+        assert len(result["positions"]) == len(positions)
+        distance, _ = cKDTree(to_file(positions)).query(np.asarray(result["positions"]))
+        assert distance.max() < 1e-5
+
+
+def test_three_js_plays_every_frame_the_blends_and_the_loop_back(looped, three_player):
+    path, keys = looped
+    halves = 0.5 * (keys[:-1] + keys[1:])
+    times = [at(k) for k in range(len(keys) - 1)] + [(k + 0.5) / FPS for k in range(len(halves))]
+    # three.js wraps a looping clip at its duration, so time N/fps is frame 0 again
+    assert_plays(three_player(path, times), np.concatenate([keys[:-1], halves]))
+
+
+def test_blender_imports_and_plays_every_frame_the_blends_and_the_loop_back(looped, blender_player):
+    path, keys = looped
+    frames = list(range(len(keys))) + [k + 0.5 for k in range(len(keys) - 1)]
+    assert_plays(blender_player(path, frames), np.concatenate([keys, 0.5 * (keys[:-1] + keys[1:])]), z_up)
+
+
+def z_up(P):
+    """glTF's Y-up positions ``(n,3)`` as Blender's Z-up ones."""
+    return np.c_[P[:, 0], -P[:, 2], P[:, 1]]
