@@ -114,7 +114,8 @@ def test_start_frame_is_recorded_and_names_the_targets(tmp_path, ball):
     mesh = played.doc.meshes[0]
     assert mesh.extras["targetNames"] == ["frame_1", "frame_2", "frame_3"]
     played = Played(export_gltf(tmp_path / "b.glb", F, frames[:3], FPS, start_frame=101)[0])
-    assert played.animation.extras["start_frame"] == 101 and played.doc.meshes[0].extras["targetNames"][0] == "frame_101"
+    assert played.animation.extras["start_frame"] == 101
+    assert played.doc.meshes[0].extras["targetNames"][0] == "frame_101"
 
 
 def test_the_file_grows_linearly_with_the_frame_count(tmp_path, ball):

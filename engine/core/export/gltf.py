@@ -1,4 +1,4 @@
-"""glTF 2.0 (``.glb`` / ``.gltf``): frames as morph targets, a few per node, with normals and UVs (needs ``pygltflib``).
+"""glTF 2.0 (``.glb`` / ``.gltf``): frames as morph targets, a few per node, normals, UVs (needs ``pygltflib``).
 
 A morph target per frame on one mesh needs an ``N x N`` weights animation (one weight per
 target per key), so the file grew with the square of the frame count. Here the frames are
@@ -15,10 +15,11 @@ a child node of one ``<name>`` node, and only one chunk is shown at a time:
   chunks at their shared frame. Without animation only chunk 0 shows (frame 0).
 
 The size is therefore linear in the frame count: ``N`` targets (a ``POSITION`` and a
-``NORMAL`` displacement per vertex each) and about ``N K`` weights. At most two weights are non-zero at any time (one with ``"STEP"``), so players that
-apply only a few targets at once (three.js without morph textures: 8, 4 with normals) play it
-too. Morph targets, node ``scale`` and ``weights`` animations are core glTF 2.0: three.js,
-Blender and the Khronos validator read them.
+``NORMAL`` displacement per vertex each) and about ``N K`` weights. At most two weights are
+non-zero at any time (one with ``"STEP"``), so players that apply only a few targets at once
+(three.js without morph textures: 8, 4 with normals) play it too. Morph targets, node
+``scale`` and ``weights`` animations are core glTF 2.0: three.js, Blender and the Khronos
+validator read them (tests/core/test_export_gltf.py plays the files in three.js and Blender).
 """
 
 from pathlib import Path
@@ -111,7 +112,8 @@ def export_gltf(path, faces, frames_vertices, fps, start_frame=START_FRAME, uv=N
                    nodes=[gl.Node(name=name, children=list(range(1, len(chunks) + 1)))])
     samplers, channels = [], []
     for c, J in enumerate(chunks):
-        primitive = gl.Primitive(attributes=base, indices=indices, targets=[targets[j] for j in shown[J]], material=0)
+        primitive = gl.Primitive(attributes=base, indices=indices, material=0,
+                                 targets=[targets[j] for j in shown[J]])
         doc.meshes.append(gl.Mesh(primitives=[primitive], weights=[0.0] * len(J), name=f"{name}_{c}",
                                   extras={"targetNames": [f"frame_{start_frame + j}" for j in shown[J]]}))
         doc.nodes.append(gl.Node(mesh=c, name=f"{name}_{c}", scale=[1.0 if c == 0 else 0.0] * 3))

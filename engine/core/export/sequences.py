@@ -60,6 +60,7 @@ def export_ply_sequence(path, faces, frames_vertices, fps, start_frame=START_FRA
     written = []
     for k, V in enumerate(frames):
         out = frame_path(path, start_frame + k, digits)
-        out.write_bytes(ply_bytes(V, F, vertex_normals(V, F), comment=f"rigless frame {start_frame + k} at {fps:g} fps"))
+        comment = f"rigless frame {start_frame + k} at {fps:g} fps"
+        out.write_bytes(ply_bytes(V, F, vertex_normals(V, F), comment=comment))
         written.append(out)
     return written

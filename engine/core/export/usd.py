@@ -1,4 +1,4 @@
-"""USD (``.usda`` / ``.usdc`` / ``.usd``): one mesh with time-sampled points and normals, and UVs (needs ``usd-core``)."""
+"""USD (``.usda`` / ``.usdc`` / ``.usd``): one mesh, time-sampled points and normals, UVs (needs ``usd-core``)."""
 
 from pathlib import Path
 
