@@ -69,6 +69,11 @@ class SelectionError(RiglessError, code="selection_invalid"):
     """A selection rule, camera, brush stroke or centre that cannot be used (``selection_*``, ``paint_*``)."""
 
 
+class RigError(RiglessError, code="rig_not_humanoid"):
+    """A mesh the humanoid rig cannot read: no upright pair of legs, no arms away from the body,
+    a bad axis or an empty handle (``rig_*`` codes)."""
+
+
 class ExportError(RiglessError, code="export_invalid"):
     """An animation that cannot be written: bad frames, faces, frame rate or format (``export_*``)."""
 

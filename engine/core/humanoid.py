@@ -1,0 +1,206 @@
+"""``rig.humanoid``: handles and walk poses for an upright humanoid mesh, proposed automatically.
+
+1. :func:`engine.core.bodyframe.detect_frame` finds up, front and left (or takes them given);
+2. :func:`engine.core.joints.detect_joints` places the joints from cross-sections;
+3. every vertex goes to its nearest bone segment (a straight line between two joints), which
+   splits the body into parts; each handle is the core of its part, a band along the bone
+   that stays clear of both joints, so the Laplacian bends the free zones between handles;
+4. :func:`engine.core.walkposes.walk_poses` sculpts the example poses a walk needs.
+
+The result is plain handles and poses: a starting point users can repaint, edit or extend.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from engine.core.bodyframe import detect_frame
+from engine.core.handles import Handle
+from engine.core.joints import SIDES, detect_joints
+from engine.core.poses import PoseLibrary
+from engine.core.sections import Slicer
+from engine.core.walkposes import walk_poses
+from engine.errors import RigError
+
+#: Bone segments per part, as joint-name pairs (``{s}`` is the side).
+_MID_BONES = {"pelvis": [("pelvis", "spine"), ("left_hip", "right_hip")],
+              "chest": [("spine", "chest"), ("chest", "neck"), ("chest", "left_shoulder"),
+                        ("chest", "right_shoulder")],
+              "head": [("neck", "head_top")]}
+_LIMB_BONES = {"thigh": [("hip", "knee")], "shin": [("knee", "ankle")],
+               "foot": [("ankle", "toe"), ("heel", "toe")],
+               "upper_arm": [("shoulder", "elbow")], "forearm": [("elbow", "wrist")],
+               "hand": [("wrist", "fingertip")]}
+#: Limb handles: ``part -> (rotation centre, band of the bone parameter or None, clearance)``.
+#: The handle keeps the part's vertices whose parameter along its first bone (0 at the
+#: centre joint, 1 at the next) is inside the band, and whose distance from the centre
+#: joint is at least ``clearance`` (a fraction of the height).
+_LIMB_HANDLES = {"thigh": ("hip", (0.25, 0.72), 0.0), "shin": ("knee", (0.28, 0.80), 0.0),
+                 "foot": ("ankle", None, 0.04), "upper_arm": ("shoulder", (0.32, 0.75), 0.0),
+                 "forearm": ("elbow", (0.25, 0.80), 0.0), "hand": ("wrist", None, 0.025)}
+#: Trunk handles: ``part -> (rotation centre, joints to keep clear of, (joint, min offset),
+#: (joint, max offset))``: the part's vertices at least :data:`TRUNK_CLEARANCE` from those
+#: joints and whose height lies between the two joints' heights plus the offsets
+#: (fractions of the height; ``None`` for no bound).
+_TRUNK_HANDLES = {"pelvis": ("pelvis", ("left_hip", "right_hip"), ("pelvis", 0.01), ("spine", -0.04)),
+                  "chest": ("spine", ("left_shoulder", "right_shoulder"), ("spine", 0.04), ("neck", -0.04)),
+                  "head": ("neck", (), ("neck", 0.03), None)}
+TRUNK_CLEARANCE = 0.06
+#: How much lower than at rest a walk carries the body, fraction of the leg (``walk_options``).
+CROUCH = 0.015
+
+
+@dataclass
+class HumanoidRig:
+    """A proposed humanoid rig.
+
+    Attributes
+    ----------
+    frame : engine.core.bodyframe.BodyFrame
+    joints : dict of str to (3,) float64 array
+        Rest joints, mesh units (see :func:`engine.core.joints.detect_joints`).
+    parts : dict of str to (k,) int64 array
+        Body part -> vertex ids; the parts partition the vertices.
+    handles : list of engine.core.handles.Handle
+        ``pelvis``, ``chest``, ``head`` and per side ``{side}_{thigh,shin,foot,upper_arm,
+        forearm,hand}``, centres at their proximal joints; disjoint.
+    poses : list of dict
+        Example poses in the API step format (:func:`engine.core.walkposes.walk_poses`).
+    hold : dict of str to float
+        Pose weights a walk should hold throughout (``{"arms_down": 1.0}`` or ``{}``).
+    """
+
+    frame: object
+    joints: dict
+    parts: dict
+    handles: list
+    poses: list
+    hold: dict
+
+    def library(self, centers=None):
+        """The poses as a :class:`~engine.core.poses.PoseLibrary` (default centres: the handles')."""
+        centers = centers or {h.name: h.center for h in self.handles}
+        return PoseLibrary.from_steps(self.poses, centers)
+
+    @property
+    def leg_length(self):
+        """Mean hip-to-ankle distance, mesh units: the leg a level foot swings on."""
+        return float(np.mean([np.linalg.norm(self.joints[f"{s}_hip"] - self.joints[f"{s}_ankle"]) for s in SIDES]))
+
+    def walk_options(self):
+        """Keyword arguments for :func:`engine.core.gait.walk` in pose mode (add ``library``).
+
+        The body is carried :data:`CROUCH` of :attr:`leg_length` lower than at rest, so the
+        planted knee never straightens (it keeps 10 to 20 degrees, as in human stance).
+        """
+        return {"left_foot": "left_foot", "right_foot": "right_foot", "root": "pelvis",
+                "up": self.frame.up.tolist(), "direction": self.frame.front.tolist(),
+                "joints": self.joints, "hold": dict(self.hold), "mode": "pose",
+                "leg_length": self.leg_length, "crouch": CROUCH * self.leg_length}
+
+    def to_dict(self):
+        """Plain data for the protocol: axes, joints, handles and poses."""
+        return {"up": self.frame.up.tolist(), "front": self.frame.front.tolist(),
+                "left": self.frame.left.tolist(), "height": self.frame.height,
+                "joints": {k: v.tolist() for k, v in self.joints.items()},
+                "handles": [h.to_dict() for h in self.handles], "poses": self.poses, "hold": self.hold}
+
+
+def rig_humanoid(mesh, up=None, front=None, amplitudes=None):
+    """Propose handles, joints and walk poses for an upright humanoid.
+
+    Parameters
+    ----------
+    mesh : engine.core.mesh.Mesh
+        A closed humanoid standing upright, arms away from the body (T- or A-pose), in any
+        unit and orientation.
+    up, front : (3,) array_like, optional
+        The character's up axis and facing direction; detected when omitted.
+    amplitudes : dict, optional
+        Pose amplitudes in degrees (see :data:`engine.core.walkposes.AMPLITUDES`).
+
+    Returns
+    -------
+    HumanoidRig
+
+    Raises
+    ------
+    engine.errors.RigError
+        ``rig_not_humanoid``, ``rig_no_arms``, ``rig_bad_axis`` (see :mod:`engine.core.bodyframe`
+        and :mod:`engine.core.joints`), or ``rig_empty_handle`` if a handle would get no vertex.
+    """
+    slicer = Slicer(mesh.vertices, mesh.faces)
+    frame = detect_frame(slicer, up, front)
+    joints = detect_joints(slicer, frame)
+    parts, params = segment(mesh.vertices, joints)
+    handles = propose_handles(mesh.vertices, joints, parts, params, frame)
+    poses, hold = walk_poses(joints, frame, amplitudes)
+    return HumanoidRig(frame, joints, parts, handles, poses, hold)
+
+
+def _bones():
+    """``[(part, joint a, joint b)]`` of every bone segment, midline first."""
+    out = [(part, a, b) for part, bones in _MID_BONES.items() for a, b in bones]
+    for side in SIDES:
+        out += [(f"{side}_{part}", f"{side}_{a}", f"{side}_{b}")
+                for part, bones in _LIMB_BONES.items() for a, b in bones]
+    return out
+
+
+def segment(V, joints):
+    """Split the vertices by nearest bone segment.
+
+    Returns
+    -------
+    parts : dict of str to (k,) int64 array
+        Part -> vertex ids.
+    params : dict of str to (k,) float array
+        Per part, each of its vertices' parameter along the part's first bone (0 at its first
+        joint, 1 at its second).
+    """
+    bones = _bones()
+    A = np.array([joints[a] for _, a, _ in bones])
+    B = np.array([joints[b] for _, _, b in bones])
+    AB = B - A
+    t = np.einsum("nbk,bk->nb", V[:, None, :] - A[None], AB) / np.einsum("bk,bk->b", AB, AB)
+    closest = A[None] + np.clip(t, 0, 1)[..., None] * AB[None]
+    nearest = np.argmin(np.linalg.norm(V[:, None, :] - closest, axis=2), axis=1)
+    names = list(dict.fromkeys(part for part, _, _ in bones))
+    first = {part: next(i for i, (p, _, _) in enumerate(bones) if p == part) for part in names}
+    label = np.array([names.index(part) for part, _, _ in bones])[nearest]
+    parts = {part: np.flatnonzero(label == k) for k, part in enumerate(names)}
+    params = {part: t[parts[part], first[part]] for part in names}
+    return parts, params
+
+
+def propose_handles(V, joints, parts, params, frame):
+    """Handles as part cores clear of the joints (see :data:`_TRUNK_HANDLES`, :data:`_LIMB_HANDLES`)."""
+    height = frame.height
+    h = V @ frame.up
+    handles = []
+    for part, (centre, avoid, low, high) in _TRUNK_HANDLES.items():
+        ids = parts[part]
+        keep = np.ones(len(ids), dtype=bool)
+        for j in avoid:
+            keep &= np.linalg.norm(V[ids] - joints[j], axis=1) >= TRUNK_CLEARANCE * height
+        if low is not None:
+            keep &= h[ids] >= joints[low[0]] @ frame.up + low[1] * height
+        if high is not None:
+            keep &= h[ids] <= joints[high[0]] @ frame.up + high[1] * height
+        handles.append(_handle(part, ids[keep], joints[centre]))
+    for side in SIDES:
+        for part, (centre, band, clearance) in _LIMB_HANDLES.items():
+            name = f"{side}_{part}"
+            ids, t = parts[name], params[name]
+            keep = np.linalg.norm(V[ids] - joints[f"{side}_{centre}"], axis=1) >= clearance * height
+            if band is not None:
+                keep &= (t >= band[0]) & (t <= band[1])
+            handles.append(_handle(name, ids[keep], joints[f"{side}_{centre}"]))
+    return handles
+
+
+def _handle(name, ids, centre):
+    if not len(ids):
+        raise RigError(f"handle '{name}' would have no vertex: the body part is too small "
+                       "or a joint was misplaced", code="rig_empty_handle", handle=name)
+    return Handle(name, ids, center=centre)

@@ -1,0 +1,198 @@
+"""Joint positions of an upright humanoid from cross-sections: a skeleton approximation.
+
+Legs and trunk come from sections across the up axis: the legs are the two loops below the
+crotch (found to a fraction of a percent of the height by bisection), the neck the thinnest
+trunk section between the shoulders and the head. Each arm is sliced across its own axis,
+re-fitted to the section centroids, from the fingertip (the mesh's extreme point on that
+side) inwards: the shoulder is one arm radius inside the plane where the arm's section merges
+into the trunk's (the armpit), the wrist the thinnest section within 5 % of the arm's length
+of where proportions put it.
+
+Joint heights along the limbs use adult proportions (Winter, *Biomechanics and Motor Control
+of Human Movement*): ankle centre at 4.3 % of the height, knee at 52 % of the way from ankle
+to hip, elbow at 56 % of the way from shoulder to wrist, wrist 24.5 % of the arm's length
+from the fingertip; the hip centre sits 3 % of the
+height above the crotch, between the thigh sections' centroids just below it.
+"""
+
+import numpy as np
+
+from engine.core.bodyframe import SMALL_LOOP
+from engine.errors import RigError
+
+SIDES = {"left": 1.0, "right": -1.0}
+#: Adult proportions, as fractions of the height or of a limb (see the module docstring).
+ANKLE_HEIGHT = 0.043
+KNEE_ALONG = 0.52
+HIP_ABOVE_CROTCH = 0.03
+ELBOW_ALONG = 0.56
+HAND_ALONG = 0.245
+#: Trunk sections: loops within this fraction of the height of the midline.
+TRUNK_HALF_WIDTH = 0.15
+
+
+def detect_joints(slicer, frame):
+    """Joint positions of the humanoid in ``slicer`` standing in ``frame``.
+
+    Parameters
+    ----------
+    slicer : engine.core.sections.Slicer
+    frame : engine.core.bodyframe.BodyFrame
+
+    Returns
+    -------
+    dict of str to (3,) float64 array
+        Mesh-space points: ``pelvis`` (between the hips), ``spine``, ``chest``, ``neck``,
+        ``head_top``, and per side (``left_``/``right_``) ``hip``, ``knee``, ``ankle``,
+        ``heel``, ``toe``, ``shoulder``, ``elbow``, ``wrist``, ``fingertip``.
+
+    Raises
+    ------
+    engine.errors.RigError
+        ``rig_not_humanoid`` when the legs never merge into a trunk; ``rig_no_arms`` when an
+        arm's section never meets the trunk (arms fused to the body, or no arms).
+    """
+    legs = _Legs(slicer, frame)
+    joints = legs.joints()
+    H = frame.height
+    trunk = _Trunk(slicer, frame, legs.mid)
+    pelvis_h = float(frame.coords(joints["left_hip"])[0, 1] + frame.coords(joints["right_hip"])[0, 1]) / 2
+    joints["pelvis"] = 0.5 * (joints["left_hip"] + joints["right_hip"])
+    neck_h = trunk.thinnest(0.80 * H, 0.95 * H)
+    joints["neck"] = trunk.centre(neck_h)
+    joints["spine"] = trunk.centre(pelvis_h + 0.3 * (neck_h - pelvis_h))
+    joints["chest"] = trunk.centre(pelvis_h + 0.55 * (neck_h - pelvis_h))
+    q = frame.coords(slicer.V)
+    top = q[np.argmax(q[:, 1])]
+    joints["head_top"] = frame.point([legs.mid, top[1], frame.coords(joints["neck"])[0, 2]])
+    for side, sign in SIDES.items():
+        arm = _arm(slicer, frame, legs, sign, 0.3 * H)
+        joints.update({f"{side}_{k}": v for k, v in arm.items()})
+    return joints
+
+
+class _Legs:
+    """The leg sections: midline, crotch height and per-side leg centroids."""
+
+    def __init__(self, slicer, frame):
+        self.slicer, self.frame = slicer, frame
+        H = frame.height
+        self.mid = float(np.mean(self.loops(0.15 * H)[:, 0]))
+        levels = H * np.arange(0.1, 0.7, 0.005)
+        counts = np.array([len(self.loops(h, trunk_only=True)) for h in levels])
+        merged = np.flatnonzero(counts == 1)
+        if not len(merged) or (counts[:merged[0]] != 2).any():
+            raise RigError("the two legs never merge into one trunk section below 70% of the height",
+                           code="rig_not_humanoid")
+        lo, hi = levels[merged[0] - 1], levels[merged[0]]
+        for _ in range(10):
+            m = 0.5 * (lo + hi)
+            lo, hi = (m, hi) if len(self.loops(m, trunk_only=True)) == 2 else (lo, m)
+        self.crotch = 0.5 * (lo + hi)
+
+    def loops(self, h, trunk_only=False):
+        """Body coordinates ``(k,3)`` of the big loop centroids at height ``h`` (mesh units)."""
+        s = self.slicer.section(self.frame.up, self.frame.floor + h)
+        q = self.frame.coords(s.centroids[s.lengths >= SMALL_LOOP * self.frame.height])
+        if trunk_only:
+            q = q[np.abs(q[:, 0] - self.mid) < TRUNK_HALF_WIDTH * self.frame.height]
+        return q
+
+    def leg(self, sign, h):
+        """Body coordinates ``(3,)`` of the leg section on side ``sign`` at height ``h``."""
+        q = self.loops(h, trunk_only=True)
+        q = q[sign * (q[:, 0] - self.mid) > 0]
+        if not len(q):
+            raise RigError(f"no leg section at {h / self.frame.height:.0%} of the height",
+                           code="rig_not_humanoid")
+        return q[np.argmin(np.abs(q[:, 0] - self.mid))]
+
+    def joints(self):
+        H, f = self.frame.height, self.frame
+        q = f.coords(self.slicer.V)
+        out = {}
+        for side, sign in SIDES.items():
+            hip_h = self.crotch + HIP_ABOVE_CROTCH * H
+            ankle_h = ANKLE_HEIGHT * H
+            knee_h = ankle_h + KNEE_ALONG * (hip_h - ankle_h)
+            for name, h, sample in (("hip", hip_h, self.crotch - 0.03 * H), ("knee", knee_h, knee_h),
+                                    ("ankle", ankle_h, 0.08 * H)):
+                c = self.leg(sign, sample)
+                out[f"{side}_{name}"] = f.point([c[0], h, c[2]])
+            ankle = f.coords(out[f"{side}_ankle"])[0]
+            foot = q[(q[:, 1] < 0.06 * H) & (sign * (q[:, 0] - self.mid) > 0)]
+            out[f"{side}_toe"] = f.point(foot[np.argmax(foot[:, 2])] * (1, 0, 1) + (0, ankle[1] * 0.5, 0))
+            out[f"{side}_heel"] = f.point(foot[np.argmin(foot[:, 2])] * (1, 0, 1) + (0, ankle[1] * 0.5, 0))
+        return out
+
+
+class _Trunk:
+    """Sections of the trunk: the loop nearest the midline at a height."""
+
+    def __init__(self, slicer, frame, mid):
+        self.slicer, self.frame, self.mid = slicer, frame, mid
+
+    def loop(self, h):
+        s = self.slicer.section(self.frame.up, self.frame.floor + h)
+        big = s.lengths >= SMALL_LOOP * self.frame.height
+        q = self.frame.coords(s.centroids[big])
+        k = np.argmin(np.abs(q[:, 0] - self.mid))
+        return q[k], s.lengths[big][k]
+
+    def centre(self, h):
+        return self.frame.point(self.loop(h)[0] * (1, 0, 1) + (0, h, 0))
+
+    def thinnest(self, lo, hi):
+        levels = np.linspace(lo, hi, 31)
+        return float(levels[np.argmin([self.loop(h)[1] for h in levels])])
+
+
+def _arm(slicer, frame, legs, sign, above):
+    """Shoulder, elbow, wrist and fingertip of one arm (mesh-space points)."""
+    H = frame.height
+    q = frame.coords(slicer.V)
+    side = (sign * (q[:, 0] - legs.mid) > 0) & (q[:, 1] > above)
+    if not side.any():
+        raise RigError("no arm found above the knees", code="rig_no_arms")
+    tip = slicer.V[np.flatnonzero(side)[np.argmax(sign * q[side, 0])]]
+    guess = frame.point([legs.mid + sign * 0.11 * H, 0.81 * H, 0.0])
+    guess -= ((guess - tip) @ frame.front) * frame.front
+    axis = (tip - guess) / np.linalg.norm(tip - guess)
+    reach = np.linalg.norm(tip - guess)
+    s = reach * np.arange(0.02, 1.3, 0.01)
+    for _ in range(3):
+        centres, lengths, off = _along(slicer, tip, axis, s, H)
+        fit = (s > 0.3 * reach) & (s < 0.8 * reach) & ~off
+        c = centres[fit]
+        axis = np.linalg.svd(c - c.mean(axis=0), full_matrices=False)[2][0]
+        axis = axis if axis @ (tip - c.mean(axis=0)) > 0 else -axis
+        tip_line = c.mean(axis=0) + ((tip - c.mean(axis=0)) @ axis) * axis
+    base = np.median(lengths[(s > 0.3 * reach) & (s < 0.6 * reach)])
+    merged = np.flatnonzero((s > 0.5 * reach) & ((lengths > 1.8 * base) | off))
+    if not len(merged):
+        raise RigError("an arm's section never meets the trunk: are the arms away from the body?",
+                       code="rig_no_arms")
+    length = s[merged[0]] + base / (2 * np.pi)       # the joint is an arm radius inside the armpit
+    shoulder = tip_line - length * axis
+    distal = np.abs(s - HAND_ALONG * length) < 0.05 * length
+    k = np.flatnonzero(distal)[np.argmin(lengths[distal])]
+    wrist = centres[k]
+    elbow = shoulder + ELBOW_ALONG * (wrist - shoulder)
+    return {"shoulder": shoulder, "elbow": elbow, "wrist": wrist, "fingertip": tip}
+
+
+def _along(slicer, tip, axis, s, H):
+    """Sections across ``axis`` at distances ``s (k,)`` behind ``tip``: the loop nearest the
+    axis line in each, as ``(centroids (k,3), lengths (k,), off (k,) bool)``; ``off`` marks
+    sections whose nearest loop is more than 8 % of the height from the line (the trunk)."""
+    centres, lengths, off = [], [], []
+    for sec in slicer.sections(axis, tip @ axis - s):
+        keep = sec.lengths >= 0.01 * H
+        c, ln = sec.centroids[keep], sec.lengths[keep]
+        rel = c - tip
+        dist = np.linalg.norm(rel - np.outer(rel @ axis, axis), axis=1)
+        k = int(np.argmin(dist)) if len(dist) else None
+        centres.append(c[k] if k is not None else tip)
+        lengths.append(ln[k] if k is not None else 0.0)
+        off.append(k is None or dist[k] > 0.08 * H)
+    return np.array(centres), np.array(lengths), np.array(off)
