@@ -8,9 +8,13 @@ Each frame, every constraint has a target. Two ways to reach it:
   the handle transforms and the deformer deforms. An optional root map (the body's travel
   along its path) is applied on top of every handle; targets are taken into its frame.
 - ``mode="direct"``: each constrained handle follows its target rigidly (translation plus
-  an optional orientation); an optional root handle follows the root map; every other
-  handle stays at rest and the surface in between follows by Laplacian editing. Needs no
-  example poses.
+  an optional orientation); the *riders* (for a walk: every driven handle but the feet)
+  follow the root map; every other handle stays at rest and the surface in between follows
+  by Laplacian editing. Needs no example poses.
+
+Poses can be *held* (fixed weights through the clip, e.g. arms lowered from a T-pose): they
+are left out of the search and blended last in the order, so they act first on the rest
+shape and every searched pose acts on top of them.
 """
 
 from dataclasses import dataclass, field
@@ -19,6 +23,7 @@ import numpy as np
 
 from engine.errors import ArgumentError, Cancelled
 from engine.core.paths import Path
+from engine.core.poses import PoseLibrary
 from engine.core.posespace import DEFAULT_ENERGY, Constraint, DragSearch
 
 MODES = ("pose", "direct")
@@ -26,6 +31,32 @@ MODES = ("pose", "direct")
 DEFAULT_FPS = 24.0
 #: Per-frame energy in pose mode: term (2) as for dragging, plus term (4) for continuity.
 ANIMATION_ENERGY = {**DEFAULT_ENERGY, "last": 1e-3}
+
+
+@dataclass(frozen=True)
+class SearchSettings:
+    """How pose mode searches the weights of each frame.
+
+    Attributes
+    ----------
+    energy : dict
+        Drag-search energy terms (see :class:`engine.core.posespace.DragSearch`).
+    bounds : (float, float)
+        Weights are searched within these (negative weights bend a pose the other way).
+    passes : int
+        Coordinate passes per frame; a cold start (the first frame) gets ten times as many.
+    step : float
+        First step of the weight line search.
+    library_order : bool
+        Blend in library order from the first frame on (parent poses before child poses, as
+        eq. (4)'s product is not commutative) rather than the order the first search picks.
+    """
+
+    energy: dict = field(default_factory=lambda: dict(ANIMATION_ENERGY))
+    bounds: tuple = (-1.0, 2.0)
+    passes: int = 8
+    step: float = 0.5
+    library_order: bool = False
 
 
 @dataclass
@@ -102,50 +133,86 @@ def prepare(deformer, tracks, duration, fps=DEFAULT_FPS, mode="pose", library=No
     if not tracks:
         raise ArgumentError("an animation needs at least one track", code="animation_no_tracks")
     times = frame_times(duration, fps)
-    driver = Driver(deformer, [t.handle for t in tracks], [t.vertex for t in tracks], mode, library, energy)
+    search = SearchSettings() if energy is None else SearchSettings(energy=energy)
+    driver = Driver(deformer, [t.handle for t in tracks], [t.vertex for t in tracks], mode, library, search)
     targets = np.array([[tr.target(t) for tr in tracks] for t in times])
     return lambda progress=None, cancel=None: driver.run(times, fps, targets, None, None, progress, cancel)
 
 
 class Driver:
-    """Per-frame constraint solving and deformation shared by :func:`animate` and :func:`engine.core.gait.walk`."""
+    """Per-frame constraint solving and deformation shared by :func:`animate` and :func:`engine.core.gait.walk`.
 
-    def __init__(self, deformer, handles, vertices, mode, library, energy, root_handle=None):
+    Parameters
+    ----------
+    deformer : engine.core.deformer.Deformer
+    handles : list of str
+        The constrained handle of each constraint ``(c,)`` (a handle may appear more than once).
+    vertices : (c,) int array_like
+        The constrained vertex of each constraint, in its handle.
+    mode : {"pose", "direct"}
+    library : engine.core.poses.PoseLibrary or None
+        Required in pose mode and for held poses.
+    search : SearchSettings
+        Pose mode's per-frame search.
+    riders : list of str, optional
+        Handles that follow the root map (on top of the held, and in pose mode the searched,
+        poses); default every handle in pose mode and none in direct mode.
+    hold : dict of str to float, optional
+        Pose weights held through the clip (see the module docstring).
+    """
+
+    def __init__(self, deformer, handles, vertices, mode, library, search, riders=None, hold=None):
         if mode not in MODES:
             raise ArgumentError(f"mode must be one of {MODES}, got {mode!r}", code="animation_bad_mode")
         by_name = {h.name: h for h in deformer.handles}
-        for name in handles + ([root_handle] if root_handle else []):
+        for name in list(handles) + list(riders or []):
             if name not in by_name:
                 raise ArgumentError(f"no handle named '{name}'; handles are {sorted(by_name)}",
                                     code="unknown_handle")
         if mode == "pose" and (library is None or not len(library)):
             raise ArgumentError("pose mode needs example poses; use mode='direct' without them",
                                 code="pose_library_empty")
-        self.deformer, self.mode, self.library = deformer, mode, library
-        self.handles, self.root_handle = list(handles), root_handle
+        self.deformer, self.mode, self.library, self.settings = deformer, mode, library, search
+        self.handles = list(handles)
+        if riders is None:
+            riders = list(by_name) if mode == "pose" else []
+        self.riders = list(dict.fromkeys(r for r in riders if r not in self.handles))
+        self.hold = _checked_hold(library, hold)
+        self.held = library.blend(self.hold, list(self.hold)) if self.hold else {}
         self.vertices = np.array([int(v) for v in vertices])
         for name, v in zip(self.handles, self.vertices):
             if v not in set(by_name[name].vertices.tolist()):
                 raise ArgumentError(f"vertex {v} is not in handle '{name}'", code="constraint_vertex_not_in_handle")
         self.rest_points = deformer.mesh.vertices[self.vertices]
-        self.energy = ANIMATION_ENERGY if energy is None else energy
-        self.search = DragSearch(library, deformer.mesh.vertices, deformer.handles) if mode == "pose" else None
+        self.search = self.order = None
+        if mode == "pose":
+            searched = _without(library, self.hold)
+            self.order = searched.names if search.library_order else None
+            self.search = DragSearch(searched, deformer.mesh.vertices, deformer.handles, step=search.step,
+                                     bounds=search.bounds)
 
-    def run(self, times, fps, targets, rotations, roots, progress, cancel):
-        """Deform every frame; ``targets (N,c,3)``, ``rotations (N,c,3,3)`` or None, ``roots (N,4,4)`` or None."""
+    def run(self, times, fps, targets, rotations, roots, progress, cancel, periodic=False):
+        """Deform every frame; ``targets (N,c,3)``, ``rotations (N,c,3,3)`` or None, ``roots (N,4,4)`` or None.
+
+        ``periodic``: the clip is a cycle, so pose mode first searches it once without deforming
+        and starts from the weights that pass ends with, as if the cycle had been running.
+        """
         N, n = len(times), self.deformer.mesh.n_vertices
         frames = np.empty((N, n, 3), dtype=np.float32)
         points = np.empty_like(targets)
         weights_log = [] if self.mode == "pose" else None
-        weights, order = {}, None
+        roots = np.tile(np.eye(4), (N, 1, 1)) if roots is None else roots
+        weights, order = {}, self.order
+        if periodic and self.mode == "pose":
+            for f in range(N):
+                _, weights, order = self._pose(targets[f], roots[f], weights, order)
         for f in range(N):
             if cancel is not None and (cancel.is_set() if hasattr(cancel, "is_set") else cancel()):
                 raise Cancelled(f"cancelled at frame {f} of {N}")
-            root = np.eye(4) if roots is None else roots[f]
             if self.mode == "direct":
-                transforms = self._direct(targets[f], None if rotations is None else rotations[f], root)
+                transforms = self._direct(targets[f], None if rotations is None else rotations[f], roots[f])
             else:
-                transforms, weights, order = self._pose(targets[f], root, weights, order)
+                transforms, weights, order = self._pose(targets[f], roots[f], weights, order)
                 weights_log.append(weights)
             P = self.deformer.deform(transforms)
             frames[f] = P
@@ -155,25 +222,45 @@ class Driver:
         return Animation(frames, fps, times, targets, points, self.mode, weights_log, self.handles)
 
     def _direct(self, targets, rotations, root):
-        transforms = {}
+        transforms = {name: root @ self.held.get(name, np.eye(4)) for name in self.riders}
         for i, (name, p, target) in enumerate(zip(self.handles, self.rest_points, targets)):
             R = np.eye(3) if rotations is None else rotations[i]
             M = np.eye(4)
             M[:3, :3], M[:3, 3] = R, target - R @ p
             transforms[name] = M
-        if self.root_handle:
-            transforms[self.root_handle] = root
         return transforms
 
     def _pose(self, targets, root, weights, order):
         inverse = np.linalg.inv(root)
         local = targets @ inverse[:3, :3].T + inverse[:3, 3]
         constraints = [Constraint(h, x, vertex=int(v)) for h, v, x in zip(self.handles, self.vertices, local)]
-        r = self.search.solve(constraints, energy=self.energy, mode="converge", start=weights,
-                              last=weights, order=order, max_passes=8)
-        blended = self.library.blend(r.weights, r.order)
-        transforms = {h.name: root @ blended.get(h.name, np.eye(4)) for h in self.deformer.handles}
+        passes = self.settings.passes * (1 if weights else 10)   # a cold start has further to go
+        r = self.search.solve(constraints, energy=self.settings.energy, mode="converge", start=weights,
+                              last=weights, order=order, max_passes=passes)
+        blended = self.library.blend({**r.weights, **self.hold}, r.order + list(self.hold))
+        moved = list(dict.fromkeys(self.handles + self.riders))
+        transforms = {name: root @ blended.get(name, np.eye(4)) for name in moved}
         return transforms, r.weights, r.order
+
+
+def _checked_hold(library, hold):
+    """``hold`` as checked weights of poses in ``library`` (``{}`` when none)."""
+    if not hold:
+        return {}
+    if library is None:
+        raise ArgumentError("held poses need a pose library", code="pose_library_empty")
+    return library.checked_weights(hold)
+
+
+def _without(library, hold):
+    """``library`` itself, or a copy without the ``hold`` poses (which are never searched)."""
+    if not hold:
+        return library
+    kept = [p.to_dict() for p in library.poses if p.name not in hold]
+    if not kept:
+        raise ArgumentError("every example pose is held; the walk needs poses to search",
+                            code="pose_library_empty")
+    return PoseLibrary.from_dict({"poses": kept}, library.centers)
 
 
 def frame_times(duration, fps):

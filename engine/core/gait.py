@@ -2,18 +2,31 @@
 
 :func:`walk` is the biped walk; :func:`gait` is its machinery for any foot schedule (runs and
 hops come from the shipped ``gaits`` plugin). Feet follow the route (straight, or a path),
-planted feet do not slide, the ground may slope or follow a height function.
+planted feet do not slide, the ground may slope or follow a height function. Every clip is
+measured for plausibility (:mod:`engine.core.walkmetrics`); an in-place walk is one
+periodic cycle on a treadmill.
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
-from engine.core import checks
-from engine.core.animation import DEFAULT_FPS, Animation, Driver, frame_times
+from engine.core import checks, walkmetrics
+from engine.core.animation import DEFAULT_FPS, Animation, Driver, SearchSettings, frame_times
 from engine.core.paths import Path
 from engine.core.transforms import rotation_matrix
 from engine.errors import ArgumentError
+
+#: Pose mode's search in a walk. The feet's targets are reachable by construction, so the
+#: energy terms only break ties (fewest poses, closest to the last frame) and never pull a
+#: planted foot off its mark (1 mm of error outweighs them a hundredfold); the first step is
+#: small because weights change by a few hundredths per frame, and a larger one can jump a
+#: knee over the straight-leg fold onto its hyperextended branch; parent poses blend before
+#: child poses (library order).
+WALK_SEARCH = SearchSettings(energy={"sum": 1e-9, "last": 1e-5}, bounds=(-1.0, 2.0), passes=40,
+                             step=1.0 / 16, library_order=True)
+#: Rest joints a walk needs to report knee flexion.
+LEG_JOINTS = tuple(f"{side}_{joint}" for side in ("left", "right") for joint in ("hip", "knee", "ankle"))
 
 
 @dataclass
@@ -21,16 +34,36 @@ class Walk(Animation):
     """A walk: an :class:`Animation` plus its gait facts.
 
     ``stance (N,2) bool`` says when each foot (left, right) is planted; ``max_foot_slide``
-    is the largest distance a planted foot's vertex moved during one stance, and
-    ``max_foot_error`` the largest distance of a foot vertex from its target, mesh units.
+    is the largest distance a planted foot's vertex moved during one stance relative to its
+    target (which stays put on the ground, or moves with the belt of an in-place walk), and
+    ``max_foot_error`` the largest distance of a constrained foot vertex from its target,
+    mesh units. The first two constraints (``points[:, :2]``) are the soles of the left and
+    right feet; pose mode adds their toes.
+
+    Plausibility (:mod:`engine.core.walkmetrics`): ``max_strain`` the largest relative
+    edge-length change over the clip, ``strained`` whether it exceeds
+    :data:`~engine.core.walkmetrics.STRAIN_LIMIT`; ``max_folded_faces`` the most faces turned
+    inside out in one frame; ``knee_flexions (s,)`` the swinging knee's flexion at each
+    mid-swing and ``knee_flexion`` their maximum, degrees (``None`` unless ``joints`` were
+    given). ``in_place`` clips are one periodic cycle: the frame after the last is the first,
+    and ``loop_error`` is the largest distance between the first frame and that next one, as
+    a fraction of the character's height.
     """
 
     stance: np.ndarray = None
     leg_length: float = 0.0
+    max_strain: float = 0.0
+    strained: bool = False
+    max_folded_faces: int = 0
+    knee_flexion: float = None
+    knee_flexions: np.ndarray = None
+    in_place: bool = False
+    loop_error: float = None
 
     @property
     def max_foot_slide(self):
         slide = 0.0
+        drift = self.points[:, :2] - self.targets[:, :2]
         for foot in range(2):
             planted = self.stance[:, foot]
             start = None
@@ -40,8 +73,14 @@ class Walk(Animation):
                 elif not planted[f]:
                     start = None
                 if start is not None:
-                    slide = max(slide, float(np.linalg.norm(self.points[f, foot] - self.points[start, foot])))
+                    slide = max(slide, float(np.linalg.norm(drift[f, foot] - drift[start, foot])))
         return slide
+
+    @property
+    def looped(self):
+        """``(N+1,n,3)`` frames closed by a copy of the first: key frames for a looping player
+        (glTF, whose last key must equal the first for a seamless wrap)."""
+        return np.concatenate([self.vertices, self.vertices[:1]])
 
     @property
     def max_foot_error(self):
@@ -51,7 +90,8 @@ class Walk(Animation):
 def walk(deformer, left_foot, right_foot, steps=4, step_length=None, slope_deg=0.0, cadence=1.8,
          lift=None, stance=0.6, fps=DEFAULT_FPS, direction=(0.0, 0.0, 1.0), up=(0.0, 1.0, 0.0),
          ground=None, path=None, root=None, mode="direct", library=None, energy=None,
-         progress=None, cancel=None):
+         progress=None, cancel=None, *, handles=None, in_place=False, hold=None, joints=None,
+         leg_length=None, crouch=0.0):
     """Walk a biped: alternate foot tracks on a ground, and deform every frame.
 
     Parameters
@@ -81,12 +121,40 @@ def walk(deformer, left_foot, right_foot, steps=4, step_length=None, slope_deg=0
     path : engine.core.paths.Path or (k,3) array_like, optional
         Route of the body on the ground (level); default a straight line along ``direction``.
     root : str, optional
-        A pelvis/root handle that travels with the body.
+        A pelvis/root handle; its rest height above the soles is the leg length.
     mode : {"direct", "pose"}
+        ``"pose"`` drags each foot's sole and toe through the example poses (so the feet keep
+        their orientation) with :data:`WALK_SEARCH`: blended in library order, so sculpt
+        parent poses (hips) before child poses (knees, ankles).
     library : engine.core.poses.PoseLibrary, optional
-        Example poses for pose mode.
+        Example poses for pose mode (and held poses in either mode).
     energy, progress, cancel
-        As for :func:`animate`.
+        As for :func:`engine.core.animation.animate`; ``energy`` defaults to
+        :data:`WALK_SEARCH`'s.
+    handles : list of str, optional
+        The handles the walk drives; default all of the deformer's. The feet follow their
+        targets; every other driven handle rides with the body (the root map, on top of the
+        held poses in direct mode, of the searched and held poses in pose mode); handles not
+        driven stay at rest.
+    in_place : bool
+        One periodic cycle of ``steps`` (even) steps with the body's travel removed: the
+        planted foot slides back as on a treadmill and the frame after the last is the first.
+        The step period is rounded so the cycle spans whole frames; needs a level, straight
+        walk (no ``path``, ``ground`` or slope).
+    hold : dict of str to float, optional
+        Pose weights held through the clip (e.g. ``{"arms_down": 1}``; see
+        :mod:`engine.core.animation`).
+    joints : dict of str to (3,) array_like, optional
+        Rest ``{left,right}_{hip,knee,ankle}`` points (:data:`LEG_JOINTS`); when given the
+        result reports knee flexion.
+    leg_length : float, optional
+        Mesh units; scales the default stride and lift and sets how far the body sinks as the
+        stride opens (a straight leg of this length pivoting where the foot does); default the
+        root's rest height above the soles, else half the mesh's height.
+    crouch : float
+        The body is carried this much lower than at rest throughout (mesh units, below half
+        the leg length), so the planted knee never straightens: pose mode then never meets
+        the straight-leg fold, where a knee pose's two signs reach the same point.
 
     Returns
     -------
@@ -94,25 +162,35 @@ def walk(deformer, left_foot, right_foot, steps=4, step_length=None, slope_deg=0
     """
     if not (isinstance(steps, (int, np.integer)) and steps >= 1):
         raise ArgumentError("steps must be a positive integer", code="walk_bad_steps")
+    if in_place and steps % 2:
+        raise ArgumentError("an in-place cycle needs an even number of steps (left and right)",
+                            code="walk_bad_steps")
     if not 0.5 <= stance < 1.0:
         raise ArgumentError("stance must be in [0.5, 1): a walk always has a foot down", code="walk_bad_stance")
     if not (np.isfinite(cadence) and cadence > 0):
         raise ArgumentError("cadence (steps per second) must be positive", code="walk_bad_cadence")
     T = 1.0 / cadence
+    if in_place and np.isfinite(fps) and fps > 0:  # whole frames per cycle
+        T = max(round(steps * T * fps), steps) / (steps * fps)
 
     def schedule(leg):
         length = 0.45 * leg if step_length is None else float(step_length)
         if not (np.isfinite(length) and length > 0):
             raise ArgumentError("step_length must be positive and lift non-negative", code="walk_bad_gait")
-        return FootSchedule.alternating(steps, length, T, 2.0 * T * (1.0 - stance), 0.25 * T)
+        swing = 2.0 * T * (1.0 - stance)
+        if in_place:
+            return FootSchedule.cycle(steps, length, T, swing)
+        return FootSchedule.alternating(steps, length, T, swing, 0.25 * T)
 
     return gait(deformer, left_foot, right_foot, schedule, lift, slope_deg, fps, direction, up, ground, path,
-                root, mode, library, energy, progress, cancel)
+                root, mode, library, energy, progress, cancel, handles=handles, in_place=in_place, hold=hold,
+                joints=joints, leg_length=leg_length, crouch=crouch)
 
 
 def gait(deformer, left_foot, right_foot, schedule, lift=None, slope_deg=0.0, fps=DEFAULT_FPS,
          direction=(0.0, 0.0, 1.0), up=(0.0, 1.0, 0.0), ground=None, path=None, root=None, mode="direct",
-         library=None, energy=None, progress=None, cancel=None):
+         library=None, energy=None, progress=None, cancel=None, *, handles=None, in_place=False, hold=None,
+         joints=None, leg_length=None, crouch=0.0):
     """Feet moved over a ground by a foot schedule, deformed every frame: :func:`walk`'s machinery
     for any gait (runs, hops: see the shipped ``gaits`` plugin).
 
@@ -123,8 +201,8 @@ def gait(deformer, left_foot, right_foot, schedule, lift=None, slope_deg=0.0, fp
     lift : float, optional
         Foot clearance at mid-swing, mesh units; default 0.1 leg lengths.
     deformer, left_foot, right_foot, slope_deg, fps, direction, up, ground, path, root, mode,
-    library, energy, progress, cancel
-        As for :func:`walk`.
+    library, energy, progress, cancel, handles, in_place, hold, joints, leg_length, crouch
+        As for :func:`walk`; ``in_place`` needs a periodic schedule (e.g. :meth:`FootSchedule.cycle`).
 
     Returns
     -------
@@ -132,30 +210,77 @@ def gait(deformer, left_foot, right_foot, schedule, lift=None, slope_deg=0.0, fp
     """
     if not (np.isfinite(slope_deg) and abs(slope_deg) < 60):
         raise ArgumentError("slope_deg must be finite and below 60 degrees", code="walk_bad_slope")
+    if in_place and (path is not None or ground is not None or slope_deg != 0):
+        raise ArgumentError("an in-place walk is level and straight: drop path, ground and slope_deg",
+                            code="walk_in_place_conflict")
+    joints = _checked_joints(joints)
     frame = _GroundFrame(deformer, left_foot, right_foot, direction, up, root)
+    if leg_length is not None:
+        frame.leg_length = checks.scalar(leg_length, "leg_length", ArgumentError, "walk_bad_gait", positive=True)
     leg = frame.leg_length
+    crouch = checks.scalar(crouch, "crouch", ArgumentError, "walk_bad_gait", minimum=0.0, maximum=0.5 * leg)
+    driven = [h.name for h in deformer.handles] if handles is None else list(handles)
     plan = schedule(leg)
     lift = 0.1 * leg if lift is None else float(lift)
     if not (np.isfinite(lift) and lift >= 0):
         raise ArgumentError("step_length must be positive and lift non-negative", code="walk_bad_gait")
     height = ground if ground is not None else frame.slope(slope_deg)
-    route = frame.route(path, plan.length)
+    route = frame.treadmill(plan.length) if in_place else frame.route(path, plan.length)
     times = frame_times(plan.duration, fps)
 
     N = len(times)
     targets, rotations = np.empty((N, 2, 3)), np.empty((N, 2, 3, 3))
     planted = np.empty((N, 2), dtype=bool)
-    s_feet = np.empty((N, 2))
+    s_feet, lifts = np.empty((N, 2)), np.empty((N, 2))
     for foot in range(2):
-        s, u, planted[:, foot] = plan.progress(foot, times)
-        s_feet[:, foot] = s
-        targets[:, foot], rotations[:, foot] = frame.foot_targets(foot, s, u, route, height, lift)
-    roots = frame.root_maps(s_feet.mean(axis=1), np.abs(s_feet[:, 0] - s_feet[:, 1]), route, height,
-                            plan.bounce(times))
-    driver = Driver(deformer, [left_foot, right_foot], frame.foot_vertices, mode, library, energy,
-                     root_handle=root if mode == "direct" else None)
-    anim = driver.run(times, fps, targets, rotations, roots, progress, cancel)
-    return Walk(**vars(anim), stance=planted, leg_length=leg)
+        s_feet[:, foot], lifts[:, foot], planted[:, foot] = plan.progress(foot, times)
+    s_body = s_feet.mean(axis=1)
+    if in_place:  # the body stays at the treadmill's middle, the feet move relative to it
+        s_feet += plan.length - s_body[:, None]
+        s_body = np.full(N, plan.length)
+    for foot in range(2):
+        targets[:, foot], rotations[:, foot] = frame.foot_targets(foot, s_feet[:, foot], lifts[:, foot],
+                                                                  route, height, lift)
+    roots = frame.root_maps(s_body, np.abs(s_feet[:, 0] - s_feet[:, 1]), route, height,
+                            plan.bounce(times) - crouch)
+    feet, vertices = [left_foot, right_foot], list(frame.foot_vertices)
+    if mode == "pose":  # the toes too, so that the search keeps each foot's orientation
+        toes = np.einsum("nfij,fj->nfi", rotations, frame.toe_offsets) + targets
+        targets, rotations = np.concatenate([targets, toes], axis=1), np.concatenate([rotations] * 2, axis=1)
+        feet, vertices = feet * 2, vertices + list(frame.toe_vertices)
+    search = WALK_SEARCH if energy is None else replace(WALK_SEARCH, energy=energy)
+    riders = [h for h in driven + ([root] if root else []) if h not in (left_foot, right_foot)]
+    driver = Driver(deformer, feet, vertices, mode, library, search, riders=riders, hold=hold)
+    anim = driver.run(times, fps, targets, rotations, roots, progress, cancel, periodic=in_place)
+    return _assessed(Walk(**vars(anim), stance=planted, leg_length=leg, in_place=bool(in_place)),
+                     deformer.mesh, frame.up, joints)
+
+
+def _checked_joints(joints):
+    """The :data:`LEG_JOINTS` of ``joints`` as ``(3,)`` arrays, or ``None`` when not given."""
+    if joints is None:
+        return None
+    if not isinstance(joints, dict) or not set(LEG_JOINTS) <= set(joints):
+        raise ArgumentError(f"joints must be a map with {list(LEG_JOINTS)}", code="walk_bad_joints")
+    return {name: checks.vector(joints[name], f"joints['{name}']", ArgumentError, "walk_bad_joints")
+            for name in LEG_JOINTS}
+
+
+def _assessed(clip, mesh, up, joints):
+    """``clip`` with its plausibility measured; an in-place clip loses its closing frame."""
+    if clip.in_place:
+        clip.loop_error = float(np.linalg.norm(clip.vertices[-1] - clip.vertices[0], axis=1).max()
+                                / np.ptp(mesh.vertices @ up))
+        for name in ("vertices", "times", "targets", "points", "stance"):
+            setattr(clip, name, getattr(clip, name)[:-1])
+        clip.weights = clip.weights[:-1] if clip.weights is not None else None
+    clip.max_strain = float(walkmetrics.edge_strain(mesh, clip.vertices).max())
+    clip.strained = clip.max_strain > walkmetrics.STRAIN_LIMIT
+    clip.max_folded_faces = int(walkmetrics.folded_faces(mesh, clip.vertices).max())
+    if joints is not None:
+        clip.knee_flexions = walkmetrics.knee_flexion_at_mid_swing(mesh.vertices, clip.vertices, joints, clip.stance)
+        clip.knee_flexion = float(clip.knee_flexions.max()) if len(clip.knee_flexions) else None
+    return clip
 
 
 class FootSchedule:
@@ -191,6 +316,18 @@ class FootSchedule:
             landed[foot] = target
         return cls(windows, delay + (steps - 1) * T + swing + 0.25 * T, (steps + 2) * step_length, hang)
 
+    @classmethod
+    def cycle(cls, steps, step_length, T, swing):
+        """A periodic, steady walk of ``steps`` (even) steps over ``steps * T`` seconds: the left
+        foot starts one step behind the right and swings at once; step ``k`` moves foot
+        ``k % 2`` by a stride (two step lengths) during ``[k T, k T + swing]``, ``swing <= T``.
+        The clip's last instant repeats its first, one cycle further on."""
+        windows = [[], []]
+        for k in range(steps):
+            start = k * step_length
+            windows[k % 2].append((k * T, k * T + swing, start, start + 2 * step_length))
+        return cls(windows, steps * T, (steps + 3) * step_length)
+
     def bounce(self, times):
         """``(N,)`` rise of the body: ``hang`` times a sine arch over every flight phase."""
         out = np.zeros(len(times))
@@ -203,9 +340,11 @@ class FootSchedule:
 
     def progress(self, foot, times):
         """``(s (N,), lift fraction u (N,) in [0,1] or 0, planted (N,) bool)`` for one foot."""
-        s, u = np.zeros(len(times)), np.zeros(len(times))
+        windows = self.windows[foot]
+        s = np.full(len(times), windows[0][2] if windows else 0.0)  # where the foot starts
+        u = np.zeros(len(times))
         planted = np.ones(len(times), dtype=bool)
-        for t0, t1, a, b in self.windows[foot]:
+        for t0, t1, a, b in windows:
             s[times >= t1] = b
             swinging = (times > t0) & (times < t1)
             phase = (times[swinging] - t0) / (t1 - t0)
@@ -230,6 +369,8 @@ class _GroundFrame:
         forward = forward - (forward @ self.up) * self.up
         self.forward = checks.unit_vector(forward, "direction", ArgumentError, "walk_bad_direction")
         self.foot_vertices = [_sole_vertex(V, by_name[name], self.up) for name in (left_foot, right_foot)]
+        self.toe_vertices = [_toe_vertex(V, by_name[name], self.forward) for name in (left_foot, right_foot)]
+        self.toe_offsets = V[self.toe_vertices] - V[self.foot_vertices]   # (2,3) sole to toe
         feet = V[self.foot_vertices]
         self.base = feet.mean(axis=0)            # rest midpoint between the soles
         self.offsets = feet - self.base           # each sole relative to it
@@ -254,6 +395,11 @@ class _GroundFrame:
         route = Path.of(path)
         level = route.points - np.outer((route.points - self.base) @ self.up, self.up)
         return Path(level - level[0] + self.base, route.kind, "none")
+
+    def treadmill(self, length):
+        """A straight level route along the walking direction centred on the rest midpoint: an
+        in-place walk keeps its body at arc length ``length`` (the middle)."""
+        return Path([self.base - length * self.forward, self.base + length * self.forward])
 
     def _on_route(self, route, s, height):
         """Level point ``(m,3)``, heading rotation ``(m,3,3)`` and ground height ``(m,)`` at arc length ``s``."""
@@ -298,3 +444,9 @@ def _sole_vertex(V, handle, up):
     centroid = P.mean(axis=0)
     bottom = centroid - ((centroid - P[np.argmin(P @ up)]) @ up) * up
     return int(active[np.argmin(np.linalg.norm(P - bottom, axis=1))])
+
+
+def _toe_vertex(V, handle, forward):
+    """The constrained vertex of ``handle`` furthest along ``forward``: the tip of the foot."""
+    active = handle.vertices[handle.weights > 0]
+    return int(active[np.argmax(V[active] @ forward)])

@@ -1,0 +1,102 @@
+"""How plausible a deformed clip is: edge strain, folded faces and knee flexion, from vertices alone.
+
+Every measure reads only rest and deformed positions, so it judges what the surface really
+does whatever drove it (direct or pose mode, any handles).
+"""
+
+import numpy as np
+
+#: A clip whose largest relative edge-length change exceeds this is flagged.
+STRAIN_LIMIT = 0.3
+#: Vertices nearest a joint that carry it from frame to frame.
+JOINT_RING = 24
+
+
+def edge_strain(mesh, frames, percentile=100.0):
+    """``(N,)`` per frame of ``frames (N,n,3)``, the ``percentile`` (default the largest) of
+    its edges' relative length changes ``|l / l_rest - 1|`` from ``mesh``'s rest shape."""
+    E = mesh.edges
+    rest = np.maximum(np.linalg.norm(mesh.vertices[E[:, 0]] - mesh.vertices[E[:, 1]], axis=1), 1e-12)
+    strains = (np.abs(np.linalg.norm(P[E[:, 0]] - P[E[:, 1]], axis=1) / rest - 1.0) for P in frames)
+    return np.array([np.percentile(s, percentile) for s in strains])
+
+
+def folded_faces(mesh, frames):
+    """``(N,)`` number of faces per frame of ``frames (N,n,3)`` whose normal points against
+    their vertices' normals.
+
+    A vertex normal is the area-weighted mean of its faces' normals; a face turned inside
+    out by the deformation (a fold) faces away from the mean of its three vertices' normals.
+    """
+    F = mesh.faces
+    out = np.empty(len(frames), dtype=np.int64)
+    for f, P in enumerate(frames):
+        n = np.cross(P[F[:, 1]] - P[F[:, 0]], P[F[:, 2]] - P[F[:, 0]])
+        vn = np.zeros_like(P)
+        for k in range(3):
+            np.add.at(vn, F[:, k], n)
+        out[f] = int((np.einsum("ij,ij->i", n, vn[F].sum(axis=1)) < 0).sum())
+    return out
+
+
+def carried_points(rest, frames, points, ring=JOINT_RING):
+    """``(N,k,3)``: rest ``points (k,3)`` carried by the best rigid fit of their nearest vertices.
+
+    Each point follows the ``ring`` rest vertices nearest it: per frame the rigid map that
+    best takes those vertices to their deformed positions (Kabsch) moves the point.
+    """
+    points = np.atleast_2d(points)
+    near = np.argsort(np.linalg.norm(rest[None] - points[:, None], axis=2), axis=1)[:, :ring]
+    out = np.empty((len(frames), len(points), 3))
+    for k, ids in enumerate(near):
+        X = rest[ids] - rest[ids].mean(axis=0)
+        Y = frames[:, ids] - frames[:, ids].mean(axis=1, keepdims=True)
+        U, _, Wt = np.linalg.svd(np.einsum("ri,nrj->nij", X, Y))
+        d = np.sign(np.linalg.det(U @ Wt))
+        U[:, :, 2] *= d[:, None]
+        R = np.transpose(U @ Wt, (0, 2, 1))
+        out[:, k] = frames[:, ids].mean(axis=1) + np.einsum("nij,j->ni", R, points[k] - rest[ids].mean(axis=0))
+    return out
+
+
+def knee_angles(rest, frames, hip, knee, ankle):
+    """``(N,)`` knee flexion in degrees relative to rest: hip, knee and ankle ``(3,)`` carried
+    by :func:`carried_points`; 0 for a leg as straight as at rest."""
+    P = carried_points(rest, frames, np.array([hip, knee, ankle]))
+    R = np.array([hip, knee, ankle])[None]
+
+    def bend(Q):
+        a, b = Q[:, 0] - Q[:, 1], Q[:, 2] - Q[:, 1]
+        cos = np.einsum("ni,ni->n", a, b) / (np.linalg.norm(a, axis=1) * np.linalg.norm(b, axis=1))
+        return 180.0 - np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
+
+    return bend(P) - bend(R)[0]
+
+
+def mid_swing_frames(planted):
+    """Per foot, the middle frame of each swing (run of unplanted frames) in ``planted (N,)``."""
+    swinging = ~np.asarray(planted, dtype=bool)
+    edges = np.diff(np.r_[0, swinging.astype(np.int8), 0])
+    starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+    return (starts + ends - 1) // 2
+
+
+def knee_flexion_at_mid_swing(rest, frames, joints, stance):
+    """``(s,)`` knee flexion (degrees) of the swinging leg at the middle of each swing ``s``.
+
+    Parameters
+    ----------
+    rest : (n,3) float array
+    frames : (N,n,3) float array
+    joints : dict
+        With ``{left,right}_{hip,knee,ankle}`` rest points.
+    stance : (N,2) bool array
+        Planted flags of the (left, right) feet.
+    """
+    out = []
+    for foot, side in enumerate(("left", "right")):
+        mids = mid_swing_frames(stance[:, foot])
+        if len(mids):
+            angles = knee_angles(rest, frames[mids], *(joints[f"{side}_{j}"] for j in ("hip", "knee", "ankle")))
+            out.extend(angles.tolist())
+    return np.array(out)

@@ -1,0 +1,144 @@
+"""rig.humanoid: axes, joints, handles and walk poses; the walk they drive (issue #14)."""
+
+import json
+
+import numpy as np
+import pytest
+
+from engine.core.characters import biped
+from engine.core.deformer import Deformer
+from engine.core.export import export
+from engine.core.gait import walk
+from engine.core.humanoid import rig_humanoid
+from engine.core.mesh import Mesh
+from engine.core.shapes import tube
+from engine.core.transforms import rotation_matrix
+from engine.errors import RigError
+from tests.helpers import shared_mesh_path
+
+CHECKED_JOINTS = ["hip", "knee", "ankle", "shoulder", "elbow"]
+
+
+@pytest.fixture(scope="module")
+def character():
+    return biped()
+
+
+@pytest.fixture(scope="module")
+def rig(character):
+    return rig_humanoid(character.mesh)
+
+
+@pytest.fixture(scope="module")
+def rigged(character, rig):
+    d = Deformer(character.mesh, rig.handles)
+    return d, rig.library(d.centers)
+
+
+@pytest.fixture(scope="module")
+def smpl():
+    return Mesh.load(shared_mesh_path("human-smpl-man.obj"))
+
+
+def test_biped_axes_and_joints_are_found(character, rig):
+    np.testing.assert_allclose(rig.frame.up, [0, 1, 0], atol=1e-9)
+    np.testing.assert_allclose(rig.frame.front, [0, 0, 1], atol=1e-9)
+    np.testing.assert_allclose(rig.frame.left, [1, 0, 0], atol=1e-9)   # the biped's left is +x
+    for side in ("left", "right"):
+        for joint in CHECKED_JOINTS:
+            name = f"{side}_{joint}"
+            assert np.linalg.norm(rig.joints[name] - character.joints[name]) < 0.035, name
+
+
+def test_handles_are_disjoint_and_leave_the_joints_free(character, rig):
+    V = character.mesh.vertices
+    names = {h.name for h in rig.handles}
+    assert {"pelvis", "chest", "head"} <= names
+    assert all(f"{s}_{p}" in names for s in ("left", "right")
+               for p in ("foot", "shin", "thigh", "hand", "forearm", "upper_arm"))
+    owner = np.zeros(len(V), dtype=int)
+    for h in rig.handles:
+        assert not owner[h.vertices].any(), f"{h.name} overlaps another handle"
+        owner[h.vertices] = 1
+    for side in ("left", "right"):
+        for joint in ("hip", "knee", "ankle", "shoulder", "elbow"):
+            d = np.linalg.norm(V - rig.joints[f"{side}_{joint}"], axis=1)
+            assert not owner[d < d.min() + 0.01].any(), f"the {side} {joint} is left free"
+    np.testing.assert_allclose(rig.handles[[h.name for h in rig.handles].index("left_shin")].center,
+                               rig.joints["left_knee"])
+
+
+def test_poses_are_plain_editable_data(rig, rigged):
+    d, lib = rigged
+    json.dumps(rig.to_dict())
+    assert {"left_hip_flexion", "left_knee_flexion", "left_ankle_plantarflexion", "right_hip_flexion"} <= set(lib.names)
+    P = d.deform(lib.blend({"left_knee_flexion": 1.0}))
+    foot = [h for h in d.handles if h.name == "left_foot"][0].vertices
+    assert P[foot, 1].mean() > d.mesh.vertices[foot, 1].mean() + 0.1, "a knee lift raises the foot"
+    lib.delete("right_ankle_plantarflexion")   # an ordinary library: users may edit it
+    assert "right_ankle_plantarflexion" not in lib
+
+
+def test_pose_walk_bends_the_knees_and_keeps_the_feet_planted(rig, rigged):
+    d, lib = rigged
+    clip = walk(d, library=lib, steps=2, **rig.walk_options())
+    assert clip.knee_flexion >= 35 and (clip.knee_flexions >= 30).all()
+    assert clip.max_foot_slide <= 1e-3
+    assert clip.max_folded_faces == 0
+    assert clip.strained == (clip.max_strain > 0.3)
+    pelvis = [h for h in d.handles if h.name == "pelvis"][0].vertices
+    body = clip.vertices[-1, pelvis].mean(axis=0) - clip.vertices[0, pelvis].mean(axis=0)
+    feet = clip.points[-1, :2].mean(axis=0) - clip.points[0, :2].mean(axis=0)
+    assert body[2] == pytest.approx(feet[2], rel=0.05)
+
+
+def test_in_place_walk_loops(rig, rigged, tmp_path):
+    d, lib = rigged
+    clip = walk(d, library=lib, steps=2, in_place=True, **rig.walk_options())
+    assert clip.loop_error <= 1e-4
+    span = np.ptp(clip.vertices[:, :, 2].mean(axis=1))
+    assert span < 0.05, "the body's travel is removed"
+    assert clip.looped.shape == (clip.frames + 1,) + clip.vertices.shape[1:]
+    assert export(tmp_path / "loop.glb", d.mesh.faces, clip.looped, clip.fps)[0].stat().st_size > 0
+
+
+def test_direct_walk_carries_every_driven_handle_with_the_body(character, rig):
+    keep = ("left_foot", "right_foot", "pelvis", "head", "left_hand", "right_hand")
+    d = Deformer(character.mesh, [h for h in rig.handles if h.name in keep])
+    clip = walk(d, "left_foot", "right_foot", steps=2, root="pelvis")
+    head = [h for h in d.handles if h.name == "head"][0].vertices
+    pelvis = [h for h in d.handles if h.name == "pelvis"][0].vertices
+    travel = lambda ids: clip.vertices[-1, ids, 2].mean() - clip.vertices[0, ids, 2].mean()  # noqa: E731
+    assert travel(head) == pytest.approx(travel(pelvis), rel=1e-3)
+    assert clip.knee_flexion is None, "no joints given"
+    stuck = walk(d, "left_foot", "right_foot", steps=2, root="pelvis", handles=["pelvis"])
+    assert stuck.strained, "handles left out of `handles` stay at rest, and the clip says so"
+    assert clip.max_strain < 0.3 * stuck.max_strain
+
+
+def test_smpl_rig_in_any_unit_and_orientation(smpl):
+    rig = rig_humanoid(smpl)
+    np.testing.assert_allclose(rig.frame.up, [0, 1, 0], atol=1e-9)
+    np.testing.assert_allclose(rig.frame.front, [0, 0, 1], atol=1e-9)
+    assert set(rig.hold) == {"arms_down"}, "a T-pose gets its arms lowered for walking"
+    R = rotation_matrix(np.array([1.0, 0, 0]), np.pi / 2)           # y up -> z up
+    turned = Mesh(100.0 * smpl.vertices @ R.T, smpl.faces)           # centimetres
+    other = rig_humanoid(turned)
+    np.testing.assert_allclose(other.frame.up, R @ [0, 1, 0], atol=1e-9)
+    np.testing.assert_allclose(other.frame.front, R @ [0, 0, 1], atol=1e-9)
+    for name in ("left_knee", "right_hip", "left_shoulder", "right_elbow", "neck"):
+        assert np.linalg.norm(other.joints[name] - 100.0 * R @ rig.joints[name]) < 1.0, name  # 1 cm
+    assert rig.joints["left_hip"][0] > 0 > rig.joints["right_hip"][0], "SMPL's left is +x"
+
+
+@pytest.mark.parametrize("kwargs, code", [({}, "rig_not_humanoid"), ({"up": (0, 0, 0)}, "rig_bad_axis")])
+def test_non_humanoids_raise_coded_errors(kwargs, code):
+    with pytest.raises(RigError) as err:
+        rig_humanoid(tube(), **kwargs)
+    assert err.value.code == code
+
+
+def test_front_parallel_to_up_is_refused(character):
+    with pytest.raises(RigError) as err:
+        rig_humanoid(character.mesh, up=(0, 1, 0), front=(0, 2, 0))
+    assert err.value.code == "rig_bad_axis"
