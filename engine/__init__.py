@@ -4,8 +4,8 @@ The package is layered; each layer imports only the ones above it in this list:
 
 - :mod:`engine.errors`: every exception, each with a stable code.
 - :mod:`engine.core`: the library (mesh, Laplacian, frames, solver, deformer, handles,
-  transforms, poses, pose-space search, paths, animation, gait, characters, selection,
-  brush, scene files, export). Needs numpy, scipy and numba, never the engine's server.
+  transforms, poses, pose-space search, paths, animation, gait, walk metrics, characters,
+  humanoid rig, selection, brush, scene files, export). Needs numpy, scipy and numba, never the engine's server.
 - :mod:`engine.wire`: the msgpack wire codec and default endpoints, shared with the clients.
 - :mod:`engine.render`: offscreen review rendering with Open3D.
 - :mod:`engine.pluginhost`: discovery and isolation of plugins.
@@ -37,6 +37,8 @@ _PUBLIC = {
     "walk": "engine.core.gait",
     "export": "engine.core.export",
     "biped": "engine.core.characters",
+    "rig_humanoid": "engine.core.humanoid",
+    "HumanoidRig": "engine.core.humanoid",
 }
 
 __all__ = sorted(_PUBLIC) + ["__version__"]

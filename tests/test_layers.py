@@ -90,7 +90,7 @@ def test_starting_the_cli_loads_neither_the_engine_library_nor_scipy_open3d_or_d
 
 
 @pytest.mark.parametrize("name", ["Mesh", "Handle", "Deformer", "PoseLibrary", "DragSearch", "Constraint",
-                                  "walk", "animate", "export"])
+                                  "walk", "animate", "export", "rig_humanoid", "HumanoidRig"])
 def test_the_public_api_is_importable_from_the_top(name):
     import engine
 

@@ -37,7 +37,7 @@ def run_task(task):
     faces, deformer, library = _walker(task.run, json.dumps(task.scene, sort_keys=True))
     loaded = time.perf_counter()
     options = dict(task.walk)
-    if options.get("mode") == "pose":
+    if options.get("mode") == "pose" or options.get("hold"):
         options["library"] = library
     anim = walk(deformer, task.scene["left_foot"], task.scene["right_foot"], **options)
     walked = time.perf_counter()
@@ -62,8 +62,7 @@ def run_task(task):
         outputs.append(str(target))
     seconds["total"] = time.perf_counter() - start
     record = {**base_record(task), "status": "done", "outputs": outputs, "frames": int(anim.frames),
-              "fps": float(anim.fps), "max_foot_slide": float(anim.max_foot_slide),
-              "max_foot_error": float(anim.max_foot_error), "seconds": seconds,
+              "fps": float(anim.fps), **anim.facts(), "seconds": seconds,
               "worker": f"{socket.gethostname()}:{os.getpid()}", "error": None}
     write_json(directory / RESULT, record)
     return record

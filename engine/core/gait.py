@@ -86,6 +86,14 @@ class Walk(Animation):
     def max_foot_error(self):
         return float(self.errors.max())
 
+    def facts(self):
+        """The clip's gait facts as plain numbers (``None`` where not measured), for job results:
+        ``max_foot_slide``, ``max_foot_error``, ``max_strain``, ``max_folded_faces``,
+        ``knee_flexion``, ``loop_error``."""
+        return {"max_foot_slide": self.max_foot_slide, "max_foot_error": self.max_foot_error,
+                "max_strain": self.max_strain, "max_folded_faces": self.max_folded_faces,
+                "knee_flexion": self.knee_flexion, "loop_error": self.loop_error}
+
 
 def walk(deformer, left_foot, right_foot, steps=4, step_length=None, slope_deg=0.0, cadence=1.8,
          lift=None, stance=0.6, fps=DEFAULT_FPS, direction=(0.0, 0.0, 1.0), up=(0.0, 1.0, 0.0),

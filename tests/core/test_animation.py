@@ -163,6 +163,13 @@ def test_walk_reports_progress_and_can_be_cancelled(walker):
     ({"left_foot": "tail"}, "unknown_handle"),
     ({"mode": "pose"}, "pose_library_empty"),
     ({"mode": "teleport"}, "animation_bad_mode"),
+    ({"steps": 3, "in_place": True}, "walk_bad_steps"),
+    ({"in_place": True, "slope_deg": 5.0}, "walk_in_place_conflict"),
+    ({"crouch": -0.1}, "walk_bad_gait"),
+    ({"leg_length": 0.0}, "walk_bad_gait"),
+    ({"joints": {"left_hip": [0, 0, 0]}}, "walk_bad_joints"),
+    ({"hold": {"arms_down": 1.0}}, "pose_library_empty"),
+    ({"handles": ["tail"]}, "unknown_handle"),
 ])
 def test_bad_walk_arguments_raise_coded_errors(walker, kwargs, code):
     args = {"left_foot": "left_foot", "right_foot": "right_foot", **kwargs}

@@ -5,6 +5,7 @@ import json
 import numpy as np
 import pytest
 
+from engine.core import walkmetrics
 from engine.core.characters import biped
 from engine.core.deformer import Deformer
 from engine.core.export import export
@@ -13,7 +14,7 @@ from engine.core.humanoid import rig_humanoid
 from engine.core.mesh import Mesh
 from engine.core.shapes import tube
 from engine.core.transforms import rotation_matrix
-from engine.errors import RigError
+from engine.errors import ArgumentError, RigError
 from tests.helpers import shared_mesh_path
 
 CHECKED_JOINTS = ["hip", "knee", "ankle", "shoulder", "elbow"]
@@ -79,6 +80,21 @@ def test_poses_are_plain_editable_data(rig, rigged):
     assert "right_ankle_plantarflexion" not in lib
 
 
+def test_the_knee_pose_bends_the_knee_it_names(rig, rigged):
+    d, lib = rigged
+    P = d.deform(lib.blend({"left_knee_flexion": 1.0}))[None]
+    joints = [rig.joints[f"{side}_{j}"] for side in ("left", "right") for j in ("hip", "knee", "ankle")]
+    left = walkmetrics.knee_angles(d.mesh.vertices, P, *joints[:3])[0]
+    right = walkmetrics.knee_angles(d.mesh.vertices, P, *joints[3:])[0]
+    assert 45 < left < 80 and abs(right) < 2
+
+
+def test_unknown_pose_amplitudes_are_refused(character):
+    with pytest.raises(ArgumentError) as err:
+        rig_humanoid(character.mesh, amplitudes={"elbow_flexion": 10})
+    assert err.value.code == "rig_bad_amplitudes"
+
+
 def test_pose_walk_bends_the_knees_and_keeps_the_feet_planted(rig, rigged):
     d, lib = rigged
     clip = walk(d, library=lib, steps=2, **rig.walk_options())
@@ -90,6 +106,9 @@ def test_pose_walk_bends_the_knees_and_keeps_the_feet_planted(rig, rigged):
     body = clip.vertices[-1, pelvis].mean(axis=0) - clip.vertices[0, pelvis].mean(axis=0)
     feet = clip.points[-1, :2].mean(axis=0) - clip.points[0, :2].mean(axis=0)
     assert body[2] == pytest.approx(feet[2], rel=0.05)
+    facts = clip.facts()
+    json.dumps(facts)
+    assert facts["knee_flexion"] == clip.knee_flexion and facts["loop_error"] is None
 
 
 def test_in_place_walk_loops(rig, rigged, tmp_path):

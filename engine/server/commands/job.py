@@ -95,14 +95,13 @@ def walk(ctx, args):
         options["step_length"] = checked.number("step_length", positive=True)
     options["slope_deg"] = checked.number("slope_deg", 0.0)
     deformer = entry.deformer()
-    if options.get("mode") == "pose":
+    if options.get("mode") == "pose" or options.get("hold"):
         options["library"] = entry.library()
 
     def work(progress, cancelled):
         result = walk_cycle(deformer, progress=progress, cancel=cancelled, **options)
         return {"frames": int(result.frames), "fps": float(result.fps), "vertices": result.vertices,
-                "max_foot_slide": float(result.max_foot_slide),
-                "max_foot_error": float(result.max_foot_error)}
+                **result.facts()}
 
     return {"job": ctx.jobs.submit("walk", work).id}
 

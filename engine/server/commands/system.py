@@ -77,10 +77,7 @@ def motion(ctx, args):
     def run(view):
         anim = generator(deformer, progress=view.progress, cancel=view.cancelled, **options)
         out = {"frames": int(anim.frames), "fps": float(anim.fps), "vertices": anim.vertices}
-        for fact in ("max_foot_slide", "max_foot_error"):
-            if hasattr(anim, fact):
-                out[fact] = float(getattr(anim, fact))
-        return out
+        return {**out, **(anim.facts() if hasattr(anim, "facts") else {})}
 
     job = ctx.plugins.submit(ctx, "motion", owner, f"motion '{name}'", run)
     return {"job": job.id}

@@ -1,0 +1,53 @@
+"""Walk metrics: edge strain, folded faces and carried joints, read from vertices alone."""
+
+import numpy as np
+import pytest
+
+from engine.core import walkmetrics
+from engine.core.mesh import Mesh
+from engine.core.shapes import tube
+from engine.core.transforms import rotation_matrix
+from tests.helpers import grid
+
+
+def rigidly_moved(V, angle=0.7, shift=(0.3, -0.2, 1.0)):
+    return V @ rotation_matrix(np.array([1.0, 2.0, 3.0]) / np.sqrt(14), angle).T + shift
+
+
+def test_rigid_motion_has_no_strain_and_no_folds():
+    mesh = tube()
+    frames = np.stack([mesh.vertices, rigidly_moved(mesh.vertices)])
+    np.testing.assert_allclose(walkmetrics.edge_strain(mesh, frames), 0.0, atol=1e-9)
+    assert (walkmetrics.folded_faces(mesh, frames) == 0).all()
+
+
+def test_uniform_stretch_strains_every_edge_alike():
+    mesh = tube()
+    stretched = 1.1 * mesh.vertices[None]
+    assert walkmetrics.edge_strain(mesh, stretched)[0] == pytest.approx(0.1)
+    assert walkmetrics.edge_strain(mesh, stretched, percentile=50.0)[0] == pytest.approx(0.1)
+
+
+def test_a_vertex_pushed_past_its_neighbours_folds_its_faces():
+    V, F = grid(n=8, size=1.0)
+    mesh = Mesh(V, F)
+    folded = V.copy()
+    centre = 3 * 8 + 3
+    folded[centre, 0] += 2.5 / 7          # across two columns of the grid
+    counts = walkmetrics.folded_faces(mesh, np.stack([V, folded]))
+    assert counts[0] == 0 and counts[1] > 0
+
+
+def test_carried_points_follow_a_rigid_motion_exactly():
+    mesh = tube()
+    points = np.array([[0.0, 0.0, 0.2], [0.05, 0.0, -0.3]])
+    moved = rigidly_moved(mesh.vertices)
+    carried = walkmetrics.carried_points(mesh.vertices, moved[None], points)
+    np.testing.assert_allclose(carried[0], rigidly_moved(points), atol=1e-9)
+    hip, knee, ankle = np.array([0, 0, 0.4]), np.array([0, 0, 0.0]), np.array([0, 0, -0.4])
+    assert walkmetrics.knee_angles(mesh.vertices, moved[None], hip, knee, ankle)[0] == pytest.approx(0, abs=1e-6)
+
+
+def test_mid_swing_frames_are_the_middles_of_unplanted_runs():
+    planted = np.array([1, 0, 0, 0, 1, 1, 0, 0, 1], dtype=bool)
+    assert walkmetrics.mid_swing_frames(planted).tolist() == [2, 6]
