@@ -75,7 +75,7 @@ def measure(name, mesh, mode, deformer, kwargs):
     p999 = walkmetrics.edge_strain(mesh, clip.vertices[worst:worst + 1], 99.9)[0]
     knees = clip.knee_flexions
     return {"character": name, "mode": mode,
-            "knee": f"{knees.min():.0f}-{knees.max():.0f}" if knees is not None and len(knees) else "-",
+            "knee": f"{knees.min():.0f}..{knees.max():.0f}" if knees is not None and len(knees) else "-",
             "slide_mm": "-" if clip.in_place else f"{clip.max_foot_slide * 1e3:.2f}",
             "strain": f"{clip.max_strain:.2f} ({p999:.2f})" + (" !" if clip.strained else ""),
             "travel": "-" if clip.in_place else f"{travel_ratio(clip, mesh, pelvis, forward):.3f}",

@@ -18,12 +18,14 @@ from engine.core.transforms import rotation_matrix
 from engine.errors import ArgumentError
 
 #: Pose mode's search in a walk. The feet's targets are reachable by construction, so the
-#: energy terms only break ties (fewest poses, closest to the last frame) and never pull a
-#: planted foot off its mark (1 mm of error outweighs them a hundredfold); the first step is
-#: small because weights change by a few hundredths per frame, and a larger one can jump a
-#: knee over the straight-leg fold onto its hyperextended branch; parent poses blend before
-#: child poses (library order).
-WALK_SEARCH = SearchSettings(energy={"sum": 1e-9, "last": 1e-5}, bounds=(-1.0, 2.0), passes=40,
+#: energy terms only break ties (fewest poses, closest to the last frame) and must not pull a
+#: planted foot off its mark: on a 2 m character 1 mm of error costs ``(1e-3 / 2)^2 = 2.5e-7``,
+#: 25 times the continuity term of a weight moving 0.1 in a frame (a heavier ``last`` left
+#: planted feet sliding by more than 1 mm, and in-place cycles not closing, on SMPL). The
+#: first step is small because weights change by a few hundredths per frame, and a larger one
+#: can jump a knee over the straight-leg fold onto its hyperextended branch; parent poses
+#: blend before child poses (library order).
+WALK_SEARCH = SearchSettings(energy={"sum": 1e-9, "last": 1e-6}, bounds=(-1.0, 2.0), passes=40,
                              step=1.0 / 16, library_order=True)
 #: Rest joints a walk needs to report knee flexion.
 LEG_JOINTS = tuple(f"{side}_{joint}" for side in ("left", "right") for joint in ("hip", "knee", "ankle"))

@@ -22,21 +22,23 @@ def edge_strain(mesh, frames, percentile=100.0):
 
 
 def folded_faces(mesh, frames):
-    """``(N,)`` number of faces per frame of ``frames (N,n,3)`` whose normal points against
-    their vertices' normals.
+    """``(N,)`` number of faces per frame of ``frames (N,n,3)`` folded by the deformation.
 
-    A vertex normal is the area-weighted mean of its faces' normals; a face turned inside
-    out by the deformation (a fold) faces away from the mean of its three vertices' normals.
+    A face is folded when its normal points against the mean of its three vertices' normals
+    (each the area-weighted mean of its faces' normals): turned inside out. Faces already
+    folded so at rest (creases, tiny slivers of a scan) are not counted.
     """
-    F = mesh.faces
-    out = np.empty(len(frames), dtype=np.int64)
-    for f, P in enumerate(frames):
-        n = np.cross(P[F[:, 1]] - P[F[:, 0]], P[F[:, 2]] - P[F[:, 0]])
-        vn = np.zeros_like(P)
-        for k in range(3):
-            np.add.at(vn, F[:, k], n)
-        out[f] = int((np.einsum("ij,ij->i", n, vn[F].sum(axis=1)) < 0).sum())
-    return out
+    at_rest = _folded(mesh.faces, mesh.vertices)
+    return np.array([int((_folded(mesh.faces, P) & ~at_rest).sum()) for P in frames], dtype=np.int64)
+
+
+def _folded(F, P):
+    """``(m,) bool``: faces ``F`` whose normal points against their vertices' normals at ``P (n,3)``."""
+    n = np.cross(P[F[:, 1]] - P[F[:, 0]], P[F[:, 2]] - P[F[:, 0]])
+    vn = np.zeros_like(P)
+    for k in range(3):
+        np.add.at(vn, F[:, k], n)
+    return np.einsum("ij,ij->i", n, vn[F].sum(axis=1)) < 0
 
 
 def carried_points(rest, frames, points, ring=JOINT_RING):

@@ -150,6 +150,16 @@ def test_smpl_rig_in_any_unit_and_orientation(smpl):
     assert rig.joints["left_hip"][0] > 0 > rig.joints["right_hip"][0], "SMPL's left is +x"
 
 
+def test_smpl_walks_in_pose_mode_with_planted_feet_and_a_closed_loop(smpl):
+    rig = rig_humanoid(smpl)
+    d = Deformer(smpl, rig.handles)
+    options = {**rig.walk_options(), "library": rig.library(d.centers), "steps": 2}
+    clip = walk(d, **options)
+    assert clip.knee_flexion >= 35 and clip.max_foot_slide <= 1e-3
+    loop = walk(d, in_place=True, **options)
+    assert loop.loop_error <= 1e-4
+
+
 @pytest.mark.parametrize("kwargs, code", [({}, "rig_not_humanoid"), ({"up": (0, 0, 0)}, "rig_bad_axis")])
 def test_non_humanoids_raise_coded_errors(kwargs, code):
     with pytest.raises(RigError) as err:

@@ -36,6 +36,8 @@ def test_a_vertex_pushed_past_its_neighbours_folds_its_faces():
     folded[centre, 0] += 2.5 / 7          # across two columns of the grid
     counts = walkmetrics.folded_faces(mesh, np.stack([V, folded]))
     assert counts[0] == 0 and counts[1] > 0
+    creased = Mesh(folded, F)                 # folded at rest: not the deformation's doing
+    assert walkmetrics.folded_faces(creased, folded[None])[0] == 0
 
 
 def test_carried_points_follow_a_rigid_motion_exactly():
