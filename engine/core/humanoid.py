@@ -1,4 +1,4 @@
-"""``rig.humanoid``: handles and walk poses for an upright humanoid mesh, proposed automatically.
+"""Humanoid rig: handles, joints and walk poses for an upright humanoid mesh, proposed automatically.
 
 1. :func:`engine.core.bodyframe.detect_frame` finds up, front and left (or takes them given);
 2. :func:`engine.core.joints.detect_joints` places the joints from cross-sections;

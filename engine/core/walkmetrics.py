@@ -5,6 +5,7 @@ does whatever drove it (direct or pose mode, any handles).
 """
 
 import numpy as np
+import scipy.sparse as sp
 
 #: A clip whose largest relative edge-length change exceeds this is flagged.
 STRAIN_LIMIT = 0.3
@@ -15,10 +16,13 @@ JOINT_RING = 24
 def edge_strain(mesh, frames, percentile=100.0):
     """``(N,)`` per frame of ``frames (N,n,3)``, the ``percentile`` (default the largest) of
     its edges' relative length changes ``|l / l_rest - 1|`` from ``mesh``'s rest shape."""
-    E = mesh.edges
-    rest = np.maximum(np.linalg.norm(mesh.vertices[E[:, 0]] - mesh.vertices[E[:, 1]], axis=1), 1e-12)
-    strains = (np.abs(np.linalg.norm(P[E[:, 0]] - P[E[:, 1]], axis=1) / rest - 1.0) for P in frames)
-    return np.array([np.percentile(s, percentile) for s in strains])
+    a, b = (np.ascontiguousarray(ends) for ends in mesh.edges.T)   # contiguous ids gather fast
+
+    def lengths(P):
+        return np.linalg.norm(np.take(P, a, axis=0) - np.take(P, b, axis=0), axis=1)
+
+    rest = np.maximum(lengths(mesh.vertices), 1e-12)
+    return np.array([np.percentile(np.abs(lengths(P) / rest - 1.0), percentile) for P in frames])
 
 
 def folded_faces(mesh, frames):
@@ -28,17 +32,19 @@ def folded_faces(mesh, frames):
     (each the area-weighted mean of its faces' normals): turned inside out. Faces already
     folded so at rest (creases, tiny slivers of a scan) are not counted.
     """
-    at_rest = _folded(mesh.faces, mesh.vertices)
-    return np.array([int((_folded(mesh.faces, P) & ~at_rest).sum()) for P in frames], dtype=np.int64)
+    F = mesh.faces
+    m = len(F)
+    corners = [np.ascontiguousarray(F[:, k]) for k in range(3)]   # contiguous ids gather fast
+    incidence = sp.csr_matrix((np.ones(3 * m), (F.ravel(), np.repeat(np.arange(m), 3))),
+                              shape=(mesh.n_vertices, m))           # face normals -> vertex normals
 
+    def folded(P):
+        a, b, c = (np.take(P, ids, axis=0).astype(np.float64) for ids in corners)
+        n = np.cross(b - a, c - a)
+        return np.einsum("ij,ij->i", n, incidence.T @ (incidence @ n)) < 0
 
-def _folded(F, P):
-    """``(m,) bool``: faces ``F`` whose normal points against their vertices' normals at ``P (n,3)``."""
-    n = np.cross(P[F[:, 1]] - P[F[:, 0]], P[F[:, 2]] - P[F[:, 0]])
-    vn = np.zeros_like(P)
-    for k in range(3):
-        np.add.at(vn, F[:, k], n)
-    return np.einsum("ij,ij->i", n, vn[F].sum(axis=1)) < 0
+    at_rest = folded(mesh.vertices)
+    return np.array([int((folded(P) & ~at_rest).sum()) for P in frames], dtype=np.int64)
 
 
 def carried_points(rest, frames, points, ring=JOINT_RING):
