@@ -8,10 +8,11 @@ Rows, per character (both rigged by ``engine.core.humanoid.rig_humanoid``):
 - ``pose``: the full rig in pose mode (feet dragged through the example poses);
 - ``pose-loop``: the same, ``in_place=True``.
 
-Columns: knee flexion at mid-swing (min-max over the swings, degrees), stance-foot slide (mm),
-max edge strain (and its 99.9th percentile in the worst frame), pelvis/feet travel ratio,
-most folded faces in a frame, in-place loop error (fraction of the height), frames per
-second of the whole walk (both meshes are in metres). Targets: knee >= 35, slide <= 1 mm, strain <= 0.25, travel 1 +- 0.05,
+Columns: knee flexion at mid-swing (min..max over the swings, degrees), stance-foot slide
+(mm), max edge strain (and its 99.9th percentile in the worst frame), pelvis/feet travel
+ratio, most faces folded by the deformation in a frame (faces folded at rest not counted),
+in-place loop error (fraction of the height), frames per second of the whole walk (both
+meshes are in metres). Targets: knee >= 35, slide <= 1 mm, strain <= 0.25, travel 1 +- 0.05,
 0 folds, loop <= 1e-4. Writes ``out/walk/<character>_side.png`` contact sheets (pose mode).
 
 Usage: EGL_PLATFORM=surfaceless OPEN3D_CPU_RENDERING=true .venv/bin/python bench/walk.py [--no-render]
