@@ -137,6 +137,11 @@ def test_walk_job_reports_frames_and_foot_slide(client):
     r = client.job_result(job)
     assert r["vertices"].shape == (r["frames"], len(V), 3) and r["fps"] == 12
     assert 0 <= r["max_foot_slide"] < 0.05
+    assert r["max_strain"] >= 0 and r["max_folded_faces"] >= 0 and r["loop_error"] is None
+    loop = client.walk("man", "left_foot", "right_foot", steps=2, step_length=0.3, slope_deg=0.0,
+                       root="pelvis", fps=12, in_place=True)
+    assert client.wait(loop, timeout=60)["state"] == "done"
+    assert client.job_result(loop, vertices=False)["loop_error"] < 1e-6   # direct mode: exact
 
 
 def test_animate_moves_a_constraint_along_a_path_through_the_poses(client):
