@@ -157,6 +157,15 @@ def listing(client, opts):
     return r, "\n".join(rows(item) for item in r[opts.what]) or f"no {opts.what}"
 
 
+def rig(client, opts):
+    given = {"up": floats(opts.up, 3, "--up") if opts.up else None,
+             "front": floats(opts.front, 3, "--front") if opts.front else None, "apply": not opts.dry_run}
+    r = client.call("rig.humanoid", mesh=opts.mesh, **{k: v for k, v in given.items() if v is not None})
+    verb = "proposed" if opts.dry_run else "stored"
+    return r, (f"{opts.mesh}: {verb} {len(r['handles'])} handles ({', '.join(r['handles'])}) and poses "
+               f"{', '.join(r['poses'])}; height {r['height']:.3g}; walk it with `rigless walk {opts.mesh}`")
+
+
 def undo(client, opts):
     r = client.pose_undo(opts.mesh, opts.pose)
     return r, f"{opts.mesh}: removed the last step of pose '{opts.pose}'"
@@ -282,6 +291,14 @@ def _list_args(p):
     p.add_argument("mesh", nargs="?", help="the mesh, for handles and poses")
 
 
+def _rig_args(p):
+    p.add_argument("kind", choices=("humanoid",), help="what to rig")
+    p.add_argument("mesh")
+    p.add_argument("--up", metavar="X,Y,Z", help="the character's up axis (default: detected)")
+    p.add_argument("--front", metavar="X,Y,Z", help="the direction it faces (default: detected)")
+    p.add_argument("--dry-run", action="store_true", help="report the proposal without storing it")
+
+
 def _undo_args(p):
     p.add_argument("mesh")
     p.add_argument("pose")
@@ -318,6 +335,8 @@ SUBCOMMANDS = [
      _save_args),
     ("scene", scene, "load a scene file into the engine, or save the engine's meshes to one",
      "rigless scene load scenes/biped_walk.json", _scene_args),
+    ("rig", rig, "propose and store handles, joints and walk poses for an upright humanoid",
+     "rigless rig humanoid man", _rig_args),
     ("list", listing, "list meshes, a mesh's handles or poses, or jobs", "rigless list poses arm", _list_args),
     ("undo", undo, "remove the last step of a pose", "rigless undo arm wave", _undo_args),
     ("delete", delete, "delete a mesh, a handle or a pose", "rigless delete pose arm wave", _delete_args),

@@ -1,7 +1,7 @@
 """The engine's state: meshes with their handles, pose libraries and lazily built deformers.
 
 Every change goes through :meth:`State.commit` as a plain-data *op* (``mesh.put``,
-``mesh.delete``, ``handle.put``, ``handle.delete``, ``poses.put``). With a state directory
+``mesh.delete``, ``handle.put``, ``handle.delete``, ``poses.put``, ``settings.put``). With a state directory
 the op is made durable by the :class:`engine.server.journal.Journal` before ``commit``
 returns, so a change the engine acknowledged survives ``kill -9``; every
 :data:`SNAPSHOT_EVERY` ops the whole state is snapshotted and the journal restarts.
@@ -196,6 +196,8 @@ class State:
                                   code="unknown_handle")
             entry.rules.pop(op["handle"], None)
             entry.layout_changed()
+        elif kind == "settings.put":
+            self.entry(op["mesh"]).settings.update(op["settings"])
         elif kind == "poses.put":
             entry = self.entry(op["mesh"])
             entry.poses = PoseLibrary.from_dict(op["library"], entry.centers)

@@ -183,3 +183,21 @@ def test_animate_moves_a_constraint_along_a_path_through_the_poses(client):
     direct = client.call("animate", mesh="p6", tracks=[track], duration=1.0, fps=10, mode="direct")["job"]
     assert client.wait(direct, timeout=60)["state"] == "done"
     assert np.linalg.norm(client.job_result(direct)["vertices"][-1][end] - goal) < 1e-3
+
+
+def test_rig_humanoid_stores_handles_poses_and_walk_settings_then_walk_uses_them(client):
+    from engine.core.characters import biped
+
+    c = biped()
+    client.upload("man", c.mesh.vertices, c.mesh.faces)
+    proposal = client.call("rig.humanoid", mesh="man", apply=False)
+    assert not proposal["applied"] and client.call("handle.list", mesh="man")["handles"] == []
+    r = client.call("rig.humanoid", mesh="man")
+    assert {"left_foot", "right_foot", "pelvis", "left_shin", "right_thigh", "head", "left_hand"} <= set(r["handles"])
+    assert {h["handle"] for h in client.call("handle.list", mesh="man")["handles"]} == set(r["handles"])
+    assert set(r["poses"]) <= set(client.poses("man")) and r["walk"]["mode"] == "pose"
+    job = client.call("walk", mesh="man", steps=2)["job"]
+    assert client.wait(job, timeout=240)["state"] == "done"
+    result = client.job_result(job, vertices=False)
+    assert result["knee_flexion"] > 20 and isinstance(result["strained"], bool)
+    assert error_code(client.call, "rig.humanoid", mesh="man", up=[0, 0, 0]) == "rig_bad_axis"

@@ -16,6 +16,7 @@ from engine.core.export import export
 from engine.core.gait import walk as walk_cycle
 from engine.core.paths import Path as Route
 from engine.core.scenefile import read_scene
+from engine.core.walkmetrics import STRAIN_LIMIT
 from engine.errors import ArgumentError, Cancelled, RiglessError
 from engine.render import render_job
 from engine.server.commands.pose import checked_weights
@@ -105,8 +106,11 @@ def walk(ctx, args):
 
     def work(progress, cancelled):
         result = walk_cycle(deformer, progress=progress, cancel=cancelled, **options)
+        if result.strained:  # said on the job's topic too: the done event carries this message
+            progress(1.0, message=f"strained: edges stretch by up to {result.max_strain:.0%} (limit "
+                                  f"{STRAIN_LIMIT:.0%}); check the handles and poses")
         return {"frames": int(result.frames), "fps": float(result.fps), "vertices": result.vertices,
-                **result.facts()}
+                "strained": bool(result.strained), **result.facts()}
 
     return {"job": ctx.jobs.submit("walk", work, entry.mesh.faces).id}
 

@@ -5,7 +5,9 @@ Each change commits the
 whole library as one ``poses.put`` op, so a pose is durable as soon as its reply arrives.
 """
 
-from engine.core import checks
+import numpy as np
+
+from engine.core import checks, humanoid
 from engine.core.posespace import DEFAULT_BOUNDS, ENERGY_TERMS, MODES, SETTLE_BUDGET_MS, Constraint, DragSearch
 from engine.errors import ArgumentError
 from engine.server.commands.table import command
@@ -110,6 +112,35 @@ def search_bounds(args):
         return DEFAULT_BOUNDS
     bounds = args.values["bounds"]
     return None if bounds is None else tuple(checks.array(bounds, "'bounds'", (2,)))
+
+
+@command("rig.humanoid", mutates=True)
+def rig_humanoid(ctx, args):
+    """Propose handles, joints and walk poses for an upright humanoid mesh and (``apply``, the
+    default) store them: handles by name, the poses into the library (same-named ones
+    replaced), and the pose-mode walk options as the mesh's walk settings."""
+    name = args.str("mesh")
+    entry = ctx.state.entry(name)
+    rig = humanoid.rig_humanoid(entry.mesh, args.array("up", (3,), None), args.array("front", (3,), None),
+                                args.map("amplitudes", None))
+    walk = {k: v.tolist() if isinstance(v, np.ndarray) else v for k, v in rig.walk_options().items()}
+    walk["joints"] = {k: v.tolist() for k, v in rig.joints.items()}
+    if args.bool("apply", True):
+        for handle in rig.handles:
+            ctx.state.commit({"op": "handle.put", "mesh": name, "handle": handle.to_dict()})
+        lib = ctx.state.entry(name).library()
+        for pose in rig.poses:
+            if pose["name"] in lib:
+                lib.delete(pose["name"])
+            lib.create(pose["name"])
+            for step in pose["steps"]:
+                lib.step(pose["name"], step["handles"], rotate=step.get("rotate"), translate=step.get("translate"))
+        _commit(ctx, args, lib)
+        ctx.state.commit({"op": "settings.put", "mesh": name, "settings": {"walk": walk}})
+    described = rig.to_dict()
+    return {"handles": [h.name for h in rig.handles], "poses": [p["name"] for p in rig.poses],
+            "joints": described["joints"], "up": described["up"], "front": described["front"],
+            "height": described["height"], "walk": walk, "applied": args.bool("apply", True)}
 
 
 def _energy(ctx, spec):
