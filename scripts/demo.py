@@ -1,8 +1,9 @@
 #!/usr/bin/env python3
-"""``make demo``: generate a biped, walk it six steps down a slope, export, render and summarise.
+"""``make demo``: walk the ready biped scene along its route, export, render and summarise.
 
-Runs with no external data: the character is generated (:mod:`engine.core.characters`).
-Writes ``out/demo_walk.usda`` and ``out/demo_walk.pc2``, the review video
+Runs with no external data: ``scenes/biped_walk.json`` holds the generated character
+(:mod:`engine.core.characters`, written by ``scripts/make_scenes.py``) with its handles, poses
+and walk settings. Writes ``out/demo_walk.usda`` and ``out/demo_walk.pc2``, the review video
 ``out/demo_walk.mp4`` and its contact sheet ``out/demo_walk.png`` (plus a bent tube as PLY),
 and prints what it did and how fast.
 """
@@ -14,9 +15,13 @@ from pathlib import Path
 
 import numpy as np
 
-from engine import Deformer, Handle, Transform, biped, export, walk
+from engine import Deformer, Handle, Transform, export, walk
+from engine.core.files import Workspace
+from engine.core.scenefile import read_scene
 from engine.core.shapes import tube
 from engine.render import render_job
+
+SCENES = Path(__file__).resolve().parents[1] / "scenes"
 
 
 def bend_tube(out):
@@ -47,7 +52,7 @@ class _Bar:
         sys.stderr.flush()
 
 
-def main(out_dir="out", steps=6, slope_deg=12.0):
+def main(out_dir="out"):
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     out = Path(out_dir)
     out.mkdir(exist_ok=True)
@@ -56,15 +61,15 @@ def main(out_dir="out", steps=6, slope_deg=12.0):
     print(f"  tube ({mesh.n_vertices} vertices): tip bent 90 degrees in {bend_seconds * 1e3:.1f} ms -> {bend_path}")
 
     start = time.perf_counter()
-    character = biped()
-    generated = time.perf_counter() - start
-    c = character
+    (c,) = read_scene(SCENES / "biped_walk.json", Workspace(SCENES))
+    loaded = time.perf_counter() - start
+    settings = dict(c.settings["walk"])
+    steps = settings["steps"]
     start = time.perf_counter()
-    deformer = Deformer(c.mesh, [c.handle("left_foot"), c.handle("right_foot"), c.handle("pelvis")])
+    deformer = Deformer(c.mesh, c.handles)
     precompute = time.perf_counter() - start
     start = time.perf_counter()
-    anim = walk(deformer, "left_foot", "right_foot", steps=steps, slope_deg=slope_deg, root="pelvis",
-                progress=_Bar("walk"))
+    anim = walk(deformer, **settings, library=c.library(), progress=_Bar("walk"))
     walking = time.perf_counter() - start
     usd = export(out / "demo_walk.usda", c.mesh.faces, anim.vertices, anim.fps)[0]
     pc2 = export(out / "demo_walk.pc2", c.mesh.faces, anim.vertices, anim.fps)[0]
@@ -76,8 +81,13 @@ def main(out_dir="out", steps=6, slope_deg=12.0):
                          "outputs": {"mp4": out / "demo_walk.mp4", "contact_sheet": out / "demo_walk.png"}},
                         progress=_Bar("render"))
 
-    rows = [("character", f"{c.mesh.n_vertices} vertices, {len(c.mesh.faces)} faces, generated in {generated:.2f} s"),
-            ("walk", f"{steps} steps down a {slope_deg:g} degree slope, feet + pelvis handles (direct mode)"),
+    rows = [("character", f"{c.mesh.n_vertices} vertices, {len(c.mesh.faces)} faces, {len(c.handles)} handles, "
+                          f"from scenes/biped_walk.json in {loaded:.2f} s"),
+            ("walk", f"{steps} steps along the scene's route "
+                     f"({settings.get('mode', 'direct')} mode: the feet drag the legs through the example poses)"),
+            ("knees", f"{anim.knee_flexion:.0f} degrees of knee flexion at mid-swing"),
+            ("quality", f"max edge strain {anim.max_strain:.2f}{' (STRAINED)' if anim.strained else ''}, "
+                        f"{anim.max_folded_faces} folded faces"),
             ("frames", f"{anim.frames} at {anim.fps:g} fps ({anim.frames / anim.fps:.1f} s of animation)"),
             ("precompute", f"{precompute * 1e3:.0f} ms ({deformer.backend})"),
             ("solve speed", f"{anim.frames / walking:.0f} frames/s"),

@@ -1,8 +1,9 @@
 #!/usr/bin/env python3
 """Regenerate the ready scene files in ``scenes/`` (deterministic; the meshes are generated here).
 
-- ``biped.obj`` + ``biped_walk.json``: the generated biped with its handles, example poses
-  and a walk along a curved route (``settings.walk``).
+- ``biped.obj`` + ``biped_walk.json``: the generated biped rigged by ``rig_humanoid`` (handles
+  with centres at the joints, the walk poses) and a pose-mode walk
+  (``settings.walk``) along a straight route.
 - ``tube.obj`` + ``tube_fig2.json``: a tube whose top handle carries the paper's Fig. 2
   semi-rigid bands (rigidity 1, 2/3, 1/3, 0) and a 90 degree ``bend`` pose.
 - ``tube_bend.json``: the same tube with rigid end caps and ``bend``/``twist`` poses, for
@@ -16,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from engine import Handle, PoseLibrary, biped
+from engine import Handle, PoseLibrary, biped, rig_humanoid
 from engine.core.files import Workspace
 from engine.core.mesh import Mesh
 from engine.core.scenefile import SceneMesh, read_scene, write_scene
@@ -36,13 +37,15 @@ def saved_mesh(mesh, path):
 
 
 def biped_scene(out):
-    c = biped()
-    mesh = saved_mesh(c.mesh, out / "biped.obj")
-    poses = PoseLibrary.from_steps(c.poses, {h.name: h.center_in(mesh.vertices) for h in c.handles})
-    route = {"points": [[0.0, 0.0, 0.0], [0.0, 0.0, 1.2], [0.6, 0.0, 2.4]], "kind": "catmull-rom"}
-    walk = {"left_foot": "left_foot", "right_foot": "right_foot", "root": "pelvis", "steps": 6,
-            "slope_deg": 0.0, "path": route}
-    return [SceneMesh("biped", mesh, out / "biped.obj", handles=c.handles, poses=poses.to_dict(),
+    mesh = saved_mesh(biped().mesh, out / "biped.obj")
+    rig = rig_humanoid(mesh)
+    poses = rig.library({h.name: h.center_in(mesh.vertices) for h in rig.handles})
+    walk = {k: v.tolist() if isinstance(v, np.ndarray) else v for k, v in rig.walk_options().items()}
+    walk["joints"] = {k: v.tolist() for k, v in rig.joints.items()}
+    # a straight route: pose-mode feet cannot yaw, so a turning route would make them slide
+    route = {"points": [[0.0, 0.0, 0.0], [0.0, 0.0, 1.2], [0.0, 0.0, 2.4]], "kind": "polyline"}
+    walk.update(steps=6, slope_deg=0.0, path=route)
+    return [SceneMesh("biped", mesh, out / "biped.obj", handles=rig.handles, poses=poses.to_dict(),
                       settings={"walk": walk})]
 
 
