@@ -65,6 +65,7 @@ from pathlib import Path
 import numpy as np
 
 from engine.core.animation import DEFAULT_FPS
+from engine.core.transforms import rotation_matrix
 from engine.errors import ArgumentError, RenderError
 from engine.render.worker import WorkerProcess, write_job
 
@@ -300,6 +301,7 @@ def _job_arrays(spec):
         "camera": np.array([cam["fov"], cam["near"], cam["far"]]),
         "background": np.asarray(spec["background"], float),
         "ground": _ground_box(V, up, radius) if spec["ground"] else np.zeros((2, 3)),
+        "ground_pose": ground_pose(V, up),
         "ground_color": np.array([0.80, 0.80, 0.78]),
         "sun": _sun_direction(up, spec["up"]),
         "targets": np.ascontiguousarray(targets), "target_colors": target_colors,
@@ -320,6 +322,37 @@ def _path_arrays(paths, colors):
         line_colors.append(np.tile(palette[k % len(palette)], (len(seg), 1)))
         offset += len(p)
     return np.concatenate(points), np.concatenate(lines), np.concatenate(line_colors)
+
+
+def ground_pose(V, up, min_degrees=0.5):
+    """``(4,4)`` rigid map tilting the level ground slab onto the plane the animation stands on.
+
+    Each frame's lowest vertex along ``up`` (a planted foot, on a walk) is a contact point;
+    the least-squares plane through them is the ground. A still, a level clip or a plane
+    tilted less than ``min_degrees`` keeps the slab level (the identity).
+    """
+    contacts = V[np.arange(len(V)), np.argmin(V @ up, axis=1)]
+    M = np.eye(4)
+    _, spread, axes = np.linalg.svd(contacts - contacts.mean(axis=0), full_matrices=False)
+    if len(contacts) < 2 or spread[0] < 1e-9:
+        return M
+    if len(contacts) >= 3 and spread[1] > 1e-3 * spread[0]:
+        normal = axes[2]
+    else:  # contacts on a line (a straight walk): the plane through it level across it
+        side = np.cross(up, axes[0])
+        if np.linalg.norm(side) < 1e-9:
+            return M
+        normal = np.cross(axes[0], side)
+    normal = normal / np.linalg.norm(normal)
+    normal = normal * np.sign(normal @ up)
+    angle = np.arccos(np.clip(normal @ up, -1.0, 1.0))
+    if np.degrees(angle) < min_degrees:
+        return M
+    axis = np.cross(up, normal) / np.sin(angle)
+    R = rotation_matrix(axis, angle)
+    pivot = contacts.mean(axis=0)
+    M[:3, :3], M[:3, 3] = R, pivot - R @ pivot
+    return M
 
 
 def _ground_box(V, up, radius):

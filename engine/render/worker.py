@@ -156,7 +156,8 @@ class ReviewScene:
         ``faces (m,3) int``, ``vertices (N,n,3) float``, ``colors (n,3)`` in [0, 1],
         ``size (2,) int`` as (width, height), ``eyes, centers (N,3)``, ``up (3,)``,
         ``camera (3,)`` as (vertical fov in degrees, near, far), ``background (3,)``,
-        ``ground (2,3)`` as a box's min and max corners (all zero for no ground),
+        ``ground (2,3)`` as a box's min and max corners (all zero for no ground) and
+        ``ground_pose (4,4)`` the map tilting it onto the ground's slope,
         ``ground_color (3,)``, ``sun (3,)`` the light's direction of travel,
         ``targets (N,k,3)``, ``target_colors (k,3)``, ``target_radius ()``,
         ``path_points (p,3)``, ``path_lines (q,2) int``, ``path_colors (q,3)``.
@@ -258,7 +259,7 @@ class ReviewScene:
         lo, hi = self.job["ground"]
         if not (hi - lo).all():
             return
-        box = self._o3d.geometry.TriangleMesh.create_box(*(hi - lo)).translate(lo)
+        box = self._o3d.geometry.TriangleMesh.create_box(*(hi - lo)).translate(lo).transform(self.job["ground_pose"])
         box.compute_vertex_normals()
         material = rendering.MaterialRecord()
         material.shader = "defaultLit"

@@ -125,3 +125,20 @@ def _has_pyav():
     except ImportError:
         return False
     return True
+
+
+def test_the_ground_tilts_with_the_slope_a_walk_stands_on():
+    from engine.render.review import ground_pose
+
+    up = np.array([0.0, 1.0, 0.0])
+    z = np.linspace(0.0, 2.0, 40)
+    V = np.ones((40, 6, 3))
+    V[:, 0] = np.stack([0.05 * np.sin(5 * z), -np.tan(np.radians(12)) * z, z], axis=1)  # the planted foot
+    M = ground_pose(V, up)
+    normal = M[:3, :3] @ up
+    assert np.degrees(np.arccos(normal @ up)) == pytest.approx(12.0, abs=0.01) and normal[2] > 0
+    on_plane = V[:, 0] - M[:3, 3]
+    np.testing.assert_allclose(on_plane @ normal, (V[0, 0] - M[:3, 3]) @ normal, atol=0.02)
+    V[:, 0, 1] = 0.0  # level ground, a still and a tilt below half a degree keep the slab level
+    for frames in (V, V[:1]):
+        np.testing.assert_array_equal(ground_pose(frames, up), np.eye(4))
