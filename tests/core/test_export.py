@@ -111,6 +111,14 @@ def test_export_dispatches_on_the_extension(tmp_path, animation):
     assert err.value.code == "export_format_unsupported"
 
 
+def test_an_option_the_writer_does_not_take_is_a_coded_error(tmp_path, animation):
+    F, frames = animation
+    with pytest.raises(ExportError) as err:
+        export(tmp_path / "walk.pc2", F, frames, FPS, loop=True)
+    assert err.value.code == "export_bad_option" and "loop" in err.value.message
+    assert not list(tmp_path.iterdir())
+
+
 def test_extra_exporters_are_consulted_before_the_builtin_ones(tmp_path, animation):
     F, frames = animation
     seen = []

@@ -19,6 +19,7 @@ Examples
 
 from pathlib import Path
 
+from engine.core import checks
 from engine.core.export.common import START_FRAME  # noqa: F401  (the one default, for callers)
 from engine.core.export.gltf import export_gltf
 from engine.core.export.pc2 import export_pc2
@@ -58,11 +59,14 @@ def export(path, faces, frames_vertices, fps, exporters=None, **options):
     Raises
     ------
     ExportError
-        ``export_format_unsupported`` for an extension no writer handles, or the writer's code.
+        ``export_format_unsupported`` for an extension no writer handles, ``export_bad_option``
+        for an option the writer does not take (``loop`` for PC2), or the writer's code.
     """
     table = {**BUILTIN, **(exporters or {})}
     ext = Path(path).suffix.lower()
     if ext not in table:
         raise ExportError(f"cannot export '{Path(path).name}': supported extensions are "
                           f"{', '.join(sorted(table))}", code="export_format_unsupported")
+    checks.bind(table[ext], f"the {ext} writer", path, faces, frames_vertices, fps, error=ExportError,
+                code="export_bad_option", **options)
     return table[ext](path, faces, frames_vertices, fps, **options)
