@@ -1,9 +1,11 @@
 """The Blender bridge (clients/blender) against a real engine and real Blender (bpy 5.0.1 as a module).
 
 bpy pins numpy < 2 and needs Python 3.11, so Blender runs in its own environment
-(``.venv-blender``, made by ``scripts/blender-venv.sh``); the engine and these checks run here.
-The bpy-free parts of the add-on (PC2, handle maths, the bundled client) are also checked in
-this environment's numpy 2.
+(``.venv-blender``, made by ``scripts/blender-venv.sh``; like a real Blender it has no pyzmq or
+msgpack, so the extension must bring them). One scripted session
+(``clients/blender/tests/blender_session.py``) installs the built extension and goes through the
+bridge; the tests below check what it saw against the engine. The bpy-free parts of the add-on
+(PC2, handle maths, handle groups, walk figures, the build) are checked in this environment.
 """
 
 import importlib.util
@@ -12,6 +14,7 @@ import math
 import os
 import subprocess
 import sys
+import tomllib
 import zipfile
 from pathlib import Path
 
@@ -19,9 +22,12 @@ import numpy as np
 import pytest
 
 from tests.helpers import REPO
+
 BRIDGE = REPO / "clients" / "blender"
+ADDON = BRIDGE / "rigless_bridge"
 BLENDER_PYTHON = REPO / ".venv-blender" / "bin" / "python"
 SESSION = BRIDGE / "tests" / "blender_session.py"
+VALIDATE = "bpy/5.0/scripts/addons_core/bl_pkg/cli/blender_ext.py"
 
 
 def _module(name, path):
@@ -31,15 +37,17 @@ def _module(name, path):
     return module
 
 
-pc2 = _module("rigless_bridge_pc2", BRIDGE / "rigless_bridge" / "pc2.py")
-rig = _module("rigless_bridge_rig", BRIDGE / "rigless_bridge" / "rig.py")
+pc2 = _module("rigless_bridge_pc2", ADDON / "pc2.py")
+rig = _module("rigless_bridge_rig", ADDON / "rig.py")
+groups = _module("rigless_bridge_groups", ADDON / "groups.py")
+figures = _module("rigless_bridge_figures", ADDON / "figures.py")
 build = _module("rigless_bridge_build", BRIDGE / "build.py")
 
 
 def _bpy_works():
     if not BLENDER_PYTHON.exists():
         return False
-    probe = [str(BLENDER_PYTHON), "-c", "import bpy, zmq, msgpack, numpy"]
+    probe = [str(BLENDER_PYTHON), "-c", "import bpy, numpy"]
     return subprocess.run(probe, capture_output=True, timeout=120).returncode == 0
 
 
@@ -57,7 +65,11 @@ def blender_python():
 
 @pytest.fixture(scope="module")
 def addon_zip(tmp_path_factory):
-    return build.build(tmp_path_factory.mktemp("addon") / "rigless_bridge.zip")
+    """The built extension (its wheels from the cache in out/wheels, downloaded once)."""
+    try:
+        return build.build(tmp_path_factory.mktemp("addon") / "rigless_bridge.zip")
+    except build.WheelsUnavailable as exc:
+        pytest.skip(f"the extension bundles pyzmq and msgpack wheels and the package index is unreachable: {exc}")
 
 
 @pytest.fixture(scope="module")
@@ -67,8 +79,8 @@ def session(engine, blender_python, addon_zip, tmp_path_factory):
     env = {**os.environ, **{f"BLENDER_USER_{k}": str(work / "user" / k.lower())
                             for k in ("RESOURCES", "SCRIPTS", "CONFIG", "DATAFILES", "EXTENSIONS")}}
     out = work / "session.npz"
-    run = subprocess.run([str(blender_python), str(SESSION), engine.endpoint, str(addon_zip), str(out),
-                          str(work / "cache")], cwd=work, env=env, capture_output=True, text=True, timeout=600)
+    run = subprocess.run([str(blender_python), str(SESSION), engine.endpoint, str(addon_zip), str(out), str(work)],
+                         cwd=work, env=env, capture_output=True, text=True, timeout=600)
     assert run.returncode == 0 and out.exists(), f"Blender session failed:\n{run.stdout[-3000:]}\n{run.stderr[-3000:]}"
     data = dict(np.load(out))
     data["log"] = json.loads(str(data["log"]))
@@ -129,12 +141,98 @@ def test_pose_step_arguments_rebuild_the_rigid_map(degrees):
     assert np.allclose(rebuilt, M, atol=1e-9)
 
 
+def test_world_walk_axes_of_a_y_up_import_are_its_own_y_up_and_z_forward():
+    y_up_import = _affine(_rotation((1, 0, 0), 90), (1, 2, 0.5))  # what Blender's OBJ importer makes
+    axes = rig.object_walk_axes(y_up_import, (0, 0, 1), (0, -1, 0), 0.3)
+    assert np.allclose(axes["up"], (0, 1, 0)) and np.allclose(axes["direction"], (0, 0, 1))
+    assert axes["step_length"] == pytest.approx(0.3)
+    scaled = _affine(np.diag([2.0, 2.0, 2.0]) @ _rotation((0, 0, 1), 90))
+    axes = rig.object_walk_axes(scaled, (0, 0, 5), (1, 0, 0), 0.3)
+    assert np.allclose(axes["direction"], (0, -1, 0)) and axes["step_length"] == pytest.approx(0.15)
+    with pytest.raises(ValueError):
+        rig.object_walk_axes(np.eye(4), (0, 0, 0), (0, -1, 0), 0.3)
+
+
+def test_handle_groups_are_picked_by_name_or_pattern_and_empty_ones_are_reported():
+    counts = {"h_hand": 12, "h_foot": 9, "mask": 40, "h_spare": 0}
+    assert groups.pick_handles(counts) == (["h_hand", "h_foot", "mask"], ["h_spare"])
+    assert groups.pick_handles(counts, "h_*") == (["h_hand", "h_foot"], ["h_spare"])
+    assert groups.pick_handles(counts, " mask , h_foot") == (["h_foot", "mask"], [])
+    with pytest.raises(ValueError, match="no vertex group matches 'h_fot'"):
+        groups.pick_handles(counts, "h_hand, h_fot")
+
+
+def test_walk_figures_show_whichever_quality_figures_the_result_holds():
+    assert figures.walk_figures({"frames": 3, "max_foot_error": 0.1}) == {}
+    found = figures.walk_figures({"frames": 3, "max_foot_slide": 0.000412, "max_strain": 0.0312,
+                                  "knee_flexion": {"left": 41.26, "right": 39.9}})
+    assert list(found) == ["max_strain", "max_foot_slide", "knee_flexion"]
+    assert figures.describe(found) == "max strain 0.0312, max foot slide 0.000412, knee flexion (left 41.3, right 39.9)"
+    assert figures.describe({"knee_flexion": np.linspace(10, 50, 30)}) == "knee flexion 10..50"
+
+
+def test_extension_zip_is_a_blender_extension_with_wheels_and_no_run_time_installs(addon_zip, blender_python):
+    z = zipfile.ZipFile(addon_zip)
+    names = set(z.namelist())
+    manifest = tomllib.loads(z.read("blender_manifest.toml").decode())
+    assert manifest["id"] == "rigless_bridge" and manifest["type"] == "add-on"
+    assert manifest["blender_version_min"] == "4.2.0" and "network" in manifest["permissions"]
+    wheels = [w.removeprefix("./") for w in manifest["wheels"]]
+    assert wheels and set(wheels) <= names
+    for package in ("pyzmq", "msgpack"):
+        assert any(w.startswith(f"wheels/{package}-") and "manylinux" in w and "x86_64" in w for w in wheels)
+    assert "linux-x64" in manifest["platforms"] and set(manifest["platforms"]) <= set(build.PLATFORMS.values())
+    assert {"__init__.py", "client.py", "codec.py", "wire.py", "errors.py"} <= names
+    sources = {n: z.read(n).decode() for n in names if n.endswith(".py")}
+    assert "bl_info" not in sources["__init__.py"]
+    for name, source in sources.items():
+        for barred in ("sys.path", "ensurepip", "pip install", "subprocess"):
+            assert barred not in source, f"{name} uses {barred}"
+    validator = next((BLENDER_PYTHON.parent.parent / "lib").glob(f"python3*/site-packages/{VALIDATE}"))
+    run = subprocess.run([str(blender_python), str(validator), "validate", str(addon_zip)],
+                         capture_output=True, text=True, timeout=120)
+    assert run.returncode == 0, run.stdout + run.stderr  # Blender's own (strict) manifest check
+
+
+def _offline_pip(monkeypatch, find_links=None):
+    """Make ``pip download`` see no configured index: only ``find_links`` (or an unreachable index)."""
+    for key in [k for k in os.environ if k.startswith("PIP_")]:
+        monkeypatch.delenv(key)
+    monkeypatch.setenv("PIP_CONFIG_FILE", os.devnull)
+    monkeypatch.setenv("PIP_RETRIES", "0")
+    monkeypatch.setenv("PIP_TIMEOUT", "2")
+    if find_links is None:
+        monkeypatch.setenv("PIP_INDEX_URL", "http://127.0.0.1:9/simple")
+    else:
+        monkeypatch.setenv("PIP_NO_INDEX", "1")
+        monkeypatch.setenv("PIP_FIND_LINKS", str(find_links))
+
+
+def test_build_fails_with_a_clear_message_when_the_package_index_is_unreachable(tmp_path, monkeypatch):
+    _offline_pip(monkeypatch)
+    with pytest.raises(build.WheelsUnavailable, match="package index is unreachable"):
+        build.fetch_wheels(tmp_path / "cache")
+    assert not list((tmp_path / "cache").glob("*/*.whl"))  # nothing half-downloaded is cached
+    run = subprocess.run([sys.executable, str(BRIDGE / "build.py"), "--out", str(tmp_path / "x.zip"),
+                          "--wheels", str(tmp_path / "cache")], capture_output=True, text=True, timeout=120)
+    assert run.returncode != 0 and "package index is unreachable" in run.stderr and not (tmp_path / "x.zip").exists()
+
+
+def test_build_bundles_the_platforms_the_index_serves_and_leaves_the_others_out(addon_zip, tmp_path, monkeypatch,
+                                                                               capsys):
+    linux = build.WHEEL_CACHE / "manylinux_2_28_x86_64"
+    _offline_pip(monkeypatch, find_links=linux)  # an "index" with the linux wheels only
+    found = build.fetch_wheels(tmp_path / "cache")
+    assert list(found) == ["manylinux_2_28_x86_64"]
+    assert "windows-x64 is left out" in capsys.readouterr().err
+    assert build.manifest([w.name for w in found["manylinux_2_28_x86_64"]], ["linux-x64"]).count(".whl") == 2
+
+
 def test_addon_zip_bundles_the_client_and_talks_to_the_engine_without_blocking(engine, addon_zip, tmp_path):
-    names = zipfile.ZipFile(addon_zip).namelist()
-    assert {"rigless_bridge/__init__.py", "rigless_bridge/client.py", "rigless_bridge/codec.py"} <= set(names)
+    zipfile.ZipFile(addon_zip).extractall(tmp_path / "rigless_bridge")
     probe = f"""
 import sys, time
-sys.path.insert(0, {str(addon_zip)!r})
+sys.path.insert(0, {str(tmp_path)!r})
 from rigless_bridge import remote
 assert remote.client.__name__ == "rigless_bridge.client", remote.client.__name__
 assert "clients" not in sys.modules
@@ -147,7 +245,6 @@ while not replies and time.monotonic() - start < 10:
     channel.poll()
     time.sleep(0.01)
 assert replies and replies[0][0] and replies[0][1]["pong"], replies
-import numpy; print(numpy.__version__)
 """
     run = subprocess.run([sys.executable, "-c", probe], cwd=tmp_path, capture_output=True, text=True, timeout=60)
     assert run.returncode == 0, run.stderr
@@ -156,7 +253,7 @@ import numpy; print(numpy.__version__)
 def test_addon_in_a_repository_checkout_uses_clients_python(tmp_path):
     probe = f"""
 import sys
-sys.path.insert(0, {str(BRIDGE)!r})
+sys.path[:0] = [{str(BRIDGE)!r}, {str(REPO)!r}]
 from rigless_bridge import remote
 assert remote.client.__name__ == "clients.python.client", remote.client.__name__
 """
@@ -166,49 +263,151 @@ assert remote.client.__name__ == "clients.python.client", remote.client.__name__
 
 # -- real Blender ------------------------------------------------------------------------------
 
-def test_addon_installs_from_the_zip_and_uses_its_bundled_client(session):
+def test_extension_installs_from_the_zip_and_imports_its_bundled_wheels(session):
     log = session["log"]
+    assert log["install"] == ["FINISHED"]
     assert log["blender"].startswith("5.0") and log["numpy"].startswith("1.")
-    assert log["client_module"] == "rigless_bridge.client"
-    assert "scripts" in log["addon_file"] and log["unregistered"]
+    assert log["client_module"] == "bl_ext.user_default.rigless_bridge.client"
+    local = Path(log["extensions_dir"]) / ".local"
+    for module in ("zmq_file", "msgpack_file"):
+        assert Path(log[module]).is_relative_to(local), log[module]  # Blender installed the bundled wheel
+    assert log["unregistered"] == {"panel": False, "scene": False, "object": False, "menus": []}
+
+
+def test_preferences_hold_the_connection_and_menus_offer_every_operator(session):
+    log = session["log"]
+    assert {"endpoint", "server_key", "client_key", "timeout"} <= set(log["preferences"])
+    assert not {"endpoint", "server_key", "client_key"} & set(log["scene_settings"])
+    assert log["menus"] == ["VIEW3D_MT_object", "VIEW3D_MT_object_context_menu"]
+    operators = set(log["bl_options"])
+    assert operators - {"rigless.connect"} <= set(log["drawn_connected"])
+    assert {"rigless.connect"} == set(log["drawn_disconnected"])
+
+
+def test_every_operator_that_changes_the_scene_is_undone_and_redone_in_blender(session):
+    log = session["log"]
+    for idname, options in log["bl_options"].items():
+        expected = ["REGISTER"] if idname in ("rigless.connect", "rigless.disconnect") else ["REGISTER", "UNDO"]
+        assert options == expected, idname
+    assert set(log["undo"]) == {"add_empties", "send_mesh", "live_start", "live_stop", "store_pose", "restore_rest",
+                                "bake_walk", "bake_timeline:HANDLES", "bake_timeline:POSES"}
+    for name, result in log["undo"].items():
+        assert result == {"changed": True, "undone": True, "redone": True}, name
 
 
 def test_moving_a_handle_empty_shows_the_engines_deform_result_in_blender(session, client):
     log = session["log"]
-    assert log["live_error"] is None
+    assert log["live_error"] is None and log["live_quiet"]
     assert log["live_slowest_tick"] < 0.1  # a tick never waits for the engine
     hips = {h["handle"]: h for h in client.handles("walker")}["hips"]
     c = np.asarray(hips["center"], float)
-    assert np.allclose(c, log["hips_rest_location"], atol=1e-6)
-    s, co = math.sin(math.radians(log["turn_deg"])), math.cos(math.radians(log["turn_deg"]))
-    R = np.array([[co, 0, s], [0, 1, 0], [-s, 0, co]])
-    M = _affine(t=c + log["move"]) @ _affine(R) @ _affine(t=-c)
+    assert np.allclose(c, log["hips_rest"], atol=1e-6)
+    M = _affine(t=c + log["move"]) @ _affine(_rotation(log["turn_axis"], log["turn_deg"])) @ _affine(t=-c)
     expected = client.deform("walker", {"hips": M})
-    assert np.abs(session["deformed"] - session["rest"]).max() > 0.05
+    assert np.abs(session["deformed"] - session["original"]).max() > 0.05
     np.testing.assert_allclose(session["deformed"], expected, atol=2e-5)
+
+
+def test_live_results_go_to_a_shape_key_and_turning_the_bridge_off_shows_the_original(session):
+    original = session["original"]
+    np.testing.assert_array_equal(session["mesh_after_live"], original)  # the mesh data is never written
+    np.testing.assert_array_equal(session["basis_after_live"], original)
+    np.testing.assert_array_equal(session["display_off"], original)
+    np.testing.assert_array_equal(session["display_live"], session["dragged"])
+    np.testing.assert_array_equal(session["handles_off"], original)  # also with a shape-key bake
+    assert session["log"]["shape_keys"] == ["Basis", "rigless"]
+
+
+def test_sending_a_posed_mesh_keeps_the_rest_and_restore_rest_is_exact(session, client):
+    log, original = session["log"], session["original"]
+    assert np.abs(session["dragged"] - original).max() > 0.01  # it was sent while posed
     V, _ = client.get("walker", deformed=False)
-    np.testing.assert_allclose(session["rest"], V, atol=1e-6)
+    np.testing.assert_allclose(V, original, atol=1e-7)
+    np.testing.assert_array_equal(session["basis_after_posed_send"], original)
+    assert log["hips_rest_after_posed_send"] == log["hips_rest"]
+    np.testing.assert_array_equal(session["restored"], original)
+    rest, location = log["hips_after_restore"]
+    assert np.allclose(rest, location, atol=1e-6)  # the empty went back too
+    np.testing.assert_array_equal(session["basis_reloaded"], original)  # the rest survives save and reload
+    np.testing.assert_array_equal(session["restored_reloaded"], original)
+    assert log["reloaded"]["keys"] == ["Basis", "rigless"] and log["reloaded"]["poses"] == ["lean", "lift"]
 
 
-def test_drag_to_a_halfway_empty_blends_about_half_of_the_stored_pose(session):
-    drag = session["log"]["drag"]
-    assert drag["runner_error"] is None
-    assert 0.3 < drag["weights"]["lean"] < 0.7
-    between = np.abs(session["dragged"] - session["rest"]).max()
-    assert 0.01 < between < np.abs(session["deformed"] - session["rest"]).max()
-    np.testing.assert_allclose(session["restored"], session["rest"], atol=1e-7)
-
-
-def test_baked_walk_plays_back_in_blender_frame_by_frame(session, client):
+def test_handles_are_the_chosen_vertex_groups_and_empty_groups_are_reported(session, client):
     log = session["log"]
-    assert log["bake_state"] == "done", log["bake_error"]
-    assert log["modifier"]["type"] == "MESH_CACHE" and log["modifier"]["cache_format"] == "PC2"
-    result = client.job_result(log["job"])
+    assert log["handles"] == ["left_foot", "right_foot", "hips"]  # "mask" is not picked, "spare" is empty
+    assert sorted(h["handle"] for h in client.handles("walker")) == ["hips", "left_foot", "right_foot"]
+    assert "empty vertex groups left out: spare" in log["status_sent"]
+    assert "spare is not a handle of 'walker'" in log["walk_bad_foot"]
+
+
+def test_a_released_drag_settles_with_one_converging_search(session):
+    log = session["log"]
+    assert log["drag_modes"] == ["step", "converge"]
+    step, settled = log["drag_step"], log["drag_settled"]
+    assert step["error_text"] is None and settled["error_text"] is None
+    assert not step["settled"] and settled["settled"]
+    assert log["drag_sent"] == {"step": 1, "converge": 1, "deform": 0} and log["drag_quiet"]
+    assert settled["error"] < step["error"] / 3  # the step alone stops short
+    assert settled["weights"]["lean"] == pytest.approx(0.5, abs=0.1)
+    assert settled["weights"]["lift"] == pytest.approx(0.5, abs=0.1)
+
+
+def _stretch(frames, rest, quads):
+    edges = np.unique(np.sort(np.concatenate([quads[:, [i, (i + 1) % 4]] for i in range(4)]), axis=1), axis=0)
+    length = np.linalg.norm(rest[edges[:, 0]] - rest[edges[:, 1]], axis=1)
+    return (np.linalg.norm(frames[:, edges[:, 0]] - frames[:, edges[:, 1]], axis=2) / length).max()
+
+
+def test_a_y_up_obj_import_walks_on_its_floor_with_the_world_space_defaults(session):
+    log = session["log"]
+    assert np.allclose(log["import_rotation_deg"], (90, 0, 0), atol=1e-4)  # Y-up data, Z-up object
+    assert log["walk_axes_default"] == [[0, 0, 1], [0, -1, 0]]
+    world, rest = session["walk_played_world"], session["rest_world"]
+    floor = rest[:, 2].min()
+    assert world[:, :, 2].min() > floor - 1e-3  # never into the ground
+    assert np.abs(world[:, :, 2].min(axis=1) - floor).max() < 1e-3  # a foot is always on it
+    travel = (world[-1] - rest).mean(axis=0)
+    assert travel[1] < -0.15 and abs(travel[0]) < 0.02 and abs(travel[2]) < 0.02  # toward -Y, level
+    assert _stretch(session["walk_played"], session["original"], session["faces"]) < 1.5
+
+
+def test_baked_walk_plays_back_in_blender_and_shows_its_quality_figures(session, client):
+    walk = session["log"]["walk"]
+    assert session["log"]["walk_modifier"] == {"type": "MESH_CACHE", "cache_format": "PC2", "index": 0}
+    result = client.job_result(walk["job"])
     frames = np.asarray(result["vertices"])
-    assert result["frames"] == len(frames) == len(session["played"])
-    assert log["frame_range"] == [1, len(frames)]
-    np.testing.assert_allclose(session["played"], frames, atol=1e-6)
-    assert np.abs(frames[-1] - frames[0]).max() > 0.1  # it walked
-    cached, start, rate = pc2.read_pc2(log["pc2_path"])
+    assert result["frames"] == len(frames) == len(session["walk_played"])
+    assert session["log"]["walk_frame_range"] == [1, len(frames)]
+    np.testing.assert_allclose(session["walk_played"], frames, atol=1e-6)
+    cached, start, rate = pc2.read_pc2(walk["path"])
     np.testing.assert_array_equal(cached, frames.astype(np.float32))
     assert (start, rate) == (1.0, 1.0)
+    held = figures.walk_figures(result)
+    assert "max_foot_slide" in held and walk["figures"] == pytest.approx(held)
+    assert walk["status"].endswith(f"({figures.describe(held)})")
+
+
+def test_keyframed_empties_bake_through_animate_into_shape_keys(session, client):
+    bake = session["log"]["handles_bake"]
+    n = bake["frames"]
+    assert bake["keys"] == ["Basis", "rigless"] + [f"rigless bake {f:04d}" for f in range(1, n + 1)]
+    assert bake["modifiers"] == []  # the shape keys replaced the walk's Mesh Cache
+    frames = np.asarray(client.job_result(bake["job"])["vertices"])
+    expected = [client.deform("walker", {"hips": _affine(t=np.multiply(bake["key_move"], f / (n - 1)))})
+                for f in range(n)]
+    np.testing.assert_allclose(frames, np.stack(expected), atol=1e-5)
+    np.testing.assert_allclose(session["handles_played"], frames, atol=1e-5)
+    assert np.abs(frames[-1] - frames[0]).max() > 0.05
+    waited = session["log"]["edit_mode_bake"]  # the job finished while the walker was in Edit Mode
+    assert waited["state"] == "landing" and "lands when 'walker' is in Object Mode" in waited["status"]
+
+
+def test_animated_pose_weights_bake_through_animate_into_a_mesh_cache(session, client):
+    bake = session["log"]["poses_bake"]
+    assert bake["keys"] == ["Basis", "rigless"] and bake["modifiers"] == ["rigless bake"]
+    frames = np.asarray(client.job_result(bake["job"])["vertices"])
+    expected = np.stack([client.blend("walker", {"lean": w}) for w in bake["weights"]])
+    np.testing.assert_allclose(frames, expected, atol=1e-5)
+    np.testing.assert_allclose(session["poses_played"], frames, atol=1e-6)
+    assert np.abs(frames[-1] - frames[0]).max() > 0.05

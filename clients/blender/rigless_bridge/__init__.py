@@ -1,32 +1,39 @@
 """rigless bridge: drive a rigless engine from Blender as a remote, skeleton-free deformer.
 
 Handles are vertex groups (group weight = rigidity), each moved by an empty; the engine deforms
-the rest of the mesh. The sidebar panel (N, tab "rigless") connects, sends the active mesh,
-streams live deformation on a timer, drags poses and bakes walks into a Mesh Cache (PC2).
-
-Only ``bpy``, numpy, pyzmq and msgpack are used; the engine client is either bundled into the
-add-on zip by ``clients/blender/build.py`` or, in a repository checkout, ``clients.python``.
+the rest of the mesh. The rest shape stays in the ``Basis`` shape key and results go to shape
+keys or a Mesh Cache, never into the mesh. The sidebar panel (N, tab "rigless") and the Object
+menu connect, send the active mesh, stream live deformation on a timer, drag poses and bake walks
+and timelines. A Blender 4.2+ extension (``blender_manifest.toml``): pyzmq and msgpack come as
+bundled wheels, the engine client is bundled by ``clients/blender/build.py``.
 """
 
-bl_info = {
-    "name": "rigless bridge",
-    "author": "rigless",
-    "version": (0, 1, 0),
-    "blender": (4, 2, 0),
-    "location": "3D Viewport > Sidebar (N) > rigless",
-    "description": "Pose meshes without a skeleton: vertex-group handles deformed by a rigless engine",
-    "category": "Animation",
-}
+
+def _modules():
+    # Imported here, not above, so that the bpy-free modules (pc2, rig, remote, ...) load outside Blender.
+    from . import operators, prefs, props, ui
+
+    return prefs, props, operators, ui
 
 
 def register():
-    # Imported here so that the bpy-free modules (pc2, rig, remote) load outside Blender too.
-    from . import ui
+    import bpy
 
-    ui.register()
+    for module in _modules():
+        for cls in module.CLASSES:
+            bpy.utils.register_class(cls)
+        if hasattr(module, "register"):
+            module.register()
 
 
 def unregister():
-    from . import ui
+    import bpy
 
-    ui.unregister()
+    from . import session
+
+    session.disconnect()
+    for module in reversed(_modules()):
+        if hasattr(module, "unregister"):
+            module.unregister()
+        for cls in reversed(module.CLASSES):
+            bpy.utils.unregister_class(cls)

@@ -1,8 +1,9 @@
 """The engine connection: the shared rigless client, plus a non-blocking request channel.
 
 The client module is imported from the copy that ``clients/blender/build.py`` bundles into the
-add-on zip (``rigless_bridge.client``); in a repository checkout it is ``clients.python.client``.
-Either way there is one client and one codec in the project.
+extension zip (``<package>.client``); in a repository checkout whose root is importable it is
+``clients.python.client``. Either way there is one client and one codec in the
+project. pyzmq and msgpack come from the wheels the extension bundles.
 
 :class:`Channel` is what Blender's timers use: requests go out on a DEALER socket at once and
 replies are collected by :meth:`Channel.poll` with a zero timeout, so the UI never waits.
@@ -11,17 +12,13 @@ replies are collected by :meth:`Channel.poll` with a zero timeout, so the UI nev
 import importlib
 import importlib.util
 import itertools
-import sys
-from pathlib import Path
 
 
 def _import_client():
+    """The bundled client and codec, else (in a repository checkout) the project's own."""
     if importlib.util.find_spec(f"{__package__}.client") is not None:
         return (importlib.import_module(f"{__package__}.client"),
                 importlib.import_module(f"{__package__}.codec"))
-    repo = Path(__file__).resolve().parents[3]
-    if importlib.util.find_spec("clients") is None and (repo / "clients" / "python" / "client.py").exists():
-        sys.path.append(str(repo))
     return importlib.import_module("clients.python.client"), importlib.import_module("engine.wire.codec")
 
 
@@ -65,12 +62,8 @@ class Channel:
         self._socket = zmq.Context.instance().socket(zmq.DEALER)
         self._socket.setsockopt(zmq.LINGER, 0)
         if curve is not None:
-            from zmq.auth import load_certificate
-
-            server_public, _ = load_certificate(curve["server_public"])
-            public, secret = load_certificate(curve["client_secret"])
-            self._socket.curve_serverkey = server_public
-            self._socket.curve_publickey, self._socket.curve_secretkey = public, secret
+            keys = client._curve_keys(curve)  # the client's own key loading, not a second copy
+            self._socket.curve_serverkey, self._socket.curve_publickey, self._socket.curve_secretkey = keys
         self._socket.connect(endpoint)
         self._ids = itertools.count(1)
         self._pending = {}

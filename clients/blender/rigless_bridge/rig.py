@@ -1,8 +1,9 @@
-"""Handle transforms from empties, in the mesh object's space (numpy only, no bpy).
+"""Handle transforms from empties, and world-space walk axes, in the mesh object's space (numpy only, no bpy).
 
 An empty bound to a handle records its rest matrix in the mesh object's space; the handle's
 transform is where the empty is now relative to that rest, also in the mesh object's space, so
-moving the mesh object together with its empties changes nothing.
+moving the mesh object together with its empties changes nothing. The engine works in the mesh's
+own (object) space too, so world-space settings such as the walk's up axis are mapped into it.
 """
 
 import math
@@ -51,3 +52,28 @@ def pose_step(M, center):
         rotate = {"axis": (axis / np.linalg.norm(axis)).tolist(), "angle": angle, "center": c.tolist()}
     translate = t.tolist() if np.linalg.norm(t) > 1e-9 else None
     return rotate, translate
+
+
+def object_walk_axes(mesh_world, up, direction, step_length):
+    """World-space walk settings in the mesh object's space: ``{"up", "direction", "step_length"}``.
+
+    Parameters
+    ----------
+    mesh_world : (4,4) array_like
+        The mesh object's world matrix.
+    up, direction : (3,) array_like
+        World-space up axis and walking direction (any length, not parallel).
+    step_length : float
+        World units; object units differ when the object is scaled.
+    """
+    L = np.asarray(mesh_world, float)[:3, :3]
+    out = {"step_length": float(step_length)}
+    for name, world in (("up", up), ("direction", direction)):
+        world = np.asarray(world, float)
+        if not np.linalg.norm(world) > 0:
+            raise ValueError(f"the walk's {name} axis must not be zero")
+        local = np.linalg.solve(L, world / np.linalg.norm(world))
+        out[name] = (local / np.linalg.norm(local)).tolist()
+        if name == "direction":
+            out["step_length"] *= float(np.linalg.norm(local))  # world length -> object length
+    return out

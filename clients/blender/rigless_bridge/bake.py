@@ -1,0 +1,182 @@
+"""Bakes: engine jobs (a walk, or ``animate`` of the timeline) whose frames land in a Mesh Cache or shape keys.
+
+:func:`walk_request` and :func:`timeline_request` say what to ask the engine; :class:`JobBake`
+runs the job from a timer and writes its frames (:mod:`results`). A bake lands outside any
+operator, so it pushes its own undo step.
+"""
+
+import bpy
+
+from . import binding, empties, figures, results, rig, session
+from .empties import matrix
+
+#: What a timeline bake samples on every frame of the scene's range.
+SOURCES = {
+    "HANDLES": ("frames", lambda obj: empties.handle_transforms(obj, obj.get("rigless_handles", []))),
+    "POSES": ("weights", binding.pose_weights),
+}
+
+
+def walk_request(obj, settings, fps):
+    """``walk`` arguments from the scene's walk settings, its world axes mapped to ``obj``'s space."""
+    handles = obj.get("rigless_handles", [])
+    feet = [settings.left_foot, settings.right_foot] + ([settings.root] if settings.root else [])
+    missing = [name for name in feet if name not in handles]
+    if missing:
+        raise ValueError(f"{', '.join(missing)} {'is' if len(missing) == 1 else 'are'} not a handle of "
+                         f"'{obj.name}' (handles: {', '.join(handles)}); check the handle groups and send again")
+    walk = {"left_foot": settings.left_foot, "right_foot": settings.right_foot, "steps": settings.steps,
+            "slope_deg": settings.slope_deg, "cadence": settings.cadence, "fps": fps,
+            **rig.object_walk_axes(matrix(obj.matrix_world), settings.up, settings.direction, settings.step_length)}
+    if settings.root:
+        walk["root"] = settings.root
+    return walk
+
+
+def timeline_request(obj, scene, source):
+    """``animate`` arguments sampling ``source`` ("HANDLES" or "POSES") on every frame of ``scene``'s range.
+
+    Setting each frame evaluates everything that animates the empties or the pose weights
+    (keyframes, drivers, constraints, parents); the current frame is restored afterwards.
+    """
+    field, sample = SOURCES[source]
+    if source == "POSES" and not len(obj.rigless.poses):
+        raise ValueError(f"'{obj.name}' has no poses; store one, then keyframe its weight")
+    current = scene.frame_current
+    samples = []
+    try:
+        for frame in range(scene.frame_start, scene.frame_end + 1):
+            scene.frame_set(frame)
+            samples.append(sample(obj))
+    finally:
+        scene.frame_set(current)
+    if source == "HANDLES" and not any(samples):
+        raise ValueError(f"'{obj.name}' has no bound handle empties; add them and send the mesh")
+    if source == "POSES":  # a pose at weight 0 on every frame adds nothing and need not exist
+        used = [name for name in samples[0] if any(w[name] != 0.0 for w in samples)]
+        samples = [{name: w[name] for name in used} for w in samples]
+    return {field: samples, "fps": scene.render.fps / scene.render.fps_base}
+
+
+def check_poses(request, engine_poses):
+    """Refuse a pose-weight ``animate`` request naming poses the engine does not have."""
+    missing = sorted({name for w in request["weights"] for name in w} - set(engine_poses))
+    if missing:
+        raise ValueError(f"the engine has no pose {', '.join(missing)} (sending the mesh drops its poses); "
+                         "store the poses again")
+
+
+class JobBake:
+    """Run one engine job, then bake its frames into ``obj``.
+
+    Parameters
+    ----------
+    obj : bpy.types.Object
+    command : {"walk", "animate"}
+    args : dict
+        The command's arguments besides ``mesh``.
+    target : {"MESH_CACHE", "SHAPE_KEYS"}
+    cache_dir : str
+        Folder for ``<object>-<job>.pc2`` (Mesh Cache only).
+    frame_start : int
+        Scene frame of the first baked frame.
+    """
+
+    FINISHED = ("done", "failed", "cancelled")
+
+    def __init__(self, obj, command, args, target, cache_dir, frame_start=1, interval=0.25):
+        self.obj_name, self.command, self.args = obj.name, command, dict(args)
+        self.target, self.cache_dir, self.frame_start, self.interval = target, cache_dir, frame_start, interval
+        self.job = None
+        self.state = "starting"
+        self.progress = 0.0
+        self.waiting = False
+        self.error = None
+        self.path = None
+        self.frames = None
+        self.figures = {}
+
+    def tick(self):
+        """One non-blocking step; returns the next interval, or None when done or failed."""
+        if session.current is None:
+            self._fail("disconnected")
+        if self.state in self.FINISHED:
+            return None
+        channel = session.current.channel
+        channel.poll()
+        if self.state == "landing":
+            self._land()
+        elif not self.waiting and self.state not in self.FINISHED:
+            self.waiting = True
+            if self.job is None:
+                channel.request(self.command, self._started, mesh=self.obj_name, **self.args)
+            elif self.state == "fetching":
+                channel.request("job.result", self._result, job=self.job, vertices=True)
+            else:
+                channel.request("job.status", self._status, job=self.job)
+        return None if self.state in self.FINISHED else self.interval
+
+    def _started(self, ok, result):
+        self.waiting = False
+        if not ok:
+            return self._fail(result)
+        self.job, self.state = result["job"], "queued"
+
+    def _status(self, ok, result):
+        self.waiting = False
+        if not ok:
+            return self._fail(result)
+        self.progress = float(result.get("progress", 0.0))
+        state = result["state"]
+        if state == "done":
+            self.state = "fetching"
+        elif state in ("failed", "cancelled"):
+            self._fail(result.get("error") or {"code": state, "message": result.get("message", "")})
+        else:
+            self.state = state
+        self._say(f"{self.command} job {self.job}: {self.state} {self.progress:.0%}")
+
+    def _result(self, ok, result):
+        self.waiting = False
+        if not ok:
+            return self._fail(result)
+        self.frames = result["vertices"]
+        self.figures = figures.walk_figures(result)
+        self.state = "landing"
+        self._land()
+
+    def _land(self):
+        """Write the frames into the object, once it is in Object Mode (shape keys and modifiers change)."""
+        obj = bpy.data.objects.get(self.obj_name)
+        if obj is None:
+            return self._fail({"code": "gone", "message": f"object '{self.obj_name}' was deleted"})
+        if obj.mode != "OBJECT":
+            return self._say(f"{self.command} job {self.job}: done, lands when '{obj.name}' is in Object Mode")
+        if self.target == "SHAPE_KEYS":
+            results.bake_shape_keys(obj, self.frames, self.frame_start)
+            where = f"{len(self.frames)} shape keys"
+        else:
+            self.path = results.bake_mesh_cache(obj, self.frames, self.cache_dir, self.frame_start, self.job)
+            where = self.path
+        obj.rigless.display = "BAKE"
+        self.state = "done"
+        bpy.ops.ed.undo_push(message=f"rigless: bake {self.command}")
+        quality = f" ({figures.describe(self.figures)})" if self.figures else ""
+        self._say(f"baked {len(self.frames)} frames to {where}{quality}")
+
+    def _fail(self, error):
+        if isinstance(error, str):
+            error = {"code": "error", "message": error}
+        self.error = f"{error.get('code')}: {error.get('message')}"
+        self.state = "failed"
+        self._say(f"bake failed: {self.error}")
+
+    def _say(self, status):
+        if session.current is not None:
+            session.current.status = status
+
+    def cancel(self):
+        if self.job is not None and self.state not in self.FINISHED and session.current is not None:
+            session.current.channel.request("job.cancel", lambda ok, r: None, job=self.job)
+        self.state = "cancelled"
+        session.stop_timer(self)

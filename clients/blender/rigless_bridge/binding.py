@@ -1,0 +1,102 @@
+"""Binding a mesh object to the engine: its rest shape and chosen handles, their empties, its poses.
+
+Engine mesh ``obj.name`` is always sent the rest shape (:func:`results.rest_positions`), so
+sending a posed mesh changes nothing about its rest. The handles are the vertex groups the
+object's ``rigless.handle_groups`` picks (:func:`groups.pick_handles`); their names are kept in
+``obj["rigless_handles"]``.
+"""
+
+import bpy
+
+from . import empties, groups, meshdata, results, rig
+
+
+def chosen_groups(obj):
+    """``(weights, handles, empty)``: every group's weights, the handle groups and the empty ones left out."""
+    weights = meshdata.group_weights(obj)
+    handles, empty = groups.pick_handles({name: len(ids) for name, (ids, _) in weights.items()},
+                                         obj.rigless.handle_groups)
+    return weights, handles, empty
+
+
+def send_mesh(client, obj, pin_unconstrained=True):
+    """Upload ``obj``'s rest shape as engine mesh ``obj.name`` and one handle per chosen vertex group.
+
+    Handle centres are the bound empties' rest locations, else the groups' weighted centroids; an
+    unbound empty found for a handle is bound where it is now.
+    Returns ``{"vertices": n, "faces": m, "handles": [names], "empty": [groups left out]}``.
+    """
+    if not obj.vertex_groups:
+        raise ValueError(f"'{obj.name}' has no vertex groups; paint one group per handle (weight = rigidity)")
+    weights, handles, empty = chosen_groups(obj)
+    if not handles:
+        raise ValueError(f"the handle groups of '{obj.name}' have no weighted vertices: {', '.join(empty)}")
+    V = results.rest_positions(obj)
+    report = client.upload(obj.name, V, meshdata.triangles(obj.data), pin_unconstrained=pin_unconstrained)
+    for name in handles:
+        ids, w = weights[name]
+        empty_object = empties.handle_empty(obj, name)
+        if empty_object is not None:
+            empties.bind(obj, empty_object, name)
+            center = empties.rest(empty_object)[:3, 3]
+        else:
+            center = meshdata.weighted_centroid(V, ids, w)
+        client.set_handle(obj.name, name, ids, weights=w, center=center)
+    results.live_key(obj)
+    obj["rigless_handles"] = handles
+    return {"vertices": report["vertices"], "faces": report["faces"], "handles": handles, "empty": empty}
+
+
+def add_empties(obj, size=0.1):
+    """An empty per chosen handle group without one, at the group's weighted rest centroid, parented to ``obj``."""
+    V = results.rest_positions(obj)
+    weights, handles, _ = chosen_groups(obj)
+    made = []
+    for name in handles:
+        if empties.handle_empty(obj, name) is not None:
+            continue
+        empty = bpy.data.objects.new(f"{obj.name}.{name}", None)
+        empty.empty_display_type = "SPHERE"
+        empty.empty_display_size = size
+        for collection in obj.users_collection:
+            collection.objects.link(empty)
+        empty.parent = obj
+        empty.matrix_parent_inverse.identity()
+        empty.location = meshdata.weighted_centroid(V, *weights[name]).tolist()
+        made.append((name, empty))
+    bpy.context.view_layer.update()  # matrix_world of the new empties
+    for name, empty in made:
+        empties.bind(obj, empty, name)
+    return [empty for _, empty in made]
+
+
+def store_pose(client, obj, pose):
+    """Make engine pose ``pose`` the empties' current offsets (replacing one of that name).
+
+    One ``pose.step`` per moved handle; the pose gets a weight entry in ``obj.rigless.poses``.
+    Returns the number of steps.
+    """
+    if pose in client.poses(obj.name):
+        client.pose_delete(obj.name, pose)
+    client.pose_create(obj.name, pose)
+    steps = 0
+    for h, M in empties.handle_transforms(obj, obj.get("rigless_handles", [])).items():
+        rotate, translate = rig.pose_step(M, empties.rest(empties.handle_empty(obj, h))[:3, 3])
+        if rotate is not None or translate is not None:
+            client.pose_step(obj.name, pose, [h], rotate=rotate, translate=translate)
+            steps += 1
+    if pose not in obj.rigless.poses:
+        obj.rigless.poses.add().name = pose
+    return steps
+
+
+def restore_rest(obj):
+    """Show the rest shape exactly and put the handle empties back at their rests."""
+    results.reset_live(obj)
+    empties.put_back(obj, obj.get("rigless_handles", []))
+    obj.rigless.display = "LIVE"
+
+
+def pose_weights(obj):
+    """``{pose: weight}`` of ``obj``'s pose entries now (after any animation at the current frame)."""
+    return {p.name: float(p.weight) for p in obj.rigless.poses}

@@ -1,0 +1,36 @@
+"""A walk's quality figures from its job result, as one line for the user (no bpy).
+
+The engine adds figures to walk results over time; the bridge shows whichever of
+:data:`WALK_FIGURES` a result holds.
+"""
+
+import numbers
+
+import numpy as np
+
+#: Result fields that rate a walk, in the order they are shown.
+WALK_FIGURES = ("max_strain", "max_foot_slide", "knee_flexion")
+
+
+def walk_figures(result):
+    """``{name: value}`` of the quality figures that ``result`` (a ``job.result`` map) holds."""
+    return {name: result[name] for name in WALK_FIGURES if name in result}
+
+
+def describe(figures):
+    """``"max strain 0.0312, max foot slide 0.000412"``: each figure by name, numbers to 3 digits.
+
+    A map shows as ``name (key value, ...)``; an array as its values, or its range when long.
+    """
+    return ", ".join(f"{name.replace('_', ' ')} {_value(value)}" for name, value in figures.items())
+
+
+def _value(value):
+    if isinstance(value, dict):
+        return "(" + ", ".join(f"{k} {_value(v)}" for k, v in value.items()) + ")"
+    if isinstance(value, numbers.Number):
+        return f"{value:.3g}"
+    values = np.asarray(value, dtype=float).ravel()
+    if len(values) <= 4:
+        return " ".join(f"{v:.3g}" for v in values)
+    return f"{values.min():.3g}..{values.max():.3g}"
