@@ -1,6 +1,6 @@
 """Bakes: engine jobs (a walk, or ``animate`` of the timeline) whose frames land in a Mesh Cache or shape keys.
 
-:func:`walk_request` and :func:`timeline_request` say what to ask the engine; :class:`JobBake`
+:func:`walk_request`, :func:`handles_request` and :func:`poses_request` say what to ask the engine; :class:`JobBake`
 runs the job from a timer and writes its frames (:mod:`results`). A bake lands outside any
 operator, so it pushes its own undo step.
 """
@@ -10,14 +10,12 @@ import bpy
 from . import binding, empties, figures, results, rig, session
 from .empties import matrix
 
-#: What a timeline bake samples on every frame of the scene's range.
-SOURCES = {
-    "HANDLES": ("frames", lambda obj: empties.handle_transforms(obj, obj.get("rigless_handles", []))),
-    "POSES": ("weights", binding.pose_weights),
-}
+def fps(scene):
+    """Frames per second of ``scene``."""
+    return scene.render.fps / scene.render.fps_base
 
 
-def walk_request(obj, settings, fps):
+def walk_request(obj, settings, scene):
     """``walk`` arguments from the scene's walk settings, its world axes mapped to ``obj``'s space."""
     handles = obj.get("rigless_handles", [])
     feet = [settings.left_foot, settings.right_foot] + ([settings.root] if settings.root else [])
@@ -26,44 +24,52 @@ def walk_request(obj, settings, fps):
         raise ValueError(f"{', '.join(missing)} {'is' if len(missing) == 1 else 'are'} not a handle of "
                          f"'{obj.name}' (handles: {', '.join(handles)}); check the handle groups and send again")
     walk = {"left_foot": settings.left_foot, "right_foot": settings.right_foot, "steps": settings.steps,
-            "slope_deg": settings.slope_deg, "cadence": settings.cadence, "fps": fps,
+            "slope_deg": settings.slope_deg, "cadence": settings.cadence, "fps": fps(scene),
             **rig.object_walk_axes(matrix(obj.matrix_world), settings.up, settings.direction, settings.step_length)}
     if settings.root:
         walk["root"] = settings.root
     return walk
 
 
-def timeline_request(obj, scene, source):
-    """``animate`` arguments sampling ``source`` ("HANDLES" or "POSES") on every frame of ``scene``'s range.
+def _timeline(scene, read):
+    """``[read() on every frame of scene's range]``; the current frame is restored afterwards.
 
-    Setting each frame evaluates everything that animates the empties or the pose weights
-    (keyframes, drivers, constraints, parents); the current frame is restored afterwards.
+    Setting each frame evaluates whatever animates the scene (keyframes, drivers, constraints).
     """
-    field, sample = SOURCES[source]
-    if source == "POSES" and not len(obj.rigless.poses):
-        raise ValueError(f"'{obj.name}' has no poses; store one, then keyframe its weight")
     current = scene.frame_current
-    samples = []
     try:
+        samples = []
         for frame in range(scene.frame_start, scene.frame_end + 1):
             scene.frame_set(frame)
-            samples.append(sample(obj))
+            samples.append(read())
+        return samples
     finally:
         scene.frame_set(current)
-    if source == "HANDLES" and not any(samples):
+
+
+def handles_request(obj, scene):
+    """``animate`` arguments: the bound empties' transforms on every frame of the scene's range."""
+    handles = obj.get("rigless_handles", [])
+    if not empties.bound(obj, handles):
         raise ValueError(f"'{obj.name}' has no bound handle empties; add them and send the mesh")
-    if source == "POSES":  # a pose at weight 0 on every frame adds nothing and need not exist
-        used = [name for name in samples[0] if any(w[name] != 0.0 for w in samples)]
-        samples = [{name: w[name] for name in used} for w in samples]
-    return {field: samples, "fps": scene.render.fps / scene.render.fps_base}
+    return {"frames": _timeline(scene, lambda: empties.handle_transforms(obj, handles)), "fps": fps(scene)}
 
 
-def check_poses(request, engine_poses):
-    """Refuse a pose-weight ``animate`` request naming poses the engine does not have."""
-    missing = sorted({name for w in request["weights"] for name in w} - set(engine_poses))
+def poses_request(obj, scene, engine_poses):
+    """``animate`` arguments: ``obj``'s pose weights on every frame of the scene's range.
+
+    A pose at weight 0 on every frame adds nothing and is left out; the others must be among
+    ``engine_poses`` (sending the mesh drops the engine's poses).
+    """
+    if not len(obj.rigless.poses):
+        raise ValueError(f"'{obj.name}' has no poses; store one, then keyframe its weight")
+    weights = _timeline(scene, lambda: binding.pose_weights(obj))
+    used = [name for name in weights[0] if any(w[name] != 0.0 for w in weights)]
+    missing = sorted(set(used) - set(engine_poses))
     if missing:
         raise ValueError(f"the engine has no pose {', '.join(missing)} (sending the mesh drops its poses); "
                          "store the poses again")
+    return {"weights": [{name: w[name] for name in used} for w in weights], "fps": fps(scene)}
 
 
 class JobBake:

@@ -210,9 +210,7 @@ class RIGLESS_OT_bake_walk(_BakeOperator, bpy.types.Operator):
     bl_options = UNDOABLE
 
     def run(self, context):
-        render = context.scene.render
-        walk = bake.walk_request(context.active_object, _settings(context), render.fps / render.fps_base)
-        return self.start(context, "walk", walk)
+        return self.start(context, "walk", bake.walk_request(context.active_object, _settings(context), context.scene))
 
 
 class RIGLESS_OT_bake_timeline(_BakeOperator, bpy.types.Operator):
@@ -226,11 +224,10 @@ class RIGLESS_OT_bake_timeline(_BakeOperator, bpy.types.Operator):
         ("POSES", "Pose Weights", "The animated weights of the object's stored poses")], default="HANDLES")
 
     def run(self, context):
-        obj = context.active_object
-        request = bake.timeline_request(obj, context.scene, self.source)
-        if self.source == "POSES":
-            bake.check_poses(request, session.current.client.poses(obj.name))
-        return self.start(context, "animate", request)
+        obj, scene = context.active_object, context.scene
+        if self.source == "HANDLES":
+            return self.start(context, "animate", bake.handles_request(obj, scene))
+        return self.start(context, "animate", bake.poses_request(obj, scene, session.current.client.poses(obj.name)))
 
 
 CLASSES = (RIGLESS_OT_connect, RIGLESS_OT_disconnect, RIGLESS_OT_add_empties, RIGLESS_OT_send_mesh,
