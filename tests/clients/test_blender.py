@@ -222,6 +222,8 @@ def test_build_bundles_the_platforms_the_index_serves_and_leaves_the_others_out(
                                                                                capsys):
     linux = build.WHEEL_CACHE / "manylinux_2_28_x86_64"
     _offline_pip(monkeypatch, find_links=linux)  # an "index" with the linux wheels only
+    two = ("manylinux_2_28_x86_64", "win_amd64")  # two platforms are enough, and quicker
+    monkeypatch.setattr(build, "PLATFORMS", {tag: build.PLATFORMS[tag] for tag in two})
     found = build.fetch_wheels(tmp_path / "cache")
     assert list(found) == ["manylinux_2_28_x86_64"]
     assert "windows-x64 is left out" in capsys.readouterr().err
