@@ -163,7 +163,7 @@ def test_handle_groups_are_picked_by_name_or_pattern_and_empty_ones_are_reported
 
 
 def test_walk_figures_show_whichever_quality_figures_the_result_holds():
-    assert figures.walk_figures({"frames": 3, "max_foot_error": 0.1}) == {}
+    assert figures.walk_figures({"frames": 3, "max_foot_error": 0.1, "knee_flexion": None}) == {}
     found = figures.walk_figures({"frames": 3, "max_foot_slide": 0.000412, "max_strain": 0.0312,
                                   "knee_flexion": {"left": 41.26, "right": 39.9}})
     assert list(found) == ["max_strain", "max_foot_slide", "knee_flexion"]
@@ -386,7 +386,7 @@ def test_baked_walk_plays_back_in_blender_and_shows_its_quality_figures(session,
     np.testing.assert_array_equal(cached, frames.astype(np.float32))
     assert (start, rate) == (1.0, 1.0)
     held = figures.walk_figures(result)
-    assert "max_foot_slide" in held and walk["figures"] == pytest.approx(held)
+    assert {"max_foot_slide", "max_strain"} <= set(held) and walk["figures"] == pytest.approx(held)
     assert walk["status"].endswith(f"({figures.describe(held)})")
 
 

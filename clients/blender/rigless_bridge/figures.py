@@ -13,8 +13,11 @@ WALK_FIGURES = ("max_strain", "max_foot_slide", "knee_flexion")
 
 
 def walk_figures(result):
-    """``{name: value}`` of the quality figures that ``result`` (a ``job.result`` map) holds."""
-    return {name: result[name] for name in WALK_FIGURES if name in result}
+    """``{name: value}`` of the quality figures that ``result`` (a ``job.result`` map) holds.
+
+    A figure the engine sends as null (e.g. ``knee_flexion`` of a mesh without joints) is not held.
+    """
+    return {name: result[name] for name in WALK_FIGURES if result.get(name) is not None}
 
 
 def describe(figures):
