@@ -14,6 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from engine.core import checks
+from engine.core.export import START_FRAME
 from engine.core.files import Workspace
 from engine.core.gait import walk
 from engine.errors import BatchError
@@ -21,10 +22,12 @@ from engine.errors import BatchError
 FORMAT = 1
 BIPED = "builtin:biped"
 #: Output formats: an extension of :func:`engine.core.export.export`, or ``mp4`` (rendered).
-OUTPUTS = ("usda", "usdc", "pc2", "glb", "mp4")
+OUTPUTS = ("usda", "usdc", "pc2", "glb", "gltf", "obj", "ply", "mp4")
+#: The formats written as one file per frame, into a folder ``walk.<format>/``.
+SEQUENCES = ("obj", "ply")
 #: Written last into a task's directory; its presence (with the outputs) marks the task done.
 RESULT = "result.json"
-_JOB_KEYS = {"rigless_batch", "out", "outputs", "walk", "variations", "scenes", "render"}
+_JOB_KEYS = {"rigless_batch", "out", "outputs", "start_frame", "walk", "variations", "scenes", "render"}
 _SCENE_KEYS = {"name", "scene", "mesh", "left_foot", "right_foot", "handles", "walk"}
 #: What the built-in character uses when the scene entry does not say.
 _BIPED_DEFAULTS = {"left_foot": "left_foot", "right_foot": "right_foot",
@@ -43,6 +46,7 @@ class Job:
     walk: dict
     outputs: list
     render: dict
+    start_frame: int = START_FRAME
 
 
 @dataclass(frozen=True)
@@ -61,6 +65,7 @@ class Task:
     render: dict
     directory: str
     run: str = ""
+    start_frame: int = START_FRAME
 
     @property
     def label(self):
@@ -69,7 +74,8 @@ class Task:
     @property
     def fingerprint(self):
         """Digest of what the task computes: a finished task whose fingerprint differs is redone."""
-        what = {"scene": self.scene, "walk": self.walk, "render": self.render if "mp4" in self.outputs else None}
+        what = {"scene": self.scene, "walk": self.walk, "render": self.render if "mp4" in self.outputs else None,
+                "start_frame": self.start_frame}
         return hashlib.sha256(json.dumps(what, sort_keys=True).encode()).hexdigest()[:16]
 
 
@@ -118,8 +124,10 @@ def load_job(path, workspace=None):
     render = spec.get("render", {})
     if not isinstance(render, dict):
         raise BatchError("'render' must be a table of renderer options")
+    start_frame = checks.scalar(spec.get("start_frame", START_FRAME), "'start_frame'", BatchError, integer=True)
     return Job(path=path, workspace=workspace.root, out=workspace.resolve(path.parent / spec.get("out", "batch-out")),
-               scenes=scenes, grids=grids, walk=walk, outputs=list(dict.fromkeys(outputs)), render=render)
+               scenes=scenes, grids=grids, walk=walk, outputs=list(dict.fromkeys(outputs)), render=render,
+               start_frame=start_frame)
 
 
 def plan(job, out=None, run=""):
@@ -139,7 +147,8 @@ def plan(job, out=None, run=""):
             seen.add(key)
             walk = {**job.walk, **scene["walk"], **variation}
             tasks.append(Task(scene=scene, variation=variation, key=key, walk=walk, outputs=tuple(job.outputs),
-                              render=job.render, directory=str(root / _safe(scene["name"]) / key), run=run))
+                              render=job.render, directory=str(root / _safe(scene["name"]) / key), run=run,
+                              start_frame=job.start_frame))
     return tasks
 
 

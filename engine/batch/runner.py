@@ -73,7 +73,7 @@ def _finished(task):
     except (OSError, ValueError):
         return None
     if (record.get("status") != "done" or record.get("fingerprint") != task.fingerprint
-            or not all((directory / f"walk.{f}").is_file() for f in task.outputs)):
+            or not all((directory / f"walk.{f}").exists() for f in task.outputs)):
         return None
     return {**record, **base_record(task), "status": "skipped"}
 

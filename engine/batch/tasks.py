@@ -6,6 +6,7 @@ biped), so a worker needs the library only, never the engine's server.
 
 import json
 import os
+import shutil
 import socket
 import time
 from functools import lru_cache
@@ -19,7 +20,7 @@ from engine.core.gait import walk
 from engine.core.poses import PoseLibrary
 from engine.core.scenefile import SceneMesh, read_scene
 from engine.errors import RiglessError, SceneError
-from engine.batch.jobfile import BIPED, RESULT
+from engine.batch.jobfile import BIPED, RESULT, SEQUENCES
 
 
 def run_task(task):
@@ -34,7 +35,7 @@ def run_task(task):
         Any coded error of the scene, walk, export or render (the caller records it).
     """
     start = time.perf_counter()
-    faces, deformer, library = _walker(task.run, json.dumps(task.scene, sort_keys=True))
+    mesh, deformer, library = _walker(task.run, json.dumps(task.scene, sort_keys=True))
     loaded = time.perf_counter()
     options = dict(task.walk)
     if options.get("mode") == "pose" or options.get("hold"):
@@ -47,18 +48,26 @@ def run_task(task):
     outputs = []
     for fmt in task.outputs:
         clock = time.perf_counter()
-        target = directory / f"walk.{fmt}"
+        target = directory / f"walk.{fmt}"  # a folder of frame files for OBJ/PLY sequences
         partial = directory / f"walk.partial.{fmt}"
         try:
             if fmt == "mp4":
-                render_video(partial, faces, anim.vertices, anim.fps, task.render, task.label)
+                render_video(partial, mesh.faces, anim.vertices, anim.fps, task.render, task.label)
                 seconds["render"] += time.perf_counter() - clock
             else:
-                export(partial, faces, anim.vertices, anim.fps)
+                if fmt in SEQUENCES:
+                    partial.mkdir(exist_ok=True)
+                export(partial / f"walk.{fmt}" if fmt in SEQUENCES else partial, mesh.faces, anim.vertices,
+                       anim.fps, uv=mesh.uv, name=mesh.name, start_frame=task.start_frame)
                 seconds["export"] += time.perf_counter() - clock
+            if target.is_dir():
+                shutil.rmtree(target)  # an older run's sequence
             os.replace(partial, target)
         finally:
-            partial.unlink(missing_ok=True)
+            if partial.is_dir():
+                shutil.rmtree(partial)
+            else:
+                partial.unlink(missing_ok=True)
         outputs.append(str(target))
     seconds["total"] = time.perf_counter() - start
     record = {**base_record(task), "status": "done", "outputs": outputs, "frames": int(anim.frames),
@@ -94,7 +103,7 @@ def base_record(task):
 
 @lru_cache(maxsize=4)
 def _walker(run, scene_json):
-    """``(faces (m,3), Deformer, PoseLibrary)`` of a scene entry, built once per worker and run."""
+    """``(Mesh, Deformer, PoseLibrary)`` of a scene entry, built once per worker and run."""
     scene = json.loads(scene_json)
     found = _scene_mesh(scene)
     by_name = {h.name: h for h in found.handles}
@@ -104,7 +113,7 @@ def _walker(run, scene_json):
         raise RiglessError(f"scene '{scene['name']}': mesh '{found.name}' has no handles {missing}; "
                            f"it has {sorted(by_name)}", code="unknown_handle")
     deformer = Deformer(found.mesh, [by_name[h] for h in names], pin_unconstrained=found.pin_unconstrained)
-    return found.mesh.faces, deformer, found.library()
+    return found.mesh, deformer, found.library()
 
 
 def _scene_mesh(scene):

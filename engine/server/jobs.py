@@ -25,10 +25,10 @@ PROGRESS_INTERVAL = 0.05
 class Job:
     """One unit of long work; read its fields through :meth:`status`."""
 
-    def __init__(self, kind, work, faces=None):
+    def __init__(self, kind, work, mesh=None):
         self.id = uuid.uuid4().hex[:12]
         self.kind = kind
-        self.faces = faces  # (m,3) of the mesh an animation job deforms, for export
+        self.mesh = mesh  # the Mesh an animation job deforms (faces, UVs, name), for export
         self.state = "queued"
         self.progress = 0.0
         self.frame = None
@@ -77,17 +77,18 @@ class Jobs:
         self._lock = threading.Lock()
         self._slots = threading.Semaphore(workers)
 
-    def submit(self, kind, work, faces=None):
+    def submit(self, kind, work, mesh=None):
         """Queue ``work`` as a job of ``kind`` and return the :class:`Job` at once.
 
-        ``faces (m,3)`` are kept with an animation job, so its frames can be exported later.
+        The :class:`~engine.core.mesh.Mesh` of an animation job is kept with it, so its frames
+        can be exported later with the mesh's faces, UVs and name.
         """
         with self._lock:
             active = sum(j.state in _ACTIVE for j in self._jobs.values())
             if active >= self.max_jobs:
                 raise RiglessError(f"{active} jobs are already queued or running (limit {self.max_jobs}); "
                                    "wait for one to finish or cancel one", code="too_many_jobs")
-            job = Job(kind, work, faces)
+            job = Job(kind, work, mesh)
             self._jobs[job.id] = job
             self._forget_old()
         threading.Thread(target=self._run, args=(job,), name=f"job-{job.id}", daemon=True).start()

@@ -170,7 +170,8 @@ class State:
     def _apply(self, op):
         kind = op["op"]
         if kind == "mesh.put":
-            mesh = Mesh(op["vertices"], op["faces"], name=op["mesh"])
+            mesh = Mesh(op["vertices"], op["faces"], name=op["mesh"], uv=op.get("uv"),
+                        corner_normals=op.get("corner_normals"))
             self.meshes[op["mesh"]] = MeshEntry(mesh, op.get("source"), bool(op.get("pin_unconstrained")),
                                                 op.get("settings"))
         elif kind == "mesh.delete":
@@ -208,5 +209,9 @@ class State:
 
 def mesh_op(name, mesh, source=None, pin_unconstrained=False, settings=None):
     """The ``mesh.put`` op for ``mesh``; ``settings`` as in :class:`engine.core.scenefile.SceneMesh`."""
-    return {"op": "mesh.put", "mesh": name, "vertices": mesh.vertices, "faces": mesh.faces,
-            "source": source, "pin_unconstrained": bool(pin_unconstrained), "settings": dict(settings or {})}
+    op = {"op": "mesh.put", "mesh": name, "vertices": mesh.vertices, "faces": mesh.faces,
+          "source": source, "pin_unconstrained": bool(pin_unconstrained), "settings": dict(settings or {})}
+    for corners in ("uv", "corner_normals"):  # per face corner, (m,3,2) and (m,3,3)
+        if getattr(mesh, corners) is not None:
+            op[corners] = getattr(mesh, corners)
+    return op

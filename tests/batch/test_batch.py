@@ -48,7 +48,7 @@ def read_usd(path):
     from pxr import Usd, UsdGeom
 
     stage = Usd.Stage.Open(str(path))
-    mesh = UsdGeom.Mesh(stage.GetPrimAtPath("/Root/Mesh"))
+    (mesh,) = [UsdGeom.Mesh(p) for p in stage.Traverse() if p.IsA(UsdGeom.Mesh)]
     codes = range(int(stage.GetStartTimeCode()), int(stage.GetEndTimeCode()) + 1)
     return np.array([np.asarray(mesh.GetPointsAttr().Get(t)) for t in codes])
 
@@ -95,6 +95,18 @@ def test_a_failing_variation_is_reported_and_the_others_complete(tmp_path, dask)
     assert bad["error"]["code"] == "walk_bad_slope" and "60 degrees" in bad["error"]["message"]
     assert not os.path.exists(os.path.join(bad["directory"], RESULT))
     assert "walk_bad_slope" in batch.summary(report)
+
+
+def test_job_files_choose_sequence_outputs_and_the_start_frame(tmp_path, dask):
+    path = write_job(tmp_path, {}, outputs=["obj", "pc2"], start_frame=1001)
+    (r,) = batch.run_batch(batch.load_job(path), client=dask).records
+    assert r["status"] == "done", r.get("error")
+    frames = sorted(os.listdir(os.path.join(r["directory"], "walk.obj")))
+    assert frames[0] == "walk_1001.obj" and len(frames) == r["frames"]
+    raw = open(os.path.join(r["directory"], "walk.pc2"), "rb").read()
+    assert np.frombuffer(raw[20:24], "<f4")[0] == 1001.0
+    again = batch.run_batch(batch.load_job(path), client=dask).records[0]
+    assert again["status"] == "skipped"  # the sequence folder counts as the output
 
 
 def test_coded_task_errors_are_records_so_dask_never_retries_them(tmp_path, monkeypatch):

@@ -55,7 +55,7 @@ def animate(ctx, args):
             progress((k + 1) / len(frames), frame=k, message=f"frame {k + 1}/{len(frames)}")
         return {"frames": len(frames), "fps": fps, "vertices": out}
 
-    return {"job": ctx.jobs.submit("animate", work, entry.mesh.faces).id}
+    return {"job": ctx.jobs.submit("animate", work, entry.mesh).id}
 
 
 def _track_job(ctx, entry, deformer, args, fps):
@@ -80,7 +80,7 @@ def _track_job(ctx, entry, deformer, args, fps):
         return {"frames": result.frames, "fps": fps, "vertices": result.vertices,
                 "errors": result.errors, "weights": result.weights}
 
-    return ctx.jobs.submit("animate", work, entry.mesh.faces)
+    return ctx.jobs.submit("animate", work, entry.mesh)
 
 
 @command("walk")
@@ -112,7 +112,7 @@ def walk(ctx, args):
         return {"frames": int(result.frames), "fps": float(result.fps), "vertices": result.vertices,
                 "strained": bool(result.strained), **result.facts()}
 
-    return {"job": ctx.jobs.submit("walk", work, entry.mesh.faces).id}
+    return {"job": ctx.jobs.submit("walk", work, entry.mesh).id}
 
 
 #: Output kinds of ``render`` and the file extension each must have (``""``: a folder).
@@ -196,8 +196,11 @@ def export_job(ctx, args):
     target = ctx.workspace.resolve(path)
     target.parent.mkdir(parents=True, exist_ok=True)
     options = {"start_frame": args.number("start_frame", integer=True)} if "start_frame" in args else {}
-    written = export(target, job.faces, job.result["vertices"], job.result["fps"],
-                     exporters=ctx.plugins.exporters(), **options)
+    if "loop" in args:
+        options["loop"] = args.bool("loop")
+    mesh = job.mesh
+    written = export(target, mesh.faces, job.result["vertices"], job.result["fps"], exporters=ctx.plugins.exporters(),
+                     uv=mesh.uv, name=mesh.name, **options)
     return {"job": job.id, "paths": [ctx.workspace.relative(p) for p in written],
             "frames": len(job.result["vertices"]), "fps": float(job.result["fps"])}
 
@@ -205,7 +208,7 @@ def export_job(ctx, args):
 def _finished_frames(ctx, job_id):
     """The finished animate/walk job ``job_id`` (``job_not_done`` otherwise)."""
     job = ctx.jobs.get(job_id)
-    if job.state != "done" or "vertices" not in (job.result or {}) or job.faces is None:
+    if job.state != "done" or "vertices" not in (job.result or {}) or job.mesh is None:
         raise RiglessError(f"job '{job.id}' has no finished frames ({job.state}, {job.kind})", code="job_not_done")
     return job
 
