@@ -24,7 +24,7 @@ import numpy as np
 from engine.errors import ArgumentError, Cancelled
 from engine.core.paths import Path
 from engine.core.poses import PoseLibrary
-from engine.core.posespace import DEFAULT_ENERGY, Constraint, DragSearch
+from engine.core.posespace import DEFAULT_BOUNDS, DEFAULT_ENERGY, Constraint, DragSearch
 
 MODES = ("pose", "direct")
 #: Frames per second of every animation, walk and export unless told otherwise.
@@ -41,8 +41,9 @@ class SearchSettings:
     ----------
     energy : dict
         Drag-search energy terms (see :class:`engine.core.posespace.DragSearch`).
-    bounds : (float, float)
-        Weights are searched within these (negative weights bend a pose the other way).
+    bounds : (float, float) or None
+        Weights are searched within these (default :data:`~engine.core.posespace.DEFAULT_BOUNDS`,
+        rest to example; negative weights bend a pose the other way); None is unbounded.
     passes : int
         Coordinate passes per frame; a cold start (the first frame) gets ten times as many.
     step : float
@@ -53,7 +54,7 @@ class SearchSettings:
     """
 
     energy: dict = field(default_factory=lambda: dict(ANIMATION_ENERGY))
-    bounds: tuple = (-1.0, 2.0)
+    bounds: tuple = DEFAULT_BOUNDS
     passes: int = 8
     step: float = 0.5
     library_order: bool = False
@@ -103,7 +104,7 @@ class Animation:
 
 
 def animate(deformer, tracks, duration, fps=DEFAULT_FPS, mode="pose", library=None, energy=None,
-            progress=None, cancel=None):
+            progress=None, cancel=None, bounds=DEFAULT_BOUNDS):
     """Move constraints along their paths and deform every frame.
 
     Parameters
@@ -121,11 +122,14 @@ def animate(deformer, tracks, duration, fps=DEFAULT_FPS, mode="pose", library=No
     progress : callable(fraction, frame, message), optional
     cancel : callable or threading.Event, optional
         Checked every frame; when set, raises :class:`Cancelled`.
+    bounds : (float, float) or None
+        Pose weight bounds of each frame's search; None is the paper's unbounded search.
     """
-    return prepare(deformer, tracks, duration, fps, mode, library, energy)(progress, cancel)
+    return prepare(deformer, tracks, duration, fps, mode, library, energy, bounds)(progress, cancel)
 
 
-def prepare(deformer, tracks, duration, fps=DEFAULT_FPS, mode="pose", library=None, energy=None):
+def prepare(deformer, tracks, duration, fps=DEFAULT_FPS, mode="pose", library=None, energy=None,
+            bounds=DEFAULT_BOUNDS):
     """Check everything :func:`animate` would, then return ``run(progress, cancel) -> Animation``.
 
     Lets a caller (the engine's job system) refuse bad arguments before queuing the work.
@@ -133,7 +137,7 @@ def prepare(deformer, tracks, duration, fps=DEFAULT_FPS, mode="pose", library=No
     if not tracks:
         raise ArgumentError("an animation needs at least one track", code="animation_no_tracks")
     times = frame_times(duration, fps)
-    search = SearchSettings() if energy is None else SearchSettings(energy=energy)
+    search = SearchSettings(bounds=bounds) if energy is None else SearchSettings(energy=energy, bounds=bounds)
     driver = Driver(deformer, [t.handle for t in tracks], [t.vertex for t in tracks], mode, library, search)
     targets = np.array([[tr.target(t) for tr in tracks] for t in times])
     return lambda progress=None, cancel=None: driver.run(times, fps, targets, None, None, progress, cancel)

@@ -13,6 +13,7 @@ import numpy as np
 
 from engine.core import checks, walkmetrics
 from engine.core.animation import DEFAULT_FPS, Animation, Driver, SearchSettings, frame_times
+from engine.core.posespace import DEFAULT_BOUNDS
 from engine.core.paths import Path
 from engine.core.transforms import rotation_matrix
 from engine.errors import ArgumentError
@@ -25,7 +26,7 @@ from engine.errors import ArgumentError
 #: first step is small because weights change by a few hundredths per frame, and a larger one
 #: can jump a knee over the straight-leg fold onto its hyperextended branch; parent poses
 #: blend before child poses (library order).
-WALK_SEARCH = SearchSettings(energy={"sum": 1e-9, "last": 1e-6}, bounds=(-1.0, 2.0), passes=40,
+WALK_SEARCH = SearchSettings(energy={"sum": 1e-9, "last": 1e-6}, passes=40,
                              step=1.0 / 16, library_order=True)
 #: Rest joints a walk needs to report knee flexion.
 LEG_JOINTS = tuple(f"{side}_{joint}" for side in ("left", "right") for joint in ("hip", "knee", "ankle"))
@@ -101,7 +102,7 @@ def walk(deformer, left_foot, right_foot, steps=4, step_length=None, slope_deg=0
          lift=None, stance=0.6, fps=DEFAULT_FPS, direction=(0.0, 0.0, 1.0), up=(0.0, 1.0, 0.0),
          ground=None, path=None, root=None, mode="direct", library=None, energy=None,
          progress=None, cancel=None, *, handles=None, in_place=False, hold=None, joints=None,
-         leg_length=None, crouch=0.0):
+         leg_length=None, crouch=0.0, bounds=DEFAULT_BOUNDS):
     """Walk a biped: alternate foot tracks on a ground, and deform every frame.
 
     Parameters
@@ -165,6 +166,10 @@ def walk(deformer, left_foot, right_foot, steps=4, step_length=None, slope_deg=0
         The body is carried this much lower than at rest throughout (mesh units, below half
         the leg length), so the planted knee never straightens: pose mode then never meets
         the straight-leg fold, where a knee pose's two signs reach the same point.
+    bounds : (float, float) or None
+        Pose weight bounds of pose mode's search (default ``[0, 1]``; a rig whose poses bend
+        both ways with negative weights, like :func:`engine.core.humanoid.rig_humanoid`'s,
+        passes wider ones in its walk options); None is unbounded.
 
     Returns
     -------
@@ -194,13 +199,13 @@ def walk(deformer, left_foot, right_foot, steps=4, step_length=None, slope_deg=0
 
     return gait(deformer, left_foot, right_foot, schedule, lift, slope_deg, fps, direction, up, ground, path,
                 root, mode, library, energy, progress, cancel, handles=handles, in_place=in_place, hold=hold,
-                joints=joints, leg_length=leg_length, crouch=crouch)
+                joints=joints, leg_length=leg_length, crouch=crouch, bounds=bounds)
 
 
 def gait(deformer, left_foot, right_foot, schedule, lift=None, slope_deg=0.0, fps=DEFAULT_FPS,
          direction=(0.0, 0.0, 1.0), up=(0.0, 1.0, 0.0), ground=None, path=None, root=None, mode="direct",
          library=None, energy=None, progress=None, cancel=None, *, handles=None, in_place=False, hold=None,
-         joints=None, leg_length=None, crouch=0.0):
+         joints=None, leg_length=None, crouch=0.0, bounds=DEFAULT_BOUNDS):
     """Feet moved over a ground by a foot schedule, deformed every frame: :func:`walk`'s machinery
     for any gait (runs, hops: see the shipped ``gaits`` plugin).
 
@@ -258,7 +263,7 @@ def gait(deformer, left_foot, right_foot, schedule, lift=None, slope_deg=0.0, fp
         toes = np.einsum("nfij,fj->nfi", rotations, frame.toe_offsets) + targets
         targets, rotations = np.concatenate([targets, toes], axis=1), np.concatenate([rotations] * 2, axis=1)
         feet, vertices = feet * 2, vertices + list(frame.toe_vertices)
-    search = WALK_SEARCH if energy is None else replace(WALK_SEARCH, energy=energy)
+    search = replace(WALK_SEARCH, bounds=bounds, **({} if energy is None else {"energy": energy}))
     riders = [h for h in driven + ([root] if root else []) if h not in (left_foot, right_foot)]
     driver = Driver(deformer, feet, vertices, mode, library, search, riders=riders, hold=hold)
     anim = driver.run(times, fps, targets, rotations, roots, progress, cancel, periodic=in_place)

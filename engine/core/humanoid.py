@@ -48,6 +48,9 @@ _TRUNK_HANDLES = {"pelvis": ("pelvis", ("left_hip", "right_hip"), ("pelvis", 0.0
 TRUNK_CLEARANCE = 0.06
 #: How much lower than at rest a walk carries the body, fraction of the leg (``walk_options``).
 CROUCH = 0.015
+#: Pose weight bounds of the rig's walks: extension and dorsiflexion are negative weights of
+#: the flexion poses, and the search may overshoot an example up to twice.
+WALK_BOUNDS = (-1.0, 2.0)
 
 
 @dataclass
@@ -96,7 +99,8 @@ class HumanoidRig:
         return {"left_foot": "left_foot", "right_foot": "right_foot", "root": "pelvis",
                 "up": self.frame.up.tolist(), "direction": self.frame.front.tolist(),
                 "joints": self.joints, "hold": dict(self.hold), "mode": "pose",
-                "leg_length": self.leg_length, "crouch": CROUCH * self.leg_length}
+                "leg_length": self.leg_length, "crouch": CROUCH * self.leg_length,
+                "bounds": WALK_BOUNDS}
 
     def to_dict(self):
         """Plain data for the protocol: axes, joints, handles and poses."""

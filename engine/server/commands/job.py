@@ -19,7 +19,7 @@ from engine.core.scenefile import read_scene
 from engine.core.walkmetrics import STRAIN_LIMIT
 from engine.errors import ArgumentError, Cancelled, RiglessError
 from engine.render import render_job
-from engine.server.commands.pose import checked_weights
+from engine.server.commands.pose import checked_weights, search_bounds
 from engine.server.commands.table import command
 from engine.server.protocol import Args
 from engine.wire.codec import decode_arrays
@@ -73,7 +73,7 @@ def _track_job(ctx, entry, deformer, args, fps):
     duration = args.number("duration", max(t.end for t in tracks), positive=True)
     mode = args.str("mode", "pose")
     run = prepare(deformer, tracks, duration, fps, mode=mode, library=entry.library() if mode == "pose" else None,
-                  energy=args.map("energy", None))
+                  energy=args.map("energy", None), bounds=search_bounds(args))
 
     def work(progress, cancelled):
         result = run(progress, cancelled)
