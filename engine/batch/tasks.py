@@ -19,7 +19,7 @@ from engine.core.gait import walk
 from engine.core.poses import PoseLibrary
 from engine.core.scenefile import SceneMesh, read_scene
 from engine.errors import RiglessError, SceneError
-from engine.batch.jobfile import BIPED, RESULT
+from engine.batch.jobfile import BIPED, RESULT, SEQUENCES
 
 
 def run_task(task):
@@ -35,10 +35,10 @@ def run_task(task):
         Any coded error of the scene, walk, export or render (the caller records it).
     """
     start = time.perf_counter()
-    faces, deformer, library = _walker(task.run, json.dumps(task.scene, sort_keys=True))
+    mesh, deformer, library = _walker(task.run, json.dumps(task.scene, sort_keys=True))
     loaded = time.perf_counter()
     options = dict(task.walk)
-    if options.get("mode") == "pose":
+    if options.get("mode") == "pose" or options.get("hold"):
         options["library"] = library
     anim = walk(deformer, task.scene["left_foot"], task.scene["right_foot"], **options)
     walked = time.perf_counter()
@@ -48,18 +48,21 @@ def run_task(task):
     for fmt in task.outputs:
         clock = time.perf_counter()
         with staging() as folder:
-            staged = folder / f"walk.{fmt}"
+            staged = folder / f"walk.{fmt}"  # a folder of frame files for OBJ/PLY sequences
             if fmt == "mp4":
-                render_video(staged, faces, anim.vertices, anim.fps, task.render, task.label)
+                render_video(staged, mesh.faces, anim.vertices, anim.fps, task.render, task.label)
                 seconds["render"] += time.perf_counter() - clock
             else:
-                export(staged, faces, anim.vertices, anim.fps)
+                if fmt in SEQUENCES:
+                    staged.mkdir()
+                export(staged / f"walk.{fmt}" if fmt in SEQUENCES else staged, mesh.faces, anim.vertices,
+                       anim.fps, uv=mesh.uv, name=mesh.name, start_frame=task.start_frame)
                 seconds["export"] += time.perf_counter() - clock
-            outputs.append(str(place.publish(staged, directory / staged.name)))
+            publish = place.publish_folder if staged.is_dir() else place.publish
+            outputs.append(str(publish(staged, directory / staged.name)))
     seconds["total"] = time.perf_counter() - start
     record = {**base_record(task), "status": "done", "outputs": outputs, "frames": int(anim.frames),
-              "fps": float(anim.fps), "max_foot_slide": float(anim.max_foot_slide),
-              "max_foot_error": float(anim.max_foot_error), "seconds": seconds,
+              "fps": float(anim.fps), **anim.facts(), "seconds": seconds,
               "worker": f"{socket.gethostname()}:{os.getpid()}", "error": None}
     place.write_json(directory / RESULT, record)
     return record
@@ -91,7 +94,7 @@ def base_record(task):
 
 @lru_cache(maxsize=4)
 def _walker(run, scene_json):
-    """``(faces (m,3), Deformer, PoseLibrary)`` of a scene entry, built once per worker and run."""
+    """``(Mesh, Deformer, PoseLibrary)`` of a scene entry, built once per worker and run."""
     scene = json.loads(scene_json)
     found = _scene_mesh(scene)
     by_name = {h.name: h for h in found.handles}
@@ -101,7 +104,7 @@ def _walker(run, scene_json):
         raise RiglessError(f"scene '{scene['name']}': mesh '{found.name}' has no handles {missing}; "
                            f"it has {sorted(by_name)}", code="unknown_handle")
     deformer = Deformer(found.mesh, [by_name[h] for h in names], pin_unconstrained=found.pin_unconstrained)
-    return found.mesh.faces, deformer, found.library()
+    return found.mesh, deformer, found.library()
 
 
 def _scene_mesh(scene):

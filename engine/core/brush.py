@@ -241,7 +241,7 @@ def center(mesh, spec):
         raise SelectionError("a centre rule is a dict", code="selection_bad_rule")
     kinds = set(spec) - {"fit"}
     if len(kinds) != 1:
-        raise SelectionError(f"a centre rule names one kind, got {sorted(spec)}",
+        raise SelectionError(f"a centre rule names one kind, got {sorted(map(str, spec))}",
                              code="selection_bad_rule")
     kind = kinds.pop()
     arg = spec[kind]

@@ -122,14 +122,22 @@ def options(given, fn, exclude=(), what=None, error=ArgumentError, code=None):
         How messages name ``fn``; default its ``__name__``.
     """
     accepted = set(inspect.signature(fn).parameters) - set(exclude)
-    unknown = sorted(set(given) - accepted)
+    unknown = sorted(map(str, set(given) - accepted))
     if unknown:
         raise error(f"{what or fn.__name__} does not take {unknown}; it takes {sorted(accepted)}", code=code)
     return dict(given)
 
 
-def bind(fn, what, *args, error=ArgumentError, code=None, **kwargs):
-    """Raise a coded error unless ``fn(*args, **kwargs)`` would bind to ``fn``'s signature."""
+def bind(fn, what, args=(), kwargs=None, error=ArgumentError, code=None):
+    """Raise a coded error unless ``fn(*args, **kwargs)`` would bind to ``fn``'s signature.
+
+    ``kwargs`` is a map (a request's, so its keys may be anything): a key that is not a string
+    is refused like an unknown argument.
+    """
+    kwargs = kwargs or {}
+    odd = [key for key in kwargs if not isinstance(key, str)]
+    if odd:
+        raise error(f"{what}: argument names must be strings, got {show(odd)}", code=code)
     try:
         inspect.signature(fn).bind(*args, **kwargs)
     except TypeError as exc:

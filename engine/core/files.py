@@ -94,19 +94,46 @@ class Workspace:
         with open(staged, "rb") as source:
             return self._place(path, lambda out: shutil.copyfileobj(source, out, 1 << 20), mode)
 
-    def _place(self, path, fill, mode):
-        """Check ``path``, open its folder by descriptors, ``fill(file)`` a temporary there and rename it."""
+    def publish_folder(self, staged, path, mode=0o644):
+        """Replace the folder ``path`` in the workspace by a copy of the files in the folder
+        ``staged`` (a frame sequence); the old folder goes only once the new one is complete."""
+        target = self._checked(path)
+        folder = self._open_folder(target.parent)
+        try:
+            tmp = _temporary_name(target.name)
+            os.mkdir(tmp, 0o755, dir_fd=folder)
+            inner = os.open(tmp, os.O_RDONLY | os.O_DIRECTORY | os.O_NOFOLLOW | os.O_CLOEXEC, dir_fd=folder)
+            try:
+                for file in sorted(Path(staged).iterdir()):
+                    with open(file, "rb") as source:
+                        _fill_new(inner, file.name, lambda out: shutil.copyfileobj(source, out, 1 << 20), mode)
+            finally:
+                os.close(inner)
+            try:
+                shutil.rmtree(target.name, dir_fd=folder)  # descriptor-based: never follows a link
+            except NotADirectoryError:
+                os.unlink(target.name, dir_fd=folder)
+            except FileNotFoundError:
+                pass
+            os.rename(tmp, target.name, src_dir_fd=folder, dst_dir_fd=folder)
+        finally:
+            os.close(folder)
+        return target
+
+    def _checked(self, path):
         target = self.resolve(path)
         if target == self.root:
             raise SecurityError("cannot write over the workspace folder itself", code="bad_argument")
+        return target
+
+    def _place(self, path, fill, mode):
+        """Check ``path``, open its folder by descriptors, ``fill(file)`` a temporary there and rename it."""
+        target = self._checked(path)
         folder = self._open_folder(target.parent)
         try:
-            tmp = f".{target.name[:200]}.{secrets.token_hex(8)}.tmp"
-            fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW | os.O_CLOEXEC, mode,
-                         dir_fd=folder)
+            tmp = _temporary_name(target.name)
+            _fill_new(folder, tmp, fill, mode)
             try:
-                with os.fdopen(fd, "wb") as out:
-                    fill(out)
                 os.replace(tmp, target.name, src_dir_fd=folder, dst_dir_fd=folder)
             except BaseException:
                 os.unlink(tmp, dir_fd=folder)
@@ -136,6 +163,22 @@ class Workspace:
             os.close(fd)
             raise
         return fd
+
+
+def _temporary_name(name):
+    return f".{name[:200]}.{secrets.token_hex(8)}.tmp"
+
+
+def _fill_new(folder, name, fill, mode):
+    """Create the file ``name`` (it must not exist; links are not followed) in the folder descriptor
+    ``folder`` and ``fill(file)`` it; removed again if that fails."""
+    fd = os.open(name, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW | os.O_CLOEXEC, mode, dir_fd=folder)
+    try:
+        with os.fdopen(fd, "wb") as out:
+            fill(out)
+    except BaseException:
+        os.unlink(name, dir_fd=folder)
+        raise
 
 
 @contextmanager

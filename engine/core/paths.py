@@ -70,7 +70,7 @@ class Path:
         if isinstance(spec, cls):
             return spec
         if isinstance(spec, dict):
-            unknown = sorted(set(spec) - {"points", "kind", "ease"})
+            unknown = sorted(map(str, set(spec) - {"points", "kind", "ease"}))
             if unknown or "points" not in spec:
                 raise ArgumentError(f"a path map has 'points' and optionally 'kind' and 'ease', got "
                                     f"{sorted(map(str, spec))}",

@@ -242,7 +242,7 @@ class Registry:
             if not isinstance(params, dict):
                 raise PluginError(f"energy term '{name}' takes a map of parameters", code="bad_energy")
             factory = owner.api.energy_terms[name]
-            checks.bind(factory, f"energy term '{name}'", error=PluginError, code="bad_energy", **params)
+            checks.bind(factory, f"energy term '{name}'", kwargs=params, error=PluginError, code="bad_energy")
             with guard(owner.name, f"energy term '{name}'"):
                 term = factory(**params)
             terms.append(_guarded(owner.name, f"energy term '{name}'", term))

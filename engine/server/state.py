@@ -1,9 +1,9 @@
 """The engine's state: meshes with their handles, pose libraries and lazily built deformers.
 
 Every change goes through :meth:`State.commit` as a plain-data *op* (``mesh.put``,
-``mesh.delete``, ``handle.put``, ``handle.delete``, ``poses.put``, and the pose edits
-``pose.create``, ``pose.step``, ``pose.undo``, ``pose.delete``, which carry only the change,
-so a record stays small however large the library grows). With a state directory
+``mesh.delete``, ``handle.put``, ``handle.delete``, ``poses.put``, ``settings.put``, and the
+pose edits ``pose.create``, ``pose.step``, ``pose.undo``, ``pose.delete``, which carry only the
+change, so a record stays small however large the library grows). With a state directory
 the op is made durable by the :class:`engine.server.journal.Journal` before ``commit``
 returns, so a change the engine acknowledged survives ``kill -9``; every
 :data:`SNAPSHOT_EVERY` ops the whole state is snapshotted and the journal restarts.
@@ -172,7 +172,8 @@ class State:
     def _apply(self, op):
         kind = op["op"]
         if kind == "mesh.put":
-            mesh = Mesh(op["vertices"], op["faces"], name=op["mesh"])
+            mesh = Mesh(op["vertices"], op["faces"], name=op["mesh"], uv=op.get("uv"),
+                        corner_normals=op.get("corner_normals"))
             self.meshes[op["mesh"]] = MeshEntry(mesh, op.get("source"), bool(op.get("pin_unconstrained")),
                                                 op.get("settings"))
         elif kind == "mesh.delete":
@@ -198,6 +199,8 @@ class State:
                                   code="unknown_handle")
             entry.rules.pop(op["handle"], None)
             entry.layout_changed()
+        elif kind == "settings.put":
+            self.entry(op["mesh"]).settings.update(op["settings"])
         elif kind == "poses.put":
             entry = self.entry(op["mesh"])
             entry.poses = PoseLibrary.from_dict(op["library"], entry.centers)
@@ -216,5 +219,9 @@ class State:
 
 def mesh_op(name, mesh, source=None, pin_unconstrained=False, settings=None):
     """The ``mesh.put`` op for ``mesh``; ``settings`` as in :class:`engine.core.scenefile.SceneMesh`."""
-    return {"op": "mesh.put", "mesh": name, "vertices": mesh.vertices, "faces": mesh.faces,
-            "source": source, "pin_unconstrained": bool(pin_unconstrained), "settings": dict(settings or {})}
+    op = {"op": "mesh.put", "mesh": name, "vertices": mesh.vertices, "faces": mesh.faces,
+          "source": source, "pin_unconstrained": bool(pin_unconstrained), "settings": dict(settings or {})}
+    for corners in ("uv", "corner_normals"):  # per face corner, (m,3,2) and (m,3,3)
+        if getattr(mesh, corners) is not None:
+            op[corners] = getattr(mesh, corners)
+    return op

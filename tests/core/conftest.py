@@ -10,7 +10,11 @@ from engine.core.deformer import Deformer
 from engine.core.handles import Handle
 from engine.core.mesh import Mesh
 from engine.core.shapes import tube
+from tests.core import gltfplay
 from tests.helpers import SHARED_MESHES
+
+#: Run by Blender's Python, not importable here (doctest collection would try).
+collect_ignore = ["blender_gltf_play.py"]
 
 
 @pytest.fixture(scope="module")
@@ -45,3 +49,21 @@ def fingers(hand):
     k = int(np.argmin(gap))
     neighbour = sel.component(hand, int(others[j[k]]), within=tips)
     return finger, neighbour, int(finger[k]), float(gap[k])
+
+
+@pytest.fixture(scope="session")
+def gltf_validator():
+    """The Khronos glTF validator, ``issues(path) -> dict`` (see ``tests/core/gltfplay.py``)."""
+    return gltfplay.validator()
+
+
+@pytest.fixture(scope="session")
+def three_player():
+    """three.js playing a glTF in node, ``play(path, times) -> [...]`` (see ``tests/core/gltfplay.py``)."""
+    return gltfplay.three_player()
+
+
+@pytest.fixture(scope="session")
+def blender_player():
+    """Blender importing and playing a glTF, ``play(path, frames) -> [...]`` (see ``tests/core/gltfplay.py``)."""
+    return gltfplay.blender_player()

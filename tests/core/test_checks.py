@@ -54,7 +54,9 @@ def test_options_refuse_what_the_function_does_not_take_and_bind_checks_a_call()
         checks.options({"stride": 2}, walk, exclude={"deformer"})
     with pytest.raises(ArgumentError, match="progress"):
         checks.options({"progress": 1}, walk, exclude={"deformer", "progress"})
-    checks.bind(walk, "walk", None, steps=1)
+    checks.bind(walk, "walk", (None,), {"steps": 1})
     with pytest.raises(PoseError) as err:
-        checks.bind(walk, "walk", None, bogus=1, error=PoseError, code="bad_energy")
+        checks.bind(walk, "walk", (None,), {"bogus": 1}, error=PoseError, code="bad_energy")
     assert err.value.code == "bad_energy"
+    with pytest.raises(ArgumentError, match="names must be strings"):
+        checks.bind(walk, "walk", (None,), {3: 1})  # a request's map may have any keys

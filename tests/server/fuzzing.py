@@ -51,7 +51,7 @@ def engine_context(workspace):
                                                     "scenes": [{"scene": "builtin:biped"}]}))
     reset(ctx)
     mesh = ctx.state.entry(MESH).mesh
-    job = ctx.jobs.submit("animate", None, faces=mesh.faces)
+    job = ctx.jobs.submit("animate", None, mesh)
     job.state, job.finished = "done", job.created
     job.result = {"frames": 2, "fps": 10.0, "vertices": np.stack([mesh.vertices] * 2)}
     ctx.finished_job = job.id
@@ -116,10 +116,16 @@ def corpus(finished_job):
         ("animate", {**m, "frames": [{"right": _M}], "fps": 12}),
         ("animate", {**m, "weights": [{"bend": 0.5}, {"lift": 1}]}),
         ("animate", {**m, "tracks": [track], "duration": 0.5, "mode": "direct", "fps": 10}),
+        ("animate", {**m, "tracks": [track], "mode": "pose", "bounds": [0, 1], "energy": {"last": 1e-3}}),
         ("walk", {**m, "left_foot": "left", "right_foot": "right", "steps": 2, "step_length": 0.1,
                   "slope_deg": 5, "cadence": 2.0, "lift": 0.05, "stance": 0.6, "fps": 10,
                   "direction": [1, 0, 0], "up": [0, 0, 1], "path": {"points": [[0, 0, 0], [1, 0, 0]]},
                   "mode": "direct"}),
+        ("walk", {**m, "left_foot": "left", "right_foot": "right", "mode": "pose", "handles": ["left", "right"],
+                  "in_place": True, "hold": {"bend": 0.2}, "joints": {"left_knee": [0, 0.5, 0]},
+                  "leg_length": 0.5, "crouch": 0.1, "bounds": [-1, 2], "energy": {"sum": 1e-3}}),
+        ("rig.humanoid", {**m, "up": [0, 0, 1], "front": [1, 0, 0], "amplitudes": {"knee": 40}, "apply": False}),
+        ("stats.distortion", {**m, "job": finished_job}),
         ("motion", {**m, "generator": "hop", "left_foot": "left", "right_foot": "right", "hops": 1, "fps": 10,
                     "up": [0, 0, 1], "direction": [1, 0, 0]}),
         ("plugin.select", {**m, "tool": "below", "up": [0, 1, 0], "margin": 0.1}),
@@ -130,6 +136,7 @@ def corpus(finished_job):
         ("render", {**m, "job": finished_job, "weights": {"bend": 1}, "outputs": {"png_sequence": "r/seq"}}),
         ("export", {"job": finished_job, "path": "e/anim.pc2", "start_frame": 2}),
         ("export", {"job": finished_job, "path": "e/anim", "format": "obj"}),
+        ("export", {"job": finished_job, "path": "e/anim.glb", "loop": True}),
         ("job.status", {"job": finished_job}), ("job.result", {"job": finished_job, "vertices": False}),
         ("job.cancel", {"job": finished_job}),
         ("scene.save", {"path": "s/scene.json", "meshes": [MESH]}), ("scene.load", {"path": "s/scene.json"}),

@@ -75,6 +75,9 @@ def _nested(depth):
     ("scene.load", {"path": LONG}, "bad_argument"),
     ("scene.save", {"path": LONG + ".json"}, "bad_argument"),
     ("batch", {"path": LONG}, "bad_argument"),
+    ("drag", {"mesh": "m", "constraints": [{"handle": "right", "vertex": 5, "target": [1, 0, 0]}],
+              "energy": {"feet_above_ground": {3: 1}}}, "bad_energy"),  # found by the fuzzer
+    ("plugin.select", {"mesh": "m", "tool": "below", 3: 1}, "bad_argument"),
 ])
 def test_the_issues_internal_errors_are_coded(tmp_path, cmd, args, code):
     ctx = engine_context(tmp_path)

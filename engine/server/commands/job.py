@@ -19,9 +19,10 @@ from engine.core.gait import walk as walk_cycle
 from engine.core.paths import Path as Route
 from engine.core.posespace import ENERGY_TERMS
 from engine.core.scenefile import read_scene
+from engine.core.walkmetrics import STRAIN_LIMIT
 from engine.errors import ArgumentError, Cancelled, RiglessError
 from engine.render import check_options, render_job
-from engine.server.commands.pose import checked_weights
+from engine.server.commands.pose import checked_weights, search_bounds
 from engine.server.commands.table import command
 from engine.server.protocol import Args
 from engine.wire.codec import decode_arrays
@@ -58,7 +59,7 @@ def animate(ctx, args):
             progress((k + 1) / len(frames), frame=k, message=f"frame {k + 1}/{len(frames)}")
         return {"frames": len(frames), "fps": fps, "vertices": out}
 
-    return {"job": ctx.jobs.submit("animate", work, entry.mesh.faces).id}
+    return {"job": ctx.jobs.submit("animate", work, entry.mesh).id}
 
 
 def _track_job(ctx, entry, args, fps):
@@ -81,14 +82,14 @@ def _track_job(ctx, entry, args, fps):
     energy = args.map("energy", None)
     run = prepare(entry.deformer(), tracks, duration, fps, mode=mode,
                   library=entry.library().copy() if mode == "pose" else None,
-                  energy=None if energy is None else checked_energy(energy))
+                  energy=None if energy is None else checked_energy(energy), bounds=search_bounds(args))
 
     def work(progress, cancelled):
         result = run(progress, cancelled)
         return {"frames": result.frames, "fps": fps, "vertices": result.vertices,
                 "errors": result.errors, "weights": result.weights}
 
-    return ctx.jobs.submit("animate", work, entry.mesh.faces)
+    return ctx.jobs.submit("animate", work, entry.mesh)
 
 
 @command("walk")
@@ -105,16 +106,18 @@ def walk(ctx, args):
             raise RiglessError(f"'{foot}': mesh has no handle '{name}'", code="unknown_handle")
     checked_gait(ctx.limits, options, walk_cycle, entry.mesh.n_vertices)
     deformer = entry.deformer()
-    if options.get("mode") == "pose":
+    if options.get("mode") == "pose" or options.get("hold"):
         options["library"] = entry.library().copy()
 
     def work(progress, cancelled):
         result = walk_cycle(deformer, progress=progress, cancel=cancelled, **options)
+        if result.strained:  # said on the job's topic too: the done event carries this message
+            progress(1.0, message=f"strained: edges stretch by up to {result.max_strain:.0%} (limit "
+                                  f"{STRAIN_LIMIT:.0%}); check the handles and poses")
         return {"frames": int(result.frames), "fps": float(result.fps), "vertices": result.vertices,
-                "max_foot_slide": float(result.max_foot_slide),
-                "max_foot_error": float(result.max_foot_error)}
+                "strained": bool(result.strained), **result.facts()}
 
-    return {"job": ctx.jobs.submit("walk", work, entry.mesh.faces).id}
+    return {"job": ctx.jobs.submit("walk", work, entry.mesh).id}
 
 
 #: Gait arguments (of :func:`engine.core.gait.walk` and plugin motions) checked before a job is
@@ -127,6 +130,7 @@ GAIT_NUMBERS = {
     "step_length": ("walk_bad_gait", {"positive": True}), "hop_length": ("walk_bad_gait", {"positive": True}),
     "lift": ("walk_bad_gait", {"minimum": 0}), "hang": ("walk_bad_gait", {"minimum": 0}),
     "stance": ("walk_bad_stance", {}), "air": ("walk_bad_stance", {}), "slope_deg": ("walk_bad_slope", {}),
+    "leg_length": ("walk_bad_gait", {"positive": True}), "crouch": ("walk_bad_gait", {}),
 }
 
 
@@ -134,7 +138,9 @@ def checked_gait(limits, options, fn, n_vertices):
     """Check the gait arguments in ``options`` (in place) for generator ``fn`` and bound its job.
 
     Numbers by :data:`GAIT_NUMBERS`, ``direction``/``up`` as 3-vectors, ``path`` as a route,
-    ``root``/``mode`` as names and ``energy`` as built-in term weights. The frame count is at
+    ``root``/``mode`` as names, ``handles`` as a list of names, ``in_place`` as a flag, ``hold``
+    as pose weights, ``joints`` as named points, ``bounds`` as a pair (or null) and ``energy``
+    as built-in term weights. The frame count is at
     most ``(steps + 1) / cadence * fps + 1`` (a foot schedule never outlasts one step period per
     step and one more), which with ``n_vertices`` goes to :meth:`Limits.check_job`.
     """
@@ -148,9 +154,17 @@ def checked_gait(limits, options, fn, n_vertices):
             options[key] = checks.vector(options[key], f"'{key}'", ArgumentError, "walk_bad_direction")
     if options.get("path") is not None:
         options["path"] = Route.of(options["path"])
+    checked = Args(options)
     for key in ("root", "mode"):
-        if options.get(key) is not None:
-            Args(options).str(key)
+        checked.str(key, None)
+    checked.names("handles", None)
+    checked.bool("in_place", None)
+    if options.get("hold") is not None:
+        options["hold"] = checked_weights(options["hold"])
+    if options.get("joints") is not None:
+        options["joints"] = {name: checks.vector(point, f"joints['{name}']") for name, point in checked.map("joints").items()}
+    if options.get("bounds") is not None:
+        options["bounds"] = search_bounds(checked)
     if options.get("energy") is not None:
         options["energy"] = checked_energy(options["energy"])
     given = {**_defaults(fn), **{k: v for k, v in options.items() if v is not None}}
@@ -253,9 +267,12 @@ def export_job(ctx, args):
     target = ctx.workspace.resolve(path)
     options = ({"start_frame": args.number("start_frame", integer=True, minimum=-MAX_START, maximum=MAX_START)}
                if "start_frame" in args else {})
+    if "loop" in args:
+        options["loop"] = args.bool("loop")
+    mesh = job.mesh
     with staging() as folder:  # writers take paths; the files then go in through the workspace
-        written = export(folder / target.name, job.faces, result["vertices"], result["fps"],
-                         exporters=ctx.plugins.exporters(), **options)
+        written = export(folder / target.name, mesh.faces, result["vertices"], result["fps"],
+                         exporters=ctx.plugins.exporters(), uv=mesh.uv, name=mesh.name, **options)
         if any(Path(f).parent != folder for f in written):
             raise RiglessError(f"the {target.suffix} exporter wrote outside its folder", code="export_write_failed")
         written = [ctx.workspace.publish(f, target.parent / Path(f).name) for f in written]
@@ -267,7 +284,7 @@ def _finished_frames(ctx, job_id):
     """``(job, result)`` of the finished animate/walk job ``job_id`` (its own error, ``job_not_done``
     or ``job_evicted`` otherwise)."""
     result, job = ctx.jobs.result(job_id), ctx.jobs.get(job_id)
-    if "vertices" not in result or job.faces is None:
+    if "vertices" not in result or job.mesh is None:
         raise RiglessError(f"job '{job.id}' ({job.kind}) has no frames", code="job_not_done")
     return job, result
 

@@ -79,10 +79,7 @@ def motion(ctx, args):
     def run(view):
         anim = generator(deformer, progress=view.progress, cancel=view.cancelled, **options)
         out = {"frames": int(anim.frames), "fps": float(anim.fps), "vertices": anim.vertices}
-        for fact in ("max_foot_slide", "max_foot_error"):
-            if hasattr(anim, fact):
-                out[fact] = float(getattr(anim, fact))
-        return out
+        return {**out, **(anim.facts() if hasattr(anim, "facts") else {})}
 
     job = ctx.plugins.submit(ctx, "motion", owner, f"motion '{name}'", run)
     return {"job": job.id}
@@ -95,7 +92,7 @@ def plugin_select(ctx, args):
     owner, tool = ctx.plugins.selection(name)
     view = EngineView(ctx).mesh(args.str("mesh"))
     params = {k: v for k, v in decode_arrays(args.values).items() if k not in ("mesh", "tool", "precision")}
-    checks.bind(tool, f"selection '{name}'", view, **params)
+    checks.bind(tool, f"selection '{name}'", (view,), params)
     ids = np.asarray(run_isolated(lambda: tool(view, **params), owner, f"selection '{name}'",
                                   timeout=SELECTION_TIMEOUT))
     if ids.ndim != 1 or (ids.size and (not np.issubdtype(ids.dtype, np.integer) or ids.min() < 0
