@@ -155,8 +155,8 @@ class Workspace:
                 try:
                     inner = os.open(name, os.O_RDONLY | os.O_DIRECTORY | os.O_NOFOLLOW | os.O_CLOEXEC, dir_fd=fd)
                 except OSError as exc:  # ELOOP or ENOTDIR: a symlink (or a file) where a folder was
-                    raise SecurityError(f"'{folder.relative_to(self.root)}' is no longer a folder inside the workspace "
-                                        f"('{name}' became a link or a file); nothing was written") from exc
+                    raise SecurityError(f"'{folder.relative_to(self.root)}' is no longer a folder inside the "
+                                        f"workspace ('{name}' became a link or a file); nothing was written") from exc
                 os.close(fd)
                 fd = inner
         except BaseException:

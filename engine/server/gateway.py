@@ -31,7 +31,7 @@ import sys
 import zmq
 
 from engine.errors import RiglessError
-from engine.server.protocol import decode_request, encode_error, encode_reply
+from engine.server.protocol import decode_request, encode_reply
 from engine.server.security import Curve
 from engine.wire.codec import pack, unpack
 
@@ -73,7 +73,8 @@ class Gateway:
             self.router = self._socket(zmq.ROUTER, spec["endpoint"], {zmq.MAXMSGSIZE: 2 * spec["max_message"]})
             self.xpub = self._socket(zmq.XPUB, spec["events"], {zmq.XPUB_VERBOSE: 1})
         except (zmq.ZMQError, RiglessError) as exc:
-            self.to_engine.send_multipart([FAILED, f"cannot bind {spec['endpoint']} / {spec['events']}: {exc}".encode()])
+            message = f"cannot bind {spec['endpoint']} / {spec['events']}: {exc}"
+            self.to_engine.send_multipart([FAILED, message.encode()])
             self.close()  # delivers the failure before this process exits
             raise
         self.to_engine.send(READY)

@@ -190,7 +190,8 @@ class Jobs:
             if kept and now - kept[-1].finished > self.limits.result_seconds:
                 self._drop_result(kept[-1])
             finished = [j for j in self._jobs.values() if j.state not in _ACTIVE]
-            forgotten = [j.id for j in sorted(finished, key=lambda j: j.finished)[:max(0, len(finished) - KEEP_STATUS)]]
+            oldest = sorted(finished, key=lambda j: j.finished)[:max(0, len(finished) - KEEP_STATUS)]
+            forgotten = [j.id for j in oldest]
             for job_id in forgotten:
                 del self._jobs[job_id]
         if forgotten and self.on_forget is not None:

@@ -2,6 +2,7 @@
 
 import json
 import os
+import shutil
 
 import pytest
 
@@ -88,3 +89,25 @@ def test_a_file_swapped_for_a_link_after_the_check_is_replaced_not_followed(tmp_
     ws.write("out.txt", "new")
     assert secret.read_text() == "keep"
     assert not (tmp_path / "ws" / "out.txt").is_symlink() and (tmp_path / "ws" / "out.txt").read_text() == "new"
+
+
+def test_publish_folder_replaces_a_whole_sequence_and_refuses_a_swapped_parent(tmp_path):
+    ws = Workspace(tmp_path / "ws")
+    (tmp_path / "ws").mkdir()
+    with staging() as folder:
+        for frames in (3, 2):  # a shorter second run leaves no stale third frame behind
+            shutil.rmtree(folder / "walk.obj", ignore_errors=True)
+            (folder / "walk.obj").mkdir()
+            for k in range(frames):
+                (folder / "walk.obj" / f"walk_{k:04d}.obj").write_text(f"frame {k} of {frames}")
+            ws.publish_folder(folder / "walk.obj", "task/walk.obj")
+    assert sorted(p.name for p in (tmp_path / "ws" / "task" / "walk.obj").iterdir()) == ["walk_0000.obj",
+                                                                                         "walk_0001.obj"]
+    assert sorted(p.name for p in (tmp_path / "ws" / "task").iterdir()) == ["walk.obj"]
+    (tmp_path / "outside").mkdir()
+    (tmp_path / "ws" / "task").rename(tmp_path / "ws" / "task.moved")
+    os.symlink(tmp_path / "outside", tmp_path / "ws" / "task")
+    with staging() as folder, pytest.raises(SecurityError):
+        (folder / "walk.obj").mkdir()
+        ws.publish_folder(folder / "walk.obj", "task/walk.obj")
+    assert list((tmp_path / "outside").iterdir()) == []

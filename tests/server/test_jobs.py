@@ -181,9 +181,10 @@ def test_finished_results_are_evicted_by_the_engines_policy(tmp_path):
             V, F = grid(6)
             c.upload("m", V, F)
             c.set_handle("m", "h", [0, 1])
-            first, second = (c.animate("m", [{"h": lift(z)}]) for z in (0.1, 0.2))
-            for job in (first, second):
-                assert c.wait(job, timeout=30)["state"] == "done"
+            first = c.animate("m", [{"h": lift(0.1)}])
+            assert c.wait(first, timeout=30)["state"] == "done"
+            second = c.animate("m", [{"h": lift(0.2)}])  # finishes later, so the first result is the oldest
+            assert c.wait(second, timeout=30)["state"] == "done"
             deadline = time.monotonic() + 5  # the eviction is announced just after the second job's end
             while not c.job_status(first).get("evicted"):
                 assert time.monotonic() < deadline

@@ -124,7 +124,8 @@ def walk(ctx, args):
 #: queued: name -> (error code, bounds for :func:`engine.core.checks.scalar`). ``steps``/``hops``
 #: are also bounded by ``Limits.max_steps`` and ``fps`` by ``Limits.max_fps``.
 GAIT_NUMBERS = {
-    "steps": ("walk_bad_steps", {"integer": True, "minimum": 1}), "hops": ("walk_bad_steps", {"integer": True, "minimum": 1}),
+    "steps": ("walk_bad_steps", {"integer": True, "minimum": 1}),
+    "hops": ("walk_bad_steps", {"integer": True, "minimum": 1}),
     "cadence": ("walk_bad_cadence", {"positive": True}), "rate": ("walk_bad_cadence", {"positive": True}),
     "fps": ("animation_bad_timing", {"positive": True}),
     "step_length": ("walk_bad_gait", {"positive": True}), "hop_length": ("walk_bad_gait", {"positive": True}),
@@ -162,7 +163,8 @@ def checked_gait(limits, options, fn, n_vertices):
     if options.get("hold") is not None:
         options["hold"] = checked_weights(options["hold"])
     if options.get("joints") is not None:
-        options["joints"] = {name: checks.vector(point, f"joints['{name}']") for name, point in checked.map("joints").items()}
+        options["joints"] = {name: checks.vector(point, f"joints['{name}']")
+                             for name, point in checked.map("joints").items()}
     if options.get("bounds") is not None:
         options["bounds"] = search_bounds(checked)
     if options.get("energy") is not None:
