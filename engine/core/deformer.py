@@ -11,6 +11,19 @@ so ``P_s = B @ M`` with a precomputed basis ``B`` ``(n, 4H)`` and the stacked ma
 ``(4H, 3)``: one dense product. The rest differential coordinates ``L V`` are stored in
 frames of the rest smoothed mesh and re-expressed in frames of the deformed smoothed mesh,
 which leaves a single 3-column sparse back-substitution per frame.
+
+Beyond the paper (issue 19), ``deform(transforms, refine=k, volume=...)``:
+
+- ``carrier="blend"`` takes each vertex's rotation from a blend of the handle rotations
+  (:mod:`engine.core.blend`) instead of frames of the smoothed mesh, which collapses free parts.
+- ``refine=k`` runs up to ``k`` local/global iterations of :mod:`engine.core.refine` (rotation-fitted
+  detail plus ARAP spokes, bending stiffness set by ``solidity``) on a second factorisation
+  computed once, on first use or by :meth:`Deformer.prepare_refinement`. ``warm=True`` starts
+  from the previous refined call, extrapolated from the last two, which is what animations
+  want: one or two iterations per frame then track the converged pose.
+- ``volume=True`` restores the enclosed volume of a closed mesh (:mod:`engine.core.volume`).
+- ``rigidity="calibrated"`` makes painted semi-rigid weights mean the same at any
+  resolution (:mod:`engine.core.rigidity`); the refined path always calibrates.
 """
 
 import logging
@@ -21,10 +34,20 @@ import numpy as np
 import scipy.sparse as sp
 from threadpoolctl import ThreadpoolController
 
-from engine.errors import DeformError, HandleError
+from engine.core.blend import RotationBlend
+from engine.core.constraints import Constraints
+from engine.errors import ArgumentError, DeformError, HandleError
 from engine.core.frames import FrameBuilder, to_local
 from engine.core.laplacian import laplacian as build_laplacian
 from engine.core.linsolve import factorize
+from engine.core.refine import Refiner
+from engine.core.rigidity import calibrated
+from engine.core.rotations import extrapolate
+from engine.core.thickness import inner_diameter, solidity as solidity_field
+from engine.core.volume import VolumeKeeper
+
+CARRIERS = ("smooth", "blend")
+RIGIDITY = ("paint", "calibrated")
 
 log = logging.getLogger(__name__)
 
@@ -48,36 +71,61 @@ class Deformer:
         at rest instead. Unreferenced (isolated) vertices are always pinned at rest.
     solver : {"cholmod", "cholespy", "scipy"}, optional
         Force a factorisation backend (see :mod:`engine.core.linsolve`).
+    carrier : {"smooth", "blend"}
+        Where ``refine=0`` takes vertex rotations from: frames of the smoothed mesh (the
+        paper) or the blend of handle rotations (:mod:`engine.core.blend`).
+    rigidity : {"paint", "calibrated"}
+        ``"paint"`` uses painted weights as constraint weights (the paper, resolution
+        dependent); ``"calibrated"`` maps them to weights that give that rigidity.
+    solidity : "auto", float or (n,) float array
+        Bending stiffness of the refinement as a fraction of the local inner diameter
+        (:mod:`engine.core.refine`, :mod:`engine.core.thickness`): 0.1 behaves like skin (close to
+        ARAP, joints fold; tubes flatten and kink under large bends), 1 like solid rubber
+        (limbs bend evenly and stay round, joints cost more ARAP energy). ``"auto"`` is solid
+        where the inner diameter is uniform (limbs, tubes) and skin where it changes.
+
+    Attributes
+    ----------
+    last_stats : dict
+        Of the last :meth:`deform`: ``refine``, ``warm``, ``iterations``, ``seconds``, and
+        when refined ``energy`` (the refinement energy, non-increasing) and ``rejected``
+        (Anderson steps undone); ``volume_offset`` (mesh units) with ``volume=True``.
 
     Examples
     --------
     >>> d = Deformer(mesh, [foot, hand])                       # doctest: +SKIP
     >>> P = d.deform({"left_foot": M})                         # doctest: +SKIP
+    >>> P = d.deform({"left_foot": M}, refine=30)              # doctest: +SKIP
+    >>> for M in track:                                        # doctest: +SKIP
+    ...     P = d.deform({"left_foot": M}, refine=1, warm=True)
     """
 
     def __init__(self, mesh, handles, laplacian="umbrella", rotation_invariant=True,
-                 pin_unconstrained=False, solver=None):
+                 pin_unconstrained=False, solver=None, carrier="smooth", rigidity="paint",
+                 solidity="auto"):
         start = time.perf_counter()
         self.mesh = mesh
         self.handles = list(handles)
         self.rotation_invariant = rotation_invariant
+        self.carrier = _choice(carrier, CARRIERS, "carrier")
+        self.solidity = solidity
+        self._solver = solver
         self._index = _handle_index(self.handles, mesh.n_vertices)
         V, n = mesh.vertices, mesh.n_vertices
         self.centers = {h.name: h.center_in(V) for h in self.handles}
 
         L = build_laplacian(mesh, laplacian)
-        weight2 = np.zeros(n)
-        handle_rhs = np.zeros((n, 4 * len(self.handles)))
-        V1 = np.hstack([V, np.ones((n, 1))])
-        for k, h in enumerate(self.handles):
-            w2 = h.weights ** 2
-            weight2[h.vertices] += w2
-            handle_rhs[h.vertices, 4 * k:4 * k + 4] = w2[:, None] * V1[h.vertices]
-        pinned = self._pinned_vertices(weight2 > 0, pin_unconstrained)
-
-        A = (L.T @ L + sp.diags(weight2 + pinned)).tocsc()
-        self._factor = factorize(A, solver)
-        solved = self._factor.solve(np.hstack([handle_rhs, pinned[:, None] * V]))
+        self._L = L
+        self._constraints = c = Constraints(self.handles, V)
+        pinned = self._pinned_vertices(c.weight2 > 0, pin_unconstrained)
+        self._rigid = c.rigid | (pinned > 0)
+        self._pinned = pinned
+        LtL = (L.T @ L).tocsc()
+        weight2 = c.weight2
+        if _choice(rigidity, RIGIDITY, "rigidity") == "calibrated":
+            weight2 = self._calibrated(LtL + sp.diags(np.where(c.rigid, weight2, 0.0) + pinned))
+        self._factor = factorize((LtL + sp.diags(weight2 + pinned)).tocsc(), solver)
+        solved = self._factor.solve(np.hstack([c.rhs(weight2), pinned[:, None] * V]))
         self._basis = np.ascontiguousarray(solved[:, :-3])   # (n, 4H)
         self._pinned_part = np.ascontiguousarray(solved[:, -3:])  # (n, 3)
         self._LT = L.T.tocsr()
@@ -85,11 +133,15 @@ class Deformer:
 
         rest_smooth = self.smooth({})
         self._frames = FrameBuilder(mesh.faces, n, rest_smooth)
-        delta = L @ V
+        self._delta = np.ascontiguousarray(L @ V)
+        self._blend = RotationBlend(self._basis[:, 3::4])
         if rotation_invariant:
-            self._local = to_local(delta, self._frames.frames(rest_smooth))
+            self._local = to_local(self._delta, self._frames.frames(rest_smooth))
         else:
-            self._fixed_detail = self._factor.solve(self._LT @ delta)
+            self._fixed_detail = self._factor.solve(self._LT @ self._delta)
+        self._refiner = self._volume = self._inner = None
+        self._history = []           # up to two (positions, quaternions) of refined calls
+        self.last_stats = {}
         self.precompute_seconds = time.perf_counter() - start
         log.info("deformer for %s: %d vertices, %d handles, %s, %.3f s", mesh.name or "mesh", n,
                  len(self.handles), self._factor.backend, self.precompute_seconds)
@@ -103,7 +155,7 @@ class Deformer:
     def handle_names(self):
         return [h.name for h in self.handles]
 
-    def deform(self, transforms):
+    def deform(self, transforms, refine=0, volume=False, warm=False):
         """Deformed positions for handle transforms.
 
         Parameters
@@ -111,17 +163,57 @@ class Deformer:
         transforms : dict of str to (4,4) array_like
             Affine matrix per handle name, mapping rest positions to deformed positions;
             handles not named stay at rest.
+        refine : int
+            At most this many local/global iterations of :mod:`engine.core.refine` (0: the
+            paper's method alone, with ``carrier``). A cold start begins at the
+            rotation-blend solve; iterations stop early once the energy stalls. About 30
+            converge a cold deform; 1 or 2 per frame suffice with ``warm``.
+        volume : bool
+            Restore the rest enclosed volume (closed meshes only, :mod:`engine.core.volume`).
+        warm : bool
+            With ``refine``, start from the previous refined call, extrapolated from the
+            last two, instead of from scratch: the animation path.
 
         Returns
         -------
         (n,3) float64 array
         """
+        start = time.perf_counter()
         with self._blas.limit(limits=1, user_api="blas"):
-            smooth = self.smooth(transforms)
-            if not self.rotation_invariant:
-                return smooth + self._fixed_detail
-            delta = self._frames.rotate(self._local, smooth)
-            return smooth + self._factor.solve(self._LT @ delta)
+            stacked = self.stack(transforms)
+            stats = {"refine": int(refine), "warm": False, "iterations": 0}
+            if refine > 0:
+                P, stats = self._refined(stacked, int(refine), warm)
+            else:
+                P = self._solve(stacked, self.carrier)
+            if volume:
+                P, stats["volume_offset"] = self._volume_keeper().correct(P)
+                if refine > 0:
+                    self._history[-1] = (P, self._history[-1][1])
+        stats["seconds"] = time.perf_counter() - start
+        self.last_stats = stats
+        return P
+
+    def prepare_refinement(self):
+        """Build the refinement (second factorisation, inner diameters) now, not on first use.
+
+        Semi-rigid vertices are calibrated against the refinement's own stiffness, which
+        costs one more solve and factorisation here."""
+        if self._refiner is None:
+            d = self._diameter()
+            solid = solidity_field(self.mesh, d) if isinstance(self.solidity, str) else self.solidity
+            thickness = np.asarray(solid, dtype=np.float64) * d
+            refiner = Refiner(self.mesh, self._L, self._rigid, thickness, solver=self._solver)
+            free = refiner.free
+            semi = np.flatnonzero(self._constraints.weight2[free] > 0)
+            if len(semi):
+                omega2 = np.zeros(self.mesh.n_vertices)
+                omega2[free[semi]] = calibrated(refiner.solve_free, len(free), semi,
+                                                self._constraints.paint[free[semi]])
+                refiner.set_soft(omega2)
+            self._targets = self._constraints.targets()
+            self._refiner = refiner
+        return self._refiner
 
     def smooth(self, transforms):
         """The smoothed mesh ``(n,3)``: eq. (3) with ``D = 0``, by one dense product."""
@@ -145,6 +237,55 @@ class Deformer:
             stacked[4 * k:4 * k + 4] = checked_matrix(M, name)[:3, :].T
         return stacked
 
+    def _solve(self, stacked, carrier):
+        """The paper's solve (eq. 3) with rotations from ``carrier``."""
+        smooth = self._basis @ stacked + self._pinned_part
+        if not self.rotation_invariant:
+            return smooth + self._fixed_detail
+        if carrier == "blend":
+            delta = self._blend.rotate(self._delta, self._blend.quaternions(stacked))
+        else:
+            delta = self._frames.rotate(self._local, smooth)
+        return smooth + self._factor.solve(self._LT @ delta)
+
+    def _refined(self, stacked, iterations, warm):
+        refiner = self.prepare_refinement()
+        targets = self._targets @ stacked + self._pinned[:, None] * self.mesh.vertices
+        if warm and self._history:
+            P, quats = (np.array(x) for x in self._history[-1])
+            if len(self._history) == 2:
+                (P0, q0), (P1, q1) = self._history
+                P += P1 - P0
+                extrapolate(q0, q1, quats)
+        else:
+            warm = False
+            quats = self._blend.quaternions(stacked)
+            P = self._solve(stacked, "blend")
+        stats = refiner.run(P, quats, targets, iterations, cold=not warm)
+        self._history = (self._history[-1:] if warm else []) + [(P, quats)]
+        return P, {"refine": iterations, "warm": warm, **stats}
+
+    def _volume_keeper(self):
+        if self._volume is None:
+            mobility = np.where(self._rigid, 0.0, 1.0 - self._constraints.paint)
+            self._volume = VolumeKeeper(self.mesh, mobility, 0.5 * np.median(self._diameter()))
+        return self._volume
+
+    def _diameter(self):
+        """Inner diameter per vertex (:mod:`engine.core.thickness`), computed once."""
+        if self._inner is None:
+            self._inner = inner_diameter(self.mesh)
+        return self._inner
+
+    def _calibrated(self, A_free):
+        """Squared constraint weights ``(n,)`` with semi-rigid ones calibrated against ``A_free``."""
+        weight2 = self._constraints.weight2.copy()
+        semi = np.flatnonzero(~self._rigid & (weight2 > 0))
+        if len(semi):
+            solve = factorize(A_free.tocsc(), self._solver).solve
+            weight2[semi] = calibrated(solve, len(weight2), semi, self._constraints.paint[semi])
+        return weight2
+
     def _pinned_vertices(self, constrained, pin_unconstrained):
         """``(n,)`` 0/1 array of vertices held at rest; raises on a free component."""
         labels = self.mesh.component_labels
@@ -167,6 +308,12 @@ def _blas_controller():
     """Threaded BLAS only slows the per-frame products (n x 4H by 4H x 3): they are too small
     to split, and on a busy machine spinning threads cost 50x. Limit it inside ``deform``."""
     return ThreadpoolController()
+
+
+def _choice(value, options, what):
+    if value not in options:
+        raise ArgumentError(f"{what} must be one of {options}, got {value!r}", code=f"bad_{what}")
+    return value
 
 
 def checked_matrix(M, name="transform"):

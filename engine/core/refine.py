@@ -1,0 +1,239 @@
+"""Local/global refinement of a Laplacian edit: rotation-fitted detail plus ARAP spokes.
+
+The refined positions ``P`` and per-vertex rotations ``R_i`` minimise
+
+    E(P, R) = sum_i lam_i |(L P)_i - R_i delta_i|^2                        (detail)
+            + sum_i sum_{j in N(i)} c_ij |p_j - p_i - R_i (v_j - v_i)|^2   (ARAP spokes)
+            + sum_i omega_i^2 |p_i - c_i|^2                                (soft handles)
+
+over the vertices that are not fully rigid; rigid handle vertices sit exactly on their
+targets ``c_i``. ``L`` is the deformer's Laplacian, ``delta = L V`` the rest differential
+coordinates (eq. 1), ``c_ij`` cotangent weights clamped positive and
+``lam_i = (t_i / h_i)^2`` with ``h_i`` the mean rest spoke length: the detail term is the
+bending stiffness of a shell ``t_i`` thick, independent of the resolution. ``t = 0`` is
+surface ARAP (a membrane: tubes flatten and kink); ``t`` equal to the local diameter makes
+limbs bend like solid rods, at a higher ARAP energy in joints.
+
+One iteration is a *local* step (each ``R_i`` maximises ``tr(R_i^T S_i)`` for its ring
+covariance ``S_i``; Mueller's extraction, warm-started, never accepted if worse) and a
+*global* step (one back-substitution with the factor of ``L^T Lam L + K + Omega`` on the
+free vertices, computed once at build time). Both are exact block minimisations, so
+``E(P) = min_R E(P, R)`` never increases. Anderson acceleration (Peng et al. 2018) extrapolates
+the global iterates and is kept only when it lowers ``E``, so the energy stays monotone.
+"""
+
+import numpy as np
+import scipy.sparse as sp
+from numba import njit
+
+from engine.core.linsolve import factorize
+from engine.core.quality import cotangent_weights
+from engine.core.rotations import extract_rotation, quat_to_matrix
+
+#: Mueller steps per local step once warm; a cold start gets ``_COLD_STEPS`` once.
+_STEPS, _COLD_STEPS = 2, 20
+
+
+class Refiner:
+    """Precomputed local/global refinement for one mesh and one constraint layout.
+
+    Parameters
+    ----------
+    mesh : engine.core.mesh.Mesh
+    L : (n,n) sparse matrix
+        Row-normalised Laplacian (``L_ii = -1``) of the deformer.
+    rigid : (n,) bool array
+        Vertices held exactly at their targets.
+    thickness : float or (n,) float array
+        Shell thickness ``t_i`` of the detail term, mesh units.
+    history : int
+        Anderson acceleration window; 0 turns acceleration off.
+    solver : str, optional
+        Factorisation backend (:mod:`engine.core.linsolve`).
+    """
+
+    def __init__(self, mesh, L, rigid, thickness, history=5, solver=None):
+        V, n = mesh.vertices, mesh.n_vertices
+        i, j, w = cotangent_weights(V, mesh.faces)
+        w = np.maximum(w, 1e-3 * np.abs(w).mean())
+        C = sp.csr_matrix((np.concatenate([w, w]), (np.concatenate([i, j]), np.concatenate([j, i]))),
+                          shape=(n, n))
+        C.sort_indices()
+        src = np.repeat(np.arange(n), np.diff(C.indptr))
+        self._spokes = (C.indptr, C.indices, C.data, np.asarray(L[src, C.indices]).ravel())
+        self._rest = np.ascontiguousarray(V[C.indices] - V[src])
+        length = np.bincount(src, weights=np.linalg.norm(self._rest, axis=1), minlength=n)
+        h = length / np.maximum(np.diff(C.indptr), 1)
+        t = np.broadcast_to(np.asarray(thickness, dtype=np.float64), (n,))
+        self._lam = np.where(h > 0, (t / np.where(h > 0, h, 1.0)) ** 2, 0.0)
+        self._delta = np.ascontiguousarray(L @ V)
+        K = sp.diags(np.asarray(C.sum(axis=1)).ravel()) - C
+        Q = (L.T @ sp.diags(self._lam) @ L + 2.0 * K).tocsr()
+        self.free = np.flatnonzero(~np.asarray(rigid, dtype=bool))
+        self.fixed = np.flatnonzero(rigid)
+        self.history = history
+        self.soft = np.zeros(n)
+        self._solver = solver
+        self._Qfc = Q[self.free][:, self.fixed].tocsr()
+        self._Qff = Q[self.free][:, self.free].tocsc()
+        self._factor = factorize(self._Qff, solver)
+
+    def solve_free(self, B):
+        """``Q_ff^-1 B`` for ``B`` ``(f,)`` or ``(f,k)`` over the free vertices (current factor)."""
+        return self._factor.solve(B)
+
+    def set_soft(self, omega2):
+        """Soft constraints ``omega_i^2`` ``(n,)`` (0 on rigid vertices); refactors once."""
+        self.soft = np.asarray(omega2, dtype=np.float64)
+        self._factor = factorize(self._Qff + sp.diags(self.soft[self.free]), self._solver)
+
+    def local(self, P, quats, rhs, steps=_STEPS):
+        """Local step at ``P`` ``(n,3)``: updates ``quats`` ``(n,4)``, writes the global step's
+        ``rhs`` ``(n,3)`` and returns ``E(P, R)`` without the soft-constraint term."""
+        indptr, indices, weights, lap = self._spokes
+        return _local(P, indptr, indices, weights, lap, self._rest, self._delta, self._lam,
+                      quats, rhs, steps)
+
+    def run(self, P, quats, targets, iterations, cold=False, tol=1e-8):
+        """Refine ``P`` ``(n,3)`` in place by at most ``iterations`` global steps.
+
+        Parameters
+        ----------
+        P : (n,3) float array
+            Start positions; the rows of rigid vertices are overwritten with their targets.
+        quats : (n,4) float array
+            Rotation guesses, updated in place (the warm start of the next call).
+        targets : (n,3) float array
+            Handle targets; rows of rigid and soft vertices are used.
+        iterations : int
+        cold : bool
+            The guesses are poor: spend more rotation-extraction steps on the first local step.
+        tol : float
+            Stop once an accepted step lowers ``E`` by less than ``tol`` times its value.
+
+        Returns
+        -------
+        dict
+            ``energy`` list of ``E`` at the start and after each checked step
+            (non-increasing; the last global step is a plain one, which cannot raise ``E``,
+            and is not evaluated), ``iterations`` global steps taken, ``rejected`` Anderson
+            steps undone.
+        """
+        free = self.free
+        P[self.fixed] = targets[self.fixed]
+        base = self.soft[free, None] * targets[free] - self._Qfc @ targets[self.fixed]
+        rhs = np.empty_like(P)
+        energy = self._energy(P, quats, rhs, targets, _COLD_STEPS if cold else _STEPS)
+        energies, rejected = [energy], 0
+        xs, gs = [], []
+        for step in range(iterations):
+            g = self._factor.solve(rhs[free] + base)
+            if step == iterations - 1:        # a plain global step never raises E: no check
+                P[free] = g
+                break
+            xs.append(P[free].copy())
+            gs.append(g)
+            del xs[:-self.history - 1], gs[:-self.history - 1]
+            accelerated = len(xs) > 1
+            if accelerated:
+                saved = quats.copy()
+                P[free] = _anderson(xs, gs)
+                energy = self._energy(P, quats, rhs, targets)
+                if energy > energies[-1]:   # extrapolation went uphill: take the plain step
+                    rejected += 1
+                    quats[:] = saved
+                    xs, gs, accelerated = [], [], False
+            if not accelerated:
+                P[free] = g
+                energy = self._energy(P, quats, rhs, targets)
+            energies.append(energy)
+            if energies[-2] - energy <= tol * energies[-2]:
+                break
+        return {"energy": energies, "iterations": step + 1 if iterations else 0, "rejected": rejected}
+
+    def _energy(self, P, quats, rhs, targets, steps=_STEPS):
+        e = self.local(P, quats, rhs, steps)
+        return e + float(self.soft @ ((P - targets) ** 2).sum(axis=1))
+
+
+def _anderson(xs, gs):
+    """Type-II Anderson extrapolation of the fixed-point iterates ``g_k = G(x_k)``."""
+    f = [g - x for x, g in zip(xs, gs)]
+    dF = np.stack([(f[k + 1] - f[k]).ravel() for k in range(len(f) - 1)], axis=1)
+    dG = np.stack([(gs[k + 1] - gs[k]).ravel() for k in range(len(gs) - 1)], axis=1)
+    theta = np.linalg.lstsq(dF, f[-1].ravel(), rcond=None)[0]
+    return gs[-1] - (dG @ theta).reshape(gs[-1].shape)
+
+
+@njit(cache=True)
+def _local(P, indptr, indices, weights, lap, rest, delta, lam, quats, rhs, steps):
+    """Every vertex's rotation and the global right-hand side, in one pass.
+
+    Writes ``rhs`` = ``L^T (Lam R delta) + b(R)``, with ARAP's
+    ``b_i = sum_j c_ij (R_i + R_j) (v_i - v_j)``, and returns ``E(P, R)``.
+    """
+    rhs[:] = 0.0
+    S = np.empty((3, 3))
+    energy = 0.0
+    for i in range(len(P)):
+        a, b = indptr[i], indptr[i + 1]
+        if a == b:
+            continue
+        S[:] = 0.0
+        lx = ly = lz = 0.0
+        squares = 0.0
+        px, py, pz = P[i, 0], P[i, 1], P[i, 2]
+        for k in range(a, b):
+            j = indices[k]
+            dx, dy, dz = P[j, 0] - px, P[j, 1] - py, P[j, 2] - pz
+            ex, ey, ez = rest[k, 0], rest[k, 1], rest[k, 2]
+            c = weights[k]
+            lx += lap[k] * dx
+            ly += lap[k] * dy
+            lz += lap[k] * dz
+            cx, cy, cz = c * dx, c * dy, c * dz
+            S[0, 0] += cx * ex
+            S[0, 1] += cx * ey
+            S[0, 2] += cx * ez
+            S[1, 0] += cy * ex
+            S[1, 1] += cy * ey
+            S[1, 2] += cy * ez
+            S[2, 0] += cz * ex
+            S[2, 1] += cz * ey
+            S[2, 2] += cz * ez
+            squares += cx * dx + cy * dy + cz * dz + c * (ex * ex + ey * ey + ez * ez)
+        li = lam[i]
+        gx, gy, gz = delta[i, 0], delta[i, 1], delta[i, 2]
+        ux, uy, uz = li * lx, li * ly, li * lz
+        S[0, 0] += ux * gx
+        S[0, 1] += ux * gy
+        S[0, 2] += ux * gz
+        S[1, 0] += uy * gx
+        S[1, 1] += uy * gy
+        S[1, 2] += uy * gz
+        S[2, 0] += uz * gx
+        S[2, 1] += uz * gy
+        S[2, 2] += uz * gz
+        squares += ux * lx + uy * ly + uz * lz + li * (gx * gx + gy * gy + gz * gz)
+        energy += squares - 2.0 * extract_rotation(S, quats[i], steps)
+        r = quat_to_matrix(quats[i, 0], quats[i, 1], quats[i, 2], quats[i, 3])
+        ux = li * (r[0] * gx + r[1] * gy + r[2] * gz)
+        uy = li * (r[3] * gx + r[4] * gy + r[5] * gz)
+        uz = li * (r[6] * gx + r[7] * gy + r[8] * gz)
+        rhs[i, 0] -= ux
+        rhs[i, 1] -= uy
+        rhs[i, 2] -= uz
+        for k in range(a, b):
+            j = indices[k]
+            c, m = weights[k], lap[k]
+            ex, ey, ez = rest[k, 0], rest[k, 1], rest[k, 2]
+            tx = c * (r[0] * ex + r[1] * ey + r[2] * ez)
+            ty = c * (r[3] * ex + r[4] * ey + r[5] * ez)
+            tz = c * (r[6] * ex + r[7] * ey + r[8] * ez)
+            rhs[i, 0] -= tx
+            rhs[i, 1] -= ty
+            rhs[i, 2] -= tz
+            rhs[j, 0] += tx + m * ux
+            rhs[j, 1] += ty + m * uy
+            rhs[j, 2] += tz + m * uz
+    return energy

@@ -1,0 +1,81 @@
+"""Local inner diameter of a closed mesh, and where the body is limb-like enough to be solid.
+
+For each vertex a ray is cast inwards along the vertex normal; the first hit is the local
+inner diameter (a tube of radius ``r`` gives ``2 r``). Rays that escape (open meshes, stray
+normals) take the median of the others, and the field is diffused over a quarter of the
+median diameter, which removes the ray-to-ray noise of scans at any resolution. Raycasting
+uses Open3D, imported here only, as elsewhere in the engine (:mod:`engine.core.selection`).
+
+:func:`solidity` turns the diameter into the refinement's material: where the diameter is
+locally uniform (a limb, a tube) the body bends like a solid rod; where it changes (joints,
+where a limb meets the torso, scan relief) it folds like skin, which is what surface ARAP
+and the ARAP-energy measure reward there.
+"""
+
+import numpy as np
+import scipy.sparse as sp
+
+from engine.core.frames import FrameBuilder
+
+#: Diffusion radius as a fraction of the median inner diameter.
+SMOOTHING = 0.25
+#: Never more neighbour-averaging passes than this (fine meshes with fat parts).
+_MAX_PASSES = 400
+
+
+def inner_diameter(mesh):
+    """Inner diameter at every vertex, ``(n,)`` float, mesh units (see the module docstring)."""
+    import open3d as o3d
+
+    V, F = mesh.vertices, mesh.faces
+    N = FrameBuilder(F, mesh.n_vertices, V).normals(V)
+    scene = o3d.t.geometry.RaycastingScene()
+    scene.add_triangles(o3d.core.Tensor(V.astype(np.float32)), o3d.core.Tensor(F.astype(np.uint32)))
+    start = V - 1e-6 * mesh.bbox_diagonal * N
+    hit = scene.cast_rays(o3d.core.Tensor(np.hstack([start, -N]).astype(np.float32)))["t_hit"].numpy()
+    hit = hit.astype(np.float64)
+    ok = np.isfinite(hit) & (hit > 0)
+    d = np.where(ok, hit, np.median(hit[ok]) if ok.any() else mesh.bbox_diagonal)
+    return Diffusion(mesh, SMOOTHING * np.median(d))(d)
+
+
+def solidity(mesh, diameter, skin=0.1, solid=1.0, gradient=0.5):
+    """Per-vertex solidity ``(n,)``: ``solid`` where ``diameter`` is uniform, ``skin`` where it varies.
+
+    Parameters
+    ----------
+    mesh : engine.core.mesh.Mesh
+    diameter : (n,) float array
+        From :func:`inner_diameter`.
+    skin, solid : float
+        Bending thickness as a fraction of the diameter at joints and along limbs.
+    gradient : float
+        Diameter change per unit length (dimensionless) at and above which a vertex is skin;
+        below it the solidity rises linearly to ``solid`` at zero change.
+    """
+    E = mesh.edges
+    V = mesh.vertices
+    slope = np.abs(diameter[E[:, 0]] - diameter[E[:, 1]]) / np.linalg.norm(V[E[:, 0]] - V[E[:, 1]], axis=1)
+    steepest = np.zeros(mesh.n_vertices)
+    np.maximum.at(steepest, E[:, 0], slope)
+    np.maximum.at(steepest, E[:, 1], slope)
+    steepest = Diffusion(mesh, SMOOTHING * np.median(diameter))(steepest)
+    limb = np.clip(1.0 - steepest / gradient, 0.0, 1.0)
+    return skin + (solid - skin) * limb
+
+
+class Diffusion:
+    """Explicit diffusion over ``radius``: ``(radius / mean edge)^2`` neighbour-averaging
+    passes, at most ``limit``."""
+
+    def __init__(self, mesh, radius, limit=_MAX_PASSES):
+        A = mesh.adjacency + sp.eye(mesh.n_vertices)
+        self.average = (sp.diags(1.0 / np.asarray(A.sum(axis=1)).ravel()) @ A).tocsr()
+        E = mesh.edges
+        edge = np.linalg.norm(mesh.vertices[E[:, 0]] - mesh.vertices[E[:, 1]], axis=1).mean()
+        self.passes = int(min(np.ceil((radius / edge) ** 2), limit))
+
+    def __call__(self, x):
+        for _ in range(self.passes):
+            x = self.average @ x
+        return x
