@@ -34,6 +34,7 @@ import numpy as np
 import scipy.sparse as sp
 from threadpoolctl import ThreadpoolController
 
+from engine.core import checks
 from engine.core.blend import RotationBlend
 from engine.core.constraints import Constraints
 from engine.errors import ArgumentError, DeformError, HandleError
@@ -47,6 +48,8 @@ from engine.core.thickness import inner_diameter, solidity as solidity_field
 from engine.core.volume import VolumeKeeper
 
 CARRIERS = ("smooth", "blend")
+#: Most refinement iterations one deform may ask for (a cold deform converges in about 30).
+MAX_REFINE = 500
 RIGIDITY = ("paint", "calibrated")
 
 log = logging.getLogger(__name__)
@@ -181,7 +184,9 @@ class Deformer:
         start = time.perf_counter()
         with self._blas.limit(limits=1, user_api="blas"):
             stacked = self.stack(transforms)
-            stats = {"refine": int(refine), "warm": False, "iterations": 0}
+            refine = checks.scalar(refine, "refine", DeformError, "bad_refine", integer=True, minimum=0,
+                                   maximum=MAX_REFINE)
+            stats = {"refine": refine, "warm": False, "iterations": 0}
             if refine > 0:
                 P, stats = self._refined(stacked, int(refine), warm)
             else:
