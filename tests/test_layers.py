@@ -65,7 +65,7 @@ def loaded_after(code):
     return set(out.stdout.split())
 
 
-def test_deforming_and_exporting_usd_pc2_and_gltf_loads_no_zmq_msgpack_dask_or_open3d(tmp_path):
+def test_deforming_refined_and_exporting_usd_pc2_and_gltf_loads_no_zmq_msgpack_dask_or_open3d(tmp_path):
     modules = loaded_after(f"""
 import numpy as np
 from engine import Deformer, Handle, export
@@ -74,7 +74,7 @@ mesh = tube(radius=0.1, height=1.0, resolution=12, split=12)
 V = mesh.vertices
 d = Deformer(mesh, [Handle("bottom", np.flatnonzero(V[:, 2] < -0.45)), Handle("top", np.flatnonzero(V[:, 2] > 0.45))])
 M = np.eye(4); M[0, 3] = 0.2
-frames = np.stack([d.deform({{}}), d.deform({{"top": M}})])
+frames = np.stack([d.deform({{}}), d.deform({{"top": M}}), d.deform({{"top": M}}, refine=3, volume=True)])
 for ext in ("usda", "pc2", "glb"):
     export(r"{tmp_path}/walk." + ext, mesh.faces, frames, 24.0)
 """)

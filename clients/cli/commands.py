@@ -67,8 +67,8 @@ def blend(client, opts):
     for pair in opts.weights:
         name, sep, value = pair.partition("=")
         weights[name] = floats(value, 1, f"weight of '{name}'")[0] if sep else 1.0
-    r = client.call("pose.blend", mesh=opts.mesh, weights=weights,
-                    **({"order": opts.order.split(",")} if opts.order else {}))
+    given = {"order": opts.order.split(",") if opts.order else None, "refine": opts.refine, "volume": opts.volume or None}
+    r = client.call("pose.blend", mesh=opts.mesh, weights=weights, **{k: v for k, v in given.items() if v is not None})
     return r, f"{opts.mesh}: deformed to {', '.join(f'{k}={v:g}' for k, v in weights.items())}"
 
 
@@ -87,7 +87,8 @@ def walk(client, opts):
              "cadence": opts.cadence, "mode": opts.mode,
              "handles": opts.handles.split(",") if opts.handles else None,
              "direction": floats(opts.direction, 3, "--direction") if opts.direction else None,
-             "up": floats(opts.up, 3, "--up") if opts.up else None, "in_place": opts.in_place or None}
+             "up": floats(opts.up, 3, "--up") if opts.up else None, "in_place": opts.in_place or None,
+             "refine": opts.refine, "volume": opts.volume or None}
     job = client.call("walk", mesh=opts.mesh, **{k: v for k, v in given.items() if v is not None})["job"]
     print(f"job {job}", file=sys.stderr)
     r = follow(client, job)
@@ -224,6 +225,7 @@ def _blend_args(p):
     p.add_argument("mesh")
     p.add_argument("weights", nargs="+", metavar="pose=weight")
     p.add_argument("--order", help="comma-separated blend order (default the library's)")
+    _quality_args(p)
 
 
 def _drag_args(p):
@@ -253,6 +255,12 @@ def _walk_args(p):
     p.add_argument("--direction", metavar="X,Y,Z", help="walking direction (default +z)")
     p.add_argument("--up", metavar="X,Y,Z", help="up axis (default +y)")
     p.add_argument("--in-place", action="store_true", help="a cycle that loops, root travel removed")
+    _quality_args(p)
+
+
+def _quality_args(p):
+    p.add_argument("--refine", type=int, help="refinement iterations per frame (jobs default 2, deforms 0)")
+    p.add_argument("--volume", action="store_true", help="keep the enclosed volume (closed meshes)")
 
 
 def _render_args(p):

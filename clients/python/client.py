@@ -232,9 +232,11 @@ class Client:
             args["budget_ms"] = budget_ms
         return self.call("drag", **args)
 
-    def animate(self, mesh, frames, fps=None):
-        """Start an ``animate`` job of transform maps ``frames``; ``fps`` default the engine's."""
-        extra = {} if fps is None else {"fps": fps}
+    def animate(self, mesh, frames, fps=None, **extra):
+        """Start an ``animate`` job of transform maps ``frames``; ``fps`` default the engine's;
+        ``extra``: more ``animate`` arguments (``refine``, ``volume``, ...)."""
+        if fps is not None:
+            extra["fps"] = fps
         return self.call("animate", mesh=mesh, frames=frames, **extra)["job"]
 
     def walk(self, mesh, left_foot, right_foot, steps, step_length, slope_deg=0.0, **extra):

@@ -21,12 +21,16 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from engine.errors import ArgumentError, Cancelled
+from engine.core import checks
+from engine.core.deformer import MAX_REFINE, WarmStart
 from engine.core.paths import Path
 from engine.core.poses import PoseLibrary
+from engine.errors import ArgumentError, Cancelled
 from engine.core.posespace import DEFAULT_BOUNDS, DEFAULT_ENERGY, Constraint, DragSearch
 
 MODES = ("pose", "direct")
+#: Refinement iterations of an animation's first (cold) frame when it refines at all.
+COLD_REFINE = 30
 #: Frames per second of every animation, walk and export unless told otherwise.
 DEFAULT_FPS = 24.0
 #: Per-frame energy in pose mode: term (2) as for dragging, plus term (4) for continuity.
@@ -104,7 +108,7 @@ class Animation:
 
 
 def animate(deformer, tracks, duration, fps=DEFAULT_FPS, mode="pose", library=None, energy=None,
-            progress=None, cancel=None, bounds=DEFAULT_BOUNDS):
+            progress=None, cancel=None, bounds=DEFAULT_BOUNDS, refine=0, volume=False):
     """Move constraints along their paths and deform every frame.
 
     Parameters
@@ -124,12 +128,14 @@ def animate(deformer, tracks, duration, fps=DEFAULT_FPS, mode="pose", library=No
         Checked every frame; when set, raises :class:`Cancelled`.
     bounds : (float, float) or None
         Pose weight bounds of each frame's search; None is the paper's unbounded search.
+    refine, volume
+        Deformation quality of every frame, as for :class:`Driver` (0 and False: the paper's).
     """
-    return prepare(deformer, tracks, duration, fps, mode, library, energy, bounds)(progress, cancel)
+    return prepare(deformer, tracks, duration, fps, mode, library, energy, bounds, refine, volume)(progress, cancel)
 
 
 def prepare(deformer, tracks, duration, fps=DEFAULT_FPS, mode="pose", library=None, energy=None,
-            bounds=DEFAULT_BOUNDS):
+            bounds=DEFAULT_BOUNDS, refine=0, volume=False):
     """Check everything :func:`animate` would, then return ``run(progress, cancel) -> Animation``.
 
     Lets a caller (the engine's job system) refuse bad arguments before queuing the work.
@@ -138,7 +144,8 @@ def prepare(deformer, tracks, duration, fps=DEFAULT_FPS, mode="pose", library=No
         raise ArgumentError("an animation needs at least one track", code="animation_no_tracks")
     times = frame_times(duration, fps)
     search = SearchSettings(bounds=bounds) if energy is None else SearchSettings(energy=energy, bounds=bounds)
-    driver = Driver(deformer, [t.handle for t in tracks], [t.vertex for t in tracks], mode, library, search)
+    driver = Driver(deformer, [t.handle for t in tracks], [t.vertex for t in tracks], mode, library, search,
+                    refine=refine, volume=volume)
     targets = np.array([[tr.target(t) for tr in tracks] for t in times])
     return lambda progress=None, cancel=None: driver.run(times, fps, targets, None, None, progress, cancel)
 
@@ -163,9 +170,16 @@ class Driver:
         poses); default every handle in pose mode and none in direct mode.
     hold : dict of str to float, optional
         Pose weights held through the clip (see the module docstring).
+    refine : int
+        Refinement iterations per frame (:meth:`engine.core.deformer.Deformer.deform`), each
+        frame warm-started from the last two; the first frame, cold, gets :data:`COLD_REFINE`.
+        0 is the paper's method.
+    volume : bool
+        Keep every frame's enclosed volume (closed meshes).
     """
 
-    def __init__(self, deformer, handles, vertices, mode, library, search, riders=None, hold=None):
+    def __init__(self, deformer, handles, vertices, mode, library, search, riders=None, hold=None, refine=0,
+                 volume=False):
         if mode not in MODES:
             raise ArgumentError(f"mode must be one of {MODES}, got {mode!r}", code="animation_bad_mode")
         by_name = {h.name: h for h in deformer.handles}
@@ -177,6 +191,9 @@ class Driver:
             raise ArgumentError("pose mode needs example poses; use mode='direct' without them",
                                 code="pose_library_empty")
         self.deformer, self.mode, self.library, self.settings = deformer, mode, library, search
+        self.refine = checks.scalar(refine, "refine", ArgumentError, "bad_refine", integer=True, minimum=0,
+                                    maximum=MAX_REFINE)
+        self.volume = bool(volume)
         self.handles = list(handles)
         if riders is None:
             riders = list(by_name) if mode == "pose" else []
@@ -199,7 +216,8 @@ class Driver:
         """Deform every frame; ``targets (N,c,3)``, ``rotations (N,c,3,3)`` or None, ``roots (N,4,4)`` or None.
 
         ``periodic``: the clip is a cycle, so pose mode first searches it once without deforming
-        and starts from the weights that pass ends with, as if the cycle had been running.
+        and starts from the weights that pass ends with, as if the cycle had been running, and
+        refined frames are each refined cold to convergence (no warm start to break the loop).
         """
         N, n = len(times), self.deformer.mesh.n_vertices
         frames = np.empty((N, n, 3), dtype=np.float32)
@@ -207,6 +225,7 @@ class Driver:
         weights_log = [] if self.mode == "pose" else None
         roots = np.tile(np.eye(4), (N, 1, 1)) if roots is None else roots
         weights, order = {}, self.order
+        warm = WarmStart()
         if periodic and self.mode == "pose":
             for f in range(N):
                 _, weights, order = self._pose(targets[f], roots[f], weights, order)
@@ -218,7 +237,10 @@ class Driver:
             else:
                 transforms, weights, order = self._pose(targets[f], roots[f], weights, order)
                 weights_log.append(weights)
-            P = self.deformer.deform(transforms)
+            # a cycle refines every frame to convergence, cold, so its last frame leads back to
+            # its first exactly; a clip warm-starts each frame from the two before it
+            refine = (COLD_REFINE if f == 0 or periodic else self.refine) if self.refine else 0
+            P = self.deformer.deform(transforms, refine=refine, volume=self.volume, warm=False if periodic else warm)
             frames[f] = P
             points[f] = P[self.vertices]
             if progress is not None:

@@ -22,8 +22,9 @@ Beyond the paper (issue 19), ``deform(transforms, refine=k, volume=...)``:
   from the previous refined call, extrapolated from the last two, which is what animations
   want: one or two iterations per frame then track the converged pose.
 - ``volume=True`` restores the enclosed volume of a closed mesh (:mod:`engine.core.volume`).
-- ``rigidity="calibrated"`` makes painted semi-rigid weights mean the same at any
-  resolution (:mod:`engine.core.rigidity`); the refined path always calibrates.
+- ``rigidity="calibrated"`` (the default) makes a painted weight ``w`` mean that fraction of
+  rigidity at any resolution (:mod:`engine.core.rigidity`); ``"paint"`` is the paper's raw
+  constraint weights. The refined path always calibrates.
 """
 
 import logging
@@ -77,7 +78,7 @@ class Deformer:
     carrier : {"smooth", "blend"}
         Where ``refine=0`` takes vertex rotations from: frames of the smoothed mesh (the
         paper) or the blend of handle rotations (:mod:`engine.core.blend`).
-    rigidity : {"paint", "calibrated"}
+    rigidity : {"calibrated", "paint"}
         ``"paint"`` uses painted weights as constraint weights (the paper, resolution
         dependent); ``"calibrated"`` maps them to weights that give that rigidity.
     solidity : "auto", float or (n,) float array
@@ -104,7 +105,7 @@ class Deformer:
     """
 
     def __init__(self, mesh, handles, laplacian="umbrella", rotation_invariant=True,
-                 pin_unconstrained=False, solver=None, carrier="smooth", rigidity="paint",
+                 pin_unconstrained=False, solver=None, carrier="smooth", rigidity="calibrated",
                  solidity="auto"):
         start = time.perf_counter()
         self.mesh = mesh
@@ -143,7 +144,7 @@ class Deformer:
         else:
             self._fixed_detail = self._factor.solve(self._LT @ self._delta)
         self._refiner = self._volume = self._inner = None
-        self._history = []           # up to two (positions, quaternions) of refined calls
+        self._warm = WarmStart()     # the history of deform(..., warm=True)
         self.last_stats = {}
         self.precompute_seconds = time.perf_counter() - start
         log.info("deformer for %s: %d vertices, %d handles, %s, %.3f s", mesh.name or "mesh", n,
@@ -173,9 +174,11 @@ class Deformer:
             converge a cold deform; 1 or 2 per frame suffice with ``warm``.
         volume : bool
             Restore the rest enclosed volume (closed meshes only, :mod:`engine.core.volume`).
-        warm : bool
+        warm : bool or WarmStart
             With ``refine``, start from the previous refined call, extrapolated from the
-            last two, instead of from scratch: the animation path.
+            last two, instead of from scratch: the animation path. ``True`` uses the
+            deformer's own history; a :class:`WarmStart` keeps one animation's (so several
+            animations, or threads, can share a deformer).
 
         Returns
         -------
@@ -187,14 +190,17 @@ class Deformer:
             refine = checks.scalar(refine, "refine", DeformError, "bad_refine", integer=True, minimum=0,
                                    maximum=MAX_REFINE)
             stats = {"refine": refine, "warm": False, "iterations": 0}
+            history = warm if isinstance(warm, WarmStart) else self._warm
+            if warm is False:
+                history.frames = []  # a cold refined call starts the deformer's own history
             if refine > 0:
-                P, stats = self._refined(stacked, int(refine), warm)
+                P, stats = self._refined(stacked, refine, history)
             else:
                 P = self._solve(stacked, self.carrier)
             if volume:
                 P, stats["volume_offset"] = self._volume_keeper().correct(P)
                 if refine > 0:
-                    self._history[-1] = (P, self._history[-1][1])
+                    history.frames[-1] = (P, history.frames[-1][1])
         stats["seconds"] = time.perf_counter() - start
         self.last_stats = stats
         return P
@@ -253,21 +259,21 @@ class Deformer:
             delta = self._frames.rotate(self._local, smooth)
         return smooth + self._factor.solve(self._LT @ delta)
 
-    def _refined(self, stacked, iterations, warm):
+    def _refined(self, stacked, iterations, history):
         refiner = self.prepare_refinement()
         targets = self._targets @ stacked + self._pinned[:, None] * self.mesh.vertices
-        if warm and self._history:
-            P, quats = (np.array(x) for x in self._history[-1])
-            if len(self._history) == 2:
-                (P0, q0), (P1, q1) = self._history
+        warm = bool(history.frames)
+        if warm:
+            P, quats = (np.array(x) for x in history.frames[-1])
+            if len(history.frames) == 2:
+                (P0, q0), (P1, q1) = history.frames
                 P += P1 - P0
                 extrapolate(q0, q1, quats)
         else:
-            warm = False
             quats = self._blend.quaternions(stacked)
             P = self._solve(stacked, "blend")
         stats = refiner.run(P, quats, targets, iterations, cold=not warm)
-        self._history = (self._history[-1:] if warm else []) + [(P, quats)]
+        history.frames = history.frames[-1:] + [(P, quats)]
         return P, {"refine": iterations, "warm": warm, **stats}
 
     def _volume_keeper(self):
@@ -306,6 +312,14 @@ class Deformer:
                 "or build the deformer with pin_unconstrained=True",
                 code="unconstrained_component", vertices=len(members), sample_vertex=int(members[0]))
         return (free | isolated).astype(np.float64)
+
+
+class WarmStart:
+    """The last two refined results ``(positions (n,3), quaternions (n,4))`` of one animation,
+    where its next :meth:`Deformer.deform` with ``warm`` starts (extrapolated)."""
+
+    def __init__(self):
+        self.frames = []
 
 
 @lru_cache(maxsize=1)

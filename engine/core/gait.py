@@ -102,7 +102,7 @@ def walk(deformer, left_foot, right_foot, steps=4, step_length=None, slope_deg=0
          lift=None, stance=0.6, fps=DEFAULT_FPS, direction=(0.0, 0.0, 1.0), up=(0.0, 1.0, 0.0),
          ground=None, path=None, root=None, mode="direct", library=None, energy=None,
          progress=None, cancel=None, *, handles=None, in_place=False, hold=None, joints=None,
-         leg_length=None, crouch=0.0, bounds=DEFAULT_BOUNDS):
+         leg_length=None, crouch=0.0, bounds=DEFAULT_BOUNDS, refine=0, volume=False):
     """Walk a biped: alternate foot tracks on a ground, and deform every frame.
 
     Parameters
@@ -170,6 +170,9 @@ def walk(deformer, left_foot, right_foot, steps=4, step_length=None, slope_deg=0
         Pose weight bounds of pose mode's search (default ``[0, 1]``; a rig whose poses bend
         both ways with negative weights, like :func:`engine.core.humanoid.rig_humanoid`'s,
         passes wider ones in its walk options); None is unbounded.
+    refine, volume
+        Deformation quality of every frame (:class:`engine.core.animation.Driver`): warm-started
+        refinement iterations per frame and volume keeping; 0 and False are the paper's method.
 
     Returns
     -------
@@ -199,13 +202,13 @@ def walk(deformer, left_foot, right_foot, steps=4, step_length=None, slope_deg=0
 
     return gait(deformer, left_foot, right_foot, schedule, lift, slope_deg, fps, direction, up, ground, path,
                 root, mode, library, energy, progress, cancel, handles=handles, in_place=in_place, hold=hold,
-                joints=joints, leg_length=leg_length, crouch=crouch, bounds=bounds)
+                joints=joints, leg_length=leg_length, crouch=crouch, bounds=bounds, refine=refine, volume=volume)
 
 
 def gait(deformer, left_foot, right_foot, schedule, lift=None, slope_deg=0.0, fps=DEFAULT_FPS,
          direction=(0.0, 0.0, 1.0), up=(0.0, 1.0, 0.0), ground=None, path=None, root=None, mode="direct",
          library=None, energy=None, progress=None, cancel=None, *, handles=None, in_place=False, hold=None,
-         joints=None, leg_length=None, crouch=0.0, bounds=DEFAULT_BOUNDS):
+         joints=None, leg_length=None, crouch=0.0, bounds=DEFAULT_BOUNDS, refine=0, volume=False):
     """Feet moved over a ground by a foot schedule, deformed every frame: :func:`walk`'s machinery
     for any gait (runs, hops: see the shipped ``gaits`` plugin).
 
@@ -265,7 +268,8 @@ def gait(deformer, left_foot, right_foot, schedule, lift=None, slope_deg=0.0, fp
         feet, vertices = feet * 2, vertices + list(frame.toe_vertices)
     search = replace(WALK_SEARCH, bounds=bounds, **({} if energy is None else {"energy": energy}))
     riders = [h for h in driven + ([root] if root else []) if h not in (left_foot, right_foot)]
-    driver = Driver(deformer, feet, vertices, mode, library, search, riders=riders, hold=hold)
+    driver = Driver(deformer, feet, vertices, mode, library, search, riders=riders, hold=hold, refine=refine,
+                    volume=volume)
     anim = driver.run(times, fps, targets, rotations, roots, progress, cancel, periodic=in_place)
     return _assessed(Walk(**vars(anim), stance=planted, leg_length=leg, in_place=bool(in_place)),
                      deformer.mesh, frame.up, joints)

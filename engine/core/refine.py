@@ -192,44 +192,23 @@ def _local(P, indptr, indices, weights, lap, rest, delta, lam, quats, rhs, steps
             ly += lap[k] * dy
             lz += lap[k] * dz
             cx, cy, cz = c * dx, c * dy, c * dz
-            S[0, 0] += cx * ex
-            S[0, 1] += cx * ey
-            S[0, 2] += cx * ez
-            S[1, 0] += cy * ex
-            S[1, 1] += cy * ey
-            S[1, 2] += cy * ez
-            S[2, 0] += cz * ex
-            S[2, 1] += cz * ey
-            S[2, 2] += cz * ez
+            _add_outer(S, cx, cy, cz, ex, ey, ez)
             squares += cx * dx + cy * dy + cz * dz + c * (ex * ex + ey * ey + ez * ez)
         li = lam[i]
         gx, gy, gz = delta[i, 0], delta[i, 1], delta[i, 2]
         ux, uy, uz = li * lx, li * ly, li * lz
-        S[0, 0] += ux * gx
-        S[0, 1] += ux * gy
-        S[0, 2] += ux * gz
-        S[1, 0] += uy * gx
-        S[1, 1] += uy * gy
-        S[1, 2] += uy * gz
-        S[2, 0] += uz * gx
-        S[2, 1] += uz * gy
-        S[2, 2] += uz * gz
+        _add_outer(S, ux, uy, uz, gx, gy, gz)
         squares += ux * lx + uy * ly + uz * lz + li * (gx * gx + gy * gy + gz * gz)
         energy += squares - 2.0 * extract_rotation(S, quats[i], steps)
         r = quat_to_matrix(quats[i, 0], quats[i, 1], quats[i, 2], quats[i, 3])
-        ux = li * (r[0] * gx + r[1] * gy + r[2] * gz)
-        uy = li * (r[3] * gx + r[4] * gy + r[5] * gz)
-        uz = li * (r[6] * gx + r[7] * gy + r[8] * gz)
+        ux, uy, uz = _turned(r, li, gx, gy, gz)
         rhs[i, 0] -= ux
         rhs[i, 1] -= uy
         rhs[i, 2] -= uz
         for k in range(a, b):
             j = indices[k]
             c, m = weights[k], lap[k]
-            ex, ey, ez = rest[k, 0], rest[k, 1], rest[k, 2]
-            tx = c * (r[0] * ex + r[1] * ey + r[2] * ez)
-            ty = c * (r[3] * ex + r[4] * ey + r[5] * ez)
-            tz = c * (r[6] * ex + r[7] * ey + r[8] * ez)
+            tx, ty, tz = _turned(r, c, rest[k, 0], rest[k, 1], rest[k, 2])
             rhs[i, 0] -= tx
             rhs[i, 1] -= ty
             rhs[i, 2] -= tz
@@ -237,3 +216,24 @@ def _local(P, indptr, indices, weights, lap, rest, delta, lam, quats, rhs, steps
             rhs[j, 1] += ty + m * uy
             rhs[j, 2] += tz + m * uz
     return energy
+
+
+@njit(cache=True, inline="always")
+def _add_outer(S, ax, ay, az, bx, by, bz):
+    """``S += a b^T`` for the ``(3,3)`` covariance ``S``."""
+    S[0, 0] += ax * bx
+    S[0, 1] += ax * by
+    S[0, 2] += ax * bz
+    S[1, 0] += ay * bx
+    S[1, 1] += ay * by
+    S[1, 2] += ay * bz
+    S[2, 0] += az * bx
+    S[2, 1] += az * by
+    S[2, 2] += az * bz
+
+
+@njit(cache=True, inline="always")
+def _turned(r, scale, x, y, z):
+    """``scale * R (x, y, z)`` for ``R`` given as nine row-major entries ``r``."""
+    return (scale * (r[0] * x + r[1] * y + r[2] * z), scale * (r[3] * x + r[4] * y + r[5] * z),
+            scale * (r[6] * x + r[7] * y + r[8] * z))

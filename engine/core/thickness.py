@@ -3,8 +3,8 @@
 For each vertex a ray is cast inwards along the vertex normal; the first hit is the local
 inner diameter (a tube of radius ``r`` gives ``2 r``). Rays that escape (open meshes, stray
 normals) take the median of the others, and the field is diffused over a quarter of the
-median diameter, which removes the ray-to-ray noise of scans at any resolution. Raycasting
-uses Open3D, imported here only, as elsewhere in the engine (:mod:`engine.core.selection`).
+median diameter, which removes the ray-to-ray noise of scans at any resolution. The rays are
+cast by :mod:`engine.core.raycast` (compiled, no Open3D: the library never loads it to deform).
 
 :func:`solidity` turns the diameter into the refinement's material: where the diameter is
 locally uniform (a limb, a tube) the body bends like a solid rod; where it changes (joints,
@@ -16,6 +16,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from engine.core.frames import FrameBuilder
+from engine.core.raycast import first_hits
 
 #: Diffusion radius as a fraction of the median inner diameter.
 SMOOTHING = 0.25
@@ -25,15 +26,9 @@ _MAX_PASSES = 400
 
 def inner_diameter(mesh):
     """Inner diameter at every vertex, ``(n,)`` float, mesh units (see the module docstring)."""
-    import open3d as o3d
-
     V, F = mesh.vertices, mesh.faces
     N = FrameBuilder(F, mesh.n_vertices, V).normals(V)
-    scene = o3d.t.geometry.RaycastingScene()
-    scene.add_triangles(o3d.core.Tensor(V.astype(np.float32)), o3d.core.Tensor(F.astype(np.uint32)))
-    start = V - 1e-6 * mesh.bbox_diagonal * N
-    hit = scene.cast_rays(o3d.core.Tensor(np.hstack([start, -N]).astype(np.float32)))["t_hit"].numpy()
-    hit = hit.astype(np.float64)
+    hit = first_hits(V, F, V - 1e-6 * mesh.bbox_diagonal * N, -N)
     ok = np.isfinite(hit) & (hit > 0)
     d = np.where(ok, hit, np.median(hit[ok]) if ok.any() else mesh.bbox_diagonal)
     return Diffusion(mesh, SMOOTHING * np.median(d))(d)

@@ -87,7 +87,7 @@ def test_painted_rigidity_one_two_thirds_one_third_gives_the_semirigid_bend(hand
     def band_errors(s):
         """Mean distance from the rigid target per band, with weights ``1 - s (1 - w)``."""
         h = Handle("tip", painted.vertices, 1 - s * (1 - painted.weights))
-        P = Deformer(hand, [base, h]).deform({"tip": M})
+        P = Deformer(hand, [base, h], rigidity="paint").deform({"tip": M})  # the paper's weights
         return P, [float(np.linalg.norm(P[b] - target[b], axis=1).mean()) for b in bands]
 
     results = [band_errors(s) for s in np.linspace(0, 1, 6)]

@@ -53,14 +53,40 @@ def test_same_rigid_motion_of_all_handles_moves_the_mesh_rigidly(kind):
     assert np.abs(P - apply(M, mesh.vertices)).max() <= 1e-6 * mesh.bbox_diagonal
 
 
+def reference_frames(V, F, reference):
+    """Frames ``(t, b, n)`` of ``V``, written out plainly from the paper's recipe: the
+    area-weighted normal, the tangent toward one fixed neighbour (the one whose edge has the
+    longest tangential part on the ``reference`` mesh), and their cross product."""
+    def normals(X):
+        face = np.cross(X[F[:, 1]] - X[F[:, 0]], X[F[:, 2]] - X[F[:, 0]])
+        N = np.zeros_like(X)
+        for k in range(3):
+            np.add.at(N, F[:, k], face)
+        return N / np.linalg.norm(N, axis=1, keepdims=True)
+
+    def tangential(e, n):
+        return e - (e @ n) * n
+
+    neighbours = [set() for _ in V]
+    for a, b in np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]):
+        neighbours[a].add(b)
+    Nr = normals(reference)
+    pick = [max(sorted(js), key=lambda j: np.linalg.norm(tangential(reference[j] - reference[i], Nr[i])))
+            for i, js in enumerate(neighbours)]
+    N = normals(V)
+    T = np.array([tangential(V[j] - V[i], N[i]) for i, j in enumerate(pick)])
+    T /= np.linalg.norm(T, axis=1, keepdims=True)
+    return T, np.cross(N, T), N
+
+
 def test_result_equals_a_dense_least_squares_solve_of_eqs_2_and_3():
     mesh = Mesh.load(shared_mesh_path("decimated-knight.off"))
     handles = knight_handles(mesh)
     handles[1] = Handle("h1", handles[1].vertices, weights=np.linspace(1.0, 0.3, len(handles[1].vertices)))
-    d = Deformer(mesh, handles)
+    d = Deformer(mesh, handles, rigidity="paint")  # the paper's constraint weights
     transforms = {"h0": rigid(40, (0, 0, 1), d.centers["h0"], (0, 0.05, 0)),
                   "h2": rigid(-30, (1, 0, 0), d.centers["h2"], (0.02, 0, 0))}
-    V, n = mesh.vertices, mesh.n_vertices
+    V, F, n = mesh.vertices, mesh.faces, mesh.n_vertices
     L = laplacian(mesh).toarray()
     rows, weights, targets = [], [], []
     for h in handles:
@@ -77,9 +103,9 @@ def test_result_equals_a_dense_least_squares_solve_of_eqs_2_and_3():
         return np.linalg.lstsq(L_ext, np.vstack([D, wc]), rcond=None)[0]  # eq. (3)
 
     zero = np.zeros((n, 3))
-    rest_frames = d._frames.frames(lstsq(zero, WC_rest))
-    local = to_local(L @ V, rest_frames)
-    rotated = to_global(local, d._frames.frames(lstsq(zero, WC)))
+    rest_smooth, smooth = lstsq(zero, WC_rest), lstsq(zero, WC)
+    local = to_local(L @ V, reference_frames(rest_smooth, F, rest_smooth))
+    rotated = to_global(local, reference_frames(smooth, F, rest_smooth))
     expected = lstsq(rotated, WC)
     assert np.abs(d.deform(transforms) - expected).max() <= 1e-8 * mesh.bbox_diagonal
 
@@ -181,10 +207,23 @@ def test_handle_ids_beyond_the_mesh_are_refused_by_the_deformer():
 
 
 @pytest.mark.parametrize("backend", ["cholmod", "cholespy", "scipy"])
-def test_every_solver_backend_gives_the_same_result(backend):
+def test_every_solver_backend_gives_the_dense_result(backend):
     pytest.importorskip({"cholmod": "sksparse", "cholespy": "cholespy", "scipy": "scipy"}[backend])
     mesh = Mesh.load(shared_mesh_path("decimated-knight.off"))
     handles = knight_handles(mesh)
     transforms = {"h0": rigid(30, (0, 0, 1), (0.5, 0.5, 0.5), (0, 0, 0))}
-    reference = Deformer(mesh, handles, solver="scipy").deform(transforms)
-    assert np.allclose(Deformer(mesh, handles, solver=backend).deform(transforms), reference, atol=1e-10)
+    d = Deformer(mesh, handles, solver=backend)
+    assert d.backend == backend
+    V, F = mesh.vertices, mesh.faces
+    L = laplacian(mesh).toarray()
+    S = np.zeros((mesh.n_vertices, mesh.n_vertices))
+    wc, wc_rest = np.zeros_like(V), np.zeros_like(V)
+    for h in handles:
+        S[h.vertices, h.vertices] += h.weights ** 2
+        wc[h.vertices] += (h.weights ** 2)[:, None] * apply(transforms.get(h.name, np.eye(4)), V[h.vertices])
+        wc_rest[h.vertices] += (h.weights ** 2)[:, None] * V[h.vertices]
+    A = L.T @ L + S  # the normal equations of eq. (3), solved densely
+    rest_smooth, smooth = np.linalg.solve(A, wc_rest), np.linalg.solve(A, wc)
+    local = to_local(L @ V, reference_frames(rest_smooth, F, rest_smooth))
+    expected = np.linalg.solve(A, L.T @ to_global(local, reference_frames(smooth, F, rest_smooth)) + wc)
+    assert np.abs(d.deform(transforms) - expected).max() <= 1e-8 * mesh.bbox_diagonal

@@ -72,7 +72,7 @@ def test_animate_job_reports_progress_events_and_its_result(client, animated):
     frames = [{"right": lift(z)} for z in np.linspace(0, 0.5, 40)]
     client.subscribe(["job."])
     time.sleep(0.2)  # let the subscription reach the engine before the job starts
-    job = client.animate("anim", frames, fps=30)
+    job = client.animate("anim", frames, fps=30, refine=0)  # the paper's frames, as deform gives them
     seen = []
     status = client.wait(job, on_progress=seen.append, timeout=30)
     assert status["state"] == "done"

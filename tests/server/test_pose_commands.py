@@ -132,10 +132,16 @@ def test_scene_round_trip_keeps_poses(client):
 def test_animate_with_pose_weights(client):
     limb(client, "p5")
     sculpt(client, "p5")
-    job = client.call("animate", mesh="p5", weights=[{"bend": t} for t in np.linspace(0, 1, 5)])["job"]
+    job = client.call("animate", mesh="p5", weights=[{"bend": t} for t in np.linspace(0, 1, 5)], refine=0)["job"]
     assert client.wait(job, timeout=30)["state"] == "done"
     frames = client.job_result(job)["vertices"]
     np.testing.assert_allclose(frames[-1], client.blend("p5", {"bend": 1.0}), atol=1e-5)
+    refined = client.call("animate", mesh="p5", weights=[{"bend": t} for t in np.linspace(0, 1, 5)])["job"]
+    assert client.wait(refined, timeout=60)["state"] == "done"
+    result = client.job_result(refined)
+    assert result["quality"] == {"refine": 2, "volume": False}  # jobs refine by default
+    assert np.abs(result["vertices"][-1] - frames[-1]).max() > 1e-4
+    assert client.call("deform", mesh="p5", transforms={}, refine=3)["vertices"].shape == frames[-1].shape
 
 
 def test_walk_job_reports_frames_and_foot_slide(client):

@@ -196,6 +196,7 @@ class _BakeOperator(_SentMeshOperator):
     def start(self, context, command, args):
         obj, s = context.active_object, _settings(context)
         session.current.stop_live()
+        args = {**args, "refine": s.bake_refine, "volume": s.bake_volume}
         runner = bake.JobBake(obj, command, args, s.bake_to, _cache_dir(s), frame_start=context.scene.frame_start)
         session.current.bakes = [b for b in session.current.bakes if b.state not in bake.JobBake.FINISHED]
         session.current.bakes.append(runner)

@@ -99,6 +99,8 @@ class RIGLESS_PT_panel(bpy.types.Panel):
 
         box = layout.box()
         box.label(text="Bake")
+        box.prop(s, "bake_refine")
+        box.prop(s, "bake_volume")
         box.prop(s, "bake_to")
         if s.bake_to == "MESH_CACHE":
             box.prop(s, "cache_dir")

@@ -11,8 +11,8 @@ from pathlib import Path
 import numpy as np
 
 from engine.core import checks
-from engine.core.animation import DEFAULT_FPS, Track, prepare
-from engine.core.deformer import Deformer
+from engine.core.animation import COLD_REFINE, DEFAULT_FPS, Track, prepare
+from engine.core.deformer import Deformer, WarmStart
 from engine.core.export import export
 from engine.core.files import staging
 from engine.core.gait import walk as walk_cycle
@@ -23,6 +23,7 @@ from engine.core.walkmetrics import STRAIN_LIMIT
 from engine.errors import ArgumentError, Cancelled, RiglessError
 from engine.render import check_options, render_job
 from engine.server.commands.pose import checked_weights, search_bounds
+from engine.server.commands.quality import quality
 from engine.server.commands.table import command
 from engine.server.protocol import Args
 from engine.wire.codec import decode_arrays
@@ -49,15 +50,18 @@ def animate(ctx, args):
     deformer = entry.deformer()
     for transforms in frames:
         deformer.stack(transforms)  # raises the coded transform error now, not inside the job
+    shape = quality(entry.settings, args, job=True)
 
     def work(progress, cancelled):
         out = np.empty((len(frames), deformer.mesh.n_vertices, 3))
+        warm = WarmStart()
         for k, transforms in enumerate(frames):
             if cancelled():
                 raise Cancelled(f"cancelled at frame {k} of {len(frames)}")
-            out[k] = deformer.deform(transforms)
+            refine = (COLD_REFINE if k == 0 else shape["refine"]) if shape["refine"] else 0
+            out[k] = deformer.deform(transforms, refine=refine, volume=shape["volume"], warm=warm)
             progress((k + 1) / len(frames), frame=k, message=f"frame {k + 1}/{len(frames)}")
-        return {"frames": len(frames), "fps": fps, "vertices": out}
+        return {"frames": len(frames), "fps": fps, "vertices": out, "quality": shape}
 
     return {"job": ctx.jobs.submit("animate", work, entry.mesh).id}
 
@@ -80,14 +84,16 @@ def _track_job(ctx, entry, args, fps):
     ctx.limits.check_job(round(duration * fps) + 1, entry.mesh.n_vertices, 4)
     mode = args.str("mode", "pose")
     energy = args.map("energy", None)
+    shape = quality(entry.settings, args, job=True)
     run = prepare(entry.deformer(), tracks, duration, fps, mode=mode,
                   library=entry.library().copy() if mode == "pose" else None,
-                  energy=None if energy is None else checked_energy(energy), bounds=search_bounds(args))
+                  energy=None if energy is None else checked_energy(energy), bounds=search_bounds(args),
+                  **shape)
 
     def work(progress, cancelled):
         result = run(progress, cancelled)
         return {"frames": result.frames, "fps": fps, "vertices": result.vertices,
-                "errors": result.errors, "weights": result.weights}
+                "errors": result.errors, "weights": result.weights, "quality": shape}
 
     return ctx.jobs.submit("animate", work, entry.mesh)
 
@@ -100,6 +106,7 @@ def walk(ctx, args):
     given = {k: v for k, v in decode_arrays(args.values).items() if k not in ("mesh", "precision")}
     options = checks.options({**entry.settings.get("walk", {}), **given}, walk_cycle,
                              exclude={"deformer", "ground", "library", "progress", "cancel"})
+    options.update(quality(entry.settings, args, job=True))
     for foot in ("left_foot", "right_foot"):
         name = Args(options).str(foot)
         if name not in entry.handles:
@@ -115,7 +122,8 @@ def walk(ctx, args):
             progress(1.0, message=f"strained: edges stretch by up to {result.max_strain:.0%} (limit "
                                   f"{STRAIN_LIMIT:.0%}); check the handles and poses")
         return {"frames": int(result.frames), "fps": float(result.fps), "vertices": result.vertices,
-                "strained": bool(result.strained), **result.facts()}
+                "strained": bool(result.strained), "quality": {k: options[k] for k in ("refine", "volume")},
+                **result.facts()}
 
     return {"job": ctx.jobs.submit("walk", work, entry.mesh).id}
 
@@ -205,13 +213,15 @@ def render(ctx, args):
     renderer options as in :mod:`engine.render.review`. A scene is read on its own: the
     engine's meshes are left as they are.
     """
-    mesh, handles, deformer, library, last = _render_subject(ctx, args)
+    mesh, handles, deformer, library, last, settings = _render_subject(ctx, args)
     job_fps = None
     if "job" in args:
         _, source = _finished_frames(ctx, args.str("job"))
         frames, job_fps = source["vertices"], source.get("fps")
     elif "weights" in args:
-        frames = deformer().deform(library().blend(checked_weights(args.map("weights"))))
+        shape = quality(settings, args, job=True)
+        frames = deformer().deform(library().blend(checked_weights(args.map("weights"))),
+                                   refine=COLD_REFINE if shape["refine"] else 0, volume=shape["volume"])
     else:
         frames = mesh.vertices if last is None else last
     outputs = args.map("outputs")
@@ -243,11 +253,11 @@ def render(ctx, args):
 
 
 def _render_subject(ctx, args):
-    """``(mesh, handles, deformer(), library(), last deformed or None)`` of a render: a scene
-    file's mesh (read on its own) or one of the engine's meshes."""
+    """``(mesh, handles, deformer(), library(), last deformed or None, settings)`` of a render: a
+    scene file's mesh (read on its own) or one of the engine's meshes."""
     if "scene" not in args:
         entry = ctx.state.entry(args.str("mesh"))
-        return entry.mesh, list(entry.handles.values()), entry.deformer, entry.library, entry.last
+        return entry.mesh, list(entry.handles.values()), entry.deformer, entry.library, entry.last, entry.settings
     meshes = read_scene(args.str("scene"), ctx.workspace)
     name = args.str("mesh", meshes[0].name if meshes else None)
     found = next((m for m in meshes if m.name == name), None)
@@ -255,7 +265,7 @@ def _render_subject(ctx, args):
         raise RiglessError(f"scene '{args.str('scene')}' has no mesh '{name}'; it has {[m.name for m in meshes]}",
                            code="unknown_mesh")
     deformer = lambda: Deformer(found.mesh, found.handles, pin_unconstrained=found.pin_unconstrained)  # noqa: E731
-    return found.mesh, found.handles, deformer, found.library, None
+    return found.mesh, found.handles, deformer, found.library, None, found.settings
 
 
 @command("export")

@@ -2,6 +2,7 @@
 
 from engine.wire.codec import decode_arrays
 from engine.core import brush, selection
+from engine.server.commands.quality import quality
 from engine.server.commands.table import command
 from engine.errors import HandleError, RiglessError
 from engine.core.mesh import Mesh
@@ -84,7 +85,7 @@ def handle_delete(ctx, args):
 @command("deform")
 def deform(ctx, args):
     entry = ctx.state.entry(args.str("mesh"))
-    entry.last = entry.deformer().deform(args.array_map("transforms"))
+    entry.last = entry.deformer().deform(args.array_map("transforms"), **quality(entry.settings, args, job=False))
     return {"vertices": entry.last}
 
 

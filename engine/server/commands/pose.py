@@ -10,6 +10,7 @@ import numpy as np
 from engine.core import checks, humanoid
 from engine.core.posespace import DEFAULT_BOUNDS, ENERGY_TERMS, MODES, SETTLE_BUDGET_MS, Constraint, DragSearch
 from engine.errors import ArgumentError
+from engine.server.commands.quality import quality
 from engine.server.commands.table import command
 from engine.server.protocol import Args
 
@@ -69,7 +70,7 @@ def pose_blend(ctx, args):
     weights = checked_weights(args.map("weights"))
     order = args.names("order", None)
     transforms = entry.library().blend(weights, order=order)
-    entry.last = entry.deformer().deform(transforms)
+    entry.last = entry.deformer().deform(transforms, **quality(entry.settings, args, job=False))
     return {"vertices": entry.last}
 
 
@@ -93,7 +94,7 @@ def drag(ctx, args):
     result = entry.search[1].solve(constraints, energy=energy, mode=mode, start=entry.weights, order=order,
                                    extra_terms=extra_terms, bounds=bounds, budget_ms=budget)
     entry.weights = dict(result.weights)
-    entry.last = entry.deformer().deform(lib.blend(entry.weights, order=result.order))
+    entry.last = entry.deformer().deform(lib.blend(entry.weights, order=result.order), **quality(entry.settings, args, job=False))
     return {"weights": entry.weights, "order": result.order, "moved": result.moved, "error": float(result.error),
             "reached": bool(result.reached), "passes": result.passes, "seconds": result.seconds,
             "vertices": entry.last}

@@ -1,0 +1,29 @@
+"""Deformation quality of a request: ``refine`` and ``volume``, from the request, the mesh's
+stored settings (``settings.deform`` of its scene) or the defaults.
+
+Interactive commands (``deform``, ``pose.blend``, ``drag``) default to the paper's method,
+one solve (:data:`INTERACTIVE_REFINE`); jobs (``animate``, ``walk``, ``render`` of a blend)
+default to refined frames (:data:`JOB_REFINE` warm-started iterations per frame), which cost
+about three solves a frame and reach ARAP-level shapes (``bench/quality.py``).
+"""
+
+from engine.core import checks
+from engine.core.deformer import MAX_REFINE
+from engine.errors import ArgumentError
+
+#: Refinement iterations of an interactive deform unless told otherwise: the paper's one solve.
+INTERACTIVE_REFINE = 0
+#: Warm-started refinement iterations per frame of a job unless told otherwise.
+JOB_REFINE = 2
+
+
+def quality(settings, args, job):
+    """``{"refine", "volume"}`` for a request ``args`` (a job or not) on a mesh with ``settings``."""
+    stored = settings.get("deform", {})
+    given = {k: args.values[k] for k in ("refine", "volume") if args.values.get(k) is not None}
+    options = {"refine": INTERACTIVE_REFINE if not job else JOB_REFINE, "volume": False, **stored, **given}
+    refine = checks.scalar(options["refine"], "'refine'", ArgumentError, "bad_refine", integer=True, minimum=0,
+                           maximum=MAX_REFINE)
+    if not isinstance(options["volume"], bool):
+        raise ArgumentError(f"'volume' must be true or false, got {checks.show(options['volume'])}")
+    return {"refine": refine, "volume": options["volume"]}
