@@ -66,9 +66,9 @@ def travel_ratio(clip, mesh, pelvis, forward):
     return float(body / feet)
 
 
-def measure(name, mesh, mode, deformer, kwargs):
+def measure(name, mesh, mode, deformer, kwargs, refine=0, volume=False):
     t = time.perf_counter()
-    clip = walk(deformer, steps=4, **kwargs)
+    clip = walk(deformer, steps=4, refine=refine, volume=volume, **kwargs)
     seconds = time.perf_counter() - t
     pelvis = next(h for h in deformer.handles if h.name == "pelvis").vertices
     forward = np.asarray(kwargs["direction"], dtype=float)
@@ -100,12 +100,18 @@ def contact_sheet(mesh, clip, path, count=8):
 def main():
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--no-render", action="store_true")
+    parser.add_argument("--refine", type=int, default=0, help="refinement iterations a frame (jobs use 2)")
+    parser.add_argument("--volume", action="store_true", help="keep the enclosed volume")
+    parser.add_argument("--modes", default="legacy,direct,pose,pose-loop", help="comma-separated rows")
     opts = parser.parse_args()
+    modes = opts.modes.split(",")
     rows = []
     for name, mesh in characters().items():
         rig = rig_humanoid(mesh)
         for mode, (deformer, kwargs) in runs(mesh, rig).items():
-            row, clip = measure(name, mesh, mode, deformer, kwargs)
+            if mode not in modes:
+                continue
+            row, clip = measure(name, mesh, mode, deformer, kwargs, opts.refine, opts.volume)
             rows.append(row)
             print(" | ".join(f"{v}" for v in row.values()), flush=True)
             if mode == "pose" and not opts.no_render:

@@ -215,8 +215,9 @@ class Driver:
     def run(self, times, fps, targets, rotations, roots, progress, cancel, periodic=False):
         """Deform every frame; ``targets (N,c,3)``, ``rotations (N,c,3,3)`` or None, ``roots (N,4,4)`` or None.
 
-        ``periodic``: the clip is a cycle, so pose mode first searches it once without deforming
-        and starts from the weights that pass ends with, as if the cycle had been running, and
+        ``periodic``: the clip is a cycle whose last frame repeats its first, so pose mode first
+        searches the cycle once without deforming and starts from the weights that pass ends
+        with (those the last frame will start from), as if the cycle had been running, and
         refined frames are each refined cold to convergence (no warm start to break the loop).
         """
         N, n = len(times), self.deformer.mesh.n_vertices
@@ -227,7 +228,7 @@ class Driver:
         weights, order = {}, self.order
         warm = WarmStart()
         if periodic and self.mode == "pose":
-            for f in range(N):
+            for f in range(N - 1):   # frame N-1 repeats frame 0: start frame 0 as N-1 will start
                 _, weights, order = self._pose(targets[f], roots[f], weights, order)
         for f in range(N):
             if cancel is not None and (cancel.is_set() if hasattr(cancel, "is_set") else cancel()):

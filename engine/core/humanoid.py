@@ -4,7 +4,8 @@
 2. :func:`engine.core.joints.detect_joints` places the joints from cross-sections;
 3. every vertex goes to its nearest bone segment (a straight line between two joints), which
    splits the body into parts; each handle is the core of its part, a band along the bone
-   that stays clear of both joints, so the Laplacian bends the free zones between handles;
+   that stays clear of both joints, so the Laplacian bends the free zones between handles,
+   and every two handles keep :data:`HANDLE_GAP` apart where parts touch (crotch, armpits);
 4. :func:`engine.core.walkposes.walk_poses` sculpts the example poses a walk needs.
 
 The result is plain handles and poses: a starting point users can repaint, edit or extend.
@@ -13,6 +14,8 @@ The result is plain handles and poses: a starting point users can repaint, edit 
 from dataclasses import dataclass
 
 import numpy as np
+
+from scipy.spatial import cKDTree
 
 from engine.core.bodyframe import detect_frame
 from engine.core.handles import Handle
@@ -35,17 +38,27 @@ _LIMB_BONES = {"thigh": [("hip", "knee")], "shin": [("knee", "ankle")],
 #: The handle keeps the part's vertices whose parameter along its first bone (0 at the
 #: centre joint, 1 at the next) is inside the band, and whose distance from the centre
 #: joint is at least ``clearance`` (a fraction of the height).
-_LIMB_HANDLES = {"thigh": ("hip", (0.25, 0.72), 0.0), "shin": ("knee", (0.28, 0.80), 0.0),
-                 "foot": ("ankle", None, 0.04), "upper_arm": ("shoulder", (0.32, 0.75), 0.0),
+_LIMB_HANDLES = {"thigh": ("hip", (0.35, 0.72), 0.0), "shin": ("knee", (0.28, 0.70), 0.0),
+                 "foot": ("ankle", None, 0.05), "upper_arm": ("shoulder", (0.45, 0.78), 0.0),
                  "forearm": ("elbow", (0.25, 0.80), 0.0), "hand": ("wrist", None, 0.025)}
 #: Trunk handles: ``part -> (rotation centre, joints to keep clear of, (joint, min offset),
 #: (joint, max offset))``: the part's vertices at least :data:`TRUNK_CLEARANCE` from those
 #: joints and whose height lies between the two joints' heights plus the offsets
 #: (fractions of the height; ``None`` for no bound).
-_TRUNK_HANDLES = {"pelvis": ("pelvis", ("left_hip", "right_hip"), ("pelvis", 0.01), ("spine", -0.04)),
+_TRUNK_HANDLES = {"pelvis": ("pelvis", ("left_hip", "right_hip"), ("pelvis", 0.04), ("spine", -0.04)),
                   "chest": ("spine", ("left_shoulder", "right_shoulder"), ("spine", 0.04), ("neck", -0.04)),
                   "head": ("neck", (), ("neck", 0.03), None)}
 TRUNK_CLEARANCE = 0.06
+#: Least distance between two handles, fraction of the height: where parts touch away from
+#: a joint (the inner thighs at the crotch, the upper arm and the chest at the armpit), two
+#: handles would otherwise share edges and tear them apart as they move in opposite ways.
+HANDLE_GAP = 0.03
+#: Width of each handle's rim, fraction of the height: weights rise from 0 at the free zone
+#: to 1 across it (:func:`tapered`), so the bend spreads into the handle's edge instead of
+#: piling up against a rigid border (walks: biped strain 0.39 -> 0.29, SMPL 0.48 -> 0.36).
+TAPER = 0.03
+#: Handles kept rigid to their rim: the root, and the feet, which plant on the ground.
+UNTAPERED = ("pelvis", "left_foot", "right_foot")
 #: How much lower than at rest a walk carries the body, fraction of the leg (``walk_options``).
 CROUCH = 0.015
 #: Pose weight bounds of the rig's walks: extension and dorsiflexion are negative weights of
@@ -178,10 +191,45 @@ def segment(V, joints):
 
 
 def propose_handles(V, joints, parts, params, frame):
-    """Handles as part cores clear of the joints (see :data:`_TRUNK_HANDLES`, :data:`_LIMB_HANDLES`)."""
+    """Handles as part cores clear of the joints (see :data:`_TRUNK_HANDLES`, :data:`_LIMB_HANDLES`)
+    and at least :data:`HANDLE_GAP` apart."""
+    cores = _cores(V, joints, parts, params, frame)
+    names = list(cores)
+    ids = np.concatenate([cores[name][0] for name in names])
+    label = np.repeat(np.arange(len(names)), [len(cores[name][0]) for name in names])
+    clash = _near_other(V[ids], label, HANDLE_GAP * frame.height)
+    kept = {name: ids[(label == k) & ~clash] for k, name in enumerate(names)}
+    return [_handle(name, kept[name], cores[name][1], V, TAPER * frame.height if name not in UNTAPERED else 0)
+            for name in names]
+
+
+def tapered(V, ids, width):
+    """``(k,)`` weights of the handle ``ids (k,)``: ``min(1, d / w)`` with ``d`` each vertex's
+    distance (mesh units) to the nearest vertex outside the handle and ``w`` the smaller of
+    ``width`` and half the largest ``d``, so a thin handle keeps a rigid core."""
+    outside = np.ones(len(V), dtype=bool)
+    outside[ids] = False
+    if not outside.any():
+        return np.ones(len(ids))
+    d, _ = cKDTree(V[outside]).query(V[ids])
+    return np.minimum(1.0, d / min(width, 0.5 * d.max()))
+
+
+def _near_other(P, label, gap):
+    """``(k,)`` bool: which points of ``P (k,3)`` lie within ``gap`` of a point with another label."""
+    tree = cKDTree(P)
+    pairs = tree.query_pairs(gap, output_type="ndarray")
+    cross = pairs[label[pairs[:, 0]] != label[pairs[:, 1]]]
+    clash = np.zeros(len(P), dtype=bool)
+    clash[cross.ravel()] = True
+    return clash
+
+
+def _cores(V, joints, parts, params, frame):
+    """``{handle name: (vertex ids, rotation centre)}`` before the handles are set apart."""
     height = frame.height
     h = V @ frame.up
-    handles = []
+    cores = {}
     for part, (centre, avoid, low, high) in _TRUNK_HANDLES.items():
         ids = parts[part]
         keep = np.ones(len(ids), dtype=bool)
@@ -191,7 +239,7 @@ def propose_handles(V, joints, parts, params, frame):
             keep &= h[ids] >= joints[low[0]] @ frame.up + low[1] * height
         if high is not None:
             keep &= h[ids] <= joints[high[0]] @ frame.up + high[1] * height
-        handles.append(_handle(part, ids[keep], joints[centre]))
+        cores[part] = ids[keep], joints[centre]
     for side in SIDES:
         for part, (centre, band, clearance) in _LIMB_HANDLES.items():
             name = f"{side}_{part}"
@@ -199,12 +247,12 @@ def propose_handles(V, joints, parts, params, frame):
             keep = np.linalg.norm(V[ids] - joints[f"{side}_{centre}"], axis=1) >= clearance * height
             if band is not None:
                 keep &= (t >= band[0]) & (t <= band[1])
-            handles.append(_handle(name, ids[keep], joints[f"{side}_{centre}"]))
-    return handles
+            cores[name] = ids[keep], joints[f"{side}_{centre}"]
+    return cores
 
 
-def _handle(name, ids, centre):
+def _handle(name, ids, centre, V, taper):
     if not len(ids):
         raise RigError(f"handle '{name}' would have no vertex: the body part is too small "
                        "or a joint was misplaced", code="rig_empty_handle", handle=name)
-    return Handle(name, ids, center=centre)
+    return Handle(name, ids, weights=tapered(V, ids, taper) if taper else None, center=centre)

@@ -39,8 +39,9 @@ from engine.errors import ArgumentError
 LEG = ("thigh", "shin", "foot")
 ARM = ("upper_arm", "forearm", "hand")
 #: Angle of the held arms from hanging straight down, degrees (an A-pose: lowering further
-#: folds the armpit beyond what the Laplacian can take without heavy strain).
-HANG_DEG = 40.0
+#: squeezes the armpit beyond what the Laplacian can take without heavy strain; from a
+#: T-pose, 40 degrees compressed SMPL's armpit edges by 0.58, 50 by 0.48).
+HANG_DEG = 50.0
 #: Arms further than this from hanging (degrees) get an ``arms_down`` pose (T-poses).
 LOWER_FROM_DEG = 60.0
 #: Elbow bend of the held arms, degrees.

@@ -69,6 +69,52 @@ def test_handles_are_disjoint_and_leave_the_joints_free(character, rig):
                                rig.joints["left_knee"])
 
 
+def _handle_gaps(mesh, handles):
+    """Shortest distance between vertices of two different handles, fraction of the height."""
+    from scipy.spatial import cKDTree
+
+    label = np.full(mesh.n_vertices, -1)
+    for k, h in enumerate(handles):
+        label[h.vertices] = k
+    ids = np.flatnonzero(label >= 0)
+    d, j = cKDTree(mesh.vertices[ids]).query(mesh.vertices[ids], k=64)
+    other = label[ids][j] != label[ids][:, None]
+    return d[other].min() / np.ptp(mesh.vertices[:, 1])
+
+
+def test_handles_of_touching_parts_are_kept_apart(character, rig, smpl):
+    """SMPL's inner thighs touch at the crotch: its thigh handles shared edges there and a
+    walk tore them apart (strain 3.5). Every two handles now keep HANDLE_GAP between them."""
+    from engine.core.humanoid import HANDLE_GAP
+
+    for mesh, handles in ((character.mesh, rig.handles), (smpl, rig_humanoid(smpl).handles)):
+        assert _handle_gaps(mesh, handles) >= 0.99 * HANDLE_GAP
+        a, b = mesh.edges.T
+        label = np.full(mesh.n_vertices, -1)
+        for k, h in enumerate(handles):
+            label[h.vertices] = k
+        assert not ((label[a] >= 0) & (label[b] >= 0) & (label[a] != label[b])).any()
+
+
+def test_handle_rims_are_tapered_so_bends_spread_into_them(character, rig, rigged):
+    from engine.core.humanoid import TAPER, UNTAPERED
+
+    mesh, width = character.mesh, TAPER * rig.frame.height
+    free = np.ones(mesh.n_vertices, dtype=bool)
+    for h in rig.handles:
+        free[h.vertices] = False
+    for h in rig.handles:
+        if h.name in UNTAPERED:
+            assert (h.weights == 1).all(), h.name
+            continue
+        d = np.linalg.norm(mesh.vertices[h.vertices][:, None] - mesh.vertices[free][None], axis=2).min(axis=1)
+        np.testing.assert_allclose(h.weights, np.minimum(1, d / min(width, d.max() / 2)), atol=1e-12)
+        assert h.weights.min() > 0 and h.weights.max() == 1 and (h.weights < 1).any(), h.name
+    d, lib = rigged
+    clip = walk(d, **{**rig.walk_options(), "library": lib, "steps": 2}, refine=2)
+    assert not clip.strained and clip.max_strain < 0.3 and clip.max_foot_slide <= 1e-3
+
+
 def test_poses_are_plain_editable_data(rig, rigged):
     d, lib = rigged
     json.dumps(rig.to_dict())
@@ -86,7 +132,7 @@ def test_the_knee_pose_bends_the_knee_it_names(rig, rigged):
     joints = [rig.joints[f"{side}_{j}"] for side in ("left", "right") for j in ("hip", "knee", "ankle")]
     left = walkmetrics.knee_angles(d.mesh.vertices, P, *joints[:3])[0]
     right = walkmetrics.knee_angles(d.mesh.vertices, P, *joints[3:])[0]
-    assert 45 < left < 80 and abs(right) < 2
+    assert 40 < left < 80 and abs(right) < 2   # the 60-degree pose, measured through tapered rims
 
 
 def test_unknown_pose_amplitudes_are_refused(character):
@@ -156,6 +202,8 @@ def test_smpl_walks_in_pose_mode_with_planted_feet_and_a_closed_loop(smpl):
     options = {**rig.walk_options(), "library": rig.library(d.centers), "steps": 2}
     clip = walk(d, **options)
     assert clip.knee_flexion >= 35 and clip.max_foot_slide <= 1e-3
+    refined = walk(d, refine=2, **options)             # what walk jobs run by default
+    assert refined.max_strain < 0.45 and refined.max_folded_faces <= 3   # 3.46 with touching thighs
     loop = walk(d, in_place=True, **options)
     assert loop.loop_error <= 1e-4
 
