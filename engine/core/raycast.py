@@ -15,8 +15,14 @@ Examples
 [1.0]
 """
 
+import os
+
 import numpy as np
-from numba import njit, prange
+from numba import config, njit, prange
+
+if not {"NUMBA_THREADING_LAYER", "NUMBA_THREADING_LAYER_PRIORITY"} & set(os.environ):
+    # OpenMP first: Debian 12's TBB is older than numba wants, and trying it prints a warning
+    config.THREADING_LAYER_PRIORITY = ["omp", "workqueue", "tbb"]
 
 #: Barycentric slack: a ray through a shared edge or vertex hits one of its triangles despite rounding.
 _EDGE = 1e-9
