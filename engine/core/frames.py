@@ -30,7 +30,8 @@ class FrameBuilder:
     def __init__(self, F, n, V_ref):
         self.faces = np.ascontiguousarray(F, dtype=np.int64)
         self.n = n
-        self.neighbour = self._pick_neighbours(self.faces, n, V_ref)
+        V_ref = np.ascontiguousarray(V_ref, dtype=np.float64)
+        self.neighbour = _pick_neighbours(V_ref, self.faces, _normals(V_ref, self.faces, n))
 
     def normals(self, P):
         """Unit area-weighted vertex normals ``(n,3)`` of positions ``P`` ``(n,3)``."""
@@ -47,20 +48,6 @@ class FrameBuilder:
         out = np.empty((self.n, 3))
         _rotate(local, np.ascontiguousarray(P, dtype=np.float64), self.faces, self.neighbour, out)
         return out
-
-    def _pick_neighbours(self, F, n, V):
-        i = np.concatenate([F[:, 0], F[:, 1], F[:, 2]])
-        j = np.concatenate([F[:, 1], F[:, 2], F[:, 0]])
-        nrm = _normals(np.ascontiguousarray(V, dtype=np.float64), F, n)
-        e = V[j] - V[i]
-        tangential = np.linalg.norm(e - np.einsum("ij,ij->i", e, nrm[i])[:, None] * nrm[i], axis=1)
-        order = np.lexsort((-tangential, i))
-        first = np.ones(len(order), dtype=bool)
-        first[1:] = i[order][1:] != i[order][:-1]
-        neighbour = np.arange(n)  # isolated vertices point at themselves: zero frame, zero detail
-        neighbour[i[order][first]] = j[order][first]
-        return neighbour
-
 
 def to_local(delta, frames):
     """Coordinates ``(n,3)`` of vectors ``delta`` ``(n,3)`` in ``frames`` ``(t, b, n)``."""
@@ -99,6 +86,27 @@ def _normals(P, F, n):
         N[i, 1] *= inv
         N[i, 2] *= inv
     return N
+
+
+@njit(cache=True)
+def _pick_neighbours(V, F, N):
+    """Each vertex's neighbour ``(n,) int64`` with the longest edge part tangent to the unit
+    normals ``N``; ties go to the first edge met (face order, then corner), and isolated
+    vertices point at themselves (zero frame, zero detail)."""
+    n = len(V)
+    neighbour = np.arange(n)
+    longest = np.full(n, -1.0)
+    for k in range(3):
+        for f in range(len(F)):
+            i, j = F[f, k], F[f, (k + 1) % 3]
+            ex, ey, ez = V[j, 0] - V[i, 0], V[j, 1] - V[i, 1], V[j, 2] - V[i, 2]
+            d = ex * N[i, 0] + ey * N[i, 1] + ez * N[i, 2]
+            tx, ty, tz = ex - d * N[i, 0], ey - d * N[i, 1], ez - d * N[i, 2]
+            tangential = np.sqrt(tx * tx + ty * ty + tz * tz)
+            if tangential > longest[i]:
+                longest[i] = tangential
+                neighbour[i] = j
+    return neighbour
 
 
 @njit(cache=True)
