@@ -57,7 +57,7 @@ def naive_two_solve(deformer, transforms):
         rhs[h.vertices] += (h.weights ** 2)[:, None] * (V[h.vertices] @ M[:3, :3].T + M[:3, 3])
     smooth = deformer._factor.solve(rhs)
     delta = to_global(deformer._local, deformer._frames.frames(smooth))
-    return deformer._factor.solve(deformer._LT @ delta + rhs)
+    return deformer._factor.solve(deformer._system.detail(delta) + rhs)
 
 
 def median_ms(fn, runs):

@@ -19,7 +19,7 @@ def emitted_codes():
                     if kw.arg == "code" and isinstance(kw.value, ast.Constant) and isinstance(kw.value.value, str):
                         codes.add(kw.value.value)
     codes |= {"unknown_motion", "unknown_selection"}  # the registry's f"unknown_{what}"
-    codes |= {"bad_carrier", "bad_rigidity"}  # the deformer's f"bad_{what}" choices
+    codes |= {"bad_carrier", "bad_rigidity", "bad_system"}  # the deformer's f"bad_{what}" choices
     return codes - {"error"}  # the base class's placeholder, never sent
 
 

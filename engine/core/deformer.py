@@ -25,6 +25,17 @@ Beyond the paper (issue 19), ``deform(transforms, refine=k, volume=...)``:
 - ``rigidity="calibrated"`` (the default) makes a painted weight ``w`` mean that fraction of
   rigidity at any resolution (:mod:`engine.core.rigidity`); ``"paint"`` is the paper's raw
   constraint weights. The refined path always calibrates.
+
+Memory (issue 15): the least-squares factor of ``L^T L + W^2`` holds about 180 non-zeros a
+vertex on a regular mesh (3.7 GB at 2M vertices). ``system="auto"`` first analyses it
+symbolically (:class:`engine.core.linsolve.Analysis`) and, when it would take more than
+``max_factor_bytes``, solves the Poisson form of :mod:`engine.core.systems` instead: a quarter
+to a third of the fill, the same handles and rotated differential coordinates, but a
+membrane-like smoothed mesh that does not carry a handle's rotation into its surroundings.
+On the armadillo quality scene (43k vertices, a hand lowered 70 degrees; RMS displacement
+5.4% of the bounding-box diagonal) the Poisson result is RMS 3.7% and at most 7.7% of the
+diagonal away from least squares, with 1.4x the mean edge strain and 1.8x the ARAP energy;
+handles stay within 2e-5 of the diagonal of their targets (bench/systems.py, bench/RESULTS.md).
 """
 
 import logging
@@ -35,13 +46,13 @@ import numpy as np
 import scipy.sparse as sp
 from threadpoolctl import ThreadpoolController
 
-from engine.core import checks
+from engine.core import checks, systems
 from engine.core.blend import RotationBlend
 from engine.core.constraints import Constraints
 from engine.errors import ArgumentError, DeformError, HandleError
 from engine.core.frames import FrameBuilder, to_local
 from engine.core.laplacian import laplacian as build_laplacian
-from engine.core.linsolve import factorize
+from engine.core.linsolve import Analysis
 from engine.core.refine import Refiner
 from engine.core.rigidity import calibrated
 from engine.core.rotations import extrapolate
@@ -52,6 +63,9 @@ CARRIERS = ("smooth", "blend")
 #: Most refinement iterations one deform may ask for (a cold deform converges in about 30).
 MAX_REFINE = 500
 RIGIDITY = ("paint", "calibrated")
+#: The default ``max_factor_bytes``: keeps a whole build at 2M vertices under 4 GB (the
+#: least-squares factor fits up to about 1.2M vertices on a regular mesh).
+MAX_FACTOR_BYTES = 2.5e9
 
 log = logging.getLogger(__name__)
 
@@ -87,11 +101,21 @@ class Deformer:
         ARAP, joints fold; tubes flatten and kink under large bends), 1 like solid rubber
         (limbs bend evenly and stay round, joints cost more ARAP energy). ``"auto"`` is solid
         where the inner diameter is uniform (limbs, tubes) and skin where it changes.
+    system : {"auto", "least_squares", "poisson"}
+        The linear system of :mod:`engine.core.systems`: the paper's least squares, the
+        lower-fill Poisson form, or (``"auto"``) least squares unless its factor would take
+        more than ``max_factor_bytes``, then Poisson with a logged warning.
+    max_factor_bytes : float
+        The factor budget of ``system="auto"``, bytes (estimated by the symbolic analysis).
 
     Attributes
     ----------
+    system : str
+        The system in use, ``"least_squares"`` or ``"poisson"``.
+    factor_bytes : float
+        Estimated size of its factor, bytes.
     last_stats : dict
-        Of the last :meth:`deform`: ``refine``, ``warm``, ``iterations``, ``seconds``, and
+        Of the last :meth:`deform`: ``system``, ``refine``, ``warm``, ``iterations``, ``seconds``, and
         when refined ``energy`` (the refinement energy, non-increasing) and ``rejected``
         (Anderson steps undone); ``volume_offset`` (mesh units) with ``volume=True``.
 
@@ -106,12 +130,16 @@ class Deformer:
 
     def __init__(self, mesh, handles, laplacian="umbrella", rotation_invariant=True,
                  pin_unconstrained=False, solver=None, carrier="smooth", rigidity="calibrated",
-                 solidity="auto"):
+                 solidity="auto", system="auto", max_factor_bytes=MAX_FACTOR_BYTES):
         start = time.perf_counter()
         self.mesh = mesh
         self.handles = list(handles)
         self.rotation_invariant = rotation_invariant
         self.carrier = _choice(carrier, CARRIERS, "carrier")
+        calibrate = _choice(rigidity, RIGIDITY, "rigidity") == "calibrated"
+        kind = _choice(system, ("auto",) + systems.SYSTEMS, "system")
+        budget = checks.scalar(max_factor_bytes, "max_factor_bytes", ArgumentError, code="bad_max_factor_bytes",
+                               positive=True)
         self.solidity = solidity
         self._solver = solver
         self._index = _handle_index(self.handles, mesh.n_vertices)
@@ -124,31 +152,45 @@ class Deformer:
         pinned = self._pinned_vertices(c.weight2 > 0, pin_unconstrained)
         self._rigid = c.rigid | (pinned > 0)
         self._pinned = pinned
-        LtL = (L.T @ L).tocsc()
-        weight2 = c.weight2
-        if _choice(rigidity, RIGIDITY, "rigidity") == "calibrated":
-            weight2 = self._calibrated(LtL + sp.diags(np.where(c.rigid, weight2, 0.0) + pinned))
-        self._factor = factorize((LtL + sp.diags(weight2 + pinned)).tocsc(), solver)
-        solved = self._factor.solve(np.hstack([c.rhs(weight2), pinned[:, None] * V]))
+        free = np.where(c.rigid, c.weight2, 0.0) + pinned  # the semi-rigid vertices unconstrained
+        self._system, A, stiffness_diagonal, analysis = self._analysed_system(kind, budget, free)
+        scale = self._system.constraint_scale
+        weight2 = scale * c.weight2
+        semi = np.flatnonzero(~self._rigid & (c.weight2 > 0)) if calibrate else []
+        if len(semi):
+            weight2[semi] = calibrated(analysis.factorize(A).solve, n, semi, c.paint[semi])
+        diagonal = weight2 + scale * pinned
+        if not np.array_equal(diagonal, scale * free):
+            A.setdiag(stiffness_diagonal + diagonal)  # in place: every diagonal entry is stored
+        self._factor = analysis.factorize(A)
+        self.factor_bytes = analysis.bytes
+        del A, analysis
+        solved = self._factor.solve(np.hstack([c.rhs(weight2), (scale * pinned)[:, None] * V]))
         self._basis = np.ascontiguousarray(solved[:, :-3])   # (n, 4H)
         self._pinned_part = np.ascontiguousarray(solved[:, -3:])  # (n, 3)
-        self._LT = L.T.tocsr()
+        del solved
         self._blas = _blas_controller()  # found once here, not in the first frame
 
         rest_smooth = self.smooth({})
         self._frames = FrameBuilder(mesh.faces, n, rest_smooth)
-        self._delta = np.ascontiguousarray(L @ V)
+        self._delta = self._system.delta
         self._blend = RotationBlend(self._basis[:, 3::4])
         if rotation_invariant:
             self._local = to_local(self._delta, self._frames.frames(rest_smooth))
         else:
-            self._fixed_detail = self._factor.solve(self._LT @ self._delta)
+            self._fixed_detail = self._factor.solve(self._system.detail(self._delta))
         self._refiner = self._volume = self._inner = None
         self._warm = WarmStart()     # the history of deform(..., warm=True)
         self.last_stats = {}
         self.precompute_seconds = time.perf_counter() - start
-        log.info("deformer for %s: %d vertices, %d handles, %s, %.3f s", mesh.name or "mesh", n,
-                 len(self.handles), self._factor.backend, self.precompute_seconds)
+        log.info("deformer for %s: %d vertices, %d handles, %s, %s (%.2f GB factor), %.3f s", mesh.name or "mesh",
+                 n, len(self.handles), self.system, self._factor.backend, self.factor_bytes / 1e9,
+                 self.precompute_seconds)
+
+    @property
+    def system(self):
+        """The linear system in use: ``"least_squares"`` or ``"poisson"`` (:mod:`engine.core.systems`)."""
+        return self._system.name
 
     @property
     def backend(self):
@@ -201,6 +243,7 @@ class Deformer:
                 P, stats["volume_offset"] = self._volume_keeper().correct(P)
                 if refine > 0:
                     history.frames[-1] = (P, history.frames[-1][1])
+        stats["system"] = self.system
         stats["seconds"] = time.perf_counter() - start
         self.last_stats = stats
         return P
@@ -257,7 +300,7 @@ class Deformer:
             delta = self._blend.rotate(self._delta, self._blend.quaternions(stacked))
         else:
             delta = self._frames.rotate(self._local, smooth)
-        return smooth + self._factor.solve(self._LT @ delta)
+        return smooth + self._factor.solve(self._system.detail(delta))
 
     def _refined(self, stacked, iterations, history):
         refiner = self.prepare_refinement()
@@ -288,14 +331,29 @@ class Deformer:
             self._inner = inner_diameter(self.mesh)
         return self._inner
 
-    def _calibrated(self, A_free):
-        """Squared constraint weights ``(n,)`` with semi-rigid ones calibrated against ``A_free``."""
-        weight2 = self._constraints.weight2.copy()
-        semi = np.flatnonzero(~self._rigid & (weight2 > 0))
-        if len(semi):
-            solve = factorize(A_free.tocsc(), self._solver).solve
-            weight2[semi] = calibrated(solve, len(weight2), semi, self._constraints.paint[semi])
-        return weight2
+    def _analysed_system(self, kind, budget, diagonal):
+        """The system of ``kind`` (``"auto"``: least squares within ``budget`` bytes, else
+        Poisson), its matrix with ``diagonal`` ``(n,)`` (paper's weights, scaled here) added,
+        the stiffness's own diagonal ``(n,)`` and the matrix's :class:`Analysis`."""
+        degree = np.diff(self.mesh.adjacency.indptr)
+        names = systems.SYSTEMS if kind == "auto" else (kind,)
+        for name in names:
+            system, S = systems.build(name, self._L, self.mesh.vertices, degree)
+            A = (S + sp.diags(system.constraint_scale * diagonal)).tocsc()
+            stiffness_diagonal = S.diagonal()
+            del S
+            last = name == names[-1]
+            analysis = Analysis(A, self._solver, limit=None if last else budget)
+            if last or analysis.bytes <= budget:
+                break
+            log.warning("%s: the least-squares factor would take more than %.2f GB (max_factor_bytes %.2f GB): "
+                        "solving the lower-fill Poisson form instead", self.mesh.name or "mesh",
+                        analysis.bytes / 1e9, budget / 1e9)
+            del A, analysis, system
+        if kind == "auto" and analysis.bytes > budget:
+            log.warning("%s: even the Poisson factor takes %.2f GB, over max_factor_bytes %.2f GB",
+                        self.mesh.name or "mesh", analysis.bytes / 1e9, budget / 1e9)
+        return system, A, stiffness_diagonal, analysis
 
     def _pinned_vertices(self, constrained, pin_unconstrained):
         """``(n,)`` 0/1 array of vertices held at rest; raises on a free component."""

@@ -1,6 +1,7 @@
 """Sparse Cholesky backends: each installed one against a dense solve, and the fallback order."""
 
 import logging
+import sys
 
 import numpy as np
 import pytest
@@ -68,3 +69,26 @@ def _importable(name):
     except ImportError:
         return False
     return True
+
+
+def test_the_analysis_counts_the_factors_non_zeros_and_stops_at_a_limit(system):
+    cholmod = pytest.importorskip("sksparse.cholmod")
+    A, B, dense = system
+    analysis = linsolve.Analysis(A)
+    assert analysis.nonzeros == cholmod.cholesky(A, mode="simplicial").L().nnz
+    assert analysis.bytes == linsolve.BYTES_PER_NONZERO * analysis.nonzeros
+    stopped = linsolve.Analysis(A, limit=0.1 * analysis.bytes)
+    assert 0.1 * analysis.nonzeros < stopped.nonzeros < analysis.nonzeros
+    scale = np.abs(dense).max()
+    np.testing.assert_allclose(analysis.factorize(A).solve(B), dense, atol=1e-9 * scale)
+    shifted = A + sp.identity(A.shape[0], format="csc")
+    np.testing.assert_allclose(analysis.factorize(shifted).solve(B), np.linalg.solve(shifted.toarray(), B),
+                               atol=1e-9 * scale)
+
+
+def test_the_analysis_counts_without_scikit_sparse_too(system, monkeypatch):
+    A, B, dense = system
+    monkeypatch.setitem(sys.modules, "sksparse.cholmod", None)  # import fails
+    analysis = linsolve.Analysis(A, backend="scipy")
+    assert analysis.nonzeros > A.shape[0]
+    assert analysis.factorize(A).backend == "scipy"
