@@ -35,7 +35,7 @@ membrane-like smoothed mesh that does not carry a handle's rotation into its sur
 On the armadillo quality scene (43k vertices, a hand lowered 70 degrees; RMS displacement
 5.4% of the bounding-box diagonal) the Poisson result is RMS 3.7% and at most 7.7% of the
 diagonal away from least squares, with 1.4x the mean edge strain and 1.8x the ARAP energy;
-handles stay within 2e-5 of the diagonal of their targets (bench/systems.py, bench/RESULTS.md).
+handles stay within 3e-5 of the diagonal of their targets (bench/systems.py, bench/RESULTS.md).
 """
 
 import logging

@@ -166,21 +166,23 @@ def test_semi_rigid_weights_change_the_result_smoothly_and_in_order():
     assert steps.max() < 4 * steps.min()  # smooth: no jump between neighbouring weights
 
 
-def test_an_unconstrained_component_is_named_or_pinned():
+@pytest.mark.parametrize("system", ["least_squares", "poisson"])
+def test_an_unconstrained_component_is_named_or_pinned(system):
     V = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [5, 0, 0], [6, 0, 0], [5, 1, 0]], float)
     mesh = Mesh(V, [[0, 1, 2], [3, 4, 5]])
     with pytest.raises(DeformError) as err:
-        Deformer(mesh, [Handle("a", [0])])
+        Deformer(mesh, [Handle("a", [0])], system=system)
     assert err.value.code == "unconstrained_component"
     assert "3 vertices" in err.value.message and "vertex 3" in err.value.message
-    P = Deformer(mesh, [Handle("a", [0])], pin_unconstrained=True).deform({"a": rigid()})
+    P = Deformer(mesh, [Handle("a", [0])], pin_unconstrained=True, system=system).deform({"a": rigid()})
     assert np.allclose(P[3:], V[3:])
 
 
-def test_unreferenced_vertices_stay_at_rest():
+@pytest.mark.parametrize("system", ["least_squares", "poisson"])
+def test_unreferenced_vertices_stay_at_rest(system):
     V = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [9, 9, 9]], float)
     mesh = Mesh(V, [[0, 1, 2]])
-    P = Deformer(mesh, [Handle("a", [0, 1, 2])]).deform({"a": rigid()})
+    P = Deformer(mesh, [Handle("a", [0, 1, 2])], system=system).deform({"a": rigid()})
     assert np.allclose(P[3], V[3])
 
 
