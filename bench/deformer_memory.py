@@ -135,9 +135,9 @@ def main():
           "| build s | peak GB (GiB) |")
     print("|---|---:|---|---:|---:|---:|---:|---:|")
     for label, r in results:
-        print(f"| {label} | {r['vertices']:,} | {r['system']} | {r['nonzeros'] / 1e6:.0f} M | {r['factor_bytes'] / 1e9:.2f} "
-              f"| {r['factor_growth'] / 1e9:.2f} | {r['seconds']:.1f} | **{r['peak'] / 1e9:.2f}** ({r['peak'] / 2 ** 30:.2f}) |",
-              flush=True)
+        print(f"| {label} | {r['vertices']:,} | {r['system']} | {r['nonzeros'] / 1e6:.0f} M "
+              f"| {r['factor_bytes'] / 1e9:.2f} | {r['factor_growth'] / 1e9:.2f} | {r['seconds']:.1f} "
+              f"| **{r['peak'] / 1e9:.2f}** ({r['peak'] / 2 ** 30:.2f}) |", flush=True)
 
 
 if __name__ == "__main__":

@@ -333,27 +333,31 @@ class Deformer:
 
     def _analysed_system(self, kind, budget, diagonal):
         """The system of ``kind`` (``"auto"``: least squares within ``budget`` bytes, else
-        Poisson), its matrix with ``diagonal`` ``(n,)`` (paper's weights, scaled here) added,
-        the stiffness's own diagonal ``(n,)`` and the matrix's :class:`Analysis`."""
-        degree = np.diff(self.mesh.adjacency.indptr)
-        names = systems.SYSTEMS if kind == "auto" else (kind,)
-        for name in names:
-            system, S = systems.build(name, self._L, self.mesh.vertices, degree)
-            A = (S + sp.diags(system.constraint_scale * diagonal)).tocsc()
-            stiffness_diagonal = S.diagonal()
-            del S
-            last = name == names[-1]
-            analysis = Analysis(A, self._solver, limit=None if last else budget)
-            if last or analysis.bytes <= budget:
-                break
-            log.warning("%s: the least-squares factor would take more than %.2f GB (max_factor_bytes %.2f GB): "
-                        "solving the lower-fill Poisson form instead", self.mesh.name or "mesh",
-                        analysis.bytes / 1e9, budget / 1e9)
-            del A, analysis, system
-        if kind == "auto" and analysis.bytes > budget:
+        Poisson) as :meth:`_analysed` returns it."""
+        if kind != "auto":
+            return self._analysed(kind, diagonal)
+        least = self._analysed("least_squares", diagonal, budget)
+        name = self.mesh.name or "mesh"
+        if least[3].bytes <= budget:
+            return least
+        log.warning("%s: the least-squares factor would take more than %.2f GB (max_factor_bytes %.2f GB): "
+                    "solving the lower-fill Poisson form instead", name, least[3].bytes / 1e9, budget / 1e9)
+        del least  # before the Poisson matrices exist
+        poisson = self._analysed("poisson", diagonal)
+        if poisson[3].bytes > budget:
             log.warning("%s: even the Poisson factor takes %.2f GB, over max_factor_bytes %.2f GB",
-                        self.mesh.name or "mesh", analysis.bytes / 1e9, budget / 1e9)
-        return system, A, stiffness_diagonal, analysis
+                        name, poisson[3].bytes / 1e9, budget / 1e9)
+        return poisson
+
+    def _analysed(self, kind, diagonal, limit=None):
+        """``(system, A, stiffness diagonal (n,), Analysis of A)`` for system ``kind``, where
+        ``A`` adds ``diagonal`` ``(n,)`` (the paper's weights, scaled to the system's) to the
+        stiffness; the analysis counts at most ``limit`` bytes."""
+        system, S = systems.build(kind, self._L, self.mesh.vertices, np.diff(self.mesh.adjacency.indptr))
+        A = (S + sp.diags(system.constraint_scale * diagonal)).tocsc()
+        stiffness_diagonal = S.diagonal()
+        del S
+        return system, A, stiffness_diagonal, Analysis(A, self._solver, limit=limit)
 
     def _pinned_vertices(self, constrained, pin_unconstrained):
         """``(n,)`` 0/1 array of vertices held at rest; raises on a free component."""

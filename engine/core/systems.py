@@ -1,4 +1,4 @@
-"""The deformer's linear system: the paper's least squares, or a Poisson form with a third of the fill.
+"""The deformer's linear system: the paper's least squares, or a Poisson form with a third of the fill or less.
 
 Least squares (eq. 3) minimises ``|L P - D|^2 + |W (P - C)|^2``; it is stationary where
 
@@ -10,7 +10,7 @@ degree ``d_i`` instead of applying ``L^T``:
     -d (L P - D) + g d W^2 (P - C) = 0,        A = K + g d W^2,   K = -d L,
 
 with ``K`` the graph Laplacian of ``d L``'s symmetrised weights (``Dg - Adj`` for the umbrella
-operator; a 1-ring stencil, so a quarter of the Cholesky fill). The two share their
+operator; a 1-ring stencil: a quarter to a third of the Cholesky fill). The two share their
 stationary structure: a ``P`` that reproduces the detail (``L P = D``) and meets the
 handles (``P = C``) solves both, so both reproduce the rest mesh and rigid motions exactly.
 They differ where the detail cannot be met. Least squares spreads the residual smoothly
@@ -31,7 +31,7 @@ import scipy.sparse as sp
 SYSTEMS = ("least_squares", "poisson")
 #: ``g``: the Poisson form's constraint weights over the paper's (times the degree). 100
 #: takes the handle error of the quality scenes from 1e-3 to 2e-5 of the bounding-box
-#: diagonal, about least squares' own; the rest of the result does not change.
+#: diagonal, about least squares' own, and changes the distance to least squares by 1%.
 HANDLE_GAIN = 100.0
 
 
