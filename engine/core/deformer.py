@@ -114,6 +114,10 @@ class Deformer:
         The system in use, ``"least_squares"`` or ``"poisson"``.
     factor_bytes : float
         Estimated size of its factor, bytes.
+    over_budget : bool
+        ``system="auto"`` found the least-squares factor over ``max_factor_bytes`` and fell
+        back to Poisson. The refinement factors a system of the same fill, so ``refine > 0``
+        then raises ``refine_too_large`` (as it does whenever that factor is over budget).
     last_stats : dict
         Of the last :meth:`deform`: ``system``, ``refine``, ``warm``, ``iterations``, ``seconds``, and
         when refined ``energy`` (the refinement energy, non-increasing) and ``rejected``
@@ -141,6 +145,8 @@ class Deformer:
         budget = checks.scalar(max_factor_bytes, "max_factor_bytes", ArgumentError, code="bad_max_factor_bytes",
                                positive=True)
         self.solidity = solidity
+        self.max_factor_bytes = budget
+        self.over_budget = False
         self._solver = solver
         self._index = _handle_index(self.handles, mesh.n_vertices)
         V, n = mesh.vertices, mesh.n_vertices
@@ -254,10 +260,15 @@ class Deformer:
         Semi-rigid vertices are calibrated against the refinement's own stiffness, which
         costs one more solve and factorisation here."""
         if self._refiner is None:
+            if self.over_budget:
+                raise DeformError(f"refinement would factor a system as large as the least-squares one, over "
+                                  f"max_factor_bytes ({self.max_factor_bytes / 1e9:.2f} GB): deform with refine=0",
+                                  code="refine_too_large")
             d = self._diameter()
             solid = solidity_field(self.mesh, d) if isinstance(self.solidity, str) else self.solidity
             thickness = np.asarray(solid, dtype=np.float64) * d
-            refiner = Refiner(self.mesh, self._L, self._rigid, thickness, solver=self._solver)
+            refiner = Refiner(self.mesh, self._L, self._rigid, thickness, solver=self._solver,
+                              max_factor_bytes=self.max_factor_bytes)
             free = refiner.free
             semi = np.flatnonzero(self._constraints.weight2[free] > 0)
             if len(semi):
@@ -341,7 +352,9 @@ class Deformer:
         if least[3].bytes <= budget:
             return least
         log.warning("%s: the least-squares factor would take more than %.2f GB (max_factor_bytes %.2f GB): "
-                    "solving the lower-fill Poisson form instead", name, least[3].bytes / 1e9, budget / 1e9)
+                    "solving the lower-fill Poisson form instead, without refinement", name, least[3].bytes / 1e9,
+                    budget / 1e9)
+        self.over_budget = True
         del least  # before the Poisson matrices exist
         poisson = self._analysed("poisson", diagonal)
         if poisson[3].bytes > budget:

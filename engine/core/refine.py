@@ -26,9 +26,10 @@ import numpy as np
 import scipy.sparse as sp
 from numba import njit
 
-from engine.core.linsolve import factorize
+from engine.core.linsolve import Analysis
 from engine.core.quality import cotangent_weights
 from engine.core.rotations import extract_rotation, quat_to_matrix
+from engine.errors import DeformError
 
 #: Mueller steps per local step once warm; a cold start gets ``_COLD_STEPS`` once.
 _STEPS, _COLD_STEPS = 2, 20
@@ -50,9 +51,11 @@ class Refiner:
         Anderson acceleration window; 0 turns acceleration off.
     solver : str, optional
         Factorisation backend (:mod:`engine.core.linsolve`).
+    max_factor_bytes : float, optional
+        Refuse (``refine_too_large``) a factor estimated larger than this many bytes.
     """
 
-    def __init__(self, mesh, L, rigid, thickness, history=5, solver=None):
+    def __init__(self, mesh, L, rigid, thickness, history=5, solver=None, max_factor_bytes=None):
         V, n = mesh.vertices, mesh.n_vertices
         i, j, w = cotangent_weights(V, mesh.faces)
         w = np.maximum(w, 1e-3 * np.abs(w).mean())
@@ -73,10 +76,13 @@ class Refiner:
         self.fixed = np.flatnonzero(rigid)
         self.history = history
         self.soft = np.zeros(n)
-        self._solver = solver
         self._Qfc = Q[self.free][:, self.fixed].tocsr()
         self._Qff = Q[self.free][:, self.free].tocsc()
-        self._factor = factorize(self._Qff, solver)
+        self._analysis = Analysis(self._Qff, solver, limit=max_factor_bytes)
+        if max_factor_bytes is not None and self._analysis.bytes > max_factor_bytes:
+            raise DeformError(f"the refinement's factor would take more than {max_factor_bytes / 1e9:.2f} GB "
+                              "(max_factor_bytes): deform with refine=0", code="refine_too_large")
+        self._factor = self._analysis.factorize(self._Qff)
 
     def solve_free(self, B):
         """``Q_ff^-1 B`` for ``B`` ``(f,)`` or ``(f,k)`` over the free vertices (current factor)."""
@@ -85,7 +91,7 @@ class Refiner:
     def set_soft(self, omega2):
         """Soft constraints ``omega_i^2`` ``(n,)`` (0 on rigid vertices); refactors once."""
         self.soft = np.asarray(omega2, dtype=np.float64)
-        self._factor = factorize(self._Qff + sp.diags(self.soft[self.free]), self._solver)
+        self._factor = self._analysis.factorize((self._Qff + sp.diags(self.soft[self.free])).tocsc())
 
     def local(self, P, quats, rhs, steps=_STEPS):
         """Local step at ``P`` ``(n,3)``: updates ``quats`` ``(n,4)``, writes the global step's

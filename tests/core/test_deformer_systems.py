@@ -11,7 +11,7 @@ from engine.core.frames import to_global, to_local
 from engine.core.handles import Handle
 from engine.core.laplacian import laplacian
 from engine.core.mesh import Mesh
-from engine.errors import ArgumentError
+from engine.errors import ArgumentError, DeformError
 from tests.core.test_deformer import knight_handles, reference_frames, rigid
 from tests.helpers import apply, shared_mesh_path
 
@@ -141,3 +141,17 @@ def test_an_unknown_system_is_a_coded_error(knight):
     with pytest.raises(ArgumentError) as err:
         Deformer(mesh, handles, system="multigrid")
     assert err.value.code == "bad_system"
+
+
+def test_past_the_budget_refinement_is_refused_rather_than_run_out_of_memory(knight):
+    mesh, handles = knight
+    least, poisson = (Deformer(mesh, handles, system=s) for s in systems.SYSTEMS)
+    budget = np.sqrt(least.factor_bytes * poisson.factor_bytes)
+    d = Deformer(mesh, handles, max_factor_bytes=budget)
+    assert d.over_budget and not least.over_budget
+    for deformer in (d, Deformer(mesh, handles, system="poisson", max_factor_bytes=budget)):
+        with pytest.raises(DeformError) as err:   # the refinement's factor has least squares' fill
+            deformer.deform(edit(deformer), refine=2)
+        assert err.value.code == "refine_too_large"
+        assert np.isfinite(deformer.deform(edit(deformer))).all(), "refine=0 still deforms"
+    assert np.isfinite(least.deform(edit(least), refine=2)).all()

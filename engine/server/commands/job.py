@@ -50,7 +50,7 @@ def animate(ctx, args):
     deformer = entry.deformer()
     for transforms in frames:
         deformer.stack(transforms)  # raises the coded transform error now, not inside the job
-    shape = quality(entry.settings, args, job=True)
+    shape = quality(entry.settings, args, job=True, deformer=deformer)
 
     def work(progress, cancelled):
         out = np.empty((len(frames), deformer.mesh.n_vertices, 3))
@@ -84,7 +84,7 @@ def _track_job(ctx, entry, args, fps):
     ctx.limits.check_job(round(duration * fps) + 1, entry.mesh.n_vertices, 4)
     mode = args.str("mode", "pose")
     energy = args.map("energy", None)
-    shape = quality(entry.settings, args, job=True)
+    shape = quality(entry.settings, args, job=True, deformer=entry.deformer())
     run = prepare(entry.deformer(), tracks, duration, fps, mode=mode,
                   library=entry.library().copy() if mode == "pose" else None,
                   energy=None if energy is None else checked_energy(energy), bounds=search_bounds(args),
@@ -106,13 +106,14 @@ def walk(ctx, args):
     given = {k: v for k, v in decode_arrays(args.values).items() if k not in ("mesh", "precision")}
     options = checks.options({**entry.settings.get("walk", {}), **given}, walk_cycle,
                              exclude={"deformer", "ground", "library", "progress", "cancel"})
-    options.update(quality(entry.settings, args, job=True))
+    quality(entry.settings, args, job=True)   # a bad refine or volume is refused before any build
     for foot in ("left_foot", "right_foot"):
         name = Args(options).str(foot)
         if name not in entry.handles:
             raise RiglessError(f"'{foot}': mesh has no handle '{name}'", code="unknown_handle")
     checked_gait(ctx.limits, options, walk_cycle, entry.mesh.n_vertices)
     deformer = entry.deformer()
+    options.update(quality(entry.settings, args, job=True, deformer=deformer))
     if options.get("mode") == "pose" or options.get("hold"):
         options["library"] = entry.library().copy()
 
@@ -219,8 +220,9 @@ def render(ctx, args):
         _, source = _finished_frames(ctx, args.str("job"))
         frames, job_fps = source["vertices"], source.get("fps")
     elif "weights" in args:
-        shape = quality(settings, args, job=True)
-        frames = deformer().deform(library().blend(checked_weights(args.map("weights"))),
+        deformer = deformer()
+        shape = quality(settings, args, job=True, deformer=deformer)
+        frames = deformer.deform(library().blend(checked_weights(args.map("weights"))),
                                    refine=COLD_REFINE if shape["refine"] else 0, volume=shape["volume"])
     else:
         frames = mesh.vertices if last is None else last

@@ -9,7 +9,7 @@ about three solves a frame and reach ARAP-level shapes (``bench/quality.py``).
 
 from engine.core import checks
 from engine.core.deformer import MAX_REFINE
-from engine.errors import ArgumentError
+from engine.errors import ArgumentError, DeformError
 
 #: Refinement iterations of an interactive deform unless told otherwise: the paper's one solve.
 INTERACTIVE_REFINE = 0
@@ -17,8 +17,13 @@ INTERACTIVE_REFINE = 0
 JOB_REFINE = 2
 
 
-def quality(settings, args, job):
-    """``{"refine", "volume"}`` for a request ``args`` (a job or not) on a mesh with ``settings``."""
+def quality(settings, args, job, deformer=None):
+    """``{"refine", "volume"}`` for a request ``args`` (a job or not) on a mesh with ``settings``.
+
+    A ``deformer`` over its factor budget (``Deformer.over_budget``: meshes of millions of
+    vertices) cannot refine: its jobs then default to ``refine`` 0, and a request that asks
+    for refinement is refused with ``refine_too_large`` before any job starts.
+    """
     stored = settings.get("deform", {})
     given = {k: args.values[k] for k in ("refine", "volume") if args.values.get(k) is not None}
     options = {"refine": INTERACTIVE_REFINE if not job else JOB_REFINE, "volume": False, **stored, **given}
@@ -26,4 +31,10 @@ def quality(settings, args, job):
                            maximum=MAX_REFINE)
     if not isinstance(options["volume"], bool):
         raise ArgumentError(f"'volume' must be true or false, got {checks.show(options['volume'])}")
+    if refine and deformer is not None and deformer.over_budget:
+        if "refine" in given:
+            raise DeformError(f"this mesh's deformer is over its factor budget "
+                              f"({deformer.max_factor_bytes / 1e9:.2f} GB) and cannot refine: use refine 0",
+                              code="refine_too_large")
+        refine = 0
     return {"refine": refine, "volume": options["volume"]}
