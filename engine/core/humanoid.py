@@ -6,6 +6,7 @@
    splits the body into parts; each handle is the core of its part, a band along the bone
    that stays clear of both joints, so the Laplacian bends the free zones between handles,
    and every two handles keep :data:`HANDLE_GAP` apart where parts touch (crotch, armpits);
+   their rims are painted semi-rigid (:data:`TAPER`) so bends spread into them;
 4. :func:`engine.core.walkposes.walk_poses` sculpts the example poses a walk needs.
 
 The result is plain handles and poses: a starting point users can repaint, edit or extend.
@@ -14,7 +15,6 @@ The result is plain handles and poses: a starting point users can repaint, edit 
 from dataclasses import dataclass
 
 import numpy as np
-
 from scipy.spatial import cKDTree
 
 from engine.core.bodyframe import detect_frame
@@ -55,7 +55,7 @@ TRUNK_CLEARANCE = 0.06
 HANDLE_GAP = 0.03
 #: Width of each handle's rim, fraction of the height: weights rise from 0 at the free zone
 #: to 1 across it (:func:`tapered`), so the bend spreads into the handle's edge instead of
-#: piling up against a rigid border (walks: biped strain 0.39 -> 0.29, SMPL 0.48 -> 0.36).
+#: piling up against a rigid border (refined walks: biped strain 0.39 -> 0.28, SMPL 0.48 -> 0.38).
 TAPER = 0.03
 #: Handles kept rigid to their rim: the root, and the feet, which plant on the ground.
 UNTAPERED = ("pelvis", "left_foot", "right_foot")
@@ -79,7 +79,8 @@ class HumanoidRig:
         Body part -> vertex ids; the parts partition the vertices.
     handles : list of engine.core.handles.Handle
         ``pelvis``, ``chest``, ``head`` and per side ``{side}_{thigh,shin,foot,upper_arm,
-        forearm,hand}``, centres at their proximal joints; disjoint.
+        forearm,hand}``, centres at their proximal joints; disjoint, :data:`HANDLE_GAP` apart,
+        weights tapered over their rims (:func:`tapered`) except :data:`UNTAPERED`.
     poses : list of dict
         Example poses in the API step format (:func:`engine.core.walkposes.walk_poses`).
     hold : dict of str to float
