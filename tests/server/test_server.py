@@ -239,11 +239,12 @@ def test_richer_selection_rules_and_rigidity_painting_over_the_protocol(client, 
 
 
 def test_slow_requests_run_off_the_request_loop_and_ping_never_waits(engine):
-    """A 300k-vertex upload and its first deform (the deformer build) run while another client pings."""
+    """A 160k-vertex upload and its first deform (the deformer build, about 4 s) run while
+    another client pings."""
     import threading
     import time
 
-    V, F = grid(550)
+    V, F = grid(400)
     done, latencies = threading.Event(), []
 
     def slow():
