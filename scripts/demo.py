@@ -16,11 +16,11 @@ from pathlib import Path
 import numpy as np
 
 from engine import Deformer, Handle, Transform, export, walk
+from engine.core.animation import OFFLINE_REFINE
 from engine.core.files import Workspace
 from engine.core.scenefile import read_scene
 from engine.core.shapes import tube
 from engine.render import render_job
-from engine.server.commands.quality import JOB_REFINE
 
 SCENES = Path(__file__).resolve().parents[1] / "scenes"
 
@@ -71,7 +71,7 @@ def main(out_dir="out"):
     precompute = time.perf_counter() - start
     start = time.perf_counter()
     # refined like the engine's walk jobs (two warm local/global iterations a frame)
-    anim = walk(deformer, **settings, library=c.library(), refine=JOB_REFINE, progress=_Bar("walk"))
+    anim = walk(deformer, **settings, library=c.library(), refine=OFFLINE_REFINE, progress=_Bar("walk"))
     walking = time.perf_counter() - start
     usd = export(out / "demo_walk.usda", c.mesh.faces, anim.vertices, anim.fps)[0]
     pc2 = export(out / "demo_walk.pc2", c.mesh.faces, anim.vertices, anim.fps)[0]
@@ -89,7 +89,7 @@ def main(out_dir="out"):
                      f"({settings.get('mode', 'direct')} mode: the feet drag the legs through the example poses)"),
             ("knees", f"{anim.knee_flexion:.0f} degrees of knee flexion at mid-swing"),
             ("quality", f"max edge strain {anim.max_strain:.2f}{' (STRAINED)' if anim.strained else ''}, "
-                        f"{anim.max_folded_faces} folded faces, refine {JOB_REFINE} a frame"),
+                        f"{anim.max_folded_faces} folded faces, refine {OFFLINE_REFINE} a frame"),
             ("frames", f"{anim.frames} at {anim.fps:g} fps ({anim.frames / anim.fps:.1f} s of animation)"),
             ("precompute", f"{precompute * 1e3:.0f} ms ({deformer.backend})"),
             ("solve speed", f"{anim.frames / walking:.0f} frames/s"),

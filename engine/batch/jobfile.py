@@ -15,6 +15,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from engine.core import checks
+from engine.core.animation import OFFLINE_REFINE
 from engine.core.export import START_FRAME
 from engine.core.files import Workspace
 from engine.core.gait import walk
@@ -148,7 +149,7 @@ def plan(job, out=None, run=""):
             if key in seen:
                 continue
             seen.add(key)
-            walk = {**job.walk, **scene["walk"], **variation}
+            walk = {"refine": OFFLINE_REFINE, **job.walk, **scene["walk"], **variation}
             tasks.append(Task(scene=scene, variation=variation, key=key, walk=walk, outputs=tuple(job.outputs),
                               render=job.render, directory=str(root / _safe(scene["name"]) / key), run=run,
                               start_frame=job.start_frame, anchor=str(anchor)))

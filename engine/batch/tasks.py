@@ -62,7 +62,9 @@ def run_task(task):
             outputs.append(str(publish(staged, directory / staged.name)))
     seconds["total"] = time.perf_counter() - start
     record = {**base_record(task), "status": "done", "outputs": outputs, "frames": int(anim.frames),
-              "fps": float(anim.fps), **anim.facts(), "seconds": seconds,
+              "fps": float(anim.fps), **anim.facts(),
+              "quality": {"refine": task.walk.get("refine", 0), "volume": task.walk.get("volume", False)},
+              "seconds": seconds,
               "worker": f"{socket.gethostname()}:{os.getpid()}", "error": None}
     place.write_json(directory / RESULT, record)
     return record

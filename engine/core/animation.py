@@ -31,6 +31,9 @@ from engine.core.posespace import DEFAULT_BOUNDS, DEFAULT_ENERGY, Constraint, Dr
 MODES = ("pose", "direct")
 #: Refinement iterations of an animation's first (cold) frame when it refines at all.
 COLD_REFINE = 30
+#: Refinement iterations a frame for offline work (engine jobs, batches) unless told
+#: otherwise: warm-started, ARAP-level shapes at about three solves a frame (bench/quality.py).
+OFFLINE_REFINE = 2
 #: Frames per second of every animation, walk and export unless told otherwise.
 DEFAULT_FPS = 24.0
 #: Per-frame energy in pose mode: term (2) as for dragging, plus term (4) for continuity.

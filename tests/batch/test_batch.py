@@ -19,8 +19,9 @@ from engine.errors import RiglessError
 from tests.helpers import REPO as _REPO, local_context
 
 REPO = str(_REPO)
-#: Few steps at a low frame rate keep every task well under a second once a worker is warm.
-SMALL = {"steps": 2, "fps": 8}
+#: Few steps at a low frame rate and the paper's single solve a frame keep every task well
+#: under a second once a worker is warm (the refined default is the eight-variation test's).
+SMALL = {"steps": 2, "fps": 8, "refine": 0}
 
 
 @pytest.fixture(scope="module")
@@ -29,8 +30,8 @@ def dask():
         yield client
 
 
-def write_job(directory, variations, outputs=("usda", "pc2"), scenes=None, name="job.json", **extra):
-    job = {"rigless_batch": 1, "out": "out", "outputs": list(outputs), "walk": SMALL,
+def write_job(directory, variations, outputs=("usda", "pc2"), scenes=None, name="job.json", walk=SMALL, **extra):
+    job = {"rigless_batch": 1, "out": "out", "outputs": list(outputs), "walk": walk,
            "variations": variations, "scenes": scenes or [{"scene": "builtin:biped"}], **extra}
     path = directory / name
     path.write_text(json.dumps(job))
@@ -57,7 +58,7 @@ GRID = {"step_length": [0.3, 0.4], "slope_deg": [0, 10], "cadence": [1.6, 2.2]}
 
 
 def test_eight_variations_on_two_workers_complete_with_readable_outputs(tmp_path, dask):
-    report = batch.run_batch(batch.load_job(write_job(tmp_path, GRID)), client=dask)
+    report = batch.run_batch(batch.load_job(write_job(tmp_path, GRID, walk={"steps": 2, "fps": 8})), client=dask)
 
     assert report.counts == {"done": 8, "failed": 0, "skipped": 0}
     walks = set()
@@ -68,6 +69,7 @@ def test_eight_variations_on_two_workers_complete_with_readable_outputs(tmp_path
         assert points.shape == cache.shape and len(points) == r["frames"] > 1
         np.testing.assert_array_equal(points, cache)
         assert r["max_foot_slide"] < 1e-3
+        assert r["quality"] == {"refine": 2, "volume": False}, "batches refine like engine jobs by default"
         middle = points[len(points) // 2].mean(axis=0)
         walks.add((len(points), *np.round(middle, 4), *np.round(points[-1].mean(axis=0), 4)))
     assert len(walks) == 8, "every variation walks differently"
@@ -214,7 +216,7 @@ def test_batch_command_runs_as_an_engine_job_with_progress_events(tmp_path, dask
 
 
 def test_cancelling_the_batch_job_cancels_its_unfinished_tasks(tmp_path, dask):
-    spec = {"rigless_batch": 1, "outputs": ["pc2"], "walk": {"steps": 16, "fps": 60},
+    spec = {"rigless_batch": 1, "outputs": ["pc2"], "walk": {"steps": 16, "fps": 60, "refine": 0},
             "variations": {"step_length": [0.2, 0.25, 0.3, 0.35, 0.4, 0.45]}, "scenes": [{"scene": "builtin:biped"}]}
     (tmp_path / "long.json").write_text(json.dumps(spec))
     states, first, finished = [], threading.Event(), threading.Event()
@@ -236,7 +238,7 @@ def test_cancelling_the_batch_job_cancels_its_unfinished_tasks(tmp_path, dask):
 
 def test_cli_runs_a_batch_on_a_scheduler_and_exits_nonzero_on_failures(tmp_path, dask):
     (tmp_path / "job.toml").write_text(
-        'rigless_batch = 1\nout = "out"\noutputs = ["pc2"]\n[walk]\nsteps = 1\nfps = 8\n'
+        'rigless_batch = 1\nout = "out"\noutputs = ["pc2"]\n[walk]\nsteps = 1\nfps = 8\nrefine = 0\n'
         '[variations]\nslope_deg = [0, 80]\n[[scenes]]\nscene = "builtin:biped"\n')
     cli = subprocess.run([sys.executable, "-m", "clients.cli", "batch", str(tmp_path / "job.toml"),
                           "--scheduler", dask.scheduler.address], cwd=REPO, capture_output=True,

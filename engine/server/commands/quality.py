@@ -8,13 +8,14 @@ about three solves a frame and reach ARAP-level shapes (``bench/quality.py``).
 """
 
 from engine.core import checks
+from engine.core.animation import OFFLINE_REFINE
 from engine.core.deformer import MAX_REFINE
 from engine.errors import ArgumentError, DeformError
 
 #: Refinement iterations of an interactive deform unless told otherwise: the paper's one solve.
 INTERACTIVE_REFINE = 0
 #: Warm-started refinement iterations per frame of a job unless told otherwise.
-JOB_REFINE = 2
+JOB_REFINE = OFFLINE_REFINE
 
 
 def quality(settings, args, job, deformer=None):
