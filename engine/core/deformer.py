@@ -19,8 +19,9 @@ Beyond the paper (issue 19), ``deform(transforms, refine=k, volume=...)``:
 - ``refine=k`` runs up to ``k`` local/global iterations of :mod:`engine.core.refine` (rotation-fitted
   detail plus ARAP spokes, bending stiffness set by ``solidity``) on a second factorisation
   computed once, on first use or by :meth:`Deformer.prepare_refinement`. ``warm=True`` starts
-  from the previous refined call, extrapolated from the last two, which is what animations
-  want: one or two iterations per frame then track the converged pose.
+  from the previous refined call, extrapolated from the last two (corrected by the change in
+  the handles' motion), which is what animations want: one or two iterations per frame then
+  track the converged pose.
 - ``volume=True`` restores the enclosed volume of a closed mesh (:mod:`engine.core.volume`).
 - ``rigidity="calibrated"`` (the default) makes a painted weight ``w`` mean that fraction of
   rigidity at any resolution (:mod:`engine.core.rigidity`); ``"paint"`` is the paper's raw
@@ -240,7 +241,7 @@ class Deformer:
             stats = {"refine": refine, "warm": False, "iterations": 0}
             history = warm if isinstance(warm, WarmStart) else self._warm
             if warm is False:
-                history.frames = []  # a cold refined call starts the deformer's own history
+                history.frames, history.smooth = [], []  # a cold refined call starts the deformer's own history
             if refine > 0:
                 P, stats = self._refined(stacked, refine, history)
             else:
@@ -316,18 +317,23 @@ class Deformer:
     def _refined(self, stacked, iterations, history):
         refiner = self.prepare_refinement()
         targets = self._targets @ stacked + self._pinned[:, None] * self.mesh.vertices
+        smooth = self._basis @ stacked   # the pinned part is left out: it cancels in differences
         warm = bool(history.frames)
         if warm:
             P, quats = (np.array(x) for x in history.frames[-1])
             if len(history.frames) == 2:
                 (P0, q0), (P1, q1) = history.frames
-                P += P1 - P0
+                s0, s1 = history.smooth
+                # the last step again, corrected by how the handles' own motion changed since
+                # (the smoothed mesh's second difference): feet planting or lifting turn at once
+                P += (P1 - P0) + (smooth - s1) - (s1 - s0)
                 extrapolate(q0, q1, quats)
         else:
             quats = self._blend.quaternions(stacked)
             P = self._solve(stacked, "blend")
         stats = refiner.run(P, quats, targets, iterations, cold=not warm)
         history.frames = history.frames[-1:] + [(P, quats)]
+        history.smooth = history.smooth[-1:] + [smooth]
         return P, {"refine": iterations, "warm": warm, **stats}
 
     def _volume_keeper(self):
@@ -390,11 +396,14 @@ class Deformer:
 
 
 class WarmStart:
-    """The last two refined results ``(positions (n,3), quaternions (n,4))`` of one animation,
-    where its next :meth:`Deformer.deform` with ``warm`` starts (extrapolated)."""
+    """The last two refined results ``(positions (n,3), quaternions (n,4))`` of one animation
+    and their smoothed meshes (``(n,3)``, without the pinned part), where its next
+    :meth:`Deformer.deform` with ``warm`` starts: extrapolated, with the change in the
+    smoothed mesh's step as a correction."""
 
     def __init__(self):
         self.frames = []
+        self.smooth = []
 
 
 @lru_cache(maxsize=1)

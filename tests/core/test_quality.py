@@ -9,11 +9,12 @@ import pytest
 
 from bench.quality_scenes import bend, fraction, scene, tube_mesh, tube_scene
 from engine.core import quality
-from engine.core.deformer import Deformer
+from engine.core.deformer import Deformer, WarmStart
 from engine.errors import ArgumentError
 from engine.core.handles import Handle
 from engine.core.mesh import Mesh
 from engine.core.rotations import extract_rotation, extrapolate, matrix_to_quat, quat_to_matrix
+from engine.core.shapes import tube
 from engine.core.transforms import Transform
 from tests.helpers import shared_mesh_path
 
@@ -219,3 +220,20 @@ def test_bad_options_are_coded_errors(small_tube):
     with pytest.raises(ArgumentError) as err:
         Deformer(small_tube, [Handle("a", [0])], carrier="frames")
     assert err.value.code == "bad_carrier"
+
+
+def test_a_warm_start_does_not_overshoot_when_the_motion_stops():
+    """A handle moving for 8 frames, then still: extrapolating the last step alone carried
+    the first still frame on by a whole step (11 mm RMS from the converged shape against 3 mm
+    while moving); the handles' own change corrects that."""
+    mesh = tube(radius=0.1, height=1.0)
+    z = mesh.vertices[:, 2]
+    d = Deformer(mesh, [Handle("base", np.flatnonzero(z < -0.4)), Handle("top", np.flatnonzero(z > 0.4))])
+    warm, errors = WarmStart(), []
+    for f in range(14):
+        T = np.eye(4)
+        T[0, 3] = 0.04 * min(f, 8)
+        P = d.deform({"top": T}, refine=1, warm=warm)
+        converged = d.deform({"top": T}, refine=60, warm=False)
+        errors.append(np.sqrt(((P - converged) ** 2).sum(axis=1).mean()))
+    assert max(errors[9:]) <= 1.5 * errors[8], [round(e * 1e3, 2) for e in errors]
