@@ -387,7 +387,7 @@ def test_baked_walk_plays_back_in_blender_and_shows_its_quality_figures(session,
     assert (start, rate) == (1.0, 1.0)
     held = figures.walk_figures(result)
     assert {"max_foot_slide", "max_strain"} <= set(held) and walk["figures"] == pytest.approx(held)
-    assert result["quality"] == {"refine": 0, "volume": False}  # the bridge's bake quality setting, sent
+    assert result["quality"] == {"refine": 2, "volume": False}  # the bridge's default bake quality, sent
     assert walk["status"].endswith(f"({figures.describe(held)})")
 
 

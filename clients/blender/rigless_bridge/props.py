@@ -59,10 +59,10 @@ class RiglessSettings(bpy.types.PropertyGroup):
     up: FloatVectorProperty(name="Up", default=(0.0, 0.0, 1.0), size=3, description="Up axis, world space")
     direction: FloatVectorProperty(name="Direction", default=(0.0, -1.0, 0.0), size=3,
                                    description="Walking direction, world space")
-    bake_refine: IntProperty(name="Bake quality", default=0, min=0, max=30,
-                             description="Refinement iterations per baked frame: 0 (default) is the paper's one "
-                                         "solve, as live editing shows; 2 reaches ARAP-level shapes at about three "
-                                         "solves a frame (the engine's own default for jobs)")
+    bake_refine: IntProperty(name="Bake quality", default=2, min=0, max=30,
+                             description="Refinement iterations per baked frame: 2 (default, the engine's own "
+                                         "for jobs) reaches ARAP-level shapes at about three solves a frame; 0 is "
+                                         "the paper's one solve, as live editing shows")
     bake_volume: BoolProperty(name="Keep volume", default=False,
                               description="Keep each baked frame's enclosed volume (closed meshes)")
     bake_to: EnumProperty(name="Bake to", items=[

@@ -415,6 +415,7 @@ def main():
             hips.location = tuple(rest + key_move * (f - 1) / (frames - 1))
             hips.keyframe_insert("location", frame=f)
         scene.rigless.bake_to = "SHAPE_KEYS"
+        scene.rigless.bake_refine = 0  # the paper's solve: frames compare with interactive deforms
         runner = bake("bake_timeline", in_edit_mode=True, source="HANDLES")
         log["handles_bake"] = {"job": runner.job, "key_move": key_move.tolist(), "frames": frames,
                                "keys": [k.name for k in walker().data.shape_keys.key_blocks],
