@@ -37,4 +37,5 @@ if dpkg-query -W -f='${Status}' libsuitesparse-dev 2>/dev/null | grep -q "instal
     extras="test,cholmod"
 fi
 .venv/bin/python -m pip install -q -e ".[$extras]"
-echo "setup: .venv ready (extras: $extras)"
+echo "setup: .venv ready (extras: $extras); compiling the numba kernels once"
+.venv/bin/python scripts/warm.py
