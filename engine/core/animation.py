@@ -25,8 +25,8 @@ from engine.core import checks
 from engine.core.deformer import MAX_REFINE, WarmStart
 from engine.core.paths import Path
 from engine.core.poses import PoseLibrary
-from engine.errors import ArgumentError, Cancelled
 from engine.core.posespace import DEFAULT_BOUNDS, DEFAULT_ENERGY, Constraint, DragSearch
+from engine.errors import ArgumentError, Cancelled
 
 MODES = ("pose", "direct")
 #: Refinement iterations of an animation's first (cold) frame when it refines at all.
@@ -243,8 +243,8 @@ class Driver:
                 weights_log.append(weights)
             # a cycle refines every frame to convergence, cold, so its last frame leads back to
             # its first exactly; a clip warm-starts each frame from the two before it
-            refine = (COLD_REFINE if f == 0 or periodic else self.refine) if self.refine else 0
-            P = self.deformer.deform(transforms, refine=refine, volume=self.volume, warm=False if periodic else warm)
+            P = self.deformer.deform(transforms, refine=frame_refine(f, self.refine, cold=periodic), volume=self.volume,
+                                     warm=False if periodic else warm)
             frames[f] = P
             points[f] = P[self.vertices]
             if progress is not None:
@@ -291,6 +291,14 @@ def _without(library, hold):
         raise ArgumentError("every example pose is held; the walk needs poses to search",
                             code="pose_library_empty")
     return PoseLibrary.from_dict({"poses": kept}, library.centers)
+
+
+def frame_refine(frame, refine, cold=False):
+    """Refinement iterations of frame ``frame`` of a clip refined ``refine`` a frame: the first
+    frame (every frame with ``cold``) starts cold and gets :data:`COLD_REFINE`; 0 stays 0."""
+    if not refine:
+        return 0
+    return COLD_REFINE if frame == 0 or cold else refine
 
 
 def frame_times(duration, fps):

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from engine.core import checks
-from engine.core.animation import COLD_REFINE, DEFAULT_FPS, Track, prepare
+from engine.core.animation import DEFAULT_FPS, Track, frame_refine, prepare
 from engine.core.deformer import Deformer, WarmStart
 from engine.core.export import export
 from engine.core.files import staging
@@ -58,8 +58,8 @@ def animate(ctx, args):
         for k, transforms in enumerate(frames):
             if cancelled():
                 raise Cancelled(f"cancelled at frame {k} of {len(frames)}")
-            refine = (COLD_REFINE if k == 0 else shape["refine"]) if shape["refine"] else 0
-            out[k] = deformer.deform(transforms, refine=refine, volume=shape["volume"], warm=warm)
+            out[k] = deformer.deform(transforms, refine=frame_refine(k, shape["refine"]), volume=shape["volume"],
+                                     warm=warm)
             progress((k + 1) / len(frames), frame=k, message=f"frame {k + 1}/{len(frames)}")
         return {"frames": len(frames), "fps": fps, "vertices": out, "quality": shape}
 
@@ -84,8 +84,9 @@ def _track_job(ctx, entry, args, fps):
     ctx.limits.check_job(round(duration * fps) + 1, entry.mesh.n_vertices, 4)
     mode = args.str("mode", "pose")
     energy = args.map("energy", None)
-    shape = quality(entry.settings, args, job=True, deformer=entry.deformer())
-    run = prepare(entry.deformer(), tracks, duration, fps, mode=mode,
+    deformer = entry.deformer()
+    shape = quality(entry.settings, args, job=True, deformer=deformer)
+    run = prepare(deformer, tracks, duration, fps, mode=mode,
                   library=entry.library().copy() if mode == "pose" else None,
                   energy=None if energy is None else checked_energy(energy), bounds=search_bounds(args),
                   **shape)
@@ -106,7 +107,6 @@ def walk(ctx, args):
     given = {k: v for k, v in decode_arrays(args.values).items() if k not in ("mesh", "precision")}
     options = checks.options({**entry.settings.get("walk", {}), **given}, walk_cycle,
                              exclude={"deformer", "ground", "library", "progress", "cancel"})
-    quality(entry.settings, args, job=True)   # a bad refine or volume is refused before any build
     for foot in ("left_foot", "right_foot"):
         name = Args(options).str(foot)
         if name not in entry.handles:
@@ -223,7 +223,7 @@ def render(ctx, args):
         deformer = deformer()
         shape = quality(settings, args, job=True, deformer=deformer)
         frames = deformer.deform(library().blend(checked_weights(args.map("weights"))),
-                                   refine=COLD_REFINE if shape["refine"] else 0, volume=shape["volume"])
+                                   refine=frame_refine(0, shape["refine"]), volume=shape["volume"])
     else:
         frames = mesh.vertices if last is None else last
     outputs = args.map("outputs")
