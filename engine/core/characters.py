@@ -25,6 +25,7 @@ import numpy as np
 from engine.errors import MeshError, PoseError
 from engine.core.handles import Handle
 from engine.core.mesh import Mesh
+from engine.core.quality import signed_volume
 from engine.core.transforms import Transform
 
 #: Grid spacing of the signed-distance volume, metres; sets the vertex count (about 5.5k).
@@ -166,18 +167,13 @@ def _cleaned(V, F):
     return np.asarray(mesh.vertices).copy(), np.asarray(mesh.triangles).astype(np.int64)
 
 
-def _signed_volume(V, F):
-    a, b, c = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
-    return float(np.einsum("ij,ij->i", a, np.cross(b, c)).sum() / 6.0)
-
-
 @cache
 def _geometry():
     """The expensive, deterministic part: ``(V, F, part label per vertex, part names, joints)``."""
     left = _joints()
     primitives = _primitives(left)
     V, F = _cleaned(*_surface(primitives))
-    if _signed_volume(V, F) < 0:
+    if signed_volume(V, F) < 0:
         F = F[:, ::-1].copy()
     lift = np.array([0.0, V[:, 1].min(), 0.0])
     V = V - lift

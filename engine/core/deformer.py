@@ -278,6 +278,7 @@ class Deformer:
                                                 self._constraints.paint[free[semi]])
                 refiner.set_soft(omega2)
             self._targets = self._constraints.targets()
+            self._pinned_targets = self._pinned[:, None] * self.mesh.vertices
             self._refiner = refiner
         return self._refiner
 
@@ -303,9 +304,10 @@ class Deformer:
             stacked[4 * k:4 * k + 4] = checked_matrix(M, name)[:3, :].T
         return stacked
 
-    def _solve(self, stacked, carrier):
-        """The paper's solve (eq. 3) with rotations from ``carrier``."""
-        smooth = self._basis @ stacked + self._pinned_part
+    def _solve(self, stacked, carrier, moved=None):
+        """The paper's solve (eq. 3) with rotations from ``carrier``; ``moved`` is ``basis @
+        stacked`` when the caller has it already."""
+        smooth = (self._basis @ stacked if moved is None else moved) + self._pinned_part
         if not self.rotation_invariant:
             return smooth + self._fixed_detail
         if carrier == "blend":
@@ -316,7 +318,7 @@ class Deformer:
 
     def _refined(self, stacked, iterations, history):
         refiner = self.prepare_refinement()
-        targets = self._targets @ stacked + self._pinned[:, None] * self.mesh.vertices
+        targets = self._targets @ stacked + self._pinned_targets
         smooth = self._basis @ stacked   # the pinned part is left out: it cancels in differences
         warm = bool(history.frames)
         if warm:
@@ -330,7 +332,7 @@ class Deformer:
                 extrapolate(q0, q1, quats)
         else:
             quats = self._blend.quaternions(stacked)
-            P = self._solve(stacked, "blend")
+            P = self._solve(stacked, "blend", smooth)
         stats = refiner.run(P, quats, targets, iterations, cold=not warm)
         history.frames = history.frames[-1:] + [(P, quats)]
         history.smooth = history.smooth[-1:] + [smooth]

@@ -217,12 +217,12 @@ def tapered(V, ids, width):
 
 
 def _near_other(P, label, gap):
-    """``(k,)`` bool: which points of ``P (k,3)`` lie within ``gap`` of a point with another label."""
-    tree = cKDTree(P)
-    pairs = tree.query_pairs(gap, output_type="ndarray")
-    cross = pairs[label[pairs[:, 0]] != label[pairs[:, 1]]]
+    """``(k,)`` bool: which points of ``P (k,3)`` lie within ``gap`` of a point with another label
+    (one tree per label's complement, so memory stays linear in the points)."""
     clash = np.zeros(len(P), dtype=bool)
-    clash[cross.ravel()] = True
+    for k in np.unique(label):
+        mine = label == k
+        clash[mine] = cKDTree(P[~mine]).query_ball_point(P[mine], gap, return_length=True) > 0
     return clash
 
 

@@ -137,7 +137,7 @@ class Refiner:
             if step == iterations - 1:        # a plain global step never raises E: no check
                 P[free] = g
                 break
-            xs.append(P[free].copy())
+            xs.append(P[free])   # a gather: already a copy
             gs.append(g)
             del xs[:-self.history - 1], gs[:-self.history - 1]
             accelerated = len(xs) > 1

@@ -461,12 +461,6 @@ def _where(mask):
     return np.flatnonzero(mask).astype(np.int64)
 
 
-def _mask(mesh, ids):
-    m = np.zeros(mesh.n_vertices, dtype=bool)
-    m[as_ids(mesh, ids)] = True
-    return m
-
-
 def _vertex(mesh, v):
     if isinstance(v, bool) or not isinstance(v, (int, np.integer)):
         raise SelectionError(f"a vertex id must be an integer, got {v!r}", code="selection_bad_vertex")

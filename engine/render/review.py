@@ -473,10 +473,12 @@ class _Outputs:
         from PIL import Image
 
         try:
-            if i == 0 and "png" in self.paths:
-                self.workspace.write(self.paths["png"], _png(image))
-            if "png_sequence" in self.paths:
-                self.workspace.write(self.paths["png_sequence"] / f"frame_{i:04d}.png", _png(image))
+            still, sequence = i == 0 and "png" in self.paths, "png_sequence" in self.paths
+            data = _png(image) if still or sequence else None   # encoded once for both outputs
+            if still:
+                self.workspace.write(self.paths["png"], data)
+            if sequence:
+                self.workspace.write(self.paths["png_sequence"] / f"frame_{i:04d}.png", data)
             if self.video is not None:
                 self.video.append_data(image)
         except OSError as exc:

@@ -131,6 +131,8 @@ class Gateway:
             request_id, cmd, args = decode_request(frame)
         except RiglessError:
             return None  # the engine sends the coded error
+        if cmd not in INLINE:
+            return None
         job = args.get("job")
         if cmd == "ping" and self.ping is not None:
             return encode_reply(request_id, self.ping)

@@ -109,9 +109,10 @@ def generate_keys(directory):
     place = Workspace(directory)
     written = {}
     with staging() as folder:
+        public = {}
         for who in ("server", "client"):
-            public, secret = zmq.auth.create_certificates(folder, who)
-            written[f"{who}_public"] = place.publish(public, Path(public).name)
+            public[who], secret = zmq.auth.create_certificates(folder, who)
+            written[f"{who}_public"] = place.publish(public[who], Path(public[who]).name)
             written[f"{who}_secret"] = place.publish(secret, Path(secret).name, mode=0o600)
-        place.publish(public, "clients/client.key")
+        place.publish(public["client"], "clients/client.key")
     return {**{k: str(v) for k, v in written.items()}, "clients_dir": os.fspath(place.root / "clients")}

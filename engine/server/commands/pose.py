@@ -89,12 +89,13 @@ def drag(ctx, args):
     order = args.names("order", None)
     bounds = search_bounds(args)
     budget = args.number("budget_ms", SETTLE_BUDGET_MS, positive=True, maximum=MAX_BUDGET_MS)
+    shape = quality(entry.settings, args, job=False)   # checked before the search changes any weight
     if entry.search is None or entry.search[0] is not lib:
         entry.search = (lib, DragSearch(lib, entry.mesh.vertices, entry.handles))
     result = entry.search[1].solve(constraints, energy=energy, mode=mode, start=entry.weights, order=order,
                                    extra_terms=extra_terms, bounds=bounds, budget_ms=budget)
     entry.weights = dict(result.weights)
-    entry.last = entry.deformer().deform(lib.blend(entry.weights, order=result.order), **quality(entry.settings, args, job=False))
+    entry.last = entry.deformer().deform(lib.blend(entry.weights, order=result.order), **shape)
     return {"weights": entry.weights, "order": result.order, "moved": result.moved, "error": float(result.error),
             "reached": bool(result.reached), "passes": result.passes, "seconds": result.seconds,
             "vertices": entry.last}
