@@ -21,17 +21,19 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-SIDES = {"43k": 208, "300k": 548, "1M": 1000, "2M": 1414}
+sys.path.insert(0, str(ROOT))
+
+from tests.helpers import GRID_SIDES as SIDES, grid  # noqa: E402
+
+
 def measure(side, system):
     """One build on a ``side`` x ``side`` grid; a JSON-able dict of phase peaks (bytes)."""
     import numpy as np
     import psutil
 
-    sys.path.insert(0, str(ROOT))
     from engine.core import deformer as module
     from engine.core.handles import Handle
     from engine.core.mesh import Mesh
-    from tests.helpers import grid
 
     process, samples, marks = psutil.Process(), [], []
     done = threading.Event()

@@ -22,10 +22,9 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path[:0] = [str(ROOT)]
 
 from clients.python.client import Client  # noqa: E402
-from tests.helpers import EngineProcess, grid  # noqa: E402
+from tests.helpers import GRID_SIDES as SIDES, EngineProcess, grid  # noqa: E402
 
 #: Grid side for each size label (side * side vertices).
-SIDES = {"43k": 208, "300k": 548, "1M": 1000, "2M": 1414}
 
 
 def pinger(endpoint, events, stop, out):

@@ -72,6 +72,10 @@ class EngineProcess:
 
 
 
+#: Grid sides of the benchmarks' large meshes, by label (``grid(side)`` has ``side**2`` vertices).
+GRID_SIDES = {"43k": 208, "300k": 548, "1M": 1000, "2M": 1414}
+
+
 def grid(n=8, size=1.0):
     """An ``n`` x ``n`` vertex grid in the z=0 plane: ``(V (n*n,3), F (2(n-1)^2,3))``."""
     x, y = np.meshgrid(np.linspace(0, size, n), np.linspace(0, size, n))

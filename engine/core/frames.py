@@ -35,7 +35,7 @@ class FrameBuilder:
 
     def normals(self, P):
         """Unit area-weighted vertex normals ``(n,3)`` of positions ``P`` ``(n,3)``."""
-        return _normals(np.ascontiguousarray(P, dtype=np.float64), self.faces, self.n)
+        return vertex_normals(P, self.faces, self.n)
 
     def frames(self, P):
         """Frames of positions ``P`` ``(n,3)`` as three ``(n,3)`` arrays ``(t, b, n)``."""
@@ -48,6 +48,13 @@ class FrameBuilder:
         out = np.empty((self.n, 3))
         _rotate(local, np.ascontiguousarray(P, dtype=np.float64), self.faces, self.neighbour, out)
         return out
+
+
+def vertex_normals(P, F, n):
+    """Unit area-weighted vertex normals ``(n,3)`` of positions ``P`` ``(n,3)`` on triangles
+    ``F`` ``(m,3)``, in one compiled pass."""
+    return _normals(np.ascontiguousarray(P, dtype=np.float64), np.ascontiguousarray(F, dtype=np.int64), n)
+
 
 def to_local(delta, frames):
     """Coordinates ``(n,3)`` of vectors ``delta`` ``(n,3)`` in ``frames`` ``(t, b, n)``."""

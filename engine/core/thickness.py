@@ -15,7 +15,7 @@ and the ARAP-energy measure reward there.
 import numpy as np
 import scipy.sparse as sp
 
-from engine.core.frames import FrameBuilder
+from engine.core.frames import vertex_normals
 from engine.core.raycast import first_hits
 
 #: Diffusion radius as a fraction of the median inner diameter.
@@ -27,7 +27,7 @@ _MAX_PASSES = 400
 def inner_diameter(mesh):
     """Inner diameter at every vertex, ``(n,)`` float, mesh units (see the module docstring)."""
     V, F = mesh.vertices, mesh.faces
-    N = FrameBuilder(F, mesh.n_vertices, V).normals(V)
+    N = vertex_normals(V, F, mesh.n_vertices)
     hit = first_hits(V, F, V - 1e-6 * mesh.bbox_diagonal * N, -N)
     ok = np.isfinite(hit) & (hit > 0)
     d = np.where(ok, hit, np.median(hit[ok]) if ok.any() else mesh.bbox_diagonal)

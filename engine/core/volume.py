@@ -15,7 +15,7 @@ import numpy as np
 from numba import njit
 
 from engine.errors import ArgumentError
-from engine.core.frames import FrameBuilder
+from engine.core.frames import vertex_normals
 from engine.core.quality import signed_volume
 from engine.core.thickness import Diffusion
 
@@ -51,10 +51,10 @@ class VolumeKeeper:
             raise ArgumentError(f"volume=True needs a closed mesh; this one has "
                                 f"{mesh.report.boundary_edges} boundary edges", code="volume_open_mesh")
         self.faces = np.ascontiguousarray(mesh.faces, dtype=np.int64)
+        self.n_vertices = mesh.n_vertices
         self.rest_volume = signed_volume(mesh.vertices, mesh.faces)
         self.rest_area = _vertex_areas(mesh.vertices, self.faces, mesh.n_vertices)
         self.mobility = np.asarray(mobility, dtype=np.float64)
-        self._normals = FrameBuilder(mesh.faces, mesh.n_vertices, mesh.vertices)
         self._spread = Diffusion(mesh, radius, _PASSES)
 
     def correct(self, P):
@@ -70,7 +70,7 @@ class VolumeKeeper:
         area = _vertex_areas(P, self.faces, len(P))
         change = self._spread(np.maximum(sign * (1.0 - area / self.rest_area), 0.0))
         floor = _FLOOR * max(change.mean(), 1e-3)
-        normals = self._normals.normals(P)
+        normals = vertex_normals(P, self.faces, self.n_vertices)
         for share in _SHARES:
             D = (self.mobility * (floor + share * change))[:, None] * normals
             s = _cubic_root(_coefficients(P, D, self.faces), self.rest_volume - volume)

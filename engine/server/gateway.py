@@ -46,6 +46,16 @@ INLINE = ("ping", "job.status", "job.list", "job.cancel")
 REQUEST, REPLY, EVENT, META, CANCEL, READY, FAILED, STOP = (b"R", b"P", b"E", b"M", b"C", b"O", b"F", b"S")
 
 
+def link_socket(context, kind):
+    """A socket of the engine-gateway link: unbounded queues (the engine bounds messages
+    itself), two seconds to flush on close."""
+    socket = context.socket(kind)
+    socket.setsockopt(zmq.LINGER, 2000)
+    socket.setsockopt(zmq.SNDHWM, 0)
+    socket.setsockopt(zmq.RCVHWM, 0)
+    return socket
+
+
 class Gateway:
     """The gateway's sockets and tables (see the module docstring).
 
@@ -80,10 +90,7 @@ class Gateway:
         self.to_engine.send(READY)
 
     def _link(self, kind, address):
-        socket = self.context.socket(kind)
-        socket.setsockopt(zmq.LINGER, 2000)
-        socket.setsockopt(zmq.SNDHWM, 0)
-        socket.setsockopt(zmq.RCVHWM, 0)
+        socket = link_socket(self.context, kind)
         socket.connect(address)
         return socket
 

@@ -32,7 +32,7 @@ from engine.pluginhost.registry import Registry
 from engine.pluginhost.views import frozen_map
 from engine.server.commands import builtin_commands
 from engine.server.context import Context, Limits
-from engine.server.gateway import CANCEL, FAILED, READY, REQUEST
+from engine.server.gateway import CANCEL, FAILED, READY, REQUEST, link_socket
 from engine.server.jobs import Jobs
 from engine.server.outbox import Outbox
 from engine.server.protocol import Args
@@ -126,12 +126,9 @@ class Server:
         sockets; ``(inbox PULL, outbox PUSH, process)``."""
         folder = tempfile.mkdtemp(prefix="rigless-link-")  # mode 0700: only this user can connect
         addresses = {name: f"ipc://{folder}/{name}" for name in ("to_engine", "from_engine")}
-        inbox, outbox = self.context.socket(zmq.PULL), self.context.socket(zmq.PUSH)
+        inbox, outbox = link_socket(self.context, zmq.PULL), link_socket(self.context, zmq.PUSH)
         try:
             for socket, name in ((inbox, "to_engine"), (outbox, "from_engine")):
-                socket.setsockopt(zmq.LINGER, 2000)
-                socket.setsockopt(zmq.SNDHWM, 0)
-                socket.setsockopt(zmq.RCVHWM, 0)
                 socket.bind(addresses[name])
             spec = {**addresses, "endpoint": config.endpoint, "events": config.events, "parent": os.getpid(),
                     "max_message": config.limits.max_message, "curve_secret": config.curve_secret,
