@@ -15,9 +15,14 @@ $(STAMP): pyproject.toml scripts/setup.sh
 demo: $(STAMP)
 	$(VENV)/bin/python scripts/demo.py
 
+PYTEST := $(VENV)/bin/python -m pytest -q
+
+# On every core (at most 4), each test module kept on one worker; then, alone, the tests that
+# time latency (marked serial).
 test: $(STAMP)
 	@bash scripts/blender-venv.sh
-	@$(VENV)/bin/python -m pytest -q; rc=$$?; \
+	@$(PYTEST) -n auto --maxprocesses 4 --dist loadscope -m "not serial"; rc=$$?; \
+	if [ $$rc = 0 ]; then $(PYTEST) -m serial tests; rc=$$?; fi; \
 	if [ $$rc = 5 ]; then echo "make test: pytest collected no tests, which counts as a failure"; fi; \
 	exit $$rc
 

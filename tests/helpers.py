@@ -27,16 +27,30 @@ class EngineProcess:
 
     def __init__(self, workspace, state=None, extra=()):
         self.workspace, self.state, self.extra = Path(workspace), state, list(extra)
+        self.pick_ports()
+        self.proc = None
+
+    def pick_ports(self):
         self.endpoint = f"tcp://127.0.0.1:{free_port()}"
         self.events = f"tcp://127.0.0.1:{free_port()}"
-        self.proc = None
 
     def command(self):
         cmd = [sys.executable, "-m", "clients.cli", "serve", "--endpoint", self.endpoint,
                "--events", self.events, "--workspace", str(self.workspace)] + self.extra
         return cmd + (["--state", str(self.state)] if self.state else [])
 
-    def start(self, timeout=30.0):
+    def start(self, timeout=30.0, attempts=3):
+        """Start and wait for the first pong; new ports when another process (a parallel test
+        worker) took one between ``free_port`` and the engine's bind."""
+        for attempt in range(attempts):
+            try:
+                return self._start(timeout)
+            except RuntimeError as exc:
+                if "cannot bind" not in str(exc) or attempt == attempts - 1:
+                    raise
+                self.pick_ports()
+
+    def _start(self, timeout):
         self.log = open(self.workspace / f"engine-{time.monotonic_ns()}.log", "w")
         self.proc = subprocess.Popen(self.command(), cwd=REPO, stdout=self.log, stderr=subprocess.STDOUT)
         deadline = time.monotonic() + timeout

@@ -99,9 +99,13 @@ class Gateway:
         socket.setsockopt(zmq.LINGER, 1000)
         for option, value in options.items():
             socket.setsockopt(option, value)
-        if self.curve is not None:
-            self.curve.apply(socket)
-        socket.bind(endpoint)
+        try:
+            if self.curve is not None:
+                self.curve.apply(socket)
+            socket.bind(endpoint)
+        except BaseException:
+            socket.close(0)  # an open socket would hold up the context's term(), and so the exit
+            raise
         return socket
 
     def run(self):

@@ -4,6 +4,7 @@ Khronos glTF validator; the npm packages install into ``out/`` (git ignores it).
 
 import base64
 import json
+import os
 import shutil
 import subprocess
 from pathlib import Path
@@ -83,9 +84,17 @@ def npm_package(spec):
     name = spec.rsplit("@", 1)[0]
     folder = REPO / "out" / name
     if not (folder / "node_modules" / name).is_dir():
-        done = subprocess.run([npm, "install", "--prefix", str(folder), "--no-audit", "--no-fund", "--no-save", spec],
+        # installed aside and renamed into place, so parallel test workers never see half an install
+        staging = REPO / "out" / f".{name}-{os.getpid()}"
+        done = subprocess.run([npm, "install", "--prefix", str(staging), "--no-audit", "--no-fund", "--no-save", spec],
                               capture_output=True, text=True, timeout=300)
         assert done.returncode == 0, f"npm install {spec} failed: {done.stderr[-2000:]}"
+        if not (folder / "node_modules" / name).is_dir():
+            shutil.rmtree(folder, ignore_errors=True)  # a broken earlier install
+        try:
+            staging.rename(folder)
+        except OSError:  # another worker's install landed first
+            shutil.rmtree(staging)
     return node, folder
 
 

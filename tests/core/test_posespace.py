@@ -195,6 +195,7 @@ def test_on_smpl_an_unreachable_target_stays_within_the_bounds(smpl):
     assert err.value.code == "bad_argument"
 
 
+@pytest.mark.serial
 def test_settle_reaches_the_converge_error_within_its_budget(smpl):
     mesh, handles, lib = smpl
     search = DragSearch(lib, mesh.vertices, handles)

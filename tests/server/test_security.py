@@ -1,8 +1,10 @@
 """Workspace confinement, loopback-only binds, CURVE for non-loopback engines."""
 
 import os
+import socket
 import subprocess
 import sys
+import time
 
 import pytest
 
@@ -57,6 +59,20 @@ def test_non_loopback_bind_without_keys_refuses_to_start(tmp_path):
                          cwd=REPO, capture_output=True, text=True, timeout=30)
     assert run.returncode == 2
     assert "refusing to bind" in run.stderr and "CURVE" in run.stderr
+
+
+def test_a_port_already_taken_is_a_clear_error_at_once(tmp_path):
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        endpoint = "tcp://127.0.0.1:%d" % taken.getsockname()[1]
+        start = time.monotonic()
+        run = subprocess.run([sys.executable, "-m", "clients.cli", "serve", "--endpoint", endpoint,
+                              "--events", f"tcp://127.0.0.1:{free_port()}", "--workspace", str(tmp_path)],
+                             cwd=REPO, capture_output=True, text=True, timeout=30)
+    assert run.returncode == 2 and time.monotonic() - start < 8
+    assert f"cannot bind {endpoint}" in run.stderr and "Address already in use" in run.stderr
+    assert "Traceback" not in run.stderr
 
 
 def test_curve_engine_admits_only_known_client_keys(tmp_path):

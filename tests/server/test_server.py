@@ -238,6 +238,7 @@ def test_richer_selection_rules_and_rigidity_painting_over_the_protocol(client, 
     assert error_code(client.call, "handle.paint", mesh=name, handle="brushed", at=0, radius=0) == "selection_bad_radius"
 
 
+@pytest.mark.serial
 def test_slow_requests_run_off_the_request_loop_and_ping_never_waits(engine):
     """A 160k-vertex upload and its first deform (the deformer build, about 4 s) run while
     another client pings."""
