@@ -6,8 +6,9 @@ one message per frame from ``START`` on to file descriptor ``FD``. The parent si
 frames with a timeout each, and turns a crash, a hang or a cancel into a coded
 :class:`~engine.errors.RenderError`; the caller's process never imports Open3D for this.
 
-Messages are a little-endian ``int32`` header ``(kind, a, b)`` then a payload: a frame is
-``(index, height, width)`` plus ``height*width*3`` RGB bytes; an error is
+Messages are a little-endian ``int32`` header ``(kind, a, b)`` then a payload: first
+``(-2, 0, 0)`` with none once the scene holds every frame's geometry (start-up is over), then
+per frame ``(index, height, width)`` plus ``height*width*3`` RGB bytes; an error is
 ``(-1, length, 0)`` plus a UTF-8 message.
 """
 
@@ -25,6 +26,7 @@ from engine.errors import RenderError
 
 _HEADER = struct.Struct("<iii")
 _ERROR = -1
+_READY = -2
 _ROOT = Path(__file__).resolve().parents[1]
 #: Environment for Open3D's CPU path (Filament Vulkan on llvmpipe); an existing value wins,
 #: so ``OPEN3D_CPU_RENDERING=false`` selects a GPU where one exists.
@@ -46,7 +48,9 @@ class WorkerProcess:
     start : int
         First frame to render (a restarted worker resumes where a stalled one stopped).
     startup_timeout, frame_timeout : float
-        Seconds allowed for the first frame (includes starting Open3D) and for each later one.
+        Seconds allowed for start-up (starting Open3D and uploading every frame's geometry)
+        and for each frame, the first included: a stalled first frame is caught as soon as a
+        stalled later one.
     cancelled : callable returning bool, optional
         Polled about ten times a second while waiting; ``True`` kills the worker.
     """
@@ -81,15 +85,21 @@ class WorkerProcess:
             ``render_failed`` (the worker reported an error or died), ``render_timeout``
             or ``render_cancelled``; the worker is killed first.
         """
+        self._message(self.startup_timeout, self.start, "start-up")
         for k in range(self.start, count):
-            timeout = self.startup_timeout if k == self.start else self.frame_timeout
-            deadline = time.monotonic() + timeout
-            kind, a, b = _HEADER.unpack(self._read(_HEADER.size, deadline, k))
-            if kind == _ERROR:
-                message = self._read(a, deadline, k).decode("utf-8", "replace")
-                self._fail(f"the renderer failed at frame {k}: {message}", "render_failed", k)
-            image = np.frombuffer(self._read(a * b * 3, deadline, k), np.uint8).reshape(a, b, 3)
+            (kind, a, b), limit = self._message(self.frame_timeout, k, f"frame {k}")
+            image = np.frombuffer(self._read(a * b * 3, limit, k, f"frame {k}"), np.uint8).reshape(a, b, 3)
             yield kind, image
+
+    def _message(self, timeout, frame, what):
+        """``(header (kind, a, b), limit)``: the next header, read within ``timeout`` seconds
+        (``limit`` is ``(deadline, timeout)``, for the payload); an error message raises."""
+        limit = (time.monotonic() + timeout, timeout)
+        kind, a, b = _HEADER.unpack(self._read(_HEADER.size, limit, frame, what))
+        if kind == _ERROR:
+            message = self._read(a, limit, frame, what).decode("utf-8", "replace")
+            self._fail(f"the renderer failed at {what}: {message}", "render_failed", frame)
+        return (kind, a, b), limit
 
     def close(self):
         """Wait briefly for a clean exit, else kill; release the pipe and the log."""
@@ -106,23 +116,22 @@ class WorkerProcess:
             self.process.kill()
         self.process.wait()
 
-    def _read(self, size, deadline, frame):
-        chunks, remaining = [], size
+    def _read(self, size, limit, frame, what):
+        (deadline, allowed), chunks, remaining = limit, [], size
         while remaining:
             if self.cancelled():
                 self._fail(f"render cancelled at frame {frame}", "render_cancelled", frame)
             left = deadline - time.monotonic()
             if left <= 0:
-                self._fail(f"frame {frame} took longer than the "
-                           f"{self.startup_timeout if frame == self.start else self.frame_timeout:g} s "
-                           "allowed; the renderer was stopped", "render_timeout", frame)
+                self._fail(f"{what} took longer than the {allowed:g} s allowed; the renderer was stopped",
+                           "render_timeout", frame)
             ready, _, _ = select.select([self._fd], [], [], min(0.1, left))
             if not ready:
                 continue
             chunk = os.read(self._fd, min(remaining, 1 << 20))
             if not chunk:
                 code = self.process.wait()
-                self._fail(f"the render worker exited (code {code}) at frame {frame}"
+                self._fail(f"the render worker exited (code {code}) at {what}"
                            f"{self._log_tail()}", "render_failed", frame)
             chunks.append(chunk)
             remaining -= len(chunk)
@@ -313,6 +322,7 @@ def main(argv):
             job = {key: data[key] for key in data.files}
         scene = ReviewScene(job)
         scene.upload(range(start, len(job["vertices"])))
+        _send(fd, (_READY, 0, 0), b"")
         for i in range(start, len(job["vertices"])):
             image = np.ascontiguousarray(scene.render(i))
             _send(fd, (i, image.shape[0], image.shape[1]), image.tobytes())

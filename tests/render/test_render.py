@@ -3,6 +3,7 @@
 import os
 import signal
 import threading
+import time
 from pathlib import Path
 
 import numpy as np
@@ -96,6 +97,26 @@ def test_killed_worker_fails_the_job_and_the_caller_carries_on(bent_tube, tmp_pa
     assert not _render_workers()
     again = render_frames(faces, frames[0], size=(160, 120), up="z")
     assert again.shape == (1, 120, 160, 3)
+
+
+def test_a_stalled_worker_is_replaced_after_the_frame_timeout_and_resumes_the_job(bent_tube, tmp_path):
+    faces, _, frames = bent_tube
+    stalled = []
+
+    def stall_after_frame_1(fraction, frame, message):
+        if frame == 1 and not stalled:
+            stalled.extend(_render_workers())
+            for pid in stalled:
+                os.kill(pid, signal.SIGSTOP)  # frame 2 never comes
+
+    start = time.monotonic()
+    result = render_job({"faces": faces, "vertices": np.repeat(frames[:1], 6, axis=0), "size": [160, 120],
+                         "up": "z", "frame_timeout": 2, "outputs": {"png_sequence": tmp_path / "frames"}},
+                        progress=stall_after_frame_1)
+    assert len(stalled) == 1 and result["restarts"] == 1
+    assert sorted(p.name for p in (tmp_path / "frames").iterdir()) == [f"frame_{i:04d}.png" for i in range(6)]
+    assert time.monotonic() - start < 2 + 20, "the stall costs the frame timeout, not the start-up timeout"
+    assert not _render_workers()
 
 
 def test_cancel_stops_the_worker_with_render_cancelled(bent_tube):
