@@ -38,7 +38,10 @@ _LIMB_BONES = {"thigh": [("hip", "knee")], "shin": [("knee", "ankle")],
 #: The handle keeps the part's vertices whose parameter along its first bone (0 at the
 #: centre joint, 1 at the next) is inside the band, and whose distance from the centre
 #: joint is at least ``clearance`` (a fraction of the height).
-_LIMB_HANDLES = {"thigh": ("hip", (0.35, 0.72), 0.0), "shin": ("knee", (0.28, 0.70), 0.0),
+#: The free zones at hip and knee are wide (the thigh handle keeps 0.45..0.62 of the thigh,
+#: the shin's starts at 0.40): a bend spread over a longer zone compresses the inner side
+#: less (refined pose walks, biped: strain 0.28 -> 0.24).
+_LIMB_HANDLES = {"thigh": ("hip", (0.45, 0.62), 0.0), "shin": ("knee", (0.40, 0.70), 0.0),
                  "foot": ("ankle", None, 0.05), "upper_arm": ("shoulder", (0.45, 0.78), 0.0),
                  "forearm": ("elbow", (0.25, 0.80), 0.0), "hand": ("wrist", None, 0.025)}
 #: Trunk handles: ``part -> (rotation centre, joints to keep clear of, (joint, min offset),
@@ -61,6 +64,9 @@ TAPER = 0.03
 UNTAPERED = ("pelvis", "left_foot", "right_foot")
 #: How much lower than at rest a walk carries the body, fraction of the leg (``walk_options``).
 CROUCH = 0.015
+#: How high a swinging foot rises, fraction of the leg (``walk_options``; the gait's own
+#: default is 0.1): knees still flex about 40 degrees at mid-swing, and compress less behind.
+SWING_LIFT = 0.09
 #: Pose weight bounds of the rig's walks: extension and dorsiflexion are negative weights of
 #: the flexion poses, and the search may overshoot an example up to twice.
 WALK_BOUNDS = (-1.0, 2.0)
@@ -108,13 +114,14 @@ class HumanoidRig:
         """Keyword arguments for :func:`engine.core.gait.walk` in pose mode (add ``library``).
 
         The body is carried :data:`CROUCH` of :attr:`leg_length` lower than at rest, so the
-        planted knee never straightens (it keeps 10 to 20 degrees, as in human stance).
+        planted knee never straightens (it keeps 10 to 20 degrees, as in human stance), and
+        swinging feet rise :data:`SWING_LIFT` of it.
         """
         return {"left_foot": "left_foot", "right_foot": "right_foot", "root": "pelvis",
                 "up": self.frame.up.tolist(), "direction": self.frame.front.tolist(),
                 "joints": self.joints, "hold": dict(self.hold), "mode": "pose",
                 "leg_length": self.leg_length, "crouch": CROUCH * self.leg_length,
-                "bounds": WALK_BOUNDS}
+                "lift": SWING_LIFT * self.leg_length, "bounds": WALK_BOUNDS}
 
     def to_dict(self):
         """Plain data for the protocol: axes, joints, handles and poses."""
