@@ -17,10 +17,12 @@ demo: $(STAMP)
 
 PYTEST := $(VENV)/bin/python -m pytest -q
 
-# On every core (at most 4), each test module kept on one worker; then, alone, the tests that
-# time latency (marked serial).
-test: $(STAMP)
-	@bash scripts/blender-venv.sh
+# Blender's environment installs while the main one is set up; then the suite runs on every
+# core (at most 4), each test module kept on one worker, and then, alone, the tests that time
+# latency (marked serial).
+test:
+	@bash scripts/blender-venv.sh & blender=$$!; $(MAKE) -s --no-print-directory setup; rc=$$?; \
+	wait $$blender; exit $$rc
 	@$(PYTEST) -n auto --maxprocesses 4 --dist loadscope -m "not serial"; rc=$$?; \
 	if [ $$rc = 0 ]; then $(PYTEST) -m serial tests; rc=$$?; fi; \
 	if [ $$rc = 5 ]; then echo "make test: pytest collected no tests, which counts as a failure"; fi; \
