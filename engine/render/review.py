@@ -47,10 +47,12 @@ Spec keys (plain data; arrays may be nested lists):
 - ``outputs`` ``{"png": still path (first frame), "png_sequence": folder (writes
   ``frame_0000.png``...), "mp4": path, "contact_sheet": path}``; ``contact_frames`` (max
   thumbnails, default 16) and ``contact_columns`` (default 4).
-- ``frame_timeout`` and ``startup_timeout`` seconds, default 20 and 120: allowed for each
-  frame (the first too) and for start-up (starting Open3D and uploading every frame's
-  geometry); ``restarts`` (default 2): how many times a stalled worker is replaced by one
-  resuming at the stalled frame before the job fails with ``render_timeout``.
+- ``frame_timeout`` and ``startup_timeout`` seconds, default 20 and 120: allowed at most for
+  each frame (the first too; one taking 8 times the worker's pace, past 5 s, counts as a
+  stall sooner, see :class:`engine.render.worker.WorkerProcess`) and for start-up (starting
+  Open3D and uploading every frame's geometry); ``restarts`` (default 2): how many times a
+  stalled worker is replaced by one resuming at the stalled frame before the job fails with
+  ``render_timeout``.
 
 Example
 -------

@@ -27,6 +27,10 @@ from engine.errors import RenderError
 _HEADER = struct.Struct("<iii")
 _ERROR = -1
 _READY = -2
+#: A frame taking this many times the worker's pace is a stall (see :class:`WorkerProcess`).
+STALL_FACTOR = 8.0
+#: ... but only past this many seconds.
+STALL_FLOOR = 5.0
 _ROOT = Path(__file__).resolve().parents[1]
 #: Environment for Open3D's CPU path (Filament Vulkan on llvmpipe); an existing value wins,
 #: so ``OPEN3D_CPU_RENDERING=false`` selects a GPU where one exists.
@@ -49,8 +53,10 @@ class WorkerProcess:
         First frame to render (a restarted worker resumes where a stalled one stopped).
     startup_timeout, frame_timeout : float
         Seconds allowed for start-up (starting Open3D and uploading every frame's geometry)
-        and for each frame, the first included: a stalled first frame is caught as soon as a
-        stalled later one.
+        and at most for each frame, the first included. A frame is given up on sooner when
+        it takes :data:`STALL_FACTOR` times the worker's own pace (the slowest frame so far;
+        the start-up for the first) and at least :data:`STALL_FLOOR` seconds: Filament on
+        llvmpipe now and then spins on a frame for minutes, and a fresh worker resumes faster.
     cancelled : callable returning bool, optional
         Polled about ten times a second while waiting; ``True`` kills the worker.
     """
@@ -85,10 +91,16 @@ class WorkerProcess:
             ``render_failed`` (the worker reported an error or died), ``render_timeout``
             or ``render_cancelled``; the worker is killed first.
         """
+        began = time.monotonic()
         self._message(self.startup_timeout, self.start, "start-up")
+        pace = time.monotonic() - began
         for k in range(self.start, count):
-            (kind, a, b), limit = self._message(self.frame_timeout, k, f"frame {k}")
+            began = time.monotonic()
+            allowed = min(self.frame_timeout, max(STALL_FLOOR, STALL_FACTOR * pace))
+            (kind, a, b), limit = self._message(allowed, k, f"frame {k}")
             image = np.frombuffer(self._read(a * b * 3, limit, k, f"frame {k}"), np.uint8).reshape(a, b, 3)
+            took = time.monotonic() - began
+            pace = took if k == self.start else max(pace, took)   # then the slowest frame so far
             yield kind, image
 
     def _message(self, timeout, frame, what):

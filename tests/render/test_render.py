@@ -99,7 +99,7 @@ def test_killed_worker_fails_the_job_and_the_caller_carries_on(bent_tube, tmp_pa
     assert again.shape == (1, 120, 160, 3)
 
 
-def test_a_stalled_worker_is_replaced_after_the_frame_timeout_and_resumes_the_job(bent_tube, tmp_path):
+def test_a_stalled_worker_is_replaced_at_its_own_pace_and_resumes_the_job(bent_tube, tmp_path):
     faces, _, frames = bent_tube
     stalled = []
 
@@ -111,12 +111,12 @@ def test_a_stalled_worker_is_replaced_after_the_frame_timeout_and_resumes_the_jo
 
     start = time.monotonic()
     result = render_job({"faces": faces, "vertices": np.repeat(frames[:1], 6, axis=0), "size": [160, 120],
-                         "up": "z", "frame_timeout": 5, "restarts": 4,
+                         "up": "z", "restarts": 4,
                          "outputs": {"png_sequence": tmp_path / "frames"}},
                         progress=stall_after_frame_1)
     assert len(stalled) == 1 and result["restarts"] >= 1  # llvmpipe may add a stall of its own
     assert sorted(p.name for p in (tmp_path / "frames").iterdir()) == [f"frame_{i:04d}.png" for i in range(6)]
-    assert time.monotonic() - start < 5 + 20, "the stall costs the frame timeout, not the start-up timeout"
+    assert time.monotonic() - start < 18, "a stall is caught at the worker's pace, before the 20 s frame timeout"
     assert not _render_workers()
 
 
