@@ -3,7 +3,6 @@
 import os
 import socket
 import subprocess
-import sys
 import time
 
 import pytest
@@ -53,10 +52,15 @@ def test_loopback_detection():
     assert not any(map(is_loopback, ["tcp://0.0.0.0:1", "tcp://*:1", "tcp://10.1.2.3:1", "tcp://eth0:1"]))
 
 
+def serve_until_exit(workspace, endpoint):
+    """``rigless serve`` on ``endpoint``, expected to refuse and exit: its completed process."""
+    engine = EngineProcess(workspace)
+    engine.endpoint = endpoint
+    return subprocess.run(engine.command(), cwd=REPO, capture_output=True, text=True, timeout=30)
+
+
 def test_non_loopback_bind_without_keys_refuses_to_start(tmp_path):
-    run = subprocess.run([sys.executable, "-m", "clients.cli", "serve", "--endpoint", f"tcp://0.0.0.0:{free_port()}",
-                          "--events", f"tcp://127.0.0.1:{free_port()}", "--workspace", str(tmp_path)],
-                         cwd=REPO, capture_output=True, text=True, timeout=30)
+    run = serve_until_exit(tmp_path, f"tcp://0.0.0.0:{free_port()}")
     assert run.returncode == 2
     assert "refusing to bind" in run.stderr and "CURVE" in run.stderr
 
@@ -67,9 +71,7 @@ def test_a_port_already_taken_is_a_clear_error_at_once(tmp_path):
         taken.listen()
         endpoint = "tcp://127.0.0.1:%d" % taken.getsockname()[1]
         start = time.monotonic()
-        run = subprocess.run([sys.executable, "-m", "clients.cli", "serve", "--endpoint", endpoint,
-                              "--events", f"tcp://127.0.0.1:{free_port()}", "--workspace", str(tmp_path)],
-                             cwd=REPO, capture_output=True, text=True, timeout=30)
+        run = serve_until_exit(tmp_path, endpoint)
     assert run.returncode == 2 and time.monotonic() - start < 8
     assert f"cannot bind {endpoint}" in run.stderr and "Address already in use" in run.stderr
     assert "Traceback" not in run.stderr
