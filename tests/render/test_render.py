@@ -101,22 +101,24 @@ def test_killed_worker_fails_the_job_and_the_caller_carries_on(bent_tube, tmp_pa
 
 def test_a_stalled_worker_is_replaced_at_its_own_pace_and_resumes_the_job(bent_tube, tmp_path):
     faces, _, frames = bent_tube
-    stalled = []
+    stalled, caught = [], []
 
     def stall_after_frame_1(fraction, frame, message):
         if frame == 1 and not stalled:
-            stalled.extend(_render_workers())
-            for pid in stalled:
+            stalled.extend((pid, time.monotonic()) for pid in _render_workers())
+            for pid, _ in stalled:
                 os.kill(pid, signal.SIGSTOP)  # frame 2 never comes
+        elif stalled and "stalled" in message and not caught:
+            caught.append(time.monotonic())
 
-    start = time.monotonic()
     result = render_job({"faces": faces, "vertices": np.repeat(frames[:1], 6, axis=0), "size": [160, 120],
                          "up": "z", "restarts": 4,
                          "outputs": {"png_sequence": tmp_path / "frames"}},
                         progress=stall_after_frame_1)
     assert len(stalled) == 1 and result["restarts"] >= 1  # llvmpipe may add a stall of its own
     assert sorted(p.name for p in (tmp_path / "frames").iterdir()) == [f"frame_{i:04d}.png" for i in range(6)]
-    assert time.monotonic() - start < 18, "a stall is caught at the worker's pace, before the 20 s frame timeout"
+    # timed from the stop to the restart, so the machine's load and other stalls do not count
+    assert caught[0] - stalled[0][1] < 15, "a stall is caught at the worker's pace, before the 20 s frame timeout"
     assert not _render_workers()
 
 
