@@ -8,14 +8,17 @@ export OPEN3D_CPU_RENDERING ?= true
 
 setup: $(STAMP)
 
-$(STAMP): pyproject.toml scripts/setup.sh
+$(STAMP): pyproject.toml scripts/setup.sh scripts/install.sh
 	bash scripts/setup.sh
 	touch $(STAMP)
 
 demo: $(STAMP)
 	$(VENV)/bin/python scripts/demo.py
 
-PYTEST := $(VENV)/bin/python -m pytest -q
+# The suite starts a few hundred Python processes (engines, render and batch workers): they may
+# write bytecode, even where PYTHONDONTWRITEBYTECODE is set, so the project is compiled once,
+# not once per process.
+PYTEST := env -u PYTHONDONTWRITEBYTECODE $(VENV)/bin/python -m pytest -q
 
 # Blender's environment installs while the main one is set up; then the suite runs on every
 # core (at most 4), each test module kept on one worker, and then, alone, the tests that time

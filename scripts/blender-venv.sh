@@ -21,8 +21,7 @@ fi
 if [ ! -x "$VENV/bin/python" ]; then
     "$PY" -m venv "$VENV" || { echo "blender-venv: could not create $VENV with $PY" >&2; exit 0; }
 fi
-"$VENV/bin/python" -m pip install -q --upgrade pip >/dev/null 2>&1 || true
-if "$VENV/bin/python" -m pip install -q "bpy==$BPY_VERSION" "numpy<2"; then
+if bash scripts/install.sh "$VENV" "bpy==$BPY_VERSION" "numpy<2"; then
     "$VENV/bin/python" -m pip uninstall -q -y pyzmq msgpack >/dev/null 2>&1 || true  # left by older versions
     touch "$STAMP"
 else

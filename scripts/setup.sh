@@ -31,11 +31,10 @@ fi
 
 PYTHON=${PYTHON:-python3}
 [ -x .venv/bin/python ] || "$PYTHON" -m venv .venv
-.venv/bin/python -m pip install -q --upgrade pip
 extras="test"
 if dpkg-query -W -f='${Status}' libsuitesparse-dev 2>/dev/null | grep -q "install ok installed"; then
     extras="test,cholmod"
 fi
-.venv/bin/python -m pip install -q -e ".[$extras]"
+bash scripts/install.sh .venv -e ".[$extras]"
 echo "setup: .venv ready (extras: $extras); compiling the numba kernels once"
 .venv/bin/python scripts/warm.py

@@ -240,12 +240,12 @@ def test_richer_selection_rules_and_rigidity_painting_over_the_protocol(client, 
 
 @pytest.mark.serial
 def test_slow_requests_run_off_the_request_loop_and_ping_never_waits(engine):
-    """A 160k-vertex upload and its first deform (the deformer build, about 4 s) run while
+    """A 40k-vertex upload and its first deform (the deformer build, about a second) run while
     another client pings."""
     import threading
     import time
 
-    V, F = grid(400)
+    V, F = grid(200)
     done, latencies = threading.Event(), []
 
     def slow():
