@@ -44,14 +44,16 @@ _LIMB_BONES = {"thigh": [("hip", "knee")], "shin": [("knee", "ankle")],
 _LIMB_HANDLES = {"thigh": ("hip", (0.45, 0.62), 0.0), "shin": ("knee", (0.40, 0.70), 0.0),
                  "foot": ("ankle", None, 0.05), "upper_arm": ("shoulder", (0.45, 0.78), 0.0),
                  "forearm": ("elbow", (0.25, 0.80), 0.0), "hand": ("wrist", None, 0.025)}
-#: Trunk handles: ``part -> (rotation centre, joints to keep clear of, (joint, min offset),
-#: (joint, max offset))``: the part's vertices at least :data:`TRUNK_CLEARANCE` from those
-#: joints and whose height lies between the two joints' heights plus the offsets
-#: (fractions of the height; ``None`` for no bound).
-_TRUNK_HANDLES = {"pelvis": ("pelvis", ("left_hip", "right_hip"), ("pelvis", 0.04), ("spine", -0.04)),
-                  "chest": ("spine", ("left_shoulder", "right_shoulder"), ("spine", 0.04), ("neck", -0.04)),
-                  "head": ("neck", (), ("neck", 0.03), None)}
-TRUNK_CLEARANCE = 0.06
+#: Trunk handles: ``part -> (rotation centre, joints to keep clear of, clearance,
+#: (joint, min offset), (joint, max offset))``: the part's vertices at least ``clearance``
+#: from those joints and whose height lies between the two joints' heights plus the offsets
+#: (fractions of the height; ``None`` for no bound). The chest keeps 0.10 of the height
+#: clear of the shoulders: lowering a T-pose's arms then spreads into the side and back of
+#: the chest (SMPL, arms held down: shoulder strain 0.30 at 0.06 -> 0.20; refined pose walk
+#: 0.32 -> 0.24).
+_TRUNK_HANDLES = {"pelvis": ("pelvis", ("left_hip", "right_hip"), 0.06, ("pelvis", 0.04), ("spine", -0.04)),
+                  "chest": ("spine", ("left_shoulder", "right_shoulder"), 0.10, ("spine", 0.04), ("neck", -0.04)),
+                  "head": ("neck", (), 0.0, ("neck", 0.03), None)}
 #: Least distance between two handles, fraction of the height: where parts touch away from
 #: a joint (the inner thighs at the crotch, the upper arm and the chest at the armpit), two
 #: handles would otherwise share edges and tear them apart as they move in opposite ways.
@@ -238,11 +240,11 @@ def _cores(V, joints, parts, params, frame):
     height = frame.height
     h = V @ frame.up
     cores = {}
-    for part, (centre, avoid, low, high) in _TRUNK_HANDLES.items():
+    for part, (centre, avoid, clearance, low, high) in _TRUNK_HANDLES.items():
         ids = parts[part]
         keep = np.ones(len(ids), dtype=bool)
         for j in avoid:
-            keep &= np.linalg.norm(V[ids] - joints[j], axis=1) >= TRUNK_CLEARANCE * height
+            keep &= np.linalg.norm(V[ids] - joints[j], axis=1) >= clearance * height
         if low is not None:
             keep &= h[ids] >= joints[low[0]] @ frame.up + low[1] * height
         if high is not None:
