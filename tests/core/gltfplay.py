@@ -88,7 +88,9 @@ def npm_package(spec):
         staging = REPO / "out" / f".{name}-{os.getpid()}"
         done = subprocess.run([npm, "install", "--prefix", str(staging), "--no-audit", "--no-fund", "--no-save", spec],
                               capture_output=True, text=True, timeout=300)
-        assert done.returncode == 0, f"npm install {spec} failed: {done.stderr[-2000:]}"
+        if done.returncode != 0:
+            shutil.rmtree(staging, ignore_errors=True)
+            pytest.fail(f"npm install {spec} failed: {done.stderr[-2000:]}")
         if not (folder / "node_modules" / name).is_dir():
             shutil.rmtree(folder, ignore_errors=True)  # a broken earlier install
         try:
