@@ -222,10 +222,14 @@ class Client:
 
         ``mode``: ``"step"`` (one pass, per move of the target), ``"converge"``, or ``"settle"``
         (passes until nothing improves or ``budget_ms`` runs out: once the target stops).
-        ``bounds``: weight bounds, ``None`` for the paper's unbounded search.
+        ``bounds``: weight bounds ``(lo, hi)``, ``None`` for the paper's unbounded search, or
+        ``{pose: (lo, hi) or None}`` per pose (the others ``[0, 1]``).
         """
-        args = {"mesh": mesh, "constraints": constraints, "mode": mode,
-                "bounds": None if bounds is None else list(bounds)}
+        if isinstance(bounds, dict):
+            bounds = {name: None if pair is None else list(pair) for name, pair in bounds.items()}
+        elif bounds is not None:
+            bounds = list(bounds)
+        args = {"mesh": mesh, "constraints": constraints, "mode": mode, "bounds": bounds}
         if energy is not None:
             args["energy"] = energy
         if budget_ms is not None:

@@ -48,9 +48,10 @@ class SearchSettings:
     ----------
     energy : dict
         Drag-search energy terms (see :class:`engine.core.posespace.DragSearch`).
-    bounds : (float, float) or None
+    bounds : (float, float), None or dict
         Weights are searched within these (default :data:`~engine.core.posespace.DEFAULT_BOUNDS`,
-        rest to example; negative weights bend a pose the other way); None is unbounded.
+        rest to example; negative weights bend a pose the other way); None is unbounded; a dict
+        gives named poses their own (:meth:`engine.core.posespace.DragSearch.solve`).
     passes : int
         Coordinate passes per frame; a cold start (the first frame) gets ten times as many.
     step : float

@@ -115,8 +115,9 @@ class DragSearch:
         The search on a pose stops once the step falls below this (one pass, ``"step"``).
     converge_min_step : float
         The same threshold for ``"converge"`` mode, finer, since offline time is cheap.
-    bounds : (float, float) or None
-        Default weight bounds of :meth:`solve` (:data:`DEFAULT_BOUNDS`); None is unbounded.
+    bounds : (float, float), None or dict
+        Default weight bounds of :meth:`solve` (:data:`DEFAULT_BOUNDS`); None is unbounded; a
+        dict bounds each named pose on its own (see :meth:`solve`).
     tolerance : float
         A constraint counts as reached within ``tolerance * bbox diagonal``.
     """
@@ -176,9 +177,11 @@ class DragSearch:
             for ``m`` candidate weight vectors (columns in the returned ``order``) and the
             constrained points each moves to, the energy added to each. Any given switches the
             pass to :func:`batched_pass`.
-        bounds : (float, float) or None, optional
-            Weight bounds of this search; default the search's ``bounds``; None is unbounded.
-            Start weights of free poses are clipped into them; held poses keep theirs.
+        bounds : (float, float), None or dict, optional
+            Weight bounds of this search; default the search's ``bounds``; None is unbounded;
+            a dict gives each named pose its own pair (or None), the others
+            :data:`DEFAULT_BOUNDS` (names not in the library are ignored). Start weights of free
+            poses are clipped into them; held poses keep theirs.
         budget_ms : float
             Time budget of ``"settle"``, milliseconds (a pass that has started finishes).
         """
@@ -208,7 +211,7 @@ class DragSearch:
         lam = np.array([lam.get(term, 0.0) for term in ENERGY_TERMS])
         problem = (hidx, points, targets, self.scale ** 2, lam, t_last)
 
-        lo, hi = self.bounds if bounds is _UNSET else _checked_bounds(bounds)
+        lo, hi = _bound_arrays(self.bounds if bounds is _UNSET else _checked_bounds(bounds), order)
         free = arrays[0][poses].sum(axis=1) > 0  # the pose moves a constrained handle
         lo = np.where(free, lo, t)
         hi = np.where(free, hi, t)
@@ -325,7 +328,16 @@ def _checked_energy(energy):
 
 
 def _checked_bounds(bounds):
-    """``(lo, hi)`` floats with ``lo <= hi``; ``None`` is ``(-inf, inf)``."""
+    """``(lo, hi)`` floats with ``lo <= hi`` (``None`` is ``(-inf, inf)``), or for per-pose
+    bounds a dict of pose name to such a pair."""
+    if isinstance(bounds, dict):
+        if not all(isinstance(name, str) for name in bounds):
+            raise PoseError("per-pose bounds are {pose name: [lo, hi] or null}", code="bad_argument")
+        return {name: _checked_pair(pair) for name, pair in bounds.items()}
+    return _checked_pair(bounds)
+
+
+def _checked_pair(bounds):
     if bounds is None:
         return -np.inf, np.inf
     if isinstance(bounds, (str, bytes, dict)) or np.ndim(bounds) != 1 or len(bounds) != 2:
@@ -334,3 +346,10 @@ def _checked_bounds(bounds):
     if lo > hi:
         raise PoseError(f"bounds must have lo <= hi, got {[lo, hi]}", code="bad_argument")
     return lo, hi
+
+
+def _bound_arrays(bounds, order):
+    """``(lo, hi)`` ``(P,)`` arrays for the poses in ``order`` from checked ``bounds``: one pair
+    for all, or per pose (:data:`DEFAULT_BOUNDS` for poses not named)."""
+    pairs = [bounds.get(name, DEFAULT_BOUNDS) for name in order] if isinstance(bounds, dict) else [bounds] * len(order)
+    return np.array([lo for lo, _ in pairs], dtype=np.float64), np.array([hi for _, hi in pairs], dtype=np.float64)

@@ -52,6 +52,27 @@ def test_an_unreachable_target_gives_the_nearest_reachable_point_and_says_so(lim
     assert result.error <= min(dist) + 1e-6
 
 
+def test_per_pose_bounds_hold_each_named_pose_and_leave_the_others_at_the_default(limb):
+    mesh, handles, d = limb
+    lib = library(d)
+    truth = {"bend": 0.35, "lift": 0.8}
+    M = lib.blend(truth, ["bend", "lift"])
+    v = int(handles[2].vertices[0])
+    target = [Constraint("end", apply(M["end"], mesh.vertices[v][None])[0], vertex=v)]
+    search = DragSearch(lib, mesh.vertices, handles)
+    capped = search.solve(target, energy={}, mode="converge", order=["bend", "lift"],
+                          bounds={"lift": (0.0, 0.5), "no_such_pose": (0.0, 0.1)})
+    assert capped.weights["lift"] <= 0.5 + 1e-12 and 0.0 <= capped.weights["bend"] <= 1.0
+    assert not capped.reached                                 # the cap, not the search, stops it
+    free = DragSearch(lib, mesh.vertices, handles, bounds={"lift": None}).solve(
+        target, energy={}, mode="converge", order=["bend", "lift"])
+    assert free.reached and free.weights == pytest.approx(truth, abs=1e-3)
+    for bad in ({"lift": (1.0, 0.0)}, {"lift": "wide"}, {3: (0.0, 1.0)}):
+        with pytest.raises(PoseError) as err:
+            search.solve(target, bounds=bad)
+        assert err.value.code == "bad_argument"
+
+
 def test_continuity_term_keeps_consecutive_solutions_close_on_a_moving_target(limb):
     mesh, handles, d = limb
     lib = library(d)

@@ -97,6 +97,11 @@ def test_drag_holds_poses_off_the_constraints_bounds_weights_and_settles(client)
     assert all(0.0 <= w <= 1.0 for w in r["weights"].values())
     free = client.drag("p9", [{"handle": "end", "vertex": v, "target": far}], mode="converge", bounds=None)
     assert free["error"] < 0.05 * r["error"] and free["weights"]["lift"] > 4
+    per_pose = client.drag("p9", [{"handle": "end", "vertex": v, "target": far}], mode="converge",
+                           bounds={"lift": [0, 3]})                 # lift on its own, the others [0, 1]
+    assert 1.5 < per_pose["weights"]["lift"] <= 3 and 0 <= per_pose["weights"]["bend"] <= 1
+    assert error_code(client.drag, "p9", [{"handle": "end", "vertex": v, "target": far}],
+                      bounds={"lift": [0, 1, 2]}) == "bad_argument"
     assert error_code(client.drag, "p9", [{"handle": "end", "vertex": v, "target": far}], bounds=[1, 0]) \
         == "bad_argument"
     assert error_code(client.drag, "p9", [{"handle": "end", "vertex": v, "target": far}], mode="gently") \

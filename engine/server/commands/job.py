@@ -149,7 +149,7 @@ def checked_gait(limits, options, fn, n_vertices):
 
     Numbers by :data:`GAIT_NUMBERS`, ``direction``/``up`` as 3-vectors, ``path`` as a route,
     ``root``/``mode`` as names, ``handles`` as a list of names, ``in_place`` as a flag, ``hold``
-    as pose weights, ``joints`` as named points, ``bounds`` as a pair (or null) and ``energy``
+    as pose weights, ``joints`` as named points, ``bounds`` as a pair, null or per-pose pairs, and ``energy``
     as built-in term weights. The frame count is at
     most ``(steps + 1) / cadence * fps + 1`` (a foot schedule never outlasts one step period per
     step and one more), which with ``n_vertices`` goes to :meth:`Limits.check_job`.

@@ -102,12 +102,19 @@ def drag(ctx, args):
 
 
 def search_bounds(args):
-    """The ``bounds`` of a pose-space search in ``args``: ``[lo, hi]``, ``null`` (unbounded) or
-    absent (:data:`engine.core.posespace.DEFAULT_BOUNDS`)."""
+    """The ``bounds`` of a pose-space search in ``args``: ``[lo, hi]``, ``null`` (unbounded),
+    ``{pose: [lo, hi] or null}`` (per pose, the others the default) or absent
+    (:data:`engine.core.posespace.DEFAULT_BOUNDS`)."""
     if "bounds" not in args.values:
         return DEFAULT_BOUNDS
     bounds = args.values["bounds"]
-    return None if bounds is None else tuple(checks.array(bounds, "'bounds'", (2,)))
+    if isinstance(bounds, dict):
+        return {str(name): _bound_pair(pair, f"'bounds[{name!r}]'") for name, pair in args.map("bounds").items()}
+    return _bound_pair(bounds, "'bounds'")
+
+
+def _bound_pair(pair, what):
+    return None if pair is None else tuple(checks.array(pair, what, (2,)))
 
 
 @command("rig.humanoid", mutates=True)
