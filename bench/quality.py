@@ -9,7 +9,8 @@ Methods: ``paper`` is ``refine=0`` (frames of the smoothed mesh), ``blend`` is `
 with the rotation-blend carrier, ``rigless kN`` is a cold ``deform(refine=N)``, ``rigless
 anim FxK`` the last frame of a warm-started animation reaching the pose over ``F`` frames
 with ``K`` iterations each, then Open3D's and libigl's ARAP with the same hard
-constraints. Tube scenes run with ``volume=True``. Times are per frame over one bare 3-column solve of the deformer's factor,
+constraints (libigl's row needs ``pip install -e ".[bench]"``; without it the row is left out
+with a note). Tube scenes run with ``volume=True``. Times are per frame over one bare 3-column solve of the deformer's factor,
 timed in turn (medians); ARAP is timed once.
 """
 
@@ -28,6 +29,12 @@ from bench.quality_scenes import NAMES, bend, fraction, scene, tube_mesh  # noqa
 from engine.core import quality  # noqa: E402
 from engine.core.deformer import Deformer  # noqa: E402
 from engine.core.handles import Handle  # noqa: E402
+
+try:
+    import igl
+    HAVE_LIBIGL = True
+except ImportError:
+    HAVE_LIBIGL = False
 
 OUT = ROOT / "out" / "quality"
 _SLOW = {"frame_timeout": 600.0, "startup_timeout": 600.0}   # CPU rendering of 40k meshes on a busy box
@@ -59,8 +66,6 @@ def arap_open3d(sc, iterations):
 
 
 def arap_libigl(sc, iterations):
-    import igl
-
     ids, pos = sc.targets()
     data = igl.ARAPData()
     data.max_iter = iterations
@@ -121,8 +126,10 @@ def run_scene(sc, runs, frames):
     for k in (1, 2):
         P, t = animate(d, sc, frames, k)
         rows.append((f"rigless anim {frames}x{k}", P, metrics(sc, P), t / b, f"{frames}x{k}"))
-    for label, fn in (("open3d arap 10", lambda: arap_open3d(sc, 10)), ("open3d arap 100", lambda: arap_open3d(sc, 100)),
-                      ("libigl arap 100", lambda: arap_libigl(sc, 100))):
+    baselines = [("open3d arap 10", lambda: arap_open3d(sc, 10)), ("open3d arap 100", lambda: arap_open3d(sc, 100))]
+    if HAVE_LIBIGL:
+        baselines.append(("libigl arap 100", lambda: arap_libigl(sc, 100)))
+    for label, fn in baselines:
         start = time.perf_counter()
         P = fn()
         rows.append((label, P, metrics(sc, P), (time.perf_counter() - start) / b, ""))
@@ -264,6 +271,8 @@ def main():
     OUT.mkdir(parents=True, exist_ok=True)
     print(f"# quality benchmark, {os.cpu_count()} cores, {time.strftime('%Y-%m-%d %H:%M')}, "
           f"recommended refine={RECOMMENDED}, solidity='auto'")
+    if not HAVE_LIBIGL:
+        print("(libigl is not installed: its ARAP row is left out; pip install -e \".[bench]\" adds it)")
     for name in args.scenes.split(","):
         sc = scene(name, args.tube_vertices)
         rows = run_scene(sc, args.runs, args.frames)
