@@ -29,11 +29,20 @@ from engine.errors import ArgumentError
 WALK_SEARCH = SearchSettings(energy={"sum": 1e-9, "last": 1e-6}, passes=40,
                              step=1.0 / 16, library_order=True)
 #: A swinging foot's progress along its stride is ``smoothstep(u ** SWING_LAG)`` at swing
-#: phase ``u``: it rises while still under the body and travels fastest after mid-swing, so
-#: the hip flexes less while the knee is bent (refined SMPL walk: max strain 0.32 -> 0.29,
-#: knees unchanged); its clearance rises as ``sin(pi u)`` and comes down as its square, so the
-#: foot lands softly, with no downward speed.
-SWING_LAG = 1.3
+#: phase ``u``: it rises while still behind or under the body and travels fastest late in the
+#: swing, so the hip flexes less while the knee is bent (refined SMPL walk with heel-off:
+#: crotch strain 0.29 at 1.3, 0.26 at 1.7, 0.25 at 2.2); its clearance rises as ``sin(pi u)``
+#: and comes down as its square, so the foot lands softly, with no downward speed.
+SWING_LAG = 2.2
+#: How the legs reach the ground as the stride opens. Each leg is the straight line from the
+#: hip (the root's centre) to the ankle (the foot handle's centre) at rest. The body sinks as
+#: far as the leg of a foot *ahead* of it (or under it) needs to reach that foot flat; a foot
+#: *behind* it rolls onto the front of its sole (heel-off) until its ankle has risen as far as
+#: its leg still lacks, at most ``HEEL_OFF_MAX`` radians, and a swinging foot leaves the
+#: ground with that pitch. The legs then stay nearly as straight at double support as at
+#: rest, and the thighs open no wider than the stride needs (refined SMPL walk: thighs at
+#: double support +23/-2 degrees instead of +27/-14, crotch strain 0.29 -> 0.21 there).
+HEEL_OFF_MAX = np.radians(25.0)
 #: Rest joints a walk needs to report knee flexion.
 LEG_JOINTS = tuple(f"{side}_{joint}" for side in ("left", "right") for joint in ("hip", "knee", "ankle"))
 
@@ -165,17 +174,18 @@ def walk(deformer, left_foot, right_foot, steps=4, step_length=None, slope_deg=0
         Rest ``{left,right}_{hip,knee,ankle}`` points (:data:`LEG_JOINTS`); when given the
         result reports knee flexion.
     leg_length : float, optional
-        Mesh units; scales the default stride and lift and sets how far the body sinks as the
-        stride opens (a straight leg of this length pivoting where the foot does); default the
-        root's rest height above the soles, else half the mesh's height.
+        Mesh units; scales the default stride and lift; default the root's rest height above
+        the soles, else half the mesh's height. How far the body sinks as the stride opens
+        comes from each leg's rest hip-to-ankle line (see :data:`HEEL_OFF_MAX`).
     crouch : float
         The body is carried this much lower than at rest throughout (mesh units, below half
         the leg length), so the planted knee never straightens: pose mode then never meets
         the straight-leg fold, where a knee pose's two signs reach the same point.
-    bounds : (float, float) or None
+    bounds : (float, float), None or dict
         Pose weight bounds of pose mode's search (default ``[0, 1]``; a rig whose poses bend
         both ways with negative weights, like :func:`engine.core.humanoid.rig_humanoid`'s,
-        passes wider ones in its walk options); None is unbounded.
+        passes wider ones per pose in its walk options, see
+        :meth:`engine.core.posespace.DragSearch.solve`); None is unbounded.
     refine, volume
         Deformation quality of every frame (:class:`engine.core.animation.Driver`): warm-started
         refinement iterations per frame and volume keeping; 0 and False are the paper's method.
@@ -262,11 +272,15 @@ def gait(deformer, left_foot, right_foot, schedule, lift=None, slope_deg=0.0, fp
     if in_place:  # the body stays at the treadmill's middle, the feet move relative to it
         s_feet += plan.length - s_body[:, None]
         s_body = np.full(N, plan.length)
+    behind = s_body[:, None] - s_feet                        # (N,2) each foot behind the body
+    drops = np.stack([frame.drop(foot, behind[:, foot]) for foot in range(2)], axis=1)
+    sink = np.where(behind <= 0, drops, 0.0).max(axis=1)     # the body reaches the feet ahead of it
     for foot in range(2):
         targets[:, foot], rotations[:, foot] = frame.foot_targets(foot, s_feet[:, foot], lifts[:, foot],
                                                                   route, height, lift)
-    roots = frame.root_maps(s_body, np.abs(s_feet[:, 0] - s_feet[:, 1]), route, height,
-                            plan.bounce(times) - crouch)
+        heel_off = np.where(behind[:, foot] > 0, np.maximum(drops[:, foot] - sink, 0.0), 0.0)
+        targets[:, foot], rotations[:, foot] = frame.heel_off(foot, targets[:, foot], rotations[:, foot], heel_off)
+    roots = frame.root_maps(s_body, sink, route, height, plan.bounce(times) - crouch)
     feet, vertices = [left_foot, right_foot], list(frame.foot_vertices)
     if mode == "pose":  # the toes too, so that the search keeps each foot's orientation
         toes = np.einsum("nfij,fj->nfi", rotations, frame.toe_offsets) + targets
@@ -407,6 +421,15 @@ class _GroundFrame:
             self.leg_length = 0.5 * mesh_height
         if not self.leg_length > 0:
             self.leg_length = 0.5 * mesh_height
+        # each leg from hip to ankle (the foot handle's centre), and where a foot rolls onto its toe
+        hip = deformer.centers[root] if root else self.base + self.leg_length * self.up
+        ankles = np.array([deformer.centers[name] for name in (left_foot, right_foot)])
+        self.ankle_offsets = ankles - feet                                     # (2,3) sole to ankle
+        self.hip_ahead = (hip - ankles) @ self.forward                         # (2,)
+        self.hip_above = (hip - ankles) @ self.up
+        self.hip_reach = np.hypot(self.hip_ahead, self.hip_above)
+        self.toe_rockers = np.array([V[_rocker_vertex(V, by_name[name], self.up, self.forward)]
+                                     for name in (left_foot, right_foot)]) - feet  # (2,3) sole to toe rocker
 
     def slope(self, slope_deg):
         """Height function of a plane sloping down along the walking direction."""
@@ -451,12 +474,31 @@ class _GroundFrame:
         clearance = lift * np.where(lift_phase > 0.5, arch * arch, arch)
         return level + np.outer(rise + clearance, self.up), pitch @ heading
 
-    def root_maps(self, s, spread, route, height, bounce):
-        """``(N,4,4)`` body maps: travel along the route, follow the ground, sink as the stride opens,
+    def drop(self, foot, behind):
+        """``(N,)`` how much lower than at rest the hip must be for one straight leg to reach its
+        flat foot, ``behind (N,)`` the body along the route (mesh units; 0 where it reaches)."""
+        ahead = behind + self.hip_ahead[foot]
+        reach = self.hip_reach[foot]
+        return np.maximum(self.hip_above[foot] - np.sqrt(np.maximum(reach * reach - ahead * ahead, 0.0)), 0.0)
+
+    def heel_off(self, foot, sole, orientation, rise):
+        """Sole targets ``(N,3)`` and orientations ``(N,3,3)`` of a foot rolled onto its toe so that
+        its ankle rises by ``rise (N,)`` (at most :data:`HEEL_OFF_MAX`)."""
+        to_ankle = self.ankle_offsets[foot] - self.toe_rockers[foot]
+        behind, above = -(to_ankle @ self.forward), to_ankle @ self.up
+        # pitching the toe down by t about the rocker raises the ankle by behind sin t - above (1 - cos t)
+        radius = max(float(np.hypot(behind, above)), 1e-12)
+        pitch = np.arcsin(np.clip((rise + above) / radius, -1.0, 1.0)) - np.arctan2(above, behind)
+        pitch = np.clip(pitch, 0.0, HEEL_OFF_MAX)
+        lateral = np.cross(self.up, orientation @ self.forward)
+        roll = np.array([rotation_matrix(a, t) for a, t in zip(lateral, pitch)])
+        rocker = orientation @ self.toe_rockers[foot]
+        return sole + rocker - np.einsum("nij,nj->ni", roll, rocker), roll @ orientation
+
+    def root_maps(self, s, sink, route, height, bounce):
+        """``(N,4,4)`` body maps: travel along the route, follow the ground, ``sink (N,)`` lower,
         rise by ``bounce (N,)`` in flight."""
         point, heading, rise = self._on_route(route, s, height)
-        leg = self.leg_length
-        sink = leg - np.sqrt(np.maximum(leg * leg - (0.5 * spread) ** 2, 0.0))
         maps = np.tile(np.eye(4), (len(s), 1, 1))
         maps[:, :3, :3] = heading
         lifted = point + np.outer(rise - sink + bounce, self.up)
@@ -471,6 +513,15 @@ def _sole_vertex(V, handle, up):
     centroid = P.mean(axis=0)
     bottom = centroid - ((centroid - P[np.argmin(P @ up)]) @ up) * up
     return int(active[np.argmin(np.linalg.norm(P - bottom, axis=1))])
+
+
+def _rocker_vertex(V, handle, up, forward):
+    """The front of the bottom of ``handle`` (within a tenth of its height of its lowest point):
+    where a foot rolls onto its toe."""
+    active = handle.vertices[handle.weights > 0]
+    h = V[active] @ up
+    bottom = active[h <= h.min() + 0.1 * np.ptp(h)]
+    return int(bottom[np.argmax(V[bottom] @ forward)])
 
 
 def _toe_vertex(V, handle, forward):

@@ -68,10 +68,13 @@ UNTAPERED = ("pelvis", "left_foot", "right_foot")
 CROUCH = 0.015
 #: How high a swinging foot rises, fraction of the leg (``walk_options``; the gait's own
 #: default is 0.1): knees still flex about 40 degrees at mid-swing, and compress less behind.
-SWING_LIFT = 0.09
-#: Pose weight bounds of the rig's walks: extension and dorsiflexion are negative weights of
-#: the flexion poses, and the search may overshoot an example up to twice.
-WALK_BOUNDS = (-1.0, 2.0)
+SWING_LIFT = 0.08
+#: Pose weight bounds of the rig's walks, per kind of pose: hip extension and dorsiflexion are
+#: negative weights of the flexion poses, and the search may overshoot an example up to twice;
+#: knees only flex (a negative knee weight is the hyperextended branch past the straight leg,
+#: which the search otherwise takes now and then as a trailing leg straightens: SMPL walks
+#: jumped to 0.37 strain with a backward knee).
+WALK_BOUNDS = {"hip_flexion": (-1.0, 2.0), "knee_flexion": (0.0, 2.0), "ankle_plantarflexion": (-1.0, 2.0)}
 
 
 @dataclass
@@ -123,7 +126,8 @@ class HumanoidRig:
                 "up": self.frame.up.tolist(), "direction": self.frame.front.tolist(),
                 "joints": self.joints, "hold": dict(self.hold), "mode": "pose",
                 "leg_length": self.leg_length, "crouch": CROUCH * self.leg_length,
-                "lift": SWING_LIFT * self.leg_length, "bounds": WALK_BOUNDS}
+                "lift": SWING_LIFT * self.leg_length,
+                "bounds": {f"{side}_{kind}": list(pair) for side in SIDES for kind, pair in WALK_BOUNDS.items()}}
 
     def to_dict(self):
         """Plain data for the protocol: axes, joints, handles and poses."""

@@ -34,7 +34,7 @@ def inner_diameter(mesh):
     return Diffusion(mesh, SMOOTHING * np.median(d))(d)
 
 
-def solidity(mesh, diameter, skin=0.1, solid=1.0, gradient=0.5):
+def solidity(mesh, diameter, skin=0.1, solid=1.0, gradient=0.3):
     """Per-vertex solidity ``(n,)``: ``solid`` where ``diameter`` is uniform, ``skin`` where it varies.
 
     Parameters
@@ -46,7 +46,11 @@ def solidity(mesh, diameter, skin=0.1, solid=1.0, gradient=0.5):
         Bending thickness as a fraction of the diameter at joints and along limbs.
     gradient : float
         Diameter change per unit length (dimensionless) at and above which a vertex is skin;
-        below it the solidity rises linearly to ``solid`` at zero change.
+        below it the solidity rises linearly to ``solid`` at zero change. At 0.3 a body's
+        knees and elbows, where a limb narrows and widens again, bend mostly like skin, while
+        tubes and other limbs of even width stay solid (0.5 left SMPL's knees three-quarters
+        solid: walk strain 0.27 behind the knee against 0.24; 0.25 lets a coarse tube's
+        handle ends soften and its bend kink).
     """
     E = mesh.edges
     V = mesh.vertices

@@ -122,8 +122,9 @@ def test_poses_are_plain_editable_data(rig, rigged):
     P = d.deform(lib.blend({"left_knee_flexion": 1.0}))
     foot = [h for h in d.handles if h.name == "left_foot"][0].vertices
     assert P[foot, 1].mean() > d.mesh.vertices[foot, 1].mean() + 0.1, "a knee lift raises the foot"
-    lib.delete("right_ankle_plantarflexion")   # an ordinary library: users may edit it
-    assert "right_ankle_plantarflexion" not in lib
+    own = rig.library(d.centers)                # an ordinary library: users may edit it
+    own.delete("right_ankle_plantarflexion")    # (a copy: the module's walks need every pose)
+    assert "right_ankle_plantarflexion" not in own and "right_ankle_plantarflexion" in lib
 
 
 def test_the_knee_pose_bends_the_knee_it_names(rig, rigged):
@@ -155,6 +156,27 @@ def test_pose_walk_bends_the_knees_and_keeps_the_feet_planted(rig, rigged):
     facts = clip.facts()
     json.dumps(facts)
     assert facts["knee_flexion"] == clip.knee_flexion and facts["loop_error"] is None
+
+
+def test_a_trailing_foot_rolls_onto_its_toe_before_it_swings(rig, rigged):
+    """Heel-off: the leg of a foot left behind reaches it by the foot's roll, not by the body
+    sinking; the front of the sole stays on the ground."""
+    d, lib = rigged
+    clip = walk(d, library=lib, steps=2, **rig.walk_options())
+    V, up, front = d.mesh.vertices, rig.frame.up, rig.frame.front
+    heel_rises = []
+    for foot, name in enumerate(("left_foot", "right_foot")):
+        h = next(x for x in d.handles if x.name == name)
+        ids = h.vertices[h.weights > 0]
+        bottom = ids[V[ids] @ up <= (V[ids] @ up).min() + 0.1 * np.ptp(V[ids] @ up)]
+        along = V[bottom] @ front
+        toe, heel = bottom[along >= np.quantile(along, 0.9)], bottom[along <= np.quantile(along, 0.1)]
+        planted = clip.stance[:, foot]
+        for f in np.flatnonzero(planted[:-1] & ~planted[1:]):    # last planted frame of a stance
+            P = clip.vertices[f]
+            assert abs(((P[toe] - V[toe]) @ up).mean()) < 1e-3   # the toe stays down
+            heel_rises.append(((P[heel] - V[heel]) @ up).mean())
+    assert max(heel_rises) > 5e-3 and clip.max_foot_slide <= 1e-3
 
 
 def test_in_place_walk_loops(rig, rigged, tmp_path):
