@@ -93,9 +93,10 @@ def walk(client, opts):
     print(f"job {job}", file=sys.stderr)
     r = follow(client, job)
     figures = [f"{r['frames']} frames at {r['fps']:g} fps"]
-    figures += [f"{label} {r[key] * scale:.3g}{unit}" for key, label, scale, unit in (
-        ("max_strain", "max strain", 1, ""), ("max_foot_slide", "max foot slide", 1e3, " mm"),
-        ("knee_flexion", "knee flexion", 1, " deg")) if r.get(key) is not None]
+    figures += [f"{label} {r[key]:.3g}{unit}" for key, label, unit in (
+        ("max_strain", "max strain", ""), ("max_foot_slide", "max foot slide", " (mesh units)"),
+        ("knee_flexion", "knee flexion", " deg"), ("max_folded_faces", "folded faces", ""),
+        ("loop_error", "loop error", " of the height")) if r.get(key) is not None]
     if r.get("strained"):
         figures.append("STRAINED: edges stretch by more than 30%")
     return r, f"job {job}: " + ", ".join(figures)

@@ -73,3 +73,22 @@ def test_errors_are_one_line_with_the_code(cli):
     assert code == 1 and err.strip().startswith("rigless: unknown_mesh:") and len(err.strip().splitlines()) == 1
     with pytest.raises(SystemExit, match="must end in .mp4 or .png"):
         cli("render", "m", "--out", "x.gif")
+
+
+def test_rig_and_walk_a_humanoid_print_the_job_and_its_quality_figures(cli, engine):
+    from engine.core.characters import biped
+
+    biped().mesh.save(engine.workspace / "biped.obj")
+    assert cli("load", "walker", "biped.obj")[0] == 0
+    code, out, _ = cli("rig", "humanoid", "walker")
+    assert code == 0 and "left_knee_flexion" in out
+    code, out, err = cli("walk", "walker", "--steps", "2", "--refine", "0", "--in-place")
+    assert code == 0, err
+    job = err.splitlines()[0].split()[1]
+    assert out.startswith(f"job {job}: ") and "frames at 24 fps" in out
+    for label in ("max strain", "max foot slide", "knee flexion", "folded faces", "loop error"):
+        assert f", {label} " in out
+    code, result, _ = cli("call", "job.result", f"job={job}", "vertices=false", "--json")
+    r = json.loads(result)
+    assert f"max strain {r['max_strain']:.3g}," in out and f"knee flexion {r['knee_flexion']:.3g} deg" in out
+    assert r["knee_flexion"] >= 30 and r["loop_error"] <= 1e-4
