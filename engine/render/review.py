@@ -61,6 +61,7 @@ Example
 """
 
 import io
+import os
 import shutil
 import tempfile
 import time
@@ -103,14 +104,18 @@ def render_frames(faces, vertices, progress=None, cancelled=None, **options):
 def render_job(spec, progress=None, cancelled=None, workspace=None):
     """Render ``spec`` to its ``outputs``; returns output paths and timing (module docstring).
 
-    Outputs are written through ``workspace`` (an :class:`engine.core.files.Workspace`; by
-    default one rooted at ``/``), so no folder on their way can be redirected while the job runs.
+    Outputs are written through ``workspace`` (an :class:`engine.core.files.Workspace`), so no
+    folder on their way can be redirected while the job runs; relative output paths are inside
+    it. Without one, outputs go anywhere, relative paths from the current directory.
     """
     spec = _checked_spec(spec)
     if not spec["outputs"]:
         raise ArgumentError(f"a render job needs outputs, one or more of {_OUTPUTS}",
                             code="render_no_outputs")
-    sink = _Outputs(spec, workspace or Workspace("/"))
+    if workspace is None:
+        spec["outputs"] = {kind: os.path.abspath(path) for kind, path in spec["outputs"].items()}
+        workspace = Workspace("/")
+    sink = _Outputs(spec, workspace)
     try:
         stats = _run(spec, progress, cancelled, sink.add)
         outputs = sink.finish()

@@ -48,18 +48,20 @@ def test_still_is_not_blank_and_silhouette_follows_a_moved_handle(bent_tube):
     assert (rest ^ bent).mean() > 0.01
 
 
-def test_24_frame_mp4_decodes_with_requested_size_and_sheet_is_written(bent_tube, tmp_path):
+def test_24_frame_mp4_decodes_with_requested_size_and_sheet_is_written(bent_tube, tmp_path, monkeypatch):
     import imageio.v3 as iio
 
     faces, _, frames = bent_tube
     t = np.linspace(0, 1, 24)[:, None, None]
     animation = (1 - t) * frames[0] + t * frames[1]
     seen = []
+    monkeypatch.chdir(tmp_path)          # relative outputs land in the current directory
     result = render_job({"faces": faces, "vertices": animation, "size": [320, 240], "up": "z",
                          "fps": 24, "scene_name": "bend",
-                         "outputs": {"mp4": tmp_path / "bend.mp4", "contact_sheet": tmp_path / "sheet.png"}},
+                         "outputs": {"mp4": "bend.mp4", "contact_sheet": tmp_path / "sheet.png"}},
                         progress=lambda fraction, frame, message: seen.append(frame))
-    video = iio.imread(result["outputs"]["mp4"], plugin="pyav" if _has_pyav() else None)
+    assert result["outputs"]["mp4"] == str(tmp_path / "bend.mp4")
+    video = iio.imread(tmp_path / "bend.mp4", plugin="pyav" if _has_pyav() else None)
     assert video.shape == (24, 240, 320, 3)
     assert Path(result["outputs"]["contact_sheet"]).stat().st_size > 0
     assert result["frames"] == 24 and seen[-1] == 23
