@@ -77,10 +77,11 @@ def main(out_dir="out"):
     pc2 = export(out / "demo_walk.pc2", c.mesh.faces, anim.vertices, anim.fps)[0]
     # the feet's constraint targets as balls; handle colouring stays off for long clips, where
     # it makes Filament on llvmpipe stall (see engine.render.worker)
+    video, sheet = out / "demo_walk.mp4", out / "demo_walk.png"
     review = render_job({"faces": c.mesh.faces, "vertices": anim.vertices, "fps": anim.fps, "size": [640, 480],
                          "camera": "three-quarter", "follow": True, "targets": anim.targets,
                          "scene_name": "rigless demo walk",
-                         "outputs": {"mp4": out / "demo_walk.mp4", "contact_sheet": out / "demo_walk.png"}},
+                         "outputs": {"mp4": video, "contact_sheet": sheet}},
                         progress=_Bar("render"))
 
     rows = [("character", f"{c.mesh.n_vertices} vertices, {len(c.mesh.faces)} faces, {len(c.handles)} handles, "
@@ -98,7 +99,7 @@ def main(out_dir="out"):
             ("render", f"{review['frames']} frames at 640x480, {review['render_fps']:.1f} frames/s "
                        f"after a {review['startup_seconds']:.1f} s start"),
             ("wrote", f"{usd}, {pc2}"),
-            ("review", f"{review['outputs']['mp4']} (H.264), {review['outputs']['contact_sheet']} (contact sheet)")]
+            ("review", f"{video} (H.264), {sheet} (contact sheet)")]
     width = max(len(k) for k, _ in rows)
     for key, value in rows:
         print(f"  {key:<{width}}  {value}")
