@@ -96,10 +96,10 @@ def walk(client, opts):
     figures += [f"{label} {r[key]:.3g}{unit}" for key, label, unit in (
         ("max_strain", "max strain", ""), ("max_foot_slide", "max foot slide", " (mesh units)"),
         ("knee_flexion", "knee flexion", " deg"), ("max_folded_faces", "folded faces", ""),
-        ("loop_error", "loop error", " of the height")) if r.get(key) is not None]
+        ("loop_error", "loop error", " (fraction of the height)")) if r.get(key) is not None]
     if r.get("strained"):
         figures.append("STRAINED: edges stretch by more than 30%")
-    return r, f"job {job}: " + ", ".join(figures)
+    return {"job": job, **r}, f"job {job}: " + ", ".join(figures)
 
 
 def render(client, opts):
@@ -129,7 +129,7 @@ def render(client, opts):
 
 
 def export(client, opts):
-    given = {"format": opts.format, "start_frame": opts.start_frame}
+    given = {"format": opts.format, "start_frame": opts.start_frame, "loop": opts.loop or None}
     r = client.call("export", job=opts.job, path=opts.path, **{k: v for k, v in given.items() if v is not None})
     more = f" (+{len(r['paths']) - 3} more)" if len(r["paths"]) > 3 else ""
     return r, f"{r['frames']} frames at {r['fps']:g} fps -> {', '.join(r['paths'][:3])}{more}"
@@ -247,14 +247,15 @@ def _walk_args(p):
     p.add_argument("--right", help="right foot handle (default: the mesh's stored walk settings)")
     p.add_argument("--root", help="pelvis/root handle that carries the body")
     p.add_argument("--handles", help="comma-separated handles the walk drives (default all)")
-    p.add_argument("--mode", choices=("direct", "pose"), help="direct (default) or pose (through example poses)")
+    p.add_argument("--mode", choices=("direct", "pose"),
+                   help="direct or pose (through example poses); default the stored walk settings', else direct")
     p.add_argument("--steps", type=int, help="number of steps (default 4)")
     p.add_argument("--step-length", type=float, help="stride in mesh units (default 0.45 leg lengths)")
     p.add_argument("--slope", type=float, help="ground slope in degrees (default 0)")
     p.add_argument("--fps", type=float, help="frames per second (default 24)")
     p.add_argument("--cadence", type=float, help="steps per second (default 1.8)")
-    p.add_argument("--direction", metavar="X,Y,Z", help="walking direction (default +z)")
-    p.add_argument("--up", metavar="X,Y,Z", help="up axis (default +y)")
+    p.add_argument("--direction", metavar="X,Y,Z", help="walking direction (default the stored walk settings', else +z)")
+    p.add_argument("--up", metavar="X,Y,Z", help="up axis (default the stored walk settings', else +y)")
     p.add_argument("--in-place", action="store_true", help="a cycle that loops, root travel removed")
     _quality_args(p)
 
@@ -282,7 +283,9 @@ def _export_args(p):
     p.add_argument("job")
     p.add_argument("path", help="output path in the workspace; its extension picks the format")
     p.add_argument("--format", help="usda, usdc, pc2, glb, gltf, obj, ply (adds the extension)")
-    p.add_argument("--start-frame", type=int, help="number of the first frame")
+    p.add_argument("--start-frame", type=int, help="number of the first frame (default 1)")
+    p.add_argument("--loop", action="store_true",
+                   help="glTF: the clip plays back into its first frame (for in-place walk cycles)")
 
 
 def _save_args(p):

@@ -194,11 +194,7 @@ def walk(deformer, left_foot, right_foot, steps=4, step_length=None, slope_deg=0
     -------
     Walk
     """
-    if not (isinstance(steps, (int, np.integer)) and steps >= 1):
-        raise ArgumentError("steps must be a positive integer", code="walk_bad_steps")
-    if in_place and steps % 2:
-        raise ArgumentError("an in-place cycle needs an even number of steps (left and right)",
-                            code="walk_bad_steps")
+    checked_steps(steps, in_place)
     if not 0.5 <= stance < 1.0:
         raise ArgumentError("stance must be in [0.5, 1): a walk always has a foot down", code="walk_bad_stance")
     if not (np.isfinite(cadence) and cadence > 0):
@@ -248,7 +244,8 @@ def gait(deformer, left_foot, right_foot, schedule, lift=None, slope_deg=0.0, fp
         raise ArgumentError("an in-place walk is level and straight: drop path, ground and slope_deg",
                             code="walk_in_place_conflict")
     joints = _checked_joints(joints)
-    frame = _GroundFrame(deformer, left_foot, right_foot, direction, up, root)
+    axes = checked_layout([h.name for h in deformer.handles], left_foot, right_foot, root, handles, direction, up)
+    frame = _GroundFrame(deformer, left_foot, right_foot, *axes, root)
     if leg_length is not None:
         frame.leg_length = checks.scalar(leg_length, "leg_length", ArgumentError, "walk_bad_gait", positive=True)
     leg = frame.leg_length
@@ -293,6 +290,41 @@ def gait(deformer, left_foot, right_foot, schedule, lift=None, slope_deg=0.0, fp
     anim = driver.run(times, fps, targets, rotations, roots, progress, cancel, periodic=in_place)
     return _assessed(Walk(**vars(anim), stance=planted, leg_length=leg, in_place=bool(in_place)),
                      deformer.mesh, frame.up, joints)
+
+
+def checked_steps(steps, in_place=False):
+    """Raise ``walk_bad_steps`` unless ``steps`` is a positive integer (even for an in-place cycle)."""
+    if not (isinstance(steps, (int, np.integer)) and steps >= 1):
+        raise ArgumentError("steps must be a positive integer", code="walk_bad_steps")
+    if in_place and steps % 2:
+        raise ArgumentError("an in-place cycle needs an even number of steps (left and right)",
+                            code="walk_bad_steps")
+
+
+def checked_layout(names, left_foot, right_foot, root=None, handles=None, direction=(0.0, 0.0, 1.0),
+                   up=(0.0, 1.0, 0.0)):
+    """Check a gait's handles and axes before any work: ``names`` are the mesh's handles.
+
+    Returns ``(up, forward)``, unit ``(3,)`` arrays (``forward``: ``direction`` made level).
+
+    Raises
+    ------
+    ArgumentError
+        ``unknown_handle`` for a foot, root or driven handle the mesh lacks;
+        ``walk_bad_direction`` for a zero ``up`` or ``direction``, or one along ``up``.
+    """
+    roles = [("left_foot", left_foot), ("right_foot", right_foot), ("root", root)]
+    for role, name in roles + [("handles", name) for name in (handles or ())]:
+        if name is not None and name not in names:
+            raise ArgumentError(f"no handle named '{name}' ({role}); handles are {sorted(names)}",
+                                code="unknown_handle")
+    up = checks.unit_vector(up, "up", ArgumentError, "walk_bad_direction")
+    direction = checks.unit_vector(direction, "direction", ArgumentError, "walk_bad_direction")
+    level = direction - (direction @ up) * up
+    if np.linalg.norm(level) < 1e-6:
+        raise ArgumentError(f"direction {direction.round(6).tolist()} is along up {up.round(6).tolist()}: "
+                            "a walk needs a direction across the ground", code="walk_bad_direction")
+    return up, level / np.linalg.norm(level)
 
 
 def _checked_joints(joints):
@@ -397,17 +429,10 @@ class FootSchedule:
 class _GroundFrame:
     """The biped's rest layout relative to the ground: feet points, directions, leg length."""
 
-    def __init__(self, deformer, left_foot, right_foot, direction, up, root):
+    def __init__(self, deformer, left_foot, right_foot, up, forward, root):
         by_name = {h.name: h for h in deformer.handles}
-        for name in (left_foot, right_foot) + ((root,) if root else ()):
-            if name not in by_name:
-                raise ArgumentError(f"no handle named '{name}'; handles are {sorted(by_name)}",
-                                    code="unknown_handle")
+        self.up, self.forward = up, forward          # unit (3,), from checked_layout
         V = deformer.mesh.vertices
-        self.up = checks.unit_vector(up, "up", ArgumentError, "walk_bad_direction")
-        forward = np.asarray(direction, dtype=np.float64)
-        forward = forward - (forward @ self.up) * self.up
-        self.forward = checks.unit_vector(forward, "direction", ArgumentError, "walk_bad_direction")
         self.foot_vertices = [_sole_vertex(V, by_name[name], self.up) for name in (left_foot, right_foot)]
         self.toe_vertices = [_toe_vertex(V, by_name[name], self.forward) for name in (left_foot, right_foot)]
         self.toe_offsets = V[self.toe_vertices] - V[self.foot_vertices]   # (2,3) sole to toe

@@ -1,6 +1,7 @@
 """The ``rigless`` CLI against a real engine, run in-process: every client subcommand, --json, negative numbers."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -92,3 +93,10 @@ def test_rig_and_walk_a_humanoid_print_the_job_and_its_quality_figures(cli, engi
     r = json.loads(result)
     assert f"max strain {r['max_strain']:.3g}," in out and f"knee flexion {r['knee_flexion']:.3g} deg" in out
     assert r["knee_flexion"] >= 30 and r["loop_error"] <= 1e-4
+    code, out, err = cli("export", job, "cycle.glb", "--loop", "--json")
+    assert code == 0, err
+    assert [Path(p).name for p in json.loads(out)["paths"]] == ["cycle.glb"] and (engine.workspace / "cycle.glb").exists()
+    code, out, _ = cli("walk", "walker", "--steps", "2", "--refine", "0", "--json")
+    assert code == 0 and json.loads(out)["job"] != job and json.loads(out)["frames"] > 0
+    code, _, err = cli("walk", "walker", "--steps", "2", "--direction", "0,1,0")
+    assert code == 1 and "walk_bad_direction" in err and "along up" in err

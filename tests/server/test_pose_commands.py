@@ -160,6 +160,14 @@ def test_walk_job_reports_frames_and_foot_slide(client):
             client.set_handle("man", h.name, h.vertices, weights=h.weights, center=h.center)
     assert error_code(client.walk, "man", "left_foot", "right_foot", 2, 0.3, bogus=1) == "bad_argument"
     assert error_code(client.walk, "man", "left_foot", "nope", 2, 0.3) == "unknown_handle"
+    jobs = client.call("job.list")["jobs"]
+    for bad, code in [({"root": "nope"}, "unknown_handle"), ({"handles": ["left_foot", "nope"]}, "unknown_handle"),
+                      ({"up": [0, 0, 0]}, "walk_bad_direction"), ({"direction": [0, 2, 0]}, "walk_bad_direction"),
+                      ({"in_place": True, "steps": 3}, "walk_bad_steps")]:
+        steps = bad.pop("steps", 2)
+        assert error_code(client.walk, "man", "left_foot", "right_foot", steps, 0.3, **bad) == code, bad
+    assert error_code(client.call, "walk", mesh="man", right_foot="right_foot") == "missing_argument"
+    assert client.call("job.list")["jobs"] == jobs        # refused before any job was queued
     job = client.walk("man", "left_foot", "right_foot", steps=2, step_length=0.3, slope_deg=0.0,
                       root="pelvis", fps=12)
     seen = []

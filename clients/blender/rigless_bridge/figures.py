@@ -8,24 +8,30 @@ import numbers
 
 import numpy as np
 
-#: Result fields that rate a walk, in the order they are shown.
-WALK_FIGURES = ("max_strain", "max_foot_slide", "knee_flexion")
+#: Result fields that rate a walk, in the order they are shown (as ``rigless walk`` does).
+WALK_FIGURES = ("max_strain", "max_foot_slide", "knee_flexion", "max_folded_faces", "loop_error", "strained")
+#: How a walk the engine flags as strained (``strained: true``) is shown.
+STRAINED = "STRAINED: edges stretch by more than 30%"
 
 
 def walk_figures(result):
     """``{name: value}`` of the quality figures that ``result`` (a ``job.result`` map) holds.
 
-    A figure the engine sends as null (e.g. ``knee_flexion`` of a mesh without joints) is not held.
+    A figure the engine sends as null (e.g. ``knee_flexion`` of a mesh without joints, the
+    ``loop_error`` of a walk that is not a cycle) is not held, nor ``strained`` when false.
     """
-    return {name: result[name] for name in WALK_FIGURES if result.get(name) is not None}
+    return {name: result[name] for name in WALK_FIGURES
+            if result.get(name) is not None and not (name == "strained" and not result[name])}
 
 
 def describe(figures):
     """``"max strain 0.0312, max foot slide 0.000412"``: each figure by name, numbers to 3 digits.
 
-    A map shows as ``name (key value, ...)``; an array as its values, or its range when long.
+    A map shows as ``name (key value, ...)``; an array as its values, or its range when long;
+    ``strained`` as :data:`STRAINED`.
     """
-    return ", ".join(f"{name.replace('_', ' ')} {_value(value)}" for name, value in figures.items())
+    return ", ".join(STRAINED if name == "strained" else f"{name.replace('_', ' ')} {_value(value)}"
+                     for name, value in figures.items())
 
 
 def _value(value):

@@ -15,7 +15,7 @@ from engine.core.animation import DEFAULT_FPS, Track, frame_refine, prepare
 from engine.core.deformer import Deformer, WarmStart
 from engine.core.export import export
 from engine.core.files import staging
-from engine.core.gait import walk as walk_cycle
+from engine.core.gait import checked_layout, checked_steps, walk as walk_cycle
 from engine.core.paths import Path as Route
 from engine.core.posespace import ENERGY_TERMS
 from engine.core.scenefile import read_scene
@@ -107,11 +107,12 @@ def walk(ctx, args):
     given = {k: v for k, v in decode_arrays(args.values).items() if k not in ("mesh", "precision")}
     options = checks.options({**entry.settings.get("walk", {}), **given}, walk_cycle,
                              exclude={"deformer", "ground", "library", "progress", "cancel"})
-    for foot in ("left_foot", "right_foot"):
-        name = Args(options).str(foot)
-        if name not in entry.handles:
-            raise RiglessError(f"'{foot}': mesh has no handle '{name}'", code="unknown_handle")
-    checked_gait(ctx.limits, options, walk_cycle, entry.mesh.n_vertices)
+    missing = [foot for foot in ("left_foot", "right_foot") if options.get(foot) is None]
+    if missing:
+        raise ArgumentError(f"a walk needs {' and '.join(missing)}: name the foot handles (rigless walk "
+                            "--left/--right), or store walk settings first (rig.humanoid does)",
+                            code="missing_argument")
+    checked_gait(ctx.limits, options, walk_cycle, entry.mesh.n_vertices, handles=entry.handles)
     deformer = entry.deformer()
     options.update(quality(entry.settings, args, job=True, deformer=deformer))
     if options.get("mode") == "pose" or options.get("hold"):
@@ -144,13 +145,15 @@ GAIT_NUMBERS = {
 }
 
 
-def checked_gait(limits, options, fn, n_vertices):
+def checked_gait(limits, options, fn, n_vertices, handles=None):
     """Check the gait arguments in ``options`` (in place) for generator ``fn`` and bound its job.
 
     Numbers by :data:`GAIT_NUMBERS`, ``direction``/``up`` as 3-vectors, ``path`` as a route,
     ``root``/``mode`` as names, ``handles`` as a list of names, ``in_place`` as a flag, ``hold``
     as pose weights, ``joints`` as named points, ``bounds`` as a pair, null or per-pose pairs, and ``energy``
-    as built-in term weights. The frame count is at
+    as built-in term weights. With the mesh's ``handles`` (names), the feet, root and driven
+    handles must be among them and the axes usable (:func:`engine.core.gait.checked_layout`);
+    an in-place walk needs even ``steps``. The frame count is at
     most ``(steps + 1) / cadence * fps + 1`` (a foot schedule never outlasts one step period per
     step and one more), which with ``n_vertices`` goes to :meth:`Limits.check_job`.
     """
@@ -179,6 +182,11 @@ def checked_gait(limits, options, fn, n_vertices):
     if options.get("energy") is not None:
         options["energy"] = checked_energy(options["energy"])
     given = {**_defaults(fn), **{k: v for k, v in options.items() if v is not None}}
+    if handles is not None and {"left_foot", "right_foot"} <= set(given):
+        checked_layout(handles, given["left_foot"], given["right_foot"], given.get("root"), given.get("handles"),
+                       given.get("direction", (0.0, 0.0, 1.0)), given.get("up", (0.0, 1.0, 0.0)))
+    if "in_place" in given and "steps" in given:
+        checked_steps(given["steps"], given["in_place"])
     count, per_second = given.get("steps", given.get("hops")), given.get("cadence", given.get("rate"))
     if count is not None and per_second is not None and given.get("fps") is not None:
         limits.check_job(int((count + 1) / per_second * given["fps"]) + 2, n_vertices, 4)

@@ -71,7 +71,7 @@ def motion(ctx, args):
     given = {k: v for k, v in decode_arrays(args.values).items() if k not in ("mesh", "generator", "precision")}
     options = checks.options(given, generator, exclude={"deformer", "library", "progress", "cancel"},
                              what=f"motion '{name}'")
-    checked_gait(ctx.limits, options, generator, entry.mesh.n_vertices)
+    checked_gait(ctx.limits, options, generator, entry.mesh.n_vertices, handles=entry.handles)
     deformer = entry.deformer()
     if options.get("mode") == "pose" and "library" in inspect.signature(generator).parameters:
         options["library"] = entry.library().copy()
