@@ -59,7 +59,7 @@ def ctx(tmp_path):
     ({"path": [[0, 0, 0], [1, 0]]}, "path_bad_points"),
 ])
 def test_walk_arguments_are_bounded_before_the_job_is_accepted(ctx, extra, code):
-    args = {"mesh": "g", "left_foot": "left", "right_foot": "right", "up": [0, 0, 1], **extra}
+    args = {"mesh": "g", "left_foot": "left", "right_foot": "right", "up": [0, 0, 1], "direction": [1, 0, 0], **extra}
     assert code_of(ctx.call, "walk", args) == code
     assert ctx.jobs.list() == []
 

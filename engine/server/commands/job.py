@@ -149,7 +149,7 @@ def checked_gait(limits, options, fn, n_vertices, handles=None):
     """Check the gait arguments in ``options`` (in place) for generator ``fn`` and bound its job.
 
     Numbers by :data:`GAIT_NUMBERS`, ``direction``/``up`` as 3-vectors, ``path`` as a route,
-    ``root``/``mode`` as names, ``handles`` as a list of names, ``in_place`` as a flag, ``hold``
+    the feet, ``root`` and ``mode`` as names, ``handles`` as a list of names, ``in_place`` as a flag, ``hold``
     as pose weights, ``joints`` as named points, ``bounds`` as a pair, null or per-pose pairs, and ``energy``
     as built-in term weights. With the mesh's ``handles`` (names), the feet, root and driven
     handles must be among them and the axes usable (:func:`engine.core.gait.checked_layout`);
@@ -168,7 +168,7 @@ def checked_gait(limits, options, fn, n_vertices, handles=None):
     if options.get("path") is not None:
         options["path"] = Route.of(options["path"])
     checked = Args(options)
-    for key in ("root", "mode"):
+    for key in ("left_foot", "right_foot", "root", "mode"):
         checked.str(key, None)
     checked.names("handles", None)
     checked.bool("in_place", None)
