@@ -72,3 +72,7 @@ def test_the_cli_loads_a_scene_and_walks_it_with_its_stored_settings(scene_engin
     walked = cli("walk", "biped", "--steps", "2")
     assert walked.returncode == 0, walked.stderr
     assert "job " in walked.stderr and "frames at" in walked.stdout
+    looped = cli("walk", "biped", "--steps", "2", "--in-place", "--refine", "0")   # the stored route set aside
+    assert looped.returncode == 0 and "loop error 0" in looped.stdout, looped.stderr
+    sloped = cli("call", "walk", "mesh=biped", "in_place=true", "slope_deg=5")      # refused, not queued
+    assert sloped.returncode == 1 and "walk_in_place_conflict" in sloped.stderr

@@ -240,9 +240,7 @@ def gait(deformer, left_foot, right_foot, schedule, lift=None, slope_deg=0.0, fp
     """
     if not (np.isfinite(slope_deg) and abs(slope_deg) < 60):
         raise ArgumentError("slope_deg must be finite and below 60 degrees", code="walk_bad_slope")
-    if in_place and (path is not None or ground is not None or slope_deg != 0):
-        raise ArgumentError("an in-place walk is level and straight: drop path, ground and slope_deg",
-                            code="walk_in_place_conflict")
+    checked_in_place(in_place, path, ground, slope_deg)
     joints = _checked_joints(joints)
     axes = checked_layout([h.name for h in deformer.handles], left_foot, right_foot, root, handles, direction, up)
     frame = _GroundFrame(deformer, left_foot, right_foot, *axes, root)
@@ -299,6 +297,13 @@ def checked_steps(steps, in_place=False):
     if in_place and steps % 2:
         raise ArgumentError("an in-place cycle needs an even number of steps (left and right)",
                             code="walk_bad_steps")
+
+
+def checked_in_place(in_place, path=None, ground=None, slope_deg=0.0):
+    """Raise ``walk_in_place_conflict`` for an in-place cycle with a route, a ground or a slope."""
+    if in_place and (path is not None or ground is not None or slope_deg != 0):
+        raise ArgumentError("an in-place walk is level and straight: drop path, ground and slope_deg",
+                            code="walk_in_place_conflict")
 
 
 def checked_layout(names, left_foot, right_foot, root=None, handles=None, direction=(0.0, 0.0, 1.0),

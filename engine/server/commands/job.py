@@ -15,7 +15,7 @@ from engine.core.animation import DEFAULT_FPS, Track, frame_refine, prepare
 from engine.core.deformer import Deformer, WarmStart
 from engine.core.export import export
 from engine.core.files import staging
-from engine.core.gait import checked_layout, checked_steps, walk as walk_cycle
+from engine.core.gait import checked_in_place, checked_layout, checked_steps, walk as walk_cycle
 from engine.core.paths import Path as Route
 from engine.core.posespace import ENERGY_TERMS
 from engine.core.scenefile import read_scene
@@ -105,7 +105,10 @@ def walk(ctx, args):
     settings (``settings.walk`` of its scene) fill in what the request does not give."""
     entry = ctx.state.entry(args.str("mesh"))
     given = {k: v for k, v in decode_arrays(args.values).items() if k not in ("mesh", "precision")}
-    options = checks.options({**entry.settings.get("walk", {}), **given}, walk_cycle,
+    stored = dict(entry.settings.get("walk", {}))
+    if given.get("in_place"):  # a cycle in place asked for: the stored route and slope do not apply
+        stored = {k: v for k, v in stored.items() if k not in IN_PLACE_CONFLICTS}
+    options = checks.options({**stored, **given}, walk_cycle,
                              exclude={"deformer", "ground", "library", "progress", "cancel"})
     missing = [foot for foot in ("left_foot", "right_foot") if options.get(foot) is None]
     if missing:
@@ -130,6 +133,8 @@ def walk(ctx, args):
     return {"job": ctx.jobs.submit("walk", work, entry.mesh).id}
 
 
+#: Walk settings an in-place cycle cannot have (:func:`engine.core.gait.checked_in_place`'s order).
+IN_PLACE_CONFLICTS = ("path", "ground", "slope_deg")
 #: Gait arguments (of :func:`engine.core.gait.walk` and plugin motions) checked before a job is
 #: queued: name -> (error code, bounds for :func:`engine.core.checks.scalar`). ``steps``/``hops``
 #: are also bounded by ``Limits.max_steps`` and ``fps`` by ``Limits.max_fps``.
@@ -187,6 +192,8 @@ def checked_gait(limits, options, fn, n_vertices, handles=None):
                        given.get("direction", (0.0, 0.0, 1.0)), given.get("up", (0.0, 1.0, 0.0)))
     if "in_place" in given and "steps" in given:
         checked_steps(given["steps"], given["in_place"])
+    if "in_place" in given:
+        checked_in_place(given["in_place"], *(given.get(k) for k in IN_PLACE_CONFLICTS))
     count, per_second = given.get("steps", given.get("hops")), given.get("cadence", given.get("rate"))
     if count is not None and per_second is not None and given.get("fps") is not None:
         limits.check_job(int((count + 1) / per_second * given["fps"]) + 2, n_vertices, 4)
