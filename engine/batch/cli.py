@@ -4,6 +4,7 @@ The client CLI (:mod:`clients.cli`) hands the subcommand to :func:`main`.
 """
 
 import argparse
+import json
 import sys
 
 HELP = "run a batch job file (scenes x walk variations x outputs) on Dask, in-process"
@@ -19,6 +20,7 @@ def parser():
     p.add_argument("--workers", type=int, help="LocalCluster worker processes (default: the machine's cores)")
     p.add_argument("--host", help="LocalCluster scheduler address to listen on (default loopback)")
     p.add_argument("--port", type=int, help="LocalCluster scheduler port (default a free one)")
+    p.add_argument("--json", action="store_true", help="print the report (counts, files, records) as JSON")
     return p
 
 
@@ -45,6 +47,9 @@ def main(name, argv):
     except KeyboardInterrupt:
         return 130
     sys.stderr.write("\n")
-    print(summary(report))
-    print(f"reports: {report.json}, {report.csv}")
+    if opts.json:
+        print(json.dumps(report.to_dict(), default=str))
+    else:
+        print(summary(report))
+        print(f"reports: {report.json}, {report.csv}")
     return 1 if report.failed else 0

@@ -46,6 +46,7 @@ def run_batch(job, out=None, scheduler=None, workers=None, client=None, progress
     -------
     Report
     """
+    _checked_placement(workers, host, port)
     start = time.perf_counter()
     tasks = plan(job, out, run=f"{os.getpid()}-{time.time_ns()}")
     records = [_finished(t) for t in tasks]
@@ -126,15 +127,34 @@ def cluster(scheduler=None, workers=None, host=None, port=None):
     except ImportError as exc:
         raise RiglessError(f"batch jobs need dask[distributed] ({exc})", code="not_available") from exc
     if scheduler:
-        with Client(scheduler) as dask:
+        with _started(lambda: Client(scheduler), f"reach the Dask scheduler at {scheduler}") as dask:
             yield dask
         return
     # workers' own error logs are silenced: every failure is in the report, with its traceback
     placed = {k: v for k, v in (("host", host), ("scheduler_port", port)) if v is not None}
-    with LocalCluster(n_workers=workers or os.cpu_count(), threads_per_worker=1, processes=True,
-                      dashboard_address=None, silence_logs=logging.CRITICAL, **placed) as local, \
-            Client(local) as dask:
+    local = _started(lambda: LocalCluster(n_workers=workers or os.cpu_count(), threads_per_worker=1, processes=True,
+                                          dashboard_address=None, silence_logs=logging.CRITICAL, **placed),
+                     f"start a LocalCluster on {host or 'loopback'}, port {port or '(any free)'}")
+    with local, Client(local) as dask:
         yield dask
+
+
+def _started(start, what):
+    """``start()``, with a failure to reach or start a cluster as ``batch_cluster_failed``."""
+    try:
+        return start()
+    except (OSError, RuntimeError, TimeoutError, ValueError) as exc:
+        raise RiglessError(f"cannot {what}: {exc}", code="batch_cluster_failed") from exc
+
+
+def _checked_placement(workers, host, port):
+    """Refuse a worker count, host or port no cluster can have (``bad_argument``)."""
+    if workers is not None and not (isinstance(workers, int) and workers >= 1):
+        raise RiglessError(f"workers must be a positive integer, got {workers!r}", code="bad_argument")
+    if port is not None and not (isinstance(port, int) and 0 <= port <= 65535):
+        raise RiglessError(f"port must be in 0..65535 (0: any free one), got {port!r}", code="bad_argument")
+    if host is not None and not (isinstance(host, str) and host.strip()):
+        raise RiglessError(f"host must be an address or name, got {host!r}", code="bad_argument")
 
 
 def _failed(task, exc, tb=None):

@@ -247,3 +247,32 @@ def test_cli_runs_a_batch_on_a_scheduler_and_exits_nonzero_on_failures(tmp_path,
     assert "2/2 tasks, 1 failed" in cli.stderr
     assert "1 done" in cli.stdout and "walk_bad_slope" in cli.stdout
     assert (tmp_path / "out" / "report.csv").is_file()
+    again = subprocess.run([sys.executable, "-m", "clients.cli", "batch", str(tmp_path / "job.toml"),
+                            "--scheduler", dask.scheduler.address, "--json"], cwd=REPO, capture_output=True,
+                           text=True, timeout=60)
+    report = json.loads(again.stdout)
+    assert again.returncode == 1 and (report["skipped"], report["failed"], report["tasks"]) == (1, 1, 2)
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--port", "99999"], "bad_argument: port must be in 0..65535"),
+    (["--workers", "0"], "bad_argument: workers must be a positive integer"),
+    (["--host", "10.255.255.1"], "batch_cluster_failed: cannot start a LocalCluster on 10.255.255.1"),
+])
+def test_cli_batch_cluster_options_that_cannot_work_are_one_line_errors(tmp_path, args, message):
+    (tmp_path / "job.toml").write_text('rigless_batch = 1\noutputs = ["pc2"]\n[[scenes]]\nscene = "builtin:biped"\n')
+    cli = subprocess.run([sys.executable, "-m", "clients.cli", "batch", str(tmp_path / "job.toml"), *args],
+                         cwd=REPO, capture_output=True, text=True, timeout=60)
+    assert cli.returncode == 1 and message in cli.stderr and "Traceback" not in cli.stderr, cli.stderr
+
+
+def test_an_unreachable_scheduler_is_a_coded_error():
+    import dask
+
+    from engine.batch.runner import cluster
+
+    with dask.config.set({"distributed.comm.timeouts.connect": "1s"}):
+        with pytest.raises(RiglessError, match="cannot reach the Dask scheduler at tcp://127.0.0.1:9") as error:
+            with cluster("tcp://127.0.0.1:9"):
+                pass
+    assert error.value.code == "batch_cluster_failed"
