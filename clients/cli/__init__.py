@@ -10,6 +10,7 @@ fast. The subcommands that are not clients of a running engine (``serve``, ``key
 
 import argparse
 import importlib
+import os
 import re
 import sys
 
@@ -79,7 +80,11 @@ def main(argv=None):
         return 1
     except KeyboardInterrupt:
         return 130
-    print(commands.as_json(result) if opts.json else text)
+    try:
+        print(commands.as_json(result) if opts.json else text, flush=True)
+    except BrokenPipeError:  # the reader (e.g. `| head`) left: say nothing more, as other tools do
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 1
     return 0
 
 

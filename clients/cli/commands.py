@@ -114,7 +114,7 @@ def render(client, opts):
     if opts.contact_sheet:
         outputs["contact_sheet"] = opts.contact_sheet
     args = {"outputs": outputs, "camera": opts.camera, "size": [width, height], "follow": opts.follow,
-            "turntable": opts.turntable}
+            "turntable": opts.turntable, "handles": not opts.no_handles}
     if opts.target.lower().endswith((".json", ".toml")):
         args["scene"] = opts.target  # rendered from the file: the engine's meshes stay as they are
     else:
@@ -251,7 +251,7 @@ def _walk_args(p):
                    help="direct or pose (through example poses); default the stored walk settings', else direct")
     p.add_argument("--steps", type=int, help="number of steps (default 4)")
     p.add_argument("--step-length", type=float, help="stride in mesh units (default 0.45 leg lengths)")
-    p.add_argument("--slope", type=float, help="ground slope in degrees (default 0)")
+    p.add_argument("--slope", type=float, help="ground slope in degrees, positive downhill (default 0)")
     p.add_argument("--fps", type=float, help="frames per second (default 24)")
     p.add_argument("--cadence", type=float, help="steps per second (default 1.8)")
     p.add_argument("--direction", metavar="X,Y,Z", help="walking direction (default the stored walk settings', else +z)")
@@ -277,6 +277,7 @@ def _render_args(p):
     p.add_argument("--contact-sheet", metavar="PNG", help="also write a grid of frames")
     p.add_argument("--follow", action="store_true", help="camera follows the mesh (walks)")
     p.add_argument("--turntable", action="store_true", help="orbit the camera once over the frames")
+    p.add_argument("--no-handles", action="store_true", help="plain grey: no rigidity colours on the handles")
 
 
 def _export_args(p):

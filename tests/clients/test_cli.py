@@ -100,3 +100,30 @@ def test_rig_and_walk_a_humanoid_print_the_job_and_its_quality_figures(cli, engi
     assert code == 0 and json.loads(out)["job"] != job and json.loads(out)["frames"] > 0
     code, _, err = cli("walk", "walker", "--steps", "2", "--direction", "0,1,0")
     assert code == 1 and "walk_bad_direction" in err and "along up" in err
+
+
+def test_a_reader_that_leaves_early_gets_no_traceback(engine):
+    import subprocess
+    import sys
+
+    from tests.helpers import REPO
+
+    cli = subprocess.Popen([sys.executable, "-m", "clients.cli", "list", "meshes", "--endpoint", engine.endpoint,
+                            "--events", engine.events], cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    cli.stdout.close()                     # as `rigless ... | head -c 0` would
+    err = cli.stderr.read().decode()
+    assert cli.wait(timeout=60) == 1 and "Traceback" not in err, err
+
+
+def test_render_no_handles_turns_the_rigidity_colours_off():
+    class Recorder:
+        def call(self, command, **args):
+            self.sent = (command, args)
+            raise RuntimeError("sent")
+
+    for flags, colours in ([], True), (["--no-handles"], False):
+        opts = _parser().parse_args(["render", "m", "--out", "x.png", *flags])
+        client = Recorder()
+        with pytest.raises(RuntimeError, match="sent"):
+            opts.run(client, opts)
+        assert client.sent[0] == "render" and client.sent[1]["handles"] is colours
