@@ -34,12 +34,19 @@ def test_render_a_still_and_an_animation_job(engine, client, grid_mesh):
     frames_read = list(iio.imiter(engine.workspace / "renders/anim.mp4"))
     assert len(frames_read) == 6 and frames_read[0].shape[:2] == (240, 320)
     assert any(s.get("message") for s in seen)
+    assert error_code(client.call, "export", job=job, path="renders/a.usda") == "job_no_frames"  # a render job
+    from tests.helpers import grid
+
+    client.upload("other", *grid(4))
+    with pytest.raises(RemoteError, match=f"job '{anim}' animates '{name}'") as info:
+        client.call("render", mesh="other", job=anim, outputs={"png": "renders/other.png"})
+    assert info.value.code == "render_bad_spec"
 
 
 def test_render_refuses_bad_requests_before_queuing(client, grid_mesh):
     name = grid_mesh[0]
     assert error_code(client.call, "render", mesh=name, outputs={}) == "render_no_outputs"
-    assert error_code(client.call, "render", mesh=name, outputs={"gif": "a.gif"}) == "render_no_outputs"  # no such kind
+    assert error_code(client.call, "render", mesh=name, outputs={"gif": "a.gif"}) == "render_bad_spec"  # no such kind
     assert error_code(client.call, "render", mesh=name, outputs={"png": "../escape.png"}) == "path_outside_workspace"
     assert error_code(client.call, "render", mesh=name, job="nope", outputs={"png": "a.png"}) == "unknown_job"
 

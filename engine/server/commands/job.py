@@ -232,8 +232,12 @@ def render(ctx, args):
     mesh, handles, deformer, library, last, settings = _render_subject(ctx, args)
     job_fps = None
     if "job" in args:
-        _, source = _finished_frames(ctx, args.str("job"))
+        job, source = _finished_frames(ctx, args.str("job"))
         frames, job_fps = source["vertices"], source.get("fps")
+        if frames.shape[1] != mesh.n_vertices:
+            raise ArgumentError(f"job '{job.id}' animates '{job.mesh.name}' ({frames.shape[1]} vertices), not "
+                                f"'{mesh.name}' ({mesh.n_vertices}): render it with mesh={job.mesh.name!r}",
+                                code="render_bad_spec")
     elif "weights" in args:
         deformer = deformer()
         shape = quality(settings, args, job=True, deformer=deformer)
@@ -243,7 +247,10 @@ def render(ctx, args):
         frames = mesh.vertices if last is None else last
     outputs = args.map("outputs")
     unknown = [kind for kind in outputs if kind not in RENDER_OUTPUTS]
-    if not outputs or unknown:
+    if unknown:
+        raise ArgumentError(f"outputs has unknown kinds {unknown}; they are {list(RENDER_OUTPUTS)}",
+                            code="render_bad_spec")
+    if not outputs:
         raise ArgumentError(f"outputs must map some of {list(RENDER_OUTPUTS)} to workspace paths",
                             code="render_no_outputs")
     resolved = {}
@@ -310,11 +317,12 @@ def export_job(ctx, args):
 
 
 def _finished_frames(ctx, job_id):
-    """``(job, result)`` of the finished animate/walk job ``job_id`` (its own error, ``job_not_done``
-    or ``job_evicted`` otherwise)."""
+    """``(job, result)`` of the finished animate/walk/motion job ``job_id`` (its own error,
+    ``job_not_done``, ``job_no_frames`` or ``job_evicted`` otherwise)."""
     result, job = ctx.jobs.result(job_id), ctx.jobs.get(job_id)
     if "vertices" not in result or job.mesh is None:
-        raise RiglessError(f"job '{job.id}' ({job.kind}) has no frames", code="job_not_done")
+        raise RiglessError(f"job '{job.id}' is a {job.kind} job: only animate, walk and motion jobs have "
+                           "frames", code="job_no_frames")
     return job, result
 
 
