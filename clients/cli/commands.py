@@ -395,7 +395,8 @@ def floats(text, count, what):
     except ValueError:
         values = []
     if len(values) != count:
-        raise SystemExit(f"rigless: {what} needs {count} comma-separated numbers, got '{text}'")
+        wanted = "a number" if count == 1 else f"{count} comma-separated numbers"
+        raise SystemExit(f"rigless: {what} needs {wanted}, got '{text}'")
     return values
 
 
