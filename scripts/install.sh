@@ -1,14 +1,15 @@
 #!/usr/bin/env bash
 # install.sh VENV REQUIREMENT...: install into the virtual environment VENV with uv (fetched from
-# PyPI into VENV by its pip; it downloads in parallel and byte-compiles on every core, about half
-# pip's time for this project), or with pip when uv cannot be had or fails.
+# PyPI into VENV by its pip; it downloads and unpacks in parallel, about a third of pip's time for
+# this project), or with pip when uv cannot be had or fails. Nothing is byte-compiled up front:
+# the processes that import a module compile it (13 s saved; most of site-packages never loads).
 set -uo pipefail
 venv=$1
 shift
 if "$venv/bin/python" -m pip install -q uv >/dev/null 2>&1 \
-   && "$venv/bin/uv" pip install -q --python "$venv/bin/python" --compile-bytecode "$@"; then
+   && "$venv/bin/uv" pip install -q --python "$venv/bin/python" "$@"; then
     exit 0
 fi
 echo "install: uv unavailable or failed, installing with pip" >&2
 "$venv/bin/python" -m pip install -q --upgrade pip >/dev/null 2>&1 || true
-exec "$venv/bin/python" -m pip install -q "$@"
+exec "$venv/bin/python" -m pip install -q --no-compile "$@"

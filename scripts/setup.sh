@@ -37,4 +37,5 @@ if dpkg-query -W -f='${Status}' libsuitesparse-dev 2>/dev/null | grep -q "instal
 fi
 bash scripts/install.sh .venv -e ".[$extras]"
 echo "setup: .venv ready (extras: $extras); compiling the numba kernels once"
-.venv/bin/python scripts/warm.py
+# and the bytecode of what they import, even where PYTHONDONTWRITEBYTECODE is set (see install.sh)
+env -u PYTHONDONTWRITEBYTECODE .venv/bin/python scripts/warm.py
