@@ -248,14 +248,15 @@ def _walk_args(p):
     p.add_argument("--root", help="pelvis/root handle that carries the body")
     p.add_argument("--handles", help="comma-separated handles the walk drives (default all)")
     p.add_argument("--mode", choices=("direct", "pose"),
-                   help="direct or pose (through example poses); default the stored walk settings', else direct")
+                   help="direct or pose (through example poses); default: the mesh's stored walk settings, else direct")
     p.add_argument("--steps", type=int, help="number of steps (default 4)")
     p.add_argument("--step-length", type=float, help="stride in mesh units (default 0.45 leg lengths)")
     p.add_argument("--slope", type=float, help="ground slope in degrees, positive downhill (default 0)")
     p.add_argument("--fps", type=float, help="frames per second (default 24)")
     p.add_argument("--cadence", type=float, help="steps per second (default 1.8)")
-    p.add_argument("--direction", metavar="X,Y,Z", help="walking direction (default the stored walk settings', else +z)")
-    p.add_argument("--up", metavar="X,Y,Z", help="up axis (default the stored walk settings', else +y)")
+    p.add_argument("--direction", metavar="X,Y,Z",
+                   help="walking direction (default: the mesh's stored walk settings, else +z)")
+    p.add_argument("--up", metavar="X,Y,Z", help="up axis (default: the mesh's stored walk settings, else +y)")
     p.add_argument("--in-place", action="store_true", help="a cycle that loops, root travel removed")
     _quality_args(p)
 
