@@ -1,27 +1,51 @@
 """Compile the engine's numba kernels once, at set-up: a small workload that reaches them
 fills their on-disk caches (``cache=True``), so the first walk, demo or test run does not
-spend half a minute compiling. Safe to re-run; it only reads the generated biped."""
+spend half a minute compiling. Safe to re-run; it only reads generated meshes.
 
+Two processes share the work, one per core: a child compiles the pose-space search's kernels
+on a small tube while this process compiles the deformer's on the biped; then a walk in pose
+mode runs on the caches and compiles whatever neither reached."""
+
+import subprocess
+import sys
 import time
 
-from engine import Constraint, Deformer, DragSearch, biped, rig_humanoid, walk
+import numpy as np
+
+from engine import Constraint, Deformer, DragSearch, Handle, PoseLibrary, biped, rig_humanoid, walk
 from engine.core import quality
+from engine.core.shapes import tube
+
+
+def search_kernels():
+    """The drag search on a tube bent at its middle by one example pose."""
+    mesh = tube(resolution=8, split=8)
+    z = mesh.vertices[:, 2]
+    handles = [Handle("base", np.flatnonzero(z < -0.4)), Handle("tip", np.flatnonzero(z > 0.4))]
+    library = PoseLibrary({h.name: mesh.vertices[h.vertices].mean(axis=0) for h in handles})
+    library.create("bend")
+    library.step("bend", ["tip"], rotate={"axis": (1, 0, 0), "angle": 60, "center": (0, 0, 0)})
+    v = int(handles[1].vertices[0])
+    DragSearch(library, mesh.vertices, handles).solve(
+        [Constraint("tip", mesh.vertices[v] + (0.0, 0.1, 0.0), vertex=v)], mode="converge")
 
 
 def main():
     start = time.perf_counter()
-    character = biped()
-    mesh = character.mesh
+    if sys.argv[1:] == ["--search"]:
+        search_kernels()
+        return
+    child = subprocess.Popen([sys.executable, __file__, "--search"])
+    mesh = biped().mesh
     rig = rig_humanoid(mesh)
     deformer = Deformer(mesh, rig.handles)
     library = rig.library(deformer.centers)
-    clip = walk(deformer, steps=2, refine=2, volume=True, library=library, **rig.walk_options())
-    quality.report(mesh.vertices, mesh.faces, clip.vertices[-1])
+    P = deformer.deform(library.blend({"left_knee_flexion": 0.5}), refine=2, volume=True)
+    quality.report(mesh.vertices, mesh.faces, P)
     deformer.deform(library.blend({"left_knee_flexion": 0.5}))   # the paper's frames, refine 0
-    foot = next(h for h in rig.handles if h.name == "left_foot")
-    v = int(foot.vertices[0])
-    DragSearch(library, mesh.vertices, rig.handles).solve(      # the greedy order's costs
-        [Constraint("left_foot", mesh.vertices[v] + (0.0, 0.05, 0.05), vertex=v)], mode="converge")
+    if child.wait() != 0:
+        raise SystemExit("warm: compiling the search's kernels failed")
+    walk(deformer, steps=2, refine=2, volume=True, library=library, **rig.walk_options())
     print(f"warm: numba kernels compiled and cached in {time.perf_counter() - start:.0f} s")
 
 
