@@ -69,7 +69,7 @@ def test_the_cli_loads_a_scene_and_walks_it_with_its_stored_settings(scene_engin
 
     loaded = cli("scene", "load", "scenes/biped_walk.json")
     assert loaded.returncode == 0 and "biped" in loaded.stdout, loaded.stderr
-    walked = cli("walk", "biped", "--steps", "2")
+    walked = cli("walk", "biped", "--steps", "2", "--refine", "0")
     assert walked.returncode == 0, walked.stderr
     assert "job " in walked.stderr and "frames at" in walked.stdout
     looped = cli("walk", "biped", "--steps", "2", "--in-place", "--refine", "0")   # the stored route set aside

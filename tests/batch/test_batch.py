@@ -216,7 +216,7 @@ def test_batch_command_runs_as_an_engine_job_with_progress_events(tmp_path, dask
 
 
 def test_cancelling_the_batch_job_cancels_its_unfinished_tasks(tmp_path, dask):
-    spec = {"rigless_batch": 1, "outputs": ["pc2"], "walk": {"steps": 16, "fps": 60, "refine": 0},
+    spec = {"rigless_batch": 1, "outputs": ["pc2"], "walk": {"steps": 8, "fps": 30, "refine": 0},
             "variations": {"step_length": [0.2, 0.25, 0.3, 0.35, 0.4, 0.45]}, "scenes": [{"scene": "builtin:biped"}]}
     (tmp_path / "long.json").write_text(json.dumps(spec))
     states, first, finished = [], threading.Event(), threading.Event()

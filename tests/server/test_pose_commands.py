@@ -215,7 +215,7 @@ def test_rig_humanoid_stores_handles_poses_and_walk_settings_then_walk_uses_them
     assert {"left_foot", "right_foot", "pelvis", "left_shin", "right_thigh", "head", "left_hand"} <= set(r["handles"])
     assert {h["handle"] for h in client.call("handle.list", mesh="man")["handles"]} == set(r["handles"])
     assert set(r["poses"]) <= set(client.poses("man")) and r["walk"]["mode"] == "pose"
-    job = client.call("walk", mesh="man", steps=2)["job"]
+    job = client.call("walk", mesh="man", steps=2, refine=0)["job"]    # refined walks: bench/walk.py
     assert client.wait(job, timeout=240)["state"] == "done"
     result = client.job_result(job, vertices=False)
     assert result["knee_flexion"] > 20 and isinstance(result["strained"], bool)
