@@ -36,6 +36,10 @@ if dpkg-query -W -f='${Status}' libsuitesparse-dev 2>/dev/null | grep -q "instal
     extras="test,cholmod"
 fi
 bash scripts/install.sh .venv -e ".[$extras]"
-echo "setup: .venv ready (extras: $extras); compiling the numba kernels once"
-# and the bytecode of what they import, even where PYTHONDONTWRITEBYTECODE is set (see install.sh)
+echo "setup: .venv ready (extras: $extras); compiling the numba kernels and the bytecode once"
+# Bytecode for site-packages, beside the kernels' compilation: the suite's concurrent processes
+# would otherwise each compile what they import (26 s of CPU against 16 s for all of it here).
+.venv/bin/python -m compileall -q -j 0 .venv/lib >/dev/null 2>&1 &
+bytecode=$!
 env -u PYTHONDONTWRITEBYTECODE .venv/bin/python scripts/warm.py
+wait $bytecode || true
