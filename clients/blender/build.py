@@ -24,6 +24,7 @@ import sys
 import tempfile
 import tomllib
 import zipfile
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
@@ -117,18 +118,21 @@ def fetch_wheels(cache=WHEEL_CACHE, refresh=False):
     WheelsUnavailable
         The package index cannot be reached for wheels that are not cached.
     """
-    found, missing = {}, {}
-    for tag in PLATFORMS:
+    def fetch(tag):
         wheels = [] if refresh else _cached(Path(cache) / tag)
-        error = ""
-        if not wheels:
-            wheels, error = _download(Path(cache) / tag, tag)
-        if wheels:
-            found[tag] = wheels
-        elif tag == REFERENCE:
-            raise WheelsUnavailable(_unreachable(tag, error))
-        else:
-            missing[tag] = error
+        return (wheels, "") if wheels else _download(Path(cache) / tag, tag)
+
+    wheels, error = fetch(REFERENCE)
+    if not wheels:
+        raise WheelsUnavailable(_unreachable(REFERENCE, error))
+    found, missing = {REFERENCE: wheels}, {}
+    others = [tag for tag in PLATFORMS if tag != REFERENCE]
+    with ThreadPoolExecutor(max_workers=len(others)) as pool:  # each pip download mostly waits on the index
+        for tag, (wheels, error) in zip(others, pool.map(fetch, others)):
+            if wheels:
+                found[tag] = wheels
+            else:
+                missing[tag] = error
     if missing:
         with tempfile.TemporaryDirectory() as probe:
             reachable, error = _download(Path(probe) / REFERENCE, REFERENCE)
