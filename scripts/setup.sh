@@ -39,7 +39,9 @@ bash scripts/install.sh .venv -e ".[$extras]"
 echo "setup: .venv ready (extras: $extras); compiling the numba kernels and the bytecode once"
 # Bytecode for site-packages, beside the kernels' compilation: the suite's concurrent processes
 # would otherwise each compile what they import (26 s of CPU against 16 s for all of it here).
-.venv/bin/python -m compileall -q -j 0 .venv/lib >/dev/null 2>&1 &
+# Left out: test suites and the parts of Open3D's notebook stack that nothing here imports.
+UNUSED='/(tests?|plotly|IPython|setuptools|jedi|parso|nbformat|flask)/'
+.venv/bin/python -m compileall -q -j 0 -x "$UNUSED" .venv/lib >/dev/null 2>&1 &
 bytecode=$!
 env -u PYTHONDONTWRITEBYTECODE .venv/bin/python scripts/warm.py
 wait $bytecode || true
