@@ -20,12 +20,13 @@ demo: $(STAMP)
 # not once per process.
 PYTEST := env -u PYTHONDONTWRITEBYTECODE $(VENV)/bin/python -m pytest -q
 
-# Blender's environment installs while the main one is set up; then the suite runs on every
-# core (at most 4), each test module kept on one worker, and then, alone, the tests that time
-# latency (marked serial).
+# Blender's environment installs while the main one is set up, and the bridge extension's
+# bundled wheels download into out/wheels (its build test then finds them there); then the
+# suite runs on every core (at most 4), each test module kept on one worker, and then, alone,
+# the tests that time latency (marked serial).
 test:
-	@bash scripts/blender-venv.sh & blender=$$!; $(MAKE) -s --no-print-directory setup; rc=$$?; \
-	wait $$blender; exit $$rc
+	@(bash scripts/blender-venv.sh; python3 clients/blender/build.py >/dev/null 2>&1 || true) & blender=$$!; \
+	$(MAKE) -s --no-print-directory setup; rc=$$?; wait $$blender; exit $$rc
 	@$(PYTEST) -n auto --maxprocesses 4 --dist loadscope -m "not serial"; rc=$$?; \
 	if [ $$rc = 0 ]; then $(PYTEST) -m serial tests; rc=$$?; fi; \
 	if [ $$rc = 5 ]; then echo "make test: pytest collected no tests, which counts as a failure"; fi; \
