@@ -25,7 +25,9 @@ PYTEST := env -u PYTHONDONTWRITEBYTECODE $(VENV)/bin/python -m pytest -q
 # suite runs on every core (at most 4), each test module kept on one worker, and then, alone,
 # the tests that time latency (marked serial).
 test:
-	@(bash scripts/blender-venv.sh; python3 clients/blender/build.py >/dev/null 2>&1 || true) & blender=$$!; \
+	@mkdir -p out; (bash scripts/blender-venv.sh; python3 clients/blender/build.py >out/wheels.log 2>&1 || \
+	echo "make test: fetching the Blender extension's wheels failed (out/wheels.log); its test will retry") & \
+	blender=$$!; \
 	$(MAKE) -s --no-print-directory setup; rc=$$?; wait $$blender; exit $$rc
 	@$(PYTEST) -n auto --maxprocesses 4 --dist loadscope -m "not serial"; rc=$$?; \
 	if [ $$rc = 0 ]; then $(PYTEST) -m serial tests; rc=$$?; fi; \

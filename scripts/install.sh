@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # install.sh VENV REQUIREMENT...: install into the virtual environment VENV with uv (fetched from
 # PyPI into VENV by its pip; it downloads and unpacks in parallel, about a third of pip's time for
-# this project), or with pip when uv cannot be had or fails. Nothing is byte-compiled here: the
-# caller decides when (setup.sh does it while the numba kernels compile).
+# this project), or with pip when uv cannot be had or fails. Nothing is byte-compiled here:
+# setup.sh compiles .venv's beside the numba kernels; .venv-blender's compiles as its single
+# Blender process at a time loads it.
 set -uo pipefail
 venv=$1
 shift

@@ -43,5 +43,5 @@ echo "setup: .venv ready (extras: $extras); compiling the numba kernels and the 
 UNUSED='/(tests?|plotly|IPython|setuptools|jedi|parso|nbformat|flask)/'
 .venv/bin/python -m compileall -q -j 0 -x "$UNUSED" .venv/lib >/dev/null 2>&1 &
 bytecode=$!
-env -u PYTHONDONTWRITEBYTECODE .venv/bin/python scripts/warm.py
-wait $bytecode || true
+env -u PYTHONDONTWRITEBYTECODE .venv/bin/python scripts/warm.py || { kill $bytecode 2>/dev/null; exit 1; }
+wait $bytecode || true   # bytecode only saves time

@@ -36,13 +36,17 @@ def main():
         search_kernels()
         return
     child = subprocess.Popen([sys.executable, __file__, "--search"])
-    mesh = biped().mesh
-    rig = rig_humanoid(mesh)
-    deformer = Deformer(mesh, rig.handles)
-    library = rig.library(deformer.centers)
-    P = deformer.deform(library.blend({"left_knee_flexion": 0.5}), refine=2, volume=True)
-    quality.report(mesh.vertices, mesh.faces, P)
-    deformer.deform(library.blend({"left_knee_flexion": 0.5}))   # the paper's frames, refine 0
+    try:
+        mesh = biped().mesh
+        rig = rig_humanoid(mesh)
+        deformer = Deformer(mesh, rig.handles)
+        library = rig.library(deformer.centers)
+        P = deformer.deform(library.blend({"left_knee_flexion": 0.5}), refine=2, volume=True)
+        quality.report(mesh.vertices, mesh.faces, P)
+        deformer.deform(library.blend({"left_knee_flexion": 0.5}))   # the paper's frames, refine 0
+    except BaseException:
+        child.kill()
+        raise
     if child.wait() != 0:
         raise SystemExit("warm: compiling the search's kernels failed")
     walk(deformer, steps=2, refine=2, volume=True, library=library, **rig.walk_options())

@@ -62,7 +62,7 @@ class SearchSettings:
     """
 
     energy: dict = field(default_factory=lambda: dict(ANIMATION_ENERGY))
-    bounds: tuple = DEFAULT_BOUNDS
+    bounds: object = DEFAULT_BOUNDS     # (lo, hi), None or {pose: (lo, hi) or None}
     passes: int = 8
     step: float = 0.5
     library_order: bool = False
@@ -130,8 +130,9 @@ def animate(deformer, tracks, duration, fps=DEFAULT_FPS, mode="pose", library=No
     progress : callable(fraction, frame, message), optional
     cancel : callable or threading.Event, optional
         Checked every frame; when set, raises :class:`Cancelled`.
-    bounds : (float, float) or None
-        Pose weight bounds of each frame's search; None is the paper's unbounded search.
+    bounds : (float, float), None or dict
+        Pose weight bounds of each frame's search; None is the paper's unbounded search; a
+        dict bounds named poses on their own (:meth:`engine.core.posespace.DragSearch.solve`).
     refine, volume
         Deformation quality of every frame, as for :class:`Driver` (0 and False: the paper's).
     """

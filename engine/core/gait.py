@@ -53,7 +53,8 @@ class Walk(Animation):
 
     ``stance (N,2) bool`` says when each foot (left, right) is planted; ``max_foot_slide``
     is the largest distance a planted foot's vertex moved during one stance relative to its
-    target (which stays put on the ground, or moves with the belt of an in-place walk), and
+    target (which stays put on the ground until it rolls onto its toe behind the body, see
+    :data:`HEEL_OFF_MAX`, or moves with the belt of an in-place walk), and
     ``max_foot_error`` the largest distance of a constrained foot vertex from its target,
     mesh units. The first two constraints (``points[:, :2]``) are the soles of the left and
     right feet; pose mode adds their toes.
@@ -301,7 +302,7 @@ def checked_steps(steps, in_place=False):
 
 def checked_in_place(in_place, path=None, ground=None, slope_deg=0.0):
     """Raise ``walk_in_place_conflict`` for an in-place cycle with a route, a ground or a slope."""
-    if in_place and (path is not None or ground is not None or slope_deg != 0):
+    if in_place and (path is not None or ground is not None or (slope_deg or 0) != 0):
         raise ArgumentError("an in-place walk is level and straight: drop path, ground and slope_deg",
                             code="walk_in_place_conflict")
 
@@ -521,6 +522,7 @@ class _GroundFrame:
         pitch = np.arcsin(np.clip((rise + above) / radius, -1.0, 1.0)) - np.arctan2(above, behind)
         pitch = np.clip(pitch, 0.0, HEEL_OFF_MAX)
         lateral = np.cross(self.up, orientation @ self.forward)
+        lateral /= np.linalg.norm(lateral, axis=1, keepdims=True)   # unit, on slopes too
         roll = np.array([rotation_matrix(a, t) for a, t in zip(lateral, pitch)])
         rocker = orientation @ self.toe_rockers[foot]
         return sole + rocker - np.einsum("nij,nj->ni", roll, rocker), roll @ orientation

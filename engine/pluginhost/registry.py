@@ -215,14 +215,17 @@ class Registry:
         handler.__doc__ = cmd.handler.__doc__
         return handler
 
-    def submit(self, ctx, kind, plugin, what, fn):
-        """Run ``fn(view) -> dict`` as a job of ``kind``; ``job.cancel`` interrupts it if it does not stop."""
+    def submit(self, ctx, kind, plugin, what, fn, mesh=None):
+        """Run ``fn(view) -> dict`` as a job of ``kind``; ``job.cancel`` interrupts it if it does not stop.
+
+        ``mesh`` (the :class:`~engine.core.mesh.Mesh` a motion deforms) goes with the job, so its
+        frames can be exported and rendered like a walk's."""
         def work(progress, cancelled):
             view = EngineView(ctx, progress, cancelled)
             return run_isolated(lambda: fn(view), plugin, what, cancelled=cancelled,
                                 on_cancel=lambda: Cancelled(f"{what} was cancelled"))
 
-        return ctx.jobs.submit(kind, work)
+        return ctx.jobs.submit(kind, work, mesh)
 
     def exporters(self):
         """``{extension: exporter}`` of every loaded plugin, each guarded (``plugin_error``), for

@@ -176,3 +176,19 @@ def test_bad_walk_arguments_raise_coded_errors(walker, kwargs, code):
     with pytest.raises(ArgumentError) as err:
         walk(walker, args.pop("left_foot"), args.pop("right_foot"), **args)
     assert err.value.code == code
+
+
+def test_heel_off_on_a_slope_is_a_rotation_about_the_toe(walker):
+    from engine.core.gait import _GroundFrame, checked_layout
+    from engine.core.transforms import rotation_matrix
+
+    frame = _GroundFrame(walker, "left_foot", "right_foot", *checked_layout(
+        [h.name for h in walker.handles], "left_foot", "right_foot"), "pelvis")
+    downhill = np.stack([rotation_matrix(np.cross(frame.forward, frame.up), np.radians(30))] * 3)
+    sole = np.zeros((3, 3))
+    targets, rotations = frame.heel_off(0, sole, downhill, np.array([0.0, 0.02, 0.05]))
+    np.testing.assert_allclose(rotations @ rotations.transpose(0, 2, 1), np.broadcast_to(np.eye(3), (3, 3, 3)), atol=1e-12)
+    np.testing.assert_allclose(np.linalg.det(rotations), 1.0, atol=1e-12)
+    rocker = lambda R, t: R @ frame.toe_rockers[0] + t           # noqa: E731  the toe stays where it was
+    for i in range(3):
+        np.testing.assert_allclose(rocker(rotations[i], targets[i]), rocker(downhill[i], sole[i]), atol=1e-12)

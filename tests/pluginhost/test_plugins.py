@@ -202,6 +202,8 @@ def test_shipped_stats_hop_and_selection_over_the_protocol(client):
     assert stats["frames"] == frames and stats["max"].shape == (frames,)
     assert 0 <= stats["mean"].max() <= stats["max"].max() < 1.0
     assert client.call("stats.distortion", mesh="man")["max"][0] == 0.0  # rest: no distortion
+    exported = client.call("export", job=job, path="hop.pc2")                # motions export like walks
+    assert exported["frames"] == frames and exported["paths"][0].endswith("hop.pc2")
     assert remote_code(client.call, "motion", mesh="man", generator="hop", bogus=1) == "bad_argument"
 
 

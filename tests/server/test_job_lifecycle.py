@@ -173,3 +173,17 @@ def test_results_are_evicted_by_age():
     time.sleep(0.3)
     assert code_of(jobs.result, job) == "job_evicted"
     assert jobs.list()[0]["evicted"] is True
+
+
+def test_a_motion_whose_defaults_are_none_is_checked_like_one_that_leaves_them_out():
+    from engine.server.commands.job import checked_gait
+
+    def shuffle(deformer, left_foot, right_foot, steps=None, direction=None, up=None, slope_deg=None,
+                in_place=False):
+        """A plugin motion that lets its own code pick these."""
+
+    options = {"left_foot": "l", "right_foot": "r", "in_place": True}
+    checked_gait(Limits(), options, shuffle, 100, handles=["l", "r"])          # no conflict, no bad axis
+    with pytest.raises(RiglessError) as error:
+        checked_gait(Limits(), {**options, "slope_deg": 5.0}, shuffle, 100, handles=["l", "r"])
+    assert error.value.code == "walk_in_place_conflict"

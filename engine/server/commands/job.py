@@ -186,7 +186,7 @@ def checked_gait(limits, options, fn, n_vertices, handles=None):
         options["bounds"] = search_bounds(checked)
     if options.get("energy") is not None:
         options["energy"] = checked_energy(options["energy"])
-    given = {**_defaults(fn), **{k: v for k, v in options.items() if v is not None}}
+    given = {k: v for k, v in {**_defaults(fn), **options}.items() if v is not None}
     if handles is not None and {"left_foot", "right_foot"} <= set(given):
         checked_layout(handles, given["left_foot"], given["right_foot"], given.get("root"), given.get("handles"),
                        given.get("direction", (0.0, 0.0, 1.0)), given.get("up", (0.0, 1.0, 0.0)))

@@ -81,7 +81,7 @@ def motion(ctx, args):
         out = {"frames": int(anim.frames), "fps": float(anim.fps), "vertices": anim.vertices}
         return {**out, **(anim.facts() if hasattr(anim, "facts") else {})}
 
-    job = ctx.plugins.submit(ctx, "motion", owner, f"motion '{name}'", run)
+    job = ctx.plugins.submit(ctx, "motion", owner, f"motion '{name}'", run, mesh=entry.mesh)
     return {"job": job.id}
 
 
