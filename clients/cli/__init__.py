@@ -59,7 +59,14 @@ class Parser(argparse.ArgumentParser):
 
 
 def main(argv=None):
-    argv = sys.argv[1:] if argv is None else list(argv)
+    try:
+        return _run(sys.argv[1:] if argv is None else list(argv))
+    except BrokenPipeError:  # the reader (e.g. `| head`) left: say nothing more, as other tools do
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 1
+
+
+def _run(argv):
     if argv and argv[0] in ENGINE_SUBCOMMANDS:
         return importlib.import_module(ENGINE_SUBCOMMANDS[argv[0]][0]).main(argv[0], argv[1:])
     parser = _parser()
@@ -80,11 +87,7 @@ def main(argv=None):
         return 1
     except KeyboardInterrupt:
         return 130
-    try:
-        print(commands.as_json(result) if opts.json else text, flush=True)
-    except BrokenPipeError:  # the reader (e.g. `| head`) left: say nothing more, as other tools do
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
-        return 1
+    print(commands.as_json(result) if opts.json else text, flush=True)
     return 0
 
 

@@ -48,8 +48,8 @@ def main(name, argv):
         return 130
     sys.stderr.write("\n")
     if opts.json:
-        print(json.dumps(report.to_dict(), default=str))
+        print(json.dumps(report.to_dict(), default=str), flush=True)
     else:
         print(summary(report))
-        print(f"reports: {report.json}, {report.csv}")
+        print(f"reports: {report.json}, {report.csv}", flush=True)
     return 1 if report.failed else 0
