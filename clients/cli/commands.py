@@ -97,8 +97,8 @@ def walk(client, opts):
         ("max_strain", "max strain", ""), ("max_foot_slide", "max foot slide", " (mesh units)"),
         ("knee_flexion", "knee flexion", " deg"), ("max_folded_faces", "folded faces", ""),
         ("loop_error", "loop error", " (fraction of the height)")) if r.get(key) is not None]
-    if r.get("strained"):
-        figures.append("STRAINED: edges stretch by more than 30%")
+    if r.get("warning"):
+        figures.append(r["warning"].upper())
     return {"job": job, **r}, f"job {job}: " + ", ".join(figures)
 
 

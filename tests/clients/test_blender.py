@@ -164,14 +164,14 @@ def test_handle_groups_are_picked_by_name_or_pattern_and_empty_ones_are_reported
 
 def test_walk_figures_show_whichever_quality_figures_the_result_holds():
     assert figures.walk_figures({"frames": 3, "max_foot_error": 0.1, "knee_flexion": None, "loop_error": None,
-                                 "strained": False}) == {}
+                                 "strained": False, "warning": None}) == {}
     found = figures.walk_figures({"frames": 3, "max_foot_slide": 0.000412, "max_strain": 0.0312,
-                                  "knee_flexion": 41.26, "max_folded_faces": 0, "loop_error": 0.0, "strained": False})
+                                  "knee_flexion": 41.26, "max_folded_faces": 0, "loop_error": 0.0, "warning": None})
     assert list(found) == ["max_strain", "max_foot_slide", "knee_flexion", "max_folded_faces", "loop_error"]
     assert figures.describe(found) == ("max strain 0.0312, max foot slide 0.000412, knee flexion 41.3, "
                                        "max folded faces 0, loop error 0")
-    strained = figures.walk_figures({"max_strain": 0.82, "strained": True})
-    assert figures.describe(strained) == "max strain 0.82, " + figures.STRAINED
+    strained = figures.walk_figures({"max_strain": 0.82, "strained": True, "warning": "strained: up to 82%"})
+    assert figures.describe(strained) == "max strain 0.82, STRAINED: UP TO 82%"
     assert figures.describe({"knee_flexion": {"left": 41.26, "right": 39.9}}) == "knee flexion (left 41.3, right 39.9)"
     assert figures.describe({"knee_flexion": np.linspace(10, 50, 30)}) == "knee flexion 10..50"
 

@@ -93,6 +93,8 @@ def test_rig_and_walk_a_humanoid_print_the_job_and_its_quality_figures(cli, engi
     r = json.loads(result)
     assert f"max strain {r['max_strain']:.3g}," in out and f"knee flexion {r['knee_flexion']:.3g} deg" in out
     assert r["knee_flexion"] >= 30 and r["loop_error"] <= 1e-4
+    assert r["strained"] == (r["max_strain"] > 0.3) and (r["warning"] is not None) == r["strained"]
+    assert not r["strained"] or out.rstrip().endswith(r["warning"].upper())   # refine 0: strained
     code, out, err = cli("export", job, "cycle.glb", "--loop", "--json")
     assert code == 0, err
     assert [Path(p).name for p in json.loads(out)["paths"]] == ["cycle.glb"] and (engine.workspace / "cycle.glb").exists()

@@ -219,4 +219,5 @@ def test_rig_humanoid_stores_handles_poses_and_walk_settings_then_walk_uses_them
     assert client.wait(job, timeout=240)["state"] == "done"
     result = client.job_result(job, vertices=False)
     assert result["knee_flexion"] > 20 and isinstance(result["strained"], bool)
+    assert (result["warning"] is not None) == result["strained"]
     assert error_code(client.call, "rig.humanoid", mesh="man", up=[0, 0, 0]) == "rig_bad_axis"

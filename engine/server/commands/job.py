@@ -123,12 +123,14 @@ def walk(ctx, args):
 
     def work(progress, cancelled):
         result = walk_cycle(deformer, progress=progress, cancel=cancelled, **options)
+        warning = None
         if result.strained:  # said on the job's topic too: the done event carries this message
-            progress(1.0, message=f"strained: edges stretch by up to {result.max_strain:.0%} (limit "
-                                  f"{STRAIN_LIMIT:.0%}); check the handles and poses")
+            warning = (f"strained: edges stretch by up to {result.max_strain:.0%} (limit {STRAIN_LIMIT:.0%}); "
+                       "check the handles and poses")
+            progress(1.0, message=warning)
         return {"frames": int(result.frames), "fps": float(result.fps), "vertices": result.vertices,
-                "strained": bool(result.strained), "quality": {k: options[k] for k in ("refine", "volume")},
-                **result.facts()}
+                "strained": bool(result.strained), "warning": warning,
+                "quality": {k: options[k] for k in ("refine", "volume")}, **result.facts()}
 
     return {"job": ctx.jobs.submit("walk", work, entry.mesh).id}
 
