@@ -302,7 +302,7 @@ def checked_steps(steps, in_place=False):
 
 def checked_in_place(in_place, path=None, ground=None, slope_deg=0.0):
     """Raise ``walk_in_place_conflict`` for an in-place cycle with a route, a ground or a slope."""
-    if in_place and (path is not None or ground is not None or (slope_deg or 0) != 0):
+    if in_place and (path is not None or ground is not None or slope_deg != 0):
         raise ArgumentError("an in-place walk is level and straight: drop path, ground and slope_deg",
                             code="walk_in_place_conflict")
 

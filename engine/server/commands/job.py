@@ -135,7 +135,7 @@ def walk(ctx, args):
     return {"job": ctx.jobs.submit("walk", work, entry.mesh).id}
 
 
-#: Walk settings an in-place cycle cannot have (:func:`engine.core.gait.checked_in_place`'s order).
+#: Walk settings an in-place cycle cannot have (see :func:`engine.core.gait.checked_in_place`).
 IN_PLACE_CONFLICTS = ("path", "ground", "slope_deg")
 #: Gait arguments (of :func:`engine.core.gait.walk` and plugin motions) checked before a job is
 #: queued: name -> (error code, bounds for :func:`engine.core.checks.scalar`). ``steps``/``hops``
@@ -190,12 +190,12 @@ def checked_gait(limits, options, fn, n_vertices, handles=None):
         options["energy"] = checked_energy(options["energy"])
     given = {k: v for k, v in {**_defaults(fn), **options}.items() if v is not None}
     if handles is not None and {"left_foot", "right_foot"} <= set(given):
-        checked_layout(handles, given["left_foot"], given["right_foot"], given.get("root"), given.get("handles"),
-                       given.get("direction", (0.0, 0.0, 1.0)), given.get("up", (0.0, 1.0, 0.0)))
-    if "in_place" in given and "steps" in given:
-        checked_steps(given["steps"], given["in_place"])
+        checked_layout(handles, given["left_foot"], given["right_foot"],
+                       **{k: given[k] for k in ("root", "handles", "direction", "up") if k in given})
     if "in_place" in given:
-        checked_in_place(given["in_place"], *(given.get(k) for k in IN_PLACE_CONFLICTS))
+        if "steps" in given:
+            checked_steps(given["steps"], given["in_place"])
+        checked_in_place(given["in_place"], **{k: given[k] for k in IN_PLACE_CONFLICTS if k in given})
     count, per_second = given.get("steps", given.get("hops")), given.get("cadence", given.get("rate"))
     if count is not None and per_second is not None and given.get("fps") is not None:
         limits.check_job(int((count + 1) / per_second * given["fps"]) + 2, n_vertices, 4)
