@@ -79,7 +79,8 @@ class _Legs:
         H = frame.height
         self.mid = float(np.mean(self.loops(0.15 * H)[:, 0]))
         levels = H * np.arange(0.1, 0.7, 0.005)
-        counts = np.array([len(self.loops(h, trunk_only=True)) for h in levels])
+        counts = np.array([len(self._big(s, trunk_only=True))
+                           for s in self.slicer.sections(frame.up, frame.floor + levels)])
         merged = np.flatnonzero(counts == 1)
         if not len(merged) or (counts[:merged[0]] != 2).any():
             raise RigError("the two legs never merge into one trunk section below 70% of the height",
@@ -92,7 +93,10 @@ class _Legs:
 
     def loops(self, h, trunk_only=False):
         """Body coordinates ``(k,3)`` of the big loop centroids at height ``h`` (mesh units)."""
-        s = self.slicer.section(self.frame.up, self.frame.floor + h)
+        return self._big(self.slicer.section(self.frame.up, self.frame.floor + h), trunk_only)
+
+    def _big(self, s, trunk_only=False):
+        """Body coordinates ``(k,3)`` of the big loop centroids of section ``s``."""
         q = self.frame.coords(s.centroids[s.lengths >= SMALL_LOOP * self.frame.height])
         if trunk_only:
             q = q[np.abs(q[:, 0] - self.mid) < TRUNK_HALF_WIDTH * self.frame.height]

@@ -4,8 +4,8 @@ A plane ``x . normal = offset`` splits the vertices into those at or above it an
 below. An edge crosses the plane when its ends are on different sides; every face then has
 zero or two crossing edges, and linking the two crossing edges of each face chains them into
 closed loops, one per connected piece of the section (a leg, an arm, the torso). This is
-exact whatever the mesh density, and cheap: one boolean test per edge and one
-connected-components call per plane.
+exact whatever the mesh density, and cheap: many parallel planes are cut together, with two
+binary searches per edge and one connected-components call for all of them.
 """
 
 from dataclasses import dataclass
@@ -48,24 +48,41 @@ class Slicer:
         F = np.asarray(faces, dtype=np.int64)
         corners = np.stack([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]], axis=1).reshape(-1, 2)
         self.edges, inverse = np.unique(np.sort(corners, axis=1), axis=0, return_inverse=True)
-        self.face_edges = inverse.reshape(-1, 3)
+        inverse = inverse.ravel()
+        order = np.argsort(inverse, kind="stable")
+        self.edge_faces = order // 3                        # faces of edge e: edge_faces[ptr[e]:ptr[e + 1]]
+        self.ptr = np.concatenate([[0], np.cumsum(np.bincount(inverse, minlength=len(self.edges)))])
+        self.a, self.b = np.ascontiguousarray(self.edges[:, 0]), np.ascontiguousarray(self.edges[:, 1])
 
     def section(self, normal, offset):
         """The :class:`Section` of the plane ``x . normal = offset`` (``normal (3,)`` unit)."""
+        return self.sections(normal, [offset])[0]
+
+    def sections(self, normal, offsets):
+        """One :class:`Section` per offset ``(k,)`` along ``normal`` (``(3,)`` unit), in one pass.
+
+        Edge ``e`` crosses the plane at ``o`` when ``lo[e] < o <= hi[e]`` (its ends' heights),
+        so it crosses a run of the sorted offsets: one crossing point per (edge, plane) pair.
+        A face that a plane cuts holds exactly two of them, which join into a segment; one
+        connected-components call then labels the loops of every plane at once.
+        """
         h = self.V @ np.asarray(normal, dtype=np.float64)
-        above = h >= offset
-        a, b = self.edges[:, 0], self.edges[:, 1]
-        crossing = np.flatnonzero(above[a] != above[b])
-        if not len(crossing):
-            return Section(float(offset), np.zeros((0, 3)), np.zeros(0))
-        ids = np.full(len(self.edges), -1)
-        ids[crossing] = np.arange(len(crossing))
-        fe = ids[self.face_edges]
-        cut = fe[(fe >= 0).sum(axis=1) == 2]
-        cut = np.sort(cut, axis=1)[:, 1:]                      # the two crossing edges of each face
-        s = (offset - h[a[crossing]]) / (h[b[crossing]] - h[a[crossing]])
-        points = self.V[a[crossing]] + s[:, None] * (self.V[b[crossing]] - self.V[a[crossing]])
-        k = len(crossing)
+        offsets = np.asarray(offsets, dtype=np.float64).ravel()
+        order = np.argsort(offsets, kind="stable")
+        planes = offsets[order]
+        ha, hb = h[self.a], h[self.b]
+        first = np.searchsorted(planes, np.minimum(ha, hb), side="right")
+        last = np.searchsorted(planes, np.maximum(ha, hb), side="right")
+        edge, plane = _runs(first, last)                    # the crossing points
+        a, b = self.a[edge], self.b[edge]
+        s = (planes[plane] - h[a]) / (h[b] - h[a])
+        points = self.V[a] + s[:, None] * (self.V[b] - self.V[a])
+
+        point, slot = _runs(self.ptr[edge], self.ptr[edge + 1])   # each point once per face of its edge
+        key = self.edge_faces[slot] * len(planes) + plane[point]
+        cut = point[np.argsort(key, kind="stable")].reshape(-1, 2)  # the two points of a cut face
+
+        k = len(edge)
         graph = sp.coo_matrix((np.ones(len(cut)), (cut[:, 0], cut[:, 1])), shape=(k, k))
         count, label = connected_components(graph, directed=False)
         seg = np.linalg.norm(points[cut[:, 0]] - points[cut[:, 1]], axis=1)
@@ -73,11 +90,22 @@ class Slicer:
         lengths = np.bincount(loop, weights=seg, minlength=count)
         mid = 0.5 * (points[cut[:, 0]] + points[cut[:, 1]])
         sums = np.stack([np.bincount(loop, weights=seg * mid[:, i], minlength=count) for i in range(3)], axis=1)
-        keep = lengths > 0
-        centroids = sums[keep] / lengths[keep, None]
-        order = np.argsort(-lengths[keep])
-        return Section(float(offset), centroids[order], lengths[keep][order])
+        loop_plane = np.zeros(count, dtype=np.int64)
+        loop_plane[label] = plane
+        kept = np.flatnonzero(lengths > 0)
+        kept = kept[np.lexsort((-lengths[kept], loop_plane[kept]))]   # by plane, longest first
+        bounds = np.searchsorted(loop_plane[kept], np.arange(len(planes) + 1))
+        result = [None] * len(planes)
+        for i, (lo, hi) in enumerate(zip(bounds[:-1], bounds[1:])):
+            loops = kept[lo:hi]
+            result[order[i]] = Section(float(planes[i]), sums[loops] / lengths[loops, None], lengths[loops])
+        return result
 
-    def sections(self, normal, offsets):
-        """One :class:`Section` per offset ``(k,)`` along ``normal``."""
-        return [self.section(normal, o) for o in np.asarray(offsets, dtype=np.float64)]
+
+def _runs(first, last):
+    """The members of the half-open index runs ``[first[i], last[i])`` (``(n,)`` int arrays):
+    for each member its run ``i`` and its index, two ``(sum(last - first),)`` arrays."""
+    counts = last - first
+    base = np.cumsum(counts) - counts
+    owner = np.repeat(np.arange(len(counts)), counts)
+    return owner, first[owner] + np.arange(len(owner)) - base[owner]

@@ -20,7 +20,7 @@ from tests.helpers import REPO as _REPO, local_context
 
 REPO = str(_REPO)
 #: Few steps at a low frame rate and the paper's single solve a frame keep every task well
-#: under a second once a worker is warm (the refined default is the eight-variation test's).
+#: under a second once a worker is warm (the refined default is the start-frame test's).
 SMALL = {"steps": 2, "fps": 8, "refine": 0}
 
 
@@ -58,7 +58,7 @@ GRID = {"step_length": [0.3, 0.4], "slope_deg": [0, 10], "cadence": [1.6, 2.2]}
 
 
 def test_eight_variations_on_two_workers_complete_with_readable_outputs(tmp_path, dask):
-    report = batch.run_batch(batch.load_job(write_job(tmp_path, GRID, walk={"steps": 2, "fps": 8})), client=dask)
+    report = batch.run_batch(batch.load_job(write_job(tmp_path, GRID)), client=dask)
 
     assert report.counts == {"done": 8, "failed": 0, "skipped": 0}
     walks = set()
@@ -69,7 +69,7 @@ def test_eight_variations_on_two_workers_complete_with_readable_outputs(tmp_path
         assert points.shape == cache.shape and len(points) == r["frames"] > 1
         np.testing.assert_array_equal(points, cache)
         assert r["max_foot_slide"] < 1e-3
-        assert r["quality"] == {"refine": 2, "volume": False}, "batches refine like engine jobs by default"
+        assert r["quality"] == {"refine": 0, "volume": False}
         middle = points[len(points) // 2].mean(axis=0)
         walks.add((len(points), *np.round(middle, 4), *np.round(points[-1].mean(axis=0), 4)))
     assert len(walks) == 8, "every variation walks differently"
@@ -100,9 +100,10 @@ def test_a_failing_variation_is_reported_and_the_others_complete(tmp_path, dask)
 
 
 def test_job_files_choose_sequence_outputs_and_the_start_frame(tmp_path, dask):
-    path = write_job(tmp_path, {}, outputs=["obj", "pc2"], start_frame=1001)
+    path = write_job(tmp_path, {}, outputs=["obj", "pc2"], start_frame=1001, walk={"steps": 2, "fps": 8})
     (r,) = batch.run_batch(batch.load_job(path), client=dask).records
     assert r["status"] == "done", r.get("error")
+    assert r["quality"] == {"refine": 2, "volume": False}, "batches refine like engine jobs by default"
     frames = sorted(os.listdir(os.path.join(r["directory"], "walk.obj")))
     assert frames[0] == "walk_1001.obj" and len(frames) == r["frames"]
     raw = open(os.path.join(r["directory"], "walk.pc2"), "rb").read()
