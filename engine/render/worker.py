@@ -7,9 +7,9 @@ frames with a timeout each, and turns a crash, a hang or a cancel into a coded
 :class:`~engine.errors.RenderError`; the caller's process never imports Open3D for this.
 
 Messages are a little-endian ``int32`` header ``(kind, a, b)`` then a payload: first
-``(-2, 0, 0)`` with none once the scene holds every frame's geometry (start-up is over), then
-per frame ``(index, height, width)`` plus ``height*width*3`` RGB bytes; an error is
-``(-1, length, 0)`` plus a UTF-8 message.
+``(-3, 0, 0)`` with none once Open3D is imported, then ``(-2, 0, 0)`` once the scene holds
+every frame's geometry (start-up is over), then per frame ``(index, height, width)`` plus
+``height*width*3`` RGB bytes; an error is ``(-1, length, 0)`` plus a UTF-8 message.
 """
 
 import os
@@ -27,6 +27,7 @@ from engine.errors import RenderError
 _HEADER = struct.Struct("<iii")
 _ERROR = -1
 _READY = -2
+_IMPORTED = -3
 #: A frame taking this many times the worker's pace is a stall (see :class:`WorkerProcess`).
 STALL_FACTOR = 8.0
 #: ... but only past this many seconds.
@@ -52,11 +53,13 @@ class WorkerProcess:
     start : int
         First frame to render (a restarted worker resumes where a stalled one stopped).
     startup_timeout, frame_timeout : float
-        Seconds allowed for start-up (starting Open3D and uploading every frame's geometry)
-        and at most for each frame, the first included. A frame is given up on sooner when
-        it takes :data:`STALL_FACTOR` times the worker's own pace (the slowest frame so far;
-        the start-up for the first) and at least :data:`STALL_FLOOR` seconds: Filament on
-        llvmpipe now and then spins on a frame for minutes, and a fresh worker resumes faster.
+        Seconds allowed for each of the two start-up steps (importing Open3D; building the
+        scene and uploading every frame's geometry) and at most for each frame, the first
+        included. A frame is given up on sooner when it takes :data:`STALL_FACTOR` times the
+        worker's own pace (the slowest frame so far; for the first, the scene's building and
+        upload, which grow with the image and the geometry as a frame does, while the import
+        does not) and at least :data:`STALL_FLOOR` seconds: Filament on llvmpipe now and
+        then spins on a frame for minutes, and a fresh worker resumes faster.
     cancelled : callable returning bool, optional
         Polled about ten times a second while waiting; ``True`` kills the worker.
     """
@@ -91,8 +94,9 @@ class WorkerProcess:
             ``render_failed`` (the worker reported an error or died), ``render_timeout``
             or ``render_cancelled``; the worker is killed first.
         """
+        self._message(self.startup_timeout, self.start, "start-up (importing Open3D)")
         began = time.monotonic()
-        self._message(self.startup_timeout, self.start, "start-up")
+        self._message(self.startup_timeout, self.start, "start-up (uploading the frames)")
         pace = time.monotonic() - began
         for k in range(self.start, count):
             began = time.monotonic()
@@ -332,6 +336,8 @@ def main(argv):
     try:
         with np.load(Path(argv[0]) / "job.npz") as data:
             job = {key: data[key] for key in data.files}
+        _open3d()
+        _send(fd, (_IMPORTED, 0, 0), b"")
         scene = ReviewScene(job)
         scene.upload(range(start, len(job["vertices"])))
         _send(fd, (_READY, 0, 0), b"")

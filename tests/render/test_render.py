@@ -101,26 +101,41 @@ def test_killed_worker_fails_the_job_and_the_caller_carries_on(bent_tube, tmp_pa
     assert again.shape == (1, 120, 160, 3)
 
 
-def test_a_stalled_worker_is_replaced_at_its_own_pace_and_resumes_the_job(bent_tube, tmp_path):
-    faces, _, frames = bent_tube
-    stalled, caught = [], []
+def test_stalled_workers_are_replaced_at_their_own_pace_and_resume_the_job(bent_tube, tmp_path, monkeypatch):
+    """The first worker stops after frame 1; its replacement stops before its first frame
+    (frame 2), which is paced by the scene's upload, not by the start-up with Open3D's import."""
+    from engine.render import worker
 
-    def stall_after_frame_1(fraction, frame, message):
-        if frame == 1 and not stalled:
-            stalled.extend((pid, time.monotonic()) for pid in _render_workers())
-            for pid, _ in stalled:
-                os.kill(pid, signal.SIGSTOP)  # frame 2 never comes
-        elif stalled and "stalled" in message and not caught:
+    faces, _, frames = bent_tube
+    stops, caught = [], []
+    read_message = worker.WorkerProcess._message
+
+    def stop_the_second_before_its_first_frame(self, timeout, frame, what):
+        header = read_message(self, timeout, frame, what)
+        if header[0][0] == worker._READY and len(stops) == 1:
+            stops.append(time.monotonic())
+            os.kill(self.pid, signal.SIGSTOP)
+        return header
+
+    def stop_the_first_after_frame_1(fraction, frame, message):
+        if frame == 1 and not stops:
+            (pid,) = _render_workers()
+            stops.append(time.monotonic())
+            os.kill(pid, signal.SIGSTOP)  # frame 2 never comes
+        elif "stalled" in message:
             caught.append(time.monotonic())
 
+    monkeypatch.setattr(worker.WorkerProcess, "_message", stop_the_second_before_its_first_frame)
     result = render_job({"faces": faces, "vertices": np.repeat(frames[:1], 6, axis=0), "size": [160, 120],
                          "up": "z", "restarts": 4,
                          "outputs": {"png_sequence": tmp_path / "frames"}},
-                        progress=stall_after_frame_1)
-    assert len(stalled) == 1 and result["restarts"] >= 1  # llvmpipe may add a stall of its own
+                        progress=stop_the_first_after_frame_1)
+    assert len(stops) == 2 and result["restarts"] >= 2  # llvmpipe may add a stall of its own
     assert sorted(p.name for p in (tmp_path / "frames").iterdir()) == [f"frame_{i:04d}.png" for i in range(6)]
-    # timed from the stop to the restart, so the machine's load and other stalls do not count
-    assert caught[0] - stalled[0][1] < 15, "a stall is caught at the worker's pace, before the 20 s frame timeout"
+    # timed from each stop to its restart, so the machine's load and other stalls do not count
+    assert caught[0] - stops[0] < 15, "a stall is caught at the worker's pace, before the 20 s frame timeout"
+    # the floor (5 s), where 8 times a start-up with Open3D's import (1-3 s) would be 8-24 s
+    assert caught[1] - stops[1] < worker.STALL_FLOOR + 3.5
     assert not _render_workers()
 
 
