@@ -90,9 +90,14 @@ class Client:
             No reply within ``timeout`` seconds (default the client's).
         """
         request_id = next(self._ids)
-        self._socket.send(pack({"id": request_id, "cmd": cmd, "args": args}, float_dtype="<f8"))
         wait = self.timeout if timeout is None else timeout
         deadline = time.monotonic() + wait
+        # the request waits for a connection within the timeout too: a DEALER holds a send
+        # while it has no peer, and an engine that refuses the CURVE handshake never becomes one
+        if not self._socket.poll(wait * 1000, zmq.POLLOUT):
+            raise ClientTimeout(f"could not send '{cmd}' to {self.endpoint} within {wait:g} s; "
+                                "is the engine running (`rigless serve`), and are the CURVE keys its own?")
+        self._socket.send(pack({"id": request_id, "cmd": cmd, "args": args}, float_dtype="<f8"), zmq.NOBLOCK)
         while True:
             left = deadline - time.monotonic()
             if left <= 0 or not self._socket.poll(left * 1000):

@@ -97,6 +97,10 @@ def test_curve_engine_admits_only_known_client_keys(tmp_path):
             with pytest.raises(RemoteError) as info:
                 c.ping()
             assert info.value.code == "timeout"
+            start = time.monotonic()   # refused, its connection may be gone: the send times out too
+            with pytest.raises(RemoteError) as info:
+                c.ping()
+            assert info.value.code == "timeout" and time.monotonic() - start < 3
         with Client(f"tcp://127.0.0.1:{port}", engine.events, timeout=1) as c:
             with pytest.raises(RemoteError):
                 c.ping()
