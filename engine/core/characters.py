@@ -15,13 +15,24 @@ of the thighs.
 
 Example poses are plain data (see :attr:`Character.poses`); :meth:`Character.pose_matrices`
 turns one into per-handle ``(4,4)`` matrices for :class:`engine.core.deformer.Deformer`.
+
+Building the surface takes a second or two (with Open3D's import), so its arrays are kept
+beside this module (``__pycache__/biped-KEY.npz``, as numba keeps its kernels), keyed by
+this file's source and the versions of the libraries that build it; engines, batch workers
+and tests then load it in milliseconds. A read-only install just builds it every time.
 """
 
+import hashlib
+import io
+import zipfile
 from dataclasses import dataclass
 from functools import cache
+from importlib import metadata
+from pathlib import Path
 
 import numpy as np
 
+from engine.core.files import atomic_write
 from engine.errors import MeshError, PoseError
 from engine.core.handles import Handle
 from engine.core.mesh import Mesh
@@ -169,7 +180,39 @@ def _cleaned(V, F):
 
 @cache
 def _geometry():
-    """The expensive, deterministic part: ``(V, F, part label per vertex, part names, joints)``."""
+    """The expensive, deterministic part: ``(V, F, part label per vertex, part names, joints)``,
+    read-only arrays, from the on-disk cache when it holds them (module docstring)."""
+    path = _cache_path()
+    try:
+        with np.load(path) as saved:
+            geometry = (saved["V"], saved["F"], saved["label"], tuple(str(n) for n in saved["names"]),
+                        dict(zip((str(n) for n in saved["joint_names"]), saved["joints"])))
+    except (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile):   # not built yet, or damaged
+        geometry = _built()
+        buffer = io.BytesIO()
+        V, F, label, names, joints = geometry
+        np.savez(buffer, V=V, F=F, label=label, names=np.array(names), joint_names=np.array(list(joints)),
+                 joints=np.array(list(joints.values())))
+        try:
+            path.parent.mkdir(exist_ok=True)
+            atomic_write(path, buffer.getvalue())
+        except OSError:
+            pass   # a read-only install: the cache only saves time
+    for arr in geometry[:3]:
+        arr.setflags(write=False)
+    return geometry
+
+
+def _cache_path():
+    """Where the built geometry is kept: keyed by this file and the libraries that build it."""
+    key = hashlib.sha256(Path(__file__).read_bytes())
+    for library in ("numpy", "scikit-image", "open3d"):
+        key.update(metadata.version(library).encode())
+    return Path(__file__).parent / "__pycache__" / f"biped-{key.hexdigest()[:16]}.npz"
+
+
+def _built():
+    """Build the surface (marching cubes, Open3D's cleanup), its part labels and joints."""
     left = _joints()
     primitives = _primitives(left)
     V, F = _cleaned(*_surface(primitives))
@@ -187,8 +230,6 @@ def _geometry():
             joints[f"right_{name}"] = p * _MIRROR - lift
         else:
             joints[name] = p - lift
-    for arr in (V, F, label):
-        arr.setflags(write=False)
     return V, F, label, tuple(names), joints
 
 

@@ -192,19 +192,24 @@ def staging():
 
 
 def atomic_write(path, data, durable=False):
-    """Replace ``path`` by ``data`` (bytes or str) via a temporary file and a rename.
+    """Replace ``path`` by ``data`` (bytes or str) via a temporary file of its own and a rename,
+    so readers see the old or the new content and concurrent writers never mix theirs.
 
     With ``durable`` the file and its directory are fsynced, so the new content survives a
     power cut once this returns (the engine's journal and snapshots need that).
     """
     path = Path(path)
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "wb") as f:
-        f.write(data.encode() if isinstance(data, str) else data)
-        if durable:
-            f.flush()
-            os.fsync(f.fileno())
-    os.replace(tmp, path)
+    tmp = path.with_name(_temporary_name(path.name))   # its own, so writers never share one
+    try:
+        with open(tmp, "xb") as f:
+            f.write(data.encode() if isinstance(data, str) else data)
+            if durable:
+                f.flush()
+                os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
     if durable:
         fd = os.open(path.parent, os.O_RDONLY)
         try:

@@ -95,16 +95,35 @@ def test_biped_stands_on_the_floor_facing_plus_z(character):
 
 def test_biped_is_deterministic(character):
     again = biped()
-    characters._geometry.cache_clear()
-    fresh = biped()
-    for other in (again, fresh):
-        np.testing.assert_array_equal(other.mesh.vertices, character.mesh.vertices)
-        np.testing.assert_array_equal(other.mesh.faces, character.mesh.faces)
-        assert [h.name for h in other.handles] == [h.name for h in character.handles]
-        for h, g in zip(other.handles, character.handles):
-            np.testing.assert_array_equal(h.vertices, g.vertices)
-        assert other.poses == character.poses
+    np.testing.assert_array_equal(characters._built()[0], character.mesh.vertices)   # built afresh
+    np.testing.assert_array_equal(again.mesh.vertices, character.mesh.vertices)
+    np.testing.assert_array_equal(again.mesh.faces, character.mesh.faces)
+    assert [h.name for h in again.handles] == [h.name for h in character.handles]
+    for h, g in zip(again.handles, character.handles):
+        np.testing.assert_array_equal(h.vertices, g.vertices)
+    assert again.poses == character.poses
     assert again.mesh is not character.mesh, "every call returns fresh objects"
+
+
+def test_the_disk_cache_holds_the_built_surface_and_a_damaged_one_is_rebuilt(tmp_path, monkeypatch):
+    built = characters._built()
+    cached = tmp_path / "biped.npz"
+    monkeypatch.setattr(characters, "_cache_path", lambda: cached)
+    try:
+        for state in ("missing", "written", "damaged"):
+            if state == "damaged":
+                cached.write_bytes(b"PK\x03\x04 not a zip")
+            characters._geometry.cache_clear()
+            V, F, label, names, joints = characters._geometry()
+            assert cached.stat().st_size > 100_000, state
+            for got, want in zip((V, F, label), built):
+                np.testing.assert_array_equal(got, want)
+                assert not got.flags.writeable
+            assert names == built[3] and list(joints) == list(built[4])
+            for name, p in joints.items():
+                np.testing.assert_array_equal(p, built[4][name])
+    finally:
+        characters._geometry.cache_clear()
 
 
 def test_leaf_regions_partition_the_vertices_and_composites_are_unions(character):
