@@ -6,6 +6,16 @@ import pytest
 from tests.helpers import EngineProcess, grid
 
 
+#: The modules that take longest (render workers, Dask clusters): the parallel run of
+#: `make test` hands them out first, so it does not end with one worker still busy on one.
+SLOWEST_FIRST = ("tests/render/", "tests/batch/", "tests/server/test_render_command.py",
+                 "tests/server/test_write_safety.py")
+
+
+def pytest_collection_modifyitems(items):
+    items.sort(key=lambda item: not item.nodeid.startswith(SLOWEST_FIRST))   # stable: else as collected
+
+
 @pytest.fixture(scope="module")
 def engine(tmp_path_factory):
     """One engine per test module, with an empty workspace."""

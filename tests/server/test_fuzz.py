@@ -33,12 +33,17 @@ def sock(engine):
     s = zmq.Context.instance().socket(zmq.DEALER)
     s.setsockopt(zmq.LINGER, 0)
     s.connect(engine.endpoint)
+    stock(engine)
+    yield s
+    s.close()
+
+
+def stock(engine):
+    """The mesh ``fuzz`` with a handle ``left``, as the fuzzed requests name them."""
     with engine.client() as c:
         V, F = grid(4)
         c.upload("fuzz", V, F)
         c.set_handle("fuzz", "left", [0, 4, 8])
-    yield s
-    s.close()
 
 
 def roundtrip(sock, frame):
@@ -95,7 +100,8 @@ def test_garbage_frames_get_bad_message(sock, frame):
     (pack({"id": 1, "cmd": "deform", "args": {"mesh": "fuzz", "transforms": {"left": [[float("nan")] * 4] * 4}}}),
      "transform_non_finite"),
 ])
-def test_hand_picked_malformed_requests(sock, frame, code):
+def test_hand_picked_malformed_requests(sock, engine, frame, code):
+    stock(engine)   # the fuzzer may have deleted or replaced it
     reply = roundtrip(sock, frame)
     assert reply["ok"] is False and reply["error"]["code"] == code, reply
 
