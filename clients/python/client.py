@@ -94,10 +94,13 @@ class Client:
         deadline = time.monotonic() + wait
         # the request waits for a connection within the timeout too: a DEALER holds a send
         # while it has no peer, and an engine that refuses the CURVE handshake never becomes one
-        if not self._socket.poll(wait * 1000, zmq.POLLOUT):
-            raise ClientTimeout(f"could not send '{cmd}' to {self.endpoint} within {wait:g} s; "
-                                "is the engine running (`rigless serve`), and are the CURVE keys its own?")
-        self._socket.send(pack({"id": request_id, "cmd": cmd, "args": args}, float_dtype="<f8"), zmq.NOBLOCK)
+        try:
+            if not self._socket.poll(wait * 1000, zmq.POLLOUT):
+                raise zmq.Again()
+            self._socket.send(pack({"id": request_id, "cmd": cmd, "args": args}, float_dtype="<f8"), zmq.NOBLOCK)
+        except zmq.Again:   # no connection, or it went between the poll and the send
+            raise ClientTimeout(f"could not send '{cmd}' to {self.endpoint} within {wait:g} s; is the engine "
+                                "running (`rigless serve`), and are the CURVE keys its own?") from None
         while True:
             left = deadline - time.monotonic()
             if left <= 0 or not self._socket.poll(left * 1000):

@@ -18,13 +18,14 @@ turns one into per-handle ``(4,4)`` matrices for :class:`engine.core.deformer.De
 
 Building the surface takes a second or two (with Open3D's import), so its arrays are kept
 beside this module (``__pycache__/biped-KEY.npz``, as numba keeps its kernels), keyed by
-this file's source and the versions of the libraries that build it; engines, batch workers
+the sources that build it (this module, ``quality``) and the libraries' versions; engines, batch workers
 and tests then load it in milliseconds. A read-only install just builds it every time.
 """
 
 import hashlib
 import io
 import zipfile
+from contextlib import suppress
 from dataclasses import dataclass
 from functools import cache
 from importlib import metadata
@@ -183,32 +184,51 @@ def _geometry():
     """The expensive, deterministic part: ``(V, F, part label per vertex, part names, joints)``,
     read-only arrays, from the on-disk cache when it holds them (module docstring)."""
     path = _cache_path()
-    try:
-        with np.load(path) as saved:
-            geometry = (saved["V"], saved["F"], saved["label"], tuple(str(n) for n in saved["names"]),
-                        dict(zip((str(n) for n in saved["joint_names"]), saved["joints"])))
-    except (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile):   # not built yet, or damaged
+    geometry = _read(path) if path else None
+    if geometry is None:
         geometry = _built()
-        buffer = io.BytesIO()
-        V, F, label, names, joints = geometry
-        np.savez(buffer, V=V, F=F, label=label, names=np.array(names), joint_names=np.array(list(joints)),
-                 joints=np.array(list(joints.values())))
-        try:
-            path.parent.mkdir(exist_ok=True)
-            atomic_write(path, buffer.getvalue())
-        except OSError:
-            pass   # a read-only install: the cache only saves time
+        if path:
+            _write(path, geometry)
     for arr in geometry[:3]:
         arr.setflags(write=False)
     return geometry
 
 
+def _read(path):
+    """The geometry kept at ``path``, or ``None`` when it is not there or damaged."""
+    try:
+        with np.load(path) as saved:
+            return (saved["V"], saved["F"], saved["label"], tuple(str(n) for n in saved["names"]),
+                    dict(zip((str(n) for n in saved["joint_names"]), saved["joints"])))
+    except (OSError, KeyError, ValueError, EOFError, zipfile.BadZipFile):
+        return None
+
+
+def _write(path, geometry):
+    """Keep ``geometry`` at ``path``, in place of any built by an older source; a read-only
+    install keeps nothing (the cache only saves time)."""
+    V, F, label, names, joints = geometry
+    buffer = io.BytesIO()
+    np.savez(buffer, V=V, F=F, label=label, names=np.array(names), joint_names=np.array(list(joints)),
+             joints=np.array(list(joints.values())))
+    with suppress(OSError):
+        path.parent.mkdir(exist_ok=True)
+        for stale in path.parent.glob("biped-*.npz"):
+            stale.unlink()
+        atomic_write(path, buffer.getvalue())
+
+
 def _cache_path():
-    """Where the built geometry is kept: keyed by this file and the libraries that build it."""
-    key = hashlib.sha256(Path(__file__).read_bytes())
-    for library in ("numpy", "scikit-image", "open3d"):
-        key.update(metadata.version(library).encode())
-    return Path(__file__).parent / "__pycache__" / f"biped-{key.hexdigest()[:16]}.npz"
+    """Where the built geometry is kept, keyed by the sources and libraries that build it;
+    ``None`` when they cannot be read (a zipped install, an Open3D under another name)."""
+    here = Path(__file__).parent
+    try:
+        key = hashlib.sha256(b"".join((here / name).read_bytes() for name in ("characters.py", "quality.py")))
+        for library in ("numpy", "scikit-image", "open3d"):
+            key.update(metadata.version(library).encode())
+    except (OSError, metadata.PackageNotFoundError):
+        return None
+    return here / "__pycache__" / f"biped-{key.hexdigest()[:16]}.npz"
 
 
 def _built():

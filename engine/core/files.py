@@ -15,7 +15,7 @@ import os
 import secrets
 import shutil
 import tempfile
-from contextlib import contextmanager
+from contextlib import contextmanager, suppress
 from pathlib import Path
 
 from engine.errors import SecurityError
@@ -200,15 +200,17 @@ def atomic_write(path, data, durable=False):
     """
     path = Path(path)
     tmp = path.with_name(_temporary_name(path.name))   # its own, so writers never share one
+    f = open(tmp, "xb")
     try:
-        with open(tmp, "xb") as f:
+        with f:
             f.write(data.encode() if isinstance(data, str) else data)
             if durable:
                 f.flush()
                 os.fsync(f.fileno())
         os.replace(tmp, path)
     except BaseException:
-        tmp.unlink(missing_ok=True)
+        with suppress(OSError):
+            tmp.unlink()
         raise
     if durable:
         fd = os.open(path.parent, os.O_RDONLY)

@@ -87,7 +87,7 @@ class Slicer:
         count, label = connected_components(graph, directed=False)
         seg = np.linalg.norm(points[cut[:, 0]] - points[cut[:, 1]], axis=1)
         loop = label[cut[:, 0]]
-        lengths = np.bincount(loop, weights=seg, minlength=count)
+        lengths = np.bincount(loop, weights=seg, minlength=count).astype(np.float64)   # float when empty too
         mid = 0.5 * (points[cut[:, 0]] + points[cut[:, 1]])
         sums = np.stack([np.bincount(loop, weights=seg * mid[:, i], minlength=count) for i in range(3)], axis=1)
         loop_plane = np.zeros(count, dtype=np.int64)

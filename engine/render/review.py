@@ -49,8 +49,8 @@ Spec keys (plain data; arrays may be nested lists):
   thumbnails, default 16) and ``contact_columns`` (default 4).
 - ``frame_timeout`` and ``startup_timeout`` seconds, default 20 and 120: allowed at most for
   each frame (the first too; one taking 8 times the worker's pace, past 5 s, counts as a
-  stall sooner, see :class:`engine.render.worker.WorkerProcess`) and for each of the two
-  start-up steps (importing Open3D; uploading every frame's geometry); ``restarts``
+  stall sooner, see :class:`engine.render.worker.WorkerProcess`) and for start-up
+  (importing Open3D and uploading every frame's geometry); ``restarts``
   (default 2): how many times a stalled worker is replaced by one resuming at the stalled
   frame before the job fails with ``render_timeout``.
 
@@ -232,7 +232,8 @@ def _run(spec, progress, cancelled, deliver):
         report(0.0, None, f"starting the renderer for {count} frame(s)")
         done, restarts, first = 0, 0, None
         while done < count:
-            worker = WorkerProcess(job_dir, done, spec["startup_timeout"], spec["frame_timeout"], stop)
+            worker = WorkerProcess(job_dir, done, spec["startup_timeout"], spec["frame_timeout"], stop,
+                                   pixels=spec["size"][0] * spec["size"][1])
             try:
                 for i, image in worker.frames(count):
                     first = first or time.perf_counter()

@@ -30,8 +30,10 @@ _READY = -2
 _IMPORTED = -3
 #: A frame taking this many times the worker's pace is a stall (see :class:`WorkerProcess`).
 STALL_FACTOR = 8.0
-#: ... but only past this many seconds.
+#: ... but only past this many seconds: for a first frame, this many per
+#: :data:`STALL_FLOOR_PIXELS` of the image, when it is larger.
 STALL_FLOOR = 5.0
+STALL_FLOOR_PIXELS = 640 * 480
 _ROOT = Path(__file__).resolve().parents[1]
 #: Environment for Open3D's CPU path (Filament Vulkan on llvmpipe); an existing value wins,
 #: so ``OPEN3D_CPU_RENDERING=false`` selects a GPU where one exists.
@@ -53,22 +55,27 @@ class WorkerProcess:
     start : int
         First frame to render (a restarted worker resumes where a stalled one stopped).
     startup_timeout, frame_timeout : float
-        Seconds allowed for each of the two start-up steps (importing Open3D; building the
-        scene and uploading every frame's geometry) and at most for each frame, the first
-        included. A frame is given up on sooner when it takes :data:`STALL_FACTOR` times the
-        worker's own pace (the slowest frame so far; for the first, the scene's building and
-        upload, which grow with the image and the geometry as a frame does, while the import
-        does not) and at least :data:`STALL_FLOOR` seconds: Filament on llvmpipe now and
-        then spins on a frame for minutes, and a fresh worker resumes faster.
+        Seconds allowed for start-up (importing Open3D, building the scene and uploading
+        every frame's geometry) and at most for each frame, the first included. A frame is
+        given up on sooner when it takes :data:`STALL_FACTOR` times the worker's own pace
+        (the slowest frame so far; for the first, the scene's building and upload, which
+        grow with the geometry as a frame does, while the import does not) and at least
+        :data:`STALL_FLOOR` seconds (for the first, more on images beyond
+        :data:`STALL_FLOOR_PIXELS`): Filament on llvmpipe now and then spins on a frame for
+        minutes, and a fresh worker resumes faster.
     cancelled : callable returning bool, optional
         Polled about ten times a second while waiting; ``True`` kills the worker.
+    pixels : int
+        The image's width times height.
     """
 
-    def __init__(self, job_dir, start=0, startup_timeout=120.0, frame_timeout=20.0, cancelled=None):
+    def __init__(self, job_dir, start=0, startup_timeout=120.0, frame_timeout=20.0, cancelled=None,
+                 pixels=STALL_FLOOR_PIXELS):
         self.job_dir = Path(job_dir)
         self.start = start
         self.startup_timeout = startup_timeout
         self.frame_timeout = frame_timeout
+        self.first_floor = STALL_FLOOR * max(1.0, pixels / STALL_FLOOR_PIXELS)
         self.cancelled = cancelled or (lambda: False)
         self._log = open(self.job_dir / "worker.log", "ab")
         read_fd, write_fd = os.pipe()
@@ -94,18 +101,26 @@ class WorkerProcess:
             ``render_failed`` (the worker reported an error or died), ``render_timeout``
             or ``render_cancelled``; the worker is killed first.
         """
-        self._message(self.startup_timeout, self.start, "start-up (importing Open3D)")
+        deadline = time.monotonic() + self.startup_timeout
+        self._start_up(_IMPORTED, deadline, "importing Open3D")
         began = time.monotonic()
-        self._message(self.startup_timeout, self.start, "start-up (uploading the frames)")
+        self._start_up(_READY, deadline, "uploading the frames")
         pace = time.monotonic() - began
         for k in range(self.start, count):
             began = time.monotonic()
-            allowed = min(self.frame_timeout, max(STALL_FLOOR, STALL_FACTOR * pace))
+            floor = self.first_floor if k == self.start else STALL_FLOOR
+            allowed = min(self.frame_timeout, max(floor, STALL_FACTOR * pace))
             (kind, a, b), limit = self._message(allowed, k, f"frame {k}")
             image = np.frombuffer(self._read(a * b * 3, limit, k, f"frame {k}"), np.uint8).reshape(a, b, 3)
             took = time.monotonic() - began
             pace = took if k == self.start else max(pace, took)   # then the slowest frame so far
             yield kind, image
+
+    def _start_up(self, kind, deadline, step):
+        """Read the start-up message ``kind`` by ``deadline``, the end of ``step``."""
+        (got, _, _), _ = self._message(max(0.0, deadline - time.monotonic()), self.start, f"start-up ({step})")
+        if got != kind:
+            self._fail(f"the render worker sent message {got} while {step}", "render_failed", self.start)
 
     def _message(self, timeout, frame, what):
         """``(header (kind, a, b), limit)``: the next header, read within ``timeout`` seconds

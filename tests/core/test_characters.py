@@ -113,8 +113,12 @@ def test_the_disk_cache_holds_the_built_surface_and_a_damaged_one_is_rebuilt(tmp
         for state in ("missing", "written", "damaged"):
             if state == "damaged":
                 cached.write_bytes(b"PK\x03\x04 not a zip")
-            characters._geometry.cache_clear()
-            V, F, label, names, joints = characters._geometry()
+            with monkeypatch.context() as m:
+                if state == "written":   # read back, not built again
+                    m.setattr(characters, "_built", lambda: pytest.fail("built although cached"))
+                characters._geometry.cache_clear()
+                geometry = characters._geometry()
+            V, F, label, names, joints = geometry
             assert cached.stat().st_size > 100_000, state
             for got, want in zip((V, F, label), built):
                 np.testing.assert_array_equal(got, want)

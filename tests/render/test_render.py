@@ -107,14 +107,18 @@ def test_stalled_workers_are_replaced_at_their_own_pace_and_resume_the_job(bent_
     from engine.render import worker
 
     faces, _, frames = bent_tube
-    stops, caught = [], []
+    stops, caught, imported = [], [], []
     read_message = worker.WorkerProcess._message
 
     def stop_the_second_before_its_first_frame(self, timeout, frame, what):
         header = read_message(self, timeout, frame, what)
-        if header[0][0] == worker._READY and len(stops) == 1:
+        if header[0][0] == worker._IMPORTED:
+            imported.append(time.monotonic())
+        elif header[0][0] == worker._READY and len(stops) == 1:
             stops.append(time.monotonic())
             os.kill(self.pid, signal.SIGSTOP)
+            upload = stops[1] - imported[-1]    # its pace: the scene's building and upload
+            stops.append(min(worker.STALL_FACTOR * upload, 20.0))
         return header
 
     def stop_the_first_after_frame_1(fraction, frame, message):
@@ -130,12 +134,13 @@ def test_stalled_workers_are_replaced_at_their_own_pace_and_resume_the_job(bent_
                          "up": "z", "restarts": 4,
                          "outputs": {"png_sequence": tmp_path / "frames"}},
                         progress=stop_the_first_after_frame_1)
-    assert len(stops) == 2 and result["restarts"] >= 2  # llvmpipe may add a stall of its own
+    assert len(stops) == 3 and result["restarts"] >= 2  # llvmpipe may add a stall of its own
     assert sorted(p.name for p in (tmp_path / "frames").iterdir()) == [f"frame_{i:04d}.png" for i in range(6)]
     # timed from each stop to its restart, so the machine's load and other stalls do not count
     assert caught[0] - stops[0] < 15, "a stall is caught at the worker's pace, before the 20 s frame timeout"
-    # the floor (5 s), where 8 times a start-up with Open3D's import (1-3 s) would be 8-24 s
-    assert caught[1] - stops[1] < worker.STALL_FLOOR + 3.5
+    # at the floor (5 s) or 8 times the upload, where 8 times a start-up with Open3D's import
+    # (1-3 s) would be 8-24 s
+    assert caught[1] - stops[1] < max(worker.STALL_FLOOR, stops[2]) + 3
     assert not _render_workers()
 
 
