@@ -31,15 +31,19 @@ def test_planes_across_two_tubes_give_two_loops_longest_first_in_the_order_asked
         np.testing.assert_allclose(s.centroids, [[0, 0, s.offset], [0.5, 0, s.offset]], atol=1e-12)
 
 
-def test_one_plane_is_the_same_as_that_plane_among_many():
+def test_many_unsorted_planes_each_get_their_own_loops_and_a_lone_plane_the_same():
     slicer = two_tubes()
-    normal = np.array([0.3, 0.1, 1.0]) / np.linalg.norm([0.3, 0.1, 1.0])
-    offsets = np.linspace(-0.6, 0.7, 41)
-    for offset, many in zip(offsets, slicer.sections(normal, offsets)):
-        one = slicer.section(normal, offset)
-        assert one.count == many.count
-        np.testing.assert_array_equal(one.lengths, many.lengths)
-        np.testing.assert_array_equal(one.centroids, many.centroids)
+    offsets = np.random.default_rng(3).uniform(-0.7, 0.7, 60)    # the tubes span z in [-0.5, 0.5]
+    offsets[10] = offsets[20]                                     # a plane asked for twice
+    for offset, s in zip(offsets, slicer.sections((0, 0, 1), offsets)):
+        assert s.offset == offset and s.count == (2 if abs(offset) < 0.5 else 0)
+        if s.count:
+            np.testing.assert_allclose(s.lengths, [perimeter(0.1), perimeter(0.05)], rtol=1e-12)
+            np.testing.assert_allclose(s.centroids[:, 2], offset, atol=1e-12)
+    one = slicer.section((0, 0, 1), offsets[0])
+    np.testing.assert_allclose(one.lengths, [perimeter(0.1), perimeter(0.05)][:one.count], rtol=1e-12)
+    assert slicer.sections((0, 0, 1), []) == []
+    assert slicer.section((0, 0, 1), 2.0).lengths.dtype == np.float64   # nothing cut
 
 
 def test_a_tilted_plane_cuts_each_tube_in_an_ellipse():
