@@ -3,7 +3,8 @@
 Imports stay light (numpy, msgpack, pyzmq and :mod:`engine.wire`) so every subcommand starts
 fast. The subcommands that are not clients of a running engine (``serve``, ``keys``,
 ``batch``) belong to the engine and are handed over whole to their modules in
-:data:`ENGINE_SUBCOMMANDS`, which load only then. The client subcommands are in
+:data:`ENGINE_SUBCOMMANDS`, which load only then and return their exit status and the text
+this module prints. The client subcommands are in
 :mod:`clients.cli.commands`; each returns its result map and a line for people, and
 ``--json`` prints the map instead.
 """
@@ -68,7 +69,10 @@ def main(argv=None):
 
 def _run(argv):
     if argv and argv[0] in ENGINE_SUBCOMMANDS:
-        return importlib.import_module(ENGINE_SUBCOMMANDS[argv[0]][0]).main(argv[0], argv[1:])
+        status, text = importlib.import_module(ENGINE_SUBCOMMANDS[argv[0]][0]).main(argv[0], argv[1:])
+        if text:
+            print(text, flush=True)
+        return status
     parser = _parser()
     opts = parser.parse_args(argv)
     if opts.command is None:

@@ -25,7 +25,8 @@ def parser():
 
 
 def main(name, argv):
-    """Run ``rigless batch`` (``name``) with arguments ``argv``; returns the exit status."""
+    """Run ``rigless batch`` (``name``) with arguments ``argv``; returns ``(exit status, text for
+    stdout)``, which the client CLI prints. A coded error exits with its one-line message."""
     from engine.batch import load_job, run_batch, summary
     from engine.errors import RiglessError
 
@@ -42,14 +43,10 @@ def main(name, argv):
         job = load_job(opts.jobfile, opts.workspace)
         report = run_batch(job, opts.out, opts.scheduler, opts.workers, progress=bar, host=opts.host, port=opts.port)
     except RiglessError as exc:
-        print(f"\nrigless: {exc.code}: {exc.message}", file=sys.stderr)
-        return 1
+        raise SystemExit(f"\nrigless: {exc.code}: {exc.message}") from None
     except KeyboardInterrupt:
-        return 130
+        return 130, None
     sys.stderr.write("\n")
-    if opts.json:
-        print(json.dumps(report.to_dict(), default=str), flush=True)
-    else:
-        print(summary(report))
-        print(f"reports: {report.json}, {report.csv}", flush=True)
-    return 1 if report.failed else 0
+    text = (json.dumps(report.to_dict(), default=str) if opts.json
+            else f"{summary(report)}\nreports: {report.json}, {report.csv}")
+    return (1 if report.failed else 0), text

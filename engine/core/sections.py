@@ -47,12 +47,11 @@ class Slicer:
         self.V = np.asarray(vertices, dtype=np.float64)
         F = np.asarray(faces, dtype=np.int64)
         corners = np.stack([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]], axis=1).reshape(-1, 2)
-        self.edges, inverse = np.unique(np.sort(corners, axis=1), axis=0, return_inverse=True)
+        edges, inverse = np.unique(np.sort(corners, axis=1), axis=0, return_inverse=True)
         inverse = inverse.ravel()
-        order = np.argsort(inverse, kind="stable")
-        self.edge_faces = order // 3                        # faces of edge e: edge_faces[ptr[e]:ptr[e + 1]]
-        self.ptr = np.concatenate([[0], np.cumsum(np.bincount(inverse, minlength=len(self.edges)))])
-        self.a, self.b = np.ascontiguousarray(self.edges[:, 0]), np.ascontiguousarray(self.edges[:, 1])
+        self.edge_faces = np.argsort(inverse, kind="stable") // 3   # faces of edge e: edge_faces[ptr[e]:ptr[e + 1]]
+        self.ptr = np.concatenate([[0], np.cumsum(np.bincount(inverse, minlength=len(edges)))])
+        self.a, self.b = np.ascontiguousarray(edges[:, 0]), np.ascontiguousarray(edges[:, 1])   # (E,) ends
 
     def section(self, normal, offset):
         """The :class:`Section` of the plane ``x . normal = offset`` (``normal (3,)`` unit)."""

@@ -5,7 +5,6 @@ else of the engine, so client subcommands stay fast.
 """
 
 import argparse
-import sys
 
 from engine.server.context import (MAX_FRAMES, MAX_JOB_BYTES, MAX_JOB_RESULTS, MAX_JOBS, MAX_MESSAGE, MAX_RESULT_BYTES,
                                    MAX_VERTICES, RESULT_SECONDS, Limits)
@@ -45,15 +44,15 @@ def parser(name):
 
 
 def main(name, argv):
-    """Run subcommand ``name`` with arguments ``argv``; returns the exit status."""
+    """Run subcommand ``name`` with arguments ``argv``; returns ``(exit status, text for stdout
+    or None)``, which the client CLI prints."""
     opts = parser(name).parse_args(argv)
     if name == "keys":
         from engine.server.security import generate_keys
 
         paths = generate_keys(opts.directory)
-        print(f"server: --curve-secret {paths['server_secret']} --curve-clients {paths['clients_dir']}")
-        print(f"client: server public key {paths['server_public']}, client secret {paths['client_secret']}")
-        return 0
+        return 0, (f"server: --curve-secret {paths['server_secret']} --curve-clients {paths['clients_dir']}\n"
+                   f"client: server public key {paths['server_public']}, client secret {paths['client_secret']}")
     from engine.server.server import Config, serve
 
     limits = Limits(max_message=opts.max_message, max_vertices=opts.max_vertices, max_jobs=opts.max_jobs,
@@ -61,7 +60,4 @@ def main(name, argv):
                     max_result_bytes=opts.max_result_bytes, result_seconds=opts.result_seconds)
     return serve(Config(endpoint=opts.endpoint, events=opts.events, state=opts.state, workspace=opts.workspace,
                         plugins=opts.plugins, limits=limits, curve_secret=opts.curve_secret,
-                        curve_clients=opts.curve_clients))
-
-if __name__ == "__main__":
-    sys.exit(main(sys.argv[1], sys.argv[2:]))
+                        curve_clients=opts.curve_clients)), None
