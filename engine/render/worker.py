@@ -301,6 +301,9 @@ class ReviewScene:
             return
         box = self._o3d.geometry.TriangleMesh.create_box(*(hi - lo)).translate(lo).transform(self.job["ground_pose"])
         box.compute_vertex_normals()
+        # a mesh without UVs drawn with defaultLit made one renderer in eight slow on every frame
+        # (0.4-3 s) and one in thirty never finish its first (5 in 150, against 0 in 390 with UVs)
+        box.triangle_uvs = self._o3d.utility.Vector2dVector(np.full((3 * len(box.triangles), 2), 0.5))
         material = rendering.MaterialRecord()
         material.shader = "defaultLit"
         material.base_color = np.append(self.job["ground_color"], 1.0).astype(np.float32)
