@@ -130,6 +130,7 @@ def test_stalled_workers_are_replaced_at_their_own_pace_and_resume_the_job(bent_
             caught.append(time.monotonic())
 
     monkeypatch.setattr(worker.WorkerProcess, "_message", stop_the_second_before_its_first_frame)
+    monkeypatch.setattr(worker, "STALL_FLOOR", 2.5)   # the 160x120 frames take 0.05-0.3 s
     result = render_job({"faces": faces, "vertices": np.repeat(frames[:1], 6, axis=0), "size": [160, 120],
                          "up": "z", "restarts": 4,
                          "outputs": {"png_sequence": tmp_path / "frames"}},
@@ -138,8 +139,8 @@ def test_stalled_workers_are_replaced_at_their_own_pace_and_resume_the_job(bent_
     assert sorted(p.name for p in (tmp_path / "frames").iterdir()) == [f"frame_{i:04d}.png" for i in range(6)]
     # timed from each stop to its restart, so the machine's load and other stalls do not count
     assert caught[0] - stops[0] < 15, "a stall is caught at the worker's pace, before the 20 s frame timeout"
-    # at the floor (5 s) or 8 times the upload, where 8 times a start-up with Open3D's import
-    # (1-3 s) would be 8-24 s
+    # at the floor or 8 times the upload, where 8 times a start-up with Open3D's import (1-3 s)
+    # would be 8-24 s
     assert caught[1] - stops[1] < max(worker.STALL_FLOOR, stops[2]) + 3
     assert not _render_workers()
 
