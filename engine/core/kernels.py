@@ -53,6 +53,22 @@ def _identity(out):
 
 
 @njit(cache=_CACHE)
+def _copy(A, out):
+    """``out[...] = A`` for rigid maps ``(3,4)``, as a loop: numba's array assignment (like an
+    array expression's broadcast) brings a shape-mismatch error path whose string formatting
+    takes about 3 s of every set-up's warm-up to compile."""
+    for i in range(3):
+        for j in range(4):
+            out[i, j] = A[i, j]
+
+
+@njit(cache=_CACHE)
+def _squared_distance(p, q):
+    """``|p - q|^2`` of two points ``(3,)``, as scalars (see :func:`_copy`)."""
+    return (p[0] - q[0]) ** 2 + (p[1] - q[1]) ** 2 + (p[2] - q[2]) ** 2
+
+
+@njit(cache=_CACHE)
 def pose_map(n_steps, angles, axes, centers, translations, p, h, t, out):
     """``out (3,4)``: pose ``p``'s steps on handle ``h`` at weight ``t``, ``M_0 M_1 ... M_last``."""
     _identity(out)
@@ -61,7 +77,7 @@ def pose_map(n_steps, angles, axes, centers, translations, p, h, t, out):
     for s in range(n_steps[p, h]):
         _step_map(axes[p, h, s], angles[p, h, s], centers[p, h, s], translations[p, h, s], t, step)
         _compose(out, step, tmp)
-        out[:] = tmp
+        _copy(tmp, out)
 
 
 @njit(cache=_CACHE)
@@ -77,7 +93,7 @@ def blend_maps(n_steps, angles, axes, centers, translations, order, t):
             if t[k] != 0.0 and n_steps[order[k], h] > 0:
                 pose_map(n_steps, angles, axes, centers, translations, order[k], h, t[k], pose)
                 _compose(out[h], pose, tmp)
-                out[h] = tmp
+                _copy(tmp, out[h])
     return out
 
 
@@ -92,7 +108,7 @@ def alone_costs(n_steps, angles, axes, centers, translations, hidx, points, targ
         for c in range(len(hidx)):
             pose_map(n_steps, angles, axes, centers, translations, p, hidx[c], 1.0, M)
             _apply(M, points[c], q)
-            cost[p] += ((q - targets[c]) ** 2).sum()
+            cost[p] += _squared_distance(q, targets[c])
     return cost
 
 
@@ -112,7 +128,7 @@ def energy(n_steps, angles, axes, centers, translations, order, t, hidx, points,
     err = 0.0
     for c in range(len(hidx)):
         _apply(maps[hidx[c]], points[c], q)
-        err += ((q - targets[c]) ** 2).sum()
+        err += _squared_distance(q, targets[c])
     return err / scale2 + _regulariser(lam, t.sum(), np.abs(t).sum(), (t ** 2).sum(), t.max(),
                                        ((t - t_last) ** 2).sum())
 
@@ -142,14 +158,13 @@ def search_pass(n_steps, angles, axes, centers, translations, order, t, E, hidx,
         _identity(acc[h])
         _identity(prefix[h])
     for k in range(P - 1, -1, -1):
-        suffix[k] = acc
         for h in range(H):
+            _copy(acc[h], suffix[k, h])
             pose_map(n_steps, angles, axes, centers, translations, order[k], h, t[k], M)
             _compose(M, acc[h], tmp)
-            acc[h] = tmp
+            _copy(tmp, acc[h])
     Q = np.empty((C, 3))
     q = np.empty(3)
-    r = np.empty(3)
     evaluations = 0
     eps = 1e-15 * max(1.0, abs(E))
     for k in range(P):
@@ -172,8 +187,7 @@ def search_pass(n_steps, angles, axes, centers, translations, order, t, E, hidx,
                     err = 0.0
                     for c in range(C):
                         _apply(trial[hidx[c]], Q[c], q)
-                        r[:] = q - targets[c]
-                        err += (r ** 2).sum()
+                        err += _squared_distance(q, targets[c])
                     e = err / scale2 + _regulariser(lam, total + v, total_abs + abs(v), total_sq + v * v,
                                                     max(top, v), last_sq + (v - t_last[k]) ** 2)
                     evaluations += 1
@@ -186,5 +200,5 @@ def search_pass(n_steps, angles, axes, centers, translations, order, t, E, hidx,
         for h in range(H):
             pose_map(n_steps, angles, axes, centers, translations, order[k], h, t[k], M)
             _compose(prefix[h], M, tmp)
-            prefix[h] = tmp
+            _copy(tmp, prefix[h])
     return E, evaluations

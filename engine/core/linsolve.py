@@ -116,7 +116,8 @@ def _factor_nonzeros(indptr, indices, order, limit):
     is the count itself; returns early once it passes ``limit``."""
     n = len(order)
     position = np.empty(n, np.int64)
-    position[order] = np.arange(n)
+    for k in range(n):      # a loop: an array assignment compiles seconds of error handling
+        position[order[k]] = k
     parent = np.full(n, -1, np.int64)
     ancestor = np.full(n, -1, np.int64)
     for k in range(n):
