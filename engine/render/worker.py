@@ -77,6 +77,7 @@ class WorkerProcess:
         self.frame_timeout = frame_timeout
         self.first_floor = STALL_FLOOR * max(1.0, pixels / STALL_FLOOR_PIXELS)
         self.cancelled = cancelled or (lambda: False)
+        self._rendered_all = False
         self._log = open(self.job_dir / "worker.log", "ab")
         read_fd, write_fd = os.pipe()
         env = dict(os.environ, **{k: os.environ.get(k, v) for k, v in RENDER_ENV.items()})
@@ -115,6 +116,7 @@ class WorkerProcess:
             took = time.monotonic() - began
             pace = took if k == self.start else max(pace, took)   # then the slowest frame so far
             yield kind, image
+        self._rendered_all = True
 
     def _start_up(self, kind, deadline, step):
         """Read the start-up message ``kind`` by ``deadline``, the end of ``step``."""
@@ -133,9 +135,10 @@ class WorkerProcess:
         return (kind, a, b), limit
 
     def close(self):
-        """Wait briefly for a clean exit, else kill; release the pipe and the log."""
+        """Release the pipe and the log: a worker that sent every frame gets a moment to exit
+        cleanly, one whose frames the caller stopped reading (an output that failed) is killed."""
         try:
-            self.process.wait(timeout=5)
+            self.process.wait(timeout=5 if self._rendered_all else 0)
         except subprocess.TimeoutExpired:
             self.process.kill()
             self.process.wait()

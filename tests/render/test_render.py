@@ -155,6 +155,29 @@ def test_cancel_stops_the_worker_with_render_cancelled(bent_tube):
     assert not _render_workers()
 
 
+def test_an_output_that_fails_mid_job_fails_it_at_once_and_stops_the_worker(bent_tube, tmp_path, monkeypatch):
+    """The caller stops reading frames, so the worker is killed, not given 5 s to finish them."""
+    from engine.render import review
+
+    faces, _, frames = bent_tube
+    failed = []
+    add = review._Outputs.add
+
+    def disk_full_at_frame_2(self, i, image):
+        if i == 2:
+            failed.append(time.monotonic())
+            raise RenderError("cannot write frame 2: no space left on device", code="render_output_failed")
+        add(self, i, image)
+
+    monkeypatch.setattr(review._Outputs, "add", disk_full_at_frame_2)
+    with pytest.raises(RenderError) as failure:
+        render_job({"faces": faces, "vertices": np.repeat(frames[:1], 200, axis=0), "size": [160, 120],
+                    "up": "z", "outputs": {"png_sequence": tmp_path / "frames"}})
+    assert failure.value.code == "render_output_failed"
+    assert time.monotonic() - failed[0] < 2.0, "the worker was waited for (up to 5 s), not killed"
+    assert not _render_workers()
+
+
 def _render_workers():
     """Pids of this process's live render-worker children."""
     pids = []
