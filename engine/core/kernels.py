@@ -54,9 +54,9 @@ def _identity(out):
 
 @njit(cache=_CACHE)
 def _copy(A, out):
-    """``out[...] = A`` for rigid maps ``(3,4)``, as a loop: numba's array assignment (like an
-    array expression's broadcast) brings a shape-mismatch error path whose string formatting
-    takes about 3 s of every set-up's warm-up to compile."""
+    """``out[...] = A`` for rigid maps ``(3,4)``, as a loop: numba's array assignment brings a
+    shape-mismatch error path whose string formatting takes about 3 s of every set-up's
+    warm-up to compile."""
     for i in range(3):
         for j in range(4):
             out[i, j] = A[i, j]
@@ -64,7 +64,7 @@ def _copy(A, out):
 
 @njit(cache=_CACHE)
 def _squared_distance(p, q):
-    """``|p - q|^2`` of two points ``(3,)``, as scalars (see :func:`_copy`)."""
+    """``|p - q|^2`` of two points ``(3,)``, as scalars: no temporary array."""
     return (p[0] - q[0]) ** 2 + (p[1] - q[1]) ** 2 + (p[2] - q[2]) ** 2
 
 

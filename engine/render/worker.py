@@ -77,16 +77,22 @@ class WorkerProcess:
         self.frame_timeout = frame_timeout
         self.first_floor = STALL_FLOOR * max(1.0, pixels / STALL_FLOOR_PIXELS)
         self.cancelled = cancelled or (lambda: False)
-        self._rendered_all = False
-        self._log = open(self.job_dir / "worker.log", "ab")
-        read_fd, write_fd = os.pipe()
+        self._read_all = False
         env = dict(os.environ, **{k: os.environ.get(k, v) for k, v in RENDER_ENV.items()})
         env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(_ROOT), env.get("PYTHONPATH")]))
-        self.process = subprocess.Popen(
-            [sys.executable, "-m", "engine.render.worker", str(self.job_dir), str(write_fd), str(start)],
-            pass_fds=(write_fd,), stdin=subprocess.DEVNULL, stdout=self._log, stderr=self._log,
-            env=env, cwd=str(_ROOT))
-        os.close(write_fd)
+        self._log = open(self.job_dir / "worker.log", "ab")
+        read_fd, write_fd = os.pipe()
+        try:
+            self.process = subprocess.Popen(
+                [sys.executable, "-m", "engine.render.worker", str(self.job_dir), str(write_fd), str(start)],
+                pass_fds=(write_fd,), stdin=subprocess.DEVNULL, stdout=self._log, stderr=self._log,
+                env=env, cwd=str(_ROOT))
+        except BaseException:
+            os.close(read_fd)
+            self._log.close()
+            raise
+        finally:
+            os.close(write_fd)
         self._fd = read_fd
 
     @property
@@ -116,7 +122,7 @@ class WorkerProcess:
             took = time.monotonic() - began
             pace = took if k == self.start else max(pace, took)   # then the slowest frame so far
             yield kind, image
-        self._rendered_all = True
+        self._read_all = True
 
     def _start_up(self, kind, deadline, step):
         """Read the start-up message ``kind`` by ``deadline``, the end of ``step``."""
@@ -138,7 +144,7 @@ class WorkerProcess:
         """Release the pipe and the log: a worker that sent every frame gets a moment to exit
         cleanly, one whose frames the caller stopped reading (an output that failed) is killed."""
         try:
-            self.process.wait(timeout=5 if self._rendered_all else 0)
+            self.process.wait(timeout=5 if self._read_all else 0)
         except subprocess.TimeoutExpired:
             self.process.kill()
             self.process.wait()
@@ -304,8 +310,8 @@ class ReviewScene:
             return
         box = self._o3d.geometry.TriangleMesh.create_box(*(hi - lo)).translate(lo).transform(self.job["ground_pose"])
         box.compute_vertex_normals()
-        # a mesh without UVs drawn with defaultLit made one renderer in eight slow on every frame
-        # (0.4-3 s) and one in thirty never finish its first (5 in 150, against 0 in 390 with UVs)
+        # without UVs under defaultLit, some renderers were slow on every frame (0.4-3 s) and a
+        # few never finished their first (20 slow and 5 stalled of 150; neither in 390 with UVs)
         box.triangle_uvs = self._o3d.utility.Vector2dVector(np.full((3 * len(box.triangles), 2), 0.5))
         material = rendering.MaterialRecord()
         material.shader = "defaultLit"
