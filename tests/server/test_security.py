@@ -91,7 +91,7 @@ def test_curve_engine_admits_only_known_client_keys(tmp_path):
         with engine.client() as c:
             assert c.ping()["pong"]
         stranger = generate_keys(tmp_path / "other")
-        with Client(f"tcp://127.0.0.1:{port}", engine.events, timeout=1,
+        with Client(f"tcp://127.0.0.1:{port}", engine.events, timeout=0.5,   # refused: never answered
                     curve={"server_public": keys["server_public"],
                            "client_secret": stranger["client_secret"]}) as c:
             with pytest.raises(RemoteError) as info:
@@ -101,7 +101,7 @@ def test_curve_engine_admits_only_known_client_keys(tmp_path):
             with pytest.raises(RemoteError) as info:
                 c.ping()
             assert info.value.code == "timeout" and time.monotonic() - start < 3
-        with Client(f"tcp://127.0.0.1:{port}", engine.events, timeout=1) as c:
+        with Client(f"tcp://127.0.0.1:{port}", engine.events, timeout=0.5) as c:
             with pytest.raises(RemoteError):
                 c.ping()
     finally:
