@@ -3,15 +3,14 @@ SMPL (when ../shared is beside the repo), and the plane sections it is made of.
 
 ``one at a time`` cuts 100 parallel planes with one ``Slicer.section`` call each; ``one pass``
 cuts them with one ``Slicer.sections`` call (the crotch scan, the arm and leg runs). Times are
-the median of ``--runs`` runs, milliseconds; ``ratio`` is one at a time over one pass.
+the median of ``--runs`` runs, the three timed in turn within each run, milliseconds;
+``ratio`` is one at a time over one pass.
 
 Usage: .venv/bin/python bench/rig.py [--runs 7]
 """
 
 import argparse
-import statistics
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -19,21 +18,13 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from bench.deform import interleaved_ms  # noqa: E402
 from engine import rig_humanoid  # noqa: E402
 from engine.core.characters import biped  # noqa: E402
 from engine.core.mesh import Mesh  # noqa: E402
 from engine.core.sections import Slicer  # noqa: E402
 
 SMPL = ROOT.parent / "shared" / "meshes" / "human-smpl-man.obj"
-
-
-def median_ms(work, runs):
-    times = []
-    for _ in range(runs):
-        start = time.perf_counter()
-        work()
-        times.append(1e3 * (time.perf_counter() - start))
-    return statistics.median(times)
 
 
 def main():
@@ -51,9 +42,9 @@ def main():
         slicer = Slicer(mesh.vertices, mesh.faces)
         h = mesh.vertices @ up
         offsets = np.linspace(h.min(), h.max(), 100)
-        rig = median_ms(lambda: rig_humanoid(mesh), args.runs)
-        single = median_ms(lambda: [slicer.section(up, o) for o in offsets], args.runs)
-        batch = median_ms(lambda: slicer.sections(up, offsets), args.runs)
+        rig, single, batch = interleaved_ms([lambda k: rig_humanoid(mesh),
+                                             lambda k: [slicer.section(up, o) for o in offsets],
+                                             lambda k: slicer.sections(up, offsets)], args.runs)
         print(f"| {name} | {len(mesh.vertices)} | {rig:.0f} | {single:.1f} | {batch:.1f} | {single / batch:.1f} |")
 
 

@@ -15,7 +15,7 @@ import os
 import secrets
 import shutil
 import tempfile
-from contextlib import contextmanager, suppress
+from contextlib import contextmanager
 from pathlib import Path
 
 from engine.errors import SecurityError
@@ -131,13 +131,7 @@ class Workspace:
         target = self._checked(path)
         folder = self._open_folder(target.parent)
         try:
-            tmp = _temporary_name(target.name)
-            _fill_new(folder, tmp, fill, mode)
-            try:
-                os.replace(tmp, target.name, src_dir_fd=folder, dst_dir_fd=folder)
-            except BaseException:
-                os.unlink(tmp, dir_fd=folder)
-                raise
+            _replace(folder, target.name, fill, mode)
         finally:
             os.close(folder)
         return target
@@ -167,6 +161,19 @@ class Workspace:
 
 def _temporary_name(name):
     return f".{name[:200]}.{secrets.token_hex(8)}.tmp"
+
+
+def _replace(folder, name, fill, mode):
+    """Replace the file ``name`` in the folder descriptor ``folder`` by a new one that
+    ``fill(file)`` writes: a temporary of its own there, then a rename, so readers see the old
+    or the new content and concurrent writers never mix theirs."""
+    tmp = _temporary_name(name)
+    _fill_new(folder, tmp, fill, mode)
+    try:
+        os.replace(tmp, name, src_dir_fd=folder, dst_dir_fd=folder)
+    except BaseException:
+        os.unlink(tmp, dir_fd=folder)
+        raise
 
 
 def _fill_new(folder, name, fill, mode):
@@ -199,23 +206,18 @@ def atomic_write(path, data, durable=False):
     power cut once this returns (the engine's journal and snapshots need that).
     """
     path = Path(path)
-    tmp = path.with_name(_temporary_name(path.name))   # its own, so writers never share one
-    f = open(tmp, "xb")
+
+    def fill(out):
+        out.write(data.encode() if isinstance(data, str) else data)
+        if durable:
+            out.flush()
+            os.fsync(out.fileno())
+
+    folder = os.open(path.parent, os.O_RDONLY | os.O_DIRECTORY | os.O_CLOEXEC)
     try:
-        with f:
-            f.write(data.encode() if isinstance(data, str) else data)
-            if durable:
-                f.flush()
-                os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        with suppress(OSError):
-            tmp.unlink()
-        raise
-    if durable:
-        fd = os.open(path.parent, os.O_RDONLY)
-        try:
-            os.fsync(fd)
-        finally:
-            os.close(fd)
+        _replace(folder, path.name, fill, 0o666)
+        if durable:
+            os.fsync(folder)
+    finally:
+        os.close(folder)
 

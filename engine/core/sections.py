@@ -14,6 +14,8 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
+from engine.core.rows import unique_rows
+
 
 @dataclass
 class Section:
@@ -47,10 +49,11 @@ class Slicer:
         self.V = np.asarray(vertices, dtype=np.float64)
         F = np.asarray(faces, dtype=np.int64)
         corners = np.stack([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]], axis=1).reshape(-1, 2)
-        edges, inverse = np.unique(np.sort(corners, axis=1), axis=0, return_inverse=True)
-        inverse = inverse.ravel()
+        half = np.sort(corners, axis=1)
+        first, inverse, uses = unique_rows(half)
+        edges = half[first]
         self.edge_faces = np.argsort(inverse, kind="stable") // 3   # faces of edge e: edge_faces[ptr[e]:ptr[e + 1]]
-        self.ptr = np.concatenate([[0], np.cumsum(np.bincount(inverse, minlength=len(edges)))])
+        self.ptr = np.concatenate([[0], np.cumsum(uses)])
         self.a, self.b = np.ascontiguousarray(edges[:, 0]), np.ascontiguousarray(edges[:, 1])   # (E,) ends
 
     def section(self, normal, offset):
