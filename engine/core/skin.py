@@ -1,0 +1,70 @@
+"""A file's skin: the joints a character was skinned to and each vertex's weights.
+
+Skinned glTF/VRM (and FBX) characters carry a skeleton: named joints in a hierarchy, each
+with a world matrix at bind time (the pose the mesh was skinned in, a T or A pose) and in
+the file's node pose, and per-vertex weights over those joints. rigless never deforms by
+the skin; it reads it to place the mesh as viewers do and to rig a humanoid by the
+artist's own joints (:mod:`engine.core.skinrig`).
+"""
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.sparse as sp
+
+
+@dataclass
+class Skin:
+    """Joints and weights of one skinned mesh, in the mesh's own units and axes.
+
+    Attributes
+    ----------
+    joint_names : list of str
+        ``(k,)`` names as the file gives them (``mixamorig:LeftUpLeg``, ``LeftArm``, ...).
+    parents : (k,) int64 array
+        Index of each joint's parent joint, ``-1`` for a root (a joint whose parent node is
+        not a joint of the skin).
+    bind : (k,4,4) float64 array
+        Joint world matrices in the bind pose, placed as :attr:`engine.core.mesh.Mesh.vertices`
+        are (the rest shape).
+    node : (k,4,4) float64 array
+        Joint world matrices in the file's node pose, same space.
+    weights : scipy.sparse.csr_matrix
+        ``(n,k)`` non-negative weights per vertex of the mesh, rows summing to 1 (a row is
+        empty for a vertex of an unskinned part).
+    humanoid : dict of str to str
+        VRM humanoid bone name (``hips``, ``leftUpperLeg``, ...) -> joint name, when the file
+        declares one (``VRMC_vrm`` or ``VRM``); empty otherwise.
+    """
+
+    joint_names: list
+    parents: np.ndarray
+    bind: np.ndarray
+    node: np.ndarray
+    weights: sp.csr_matrix
+    humanoid: dict = field(default_factory=dict)
+
+    @property
+    def joints(self):
+        """``(k,3)`` joint positions in the bind pose, mesh units."""
+        return self.bind[:, :3, 3]
+
+    def index(self, name):
+        """The joint index of ``name`` (exact), or ``None``."""
+        try:
+            return self.joint_names.index(name)
+        except ValueError:
+            return None
+
+    def dominant(self):
+        """``(n,)`` int64: each vertex's joint of largest weight, ``-1`` where it has none."""
+        W = self.weights.tocsr()
+        out = np.full(W.shape[0], -1, dtype=np.int64)
+        rows = np.flatnonzero(np.diff(W.indptr))
+        out[rows] = np.asarray(W[rows].argmax(axis=1)).ravel()
+        return out
+
+    def taken(self, ids):
+        """The skin of the vertices ``ids`` ``(n',)`` only (after a mesh drops or reorders vertices)."""
+        return Skin(list(self.joint_names), self.parents, self.bind, self.node,
+                    self.weights.tocsr()[np.asarray(ids, dtype=np.int64)], dict(self.humanoid))
