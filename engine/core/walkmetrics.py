@@ -108,3 +108,45 @@ def knee_flexion_at_mid_swing(rest, frames, joints, stance):
             angles = knee_angles(rest, frames[mids], *(joints[f"{side}_{j}"] for j in ("hip", "knee", "ankle")))
             out.extend(angles.tolist())
     return np.array(out)
+
+
+def shell_travel(mesh, frames):
+    """``(c,)`` how far each shell's centroid travels from the first frame of ``frames (N,n,3)``
+    to the last, over the median vertex travel: about 1 for a shell that goes with the body,
+    near 0 for one left behind. Shells are ``mesh.component_labels`` (isolated vertices count
+    as their own); a clip in which nothing travels gives ones."""
+    labels = mesh.component_labels
+    moved = frames[-1] - frames[0]
+    count = np.bincount(labels)
+    centroid_move = np.stack([np.bincount(labels, weights=moved[:, k]) for k in range(3)], axis=1) / count[:, None]
+    typical = float(np.median(np.linalg.norm(moved, axis=1)))
+    if typical <= 0:
+        return np.ones(len(count))
+    return np.linalg.norm(centroid_move, axis=1) / typical
+
+
+def contact_pairs(mesh, tolerance):
+    """``(p,2)`` vertex pairs on different shells within ``tolerance`` (mesh units) of each
+    other at rest: each such vertex with its nearest vertex on another shell."""
+    from scipy.spatial import cKDTree
+
+    V, labels = mesh.vertices, mesh.component_labels
+    pairs = cKDTree(V).query_pairs(tolerance, output_type="ndarray")
+    pairs = pairs[labels[pairs[:, 0]] != labels[pairs[:, 1]]]
+    if not len(pairs):
+        return pairs.reshape(0, 2)
+    d = np.linalg.norm(V[pairs[:, 0]] - V[pairs[:, 1]], axis=1)
+    order = np.lexsort((d, pairs[:, 0]))      # nearest partner first, per vertex
+    pairs = pairs[order]
+    first = np.r_[True, pairs[1:, 0] != pairs[:-1, 0]]
+    return pairs[first]
+
+
+def contact_gap(mesh, frames, pairs):
+    """Largest growth over ``frames (N,n,3)`` of the distance between ``pairs (p,2)`` (from
+    :func:`contact_pairs`) beyond their rest distance, mesh units; 0 without pairs."""
+    if not len(pairs):
+        return 0.0
+    a, b = (np.ascontiguousarray(ends) for ends in pairs.T)
+    rest = np.linalg.norm(mesh.vertices[a] - mesh.vertices[b], axis=1)
+    return float(max((np.linalg.norm(P[a] - P[b], axis=1) - rest).max() for P in frames))

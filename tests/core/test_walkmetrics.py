@@ -53,3 +53,31 @@ def test_carried_points_follow_a_rigid_motion_exactly():
 def test_mid_swing_frames_are_the_middles_of_unplanted_runs():
     planted = np.array([1, 0, 0, 0, 1, 1, 0, 0, 1], dtype=bool)
     assert walkmetrics.mid_swing_frames(planted).tolist() == [2, 6]
+
+
+def _two_touching_tubes():
+    t = tube(radius=0.1, height=1.0)
+    beside = t.vertices + (0.2005, 0.0, 0.0)    # 0.5 mm apart at the side
+    return Mesh(np.vstack([t.vertices, beside]), np.vstack([t.faces, t.faces + len(t.vertices)])), len(t.vertices)
+
+
+def test_shell_left_behind_travels_zero_and_a_carried_one_travels_as_the_body():
+    mesh, n = _two_touching_tubes()
+    together = np.stack([mesh.vertices, mesh.vertices + (0.0, 0.0, 1.0)])
+    behind = together.copy()
+    behind[1, n:] = mesh.vertices[n:]
+    assert np.allclose(walkmetrics.shell_travel(mesh, together), 1.0)
+    travel = walkmetrics.shell_travel(mesh, behind)
+    assert travel[mesh.component_labels[n]] == 0.0 and travel[mesh.component_labels[0]] > 0.9
+
+
+def test_contact_gap_grows_only_when_touching_shells_part():
+    mesh, n = _two_touching_tubes()
+    pairs = walkmetrics.contact_pairs(mesh, 0.002)
+    labels = mesh.component_labels
+    assert len(pairs) and (labels[pairs[:, 0]] != labels[pairs[:, 1]]).all()
+    together = np.stack([mesh.vertices, mesh.vertices + (0.0, 0.0, 1.0)])
+    parted = together.copy()
+    parted[1, n:] += (0.05, 0.0, 0.0)
+    assert walkmetrics.contact_gap(mesh, together, pairs) < 1e-12
+    assert abs(walkmetrics.contact_gap(mesh, parted, pairs) - 0.05) < 1e-3
