@@ -20,7 +20,9 @@ from scipy.spatial import cKDTree
 from engine.core.bodyframe import detect_frame
 from engine.core.handles import Handle
 from engine.core.joints import SIDES, detect_joints
+from engine.core.mesh import edge_uses
 from engine.core.poses import PoseLibrary
+from engine.core.proxy import proxy_surface
 from engine.core.sections import Slicer
 from engine.core.walkposes import walk_poses
 from engine.errors import RigError
@@ -58,6 +60,9 @@ _TRUNK_HANDLES = {"pelvis": ("pelvis", ("left_hip", "right_hip"), 0.06, ("pelvis
 #: a joint (the inner thighs at the crotch, the upper arm and the chest at the armpit), two
 #: handles would otherwise share edges and tear them apart as they move in opposite ways.
 HANDLE_GAP = 0.03
+#: On a mesh too coarse for :data:`HANDLE_GAP` (a 480-vertex body), the share of a core's largest
+#: distance from the other cores its vertices must keep: the half of the core farthest away.
+COARSE_KEEP = 0.5
 #: Width of each handle's rim, fraction of the height: weights rise from 0 at the free zone
 #: to 1 across it (:func:`tapered`), so the bend spreads into the handle's edge instead of
 #: piling up against a rigid border (refined walks: biped strain 0.39 -> 0.28, SMPL 0.48 -> 0.38).
@@ -160,13 +165,42 @@ def rig_humanoid(mesh, up=None, front=None, amplitudes=None):
         ``rig_not_humanoid``, ``rig_no_arms``, ``rig_bad_axis`` (see :mod:`engine.core.bodyframe`
         and :mod:`engine.core.joints`), or ``rig_empty_handle`` if a handle would get no vertex.
     """
-    slicer = Slicer(mesh.vertices, mesh.faces)
-    frame = detect_frame(slicer, up, front)
-    joints = detect_joints(slicer, frame)
+    frame, joints = place_joints(mesh, up, front)
     parts, params = segment(mesh.vertices, joints)
     handles = propose_handles(mesh.vertices, joints, parts, params, frame)
     poses, hold = walk_poses(joints, frame, amplitudes)
     return HumanoidRig(frame, joints, parts, handles, poses, hold)
+
+
+def place_joints(mesh, up=None, front=None):
+    """The body frame and joints of ``mesh`` from plane sections (see :func:`rig_humanoid`).
+
+    A mesh that is one closed manifold shell is sliced as it is; any other mesh, or one whose
+    own sections show no humanoid, is sliced through its :func:`~engine.core.proxy.proxy_surface`
+    (all shells merged into one closed surface). The proxy is the fallback, not the rule: its
+    union also fuses parts that only touch, such as pressed-together thighs, which sections of
+    the clean surface keep apart.
+
+    Returns
+    -------
+    frame : engine.core.bodyframe.BodyFrame
+    joints : dict of str to (3,) float64 array
+    """
+    if _one_closed_shell(mesh):
+        slicer = Slicer(mesh.vertices, mesh.faces)
+        try:
+            frame = detect_frame(slicer, up, front)
+            return frame, detect_joints(slicer, frame)
+        except RigError:
+            pass
+    slicer = Slicer(*proxy_surface(mesh.vertices, mesh.faces))
+    frame = detect_frame(slicer, up, front)
+    return frame, detect_joints(slicer, frame)
+
+
+def _one_closed_shell(mesh):
+    """Whether every edge of ``mesh`` has two faces and its faces form one connected shell."""
+    return mesh.n_components == 1 and bool((edge_uses(mesh.faces)[1] == 2).all())
 
 
 def _bones():
@@ -206,13 +240,24 @@ def segment(V, joints):
 
 def propose_handles(V, joints, parts, params, frame):
     """Handles as part cores clear of the joints (see :data:`_TRUNK_HANDLES`, :data:`_LIMB_HANDLES`)
-    and at least :data:`HANDLE_GAP` apart."""
+    and at least :data:`HANDLE_GAP` apart.
+
+    A low-poly mesh may have no vertex in a core's band: the core is then its whole part; and
+    where the gap would leave a core empty, it keeps its vertices at least :data:`COARSE_KEEP`
+    of its farthest distance from the other cores.
+    """
     cores = _cores(V, joints, parts, params, frame)
     names = list(cores)
     ids = np.concatenate([cores[name][0] for name in names])
     label = np.repeat(np.arange(len(names)), [len(cores[name][0]) for name in names])
-    clash = _near_other(V[ids], label, HANDLE_GAP * frame.height)
-    kept = {name: ids[(label == k) & ~clash] for k, name in enumerate(names)}
+    apart = _other_distance(V[ids], label)
+    kept = {}
+    for k, name in enumerate(names):
+        mine = label == k
+        keep = mine & (apart >= HANDLE_GAP * frame.height)
+        if mine.any() and not keep.any():
+            keep = mine & (apart >= COARSE_KEEP * apart[mine].max())
+        kept[name] = ids[keep]
     return [_handle(name, kept[name], cores[name][1], V, TAPER * frame.height if name not in UNTAPERED else 0)
             for name in names]
 
@@ -229,18 +274,20 @@ def tapered(V, ids, width):
     return np.minimum(1.0, d / min(width, 0.5 * d.max()))
 
 
-def _near_other(P, label, gap):
-    """``(k,)`` bool: which points of ``P (k,3)`` lie within ``gap`` of a point with another label
-    (one tree per label's complement, so memory stays linear in the points)."""
-    clash = np.zeros(len(P), dtype=bool)
+def _other_distance(P, label):
+    """``(k,)`` distance from each point of ``P (k,3)`` to the nearest point with another label
+    (one tree per label's complement, so memory stays linear in the points; inf if none)."""
+    apart = np.full(len(P), np.inf)
     for k in np.unique(label):
         mine = label == k
-        clash[mine] = cKDTree(P[~mine]).query_ball_point(P[mine], gap, return_length=True) > 0
-    return clash
+        if not mine.all():
+            apart[mine] = cKDTree(P[~mine]).query(P[mine])[0]
+    return apart
 
 
 def _cores(V, joints, parts, params, frame):
-    """``{handle name: (vertex ids, rotation centre)}`` before the handles are set apart."""
+    """``{handle name: (vertex ids, rotation centre)}`` before the handles are set apart; a core
+    whose band holds no vertex (a coarse mesh) is its whole part."""
     height = frame.height
     h = V @ frame.up
     cores = {}
@@ -253,7 +300,7 @@ def _cores(V, joints, parts, params, frame):
             keep &= h[ids] >= joints[low[0]] @ frame.up + low[1] * height
         if high is not None:
             keep &= h[ids] <= joints[high[0]] @ frame.up + high[1] * height
-        cores[part] = ids[keep], joints[centre]
+        cores[part] = ids[keep if keep.any() else slice(None)], joints[centre]
     for side in SIDES:
         for part, (centre, band, clearance) in _LIMB_HANDLES.items():
             name = f"{side}_{part}"
@@ -261,7 +308,7 @@ def _cores(V, joints, parts, params, frame):
             keep = np.linalg.norm(V[ids] - joints[f"{side}_{centre}"], axis=1) >= clearance * height
             if band is not None:
                 keep &= (t >= band[0]) & (t <= band[1])
-            cores[name] = ids[keep], joints[f"{side}_{centre}"]
+            cores[name] = ids[keep if keep.any() else slice(None)], joints[f"{side}_{centre}"]
     return cores
 
 

@@ -1,0 +1,104 @@
+"""A clean stand-in for a character's surface: one closed, evenly dense shell, for slicing.
+
+Real characters are rarely one closed surface: eyes, teeth, hair cards, clothing layers and
+separate shoes are shells of their own, game bodies are built of segments, and low-poly meshes
+have a few hundred vertices. Plane sections of such a surface show extra, open or overlapping
+loops. The proxy is what the union of all shells encloses: samples of every face, denser than
+the cells, mark a voxel grid of :data:`VOXELS` cells along the longest extent (shells that touch
+or overlap, a shoe on a leg, clothing on a body, become one wall), the inside is filled (eyes and
+teeth vanish into the head), the largest connected piece is kept (stray hair cards and floating
+props go), and marching cubes over the smoothed grid turns it back into one closed surface.
+
+The grid is centred on the bounding box's centre, so a quarter turn about a coordinate axis or
+a change of unit gives the same proxy turned or scaled.
+"""
+
+import numpy as np
+import scipy.sparse as sp
+from scipy import ndimage
+from scipy.sparse.csgraph import connected_components
+from skimage.measure import marching_cubes
+
+#: Voxels along the mesh's longest extent: a cell of 1/128 of a body's height (1.4 cm on an
+#: adult) keeps a wrist or an ankle several cells thick and the gap between arms-down hands
+#: and hips (a few cm) open, while the proxy stays near 20k vertices.
+VOXELS = 128
+#: Largest distance between neighbouring surface samples, in voxels: under half a cell, every
+#: cell the surface passes through gets a sample, so each closed shell marks a sealed wall.
+SPACING = 0.45
+#: Iso-level of the smoothed occupancy the surface is drawn at: the outermost marked cells hold
+#: the true surface, on average at their centres, where a step smoothed by a Gaussian of 0.7
+#: cells reads 0.76; the usual 0.5 would draw it half a cell outside and merge the thighs early.
+LEVEL = 0.76
+#: Width of that Gaussian, in cells: it rounds the voxel staircase off without thinning a part
+#: a few cells thick.
+SMOOTH = 0.7
+#: Empty cells around the marked ones, so the smoothed surface closes inside the grid.
+PAD = 2
+
+
+def proxy_surface(V, F):
+    """The closed surface enclosed by all the shells of ``(V, F)``.
+
+    Parameters
+    ----------
+    V : (n,3) float array
+        Vertices, any unit.
+    F : (m,3) int array
+        Triangles; any number of shells, open or closed.
+
+    Returns
+    -------
+    P : (p,3) float64 array
+        Proxy vertices, same unit and frame as ``V``.
+    T : (t,3) int64 array
+        Proxy triangles: one closed, consistently oriented shell.
+    """
+    V = np.asarray(V, dtype=np.float64)
+    lo, hi = V.min(axis=0), V.max(axis=0)
+    cell = (hi - lo).max() / VOXELS
+    shape = np.ceil((hi - lo) / cell).astype(int) + 1 + 2 * PAD
+    origin = 0.5 * (lo + hi) - 0.5 * (shape - 1) * cell      # cell centres symmetric about the centre
+    samples = _surface_samples(V, F, cell)
+    idx = np.clip(np.rint((samples - origin) / cell).astype(np.int64), 0, shape - 1)
+    grid = np.zeros(shape, dtype=bool)
+    grid[idx[:, 0], idx[:, 1], idx[:, 2]] = True
+    grid = ndimage.binary_fill_holes(grid)
+    label, count = ndimage.label(grid)
+    if count > 1:
+        grid = label == 1 + np.argmax(np.bincount(label.ravel())[1:])
+    field = ndimage.gaussian_filter(grid.astype(np.float32), SMOOTH)
+    P, T, _, _ = marching_cubes(field, LEVEL, allow_degenerate=False)
+    return _largest_shell(origin + P.astype(np.float64) * cell, T.astype(np.int64))
+
+
+def _largest_shell(P, T):
+    """The shell of ``(P (p,3), T (t,3))`` with the most vertices (smoothing the grid can leave a
+    bubble of a few vertices inside a thick part), its vertices renumbered."""
+    n = len(P)
+    graph = sp.coo_matrix((np.ones(2 * len(T)), (T[:, [0, 1]].ravel(), T[:, [1, 2]].ravel())), shape=(n, n))
+    _, label = connected_components(graph, directed=False)
+    keep = label == np.argmax(np.bincount(label))
+    index = np.cumsum(keep) - 1
+    return P[keep], index[T[keep[T[:, 0]]]]
+
+
+def _surface_samples(V, F, cell):
+    """``(s,3)`` points on the faces, no two neighbours more than ``SPACING * cell`` apart.
+
+    Each face is sampled on a barycentric grid of ``k`` steps per edge, ``k`` from its longest
+    edge; faces are grouped by ``k`` so each group is one broadcast.
+    """
+    F = np.asarray(F, dtype=np.int64)
+    a, b, c = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
+    longest = np.max([np.linalg.norm(b - a, axis=1), np.linalg.norm(c - b, axis=1),
+                      np.linalg.norm(a - c, axis=1)], axis=0)
+    steps = np.maximum(1, np.ceil(longest / (SPACING * cell))).astype(np.int64)
+    out = [V]
+    for k in np.unique(steps):
+        i, j = np.triu_indices(k + 1)
+        u, w = (j - i) / k, i / k                 # all (u, w) >= 0 with u + w <= 1
+        faces = steps == k
+        A, B, C = a[faces, None], b[faces, None], c[faces, None]
+        out.append((A + u[None, :, None] * (B - A) + w[None, :, None] * (C - A)).reshape(-1, 3))
+    return np.vstack(out)
