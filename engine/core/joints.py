@@ -29,6 +29,15 @@ ELBOW_ALONG = 0.56
 HAND_ALONG = 0.245
 #: Trunk sections: loops within this fraction of the height of the midline.
 TRUNK_HALF_WIDTH = 0.15
+#: Where the two leg sections end, the trunk's single section must appear within this fraction
+#: of the height for that to be the crotch: a scan's genitals or a last gap between the thighs
+#: delay it by a centimetre or two; a robe's hem, with its folds, for a tenth of the height.
+MERGE_SPAN = 0.03
+#: ... and be at most this many times the two legs' perimeters together: hips are about as
+#: round as both thighs side by side, a skirt or robe that the legs disappear into flares wider.
+FLARE = 1.3
+#: Crotch height, fraction of the height, when a robe hides it (adult inseam: Winter's tables).
+CROTCH_HEIGHT = 0.47
 
 
 def detect_joints(slicer, frame):
@@ -79,32 +88,43 @@ class _Legs:
         H = frame.height
         self.mid = float(np.mean(self.loops(0.15 * H)[:, 0]))
         levels = H * np.arange(0.1, 0.7, 0.005)
-        counts = np.array([len(self._big(s, trunk_only=True))
-                           for s in self.slicer.sections(frame.up, frame.floor + levels)])
-        merged = np.flatnonzero(counts == 1)
-        if not len(merged) or (counts[:merged[0]] != 2).any():
-            raise RigError("the two legs never merge into one trunk section below 70% of the height",
-                           code="rig_not_humanoid")
-        lo, hi = levels[merged[0] - 1], levels[merged[0]]
-        for _ in range(10):
-            m = 0.5 * (lo + hi)
-            lo, hi = (m, hi) if len(self.loops(m, trunk_only=True)) == 2 else (lo, m)
-        self.crotch = 0.5 * (lo + hi)
+        sections = [self._big(s, trunk_only=True, lengths=True) for s in self.slicer.sections(frame.up, frame.floor + levels)]
+        counts = np.array([len(q) for q, _ in sections])
+        end = int(np.argmax(counts != 2)) if (counts != 2).any() else len(counts)
+        if end == 0 or end == len(counts):
+            raise RigError("no pair of legs that ends in a trunk below 70% of the height; pass up= if "
+                           "the character does not stand on it", code="rig_not_humanoid")
+        self.top = levels[end - 1]                      # the last level showing both legs
+        legs = sections[end - 1][1].sum()
+        window = (levels >= levels[end]) & (levels <= levels[end] + MERGE_SPAN * H)
+        trunk = window & (counts == 1) & np.array([ln.sum() <= FLARE * legs for _, ln in sections])
+        if trunk.any():
+            lo, hi = self.top, levels[end]
+            for _ in range(10):
+                m = 0.5 * (lo + hi)
+                lo, hi = (m, hi) if len(self.loops(m, trunk_only=True)) == 2 else (lo, m)
+            self.crotch = 0.5 * (lo + hi)
+        else:                                           # a robe or skirt hides where the legs join
+            self.crotch = max(self.top, CROTCH_HEIGHT * H)
 
     def loops(self, h, trunk_only=False):
         """Body coordinates ``(k,3)`` of the big loop centroids at height ``h`` (mesh units)."""
         return self._big(self.slicer.section(self.frame.up, self.frame.floor + h), trunk_only)
 
-    def _big(self, s, trunk_only=False):
-        """Body coordinates ``(k,3)`` of the big loop centroids of section ``s``."""
-        q = self.frame.coords(s.centroids[s.lengths >= SMALL_LOOP * self.frame.height])
+    def _big(self, s, trunk_only=False, lengths=False):
+        """Body coordinates ``(k,3)`` of the big loop centroids of section ``s`` (and their
+        perimeters ``(k,)`` if ``lengths``)."""
+        big = s.lengths >= SMALL_LOOP * self.frame.height
+        q, ln = self.frame.coords(s.centroids[big]), s.lengths[big]
         if trunk_only:
-            q = q[np.abs(q[:, 0] - self.mid) < TRUNK_HALF_WIDTH * self.frame.height]
-        return q
+            near = np.abs(q[:, 0] - self.mid) < TRUNK_HALF_WIDTH * self.frame.height
+            q, ln = q[near], ln[near]
+        return (q, ln) if lengths else q
 
     def leg(self, sign, h):
-        """Body coordinates ``(3,)`` of the leg section on side ``sign`` at height ``h``."""
-        q = self.loops(h, trunk_only=True)
+        """Body coordinates ``(3,)`` of the leg section on side ``sign`` at height ``h``, or at the
+        last height showing both legs if ``h`` is above it (legs inside a robe)."""
+        q = self.loops(min(h, self.top), trunk_only=True)
         q = q[sign * (q[:, 0] - self.mid) > 0]
         if not len(q):
             raise RigError(f"no leg section at {h / self.frame.height:.0%} of the height",
