@@ -35,6 +35,12 @@ MIN_EXTENT = 0.6
 SNAP_DEG = 3.0
 #: Leg-run margin within which an exact coordinate axis is preferred to a principal axis.
 TIE = 0.02
+#: The trunk and head stand within this fraction of the height of the midline (the middle of
+#: the feet); the top of the body is the highest point there, so a spear or staff raised in a
+#: hand beside the body does not count in the height.
+TRUNK_HALF_WIDTH = 0.15
+#: The feet: what lies this fraction of the height above the floor.
+FEET = 0.05
 
 
 @dataclass
@@ -165,4 +171,13 @@ def detect_frame(slicer, up=None, front=None):
         if np.linalg.norm(front) < 1e-6:
             raise RigError("front is parallel to up", code="rig_bad_axis")
         front /= np.linalg.norm(front)
-    return BodyFrame(up, front, np.cross(up, front), floor, height)
+    left = np.cross(up, front)
+    return BodyFrame(up, front, left, floor, body_top(slicer.V, up, left, floor, height) - floor)
+
+
+def body_top(V, up, left, floor, extent):
+    """Height ``x . up`` of the top of the head: the highest of the points ``V (n,3)`` within
+    :data:`TRUNK_HALF_WIDTH` of ``extent`` (the whole extent along ``up``) of the midline."""
+    h, x = V @ up, V @ left
+    mid = np.median(x[h <= floor + FEET * extent])
+    return float(h[np.abs(x - mid) <= TRUNK_HALF_WIDTH * extent].max())

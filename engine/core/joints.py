@@ -17,7 +17,7 @@ height above the crotch, between the thigh sections' centroids just below it.
 
 import numpy as np
 
-from engine.core.bodyframe import SMALL_LOOP
+from engine.core.bodyframe import SMALL_LOOP, TRUNK_HALF_WIDTH
 from engine.errors import RigError
 
 SIDES = {"left": 1.0, "right": -1.0}
@@ -27,8 +27,6 @@ KNEE_ALONG = 0.52
 HIP_ABOVE_CROTCH = 0.03
 ELBOW_ALONG = 0.56
 HAND_ALONG = 0.245
-#: Trunk sections: loops within this fraction of the height of the midline.
-TRUNK_HALF_WIDTH = 0.15
 #: Where the two leg sections end, the trunk's single section must appear within this fraction
 #: of the height for that to be the crotch: a scan's genitals or a last gap between the thighs
 #: delay it by a centimetre or two; a robe's hem, with its folds, for a tenth of the height.
@@ -156,19 +154,28 @@ class _Trunk:
     def __init__(self, slicer, frame, mid):
         self.slicer, self.frame, self.mid = slicer, frame, mid
 
-    def loop(self, h):
-        s = self.slicer.section(self.frame.up, self.frame.floor + h)
-        big = s.lengths >= SMALL_LOOP * self.frame.height
-        q = self.frame.coords(s.centroids[big])
-        k = np.argmin(np.abs(q[:, 0] - self.mid))
-        return q[k], s.lengths[big][k]
+    def loops(self, heights):
+        """The trunk loop nearest the midline at each height ``(k,)`` (mesh units): body
+        coordinates of its centroid ``(k,3)`` and its perimeter ``(k,)``, in one pass."""
+        heights = np.asarray(heights, dtype=np.float64)
+        H, q, lengths = self.frame.height, [], []
+        for h, s in zip(heights, self.slicer.sections(self.frame.up, self.frame.floor + heights)):
+            big = s.lengths >= SMALL_LOOP * H
+            if not big.any():
+                raise RigError(f"no trunk section at {h / H:.0%} of the height: is the character "
+                               "upright on the up axis?", code="rig_not_humanoid")
+            c = self.frame.coords(s.centroids[big])
+            k = np.argmin(np.abs(c[:, 0] - self.mid))
+            q.append(c[k])
+            lengths.append(s.lengths[big][k])
+        return np.array(q), np.array(lengths)
 
     def centre(self, h):
-        return self.frame.point(self.loop(h)[0] * (1, 0, 1) + (0, h, 0))
+        return self.frame.point(self.loops([h])[0][0] * (1, 0, 1) + (0, h, 0))
 
     def thinnest(self, lo, hi):
         levels = np.linspace(lo, hi, 31)
-        return float(levels[np.argmin([self.loop(h)[1] for h in levels])])
+        return float(levels[np.argmin(self.loops(levels)[1])])
 
 
 def _arm(slicer, frame, legs, sign, above):
