@@ -3,10 +3,14 @@
 A :class:`Mesh` holds ``vertices`` ``(n,3) float64`` and ``faces`` ``(m,3) int64``, both
 C-contiguous, and optionally ``uv`` ``(m,3,2)`` and ``corner_normals`` ``(m,3,3)`` per face
 corner (positions stay welded; a UV seam is two corners of one vertex with different UVs).
+A mesh read from a file also carries its :class:`~engine.core.skin.Skin` (joints and per-vertex
+weights) and its named ``parts`` (primitives, objects) as vertex ids.
 Construction validates and cleans: non-finite values and out-of-range indices are errors;
 degenerate and duplicate faces are dropped with a warning (with their corners); unreferenced
-vertices, open boundaries and connected components are reported in :attr:`Mesh.report`.
-Reading and writing files is :mod:`engine.core.meshio`.
+vertices, open boundaries, edges of more than two faces and connected components are reported
+in :attr:`Mesh.report`. A file's unreferenced vertices are dropped (skin and parts follow); an
+array mesh keeps them (the deformer pins them). Reading and writing files is
+:mod:`engine.core.meshio`.
 """
 
 import logging
@@ -34,18 +38,30 @@ class MeshReport:
     duplicate_faces_dropped: int = 0
     vertices_welded: int = 0
     unreferenced_vertices: list = field(default_factory=list)
+    unreferenced_vertices_dropped: int = 0
     boundary_edges: int = 0
+    non_manifold_edges: int = 0
     components: int = 0
+    skin_joints: int = 0
+    parts: int = 0
 
     def to_dict(self):
-        """The report as a plain dict (unreferenced vertices as a count and a sample)."""
+        """The report as a plain dict (unreferenced vertices as a count).
+
+        ``components`` counts connected shells; ``non_manifold_edges`` edges with more than
+        two faces; ``skin_joints`` the joints of the file's skin (0 without one).
+        """
         return {
             "degenerate_faces_dropped": self.degenerate_faces_dropped,
             "duplicate_faces_dropped": self.duplicate_faces_dropped,
             "vertices_welded": self.vertices_welded,
             "unreferenced_vertices": len(self.unreferenced_vertices),
+            "unreferenced_vertices_dropped": self.unreferenced_vertices_dropped,
             "boundary_edges": self.boundary_edges,
+            "non_manifold_edges": self.non_manifold_edges,
             "components": self.components,
+            "skin_joints": self.skin_joints,
+            "parts": self.parts,
         }
 
 
@@ -66,11 +82,20 @@ class Mesh:
         Texture coordinates per face corner (OBJ/USD convention: ``v`` up from the bottom).
     corner_normals : (m,3,3) array_like of float, optional
         Normals per face corner, as read from a file (rest pose).
+    skin : engine.core.skin.Skin, optional
+        The file's joints and ``(n,k)`` weights, row for row with ``vertices``.
+    parts : dict of str to (k,) array_like of int, optional
+        Named parts of the file (primitives, objects) as vertex ids.
+    drop_unreferenced : bool
+        Drop vertices no kept face uses (skin and parts follow); the report keeps their ids.
 
     Attributes
     ----------
     uv, corner_normals : numpy.ndarray of float64 or None
         The corner attributes of the kept faces, row for row with ``faces``.
+    skin : engine.core.skin.Skin or None
+    parts : dict of str to (k,) int64 array
+        ``{}`` without parts.
 
     Raises
     ------
@@ -85,21 +110,26 @@ class Mesh:
     ((3, 3), (1, 3))
     """
 
-    def __init__(self, vertices, faces, name=None, report=None, uv=None, corner_normals=None):
+    def __init__(self, vertices, faces, name=None, report=None, uv=None, corner_normals=None, skin=None,
+                 parts=None, drop_unreferenced=False):
         self.name = name
         self.report = report or MeshReport()
         self.vertices = _checked_vertices(vertices)
         F = _checked_faces(faces, len(self.vertices))
         corners = [_checked_corners(values, len(F), width, what)
                    for values, width, what in ((uv, 2, "uv"), (corner_normals, 3, "corner_normals"))]
+        self.skin = _checked_skin(skin, len(self.vertices))
+        self.parts = _checked_parts(parts, len(self.vertices))
         kept = self._kept_faces(F)
         self.faces = np.ascontiguousarray(F[kept])
         self.uv, self.corner_normals = (None if c is None else np.ascontiguousarray(c[kept]) for c in corners)
+        self._find_unreferenced(drop_unreferenced)
         self._report_topology()
 
     @classmethod
-    def load(cls, path, name=None):
-        """Read an OBJ, PLY, OFF, STL or glTF file, with its UVs and normals (:func:`meshio.read`).
+    def load(cls, path, name=None, pose="bind"):
+        """Read an OBJ, PLY, OFF, STL, glTF/VRM or FBX file with its UVs, normals, parts and skin
+        (:func:`meshio.read`); unreferenced vertices are dropped.
 
         Parameters
         ----------
@@ -107,17 +137,22 @@ class Mesh:
             The file; its extension picks the reader.
         name : str, optional
             Defaults to the file's stem.
+        pose : {"bind", "node"}
+            Where a skinned file's mesh is placed (see :func:`meshio.read`).
 
         Raises
         ------
         MeshError
             ``mesh_file_not_found``, ``mesh_format_unsupported``, ``mesh_parse_error``,
             or any code of the constructor.
+        ArgumentError
+            ``bad_argument`` for an unknown ``pose``.
         """
-        found = meshio.read(path)
+        found = meshio.read(path, pose)
         stem = os.path.splitext(os.path.basename(os.fspath(path)))[0]
         return cls(found.vertices, found.faces, name=name or stem, report=MeshReport(vertices_welded=found.welded),
-                   uv=found.uv, corner_normals=found.corner_normals)
+                   uv=found.uv, corner_normals=found.corner_normals, skin=found.skin, parts=found.parts,
+                   drop_unreferenced=True)
 
     def save(self, path, vertices=None):
         """Write the mesh (or the same faces with other ``vertices`` ``(n,3)``) to ``path``.
@@ -202,15 +237,33 @@ class Mesh:
         self.report.duplicate_faces_dropped = duplicates
         return kept
 
-    def _report_topology(self):
+    def _find_unreferenced(self, drop):
+        """Report the vertices no face uses and, with ``drop``, remove them (skin and parts follow)."""
         referenced = np.zeros(self.n_vertices, dtype=bool)
         referenced[self.faces.ravel()] = True
-        self.report.unreferenced_vertices = np.flatnonzero(~referenced).tolist()
-        if self.report.unreferenced_vertices:
-            log.warning("%s: %d unreferenced vertex(es), e.g. %d", self.name or "mesh",
-                        len(self.report.unreferenced_vertices), self.report.unreferenced_vertices[0])
-        self.report.boundary_edges = int((self._edge_uses[1] == 1).sum())
+        unused = np.flatnonzero(~referenced)
+        self.report.unreferenced_vertices = unused.tolist()
+        if not len(unused):
+            return
+        log.warning("%s: %d unreferenced vertex(es)%s, e.g. %d", self.name or "mesh", len(unused),
+                    " dropped" if drop else "", int(unused[0]))
+        if drop:
+            keep = np.flatnonzero(referenced)
+            new_id = np.cumsum(referenced) - 1
+            self.vertices = np.ascontiguousarray(self.vertices[keep])
+            self.faces = np.ascontiguousarray(new_id[self.faces])
+            self.skin = None if self.skin is None else self.skin.taken(keep)
+            self.parts = {name: new_id[ids[referenced[ids]]] for name, ids in self.parts.items()
+                          if referenced[ids].any()}
+            self.report.unreferenced_vertices_dropped = len(unused)
+
+    def _report_topology(self):
+        uses = self._edge_uses[1]
+        self.report.boundary_edges = int((uses == 1).sum())
+        self.report.non_manifold_edges = int((uses > 2).sum())
         self.report.components = self.n_components
+        self.report.skin_joints = 0 if self.skin is None else len(self.skin.joint_names)
+        self.report.parts = len(self.parts)
 
 
 def triangle_areas(V, F):
@@ -264,6 +317,25 @@ def edge_uses(F):
     half = np.sort(np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1)
     first, _, counts = unique_rows(half)
     return half[first], counts
+
+
+def _checked_skin(skin, n):
+    """``skin`` if its weights have a row per vertex (or ``None``), else ``mesh_bad_shape``."""
+    if skin is not None and skin.weights.shape[0] != n:
+        raise MeshError(f"the skin weighs {skin.weights.shape[0]} vertices, the mesh has {n}",
+                        code="mesh_bad_shape")
+    return skin
+
+
+def _checked_parts(parts, n):
+    """``{name: (k,) int64 ids}`` of ``parts`` (``{}`` for ``None``), ids checked against ``n``."""
+    out = {}
+    for name, ids in (parts or {}).items():
+        ids = np.asarray(ids, dtype=np.int64).reshape(-1)
+        if len(ids) and (ids.min() < 0 or ids.max() >= n):
+            raise MeshError(f"part '{name}' refers to a vertex outside [0, {n})", code="mesh_index_out_of_range")
+        out[str(name)] = ids
+    return out
 
 
 def _checked_corners(values, m, width, what):

@@ -1,10 +1,14 @@
-"""Mesh files: reading OBJ, PLY, OFF, STL and glTF with their UVs and normals; writing OBJ and PLY.
+"""Mesh files: reading OBJ, PLY, OFF, STL, glTF/VRM and FBX with their UVs, normals, parts and
+skins; writing OBJ and PLY.
 
-Reading goes through trimesh, whose readers split a vertex wherever a corner's UV or normal
-differs (UV seams, hard edges, STL's triangle soup, glTF's per-vertex attributes). The
-attributes are taken per face corner, ``(m,3,k)``, before the positions are welded back
-(bit-identical positions become one vertex), so seams keep their UVs and the solver sees one
-connected surface. The writers are the ones the exporters use for mesh sequences.
+glTF and VRM go through :mod:`engine.core.gltfread` and FBX through :mod:`engine.core.fbxread`,
+which place skinned meshes by their joints (in the bind or the node pose); the other formats
+go through trimesh. Readers split a vertex wherever a corner's UV or normal differs (UV
+seams, hard edges, STL's triangle soup, glTF's per-vertex attributes). The attributes are
+taken per face corner, ``(m,3,k)``, before the positions are welded back (bit-identical
+positions become one vertex, keeping the first one's skin weights), so seams keep their UVs
+and the solver sees one connected surface. The writers are the ones the exporters use for
+mesh sequences.
 """
 
 import io
@@ -13,65 +17,119 @@ from typing import NamedTuple
 
 import numpy as np
 
+from engine.core import fbxread, gltfread
 from engine.core.rows import unique_rows
-from engine.errors import MeshError
+from engine.core.skin import Skin
+from engine.errors import ArgumentError, MeshError
 
 #: File formats :func:`read` reads, by lower-case extension.
-FORMATS = (".obj", ".ply", ".off", ".stl", ".glb", ".gltf")
+FORMATS = (".obj", ".ply", ".off", ".stl", ".glb", ".gltf", ".vrm", ".fbx")
 #: Formats whose readers split a vertex per face corner; a PLY file is welded too when it
 #: carries UVs or normals (its vertices were split for them when it was written).
-_WELDED_FORMATS = (".obj", ".stl", ".glb", ".gltf")
+_WELDED_FORMATS = (".obj", ".stl", ".glb", ".gltf", ".vrm")
+#: Where a skinned mesh is placed: its bind pose or the file's node pose.
+POSES = ("bind", "node")
 
 
 class MeshFile(NamedTuple):
-    """What :func:`read` found: welded positions, faces and per-corner attributes."""
+    """What :func:`read` found: welded positions, faces, per-corner attributes, parts and skin."""
 
     vertices: np.ndarray  #: (n,3) float64
     faces: np.ndarray  #: (m,3) int64
     uv: np.ndarray | None  #: (m,3,2) float64 texture coordinates, origin bottom-left
     corner_normals: np.ndarray | None  #: (m,3,3) float64 unit normals from the file
     welded: int  #: how many vertices welding merged
+    parts: dict  #: part name -> (k,) int64 vertex ids; {} for a file of one unnamed part
+    skin: Skin | None  #: joints and (n,k) weights of a skinned file
 
 
-def read(path):
+def read(path, pose="bind"):
     """Read a mesh file; the extension picks the reader.
 
     Parameters
     ----------
     path : str or os.PathLike
+    pose : {"bind", "node"}
+        Where a skinned glTF/VRM/FBX mesh is placed: skinned with every joint at its bind
+        matrix and placed where the node pose puts the skeleton (``bind``), or as the file's
+        node pose skins it (``node``, what glTF viewers show). Other meshes ignore it.
 
     Returns
     -------
     MeshFile
         ``uv`` and ``corner_normals`` are ``None`` unless every part of the file has them.
         UVs follow the OBJ/USD convention (``v`` up from the bottom; glTF's are flipped on
-        reading). Normals are scaled to unit length.
+        reading). Normals are scaled to unit length. Units and axes are the file's.
 
     Raises
     ------
     MeshError
         ``mesh_format_unsupported``, ``mesh_file_not_found`` or ``mesh_parse_error``.
+    ArgumentError
+        ``bad_argument`` for an unknown ``pose``.
     """
-    import trimesh  # I/O stays at the edge: the solver never needs it
-
     path = os.fspath(path)
     ext = os.path.splitext(path)[1].lower()
     if ext not in FORMATS:
         raise MeshError(f"cannot read '{path}': supported formats are {', '.join(FORMATS)}",
                         code="mesh_format_unsupported")
+    if pose not in POSES:
+        raise ArgumentError(f"pose must be one of {list(POSES)}, got {pose!r}")
     if not os.path.isfile(path):
         raise MeshError(f"no mesh file at '{path}'", code="mesh_file_not_found")
+    reader = _reader(ext)
     try:
-        # OBJ materials would load texture images; glTF's carry the UVs, so they stay
-        loaded = trimesh.load(path, process=False, skip_materials=ext == ".obj")
-        vertices, faces, uv, normals = _joined([_part(g, matrix) for g, matrix in _placed(loaded)])
+        parts, skin = reader(path, pose)
+        vertices, faces, uv, normals = _joined([p[1:] for p in parts])
     except Exception as exc:  # any reader failure is a parse error for the user
         raise MeshError(f"cannot parse '{path}' as {ext[1:].upper()}: {exc}",
                         code="mesh_parse_error") from exc
+    names = _part_ids(parts) if len(parts) > 1 or (parts and parts[0][0]) else {}
     welded = 0
     if len(vertices) and (ext in _WELDED_FORMATS or uv is not None or normals is not None):
-        vertices, faces, welded = _weld_identical(vertices, faces)
-    return MeshFile(vertices, faces, uv, normals, welded)
+        vertices, faces, keep, new_id = _weld_identical(vertices, faces)
+        welded = len(new_id) - len(keep)
+        if welded:
+            skin = None if skin is None else skin.taken(keep)
+            names = {name: np.unique(new_id[ids]) for name, ids in names.items()}
+    return MeshFile(vertices, faces, uv, normals, welded, names, skin)
+
+
+def _reader(ext):
+    """``read(path, pose) -> (parts, skin)`` for a file extension (see :func:`gltfread.read`)."""
+    if ext in (".glb", ".gltf", ".vrm"):
+        return gltfread.read
+    if ext == ".fbx":
+        try:
+            import ufbx  # noqa: F401  (pyufbx: FBX node transforms)
+        except ImportError as exc:
+            raise MeshError("reading FBX needs the pyufbx package (pip install pyufbx); or convert the "
+                            "file in Blender: File > Import > FBX, then File > Export > glTF",
+                            code="mesh_format_unsupported") from exc
+        return fbxread.read
+    return _trimesh_parts
+
+
+def _trimesh_parts(path, pose):
+    """``(parts, None)`` of a file trimesh reads: ``(name, V, F, uv, normals)`` per placed mesh."""
+    import trimesh  # I/O stays at the edge: the solver never needs it
+
+    # OBJ materials would load texture images
+    loaded = trimesh.load(path, process=False, skip_materials=path.lower().endswith(".obj"))
+    return [(name,) + _part(g, matrix) for name, g, matrix in _placed(loaded)], None
+
+
+def _part_ids(parts):
+    """``{name: (k,) int64 vertex ids}`` of parts concatenated in order; repeated names get ``#2``, ..."""
+    out, start = {}, 0
+    for name, V, *_ in parts:
+        key, k = name or "part", 1
+        while key in out:
+            k += 1
+            key = f"{name or 'part'}#{k}"
+        out[key] = np.arange(start, start + len(V), dtype=np.int64)
+        start += len(V)
+    return out
 
 
 def obj_points(V, normals=None):
@@ -141,11 +199,13 @@ def ply_bytes(V, F, normals=None, comment=""):
 
 
 def _placed(loaded):
-    """``[(trimesh.Trimesh, (4,4) matrix)]``: a mesh as it is, or a scene's meshes with their node transforms."""
+    """``[(name, trimesh.Trimesh, (4,4) matrix)]``: a mesh as it is (no name), or a scene's
+    meshes by node name with their node transforms."""
     if not hasattr(loaded, "graph"):
-        return [(loaded, np.eye(4))]
-    placed = [loaded.graph[node] for node in loaded.graph.nodes_geometry]
-    return [(loaded.geometry[name], matrix) for matrix, name in placed if hasattr(loaded.geometry[name], "faces")]
+        return [("", loaded, np.eye(4))]
+    placed = [(node,) + tuple(loaded.graph[node]) for node in loaded.graph.nodes_geometry]
+    return [(node, loaded.geometry[name], matrix) for node, matrix, name in placed
+            if hasattr(loaded.geometry[name], "faces")]
 
 
 def _part(geometry, matrix):
@@ -176,15 +236,23 @@ def _joined(parts):
 
 
 def _weld_identical(vertices, faces):
-    """Merge vertices with identical positions; returns ``(V, F, merged_count)``."""
+    """Merge vertices with identical positions.
+
+    Returns
+    -------
+    V : (n',3), F : (m,3)
+    keep : (n',) int64
+        The input vertex each output vertex is (the first of its position).
+    new_id : (n,) int64
+        Each input vertex's output id.
+    """
     first, inverse, _ = unique_rows(vertices)
-    if len(first) == len(vertices):
-        return vertices, faces, 0
     # keep the surviving vertices in their original order so ids stay predictable
     order = np.argsort(first)
     rank = np.empty_like(order)
     rank[order] = np.arange(len(order))
-    return vertices[first[order]], rank[inverse][faces], len(vertices) - len(first)
+    new_id = rank[inverse]
+    return vertices[first[order]], new_id[faces], first[order], new_id
 
 
 def _exact_text(keyword, rows):

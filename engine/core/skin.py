@@ -68,3 +68,48 @@ class Skin:
         """The skin of the vertices ``ids`` ``(n',)`` only (after a mesh drops or reorders vertices)."""
         return Skin(list(self.joint_names), self.parents, self.bind, self.node,
                     self.weights.tocsr()[np.asarray(ids, dtype=np.int64)], dict(self.humanoid))
+
+
+def skinned(V, weights, matrices, normals=None):
+    """Linear blend skinning: ``sum_j w_j M_j v`` per vertex.
+
+    Parameters
+    ----------
+    V : (n,3) float array
+        Positions in the space the matrices map from.
+    weights : scipy.sparse matrix
+        ``(n,k)`` weights, rows summing to 1.
+    matrices : (k,4,4) float array
+        Each joint's skinning matrix (joint world matrix times its inverse bind matrix).
+    normals : (n,3) float array, optional
+        Moved by the inverse transpose of each vertex's blended matrix (not normalised).
+
+    Returns
+    -------
+    V : (n,3) float64
+    normals : (n,3) float64 or None
+    """
+    A = np.asarray(sp.csr_matrix(weights) @ np.asarray(matrices).reshape(len(matrices), 16)).reshape(-1, 4, 4)
+    out = np.einsum("nij,nj->ni", A[:, :3, :3], V) + A[:, :3, 3]
+    if normals is None:
+        return out, None
+    return out, np.einsum("nji,nj->ni", np.linalg.inv(A[:, :3, :3]), normals)
+
+
+def root_joint(parents):
+    """The root joint (parent ``-1``) with the most joints below it: the hips, not an IK pole.
+
+    Parameters
+    ----------
+    parents : (k,) int array
+        Each joint's parent joint, ``-1`` for a root.
+    """
+    parents = np.asarray(parents, dtype=np.int64)
+    below = np.zeros(len(parents), dtype=np.int64)
+    for j in range(len(parents)):  # walk each joint up its chain (k is tens of joints)
+        p = parents[j]
+        while p >= 0:
+            below[p] += 1
+            p = parents[p]
+    roots = np.flatnonzero(parents < 0)
+    return int(roots[np.argmax(below[roots])])

@@ -76,7 +76,10 @@ def test_bad_arrays_raise_coded_errors(vertices, faces, code):
 
 @pytest.mark.parametrize("content, suffix, code", [
     (None, ".obj", "mesh_file_not_found"),
-    ("hello", ".fbx", "mesh_format_unsupported"),
+    ("hello", ".blend", "mesh_format_unsupported"),
+    ("hello", ".fbx", "mesh_parse_error"),
+    ("hello", ".glb", "mesh_parse_error"),
+    ("hello", ".vrm", "mesh_parse_error"),
     ("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 7\n", ".obj", "mesh_parse_error"),
     ("v 0 0 nan\nv 1 0 0\nv 0 1 0\nf 1 2 3\n", ".obj", "mesh_non_finite"),
     ("OFF\n3 1 0\n0 0 0\n1 0 0\n", ".off", "mesh_parse_error"),
