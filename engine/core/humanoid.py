@@ -9,6 +9,10 @@
    their rims are painted semi-rigid (:data:`TAPER`) so bends spread into them;
 4. :func:`engine.core.walkposes.walk_poses` sculpts the example poses a walk needs.
 
+A mesh whose file skin names a humanoid's joints (:mod:`engine.core.skinrig`) takes its frame,
+joints and parts from the skin instead of steps 1 to 3, and joints the user gives replace
+the found ones.
+
 The result is plain handles and poses: a starting point users can repaint, edit or extend.
 """
 
@@ -17,6 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
+from engine.core import checks
 from engine.core.bodyframe import detect_frame
 from engine.core.handles import Handle
 from engine.core.joints import SIDES, detect_joints
@@ -24,6 +29,7 @@ from engine.core.mesh import edge_uses
 from engine.core.poses import PoseLibrary
 from engine.core.proxy import proxy_surface
 from engine.core.sections import Slicer
+from engine.core.skinrig import JOINT_NAMES, body_frame, skin_rig
 from engine.core.walkposes import walk_poses
 from engine.errors import RigError
 
@@ -101,6 +107,9 @@ class HumanoidRig:
         Example poses in the API step format (:func:`engine.core.walkposes.walk_poses`).
     hold : dict of str to float
         Pose weights a walk should hold throughout (``{"arms_down": 1.0}`` or ``{}``).
+    source : str
+        Where the joints came from: ``"skin"`` (the file's), ``"geometry"`` (sections) or
+        ``"user"`` (some or all given).
     """
 
     frame: object
@@ -109,6 +118,7 @@ class HumanoidRig:
     handles: list
     poses: list
     hold: dict
+    source: str = "geometry"
 
     def library(self, centers=None):
         """The poses as a :class:`~engine.core.poses.PoseLibrary` (default centres: the handles')."""
@@ -139,10 +149,11 @@ class HumanoidRig:
         return {"up": self.frame.up.tolist(), "front": self.frame.front.tolist(),
                 "left": self.frame.left.tolist(), "height": self.frame.height,
                 "joints": {k: v.tolist() for k, v in self.joints.items()},
-                "handles": [h.to_dict() for h in self.handles], "poses": self.poses, "hold": self.hold}
+                "handles": [h.to_dict() for h in self.handles], "poses": self.poses, "hold": self.hold,
+                "source": self.source}
 
 
-def rig_humanoid(mesh, up=None, front=None, amplitudes=None):
+def rig_humanoid(mesh, up=None, front=None, amplitudes=None, joints=None, use_skin=True):
     """Propose handles, joints and walk poses for an upright humanoid.
 
     Parameters
@@ -154,6 +165,14 @@ def rig_humanoid(mesh, up=None, front=None, amplitudes=None):
         The character's up axis and facing direction; detected when omitted.
     amplitudes : dict, optional
         Pose amplitudes in degrees (see :data:`engine.core.walkposes.AMPLITUDES`).
+    joints : dict of str to (3,) array_like, optional
+        Rest joints (mesh units) to use instead of the found ones, any of
+        :data:`engine.core.skinrig.JOINT_NAMES`; given them all, nothing is detected and the
+        frame comes from them (:func:`engine.core.skinrig.body_frame`).
+    use_skin : bool
+        Take the frame, joints and parts from the mesh's file skin (``mesh.skin``) when its
+        names give a humanoid (:func:`engine.core.skinrig.skin_rig`); ``False`` places them
+        from the geometry.
 
     Returns
     -------
@@ -163,13 +182,49 @@ def rig_humanoid(mesh, up=None, front=None, amplitudes=None):
     ------
     engine.errors.RigError
         ``rig_not_humanoid``, ``rig_no_arms``, ``rig_bad_axis`` (see :mod:`engine.core.bodyframe`
-        and :mod:`engine.core.joints`), or ``rig_empty_handle`` if a handle would get no vertex.
+        and :mod:`engine.core.joints`), ``rig_bad_joints`` (an unknown joint name or a point
+        that is not 3 finite numbers), or ``rig_empty_handle`` if a handle would get no vertex.
     """
-    frame, joints = place_joints(mesh, up, front)
-    parts, params = segment(mesh.vertices, joints)
+    given = _given_joints(joints)
+    skinned = skin_rig(mesh.vertices, getattr(mesh, "skin", None), up, front) if use_skin else None
+    if skinned is not None:
+        frame, joints = skinned.frame, {**skinned.joints, **given}
+        parts, params = skinned.parts, _along_first_bones(mesh.vertices, joints, skinned.parts)
+    else:
+        frame, joints = _placed(mesh, given, up, front)
+        joints = {**joints, **given}
+        parts, params = segment(mesh.vertices, joints)
     handles = propose_handles(mesh.vertices, joints, parts, params, frame)
     poses, hold = walk_poses(joints, frame, amplitudes)
-    return HumanoidRig(frame, joints, parts, handles, poses, hold)
+    source = "user" if given else "skin" if skinned is not None else "geometry"
+    return HumanoidRig(frame, joints, parts, handles, poses, hold, source)
+
+
+def _given_joints(joints):
+    """The user's joints ``{name: (3,) float64}``, names checked against the rig's."""
+    unknown = sorted(set(joints or {}) - set(JOINT_NAMES))
+    if unknown:
+        raise RigError(f"unknown joint name(s) {', '.join(map(repr, unknown))}; the rig's joints are "
+                       f"{', '.join(JOINT_NAMES)}", code="rig_bad_joints", unknown=unknown)
+    return {name: checks.vector(p, f"joint '{name}'", RigError, "rig_bad_joints") for name, p in (joints or {}).items()}
+
+
+def _placed(mesh, given, up, front):
+    """``(frame, joints)`` from the geometry (:func:`place_joints`), or from the given joints
+    when they are all there (front signed by the toes)."""
+    if set(given) != set(JOINT_NAMES):
+        return place_joints(mesh, up, front)
+    forward = sum(given[f"{side}_toe"] - given[f"{side}_ankle"] for side in SIDES)
+    return body_frame(mesh.vertices, given, forward, up, front), dict(given)
+
+
+def _along_first_bones(V, joints, parts):
+    """Per part, its vertices' parameter along the part's first bone, as :func:`segment` gives it."""
+    first = {}
+    for part, a, b in _bones():
+        first.setdefault(part, (joints[a], joints[b] - joints[a]))
+    return {part: (V[ids] - first[part][0]) @ first[part][1] / (first[part][1] @ first[part][1])
+            for part, ids in parts.items()}
 
 
 def place_joints(mesh, up=None, front=None):

@@ -51,6 +51,10 @@ def test_biped_axes_and_joints_are_found(character, rig):
             assert np.linalg.norm(rig.joints[name] - character.joints[name]) < 0.035, name
 
 
+def test_a_mesh_without_a_skin_rigs_from_its_geometry(rig):
+    assert rig.source == "geometry" and rig.to_dict()["source"] == "geometry"
+
+
 def test_handles_are_disjoint_and_leave_the_joints_free(character, rig):
     V = character.mesh.vertices
     names = {h.name for h in rig.handles}

@@ -1,0 +1,406 @@
+"""A humanoid's joints, axes and body parts read from its file's skin, by the joints' names.
+
+A skinned character carries its artist's joints: the hip at the head of the thigh bone, the
+knee at the shin's, and so on, with every vertex weighted to them. Tools name them
+differently, so each name is normalised (:func:`bone_kind`): the part after the last ``:``
+(``mixamorig:LeftUpLeg``) is split into words at separators and case changes (``UpperArmL``
+-> upper, arm, L), leading tool prefixes are dropped (``mixamorig_``, ``Armature_``, ``DEF-``,
+``Bip01``, ``J_Bip_``), the side is read from a ``left``/``l``/``right``/``r`` word wherever it
+stands (``LeftArm``, ``thigh.L``, ``L_hand``, ``lShin``, ``leg-left``, ``hand_r``), and the
+remaining words are looked up in :data:`KINDS`. A VRM file's humanoid map names its bones
+outright; those names go through the same lookup. Words such as ``end``, ``ik`` or ``twist``
+(:data:`NOT_BONES`) mark helpers, which are no joint of the rig.
+
+Rig joints come from the bones' heads: hip, knee, ankle, shoulder, elbow and wrist from the
+thigh, shin, foot, upper arm, forearm and hand bones, the neck from the neck bone (or the
+head's), the pelvis between the hips, spine and chest along the skin's spine at 30 % and 55 %
+of the way from the pelvis to the neck (as :func:`engine.core.joints.detect_joints` places
+them). The joints a skin lacks come from the vertices each part's bones dominate: the toe
+and heel are the foot's extreme points forward and back, the fingertip the hand's vertex
+farthest from the wrist, the head top the head's highest vertex above the neck.
+
+Up runs from the ankles to the neck, made perpendicular to the hips' left-right axis and
+snapped onto a coordinate axis within :data:`SNAP_DEG`; front is perpendicular to up and to
+that axis, signed so the feet reach forward of the ankles. A file whose ``left`` joints then
+lie on the character's right (``left = up x front``) has its sides swapped.
+
+Each vertex belongs to the part of its dominant joint; joints that are no rig bone (hair,
+eyes, a weapon, twist bones) lend their vertices to the nearest recognised joint up their
+parent chain. The trunk's vertices go to the pelvis below the spine joint and to the chest
+above it; clavicles belong to the chest, the neck and face to the head, fingers to the hand
+and toes to the foot.
+"""
+
+import re
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from engine.core import checks
+from engine.core.bodyframe import BodyFrame
+from engine.core.joints import SIDES
+from engine.errors import RigError
+
+#: Normalised bone words -> kind of bone. ``shoulder`` is the clavicle where the side also
+#: has an upper arm (Mixamo's ``LeftShoulder``), else the upper arm (``LeftShoulder``,
+#: ``LeftElbow``, ``LeftWrist`` rigs); a sided ``leg`` is the shin where the side also has a
+#: thigh (Mixamo's ``LeftLeg``), else the whole leg (which then has no knee); a sided
+#: ``hip`` is the thigh (``LeftHip``), an unsided one the hips (Poser's ``hip``).
+KINDS = {
+    **dict.fromkeys(("hips", "hip", "pelvis"), "hips"),
+    **dict.fromkeys(("spine", "abdomen", "torso", "chest", "upperchest", "waist", "belly", "stomach",
+                     "lowerback", "upperback"), "spine"),
+    "neck": "neck", "head": "head", "skull": "head",
+    **dict.fromkeys(("eye", "eyes", "eyeball", "jaw", "hair", "tongue", "teeth", "tooth", "brow", "eyebrow",
+                     "ear", "nose", "lip", "lips", "mouth", "chin", "cheek", "eyelid", "lid", "face",
+                     "forehead"), "face"),
+    **dict.fromkeys(("clavicle", "collar", "collarbone"), "clavicle"),
+    "shoulder": "shoulder",
+    **dict.fromkeys(("arm", "upperarm", "uparm", "shldr", "humerus"), "upper_arm"),
+    **dict.fromkeys(("forearm", "lowerarm", "loarm", "elbow"), "forearm"),
+    **dict.fromkeys(("hand", "wrist", "palm"), "hand"),
+    **dict.fromkeys(("upleg", "upperleg", "thigh", "femur"), "thigh"),
+    "leg": "leg",
+    **dict.fromkeys(("lowerleg", "loleg", "shin", "calf", "knee"), "shin"),
+    **dict.fromkeys(("foot", "ankle"), "foot"),
+    **dict.fromkeys(("toe", "toes", "toebase", "ball"), "toe"),
+}
+#: Bone words that start a finger's name (after an optional ``hand``: ``LeftHandIndex1``).
+FINGERS = ("thumb", "index", "middle", "ring", "pinky", "pinkie", "little", "finger", "digit")
+#: Words of helper joints, never a rig bone: chain ends, IK and pole targets, controls, twists.
+NOT_BONES = {"end", "nub", "tip", "top", "ik", "fk", "pole", "target", "control", "ctrl", "twist", "roll",
+             "helper", "socket", "offset"}
+#: Tool prefixes dropped from the front of a name (with any digits among them: ``Bip01``).
+PREFIXES = {"mixamorig", "armature", "bip", "biped", "valve", "def", "org", "mch", "rig", "skeleton", "j",
+            "jnt", "joint", "bn", "character", "root"}
+SIDE_WORDS = {"left": "left", "l": "left", "lf": "left", "lft": "left",
+              "right": "right", "r": "right", "rt": "right", "rgt": "right"}
+#: Kinds of bone with a side; the others lie on the midline (``face`` may have either).
+SIDED = {"clavicle", "shoulder", "upper_arm", "forearm", "hand", "finger", "thigh", "leg", "shin", "foot", "toe"}
+#: Kind -> ``(rig joint at the bone's head or None, rig part of its vertices)``; ``trunk`` is
+#: the pelvis or the chest by height.
+ROLES = {"hips": (None, "trunk"), "spine": (None, "trunk"), "neck": ("neck", "head"), "head": (None, "head"),
+         "face": (None, "head"), "clavicle": (None, "chest"), "upper_arm": ("shoulder", "upper_arm"),
+         "forearm": ("elbow", "forearm"), "hand": ("wrist", "hand"), "finger": (None, "hand"),
+         "thigh": ("hip", "thigh"), "shin": ("knee", "shin"), "foot": ("ankle", "foot"), "toe": (None, "foot")}
+#: Kinds a skin must have (per side for the sided ones) to rig a humanoid, besides a neck or head.
+REQUIRED = ("thigh", "shin", "foot", "upper_arm", "forearm", "hand")
+#: An up axis this close to a coordinate axis (degrees) is snapped onto it.
+SNAP_DEG = 5.0
+#: Required joints must lie within the vertices' box grown by this fraction of its diagonal
+#: (a skin bound in another space than its mesh is not read).
+BOX_MARGIN = 0.1
+#: Limb bones between the rig's joints at bone heads: part -> (joint, joint).
+_LIMB_BONES = {"thigh": ("hip", "knee"), "shin": ("knee", "ankle"), "upper_arm": ("shoulder", "elbow"),
+               "forearm": ("elbow", "wrist")}
+#: Points sampled along each skin bone to find the bone nearest an unweighted vertex.
+BONE_SAMPLES = 9
+#: Spine and chest joints, fractions of the way from the pelvis to the neck (as detected).
+SPINE_ALONG, CHEST_ALONG = 0.30, 0.55
+_WORDS = re.compile(r"[A-Z]+(?![a-z])|[A-Z]?[a-z]+|\d+")
+PARTS = ["pelvis", "chest", "head"] + [f"{side}_{part}" for side in SIDES
+                                       for part in ("thigh", "shin", "foot", "upper_arm", "forearm", "hand")]
+#: The rig's joint names, as :func:`engine.core.joints.detect_joints` returns them.
+JOINT_NAMES = ["pelvis", "spine", "chest", "neck", "head_top"] + [
+    f"{side}_{j}" for side in SIDES
+    for j in ("hip", "knee", "ankle", "heel", "toe", "shoulder", "elbow", "wrist", "fingertip")]
+
+
+@dataclass
+class SkinRig:
+    """What a skin says of a humanoid.
+
+    Attributes
+    ----------
+    frame : engine.core.bodyframe.BodyFrame
+    joints : dict of str to (3,) float64 array
+        Every name of :data:`JOINT_NAMES`, mesh units, bind pose.
+    parts : dict of str to (k,) int64 array
+        Part (:data:`PARTS`) -> vertex ids; the parts partition the vertices.
+    bones : dict of str to str
+        Rig joint -> the name of the skin joint at whose head it is (per side hip, knee,
+        ankle, shoulder, elbow, wrist; the neck).
+    swapped : bool
+        Whether the file's ``left`` joints were on the character's right.
+    """
+
+    frame: BodyFrame
+    joints: dict
+    parts: dict
+    bones: dict
+    swapped: bool
+
+
+def bone_kind(name):
+    """The kind of bone a joint's name names, and its side.
+
+    Parameters
+    ----------
+    name : str
+        As a file gives it (``mixamorig:LeftUpLeg``, ``thigh.L``, ``lShin``, ``leg-left``).
+
+    Returns
+    -------
+    (kind, side) : (str or None, str or None)
+        ``kind`` a value of :data:`KINDS` or ``"finger"``, ``None`` for no rig bone; ``side``
+        ``"left"``, ``"right"`` or ``None`` (midline), as the name says it.
+
+    Examples
+    --------
+    >>> bone_kind("mixamorig:LeftUpLeg"), bone_kind("UpperArmL"), bone_kind("Spine2")
+    (('thigh', 'left'), ('upper_arm', 'left'), ('spine', None))
+    """
+    words = [w.lower() for w in _WORDS.findall(name.rsplit(":", 1)[-1])]
+    while len(words) > 1 and (words[0] in PREFIXES or words[0].isdigit()):
+        words.pop(0)
+    sides = {SIDE_WORDS[w] for w in words if w in SIDE_WORDS}
+    if len(sides) > 1 or NOT_BONES & set(words):
+        return None, None
+    side = sides.pop() if sides else None
+    stem = "".join(w for w in words if w not in SIDE_WORDS and not w.isdigit())
+    finger = stem[4:] if stem.startswith("hand") else stem
+    kind = "finger" if finger.startswith(FINGERS) else KINDS.get(stem)
+    if kind == "hips" and side is not None:
+        kind = "thigh"
+    if kind is None or (kind != "face" and (kind in SIDED) != (side is not None)):
+        return None, None
+    return kind, side
+
+
+def skin_rig(V, skin, up=None, front=None):
+    """Joints, axes and parts of the humanoid whose skin is ``skin``, or ``None`` if it is none.
+
+    Parameters
+    ----------
+    V : (n,3) float array
+        The mesh's vertices (the bind pose the skin's :attr:`~engine.core.skin.Skin.bind` is in).
+    skin : engine.core.skin.Skin or None
+    up, front : (3,) array_like, optional
+        Given axes, used instead of the skin's (``front`` made perpendicular to ``up``).
+
+    Returns
+    -------
+    SkinRig or None
+        ``None`` when the names give no neck or head and, per side, no thigh, shin, foot,
+        upper arm, forearm or hand, or when those joints lie outside the mesh.
+
+    Raises
+    ------
+    engine.errors.RigError
+        ``rig_bad_axis`` for a zero or non-finite given axis, or a front parallel to up.
+    """
+    if skin is None or not len(skin.joint_names):
+        return None
+    kinds, sides = _kinds(skin)
+    bones = _bones(skin, kinds, sides)
+    if bones is None or not _inside(V, skin.joints[list(bones.values())]):
+        return None
+    joints = {name: skin.joints[j].astype(np.float64) for name, j in bones.items()}
+    label, weighted = _labels(V, skin, kinds, sides, bones)
+    reach = sum((V[label == PARTS.index(f"{side}_foot")] - joints[f"{side}_ankle"]).sum(axis=0) for side in SIDES)
+    frame = body_frame(V, joints, reach, up, front)
+    swapped = bool((joints["left_hip"] - joints["right_hip"]) @ frame.left < 0)
+    if swapped:
+        bones, joints = ({_mirrored(k): v for k, v in d.items()} for d in (bones, joints))
+        label = np.array([PARTS.index(_mirrored(p)) for p in PARTS] + [len(PARTS)])[label]
+    joints.update(_trunk(skin.joints[np.isin(kinds, ("hips", "spine"))], joints, frame))
+    trunk = label == len(PARTS)
+    label[trunk] = np.where(V[trunk] @ frame.up < joints["spine"] @ frame.up, 0, 1)
+    parts = {name: np.flatnonzero(label == k) for k, name in enumerate(PARTS)}
+    joints.update(_extremes(V, parts, weighted, joints, frame))
+    return SkinRig(frame, {k: joints[k] for k in JOINT_NAMES}, parts,
+                   {name: skin.joint_names[j] for name, j in bones.items()}, swapped)
+
+
+def _mirrored(name):
+    """``name`` with its ``left_``/``right_`` prefix swapped."""
+    side, _, rest = name.partition("_")
+    return {"left": f"right_{rest}", "right": f"left_{rest}"}.get(side, name)
+
+
+def _kinds(skin):
+    """``(kinds (k,) object, sides (k,) object)`` per skin joint, ambiguous words resolved.
+
+    A VRM humanoid map's bone names classify the joints it names; the others go by their own.
+    """
+    named = {joint: bone for bone, joint in skin.humanoid.items()}
+    kinds, sides = zip(*(bone_kind(named.get(n, n)) for n in skin.joint_names))
+    kinds, sides = np.array(kinds, dtype=object), np.array(sides, dtype=object)
+    for side in SIDES:
+        mine = sides == side
+        has = set(kinds[mine])
+        kinds[mine & (kinds == "shoulder")] = "clavicle" if "upper_arm" in has else "upper_arm"
+        kinds[mine & (kinds == "leg")] = "shin" if "thigh" in has else "thigh"
+    return kinds, sides
+
+
+def _depths(parents):
+    """``(k,)`` int: each joint's number of ancestors."""
+    parents = np.asarray(parents)
+    depth = np.zeros(len(parents), dtype=np.int64)
+    p = parents.copy()
+    while (p >= 0).any():
+        depth += p >= 0
+        p = np.where(p >= 0, parents[np.maximum(p, 0)], -1)
+    return depth
+
+
+def _bones(skin, kinds, sides):
+    """Rig joint -> index of the skin joint at whose head it is, or ``None`` if one is missing.
+
+    Of several joints of one kind and side, the one nearest the root counts; without a neck
+    bone the head bone's head is the neck. A humanoid also needs a hips joint.
+    """
+    depth = _depths(skin.parents)
+    out = {}
+    for kind, side in [(k, s) for k in REQUIRED for s in SIDES] + [("head", None), ("neck", None)]:
+        ids = np.flatnonzero((kinds == kind) & (sides == side))
+        if len(ids):
+            out[f"{side}_{ROLES[kind][0]}" if side else "neck"] = int(ids[np.argmin(depth[ids])])
+    need = [f"{s}_{ROLES[k][0]}" for k in REQUIRED for s in SIDES] + ["neck"]
+    return out if all(n in out for n in need) and (kinds == "hips").any() else None
+
+
+def _inside(V, P):
+    """Whether the points ``P (k,3)`` lie in the box of ``V (n,3)`` grown by :data:`BOX_MARGIN`."""
+    lo, hi = V.min(axis=0), V.max(axis=0)
+    margin = BOX_MARGIN * np.linalg.norm(hi - lo)
+    return bool(((P >= lo - margin) & (P <= hi + margin)).all())
+
+
+def body_frame(V, joints, forward, up=None, front=None):
+    """The :class:`BodyFrame` of a humanoid from its joints (see the module docstring).
+
+    Parameters
+    ----------
+    V : (n,3) float array
+        The mesh's vertices (floor and height).
+    joints : dict of str to (3,) array
+        At least ``left_hip``, ``right_hip``, ``left_ankle``, ``right_ankle`` and ``neck``.
+    forward : (3,) float array
+        Any vector with a positive component along the front (the feet's reach past the ankles).
+    up, front : (3,) array_like, optional
+        Given axes, used instead (``front`` made perpendicular to ``up``).
+
+    Raises
+    ------
+    engine.errors.RigError
+        ``rig_bad_axis`` for a zero or non-finite given axis, or a front parallel to up.
+    """
+    across = joints["left_hip"] - joints["right_hip"]
+    across = across / np.linalg.norm(across)
+    if up is None:
+        up = joints["neck"] - 0.5 * (joints["left_ankle"] + joints["right_ankle"])
+        up = _snapped(up - (up @ across) * across)
+    else:
+        up = checks.unit_vector(up, "up", RigError, "rig_bad_axis")
+    if front is None:
+        front = np.cross(across, up)
+        front = _snapped(front if front @ forward >= 0 else -front, up)
+    else:
+        front = checks.unit_vector(front, "front", RigError, "rig_bad_axis")
+        front = front - (front @ up) * up
+        if np.linalg.norm(front) < 1e-6:
+            raise RigError("front is parallel to up", code="rig_bad_axis")
+        front /= np.linalg.norm(front)
+    h = V @ up
+    return BodyFrame(up, front, np.cross(up, front), float(h.min()), float(np.ptp(h)))
+
+
+def _snapped(axis, across=None):
+    """``axis`` (3,) as a unit vector, snapped onto a coordinate axis within :data:`SNAP_DEG`
+    (one perpendicular to ``across`` (3,) unit, if given)."""
+    axis = axis / np.linalg.norm(axis)
+    k = int(np.argmax(np.abs(axis)))
+    near = np.sign(axis[k]) * np.eye(3)[k]
+    fits = across is None or abs(near @ across) < 1e-9
+    return near if fits and near @ axis > np.cos(np.radians(SNAP_DEG)) else axis
+
+
+def _labels(V, skin, kinds, sides, bones):
+    """``(n,)`` int per vertex: its part's index in :data:`PARTS`, ``len(PARTS)`` for the trunk;
+    and ``(n,)`` bool, whether the skin's weights decided it.
+
+    A vertex takes its dominant joint's part; a vertex without weights (a prop, or a rigid
+    piece a file hangs under a joint node), or whose joint lies outside every recognised
+    chain, takes the part of the nearest bone: the skin's, from each parent's head to its
+    child's and the parent's, and the limbs' from joint to joint (their chains may be broken
+    by IK targets), each sampled at :data:`BONE_SAMPLES` points.
+    """
+    part = _joint_parts(skin, kinds, sides)
+    dominant = skin.dominant()
+    label = np.where(dominant >= 0, part[np.maximum(dominant, 0)], -1)
+    weighted = label >= 0
+    if not weighted.all():
+        parents, J = np.asarray(skin.parents), skin.joints
+        child = np.flatnonzero(parents >= 0)
+        a, b, owner = [J[parents[child]], J], [J[child], J], [part[parents[child]], part]
+        for side in SIDES:
+            for name, (first, second) in _LIMB_BONES.items():
+                a.append(J[[bones[f"{side}_{first}"]]])
+                b.append(J[[bones[f"{side}_{second}"]]])
+                owner.append([PARTS.index(f"{side}_{name}")])
+        a, b, owner = np.vstack(a), np.vstack(b), np.concatenate(owner)
+        t = np.linspace(0.0, 1.0, BONE_SAMPLES)[:, None, None]
+        P, owner = (a + t * (b - a)).reshape(-1, 3), np.tile(owner, BONE_SAMPLES)
+        label[~weighted] = owner[owner >= 0][cKDTree(P[owner >= 0]).query(V[~weighted])[1]]
+    return label, weighted
+
+
+def _joint_parts(skin, kinds, sides):
+    """``(k,)`` int per skin joint: its part's index (as :func:`_labels`), ``-1`` for none.
+
+    A joint that is no rig bone takes the part of its nearest recognised ancestor; fingers and
+    toes take their hand's or foot's, so a file's mislabelled thumb stays on its own hand.
+    """
+    own = np.array([-1 if k is None else len(PARTS) if ROLES[k][1] == "trunk"
+                    else PARTS.index(ROLES[k][1] if ROLES[k][1] in PARTS else f"{s}_{ROLES[k][1]}")
+                    for k, s in zip(kinds, sides)])
+    parents = np.asarray(skin.parents)
+    inherit = np.isin(kinds, ("finger", "toe"))
+    base = np.where(inherit, -1, own)
+    part, p = base.copy(), parents.copy()
+    while ((part < 0) & (p >= 0)).any():   # climb each joint without a part of its own one step
+        climb = (part < 0) & (p >= 0)
+        part[climb] = base[p[climb]]
+        p = np.where(climb, parents[np.maximum(p, 0)], -1)
+    return np.where(part >= 0, part, own)
+
+
+def _trunk(P, joints, frame):
+    """Pelvis between the hips; spine and chest along the line from it through the skin's
+    hips and spine joints ``P (k,3)`` to the neck, by height."""
+    pelvis = 0.5 * (joints["left_hip"] + joints["right_hip"])
+    neck = joints["neck"]
+    lo, hi = pelvis @ frame.up, neck @ frame.up
+    line = np.vstack([pelvis, P[(P @ frame.up > lo) & (P @ frame.up < hi)], neck])
+    line = line[np.argsort(line @ frame.up, kind="stable")]
+    h = line @ frame.up
+
+    def along(t):
+        return np.array([np.interp(lo + t * (hi - lo), h, line[:, c]) for c in range(3)])
+
+    return {"pelvis": pelvis, "spine": along(SPINE_ALONG), "chest": along(CHEST_ALONG)}
+
+
+def _extremes(V, parts, weighted, joints, frame):
+    """Toes, heels, fingertips and the head top from the parts' vertices; a hand's weighted
+    ones where it has any (a sword held in it is no fingertip)."""
+
+    def points(part, default, skinned=False):
+        ids = parts[part]
+        ids = ids[weighted[ids]] if skinned and weighted[ids].any() else ids
+        return V[ids] if len(ids) else default[None]
+
+    neck = joints["neck"]
+    out = {"head_top": neck + ((points("head", neck) @ frame.up).max() - neck @ frame.up) * frame.up}
+    for side in SIDES:
+        ankle = frame.coords(joints[f"{side}_ankle"])[0]
+        foot = frame.coords(points(f"{side}_foot", joints[f"{side}_ankle"]))
+        for name, k in (("toe", np.argmax(foot[:, 2])), ("heel", np.argmin(foot[:, 2]))):
+            out[f"{side}_{name}"] = frame.point(foot[k] * (1, 0, 1) + (0, 0.5 * ankle[1], 0))
+        wrist = joints[f"{side}_wrist"]
+        hand = points(f"{side}_hand", wrist, skinned=True)
+        out[f"{side}_fingertip"] = hand[np.argmax(np.linalg.norm(hand - wrist, axis=1))]
+    return out
