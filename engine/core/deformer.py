@@ -27,6 +27,21 @@ Beyond the paper (issue 19), ``deform(transforms, refine=k, volume=...)``:
   rigidity at any resolution (:mod:`engine.core.rigidity`); ``"paint"`` is the paper's raw
   constraint weights. The refined path always calibrates.
 
+Many shells (issue 27): a shell (connected component) with no handle vertex leaves eq. (3)
+singular. Characters are made of many (eyes, teeth, hair, clothing layers, shoes, rigid
+segments, props), so by default (:mod:`engine.core.shells`) shells that touch at rest get glue
+edges: extra Laplacian neighbours (and refinement spokes) between a vertex and the nearest
+corner of the other shell's nearest triangle. ``L V`` includes them, so the rest pose and
+rigid motions stay exact, and the solve treats touching shells as one surface. Glued-on
+shells without a handle of their own turn their detail with the handle-rotation blend
+(:mod:`engine.core.blend`) rather than frames of their smoothed mesh, which collapses toward
+the glue. A group of shells still without a handle is held at rest in the system and, after
+every solve (refined, volume-kept or smoothed alike), bound to the nearest solved surface:
+rigidly (best-fit rotation of its anchor points and triangle frames) or, for a large layer
+close to the body, vertex by vertex in the frames of the nearest triangles. All bindings are
+found in ``__init__``; per frame they cost gathers and a batched 3x3 SVD, linear in the
+bound vertices. ``pin_unconstrained=True`` pins shells without a handle at rest instead.
+
 Memory (issue 15): the least-squares factor of ``L^T L + W^2`` holds about 180 non-zeros a
 vertex on a regular mesh (3.7 GB at 2M vertices). ``system="auto"`` first analyses it
 symbolically (:class:`engine.core.linsolve.Analysis`) and, when it would take more than
@@ -57,6 +72,7 @@ from engine.core.linsolve import Analysis
 from engine.core.refine import Refiner
 from engine.core.rigidity import calibrated
 from engine.core.rotations import extrapolate
+from engine.core.shells import Shells
 from engine.core.thickness import inner_diameter, solidity as solidity_field
 from engine.core.volume import VolumeKeeper
 
@@ -85,9 +101,12 @@ class Deformer:
         Rotate the differential coordinates with the smoothed-mesh frames (the paper's
         method). ``False`` keeps them fixed, which is only useful as a comparison.
     pin_unconstrained : bool
-        A connected component without any constrained vertex makes the system singular.
-        By default that raises ``unconstrained_component``; ``True`` pins such components
-        at rest instead. Unreferenced (isolated) vertices are always pinned at rest.
+        A shell (connected component) without any handle vertex cannot be solved on its own.
+        By default shells that touch are glued into one surface and every group of shells
+        still without a handle follows the nearest solved surface (:mod:`engine.core.shells`);
+        ``True`` pins shells without a handle at rest, unglued, instead. A mesh with no
+        handle at all raises ``unconstrained_component`` unless pinned. Unreferenced
+        (isolated) vertices are always pinned at rest.
     solver : {"cholmod", "cholespy", "scipy"}, optional
         Force a factorisation backend (see :mod:`engine.core.linsolve`).
     carrier : {"smooth", "blend"}
@@ -153,10 +172,10 @@ class Deformer:
         V, n = mesh.vertices, mesh.n_vertices
         self.centers = {h.name: h.center_in(V) for h in self.handles}
 
-        L = build_laplacian(mesh, laplacian)
-        self._L = L
         self._constraints = c = Constraints(self.handles, V)
-        pinned = self._pinned_vertices(c.weight2 > 0, pin_unconstrained)
+        self._shells = shells = Shells(mesh, c.weight2 > 0, pin_unconstrained)
+        self._L = L = build_laplacian(mesh, laplacian, shells.glue)
+        pinned = shells.held.astype(np.float64)
         self._rigid = c.rigid | (pinned > 0)
         self._pinned = pinned
         free = np.where(c.rigid, c.weight2, 0.0) + pinned  # the semi-rigid vertices unconstrained
@@ -182,6 +201,7 @@ class Deformer:
         self._frames = FrameBuilder(mesh.faces, n, rest_smooth)
         self._delta = self._system.delta
         self._blend = RotationBlend(self._basis[:, 3::4])
+        self._carried_blend = RotationBlend(self._basis[shells.carried, 3::4])
         if rotation_invariant:
             self._local = to_local(self._delta, self._frames.frames(rest_smooth))
         else:
@@ -250,6 +270,7 @@ class Deformer:
                 P, stats["volume_offset"] = self._volume_keeper().correct(P)
                 if refine > 0:
                     history.frames[-1] = (P, history.frames[-1][1])
+            self._follow(P)
         stats["system"] = self.system
         stats["seconds"] = time.perf_counter() - start
         self.last_stats = stats
@@ -268,7 +289,7 @@ class Deformer:
             d = self._diameter()
             solid = solidity_field(self.mesh, d) if isinstance(self.solidity, str) else self.solidity
             thickness = np.asarray(solid, dtype=np.float64) * d
-            refiner = Refiner(self.mesh, self._L, self._rigid, thickness, solver=self._solver,
+            refiner = Refiner(self.mesh, self._L, self._rigid, thickness, self._shells.glue, solver=self._solver,
                               max_factor_bytes=self.max_factor_bytes)
             free = refiner.free
             semi = np.flatnonzero(self._constraints.weight2[free] > 0)
@@ -283,8 +304,9 @@ class Deformer:
         return self._refiner
 
     def smooth(self, transforms):
-        """The smoothed mesh ``(n,3)``: eq. (3) with ``D = 0``, by one dense product."""
-        return self._basis @ self.stack(transforms) + self._pinned_part
+        """The smoothed mesh ``(n,3)``: eq. (3) with ``D = 0``, by one dense product (shells
+        without a handle follow it)."""
+        return self._follow(self._basis @ self.stack(transforms) + self._pinned_part)
 
     def stack(self, transforms):
         """Transforms as the ``(4H,3)`` stack of ``M_h[:3,:]^T`` blocks, checked.
@@ -304,6 +326,13 @@ class Deformer:
             stacked[4 * k:4 * k + 4] = checked_matrix(M, name)[:3, :].T
         return stacked
 
+    def _follow(self, P):
+        """``P`` ``(n,3)`` with the rows of shells without a handle bound to the solved
+        surface (:class:`engine.core.shells.Binding`), in place."""
+        if self._shells.binding is not None:
+            self._shells.binding.apply(P)
+        return P
+
     def _solve(self, stacked, carrier, moved=None):
         """The paper's solve (eq. 3) with rotations from ``carrier``; ``moved`` is ``basis @
         stacked`` when the caller has it already."""
@@ -314,6 +343,10 @@ class Deformer:
             delta = self._blend.rotate(self._delta, self._blend.quaternions(stacked))
         else:
             delta = self._frames.rotate(self._local, smooth)
+            carried = self._shells.carried
+            if len(carried):   # shells glued on without a handle: their smoothed frames are noise
+                blend = self._carried_blend
+                delta[carried] = blend.rotate(self._delta[carried], blend.quaternions(stacked))
         return smooth + self._factor.solve(self._system.detail(delta))
 
     def _refined(self, stacked, iterations, history):
@@ -374,27 +407,11 @@ class Deformer:
         """``(system, A, stiffness diagonal (n,), Analysis of A)`` for system ``kind``, where
         ``A`` adds ``diagonal`` ``(n,)`` (the paper's weights, scaled to the system's) to the
         stiffness; the analysis counts at most ``limit`` bytes."""
-        system, S = systems.build(kind, self._L, self.mesh.vertices, np.diff(self.mesh.adjacency.indptr))
+        system, S = systems.build(kind, self._L, self.mesh.vertices, self._shells.degree)
         A = (S + sp.diags(system.constraint_scale * diagonal)).tocsc()
         stiffness_diagonal = S.diagonal()
         del S
         return system, A, stiffness_diagonal, Analysis(A, self._solver, limit=limit)
-
-    def _pinned_vertices(self, constrained, pin_unconstrained):
-        """``(n,)`` 0/1 array of vertices held at rest; raises on a free component."""
-        labels = self.mesh.component_labels
-        has_constraint = np.bincount(labels, weights=constrained, minlength=labels.max() + 1) > 0
-        isolated = np.asarray(self.mesh.adjacency.sum(axis=1)).ravel() == 0
-        free = ~has_constraint[labels] & ~isolated
-        if free.any() and not pin_unconstrained:
-            comp = labels[np.flatnonzero(free)[0]]
-            members = np.flatnonzero(labels == comp)
-            raise DeformError(
-                f"connected component with {len(members)} vertices (e.g. vertex {int(members[0])}) "
-                "has no constrained vertex, so its position is undetermined: add a handle on it "
-                "or build the deformer with pin_unconstrained=True",
-                code="unconstrained_component", vertices=len(members), sample_vertex=int(members[0]))
-        return (free | isolated).astype(np.float64)
 
 
 class WarmStart:

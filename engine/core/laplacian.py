@@ -2,23 +2,30 @@
 
 Both are ``(n,n)`` CSR matrices with ``L[i,i] = -1`` and rows summing to zero, so ``L @ V``
 gives the differential coordinates ``delta_i = sum_j w_ij v_j - v_i`` with ``sum_j w_ij = 1``.
-Isolated vertices get an all-zero row.
+Isolated vertices get an all-zero row. Glue edges (:mod:`engine.core.shells`) join touching
+shells: the umbrella operator counts a glue partner as ``GLUE`` neighbours; cotangent rows
+give it ``GLUE`` times the row's mean weight.
 """
 
 import numpy as np
 import scipy.sparse as sp
 
+from engine.core.shells import GLUE
 from engine.errors import ArgumentError
 
 KINDS = ("umbrella", "cotangent")
 
 
-def laplacian(mesh, kind="umbrella"):
-    """The ``kind`` Laplacian of ``mesh`` (a :class:`engine.core.mesh.Mesh`), ``(n,n)`` CSR."""
+def laplacian(mesh, kind="umbrella", glue=None):
+    """The ``kind`` Laplacian of ``mesh`` (a :class:`engine.core.mesh.Mesh`), ``(n,n)`` CSR,
+    with extra edges ``glue`` ``(g,2)`` int (each once) between touching shells."""
+    n = mesh.n_vertices
+    pairs = np.zeros((0, 2), dtype=np.int64) if glue is None else np.asarray(glue, dtype=np.int64)
+    G = sp.csr_matrix((np.full(2 * len(pairs), GLUE), (pairs.ravel(), pairs[:, ::-1].ravel())), shape=(n, n))
     if kind == "umbrella":
-        return umbrella_laplacian(mesh.adjacency)
+        return umbrella_laplacian(mesh.adjacency + G)
     if kind == "cotangent":
-        return cotangent_laplacian(mesh.vertices, mesh.faces)
+        return cotangent_laplacian(mesh.vertices, mesh.faces, G)
     raise ArgumentError(f"unknown Laplacian '{kind}', expected one of {KINDS}",
                         code="bad_laplacian")
 
@@ -34,13 +41,15 @@ def umbrella_laplacian(adjacency):
     return _normalised(sp.csr_matrix(adjacency, dtype=np.float64))
 
 
-def cotangent_laplacian(V, F):
+def cotangent_laplacian(V, F, glue=None):
     """Cotangent-weighted Laplacian, each row normalised to sum 1 off the diagonal.
 
     Parameters
     ----------
     V : (n,3) float array
     F : (m,3) int array
+    glue : (n,n) sparse matrix, optional
+        Extra edges, weighted in units of the row's mean weight.
 
     A row with a negative weight (an edge whose two opposite angles add up to more than
     180 degrees) falls back to umbrella weights, so every row stays a convex combination of
@@ -62,6 +71,9 @@ def cotangent_laplacian(V, F):
     negative = np.zeros(n, dtype=bool)
     negative[np.repeat(np.arange(n), np.diff(W.indptr))[W.data < 0]] = True
     W = sp.diags((~negative).astype(float)) @ W + sp.diags(negative.astype(float)) @ ones
+    if glue is not None:
+        mean = np.asarray(W.sum(axis=1)).ravel() / np.maximum(np.diff(W.tocsr().indptr), 1)
+        W = W + sp.diags(mean) @ glue
     return _normalised(W)
 
 

@@ -10,9 +10,10 @@ over the vertices that are not fully rigid; rigid handle vertices sit exactly on
 targets ``c_i``. ``L`` is the deformer's Laplacian, ``delta = L V`` the rest differential
 coordinates (eq. 1), ``c_ij`` cotangent weights clamped positive and
 ``lam_i = (t_i / h_i)^2`` with ``h_i`` the mean rest spoke length: the detail term is the
-bending stiffness of a shell ``t_i`` thick, independent of the resolution. ``t = 0`` is
-surface ARAP (a membrane: tubes flatten and kink); ``t`` equal to the local diameter makes
-limbs bend like solid rods, at a higher ARAP energy in joints.
+bending stiffness of a shell ``t_i`` thick, independent of the resolution. Glue edges between
+touching shells (:mod:`engine.core.shells`) are spokes too, with ``GLUE`` times the mean weight.
+``t = 0`` is surface ARAP (a membrane: tubes flatten and kink); ``t`` equal to the local
+diameter makes limbs bend like solid rods, at a higher ARAP energy in joints.
 
 One iteration is a *local* step (each ``R_i`` maximises ``tr(R_i^T S_i)`` for its ring
 covariance ``S_i``; Mueller's extraction, warm-started, never accepted if worse) and a
@@ -29,6 +30,7 @@ from numba import njit
 from engine.core.linsolve import Analysis
 from engine.core.quality import cotangent_weights
 from engine.core.rotations import extract_rotation, quat_to_matrix
+from engine.core.shells import GLUE
 from engine.errors import DeformError
 
 #: Mueller steps per local step once warm; a cold start gets ``_COLD_STEPS`` once.
@@ -47,6 +49,8 @@ class Refiner:
         Vertices held exactly at their targets.
     thickness : float or (n,) float array
         Shell thickness ``t_i`` of the detail term, mesh units.
+    glue : (g,2) int array, optional
+        Glue edges (each once) that ``L`` has beside the mesh's edges.
     history : int
         Anderson acceleration window; 0 turns acceleration off.
     solver : str, optional
@@ -55,10 +59,13 @@ class Refiner:
         Refuse (``refine_too_large``) a factor estimated larger than this many bytes.
     """
 
-    def __init__(self, mesh, L, rigid, thickness, history=5, solver=None, max_factor_bytes=None):
+    def __init__(self, mesh, L, rigid, thickness, glue=None, history=5, solver=None, max_factor_bytes=None):
         V, n = mesh.vertices, mesh.n_vertices
         i, j, w = cotangent_weights(V, mesh.faces)
         w = np.maximum(w, 1e-3 * np.abs(w).mean())
+        if glue is not None and len(glue):
+            i, j = np.concatenate([i, glue[:, 0]]), np.concatenate([j, glue[:, 1]])
+            w = np.concatenate([w, np.full(len(glue), GLUE * w.mean())])
         C = sp.csr_matrix((np.concatenate([w, w]), (np.concatenate([i, j]), np.concatenate([j, i]))),
                           shape=(n, n))
         C.sort_indices()

@@ -167,15 +167,17 @@ def test_semi_rigid_weights_change_the_result_smoothly_and_in_order():
 
 
 @pytest.mark.parametrize("system", ["least_squares", "poisson"])
-def test_an_unconstrained_component_is_named_or_pinned(system):
+def test_a_component_without_a_handle_follows_or_is_pinned_and_no_handle_at_all_is_named(system):
     V = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [5, 0, 0], [6, 0, 0], [5, 1, 0]], float)
     mesh = Mesh(V, [[0, 1, 2], [3, 4, 5]])
-    with pytest.raises(DeformError) as err:
-        Deformer(mesh, [Handle("a", [0])], system=system)
-    assert err.value.code == "unconstrained_component"
-    assert "3 vertices" in err.value.message and "vertex 3" in err.value.message
+    P = Deformer(mesh, [Handle("a", [0, 1, 2])], system=system).deform({"a": rigid()})
+    assert np.abs(P - apply(rigid(), V)).max() <= 1e-9   # the loose triangle moves with the handled one
     P = Deformer(mesh, [Handle("a", [0])], pin_unconstrained=True, system=system).deform({"a": rigid()})
     assert np.allclose(P[3:], V[3:])
+    with pytest.raises(DeformError) as err:
+        Deformer(Mesh(np.vstack([V, [[9, 9, 9]]]), [[0, 1, 2], [3, 4, 5]]), [Handle("a", [6])], system=system)
+    assert err.value.code == "unconstrained_component"
+    assert "none of the mesh's 2 shells" in err.value.message
 
 
 @pytest.mark.parametrize("system", ["least_squares", "poisson"])
