@@ -180,4 +180,5 @@ def body_top(V, up, left, floor, extent):
     :data:`TRUNK_HALF_WIDTH` of ``extent`` (the whole extent along ``up``) of the midline."""
     h, x = V @ up, V @ left
     mid = np.median(x[h <= floor + FEET * extent])
-    return float(h[np.abs(x - mid) <= TRUNK_HALF_WIDTH * extent].max())
+    band = np.abs(x - mid) <= TRUNK_HALF_WIDTH * extent
+    return float(h[band].max()) if band.any() else floor + extent

@@ -194,6 +194,9 @@ def _arm(slicer, frame, legs, sign, above):
     for _ in range(3):
         centres, lengths, off = _along(slicer, tip, axis, s, H)
         fit = (s > 0.3 * reach) & (s < 0.8 * reach) & ~off
+        if fit.sum() < 3:
+            raise RigError("an arm's sections lose it halfway from the fingertip: are the arms away "
+                           "from the body, and is up right? pass up= and front=", code="rig_no_arms")
         c = centres[fit]
         axis = np.linalg.svd(c - c.mean(axis=0), full_matrices=False)[2][0]
         axis = axis if axis @ (tip - c.mean(axis=0)) > 0 else -axis

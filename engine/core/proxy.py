@@ -6,7 +6,7 @@ have a few hundred vertices. Plane sections of such a surface show extra, open o
 loops. The proxy is what the union of all shells encloses: samples of every face, denser than
 the cells, mark a voxel grid of :data:`VOXELS` cells along the longest extent (shells that touch
 or overlap, a shoe on a leg, clothing on a body, become one wall), the inside is filled (eyes and
-teeth vanish into the head), the largest connected piece is kept (stray hair cards and floating
+teeth vanish into the head; a wall with open cuts is sealed first by a small dilation), the largest connected piece is kept (stray hair cards and floating
 props go), and marching cubes over the smoothed grid turns it back into one closed surface.
 
 The grid is centred on the bounding box's centre, so a quarter turn about a coordinate axis or
@@ -33,8 +33,14 @@ LEVEL = 0.76
 #: Width of that Gaussian, in cells: it rounds the voxel staircase off without thinning a part
 #: a few cells thick.
 SMOOTH = 0.7
-#: Empty cells around the marked ones, so the smoothed surface closes inside the grid.
-PAD = 2
+#: A closed body encloses 2 to 3.5 times as many cells as its wall marks at this resolution; a
+#: filled grid under this many times its wall was not sealed (a mesh with open cuts).
+FILLED = 1.5
+#: Dilations tried, in cells, to seal such a wall before filling it (and eroded off again):
+#: three close an open shoulder where an arm was cut off (10 cm across).
+SEAL = 3
+#: Empty cells around the marked ones, so the sealing and the smoothed surface stay inside the grid.
+PAD = SEAL + 2
 
 
 def proxy_surface(V, F):
@@ -63,13 +69,26 @@ def proxy_surface(V, F):
     idx = np.clip(np.rint((samples - origin) / cell).astype(np.int64), 0, shape - 1)
     grid = np.zeros(shape, dtype=bool)
     grid[idx[:, 0], idx[:, 1], idx[:, 2]] = True
-    grid = ndimage.binary_fill_holes(grid)
+    grid = _filled(grid)
     label, count = ndimage.label(grid)
     if count > 1:
         grid = label == 1 + np.argmax(np.bincount(label.ravel())[1:])
     field = ndimage.gaussian_filter(grid.astype(np.float32), SMOOTH)
     P, T, _, _ = marching_cubes(field, LEVEL, allow_degenerate=False)
     return _largest_shell(origin + P.astype(np.float64) * cell, T.astype(np.int64))
+
+
+def _filled(wall):
+    """The cells of ``wall`` (3-d bool) with what they enclose: filled as marked if that fills
+    :data:`FILLED` of it, else dilated first by 1 to :data:`SEAL` cells, filled and eroded back,
+    with the least dilation that does."""
+    for r in range(SEAL + 1):
+        solid = ndimage.binary_fill_holes(ndimage.binary_dilation(wall, iterations=r) if r else wall)
+        if r:
+            solid = ndimage.binary_erosion(solid, iterations=r, border_value=0) | wall
+        if solid.sum() >= FILLED * wall.sum():
+            break
+    return solid
 
 
 def _largest_shell(P, T):
