@@ -161,11 +161,13 @@ def listing(client, opts):
 
 def rig(client, opts):
     given = {"up": floats(opts.up, 3, "--up") if opts.up else None,
-             "front": floats(opts.front, 3, "--front") if opts.front else None, "apply": not opts.dry_run}
+             "front": floats(opts.front, 3, "--front") if opts.front else None, "apply": not opts.dry_run,
+             "use_skin": not opts.no_skin}
     r = client.call("rig.humanoid", mesh=opts.mesh, **{k: v for k, v in given.items() if v is not None})
     verb = "proposed" if opts.dry_run else "stored"
     return r, (f"{opts.mesh}: {verb} {len(r['handles'])} handles ({', '.join(r['handles'])}) and poses "
-               f"{', '.join(r['poses'])}; height {r['height']:.3g}; walk it with `rigless walk {opts.mesh}`")
+               f"{', '.join(r['poses'])} from its {r['source']} joints; height {r['height']:.3g}; "
+               f"walk it with `rigless walk {opts.mesh}`")
 
 
 def undo(client, opts):
@@ -311,6 +313,8 @@ def _rig_args(p):
     p.add_argument("--up", metavar="X,Y,Z", help="the character's up axis (default: detected)")
     p.add_argument("--front", metavar="X,Y,Z", help="the direction it faces (default: detected)")
     p.add_argument("--dry-run", action="store_true", help="report the proposal without storing it")
+    p.add_argument("--no-skin", action="store_true",
+                   help="place the joints from the geometry even if the file's skin names them")
 
 
 def _undo_args(p):

@@ -119,13 +119,15 @@ def _bound_pair(pair, what):
 
 @command("rig.humanoid", mutates=True)
 def rig_humanoid(ctx, args):
-    """Propose handles, joints and walk poses for an upright humanoid mesh and (``apply``, the
-    default) store them: handles by name, the poses into the library (same-named ones
-    replaced), and the pose-mode walk options as the mesh's walk settings."""
+    """Propose handles, joints and walk poses for an upright humanoid mesh (from its file's skin
+    unless ``use_skin`` is false, with any ``joints`` given) and (``apply``, the default) store
+    them: handles by name, the poses into the library (same-named ones replaced), and the
+    pose-mode walk options as the mesh's walk settings."""
     name = args.str("mesh")
     entry = ctx.state.entry(name)
     rig = humanoid.rig_humanoid(entry.mesh, args.array("up", (3,), None), args.array("front", (3,), None),
-                                args.map("amplitudes", None))
+                                args.map("amplitudes", None), joints=args.array_map("joints", None),
+                                use_skin=args.bool("use_skin", True))
     walk = {k: v.tolist() if isinstance(v, np.ndarray) else v for k, v in rig.walk_options().items()}
     walk["joints"] = {k: v.tolist() for k, v in rig.joints.items()}
     if args.bool("apply", True):
@@ -143,7 +145,8 @@ def rig_humanoid(ctx, args):
     described = rig.to_dict()
     return {"handles": [h.name for h in rig.handles], "poses": [p["name"] for p in rig.poses],
             "joints": described["joints"], "up": described["up"], "front": described["front"],
-            "height": described["height"], "walk": walk, "applied": args.bool("apply", True)}
+            "height": described["height"], "walk": walk, "applied": args.bool("apply", True),
+            "source": rig.source}
 
 
 def _energy(ctx, spec):
