@@ -21,7 +21,11 @@ import reprlib
 
 import numpy as np
 
-from engine.errors import ArgumentError
+from engine.errors import ArgumentError, DeformError
+
+#: Largest coordinate magnitude of a mesh or a deformed mesh: far beyond any scene, far within
+#: what a deformation's products and a reply's float32 hold.
+MAX_COORDINATE = 1e12
 
 
 def array(value, what, shape=None, error=ArgumentError, code=None):
@@ -94,6 +98,16 @@ def number_map(values, what, error=ArgumentError, code=None, known=None, minimum
                         code=code)
         out[name] = scalar(value, f"{what}['{name}']", error, code, minimum=minimum)
     return out
+
+
+def finite_positions(P, what, error=DeformError, code="deform_non_finite"):
+    """``P`` (deformed positions, any shape) if every coordinate is finite and within
+    :data:`MAX_COORDINATE`; else a coded error (a transform so large that the solve overflows,
+    or that a reply's float32 would)."""
+    if not (np.abs(P) <= MAX_COORDINATE).all():  # NaN fails too
+        raise error(f"{what} has coordinates that are NaN, infinite or beyond ±{MAX_COORDINATE:.0e}: "
+                    "a transform moves too far", code=code)
+    return P
 
 
 def nesting(value, what, limit, error=ArgumentError, code=None):

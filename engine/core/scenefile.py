@@ -13,6 +13,7 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from engine.core import checks
 from engine.core.handles import Handle
 from engine.core.mesh import Mesh
 from engine.core.poses import PoseLibrary
@@ -20,6 +21,8 @@ from engine.core.selection import select
 from engine.errors import RiglessError, SceneError
 
 FORMAT = 1
+#: Deepest nesting of lists and tables a scene file may have (a scene needs about 8).
+MAX_NESTING = 64
 #: Per-mesh settings a scene may carry, as plain maps: ``deform`` (quality options of
 #: :meth:`engine.core.deformer.Deformer.deform`) and ``walk`` (arguments of
 #: :func:`engine.core.gait.walk`, feet and route included).
@@ -98,6 +101,9 @@ def _parse(path):
         scene = tomllib.loads(text) if path.suffix.lower() == ".toml" else json.loads(text)
     except (ValueError, UnicodeDecodeError) as exc:
         raise SceneError(f"cannot parse scene '{path.name}': {exc}") from exc
+    except RecursionError:  # the parsers recurse once per level
+        raise SceneError(f"scene '{path.name}' nests lists and tables more than {MAX_NESTING} levels deep") from None
+    checks.nesting(scene, f"scene '{path.name}'", MAX_NESTING, SceneError, "scene_invalid")
     if not isinstance(scene, dict) or scene.get("rigless_scene") != FORMAT:
         raise SceneError(f"'{path.name}' is not a rigless scene (needs rigless_scene = {FORMAT})")
     if not isinstance(scene.get("meshes", []), list):

@@ -6,8 +6,8 @@ else of the engine, so client subcommands stay fast.
 
 import argparse
 
-from engine.server.context import (MAX_FRAMES, MAX_JOB_BYTES, MAX_JOB_RESULTS, MAX_JOBS, MAX_MESSAGE, MAX_RESULT_BYTES,
-                                   MAX_VERTICES, RESULT_SECONDS, Limits)
+from engine.server.context import (MAX_BACKLOG_BYTES, MAX_FILE_BYTES, MAX_FRAMES, MAX_JOB_BYTES, MAX_JOB_RESULTS,
+                                   MAX_JOBS, MAX_MESSAGE, MAX_RESULT_BYTES, MAX_VERTICES, RESULT_SECONDS, Limits)
 from engine.wire import DEFAULT_ENDPOINT, DEFAULT_EVENTS
 
 #: Subcommand -> one-line help, as ``rigless --help`` lists them.
@@ -32,6 +32,10 @@ def parser(name):
     p.add_argument("--max-frames", type=int, default=MAX_FRAMES, help="most frames of one animation job")
     p.add_argument("--max-job-bytes", type=int, default=MAX_JOB_BYTES,
                    help="largest estimated result of one job (frames x vertices x 3 coordinates), bytes")
+    p.add_argument("--max-file-bytes", type=int, default=MAX_FILE_BYTES,
+                   help="largest file a command reads (meshes, scenes, batch files), bytes")
+    p.add_argument("--max-backlog-bytes", type=int, default=MAX_BACKLOG_BYTES,
+                   help="bytes of replies held for a client that does not read them (then: overloaded)")
     p.add_argument("--max-job-results", type=int, default=MAX_JOB_RESULTS,
                    help="finished job results kept in memory (the oldest are evicted first)")
     p.add_argument("--max-result-bytes", type=int, default=MAX_RESULT_BYTES,
@@ -56,7 +60,9 @@ def main(name, argv):
     from engine.server.server import Config, serve
 
     limits = Limits(max_message=opts.max_message, max_vertices=opts.max_vertices, max_jobs=opts.max_jobs,
-                    max_frames=opts.max_frames, max_job_bytes=opts.max_job_bytes, max_job_results=opts.max_job_results,
+                    max_frames=opts.max_frames, max_job_bytes=opts.max_job_bytes, max_file_bytes=opts.max_file_bytes,
+                    max_backlog_bytes=opts.max_backlog_bytes,
+                    max_job_results=opts.max_job_results,
                     max_result_bytes=opts.max_result_bytes, result_seconds=opts.result_seconds)
     return serve(Config(endpoint=opts.endpoint, events=opts.events, state=opts.state, workspace=opts.workspace,
                         plugins=opts.plugins, limits=limits, curve_secret=opts.curve_secret,

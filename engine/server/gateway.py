@@ -8,9 +8,19 @@ no interpreter (and no GIL) with that work. It binds the ``ROUTER`` (requests) a
 
 - a request is answered here, *inline*, only when it is small, its connection has no request
   waiting at the engine (so replies to one connection keep the order of its requests) and it
-  is ``ping``, ``job.status``, ``job.list`` or ``job.cancel`` on a job this process knows;
-  everything else, and anything it cannot parse, goes to the engine, which answers requests
-  one at a time in arrival order;
+  is ``ping``, ``job.status``, ``job.list`` or ``job.cancel`` on a job this process knows, or
+  when it breaks the message limits (not msgpack, past the structure limits of
+  :func:`engine.wire.codec.unpack_request`: checked here for frames up to :data:`SCAN_MAX`);
+  everything else goes to the engine, which answers requests one at a time in arrival order;
+- ``ping`` carries the engine's health (``engine``: its request loop idle, busy or dead, how
+  long the current request has run, the age of its last heartbeat, jobs killed but still
+  running); while the request loop is dead or silent past :data:`ENGINE_SILENT` seconds
+  ``ping`` answers ``engine_unresponsive`` instead of a pong;
+- replies to a client that does not read wait here, in order, up to ``max_backlog`` bytes
+  per connection; past that bound each further reply (and each new request of that
+  connection) gets a small ``overloaded`` error instead, and past the bound and
+  :data:`OVERLOAD_BYTES` more nothing is queued (counted and logged), so no reply is lost
+  silently while the bound holds;
 - from the engine come replies, events (relayed to subscribers; ``job.*`` ones also keep the
   job table inline answers read), the current ``ping`` result and forgotten job ids;
 - an event marked *sticky* (the start-up recovery report) is sent again whenever a subscriber
@@ -27,18 +37,28 @@ import logging
 import os
 import signal
 import sys
+import time
+from collections import deque
 
+import msgpack
 import zmq
 
 from engine.errors import RiglessError
-from engine.server.protocol import decode_request, encode_reply
+from engine.server.protocol import decode_request, encode_error, encode_reply
 from engine.server.security import Curve
 from engine.wire.codec import pack, unpack
 
 log = logging.getLogger("engine.server.gateway")
 
-#: Largest request frame the gateway itself decodes, bytes; bigger ones go to the engine unread.
+#: Largest request frame the gateway answers itself, bytes.
 INLINE_MAX = 64 << 10
+#: Largest request frame the gateway checks against the message limits, bytes; bigger ones
+#: (bulk array data) go to the engine unread, which checks them the same way.
+SCAN_MAX = 16 << 20
+#: Seconds without a heartbeat after which the engine is taken to be unresponsive.
+ENGINE_SILENT = 30.0
+#: Bytes of ``overloaded`` errors queued for a connection beyond its backlog bound.
+OVERLOAD_BYTES = 1 << 20
 #: Commands the gateway answers itself (see the module docstring).
 INLINE = ("ping", "job.status", "job.list", "job.cancel")
 
@@ -63,12 +83,18 @@ class Gateway:
     ----------
     spec : dict
         ``endpoint``, ``events`` (client-facing addresses), ``to_engine`` and ``from_engine``
-        (the engine link's ``ipc`` addresses), ``max_message`` (bytes), and ``curve_secret``
-        / ``curve_clients`` (or None).
+        (the engine link's ``ipc`` addresses), ``max_message`` and ``max_backlog`` (bytes), and
+        ``curve_secret`` / ``curve_clients`` (or None).
     """
 
     def __init__(self, spec):
         self.max_inline = min(INLINE_MAX, spec["max_message"])
+        self.max_scan = min(SCAN_MAX, spec["max_message"])
+        self.max_backlog = spec["max_backlog"]
+        self.backlog = {}   # connection envelope -> [held bytes, deque of (envelope, frame)]
+        self.dropped = 0    # replies not queued past the backlog and overload bounds
+        self.health = {}    # the engine's last heartbeat
+        self.beat = None    # time.monotonic() of that heartbeat
         self.context = zmq.Context()
         self.to_engine = self._link(zmq.PUSH, spec["to_engine"])
         self.from_engine = self._link(zmq.PULL, spec["from_engine"])
@@ -80,7 +106,8 @@ class Gateway:
         try:
             if self.curve is not None:
                 self.curve.start(self.context)
-            self.router = self._socket(zmq.ROUTER, spec["endpoint"], {zmq.MAXMSGSIZE: 2 * spec["max_message"]})
+            self.router = self._socket(zmq.ROUTER, spec["endpoint"], {zmq.MAXMSGSIZE: 2 * spec["max_message"],
+                                                                      zmq.ROUTER_MANDATORY: 1})
             self.xpub = self._socket(zmq.XPUB, spec["events"], {zmq.XPUB_VERBOSE: 1})
         except (zmq.ZMQError, RiglessError) as exc:
             message = f"cannot bind {spec['endpoint']} / {spec['events']}: {exc}"
@@ -115,7 +142,8 @@ class Gateway:
             poller.register(socket, zmq.POLLIN)
         try:
             while True:
-                ready = dict(poller.poll(1000))
+                ready = dict(poller.poll(10 if self.backlog else 1000))
+                self._flush()
                 if self.router in ready:
                     self._request(self.router.recv_multipart(copy=False))
                 if self.xpub in ready:
@@ -128,33 +156,97 @@ class Gateway:
     def _request(self, frames):
         envelope, frame = [f.bytes for f in frames[:-1]], frames[-1]
         key = tuple(envelope)
-        if not self.pending.get(key) and len(frame) <= self.max_inline:
-            reply = self._inline(frame.bytes)
+        if key in self.backlog and self.backlog[key][0] >= self.max_backlog:
+            self._send(envelope, overloaded(_reply_id(frame.buffer), self.max_backlog))
+            return
+        if not self.pending.get(key) and len(frame) <= self.max_scan:
+            reply = self._inline(frame.bytes, len(frame) <= self.max_inline)
             if reply is not None:
-                self.router.send_multipart(envelope + [reply])
+                self._send(envelope, reply)
                 return
         self.pending[key] = self.pending.get(key, 0) + 1
         self.to_engine.send_multipart([REQUEST, pack(envelope), frame], copy=False)
 
-    def _inline(self, frame):
-        """The reply frame if this process can answer ``frame`` itself, else None."""
+    def _inline(self, frame, small):
+        """The reply frame if this process can answer ``frame`` itself, else None: a coded
+        error for a frame past the message limits, the answer to a cheap command if ``small``."""
         try:
             request_id, cmd, args = decode_request(frame)
-        except RiglessError:
-            return None  # the engine sends the coded error
-        if cmd not in INLINE:
+        except RiglessError as exc:
+            return encode_error(getattr(exc, "request_id", None), exc.to_dict())
+        if cmd not in INLINE or not small:
             return None
         job = args.get("job")
         if cmd == "ping" and self.ping is not None:
-            return encode_reply(request_id, self.ping)
+            health = self._engine_health()
+            if health["requests"] in ("dead", "unresponsive"):
+                return encode_error(request_id, {"code": "engine_unresponsive", "details": health,
+                                                 "message": f"the engine's request loop is {health['requests']}"})
+            return encode_reply(request_id, {**self.ping, "engine": health})
         if cmd == "job.list":
             return encode_reply(request_id, {"jobs": list(self.jobs.values())})
         if cmd in ("job.status", "job.cancel") and isinstance(job, str) and job in self.jobs:
             if cmd == "job.status":
                 return encode_reply(request_id, self.jobs[job])
             self.to_engine.send_multipart([CANCEL, job.encode()])
-            return encode_reply(request_id, {"job": job, "state": self.jobs[job]["state"]})
+            state = self.jobs[job]["state"]
+            if state == "queued":  # the engine cancels a queued job at once: say so before its event is back
+                self.jobs[job] = {**self.jobs[job], "state": "cancelled"}
+            return encode_reply(request_id, {"job": job, "state": state})
         return None
+
+    def _engine_health(self):
+        """The engine's last heartbeat with its age; ``requests`` is ``unresponsive`` once it is
+        older than :data:`ENGINE_SILENT` seconds."""
+        age = None if self.beat is None else time.monotonic() - self.beat
+        health = {**self.health, "heartbeat_age": age, "dropped_replies": self.dropped}
+        if age is not None and age > ENGINE_SILENT:
+            health["requests"] = "unresponsive"
+        health.setdefault("requests", "idle")
+        return health
+
+    def _send(self, envelope, frame):
+        """Send a reply, or queue it behind the connection's backlog (see the module docstring)."""
+        key = tuple(envelope)
+        if key not in self.backlog:
+            try:
+                self.router.send_multipart(envelope + [frame], flags=zmq.NOBLOCK, copy=False)
+                return
+            except zmq.Again:
+                self.backlog[key] = [0, deque()]
+            except zmq.ZMQError as exc:
+                if exc.errno == zmq.EHOSTUNREACH:
+                    return  # the client has gone: nobody to tell
+                raise
+        held = self.backlog[key]
+        size = len(frame)
+        if held[0] + size > self.max_backlog and held[1]:
+            if held[0] > self.max_backlog + OVERLOAD_BYTES:
+                self.dropped += 1
+                log.warning("a client reads none of its replies: %d dropped past the backlog bound", self.dropped)
+                return
+            frame = overloaded(_reply_id(frame.buffer if isinstance(frame, zmq.Frame) else frame), self.max_backlog)
+            size = len(frame)
+        held[0] += size
+        held[1].append(frame.bytes if isinstance(frame, zmq.Frame) else frame)
+
+    def _flush(self):
+        """Send what the backlogs hold, in order, until a client's queue is full again."""
+        for key in list(self.backlog):
+            held = self.backlog[key]
+            while held[1]:
+                try:
+                    self.router.send_multipart(list(key) + [held[1][0]], flags=zmq.NOBLOCK)
+                except zmq.Again:
+                    break
+                except zmq.ZMQError as exc:
+                    if exc.errno != zmq.EHOSTUNREACH:
+                        raise
+                    held[1].clear()  # the client has gone
+                    break
+                held[0] -= len(held[1].popleft())
+            if not held[1]:
+                del self.backlog[key]
 
     def _subscription(self, message):
         """Replay sticky events to a new subscription (``\\x01`` + topic prefix)."""
@@ -175,7 +267,7 @@ class Gateway:
                 self.pending[key] -= 1
             else:
                 self.pending.pop(key, None)
-            self.router.send_multipart(envelope + [frames[2]], copy=False)
+            self._send(envelope, frames[2])
         elif kind == EVENT:
             topic, payload, sticky = frames[1].bytes, frames[2].bytes, frames[3].bytes == b"1"
             if topic.startswith(b"job."):
@@ -187,6 +279,8 @@ class Gateway:
         elif kind == META:
             meta = unpack(frames[1].bytes)
             self.ping = meta.get("ping", self.ping)
+            if "health" in meta:
+                self.health, self.beat = meta["health"], time.monotonic()
             for job in meta.get("forget", ()):
                 self.jobs.pop(job, None)
         elif kind == STOP:
@@ -200,6 +294,26 @@ class Gateway:
         if getattr(self, "curve", None) is not None:
             self.curve.stop()
         self.context.term()
+
+
+def overloaded(request_id, bound):
+    """The ``overloaded`` error reply to ``request_id``."""
+    return encode_error(request_id, {"code": "overloaded", "message": f"more than {bound} bytes of replies wait "
+                                     "for this connection to read them: read replies before sending more"})
+
+
+def _reply_id(buffer):
+    """The ``id`` at the start of a request or reply frame (None if it cannot be read)."""
+    try:
+        unpacker = msgpack.Unpacker(raw=False, strict_map_key=False)
+        unpacker.feed(bytes(buffer[:2048]))  # the id packs to at most 1 KiB and comes first in replies
+        for _ in range(unpacker.read_map_header()):
+            if unpacker.unpack() == "id":
+                return unpacker.unpack()
+            unpacker.skip()
+    except Exception:  # a truncated or odd frame: reply without an id
+        return None
+    return None
 
 
 def _die_with_parent(parent):

@@ -6,11 +6,14 @@ A job is a function ``work(progress, cancelled) -> dict``: it reports with
 ``queued -> running -> done | failed | cancelled``; every change and (throttled) progress is
 published on the ``job.<id>`` topic.
 
-``job.cancel`` sets the event; work that has not stopped by itself :data:`CANCEL_GRACE`
+``job.cancel`` sets the event; work that has not stopped by itself :data:`INTERRUPT_AFTER`
 seconds later is interrupted (an :class:`~engine.errors.Interrupted` raised in its thread at
-the next Python bytecode), so a job stops within about a second unless a single call into
-compiled code takes longer. A job that ends cancelled or failed drops its work and result
-at once. Finished results are kept by count, total bytes and age (``Limits.max_job_results``,
+the next Python bytecode). Work still running :data:`KILL_AFTER` seconds after the cancel
+(a single call into compiled code that does not return) is *killed*: the job ends
+``cancelled`` with a message saying so, a warning goes out on ``log``, its worker slot and
+its place among the active jobs are freed, and its thread is abandoned (counted in
+:meth:`Jobs.health` until it ends; Python cannot stop a thread inside compiled code). A job
+that ends cancelled or failed drops its work and result at once. Finished results are kept by count, total bytes and age (``Limits.max_job_results``,
 ``max_result_bytes``, ``result_seconds``), the oldest going first and the newest always kept;
 an evicted job keeps its status (``"evicted": true``) but its result is gone (``job_evicted``).
 """
@@ -22,7 +25,7 @@ import uuid
 import numpy as np
 
 from engine.errors import Cancelled, Interrupted, RiglessError
-from engine.pluginhost.isolation import CANCEL_GRACE, interrupt
+from engine.pluginhost.isolation import interrupt
 from engine.server.context import Limits
 
 log = logging.getLogger(__name__)
@@ -33,6 +36,8 @@ _ACTIVE = ("queued", "running")
 PROGRESS_INTERVAL = 0.05
 #: Finished jobs whose status is remembered (their results are evicted sooner).
 KEEP_STATUS = 1000
+#: Seconds after ``job.cancel`` at which work that has not stopped is interrupted, and killed.
+INTERRUPT_AFTER, KILL_AFTER = 0.25, 1.0
 
 
 class Job:
@@ -54,6 +59,7 @@ class Job:
         self.cancel_event = threading.Event()
         self.lock = threading.Lock()
         self.working = False  # inside work(): the only time an interrupt may be sent
+        self.slot = False     # holds one of the workers' slots
         self.thread = None
         self._work = work
 
@@ -96,7 +102,10 @@ class Jobs:
         self.limits = limits or Limits()
         self._jobs = {}
         self._lock = threading.Lock()
-        self._slots = threading.Semaphore(workers)
+        self._workers = workers
+        self._running = 0     # slots taken
+        self._slot_free = threading.Condition()
+        self._abandoned = []  # threads of killed jobs
 
     def submit(self, kind, work, mesh=None):
         """Queue ``work`` as a job of ``kind`` and return the :class:`Job` at once.
@@ -156,10 +165,18 @@ class Jobs:
         if queued:  # its thread, once it gets a slot, sees the event and leaves it cancelled
             self._finish(job, "cancelled")
         elif job.state == "running":
-            timer = threading.Timer(CANCEL_GRACE, self._interrupt, (job,))
-            timer.daemon = True
-            timer.start()
+            for delay, action in ((INTERRUPT_AFTER, self._interrupt), (KILL_AFTER, self._kill)):
+                timer = threading.Timer(delay, action, (job,))
+                timer.daemon = True
+                timer.start()
         return job
+
+    def health(self):
+        """``{"active", "running", "killed_running"}``: active jobs, slots taken, and threads of
+        killed jobs still running (each burning a core until its compiled call returns)."""
+        self._abandoned = [t for t in self._abandoned if t.is_alive()]
+        return {"active": sum(j.state in _ACTIVE for j in list(self._jobs.values())), "running": self._running,
+                "killed_running": len(self._abandoned)}
 
     def list(self):
         self.evict()
@@ -207,15 +224,31 @@ class Jobs:
 
     def _run(self, job):
         try:
-            with self._slots:
-                with job.lock:
-                    if job.cancel_event.is_set():
-                        return  # cancel() finished it while it was queued
-                    job.state = "running"
-                self._announce(job)
-                self._finish(job, *self._work(job))
+            if not self._take_slot(job):
+                return  # cancel() finished it while it was queued
+            self._announce(job)
+            self._finish(job, *self._work(job))
         except Interrupted:  # landed after the work returned, before the job was finished
             self._finish(job, "cancelled")
+
+    def _take_slot(self, job):
+        """Wait for a free worker slot and mark ``job`` running; False if it was cancelled first."""
+        with self._slot_free:
+            while self._running >= self._workers and not job.cancel_event.is_set():
+                self._slot_free.wait()
+            with job.lock:
+                if job.cancel_event.is_set():
+                    return False
+                self._running += 1
+                job.slot, job.state = True, "running"
+            return True
+
+    def _release_slot(self, job):
+        with self._slot_free:
+            if job.slot:
+                job.slot = False
+                self._running -= 1
+            self._slot_free.notify_all()
 
     def _work(self, job):
         """Run the job's work; ``(state, result, error)``."""
@@ -250,12 +283,18 @@ class Jobs:
             return "cancelled", None, None
         return "done", result, None
 
-    def _finish(self, job, state, result=None, error=None):
-        job._work = None  # the closure holds the job's inputs (deformer, frames): free them now
-        job.result, job.error, job.finished = result, error, time.time()
-        if state == "done":
-            job.progress = 1.0
-        job.state = state
+    def _finish(self, job, state, result=None, error=None, message=None):
+        with job.lock:
+            if job.state not in _ACTIVE:
+                return  # finished already: a killed job's thread returning late
+            job._work = None  # the closure holds the job's inputs (deformer, frames): free them now
+            job.result, job.error, job.finished = result, error, time.time()
+            if state == "done":
+                job.progress = 1.0
+            if message is not None:
+                job.message = message
+            job.state = state
+        self._release_slot(job)
         self._announce(job)
         if self.on_finish is not None:
             self.on_finish(job)
@@ -264,9 +303,19 @@ class Jobs:
     def _interrupt(self, job):
         with job.lock:
             if job.working and job.thread is not None and job.thread.is_alive():
-                log.warning("job %s (%s) did not stop within %.1f s of job.cancel: interrupting it",
-                            job.id, job.kind, CANCEL_GRACE)
+                log.warning("job %s (%s) did not stop within %.2f s of job.cancel: interrupting it",
+                            job.id, job.kind, INTERRUPT_AFTER)
                 interrupt(job.thread)
+
+    def _kill(self, job):
+        """End a job whose work is still running :data:`KILL_AFTER` seconds after the cancel."""
+        if job.state != "running" or job.thread is None or not job.thread.is_alive():
+            return
+        log.warning("job %s (%s) did not stop within %.1f s of job.cancel (inside compiled code): killed, "
+                    "its slot is freed and its thread abandoned", job.id, job.kind, KILL_AFTER)
+        self._abandoned.append(job.thread)
+        self._finish(job, "cancelled", message=f"killed: its work did not stop within {KILL_AFTER:.0f} s "
+                                               "of job.cancel")
 
     def _announce(self, job):
         self.publish(f"job.{job.id}", job.status())

@@ -7,7 +7,7 @@ codes and gives command handlers checked arguments (``args.array("vertices", (No
 
 import numpy as np
 
-from engine.wire.codec import CodecError, decode_array, pack, unpack
+from engine.wire.codec import STRUCTURE, CodecError, decode_array, pack, packed_size, unpack_request
 from engine.core import checks
 from engine.errors import ArgumentError
 
@@ -23,17 +23,21 @@ def decode_request(frame):
     ------
     ArgumentError
         ``bad_message`` when the frame is not a msgpack map with a string ``cmd`` and a map
-        (or absent) ``args``; ``bad_argument`` when ``args`` nest deeper than :data:`MAX_DEPTH`.
-        The exception's ``request_id`` holds the id if one was readable.
+        (or absent) ``args``, or its id packs to more than ``Structure.id_bytes``;
+        ``message_too_complex`` past the structure limits of
+        :func:`engine.wire.codec.unpack_request`; ``bad_argument`` when ``args`` nest deeper
+        than :data:`MAX_DEPTH`. The exception's ``request_id`` holds the id if one was readable.
     """
     try:
-        message = unpack(frame)
+        message = unpack_request(frame)
     except CodecError as exc:
-        raise ArgumentError(str(exc), code="bad_message") from exc
+        raise ArgumentError(str(exc), code=exc.code) from exc
     if not isinstance(message, dict):
         raise ArgumentError(f"a request must be a msgpack map, got {type(message).__name__}",
                             code="bad_message")
     request_id = checks.nesting(message.get("id"), "the request id", MAX_DEPTH, code="bad_message")
+    if packed_size(request_id) > STRUCTURE.id_bytes:
+        raise ArgumentError(f"the request id must pack to at most {STRUCTURE.id_bytes} bytes", code="bad_message")
     cmd, args = message.get("cmd"), message.get("args", {})
     if args is None:
         args = {}

@@ -7,7 +7,12 @@ gateway; one worker thread answers the forwarded requests one at a time in arriv
 (:func:`engine.server.requests.answer`), so every command sees the state as the previous one
 left it and replies to a connection keep the order of its requests; jobs run on their own
 threads (:mod:`engine.server.jobs`). Replies and events go back through one
-:class:`~engine.server.outbox.Outbox`. Any failure inside a command becomes an error reply.
+:class:`~engine.server.outbox.Outbox`. Any failure inside a command becomes an error reply,
+and nothing a request does ends the request loop: whatever escapes a request (even a
+``BaseException``) is answered as ``internal_error``, and should the worker thread die all
+the same, the main thread logs it and starts another. Every :data:`HEARTBEAT` seconds the
+main thread sends the gateway the engine's health (:meth:`Server.health`), which ``ping``
+reports, so a gateway never answers for an engine that has stopped.
 """
 
 import json
@@ -20,6 +25,7 @@ import subprocess
 import sys
 import tempfile
 import threading
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -36,7 +42,7 @@ from engine.server.gateway import CANCEL, FAILED, READY, REQUEST, link_socket
 from engine.server.jobs import Jobs
 from engine.server.outbox import Outbox
 from engine.server.protocol import Args
-from engine.server.requests import answer
+from engine.server.requests import answer, error_reply
 from engine.server.security import Curve, check_binds
 from engine.server.state import State
 from engine.wire import DEFAULT_ENDPOINT, DEFAULT_EVENTS
@@ -49,6 +55,8 @@ POLL_SECONDS = 0.1
 GATEWAY_START = 30.0
 #: Seconds a request still running at shutdown may take before the engine stops without a snapshot.
 SHUTDOWN_WAIT = 30.0
+#: Seconds between two heartbeats (the engine's health) sent to the gateway.
+HEARTBEAT = 0.5
 
 
 @dataclass
@@ -108,18 +116,19 @@ class Server:
                     on_forget=lambda ids: self.outbox.meta({"forget": ids}))
         self.ctx = Context(state=state, jobs=jobs, workspace=Workspace(config.workspace),
                            publish=self.outbox.publish, commands=self.commands, plugins=self.plugins,
-                           limits=config.limits)
+                           limits=config.limits, health=self.health)
         self.plugins.reload()
         tail = state.recovery["corrupt_tail"]
         if tail:
             message = (f"state: {tail['bytes']} byte(s) of the journal at offset {tail['offset']} were set aside "
                        f"({tail['reason']}), see {tail['moved_to']}")
             log.error("%s", message, extra={"event": {"recovery": tail}, "sticky": True})
+        self._requests = queue.SimpleQueue()
+        self._current = None  # time.monotonic() when the request being answered began
+        self._restarts = 0
+        self._worker = self._start_worker()
         self._ping = None
         self._send_ping()
-        self._requests = queue.SimpleQueue()
-        self._worker = threading.Thread(target=self._serve_requests, name="requests", daemon=True)
-        self._worker.start()
 
     def _start_gateway(self, config):
         """Bind the private link, start the gateway process, wait until it has bound the client
@@ -131,7 +140,8 @@ class Server:
             for socket, name in ((inbox, "to_engine"), (outbox, "from_engine")):
                 socket.bind(addresses[name])
             spec = {**addresses, "endpoint": config.endpoint, "events": config.events, "parent": os.getpid(),
-                    "max_message": config.limits.max_message, "curve_secret": config.curve_secret,
+                    "max_message": config.limits.max_message, "max_backlog": config.limits.max_backlog_bytes,
+                    "curve_secret": config.curve_secret,
                     "curve_clients": config.curve_clients}
             package = str(Path(engine.__file__).resolve().parents[1])  # the gateway runs this same code
             env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [package, os.environ.get("PYTHONPATH")]))}
@@ -166,11 +176,19 @@ class Server:
         log.info("rigless engine: requests on %s, events on %s, workspace %s%s", self.config.endpoint,
                  self.config.events, self.ctx.workspace.root,
                  f", state in {self.config.state}" if self.config.state else "")
+        beat = 0.0
         try:
             while not self.ctx.stopping:
                 if self.gateway.poll() is not None:
                     log.error("the gateway process exited (status %s); stopping", self.gateway.returncode)
                     break
+                if not self._worker.is_alive() and not self.ctx.stopping:
+                    self._restarts += 1
+                    log.error("the request loop died; starting it again (restart %d)", self._restarts)
+                    self._worker = self._start_worker()
+                if time.monotonic() - beat >= HEARTBEAT:
+                    beat = time.monotonic()
+                    self.outbox.meta({"health": self.health()})
                 if not self.inbox.poll(POLL_SECONDS * 1000):
                     continue
                 message = self.inbox.recv_multipart(copy=False)
@@ -182,6 +200,11 @@ class Server:
         finally:
             self.close()
 
+    def _start_worker(self):
+        worker = threading.Thread(target=self._serve_requests, name="requests", daemon=True)
+        worker.start()
+        return worker
+
     def _serve_requests(self):
         """The request worker: answer forwarded requests in arrival order until ``shutdown``."""
         while not self.ctx.stopping:
@@ -189,9 +212,28 @@ class Server:
             if item is None:
                 return
             envelope, frame = item
-            reply = answer(self.ctx, frame.buffer)
-            self._send_ping()  # before the reply, so a ping that follows it sees this request's effect
+            self._current = time.monotonic()
+            try:
+                reply = answer(self.ctx, frame.buffer)
+            except BaseException as exc:  # noqa: B036 -- SystemExit, a stray Interrupted: the loop goes on
+                log.exception("a request escaped its handler")
+                reply = error_reply(None, {"code": "internal_error", "message": f"{type(exc).__name__}: {exc}"})
+            try:
+                self._send_ping()  # before the reply, so a ping that follows it sees this request's effect
+            except Exception:  # a ping that cannot be built must not cost this request its reply
+                log.exception("the ping result could not be updated")
+            self._current = None
             self.outbox.reply(envelope, reply)
+
+    def health(self):
+        """The engine's health: ``requests`` (``idle``, ``busy`` or ``dead``), ``busy_seconds``
+        (how long the current request has run), ``queued`` (requests waiting for it),
+        ``restarts`` (of the request loop) and ``jobs`` (:meth:`engine.server.jobs.Jobs.health`)."""
+        started = self._current
+        alive = self._worker.is_alive()
+        return {"requests": "dead" if not alive else "idle" if started is None else "busy",
+                "busy_seconds": 0.0 if started is None else time.monotonic() - started,
+                "queued": self._requests.qsize(), "restarts": self._restarts, "jobs": self.ctx.jobs.health()}
 
     def _cancel(self, job_id):
         """``job.cancel`` answered by the gateway: stop the job (gone already is fine)."""
@@ -202,6 +244,7 @@ class Server:
 
     def _send_ping(self):
         ping = self.commands.dispatch(self.ctx, "ping", Args({}))
+        ping.pop("engine", None)  # the gateway adds the latest heartbeat's
         if ping != self._ping:
             self._ping = ping
             self.outbox.meta({"ping": ping})

@@ -5,6 +5,7 @@ module too, so there is exactly one codec (see ``docs/protocol.md``).
 """
 
 import math
+from dataclasses import dataclass
 
 import msgpack
 import numpy as np
@@ -15,6 +16,40 @@ from engine.errors import CodecError
 DTYPES = ("<f4", "<f8", "<i4", "<i8", "<u4")
 #: Largest array accepted on input, in elements (guards against huge declared shapes).
 MAX_ELEMENTS = 1 << 28
+
+
+@dataclass(frozen=True)
+class Structure:
+    """How much structure one request frame may hold, so any frame decodes in bounded time.
+
+    Decoding costs about a microsecond per map key and per list or map built, against a
+    nanosecond per byte of binary data (measured: 1M string keys 1.1 s, 5M empty lists 3 s,
+    256 MiB of array data 0.1 s), so the bounds are on counts, not bytes; arrays belong in
+    array maps (one binary item), which these bounds never limit.
+
+    Attributes
+    ----------
+    map_keys : int
+        Keys of one map.
+    array_items : int
+        Items of one list.
+    containers : int
+        Lists and maps in the whole frame.
+    items : int
+        List items and map values in the whole frame.
+    id_bytes : int
+        Packed size of the request ``id``.
+    """
+
+    map_keys: int = 1 << 16
+    array_items: int = 1 << 19
+    containers: int = 1 << 16
+    items: int = 1 << 19
+    id_bytes: int = 1024
+
+
+#: The limits every request frame is decoded under (``docs/protocol.md``, Limits).
+STRUCTURE = Structure()
 
 
 def pack(obj, float_dtype="<f4"):
@@ -45,6 +80,53 @@ def unpack(frame):
     except Exception as exc:  # msgpack raises several unrelated types for garbage
         raise CodecError(f"the frame is not valid msgpack ({type(exc).__name__})",
                          code="bad_message") from exc
+
+
+def unpack_request(frame, limits=STRUCTURE):
+    """Decode one request frame within the structure ``limits`` (a :class:`Structure`).
+
+    Raises
+    ------
+    CodecError
+        ``bad_message`` for a frame that is not msgpack, ``message_too_complex`` for one past
+        a limit, found before the rest of the frame is built.
+    """
+    counts = [0, 0]
+
+    def counted(container):
+        counts[0] += 1
+        counts[1] += len(container)
+        if counts[0] > limits.containers or counts[1] > limits.items:
+            raise _TooComplex(f"the message holds more than {limits.containers} lists and maps or "
+                              f"{limits.items} items in all: send arrays as array maps")
+        return container
+
+    try:
+        return msgpack.unpackb(frame, raw=False, strict_map_key=False, list_hook=counted, object_hook=counted,
+                               max_map_len=limits.map_keys, max_array_len=limits.array_items,
+                               max_str_len=len(frame), max_bin_len=len(frame), max_ext_len=len(frame))
+    except _TooComplex as exc:
+        raise CodecError(str(exc), code="message_too_complex") from None
+    except ValueError as exc:
+        if "exceeds max_" in str(exc):
+            raise CodecError(f"a map has more than {limits.map_keys} keys or a list more than "
+                             f"{limits.array_items} items: send arrays as array maps",
+                             code="message_too_complex") from None
+        raise CodecError(f"the frame is not valid msgpack ({type(exc).__name__})", code="bad_message") from exc
+    except Exception as exc:  # msgpack raises several unrelated types for garbage
+        raise CodecError(f"the frame is not valid msgpack ({type(exc).__name__})", code="bad_message") from exc
+
+
+def packed_size(value):
+    """Bytes ``value`` takes packed (``inf`` if it cannot be packed)."""
+    try:
+        return len(pack(value))
+    except (TypeError, ValueError, OverflowError):
+        return math.inf
+
+
+class _TooComplex(Exception):
+    """Raised from inside the decoder's hooks to stop it at the first container past a limit."""
 
 
 def encode_array(array, float_dtype="<f4"):
@@ -92,7 +174,7 @@ def _from_map(value):
     if not isinstance(data, bytes):
         raise CodecError("array data must be binary")
     count = math.prod(shape)
-    if count > MAX_ELEMENTS:
+    if math.prod(d for d in shape if d) > MAX_ELEMENTS:  # an empty array's other sides count too
         raise CodecError(f"array of shape {shape} is larger than the limit of {MAX_ELEMENTS} elements")
     itemsize = np.dtype(dtype).itemsize
     if len(data) != count * itemsize:

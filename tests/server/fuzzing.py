@@ -146,7 +146,7 @@ def corpus(finished_job):
 
 def nasty(rng):
     """One malformed value."""
-    pick = rng.randrange(24)
+    pick = rng.randrange(26)
     if pick == 0:
         return float("nan")
     if pick == 1:
@@ -193,6 +193,11 @@ def nasty(rng):
         return [[0, 0, 0] for _ in range(rng.choice([0, 1, 2, 1000]))]
     if pick == 21:
         return {"x": 1, 3: "y"}
+    if pick == 23:
+        return rng.choice([1e-300, 5e-324, 1e16, 1e308, -5e-324])
+    if pick == 24:
+        return {"dtype": rng.choice(["<f8", "<i4"]), "shape": rng.choice([[2 ** 62, 4, 0], [0, 2 ** 40], [2 ** 63 - 1, 0]]),
+                "data": b""}
     if pick == 22:
         return rng.choice([{"sphere": {"center": [0, 0, 0], "radius": 1}}, {"op": "union", "of": []},
                            {"grow": 10 ** 9, "of": {"vertices": [0]}}, {"shrink": 2 ** 64 - 1, "of": {"vertices": [0]}}])

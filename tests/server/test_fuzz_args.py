@@ -52,6 +52,24 @@ def _nested(depth):
     return value
 
 
+TRACK = {"handle": "right", "vertex": 5, "path": {"points": [[1, 0, 0], [1, 1, 0]]}}
+EMPTY_HUGE = {"dtype": "<f8", "shape": [2 ** 62, 4, 0], "data": b""}  # no elements, an overflowing shape
+FINISHED = object()  # stands for the context's finished job
+
+
+def hostile_files(workspace):
+    """The tester's files, small: scenes nested 100 000 (JSON) and 50 000 (TOML) deep, a folder
+    named like a scene, a 2 GiB sparse OBJ, an OBJ of one face 20 000 times, an OFF declaring
+    ten million vertices."""
+    (workspace / "deep.json").write_text("[" * 100_000 + "]" * 100_000)
+    (workspace / "deep.toml").write_text("a = " + "[" * 50_000 + "]" * 50_000 + "\n")
+    (workspace / "folder.json").mkdir()
+    with open(workspace / "sparse.obj", "wb") as f:
+        f.truncate(2 << 30)
+    (workspace / "one_face.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\n" + "f 1 2 3\n" * 20_000)
+    (workspace / "many.off").write_text("OFF\n10000000 1 0\n0 0 0\n")
+
+
 @pytest.mark.parametrize("cmd, args, code", [
     ("handle.select", {"mesh": "m", "sphere": {"center": BAD, "radius": 1}}, "bad_array"),
     ("handle.select", {"mesh": "m", "sphere": {"center": RAGGED, "radius": 1}}, "selection_bad_point"),
@@ -78,8 +96,39 @@ def _nested(depth):
     ("drag", {"mesh": "m", "constraints": [{"handle": "right", "vertex": 5, "target": [1, 0, 0]}],
               "energy": {"feet_above_ground": {3: 1}}}, "bad_energy"),  # found by the fuzzer
     ("plugin.select", {"mesh": "m", "tool": "below", 3: 1}, "bad_argument"),
+    # issue 33: the outside tester's second round
+    ("walk", {**FEET, "steps": 1, "cadence": 1e-300}, "job_too_large"),
+    ("walk", {**FEET, "steps": 1, "cadence": 5e-324}, "job_too_large"),
+    ("animate", {"mesh": "m", "tracks": [TRACK], "duration": 1e16}, "job_too_large"),
+    ("animate", {"mesh": "m", "tracks": [TRACK], "duration": 1e308}, "job_too_large"),
+    ("mesh.upload", {"mesh": "e", "vertices": EMPTY_HUGE, "faces": []}, "bad_array"),
+    ("handle.set", {"mesh": "m", "handle": "h", "vertices": EMPTY_HUGE}, "bad_array"),
+    ("deform", {"mesh": "m", "transforms": {"left": EMPTY_HUGE}}, "bad_array"),
+    ("walk", {**FEET, "fps": None, "cadence": None, "slope_deg": None, "stance": None}, None),
+    ("walk", {**FEET, "hold": {"nope": 0.5}}, "unknown_pose"),
+    ("walk", {**FEET, "crouch": -1}, "walk_bad_gait"),
+    ("walk", {**FEET, "crouch": 1e9}, "walk_bad_gait"),
+    ("walk", {**FEET, "stance": 0.2}, "walk_bad_stance"),
+    ("walk", {**FEET, "stance": 1.0}, "walk_bad_stance"),
+    ("walk", {**FEET, "slope_deg": 60}, "walk_bad_slope"),
+    ("walk", {**FEET, "step_length": 1e300}, "walk_bad_gait"),
+    ("deform", {"mesh": "m", "transforms": {"right": [[1, 0, 0, 1e308], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]}},
+     "deform_non_finite"),
+    ("mesh.upload", {"mesh": "e", "vertices": [[0, 0, 0], [1e308, 0, 0], [0, 1, 0]], "faces": [[0, 1, 2]]},
+     "mesh_non_finite"),
+    ("scene.load", {"path": "deep.json"}, "scene_invalid"),
+    ("scene.load", {"path": "deep.toml"}, "scene_invalid"),
+    ("scene.load", {"path": "folder.json"}, "path_not_a_file"),
+    ("mesh.load", {"mesh": "f", "path": "folder.json"}, "path_not_a_file"),
+    ("mesh.load", {"mesh": "f", "path": "sparse.obj"}, "file_sparse"),
+    ("mesh.load", {"mesh": "f", "path": "one_face.obj"}, "file_too_large"),
+    ("mesh.load", {"mesh": "f", "path": "many.off"}, "file_too_large"),
+    ("export", {"job": FINISHED, "path": "folder.json"}, "path_not_a_file"),
 ])
 def test_the_issues_internal_errors_are_coded(tmp_path, cmd, args, code):
     ctx = engine_context(tmp_path)
+    hostile_files(tmp_path)
+    if args.get("job") is FINISHED:
+        args = {**args, "job": ctx.finished_job}
     reply = unpack(answer(ctx, msgpack.packb({"id": 1, "cmd": cmd, "args": args}, use_bin_type=True)))
     assert reply["ok"] if code is None else reply["error"]["code"] == code, reply

@@ -93,7 +93,7 @@ def test_garbage_frames_only_ever_raise_coded_errors(frame):
     try:
         decode_request(frame)
     except ArgumentError as exc:
-        assert exc.code == "bad_message"
+        assert exc.code in ("bad_message", "message_too_complex")  # a header may declare a huge list
 
 
 _values = st.recursive(st.none() | st.booleans() | st.integers() | st.floats() | st.text(max_size=5)

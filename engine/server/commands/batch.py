@@ -12,12 +12,14 @@ from engine.core.gait import walk
 from engine.errors import BatchError
 from engine.server.commands.job import checked_gait
 from engine.server.commands.table import command
+from engine.server.filelimits import checked_file
 
 
 @command("batch")
 def run(ctx, args):
     """``path`` (job file), ``out?``, ``scheduler?`` (``tcp://host:8786``), ``workers?``."""
-    job = batch.load_job(ctx.workspace.resolve(args.str("path")), ctx.workspace)
+    job = batch.load_job(checked_file(ctx.workspace.resolve(args.str("path")), ctx.limits.max_file_bytes),
+                         ctx.workspace)
     out = ctx.workspace.resolve(args.str("out")) if "out" in args else None
     scheduler = args.str("scheduler", None)
     workers = args.number("workers", None, integer=True, positive=True, maximum=256)

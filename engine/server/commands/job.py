@@ -58,8 +58,8 @@ def animate(ctx, args):
         for k, transforms in enumerate(frames):
             if cancelled():
                 raise Cancelled(f"cancelled at frame {k} of {len(frames)}")
-            out[k] = deformer.deform(transforms, refine=frame_refine(k, shape["refine"]), volume=shape["volume"],
-                                     warm=warm)
+            out[k] = checks.finite_positions(deformer.deform(transforms, refine=frame_refine(k, shape["refine"]),
+                                                             volume=shape["volume"], warm=warm), f"frame {k}")
             progress((k + 1) / len(frames), frame=k, message=f"frame {k + 1}/{len(frames)}")
         return {"frames": len(frames), "fps": fps, "vertices": out, "quality": shape}
 
@@ -81,7 +81,7 @@ def _track_job(ctx, entry, args, fps):
     if not tracks:
         raise ArgumentError("animate needs at least one track", code="animation_no_tracks")
     duration = args.number("duration", max(t.end for t in tracks), positive=True)
-    ctx.limits.check_job(round(duration * fps) + 1, entry.mesh.n_vertices, 4)
+    ctx.limits.check_job(duration * fps + 1, entry.mesh.n_vertices, 4)
     mode = args.str("mode", "pose")
     energy = args.map("energy", None)
     deformer = entry.deformer()
@@ -93,6 +93,7 @@ def _track_job(ctx, entry, args, fps):
 
     def work(progress, cancelled):
         result = run(progress, cancelled)
+        checks.finite_positions(result.vertices, "the animation's frames")
         return {"frames": result.frames, "fps": fps, "vertices": result.vertices,
                 "errors": result.errors, "weights": result.weights, "quality": shape}
 
@@ -104,7 +105,7 @@ def walk(ctx, args):
     """A walk cycle: any argument of :func:`engine.core.gait.walk`; the mesh's stored walk
     settings (``settings.walk`` of its scene) fill in what the request does not give."""
     entry = ctx.state.entry(args.str("mesh"))
-    given = {k: v for k, v in decode_arrays(args.values).items() if k not in ("mesh", "precision")}
+    given = {k: v for k, v in decode_arrays(args.values).items() if k not in ("mesh", "precision") and v is not None}
     stored = dict(entry.settings.get("walk", {}))
     if given.get("in_place"):  # a cycle in place asked for: the stored route and slope do not apply
         stored = {k: v for k, v in stored.items() if k not in IN_PLACE_CONFLICTS}
@@ -115,14 +116,18 @@ def walk(ctx, args):
         raise ArgumentError(f"a walk needs {' and '.join(missing)}: name the foot handles (rigless walk "
                             "--left/--right), or store walk settings first (rig.humanoid does)",
                             code="missing_argument")
-    checked_gait(ctx.limits, options, walk_cycle, entry.mesh.n_vertices, handles=entry.handles)
+    checked_gait(ctx.limits, options, walk_cycle, entry.mesh.n_vertices, handles=entry.handles,
+                 size=entry.mesh.bbox_diagonal)
     deformer = entry.deformer()
     options.update(quality(entry.settings, args, job=True, deformer=deformer))
     if options.get("mode") == "pose" or options.get("hold"):
         options["library"] = entry.library().copy()
+        if options.get("hold"):
+            options["library"].checked_weights(options["hold"])  # unknown poses refused now, not in the job
 
     def work(progress, cancelled):
         result = walk_cycle(deformer, progress=progress, cancel=cancelled, **options)
+        checks.finite_positions(result.vertices, "the walk's frames")
         warning = None
         if result.strained:  # said on the job's topic too: the done event carries this message
             warning = (f"strained: edges stretch by up to {result.max_strain:.0%} (limit {STRAIN_LIMIT:.0%}); "
@@ -139,7 +144,10 @@ def walk(ctx, args):
 IN_PLACE_CONFLICTS = ("path", "ground", "slope_deg")
 #: Gait arguments (of :func:`engine.core.gait.walk` and plugin motions) checked before a job is
 #: queued: name -> (error code, bounds for :func:`engine.core.checks.scalar`). ``steps``/``hops``
-#: are also bounded by ``Limits.max_steps`` and ``fps`` by ``Limits.max_fps``.
+#: are also bounded by ``Limits.max_steps`` and ``fps`` by ``Limits.max_fps``; the lengths of
+#: :data:`GAIT_LENGTHS` by the mesh's size. The open ends of the walk's own ranges (``stance``
+#: below 1, ``slope_deg`` within 60 degrees) are met to within :data:`_OPEN`.
+_OPEN = 1e-9
 GAIT_NUMBERS = {
     "steps": ("walk_bad_steps", {"integer": True, "minimum": 1}),
     "hops": ("walk_bad_steps", {"integer": True, "minimum": 1}),
@@ -147,15 +155,21 @@ GAIT_NUMBERS = {
     "fps": ("animation_bad_timing", {"positive": True}),
     "step_length": ("walk_bad_gait", {"positive": True}), "hop_length": ("walk_bad_gait", {"positive": True}),
     "lift": ("walk_bad_gait", {"minimum": 0}), "hang": ("walk_bad_gait", {"minimum": 0}),
-    "stance": ("walk_bad_stance", {}), "air": ("walk_bad_stance", {}), "slope_deg": ("walk_bad_slope", {}),
-    "leg_length": ("walk_bad_gait", {"positive": True}), "crouch": ("walk_bad_gait", {}),
+    "stance": ("walk_bad_stance", {"minimum": 0.5, "maximum": 1 - _OPEN}), "air": ("walk_bad_stance", {}),
+    "slope_deg": ("walk_bad_slope", {"minimum": -60 + _OPEN, "maximum": 60 - _OPEN}),
+    "leg_length": ("walk_bad_gait", {"positive": True}), "crouch": ("walk_bad_gait", {"minimum": 0}),
 }
+#: Gait lengths (mesh units) bounded by the mesh's size: at most this many bounding-box
+#: diagonals (a crouch below half the leg, which is shorter than the diagonal).
+GAIT_LENGTHS = {"step_length": 10.0, "hop_length": 10.0, "lift": 10.0, "hang": 10.0, "leg_length": 10.0,
+                "crouch": 0.5}
 
 
-def checked_gait(limits, options, fn, n_vertices, handles=None):
+def checked_gait(limits, options, fn, n_vertices, handles=None, size=None):
     """Check the gait arguments in ``options`` (in place) for generator ``fn`` and bound its job.
 
-    Numbers by :data:`GAIT_NUMBERS`, ``direction``/``up`` as 3-vectors, ``path`` as a route,
+    Numbers by :data:`GAIT_NUMBERS` (lengths by :data:`GAIT_LENGTHS` times ``size``, the
+    mesh's bounding-box diagonal, when it is given), ``direction``/``up`` as 3-vectors, ``path`` as a route,
     the feet, ``root`` and ``mode`` as names, ``handles`` as a list of names, ``in_place`` as a flag, ``hold``
     as pose weights, ``joints`` as named points, ``bounds`` as a pair, null or per-pose pairs, and ``energy``
     as built-in term weights. With the mesh's ``handles`` (names), the feet, root and driven
@@ -165,10 +179,12 @@ def checked_gait(limits, options, fn, n_vertices, handles=None):
     step and one more), which with ``n_vertices`` goes to :meth:`Limits.check_job`.
     """
     maxima = {"steps": limits.max_steps, "hops": limits.max_steps, "fps": limits.max_fps}
+    if size:
+        maxima.update({key: factor * size for key, factor in GAIT_LENGTHS.items()})
     for key, (code, bounds) in GAIT_NUMBERS.items():
         if options.get(key) is not None:
-            options[key] = checks.scalar(options[key], f"'{key}'", ArgumentError, code, maximum=maxima.get(key),
-                                         **bounds)
+            options[key] = checks.scalar(options[key], f"'{key}'", ArgumentError, code,
+                                         **{"maximum": maxima.get(key), **bounds})
     for key in ("direction", "up"):
         if options.get(key) is not None:
             options[key] = checks.vector(options[key], f"'{key}'", ArgumentError, "walk_bad_direction")
@@ -198,7 +214,7 @@ def checked_gait(limits, options, fn, n_vertices, handles=None):
         checked_in_place(given["in_place"], **{k: given[k] for k in IN_PLACE_CONFLICTS if k in given})
     count, per_second = given.get("steps", given.get("hops")), given.get("cadence", given.get("rate"))
     if count is not None and per_second is not None and given.get("fps") is not None:
-        limits.check_job(int((count + 1) / per_second * given["fps"]) + 2, n_vertices, 4)
+        limits.check_job((count + 1) / per_second * given["fps"] + 2, n_vertices, 4)
 
 
 def checked_energy(values):
@@ -303,6 +319,9 @@ def export_job(ctx, args):
         ext = "." + args.str("format").lower().lstrip(".")
         path = path if path.lower().endswith(ext) else path + ext
     target = ctx.workspace.resolve(path)
+    if target.is_dir():
+        raise RiglessError(f"'{path}' is a folder: export needs a file path (the extension picks the format)",
+                           code="path_not_a_file")
     options = ({"start_frame": args.number("start_frame", integer=True, minimum=-MAX_START, maximum=MAX_START)}
                if "start_frame" in args else {})
     if "loop" in args:

@@ -1,17 +1,19 @@
 """Commands on meshes, handles and plain deformation: ``mesh.*``, ``handle.*``, ``deform``."""
 
 from engine.wire.codec import decode_arrays
-from engine.core import brush, selection
+from engine.core import brush, checks, selection
 from engine.server.commands.quality import quality
 from engine.server.commands.table import command
-from engine.errors import HandleError, RiglessError
+from engine.errors import HandleError, MeshError, RiglessError
 from engine.core.mesh import Mesh
+from engine.server.filelimits import checked_mesh_file
 from engine.server.state import mesh_op
 
 
 @command("mesh.load", mutates=True)
 def mesh_load(ctx, args):
     name, path = args.str("mesh"), ctx.workspace.resolve(args.str("path"))
+    checked_mesh_file(path, ctx.limits.max_file_bytes, ctx.limits.max_vertices)
     mesh = Mesh.load(path, name=name)
     return _put_mesh(ctx, args, name, mesh, source=ctx.workspace.relative(path))
 
@@ -21,6 +23,7 @@ def mesh_upload(ctx, args):
     name = args.str("mesh")
     vertices = args.array("vertices", (None, 3))
     _check_size(ctx, len(vertices))
+    _check_coordinates(vertices)
     faces = args.array("faces", (None, 3), integer=True)
     return _put_mesh(ctx, args, name, Mesh(vertices, faces, name=name))
 
@@ -85,7 +88,9 @@ def handle_delete(ctx, args):
 @command("deform")
 def deform(ctx, args):
     entry = ctx.state.entry(args.str("mesh"))
-    entry.last = entry.deformer().deform(args.array_map("transforms"), **quality(entry.settings, args, job=False))
+    P = entry.deformer().deform(args.array_map("transforms"), **quality(entry.settings, args, job=False,
+                                                                          mesh=entry.mesh))
+    entry.last = checks.finite_positions(P, "the deformed mesh")
     return {"vertices": entry.last}
 
 
@@ -125,6 +130,7 @@ def handle_paint(ctx, args):
 
 def _put_mesh(ctx, args, name, mesh, source=None):
     _check_size(ctx, mesh.n_vertices)
+    _check_coordinates(mesh.vertices)
     op = mesh_op(name, mesh, source, args.bool("pin_unconstrained", False))
     ctx.state.commit(op)
     return {"mesh": name, "vertices": mesh.n_vertices, "faces": len(mesh.faces),
@@ -135,6 +141,13 @@ def _check_size(ctx, n):
     if n > ctx.limits.max_vertices:
         raise RiglessError(f"{n} vertices is more than this engine's limit of {ctx.limits.max_vertices} "
                            "(see --max-vertices)", code="too_many_vertices")
+
+
+def _check_coordinates(V):
+    largest = float(abs(V).max()) if len(V) else 0.0
+    if largest > checks.MAX_COORDINATE:
+        raise MeshError(f"coordinates reach {largest:.3g}; they must stay within ±{checks.MAX_COORDINATE:.0e} "
+                        "(scale the mesh)", code="mesh_non_finite")
 
 
 def _check_ids(ids, n, what):

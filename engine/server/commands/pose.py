@@ -70,7 +70,8 @@ def pose_blend(ctx, args):
     weights = checked_weights(args.map("weights"))
     order = args.names("order", None)
     transforms = entry.library().blend(weights, order=order)
-    entry.last = entry.deformer().deform(transforms, **quality(entry.settings, args, job=False))
+    P = entry.deformer().deform(transforms, **quality(entry.settings, args, job=False, mesh=entry.mesh))
+    entry.last = checks.finite_positions(P, "the blended mesh")
     return {"vertices": entry.last}
 
 
@@ -89,13 +90,14 @@ def drag(ctx, args):
     order = args.names("order", None)
     bounds = search_bounds(args)
     budget = args.number("budget_ms", SETTLE_BUDGET_MS, positive=True, maximum=MAX_BUDGET_MS)
-    shape = quality(entry.settings, args, job=False)   # checked before the search changes any weight
+    shape = quality(entry.settings, args, job=False, mesh=entry.mesh)   # checked before the search changes any weight
     if entry.search is None or entry.search[0] is not lib:
         entry.search = (lib, DragSearch(lib, entry.mesh.vertices, entry.handles))
     result = entry.search[1].solve(constraints, energy=energy, mode=mode, start=entry.weights, order=order,
                                    extra_terms=extra_terms, bounds=bounds, budget_ms=budget)
     entry.weights = dict(result.weights)
-    entry.last = entry.deformer().deform(lib.blend(entry.weights, order=result.order), **shape)
+    P = entry.deformer().deform(lib.blend(entry.weights, order=result.order), **shape)
+    entry.last = checks.finite_positions(P, "the dragged mesh")
     return {"weights": entry.weights, "order": result.order, "moved": result.moved, "error": float(result.error),
             "reached": bool(result.reached), "passes": result.passes, "seconds": result.seconds,
             "vertices": entry.last}

@@ -18,12 +18,18 @@ INTERACTIVE_REFINE = 0
 JOB_REFINE = OFFLINE_REFINE
 
 
-def quality(settings, args, job, deformer=None):
+def quality(settings, args, job, deformer=None, mesh=None):
     """``{"refine", "volume"}`` for a request ``args`` (a job or not) on a mesh with ``settings``.
 
     A ``deformer`` over its factor budget (``Deformer.over_budget``: meshes of millions of
     vertices) cannot refine: its jobs then default to ``refine`` 0, and a request that asks
-    for refinement is refused with ``refine_too_large`` before any job starts.
+    for refinement is refused with ``refine_too_large`` before any job starts. The same holds
+    for a ``mesh`` (default the deformer's) with unreferenced vertices, with
+    ``refine_unreferenced``: the refinement's inner-diameter ray cast
+    (:func:`engine.core.thickness.inner_diameter`) sends a ray along each vertex normal, an
+    unreferenced vertex's is zero, and the compiled traversal of
+    :func:`engine.core.raycast.first_hits` never leaves the cell of a ray that does not move,
+    so the job would spin at 100 % CPU where no cancel can reach it.
     """
     stored = settings.get("deform", {})
     given = {k: args.values[k] for k in ("refine", "volume") if args.values.get(k) is not None}
@@ -37,5 +43,12 @@ def quality(settings, args, job, deformer=None):
             raise DeformError(f"this mesh's deformer is over its factor budget "
                               f"({deformer.max_factor_bytes / 1e9:.2f} GB) and cannot refine: use refine 0",
                               code="refine_too_large")
+        refine = 0
+    mesh = deformer.mesh if mesh is None and deformer is not None else mesh
+    loose = [] if mesh is None else mesh.report.unreferenced_vertices
+    if refine and len(loose):
+        if "refine" in given:
+            raise DeformError(f"this mesh has {len(loose)} vertices no face uses (e.g. {loose[0]}) and cannot "
+                              "refine: use refine 0, or remove them", code="refine_unreferenced")
         refine = 0
     return {"refine": refine, "volume": options["volume"]}

@@ -18,6 +18,7 @@ from engine.pluginhost.views import EngineView
 from engine.server import scenes
 from engine.server.commands.job import checked_gait
 from engine.server.commands.table import command
+from engine.server.filelimits import checked_file
 from engine.wire.codec import decode_arrays
 
 #: Seconds a plugin selection tool may run.
@@ -26,8 +27,12 @@ SELECTION_TIMEOUT = 10.0
 
 @command("ping")
 def ping(ctx, args):
-    return {"pong": True, "version": engine.__version__, "commands": ctx.commands.names(),
-            "state": {"meshes": len(ctx.state.meshes), "recovery": ctx.state.recovery}}
+    """The engine's version, commands and state; with ``ctx.health``, also its health (``engine``)."""
+    out = {"pong": True, "version": engine.__version__, "commands": ctx.commands.names(),
+           "state": {"meshes": len(ctx.state.meshes), "recovery": ctx.state.recovery}}
+    if ctx.health is not None:
+        out["engine"] = ctx.health()
+    return out
 
 
 @command("shutdown")
@@ -48,6 +53,7 @@ def scene_save(ctx, args):
 @command("scene.load", mutates=True)
 def scene_load(ctx, args):
     path = args.str("path")
+    checked_file(ctx.workspace.resolve(path), ctx.limits.max_file_bytes)
     return {"path": path, "meshes": scenes.load(ctx.state, path, ctx.workspace)}
 
 
@@ -68,10 +74,12 @@ def motion(ctx, args):
     entry = ctx.state.entry(args.str("mesh"))
     name = args.str("generator")
     owner, generator = ctx.plugins.motion(name)
-    given = {k: v for k, v in decode_arrays(args.values).items() if k not in ("mesh", "generator", "precision")}
+    given = {k: v for k, v in decode_arrays(args.values).items()
+             if k not in ("mesh", "generator", "precision") and v is not None}
     options = checks.options(given, generator, exclude={"deformer", "library", "progress", "cancel"},
                              what=f"motion '{name}'")
-    checked_gait(ctx.limits, options, generator, entry.mesh.n_vertices, handles=entry.handles)
+    checked_gait(ctx.limits, options, generator, entry.mesh.n_vertices, handles=entry.handles,
+                 size=entry.mesh.bbox_diagonal)
     deformer = entry.deformer()
     if options.get("mode") == "pose" and "library" in inspect.signature(generator).parameters:
         options["library"] = entry.library().copy()

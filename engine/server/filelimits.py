@@ -1,0 +1,110 @@
+"""Files checked before they are read: kind, size, holes and the counts their headers declare.
+
+A command that reads a workspace file (``mesh.load``, ``scene.load``, ``batch``) first calls
+:func:`checked_file`, so no file can take the engine down or hold it for long: a folder or
+device where a file is expected is ``path_not_a_file``; a file over ``--max-file-bytes`` is
+``file_too_large``; a sparse file (more than half of it holes: a 20 GB file of a few
+blocks) is ``file_sparse``, refused at once without reading it. :func:`checked_mesh_file`
+also reads the start of a mesh file for the counts it declares (OFF and PLY headers, binary
+STL's triangle count) and counts an OBJ's ``v`` and ``f`` lines, refusing more vertices than
+``--max-vertices`` or far more faces than vertices (:data:`FACES_PER_VERTEX`) with
+``file_too_large`` before the parser builds anything.
+"""
+
+import os
+import re
+import stat
+
+from engine.errors import RiglessError
+
+#: Bytes of a mesh file read for its header, and at a time when counting an OBJ's records.
+HEADER_BYTES, CHUNK_BYTES = 1 << 16, 16 << 20
+#: Most faces a mesh file may declare per vertex (a closed triangle mesh has about 2), plus
+#: :data:`FACES_SLACK` for tiny meshes.
+FACES_PER_VERTEX, FACES_SLACK = 8, 1024
+#: Files at most this large are never taken for sparse (small files may live inline in the inode).
+SPARSE_FLOOR = 1 << 20
+
+
+def checked_file(path, max_bytes):
+    """``path`` if it is a regular, non-sparse file of at most ``max_bytes`` bytes.
+
+    A path that does not exist is returned as it is, so the caller's reader gives its own
+    not-found code.
+
+    Raises
+    ------
+    RiglessError
+        ``path_not_a_file``, ``file_too_large`` or ``file_sparse``.
+    """
+    try:
+        info = os.stat(path)
+    except FileNotFoundError:
+        return path
+    name = os.path.basename(path)
+    if not stat.S_ISREG(info.st_mode):
+        kind = "a folder" if stat.S_ISDIR(info.st_mode) else "not a regular file"
+        raise RiglessError(f"'{name}' is {kind}: give the path of a file", code="path_not_a_file")
+    if info.st_size > SPARSE_FLOOR and info.st_blocks * 512 < info.st_size // 2:
+        raise RiglessError(f"'{name}' is a sparse file ({info.st_size} bytes, {info.st_blocks * 512} stored): "
+                           "mostly holes, refused unread", code="file_sparse")
+    if info.st_size > max_bytes:
+        raise RiglessError(f"'{name}' is {info.st_size} bytes; the limit is {max_bytes} (see --max-file-bytes)",
+                           code="file_too_large", bytes=info.st_size, limit=max_bytes)
+    return path
+
+
+def checked_mesh_file(path, max_bytes, max_vertices):
+    """:func:`checked_file`, then the mesh file's declared vertex and face counts against
+    ``max_vertices`` (see the module docstring); returns ``path``."""
+    checked_file(path, max_bytes)
+    if not os.path.isfile(path) or os.path.getsize(path) == 0:
+        return path
+    ext = os.path.splitext(path)[1].lower()
+    with open(path, "rb") as f:
+        counts = _declared(ext, f)
+    if counts is not None:
+        _check_counts(os.path.basename(path), *counts, max_vertices)
+    return path
+
+
+def _declared(ext, f):
+    """``(vertices, faces)`` the mesh file ``f`` (open, binary) of extension ``ext`` declares, or None."""
+    head = f.read(HEADER_BYTES)
+    if ext == ".obj":
+        f.seek(0)
+        return _records(f)
+    if ext == ".off":
+        numbers = re.match(rb"\s*[A-Z]*OFF\s+(?:#[^\n]*\s+)*(\d+)\s+(\d+)", head)
+        return None if numbers is None else (int(numbers[1]), int(numbers[2]))
+    if ext == ".ply":
+        found = {k.decode(): int(n) for k, n in re.findall(rb"element\s+(vertex|face)\s+(\d+)", head)}
+        return (found["vertex"], found["face"]) if {"vertex", "face"} <= set(found) else None
+    if ext == ".stl" and not head.lstrip().startswith(b"solid") and len(head) >= 84:
+        triangles = int.from_bytes(head[80:84], "little")
+        return None, triangles  # a triangle soup: welding decides the vertices
+    return None
+
+
+def _records(f):
+    """``(v, f)``: how many lines of the OBJ file ``f`` are vertex and face records, read in chunks."""
+    counts = {b"v": 0, b"f": 0}
+    tail = b"\n"  # a file's first line counts like any other
+    while chunk := f.read(CHUNK_BYTES):
+        text = tail + chunk
+        for keyword in counts:
+            counts[keyword] += text.count(b"\n" + keyword + b" ") + text.count(b"\n" + keyword + b"\t")
+        tail = text[-2:]  # a record split by the chunk is found in the next text, and only there
+    return counts[b"v"], counts[b"f"]
+
+
+def _check_counts(name, vertices, faces, max_vertices):
+    if vertices is None:
+        vertices = max_vertices
+    elif vertices > max_vertices:
+        raise RiglessError(f"'{name}' declares {vertices} vertices; the limit is {max_vertices} (see --max-vertices)",
+                           code="file_too_large", vertices=vertices, limit=max_vertices)
+    if faces > FACES_PER_VERTEX * vertices + FACES_SLACK:
+        raise RiglessError(f"'{name}' declares {faces} faces for {vertices} vertices (at most "
+                           f"{FACES_PER_VERTEX} a vertex): not a surface, refused unread",
+                           code="file_too_large", faces=faces, vertices=vertices)
