@@ -74,6 +74,10 @@ class RigError(RiglessError, code="rig_not_humanoid"):
     a bad axis or an empty handle (``rig_*`` codes)."""
 
 
+class ClipError(RiglessError, code="clip_invalid"):
+    """A motion clip that cannot be read or mapped onto a rig (``clip_*`` codes)."""
+
+
 class ExportError(RiglessError, code="export_invalid"):
     """An animation that cannot be written: bad frames, faces, frame rate or format (``export_*``)."""
 
