@@ -156,7 +156,7 @@ class Gateway:
     def _request(self, frames):
         envelope, frame = [f.bytes for f in frames[:-1]], frames[-1]
         key = tuple(envelope)
-        if key in self.backlog and self.backlog[key][0] >= self.max_backlog:
+        if key in self.backlog and self.backlog[key][0] >= self.max_backlog and not self.pending.get(key):
             self._send(envelope, overloaded(_reply_id(frame.buffer), self.max_backlog))
             return
         if not self.pending.get(key) and len(frame) <= self.max_scan:

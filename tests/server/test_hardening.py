@@ -1,0 +1,166 @@
+"""Issue 33's second round of attacks: the request loop never ends, unread replies are never
+lost, stuck jobs are killed, and cheap-to-send requests are refused before they cost anything."""
+
+import threading
+import time
+
+import msgpack
+import numpy as np
+import pytest
+import zmq
+
+from clients.python.client import Client, RemoteError
+from engine.errors import ArgumentError
+from engine.server.context import Limits
+from engine.server.jobs import Jobs
+from engine.server.protocol import decode_request
+from engine.server.server import Config, Server
+from engine.wire.codec import pack, unpack
+from tests.helpers import EngineProcess, free_port, grid, local_context
+from tests.server.test_job_lifecycle import wait_until
+
+
+@pytest.fixture
+def server(tmp_path):
+    """An engine in this process (its gateway a subprocess), with a command ``die`` that raises
+    ``SystemExit``; yields ``(server, client)``."""
+    config = Config(endpoint=f"tcp://127.0.0.1:{free_port()}", events=f"tcp://127.0.0.1:{free_port()}",
+                    workspace=str(tmp_path))
+    server = Server(config)
+
+    def die(ctx, args):
+        raise SystemExit("a handler that exits")
+
+    server.commands.add("die", die)
+    runner = threading.Thread(target=server.run, daemon=True)
+    runner.start()
+    with Client(config.endpoint, config.events, timeout=10) as client:
+        yield server, client
+    server.stop()
+    runner.join(20)
+
+
+def test_a_request_that_exits_is_answered_and_the_loop_keeps_serving(server):
+    _, client = server
+    with pytest.raises(RemoteError) as error:
+        client.call("die")
+    assert error.value.code == "internal_error"
+    assert client.call("mesh.list") == {"meshes": []}
+
+
+@pytest.mark.filterwarnings("ignore::pytest.PytestUnhandledThreadExceptionWarning")  # the death on purpose
+def test_a_request_loop_killed_on_purpose_is_restarted_and_ping_says_so(server):
+    engine, client = server
+    engine._requests.put("not a request")  # unpacking it raises outside every guard: the thread dies
+    assert wait_until(lambda: engine._restarts == 1, 5)
+    assert client.call("mesh.list") == {"meshes": []}
+    assert wait_until(lambda: client.ping()["engine"]["restarts"] == 1, 5)
+    health = client.ping()["engine"]
+    assert health["requests"] == "idle" and health["heartbeat_age"] < 5
+
+
+def test_a_result_that_cannot_be_encoded_is_a_coded_reply(server):
+    engine, client = server
+    engine.commands.add("huge", lambda ctx, args: {"frames": 1 << 70})
+    with pytest.raises(RemoteError) as error:
+        client.call("huge")
+    assert error.value.code == "reply_not_encodable"
+    assert client.call("mesh.list") == {"meshes": []}
+
+
+@pytest.fixture(scope="module")
+def small_backlog(tmp_path_factory):
+    """An engine that holds at most 256 KiB of unread replies per connection."""
+    process = EngineProcess(tmp_path_factory.mktemp("workspace"), extra=["--max-backlog-bytes", str(256 << 10)]).start()
+    with process.client() as c:
+        V, F = grid(20)
+        c.upload("g", V, F)
+    yield process
+    process.stop()
+
+
+def pipelined(engine, count, settle=3.0):
+    """Send ``count`` ``mesh.get`` without reading, wait ``settle`` seconds, then read every
+    reply; the list of replies in arrival order."""
+    socket = zmq.Context.instance().socket(zmq.DEALER)
+    socket.setsockopt(zmq.LINGER, 0)
+    socket.setsockopt(zmq.RCVHWM, 10)  # the client's own queue is tiny: the replies must wait at the gateway
+    socket.connect(engine.endpoint)
+    try:
+        for k in range(count):
+            socket.send(pack({"id": k, "cmd": "mesh.get", "args": {"mesh": "g"}}))
+        time.sleep(settle)
+        replies = []
+        while len(replies) < count and socket.poll(10_000):
+            replies.append(unpack(socket.recv()))
+        return replies
+    finally:
+        socket.close()
+
+
+def test_replies_to_a_client_that_reads_late_all_arrive_in_order_or_say_overloaded(small_backlog):
+    replies = pipelined(small_backlog, 3000)
+    assert [r["id"] for r in replies] == list(range(3000))
+    codes = {r["error"]["code"] for r in replies if not r["ok"]}
+    assert codes == {"overloaded"}
+    first = next(k for k, r in enumerate(replies) if not r["ok"])
+    assert first > 10 and all(r["ok"] for r in replies[:first])
+
+
+def test_replies_within_the_backlog_bound_all_arrive(small_backlog):
+    replies = pipelined(small_backlog, 40)
+    assert [r["id"] for r in replies] == list(range(40)) and all(r["ok"] for r in replies)
+
+
+def test_the_gateway_refuses_a_frame_past_the_structure_limits_and_ping_reports_health(small_backlog):
+    with small_backlog.client() as c:
+        with pytest.raises(RemoteError) as error:
+            c.call("mesh.list", keys={str(k): 0 for k in range(100_000)})
+        assert error.value.code == "message_too_complex"
+        health = c.ping()["engine"]
+        assert health["requests"] in ("idle", "busy") and health["jobs"]["killed_running"] == 0
+
+
+def test_a_job_stuck_in_compiled_code_is_killed_within_a_second_and_frees_its_slot():
+    jobs = Jobs(lambda topic, payload: None, Limits(max_jobs=1), workers=1)
+    stuck = jobs.submit("stuck", lambda progress, cancelled: time.sleep(4))  # one C call: no interrupt lands
+    assert wait_until(lambda: stuck.state == "running", 5)
+    jobs.cancel(stuck.id)
+    assert wait_until(lambda: stuck.state == "cancelled", 3)
+    assert stuck.message.startswith("killed") and stuck.thread.is_alive()
+    assert jobs.health()["killed_running"] == 1
+    after = jobs.submit("after", lambda progress, cancelled: {"ok": True})  # the slot and the job count are free
+    assert wait_until(lambda: after.state == "done", 5)
+
+
+def test_a_walk_on_a_mesh_with_an_unreferenced_vertex_finishes(tmp_path):
+    ctx = local_context(tmp_path)
+    V = [[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 1]]
+    ctx.call("mesh.upload", {"mesh": "t", "vertices": V, "faces": [[0, 1, 2]]})
+    ctx.call("handle.set", {"mesh": "t", "handle": "a", "vertices": [0]})
+    ctx.call("handle.set", {"mesh": "t", "handle": "b", "vertices": [1]})
+    walk = {"mesh": "t", "left_foot": "a", "right_foot": "b", "steps": 1}
+    with pytest.raises(Exception) as error:
+        ctx.call("walk", {**walk, "refine": 2})
+    assert error.value.code == "refine_unreferenced"
+    job = ctx.jobs.get(ctx.call("walk", walk)["job"])
+    assert wait_until(lambda: job.state not in ("queued", "running"), 60)
+    assert job.state == "done" and job.result["quality"]["refine"] == 0
+
+
+@pytest.mark.parametrize("message, code", [
+    ({"id": 1, "cmd": "mesh.list", "args": {str(k): 0 for k in range(1_000_000)}}, "message_too_complex"),
+    ({"id": 1, "cmd": "mesh.list", "args": {"x": [[]] * 5_000_000}}, "message_too_complex"),
+    ({"id": 1, "cmd": "mesh.list", "args": {"x": [[[]] * 500_000] * 10}}, "message_too_complex"),
+    ({"id": 1, "cmd": "handle.set", "args": {"vertices": list(range(10_000_000))}}, "message_too_complex"),
+    ({"id": "x" * (50 << 20), "cmd": "ping"}, "bad_message"),
+])
+def test_cheap_to_send_requests_past_the_structure_limits_are_refused(message, code):
+    with pytest.raises(ArgumentError) as error:
+        decode_request(msgpack.packb(message))
+    assert error.value.code == code
+
+
+def test_requests_within_the_structure_limits_decode():
+    ids = np.arange(500_000).tolist()
+    assert decode_request(pack({"id": 1, "cmd": "handle.set", "args": {"vertices": ids}}))[2]["vertices"] == ids
