@@ -23,8 +23,9 @@ import numpy as np
 from engine.core import checks
 from engine.errors import RigError
 
-#: Loops shorter than this fraction of the height (ears, fingers, toes) are ignored.
-SMALL_LOOP = 0.03
+#: Loops shorter than this fraction of the height (ears, fingers, toes, a shoe's buckle or
+#: heel tab) are ignored; an adult's ankle is 0.12 of the height around, a wrist 0.09.
+SMALL_LOOP = 0.05
 #: Slice spacing when scoring a candidate up axis, fraction of its extent.
 SCORE_STEP = 0.01
 #: The legs must stay apart for at least this fraction of the height.
@@ -69,8 +70,14 @@ class BodyFrame:
 
 
 def big_loops(section, height):
-    """Indices of a section's loops at least :data:`SMALL_LOOP` of ``height`` long."""
-    return np.flatnonzero(section.lengths >= SMALL_LOOP * height)
+    """Indices of a section's outer loops at least :data:`SMALL_LOOP` of ``height`` long (holes,
+    such as the inside of a shoe or of a robe, have negative areas and never count)."""
+    return np.flatnonzero(big_mask(section, height))
+
+
+def big_mask(section, height):
+    """``(k,)`` bool over a section's loops: the ones :func:`big_loops` keeps."""
+    return (section.lengths >= SMALL_LOOP * height) & (section.areas > 0)
 
 
 def two_legged(section, height):

@@ -17,7 +17,7 @@ height above the crotch, between the thigh sections' centroids just below it.
 
 import numpy as np
 
-from engine.core.bodyframe import SMALL_LOOP, TRUNK_HALF_WIDTH
+from engine.core.bodyframe import TRUNK_HALF_WIDTH, big_mask
 from engine.errors import RigError
 
 SIDES = {"left": 1.0, "right": -1.0}
@@ -112,7 +112,7 @@ class _Legs:
     def _big(self, s, trunk_only=False, lengths=False):
         """Body coordinates ``(k,3)`` of the big loop centroids of section ``s`` (and their
         perimeters ``(k,)`` if ``lengths``)."""
-        big = s.lengths >= SMALL_LOOP * self.frame.height
+        big = big_mask(s, self.frame.height)
         q, ln = self.frame.coords(s.centroids[big]), s.lengths[big]
         if trunk_only:
             near = np.abs(q[:, 0] - self.mid) < TRUNK_HALF_WIDTH * self.frame.height
@@ -160,7 +160,7 @@ class _Trunk:
         heights = np.asarray(heights, dtype=np.float64)
         H, q, lengths = self.frame.height, [], []
         for h, s in zip(heights, self.slicer.sections(self.frame.up, self.frame.floor + heights)):
-            big = s.lengths >= SMALL_LOOP * H
+            big = big_mask(s, H)
             if not big.any():
                 raise RigError(f"no trunk section at {h / H:.0%} of the height: is the character "
                                "upright on the up axis?", code="rig_not_humanoid")
@@ -221,7 +221,7 @@ def _along(slicer, tip, axis, s, H):
     sections whose nearest loop is more than 8 % of the height from the line (the trunk)."""
     centres, lengths, off = [], [], []
     for sec in slicer.sections(axis, tip @ axis - s):
-        keep = sec.lengths >= 0.01 * H
+        keep = (sec.lengths >= 0.01 * H) & (sec.areas > 0)
         c, ln = sec.centroids[keep], sec.lengths[keep]
         rel = c - tip
         dist = np.linalg.norm(rel - np.outer(rel @ axis, axis), axis=1)

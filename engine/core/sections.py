@@ -6,6 +6,12 @@ zero or two crossing edges, and linking the two crossing edges of each face chai
 closed loops, one per connected piece of the section (a leg, an arm, the torso). This is
 exact whatever the mesh density, and cheap: many parallel planes are cut together, with two
 binary searches per edge and one connected-components call for all of them.
+
+Each loop also gets its signed area: every segment is run along ``normal x N`` (``N`` its
+face's normal, outward on a consistently oriented surface, and turned outward if the whole
+surface encloses a negative volume), so an outer boundary runs counter-clockwise seen from
+the normal's tip and counts positive, and a hole (the inside of a shoe or a robe open at the
+bottom, a cavity) counts negative.
 """
 
 from dataclasses import dataclass
@@ -23,12 +29,14 @@ class Section:
 
     ``offset`` is the plane's position along its normal (mesh units); ``centroids (k,3)``
     the length-weighted centres of its ``k`` loops, ``lengths (k,)`` their perimeters (mesh
-    units), loops sorted by decreasing perimeter.
+    units), ``areas (k,)`` their signed areas (mesh units squared; negative for holes), loops
+    sorted by decreasing perimeter.
     """
 
     offset: float
     centroids: np.ndarray
     lengths: np.ndarray
+    areas: np.ndarray
 
     @property
     def count(self):
@@ -55,6 +63,10 @@ class Slicer:
         self.edge_faces = np.argsort(inverse, kind="stable") // 3   # faces of edge e: edge_faces[ptr[e]:ptr[e + 1]]
         self.ptr = np.concatenate([[0], np.cumsum(uses)])
         self.a, self.b = np.ascontiguousarray(edges[:, 0]), np.ascontiguousarray(edges[:, 1])   # (E,) ends
+        a, b, c = (self.V[F[:, k]] for k in range(3))
+        self.normals = np.cross(b - a, c - a)                        # (m,3), twice the face areas
+        if np.einsum("ij,ij->", a, self.normals) < 0:                # encloses a negative volume
+            self.normals = -self.normals
 
     def section(self, normal, offset):
         """The :class:`Section` of the plane ``x . normal = offset`` (``normal (3,)`` unit)."""
@@ -82,7 +94,9 @@ class Slicer:
 
         point, slot = _runs(self.ptr[edge], self.ptr[edge + 1])   # each point once per face of its edge
         key = self.edge_faces[slot] * len(planes) + plane[point]
-        cut = point[np.argsort(key, kind="stable")].reshape(-1, 2)  # the two points of a cut face
+        by_face = np.argsort(key, kind="stable")
+        cut = point[by_face].reshape(-1, 2)                       # the two points of a cut face
+        face = self.edge_faces[slot[by_face[::2]]]
 
         k = len(edge)
         graph = sp.coo_matrix((np.ones(len(cut)), (cut[:, 0], cut[:, 1])), shape=(k, k))
@@ -92,6 +106,12 @@ class Slicer:
         lengths = np.bincount(loop, weights=seg, minlength=count).astype(np.float64)   # float when empty too
         mid = 0.5 * (points[cut[:, 0]] + points[cut[:, 1]])
         sums = np.stack([np.bincount(loop, weights=seg * mid[:, i], minlength=count) for i in range(3)], axis=1)
+        n = np.asarray(normal, dtype=np.float64)
+        step = points[cut[:, 1]] - points[cut[:, 0]]
+        run = np.sign(np.einsum("ij,ij->i", step, np.cross(n, self.normals[face])))
+        origin = n * planes[plane[cut[:, 0]], None]                # a point of each segment's plane
+        twice = run * (np.cross(points[cut[:, 0]] - origin, points[cut[:, 1]] - origin) @ n)
+        areas = 0.5 * np.bincount(loop, weights=twice, minlength=count)
         loop_plane = np.zeros(count, dtype=np.int64)
         loop_plane[label] = plane
         kept = np.flatnonzero(lengths > 0)
@@ -100,7 +120,8 @@ class Slicer:
         result = [None] * len(planes)
         for i, (lo, hi) in enumerate(zip(bounds[:-1], bounds[1:])):
             loops = kept[lo:hi]
-            result[order[i]] = Section(float(planes[i]), sums[loops] / lengths[loops, None], lengths[loops])
+            result[order[i]] = Section(float(planes[i]), sums[loops] / lengths[loops, None], lengths[loops],
+                                       areas[loops])
         return result
 
 
