@@ -69,6 +69,7 @@ from engine.errors import ArgumentError, DeformError, HandleError
 from engine.core.frames import FrameBuilder, to_local
 from engine.core.laplacian import laplacian as build_laplacian
 from engine.core.linsolve import Analysis
+from engine.core.mesh import Mesh
 from engine.core.refine import Refiner
 from engine.core.rigidity import calibrated
 from engine.core.rotations import extrapolate
@@ -378,9 +379,20 @@ class Deformer:
         return self._volume
 
     def _diameter(self):
-        """Inner diameter per vertex (:mod:`engine.core.thickness`), computed once."""
+        """Inner diameter per vertex (:mod:`engine.core.thickness`), computed once. It is cast
+        from the referenced vertices only (an unreferenced vertex's zero normal would cast a ray
+        that never moves); unreferenced ones take the median."""
         if self._inner is None:
-            self._inner = inner_diameter(self.mesh)
+            mesh = self.mesh
+            used = np.unique(mesh.faces)
+            if len(used) == mesh.n_vertices:
+                self._inner = inner_diameter(mesh)
+            else:
+                index = np.zeros(mesh.n_vertices, dtype=np.int64)
+                index[used] = np.arange(len(used))
+                inner = inner_diameter(Mesh(mesh.vertices[used], index[mesh.faces], name=mesh.name))
+                self._inner = np.full(mesh.n_vertices, np.median(inner))
+                self._inner[used] = inner
         return self._inner
 
     def _analysed_system(self, kind, budget, diagonal):

@@ -188,6 +188,18 @@ def test_unreferenced_vertices_stay_at_rest(system):
     assert np.allclose(P[3], V[3])
 
 
+def test_unreferenced_vertices_stay_at_rest_when_refined():
+    from engine.core.shapes import tube
+
+    body = tube(0.1, 1.0, 8, 6)
+    V = np.vstack([body.vertices, [[3.0, 3.0, 3.0]]])
+    z = V[:, 2]
+    d = Deformer(Mesh(V, body.faces), [Handle("a", np.flatnonzero(z < -0.3)),
+                                       Handle("b", np.flatnonzero((z > 0.3) & (z < 1)))])
+    P = d.deform({"b": rigid(30, (0, 1, 0), (0, 0, 0.3), (0, 0, 0))}, refine=2)
+    assert np.isfinite(P).all() and np.array_equal(P[-1], V[-1])
+
+
 @pytest.mark.parametrize("transforms, code", [
     ({"nope": np.eye(4)}, "unknown_handle"),
     ({"h0": np.full((4, 4), np.nan)}, "transform_non_finite"),

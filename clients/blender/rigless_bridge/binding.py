@@ -19,7 +19,7 @@ def chosen_groups(obj):
     return weights, handles, empty
 
 
-def send_mesh(client, obj, pin_unconstrained=True):
+def send_mesh(client, obj, pin_unconstrained=False):
     """Upload ``obj``'s rest shape as engine mesh ``obj.name`` and one handle per chosen vertex group.
 
     Handle centres are the bound empties' rest locations, else the groups' weighted centroids; an

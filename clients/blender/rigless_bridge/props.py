@@ -37,8 +37,9 @@ class RiglessObject(bpy.types.PropertyGroup):
 
 
 class RiglessSettings(bpy.types.PropertyGroup):
-    pin_unconstrained: BoolProperty(name="Pin free parts", default=True,
-                                    description="Hold mesh parts that no handle reaches instead of failing")
+    pin_unconstrained: BoolProperty(name="Pin free parts", default=False,
+                                    description="Hold loose parts without a handle at rest; off, they follow "
+                                                "the body they touch or sit on, as in the engine")
     live_mode: EnumProperty(name="Live", items=[
         ("DEFORM", "Deform", "Send the empties' transforms (deform)"),
         ("DRAG", "Drag to pose", "Pull the empties' rest points to them through the pose library (drag)")],
