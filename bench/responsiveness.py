@@ -1,12 +1,21 @@
 """Ping latency while slow requests run: uploads (mesh validation), first deforms (deformer
-builds), large selections and scene loads, each from a second client process.
+builds), large selections and scene loads, each from a second client process; and how long
+another client's request waits behind requests that are cheap to send and were dear to read.
 
 One process pings the engine every 2 ms (DEALER, one request in flight) while another runs the
 slow request; the table gives the slow request's time and the ping latencies seen meanwhile
 (p50 / p99 / max over all pings of all runs; median duration over ``--runs``). Targets
 (issue #15): ping p99 <= 10 ms and no ping over 100 ms, the 2M-vertex upload included.
 
+The second table sends each of issue 33's attacks (an args map of 1M keys, 5M empty lists,
+10M vertex ids, a 50 MB id, an OBJ of 3M copies of one face, ...) from one socket and, 5 ms
+later, ``mesh.list`` (a request the engine itself answers) from another; it gives the
+attack's reply code and time and the other request's wait, median and max over ``--runs``.
+Target (issue 33): the attack refused or answered within 100 ms of its arrival, the other
+request waiting at most 250 ms.
+
 Usage: .venv/bin/python bench/responsiveness.py [--runs 3] [--sizes 43k,300k,2M] [--build 43k,300k]
+       [--attacks] (``--sizes "" --build "" --attacks``: the attacks alone)
 """
 
 import argparse
@@ -16,15 +25,19 @@ import tempfile
 import time
 from pathlib import Path
 
+import msgpack
 import numpy as np
+import zmq
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path[:0] = [str(ROOT)]
 
 from clients.python.client import Client  # noqa: E402
+from engine.wire.codec import unpack  # noqa: E402
 from tests.helpers import GRID_SIDES as SIDES, EngineProcess, grid  # noqa: E402
 
-#: Grid side for each size label (side * side vertices).
+#: Seconds between an attack's send and the other client's request.
+LAG = 0.005
 
 
 def pinger(endpoint, events, stop, out):
@@ -84,17 +97,81 @@ def cases(sizes, builds):
     return out
 
 
+def attacks(workspace):
+    """``(name, request frame)`` of issue 33's cheap-to-send requests; writes the OBJ they load."""
+    (workspace / "one_face.obj").write_bytes(b"v 0 0 0\nv 1 0 0\nv 0 1 0\n" + b"f 1 2 3\n" * 3_000_000)
+    frames = [
+        ("args map of 1M keys", {"cmd": "mesh.list", "args": {str(k): 0 for k in range(1_000_000)}}),
+        ("args map of 60k keys (within the limit)", {"cmd": "mesh.list", "args": {str(k): 0 for k in range(60_000)}}),
+        ("5M empty lists", {"cmd": "mesh.list", "args": {"x": [[]] * 5_000_000}}),
+        ("10 lists of 500k empty lists", {"cmd": "mesh.list", "args": {"x": [[[]] * 500_000] * 10}}),
+        ("10M vertex ids", {"cmd": "handle.set", "args": {"mesh": "g", "handle": "h", "vertices": list(range(10_000_000))}}),
+        ("500k vertex ids (within the limit)", {"cmd": "handle.set", "args": {"mesh": "g", "handle": "h",
+                                                                             "vertices": [0] * 500_000}}),
+        ("50 MB id", {"id": "x" * (50 << 20), "cmd": "ping"}),
+        ("OBJ of 3M copies of one face", {"cmd": "mesh.load", "args": {"mesh": "f", "path": "one_face.obj"}}),
+    ]
+    return [(name, msgpack.packb({"id": 1, **message}, use_bin_type=True)) for name, message in frames]
+
+
+def attacked(engine, frame):
+    """``(attack reply code, attack seconds, other request's seconds)`` for one attack frame."""
+    context = zmq.Context.instance()
+    attacker, other = (context.socket(zmq.DEALER) for _ in range(2))
+    for socket in (attacker, other):
+        socket.setsockopt(zmq.LINGER, 0)
+        socket.connect(engine.endpoint)
+    try:
+        for socket in (attacker, other):  # both connected before the clock starts
+            socket.send(msgpack.packb({"id": 0, "cmd": "ping"}))
+            socket.poll(10_000)
+            socket.recv()
+        start = time.perf_counter()
+        attacker.send(frame, copy=False)
+        time.sleep(LAG)
+        asked = time.perf_counter()
+        other.send(msgpack.packb({"id": 2, "cmd": "mesh.list"}))
+        other.poll(600_000)
+        other.recv()
+        waited = time.perf_counter() - asked
+        attacker.poll(600_000)
+        reply = unpack(attacker.recv())
+        took = time.perf_counter() - start
+        return ("ok" if reply["ok"] else reply["error"]["code"]), took, waited
+    finally:
+        attacker.close()
+        other.close()
+
+
+def attack_rows(engine, workspace, runs):
+    with engine.client() as c:
+        V, F = grid(8)
+        c.upload("g", V, F)
+    rows = []
+    for name, frame in attacks(workspace):
+        results = [attacked(engine, frame) for _ in range(runs)]
+        took, waited = np.array([r[1] for r in results]) * 1e3, np.array([r[2] for r in results]) * 1e3
+        rows.append((name, f"{len(frame) / 2**20:.1f}", results[-1][0], f"{np.median(took):.0f}",
+                     f"{np.median(waited):.0f}", f"{waited.max():.0f}"))
+        print(" | ".join(rows[-1]), file=sys.stderr, flush=True)
+    return rows
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=3)
     parser.add_argument("--sizes", default="43k,300k,2M", help="mesh sizes for uploads and selections")
     parser.add_argument("--build", default="43k,300k", help="mesh sizes for deformer builds (2M takes minutes)")
+    parser.add_argument("--attacks", action="store_true", help="also time issue 33's cheap-to-send requests")
     opts = parser.parse_args()
     workspace = Path(tempfile.mkdtemp(prefix="rigless-bench-"))
     engine = EngineProcess(workspace).start()
-    rows = []
+    rows, attack_table = [], []
     try:
-        for name, label, setup, work in cases(opts.sizes.split(","), [b for b in opts.build.split(",") if b]):
+        if opts.attacks:
+            attack_table = attack_rows(engine, workspace, opts.runs)
+        for name, label, setup, work in cases([s for s in opts.sizes.split(",") if s],
+                                              [b for b in opts.build.split(",") if b]):
             seconds, pings = [], []
             for _ in range(opts.runs):
                 with engine.client(timeout=1800) as c:
@@ -108,11 +185,18 @@ def main():
             print(" | ".join(rows[-1]), file=sys.stderr, flush=True)
     finally:
         engine.stop()
-    print(f"\nPing latency while a slow request runs (median of {opts.runs} runs; pings pooled)\n")
-    print("| request | mesh | seconds | pings | ping p50 ms | ping p99 ms | ping max ms |")
-    print("|---|---|---|---|---|---|---|")
-    for row in rows:
-        print("| " + " | ".join(row) + " |")
+    if rows:
+        print(f"\nPing latency while a slow request runs (median of {opts.runs} runs; pings pooled)\n")
+        print("| request | mesh | seconds | pings | ping p50 ms | ping p99 ms | ping max ms |")
+        print("|---|---|---|---|---|---|---|")
+        for row in rows:
+            print("| " + " | ".join(row) + " |")
+    if attack_table:
+        print(f"\nAnother client's mesh.list behind a cheap-to-send request (median of {opts.runs} runs)\n")
+        print("| request | MiB | reply | its ms | other's wait ms | other's max ms |")
+        print("|---|---|---|---|---|---|")
+        for row in attack_table:
+            print("| " + " | ".join(row) + " |")
 
 
 if __name__ == "__main__":
