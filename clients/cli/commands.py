@@ -21,7 +21,7 @@ def call(client, opts):
 
 
 def load(client, opts):
-    r = client.load(opts.mesh, opts.path)
+    r = client.load(opts.mesh, opts.path, pose=opts.pose)
     return r, f"{r['mesh']}: {r['vertices']} vertices, {r['faces']} faces"
 
 
@@ -194,6 +194,8 @@ def _call_args(p):
 def _load_args(p):
     p.add_argument("mesh")
     p.add_argument("path")
+    p.add_argument("--pose", choices=("bind", "node"), default="bind",
+                   help="where a skinned glTF/VRM/FBX character is placed: its bind pose, or the file's node pose")
 
 
 def _select_args(p):

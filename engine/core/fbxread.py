@@ -88,7 +88,7 @@ def read(path, pose="bind"):
         r, c, w = (np.concatenate([part[k] for part in rows]) for k in range(3))
         parents = np.array([columns.get(parent.get(name), -1) for name in names], dtype=np.int64)
         skin = Skin(names, parents, np.stack(binds), np.stack([world[name] for name in names]),
-                    sp.csr_matrix((w, (r, c)), shape=(offset, len(names))))
+                    sp.csr_matrix((w, (r, c)), shape=(offset, len(names))), pose=pose)
     return parts, skin
 
 

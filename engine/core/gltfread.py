@@ -73,7 +73,7 @@ def read(path, pose="bind"):
             if skin_rows is not None:
                 rows.append((skin_rows[0] + offset, skin_rows[1], skin_rows[2]))
             offset += len(V)
-    skin = joints.skin(rows, offset, _humanoid(gltf)) if rows else None
+    skin = joints.skin(rows, offset, _humanoid(gltf), pose) if rows else None
     return parts, skin
 
 
@@ -223,7 +223,7 @@ class _UnionJoints:
             self._bind.append(bind)
         return self._column[node_id]
 
-    def skin(self, rows, n, humanoid):
+    def skin(self, rows, n, humanoid, pose):
         """The merged :class:`Skin` over ``n`` vertices from each skinned part's ``(rows, cols, weights)``."""
         nodes = self.doc.gltf["nodes"]
         r, c, w = (np.concatenate([part[k] for part in rows]) for k in range(3))
@@ -233,7 +233,7 @@ class _UnionJoints:
         names = [nodes[j].get("name") or f"node{j}" for j in self.nodes]
         by_node = dict(zip(self.nodes, names))
         return Skin(names, parents, np.stack(self._bind), np.stack([self.world.get(j, np.eye(4)) for j in self.nodes]),
-                    weights, {bone: by_node[node] for bone, node in humanoid.items() if node in by_node})
+                    weights, {bone: by_node[node] for bone, node in humanoid.items() if node in by_node}, pose)
 
 
 def _local(node):

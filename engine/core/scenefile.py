@@ -33,7 +33,8 @@ SETTINGS = ("deform", "walk")
 class SceneMesh:
     """One mesh of a scene with everything attached to it.
 
-    ``source`` is the absolute path of the mesh file (None for inline geometry); ``handles`` the
+    ``source`` is the absolute path of the mesh file (None for inline geometry), read in the
+    scene's ``pose`` (``bind``, the default, or ``node``; kept in ``mesh.skin.pose``); ``handles`` the
     :class:`~engine.core.handles.Handle` list in scene order; ``rules`` maps a handle name to
     the selection rule it was made from (kept so scenes stay editable); ``poses`` is the pose
     library as :meth:`~engine.core.poses.PoseLibrary.to_dict` data; ``settings`` holds the
@@ -117,7 +118,7 @@ def _scene_mesh(spec, k, scene_dir, workspace):
     name, source = spec["name"], None
     if "path" in spec:
         source = workspace.resolve(Path(scene_dir, spec["path"]))
-        mesh = Mesh.load(source, name=name)
+        mesh = Mesh.load(source, name=name, pose=spec.get("pose", "bind"))
     elif "vertices" in spec and "faces" in spec:
         mesh = Mesh(spec["vertices"], spec["faces"], name=name)
     else:
@@ -150,6 +151,8 @@ def _entry(scene_mesh, scene_dir):
     out = {"name": m.name}
     if m.source is not None:
         out["path"] = os.path.relpath(m.source, scene_dir)
+        if m.mesh.skin is not None:  # where the file's skinned mesh was placed
+            out["pose"] = m.mesh.skin.pose
     else:
         out["vertices"] = m.mesh.vertices.tolist()
         out["faces"] = m.mesh.faces.tolist()

@@ -25,8 +25,8 @@ class Skin:
         Index of each joint's parent joint, ``-1`` for a root (a joint whose parent node is
         not a joint of the skin).
     bind : (k,4,4) float64 array
-        Joint world matrices in the bind pose, placed as :attr:`engine.core.mesh.Mesh.vertices`
-        are (the rest shape).
+        Joint world matrices in the bind pose, in the space of
+        :attr:`engine.core.mesh.Mesh.vertices` (placed where the node pose puts the skeleton).
     node : (k,4,4) float64 array
         Joint world matrices in the file's node pose, same space.
     weights : scipy.sparse.csr_matrix
@@ -35,6 +35,8 @@ class Skin:
     humanoid : dict of str to str
         VRM humanoid bone name (``hips``, ``leftUpperLeg``, ...) -> joint name, when the file
         declares one (``VRMC_vrm`` or ``VRM``); empty otherwise.
+    pose : {"bind", "node"}
+        Which of the two the mesh's vertices are in (how the file was loaded).
     """
 
     joint_names: list
@@ -43,6 +45,12 @@ class Skin:
     node: np.ndarray
     weights: sp.csr_matrix
     humanoid: dict = field(default_factory=dict)
+    pose: str = "bind"
+
+    @property
+    def rest(self):
+        """``(k,4,4)`` joint world matrices in the pose the mesh's vertices are in."""
+        return self.bind if self.pose == "bind" else self.node
 
     @property
     def joints(self):
@@ -64,10 +72,27 @@ class Skin:
         out[rows] = np.asarray(W[rows].argmax(axis=1)).ravel()
         return out
 
+    def to_dict(self):
+        """The skin as plain data and arrays (weights as CSR ``indptr``, ``indices``, ``values``)."""
+        W = self.weights.tocsr()
+        return {"joint_names": list(self.joint_names), "parents": np.asarray(self.parents), "bind": self.bind,
+                "node": self.node, "shape": list(W.shape), "indptr": W.indptr, "indices": W.indices,
+                "values": W.data, "humanoid": dict(self.humanoid), "pose": self.pose}
+
+    @classmethod
+    def from_dict(cls, data):
+        """The skin :meth:`to_dict` described."""
+        weights = sp.csr_matrix((np.asarray(data["values"], dtype=np.float64), np.asarray(data["indices"]),
+                                 np.asarray(data["indptr"])), shape=tuple(data["shape"]))
+        return cls(list(data["joint_names"]), np.asarray(data["parents"], dtype=np.int64),
+                   np.asarray(data["bind"], dtype=np.float64).reshape(-1, 4, 4),
+                   np.asarray(data["node"], dtype=np.float64).reshape(-1, 4, 4), weights,
+                   dict(data.get("humanoid", {})), data.get("pose", "bind"))
+
     def taken(self, ids):
         """The skin of the vertices ``ids`` ``(n',)`` only (after a mesh drops or reorders vertices)."""
         return Skin(list(self.joint_names), self.parents, self.bind, self.node,
-                    self.weights.tocsr()[np.asarray(ids, dtype=np.int64)], dict(self.humanoid))
+                    self.weights.tocsr()[np.asarray(ids, dtype=np.int64)], dict(self.humanoid), self.pose)
 
 
 def skinned(V, weights, matrices, normals=None):

@@ -15,6 +15,7 @@ from engine.core.poses import PoseLibrary
 from engine.errors import HandleError, RiglessError, StateError
 from engine.core.handles import Handle
 from engine.core.mesh import Mesh
+from engine.core.skin import Skin
 
 #: Ops between snapshots.
 SNAPSHOT_EVERY = 200
@@ -173,7 +174,8 @@ class State:
         kind = op["op"]
         if kind == "mesh.put":
             mesh = Mesh(op["vertices"], op["faces"], name=op["mesh"], uv=op.get("uv"),
-                        corner_normals=op.get("corner_normals"))
+                        corner_normals=op.get("corner_normals"), parts=op.get("parts"),
+                        skin=Skin.from_dict(op["skin"]) if op.get("skin") else None)
             self.meshes[op["mesh"]] = MeshEntry(mesh, op.get("source"), bool(op.get("pin_unconstrained")),
                                                 op.get("settings"))
         elif kind == "mesh.delete":
@@ -224,4 +226,8 @@ def mesh_op(name, mesh, source=None, pin_unconstrained=False, settings=None):
     for corners in ("uv", "corner_normals"):  # per face corner, (m,3,2) and (m,3,3)
         if getattr(mesh, corners) is not None:
             op[corners] = getattr(mesh, corners)
+    if mesh.parts:
+        op["parts"] = dict(mesh.parts)
+    if mesh.skin is not None:  # sparse weights as CSR arrays, the pose the file was loaded in
+        op["skin"] = mesh.skin.to_dict()
     return op

@@ -14,7 +14,7 @@ from engine.server.state import mesh_op
 def mesh_load(ctx, args):
     name, path = args.str("mesh"), ctx.workspace.resolve(args.str("path"))
     checked_mesh_file(path, ctx.limits.max_file_bytes, ctx.limits.max_vertices)
-    mesh = Mesh.load(path, name=name)
+    mesh = Mesh.load(path, name=name, pose=args.str("pose", "bind"))
     return _put_mesh(ctx, args, name, mesh, source=ctx.workspace.relative(path))
 
 
