@@ -39,6 +39,9 @@ _PUBLIC = {
     "biped": "engine.core.characters",
     "rig_humanoid": "engine.core.humanoid",
     "HumanoidRig": "engine.core.humanoid",
+    "Clip": "engine.core.clips",
+    "read_clip": "engine.core.clips",
+    "retarget": "engine.core.retarget",
 }
 
 __all__ = sorted(_PUBLIC) + ["__version__"]
