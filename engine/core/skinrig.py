@@ -21,8 +21,10 @@ farthest from the wrist, the head top the head's highest vertex above the neck.
 
 Up runs from the ankles to the neck, made perpendicular to the hips' left-right axis and
 snapped onto a coordinate axis within :data:`SNAP_DEG`; front is perpendicular to up and to
-that axis, signed so the feet reach forward of the ankles. A file whose ``left`` joints then
-lie on the character's right (``left = up x front``) has its sides swapped.
+that axis, signed so the feet reach forward of the ankles (also snapped). A file whose
+``left`` joints then lie on the character's right (``left = up x front``) has its sides
+swapped. The floor is the lowest vertex along up, the height reaches the head top (a spear
+held up beside the body does not stretch the rig's proportions).
 
 Each vertex belongs to the part of its dominant joint; joints that are no rig bone (hair,
 eyes, a weapon, twist bones) lend their vertices to the nearest recognised joint up their
@@ -32,7 +34,7 @@ and toes to the foot.
 """
 
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -182,8 +184,8 @@ def skin_rig(V, skin, up=None, front=None):
     Returns
     -------
     SkinRig or None
-        ``None`` when the names give no neck or head and, per side, no thigh, shin, foot,
-        upper arm, forearm or hand, or when those joints lie outside the mesh.
+        ``None`` unless the names give hips, a neck or head and, per side, a thigh, shin,
+        foot, upper arm, forearm and hand whose heads lie in the mesh's box.
 
     Raises
     ------
@@ -209,6 +211,7 @@ def skin_rig(V, skin, up=None, front=None):
     label[trunk] = np.where(V[trunk] @ frame.up < joints["spine"] @ frame.up, 0, 1)
     parts = {name: np.flatnonzero(label == k) for k, name in enumerate(PARTS)}
     joints.update(_extremes(V, parts, weighted, joints, frame))
+    frame = replace(frame, height=float(joints["head_top"] @ frame.up - frame.floor))
     return SkinRig(frame, {k: joints[k] for k in JOINT_NAMES}, parts,
                    {name: skin.joint_names[j] for name, j in bones.items()}, swapped)
 
@@ -277,7 +280,9 @@ def body_frame(V, joints, forward, up=None, front=None):
     V : (n,3) float array
         The mesh's vertices (floor and height).
     joints : dict of str to (3,) array
-        At least ``left_hip``, ``right_hip``, ``left_ankle``, ``right_ankle`` and ``neck``.
+        At least ``left_hip``, ``right_hip``, ``left_ankle``, ``right_ankle`` and ``neck``;
+        the height reaches ``head_top`` if there is one, else the highest vertex (a spear
+        raised beside the body is no part of the body's height).
     forward : (3,) float array
         Any vector with a positive component along the front (the feet's reach past the ankles).
     up, front : (3,) array_like, optional
@@ -297,7 +302,7 @@ def body_frame(V, joints, forward, up=None, front=None):
         up = checks.unit_vector(up, "up", RigError, "rig_bad_axis")
     if front is None:
         front = np.cross(across, up)
-        front = _snapped(front if front @ forward >= 0 else -front, up)
+        front = _snapped(front if front @ forward >= 0 else -front, normal=up)
     else:
         front = checks.unit_vector(front, "front", RigError, "rig_bad_axis")
         front = front - (front @ up) * up
@@ -305,16 +310,17 @@ def body_frame(V, joints, forward, up=None, front=None):
             raise RigError("front is parallel to up", code="rig_bad_axis")
         front /= np.linalg.norm(front)
     h = V @ up
-    return BodyFrame(up, front, np.cross(up, front), float(h.min()), float(np.ptp(h)))
+    top = joints["head_top"] @ up if "head_top" in joints else h.max()
+    return BodyFrame(up, front, np.cross(up, front), float(h.min()), float(top - h.min()))
 
 
-def _snapped(axis, across=None):
+def _snapped(axis, normal=None):
     """``axis`` (3,) as a unit vector, snapped onto a coordinate axis within :data:`SNAP_DEG`
-    (one perpendicular to ``across`` (3,) unit, if given)."""
+    (one perpendicular to the unit ``normal`` (3,), if given)."""
     axis = axis / np.linalg.norm(axis)
     k = int(np.argmax(np.abs(axis)))
     near = np.sign(axis[k]) * np.eye(3)[k]
-    fits = across is None or abs(near @ across) < 1e-9
+    fits = normal is None or abs(near @ normal) < 1e-9
     return near if fits and near @ axis > np.cos(np.radians(SNAP_DEG)) else axis
 
 

@@ -237,7 +237,8 @@ def test_bad_user_joints_are_refused(character, joints):
 
 # -- real skinned characters ---------------------------------------------------------------
 
-REAL = ["Mannequin.glb", "Michelle.glb", "Ely.glb", "Adventurer.glb", "Saxon.glb", "RobotExpressive.glb", "Ybot.fbx"]
+REAL = ["Mannequin.glb", "Michelle.glb", "Ely.glb", "Adventurer.glb", "Saxon.glb", "RobotExpressive.glb", "Knight.glb",
+        "Ybot.fbx"]
 
 
 @pytest.mark.parametrize("name", REAL)
