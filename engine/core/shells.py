@@ -155,19 +155,19 @@ class Binding:
         anchors = np.einsum("bk,bkd->bd", bary, V[self._corners])
         frames = triangle_frames(V, self._corners)
         self._offset = np.einsum("bdk,bd->bk", frames, V[vertices] - anchors)   # F^T (v - a)
-        count = np.bincount(groups).astype(np.float64)
-        lo = np.full((len(count), 3), np.inf)
-        hi = np.full((len(count), 3), -np.inf)
+        size = np.bincount(groups)
+        lo = np.full((len(size), 3), np.inf)
+        hi = np.full((len(size), 3), -np.inf)
         np.minimum.at(lo, groups, V[vertices])
         np.maximum.at(hi, groups, V[vertices])
         extent = np.linalg.norm(hi - lo, axis=1)
-        offset = np.array([np.median(distance[groups == g]) for g in range(len(count))])
+        offset = distance[np.lexsort((distance, groups))[np.cumsum(size) - size + (size - 1) // 2]]  # medians
         self.layers = (extent > LAYER_EXTENT * diagonal) & (offset < LAYER_OFFSET * extent)
         rigid = ~self.layers[groups]
         self._layer, self._rigid = np.flatnonzero(~rigid), np.flatnonzero(rigid)
         self._g = g = groups[self._rigid]
-        self._sum = sp.csr_matrix((np.ones(len(g)), (g, np.arange(len(g)))), shape=(len(count), len(g)))
-        self._mean = sp.diags(1.0 / count) @ self._sum
+        self._sum = sp.csr_matrix((np.ones(len(g)), (g, np.arange(len(g)))), shape=(len(size), len(g)))
+        self._mean = sp.diags(1.0 / size) @ self._sum
         rest = anchors[self._rigid]
         centre = self._mean @ rest
         self._rest_spread = rest - centre[g]                          # a - mean a
@@ -199,7 +199,8 @@ def touching_pairs(mesh, referenced):
     """Glue edges ``(g,2)`` int64 between touching shells (module docstring), each once.
 
     One pass per shell: a KD-tree of its triangle centroids, queried by the referenced
-    vertices of other shells inside its padded bounding box."""
+    vertices of other shells inside its padded bounding box (found with one KD-tree of all
+    vertices, so a pass costs in proportion to the shell and its surroundings)."""
     V, F = mesh.vertices, mesh.faces
     shell = mesh.component_labels
     E = mesh.edges
@@ -207,15 +208,20 @@ def touching_pairs(mesh, referenced):
     mean_edge = (np.bincount(E.ravel(), weights=np.repeat(length, 2), minlength=len(V))
                  / np.maximum(np.bincount(E.ravel(), minlength=len(V)), 1))
     reach = np.minimum(TOUCH * mean_edge, TOUCH_MAX * mesh.bbox_diagonal)
+    pad = reach.max()
     best = np.full(len(V), np.inf)
     partner = np.full(len(V), -1)
     face_shell = shell[F[:, 0]]
-    for s in np.unique(face_shell):
-        faces = F[face_shell == s]
+    order = np.argsort(face_shell, kind="stable")
+    shells, starts = np.unique(face_shell[order], return_index=True)
+    if len(shells) < 2:
+        return np.zeros((0, 2), dtype=np.int64)
+    everything = cKDTree(V)
+    for s, faces in zip(shells, np.split(F[order], starts[1:])):
         corners = V[faces].reshape(-1, 3)
-        pad = reach.max()
-        inside = ((V >= corners.min(axis=0) - pad) & (V <= corners.max(axis=0) + pad)).all(axis=1)
-        query = np.flatnonzero(inside & referenced & (shell != s))
+        lo, hi = corners.min(axis=0) - pad, corners.max(axis=0) + pad
+        near = np.asarray(everything.query_ball_point(0.5 * (lo + hi), 0.5 * np.linalg.norm(hi - lo)), dtype=np.int64)
+        query = near[((V[near] >= lo) & (V[near] <= hi)).all(axis=1) & referenced[near] & (shell[near] != s)]
         if not len(query):
             continue
         distance, triangle, bary = nearest_points(V, faces, V[query])
