@@ -234,10 +234,10 @@ class Driver:
         warm = WarmStart()
         if periodic and self.mode == "pose":
             for f in range(N - 1):   # frame N-1 repeats frame 0: start frame 0 as N-1 will start
+                check_cancel(cancel, f"cancelled while searching the cycle, at frame {f} of {N}")
                 _, weights, order = self._pose(targets[f], roots[f], weights, order)
         for f in range(N):
-            if cancel is not None and (cancel.is_set() if hasattr(cancel, "is_set") else cancel()):
-                raise Cancelled(f"cancelled at frame {f} of {N}")
+            check_cancel(cancel, f"cancelled at frame {f} of {N}")
             if self.mode == "direct":
                 transforms = self._direct(targets[f], None if rotations is None else rotations[f], roots[f])
             else:
@@ -273,6 +273,13 @@ class Driver:
         moved = list(dict.fromkeys(self.handles + self.riders))
         transforms = {name: root @ blended.get(name, np.eye(4)) for name in moved}
         return transforms, r.weights, r.order
+
+
+def check_cancel(cancel, message):
+    """Raise :class:`~engine.errors.Cancelled` with ``message`` if ``cancel`` (an Event or a
+    callable, or None) says so: each frame's cancellation point, searched or deformed."""
+    if cancel is not None and (cancel.is_set() if hasattr(cancel, "is_set") else cancel()):
+        raise Cancelled(message)
 
 
 def _checked_hold(library, hold):

@@ -12,7 +12,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from engine.core import checks, walkmetrics
-from engine.core.animation import DEFAULT_FPS, Animation, Driver, SearchSettings, frame_times
+from engine.core.animation import DEFAULT_FPS, Animation, Driver, SearchSettings, check_cancel, frame_times
 from engine.core.posespace import DEFAULT_BOUNDS
 from engine.core.paths import Path
 from engine.core.transforms import rotation_matrix
@@ -287,6 +287,7 @@ def gait(deformer, left_foot, right_foot, schedule, lift=None, slope_deg=0.0, fp
     driver = Driver(deformer, feet, vertices, mode, library, search, riders=riders, hold=hold, refine=refine,
                     volume=volume)
     anim = driver.run(times, fps, targets, rotations, roots, progress, cancel, periodic=in_place)
+    check_cancel(cancel, "cancelled before the clip was measured")
     return _assessed(Walk(**vars(anim), stance=planted, leg_length=leg, in_place=bool(in_place)),
                      deformer.mesh, frame.up, joints)
 

@@ -164,3 +164,19 @@ def test_cheap_to_send_requests_past_the_structure_limits_are_refused(message, c
 def test_requests_within_the_structure_limits_decode():
     ids = np.arange(500_000).tolist()
     assert decode_request(pack({"id": 1, "cmd": "handle.set", "args": {"vertices": ids}}))[2]["vertices"] == ids
+
+
+def waiting(progress, cancelled):
+    while not cancelled():
+        time.sleep(0.01)
+
+
+def test_a_cancelled_queued_job_reads_cancelled_right_after(server):
+    engine, client = server
+    running = [engine.ctx.jobs.submit("wait", waiting) for _ in range(2)]  # both worker slots
+    queued = engine.ctx.jobs.submit("wait", waiting)
+    assert wait_until(lambda: client.call("job.status", job=queued.id)["state"] == "queued", 5)
+    assert client.call("job.cancel", job=queued.id)["state"] == "queued"
+    assert client.call("job.status", job=queued.id)["state"] == "cancelled"
+    for job in running:
+        client.call("job.cancel", job=job.id)
