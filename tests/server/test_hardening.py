@@ -142,7 +142,7 @@ def test_a_walk_on_a_mesh_with_an_unreferenced_vertex_finishes(tmp_path):
     walk = {"mesh": "t", "left_foot": "a", "right_foot": "b", "steps": 1}
     with pytest.raises(Exception) as error:
         ctx.call("walk", {**walk, "refine": 2})
-    assert error.value.code == "refine_unreferenced"
+    assert error.value.code == "refine_no_normal"
     job = ctx.jobs.get(ctx.call("walk", walk)["job"])
     assert wait_until(lambda: job.state not in ("queued", "running"), 60)
     assert job.state == "done" and job.result["quality"]["refine"] == 0
@@ -180,3 +180,11 @@ def test_a_cancelled_queued_job_reads_cancelled_right_after(server):
     assert client.call("job.status", job=queued.id)["state"] == "cancelled"
     for job in running:
         client.call("job.cancel", job=job.id)
+
+
+def test_a_sheet_folded_flat_has_vertices_without_a_normal():
+    from engine.core.mesh import Mesh
+    from engine.server.commands.quality import without_normal
+
+    folded = Mesh(np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 1, 0.0]]), np.array([[0, 1, 2], [1, 0, 3]]))
+    assert without_normal(folded).tolist() == [0, 1]

@@ -7,9 +7,12 @@ default to refined frames (:data:`JOB_REFINE` warm-started iterations per frame)
 about three solves a frame and reach ARAP-level shapes (``bench/quality.py``).
 """
 
+import numpy as np
+
 from engine.core import checks
 from engine.core.animation import OFFLINE_REFINE
 from engine.core.deformer import MAX_REFINE
+from engine.core.frames import vertex_normals
 from engine.errors import ArgumentError, DeformError
 
 #: Refinement iterations of an interactive deform unless told otherwise: the paper's one solve.
@@ -24,12 +27,13 @@ def quality(settings, args, job, deformer=None, mesh=None):
     A ``deformer`` over its factor budget (``Deformer.over_budget``: meshes of millions of
     vertices) cannot refine: its jobs then default to ``refine`` 0, and a request that asks
     for refinement is refused with ``refine_too_large`` before any job starts. The same holds
-    for a ``mesh`` (default the deformer's) with unreferenced vertices, with
-    ``refine_unreferenced``: the refinement's inner-diameter ray cast
-    (:func:`engine.core.thickness.inner_diameter`) sends a ray along each vertex normal, an
-    unreferenced vertex's is zero, and the compiled traversal of
-    :func:`engine.core.raycast.first_hits` never leaves the cell of a ray that does not move,
-    so the job would spin at 100 % CPU where no cancel can reach it.
+    for a ``mesh`` (default the deformer's) with vertices that have no normal, with
+    ``refine_no_normal``: the refinement's inner-diameter ray cast
+    (:func:`engine.core.thickness.inner_diameter`) sends a ray along each vertex normal, the
+    normal of a vertex no face uses (or whose faces cancel, a sheet folded flat onto itself)
+    is zero, and the compiled traversal of :func:`engine.core.raycast.first_hits` never
+    leaves the cell of a ray that does not move, so the job would spin at 100 % CPU where no
+    cancel can reach it. The normals are computed (one compiled pass) only when refining.
     """
     stored = settings.get("deform", {})
     given = {k: args.values[k] for k in ("refine", "volume") if args.values.get(k) is not None}
@@ -45,10 +49,17 @@ def quality(settings, args, job, deformer=None, mesh=None):
                               code="refine_too_large")
         refine = 0
     mesh = deformer.mesh if mesh is None and deformer is not None else mesh
-    loose = [] if mesh is None else mesh.report.unreferenced_vertices
-    if refine and len(loose):
+    bare = without_normal(mesh) if refine and mesh is not None else ()
+    if len(bare):
         if "refine" in given:
-            raise DeformError(f"this mesh has {len(loose)} vertices no face uses (e.g. {loose[0]}) and cannot "
-                              "refine: use refine 0, or remove them", code="refine_unreferenced")
+            raise DeformError(f"this mesh has {len(bare)} vertices without a normal (e.g. {bare[0]}: no face uses "
+                              "it, or its faces cancel) and cannot refine: use refine 0, or remove them",
+                              code="refine_no_normal", vertices=len(bare))
         refine = 0
     return {"refine": refine, "volume": options["volume"]}
+
+
+def without_normal(mesh):
+    """Ids ``(k,) int`` of the vertices of ``mesh`` whose area-weighted normal is zero."""
+    N = vertex_normals(mesh.vertices, mesh.faces, mesh.n_vertices)
+    return np.flatnonzero(~N.any(axis=1))
