@@ -5,7 +5,7 @@
 and ``batch``. The contract for each is ``docs/protocol.md``.
 """
 
-from engine.server.commands import batch, job, mesh, pose, system
+from engine.server.commands import batch, job, mesh, motion, pose, system
 from engine.server.commands.table import CommandTable, command
 
 __all__ = ["CommandTable", "builtin_commands", "command"]
@@ -14,6 +14,6 @@ __all__ = ["CommandTable", "builtin_commands", "command"]
 def builtin_commands():
     """A new :class:`CommandTable` holding every built-in command."""
     table = CommandTable()
-    for module in (mesh, pose, job, system, batch):
+    for module in (mesh, pose, job, motion, system, batch):
         table.add_module(module)
     return table
