@@ -108,3 +108,43 @@ def test_hand_picked_malformed_requests(sock, engine, frame, code):
 
 def test_engine_still_serves_after_the_fuzzing(sock):
     assert roundtrip(sock, pack({"id": "last", "cmd": "ping"}))["result"]["pong"] is True
+
+
+@pytest.fixture(scope="module")
+def knight(engine):
+    """The tester's knight (``decimated-knight.off``) with handles ``a`` (ids 0-19) and ``b`` (100-119),
+    and a 20 GiB sparse OBJ in the workspace."""
+    from engine.core.mesh import Mesh
+    from tests.helpers import SHARED_MESHES
+
+    mesh = Mesh.load(SHARED_MESHES / "decimated-knight.off")
+    with engine.client() as c:
+        c.upload("k", mesh.vertices, mesh.faces)
+        c.set_handle("k", "a", list(range(20)))
+        c.set_handle("k", "b", list(range(100, 120)))
+    with open(engine.workspace / "huge.obj", "wb") as f:
+        f.truncate(20 << 30)
+    return "k"
+
+
+KNIGHT_WALK = {"mesh": "k", "left_foot": "a", "right_foot": "b", "steps": 1}
+KNIGHT_TRACK = {"handle": "b", "vertex": 100, "path": {"points": [[0, 0, 0], [0, 0.1, 0]]}}
+
+
+@pytest.mark.parametrize("cmd, args, code", [
+    ("walk", {**KNIGHT_WALK, "cadence": 1e-300}, "job_too_large"),
+    ("walk", {**KNIGHT_WALK, "cadence": 5e-324}, "job_too_large"),
+    ("animate", {"mesh": "k", "tracks": [KNIGHT_TRACK], "duration": 1e16}, "job_too_large"),
+    ("animate", {"mesh": "k", "tracks": [KNIGHT_TRACK], "duration": 1e308}, "job_too_large"),
+    ("walk", {**KNIGHT_WALK, "hold": {"nope": 0.5}}, "unknown_pose"),
+    ("walk", {**KNIGHT_WALK, "stance": 2}, "walk_bad_stance"),
+    ("mesh.load", {"mesh": "h", "path": "huge.obj"}, "file_sparse"),
+    ("mesh.upload", {"mesh": "e", "vertices": {"dtype": "<f8", "shape": [2 ** 62, 4, 0], "data": b""},
+                     "faces": []}, "bad_array"),
+])
+def test_the_second_rounds_reproductions_get_coded_replies_and_the_engine_keeps_serving(sock, knight, cmd, args,
+                                                                                        code):
+    reply = roundtrip(sock, pack({"id": "r", "cmd": cmd, "args": args}))
+    assert reply["ok"] is False and reply["error"]["code"] == code, reply
+    assert roundtrip(sock, pack({"id": "after", "cmd": "mesh.list"}))["ok"] is True
+    assert roundtrip(sock, pack({"id": "after", "cmd": "handle.list", "args": {"mesh": "k"}}))["ok"] is True
