@@ -47,7 +47,7 @@ def read(path, pose="bind"):
     Raises
     ------
     ValueError
-        For an ASCII FBX (the geometry records are read from the binary format).
+        For a file that is not a binary FBX (ASCII FBX included).
     """
     import ufbx  # I/O stays at the edge
 
@@ -68,7 +68,7 @@ def read(path, pose="bind"):
             inside = {b[0]: k for k, b in enumerate(bones)}
             root = root_joint([inside.get(parent.get(b[0]), -1) for b in bones])
             S = J[root] @ ibm[root]
-            W = _weights([b[1:3] for b in bones], len(V))
+            W = _weights([b[1:3] for b in bones], len(V), root)
             V = skinned(V, W, J @ ibm if pose == "node" else np.broadcast_to(S, ibm.shape))[0]
             for (bone, *_), bind in zip(bones, S @ np.linalg.inv(ibm)):
                 if bone not in columns:  # a bone of several meshes: its first mesh's bind matrix
@@ -105,31 +105,24 @@ def _fans(corners):
     return ids[np.stack([first, first + step + 1, first + step + 2], axis=1)]
 
 
-def _weights(influences, n):
-    """``(n,k)`` CSR weights, rows scaled to sum 1, from each bone's ``(indexes, weights)``."""
+def _weights(influences, n, root):
+    """``(n,k)`` CSR weights, rows scaled to sum 1, from each bone's ``(indexes, weights)``; a
+    control point no cluster weighs goes wholly to the ``root`` joint (rather than to the origin)."""
     r = np.concatenate([ids for ids, _ in influences]).astype(np.int64)
     c = np.concatenate([np.full(len(ids), k) for k, (ids, _) in enumerate(influences)])
     w = np.concatenate([values for _, values in influences])
-    W = sp.csr_matrix((w, (r, c)), shape=(n, len(influences)))
+    total = np.bincount(r, weights=w, minlength=n)[:n]
+    free = np.flatnonzero(total <= 0)
+    r, c = np.concatenate([r, free]), np.concatenate([c, np.full(len(free), root)])
+    W = sp.csr_matrix((np.concatenate([w, np.ones(len(free))]), (r, c)), shape=(n, len(influences)))
     total = np.asarray(W.sum(axis=1)).ravel()
-    return sp.diags(np.divide(1.0, total, out=np.zeros(n), where=total > 0)) @ W
+    return (sp.diags(1.0 / total) @ W).tocsr()
 
 
 def _geometries(path):
     """``[(model name, V (n,3), F (m,3), bones)]`` per mesh geometry of a binary FBX, with
     ``bones`` a list of ``(bone name, indexes (c,), weights (c,), Transform (4,4))``."""
-    with open(path, "rb") as f:
-        data = f.read()
-    if not data.startswith(_MAGIC):
-        raise ValueError("this is an ASCII FBX; save it as binary FBX, or export glTF")
-    version = struct.unpack_from("<I", data, 23)[0]
-    top = {name: children for name, _, children in _records(data, 27, len(data), version, {b"Objects", b"Connections"})}
-    objects = {props[0]: (name, props, {n: v for n, v, _ in children}) for name, props, children in top.get(b"Objects", [])}
-    up, down = {}, {}
-    for _, props, _ in top.get(b"Connections", []):
-        if props[0] == b"OO":
-            up.setdefault(props[1], []).append(props[2])
-            down.setdefault(props[2], []).append(props[1])
+    objects, up, down = _graph(path)
 
     def linked(ids, kind):
         return [objects[i] for i in ids if i in objects and objects[i][0] == kind]
@@ -138,11 +131,11 @@ def _geometries(path):
     for cid, (kind, props, fields) in objects.items():
         if kind == b"Deformer" and props[2] == b"Cluster" and b"Indexes" in fields:
             bone = linked(down.get(cid, []), b"Model")
-            geometry = [g for s in up.get(cid, []) for g in up.get(s, []) if g in objects]
+            geometry = [g for skin in up.get(cid, []) for g in up.get(skin, []) if g in objects]
             if bone and geometry:
                 bones.setdefault(geometry[0], []).append(
-                    (_name(bone[0][1][1]), fields[b"Indexes"][0].astype(np.int64), fields[b"Weights"][0].astype(np.float64),
-                     fields[b"Transform"][0].reshape(4, 4).T))
+                    (_name(bone[0][1][1]), fields[b"Indexes"][0].astype(np.int64),
+                     fields[b"Weights"][0].astype(np.float64), fields[b"Transform"][0].reshape(4, 4).T))
     out = []
     for gid, (kind, props, fields) in objects.items():
         if kind == b"Geometry" and b"Vertices" in fields and b"PolygonVertexIndex" in fields:
@@ -151,6 +144,26 @@ def _geometries(path):
             F = _fans(np.asarray(fields[b"PolygonVertexIndex"][0], dtype=np.int64))
             out.append((_name(model[0][1][1]) if model else _name(props[1]), V, F, bones.get(gid, [])))
     return out
+
+
+def _graph(path):
+    """``(objects, up, down)`` of a binary FBX: ``{id: (kind, properties, {field: values})}`` and
+    the object-object connections child -> parents and parent -> children."""
+    with open(path, "rb") as f:
+        data = f.read()
+    if not data.startswith(_MAGIC):
+        raise ValueError("not a binary FBX (ASCII FBX is not read): save it as binary FBX, or export glTF")
+    version = struct.unpack_from("<I", data, 23)[0]
+    top = {name: children for name, _, children in _records(data, 27, len(data), version,
+                                                            {b"Objects", b"Connections"})}
+    objects = {props[0]: (name, props, {n: v for n, v, _ in children})
+               for name, props, children in top.get(b"Objects", [])}
+    up, down = {}, {}
+    for _, props, _ in top.get(b"Connections", []):
+        if props[0] == b"OO":
+            up.setdefault(props[1], []).append(props[2])
+            down.setdefault(props[2], []).append(props[1])
+    return objects, up, down
 
 
 def _name(raw):

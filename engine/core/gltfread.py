@@ -2,14 +2,17 @@
 
 glTF places a skinned primitive by its joints, never by its own node:
 ``v_world = sum_j w_j (J_j IBM_j) v`` with ``J_j`` the joint node's world matrix and ``IBM_j``
-its inverse bind matrix. That is the *node pose* (``pose="node"``). The *bind pose*
-(``pose="bind"``) skins with every joint at its bind matrix ``B_j = IBM_j^-1``, which leaves
-the file's positions ``v`` as they are (``J_j IBM_j = I``), and then places them where the node
-pose puts the skeleton: by the least-squares similarity ``S`` (rotation, uniform scale,
-translation; Umeyama 1991) taking the bind joints' positions ``B_j`` onto the node-pose ones
-``J_j``. When a file's node pose is its bind pose every ``J_j IBM_j`` is the same matrix, ``S``
-is that matrix, and both poses give the same mesh. Unskinned primitives keep their node
-transforms in both poses. Morph targets are ignored; sparse accessors are applied.
+its inverse bind matrix. That is the *node pose* (``pose="node"``, what viewers show). The
+*bind pose* (``pose="bind"``) skins with every joint at its bind matrix ``B_j = IBM_j^-1``,
+which leaves the file's positions ``v`` as they are (``J_j IBM_j = I``), and then places them
+where the node pose puts the skeleton's root joint (the root with the most joints below it):
+``S = J_root IBM_root``. A least-squares fit of the bind joints onto the node-pose joints
+fails on real files: Blender and FBX exports often keep the vertices in metres while the
+inverse bind matrices carry the armature's 100x scale (RobotExpressive's bind joints span
+6 cm, its node joints 3 m). When a file's node pose is its bind pose every ``J_j IBM_j`` is
+``S`` and both poses give the same mesh. Unskinned primitives keep their node transforms;
+in the bind pose one below a joint moves with that joint to its bind matrix (a robot's rigid
+forearm stays on its skinned hand). Morph targets are ignored; sparse accessors are applied.
 
 A ``.vrm`` is a glb whose ``VRMC_vrm`` (1.0) or ``VRM`` (0.x) extension maps humanoid bones
 to nodes; the map lands in :attr:`engine.core.skin.Skin.humanoid`.

@@ -197,3 +197,28 @@ def test_glb_export_keeps_the_loaded_extents(tmp_path):
 def test_copying_a_glb_to_vrm_keeps_the_mesh(tmp_path):
     shutil.copy(character("Saxon.glb"), tmp_path / "saxon.vrm")
     assert Mesh.load(tmp_path / "saxon.vrm").n_vertices == Mesh.load(character("Saxon.glb")).n_vertices
+
+
+def test_interleaved_and_sparse_accessors_read_as_the_spec_defines(tmp_path):
+    import base64
+    import json
+
+    interleaved = np.array([[0, 0, 0, 0, 0, 1], [1, 0, 0, 0, 0, 1], [0, 1, 0, 0, 0, 1]], dtype="<f4")
+    moved_ids, moved = np.array([2], dtype="<u2"), np.array([[0, 2, 0]], dtype="<f4")
+    data = interleaved.tobytes() + moved_ids.tobytes() + b"\0\0" + moved.tobytes()
+    gltf = {"asset": {"version": "2.0"}, "scenes": [{"nodes": [0]}],
+            "nodes": [{"mesh": 0, "translation": [10, 0, 0]}],
+            "meshes": [{"primitives": [{"attributes": {"POSITION": 0, "NORMAL": 1}}]}],
+            "buffers": [{"byteLength": len(data),
+                         "uri": "data:application/octet-stream;base64," + base64.b64encode(data).decode()}],
+            "bufferViews": [{"buffer": 0, "byteLength": 72, "byteStride": 24}, {"buffer": 0, "byteOffset": 72,
+                                                                              "byteLength": 16}],
+            "accessors": [{"bufferView": 0, "componentType": 5126, "count": 3, "type": "VEC3",
+                           "sparse": {"count": 1, "indices": {"bufferView": 1, "componentType": 5123},
+                                      "values": {"bufferView": 1, "byteOffset": 4}}},
+                          {"bufferView": 0, "byteOffset": 12, "componentType": 5126, "count": 3, "type": "VEC3"}]}
+    (tmp_path / "t.gltf").write_text(json.dumps(gltf))
+    mesh = Mesh.load(tmp_path / "t.gltf")
+    np.testing.assert_array_equal(mesh.vertices, [[10, 0, 0], [11, 0, 0], [10, 2, 0]])  # unskinned: node moves it
+    np.testing.assert_array_equal(mesh.corner_normals, np.tile([0.0, 0.0, 1.0], (1, 3, 1)))
+    assert mesh.skin is None and list(mesh.parts) == ["node0"]
