@@ -8,12 +8,19 @@ blocks) is ``file_sparse``, refused at once without reading it. :func:`checked_m
 also reads the start of a mesh file for the counts it declares (OFF and PLY headers, binary
 STL's triangle count) and counts an OBJ's ``v`` and ``f`` lines, refusing more vertices than
 ``--max-vertices`` or far more faces than vertices (:data:`FACES_PER_VERTEX`) with
-``file_too_large`` before the parser builds anything.
+``file_too_large`` before the parser builds anything. A glTF file (``.gltf``, ``.glb``,
+``.vrm``) declares its counts in its accessors; a ``.gltf``'s external buffers are files too,
+each resolved (inside the workspace) and checked like the file itself, with their total
+within ``--max-file-bytes`` (a buffer pointing at ``/dev/zero`` would be read for ever).
 """
 
+import json
 import os
 import re
 import stat
+import struct
+from pathlib import Path
+from urllib.parse import unquote
 
 from engine.errors import RiglessError
 
@@ -22,6 +29,8 @@ HEADER_BYTES, CHUNK_BYTES = 1 << 16, 16 << 20
 #: Most faces a mesh file may declare per vertex (a closed triangle mesh has about 2), plus
 #: :data:`FACES_SLACK` for tiny meshes.
 FACES_PER_VERTEX, FACES_SLACK = 8, 1024
+#: Extensions of glTF files (``.vrm`` is a glb with a humanoid extension).
+GLTF = (".gltf", ".glb", ".vrm")
 #: Files at most this large are never taken for sparse (small files may live inline in the inode).
 SPARSE_FLOOR = 1 << 20
 
@@ -54,15 +63,27 @@ def checked_file(path, max_bytes):
     return path
 
 
-def checked_mesh_file(path, max_bytes, max_vertices):
+def checked_mesh_file(path, max_bytes, max_vertices, resolve):
     """:func:`checked_file`, then the mesh file's declared vertex and face counts against
-    ``max_vertices`` (see the module docstring); returns ``path``."""
+    ``max_vertices`` and the files it refers to (see the module docstring); returns ``path``.
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        The mesh file, resolved inside the workspace.
+    max_bytes, max_vertices : int
+    resolve : callable(str) -> pathlib.Path
+        Resolves a path a file refers to inside the workspace (``Workspace.resolve``), or raises.
+    """
     checked_file(path, max_bytes)
     if not os.path.isfile(path) or os.path.getsize(path) == 0:
         return path
     ext = os.path.splitext(path)[1].lower()
     with open(path, "rb") as f:
-        counts = _declared(ext, f)
+        if ext in GLTF:
+            counts = _gltf(path, f, max_bytes, resolve)
+        else:
+            counts = _declared(ext, f)
     if counts is not None:
         _check_counts(os.path.basename(path), *counts, max_vertices)
     return path
@@ -84,6 +105,48 @@ def _declared(ext, f):
         triangles = int.from_bytes(head[80:84], "little")
         return None, triangles  # a triangle soup: welding decides the vertices
     return None
+
+
+def _gltf(path, f, max_bytes, resolve):
+    """``(vertices, faces)`` a glTF file ``f`` declares, after checking its external buffers."""
+    data = f.read(20)
+    if data[:4] == b"glTF":  # glb: a 12-byte header, then the JSON chunk (length, type, bytes)
+        length, kind = struct.unpack_from("<I4s", data, 12) if len(data) == 20 else (0, b"")
+        data = f.read(length) if kind == b"JSON" else b""
+    else:
+        data += f.read()
+    try:
+        gltf = json.loads(data)
+    except (ValueError, UnicodeDecodeError, RecursionError):
+        return None  # the reader says what is wrong with it
+    if not isinstance(gltf, dict):
+        return None
+    total = 0
+    for buffer in _listed(gltf, "buffers"):
+        uri = buffer.get("uri")
+        if isinstance(uri, str) and not uri.startswith("data:"):
+            referred = resolve(str(Path(path).parent / unquote(uri)))
+            checked_file(referred, max_bytes)
+            total += os.path.getsize(referred) if os.path.isfile(referred) else 0
+    if total > max_bytes:
+        raise RiglessError(f"the buffers of '{Path(path).name}' hold {total} bytes; the limit is {max_bytes} "
+                           "(see --max-file-bytes)", code="file_too_large", bytes=total, limit=max_bytes)
+    accessors = _listed(gltf, "accessors")
+
+    def count(index):
+        ok = isinstance(index, int) and 0 <= index < len(accessors)
+        return accessors[index].get("count") if ok and isinstance(accessors[index].get("count"), int) else 0
+
+    primitives = [p for m in _listed(gltf, "meshes") for p in _listed(m, "primitives")]
+    vertices = sum(count(p.get("attributes", {}).get("POSITION")) for p in primitives
+                   if isinstance(p.get("attributes"), dict))
+    return vertices, sum(count(p.get("indices")) for p in primitives) // 3
+
+
+def _listed(spec, key):
+    """The maps listed under ``key`` of the JSON map ``spec`` (anything else left out)."""
+    items = spec.get(key, []) if isinstance(spec, dict) else []
+    return [item for item in items if isinstance(item, dict)] if isinstance(items, list) else []
 
 
 def _records(f):

@@ -196,8 +196,8 @@ def nasty(rng):
     if pick == 23:
         return rng.choice([1e-300, 5e-324, 1e16, 1e308, -5e-324])
     if pick == 24:
-        return {"dtype": rng.choice(["<f8", "<i4"]), "shape": rng.choice([[2 ** 62, 4, 0], [0, 2 ** 40], [2 ** 63 - 1, 0]]),
-                "data": b""}
+        shape = rng.choice([[2 ** 62, 4, 0], [0, 2 ** 40], [2 ** 63 - 1, 0]])  # no elements, overflowing sides
+        return {"dtype": rng.choice(["<f8", "<i4"]), "shape": shape, "data": b""}
     if pick == 22:
         return rng.choice([{"sphere": {"center": [0, 0, 0], "radius": 1}}, {"op": "union", "of": []},
                            {"grow": 10 ** 9, "of": {"vertices": [0]}}, {"shrink": 2 ** 64 - 1, "of": {"vertices": [0]}}])

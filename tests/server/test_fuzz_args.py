@@ -1,7 +1,9 @@
 """Twenty thousand mutated requests in-process: every bad value anywhere in args gets a coded error."""
 
 import collections
+import json
 import logging
+import struct
 import time
 import warnings
 
@@ -59,8 +61,9 @@ FINISHED = object()  # stands for the context's finished job
 
 def hostile_files(workspace):
     """The tester's files, small: scenes nested 100 000 (JSON) and 50 000 (TOML) deep, a folder
-    named like a scene, a 2 GiB sparse OBJ, an OBJ of one face 20 000 times, an OFF declaring
-    ten million vertices."""
+    named like a scene, a 2 GiB sparse OBJ, an OBJ of one face 20 000 times, an OFF and a glb
+    declaring ten million vertices, glTF files whose buffers are /dev/zero, a folder and a
+    sparse file."""
     (workspace / "deep.json").write_text("[" * 100_000 + "]" * 100_000)
     (workspace / "deep.toml").write_text("a = " + "[" * 50_000 + "]" * 50_000 + "\n")
     (workspace / "folder.json").mkdir()
@@ -68,6 +71,13 @@ def hostile_files(workspace):
         f.truncate(2 << 30)
     (workspace / "one_face.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\n" + "f 1 2 3\n" * 20_000)
     (workspace / "many.off").write_text("OFF\n10000000 1 0\n0 0 0\n")
+    for name, uri in (("zero", "/dev/zero"), ("folder_buffer", "folder.json"), ("sparse_buffer", "sparse.obj")):
+        (workspace / f"{name}.gltf").write_text(json.dumps({"buffers": [{"uri": uri, "byteLength": 1 << 30}]}))
+    declared = json.dumps({"meshes": [{"primitives": [{"attributes": {"POSITION": 0}}]}],
+                           "accessors": [{"count": 10_000_000}]}).encode() + b" "
+    declared += b" " * (-len(declared) % 4)
+    (workspace / "many.glb").write_bytes(b"glTF" + struct.pack("<II", 2, 20 + len(declared))
+                                         + struct.pack("<I4s", len(declared), b"JSON") + declared)
 
 
 @pytest.mark.parametrize("cmd, args, code", [
@@ -124,6 +134,10 @@ def hostile_files(workspace):
     ("mesh.load", {"mesh": "f", "path": "one_face.obj"}, "file_too_large"),
     ("mesh.load", {"mesh": "f", "path": "many.off"}, "file_too_large"),
     ("export", {"job": FINISHED, "path": "folder.json"}, "path_not_a_file"),
+    ("mesh.load", {"mesh": "f", "path": "zero.gltf"}, "path_outside_workspace"),
+    ("mesh.load", {"mesh": "f", "path": "folder_buffer.gltf"}, "path_not_a_file"),
+    ("mesh.load", {"mesh": "f", "path": "sparse_buffer.gltf"}, "file_sparse"),
+    ("mesh.load", {"mesh": "f", "path": "many.glb"}, "file_too_large"),
 ])
 def test_the_issues_internal_errors_are_coded(tmp_path, cmd, args, code):
     ctx = engine_context(tmp_path)

@@ -13,7 +13,7 @@ from engine.server.state import mesh_op
 @command("mesh.load", mutates=True)
 def mesh_load(ctx, args):
     name, path = args.str("mesh"), ctx.workspace.resolve(args.str("path"))
-    checked_mesh_file(path, ctx.limits.max_file_bytes, ctx.limits.max_vertices)
+    checked_mesh_file(path, ctx.limits.max_file_bytes, ctx.limits.max_vertices, ctx.workspace.resolve)
     mesh = Mesh.load(path, name=name, pose=args.str("pose", "bind"))
     return _put_mesh(ctx, args, name, mesh, source=ctx.workspace.relative(path))
 
