@@ -90,13 +90,27 @@ def walk(client, opts):
              "up": floats(opts.up, 3, "--up") if opts.up else None, "in_place": opts.in_place or None,
              "refine": opts.refine, "volume": opts.volume or None}
     job = client.call("walk", mesh=opts.mesh, **{k: v for k, v in given.items() if v is not None})["job"]
+    return motion_job(client, job)
+
+
+def retarget(client, opts):
+    given = {"take": opts.take, "in_place": opts.in_place or None, "fps": opts.fps, "start": opts.start,
+             "end": opts.end, "refine": opts.refine, "volume": opts.volume or None,
+             "map": _key_values(opts.map.split(",")) if opts.map else None}
+    job = client.call("motion.retarget", mesh=opts.mesh, clip=opts.clip,
+                      **{k: v for k, v in given.items() if v is not None})["job"]
+    return motion_job(client, job, (("knee_correlation", "knee correlation with the clip", ""),))
+
+
+def motion_job(client, job, extra=()):
+    """Follow a walk or retarget job with a progress bar; its result and a line of its quality figures."""
     print(f"job {job}", file=sys.stderr)
     r = follow(client, job)
     figures = [f"{r['frames']} frames at {r['fps']:g} fps"]
     figures += [f"{label} {r[key]:.3g}{unit}" for key, label, unit in (
         ("max_strain", "max strain", ""), ("max_foot_slide", "max foot slide", " (mesh units)"),
         ("knee_flexion", "knee flexion", " deg"), ("max_folded_faces", "folded faces", ""),
-        ("loop_error", "loop error", " (fraction of the height)")) if r.get(key) is not None]
+        ("loop_error", "loop error", " (fraction of the height)")) + tuple(extra) if r.get(key) is not None]
     if r.get("warning"):
         figures.append(r["warning"].upper())
     return {"job": job, **r}, f"job {job}: " + ", ".join(figures)
@@ -265,6 +279,18 @@ def _walk_args(p):
     _quality_args(p)
 
 
+def _retarget_args(p):
+    p.add_argument("mesh", help="a mesh rigged with `rigless rig humanoid`")
+    p.add_argument("clip", help="a .bvh, .glb, .gltf or .vrm file in the workspace")
+    p.add_argument("--take", help="the glTF animation to play (default the file's first)")
+    p.add_argument("--map", metavar="CLIP=RIG,...", help="clip joints given to rig joints, overriding the name conventions")
+    p.add_argument("--in-place", action="store_true", help="remove the root's travel across the ground")
+    p.add_argument("--fps", type=float, help="frames per second (default 24)")
+    p.add_argument("--start", type=float, help="first second of the take to play (default 0)")
+    p.add_argument("--end", type=float, help="last second of the take to play (default its end)")
+    _quality_args(p)
+
+
 def _quality_args(p):
     p.add_argument("--refine", type=int, help="refinement iterations per frame (jobs default 2, deforms 0)")
     p.add_argument("--volume", action="store_true", help="keep the enclosed volume (closed meshes)")
@@ -347,6 +373,8 @@ SUBCOMMANDS = [
      "rigless drag arm hand 120 -0.5,0.2,0 --mode settle", _drag_args),
     ("walk", walk, "generate a walk cycle (a job, with a progress bar and quality figures)",
      "rigless walk man --left left_foot --right right_foot --root pelvis --steps 4 --in-place", _walk_args),
+    ("retarget", retarget, "play a BVH or glTF motion clip on a rigged mesh (a job, with a progress bar)",
+     "rigless retarget man walk.bvh --start 0.05 --in-place", _retarget_args),
     ("render", render, "render a mesh, a scene file or an animation job to MP4/PNG (a job, with a progress bar)",
      "rigless render man --job 3f2a --out review.mp4 --camera three-quarter --size 1280x720", _render_args),
     ("export", export, "write a finished animate/walk job to USD, PC2, glTF or OBJ/PLY sequences",
