@@ -291,13 +291,20 @@ def body_frame(V, joints, forward, up=None, front=None):
     Raises
     ------
     engine.errors.RigError
-        ``rig_bad_axis`` for a zero or non-finite given axis, or a front parallel to up.
+        ``rig_bad_axis`` for a zero or non-finite given axis, or a front parallel to up;
+        ``rig_bad_joints`` for coinciding hips, or a neck level with the ankles.
     """
+    tiny = 1e-9 * np.ptp(V, axis=0).max()
     across = joints["left_hip"] - joints["right_hip"]
+    if np.linalg.norm(across) <= tiny:
+        raise RigError("the two hip joints coincide", code="rig_bad_joints")
     across = across / np.linalg.norm(across)
     if up is None:
         up = joints["neck"] - 0.5 * (joints["left_ankle"] + joints["right_ankle"])
-        up = _snapped(up - (up @ across) * across)
+        up = up - (up @ across) * across
+        if np.linalg.norm(up) <= tiny:
+            raise RigError("the neck is level with the ankles (along the hips' axis)", code="rig_bad_joints")
+        up = _snapped(up)
     else:
         up = checks.unit_vector(up, "up", RigError, "rig_bad_axis")
     if front is None:

@@ -235,6 +235,15 @@ def test_bad_user_joints_are_refused(character, joints):
     assert e.value.code == "rig_bad_joints"
 
 
+@pytest.mark.parametrize("moved, onto", [("right_hip", ["left_hip"]), ("neck", ["left_ankle", "right_ankle"])])
+def test_a_full_set_of_joints_without_a_body_frame_is_refused(character, moved, onto):
+    joints = {**character.joints, "spine": character.joints["pelvis"], "chest": character.joints["neck"]}
+    joints[moved] = np.mean([joints[j] for j in onto], axis=0)   # hips together, the neck at the feet
+    with pytest.raises(RigError) as e:
+        rig_humanoid(character.mesh, joints=joints)
+    assert e.value.code == "rig_bad_joints"
+
+
 # -- real skinned characters ---------------------------------------------------------------
 
 REAL = ["Mannequin.glb", "Michelle.glb", "Ely.glb", "Adventurer.glb", "Saxon.glb", "RobotExpressive.glb", "Knight.glb",
