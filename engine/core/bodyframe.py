@@ -28,8 +28,9 @@ from engine.errors import RigError
 SMALL_LOOP = 0.05
 #: Slice spacing when scoring a candidate up axis, fraction of its extent.
 SCORE_STEP = 0.01
-#: The legs must stay apart for at least this fraction of the height.
-MIN_LEG_RUN = 0.25
+#: The legs must stay apart for at least this fraction of the height: an adult's for 0.45, a
+#: chibi game character's (head a third of the height) for about 0.2.
+MIN_LEG_RUN = 0.15
 #: Candidate up axes must span at least this fraction of the mesh's longest extent.
 MIN_EXTENT = 0.6
 #: A detected axis this close to a coordinate axis (degrees) is snapped onto it.

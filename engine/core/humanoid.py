@@ -268,7 +268,8 @@ def _bones():
 
 
 def segment(V, joints):
-    """Split the vertices by nearest bone segment.
+    """Split the vertices by nearest bone segment; a part that no vertex is nearest to (a short
+    bone on a coarse mesh) takes the vertex nearest its first bone's middle.
 
     Returns
     -------
@@ -288,6 +289,9 @@ def segment(V, joints):
     names = list(dict.fromkeys(part for part, _, _ in bones))
     first = {part: next(i for i, (p, _, _) in enumerate(bones) if p == part) for part in names}
     label = np.array([names.index(part) for part, _, _ in bones])[nearest]
+    for k, part in enumerate(names):
+        if not (label == k).any():      # a coarse mesh may have no vertex nearest a short bone
+            label[np.argmin(np.linalg.norm(V - 0.5 * (A[first[part]] + B[first[part]]), axis=1))] = k
     parts = {part: np.flatnonzero(label == k) for k, part in enumerate(names)}
     params = {part: t[parts[part], first[part]] for part in names}
     return parts, params

@@ -36,6 +36,19 @@ MERGE_SPAN = 0.03
 FLARE = 1.3
 #: Crotch height, fraction of the height, when a robe hides it (adult inseam: Winter's tables).
 CROTCH_HEIGHT = 0.47
+#: Where an adult's shoulder is, ``(fraction of the height out from the midline, up from the
+#: floor)``: where :func:`_arm` first aims the arm from the fingertip.
+SHOULDER = (0.11, 0.81)
+#: Arm sweep (:func:`_armpit`): sections this fraction of the height apart ...
+SWEEP_STEP = 0.01
+#: ... whose centroid moves less than this from the last (an arm at 10 degrees from vertical
+#: moves 0.06 per step; a jump is another part) ...
+SWEEP_JUMP = 0.08
+#: ... and is at most this many times the arm's median perimeter so far (the trunk is 3-5 times
+#: an arm around; a fist or a sleeve's cuff 1.5 times the forearm) ...
+ARM_MERGE = 2.0
+#: ... over at least this many sections, else the side has no free arm.
+MIN_SWEEP = 3
 
 
 def detect_joints(slicer, frame):
@@ -179,17 +192,30 @@ class _Trunk:
 
 
 def _arm(slicer, frame, legs, sign, above):
-    """Shoulder, elbow, wrist and fingertip of one arm (mesh-space points)."""
+    """Shoulder, elbow, wrist and fingertip of one arm (mesh-space points).
+
+    The arm is first aimed from the fingertip at where adult proportions put the shoulder
+    (:data:`SHOULDER`); if its sections do not hold along that line (a chibi's shoulders sit
+    far lower), at the armpit found by :func:`_armpit`.
+    """
     H = frame.height
     q = frame.coords(slicer.V)
     side = (sign * (q[:, 0] - legs.mid) > 0) & (q[:, 1] > above)
     if not side.any():
         raise RigError("no arm found above the knees", code="rig_no_arms")
     tip = slicer.V[np.flatnonzero(side)[np.argmax(sign * q[side, 0])]]
-    guess = frame.point([legs.mid + sign * 0.11 * H, 0.81 * H, 0.0])
+    guess = frame.point([legs.mid + sign * SHOULDER[0] * H, SHOULDER[1] * H, 0.0])
     guess -= ((guess - tip) @ frame.front) * frame.front
-    axis = (tip - guess) / np.linalg.norm(tip - guess)
-    reach = np.linalg.norm(tip - guess)
+    try:
+        return _arm_from(slicer, H, tip, guess)
+    except RigError:
+        return _arm_from(slicer, H, tip, _armpit(slicer, frame, sign, tip, legs.mid))
+
+
+def _arm_from(slicer, H, tip, inner):
+    """:func:`_arm` with the arm first aimed from ``tip (3,)`` at ``inner (3,)``."""
+    axis = (tip - inner) / np.linalg.norm(tip - inner)
+    reach = np.linalg.norm(tip - inner)
     s = reach * np.arange(0.02, 1.3, 0.01)
     for _ in range(3):
         centres, lengths, off = _along(slicer, tip, axis, s, H)
@@ -213,6 +239,34 @@ def _arm(slicer, frame, legs, sign, above):
     wrist = centres[k]
     elbow = shoulder + ELBOW_ALONG * (wrist - shoulder)
     return {"shoulder": shoulder, "elbow": elbow, "wrist": wrist, "fingertip": tip}
+
+
+def _armpit(slicer, frame, sign, tip, mid):
+    """Where the arm meets the trunk, roughly: sections across the left axis from the fingertip
+    inwards, :data:`SWEEP_STEP` of the height apart, follow the loop nearest the last one's
+    centroid (from the first big enough to count, past the fingers) until it widens past
+    :data:`ARM_MERGE` times the arm's median perimeter (the trunk) or jumps away; returns the
+    last arm centroid ``(3,)``, with no guess of the shoulder's height."""
+    H = frame.height
+    normal = sign * frame.left
+    depth = np.arange(SWEEP_STEP, max(2 * SWEEP_STEP, sign * (frame.coords(tip)[0, 0] - mid)), SWEEP_STEP) * H
+    last, lengths = tip, []
+    for sec in slicer.sections(normal, tip @ normal - depth):
+        keep = big_mask(sec, H)                           # fingers are too small to follow
+        c, ln = sec.centroids[keep], sec.lengths[keep]
+        if not len(c):
+            if lengths:
+                break
+            continue
+        k = np.argmin(np.linalg.norm(c - last, axis=1))
+        if np.linalg.norm(c[k] - last) > SWEEP_JUMP * H or (lengths and ln[k] > ARM_MERGE * np.median(lengths)):
+            break
+        last = c[k]
+        lengths.append(ln[k])
+    if len(lengths) < MIN_SWEEP:
+        raise RigError("no arm reaches out from the trunk on one side: are the arms away from the "
+                       "body, and up and front right? pass up= and front=", code="rig_no_arms")
+    return last
 
 
 def _along(slicer, tip, axis, s, H):
