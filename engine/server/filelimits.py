@@ -12,6 +12,8 @@ STL's triangle count) and counts an OBJ's ``v`` and ``f`` lines, refusing more v
 ``.vrm``) declares its counts in its accessors; a ``.gltf``'s external buffers are files too,
 each resolved (inside the workspace) and checked like the file itself, with their total
 within ``--max-file-bytes`` (a buffer pointing at ``/dev/zero`` would be read for ever).
+Readers that resolve and read files themselves (scene files and the meshes they name) get a
+:class:`CheckedReads` in place of the workspace, whose ``resolve`` checks what it resolves.
 """
 
 import json
@@ -22,6 +24,7 @@ import struct
 from pathlib import Path
 from urllib.parse import unquote
 
+from engine.core.meshio import FORMATS as MESH_FORMATS
 from engine.errors import RiglessError
 
 #: Bytes of a mesh file read for its header, and at a time when counting an OBJ's records.
@@ -105,6 +108,32 @@ def _declared(ext, f):
         triangles = int.from_bytes(head[80:84], "little")
         return None, triangles  # a triangle soup: welding decides the vertices
     return None
+
+
+class CheckedReads:
+    """A :class:`~engine.core.files.Workspace` for a reader: ``resolve`` also checks the file
+    it resolves (:func:`checked_mesh_file` for mesh formats, else :func:`checked_file`); every
+    other attribute is the workspace's.
+
+    Parameters
+    ----------
+    workspace : engine.core.files.Workspace
+    limits : engine.server.context.Limits
+        ``max_file_bytes`` and ``max_vertices``.
+    """
+
+    def __init__(self, workspace, limits):
+        self.workspace, self.limits = workspace, limits
+
+    def resolve(self, path):
+        resolved = self.workspace.resolve(path)
+        if resolved.suffix.lower() in MESH_FORMATS:
+            return checked_mesh_file(resolved, self.limits.max_file_bytes, self.limits.max_vertices,
+                                     self.workspace.resolve)
+        return checked_file(resolved, self.limits.max_file_bytes)
+
+    def __getattr__(self, name):
+        return getattr(self.workspace, name)
 
 
 def _gltf(path, f, max_bytes, resolve):

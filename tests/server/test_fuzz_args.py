@@ -67,6 +67,8 @@ def hostile_files(workspace):
     (workspace / "deep.json").write_text("[" * 100_000 + "]" * 100_000)
     (workspace / "deep.toml").write_text("a = " + "[" * 50_000 + "]" * 50_000 + "\n")
     (workspace / "folder.json").mkdir()
+    (workspace / "sparse_mesh.json").write_text(json.dumps({"rigless_scene": 1, "meshes": [{"name": "s",
+                                                                                           "path": "sparse.obj"}]}))
     with open(workspace / "sparse.obj", "wb") as f:
         f.truncate(2 << 30)
     (workspace / "one_face.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\n" + "f 1 2 3\n" * 20_000)
@@ -138,6 +140,8 @@ def hostile_files(workspace):
     ("mesh.load", {"mesh": "f", "path": "folder_buffer.gltf"}, "path_not_a_file"),
     ("mesh.load", {"mesh": "f", "path": "sparse_buffer.gltf"}, "file_sparse"),
     ("mesh.load", {"mesh": "f", "path": "many.glb"}, "file_too_large"),
+    ("scene.load", {"path": "sparse_mesh.json"}, "file_sparse"),
+    ("render", {"scene": "sparse_mesh.json", "outputs": {"png": "a.png"}}, "file_sparse"),
 ])
 def test_the_issues_internal_errors_are_coded(tmp_path, cmd, args, code):
     ctx = engine_context(tmp_path)

@@ -25,6 +25,7 @@ from engine.render import check_options, render_job
 from engine.server.commands.pose import checked_weights, search_bounds
 from engine.server.commands.quality import quality
 from engine.server.commands.table import command
+from engine.server.filelimits import CheckedReads
 from engine.server.protocol import Args
 from engine.wire.codec import decode_arrays
 
@@ -300,7 +301,7 @@ def _render_subject(ctx, args):
     if "scene" not in args:
         entry = ctx.state.entry(args.str("mesh"))
         return entry.mesh, list(entry.handles.values()), entry.deformer, entry.library, entry.last, entry.settings
-    meshes = read_scene(args.str("scene"), ctx.workspace)
+    meshes = read_scene(args.str("scene"), CheckedReads(ctx.workspace, ctx.limits))
     name = args.str("mesh", meshes[0].name if meshes else None)
     found = next((m for m in meshes if m.name == name), None)
     if found is None:

@@ -18,7 +18,7 @@ from engine.pluginhost.views import EngineView
 from engine.server import scenes
 from engine.server.commands.job import checked_gait
 from engine.server.commands.table import command
-from engine.server.filelimits import checked_file
+from engine.server.filelimits import CheckedReads
 from engine.wire.codec import decode_arrays
 
 #: Seconds a plugin selection tool may run.
@@ -53,8 +53,7 @@ def scene_save(ctx, args):
 @command("scene.load", mutates=True)
 def scene_load(ctx, args):
     path = args.str("path")
-    checked_file(ctx.workspace.resolve(path), ctx.limits.max_file_bytes)
-    return {"path": path, "meshes": scenes.load(ctx.state, path, ctx.workspace)}
+    return {"path": path, "meshes": scenes.load(ctx.state, path, CheckedReads(ctx.workspace, ctx.limits))}
 
 
 @command("plugin.list")
