@@ -1,4 +1,4 @@
-"""Many-shell benchmark (issue 27): per-frame cost of shells following the body, against pinning them and a single shell.
+"""Many-shell benchmark (issue 27): how shells follow the body, and the per-frame cost against pinning them and a single shell.
 
 Handles are five bands of the bounding box (feet, pelvis, chest, head; y up) on the largest
 shell only, so the other shells are glued on or bound (:mod:`engine.core.shells`). Each
@@ -8,6 +8,13 @@ default (shells follow), ``pin_unconstrained=True`` (the earlier only way to bui
 deformer: free shells pinned at rest) and a single-shell tube of about the same vertex count
 with five bands of handles. ``refine 1 warm`` runs the frames in order as an animation does.
 Times are medians over ``--frames`` frames, milliseconds; ratios are over the tube's.
+
+The first table measures the default and the pinned deformer on frame 10 of that motion (the
+body 20% of the height forward) and on a rigid turn of all handles (70 degrees and a
+translation): the smallest shell-centroid travel over the median vertex travel, the share of
+vertices in shells whose centroid travels less than 0.7 of it ("left behind"), the largest
+growth of a glue edge (touching shells drifting apart) and the rigid turn's largest error, both
+over the height.
 
 Usage: .venv/bin/python bench/shells.py [--frames 30] [--meshes Madara_Uchiha.obj,RobotExpressive.glb]
 """
@@ -68,12 +75,37 @@ def pose(d, up, side, k):
     return out
 
 
+def figures(d, up, side, refine):
+    """``(min centroid travel / handle travel, share left behind, glue growth / h, rigid error / h)``,
+    the travels' reference being the median travel of the handle vertices' targets."""
+    mesh = d.mesh
+    V, labels = mesh.vertices, mesh.component_labels
+    h = np.ptp(V[:, up])
+    transforms = pose(d, up, side, 10)
+    targets = np.concatenate([np.linalg.norm(V[x.vertices] @ (transforms[x.name][:3, :3].T - np.eye(3))
+                                             + transforms[x.name][:3, 3], axis=1) for x in d.handles])
+    P = d.deform(transforms, refine=refine)
+    count = np.bincount(labels)
+    moved = np.linalg.norm(np.stack([np.bincount(labels, weights=(P - V)[:, k]) for k in range(3)], axis=1),
+                           axis=1) / count
+    ratio = moved / np.median(targets)
+    glue = d._shells.glue
+    rest = np.linalg.norm(V[glue[:, 0]] - V[glue[:, 1]], axis=1)
+    growth = (np.linalg.norm(P[glue[:, 0]] - P[glue[:, 1]], axis=1) - rest).max(initial=0.0)
+    M = Transform(axis=(1, 2, 0.5), angle=70.0, center=V.mean(axis=0), translation=(0.3 * h, 0.0, 0.1 * h)).matrix()
+    rigid = d.deform({name: M for name in d.handle_names}, refine=refine)
+    error = np.abs(rigid - (V @ M[:3, :3].T + M[:3, 3])).max()
+    return ratio.min(), count[ratio < 0.7].sum() / len(V), growth / h, error / h
+
+
 def character(name):
+    """The mesh, its up and sideways axes, and two handle layouts: the bands over every shell
+    they cross, and the bands on the largest shell only."""
     mesh = Mesh.load(CHARACTERS / name)
     lo, hi = mesh.vertices.min(axis=0), mesh.vertices.max(axis=0)
     side = 0 if hi[0] - lo[0] >= hi[2] - lo[2] else 2
     body = mesh.component_labels == np.argmax(np.bincount(mesh.component_labels))
-    return mesh, 1, side, band_handles(mesh, 1, side, body)
+    return mesh, 1, side, {"bands": band_handles(mesh, 1, side), "body shell": band_handles(mesh, 1, side, body)}
 
 
 def single_shell(n):
@@ -91,11 +123,25 @@ def main():
     logging.disable(logging.WARNING)
     print(f"# shells benchmark, {os.cpu_count()} cores, {time.strftime('%Y-%m-%d')}, median of {args.frames} "
           "frames, the three deformers timed in turn\n")
+    print("| mesh | handles | deformer | refine | min centroid / handle travel | left behind | glue growth / h "
+          "| rigid turn error / h |")
+    print("|---|---|---|---:|---:|---:|---:|---:|")
+    for name in args.meshes.split(","):
+        mesh, up, side, layouts = character(name)
+        for layout, handles in layouts.items():
+            for label, pin in (("follow", False), ("pinned", True)):
+                d = Deformer(mesh, handles, pin_unconstrained=pin)
+                for refine in (0, 2):
+                    low, behind, growth, error = figures(d, up, side, refine)
+                    print(f"| {name} | {layout} | {label} | {refine} | {low:.2f} | {100 * behind:.0f}% "
+                          f"| {100 * growth:.2f}% | {error:.1e} |", flush=True)
+    print()
     print("| mesh | vertices | shells | glue edges | carried | bound | tube vertices | path | follow ms "
           "| pinned ms | tube ms | follow / tube | pinned / tube | follow precompute s |")
     print("|---|---:|---:|---:|---:|---:|---:|---|---:|---:|---:|---:|---:|---:|")
     for name in args.meshes.split(","):
-        mesh, up, side, handles = character(name)
+        mesh, up, side, layouts = character(name)
+        handles = layouts["body shell"]
         tube_mesh, tube_up, tube_side, tube_handles = single_shell(mesh.n_vertices)
         follow = Deformer(mesh, handles)
         pinned = Deformer(mesh, handles, pin_unconstrained=True)

@@ -8,12 +8,11 @@ gathers, products and one batched 3x3 SVD remain.
 Glue
     A vertex whose distance to another shell's surface is at most ``TOUCH`` times its mean
     edge length (and at most ``TOUCH_MAX`` of the bounding-box diagonal) touches that shell:
-    it gets a glue edge to the nearest corner of the nearest triangle there, weighted as
-    ``GLUE`` ordinary edges. The Laplacian
+    it gets a glue edge to the nearest corner of the nearest triangle there. The Laplacian
     (:mod:`engine.core.laplacian`) and the refinement's spokes (:mod:`engine.core.refine`)
-    take glue edges as ordinary edges, so touching shells are one surface to every solve (a
-    shoe and its leg, a shirt and the torso, the segments of a robot). Rest differential
-    coordinates include the glue, so the rest pose and rigid motions stay exact.
+    take glue edges as edges worth ``GLUE`` ordinary ones, so touching shells are one surface
+    to every solve (a shoe and its leg, a shirt and the torso, the segments of a robot). Rest
+    differential coordinates include the glue, so the rest pose and rigid motions stay exact.
 Binding
     A *group* (shells joined by glue, or one shell) without any handle vertex cannot be
     solved. It is held at rest in the linear system and then bound to the nearest solved
@@ -44,7 +43,7 @@ TOUCH = 0.5
 TOUCH_MAX = 0.01
 #: Weight of a glue edge in the Laplacian, in neighbours (and in the refinement's spokes, in mean
 #: spoke weights): 1 let a robe panel of Madara glued at a few vertices drift 9% of the
-#: height from the body in a 40 degree bend, 4 halves that, 8 keeps it near 3%.
+#: height from the body in a 40 degree bend of a free waist, 4 halves that, 8 keeps it at 3%.
 GLUE = 8.0
 #: A group is a layer (bound per vertex) when its extent is over this fraction of the diagonal ...
 LAYER_EXTENT = 0.25
@@ -69,9 +68,10 @@ class Shells:
     ----------
     glue : (g,2) int64 array
         Glue edges, each once, smaller vertex first.
-    degree : (n,) int array
-        Neighbours of each vertex, glue edges included.
-    carried : (n,) int array
+    degree : (n,) float array
+        Neighbour weight of each vertex: 1 an edge, ``GLUE`` a glue edge (the Poisson form's
+        row weights, :mod:`engine.core.systems`).
+    carried : (c,) int array
         Solved vertices of shells without a handle (glued to a shell with one). Their
         smoothed mesh collapses toward the glue, so the deformer turns their detail with the
         handle-rotation blend instead of smoothed-mesh frames.
@@ -99,9 +99,9 @@ class Shells:
         if pin:
             glue = glue[handled[glue].all(axis=1)]
         self.glue = glue
-        G = sp.csr_matrix((np.ones(len(glue)), (glue[:, 0], glue[:, 1])), shape=(n, n))
+        G = sp.csr_matrix((np.full(len(glue), GLUE), (glue[:, 0], glue[:, 1])), shape=(n, n))
         graph = (mesh.adjacency + G + G.T).tocsr()
-        self.degree = np.diff(graph.indptr)
+        self.degree = np.asarray(graph.sum(axis=1)).ravel()
         group = connected_components(graph, directed=False)[1]
         solved = (np.bincount(group, weights=constrained, minlength=group.max() + 1)[group] > 0) & referenced
         self.held = ~solved
