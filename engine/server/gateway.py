@@ -17,10 +17,10 @@ no interpreter (and no GIL) with that work. It binds the ``ROUTER`` (requests) a
   running); while the request loop is dead or silent past :data:`ENGINE_SILENT` seconds
   ``ping`` answers ``engine_unresponsive`` instead of a pong;
 - replies to a client that does not read wait here, in order, up to ``max_backlog`` bytes
-  per connection; past that bound each further reply (and each new request of that
-  connection) gets a small ``overloaded`` error instead, and past the bound and
-  :data:`OVERLOAD_BYTES` more nothing is queued (counted and logged), so no reply is lost
-  silently while the bound holds;
+  per connection; past that bound each further reply gets a small ``overloaded`` error
+  instead (so does a new request of that connection while none of its requests waits at the
+  engine, without reaching it), and past the bound and :data:`OVERLOAD_BYTES` more nothing
+  is queued (counted in ``ping`` and logged), so no reply is lost silently;
 - from the engine come replies, events (relayed to subscribers; ``job.*`` ones also keep the
   job table inline answers read), the current ``ping`` result and forgotten job ids;
 - an event marked *sticky* (the start-up recovery report) is sent again whenever a subscriber
