@@ -107,7 +107,8 @@ def skinned(V, weights, matrices, normals=None):
     matrices : (k,4,4) float array
         Each joint's skinning matrix (joint world matrix times its inverse bind matrix).
     normals : (n,3) float array, optional
-        Moved by the inverse transpose of each vertex's blended matrix (not normalised).
+        Moved as the inverse transpose of each vertex's blended matrix moves them (the
+        direction only: not normalised).
 
     Returns
     -------
@@ -118,7 +119,13 @@ def skinned(V, weights, matrices, normals=None):
     out = np.einsum("nij,nj->ni", A[:, :3, :3], V) + A[:, :3, 3]
     if normals is None:
         return out, None
-    return out, np.einsum("nji,nj->ni", np.linalg.inv(A[:, :3, :3]), normals)
+    # inverse transpose = cofactor matrix / determinant; the cofactor's columns are the cross
+    # products of the matrix's columns, and only the determinant's sign matters for a direction
+    a = A[:, :3, :3]
+    cof = np.stack([np.cross(a[:, :, 1], a[:, :, 2]), np.cross(a[:, :, 2], a[:, :, 0]),
+                    np.cross(a[:, :, 0], a[:, :, 1])], axis=2)
+    det = np.einsum("ni,ni->n", a[:, :, 0], cof[:, :, 0])
+    return out, np.sign(det)[:, None] * np.einsum("nij,nj->ni", cof, normals)
 
 
 def root_joint(parents):

@@ -222,3 +222,14 @@ def test_interleaved_and_sparse_accessors_read_as_the_spec_defines(tmp_path):
     np.testing.assert_array_equal(mesh.vertices, [[10, 0, 0], [11, 0, 0], [10, 2, 0]])  # unskinned: node moves it
     np.testing.assert_array_equal(mesh.corner_normals, np.tile([0.0, 0.0, 1.0], (1, 3, 1)))
     assert mesh.skin is None and list(mesh.parts) == ["node0"]
+
+
+def test_without_pyufbx_an_fbx_is_unsupported_with_a_way_to_convert_it(monkeypatch):
+    import sys
+
+    from engine.errors import MeshError
+
+    monkeypatch.setitem(sys.modules, "ufbx", None)  # import ufbx now raises ImportError
+    with pytest.raises(MeshError) as err:
+        Mesh.load(character("Ybot.fbx"))
+    assert err.value.code == "mesh_format_unsupported" and "Export > glTF" in err.value.message
