@@ -54,6 +54,9 @@ HANDLES = {**_TRUNK, **{f"{side}_{part}": (f"{side}_{a}", f"{side}_{b}", parent 
                         for side in SIDES for part, (a, b, parent, joint) in _LIMBS.items()}}
 #: Handles a deformer must have for a retarget: the root and the legs.
 REQUIRED_HANDLES = ("pelvis",) + tuple(f"{side}_{part}" for side in SIDES for part in ("thigh", "shin", "foot"))
+#: Most an elbow bends from its rest, degrees: the Laplacian crushes the crease of a tighter
+#: elbow (SMPL, Poser walk with elbows to 104 degrees: elbow strain 0.89).
+ELBOW_MAX_DEG = 60.0
 #: A foot is in contact while its ankle is this close to the clip's ground (fraction of the
 #: clip's leg) ...
 CONTACT_HEIGHT = 0.06
@@ -216,6 +219,7 @@ class _Plan:
             relative = clip.rotations[:, j] @ clip.rest_rotations[j].T
             D[name] = G_move @ relative @ G_rest.T @ A[name]
         self._spread_arms(D, joints, frame)
+        self._limit_elbows(D)
         unmapped = [j for j in ("chest", "neck", "left_shoulder", "right_shoulder", "left_elbow", "right_elbow")
                     if j not in k]
         if unmapped:
@@ -279,6 +283,22 @@ class _Plan:
             spread = Rotation.from_rotvec(np.cross(chest_down, out) * turn[:, None]).as_matrix()  # down to out
             for name in arm:
                 D[name] = spread @ D[name]
+
+    @staticmethod
+    def _limit_elbows(D):
+        """Bend each elbow (in place in ``D``, the hand with the forearm) at most
+        :data:`ELBOW_MAX_DEG` from its rest."""
+        for side in SIDES:
+            upper, fore, hand = (f"{side}_{p}" for p in ("upper_arm", "forearm", "hand"))
+            bend = Rotation.from_matrix(np.swapaxes(D[upper], 1, 2) @ D[fore]).as_rotvec()
+            angle = np.linalg.norm(bend, axis=1)
+            limit = np.radians(ELBOW_MAX_DEG)
+            if not (angle > limit).any():
+                continue
+            wrist = np.swapaxes(D[fore], 1, 2) @ D[hand]
+            bend *= (np.minimum(angle, limit) / np.maximum(angle, 1e-12))[:, None]
+            D[fore] = D[upper] @ Rotation.from_rotvec(bend).as_matrix()
+            D[hand] = D[fore] @ wrist
 
     def _forward(self, pelvis, D, joints):
         """``{handle: (N,3)}`` proximal joint positions: each hangs from its parent's handle."""
