@@ -8,6 +8,7 @@ from engine.core.frames import to_global, to_local
 from engine.core.handles import Handle
 from engine.core.laplacian import laplacian
 from engine.core.mesh import Mesh
+from engine.core.shapes import tube
 from engine.core.transforms import Transform
 from tests.helpers import apply, load_dmat, shared_mesh_path
 
@@ -189,8 +190,6 @@ def test_unreferenced_vertices_stay_at_rest(system):
 
 
 def test_unreferenced_vertices_stay_at_rest_when_refined():
-    from engine.core.shapes import tube
-
     body = tube(0.1, 1.0, 8, 6)
     V = np.vstack([body.vertices, [[3.0, 3.0, 3.0]]])
     z = V[:, 2]

@@ -7,6 +7,7 @@ import pytest
 
 from engine.core import selection as sel
 from engine.core.deformer import Deformer
+from engine.core.gait import walk
 from engine.core.handles import Handle
 from engine.core.mesh import Mesh
 from engine.core.shapes import tube
@@ -240,3 +241,12 @@ def test_a_many_shell_character_walks_and_turns_as_one(name):
         moved = np.stack([np.bincount(labels, weights=(P - V)[:, k]) for k in range(3)], axis=1) / count[:, None]
         assert np.linalg.norm(moved, axis=1).min() >= 0.7 * np.median(travel)
         assert glue_growth(d, P) <= 0.015 * h
+
+
+def test_a_walk_of_a_many_shell_character_keeps_touching_shells_together():
+    mesh = character("RobotExpressive.glb")
+    handles, up, side = body_handles(mesh)
+    d = Deformer(mesh, handles)
+    frames = np.asarray(walk(d, "left_foot", "right_foot", steps=2, refine=1, up=np.eye(3)[up]).vertices)
+    assert np.isfinite(frames).all()
+    assert max(glue_growth(d, P) for P in frames) <= 0.015 * np.ptp(mesh.vertices[:, up])
