@@ -31,8 +31,11 @@ SCORE_STEP = 0.01
 #: The legs must stay apart for at least this fraction of the height: an adult's for 0.45, a
 #: chibi game character's (head a third of the height) for about 0.2.
 MIN_LEG_RUN = 0.15
-#: Candidate up axes must span at least this fraction of the mesh's longest extent.
+#: Candidate up axes must span at least this fraction of the mesh's longest extent ...
 MIN_EXTENT = 0.6
+#: ... both measured between these quantiles of the vertices at either end, so a spear or
+#: staff held across the body (a few percent of the surface) does not make its axis the longest.
+EXTENT_TAIL = 0.02
 #: A detected axis this close to a coordinate axis (degrees) is snapped onto it.
 SNAP_DEG = 3.0
 #: Leg-run margin within which an exact coordinate axis is preferred to a principal axis.
@@ -112,9 +115,11 @@ def detect_up(slicer):
     V = slicer.V
     _, _, axes = np.linalg.svd(V - V.mean(axis=0), full_matrices=False)
     candidates = np.vstack([np.eye(3), -np.eye(3), axes, -axes])
-    extents = np.ptp(V @ candidates.T, axis=0)
-    runs = np.array([leg_run(slicer, a, (V @ a).min(), e) if e >= MIN_EXTENT * extents.max() else 0.0
-                     for a, e in zip(candidates, extents)])
+    along = V @ candidates.T
+    extents = np.ptp(along, axis=0)
+    spans = np.diff(np.quantile(along, [EXTENT_TAIL, 1 - EXTENT_TAIL], axis=0), axis=0)[0]
+    runs = np.array([leg_run(slicer, a, (V @ a).min(), e) if d >= MIN_EXTENT * spans.max() else 0.0
+                     for a, e, d in zip(candidates, extents, spans)])
     score = runs.max()
     best = candidates[np.flatnonzero(runs >= score - TIE)[0]] if score > 0 else None
     if best is None or score < MIN_LEG_RUN:

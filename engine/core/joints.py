@@ -39,6 +39,10 @@ CROTCH_HEIGHT = 0.47
 #: Where an adult's shoulder is, ``(fraction of the height out from the midline, up from the
 #: floor)``: where :func:`_arm` first aims the arm from the fingertip.
 SHOULDER = (0.11, 0.81)
+#: The arm's own perimeter is the median of its sections' between 30 and 60 % of the way from
+#: the fingertip that are at most this many times the thinnest there: an arm's vary less (wrist
+#: to biceps), a shield or a sleeve's flare on the forearm is left out.
+ARM_SPREAD = 2.0
 #: Arm sweep (:func:`_armpit`): sections this fraction of the height apart ...
 SWEEP_STEP = 0.01
 #: ... whose centroid moves less than this from the last (an arm at 10 degrees from vertical
@@ -227,7 +231,11 @@ def _arm_from(slicer, H, tip, inner):
         axis = np.linalg.svd(c - c.mean(axis=0), full_matrices=False)[2][0]
         axis = axis if axis @ (tip - c.mean(axis=0)) > 0 else -axis
         tip_line = c.mean(axis=0) + ((tip - c.mean(axis=0)) @ axis) * axis
-    base = np.median(lengths[(s > 0.3 * reach) & (s < 0.6 * reach)])
+    mid_arm = lengths[(s > 0.3 * reach) & (s < 0.6 * reach) & ~off]
+    if not len(mid_arm):
+        raise RigError("an arm's sections leave its line halfway from the fingertip: are the arms "
+                       "away from the body? pass up= and front=", code="rig_no_arms")
+    base = np.median(mid_arm[mid_arm <= ARM_SPREAD * mid_arm.min()])
     merged = np.flatnonzero((s > 0.5 * reach) & ((lengths > 1.8 * base) | off))
     if not len(merged):
         raise RigError("an arm's section never meets the trunk: are the arms away from the body?",
