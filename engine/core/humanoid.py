@@ -186,7 +186,7 @@ def rig_humanoid(mesh, up=None, front=None, amplitudes=None, joints=None, use_sk
         that is not 3 finite numbers), or ``rig_empty_handle`` if a handle would get no vertex.
     """
     given = _given_joints(joints)
-    skinned = skin_rig(mesh.vertices, getattr(mesh, "skin", None), up, front) if use_skin else None
+    skinned = skin_rig(mesh.vertices, mesh.skin, up, front) if use_skin else None
     if skinned is not None:
         frame, joints = skinned.frame, {**skinned.joints, **given}
         parts, params = skinned.parts, _along_first_bones(mesh.vertices, joints, skinned.parts)

@@ -117,7 +117,7 @@ class SkinRig:
     ----------
     frame : engine.core.bodyframe.BodyFrame
     joints : dict of str to (3,) float64 array
-        Every name of :data:`JOINT_NAMES`, mesh units, bind pose.
+        Every name of :data:`JOINT_NAMES`, mesh units, in the vertices' pose.
     parts : dict of str to (k,) int64 array
         Part (:data:`PARTS`) -> vertex ids; the parts partition the vertices.
     bones : dict of str to str
@@ -176,7 +176,8 @@ def skin_rig(V, skin, up=None, front=None):
     Parameters
     ----------
     V : (n,3) float array
-        The mesh's vertices (the bind pose the skin's :attr:`~engine.core.skin.Skin.bind` is in).
+        The mesh's vertices, in the pose of the skin's :attr:`~engine.core.skin.Skin.rest`
+        joints (bind or node, as the file was loaded).
     skin : engine.core.skin.Skin or None
     up, front : (3,) array_like, optional
         Given axes, used instead of the skin's (``front`` made perpendicular to ``up``).
@@ -196,17 +197,18 @@ def skin_rig(V, skin, up=None, front=None):
         return None
     kinds, sides = _kinds(skin)
     bones = _bones(skin, kinds, sides)
-    if bones is None or not _inside(V, skin.joints[list(bones.values())]):
+    J = skin.rest[:, :3, 3].astype(np.float64)   # the joints where the vertices are posed
+    if bones is None or not _inside(V, J[list(bones.values())]):
         return None
-    joints = {name: skin.joints[j].astype(np.float64) for name, j in bones.items()}
-    label, weighted = _labels(V, skin, kinds, sides, bones)
+    joints = {name: J[j] for name, j in bones.items()}
+    label, weighted = _labels(V, J, skin, kinds, sides, bones)
     reach = sum((V[label == PARTS.index(f"{side}_foot")] - joints[f"{side}_ankle"]).sum(axis=0) for side in SIDES)
     frame = body_frame(V, joints, reach, up, front)
     swapped = bool((joints["left_hip"] - joints["right_hip"]) @ frame.left < 0)
     if swapped:
         bones, joints = ({_mirrored(k): v for k, v in d.items()} for d in (bones, joints))
         label = np.array([PARTS.index(_mirrored(p)) for p in PARTS] + [len(PARTS)])[label]
-    joints.update(_trunk(skin.joints[np.isin(kinds, ("hips", "spine"))], joints, frame))
+    joints.update(_trunk(J[np.isin(kinds, ("hips", "spine"))], joints, frame))
     trunk = label == len(PARTS)
     label[trunk] = np.where(V[trunk] @ frame.up < joints["spine"] @ frame.up, 0, 1)
     parts = {name: np.flatnonzero(label == k) for k, name in enumerate(PARTS)}
@@ -331,8 +333,8 @@ def _snapped(axis, normal=None):
     return near if fits and near @ axis > np.cos(np.radians(SNAP_DEG)) else axis
 
 
-def _labels(V, skin, kinds, sides, bones):
-    """``(n,)`` int per vertex: its part's index in :data:`PARTS`, ``len(PARTS)`` for the trunk;
+def _labels(V, J, skin, kinds, sides, bones):
+    """``(n,)`` int per vertex of ``V (n,3)`` (joints ``J (k,3)``): its part's index in :data:`PARTS`, ``len(PARTS)`` for the trunk;
     and ``(n,)`` bool, whether the skin's weights decided it.
 
     A vertex takes its dominant joint's part; a vertex without weights (a prop, or a rigid
@@ -346,7 +348,7 @@ def _labels(V, skin, kinds, sides, bones):
     label = np.where(dominant >= 0, part[np.maximum(dominant, 0)], -1)
     weighted = label >= 0
     if not weighted.all():
-        parents, J = np.asarray(skin.parents), skin.joints
+        parents = np.asarray(skin.parents)
         child = np.flatnonzero(parents >= 0)
         a, b, owner = [J[parents[child]], J], [J[child], J], [part[parents[child]], part]
         for side in SIDES:

@@ -10,7 +10,7 @@ from engine.core.mesh import Mesh
 from engine.core.skin import Skin
 from engine.core.skinrig import JOINT_NAMES, PARTS, bone_kind, skin_rig
 from engine.core.transforms import rotation_matrix
-from engine.errors import MeshError, RigError
+from engine.errors import RigError
 from tests.helpers import REPO
 
 CHARACTERS = REPO.parent / "shared" / "characters"
@@ -106,11 +106,10 @@ def _skin(character, names=lambda n: f"mixamorig:{n}", humanoid=None):
 
 def _skinned(character, skin, R=np.eye(3)):
     """A copy of the biped's mesh carrying ``skin``, both turned by ``R (3,3)``."""
-    mesh = Mesh(character.mesh.vertices @ R.T, character.mesh.faces, name="skinned")
     M = np.eye(4)
     M[:3, :3] = R
-    mesh.skin = Skin(skin.joint_names, skin.parents, M @ skin.bind, M @ skin.node, skin.weights, skin.humanoid)
-    return mesh
+    turned = Skin(skin.joint_names, skin.parents, M @ skin.bind, M @ skin.node, skin.weights, skin.humanoid)
+    return Mesh(character.mesh.vertices @ R.T, character.mesh.faces, name="skinned", skin=turned)
 
 
 @pytest.fixture(scope="module")
@@ -255,14 +254,7 @@ def test_real_skinned_characters_rig_from_their_skin_with_plausible_joints(name)
     path = CHARACTERS / name
     if not path.exists():
         pytest.skip(f"{path} is absent")
-    try:
-        mesh = Mesh.load(path)
-    except MeshError as e:
-        if e.code != "mesh_format_unsupported":
-            raise
-        pytest.skip(f"this Mesh.load reads no {path.suffix}")
-    if getattr(mesh, "skin", None) is None:
-        pytest.skip("this Mesh.load reads no skin")
+    mesh = Mesh.load(path)
     rig = rig_humanoid(mesh)
     assert rig.source == "skin"
     f, J = rig.frame, rig.joints
