@@ -196,14 +196,7 @@ class Gateway:
         return None
 
     def _engine_health(self):
-        """The engine's last heartbeat with its age; ``requests`` is ``unresponsive`` once it is
-        older than :data:`ENGINE_SILENT` seconds."""
-        age = None if self.beat is None else time.monotonic() - self.beat
-        health = {**self.health, "heartbeat_age": age, "dropped_replies": self.dropped}
-        if age is not None and age > ENGINE_SILENT:
-            health["requests"] = "unresponsive"
-        health.setdefault("requests", "idle")
-        return health
+        return engine_health(self.health, None if self.beat is None else time.monotonic() - self.beat, self.dropped)
 
     def _send(self, envelope, frame):
         """Send a reply, or queue it behind the connection's backlog (see the module docstring)."""
@@ -294,6 +287,16 @@ class Gateway:
         if getattr(self, "curve", None) is not None:
             self.curve.stop()
         self.context.term()
+
+
+def engine_health(beat, age, dropped):
+    """``ping``'s ``engine`` map: the last heartbeat ``beat`` (a map, ``{}`` before the first),
+    its ``age`` in seconds (None before the first) and the ``dropped`` replies; ``requests``
+    reads ``unresponsive`` once the heartbeat is older than :data:`ENGINE_SILENT` seconds."""
+    health = {"requests": "idle", **beat, "heartbeat_age": age, "dropped_replies": dropped}
+    if age is not None and age > ENGINE_SILENT:
+        health["requests"] = "unresponsive"
+    return health
 
 
 def overloaded(request_id, bound):

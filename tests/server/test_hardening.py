@@ -188,3 +188,14 @@ def test_a_sheet_folded_flat_has_vertices_without_a_normal():
 
     folded = Mesh(np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 1, 0.0]]), np.array([[0, 1, 2], [1, 0, 3]]))
     assert without_normal(folded).tolist() == [0, 1]
+
+
+def test_ping_reports_an_engine_whose_heartbeat_stopped_or_whose_loop_died():
+    from engine.server.gateway import ENGINE_SILENT, engine_health
+
+    beat = {"requests": "busy", "busy_seconds": 3.0}
+    assert engine_health(beat, 0.4, 0)["requests"] == "busy"
+    assert engine_health(beat, ENGINE_SILENT + 1, 0)["requests"] == "unresponsive"
+    assert engine_health({"requests": "dead"}, 0.1, 2) == {"requests": "dead", "heartbeat_age": 0.1,
+                                                           "dropped_replies": 2}
+    assert engine_health({}, None, 0)["requests"] == "idle"
