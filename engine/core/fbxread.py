@@ -12,12 +12,14 @@ node matrix; an unskinned mesh takes its model's world matrix.
 
 Units and axes stay as the file declares them (no conversion is asked of ufbx): Mixamo's Y Bot
 reads in centimetres, y up (``scene.settings.unit_meters`` 0.01, ``axes.up`` +Y). Polygons are
-triangulated as fans; UVs and normals are not read; an ASCII FBX is a parse error that says
-to save it as binary or export glTF.
+triangulated as fans. The first UV and normal layers are read when they are per polygon
+corner or per vertex (``ByPolygonVertex``, ``ByVertice``; ``Direct`` or ``IndexToDirect``).
+An ASCII FBX is a parse error that says to save it as binary or export glTF.
 """
 
 import struct
 import zlib
+from typing import NamedTuple
 
 import numpy as np
 import scipy.sparse as sp
@@ -40,7 +42,8 @@ def read(path, pose="bind"):
     Returns
     -------
     parts : list of tuple
-        ``(name, V (k,3), F (m,3), None, None)`` per mesh, in the file's units and axes.
+        ``(name, V (k,3), F (m,3), uv (m,3,2) or None, normals (m,3,3) or None)`` per mesh, in
+        the file's units and axes.
     skin : Skin or None
         Over the parts' vertices concatenated in order; joints merged by bone name.
 
@@ -61,16 +64,10 @@ def read(path, pose="bind"):
         scene.close()
     names, columns, binds = [], {}, []
     parts, rows, offset = [], [], 0
-    for model, V, F, bones in geometries:
+    for model, V, F, uv, N, bones in geometries:
         if bones:
-            ibm = np.stack([b[3] for b in bones])
-            J = np.stack([world[b[0]] for b in bones])
-            inside = {b[0]: k for k, b in enumerate(bones)}
-            root = root_joint([inside.get(parent.get(b[0]), -1) for b in bones])
-            S = J[root] @ ibm[root]
-            W = _weights([b[1:3] for b in bones], len(V), root)
-            V = skinned(V, W, J @ ibm if pose == "node" else np.broadcast_to(S, ibm.shape))[0]
-            for (bone, *_), bind in zip(bones, S @ np.linalg.inv(ibm)):
+            V, N, W, placed = _placed_skin(V, F, N, bones, world, parent, pose)
+            for (bone, *_), bind in zip(bones, placed):
                 if bone not in columns:  # a bone of several meshes: its first mesh's bind matrix
                     columns[bone] = len(names)
                     names.append(bone)
@@ -81,7 +78,11 @@ def read(path, pose="bind"):
         else:
             M = world.get(model, np.eye(4))
             V = V @ M[:3, :3].T + M[:3, 3]
-        parts.append((model, V, F, None, None))
+            N = None if N is None else N @ np.linalg.inv(M[:3, :3])
+        if N is not None:
+            length = np.linalg.norm(N, axis=2, keepdims=True)
+            N = N / np.where(length > 0, length, 1.0)
+        parts.append((model, V, F, uv, N))
         offset += len(V)
     skin = None
     if rows:
@@ -92,17 +93,43 @@ def read(path, pose="bind"):
     return parts, skin
 
 
+def _placed_skin(V, F, N, bones, world, parent, pose):
+    """One skinned geometry placed in ``pose``: ``(V (n,3), normals (m,3,3) or None, weights
+    (n,k) CSR, bind matrices (k,4,4))``, placed by the root joint as :mod:`gltfread` does."""
+    ibm = np.stack([b[3] for b in bones])
+    J = np.stack([world[b[0]] for b in bones])
+    inside = {b[0]: k for k, b in enumerate(bones)}
+    root = root_joint([inside.get(parent.get(b[0]), -1) for b in bones])
+    S = J[root] @ ibm[root]
+    W = _weights([b[1:3] for b in bones], len(V), root)
+    matrices = J @ ibm if pose == "node" else np.broadcast_to(S, ibm.shape)
+    if N is not None:  # per corner, moved by its vertex's blend
+        N = skinned(V[F.ravel()], W[F.ravel()], matrices, N.reshape(-1, 3))[1].reshape(-1, 3, 3)
+    return skinned(V, W, matrices)[0], N, W, S @ np.linalg.inv(ibm)
+
+
 def _fans(corners):
-    """``(m,3)`` triangles of FBX's ``PolygonVertexIndex`` ``(c,)`` (a polygon's last corner
-    stored as ``-id-1``), each polygon a fan from its first corner."""
-    last = corners < 0
-    ids = np.where(last, ~corners, corners)
-    ends = np.flatnonzero(last)
+    """``(m,3)`` corner ids of the triangles of FBX's ``PolygonVertexIndex`` ``(c,)`` (a
+    polygon's last corner stored as ``-id-1``), each polygon a fan from its first corner."""
+    ends = np.flatnonzero(corners < 0)
     starts = np.concatenate([[0], ends[:-1] + 1])
     counts = np.maximum(ends - starts - 1, 0)
     first = np.repeat(starts, counts)
     step = np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts)
-    return ids[np.stack([first, first + step + 1, first + step + 2], axis=1)]
+    return np.stack([first, first + step + 1, first + step + 2], axis=1)
+
+
+def _per_corner(layer, values, index, vertex_of_corner):
+    """A ``LayerElement*``'s ``values`` ``(e,d)`` for each polygon corner ``(c,d)``, or ``None``
+    when the layer maps them otherwise (per polygon, per edge, all the same)."""
+    if layer.value(b"ReferenceInformationType") == b"IndexToDirect":
+        values = values[np.clip(layer.value(index), 0, len(values) - 1)]
+    mapping = layer.value(b"MappingInformationType")
+    if mapping == b"ByPolygonVertex" and len(values) == len(vertex_of_corner):
+        return values
+    if mapping in (b"ByVertice", b"ByVertex") and len(values) > vertex_of_corner.max(initial=-1):
+        return values[vertex_of_corner]
+    return None
 
 
 def _weights(influences, n, root):
@@ -120,49 +147,80 @@ def _weights(influences, n, root):
 
 
 def _geometries(path):
-    """``[(model name, V (n,3), F (m,3), bones)]`` per mesh geometry of a binary FBX, with
-    ``bones`` a list of ``(bone name, indexes (c,), weights (c,), Transform (4,4))``."""
+    """``[(model name, V (n,3), F (m,3), uv (m,3,2) or None, normals (m,3,3) or None, bones)]``
+    per mesh geometry of a binary FBX, with ``bones`` a list of
+    ``(bone name, indexes (c,), weights (c,), Transform (4,4))``."""
     objects, up, down = _graph(path)
 
     def linked(ids, kind):
-        return [objects[i] for i in ids if i in objects and objects[i][0] == kind]
+        return [objects[i] for i in ids if i in objects and objects[i].name == kind]
 
     bones = {}
-    for cid, (kind, props, fields) in objects.items():
-        if kind == b"Deformer" and props[2] == b"Cluster" and b"Indexes" in fields:
+    for cid, cluster in objects.items():
+        if cluster.name == b"Deformer" and cluster.props[2] == b"Cluster" and cluster.child(b"Indexes"):
             bone = linked(down.get(cid, []), b"Model")
             geometry = [g for skin in up.get(cid, []) for g in up.get(skin, []) if g in objects]
             if bone and geometry:
                 bones.setdefault(geometry[0], []).append(
-                    (_name(bone[0][1][1]), fields[b"Indexes"][0].astype(np.int64),
-                     fields[b"Weights"][0].astype(np.float64), fields[b"Transform"][0].reshape(4, 4).T))
+                    (_name(bone[0].props[1]), cluster.value(b"Indexes").astype(np.int64),
+                     cluster.value(b"Weights").astype(np.float64), cluster.value(b"Transform").reshape(4, 4).T))
     out = []
-    for gid, (kind, props, fields) in objects.items():
-        if kind == b"Geometry" and b"Vertices" in fields and b"PolygonVertexIndex" in fields:
+    for gid, geometry in objects.items():
+        if geometry.name == b"Geometry" and geometry.child(b"Vertices") and geometry.child(b"PolygonVertexIndex"):
             model = linked(up.get(gid, []), b"Model")
-            V = np.asarray(fields[b"Vertices"][0], dtype=np.float64).reshape(-1, 3)
-            F = _fans(np.asarray(fields[b"PolygonVertexIndex"][0], dtype=np.int64))
-            out.append((_name(model[0][1][1]) if model else _name(props[1]), V, F, bones.get(gid, [])))
+            V = np.asarray(geometry.value(b"Vertices"), dtype=np.float64).reshape(-1, 3)
+            corners = np.asarray(geometry.value(b"PolygonVertexIndex"), dtype=np.int64)
+            vertex_of_corner = np.where(corners < 0, ~corners, corners)
+            triangles = _fans(corners)
+            uv, N = (_layer(geometry.child(layer), key, index, width, vertex_of_corner, triangles)
+                     for layer, key, index, width in ((b"LayerElementUV", b"UV", b"UVIndex", 2),
+                                                      (b"LayerElementNormal", b"Normals", b"NormalsIndex", 3)))
+            out.append((_name(model[0].props[1]) if model else _name(geometry.props[1]), V,
+                        vertex_of_corner[triangles], uv, N, bones.get(gid, [])))
     return out
 
 
+def _layer(layer, key, index, width, vertex_of_corner, triangles):
+    """``(m,3,width)`` per triangle corner of a geometry's layer (UVs, normals), or ``None``."""
+    if layer is None or layer.child(key) is None:
+        return None
+    values = np.asarray(layer.value(key), dtype=np.float64).reshape(-1, width)
+    corner = _per_corner(layer, values, index, vertex_of_corner)
+    return None if corner is None else corner[triangles]
+
+
+class _Record(NamedTuple):
+    """One FBX node record: its name, properties and child records."""
+
+    name: bytes
+    props: list
+    children: list
+
+    def child(self, name):
+        """The first child record called ``name``, or ``None``."""
+        return next((c for c in self.children if c.name == name), None)
+
+    def value(self, name):
+        """The first property of the child record ``name``, or ``None``."""
+        c = self.child(name)
+        return c.props[0] if c is not None and c.props else None
+
+
 def _graph(path):
-    """``(objects, up, down)`` of a binary FBX: ``{id: (kind, properties, {field: values})}`` and
-    the object-object connections child -> parents and parent -> children."""
+    """``(objects, up, down)`` of a binary FBX: ``{id: _Record}`` and the object-object
+    connections child -> parents and parent -> children."""
     with open(path, "rb") as f:
         data = f.read()
     if not data.startswith(_MAGIC):
         raise ValueError("not a binary FBX (ASCII FBX is not read): save it as binary FBX, or export glTF")
     version = struct.unpack_from("<I", data, 23)[0]
-    top = {name: children for name, _, children in _records(data, 27, len(data), version,
-                                                            {b"Objects", b"Connections"})}
-    objects = {props[0]: (name, props, {n: v for n, v, _ in children})
-               for name, props, children in top.get(b"Objects", [])}
+    top = {r.name: r for r in _records(data, 27, len(data), version, {b"Objects", b"Connections"})}
+    objects = {r.props[0]: r for r in top[b"Objects"].children} if b"Objects" in top else {}
     up, down = {}, {}
-    for _, props, _ in top.get(b"Connections", []):
-        if props[0] == b"OO":
-            up.setdefault(props[1], []).append(props[2])
-            down.setdefault(props[2], []).append(props[1])
+    for c in top[b"Connections"].children if b"Connections" in top else []:
+        if c.props[0] == b"OO":
+            up.setdefault(c.props[1], []).append(c.props[2])
+            down.setdefault(c.props[2], []).append(c.props[1])
     return objects, up, down
 
 
@@ -172,8 +230,8 @@ def _name(raw):
 
 
 def _records(data, at, end, version, only=None):
-    """``[(name, properties, children)]`` of the node records in ``data[at:end]``; with ``only``
-    (a set of names) only those records' children are parsed (and everything below them)."""
+    """The :class:`_Record` list of ``data[at:end]``; with ``only`` (a set of names) only those
+    records' children are parsed (and everything below them)."""
     wide = version >= 7500
     head = struct.Struct("<QQQB" if wide else "<IIIB")
     out = []
@@ -186,7 +244,7 @@ def _records(data, at, end, version, only=None):
         props, children_at = _properties(data, at, count), at + length
         wanted = only is None or name in only
         children = _records(data, children_at, stop, version) if wanted and children_at < stop else []
-        out.append((name, props, children))
+        out.append(_Record(name, props, children))
         at = stop
     return out
 

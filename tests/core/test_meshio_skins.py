@@ -162,6 +162,10 @@ def test_fbx_loads_its_two_skinned_meshes_in_centimetres():
     assert all(name.startswith("mixamorig:") for name in skin.joint_names) and "mixamorig:Hips" in skin.joint_names
     np.testing.assert_allclose(np.asarray(skin.weights.sum(axis=1)).ravel(), 1.0, atol=1e-6)
     assert skin.joints[skin.index("mixamorig:Hips"), 1] == pytest.approx(99.8, abs=0.5)
+    assert bind.uv.shape == (len(bind.faces), 3, 2) and 0 <= bind.uv.min() and bind.uv.max() <= 1
+    V, F = bind.vertices, bind.faces
+    winding = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
+    assert (np.einsum("ij,ij->i", winding, bind.corner_normals.mean(axis=1)) > 0).mean() > 0.99
 
 
 def test_an_unknown_pose_is_a_coded_argument_error():
