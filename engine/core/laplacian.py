@@ -19,11 +19,13 @@ KINDS = ("umbrella", "cotangent")
 def laplacian(mesh, kind="umbrella", glue=None):
     """The ``kind`` Laplacian of ``mesh`` (a :class:`engine.core.mesh.Mesh`), ``(n,n)`` CSR,
     with extra edges ``glue`` ``(g,2)`` int (each once) between touching shells."""
-    n = mesh.n_vertices
-    pairs = np.zeros((0, 2), dtype=np.int64) if glue is None else np.asarray(glue, dtype=np.int64)
-    G = sp.csr_matrix((np.full(2 * len(pairs), GLUE), (pairs.ravel(), pairs[:, ::-1].ravel())), shape=(n, n))
+    G = None
+    if glue is not None and len(glue):
+        pairs = np.asarray(glue, dtype=np.int64)
+        G = sp.csr_matrix((np.full(2 * len(pairs), GLUE), (pairs.ravel(), pairs[:, ::-1].ravel())),
+                          shape=(mesh.n_vertices,) * 2)
     if kind == "umbrella":
-        return umbrella_laplacian(mesh.adjacency + G)
+        return umbrella_laplacian(mesh.adjacency if G is None else mesh.adjacency + G)
     if kind == "cotangent":
         return cotangent_laplacian(mesh.vertices, mesh.faces, G)
     raise ArgumentError(f"unknown Laplacian '{kind}', expected one of {KINDS}",

@@ -99,10 +99,11 @@ class Shells:
         if pin:
             glue = glue[handled[glue].all(axis=1)]
         self.glue = glue
-        G = sp.csr_matrix((np.full(len(glue), GLUE), (glue[:, 0], glue[:, 1])), shape=(n, n))
-        graph = (mesh.adjacency + G + G.T).tocsr()
-        self.degree = np.asarray(graph.sum(axis=1)).ravel()
-        group = connected_components(graph, directed=False)[1]
+        self.degree = np.diff(mesh.adjacency.indptr) + GLUE * np.bincount(glue.ravel(), minlength=n)
+        group = shell
+        if len(glue):
+            G = sp.csr_matrix((np.ones(len(glue)), (glue[:, 0], glue[:, 1])), shape=(n, n))
+            group = connected_components(mesh.adjacency + G, directed=False)[1]
         solved = (np.bincount(group, weights=constrained, minlength=group.max() + 1)[group] > 0) & referenced
         self.held = ~solved
         self.carried = np.flatnonzero(solved & ~handled)
@@ -203,6 +204,11 @@ def touching_pairs(mesh, referenced):
     vertices, so a pass costs in proportion to the shell and its surroundings)."""
     V, F = mesh.vertices, mesh.faces
     shell = mesh.component_labels
+    face_shell = shell[F[:, 0]]
+    order = np.argsort(face_shell, kind="stable")
+    shells, starts = np.unique(face_shell[order], return_index=True)
+    if len(shells) < 2:
+        return np.zeros((0, 2), dtype=np.int64)
     E = mesh.edges
     length = np.linalg.norm(V[E[:, 0]] - V[E[:, 1]], axis=1)
     mean_edge = (np.bincount(E.ravel(), weights=np.repeat(length, 2), minlength=len(V))
@@ -211,11 +217,6 @@ def touching_pairs(mesh, referenced):
     pad = reach.max()
     best = np.full(len(V), np.inf)
     partner = np.full(len(V), -1)
-    face_shell = shell[F[:, 0]]
-    order = np.argsort(face_shell, kind="stable")
-    shells, starts = np.unique(face_shell[order], return_index=True)
-    if len(shells) < 2:
-        return np.zeros((0, 2), dtype=np.int64)
     everything = cKDTree(V)
     for s, faces in zip(shells, np.split(F[order], starts[1:])):
         corners = V[faces].reshape(-1, 3)

@@ -68,11 +68,12 @@ def turn():
     return Transform(axis=(1, 2, 0.5), angle=70.0, center=(0.1, 0.2, 0.3), translation=(0.5, -0.2, 0.3)).matrix()
 
 
-@pytest.mark.parametrize("system", ["least_squares", "poisson"])
+@pytest.mark.parametrize("system, kind", [("least_squares", "umbrella"), ("poisson", "umbrella"),
+                                          ("least_squares", "cotangent")])
 @pytest.mark.parametrize("sleeve", [True, False])   # without the open sleeve the mesh is closed: volume
-def test_rigid_motion_of_all_handles_moves_every_shell_rigidly_on_every_path(system, sleeve):
+def test_rigid_motion_of_all_handles_moves_every_shell_rigidly_on_every_path(system, kind, sleeve):
     mesh, handles, _ = dressed_mesh(sleeve)
-    d = Deformer(mesh, handles, system=system)
+    d = Deformer(mesh, handles, laplacian=kind, system=system)
     M = turn()
     moves = {h.name: M for h in handles}
     expected = apply(M, mesh.vertices)
