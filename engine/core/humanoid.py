@@ -7,7 +7,9 @@
    that stays clear of both joints, so the Laplacian bends the free zones between handles,
    and every two handles keep :data:`HANDLE_GAP` apart where parts touch (crotch, armpits);
    their rims are painted semi-rigid (:data:`TAPER`) so bends spread into them;
-4. :func:`engine.core.walkposes.walk_poses` sculpts the example poses a walk needs.
+4. :func:`engine.core.walkposes.walk_poses` sculpts the example poses a walk needs, and
+   :func:`engine.core.posingposes.posing_poses` the joint poses an artist poses with, each with
+   the chain of poses a drag of each handle may change.
 
 A mesh whose file skin names a humanoid's joints (:mod:`engine.core.skinrig`) takes its frame,
 joints and parts from the skin instead of steps 1 to 3, and joints the user gives replace
@@ -30,6 +32,7 @@ from engine.core.poses import PoseLibrary
 from engine.core.proxy import proxy_surface
 from engine.core.sections import Slicer
 from engine.core.skinrig import JOINT_NAMES, body_frame, skin_rig
+from engine.core.posingposes import posing_poses
 from engine.core.walkposes import walk_poses
 from engine.errors import RigError
 
@@ -104,12 +107,15 @@ class HumanoidRig:
         forearm,hand}``, centres at their proximal joints; disjoint, :data:`HANDLE_GAP` apart,
         weights tapered over their rims (:func:`tapered`) except :data:`UNTAPERED`.
     poses : list of dict
-        Example poses in the API step format (:func:`engine.core.walkposes.walk_poses`).
+        Example poses in the API step format: the walk's (:func:`engine.core.walkposes.walk_poses`),
+        then the posing set's.
     hold : dict of str to float
         Pose weights a walk should hold throughout (``{"arms_down": 1.0}`` or ``{}``).
     source : str
         Where the joints came from: ``"skin"`` (the file's), ``"geometry"`` (sections) or
         ``"user"`` (some or all given).
+    posing : engine.core.posingposes.PosingSet
+        The posing poses' names, their drag chains per handle and weight bounds.
     """
 
     frame: object
@@ -119,6 +125,13 @@ class HumanoidRig:
     poses: list
     hold: dict
     source: str = "geometry"
+    posing: object = None
+
+    @property
+    def sets(self):
+        """``{"walk": names, "posing": names}``: the walk's poses and the posing set's."""
+        posing = self.posing.names if self.posing else []
+        return {"walk": [p["name"] for p in self.poses if p["name"] not in posing], "posing": posing}
 
     def library(self, centers=None):
         """The poses as a :class:`~engine.core.poses.PoseLibrary` (default centres: the handles')."""
@@ -142,7 +155,8 @@ class HumanoidRig:
                 "joints": self.joints, "hold": dict(self.hold), "mode": "pose",
                 "leg_length": self.leg_length, "crouch": CROUCH * self.leg_length,
                 "lift": SWING_LIFT * self.leg_length,
-                "bounds": {f"{side}_{kind}": list(pair) for side in SIDES for kind, pair in WALK_BOUNDS.items()}}
+                "bounds": {**{f"{side}_{kind}": list(pair) for side in SIDES for kind, pair in WALK_BOUNDS.items()},
+                           **{name: [0.0, 0.0] for name in self.sets["posing"]}}}   # posing poses stay at rest
 
     def to_dict(self):
         """Plain data for the protocol: axes, joints, handles and poses."""
@@ -150,7 +164,8 @@ class HumanoidRig:
                 "left": self.frame.left.tolist(), "height": self.frame.height,
                 "joints": {k: v.tolist() for k, v in self.joints.items()},
                 "handles": [h.to_dict() for h in self.handles], "poses": self.poses, "hold": self.hold,
-                "source": self.source}
+                "source": self.source, "sets": self.sets,
+                "posing": self.posing.to_dict() if self.posing else None}
 
 
 def rig_humanoid(mesh, up=None, front=None, amplitudes=None, joints=None, use_skin=True):
@@ -196,8 +211,9 @@ def rig_humanoid(mesh, up=None, front=None, amplitudes=None, joints=None, use_sk
         parts, params = segment(mesh.vertices, joints)
     handles = propose_handles(mesh.vertices, joints, parts, params, frame)
     poses, hold = walk_poses(joints, frame, amplitudes)
+    posing = posing_poses(joints, frame)
     source = "user" if given else "skin" if skinned is not None else "geometry"
-    return HumanoidRig(frame, joints, parts, handles, poses, hold, source)
+    return HumanoidRig(frame, joints, parts, handles, poses + posing.poses, hold, source, posing)
 
 
 def _given_joints(joints):

@@ -42,6 +42,13 @@ MODES = ("step", "converge", "settle")
 DEFAULT_BOUNDS = (0.0, 1.0)
 #: Time budget of a ``"settle"`` search, milliseconds.
 SETTLE_BUDGET_MS = 50.0
+#: Damped Gauss-Newton iterations after each tier's coordinate passes of a chain drag, per mode.
+POLISH_ITERATIONS = {"step": 4, "converge": 30, "settle": 30}
+#: Finite-difference step of the polish's Jacobian, pose weight.
+JACOBIAN_STEP = 1e-6
+#: Default energy of a chain drag: term (4) alone, a little, so that joints the targets do not
+#: need stay where they are (term (2) would turn them to make the weights sum to one).
+CHAIN_ENERGY = {"last": 1e-5}
 _UNSET = object()
 
 
@@ -153,7 +160,7 @@ class DragSearch:
         return names, np.array(points), np.array(targets)
 
     def solve(self, constraints, energy=None, mode="step", start=None, order=None, last=None,
-              max_passes=100, extra_terms=(), bounds=_UNSET, budget_ms=SETTLE_BUDGET_MS):
+              max_passes=100, extra_terms=(), bounds=_UNSET, budget_ms=SETTLE_BUDGET_MS, poses=None):
         """Find pose weights for ``constraints``.
 
         Parameters
@@ -161,7 +168,8 @@ class DragSearch:
         constraints : list of Constraint
         energy : dict, optional
             Weights of the extra terms by name (``sum``, ``one_minus_sum``, ``example``,
-            ``last``); default :data:`DEFAULT_ENERGY`. Missing terms are off.
+            ``last``); default :data:`DEFAULT_ENERGY`, or :data:`CHAIN_ENERGY` with ``poses``.
+            Missing terms are off.
         mode : {"step", "converge", "settle"}
             One coordinate pass (interactive, per move of the target), passes until nothing
             improves (offline), or passes until nothing improves or ``budget_ms`` runs out
@@ -184,6 +192,13 @@ class DragSearch:
             poses are clipped into them; held poses keep theirs.
         budget_ms : float
             Time budget of ``"settle"``, milliseconds (a pass that has started finishes).
+        poses : list of str, or list of list of str, optional
+            The poses the search may change (a chain, e.g. from :func:`chain_poses`); the others
+            keep their ``start`` weights. Tiers (a list of lists) widen the search as needed:
+            the first tier is searched alone, and while the targets are not reached the next
+            tier joins it and the search goes on from there. Default every pose, in one tier.
+            With ``poses`` and no ``order``, the blend order is the library order, so that
+            successive drags of a chain (sculpted parent first) blend alike.
         """
         clock = time.perf_counter()
         lib = self.library
@@ -192,13 +207,17 @@ class DragSearch:
                             code="pose_library_empty")
         if mode not in MODES:
             raise PoseError(f"mode must be one of {MODES}, got {mode!r}", code="bad_argument")
-        lam = _checked_energy(DEFAULT_ENERGY if energy is None else energy)
+        chain = poses is not None
+        lam = _checked_energy((CHAIN_ENERGY if chain else DEFAULT_ENERGY) if energy is None else energy)
         names, points, targets = self.resolve(constraints)
         used = list(dict.fromkeys(names))
         hidx = np.array([used.index(n) for n in names], dtype=np.int64)
         arrays = lib.compiled().select(used).arrays
         start_w = lib.checked_weights(start or {})
-        if order is None:
+        tiers = _checked_tiers(lib, poses)
+        if order is None and chain:
+            order = lib.names
+        elif order is None:
             cost = kernels.alone_costs(*arrays, hidx, points, targets)
             order = [lib.names[i] for i in np.argsort(cost, kind="stable")]
         else:
@@ -211,11 +230,8 @@ class DragSearch:
         lam = np.array([lam.get(term, 0.0) for term in ENERGY_TERMS])
         problem = (hidx, points, targets, self.scale ** 2, lam, t_last)
 
-        lo, hi = _bound_arrays(self.bounds if bounds is _UNSET else _checked_bounds(bounds), order)
+        lo_all, hi_all = _bound_arrays(self.bounds if bounds is _UNSET else _checked_bounds(bounds), order)
         free = arrays[0][poses].sum(axis=1) > 0  # the pose moves a constrained handle
-        lo = np.where(free, lo, t)
-        hi = np.where(free, hi, t)
-        t[:] = np.clip(t, lo, hi)
         budget = checks.scalar(budget_ms, "budget_ms", PoseError, "bad_argument", positive=True) / 1e3
         ladder = self.ladders[mode]
         if extra_terms:
@@ -224,31 +240,49 @@ class DragSearch:
                 moved = np.array([_moved(kernels.blend_maps(*arrays, poses, w), hidx, points) for w in T])
                 return base + sum(_checked_term(term(moved, T), len(T)) for term in extra_terms)
 
-            def search_pass(E):
+            def search_pass(E, lo, hi):
                 return batched_pass(energies, t, E, ladder, lo, hi)
 
-            E = float(energies(t[None])[0])
+            def energy(w):
+                return float(energies(w[None])[0])
         else:
-            def search_pass(E):
+            def search_pass(E, lo, hi):
                 return kernels.search_pass(*arrays, poses, t, E, *problem, ladder, lo, hi)
 
-            E = kernels.energy(*arrays, poses, t, *problem)
+            def energy(w):
+                return kernels.energy(*arrays, poses, w, *problem)
+
+        def points_at(w):
+            return _moved(kernels.blend_maps(*arrays, poses, w), hidx, points)
+
+        polish = POLISH_ITERATIONS[mode] if chain else 0
+        allowed = np.zeros(len(order), dtype=bool)
         passes = evaluations = 0
-        for passes in range(1, (1 if mode == "step" else max_passes) + 1):
-            E_new, count = search_pass(E)
+        for tier in tiers:
+            allowed |= np.isin(order, tier) if tier is not None else True
+            searched = free & allowed
+            lo, hi = np.where(searched, lo_all, t), np.where(searched, hi_all, t)
+            t[:] = np.clip(t, lo, hi)
+            E = energy(t)
+            for _ in range(1 if mode == "step" else max_passes):
+                E_new, count = search_pass(E, lo, hi)
+                passes, evaluations = passes + 1, evaluations + count
+                converged = E - E_new <= 1e-14 * max(1.0, abs(E))
+                E = E_new
+                if converged or (mode == "settle" and time.perf_counter() - clock >= budget):
+                    break
+            E, count = _polish(points_at, energy, t, E, lo, hi, targets, self.scale ** 2 * lam[3], t_last, polish)
             evaluations += count
-            converged = E - E_new <= 1e-14 * max(1.0, abs(E))
-            E = E_new
-            if converged or (mode == "settle" and time.perf_counter() - clock >= budget):
+            points_now = points_at(t)
+            errors = np.linalg.norm(points_now - targets, axis=1)
+            if errors.max() <= self.tolerance * self.scale:
                 break
-        points_now = _moved(kernels.blend_maps(*arrays, poses, t), hidx, points)
-        errors = np.linalg.norm(points_now - targets, axis=1)
         return DragResult(
             weights={p: float(w) for p, w in zip(order, t)}, order=order,
             error=float(errors.max()), errors=errors,
             reached=bool(errors.max() <= self.tolerance * self.scale),
             tolerance=self.tolerance * self.scale, energy=float(E), passes=passes,
-            evaluations=evaluations, points=points_now, moved=[p for p, f in zip(order, free) if f],
+            evaluations=evaluations, points=points_now, moved=[p for p, f in zip(order, searched) if f],
             seconds=time.perf_counter() - clock)
 
     def _constrained_vertex(self, handle, c):
@@ -269,6 +303,85 @@ class DragSearch:
             raise PoseError(f"constraint on '{handle.name}' needs a vertex id or a rest point (3,)",
                             code="constraint_bad_vertex")
         return int(active[np.argmin(np.linalg.norm(self.rest[active] - point, axis=1))])
+
+
+def _polish(points_at, energy, t, E, lo, hi, targets, last, t_last, iterations):
+    """Damped Gauss-Newton (Levenberg-Marquardt) on the free weights of ``t``, updated in place.
+
+    Coordinate passes crawl along the valleys that joints moving a point the same way make (a
+    shoulder and an elbow both carrying the hand forward); a few steps along the constraint
+    Jacobian's least-squares direction cross them. Each step solves
+    ``(J^T J + last I + mu D) dt = J^T r - last (t - t_last)`` (``r (3c,)`` the points'
+    offsets from their targets, ``J (3c,F)`` by forward differences, ``D`` the diagonal of
+    ``J^T J``), clipped into ``lo, hi``, and is kept only if the full ``energy`` drops; ``mu``
+    grows tenfold on a rejected step and shrinks threefold on a kept one.
+
+    Parameters
+    ----------
+    points_at : callable(w (P,)) -> (c,3)
+    energy : callable(w (P,)) -> float
+    t : (P,) float array
+    E : float
+        Energy of ``t``.
+    lo, hi : (P,) float arrays
+        Bounds; poses with ``lo == hi`` stay.
+    targets : (c,3) float array
+    last : float
+        Term (4)'s weight times the squared scale (the energy's ``w_last * d^2``).
+    t_last : (P,) float array
+    iterations : int
+
+    Returns ``(E, evaluations)``.
+    """
+    free = np.flatnonzero(lo < hi)
+    evaluations, mu = 0, 1e-3
+    for _ in range(iterations if len(free) else 0):
+        q = points_at(t)
+        r = (targets - q).ravel()
+        J = np.empty((len(r), len(free)))
+        for j, k in enumerate(free):
+            w = t.copy()
+            w[k] += JACOBIAN_STEP if w[k] + JACOBIAN_STEP <= hi[k] else -JACOBIAN_STEP
+            J[:, j] = (points_at(w) - q).ravel() / (w[k] - t[k])
+        A, g = J.T @ J, J.T @ r - last * (t - t_last)[free]
+        evaluations += len(free) + 1
+        while mu < 1e8:
+            dt = np.linalg.solve(A + last * np.eye(len(free)) + mu * np.diag(np.diag(A) + 1e-12), g)
+            w = t.copy()
+            w[free] = np.clip(t[free] + dt, lo[free], hi[free])
+            E_new = energy(w)
+            evaluations += 1
+            if E_new < E:
+                t[:], E, mu = w, E_new, mu / 3
+                break
+            mu *= 10
+        else:
+            break
+    return E, evaluations
+
+
+def chain_poses(chains, handles):
+    """The tiers of poses a drag of ``handles`` may change, from a rig's ``chains``.
+
+    Parameters
+    ----------
+    chains : dict of str to list of list of str
+        Handle -> tiers of pose names (e.g. :attr:`engine.core.posingposes.PosingSet.chains`).
+    handles : sequence of str
+        The constrained handles.
+
+    Returns
+    -------
+    list of list of str, or None
+        Tier ``k`` is the union of the handles' tiers ``k`` (for ``poses`` of
+        :meth:`DragSearch.solve`); None, every pose, when a handle has no chain (a handle the
+        rig did not make, or its root).
+    """
+    if not chains or any(h not in chains for h in handles):
+        return None
+    tiers = [chains[h] for h in dict.fromkeys(handles)]
+    return [list(dict.fromkeys(p for chain in tiers for p in (chain[k] if k < len(chain) else ())))
+            for k in range(max(map(len, tiers)))]
 
 
 def batched_pass(energies, t, E, ladder, lo, hi):
@@ -325,6 +438,21 @@ def _checked_term(values, m):
 
 def _checked_energy(energy):
     return checks.number_map(energy, "energy", PoseError, "bad_energy", known=ENERGY_TERMS, minimum=0.0)
+
+
+def _checked_tiers(lib, poses):
+    """``poses`` of :meth:`DragSearch.solve` as a list of tiers of known pose names (``[None]``:
+    one tier of every pose)."""
+    if poses is None:
+        return [None]
+    if isinstance(poses, (str, bytes)) or not isinstance(poses, (list, tuple)) or not poses:
+        raise PoseError(f"poses must be a non-empty list of pose names or of lists of them, got {poses!r}",
+                        code="bad_argument")
+    tiers = [list(tier) for tier in poses] if all(isinstance(p, (list, tuple)) for p in poses) else [list(poses)]
+    unknown = sorted({repr(p) for tier in tiers for p in tier if not isinstance(p, str) or p not in lib})
+    if unknown:
+        raise PoseError(f"no pose named {', '.join(unknown)}; poses are {lib.names}", code="unknown_pose")
+    return tiers
 
 
 def _checked_bounds(bounds):

@@ -229,3 +229,29 @@ def test_settle_reaches_the_converge_error_within_its_budget(smpl):
     settled = search.solve(drag, mode="settle", budget_ms=50)
     assert settled.seconds <= 0.05 + 0.02 and settled.passes >= 1
     assert settled.error <= max(1.01 * converged.error, 1e-6) < one_pass.error
+
+
+def test_a_chain_drag_changes_only_its_poses_and_widens_tier_by_tier(limb):
+    mesh, handles, d = limb
+    lib = library(d)
+    v = int(handles[2].vertices[0])
+    target = apply(lib.blend({"bend": 0.35, "lift": 0.8})["end"], mesh.vertices[v][None])[0]
+    search = DragSearch(lib, mesh.vertices, handles)
+    held = search.solve([Constraint("end", target, vertex=v)], mode="converge", poses=["bend"], start={"lift": 0.1})
+    assert held.moved == ["bend"] and held.weights["lift"] == 0.1 and not held.reached
+    widened = search.solve([Constraint("end", target, vertex=v)], mode="step", poses=[["bend"], ["lift"]])
+    assert widened.reached and widened.moved == ["bend", "lift"] and widened.order == lib.names
+    first = search.solve([Constraint("end", apply(lib.blend({"bend": 0.4})["end"], mesh.vertices[v][None])[0],
+                                     vertex=v)], mode="step", poses=[["bend"], ["lift"]])
+    assert first.reached and first.moved == ["bend"] and first.weights["lift"] == 0.0
+    with pytest.raises(PoseError) as err:
+        search.solve([Constraint("end", target, vertex=v)], poses=["nope"])
+    assert err.value.code == "unknown_pose"
+
+
+def test_chain_poses_unite_the_tiers_of_the_dragged_handles():
+    from engine.core.posespace import chain_poses
+
+    chains = {"hand": [["elbow"], ["spine"]], "foot": [["knee"]]}
+    assert chain_poses(chains, ["hand", "foot", "hand"]) == [["elbow", "knee"], ["spine"]]
+    assert chain_poses(chains, ["hand", "prop"]) is None and chain_poses(None, ["hand"]) is None

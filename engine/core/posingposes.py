@@ -1,0 +1,214 @@
+"""The joint poses an artist poses a humanoid with, sculpted as ordinary stored handle transforms.
+
+Like :mod:`engine.core.walkposes`, every pose is plain data in the API's step format (see
+:meth:`engine.core.poses.PoseLibrary.from_steps`): a rotation of a set of handles about a rest
+joint, editable like any sculpted pose. One pose per degree of freedom, uncoupled, so a drag
+moves one chain (:attr:`PosingSet.chains`). A weight of 1 is the joint turned by its amplitude
+(:data:`AMPLITUDES`, degrees); joints that go both ways take negative weights for the other
+direction (:data:`BOUNDS`), as the walk poses do for extension. Axes come from the character's
+frame (``up``, ``front``, ``left``) and its rest limb directions; ``sign`` below is +1 on the
+left and -1 on the right, so both sides turn mirror-like for the same weight.
+
+Per side (``left``/``right``), the arm (upper arm, forearm, hand):
+
+- ``<side>_shoulder_flexion``: the arm forward about the shoulder (axis ``arm x front``),
+  negative backward (extension);
+- ``<side>_shoulder_abduction``: the arm out and up in the frontal plane (axis ``sign * front``),
+  negative towards the body;
+- ``<side>_shoulder_rotation``: the arm about the upper arm's own axis, positive inwards;
+- ``<side>_elbow_flexion``: forearm and hand forward about the elbow (flexion only);
+- ``<side>_forearm_twist``: the hand about the forearm's axis, positive inwards (pronation),
+  half of it taken by the forearm handle so the twist spreads over elbow and wrist;
+- ``<side>_wrist_flexion``: the hand towards the palm (which faces down and towards the body in
+  a T- or A-pose), negative extension.
+
+The leg (thigh, shin, foot):
+
+- ``<side>_thigh_flexion``: the leg forward about the hip, negative backward (the walk's
+  ``<side>_hip_flexion`` also swings the arms, and keeps the foot level);
+- ``<side>_hip_abduction``: the leg out sideways, negative across;
+- ``<side>_hip_rotation``: the leg about the thigh's axis, positive inwards;
+- ``<side>_knee_bend``: shin and foot backward about the knee (flexion only);
+- ``<side>_ankle_flexion``: the foot toe-down (plantarflexion), negative toe-up.
+
+The trunk: ``spine_bend`` (forward), ``spine_side_bend`` (towards the left) and ``spine_twist``
+(the front turned towards the left) move the chest, the head and both arms about the spine
+joint; ``neck_bend``, ``neck_side_bend`` and ``head_turn`` move the head about the neck.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from engine.core import checks
+from engine.core.joints import SIDES
+from engine.errors import ArgumentError
+
+ARM = ("upper_arm", "forearm", "hand")
+LEG = ("thigh", "shin", "foot")
+#: Amplitude of each kind of pose (the joint turned at weight 1), degrees.
+AMPLITUDES = {"shoulder_flexion": 90.0, "shoulder_abduction": 90.0, "shoulder_rotation": 90.0,
+              "elbow_flexion": 140.0, "forearm_twist": 80.0, "wrist_flexion": 70.0,
+              "thigh_flexion": 90.0, "hip_abduction": 45.0, "hip_rotation": 45.0, "knee_bend": 130.0,
+              "ankle_flexion": 40.0, "spine_bend": 45.0, "spine_side_bend": 30.0, "spine_twist": 40.0,
+              "neck_bend": 40.0, "neck_side_bend": 30.0, "head_turn": 70.0, "arm_fold": 120.0, "leg_fold": 120.0}
+#: Weight bounds of each kind of pose in a drag: ``(-1, 1)`` where the joint goes both ways,
+#: ``(0, 1)`` for elbow and knee, which only flex (the negative branch bends them backwards).
+BOUNDS = {kind: (0.0, 1.0) if kind in ("elbow_flexion", "knee_bend", "arm_fold", "leg_fold") else (-1.0, 1.0)
+          for kind in AMPLITUDES}
+SPINE = ("spine_bend", "spine_side_bend", "spine_twist")
+NECK = ("neck_bend", "neck_side_bend", "head_turn")
+ARM_POSES = ("shoulder_flexion", "shoulder_abduction", "shoulder_rotation", "elbow_flexion", "forearm_twist",
+             "wrist_flexion")
+LEG_POSES = ("thigh_flexion", "hip_abduction", "hip_rotation", "knee_bend", "ankle_flexion")
+#: The poses that carry a limb's end around (its first tier in a drag), and the ones that turn
+#: it about its own axes or bend its last joint (the second).
+REACH = ("shoulder_flexion", "shoulder_abduction", "elbow_flexion", "arm_fold", "thigh_flexion", "hip_abduction",
+         "knee_bend", "leg_fold")
+TURN = ("shoulder_rotation", "forearm_twist", "wrist_flexion", "hip_rotation", "ankle_flexion")
+
+
+@dataclass
+class PosingSet:
+    """The posing poses of a humanoid rig, and which of them a drag of each handle may change.
+
+    Attributes
+    ----------
+    poses : list of dict
+        The poses in the API step format, trunk first, then per side arm and leg, each chain
+        parent first (the library order blends them as forward kinematics).
+    chains : dict of str to list of list of str
+        Handle -> tiers of pose names for :meth:`engine.core.posespace.DragSearch.solve`'s
+        ``poses``: a hand, forearm or upper arm gets its arm's poses, then the spine's; a foot,
+        shin or thigh its leg's; the head the neck's, then the spine's; the chest the spine's.
+        The pelvis, the root, has no chain.
+    bounds : dict of str to [float, float]
+        Pose name -> weight bounds (:data:`BOUNDS`).
+    """
+
+    poses: list
+    chains: dict
+    bounds: dict
+
+    @property
+    def names(self):
+        return [p["name"] for p in self.poses]
+
+    def to_dict(self):
+        return {"poses": self.names, "chains": self.chains, "bounds": self.bounds}
+
+
+def posing_poses(joints, frame, amplitudes=None):
+    """The posing poses of a humanoid (see the module docstring).
+
+    Parameters
+    ----------
+    joints : dict of str to (3,) array
+        Rest joints as from :func:`engine.core.joints.detect_joints`, mesh units.
+    frame : engine.core.bodyframe.BodyFrame
+    amplitudes : dict, optional
+        Overrides of :data:`AMPLITUDES` (degrees); unknown names raise ``ArgumentError``
+        (``rig_bad_amplitudes``).
+
+    Returns
+    -------
+    PosingSet
+    """
+    amp = {**AMPLITUDES, **checks.number_map(amplitudes or {}, "amplitudes", ArgumentError, "rig_bad_amplitudes",
+                                             known=AMPLITUDES)}
+    up, front, left = frame.up, frame.front, frame.left
+    upper = [f"{side}_{p}" for side in SIDES for p in ARM]
+    poses = [_pose("spine_bend", [_rotate(["chest", "head"] + upper, left, amp["spine_bend"], joints["spine"])]),
+             _pose("spine_side_bend", [_rotate(["chest", "head"] + upper, -front, amp["spine_side_bend"],
+                                               joints["spine"])]),
+             _pose("spine_twist", [_rotate(["chest", "head"] + upper, up, amp["spine_twist"], joints["spine"])]),
+             _pose("neck_bend", [_rotate(["head"], left, amp["neck_bend"], joints["neck"])]),
+             _pose("neck_side_bend", [_rotate(["head"], -front, amp["neck_side_bend"], joints["neck"])]),
+             _pose("head_turn", [_rotate(["head"], up, amp["head_turn"], joints["neck"])])]
+    chains = {"chest": [list(SPINE)], "head": [list(NECK), list(SPINE)]}
+    for side, sign in SIDES.items():
+        arm, leg = _arm(joints, frame, side, sign, amp), _leg(joints, frame, side, sign, amp)
+        poses += arm + leg
+        reach, turn = _split(arm, REACH), _split(arm, TURN)
+        chains.update({f"{side}_{p}": [reach, turn, list(SPINE)] for p in ARM})
+        chains.update({f"{side}_{p}": [_split(leg, REACH), _split(leg, TURN)] for p in LEG})
+    bounds = {p["name"]: list(BOUNDS[_kind(p["name"])]) for p in poses}
+    return PosingSet(poses, chains, bounds)
+
+
+def _arm(joints, frame, side, sign, amp):
+    """The arm's poses, parent first."""
+    shoulder, elbow, wrist = (joints[f"{side}_{j}"] for j in ("shoulder", "elbow", "wrist"))
+    arm, upper, fore = (_unit(b - a) for a, b in ((shoulder, wrist), (shoulder, elbow), (elbow, wrist)))
+    # the palm of a T- or A-posed arm faces down and in: "down and in" off the forearm's axis
+    palm = _unit(_reject(-frame.up - sign * frame.left, fore))
+    handles = [f"{side}_{p}" for p in ARM]
+    twist = 0.5 * amp["forearm_twist"]
+    return [_pose(f"{side}_shoulder_flexion", [_rotate(handles, np.cross(arm, frame.front),
+                                                       amp["shoulder_flexion"], shoulder)]),
+            _pose(f"{side}_shoulder_abduction", [_rotate(handles, sign * frame.front, amp["shoulder_abduction"],
+                                                         shoulder)]),
+            _pose(f"{side}_shoulder_rotation", [_rotate(handles, sign * upper, amp["shoulder_rotation"], shoulder)]),
+            _pose(f"{side}_elbow_flexion", [_rotate(handles[1:], np.cross(fore, frame.front), amp["elbow_flexion"],
+                                                    elbow)]),
+            _pose(f"{side}_forearm_twist", [_rotate(handles[1:], sign * fore, twist, elbow),
+                                            _rotate(handles[2:], sign * fore, twist, wrist)]),
+            _pose(f"{side}_wrist_flexion", [_rotate(handles[2:], np.cross(fore, palm), amp["wrist_flexion"], wrist)]),
+            _fold(f"{side}_arm_fold", handles, (shoulder, elbow, wrist), -np.cross(arm, frame.front),
+                  np.cross(fore, frame.front), amp["arm_fold"])]
+
+
+def _leg(joints, frame, side, sign, amp):
+    """The leg's poses, parent first."""
+    hip, knee, ankle = (joints[f"{side}_{j}"] for j in ("hip", "knee", "ankle"))
+    leg, thigh, shin = (_unit(b - a) for a, b in ((hip, ankle), (hip, knee), (knee, ankle)))
+    handles = [f"{side}_{p}" for p in LEG]
+    return [_pose(f"{side}_thigh_flexion", [_rotate(handles, np.cross(leg, frame.front), amp["thigh_flexion"], hip)]),
+            _pose(f"{side}_hip_abduction", [_rotate(handles, sign * frame.front, amp["hip_abduction"], hip)]),
+            _pose(f"{side}_hip_rotation", [_rotate(handles, sign * thigh, amp["hip_rotation"], hip)]),
+            _pose(f"{side}_knee_bend", [_rotate(handles[1:], np.cross(frame.front, shin), amp["knee_bend"], knee)]),
+            _pose(f"{side}_ankle_flexion", [_rotate(handles[2:], frame.left, amp["ankle_flexion"], ankle)]),
+            _fold(f"{side}_leg_fold", handles, (hip, knee, ankle), np.cross(leg, frame.front),
+                  np.cross(frame.front, shin), amp["leg_fold"])]
+
+
+def _fold(name, handles, joints, root_axis, mid_axis, bend):
+    """A pose drawing a limb's end straight towards its root joint: the middle joint bends by
+    ``bend`` degrees about ``mid_axis`` and the root turns back about ``root_axis`` by the angle
+    that keeps the end on the root-end line (as the walk's knee lift does)."""
+    root, mid, end = joints
+    upper, lower = np.linalg.norm(mid - root), np.linalg.norm(end - mid)
+    # the triangle root-mid-end: the end stays on the line when the angle at the end, gamma,
+    # satisfies upper sin(alpha) = lower sin(gamma) with alpha + gamma = bend
+    alpha = np.degrees(np.arctan2(lower * np.sin(np.radians(bend)), upper + lower * np.cos(np.radians(bend))))
+    return _pose(name, [_rotate(handles, root_axis, alpha, root), _rotate(handles[1:], mid_axis, bend, mid)])
+
+
+def _split(poses, kinds):
+    """Names of ``poses`` whose kind is in ``kinds``."""
+    return [p["name"] for p in poses if _kind(p["name"]) in kinds]
+
+
+def _kind(name):
+    """``"left_elbow_flexion" -> "elbow_flexion"``; trunk names are their own kind."""
+    side, _, rest = name.partition("_")
+    return rest if side in SIDES else name
+
+
+def _unit(v):
+    return v / np.linalg.norm(v)
+
+
+def _reject(v, axis):
+    """``v`` without its component along the unit ``axis``."""
+    return v - (v @ axis) * axis
+
+
+def _rotate(handles, axis, angle, center):
+    return {"handles": list(handles), "rotate": {"axis": [round(float(a), 6) for a in _unit(np.asarray(axis, float))],
+                                                 "angle": round(float(angle), 4),
+                                                 "center": [round(float(c), 6) for c in center]}}
+
+
+def _pose(name, steps):
+    return {"name": name, "steps": steps}
