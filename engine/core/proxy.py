@@ -7,7 +7,8 @@ loops. The proxy is what the union of all shells encloses: samples of every face
 the cells, mark a voxel grid of :data:`VOXELS` cells along the longest extent (shells that touch
 or overlap, a shoe on a leg, clothing on a body, become one wall), the inside is filled (eyes and
 teeth vanish into the head; a wall with open cuts is sealed first by a small dilation), the largest connected piece is kept (stray hair cards and floating
-props go), and marching cubes over the smoothed grid turns it back into one closed surface.
+props go), and marching cubes over the smoothed grid turns it back into one closed surface
+(closed a cell or two first if its pieces touched too thinly to stay one shell).
 
 The grid is centred on the bounding box's centre, so a quarter turn about a coordinate axis or
 a change of unit gives the same proxy turned or scaled.
@@ -39,8 +40,14 @@ FILLED = 1.5
 #: Dilations tried, in cells, to seal such a wall before filling it (and eroded off again):
 #: three close an open shoulder where an arm was cut off (10 cm across).
 SEAL = 3
+#: Share of the proxy's vertices its largest shell must hold: smoothing can leave a bubble of a
+#: few vertices inside a thick part (dropped), but pieces that touched only along a cell's edge
+#: (a segmented robot's limbs) fall apart under it ...
+MAIN_SHELL = 0.9
+#: ... and are joined by closing the grid by up to this many cells first.
+BRIDGE = 2
 #: Empty cells around the marked ones, so the sealing and the smoothed surface stay inside the grid.
-PAD = SEAL + 2
+PAD = max(SEAL, BRIDGE) + 2
 
 
 def proxy_surface(V, F):
@@ -73,9 +80,15 @@ def proxy_surface(V, F):
     label, count = ndimage.label(grid)
     if count > 1:
         grid = label == 1 + np.argmax(np.bincount(label.ravel())[1:])
-    field = ndimage.gaussian_filter(grid.astype(np.float32), SMOOTH)
-    P, T, _, _ = marching_cubes(field, LEVEL, allow_degenerate=False)
-    return _largest_shell(origin + P.astype(np.float64) * cell, T.astype(np.int64))
+    for r in range(BRIDGE + 1):
+        solid = ndimage.binary_closing(grid, iterations=r) if r else grid
+        field = ndimage.gaussian_filter(solid.astype(np.float32), SMOOTH)
+        P, T, _, _ = marching_cubes(field, LEVEL, allow_degenerate=False)
+        keep, share = _largest_shell(T, len(P))
+        if share >= MAIN_SHELL:
+            break
+    index = np.cumsum(keep) - 1
+    return origin + P[keep].astype(np.float64) * cell, index[T[keep[T[:, 0]]]].astype(np.int64)
 
 
 def _filled(wall):
@@ -91,15 +104,13 @@ def _filled(wall):
     return solid
 
 
-def _largest_shell(P, T):
-    """The shell of ``(P (p,3), T (t,3))`` with the most vertices (smoothing the grid can leave a
-    bubble of a few vertices inside a thick part), its vertices renumbered."""
-    n = len(P)
+def _largest_shell(T, n):
+    """Which of the ``n`` vertices of triangles ``T (t,3)`` make up its largest shell, ``(n,)``
+    bool, and that shell's share of the vertices."""
     graph = sp.coo_matrix((np.ones(2 * len(T)), (T[:, [0, 1]].ravel(), T[:, [1, 2]].ravel())), shape=(n, n))
     _, label = connected_components(graph, directed=False)
-    keep = label == np.argmax(np.bincount(label))
-    index = np.cumsum(keep) - 1
-    return P[keep], index[T[keep[T[:, 0]]]]
+    counts = np.bincount(label)
+    return label == np.argmax(counts), counts.max() / n
 
 
 def _surface_samples(V, F, cell):
