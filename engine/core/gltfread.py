@@ -30,7 +30,10 @@ import numpy as np
 import scipy.sparse as sp
 
 from engine.core.skin import Skin, root_joint, skinned
+from engine.errors import MeshError
 
+#: Required extensions whose data these readers cannot decode (compressed geometry).
+_UNDECODABLE = ("KHR_draco_mesh_compression", "EXT_meshopt_compression")
 _DTYPES = {5120: "<i1", 5121: "<u1", 5122: "<i2", 5123: "<u2", 5125: "<u4", 5126: "<f4"}
 _WIDTHS = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT4": 16}
 #: Primitive modes read: triangles, triangle strip, triangle fan.
@@ -53,9 +56,19 @@ def read(path, pose="bind"):
         in node order, in the file's units (metres by the spec) and axes (y up).
     skin : Skin or None
         Over the parts' vertices concatenated in order, the joints of every skin merged by node.
+
+    Raises
+    ------
+    MeshError
+        ``mesh_format_unsupported`` for compressed geometry (Draco, meshopt).
     """
     doc = _Document(Path(path))
     gltf = doc.gltf
+    compressed = sorted(set(gltf.get("extensionsRequired", [])) & set(_UNDECODABLE))
+    if compressed:
+        raise MeshError(f"'{Path(path).name}' holds compressed geometry ({', '.join(compressed)}): export it "
+                        "again without compression (Blender: File > Export > glTF, Compression off)",
+                        code="mesh_format_unsupported")
     world = doc.world_matrices()
     joints = _UnionJoints(doc, world)
     parts, rows = [], []

@@ -81,7 +81,9 @@ def read(path, pose="bind"):
     try:
         parts, skin = reader(path, pose)
         vertices, faces, uv, normals = _joined([p[1:] for p in parts])
-    except Exception as exc:  # any reader failure is a parse error for the user
+    except MeshError:
+        raise
+    except Exception as exc:  # any other reader failure is a parse error for the user
         raise MeshError(f"cannot parse '{path}' as {ext[1:].upper()}: {exc}",
                         code="mesh_parse_error") from exc
     names = _part_ids(parts) if len(parts) > 1 or (parts and parts[0][0]) else {}

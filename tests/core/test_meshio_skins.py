@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from engine.core.mesh import Mesh
-from engine.errors import ArgumentError
+from engine.errors import ArgumentError, MeshError
 
 CHARACTERS = Path(__file__).resolve().parents[2].parent / "shared" / "characters"
 #: Heights a glTF viewer shows (the characters' README), in the files' units, y up.
@@ -231,9 +231,18 @@ def test_interleaved_and_sparse_accessors_read_as_the_spec_defines(tmp_path):
 def test_without_pyufbx_an_fbx_is_unsupported_with_a_way_to_convert_it(monkeypatch):
     import sys
 
-    from engine.errors import MeshError
-
     monkeypatch.setitem(sys.modules, "ufbx", None)  # import ufbx now raises ImportError
     with pytest.raises(MeshError) as err:
         Mesh.load(character("Ybot.fbx"))
     assert err.value.code == "mesh_format_unsupported" and "Export > glTF" in err.value.message
+
+
+def test_compressed_gltf_geometry_is_unsupported_with_how_to_export_it(tmp_path):
+    import json
+
+    gltf = {"asset": {"version": "2.0"}, "extensionsUsed": ["KHR_draco_mesh_compression"],
+            "extensionsRequired": ["KHR_draco_mesh_compression"], "nodes": [], "scenes": [{"nodes": []}]}
+    (tmp_path / "d.gltf").write_text(json.dumps(gltf))
+    with pytest.raises(MeshError) as err:
+        Mesh.load(tmp_path / "d.gltf")
+    assert err.value.code == "mesh_format_unsupported" and "without compression" in err.value.message
