@@ -73,10 +73,13 @@ def blend(client, opts):
 
 
 def drag(client, opts):
-    bounds = None if opts.bounds.lower() == "none" else floats(opts.bounds, 2, "--bounds")
-    r = client.drag(opts.mesh, [{"handle": opts.handle, "vertex": opts.vertex,
-                                 "target": floats(opts.target, 3, "target")}], mode=opts.mode,
-                    bounds=bounds, budget_ms=opts.budget_ms)
+    given = {"budget_ms": opts.budget_ms, "poses": opts.poses.split(",") if opts.poses else None,
+             "chain": False if opts.no_chain else None}
+    if opts.bounds:   # else the engine's default: [0, 1], or a rigged humanoid's joint ranges
+        given["bounds"] = None if opts.bounds.lower() == "none" else floats(opts.bounds, 2, "--bounds")
+    r = client.call("drag", mesh=opts.mesh, constraints=[{"handle": opts.handle, "vertex": opts.vertex,
+                                                          "target": floats(opts.target, 3, "target")}],
+                    mode=opts.mode, **{k: v for k, v in given.items() if v is not None or k == "bounds"})
     weights = ", ".join(f"{k}={r['weights'][k]:.3f}" for k in r.get("moved", r["weights"]))
     return r, f"{opts.mesh}: error {r['error']:.4g}{'' if r.get('reached') else ' (not reached)'}; {weights}"
 
@@ -254,9 +257,13 @@ def _drag_args(p):
     p.add_argument("target", metavar="X,Y,Z")
     p.add_argument("--mode", choices=("step", "converge", "settle"), default="settle",
                    help="settle (default): passes until nothing improves or --budget-ms runs out")
-    p.add_argument("--bounds", default="0,1", metavar="LO,HI",
-                   help="pose weight bounds (default 0,1), or 'none' for the unbounded search")
+    p.add_argument("--bounds", metavar="LO,HI",
+                   help="pose weight bounds (default 0,1, or a rigged humanoid's joint ranges), or 'none' "
+                        "for the unbounded search")
     p.add_argument("--budget-ms", type=float, help="time budget of settle, milliseconds (default 50)")
+    p.add_argument("--poses", metavar="P1,P2", help="only these poses may change (default: on a mesh rigged by "
+                                                    "'rig humanoid', the dragged handle's chain)")
+    p.add_argument("--no-chain", action="store_true", help="search every pose, not the dragged handle's chain")
 
 
 def _walk_args(p):

@@ -221,3 +221,27 @@ def test_rig_humanoid_stores_handles_poses_and_walk_settings_then_walk_uses_them
     assert result["knee_flexion"] > 20 and isinstance(result["strained"], bool)
     assert (result["warning"] is not None) == result["strained"]
     assert error_code(client.call, "rig.humanoid", mesh="man", up=[0, 0, 0]) == "rig_bad_axis"
+
+
+def test_a_hand_drag_on_a_rigged_humanoid_moves_only_its_chain(client):
+    """rig.humanoid stores the posing chains and ranges; a drag uses them unless told otherwise."""
+    from engine.core.characters import biped
+
+    c = biped()
+    V = c.mesh.vertices
+    client.upload("poser", V, c.mesh.faces)
+    rig = client.call("rig.humanoid", mesh="poser")
+    assert "left_shoulder_abduction" in rig["sets"]["posing"] and "left_hip_flexion" in rig["sets"]["walk"]
+    from engine.core.humanoid import rig_humanoid
+
+    hand = next(h for h in rig_humanoid(c.mesh).handles if h.name == "left_hand")   # the same as the engine's
+    v = int(hand.vertices[hand.weights >= 1][0])
+    r = client.call("drag", mesh="poser", mode="converge",
+                    constraints=[{"handle": "left_hand", "vertex": v, "target": (V[v] + [0, 0, 0.1]).tolist()}])
+    assert r["reached"] and r["error"] <= 0.01 * 1.78
+    assert all(p.startswith("left_") or p.startswith("spine_") for p in r["moved"])
+    legs = V[:, 1] < 0.75
+    assert np.abs(np.asarray(r["vertices"])[legs] - V[legs]).max() <= 0.001 * 1.78
+    free = client.call("drag", mesh="poser", chain=False, mode="step",
+                       constraints=[{"handle": "left_hand", "vertex": v, "target": V[v].tolist()}])
+    assert "left_hip_flexion" in free["moved"]   # the walk's pose swings the arm too

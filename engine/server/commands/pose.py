@@ -8,7 +8,8 @@ Each edit commits one op holding only the change (``pose.create``, ``pose.step``
 import numpy as np
 
 from engine.core import checks, humanoid
-from engine.core.posespace import DEFAULT_BOUNDS, ENERGY_TERMS, MODES, SETTLE_BUDGET_MS, Constraint, DragSearch
+from engine.core.posespace import (DEFAULT_BOUNDS, ENERGY_TERMS, MODES, SETTLE_BUDGET_MS, Constraint, DragSearch,
+                                   chain_poses)
 from engine.errors import ArgumentError
 from engine.server.commands.quality import quality
 from engine.server.commands.table import command
@@ -88,19 +89,33 @@ def drag(ctx, args):
     if mode not in MODES:
         raise ArgumentError(f"mode must be one of {list(MODES)}, got {mode!r}")
     order = args.names("order", None)
-    bounds = search_bounds(args)
+    poses = _chain(entry, args, lib, [c.handle for c in constraints])
+    posing_bounds = (entry.settings.get("posing") or {}).get("bounds")   # a rigged humanoid's joint ranges
+    bounds = search_bounds(args) if "bounds" in args or not posing_bounds else posing_bounds
     budget = args.number("budget_ms", SETTLE_BUDGET_MS, positive=True, maximum=MAX_BUDGET_MS)
     shape = quality(entry.settings, args, job=False, mesh=entry.mesh)   # checked before the search changes any weight
     if entry.search is None or entry.search[0] is not lib:
         entry.search = (lib, DragSearch(lib, entry.mesh.vertices, entry.handles))
     result = entry.search[1].solve(constraints, energy=energy, mode=mode, start=entry.weights, order=order,
-                                   extra_terms=extra_terms, bounds=bounds, budget_ms=budget)
+                                   extra_terms=extra_terms, bounds=bounds, budget_ms=budget, poses=poses)
     entry.weights = dict(result.weights)
     P = entry.deformer().deform(lib.blend(entry.weights, order=result.order), **shape)
     entry.last = checks.finite_positions(P, "the dragged mesh")
     return {"weights": entry.weights, "order": result.order, "moved": result.moved, "error": float(result.error),
             "reached": bool(result.reached), "passes": result.passes, "seconds": result.seconds,
             "vertices": entry.last}
+
+
+def _chain(entry, args, lib, handles):
+    """The poses a drag may change: the ``poses`` argument (names, or tiers of names), else,
+    unless ``chain`` is false, the chain of the dragged handles that ``rig.humanoid`` stored in
+    the mesh's ``posing`` settings (poses since deleted left out); None: every pose."""
+    if "poses" in args:
+        return args.list("poses")
+    chains = (entry.settings.get("posing") or {}).get("chains")
+    tiers = chain_poses(chains, handles) if args.bool("chain", True) else None
+    tiers = [kept for kept in ([p for p in tier if p in lib] for tier in tiers or ()) if kept]
+    return tiers or None
 
 
 def search_bounds(args):
@@ -143,9 +158,9 @@ def rig_humanoid(ctx, args):
             for step in pose["steps"]:
                 lib.step(pose["name"], step["handles"], rotate=step.get("rotate"), translate=step.get("translate"))
         ctx.state.commit({"op": "poses.put", "mesh": name, "library": lib.to_dict()})
-        ctx.state.commit({"op": "settings.put", "mesh": name, "settings": {"walk": walk}})
+        ctx.state.commit({"op": "settings.put", "mesh": name, "settings": {"walk": walk, "posing": rig.posing.to_dict()}})
     described = rig.to_dict()
-    return {"handles": [h.name for h in rig.handles], "poses": [p["name"] for p in rig.poses],
+    return {"handles": [h.name for h in rig.handles], "poses": [p["name"] for p in rig.poses], "sets": rig.sets,
             "joints": described["joints"], "up": described["up"], "front": described["front"],
             "height": described["height"], "walk": walk, "applied": args.bool("apply", True),
             "source": rig.source}
