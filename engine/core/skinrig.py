@@ -19,18 +19,18 @@ them). The joints a skin lacks come from the vertices each part's bones dominate
 and heel are the foot's extreme points forward and back, the fingertip the hand's vertex
 farthest from the wrist, the head top the head's highest vertex above the neck.
 
-Up runs from the ankles to the neck, made perpendicular to the hips' left-right axis and
-snapped onto a coordinate axis within :data:`SNAP_DEG`; front is perpendicular to up and to
-that axis, signed so the feet reach forward of the ankles (also snapped). A file whose
+Up runs from the ankles to the neck, snapped onto a coordinate axis within :data:`SNAP_DEG`
+(not made perpendicular to the hips: an artist's hips may sit a few degrees askew, as
+Knight's do); front is perpendicular to up and to the hips' left-right axis, signed so the feet reach forward of the ankles (also snapped). A file whose
 ``left`` joints then lie on the character's right (``left = up x front``) has its sides
 swapped. The floor is the lowest vertex along up, the height reaches the head top (a spear
 held up beside the body does not stretch the rig's proportions).
 
 Each vertex belongs to the part of its dominant joint; joints that are no rig bone (hair,
 eyes, a weapon, twist bones) lend their vertices to the nearest recognised joint up their
-parent chain. The trunk's vertices go to the pelvis below the spine joint and to the chest
-above it; clavicles belong to the chest, the neck and face to the head, fingers to the hand
-and toes to the foot.
+parent chain, and a vertex without weights goes to the nearest bone. The trunk's vertices
+go to the pelvis below the spine joint and to the chest above it; clavicles belong to the
+chest, the neck and face to the head, fingers to their hand and toes to their foot.
 """
 
 import re
@@ -86,9 +86,9 @@ ROLES = {"hips": (None, "trunk"), "spine": (None, "trunk"), "neck": ("neck", "he
          "face": (None, "head"), "clavicle": (None, "chest"), "upper_arm": ("shoulder", "upper_arm"),
          "forearm": ("elbow", "forearm"), "hand": ("wrist", "hand"), "finger": (None, "hand"),
          "thigh": ("hip", "thigh"), "shin": ("knee", "shin"), "foot": ("ankle", "foot"), "toe": (None, "foot")}
-#: Kinds a skin must have (per side for the sided ones) to rig a humanoid, besides a neck or head.
+#: Kinds a skin must have per side to rig a humanoid, besides hips and a neck or head.
 REQUIRED = ("thigh", "shin", "foot", "upper_arm", "forearm", "hand")
-#: An up axis this close to a coordinate axis (degrees) is snapped onto it.
+#: An up or front axis this close to a coordinate axis (degrees) is snapped onto it.
 SNAP_DEG = 5.0
 #: Required joints must lie within the vertices' box grown by this fraction of its diagonal
 #: (a skin bound in another space than its mesh is not read).
@@ -294,7 +294,7 @@ def body_frame(V, joints, forward, up=None, front=None):
     ------
     engine.errors.RigError
         ``rig_bad_axis`` for a zero or non-finite given axis, or a front parallel to up;
-        ``rig_bad_joints`` for coinciding hips, or a neck level with the ankles.
+        ``rig_bad_joints`` for coinciding hips, or a neck at the ankles' midpoint.
     """
     tiny = 1e-9 * np.ptp(V, axis=0).max()
     across = joints["left_hip"] - joints["right_hip"]
@@ -303,9 +303,8 @@ def body_frame(V, joints, forward, up=None, front=None):
     across = across / np.linalg.norm(across)
     if up is None:
         up = joints["neck"] - 0.5 * (joints["left_ankle"] + joints["right_ankle"])
-        up = up - (up @ across) * across
         if np.linalg.norm(up) <= tiny:
-            raise RigError("the neck is level with the ankles (along the hips' axis)", code="rig_bad_joints")
+            raise RigError("the neck joint is at the ankles' midpoint", code="rig_bad_joints")
         up = _snapped(up)
     else:
         up = checks.unit_vector(up, "up", RigError, "rig_bad_axis")

@@ -258,6 +258,7 @@ def test_real_skinned_characters_rig_from_their_skin_with_plausible_joints(name)
     rig = rig_humanoid(mesh)
     assert rig.source == "skin"
     f, J = rig.frame, rig.joints
+    np.testing.assert_allclose([f.up, f.front], [[0, 1, 0], [0, 0, 1]], atol=1e-12)   # as the files stand
     q = {k: f.coords(v)[0] / f.height for k, v in J.items()}   # [left, height, front], fractions of the height
     for side, sign in (("left", 1), ("right", -1)):
         hip, knee, ankle = (J[f"{side}_{j}"] for j in ("hip", "knee", "ankle"))
