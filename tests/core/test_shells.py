@@ -148,11 +148,11 @@ def test_degenerate_duplicate_non_manifold_and_open_shells_deform_without_nan(ca
     a, b = F[5, 0], F[5, 1]
     apex = len(body.vertices)
     V = np.vstack([body.vertices, [[0.3, 0.0, 0.0]]])
-    strip_V, strip_F = np.array([[0.2, 0, 0.5], [0.3, 0, 0.5], [0.2, 0.1, 0.5], [0.3, 0.1, 0.52]]), \
-        np.array([[0, 1, 2], [1, 3, 2]])
-    faces = np.vstack([F, F[:3], [[a, b, apex]], [[0, 0, 1]], strip_F + len(V)])   # duplicates, a fin, a degenerate
+    strip = np.array([[0.2, 0, 0.5], [0.3, 0, 0.5], [0.2, 0.1, 0.5], [0.3, 0.1, 0.52]])   # an open shell, no handle
+    extra = [F[:3], [[a, b, apex]], [[0, 0, 1]], np.array([[0, 1, 2], [1, 3, 2]]) + len(V)]   # duplicates, a fin,
+    faces = np.vstack([F] + extra)                                                     # a degenerate face, the strip
     with caplog.at_level(logging.WARNING):
-        mesh = Mesh(np.vstack([V, strip_V]), faces)
+        mesh = Mesh(np.vstack([V, strip]), faces)
     z = mesh.vertices[:, 2]
     handles = [Handle("base", np.flatnonzero(z < -0.3)), Handle("tip", np.flatnonzero((z > 0.3) & (z < 0.45)))]
     d = Deformer(mesh, handles)
