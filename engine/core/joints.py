@@ -34,8 +34,11 @@ MERGE_SPAN = 0.03
 #: ... and be at most this many times the two legs' perimeters together: hips are about as
 #: round as both thighs side by side, a skirt or robe that the legs disappear into flares wider.
 FLARE = 1.3
-#: Crotch height, fraction of the height, when a robe hides it (adult inseam: Winter's tables).
+#: Crotch height, fraction of the height, when a robe hides it (adult inseam: Winter's tables) ...
 CROTCH_HEIGHT = 0.47
+#: ... or when the legs merge below this: the stubbiest game characters' legs are a fifth of
+#: their height, so a merge lower down is a sculpted robe's hem over the feet.
+MIN_CROTCH = 0.2
 #: Where an adult's shoulder is, ``(fraction of the height out from the midline, up from the
 #: floor)``: where :func:`_arm` first aims the arm from the fingertip.
 SHOULDER = (0.11, 0.81)
@@ -113,7 +116,7 @@ class _Legs:
         legs = sections[end - 1][1].sum()
         window = (levels >= levels[end]) & (levels <= levels[end] + MERGE_SPAN * H)
         trunk = window & (counts == 1) & np.array([ln.sum() <= FLARE * legs for _, ln in sections])
-        if trunk.any():
+        if trunk.any() and levels[end] >= MIN_CROTCH * H:
             lo, hi = self.top, levels[end]
             for _ in range(10):
                 m = 0.5 * (lo + hi)
@@ -142,8 +145,8 @@ class _Legs:
         q = self.loops(min(h, self.top), trunk_only=True)
         q = q[sign * (q[:, 0] - self.mid) > 0]
         if not len(q):
-            raise RigError(f"no leg section at {h / self.frame.height:.0%} of the height",
-                           code="rig_not_humanoid")
+            raise RigError(f"no leg section at {h / self.frame.height:.0%} of the height: is the "
+                           "character upright on the up axis? pass up= and front=", code="rig_not_humanoid")
         return q[np.argmin(np.abs(q[:, 0] - self.mid))]
 
     def joints(self):
@@ -180,7 +183,7 @@ class _Trunk:
             big = big_mask(s, H)
             if not big.any():
                 raise RigError(f"no trunk section at {h / H:.0%} of the height: is the character "
-                               "upright on the up axis?", code="rig_not_humanoid")
+                               "upright on the up axis? pass up= and front=", code="rig_not_humanoid")
             c = self.frame.coords(s.centroids[big])
             k = np.argmin(np.abs(c[:, 0] - self.mid))
             q.append(c[k])
@@ -206,7 +209,7 @@ def _arm(slicer, frame, legs, sign, above):
     q = frame.coords(slicer.V)
     side = (sign * (q[:, 0] - legs.mid) > 0) & (q[:, 1] > above)
     if not side.any():
-        raise RigError("no arm found above the knees", code="rig_no_arms")
+        raise _no_arm("no arm found above the knees")
     tip = slicer.V[np.flatnonzero(side)[np.argmax(sign * q[side, 0])]]
     guess = frame.point([legs.mid + sign * SHOULDER[0] * H, SHOULDER[1] * H, 0.0])
     guess -= ((guess - tip) @ frame.front) * frame.front
@@ -225,21 +228,18 @@ def _arm_from(slicer, H, tip, inner):
         centres, lengths, off = _along(slicer, tip, axis, s, H)
         fit = (s > 0.3 * reach) & (s < 0.8 * reach) & ~off
         if fit.sum() < 3:
-            raise RigError("an arm's sections lose it halfway from the fingertip: are the arms away "
-                           "from the body, and is up right? pass up= and front=", code="rig_no_arms")
+            raise _no_arm("an arm's sections lose it halfway from the fingertip")
         c = centres[fit]
         axis = np.linalg.svd(c - c.mean(axis=0), full_matrices=False)[2][0]
         axis = axis if axis @ (tip - c.mean(axis=0)) > 0 else -axis
         tip_line = c.mean(axis=0) + ((tip - c.mean(axis=0)) @ axis) * axis
     mid_arm = lengths[(s > 0.3 * reach) & (s < 0.6 * reach) & ~off]
     if not len(mid_arm):
-        raise RigError("an arm's sections leave its line halfway from the fingertip: are the arms "
-                       "away from the body? pass up= and front=", code="rig_no_arms")
+        raise _no_arm("an arm's sections leave its line halfway from the fingertip")
     base = np.median(mid_arm[mid_arm <= ARM_SPREAD * mid_arm.min()])
     merged = np.flatnonzero((s > 0.5 * reach) & ((lengths > 1.8 * base) | off))
     if not len(merged):
-        raise RigError("an arm's section never meets the trunk: are the arms away from the body?",
-                       code="rig_no_arms")
+        raise _no_arm("an arm's section never meets the trunk")
     length = s[merged[0]] + base / (2 * np.pi)       # the joint is an arm radius inside the armpit
     shoulder = tip_line - length * axis
     distal = np.abs(s - HAND_ALONG * length) < 0.05 * length
@@ -272,9 +272,14 @@ def _armpit(slicer, frame, sign, tip, mid):
         last = c[k]
         lengths.append(ln[k])
     if len(lengths) < MIN_SWEEP:
-        raise RigError("no arm reaches out from the trunk on one side: are the arms away from the "
-                       "body, and up and front right? pass up= and front=", code="rig_no_arms")
+        raise _no_arm("no arm reaches out from the trunk on one side")
     return last
+
+
+def _no_arm(why):
+    """The ``rig_no_arms`` error: ``why``, and what helps."""
+    return RigError(f"{why}: are the arms away from the body, and up and front right? pass up= and "
+                    "front=, or every joint with joints=", code="rig_no_arms")
 
 
 def _along(slicer, tip, axis, s, H):
