@@ -13,6 +13,7 @@ Examples
 import itertools
 import time
 
+import numpy as np
 import zmq
 
 from engine.wire import DEFAULT_ENDPOINT, DEFAULT_EVENTS
@@ -164,7 +165,9 @@ class Client:
         return self.call("mesh.load", mesh=mesh, path=str(path), **extra)
 
     def upload(self, mesh, vertices, faces, **extra):
-        return self.call("mesh.upload", mesh=mesh, vertices=vertices, faces=faces, **extra)
+        """Upload ``vertices (n,3)`` and ``faces (m,3)`` (arrays or lists; sent as binary arrays,
+        which the engine's structure limits never count)."""
+        return self.call("mesh.upload", mesh=mesh, vertices=_binary(vertices), faces=_binary(faces), **extra)
 
     def get(self, mesh, deformed=True, precision="f4"):
         """``(vertices (n,3), faces (m,3))``."""
@@ -178,9 +181,10 @@ class Client:
         return self.call("mesh.delete", mesh=mesh)
 
     def set_handle(self, mesh, handle, vertices, weights=None, center=None):
-        args = {"mesh": mesh, "handle": handle, "vertices": vertices}
+        """Set handle ``handle`` to vertex ids ``(k,)`` (sent as a binary array, like ``weights``)."""
+        args = {"mesh": mesh, "handle": handle, "vertices": _binary(vertices)}
         if weights is not None:
-            args["weights"] = weights
+            args["weights"] = _binary(weights)
         if center is not None:
             args["center"] = center
         return self.call("handle.set", **args)
@@ -272,6 +276,16 @@ class Client:
 
     def shutdown(self):
         return self.call("shutdown")
+
+
+def _binary(value):
+    """``value`` as a numpy array when it is numbers (sent as one binary array map), else as it is
+    (for the engine to refuse with its coded error)."""
+    try:
+        array = np.asarray(value)
+    except ValueError:  # ragged lists
+        return value
+    return array if array.dtype.kind in "iuf" else value
 
 
 def _curve_keys(curve):
