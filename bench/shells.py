@@ -89,7 +89,7 @@ def figures(d, up, side, refine):
     moved = np.linalg.norm(np.stack([np.bincount(labels, weights=(P - V)[:, k]) for k in range(3)], axis=1),
                            axis=1) / count
     ratio = moved / np.median(targets)
-    glue = d._shells.glue
+    glue = d.shells.glue
     rest = np.linalg.norm(V[glue[:, 0]] - V[glue[:, 1]], axis=1)
     growth = (np.linalg.norm(P[glue[:, 0]] - P[glue[:, 1]], axis=1) - rest).max(initial=0.0)
     M = Transform(axis=(1, 2, 0.5), angle=70.0, center=V.mean(axis=0), translation=(0.3 * h, 0.0, 0.1 * h)).matrix()
@@ -148,7 +148,7 @@ def main():
         single = Deformer(tube_mesh, tube_handles)
         cases = [(follow, up, side), (pinned, up, side), (single, tube_up, tube_side)]
         frames = [[pose(d, u, s, k) for k in range(args.frames)] for d, u, s in cases]
-        shells = follow._shells
+        shells = follow.shells
         bound = 0 if shells.binding is None else len(shells.binding.vertices)
         facts = (f"| {name} | {mesh.n_vertices} | {mesh.report.components} | {len(shells.glue)} "
                  f"| {len(shells.carried)} | {bound} | {tube_mesh.n_vertices} ")

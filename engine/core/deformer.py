@@ -226,6 +226,11 @@ class Deformer:
         return self._factor.backend
 
     @property
+    def shells(self):
+        """How the mesh's shells are glued and bound (:class:`engine.core.shells.Shells`)."""
+        return self._shells
+
+    @property
     def handle_names(self):
         return [h.name for h in self.handles]
 

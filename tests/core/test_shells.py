@@ -87,7 +87,7 @@ def test_rigid_motion_of_all_handles_moves_every_shell_rigidly_on_every_path(sys
 
 def test_the_sleeve_is_bound_as_a_layer_the_eye_rigidly_and_the_shoe_is_glued(dressed):
     mesh, handles, ranges = dressed
-    shells = Deformer(mesh, handles)._shells
+    shells = Deformer(mesh, handles).shells
     assert shells.free_groups == 2
     binding = shells.binding
     assert sorted(binding.vertices.tolist()) == sorted(np.concatenate([ranges[1], ranges[3]]).tolist())
@@ -117,7 +117,7 @@ def test_shells_without_handles_follow_a_bend_and_touching_ones_stay_together(dr
 
 def glue_growth(d, P):
     """The largest growth of a glue edge's length (the distance of touching shells), mesh units."""
-    g, V = d._shells.glue, d.mesh.vertices
+    g, V = d.shells.glue, d.mesh.vertices
     return float((np.linalg.norm(P[g[:, 0]] - P[g[:, 1]], axis=1) - np.linalg.norm(V[g[:, 0]] - V[g[:, 1]], axis=1))
                  .max(initial=0.0))
 
@@ -126,7 +126,7 @@ def glue_growth(d, P):
 def test_pin_unconstrained_holds_shells_without_handles_at_rest(dressed, system):
     mesh, handles, ranges = dressed
     d = Deformer(mesh, handles, pin_unconstrained=True, system=system)
-    assert d._shells.binding is None and not np.isin(d._shells.glue, np.concatenate(ranges[1:])).any()
+    assert d.shells.binding is None and not np.isin(d.shells.glue, np.concatenate(ranges[1:])).any()
     P = d.deform({h.name: turn() for h in handles})
     loose = np.concatenate(ranges[1:])
     assert np.abs(P[loose] - mesh.vertices[loose]).max() <= 1e-9
