@@ -12,7 +12,7 @@ from engine.core.humanoid import rig_humanoid
 from engine.core.mesh import Mesh
 from engine.core.retarget import retarget
 from engine.errors import ArgumentError, Cancelled, ClipError
-from tests.core.test_clips import MOTION, SKELETON, shared, write_bvh
+from tests.core.test_clips import CHARACTERS, MOTION, SKELETON, shared, write_bvh
 from tests.helpers import shared_mesh_path
 
 THIGH = 0.42   # the test skeleton's thigh and shin
@@ -139,3 +139,12 @@ def test_the_bvh_walk_on_the_smpl_man_reads_as_the_clip():
     assert 0.2 < r.stance.mean() < 0.8                                     # feet take turns on the ground
     assert r.max_foot_slide <= 1e-3 * rig.frame.height / 1.8
     assert r.max_folded_faces < 20
+
+
+def test_a_mixamo_gltf_dance_reads_as_the_clip_on_the_biped(rigged):
+    deformer, rig = rigged
+    clip = read_clip(shared(CHARACTERS, "Michelle.glb"), take="dance-01", fps=12)   # rest: the nodes' TRS
+    r = retarget(deformer, rig, clip, fps=12, end=5.0, refine=0)
+    assert r.mapping["left_shoulder"] == "mixamorig:LeftArm" and r.frames == 61
+    assert r.knee_correlation >= 0.8
+    assert r.max_foot_slide <= 1e-3 * rig.frame.height / 1.8
