@@ -11,6 +11,8 @@ left and -1 on the right, so both sides turn mirror-like for the same weight.
 
 Per side (``left``/``right``), the arm (upper arm, forearm, hand):
 
+- ``<side>_shoulder_elevation``: the whole arm raised (a shrug) about the midline at shoulder
+  height, as the collarbone turns; negative lowers it;
 - ``<side>_shoulder_flexion``: the arm forward about the shoulder (axis ``arm x front``),
   negative backward (extension);
 - ``<side>_shoulder_abduction``: the arm out and up in the frontal plane (axis ``sign * front``),
@@ -20,7 +22,11 @@ Per side (``left``/``right``), the arm (upper arm, forearm, hand):
 - ``<side>_forearm_twist``: the hand about the forearm's axis, positive inwards (pronation),
   half of it taken by the forearm handle so the twist spreads over elbow and wrist;
 - ``<side>_wrist_flexion``: the hand towards the palm (which faces down and towards the body in
-  a T- or A-pose), negative extension.
+  a T- or A-pose), negative extension;
+- ``<side>_arm_fold``: the hand drawn straight towards the shoulder, the elbow bending forward
+  and the shoulder turning back (:func:`_fold`): from a straight arm, elbow and shoulder alone
+  move the hand across the shoulder-hand line to first order, and neither a coordinate step
+  nor a Gauss-Newton step finds the way in, as with the walk's knee lift.
 
 The leg (thigh, shin, foot):
 
@@ -29,7 +35,8 @@ The leg (thigh, shin, foot):
 - ``<side>_hip_abduction``: the leg out sideways, negative across;
 - ``<side>_hip_rotation``: the leg about the thigh's axis, positive inwards;
 - ``<side>_knee_bend``: shin and foot backward about the knee (flexion only);
-- ``<side>_ankle_flexion``: the foot toe-down (plantarflexion), negative toe-up.
+- ``<side>_ankle_flexion``: the foot toe-down (plantarflexion), negative toe-up;
+- ``<side>_leg_fold``: the foot drawn straight up towards the hip, the knee bending back.
 
 The trunk: ``spine_bend`` (forward), ``spine_side_bend`` (towards the left) and ``spine_twist``
 (the front turned towards the left) move the chest, the head and both arms about the spine
@@ -47,7 +54,7 @@ from engine.errors import ArgumentError
 ARM = ("upper_arm", "forearm", "hand")
 LEG = ("thigh", "shin", "foot")
 #: Amplitude of each kind of pose (the joint turned at weight 1), degrees.
-AMPLITUDES = {"shoulder_flexion": 90.0, "shoulder_abduction": 90.0, "shoulder_rotation": 90.0,
+AMPLITUDES = {"shoulder_elevation": 30.0, "shoulder_flexion": 90.0, "shoulder_abduction": 90.0, "shoulder_rotation": 90.0,
               "elbow_flexion": 140.0, "forearm_twist": 80.0, "wrist_flexion": 70.0,
               "thigh_flexion": 90.0, "hip_abduction": 45.0, "hip_rotation": 45.0, "knee_bend": 130.0,
               "ankle_flexion": 40.0, "spine_bend": 45.0, "spine_side_bend": 30.0, "spine_twist": 40.0,
@@ -58,12 +65,12 @@ BOUNDS = {kind: (0.0, 1.0) if kind in ("elbow_flexion", "knee_bend", "arm_fold",
           for kind in AMPLITUDES}
 SPINE = ("spine_bend", "spine_side_bend", "spine_twist")
 NECK = ("neck_bend", "neck_side_bend", "head_turn")
-ARM_POSES = ("shoulder_flexion", "shoulder_abduction", "shoulder_rotation", "elbow_flexion", "forearm_twist",
+ARM_POSES = ("shoulder_elevation", "shoulder_flexion", "shoulder_abduction", "shoulder_rotation", "elbow_flexion", "forearm_twist",
              "wrist_flexion")
 LEG_POSES = ("thigh_flexion", "hip_abduction", "hip_rotation", "knee_bend", "ankle_flexion")
 #: The poses that carry a limb's end around (its first tier in a drag), and the ones that turn
 #: it about its own axes or bend its last joint (the second).
-REACH = ("shoulder_flexion", "shoulder_abduction", "elbow_flexion", "arm_fold", "thigh_flexion", "hip_abduction",
+REACH = ("shoulder_elevation", "shoulder_flexion", "shoulder_abduction", "elbow_flexion", "arm_fold", "thigh_flexion", "hip_abduction",
          "knee_bend", "leg_fold")
 TURN = ("shoulder_rotation", "forearm_twist", "wrist_flexion", "hip_rotation", "ankle_flexion")
 
@@ -144,7 +151,10 @@ def _arm(joints, frame, side, sign, amp):
     palm = _unit(_reject(-frame.up - sign * frame.left, fore))
     handles = [f"{side}_{p}" for p in ARM]
     twist = 0.5 * amp["forearm_twist"]
-    return [_pose(f"{side}_shoulder_flexion", [_rotate(handles, np.cross(arm, frame.front),
+    clavicle = joints["neck"] + ((shoulder - joints["neck"]) @ frame.up) * frame.up   # the midline at shoulder height
+    return [_pose(f"{side}_shoulder_elevation", [_rotate(handles, sign * frame.front, amp["shoulder_elevation"],
+                                                         clavicle)]),
+            _pose(f"{side}_shoulder_flexion", [_rotate(handles, np.cross(arm, frame.front),
                                                        amp["shoulder_flexion"], shoulder)]),
             _pose(f"{side}_shoulder_abduction", [_rotate(handles, sign * frame.front, amp["shoulder_abduction"],
                                                          shoulder)]),
