@@ -191,7 +191,8 @@ def skin_rig(V, skin, up=None, front=None):
     Raises
     ------
     engine.errors.RigError
-        ``rig_bad_axis`` for a zero or non-finite given axis, or a front parallel to up.
+        ``rig_bad_axis`` for a zero or non-finite given axis, a front parallel to up or an up
+        along the hips' axis (see :func:`body_frame`).
     """
     if skin is None or not len(skin.joint_names):
         return None
@@ -293,8 +294,8 @@ def body_frame(V, joints, forward, up=None, front=None):
     Raises
     ------
     engine.errors.RigError
-        ``rig_bad_axis`` for a zero or non-finite given axis, or a front parallel to up;
-        ``rig_bad_joints`` for coinciding hips, or a neck at the ankles' midpoint.
+        ``rig_bad_axis`` for a zero or non-finite given axis, a front parallel to up or an up
+        along the hips' axis; ``rig_bad_joints`` for coinciding hips, or a neck at the ankles' midpoint.
     """
     tiny = 1e-9 * np.ptp(V, axis=0).max()
     across = joints["left_hip"] - joints["right_hip"]
@@ -310,6 +311,8 @@ def body_frame(V, joints, forward, up=None, front=None):
         up = checks.unit_vector(up, "up", RigError, "rig_bad_axis")
     if front is None:
         front = np.cross(across, up)
+        if np.linalg.norm(front) < 1e-6:
+            raise RigError("up runs along the hips' left-right axis", code="rig_bad_axis")
         front = _snapped(front if front @ forward >= 0 else -front, normal=up)
     else:
         front = checks.unit_vector(front, "front", RigError, "rig_bad_axis")

@@ -199,6 +199,18 @@ def test_a_file_naming_its_sides_mirrored_is_read_by_the_body(character):
     assert set(found.parts["left_hand"]) == set(character.regions["left_hand"])
 
 
+def test_given_axes_replace_the_skins_and_bad_ones_are_refused(character, skin):
+    V = character.mesh.vertices
+    backwards = skin_rig(V, skin, up=(0, 2, 0), front=(0, 0.1, -1))   # facing -z, its left is -x
+    np.testing.assert_allclose([backwards.frame.up, backwards.frame.front], [[0, 1, 0], [0, 0, -1]], atol=1e-12)
+    assert backwards.swapped
+    np.testing.assert_allclose(backwards.joints["left_hip"], character.joints["right_hip"], atol=1e-12)
+    for axes in ({"up": (1, 0, 0)}, {"up": (0, 0, 0)}, {"front": (0, 1, 0)}, {"front": (np.nan, 0, 1)}):
+        with pytest.raises(RigError) as e:
+            skin_rig(V, skin, **axes)
+        assert e.value.code == "rig_bad_axis", axes
+
+
 def test_a_skin_without_a_humanoid_skeleton_is_not_read(character):
     V = character.mesh.vertices
     names = ["root", "leg-left", "leg-right", "torso", "arm-left", "arm-right", "head"]   # Kenney's: no knees
