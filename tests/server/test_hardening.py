@@ -10,7 +10,7 @@ import pytest
 import zmq
 
 from clients.python.client import Client, RemoteError
-from engine.errors import ArgumentError
+from engine.errors import ArgumentError, RiglessError
 from engine.server.context import Limits
 from engine.server.jobs import Jobs
 from engine.server.protocol import decode_request
@@ -140,7 +140,7 @@ def test_a_walk_on_a_mesh_with_an_unreferenced_vertex_finishes(tmp_path):
     ctx.call("handle.set", {"mesh": "t", "handle": "a", "vertices": [0]})
     ctx.call("handle.set", {"mesh": "t", "handle": "b", "vertices": [1]})
     walk = {"mesh": "t", "left_foot": "a", "right_foot": "b", "steps": 1}
-    with pytest.raises(Exception) as error:
+    with pytest.raises(RiglessError) as error:
         ctx.call("walk", {**walk, "refine": 2})
     assert error.value.code == "refine_no_normal"
     job = ctx.jobs.get(ctx.call("walk", walk)["job"])
@@ -199,3 +199,15 @@ def test_ping_reports_an_engine_whose_heartbeat_stopped_or_whose_loop_died():
     assert engine_health({"requests": "dead"}, 0.1, 2) == {"requests": "dead", "heartbeat_age": 0.1,
                                                            "dropped_replies": 2}
     assert engine_health({}, None, 0)["requests"] == "idle"
+
+
+def test_files_over_max_file_bytes_are_refused_unread(tmp_path):
+    ctx = local_context(tmp_path)
+    ctx.limits = Limits(max_file_bytes=1 << 20)
+    V, F = grid(200)
+    lines = [f"v {x} {y} {z}" for x, y, z in V] + [f"f {a + 1} {b + 1} {c + 1}" for a, b, c in F]
+    (tmp_path / "big.obj").write_text("\n".join(lines))
+    assert (tmp_path / "big.obj").stat().st_size > 1 << 20
+    with pytest.raises(RiglessError) as error:
+        ctx.call("mesh.load", {"mesh": "big", "path": "big.obj"})
+    assert error.value.code == "file_too_large" and error.value.details["limit"] == 1 << 20
