@@ -135,7 +135,7 @@ def leg_sections(slicer, up, floor, height, at):
     s = slicer.section(up, floor + at * height)
     if not two_legged(s, height):
         raise RigError(f"expected two legs at {at:.0%} of the height, found {len(big_loops(s, height))} "
-                       "large sections", code="rig_not_humanoid")
+                       "large sections: is up right? pass up= and front=", code="rig_not_humanoid")
     return s.centroids[big_loops(s, height)]
 
 

@@ -21,6 +21,8 @@ The result is plain handles and poses: a starting point users can repaint, edit 
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from engine.core import checks
@@ -29,7 +31,7 @@ from engine.core.handles import Handle
 from engine.core.joints import SIDES, detect_joints
 from engine.core.mesh import edge_uses
 from engine.core.poses import PoseLibrary
-from engine.core.proxy import proxy_surface
+from engine.core.proxy import proxy_surface, surface_samples
 from engine.core.sections import Slicer
 from engine.core.skinrig import JOINT_NAMES, body_frame, skin_rig
 from engine.core.posingposes import posing_poses
@@ -65,6 +67,11 @@ _LIMB_HANDLES = {"thigh": ("hip", (0.45, 0.62), 0.0), "shin": ("knee", (0.40, 0.
 _TRUNK_HANDLES = {"pelvis": ("pelvis", ("left_hip", "right_hip"), 0.06, ("pelvis", 0.04), ("spine", -0.04)),
                   "chest": ("spine", ("left_shoulder", "right_shoulder"), 0.10, ("spine", 0.04), ("neck", -0.04)),
                   "head": ("neck", (), 0.0, ("neck", 0.03), None)}
+#: A separate shell's vertices farther than this fraction of the height from every bone are a
+#: prop's (a spear, a staff, a shield's rim): a body's surface, even a robe's hem, stays closer.
+PROP_REACH = 0.2
+#: Sample spacing on a prop's surface, fraction of the height, when finding what holds it.
+CONTACT = 0.005
 #: Least distance between two handles, fraction of the height: where parts touch away from
 #: a joint (the inner thighs at the crotch, the upper arm and the chest at the armpit), two
 #: handles would otherwise share edges and tear them apart as they move in opposite ways.
@@ -208,7 +215,7 @@ def rig_humanoid(mesh, up=None, front=None, amplitudes=None, joints=None, use_sk
     else:
         frame, joints = _placed(mesh, given, up, front)
         joints = {**joints, **given}
-        parts, params = segment(mesh.vertices, joints)
+        parts, params = segment(mesh.vertices, joints, mesh.faces)
     handles = propose_handles(mesh.vertices, joints, parts, params, frame)
     poses, hold = walk_poses(joints, frame, amplitudes)
     posing = posing_poses(joints, frame)
@@ -283,9 +290,13 @@ def _bones():
     return out
 
 
-def segment(V, joints):
+def segment(V, joints, F=None):
     """Split the vertices by nearest bone segment; a part that no vertex is nearest to (a short
     bone on a coarse mesh) takes the vertex nearest its first bone's middle.
+
+    With the faces ``F (m,3)``, a prop rides with the part it is held by: the vertices of a
+    separate shell farther than :data:`PROP_REACH` of the height from every bone (a spear, a
+    staff, the rim of a shield) go to the part of the body vertex nearest that shell's surface.
 
     Returns
     -------
@@ -299,18 +310,39 @@ def segment(V, joints):
     A = np.array([joints[a] for _, a, _ in bones])
     B = np.array([joints[b] for _, _, b in bones])
     AB = B - A
-    t = np.einsum("nbk,bk->nb", V[:, None, :] - A[None], AB) / np.einsum("bk,bk->b", AB, AB)
+    t = np.einsum("nbk,bk->nb", V[:, None, :] - A[None], AB) / np.maximum(np.einsum("bk,bk->b", AB, AB), 1e-300)
     closest = A[None] + np.clip(t, 0, 1)[..., None] * AB[None]
-    nearest = np.argmin(np.linalg.norm(V[:, None, :] - closest, axis=2), axis=1)
+    distance = np.linalg.norm(V[:, None, :] - closest, axis=2)
+    nearest = np.argmin(distance, axis=1)
     names = list(dict.fromkeys(part for part, _, _ in bones))
     first = {part: next(i for i, (p, _, _) in enumerate(bones) if p == part) for part in names}
     label = np.array([names.index(part) for part, _, _ in bones])[nearest]
+    if F is not None:
+        _props_ride(V, F, label, distance.min(axis=1))
     for k, part in enumerate(names):
         if not (label == k).any():      # a coarse mesh may have no vertex nearest a short bone
             label[np.argmin(np.linalg.norm(V - 0.5 * (A[first[part]] + B[first[part]]), axis=1))] = k
     parts = {part: np.flatnonzero(label == k) for k, part in enumerate(names)}
     params = {part: t[parts[part], first[part]] for part in names}
     return parts, params
+
+
+def _props_ride(V, F, label, reach):
+    """Relabel in place (``label (n,)``) the far vertices of props (see :func:`segment`);
+    ``reach (n,)`` is each vertex's distance to its nearest bone."""
+    height = float(np.ptp(V, axis=0).max())
+    far = reach > PROP_REACH * height
+    if not far.any():
+        return
+    shell = connected_components(sp.coo_matrix((np.ones(2 * len(F)), (F[:, [0, 1]].ravel(), F[:, [1, 2]].ravel())),
+                                               shape=(len(V), len(V))), directed=False)[1]
+    tree = cKDTree(V[~far])
+    body = np.flatnonzero(~far)
+    for k in np.unique(shell[far]):
+        faces = F[shell[F[:, 0]] == k]
+        samples = surface_samples(V, faces, CONTACT * height)
+        d, j = tree.query(samples)
+        label[far & (shell == k)] = label[body[j[np.argmin(d)]]]
 
 
 def propose_handles(V, joints, parts, params, frame):

@@ -72,7 +72,7 @@ def proxy_surface(V, F):
     cell = (hi - lo).max() / VOXELS
     shape = np.ceil((hi - lo) / cell).astype(int) + 1 + 2 * PAD
     origin = 0.5 * (lo + hi) - 0.5 * (shape - 1) * cell      # cell centres symmetric about the centre
-    samples = _surface_samples(V, F, cell)
+    samples = surface_samples(V, F, cell)
     idx = np.clip(np.rint((samples - origin) / cell).astype(np.int64), 0, shape - 1)
     grid = np.zeros(shape, dtype=bool)
     grid[idx[:, 0], idx[:, 1], idx[:, 2]] = True
@@ -113,8 +113,9 @@ def _largest_shell(T, n):
     return label == np.argmax(counts), counts.max() / n
 
 
-def _surface_samples(V, F, cell):
-    """``(s,3)`` points on the faces, no two neighbours more than ``SPACING * cell`` apart.
+def surface_samples(V, F, cell):
+    """``(s,3)`` points on the faces ``F (m,3)`` over ``V (n,3)`` and their vertices, no two
+    neighbours more than ``SPACING * cell`` apart (mesh units).
 
     Each face is sampled on a barycentric grid of ``k`` steps per edge, ``k`` from its longest
     edge; faces are grouped by ``k`` so each group is one broadcast.
@@ -124,7 +125,7 @@ def _surface_samples(V, F, cell):
     longest = np.max([np.linalg.norm(b - a, axis=1), np.linalg.norm(c - b, axis=1),
                       np.linalg.norm(a - c, axis=1)], axis=0)
     steps = np.maximum(1, np.ceil(longest / (SPACING * cell))).astype(np.int64)
-    out = [V]
+    out = [V[np.unique(F)]]
     for k in np.unique(steps):
         i, j = np.triu_indices(k + 1)
         u, w = (j - i) / k, i / k                 # all (u, w) >= 0 with u + w <= 1
