@@ -37,7 +37,6 @@ from engine.core.clips import REQUIRED_JOINTS, joint_map
 from engine.core.deformer import MAX_REFINE, WarmStart
 from engine.core.gait import Walk, _sole_vertex
 from engine.core.joints import SIDES
-from engine.core.walkposes import HANG_DEG
 from engine.errors import ArgumentError, Cancelled, ClipError
 
 #: Handles a clip drives: ``handle -> (proximal joint, distal joint, parent handle, clip
@@ -54,6 +53,10 @@ HANDLES = {**_TRUNK, **{f"{side}_{part}": (f"{side}_{a}", f"{side}_{b}", parent 
                         for side in SIDES for part, (a, b, parent, joint) in _LIMBS.items()}}
 #: Handles a deformer must have for a retarget: the root and the legs.
 REQUIRED_HANDLES = ("pelvis",) + tuple(f"{side}_{part}" for side in SIDES for part in ("thigh", "shin", "foot"))
+#: Least angle of an upper arm from hanging straight down, degrees: closer in, the Laplacian
+#: crushes the armpit (SMPL, Poser walk, largest strain: 0.51 at 30 and 50 degrees, 0.61 at 20,
+#: 0.62 with no limit; Michelle's idle: 0.20 at 30).
+ARM_HANG_DEG = 30.0
 #: Most an elbow bends from its rest, degrees: the Laplacian crushes the crease of a tighter
 #: elbow (SMPL, Poser walk with elbows to 104 degrees: elbow strain 0.89).
 ELBOW_MAX_DEG = 60.0
@@ -263,10 +266,9 @@ class _Plan:
     @staticmethod
     def _spread_arms(D, joints, frame):
         """Keep each upper arm (in place in ``D``, the forearm and hand with it) at least
-        :data:`~engine.core.walkposes.HANG_DEG` from hanging down, turning it out about the
-        chest's front: closer in, the Laplacian crushes the armpit (walkposes' measurements)."""
+        :data:`ARM_HANG_DEG` from hanging down, turning it out about the chest's front."""
         down = -np.asarray(frame.up, dtype=np.float64)
-        floor = np.cos(np.radians(HANG_DEG))
+        floor = np.cos(np.radians(ARM_HANG_DEG))
         for side, sign in SIDES.items():
             arm = [f"{side}_{p}" for p in ("upper_arm", "forearm", "hand")]
             d = D[arm[0]] @ (joints[f"{side}_elbow"] - joints[f"{side}_shoulder"])
