@@ -1,0 +1,114 @@
+"""Real-character benchmark (issue 27): every character of ``../shared/characters`` loaded, rigged
+with no hint and walked 4 steps at the jobs' refinement, as a new user would.
+
+Columns, per character:
+
+- ``height`` loaded along the rig's up axis, and ``viewer``: the height a glTF viewer shows
+  (the folder's README; for OBJ/PLY files the file's own extent), with their ratio;
+- ``shells`` (connected components after welding) and the rig's ``source`` (skin, geometry);
+- ``load``, ``rig``, ``deformer`` (build) and ``first`` (a first refined frame, which builds
+  the refinement) seconds, and their sum; target <= 2 s for a 25k-vertex character;
+- the walk: ``strain`` (largest edge strain, target <= 0.3), ``knee`` (largest knee flexion at
+  mid-swing, degrees, target >= 30), ``slide`` (stance-foot slide, % of the height, target <=
+  0.5);
+- ``behind``: shells whose centroid travels less than 0.7x the median vertex travel (target 0);
+  ``gap``: largest growth of the distance between shells that touched at rest (within 0.5 % of
+  the height), % of the height (target <= 1.5);
+- ``export``: largest relative difference between the extents of the walk's first frame and
+  of the exported glb read back, % (target <= 1).
+
+A character that fails prints its error code and message in place of the figures.
+
+Usage: .venv/bin/python bench/characters.py [--only NAME[,NAME]] [--refine 2] [--steps 4]
+"""
+
+import argparse
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from engine import Deformer, Mesh, export, rig_humanoid, walk  # noqa: E402
+from engine.core import walkmetrics  # noqa: E402
+from engine.errors import RiglessError  # noqa: E402
+
+FOLDER = ROOT.parent / "shared" / "characters"
+#: Heights a glTF viewer shows, in the files' units (the folder's README).
+VIEWER_HEIGHT = {"Mannequin.glb": 1.77, "Michelle.glb": 0.166, "Ely.glb": 1.60, "RobotExpressive.glb": 4.46,
+                 "Kenney_female_a.glb": 0.78, "Adventurer.glb": 1.77, "Saxon.glb": 1.82, "Knight.glb": 559.0}
+#: Shells this close at rest (fraction of the height) count as touching.
+TOUCHING = 0.005
+#: A shell whose centroid travels less than this fraction of the median vertex travel is left behind.
+FOLLOWS = 0.7
+COLUMNS = ("character", "vertices", "shells", "source", "height", "viewer", "load s", "rig s", "deformer s",
+           "first s", "total s", "strain", "knee", "slide %", "behind", "gap %", "export %")
+
+
+def measure(path, steps, refine):
+    """One row of the table for the character file ``path``."""
+    row = {"character": path.name}
+    t0 = time.perf_counter()
+    mesh = Mesh.load(path)
+    t1 = time.perf_counter()
+    rig = rig_humanoid(mesh)
+    t2 = time.perf_counter()
+    deformer = Deformer(mesh, rig.handles)
+    t3 = time.perf_counter()
+    deformer.deform({}, refine=refine)   # the first frame builds the refinement
+    first_frame = time.perf_counter() - t3
+    options = {**rig.walk_options(), "library": rig.library(deformer.centers)}
+    clip = walk(deformer, steps=steps, refine=refine, **options)
+    height = rig.frame.height
+    extent = np.ptp(mesh.vertices, axis=0)
+    viewer = VIEWER_HEIGHT.get(path.name, float(extent.max()))
+    pairs = walkmetrics.contact_pairs(mesh, TOUCHING * height)
+    behind = int((walkmetrics.shell_travel(mesh, clip.vertices) < FOLLOWS).sum())
+    row.update({"vertices": mesh.n_vertices, "shells": mesh.n_components, "source": getattr(rig, "source", "-"),
+                "height": f"{height:.3g}", "viewer": f"{viewer:.3g} ({height / viewer:.2f}x)",
+                "load s": f"{t1 - t0:.2f}", "rig s": f"{t2 - t1:.2f}", "deformer s": f"{t3 - t2:.2f}",
+                "first s": f"{first_frame:.2f}", "total s": f"{t3 - t0 + first_frame:.2f}",
+                "strain": f"{clip.max_strain:.2f}",
+                "knee": "-" if clip.knee_flexion is None else f"{clip.knee_flexion:.0f}",
+                "slide %": f"{100 * clip.max_foot_slide / height:.2f}", "behind": str(behind),
+                "gap %": f"{100 * walkmetrics.contact_gap(mesh, clip.vertices, pairs) / height:.2f}",
+                "export %": f"{100 * _export_error(mesh, clip):.2f}"})
+    return row
+
+
+def _export_error(mesh, clip):
+    """Largest relative difference between the first frame's extents and the exported glb's."""
+    with tempfile.TemporaryDirectory() as folder:
+        path = Path(folder) / "walk.glb"
+        export(path, mesh.faces, clip.vertices, clip.fps, uv=mesh.uv, name=mesh.name)
+        back = Mesh.load(path)
+    ours, theirs = np.ptp(clip.vertices[0], axis=0), np.ptp(back.vertices, axis=0)
+    return float(np.max(np.abs(theirs - ours)) / np.max(ours))
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--only", help="comma-separated file names (default: every character)")
+    parser.add_argument("--steps", type=int, default=4)
+    parser.add_argument("--refine", type=int, default=2, help="refinement iterations a frame (jobs use 2)")
+    args = parser.parse_args()
+    if not FOLDER.is_dir():
+        sys.exit(f"no characters at {FOLDER}: put ../shared beside the repo")
+    files = sorted(p for p in FOLDER.iterdir() if p.suffix.lower() in (".glb", ".gltf", ".vrm", ".obj", ".ply", ".fbx"))
+    if args.only:
+        files = [p for p in files if p.name in args.only.split(",")]
+    print("| " + " | ".join(COLUMNS) + " |\n|" + "---|" * len(COLUMNS), flush=True)
+    for path in files:
+        try:
+            row = measure(path, args.steps, args.refine)
+        except RiglessError as exc:
+            row = {"character": path.name, "vertices": f"{exc.code}: {exc}"}
+        print("| " + " | ".join(str(row.get(c, "")) for c in COLUMNS) + " |", flush=True)
+
+
+if __name__ == "__main__":
+    main()
