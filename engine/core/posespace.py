@@ -17,7 +17,16 @@ mesh. Two choices beyond the paper keep a drag from moving what it must not:
   the poses the search was free to change.
 - Weights are searched within ``bounds``, ``[0, 1]`` by default (between rest and the
   example); ``None`` is the paper's unbounded search. An unreachable target then ends at the
-  nearest reachable pose within the bounds, with ``reached`` false and the remaining error. The search is the paper's Hooke-Jeeves-style coordinate descent: poses ordered
+  nearest reachable pose within the bounds, with ``reached`` false and the remaining error.
+- A *chain* drag (``poses``: the poses of a dragged limb, e.g. a rigged humanoid's, see
+  :func:`chain_poses`) holds every other pose, searches its tiers in turn (a hand's arm first,
+  the spine only when the arm alone cannot reach), blends in library order (the chain's
+  parent-first sculpting order, the same from drag to drag), defaults to term (4) alone
+  (:data:`CHAIN_ENERGY`) and follows each tier's coordinate passes with a few damped
+  Gauss-Newton steps (:func:`_polish`): joint poses move a point along strongly coupled
+  directions, along which coordinate passes crawl.
+
+The search is the paper's Hooke-Jeeves-style coordinate descent: poses ordered
 greedily by how close each alone brings the constraints to their targets; per pose, the
 weight is increased by a step that halves on failure down to a threshold, and decreased if
 increasing never helped; then the next pose. The pass runs compiled
@@ -43,7 +52,7 @@ DEFAULT_BOUNDS = (0.0, 1.0)
 #: Time budget of a ``"settle"`` search, milliseconds.
 SETTLE_BUDGET_MS = 50.0
 #: Damped Gauss-Newton iterations after each tier's coordinate passes of a chain drag, per mode.
-POLISH_ITERATIONS = {"step": 4, "converge": 30, "settle": 30}
+POLISH_ITERATIONS = {"step": 8, "converge": 30, "settle": 30}
 #: Finite-difference step of the polish's Jacobian, pose weight.
 JACOBIAN_STEP = 1e-6
 #: Default energy of a chain drag: term (4) alone, a little, so that joints the targets do not
@@ -198,7 +207,9 @@ class DragSearch:
             the first tier is searched alone, and while the targets are not reached the next
             tier joins it and the search goes on from there. Default every pose, in one tier.
             With ``poses`` and no ``order``, the blend order is the library order, so that
-            successive drags of a chain (sculpted parent first) blend alike.
+            successive drags of a chain (sculpted parent first) blend alike; the default
+            ``energy`` is :data:`CHAIN_ENERGY`, and each tier's passes are followed by
+            :data:`POLISH_ITERATIONS` damped Gauss-Newton steps (:func:`_polish`).
         """
         clock = time.perf_counter()
         lib = self.library

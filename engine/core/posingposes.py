@@ -69,10 +69,12 @@ ARM_POSES = ("shoulder_elevation", "shoulder_flexion", "shoulder_abduction", "sh
              "wrist_flexion")
 LEG_POSES = ("thigh_flexion", "hip_abduction", "hip_rotation", "knee_bend", "ankle_flexion")
 #: The poses that carry a limb's end around (its first tier in a drag), and the ones that turn
-#: it about its own axes or bend its last joint (the second).
-REACH = ("shoulder_elevation", "shoulder_flexion", "shoulder_abduction", "elbow_flexion", "arm_fold", "thigh_flexion", "hip_abduction",
-         "knee_bend", "leg_fold")
-TURN = ("shoulder_rotation", "forearm_twist", "wrist_flexion", "hip_rotation", "ankle_flexion")
+#: it about its own axes, bend its last joint or fold it (the second). A least-squares step
+#: takes whichever joints move the end most per unit of weight, so the folds, which bend the
+#: elbow or knee a long way, come second: with them first a hand raised 30 cm was folded
+#: 120 degrees at the elbow rather than raised (biped edge strain 1.54 -> 0.83).
+REACH = ("shoulder_flexion", "shoulder_abduction", "elbow_flexion", "thigh_flexion", "hip_abduction", "knee_bend")
+TURN = ("shoulder_rotation", "forearm_twist", "wrist_flexion", "arm_fold", "hip_rotation", "ankle_flexion", "leg_fold")
 
 
 @dataclass
@@ -86,9 +88,11 @@ class PosingSet:
         parent first (the library order blends them as forward kinematics).
     chains : dict of str to list of list of str
         Handle -> tiers of pose names for :meth:`engine.core.posespace.DragSearch.solve`'s
-        ``poses``: a hand, forearm or upper arm gets its arm's poses, then the spine's; a foot,
-        shin or thigh its leg's; the head the neck's, then the spine's; the chest the spine's.
-        The pelvis, the root, has no chain.
+        ``poses``: a hand, forearm or upper arm gets its arm's :data:`REACH` poses, then its
+        :data:`TURN` poses, then the shoulder's elevation with the spine's (a shrug strains the
+        shoulder more than the arm's own joints, so it comes last); a foot, shin or thigh its
+        leg's two tiers; the head the neck's, then the spine's; the chest the spine's. The
+        pelvis, the root, has no chain.
     bounds : dict of str to [float, float]
         Pose name -> weight bounds (:data:`BOUNDS`).
     """
@@ -137,7 +141,7 @@ def posing_poses(joints, frame, amplitudes=None):
         arm, leg = _arm(joints, frame, side, sign, amp), _leg(joints, frame, side, sign, amp)
         poses += arm + leg
         reach, turn = _split(arm, REACH), _split(arm, TURN)
-        chains.update({f"{side}_{p}": [reach, turn, list(SPINE)] for p in ARM})
+        chains.update({f"{side}_{p}": [reach, turn, [f"{side}_shoulder_elevation", *SPINE]] for p in ARM})
         chains.update({f"{side}_{p}": [_split(leg, REACH), _split(leg, TURN)] for p in LEG})
     bounds = {p["name"]: list(BOUNDS[_kind(p["name"])]) for p in poses}
     return PosingSet(poses, chains, bounds)

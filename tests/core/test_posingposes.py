@@ -105,7 +105,8 @@ def test_the_hand_follows_a_drag_up_in_six_steps_and_the_legs_stay(body):
     """The README's drag flow, in step mode: beyond the arm's reach the spine joins in; the
     other arm moves only as the chest carries it, the legs not at all, also on the mesh."""
     frame = body.rig.frame
-    v = body.vertex("left_hand", frame.left)
+    hand = body.handles["left_hand"]
+    v = int(hand.vertices[hand.weights.argmax()])   # as the README picks it
     start, weights = body.mesh.vertices[v], {}
     for lift in np.linspace(0.05, 0.30, 6) * body.height / 1.8:
         r = body.drag("left_hand", v, start + lift * frame.up, mode="step", start=weights)
