@@ -54,9 +54,11 @@ HANDLES = {**_TRUNK, **{f"{side}_{part}": (f"{side}_{a}", f"{side}_{b}", parent 
 #: Handles a deformer must have for a retarget: the root and the legs.
 REQUIRED_HANDLES = ("pelvis",) + tuple(f"{side}_{part}" for side in SIDES for part in ("thigh", "shin", "foot"))
 #: Least angle of an upper arm from hanging straight down, degrees: closer in, the Laplacian
-#: crushes the armpit (SMPL, Poser walk, largest strain: 0.51 at 30 and 50 degrees, 0.61 at 20,
-#: 0.62 with no limit; Michelle's idle: 0.20 at 30).
-ARM_HANG_DEG = 30.0
+#: crushes the armpit (SMPL, Poser walk at 24 fps, largest strain at the shoulder: 0.62 at 30
+#: degrees, 0.46 at 40, below the pelvis' 0.47; walkposes holds arms at 50). Every degree more
+#: moves a hanging arm off the clip: Michelle's idle, hands off her own skinning by 0.15 of her
+#: height at 30, 0.27 at 50.
+ARM_HANG_DEG = 40.0
 #: Most an elbow bends from its rest, degrees: the Laplacian crushes the crease of a tighter
 #: elbow (SMPL, Poser walk with elbows to 104 degrees: elbow strain 0.89).
 ELBOW_MAX_DEG = 60.0
