@@ -166,7 +166,7 @@ def prepare(deformer, rig, clip, in_place=False, fps=None, start=None, end=None,
         raise ClipError(f"the clip's joints {clip.names} give no {lacking}: name them with "
                         "map={clip joint: rig joint}", code="clip_unmapped")
     clip = clip.resampled(DEFAULT_FPS if fps is None else fps, start, end)
-    plan = _Plan(deformer, rig, clip, mapping, bool(in_place))
+    plan = _Plan(rig, clip, mapping, bool(in_place))
     by_name = {h.name: h for h in deformer.handles}
     soles = [_sole_vertex(deformer.mesh.vertices, by_name[f"{side}_foot"], rig.frame.up) for side in SIDES]
     driven = [h for h in HANDLES if h in names]
@@ -198,7 +198,7 @@ class _Plan:
     """Every frame's handle maps ``maps (N,h,4,4)`` (handles in ``order``) and foot contacts
     ``contact (N,2)`` for one clip on one character (see the module docstring)."""
 
-    def __init__(self, deformer, rig, clip, mapping, in_place):
+    def __init__(self, rig, clip, mapping, in_place):
         self.order, self.fps = list(HANDLES), clip.fps
         self.warnings = []
         joints, frame = rig.joints, rig.frame
@@ -225,10 +225,9 @@ class _Plan:
             D[name] = G_move @ relative @ G_rest.T @ A[name]
         self._spread_arms(D, joints, frame)
         self._limit_elbows(D)
-        unmapped = [j for j in ("chest", "neck", "left_shoulder", "right_shoulder", "left_elbow", "right_elbow")
-                    if j not in k]
-        if unmapped:
-            self.warnings.append(f"the clip has no {unmapped}: those handles turn with their parents")
+        riders = [name for name, (_, _, _, sources) in HANDLES.items() if not any(s in k for s in sources)]
+        if riders:
+            self.warnings.append(f"the clip has no joint for the handles {riders}: they turn with their parents")
         # the root: travel scaled by the legs, height above the clip's ground
         root = 0.5 * (X[:, k["left_hip"]] + X[:, k["right_hip"]])        # where the rig's pelvis joint is
         ankles = np.stack([X[:, k[f"{s}_ankle"]] for s in SIDES], axis=1)         # (N,2,3)
@@ -241,7 +240,7 @@ class _Plan:
         self.contact = _contacts(ankles, u, ground, clip_leg, clip.fps)
         # forward kinematics on the character's joints, then the held feet and their legs
         positions = self._forward(pelvis, D, joints)
-        feet = self._held_feet(D, positions, joints)
+        feet = self._held_feet(D, positions)
         drop = self._drop(positions, feet, joints, up)
         positions = {name: p - np.outer(drop, up) for name, p in positions.items()}
         for side, (R_foot, ankle, held) in zip(SIDES, feet):
@@ -315,7 +314,7 @@ class _Plan:
                 positions[name] = positions[parent] + D[parent] @ (joints[a] - joints[pa])
         return positions
 
-    def _held_feet(self, D, positions, joints):
+    def _held_feet(self, D, positions):
         """Per foot ``(rotation (N,3,3), ankle (N,3), held (N,) bool)``: the foot's target, the
         clip's except where held (in contact, then easing back over :data:`RELEASE`)."""
         out = []

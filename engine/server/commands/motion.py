@@ -19,7 +19,7 @@ from engine.server.commands.table import command
 from engine.server.filelimits import checked_file
 
 #: Rest joints a retarget reads from the stored walk settings.
-RIG_JOINTS = ("pelvis", "spine", "neck", "head_top") + tuple(
+STORED_JOINTS = ("pelvis", "spine", "neck", "head_top") + tuple(
     f"{side}_{j}" for side in SIDES for j in ("hip", "knee", "ankle", "toe", "shoulder", "elbow", "wrist", "fingertip"))
 
 
@@ -57,7 +57,7 @@ def _rig(entry):
     settings (``rig.humanoid``'s), or from the rig run again on the mesh when none are stored."""
     stored = entry.settings.get("walk", {})
     joints = stored.get("joints") or {}
-    if not (set(RIG_JOINTS) <= set(joints) and stored.get("up") is not None and stored.get("direction") is not None):
+    if not (set(STORED_JOINTS) <= set(joints) and stored.get("up") is not None and stored.get("direction") is not None):
         return rig_humanoid(entry.mesh)
     up = np.asarray(stored["up"], dtype=np.float64)
     front = np.asarray(stored["direction"], dtype=np.float64)
