@@ -97,13 +97,6 @@ class Clip:
         """``(N,)`` seconds of each frame."""
         return np.arange(self.frames) / self.fps
 
-    def index(self, name):
-        """The index of joint ``name``; ``clip_bad_map`` if the clip has none."""
-        try:
-            return self.names.index(name)
-        except ValueError:
-            raise ClipError(f"the clip has no joint '{name}'; its joints are {self.names}", code="clip_bad_map")
-
     def resampled(self, fps=None, start=None, end=None):
         """The clip between ``start`` and ``end`` seconds (default all of it) at ``fps`` (default
         its own): positions interpolated linearly, rotations by normalised quaternion blending
