@@ -1,9 +1,11 @@
 """Humanoid rig: handles, joints and walk poses for an upright humanoid mesh, proposed automatically.
 
 1. :func:`engine.core.bodyframe.detect_frame` finds up, front and left (or takes them given);
-2. :func:`engine.core.joints.detect_joints` places the joints from cross-sections;
+2. :func:`engine.core.joints.detect_joints` places the joints from cross-sections, of the mesh
+   itself when it is one closed shell, else of its :func:`engine.core.proxy.proxy_surface`
+   (eyes, clothing layers, segments and props merged into one closed surface);
 3. every vertex goes to its nearest bone segment (a straight line between two joints), which
-   splits the body into parts; each handle is the core of its part, a band along the bone
+   splits the body into parts (a prop's far end goes with the part holding it); each handle is the core of its part, a band along the bone
    that stays clear of both joints, so the Laplacian bends the free zones between handles,
    and every two handles keep :data:`HANDLE_GAP` apart where parts touch (crotch, armpits);
    their rims are painted semi-rigid (:data:`TAPER`) so bends spread into them;
@@ -70,8 +72,9 @@ _TRUNK_HANDLES = {"pelvis": ("pelvis", ("left_hip", "right_hip"), 0.06, ("pelvis
 #: A separate shell's vertices farther than this fraction of the height from every bone are a
 #: prop's (a spear, a staff, a shield's rim): a body's surface, even a robe's hem, stays closer.
 PROP_REACH = 0.2
-#: Sample spacing on a prop's surface, fraction of the height, when finding what holds it.
-CONTACT = 0.005
+#: Sample spacing on a prop's surface, fraction of the longest extent, when finding what holds
+#: it: the nearest body vertex to a sample this close to the grip is the hand's.
+CONTACT = 0.02
 #: Least distance between two handles, fraction of the height: where parts touch away from
 #: a joint (the inner thighs at the crotch, the upper arm and the chest at the armpit), two
 #: handles would otherwise share edges and tear them apart as they move in opposite ways.
@@ -318,7 +321,8 @@ def segment(V, joints, F=None):
     first = {part: next(i for i, (p, _, _) in enumerate(bones) if p == part) for part in names}
     label = np.array([names.index(part) for part, _, _ in bones])[nearest]
     if F is not None:
-        _props_ride(V, F, label, distance.min(axis=1))
+        height = np.linalg.norm(joints["head_top"] - 0.5 * (joints["left_heel"] + joints["right_heel"]))
+        _props_ride(V, F, label, distance.min(axis=1) / height)
     for k, part in enumerate(names):
         if not (label == k).any():      # a coarse mesh may have no vertex nearest a short bone
             label[np.argmin(np.linalg.norm(V - 0.5 * (A[first[part]] + B[first[part]]), axis=1))] = k
@@ -329,9 +333,9 @@ def segment(V, joints, F=None):
 
 def _props_ride(V, F, label, reach):
     """Relabel in place (``label (n,)``) the far vertices of props (see :func:`segment`);
-    ``reach (n,)`` is each vertex's distance to its nearest bone."""
+    ``reach (n,)`` is each vertex's distance to its nearest bone, fraction of the height."""
     height = float(np.ptp(V, axis=0).max())
-    far = reach > PROP_REACH * height
+    far = reach > PROP_REACH
     if not far.any():
         return
     shell = connected_components(sp.coo_matrix((np.ones(2 * len(F)), (F[:, [0, 1]].ravel(), F[:, [1, 2]].ravel())),

@@ -1,18 +1,23 @@
 """Joint positions of an upright humanoid from cross-sections: a skeleton approximation.
 
-Legs and trunk come from sections across the up axis: the legs are the two loops below the
-crotch (found to a fraction of a percent of the height by bisection), the neck the thinnest
-trunk section between the shoulders and the head. Each arm is sliced across its own axis,
-re-fitted to the section centroids, from the fingertip (the mesh's extreme point on that
-side) inwards: the shoulder is one arm radius inside the plane where the arm's section merges
-into the trunk's (the armpit), the wrist the thinnest section within 5 % of the arm's length
-of where proportions put it.
+Legs and trunk come from sections across the up axis (outer loops only, see
+:func:`engine.core.bodyframe.big_loops`): the legs are the two loops below the crotch, which is
+where they end if a trunk section no wider than both follows at once (found to a fraction of a
+percent of the height by bisection; a scan's genitals or a last gap between the thighs may come
+first). Legs that end in a wider section, in clutter, or below a fifth of the height disappear
+into a robe or skirt, and proportions place the crotch instead. The neck is the thinnest trunk
+section between the shoulders and the head. Each arm is sliced across its own axis, re-fitted
+to the section centroids, from the fingertip (the mesh's extreme point on that side) inwards,
+first aimed at where an adult's shoulder is and, if its sections lose that line, at the armpit
+a sweep from the fingertip finds: the shoulder is one arm radius inside the plane where the
+arm's section merges into the trunk's (the armpit), the wrist the thinnest section within 5 %
+of the arm's length of where proportions put it.
 
 Joint heights along the limbs use adult proportions (Winter, *Biomechanics and Motor Control
 of Human Movement*): ankle centre at 4.3 % of the height, knee at 52 % of the way from ankle
 to hip, elbow at 56 % of the way from shoulder to wrist, wrist 24.5 % of the arm's length
-from the fingertip; the hip centre sits 3 % of the
-height above the crotch, between the thigh sections' centroids just below it.
+from the fingertip; the hip centre sits 3 % of the height above the crotch, between the thigh
+sections' centroids just below it (or, in a robe, at the last height showing both legs).
 """
 
 import numpy as np
