@@ -183,3 +183,49 @@ def test_gltf_animations_read_by_name_at_the_asked_rate():
     with pytest.raises(ClipError) as e:
         read_clip(path, take="moonwalk")
     assert e.value.code == "clip_unknown_take" and "walk" in e.value.message
+
+
+def write_gltf(path):
+    """A two-node glTF (``Hips`` -> ``LeftUpLeg``) whose animation ``move`` has a CUBICSPLINE
+    translation of the hips over 1 s and a STEP rotation of the leg (90 degrees about x at 0.5 s)."""
+    import base64
+    import json
+
+    arrays = [np.array([0.0, 1.0]),                                                   # translation keys
+              np.array([[0, 0, 0], [0, 0, 0], [2, 0, 0], [0, 0, 0], [1, 0, 0], [0, 0, 0]]),  # in, value, out per key
+              np.array([0.0, 0.5]),                                                   # rotation keys
+              np.array([[0, 0, 0, 1], [np.sin(np.pi / 4), 0, 0, np.cos(np.pi / 4)]])]
+    blob, views, accessors = b"", [], []
+    for a in arrays:
+        data = np.ascontiguousarray(a, dtype="<f4").tobytes()
+        views.append({"buffer": 0, "byteOffset": len(blob), "byteLength": len(data)})
+        accessors.append({"bufferView": len(views) - 1, "componentType": 5126, "count": len(a),
+                          "type": {1: "SCALAR", 3: "VEC3", 4: "VEC4"}[a.shape[1] if a.ndim > 1 else 1]})
+        blob += data
+    accessors[0].update(min=[0.0], max=[1.0])
+    accessors[2].update(min=[0.0], max=[0.5])
+    gltf = {"asset": {"version": "2.0"}, "scene": 0, "scenes": [{"nodes": [0]}],
+            "nodes": [{"name": "Hips", "translation": [0, 1, 0], "children": [1]},
+                      {"name": "LeftUpLeg", "translation": [0.1, 0, 0]}],
+            "buffers": [{"byteLength": len(blob), "uri": "data:application/octet-stream;base64,"
+                         + base64.b64encode(blob).decode()}],
+            "bufferViews": views, "accessors": accessors,
+            "animations": [{"name": "move", "samplers": [
+                {"input": 0, "output": 1, "interpolation": "CUBICSPLINE"},
+                {"input": 2, "output": 3, "interpolation": "STEP"}],
+                "channels": [{"sampler": 0, "target": {"node": 0, "path": "translation"}},
+                             {"sampler": 1, "target": {"node": 1, "path": "rotation"}}]}]}
+    path.write_text(json.dumps(gltf))
+    return path
+
+
+def test_gltf_cubic_spline_and_step_channels_sample_as_the_spec_says(tmp_path):
+    clip = read_clip(write_gltf(tmp_path / "two.gltf"), fps=4)
+    assert clip.take == "move" and clip.frames == 5 and clip.names == ["Hips", "LeftUpLeg"]
+    u = clip.times
+    hermite = 3 * u ** 2 - 2 * u ** 3 + 2 * (u ** 3 - 2 * u ** 2 + u)      # value 0 -> 1, out-tangent 2
+    assert np.allclose(clip.positions[:, 0, 0], hermite, atol=1e-6)
+    assert np.allclose(clip.positions[:, 1], clip.positions[:, 0] + (0.1, 0, 0), atol=1e-6)
+    turned = np.degrees(Rotation.from_matrix(clip.rotations[:, 1]).magnitude())
+    assert np.allclose(turned, [0, 0, 90, 90, 90], atol=1e-4)                 # STEP holds each key
+    assert np.allclose(clip.rest_positions, [(0, 1, 0), (0.1, 1, 0)]) and np.allclose(clip.rest_rotations, np.eye(3))
