@@ -65,16 +65,17 @@ BOUNDS = {kind: (0.0, 1.0) if kind in ("elbow_flexion", "knee_bend", "arm_fold",
           for kind in AMPLITUDES}
 SPINE = ("spine_bend", "spine_side_bend", "spine_twist")
 NECK = ("neck_bend", "neck_side_bend", "head_turn")
-ARM_POSES = ("shoulder_elevation", "shoulder_flexion", "shoulder_abduction", "shoulder_rotation", "elbow_flexion", "forearm_twist",
-             "wrist_flexion")
-LEG_POSES = ("thigh_flexion", "hip_abduction", "hip_rotation", "knee_bend", "ankle_flexion")
-#: The poses that carry a limb's end around (its first tier in a drag), and the ones that turn
-#: it about its own axes, bend its last joint or fold it (the second). A least-squares step
-#: takes whichever joints move the end most per unit of weight, so the folds, which bend the
-#: elbow or knee a long way, come second: with them first a hand raised 30 cm was folded
-#: 120 degrees at the elbow rather than raised (biped edge strain 1.54 -> 0.83).
-REACH = ("shoulder_flexion", "shoulder_abduction", "elbow_flexion", "thigh_flexion", "hip_abduction", "knee_bend")
-TURN = ("shoulder_rotation", "forearm_twist", "wrist_flexion", "arm_fold", "hip_rotation", "ankle_flexion", "leg_fold")
+#: The tiers of a drag of an arm's handles, by kind of pose: the joints that carry the hand
+#: around; those that turn it about the arm's axes, bend the wrist or fold the arm; the
+#: shoulder's shrug, with the spine's poses. A least-squares step takes whichever joints move
+#: the hand most per unit of weight, so the fold, which bends the elbow a long way, comes
+#: second (first, a hand raised 30 cm was folded 120 degrees at the elbow rather than raised:
+#: biped edge strain 1.54 -> 0.83) and the shrug, which strains the shoulder most, last (SMPL
+#: hand raised 30 cm, strain 0.90 -> 0.60).
+ARM_TIERS = (("shoulder_flexion", "shoulder_abduction", "elbow_flexion"),
+             ("shoulder_rotation", "forearm_twist", "wrist_flexion", "arm_fold"), ("shoulder_elevation",))
+#: The same for a leg's handles (the pelvis, the root, stays: no spine).
+LEG_TIERS = (("thigh_flexion", "hip_abduction", "knee_bend"), ("hip_rotation", "ankle_flexion", "leg_fold"))
 
 
 @dataclass
@@ -87,14 +88,9 @@ class PosingSet:
         The poses in the API step format, trunk first, then per side arm and leg, each chain
         parent first (the library order blends them as forward kinematics).
     chains : dict of str to list of list of str
-        Handle -> tiers of pose names for :meth:`engine.core.posespace.DragSearch.solve`'s
-        ``poses``: a hand, forearm or upper arm gets its arm's :data:`REACH` poses, then its
-        :data:`TURN` poses, then the shoulder's elevation with the spine's (a shrug strains the
-        shoulder more than the arm's own joints, so it comes last); a foot, shin or thigh its
-        leg's two tiers; the head the neck's, then the spine's; the chest the spine's. The
-        pelvis, the root, has no chain.
+        Handle -> tiers of pose names (:func:`drag_chains`).
     bounds : dict of str to [float, float]
-        Pose name -> weight bounds (:data:`BOUNDS`).
+        Pose name -> weight bounds (:func:`drag_bounds`).
     """
 
     poses: list
@@ -136,15 +132,47 @@ def posing_poses(joints, frame, amplitudes=None):
              _pose("neck_bend", [_rotate(["head"], left, amp["neck_bend"], joints["neck"])]),
              _pose("neck_side_bend", [_rotate(["head"], -front, amp["neck_side_bend"], joints["neck"])]),
              _pose("head_turn", [_rotate(["head"], up, amp["head_turn"], joints["neck"])])]
-    chains = {"chest": [list(SPINE)], "head": [list(NECK), list(SPINE)]}
     for side, sign in SIDES.items():
-        arm, leg = _arm(joints, frame, side, sign, amp), _leg(joints, frame, side, sign, amp)
-        poses += arm + leg
-        reach, turn = _split(arm, REACH), _split(arm, TURN)
-        chains.update({f"{side}_{p}": [reach, turn, [f"{side}_shoulder_elevation", *SPINE]] for p in ARM})
-        chains.update({f"{side}_{p}": [_split(leg, REACH), _split(leg, TURN)] for p in LEG})
-    bounds = {p["name"]: list(BOUNDS[_kind(p["name"])]) for p in poses}
-    return PosingSet(poses, chains, bounds)
+        poses += _arm(joints, frame, side, sign, amp) + _leg(joints, frame, side, sign, amp)
+    names = [p["name"] for p in poses]
+    return PosingSet(poses, drag_chains(names), drag_bounds(names))
+
+
+def drag_chains(names):
+    """The chains of the posing poses among ``names`` (a library's): which a drag of each
+    handle may change, in tiers for :meth:`engine.core.posespace.DragSearch.solve`'s ``poses``.
+
+    A hand, forearm or upper arm gets its arm's :data:`ARM_TIERS`, the spine's poses joining
+    the last; a foot, shin or thigh its leg's :data:`LEG_TIERS`; the head the neck's poses,
+    then the spine's; the chest the spine's. The pelvis, the root, has no chain, nor has a
+    handle none of whose poses is in ``names``.
+
+    Returns
+    -------
+    dict of str to list of list of str
+        Handle -> non-empty tiers of pose names.
+    """
+    have = set(names)
+
+    def tier(kinds, side=None):
+        return [n for n in (f"{side}_{k}" if side else k for k in kinds) if n in have]
+
+    spine = tier(SPINE)
+    chains = {"chest": [spine], "head": [tier(NECK), spine]}
+    for side in SIDES:
+        arm = [tier(kinds, side) for kinds in ARM_TIERS]
+        arm[-1] += spine
+        chains.update({f"{side}_{p}": arm for p in ARM})
+        chains.update({f"{side}_{p}": [tier(kinds, side) for kinds in LEG_TIERS] for p in LEG})
+    chains = {h: [t for t in tiers if t] for h, tiers in chains.items()}
+    return {h: tiers for h, tiers in chains.items() if tiers}
+
+
+def drag_bounds(names):
+    """``{name: [lo, hi]}``: the weight bounds (:data:`BOUNDS`) of the posing poses among ``names``."""
+    trunk = set(SPINE + NECK)
+    limbs = {f"{side}_{k}" for side in SIDES for tiers in (ARM_TIERS, LEG_TIERS) for t in tiers for k in t}
+    return {n: list(BOUNDS[_kind(n)]) for n in names if n in trunk or n in limbs}
 
 
 def _arm(joints, frame, side, sign, amp):
@@ -196,11 +224,6 @@ def _fold(name, handles, joints, root_axis, mid_axis, bend):
     # satisfies upper sin(alpha) = lower sin(gamma) with alpha + gamma = bend
     alpha = np.degrees(np.arctan2(lower * np.sin(np.radians(bend)), upper + lower * np.cos(np.radians(bend))))
     return _pose(name, [_rotate(handles, root_axis, alpha, root), _rotate(handles[1:], mid_axis, bend, mid)])
-
-
-def _split(poses, kinds):
-    """Names of ``poses`` whose kind is in ``kinds``."""
-    return [p["name"] for p in poses if _kind(p["name"]) in kinds]
 
 
 def _kind(name):

@@ -167,6 +167,16 @@ def test_a_drag_holds_the_walk_poses_at_their_weights(body):
     assert r.reached and all(r.weights[k] == w for k, w in start.items())
 
 
+def test_chains_and_ranges_are_found_by_name_among_a_librarys_poses():
+    from engine.core.posingposes import drag_bounds, drag_chains
+
+    names = ["left_hip_flexion", "left_elbow_flexion", "spine_bend", "left_spine_bend", "arms_down"]
+    chains = drag_chains(names)
+    assert chains["left_hand"] == [["left_elbow_flexion"], ["spine_bend"]] and "left_foot" not in chains
+    assert chains["right_hand"] == [["spine_bend"]] and "pelvis" not in chains
+    assert drag_bounds(names) == {"left_elbow_flexion": [0.0, 1.0], "spine_bend": [-1.0, 1.0]}
+
+
 def test_unknown_posing_amplitudes_are_refused(body):
     from engine.errors import ArgumentError
 

@@ -245,3 +245,6 @@ def test_a_hand_drag_on_a_rigged_humanoid_moves_only_its_chain(client):
     free = client.call("drag", mesh="poser", chain=False, mode="step",
                        constraints=[{"handle": "left_hand", "vertex": v, "target": V[v].tolist()}])
     assert "left_hip_flexion" in free["moved"]   # the walk's pose swings the arm too
+    client.pose_delete("poser", "left_shoulder_flexion")   # the chains are found by name: a deleted pose drops out
+    r = client.call("drag", mesh="poser", constraints=[{"handle": "left_hand", "vertex": v, "target": V[v].tolist()}])
+    assert "left_shoulder_abduction" in r["moved"] and "left_shoulder_flexion" not in r["moved"]

@@ -7,7 +7,7 @@ Each edit commits one op holding only the change (``pose.create``, ``pose.step``
 
 import numpy as np
 
-from engine.core import checks, humanoid
+from engine.core import checks, humanoid, posingposes
 from engine.core.posespace import (DEFAULT_BOUNDS, ENERGY_TERMS, MODES, SETTLE_BUDGET_MS, Constraint, DragSearch,
                                    chain_poses)
 from engine.errors import ArgumentError
@@ -89,8 +89,8 @@ def drag(ctx, args):
     if mode not in MODES:
         raise ArgumentError(f"mode must be one of {list(MODES)}, got {mode!r}")
     order = args.names("order", None)
-    poses = _chain(entry, args, lib, [c.handle for c in constraints])
-    posing_bounds = (entry.settings.get("posing") or {}).get("bounds")   # a rigged humanoid's joint ranges
+    poses = _chain(args, lib, [c.handle for c in constraints])
+    posing_bounds = posingposes.drag_bounds(lib.names)   # a rigged humanoid's joint ranges
     bounds = search_bounds(args) if "bounds" in args or not posing_bounds else posing_bounds
     budget = args.number("budget_ms", SETTLE_BUDGET_MS, positive=True, maximum=MAX_BUDGET_MS)
     shape = quality(entry.settings, args, job=False, mesh=entry.mesh)   # checked before the search changes any weight
@@ -106,16 +106,14 @@ def drag(ctx, args):
             "vertices": entry.last}
 
 
-def _chain(entry, args, lib, handles):
+def _chain(args, lib, handles):
     """The poses a drag may change: the ``poses`` argument (names, or tiers of names), else,
-    unless ``chain`` is false, the chain of the dragged handles that ``rig.humanoid`` stored in
-    the mesh's ``posing`` settings (poses since deleted left out); None: every pose."""
+    unless ``chain`` is false, the chain of the dragged handles among the library's
+    ``rig.humanoid`` posing poses (:func:`engine.core.posingposes.drag_chains`, found by name,
+    so they survive scenes and edits); None: every pose."""
     if "poses" in args:
         return args.list("poses")
-    chains = (entry.settings.get("posing") or {}).get("chains")
-    tiers = chain_poses(chains, handles) if args.bool("chain", True) else None
-    tiers = [kept for kept in ([p for p in tier if p in lib] for tier in tiers or ()) if kept]
-    return tiers or None
+    return chain_poses(posingposes.drag_chains(lib.names), handles) if args.bool("chain", True) else None
 
 
 def search_bounds(args):
@@ -158,7 +156,7 @@ def rig_humanoid(ctx, args):
             for step in pose["steps"]:
                 lib.step(pose["name"], step["handles"], rotate=step.get("rotate"), translate=step.get("translate"))
         ctx.state.commit({"op": "poses.put", "mesh": name, "library": lib.to_dict()})
-        ctx.state.commit({"op": "settings.put", "mesh": name, "settings": {"walk": walk, "posing": rig.posing.to_dict()}})
+        ctx.state.commit({"op": "settings.put", "mesh": name, "settings": {"walk": walk}})
     described = rig.to_dict()
     return {"handles": [h.name for h in rig.handles], "poses": [p["name"] for p in rig.poses], "sets": rig.sets,
             "joints": described["joints"], "up": described["up"], "front": described["front"],
