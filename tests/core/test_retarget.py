@@ -148,3 +148,20 @@ def test_a_mixamo_gltf_dance_reads_as_the_clip_on_the_biped(rigged):
     assert r.mapping["left_shoulder"] == "mixamorig:LeftArm" and r.frames == 61
     assert r.knee_correlation >= 0.8
     assert r.max_foot_slide <= 1e-3 * rig.frame.height / 1.8
+
+
+def test_a_character_in_other_axes_gets_the_motion_in_its_own_frame(clips):
+    character = biped()
+    R = np.array([[0.0, 0.0, -1.0], [0.0, 0.0, 0.0], [0.0, 1.0, 0.0]])   # y up -> z up, z front -> -x front
+    R[1] = np.cross(R[2], R[0])
+    mesh = Mesh(character.mesh.vertices @ R.T, character.mesh.faces)
+    rig = rig_humanoid(mesh)
+    assert np.allclose(rig.frame.up, (0, 0, 1)) and np.allclose(rig.frame.front, (-1, 0, 0))
+    deformer = Deformer(mesh, rig.handles)
+    bent = retarget(deformer, rig, clips["bend"], fps=12, refine=2)
+    bend = handle_bend(rig, mesh.vertices, bent.vertices, "left_thigh", "left_shin")[-1]
+    assert bend == pytest.approx(60.0 - rest_flexion(rig, "left"), abs=1.0)
+    glide = retarget(deformer, rig, clips["glide"], fps=12, refine=0)
+    travel = (glide.vertices[-1] - glide.vertices[0]).mean(axis=0)
+    assert travel @ rig.frame.front == pytest.approx(0.3 * glide.scale, rel=0.05)
+    assert abs(travel @ rig.frame.up) < 1e-3 * rig.frame.height
