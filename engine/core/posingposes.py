@@ -54,8 +54,8 @@ from engine.errors import ArgumentError
 ARM = ("upper_arm", "forearm", "hand")
 LEG = ("thigh", "shin", "foot")
 #: Amplitude of each kind of pose (the joint turned at weight 1), degrees.
-AMPLITUDES = {"shoulder_elevation": 30.0, "shoulder_flexion": 90.0, "shoulder_abduction": 90.0, "shoulder_rotation": 90.0,
-              "elbow_flexion": 140.0, "forearm_twist": 80.0, "wrist_flexion": 70.0,
+AMPLITUDES = {"shoulder_elevation": 30.0, "shoulder_flexion": 90.0, "shoulder_abduction": 90.0,
+              "shoulder_rotation": 90.0, "elbow_flexion": 140.0, "forearm_twist": 80.0, "wrist_flexion": 70.0,
               "thigh_flexion": 90.0, "hip_abduction": 45.0, "hip_rotation": 45.0, "knee_bend": 130.0,
               "ankle_flexion": 40.0, "spine_bend": 45.0, "spine_side_bend": 30.0, "spine_twist": 40.0,
               "neck_bend": 40.0, "neck_side_bend": 30.0, "head_turn": 70.0, "arm_fold": 120.0, "leg_fold": 120.0}
