@@ -446,13 +446,7 @@ class _GroundFrame:
         feet = V[self.foot_vertices]
         self.base = feet.mean(axis=0)            # rest midpoint between the soles
         self.offsets = feet - self.base           # each sole relative to it
-        mesh_height = float(np.ptp(V @ self.up))
-        if root:
-            self.leg_length = float((deformer.centers[root] - self.base) @ self.up)
-        else:
-            self.leg_length = 0.5 * mesh_height
-        if not self.leg_length > 0:
-            self.leg_length = 0.5 * mesh_height
+        self.leg_length = _rest_leg(V, feet, self.up, deformer.centers[root] if root else None)
         # each leg from hip to ankle (the foot handle's centre), and where a foot rolls onto its toe
         hip = deformer.centers[root] if root else self.base + self.leg_length * self.up
         ankles = np.array([deformer.centers[name] for name in (left_foot, right_foot)])
@@ -537,6 +531,41 @@ class _GroundFrame:
         lifted = point + np.outer(rise - sink + bounce, self.up)
         maps[:, :3, 3] = lifted - np.einsum("nij,j->ni", heading, self.base)
         return maps
+
+
+def rest_leg(V, handles, left_foot, right_foot, up, root_center=None):
+    """The rest leg length (mesh units) a walk of these feet takes unless given ``leg_length``.
+
+    Parameters
+    ----------
+    V : (n,3) float array
+        Rest positions.
+    handles : dict of str to engine.core.handles.Handle
+    left_foot, right_foot : str
+    up : (3,) float array
+        Unit up.
+    root_center : (3,) float array, optional
+        The root handle's rest centre.
+    """
+    feet = V[[_sole_vertex(V, handles[name], up) for name in (left_foot, right_foot)]]
+    return _rest_leg(V, feet, up, root_center)
+
+
+def checked_lengths(leg, crouch=0.0):
+    """Raise ``walk_bad_gait`` for a leg of ``leg`` mesh units that cannot walk: a zero leg (a
+    mesh flat along up: strides, lifts and the ground's grade all scale with it), or a
+    ``crouch`` beyond half the leg, as :func:`walk` would once running: for the engine to
+    refuse them before a job is queued."""
+    if not leg > 0:
+        raise ArgumentError("the mesh has no height along up, so the walk has no leg length: give the right up "
+                            "or a leg_length", code="walk_bad_gait")
+    checks.scalar(crouch, "crouch", ArgumentError, "walk_bad_gait", minimum=0.0, maximum=0.5 * leg)
+
+
+def _rest_leg(V, feet, up, root_center):
+    """The root's centre above the soles' midpoint, else (or if not above) half the mesh's height."""
+    leg = 0.0 if root_center is None else float((root_center - feet.mean(axis=0)) @ up)
+    return leg if leg > 0 else 0.5 * float(np.ptp(V @ up))
 
 
 def _sole_vertex(V, handle, up):

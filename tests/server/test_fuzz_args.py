@@ -124,6 +124,8 @@ def hostile_files(workspace):
     ("walk", {**FEET, "stance": 1.0}, "walk_bad_stance"),
     ("walk", {**FEET, "slope_deg": 60}, "walk_bad_slope"),
     ("walk", {**FEET, "step_length": 1e300}, "walk_bad_gait"),
+    ("walk", {**FEET, "up": [0, 0, 1], "direction": [1, 0, 0]}, "walk_bad_gait"),  # the grid is flat along z
+    ("walk", {**FEET, "crouch": 0.3}, "walk_bad_gait"),  # the grid's leg is 0.5
     ("deform", {"mesh": "m", "transforms": {"right": [[1, 0, 0, 1e308], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]}},
      "deform_non_finite"),
     ("mesh.upload", {"mesh": "e", "vertices": [[0, 0, 0], [1e308, 0, 0], [0, 1, 0]], "faces": [[0, 1, 2]]},

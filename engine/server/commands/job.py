@@ -15,7 +15,8 @@ from engine.core.animation import DEFAULT_FPS, Track, frame_refine, prepare
 from engine.core.deformer import Deformer, WarmStart
 from engine.core.export import export
 from engine.core.files import staging
-from engine.core.gait import checked_in_place, checked_layout, checked_steps, walk as walk_cycle
+from engine.core.gait import (checked_in_place, checked_layout, checked_lengths, checked_steps, rest_leg,
+                              walk as walk_cycle)
 from engine.core.paths import Path as Route
 from engine.core.posespace import ENERGY_TERMS
 from engine.core.scenefile import read_scene
@@ -119,6 +120,7 @@ def walk(ctx, args):
                             code="missing_argument")
     checked_gait(ctx.limits, options, walk_cycle, entry.mesh.n_vertices, handles=entry.handles,
                  size=entry.mesh.bbox_diagonal)
+    _checked_leg(entry, {**_defaults(walk_cycle), **{k: v for k, v in options.items() if v is not None}})
     deformer = entry.deformer()
     options.update(quality(entry.settings, args, job=True, deformer=deformer))
     if options.get("mode") == "pose" or options.get("hold"):
@@ -216,6 +218,18 @@ def checked_gait(limits, options, fn, n_vertices, handles=None, size=None):
     count, per_second = given.get("steps", given.get("hops")), given.get("cadence", given.get("rate"))
     if count is not None and per_second is not None and given.get("fps") is not None:
         limits.check_job((count + 1) / per_second * given["fps"] + 2, n_vertices, 4)
+
+
+def _checked_leg(entry, given):
+    """Refuse a walk (``given``: its options over the defaults) whose leg cannot walk on the mesh
+    of ``entry`` (:func:`engine.core.gait.checked_lengths`), before its job is queued."""
+    leg = given.get("leg_length")
+    if leg is None:
+        up = checks.unit_vector(given["up"], "'up'", ArgumentError, "walk_bad_direction")
+        root = given.get("root")
+        leg = rest_leg(entry.mesh.vertices, entry.handles, given["left_foot"], given["right_foot"], up,
+                       entry.centers[root] if root else None)
+    checked_lengths(leg, given.get("crouch", 0.0))
 
 
 def checked_energy(values):
