@@ -229,3 +229,15 @@ def test_real_characters_rig_from_their_geometry(name):
     np.testing.assert_allclose(rig.frame.front, [0, 0, 1], atol=0.05)
     assert_plausible(rig)
     assert_every_part_has_a_handle(mesh, rig)
+
+
+def test_the_proxy_path_works_in_any_unit_and_orientation(character):
+    """The voxel grid is centred on the bounding box, so a quarter turn and a change of unit
+    turn and scale the proxy, and the joints with it."""
+    mesh = with_eyes_and_shoes(character)
+    R = rotation_matrix(np.array([1.0, 0, 0]), np.pi / 2)              # y up -> z up
+    turned = Mesh(100.0 * mesh.vertices @ R.T, mesh.faces)               # centimetres
+    rig, other = rig_humanoid(mesh), rig_humanoid(turned)
+    np.testing.assert_allclose(other.frame.up, R @ [0, 1, 0], atol=1e-9)
+    for name in ("left_knee", "right_hip", "left_shoulder", "right_elbow", "neck"):
+        assert np.linalg.norm(other.joints[name] - 100.0 * R @ rig.joints[name]) < 0.5, name   # 5 mm
