@@ -18,7 +18,7 @@ keeps its bone lengths; the pelvis travels as the clip's root, scaled by the rat
 (hip to ankle at rest), its height taken above the clip's ground.
 
 Feet in contact are held: a foot is in contact while the clip's ankle is within
-:data:`CONTACT_HEIGHT` leg lengths of the clip's ground and moves slower than
+:data:`CONTACT_HEIGHT` leg lengths of the clip's ground there and moves slower than
 :data:`CONTACT_SPEED` leg lengths a second. While it is, the foot handle keeps the transform
 it had when the contact began, the leg reaches it by two-bone inverse kinematics in the knee's
 own plane (the pelvis lowered where a straight leg would not reach), and on release the foot
@@ -29,6 +29,7 @@ eases back onto the clip's over :data:`RELEASE` seconds. Every frame then deform
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.ndimage import minimum_filter1d
 from scipy.spatial.transform import Rotation
 
 from engine.core import checks, walkmetrics
@@ -67,6 +68,8 @@ ELBOW_MAX_DEG = 60.0
 CONTACT_HEIGHT = 0.06
 #: ... and slower than this (leg lengths per second).
 CONTACT_SPEED = 0.6
+#: Seconds either side of a frame over which the lower ankle's lowest height is its ground.
+GROUND_WINDOW = 0.5
 #: Contacts shorter than this (seconds) are not held.
 MIN_CONTACT = 0.1
 #: Seconds over which a released foot eases from where it was held back onto the clip's path.
@@ -237,7 +240,7 @@ class _Plan:
         rest_ankle = np.mean([joints[f"{s}_ankle"] @ up for s in SIDES])
         height = rest_ankle + self.scale * (root @ u - ground)
         pelvis = joints["pelvis"] + travel + np.outer(height - joints["pelvis"] @ up, up)
-        self.contact = _contacts(ankles, u, ground, clip_leg, clip.fps)
+        self.contact = _contacts(ankles, u, clip_leg, clip.fps)
         # forward kinematics on the character's joints, then the held feet and their legs
         positions = self._forward(pelvis, D, joints)
         feet = self._held_feet(D, positions)
@@ -413,10 +416,15 @@ def _between(a, b):
     return Rotation.from_rotvec(unit * angle[:, None]).as_matrix()
 
 
-def _contacts(ankles, up, ground, leg, fps):
-    """``(N,2)`` bool: each ankle of ``ankles (N,2,3)`` near ``ground`` and slow (see the module
-    docstring); runs shorter than :data:`MIN_CONTACT` dropped."""
-    low = (ankles @ up - ground) < CONTACT_HEIGHT * leg
+def _contacts(ankles, up, leg, fps):
+    """``(N,2)`` bool: each ankle of ``ankles (N,2,3)`` near the ground and slow (see the module
+    docstring); runs shorter than :data:`MIN_CONTACT` dropped. The ground is the lower ankle's
+    lowest height within :data:`GROUND_WINDOW` seconds, so a capture whose floor drifts (the
+    Poser walk's rises 0.08 legs in 2.4 s) keeps its later steps."""
+    heights = ankles @ up
+    window = max(int(round(GROUND_WINDOW * fps)), 1)
+    ground = minimum_filter1d(heights.min(axis=1), 2 * window + 1, mode="nearest")
+    low = (heights - ground[:, None]) < CONTACT_HEIGHT * leg
     speed = np.linalg.norm(np.gradient(ankles, axis=0), axis=2) * fps if len(ankles) > 1 else np.zeros(low.shape)
     contact = low & (speed < CONTACT_SPEED * leg)
     shortest = MIN_CONTACT * fps
