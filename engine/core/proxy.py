@@ -20,6 +20,8 @@ from scipy import ndimage
 from scipy.sparse.csgraph import connected_components
 from skimage.measure import marching_cubes
 
+from engine.errors import RigError
+
 #: Voxels along the mesh's longest extent: a cell of 1/128 of a body's height (1.4 cm on an
 #: adult) keeps a wrist or an ankle several cells thick and the gap between arms-down hands
 #: and hips (a few cm) open, while the proxy stays near 20k vertices.
@@ -83,6 +85,9 @@ def proxy_surface(V, F):
     for r in range(BRIDGE + 1):
         solid = ndimage.binary_closing(grid, iterations=r) if r else grid
         field = ndimage.gaussian_filter(solid.astype(np.float32), SMOOTH)
+        if not field.min() < LEVEL < field.max():   # a flat or a scattered mesh encloses nothing
+            raise RigError("the mesh encloses no volume that could be a body (flat, or a few scattered "
+                           "points): rig a closed humanoid, or give its joints", code="rig_not_humanoid")
         P, T, _, _ = marching_cubes(field, LEVEL, allow_degenerate=False)
         keep, share = _largest_shell(T, len(P))
         if share >= MAIN_SHELL:
