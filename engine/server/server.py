@@ -124,7 +124,8 @@ class Server:
                        f"({tail['reason']}), see {tail['moved_to']}")
             log.error("%s", message, extra={"event": {"recovery": tail}, "sticky": True})
         self._requests = queue.SimpleQueue()
-        self._current = None  # time.monotonic() when the request being answered began
+        self._current = None   # time.monotonic() when the request being answered began
+        self._envelope = None  # the connection awaiting that request's reply
         self._restarts = 0
         self._worker = self._start_worker()
         self._ping = None
@@ -183,9 +184,7 @@ class Server:
                     log.error("the gateway process exited (status %s); stopping", self.gateway.returncode)
                     break
                 if not self._worker.is_alive() and not self.ctx.stopping:
-                    self._restarts += 1
-                    log.error("the request loop died; starting it again (restart %d)", self._restarts)
-                    self._worker = self._start_worker()
+                    self._restart_worker()
                 if time.monotonic() - beat >= HEARTBEAT:
                     beat = time.monotonic()
                     self.outbox.meta({"health": self.health()})
@@ -205,6 +204,16 @@ class Server:
         worker.start()
         return worker
 
+    def _restart_worker(self):
+        """Start a new request worker after one died, answering the request it died in."""
+        self._restarts += 1
+        log.error("the request loop died; starting it again (restart %d)", self._restarts)
+        if self._envelope is not None:
+            self.outbox.reply(self._envelope, error_reply(None, {"code": "internal_error",
+                                                                 "message": "the request loop died answering it"}))
+        self._current = self._envelope = None
+        self._worker = self._start_worker()
+
     def _serve_requests(self):
         """The request worker: answer forwarded requests in arrival order until ``shutdown``."""
         while not self.ctx.stopping:
@@ -212,7 +221,7 @@ class Server:
             if item is None:
                 return
             envelope, frame = item
-            self._current = time.monotonic()
+            self._current, self._envelope = time.monotonic(), envelope
             try:
                 reply = answer(self.ctx, frame.buffer)
             except BaseException as exc:  # noqa: B036 -- SystemExit, a stray Interrupted: the loop goes on
@@ -222,8 +231,8 @@ class Server:
                 self._send_ping()  # before the reply, so a ping that follows it sees this request's effect
             except Exception:  # a ping that cannot be built must not cost this request its reply
                 log.exception("the ping result could not be updated")
-            self._current = None
             self.outbox.reply(envelope, reply)
+            self._current = self._envelope = None
 
     def health(self):
         """The engine's health: ``requests`` (``idle``, ``busy`` or ``dead``), ``busy_seconds``

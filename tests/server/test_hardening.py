@@ -59,6 +59,26 @@ def test_a_request_loop_killed_on_purpose_is_restarted_and_ping_says_so(server):
     assert health["requests"] == "idle" and health["heartbeat_age"] < 5
 
 
+class _Death(BaseException):
+    """Escapes every guard of the request loop but the thread's own end."""
+
+
+@pytest.mark.filterwarnings("ignore::pytest.PytestUnhandledThreadExceptionWarning")  # the death on purpose
+def test_a_request_whose_loop_dies_answering_it_still_gets_a_coded_reply(server):
+    engine, client = server
+    original = engine._send_ping
+
+    def die():
+        engine._send_ping = original
+        raise _Death()
+
+    engine._send_ping = die  # runs after the answer, before the reply is sent
+    with pytest.raises(RemoteError) as error:
+        client.call("mesh.list")
+    assert error.value.code == "internal_error" and "died" in error.value.message
+    assert client.call("mesh.list") == {"meshes": []} and engine._restarts == 1
+
+
 def test_a_result_that_cannot_be_encoded_is_a_coded_reply(server):
     engine, client = server
     engine.commands.add("huge", lambda ctx, args: {"frames": 1 << 70})
