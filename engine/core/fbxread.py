@@ -239,6 +239,8 @@ def _records(data, at, end, version, only=None):
         stop, count, length, name_length = head.unpack_from(data, at)
         if stop == 0:
             break
+        if not at < stop <= end:  # a record must end after it starts, inside its parent
+            raise ValueError(f"corrupt FBX record at byte {at}")
         name = data[at + head.size: at + head.size + name_length]
         at = at + head.size + name_length
         props, children_at = _properties(data, at, count), at + length

@@ -107,8 +107,11 @@ class _Document:
                 at += 8 + length + (-length % 4)
             data, self._blob = chunks[b"JSON"], chunks.get(b"BIN\0")
         self.gltf = json.loads(data)
+        if not isinstance(self.gltf, dict):
+            raise ValueError("the glTF JSON is not an object")
         for key in ("nodes", "meshes", "skins", "accessors", "bufferViews", "buffers", "scenes"):
             self.gltf.setdefault(key, [])
+        _check_tree(self.gltf["nodes"])
 
     def buffer(self, i):
         if i not in self._buffers:
@@ -250,6 +253,21 @@ class _UnionJoints:
         by_node = dict(zip(self.nodes, names))
         return Skin(names, parents, np.stack(self._bind), np.stack([self.world.get(j, np.eye(4)) for j in self.nodes]),
                     weights, {bone: by_node[node] for bone, node in humanoid.items() if node in by_node}, pose)
+
+
+def _check_tree(nodes):
+    """Raise ``ValueError`` unless the nodes' ``children`` form a forest (the spec's rule: one
+    parent at most, no cycles), so walking up or down the hierarchy always ends."""
+    children = [c for node in nodes for c in node.get("children", [])]
+    if len(children) != len(set(children)) or any(not 0 <= c < len(nodes) for c in children):
+        raise ValueError("a node is the child of two nodes, or a child index is out of range")
+    has_parent = set(children)
+    reached, stack = 0, [i for i in range(len(nodes)) if i not in has_parent]
+    while stack:
+        reached += 1
+        stack.extend(nodes[stack.pop()].get("children", []))
+    if reached != len(nodes):
+        raise ValueError("the node hierarchy has a cycle")
 
 
 def _local(node):

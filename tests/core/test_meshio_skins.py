@@ -246,3 +246,29 @@ def test_compressed_gltf_geometry_is_unsupported_with_how_to_export_it(tmp_path)
     with pytest.raises(MeshError) as err:
         Mesh.load(tmp_path / "d.gltf")
     assert err.value.code == "mesh_format_unsupported" and "without compression" in err.value.message
+
+
+@pytest.mark.parametrize("nodes", [[{"children": [0]}], [{"children": [1]}, {"children": [0]}, {}],
+                                   [{"children": [2]}, {"children": [2]}, {}]])
+def test_a_node_hierarchy_that_is_not_a_tree_is_a_parse_error_not_a_hang(tmp_path, nodes):
+    import json
+
+    (tmp_path / "n.gltf").write_text(json.dumps({"asset": {"version": "2.0"}, "nodes": nodes,
+                                                 "scenes": [{"nodes": [len(nodes) - 1]}]}))
+    with pytest.raises(MeshError) as err:
+        Mesh.load(tmp_path / "n.gltf")
+    assert err.value.code == "mesh_parse_error"
+
+
+def test_corrupt_binary_files_are_coded_errors(tmp_path):
+    rng = np.random.default_rng(0)
+    for name in ("Ybot.fbx", "Saxon.glb"):
+        data = np.frombuffer(character(name).read_bytes(), dtype=np.uint8)
+        for k in range(10):
+            damaged = data.copy()
+            damaged[rng.integers(27, len(data), 20)] = rng.integers(0, 256, 20)
+            (tmp_path / name).write_bytes(damaged.tobytes())
+            try:
+                Mesh.load(tmp_path / name)
+            except MeshError as err:  # anything else (a traceback, a hang) fails the test
+                assert err.code.startswith("mesh_") and err.message
