@@ -40,15 +40,15 @@ from engine.core.gait import Walk, _sole_vertex
 from engine.core.joints import SIDES
 from engine.errors import ArgumentError, Cancelled, ClipError
 
-#: Handles a clip drives: ``handle -> (proximal joint, distal joint, parent handle, clip
-#: joints)``; the handle turns with the first of its clip joints the clip maps (its parent
-#: handle's rotation when none), about its proximal joint. ``{s}`` is the side.
 _TRUNK = {"pelvis": ("pelvis", "spine", None, ("pelvis",)),
           "chest": ("spine", "neck", "pelvis", ("chest", "spine")),
           "head": ("neck", "head_top", "chest", ("head", "neck"))}
 _LIMBS = {"thigh": ("hip", "knee", "pelvis", "hip"), "shin": ("knee", "ankle", "thigh", "knee"),
           "foot": ("ankle", "toe", "shin", "ankle"), "upper_arm": ("shoulder", "elbow", "chest", "shoulder"),
           "forearm": ("elbow", "wrist", "upper_arm", "elbow"), "hand": ("wrist", "fingertip", "forearm", "wrist")}
+#: Handles a clip drives: ``handle -> (proximal joint, distal joint, parent handle, clip
+#: joints)``; the handle turns with the first of its clip joints the clip maps (its parent
+#: handle's rotation when none), about its proximal joint; limbs once per side.
 HANDLES = {**_TRUNK, **{f"{side}_{part}": (f"{side}_{a}", f"{side}_{b}", parent if parent in _TRUNK else f"{side}_{parent}",
                                            (f"{side}_{joint}",))
                         for side in SIDES for part, (a, b, parent, joint) in _LIMBS.items()}}
