@@ -216,7 +216,8 @@ class Gateway:
         if held[0] + size > self.max_backlog and held[1]:
             if held[0] > self.max_backlog + OVERLOAD_BYTES:
                 self.dropped += 1
-                log.warning("a client reads none of its replies: %d dropped past the backlog bound", self.dropped)
+                if self.dropped & (self.dropped - 1) == 0:  # the 1st, 2nd, 4th, 8th...: a log, not a flood
+                    log.warning("a client reads none of its replies: %d dropped past the backlog bound", self.dropped)
                 return
             frame = overloaded(_reply_id(frame.buffer if isinstance(frame, zmq.Frame) else frame), self.max_backlog)
             size = len(frame)
