@@ -24,7 +24,7 @@ class Structure:
 
     Decoding costs about a microsecond per map key and per list or map built, against a
     nanosecond per byte of binary data (measured: 1M string keys 1.1 s, 5M empty lists 3 s,
-    256 MiB of array data 0.1 s), so the bounds are on counts, not bytes; arrays belong in
+    256 MiB of array data 0.3 s), so the bounds are on counts, not bytes; arrays belong in
     array maps (one binary item), which these bounds never limit.
 
     Attributes
