@@ -75,7 +75,9 @@ def read(path, pose="bind"):
     offset = 0
     for node_id in world:
         node = gltf["nodes"][node_id]
-        if "mesh" not in node:
+        # a mesh node scaled to nothing shows nothing (animated visibility, as rigless's own
+        # chunked morph exports switch their chunks): viewers draw it nowhere, and so do we
+        if "mesh" not in node or ("skin" not in node and not np.linalg.det(world[node_id][:3, :3])):
             continue
         mesh = gltf["meshes"][node["mesh"]]
         for k, prim in enumerate(mesh["primitives"]):

@@ -92,6 +92,14 @@ def test_without_animation_only_the_first_chunk_shows_frame_zero(tmp_path, ball)
     np.testing.assert_allclose(played.accessor(mesh.primitives[0].attributes.POSITION), frames[0], atol=1e-7)
 
 
+def test_an_exported_clip_loads_back_as_the_frame_a_viewer_shows_first(tmp_path, ball):
+    F, frames = ball
+    (path,) = export_gltf(tmp_path / "walk.glb", F, frames, FPS, targets_per_node=4)
+    back = Mesh.load(path)     # the hidden chunks (scale 0) are not read as geometry
+    assert back.n_vertices == frames.shape[1]
+    np.testing.assert_allclose(np.ptp(back.vertices, axis=0), np.ptp(frames[0], axis=0), rtol=1e-6)
+
+
 def test_uvs_become_texcoord_0_on_vertices_split_at_seams(tmp_path, spot):
     mesh, frames = spot
     (path,) = export(tmp_path / "spot.glb", mesh.faces, frames, FPS, uv=mesh.uv, name=mesh.name)
