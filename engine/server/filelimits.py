@@ -8,7 +8,8 @@ blocks) is ``file_sparse``, refused at once without reading it. :func:`checked_m
 also reads the start of a mesh file for the counts it declares (OFF and PLY headers, binary
 STL's triangle count) and counts an OBJ's ``v`` and ``f`` lines, refusing more vertices than
 ``--max-vertices`` or far more faces than vertices (:data:`FACES_PER_VERTEX`) with
-``file_too_large`` before the parser builds anything. A glTF file (``.gltf``, ``.glb``,
+``file_too_large`` before the parser builds anything, and a file that declares no vertex or
+no face (an OBJ of a gigabyte of zeros) with ``mesh_empty``. A glTF file (``.gltf``, ``.glb``,
 ``.vrm``) declares its counts in its accessors; a ``.gltf``'s external buffers are files too,
 each resolved (inside the workspace) and checked like the file itself, with their total
 within ``--max-file-bytes`` (a buffer pointing at ``/dev/zero`` would be read for ever).
@@ -25,7 +26,7 @@ from pathlib import Path
 from urllib.parse import unquote
 
 from engine.core.meshio import FORMATS as MESH_FORMATS
-from engine.errors import RiglessError
+from engine.errors import MeshError, RiglessError
 
 #: Bytes of a mesh file read for its header, and at a time when counting an OBJ's records.
 HEADER_BYTES, CHUNK_BYTES = 1 << 16, 16 << 20
@@ -93,21 +94,24 @@ def checked_mesh_file(path, max_bytes, max_vertices, resolve):
 
 
 def _declared(ext, f):
-    """``(vertices, faces)`` the mesh file ``f`` (open, binary) of extension ``ext`` declares, or None."""
+    """``(vertices, faces)`` the mesh file ``f`` (open, binary) of extension ``ext`` declares, or
+    None; ``mesh_empty`` for a file that declares no vertex or no face."""
     head = f.read(HEADER_BYTES)
+    if ext == ".stl" and not head.lstrip().startswith(b"solid") and len(head) >= 84:
+        return None, int.from_bytes(head[80:84], "little")  # a triangle soup: welding decides the vertices
     if ext == ".obj":
         f.seek(0)
-        return _records(f)
-    if ext == ".off":
-        numbers = re.match(rb"\s*[A-Z]*OFF\s+(?:#[^\n]*\s+)*(\d+)\s+(\d+)", head)
-        return None if numbers is None else (int(numbers[1]), int(numbers[2]))
-    if ext == ".ply":
-        found = {k.decode(): int(n) for k, n in re.findall(rb"element\s+(vertex|face)\s+(\d+)", head)}
-        return (found["vertex"], found["face"]) if {"vertex", "face"} <= set(found) else None
-    if ext == ".stl" and not head.lstrip().startswith(b"solid") and len(head) >= 84:
-        triangles = int.from_bytes(head[80:84], "little")
-        return None, triangles  # a triangle soup: welding decides the vertices
-    return None
+        counts, anywhere = _records(f)
+    elif ext == ".off" and (numbers := re.match(rb"\s*[A-Z]*OFF\s+(?:#[^\n]*\s+)*(\d+)\s+(\d+)", head)):
+        counts = anywhere = int(numbers[1]), int(numbers[2])
+    elif ext == ".ply" and len(found := dict(re.findall(rb"element\s+(vertex|face)\s+(\d+)", head))) == 2:
+        counts = anywhere = int(found[b"vertex"]), int(found[b"face"])
+    else:
+        return None
+    if 0 in anywhere:
+        raise MeshError(f"'{os.path.basename(f.name)}' holds no {'vertex' if anywhere[0] == 0 else 'face'}: "
+                        "nothing to load", code="mesh_empty")
+    return counts
 
 
 class CheckedReads:
@@ -179,15 +183,19 @@ def _listed(spec, key):
 
 
 def _records(f):
-    """``(v, f)``: how many lines of the OBJ file ``f`` are vertex and face records, read in chunks."""
-    counts = {b"v": 0, b"f": 0}
+    """``((v, f), (v anywhere, f anywhere))`` of the OBJ file ``f``, read in chunks: how many
+    lines start with a vertex and a face record (a lower bound, for the limits), and how often
+    the keywords appear anywhere (an upper bound, for emptiness: records may be indented)."""
+    lines, anywhere = {b"v": 0, b"f": 0}, {b"v": 0, b"f": 0}
     tail = b"\n"  # a file's first line counts like any other
     while chunk := f.read(CHUNK_BYTES):
         text = tail + chunk
-        for keyword in counts:
-            counts[keyword] += text.count(b"\n" + keyword + b" ") + text.count(b"\n" + keyword + b"\t")
+        for keyword in lines:
+            for record in (keyword + b" ", keyword + b"\t"):
+                lines[keyword] += text.count(b"\n" + record)
+                anywhere[keyword] += text.count(record)
         tail = text[-2:]  # a record split by the chunk is found in the next text, and only there
-    return counts[b"v"], counts[b"f"]
+    return (lines[b"v"], lines[b"f"]), (anywhere[b"v"], anywhere[b"f"])
 
 
 def _check_counts(name, vertices, faces, max_vertices):

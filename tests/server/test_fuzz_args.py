@@ -73,6 +73,10 @@ def hostile_files(workspace):
         f.truncate(2 << 30)
     (workspace / "one_face.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\n" + "f 1 2 3\n" * 20_000)
     (workspace / "many.off").write_text("OFF\n10000000 1 0\n0 0 0\n")
+    (workspace / "zeros.obj").write_bytes(bytes(3 << 20))
+    (workspace / "points.ply").write_text("ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\n"
+                                          "property float y\nproperty float z\nelement face 0\n"
+                                          "property list uchar int vertex_indices\nend_header\n0 0 0\n")
     for name, uri in (("zero", "/dev/zero"), ("folder_buffer", "folder.json"), ("sparse_buffer", "sparse.obj")):
         (workspace / f"{name}.gltf").write_text(json.dumps({"buffers": [{"uri": uri, "byteLength": 1 << 30}]}))
     declared = json.dumps({"meshes": [{"primitives": [{"attributes": {"POSITION": 0}}]}],
@@ -143,6 +147,8 @@ def hostile_files(workspace):
     ("mesh.load", {"mesh": "f", "path": "sparse_buffer.gltf"}, "file_sparse"),
     ("mesh.load", {"mesh": "f", "path": "many.glb"}, "file_too_large"),
     ("scene.load", {"path": "sparse_mesh.json"}, "file_sparse"),
+    ("mesh.load", {"mesh": "f", "path": "zeros.obj"}, "mesh_empty"),
+    ("mesh.load", {"mesh": "f", "path": "points.ply"}, "mesh_empty"),
     ("render", {"scene": "sparse_mesh.json", "outputs": {"png": "a.png"}}, "file_sparse"),
 ])
 def test_the_issues_internal_errors_are_coded(tmp_path, cmd, args, code):
