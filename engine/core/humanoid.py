@@ -5,10 +5,10 @@
    itself when it is one closed shell, else of its :func:`engine.core.proxy.proxy_surface`
    (eyes, clothing layers, segments and props merged into one closed surface);
 3. every vertex goes to its nearest bone segment (a straight line between two joints), which
-   splits the body into parts (a prop's far end goes with the part holding it); each handle is the core of its part, a band along the bone
-   that stays clear of both joints, so the Laplacian bends the free zones between handles,
-   and every two handles keep :data:`HANDLE_GAP` apart where parts touch (crotch, armpits);
-   their rims are painted semi-rigid (:data:`TAPER`) so bends spread into them;
+   splits the body into parts (a prop's far end goes with the part holding it); each handle
+   is the core of its part, a band along the bone that stays clear of both joints, so the
+   Laplacian bends the free zones between handles, and every two handles keep
+   :data:`HANDLE_GAP` apart where parts touch (crotch, armpits); their rims are painted semi-rigid (:data:`TAPER`) so bends spread into them;
 4. :func:`engine.core.walkposes.walk_poses` sculpts the example poses a walk needs, and
    :func:`engine.core.posingposes.posing_poses` the joint poses an artist poses with, each with
    the chain of poses a drag of each handle may change.
@@ -184,8 +184,9 @@ def rig_humanoid(mesh, up=None, front=None, amplitudes=None, joints=None, use_sk
     Parameters
     ----------
     mesh : engine.core.mesh.Mesh
-        A closed humanoid standing upright, arms away from the body (T- or A-pose), in any
-        unit and orientation.
+        A humanoid standing upright, arms in a T- or A-pose or held down clear of the body,
+        in any unit and orientation; of any number of shells (eyes, clothing layers, segments,
+        props in the hands), open or closed, in a robe or not, of a few hundred vertices or more.
     up, front : (3,) array_like, optional
         The character's up axis and facing direction; detected when omitted.
     amplitudes : dict, optional

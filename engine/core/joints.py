@@ -111,7 +111,8 @@ class _Legs:
         H = frame.height
         self.mid = float(np.mean(self.loops(0.15 * H)[:, 0]))
         levels = H * np.arange(0.1, 0.7, 0.005)
-        sections = [self._big(s, trunk_only=True, lengths=True) for s in self.slicer.sections(frame.up, frame.floor + levels)]
+        sections = [self._big(s, trunk_only=True, lengths=True)
+                    for s in self.slicer.sections(frame.up, frame.floor + levels)]
         counts = np.array([len(q) for q, _ in sections])
         end = int(np.argmax(counts != 2)) if (counts != 2).any() else len(counts)
         if end == 0 or end == len(counts):

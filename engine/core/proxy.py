@@ -6,9 +6,10 @@ have a few hundred vertices. Plane sections of such a surface show extra, open o
 loops. The proxy is what the union of all shells encloses: samples of every face, denser than
 the cells, mark a voxel grid of :data:`VOXELS` cells along the longest extent (shells that touch
 or overlap, a shoe on a leg, clothing on a body, become one wall), the inside is filled (eyes and
-teeth vanish into the head; a wall with open cuts is sealed first by a small dilation), the largest connected piece is kept (stray hair cards and floating
-props go), and marching cubes over the smoothed grid turns it back into one closed surface
-(closed a cell or two first if its pieces touched too thinly to stay one shell).
+teeth vanish into the head; a wall with open cuts is sealed first by a small dilation), the
+largest connected piece is kept (stray hair cards and floating props go), and marching cubes
+over the smoothed grid turns it back into one closed surface (closed a cell or two first if
+its pieces touched too thinly to stay one shell).
 
 The grid is centred on the bounding box's centre, so a quarter turn about a coordinate axis or
 a change of unit gives the same proxy turned or scaled.
