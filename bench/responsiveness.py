@@ -14,8 +14,14 @@ attack's reply code and time and the other request's wait, median and max over `
 Target (issue 33): the attack refused or answered within 100 ms of its arrival, the other
 request waiting at most 250 ms.
 
+The third table (``--cancel``) starts walk jobs (refined, pose-less, on a grid of
+``--cancel-size``) and cancels each at a spread of moments after it starts, first frame and
+refinement build included; it gives the time from ``job.cancel`` to the ``cancelled`` state
+seen by ``job.status`` polls every 2 ms, median and max. Target (issue 33): a job stops within
+0.25 s of its work where it checks, and is killed by 1 s whatever it does.
+
 Usage: .venv/bin/python bench/responsiveness.py [--runs 3] [--sizes 43k,300k,2M] [--build 43k,300k]
-       [--attacks] (``--sizes "" --build "" --attacks``: the attacks alone)
+       [--attacks] [--cancel] [--cancel-size 43k] (``--sizes "" --build "" --attacks``: the attacks alone)
 """
 
 import argparse
@@ -158,19 +164,55 @@ def attack_rows(engine, workspace, runs):
     return rows
 
 
+#: Seconds after a job starts at which ``--cancel`` cancels it.
+CANCEL_AFTER = (0.0, 0.1, 0.25, 0.5, 1.0, 2.0, 4.0)
+
+
+def cancel_rows(engine, label, runs):
+    """``(moment, state, median ms, max ms)`` of walk jobs cancelled at each of :data:`CANCEL_AFTER`."""
+    V, F = grid(SIDES[label])
+    rows = []
+    with engine.client(timeout=600) as c:
+        c.upload("c", V, F)
+        for delay in CANCEL_AFTER:
+            waits, states = [], set()
+            for _ in range(runs):
+                c.set_handle("c", "left", np.flatnonzero(V[:, 0] < 1e-9))  # a new layout: the job builds
+                c.set_handle("c", "right", np.flatnonzero(V[:, 0] > 1 - 1e-9))
+                job = c.call("walk", mesh="c", left_foot="left", right_foot="right", steps=8,
+                             direction=[0, 0, 1], up=[0, 1, 0])["job"]
+                while c.call("job.status", job=job)["state"] == "queued":
+                    time.sleep(0.002)
+                time.sleep(delay)
+                start = time.perf_counter()
+                c.call("job.cancel", job=job)
+                while (state := c.call("job.status", job=job)["state"]) == "running":
+                    time.sleep(0.002)
+                waits.append(time.perf_counter() - start)
+                states.add(state)
+            w = np.array(waits) * 1e3
+            rows.append((f"{delay:g} s", "/".join(sorted(states)), f"{np.median(w):.0f}", f"{w.max():.0f}"))
+            print(" | ".join(rows[-1]), file=sys.stderr, flush=True)
+    return rows
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=3)
     parser.add_argument("--sizes", default="43k,300k,2M", help="mesh sizes for uploads and selections")
     parser.add_argument("--build", default="43k,300k", help="mesh sizes for deformer builds (2M takes minutes)")
     parser.add_argument("--attacks", action="store_true", help="also time issue 33's cheap-to-send requests")
+    parser.add_argument("--cancel", action="store_true", help="also time job.cancel of walks")
+    parser.add_argument("--cancel-size", default="43k", help="mesh size of the cancelled walks")
     opts = parser.parse_args()
     workspace = Path(tempfile.mkdtemp(prefix="rigless-bench-"))
     engine = EngineProcess(workspace).start()
-    rows, attack_table = [], []
+    rows, attack_table, cancel_table = [], [], []
     try:
         if opts.attacks:
             attack_table = attack_rows(engine, workspace, opts.runs)
+        if opts.cancel:
+            cancel_table = cancel_rows(engine, opts.cancel_size, opts.runs)
         for name, label, setup, work in cases([s for s in opts.sizes.split(",") if s],
                                               [b for b in opts.build.split(",") if b]):
             seconds, pings = [], []
@@ -197,6 +239,13 @@ def main():
         print("| request | MiB | reply | its ms | other's wait ms | other's max ms |")
         print("|---|---|---|---|---|---|")
         for row in attack_table:
+            print("| " + " | ".join(row) + " |")
+    if cancel_table:
+        print(f"\njob.cancel of a refined walk on {opts.cancel_size} vertices, by when it is cancelled "
+              f"(median and max of {opts.runs} runs)\n")
+        print("| cancelled after | final state | to cancelled, median ms | max ms |")
+        print("|---|---|---|---|")
+        for row in cancel_table:
             print("| " + " | ".join(row) + " |")
 
 
