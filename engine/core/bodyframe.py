@@ -3,8 +3,8 @@
 Up: the candidate axes are the mesh's coordinate axes and its principal axes, both signs,
 among those along which the mesh extends at least :data:`MIN_EXTENT` of its longest extent
 (a body's depth never qualifies). Sliced across an axis from its low end, a standing
-humanoid shows two similar loops (the legs) for a long stretch before they merge at the
-crotch; a T-pose's arm span or a head-down body does not. The axis with the longest such
+humanoid shows two similar loops (the legs, :func:`leg_pair`; a staff planted beside them
+may show too) for a long stretch before they merge at the crotch; a T-pose's arm span or a head-down body does not. The axis with the longest such
 two-leg stretch is up, provided that stretch covers at least :data:`MIN_LEG_RUN` of the
 height; a coordinate axis wins over a principal axis within :data:`TIE` of its score.
 
@@ -26,6 +26,8 @@ from engine.errors import RigError
 #: Loops shorter than this fraction of the height (ears, fingers, toes, a shoe's buckle or
 #: heel tab) are ignored; an adult's ankle is 0.12 of the height around, a wrist 0.09.
 SMALL_LOOP = 0.05
+#: Two leg sections are similar when the shorter is at least this fraction of the longer.
+LEG_SIMILAR = 0.5
 #: Slice spacing when scoring a candidate up axis, fraction of its extent.
 SCORE_STEP = 0.01
 #: The legs must stay apart for at least this fraction of the height: an adult's for 0.45, a
@@ -84,13 +86,23 @@ def big_mask(section, height):
     return (section.lengths >= SMALL_LOOP * height) & (section.areas > 0)
 
 
-def two_legged(section, height):
-    """Whether a section shows exactly two similar large loops (a pair of legs)."""
+def leg_pair(section, height):
+    """Indices ``(2,)`` of a section's pair of legs, or None: its two longest large loops, if
+    the shorter is at least :data:`LEG_SIMILAR` of the longer and any other large loop (a staff
+    planted beside the feet) lies farther from both than they lie from each other."""
     big = big_loops(section, height)
-    if len(big) != 2:
-        return False
-    a, b = section.lengths[big]
-    return b >= 0.5 * a
+    if len(big) < 2 or section.lengths[big[1]] < LEG_SIMILAR * section.lengths[big[0]]:
+        return None
+    legs, others = section.centroids[big[:2]], section.centroids[big[2:]]
+    apart = np.linalg.norm(legs[0] - legs[1])
+    if (np.linalg.norm(others[:, None] - legs[None], axis=2) <= apart).any():
+        return None
+    return big[:2]
+
+
+def two_legged(section, height):
+    """Whether a section shows a pair of legs (:func:`leg_pair`)."""
+    return leg_pair(section, height) is not None
 
 
 def leg_run(slicer, axis, low, extent):
@@ -133,10 +145,11 @@ def detect_up(slicer):
 def leg_sections(slicer, up, floor, height, at):
     """The two leg loops' centroids ``(2,3)`` at ``at`` (fraction of the height), or raise."""
     s = slicer.section(up, floor + at * height)
-    if not two_legged(s, height):
+    pair = leg_pair(s, height)
+    if pair is None:
         raise RigError(f"expected two legs at {at:.0%} of the height, found {len(big_loops(s, height))} "
                        "large sections: is up right? pass up= and front=", code="rig_not_humanoid")
-    return s.centroids[big_loops(s, height)]
+    return s.centroids[pair]
 
 
 def detect_front(slicer, up, floor, height):

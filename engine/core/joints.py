@@ -22,7 +22,7 @@ sections' centroids just below it (or, in a robe, at the last height showing bot
 
 import numpy as np
 
-from engine.core.bodyframe import TRUNK_HALF_WIDTH, big_mask
+from engine.core.bodyframe import TRUNK_HALF_WIDTH, big_loops, big_mask, leg_pair
 from engine.errors import RigError
 
 SIDES = {"left": 1.0, "right": -1.0}
@@ -109,7 +109,10 @@ class _Legs:
     def __init__(self, slicer, frame):
         self.slicer, self.frame = slicer, frame
         H = frame.height
-        self.mid = float(np.mean(self.loops(0.15 * H)[:, 0]))
+        shins = self.slicer.section(frame.up, frame.floor + 0.15 * H)
+        pair = leg_pair(shins, H)
+        legs = shins.centroids[big_loops(shins, H) if pair is None else pair]
+        self.mid = float(np.mean(frame.coords(legs)[:, 0]))
         levels = H * np.arange(0.1, 0.7, 0.005)
         sections = [self._big(s, trunk_only=True, lengths=True)
                     for s in self.slicer.sections(frame.up, frame.floor + levels)]

@@ -57,10 +57,11 @@ def with_eyes_and_shoes(c):
     return joined((c.mesh.vertices, c.mesh.faces), *eyes, *shoes)
 
 
-def with_spear(c):
-    """The biped holding a 1.6 m spear upright in its left hand (a separate shell through the hand)."""
+def with_spear(c, down=0.6, up=1.0, radius=0.015):
+    """The biped holding a spear upright in its left hand (a separate shell through the hand),
+    from ``down`` below the grip to ``up`` above it, metres."""
     grip = 0.6 * c.joints["left_fingertip"] + 0.4 * c.joints["left_wrist"]
-    return joined((c.mesh.vertices, c.mesh.faces), cylinder(grip - (0, 0.6, 0), grip + (0, 1.0, 0), 0.015))
+    return joined((c.mesh.vertices, c.mesh.faces), cylinder(grip - (0, down, 0), grip + (0, up, 0), radius))
 
 
 def arms_lowered(c, degrees=35.0):
@@ -125,8 +126,10 @@ def test_eyes_and_shoes_as_separate_shells_leave_the_joints_where_they_were(char
     assert rig.frame.height == pytest.approx(np.ptp(character.mesh.vertices[:, 1]), rel=0.01)
 
 
-def test_a_spear_in_the_hand_rides_with_the_hand_and_not_the_height(character):
-    mesh = with_spear(character)
+@pytest.mark.parametrize("down, up, radius", [(0.6, 1.0, 0.015), (0.955, 0.9, 0.03)],
+                         ids=["spear raised over the head", "staff planted beside the feet"])
+def test_a_spear_in_the_hand_rides_with_the_hand_and_not_the_height(character, down, up, radius):
+    mesh = with_spear(character, down, up, radius)
     rig = rig_humanoid(mesh)
     assert_plausible(rig)
     assert rig.frame.height == pytest.approx(np.ptp(character.mesh.vertices[:, 1]), rel=0.01), \
