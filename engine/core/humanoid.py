@@ -69,8 +69,10 @@ _LIMB_HANDLES = {"thigh": ("hip", (0.45, 0.62), 0.0), "shin": ("knee", (0.40, 0.
 _TRUNK_HANDLES = {"pelvis": ("pelvis", ("left_hip", "right_hip"), 0.06, ("pelvis", 0.04), ("spine", -0.04)),
                   "chest": ("spine", ("left_shoulder", "right_shoulder"), 0.10, ("spine", 0.04), ("neck", -0.04)),
                   "head": ("neck", (), 0.0, ("neck", 0.03), None)}
-#: A separate shell's vertices farther than this fraction of the height from every bone are a
-#: prop's (a spear, a staff, a shield's rim): a body's surface, even a robe's hem, stays closer.
+#: A shell with this share of its vertices farther than :data:`PROP_REACH` of the height from
+#: every bone is a prop (a spear, a staff, a shield): a body's surface, even a robe's hem or
+#: a coat's flaps, stays closer but for a few vertices.
+PROP_SHARE = 0.25
 PROP_REACH = 0.2
 #: Sample spacing on a prop's surface, fraction of the longest extent, when finding what holds
 #: it: the nearest body vertex to a sample this close to the grip is the hand's.
@@ -298,9 +300,10 @@ def segment(V, joints, F=None):
     """Split the vertices by nearest bone segment; a part that no vertex is nearest to (a short
     bone on a coarse mesh) takes the vertex nearest its first bone's middle.
 
-    With the faces ``F (m,3)``, a prop rides with the part it is held by: the vertices of a
-    separate shell farther than :data:`PROP_REACH` of the height from every bone (a spear, a
-    staff, the rim of a shield) go to the part of the body vertex nearest that shell's surface.
+    With the faces ``F (m,3)``, a prop rides with the part it is held by: a separate shell with
+    :data:`PROP_SHARE` of its vertices farther than :data:`PROP_REACH` of the height from every
+    bone (a spear, a staff, a shield) goes whole to the part of the body vertex nearest to its
+    surface (a coat, whose flaps alone reach that far, is split by bones like the body).
 
     Returns
     -------
@@ -333,21 +336,23 @@ def segment(V, joints, F=None):
 
 
 def _props_ride(V, F, label, reach):
-    """Relabel in place (``label (n,)``) the far vertices of props (see :func:`segment`);
-    ``reach (n,)`` is each vertex's distance to its nearest bone, fraction of the height."""
-    height = float(np.ptp(V, axis=0).max())
+    """Relabel in place (``label (n,)``) the vertices of props (see :func:`segment`); ``reach
+    (n,)`` is each vertex's distance to its nearest bone, fraction of the height."""
     far = reach > PROP_REACH
     if not far.any():
         return
     shell = connected_components(sp.coo_matrix((np.ones(2 * len(F)), (F[:, [0, 1]].ravel(), F[:, [1, 2]].ravel())),
                                                shape=(len(V), len(V))), directed=False)[1]
-    tree = cKDTree(V[~far])
-    body = np.flatnonzero(~far)
-    for k in np.unique(shell[far]):
-        faces = F[shell[F[:, 0]] == k]
-        samples = surface_samples(V, faces, CONTACT * height)
-        d, j = tree.query(samples)
-        label[far & (shell == k)] = label[body[j[np.argmin(d)]]]
+    props = np.flatnonzero(np.bincount(shell, weights=far) >= PROP_SHARE * np.bincount(shell))
+    held = np.isin(shell, props)
+    if held.all():
+        return
+    body = np.flatnonzero(~held)
+    tree = cKDTree(V[body])
+    spacing = CONTACT * float(np.ptp(V, axis=0).max())
+    for k in props:
+        d, j = tree.query(surface_samples(V, F[shell[F[:, 0]] == k], spacing))
+        label[shell == k] = label[body[j[np.argmin(d)]]]
 
 
 def propose_handles(V, joints, parts, params, frame):
