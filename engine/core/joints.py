@@ -44,6 +44,16 @@ CROTCH_HEIGHT = 0.47
 #: ... or when the legs merge below this: the stubbiest game characters' legs are a fifth of
 #: their height, so a merge lower down is a sculpted robe's hem over the feet.
 MIN_CROTCH = 0.2
+#: The neck is the thinnest trunk section between these fractions of the height (an adult's) ...
+NECK = (0.80, 0.95)
+#: ... or from this fraction of the height above the shoulder joints, if that is lower (a chibi's
+#: head is a third of its height) ...
+NECK_ABOVE_SHOULDER = 0.05
+#: ... that the head above is at least this much wider around than (a crown tapering above the
+#: temples can be thinner than the neck) ...
+HEAD_WIDER = 0.1
+#: ... looking up to this fraction of the height.
+CROWN = 0.99
 #: Where an adult's shoulder is, ``(fraction of the height out from the midline, up from the
 #: floor)``: where :func:`_arm` first aims the arm from the fingertip.
 SHOULDER = (0.11, 0.81)
@@ -90,16 +100,15 @@ def detect_joints(slicer, frame):
     trunk = _Trunk(slicer, frame, legs.mid)
     pelvis_h = float(frame.coords(joints["left_hip"])[0, 1] + frame.coords(joints["right_hip"])[0, 1]) / 2
     joints["pelvis"] = 0.5 * (joints["left_hip"] + joints["right_hip"])
-    neck_h = trunk.thinnest(0.80 * H, 0.95 * H)
-    joints["neck"] = trunk.centre(neck_h)
-    joints["spine"] = trunk.centre(pelvis_h + 0.3 * (neck_h - pelvis_h))
-    joints["chest"] = trunk.centre(pelvis_h + 0.55 * (neck_h - pelvis_h))
-    q = frame.coords(slicer.V)
-    top = q[np.argmax(q[:, 1])]
-    joints["head_top"] = frame.point([legs.mid, top[1], frame.coords(joints["neck"])[0, 2]])
     for side, sign in SIDES.items():
         arm = _arm(slicer, frame, legs, sign, 0.3 * H)
         joints.update({f"{side}_{k}": v for k, v in arm.items()})
+    shoulders = min(frame.coords(joints[f"{side}_shoulder"])[0, 1] for side in SIDES)
+    neck_h = trunk.neck(min(NECK[0] * H, shoulders + NECK_ABOVE_SHOULDER * H), NECK[1] * H)
+    joints["neck"] = trunk.centre(neck_h)
+    joints["spine"] = trunk.centre(pelvis_h + 0.3 * (neck_h - pelvis_h))
+    joints["chest"] = trunk.centre(pelvis_h + 0.55 * (neck_h - pelvis_h))
+    joints["head_top"] = frame.point([legs.mid, H, frame.coords(joints["neck"])[0, 2]])
     return joints
 
 
@@ -202,9 +211,17 @@ class _Trunk:
     def centre(self, h):
         return self.frame.point(self.loops([h])[0][0] * (1, 0, 1) + (0, h, 0))
 
-    def thinnest(self, lo, hi):
+    def neck(self, lo, hi):
+        """Height of the thinnest of 31 trunk sections between ``lo`` and ``hi`` (mesh units)
+        that a section :data:`HEAD_WIDER` wider lies above, up to the crown (the head); the
+        thinnest of all if none does. A crown narrower than the neck is not one."""
+        H = self.frame.height
         levels = np.linspace(lo, hi, 31)
-        return float(levels[np.argmin(self.loops(levels)[1])])
+        lengths = self.loops(np.concatenate([levels, np.linspace(hi, CROWN * H, 6)[1:]]))[1]
+        above = np.maximum.accumulate(lengths[::-1])[::-1]          # widest from each level up
+        headed = lengths[:31] * (1 + HEAD_WIDER) < np.append(above[1:], 0)[:31]
+        window = lengths[:31] if not headed.any() else np.where(headed, lengths[:31], np.inf)
+        return float(levels[np.argmin(window)])
 
 
 def _arm(slicer, frame, legs, sign, above):
