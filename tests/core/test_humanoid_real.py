@@ -244,3 +244,17 @@ def test_the_proxy_path_works_in_any_unit_and_orientation(character):
     np.testing.assert_allclose(other.frame.up, R @ [0, 1, 0], atol=1e-9)
     for name in ("left_knee", "right_hip", "left_shoulder", "right_elbow", "neck"):
         assert np.linalg.norm(other.joints[name] - 100.0 * R @ rig.joints[name]) < 0.5, name   # 5 mm
+
+
+def test_a_scan_with_arms_down_gets_its_joints_at_a_bodys_proportions():
+    """FAUST's registered scan (6890 vertices, one shell, arms down, genitals between the
+    thighs): hips, knees, neck and shoulders where an adult's are, as fractions of the height."""
+    path = CHARACTERS / "FAUST_tr_reg_025.ply"
+    if not path.exists():
+        pytest.skip(f"{path} is not here")
+    rig = rig_humanoid(Mesh.load(path))
+    height = {k: rig.frame.coords(v)[0, 1] / rig.frame.height for k, v in rig.joints.items()}
+    for side in ("left", "right"):
+        assert 0.45 < height[f"{side}_hip"] < 0.55 and 0.25 < height[f"{side}_knee"] < 0.32
+        assert 0.75 < height[f"{side}_shoulder"] < 0.85 and height[f"{side}_wrist"] < 0.6
+    assert 0.82 < height["neck"] < 0.9, "the neck, not the crown"
