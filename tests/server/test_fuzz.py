@@ -76,7 +76,8 @@ def test_garbage_frames_get_bad_message(sock, frame):
     reply = roundtrip(sock, frame)
     assert_coded(reply)
     if not reply["ok"]:
-        assert reply["error"]["code"] in ("bad_message", "unknown_command") or reply["id"] is not None
+        allowed = ("bad_message", "message_too_complex", "unknown_command")  # a header may declare a huge list
+        assert reply["error"]["code"] in allowed or reply["id"] is not None
 
 
 @pytest.mark.parametrize("frame, code", [
