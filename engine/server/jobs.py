@@ -12,7 +12,9 @@ the next Python bytecode). Work still running :data:`KILL_AFTER` seconds after t
 (a single call into compiled code that does not return) is *killed*: the job ends
 ``cancelled`` with a message saying so, a warning goes out on ``log``, its worker slot and
 its place among the active jobs are freed, and its thread is abandoned (counted in
-:meth:`Jobs.health` until it ends; Python cannot stop a thread inside compiled code). A job
+:meth:`Jobs.health` until it ends; Python cannot stop a thread inside compiled code). Compiled
+code that holds the interpreter lock (CHOLMOD's factorization) holds up the kill's timer too,
+until it returns. A job
 that ends cancelled or failed drops its work and result at once. Finished results are kept
 by count, total bytes and age (``Limits.max_job_results``, ``max_result_bytes``,
 ``result_seconds``), the oldest going first and the newest always kept;
