@@ -57,6 +57,9 @@ CROWN = 0.99
 #: Where an adult's shoulder is, ``(fraction of the height out from the midline, up from the
 #: floor)``: where :func:`_arm` first aims the arm from the fingertip.
 SHOULDER = (0.11, 0.81)
+#: A shoulder is at least this fraction of the height out from the midline (an adult's 0.11,
+#: a chibi's 0.1); one found nearer missed where the arm met the trunk.
+MIN_SHOULDER = 0.05
 #: The arm's own perimeter is the median of its sections' between 30 and 60 % of the way from
 #: the fingertip that are at most this many times the thinnest there: an arm's vary less (wrist
 #: to biceps), a shield or a sleeve's flare on the forearm is left out.
@@ -240,13 +243,16 @@ def _arm(slicer, frame, legs, sign, above):
     guess = frame.point([legs.mid + sign * SHOULDER[0] * H, SHOULDER[1] * H, 0.0])
     guess -= ((guess - tip) @ frame.front) * frame.front
     try:
-        return _arm_from(slicer, H, tip, guess)
+        return _arm_from(slicer, frame, tip, guess, sign * (frame.left @ tip - legs.mid))
     except RigError:
-        return _arm_from(slicer, H, tip, _armpit(slicer, frame, sign, tip, legs.mid))
+        return _arm_from(slicer, frame, tip, _armpit(slicer, frame, sign, tip, legs.mid),
+                         sign * (frame.left @ tip - legs.mid))
 
 
-def _arm_from(slicer, H, tip, inner):
-    """:func:`_arm` with the arm first aimed from ``tip (3,)`` at ``inner (3,)``."""
+def _arm_from(slicer, frame, tip, inner, out):
+    """:func:`_arm` with the arm first aimed from ``tip (3,)`` at ``inner (3,)``; ``out`` is how
+    far the tip lies out from the midline (mesh units)."""
+    H = frame.height
     axis = (tip - inner) / np.linalg.norm(tip - inner)
     reach = np.linalg.norm(tip - inner)
     s = reach * np.arange(0.02, 1.3, 0.01)
@@ -268,6 +274,8 @@ def _arm_from(slicer, H, tip, inner):
         raise _no_arm("an arm's section never meets the trunk")
     length = s[merged[0]] + base / (2 * np.pi)       # the joint is an arm radius inside the armpit
     shoulder = tip_line - length * axis
+    if out - (tip - shoulder) @ frame.left * np.sign(out) < MIN_SHOULDER * H:
+        raise _no_arm("an arm's sections run on past the trunk's side")
     distal = np.abs(s - HAND_ALONG * length) < 0.05 * length
     k = np.flatnonzero(distal)[np.argmin(lengths[distal])]
     wrist = centres[k]
