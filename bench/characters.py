@@ -4,7 +4,8 @@ with no hint and walked 4 steps at the jobs' refinement, as a new user would.
 Columns, per character:
 
 - ``height`` loaded along the rig's up axis, and ``viewer``: the height a glTF viewer shows
-  (the folder's README; for OBJ/PLY files the file's own extent), with their ratio;
+  (the folder's README, for the glTF files), with their ratio; other files are read in their
+  own coordinates (``as the file``);
 - ``shells`` (connected components after welding) and the rig's ``source`` (skin, geometry);
 - ``load``, ``rig``, ``deformer`` (build) and ``first`` (a first refined frame, which builds
   the refinement) seconds, and their sum; target <= 2 s for a 25k-vertex character;
@@ -64,12 +65,12 @@ def measure(path, steps, refine):
     options = {**rig.walk_options(), "library": rig.library(deformer.centers)}
     clip = walk(deformer, steps=steps, refine=refine, **options)
     height = rig.frame.height
-    extent = np.ptp(mesh.vertices, axis=0)
-    viewer = VIEWER_HEIGHT.get(path.name, float(extent.max()))
+    viewer = VIEWER_HEIGHT.get(path.name)
     pairs = walkmetrics.contact_pairs(mesh, TOUCHING * height)
     behind = int((walkmetrics.shell_travel(mesh, clip.vertices) < FOLLOWS).sum())
     row.update({"vertices": mesh.n_vertices, "shells": mesh.n_components, "source": getattr(rig, "source", "-"),
-                "height": f"{height:.3g}", "viewer": f"{viewer:.3g} ({height / viewer:.2f}x)",
+                "height": f"{height:.3g}",
+                "viewer": "as the file" if viewer is None else f"{viewer:.3g} ({height / viewer:.2f}x)",
                 "load s": f"{t1 - t0:.2f}", "rig s": f"{t2 - t1:.2f}", "deformer s": f"{t3 - t2:.2f}",
                 "first s": f"{first_frame:.2f}", "total s": f"{t3 - t0 + first_frame:.2f}",
                 "strain": f"{clip.max_strain:.2f}",
