@@ -258,3 +258,19 @@ def test_a_scan_with_arms_down_gets_its_joints_at_a_bodys_proportions():
         assert 0.45 < height[f"{side}_hip"] < 0.55 and 0.25 < height[f"{side}_knee"] < 0.32
         assert 0.75 < height[f"{side}_shoulder"] < 0.85 and height[f"{side}_wrist"] < 0.6
     assert 0.82 < height["neck"] < 0.9, "the neck, not the crown"
+
+
+@pytest.mark.parametrize("name", ["FAUST_tr_reg_025.ply", "Adventurer.glb"])
+def test_real_characters_rig_z_up_turned_and_in_centimetres(name):
+    """Blender's OBJ export stands a character on +z facing -y; turned 30 degrees about up too,
+    and in centimetres, the frame is found as turned (its own sections for the scan, the proxy
+    for the 27-shell avatar)."""
+    path = CHARACTERS / name
+    if not path.exists():
+        pytest.skip(f"{path} is not here")
+    mesh = Mesh.load(path)
+    R = rotation_matrix(np.array([0, 0, 1.0]), np.radians(30)) @ rotation_matrix(np.array([1.0, 0, 0]), np.pi / 2)
+    rig = rig_humanoid(Mesh(100.0 * mesh.vertices @ R.T, mesh.faces), use_skin=False)
+    np.testing.assert_allclose(rig.frame.up, R @ [0, 1, 0], atol=1e-9)
+    np.testing.assert_allclose(rig.frame.front, R @ [0, 0, 1], atol=0.02)
+    assert_plausible(rig)
