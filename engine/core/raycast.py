@@ -122,7 +122,7 @@ def _cast(V, F, lo, size, dims, start, items, origins, directions, out):
                 ta, tb = (bmin - o[a]) / d[a], (bmax - o[a]) / d[a]
                 t0, t1 = max(t0, min(ta, tb)), min(t1, max(ta, tb))
         best = np.inf
-        if t0 <= t1:
+        if t0 <= t1 and t1 < np.inf:   # a zero direction (a vertex without a normal) hits nothing
             cell = np.empty(3, dtype=np.int64)
             step = np.empty(3, dtype=np.int64)
             t_next = np.empty(3)

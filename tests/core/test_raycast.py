@@ -25,3 +25,9 @@ def test_inward_rays_of_a_tube_cross_its_diameter():
     hits = first_hits(V, mesh.faces, V[side] + 1e-9 * inward, inward)
     np.testing.assert_allclose(hits, 0.2, rtol=2e-3)  # the polygon's diameter, vertex to vertex
     assert np.isinf(first_hits(V, mesh.faces, np.array([[1.0, 1.0, 1.0]]), np.array([[1.0, 0, 0]])))[0]
+
+
+def test_a_ray_without_direction_inside_the_grid_hits_nothing_and_returns():
+    mesh = tube(0.1, 1.0, 16, 8)
+    origins = np.array([[0.0, 0.0, 0.0], [0.05, 0.0, 0.2]])    # inside the grid's box
+    assert np.isinf(first_hits(mesh.vertices, mesh.faces, origins, np.zeros((2, 3)))).all()
