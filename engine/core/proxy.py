@@ -33,6 +33,8 @@ SPACING = 0.45
 #: Iso-level of the smoothed occupancy the surface is drawn at: the outermost marked cells hold
 #: the true surface, on average at their centres, where a step smoothed by a Gaussian of 0.7
 #: cells reads 0.76; the usual 0.5 would draw it half a cell outside and merge the thighs early.
+#: A wall only one cell thick peaks at 0.53 and fades out: a single-layer open dress or a hair
+#: card leaves the proxy, and the legs or head inside it are sliced as if bare.
 LEVEL = 0.76
 #: Width of that Gaussian, in cells: it rounds the voxel staircase off without thinning a part
 #: a few cells thick.

@@ -77,13 +77,23 @@ def arms_lowered(c, degrees=35.0):
     return Mesh(V, c.mesh.faces)
 
 
-def with_robe(c):
-    """The biped in an open, single-layer robe flaring from the waist to below the knees."""
+def with_robe(c, hem=0.40):
+    """The biped in a solid robe (a closed shell) flaring from the waist to ``hem`` metres above
+    the floor: the legs show only below the hem. (A single-layer open robe is thinner than the
+    proxy's cells and leaves the legs inside it to be seen.)"""
     t = np.linspace(0, 2 * np.pi, 48, endpoint=False)
-    h = np.linspace(0.98, 0.40, 12)
-    rx, rz = np.interp(h, [0.40, 0.98], [0.30, 0.19]), np.interp(h, [0.40, 0.98], [0.20, 0.13])
-    P = np.stack([rx[:, None] * np.cos(t), np.broadcast_to(h[:, None], (12, 48)), rz[:, None] * np.sin(t)], -1)
-    i, k = np.meshgrid(np.arange(11), np.arange(48), indexing="ij")
+    rings = [np.stack([rx * np.cos(t), np.full(48, h), rz * np.sin(t)], axis=1)
+             for h, rx, rz in ((0.98, 0.19, 0.13), (hem, 0.30, 0.20))]
+    return joined((c.mesh.vertices, c.mesh.faces), hull(np.vstack(rings)))
+
+
+def with_dress(c):
+    """The biped in a single-layer dress, an open tube from the waist to the floor."""
+    t = np.linspace(0, 2 * np.pi, 48, endpoint=False)
+    h = np.linspace(0.98, 0.02, 16)
+    rx, rz = np.interp(h, [0.02, 0.98], [0.34, 0.19]), np.interp(h, [0.02, 0.98], [0.26, 0.13])
+    P = np.stack([rx[:, None] * np.cos(t), np.broadcast_to(h[:, None], (16, 48)), rz[:, None] * np.sin(t)], -1)
+    i, k = np.meshgrid(np.arange(15), np.arange(48), indexing="ij")
     a, b = i * 48 + k, i * 48 + (k + 1) % 48
     F = np.concatenate([np.stack([a, a + 48, b], -1), np.stack([b, a + 48, b + 48], -1)]).reshape(-1, 3)
     return joined((c.mesh.vertices, c.mesh.faces), (P.reshape(-1, 3), F))
@@ -167,6 +177,7 @@ def test_a_decimated_low_poly_copy_gets_a_handle_for_every_part(character):
 
 def test_legs_inside_a_robe_get_the_crotch_from_proportions(character):
     mesh = with_robe(character)
+    assert mesh.n_components == 2
     rig = rig_humanoid(mesh)
     assert_plausible(rig)
     assert_every_part_has_a_handle(mesh, rig)
@@ -175,6 +186,17 @@ def test_legs_inside_a_robe_get_the_crotch_from_proportions(character):
         hip = rig.frame.coords(rig.joints[f"{side}_hip"])[0, 1]
         assert 0.45 * H < hip < 0.55 * H, "not at the robe's hem"
         assert np.linalg.norm(rig.joints[f"{side}_knee"] - character.joints[f"{side}_knee"]) < 0.05
+
+
+def test_legs_inside_an_open_dress_to_the_floor_are_still_seen(character):
+    """A single-layer garment is thinner than the proxy's cells: it leaves the proxy, and the
+    legs inside it give the crotch as on the bare body."""
+    mesh = with_dress(character)
+    rig = rig_humanoid(mesh)
+    assert_plausible(rig)
+    assert_every_part_has_a_handle(mesh, rig)
+    for name in ("left_hip", "right_knee", "left_ankle", "right_shoulder"):
+        assert np.linalg.norm(rig.joints[name] - character.joints[name]) < 0.05, name
 
 
 def _cut(mesh, keep):
