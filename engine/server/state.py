@@ -3,7 +3,8 @@
 Every change goes through :meth:`State.commit` as a plain-data *op* (``mesh.put``,
 ``mesh.delete``, ``handle.put``, ``handle.delete``, ``poses.put``, ``settings.put``, and the
 pose edits ``pose.create``, ``pose.step``, ``pose.undo``, ``pose.delete``, which carry only the
-change, so a record stays small however large the library grows). With a state directory
+change, so a record stays small however large the library grows; ``review.put`` holds one job's
+review notes and status, kept across restarts while jobs themselves are not). With a state directory
 the op is made durable by the :class:`engine.server.journal.Journal` before ``commit``
 returns, so a change the engine acknowledged survives ``kill -9``; every
 :data:`SNAPSHOT_EVERY` ops the whole state is snapshotted and the journal restarts.
@@ -113,10 +114,13 @@ class State:
     recovery : dict
         What start-up replayed: ``snapshot_ops``, ``journal_ops`` and ``corrupt_tail`` (None,
         or where a truncated or corrupt journal tail was moved aside).
+    reviews : dict of str to dict
+        Review records by job id (``engine.server.commands.review``).
     """
 
     def __init__(self, directory=None):
         self.meshes = {}
+        self.reviews = {}
         self.recovery = {"snapshot_ops": 0, "journal_ops": 0, "corrupt_tail": None}
         self._journal = None if directory is None else Journal(directory)
         self._since_snapshot = 0
@@ -157,7 +161,7 @@ class State:
             self._journal = None
 
     def ops(self, names=None):
-        """The ops that rebuild the named meshes (default all) from nothing."""
+        """The ops that rebuild the named meshes (default all, then the review records too) from nothing."""
         out = []
         for name in names or self.meshes:
             entry = self.entry(name)
@@ -166,6 +170,8 @@ class State:
                     for h in entry.handles.values()]
             if entry.poses is not None:
                 out.append({"op": "poses.put", "mesh": name, "library": entry.poses.to_dict()})
+        if names is None:
+            out += [{"op": "review.put", "job": job, "review": review} for job, review in self.reviews.items()]
         return out
 
     # -- applying ops ---------------------------------------------------------------------
@@ -215,6 +221,8 @@ class State:
             else:
                 getattr(lib, POSE_EDITS[kind])(op["pose"])
             entry.weights = entry.search = None
+        elif kind == "review.put":
+            self.reviews[op["job"]] = op["review"]
         else:
             raise StateError(f"unknown state op '{kind}'")
 
