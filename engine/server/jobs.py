@@ -57,6 +57,7 @@ class Job:
         self.result = None
         self.error = None
         self.evicted = False
+        self.review = None  # {"status", "notes"} once reviewed (job.note)
         self.created = time.time()
         self.finished = None
         self.cancel_event = threading.Event()
@@ -77,6 +78,8 @@ class Job:
             out["error"] = self.error
         if self.evicted:
             out["evicted"] = True
+        if self.review is not None:
+            out["review"] = self.review
         return out
 
 
@@ -173,6 +176,14 @@ class Jobs:
                 timer.daemon = True
                 timer.start()
         return job
+
+    def annotate(self, job_id, review):
+        """Show ``review`` (``{"status", "notes"}``) in the status of job ``job_id``, if it is
+        still known, and announce the status on its topic (the gateway's ``job.list`` reads it)."""
+        job = self._jobs.get(job_id)
+        if job is not None:
+            job.review = review
+            self._announce(job)
 
     def health(self):
         """``{"active", "running", "killed_running"}``: active jobs, slots taken, and threads of
