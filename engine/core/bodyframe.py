@@ -138,7 +138,7 @@ def detect_up(slicer):
         raise RigError(
             "no upright pair of legs found: sliced along every candidate axis, no end shows two "
             f"separate legs over {MIN_LEG_RUN:.0%} of the height (best {score:.0%}); pass up= if the "
-            "character stands on a tilted axis", code="rig_not_humanoid", leg_run=round(score, 3))
+            "character stands on a tilted axis, up= and front= if a robe to the floor hides its legs", code="rig_not_humanoid", leg_run=round(score, 3))
     return best
 
 

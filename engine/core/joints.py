@@ -44,6 +44,9 @@ CROTCH_HEIGHT = 0.47
 #: ... or when the legs merge below this: the stubbiest game characters' legs are a fifth of
 #: their height, so a merge lower down is a sculpted robe's hem over the feet.
 MIN_CROTCH = 0.2
+#: Hip, knee and ankle joints this fraction of the height out from the midline when a robe to
+#: the floor shows no legs (an adult's hip joints are a tenth of the height apart).
+LEG_SPREAD = 0.05
 #: The neck is the thinnest trunk section between these fractions of the height (an adult's) ...
 NECK = (0.80, 0.95)
 #: ... or from this fraction of the height above the shoulder joints, if that is lower (a chibi's
@@ -130,9 +133,12 @@ class _Legs:
                     for s in self.slicer.sections(frame.up, frame.floor + levels)]
         counts = np.array([len(q) for q, _ in sections])
         end = int(np.argmax(counts != 2)) if (counts != 2).any() else len(counts)
-        if end == 0 or end == len(counts):
+        if end == len(counts):
             raise RigError("no pair of legs that ends in a trunk below 70% of the height; pass up= if "
                            "the character does not stand on it", code="rig_not_humanoid")
+        if end == 0:                                    # a robe to the floor: no legs to see
+            self.top, self.crotch = None, CROTCH_HEIGHT * H
+            return
         self.top = levels[end - 1]                      # the last level showing both legs
         legs = sections[end - 1][1].sum()
         window = (levels >= levels[end]) & (levels <= levels[end] + MERGE_SPAN * H)
@@ -162,7 +168,12 @@ class _Legs:
 
     def leg(self, sign, h):
         """Body coordinates ``(3,)`` of the leg section on side ``sign`` at height ``h``, or at the
-        last height showing both legs if ``h`` is above it (legs inside a robe)."""
+        last height showing both legs if ``h`` is above it (legs inside a robe); with no legs to
+        see at all, :data:`LEG_SPREAD` out from the midline, as deep as the robe there."""
+        if self.top is None:
+            q = self.loops(h)
+            robe = q[np.argmin(np.abs(q[:, 0] - self.mid))] if len(q) else np.zeros(3)
+            return np.array([self.mid + sign * LEG_SPREAD * self.frame.height, h, robe[2]])
         q = self.loops(min(h, self.top), trunk_only=True)
         q = q[sign * (q[:, 0] - self.mid) > 0]
         if not len(q):
@@ -184,6 +195,9 @@ class _Legs:
                 out[f"{side}_{name}"] = f.point([c[0], h, c[2]])
             ankle = f.coords(out[f"{side}_ankle"])[0]
             foot = q[(q[:, 1] < 0.06 * H) & (sign * (q[:, 0] - self.mid) > 0)]
+            if not len(foot):
+                raise RigError(f"nothing stands on the floor on the {side}: is the character upright "
+                               "on the up axis? pass up= and front=", code="rig_not_humanoid")
             out[f"{side}_toe"] = f.point(foot[np.argmax(foot[:, 2])] * (1, 0, 1) + (0, ankle[1] * 0.5, 0))
             out[f"{side}_heel"] = f.point(foot[np.argmin(foot[:, 2])] * (1, 0, 1) + (0, ankle[1] * 0.5, 0))
         return out

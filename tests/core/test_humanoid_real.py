@@ -188,6 +188,18 @@ def test_legs_inside_a_robe_get_the_crotch_from_proportions(character):
         assert np.linalg.norm(rig.joints[f"{side}_knee"] - character.joints[f"{side}_knee"]) < 0.05
 
 
+def test_a_robe_to_the_floor_needs_up_and_front_and_then_places_the_legs_by_proportion(character):
+    mesh = with_robe(character, hem=0.0)
+    with pytest.raises(RigError) as err:
+        rig_humanoid(mesh)
+    assert err.value.code == "rig_not_humanoid" and "up= and front=" in str(err.value)
+    rig = rig_humanoid(mesh, up=(0, 1, 0), front=(0, 0, 1))
+    assert_plausible(rig)
+    assert_every_part_has_a_handle(mesh, rig)
+    for name in ("left_hip", "right_knee", "left_ankle", "right_shoulder"):
+        assert np.linalg.norm(rig.joints[name] - character.joints[name]) < 0.05, name
+
+
 def test_legs_inside_an_open_dress_to_the_floor_are_still_seen(character):
     """A single-layer garment is thinner than the proxy's cells: it leaves the proxy, and the
     legs inside it give the crotch as on the bare body."""
