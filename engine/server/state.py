@@ -42,6 +42,9 @@ class MeshEntry:
         Per-mesh settings kept for scene files (``deform``, ``walk``; see ``docs/scenes.md``).
     search : tuple or None
         ``(library, DragSearch)`` cached until the library object changes.
+    live : engine.server.commands.quality.LiveRefinement or None
+        The interactive requests' refinement and its warm start, made by the first one and
+        dropped with the handle layout.
     """
 
     def __init__(self, mesh, source=None, pin_unconstrained=False, settings=None):
@@ -55,6 +58,7 @@ class MeshEntry:
         self.last = None
         self.weights = None
         self.search = None
+        self.live = None
         self._deformer = None
         self._geodesics = None
 
@@ -96,7 +100,7 @@ class MeshEntry:
 
     def layout_changed(self):
         self._deformer = None
-        self.last = self.weights = self.search = None
+        self.last = self.weights = self.search = self.live = None
         if self.poses is not None:
             self.poses = type(self.poses).from_dict(self.poses.to_dict(), self.centers)
 

@@ -25,10 +25,11 @@ def deformers():
     return fits, over
 
 
-def test_jobs_refine_by_default_and_interactive_requests_do_not(deformers):
+def test_jobs_refine_by_default_and_interactive_requests_refine_auto(deformers):
     fits, _ = deformers
     assert quality({}, Args({}), job=True, deformer=fits) == {"refine": JOB_REFINE, "volume": False}
-    assert quality({}, Args({}), job=False) == {"refine": 0, "volume": False}
+    assert quality({}, Args({}), job=False) == {"refine": "auto", "volume": False}
+    assert quality({"deform": {"refine": "auto"}}, Args({}), job=True)["refine"] == JOB_REFINE
     assert quality({"deform": {"refine": 5}}, Args({"volume": True}), job=True)["refine"] == 5
 
 

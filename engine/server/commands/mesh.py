@@ -2,7 +2,7 @@
 
 from engine.wire.codec import decode_arrays
 from engine.core import brush, checks, selection
-from engine.server.commands.quality import quality
+from engine.server.commands.quality import interactive, live_deform
 from engine.server.commands.table import command
 from engine.errors import HandleError, MeshError, RiglessError
 from engine.core.mesh import Mesh
@@ -88,10 +88,10 @@ def handle_delete(ctx, args):
 @command("deform")
 def deform(ctx, args):
     entry = ctx.state.entry(args.str("mesh"))
-    P = entry.deformer().deform(args.array_map("transforms"), **quality(entry.settings, args, job=False,
-                                                                          mesh=entry.mesh))
+    transforms = args.array_map("transforms")
+    P, done = live_deform(entry, transforms, interactive(entry.settings, args, mesh=entry.mesh))
     entry.last = checks.finite_positions(P, "the deformed mesh")
-    return {"vertices": entry.last}
+    return {"vertices": entry.last, "quality": done}
 
 
 def select(mesh, args):

@@ -11,7 +11,7 @@ from engine.core import checks, humanoid, posingposes
 from engine.core.posespace import (DEFAULT_BOUNDS, ENERGY_TERMS, MODES, SETTLE_BUDGET_MS, Constraint, DragSearch,
                                    chain_poses)
 from engine.errors import ArgumentError
-from engine.server.commands.quality import quality
+from engine.server.commands.quality import interactive, live_deform
 from engine.server.commands.table import command
 from engine.server.protocol import Args
 
@@ -71,9 +71,9 @@ def pose_blend(ctx, args):
     weights = checked_weights(args.map("weights"))
     order = args.names("order", None)
     transforms = entry.library().blend(weights, order=order)
-    P = entry.deformer().deform(transforms, **quality(entry.settings, args, job=False, mesh=entry.mesh))
+    P, done = live_deform(entry, transforms, interactive(entry.settings, args, mesh=entry.mesh))
     entry.last = checks.finite_positions(P, "the blended mesh")
-    return {"vertices": entry.last}
+    return {"vertices": entry.last, "quality": done}
 
 
 @command("drag")
@@ -93,17 +93,17 @@ def drag(ctx, args):
     posing_bounds = posingposes.drag_bounds(lib.names)   # a rigged humanoid's joint ranges
     bounds = search_bounds(args) if "bounds" in args or not posing_bounds else posing_bounds
     budget = args.number("budget_ms", SETTLE_BUDGET_MS, positive=True, maximum=MAX_BUDGET_MS)
-    shape = quality(entry.settings, args, job=False, mesh=entry.mesh)   # checked before the search changes any weight
+    shape = interactive(entry.settings, args, mesh=entry.mesh)   # checked before the search changes any weight
     if entry.search is None or entry.search[0] is not lib:
         entry.search = (lib, DragSearch(lib, entry.mesh.vertices, entry.handles))
     result = entry.search[1].solve(constraints, energy=energy, mode=mode, start=entry.weights, order=order,
                                    extra_terms=extra_terms, bounds=bounds, budget_ms=budget, poses=poses)
     entry.weights = dict(result.weights)
-    P = entry.deformer().deform(lib.blend(entry.weights, order=result.order), **shape)
+    P, done = live_deform(entry, lib.blend(entry.weights, order=result.order), shape, settle=mode == "settle")
     entry.last = checks.finite_positions(P, "the dragged mesh")
     return {"weights": entry.weights, "order": result.order, "moved": result.moved, "error": float(result.error),
             "reached": bool(result.reached), "passes": result.passes, "seconds": result.seconds,
-            "vertices": entry.last}
+            "vertices": entry.last, "quality": done}
 
 
 def _chain(args, lib, handles):

@@ -1,49 +1,69 @@
 """Deformation quality of a request: ``refine`` and ``volume``, from the request, the mesh's
 stored settings (``settings.deform`` of its scene) or the defaults.
 
-Interactive commands (``deform``, ``pose.blend``, ``drag``) default to the paper's method,
-one solve (:data:`INTERACTIVE_REFINE`); jobs (``animate``, ``walk``, ``render`` of a blend)
-default to refined frames (:data:`JOB_REFINE` warm-started iterations per frame), which cost
-about three solves a frame and reach ARAP-level shapes (``bench/quality.py``).
+Interactive commands (``deform``, ``pose.blend``, ``drag``) default to ``refine: "auto"``
+(:data:`INTERACTIVE_REFINE`): as many refinement iterations as fit a time budget, warm-started
+from the mesh's previous request (:class:`LiveRefinement`), so a pose being dragged is
+refined as it moves and one held still keeps converging; ``refine: 0`` is the paper's method,
+one solve. Jobs (``animate``, ``walk``, ``render`` of a blend) default to refined frames
+(:data:`JOB_REFINE` warm-started iterations per frame, also what ``"auto"`` means for a job),
+which cost about three solves a frame and reach ARAP-level shapes (``bench/quality.py``).
 """
 
 import numpy as np
 
 from engine.core import checks
 from engine.core.animation import OFFLINE_REFINE
-from engine.core.deformer import MAX_REFINE
+from engine.core.deformer import MAX_REFINE, WarmStart
 from engine.core.frames import vertex_normals
 from engine.errors import ArgumentError, DeformError
 
-#: Refinement iterations of an interactive deform unless told otherwise: the paper's one solve.
-INTERACTIVE_REFINE = 0
+#: Refinement of an interactive deform unless told otherwise: iterations within a time budget.
+INTERACTIVE_REFINE = "auto"
 #: Warm-started refinement iterations per frame of a job unless told otherwise.
 JOB_REFINE = OFFLINE_REFINE
+#: Time an ``"auto"`` request's deform (solve and iterations) aims at unless told otherwise,
+#: ms: SMPL (7k vertices) then takes 1 to 2 iterations, within 3 bare solves (bench/posing.py).
+REFINE_BUDGET_MS = 10.0
+#: Longest budget a request may ask for, ms (it runs on the request loop).
+MAX_REFINE_BUDGET_MS = 1000.0
+#: Most iterations one ``"auto"`` request takes, whatever its budget.
+MAX_AUTO_ITERATIONS = 30
+#: An ``"auto"`` refinement whose last iteration lowered its energy by less than this fraction
+#: has converged: the same target sent again returns the same shape without iterating.
+CONVERGED = 1e-4
 
 
 def quality(settings, args, job, deformer=None, mesh=None):
     """``{"refine", "volume"}`` for a request ``args`` (a job or not) on a mesh with ``settings``.
 
-    A ``deformer`` over its factor budget (``Deformer.over_budget``: meshes of millions of
-    vertices) cannot refine: its jobs then default to ``refine`` 0, and a request that asks
-    for refinement is refused with ``refine_too_large`` before any job starts. The same holds
-    for a ``mesh`` (default the deformer's) with vertices that have no normal, with
-    ``refine_no_normal``: the refinement's inner-diameter ray cast
-    (:func:`engine.core.thickness.inner_diameter`) sends a ray along each vertex normal, the
-    normal of a vertex no face uses (or whose faces cancel, a sheet folded flat onto itself)
-    is zero, and the compiled traversal of :func:`engine.core.raycast.first_hits` never
-    leaves the cell of a ray that does not move, so the job would spin at 100 % CPU where no
-    cancel can reach it. The normals are computed (one compiled pass) only when refining.
+    ``refine`` is an integer, or ``"auto"`` for an interactive request (a job's ``"auto"`` is
+    :data:`JOB_REFINE`). A ``deformer`` over its factor budget (``Deformer.over_budget``:
+    meshes of millions of vertices) cannot refine: its jobs and ``"auto"`` requests then get
+    ``refine`` 0, and a request that asks for a number of iterations is refused with
+    ``refine_too_large`` before any job starts. The same holds for a ``mesh`` (default the
+    deformer's) with vertices that have no normal, with ``refine_no_normal``: the refinement's
+    inner-diameter ray cast (:func:`engine.core.thickness.inner_diameter`) sends a ray along
+    each vertex normal, the normal of a vertex no face uses (or whose faces cancel, a sheet
+    folded flat onto itself) is zero, and the compiled traversal of
+    :func:`engine.core.raycast.first_hits` never leaves the cell of a ray that does not move,
+    so the job would spin at 100 % CPU where no cancel can reach it. The normals are computed
+    (one compiled pass) only when refining.
     """
     stored = settings.get("deform", {})
     given = {k: args.values[k] for k in ("refine", "volume") if args.values.get(k) is not None}
     options = {"refine": INTERACTIVE_REFINE if not job else JOB_REFINE, "volume": False, **stored, **given}
-    refine = checks.scalar(options["refine"], "'refine'", ArgumentError, "bad_refine", integer=True, minimum=0,
-                           maximum=MAX_REFINE)
+    refine = options["refine"]
+    if refine == "auto":
+        refine = JOB_REFINE if job else "auto"
+    else:
+        refine = checks.scalar(refine, "'refine'", ArgumentError, "bad_refine", integer=True, minimum=0,
+                               maximum=MAX_REFINE)
     if not isinstance(options["volume"], bool):
         raise ArgumentError(f"'volume' must be true or false, got {checks.show(options['volume'])}")
+    asked = "refine" in given and given["refine"] != "auto"   # a number of iterations: refused, not lowered
     if refine and deformer is not None and deformer.over_budget:
-        if "refine" in given:
+        if asked:
             raise DeformError(f"this mesh's deformer is over its factor budget "
                               f"({deformer.max_factor_bytes / 1e9:.2f} GB) and cannot refine: use refine 0",
                               code="refine_too_large")
@@ -51,7 +71,7 @@ def quality(settings, args, job, deformer=None, mesh=None):
     mesh = deformer.mesh if mesh is None and deformer is not None else mesh
     bare = without_normal(mesh) if refine and mesh is not None else ()
     if len(bare):
-        if "refine" in given:
+        if asked:
             raise DeformError(f"this mesh has {len(bare)} vertices without a normal (e.g. {bare[0]}: no face uses "
                               "it, or its faces cancel) and cannot refine: use refine 0, or remove them",
                               code="refine_no_normal", vertices=len(bare))
@@ -59,7 +79,127 @@ def quality(settings, args, job, deformer=None, mesh=None):
     return {"refine": refine, "volume": options["volume"]}
 
 
+def refine_budget(args):
+    """The ``refine_budget_ms`` of an interactive request (ms), checked (``bad_refine_budget``)."""
+    value = args.values.get("refine_budget_ms")
+    if value is None:
+        return REFINE_BUDGET_MS
+    return checks.scalar(value, "'refine_budget_ms'", ArgumentError, "bad_refine_budget", positive=True,
+                         maximum=MAX_REFINE_BUDGET_MS)
+
+
+def interactive(settings, args, mesh=None):
+    """:func:`quality` of an interactive request with its ``budget_ms`` (:func:`refine_budget`)."""
+    return {**quality(settings, args, job=False, mesh=mesh), "budget_ms": refine_budget(args)}
+
+
+def live_deform(entry, transforms, shape, settle=False):
+    """``(positions (n,3), quality)`` of an interactive request on the mesh ``entry``
+    (:class:`engine.server.state.MeshEntry`) with ``shape`` from :func:`interactive`, through
+    the entry's :class:`LiveRefinement` (made on first use)."""
+    if entry.live is None:
+        entry.live = LiveRefinement()
+    return entry.live.deform(entry.deformer(), transforms, settle=settle, **shape)
+
+
 def without_normal(mesh):
     """Ids ``(k,) int`` of the vertices of ``mesh`` whose area-weighted normal is zero."""
     N = vertex_normals(mesh.vertices, mesh.faces, mesh.n_vertices)
     return np.flatnonzero(~N.any(axis=1))
+
+
+class LiveRefinement:
+    """The interactive refinement of one mesh: where its next ``"auto"`` request starts.
+
+    Each ``"auto"`` request runs as many warm-started iterations of the refinement as its
+    budget fits, at the per-iteration cost measured on the requests before it. A request
+    whose handle transforms differ from the last one's starts from the last result
+    extrapolated (:class:`engine.core.deformer.WarmStart`: a drag in motion is tracked); the
+    same transforms sent again, or a ``settle`` drag, start from the last result moved only by
+    the change of the smoothed mesh, so its energy keeps falling to the refined pose; once an
+    iteration lowers it by less than :data:`CONVERGED`, the same transforms return that shape
+    as it is. Requests with a number of iterations start from scratch, as before, and end the
+    warm start; a new handle layout is a new :class:`LiveRefinement`
+    (:meth:`engine.server.state.MeshEntry.layout_changed`).
+
+    Attributes
+    ----------
+    warm : engine.core.deformer.WarmStart
+    stacked : (4H,3) float array or None
+        The last ``"auto"`` request's transforms, stacked (:meth:`Deformer.stack`).
+    positions : (n,3) float array or None
+        Its result.
+    energy : float or None
+        Its refinement energy (after its last evaluated iteration).
+    converged : bool
+    per_iteration : float or None
+        Measured seconds of a request divided by its iterations (an average over requests).
+    """
+
+    def __init__(self):
+        self.per_iteration = None
+        self.reset()
+
+    def reset(self):
+        """Forget the warm start (not the measured cost): the next ``"auto"`` request starts cold."""
+        self.warm = WarmStart()
+        self.stacked = self.positions = self.energy = None
+        self.volume = self.converged = False
+
+    def deform(self, deformer, transforms, refine=INTERACTIVE_REFINE, volume=False, budget_ms=REFINE_BUDGET_MS,
+               settle=False):
+        """``(positions (n,3), quality)`` of one interactive request.
+
+        Parameters
+        ----------
+        deformer : engine.core.deformer.Deformer
+        transforms : dict of str to (4,4) array_like
+        refine : "auto" or int
+            As :func:`quality` gives it.
+        volume : bool
+        budget_ms : float
+            Time the ``"auto"`` deform aims at, ms (at least one iteration runs).
+        settle : bool
+            The target is held (a ``settle`` drag): converge, do not extrapolate.
+
+        Returns
+        -------
+        positions : (n,3) float64 array
+        quality : dict
+            ``refine`` (as asked, ``"auto"`` or a number), ``volume``, ``iterations`` taken,
+            ``converged`` (null for a number of iterations), ``warm``, ``energy`` (the
+            refinement energy, null without refinement) and ``seconds`` of the deform.
+        """
+        if refine == "auto" and deformer.over_budget:
+            refine = 0
+        if refine != "auto":
+            self.reset()
+            P = deformer.deform(transforms, refine=refine, volume=volume)
+            stats = deformer.last_stats
+            energy = stats.get("energy")
+            return P, {"refine": refine, "volume": volume, "iterations": stats["iterations"], "converged": None,
+                       "warm": False, "energy": float(energy[-1]) if energy else None, "seconds": stats["seconds"]}
+        stacked = deformer.stack(transforms)
+        started = self.stacked is not None and self.volume == volume
+        same = started and np.array_equal(stacked, self.stacked)
+        if same and self.converged:
+            return self.positions, {"refine": "auto", "volume": volume, "iterations": 0, "converged": True,
+                                    "warm": True, "energy": self.energy, "seconds": 0.0}
+        history = self.warm
+        if not started:
+            history.frames, history.smooth = [], []
+        elif same or settle:   # no step to extrapolate: start from the last result itself
+            history.frames, history.smooth = history.frames[-1:] * 2, history.smooth[-1:] * 2
+        deformer.prepare_refinement()   # built once, outside the measured cost
+        iterations = 1 if self.per_iteration is None else int(
+            np.clip(1e-3 * budget_ms // self.per_iteration, 1, MAX_AUTO_ITERATIONS))
+        P = deformer.deform(transforms, refine=iterations, volume=volume, warm=history)
+        stats = deformer.last_stats
+        cost = stats["seconds"] / max(stats["iterations"], 1)
+        self.per_iteration = cost if self.per_iteration is None else 0.5 * (self.per_iteration + cost)
+        energies = ([self.energy] if started and (same or settle) else []) + list(stats["energy"])
+        self.converged = len(energies) > 1 and energies[-2] - energies[-1] <= CONVERGED * energies[-2]
+        self.stacked, self.positions, self.volume, self.energy = stacked, P, volume, float(energies[-1])
+        return P, {"refine": "auto", "volume": volume, "iterations": stats["iterations"],
+                   "converged": bool(self.converged), "warm": bool(stats["warm"]), "energy": self.energy,
+                   "seconds": stats["seconds"]}
