@@ -140,7 +140,8 @@ def test_animate_with_pose_weights(client):
     job = client.call("animate", mesh="p5", weights=[{"bend": t} for t in np.linspace(0, 1, 5)], refine=0)["job"]
     assert client.wait(job, timeout=30)["state"] == "done"
     frames = client.job_result(job)["vertices"]
-    np.testing.assert_allclose(frames[-1], client.blend("p5", {"bend": 1.0}), atol=1e-5)
+    paper = client.call("pose.blend", mesh="p5", weights={"bend": 1.0}, refine=0)["vertices"]
+    np.testing.assert_allclose(frames[-1], paper, atol=1e-5)
     refined = client.call("animate", mesh="p5", weights=[{"bend": t} for t in np.linspace(0, 1, 5)])["job"]
     assert client.wait(refined, timeout=60)["state"] == "done"
     result = client.job_result(refined)
