@@ -70,6 +70,8 @@ class Job:
     def status(self):
         """The ``job.status`` map."""
         out = {"job": self.id, "kind": self.kind, "state": self.state, "progress": self.progress}
+        if self.mesh is not None:  # an animation job: the mesh it deforms, for reviews and renders
+            out["mesh"] = self.mesh.name
         if self.frame is not None:
             out["frame"] = self.frame
         if self.message is not None:
