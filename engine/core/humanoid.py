@@ -8,7 +8,8 @@
    splits the body into parts (a prop's far end goes with the part holding it); each handle
    is the core of its part, a band along the bone that stays clear of both joints, so the
    Laplacian bends the free zones between handles, and every two handles keep
-   :data:`HANDLE_GAP` apart where parts touch (crotch, armpits); their rims are painted semi-rigid (:data:`TAPER`) so bends spread into them;
+   :data:`HANDLE_GAP` apart where parts touch (crotch, armpits); their rims are painted
+   semi-rigid (:data:`TAPER`) so bends spread into them;
 4. :func:`engine.core.walkposes.walk_poses` sculpts the example poses a walk needs, and
    :func:`engine.core.posingposes.posing_poses` the joint poses an artist poses with, each with
    the chain of poses a drag of each handle may change.
@@ -59,16 +60,21 @@ _LIMB_BONES = {"thigh": [("hip", "knee")], "shin": [("knee", "ankle")],
 _LIMB_HANDLES = {"thigh": ("hip", (0.45, 0.62), 0.0), "shin": ("knee", (0.40, 0.70), 0.0),
                  "foot": ("ankle", None, 0.05), "upper_arm": ("shoulder", (0.45, 0.78), 0.0),
                  "forearm": ("elbow", (0.25, 0.80), 0.0), "hand": ("wrist", None, 0.025)}
-#: Trunk handles: ``part -> (rotation centre, joints to keep clear of, clearance,
-#: (joint, min offset), (joint, max offset))``: the part's vertices at least ``clearance``
-#: from those joints and whose height lies between the two joints' heights plus the offsets
-#: (fractions of the height; ``None`` for no bound). The chest keeps 0.10 of the height
+#: Trunk handles: ``part -> (rotation centre, joints to keep clear of, clearance, (joint a,
+#: joint b, low, high))``: the part's vertices at least ``clearance`` (a fraction of the
+#: height) from those joints and whose height lies between ``low`` and ``high`` of the way
+#: from joint a's height to joint b's (``None``: no upper bound). Fractions of each trunk
+#: segment, not of the height, so a skin's hips (which sit higher, at the femur heads: the
+#: pelvis to spine segment is 0.07 to 0.09 of the height instead of SMPL's 0.11) still leave
+#: the pelvis a band instead of an empty one (which made the whole pelvis part, crotch
+#: included, rigid: Adventurer's crotch strain 0.45); on SMPL the bands stay where they were,
+#: 0.04 of the height inside each joint. The chest keeps 0.10 of the height
 #: clear of the shoulders: lowering a T-pose's arms then spreads into the side and back of
 #: the chest (SMPL, arms held down: shoulder strain 0.30 at 0.06 -> 0.20; refined pose walk
 #: 0.32 -> 0.24).
-_TRUNK_HANDLES = {"pelvis": ("pelvis", ("left_hip", "right_hip"), 0.06, ("pelvis", 0.04), ("spine", -0.04)),
-                  "chest": ("spine", ("left_shoulder", "right_shoulder"), 0.10, ("spine", 0.04), ("neck", -0.04)),
-                  "head": ("neck", (), 0.0, ("neck", 0.03), None)}
+_TRUNK_HANDLES = {"pelvis": ("pelvis", ("left_hip", "right_hip"), 0.06, ("pelvis", "spine", 0.35, 0.65)),
+                  "chest": ("spine", ("left_shoulder", "right_shoulder"), 0.10, ("spine", "neck", 0.15, 0.85)),
+                  "head": ("neck", (), 0.0, ("neck", "head_top", 0.2, None))}
 #: A shell with this share of its vertices farther than :data:`PROP_REACH` of the height from
 #: every bone is a prop (a spear, a staff, a shield): a body's surface, even a robe's hem or
 #: a coat's flaps, stays closer but for a few vertices.
@@ -222,7 +228,7 @@ def rig_humanoid(mesh, up=None, front=None, amplitudes=None, joints=None, use_sk
         frame, joints = _placed(mesh, given, up, front)
         joints = {**joints, **given}
         parts, params = segment(mesh.vertices, joints, mesh.faces)
-    handles = propose_handles(mesh.vertices, joints, parts, params, frame)
+    handles = propose_handles(mesh.vertices, joints, parts, params, frame, mesh.edges)
     poses, hold = walk_poses(joints, frame, amplitudes)
     posing = posing_poses(joints, frame)
     source = "user" if given else "skin" if skinned is not None else "geometry"
@@ -355,13 +361,16 @@ def _props_ride(V, F, label, reach):
         label[shell == k] = label[body[j[np.argmin(d)]]]
 
 
-def propose_handles(V, joints, parts, params, frame):
+def propose_handles(V, joints, parts, params, frame, edges=None):
     """Handles as part cores clear of the joints (see :data:`_TRUNK_HANDLES`, :data:`_LIMB_HANDLES`)
     and at least :data:`HANDLE_GAP` apart.
 
     A low-poly mesh may have no vertex in a core's band: the core is then its whole part; and
     where the gap would leave a core empty, it keeps its vertices at least :data:`COARSE_KEEP`
-    of its farthest distance from the other cores.
+    of its farthest distance from the other cores. With the mesh's ``edges (e,2)``, no edge
+    joins two handles either: on a mesh whose edges are longer than the gap (Saxon's crotch,
+    Knight's toes: 3 to 6 % of the height) such an edge is stretched by whatever the two
+    handles do, so each handle drops its ends of them unless that leaves it empty.
     """
     cores = _cores(V, joints, parts, params, frame)
     names = list(cores)
@@ -375,8 +384,23 @@ def propose_handles(V, joints, parts, params, frame):
         if mine.any() and not keep.any():
             keep = mine & (apart >= COARSE_KEEP * apart[mine].max())
         kept[name] = ids[keep]
+    if edges is not None:
+        kept = _unjoined(kept, edges, len(V))
     return [_handle(name, kept[name], cores[name][1], V, TAPER * frame.height if name not in UNTAPERED else 0)
             for name in names]
+
+
+def _unjoined(kept, edges, n):
+    """``kept`` (handle -> vertex ids) without the ends of edges ``(e,2)`` that join two handles,
+    a handle keeping them all when it would otherwise be left empty (``n`` vertices)."""
+    label = np.full(n, -1)
+    for k, ids in enumerate(kept.values()):
+        label[ids] = k
+    a, b = label[edges[:, 0]], label[edges[:, 1]]
+    joined = (a >= 0) & (b >= 0) & (a != b)
+    ends = np.zeros(n, dtype=bool)
+    ends[edges[joined].ravel()] = True
+    return {name: ids if ends[ids].all() else ids[~ends[ids]] for name, ids in kept.items()}
 
 
 def tapered(V, ids, width):
@@ -404,19 +428,21 @@ def _other_distance(P, label):
 
 def _cores(V, joints, parts, params, frame):
     """``{handle name: (vertex ids, rotation centre)}`` before the handles are set apart; a core
-    whose band holds no vertex (a coarse mesh) is its whole part."""
+    whose band holds no vertex (a coarse mesh) keeps its part's vertices nearest the band's
+    middle (:func:`_nearest_band`), one with no band its whole part."""
     height = frame.height
     h = V @ frame.up
     cores = {}
-    for part, (centre, avoid, clearance, low, high) in _TRUNK_HANDLES.items():
+    for part, (centre, avoid, clearance, (a, b, low, high)) in _TRUNK_HANDLES.items():
         ids = parts[part]
         keep = np.ones(len(ids), dtype=bool)
         for j in avoid:
             keep &= np.linalg.norm(V[ids] - joints[j], axis=1) >= clearance * height
-        if low is not None:
-            keep &= h[ids] >= joints[low[0]] @ frame.up + low[1] * height
-        if high is not None:
-            keep &= h[ids] <= joints[high[0]] @ frame.up + high[1] * height
+        ha, hb = joints[a] @ frame.up, joints[b] @ frame.up
+        u = (h[ids] - ha) / (hb - ha)
+        keep &= (u >= low) & (u <= (np.inf if high is None else high))
+        if not keep.any() and high is not None:
+            keep = _nearest_band(u, low, high)
         cores[part] = ids[keep if keep.any() else slice(None)], joints[centre]
     for side in SIDES:
         for part, (centre, band, clearance) in _LIMB_HANDLES.items():
@@ -425,8 +451,18 @@ def _cores(V, joints, parts, params, frame):
             keep = np.linalg.norm(V[ids] - joints[f"{side}_{centre}"], axis=1) >= clearance * height
             if band is not None:
                 keep &= (t >= band[0]) & (t <= band[1])
+                if not keep.any():
+                    keep = _nearest_band(t, *band)
             cores[name] = ids[keep if keep.any() else slice(None)], joints[f"{side}_{centre}"]
     return cores
+
+
+def _nearest_band(t, low, high):
+    """``(k,)`` bool: the parameters ``t (k,)`` within half the band's width of the nearest one
+    to its middle, for a coarse part with none inside ``[low, high]`` (a ring of a low-poly
+    upper arm, instead of the whole part up to the armpit)."""
+    off = np.abs(t - 0.5 * (low + high))
+    return off <= off.min() + 0.5 * (high - low)
 
 
 def _handle(name, ids, centre, V, taper):
