@@ -80,7 +80,8 @@ def test_animate_job_reports_progress_events_and_its_result(client, animated):
     assert all(0 <= e["progress"] <= 1 for e in seen)
     result = client.job_result(job)
     assert (result["frames"], result["fps"], result["vertices"].shape) == (40, 30.0, (40, len(animated), 3))
-    np.testing.assert_allclose(result["vertices"][-1], client.deform("anim", frames[-1]), atol=1e-5)
+    paper = client.call("deform", mesh="anim", transforms=frames[-1], refine=0)["vertices"]
+    np.testing.assert_allclose(result["vertices"][-1], paper, atol=1e-5)
     assert "vertices" not in client.job_result(job, vertices=False)
     assert client.job_status(job)["progress"] == 1.0
 
