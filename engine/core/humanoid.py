@@ -458,11 +458,11 @@ def _cores(V, joints, parts, params, frame):
 
 
 def _nearest_band(t, low, high):
-    """``(k,)`` bool: the parameters ``t (k,)`` within half the band's width of the nearest one
-    to its middle, for a coarse part with none inside ``[low, high]`` (a ring of a low-poly
+    """``(k,)`` bool: the parameters ``t (k,)`` within half the band's width of the one nearest
+    its middle, for a coarse part with none inside ``[low, high]`` (a ring of a low-poly
     upper arm, instead of the whole part up to the armpit)."""
-    off = np.abs(t - 0.5 * (low + high))
-    return off <= off.min() + 0.5 * (high - low)
+    nearest = t[np.argmin(np.abs(t - 0.5 * (low + high)))]
+    return np.abs(t - nearest) <= 0.5 * (high - low)
 
 
 def _handle(name, ids, centre, V, taper):
