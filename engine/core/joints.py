@@ -270,9 +270,11 @@ def _arm_from(slicer, frame, tip, inner, out):
     axis = (tip - inner) / np.linalg.norm(tip - inner)
     reach = np.linalg.norm(tip - inner)
     s = reach * np.arange(0.02, 1.3, 0.01)
-    for _ in range(3):
-        centres, lengths, off = _along(slicer, tip, axis, s, H)
-        fit = (s > 0.3 * reach) & (s < 0.8 * reach) & ~off
+    band = (s > 0.3 * reach) & (s < 0.8 * reach)           # the sections the axis is fitted to
+    for k in range(3):
+        last = k == 2                                       # only the last fit needs them all
+        centres, lengths, off = _along(slicer, tip, axis, s if last else s[band], H)
+        fit = (band if last else True) & ~off
         if fit.sum() < 3:
             raise _no_arm("an arm's sections lose it halfway from the fingertip")
         c = centres[fit]
