@@ -172,8 +172,32 @@ def listing(client, opts):
     rows = {"meshes": lambda m: f"{m['mesh']}: {m['vertices']} vertices, handles {', '.join(m['handles']) or '-'}, "
                                 f"poses {', '.join(m['poses']) or '-'}",
             "handles": lambda h: f"{h['handle']}: {h['vertices']} vertices",
-            "poses": str, "jobs": lambda j: f"{j['job']} {j['kind']} {j['state']} {j['progress']:.0%}"}[opts.what]
+            "poses": str, "jobs": lambda j: f"{j['job']} {j['kind']} {j['state']} {j['progress']:.0%}{_review(j)}"}[opts.what]
+    if opts.what == "jobs":  # reviewed jobs the engine no longer holds (after a restart) keep their notes
+        known = {j["job"] for j in r["jobs"]}
+        r["jobs"] += [{"job": v["job"], "kind": v["kind"], "state": "gone", "progress": 1.0,
+                       "review": {"status": v["status"], "notes": v["notes"]}}
+                      for v in client.call("job.reviews")["reviews"] if v["job"] not in known]
     return r, "\n".join(rows(item) for item in r[opts.what]) or f"no {opts.what}"
+
+
+def _review(job):
+    """`` [needs_work] 2 notes: "last note"`` for a reviewed job, else nothing."""
+    review = job.get("review")
+    if not review:
+        return ""
+    notes = review["notes"]
+    last = f': "{notes[-1]["text"]}"' if notes else ""
+    return f" [{review['status'] or 'no status'}] {len(notes)} note{'s' * (len(notes) != 1)}{last}"
+
+
+def review(client, opts):
+    """Serve the review page until interrupted (``clients.review.server``)."""
+    from clients.review.server import serve
+
+    client.close()  # the server's threads open their own connections
+    serve(opts.endpoint, opts.events, opts.port, opts.workspace, opts.dir, opts.no_token, opts.assets)
+    return {}, "rigless review: stopped"
 
 
 def rig(client, opts):
@@ -342,6 +366,14 @@ def _list_args(p):
     p.add_argument("mesh", nargs="?", help="the mesh, for handles and poses")
 
 
+def _review_args(p):
+    p.add_argument("--port", type=int, default=0, help="loopback port (default a free one)")
+    p.add_argument("--workspace", default=".", help="the engine's workspace (default the current directory)")
+    p.add_argument("--dir", default="review", help="workspace folder for the review files (default review/)")
+    p.add_argument("--no-token", action="store_true", help="serve the API without the URL's random token")
+    p.add_argument("--assets", help="npm folder holding node_modules/three (default out/review)")
+
+
 def _rig_args(p):
     p.add_argument("kind", choices=("humanoid",), help="what to rig")
     p.add_argument("mesh")
@@ -393,6 +425,8 @@ SUBCOMMANDS = [
     ("rig", rig, "propose and store handles, joints and walk poses for an upright humanoid",
      "rigless rig humanoid man", _rig_args),
     ("list", listing, "list meshes, a mesh's handles or poses, or jobs", "rigless list poses arm", _list_args),
+    ("review", review, "serve a review page of the jobs on loopback: 3D clips side by side, figures, notes",
+     "rigless review --port 8765", _review_args),
     ("undo", undo, "remove the last step of a pose", "rigless undo arm wave", _undo_args),
     ("delete", delete, "delete a mesh, a handle or a pose", "rigless delete pose arm wave", _delete_args),
 ]
