@@ -1,5 +1,6 @@
 """Test helpers: where the shared meshes live, a real engine subprocess, small meshes, DMAT files."""
 
+import importlib.util
 import signal
 import socket
 import subprocess
@@ -14,6 +15,9 @@ from clients.python.client import Client, RemoteError
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED_MESHES = REPO.parent / "shared" / "meshes"
+#: FBX files read only with the optional ``fbx`` extra (pyufbx builds from source, a minute).
+needs_fbx = pytest.mark.skipif(importlib.util.find_spec("ufbx") is None,
+                               reason="reading FBX needs the fbx extra (pip install -e '.[fbx]')")
 
 
 def free_port():

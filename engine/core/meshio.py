@@ -105,7 +105,7 @@ def _reader(ext):
         try:
             import ufbx  # noqa: F401  (pyufbx: FBX node transforms)
         except ImportError as exc:
-            raise MeshError("reading FBX needs the pyufbx package (pip install pyufbx); or convert the "
+            raise MeshError("reading FBX needs the fbx extra (.venv/bin/pip install pyufbx, a minute to build); or convert the "
                             "file in Blender: File > Import > FBX, then File > Export > glTF",
                             code="mesh_format_unsupported") from exc
         return fbxread.read

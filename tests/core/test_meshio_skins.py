@@ -8,6 +8,7 @@ import pytest
 
 from engine.core.mesh import Mesh
 from engine.errors import ArgumentError, MeshError
+from tests.helpers import needs_fbx
 
 CHARACTERS = Path(__file__).resolve().parents[2].parent / "shared" / "characters"
 #: Heights a glTF viewer shows (the characters' README), in the files' units, y up.
@@ -153,6 +154,7 @@ def test_an_isolated_vertex_of_a_file_is_dropped_but_an_arrays_is_kept(tmp_path)
     assert kept.report.unreferenced_vertices_dropped == 0
 
 
+@needs_fbx
 def test_fbx_loads_its_two_skinned_meshes_in_centimetres():
     bind, node = Mesh.load(character("Ybot.fbx")), Mesh.load(character("Ybot.fbx"), pose="node")
     assert sorted(bind.parts) == ["Alpha_Joints", "Alpha_Surface"] and bind.n_vertices == 27850

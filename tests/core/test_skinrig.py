@@ -11,7 +11,7 @@ from engine.core.skin import Skin
 from engine.core.skinrig import JOINT_NAMES, PARTS, bone_kind, skin_rig
 from engine.core.transforms import rotation_matrix
 from engine.errors import RigError
-from tests.helpers import REPO
+from tests.helpers import REPO, needs_fbx
 
 CHARACTERS = REPO.parent / "shared" / "characters"
 HEADS = ("hip", "knee", "ankle", "shoulder", "elbow", "wrist")
@@ -258,7 +258,7 @@ def test_a_full_set_of_joints_without_a_body_frame_is_refused(character, moved, 
 # -- real skinned characters ---------------------------------------------------------------
 
 REAL = ["Mannequin.glb", "Michelle.glb", "Ely.glb", "Adventurer.glb", "Saxon.glb", "RobotExpressive.glb", "Knight.glb",
-        "Ybot.fbx"]
+        pytest.param("Ybot.fbx", marks=needs_fbx)]
 
 
 @pytest.mark.parametrize("name", REAL)
