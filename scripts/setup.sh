@@ -6,9 +6,12 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 
 # CHOLMOD; Open3D (import, and offscreen rendering on the CPU through Vulkan/llvmpipe);
-# the X11/GL client libraries bpy (Blender as a module, for the bridge tests) links against.
+# the X11/GL client libraries bpy (Blender as a module, for the bridge tests) links against;
+# Chromium, the browser the review page's tests drive headless (tests/clients/test_review.py), and
+# Node.js with npm where the machine has none, for the page's three.js.
 PACKAGES="libsuitesparse-dev libusb-1.0-0 libgomp1 libvulkan1 mesa-vulkan-drivers \
-libx11-6 libxrender1 libxfixes3 libxi6 libxkbcommon0 libxext6 libsm6 libgl1"
+libx11-6 libxrender1 libxfixes3 libxi6 libxkbcommon0 libxext6 libsm6 libgl1 chromium"
+command -v node >/dev/null && command -v npm >/dev/null || PACKAGES="$PACKAGES nodejs npm"
 missing=""
 for p in $PACKAGES; do
     dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing="$missing $p"
@@ -27,6 +30,24 @@ if [ -n "$missing" ]; then
         echo "    sudo apt-get install$missing"
         echo "setup: continuing without them: the solver falls back to cholespy, rendering may not work"
     fi
+fi
+
+# The review page's viewer (three.js) and the browser driver of its tests (playwright-core, which
+# drives the system Chromium: its own browser download cannot work offline), served and run from
+# out/review/ (clients/review/server.py's ASSETS); git ignores out/.
+REVIEW_NPM="three@0.187.0 playwright-core@1.66.1"
+if command -v npm >/dev/null; then
+    for spec in $REVIEW_NPM; do
+        if [ ! -f "out/review/node_modules/${spec%@*}/package.json" ]; then
+            echo "setup: installing the review page's npm packages into out/review: $REVIEW_NPM"
+            mkdir -p out/review
+            npm install --prefix out/review --no-audit --no-fund --loglevel=error $REVIEW_NPM >/dev/null \
+                || echo "setup: npm install failed: rigless review cannot show clips in 3D, its tests skip"
+            break
+        fi
+    done
+else
+    echo "setup: no npm: rigless review cannot show clips in 3D (install nodejs and npm, then re-run)"
 fi
 
 PYTHON=${PYTHON:-python3}
