@@ -193,7 +193,16 @@ class LiveRefinement:
         deformer.prepare_refinement()   # built once, outside the measured cost
         iterations = 1 if self.per_iteration is None else int(
             np.clip(1e-3 * budget_ms // self.per_iteration, 1, MAX_AUTO_ITERATIONS))
-        P = deformer.deform(transforms, refine=iterations, volume=volume, warm=history)
+        try:   # a bad result must not become the next request's start
+            P = checks.finite_positions(deformer.deform(transforms, refine=iterations, volume=volume, warm=history),
+                                        "the refined mesh")
+        except np.linalg.LinAlgError as exc:   # Anderson's least squares on overflowing iterates
+            self.reset()
+            raise DeformError("the refinement overflowed: a transform moves too far",
+                              code="deform_non_finite") from exc
+        except DeformError:
+            self.reset()
+            raise
         stats = deformer.last_stats
         cost = stats["seconds"] / max(stats["iterations"], 1)
         self.per_iteration = cost if self.per_iteration is None else 0.5 * (self.per_iteration + cost)
