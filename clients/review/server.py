@@ -81,25 +81,28 @@ class Review:
         self.workspace, self.folder = Path(workspace).resolve(), folder.strip("/") or "review"
         self.token, self.assets = token, Path(assets)
         self.figures = {}         # job id -> its figures (results do not change once done)
-        self._local = threading.local()
+        self._clients = queue.Queue()  # idle engine connections
         self._exports = {}        # job id -> threading.Event set once its export ended
         self._export_errors = {}  # job id -> ApiError of a failed export
         self._lock = threading.Lock()
         self._queue = queue.Queue()
         threading.Thread(target=self._exporter, name="review-export", daemon=True).start()
 
-    def client(self):
-        """This thread's engine client."""
-        if getattr(self._local, "client", None) is None:
-            self._local.client = Client(self.endpoint, self.events, timeout=self.timeout)
-        return self._local.client
-
     def call(self, cmd, **args):
+        """``cmd``'s result, on an engine connection of the pool (each request has a thread of its
+        own, a connection serves one thread at a time); engine errors as :class:`ApiError`."""
         try:
-            return self.client().call(cmd, **args)
+            client = self._clients.get_nowait()
+        except queue.Empty:
+            client = Client(self.endpoint, self.events, timeout=self.timeout)
+        try:
+            result = client.call(cmd, **args)
         except RemoteError as exc:
             status = 404 if exc.code in ("unknown_job", "unknown_mesh") else 504 if exc.code == "timeout" else 409
             raise ApiError(status, exc.code, exc.message) from None
+        finally:
+            self._clients.put(client)
+        return result
 
     def path(self, job, kind):
         """The review file of ``job``: ``glb``, ``mp4`` or ``sheet``, workspace-relative."""
