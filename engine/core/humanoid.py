@@ -56,9 +56,11 @@ _LIMB_BONES = {"thigh": [("hip", "knee")], "shin": [("knee", "ankle")],
 #: joint is at least ``clearance`` (a fraction of the height).
 #: The free zones at hip and knee are wide (the thigh handle keeps 0.45..0.62 of the thigh,
 #: the shin's starts at 0.40): a bend spread over a longer zone compresses the inner side
-#: less (refined pose walks, biped: strain 0.28 -> 0.24).
+#: less (refined pose walks, biped: strain 0.28 -> 0.24). The upper arm's starts at 0.6 of
+#: the arm, so lowering a T-pose's arms folds the armpit over a longer zone (held arms, worst
+#: of the T-posed characters 0.46 -> 0.35 with 0.45; Ely's underarm 0.46 -> 0.31).
 _LIMB_HANDLES = {"thigh": ("hip", (0.45, 0.62), 0.0), "shin": ("knee", (0.40, 0.70), 0.0),
-                 "foot": ("ankle", None, 0.05), "upper_arm": ("shoulder", (0.45, 0.78), 0.0),
+                 "foot": ("ankle", None, 0.05), "upper_arm": ("shoulder", (0.60, 0.85), 0.0),
                  "forearm": ("elbow", (0.25, 0.80), 0.0), "hand": ("wrist", None, 0.025)}
 #: Trunk handles: ``part -> (rotation centre, joints to keep clear of, clearance, (joint a,
 #: joint b, low, high))``: the part's vertices at least ``clearance`` (a fraction of the
@@ -220,7 +222,8 @@ def rig_humanoid(mesh, up=None, front=None, amplitudes=None, joints=None, use_sk
         that is not 3 finite numbers), or ``rig_empty_handle`` if a handle would get no vertex.
     """
     given = _given_joints(joints)
-    skinned = skin_rig(mesh.vertices, mesh.skin, up, front) if use_skin else None
+    skinned = (skin_rig(mesh.vertices, mesh.skin, up, front, mesh.component_labels, mesh.parts)
+               if use_skin else None)
     if skinned is not None:
         frame, joints = skinned.frame, {**skinned.joints, **given}
         parts, params = skinned.parts, _along_first_bones(mesh.vertices, joints, skinned.parts)
@@ -441,7 +444,7 @@ def _cores(V, joints, parts, params, frame):
         ha, hb = joints[a] @ frame.up, joints[b] @ frame.up
         u = (h[ids] - ha) / (hb - ha)
         keep &= (u >= low) & (u <= (np.inf if high is None else high))
-        if not keep.any() and high is not None:
+        if len(u) and not keep.any() and high is not None:
             keep = _nearest_band(u, low, high)
         cores[part] = ids[keep if keep.any() else slice(None)], joints[centre]
     for side in SIDES:
@@ -451,7 +454,7 @@ def _cores(V, joints, parts, params, frame):
             keep = np.linalg.norm(V[ids] - joints[f"{side}_{centre}"], axis=1) >= clearance * height
             if band is not None:
                 keep &= (t >= band[0]) & (t <= band[1])
-                if not keep.any():
+                if len(t) and not keep.any():
                     keep = _nearest_band(t, *band)
             cores[name] = ids[keep if keep.any() else slice(None)], joints[f"{side}_{centre}"]
     return cores

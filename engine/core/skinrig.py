@@ -170,7 +170,7 @@ def bone_kind(name):
     return kind, side
 
 
-def skin_rig(V, skin, up=None, front=None):
+def skin_rig(V, skin, up=None, front=None, shells=None, pieces=None):
     """Joints, axes and parts of the humanoid whose skin is ``skin``, or ``None`` if it is none.
 
     Parameters
@@ -181,6 +181,15 @@ def skin_rig(V, skin, up=None, front=None):
     skin : engine.core.skin.Skin or None
     up, front : (3,) array_like, optional
         Given axes, used instead of the skin's (``front`` made perpendicular to ``up``).
+    shells : (n,) int array, optional
+        Each vertex's shell (``mesh.component_labels``): a shell with no weighted vertex is a
+        rigid piece (a robot's segment, a prop) and goes whole to one part, so no bone boundary
+        splits and stretches it (RobotExpressive's unweighted segments: strain 1.8 with them
+        split): the part its name in ``pieces`` names (``FootL_1``: the left foot), else the
+        part of its vertex nearest its centroid (a robot's ``LegL`` piece, a thigh whose
+        rounded end reaches past the knee, goes with the thigh).
+    pieces : dict of str to (k,) int array, optional
+        The mesh's named parts (``mesh.parts``).
 
     Returns
     -------
@@ -203,6 +212,8 @@ def skin_rig(V, skin, up=None, front=None):
         return None
     joints = {name: J[j] for name, j in bones.items()}
     label, weighted = _labels(V, J, skin, kinds, sides, bones)
+    if shells is not None:
+        _rigid_pieces_whole(V, label, weighted, np.asarray(shells), _named(len(V), pieces or {}))
     reach = sum((V[label == PARTS.index(f"{side}_foot")] - joints[f"{side}_ankle"]).sum(axis=0) for side in SIDES)
     frame = body_frame(V, joints, reach, up, front)
     swapped = bool((joints["left_hip"] - joints["right_hip"]) @ frame.left < 0)
@@ -363,6 +374,32 @@ def _labels(V, J, skin, kinds, sides, bones):
         P, owner = (a + t * (b - a)).reshape(-1, 3), np.tile(owner, BONE_SAMPLES)
         label[~weighted] = owner[owner >= 0][cKDTree(P[owner >= 0]).query(V[~weighted])[1]]
     return label, weighted
+
+
+def _named(n, pieces):
+    """``(n,)`` int: the part (as :func:`_labels`) that each vertex's piece's name names, ``-1``
+    for none; ``shoulder`` and ``leg``, which name different bones in different rigs (a
+    clavicle or an upper arm, a shin or a thigh), name none."""
+    out = np.full(n, -1)
+    for name, ids in pieces.items():
+        kind, side = bone_kind(name)
+        if kind is not None and kind not in ("shoulder", "leg") and not (kind == "face" and side is not None):
+            part = ROLES[kind][1]
+            out[np.asarray(ids)] = len(PARTS) if part == "trunk" else PARTS.index(part if part in PARTS
+                                                                                  else f"{side}_{part}")
+    return out
+
+
+def _rigid_pieces_whole(V, label, weighted, shells, named):
+    """Relabel in place (``label (n,)``) every shell of ``shells (n,)`` without a ``weighted``
+    vertex with the part all of its vertices' ``named (n,)`` give, else with the label of its
+    vertex of ``V (n,3)`` nearest its centroid."""
+    for k in np.flatnonzero(np.bincount(shells, weights=weighted) == 0):
+        mine = np.flatnonzero(shells == k)
+        if named[mine].min() >= 0 and (named[mine] == named[mine[0]]).all():
+            label[mine] = named[mine[0]]
+        else:
+            label[mine] = label[mine[np.argmin(np.linalg.norm(V[mine] - V[mine].mean(axis=0), axis=1))]]
 
 
 def _joint_parts(skin, kinds, sides):

@@ -38,10 +38,16 @@ from engine.errors import ArgumentError
 
 LEG = ("thigh", "shin", "foot")
 ARM = ("upper_arm", "forearm", "hand")
-#: Angle of the held arms from hanging straight down, degrees (an A-pose: lowering further
-#: squeezes the armpit beyond what the Laplacian can take without heavy strain; from a
-#: T-pose, 40 degrees compressed SMPL's armpit edges by 0.58, 50 by 0.48).
-HANG_DEG = 50.0
+#: Angle of the held arms from hanging straight down, degrees. Lowering a T-pose further
+#: crushes the armpit, whose short free zone between chest and upper arm folds by more than
+#: the Laplacian can take: armpit strain held at rest, refined, over the T-posed characters
+#: (Ely, Knight, Mannequin, Michelle, Saxon, SMPL), worst of them 0.58 at 50 degrees, 0.35 at 60.
+HANG_DEG = 60.0
+#: The held arms turn about a point this fraction of the upper arm's length below the shoulder
+#: joint (square to the arm, on its underside): the armpit, whose free zone to the chest is
+#: short, then moves less and the top of the shoulder, with a long zone to the neck, stretches
+#: more (worst armpit strain held, as for :data:`HANG_DEG`: 0.56 about the joint, 0.35 at 0.1).
+PIVOT_BELOW = 0.1
 #: Arms further than this from hanging (degrees) get an ``arms_down`` pose (T-poses).
 LOWER_FROM_DEG = 60.0
 #: Elbow bend of the held arms, degrees.
@@ -94,7 +100,8 @@ def walk_poses(joints, frame, amplitudes=None):
 
 
 def _arms_down(joints, frame):
-    """The held pose lowering both arms to :data:`HANG_DEG` from vertical, or ``None``."""
+    """The held pose lowering both arms to :data:`HANG_DEG` from vertical (about a point
+    :data:`PIVOT_BELOW` under each shoulder), or ``None``."""
     steps = []
     for side in SIDES:
         shoulder, elbow, wrist = (joints[f"{side}_{j}"] for j in ("shoulder", "elbow", "wrist"))
@@ -103,9 +110,11 @@ def _arms_down(joints, frame):
         if from_down <= LOWER_FROM_DEG:
             return None
         axis = np.cross(arm, -frame.up)
+        below = -frame.up - (-frame.up @ arm) * arm
+        pivot = shoulder + PIVOT_BELOW * np.linalg.norm(elbow - shoulder) * below / np.linalg.norm(below)
         forearm = (wrist - elbow) / np.linalg.norm(wrist - elbow)
         arm_handles = [f"{side}_{p}" for p in ARM]
-        steps.append(_rotate(arm_handles, axis, from_down - HANG_DEG, _point(shoulder)))
+        steps.append(_rotate(arm_handles, axis, from_down - HANG_DEG, _point(pivot)))
         steps.append(_rotate(arm_handles[1:], np.cross(forearm, frame.front), ELBOW_BEND_DEG, _point(elbow)))
     return _pose("arms_down", steps)
 
