@@ -13,7 +13,10 @@ on SMPL the largest is one short edge at the crotch midline, which the walk's hi
 strains as much (2.7 at 27 degrees, the posing ``thigh_flexion`` likewise), and the parts
 beside it move with it.
 
-Usage: .venv/bin/python bench/posing.py
+``--live`` prints only the interactive-refinement table (:func:`live_main`): every frame of a
+hand drag on SMPL and on the armadillo (43k vertices) through the server's ``refine: "auto"``.
+
+Usage: .venv/bin/python bench/posing.py [--live]
 """
 
 import sys
@@ -29,7 +32,7 @@ from engine.core.characters import biped  # noqa: E402
 from engine.core.deformer import Deformer  # noqa: E402
 from engine.core.mesh import Mesh  # noqa: E402
 from engine.core.posespace import Constraint, DragSearch, chain_poses  # noqa: E402
-from engine.core.walkmetrics import edge_strain  # noqa: E402
+from engine.core.walkmetrics import STRAIN_LIMIT, edge_strain  # noqa: E402
 
 SMPL = ROOT.parent / "shared" / "meshes" / "human-smpl-man.obj"
 LEGS = [f"{s}_{p}" for s in ("left", "right") for p in ("thigh", "shin", "foot")]
@@ -80,5 +83,128 @@ def main():
                   f"| {strain_p:.2f} |")
 
 
+
+
+# -- interactive refinement (issue 28 item 3) ---------------------------------------------------
+
+ARMADILLO = ROOT.parent / "shared" / "meshes" / "armadillo.obj"
+#: Re-sends of the last target after a drag stops.
+HELD = 8
+
+
+def smpl_hand_drag(mesh, frames=15):
+    """``(deformer, moving, held, search ms)`` of SMPL's left hand dragged up 0 to 30 cm in
+    ``frames`` ``step`` drags (a mouse's moves), then :data:`HELD` ``settle`` drags of the last
+    target: each a transform map ``{handle: (4,4)}`` as the server's ``drag`` deforms it."""
+    rig = rig_humanoid(mesh)
+    d = Deformer(mesh, rig.handles)
+    lib = rig.library(d.centers)
+    search = DragSearch(lib, mesh.vertices, rig.handles, bounds=rig.posing.bounds)
+    h = next(h for h in rig.handles if h.name == "left_hand")
+    v = int(h.vertices[h.weights.argmax()])
+    chain = chain_poses(rig.posing.chains, ["left_hand"])
+    weights, moving, held, seconds = {}, [], [], []
+    lifts = np.linspace(0.30 / frames, 0.30, frames) * rig.frame.height / 1.8
+    for mode, lift in [("step", lift) for lift in lifts] + [("settle", lifts[-1])] * HELD:
+        target = mesh.vertices[v] + lift * rig.frame.up
+        r = search.solve([Constraint("left_hand", target, vertex=v)], mode=mode, start=weights, poses=chain)
+        weights = r.weights
+        (moving if mode == "step" else held).append(lib.blend(weights, r.order))
+        seconds.append(r.seconds)
+    return d, moving, held, 1e3 * np.median(seconds)
+
+
+def armadillo_hand_drag(frames=15):
+    """``(deformer, moving, held, 0)`` of the armadillo's hand (bench/quality_scenes.py's
+    handles: feet, head top, a hand ball turning about the shoulder) lowered 0 to 70 degrees
+    in ``frames`` ``deform`` requests, then the last one sent :data:`HELD` times."""
+    from bench.quality_scenes import armadillo_scene, fraction
+
+    scene = armadillo_scene()
+    d = Deformer(scene.mesh, scene.handles)
+    M = scene.transforms["hand"]
+    moving = [{"hand": fraction(M, s)} for s in np.linspace(1 / frames, 1, frames)]
+    return d, moving, [moving[-1]] * HELD, 0.0
+
+
+def live_drag(d, moving, held, refine, budget_ms):
+    """One replay of a drag through the server's :class:`LiveRefinement`: per moving frame the
+    largest edge strain, folded faces, deform ms and the bare solve's ms (interleaved); after
+    the held frames the ARAP energy (per area) over a cold ``refine=30`` solve's, the
+    iterations the held frames took and whether the last said converged."""
+    from engine.core.quality import report
+    from engine.core.walkmetrics import folded_faces
+    from engine.server.commands.quality import LiveRefinement
+
+    mesh, live = d.mesh, LiveRefinement()
+    d.prepare_refinement()
+    strain, folded, ms, bare = [], [], [], []
+    for T in moving:
+        d.deform(T)
+        bare.append(1e3 * d.last_stats["seconds"])
+        P, done = live.deform(d, T, refine=refine, budget_ms=budget_ms)
+        ms.append(1e3 * done["seconds"])
+        strain.append(float(edge_strain(mesh, P[None])[0]))
+        folded.append(int(folded_faces(mesh, P[None])[0]))
+    iterations, arap = [], []
+    for T in held:
+        P, done = live.deform(d, T, refine=refine, budget_ms=budget_ms, settle=True)
+        iterations.append(done["iterations"])
+        arap.append(report(mesh.vertices, mesh.faces, P)["arap_per_area"])
+    cold = report(mesh.vertices, mesh.faces, d.deform(held[-1], refine=30))["arap_per_area"]
+    return {"strain": strain, "folded": folded, "ms": np.array(ms), "bare": np.array(bare),
+            "ratio": np.array(arap) / cold, "iterations": iterations, "converged": done["converged"]}
+
+
+def cold_drag(d, moving):
+    """The reference: every moving frame solved cold with ``refine=30``, as :func:`live_drag`
+    reports it (no held frames)."""
+    from engine.core.walkmetrics import folded_faces
+
+    strain, folded, ms, bare = [], [], [], []
+    for T in moving:
+        d.deform(T)
+        bare.append(1e3 * d.last_stats["seconds"])
+        P = d.deform(T, refine=30)
+        ms.append(1e3 * d.last_stats["seconds"])
+        strain.append(float(edge_strain(d.mesh, P[None])[0]))
+        folded.append(int(folded_faces(d.mesh, P[None])[0]))
+    return {"strain": strain, "folded": folded, "ms": np.array(ms), "bare": np.array(bare)}
+
+
+def live_main():
+    """The interactive-refinement table: every frame of a drag, then the held target."""
+    from engine.server.commands.quality import REFINE_BUDGET_MS
+
+    drags = {}
+    if SMPL.exists():
+        drags["SMPL hand up (drag)"] = lambda: smpl_hand_drag(Mesh.load(SMPL))
+    if ARMADILLO.exists():
+        drags["armadillo hand down (deform)"] = armadillo_hand_drag
+    print(f"\nInteractive refinement: {HELD} re-sends of the last target after the drag; budget "
+          f"{REFINE_BUDGET_MS:g} ms unless stated. Strain and folds: the worst moving frame; ms: median (max) "
+          "of the moving frames' deforms; x bare: their median ratio to the same frame's bare solve; "
+          "E/E30: ARAP energy over a cold refine=30 solve's, after the 1st / last re-send.\n")
+    print("| drag | vertices | refine | strain max | frames <= 0.3 | folded | ms per update | x bare | search ms "
+          "| E/E30 1st | E/E30 last | held iterations | converged |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    for label, build in drags.items():
+        d, moving, held, search_ms = build()
+        runs = [("cold 30 (reference)", cold_drag(d, moving))]
+        runs += [(refine if refine == 0 or budget == REFINE_BUDGET_MS else f"auto, {budget:g} ms",
+                  live_drag(d, moving, held, refine, budget))
+                 for refine, budget in ((0, REFINE_BUDGET_MS), ("auto", REFINE_BUDGET_MS),
+                                        ("auto", 3 * REFINE_BUDGET_MS))]
+        for name, r in runs:
+            within = sum(s <= STRAIN_LIMIT for s in r["strain"])
+            held_cells = (f"{r['ratio'][0]:.3f} | {r['ratio'][-1]:.3f} | {' '.join(map(str, r['iterations']))} "
+                          f"| {r['converged']}" if "ratio" in r else "| | |")
+            print(f"| {label} | {d.mesh.n_vertices} | {name} | {max(r['strain']):.2f} | {within}/{len(moving)} "
+                  f"| {max(r['folded'])} | {np.median(r['ms']):.1f} ({r['ms'].max():.1f}) "
+                  f"| {np.median(r['ms'] / r['bare']):.1f} | {search_ms:.1f} | {held_cells} |")
+
+
 if __name__ == "__main__":
-    main()
+    if "--live" not in sys.argv:
+        main()
+    live_main()

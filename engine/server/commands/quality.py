@@ -114,9 +114,10 @@ class LiveRefinement:
     Each ``"auto"`` request runs as many warm-started iterations of the refinement as its
     budget fits, at the per-iteration cost measured on the requests before it. A request
     whose handle transforms differ from the last one's starts from the last result
-    extrapolated (:class:`engine.core.deformer.WarmStart`: a drag in motion is tracked); the
-    same transforms sent again, or a ``settle`` drag, start from the last result moved only by
-    the change of the smoothed mesh, so its energy keeps falling to the refined pose; once an
+    extrapolated from the two before (:class:`engine.core.deformer.WarmStart`: a drag in motion
+    is tracked); the same transforms sent again, a ``settle`` drag, or the second request,
+    start from the last result moved only by the change of the smoothed mesh, so a held
+    target's energy keeps falling to the refined pose; once an
     iteration lowers it by less than :data:`CONVERGED`, the same transforms return that shape
     as it is. Requests with a number of iterations start from scratch, as before, and end the
     warm start; a new handle layout is a new :class:`LiveRefinement`
@@ -188,7 +189,9 @@ class LiveRefinement:
         history = self.warm
         if not started:
             history.frames, history.smooth = [], []
-        elif same or settle:   # no step to extrapolate: start from the last result itself
+        elif same or settle or len(history.frames) < 2:
+            # no step to extrapolate: the last result moved by the smoothed mesh's change (one
+            # frame alone would start the free vertices where they were, the handles jumping)
             history.frames, history.smooth = history.frames[-1:] * 2, history.smooth[-1:] * 2
         deformer.prepare_refinement()   # built once, outside the measured cost
         iterations = 1 if self.per_iteration is None else int(
