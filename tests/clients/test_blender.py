@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tests.helpers import REPO
+from tests.helpers import REPO, EngineProcess
 
 BRIDGE = REPO / "clients" / "blender"
 ADDON = BRIDGE / "rigless_bridge"
@@ -40,6 +40,8 @@ def _module(name, path):
 pc2 = _module("rigless_bridge_pc2", ADDON / "pc2.py")
 rig = _module("rigless_bridge_rig", ADDON / "rig.py")
 groups = _module("rigless_bridge_groups", ADDON / "groups.py")
+health = _module("rigless_bridge_health", ADDON / "health.py")
+clips = _module("rigless_bridge_clips", ADDON / "clips.py")
 figures = _module("rigless_bridge_figures", ADDON / "figures.py")
 build = _module("rigless_bridge_build", BRIDGE / "build.py")
 
@@ -72,15 +74,36 @@ def addon_zip(tmp_path_factory):
         pytest.skip(f"the extension bundles pyzmq and msgpack wheels and the package index is unreachable: {exc}")
 
 
+def _write_obj(path, V, F):
+    path.write_text("o biped\n" + "".join(f"v {x:.6f} {y:.6f} {z:.6f}\n" for x, y, z in V)
+                    + "".join(f"f {a + 1} {b + 1} {c + 1}\n" for a, b, c in F))
+    return path
+
+
 @pytest.fixture(scope="module")
 def session(engine, blender_python, addon_zip, tmp_path_factory):
-    """Run the scripted Blender session once; its results (what Blender showed) as a dict."""
+    """Run the scripted Blender session once; its results (what Blender showed) as a dict.
+
+    It gets a Y-up OBJ of the generated biped, a BVH clip in the engine's workspace and the
+    command of a second engine, which it starts and kills itself.
+    """
+    from engine.core.characters import biped
+    from tests.core.test_clips import write_bvh
+
     work = tmp_path_factory.mktemp("blender")
     env = {**os.environ, **{f"BLENDER_USER_{k}": str(work / "user" / k.lower())
                             for k in ("RESOURCES", "SCRIPTS", "CONFIG", "DATAFILES", "EXTENSIONS")}}
     out = work / "session.npz"
-    run = subprocess.run([str(blender_python), str(SESSION), engine.endpoint, str(addon_zip), str(out), str(work)],
-                         cwd=work, env=env, capture_output=True, text=True, timeout=600)
+    mesh = biped().mesh
+    frames = [{"LeftLeg": (60.0 * f / 12, 0.0, 0.0), "root": (0.0, 0.95, 0.02 * f)} for f in range(13)]
+    second = EngineProcess(tmp_path_factory.mktemp("workspace2"))
+    config = {"biped": str(_write_obj(work / "biped.obj", mesh.vertices, mesh.faces)),
+              "clip": str(write_bvh(engine.workspace / "bend.bvh", frames) or engine.workspace / "bend.bvh"),
+              "workspace": str(engine.workspace), "repo": str(REPO),
+              "engine2": {"command": second.command(), "endpoint": second.endpoint, "workspace": str(second.workspace)}}
+    (work / "config.json").write_text(json.dumps(config))
+    run = subprocess.run([str(blender_python), str(SESSION), engine.endpoint, str(addon_zip), str(out), str(work),
+                          str(work / "config.json")], cwd=work, env=env, capture_output=True, text=True, timeout=600)
     assert run.returncode == 0 and out.exists(), f"Blender session failed:\n{run.stdout[-3000:]}\n{run.stderr[-3000:]}"
     data = dict(np.load(out))
     data["log"] = json.loads(str(data["log"]))
@@ -174,6 +197,48 @@ def test_walk_figures_show_whichever_quality_figures_the_result_holds():
     assert figures.describe(strained) == "max strain 0.82, STRAINED: UP TO 82%"
     assert figures.describe({"knee_flexion": {"left": 41.26, "right": 39.9}}) == "knee flexion (left 41.3, right 39.9)"
     assert figures.describe({"knee_flexion": np.linspace(10, 50, 30)}) == "knee flexion 10..50"
+
+
+def test_upload_timeout_grows_with_the_mesh_and_messages_tell_a_slow_engine_from_a_missing_one():
+    assert health.upload_timeout(5.0, 0, 0) == 5.0
+    assert health.upload_timeout(5.0, 1_000_000, 2_000_000) > 8.4 + 5.0  # the artist's 1M vertices took 8.4 s
+    assert health.rig_timeout(5.0, 5500) > 5.0 + 0.6
+    missing = health.timeout_message("mesh.upload", "tcp://e:1", 5.0, None)
+    assert "no engine answers at tcp://e:1" in missing and "is the engine running" in missing
+    slow = health.timeout_message("mesh.upload", "tcp://e:1", 5.0, {"engine": {"requests": "busy", "busy_seconds": 6.2}})
+    assert "running but slow" in slow and "busy for 6.2 s" in slow and "is the engine running" not in slow
+    stuck = health.timeout_message("deform", "tcp://e:1", 5.0, {"error": {"message": "the request loop is dead"}})
+    assert "running but stuck" in stuck and "restart the engine" in stuck
+    assert "went away" in health.lost_message("tcp://e:1", 1.5)
+
+
+def test_clips_list_their_takes_and_must_lie_in_the_engines_workspace(tmp_path):
+    (tmp_path / "walk.bvh").write_text("HIERARCHY\n")
+    assert clips.takes(str(tmp_path / "walk.bvh")) == ["walk"]
+    document = json.dumps({"asset": {"version": "2.0"}, "animations": [{"name": "Idle"}, {}, {"name": "Run"}]}).encode()
+    document += b" " * (-len(document) % 4)
+    (tmp_path / "a.glb").write_bytes(b"glTF" + np.array([2, 20 + len(document), len(document)], "<u4").tobytes()
+                                     + b"JSON" + document)
+    assert clips.takes(str(tmp_path / "a.glb")) == ["Idle", "Run"]
+    (tmp_path / "a.gltf").write_bytes(document)
+    assert clips.takes(str(tmp_path / "a.gltf")) == ["Idle", "Run"]
+    assert clips.takes(str(tmp_path / "none.bvh")) == [] and clips.takes(str(tmp_path / "a.txt")) == []
+    assert clips.engine_path(str(tmp_path / "w" / "walk.bvh"), str(tmp_path)) == "w/walk.bvh"
+    assert clips.engine_path(str(tmp_path / "walk.bvh")) == str(tmp_path / "walk.bvh")
+    with pytest.raises(ValueError, match="outside the engine's workspace"):
+        clips.engine_path(str(tmp_path / "walk.bvh"), str(tmp_path / "w"))
+    with pytest.raises(ValueError, match="not a motion clip"):
+        clips.engine_path(str(tmp_path / "walk.fbx"))
+
+
+def test_held_poses_and_lengths_of_a_walk_in_the_mesh_objects_units():
+    assert rig.parse_hold("lean=0.5, lift ,") == {"lean": 0.5, "lift": 1.0}
+    assert rig.parse_hold("") == {}
+    with pytest.raises(ValueError, match="must be a number"):
+        rig.parse_hold("lean=much")
+    scaled = _affine(np.diag([2.0, 2.0, 4.0]))
+    assert rig.object_length(scaled, (0, 0, 1), 0.4) == pytest.approx(0.1)
+    assert np.allclose(rig.to_object(_affine(t=(1, 2, 3)), [[1, 2, 3], [2, 2, 3]]), [[0, 0, 0], [1, 0, 0]])
 
 
 def test_extension_zip_is_a_blender_extension_with_wheels_and_no_run_time_installs(addon_zip, blender_python):
@@ -297,9 +362,12 @@ def test_every_operator_that_changes_the_scene_is_undone_and_redone_in_blender(s
         expected = ["REGISTER"] if idname in ("rigless.connect", "rigless.disconnect") else ["REGISTER", "UNDO"]
         assert options == expected, idname
     assert set(log["undo"]) == {"add_empties", "send_mesh", "live_start", "live_stop", "store_pose", "restore_rest",
-                                "bake_walk", "bake_timeline:HANDLES", "bake_timeline:POSES"}
+                                "bake_walk", "bake_timeline:HANDLES", "bake_timeline:POSES", "rig_humanoid",
+                                "rig_accept", "bake_retarget"}
     for name, result in log["undo"].items():
-        assert result == {"changed": True, "undone": True, "redone": True}, name
+        # the retarget re-bakes the walk's Mesh Cache into the same file: the scene reads the same
+        changed = name != "bake_retarget"
+        assert result == {"changed": changed, "undone": True, "redone": True}, name
 
 
 def test_moving_a_handle_empty_shows_the_engines_deform_result_in_blender(session, client):
@@ -369,7 +437,7 @@ def _stretch(frames, rest, quads):
 def test_a_y_up_obj_import_walks_on_its_floor_with_the_world_space_defaults(session):
     log = session["log"]
     assert np.allclose(log["import_rotation_deg"], (90, 0, 0), atol=1e-4)  # Y-up data, Z-up object
-    assert log["walk_axes_default"] == [[0, 0, 1], [0, -1, 0]]
+    assert log["walk_axes_default"] == [[0, 0, 1], [0, -1, 0], "RIG"]
     world, rest = session["walk_played_world"], session["rest_world"]
     floor = rest[:, 2].min()
     assert world[:, :, 2].min() > floor - 1e-3  # never into the ground
@@ -387,9 +455,8 @@ def test_baked_walk_plays_back_in_blender_and_shows_its_quality_figures(session,
     assert result["frames"] == len(frames) == len(session["walk_played"])
     assert session["log"]["walk_frame_range"] == [1, len(frames)]
     np.testing.assert_allclose(session["walk_played"], frames, atol=1e-6)
-    cached, start, rate = pc2.read_pc2(walk["path"])
-    np.testing.assert_array_equal(cached, frames.astype(np.float32))
-    assert (start, rate) == (1.0, 1.0)
+    np.testing.assert_array_equal(session["walk_cache"], frames.astype(np.float32))  # the file as baked
+    assert walk["cache_timing"] == [1.0, 1.0]
     held = figures.walk_figures(result)
     assert {"max_foot_slide", "max_strain"} <= set(held) and walk["figures"] == pytest.approx(held)
     assert result["quality"] == {"refine": 2, "volume": False}  # the bridge's default bake quality, sent
@@ -402,7 +469,8 @@ def test_keyframed_empties_bake_through_animate_into_shape_keys(session, client)
     assert bake["keys"] == ["Basis", "rigless"] + [f"rigless bake {f:04d}" for f in range(1, n + 1)]
     assert bake["modifiers"] == []  # the shape keys replaced the walk's Mesh Cache
     frames = np.asarray(client.job_result(bake["job"])["vertices"])
-    expected = [client.deform("walker", {"hips": _affine(t=np.multiply(bake["key_move"], f / (n - 1)))})
+    expected = [client.call("deform", mesh="walker", refine=0,  # the bake's quality (interactive commands: auto)
+                            transforms={"hips": _affine(t=np.multiply(bake["key_move"], f / (n - 1)))})["vertices"]
                 for f in range(n)]
     np.testing.assert_allclose(frames, np.stack(expected), atol=1e-5)
     np.testing.assert_allclose(session["handles_played"], frames, atol=1e-5)
@@ -414,8 +482,143 @@ def test_keyframed_empties_bake_through_animate_into_shape_keys(session, client)
 def test_animated_pose_weights_bake_through_animate_into_a_mesh_cache(session, client):
     bake = session["log"]["poses_bake"]
     assert bake["keys"] == ["Basis", "rigless"] and bake["modifiers"] == ["rigless bake"]
+    assert bake["path"] == session["log"]["walk"]["path"] and bake["cache_files"] == ["walker.pc2"]  # replaced
     frames = np.asarray(client.job_result(bake["job"])["vertices"])
-    expected = np.stack([client.blend("walker", {"lean": w}) for w in bake["weights"]])
+    np.testing.assert_array_equal(pc2.read_pc2(bake["path"])[0], frames.astype(np.float32))
+    expected = np.stack([client.call("pose.blend", mesh="walker", weights={"lean": w}, refine=0)["vertices"]
+                         for w in bake["weights"]])
     np.testing.assert_allclose(frames, expected, atol=1e-5)
     np.testing.assert_allclose(session["poses_played"], frames, atol=1e-6)
     assert np.abs(frames[-1] - frames[0]).max() > 0.05
+
+
+# -- issue 30: a humanoid in a new file, topology, shared meshes, caches, a lost engine ----------
+
+def _world(W, P):
+    W = np.asarray(W, float)
+    return np.asarray(P, float) @ W[:3, :3].T + W[:3, 3]
+
+
+@pytest.fixture(scope="module")
+def biped_check(session, engine):
+    """The engine's rig of what Blender sent (the biped's float32 rest and triangles): its result
+    and its handles as a scene file holds them."""
+    with engine.client() as c:
+        c.upload("biped_check", session["biped_rest"].astype(np.float64), session["biped_faces"])
+        result = c.call("rig.humanoid", mesh="biped_check")
+        c.save_scene("biped_check.json", meshes=["biped_check"])
+    scene = json.loads((engine.workspace / "biped_check.json").read_text())
+    return result, {h["name"]: h for h in scene["meshes"][0]["handles"]}
+
+
+def test_a_topology_change_after_sending_stops_live_and_every_bake_before_anything_is_written(session):
+    log = session["log"]
+    said = "'biped' was edited since it was sent (5472 vertices when sent, 5432 now); nothing was written: " \
+           "send the mesh again"
+    live = log["topology_live"]
+    assert not live["running"] and live["error"] == f"live stopped: {said}" and live["status"] == live["error"]
+    for target in ("SHAPE_KEYS", "MESH_CACHE"):
+        report, status = log["topology_bakes"][target]
+        assert said in report and status == f"error: {said}", target  # refused before a job starts
+    assert log["topology_keys"][0] == log["topology_keys"][1] == ["Basis", "rigless"]  # nothing baked
+    assert log["topology_after_send"] == ["done", "rigless bake 0032"]  # sending again makes it whole
+    landing = log["topology_landing"]  # edited while the job ran
+    assert landing["state"] == "failed" and landing["keys_unchanged"]
+    assert "5432 vertices when sent, 5422 now" in landing["status"] and "send the mesh again" in landing["status"]
+
+
+def test_a_lost_engine_stops_live_and_fails_a_bake_within_2_s_and_connect_and_send_recover(session):
+    log = session["log"]
+    live, bake = log["lost_live"], log["lost_bake"]
+    assert live["in_flight_sent"] == 2  # a deform was in flight when the engine died
+    assert not live["running"] and live["seconds"] < 2.0
+    assert "went away" in live["error"] and live["status"] == live["error"]
+    assert bake["state"] == "failed" and bake["seconds"] < 2.0
+    assert bake["status"].startswith("bake failed: engine_lost: ") and "went away" in bake["status"]
+    assert log["recovered_status"] == log["recovered_again"] == "sent 'biped' and rigged it again: 15 handles"
+
+
+def test_timeouts_tell_a_slow_engine_from_a_missing_one(session):
+    log = session["log"]
+    report, status = log["lost_send"]
+    assert "no engine answers at" in report and "nor to a ping" in report and "is the engine running" in report
+    report, status = log["slow_send"]
+    assert "is running but slow: 'mesh.upload' got no reply within 0.0001 s" in report
+    assert "is the engine running" not in report
+
+
+def test_rig_humanoid_shows_the_engines_handles_as_vertex_groups_and_its_joints_as_empties(session, biped_check):
+    log = session["log"]
+    result, handles = biped_check
+    assert log["rig_status"].startswith("rig of 'biped' proposed (geometry): 15 handles")
+    assert list(log["rig_groups"]) == result["handles"]
+    for name, weights in log["rig_groups"].items():  # the engine's handles exactly, rims and all
+        expected = dict(zip(handles[name]["vertices"], handles[name]["weights"]))
+        assert {int(k): v for k, v in weights.items()} == pytest.approx(expected, abs=2e-5), name  # float32
+    empties = log["rig_joint_empties"]
+    assert set(empties) == set(result["joints"])
+    for name, position in result["joints"].items():
+        assert np.allclose(empties[name], _world(log["biped_world"], position), atol=1e-5), name
+    state = log["rig_state"]
+    assert state["state"] == "proposed" and state["handles"] == result["handles"] and state["hints"] is None
+    assert {"rigless.rig_humanoid", "rigless.rig_accept"} <= set(log["drawn_rig"])
+
+
+def test_rigging_again_with_hints_uses_them_and_accepting_swaps_the_joints_for_handle_empties(session):
+    log = session["log"]
+    hinted, W = log["rig_hinted"], np.asarray(log["biped_world"])[:3, :3]
+    assert np.allclose(W @ hinted["up"], hinted["hints"]["up"], atol=1e-6)  # world hints, sent in object space
+    assert np.allclose(W @ hinted["front"], hinted["hints"]["front"], atol=1e-6)
+    accepted = log["rig_accepted"]
+    assert accepted["state"] == "accepted" and accepted["joints"] == 0
+    assert accepted["handle_empties"] == sorted(log["rig_state"]["handles"])
+
+
+def test_a_walk_uses_the_rigs_feet_root_and_direction_unless_the_artist_sets_them(session, client):
+    log = session["log"]
+    assert log["rig_walk_defaults"] == {"left_foot": "", "right_foot": "", "root": "", "walk_axes": "RIG",
+                                        "in_place": False, "lift": 0.0, "hold": ""}
+    args = log["rig_walk"]["args"]
+    assert not {"left_foot", "right_foot", "root", "up", "direction"} & set(args)  # the rig's stored settings
+    frames = np.asarray(client.job_result(log["rig_walk"]["job"])["vertices"])
+    np.testing.assert_allclose(session["rig_walk_played_world"],
+                               _world(log["biped_world"], frames), atol=1e-5)
+    travel = (session["rig_walk_played_world"][-1] - session["biped_rest_world"]).mean(axis=0) * (1, 1, 0)
+    front = np.asarray(log["biped_world"])[:3, :3] @ log["rig_state"]["front"]  # turned 45 degrees
+    assert np.dot(travel, front) > 0.2 and np.linalg.norm(np.cross(travel, front)) < 0.02 * np.linalg.norm(travel)
+    assert log["rig_walk"]["figures"]["max_foot_slide"] < 1e-3  # not 0.106 as with the panel's -Y
+
+
+def test_an_in_place_walk_sends_hold_and_lift_and_loops(session):
+    walk = session["log"]["in_place_walk"]
+    assert walk["state"] == "done" and walk["error"] is None
+    assert walk["args"]["in_place"] is True and walk["args"]["hold"] == {"left_elbow_flexion": 0.5}
+    assert walk["args"]["lift"] == pytest.approx(0.05)  # world units; the biped is not scaled
+    assert walk["figures"]["loop_error"] == pytest.approx(0.0, abs=1e-6)
+
+
+def test_retarget_bakes_a_bvh_take_from_the_engines_workspace(session, client):
+    log = session["log"]
+    assert log["clip_takes"] == ["bend"]
+    retarget = log["retarget"]
+    assert retarget["args"]["clip"] == "bend.bvh" and retarget["args"]["take"] == "bend"  # workspace-relative
+    result = client.job_result(retarget["job"])
+    assert result["take"] == "bend" and result["frames"] == len(session["retarget_played"])
+    np.testing.assert_allclose(session["retarget_played"], result["vertices"], atol=1e-5)
+    report, _ = log["retarget_outside"]
+    assert "outside the engine's workspace" in report
+
+
+def test_a_shared_mesh_datablock_is_refused_with_a_clear_message(session):
+    for name, (report, status) in session["log"]["shared"].items():
+        assert "'biped' shares its mesh 'biped' with twin" in report and "Make Single User" in report, name
+        assert status.startswith("error: 'biped' shares its mesh"), name
+
+
+def test_caches_of_an_unsaved_file_move_beside_it_on_save_and_a_rebake_replaces_the_file(session):
+    log = session["log"]
+    assert log["unsaved"] == ""
+    saved = log["caches_saved"]
+    assert saved["waiting"].endswith("biped.pc2") and not saved["waiting"].startswith("//")
+    assert not saved["waiting_left"] and saved["path"] == "//rigless_cache/biped.pc2" and saved["beside"] == ["biped.pc2"]
+    assert log["retarget"]["path"] == "//rigless_cache/biped.pc2" and log["retarget"]["beside"] == ["biped.pc2"]

@@ -11,9 +11,9 @@ bundled wheels, the engine client is bundled by ``clients/blender/build.py``.
 
 def _modules():
     # Imported here, not above, so that the bpy-free modules (pc2, rig, remote, ...) load outside Blender.
-    from . import operators, prefs, props, ui
+    from . import caches, operators, prefs, props, ui
 
-    return prefs, props, operators, ui
+    return prefs, props, operators, ui, caches
 
 
 def register():

@@ -1,13 +1,17 @@
-"""Bakes: engine jobs (a walk, or ``animate`` of the timeline) whose frames land in a Mesh Cache or shape keys.
+"""Bakes: engine jobs (a walk, a retargeted clip, ``animate`` of the timeline) landing in a Mesh Cache or shape keys.
 
 :func:`walk_request`, :func:`handles_request` and :func:`poses_request` say what to ask the engine; :class:`JobBake`
 runs the job from a timer and writes its frames (:mod:`results`). A bake lands outside any
-operator, so it pushes its own undo step.
+operator, so it pushes its own undo step. It fails, writing nothing, when the engine goes away
+or the object's mesh is no longer the one sent.
 """
 
-import bpy
+import time
 
-from . import binding, empties, figures, results, rig, session
+import bpy
+import numpy as np
+
+from . import binding, empties, figures, health, remote, results, rig, session
 from .empties import matrix
 
 def fps(scene):
@@ -16,19 +20,51 @@ def fps(scene):
 
 
 def walk_request(obj, settings, scene):
-    """``walk`` arguments from the scene's walk settings, its world axes mapped to ``obj``'s space."""
+    """``walk`` arguments from the scene's walk settings, world-space values mapped to ``obj``'s space.
+
+    Feet, root and axes left empty (axes *From the rig*) are not sent, so the engine takes them
+    from the mesh's stored walk settings (``rig.humanoid`` stores them), else its defaults; the
+    same for a lift of 0.
+    """
     handles = obj.get("rigless_handles", [])
-    feet = [settings.left_foot, settings.right_foot] + ([settings.root] if settings.root else [])
-    missing = [name for name in feet if name not in handles]
+    named = [name for name in (settings.left_foot, settings.right_foot, settings.root) if name]
+    missing = [name for name in named if name not in handles]
     if missing:
         raise ValueError(f"{', '.join(missing)} {'is' if len(missing) == 1 else 'are'} not a handle of "
                          f"'{obj.name}' (handles: {', '.join(handles)}); check the handle groups and send again")
-    walk = {"left_foot": settings.left_foot, "right_foot": settings.right_foot, "steps": settings.steps,
-            "slope_deg": settings.slope_deg, "cadence": settings.cadence, "fps": fps(scene),
-            **rig.object_walk_axes(matrix(obj.matrix_world), settings.up, settings.direction, settings.step_length)}
-    if settings.root:
-        walk["root"] = settings.root
+    W = matrix(obj.matrix_world)
+    walk = {"steps": settings.steps, "slope_deg": settings.slope_deg, "cadence": settings.cadence, "fps": fps(scene),
+            "step_length": rig.object_length(W, settings.direction, settings.step_length),
+            "in_place": settings.in_place}
+    walk.update({k: getattr(settings, k) for k in ("left_foot", "right_foot", "root") if getattr(settings, k)})
+    if settings.walk_axes == "SET":
+        walk.update(rig.object_walk_axes(W, settings.up, settings.direction, settings.step_length))
+    if settings.lift > 0:
+        walk["lift"] = rig.object_length(W, settings.up, settings.lift)
+    hold = rig.parse_hold(settings.hold)
+    if hold:
+        walk["hold"] = hold
+    if settings.walk_path is not None:
+        walk["path"] = {"points": rig.to_object(W, _curve_points(settings.walk_path)).tolist()}
     return walk
+
+
+def _curve_points(curve):
+    """``(k,3)`` world points along a curve object, as Blender evaluates it."""
+    evaluated = curve.evaluated_get(bpy.context.evaluated_depsgraph_get())
+    mesh = evaluated.to_mesh()
+    try:
+        P = np.array([v.co[:] for v in mesh.vertices], float)
+    finally:
+        evaluated.to_mesh_clear()
+    if len(P) < 2:
+        raise ValueError(f"the walk path '{curve.name}' has fewer than 2 points")
+    return to_world(matrix(curve.matrix_world), P)
+
+
+def to_world(W, P):
+    """``(k,3)`` points of an object of world matrix ``W (4,4)`` in world space."""
+    return P @ W[:3, :3].T + W[:3, 3]
 
 
 def _timeline(scene, read):
@@ -83,7 +119,7 @@ class JobBake:
         The command's arguments besides ``mesh``.
     target : {"MESH_CACHE", "SHAPE_KEYS"}
     cache_dir : str
-        Folder for ``<object>-<job>.pc2`` (Mesh Cache only).
+        Folder for ``<object>.pc2`` (Mesh Cache only).
     frame_start : int
         Scene frame of the first baked frame.
     """
@@ -101,6 +137,7 @@ class JobBake:
         self.path = None
         self.frames = None
         self.figures = {}
+        self.started = time.monotonic()
 
     def tick(self):
         """One non-blocking step; returns the next interval, or None when done or failed."""
@@ -110,6 +147,10 @@ class JobBake:
             return None
         channel = session.current.channel
         channel.poll()
+        if self.state not in self.FINISHED and channel.lost_at is not None and channel.lost_at > self.started:
+            self._fail({"code": "engine_lost", "message": health.lost_message(channel.endpoint, remote.LOST_AFTER)})
+        if self.state in self.FINISHED:
+            return None
         if self.state == "landing":
             self._land()
         elif not self.waiting and self.state not in self.FINISHED:
@@ -158,11 +199,15 @@ class JobBake:
             return self._fail({"code": "gone", "message": f"object '{self.obj_name}' was deleted"})
         if obj.mode != "OBJECT":
             return self._say(f"{self.command} job {self.job}: done, lands when '{obj.name}' is in Object Mode")
+        try:
+            binding.check_bound(obj)
+        except ValueError as exc:
+            return self._fail({"code": "not_baked", "message": str(exc)})
         if self.target == "SHAPE_KEYS":
             results.bake_shape_keys(obj, self.frames, self.frame_start)
             where = f"{len(self.frames)} shape keys"
         else:
-            self.path = results.bake_mesh_cache(obj, self.frames, self.cache_dir, self.frame_start, self.job)
+            self.path = results.bake_mesh_cache(obj, self.frames, self.cache_dir, self.frame_start)
             where = self.path
         obj.rigless.display = "BAKE"
         self.state = "done"

@@ -3,12 +3,49 @@
 Engine mesh ``obj.name`` is always sent the rest shape (:func:`results.rest_positions`), so
 sending a posed mesh changes nothing about its rest. The handles are the vertex groups the
 object's ``rigless.handle_groups`` picks (:func:`groups.pick_handles`); their names are kept in
-``obj["rigless_handles"]``.
+``obj["rigless_handles"]``, the topology sent in ``obj["rigless_topology"]``. Whatever writes an
+engine result into the object checks that topology first (:func:`check_bound`): a mesh edited
+since it was sent gets nothing written and a message saying to send it again.
 """
 
 import bpy
 
-from . import empties, groups, meshdata, results, rig
+from . import empties, groups, health, meshdata, results, rig
+
+TOPOLOGY = "rigless_topology"
+
+
+class TopologyChanged(ValueError):
+    """The mesh's vertices or faces changed since it was sent: the engine's results no longer fit it."""
+
+
+def check_topology(obj, digest=True):
+    """Raise :class:`TopologyChanged` if ``obj``'s mesh is not the one sent; ``digest=False`` checks counts only."""
+    sent = obj.get(TOPOLOGY)
+    if sent is None:
+        return
+    now = meshdata.topology(obj.data, digest)
+    if (sent if digest else sent.rsplit("/", 1)[0]) != now:
+        then = int(sent.split("/")[0])
+        change = (f"{then} vertices when sent, {len(obj.data.vertices)} now" if then != len(obj.data.vertices)
+                  else "its faces changed")
+        raise TopologyChanged(f"'{obj.name}' was edited since it was sent ({change}); nothing was written: "
+                              "send the mesh again")
+
+
+def check_single_user(obj):
+    """Refuse a mesh object whose mesh data other objects share (they would show its keys and bakes)."""
+    others = [o.name for o in bpy.data.objects if o.data == obj.data and o != obj]
+    if others:
+        raise ValueError(f"'{obj.name}' shares its mesh '{obj.data.name}' with {', '.join(others)}, which would "
+                         "show its live key and bakes too; make it single user first (Object > Relations > "
+                         "Make Single User > Object & Data)")
+
+
+def check_bound(obj):
+    """Before an engine result is written into ``obj``: its own mesh data, the topology it was sent with."""
+    check_single_user(obj)
+    check_topology(obj)
 
 
 def chosen_groups(obj):
@@ -19,7 +56,21 @@ def chosen_groups(obj):
     return weights, handles, empty
 
 
-def send_mesh(client, obj, pin_unconstrained=False):
+def upload(session, obj, pin_unconstrained=False):
+    """Upload ``obj``'s rest shape as engine mesh ``obj.name`` (no handles yet) and record its topology.
+
+    The timeout grows with the mesh (:func:`health.upload_timeout`). Returns the engine's report.
+    """
+    check_single_user(obj)
+    V, F = results.rest_positions(obj), meshdata.triangles(obj.data)
+    report = session.call("mesh.upload", timeout=health.upload_timeout(session.timeout, len(V), len(F)),
+                          mesh=obj.name, vertices=V, faces=F, pin_unconstrained=pin_unconstrained)
+    results.live_key(obj)
+    obj[TOPOLOGY] = meshdata.topology(obj.data)
+    return report
+
+
+def send_mesh(session, obj, pin_unconstrained=False):
     """Upload ``obj``'s rest shape as engine mesh ``obj.name`` and one handle per chosen vertex group.
 
     Handle centres are the bound empties' rest locations, else the groups' weighted centroids; an
@@ -31,8 +82,8 @@ def send_mesh(client, obj, pin_unconstrained=False):
     weights, handles, empty = chosen_groups(obj)
     if not handles:
         raise ValueError(f"the handle groups of '{obj.name}' have no weighted vertices: {', '.join(empty)}")
+    report = upload(session, obj, pin_unconstrained)
     V = results.rest_positions(obj)
-    report = client.upload(obj.name, V, meshdata.triangles(obj.data), pin_unconstrained=pin_unconstrained)
     for name in handles:
         ids, w = weights[name]
         empty_object = empties.handle_empty(obj, name)
@@ -41,8 +92,7 @@ def send_mesh(client, obj, pin_unconstrained=False):
             center = empties.rest(empty_object)[:3, 3]
         else:
             center = meshdata.weighted_centroid(V, ids, w)
-        client.set_handle(obj.name, name, ids, weights=w, center=center)
-    results.live_key(obj)
+        session.call("handle.set", mesh=obj.name, handle=name, vertices=ids, weights=w, center=center.tolist())
     obj["rigless_handles"] = handles
     return {"vertices": report["vertices"], "faces": report["faces"], "handles": handles, "empty": empty}
 
@@ -70,20 +120,21 @@ def add_empties(obj, size=0.1):
     return [empty for _, empty in made]
 
 
-def store_pose(client, obj, pose):
+def store_pose(session, obj, pose):
     """Make engine pose ``pose`` the empties' current offsets (replacing one of that name).
 
     One ``pose.step`` per moved handle; the pose gets a weight entry in ``obj.rigless.poses``.
     Returns the number of steps.
     """
-    if pose in client.poses(obj.name):
-        client.pose_delete(obj.name, pose)
-    client.pose_create(obj.name, pose)
+    if pose in session.call("pose.list", mesh=obj.name)["poses"]:
+        session.call("pose.delete", mesh=obj.name, pose=pose)
+    session.call("pose.create", mesh=obj.name, pose=pose)
     steps = 0
     for h, M in empties.handle_transforms(obj, obj.get("rigless_handles", [])).items():
         rotate, translate = rig.pose_step(M, empties.rest(empties.handle_empty(obj, h))[:3, 3])
         if rotate is not None or translate is not None:
-            client.pose_step(obj.name, pose, [h], rotate=rotate, translate=translate)
+            step = {k: v for k, v in (("rotate", rotate), ("translate", translate)) if v is not None}
+            session.call("pose.step", mesh=obj.name, pose=pose, handles=[h], **step)
             steps += 1
     if pose not in obj.rigless.poses:
         obj.rigless.poses.add().name = pose
@@ -92,6 +143,7 @@ def store_pose(client, obj, pose):
 
 def restore_rest(obj):
     """Show the rest shape exactly and put the handle empties back at their rests."""
+    check_single_user(obj)
     results.reset_live(obj)
     empties.put_back(obj, obj.get("rigless_handles", []))
     obj.rigless.display = "LIVE"

@@ -3,6 +3,8 @@
 One request is in flight at a time and nothing is sent while the empties stay put. In drag mode
 each move sends one cheap search step; once the empties have been still for ``settle_delay``
 seconds, the converging search runs once (:data:`SETTLE_MODE`), so a released empty settles.
+Live editing stops, saying why in the status line, when the mesh's topology is no longer the one
+sent (nothing is written) or when the engine goes away (:class:`remote.Channel` notices it).
 """
 
 import time
@@ -10,7 +12,7 @@ import time
 import bpy
 import numpy as np
 
-from . import empties, results, session
+from . import binding, empties, health, remote, results, session
 
 #: ``drag`` mode for each move of an empty: one search step, fast enough to follow the mouse.
 STEP_MODE = "step"
@@ -48,6 +50,7 @@ class LiveDeform:
         self.error = None
         self.drag = None
         self.running = True
+        self.started = time.monotonic()
 
     @property
     def obj(self):
@@ -69,7 +72,17 @@ class LiveDeform:
         if not self.running or session.current is None or self.obj is None:
             self.running = False
             return None
-        session.current.channel.poll()
+        channel = session.current.channel
+        channel.poll()
+        if self.running and channel.lost_at is not None and channel.lost_at > self.started:
+            self._halt(health.lost_message(channel.endpoint, remote.LOST_AFTER))
+        if self.running and self.obj.mode == "OBJECT":
+            try:
+                binding.check_topology(self.obj, digest=False)
+            except binding.TopologyChanged as exc:
+                self._halt(str(exc))
+        if not self.running:
+            return None
         if self.in_flight or self.obj.mode != "OBJECT":  # shape keys are not written in Edit Mode
             return self.interval
         args, key = self._pose()
@@ -96,6 +109,8 @@ class LiveDeform:
     def _reply(self, ok, result, sent):
         self.in_flight = False
         self.latency = time.monotonic() - sent
+        if not ok and result.get("code") == "engine_lost":
+            return self._halt(result.get("message"))
         if not ok:
             self.error = f"{result.get('code')}: {result.get('message')}"
             session.current.status = f"live: {self.error}"
@@ -105,9 +120,20 @@ class LiveDeform:
             self.drag = {k: result[k] for k in ("weights", "error", "reached") if k in result}
             self.drag["settled"] = self.settled
         obj = self.obj
-        if obj is not None:
+        if obj is not None and self.running:
+            try:
+                binding.check_topology(obj, digest=False)
+            except binding.TopologyChanged as exc:
+                return self._halt(str(exc))
             results.set_live(obj, result["vertices"])
             self.applied += 1
+
+    def _halt(self, why):
+        """Stop on the next tick, saying ``why`` in the status line."""
+        self.running = False
+        self.error = f"live stopped: {why}"
+        if session.current is not None:
+            session.current.status = self.error
 
     def stop(self):
         self.running = False

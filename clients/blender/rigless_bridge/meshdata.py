@@ -1,4 +1,6 @@
-"""Arrays read from a Blender mesh: its triangles and its vertex-group weights (object space)."""
+"""Arrays read from a Blender mesh: its triangles, its topology and its vertex-group weights (object space)."""
+
+import hashlib
 
 import numpy as np
 
@@ -9,6 +11,20 @@ def triangles(mesh):
     F = np.empty(len(mesh.loop_triangles) * 3, dtype=np.int32)
     mesh.loop_triangles.foreach_get("vertices", F)
     return F.reshape(-1, 3)
+
+
+def topology(mesh, digest=True):
+    """``"vertices/faces/loops/digest"``: what a result sent for ``mesh`` depends on.
+
+    The digest hashes every face's vertex ids, so a mesh edited back to the same counts with other
+    faces differs too; ``digest=False`` leaves it out (cheap enough for every live tick).
+    """
+    counts = f"{len(mesh.vertices)}/{len(mesh.polygons)}/{len(mesh.loops)}"
+    if not digest:
+        return counts
+    ids = np.empty(len(mesh.loops), dtype=np.int32)
+    mesh.loops.foreach_get("vertex_index", ids)
+    return f"{counts}/{hashlib.sha1(ids.tobytes()).hexdigest()[:16]}"
 
 
 def group_weights(obj):

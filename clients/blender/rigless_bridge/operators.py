@@ -1,16 +1,14 @@
 """The bridge's operators. Every one that changes the scene is undoable (``REGISTER``, ``UNDO``).
 
-Engine errors are reported (and shown in the panel's status line) instead of raised. Undo
-restores Blender's side only: the engine keeps what it was sent.
+Engine errors are reported (and shown in the panel's status line) instead of raised; so are a
+mesh edited since it was sent and a mesh whose data other objects share. Undo restores
+Blender's side only: the engine keeps what it was sent.
 """
-
-import os
-import tempfile
 
 import bpy
 from bpy.props import EnumProperty
 
-from . import bake, binding, live, prefs, remote, results, session
+from . import bake, binding, caches, clips, live, prefs, remote, results, rigging, session
 
 UNDOABLE = {"REGISTER", "UNDO"}
 
@@ -19,12 +17,9 @@ def _settings(context):
     return context.scene.rigless
 
 
-def _cache_dir(settings):
-    if settings.cache_dir:
-        return bpy.path.abspath(settings.cache_dir)
-    if bpy.data.filepath:
-        return bpy.path.abspath("//rigless_cache")
-    return os.path.join(tempfile.gettempdir(), "rigless_cache")
+def _hints(settings):
+    """The scene's Rig Humanoid hints (world space), or None to let the engine detect them."""
+    return {"up": list(settings.rig_up), "front": list(settings.rig_front)} if settings.rig_hints else None
 
 
 def _mesh_object(context):
@@ -120,8 +115,13 @@ class RIGLESS_OT_send_mesh(_MeshOperator, bpy.types.Operator):
     bl_options = UNDOABLE
 
     def run(self, context):
-        obj = context.active_object
-        sent = binding.send_mesh(session.current.client, obj, _settings(context).pin_unconstrained)
+        obj, pin = context.active_object, _settings(context).pin_unconstrained
+        rigged = rigging.state(obj)
+        if rigged is not None:  # sending replaces the engine's mesh: rig it again as it was
+            result = rigging.rig_humanoid(session.current, obj, rigged["hints"], prefs.get(context).workspace, pin,
+                                          accepted=rigged["state"] == "accepted")
+            return self.done(f"sent '{obj.name}' and rigged it again: {len(result['handles'])} handles")
+        sent = binding.send_mesh(session.current, obj, pin)
         status = f"sent '{obj.name}': {sent['vertices']} vertices, handles {', '.join(sent['handles'])}"
         if sent["empty"]:
             return self.done(f"{status}; empty vertex groups left out: {', '.join(sent['empty'])}", "WARNING")
@@ -137,6 +137,7 @@ class RIGLESS_OT_live_start(_SentMeshOperator, bpy.types.Operator):
     def run(self, context):
         obj, s = context.active_object, _settings(context)
         session.current.stop_live()
+        binding.check_bound(obj)
         results.live_key(obj)
         obj.rigless.display = "LIVE"
         runner = live.LiveDeform(obj, mode=s.live_mode.lower(), interval=s.interval, settle_delay=s.settle_delay)
@@ -186,7 +187,7 @@ class RIGLESS_OT_store_pose(_SentMeshOperator, bpy.types.Operator):
 
     def run(self, context):
         obj, name = context.active_object, _settings(context).pose_name
-        steps = binding.store_pose(session.current.client, obj, name)
+        steps = binding.store_pose(session.current, obj, name)
         return self.done(f"stored pose '{name}' ({steps} handle steps)")
 
 
@@ -195,9 +196,10 @@ class _BakeOperator(_SentMeshOperator):
 
     def start(self, context, command, args):
         obj, s = context.active_object, _settings(context)
+        binding.check_bound(obj)
         session.current.stop_live()
         args = {**args, "refine": s.bake_refine, "volume": s.bake_volume}
-        runner = bake.JobBake(obj, command, args, s.bake_to, _cache_dir(s), frame_start=context.scene.frame_start)
+        runner = bake.JobBake(obj, command, args, s.bake_to, caches.cache_dir(s), frame_start=context.scene.frame_start)
         session.current.bakes = [b for b in session.current.bakes if b.state not in bake.JobBake.FINISHED]
         session.current.bakes.append(runner)
         session.start_timer(runner)
@@ -231,6 +233,56 @@ class RIGLESS_OT_bake_timeline(_BakeOperator, bpy.types.Operator):
         return self.start(context, "animate", bake.poses_request(obj, scene, session.current.client.poses(obj.name)))
 
 
+class RIGLESS_OT_bake_retarget(_BakeOperator, bpy.types.Operator):
+    """Play the scene's motion clip (BVH, glTF) on the rigged mesh through the engine and bake it"""
+    bl_idname = "rigless.bake_retarget"
+    bl_label = "Bake Retarget"
+    bl_options = UNDOABLE
+
+    def run(self, context):
+        s = _settings(context)
+        if not s.clip:
+            raise ValueError("pick a motion clip (BVH, glTF or VRM) first")
+        args = {"clip": clips.engine_path(bpy.path.abspath(s.clip), bpy.path.abspath(prefs.get(context).workspace)
+                                          if prefs.get(context).workspace else ""),
+                "in_place": s.clip_in_place, "fps": bake.fps(context.scene)}
+        if s.take:
+            args["take"] = s.take
+        return self.start(context, "motion.retarget", args)
+
+
+class RIGLESS_OT_rig_humanoid(_MeshOperator, bpy.types.Operator):
+    """Send the mesh and let the engine rig it as a humanoid: its handles become vertex groups, its joints empties"""
+    bl_idname = "rigless.rig_humanoid"
+    bl_label = "Rig Humanoid"
+    bl_options = UNDOABLE
+
+    def run(self, context):
+        obj, s = context.active_object, _settings(context)
+        session.current.stop_live()
+        result = rigging.rig_humanoid(session.current, obj, _hints(s), prefs.get(context).workspace,
+                                      s.pin_unconstrained)
+        status = (f"rig of '{obj.name}' proposed ({result['source']}): {len(result['handles'])} handles, "
+                  f"{len(result['joints'])} joints; Accept Rig, or rig again with hints")
+        if not result["groups"]:
+            return self.done(f"{status}; set Engine workspace in the add-on preferences to see the handles as "
+                             "vertex groups", "WARNING")
+        return self.done(status)
+
+
+class RIGLESS_OT_rig_accept(_SentMeshOperator, bpy.types.Operator):
+    """Keep the proposed rig: its joint empties give way to one handle empty per handle"""
+    bl_idname = "rigless.rig_accept"
+    bl_label = "Accept Rig"
+    bl_options = UNDOABLE
+
+    def run(self, context):
+        obj = context.active_object
+        made = rigging.accept(session.current, obj)
+        return self.done(f"rig of '{obj.name}' accepted: {made} handle empties")
+
+
 CLASSES = (RIGLESS_OT_connect, RIGLESS_OT_disconnect, RIGLESS_OT_add_empties, RIGLESS_OT_send_mesh,
            RIGLESS_OT_live_start, RIGLESS_OT_live_stop, RIGLESS_OT_restore_rest, RIGLESS_OT_store_pose,
-           RIGLESS_OT_bake_walk, RIGLESS_OT_bake_timeline)
+           RIGLESS_OT_bake_walk, RIGLESS_OT_bake_timeline, RIGLESS_OT_bake_retarget, RIGLESS_OT_rig_humanoid,
+           RIGLESS_OT_rig_accept)

@@ -1,7 +1,8 @@
 """The add-on's preferences (Edit > Preferences > Add-ons > rigless bridge): where the engine is.
 
 Connection settings belong to the user, not to a .blend file, so they live here: the endpoint,
-the CURVE key files for an engine bound beyond loopback, and the timeout of one-off commands.
+the CURVE key files for an engine bound beyond loopback, the timeout of one-off commands and,
+for an engine on this machine, its workspace folder.
 """
 
 import os
@@ -20,10 +21,15 @@ class RiglessPreferences(bpy.types.AddonPreferences):
     client_key: StringProperty(name="Client secret key", subtype="FILE_PATH",
                                description="CURVE: this client's secret key file (rigless keys)")
     timeout: FloatProperty(name="Timeout", default=5.0, min=0.1, unit="TIME_ABSOLUTE",
-                           description="Seconds to wait for one-off commands (connect, send)")
+                           description="Seconds to wait for one-off commands (connect, send); uploads add "
+                                       "time for their size")
+    workspace: StringProperty(name="Engine workspace", subtype="DIR_PATH",
+                              description="The engine's workspace folder (rigless serve --workspace) when it runs "
+                                          "on this machine: Rig Humanoid reads the handles from there, Retarget "
+                                          "checks that the clip lies inside")
 
     def draw(self, context):
-        for name in ("endpoint", "server_key", "client_key", "timeout"):
+        for name in ("endpoint", "server_key", "client_key", "timeout", "workspace"):
             self.layout.prop(self, name)
 
     def curve(self):

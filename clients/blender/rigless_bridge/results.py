@@ -13,7 +13,7 @@ import os
 import bpy
 import numpy as np
 
-from . import pc2
+from . import caches, pc2
 
 LIVE_KEY = "rigless"
 BAKE_PREFIX = "rigless bake "
@@ -120,15 +120,20 @@ def bake_shape_keys(obj, frames, frame_start):
     _extend_scene(frame_start, len(frames))
 
 
-def bake_mesh_cache(obj, frames, cache_dir, frame_start, tag):
-    """Write ``frames (N,n,3)`` to ``cache_dir/<obj>-<tag>.pc2`` and play it with a Mesh Cache; returns the path.
+def bake_mesh_cache(obj, frames, cache_dir, frame_start):
+    """Write ``frames (N,n,3)`` to ``cache_dir/<obj>.pc2`` and play it with a Mesh Cache; returns the path.
 
-    Each bake has its own file (``tag``: the job id), so undoing a bake plays the previous one.
+    The object's one cache file is overwritten (written whole, then renamed over the old one), and
+    the file of the bake it replaces is removed if it lay elsewhere (:mod:`caches`).
     """
+    previous = obj.modifiers.get(BAKE_MODIFIER)
+    old = bpy.path.abspath(previous.filepath) if previous is not None and previous.filepath else None
     clear_bake(obj)
     os.makedirs(cache_dir, exist_ok=True)
-    path = os.path.join(cache_dir, f"{bpy.path.clean_name(obj.name)}-{tag}.pc2")
-    pc2.write_pc2(path, frames, start_frame=frame_start, sample_rate=1.0)
+    path = caches.file_path(obj, cache_dir)
+    pc2.write_pc2(path + ".part", frames, start_frame=frame_start, sample_rate=1.0)
+    os.replace(path + ".part", path)
+    caches.replace(old, path)
     modifier = obj.modifiers.new(BAKE_MODIFIER, "MESH_CACHE")
     obj.modifiers.move(len(obj.modifiers) - 1, 0)  # first: it replaces the rest, the user's modifiers follow
     modifier.cache_format = "PC2"

@@ -4,6 +4,7 @@ An empty bound to a handle records its rest matrix in the mesh object's space; t
 transform is where the empty is now relative to that rest, also in the mesh object's space, so
 moving the mesh object together with its empties changes nothing. The engine works in the mesh's
 own (object) space too, so world-space settings such as the walk's up axis are mapped into it.
+A walk's held poses are typed as ``pose=weight`` pairs (:func:`parse_hold`).
 """
 
 import math
@@ -77,3 +78,37 @@ def object_walk_axes(mesh_world, up, direction, step_length):
         if name == "direction":
             out["step_length"] *= float(np.linalg.norm(local))  # world length -> object length
     return out
+
+
+def object_length(mesh_world, axis, length):
+    """``length`` (world units) along world ``axis (3,)`` in the mesh object's units (it may be scaled)."""
+    L = np.asarray(mesh_world, float)[:3, :3]
+    axis = np.asarray(axis, float)
+    return float(length) * float(np.linalg.norm(np.linalg.solve(L, axis / np.linalg.norm(axis))))
+
+
+def to_object(mesh_world, points):
+    """``(k,3)`` world points in the mesh object's space."""
+    P = np.asarray(points, float).reshape(-1, 3)
+    W = np.linalg.inv(np.asarray(mesh_world, float))
+    return P @ W[:3, :3].T + W[:3, 3]
+
+
+def parse_hold(text):
+    """``{pose: weight}`` from ``"lean=0.5, lift"`` (a pose without ``=`` is held at 1).
+
+    Raises
+    ------
+    ValueError
+        A weight that is not a number.
+    """
+    hold = {}
+    for entry in (e.strip() for e in text.split(",")):
+        if not entry:
+            continue
+        name, _, value = entry.partition("=")
+        try:
+            hold[name.strip()] = float(value) if value.strip() else 1.0
+        except ValueError:
+            raise ValueError(f"hold '{entry}': the weight must be a number, as in 'lean=0.5'") from None
+    return hold

@@ -16,10 +16,14 @@ class Session:
     def __init__(self, endpoint, curve=None, timeout=5.0):
         self.client, self.info = remote.connect(endpoint, curve=curve, timeout=timeout)
         self.channel = remote.Channel(endpoint, curve=curve)
-        self.endpoint = endpoint
+        self.endpoint, self.curve, self.timeout = endpoint, curve, timeout
         self.live = None
         self.bakes = []
         self.status = f"connected to {endpoint} (engine {self.info.get('version', '?')})"
+
+    def call(self, cmd, timeout=None, **args):
+        """One blocking command (:func:`remote.call`: a timeout says whether the engine is slow or gone)."""
+        return remote.call(self.client, cmd, self.timeout if timeout is None else timeout, self.curve, **args)
 
     def stop_live(self):
         if self.live is not None:

@@ -6,13 +6,30 @@ operator; the panel adds the settings.
 
 import bpy
 
-from . import figures, prefs, session
+from . import figures, prefs, rigging, session
 
 
 def _bake_entries(layout):
     layout.operator("rigless.bake_walk", icon="RENDER_ANIMATION")
+    layout.operator("rigless.bake_retarget", icon="ARMATURE_DATA")
     layout.operator("rigless.bake_timeline", text="Bake Keyframed Empties", icon="EMPTY_AXIS").source = "HANDLES"
     layout.operator("rigless.bake_timeline", text="Bake Pose Weights", icon="SHAPEKEY_DATA").source = "POSES"
+
+
+def _rig_box(layout, obj, s):
+    box = layout.box()
+    box.label(text="Humanoid rig")
+    row = box.row()
+    row.prop(s, "rig_hints")
+    if s.rig_hints:
+        box.prop(s, "rig_up")
+        box.prop(s, "rig_front")
+    box.operator("rigless.rig_humanoid", icon="OUTLINER_OB_ARMATURE")
+    rig = rigging.state(obj)
+    if rig is not None:
+        box.label(text=f"{rig['state']} ({rig['source']}): {len(rig['handles'])} handles")
+        if rig["state"] == "proposed":
+            box.operator("rigless.rig_accept", icon="CHECKMARK")
 
 
 class RIGLESS_MT_object(bpy.types.Menu):
@@ -27,6 +44,8 @@ class RIGLESS_MT_object(bpy.types.Menu):
         else:
             layout.operator("rigless.disconnect", icon="UNLINKED")
         layout.separator()
+        layout.operator("rigless.rig_humanoid", icon="OUTLINER_OB_ARMATURE")
+        layout.operator("rigless.rig_accept", icon="CHECKMARK")
         layout.operator("rigless.add_empties", icon="EMPTY_AXIS")
         layout.operator("rigless.send_mesh", icon="EXPORT")
         layout.separator()
@@ -68,6 +87,7 @@ class RIGLESS_PT_panel(bpy.types.Panel):
             layout.label(text="select a mesh object")
             return
 
+        _rig_box(layout, obj, s)
         box = layout.box()
         box.prop(obj.rigless, "handle_groups")
         box.prop(s, "pin_unconstrained")
@@ -90,6 +110,8 @@ class RIGLESS_PT_panel(bpy.types.Panel):
                 box.label(text=f"drag error {runner.drag.get('error', 0):.4f} ({state})")
         else:
             box.operator("rigless.live_start", icon="PLAY")
+            if runner is not None and runner.error:
+                box.label(text=runner.error, icon="ERROR")
         box.operator("rigless.restore_rest", icon="LOOP_BACK")
         row = box.row()
         row.prop(s, "pose_name", text="")
@@ -105,7 +127,12 @@ class RIGLESS_PT_panel(bpy.types.Panel):
         if s.bake_to == "MESH_CACHE":
             box.prop(s, "cache_dir")
         for name in ("left_foot", "right_foot", "root", "steps", "step_length", "slope_deg", "cadence",
-                     "up", "direction"):
+                     "in_place", "lift", "hold", "walk_path", "walk_axes"):
+            box.prop(s, name)
+        if s.walk_axes == "SET":
+            box.prop(s, "up")
+            box.prop(s, "direction")
+        for name in ("clip", "take", "clip_in_place"):
             box.prop(s, name)
         _bake_entries(box)
         for job in session.current.bakes[-3:]:
