@@ -56,12 +56,15 @@ _LIMB_BONES = {"thigh": [("hip", "knee")], "shin": [("knee", "ankle")],
 #: joint is at least ``clearance`` (a fraction of the height).
 #: The free zones at hip and knee are wide (the thigh handle keeps 0.45..0.62 of the thigh,
 #: the shin's starts at 0.40): a bend spread over a longer zone compresses the inner side
-#: less (refined pose walks, biped: strain 0.28 -> 0.24). The upper arm's starts at 0.6 of
-#: the arm, so lowering a T-pose's arms folds the armpit over a longer zone (held arms, worst
-#: of the T-posed characters 0.46 -> 0.35 with 0.45; Ely's underarm 0.46 -> 0.31).
+#: less (refined pose walks, biped: strain 0.28 -> 0.24).
 _LIMB_HANDLES = {"thigh": ("hip", (0.45, 0.62), 0.0), "shin": ("knee", (0.40, 0.70), 0.0),
-                 "foot": ("ankle", None, 0.05), "upper_arm": ("shoulder", (0.60, 0.85), 0.0),
+                 "foot": ("ankle", None, 0.05), "upper_arm": ("shoulder", (0.45, 0.78), 0.0),
                  "forearm": ("elbow", (0.25, 0.80), 0.0), "hand": ("wrist", None, 0.025)}
+#: The upper arm's band when the walk holds the arms lowered (``arms_down``): from 0.6 of the
+#: arm, so the armpit folds over a longer zone (held arms, worst of the T-posed characters
+#: 0.46 -> 0.35; Ely's underarm 0.46 -> 0.31). Arms already down keep the other band: its
+#: handle, lower, would sit beside the trunk as the arm swings (FAUST 0.27 -> 0.32).
+LOWERED_UPPER_ARM = (0.60, 0.85)
 #: Trunk handles: ``part -> (rotation centre, joints to keep clear of, clearance, (joint a,
 #: joint b, low, high))``: the part's vertices at least ``clearance`` (a fraction of the
 #: height) from those joints and whose height lies between ``low`` and ``high`` of the way
@@ -82,6 +85,10 @@ _TRUNK_HANDLES = {"pelvis": ("pelvis", ("left_hip", "right_hip"), 0.06, ("pelvis
 #: a coat's flaps, stays closer but for a few vertices.
 PROP_SHARE = 0.25
 PROP_REACH = 0.2
+#: The head bone's reach, fraction of its length (neck to crown), where that is more than
+#: :data:`PROP_REACH`: a head is about as wide as it is tall, so a chibi's (more than half
+#: the height: Kenney's) hair and face shells, 0.27 of the height from the bone, are no props.
+HEAD_REACH = 0.5
 #: Sample spacing on a prop's surface, fraction of the longest extent, when finding what holds
 #: it: the nearest body vertex to a sample this close to the grip is the hand's.
 CONTACT = 0.02
@@ -231,8 +238,8 @@ def rig_humanoid(mesh, up=None, front=None, amplitudes=None, joints=None, use_sk
         frame, joints = _placed(mesh, given, up, front)
         joints = {**joints, **given}
         parts, params = segment(mesh.vertices, joints, mesh.faces)
-    handles = propose_handles(mesh.vertices, joints, parts, params, frame, mesh.edges)
     poses, hold = walk_poses(joints, frame, amplitudes)
+    handles = propose_handles(mesh.vertices, joints, parts, params, frame, mesh.edges, lowered="arms_down" in hold)
     posing = posing_poses(joints, frame)
     source = "user" if given else "skin" if skinned is not None else "geometry"
     return HumanoidRig(frame, joints, parts, handles, poses + posing.poses, hold, source, posing)
@@ -311,7 +318,7 @@ def segment(V, joints, F=None):
 
     With the faces ``F (m,3)``, a prop rides with the part it is held by: a separate shell with
     :data:`PROP_SHARE` of its vertices farther than :data:`PROP_REACH` of the height from every
-    bone (a spear, a staff, a shield) goes whole to the part of the body vertex nearest to its
+    bone (the head's: :data:`HEAD_REACH` of its length, if more) (a spear, a staff, a shield) goes whole to the part of the body vertex nearest to its
     surface (a coat, whose flaps alone reach that far, is split by bones like the body).
 
     Returns
@@ -335,7 +342,10 @@ def segment(V, joints, F=None):
     label = np.array([names.index(part) for part, _, _ in bones])[nearest]
     if F is not None:
         height = np.linalg.norm(joints["head_top"] - 0.5 * (joints["left_heel"] + joints["right_heel"]))
-        _props_ride(V, F, label, distance.min(axis=1) / height)
+        allowed = np.full(len(bones), PROP_REACH * height)
+        head = [k for k, (part, _, _) in enumerate(bones) if part == "head"]
+        allowed[head] = np.maximum(allowed[head], HEAD_REACH * np.linalg.norm(AB[head], axis=1))
+        _props_ride(V, F, label, (distance / allowed).min(axis=1))
     for k, part in enumerate(names):
         if not (label == k).any():      # a coarse mesh may have no vertex nearest a short bone
             label[np.argmin(np.linalg.norm(V - 0.5 * (A[first[part]] + B[first[part]]), axis=1))] = k
@@ -346,8 +356,9 @@ def segment(V, joints, F=None):
 
 def _props_ride(V, F, label, reach):
     """Relabel in place (``label (n,)``) the vertices of props (see :func:`segment`); ``reach
-    (n,)`` is each vertex's distance to its nearest bone, fraction of the height."""
-    far = reach > PROP_REACH
+    (n,)`` is each vertex's distance to its nearest bone, as a fraction of that bone's reach
+    (:data:`PROP_REACH`, :data:`HEAD_REACH`)."""
+    far = reach > 1.0
     if not far.any():
         return
     shell = connected_components(sp.coo_matrix((np.ones(2 * len(F)), (F[:, [0, 1]].ravel(), F[:, [1, 2]].ravel())),
@@ -364,7 +375,7 @@ def _props_ride(V, F, label, reach):
         label[shell == k] = label[body[j[np.argmin(d)]]]
 
 
-def propose_handles(V, joints, parts, params, frame, edges=None):
+def propose_handles(V, joints, parts, params, frame, edges=None, lowered=False):
     """Handles as part cores clear of the joints (see :data:`_TRUNK_HANDLES`, :data:`_LIMB_HANDLES`)
     and at least :data:`HANDLE_GAP` apart.
 
@@ -373,9 +384,10 @@ def propose_handles(V, joints, parts, params, frame, edges=None):
     of its farthest distance from the other cores. With the mesh's ``edges (e,2)``, no edge
     joins two handles either: on a mesh whose edges are longer than the gap (Saxon's crotch,
     Knight's toes: 3 to 6 % of the height) such an edge is stretched by whatever the two
-    handles do, so each handle drops its ends of them unless that leaves it empty.
+    handles do, so each handle drops its ends of them unless that leaves it empty. ``lowered``
+    arms (held down through a walk) get the upper-arm band :data:`LOWERED_UPPER_ARM`.
     """
-    cores = _cores(V, joints, parts, params, frame)
+    cores = _cores(V, joints, parts, params, frame, lowered)
     names = list(cores)
     ids = np.concatenate([cores[name][0] for name in names])
     label = np.repeat(np.arange(len(names)), [len(cores[name][0]) for name in names])
@@ -429,7 +441,7 @@ def _other_distance(P, label):
     return apart
 
 
-def _cores(V, joints, parts, params, frame):
+def _cores(V, joints, parts, params, frame, lowered=False):
     """``{handle name: (vertex ids, rotation centre)}`` before the handles are set apart; a core
     whose band holds no vertex (a coarse mesh) keeps its part's vertices nearest the band's
     middle (:func:`_nearest_band`), one with no band its whole part."""
@@ -449,6 +461,7 @@ def _cores(V, joints, parts, params, frame):
         cores[part] = ids[keep if keep.any() else slice(None)], joints[centre]
     for side in SIDES:
         for part, (centre, band, clearance) in _LIMB_HANDLES.items():
+            band = LOWERED_UPPER_ARM if lowered and part == "upper_arm" else band
             name = f"{side}_{part}"
             ids, t = parts[name], params[name]
             keep = np.linalg.norm(V[ids] - joints[f"{side}_{centre}"], axis=1) >= clearance * height
