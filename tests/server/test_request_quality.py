@@ -154,7 +154,8 @@ def test_stored_deform_settings_may_say_auto_or_a_number(ctx):
 
 
 @pytest.mark.parametrize("extra, code", [({"refine": "fast"}, "bad_refine"), ({"refine": -1}, "bad_refine"),
-                                         ({"refine": 2.5}, "bad_refine"), ({"refine_budget_ms": 0}, "bad_refine_budget"),
+                                         ({"refine": 2.5}, "bad_refine"),
+                                         ({"refine_budget_ms": 0}, "bad_refine_budget"),
                                          ({"refine_budget_ms": "soon"}, "bad_refine_budget"),
                                          ({"refine_budget_ms": 5000}, "bad_refine_budget")])
 def test_bad_interactive_quality_values_are_coded(ctx, extra, code):
