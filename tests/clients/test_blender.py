@@ -589,12 +589,15 @@ def test_a_walk_uses_the_rigs_feet_root_and_direction_unless_the_artist_sets_the
     assert log["rig_walk"]["figures"]["max_foot_slide"] < 1e-3  # not 0.106 as with the panel's -Y
 
 
-def test_an_in_place_walk_sends_hold_and_lift_and_loops(session):
+def test_an_in_place_walk_sends_hold_and_lift_and_loops_and_a_path_curve_goes_in_object_space(session):
     walk = session["log"]["in_place_walk"]
     assert walk["state"] == "done" and walk["error"] is None
     assert walk["args"]["in_place"] is True and walk["args"]["hold"] == {"left_elbow_flexion": 0.5}
     assert walk["args"]["lift"] == pytest.approx(0.05)  # world units; the biped is not scaled
     assert walk["figures"]["loop_error"] == pytest.approx(0.0, abs=1e-6)
+    log = session["log"]  # a curve to walk along is sent in the mesh object's space
+    expected = _world(np.linalg.inv(log["biped_world"]), log["path_world"])
+    np.testing.assert_allclose(log["path_request"]["points"], expected, atol=1e-6)
 
 
 def test_retarget_bakes_a_bvh_take_from_the_engines_workspace(session, client):

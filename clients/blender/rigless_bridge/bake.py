@@ -114,7 +114,7 @@ class JobBake:
     Parameters
     ----------
     obj : bpy.types.Object
-    command : {"walk", "animate"}
+    command : {"walk", "motion.retarget", "animate"}
     args : dict
         The command's arguments besides ``mesh``.
     target : {"MESH_CACHE", "SHAPE_KEYS"}

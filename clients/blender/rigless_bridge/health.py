@@ -30,7 +30,8 @@ def timeout_message(cmd, endpoint, waited, ping):
         ``{"error": {...}}``), None when it did not answer either.
     """
     if ping is None:
-        return (f"no engine answers at {endpoint} (no reply to '{cmd}' within {waited:.3g} s, nor to a ping); "
+        also = "" if cmd == "ping" else ", nor to a ping"
+        return (f"no engine answers at {endpoint} (no reply to '{cmd}' within {waited:.3g} s{also}); "
                 "is the engine running (`rigless serve`), and are the CURVE keys its own?")
     if "error" in ping:
         return (f"the engine at {endpoint} is running but stuck ({ping['error'].get('message', '')}); "

@@ -240,12 +240,11 @@ class RIGLESS_OT_bake_retarget(_BakeOperator, bpy.types.Operator):
     bl_options = UNDOABLE
 
     def run(self, context):
-        s = _settings(context)
+        s, workspace = _settings(context), prefs.get(context).workspace
         if not s.clip:
             raise ValueError("pick a motion clip (BVH, glTF or VRM) first")
-        args = {"clip": clips.engine_path(bpy.path.abspath(s.clip), bpy.path.abspath(prefs.get(context).workspace)
-                                          if prefs.get(context).workspace else ""),
-                "in_place": s.clip_in_place, "fps": bake.fps(context.scene)}
+        clip = clips.engine_path(bpy.path.abspath(s.clip), bpy.path.abspath(workspace) if workspace else "")
+        args = {"clip": clip, "in_place": s.clip_in_place, "fps": bake.fps(context.scene)}
         if s.take:
             args["take"] = s.take
         return self.start(context, "motion.retarget", args)

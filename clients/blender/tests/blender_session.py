@@ -535,9 +535,12 @@ def kill(proc):
     proc.wait(10)
 
 
-def humanoid():
-    scene = lambda: bpy.context.scene  # noqa: E731  (new files make new scenes)
+def scene():
+    """The current scene (a new file, undo and redo make new scene data)."""
+    return bpy.context.scene
 
+
+def humanoid():
     @step("humanoid_import")
     def _():
         global NAME
@@ -580,6 +583,7 @@ def humanoid():
 
     @step("rig_walk")
     def _():
+        log["path_world"] = [[1.0, 2.0, 0.0], [2.0, 1.0, 0.0]]
         settings, sc = scene().rigless, scene()
         sc.frame_start, sc.frame_end, sc.render.fps = 1, 2, 24
         settings.steps, settings.bake_refine, settings.bake_to = 2, 0, "MESH_CACHE"
@@ -596,6 +600,17 @@ def humanoid():
         log["in_place_walk"] = {"job": runner.job, "args": runner.args, "state": runner.state, "error": runner.error,
                                 "figures": runner.figures}
         settings.in_place, settings.lift, settings.hold = False, 0.0, ""
+        curve = bpy.data.curves.new("path", "CURVE")
+        spline = curve.splines.new("POLY")
+        spline.points.add(1)
+        for point, xyz in zip(spline.points, log["path_world"]):
+            point.co = (*xyz, 1.0)
+        path = bpy.data.objects.new("path", curve)
+        scene().collection.objects.link(path)
+        settings.walk_path = path
+        log["path_request"] = rb.bake.walk_request(biped(), settings, scene())["path"]
+        settings.walk_path = None
+        bpy.data.objects.remove(path)
 
     @step("save_caches")
     def _():
