@@ -4,8 +4,9 @@ bpy pins numpy < 2 and needs Python 3.11, so Blender runs in its own environment
 (``.venv-blender``, made by ``scripts/blender-venv.sh``; like a real Blender it has no pyzmq or
 msgpack, so the extension must bring them). One scripted session
 (``clients/blender/tests/blender_session.py``) installs the built extension and goes through the
-bridge; the tests below check what it saw against the engine. The bpy-free parts of the add-on
-(PC2, handle maths, handle groups, walk figures, the build) are checked in this environment.
+bridge (a two-legged sheet, then a rigged humanoid, a lost second engine); the tests below
+check what it saw against the engine. The bpy-free parts of the add-on (PC2, handle maths,
+handle groups, walk figures, timeouts, clip takes, the build) are checked in this environment.
 """
 
 import importlib.util
