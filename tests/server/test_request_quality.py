@@ -165,3 +165,17 @@ def test_bad_interactive_quality_values_are_coded(ctx, extra, code):
     with pytest.raises(RiglessError) as err:
         ctx.call("pose.blend", {"mesh": "limb", "weights": {}, **extra})
     assert err.value.code == code
+
+
+def test_auto_on_a_mesh_that_cannot_refine_is_the_papers_solve(tmp_path):
+    ctx = local_context(tmp_path)
+    V = [[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 1]]   # vertex 3 unreferenced: no normal
+    ctx.call("mesh.upload", {"mesh": "t", "vertices": V, "faces": [[0, 1, 2]]})
+    ctx.call("handle.set", {"mesh": "t", "handle": "a", "vertices": [0]})
+    M = np.eye(4)
+    M[0, 3] = 0.1
+    assert ctx.call("deform", {"mesh": "t", "transforms": {"a": M}})["quality"]["refine"] == 0
+    assert ctx.call("deform", {"mesh": "t", "transforms": {"a": M}, "refine": 0})["quality"]["refine"] == 0
+    with pytest.raises(RiglessError) as err:
+        ctx.call("deform", {"mesh": "t", "transforms": {"a": M}, "refine": 2})
+    assert err.value.code == "refine_no_normal"

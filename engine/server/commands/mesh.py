@@ -89,7 +89,7 @@ def handle_delete(ctx, args):
 def deform(ctx, args):
     entry = ctx.state.entry(args.str("mesh"))
     transforms = args.array_map("transforms")
-    P, done = live_deform(entry, transforms, interactive(entry.settings, args, mesh=entry.mesh))
+    P, done = live_deform(entry, transforms, interactive(entry, args))
     entry.last = checks.finite_positions(P, "the deformed mesh")
     return {"vertices": entry.last, "quality": done}
 

@@ -71,7 +71,7 @@ def pose_blend(ctx, args):
     weights = checked_weights(args.map("weights"))
     order = args.names("order", None)
     transforms = entry.library().blend(weights, order=order)
-    P, done = live_deform(entry, transforms, interactive(entry.settings, args, mesh=entry.mesh))
+    P, done = live_deform(entry, transforms, interactive(entry, args))
     entry.last = checks.finite_positions(P, "the blended mesh")
     return {"vertices": entry.last, "quality": done}
 
@@ -93,7 +93,7 @@ def drag(ctx, args):
     posing_bounds = posingposes.drag_bounds(lib.names)   # a rigged humanoid's joint ranges
     bounds = search_bounds(args) if "bounds" in args or not posing_bounds else posing_bounds
     budget = args.number("budget_ms", SETTLE_BUDGET_MS, positive=True, maximum=MAX_BUDGET_MS)
-    shape = interactive(entry.settings, args, mesh=entry.mesh)   # checked before the search changes any weight
+    shape = interactive(entry, args)   # checked before the search changes any weight
     if entry.search is None or entry.search[0] is not lib:
         entry.search = (lib, DragSearch(lib, entry.mesh.vertices, entry.handles))
     result = entry.search[1].solve(constraints, energy=energy, mode=mode, start=entry.weights, order=order,

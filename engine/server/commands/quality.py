@@ -34,7 +34,7 @@ MAX_AUTO_ITERATIONS = 30
 CONVERGED = 1e-4
 
 
-def quality(settings, args, job, deformer=None, mesh=None):
+def quality(settings, args, job, deformer=None, mesh=None, bare=None):
     """``{"refine", "volume"}`` for a request ``args`` (a job or not) on a mesh with ``settings``.
 
     ``refine`` is an integer, or ``"auto"`` for an interactive request (a job's ``"auto"`` is
@@ -48,7 +48,8 @@ def quality(settings, args, job, deformer=None, mesh=None):
     folded flat onto itself) is zero, and the compiled traversal of
     :func:`engine.core.raycast.first_hits` never leaves the cell of a ray that does not move,
     so the job would spin at 100 % CPU where no cancel can reach it. The normals are computed
-    (one compiled pass) only when refining.
+    (one compiled pass) only when refining, and not at all when ``bare`` gives those vertices'
+    ids.
     """
     stored = settings.get("deform", {})
     given = {k: args.values[k] for k in ("refine", "volume") if args.values.get(k) is not None}
@@ -69,8 +70,9 @@ def quality(settings, args, job, deformer=None, mesh=None):
                               code="refine_too_large")
         refine = 0
     mesh = deformer.mesh if mesh is None and deformer is not None else mesh
-    bare = without_normal(mesh) if refine and mesh is not None else ()
-    if len(bare):
+    if bare is None:
+        bare = without_normal(mesh) if refine and mesh is not None else ()
+    if refine and len(bare):
         if asked:
             raise DeformError(f"this mesh has {len(bare)} vertices without a normal (e.g. {bare[0]}: no face uses "
                               "it, or its faces cancel) and cannot refine: use refine 0, or remove them",
@@ -88,18 +90,27 @@ def refine_budget(args):
                          maximum=MAX_REFINE_BUDGET_MS)
 
 
-def interactive(settings, args, mesh=None):
-    """:func:`quality` of an interactive request with its ``budget_ms`` (:func:`refine_budget`)."""
-    return {**quality(settings, args, job=False, mesh=mesh), "budget_ms": refine_budget(args)}
+def interactive(entry, args):
+    """:func:`quality` of an interactive request on the mesh ``entry``
+    (:class:`engine.server.state.MeshEntry`) with its ``budget_ms`` (:func:`refine_budget`)."""
+    live = live_refinement(entry)
+    if live.bare is None:
+        live.bare = without_normal(entry.mesh)
+    return {**quality(entry.settings, args, job=False, mesh=entry.mesh, bare=live.bare),
+            "budget_ms": refine_budget(args)}
 
 
 def live_deform(entry, transforms, shape, settle=False):
-    """``(positions (n,3), quality)`` of an interactive request on the mesh ``entry``
-    (:class:`engine.server.state.MeshEntry`) with ``shape`` from :func:`interactive`, through
-    the entry's :class:`LiveRefinement` (made on first use)."""
+    """``(positions (n,3), quality)`` of an interactive request on the mesh ``entry`` with
+    ``shape`` from :func:`interactive`, through the entry's :class:`LiveRefinement`."""
+    return live_refinement(entry).deform(entry.deformer(), transforms, settle=settle, **shape)
+
+
+def live_refinement(entry):
+    """The :class:`LiveRefinement` of the mesh ``entry``, made on first use."""
     if entry.live is None:
         entry.live = LiveRefinement()
-    return entry.live.deform(entry.deformer(), transforms, settle=settle, **shape)
+    return entry.live
 
 
 def without_normal(mesh):
@@ -135,10 +146,12 @@ class LiveRefinement:
     converged : bool
     per_iteration : float or None
         Measured seconds of a request divided by its iterations (an average over requests).
+    bare : (k,) int array or None
+        The mesh's vertices without a normal (:func:`without_normal`), found once.
     """
 
     def __init__(self):
-        self.per_iteration = None
+        self.per_iteration = self.bare = None
         self.reset()
 
     def reset(self):
