@@ -211,6 +211,8 @@ def test_upload_timeout_grows_with_the_mesh_and_messages_tell_a_slow_engine_from
     stuck = health.timeout_message("deform", "tcp://e:1", 5.0, {"error": {"message": "the request loop is dead"}})
     assert "running but stuck" in stuck and "restart the engine" in stuck
     assert "went away" in health.lost_message("tcp://e:1", 1.5)
+    assert "is stuck (the request loop is dead); restart it" in health.stuck_message("tcp://e:1",
+                                                                                    "the request loop is dead")
 
 
 def test_clips_list_their_takes_and_must_lie_in_the_engines_workspace(tmp_path):

@@ -11,7 +11,7 @@ import time
 import bpy
 import numpy as np
 
-from . import binding, empties, figures, health, remote, results, rig, session
+from . import binding, empties, figures, results, rig, session
 from .empties import matrix
 
 def fps(scene):
@@ -148,7 +148,7 @@ class JobBake:
         channel = session.current.channel
         channel.poll()
         if self.state not in self.FINISHED and channel.lost_at is not None and channel.lost_at > self.started:
-            self._fail({"code": "engine_lost", "message": health.lost_message(channel.endpoint, remote.LOST_AFTER)})
+            self._fail({"code": "engine_lost", "message": channel.lost})
         if self.state in self.FINISHED:
             return None
         if self.state == "landing":

@@ -47,3 +47,8 @@ def lost_message(endpoint, waited):
     """The message when the engine stopped answering pings for ``waited`` seconds."""
     return (f"the engine at {endpoint} went away (no answer to ping for {waited:.3g} s); "
             "start it again, then Connect and Send the mesh")
+
+
+def stuck_message(endpoint, detail):
+    """The message when the engine's gateway answers ping with ``engine_unresponsive`` (``detail``)."""
+    return (f"the engine at {endpoint} is stuck ({detail}); restart it, then Connect and Send the mesh")

@@ -12,7 +12,7 @@ import time
 import bpy
 import numpy as np
 
-from . import binding, empties, health, remote, results, session
+from . import binding, empties, results, session
 
 #: ``drag`` mode for each move of an empty: one search step, fast enough to follow the mouse.
 STEP_MODE = "step"
@@ -75,7 +75,7 @@ class LiveDeform:
         channel = session.current.channel
         channel.poll()
         if self.running and channel.lost_at is not None and channel.lost_at > self.started:
-            self._halt(health.lost_message(channel.endpoint, remote.LOST_AFTER))
+            self._halt(channel.lost)
         if self.running and self.obj.mode == "OBJECT":
             try:
                 binding.check_topology(self.obj, digest=False)

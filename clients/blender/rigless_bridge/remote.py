@@ -9,7 +9,8 @@ project. pyzmq and msgpack come from the wheels the extension bundles.
 replies are collected by :meth:`Channel.poll` with a zero timeout, so the UI never waits. While
 it is polled it pings the engine on a socket of its own (the engine's gateway answers ``ping`` at
 once, however busy the engine is): an engine that does not answer within :data:`LOST_AFTER`
-seconds is gone, and every request still waiting is answered ``engine_lost``.
+seconds is gone (one whose gateway says it is unresponsive is stuck), and every request still
+waiting is answered ``engine_lost``.
 """
 
 import importlib
@@ -116,15 +117,15 @@ class Channel:
     """
 
     def __init__(self, endpoint, curve=None):
-        self.endpoint, self._curve = endpoint, curve
+        self.endpoint = endpoint
         self._socket = _socket(endpoint, curve)
         self._pinger = _socket(endpoint, curve)
         self._ids = itertools.count(1)
         self._pending = {}
         self._ping = None  # (id, sent) of the ping without an answer yet
         self._pinged = 0.0
-        #: ``time.monotonic()`` when the engine was last found gone, else None.
-        self.lost_at = None
+        #: ``time.monotonic()`` when the engine was last found gone (or stuck), else None, and why.
+        self.lost_at, self.lost = None, None
         #: The engine's health from its last ``ping`` (``ping``'s ``engine`` map).
         self.health = {}
 
@@ -162,19 +163,22 @@ class Channel:
         now = time.monotonic()
         while self._pinger.poll(0):
             reply = codec.unpack(self._pinger.recv())
-            if self._ping is not None and reply.get("id") == self._ping[0]:
-                self._ping = None
-                self.health = (reply.get("result") or {}).get("engine", {})
+            if self._ping is None or reply.get("id") != self._ping[0]:
+                continue  # an answer that came after the engine was given up
+            self._ping = None
+            if not reply.get("ok"):  # engine_unresponsive: the gateway is there, the engine is stuck
+                return self._lose(now, health.stuck_message(self.endpoint, (reply.get("error") or {}).get("message")))
+            self.health = reply["result"].get("engine", {})
         if self._ping is not None and now - self._ping[1] > LOST_AFTER:
-            self._lose(now)
+            self._lose(now, health.lost_message(self.endpoint, LOST_AFTER))
         elif self._ping is None and now - self._pinged >= PING_EVERY:
             request_id = next(self._ids)
             self._pinger.send(codec.pack({"id": request_id, "cmd": "ping"}), zmq.NOBLOCK)
             self._ping, self._pinged = (request_id, now), now
 
-    def _lose(self, now):
-        self._ping, self.lost_at = None, now
-        error = {"code": "engine_lost", "message": health.lost_message(self.endpoint, LOST_AFTER)}
+    def _lose(self, now, message):
+        self._ping, self.lost_at, self.lost = None, now, message
+        error = {"code": "engine_lost", "message": message}
         pending, self._pending = self._pending, {}
         for on_reply in pending.values():
             on_reply(False, error)

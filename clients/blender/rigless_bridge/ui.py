@@ -82,6 +82,9 @@ class RIGLESS_PT_panel(bpy.types.Panel):
             return
         box.operator("rigless.disconnect", icon="UNLINKED")
         box.label(text=session.current.status, icon="INFO")
+        engine = session.current.channel.health
+        if engine.get("requests") == "busy" and engine.get("busy_seconds", 0) >= 1:
+            box.label(text=f"engine busy for {engine['busy_seconds']:.0f} s", icon="TIME")
         obj = context.active_object
         if obj is None or obj.type != "MESH":
             layout.label(text="select a mesh object")
