@@ -279,7 +279,7 @@ class Deformer:
             self._follow(P)
         stats["system"] = self.system
         stats["seconds"] = time.perf_counter() - start
-        self.last_stats = stats
+        self.last_stats = history.stats = stats   # a WarmStart's own: jobs may share the deformer
         return P
 
     def prepare_refinement(self):
@@ -435,11 +435,14 @@ class WarmStart:
     """The last two refined results ``(positions (n,3), quaternions (n,4))`` of one animation
     and their smoothed meshes (``(n,3)``, without the pinned part), where its next
     :meth:`Deformer.deform` with ``warm`` starts: extrapolated, with the change in the
-    smoothed mesh's step as a correction."""
+    smoothed mesh's step as a correction. ``stats`` is the ``last_stats`` of the last
+    :meth:`Deformer.deform` that used it (another thread's deform may have replaced the
+    deformer's own since)."""
 
     def __init__(self):
         self.frames = []
         self.smooth = []
+        self.stats = {}
 
 
 @lru_cache(maxsize=1)

@@ -188,8 +188,8 @@ class LiveRefinement:
             refine = 0
         if refine != "auto":
             self.reset()
-            P = deformer.deform(transforms, refine=refine, volume=volume)
-            stats = deformer.last_stats
+            P = deformer.deform(transforms, refine=refine, volume=volume, warm=self.warm)
+            stats = self.warm.stats
             energy = stats.get("energy")
             return P, {"refine": refine, "volume": volume, "iterations": stats["iterations"], "converged": None,
                        "warm": False, "energy": float(energy[-1]) if energy else None, "seconds": stats["seconds"]}
@@ -219,7 +219,7 @@ class LiveRefinement:
         except DeformError:
             self.reset()
             raise
-        stats = deformer.last_stats
+        stats = history.stats
         cost = stats["seconds"] / max(stats["iterations"], 1)
         self.per_iteration = cost if self.per_iteration is None else 0.5 * (self.per_iteration + cost)
         energies = ([self.energy] if started and (same or settle) else []) + list(stats["energy"])
