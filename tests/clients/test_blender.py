@@ -97,9 +97,10 @@ def session(engine, blender_python, addon_zip, tmp_path_factory):
     out = work / "session.npz"
     mesh = biped().mesh
     frames = [{"LeftLeg": (60.0 * f / 12, 0.0, 0.0), "root": (0.0, 0.95, 0.02 * f)} for f in range(13)]
-    second = EngineProcess(tmp_path_factory.mktemp("workspace2"))
+    write_bvh(engine.workspace / "bend.bvh", frames)
+    second = EngineProcess(tmp_path_factory.mktemp("workspace2"))  # started and killed by the session
     config = {"biped": str(_write_obj(work / "biped.obj", mesh.vertices, mesh.faces)),
-              "clip": str(write_bvh(engine.workspace / "bend.bvh", frames) or engine.workspace / "bend.bvh"),
+              "clip": str(engine.workspace / "bend.bvh"),
               "workspace": str(engine.workspace), "repo": str(REPO),
               "engine2": {"command": second.command(), "endpoint": second.endpoint, "workspace": str(second.workspace)}}
     (work / "config.json").write_text(json.dumps(config))

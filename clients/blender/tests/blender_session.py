@@ -517,10 +517,15 @@ def finish(runner, what, timeout=240):
     return runner
 
 
+#: Second engines started and not killed yet (killed when the session ends, whatever happens).
+ENGINES = []
+
+
 def start_engine2():
     """Start the second engine (on the same endpoint each time); returns its process once it answers."""
     proc = subprocess.Popen(CONFIG["engine2"]["command"], cwd=CONFIG["repo"], stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL)
+    ENGINES.append(proc)
     deadline = time.monotonic() + 60
     while True:
         health = rb.remote.engine_health(CONFIG["engine2"]["endpoint"], wait=0.5)
@@ -533,6 +538,7 @@ def start_engine2():
 def kill(proc):
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait(10)
+    ENGINES.remove(proc)
 
 
 def scene():
@@ -758,6 +764,9 @@ except Exception:
     log["ok"] = False
     log["failed_after"] = list(log["steps"])
     log["traceback"] = traceback.format_exc()
+finally:
+    for proc in list(ENGINES):
+        kill(proc)
 np.savez(out_path, log=json.dumps(log, default=lambda o: np.asarray(o).tolist()), **arrays)
 print("blender session", "done" if log["ok"] else f"FAILED:\n{log['traceback']}")
 sys.exit(0 if log["ok"] else 1)
