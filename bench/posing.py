@@ -14,7 +14,8 @@ strains as much (2.7 at 27 degrees, the posing ``thigh_flexion`` likewise), and 
 beside it move with it.
 
 ``--live`` prints only the interactive-refinement table (:func:`live_main`): every frame of a
-hand drag on SMPL and on the armadillo (43k vertices) through the server's ``refine: "auto"``.
+hand and a foot drag on SMPL and a hand drag on the armadillo (43k vertices) through the
+server's ``refine: "auto"``, against ``refine: 0`` and cold ``refine: 30`` solves of each frame.
 
 Usage: .venv/bin/python bench/posing.py [--live]
 """
@@ -92,26 +93,33 @@ ARMADILLO = ROOT.parent / "shared" / "meshes" / "armadillo.obj"
 HELD = 8
 
 
-def smpl_hand_drag(mesh, frames=15):
-    """``(deformer, moving, held, search ms)`` of SMPL's left hand dragged up 0 to 30 cm in
-    ``frames`` ``step`` drags (a mouse's moves), then :data:`HELD` ``settle`` drags of the last
-    target: each a transform map ``{handle: (4,4)}`` as the server's ``drag`` deforms it."""
+def smpl_drags(mesh, frames=15):
+    """``{label: (deformer, moving, held, search ms)}`` of SMPL's left hand dragged up 0 to 30 cm
+    and its left foot forward and up by 5 % of the height each way, each in ``frames``
+    ``step`` drags (a mouse's moves) through its posing chain, then :data:`HELD` ``settle``
+    drags of the last target: transform maps ``{handle: (4,4)}`` as the server's ``drag``
+    deforms them, all on one deformer."""
     rig = rig_humanoid(mesh)
     d = Deformer(mesh, rig.handles)
     lib = rig.library(d.centers)
     search = DragSearch(lib, mesh.vertices, rig.handles, bounds=rig.posing.bounds)
-    h = next(h for h in rig.handles if h.name == "left_hand")
-    v = int(h.vertices[h.weights.argmax()])
-    chain = chain_poses(rig.posing.chains, ["left_hand"])
-    weights, moving, held, seconds = {}, [], [], []
-    lifts = np.linspace(0.30 / frames, 0.30, frames) * rig.frame.height / 1.8
-    for mode, lift in [("step", lift) for lift in lifts] + [("settle", lifts[-1])] * HELD:
-        target = mesh.vertices[v] + lift * rig.frame.up
-        r = search.solve([Constraint("left_hand", target, vertex=v)], mode=mode, start=weights, poses=chain)
-        weights = r.weights
-        (moving if mode == "step" else held).append(lib.blend(weights, r.order))
-        seconds.append(r.seconds)
-    return d, moving, held, 1e3 * np.median(seconds)
+    f, u, H = rig.frame.front, rig.frame.up, rig.frame.height
+    out = {}
+    for label, handle, offset in (("SMPL hand up (drag)", "left_hand", 0.30 * H / 1.8 * u),
+                                  ("SMPL foot forward (drag)", "left_foot", 0.05 * H * (f + u))):
+        h = next(h for h in rig.handles if h.name == handle)
+        v = int(h.vertices[h.weights.argmax()])
+        chain = chain_poses(rig.posing.chains, [handle])
+        weights, moving, held, seconds = {}, [], [], []
+        steps = np.linspace(1 / frames, 1, frames)
+        for mode, s in [("step", s) for s in steps] + [("settle", 1.0)] * HELD:
+            r = search.solve([Constraint(handle, mesh.vertices[v] + s * offset, vertex=v)], mode=mode,
+                             start=weights, poses=chain)
+            weights = r.weights
+            (moving if mode == "step" else held).append(lib.blend(weights, r.order))
+            seconds.append(r.seconds)
+        out[label] = (d, moving, held, 1e3 * np.median(seconds))
+    return out
 
 
 def armadillo_hand_drag(frames=15):
@@ -176,11 +184,9 @@ def live_main():
     """The interactive-refinement table: every frame of a drag, then the held target."""
     from engine.server.commands.quality import REFINE_BUDGET_MS
 
-    drags = {}
-    if SMPL.exists():
-        drags["SMPL hand up (drag)"] = lambda: smpl_hand_drag(Mesh.load(SMPL))
+    drags = smpl_drags(Mesh.load(SMPL)) if SMPL.exists() else {}
     if ARMADILLO.exists():
-        drags["armadillo hand down (deform)"] = armadillo_hand_drag
+        drags["armadillo hand down (deform)"] = armadillo_hand_drag()
     print(f"\nInteractive refinement: {HELD} re-sends of the last target after the drag; budget "
           f"{REFINE_BUDGET_MS:g} ms unless stated. Strain and folds: the worst moving frame; ms: median (max) "
           "of the moving frames' deforms; x bare: their median ratio to the same frame's bare solve; "
@@ -188,8 +194,7 @@ def live_main():
     print("| drag | vertices | refine | strain max | frames <= 0.3 | folded | ms per update | x bare | search ms "
           "| E/E30 1st | E/E30 last | held iterations | converged |")
     print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
-    for label, build in drags.items():
-        d, moving, held, search_ms = build()
+    for label, (d, moving, held, search_ms) in drags.items():
         runs = [("cold 30 (reference)", cold_drag(d, moving))]
         runs += [(refine if refine == 0 or budget == REFINE_BUDGET_MS else f"auto, {budget:g} ms",
                   live_drag(d, moving, held, refine, budget))
