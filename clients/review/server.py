@@ -300,14 +300,8 @@ class Handler(BaseHTTPRequestHandler):
         self.send_header("Cache-Control", "private, max-age=3600" if cache else "no-cache")
         self.end_headers()
         with open(path, "rb") as f:
-            f.seek(start)
-            left = end - start + 1
-            while left > 0:
-                chunk = f.read(min(left, 1 << 20))
-                if not chunk:
-                    break
-                self.wfile.write(chunk)
-                left -= len(chunk)
+            if end >= start:
+                self.connection.sendfile(f, start, end - start + 1)
 
 
 def _inside(root, parts):

@@ -1,7 +1,7 @@
 // Run by node: drive Debian's Chromium headless through playwright-core (Chromium's DevTools protocol)
 // over a list of steps and print their results as JSON after "DRIVEN ".
 // Usage: node review_drive.mjs <npm dir with playwright-core> <chromium> <steps.json>
-// Steps: {goto}, {wait: selector}, {eval: expression}, {shot: selector, path}, {fill: selector, value},
+// Steps: {goto}, {reload}, {wait: selector}, {eval: expression}, {shot: selector, path}, {fill: selector, value},
 // {select: selector, value}, {click: selector}; each result is {ms (since the last goto), value?}.
 import fs from "fs";
 import path from "path";
@@ -25,6 +25,7 @@ try {
   for (const step of steps) {
     let value = null;
     if (step.goto) { t0 = performance.now(); await page.goto(step.goto); }
+    else if (step.reload) { t0 = performance.now(); await page.reload(); }
     else if (step.wait) await page.waitForSelector(step.wait, { timeout: step.timeout || 30000, state: step.state || "attached" });
     else if (step.eval) value = await page.evaluate(step.eval);
     else if (step.shot) await page.locator(step.shot).screenshot({ path: step.path });

@@ -21,8 +21,24 @@ async function api(path, body) {
     try { error = (await reply.json()).error; } catch (_) { /* not JSON */ }
     throw Object.assign(new Error(`${error.code}: ${error.message}`), error);
   }
-  return path.endsWith(".glb") ? reply.arrayBuffer() : reply.json();
+  return reply.json();
 }
+
+// A clip's glTF bytes: the download the page's head started for the newest one, else a new one.
+async function fetchClip(job) {
+  const early = window.early?.clips[job];
+  if (early) delete window.early.clips[job];
+  const reply = await (early || fetch(`/api/clip/${job}.glb?token=${token}`));
+  if (!reply.ok) {
+    let error = { code: String(reply.status), message: reply.statusText };
+    try { error = (await reply.json()).error; } catch (_) { /* not JSON */ }
+    throw Object.assign(new Error(`${error.code}: ${error.message}`), error);
+  }
+  return reply.arrayBuffer();
+}
+
+// One material for every clip: Lambert shading compiles far faster than PBR on a software GL.
+const material = new THREE.MeshLambertMaterial({ color: 0xd8d4cc, side: THREE.DoubleSide });
 
 const fmt = {
   pct: (x) => (x == null ? "–" : `${(100 * x).toFixed(1)} %`),
@@ -46,19 +62,13 @@ class Viewer {
     this.frame = 0;
     this.playing = false;
     this.listeners = [];
-    this.renderer = new THREE.WebGLRenderer({ antialias: true, preserveDrawingBuffer: true });
-    this.renderer.setPixelRatio(1);
-    this.renderer.setClearColor(0xd9dce0);
-    $(".view", article).appendChild(this.renderer.domElement);
+    this.renderer = null; // a WebGL context is made for the first clip shown, not before
     this.scene = new THREE.Scene();
     this.scene.add(new THREE.HemisphereLight(0xffffff, 0x556070, 1.6));
     const sun = new THREE.DirectionalLight(0xffffff, 2.2);
     sun.position.set(2, 4, 3);
     this.scene.add(sun);
     this.camera = new THREE.PerspectiveCamera(35, 4 / 3, 0.01, 1000);
-    this.controls = new OrbitControls(this.camera, this.renderer.domElement);
-    this.controls.addEventListener("change", () => this.draw());
-    new ResizeObserver(() => this.resize()).observe($(".view", article));
     $(".play", article).onclick = () => (this.playing ? this.pause() : this.play());
     $(".first", article).onclick = () => this.setFrame(0);
     $(".last", article).onclick = () => this.setFrame(this.frames - 1);
@@ -71,7 +81,20 @@ class Viewer {
     $(".slot", article).textContent = slot;
   }
 
+  context() {
+    if (this.renderer) return;
+    this.renderer = new THREE.WebGLRenderer({ antialias: true, preserveDrawingBuffer: true });
+    this.renderer.setPixelRatio(1);
+    this.renderer.setClearColor(0xd9dce0);
+    $(".view", this.el).appendChild(this.renderer.domElement);
+    this.controls = new OrbitControls(this.camera, this.renderer.domElement);
+    this.controls.addEventListener("change", () => this.draw());
+    new ResizeObserver(() => this.resize()).observe($(".view", this.el));
+    this.resize();
+  }
+
   resize() {
+    if (!this.renderer) return;
     const view = $(".view", this.el);
     const w = view.clientWidth, h = view.clientHeight;
     if (!w || !h) return;
@@ -92,10 +115,13 @@ class Viewer {
     this.showMedia(entry);
     if (this.root) this.scene.remove(this.root);
     this.root = null;
+    this.context();
     this.draw();
     let buffer;
+    const mark = (what) => { page.timings[`${this.slot} ${what}`] = performance.now(); };
     try {
-      buffer = await api(`clip/${entry.job}.glb`);
+      buffer = await fetchClip(entry.job);
+      mark("fetched");
     } catch (error) {
       this.el.dataset.state = "error";
       $(".title", this.el).textContent = `${entry.job}: ${error.message}`;
@@ -103,6 +129,7 @@ class Viewer {
     }
     if (this.entry !== entry) return; // another version was picked meanwhile
     const gltf = await new Promise((resolve, reject) => new GLTFLoader().parse(buffer, "", resolve, reject));
+    mark("parsed");
     this.root = new THREE.Group();
     this.root.add(gltf.scene);
     this.scene.add(this.root);
@@ -116,17 +143,22 @@ class Viewer {
       this.action.clampWhenFinished = true;
       this.action.play();
     }
+    this.chunks = [];
     gltf.scene.traverse((o) => {
       if (o.isMesh) {
-        o.material.side = THREE.DoubleSide;
+        o.material = material;
         o.frustumCulled = false; // morphed vertices leave the rest pose's bounds
+        this.chunks.push(o);
       }
     });
     const slider = $(".slider", this.el);
     slider.max = String(this.frames - 1);
     this.frame = 0;
     this.orient();
+    mark("framed");
     this.setFrame(0);
+    this.renderer.getContext().finish();
+    mark("drawn");
     this.el.dataset.state = "ready";
   }
 
@@ -164,6 +196,8 @@ class Viewer {
       this.action.time = this.frame / this.fps;
       this.mixer.update(0);
     }
+    // only the chunk the STEP scale tracks show is drawn (its morph targets are built on first use)
+    for (const chunk of this.chunks || []) chunk.visible = chunk.scale.x !== 0;
     $(".slider", this.el).value = String(this.frame);
     $(".frame", this.el).textContent = `${this.frame + 1} / ${this.frames}`;
     this.el.dataset.frame = String(this.frame);
@@ -198,6 +232,7 @@ class Viewer {
   }
 
   draw() {
+    if (!this.renderer) return;
     this.renderer.render(this.scene, this.camera);
     this.el.dataset.drawn = String(Number(this.el.dataset.drawn || 0) + 1);
   }
@@ -269,11 +304,12 @@ class Viewer {
 // -- the page --------------------------------------------------------------------------------
 
 const page = {
+  timings: {},  // performance.now() of each stage of loading the page and its clips (bench/review.py)
   viewers: {},
   entries: [],
 
-  async refresh() {
-    const overview = await api("overview");
+  async refresh(early) {
+    const overview = (early && (await early)) || (await api("overview"));
     this.entries = overview.jobs;
     $("#engine").textContent = `${overview.meshes.length} mesh(es), ${overview.jobs.length} version(s)`;
     const meshes = $("#meshes");
@@ -346,6 +382,7 @@ const page = {
   },
 
   async start() {
+    this.timings.scripts = performance.now();
     const template = $("#pane-template");
     for (const slot of ["A", "B"]) {
       const article = template.content.firstElementChild.cloneNode(true);
@@ -353,6 +390,7 @@ const page = {
       $("#panes").append(article);
       this.viewers[slot] = new Viewer(slot, article);
     }
+    this.timings.viewers = performance.now();
     const [a, b] = [this.viewers.A, this.viewers.B];
     a.listeners.push((frame) => { if ($("#sync").checked && b.frames) b.setFrame(frame % b.frames); });
     document.addEventListener("keydown", (e) => {
@@ -362,7 +400,8 @@ const page = {
       if (e.key === ".") a.step(1);
     });
     try {
-      const overview = await this.refresh();
+      const overview = await this.refresh(window.early?.overview);
+      this.timings.listed = performance.now();
       const viewable = overview.jobs.filter((e) => e.known && !e.evicted);
       if (viewable.length) await this.show("A", viewable[viewable.length - 1]);
       if (viewable.length > 1) await this.show("B", viewable[viewable.length - 2]);
