@@ -207,7 +207,8 @@ def test_upload_timeout_grows_with_the_mesh_and_messages_tell_a_slow_engine_from
     assert health.rig_timeout(5.0, 5500) > 5.0 + 0.6
     missing = health.timeout_message("mesh.upload", "tcp://e:1", 5.0, None)
     assert "no engine answers at tcp://e:1" in missing and "is the engine running" in missing
-    slow = health.timeout_message("mesh.upload", "tcp://e:1", 5.0, {"engine": {"requests": "busy", "busy_seconds": 6.2}})
+    busy = {"engine": {"requests": "busy", "busy_seconds": 6.2}}
+    slow = health.timeout_message("mesh.upload", "tcp://e:1", 5.0, busy)
     assert "running but slow" in slow and "busy for 6.2 s" in slow and "is the engine running" not in slow
     stuck = health.timeout_message("deform", "tcp://e:1", 5.0, {"error": {"message": "the request loop is dead"}})
     assert "running but stuck" in stuck and "restart the engine" in stuck
@@ -627,5 +628,6 @@ def test_caches_of_an_unsaved_file_move_beside_it_on_save_and_a_rebake_replaces_
     assert log["unsaved"] == ""
     saved = log["caches_saved"]
     assert saved["waiting"].endswith("biped.pc2") and not saved["waiting"].startswith("//")
-    assert not saved["waiting_left"] and saved["path"] == "//rigless_cache/biped.pc2" and saved["beside"] == ["biped.pc2"]
+    assert not saved["waiting_left"] and saved["beside"] == ["biped.pc2"]  # moved, not copied
+    assert saved["path"] == "//rigless_cache/biped.pc2"
     assert log["retarget"]["path"] == "//rigless_cache/biped.pc2" and log["retarget"]["beside"] == ["biped.pc2"]

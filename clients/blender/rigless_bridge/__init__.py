@@ -4,8 +4,9 @@ Handles are vertex groups (group weight = rigidity), each moved by an empty; the
 the rest of the mesh. The rest shape stays in the ``Basis`` shape key and results go to shape
 keys or a Mesh Cache, never into the mesh. The sidebar panel (N, tab "rigless") and the Object
 menu connect, rig a humanoid, send the active mesh, stream live deformation on a timer, drag
-poses and bake walks, retargeted clips and timelines. A Blender 4.2+ extension (``blender_manifest.toml``): pyzmq and msgpack come as
-bundled wheels, the engine client is bundled by ``clients/blender/build.py``.
+poses and bake walks, retargeted clips and timelines. A Blender 4.2+ extension
+(``blender_manifest.toml``): pyzmq and msgpack come as bundled wheels, the engine client is
+bundled by ``clients/blender/build.py``.
 """
 
 

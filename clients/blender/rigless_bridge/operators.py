@@ -230,7 +230,8 @@ class RIGLESS_OT_bake_timeline(_BakeOperator, bpy.types.Operator):
         obj, scene = context.active_object, context.scene
         if self.source == "HANDLES":
             return self.start(context, "animate", bake.handles_request(obj, scene))
-        return self.start(context, "animate", bake.poses_request(obj, scene, session.current.client.poses(obj.name)))
+        poses = session.current.call("pose.list", mesh=obj.name)["poses"]
+        return self.start(context, "animate", bake.poses_request(obj, scene, poses))
 
 
 class RIGLESS_OT_bake_retarget(_BakeOperator, bpy.types.Operator):

@@ -19,8 +19,7 @@ def _bake_entries(layout):
 def _rig_box(layout, obj, s):
     box = layout.box()
     box.label(text="Humanoid rig")
-    row = box.row()
-    row.prop(s, "rig_hints")
+    box.prop(s, "rig_hints")
     if s.rig_hints:
         box.prop(s, "rig_up")
         box.prop(s, "rig_front")
