@@ -128,11 +128,10 @@ class LiveRefinement:
     extrapolated from the two before (:class:`engine.core.deformer.WarmStart`: a drag in motion
     is tracked); the same transforms sent again, a ``settle`` drag, or the second request,
     start from the last result moved only by the change of the smoothed mesh, so a held
-    target's energy keeps falling to the refined pose; once an
-    iteration lowers it by less than :data:`CONVERGED`, the same transforms return that shape
-    as it is. Requests with a number of iterations start from scratch, as before, and end the
-    warm start; a new handle layout is a new :class:`LiveRefinement`
-    (:meth:`engine.server.state.MeshEntry.layout_changed`).
+    target's energy keeps falling to the refined pose; once an iteration lowers it by less
+    than :data:`CONVERGED`, the same transforms return that shape as it is. Requests with a
+    number of iterations start from scratch, as before, and end the warm start; a new handle
+    layout is a new :class:`LiveRefinement` (:meth:`engine.server.state.MeshEntry.layout_changed`).
 
     Attributes
     ----------
