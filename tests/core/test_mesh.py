@@ -5,7 +5,7 @@ import pytest
 
 from engine.errors import MeshError
 from engine.core.mesh import Mesh
-from tests.helpers import shared_mesh_path
+from tests.helpers import needs_fbx, shared_mesh_path
 
 TRIANGLE = [[0, 0, 0], [1, 0, 0], [0, 1, 0]]
 
@@ -77,7 +77,7 @@ def test_bad_arrays_raise_coded_errors(vertices, faces, code):
 @pytest.mark.parametrize("content, suffix, code", [
     (None, ".obj", "mesh_file_not_found"),
     ("hello", ".blend", "mesh_format_unsupported"),
-    ("hello", ".fbx", "mesh_parse_error"),
+    pytest.param("hello", ".fbx", "mesh_parse_error", marks=needs_fbx),
     ("hello", ".glb", "mesh_parse_error"),
     ("hello", ".vrm", "mesh_parse_error"),
     ("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 7\n", ".obj", "mesh_parse_error"),
