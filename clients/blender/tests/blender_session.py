@@ -6,11 +6,9 @@ it settles, send while posed, restore rest, bake a walk, keyframed empties and a
 weights, save and reload. Operators run as buttons do (with an undo push) and each is undone
 and redone. What Blender showed goes to ``OUT.npz``; the log says which step failed, if one did.
 
-Then, in a new unsaved file, a humanoid (``CONFIG["biped"]``, a Y-up OBJ): Rig Humanoid, again
-with hints, Accept; walks with the rig's feet and axes and in place with hold and lift; a
-retargeted BVH; caches moving beside the .blend when it is saved; a shared mesh refused; a
-topology change caught by bakes and live; and a second engine (``CONFIG["engine2"]``, started
-and killed here) lost during live and during a bake, then recovered.
+Then ``humanoid_steps.py`` goes on in a new unsaved file with a humanoid (``CONFIG["biped"]``):
+the rig, walks from it, retargeting, caches, a shared mesh, topology changes and a second engine
+(``CONFIG["engine2"]``) lost and recovered.
 
 Usage: ``python blender_session.py ENDPOINT EXTENSION_ZIP OUT.npz WORK_DIR CONFIG.json``
 """
@@ -19,9 +17,6 @@ import hashlib
 import importlib
 import json
 import math
-import os
-import signal
-import subprocess
 import sys
 import time
 import traceback
@@ -30,6 +25,8 @@ from pathlib import Path
 
 import bpy
 import numpy as np
+
+import humanoid_steps  # beside this script
 
 endpoint, extension_zip, out_path, work = sys.argv[1:5]
 work = Path(work)
@@ -480,7 +477,7 @@ def main():
         op("restore_rest")
         arrays["restored_reloaded"] = shown()
 
-    humanoid()
+    humanoid_steps.run(sys.modules[__name__])
 
     @step("disable")
     def _():
@@ -494,268 +491,6 @@ def main():
                              for f in getattr(bpy.types, name)._dyn_ui_initialize())]}
 
 
-# -- issue 30: a humanoid in a new, unsaved file -------------------------------------------------
-
-BIPED = "biped"
-
-
-def biped():
-    return bpy.data.objects[BIPED]
-
-
-def group_table(obj):
-    """``{group: {vertex id: weight}}`` of ``obj``'s vertex groups."""
-    table = {g.name: {} for g in obj.vertex_groups}
-    for v in obj.data.vertices:
-        for g in v.groups:
-            table[obj.vertex_groups[g.group].name][v.index] = round(g.weight, 5)
-    return table
-
-
-def finish(runner, what, timeout=240):
-    tick(runner, lambda: runner.state in ("done", "failed"), what, timeout=timeout)
-    return runner
-
-
-#: Second engines started and not killed yet (killed when the session ends, whatever happens).
-ENGINES = []
-
-
-def start_engine2():
-    """Start the second engine (on the same endpoint each time); returns its process once it answers."""
-    proc = subprocess.Popen(CONFIG["engine2"]["command"], cwd=CONFIG["repo"], stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL)
-    ENGINES.append(proc)
-    deadline = time.monotonic() + 60
-    while True:
-        health = rb.remote.engine_health(CONFIG["engine2"]["endpoint"], wait=0.5)
-        if health is not None and "pong" in health:
-            return proc
-        if time.monotonic() > deadline or proc.poll() is not None:
-            raise RuntimeError("the second engine did not start")
-
-
-def kill(proc):
-    os.kill(proc.pid, signal.SIGKILL)
-    proc.wait(10)
-    ENGINES.remove(proc)
-
-
-def scene():
-    """The current scene (a new file, undo and redo make new scene data)."""
-    return bpy.context.scene
-
-
-def humanoid():
-    @step("humanoid_import")
-    def _():
-        global NAME
-        NAME = BIPED  # fingerprint() and shown() look at the biped now
-        bpy.ops.wm.read_homefile(use_empty=True)
-        assert bpy.ops.wm.obj_import(filepath=CONFIG["biped"]) == {"FINISHED"}
-        obj = biped()
-        obj.rotation_euler[2] = math.radians(45.0)  # turned: the rig must find its own front
-        bpy.context.view_layer.objects.active = obj
-        obj.select_set(True)
-        bpy.context.view_layer.update()
-        log["biped_world"] = [list(r) for r in obj.matrix_world]
-        rb.prefs.get().workspace = CONFIG["workspace"]
-        log["unsaved"] = bpy.data.filepath
-
-    @step("rig")
-    def _():
-        undoable("rig_humanoid")
-        log["rig_status"] = rb.session.current.status
-        obj = biped()
-        arrays["biped_rest"] = positions(obj.data.shape_keys.reference_key.data)
-        arrays["biped_faces"] = rb.meshdata.triangles(obj.data)
-        log["rig_groups"] = group_table(obj)
-        log["rig_joint_empties"] = {o[rb.rigging.JOINT]: list(rb.empties.matrix(o.matrix_world)[:3, 3])
-                                    for o in rb.rigging.joint_empties(obj)}
-        log["rig_state"] = rb.rigging.state(obj)
-        log["drawn_rig"] = draw(rb.ui.RIGLESS_PT_panel)
-        settings = scene().rigless
-        settings.rig_hints, settings.rig_up = True, (0.0, 0.0, 1.0)
-        front = np.array(log["rig_state"]["front"])  # object space, from the detection
-        W = np.array(log["biped_world"])[:3, :3]
-        settings.rig_front = tuple(W @ front / np.linalg.norm(W @ front))
-        op("rig_humanoid")
-        log["rig_hinted"] = rb.rigging.state(biped())
-        settings.rig_hints = False
-        undoable("rig_accept")
-        obj = biped()  # undo and redo made new data
-        log["rig_accepted"] = {"state": rb.rigging.state(obj)["state"], "joints": len(rb.rigging.joint_empties(obj)),
-                               "handle_empties": sorted(rb.empties.bound(obj, obj["rigless_handles"]))}
-
-    @step("rig_walk")
-    def _():
-        log["path_world"] = [[1.0, 2.0, 0.0], [2.0, 1.0, 0.0]]
-        settings, sc = scene().rigless, scene()
-        sc.frame_start, sc.frame_end, sc.render.fps = 1, 2, 24
-        settings.steps, settings.bake_refine, settings.bake_to = 2, 0, "MESH_CACHE"
-        log["rig_walk_defaults"] = {k: getattr(settings, k) for k in ("left_foot", "right_foot", "root", "walk_axes",
-                                                                       "in_place", "lift", "hold")}
-        runner = bake("bake_walk")
-        log["rig_walk"] = {"job": runner.job, "args": runner.args, "figures": runner.figures, "path": runner.path,
-                           "modifier": biped().modifiers[rb.results.BAKE_MODIFIER].filepath}
-        arrays["rig_walk_played_world"] = np.stack([to_world_of(biped(), P) for P in play(len(runner.frames))])
-        arrays["biped_rest_world"] = to_world_of(biped(), positions(biped().data.shape_keys.reference_key.data))
-        settings = scene().rigless  # undo and redo made new scene data
-        settings.in_place, settings.lift, settings.hold = True, 0.05, "left_elbow_flexion=0.5"
-        runner = finish(op_bake("bake_walk"), "in-place walk")
-        log["in_place_walk"] = {"job": runner.job, "args": runner.args, "state": runner.state, "error": runner.error,
-                                "figures": runner.figures}
-        settings.in_place, settings.lift, settings.hold = False, 0.0, ""
-        curve = bpy.data.curves.new("path", "CURVE")
-        spline = curve.splines.new("POLY")
-        spline.points.add(1)
-        for point, xyz in zip(spline.points, log["path_world"]):
-            point.co = (*xyz, 1.0)
-        path = bpy.data.objects.new("path", curve)
-        scene().collection.objects.link(path)
-        settings.walk_path = path
-        log["path_request"] = rb.bake.walk_request(biped(), settings, scene())["path"]
-        settings.walk_path = None
-        bpy.data.objects.remove(path)
-
-    @step("save_caches")
-    def _():
-        waiting = log["rig_walk"]["modifier"]
-        blend = work / f"{BIPED}.blend"
-        bpy.ops.wm.save_as_mainfile(filepath=str(blend))
-        path = biped().modifiers[rb.results.BAKE_MODIFIER].filepath
-        log["caches_saved"] = {"waiting": waiting, "waiting_left": os.path.exists(waiting), "path": path,
-                               "beside": sorted(p.name for p in (work / "rigless_cache").iterdir())}
-
-    @step("retarget")
-    def _():
-        settings = scene().rigless
-        settings.clip = CONFIG["clip"]
-        log["clip_takes"] = rb.clips.takes(CONFIG["clip"])
-        settings.take = log["clip_takes"][0]
-        runner = bake("bake_retarget")
-        settings = scene().rigless
-        log["retarget"] = {"job": runner.job, "args": runner.args, "figures": runner.figures,
-                           "path": biped().modifiers[rb.results.BAKE_MODIFIER].filepath,
-                           "beside": sorted(p.name for p in (work / "rigless_cache").iterdir())}
-        arrays["retarget_played"] = play(len(runner.frames))
-        settings.clip = str(work / "outside.bvh")
-        Path(settings.clip).write_text(Path(CONFIG["clip"]).read_text())
-        log["retarget_outside"] = failure("bake_retarget")
-
-    @step("shared_mesh")
-    def _():
-        twin = biped().copy()  # a linked duplicate: the same mesh datablock
-        twin.name = "twin"
-        scene().collection.objects.link(twin)
-        log["shared"] = {name: failure(name) for name in ("send_mesh", "live_start", "bake_walk")}
-        bpy.data.objects.remove(twin)
-
-    @step("topology")
-    def _():
-        obj = biped()
-        op("live_start")
-        runner = rb.session.current.live
-        keys_before = [k.name for k in obj.data.shape_keys.key_blocks]
-        settings = scene().rigless
-        delete_vertices(obj, 40)  # "delete an eye"
-        for _ in range(3):
-            runner.tick()
-        log["topology_live"] = {"running": runner.running, "error": runner.error, "status": rb.session.current.status}
-        refused = {}
-        for target in ("SHAPE_KEYS", "MESH_CACHE"):
-            settings.bake_to = target
-            refused[target] = failure("bake_walk")
-        log["topology_bakes"] = refused
-        log["topology_keys"] = [keys_before, [k.name for k in obj.data.shape_keys.key_blocks]]
-        op("send_mesh")  # sending again makes it whole
-        settings.bake_to = "SHAPE_KEYS"
-        op("bake_walk")
-        runner = rb.session.current.bakes[-1]
-        finish(runner, "walk after sending again")
-        log["topology_after_send"] = [runner.state, [k.name for k in obj.data.shape_keys.key_blocks][-1]]
-        op("bake_walk")
-        runner = rb.session.current.bakes[-1]
-        delete_vertices(obj, 10)  # edited while the job runs: its landing writes nothing
-        keys = [k.name for k in obj.data.shape_keys.key_blocks]
-        finish(runner, "walk landing on an edited mesh")
-        log["topology_landing"] = {"state": runner.state, "error": runner.error, "status": rb.session.current.status,
-                                   "keys_unchanged": keys == [k.name for k in obj.data.shape_keys.key_blocks]}
-        op("send_mesh")
-
-    @step("lost_engine")
-    def _():
-        preferences = rb.prefs.get()
-        preferences.endpoint, preferences.workspace, preferences.timeout = (CONFIG["engine2"]["endpoint"],
-                                                                            CONFIG["engine2"]["workspace"], 2.0)
-        proc = start_engine2()
-        op("connect")
-        op("send_mesh")
-        op("live_start")
-        runner = rb.session.current.live
-        tick(runner, lambda: runner.applied >= 1 or runner.error, "live on engine 2")
-        hand = rb.empties.handle_empty(biped(), "left_hand")
-        kill(proc)
-        hand.location = tuple(np.add(hand.location, (0.05, 0.0, 0.05)))
-        bpy.context.view_layer.update()
-        start = time.monotonic()
-        while runner.running and time.monotonic() - start < 5:
-            runner.tick()
-            time.sleep(0.02)
-        log["lost_live"] = {"seconds": time.monotonic() - start, "running": runner.running, "error": runner.error,
-                            "status": rb.session.current.status, "in_flight_sent": runner.sent["deform"]}
-        log["lost_send"] = failure("send_mesh")
-        proc = start_engine2()
-        op("connect")
-        op("send_mesh")
-        log["recovered_status"] = rb.session.current.status
-        scene().rigless.bake_refine = 2  # long enough to be killed while it runs
-        scene().rigless.steps = 6
-        op("bake_walk")
-        runner = rb.session.current.bakes[-1]
-        tick(runner, lambda: runner.state == "running" or runner.state in ("done", "failed"), "walk to run")
-        kill(proc)
-        start = time.monotonic()
-        tick(runner, lambda: runner.state in ("done", "failed"), "lost bake", timeout=10)
-        log["lost_bake"] = {"seconds": time.monotonic() - start, "state": runner.state, "error": runner.error,
-                            "status": rb.session.current.status}
-        proc = start_engine2()
-        op("connect")
-        op("send_mesh")
-        log["recovered_again"] = rb.session.current.status
-        rb.session.current.timeout = 1e-4  # an engine slower than the timeout: it still answers ping
-        zero = dict(rb.health.UPLOAD_SECONDS)
-        rb.health.UPLOAD_SECONDS.update(vertex=0.0, face=0.0, rig_vertex=0.0)
-        log["slow_send"] = failure("send_mesh")
-        rb.health.UPLOAD_SECONDS.update(zero)
-        kill(proc)
-        preferences.endpoint, preferences.workspace, preferences.timeout = endpoint, CONFIG["workspace"], 5.0
-        op("connect")
-
-
-def delete_vertices(obj, count):
-    """Delete ``obj``'s first ``count`` vertices in Object Mode, as a modelling edit would."""
-    import bmesh
-
-    bm = bmesh.new()
-    bm.from_mesh(obj.data)
-    bm.verts.ensure_lookup_table()
-    bmesh.ops.delete(bm, geom=list(bm.verts[:count]), context="VERTS")
-    bm.to_mesh(obj.data)
-    bm.free()
-    obj.data.update()
-
-
-def to_world_of(obj, P):
-    W = np.array([list(r) for r in obj.matrix_world])
-    return P @ W[:3, :3].T + W[:3, 3]
-
-
-def op_bake(name, **props):
-    op(name, **props)
-    return rb.session.current.bakes[-1]
-
-
 rb = None
 try:
     main()
@@ -765,8 +500,7 @@ except Exception:
     log["failed_after"] = list(log["steps"])
     log["traceback"] = traceback.format_exc()
 finally:
-    for proc in list(ENGINES):
-        kill(proc)
+    humanoid_steps.stop_engines()
 np.savez(out_path, log=json.dumps(log, default=lambda o: np.asarray(o).tolist()), **arrays)
 print("blender session", "done" if log["ok"] else f"FAILED:\n{log['traceback']}")
 sys.exit(0 if log["ok"] else 1)
