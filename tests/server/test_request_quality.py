@@ -179,3 +179,12 @@ def test_auto_on_a_mesh_that_cannot_refine_is_the_papers_solve(tmp_path):
     with pytest.raises(RiglessError) as err:
         ctx.call("deform", {"mesh": "t", "transforms": {"a": M}, "refine": 2})
     assert err.value.code == "refine_no_normal"
+
+
+def test_auto_iterations_follow_the_budget_at_the_measured_cost(ctx):
+    for angle in (10, 20, 30):
+        assert deform(ctx, bent(angle), refine_budget_ms=1e-3)["quality"]["iterations"] == 1   # at least one
+    live = ctx.state.entry("limb").live
+    budget = 40 * live.per_iteration * 1e3   # ms: about 40 iterations' worth, capped at 30
+    done = deform(ctx, bent(60), refine_budget_ms=budget)["quality"]
+    assert 5 <= done["iterations"] <= 30
