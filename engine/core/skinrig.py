@@ -212,8 +212,10 @@ def skin_rig(V, skin, up=None, front=None, shells=None, pieces=None):
         return None
     joints = {name: J[j] for name, j in bones.items()}
     label, weighted = _labels(V, J, skin, kinds, sides, bones)
+    rigid = np.zeros(len(V), dtype=bool)
     if shells is not None:
-        _rigid_pieces_whole(V, label, weighted, np.asarray(shells), _named(len(V), pieces or {}))
+        shells = np.asarray(shells)
+        rigid = _rigid_pieces_whole(V, label, weighted, shells, _named(len(V), pieces or {}))
     reach = sum((V[label == PARTS.index(f"{side}_foot")] - joints[f"{side}_ankle"]).sum(axis=0) for side in SIDES)
     frame = body_frame(V, joints, reach, up, front)
     swapped = bool((joints["left_hip"] - joints["right_hip"]) @ frame.left < 0)
@@ -222,7 +224,11 @@ def skin_rig(V, skin, up=None, front=None, shells=None, pieces=None):
         label = np.array([PARTS.index(_mirrored(p)) for p in PARTS] + [len(PARTS)])[label]
     joints.update(_trunk(J[np.isin(kinds, ("hips", "spine"))], joints, frame))
     trunk = label == len(PARTS)
-    label[trunk] = np.where(V[trunk] @ frame.up < joints["spine"] @ frame.up, 0, 1)
+    h = V @ frame.up
+    if rigid.any():    # a rigid piece of the trunk goes to the pelvis or the chest whole, by its centroid
+        count = np.bincount(shells[rigid])
+        h[rigid] = (np.bincount(shells[rigid], weights=h[rigid]) / np.maximum(count, 1))[shells[rigid]]
+    label[trunk] = np.where(h[trunk] < joints["spine"] @ frame.up, 0, 1)
     parts = {name: np.flatnonzero(label == k) for k, name in enumerate(PARTS)}
     joints.update(_extremes(V, parts, weighted, joints, frame))
     frame = replace(frame, height=float(joints["head_top"] @ frame.up - frame.floor))
@@ -393,13 +399,15 @@ def _named(n, pieces):
 def _rigid_pieces_whole(V, label, weighted, shells, named):
     """Relabel in place (``label (n,)``) every shell of ``shells (n,)`` without a ``weighted``
     vertex with the part all of its vertices' ``named (n,)`` give, else with the label of its
-    vertex of ``V (n,3)`` nearest its centroid."""
-    for k in np.flatnonzero(np.bincount(shells, weights=weighted) == 0):
+    vertex of ``V (n,3)`` nearest its centroid; returns ``(n,)`` bool, those shells' vertices."""
+    loose = np.flatnonzero(np.bincount(shells, weights=weighted) == 0)
+    for k in loose:
         mine = np.flatnonzero(shells == k)
         if named[mine].min() >= 0 and (named[mine] == named[mine[0]]).all():
             label[mine] = named[mine[0]]
         else:
             label[mine] = label[mine[np.argmin(np.linalg.norm(V[mine] - V[mine].mean(axis=0), axis=1))]]
+    return np.isin(shells, loose)
 
 
 def _joint_parts(skin, kinds, sides):

@@ -308,3 +308,69 @@ def test_real_characters_rig_z_up_turned_and_in_centimetres(name):
     np.testing.assert_allclose(rig.frame.up, R @ [0, 1, 0], atol=1e-9)
     np.testing.assert_allclose(rig.frame.front, R @ [0, 0, 1], atol=0.02)
     assert_plausible(rig)
+
+
+def _real(name):
+    path = CHARACTERS / name
+    if not path.exists():
+        pytest.skip(f"{path} is not here")
+    return Mesh.load(path)
+
+
+@pytest.mark.parametrize("name", ["FAUST_tr_reg_025.ply"])
+def test_real_characters_walk_within_issue_27s_targets(name):
+    """Rigged with no hint and walked 4 steps at the jobs' refinement, as bench/characters.py
+    does: edge strain <= 0.3, knee flexion >= 30 degrees, stance slide <= 0.5 % of the height,
+    no shell left behind."""
+    from engine.core import walkmetrics
+    from engine.core.deformer import Deformer
+    from engine.core.gait import walk
+
+    mesh = _real(name)
+    rig = rig_humanoid(mesh)
+    d = Deformer(mesh, rig.handles)
+    clip = walk(d, steps=4, refine=2, library=rig.library(d.centers), **rig.walk_options())
+    assert clip.max_strain <= 0.3 and clip.knee_flexion >= 30
+    assert clip.max_foot_slide <= 0.005 * rig.frame.height
+    assert (walkmetrics.shell_travel(mesh, clip.vertices) >= 0.7).all()
+
+
+@pytest.mark.parametrize("name", ["Adventurer.glb", "Michelle.glb", "Mannequin.glb"])
+def test_a_skins_pelvis_handle_is_a_band_above_its_hips(name):
+    """A skin's hips sit at the femur heads, higher than sections place them: the pelvis band,
+    measured along the pelvis-to-spine segment, still holds vertices, so the pelvis handle is
+    not the whole pelvis part down to the crotch."""
+    mesh = _real(name)
+    rig = rig_humanoid(mesh)
+    assert rig.source == "skin"
+    pelvis = next(h for h in rig.handles if h.name == "pelvis")
+    hips = max(rig.joints[f"{s}_hip"] @ rig.frame.up for s in ("left", "right"))
+    assert (mesh.vertices[pelvis.vertices] @ rig.frame.up > hips).all()
+    assert len(pelvis.vertices) < len(rig.parts["pelvis"])
+
+
+@pytest.mark.parametrize("name", ["Knight.glb", "Saxon.glb", "Kenney_female_a.glb"])
+def test_no_mesh_edge_of_a_low_poly_character_joins_two_handles(name):
+    """Edges longer than the handles' gap (3 to 12 % of the height) would be stretched by
+    whatever their two handles do."""
+    mesh = _real(name)
+    rig = rig_humanoid(mesh)
+    label = np.full(mesh.n_vertices, -1)
+    for k, h in enumerate(rig.handles):
+        label[h.vertices] = k
+    a, b = label[mesh.edges[:, 0]], label[mesh.edges[:, 1]]
+    assert not ((a >= 0) & (b >= 0) & (a != b)).any()
+
+
+def test_a_robots_unweighted_segments_each_go_whole_to_one_part():
+    """RobotExpressive's segments carry no skin weights: each is one rigid piece, in one part
+    (by its name, FootL_1 to the left foot, else by its centroid), never split by a bone."""
+    mesh = _real("RobotExpressive.glb")
+    rig = rig_humanoid(mesh)
+    part = np.zeros(mesh.n_vertices, dtype=int)
+    for k, ids in enumerate(rig.parts.values()):
+        part[ids] = k
+    loose = mesh.skin.dominant() < 0
+    for shell in np.unique(mesh.component_labels[loose]):
+        assert len(np.unique(part[mesh.component_labels == shell])) == 1, shell
+    assert np.isin(mesh.parts["FootL_1"], rig.parts["left_foot"]).all()
