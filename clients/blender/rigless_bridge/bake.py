@@ -201,6 +201,7 @@ class JobBake:
             return self._say(f"{self.command} job {self.job}: done, lands when '{obj.name}' is in Object Mode")
         try:
             binding.check_bound(obj)
+            results.check_frames(obj, self.frames)
         except ValueError as exc:
             return self._fail({"code": "not_baked", "message": str(exc)})
         if self.target == "SHAPE_KEYS":

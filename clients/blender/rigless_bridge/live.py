@@ -123,9 +123,9 @@ class LiveDeform:
         if obj is not None and self.running:
             try:
                 binding.check_topology(obj, digest=False)
-            except binding.TopologyChanged as exc:
+                results.set_live(obj, result["vertices"])  # refuses a result of another vertex count
+            except ValueError as exc:
                 return self._halt(str(exc))
-            results.set_live(obj, result["vertices"])
             self.applied += 1
 
     def _halt(self, why):

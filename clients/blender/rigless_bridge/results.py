@@ -55,11 +55,16 @@ def live_key(obj):
     return key
 
 
+def check_frames(obj, frames):
+    """Raise ValueError unless ``frames (..., n, 3)`` have as many vertices as ``obj``'s mesh."""
+    if np.shape(frames)[-2] != len(obj.data.vertices):
+        raise ValueError(f"the engine sent {np.shape(frames)[-2]} vertices but '{obj.name}' has "
+                         f"{len(obj.data.vertices)}; nothing was written: send the mesh again")
+
+
 def set_live(obj, V):
     """Show ``V (n,3)`` (object space) through the live shape key."""
-    if len(V) != len(obj.data.vertices):
-        raise ValueError(f"the engine sent {len(V)} vertices but '{obj.name}' has {len(obj.data.vertices)}; "
-                         "send the mesh again after changing its topology")
+    check_frames(obj, V)
     _write(live_key(obj).data, V)
     obj.data.update()
 
