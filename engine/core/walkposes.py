@@ -41,7 +41,8 @@ ARM = ("upper_arm", "forearm", "hand")
 #: Angle of the held arms from hanging straight down, degrees. Lowering a T-pose further
 #: crushes the armpit, whose short free zone between chest and upper arm folds by more than
 #: the Laplacian can take: armpit strain held at rest, refined, over the T-posed characters
-#: (Ely, Knight, Mannequin, Michelle, Saxon, SMPL), worst of them 0.58 at 50 degrees, 0.35 at 60.
+#: (Ely, Knight, Mannequin, Michelle, RobotExpressive, Saxon, SMPL), worst of them 0.80 at 50
+#: degrees (Mannequin's), 0.35 at 60 (Ely's); SMPL's 0.25 -> 0.19.
 HANG_DEG = 60.0
 #: The held arms turn about a point this fraction of the upper arm's length below the shoulder
 #: joint (square to the arm, on its underside): the armpit, whose free zone to the chest is
