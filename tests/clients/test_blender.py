@@ -348,7 +348,7 @@ def test_extension_installs_from_the_zip_and_imports_its_bundled_wheels(session)
     local = Path(log["extensions_dir"]) / ".local"
     for module in ("zmq_file", "msgpack_file"):
         assert Path(log[module]).is_relative_to(local), log[module]  # Blender installed the bundled wheel
-    assert log["unregistered"] == {"panel": False, "scene": False, "object": False, "menus": []}
+    assert log["unregistered"] == {"panel": False, "scene": False, "object": False, "menus": [], "save_handlers": []}
 
 
 def test_preferences_hold_the_connection_and_menus_offer_every_operator(session):

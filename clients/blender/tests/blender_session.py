@@ -486,6 +486,8 @@ def main():
         log["unregistered"] = {
             "panel": hasattr(bpy.types, "RIGLESS_PT_panel"),
             "scene": hasattr(bpy.types.Scene, "rigless"), "object": hasattr(bpy.types.Object, "rigless"),
+            "save_handlers": [f.__name__ for f in bpy.app.handlers.save_pre
+                              if getattr(f, "__module__", "").startswith(log["package"])],
             "menus": [name for name in ("VIEW3D_MT_object", "VIEW3D_MT_object_context_menu")
                       if any(getattr(f, "__module__", "").startswith(log["package"])
                              for f in getattr(bpy.types, name)._dyn_ui_initialize())]}
