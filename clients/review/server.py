@@ -122,8 +122,14 @@ class Review:
                 continue
             job = status["job"]
             if job not in self.figures and not status.get("evicted"):
-                result = self.call("job.result", job=job, vertices=False)
-                self.figures[job] = {k: result[k] for k in FIGURES if k in result}
+                try:
+                    result = self.call("job.result", job=job, vertices=False)
+                except ApiError as exc:  # evicted or forgotten since job.list answered
+                    if exc.code not in ("job_evicted", "unknown_job"):
+                        raise
+                    status = {**status, "evicted": True}
+                else:
+                    self.figures[job] = {k: result[k] for k in FIGURES if k in result}
             review = reviews.pop(job, None)
             entry = {"job": job, "kind": status["kind"], "known": True, "evicted": bool(status.get("evicted")),
                      "mesh": status.get("mesh"), "figures": self.figures.get(job, review and review["figures"]),

@@ -157,3 +157,42 @@ def test_the_api_wants_the_token_and_a_loopback_host(review):
     assert status("api/overview", {"X-Rigless-Token": token, "Host": "evil.example:80"}) == 403
     assert status("vendor/three/../../../etc/passwd") == 404
     assert status("api/clip/..%2Fx.glb", {"X-Rigless-Token": token}) == 404
+
+
+def test_job_note_keeps_notes_and_status_through_a_kill_and_refuses_bad_ones(tmp_path):
+    from clients.python.client import RemoteError
+    from tests.helpers import grid
+
+    engine = EngineProcess(tmp_path, state=tmp_path / "state").start()
+    try:
+        with engine.client() as c:
+            V, F = grid(4)
+            c.upload("g", V, F)
+            c.set_handle("g", "left", np.flatnonzero(V[:, 0] < 1e-9))
+            job = c.call("animate", mesh="g", frames=[{"left": np.eye(4)}] * 3, refine=0)["job"]
+            assert c.wait(job)["state"] == "done"
+            for args, code in [({}, "missing_argument"), ({"status": "great"}, "bad_argument"),
+                               ({"text": ""}, "bad_argument"), ({"text": 3}, "bad_argument"),
+                               ({"text": "x" * 4097}, "bad_argument")]:
+                with pytest.raises(RemoteError) as info:
+                    c.call("job.note", job=job, **args)
+                assert info.value.code == code
+            with pytest.raises(RemoteError) as info:
+                c.call("job.note", job="nope", text="hello")
+            assert info.value.code == "unknown_job"
+            c.call("job.note", job=job, text="first")
+            record = c.call("job.note", job=job, text="second", status="approved")
+            assert (record["kind"], record["mesh"], record["figures"]["frames"]) == ("animate", "g", 3)
+            (status,) = c.call("job.list")["jobs"]
+            assert status["mesh"] == "g" and status["review"]["status"] == "approved"
+            assert [n["text"] for n in status["review"]["notes"]] == ["first", "second"]
+        engine.kill()
+        engine.start()
+        with engine.client() as c:
+            assert c.call("job.list")["jobs"] == []
+            (record,) = c.call("job.reviews")["reviews"]
+            assert (record["job"], record["status"], [n["text"] for n in record["notes"]]) == \
+                (job, "approved", ["first", "second"])
+            assert c.call("job.note", job=job, status="none")["status"] is None  # a gone job's review still edits
+    finally:
+        engine.stop()
