@@ -102,9 +102,16 @@ def test_the_viewer_draws_the_character_and_the_slider_and_steps_move_the_pose(b
         {"shot": f"{A} .view", "path": str(shots[1])},
         {"click": f"{A} .next"}, {"click": f"{A} .next"}, {"click": f"{A} .prev"}, {"eval": frame},
         {"fill": f"{A} .slider", "value": "0"}, {"shot": f"{A} .view", "path": str(shots[2])},
+        {"click": f"{A} .play"}, {"eval": f"""new Promise(done => {{ const seen = [];
+            const id = setInterval(() => seen.push({frame}), 40); setTimeout(() => {{ clearInterval(id); done(seen); }}, 1000); }})"""},
+        {"click": f"{A} .play"}, {"eval": f"new Promise(r => setTimeout(r, 100)).then(() => {frame})"},
+        {"eval": f"new Promise(r => setTimeout(r, 500)).then(() => {frame})"},
     ])
     assert results[6]["value"] == ["9", "9"]     # the slider moved A, and B in sync
     assert results[11]["value"] == ["10", "10"]  # one frame forward, two steps and one back
+    played, paused, later = (results[k]["value"] for k in (15, 17, 18))
+    assert len({a for a, _ in played}) > 5 and all(a == b for a, b in played)  # playing moves A, B with it
+    assert paused == later                                 # and pausing stopped it
     masks = [silhouette(picture(p)) for p in shots]
     for mask in masks:
         assert 0.02 < mask.mean() < 0.6, "the viewer shows a figure, not a blank or filled canvas"
