@@ -61,9 +61,9 @@ _LIMB_HANDLES = {"thigh": ("hip", (0.45, 0.62), 0.0), "shin": ("knee", (0.40, 0.
                  "foot": ("ankle", None, 0.05), "upper_arm": ("shoulder", (0.45, 0.78), 0.0),
                  "forearm": ("elbow", (0.25, 0.80), 0.0), "hand": ("wrist", None, 0.025)}
 #: The upper arm's band when the walk holds the arms lowered (``arms_down``): from 0.6 of the
-#: arm, so the armpit folds over a longer zone (held arms, worst of the T-posed characters
-#: 0.46 -> 0.35; Ely's underarm 0.46 -> 0.31). Arms already down keep the other band: its
-#: handle, lower, would sit beside the trunk as the arm swings (FAUST 0.27 -> 0.32).
+#: arm, so the armpit folds over a longer zone (held arms, worst of the T-posed characters,
+#: Ely's underarm: 0.44 with the other band -> 0.35). Arms already down keep the other band:
+#: this one's handle, lower, would sit beside the trunk as the arm swings (FAUST 0.28 -> 0.32).
 LOWERED_UPPER_ARM = (0.60, 0.85)
 #: Trunk handles: ``part -> (rotation centre, joints to keep clear of, clearance, (joint a,
 #: joint b, low, high))``: the part's vertices at least ``clearance`` (a fraction of the
@@ -318,8 +318,9 @@ def segment(V, joints, F=None):
 
     With the faces ``F (m,3)``, a prop rides with the part it is held by: a separate shell with
     :data:`PROP_SHARE` of its vertices farther than :data:`PROP_REACH` of the height from every
-    bone (the head's: :data:`HEAD_REACH` of its length, if more) (a spear, a staff, a shield) goes whole to the part of the body vertex nearest to its
-    surface (a coat, whose flaps alone reach that far, is split by bones like the body).
+    bone (from the head's, :data:`HEAD_REACH` of its length if more) such as a spear, a staff or
+    a shield goes whole to the part of the body vertex nearest to its surface (a coat, whose
+    flaps alone reach that far, is split by bones like the body).
 
     Returns
     -------
@@ -379,13 +380,14 @@ def propose_handles(V, joints, parts, params, frame, edges=None, lowered=False):
     """Handles as part cores clear of the joints (see :data:`_TRUNK_HANDLES`, :data:`_LIMB_HANDLES`)
     and at least :data:`HANDLE_GAP` apart.
 
-    A low-poly mesh may have no vertex in a core's band: the core is then its whole part; and
-    where the gap would leave a core empty, it keeps its vertices at least :data:`COARSE_KEEP`
-    of its farthest distance from the other cores. With the mesh's ``edges (e,2)``, no edge
-    joins two handles either: on a mesh whose edges are longer than the gap (Saxon's crotch,
-    Knight's toes: 3 to 6 % of the height) such an edge is stretched by whatever the two
-    handles do, so each handle drops its ends of them unless that leaves it empty. ``lowered``
-    arms (held down through a walk) get the upper-arm band :data:`LOWERED_UPPER_ARM`.
+    A low-poly mesh may have no vertex in a core's band: the core is then the ring of its part
+    nearest the band (:func:`_nearest_band`); and where the gap would leave a core empty, it
+    keeps its vertices at least :data:`COARSE_KEEP` of its farthest distance from the other
+    cores. With the mesh's ``edges (e,2)``, no edge joins two handles either: on a mesh whose
+    edges are longer than the gap (Saxon's crotch, Knight's toes: 3 to 6 % of the height) such
+    an edge is stretched by whatever the two handles do, so each handle drops its ends of them
+    unless that leaves it empty. ``lowered`` arms (held down through a walk) get the upper-arm
+    band :data:`LOWERED_UPPER_ARM`.
     """
     cores = _cores(V, joints, parts, params, frame, lowered)
     names = list(cores)
