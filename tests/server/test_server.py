@@ -99,7 +99,11 @@ def test_handles_set_list_and_delete(client, grid_mesh):
     np.testing.assert_allclose(listed["left"]["center"], V[V[:, 0] < 1e-9].mean(axis=0), atol=1e-6)
     client.set_handle(name, "mid", [27, 28], weights=[1, 0.5], center=[0.5, 0.5, 0])
     assert client.handles(name)[-1] == {"handle": "mid", "vertices": 2, "center": pytest.approx([0.5, 0.5, 0])}
+    whole = client.call("handle.get", mesh=name, handle="mid")
+    assert list(whole["vertices"]) == [27, 28] and list(whole["weights"]) == [1.0, 0.5]
+    np.testing.assert_allclose(whole["center"], [0.5, 0.5, 0])
     client.delete_handle(name, "mid")
+    assert error_code(client.call, "handle.get", mesh=name, handle="mid") == "unknown_handle"
     assert error_code(client.delete_handle, name, "mid") == "unknown_handle"
     assert error_code(client.set_handle, name, "h", [0, len(V)]) == "handle_vertex_out_of_range"
     assert error_code(client.set_handle, name, "h", [1, 1]) == "handle_duplicate_vertices"

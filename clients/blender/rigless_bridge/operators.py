@@ -118,7 +118,7 @@ class RIGLESS_OT_send_mesh(_MeshOperator, bpy.types.Operator):
         obj, pin = context.active_object, _settings(context).pin_unconstrained
         rigged = rigging.state(obj)
         if rigged is not None:  # sending replaces the engine's mesh: rig it again as it was
-            result = rigging.rig_humanoid(session.current, obj, rigged["hints"], prefs.get(context).workspace, pin,
+            result = rigging.rig_humanoid(session.current, obj, rigged["hints"], pin,
                                           accepted=rigged["state"] == "accepted")
             return self.done(f"sent '{obj.name}' and rigged it again: {len(result['handles'])} handles")
         sent = binding.send_mesh(session.current, obj, pin)
@@ -260,14 +260,9 @@ class RIGLESS_OT_rig_humanoid(_MeshOperator, bpy.types.Operator):
     def run(self, context):
         obj, s = context.active_object, _settings(context)
         session.current.stop_live()
-        result = rigging.rig_humanoid(session.current, obj, _hints(s), prefs.get(context).workspace,
-                                      s.pin_unconstrained)
-        status = (f"rig of '{obj.name}' proposed ({result['source']}): {len(result['handles'])} handles, "
-                  f"{len(result['joints'])} joints; Accept Rig, or rig again with hints")
-        if not result["groups"]:
-            return self.done(f"{status}; set Engine workspace in the add-on preferences to see the handles as "
-                             "vertex groups", "WARNING")
-        return self.done(status)
+        result = rigging.rig_humanoid(session.current, obj, _hints(s), s.pin_unconstrained)
+        return self.done(f"rig of '{obj.name}' proposed ({result['source']}): {len(result['handles'])} handles, "
+                         f"{len(result['joints'])} joints; Accept Rig, or rig again with hints")
 
 
 class RIGLESS_OT_rig_accept(_SentMeshOperator, bpy.types.Operator):

@@ -25,8 +25,7 @@ class RiglessPreferences(bpy.types.AddonPreferences):
                                        "time for their size")
     workspace: StringProperty(name="Engine workspace", subtype="DIR_PATH",
                               description="The engine's workspace folder (rigless serve --workspace) when it runs "
-                                          "on this machine: Rig Humanoid reads the handles from there, Retarget "
-                                          "checks that the clip lies inside")
+                                          "on this machine: Retarget checks that the clip lies inside")
 
     def draw(self, context):
         for name in ("endpoint", "server_key", "client_key", "timeout", "workspace"):

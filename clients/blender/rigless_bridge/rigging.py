@@ -1,17 +1,15 @@
 """Rig Humanoid from Blender: the engine's proposed handles as vertex groups, its joints as empties.
 
 ``rig.humanoid`` proposes handles (feet, shins, thighs, pelvis, chest, head, hands, forearms,
-upper arms), joints, walk poses and walk settings, and stores them on the engine's mesh. The
-protocol returns the handles' names but not their vertices, so the bridge reads them from a
-``scene.save`` of the mesh in the engine's workspace (the add-on preference *Engine workspace*,
-for an engine on this machine); the groups are then the engine's handles exactly, rims and all.
+upper arms), joints, walk poses and walk settings, and stores them on the engine's mesh; the
+bridge reads each handle back whole (``handle.get``), so the groups are the engine's handles
+exactly, rims and all, whether the engine runs on this machine or another.
 The proposal is shown until the artist accepts it (the joint empties give way to one handle
 empty per handle, at its centre) or rigs again with up/front hints. Sending a rigged mesh rigs
 it again with the same hints, so the engine keeps the rig's poses and walk settings.
 """
 
 import json
-import os
 
 import bpy
 import numpy as np
@@ -38,34 +36,29 @@ def _hints(obj, hints):
     return {"up": axes["up"], "front": axes["direction"]}
 
 
-def rig_humanoid(session, obj, hints=None, workspace="", pin_unconstrained=False, accepted=False):
+def rig_humanoid(session, obj, hints=None, pin_unconstrained=False, accepted=False):
     """Send ``obj``'s rest shape, rig it on the engine and show the proposal (``accepted``: keep it).
 
     Parameters
     ----------
     hints : dict, optional
         World-space ``{"up": (3,), "front": (3,)}``; None lets the engine detect them.
-    workspace : str
-        The engine's workspace folder when it runs on this machine ("" if unknown): the handles'
-        vertices are read from there.
 
     Returns
     -------
     dict
-        ``rig.humanoid``'s result plus ``"groups"``: whether the handles became vertex groups.
+        ``rig.humanoid``'s result.
     """
     binding.upload(session, obj, pin_unconstrained)
     result = session.call("rig.humanoid", timeout=health.rig_timeout(session.timeout, len(obj.data.vertices)),
                           mesh=obj.name, **_hints(obj, hints))
-    handles = _engine_handles(session, obj, workspace)
-    if handles is not None:
-        _groups(obj, handles)
+    _groups(obj, [session.call("handle.get", mesh=obj.name, handle=name) for name in result["handles"]])
     if not accepted:
         _joint_empties(obj, result["joints"])
     obj["rigless_handles"] = list(result["handles"])
     obj[RIG] = json.dumps({"state": "accepted" if accepted else "proposed", "hints": hints, "source": result["source"],
                            "up": result["up"], "front": result["front"], "handles": list(result["handles"])})
-    return {**result, "groups": handles is not None}
+    return result
 
 
 def accept(session, obj):
@@ -92,31 +85,15 @@ def joint_empties(obj):
     return [o for o in bpy.data.objects if JOINT in o and o.get("rigless_mesh") == obj.name]
 
 
-def _engine_handles(session, obj, workspace):
-    """``[{name, vertices, weights, center}]`` of the engine's handles of ``obj``, or None without a workspace."""
-    if not workspace:
-        return None
-    saved = session.call("scene.save", path=f".rigless_bridge/{bpy.path.clean_name(obj.name)}.json",
-                         meshes=[obj.name])
-    path = os.path.join(bpy.path.abspath(workspace), saved["path"])
-    try:
-        with open(path, encoding="utf-8") as f:
-            scene = json.load(f)
-    finally:
-        if os.path.exists(path):
-            os.remove(path)
-    return next(m for m in scene["meshes"] if m["name"] == obj.name)["handles"]
-
-
 def _groups(obj, handles):
-    """One vertex group per handle (weights = rigidity), replacing same-named groups."""
+    """One vertex group per handle (``handle.get`` replies; weights = rigidity), replacing same-named groups."""
     for h in handles:
-        group = obj.vertex_groups.get(h["name"])
+        group = obj.vertex_groups.get(h["handle"])
         if group is not None:
             obj.vertex_groups.remove(group)
-        group = obj.vertex_groups.new(name=h["name"])
+        group = obj.vertex_groups.new(name=h["handle"])
         ids = np.asarray(h["vertices"], dtype=np.int64)
-        weights = np.asarray(h.get("weights") or np.ones(len(ids)), dtype=np.float64)
+        weights = np.asarray(h["weights"], dtype=np.float64)
         for w in np.unique(weights):  # Blender adds one weight per call
             group.add(ids[weights == w].tolist(), float(w), "REPLACE")
 

@@ -97,7 +97,7 @@ def humanoid():
         obj.select_set(True)
         bpy.context.view_layer.update()
         S.log["biped_world"] = [list(r) for r in obj.matrix_world]
-        S.rb.prefs.get().workspace = S.CONFIG["workspace"]
+        S.rb.prefs.get().workspace = ""   # the rig's groups come through the protocol, not the folder
         S.log["unsaved"] = bpy.data.filepath
 
     @S.step("rig")
@@ -167,6 +167,7 @@ def humanoid():
 
     @S.step("retarget")
     def _():
+        S.rb.prefs.get().workspace = S.CONFIG["workspace"]   # clips must lie in the engine's workspace
         settings = scene().rigless
         settings.clip = S.CONFIG["clip"]
         S.log["clip_takes"] = S.rb.clips.takes(S.CONFIG["clip"])

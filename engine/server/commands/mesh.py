@@ -78,6 +78,17 @@ def handle_list(ctx, args):
                         for name, h in entry.handles.items()]}
 
 
+@command("handle.get")
+def handle_get(ctx, args):
+    """One handle whole: its vertex ids, rigidity weights and rest rotation centre."""
+    entry = ctx.state.entry(args.str("mesh"))
+    name = args.str("handle")
+    handle = entry.handles.get(name)
+    if handle is None:
+        raise HandleError(f"mesh '{args.str('mesh')}' has no handle '{name}'", code="unknown_handle")
+    return {"handle": name, "vertices": handle.vertices, "weights": handle.weights, "center": entry.centers[name]}
+
+
 @command("handle.delete", mutates=True)
 def handle_delete(ctx, args):
     name = args.str("handle")
