@@ -116,6 +116,16 @@ def leg_run(slicer, axis, low, extent):
     return run * SCORE_STEP
 
 
+def given_front(front, up):
+    """A given ``front (3,)`` as a unit vector perpendicular to the unit ``up (3,)``, or a coded
+    ``rig_bad_axis`` (not a vector, or parallel to up)."""
+    front = checks.unit_vector(front, "front", RigError, "rig_bad_axis")
+    front = front - (front @ up) * up
+    if np.linalg.norm(front) < 1e-6:
+        raise RigError("front is parallel to up", code="rig_bad_axis")
+    return front / np.linalg.norm(front)
+
+
 def detect_up(slicer):
     """The up axis ``(3,)`` of the mesh in ``slicer``: the candidate with the longest leg run.
 
@@ -192,11 +202,7 @@ def detect_frame(slicer, up=None, front=None):
     if front is None:
         front = detect_front(slicer, up, floor, height)
     else:
-        front = checks.unit_vector(front, "front", RigError, "rig_bad_axis")
-        front = front - (front @ up) * up
-        if np.linalg.norm(front) < 1e-6:
-            raise RigError("front is parallel to up", code="rig_bad_axis")
-        front /= np.linalg.norm(front)
+        front = given_front(front, up)
     left = np.cross(up, front)
     return BodyFrame(up, front, left, floor, body_top(slicer.V, up, left, floor, height) - floor)
 

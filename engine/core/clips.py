@@ -202,8 +202,8 @@ def joint_map(clip, map=None):
         ``clip_bad_map`` for an override naming a joint the clip lacks or no rig joint.
     """
     names = list(clip.names)
-    kinds, sides = skinrig._kinds(Skin(names, clip.parents, None, None, None, dict(clip.humanoid)))
-    depth = skinrig._depths(clip.parents)
+    kinds, sides = skinrig.bone_kinds(Skin(names, clip.parents, None, None, None, dict(clip.humanoid)))
+    depth = skinrig.joint_depths(clip.parents)
     found = {}
     for kind, side in sorted(set(zip(kinds, sides)) - {(None, None)}, key=str):
         ids = np.flatnonzero((kinds == kind) & (sides == side))
@@ -282,11 +282,11 @@ GLTF_FPS = 30.0
 
 
 def _document(path):
-    """The parsed glTF document of ``path`` (:class:`engine.core.gltfread._Document`)."""
-    from engine.core.gltfread import _Document
+    """The parsed glTF document of ``path`` (:class:`engine.core.gltfread.Document`)."""
+    from engine.core.gltfread import Document
 
     try:
-        doc = _Document(Path(path))
+        doc = Document(Path(path))
     except (ValueError, KeyError, IndexError, UnicodeDecodeError) as e:  # JSON and chunk errors
         raise ClipError(f"cannot parse '{Path(path).name}' as glTF: {e}", code="clip_parse_error")
     doc.gltf.setdefault("animations", [])
@@ -300,7 +300,7 @@ def _gltf_animations(gltf):
 
 def _read_gltf(path, take, fps):
     """The ``take`` animation of a glTF file sampled at ``fps`` (see the module docstring)."""
-    from engine.core.gltfread import _humanoid, _local
+    from engine.core.gltfread import humanoid_bones, local_matrix
 
     doc = _document(path)
     gltf = doc.gltf
@@ -318,7 +318,7 @@ def _read_gltf(path, take, fps):
     index = {node: k for k, node in enumerate(order)}
     parent_of = {c: i for i, node in enumerate(nodes) for c in node.get("children", [])}
     parents = np.array([index.get(parent_of.get(node), -1) for node in order], dtype=np.int64)
-    rest = np.stack([_local(nodes[node]) for node in order])
+    rest = np.stack([local_matrix(nodes[node]) for node in order])
     channels, end = {}, 0.0
     for channel in animation.get("channels", []):
         target = channel.get("target", {})
@@ -346,7 +346,7 @@ def _read_gltf(path, take, fps):
     positions, rotations = _forward(parents, T, R * S[:, :, None, :])
     rest_positions, rest_rotations = _forward(parents, rest[None, :, :3, 3], rest[None, :, :3, :3])
     joint_names = [nodes[node].get("name") or f"node{node}" for node in order]
-    humanoid = {bone: joint_names[index[node]] for bone, node in _humanoid(gltf).items() if node in index}
+    humanoid = {bone: joint_names[index[node]] for bone, node in humanoid_bones(gltf).items() if node in index}
     return Clip(joint_names, parents, fps, positions, _orthonormal(rotations), rest_positions[0],
                 _orthonormal(rest_rotations[0]), np.array([0.0, 1.0, 0.0]), take, humanoid)
 

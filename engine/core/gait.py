@@ -440,7 +440,7 @@ class _GroundFrame:
         by_name = {h.name: h for h in deformer.handles}
         self.up, self.forward = up, forward          # unit (3,), from checked_layout
         V = deformer.mesh.vertices
-        self.foot_vertices = [_sole_vertex(V, by_name[name], self.up) for name in (left_foot, right_foot)]
+        self.foot_vertices = [sole_vertex(V, by_name[name], self.up) for name in (left_foot, right_foot)]
         self.toe_vertices = [_toe_vertex(V, by_name[name], self.forward) for name in (left_foot, right_foot)]
         self.toe_offsets = V[self.toe_vertices] - V[self.foot_vertices]   # (2,3) sole to toe
         feet = V[self.foot_vertices]
@@ -547,7 +547,7 @@ def rest_leg(V, handles, left_foot, right_foot, up, root_center=None):
     root_center : (3,) float array, optional
         The root handle's rest centre.
     """
-    feet = V[[_sole_vertex(V, handles[name], up) for name in (left_foot, right_foot)]]
+    feet = V[[sole_vertex(V, handles[name], up) for name in (left_foot, right_foot)]]
     return _rest_leg(V, feet, up, root_center)
 
 
@@ -568,7 +568,7 @@ def _rest_leg(V, feet, up, root_center):
     return leg if leg > 0 else 0.5 * float(np.ptp(V @ up))
 
 
-def _sole_vertex(V, handle, up):
+def sole_vertex(V, handle, up):
     """The constrained vertex of ``handle`` nearest the bottom of its centroid: the foot's contact point."""
     active = handle.vertices[handle.weights > 0]
     P = V[active]

@@ -62,7 +62,7 @@ def read(path, pose="bind"):
     MeshError
         ``mesh_format_unsupported`` for compressed geometry (Draco, meshopt).
     """
-    doc = _Document(Path(path))
+    doc = Document(Path(path))
     gltf = doc.gltf
     compressed = sorted(set(gltf.get("extensionsRequired", [])) & set(_UNDECODABLE))
     if compressed:
@@ -91,11 +91,11 @@ def read(path, pose="bind"):
             if skin_rows is not None:
                 rows.append((skin_rows[0] + offset, skin_rows[1], skin_rows[2]))
             offset += len(V)
-    skin = joints.skin(rows, offset, _humanoid(gltf), pose) if rows else None
+    skin = joints.skin(rows, offset, humanoid_bones(gltf), pose) if rows else None
     return parts, skin
 
 
-class _Document:
+class Document:
     """The JSON, buffers, accessors, node matrices and primitives of a ``.gltf`` or glb file."""
 
     def __init__(self, path):
@@ -165,7 +165,7 @@ class _Document:
         world, stack = {}, [(i, np.eye(4)) for i in reversed(roots)]
         while stack:
             i, parent = stack.pop()
-            world[i] = parent @ _local(nodes[i])
+            world[i] = parent @ local_matrix(nodes[i])
             stack.extend((c, world[i]) for c in reversed(nodes[i].get("children", [])))
         return world
 
@@ -272,7 +272,7 @@ def _check_tree(nodes):
         raise ValueError("the node hierarchy has a cycle")
 
 
-def _local(node):
+def local_matrix(node):
     """A node's (4,4) local matrix from ``matrix`` (column-major) or translation/rotation/scale."""
     if "matrix" in node:
         return np.array(node["matrix"], dtype=np.float64).reshape(4, 4).T
@@ -311,7 +311,7 @@ def _normalised(W):
     return W / total
 
 
-def _humanoid(gltf):
+def humanoid_bones(gltf):
     """VRM humanoid bone -> node id, from ``VRMC_vrm`` (1.0) or ``VRM`` (0.x); ``{}`` otherwise."""
     ext = gltf.get("extensions", {})
     if "VRMC_vrm" in ext:

@@ -36,7 +36,7 @@ from engine.core import checks, walkmetrics
 from engine.core.animation import DEFAULT_FPS, OFFLINE_REFINE, frame_refine
 from engine.core.clips import REQUIRED_JOINTS, joint_map
 from engine.core.deformer import MAX_REFINE, WarmStart
-from engine.core.gait import Walk, _sole_vertex
+from engine.core.gait import Walk, sole_vertex
 from engine.core.joints import SIDES
 from engine.errors import ArgumentError, Cancelled, ClipError
 
@@ -171,7 +171,7 @@ def prepare(deformer, rig, clip, in_place=False, fps=None, start=None, end=None,
     clip = clip.resampled(DEFAULT_FPS if fps is None else fps, start, end)
     plan = _Plan(rig, clip, mapping, bool(in_place))
     by_name = {h.name: h for h in deformer.handles}
-    soles = [_sole_vertex(deformer.mesh.vertices, by_name[f"{side}_foot"], rig.frame.up) for side in SIDES]
+    soles = [sole_vertex(deformer.mesh.vertices, by_name[f"{side}_foot"], rig.frame.up) for side in SIDES]
     driven = [h for h in HANDLES if h in names]
 
     def run(progress=None, cancel=None):

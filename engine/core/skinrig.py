@@ -40,7 +40,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from engine.core import checks
-from engine.core.bodyframe import BodyFrame
+from engine.core.bodyframe import BodyFrame, given_front
 from engine.core.joints import SIDES
 from engine.errors import RigError
 
@@ -205,7 +205,7 @@ def skin_rig(V, skin, up=None, front=None, shells=None, pieces=None):
     """
     if skin is None or not len(skin.joint_names):
         return None
-    kinds, sides = _kinds(skin)
+    kinds, sides = bone_kinds(skin)
     bones = _bones(skin, kinds, sides)
     J = skin.rest[:, :3, 3].astype(np.float64)   # the joints where the vertices are posed
     if bones is None or not _inside(V, J[list(bones.values())]):
@@ -242,7 +242,7 @@ def _mirrored(name):
     return {"left": f"right_{rest}", "right": f"left_{rest}"}.get(side, name)
 
 
-def _kinds(skin):
+def bone_kinds(skin):
     """``(kinds (k,) object, sides (k,) object)`` per skin joint, ambiguous words resolved.
 
     A VRM humanoid map's bone names classify the joints it names; the others go by their own.
@@ -258,7 +258,7 @@ def _kinds(skin):
     return kinds, sides
 
 
-def _depths(parents):
+def joint_depths(parents):
     """``(k,)`` int: each joint's number of ancestors."""
     parents = np.asarray(parents)
     depth = np.zeros(len(parents), dtype=np.int64)
@@ -275,7 +275,7 @@ def _bones(skin, kinds, sides):
     Of several joints of one kind and side, the one nearest the root counts; without a neck
     bone the head bone's head is the neck. A humanoid also needs a hips joint.
     """
-    depth = _depths(skin.parents)
+    depth = joint_depths(skin.parents)
     out = {}
     for kind, side in [(k, s) for k in REQUIRED for s in SIDES] + [("head", None), ("neck", None)]:
         ids = np.flatnonzero((kinds == kind) & (sides == side))
@@ -332,11 +332,7 @@ def body_frame(V, joints, forward, up=None, front=None):
             raise RigError("up runs along the hips' left-right axis", code="rig_bad_axis")
         front = _snapped(front if front @ forward >= 0 else -front, normal=up)
     else:
-        front = checks.unit_vector(front, "front", RigError, "rig_bad_axis")
-        front = front - (front @ up) * up
-        if np.linalg.norm(front) < 1e-6:
-            raise RigError("front is parallel to up", code="rig_bad_axis")
-        front /= np.linalg.norm(front)
+        front = given_front(front, up)
     h = V @ up
     top = joints["head_top"] @ up if "head_top" in joints else h.max()
     return BodyFrame(up, front, np.cross(up, front), float(h.min()), float(top - h.min()))
