@@ -89,7 +89,8 @@ def test_rig_and_walk_a_humanoid_print_the_job_and_its_quality_figures(cli, engi
     assert out.startswith(f"job {job}: ") and "frames at 24 fps" in out
     for label in ("max strain", "max foot slide", "knee flexion", "folded faces", "loop error"):
         assert f", {label} " in out
-    code, result, _ = cli("call", "job.result", f"job={job}", "vertices=false", "--json")
+    code, result, err = cli("call", "job.result", f"job={job}", "vertices=false", "--json")
+    assert code == 0, err
     r = json.loads(result)
     assert f"max strain {r['max_strain']:.3g}," in out and f"knee flexion {r['knee_flexion']:.3g} deg" in out
     assert r["knee_flexion"] >= 30 and r["loop_error"] <= 1e-4
