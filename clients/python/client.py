@@ -229,19 +229,21 @@ class Client:
             args["order"] = order
         return self.call("pose.blend", **args)["vertices"]
 
-    def drag(self, mesh, constraints, energy=None, mode="step", bounds=(0.0, 1.0), budget_ms=None):
+    def drag(self, mesh, constraints, energy=None, mode="step", bounds="default", budget_ms=None, **extra):
         """Drag constraints ``[{handle, vertex, target}]`` through the pose library.
 
         ``mode``: ``"step"`` (one pass, per move of the target), ``"converge"``, or ``"settle"``
         (passes until nothing improves or ``budget_ms`` runs out: once the target stops).
-        ``bounds``: weight bounds ``(lo, hi)``, ``None`` for the paper's unbounded search, or
-        ``{pose: (lo, hi) or None}`` per pose (the others ``[0, 1]``).
+        ``bounds``: ``"default"`` leaves them to the engine (``[0, 1]``, or on a mesh rigged by
+        ``rig.humanoid`` its joints' ranges), weight bounds ``(lo, hi)``, ``None`` for the
+        paper's unbounded search, or ``{pose: (lo, hi) or None}`` per pose (the others ``[0, 1]``).
+        ``extra``: more ``drag`` arguments (``poses``, ``chain``, ``refine``, ...).
         """
+        args = {"mesh": mesh, "constraints": constraints, "mode": mode, **extra}
         if isinstance(bounds, dict):
-            bounds = {name: None if pair is None else list(pair) for name, pair in bounds.items()}
-        elif bounds is not None:
-            bounds = list(bounds)
-        args = {"mesh": mesh, "constraints": constraints, "mode": mode, "bounds": bounds}
+            args["bounds"] = {name: None if pair is None else list(pair) for name, pair in bounds.items()}
+        elif bounds != "default":
+            args["bounds"] = None if bounds is None else list(bounds)
         if energy is not None:
             args["energy"] = energy
         if budget_ms is not None:

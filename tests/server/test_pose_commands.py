@@ -241,6 +241,9 @@ def test_a_hand_drag_on_a_rigged_humanoid_moves_only_its_chain(client):
                     constraints=[{"handle": "left_hand", "vertex": v, "target": (V[v] + [0, 0, 0.1]).tolist()}])
     assert r["reached"] and r["error"] <= 0.01 * 1.78
     assert all(p.startswith("left_") or p.startswith("spine_") for p in r["moved"])
+    by_client = client.drag("poser", [{"handle": "left_hand", "vertex": v, "target": (V[v] + [0, 0, 0.1]).tolist()}],
+                            mode="converge")   # the Python client leaves the bounds to the engine: the joints' ranges
+    assert by_client["reached"] and min(by_client["weights"].values()) < 0   # a joint turned the other way
     legs = V[:, 1] < 0.75
     assert np.abs(np.asarray(r["vertices"])[legs] - V[legs]).max() <= 0.001 * 1.78
     free = client.call("drag", mesh="poser", chain=False, mode="step",
