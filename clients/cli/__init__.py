@@ -30,6 +30,10 @@ examples:
   rigless serve --state ./state --workspace .          run an engine (loopback only)
   rigless scene load scenes/biped_walk.json            load a ready scene (meshes, handles, poses)
   rigless walk biped --in-place                        walk it with the scene's stored walk settings
+  rigless load hero hero.glb                           a character as artists ship it (glTF, VRM, OBJ...)
+  rigless rig humanoid hero                            handles, joints, walk and posing poses, from its skin
+  rigless retarget hero walk.bvh --in-place            play a motion clip on it through its handles
+  rigless review                                       a page to play, scrub, compare and note jobs
   rigless load arm meshes/arm.obj                      load a mesh from the workspace
   rigless select arm hand --sphere 0.4,0.1,0,0.08      make handle 'hand' from a sphere
   rigless paint arm hand --at 120 --radius 0.05 --value 0.5
