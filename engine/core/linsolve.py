@@ -6,7 +6,10 @@ CHOLMOD (scikit-sparse) is the fast path; cholespy installs anywhere from a whee
 
 :class:`Analysis` is the symbolic step on its own: the factor's size before any memory is
 spent on it, so a caller can hold a budget, then the numeric factors of matrices with that
-sparsity pattern (CHOLMOD reuses its ordering).
+sparsity pattern (CHOLMOD reuses its ordering). Below ``SIMPLICIAL_NONZEROS`` it factors
+simplicially: at a character's size (25k vertices, 2M non-zeros) that factors 1.2x and solves 2x
+faster than CHOLMOD's supernodal choice (dense blocks too small to pay for BLAS), which wins on
+the factorisation from about 5M non-zeros up (grids of 25k to 360k vertices).
 """
 
 import logging
@@ -23,6 +26,8 @@ BACKENDS = ("cholmod", "cholespy", "scipy")
 #: the zeros that supernodal amalgamation adds and the row indices (measured on grids of
 #: 300k and 1M vertices: 9.4 to 10.1 for the bi-Laplacian, 10.9 to 12.2 for the Laplacian).
 BYTES_PER_NONZERO = 11.0
+#: Largest ``nnz(L)`` that :class:`Analysis` factors simplicially rather than supernodally.
+SIMPLICIAL_NONZEROS = 4e6
 
 
 class Factor:
@@ -96,11 +101,13 @@ class Analysis:
         except ImportError:
             order = reverse_cuthill_mckee(A, symmetric_mode=True)
         else:
-            self._symbolic = analyze(A)
+            self._symbolic = analyze(A, mode="simplicial")
             order = self._symbolic.P()
         most = np.iinfo(np.int64).max if limit is None else int(limit / BYTES_PER_NONZERO)
         self.nonzeros = int(_factor_nonzeros(A.indptr, A.indices, order.astype(np.int64), most))
         self.bytes = BYTES_PER_NONZERO * self.nonzeros
+        if self._symbolic is not None and self.nonzeros > SIMPLICIAL_NONZEROS:
+            self._symbolic = analyze(A, mode="supernodal")
 
     def factorize(self, A):
         """Factor of ``A`` ``(n,n)``, SPD with the analysed pattern (CHOLMOD skips the ordering)."""

@@ -86,24 +86,26 @@ def _bin(V, F, lo, size, dims):
 
 @njit(cache=True)
 def _hit(V, F, f, o, d):
-    """Moeller-Trumbore: distance along ``o + t d`` to triangle ``f``, or ``inf``."""
+    """Moeller-Trumbore: distance along ``o + t d`` to triangle ``f``, or ``inf``. Scalars
+    throughout: array temporaries would allocate on the heap for every triangle tested."""
     a, b, c = F[f, 0], F[f, 1], F[f, 2]
-    e1 = V[b] - V[a]
-    e2 = V[c] - V[a]
-    px, py, pz = d[1] * e2[2] - d[2] * e2[1], d[2] * e2[0] - d[0] * e2[2], d[0] * e2[1] - d[1] * e2[0]
-    det = e1[0] * px + e1[1] * py + e1[2] * pz
+    ax, ay, az = V[a, 0], V[a, 1], V[a, 2]
+    e1x, e1y, e1z = V[b, 0] - ax, V[b, 1] - ay, V[b, 2] - az
+    e2x, e2y, e2z = V[c, 0] - ax, V[c, 1] - ay, V[c, 2] - az
+    px, py, pz = d[1] * e2z - d[2] * e2y, d[2] * e2x - d[0] * e2z, d[0] * e2y - d[1] * e2x
+    det = e1x * px + e1y * py + e1z * pz
     if abs(det) < 1e-300:
         return np.inf
     inv = 1.0 / det
-    s = o - V[a]
-    u = (s[0] * px + s[1] * py + s[2] * pz) * inv
+    sx, sy, sz = o[0] - ax, o[1] - ay, o[2] - az
+    u = (sx * px + sy * py + sz * pz) * inv
     if u < -_EDGE or u > 1.0 + _EDGE:
         return np.inf
-    qx, qy, qz = s[1] * e1[2] - s[2] * e1[1], s[2] * e1[0] - s[0] * e1[2], s[0] * e1[1] - s[1] * e1[0]
+    qx, qy, qz = sy * e1z - sz * e1y, sz * e1x - sx * e1z, sx * e1y - sy * e1x
     v = (d[0] * qx + d[1] * qy + d[2] * qz) * inv
     if v < -_EDGE or u + v > 1.0 + _EDGE:
         return np.inf
-    t = (e2[0] * qx + e2[1] * qy + e2[2] * qz) * inv
+    t = (e2x * qx + e2y * qy + e2z * qz) * inv
     return t if t > 0.0 else np.inf
 
 
