@@ -428,7 +428,15 @@ def tapered(V, ids, width):
     outside[ids] = False
     if not outside.any():
         return np.ones(len(ids))
-    d, _ = cKDTree(V[outside]).query(V[ids])
+    # a tree of the outside vertices near the handle only (its box grown by ``reach``): exact
+    # whenever every distance found is within ``reach``, else the whole outside is searched
+    P = V[ids]
+    lo, hi = P.min(axis=0), P.max(axis=0)
+    reach = 0.5 * float((hi - lo).max())
+    near = outside & np.all((V >= lo - reach) & (V <= hi + reach), axis=1)
+    d = cKDTree(V[near]).query(P)[0] if near.any() else np.full(len(P), np.inf)
+    if d.max() > reach:
+        d = cKDTree(V[outside]).query(P)[0]
     return np.minimum(1.0, d / min(width, 0.5 * d.max()))
 
 
