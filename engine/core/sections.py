@@ -85,9 +85,13 @@ class Slicer:
         order = np.argsort(offsets, kind="stable")
         planes = offsets[order]
         ha, hb = h[self.a], h[self.b]
-        first = np.searchsorted(planes, np.minimum(ha, hb), side="right")
-        last = np.searchsorted(planes, np.maximum(ha, hb), side="right")
+        low, high = np.minimum(ha, hb), np.maximum(ha, hb)
+        # only edges within the planes' span can cross one: the sorted search runs on those alone
+        near = np.flatnonzero((high >= planes[0]) & (low < planes[-1])) if len(planes) else np.zeros(0, np.int64)
+        first = np.searchsorted(planes, low[near], side="right")
+        last = np.searchsorted(planes, high[near], side="right")
         edge, plane = _runs(first, last)                    # the crossing points
+        edge = near[edge]
         a, b = self.a[edge], self.b[edge]
         s = (planes[plane] - h[a]) / (h[b] - h[a])
         points = self.V[a] + s[:, None] * (self.V[b] - self.V[a])
