@@ -30,7 +30,7 @@ def linear_blend(V, weights, matrices):
     V : (n,3) float array
         Rest positions, in the space the matrices map from (the bind pose).
     weights : scipy.sparse matrix
-        ``(n,k)`` weights, rows summing to 1.
+        ``(n,k)`` weights, rows summing to 1; a vertex with no weight (an unskinned part) stays put.
     matrices : (k,4,4) or (N,k,4,4) float array
         Skinning matrices (joint world matrix times inverse bind), one set or one per frame.
 
@@ -43,6 +43,7 @@ def linear_blend(V, weights, matrices):
         return np.stack([linear_blend(V, weights, m) for m in M])
     W = sp.csr_matrix(weights)
     A = np.asarray(W @ M[:, :3, :].reshape(len(M), 12)).reshape(-1, 3, 4)   # (n,3,4) blended
+    A[:, :, :3] += (1.0 - np.asarray(W.sum(axis=1)).ravel())[:, None, None] * np.eye(3)   # unweighted stay
     return np.einsum("nij,nj->ni", A[:, :, :3], V) + A[:, :, 3]
 
 

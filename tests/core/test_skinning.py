@@ -37,6 +37,15 @@ def test_dqs_blends_the_short_way_round_whatever_the_quaternions_sign():
     assert np.allclose(np.linalg.norm(q[:, :4], axis=1), 1.0)
 
 
+def test_unweighted_vertices_stay_put_in_both():
+    V = np.array([[1.0, 2.0, 3.0], [0.5, 0.0, 0.0]])
+    W = sp.csr_matrix([[1.0], [0.0]])
+    M = _rigid([0, 0, 1.0], [1.0, 0, 0])[None]
+    for skinned in (linear_blend(V, W, M), dual_quaternion(V, W, M)):
+        assert np.allclose(skinned[1], V[1])
+        assert np.allclose(skinned[0], M[0, :3, :3] @ V[0] + M[0, :3, 3])
+
+
 def test_frames_of_matrices_give_frames_of_positions():
     V = np.eye(3)
     W = sp.csr_matrix(np.ones((3, 1)))
