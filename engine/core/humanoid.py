@@ -446,15 +446,8 @@ def _other_distance(P, label):
     apart = np.full(len(P), np.inf)
     for k in np.unique(label):
         mine = label == k
-        if mine.all():
-            continue
-        Q = P[mine]
-        lo, hi = Q.min(axis=0), Q.max(axis=0)
-        reach = float((hi - lo).max())
-        # the other points near this label's box first: exact when all are found within reach
-        near = ~mine & np.all((P >= lo - reach) & (P <= hi + reach), axis=1)
-        d = cKDTree(P[near]).query(Q)[0] if near.any() else np.full(len(Q), np.inf)
-        apart[mine] = d if d.max() <= reach else cKDTree(P[~mine]).query(Q)[0]
+        if not mine.all():
+            apart[mine] = cKDTree(P[~mine]).query(P[mine])[0]
     return apart
 
 
