@@ -196,6 +196,15 @@ def cancel_rows(engine, label, runs):
     return rows
 
 
+def table(title, header, rows):
+    """Print a markdown table of string ``rows`` under ``title``."""
+    print(f"\n{title}\n")
+    print("| " + " | ".join(header) + " |")
+    print("|" + "---|" * len(header))
+    for row in rows:
+        print("| " + " | ".join(row) + " |")
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=3)
@@ -229,24 +238,15 @@ def main():
     finally:
         engine.stop()
     if rows:
-        print(f"\nPing latency while a slow request runs (median of {opts.runs} runs; pings pooled)\n")
-        print("| request | mesh | seconds | pings | ping p50 ms | ping p99 ms | ping max ms |")
-        print("|---|---|---|---|---|---|---|")
-        for row in rows:
-            print("| " + " | ".join(row) + " |")
+        table(f"Ping latency while a slow request runs (median of {opts.runs} runs; pings pooled)",
+              ("request", "mesh", "seconds", "pings", "ping p50 ms", "ping p99 ms", "ping max ms"), rows)
     if attack_table:
-        print(f"\nAnother client's mesh.list behind a cheap-to-send request (median of {opts.runs} runs)\n")
-        print("| request | MiB | reply | its ms | other's wait ms | other's max ms |")
-        print("|---|---|---|---|---|---|")
-        for row in attack_table:
-            print("| " + " | ".join(row) + " |")
+        table(f"Another client's mesh.list behind a cheap-to-send request (median of {opts.runs} runs)",
+              ("request", "MiB", "reply", "its ms", "other's wait ms", "other's max ms"), attack_table)
     if cancel_table:
-        print(f"\njob.cancel of a refined walk on {opts.cancel_size} vertices, by when it is cancelled "
-              f"(median and max of {opts.runs} runs)\n")
-        print("| cancelled after | final state | to cancelled, median ms | max ms |")
-        print("|---|---|---|---|")
-        for row in cancel_table:
-            print("| " + " | ".join(row) + " |")
+        table(f"job.cancel of a refined walk on {opts.cancel_size} vertices, by when it is cancelled "
+              f"(median and max of {opts.runs} runs)",
+              ("cancelled after", "final state", "to cancelled, median ms", "max ms"), cancel_table)
 
 
 if __name__ == "__main__":

@@ -73,13 +73,12 @@ def blend(client, opts):
 
 
 def drag(client, opts):
-    given = {"budget_ms": opts.budget_ms, "poses": opts.poses.split(",") if opts.poses else None,
-             "chain": False if opts.no_chain else None}
-    if opts.bounds:   # else the engine's default: [0, 1], or a rigged humanoid's joint ranges
-        given["bounds"] = None if opts.bounds.lower() == "none" else floats(opts.bounds, 2, "--bounds")
-    r = client.call("drag", mesh=opts.mesh, constraints=[{"handle": opts.handle, "vertex": opts.vertex,
-                                                          "target": floats(opts.target, 3, "target")}],
-                    mode=opts.mode, **{k: v for k, v in given.items() if v is not None or k == "bounds"})
+    bounds = ("default" if not opts.bounds   # the engine's: [0, 1], or a rigged humanoid's joint ranges
+              else None if opts.bounds.lower() == "none" else floats(opts.bounds, 2, "--bounds"))
+    extra = {"poses": opts.poses.split(",") if opts.poses else None, "chain": False if opts.no_chain else None}
+    r = client.drag(opts.mesh, [{"handle": opts.handle, "vertex": opts.vertex,
+                                 "target": floats(opts.target, 3, "target")}], mode=opts.mode, bounds=bounds,
+                    budget_ms=opts.budget_ms, **{k: v for k, v in extra.items() if v is not None})
     weights = ", ".join(f"{k}={r['weights'][k]:.3f}" for k in r.get("moved", r["weights"]))
     return r, f"{opts.mesh}: error {r['error']:.4g}{'' if r.get('reached') else ' (not reached)'}; {weights}"
 

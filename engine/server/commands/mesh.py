@@ -15,6 +15,7 @@ def mesh_load(ctx, args):
     name, path = args.str("mesh"), ctx.workspace.resolve(args.str("path"))
     checked_mesh_file(path, ctx.limits.max_file_bytes, ctx.limits.max_vertices, ctx.workspace.resolve)
     mesh = Mesh.load(path, name=name, pose=args.str("pose", "bind"))
+    _check_vertices(ctx, mesh.vertices)
     return _put_mesh(ctx, args, name, mesh, source=ctx.workspace.relative(path))
 
 
@@ -22,8 +23,7 @@ def mesh_load(ctx, args):
 def mesh_upload(ctx, args):
     name = args.str("mesh")
     vertices = args.array("vertices", (None, 3))
-    _check_size(ctx, len(vertices))
-    _check_coordinates(vertices)
+    _check_vertices(ctx, vertices)   # before the faces are read
     faces = args.array("faces", (None, 3), integer=True)
     return _put_mesh(ctx, args, name, Mesh(vertices, faces, name=name))
 
@@ -140,21 +140,17 @@ def handle_paint(ctx, args):
 
 
 def _put_mesh(ctx, args, name, mesh, source=None):
-    _check_size(ctx, mesh.n_vertices)
-    _check_coordinates(mesh.vertices)
     op = mesh_op(name, mesh, source, args.bool("pin_unconstrained", False))
     ctx.state.commit(op)
     return {"mesh": name, "vertices": mesh.n_vertices, "faces": len(mesh.faces),
             "report": mesh.report.to_dict()}
 
 
-def _check_size(ctx, n):
-    if n > ctx.limits.max_vertices:
-        raise RiglessError(f"{n} vertices is more than this engine's limit of {ctx.limits.max_vertices} "
+def _check_vertices(ctx, V):
+    """Refuse vertices ``V (n,3)`` past ``--max-vertices`` or :data:`checks.MAX_COORDINATE`."""
+    if len(V) > ctx.limits.max_vertices:
+        raise RiglessError(f"{len(V)} vertices is more than this engine's limit of {ctx.limits.max_vertices} "
                            "(see --max-vertices)", code="too_many_vertices")
-
-
-def _check_coordinates(V):
     largest = float(abs(V).max()) if len(V) else 0.0
     if largest > checks.MAX_COORDINATE:
         raise MeshError(f"coordinates reach {largest:.3g}; they must stay within ±{checks.MAX_COORDINATE:.0e} "

@@ -42,14 +42,14 @@ def quality(settings, args, job, deformer=None, mesh=None, bare=None):
     meshes of millions of vertices) cannot refine: its jobs and ``"auto"`` requests then get
     ``refine`` 0, and a request that asks for a number of iterations is refused with
     ``refine_too_large`` before any job starts. The same holds for a ``mesh`` (default the
-    deformer's) with vertices that have no normal, with ``refine_no_normal``: the refinement's
-    inner-diameter ray cast (:func:`engine.core.thickness.inner_diameter`) sends a ray along
-    each vertex normal, the normal of a vertex no face uses (or whose faces cancel, a sheet
-    folded flat onto itself) is zero, and the compiled traversal of
-    :func:`engine.core.raycast.first_hits` never leaves the cell of a ray that does not move,
-    so the job would spin at 100 % CPU where no cancel can reach it. The normals are computed
-    (one compiled pass) only when refining, and not at all when ``bare`` gives those vertices'
-    ids.
+    deformer's) with vertices that have no normal, with ``refine_no_normal`` (the contract of
+    ``docs/protocol.md``): the refinement's inner-diameter ray cast
+    (:func:`engine.core.thickness.inner_diameter`) sends a ray along each vertex normal, and
+    the normal of a vertex no face uses (or whose faces cancel, a sheet folded flat onto
+    itself) is zero. Such a ray no longer hangs the cast (:func:`engine.core.raycast.first_hits`
+    gives it no hit), so this refusal is the protocol's choice, not a guard against a hang.
+    The normals are computed (one compiled pass) only when refining, and not at all when
+    ``bare`` gives those vertices' ids.
     """
     stored = settings.get("deform", {})
     given = {k: args.values[k] for k in ("refine", "volume") if args.values.get(k) is not None}
