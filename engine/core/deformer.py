@@ -339,14 +339,14 @@ class Deformer:
             self._shells.binding.apply(P)
         return P
 
-    def _solve(self, stacked, carrier, moved=None):
+    def _solve(self, stacked, carrier, moved=None, quats=None):
         """The paper's solve (eq. 3) with rotations from ``carrier``; ``moved`` is ``basis @
-        stacked`` when the caller has it already."""
+        stacked`` and ``quats`` ``(n,4)`` the blend's quaternions when the caller has them already."""
         smooth = (self._basis @ stacked if moved is None else moved) + self._pinned_part
         if not self.rotation_invariant:
             return smooth + self._fixed_detail
         if carrier == "blend":
-            delta = self._blend.rotate(self._delta, self._blend.quaternions(stacked))
+            delta = self._blend.rotate(self._delta, self._blend.quaternions(stacked) if quats is None else quats)
         else:
             delta = self._frames.rotate(self._local, smooth)
             carried = self._shells.carried
@@ -371,7 +371,7 @@ class Deformer:
                 extrapolate(q0, q1, quats)
         else:
             quats = self._blend.quaternions(stacked)
-            P = self._solve(stacked, "blend", smooth)
+            P = self._solve(stacked, "blend", smooth, quats)
         stats = refiner.run(P, quats, targets, iterations, cold=not warm)
         history.frames = history.frames[-1:] + [(P, quats)]
         history.smooth = history.smooth[-1:] + [smooth]
@@ -385,8 +385,8 @@ class Deformer:
 
     def _diameter(self):
         """Inner diameter per vertex (:mod:`engine.core.thickness`), computed once. It is cast
-        from the referenced vertices only (an unreferenced vertex's zero normal would cast a ray
-        that never moves); unreferenced ones take the median."""
+        from the referenced vertices only (an unreferenced vertex has no normal, so no ray, and
+        would otherwise count in the diffusion radius' median); unreferenced ones take the median."""
         if self._inner is None:
             mesh = self.mesh
             used = np.unique(mesh.faces)

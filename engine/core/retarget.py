@@ -33,12 +33,12 @@ from scipy.ndimage import minimum_filter1d
 from scipy.spatial.transform import Rotation
 
 from engine.core import checks, walkmetrics
-from engine.core.animation import DEFAULT_FPS, OFFLINE_REFINE, frame_refine
+from engine.core.animation import DEFAULT_FPS, OFFLINE_REFINE, check_cancel, frame_refine
 from engine.core.clips import REQUIRED_JOINTS, joint_map
 from engine.core.deformer import MAX_REFINE, WarmStart
 from engine.core.gait import Walk, sole_vertex
 from engine.core.joints import SIDES
-from engine.errors import ArgumentError, Cancelled, ClipError
+from engine.errors import ArgumentError, ClipError
 
 _TRUNK = {"pelvis": ("pelvis", "spine", None, ("pelvis",)),
           "chest": ("spine", "neck", "pelvis", ("chest", "spine")),
@@ -173,15 +173,15 @@ def prepare(deformer, rig, clip, in_place=False, fps=None, start=None, end=None,
     by_name = {h.name: h for h in deformer.handles}
     soles = [sole_vertex(deformer.mesh.vertices, by_name[f"{side}_foot"], rig.frame.up) for side in SIDES]
     driven = [h for h in HANDLES if h in names]
+    columns = [plan.order.index(h) for h in driven]   # each driven handle's column of plan.maps
 
     def run(progress=None, cancel=None):
         N, n = clip.frames, deformer.mesh.n_vertices
         frames = np.empty((N, n, 3), dtype=np.float32)
         warm = WarmStart()
         for f in range(N):
-            if cancel is not None and (cancel.is_set() if hasattr(cancel, "is_set") else cancel()):
-                raise Cancelled(f"cancelled at frame {f} of {N}")
-            transforms = {h: plan.maps[f, plan.order.index(h)] for h in driven}
+            check_cancel(cancel, f"cancelled at frame {f} of {N}")
+            transforms = dict(zip(driven, plan.maps[f, columns]))
             frames[f] = deformer.deform(transforms, refine=frame_refine(f, refine), volume=volume, warm=warm)
             if progress is not None:
                 progress((f + 1) / N, f, f"frame {f + 1}/{N}")
@@ -466,8 +466,6 @@ def _clip_knee(clip, mapping, side):
     ids = [clip.names.index(mapping[f"{side}_{j}"]) for j in ("hip", "knee", "ankle")]
 
     def flexion(P):
-        a, b = P[..., ids[0], :] - P[..., ids[1], :], P[..., ids[2], :] - P[..., ids[1], :]
-        cos = np.sum(a * b, axis=-1) / (np.linalg.norm(a, axis=-1) * np.linalg.norm(b, axis=-1))
-        return 180.0 - np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
+        return walkmetrics.flexion(*(P[..., i, :] for i in ids))
 
     return flexion(clip.positions) - flexion(clip.rest_positions)

@@ -166,6 +166,8 @@ class Binding:
         self.layers = (extent > LAYER_EXTENT * diagonal) & (offset < LAYER_OFFSET * extent)
         rigid = ~self.layers[groups]
         self._layer, self._rigid = np.flatnonzero(~rigid), np.flatnonzero(rigid)
+        self._layer_rows, self._rigid_rows = vertices[self._layer], vertices[self._rigid]   # rows of P written
+        self._layer_offset = self._offset[self._layer]
         self._g = g = groups[self._rigid]
         self._sum = sp.csr_matrix((np.ones(len(g)), (g, np.arange(len(g)))), shape=(len(size), len(g)))
         self._mean = sp.diags(1.0 / size) @ self._sum
@@ -180,19 +182,19 @@ class Binding:
         """Write the bound vertices' rows of ``P`` ``(n,3)`` from its solved rows, in place."""
         corners = P[self._corners]                                   # (b,3,3)
         anchors = np.einsum("bk,bkd->bd", self._bary, corners)
-        frames = triangle_frames(P, self._corners)
+        frames = _frames(corners[:, 0], corners[:, 1], corners[:, 2])
         layer = self._layer
-        P[self.vertices[layer]] = anchors[layer] + np.einsum("bdk,bk->bd", frames[layer], self._offset[layer])
+        P[self._layer_rows] = anchors[layer] + np.einsum("bdk,bk->bd", frames[layer], self._layer_offset)
         moved = anchors[self._rigid]
         centre = self._mean @ moved
-        spread = moved - centre[self._g]
-        H = (np.einsum("bi,bj->bij", self._rest_spread, spread)
+        centres = centre[self._g]
+        H = (np.einsum("bi,bj->bij", self._rest_spread, moved - centres)
              + self._frame_weight * np.einsum("bik,bjk->bij", self._rest_frames, frames[self._rigid]))
         H = (self._sum @ H.reshape(-1, 9)).reshape(-1, 3, 3)
         U, _, Vt = np.linalg.svd(H)
         Vt[:, 2] *= np.where(np.linalg.det(U) * np.linalg.det(Vt) < 0, -1.0, 1.0)[:, None]  # no reflection
         R = np.swapaxes(Vt, 1, 2) @ np.swapaxes(U, 1, 2)               # Kabsch: V U^T
-        P[self.vertices[self._rigid]] = np.einsum("bij,bj->bi", R[self._g], self._rest_relative) + centre[self._g]
+        P[self._rigid_rows] = np.einsum("bij,bj->bi", R[self._g], self._rest_relative) + centres
         return P
 
 
@@ -291,7 +293,11 @@ def triangle_frames(P, corners):
     """Orthonormal frames ``(k,3,3)`` of triangles ``corners`` ``(k,3)`` over positions ``P``
     ``(n,3)``: columns the unit first edge, normal x edge and the unit normal (a collapsed
     triangle gets zero columns, never NaN)."""
-    a, b, c = (P[corners[:, i]] for i in range(3))
+    return _frames(*(P[corners[:, i]] for i in range(3)))
+
+
+def _frames(a, b, c):
+    """:func:`triangle_frames` of triangles with corners ``a, b, c`` ``(k,3)`` each."""
     edge = _unit(b - a)
     normal = _unit(np.cross(b - a, c - a))
     return np.stack([edge, np.cross(normal, edge), normal], axis=2)

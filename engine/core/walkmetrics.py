@@ -71,14 +71,14 @@ def knee_angles(rest, frames, hip, knee, ankle):
     """``(N,)`` knee flexion in degrees relative to rest: hip, knee and ankle ``(3,)`` carried
     by :func:`carried_points`; 0 for a leg as straight as at rest."""
     P = carried_points(rest, frames, np.array([hip, knee, ankle]))
-    R = np.array([hip, knee, ankle])[None]
+    return flexion(P[:, 0], P[:, 1], P[:, 2]) - flexion(hip, knee, ankle)
 
-    def bend(Q):
-        a, b = Q[:, 0] - Q[:, 1], Q[:, 2] - Q[:, 1]
-        cos = np.einsum("ni,ni->n", a, b) / (np.linalg.norm(a, axis=1) * np.linalg.norm(b, axis=1))
-        return 180.0 - np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
 
-    return bend(P) - bend(R)[0]
+def flexion(hip, knee, ankle):
+    """``(...)`` how far the legs ``hip, knee, ankle (...,3)`` bend at the knee, degrees: 0 straight."""
+    a, b = hip - knee, ankle - knee
+    cos = np.sum(a * b, axis=-1) / (np.linalg.norm(a, axis=-1) * np.linalg.norm(b, axis=-1))
+    return 180.0 - np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
 
 
 def mid_swing_frames(planted):
