@@ -15,6 +15,7 @@ from clients.python.client import Client, RemoteError
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED_MESHES = REPO.parent / "shared" / "meshes"
+SHARED_CHARACTERS = REPO.parent / "shared" / "characters"
 #: FBX files read only with the optional ``fbx`` extra (pyufbx builds from source, a minute).
 needs_fbx = pytest.mark.skipif(importlib.util.find_spec("ufbx") is None,
                                reason="reading FBX needs the fbx extra (pip install -e '.[fbx]')")
@@ -113,6 +114,14 @@ def shared_mesh_path(name):
     path = SHARED_MESHES / name
     if not path.exists():
         pytest.skip(f"shared mesh {name} not found at {SHARED_MESHES}")
+    return path
+
+
+def shared_character_path(name):
+    """Path of ``name`` in the shared characters; skips the test when the file is absent."""
+    path = SHARED_CHARACTERS / name
+    if not path.is_file():
+        pytest.skip(f"shared character {name} not found at {SHARED_CHARACTERS}")
     return path
 
 

@@ -126,8 +126,7 @@ class Clip:
         k = len(self.names)
         q = Rotation.from_matrix(self.rotations.reshape(-1, 3, 3)).as_quat().reshape(-1, k, 4)
         qi, qj = q[i], q[j]
-        qj = np.where(np.sum(qi * qj, axis=2, keepdims=True) < 0, -qj, qj)   # the short way round
-        blend = (1 - a) * qi + a * qj
+        blend = (1 - a) * qi + a * _short_way(qi, qj)
         blend /= np.linalg.norm(blend, axis=2, keepdims=True)
         rotations = Rotation.from_quat(blend.reshape(-1, 4)).as_matrix().reshape(-1, k, 3, 3)
         return replace(self, fps=fps, positions=positions, rotations=rotations)
@@ -316,7 +315,7 @@ def _read_gltf(path, take, fps):
     nodes = gltf["nodes"]
     order = list(doc.world_matrices())            # every node of the scene, parents first
     index = {node: k for k, node in enumerate(order)}
-    parent_of = {c: i for i, node in enumerate(nodes) for c in node.get("children", [])}
+    parent_of = doc.parents()
     parents = np.array([index.get(parent_of.get(node), -1) for node in order], dtype=np.int64)
     rest = np.stack([local_matrix(nodes[node]) for node in order])
     channels, end = {}, 0.0
@@ -345,7 +344,7 @@ def _read_gltf(path, take, fps):
             R[:, k] = Rotation.from_quat(sampled).as_matrix()
     positions, rotations = _forward(parents, T, R * S[:, :, None, :])
     rest_positions, rest_rotations = _forward(parents, rest[None, :, :3, 3], rest[None, :, :3, :3])
-    joint_names = [nodes[node].get("name") or f"node{node}" for node in order]
+    joint_names = [doc.node_name(node) for node in order]
     humanoid = {bone: joint_names[index[node]] for bone, node in humanoid_bones(gltf).items() if node in index}
     return Clip(joint_names, parents, fps, positions, _orthonormal(rotations), rest_positions[0],
                 _orthonormal(rest_rotations[0]), np.array([0.0, 1.0, 0.0]), take, humanoid)
@@ -370,13 +369,17 @@ def _sample(keys, values, interpolation, times, rotation):
         out = ((2 * u3 - 3 * u2 + 1) * values[i] + d * (u3 - 2 * u2 + u) * tangent_out[i]
                + (-2 * u3 + 3 * u2) * values[j] + d * (u3 - u2) * tangent_in[j])
     else:
-        b = values[j]
-        if rotation:
-            b = np.where(np.sum(values[i] * b, axis=1, keepdims=True) < 0, -b, b)
+        b = _short_way(values[i], values[j]) if rotation else values[j]
         out = (1 - u) * values[i] + u * b
     if rotation:
         out = out / np.linalg.norm(out, axis=1, keepdims=True)
     return out
+
+
+def _short_way(a, b):
+    """Quaternions ``b (...,4)`` negated where they lie in the other hemisphere from ``a`` (``q``
+    and ``-q`` are one rotation), so that blending ``a`` and ``b`` turns the short way round."""
+    return np.where(np.sum(a * b, axis=-1, keepdims=True) < 0, -b, b)
 
 
 def _orthonormal(R):

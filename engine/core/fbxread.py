@@ -24,7 +24,7 @@ from typing import NamedTuple
 import numpy as np
 import scipy.sparse as sp
 
-from engine.core.skin import Skin, root_joint, skinned
+from engine.core.skin import Skin, placed, root_joint, skinned, unit_normals
 
 _SCALARS = {b"Y": "<i2", b"C": "<u1", b"I": "<i4", b"F": "<f4", b"D": "<f8", b"L": "<i8"}
 _ARRAYS = {b"f": "<f4", b"d": "<f8", b"l": "<i8", b"i": "<i4", b"b": "<u1"}
@@ -76,12 +76,9 @@ def read(path, pose="bind"):
             W = W.tocoo()
             rows.append((W.row + offset, cols[W.col], W.data))
         else:
-            M = world.get(model, np.eye(4))
-            V = V @ M[:3, :3].T + M[:3, 3]
-            N = None if N is None else N @ np.linalg.inv(M[:3, :3])
+            V, N = placed(V, world.get(model, np.eye(4)), N)
         if N is not None:
-            length = np.linalg.norm(N, axis=2, keepdims=True)
-            N = N / np.where(length > 0, length, 1.0)
+            N = unit_normals(N)
         parts.append((model, V, F, uv, N))
         offset += len(V)
     skin = None

@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 import scipy.sparse as sp
 
-from engine.core.skin import Skin, root_joint, skinned
+from engine.core.skin import Skin, placed, root_joint, skinned, unit_normals
 from engine.errors import MeshError
 
 #: Required extensions whose data these readers cannot decode (compressed geometry).
@@ -154,6 +154,14 @@ class Document:
         return np.ndarray((count, width), dtype=dtype, buffer=self.buffer(view["buffer"]),
                           offset=view.get("byteOffset", 0) + offset, strides=(stride, dtype.itemsize))
 
+    def parents(self):
+        """``{node id: parent node id}`` of every node that has a parent."""
+        return {c: i for i, node in enumerate(self.gltf["nodes"]) for c in node.get("children", [])}
+
+    def node_name(self, i):
+        """Node ``i``'s name, ``node{i}`` when it has none."""
+        return self.gltf["nodes"][i].get("name") or f"node{i}"
+
     def world_matrices(self):
         """``{node id: (4,4) world matrix}`` of the default scene's nodes, parents first."""
         nodes = self.gltf["nodes"]
@@ -189,12 +197,9 @@ class Document:
             V, N = skinned(V, sp.csr_matrix((W.ravel(), (rows, J.ravel())), shape=(n, len(columns))), matrices, N)
             skin_rows = (rows, columns[J].ravel(), W.ravel())
         else:
-            V = V @ matrix[:3, :3].T + matrix[:3, 3]
-            if N is not None:
-                N = N @ np.linalg.inv(matrix[:3, :3])
+            V, N = placed(V, matrix, N)
         if N is not None:
-            length = np.linalg.norm(N, axis=1, keepdims=True)
-            N = (N / np.where(length > 0, length, 1.0))[F]
+            N = unit_normals(N)[F]
         return V, F, uv, N, skin_rows
 
 
@@ -206,7 +211,7 @@ class _UnionJoints:
         self.nodes = []  # union joint -> node id
         self._column = {}  # node id -> union joint
         self._bind = []  # union joint -> placed bind matrix (4,4), from the first skin naming it
-        self._parent = {c: i for i, node in enumerate(doc.gltf["nodes"]) for c in node.get("children", [])}
+        self._parent = doc.parents()
         self._skins = [self._read_skin(skin) for skin in doc.gltf["skins"]]
 
     def _read_skin(self, skin):
@@ -246,12 +251,11 @@ class _UnionJoints:
 
     def skin(self, rows, n, humanoid, pose):
         """The merged :class:`Skin` over ``n`` vertices from each skinned part's ``(rows, cols, weights)``."""
-        nodes = self.doc.gltf["nodes"]
         r, c, w = (np.concatenate([part[k] for part in rows]) for k in range(3))
         weights = sp.csr_matrix((w, (r, c)), shape=(n, len(self.nodes)))
         weights.eliminate_zeros()
         parents = np.array([self._column.get(self._parent.get(j), -1) for j in self.nodes], dtype=np.int64)
-        names = [nodes[j].get("name") or f"node{j}" for j in self.nodes]
+        names = [self.doc.node_name(j) for j in self.nodes]
         by_node = dict(zip(self.nodes, names))
         return Skin(names, parents, np.stack(self._bind), np.stack([self.world.get(j, np.eye(4)) for j in self.nodes]),
                     weights, {bone: by_node[node] for bone, node in humanoid.items() if node in by_node}, pose)

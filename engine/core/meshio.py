@@ -19,7 +19,7 @@ import numpy as np
 
 from engine.core import fbxread, gltfread
 from engine.core.rows import unique_rows
-from engine.core.skin import Skin
+from engine.core.skin import Skin, placed, unit_normals
 from engine.errors import ArgumentError, MeshError
 
 #: File formats :func:`read` reads, by lower-case extension.
@@ -212,17 +212,14 @@ def _placed(loaded):
 
 def _part(geometry, matrix):
     """``(V (k,3), F (m,3), uv (m,3,2) or None, normals (m,3,3) or None)`` of one placed mesh."""
-    V = np.asarray(geometry.vertices, dtype=np.float64) @ matrix[:3, :3].T + matrix[:3, 3]
+    # trimesh keeps normals read from the file in its cache; asking for them would compute some
+    normals = geometry._cache["vertex_normals"] if "vertex_normals" in geometry._cache else None
+    V, normals = placed(np.asarray(geometry.vertices, dtype=np.float64), matrix,
+                        None if normals is None else np.asarray(normals, dtype=np.float64))
     F = np.asarray(geometry.faces, dtype=np.int64).reshape(-1, 3)
     uv = getattr(geometry.visual, "uv", None)
     uv = None if uv is None or len(uv) != len(V) else np.asarray(uv, dtype=np.float64)[F]
-    # trimesh keeps normals read from the file in its cache; asking for them would compute some
-    normals = geometry._cache["vertex_normals"] if "vertex_normals" in geometry._cache else None
-    if normals is not None:
-        normals = np.asarray(normals, dtype=np.float64) @ np.linalg.inv(matrix[:3, :3])
-        length = np.linalg.norm(normals, axis=1, keepdims=True)
-        normals = (normals / np.where(length > 0, length, 1.0))[F]
-    return V, F, uv, normals
+    return V, F, uv, None if normals is None else unit_normals(normals)[F]
 
 
 def _joined(parts):

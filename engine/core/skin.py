@@ -128,6 +128,31 @@ def skinned(V, weights, matrices, normals=None):
     return out, np.sign(det)[:, None] * np.einsum("nij,nj->ni", cof, normals)
 
 
+def placed(V, matrix, normals=None):
+    """Positions and normals moved rigidly by one node's matrix (an unskinned part).
+
+    Parameters
+    ----------
+    V : (n,3) float array
+    matrix : (4,4) float array
+    normals : (...,3) float array, optional
+        Moved by the inverse transpose of the matrix's linear part (not normalised).
+
+    Returns
+    -------
+    V : (n,3) float64
+    normals : float64 like ``normals``, or None
+    """
+    V = V @ matrix[:3, :3].T + matrix[:3, 3]
+    return V, None if normals is None else normals @ np.linalg.inv(matrix[:3, :3])
+
+
+def unit_normals(N):
+    """Normals ``N (...,3)`` scaled to unit length along the last axis; a zero normal stays zero."""
+    length = np.linalg.norm(N, axis=-1, keepdims=True)
+    return N / np.where(length > 0, length, 1.0)
+
+
 def root_joint(parents):
     """The root joint (parent ``-1``) with the most joints below it: the hips, not an IK pole.
 

@@ -6,10 +6,9 @@ from scipy.spatial.transform import Rotation
 
 from engine.core.clips import Clip, joint_map, read_clip, takes
 from engine.errors import ClipError
-from tests.helpers import REPO
+from tests.helpers import REPO, shared_character_path
 
 MOTION = REPO.parent / "shared" / "motion"
-CHARACTERS = REPO.parent / "shared" / "characters"
 
 #: A Mixamo-named skeleton facing +z (left at +x), legs straight down, arms out (T-pose):
 #: ``name -> (parent, offset)``, parents first; thigh and shin 0.42 long.
@@ -172,7 +171,7 @@ def test_overrides_take_a_rig_joint_from_the_conventions_and_bad_ones_are_coded(
 
 
 def test_gltf_animations_read_by_name_at_the_asked_rate():
-    path = shared(CHARACTERS, "Kenney_female_a.glb")
+    path = shared_character_path("Kenney_female_a.glb")
     names = takes(path)
     assert len(names) == 32 and names[:3] == ["static", "idle", "walk"]
     walk = read_clip(path, take="walk", fps=24)

@@ -1,8 +1,6 @@
 """rig.humanoid's geometric path on characters as they come (issue 27): many shells, props,
 arms down, low poly, robes; the generated biped made so, and the real files when present."""
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 from scipy.spatial import ConvexHull
@@ -14,8 +12,8 @@ from engine.core.sections import Slicer
 from engine.core.shapes import tube
 from engine.core.transforms import rotation_matrix
 from engine.errors import RigError
+from tests.helpers import shared_character_path
 
-CHARACTERS = Path(__file__).resolve().parents[2].parent / "shared" / "characters"
 PARTS = ["pelvis", "chest", "head"] + [f"{s}_{p}" for s in ("left", "right")
                                        for p in ("thigh", "shin", "foot", "upper_arm", "forearm", "hand")]
 
@@ -256,9 +254,7 @@ REAL = {"FAUST_tr_reg_025.ply": "a scan, arms down", "Madara_Uchiha.obj": "64 sh
 
 @pytest.mark.parametrize("name", sorted(REAL))
 def test_real_characters_rig_from_their_geometry(name):
-    path = CHARACTERS / name
-    if not path.exists():
-        pytest.skip(f"{path} is not here")
+    path = shared_character_path(name)
     mesh = Mesh.load(path)
     rig = rig_humanoid(mesh, use_skin=False)
     assert rig.source == "geometry"
@@ -283,9 +279,7 @@ def test_the_proxy_path_works_in_any_unit_and_orientation(character):
 def test_a_scan_with_arms_down_gets_its_joints_at_a_bodys_proportions():
     """FAUST's registered scan (6890 vertices, one shell, arms down, genitals between the
     thighs): hips, knees, neck and shoulders where an adult's are, as fractions of the height."""
-    path = CHARACTERS / "FAUST_tr_reg_025.ply"
-    if not path.exists():
-        pytest.skip(f"{path} is not here")
+    path = shared_character_path("FAUST_tr_reg_025.ply")
     rig = rig_humanoid(Mesh.load(path))
     height = {k: rig.frame.coords(v)[0, 1] / rig.frame.height for k, v in rig.joints.items()}
     for side in ("left", "right"):
@@ -299,9 +293,7 @@ def test_real_characters_rig_z_up_turned_and_in_centimetres(name):
     """Blender's OBJ export stands a character on +z facing -y; turned 30 degrees about up too,
     and in centimetres, the frame is found as turned (its own sections for the scan, the proxy
     for the 27-shell avatar)."""
-    path = CHARACTERS / name
-    if not path.exists():
-        pytest.skip(f"{path} is not here")
+    path = shared_character_path(name)
     mesh = Mesh.load(path)
     R = rotation_matrix(np.array([0, 0, 1.0]), np.radians(30)) @ rotation_matrix(np.array([1.0, 0, 0]), np.pi / 2)
     rig = rig_humanoid(Mesh(100.0 * mesh.vertices @ R.T, mesh.faces), use_skin=False)
@@ -311,9 +303,7 @@ def test_real_characters_rig_z_up_turned_and_in_centimetres(name):
 
 
 def _real(name):
-    path = CHARACTERS / name
-    if not path.exists():
-        pytest.skip(f"{path} is not here")
+    path = shared_character_path(name)
     return Mesh.load(path)
 
 

@@ -1,28 +1,19 @@
 """Real character files load as glTF viewers show them: skins, poses, parts, VRM, FBX, cleaning."""
 
 import shutil
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 from engine.core.mesh import Mesh
 from engine.errors import ArgumentError, MeshError
-from tests.helpers import needs_fbx
+from tests.helpers import needs_fbx, shared_character_path
 
-CHARACTERS = Path(__file__).resolve().parents[2].parent / "shared" / "characters"
 #: Heights a glTF viewer shows (the characters' README), in the files' units, y up.
 VIEWER_HEIGHTS = {"Mannequin.glb": 1.77, "Michelle.glb": 0.166, "Ely.glb": 1.60, "RobotExpressive.glb": 4.46,
                   "Kenney_female_a.glb": 0.78, "Adventurer.glb": 1.77, "Saxon.glb": 1.82, "Knight.glb": 559.0}
 #: Characters whose node pose is their bind pose.
 T_POSED = ("Mannequin.glb", "Adventurer.glb", "Ely.glb", "Michelle.glb", "Kenney_female_a.glb")
-
-
-def character(name):
-    path = CHARACTERS / name
-    if not path.is_file():
-        pytest.skip(f"{name} is not in ../shared/characters")
-    return path
 
 
 def height(mesh):
@@ -32,28 +23,30 @@ def height(mesh):
 @pytest.mark.parametrize("pose", ["bind", "node"])
 @pytest.mark.parametrize("name", sorted(VIEWER_HEIGHTS))
 def test_characters_stand_as_tall_as_a_gltf_viewer_shows_them(name, pose):
-    mesh = Mesh.load(character(name), pose=pose)
+    mesh = Mesh.load(shared_character_path(name), pose=pose)
     assert height(mesh) == pytest.approx(VIEWER_HEIGHTS[name], rel=0.02)
     assert mesh.skin is not None and mesh.report.skin_joints == len(mesh.skin.joint_names)
 
 
 @pytest.mark.parametrize("name", T_POSED)
 def test_bind_pose_is_the_node_pose_when_the_file_is_posed_at_bind(name):
-    bind, node = Mesh.load(character(name), pose="bind"), Mesh.load(character(name), pose="node")
+    path = shared_character_path(name)
+    bind, node = Mesh.load(path, pose="bind"), Mesh.load(path, pose="node")
     assert np.array_equal(bind.faces, node.faces)
     np.testing.assert_allclose(bind.vertices, node.vertices, atol=1e-5 * height(node))
     np.testing.assert_allclose(bind.skin.joints, node.skin.node[:, :3, 3], atol=1e-5 * height(node))
 
 
 def test_knight_bind_pose_is_its_t_pose_and_differs_from_its_node_pose():
-    bind, node = Mesh.load(character("Knight.glb")), Mesh.load(character("Knight.glb"), pose="node")
+    path = shared_character_path("Knight.glb")
+    bind, node = Mesh.load(path), Mesh.load(path, pose="node")
     width = [float(np.ptp(m.vertices[:, 0])) for m in (bind, node)]
     assert width[0] > 2.5 * width[1]  # arms out at bind, down in the node pose
     assert np.abs(bind.vertices - node.vertices).max() > 0.2 * height(node)
 
 
 def test_mixamo_export_under_a_scaled_armature_stands_upright_in_metres():
-    mesh = Mesh.load(character("Mannequin.glb"))
+    mesh = Mesh.load(shared_character_path("Mannequin.glb"))
     extents = np.ptp(mesh.vertices, axis=0)
     assert extents[1] == pytest.approx(1.77, rel=0.02) and extents[2] < 0.4  # y up, not lying along +z
     head, foot = (mesh.skin.joint_names[j] for j in mesh.skin.dominant()[[np.argmax(mesh.vertices[:, 1]),
@@ -63,7 +56,7 @@ def test_mixamo_export_under_a_scaled_armature_stands_upright_in_metres():
 
 @pytest.mark.parametrize("pose", ["bind", "node"])
 def test_robot_hands_stay_on_its_arms(pose):
-    mesh = Mesh.load(character("RobotExpressive.glb"), pose=pose)
+    mesh = Mesh.load(shared_character_path("RobotExpressive.glb"), pose=pose)
     for side in "LR":
         hand, arm = (mesh.vertices[mesh.parts[f"{part}{side}{k}"]] for part, k in (("Hand", "_1"), ("Arm", "")))
         gap = np.linalg.norm(hand[:, None] - arm[None], axis=2).min()
@@ -72,7 +65,7 @@ def test_robot_hands_stay_on_its_arms(pose):
 
 @pytest.mark.parametrize("name", ["Saxon.glb", "Kenney_female_a.glb", "Mannequin.glb"])
 def test_skin_weights_sum_to_one_on_every_skinned_vertex_after_welding(name):
-    mesh = Mesh.load(character(name))
+    mesh = Mesh.load(shared_character_path(name))
     assert mesh.report.vertices_welded > 0
     W = mesh.skin.weights
     assert W.shape == (mesh.n_vertices, len(mesh.skin.joint_names)) and W.data.min() >= 0
@@ -85,7 +78,7 @@ def test_skin_weights_sum_to_one_on_every_skinned_vertex_after_welding(name):
 
 
 def test_two_skins_over_one_skeleton_merge_into_one_skin():
-    mesh = Mesh.load(character("Kenney_female_a.glb"))
+    mesh = Mesh.load(shared_character_path("Kenney_female_a.glb"))
     assert sorted(mesh.parts) == ["body-mesh", "head-mesh"]
     assert len(mesh.skin.joint_names) == 7 and len(set(mesh.skin.joint_names)) == 7
     assert (mesh.skin.parents >= -1).all() and (mesh.skin.parents == -1).sum() >= 1
@@ -94,7 +87,7 @@ def test_two_skins_over_one_skeleton_merge_into_one_skin():
 
 
 def test_parts_cover_every_vertex_of_a_file_of_primitives():
-    mesh = Mesh.load(character("Adventurer.glb"))
+    mesh = Mesh.load(shared_character_path("Adventurer.glb"))
     assert len(mesh.parts) == 9 and "Wolf3D_Body" in mesh.parts
     covered = np.zeros(mesh.n_vertices, dtype=bool)
     for ids in mesh.parts.values():
@@ -103,7 +96,7 @@ def test_parts_cover_every_vertex_of_a_file_of_primitives():
 
 
 def test_load_report_counts_shells_and_non_manifold_edges_as_the_readme_does():
-    report = Mesh.load(character("Michelle.glb")).report.to_dict()
+    report = Mesh.load(shared_character_path("Michelle.glb")).report.to_dict()
     assert (report["components"], report["boundary_edges"], report["non_manifold_edges"]) == (16, 380, 20)
     assert report["skin_joints"] == 52 and report["unreferenced_vertices"] == 0
 
@@ -111,7 +104,7 @@ def test_load_report_counts_shells_and_non_manifold_edges_as_the_readme_does():
 def _with_extension(tmp_path, extension, humanoid):
     import pygltflib
 
-    gltf = pygltflib.GLTF2().load(character("Kenney_female_a.glb"))
+    gltf = pygltflib.GLTF2().load(shared_character_path("Kenney_female_a.glb"))
     hips = next(i for i, n in enumerate(gltf.nodes) if n.name == "torso")
     gltf.extensions = {extension: {"humanoid": humanoid(hips)}}
     path = tmp_path / "kenney.vrm"
@@ -156,7 +149,7 @@ def test_an_isolated_vertex_of_a_file_is_dropped_but_an_arrays_is_kept(tmp_path)
 
 @needs_fbx
 def test_fbx_loads_its_two_skinned_meshes_in_centimetres():
-    bind, node = Mesh.load(character("Ybot.fbx")), Mesh.load(character("Ybot.fbx"), pose="node")
+    bind, node = Mesh.load(shared_character_path("Ybot.fbx")), Mesh.load(shared_character_path("Ybot.fbx"), pose="node")
     assert sorted(bind.parts) == ["Alpha_Joints", "Alpha_Surface"] and bind.n_vertices == 27850
     assert height(bind) == pytest.approx(180.5, rel=0.02)  # centimetres, y up, as the file declares
     np.testing.assert_allclose(bind.vertices, node.vertices, atol=1e-3)  # a T-pose file
@@ -172,20 +165,20 @@ def test_fbx_loads_its_two_skinned_meshes_in_centimetres():
 
 def test_an_unknown_pose_is_a_coded_argument_error():
     with pytest.raises(ArgumentError) as err:
-        Mesh.load(character("Saxon.glb"), pose="rest")
+        Mesh.load(shared_character_path("Saxon.glb"), pose="rest")
     assert err.value.code == "bad_argument"
 
 
 def test_a_gltf_with_an_external_buffer_reads_like_its_glb(tmp_path):
     import pygltflib
 
-    gltf = pygltflib.GLTF2().load(character("Saxon.glb"))
+    gltf = pygltflib.GLTF2().load(shared_character_path("Saxon.glb"))
     (tmp_path / "saxon.bin").write_bytes(gltf.binary_blob())
     gltf.convert_buffers(pygltflib.BufferFormat.DATAURI)
     gltf.save_json(str(tmp_path / "inline.gltf"))
     gltf.buffers[0].uri = "saxon.bin"
     gltf.save_json(str(tmp_path / "saxon.gltf"))
-    glb = Mesh.load(character("Saxon.glb"))
+    glb = Mesh.load(shared_character_path("Saxon.glb"))
     for name in ("saxon.gltf", "inline.gltf"):
         np.testing.assert_array_equal(Mesh.load(tmp_path / name).vertices, glb.vertices)
 
@@ -193,7 +186,7 @@ def test_a_gltf_with_an_external_buffer_reads_like_its_glb(tmp_path):
 def test_glb_export_keeps_the_loaded_extents(tmp_path):
     from engine.core.export import export
 
-    mesh = Mesh.load(character("Mannequin.glb"))
+    mesh = Mesh.load(shared_character_path("Mannequin.glb"))
     out = export(tmp_path / "mannequin.glb", mesh.faces, mesh.vertices[None], fps=24, uv=mesh.uv, name="m")[0]
     again = Mesh.load(out)
     np.testing.assert_allclose(np.ptp(again.vertices, axis=0), np.ptp(mesh.vertices, axis=0), rtol=0.01)
@@ -201,8 +194,8 @@ def test_glb_export_keeps_the_loaded_extents(tmp_path):
 
 
 def test_copying_a_glb_to_vrm_keeps_the_mesh(tmp_path):
-    shutil.copy(character("Saxon.glb"), tmp_path / "saxon.vrm")
-    assert Mesh.load(tmp_path / "saxon.vrm").n_vertices == Mesh.load(character("Saxon.glb")).n_vertices
+    shutil.copy(shared_character_path("Saxon.glb"), tmp_path / "saxon.vrm")
+    assert Mesh.load(tmp_path / "saxon.vrm").n_vertices == Mesh.load(shared_character_path("Saxon.glb")).n_vertices
 
 
 def test_interleaved_and_sparse_accessors_read_as_the_spec_defines(tmp_path):
@@ -235,7 +228,7 @@ def test_without_pyufbx_an_fbx_is_unsupported_with_a_way_to_convert_it(monkeypat
 
     monkeypatch.setitem(sys.modules, "ufbx", None)  # import ufbx now raises ImportError
     with pytest.raises(MeshError) as err:
-        Mesh.load(character("Ybot.fbx"))
+        Mesh.load(shared_character_path("Ybot.fbx"))
     assert err.value.code == "mesh_format_unsupported" and "Export > glTF" in err.value.message
 
 
@@ -265,7 +258,7 @@ def test_a_node_hierarchy_that_is_not_a_tree_is_a_parse_error_not_a_hang(tmp_pat
 def test_corrupt_binary_files_are_coded_errors(tmp_path):
     rng = np.random.default_rng(0)
     for name in ("Ybot.fbx", "Saxon.glb"):
-        data = np.frombuffer(character(name).read_bytes(), dtype=np.uint8)
+        data = np.frombuffer(shared_character_path(name).read_bytes(), dtype=np.uint8)
         for k in range(10):
             damaged = data.copy()
             damaged[rng.integers(27, len(data), 20)] = rng.integers(0, 256, 20)

@@ -14,9 +14,8 @@ from engine.core.shapes import tube
 from engine.core.shells import closest_on_triangles
 from engine.core.transforms import Transform
 from engine.errors import DeformError
-from tests.helpers import REPO, apply
+from tests.helpers import apply, shared_character_path
 
-CHARACTERS = REPO.parent / "shared" / "characters"
 
 
 def shifted(mesh, offset):
@@ -216,10 +215,7 @@ def walk_pose(d, up, side):
 
 
 def character(name):
-    path = CHARACTERS / name
-    if not path.exists():
-        pytest.skip(f"shared character {name} not found")
-    return Mesh.load(path)
+    return Mesh.load(shared_character_path(name))
 
 
 @pytest.mark.parametrize("name", ["Madara_Uchiha.obj", "RobotExpressive.glb", "Kenney_female_a.glb"])

@@ -11,9 +11,8 @@ from engine.core.skin import Skin
 from engine.core.skinrig import JOINT_NAMES, PARTS, bone_kind, skin_rig
 from engine.core.transforms import rotation_matrix
 from engine.errors import RigError
-from tests.helpers import REPO, needs_fbx
+from tests.helpers import needs_fbx, shared_character_path
 
-CHARACTERS = REPO.parent / "shared" / "characters"
 HEADS = ("hip", "knee", "ankle", "shoulder", "elbow", "wrist")
 
 NAMES = [
@@ -263,10 +262,7 @@ REAL = ["Mannequin.glb", "Michelle.glb", "Ely.glb", "Adventurer.glb", "Saxon.glb
 
 @pytest.mark.parametrize("name", REAL)
 def test_real_skinned_characters_rig_from_their_skin_with_plausible_joints(name):
-    path = CHARACTERS / name
-    if not path.exists():
-        pytest.skip(f"{path} is absent")
-    mesh = Mesh.load(path)
+    mesh = Mesh.load(shared_character_path(name))
     rig = rig_humanoid(mesh)
     assert rig.source == "skin"
     f, J = rig.frame, rig.joints

@@ -1,7 +1,6 @@
 """``mesh.load`` of a skinned character: its pose, skin and parts survive the journal, a restart and scenes."""
 
 import shutil
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -13,16 +12,13 @@ from engine.errors import RiglessError
 from engine.server.commands import builtin_commands
 from engine.server.context import Context
 from engine.server.state import State
-
-CHARACTERS = Path(__file__).resolve().parents[2].parent / "shared" / "characters"
+from tests.helpers import shared_character_path
 
 
 @pytest.fixture
 def workspace(tmp_path):
     for name in ("Knight.glb", "Kenney_female_a.glb"):
-        if not (CHARACTERS / name).is_file():
-            pytest.skip(f"{name} is not in ../shared/characters")
-        shutil.copy(CHARACTERS / name, tmp_path / name)
+        shutil.copy(shared_character_path(name), tmp_path / name)
     return tmp_path
 
 
