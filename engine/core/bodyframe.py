@@ -174,10 +174,16 @@ def detect_front(slicer, up, floor, height):
     sole = V[V @ up < floor + 0.03 * height]
     side = np.argmin(np.linalg.norm(sole[:, None, :] - ankles[None], axis=2), axis=1)
     reach = [(sole[side == k] @ front).mean() - ankles[k] @ front for k in range(2) if (side == k).any()]
-    front = front if np.mean(reach) > 0 else -front
-    near = np.eye(3)[np.argmax(np.abs(front))] * np.sign(front[np.argmax(np.abs(front))])
-    snap = abs(near @ up) < 1e-9 and near @ front > np.cos(np.radians(SNAP_DEG))
-    return near if snap else front
+    return snapped(front if np.mean(reach) > 0 else -front, SNAP_DEG, normal=up)
+
+
+def snapped(axis, degrees, normal=None):
+    """The unit ``axis (3,)`` snapped onto the coordinate axis nearest it if that lies within
+    ``degrees`` (and is perpendicular to the unit ``normal (3,)``, if given), else ``axis``."""
+    k = int(np.argmax(np.abs(axis)))
+    near = np.sign(axis[k]) * np.eye(3)[k]
+    fits = normal is None or abs(near @ normal) < 1e-9
+    return near if fits and near @ axis > np.cos(np.radians(degrees)) else axis
 
 
 def detect_frame(slicer, up=None, front=None):

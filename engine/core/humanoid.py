@@ -24,8 +24,6 @@ The result is plain handles and poses: a starting point users can repaint, edit 
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.sparse as sp
-from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from engine.core import checks
@@ -237,7 +235,7 @@ def rig_humanoid(mesh, up=None, front=None, amplitudes=None, joints=None, use_sk
     else:
         frame, joints = _placed(mesh, given, up, front)
         joints = {**joints, **given}
-        parts, params = segment(mesh.vertices, joints, mesh.faces)
+        parts, params = segment(mesh.vertices, joints, mesh.faces, mesh.component_labels)
     poses, hold = walk_poses(joints, frame, amplitudes)
     handles = propose_handles(mesh.vertices, joints, parts, params, frame, mesh.edges, lowered="arms_down" in hold)
     posing = posing_poses(joints, frame)
@@ -312,15 +310,16 @@ def _bones():
     return out
 
 
-def segment(V, joints, F=None):
+def segment(V, joints, F=None, shells=None):
     """Split the vertices by nearest bone segment; a part that no vertex is nearest to (a short
     bone on a coarse mesh) takes the vertex nearest its first bone's middle.
 
-    With the faces ``F (m,3)``, a prop rides with the part it is held by: a separate shell with
-    :data:`PROP_SHARE` of its vertices farther than :data:`PROP_REACH` of the height from every
-    bone (from the head's, :data:`HEAD_REACH` of its length if more) such as a spear, a staff or
-    a shield goes whole to the part of the body vertex nearest to its surface (a coat, whose
-    flaps alone reach that far, is split by bones like the body).
+    With the faces ``F (m,3)`` and each vertex's shell ``shells (n,)`` (``mesh.component_labels``),
+    a prop rides with the part it is held by: a separate shell with :data:`PROP_SHARE` of its
+    vertices farther than :data:`PROP_REACH` of the height from every bone (from the head's,
+    :data:`HEAD_REACH` of its length if more) such as a spear, a staff or a shield goes whole
+    to the part of the body vertex nearest to its surface (a coat, whose flaps alone reach
+    that far, is split by bones like the body).
 
     Returns
     -------
@@ -341,12 +340,12 @@ def segment(V, joints, F=None):
     names = list(dict.fromkeys(part for part, _, _ in bones))
     first = {part: next(i for i, (p, _, _) in enumerate(bones) if p == part) for part in names}
     label = np.array([names.index(part) for part, _, _ in bones])[nearest]
-    if F is not None:
+    if F is not None and shells is not None:
         height = np.linalg.norm(joints["head_top"] - 0.5 * (joints["left_heel"] + joints["right_heel"]))
         allowed = np.full(len(bones), PROP_REACH * height)
         head = [k for k, (part, _, _) in enumerate(bones) if part == "head"]
         allowed[head] = np.maximum(allowed[head], HEAD_REACH * np.linalg.norm(AB[head], axis=1))
-        _props_ride(V, F, label, (distance / allowed).min(axis=1))
+        _props_ride(V, F, shells, label, (distance / allowed).min(axis=1))
     for k, part in enumerate(names):
         if not (label == k).any():      # a coarse mesh may have no vertex nearest a short bone
             label[np.argmin(np.linalg.norm(V - 0.5 * (A[first[part]] + B[first[part]]), axis=1))] = k
@@ -355,15 +354,14 @@ def segment(V, joints, F=None):
     return parts, params
 
 
-def _props_ride(V, F, label, reach):
-    """Relabel in place (``label (n,)``) the vertices of props (see :func:`segment`); ``reach
+def _props_ride(V, F, shell, label, reach):
+    """Relabel in place (``label (n,)``) the vertices of props, whole shells of ``shell (n,)``
+    (see :func:`segment`); ``reach
     (n,)`` is each vertex's distance to its nearest bone, as a fraction of that bone's reach
     (:data:`PROP_REACH`, :data:`HEAD_REACH`)."""
     far = reach > 1.0
     if not far.any():
         return
-    shell = connected_components(sp.coo_matrix((np.ones(2 * len(F)), (F[:, [0, 1]].ravel(), F[:, [1, 2]].ravel())),
-                                               shape=(len(V), len(V))), directed=False)[1]
     props = np.flatnonzero(np.bincount(shell, weights=far) >= PROP_SHARE * np.bincount(shell))
     held = np.isin(shell, props)
     if held.all():

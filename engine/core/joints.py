@@ -32,6 +32,8 @@ KNEE_ALONG = 0.52
 HIP_ABOVE_CROTCH = 0.03
 ELBOW_ALONG = 0.56
 HAND_ALONG = 0.245
+#: Spine and chest joints, fractions of the way from the pelvis up to the neck.
+SPINE_ALONG, CHEST_ALONG = 0.30, 0.55
 #: Where the two leg sections end, the trunk's single section must appear within this fraction
 #: of the height for that to be the crotch: a scan's genitals or a last gap between the thighs
 #: delay it by a centimetre or two; a robe's hem, with its folds, for a tenth of the height.
@@ -112,8 +114,8 @@ def detect_joints(slicer, frame):
     shoulders = min(frame.coords(joints[f"{side}_shoulder"])[0, 1] for side in SIDES)
     neck_h = trunk.neck(min(NECK[0] * H, shoulders + NECK_ABOVE_SHOULDER * H), NECK[1] * H)
     joints["neck"] = trunk.centre(neck_h)
-    joints["spine"] = trunk.centre(pelvis_h + 0.3 * (neck_h - pelvis_h))
-    joints["chest"] = trunk.centre(pelvis_h + 0.55 * (neck_h - pelvis_h))
+    joints["spine"] = trunk.centre(pelvis_h + SPINE_ALONG * (neck_h - pelvis_h))
+    joints["chest"] = trunk.centre(pelvis_h + CHEST_ALONG * (neck_h - pelvis_h))
     joints["head_top"] = frame.point([legs.mid, H, frame.coords(joints["neck"])[0, 2]])
     return joints
 
@@ -256,11 +258,11 @@ def _arm(slicer, frame, legs, sign, above):
     tip = slicer.V[np.flatnonzero(side)[np.argmax(sign * q[side, 0])]]
     guess = frame.point([legs.mid + sign * SHOULDER[0] * H, SHOULDER[1] * H, 0.0])
     guess -= ((guess - tip) @ frame.front) * frame.front
+    out = sign * (frame.left @ tip - legs.mid)
     try:
-        return _arm_from(slicer, frame, tip, guess, sign * (frame.left @ tip - legs.mid))
+        return _arm_from(slicer, frame, tip, guess, out)
     except RigError:
-        return _arm_from(slicer, frame, tip, _armpit(slicer, frame, sign, tip, legs.mid),
-                         sign * (frame.left @ tip - legs.mid))
+        return _arm_from(slicer, frame, tip, _armpit(slicer, frame, sign, tip, legs.mid), out)
 
 
 def _arm_from(slicer, frame, tip, inner, out):

@@ -234,7 +234,7 @@ class DragSearch:
         else:
             order = lib.checked_order(order)
             order += [p for p in lib.names if p not in order]  # left-out poses still get a weight
-        poses = lib.indices(order)
+        ids = lib.indices(order)
         t = np.array([start_w.get(p, 0.0) for p in order])
         last_w = lib.checked_weights(last) if last is not None else start_w
         t_last = np.array([last_w.get(p, 0.0) for p in order])
@@ -242,13 +242,17 @@ class DragSearch:
         problem = (hidx, points, targets, self.scale ** 2, lam, t_last)
 
         lo_all, hi_all = _bound_arrays(self.bounds if bounds is _UNSET else _checked_bounds(bounds), order)
-        free = arrays[0][poses].sum(axis=1) > 0  # the pose moves a constrained handle
+        free = arrays[0][ids].sum(axis=1) > 0  # the pose moves a constrained handle
         budget = checks.scalar(budget_ms, "budget_ms", PoseError, "bad_argument", positive=True) / 1e3
         ladder = self.ladders[mode]
+
+        def points_at(w):
+            return _moved(kernels.blend_maps(*arrays, ids, w), hidx, points)
+
         if extra_terms:
             def energies(T):
-                base = np.array([kernels.energy(*arrays, poses, w, *problem) for w in T])
-                moved = np.array([_moved(kernels.blend_maps(*arrays, poses, w), hidx, points) for w in T])
+                base = np.array([kernels.energy(*arrays, ids, w, *problem) for w in T])
+                moved = np.array([points_at(w) for w in T])
                 return base + sum(_checked_term(term(moved, T), len(T)) for term in extra_terms)
 
             def search_pass(E, lo, hi):
@@ -258,13 +262,10 @@ class DragSearch:
                 return float(energies(w[None])[0])
         else:
             def search_pass(E, lo, hi):
-                return kernels.search_pass(*arrays, poses, t, E, *problem, ladder, lo, hi)
+                return kernels.search_pass(*arrays, ids, t, E, *problem, ladder, lo, hi)
 
             def energy(w):
-                return kernels.energy(*arrays, poses, w, *problem)
-
-        def points_at(w):
-            return _moved(kernels.blend_maps(*arrays, poses, w), hidx, points)
+                return kernels.energy(*arrays, ids, w, *problem)
 
         polish = POLISH_ITERATIONS[mode] if chain else 0
         allowed = np.zeros(len(order), dtype=bool)

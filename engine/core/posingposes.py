@@ -49,10 +49,9 @@ import numpy as np
 
 from engine.core import checks
 from engine.core.joints import SIDES
+from engine.core.walkposes import ARM, LEG, _pose, _rotate
 from engine.errors import ArgumentError
 
-ARM = ("upper_arm", "forearm", "hand")
-LEG = ("thigh", "shin", "foot")
 #: Amplitude of each kind of pose (the joint turned at weight 1), degrees.
 AMPLITUDES = {"shoulder_elevation": 30.0, "shoulder_flexion": 90.0, "shoulder_abduction": 90.0,
               "shoulder_rotation": 90.0, "elbow_flexion": 140.0, "forearm_twist": 80.0, "wrist_flexion": 70.0,
@@ -239,13 +238,3 @@ def _unit(v):
 def _reject(v, axis):
     """``v`` without its component along the unit ``axis``."""
     return v - (v @ axis) * axis
-
-
-def _rotate(handles, axis, angle, center):
-    return {"handles": list(handles), "rotate": {"axis": [round(float(a), 6) for a in _unit(np.asarray(axis, float))],
-                                                 "angle": round(float(angle), 4),
-                                                 "center": [round(float(c), 6) for c in center]}}
-
-
-def _pose(name, steps):
-    return {"name": name, "steps": steps}

@@ -21,9 +21,9 @@ farthest from the wrist, the head top the head's highest vertex above the neck.
 
 Up runs from the ankles to the neck, snapped onto a coordinate axis within :data:`SNAP_DEG`
 (not made perpendicular to the hips: an artist's hips may sit a few degrees askew, as
-Knight's do); front is perpendicular to up and to the hips' left-right axis, signed so the feet reach forward of the ankles (also snapped). A file whose
-``left`` joints then lie on the character's right (``left = up x front``) has its sides
-swapped. The floor is the lowest vertex along up, the height reaches the head top (a spear
+Knight's do); front is perpendicular to up and to the hips' left-right axis, signed so the
+feet reach forward of the ankles (also snapped). A file whose ``left`` joints then lie on the
+character's right (``left = up x front``) has its sides swapped. The floor is the lowest vertex along up, the height reaches the head top (a spear
 held up beside the body does not stretch the rig's proportions).
 
 Each vertex belongs to the part of its dominant joint; joints that are no rig bone (hair,
@@ -40,8 +40,8 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from engine.core import checks
-from engine.core.bodyframe import BodyFrame, given_front
-from engine.core.joints import SIDES
+from engine.core.bodyframe import BodyFrame, given_front, snapped
+from engine.core.joints import CHEST_ALONG, SIDES, SPINE_ALONG
 from engine.errors import RigError
 
 #: Normalised bone words -> kind of bone. ``shoulder`` is the clavicle where the side also
@@ -98,8 +98,6 @@ _LIMB_BONES = {"thigh": ("hip", "knee"), "shin": ("knee", "ankle"), "upper_arm":
                "forearm": ("elbow", "wrist")}
 #: Points sampled along each skin bone to find the bone nearest an unweighted vertex.
 BONE_SAMPLES = 9
-#: Spine and chest joints, fractions of the way from the pelvis to the neck (as detected).
-SPINE_ALONG, CHEST_ALONG = 0.30, 0.55
 _WORDS = re.compile(r"[A-Z]+(?![a-z])|[A-Z]?[a-z]+|\d+")
 PARTS = ["pelvis", "chest", "head"] + [f"{side}_{part}" for side in SIDES
                                        for part in ("thigh", "shin", "foot", "upper_arm", "forearm", "hand")]
@@ -323,29 +321,20 @@ def body_frame(V, joints, forward, up=None, front=None):
         up = joints["neck"] - 0.5 * (joints["left_ankle"] + joints["right_ankle"])
         if np.linalg.norm(up) <= tiny:
             raise RigError("the neck joint is at the ankles' midpoint", code="rig_bad_joints")
-        up = _snapped(up)
+        up = snapped(up / np.linalg.norm(up), SNAP_DEG)
     else:
         up = checks.unit_vector(up, "up", RigError, "rig_bad_axis")
     if front is None:
         front = np.cross(across, up)
         if np.linalg.norm(front) < 1e-6:
             raise RigError("up runs along the hips' left-right axis", code="rig_bad_axis")
-        front = _snapped(front if front @ forward >= 0 else -front, normal=up)
+        front = front if front @ forward >= 0 else -front
+        front = snapped(front / np.linalg.norm(front), SNAP_DEG, normal=up)
     else:
         front = given_front(front, up)
     h = V @ up
     top = joints["head_top"] @ up if "head_top" in joints else h.max()
     return BodyFrame(up, front, np.cross(up, front), float(h.min()), float(top - h.min()))
-
-
-def _snapped(axis, normal=None):
-    """``axis`` (3,) as a unit vector, snapped onto a coordinate axis within :data:`SNAP_DEG`
-    (one perpendicular to the unit ``normal`` (3,), if given)."""
-    axis = axis / np.linalg.norm(axis)
-    k = int(np.argmax(np.abs(axis)))
-    near = np.sign(axis[k]) * np.eye(3)[k]
-    fits = normal is None or abs(near @ normal) < 1e-9
-    return near if fits and near @ axis > np.cos(np.radians(SNAP_DEG)) else axis
 
 
 def _labels(V, J, skin, kinds, sides, bones):
@@ -386,10 +375,15 @@ def _named(n, pieces):
     for name, ids in pieces.items():
         kind, side = bone_kind(name)
         if kind is not None and kind not in ("shoulder", "leg") and not (kind == "face" and side is not None):
-            part = ROLES[kind][1]
-            out[np.asarray(ids)] = len(PARTS) if part == "trunk" else PARTS.index(part if part in PARTS
-                                                                                  else f"{side}_{part}")
+            out[np.asarray(ids)] = _part_index(kind, side)
     return out
+
+
+def _part_index(kind, side):
+    """The index in :data:`PARTS` of the part a bone of ``kind`` and ``side`` belongs to
+    (:data:`ROLES`), ``len(PARTS)`` for the trunk."""
+    part = ROLES[kind][1]
+    return len(PARTS) if part == "trunk" else PARTS.index(part if part in PARTS else f"{side}_{part}")
 
 
 def _rigid_pieces_whole(V, label, weighted, shells, named):
@@ -412,9 +406,7 @@ def _joint_parts(skin, kinds, sides):
     A joint that is no rig bone takes the part of its nearest recognised ancestor; fingers and
     toes take their hand's or foot's, so a file's mislabelled thumb stays on its own hand.
     """
-    own = np.array([-1 if k is None else len(PARTS) if ROLES[k][1] == "trunk"
-                    else PARTS.index(ROLES[k][1] if ROLES[k][1] in PARTS else f"{s}_{ROLES[k][1]}")
-                    for k, s in zip(kinds, sides)])
+    own = np.array([-1 if k is None else _part_index(k, s) for k, s in zip(kinds, sides)])
     parents = np.asarray(skin.parents)
     inherit = np.isin(kinds, ("finger", "toe"))
     base = np.where(inherit, -1, own)

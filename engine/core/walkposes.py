@@ -82,7 +82,7 @@ def walk_poses(joints, frame, amplitudes=None):
     sides = tuple(SIDES)
     for side, other in (sides, sides[::-1]):
         leg = [f"{side}_{p}" for p in LEG]
-        hip, knee, ankle = (_point(joints[f"{side}_{j}"]) for j in ("hip", "knee", "ankle"))
+        hip, knee, ankle = (joints[f"{side}_{j}"] for j in ("hip", "knee", "ankle"))
         swing = 0.5 * amp["arm_swing"]   # each hip pose swings the arms half the way
         level = [_rotate(leg[2:], left, amp["hip_flexion"], ankle)]
         poses.append(_pose(f"{side}_hip_flexion", [_rotate(leg, -left, amp["hip_flexion"], hip)] + level
@@ -115,8 +115,8 @@ def _arms_down(joints, frame):
         pivot = shoulder + PIVOT_BELOW * np.linalg.norm(elbow - shoulder) * below / np.linalg.norm(below)
         forearm = (wrist - elbow) / np.linalg.norm(wrist - elbow)
         arm_handles = [f"{side}_{p}" for p in ARM]
-        steps.append(_rotate(arm_handles, axis, from_down - HANG_DEG, _point(pivot)))
-        steps.append(_rotate(arm_handles[1:], np.cross(forearm, frame.front), ELBOW_BEND_DEG, _point(elbow)))
+        steps.append(_rotate(arm_handles, axis, from_down - HANG_DEG, pivot))
+        steps.append(_rotate(arm_handles[1:], np.cross(forearm, frame.front), ELBOW_BEND_DEG, elbow))
     return _pose("arms_down", steps)
 
 
@@ -125,13 +125,14 @@ def _swing(joints, side, angle, left):
     if angle == 0:
         return []
     arm = [f"{side}_{p}" for p in ARM]
-    return [_rotate(arm, -left, angle, _point(joints[f"{side}_shoulder"]))]
+    return [_rotate(arm, -left, angle, joints[f"{side}_shoulder"])]
 
 
 def _rotate(handles, axis, angle, center):
+    """A step turning ``handles`` by ``angle`` degrees about ``axis (3,)`` through ``center (3,)``."""
     axis = np.asarray(axis, dtype=np.float64)
-    return {"handles": list(handles), "rotate": {"axis": [round(float(a), 6) for a in axis / np.linalg.norm(axis)],
-                                                 "angle": round(float(angle), 4), "center": center}}
+    return {"handles": list(handles), "rotate": {"axis": _point(axis / np.linalg.norm(axis)),
+                                                 "angle": round(float(angle), 4), "center": _point(center)}}
 
 
 def _pose(name, steps):
