@@ -12,8 +12,8 @@ from engine.core.humanoid import rig_humanoid
 from engine.core.mesh import Mesh
 from engine.core.retarget import retarget
 from engine.errors import ArgumentError, Cancelled, ClipError
-from tests.core.test_clips import CHARACTERS, MOTION, SKELETON, shared, write_bvh
-from tests.helpers import shared_mesh_path
+from tests.core.test_clips import MOTION, SKELETON, shared, write_bvh
+from tests.helpers import shared_character_path, shared_mesh_path
 
 THIGH = 0.42   # the test skeleton's thigh and shin
 
@@ -143,7 +143,7 @@ def test_the_bvh_walk_on_the_smpl_man_reads_as_the_clip():
 
 def test_a_mixamo_gltf_dance_reads_as_the_clip_on_the_biped(rigged):
     deformer, rig = rigged
-    clip = read_clip(shared(CHARACTERS, "Michelle.glb"), take="dance-01", fps=12)   # rest: the nodes' TRS
+    clip = read_clip(shared_character_path("Michelle.glb"), take="dance-01", fps=12)   # rest: the nodes' TRS
     r = retarget(deformer, rig, clip, fps=12, end=5.0, refine=0)
     assert r.mapping["left_shoulder"] == "mixamorig:LeftArm" and r.frames == 61
     assert r.knee_correlation >= 0.8
