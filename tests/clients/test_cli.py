@@ -8,7 +8,7 @@ import pytest
 
 from clients.cli import _parser, main
 from clients.cli.commands import SUBCOMMANDS
-from tests.helpers import SHARED_MESHES, grid
+from tests.helpers import grid, shared_mesh_path
 
 
 @pytest.fixture
@@ -22,7 +22,7 @@ def cli(engine, capsys):
 
 @pytest.fixture
 def arm(engine, client):
-    (engine.workspace / "arm.obj").write_bytes((SHARED_MESHES / "arm.obj").read_bytes())
+    (engine.workspace / "arm.obj").write_bytes(shared_mesh_path("arm.obj").read_bytes())
     return "cliarm"
 
 

@@ -11,7 +11,7 @@ from engine.core.handles import Handle
 from engine.core.mesh import Mesh
 from engine.core.shapes import tube
 from tests.core import gltfplay
-from tests.helpers import SHARED_MESHES
+from tests.helpers import shared_mesh_path
 
 #: Run by Blender's Python, not importable here (doctest collection would try).
 collect_ignore = ["blender_gltf_play.py"]
@@ -30,12 +30,12 @@ def limb():
 
 @pytest.fixture(scope="module")
 def armadillo():
-    return Mesh.load(SHARED_MESHES / "armadillo.obj")
+    return Mesh.load(shared_mesh_path("armadillo.obj"))
 
 
 @pytest.fixture(scope="module")
 def hand():
-    return Mesh.load(SHARED_MESHES / "hand-smpl-closed.obj")
+    return Mesh.load(shared_mesh_path("hand-smpl-closed.obj"))
 
 
 @pytest.fixture(scope="module")

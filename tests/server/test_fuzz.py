@@ -116,9 +116,9 @@ def knight(engine):
     """The tester's knight (``decimated-knight.off``) with handles ``a`` (ids 0-19) and ``b`` (100-119),
     and a 20 GiB sparse OBJ in the workspace."""
     from engine.core.mesh import Mesh
-    from tests.helpers import SHARED_MESHES
+    from tests.helpers import shared_mesh_path
 
-    mesh = Mesh.load(SHARED_MESHES / "decimated-knight.off")
+    mesh = Mesh.load(shared_mesh_path("decimated-knight.off"))
     with engine.client() as c:
         c.upload("k", mesh.vertices, mesh.faces)
         c.set_handle("k", "a", list(range(20)))

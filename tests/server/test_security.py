@@ -8,7 +8,7 @@ import time
 import pytest
 
 from clients.python.client import Client, RemoteError
-from tests.helpers import SHARED_MESHES, REPO, EngineProcess, free_port, grid
+from tests.helpers import REPO, EngineProcess, free_port, grid, shared_mesh_path
 from engine.core.files import Workspace
 from engine.errors import SecurityError
 from engine.server.security import generate_keys, is_loopback
@@ -32,7 +32,7 @@ def test_workspace_refuses_dotdot_absolute_and_symlink_escapes(tmp_path):
 
 def test_engine_refuses_paths_outside_its_workspace(engine, client):
     outside = engine.workspace.parent / "outside.obj"
-    outside.write_bytes((SHARED_MESHES / "arm.obj").read_bytes())
+    outside.write_bytes(shared_mesh_path("arm.obj").read_bytes())
     os.symlink(outside, engine.workspace / "escape.obj")
     for path in ("../outside.obj", str(outside), "escape.obj"):
         with pytest.raises(RemoteError) as info:

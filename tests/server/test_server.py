@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from clients.python.client import RemoteError
-from tests.helpers import SHARED_MESHES, documented_commands, grid
+from tests.helpers import documented_commands, grid, shared_mesh_path
 
 
 def lift(z):
@@ -72,7 +72,7 @@ def test_missing_arguments_are_named(client):
 
 
 def test_load_a_real_mesh_from_the_workspace(engine, client):
-    (engine.workspace / "arm.obj").write_bytes((SHARED_MESHES / "arm.obj").read_bytes())
+    (engine.workspace / "arm.obj").write_bytes(shared_mesh_path("arm.obj").read_bytes())
     r = client.load("arm", "arm.obj")
     assert r["vertices"] > 1000 and r["faces"] > 1000
     assert error_code(client.load, "x", "missing.obj") == "mesh_file_not_found"
@@ -170,7 +170,7 @@ def test_scene_save_and_load_round_trips_exactly(engine, client, grid_mesh):
 
 
 def test_scene_with_a_file_reference_and_a_selection_rule(engine, client):
-    (engine.workspace / "arm.obj").write_bytes((SHARED_MESHES / "arm.obj").read_bytes())
+    (engine.workspace / "arm.obj").write_bytes(shared_mesh_path("arm.obj").read_bytes())
     (engine.workspace / "arm.toml").write_text(
         'rigless_scene = 1\n[[meshes]]\nname = "armscene"\npath = "arm.obj"\n'
         '[[meshes.handles]]\nname = "all"\nselect = { component = 0 }\n')
