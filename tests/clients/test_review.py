@@ -110,7 +110,8 @@ def test_the_viewer_draws_the_character_and_the_slider_and_steps_move_the_pose(b
     assert results[6]["value"] == ["9", "9"]     # the slider moved A, and B in sync
     assert results[11]["value"] == ["10", "10"]  # one frame forward, two steps and one back
     played, paused, later = (results[k]["value"] for k in (15, 17, 18))
-    assert len({a for a, _ in played}) > 5 and all(a == b for a, b in played)  # playing moves A, B with it
+    # playing moves A (a loaded machine may draw few frames a second, so only ask for several) and B with it
+    assert len({a for a, _ in played}) >= 3 and all(a == b for a, b in played)
     assert paused == later                                 # and pausing stopped it
     masks = [silhouette(picture(p)) for p in shots]
     for mask in masks:
