@@ -17,11 +17,11 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from engine.core.deformer import Deformer  # noqa: E402
-from engine.core.handles import Handle  # noqa: E402
-from engine.core.mesh import Mesh  # noqa: E402
-from engine.core.poses import PoseLibrary  # noqa: E402
-from engine.core.posespace import Constraint, DragSearch  # noqa: E402
+from engine.core.deformation.deformer import Deformer  # noqa: E402
+from engine.core.rigging.handles import Handle  # noqa: E402
+from engine.core.geometry.mesh import Mesh  # noqa: E402
+from engine.core.poses.library import PoseLibrary  # noqa: E402
+from engine.core.poses.posespace import Constraint, DragSearch  # noqa: E402
 
 SHARED = ROOT.parent / "shared" / "meshes"
 PAPER_FPS = {(8, 18): 17.4, (12, 18): 15.4, (20, 18): 12.4, (8, 24): 17.2, (12, 24): 14.9, (20, 24): 11.7}

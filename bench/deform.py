@@ -15,11 +15,11 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from engine.core.deformer import Deformer  # noqa: E402
-from engine.core.frames import to_global  # noqa: E402
-from engine.core.handles import Handle  # noqa: E402
-from engine.core.mesh import Mesh  # noqa: E402
-from engine.core.transforms import Transform  # noqa: E402
+from engine.core.deformation.deformer import Deformer  # noqa: E402
+from engine.core.deformation.frames import to_global  # noqa: E402
+from engine.core.rigging.handles import Handle  # noqa: E402
+from engine.core.geometry.mesh import Mesh  # noqa: E402
+from engine.core.poses.transforms import Transform  # noqa: E402
 
 MESHES = ["decimated-knight.off", "spot.obj", "armadillo-odedstein-14k.obj", "armadillo.obj",
           "igea-triangles.ply"]

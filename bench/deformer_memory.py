@@ -31,9 +31,9 @@ def measure(side, system):
     import numpy as np
     import psutil
 
-    from engine.core import deformer as module
-    from engine.core.handles import Handle
-    from engine.core.mesh import Mesh
+    from engine.core.deformation import deformer as module
+    from engine.core.rigging.handles import Handle
+    from engine.core.geometry.mesh import Mesh
 
     process, samples, marks = psutil.Process(), [], []
     done = threading.Event()

@@ -22,7 +22,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from engine.core.export import export  # noqa: E402
-from engine.core.mesh import Mesh  # noqa: E402
+from engine.core.geometry.mesh import Mesh  # noqa: E402
 
 SHARED = ROOT.parent / "shared" / "meshes"
 FORMATS = {"obj sequence": (".obj", {}), "ply sequence": (".ply", {}), "pc2": (".pc2", {}),

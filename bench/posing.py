@@ -29,11 +29,11 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from engine import rig_humanoid  # noqa: E402
-from engine.core.characters import biped  # noqa: E402
-from engine.core.deformer import Deformer  # noqa: E402
-from engine.core.mesh import Mesh  # noqa: E402
-from engine.core.posespace import Constraint, DragSearch, chain_poses  # noqa: E402
-from engine.core.walkmetrics import STRAIN_LIMIT, edge_strain  # noqa: E402
+from engine.core.rigging.characters import biped  # noqa: E402
+from engine.core.deformation.deformer import Deformer  # noqa: E402
+from engine.core.geometry.mesh import Mesh  # noqa: E402
+from engine.core.poses.posespace import Constraint, DragSearch, chain_poses  # noqa: E402
+from engine.core.motion.walkmetrics import STRAIN_LIMIT, edge_strain  # noqa: E402
 
 SMPL = ROOT.parent / "shared" / "meshes" / "human-smpl-man.obj"
 LEGS = [f"{s}_{p}" for s in ("left", "right") for p in ("thigh", "shin", "foot")]
@@ -140,8 +140,8 @@ def live_drag(d, moving, held, refine, budget_ms):
     largest edge strain, folded faces, deform ms and the bare solve's ms (interleaved); after
     the held frames the ARAP energy (per area) over a cold ``refine=30`` solve's, the
     iterations the held frames took and whether the last said converged."""
-    from engine.core.quality import report
-    from engine.core.walkmetrics import folded_faces
+    from engine.core.deformation.quality import report
+    from engine.core.motion.walkmetrics import folded_faces
     from engine.server.commands.quality import LiveRefinement
 
     mesh, live = d.mesh, LiveRefinement()
@@ -167,7 +167,7 @@ def live_drag(d, moving, held, refine, budget_ms):
 def cold_drag(d, moving):
     """The reference: every moving frame solved cold with ``refine=30``, as :func:`live_drag`
     reports it (no held frames)."""
-    from engine.core.walkmetrics import folded_faces
+    from engine.core.motion.walkmetrics import folded_faces
 
     strain, folded, ms, bare = [], [], [], []
     for T in moving:

@@ -27,8 +27,8 @@ sys.path.insert(0, str(ROOT))
 
 from bench.quality_scenes import NAMES, bend, fraction, scene, tube_mesh  # noqa: E402
 from engine.core import quality  # noqa: E402
-from engine.core.deformer import Deformer  # noqa: E402
-from engine.core.handles import Handle  # noqa: E402
+from engine.core.deformation.deformer import Deformer  # noqa: E402
+from engine.core.rigging.handles import Handle  # noqa: E402
 
 try:
     import igl

@@ -9,11 +9,11 @@ from pathlib import Path
 
 import numpy as np
 
-from engine.core.handles import Handle
-from engine.core.mesh import Mesh
-from engine.core.quality import tube_rings
-from engine.core.shapes import tube
-from engine.core.transforms import Transform
+from engine.core.rigging.handles import Handle
+from engine.core.geometry.mesh import Mesh
+from engine.core.deformation.quality import tube_rings
+from engine.core.geometry.shapes import tube
+from engine.core.poses.transforms import Transform
 
 SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "meshes"
 NAMES = ("tube90", "tube180", "twist180", "smpl_hand", "smpl_arm", "armadillo")

@@ -19,7 +19,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from engine.core.mesh import Mesh  # noqa: E402
+from engine.core.geometry.mesh import Mesh  # noqa: E402
 from engine.render.review import render_job  # noqa: E402
 
 MESH = ROOT.parent / "shared" / "meshes" / "elephant.obj"

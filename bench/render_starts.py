@@ -23,7 +23,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from engine.core.shapes import tube  # noqa: E402
+from engine.core.geometry.shapes import tube  # noqa: E402
 from engine.errors import RenderError  # noqa: E402
 from engine.render.review import render_job  # noqa: E402
 

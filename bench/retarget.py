@@ -1,12 +1,12 @@
 """Retargeting against skinning (issue 29): skinned characters' own animations, and a synthetic
 elbow bend and forearm twist, played three ways on the same mesh.
 
-- LBS, linear blend skinning with the file's own weights (:func:`engine.core.skinning.linear_blend`);
-- DQS, dual quaternion skinning with the same weights (:func:`engine.core.skinning.dual_quaternion`);
+- LBS, linear blend skinning with the file's own weights (:func:`engine.core.deformation.skinning.linear_blend`);
+- DQS, dual quaternion skinning with the same weights (:func:`engine.core.deformation.skinning.dual_quaternion`);
 - rigless, ``engine.retarget`` through the humanoid handles (it sees the clip's joints only), and
   on a closed mesh once more with ``volume=True`` ("rigless, volume kept").
 
-Skinning matrices come from the clip's own joints by name (:func:`engine.core.skinning.clip_matrices`).
+Skinning matrices come from the clip's own joints by name (:func:`engine.core.deformation.skinning.clip_matrices`).
 Per clip and method:
 
 - stretch: ``max(r, 1/r)`` of every edge and frame (``r`` its length over its rest length), mean
@@ -46,9 +46,9 @@ sys.path.insert(0, str(ROOT))
 
 from engine import Deformer, Mesh, read_clip, retarget, rig_humanoid  # noqa: E402
 from engine.core import walkmetrics  # noqa: E402
-from engine.core.clips import joint_map, takes  # noqa: E402
-from engine.core.sections import Slicer  # noqa: E402
-from engine.core.skinning import clip_matrices, dual_quaternion, linear_blend  # noqa: E402
+from engine.core.motion.clips import joint_map, takes  # noqa: E402
+from engine.core.geometry.sections import Slicer  # noqa: E402
+from engine.core.deformation.skinning import clip_matrices, dual_quaternion, linear_blend  # noqa: E402
 from engine.errors import RiglessError  # noqa: E402
 
 CHARACTERS = ROOT.parent / "shared" / "characters"

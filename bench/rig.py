@@ -9,7 +9,7 @@ the median of ``--runs`` runs, the three timed in turn within each run, millisec
 
 The characters' table rigs each file from its geometry alone (``use_skin=False``): ``shells``
 counts its connected components, ``sliced`` says whether its own surface was sliced (one closed
-shell whose sections show a humanoid) or its voxel proxy (:mod:`engine.core.proxy`); ``load``
+shell whose sections show a humanoid) or its voxel proxy (:mod:`engine.core.geometry.proxy`); ``load``
 and ``rig`` are medians of ``--runs`` runs, timed in turn, ms; ``total`` their sum (target
 <= 1500 ms for a 25k-vertex character) and ``total CPU`` the median process time of load and
 rig together; ``result`` is ``ok`` or the error's code.
@@ -29,12 +29,12 @@ sys.path.insert(0, str(ROOT))
 
 from bench.deform import interleaved_ms  # noqa: E402
 from engine import rig_humanoid  # noqa: E402
-from engine.core.bodyframe import detect_frame  # noqa: E402
-from engine.core.characters import biped  # noqa: E402
-from engine.core.humanoid import _one_closed_shell  # noqa: E402
-from engine.core.joints import detect_joints  # noqa: E402
-from engine.core.mesh import Mesh  # noqa: E402
-from engine.core.sections import Slicer  # noqa: E402
+from engine.core.rigging.bodyframe import detect_frame  # noqa: E402
+from engine.core.rigging.characters import biped  # noqa: E402
+from engine.core.rigging.humanoid import _one_closed_shell  # noqa: E402
+from engine.core.rigging.joints import detect_joints  # noqa: E402
+from engine.core.geometry.mesh import Mesh  # noqa: E402
+from engine.core.geometry.sections import Slicer  # noqa: E402
 from engine.errors import RigError  # noqa: E402
 
 SMPL = ROOT.parent / "shared" / "meshes" / "human-smpl-man.obj"

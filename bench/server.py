@@ -20,8 +20,8 @@ from clients.python.client import Client, RemoteError  # noqa: E402
 from engine.wire.codec import pack, unpack  # noqa: E402
 from conftest import free_port  # noqa: E402
 from deform import SHARED, edit, edit_handles  # noqa: E402
-from engine.core.deformer import Deformer  # noqa: E402
-from engine.core.mesh import Mesh  # noqa: E402
+from engine.core.deformation.deformer import Deformer  # noqa: E402
+from engine.core.geometry.mesh import Mesh  # noqa: E402
 
 
 def start_engine(workspace):

@@ -1,7 +1,7 @@
 """Many-shell benchmark (issue 27): how shells follow the body, and the per-frame cost against pinning them and a single shell.
 
 Handles are five bands of the bounding box (feet, pelvis, chest, head; y up) on the largest
-shell only, so the other shells are glued on or bound (:mod:`engine.core.shells`). Each
+shell only, so the other shells are glued on or bound (:mod:`engine.core.geometry.shells`). Each
 frame is a walk-like pose (everything forward, the left foot lifted and turned, the chest
 leaning), different per frame. Three deformers are timed in turn within each run: the
 default (shells follow), ``pin_unconstrained=True`` (the earlier only way to build such a
@@ -32,11 +32,11 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from bench.deform import interleaved_ms  # noqa: E402
-from engine.core.deformer import Deformer  # noqa: E402
-from engine.core.handles import Handle  # noqa: E402
-from engine.core.mesh import Mesh  # noqa: E402
-from engine.core.shapes import tube  # noqa: E402
-from engine.core.transforms import Transform  # noqa: E402
+from engine.core.deformation.deformer import Deformer  # noqa: E402
+from engine.core.rigging.handles import Handle  # noqa: E402
+from engine.core.geometry.mesh import Mesh  # noqa: E402
+from engine.core.geometry.shapes import tube  # noqa: E402
+from engine.core.poses.transforms import Transform  # noqa: E402
 
 CHARACTERS = ROOT.parent / "shared" / "characters"
 MESHES = ["Madara_Uchiha.obj", "Adventurer.glb", "RobotExpressive.glb"]

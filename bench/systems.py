@@ -2,7 +2,7 @@
 
 For each quality scene (:mod:`bench.quality_scenes`) and both ``refine=0`` carriers, the
 deformer is built with ``system="least_squares"`` and ``system="poisson"``; the table gives
-each one's strain and ARAP energy (:func:`engine.core.quality.report`), the worst handle
+each one's strain and ARAP energy (:func:`engine.core.deformation.quality.report`), the worst handle
 vertex's distance from its target, and the RMS and largest distance between the two results,
 all lengths relative to the bounding-box diagonal, plus the RMS displacement from rest of
 the least-squares result for scale.
@@ -21,7 +21,7 @@ sys.path.insert(0, str(ROOT))
 
 from bench.quality_scenes import scene  # noqa: E402
 from engine.core import quality  # noqa: E402
-from engine.core.deformer import Deformer  # noqa: E402
+from engine.core.deformation.deformer import Deformer  # noqa: E402
 
 
 def handle_error(sc, P):

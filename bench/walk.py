@@ -1,6 +1,6 @@
 """Walk plausibility benchmark (issue #14): the SMPL man and the generated biped, 4 steps.
 
-Rows, per character (both rigged by ``engine.core.humanoid.rig_humanoid``):
+Rows, per character (both rigged by ``engine.core.rigging.humanoid.rig_humanoid``):
 
 - ``legacy``: the issue's set-up, feet + upper-body handles, only feet and pelvis driven (the
   old behaviour: every other handle stays at rest);
@@ -29,11 +29,11 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from engine.core import walkmetrics  # noqa: E402
-from engine.core.characters import biped  # noqa: E402
-from engine.core.deformer import Deformer  # noqa: E402
-from engine.core.gait import walk  # noqa: E402
-from engine.core.humanoid import rig_humanoid  # noqa: E402
-from engine.core.mesh import Mesh  # noqa: E402
+from engine.core.rigging.characters import biped  # noqa: E402
+from engine.core.deformation.deformer import Deformer  # noqa: E402
+from engine.core.motion.gait import walk  # noqa: E402
+from engine.core.rigging.humanoid import rig_humanoid  # noqa: E402
+from engine.core.geometry.mesh import Mesh  # noqa: E402
 
 SMPL = ROOT.parent / "shared" / "meshes" / "human-smpl-man.obj"
 UPPER = ("pelvis", "chest", "head", "left_hand", "right_hand")

@@ -2,7 +2,7 @@
 """``make demo``: walk the ready biped scene along its route, export, render and summarise.
 
 Runs with no external data: ``scenes/biped_walk.json`` holds the generated character
-(:mod:`engine.core.characters`, written by ``scripts/make_scenes.py``) with its handles, poses
+(:mod:`engine.core.rigging.characters`, written by ``scripts/make_scenes.py``) with its handles, poses
 and walk settings. Writes ``out/demo_walk.usda`` and ``out/demo_walk.pc2``, the review video
 ``out/demo_walk.mp4`` and its contact sheet ``out/demo_walk.png`` (plus a bent tube as PLY),
 and prints what it did and how fast.
@@ -16,10 +16,10 @@ from pathlib import Path
 import numpy as np
 
 from engine import Deformer, Handle, Transform, export, walk
-from engine.core.animation import OFFLINE_REFINE
+from engine.core.motion.animation import OFFLINE_REFINE
 from engine.core.files import Workspace
-from engine.core.scenefile import read_scene
-from engine.core.shapes import tube
+from engine.core.export.scenefile import read_scene
+from engine.core.geometry.shapes import tube
 from engine.render import render_job
 
 SCENES = Path(__file__).resolve().parents[1] / "scenes"

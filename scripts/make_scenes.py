@@ -19,9 +19,9 @@ import numpy as np
 
 from engine import Handle, PoseLibrary, biped, rig_humanoid
 from engine.core.files import Workspace
-from engine.core.mesh import Mesh
-from engine.core.scenefile import SceneMesh, read_scene, write_scene
-from engine.core.shapes import tube
+from engine.core.geometry.mesh import Mesh
+from engine.core.export.scenefile import SceneMesh, read_scene, write_scene
+from engine.core.geometry.shapes import tube
 
 #: The Fig. 2 bands of the tube's top handle: (lowest z, rigidity), top band first.
 BANDS = ((0.40, 1.0), (0.30, 2.0 / 3.0), (0.20, 1.0 / 3.0), (0.10, 0.0))

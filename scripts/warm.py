@@ -13,8 +13,8 @@ import time
 import numpy as np
 
 from engine import Constraint, Deformer, DragSearch, Handle, PoseLibrary, biped, rig_humanoid, walk
-from engine.core import quality
-from engine.core.shapes import tube
+from engine.core.deformation import quality
+from engine.core.geometry.shapes import tube
 
 
 def search_kernels():

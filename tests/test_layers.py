@@ -42,6 +42,34 @@ def test_the_core_imports_no_server_render_plugin_host_batch_wire_or_clients():
     assert offenders("engine/core", ENGINE_LAYERS) == {}
 
 
+#: The core's sub-packages, lowest first: each imports only those before it (and engine.core.checks/files).
+CORE_ORDER = ("geometry", "poses", "deformation", "rigging", "motion", "export")
+
+
+def test_the_core_is_sub_packages_each_importing_only_those_below_it():
+    core = REPO / "engine" / "core"
+    assert sorted(p.name for p in core.glob("*.py")) == ["__init__.py", "checks.py", "files.py"]
+    assert sorted(p.name for p in core.iterdir() if (p / "__init__.py").exists()) == sorted(CORE_ORDER)
+    found = {}
+    for rank, package in enumerate(CORE_ORDER):
+        above = tuple(f"engine.core.{p}" for p in CORE_ORDER[rank + 1:])
+        for path in sorted((core / package).rglob("*.py")):
+            bad = sorted(n for n in imported_modules(path) if n.startswith(above))
+            if bad:
+                found[str(path.relative_to(REPO))] = bad
+        assert (core / package / "__init__.py").read_text().startswith('"""'), f"{package} has no docstring"
+    assert found == {}
+
+
+def test_the_core_tests_mirror_its_sub_packages():
+    tests = REPO / "tests" / "core"
+    for package in CORE_ORDER:
+        modules = {p.stem for p in (REPO / "engine" / "core" / package).glob("*.py")}
+        for test in (tests / package).glob("test_*.py"):
+            assert any(test.stem[5:].startswith(m) for m in modules) or package == "export", test
+    assert not list(tests.glob("test_*.py")) or {p.stem for p in tests.glob("test_*.py")} <= {"test_checks", "test_files"}
+
+
 def test_the_wire_codec_imports_nothing_of_the_engine_but_its_errors():
     assert offenders("engine/wire", ("engine.core",) + ENGINE_LAYERS[:-1]) == {}
 
@@ -69,7 +97,7 @@ def test_deforming_refined_and_exporting_usd_pc2_and_gltf_loads_no_zmq_msgpack_d
     modules = loaded_after(f"""
 import numpy as np
 from engine import Deformer, Handle, export
-from engine.core.shapes import tube
+from engine.core.geometry.shapes import tube
 mesh = tube(radius=0.1, height=1.0, resolution=12, split=12)
 V = mesh.vertices
 d = Deformer(mesh, [Handle("bottom", np.flatnonzero(V[:, 2] < -0.45)), Handle("top", np.flatnonzero(V[:, 2] > 0.45))])

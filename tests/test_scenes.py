@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from engine.core.files import Workspace
-from engine.core.scenefile import read_scene
+from engine.core.export.scenefile import read_scene
 from tests.helpers import REPO
 
 SCENES = REPO / "scenes"

@@ -15,10 +15,10 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from engine.core import checks
-from engine.core.animation import OFFLINE_REFINE
+from engine.core.motion.animation import OFFLINE_REFINE
 from engine.core.export import START_FRAME
 from engine.core.files import Workspace
-from engine.core.gait import walk
+from engine.core.motion.gait import walk
 from engine.errors import BatchError
 
 FORMAT = 1
@@ -56,7 +56,7 @@ class Task:
     """One scene walked with one variation, written to ``directory``.
 
     ``scene`` is the resolved scene entry (absolute paths), ``walk`` the full keyword
-    arguments of :func:`engine.core.gait.walk` beyond the deformer and feet; ``anchor`` is the
+    arguments of :func:`engine.core.motion.gait.walk` beyond the deformer and feet; ``anchor`` is the
     folder every write of the task goes through (see :func:`output_root`).
     """
 

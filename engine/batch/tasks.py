@@ -1,6 +1,6 @@
 """One batch task, as a Dask worker runs it: load the scene, walk, export and render.
 
-The scene is read with :func:`engine.core.scenefile.read_scene` (or built: the generated
+The scene is read with :func:`engine.core.export.scenefile.read_scene` (or built: the generated
 biped), so a worker needs the library only, never the engine's server.
 """
 
@@ -11,13 +11,13 @@ import time
 from functools import lru_cache
 from pathlib import Path
 
-from engine.core.characters import biped
-from engine.core.deformer import Deformer
+from engine.core.rigging.characters import biped
+from engine.core.deformation.deformer import Deformer
 from engine.core.export import export
 from engine.core.files import Workspace, staging
-from engine.core.gait import walk
-from engine.core.poses import PoseLibrary
-from engine.core.scenefile import SceneMesh, read_scene
+from engine.core.motion.gait import walk
+from engine.core.poses.library import PoseLibrary
+from engine.core.export.scenefile import SceneMesh, read_scene
 from engine.errors import RiglessError, SceneError
 from engine.batch.jobfile import BIPED, RESULT, SEQUENCES
 
@@ -110,7 +110,7 @@ def _walker(run, scene_json):
 
 
 def _scene_mesh(scene):
-    """The :class:`~engine.core.scenefile.SceneMesh` a scene entry walks."""
+    """The :class:`~engine.core.export.scenefile.SceneMesh` a scene entry walks."""
     if scene["scene"] == BIPED:
         c = biped()
         return SceneMesh("biped", c.mesh, handles=c.handles,

@@ -73,7 +73,7 @@ class Api:
     def motion(self, name):
         """Declare a motion generator: ``generator(deformer, progress=None, cancel=None, **options)``.
 
-        It returns an :class:`engine.core.animation.Animation` (a :class:`~engine.core.animation.Walk`
+        It returns an :class:`engine.core.motion.animation.Animation` (a :class:`~engine.core.motion.animation.Walk`
         for gaits); the ``motion`` command runs it as a job.
         """
         return self._add(self.motions, name)

@@ -218,7 +218,7 @@ class Registry:
     def submit(self, ctx, kind, plugin, what, fn, mesh=None):
         """Run ``fn(view) -> dict`` as a job of ``kind``; ``job.cancel`` interrupts it if it does not stop.
 
-        ``mesh`` (the :class:`~engine.core.mesh.Mesh` a motion deforms) goes with the job, so its
+        ``mesh`` (the :class:`~engine.core.geometry.mesh.Mesh` a motion deforms) goes with the job, so its
         frames can be exported and rendered like a walk's."""
         def work(progress, cancelled):
             view = EngineView(ctx, progress, cancelled)
@@ -234,7 +234,7 @@ class Registry:
                 for p in self._loaded() for ext, fn in p.api.exporters.items()}
 
     def energy_terms(self, spec):
-        """Terms for :meth:`engine.core.posespace.DragSearch.solve`'s ``extra_terms`` from
+        """Terms for :meth:`engine.core.poses.posespace.DragSearch.solve`'s ``extra_terms`` from
         ``{term name: params map}``; each is guarded (``plugin_error``). ``bad_energy`` for
         an unknown name or parameters the factory refuses."""
         terms = []

@@ -8,7 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from engine.core.mesh import edge_uses
+from engine.core.geometry.mesh import edge_uses
 
 
 def frozen(array):

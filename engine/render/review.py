@@ -28,7 +28,7 @@ Spec keys (plain data; arrays may be nested lists):
 
 - ``faces`` ``(m,3)`` int and ``vertices`` ``(n,3)`` or ``(N,n,3)`` float, mesh units (required).
 - ``size`` ``[width, height]`` pixels, default ``[640, 480]``; even numbers for ``mp4``.
-- ``fps`` frames per second of the video, default :data:`engine.core.animation.DEFAULT_FPS`.
+- ``fps`` frames per second of the video, default :data:`engine.core.motion.animation.DEFAULT_FPS`.
 - ``camera`` one of :data:`CAMERAS`, default ``"three-quarter"``; ``up`` ``"x"``, ``"y"``
   or ``"z"``, default ``"y"``; ``fov`` vertical field of view in degrees, default 40;
   ``follow`` (bool) keeps the animation's per-frame centre in view horizontally (walks);
@@ -70,9 +70,9 @@ from pathlib import Path, PurePath
 import numpy as np
 
 from engine.core import checks
-from engine.core.animation import DEFAULT_FPS
+from engine.core.motion.animation import DEFAULT_FPS
 from engine.core.files import Workspace
-from engine.core.transforms import rotation_matrix
+from engine.core.poses.transforms import rotation_matrix
 from engine.errors import ArgumentError, RenderError
 from engine.render.worker import WorkerProcess, write_job
 

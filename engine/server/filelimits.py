@@ -25,7 +25,7 @@ import struct
 from pathlib import Path
 from urllib.parse import unquote
 
-from engine.core.meshio import FORMATS as MESH_FORMATS
+from engine.core.geometry.meshio import FORMATS as MESH_FORMATS
 from engine.errors import MeshError, RiglessError
 
 #: Bytes of a mesh file read for its header, and at a time when counting an OBJ's records.

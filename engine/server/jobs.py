@@ -118,7 +118,7 @@ class Jobs:
     def submit(self, kind, work, mesh=None):
         """Queue ``work`` as a job of ``kind`` and return the :class:`Job` at once.
 
-        The :class:`~engine.core.mesh.Mesh` of an animation job is kept with it, so its frames
+        The :class:`~engine.core.geometry.mesh.Mesh` of an animation job is kept with it, so its frames
         can be exported later with the mesh's faces, UVs and name.
         """
         with self._lock:

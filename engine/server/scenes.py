@@ -1,10 +1,10 @@
-"""``scene.save`` / ``scene.load`` on the engine's state: scene files (``engine.core.scenefile``) as ops.
+"""``scene.save`` / ``scene.load`` on the engine's state: scene files (``engine.core.export.scenefile``) as ops.
 
-Loading builds the whole scene first (:func:`engine.core.scenefile.read_scene` checks every
+Loading builds the whole scene first (:func:`engine.core.export.scenefile.read_scene` checks every
 part), so a bad scene changes nothing; then one op per mesh, handle and library is committed.
 """
 
-from engine.core.scenefile import SceneMesh, read_scene, write_scene
+from engine.core.export.scenefile import SceneMesh, read_scene, write_scene
 from engine.server.state import mesh_op
 
 

@@ -11,16 +11,16 @@ returns, so a change the engine acknowledged survives ``kill -9``; every
 """
 
 from engine.server.journal import Journal
-from engine.core.deformer import Deformer
-from engine.core.poses import PoseLibrary
+from engine.core.deformation.deformer import Deformer
+from engine.core.poses.library import PoseLibrary
 from engine.errors import HandleError, RiglessError, StateError
-from engine.core.handles import Handle
-from engine.core.mesh import Mesh
-from engine.core.skin import Skin
+from engine.core.rigging.handles import Handle
+from engine.core.geometry.mesh import Mesh
+from engine.core.geometry.skin import Skin
 
 #: Ops between snapshots.
 SNAPSHOT_EVERY = 200
-#: Pose-edit ops and the :class:`~engine.core.poses.PoseLibrary` method each applies.
+#: Pose-edit ops and the :class:`~engine.core.poses.library.PoseLibrary` method each applies.
 POSE_EDITS = {"pose.create": "create", "pose.step": "step", "pose.undo": "undo", "pose.delete": "delete"}
 
 
@@ -29,9 +29,9 @@ class MeshEntry:
 
     Attributes
     ----------
-    mesh : engine.core.mesh.Mesh
-    handles : dict of str to engine.core.handles.Handle, in creation order
-    poses : engine.core.poses.PoseLibrary or None
+    mesh : engine.core.geometry.mesh.Mesh
+    handles : dict of str to engine.core.rigging.handles.Handle, in creation order
+    poses : engine.core.poses.library.PoseLibrary or None
     source : str or None
         Workspace-relative file the mesh was loaded from (``None`` for uploads).
     last : (n,3) float64 array or None
@@ -72,7 +72,7 @@ class MeshEntry:
     def geodesics(self):
         """The geodesic distance solver for rigidity brushes, built on first use."""
         if self._geodesics is None:
-            from engine.core.brush import Geodesics
+            from engine.core.rigging.brush import Geodesics
 
             self._geodesics = Geodesics(self.mesh)
         return self._geodesics
@@ -232,7 +232,7 @@ class State:
 
 
 def mesh_op(name, mesh, source=None, pin_unconstrained=False, settings=None):
-    """The ``mesh.put`` op for ``mesh``; ``settings`` as in :class:`engine.core.scenefile.SceneMesh`."""
+    """The ``mesh.put`` op for ``mesh``; ``settings`` as in :class:`engine.core.export.scenefile.SceneMesh`."""
     op = {"op": "mesh.put", "mesh": name, "vertices": mesh.vertices, "faces": mesh.faces,
           "source": source, "pin_unconstrained": bool(pin_unconstrained), "settings": dict(settings or {})}
     for corners in ("uv", "corner_normals"):  # per face corner, (m,3,2) and (m,3,3)

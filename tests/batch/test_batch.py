@@ -11,10 +11,10 @@ import pytest
 
 from engine import batch
 from engine.batch.jobfile import RESULT, variation_key
-from engine.core.characters import biped
+from engine.core.rigging.characters import biped
 from engine.core.files import Workspace
-from engine.core.poses import PoseLibrary
-from engine.core.scenefile import SceneMesh, write_scene
+from engine.core.poses.library import PoseLibrary
+from engine.core.export.scenefile import SceneMesh, write_scene
 from engine.errors import RiglessError
 from tests.helpers import REPO as _REPO, local_context
 

@@ -88,8 +88,8 @@ def session(engine, blender_python, addon_zip, tmp_path_factory):
     It gets a Y-up OBJ of the generated biped, a BVH clip in the engine's workspace and the
     command of a second engine, which it starts and kills itself.
     """
-    from engine.core.characters import biped
-    from tests.core.test_clips import write_bvh
+    from engine.core.rigging.characters import biped
+    from tests.core.motion.test_clips import write_bvh
 
     work = tmp_path_factory.mktemp("blender")
     env = {**os.environ, **{f"BLENDER_USER_{k}": str(work / "user" / k.lower())

@@ -77,7 +77,7 @@ def test_errors_are_one_line_with_the_code(cli):
 
 
 def test_rig_and_walk_a_humanoid_print_the_job_and_its_quality_figures(cli, engine):
-    from engine.core.characters import biped
+    from engine.core.rigging.characters import biped
 
     biped().mesh.save(engine.workspace / "biped.obj")
     assert cli("load", "walker", "biped.obj")[0] == 0

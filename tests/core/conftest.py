@@ -5,11 +5,11 @@ import pytest
 
 from scipy.spatial import cKDTree
 
-from engine.core import selection as sel
-from engine.core.deformer import Deformer
-from engine.core.handles import Handle
-from engine.core.mesh import Mesh
-from engine.core.shapes import tube
+from engine.core.rigging import selection as sel
+from engine.core.deformation.deformer import Deformer
+from engine.core.rigging.handles import Handle
+from engine.core.geometry.mesh import Mesh
+from engine.core.geometry.shapes import tube
 from tests.core import gltfplay
 from tests.helpers import shared_mesh_path
 

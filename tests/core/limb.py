@@ -1,6 +1,6 @@
 """The pose tests' example library on the ``limb`` fixture (tests/core/conftest.py)."""
 
-from engine.core.poses import PoseLibrary
+from engine.core.poses.library import PoseLibrary
 
 Y = (0.0, 1.0, 0.0)
 

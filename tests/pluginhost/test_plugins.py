@@ -10,14 +10,14 @@ import pytest
 from clients.python.client import RemoteError
 from tests.helpers import EngineProcess, grid
 
-from engine.core.gait import walk
-from engine.core.characters import biped
-from engine.core.deformer import Deformer
+from engine.core.motion.gait import walk
+from engine.core.rigging.characters import biped
+from engine.core.deformation.deformer import Deformer
 from engine.errors import RiglessError
 from engine.pluginhost.isolation import run_isolated
 from engine.pluginhost.registry import Registry
 from engine.server.commands import CommandTable, builtin_commands
-from engine.core.posespace import Constraint, DragSearch
+from engine.core.poses.posespace import Constraint, DragSearch
 
 HELLO = '''
 from engine.errors import RiglessError
@@ -282,7 +282,7 @@ def test_a_plugin_cannot_take_a_built_in_command_name(tmp_path):
 
 def library(character, steps):
     """A pose library on ``character`` with one pose per ``(name, handle, rotate?, translate?)``."""
-    from engine.core.poses import PoseLibrary
+    from engine.core.poses.library import PoseLibrary
 
     lib = PoseLibrary({h.name: h.center_in(character.mesh.vertices) for h in character.handles})
     for name, handle, rotate, translate in steps:

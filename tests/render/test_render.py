@@ -9,12 +9,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from engine.core.deformer import Deformer
-from engine.core.shapes import tube
+from engine.core.deformation.deformer import Deformer
+from engine.core.geometry.shapes import tube
 from engine.errors import RenderError
-from engine.core.handles import Handle
+from engine.core.rigging.handles import Handle
 from engine.render.review import camera_path, project, render_frames, render_job
-from engine.core.transforms import Transform
+from engine.core.poses.transforms import Transform
 
 BACKGROUND = (1.0, 1.0, 1.0)
 

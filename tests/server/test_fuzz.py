@@ -115,7 +115,7 @@ def test_engine_still_serves_after_the_fuzzing(sock):
 def knight(engine):
     """The tester's knight (``decimated-knight.off``) with handles ``a`` (ids 0-19) and ``b`` (100-119),
     and a 20 GiB sparse OBJ in the workspace."""
-    from engine.core.mesh import Mesh
+    from engine.core.geometry.mesh import Mesh
     from tests.helpers import shared_mesh_path
 
     mesh = Mesh.load(shared_mesh_path("decimated-knight.off"))

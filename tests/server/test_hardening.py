@@ -203,7 +203,7 @@ def test_a_cancelled_queued_job_reads_cancelled_right_after(server):
 
 
 def test_a_sheet_folded_flat_has_vertices_without_a_normal():
-    from engine.core.mesh import Mesh
+    from engine.core.geometry.mesh import Mesh
     from engine.server.commands.quality import without_normal
 
     folded = Mesh(np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 1, 0.0]]), np.array([[0, 1, 2], [1, 0, 3]]))

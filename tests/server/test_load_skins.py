@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from engine.core.files import Workspace
-from engine.core.mesh import Mesh
-from engine.core.scenefile import SceneMesh, read_scene, write_scene
+from engine.core.geometry.mesh import Mesh
+from engine.core.export.scenefile import SceneMesh, read_scene, write_scene
 from engine.errors import RiglessError
 from engine.server.commands import builtin_commands
 from engine.server.context import Context

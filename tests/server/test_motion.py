@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from clients.python.client import RemoteError
-from tests.core.test_clips import write_bvh
+from tests.core.motion.test_clips import write_bvh
 
 
 def error_code(call, *args, **kwargs):
@@ -15,7 +15,7 @@ def error_code(call, *args, **kwargs):
 
 @pytest.fixture(scope="module")
 def rigged(engine):
-    from engine.core.characters import biped
+    from engine.core.rigging.characters import biped
 
     c = biped()
     with engine.client() as client:

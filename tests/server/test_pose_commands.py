@@ -17,7 +17,7 @@ def error_code(call, *args, **kwargs):
 
 def limb(client, name):
     """A tube along z: fixed 'base', rigid 'tip' half rotating about the origin, 'end' cap."""
-    from engine.core.shapes import tube
+    from engine.core.geometry.shapes import tube
 
     mesh = tube(radius=0.08, height=1.0, resolution=16, split=20)
     V, F = mesh.vertices, mesh.faces
@@ -151,7 +151,7 @@ def test_animate_with_pose_weights(client):
 
 
 def test_walk_job_reports_frames_and_foot_slide(client):
-    from engine.core.characters import biped
+    from engine.core.rigging.characters import biped
 
     character = biped()
     V = character.mesh.vertices
@@ -206,7 +206,7 @@ def test_animate_moves_a_constraint_along_a_path_through_the_poses(client):
 
 
 def test_rig_humanoid_stores_handles_poses_and_walk_settings_then_walk_uses_them(client):
-    from engine.core.characters import biped
+    from engine.core.rigging.characters import biped
 
     c = biped()
     client.upload("man", c.mesh.vertices, c.mesh.faces)
@@ -226,14 +226,14 @@ def test_rig_humanoid_stores_handles_poses_and_walk_settings_then_walk_uses_them
 
 def test_a_hand_drag_on_a_rigged_humanoid_moves_only_its_chain(client):
     """rig.humanoid stores the posing chains and ranges; a drag uses them unless told otherwise."""
-    from engine.core.characters import biped
+    from engine.core.rigging.characters import biped
 
     c = biped()
     V = c.mesh.vertices
     client.upload("poser", V, c.mesh.faces)
     rig = client.call("rig.humanoid", mesh="poser")
     assert "left_shoulder_abduction" in rig["sets"]["posing"] and "left_hip_flexion" in rig["sets"]["walk"]
-    from engine.core.humanoid import rig_humanoid
+    from engine.core.rigging.humanoid import rig_humanoid
 
     hand = next(h for h in rig_humanoid(c.mesh).handles if h.name == "left_hand")   # the same as the engine's
     v = int(hand.vertices[hand.weights >= 1][0])

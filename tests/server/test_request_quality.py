@@ -4,9 +4,9 @@ interactive requests' ``refine: "auto"`` (warm-started per mesh, converging on a
 import numpy as np
 import pytest
 
-from engine.core.deformer import Deformer
-from engine.core.handles import Handle
-from engine.core.mesh import Mesh
+from engine.core.deformation.deformer import Deformer
+from engine.core.rigging.handles import Handle
+from engine.core.geometry.mesh import Mesh
 from engine.errors import ArgumentError, DeformError, RiglessError
 from engine.server.commands.quality import JOB_REFINE, quality
 from engine.server.protocol import Args
@@ -54,7 +54,7 @@ def test_bad_quality_values_are_coded(deformers):
 
 def bent(angle):
     """The tip's transform: a turn of ``angle`` degrees about y through the tip's base."""
-    from engine.core.transforms import Transform
+    from engine.core.poses.transforms import Transform
 
     return {"tip": Transform((0, 1, 0), angle, (0, 0, 0.3)).matrix()}
 
@@ -62,7 +62,7 @@ def bent(angle):
 @pytest.fixture
 def ctx(tmp_path):
     """A local engine with a tube 'limb' held at its base, its tip a handle."""
-    from engine.core.shapes import tube
+    from engine.core.geometry.shapes import tube
 
     context = local_context(tmp_path)
     mesh = tube(radius=0.08, height=1.0, resolution=16, split=20)

@@ -6,7 +6,7 @@ import pytest
 from tests.helpers import EngineProcess, grid
 from engine.server import state as state_module
 from engine.errors import RiglessError
-from engine.core.mesh import Mesh
+from engine.core.geometry.mesh import Mesh
 from engine.server.state import State, mesh_op
 
 

@@ -3,12 +3,15 @@
 Every writer shares one signature, ``export_X(path, faces, frames_vertices, fps,
 start_frame=START_FRAME, uv=None, name=None, **options) -> [paths]``, with ``faces``
 ``(m,3)`` vertex ids, ``frames_vertices`` ``(N,n,3)`` positions in metres (Y up), ``uv``
-``(m,3,2)`` texture coordinates per face corner (:attr:`engine.core.mesh.Mesh.uv`) and
+``(m,3,2)`` texture coordinates per face corner (:attr:`engine.core.geometry.mesh.Mesh.uv`) and
 ``name`` the mesh's name; a writer whose format cannot hold UVs or names checks and skips them.
-Normals are each frame's own (:func:`engine.core.corners.vertex_normals`). The first frame is
+Normals are each frame's own (:func:`engine.core.geometry.corners.vertex_normals`). The first frame is
 numbered :data:`START_FRAME` (1) everywhere unless ``start_frame`` says otherwise. The
 built-in writers are OBJ/PLY sequences, PC2, USD and glTF; a caller (the engine's plugin
 host) may pass more in ``exporters``. ``docs/export.md`` describes what each file holds.
+
+The engine's own state goes to and comes back from scene files (:mod:`engine.core.export.scenefile`,
+``docs/scenes.md``).
 
 Examples
 --------

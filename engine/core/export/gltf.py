@@ -19,14 +19,14 @@ The size is therefore linear in the frame count: ``N`` targets (a ``POSITION`` a
 non-zero at any time (one with ``"STEP"``), so players that apply only a few targets at once
 (three.js without morph textures: 8, 4 with normals) play it too. Morph targets, node
 ``scale`` and ``weights`` animations are core glTF 2.0: three.js, Blender and the Khronos
-validator read them (tests/core/test_export_gltf.py plays the files in three.js and Blender).
+validator read them (tests/core/export/test_export_gltf.py plays the files in three.js and Blender).
 """
 
 from pathlib import Path
 
 import numpy as np
 
-from engine.core.corners import split_corners, vertex_normals
+from engine.core.geometry.corners import split_corners, vertex_normals
 from engine.core.export.common import MESH_NAME, START_FRAME, checked_frames, checked_uv
 from engine.errors import ExportError
 
@@ -41,7 +41,7 @@ def export_gltf(path, faces, frames_vertices, fps, start_frame=START_FRAME, uv=N
 
     Frame ``k`` plays at time ``k / fps`` seconds. Vertices are split where corners have
     different UVs (glTF attributes are per vertex); normals are each frame's area-weighted
-    vertex normals (:func:`engine.core.corners.vertex_normals`), so split vertices share them
+    vertex normals (:func:`engine.core.geometry.corners.vertex_normals`), so split vertices share them
     and seams stay smooth. ``.glb`` writes a binary container, ``.gltf`` JSON with the buffer
     embedded as a data URI.
 

@@ -2,9 +2,9 @@
 
 import numpy as np
 
-from engine.core.corners import vertex_normals
+from engine.core.geometry.corners import vertex_normals
 from engine.core.export.common import START_FRAME, checked_frames, checked_uv, frame_path
-from engine.core.meshio import obj_corners, obj_points, ply_bytes
+from engine.core.geometry.meshio import obj_corners, obj_points, ply_bytes
 
 
 def export_obj_sequence(path, faces, frames_vertices, fps, start_frame=START_FRAME, digits=4, uv=None,
@@ -12,7 +12,7 @@ def export_obj_sequence(path, faces, frames_vertices, fps, start_frame=START_FRA
     """One Wavefront OBJ per frame: ``walk.obj`` -> ``walk_0001.obj``, ``walk_0002.obj``, ...
 
     Each file holds float32 positions, that frame's vertex normals (``vn``, area-weighted, see
-    :func:`engine.core.corners.vertex_normals`), the UVs (``vt``) when given, and faces
+    :func:`engine.core.geometry.corners.vertex_normals`), the UVs (``vt``) when given, and faces
     ``f v/vt/vn`` (``f v//vn`` without UVs).
 
     Parameters

@@ -5,7 +5,7 @@ from pathlib import Path
 import numpy as np
 
 from engine.errors import ExportError
-from engine.core.corners import vertex_normals
+from engine.core.geometry.corners import vertex_normals
 from engine.core.export.common import MESH_NAME, START_FRAME, checked_frames, checked_uv
 
 #: The default prim, an ``Xform`` holding the mesh.
@@ -19,7 +19,7 @@ def export_usd(path, faces, frames_vertices, fps, start_frame=START_FRAME, uv=No
     spans time codes ``start_frame .. start_frame + N - 1``; ``extent`` is sampled with the
     points. The mesh is ``/Root/<name>`` under the default prim ``/Root`` (an ``Xform``).
     ``normals`` have ``vertex`` interpolation: each frame's own area-weighted vertex normals
-    (:func:`engine.core.corners.vertex_normals`), never the rest pose's. With ``uv``,
+    (:func:`engine.core.geometry.corners.vertex_normals`), never the rest pose's. With ``uv``,
     ``primvars:st`` (``texCoord2f[]``, ``faceVarying``) holds each distinct UV once, with
     ``primvars:st:indices`` per face corner. The extension picks the encoding: ``.usda``
     text, ``.usdc`` (or ``.usd``) crate.

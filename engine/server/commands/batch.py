@@ -8,7 +8,7 @@ without per-frame data.
 """
 
 from engine import batch
-from engine.core.gait import walk
+from engine.core.motion.gait import walk
 from engine.errors import BatchError
 from engine.server.commands.job import checked_gait
 from engine.server.commands.table import command

@@ -11,16 +11,16 @@ from pathlib import Path
 import numpy as np
 
 from engine.core import checks
-from engine.core.animation import DEFAULT_FPS, Track, frame_refine, prepare
-from engine.core.deformer import Deformer, WarmStart
+from engine.core.motion.animation import DEFAULT_FPS, Track, frame_refine, prepare
+from engine.core.deformation.deformer import Deformer, WarmStart
 from engine.core.export import export
 from engine.core.files import staging
-from engine.core.gait import (checked_in_place, checked_layout, checked_lengths, checked_steps, rest_leg,
+from engine.core.motion.gait import (checked_in_place, checked_layout, checked_lengths, checked_steps, rest_leg,
                               walk as walk_cycle)
-from engine.core.paths import Path as Route
-from engine.core.posespace import ENERGY_TERMS
-from engine.core.scenefile import read_scene
-from engine.core.walkmetrics import STRAIN_LIMIT
+from engine.core.motion.paths import Path as Route
+from engine.core.poses.posespace import ENERGY_TERMS
+from engine.core.export.scenefile import read_scene
+from engine.core.motion.walkmetrics import STRAIN_LIMIT
 from engine.errors import ArgumentError, Cancelled, RiglessError
 from engine.render import check_options, render_job
 from engine.server.commands.pose import checked_weights, search_bounds
@@ -104,7 +104,7 @@ def _track_job(ctx, entry, args, fps):
 
 @command("walk")
 def walk(ctx, args):
-    """A walk cycle: any argument of :func:`engine.core.gait.walk`; the mesh's stored walk
+    """A walk cycle: any argument of :func:`engine.core.motion.gait.walk`; the mesh's stored walk
     settings (``settings.walk`` of its scene) fill in what the request does not give."""
     entry = ctx.state.entry(args.str("mesh"))
     given = {k: v for k, v in decode_arrays(args.values).items() if k not in ("mesh", "precision") and v is not None}
@@ -143,9 +143,9 @@ def walk(ctx, args):
     return {"job": ctx.jobs.submit("walk", work, entry.mesh).id}
 
 
-#: Walk settings an in-place cycle cannot have (see :func:`engine.core.gait.checked_in_place`).
+#: Walk settings an in-place cycle cannot have (see :func:`engine.core.motion.gait.checked_in_place`).
 IN_PLACE_CONFLICTS = ("path", "ground", "slope_deg")
-#: Gait arguments (of :func:`engine.core.gait.walk` and plugin motions) checked before a job is
+#: Gait arguments (of :func:`engine.core.motion.gait.walk` and plugin motions) checked before a job is
 #: queued: name -> (error code, bounds for :func:`engine.core.checks.scalar`). ``steps``/``hops``
 #: are also bounded by ``Limits.max_steps`` and ``fps`` by ``Limits.max_fps``; the lengths of
 #: :data:`GAIT_LENGTHS` by the mesh's size. The open ends of the walk's own ranges (``stance``
@@ -176,7 +176,7 @@ def checked_gait(limits, options, fn, n_vertices, handles=None, size=None):
     the feet, ``root`` and ``mode`` as names, ``handles`` as a list of names, ``in_place`` as a flag, ``hold``
     as pose weights, ``joints`` as named points, ``bounds`` as a pair, null or per-pose pairs, and ``energy``
     as built-in term weights. With the mesh's ``handles`` (names), the feet, root and driven
-    handles must be among them and the axes usable (:func:`engine.core.gait.checked_layout`);
+    handles must be among them and the axes usable (:func:`engine.core.motion.gait.checked_layout`);
     an in-place walk needs even ``steps``. The frame count is at
     most ``(steps + 1) / cadence * fps + 1`` (a foot schedule never outlasts one step period per
     step and one more), which with ``n_vertices`` goes to :meth:`Limits.check_job`.
@@ -222,7 +222,7 @@ def checked_gait(limits, options, fn, n_vertices, handles=None, size=None):
 
 def _checked_leg(entry, given):
     """Refuse a walk (``given``: its options over the defaults) whose leg cannot walk on the mesh
-    of ``entry`` (:func:`engine.core.gait.checked_lengths`), before its job is queued."""
+    of ``entry`` (:func:`engine.core.motion.gait.checked_lengths`), before its job is queued."""
     leg = given.get("leg_length")
     if leg is None:
         up = checks.unit_vector(given["up"], "'up'", ArgumentError, "walk_bad_direction")

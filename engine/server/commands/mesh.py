@@ -1,11 +1,12 @@
 """Commands on meshes, handles and plain deformation: ``mesh.*``, ``handle.*``, ``deform``."""
 
 from engine.wire.codec import decode_arrays
-from engine.core import brush, checks, selection
+from engine.core.rigging import brush, selection
+from engine.core import checks
 from engine.server.commands.quality import interactive, live_deform
 from engine.server.commands.table import command
 from engine.errors import HandleError, MeshError, RiglessError
-from engine.core.mesh import Mesh
+from engine.core.geometry.mesh import Mesh
 from engine.server.filelimits import checked_mesh_file
 from engine.server.state import mesh_op
 
@@ -110,7 +111,7 @@ def select(mesh, args):
 
     The rule is the request's rule keys (``sphere``, ``box``, ``oriented_box``,
     ``screen_box``, ``component``, ``weights``, ``vertices``, ``grow``/``shrink`` + ``of``,
-    ``op`` + ``of``), evaluated by :func:`engine.core.selection.select`; an empty result is
+    ``op`` + ``of``), evaluated by :func:`engine.core.rigging.selection.select`; an empty result is
     ``selection_empty``.
     """
     return selection.select(mesh, rule_of(args))
@@ -126,7 +127,7 @@ def rule_of(args):
 
 @command("handle.paint", mutates=True)
 def handle_paint(ctx, args):
-    """One rigidity brush stroke on a handle (created if new); see :func:`engine.core.brush.paint`."""
+    """One rigidity brush stroke on a handle (created if new); see :func:`engine.core.rigging.brush.paint`."""
     entry = ctx.state.entry(args.str("mesh"))
     name = args.str("handle")
     at = args.raw("at")

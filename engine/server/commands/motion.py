@@ -8,12 +8,12 @@ file, take, range or map fails at once with its ``clip_*`` code; the job only de
 
 import numpy as np
 
-from engine.core.animation import DEFAULT_FPS
-from engine.core.bodyframe import BodyFrame
-from engine.core.clips import read_clip
-from engine.core.humanoid import HumanoidRig, rig_humanoid
-from engine.core.joints import SIDES
-from engine.core.retarget import prepare
+from engine.core.motion.animation import DEFAULT_FPS
+from engine.core.rigging.bodyframe import BodyFrame
+from engine.core.motion.clips import read_clip
+from engine.core.rigging.humanoid import HumanoidRig, rig_humanoid
+from engine.core.rigging.joints import SIDES
+from engine.core.motion.retarget import prepare
 from engine.server.commands.quality import quality
 from engine.server.commands.table import command
 from engine.server.filelimits import checked_file
@@ -26,7 +26,7 @@ STORED_JOINTS = ("pelvis", "spine", "neck", "head_top") + tuple(
 @command("motion.retarget")
 def motion_retarget(ctx, args):
     """Retarget a clip (``clip``: a workspace ``.bvh``, ``.glb``, ``.gltf`` or ``.vrm``) onto ``mesh``:
-    :func:`engine.core.retarget.retarget` with ``take``, ``map``, ``in_place``, ``fps``, ``start``,
+    :func:`engine.core.motion.retarget.retarget` with ``take``, ``map``, ``in_place``, ``fps``, ``start``,
     ``end``, ``refine`` and ``volume``."""
     entry = ctx.state.entry(args.str("mesh"))
     path = checked_file(ctx.workspace.resolve(args.str("clip")), ctx.limits.max_file_bytes)

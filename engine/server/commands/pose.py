@@ -1,14 +1,15 @@
 """Commands on example poses: ``pose.*`` (create, step, undo, list, delete, blend) and ``drag``.
 
-The pose library itself is :mod:`engine.core.poses` and the drag search :mod:`engine.core.posespace`.
+The pose library itself is :mod:`engine.core.poses.library` and the drag search :mod:`engine.core.poses.posespace`.
 Each edit commits one op holding only the change (``pose.create``, ``pose.step``, ...; see
 :mod:`engine.server.state`), so a pose is durable as soon as its reply arrives.
 """
 
 import numpy as np
 
-from engine.core import checks, humanoid, posingposes
-from engine.core.posespace import (DEFAULT_BOUNDS, ENERGY_TERMS, MODES, SETTLE_BUDGET_MS, Constraint, DragSearch,
+from engine.core import checks
+from engine.core.rigging import humanoid, posingposes
+from engine.core.poses.posespace import (DEFAULT_BOUNDS, ENERGY_TERMS, MODES, SETTLE_BUDGET_MS, Constraint, DragSearch,
                                    chain_poses)
 from engine.errors import ArgumentError
 from engine.server.commands.quality import interactive, live_deform
@@ -109,7 +110,7 @@ def drag(ctx, args):
 def _chain(args, lib, handles):
     """The poses a drag may change: the ``poses`` argument (names, or tiers of names), else,
     unless ``chain`` is false, the chain of the dragged handles among the library's
-    ``rig.humanoid`` posing poses (:func:`engine.core.posingposes.drag_chains`, found by name,
+    ``rig.humanoid`` posing poses (:func:`engine.core.rigging.posingposes.drag_chains`, found by name,
     so they survive scenes and edits); None: every pose."""
     if "poses" in args:
         return args.list("poses")
@@ -119,7 +120,7 @@ def _chain(args, lib, handles):
 def search_bounds(args):
     """The ``bounds`` of a pose-space search in ``args``: ``[lo, hi]``, ``null`` (unbounded),
     ``{pose: [lo, hi] or null}`` (per pose, the others the default) or absent
-    (:data:`engine.core.posespace.DEFAULT_BOUNDS`)."""
+    (:data:`engine.core.poses.posespace.DEFAULT_BOUNDS`)."""
     if "bounds" not in args.values:
         return DEFAULT_BOUNDS
     bounds = args.values["bounds"]

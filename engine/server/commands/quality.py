@@ -13,9 +13,9 @@ which cost about three solves a frame and reach ARAP-level shapes (``bench/quali
 import numpy as np
 
 from engine.core import checks
-from engine.core.animation import OFFLINE_REFINE
-from engine.core.deformer import MAX_REFINE, WarmStart
-from engine.core.frames import vertex_normals
+from engine.core.motion.animation import OFFLINE_REFINE
+from engine.core.deformation.deformer import MAX_REFINE, WarmStart
+from engine.core.deformation.frames import vertex_normals
 from engine.errors import ArgumentError, DeformError
 
 #: Refinement of an interactive deform unless told otherwise: iterations within a time budget.
@@ -44,9 +44,9 @@ def quality(settings, args, job, deformer=None, mesh=None, bare=None):
     ``refine_too_large`` before any job starts. The same holds for a ``mesh`` (default the
     deformer's) with vertices that have no normal, with ``refine_no_normal`` (the contract of
     ``docs/protocol.md``): the refinement's inner-diameter ray cast
-    (:func:`engine.core.thickness.inner_diameter`) sends a ray along each vertex normal, and
+    (:func:`engine.core.deformation.thickness.inner_diameter`) sends a ray along each vertex normal, and
     the normal of a vertex no face uses (or whose faces cancel, a sheet folded flat onto
-    itself) is zero. Such a ray no longer hangs the cast (:func:`engine.core.raycast.first_hits`
+    itself) is zero. Such a ray no longer hangs the cast (:func:`engine.core.geometry.raycast.first_hits`
     gives it no hit), so this refusal is the protocol's choice, not a guard against a hang.
     The normals are computed (one compiled pass) only when refining, and not at all when
     ``bare`` gives those vertices' ids.
@@ -125,7 +125,7 @@ class LiveRefinement:
     Each ``"auto"`` request runs as many warm-started iterations of the refinement as its
     budget fits, at the per-iteration cost measured on the requests before it. A request
     whose handle transforms differ from the last one's starts from the last result
-    extrapolated from the two before (:class:`engine.core.deformer.WarmStart`: a drag in motion
+    extrapolated from the two before (:class:`engine.core.deformation.deformer.WarmStart`: a drag in motion
     is tracked); the same transforms sent again, a ``settle`` drag, or the second request,
     start from the last result moved only by the change of the smoothed mesh, so a held
     target's energy keeps falling to the refined pose; once an iteration lowers it by less
@@ -135,7 +135,7 @@ class LiveRefinement:
 
     Attributes
     ----------
-    warm : engine.core.deformer.WarmStart
+    warm : engine.core.deformation.deformer.WarmStart
     stacked : (4H,3) float array or None
         The last ``"auto"`` request's transforms, stacked (:meth:`Deformer.stack`).
     positions : (n,3) float array or None
@@ -165,7 +165,7 @@ class LiveRefinement:
 
         Parameters
         ----------
-        deformer : engine.core.deformer.Deformer
+        deformer : engine.core.deformation.deformer.Deformer
         transforms : dict of str to (4,4) array_like
         refine : "auto" or int
             As :func:`quality` gives it.

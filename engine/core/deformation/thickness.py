@@ -1,0 +1,80 @@
+"""Local inner diameter of a closed mesh, and where the body is limb-like enough to be solid.
+
+For each vertex a ray is cast inwards along the vertex normal; the first hit is the local
+inner diameter (a tube of radius ``r`` gives ``2 r``). Rays that escape (open meshes, stray
+normals) take the median of the others, and the field is diffused over a quarter of the
+median diameter, which removes the ray-to-ray noise of scans at any resolution. The rays are
+cast by :mod:`engine.core.geometry.raycast` (compiled, no Open3D: the library never loads it to deform).
+
+:func:`solidity` turns the diameter into the refinement's material: where the diameter is
+locally uniform (a limb, a tube) the body bends like a solid rod; where it changes (joints,
+where a limb meets the torso, scan relief) it folds like skin, which is what surface ARAP
+and the ARAP-energy measure reward there.
+"""
+
+import numpy as np
+import scipy.sparse as sp
+
+from engine.core.deformation.frames import vertex_normals
+from engine.core.geometry.raycast import first_hits
+
+#: Diffusion radius as a fraction of the median inner diameter.
+SMOOTHING = 0.25
+#: Never more neighbour-averaging passes than this (fine meshes with fat parts).
+_MAX_PASSES = 400
+
+
+def inner_diameter(mesh):
+    """Inner diameter at every vertex, ``(n,)`` float, mesh units (see the module docstring)."""
+    V, F = mesh.vertices, mesh.faces
+    N = vertex_normals(V, F, mesh.n_vertices)
+    hit = first_hits(V, F, V - 1e-6 * mesh.bbox_diagonal * N, -N)
+    ok = np.isfinite(hit) & (hit > 0)
+    d = np.where(ok, hit, np.median(hit[ok]) if ok.any() else mesh.bbox_diagonal)
+    return Diffusion(mesh, SMOOTHING * np.median(d))(d)
+
+
+def solidity(mesh, diameter, skin=0.1, solid=1.0, gradient=0.3):
+    """Per-vertex solidity ``(n,)``: ``solid`` where ``diameter`` is uniform, ``skin`` where it varies.
+
+    Parameters
+    ----------
+    mesh : engine.core.geometry.mesh.Mesh
+    diameter : (n,) float array
+        From :func:`inner_diameter`.
+    skin, solid : float
+        Bending thickness as a fraction of the diameter at joints and along limbs.
+    gradient : float
+        Diameter change per unit length (dimensionless) at and above which a vertex is skin;
+        below it the solidity rises linearly to ``solid`` at zero change. At 0.3 a body's
+        knees and elbows, where a limb narrows and widens again, bend mostly like skin, while
+        tubes and other limbs of even width stay solid (0.5 left SMPL's knees three-quarters
+        solid: walk strain 0.27 behind the knee against 0.24; 0.25 lets a coarse tube's
+        handle ends soften and its bend kink).
+    """
+    E = mesh.edges
+    V = mesh.vertices
+    slope = np.abs(diameter[E[:, 0]] - diameter[E[:, 1]]) / np.linalg.norm(V[E[:, 0]] - V[E[:, 1]], axis=1)
+    steepest = np.zeros(mesh.n_vertices)
+    np.maximum.at(steepest, E[:, 0], slope)
+    np.maximum.at(steepest, E[:, 1], slope)
+    steepest = Diffusion(mesh, SMOOTHING * np.median(diameter))(steepest)
+    limb = np.clip(1.0 - steepest / gradient, 0.0, 1.0)
+    return skin + (solid - skin) * limb
+
+
+class Diffusion:
+    """Explicit diffusion over ``radius``: ``(radius / mean edge)^2`` neighbour-averaging
+    passes, at most ``limit``."""
+
+    def __init__(self, mesh, radius, limit=_MAX_PASSES):
+        A = mesh.adjacency + sp.eye(mesh.n_vertices)
+        self.average = (sp.diags(1.0 / np.asarray(A.sum(axis=1)).ravel()) @ A).tocsr()
+        E = mesh.edges
+        edge = np.linalg.norm(mesh.vertices[E[:, 0]] - mesh.vertices[E[:, 1]], axis=1).mean()
+        self.passes = int(min(np.ceil((radius / edge) ** 2), limit))
+
+    def __call__(self, x):
+        for _ in range(self.passes):
+            x = self.average @ x
+        return x

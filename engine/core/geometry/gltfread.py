@@ -1,0 +1,329 @@
+"""glTF 2.0 and VRM reading: primitives placed as the spec places them, with their skins.
+
+glTF places a skinned primitive by its joints, never by its own node:
+``v_world = sum_j w_j (J_j IBM_j) v`` with ``J_j`` the joint node's world matrix and ``IBM_j``
+its inverse bind matrix. That is the *node pose* (``pose="node"``, what viewers show). The
+*bind pose* (``pose="bind"``) skins with every joint at its bind matrix ``B_j = IBM_j^-1``,
+which leaves the file's positions ``v`` as they are (``J_j IBM_j = I``), and then places them
+where the node pose puts the skeleton's root joint (the root with the most joints below it):
+``S = J_root IBM_root``. A least-squares fit of the bind joints onto the node-pose joints
+fails on real files: Blender and FBX exports often keep the vertices in metres while the
+inverse bind matrices carry the armature's 100x scale (RobotExpressive's bind joints span
+6 cm, its node joints 3 m). When a file's node pose is its bind pose every ``J_j IBM_j`` is
+``S`` and both poses give the same mesh. Unskinned primitives keep their node transforms;
+in the bind pose one below a joint moves with that joint to its bind matrix (a robot's rigid
+forearm stays on its skinned hand). Morph targets are ignored; sparse accessors are applied.
+
+A ``.vrm`` is a glb whose ``VRMC_vrm`` (1.0) or ``VRM`` (0.x) extension maps humanoid bones
+to nodes; the map lands in :attr:`engine.core.geometry.skin.Skin.humanoid`.
+
+The JSON is read as plain dicts: pygltflib's dataclass decoding takes seconds on a file with
+animations (4 s for ``Knight.glb``, 73 primitives and 42 animated joints, against 0.1 s here).
+"""
+
+import base64
+import json
+import struct
+from pathlib import Path
+
+import numpy as np
+import scipy.sparse as sp
+
+from engine.core.geometry.skin import Skin, placed, root_joint, skinned, unit_normals
+from engine.errors import MeshError
+
+#: Required extensions whose data these readers cannot decode (compressed geometry).
+_UNDECODABLE = ("KHR_draco_mesh_compression", "EXT_meshopt_compression")
+_DTYPES = {5120: "<i1", 5121: "<u1", 5122: "<i2", 5123: "<u2", 5125: "<u4", 5126: "<f4"}
+_WIDTHS = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT4": 16}
+#: Primitive modes read: triangles, triangle strip, triangle fan.
+_TRIANGLE_MODES = (4, 5, 6)
+
+
+def read(path, pose="bind"):
+    """The triangles of a ``.glb``, ``.gltf`` or ``.vrm`` file, placed in ``pose``.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+    pose : {"bind", "node"}
+        Where skinned primitives go (see the module docstring).
+
+    Returns
+    -------
+    parts : list of tuple
+        ``(name, V (k,3), F (m,3), uv (m,3,2) or None, normals (m,3,3) or None)`` per primitive,
+        in node order, in the file's units (metres by the spec) and axes (y up).
+    skin : Skin or None
+        Over the parts' vertices concatenated in order, the joints of every skin merged by node.
+
+    Raises
+    ------
+    MeshError
+        ``mesh_format_unsupported`` for compressed geometry (Draco, meshopt).
+    """
+    doc = Document(Path(path))
+    gltf = doc.gltf
+    compressed = sorted(set(gltf.get("extensionsRequired", [])) & set(_UNDECODABLE))
+    if compressed:
+        raise MeshError(f"'{Path(path).name}' holds compressed geometry ({', '.join(compressed)}): export it "
+                        "again without compression (Blender: File > Export > glTF, Compression off)",
+                        code="mesh_format_unsupported")
+    world = doc.world_matrices()
+    joints = _UnionJoints(doc, world)
+    parts, rows = [], []
+    offset = 0
+    for node_id in world:
+        node = gltf["nodes"][node_id]
+        # a mesh node scaled to nothing shows nothing (animated visibility, as rigless's own
+        # chunked morph exports switch their chunks): viewers draw it nowhere, and so do we
+        if "mesh" not in node or ("skin" not in node and not np.linalg.det(world[node_id][:3, :3])):
+            continue
+        mesh = gltf["meshes"][node["mesh"]]
+        for k, prim in enumerate(mesh["primitives"]):
+            if prim.get("mode", 4) not in _TRIANGLE_MODES:
+                continue
+            name = node.get("name") or mesh.get("name") or f"node{node_id}"
+            if len(mesh["primitives"]) > 1:
+                name = f"{name}/{k}"
+            V, F, uv, N, skin_rows = doc.primitive(prim, node, joints.placement(node_id, pose), joints, pose)
+            parts.append((name, V, F, uv, N))
+            if skin_rows is not None:
+                rows.append((skin_rows[0] + offset, skin_rows[1], skin_rows[2]))
+            offset += len(V)
+    skin = joints.skin(rows, offset, humanoid_bones(gltf), pose) if rows else None
+    return parts, skin
+
+
+class Document:
+    """The JSON, buffers, accessors, node matrices and primitives of a ``.gltf`` or glb file."""
+
+    def __init__(self, path):
+        self.path, self._buffers, self._blob = path, {}, None
+        data = path.read_bytes()
+        if data[:4] == b"glTF":  # glb: a 12-byte header, then (length, type, bytes) chunks
+            chunks, at = {}, 12
+            while at + 8 <= len(data):
+                length, kind = struct.unpack_from("<I4s", data, at)
+                chunks.setdefault(kind, data[at + 8: at + 8 + length])
+                at += 8 + length + (-length % 4)
+            data, self._blob = chunks[b"JSON"], chunks.get(b"BIN\0")
+        self.gltf = json.loads(data)
+        if not isinstance(self.gltf, dict):
+            raise ValueError("the glTF JSON is not an object")
+        for key in ("nodes", "meshes", "skins", "accessors", "bufferViews", "buffers", "scenes"):
+            self.gltf.setdefault(key, [])
+        _check_tree(self.gltf["nodes"])
+
+    def buffer(self, i):
+        if i not in self._buffers:
+            uri = self.gltf["buffers"][i].get("uri")
+            if uri is None:
+                data = self._blob
+            elif uri.startswith("data:"):
+                data = base64.b64decode(uri.split(",", 1)[1])
+            else:
+                data = (self.path.parent / uri).read_bytes()
+            self._buffers[i] = data
+        return self._buffers[i]
+
+    def accessor(self, i):
+        """Accessor ``i`` as ``(count, width) float64``, or int64 for unnormalised integers."""
+        acc = self.gltf["accessors"][i]
+        dtype, width, count = np.dtype(_DTYPES[acc["componentType"]]), _WIDTHS[acc["type"]], acc["count"]
+        if "bufferView" in acc:
+            out = self._view(acc["bufferView"], acc.get("byteOffset", 0), count, dtype, width).copy()
+        else:
+            out = np.zeros((count, width), dtype=dtype)
+        if acc.get("sparse", {}).get("count"):
+            s, ids = acc["sparse"], acc["sparse"]["indices"]
+            ids = self._view(ids["bufferView"], ids.get("byteOffset", 0), s["count"],
+                             np.dtype(_DTYPES[ids["componentType"]]), 1)[:, 0]
+            values = s["values"]
+            out[ids.astype(np.int64)] = self._view(values["bufferView"], values.get("byteOffset", 0), s["count"],
+                                                   dtype, width)
+        if dtype.kind == "f":
+            return out.astype(np.float64)
+        if acc.get("normalized"):
+            return np.maximum(out / float(np.iinfo(dtype).max), -1.0)
+        return out.astype(np.int64)
+
+    def _view(self, view_id, offset, count, dtype, width):
+        view = self.gltf["bufferViews"][view_id]
+        stride = view.get("byteStride") or dtype.itemsize * width
+        return np.ndarray((count, width), dtype=dtype, buffer=self.buffer(view["buffer"]),
+                          offset=view.get("byteOffset", 0) + offset, strides=(stride, dtype.itemsize))
+
+    def parents(self):
+        """``{node id: parent node id}`` of every node that has a parent."""
+        return {c: i for i, node in enumerate(self.gltf["nodes"]) for c in node.get("children", [])}
+
+    def node_name(self, i):
+        """Node ``i``'s name, ``node{i}`` when it has none."""
+        return self.gltf["nodes"][i].get("name") or f"node{i}"
+
+    def world_matrices(self):
+        """``{node id: (4,4) world matrix}`` of the default scene's nodes, parents first."""
+        nodes = self.gltf["nodes"]
+        if self.gltf["scenes"]:
+            roots = self.gltf["scenes"][self.gltf.get("scene", 0)].get("nodes", [])
+        else:
+            children = {c for n in nodes for c in n.get("children", [])}
+            roots = [i for i in range(len(nodes)) if i not in children]
+        world, stack = {}, [(i, np.eye(4)) for i in reversed(roots)]
+        while stack:
+            i, parent = stack.pop()
+            world[i] = parent @ local_matrix(nodes[i])
+            stack.extend((c, world[i]) for c in reversed(nodes[i].get("children", [])))
+        return world
+
+    def primitive(self, prim, node, matrix, joints, pose):
+        """``(V, F, uv, normals, skin_rows)`` of one primitive; ``skin_rows`` is ``(rows, cols, weights)``
+        of its vertices over the union joints, or ``None``."""
+        attrs = prim["attributes"]
+        V = self.accessor(attrs["POSITION"])
+        F = _triangles(self.accessor(prim["indices"])[:, 0] if "indices" in prim else np.arange(len(V)),
+                       prim.get("mode", 4))
+        uv = None if "TEXCOORD_0" not in attrs else self.accessor(attrs["TEXCOORD_0"])[F] * (1.0, -1.0) + (0.0, 1.0)
+        N = None if "NORMAL" not in attrs else self.accessor(attrs["NORMAL"])
+        skin_rows = None
+        if "skin" in node and "JOINTS_0" in attrs and "WEIGHTS_0" in attrs:
+            sets = [k for k in ("0", "1") if f"JOINTS_{k}" in attrs and f"WEIGHTS_{k}" in attrs]
+            J = np.concatenate([self.accessor(attrs[f"JOINTS_{k}"]) for k in sets], axis=1)
+            W = _normalised(np.concatenate([self.accessor(attrs[f"WEIGHTS_{k}"]) for k in sets], axis=1))
+            matrices, columns = joints.of_skin(node["skin"], pose)
+            n, c = W.shape
+            rows = np.repeat(np.arange(n), c)
+            V, N = skinned(V, sp.csr_matrix((W.ravel(), (rows, J.ravel())), shape=(n, len(columns))), matrices, N)
+            skin_rows = (rows, columns[J].ravel(), W.ravel())
+        else:
+            V, N = placed(V, matrix, N)
+        if N is not None:
+            N = unit_normals(N)[F]
+        return V, F, uv, N, skin_rows
+
+
+class _UnionJoints:
+    """The joints of every skin of a file, merged by node index, and each skin's placement."""
+
+    def __init__(self, doc, world):
+        self.doc, self.world = doc, world
+        self.nodes = []  # union joint -> node id
+        self._column = {}  # node id -> union joint
+        self._bind = []  # union joint -> placed bind matrix (4,4), from the first skin naming it
+        self._parent = doc.parents()
+        self._skins = [self._read_skin(skin) for skin in doc.gltf["skins"]]
+
+    def _read_skin(self, skin):
+        """``(node-pose matrices (k,4,4), bind-pose matrices (k,4,4), union columns (k,))`` of a skin."""
+        ids = skin["joints"]
+        IBM = (self.doc.accessor(skin["inverseBindMatrices"]).reshape(-1, 4, 4).transpose(0, 2, 1)
+               if "inverseBindMatrices" in skin else np.eye(4)[None].repeat(len(ids), 0))
+        node = np.stack([self.world.get(j, np.eye(4)) for j in ids])
+        inside = {j: k for k, j in enumerate(ids)}
+        root = root_joint([inside.get(self._parent.get(j), -1) for j in ids])
+        S = node[root] @ IBM[root]
+        columns = np.array([self._add(j, S @ np.linalg.inv(ibm)) for j, ibm in zip(ids, IBM)], dtype=np.int64)
+        return node @ IBM, np.broadcast_to(S, IBM.shape), columns
+
+    def of_skin(self, skin_id, pose):
+        """``(matrices (k,4,4), columns (k,))``: the skinning matrix of each joint of skin
+        ``skin_id`` in ``pose`` and the joint's union index."""
+        node, bind, columns = self._skins[skin_id]
+        return (node if pose == "node" else bind), columns
+
+    def placement(self, node_id, pose):
+        """The (4,4) matrix of an unskinned node in ``pose``: its world matrix, moved in the bind
+        pose with its nearest joint ancestor (a robot's rigid forearm follows its bone)."""
+        joint = node_id
+        while pose == "bind" and joint is not None and joint not in self._column:
+            joint = self._parent.get(joint)
+        if pose == "node" or joint is None:
+            return self.world[node_id]
+        return self._bind[self._column[joint]] @ np.linalg.solve(self.world[joint], self.world[node_id])
+
+    def _add(self, node_id, bind):
+        if node_id not in self._column:
+            self._column[node_id] = len(self.nodes)
+            self.nodes.append(node_id)
+            self._bind.append(bind)
+        return self._column[node_id]
+
+    def skin(self, rows, n, humanoid, pose):
+        """The merged :class:`Skin` over ``n`` vertices from each skinned part's ``(rows, cols, weights)``."""
+        r, c, w = (np.concatenate([part[k] for part in rows]) for k in range(3))
+        weights = sp.csr_matrix((w, (r, c)), shape=(n, len(self.nodes)))
+        weights.eliminate_zeros()
+        parents = np.array([self._column.get(self._parent.get(j), -1) for j in self.nodes], dtype=np.int64)
+        names = [self.doc.node_name(j) for j in self.nodes]
+        by_node = dict(zip(self.nodes, names))
+        return Skin(names, parents, np.stack(self._bind), np.stack([self.world.get(j, np.eye(4)) for j in self.nodes]),
+                    weights, {bone: by_node[node] for bone, node in humanoid.items() if node in by_node}, pose)
+
+
+def _check_tree(nodes):
+    """Raise ``ValueError`` unless the nodes' ``children`` form a forest (the spec's rule: one
+    parent at most, no cycles), so walking up or down the hierarchy always ends."""
+    children = [c for node in nodes for c in node.get("children", [])]
+    if len(children) != len(set(children)) or any(not 0 <= c < len(nodes) for c in children):
+        raise ValueError("a node is the child of two nodes, or a child index is out of range")
+    has_parent = set(children)
+    reached, stack = 0, [i for i in range(len(nodes)) if i not in has_parent]
+    while stack:
+        reached += 1
+        stack.extend(nodes[stack.pop()].get("children", []))
+    if reached != len(nodes):
+        raise ValueError("the node hierarchy has a cycle")
+
+
+def local_matrix(node):
+    """A node's (4,4) local matrix from ``matrix`` (column-major) or translation/rotation/scale."""
+    if "matrix" in node:
+        return np.array(node["matrix"], dtype=np.float64).reshape(4, 4).T
+    M = np.eye(4)
+    if "rotation" in node:
+        x, y, z, w = node["rotation"]
+        M[:3, :3] = [[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]]
+    if "scale" in node:
+        M[:3, :3] = M[:3, :3] * np.asarray(node["scale"], dtype=np.float64)
+    if "translation" in node:
+        M[:3, 3] = node["translation"]
+    return M
+
+
+def _triangles(ids, mode):
+    """``(m,3) int64`` triangles of an index list in glTF primitive ``mode`` (4, 5 or 6)."""
+    ids = np.asarray(ids, dtype=np.int64)
+    if mode == 4:
+        return ids[: len(ids) // 3 * 3].reshape(-1, 3)
+    k = np.arange(len(ids) - 2)
+    if mode == 5:  # strip: every other triangle flips to keep the winding
+        odd = k % 2 == 1
+        return np.stack([ids[k], np.where(odd, ids[k + 2], ids[k + 1]), np.where(odd, ids[k + 1], ids[k + 2])], axis=1)
+    return np.stack([np.full(len(k), ids[0]), ids[k + 1], ids[k + 2]], axis=1)
+
+
+def _normalised(W):
+    """Weights ``(n,c)`` with rows scaled to sum 1; an all-zero row goes wholly to its first joint
+    (what three.js's loader does)."""
+    W = np.clip(W, 0.0, None)
+    total = W.sum(axis=1, keepdims=True)
+    empty = total[:, 0] <= 0
+    W[empty, 0], total[empty] = 1.0, 1.0
+    return W / total
+
+
+def humanoid_bones(gltf):
+    """VRM humanoid bone -> node id, from ``VRMC_vrm`` (1.0) or ``VRM`` (0.x); ``{}`` otherwise."""
+    ext = gltf.get("extensions", {})
+    if "VRMC_vrm" in ext:
+        bones = ext["VRMC_vrm"].get("humanoid", {}).get("humanBones", {})
+        return {bone: spec["node"] for bone, spec in bones.items() if isinstance(spec, dict) and "node" in spec}
+    if "VRM" in ext:
+        bones = ext["VRM"].get("humanoid", {}).get("humanBones", [])
+        return {spec["bone"]: spec["node"] for spec in bones if isinstance(spec, dict) and "bone" in spec
+                and "node" in spec}
+    return {}
+

@@ -1,0 +1,315 @@
+"""Many-shell characters: touching shells glued into one surface, loose shells bound to it.
+
+A character is made of many connected components, *shells*: eyes, teeth, hair cards,
+clothing over the body, separate shoes, rigid body segments, props. Everything here is
+precomputed once per handle layout (KD-trees, nearest points on triangles); per frame only
+gathers, products and one batched 3x3 SVD remain.
+
+Glue
+    A vertex whose distance to another shell's surface is at most ``TOUCH`` times its mean
+    edge length (and at most ``TOUCH_MAX`` of the bounding-box diagonal) touches that shell:
+    it gets a glue edge to the nearest corner of the nearest triangle there. The Laplacian
+    (:mod:`engine.core.deformation.laplacian`) and the refinement's spokes (:mod:`engine.core.deformation.refine`)
+    take glue edges as edges worth ``GLUE`` ordinary ones, so touching shells are one surface
+    to every solve (a shoe and its leg, a shirt and the torso, the segments of a robot). Rest
+    differential coordinates include the glue, so the rest pose and rigid motions stay exact.
+Binding
+    A *group* (shells joined by glue, or one shell) without any handle vertex cannot be
+    solved. It is held at rest in the linear system and then bound to the nearest solved
+    surface: each of its vertices ``v`` has its nearest point ``a`` there (a triangle and
+    barycentrics) and its offset in that triangle's frame ``F`` (unit edge, normal x edge,
+    unit normal, as columns). A large layer lying close to that surface (clothing: extent over
+    ``LAYER_EXTENT`` of the diagonal, median offset under ``LAYER_OFFSET`` of its extent)
+    follows it vertex by vertex, ``p = a' + F' F^T (v - a)``. Any other group (eyes, teeth, a
+    helmet, a shield) moves rigidly: by the rotation that best maps its anchor points ``a``
+    and their triangle frames to the deformed ones (Kabsch; the frame term keeps the rotation
+    determined when the anchors are few, coincident or collinear). Both maps are exact under a
+    rigid motion of the solved surface.
+
+``pin=True`` keeps the earlier explicit choice: shells without a handle stay at rest and are
+not glued to anything. Unreferenced vertices are always held at rest.
+"""
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
+
+from engine.errors import DeformError
+
+#: A vertex touches another shell within this many times its mean edge length ...
+TOUCH = 0.5
+#: ... and never farther than this fraction of the bounding-box diagonal.
+TOUCH_MAX = 0.01
+#: Weight of a glue edge in the Laplacian, in neighbours (and in the refinement's spokes, in mean
+#: spoke weights): 1 let a robe panel of Madara glued at a few vertices drift 9% of the
+#: height from the body in a 40 degree bend of a free waist, 4 halves that, 8 keeps it at 3%.
+GLUE = 8.0
+#: A group is a layer (bound per vertex) when its extent is over this fraction of the diagonal ...
+LAYER_EXTENT = 0.25
+#: ... and its median distance to the solved surface under this fraction of its extent.
+LAYER_OFFSET = 0.05
+#: Candidate triangles (nearest centroids) examined per nearest-point query.
+_CANDIDATES = 8
+
+
+class Shells:
+    """How the shells of one mesh are glued and bound, for one set of constrained vertices.
+
+    Parameters
+    ----------
+    mesh : engine.core.geometry.mesh.Mesh
+    constrained : (n,) bool array
+        Vertices in some handle (any weight above zero).
+    pin : bool
+        Hold shells without a handle at rest, unglued, instead of binding them.
+
+    Attributes
+    ----------
+    glue : (g,2) int64 array
+        Glue edges, each once, smaller vertex first.
+    degree : (n,) float array
+        Neighbour weight of each vertex: 1 an edge, ``GLUE`` a glue edge (the Poisson form's
+        row weights, :mod:`engine.core.deformation.systems`).
+    carried : (c,) int array
+        Solved vertices of shells without a handle (glued to a shell with one). Their
+        smoothed mesh collapses toward the glue, so the deformer turns their detail with the
+        handle-rotation blend instead of smoothed-mesh frames.
+    held : (n,) bool array
+        Vertices the linear system holds at rest: unreferenced ones, and every vertex of a
+        group without a handle (bound afterwards unless ``pin``).
+    binding : Binding or None
+        How the held groups follow (``None`` with ``pin`` or when every group has a handle).
+    free_groups : int
+        Groups without a handle (bound, or pinned with ``pin``).
+
+    Raises
+    ------
+    DeformError
+        ``unconstrained_component`` when no shell has a handle (and ``pin`` is off).
+    """
+
+    def __init__(self, mesh, constrained, pin=False):
+        V, F, n = mesh.vertices, mesh.faces, mesh.n_vertices
+        shell = mesh.component_labels
+        referenced = np.zeros(n, dtype=bool)
+        referenced[F.ravel()] = True
+        handled = np.bincount(shell, weights=constrained, minlength=shell.max() + 1)[shell] > 0
+        glue = touching_pairs(mesh, referenced)
+        if pin:
+            glue = glue[handled[glue].all(axis=1)]
+        self.glue = glue
+        self.degree = np.diff(mesh.adjacency.indptr) + GLUE * np.bincount(glue.ravel(), minlength=n)
+        group = shell
+        if len(glue):
+            G = sp.csr_matrix((np.ones(len(glue)), (glue[:, 0], glue[:, 1])), shape=(n, n))
+            group = connected_components(mesh.adjacency + G, directed=False)[1]
+        solved = (np.bincount(group, weights=constrained, minlength=group.max() + 1)[group] > 0) & referenced
+        self.held = ~solved
+        self.carried = np.flatnonzero(solved & ~handled)
+        loose = self.held & referenced
+        self.free_groups = len(np.unique(group[loose]))
+        self.binding = None
+        if not loose.any():
+            return
+        if not solved.any():
+            if pin:
+                return
+            raise DeformError(f"none of the mesh's {len(np.unique(shell[referenced]))} shells (connected "
+                              "components) has a handle, so its position is undetermined: add a handle",
+                              code="unconstrained_component", vertices=int(loose.sum()),
+                              sample_vertex=int(np.flatnonzero(loose)[0]))
+        if not pin:
+            bound = np.flatnonzero(loose)
+            surface = F[solved[F].all(axis=1)]
+            self.binding = Binding(V, surface, bound, np.unique(group[bound], return_inverse=True)[1],
+                                   mesh.bbox_diagonal)
+
+
+class Binding:
+    """Vertices of groups without a handle, bound to the solved surface (module docstring).
+
+    Parameters
+    ----------
+    V : (n,3) float array
+        Rest positions.
+    surface : (s,3) int array
+        The solved triangles, to bind to.
+    vertices : (b,) int array
+        The bound vertices.
+    groups : (b,) int array
+        Their group, ``0 .. G-1``.
+    diagonal : float
+        The mesh's bounding-box diagonal, mesh units.
+
+    Attributes
+    ----------
+    layers : (G,) bool array
+        Groups bound vertex by vertex; the others move rigidly.
+    """
+
+    def __init__(self, V, surface, vertices, groups, diagonal):
+        distance, triangle, bary = nearest_points(V, surface, V[vertices])
+        self.vertices, self.groups = vertices, groups
+        self._corners = surface[triangle]                       # (b,3) anchor triangles
+        self._bary = bary                                       # (b,3)
+        anchors = np.einsum("bk,bkd->bd", bary, V[self._corners])
+        frames = triangle_frames(V, self._corners)
+        self._offset = np.einsum("bdk,bd->bk", frames, V[vertices] - anchors)   # F^T (v - a)
+        size = np.bincount(groups)
+        lo = np.full((len(size), 3), np.inf)
+        hi = np.full((len(size), 3), -np.inf)
+        np.minimum.at(lo, groups, V[vertices])
+        np.maximum.at(hi, groups, V[vertices])
+        extent = np.linalg.norm(hi - lo, axis=1)
+        offset = distance[np.lexsort((distance, groups))[np.cumsum(size) - size + (size - 1) // 2]]  # medians
+        self.layers = (extent > LAYER_EXTENT * diagonal) & (offset < LAYER_OFFSET * extent)
+        rigid = ~self.layers[groups]
+        self._layer, self._rigid = np.flatnonzero(~rigid), np.flatnonzero(rigid)
+        self._layer_rows, self._rigid_rows = vertices[self._layer], vertices[self._rigid]   # rows of P written
+        self._layer_offset = self._offset[self._layer]
+        self._g = g = groups[self._rigid]
+        self._sum = sp.csr_matrix((np.ones(len(g)), (g, np.arange(len(g)))), shape=(len(size), len(g)))
+        self._mean = sp.diags(1.0 / size) @ self._sum
+        rest = anchors[self._rigid]
+        centre = self._mean @ rest
+        self._rest_spread = rest - centre[g]                          # a - mean a
+        self._rest_frames = frames[self._rigid]
+        self._frame_weight = ((0.5 * extent[g]) ** 2)[:, None, None]  # s^2, mesh units squared
+        self._rest_relative = V[vertices[self._rigid]] - centre[g]    # v - mean a
+
+    def apply(self, P):
+        """Write the bound vertices' rows of ``P`` ``(n,3)`` from its solved rows, in place."""
+        corners = P[self._corners]                                   # (b,3,3)
+        anchors = np.einsum("bk,bkd->bd", self._bary, corners)
+        frames = _frames(corners[:, 0], corners[:, 1], corners[:, 2])
+        layer = self._layer
+        P[self._layer_rows] = anchors[layer] + np.einsum("bdk,bk->bd", frames[layer], self._layer_offset)
+        moved = anchors[self._rigid]
+        centre = self._mean @ moved
+        centres = centre[self._g]
+        H = (np.einsum("bi,bj->bij", self._rest_spread, moved - centres)
+             + self._frame_weight * np.einsum("bik,bjk->bij", self._rest_frames, frames[self._rigid]))
+        H = (self._sum @ H.reshape(-1, 9)).reshape(-1, 3, 3)
+        U, _, Vt = np.linalg.svd(H)
+        Vt[:, 2] *= np.where(np.linalg.det(U) * np.linalg.det(Vt) < 0, -1.0, 1.0)[:, None]  # no reflection
+        R = np.swapaxes(Vt, 1, 2) @ np.swapaxes(U, 1, 2)               # Kabsch: V U^T
+        P[self._rigid_rows] = np.einsum("bij,bj->bi", R[self._g], self._rest_relative) + centres
+        return P
+
+
+def touching_pairs(mesh, referenced):
+    """Glue edges ``(g,2)`` int64 between touching shells (module docstring), each once.
+
+    One pass per shell: a KD-tree of its triangle centroids, queried by the referenced
+    vertices of other shells inside its padded bounding box (found with one KD-tree of all
+    vertices, so a pass costs in proportion to the shell and its surroundings)."""
+    V, F = mesh.vertices, mesh.faces
+    shell = mesh.component_labels
+    face_shell = shell[F[:, 0]]
+    order = np.argsort(face_shell, kind="stable")
+    shells, starts = np.unique(face_shell[order], return_index=True)
+    if len(shells) < 2:
+        return np.zeros((0, 2), dtype=np.int64)
+    E = mesh.edges
+    length = np.linalg.norm(V[E[:, 0]] - V[E[:, 1]], axis=1)
+    mean_edge = (np.bincount(E.ravel(), weights=np.repeat(length, 2), minlength=len(V))
+                 / np.maximum(np.bincount(E.ravel(), minlength=len(V)), 1))
+    reach = np.minimum(TOUCH * mean_edge, TOUCH_MAX * mesh.bbox_diagonal)
+    pad = reach.max()
+    best = np.full(len(V), np.inf)
+    partner = np.full(len(V), -1)
+    everything = cKDTree(V)
+    for s, faces in zip(shells, np.split(F[order], starts[1:])):
+        corners = V[faces].reshape(-1, 3)
+        lo, hi = corners.min(axis=0) - pad, corners.max(axis=0) + pad
+        near = np.asarray(everything.query_ball_point(0.5 * (lo + hi), 0.5 * np.linalg.norm(hi - lo)), dtype=np.int64)
+        query = near[((V[near] >= lo) & (V[near] <= hi)).all(axis=1) & referenced[near] & (shell[near] != s)]
+        if not len(query):
+            continue
+        distance, triangle, bary = nearest_points(V, faces, V[query])
+        closer = (distance <= reach[query]) & (distance < best[query])
+        best[query[closer]] = distance[closer]
+        partner[query[closer]] = faces[triangle[closer], np.argmax(bary[closer], axis=1)]
+    glued = np.flatnonzero(partner >= 0)
+    pairs = np.sort(np.stack([glued, partner[glued]], axis=1), axis=1)
+    return np.unique(pairs, axis=0).astype(np.int64).reshape(-1, 2)
+
+
+def nearest_points(V, F, points):
+    """Nearest points on triangles ``F`` ``(m,3)`` (positions ``V`` ``(n,3)``) to ``points`` ``(k,3)``.
+
+    Examines the triangles with the ``_CANDIDATES`` nearest centroids of each point, which
+    finds the nearest one unless the triangles around it differ much in size.
+
+    Returns
+    -------
+    distance : (k,) float array
+        Mesh units.
+    triangle : (k,) int array
+        Row of ``F``.
+    bary : (k,3) float array
+        Barycentric coordinates of the nearest point in that triangle.
+    """
+    k = min(_CANDIDATES, len(F))
+    candidates = cKDTree(V[F].mean(axis=1)).query(points, k=k)[1].reshape(len(points), k)
+    triangles = candidates.ravel()
+    repeated = np.repeat(points, k, axis=0)
+    bary = closest_on_triangles(repeated, *(V[F[triangles, c]] for c in range(3)))
+    distance = np.linalg.norm(repeated - np.einsum("ik,ikd->id", bary, V[F[triangles]]), axis=1).reshape(-1, k)
+    best = np.argmin(distance, axis=1)
+    rows = np.arange(len(points)) * k + best
+    return distance[np.arange(len(points)), best], triangles[rows], bary[rows]
+
+
+def closest_on_triangles(P, A, B, C):
+    """Barycentric coordinates ``(k,3)`` of the points of triangles ``(A, B, C)`` (each
+    ``(k,3)``) closest to ``P`` ``(k,3)``, by the Voronoi regions of corners, edges and face
+    (Ericson, *Real-Time Collision Detection*, 5.1.5)."""
+    ab, ac = B - A, C - A
+    d1, d2 = _dot(ab, P - A), _dot(ac, P - A)
+    d3, d4 = _dot(ab, P - B), _dot(ac, P - B)
+    d5, d6 = _dot(ab, P - C), _dot(ac, P - C)
+    va, vb, vc = d3 * d6 - d5 * d4, d5 * d2 - d1 * d6, d1 * d4 - d3 * d2
+    total = _nonzero(va + vb + vc)
+    v, w = vb / total, vc / total
+    bary = np.stack([1.0 - v - w, v, w], axis=1)
+    zero = np.zeros_like(v)
+    t = d1 / _nonzero(d1 - d3)
+    regions = [((vc <= 0) & (d1 >= 0) & (d3 <= 0), np.stack([1 - t, t, zero], axis=1))]    # edge AB
+    t = d2 / _nonzero(d2 - d6)
+    regions.append(((vb <= 0) & (d2 >= 0) & (d6 <= 0), np.stack([1 - t, zero, t], axis=1)))  # edge AC
+    t = (d4 - d3) / _nonzero((d4 - d3) + (d5 - d6))
+    regions.append(((va <= 0) & (d4 >= d3) & (d5 >= d6), np.stack([zero, 1 - t, t], axis=1)))  # edge BC
+    for mask, values in regions:
+        bary[mask] = values[mask]
+    bary[(d1 <= 0) & (d2 <= 0)] = (1.0, 0.0, 0.0)
+    bary[(d3 >= 0) & (d4 <= d3)] = (0.0, 1.0, 0.0)
+    bary[(d6 >= 0) & (d5 <= d6)] = (0.0, 0.0, 1.0)
+    return bary
+
+
+def triangle_frames(P, corners):
+    """Orthonormal frames ``(k,3,3)`` of triangles ``corners`` ``(k,3)`` over positions ``P``
+    ``(n,3)``: columns the unit first edge, normal x edge and the unit normal (a collapsed
+    triangle gets zero columns, never NaN)."""
+    return _frames(*(P[corners[:, i]] for i in range(3)))
+
+
+def _frames(a, b, c):
+    """:func:`triangle_frames` of triangles with corners ``a, b, c`` ``(k,3)`` each."""
+    edge = _unit(b - a)
+    normal = _unit(np.cross(b - a, c - a))
+    return np.stack([edge, np.cross(normal, edge), normal], axis=2)
+
+
+def _unit(x):
+    return x / np.maximum(np.linalg.norm(x, axis=1, keepdims=True), 1e-300)
+
+
+def _nonzero(x):
+    return np.where(np.abs(x) > 1e-300, x, 1e-300)
+
+
+def _dot(a, b):
+    return np.einsum("ij,ij->i", a, b)

@@ -1,0 +1,172 @@
+"""A file's skin: the joints a character was skinned to and each vertex's weights.
+
+Skinned glTF/VRM (and FBX) characters carry a skeleton: named joints in a hierarchy, each
+with a world matrix at bind time (the pose the mesh was skinned in, a T or A pose) and in
+the file's node pose, and per-vertex weights over those joints. rigless never deforms by
+the skin; it reads it to place the mesh as viewers do and to rig a humanoid by the
+artist's own joints (:mod:`engine.core.rigging.skinrig`).
+"""
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.sparse as sp
+
+
+@dataclass
+class Skin:
+    """Joints and weights of one skinned mesh, in the mesh's own units and axes.
+
+    Attributes
+    ----------
+    joint_names : list of str
+        ``(k,)`` names as the file gives them (``mixamorig:LeftUpLeg``, ``LeftArm``, ...).
+    parents : (k,) int64 array
+        Index of each joint's parent joint, ``-1`` for a root (a joint whose parent node is
+        not a joint of the skin).
+    bind : (k,4,4) float64 array
+        Joint world matrices in the bind pose, in the space of
+        :attr:`engine.core.geometry.mesh.Mesh.vertices` (placed where the node pose puts the skeleton).
+    node : (k,4,4) float64 array
+        Joint world matrices in the file's node pose, same space.
+    weights : scipy.sparse.csr_matrix
+        ``(n,k)`` non-negative weights per vertex of the mesh, rows summing to 1 (a row is
+        empty for a vertex of an unskinned part).
+    humanoid : dict of str to str
+        VRM humanoid bone name (``hips``, ``leftUpperLeg``, ...) -> joint name, when the file
+        declares one (``VRMC_vrm`` or ``VRM``); empty otherwise.
+    pose : {"bind", "node"}
+        Which of the two the mesh's vertices are in (how the file was loaded).
+    """
+
+    joint_names: list
+    parents: np.ndarray
+    bind: np.ndarray
+    node: np.ndarray
+    weights: sp.csr_matrix
+    humanoid: dict = field(default_factory=dict)
+    pose: str = "bind"
+
+    @property
+    def rest(self):
+        """``(k,4,4)`` joint world matrices in the pose the mesh's vertices are in."""
+        return self.bind if self.pose == "bind" else self.node
+
+    @property
+    def joints(self):
+        """``(k,3)`` joint positions in the bind pose, mesh units."""
+        return self.bind[:, :3, 3]
+
+    def index(self, name):
+        """The joint index of ``name`` (exact), or ``None``."""
+        try:
+            return self.joint_names.index(name)
+        except ValueError:
+            return None
+
+    def dominant(self):
+        """``(n,)`` int64: each vertex's joint of largest weight, ``-1`` where it has none."""
+        W = self.weights.tocsr()
+        out = np.full(W.shape[0], -1, dtype=np.int64)
+        rows = np.flatnonzero(np.diff(W.indptr))
+        out[rows] = np.asarray(W[rows].argmax(axis=1)).ravel()
+        return out
+
+    def to_dict(self):
+        """The skin as plain data and arrays (weights as CSR ``indptr``, ``indices``, ``values``)."""
+        W = self.weights.tocsr()
+        return {"joint_names": list(self.joint_names), "parents": np.asarray(self.parents), "bind": self.bind,
+                "node": self.node, "shape": list(W.shape), "indptr": W.indptr, "indices": W.indices,
+                "values": W.data, "humanoid": dict(self.humanoid), "pose": self.pose}
+
+    @classmethod
+    def from_dict(cls, data):
+        """The skin :meth:`to_dict` described."""
+        weights = sp.csr_matrix((np.asarray(data["values"], dtype=np.float64), np.asarray(data["indices"]),
+                                 np.asarray(data["indptr"])), shape=tuple(data["shape"]))
+        return cls(list(data["joint_names"]), np.asarray(data["parents"], dtype=np.int64),
+                   np.asarray(data["bind"], dtype=np.float64).reshape(-1, 4, 4),
+                   np.asarray(data["node"], dtype=np.float64).reshape(-1, 4, 4), weights,
+                   dict(data.get("humanoid", {})), data.get("pose", "bind"))
+
+    def taken(self, ids):
+        """The skin of the vertices ``ids`` ``(n',)`` only (after a mesh drops or reorders vertices)."""
+        return Skin(list(self.joint_names), self.parents, self.bind, self.node,
+                    self.weights.tocsr()[np.asarray(ids, dtype=np.int64)], dict(self.humanoid), self.pose)
+
+
+def skinned(V, weights, matrices, normals=None):
+    """Linear blend skinning: ``sum_j w_j M_j v`` per vertex.
+
+    Parameters
+    ----------
+    V : (n,3) float array
+        Positions in the space the matrices map from.
+    weights : scipy.sparse matrix
+        ``(n,k)`` weights, rows summing to 1.
+    matrices : (k,4,4) float array
+        Each joint's skinning matrix (joint world matrix times its inverse bind matrix).
+    normals : (n,3) float array, optional
+        Moved as the inverse transpose of each vertex's blended matrix moves them (the
+        direction only: not normalised).
+
+    Returns
+    -------
+    V : (n,3) float64
+    normals : (n,3) float64 or None
+    """
+    A = np.asarray(sp.csr_matrix(weights) @ np.asarray(matrices).reshape(len(matrices), 16)).reshape(-1, 4, 4)
+    out = np.einsum("nij,nj->ni", A[:, :3, :3], V) + A[:, :3, 3]
+    if normals is None:
+        return out, None
+    # inverse transpose = cofactor matrix / determinant; the cofactor's columns are the cross
+    # products of the matrix's columns, and only the determinant's sign matters for a direction
+    a = A[:, :3, :3]
+    cof = np.stack([np.cross(a[:, :, 1], a[:, :, 2]), np.cross(a[:, :, 2], a[:, :, 0]),
+                    np.cross(a[:, :, 0], a[:, :, 1])], axis=2)
+    det = np.einsum("ni,ni->n", a[:, :, 0], cof[:, :, 0])
+    return out, np.sign(det)[:, None] * np.einsum("nij,nj->ni", cof, normals)
+
+
+def placed(V, matrix, normals=None):
+    """Positions and normals moved rigidly by one node's matrix (an unskinned part).
+
+    Parameters
+    ----------
+    V : (n,3) float array
+    matrix : (4,4) float array
+    normals : (...,3) float array, optional
+        Moved by the inverse transpose of the matrix's linear part (not normalised).
+
+    Returns
+    -------
+    V : (n,3) float64
+    normals : float64 like ``normals``, or None
+    """
+    V = V @ matrix[:3, :3].T + matrix[:3, 3]
+    return V, None if normals is None else normals @ np.linalg.inv(matrix[:3, :3])
+
+
+def unit_normals(N):
+    """Normals ``N (...,3)`` scaled to unit length along the last axis; a zero normal stays zero."""
+    length = np.linalg.norm(N, axis=-1, keepdims=True)
+    return N / np.where(length > 0, length, 1.0)
+
+
+def root_joint(parents):
+    """The root joint (parent ``-1``) with the most joints below it: the hips, not an IK pole.
+
+    Parameters
+    ----------
+    parents : (k,) int array
+        Each joint's parent joint, ``-1`` for a root.
+    """
+    parents = np.asarray(parents, dtype=np.int64)
+    below = np.zeros(len(parents), dtype=np.int64)
+    for j in range(len(parents)):  # walk each joint up its chain (k is tens of joints)
+        p = parents[j]
+        while p >= 0:
+            below[p] += 1
+            p = parents[p]
+    roots = np.flatnonzero(parents < 0)
+    return int(roots[np.argmax(below[roots])])

@@ -1,0 +1,472 @@
+"""Retargeting: a motion clip played on a rigged character through its handles, with no bones.
+
+Each handle of :func:`engine.core.rigging.humanoid.rig_humanoid` follows one clip joint
+(:data:`HANDLES`: the thigh the clip's hip, the shin its knee, ...). The joint's world rotation
+relative to its rest pose, ``Q(t) Q_rest^T``, is carried into the character's frame and applied
+after a rest alignment ``A`` of the handle's bone::
+
+    D(t) = G_t Q(t) Q_rest^T G_rest^T A
+
+``G_rest`` and ``G_t`` take the clip's axes to the character's: up onto ``rig.frame.up``, the
+clip's facing (across its hips, at rest and at the first frame) onto ``rig.frame.front``; ``A``
+is the least rotation taking the character's rest bone (proximal to distal joint) onto the
+clip's rest bone, so a clip whose rest pose has the arms down lowers a T-pose's arms (trunk
+handles: ``A = I``). A handle whose joint the clip lacks turns with its parent. The rotations
+are composed down the chain from the pelvis on the character's own rest joints (forward
+kinematics: each joint hangs from its parent's by the parent's rotation), so the character
+keeps its bone lengths; the pelvis travels as the clip's root, scaled by the ratio of the legs
+(hip to ankle at rest), its height taken above the clip's ground.
+
+Feet in contact are held: a foot is in contact while the clip's ankle is within
+:data:`CONTACT_HEIGHT` leg lengths of the clip's ground there and moves slower than
+:data:`CONTACT_SPEED` leg lengths a second. While it is, the foot handle keeps the transform
+it had when the contact began, the leg reaches it by two-bone inverse kinematics in the knee's
+own plane (the pelvis lowered where a straight leg would not reach), and on release the foot
+eases back onto the clip's over :data:`RELEASE` seconds. Every frame then deforms in direct mode
+(:meth:`engine.core.deformation.deformer.Deformer.deform`, warm-started refinement).
+"""
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.ndimage import minimum_filter1d
+from scipy.spatial.transform import Rotation
+
+from engine.core import checks
+from engine.core.motion import walkmetrics
+from engine.core.motion.animation import DEFAULT_FPS, OFFLINE_REFINE, check_cancel, frame_refine
+from engine.core.motion.clips import REQUIRED_JOINTS, joint_map
+from engine.core.deformation.deformer import MAX_REFINE, WarmStart
+from engine.core.motion.gait import Walk, sole_vertex
+from engine.core.rigging.joints import SIDES
+from engine.errors import ArgumentError, ClipError
+
+_TRUNK = {"pelvis": ("pelvis", "spine", None, ("pelvis",)),
+          "chest": ("spine", "neck", "pelvis", ("chest", "spine")),
+          "head": ("neck", "head_top", "chest", ("head", "neck"))}
+_LIMBS = {"thigh": ("hip", "knee", "pelvis", "hip"), "shin": ("knee", "ankle", "thigh", "knee"),
+          "foot": ("ankle", "toe", "shin", "ankle"), "upper_arm": ("shoulder", "elbow", "chest", "shoulder"),
+          "forearm": ("elbow", "wrist", "upper_arm", "elbow"), "hand": ("wrist", "fingertip", "forearm", "wrist")}
+#: Handles a clip drives: ``handle -> (proximal joint, distal joint, parent handle, clip
+#: joints)``; the handle turns with the first of its clip joints the clip maps (its parent
+#: handle's rotation when none), about its proximal joint; limbs once per side.
+HANDLES = {**_TRUNK, **{f"{side}_{part}": (f"{side}_{a}", f"{side}_{b}", parent if parent in _TRUNK else f"{side}_{parent}",
+                                           (f"{side}_{joint}",))
+                        for side in SIDES for part, (a, b, parent, joint) in _LIMBS.items()}}
+#: Handles a deformer must have for a retarget: the root and the legs.
+REQUIRED_HANDLES = ("pelvis",) + tuple(f"{side}_{part}" for side in SIDES for part in ("thigh", "shin", "foot"))
+#: Least angle of an upper arm from hanging straight down, degrees: closer in, the Laplacian
+#: crushes the armpit (SMPL, Poser walk at 24 fps, largest strain at the shoulder: 0.62 at 30
+#: degrees, 0.46 at 40, below the pelvis' 0.47; walkposes holds arms at 50). Every degree more
+#: moves a hanging arm off the clip: Michelle's idle, hands off her own skinning by 0.15 of her
+#: height at 30, 0.27 at 50.
+ARM_HANG_DEG = 40.0
+#: Most an elbow bends from its rest, degrees: the Laplacian crushes the crease of a tighter
+#: elbow (SMPL, Poser walk with elbows to 104 degrees: elbow strain 0.89).
+ELBOW_MAX_DEG = 60.0
+#: A foot is in contact while its ankle is this close to the clip's ground (fraction of the
+#: clip's leg) ...
+CONTACT_HEIGHT = 0.06
+#: ... and slower than this (leg lengths per second).
+CONTACT_SPEED = 0.6
+#: Seconds either side of a frame over which the lower ankle's lowest height is its ground.
+GROUND_WINDOW = 0.5
+#: Contacts shorter than this (seconds) are not held.
+MIN_CONTACT = 0.1
+#: Seconds over which a released foot eases from where it was held back onto the clip's path.
+RELEASE = 0.15
+#: A held leg is straightened to at most this fraction of its length (a fully straight leg
+#: has no knee plane).
+REACH = 0.998
+#: A held leg shorter than its foot by more than this fraction of its length is reported.
+UNREACHED = 0.01
+
+
+@dataclass
+class Retargeted(Walk):
+    """A retargeted clip: a :class:`~engine.core.motion.gait.Walk` (frames, ``stance (N,2)``, the soles'
+    ``targets``/``points (N,2,3)``, strain and slide) plus how it read the clip.
+
+    ``scale`` is the character's leg over the clip's (mesh units per clip unit); ``mapping``
+    ``{rig joint: clip joint}``; ``knee_angles (N,2)`` the (left, right) knee flexion of the
+    deformed surface and ``clip_knee_angles (N,2)`` the clip's own, degrees relative to rest;
+    ``knee_correlation`` the smaller of the two legs' Pearson correlations between them (None
+    when a knee never bends); ``knee_flexion`` the largest surface knee flexion; ``warnings``
+    what a user should check (strain over the limit, joints the clip lacks, a held foot out of
+    its leg's reach).
+    """
+
+    scale: float = 1.0
+    mapping: dict = None
+    knee_angles: np.ndarray = None
+    clip_knee_angles: np.ndarray = None
+    knee_correlation: float = None
+    warnings: list = field(default_factory=list)
+
+    def facts(self):
+        """:meth:`Walk.facts` plus ``knee_correlation``, ``scale`` and ``warnings`` (list of str)."""
+        return {**super().facts(), "knee_correlation": self.knee_correlation, "scale": self.scale,
+                "warnings": list(self.warnings)}
+
+
+def retarget(deformer, rig, clip, in_place=False, fps=None, start=None, end=None, refine=OFFLINE_REFINE,
+             volume=False, map=None, progress=None, cancel=None):
+    """Play a motion clip on a character through its humanoid handles.
+
+    Parameters
+    ----------
+    deformer : engine.core.deformation.deformer.Deformer
+        Built on the rig's handles (at least :data:`REQUIRED_HANDLES`; handles outside
+        :data:`HANDLES` stay at rest).
+    rig : engine.core.rigging.humanoid.HumanoidRig
+        Its ``frame`` (up, front, left), rest ``joints`` and ``leg_length`` are used.
+    clip : engine.core.motion.clips.Clip
+        Mapping at least :data:`engine.core.motion.clips.REQUIRED_JOINTS` (root and legs).
+    in_place : bool
+        Remove the root's travel across the ground (held feet then slide back with it, as on a
+        treadmill, and ``max_foot_slide`` is measured relative to that belt).
+    fps, start, end : float, optional
+        Output rate (default :data:`~engine.core.motion.animation.DEFAULT_FPS`) and the part of the clip
+        to play, seconds (:meth:`engine.core.motion.clips.Clip.resampled`).
+    refine, volume
+        Deformation quality of every frame, as for :class:`engine.core.motion.animation.Driver`.
+    map : dict of str to str, optional
+        ``{clip joint: rig joint}`` overrides of the name conventions
+        (:func:`engine.core.motion.clips.joint_map`).
+    progress : callable(fraction, frame, message), optional
+    cancel : callable or threading.Event, optional
+        Checked every frame; when set, raises :class:`engine.errors.Cancelled`.
+
+    Returns
+    -------
+    Retargeted
+    """
+    return prepare(deformer, rig, clip, in_place, fps, start, end, refine, volume, map)(progress, cancel)
+
+
+def prepare(deformer, rig, clip, in_place=False, fps=None, start=None, end=None, refine=OFFLINE_REFINE,
+            volume=False, map=None):
+    """Check everything and plan every frame's handle transforms as :func:`retarget` would, then
+    return ``run(progress, cancel) -> Retargeted`` (the deforming part).
+
+    Raises
+    ------
+    engine.errors.ClipError
+        ``clip_unmapped`` when the clip lacks the root or a leg joint; ``clip_bad_map``,
+        ``clip_bad_range`` as for :func:`engine.core.motion.clips.joint_map` and
+        :meth:`engine.core.motion.clips.Clip.resampled`.
+    engine.errors.ArgumentError
+        ``unknown_handle`` for a deformer without a required handle; ``bad_refine``.
+    """
+    refine = checks.scalar(refine, "refine", ArgumentError, "bad_refine", integer=True, minimum=0, maximum=MAX_REFINE)
+    names = deformer.handle_names
+    missing = [h for h in REQUIRED_HANDLES if h not in names]
+    if missing:
+        raise ArgumentError(f"a retarget needs the humanoid handles {missing}; the mesh has {sorted(names)} "
+                            "(rig it first: rig_humanoid / rig.humanoid)", code="unknown_handle")
+    mapping = joint_map(clip, map)
+    lacking = [j for j in REQUIRED_JOINTS if j not in mapping]
+    if lacking:
+        raise ClipError(f"the clip's joints {clip.names} give no {lacking}: name them with "
+                        "map={clip joint: rig joint}", code="clip_unmapped")
+    clip = clip.resampled(DEFAULT_FPS if fps is None else fps, start, end)
+    plan = _Plan(rig, clip, mapping, bool(in_place))
+    by_name = {h.name: h for h in deformer.handles}
+    soles = [sole_vertex(deformer.mesh.vertices, by_name[f"{side}_foot"], rig.frame.up) for side in SIDES]
+    driven = [h for h in HANDLES if h in names]
+    columns = [plan.order.index(h) for h in driven]   # each driven handle's column of plan.maps
+
+    def run(progress=None, cancel=None):
+        N, n = clip.frames, deformer.mesh.n_vertices
+        frames = np.empty((N, n, 3), dtype=np.float32)
+        warm = WarmStart()
+        for f in range(N):
+            check_cancel(cancel, f"cancelled at frame {f} of {N}")
+            transforms = dict(zip(driven, plan.maps[f, columns]))
+            frames[f] = deformer.deform(transforms, refine=frame_refine(f, refine), volume=volume, warm=warm)
+            if progress is not None:
+                progress((f + 1) / N, f, f"frame {f + 1}/{N}")
+        rest = deformer.mesh.vertices[soles]
+        feet = [plan.order.index(f"{side}_foot") for side in SIDES]
+        M = plan.maps[:, feet]
+        targets = np.einsum("nfij,fj->nfi", M[..., :3, :3], rest) + M[..., :3, 3]
+        result = Retargeted(frames, clip.fps, clip.times, targets, frames[:, soles].astype(np.float64), "direct",
+                            handles=driven, stance=plan.contact, leg_length=rig.leg_length, scale=plan.scale,
+                            mapping=mapping, warnings=list(plan.warnings))
+        return _assessed(result, deformer.mesh, rig, clip, mapping)
+
+    return run
+
+
+class _Plan:
+    """Every frame's handle maps ``maps (N,h,4,4)`` (handles in ``order``) and foot contacts
+    ``contact (N,2)`` for one clip on one character (see the module docstring)."""
+
+    def __init__(self, rig, clip, mapping, in_place):
+        self.order, self.fps = list(HANDLES), clip.fps
+        self.warnings = []
+        joints, frame = rig.joints, rig.frame
+        up = np.asarray(frame.up, dtype=np.float64)
+        C = np.stack([frame.left, frame.up, frame.front], axis=1)        # body axes -> mesh
+        X, Xr = clip.positions, clip.rest_positions
+        k = {j: clip.names.index(c) for j, c in mapping.items()}
+        u = clip.up / np.linalg.norm(clip.up)
+        G_rest = C @ _body_axes(Xr[k["left_hip"]] - Xr[k["right_hip"]], u).T
+        G_move = C @ _body_axes(X[0, k["left_hip"]] - X[0, k["right_hip"]], u).T
+        clip_leg = float(np.mean([np.linalg.norm(Xr[k[f"{s}_hip"]] - Xr[k[f"{s}_ankle"]]) for s in SIDES]))
+        self.scale = rig.leg_length / clip_leg
+        # rotations: each handle's D(t) (N,3,3)
+        N = clip.frames
+        D, A = {}, {}
+        for name, (a, b, parent, sources) in HANDLES.items():
+            A[name] = self._alignment(name, a, b, parent, A, joints, k, Xr, G_rest)
+            source = next((s for s in sources if s in k), None)
+            if source is None:
+                D[name] = D[parent] if parent else np.broadcast_to(np.eye(3), (N, 3, 3))
+                continue
+            j = k[source]
+            relative = clip.rotations[:, j] @ clip.rest_rotations[j].T
+            D[name] = G_move @ relative @ G_rest.T @ A[name]
+        self._spread_arms(D, joints, frame)
+        self._limit_elbows(D)
+        riders = [name for name, (_, _, _, sources) in HANDLES.items() if not any(s in k for s in sources)]
+        if riders:
+            self.warnings.append(f"the clip has no joint for the handles {riders}: they turn with their parents")
+        # the root: travel scaled by the legs, height above the clip's ground
+        root = 0.5 * (X[:, k["left_hip"]] + X[:, k["right_hip"]])        # where the rig's pelvis joint is
+        ankles = np.stack([X[:, k[f"{s}_ankle"]] for s in SIDES], axis=1)         # (N,2,3)
+        ground = float(np.percentile((ankles @ u).min(axis=1), 5))
+        travel = (root - root[0]) @ G_move.T * self.scale
+        travel -= np.outer(travel @ up, up)
+        rest_ankle = np.mean([joints[f"{s}_ankle"] @ up for s in SIDES])
+        height = rest_ankle + self.scale * (root @ u - ground)
+        pelvis = joints["pelvis"] + travel + np.outer(height - joints["pelvis"] @ up, up)
+        self.contact = _contacts(ankles, u, clip_leg, clip.fps)
+        # forward kinematics on the character's joints, then the held feet and their legs
+        positions = self._forward(pelvis, D, joints)
+        feet = self._held_feet(D, positions)
+        drop = self._drop(positions, feet, joints, up)
+        positions = {name: p - np.outer(drop, up) for name, p in positions.items()}
+        for side, (R_foot, ankle, held) in zip(SIDES, feet):
+            self._reach(side, D, positions, R_foot, ankle, held, joints)
+        if in_place:
+            positions = {name: p - travel for name, p in positions.items()}
+        self.maps = np.tile(np.eye(4), (N, len(self.order), 1, 1))
+        for i, name in enumerate(self.order):
+            centre = joints[HANDLES[name][0]]
+            self.maps[:, i, :3, :3] = D[name]
+            self.maps[:, i, :3, 3] = positions[name] - D[name] @ centre
+
+    @staticmethod
+    def _alignment(name, a, b, parent, A, joints, k, Xr, G_rest):
+        """The rest alignment ``A`` of one handle's bone: trunk handles none, a limb the least
+        rotation from the character's rest bone onto the clip's (its parent's where the clip
+        lacks either end)."""
+        if name in _TRUNK:
+            return np.eye(3)
+        if a in k and b in k and b in joints:
+            return _between((joints[b] - joints[a])[None], (G_rest @ (Xr[k[b]] - Xr[k[a]]))[None])[0]
+        return A[parent] if parent not in _TRUNK else np.eye(3)
+
+    @staticmethod
+    def _spread_arms(D, joints, frame):
+        """Keep each upper arm (in place in ``D``, the forearm and hand with it) at least
+        :data:`ARM_HANG_DEG` from hanging down, turning it out about the chest's front."""
+        down = -np.asarray(frame.up, dtype=np.float64)
+        floor = np.cos(np.radians(ARM_HANG_DEG))
+        for side, sign in SIDES.items():
+            arm = [f"{side}_{p}" for p in ("upper_arm", "forearm", "hand")]
+            d = D[arm[0]] @ (joints[f"{side}_elbow"] - joints[f"{side}_shoulder"])
+            d /= np.linalg.norm(d, axis=1, keepdims=True)
+            chest_down = D["chest"] @ down
+            out = D["chest"] @ (sign * np.asarray(frame.left, dtype=np.float64))
+            below = np.einsum("ni,ni->n", d, chest_down)
+            aside = np.einsum("ni,ni->n", d, out)
+            r = np.hypot(below, aside)
+            turn = np.arccos(np.clip(floor / np.maximum(r, 1e-12), -1.0, 1.0)) - np.arctan2(aside, below)
+            turn = np.where(r > floor, np.maximum(turn, 0.0), 0.0)          # r <= floor: far enough forward
+            if not turn.any():
+                continue
+            spread = Rotation.from_rotvec(np.cross(chest_down, out) * turn[:, None]).as_matrix()  # down to out
+            for name in arm:
+                D[name] = spread @ D[name]
+
+    @staticmethod
+    def _limit_elbows(D):
+        """Bend each elbow (in place in ``D``, the hand with the forearm) at most
+        :data:`ELBOW_MAX_DEG` from its rest."""
+        for side in SIDES:
+            upper, fore, hand = (f"{side}_{p}" for p in ("upper_arm", "forearm", "hand"))
+            bend = Rotation.from_matrix(np.swapaxes(D[upper], 1, 2) @ D[fore]).as_rotvec()
+            angle = np.linalg.norm(bend, axis=1)
+            limit = np.radians(ELBOW_MAX_DEG)
+            if not (angle > limit).any():
+                continue
+            wrist = np.swapaxes(D[fore], 1, 2) @ D[hand]
+            bend *= (np.minimum(angle, limit) / np.maximum(angle, 1e-12))[:, None]
+            D[fore] = D[upper] @ Rotation.from_rotvec(bend).as_matrix()
+            D[hand] = D[fore] @ wrist
+
+    def _forward(self, pelvis, D, joints):
+        """``{handle: (N,3)}`` proximal joint positions: each hangs from its parent's handle."""
+        positions = {}
+        for name, (a, _, parent, _) in HANDLES.items():
+            if parent is None:
+                positions[name] = pelvis
+            else:
+                pa = HANDLES[parent][0]
+                positions[name] = positions[parent] + D[parent] @ (joints[a] - joints[pa])
+        return positions
+
+    def _held_feet(self, D, positions):
+        """Per foot ``(rotation (N,3,3), ankle (N,3), held (N,) bool)``: the foot's target, the
+        clip's except where held (in contact, then easing back over :data:`RELEASE`)."""
+        out = []
+        for f, side in enumerate(SIDES):
+            R, ankle = D[f"{side}_foot"].copy(), positions[f"{side}_foot"].copy()
+            held = np.zeros(len(R), dtype=bool)
+            for a, b in _runs(self.contact[:, f]):
+                R[a:b], ankle[a:b] = R[a], ankle[a]
+                held[a:b] = True
+                ease = np.arange(b, min(b + int(round(RELEASE * self.fps)), len(R)))
+                if len(ease):
+                    w = 1.0 - (ease - b + 1) / (len(ease) + 1)                     # (e,) from ~1 to ~0
+                    fk = D[f"{side}_foot"][ease]
+                    back = Rotation.from_matrix(np.swapaxes(fk, 1, 2) @ R[a]).as_rotvec() * w[:, None]
+                    R[ease] = fk @ Rotation.from_rotvec(back).as_matrix()
+                    ankle[ease] = positions[f"{side}_foot"][ease] + w[:, None] * (ankle[a] - positions[f"{side}_foot"][b - 1])
+                    held[ease] = True
+            out.append((R, ankle, held))
+        return out
+
+    @staticmethod
+    def _drop(positions, feet, joints, up):
+        """``(N,)`` how far the pelvis must come down for every held leg to reach its ankle."""
+        drop = np.zeros(len(feet[0][1]))
+        for side, (_, ankle, held) in zip(SIDES, feet):
+            reach = REACH * _leg_lengths(joints, side).sum()
+            v = ankle - positions[f"{side}_thigh"]
+            along = v @ up
+            need = along * along - (np.einsum("ni,ni->n", v, v) - reach * reach)
+            lower = np.where(need >= 0, -along - np.sqrt(np.maximum(need, 0.0)), -along)
+            drop = np.maximum(drop, np.where(held, np.maximum(lower, 0.0), 0.0))
+        return drop
+
+    def _reach(self, side, D, positions, R_foot, ankle, held, joints):
+        """Bend one leg (in place in ``D`` and ``positions``) so that its shin ends at the held
+        ``ankle (N,3)``, in the plane of the clip's knee, and give the foot its held rotation."""
+        if not held.any():
+            return
+        thigh, shin, foot = (f"{side}_{p}" for p in ("thigh", "shin", "foot"))
+        L1, L2 = _leg_lengths(joints, side)
+        hip, knee, tip = positions[thigh], positions[shin], positions[foot]
+        v = ankle - hip
+        d = np.linalg.norm(v, axis=1)
+        d = np.clip(d, abs(L1 - L2) + 1e-9 * (L1 + L2), REACH * (L1 + L2))
+        axis = v / np.maximum(np.linalg.norm(v, axis=1, keepdims=True), 1e-12)
+        bend = knee - hip - np.einsum("ni,ni->n", knee - hip, axis)[:, None] * axis   # towards the clip's knee
+        front = D[thigh] @ (joints[f"{side}_toe"] - joints[f"{side}_ankle"])           # a straight leg bends forward
+        front -= np.einsum("ni,ni->n", front, axis)[:, None] * axis
+        small = np.linalg.norm(bend, axis=1) < 1e-3 * L1
+        bend[small] = front[small]
+        bend /= np.maximum(np.linalg.norm(bend, axis=1, keepdims=True), 1e-12)
+        cos = np.clip((L1 * L1 + d * d - L2 * L2) / (2 * L1 * d), -1.0, 1.0)
+        new_knee = hip + L1 * (cos[:, None] * axis + np.sqrt(1 - cos * cos)[:, None] * bend)
+        new_ankle = hip + d[:, None] * axis
+        gap = float(np.linalg.norm(ankle - new_ankle, axis=1)[held].max())
+        if gap > UNREACHED * (L1 + L2):
+            self.warnings.append(f"the {side} leg falls {gap:.3g} mesh units short of its held foot: the "
+                                 "free zone above the ankle stretches")
+        turn_thigh = _between(knee - hip, new_knee - hip)
+        turn_shin = _between(np.einsum("nij,nj->ni", turn_thigh, tip - knee), new_ankle - new_knee)
+        h = held
+        D[thigh] = np.where(h[:, None, None], turn_thigh @ D[thigh], D[thigh])
+        D[shin] = np.where(h[:, None, None], turn_shin @ turn_thigh @ D[shin], D[shin])
+        D[foot] = np.where(h[:, None, None], R_foot, D[foot])
+        positions[shin] = np.where(h[:, None], new_knee, knee)
+        positions[foot] = np.where(h[:, None], ankle, tip)
+
+
+def _leg_lengths(joints, side):
+    """``(2,)`` the character's thigh and shin lengths on one side, mesh units."""
+    hip, knee, ankle = (joints[f"{side}_{j}"] for j in ("hip", "knee", "ankle"))
+    return np.array([np.linalg.norm(knee - hip), np.linalg.norm(ankle - knee)])
+
+
+def _body_axes(across, up):
+    """``(3,3)`` columns ``[left, up, front]`` of a body whose hips run ``across (3,)`` (right to
+    left) under the unit ``up``: front is ``left x up``."""
+    left = across - (across @ up) * up
+    left /= np.linalg.norm(left)
+    return np.stack([left, up, np.cross(left, up)], axis=1)
+
+
+def _between(a, b):
+    """``(N,3,3)`` least rotations taking directions ``a (N,3)`` onto ``b (N,3)``."""
+    a = a / np.linalg.norm(a, axis=1, keepdims=True)
+    b = b / np.linalg.norm(b, axis=1, keepdims=True)
+    axis = np.cross(a, b)
+    sin, cos = np.linalg.norm(axis, axis=1), np.einsum("ni,ni->n", a, b)
+    opposite = (sin < 1e-9) & (cos < 0)       # half a turn about any axis across a
+    if opposite.any():
+        other = np.where(np.abs(a[:, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
+        axis[opposite] = np.cross(a, other)[opposite]
+        sin[opposite] = np.linalg.norm(axis[opposite], axis=1)
+    angle = np.arctan2(sin, cos)
+    unit = axis / np.maximum(sin, 1e-300)[:, None]
+    return Rotation.from_rotvec(unit * angle[:, None]).as_matrix()
+
+
+def _contacts(ankles, up, leg, fps):
+    """``(N,2)`` bool: each ankle of ``ankles (N,2,3)`` near the ground and slow (see the module
+    docstring); runs shorter than :data:`MIN_CONTACT` dropped. The ground is the lower ankle's
+    lowest height within :data:`GROUND_WINDOW` seconds, so a capture whose floor drifts (the
+    Poser walk's rises 0.08 legs in 2.4 s) keeps its later steps."""
+    heights = ankles @ up
+    window = max(int(round(GROUND_WINDOW * fps)), 1)
+    ground = minimum_filter1d(heights.min(axis=1), 2 * window + 1, mode="nearest")
+    low = (heights - ground[:, None]) < CONTACT_HEIGHT * leg
+    speed = np.linalg.norm(np.gradient(ankles, axis=0), axis=2) * fps if len(ankles) > 1 else np.zeros(low.shape)
+    contact = low & (speed < CONTACT_SPEED * leg)
+    shortest = MIN_CONTACT * fps
+    for f in range(2):
+        for a, b in _runs(contact[:, f]):
+            if b - a < shortest:
+                contact[a:b, f] = False
+    return contact
+
+
+def _runs(flags):
+    """``[(start, stop)]`` of each run of true values in ``flags (N,)`` (stop exclusive)."""
+    edges = np.diff(np.r_[0, np.asarray(flags, dtype=np.int8), 0])
+    return list(zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)))
+
+
+def _assessed(result, mesh, rig, clip, mapping):
+    """``result`` with strain, folded faces and knee angles (surface and clip) measured."""
+    result.max_strain = float(walkmetrics.edge_strain(mesh, result.vertices).max())
+    result.strained = result.max_strain > walkmetrics.STRAIN_LIMIT
+    result.max_folded_faces = int(walkmetrics.folded_faces(mesh, result.vertices).max())
+    joints = rig.joints
+    result.knee_angles = np.stack([walkmetrics.knee_angles(mesh.vertices, result.vertices,
+                                                           *(joints[f"{s}_{j}"] for j in ("hip", "knee", "ankle")))
+                                   for s in SIDES], axis=1)
+    result.clip_knee_angles = np.stack([_clip_knee(clip, mapping, s) for s in SIDES], axis=1)
+    result.knee_flexion = float(result.knee_angles.max())
+    correlations = [np.corrcoef(result.knee_angles[:, f], result.clip_knee_angles[:, f])[0, 1]
+                    for f in range(2) if np.ptp(result.clip_knee_angles[:, f]) > 1.0 and np.ptp(result.knee_angles[:, f]) > 0]
+    result.knee_correlation = float(min(correlations)) if correlations else None
+    if result.strained:
+        result.warnings.append(f"strained: edges stretch by up to {result.max_strain:.0%} "
+                               f"(limit {walkmetrics.STRAIN_LIMIT:.0%}); check the handles")
+    return result
+
+
+def _clip_knee(clip, mapping, side):
+    """``(N,)`` the clip's own knee flexion on one side, degrees relative to its rest pose."""
+    ids = [clip.names.index(mapping[f"{side}_{j}"]) for j in ("hip", "knee", "ankle")]
+
+    def flexion(P):
+        return walkmetrics.flexion(*(P[..., i, :] for i in ids))
+
+    return flexion(clip.positions) - flexion(clip.rest_positions)

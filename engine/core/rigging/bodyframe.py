@@ -1,0 +1,222 @@
+"""Which way is up and which way is front on an upright humanoid mesh, found by slicing.
+
+Up: the candidate axes are the mesh's coordinate axes and its principal axes, both signs,
+among those along which the mesh extends at least :data:`MIN_EXTENT` of its longest extent
+(a body's depth never qualifies). Sliced across an axis from its low end, a standing
+humanoid shows two similar loops (the legs, :func:`leg_pair`; a staff planted beside them
+may show too) for a long stretch before they merge at the crotch; a T-pose's arm span or a head-down body does not. The axis with the longest such
+two-leg stretch is up, provided that stretch covers at least :data:`MIN_LEG_RUN` of the
+height; a coordinate axis wins over a principal axis within :data:`TIE` of its score.
+
+Front: the feet point forward. The left-right axis joins the two shin sections; front is
+perpendicular to it and to up, signed so that the soles reach further forward than the
+ankles above them; a detected front within :data:`SNAP_DEG` of a coordinate axis is snapped
+onto it (meshes are usually modelled axis-aligned, and shins are rarely exactly symmetric).
+Left is ``up x front`` (the character's left when it faces front).
+Every threshold is a fraction of the height, so any unit works.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from engine.core import checks
+from engine.errors import RigError
+
+#: Loops shorter than this fraction of the height (ears, fingers, toes, a shoe's buckle or
+#: heel tab) are ignored; an adult's ankle is 0.12 of the height around, a wrist 0.09.
+SMALL_LOOP = 0.05
+#: Two leg sections are similar when the shorter is at least this fraction of the longer.
+LEG_SIMILAR = 0.5
+#: Slice spacing when scoring a candidate up axis, fraction of its extent.
+SCORE_STEP = 0.01
+#: The legs must stay apart for at least this fraction of the height: an adult's for 0.45, a
+#: chibi game character's (head a third of the height) for about 0.2.
+MIN_LEG_RUN = 0.15
+#: Candidate up axes must span at least this fraction of the mesh's longest extent ...
+MIN_EXTENT = 0.6
+#: ... both measured between these quantiles of the vertices at either end, so a spear or
+#: staff held across the body (a few percent of the surface) does not make its axis the longest.
+EXTENT_TAIL = 0.02
+#: A detected axis this close to a coordinate axis (degrees) is snapped onto it.
+SNAP_DEG = 3.0
+#: Leg-run margin within which an exact coordinate axis is preferred to a principal axis.
+TIE = 0.02
+#: The trunk and head stand within this fraction of the height of the midline (the middle of
+#: the feet); the top of the body is the highest point there, so a spear or staff raised in a
+#: hand beside the body does not count in the height.
+TRUNK_HALF_WIDTH = 0.15
+#: The feet: what lies this fraction of the height above the floor.
+FEET = 0.05
+
+
+@dataclass
+class BodyFrame:
+    """A humanoid's axes and extent.
+
+    ``up``, ``front``, ``left`` ``(3,)`` orthonormal, ``left = up x front``; ``floor`` the
+    lowest ``x . up`` over the mesh and ``height`` the extent along ``up`` (mesh units).
+    """
+
+    up: np.ndarray
+    front: np.ndarray
+    left: np.ndarray
+    floor: float
+    height: float
+
+    def coords(self, P):
+        """``(k,3)`` body coordinates ``[left, height above the floor, front]`` of points ``P (k,3)``."""
+        P = np.atleast_2d(P)
+        return np.stack([P @ self.left, P @ self.up - self.floor, P @ self.front], axis=1)
+
+    def point(self, q):
+        """Points ``(k,3)`` (or ``(3,)``) from body coordinates ``q`` as returned by :meth:`coords`."""
+        q = np.asarray(q, dtype=np.float64)
+        return (q[..., :1] * self.left + (q[..., 1:2] + self.floor) * self.up + q[..., 2:3] * self.front)
+
+
+def big_loops(section, height):
+    """Indices of a section's outer loops at least :data:`SMALL_LOOP` of ``height`` long (holes,
+    such as the inside of a shoe or of a robe, have negative areas and never count)."""
+    return np.flatnonzero(big_mask(section, height))
+
+
+def big_mask(section, height):
+    """``(k,)`` bool over a section's loops: the ones :func:`big_loops` keeps."""
+    return (section.lengths >= SMALL_LOOP * height) & (section.areas > 0)
+
+
+def leg_pair(section, height):
+    """Indices ``(2,)`` of a section's pair of legs, or None: its two longest large loops, if
+    the shorter is at least :data:`LEG_SIMILAR` of the longer and any other large loop (a staff
+    planted beside the feet) lies farther from both than they lie from each other."""
+    big = big_loops(section, height)
+    if len(big) < 2 or section.lengths[big[1]] < LEG_SIMILAR * section.lengths[big[0]]:
+        return None
+    legs, others = section.centroids[big[:2]], section.centroids[big[2:]]
+    apart = np.linalg.norm(legs[0] - legs[1])
+    if (np.linalg.norm(others[:, None] - legs[None], axis=2) <= apart).any():
+        return None
+    return big[:2]
+
+
+def two_legged(section, height):
+    """Whether a section shows a pair of legs (:func:`leg_pair`)."""
+    return leg_pair(section, height) is not None
+
+
+def leg_run(slicer, axis, low, extent):
+    """Fraction of ``extent`` from the low end along ``axis`` over which sections stay two-legged."""
+    offsets = low + extent * np.arange(SCORE_STEP, 0.7, SCORE_STEP)
+    flags = [two_legged(s, extent) for s in slicer.sections(axis, offsets)]
+    first = next((i for i, f in enumerate(flags[:5]) if f), None)
+    if first is None:
+        return 0.0
+    run = next((i for i, f in enumerate(flags[first:]) if not f), len(flags) - first)
+    return run * SCORE_STEP
+
+
+def given_front(front, up):
+    """A given ``front (3,)`` as a unit vector perpendicular to the unit ``up (3,)``, or a coded
+    ``rig_bad_axis`` (not a vector, or parallel to up)."""
+    front = checks.unit_vector(front, "front", RigError, "rig_bad_axis")
+    front = front - (front @ up) * up
+    if np.linalg.norm(front) < 1e-6:
+        raise RigError("front is parallel to up", code="rig_bad_axis")
+    return front / np.linalg.norm(front)
+
+
+def detect_up(slicer):
+    """The up axis ``(3,)`` of the mesh in ``slicer``: the candidate with the longest leg run.
+
+    Raises
+    ------
+    engine.errors.RigError
+        ``rig_not_humanoid`` when no axis shows two legs over :data:`MIN_LEG_RUN` of its extent.
+    """
+    V = slicer.V
+    _, _, axes = np.linalg.svd(V - V.mean(axis=0), full_matrices=False)
+    candidates = np.vstack([np.eye(3), -np.eye(3), axes, -axes])
+    along = V @ candidates.T
+    extents = np.ptp(along, axis=0)
+    spans = np.diff(np.quantile(along, [EXTENT_TAIL, 1 - EXTENT_TAIL], axis=0), axis=0)[0]
+    runs = np.array([leg_run(slicer, a, (V @ a).min(), e) if d >= MIN_EXTENT * spans.max() else 0.0
+                     for a, e, d in zip(candidates, extents, spans)])
+    score = runs.max()
+    best = candidates[np.flatnonzero(runs >= score - TIE)[0]] if score > 0 else None
+    if best is None or score < MIN_LEG_RUN:
+        raise RigError(
+            "no upright pair of legs found: sliced along every candidate axis, no end shows two "
+            f"separate legs over {MIN_LEG_RUN:.0%} of the height (best {score:.0%}); pass up= if the "
+            "character stands on a tilted axis, up= and front= if a robe to the floor hides its legs", code="rig_not_humanoid", leg_run=round(score, 3))
+    return best
+
+
+def leg_sections(slicer, up, floor, height, at):
+    """The two leg loops' centroids ``(2,3)`` at ``at`` (fraction of the height), or raise."""
+    s = slicer.section(up, floor + at * height)
+    pair = leg_pair(s, height)
+    if pair is None:
+        raise RigError(f"expected two legs at {at:.0%} of the height, found {len(big_loops(s, height))} "
+                       "large sections: is up right? pass up= and front=", code="rig_not_humanoid")
+    return s.centroids[pair]
+
+
+def detect_front(slicer, up, floor, height):
+    """The front ``(3,)``: across the shins and up, signed so the feet point forward."""
+    shins = leg_sections(slicer, up, floor, height, 0.15)
+    ankles = leg_sections(slicer, up, floor, height, 0.08)
+    across = shins[0] - shins[1]
+    across -= (across @ up) * up
+    front = np.cross(across, up)
+    front /= np.linalg.norm(front)
+    V = slicer.V
+    sole = V[V @ up < floor + 0.03 * height]
+    side = np.argmin(np.linalg.norm(sole[:, None, :] - ankles[None], axis=2), axis=1)
+    reach = [(sole[side == k] @ front).mean() - ankles[k] @ front for k in range(2) if (side == k).any()]
+    return snapped(front if np.mean(reach) > 0 else -front, SNAP_DEG, normal=up)
+
+
+def snapped(axis, degrees, normal=None):
+    """The unit ``axis (3,)`` snapped onto the coordinate axis nearest it if that lies within
+    ``degrees`` (and is perpendicular to the unit ``normal (3,)``, if given), else ``axis``."""
+    k = int(np.argmax(np.abs(axis)))
+    near = np.sign(axis[k]) * np.eye(3)[k]
+    fits = normal is None or abs(near @ normal) < 1e-9
+    return near if fits and near @ axis > np.cos(np.radians(degrees)) else axis
+
+
+def detect_frame(slicer, up=None, front=None):
+    """The :class:`BodyFrame` of the upright humanoid in ``slicer``.
+
+    Parameters
+    ----------
+    slicer : engine.core.geometry.sections.Slicer
+        Built on the mesh's vertices and faces.
+    up, front : (3,) array_like, optional
+        Given axes; ``front`` is made perpendicular to ``up``. Detected when omitted.
+
+    Raises
+    ------
+    engine.errors.RigError
+        ``rig_not_humanoid`` (no legs found), ``rig_bad_axis`` (a given axis is zero, not
+        finite, or front parallel to up).
+    """
+    up = detect_up(slicer) if up is None else checks.unit_vector(up, "up", RigError, "rig_bad_axis")
+    h = slicer.V @ up
+    floor, height = float(h.min()), float(np.ptp(h))
+    if front is None:
+        front = detect_front(slicer, up, floor, height)
+    else:
+        front = given_front(front, up)
+    left = np.cross(up, front)
+    return BodyFrame(up, front, left, floor, body_top(slicer.V, up, left, floor, height) - floor)
+
+
+def body_top(V, up, left, floor, extent):
+    """Height ``x . up`` of the top of the head: the highest of the points ``V (n,3)`` within
+    :data:`TRUNK_HALF_WIDTH` of ``extent`` (the whole extent along ``up``) of the midline."""
+    h, x = V @ up, V @ left
+    mid = np.median(x[h <= floor + FEET * extent])
+    band = np.abs(x - mid) <= TRUNK_HALF_WIDTH * extent
+    return float(h[band].max()) if band.any() else floor + extent

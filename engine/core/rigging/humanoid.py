@@ -1,0 +1,496 @@
+"""Humanoid rig: handles, joints and walk poses for an upright humanoid mesh, proposed automatically.
+
+1. :func:`engine.core.rigging.bodyframe.detect_frame` finds up, front and left (or takes them given);
+2. :func:`engine.core.rigging.joints.detect_joints` places the joints from cross-sections, of the mesh
+   itself when it is one closed shell, else of its :func:`engine.core.geometry.proxy.proxy_surface`
+   (eyes, clothing layers, segments and props merged into one closed surface);
+3. every vertex goes to its nearest bone segment (a straight line between two joints), which
+   splits the body into parts (a prop's far end goes with the part holding it); each handle
+   is the core of its part, a band along the bone that stays clear of both joints, so the
+   Laplacian bends the free zones between handles, and every two handles keep
+   :data:`HANDLE_GAP` apart where parts touch (crotch, armpits); their rims are painted
+   semi-rigid (:data:`TAPER`) so bends spread into them;
+4. :func:`engine.core.rigging.walkposes.walk_poses` sculpts the example poses a walk needs, and
+   :func:`engine.core.rigging.posingposes.posing_poses` the joint poses an artist poses with, each with
+   the chain of poses a drag of each handle may change.
+
+A mesh whose file skin names a humanoid's joints (:mod:`engine.core.rigging.skinrig`) takes its frame,
+joints and parts from the skin instead of steps 1 to 3, and joints the user gives replace
+the found ones.
+
+The result is plain handles and poses: a starting point users can repaint, edit or extend.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from engine.core import checks
+from engine.core.rigging.bodyframe import detect_frame
+from engine.core.rigging.handles import Handle
+from engine.core.rigging.joints import SIDES, detect_joints
+from engine.core.geometry.mesh import edge_uses
+from engine.core.poses.library import PoseLibrary
+from engine.core.geometry.proxy import proxy_surface, surface_samples
+from engine.core.geometry.sections import Slicer
+from engine.core.rigging.skinrig import JOINT_NAMES, body_frame, skin_rig
+from engine.core.rigging.posingposes import posing_poses
+from engine.core.rigging.walkposes import walk_poses
+from engine.errors import RigError
+
+#: Bone segments per part, as joint-name pairs (``{s}`` is the side).
+_MID_BONES = {"pelvis": [("pelvis", "spine"), ("left_hip", "right_hip")],
+              "chest": [("spine", "chest"), ("chest", "neck"), ("chest", "left_shoulder"),
+                        ("chest", "right_shoulder")],
+              "head": [("neck", "head_top")]}
+_LIMB_BONES = {"thigh": [("hip", "knee")], "shin": [("knee", "ankle")],
+               "foot": [("ankle", "toe"), ("heel", "toe")],
+               "upper_arm": [("shoulder", "elbow")], "forearm": [("elbow", "wrist")],
+               "hand": [("wrist", "fingertip")]}
+#: Limb handles: ``part -> (rotation centre, band of the bone parameter or None, clearance)``.
+#: The handle keeps the part's vertices whose parameter along its first bone (0 at the
+#: centre joint, 1 at the next) is inside the band, and whose distance from the centre
+#: joint is at least ``clearance`` (a fraction of the height).
+#: The free zones at hip and knee are wide (the thigh handle keeps 0.45..0.62 of the thigh,
+#: the shin's starts at 0.40): a bend spread over a longer zone compresses the inner side
+#: less (refined pose walks, biped: strain 0.28 -> 0.24).
+_LIMB_HANDLES = {"thigh": ("hip", (0.45, 0.62), 0.0), "shin": ("knee", (0.40, 0.70), 0.0),
+                 "foot": ("ankle", None, 0.05), "upper_arm": ("shoulder", (0.45, 0.78), 0.0),
+                 "forearm": ("elbow", (0.25, 0.80), 0.0), "hand": ("wrist", None, 0.025)}
+#: The upper arm's band when the walk holds the arms lowered (``arms_down``): from 0.6 of the
+#: arm, so the armpit folds over a longer zone (held arms, worst of the T-posed characters,
+#: Ely's underarm: 0.44 with the other band -> 0.35). Arms already down keep the other band:
+#: this one's handle, lower, would sit beside the trunk as the arm swings (FAUST 0.28 -> 0.32).
+LOWERED_UPPER_ARM = (0.60, 0.85)
+#: Trunk handles: ``part -> (rotation centre, joints to keep clear of, clearance, (joint a,
+#: joint b, low, high))``: the part's vertices at least ``clearance`` (a fraction of the
+#: height) from those joints and whose height lies between ``low`` and ``high`` of the way
+#: from joint a's height to joint b's (``None``: no upper bound). Fractions of each trunk
+#: segment, not of the height, so a skin's hips (which sit higher, at the femur heads: the
+#: pelvis to spine segment is 0.07 to 0.09 of the height instead of SMPL's 0.11) still leave
+#: the pelvis a band instead of an empty one (which made the whole pelvis part, crotch
+#: included, rigid: Adventurer's crotch strain 0.45); on SMPL the bands stay where they were,
+#: 0.04 of the height inside each joint. The chest keeps 0.10 of the height
+#: clear of the shoulders: lowering a T-pose's arms then spreads into the side and back of
+#: the chest (SMPL, arms held down: shoulder strain 0.30 at 0.06 -> 0.20; refined pose walk
+#: 0.32 -> 0.24).
+_TRUNK_HANDLES = {"pelvis": ("pelvis", ("left_hip", "right_hip"), 0.06, ("pelvis", "spine", 0.35, 0.65)),
+                  "chest": ("spine", ("left_shoulder", "right_shoulder"), 0.10, ("spine", "neck", 0.15, 0.85)),
+                  "head": ("neck", (), 0.0, ("neck", "head_top", 0.2, None))}
+#: A shell with this share of its vertices farther than :data:`PROP_REACH` of the height from
+#: every bone is a prop (a spear, a staff, a shield): a body's surface, even a robe's hem or
+#: a coat's flaps, stays closer but for a few vertices.
+PROP_SHARE = 0.25
+PROP_REACH = 0.2
+#: The head bone's reach, fraction of its length (neck to crown), where that is more than
+#: :data:`PROP_REACH`: a head is about as wide as it is tall, so a chibi's (more than half
+#: the height: Kenney's) hair and face shells, 0.27 of the height from the bone, are no props.
+HEAD_REACH = 0.5
+#: Sample spacing on a prop's surface, fraction of the longest extent, when finding what holds
+#: it: the nearest body vertex to a sample this close to the grip is the hand's.
+CONTACT = 0.02
+#: Least distance between two handles, fraction of the height: where parts touch away from
+#: a joint (the inner thighs at the crotch, the upper arm and the chest at the armpit), two
+#: handles would otherwise share edges and tear them apart as they move in opposite ways.
+HANDLE_GAP = 0.03
+#: On a mesh too coarse for :data:`HANDLE_GAP` (a 480-vertex body), the share of a core's largest
+#: distance from the other cores its vertices must keep: the half of the core farthest away.
+COARSE_KEEP = 0.5
+#: Width of each handle's rim, fraction of the height: weights rise from 0 at the free zone
+#: to 1 across it (:func:`tapered`), so the bend spreads into the handle's edge instead of
+#: piling up against a rigid border (refined walks: biped strain 0.39 -> 0.28, SMPL 0.48 -> 0.38).
+TAPER = 0.03
+#: Handles kept rigid to their rim: the root, and the feet, which plant on the ground.
+UNTAPERED = ("pelvis", "left_foot", "right_foot")
+#: How much lower than at rest a walk carries the body, fraction of the leg (``walk_options``).
+CROUCH = 0.015
+#: How high a swinging foot rises, fraction of the leg (``walk_options``; the gait's own
+#: default is 0.1): knees still flex about 40 degrees at mid-swing, and compress less behind.
+SWING_LIFT = 0.08
+#: Pose weight bounds of the rig's walks, per kind of pose: hip extension and dorsiflexion are
+#: negative weights of the flexion poses, and the search may overshoot an example up to twice;
+#: knees only flex (a negative knee weight is the hyperextended branch past the straight leg,
+#: which the search otherwise takes now and then as a trailing leg straightens: SMPL walks
+#: jumped to 0.37 strain with a backward knee).
+WALK_BOUNDS = {"hip_flexion": (-1.0, 2.0), "knee_flexion": (0.0, 2.0), "ankle_plantarflexion": (-1.0, 2.0)}
+
+
+@dataclass
+class HumanoidRig:
+    """A proposed humanoid rig.
+
+    Attributes
+    ----------
+    frame : engine.core.rigging.bodyframe.BodyFrame
+    joints : dict of str to (3,) float64 array
+        Rest joints, mesh units (see :func:`engine.core.rigging.joints.detect_joints`).
+    parts : dict of str to (k,) int64 array
+        Body part -> vertex ids; the parts partition the vertices.
+    handles : list of engine.core.rigging.handles.Handle
+        ``pelvis``, ``chest``, ``head`` and per side ``{side}_{thigh,shin,foot,upper_arm,
+        forearm,hand}``, centres at their proximal joints; disjoint, :data:`HANDLE_GAP` apart,
+        weights tapered over their rims (:func:`tapered`) except :data:`UNTAPERED`.
+    poses : list of dict
+        Example poses in the API step format: the walk's (:func:`engine.core.rigging.walkposes.walk_poses`),
+        then the posing set's.
+    hold : dict of str to float
+        Pose weights a walk should hold throughout (``{"arms_down": 1.0}`` or ``{}``).
+    source : str
+        Where the joints came from: ``"skin"`` (the file's), ``"geometry"`` (sections) or
+        ``"user"`` (some or all given).
+    posing : engine.core.rigging.posingposes.PosingSet
+        The posing poses' names, their drag chains per handle and weight bounds.
+    """
+
+    frame: object
+    joints: dict
+    parts: dict
+    handles: list
+    poses: list
+    hold: dict
+    source: str = "geometry"
+    posing: object = None
+
+    @property
+    def sets(self):
+        """``{"walk": names, "posing": names}``: the walk's poses and the posing set's."""
+        posing = self.posing.names if self.posing else []
+        return {"walk": [p["name"] for p in self.poses if p["name"] not in posing], "posing": posing}
+
+    def library(self, centers=None):
+        """The poses as a :class:`~engine.core.poses.library.PoseLibrary` (default centres: the handles')."""
+        centers = centers or {h.name: h.center for h in self.handles}
+        return PoseLibrary.from_steps(self.poses, centers)
+
+    @property
+    def leg_length(self):
+        """Mean hip-to-ankle distance, mesh units: the leg a level foot swings on."""
+        return float(np.mean([np.linalg.norm(self.joints[f"{s}_hip"] - self.joints[f"{s}_ankle"]) for s in SIDES]))
+
+    def walk_options(self):
+        """Keyword arguments for :func:`engine.core.motion.gait.walk` in pose mode (add ``library``).
+
+        The body is carried :data:`CROUCH` of :attr:`leg_length` lower than at rest, so the
+        planted knee never straightens (it keeps 10 to 20 degrees, as in human stance), and
+        swinging feet rise :data:`SWING_LIFT` of it.
+        """
+        return {"left_foot": "left_foot", "right_foot": "right_foot", "root": "pelvis",
+                "up": self.frame.up.tolist(), "direction": self.frame.front.tolist(),
+                "joints": self.joints, "hold": dict(self.hold), "mode": "pose",
+                "leg_length": self.leg_length, "crouch": CROUCH * self.leg_length,
+                "lift": SWING_LIFT * self.leg_length,
+                "bounds": {**{f"{side}_{kind}": list(pair) for side in SIDES for kind, pair in WALK_BOUNDS.items()},
+                           **{name: [0.0, 0.0] for name in self.sets["posing"]}}}   # posing poses stay at rest
+
+    def to_dict(self):
+        """Plain data for the protocol: axes, joints, handles and poses."""
+        return {"up": self.frame.up.tolist(), "front": self.frame.front.tolist(),
+                "left": self.frame.left.tolist(), "height": self.frame.height,
+                "joints": {k: v.tolist() for k, v in self.joints.items()},
+                "handles": [h.to_dict() for h in self.handles], "poses": self.poses, "hold": self.hold,
+                "source": self.source, "sets": self.sets,
+                "posing": self.posing.to_dict() if self.posing else None}
+
+
+def rig_humanoid(mesh, up=None, front=None, amplitudes=None, joints=None, use_skin=True):
+    """Propose handles, joints and walk poses for an upright humanoid.
+
+    Parameters
+    ----------
+    mesh : engine.core.geometry.mesh.Mesh
+        A humanoid standing upright, arms in a T- or A-pose or held down clear of the body,
+        in any unit and orientation; of any number of shells (eyes, clothing layers, segments,
+        props in the hands), open or closed, in a robe or not, of a few hundred vertices or more.
+    up, front : (3,) array_like, optional
+        The character's up axis and facing direction; detected when omitted.
+    amplitudes : dict, optional
+        Pose amplitudes in degrees (see :data:`engine.core.rigging.walkposes.AMPLITUDES`).
+    joints : dict of str to (3,) array_like, optional
+        Rest joints (mesh units) to use instead of the found ones, any of
+        :data:`engine.core.rigging.skinrig.JOINT_NAMES`; given them all, nothing is detected and the
+        frame comes from them (:func:`engine.core.rigging.skinrig.body_frame`).
+    use_skin : bool
+        Take the frame, joints and parts from the mesh's file skin (``mesh.skin``) when its
+        names give a humanoid (:func:`engine.core.rigging.skinrig.skin_rig`); ``False`` places them
+        from the geometry.
+
+    Returns
+    -------
+    HumanoidRig
+
+    Raises
+    ------
+    engine.errors.RigError
+        ``rig_not_humanoid``, ``rig_no_arms``, ``rig_bad_axis`` (see :mod:`engine.core.rigging.bodyframe`
+        and :mod:`engine.core.rigging.joints`), ``rig_bad_joints`` (an unknown joint name or a point
+        that is not 3 finite numbers), or ``rig_empty_handle`` if a handle would get no vertex.
+    """
+    given = _given_joints(joints)
+    skinned = (skin_rig(mesh.vertices, mesh.skin, up, front, mesh.component_labels, mesh.parts)
+               if use_skin else None)
+    if skinned is not None:
+        frame, joints = skinned.frame, {**skinned.joints, **given}
+        parts, params = skinned.parts, _along_first_bones(mesh.vertices, joints, skinned.parts)
+    else:
+        frame, joints = _placed(mesh, given, up, front)
+        joints = {**joints, **given}
+        parts, params = segment(mesh.vertices, joints, mesh.faces, mesh.component_labels)
+    poses, hold = walk_poses(joints, frame, amplitudes)
+    handles = propose_handles(mesh.vertices, joints, parts, params, frame, mesh.edges, lowered="arms_down" in hold)
+    posing = posing_poses(joints, frame)
+    source = "user" if given else "skin" if skinned is not None else "geometry"
+    return HumanoidRig(frame, joints, parts, handles, poses + posing.poses, hold, source, posing)
+
+
+def _given_joints(joints):
+    """The user's joints ``{name: (3,) float64}``, names checked against the rig's."""
+    unknown = sorted(set(joints or {}) - set(JOINT_NAMES))
+    if unknown:
+        raise RigError(f"unknown joint name(s) {', '.join(map(repr, unknown))}; the rig's joints are "
+                       f"{', '.join(JOINT_NAMES)}", code="rig_bad_joints", unknown=unknown)
+    return {name: checks.vector(p, f"joint '{name}'", RigError, "rig_bad_joints") for name, p in (joints or {}).items()}
+
+
+def _placed(mesh, given, up, front):
+    """``(frame, joints)`` from the geometry (:func:`place_joints`), or from the given joints
+    when they are all there (front signed by the toes)."""
+    if set(given) != set(JOINT_NAMES):
+        return place_joints(mesh, up, front)
+    forward = sum(given[f"{side}_toe"] - given[f"{side}_ankle"] for side in SIDES)
+    return body_frame(mesh.vertices, given, forward, up, front), dict(given)
+
+
+def _along_first_bones(V, joints, parts):
+    """Per part, its vertices' parameter along the part's first bone, as :func:`segment` gives it."""
+    first = {}
+    for part, a, b in _bones():
+        first.setdefault(part, (joints[a], joints[b] - joints[a]))
+    return {part: (V[ids] - first[part][0]) @ first[part][1] / (first[part][1] @ first[part][1])
+            for part, ids in parts.items()}
+
+
+def place_joints(mesh, up=None, front=None):
+    """The body frame and joints of ``mesh`` from plane sections (see :func:`rig_humanoid`).
+
+    A mesh that is one closed manifold shell is sliced as it is; any other mesh, or one whose
+    own sections show no humanoid, is sliced through its :func:`~engine.core.geometry.proxy.proxy_surface`
+    (all shells merged into one closed surface). The proxy is the fallback, not the rule: its
+    union also fuses parts that only touch, such as pressed-together thighs, which sections of
+    the clean surface keep apart.
+
+    Returns
+    -------
+    frame : engine.core.rigging.bodyframe.BodyFrame
+    joints : dict of str to (3,) float64 array
+    """
+    if _one_closed_shell(mesh):
+        slicer = Slicer(mesh.vertices, mesh.faces)
+        try:
+            frame = detect_frame(slicer, up, front)
+            return frame, detect_joints(slicer, frame)
+        except RigError:
+            pass
+    slicer = Slicer(*proxy_surface(mesh.vertices, mesh.faces))
+    frame = detect_frame(slicer, up, front)
+    return frame, detect_joints(slicer, frame)
+
+
+def _one_closed_shell(mesh):
+    """Whether every edge of ``mesh`` has two faces and its faces form one connected shell."""
+    return mesh.n_components == 1 and bool((edge_uses(mesh.faces)[1] == 2).all())
+
+
+def _bones():
+    """``[(part, joint a, joint b)]`` of every bone segment, midline first."""
+    out = [(part, a, b) for part, bones in _MID_BONES.items() for a, b in bones]
+    for side in SIDES:
+        out += [(f"{side}_{part}", f"{side}_{a}", f"{side}_{b}")
+                for part, bones in _LIMB_BONES.items() for a, b in bones]
+    return out
+
+
+def segment(V, joints, F=None, shells=None):
+    """Split the vertices by nearest bone segment; a part that no vertex is nearest to (a short
+    bone on a coarse mesh) takes the vertex nearest its first bone's middle.
+
+    With the faces ``F (m,3)`` and each vertex's shell ``shells (n,)`` (``mesh.component_labels``),
+    a prop rides with the part it is held by: a separate shell with :data:`PROP_SHARE` of its
+    vertices farther than :data:`PROP_REACH` of the height from every bone (from the head's,
+    :data:`HEAD_REACH` of its length if more) such as a spear, a staff or a shield goes whole
+    to the part of the body vertex nearest to its surface (a coat, whose flaps alone reach
+    that far, is split by bones like the body).
+
+    Returns
+    -------
+    parts : dict of str to (k,) int64 array
+        Part -> vertex ids.
+    params : dict of str to (k,) float array
+        Per part, each of its vertices' parameter along the part's first bone (0 at its first
+        joint, 1 at its second).
+    """
+    bones = _bones()
+    A = np.array([joints[a] for _, a, _ in bones])
+    B = np.array([joints[b] for _, _, b in bones])
+    AB = B - A
+    t = np.einsum("nbk,bk->nb", V[:, None, :] - A[None], AB) / np.maximum(np.einsum("bk,bk->b", AB, AB), 1e-300)
+    closest = A[None] + np.clip(t, 0, 1)[..., None] * AB[None]
+    distance = np.linalg.norm(V[:, None, :] - closest, axis=2)
+    nearest = np.argmin(distance, axis=1)
+    names = list(dict.fromkeys(part for part, _, _ in bones))
+    first = {part: next(i for i, (p, _, _) in enumerate(bones) if p == part) for part in names}
+    label = np.array([names.index(part) for part, _, _ in bones])[nearest]
+    if F is not None and shells is not None:
+        height = np.linalg.norm(joints["head_top"] - 0.5 * (joints["left_heel"] + joints["right_heel"]))
+        allowed = np.full(len(bones), PROP_REACH * height)
+        head = [k for k, (part, _, _) in enumerate(bones) if part == "head"]
+        allowed[head] = np.maximum(allowed[head], HEAD_REACH * np.linalg.norm(AB[head], axis=1))
+        _props_ride(V, F, shells, label, (distance / allowed).min(axis=1))
+    for k, part in enumerate(names):
+        if not (label == k).any():      # a coarse mesh may have no vertex nearest a short bone
+            label[np.argmin(np.linalg.norm(V - 0.5 * (A[first[part]] + B[first[part]]), axis=1))] = k
+    parts = {part: np.flatnonzero(label == k) for k, part in enumerate(names)}
+    params = {part: t[parts[part], first[part]] for part in names}
+    return parts, params
+
+
+def _props_ride(V, F, shell, label, reach):
+    """Relabel in place (``label (n,)``) the vertices of props, whole shells of ``shell (n,)``
+    (see :func:`segment`); ``reach
+    (n,)`` is each vertex's distance to its nearest bone, as a fraction of that bone's reach
+    (:data:`PROP_REACH`, :data:`HEAD_REACH`)."""
+    far = reach > 1.0
+    if not far.any():
+        return
+    props = np.flatnonzero(np.bincount(shell, weights=far) >= PROP_SHARE * np.bincount(shell))
+    held = np.isin(shell, props)
+    if held.all():
+        return
+    body = np.flatnonzero(~held)
+    tree = cKDTree(V[body])
+    spacing = CONTACT * float(np.ptp(V, axis=0).max())
+    for k in props:
+        d, j = tree.query(surface_samples(V, F[shell[F[:, 0]] == k], spacing))
+        label[shell == k] = label[body[j[np.argmin(d)]]]
+
+
+def propose_handles(V, joints, parts, params, frame, edges=None, lowered=False):
+    """Handles as part cores clear of the joints (see :data:`_TRUNK_HANDLES`, :data:`_LIMB_HANDLES`)
+    and at least :data:`HANDLE_GAP` apart.
+
+    A low-poly mesh may have no vertex in a core's band: the core is then the ring of its part
+    nearest the band (:func:`_nearest_band`); and where the gap would leave a core empty, it
+    keeps its vertices at least :data:`COARSE_KEEP` of its farthest distance from the other
+    cores. With the mesh's ``edges (e,2)``, no edge joins two handles either: on a mesh whose
+    edges are longer than the gap (Saxon's crotch, Knight's toes: 3 to 6 % of the height) such
+    an edge is stretched by whatever the two handles do, so each handle drops its ends of them
+    unless that leaves it empty. ``lowered`` arms (held down through a walk) get the upper-arm
+    band :data:`LOWERED_UPPER_ARM`.
+    """
+    cores = _cores(V, joints, parts, params, frame, lowered)
+    names = list(cores)
+    ids = np.concatenate([cores[name][0] for name in names])
+    label = np.repeat(np.arange(len(names)), [len(cores[name][0]) for name in names])
+    apart = _other_distance(V[ids], label)
+    kept = {}
+    for k, name in enumerate(names):
+        mine = label == k
+        keep = mine & (apart >= HANDLE_GAP * frame.height)
+        if mine.any() and not keep.any():
+            keep = mine & (apart >= COARSE_KEEP * apart[mine].max())
+        kept[name] = ids[keep]
+    if edges is not None:
+        kept = _unjoined(kept, edges, len(V))
+    return [_handle(name, kept[name], cores[name][1], V, TAPER * frame.height if name not in UNTAPERED else 0)
+            for name in names]
+
+
+def _unjoined(kept, edges, n):
+    """``kept`` (handle -> vertex ids) without the ends of edges ``(e,2)`` that join two handles,
+    a handle keeping them all when it would otherwise be left empty (``n`` vertices)."""
+    label = np.full(n, -1)
+    for k, ids in enumerate(kept.values()):
+        label[ids] = k
+    a, b = label[edges[:, 0]], label[edges[:, 1]]
+    joined = (a >= 0) & (b >= 0) & (a != b)
+    ends = np.zeros(n, dtype=bool)
+    ends[edges[joined].ravel()] = True
+    return {name: ids if ends[ids].all() else ids[~ends[ids]] for name, ids in kept.items()}
+
+
+def tapered(V, ids, width):
+    """``(k,)`` weights of the handle ``ids (k,)``: ``min(1, d / w)`` with ``d`` each vertex's
+    distance (mesh units) to the nearest vertex outside the handle and ``w`` the smaller of
+    ``width`` and half the largest ``d``, so a thin handle keeps a rigid core."""
+    outside = np.ones(len(V), dtype=bool)
+    outside[ids] = False
+    if not outside.any():
+        return np.ones(len(ids))
+    # a tree of the outside vertices near the handle only (its box grown by ``reach``): exact
+    # whenever every distance found is within ``reach``, else the whole outside is searched
+    P = V[ids]
+    lo, hi = P.min(axis=0), P.max(axis=0)
+    reach = 0.5 * float((hi - lo).max())
+    near = outside & np.all((V >= lo - reach) & (V <= hi + reach), axis=1)
+    d = cKDTree(V[near]).query(P)[0] if near.any() else np.full(len(P), np.inf)
+    if d.max() > reach:
+        d = cKDTree(V[outside]).query(P)[0]
+    return np.minimum(1.0, d / min(width, 0.5 * d.max()))
+
+
+def _other_distance(P, label):
+    """``(k,)`` distance from each point of ``P (k,3)`` to the nearest point with another label
+    (one tree per label's complement, so memory stays linear in the points; inf if none)."""
+    apart = np.full(len(P), np.inf)
+    for k in np.unique(label):
+        mine = label == k
+        if not mine.all():
+            apart[mine] = cKDTree(P[~mine]).query(P[mine])[0]
+    return apart
+
+
+def _cores(V, joints, parts, params, frame, lowered=False):
+    """``{handle name: (vertex ids, rotation centre)}`` before the handles are set apart; a core
+    whose band holds no vertex (a coarse mesh) keeps its part's vertices nearest the band's
+    middle (:func:`_nearest_band`), one with no band its whole part."""
+    height = frame.height
+    h = V @ frame.up
+    cores = {}
+    for part, (centre, avoid, clearance, (a, b, low, high)) in _TRUNK_HANDLES.items():
+        ids = parts[part]
+        keep = np.ones(len(ids), dtype=bool)
+        for j in avoid:
+            keep &= np.linalg.norm(V[ids] - joints[j], axis=1) >= clearance * height
+        ha, hb = joints[a] @ frame.up, joints[b] @ frame.up
+        u = (h[ids] - ha) / (hb - ha)
+        keep &= (u >= low) & (u <= (np.inf if high is None else high))
+        if len(u) and not keep.any() and high is not None:
+            keep = _nearest_band(u, low, high)
+        cores[part] = ids[keep if keep.any() else slice(None)], joints[centre]
+    for side in SIDES:
+        for part, (centre, band, clearance) in _LIMB_HANDLES.items():
+            band = LOWERED_UPPER_ARM if lowered and part == "upper_arm" else band
+            name = f"{side}_{part}"
+            ids, t = parts[name], params[name]
+            keep = np.linalg.norm(V[ids] - joints[f"{side}_{centre}"], axis=1) >= clearance * height
+            if band is not None:
+                keep &= (t >= band[0]) & (t <= band[1])
+                if len(t) and not keep.any():
+                    keep = _nearest_band(t, *band)
+            cores[name] = ids[keep if keep.any() else slice(None)], joints[f"{side}_{centre}"]
+    return cores
+
+
+def _nearest_band(t, low, high):
+    """``(k,)`` bool: the parameters ``t (k,)`` within half the band's width of the one nearest
+    its middle, for a coarse part with none inside ``[low, high]`` (a ring of a low-poly
+    upper arm, instead of the whole part up to the armpit)."""
+    nearest = t[np.argmin(np.abs(t - 0.5 * (low + high)))]
+    return np.abs(t - nearest) <= 0.5 * (high - low)
+
+
+def _handle(name, ids, centre, V, taper):
+    if not len(ids):
+        raise RigError(f"handle '{name}' would have no vertex: the body part is too small "
+                       "or a joint was misplaced", code="rig_empty_handle", handle=name)
+    return Handle(name, ids, weights=tapered(V, ids, taper) if taper else None, center=centre)

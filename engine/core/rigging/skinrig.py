@@ -1,0 +1,456 @@
+"""A humanoid's joints, axes and body parts read from its file's skin, by the joints' names.
+
+A skinned character carries its artist's joints: the hip at the head of the thigh bone, the
+knee at the shin's, and so on, with every vertex weighted to them. Tools name them
+differently, so each name is normalised (:func:`bone_kind`): the part after the last ``:``
+(``mixamorig:LeftUpLeg``) is split into words at separators and case changes (``UpperArmL``
+-> upper, arm, L), leading tool prefixes are dropped (``mixamorig_``, ``Armature_``, ``DEF-``,
+``Bip01``, ``J_Bip_``), the side is read from a ``left``/``l``/``right``/``r`` word wherever it
+stands (``LeftArm``, ``thigh.L``, ``L_hand``, ``lShin``, ``leg-left``, ``hand_r``), and the
+remaining words are looked up in :data:`KINDS`. A VRM file's humanoid map names its bones
+outright; those names go through the same lookup. Words such as ``end``, ``ik`` or ``twist``
+(:data:`NOT_BONES`) mark helpers, which are no joint of the rig.
+
+Rig joints come from the bones' heads: hip, knee, ankle, shoulder, elbow and wrist from the
+thigh, shin, foot, upper arm, forearm and hand bones, the neck from the neck bone (or the
+head's), the pelvis between the hips, spine and chest along the skin's spine at 30 % and 55 %
+of the way from the pelvis to the neck (as :func:`engine.core.rigging.joints.detect_joints` places
+them). The joints a skin lacks come from the vertices each part's bones dominate: the toe
+and heel are the foot's extreme points forward and back, the fingertip the hand's vertex
+farthest from the wrist, the head top the head's highest vertex above the neck.
+
+Up runs from the ankles to the neck, snapped onto a coordinate axis within :data:`SNAP_DEG`
+(not made perpendicular to the hips: an artist's hips may sit a few degrees askew, as
+Knight's do); front is perpendicular to up and to the hips' left-right axis, signed so the
+feet reach forward of the ankles (also snapped). A file whose ``left`` joints then lie on the
+character's right (``left = up x front``) has its sides swapped. The floor is the lowest vertex along up, the height reaches the head top (a spear
+held up beside the body does not stretch the rig's proportions).
+
+Each vertex belongs to the part of its dominant joint; joints that are no rig bone (hair,
+eyes, a weapon, twist bones) lend their vertices to the nearest recognised joint up their
+parent chain, and a vertex without weights goes to the nearest bone. The trunk's vertices
+go to the pelvis below the spine joint and to the chest above it; clavicles belong to the
+chest, the neck and face to the head, fingers to their hand and toes to their foot.
+"""
+
+import re
+from dataclasses import dataclass, replace
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from engine.core import checks
+from engine.core.rigging.bodyframe import BodyFrame, given_front, snapped
+from engine.core.rigging.joints import CHEST_ALONG, SIDES, SPINE_ALONG
+from engine.errors import RigError
+
+#: Normalised bone words -> kind of bone. ``shoulder`` is the clavicle where the side also
+#: has an upper arm (Mixamo's ``LeftShoulder``), else the upper arm (``LeftShoulder``,
+#: ``LeftElbow``, ``LeftWrist`` rigs); a sided ``leg`` is the shin where the side also has a
+#: thigh (Mixamo's ``LeftLeg``), else the whole leg (which then has no knee); a sided
+#: ``hip`` is the thigh (``LeftHip``), an unsided one the hips (Poser's ``hip``).
+KINDS = {
+    **dict.fromkeys(("hips", "hip", "pelvis"), "hips"),
+    **dict.fromkeys(("spine", "abdomen", "torso", "chest", "upperchest", "waist", "belly", "stomach",
+                     "lowerback", "upperback"), "spine"),
+    "neck": "neck", "head": "head", "skull": "head",
+    **dict.fromkeys(("eye", "eyes", "eyeball", "jaw", "hair", "tongue", "teeth", "tooth", "brow", "eyebrow",
+                     "ear", "nose", "lip", "lips", "mouth", "chin", "cheek", "eyelid", "lid", "face",
+                     "forehead"), "face"),
+    **dict.fromkeys(("clavicle", "collar", "collarbone"), "clavicle"),
+    "shoulder": "shoulder",
+    **dict.fromkeys(("arm", "upperarm", "uparm", "shldr", "humerus"), "upper_arm"),
+    **dict.fromkeys(("forearm", "lowerarm", "loarm", "elbow"), "forearm"),
+    **dict.fromkeys(("hand", "wrist", "palm"), "hand"),
+    **dict.fromkeys(("upleg", "upperleg", "thigh", "femur"), "thigh"),
+    "leg": "leg",
+    **dict.fromkeys(("lowerleg", "loleg", "shin", "calf", "knee"), "shin"),
+    **dict.fromkeys(("foot", "ankle"), "foot"),
+    **dict.fromkeys(("toe", "toes", "toebase", "ball"), "toe"),
+}
+#: Bone words that start a finger's name (after an optional ``hand``: ``LeftHandIndex1``).
+FINGERS = ("thumb", "index", "middle", "ring", "pinky", "pinkie", "little", "finger", "digit")
+#: Words of helper joints, never a rig bone: chain ends, IK and pole targets, controls, twists.
+NOT_BONES = {"end", "nub", "tip", "top", "ik", "fk", "pole", "target", "control", "ctrl", "twist", "roll",
+             "helper", "socket", "offset"}
+#: Tool prefixes dropped from the front of a name (with any digits among them: ``Bip01``).
+PREFIXES = {"mixamorig", "armature", "bip", "biped", "valve", "def", "org", "mch", "rig", "skeleton", "j",
+            "jnt", "joint", "bn", "character", "root"}
+SIDE_WORDS = {"left": "left", "l": "left", "lf": "left", "lft": "left",
+              "right": "right", "r": "right", "rt": "right", "rgt": "right"}
+#: Kinds of bone with a side; the others lie on the midline (``face`` may have either).
+SIDED = {"clavicle", "shoulder", "upper_arm", "forearm", "hand", "finger", "thigh", "leg", "shin", "foot", "toe"}
+#: Kind -> ``(rig joint at the bone's head or None, rig part of its vertices)``; ``trunk`` is
+#: the pelvis or the chest by height.
+ROLES = {"hips": (None, "trunk"), "spine": (None, "trunk"), "neck": ("neck", "head"), "head": (None, "head"),
+         "face": (None, "head"), "clavicle": (None, "chest"), "upper_arm": ("shoulder", "upper_arm"),
+         "forearm": ("elbow", "forearm"), "hand": ("wrist", "hand"), "finger": (None, "hand"),
+         "thigh": ("hip", "thigh"), "shin": ("knee", "shin"), "foot": ("ankle", "foot"), "toe": (None, "foot")}
+#: Kinds a skin must have per side to rig a humanoid, besides hips and a neck or head.
+REQUIRED = ("thigh", "shin", "foot", "upper_arm", "forearm", "hand")
+#: An up or front axis this close to a coordinate axis (degrees) is snapped onto it.
+SNAP_DEG = 5.0
+#: Required joints must lie within the vertices' box grown by this fraction of its diagonal
+#: (a skin bound in another space than its mesh is not read).
+BOX_MARGIN = 0.1
+#: Limb bones between the rig's joints at bone heads: part -> (joint, joint).
+_LIMB_BONES = {"thigh": ("hip", "knee"), "shin": ("knee", "ankle"), "upper_arm": ("shoulder", "elbow"),
+               "forearm": ("elbow", "wrist")}
+#: Points sampled along each skin bone to find the bone nearest an unweighted vertex.
+BONE_SAMPLES = 9
+_WORDS = re.compile(r"[A-Z]+(?![a-z])|[A-Z]?[a-z]+|\d+")
+PARTS = ["pelvis", "chest", "head"] + [f"{side}_{part}" for side in SIDES
+                                       for part in ("thigh", "shin", "foot", "upper_arm", "forearm", "hand")]
+#: The rig's joint names, as :func:`engine.core.rigging.joints.detect_joints` returns them.
+JOINT_NAMES = ["pelvis", "spine", "chest", "neck", "head_top"] + [
+    f"{side}_{j}" for side in SIDES
+    for j in ("hip", "knee", "ankle", "heel", "toe", "shoulder", "elbow", "wrist", "fingertip")]
+
+
+@dataclass
+class SkinRig:
+    """What a skin says of a humanoid.
+
+    Attributes
+    ----------
+    frame : engine.core.rigging.bodyframe.BodyFrame
+    joints : dict of str to (3,) float64 array
+        Every name of :data:`JOINT_NAMES`, mesh units, in the vertices' pose.
+    parts : dict of str to (k,) int64 array
+        Part (:data:`PARTS`) -> vertex ids; the parts partition the vertices.
+    bones : dict of str to str
+        Rig joint -> the name of the skin joint at whose head it is (per side hip, knee,
+        ankle, shoulder, elbow, wrist; the neck).
+    swapped : bool
+        Whether the file's ``left`` joints were on the character's right.
+    """
+
+    frame: BodyFrame
+    joints: dict
+    parts: dict
+    bones: dict
+    swapped: bool
+
+
+def bone_kind(name):
+    """The kind of bone a joint's name names, and its side.
+
+    Parameters
+    ----------
+    name : str
+        As a file gives it (``mixamorig:LeftUpLeg``, ``thigh.L``, ``lShin``, ``leg-left``).
+
+    Returns
+    -------
+    (kind, side) : (str or None, str or None)
+        ``kind`` a value of :data:`KINDS` or ``"finger"``, ``None`` for no rig bone; ``side``
+        ``"left"``, ``"right"`` or ``None`` (midline), as the name says it.
+
+    Examples
+    --------
+    >>> bone_kind("mixamorig:LeftUpLeg"), bone_kind("UpperArmL"), bone_kind("Spine2")
+    (('thigh', 'left'), ('upper_arm', 'left'), ('spine', None))
+    """
+    words = [w.lower() for w in _WORDS.findall(name.rsplit(":", 1)[-1])]
+    while len(words) > 1 and (words[0] in PREFIXES or words[0].isdigit()):
+        words.pop(0)
+    sides = {SIDE_WORDS[w] for w in words if w in SIDE_WORDS}
+    if len(sides) > 1 or NOT_BONES & set(words):
+        return None, None
+    side = sides.pop() if sides else None
+    stem = "".join(w for w in words if w not in SIDE_WORDS and not w.isdigit())
+    finger = stem[4:] if stem.startswith("hand") else stem
+    kind = "finger" if finger.startswith(FINGERS) else KINDS.get(stem)
+    if kind == "hips" and side is not None:
+        kind = "thigh"
+    if kind is None or (kind != "face" and (kind in SIDED) != (side is not None)):
+        return None, None
+    return kind, side
+
+
+def skin_rig(V, skin, up=None, front=None, shells=None, pieces=None):
+    """Joints, axes and parts of the humanoid whose skin is ``skin``, or ``None`` if it is none.
+
+    Parameters
+    ----------
+    V : (n,3) float array
+        The mesh's vertices, in the pose of the skin's :attr:`~engine.core.geometry.skin.Skin.rest`
+        joints (bind or node, as the file was loaded).
+    skin : engine.core.geometry.skin.Skin or None
+    up, front : (3,) array_like, optional
+        Given axes, used instead of the skin's (``front`` made perpendicular to ``up``).
+    shells : (n,) int array, optional
+        Each vertex's shell (``mesh.component_labels``): a shell with no weighted vertex is a
+        rigid piece (a robot's segment, a prop) and goes whole to one part, so no bone boundary
+        splits and stretches it (RobotExpressive's unweighted segments: strain 1.8 with them
+        split): the part its name in ``pieces`` names (``FootL_1``: the left foot), else the
+        part of its vertex nearest its centroid (a robot's ``LegL`` piece, a thigh whose
+        rounded end reaches past the knee, goes with the thigh).
+    pieces : dict of str to (k,) int array, optional
+        The mesh's named parts (``mesh.parts``).
+
+    Returns
+    -------
+    SkinRig or None
+        ``None`` unless the names give hips, a neck or head and, per side, a thigh, shin,
+        foot, upper arm, forearm and hand whose heads lie in the mesh's box.
+
+    Raises
+    ------
+    engine.errors.RigError
+        ``rig_bad_axis`` for a zero or non-finite given axis, a front parallel to up or an up
+        along the hips' axis (see :func:`body_frame`).
+    """
+    if skin is None or not len(skin.joint_names):
+        return None
+    kinds, sides = bone_kinds(skin)
+    bones = _bones(skin, kinds, sides)
+    J = skin.rest[:, :3, 3].astype(np.float64)   # the joints where the vertices are posed
+    if bones is None or not _inside(V, J[list(bones.values())]):
+        return None
+    joints = {name: J[j] for name, j in bones.items()}
+    label, weighted = _labels(V, J, skin, kinds, sides, bones)
+    rigid = np.zeros(len(V), dtype=bool)
+    if shells is not None:
+        shells = np.asarray(shells)
+        rigid = _rigid_pieces_whole(V, label, weighted, shells, _named(len(V), pieces or {}))
+    reach = sum((V[label == PARTS.index(f"{side}_foot")] - joints[f"{side}_ankle"]).sum(axis=0) for side in SIDES)
+    frame = body_frame(V, joints, reach, up, front)
+    swapped = bool((joints["left_hip"] - joints["right_hip"]) @ frame.left < 0)
+    if swapped:
+        bones, joints = ({_mirrored(k): v for k, v in d.items()} for d in (bones, joints))
+        label = np.array([PARTS.index(_mirrored(p)) for p in PARTS] + [len(PARTS)])[label]
+    joints.update(_trunk(J[np.isin(kinds, ("hips", "spine"))], joints, frame))
+    trunk = label == len(PARTS)
+    h = V @ frame.up
+    if rigid.any():    # a rigid piece of the trunk goes to the pelvis or the chest whole, by its centroid
+        count = np.bincount(shells[rigid])
+        h[rigid] = (np.bincount(shells[rigid], weights=h[rigid]) / np.maximum(count, 1))[shells[rigid]]
+    label[trunk] = np.where(h[trunk] < joints["spine"] @ frame.up, 0, 1)
+    parts = {name: np.flatnonzero(label == k) for k, name in enumerate(PARTS)}
+    joints.update(_extremes(V, parts, weighted, joints, frame))
+    frame = replace(frame, height=float(joints["head_top"] @ frame.up - frame.floor))
+    return SkinRig(frame, {k: joints[k] for k in JOINT_NAMES}, parts,
+                   {name: skin.joint_names[j] for name, j in bones.items()}, swapped)
+
+
+def _mirrored(name):
+    """``name`` with its ``left_``/``right_`` prefix swapped."""
+    side, _, rest = name.partition("_")
+    return {"left": f"right_{rest}", "right": f"left_{rest}"}.get(side, name)
+
+
+def bone_kinds(skin):
+    """``(kinds (k,) object, sides (k,) object)`` per skin joint, ambiguous words resolved.
+
+    A VRM humanoid map's bone names classify the joints it names; the others go by their own.
+    """
+    named = {joint: bone for bone, joint in skin.humanoid.items()}
+    kinds, sides = zip(*(bone_kind(named.get(n, n)) for n in skin.joint_names))
+    kinds, sides = np.array(kinds, dtype=object), np.array(sides, dtype=object)
+    for side in SIDES:
+        mine = sides == side
+        has = set(kinds[mine])
+        kinds[mine & (kinds == "shoulder")] = "clavicle" if "upper_arm" in has else "upper_arm"
+        kinds[mine & (kinds == "leg")] = "shin" if "thigh" in has else "thigh"
+    return kinds, sides
+
+
+def joint_depths(parents):
+    """``(k,)`` int: each joint's number of ancestors."""
+    parents = np.asarray(parents)
+    depth = np.zeros(len(parents), dtype=np.int64)
+    p = parents.copy()
+    while (p >= 0).any():
+        depth += p >= 0
+        p = np.where(p >= 0, parents[np.maximum(p, 0)], -1)
+    return depth
+
+
+def _bones(skin, kinds, sides):
+    """Rig joint -> index of the skin joint at whose head it is, or ``None`` if one is missing.
+
+    Of several joints of one kind and side, the one nearest the root counts; without a neck
+    bone the head bone's head is the neck. A humanoid also needs a hips joint.
+    """
+    depth = joint_depths(skin.parents)
+    out = {}
+    for kind, side in [(k, s) for k in REQUIRED for s in SIDES] + [("head", None), ("neck", None)]:
+        ids = np.flatnonzero((kinds == kind) & (sides == side))
+        if len(ids):
+            out[f"{side}_{ROLES[kind][0]}" if side else "neck"] = int(ids[np.argmin(depth[ids])])
+    need = [f"{s}_{ROLES[k][0]}" for k in REQUIRED for s in SIDES] + ["neck"]
+    return out if all(n in out for n in need) and (kinds == "hips").any() else None
+
+
+def _inside(V, P):
+    """Whether the points ``P (k,3)`` lie in the box of ``V (n,3)`` grown by :data:`BOX_MARGIN`."""
+    lo, hi = V.min(axis=0), V.max(axis=0)
+    margin = BOX_MARGIN * np.linalg.norm(hi - lo)
+    return bool(((P >= lo - margin) & (P <= hi + margin)).all())
+
+
+def body_frame(V, joints, forward, up=None, front=None):
+    """The :class:`BodyFrame` of a humanoid from its joints (see the module docstring).
+
+    Parameters
+    ----------
+    V : (n,3) float array
+        The mesh's vertices (floor and height).
+    joints : dict of str to (3,) array
+        At least ``left_hip``, ``right_hip``, ``left_ankle``, ``right_ankle`` and ``neck``;
+        the height reaches ``head_top`` if there is one, else the highest vertex (a spear
+        raised beside the body is no part of the body's height).
+    forward : (3,) float array
+        Any vector with a positive component along the front (the feet's reach past the ankles).
+    up, front : (3,) array_like, optional
+        Given axes, used instead (``front`` made perpendicular to ``up``).
+
+    Raises
+    ------
+    engine.errors.RigError
+        ``rig_bad_axis`` for a zero or non-finite given axis, a front parallel to up or an up
+        along the hips' axis; ``rig_bad_joints`` for coinciding hips, or a neck at the ankles' midpoint.
+    """
+    tiny = 1e-9 * np.ptp(V, axis=0).max()
+    across = joints["left_hip"] - joints["right_hip"]
+    if np.linalg.norm(across) <= tiny:
+        raise RigError("the two hip joints coincide", code="rig_bad_joints")
+    across = across / np.linalg.norm(across)
+    if up is None:
+        up = joints["neck"] - 0.5 * (joints["left_ankle"] + joints["right_ankle"])
+        if np.linalg.norm(up) <= tiny:
+            raise RigError("the neck joint is at the ankles' midpoint", code="rig_bad_joints")
+        up = snapped(up / np.linalg.norm(up), SNAP_DEG)
+    else:
+        up = checks.unit_vector(up, "up", RigError, "rig_bad_axis")
+    if front is None:
+        front = np.cross(across, up)
+        if np.linalg.norm(front) < 1e-6:
+            raise RigError("up runs along the hips' left-right axis", code="rig_bad_axis")
+        front = front if front @ forward >= 0 else -front
+        front = snapped(front / np.linalg.norm(front), SNAP_DEG, normal=up)
+    else:
+        front = given_front(front, up)
+    h = V @ up
+    top = joints["head_top"] @ up if "head_top" in joints else h.max()
+    return BodyFrame(up, front, np.cross(up, front), float(h.min()), float(top - h.min()))
+
+
+def _labels(V, J, skin, kinds, sides, bones):
+    """``(n,)`` int per vertex of ``V (n,3)`` (joints ``J (k,3)``): its part's index in :data:`PARTS`, ``len(PARTS)`` for the trunk;
+    and ``(n,)`` bool, whether the skin's weights decided it.
+
+    A vertex takes its dominant joint's part; a vertex without weights (a prop, or a rigid
+    piece a file hangs under a joint node), or whose joint lies outside every recognised
+    chain, takes the part of the nearest bone: the skin's, from each parent's head to its
+    child's and the parent's, and the limbs' from joint to joint (their chains may be broken
+    by IK targets), each sampled at :data:`BONE_SAMPLES` points.
+    """
+    part = _joint_parts(skin, kinds, sides)
+    dominant = skin.dominant()
+    label = np.where(dominant >= 0, part[np.maximum(dominant, 0)], -1)
+    weighted = label >= 0
+    if not weighted.all():
+        parents = np.asarray(skin.parents)
+        child = np.flatnonzero(parents >= 0)
+        a, b, owner = [J[parents[child]], J], [J[child], J], [part[parents[child]], part]
+        for side in SIDES:
+            for name, (first, second) in _LIMB_BONES.items():
+                a.append(J[[bones[f"{side}_{first}"]]])
+                b.append(J[[bones[f"{side}_{second}"]]])
+                owner.append([PARTS.index(f"{side}_{name}")])
+        a, b, owner = np.vstack(a), np.vstack(b), np.concatenate(owner)
+        t = np.linspace(0.0, 1.0, BONE_SAMPLES)[:, None, None]
+        P, owner = (a + t * (b - a)).reshape(-1, 3), np.tile(owner, BONE_SAMPLES)
+        label[~weighted] = owner[owner >= 0][cKDTree(P[owner >= 0]).query(V[~weighted])[1]]
+    return label, weighted
+
+
+def _named(n, pieces):
+    """``(n,)`` int: the part (as :func:`_labels`) that each vertex's piece's name names, ``-1``
+    for none; ``shoulder`` and ``leg``, which name different bones in different rigs (a
+    clavicle or an upper arm, a shin or a thigh), name none."""
+    out = np.full(n, -1)
+    for name, ids in pieces.items():
+        kind, side = bone_kind(name)
+        if kind is not None and kind not in ("shoulder", "leg") and not (kind == "face" and side is not None):
+            out[np.asarray(ids)] = _part_index(kind, side)
+    return out
+
+
+def _part_index(kind, side):
+    """The index in :data:`PARTS` of the part a bone of ``kind`` and ``side`` belongs to
+    (:data:`ROLES`), ``len(PARTS)`` for the trunk."""
+    part = ROLES[kind][1]
+    return len(PARTS) if part == "trunk" else PARTS.index(part if part in PARTS else f"{side}_{part}")
+
+
+def _rigid_pieces_whole(V, label, weighted, shells, named):
+    """Relabel in place (``label (n,)``) every shell of ``shells (n,)`` without a ``weighted``
+    vertex with the part all of its vertices' ``named (n,)`` give, else with the label of its
+    vertex of ``V (n,3)`` nearest its centroid; returns ``(n,)`` bool, those shells' vertices."""
+    loose = np.flatnonzero(np.bincount(shells, weights=weighted) == 0)
+    for k in loose:
+        mine = np.flatnonzero(shells == k)
+        if named[mine].min() >= 0 and (named[mine] == named[mine[0]]).all():
+            label[mine] = named[mine[0]]
+        else:
+            label[mine] = label[mine[np.argmin(np.linalg.norm(V[mine] - V[mine].mean(axis=0), axis=1))]]
+    return np.isin(shells, loose)
+
+
+def _joint_parts(skin, kinds, sides):
+    """``(k,)`` int per skin joint: its part's index (as :func:`_labels`), ``-1`` for none.
+
+    A joint that is no rig bone takes the part of its nearest recognised ancestor; fingers and
+    toes take their hand's or foot's, so a file's mislabelled thumb stays on its own hand.
+    """
+    own = np.array([-1 if k is None else _part_index(k, s) for k, s in zip(kinds, sides)])
+    parents = np.asarray(skin.parents)
+    inherit = np.isin(kinds, ("finger", "toe"))
+    base = np.where(inherit, -1, own)
+    part, p = base.copy(), parents.copy()
+    while ((part < 0) & (p >= 0)).any():   # climb each joint without a part of its own one step
+        climb = (part < 0) & (p >= 0)
+        part[climb] = base[p[climb]]
+        p = np.where(climb, parents[np.maximum(p, 0)], -1)
+    return np.where(part >= 0, part, own)
+
+
+def _trunk(P, joints, frame):
+    """Pelvis between the hips; spine and chest along the line from it through the skin's
+    hips and spine joints ``P (k,3)`` to the neck, by height."""
+    pelvis = 0.5 * (joints["left_hip"] + joints["right_hip"])
+    neck = joints["neck"]
+    lo, hi = pelvis @ frame.up, neck @ frame.up
+    line = np.vstack([pelvis, P[(P @ frame.up > lo) & (P @ frame.up < hi)], neck])
+    line = line[np.argsort(line @ frame.up, kind="stable")]
+    h = line @ frame.up
+
+    def along(t):
+        return np.array([np.interp(lo + t * (hi - lo), h, line[:, c]) for c in range(3)])
+
+    return {"pelvis": pelvis, "spine": along(SPINE_ALONG), "chest": along(CHEST_ALONG)}
+
+
+def _extremes(V, parts, weighted, joints, frame):
+    """Toes, heels, fingertips and the head top from the parts' vertices; a hand's weighted
+    ones where it has any (a sword held in it is no fingertip)."""
+
+    def points(part, default, skinned=False):
+        ids = parts[part]
+        ids = ids[weighted[ids]] if skinned and weighted[ids].any() else ids
+        return V[ids] if len(ids) else default[None]
+
+    neck = joints["neck"]
+    out = {"head_top": neck + ((points("head", neck) @ frame.up).max() - neck @ frame.up) * frame.up}
+    for side in SIDES:
+        ankle = frame.coords(joints[f"{side}_ankle"])[0]
+        foot = frame.coords(points(f"{side}_foot", joints[f"{side}_ankle"]))
+        for name, k in (("toe", np.argmax(foot[:, 2])), ("heel", np.argmin(foot[:, 2]))):
+            out[f"{side}_{name}"] = frame.point(foot[k] * (1, 0, 1) + (0, 0.5 * ankle[1], 0))
+        wrist = joints[f"{side}_wrist"]
+        hand = points(f"{side}_hand", wrist, skinned=True)
+        out[f"{side}_fingertip"] = hand[np.argmax(np.linalg.norm(hand - wrist, axis=1))]
+    return out

@@ -1,0 +1,239 @@
+"""Issue 19: refinement, rotation-blend carrier, volume keeping, calibrated rigidity, metrics.
+
+Small meshes only (a 2.5k-vertex tube, the 6.9k SMPL man); the 40k-vertex numbers are in
+bench/quality.py.
+"""
+
+import numpy as np
+import pytest
+
+from bench.quality_scenes import bend, fraction, scene, tube_mesh, tube_scene
+from engine.core.deformation import quality
+from engine.core.deformation.deformer import Deformer, WarmStart
+from engine.errors import ArgumentError
+from engine.core.rigging.handles import Handle
+from engine.core.geometry.mesh import Mesh
+from engine.core.poses.rotations import extract_rotation, extrapolate, matrix_to_quat, quat_to_matrix
+from engine.core.geometry.shapes import tube
+from engine.core.poses.transforms import Transform
+from tests.helpers import shared_mesh_path
+
+
+def tube_metrics(sc, P):
+    V = sc.mesh.vertices
+    cs = quality.cross_sections(P, V, sc.rings)
+    spacing = max(1, int(round(0.04 / np.diff(V[sc.side_lines[0], 2]).mean())))
+    curvature = max(quality.line_curvature(P[s], spacing).max() for s in sc.side_lines)
+    return {**quality.report(V, sc.mesh.faces, P), "cs_min": cs.min(), "cs_max": cs.max(), "curvature": curvature}
+
+
+@pytest.fixture(scope="module")
+def small_tube():
+    return tube_mesh(2500)
+
+
+@pytest.fixture(scope="module")
+def bent(small_tube):
+    sc = tube_scene("tube90", small_tube, bend(90.0))
+    return sc, Deformer(sc.mesh, sc.handles)
+
+
+def random_rotations(k, seed=0):
+    from scipy.spatial.transform import Rotation
+
+    return Rotation.random(k, random_state=seed).as_matrix()
+
+
+# -- metrics ----------------------------------------------------------------------------------
+
+
+def test_a_rigid_motion_has_no_strain_flip_or_arap_energy(small_tube):
+    V, F = small_tube.vertices, small_tube.faces
+    M = Transform(axis=(1, 2, 3), angle=70, center=(0.1, 0, 0), translation=(1, 2, 3)).matrix()
+    r = quality.report(V, F, V @ M[:3, :3].T + M[:3, 3])
+    assert r["strain_max"] < 1e-9 and r["flipped"] == 0 and r["degenerate"] == 0
+    assert abs(r["volume_change"]) < 1e-9 and r["arap_per_area"] < 1e-12
+
+
+def test_flips_degeneracy_and_volume_are_detected(small_tube):
+    V, F = small_tube.vertices, small_tube.faces
+    squashed = V * [1, 1, 0.5]
+    assert quality.report(V, F, squashed)["volume_change"] == pytest.approx(-0.5)
+    inverted = V.copy()
+    inverted[F[0]] = V[F[0]][[0, 2, 1]]          # swap two corners of one face
+    assert quality.report(V, F, inverted)["flipped"] >= 1
+    flat = V.copy()
+    flat[F[1, 2]] = 0.5 * (V[F[1, 0]] + V[F[1, 1]])
+    assert quality.report(V, F, flat)["degenerate"] >= 1
+
+
+def test_tube_cross_sections_of_the_rest_tube_are_one(small_tube):
+    sc = tube_scene("t", small_tube, np.eye(4))
+    assert np.allclose(quality.cross_sections(small_tube.vertices, small_tube.vertices, sc.rings), 1)
+
+
+# -- rotations --------------------------------------------------------------------------------
+
+
+def test_mueller_extraction_finds_the_polar_rotation():
+    R = random_rotations(20)
+    stretch = np.diag([2.0, 1.0, 0.5])
+    for Rk in R:
+        q = np.array([1.0, 0.0, 0.0, 0.0])
+        extract_rotation(Rk @ stretch, q, 100)
+        assert np.allclose(np.reshape(quat_to_matrix(*q), (3, 3)), Rk, atol=1e-6)
+
+
+def test_quaternion_round_trip_and_extrapolation():
+    from scipy.spatial.transform import Rotation
+
+    a = Rotation.from_matrix(random_rotations(30, 1))
+    b = a * Rotation.from_rotvec(np.tile([0.1, -0.2, 0.05], (30, 1)))
+    qa, qb = matrix_to_quat(a.as_matrix()), matrix_to_quat(b.as_matrix())
+    back = np.array([np.reshape(quat_to_matrix(*q), (3, 3)) for q in qa])
+    assert np.allclose(back, a.as_matrix())
+    out = np.empty_like(qa)
+    extrapolate(qa, qb, out)
+    expected = matrix_to_quat((b * (a.inv() * b)).as_matrix())
+    assert np.allclose(np.abs(np.einsum("ij,ij->i", out, expected)), 1.0)
+
+
+# -- the deformer's new paths -----------------------------------------------------------------
+
+
+@pytest.mark.parametrize("kwargs", [{"refine": 5}, {"refine": 5, "volume": True}])
+def test_identity_transforms_reproduce_the_rest_mesh(bent, kwargs):
+    sc, d = bent
+    d.carrier = "blend"
+    for P in (d.deform({}, **kwargs), d.deform({"top": np.eye(4)})):
+        assert np.abs(P - sc.mesh.vertices).max() < 1e-6
+    d.carrier = "smooth"
+
+
+def test_the_same_rigid_motion_of_every_handle_is_reproduced_rigidly(small_tube):
+    sc = tube_scene("t", small_tube, np.eye(4))
+    M = Transform(axis=(1, 1, 0), angle=120, center=(0, 0, 0.3), translation=(0.2, 0, 0)).matrix()
+    d = Deformer(sc.mesh, sc.handles, carrier="blend")
+    expected = sc.mesh.vertices @ M[:3, :3].T + M[:3, 3]
+    for P in (d.deform({"bottom": M, "top": M}), d.deform({"bottom": M, "top": M}, refine=5)):
+        assert np.abs(P - expected).max() < 1e-6
+
+
+def test_refinement_energy_never_increases_and_stops_when_it_stalls(bent):
+    sc, d = bent
+    d.deform(sc.transforms, refine=200)
+    stats = d.last_stats
+    energy = np.array(stats["energy"])
+    assert np.all(np.diff(energy) <= 1e-12 * energy[0])
+    assert stats["iterations"] < 200 and energy[-1] < 0.8 * energy[0]
+
+
+def test_tube_bent_90_stays_round_and_bends_evenly(bent):
+    sc, d = bent
+    paper = tube_metrics(sc, d.deform(sc.transforms))
+    m = tube_metrics(sc, d.deform(sc.transforms, refine=30, volume=True))
+    assert 0.95 <= m["cs_min"] and m["cs_max"] <= 1.05
+    assert abs(m["volume_change"]) <= 0.01 and m["flipped"] == 0
+    assert m["curvature"] <= 2.5 < paper["curvature"]
+
+
+def test_tube_bent_180_and_twisted_180_keep_their_cross_sections(small_tube):
+    sc = tube_scene("tube180", small_tube, bend(180.0))
+    m = tube_metrics(sc, Deformer(sc.mesh, sc.handles).deform(sc.transforms, refine=30, volume=True))
+    assert m["cs_min"] >= 0.75 and m["cs_max"] <= 1.1 and abs(m["volume_change"]) <= 0.01 and m["flipped"] == 0
+    sc = tube_scene("twist", small_tube, Transform(axis=(0, 0, 1), angle=180).matrix())
+    d = Deformer(sc.mesh, sc.handles)
+    assert tube_metrics(sc, d.deform(sc.transforms))["cs_min"] < 0.1          # the paper pinches
+    assert tube_metrics(sc, d.deform(sc.transforms, refine=30))["cs_min"] >= 0.3
+
+
+def test_smpl_hand_raise_has_no_flips_and_near_arap_energy():
+    shared_mesh_path("human-smpl-man.obj")
+    sc = scene("smpl_hand")
+    d = Deformer(sc.mesh, sc.handles)
+    paper = quality.report(sc.mesh.vertices, sc.mesh.faces, d.deform(sc.transforms))
+    m = quality.report(sc.mesh.vertices, sc.mesh.faces, d.deform(sc.transforms, refine=30))
+    assert paper["flipped"] > 0 and paper["arap_per_area"] > 0.05
+    assert m["flipped"] == 0 and m["arap_per_area"] <= 0.010 and abs(m["volume_change"]) <= 0.02
+
+
+def test_warm_started_animation_tracks_the_pose_with_one_iteration_per_frame(bent):
+    sc, d = bent
+    frames = 12
+    for f in range(1, frames + 1):
+        P = d.deform({"top": fraction(sc.transforms["top"], f / frames)}, refine=1, warm=f > 1)
+        assert d.last_stats["iterations"] == 1 and d.last_stats["warm"] == (f > 1)
+    cold = d.deform(sc.transforms, refine=30)
+    warm, cold = quality.report(sc.mesh.vertices, sc.mesh.faces, P), quality.report(sc.mesh.vertices, sc.mesh.faces, cold)
+    assert warm["arap_per_area"] <= 1.1 * cold["arap_per_area"] and warm["flipped"] == 0
+
+
+def test_volume_is_restored_without_inflating_elsewhere(bent):
+    sc, d = bent
+    for refine in (0, 10):
+        m = tube_metrics(sc, d.deform(sc.transforms, refine=refine, volume=True))
+        assert abs(m["volume_change"]) <= 1e-6 and m["cs_max"] <= 1.1 and m["flipped"] == 0
+        assert d.last_stats["volume_offset"] > 0
+
+
+def test_volume_needs_a_closed_mesh():
+    mesh = Mesh.load(shared_mesh_path("hand-smpl-lowres.obj"))
+    d = Deformer(mesh, [Handle("a", np.arange(10))])
+    with pytest.raises(ArgumentError) as err:
+        d.deform({}, volume=True)
+    assert err.value.code == "volume_open_mesh"
+
+
+# -- semi-rigid weights -----------------------------------------------------------------------
+
+
+def band_rigidity(mesh, weights, rigidity, refine):
+    """Effective rigidity ``1 - r(w)/r(0)`` of the lowest band of the top handle, bent 90 degrees."""
+    z = mesh.vertices[:, 2]
+    top = np.flatnonzero(z > 0.4 + 1e-9)
+    band = z[top] <= 0.425 + 1e-9
+    M = bend(90.0)
+    target = mesh.vertices[top[band]] @ M[:3, :3].T + M[:3, 3]
+    r = []
+    for w in (0.0,) + tuple(weights):
+        handles = [Handle("bottom", np.flatnonzero(z < -0.4 - 1e-9)), Handle("top", top, np.where(band, w, 1.0))]
+        P = Deformer(mesh, handles, rigidity=rigidity).deform({"top": M}, refine=refine)
+        r.append(np.linalg.norm(P[top[band]] - target, axis=1).mean())
+    return 1.0 - np.array(r[1:]) / r[0]
+
+
+@pytest.mark.parametrize("rigidity, refine", [("calibrated", 0), ("paint", 10)])
+def test_semi_rigid_weights_mean_the_same_at_any_resolution(small_tube, rigidity, refine):
+    weights = (1 / 3, 2 / 3)
+    for mesh in (small_tube, tube_mesh(10_000)):
+        eff = band_rigidity(mesh, (1 / 6,) + weights + (5 / 6,), rigidity, refine)
+        assert np.all(np.diff(eff) > 0)
+        assert np.abs(eff[1:3] - np.array(weights)).max() <= 0.1
+
+
+def test_painted_weights_are_all_or_nothing_without_calibration():
+    eff = band_rigidity(tube_mesh(10_000), (1 / 3,), "paint", 0)
+    assert eff[0] > 0.9          # the paper's weights: 1/3 already acts rigid (issue 19)
+
+
+def test_bad_options_are_coded_errors(small_tube):
+    with pytest.raises(ArgumentError) as err:
+        Deformer(small_tube, [Handle("a", [0])], carrier="frames")
+    assert err.value.code == "bad_carrier"
+
+
+def test_a_warm_start_does_not_overshoot_when_the_motion_stops():
+    """A handle moving for 8 frames, then still: extrapolating the last step alone carried
+    the first still frame on by a whole step (11 mm RMS from the converged shape against 3 mm
+    while moving); the handles' own change corrects that."""
+    mesh = tube(radius=0.1, height=1.0)
+    z = mesh.vertices[:, 2]
+    d = Deformer(mesh, [Handle("base", np.flatnonzero(z < -0.4)), Handle("top", np.flatnonzero(z > 0.4))])
+    warm, errors = WarmStart(), []
+    for f in range(14):
+        T = np.eye(4)
+        T[0, 3] = 0.04 * min(f, 8)
+        P = d.deform({"top": T}, refine=1, warm=warm)
+        converged = d.deform({"top": T}, refine=60, warm=False)
+        errors.append(np.sqrt(((P - converged) ** 2).sum(axis=1).mean()))
+    assert max(errors[9:]) <= 1.5 * errors[8], [round(e * 1e3, 2) for e in errors]

@@ -1,0 +1,269 @@
+"""Real character files load as glTF viewers show them: skins, poses, parts, VRM, FBX, cleaning."""
+
+import shutil
+
+import numpy as np
+import pytest
+
+from engine.core.geometry.mesh import Mesh
+from engine.errors import ArgumentError, MeshError
+from tests.helpers import needs_fbx, shared_character_path
+
+#: Heights a glTF viewer shows (the characters' README), in the files' units, y up.
+VIEWER_HEIGHTS = {"Mannequin.glb": 1.77, "Michelle.glb": 0.166, "Ely.glb": 1.60, "RobotExpressive.glb": 4.46,
+                  "Kenney_female_a.glb": 0.78, "Adventurer.glb": 1.77, "Saxon.glb": 1.82, "Knight.glb": 559.0}
+#: Characters whose node pose is their bind pose.
+T_POSED = ("Mannequin.glb", "Adventurer.glb", "Ely.glb", "Michelle.glb", "Kenney_female_a.glb")
+
+
+def height(mesh):
+    return float(np.ptp(mesh.vertices[:, 1]))
+
+
+@pytest.mark.parametrize("pose", ["bind", "node"])
+@pytest.mark.parametrize("name", sorted(VIEWER_HEIGHTS))
+def test_characters_stand_as_tall_as_a_gltf_viewer_shows_them(name, pose):
+    mesh = Mesh.load(shared_character_path(name), pose=pose)
+    assert height(mesh) == pytest.approx(VIEWER_HEIGHTS[name], rel=0.02)
+    assert mesh.skin is not None and mesh.report.skin_joints == len(mesh.skin.joint_names)
+
+
+@pytest.mark.parametrize("name", T_POSED)
+def test_bind_pose_is_the_node_pose_when_the_file_is_posed_at_bind(name):
+    path = shared_character_path(name)
+    bind, node = Mesh.load(path, pose="bind"), Mesh.load(path, pose="node")
+    assert np.array_equal(bind.faces, node.faces)
+    np.testing.assert_allclose(bind.vertices, node.vertices, atol=1e-5 * height(node))
+    np.testing.assert_allclose(bind.skin.joints, node.skin.node[:, :3, 3], atol=1e-5 * height(node))
+
+
+def test_knight_bind_pose_is_its_t_pose_and_differs_from_its_node_pose():
+    path = shared_character_path("Knight.glb")
+    bind, node = Mesh.load(path), Mesh.load(path, pose="node")
+    width = [float(np.ptp(m.vertices[:, 0])) for m in (bind, node)]
+    assert width[0] > 2.5 * width[1]  # arms out at bind, down in the node pose
+    assert np.abs(bind.vertices - node.vertices).max() > 0.2 * height(node)
+
+
+def test_mixamo_export_under_a_scaled_armature_stands_upright_in_metres():
+    mesh = Mesh.load(shared_character_path("Mannequin.glb"))
+    extents = np.ptp(mesh.vertices, axis=0)
+    assert extents[1] == pytest.approx(1.77, rel=0.02) and extents[2] < 0.4  # y up, not lying along +z
+    head, foot = (mesh.skin.joint_names[j] for j in mesh.skin.dominant()[[np.argmax(mesh.vertices[:, 1]),
+                                                                          np.argmin(mesh.vertices[:, 1])]])
+    assert "Head" in head and ("Foot" in foot or "Toe" in foot)
+
+
+@pytest.mark.parametrize("pose", ["bind", "node"])
+def test_robot_hands_stay_on_its_arms(pose):
+    mesh = Mesh.load(shared_character_path("RobotExpressive.glb"), pose=pose)
+    for side in "LR":
+        hand, arm = (mesh.vertices[mesh.parts[f"{part}{side}{k}"]] for part, k in (("Hand", "_1"), ("Arm", "")))
+        gap = np.linalg.norm(hand[:, None] - arm[None], axis=2).min()
+        assert gap < 0.05 * height(mesh), f"{side} hand {gap:.2f} from its arm"
+
+
+@pytest.mark.parametrize("name", ["Saxon.glb", "Kenney_female_a.glb", "Mannequin.glb"])
+def test_skin_weights_sum_to_one_on_every_skinned_vertex_after_welding(name):
+    mesh = Mesh.load(shared_character_path(name))
+    assert mesh.report.vertices_welded > 0
+    W = mesh.skin.weights
+    assert W.shape == (mesh.n_vertices, len(mesh.skin.joint_names)) and W.data.min() >= 0
+    sums = np.asarray(W.sum(axis=1)).ravel()
+    skinned = sums > 0
+    np.testing.assert_allclose(sums[skinned], 1.0, atol=1e-6)
+    unskinned = [p for p in ("Helmet", "Spear", "Shield") if p in mesh.parts]
+    assert all(not skinned[mesh.parts[p]].any() for p in unskinned)
+    assert skinned.sum() == mesh.n_vertices - sum(len(mesh.parts[p]) for p in unskinned)
+
+
+def test_two_skins_over_one_skeleton_merge_into_one_skin():
+    mesh = Mesh.load(shared_character_path("Kenney_female_a.glb"))
+    assert sorted(mesh.parts) == ["body-mesh", "head-mesh"]
+    assert len(mesh.skin.joint_names) == 7 and len(set(mesh.skin.joint_names)) == 7
+    assert (mesh.skin.parents >= -1).all() and (mesh.skin.parents == -1).sum() >= 1
+    dominant = mesh.skin.dominant()
+    assert {mesh.skin.joint_names[j] for j in dominant[mesh.parts["head-mesh"]]} == {"head"}
+
+
+def test_parts_cover_every_vertex_of_a_file_of_primitives():
+    mesh = Mesh.load(shared_character_path("Adventurer.glb"))
+    assert len(mesh.parts) == 9 and "Wolf3D_Body" in mesh.parts
+    covered = np.zeros(mesh.n_vertices, dtype=bool)
+    for ids in mesh.parts.values():
+        covered[ids] = True
+    assert covered.all()
+
+
+def test_load_report_counts_shells_and_non_manifold_edges_as_the_readme_does():
+    report = Mesh.load(shared_character_path("Michelle.glb")).report.to_dict()
+    assert (report["components"], report["boundary_edges"], report["non_manifold_edges"]) == (16, 380, 20)
+    assert report["skin_joints"] == 52 and report["unreferenced_vertices"] == 0
+
+
+def _with_extension(tmp_path, extension, humanoid):
+    import pygltflib
+
+    gltf = pygltflib.GLTF2().load(shared_character_path("Kenney_female_a.glb"))
+    hips = next(i for i, n in enumerate(gltf.nodes) if n.name == "torso")
+    gltf.extensions = {extension: {"humanoid": humanoid(hips)}}
+    path = tmp_path / "kenney.vrm"
+    gltf.save_binary(str(path))
+    return path
+
+
+@pytest.mark.parametrize("extension, humanoid", [
+    ("VRMC_vrm", lambda hips: {"humanBones": {"hips": {"node": hips}}}),
+    ("VRM", lambda hips: {"humanBones": [{"bone": "hips", "node": hips}]}),
+])
+def test_vrm_reads_as_gltf_with_its_humanoid_map(tmp_path, extension, humanoid):
+    mesh = Mesh.load(_with_extension(tmp_path, extension, humanoid))
+    assert mesh.skin.humanoid == {"hips": "torso"}
+    assert height(mesh) == pytest.approx(0.78, rel=0.02)
+
+
+def test_a_files_unreferenced_vertices_are_dropped_and_its_parts_and_uvs_follow(tmp_path):
+    path = tmp_path / "two.obj"  # the second object's one triangle is degenerate (collinear)
+    path.write_text("o first\nusemtl skin\nv 0 0 0\nv 1 0 0\nv 0 1 0\nv 1 1 0\nvt 0 0\nvt 1 0\nvt 0 1\n"
+                    "f 1/1 2/2 3/3\nf 2/2 4/1 3/3\no second\nusemtl cloth\nv 5 0 0\nv 6 0 0\nv 7 0 0\n"
+                    "f 5/1 6/2 7/3\n")
+    mesh = Mesh.load(path)
+    assert mesh.n_vertices == 4 and mesh.vertices.max() == 1.0
+    report = mesh.report.to_dict()
+    assert (report["degenerate_faces_dropped"], report["unreferenced_vertices"]) == (1, 3)
+    assert mesh.report.unreferenced_vertices_dropped == 3
+    assert mesh.uv.shape == (2, 3, 2) and mesh.faces.max() == 3
+    assert len(mesh.parts) == 1 and sorted(next(iter(mesh.parts.values()))) == [0, 1, 2, 3]
+
+
+def test_an_isolated_vertex_of_a_file_is_dropped_but_an_arrays_is_kept(tmp_path):
+    V, F = [[0, 0, 0], [9, 9, 9], [1, 0, 0], [0, 1, 0]], [[0, 2, 3]]
+    (tmp_path / "t.off").write_text("OFF\n4 1 0\n" + "".join(f"{x} {y} {z}\n" for x, y, z in V) + "3 0 2 3\n")
+    mesh = Mesh.load(tmp_path / "t.off")
+    assert mesh.n_vertices == 3 and mesh.report.unreferenced_vertices == [1]
+    assert mesh.faces.tolist() == [[0, 1, 2]]
+    kept = Mesh(V, F)  # an upload keeps it (the deformer pins it)
+    assert kept.n_vertices == 4 and kept.report.unreferenced_vertices == [1]
+    assert kept.report.unreferenced_vertices_dropped == 0
+
+
+@needs_fbx
+def test_fbx_loads_its_two_skinned_meshes_in_centimetres():
+    bind, node = Mesh.load(shared_character_path("Ybot.fbx")), Mesh.load(shared_character_path("Ybot.fbx"), pose="node")
+    assert sorted(bind.parts) == ["Alpha_Joints", "Alpha_Surface"] and bind.n_vertices == 27850
+    assert height(bind) == pytest.approx(180.5, rel=0.02)  # centimetres, y up, as the file declares
+    np.testing.assert_allclose(bind.vertices, node.vertices, atol=1e-3)  # a T-pose file
+    skin = bind.skin
+    assert all(name.startswith("mixamorig:") for name in skin.joint_names) and "mixamorig:Hips" in skin.joint_names
+    np.testing.assert_allclose(np.asarray(skin.weights.sum(axis=1)).ravel(), 1.0, atol=1e-6)
+    assert skin.joints[skin.index("mixamorig:Hips"), 1] == pytest.approx(99.8, abs=0.5)
+    assert bind.uv.shape == (len(bind.faces), 3, 2) and 0 <= bind.uv.min() and bind.uv.max() <= 1
+    V, F = bind.vertices, bind.faces
+    winding = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
+    assert (np.einsum("ij,ij->i", winding, bind.corner_normals.mean(axis=1)) > 0).mean() > 0.99
+
+
+def test_an_unknown_pose_is_a_coded_argument_error():
+    with pytest.raises(ArgumentError) as err:
+        Mesh.load(shared_character_path("Saxon.glb"), pose="rest")
+    assert err.value.code == "bad_argument"
+
+
+def test_a_gltf_with_an_external_buffer_reads_like_its_glb(tmp_path):
+    import pygltflib
+
+    gltf = pygltflib.GLTF2().load(shared_character_path("Saxon.glb"))
+    (tmp_path / "saxon.bin").write_bytes(gltf.binary_blob())
+    gltf.convert_buffers(pygltflib.BufferFormat.DATAURI)
+    gltf.save_json(str(tmp_path / "inline.gltf"))
+    gltf.buffers[0].uri = "saxon.bin"
+    gltf.save_json(str(tmp_path / "saxon.gltf"))
+    glb = Mesh.load(shared_character_path("Saxon.glb"))
+    for name in ("saxon.gltf", "inline.gltf"):
+        np.testing.assert_array_equal(Mesh.load(tmp_path / name).vertices, glb.vertices)
+
+
+def test_glb_export_keeps_the_loaded_extents(tmp_path):
+    from engine.core.export import export
+
+    mesh = Mesh.load(shared_character_path("Mannequin.glb"))
+    out = export(tmp_path / "mannequin.glb", mesh.faces, mesh.vertices[None], fps=24, uv=mesh.uv, name="m")[0]
+    again = Mesh.load(out)
+    np.testing.assert_allclose(np.ptp(again.vertices, axis=0), np.ptp(mesh.vertices, axis=0), rtol=0.01)
+    np.testing.assert_allclose(again.vertices.min(axis=0), mesh.vertices.min(axis=0), atol=0.01 * height(mesh))
+
+
+def test_copying_a_glb_to_vrm_keeps_the_mesh(tmp_path):
+    shutil.copy(shared_character_path("Saxon.glb"), tmp_path / "saxon.vrm")
+    assert Mesh.load(tmp_path / "saxon.vrm").n_vertices == Mesh.load(shared_character_path("Saxon.glb")).n_vertices
+
+
+def test_interleaved_and_sparse_accessors_read_as_the_spec_defines(tmp_path):
+    import base64
+    import json
+
+    interleaved = np.array([[0, 0, 0, 0, 0, 1], [1, 0, 0, 0, 0, 1], [0, 1, 0, 0, 0, 1]], dtype="<f4")
+    moved_ids, moved = np.array([2], dtype="<u2"), np.array([[0, 2, 0]], dtype="<f4")
+    data = interleaved.tobytes() + moved_ids.tobytes() + b"\0\0" + moved.tobytes()
+    gltf = {"asset": {"version": "2.0"}, "scenes": [{"nodes": [0]}],
+            "nodes": [{"mesh": 0, "translation": [10, 0, 0]}],
+            "meshes": [{"primitives": [{"attributes": {"POSITION": 0, "NORMAL": 1}}]}],
+            "buffers": [{"byteLength": len(data),
+                         "uri": "data:application/octet-stream;base64," + base64.b64encode(data).decode()}],
+            "bufferViews": [{"buffer": 0, "byteLength": 72, "byteStride": 24}, {"buffer": 0, "byteOffset": 72,
+                                                                              "byteLength": 16}],
+            "accessors": [{"bufferView": 0, "componentType": 5126, "count": 3, "type": "VEC3",
+                           "sparse": {"count": 1, "indices": {"bufferView": 1, "componentType": 5123},
+                                      "values": {"bufferView": 1, "byteOffset": 4}}},
+                          {"bufferView": 0, "byteOffset": 12, "componentType": 5126, "count": 3, "type": "VEC3"}]}
+    (tmp_path / "t.gltf").write_text(json.dumps(gltf))
+    mesh = Mesh.load(tmp_path / "t.gltf")
+    np.testing.assert_array_equal(mesh.vertices, [[10, 0, 0], [11, 0, 0], [10, 2, 0]])  # unskinned: node moves it
+    np.testing.assert_array_equal(mesh.corner_normals, np.tile([0.0, 0.0, 1.0], (1, 3, 1)))
+    assert mesh.skin is None and list(mesh.parts) == ["node0"]
+
+
+def test_without_pyufbx_an_fbx_is_unsupported_with_a_way_to_convert_it(monkeypatch):
+    import sys
+
+    monkeypatch.setitem(sys.modules, "ufbx", None)  # import ufbx now raises ImportError
+    with pytest.raises(MeshError) as err:
+        Mesh.load(shared_character_path("Ybot.fbx"))
+    assert err.value.code == "mesh_format_unsupported" and "Export > glTF" in err.value.message
+
+
+def test_compressed_gltf_geometry_is_unsupported_with_how_to_export_it(tmp_path):
+    import json
+
+    gltf = {"asset": {"version": "2.0"}, "extensionsUsed": ["KHR_draco_mesh_compression"],
+            "extensionsRequired": ["KHR_draco_mesh_compression"], "nodes": [], "scenes": [{"nodes": []}]}
+    (tmp_path / "d.gltf").write_text(json.dumps(gltf))
+    with pytest.raises(MeshError) as err:
+        Mesh.load(tmp_path / "d.gltf")
+    assert err.value.code == "mesh_format_unsupported" and "without compression" in err.value.message
+
+
+@pytest.mark.parametrize("nodes", [[{"children": [0]}], [{"children": [1]}, {"children": [0]}, {}],
+                                   [{"children": [2]}, {"children": [2]}, {}]])
+def test_a_node_hierarchy_that_is_not_a_tree_is_a_parse_error_not_a_hang(tmp_path, nodes):
+    import json
+
+    (tmp_path / "n.gltf").write_text(json.dumps({"asset": {"version": "2.0"}, "nodes": nodes,
+                                                 "scenes": [{"nodes": [len(nodes) - 1]}]}))
+    with pytest.raises(MeshError) as err:
+        Mesh.load(tmp_path / "n.gltf")
+    assert err.value.code == "mesh_parse_error"
+
+
+def test_corrupt_binary_files_are_coded_errors(tmp_path):
+    rng = np.random.default_rng(0)
+    for name in ("Ybot.fbx", "Saxon.glb"):
+        data = np.frombuffer(shared_character_path(name).read_bytes(), dtype=np.uint8)
+        for k in range(10):
+            damaged = data.copy()
+            damaged[rng.integers(27, len(data), 20)] = rng.integers(0, 256, 20)
+            (tmp_path / name).write_bytes(damaged.tobytes())
+            try:
+                Mesh.load(tmp_path / name)
+            except MeshError as err:  # anything else (a traceback, a hang) fails the test
+                assert err.code.startswith("mesh_") and err.message

@@ -1,0 +1,167 @@
+"""Retargeting (issue 29): clips played on a rigged character through its handles, feet held in contact."""
+
+import threading
+
+import numpy as np
+import pytest
+
+from engine.core.rigging.characters import biped
+from engine.core.motion.clips import read_clip
+from engine.core.deformation.deformer import Deformer
+from engine.core.rigging.humanoid import rig_humanoid
+from engine.core.geometry.mesh import Mesh
+from engine.core.motion.retarget import retarget
+from engine.errors import ArgumentError, Cancelled, ClipError
+from tests.core.motion.test_clips import MOTION, SKELETON, shared, write_bvh
+from tests.helpers import shared_character_path, shared_mesh_path
+
+THIGH = 0.42   # the test skeleton's thigh and shin
+
+
+def handle_bend(rig, rest, frames, a, b):
+    """``(N,)`` degrees between the rigid fits (Kabsch) of handles ``a`` and ``b``'s rigid cores
+    from ``rest (n,3)`` to ``frames (N,n,3)``: how far one turned relative to the other."""
+    by_name = {h.name: h for h in rig.handles}
+
+    def fit(name):
+        ids = by_name[name].vertices[by_name[name].weights >= 1]
+        X = rest[ids] - rest[ids].mean(axis=0)
+        Y = frames[:, ids] - frames[:, ids].mean(axis=1, keepdims=True)
+        U, _, Wt = np.linalg.svd(np.einsum("ri,nrj->nij", X, Y))
+        U[:, :, 2] *= np.sign(np.linalg.det(U @ Wt))[:, None]
+        return np.transpose(U @ Wt, (0, 2, 1))
+
+    relative = np.swapaxes(fit(a), 1, 2) @ fit(b)
+    return np.degrees(np.arccos(np.clip((np.trace(relative, axis1=1, axis2=2) - 1) / 2, -1, 1)))
+
+
+def rest_flexion(rig, side):
+    """The character's own knee flexion at rest, degrees (the biped's knees are a little bent)."""
+    hip, knee, ankle = (rig.joints[f"{side}_{j}"] for j in ("hip", "knee", "ankle"))
+    a, b = hip - knee, ankle - knee
+    return 180.0 - np.degrees(np.arccos(a @ b / np.linalg.norm(a) / np.linalg.norm(b)))
+
+
+@pytest.fixture(scope="module")
+def rigged():
+    character = biped()
+    rig = rig_humanoid(character.mesh)
+    return Deformer(character.mesh, rig.handles), rig
+
+
+@pytest.fixture(scope="module")
+def clips(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("clips")
+    bend = [{"LeftLeg": (60.0 * f / 12, 0.0, 0.0)} for f in range(13)]       # the left knee bends to 60
+    squat = []
+    for f in range(13):
+        t = 40.0 * f / 12
+        drop = 2 * THIGH * (1 - np.cos(np.radians(t)))       # the ankles stay where they are
+        legs = {f"{s}{j}": (a, 0.0, 0.0) for s in ("Left", "Right")
+                for j, a in (("UpLeg", -t), ("Leg", 2 * t), ("Foot", -t))}
+        squat.append({"root": (0.0, 0.95 - drop, 0.0), **legs})
+    walk = [{"root": (0.0, 0.95, 0.3 * f / 12)} for f in range(13)]      # gliding forward
+    return {name: read_clip(write_bvh(folder / f"{name}.bvh", frames)) for name, frames in
+            (("bend", bend), ("squat", squat), ("glide", walk))}
+
+
+def test_a_bent_clip_knee_bends_the_characters_knee_by_about_as_much(rigged, clips):
+    deformer, rig = rigged
+    r = retarget(deformer, rig, clips["bend"], fps=24, refine=2)
+    assert r.frames == 13 and r.mapping["left_knee"] == "LeftLeg"
+    assert r.clip_knee_angles[-1, 0] == pytest.approx(60.0, abs=0.5)
+    rest = deformer.mesh.vertices
+    # the clip's straight rest leg straightens the character's slightly bent one: the handles
+    # turn by the clip's angle less the character's rest flexion
+    bend = handle_bend(rig, rest, r.vertices, "left_thigh", "left_shin")[-1]
+    assert bend == pytest.approx(60.0 - rest_flexion(rig, "left"), abs=1.0)
+    assert handle_bend(rig, rest, r.vertices, "right_thigh", "right_shin")[-1] < rest_flexion(rig, "right")
+    # the surface's knee (points carried by the free zones between the handles) bends less
+    assert 40.0 < r.knee_angles[-1, 0] < 62.0 and abs(r.knee_angles[-1, 1]) < 5.0
+    assert r.stance[:, 1].all() and r.knee_correlation > 0.95
+
+
+def test_feet_in_contact_stay_put_through_a_squat(rigged, clips):
+    deformer, rig = rigged
+    r = retarget(deformer, rig, clips["squat"], fps=24, refine=2)
+    assert r.stance.all()
+    height = rig.frame.height
+    assert r.max_foot_slide <= 1e-3 * height / 1.8                        # 1 mm on a 1.8 m character
+    assert r.max_foot_error <= 1e-3 * height / 1.8
+    bends = [handle_bend(rig, deformer.mesh.vertices, r.vertices, f"{s}_thigh", f"{s}_shin")[-1]
+             for s in ("left", "right")]
+    assert bends == pytest.approx([80.0 - rest_flexion(rig, s) for s in ("left", "right")], abs=1.0)
+    assert r.max_strain < 0.5 and not any("short" in w for w in r.warnings)
+
+
+def test_root_travel_scales_with_the_legs_and_in_place_removes_it(rigged, clips):
+    deformer, rig = rigged
+    moved = retarget(deformer, rig, clips["glide"], fps=12, refine=0)
+    assert moved.scale == pytest.approx(rig.leg_length / (2 * THIGH), rel=1e-6)
+    front = rig.frame.front
+    travel = (moved.vertices[-1] - moved.vertices[0]).mean(axis=0) @ front
+    assert travel == pytest.approx(0.3 * moved.scale, rel=0.05)
+    still = retarget(deformer, rig, clips["glide"], fps=12, refine=0, in_place=True)
+    assert abs((still.vertices[-1] - still.vertices[0]).mean(axis=0) @ front) < 1e-3 * rig.frame.height
+
+
+def test_a_clip_without_legs_or_a_mesh_without_the_rig_is_refused_before_any_frame(rigged, tmp_path):
+    deformer, rig = rigged
+    armless = {k: v for k, v in SKELETON.items() if "Leg" not in k and "Foot" not in k and "Toe" not in k}
+    clip = read_clip(write_bvh(tmp_path / "legless.bvh", [{}] * 3, skeleton=armless))
+    with pytest.raises(ClipError) as e:
+        retarget(deformer, rig, clip)
+    assert e.value.code == "clip_unmapped" and "left_hip" in e.value.message
+    bare = Deformer(deformer.mesh, [h for h in rig.handles if h.name != "left_foot"])
+    with pytest.raises(ArgumentError) as e:
+        retarget(bare, rig, clip)
+    assert e.value.code == "unknown_handle"
+
+
+def test_progress_counts_frames_and_cancel_stops_the_retarget(rigged, clips):
+    deformer, rig = rigged
+    seen = []
+    retarget(deformer, rig, clips["bend"], fps=12, refine=0, progress=lambda x, f, m: seen.append((x, f)))
+    assert seen[-1] == (1.0, 6) and len(seen) == 7
+    stop = threading.Event()
+    stop.set()
+    with pytest.raises(Cancelled):
+        retarget(deformer, rig, clips["bend"], fps=12, refine=0, cancel=stop)
+
+
+def test_the_bvh_walk_on_the_smpl_man_reads_as_the_clip():
+    mesh = Mesh.load(shared_mesh_path("human-smpl-man.obj"))
+    clip = read_clip(shared(MOTION, "walk.bvh"))
+    rig = rig_humanoid(mesh)
+    # the file's first frame is its rest pose (every channel zero): start after it
+    r = retarget(Deformer(mesh, rig.handles), rig, clip, fps=12, start=0.05, end=2.4)
+    assert r.knee_correlation >= 0.8
+    assert 0.2 < r.stance.mean() < 0.8                                     # feet take turns on the ground
+    assert r.max_foot_slide <= 1e-3 * rig.frame.height / 1.8
+    assert r.max_folded_faces < 20
+
+
+def test_a_mixamo_gltf_dance_reads_as_the_clip_on_the_biped(rigged):
+    deformer, rig = rigged
+    clip = read_clip(shared_character_path("Michelle.glb"), take="dance-01", fps=12)   # rest: the nodes' TRS
+    r = retarget(deformer, rig, clip, fps=12, end=5.0, refine=0)
+    assert r.mapping["left_shoulder"] == "mixamorig:LeftArm" and r.frames == 61
+    assert r.knee_correlation >= 0.8
+    assert r.max_foot_slide <= 1e-3 * rig.frame.height / 1.8
+
+
+def test_a_character_in_other_axes_gets_the_motion_in_its_own_frame(clips):
+    character = biped()
+    R = np.array([[0.0, 0.0, -1.0], [0.0, 0.0, 0.0], [0.0, 1.0, 0.0]])   # y up -> z up, z front -> -x front
+    R[1] = np.cross(R[2], R[0])
+    mesh = Mesh(character.mesh.vertices @ R.T, character.mesh.faces)
+    rig = rig_humanoid(mesh)
+    assert np.allclose(rig.frame.up, (0, 0, 1)) and np.allclose(rig.frame.front, (-1, 0, 0))
+    deformer = Deformer(mesh, rig.handles)
+    bent = retarget(deformer, rig, clips["bend"], fps=12, refine=2)
+    bend = handle_bend(rig, mesh.vertices, bent.vertices, "left_thigh", "left_shin")[-1]
+    assert bend == pytest.approx(60.0 - rest_flexion(rig, "left"), abs=1.0)
+    glide = retarget(deformer, rig, clips["glide"], fps=12, refine=0)
+    travel = (glide.vertices[-1] - glide.vertices[0]).mean(axis=0)
+    assert travel @ rig.frame.front == pytest.approx(0.3 * glide.scale, rel=0.05)
+    assert abs(travel @ rig.frame.up) < 1e-3 * rig.frame.height

@@ -1,0 +1,83 @@
+"""Walk metrics: edge strain, folded faces and carried joints, read from vertices alone."""
+
+import numpy as np
+import pytest
+
+from engine.core.motion import walkmetrics
+from engine.core.geometry.mesh import Mesh
+from engine.core.geometry.shapes import tube
+from engine.core.poses.transforms import rotation_matrix
+from tests.helpers import grid
+
+
+def rigidly_moved(V, angle=0.7, shift=(0.3, -0.2, 1.0)):
+    return V @ rotation_matrix(np.array([1.0, 2.0, 3.0]) / np.sqrt(14), angle).T + shift
+
+
+def test_rigid_motion_has_no_strain_and_no_folds():
+    mesh = tube()
+    frames = np.stack([mesh.vertices, rigidly_moved(mesh.vertices)])
+    np.testing.assert_allclose(walkmetrics.edge_strain(mesh, frames), 0.0, atol=1e-9)
+    assert (walkmetrics.folded_faces(mesh, frames) == 0).all()
+
+
+def test_uniform_stretch_strains_every_edge_alike():
+    mesh = tube()
+    stretched = 1.1 * mesh.vertices[None]
+    assert walkmetrics.edge_strain(mesh, stretched)[0] == pytest.approx(0.1)
+    assert walkmetrics.edge_strain(mesh, stretched, percentile=50.0)[0] == pytest.approx(0.1)
+
+
+def test_a_vertex_pushed_past_its_neighbours_folds_its_faces():
+    V, F = grid(n=8, size=1.0)
+    mesh = Mesh(V, F)
+    folded = V.copy()
+    centre = 3 * 8 + 3
+    folded[centre, 0] += 2.5 / 7          # across two columns of the grid
+    counts = walkmetrics.folded_faces(mesh, np.stack([V, folded]))
+    assert counts[0] == 0 and counts[1] > 0
+    creased = Mesh(folded, F)                 # folded at rest: not the deformation's doing
+    assert walkmetrics.folded_faces(creased, folded[None])[0] == 0
+
+
+def test_carried_points_follow_a_rigid_motion_exactly():
+    mesh = tube()
+    points = np.array([[0.0, 0.0, 0.2], [0.05, 0.0, -0.3]])
+    moved = rigidly_moved(mesh.vertices)
+    carried = walkmetrics.carried_points(mesh.vertices, moved[None], points)
+    np.testing.assert_allclose(carried[0], rigidly_moved(points), atol=1e-9)
+    hip, knee, ankle = np.array([0, 0, 0.4]), np.array([0, 0, 0.0]), np.array([0, 0, -0.4])
+    assert walkmetrics.knee_angles(mesh.vertices, moved[None], hip, knee, ankle)[0] == pytest.approx(0, abs=1e-6)
+
+
+def test_mid_swing_frames_are_the_middles_of_unplanted_runs():
+    planted = np.array([1, 0, 0, 0, 1, 1, 0, 0, 1], dtype=bool)
+    assert walkmetrics.mid_swing_frames(planted).tolist() == [2, 6]
+
+
+def _two_touching_tubes():
+    t = tube(radius=0.1, height=1.0)
+    beside = t.vertices + (0.2005, 0.0, 0.0)    # 0.5 mm apart at the side
+    return Mesh(np.vstack([t.vertices, beside]), np.vstack([t.faces, t.faces + len(t.vertices)])), len(t.vertices)
+
+
+def test_shell_left_behind_travels_zero_and_a_carried_one_travels_as_the_body():
+    mesh, n = _two_touching_tubes()
+    together = np.stack([mesh.vertices, mesh.vertices + (0.0, 0.0, 1.0)])
+    behind = together.copy()
+    behind[1, n:] = mesh.vertices[n:]
+    assert np.allclose(walkmetrics.shell_travel(mesh, together), 1.0)
+    travel = walkmetrics.shell_travel(mesh, behind)
+    assert travel[mesh.component_labels[n]] == 0.0 and travel[mesh.component_labels[0]] > 0.9
+
+
+def test_contact_gap_grows_only_when_touching_shells_part():
+    mesh, n = _two_touching_tubes()
+    pairs = walkmetrics.contact_pairs(mesh, 0.002)
+    labels = mesh.component_labels
+    assert len(pairs) and (labels[pairs[:, 0]] != labels[pairs[:, 1]]).all()
+    together = np.stack([mesh.vertices, mesh.vertices + (0.0, 0.0, 1.0)])
+    parted = together.copy()
+    parted[1, n:] += (0.05, 0.0, 0.0)
+    assert walkmetrics.contact_gap(mesh, together, pairs) < 1e-12
+    assert abs(walkmetrics.contact_gap(mesh, parted, pairs) - 0.05) < 1e-3

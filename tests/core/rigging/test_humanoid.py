@@ -1,0 +1,247 @@
+"""rig.humanoid: axes, joints, handles and walk poses; the walk they drive (issue #14)."""
+
+import json
+
+import numpy as np
+import pytest
+
+from engine.core.motion import walkmetrics
+from engine.core.rigging.characters import biped
+from engine.core.deformation.deformer import Deformer
+from engine.core.export import export
+from engine.core.motion.gait import walk
+from engine.core.rigging.humanoid import rig_humanoid
+from engine.core.geometry.mesh import Mesh
+from engine.core.geometry.shapes import tube
+from engine.core.poses.transforms import rotation_matrix
+from engine.errors import ArgumentError, RigError
+from tests.helpers import shared_mesh_path
+
+CHECKED_JOINTS = ["hip", "knee", "ankle", "shoulder", "elbow"]
+
+
+@pytest.fixture(scope="module")
+def character():
+    return biped()
+
+
+@pytest.fixture(scope="module")
+def rig(character):
+    return rig_humanoid(character.mesh)
+
+
+@pytest.fixture(scope="module")
+def rigged(character, rig):
+    d = Deformer(character.mesh, rig.handles)
+    return d, rig.library(d.centers)
+
+
+@pytest.fixture(scope="module")
+def smpl():
+    return Mesh.load(shared_mesh_path("human-smpl-man.obj"))
+
+
+def test_biped_axes_and_joints_are_found(character, rig):
+    np.testing.assert_allclose(rig.frame.up, [0, 1, 0], atol=1e-9)
+    np.testing.assert_allclose(rig.frame.front, [0, 0, 1], atol=1e-9)
+    np.testing.assert_allclose(rig.frame.left, [1, 0, 0], atol=1e-9)   # the biped's left is +x
+    for side in ("left", "right"):
+        for joint in CHECKED_JOINTS:
+            name = f"{side}_{joint}"
+            assert np.linalg.norm(rig.joints[name] - character.joints[name]) < 0.035, name
+
+
+def test_a_mesh_without_a_skin_rigs_from_its_geometry(rig):
+    assert rig.source == "geometry" and rig.to_dict()["source"] == "geometry"
+
+
+def test_handles_are_disjoint_and_leave_the_joints_free(character, rig):
+    V = character.mesh.vertices
+    names = {h.name for h in rig.handles}
+    assert {"pelvis", "chest", "head"} <= names
+    assert all(f"{s}_{p}" in names for s in ("left", "right")
+               for p in ("foot", "shin", "thigh", "hand", "forearm", "upper_arm"))
+    owner = np.zeros(len(V), dtype=int)
+    for h in rig.handles:
+        assert not owner[h.vertices].any(), f"{h.name} overlaps another handle"
+        owner[h.vertices] = 1
+    for side in ("left", "right"):
+        for joint in ("hip", "knee", "ankle", "shoulder", "elbow"):
+            d = np.linalg.norm(V - rig.joints[f"{side}_{joint}"], axis=1)
+            assert not owner[d < d.min() + 0.01].any(), f"the {side} {joint} is left free"
+    np.testing.assert_allclose(rig.handles[[h.name for h in rig.handles].index("left_shin")].center,
+                               rig.joints["left_knee"])
+
+
+def _handle_gaps(mesh, handles):
+    """Shortest distance between vertices of two different handles, fraction of the height."""
+    from scipy.spatial import cKDTree
+
+    label = np.full(mesh.n_vertices, -1)
+    for k, h in enumerate(handles):
+        label[h.vertices] = k
+    ids = np.flatnonzero(label >= 0)
+    d, j = cKDTree(mesh.vertices[ids]).query(mesh.vertices[ids], k=64)
+    other = label[ids][j] != label[ids][:, None]
+    return d[other].min() / np.ptp(mesh.vertices[:, 1])
+
+
+def test_handles_of_touching_parts_are_kept_apart(character, rig, smpl):
+    """SMPL's inner thighs touch at the crotch: its thigh handles shared edges there and a
+    walk tore them apart (strain 3.5). Every two handles now keep HANDLE_GAP between them."""
+    from engine.core.rigging.humanoid import HANDLE_GAP
+
+    for mesh, handles in ((character.mesh, rig.handles), (smpl, rig_humanoid(smpl).handles)):
+        assert _handle_gaps(mesh, handles) >= 0.99 * HANDLE_GAP
+        a, b = mesh.edges.T
+        label = np.full(mesh.n_vertices, -1)
+        for k, h in enumerate(handles):
+            label[h.vertices] = k
+        assert not ((label[a] >= 0) & (label[b] >= 0) & (label[a] != label[b])).any()
+
+
+def test_handle_rims_are_tapered_so_bends_spread_into_them(character, rig, rigged):
+    from engine.core.rigging.humanoid import TAPER, UNTAPERED
+
+    mesh, width = character.mesh, TAPER * rig.frame.height
+    free = np.ones(mesh.n_vertices, dtype=bool)
+    for h in rig.handles:
+        free[h.vertices] = False
+    for h in rig.handles:
+        if h.name in UNTAPERED:
+            assert (h.weights == 1).all(), h.name
+            continue
+        d = np.linalg.norm(mesh.vertices[h.vertices][:, None] - mesh.vertices[free][None], axis=2).min(axis=1)
+        np.testing.assert_allclose(h.weights, np.minimum(1, d / min(width, d.max() / 2)), atol=1e-12)
+        assert h.weights.min() > 0 and h.weights.max() == 1 and (h.weights < 1).any(), h.name
+    d, lib = rigged
+    clip = walk(d, **{**rig.walk_options(), "library": lib, "steps": 2}, refine=2)
+    assert not clip.strained and clip.max_strain < 0.3 and clip.max_foot_slide <= 1e-3
+
+
+def test_poses_are_plain_editable_data(rig, rigged):
+    d, lib = rigged
+    json.dumps(rig.to_dict())
+    assert {"left_hip_flexion", "left_knee_flexion", "left_ankle_plantarflexion", "right_hip_flexion"} <= set(lib.names)
+    P = d.deform(lib.blend({"left_knee_flexion": 1.0}))
+    foot = [h for h in d.handles if h.name == "left_foot"][0].vertices
+    assert P[foot, 1].mean() > d.mesh.vertices[foot, 1].mean() + 0.1, "a knee lift raises the foot"
+    own = rig.library(d.centers)                # an ordinary library: users may edit it
+    own.delete("right_ankle_plantarflexion")    # (a copy: the module's walks need every pose)
+    assert "right_ankle_plantarflexion" not in own and "right_ankle_plantarflexion" in lib
+
+
+def test_the_knee_pose_bends_the_knee_it_names(rig, rigged):
+    d, lib = rigged
+    P = d.deform(lib.blend({"left_knee_flexion": 1.0}))[None]
+    joints = [rig.joints[f"{side}_{j}"] for side in ("left", "right") for j in ("hip", "knee", "ankle")]
+    left = walkmetrics.knee_angles(d.mesh.vertices, P, *joints[:3])[0]
+    right = walkmetrics.knee_angles(d.mesh.vertices, P, *joints[3:])[0]
+    assert 40 < left < 80 and abs(right) < 2   # the 60-degree pose, measured through tapered rims
+
+
+def test_unknown_pose_amplitudes_are_refused(character):
+    with pytest.raises(ArgumentError) as err:
+        rig_humanoid(character.mesh, amplitudes={"elbow_flexion": 10})
+    assert err.value.code == "rig_bad_amplitudes"
+
+
+def test_pose_walk_bends_the_knees_and_keeps_the_feet_planted(rig, rigged):
+    d, lib = rigged
+    clip = walk(d, library=lib, steps=2, **rig.walk_options())
+    assert clip.knee_flexion >= 35 and (clip.knee_flexions >= 30).all()
+    assert clip.max_foot_slide <= 1e-3
+    assert clip.max_folded_faces == 0
+    assert clip.strained == (clip.max_strain > 0.3)
+    pelvis = [h for h in d.handles if h.name == "pelvis"][0].vertices
+    body = clip.vertices[-1, pelvis].mean(axis=0) - clip.vertices[0, pelvis].mean(axis=0)
+    feet = clip.points[-1, :2].mean(axis=0) - clip.points[0, :2].mean(axis=0)
+    assert body[2] == pytest.approx(feet[2], rel=0.05)
+    facts = clip.facts()
+    json.dumps(facts)
+    assert facts["knee_flexion"] == clip.knee_flexion and facts["loop_error"] is None
+
+
+def test_a_trailing_foot_rolls_onto_its_toe_before_it_swings(rig, rigged):
+    """Heel-off: the leg of a foot left behind reaches it by the foot's roll, not by the body
+    sinking; the front of the sole stays on the ground."""
+    d, lib = rigged
+    clip = walk(d, library=lib, steps=2, **rig.walk_options())
+    V, up, front = d.mesh.vertices, rig.frame.up, rig.frame.front
+    heel_rises = []
+    for foot, name in enumerate(("left_foot", "right_foot")):
+        h = next(x for x in d.handles if x.name == name)
+        ids = h.vertices[h.weights > 0]
+        bottom = ids[V[ids] @ up <= (V[ids] @ up).min() + 0.1 * np.ptp(V[ids] @ up)]
+        along = V[bottom] @ front
+        toe, heel = bottom[along >= np.quantile(along, 0.9)], bottom[along <= np.quantile(along, 0.1)]
+        planted = clip.stance[:, foot]
+        for f in np.flatnonzero(planted[:-1] & ~planted[1:]):    # last planted frame of a stance
+            P = clip.vertices[f]
+            assert abs(((P[toe] - V[toe]) @ up).mean()) < 1e-3   # the toe stays down
+            heel_rises.append(((P[heel] - V[heel]) @ up).mean())
+    assert max(heel_rises) > 5e-3 and clip.max_foot_slide <= 1e-3
+
+
+def test_in_place_walk_loops(rig, rigged, tmp_path):
+    d, lib = rigged
+    clip = walk(d, library=lib, steps=2, in_place=True, **rig.walk_options())
+    assert clip.loop_error <= 1e-4
+    span = np.ptp(clip.vertices[:, :, 2].mean(axis=1))
+    assert span < 0.05, "the body's travel is removed"
+    assert clip.looped.shape == (clip.frames + 1,) + clip.vertices.shape[1:]
+    assert export(tmp_path / "loop.glb", d.mesh.faces, clip.looped, clip.fps)[0].stat().st_size > 0
+
+
+def test_direct_walk_carries_every_driven_handle_with_the_body(character, rig):
+    keep = ("left_foot", "right_foot", "pelvis", "head", "left_hand", "right_hand")
+    d = Deformer(character.mesh, [h for h in rig.handles if h.name in keep])
+    clip = walk(d, "left_foot", "right_foot", steps=2, root="pelvis")
+    head = [h for h in d.handles if h.name == "head"][0].vertices
+    pelvis = [h for h in d.handles if h.name == "pelvis"][0].vertices
+    travel = lambda ids: clip.vertices[-1, ids, 2].mean() - clip.vertices[0, ids, 2].mean()  # noqa: E731
+    assert travel(head) == pytest.approx(travel(pelvis), rel=1e-3)
+    assert clip.knee_flexion is None, "no joints given"
+    stuck = walk(d, "left_foot", "right_foot", steps=2, root="pelvis", handles=["pelvis"])
+    assert stuck.strained, "handles left out of `handles` stay at rest, and the clip says so"
+    assert clip.max_strain < 0.3 * stuck.max_strain
+
+
+def test_smpl_rig_in_any_unit_and_orientation(smpl):
+    rig = rig_humanoid(smpl)
+    np.testing.assert_allclose(rig.frame.up, [0, 1, 0], atol=1e-9)
+    np.testing.assert_allclose(rig.frame.front, [0, 0, 1], atol=1e-9)
+    assert set(rig.hold) == {"arms_down"}, "a T-pose gets its arms lowered for walking"
+    R = rotation_matrix(np.array([1.0, 0, 0]), np.pi / 2)           # y up -> z up
+    turned = Mesh(100.0 * smpl.vertices @ R.T, smpl.faces)           # centimetres
+    other = rig_humanoid(turned)
+    np.testing.assert_allclose(other.frame.up, R @ [0, 1, 0], atol=1e-9)
+    np.testing.assert_allclose(other.frame.front, R @ [0, 0, 1], atol=1e-9)
+    for name in ("left_knee", "right_hip", "left_shoulder", "right_elbow", "neck"):
+        assert np.linalg.norm(other.joints[name] - 100.0 * R @ rig.joints[name]) < 1.0, name  # 1 cm
+    assert rig.joints["left_hip"][0] > 0 > rig.joints["right_hip"][0], "SMPL's left is +x"
+
+
+def test_smpl_walks_in_pose_mode_with_planted_feet_and_a_closed_loop(smpl):
+    rig = rig_humanoid(smpl)
+    d = Deformer(smpl, rig.handles)
+    options = {**rig.walk_options(), "library": rig.library(d.centers), "steps": 2}
+    clip = walk(d, **options)
+    assert clip.knee_flexion >= 35 and clip.max_foot_slide <= 1e-3
+    refined = walk(d, refine=2, **options)             # what walk jobs run by default
+    assert refined.max_strain < 0.45 and refined.max_folded_faces <= 3   # 3.46 with touching thighs
+    loop = walk(d, in_place=True, **options)
+    assert loop.loop_error <= 1e-4
+
+
+@pytest.mark.parametrize("kwargs, code", [({}, "rig_not_humanoid"), ({"up": (0, 0, 0)}, "rig_bad_axis")])
+def test_non_humanoids_raise_coded_errors(kwargs, code):
+    with pytest.raises(RigError) as err:
+        rig_humanoid(tube(), **kwargs)
+    assert err.value.code == code
+
+
+def test_front_parallel_to_up_is_refused(character):
+    with pytest.raises(RigError) as err:
+        rig_humanoid(character.mesh, up=(0, 1, 0), front=(0, 2, 0))
+    assert err.value.code == "rig_bad_axis"

@@ -1,0 +1,366 @@
+"""rig.humanoid's geometric path on characters as they come (issue 27): many shells, props,
+arms down, low poly, robes; the generated biped made so, and the real files when present."""
+
+import numpy as np
+import pytest
+from scipy.spatial import ConvexHull
+
+from engine.core.rigging.characters import biped
+from engine.core.rigging.humanoid import rig_humanoid
+from engine.core.geometry.mesh import Mesh
+from engine.core.geometry.sections import Slicer
+from engine.core.geometry.shapes import tube
+from engine.core.poses.transforms import rotation_matrix
+from engine.errors import RigError
+from tests.helpers import shared_character_path
+
+PARTS = ["pelvis", "chest", "head"] + [f"{s}_{p}" for s in ("left", "right")
+                                       for p in ("thigh", "shin", "foot", "upper_arm", "forearm", "hand")]
+
+
+@pytest.fixture(scope="module")
+def character():
+    return biped()
+
+
+def joined(*shells):
+    """One mesh of several ``(V, F)`` shells."""
+    offsets = np.cumsum([0] + [len(V) for V, _ in shells[:-1]])
+    return Mesh(np.vstack([V for V, _ in shells]), np.vstack([F + o for (_, F), o in zip(shells, offsets)]))
+
+
+def hull(P):
+    """The closed convex shell around points ``P (k,3)``."""
+    return P, ConvexHull(P).simplices.astype(np.int64)
+
+
+def ellipsoid(centre, radii, k=10):
+    u, v = np.meshgrid(np.linspace(0.1, np.pi - 0.1, k), np.linspace(0, 2 * np.pi, 2 * k, endpoint=False))
+    P = np.stack([np.sin(u) * np.cos(v), np.cos(u), np.sin(u) * np.sin(v)], axis=-1).reshape(-1, 3)
+    return hull(centre + radii * np.vstack([P, [[0, 1, 0], [0, -1, 0]]]))
+
+
+def cylinder(a, b, radius, k=12):
+    t = np.linspace(0, 2 * np.pi, k, endpoint=False)
+    ring = radius * np.stack([np.cos(t), np.zeros(k), np.sin(t)], axis=1)     # a rod along y
+    return hull(np.vstack([ring + a, ring + b]))
+
+
+def with_eyes_and_shoes(c):
+    """The biped with two eyes half sunk in its face and two shoes around its feet, all separate shells."""
+    j = c.joints
+    eyes = [ellipsoid(np.array([x, 1.68, 0.09]), 0.018) for x in (0.035, -0.035)]
+    shoes = [ellipsoid(0.5 * (j[f"{s}_heel"] + j[f"{s}_toe"]) * (1, 0, 1) + (0, 0.045, 0), np.array([0.06, 0.05, 0.14]))
+             for s in ("left", "right")]
+    return joined((c.mesh.vertices, c.mesh.faces), *eyes, *shoes)
+
+
+def with_spear(c, down=0.6, up=1.0, radius=0.015):
+    """The biped holding a spear upright in its left hand (a separate shell through the hand),
+    from ``down`` below the grip to ``up`` above it, metres."""
+    grip = 0.6 * c.joints["left_fingertip"] + 0.4 * c.joints["left_wrist"]
+    return joined((c.mesh.vertices, c.mesh.faces), cylinder(grip - (0, down, 0), grip + (0, up, 0), radius))
+
+
+def arms_lowered(c, degrees=35.0):
+    """The biped with its arms turned ``degrees`` further down about the front axis (from 40 to 5
+    degrees off vertical: the hands beside the thighs), blended in over the shoulder."""
+    V = c.mesh.vertices.copy()
+    for side, sign in (("left", 1), ("right", -1)):
+        ids = c.regions[f"{side}_arm"]
+        s = c.joints[f"{side}_shoulder"]
+        w = np.clip((np.linalg.norm(V[ids] - s, axis=1) - 0.02) / 0.12, 0, 1)
+        R = np.array([rotation_matrix(np.array([0, 0, -sign]), np.radians(degrees) * x) for x in w])
+        V[ids] = s + np.einsum("nij,nj->ni", R, V[ids] - s)
+    return Mesh(V, c.mesh.faces)
+
+
+def with_robe(c, hem=0.40):
+    """The biped in a solid robe (a closed shell) flaring from the waist to ``hem`` metres above
+    the floor: the legs show only below the hem. (A single-layer open robe is thinner than the
+    proxy's cells and leaves the legs inside it to be seen.)"""
+    t = np.linspace(0, 2 * np.pi, 48, endpoint=False)
+    rings = [np.stack([rx * np.cos(t), np.full(48, h), rz * np.sin(t)], axis=1)
+             for h, rx, rz in ((0.98, 0.19, 0.13), (hem, 0.30, 0.20))]
+    return joined((c.mesh.vertices, c.mesh.faces), hull(np.vstack(rings)))
+
+
+def with_dress(c):
+    """The biped in a single-layer dress, an open tube from the waist to the floor."""
+    t = np.linspace(0, 2 * np.pi, 48, endpoint=False)
+    h = np.linspace(0.98, 0.02, 16)
+    rx, rz = np.interp(h, [0.02, 0.98], [0.34, 0.19]), np.interp(h, [0.02, 0.98], [0.26, 0.13])
+    P = np.stack([rx[:, None] * np.cos(t), np.broadcast_to(h[:, None], (16, 48)), rz[:, None] * np.sin(t)], -1)
+    i, k = np.meshgrid(np.arange(15), np.arange(48), indexing="ij")
+    a, b = i * 48 + k, i * 48 + (k + 1) % 48
+    F = np.concatenate([np.stack([a, a + 48, b], -1), np.stack([b, a + 48, b + 48], -1)]).reshape(-1, 3)
+    return joined((c.mesh.vertices, c.mesh.faces), (P.reshape(-1, 3), F))
+
+
+def assert_plausible(rig):
+    """Joints a humanoid could have: legs and spine stacked in order, hips below the navel,
+    shoulders above the elbows, each side's joints on its side, left = up x front."""
+    f, H = rig.frame, rig.frame.height
+    q = {k: f.coords(v)[0] for k, v in rig.joints.items()}
+    np.testing.assert_allclose(f.left, np.cross(f.up, f.front), atol=1e-12)
+    assert q["neck"][1] > q["chest"][1] > q["spine"][1] > q["pelvis"][1]
+    for side, sign in (("left", 1), ("right", -1)):
+        height = {j: q[f"{side}_{j}"][1] for j in ("hip", "knee", "ankle", "shoulder", "elbow")}
+        assert 0.6 * H > height["hip"] > height["knee"] > height["ankle"] > 0, (side, height)
+        assert height["shoulder"] > height["elbow"] - 0.02 * H, side
+        for j in ("hip", "knee", "ankle", "shoulder", "elbow", "wrist", "fingertip"):
+            assert sign * (q[f"{side}_{j}"][0] - q["pelvis"][0]) > 0, f"{side}_{j} is on the wrong side"
+
+
+def assert_every_part_has_a_handle(mesh, rig):
+    names = [h.name for h in rig.handles]
+    assert sorted(names) == sorted(PARTS)
+    owner = np.zeros(mesh.n_vertices, dtype=int)
+    for h in rig.handles:
+        assert len(h.vertices), h.name
+        assert not owner[h.vertices].any(), f"{h.name} overlaps another handle"
+        owner[h.vertices] = 1
+
+
+def test_eyes_and_shoes_as_separate_shells_leave_the_joints_where_they_were(character):
+    mesh = with_eyes_and_shoes(character)
+    assert mesh.n_components == 5
+    rig = rig_humanoid(mesh)
+    assert rig.source == "geometry"
+    assert_plausible(rig)
+    assert_every_part_has_a_handle(mesh, rig)
+    for name in ("left_hip", "right_knee", "left_ankle", "right_shoulder", "left_elbow"):
+        assert np.linalg.norm(rig.joints[name] - character.joints[name]) < 0.05, name   # 3% of the height
+    assert rig.frame.height == pytest.approx(np.ptp(character.mesh.vertices[:, 1]), rel=0.01)
+
+
+@pytest.mark.parametrize("down, up, radius", [(0.6, 1.0, 0.015), (0.955, 0.9, 0.03)],
+                         ids=["spear raised over the head", "staff planted beside the feet"])
+def test_a_spear_in_the_hand_rides_with_the_hand_and_not_the_height(character, down, up, radius):
+    mesh = with_spear(character, down, up, radius)
+    rig = rig_humanoid(mesh)
+    assert_plausible(rig)
+    assert rig.frame.height == pytest.approx(np.ptp(character.mesh.vertices[:, 1]), rel=0.01), \
+        "the spear above the head is not the body's height"
+    spear = np.arange(character.mesh.n_vertices, mesh.n_vertices)
+    hand = rig.parts["left_hand"]
+    assert np.isin(spear[mesh.vertices[spear, 1] < 1.2], hand).mean() > 0.5
+    assert np.linalg.norm(rig.joints["left_elbow"] - character.joints["left_elbow"]) < 0.05
+
+
+@pytest.mark.parametrize("degrees", [20.0, 35.0])
+def test_arms_held_down_beside_the_thighs_are_found(character, degrees):
+    mesh = arms_lowered(character, degrees)
+    rig = rig_humanoid(mesh)
+    assert_plausible(rig)
+    assert_every_part_has_a_handle(mesh, rig)
+    for side in ("left", "right"):
+        wrist, shoulder = rig.joints[f"{side}_wrist"], rig.joints[f"{side}_shoulder"]
+        arm = (wrist - shoulder) / np.linalg.norm(wrist - shoulder)
+        assert np.degrees(np.arccos(-arm[1])) < 40 - degrees + 12, "the arm points down along the body"
+        assert np.linalg.norm(shoulder - character.joints[f"{side}_shoulder"]) < 0.06, side
+
+
+def test_a_decimated_low_poly_copy_gets_a_handle_for_every_part(character):
+    o3d = pytest.importorskip("open3d")
+    m = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(character.mesh.vertices),
+                                  o3d.utility.Vector3iVector(character.mesh.faces))
+    low = m.simplify_quadric_decimation(target_number_of_triangles=600)
+    mesh = Mesh(np.asarray(low.vertices), np.asarray(low.triangles))
+    assert mesh.n_vertices < 400
+    rig = rig_humanoid(mesh)
+    assert_plausible(rig)
+    assert_every_part_has_a_handle(mesh, rig)
+
+
+def test_legs_inside_a_robe_get_the_crotch_from_proportions(character):
+    mesh = with_robe(character)
+    assert mesh.n_components == 2
+    rig = rig_humanoid(mesh)
+    assert_plausible(rig)
+    assert_every_part_has_a_handle(mesh, rig)
+    H = rig.frame.height
+    for side in ("left", "right"):
+        hip = rig.frame.coords(rig.joints[f"{side}_hip"])[0, 1]
+        assert 0.45 * H < hip < 0.55 * H, "not at the robe's hem"
+        assert np.linalg.norm(rig.joints[f"{side}_knee"] - character.joints[f"{side}_knee"]) < 0.05
+
+
+def test_a_robe_to_the_floor_needs_up_and_front_and_then_places_the_legs_by_proportion(character):
+    mesh = with_robe(character, hem=0.0)
+    with pytest.raises(RigError) as err:
+        rig_humanoid(mesh)
+    assert err.value.code == "rig_not_humanoid" and "up= and front=" in str(err.value)
+    rig = rig_humanoid(mesh, up=(0, 1, 0), front=(0, 0, 1))
+    assert_plausible(rig)
+    assert_every_part_has_a_handle(mesh, rig)
+    for name in ("left_hip", "right_knee", "left_ankle", "right_shoulder"):
+        assert np.linalg.norm(rig.joints[name] - character.joints[name]) < 0.05, name
+
+
+def test_legs_inside_an_open_dress_to_the_floor_are_still_seen(character):
+    """A single-layer garment is thinner than the proxy's cells: it leaves the proxy, and the
+    legs inside it give the crotch as on the bare body."""
+    mesh = with_dress(character)
+    rig = rig_humanoid(mesh)
+    assert_plausible(rig)
+    assert_every_part_has_a_handle(mesh, rig)
+    for name in ("left_hip", "right_knee", "left_ankle", "right_shoulder"):
+        assert np.linalg.norm(rig.joints[name] - character.joints[name]) < 0.05, name
+
+
+def _cut(mesh, keep):
+    """The faces of ``mesh`` whose vertices are all kept, vertices renumbered."""
+    faces = keep[mesh.faces].all(axis=1)
+    return Mesh(mesh.vertices[keep], (np.cumsum(keep) - 1)[mesh.faces[faces]])
+
+
+@pytest.mark.parametrize("case", ["left half", "no arms", "lying, told y is up", "flattened", "tube", "triangle"])
+def test_what_is_not_an_upright_humanoid_gets_a_coded_error_never_a_crash(character, case):
+    V, regions = character.mesh.vertices, character.regions
+    arms = np.isin(np.arange(len(V)), np.concatenate([regions[f"{s}_arm"] for s in ("left", "right")]))
+    mesh, kwargs = {
+        "left half": (_cut(character.mesh, V[:, 0] > 0.02), {}),
+        "no arms": (_cut(character.mesh, ~arms), {}),
+        "lying, told y is up": (Mesh(V[:, [1, 0, 2]], character.mesh.faces), {"up": (0, 1, 0), "front": (0, 0, 1)}),
+        "flattened": (Mesh(V * (1, 1e-3, 1), character.mesh.faces), {}),
+        "tube": (tube(), {"up": (0, 0, 1)}),
+        "triangle": (Mesh(np.eye(3), np.array([[0, 1, 2]])), {}),
+    }[case]
+    with pytest.raises(RigError) as err:
+        rig_humanoid(mesh, **kwargs)
+    assert err.value.code in {"rig_not_humanoid", "rig_no_arms"}
+    assert "up=" in str(err.value)
+
+
+def test_section_loops_carry_signed_areas_holes_negative():
+    """A thick-walled pipe: its outer wall's loop encloses +pi R^2, its inner wall's (a hole, as
+    inside a shoe or an open robe) -pi r^2, whichever way the plane faces."""
+    outer, inner = tube(radius=0.1, resolution=32, split=8), tube(radius=0.05, resolution=32, split=8)
+    V = np.vstack([outer.vertices, inner.vertices])
+    F = np.vstack([outer.faces, inner.faces[:, ::-1] + len(outer.vertices)])
+    polygon = 0.5 * 32 * np.sin(2 * np.pi / 32)
+    for normal, offset in (((0, 0, 1.0), 0.1), ((0, 0, -1.0), -0.1)):
+        s = Slicer(V, F).section(normal, offset)
+        np.testing.assert_allclose(s.areas, [polygon * 0.1 ** 2, -polygon * 0.05 ** 2], rtol=1e-9)
+    flipped = Slicer(V, F[:, ::-1]).section((0, 0, 1.0), 0.1)     # inside-out: turned outward
+    np.testing.assert_allclose(flipped.areas, [polygon * 0.1 ** 2, -polygon * 0.05 ** 2], rtol=1e-9)
+
+
+REAL = {"FAUST_tr_reg_025.ply": "a scan, arms down", "Madara_Uchiha.obj": "64 shells, robe, non-manifold",
+        "Knight.glb": "480 vertices", "Kenney_female_a.glb": "33 segments, chibi",
+        "Saxon.glb": "shield and spear", "Adventurer.glb": "27 shells: eyes, teeth, hair, clothes"}
+
+
+@pytest.mark.parametrize("name", sorted(REAL))
+def test_real_characters_rig_from_their_geometry(name):
+    path = shared_character_path(name)
+    mesh = Mesh.load(path)
+    rig = rig_humanoid(mesh, use_skin=False)
+    assert rig.source == "geometry"
+    np.testing.assert_allclose(rig.frame.up, [0, 1, 0], atol=0.05)       # all stand on +y, face +z
+    np.testing.assert_allclose(rig.frame.front, [0, 0, 1], atol=0.05)
+    assert_plausible(rig)
+    assert_every_part_has_a_handle(mesh, rig)
+
+
+def test_the_proxy_path_works_in_any_unit_and_orientation(character):
+    """The voxel grid is centred on the bounding box, so a quarter turn and a change of unit
+    turn and scale the proxy, and the joints with it."""
+    mesh = with_eyes_and_shoes(character)
+    R = rotation_matrix(np.array([1.0, 0, 0]), np.pi / 2)              # y up -> z up
+    turned = Mesh(100.0 * mesh.vertices @ R.T, mesh.faces)               # centimetres
+    rig, other = rig_humanoid(mesh), rig_humanoid(turned)
+    np.testing.assert_allclose(other.frame.up, R @ [0, 1, 0], atol=1e-9)
+    for name in ("left_knee", "right_hip", "left_shoulder", "right_elbow", "neck"):
+        assert np.linalg.norm(other.joints[name] - 100.0 * R @ rig.joints[name]) < 0.5, name   # 5 mm
+
+
+def test_a_scan_with_arms_down_gets_its_joints_at_a_bodys_proportions():
+    """FAUST's registered scan (6890 vertices, one shell, arms down, genitals between the
+    thighs): hips, knees, neck and shoulders where an adult's are, as fractions of the height."""
+    path = shared_character_path("FAUST_tr_reg_025.ply")
+    rig = rig_humanoid(Mesh.load(path))
+    height = {k: rig.frame.coords(v)[0, 1] / rig.frame.height for k, v in rig.joints.items()}
+    for side in ("left", "right"):
+        assert 0.45 < height[f"{side}_hip"] < 0.55 and 0.25 < height[f"{side}_knee"] < 0.32
+        assert 0.75 < height[f"{side}_shoulder"] < 0.85 and height[f"{side}_wrist"] < 0.6
+    assert 0.82 < height["neck"] < 0.9, "the neck, not the crown"
+
+
+@pytest.mark.parametrize("name", ["FAUST_tr_reg_025.ply", "Adventurer.glb"])
+def test_real_characters_rig_z_up_turned_and_in_centimetres(name):
+    """Blender's OBJ export stands a character on +z facing -y; turned 30 degrees about up too,
+    and in centimetres, the frame is found as turned (its own sections for the scan, the proxy
+    for the 27-shell avatar)."""
+    path = shared_character_path(name)
+    mesh = Mesh.load(path)
+    R = rotation_matrix(np.array([0, 0, 1.0]), np.radians(30)) @ rotation_matrix(np.array([1.0, 0, 0]), np.pi / 2)
+    rig = rig_humanoid(Mesh(100.0 * mesh.vertices @ R.T, mesh.faces), use_skin=False)
+    np.testing.assert_allclose(rig.frame.up, R @ [0, 1, 0], atol=1e-9)
+    np.testing.assert_allclose(rig.frame.front, R @ [0, 0, 1], atol=0.02)
+    assert_plausible(rig)
+
+
+def _real(name):
+    path = shared_character_path(name)
+    return Mesh.load(path)
+
+
+@pytest.mark.parametrize("name", ["FAUST_tr_reg_025.ply"])
+def test_real_characters_walk_within_issue_27s_targets(name):
+    """Rigged with no hint and walked 4 steps at the jobs' refinement, as bench/characters.py
+    does: edge strain <= 0.3, knee flexion >= 30 degrees, stance slide <= 0.5 % of the height,
+    no shell left behind."""
+    from engine.core.motion import walkmetrics
+    from engine.core.deformation.deformer import Deformer
+    from engine.core.motion.gait import walk
+
+    mesh = _real(name)
+    rig = rig_humanoid(mesh)
+    d = Deformer(mesh, rig.handles)
+    clip = walk(d, steps=4, refine=2, library=rig.library(d.centers), **rig.walk_options())
+    assert clip.max_strain <= 0.3 and clip.knee_flexion >= 30
+    assert clip.max_foot_slide <= 0.005 * rig.frame.height
+    assert (walkmetrics.shell_travel(mesh, clip.vertices) >= 0.7).all()
+
+
+@pytest.mark.parametrize("name", ["Adventurer.glb", "Michelle.glb", "Mannequin.glb"])
+def test_a_skins_pelvis_handle_is_a_band_above_its_hips(name):
+    """A skin's hips sit at the femur heads, higher than sections place them: the pelvis band,
+    measured along the pelvis-to-spine segment, still holds vertices, so the pelvis handle is
+    not the whole pelvis part down to the crotch."""
+    mesh = _real(name)
+    rig = rig_humanoid(mesh)
+    assert rig.source == "skin"
+    pelvis = next(h for h in rig.handles if h.name == "pelvis")
+    hips = max(rig.joints[f"{s}_hip"] @ rig.frame.up for s in ("left", "right"))
+    assert (mesh.vertices[pelvis.vertices] @ rig.frame.up > hips).all()
+    assert len(pelvis.vertices) < len(rig.parts["pelvis"])
+
+
+@pytest.mark.parametrize("name", ["Knight.glb", "Saxon.glb", "Kenney_female_a.glb"])
+def test_no_mesh_edge_of_a_low_poly_character_joins_two_handles(name):
+    """Edges longer than the handles' gap (3 to 12 % of the height) would be stretched by
+    whatever their two handles do."""
+    mesh = _real(name)
+    rig = rig_humanoid(mesh)
+    label = np.full(mesh.n_vertices, -1)
+    for k, h in enumerate(rig.handles):
+        label[h.vertices] = k
+    a, b = label[mesh.edges[:, 0]], label[mesh.edges[:, 1]]
+    assert not ((a >= 0) & (b >= 0) & (a != b)).any()
+
+
+def test_a_robots_unweighted_segments_each_go_whole_to_one_part():
+    """RobotExpressive's segments carry no skin weights: each is one rigid piece, in one part
+    (by its name, FootL_1 to the left foot, else by its centroid), never split by a bone."""
+    mesh = _real("RobotExpressive.glb")
+    rig = rig_humanoid(mesh)
+    part = np.zeros(mesh.n_vertices, dtype=int)
+    for k, ids in enumerate(rig.parts.values()):
+        part[ids] = k
+    loose = mesh.skin.dominant() < 0
+    for shell in np.unique(mesh.component_labels[loose]):
+        assert len(np.unique(part[mesh.component_labels == shell])) == 1, shell
+    assert np.isin(mesh.parts["FootL_1"], rig.parts["left_foot"]).all()

@@ -1,0 +1,287 @@
+"""Rigging a humanoid from its file's skin: joint names of every convention, sides, parts (issue #27)."""
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+from engine.core.rigging.characters import biped
+from engine.core.rigging.humanoid import rig_humanoid
+from engine.core.geometry.mesh import Mesh
+from engine.core.geometry.skin import Skin
+from engine.core.rigging.skinrig import JOINT_NAMES, PARTS, bone_kind, skin_rig
+from engine.core.poses.transforms import rotation_matrix
+from engine.errors import RigError
+from tests.helpers import needs_fbx, shared_character_path
+
+HEADS = ("hip", "knee", "ankle", "shoulder", "elbow", "wrist")
+
+NAMES = [
+    # Mixamo, with the namespace, as Godot exports it, and under an armature prefix
+    ("mixamorig:Hips", ("hips", None)), ("mixamorig:LeftUpLeg", ("thigh", "left")),
+    ("mixamorig:RightLeg", ("leg", "right")), ("mixamorig:LeftToeBase", ("toe", "left")),
+    ("mixamorig:LeftHandIndex1", ("finger", "left")), ("mixamorig:Spine2", ("spine", None)),
+    ("mixamorig:LeftShoulder", ("shoulder", "left")), ("mixamorig:HeadTop_End", (None, None)),
+    ("mixamorig_LeftForeArm", ("forearm", "left")), ("mixamorig1:RightHand", ("hand", "right")),
+    ("Armature_LeftArm", ("upper_arm", "left")), ("Armature_mixamorig_Neck", ("neck", None)),
+    # VRM humanoid bone names
+    ("leftUpperLeg", ("thigh", "left")), ("rightLowerLeg", ("shin", "right")), ("leftToes", ("toe", "left")),
+    ("upperChest", ("spine", None)), ("leftLowerArm", ("forearm", "left")), ("leftThumbProximal", ("finger", "left")),
+    ("leftEye", ("face", "left")), ("jaw", ("face", None)),
+    # common, joint-named and Ready Player Me
+    ("LeftUpLeg", ("thigh", "left")), ("LeftFoot", ("foot", "left")), ("Spine1", ("spine", None)),
+    ("LeftHip", ("thigh", "left")), ("LeftKnee", ("shin", "left")), ("RightAnkle", ("foot", "right")),
+    ("LeftElbow", ("forearm", "left")), ("RightWrist", ("hand", "right")),
+    # Blender, Rigify, UE, VRoid, 3ds Max
+    ("thigh.L", ("thigh", "left")), ("shin.R", ("shin", "right")), ("upper_arm.L", ("upper_arm", "left")),
+    ("forearm.R", ("forearm", "right")), ("hand.L", ("hand", "left")), ("foot.L", ("foot", "left")),
+    ("DEF-thigh.L.001", ("thigh", "left")), ("calf_r", ("shin", "right")), ("upperarm_l", ("upper_arm", "left")),
+    ("lowerarm_twist_01_l", (None, None)), ("spine_03", ("spine", None)), ("L_Hand", ("hand", "left")),
+    ("J_Bip_R_UpperLeg", ("thigh", "right")), ("Bip01 L Thigh", ("thigh", "left")),
+    # Poser, Kenney, RobotExpressive, Knight, Saxon
+    ("hip", ("hips", None)), ("lThigh", ("thigh", "left")), ("rShin", ("shin", "right")),
+    ("lShldr", ("upper_arm", "left")), ("rForeArm", ("forearm", "right")), ("lCollar", ("clavicle", "left")),
+    ("leg-left", ("leg", "left")), ("arm-right", ("upper_arm", "right")), ("torso", ("spine", None)),
+    ("UpperArmL", ("upper_arm", "left")), ("LowerLegR", ("shin", "right")), ("Palm2L", ("hand", "left")),
+    ("Torso_1", ("spine", None)), ("UpperLeg.L", ("thigh", "left")), ("Collar.R", ("clavicle", "right")),
+    ("MiddleHand.L", ("finger", "left")), ("Pelvis", ("hips", None)),
+    # helpers and no bone at all
+    ("IKLegPole.L", (None, None)), ("FootControl.R", (None, None)), ("PoleTargetL", (None, None)),
+    ("Foot.L_end", (None, None)), ("Bone", (None, None)), ("root", (None, None)), ("Sword", (None, None)),
+]
+
+
+@pytest.mark.parametrize("name, expected", NAMES)
+def test_bone_names_of_every_convention_normalise(name, expected):
+    assert bone_kind(name) == expected
+
+
+# -- a synthetic skinned biped -------------------------------------------------------------
+
+def _mixamo(J):
+    """``[(name, parent, position, biped region or None)]`` of a Mixamo skeleton on the biped's joints."""
+    pelvis, neck, top = J["pelvis"], J["neck"], J["head_top"]
+    out = [("Hips", None, pelvis + (0, 0.03, 0), "pelvis"), ("Spine", "Hips", pelvis + 0.25 * (neck - pelvis), None),
+           ("Spine1", "Spine", pelvis + 0.5 * (neck - pelvis), "torso"),
+           ("Spine2", "Spine1", pelvis + 0.75 * (neck - pelvis), None), ("Neck", "Spine2", neck, "neck"),
+           ("Head", "Neck", neck + 0.3 * (top - neck), "head"), ("HeadTop_End", "Head", top, None)]
+    for side, s in (("left", "Left"), ("right", "Right")):
+        j = {k: J[f"{side}_{k}"] for k in ("shoulder", "elbow", "wrist", "fingertip", "hip", "knee", "ankle", "toe")}
+        out += [(f"{s}Shoulder", "Spine2", 0.5 * (neck + j["shoulder"]), None),
+                (f"{s}Arm", f"{s}Shoulder", j["shoulder"], f"{side}_upper_arm"),
+                (f"{s}ForeArm", f"{s}Arm", j["elbow"], f"{side}_forearm"),
+                (f"{s}Hand", f"{s}ForeArm", j["wrist"], f"{side}_hand"),
+                (f"{s}HandIndex1", f"{s}Hand", 0.5 * (j["wrist"] + j["fingertip"]), None),
+                (f"{s}UpLeg", "Hips", j["hip"], f"{side}_thigh"), (f"{s}Leg", f"{s}UpLeg", j["knee"], f"{side}_shin"),
+                (f"{s}Foot", f"{s}Leg", j["ankle"], f"{side}_foot"),
+                (f"{s}ToeBase", f"{s}Foot", 0.4 * j["ankle"] + 0.6 * j["toe"], None)]
+    return out
+
+
+def _skin(character, names=lambda n: f"mixamorig:{n}", humanoid=None):
+    """The biped's skin: each region weighted wholly to its joint, the fingers beyond the
+    index joint to it, the toes to the toe base, and the top of the head left unweighted."""
+    V, J = character.mesh.vertices, character.joints
+    table = _mixamo(J)
+    order = [row[0] for row in table]
+    dominant = np.full(len(V), -1)
+    for k, (_, _, _, region) in enumerate(table):
+        if region:
+            dominant[character.regions[region]] = k
+    for side, s in (("left", "Left"), ("right", "Right")):
+        hand = character.regions[f"{side}_hand"]
+        far = np.linalg.norm(V[hand] - J[f"{side}_wrist"], axis=1) > 0.5 * np.linalg.norm(
+            J[f"{side}_fingertip"] - J[f"{side}_wrist"])
+        dominant[hand[far]] = order.index(f"{s}HandIndex1")
+        foot = character.regions[f"{side}_foot"]
+        dominant[foot[V[foot, 2] > table[order.index(f"{s}ToeBase")][2][2]]] = order.index(f"{s}ToeBase")
+    dominant[V[:, 1] > J["head_top"][1] - 0.05] = -1
+    rows = np.flatnonzero(dominant >= 0)
+    W = sp.csr_matrix((np.ones(len(rows)), (rows, dominant[rows])), shape=(len(V), len(table)))
+    bind = np.tile(np.eye(4), (len(table), 1, 1))
+    bind[:, :3, 3] = [row[2] for row in table]
+    parents = np.array([-1 if row[1] is None else order.index(row[1]) for row in table])
+    return Skin([names(n) for n in order], parents, bind, bind.copy(), W, humanoid or {})
+
+
+def _skinned(character, skin, R=np.eye(3)):
+    """A copy of the biped's mesh carrying ``skin``, both turned by ``R (3,3)``."""
+    M = np.eye(4)
+    M[:3, :3] = R
+    turned = Skin(skin.joint_names, skin.parents, M @ skin.bind, M @ skin.node, skin.weights, skin.humanoid)
+    return Mesh(character.mesh.vertices @ R.T, character.mesh.faces, name="skinned", skin=turned)
+
+
+@pytest.fixture(scope="module")
+def character():
+    return biped()
+
+
+@pytest.fixture(scope="module")
+def skin(character):
+    return _skin(character)
+
+
+def _expected(character, R=np.eye(3)):
+    return {f"{side}_{j}": R @ character.joints[f"{side}_{j}"] for side in ("left", "right") for j in HEADS}
+
+
+def test_a_mixamo_skinned_biped_rigs_from_its_skin_joints(character, skin):
+    found = skin_rig(character.mesh.vertices, skin)
+    for name, p in _expected(character).items():
+        np.testing.assert_allclose(found.joints[name], p, atol=1e-12, err_msg=name)
+    np.testing.assert_allclose(found.joints["neck"], character.joints["neck"], atol=1e-12)
+    hips = character.joints["left_hip"] + character.joints["right_hip"]
+    np.testing.assert_allclose(found.joints["pelvis"], 0.5 * hips)
+    assert set(found.joints) == set(JOINT_NAMES)
+    np.testing.assert_allclose([found.frame.up, found.frame.front, found.frame.left], np.eye(3)[[1, 2, 0]], atol=1e-12)
+    assert not found.swapped and found.bones["left_knee"] == "mixamorig:LeftLeg"
+    for side in ("left", "right"):   # the joints the skin lacks, from the parts' vertices
+        assert np.linalg.norm(found.joints[f"{side}_toe"] - character.joints[f"{side}_toe"]) < 0.03
+        assert np.linalg.norm(found.joints[f"{side}_fingertip"] - character.joints[f"{side}_fingertip"]) < 0.03
+    assert abs(found.joints["head_top"][1] - character.mesh.vertices[:, 1].max()) < 1e-12
+
+    rig = rig_humanoid(_skinned(character, skin))
+    assert rig.source == "skin" and rig.to_dict()["source"] == "skin"
+    for name, p in _expected(character).items():
+        np.testing.assert_allclose(rig.joints[name], p, atol=1e-12, err_msg=name)
+
+
+def test_a_vrm_humanoid_map_names_bones_whatever_the_joints_are_called(character, skin):
+    vrm = {"Hips": "hips", "Spine": "spine", "Spine1": "chest", "Spine2": "upperChest", "Neck": "neck",
+           "Head": "head"}
+    for s, side in (("Left", "left"), ("Right", "right")):
+        vrm.update({f"{s}Shoulder": f"{side}Shoulder", f"{s}Arm": f"{side}UpperArm", f"{s}ForeArm": f"{side}LowerArm",
+                    f"{s}Hand": f"{side}Hand", f"{s}HandIndex1": f"{side}IndexProximal", f"{s}UpLeg": f"{side}UpperLeg",
+                    f"{s}Leg": f"{side}LowerLeg", f"{s}Foot": f"{side}Foot", f"{s}ToeBase": f"{side}Toes"})
+    code = {n: f"bone{k:02d}" for k, n in enumerate(n.split(":")[-1] for n in skin.joint_names)}
+    anonymous = _skin(character, names=code.get, humanoid={bone: code[n] for n, bone in vrm.items()})
+    assert skin_rig(character.mesh.vertices, _skin(character, names=code.get)) is None
+    found = skin_rig(character.mesh.vertices, anonymous)
+    for name, p in _expected(character).items():
+        np.testing.assert_allclose(found.joints[name], p, atol=1e-12, err_msg=name)
+    assert found.bones["left_hip"] == code["LeftUpLeg"]
+
+
+def test_parts_partition_the_vertices_and_follow_the_weights(character, skin):
+    parts = skin_rig(character.mesh.vertices, skin).parts
+    assert list(parts) == PARTS
+    ids = np.concatenate(list(parts.values()))
+    assert len(ids) == character.mesh.n_vertices and len(np.unique(ids)) == len(ids)
+    for side in ("left", "right"):   # fingers join the hand, toes the foot
+        for part in ("hand", "foot", "thigh", "forearm"):
+            assert set(character.regions[f"{side}_{part}"]) == set(parts[f"{side}_{part}"]), f"{side}_{part}"
+    top = np.flatnonzero(character.mesh.vertices[:, 1] > character.joints["head_top"][1] - 0.05)
+    assert set(top) <= set(parts["head"])   # unweighted, by the nearest bone
+    assert set(character.regions["pelvis"]) <= set(parts["pelvis"]) | set(parts["chest"])
+
+
+@pytest.mark.parametrize("axis, deg", [((1, 0, 0), 90), ((0, 1, 0), 90), ((0, 0, 1), -90), ((1, 1, 0), 50)])
+def test_sides_and_axes_follow_the_body_when_the_file_is_turned(character, skin, axis, deg):
+    R = rotation_matrix(np.asarray(axis) / np.linalg.norm(axis), np.radians(deg))
+    found = skin_rig(character.mesh.vertices @ R.T, _skinned(character, skin, R).skin)
+    # a quarter turn keeps the axes on coordinate axes, where they snap; the biped's neck
+    # leans 0.6 degrees off its ankles' vertical otherwise
+    tol = 1e-9 if deg == 90 or deg == -90 else 1e-2
+    np.testing.assert_allclose(found.frame.up, R @ (0, 1, 0), atol=tol)
+    np.testing.assert_allclose(found.frame.front, R @ (0, 0, 1), atol=tol)
+    for name, p in _expected(character, R).items():
+        np.testing.assert_allclose(found.joints[name], p, atol=1e-9, err_msg=name)
+        assert (p @ found.frame.left > 0) == name.startswith("left"), name
+
+
+def test_a_file_naming_its_sides_mirrored_is_read_by_the_body(character):
+    mirrored = _skin(character, names=lambda n: n.replace("Left", "@").replace("Right", "Left").replace("@", "Right"))
+    found = skin_rig(character.mesh.vertices, mirrored)
+    assert found.swapped and found.bones["left_hip"] == "RightUpLeg"
+    for name, p in _expected(character).items():
+        np.testing.assert_allclose(found.joints[name], p, atol=1e-12, err_msg=name)
+    assert set(found.parts["left_hand"]) == set(character.regions["left_hand"])
+
+
+def test_given_axes_replace_the_skins_and_bad_ones_are_refused(character, skin):
+    V = character.mesh.vertices
+    backwards = skin_rig(V, skin, up=(0, 2, 0), front=(0, 0.1, -1))   # facing -z, its left is -x
+    np.testing.assert_allclose([backwards.frame.up, backwards.frame.front], [[0, 1, 0], [0, 0, -1]], atol=1e-12)
+    assert backwards.swapped
+    np.testing.assert_allclose(backwards.joints["left_hip"], character.joints["right_hip"], atol=1e-12)
+    for axes in ({"up": (1, 0, 0)}, {"up": (0, 0, 0)}, {"front": (0, 1, 0)}, {"front": (np.nan, 0, 1)}):
+        with pytest.raises(RigError) as e:
+            skin_rig(V, skin, **axes)
+        assert e.value.code == "rig_bad_axis", axes
+
+
+def test_a_skin_without_a_humanoid_skeleton_is_not_read(character):
+    V = character.mesh.vertices
+    names = ["root", "leg-left", "leg-right", "torso", "arm-left", "arm-right", "head"]   # Kenney's: no knees
+    bind = np.tile(np.eye(4), (len(names), 1, 1))
+    kenney = Skin(names, np.array([-1, 0, 0, 0, 3, 3, 3]), bind, bind, sp.csr_matrix((len(V), len(names))))
+    assert skin_rig(V, kenney) is None
+    far = _skin(character)
+    far.bind[:, :3, 3] += 10.0   # bound in another space than the mesh
+    assert skin_rig(V, far) is None
+
+
+def test_user_joints_override_the_skin_and_the_geometry(character, skin):
+    knee = character.joints["left_knee"] + (0, 0.02, 0.01)
+    rig = rig_humanoid(_skinned(character, skin), joints={"left_knee": knee.tolist()})
+    assert rig.source == "user" and rig.to_dict()["source"] == "user"
+    np.testing.assert_allclose(rig.joints["left_knee"], knee)
+    np.testing.assert_allclose(rig.joints["left_hip"], character.joints["left_hip"], atol=1e-12)
+    shin = next(h for h in rig.handles if h.name == "left_shin")
+    np.testing.assert_allclose(shin.center, knee)
+
+    everything = {k: v.tolist() for k, v in rig.joints.items()}
+    alone = rig_humanoid(character.mesh, joints=everything)   # no skin, nothing detected
+    assert alone.source == "user"
+    np.testing.assert_allclose(alone.frame.up, [0, 1, 0], atol=1e-12)
+    np.testing.assert_allclose(alone.frame.front, [0, 0, 1], atol=1e-12)
+    assert all(np.allclose(alone.joints[k], everything[k]) for k in JOINT_NAMES)
+
+
+@pytest.mark.parametrize("joints", [{"left_kneecap": [0, 0, 0]}, {"left_knee": [0, 0]}, {"neck": [0, float("nan"), 0]}])
+def test_bad_user_joints_are_refused(character, joints):
+    with pytest.raises(RigError) as e:
+        rig_humanoid(character.mesh, joints=joints)
+    assert e.value.code == "rig_bad_joints"
+
+
+@pytest.mark.parametrize("moved, onto", [("right_hip", ["left_hip"]), ("neck", ["left_ankle", "right_ankle"])])
+def test_a_full_set_of_joints_without_a_body_frame_is_refused(character, moved, onto):
+    joints = {**character.joints, "spine": character.joints["pelvis"], "chest": character.joints["neck"]}
+    joints[moved] = np.mean([joints[j] for j in onto], axis=0)   # hips together, the neck at the feet
+    with pytest.raises(RigError) as e:
+        rig_humanoid(character.mesh, joints=joints)
+    assert e.value.code == "rig_bad_joints"
+
+
+# -- real skinned characters ---------------------------------------------------------------
+
+REAL = ["Mannequin.glb", "Michelle.glb", "Ely.glb", "Adventurer.glb", "Saxon.glb", "RobotExpressive.glb", "Knight.glb",
+        pytest.param("Ybot.fbx", marks=needs_fbx)]
+
+
+@pytest.mark.parametrize("name", REAL)
+def test_real_skinned_characters_rig_from_their_skin_with_plausible_joints(name):
+    mesh = Mesh.load(shared_character_path(name))
+    rig = rig_humanoid(mesh)
+    assert rig.source == "skin"
+    f, J = rig.frame, rig.joints
+    np.testing.assert_allclose([f.up, f.front], [[0, 1, 0], [0, 0, 1]], atol=1e-12)   # as the files stand
+    q = {k: f.coords(v)[0] / f.height for k, v in J.items()}   # [left, height, front], fractions of the height
+    for side, sign in (("left", 1), ("right", -1)):
+        hip, knee, ankle = (J[f"{side}_{j}"] for j in ("hip", "knee", "ankle"))
+        along = (knee - hip) @ (ankle - hip) / ((ankle - hip) @ (ankle - hip))
+        assert 0.3 < along < 0.7, f"{side} knee {along:.2f} of the way from hip to ankle"
+        assert q[f"{side}_hip"][1] > q[f"{side}_knee"][1] > q[f"{side}_ankle"][1]
+        for j in ("hip", "shoulder", "elbow", "wrist"):
+            assert sign * (q[f"{side}_{j}"][0] - q["pelvis"][0]) > 0.02, f"{side}_{j} on its side"
+        assert q[f"{side}_toe"][2] > q[f"{side}_heel"][2]
+    assert q["head_top"][1] > q["neck"][1] > q["chest"][1] > q["spine"][1] > q["pelvis"][1]
+    ids = np.concatenate(list(rig.parts.values()))
+    assert len(ids) == mesh.n_vertices == len(np.unique(ids))
+
+
+def test_use_skin_false_places_the_joints_from_the_geometry(character, skin):
+    rig = rig_humanoid(_skinned(character, skin), use_skin=False)
+    assert rig.source == "geometry"
+    assert np.linalg.norm(rig.joints["left_knee"] - character.joints["left_knee"]) > 1e-6
