@@ -1,14 +1,14 @@
 """Shipped gaits plugin: a run (with a flight phase) and a two-footed hop, on walk's machinery.
 
-Both build an :class:`engine.core.gait.FootSchedule` and hand it to
-:func:`engine.core.gait.gait`, which places the feet on the ground, moves the body along the
-route and deforms every frame exactly as :func:`engine.core.gait.walk` does.
+Both build an :class:`engine.core.motion.gait.FootSchedule` and hand it to
+:func:`engine.core.motion.gait.gait`, which places the feet on the ground, moves the body along the
+route and deforms every frame exactly as :func:`engine.core.motion.gait.walk` does.
 """
 
 import numpy as np
 
-from engine.core.animation import DEFAULT_FPS
-from engine.core.gait import FootSchedule, gait
+from engine.core.motion.animation import DEFAULT_FPS
+from engine.core.motion.gait import FootSchedule, gait
 from engine.errors import ArgumentError
 
 NAME = "gaits"
@@ -23,7 +23,7 @@ def run(deformer, left_foot, right_foot, steps=6, step_length=None, cadence=2.8,
 
     ``step_length`` defaults to 0.8 leg lengths, ``lift`` to 0.1 and ``hang`` to 0.05;
     ``stance`` is in (0, 0.5); ``cadence`` is steps per second. Other parameters as for
-    :func:`engine.core.gait.walk`. Returns an :class:`engine.core.gait.Walk`.
+    :func:`engine.core.motion.gait.walk`. Returns an :class:`engine.core.motion.gait.Walk`.
     """
     _check_count(steps, "steps")
     if not 0.0 < stance < 0.5:
@@ -47,7 +47,7 @@ def hop(deformer, left_foot, right_foot, hops=3, hop_length=None, rate=1.5, air=
     ``rate`` per second, in the air for the fraction ``air`` of each; the body rises by
     ``hang`` (default 0.15 leg lengths) and the feet by ``lift`` (default 0.1) at the top.
 
-    Other parameters as for :func:`engine.core.gait.walk`. Returns an :class:`engine.core.gait.Walk`.
+    Other parameters as for :func:`engine.core.motion.gait.walk`. Returns an :class:`engine.core.motion.gait.Walk`.
     """
     _check_count(hops, "hops")
     if not 0.0 < air < 1.0:
