@@ -8,6 +8,8 @@ import json
 import os
 import sys
 
+from clients.cli.progress import JobProgress
+
 
 class JobFailed(Exception):
     """A job the CLI followed ended failed or cancelled."""
@@ -434,20 +436,16 @@ SUBCOMMANDS = [
 # -- helpers -----------------------------------------------------------------------------
 
 def follow(client, job):
-    """Draw a progress bar from the job's events until it ends; its result (no vertices)."""
-    status = client.wait(job, on_progress=_bar)
-    sys.stderr.write("\n")
+    """Show the job's progress from its events until it ends; its result (no vertices)."""
+    progress = JobProgress()
+    try:
+        status = client.wait(job, on_progress=progress)
+    finally:
+        progress.close()
     if status["state"] != "done":
         error = status.get("error", {})
         raise JobFailed(f"job {job} {status['state']}: {error.get('code', '')} {error.get('message', '')}".rstrip())
     return client.job_result(job, vertices=False)
-
-
-def _bar(status, width=30):
-    filled = int(status.get("progress", 0) * width)
-    sys.stderr.write(f"\r[{'#' * filled}{'.' * (width - filled)}] {status.get('progress', 0):4.0%} "
-                     f"{status.get('message') or status['state']:<24}")
-    sys.stderr.flush()
 
 
 def _key_values(pairs):
