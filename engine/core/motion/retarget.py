@@ -15,7 +15,11 @@ handles: ``A = I``). A handle whose joint the clip lacks turns with its parent. 
 are composed down the chain from the pelvis on the character's own rest joints (forward
 kinematics: each joint hangs from its parent's by the parent's rotation), so the character
 keeps its bone lengths; the pelvis travels as the clip's root, scaled by the ratio of the legs
-(hip to ankle at rest), its height taken above the clip's ground.
+(hip to ankle at rest), its height taken above the clip's ground. A handle does not turn
+about its joint alone: the free zone between it and its parent (from one rigid core to the
+other, :func:`_zones`) bends as a circular arc of its rest length (:func:`_arc_offset`), as the
+Laplacian's surface would; two pieces folding about the joint bring the cores closer and crush
+the inner side (SMPL, Poser walk: elbows 0.49 -> 0.34 strain, knees 0.35 -> 0.29).
 
 Feet in contact are held: a foot is in contact while the clip's ankle is within
 :data:`CONTACT_HEIGHT` leg lengths of the clip's ground there and moves slower than
@@ -64,6 +68,9 @@ ARM_HANG_DEG = 40.0
 #: Most an elbow bends from its rest, degrees: the Laplacian crushes the crease of a tighter
 #: elbow (SMPL, Poser walk with elbows to 104 degrees: elbow strain 0.89).
 ELBOW_MAX_DEG = 60.0
+#: A handle whose bone turns off its parent's by more than this at rest (degrees; a foot off
+#: the shin) meets it at a corner, not along a tube: it turns about its joint, with no arc.
+ZONE_TURN_DEG = 45.0
 #: A foot is in contact while its ankle is this close to the clip's ground (fraction of the
 #: clip's leg) ...
 CONTACT_HEIGHT = 0.06
@@ -78,6 +85,8 @@ RELEASE = 0.15
 #: A held leg is straightened to at most this fraction of its length (a fully straight leg
 #: has no knee plane).
 REACH = 0.998
+#: Passes of the held legs' inverse kinematics (their bones' arcs change with the bend).
+IK_PASSES = 3
 #: A held leg shorter than its foot by more than this fraction of its length is reported.
 UNREACHED = 0.01
 
@@ -170,8 +179,8 @@ def prepare(deformer, rig, clip, in_place=False, fps=None, start=None, end=None,
         raise ClipError(f"the clip's joints {clip.names} give no {lacking}: name them with "
                         "map={clip joint: rig joint}", code="clip_unmapped")
     clip = clip.resampled(DEFAULT_FPS if fps is None else fps, start, end)
-    plan = _Plan(rig, clip, mapping, bool(in_place))
     by_name = {h.name: h for h in deformer.handles}
+    plan = _Plan(rig, clip, mapping, bool(in_place), _zones(by_name, deformer.mesh.vertices, rig.joints))
     soles = [sole_vertex(deformer.mesh.vertices, by_name[f"{side}_foot"], rig.frame.up) for side in SIDES]
     driven = [h for h in HANDLES if h in names]
     columns = [plan.order.index(h) for h in driven]   # each driven handle's column of plan.maps
@@ -202,8 +211,8 @@ class _Plan:
     """Every frame's handle maps ``maps (N,h,4,4)`` (handles in ``order``) and foot contacts
     ``contact (N,2)`` for one clip on one character (see the module docstring)."""
 
-    def __init__(self, rig, clip, mapping, in_place):
-        self.order, self.fps = list(HANDLES), clip.fps
+    def __init__(self, rig, clip, mapping, in_place, zones):
+        self.order, self.fps, self.zones = list(HANDLES), clip.fps, zones
         self.warnings = []
         joints, frame = rig.joints, rig.frame
         up = np.asarray(frame.up, dtype=np.float64)
@@ -243,12 +252,15 @@ class _Plan:
         pelvis = joints["pelvis"] + travel + np.outer(height - joints["pelvis"] @ up, up)
         self.contact = _contacts(ankles, u, clip_leg, clip.fps)
         # forward kinematics on the character's joints, then the held feet and their legs
-        positions = self._forward(pelvis, D, joints)
+        self.joints = joints
+        positions = self._forward(pelvis, D)
         feet = self._held_feet(D, positions)
-        drop = self._drop(positions, feet, joints, up)
-        positions = {name: p - np.outer(drop, up) for name, p in positions.items()}
+        pelvis = pelvis - np.outer(self._drop(positions, feet, joints, up), up)
         for side, (R_foot, ankle, held) in zip(SIDES, feet):
-            self._reach(side, D, positions, R_foot, ankle, held, joints)
+            self._reach(side, D, pelvis, R_foot, ankle, held)
+        positions = self._forward(pelvis, D)
+        for side, (_, ankle, held) in zip(SIDES, feet):
+            positions[f"{side}_foot"] = np.where(held[:, None], ankle, positions[f"{side}_foot"])
         if in_place:
             positions = {name: p - travel for name, p in positions.items()}
         self.maps = np.tile(np.eye(4), (N, len(self.order), 1, 1))
@@ -307,16 +319,30 @@ class _Plan:
             D[fore] = D[upper] @ Rotation.from_rotvec(bend).as_matrix()
             D[hand] = D[fore] @ wrist
 
-    def _forward(self, pelvis, D, joints):
+    def _forward(self, pelvis, D):
         """``{handle: (N,3)}`` proximal joint positions: each hangs from its parent's handle."""
-        positions = {}
-        for name, (a, _, parent, _) in HANDLES.items():
-            if parent is None:
-                positions[name] = pelvis
-            else:
-                pa = HANDLES[parent][0]
-                positions[name] = positions[parent] + D[parent] @ (joints[a] - joints[pa])
+        positions = {"pelvis": pelvis}
+        for name, (_, _, parent, _) in HANDLES.items():
+            if parent is not None:
+                positions[name] = positions[parent] + self._bone(name, D)
         return positions
+
+    def _bone(self, name, D):
+        """``(N,3)`` from the parent handle's proximal joint to this handle's, posed: the rest
+        bone between them plus the free zone's arc (:meth:`_arc`), turned by the parent."""
+        pa = HANDLES[HANDLES[name][2]][0]
+        bone = self.joints[HANDLES[name][0]] - self.joints[pa] + self._arc(name, D)
+        return np.einsum("nij,nj->ni", D[HANDLES[name][2]], bone)
+
+    def _arc(self, name, D):
+        """``(N,3)`` where the handle's proximal joint moves, in its parent's rest frame, so that
+        the free zone between the two handles bends as an arc of its rest length instead of
+        folding about the joint (:func:`_arc_offset`); zero where either handle is not driven."""
+        zone = self.zones.get(name)
+        if zone is None:
+            return np.zeros((len(D[name]), 3))
+        relative = np.swapaxes(D[HANDLES[name][2]], 1, 2) @ D[name]
+        return _arc_offset(relative, *zone)
 
     def _held_feet(self, D, positions):
         """Per foot ``(rotation (N,3,3), ankle (N,3), held (N,) bool)``: the foot's target, the
@@ -352,39 +378,106 @@ class _Plan:
             drop = np.maximum(drop, np.where(held, np.maximum(lower, 0.0), 0.0))
         return drop
 
-    def _reach(self, side, D, positions, R_foot, ankle, held, joints):
-        """Bend one leg (in place in ``D`` and ``positions``) so that its shin ends at the held
-        ``ankle (N,3)``, in the plane of the clip's knee, and give the foot its held rotation."""
+    def _reach(self, side, D, pelvis, R_foot, ankle, held):
+        """Bend one leg (in place in ``D``) so that its shin ends at the held ``ankle (N,3)``, in
+        the plane of the clip's knee, and give the foot its held rotation. The thigh and shin
+        are the posed bones of :meth:`_bone`, whose arcs change with the bend: :data:`IK_PASSES`
+        passes of two-bone inverse kinematics settle them."""
         if not held.any():
             return
         thigh, shin, foot = (f"{side}_{p}" for p in ("thigh", "shin", "foot"))
-        L1, L2 = _leg_lengths(joints, side)
-        hip, knee, tip = positions[thigh], positions[shin], positions[foot]
-        v = ankle - hip
-        d = np.linalg.norm(v, axis=1)
-        d = np.clip(d, abs(L1 - L2) + 1e-9 * (L1 + L2), REACH * (L1 + L2))
+        h = held[:, None, None]
+        D[foot] = np.where(h, R_foot, D[foot])
+        for _ in range(IK_PASSES):
+            hip = pelvis + self._bone(thigh, D)
+            upper, lower = self._bone(shin, D), self._bone(foot, D)
+            knee, tip = self._two_bones(hip, upper, lower, ankle, D[thigh] @ self._leg_front(side))
+            turn_thigh = _between(upper, knee - hip)
+            turn_shin = _between(np.einsum("nij,nj->ni", turn_thigh, lower), tip - knee)
+            D[thigh] = np.where(h, turn_thigh @ D[thigh], D[thigh])
+            D[shin] = np.where(h, turn_shin @ turn_thigh @ D[shin], D[shin])
+        end = pelvis + self._bone(thigh, D) + self._bone(shin, D) + self._bone(foot, D)
+        gap = float(np.linalg.norm(ankle - end, axis=1)[held].max())
+        if gap > UNREACHED * _leg_lengths(self.joints, side).sum():
+            self.warnings.append(f"the {side} leg falls {gap:.3g} mesh units short of its held foot: the "
+                                 "free zone above the ankle stretches")
+
+    def _leg_front(self, side):
+        """``(3,)`` the foot's rest direction (ankle to toe): where a straight leg bends its knee."""
+        return self.joints[f"{side}_toe"] - self.joints[f"{side}_ankle"]
+
+    @staticmethod
+    def _two_bones(hip, upper, lower, target, front):
+        """``(knee, tip)`` each ``(N,3)``: a chain from ``hip (N,3)`` of the lengths of ``upper``
+        and ``lower (N,3)`` reaching ``target (N,3)`` (straightened to at most :data:`REACH` of
+        its length), its knee in the plane of the current one (``hip + upper``), or towards
+        ``front (N,3)`` where that is straight or bent backwards (knees only flex: an arc's
+        shift of the hip by a few millimetres would otherwise tip a straight leg backwards)."""
+        L1, L2 = np.linalg.norm(upper, axis=1), np.linalg.norm(lower, axis=1)
+        v = target - hip
+        d = np.clip(np.linalg.norm(v, axis=1), np.abs(L1 - L2) + 1e-9 * (L1 + L2), REACH * (L1 + L2))
         axis = v / np.maximum(np.linalg.norm(v, axis=1, keepdims=True), 1e-12)
-        bend = knee - hip - np.einsum("ni,ni->n", knee - hip, axis)[:, None] * axis   # towards the clip's knee
-        front = D[thigh] @ (joints[f"{side}_toe"] - joints[f"{side}_ankle"])           # a straight leg bends forward
-        front -= np.einsum("ni,ni->n", front, axis)[:, None] * axis
-        small = np.linalg.norm(bend, axis=1) < 1e-3 * L1
+
+        def across(x):
+            return x - np.einsum("ni,ni->n", x, axis)[:, None] * axis
+
+        bend, front = across(upper), across(front)
+        small = (np.linalg.norm(bend, axis=1) < 1e-3 * L1) | (np.einsum("ni,ni->n", bend, front) < 0)
         bend[small] = front[small]
         bend /= np.maximum(np.linalg.norm(bend, axis=1, keepdims=True), 1e-12)
         cos = np.clip((L1 * L1 + d * d - L2 * L2) / (2 * L1 * d), -1.0, 1.0)
-        new_knee = hip + L1 * (cos[:, None] * axis + np.sqrt(1 - cos * cos)[:, None] * bend)
-        new_ankle = hip + d[:, None] * axis
-        gap = float(np.linalg.norm(ankle - new_ankle, axis=1)[held].max())
-        if gap > UNREACHED * (L1 + L2):
-            self.warnings.append(f"the {side} leg falls {gap:.3g} mesh units short of its held foot: the "
-                                 "free zone above the ankle stretches")
-        turn_thigh = _between(knee - hip, new_knee - hip)
-        turn_shin = _between(np.einsum("nij,nj->ni", turn_thigh, tip - knee), new_ankle - new_knee)
-        h = held
-        D[thigh] = np.where(h[:, None, None], turn_thigh @ D[thigh], D[thigh])
-        D[shin] = np.where(h[:, None, None], turn_shin @ turn_thigh @ D[shin], D[shin])
-        D[foot] = np.where(h[:, None, None], R_foot, D[foot])
-        positions[shin] = np.where(h[:, None], new_knee, knee)
-        positions[foot] = np.where(h[:, None], ankle, tip)
+        knee = hip + L1[:, None] * (cos[:, None] * axis + np.sqrt(1 - cos * cos)[:, None] * bend)
+        return knee, hip + d[:, None] * axis
+
+
+def _zones(handles, V, joints):
+    """``{handle: (l1, l2, u_p (3,), u_c (3,))}``: the free zone between each driven handle and
+    its parent, as two straight pieces meeting at the handle's proximal joint: ``l1`` mesh units
+    along ``u_p`` from the parent handle's rigid core to the joint, ``l2`` along ``u_c`` from the
+    joint to this handle's rigid core. ``u_p`` is the parent's bone where it ends at the joint
+    (else, as for a thigh on the pelvis, the handle's own), ``u_c`` the handle's own bone. A
+    zone is a bent tube only where the two run on: a child turning off by more than
+    :data:`ZONE_TURN_DEG` at rest (a foot off the shin) has none, and turns about its joint."""
+    zones = {}
+    for name, (a, b, parent, _) in HANDLES.items():
+        if parent is None or name not in handles or parent not in handles or b not in joints:
+            continue
+        pa, pb = HANDLES[parent][:2]
+        u_c = _unit(joints[b] - joints[a])
+        u_p = _unit(joints[a] - joints[pa]) if pb == a else u_c
+        if u_c @ u_p < np.cos(np.radians(ZONE_TURN_DEG)):
+            continue
+        l1 = -np.max((_core(handles[parent], V) - joints[a]) @ u_p)
+        l2 = np.min((_core(handles[name], V) - joints[a]) @ u_c)
+        if l1 > 0 and l2 > 0:
+            zones[name] = (l1, l2, u_p, u_c)
+    return zones
+
+
+def _core(handle, V):
+    """``(k,3)`` rest positions of a handle's rigid vertices (weight 1; all of them if none is)."""
+    rigid = handle.weights >= 1.0
+    return V[handle.vertices[rigid] if rigid.any() else handle.vertices]
+
+
+def _arc_offset(R, l1, l2, u_p, u_c):
+    """``(N,3)`` shift of a child handle's joint, in the parent's rest frame, for the child turned
+    by ``R (N,3,3)`` relative to its parent: the free zone (``l1`` along ``u_p`` to the joint,
+    ``l2`` along ``u_c`` after it) bends as a circular arc of length ``l1 + l2`` from the parent's
+    tangent ``u_p`` to the child's ``R u_c``, instead of the two pieces turning about the joint
+    (whose ends come ``l (1 - cos(phi/2))``-ish closer, crushing the inner side). Zero at rest:
+    the rest zone's own difference from an arc rides with the child."""
+    def shift(w):
+        s = u_p + w
+        chord = np.linalg.norm(s, axis=-1, keepdims=True)
+        phi = 2.0 * np.arccos(np.clip(0.5 * chord, 0.0, 1.0))                 # angle from u_p to w
+        along = np.sinc(phi / (2 * np.pi)) * s / np.maximum(chord, 1e-12)      # unit arc's chord
+        return (l1 + l2) * along - l1 * u_p - l2 * w
+    return shift(R @ u_c) - R @ shift(u_c)
+
+
+def _unit(v):
+    return v / np.linalg.norm(v)
 
 
 def _leg_lengths(joints, side):

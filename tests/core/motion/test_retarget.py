@@ -4,13 +4,14 @@ import threading
 
 import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
 
 from engine.core.rigging.characters import biped
 from engine.core.motion.clips import read_clip
 from engine.core.deformation.deformer import Deformer
 from engine.core.rigging.humanoid import rig_humanoid
 from engine.core.geometry.mesh import Mesh
-from engine.core.motion.retarget import retarget
+from engine.core.motion.retarget import _arc_offset, retarget
 from engine.errors import ArgumentError, Cancelled, ClipError
 from tests.core.motion.test_clips import MOTION, SKELETON, shared, write_bvh
 from tests.helpers import shared_character_path, shared_mesh_path
@@ -90,8 +91,27 @@ def test_feet_in_contact_stay_put_through_a_squat(rigged, clips):
     assert r.max_foot_error <= 1e-3 * height / 1.8
     bends = [handle_bend(rig, deformer.mesh.vertices, r.vertices, f"{s}_thigh", f"{s}_shin")[-1]
              for s in ("left", "right")]
-    assert bends == pytest.approx([80.0 - rest_flexion(rig, s) for s in ("left", "right")], abs=1.0)
+    # the hip and knee zones bend as arcs of their rest length, so a bent leg reaches farther
+    # than two bones about their joints: held at the clip's hip height, its knees bend deeper
+    clip_bend = [80.0 - rest_flexion(rig, s) for s in ("left", "right")]
+    assert all(c + 5.0 < b < c + 35.0 for b, c in zip(bends, clip_bend))
     assert r.max_strain < 0.5 and not any("short" in w for w in r.warnings)
+
+
+def test_a_bent_free_zone_keeps_its_rest_length_as_an_arc():
+    u, l1, l2 = np.array([0.0, 0.0, 1.0]), 0.1, 0.3
+    angles = np.radians([0.0, 45.0, 90.0, 150.0])
+    R = Rotation.from_rotvec(angles[:, None] * [1.0, 0.0, 0.0]).as_matrix()
+    shift = _arc_offset(R, l1, l2, u, u)
+    start, end = -l1 * u, shift + np.einsum("nij,j->ni", R, l2 * u)   # the zone's two ends, joint at 0
+    chord = (l1 + l2) * np.sinc(angles / (2 * np.pi))                     # an arc's: 2 sin(a/2) / a
+    assert np.linalg.norm(end - start, axis=1) == pytest.approx(chord, rel=1e-9)
+    # about the joint alone the ends would come closer: the inner side crushed
+    pivot = np.linalg.norm(np.einsum("nij,j->ni", R, l2 * u) - start, axis=1)
+    assert (pivot[1:] < chord[1:] - 0.01).all()
+    assert np.allclose(shift[0], 0.0)
+    twist = Rotation.from_rotvec([[0.0, 0.0, 1.2]]).as_matrix()            # about the bone: no bend
+    assert np.allclose(_arc_offset(twist, l1, l2, u, u), 0.0)
 
 
 def test_root_travel_scales_with_the_legs_and_in_place_removes_it(rigged, clips):
