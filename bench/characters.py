@@ -35,7 +35,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from engine import Deformer, Mesh, export, rig_humanoid, walk  # noqa: E402
-from engine.core import walkmetrics  # noqa: E402
+from engine.core.motion import walkmetrics  # noqa: E402
 from engine.errors import RiglessError  # noqa: E402
 
 FOLDER = ROOT.parent / "shared" / "characters"
