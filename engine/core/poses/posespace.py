@@ -24,7 +24,11 @@ mesh. Two choices beyond the paper keep a drag from moving what it must not:
   parent-first sculpting order, the same from drag to drag), defaults to term (4) alone
   (:data:`CHAIN_ENERGY`) and follows each tier's coordinate passes with a few damped
   Gauss-Newton steps (:func:`_polish`): joint poses move a point along strongly coupled
-  directions, along which coordinate passes crawl.
+  directions, along which coordinate passes crawl. A tier that stops short with poses at a
+  bound has met a dead end (an ankle turned up to its limit to lift a toe, where the leg's
+  fold reaches): those poses go back to their start weights, and the joining tier's poses get
+  a pass of their own before all are searched together. The result is the tier's that came
+  nearest.
 
 The search is the paper's Hooke-Jeeves-style coordinate descent: poses ordered
 greedily by how close each alone brings the constraints to their targets; per pose, the
@@ -205,7 +209,8 @@ class DragSearch:
             The poses the search may change (a chain, e.g. from :func:`chain_poses`); the others
             keep their ``start`` weights. Tiers (a list of lists) widen the search as needed:
             the first tier is searched alone, and while the targets are not reached the next
-            tier joins it and the search goes on from there. Default every pose, in one tier.
+            tier joins it and the search goes on from there (poses left at a bound back at
+            their start, see the module docstring). Default every pose, in one tier.
             With ``poses`` and no ``order``, the blend order is the library order, so that
             successive drags of a chain (sculpted parent first) blend alike; the default
             ``energy`` is :data:`CHAIN_ENERGY`, and each tier's passes are followed by
@@ -270,12 +275,22 @@ class DragSearch:
         polish = POLISH_ITERATIONS[mode] if chain else 0
         allowed = np.zeros(len(order), dtype=bool)
         passes = evaluations = 0
+        t_start, best, searched = t.copy(), None, np.zeros(len(order), dtype=bool)
         for tier in tiers:
-            allowed |= np.isin(order, tier) if tier is not None else True
+            # a tier that stopped short with poses at a bound (a dead end: an ankle turned up to
+            # its limit to lift a toe) puts them back to the start and gives the joining poses
+            # a pass of their own before all are searched together
+            stuck = searched & ((t <= lo_all) | (t >= hi_all)) & (t != t_start)
+            t[:] = np.where(stuck, t_start, t)
+            joining = free & ~allowed & (np.isin(order, tier) if tier is not None else True)
+            allowed |= joining
             searched = free & allowed
-            lo, hi = np.where(searched, lo_all, t), np.where(searched, hi_all, t)
-            t[:] = np.clip(t, lo, hi)
+            t[:] = np.clip(t, *_held(searched, lo_all, hi_all, t))
             E = energy(t)
+            if stuck.any() and joining.any():
+                E, count = search_pass(E, *_held(joining, lo_all, hi_all, t))
+                passes, evaluations = passes + 1, evaluations + count
+            lo, hi = _held(searched, lo_all, hi_all, t)
             for _ in range(1 if mode == "step" else max_passes):
                 E_new, count = search_pass(E, lo, hi)
                 passes, evaluations = passes + 1, evaluations + count
@@ -287,8 +302,11 @@ class DragSearch:
             evaluations += count
             points_now = points_at(t)
             errors = np.linalg.norm(points_now - targets, axis=1)
+            if best is None or errors.max() < best[0].max():
+                best = errors, t.copy(), E, points_now, searched
             if errors.max() <= self.tolerance * self.scale:
                 break
+        errors, t, E, points_now, searched = best
         return DragResult(
             weights={p: float(w) for p, w in zip(order, t)}, order=order,
             error=float(errors.max()), errors=errors,
@@ -433,6 +451,11 @@ def batched_pass(energies, t, E, ladder, lo, hi):
             t[k], E = T[i, k], float(e[i])
             steps = steps[i:][np.sign(steps[i:]) == np.sign(steps[i])]
     return E, evaluations
+
+
+def _held(free, lo, hi, t):
+    """``(lo, hi)`` ``(P,)``: the bounds for the ``free`` poses, ``t`` (held) for the others."""
+    return np.where(free, lo, t), np.where(free, hi, t)
 
 
 def _moved(maps, hidx, points):

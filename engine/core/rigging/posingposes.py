@@ -73,8 +73,13 @@ NECK = ("neck_bend", "neck_side_bend", "head_turn")
 #: hand raised 30 cm, strain 0.90 -> 0.60).
 ARM_TIERS = (("shoulder_flexion", "shoulder_abduction", "elbow_flexion"),
              ("shoulder_rotation", "forearm_twist", "wrist_flexion", "arm_fold"), ("shoulder_elevation",))
-#: The same for a leg's handles (the pelvis, the root, stays: no spine).
-LEG_TIERS = (("thigh_flexion", "hip_abduction", "knee_bend"), ("hip_rotation", "ankle_flexion", "leg_fold"))
+#: The same for a leg's handles (the pelvis, the root, stays: no spine). The ankle comes with
+#: the first tier: whatever the hip turns moves the crotch, whose free zone the other thigh
+#: shares, while the ankle moves the foot alone. With it second, a foot dragged 5 % of the
+#: height forward and up took the fold (hip 38, knee 58 degrees) where the hip's 6 and the
+#: ankle's 20 do (SMPL: the other leg's inner thigh moved 4.9 -> 0.7 % of the height, crotch
+#: strain 4.8 -> 0.32 unrefined).
+LEG_TIERS = (("thigh_flexion", "hip_abduction", "knee_bend", "ankle_flexion"), ("hip_rotation", "leg_fold"))
 
 
 @dataclass

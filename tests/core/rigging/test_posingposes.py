@@ -183,3 +183,25 @@ def test_unknown_posing_amplitudes_are_refused(body):
     with pytest.raises(ArgumentError) as info:
         posing_poses(body.rig.joints, body.rig.frame, {"elbow": 10})
     assert info.value.code == "rig_bad_amplitudes"
+
+
+def test_a_foot_drag_turns_the_ankle_before_the_hip_and_leaves_the_other_leg(body):
+    """A foot 5 % of the height forward and up: the hip turns a few degrees and the ankle the
+    rest, so the crotch, whose free zone the other thigh shares, hardly moves (the fold took
+    the hip 38 degrees: SMPL's other inner thigh moved 4.9 % of the height)."""
+    frame = body.rig.frame
+    v = body.vertex("left_foot", -frame.up)
+    r = body.drag("left_foot", v, body.mesh.vertices[v] + 0.05 * body.height * (frame.front + frame.up))
+    assert r.reached and r.weights["left_leg_fold"] == 0 and abs(r.weights["left_thigh_flexion"]) < 0.1
+    P = Deformer(body.mesh, body.rig.handles).deform(body.maps(r))
+    leg = np.concatenate([body.rig.parts[h] for h in _limb("right", LEG)])
+    assert np.linalg.norm(P[leg] - body.mesh.vertices[leg], axis=1).max() <= 0.01 * body.height
+
+
+def test_a_foot_drag_past_the_ankles_range_leaves_its_bound_for_the_fold(body):
+    """The foot raised 10 % of the height: the ankle alone stops at its bound short of it; the
+    next tier starts with the ankle back where it was, and the fold reaches."""
+    foot = body.handles["left_foot"]
+    v = int(foot.vertices[foot.weights.argmax()])   # as the README picks it
+    r = body.drag("left_foot", v, body.mesh.vertices[v] + 0.1 * body.height * body.rig.frame.up)
+    assert r.reached and r.error <= REACH * body.height and "left_leg_fold" in r.moved
