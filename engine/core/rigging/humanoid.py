@@ -100,9 +100,11 @@ COARSE_KEEP = 0.5
 #: Width of each handle's rim, fraction of the height: weights rise from 0 at the free zone
 #: to 1 across it (:func:`tapered`), so the bend spreads into the handle's edge instead of
 #: piling up against a rigid border (refined walks: biped strain 0.39 -> 0.28, SMPL 0.48 -> 0.38).
+#: Every handle is tapered, the root and the feet too: a foot rigid to its rim creased the
+#: front of the ankle as the swinging foot stays level (Adventurer 0.38 -> 0.33, Michelle's
+#: shoes 0.33 -> 0.30), a rigid pelvis the groin (Adventurer's 0.34 -> 0.31), and the feet's
+#: sole and toe vertices, far from the ankle, keep weight 1, so planted feet still do not slide.
 TAPER = 0.03
-#: Handles kept rigid to their rim: the root, and the feet, which plant on the ground.
-UNTAPERED = ("pelvis", "left_foot", "right_foot")
 #: How much lower than at rest a walk carries the body, fraction of the leg (``walk_options``).
 CROUCH = 0.015
 #: How high a swinging foot rises, fraction of the leg (``walk_options``; the gait's own
@@ -130,7 +132,7 @@ class HumanoidRig:
     handles : list of engine.core.rigging.handles.Handle
         ``pelvis``, ``chest``, ``head`` and per side ``{side}_{thigh,shin,foot,upper_arm,
         forearm,hand}``, centres at their proximal joints; disjoint, :data:`HANDLE_GAP` apart,
-        weights tapered over their rims (:func:`tapered`) except :data:`UNTAPERED`.
+        weights tapered over their rims (:func:`tapered`).
     poses : list of dict
         Example poses in the API step format: the walk's (:func:`engine.core.rigging.walkposes.walk_poses`),
         then the posing set's.
@@ -401,8 +403,7 @@ def propose_handles(V, joints, parts, params, frame, edges=None, lowered=False):
         kept[name] = ids[keep]
     if edges is not None:
         kept = _unjoined(kept, edges, len(V))
-    return [_handle(name, kept[name], cores[name][1], V, TAPER * frame.height if name not in UNTAPERED else 0)
-            for name in names]
+    return [_handle(name, kept[name], cores[name][1], V, TAPER * frame.height) for name in names]
 
 
 def _unjoined(kept, edges, n):
@@ -493,4 +494,4 @@ def _handle(name, ids, centre, V, taper):
     if not len(ids):
         raise RigError(f"handle '{name}' would have no vertex: the body part is too small "
                        "or a joint was misplaced", code="rig_empty_handle", handle=name)
-    return Handle(name, ids, weights=tapered(V, ids, taper) if taper else None, center=centre)
+    return Handle(name, ids, weights=tapered(V, ids, taper), center=centre)
