@@ -19,7 +19,10 @@ keeps its bone lengths; the pelvis travels as the clip's root, scaled by the rat
 about its joint alone: the free zone between it and its parent (from one rigid core to the
 other, :func:`_zones`) bends as a circular arc of its rest length (:func:`_arc_offset`), as the
 Laplacian's surface would; two pieces folding about the joint bring the cores closer and crush
-the inner side (SMPL, Poser walk: elbows 0.49 -> 0.34 strain, knees 0.35 -> 0.29).
+the inner side (SMPL, Poser walk: elbows 0.49 -> 0.34 strain, knees 0.35 -> 0.29). And a
+handle bends and twists relative to its parent at most what its zone carries within the strain
+limit (``length / radius`` of the zone's arc, :meth:`_Zone.bend_limit`), softly, so the limited
+joint still rises and falls with the clip's.
 
 Feet in contact are held: a foot is in contact while the clip's ankle is within
 :data:`CONTACT_HEIGHT` leg lengths of the clip's ground there and moves slower than
@@ -65,9 +68,13 @@ REQUIRED_HANDLES = ("pelvis",) + tuple(f"{side}_{part}" for side in SIDES for pa
 #: moves a hanging arm off the clip: Michelle's idle, hands off her own skinning by 0.15 of her
 #: height at 30, 0.27 at 50.
 ARM_HANG_DEG = 40.0
-#: Most an elbow bends from its rest, degrees: the Laplacian crushes the crease of a tighter
-#: elbow (SMPL, Poser walk with elbows to 104 degrees: elbow strain 0.89).
-ELBOW_MAX_DEG = 60.0
+#: Share of the strain limit a zone's bend may take (the rest left to its twist and to its
+#: neighbours' pull): a zone bends at most ``BEND_SHARE * STRAIN_LIMIT * length / radius``.
+BEND_SHARE = 0.85
+#: A zone's twist limit over its bend limit: shear stretches diagonal edges by half the shear,
+#: so 2 in theory; measured (SMPL, 60 degrees, thigh and forearm) the twist strains 1.2 to 1.3
+#: times the theory.
+TWIST_REACH = 1.5
 #: A handle whose bone turns off its parent's by more than this at rest (degrees; a foot off
 #: the shin) meets it at a corner, not along a tube: it turns about its joint, with no arc.
 ZONE_TURN_DEG = 45.0
@@ -86,7 +93,7 @@ RELEASE = 0.15
 #: has no knee plane).
 REACH = 0.998
 #: Passes of the held legs' inverse kinematics (their bones' arcs change with the bend).
-IK_PASSES = 3
+IK_PASSES = 6
 #: A held leg shorter than its foot by more than this fraction of its length is reported.
 UNREACHED = 0.01
 
@@ -236,9 +243,9 @@ class _Plan:
             j = k[source]
             relative = clip.rotations[:, j] @ clip.rest_rotations[j].T
             D[name] = G_move @ relative @ G_rest.T @ A[name]
-        self._spread_arms(D, joints, frame)
-        self._limit_elbows(D)
         riders = [name for name, (_, _, _, sources) in HANDLES.items() if not any(s in k for s in sources)]
+        self._limit_bends(D)
+        self._spread_arms(D, joints, frame)
         if riders:
             self.warnings.append(f"the clip has no joint for the handles {riders}: they turn with their parents")
         # the root: travel scaled by the legs, height above the clip's ground
@@ -303,21 +310,22 @@ class _Plan:
             for name in arm:
                 D[name] = spread @ D[name]
 
-    @staticmethod
-    def _limit_elbows(D):
-        """Bend each elbow (in place in ``D``, the hand with the forearm) at most
-        :data:`ELBOW_MAX_DEG` from its rest."""
-        for side in SIDES:
-            upper, fore, hand = (f"{side}_{p}" for p in ("upper_arm", "forearm", "hand"))
-            bend = Rotation.from_matrix(np.swapaxes(D[upper], 1, 2) @ D[fore]).as_rotvec()
-            angle = np.linalg.norm(bend, axis=1)
-            limit = np.radians(ELBOW_MAX_DEG)
-            if not (angle > limit).any():
+    def _limit_bends(self, D):
+        """Bend and twist every zoned handle (in place in ``D``) at most what its free zone can
+        carry, its descendants turning with it: the swing of its bone relative to its parent
+        softly to :meth:`_Zone.bend_limit`, its twist about the bone to :meth:`_Zone.twist_limit`
+        (:func:`_soft_limit`: unchanged below half the limit, slowly rising beyond)."""
+        limited = {}
+        for name, (_, _, parent, _) in HANDLES.items():
+            if parent is None:
+                limited[name] = D[name]
                 continue
-            wrist = np.swapaxes(D[fore], 1, 2) @ D[hand]
-            bend *= (np.minimum(angle, limit) / np.maximum(angle, 1e-12))[:, None]
-            D[fore] = D[upper] @ Rotation.from_rotvec(bend).as_matrix()
-            D[hand] = D[fore] @ wrist
+            relative = np.swapaxes(D[parent], 1, 2) @ D[name]
+            zone = self.zones.get(name)
+            if zone is not None:
+                relative = _limited(relative, zone.u_c, zone.bend_limit, zone.twist_limit)
+            limited[name] = limited[parent] @ relative
+        D.update(limited)
 
     def _forward(self, pelvis, D):
         """``{handle: (N,3)}`` proximal joint positions: each hangs from its parent's handle."""
@@ -342,7 +350,7 @@ class _Plan:
         if zone is None:
             return np.zeros((len(D[name]), 3))
         relative = np.swapaxes(D[HANDLES[name][2]], 1, 2) @ D[name]
-        return _arc_offset(relative, *zone)
+        return _arc_offset(relative, zone.l1, zone.l2, zone.u_p, zone.u_c)
 
     def _held_feet(self, D, positions):
         """Per foot ``(rotation (N,3,3), ankle (N,3), held (N,) bool)``: the foot's target, the
@@ -430,11 +438,35 @@ class _Plan:
         return knee, hip + d[:, None] * axis
 
 
+@dataclass(frozen=True)
+class _Zone:
+    """The free zone between a handle and its parent, as two straight pieces meeting at the
+    handle's proximal joint: ``l1`` mesh units along the unit ``u_p (3,)`` from the parent's
+    rigid core to the joint, ``l2`` along ``u_c (3,)`` from the joint to the handle's core, whose
+    vertices lie at most ``radius`` mesh units from its bone."""
+
+    l1: float
+    l2: float
+    u_p: np.ndarray
+    u_c: np.ndarray
+    radius: float
+
+    @property
+    def bend_limit(self):
+        """Radians an arc of this zone may bend with its outer side stretched by
+        :data:`BEND_SHARE` of the strain limit."""
+        return BEND_SHARE * walkmetrics.STRAIN_LIMIT * (self.l1 + self.l2) / self.radius
+
+    @property
+    def twist_limit(self):
+        """Radians the zone may twist: shear of ``angle radius / length`` stretches its diagonal
+        edges by half that, so :data:`TWIST_REACH` times the bend limit."""
+        return TWIST_REACH * self.bend_limit
+
+
 def _zones(handles, V, joints):
-    """``{handle: (l1, l2, u_p (3,), u_c (3,))}``: the free zone between each driven handle and
-    its parent, as two straight pieces meeting at the handle's proximal joint: ``l1`` mesh units
-    along ``u_p`` from the parent handle's rigid core to the joint, ``l2`` along ``u_c`` from the
-    joint to this handle's rigid core. ``u_p`` is the parent's bone where it ends at the joint
+    """``{handle: _Zone}``: the free zone between each driven handle and its parent (see
+    :class:`_Zone`). ``u_p`` is the parent's bone where it ends at the joint
     (else, as for a thigh on the pelvis, the handle's own), ``u_c`` the handle's own bone. A
     zone is a bent tube only where the two run on: a child turning off by more than
     :data:`ZONE_TURN_DEG` at rest (a foot off the shin) has none, and turns about its joint."""
@@ -447,10 +479,12 @@ def _zones(handles, V, joints):
         u_p = _unit(joints[a] - joints[pa]) if pb == a else u_c
         if u_c @ u_p < np.cos(np.radians(ZONE_TURN_DEG)):
             continue
+        core = _core(handles[name], V) - joints[a]
         l1 = -np.max((_core(handles[parent], V) - joints[a]) @ u_p)
-        l2 = np.min((_core(handles[name], V) - joints[a]) @ u_c)
+        l2 = np.min(core @ u_c)
         if l1 > 0 and l2 > 0:
-            zones[name] = (l1, l2, u_p, u_c)
+            radius = np.linalg.norm(core - np.outer(core @ u_c, u_c), axis=1).max()
+            zones[name] = _Zone(float(l1), float(l2), u_p, u_c, float(radius))
     return zones
 
 
@@ -474,6 +508,29 @@ def _arc_offset(R, l1, l2, u_p, u_c):
         along = np.sinc(phi / (2 * np.pi)) * s / np.maximum(chord, 1e-12)      # unit arc's chord
         return (l1 + l2) * along - l1 * u_p - l2 * w
     return shift(R @ u_c) - R @ shift(u_c)
+
+
+def _limited(R, axis, bend, twist):
+    """``(N,3,3)`` rotations ``R (N,3,3)`` with their swing of the unit ``axis (3,)`` softly
+    limited to ``bend`` radians and their twist about it to ``twist`` (:func:`_soft_limit`),
+    each about its own axis: ``R = swing twist``."""
+    moved = R @ axis
+    swing = _between(np.broadcast_to(axis, moved.shape), moved)
+    turn = Rotation.from_matrix(np.swapaxes(swing, 1, 2) @ R).as_rotvec() @ axis    # about the axis
+    angle = np.arccos(np.clip(moved @ axis, -1.0, 1.0))
+    swing_vec = Rotation.from_matrix(swing).as_rotvec()
+    swing_vec *= (_soft_limit(angle, bend) / np.maximum(angle, 1e-12))[:, None]
+    twist_vec = np.outer(np.sign(turn) * _soft_limit(np.abs(turn), twist), axis)
+    return Rotation.from_rotvec(swing_vec).as_matrix() @ Rotation.from_rotvec(twist_vec).as_matrix()
+
+
+def _soft_limit(x, limit):
+    """``(N,)`` non-negative ``x`` unchanged up to half of ``limit``, then growing as a logarithm
+    (slope 1 there, ``limit / 2 x`` beyond): at ``limit`` it gives 0.85 of it, at twice the limit
+    1.2. Never flat, so a limited joint still rises and falls with the clip's (a flat cap lost
+    the CMU crouch's knees, 40 to 130 degrees: correlation 0.97 -> 0.79)."""
+    knee = 0.5 * limit
+    return np.where(x <= knee, x, knee + knee * np.log1p(np.maximum(x - knee, 0.0) / max(knee, 1e-12)))
 
 
 def _unit(v):

@@ -11,7 +11,7 @@ from engine.core.motion.clips import read_clip
 from engine.core.deformation.deformer import Deformer
 from engine.core.rigging.humanoid import rig_humanoid
 from engine.core.geometry.mesh import Mesh
-from engine.core.motion.retarget import _arc_offset, retarget
+from engine.core.motion.retarget import _arc_offset, _limited, _soft_limit, retarget
 from engine.errors import ArgumentError, Cancelled, ClipError
 from tests.core.motion.test_clips import MOTION, SKELETON, shared, write_bvh
 from tests.helpers import shared_character_path, shared_mesh_path
@@ -185,3 +185,27 @@ def test_a_character_in_other_axes_gets_the_motion_in_its_own_frame(clips):
     travel = (glide.vertices[-1] - glide.vertices[0]).mean(axis=0)
     assert travel @ rig.frame.front == pytest.approx(0.3 * glide.scale, rel=0.05)
     assert abs(travel @ rig.frame.up) < 1e-3 * rig.frame.height
+
+
+def test_the_soft_limit_keeps_small_angles_and_rises_slowly_with_large_ones():
+    x = np.linspace(0.0, 5.0, 501)
+    y = _soft_limit(x, 1.0)
+    assert np.array_equal(y[x <= 0.5], x[x <= 0.5])
+    assert (np.diff(y) > 0).all() and (y <= x).all()
+    assert y[x == 1.0] == pytest.approx(0.5 * (1 + np.log(2))) and y[-1] < 2.0
+
+
+def test_a_limited_rotation_bends_and_twists_within_its_limits_about_their_own_axes():
+    axis = np.array([0.0, 1.0, 0.0])
+    twist = Rotation.from_rotvec([0.0, 0.2, 0.0])
+    bend = Rotation.from_rotvec([1.5, 0.0, 0.0])                 # swings the axis 86 degrees
+    R = (bend * twist).as_matrix()[None]
+    out = _limited(R, axis, 0.6, 0.9)[0]
+    moved = out @ axis
+    swing = np.arccos(moved @ axis)
+    assert swing == pytest.approx(0.3 * (1 + np.log(5.0)))       # 1.5 rad against a limit of 0.6
+    assert abs(moved[0]) < 1e-9                                   # still in the bend's own plane
+    swing_only = Rotation.from_rotvec(np.cross(axis, moved) / np.sin(swing) * swing)
+    rest_twist = (swing_only.inv() * Rotation.from_matrix(out)).as_rotvec()
+    assert rest_twist == pytest.approx([0.0, 0.2, 0.0], abs=1e-9)  # below half its limit: kept
+    assert np.allclose(_limited(np.eye(3)[None], axis, 0.6, 0.9), np.eye(3))
