@@ -263,11 +263,11 @@ class _Plan:
         positions = self._forward(pelvis, D)
         feet = self._held_feet(D, positions)
         pelvis = pelvis - np.outer(self._drop(positions, feet, joints, up), up)
-        for side, (R_foot, ankle, held) in zip(SIDES, feet):
-            self._reach(side, D, pelvis, R_foot, ankle, held)
+        for f, (side, (R_foot, ankle, held)) in enumerate(zip(SIDES, feet)):
+            self._reach(side, D, pelvis, R_foot, ankle, held, self.contact[:, f])
         positions = self._forward(pelvis, D)
-        for side, (_, ankle, held) in zip(SIDES, feet):
-            positions[f"{side}_foot"] = np.where(held[:, None], ankle, positions[f"{side}_foot"])
+        for f, (side, (_, ankle, _)) in enumerate(zip(SIDES, feet)):    # planted feet exactly where held
+            positions[f"{side}_foot"] = np.where(self.contact[:, f, None], ankle, positions[f"{side}_foot"])
         if in_place:
             positions = {name: p - travel for name, p in positions.items()}
         self.maps = np.tile(np.eye(4), (N, len(self.order), 1, 1))
@@ -373,11 +373,13 @@ class _Plan:
             out.append((R, ankle, held))
         return out
 
-    @staticmethod
-    def _drop(positions, feet, joints, up):
-        """``(N,)`` how far the pelvis must come down for every held leg to reach its ankle."""
+    def _drop(self, positions, feet, joints, up):
+        """``(N,)`` how far the pelvis must come down for every planted leg to reach its ankle.
+        A released foot easing back is not planted: it may stop short of its target instead of
+        pulling the body down, and with it the other leg's knee and hip (SMPL, Poser walk: the
+        landing leg's hip flexed 10 degrees more, 0.39 strain at the buttock)."""
         drop = np.zeros(len(feet[0][1]))
-        for side, (_, ankle, held) in zip(SIDES, feet):
+        for side, (_, ankle, _), held in zip(SIDES, feet, self.contact.T):
             reach = REACH * _leg_lengths(joints, side).sum()
             v = ankle - positions[f"{side}_thigh"]
             along = v @ up
@@ -386,9 +388,10 @@ class _Plan:
             drop = np.maximum(drop, np.where(held, np.maximum(lower, 0.0), 0.0))
         return drop
 
-    def _reach(self, side, D, pelvis, R_foot, ankle, held):
-        """Bend one leg (in place in ``D``) so that its shin ends at the held ``ankle (N,3)``, in
-        the plane of the clip's knee, and give the foot its held rotation. The thigh and shin
+    def _reach(self, side, D, pelvis, R_foot, ankle, held, planted):
+        """Bend one leg (in place in ``D``) where ``held (N,)`` so that its shin ends at the held
+        ``ankle (N,3)``, in the plane of the clip's knee, and give the foot its held rotation; a
+        leg short of it where ``planted (N,)`` is reported. The thigh and shin
         are the posed bones of :meth:`_bone`, whose arcs change with the bend: :data:`IK_PASSES`
         passes of two-bone inverse kinematics settle them."""
         if not held.any():
@@ -405,7 +408,7 @@ class _Plan:
             D[thigh] = np.where(h, turn_thigh @ D[thigh], D[thigh])
             D[shin] = np.where(h, turn_shin @ turn_thigh @ D[shin], D[shin])
         end = pelvis + self._bone(thigh, D) + self._bone(shin, D) + self._bone(foot, D)
-        gap = float(np.linalg.norm(ankle - end, axis=1)[held].max())
+        gap = float(np.linalg.norm(ankle - end, axis=1)[planted].max(initial=0.0))
         if gap > UNREACHED * _leg_lengths(self.joints, side).sum():
             self.warnings.append(f"the {side} leg falls {gap:.3g} mesh units short of its held foot: the "
                                  "free zone above the ankle stretches")
