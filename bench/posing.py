@@ -1,17 +1,24 @@
 """Posing benchmark (issue 28): drags of a rigged humanoid's hand, foot and head through its
-posing chains, on the generated biped and on SMPL (when ../shared is beside the repo).
+posing chains, on the generated biped and on SMPL (when ../shared is beside the repo), each
+row against the issue's targets (:data:`TARGETS`).
 
 ``hand up`` is the README's flow: the left hand's rigid vertex nearest the wrist dragged up by
 5 to 30 cm (scaled by the height over 1.8 m) in six ``step`` drags, each warm-started from the
 last; ``foot`` and ``head`` are ``converge`` drags to a target 5 % of the height forward and up
-(foot) or forward and down (head). Errors and moves are percent of the height: ``error`` the
+(foot) or forward and down (head); ``hand far`` drags the hand to a point 1.5 heights from the
+shoulder, out of reach: it must stop with ``reached`` false no farther than a straight arm
+pointed at the target (``bound``). Errors and moves are percent of the height: ``error`` the
 dragged point's distance from its target on the deformed mesh (the largest over the steps),
 ``still`` the largest and the 99th-percentile move of the vertices of the parts that should
-stay (the legs for hand and head drags; the other limbs and the trunk for a foot drag), after
-the last drag. ``strain`` is the deformed mesh's largest and 99.9th-percentile edge strain:
-on SMPL the largest is one short edge at the crotch midline, which the walk's hip flexion
-strains as much (2.7 at 27 degrees, the posing ``thigh_flexion`` likewise), and the parts
-beside it move with it.
+stay (the legs for hand and head drags; the other leg, both arms, the chest and the head for a
+foot drag), after the last drag. ``strain`` is the unrefined deformed mesh's largest and
+99.9th-percentile edge strain (the interactive table below holds the refined frames').
+
+On SMPL a foot drag's ``still`` is the other thigh's inner side beside the crotch: the rig's
+free zone between the pelvis handle and the thigh handles is one for both legs, so whatever
+the dragged hip turns moves it (6 degrees: 0.7 % of the height). A rigid midline strip on
+the pelvis handle keeps it still (0.006 %) but doubles the refined crotch strain of a walk's
+opposed hips (0.32 -> 0.72), so the rig keeps the shared zone (bench/RESULTS.md).
 
 ``--live`` prints only the interactive-refinement table (:func:`live_main`): every frame of a
 hand and a foot drag on SMPL and a hand drag on the armadillo (43k vertices) through the
@@ -37,18 +44,29 @@ from engine.core.motion.walkmetrics import STRAIN_LIMIT, edge_strain  # noqa: E4
 
 SMPL = ROOT.parent / "shared" / "meshes" / "human-smpl-man.obj"
 LEGS = [f"{s}_{p}" for s in ("left", "right") for p in ("thigh", "shin", "foot")]
+ARMS = [f"{s}_{p}" for s in ("left", "right") for p in ("upper_arm", "forearm", "hand")]
+#: The issue's targets: a reachable drag's error and the still parts' largest move, % of the
+#: height; the interactive frames' largest strain, folded faces, ARAP energy after the drag
+#: stops over a cold ``refine=30`` solve's, and cost per update over one bare solve.
+TARGETS = {"error": 1.0, "still": 0.1, "strain": STRAIN_LIMIT, "folded": 0, "E/E30": 1.2, "x bare": 3.0}
 
 
-def drag(mesh, rig, d, handle, offsets, mode, still):
-    """``(error %, ms per drag, still max %, still p99 %, strain max, strain p99.9)`` of drags of
-    ``handle``'s rigid vertex by ``offsets (k,3)``."""
+def missed(figures):
+    """``"yes"`` when every figure ``{target name: value}`` is within :data:`TARGETS`, else the
+    names of those that are not."""
+    out = [name for name, value in figures.items() if value > TARGETS[name]]
+    return "yes" if not out else "no: " + ", ".join(out)
+
+
+def drag(mesh, rig, d, handle, targets, mode, still):
+    """``(result, error %, ms per drag, still max %, still p99 %, strain max, strain p99.9)`` of
+    drags of ``handle``'s rigid vertex nearest its joint to ``targets (k,3)`` in turn, each
+    warm-started from the last."""
     lib = rig.library(d.centers)
     search = DragSearch(lib, mesh.vertices, rig.handles, bounds=rig.posing.bounds)
-    h = next(h for h in rig.handles if h.name == handle)
-    v = int(h.vertices[h.weights.argmax()])
+    v = rigid_vertex(rig, handle)
     weights, errors, seconds = {}, [], []
-    for offset in offsets:
-        target = mesh.vertices[v] + offset
+    for target in targets:
         r = search.solve([Constraint(handle, target, vertex=v)], mode=mode, start=weights,
                          poses=chain_poses(rig.posing.chains, [handle]))
         weights = r.weights
@@ -58,32 +76,55 @@ def drag(mesh, rig, d, handle, offsets, mode, still):
     ids = np.concatenate([rig.parts[p] for p in still])
     moved = np.linalg.norm(P[ids] - mesh.vertices[ids], axis=1)
     H = rig.frame.height
-    return (100 * max(errors) / H, 1e3 * np.median(seconds), 100 * moved.max() / H,
+    return (r, 100 * max(errors) / H, 1e3 * np.median(seconds), 100 * moved.max() / H,
             100 * np.percentile(moved, 99) / H, float(edge_strain(mesh, P[None])[0]),
             float(edge_strain(mesh, P[None], 99.9)[0]))
+
+
+def rigid_vertex(rig, handle):
+    """The README's pick: the vertex of ``handle`` with the largest weight (the first rigid one)."""
+    h = next(h for h in rig.handles if h.name == handle)
+    return int(h.vertices[h.weights.argmax()])
+
+
+def cases(mesh, rig):
+    """``[(label, handle, targets (k,3), mode, still parts, bound or None)]``: the drags of :func:`main`;
+    ``bound`` (mesh units) is how near an unreachable target a straight arm pointed at it gets."""
+    f, u, L, H = rig.frame.front, rig.frame.up, rig.frame.left, rig.frame.height
+    start = {h: mesh.vertices[rigid_vertex(rig, h)] for h in ("left_hand", "left_foot", "head")}
+    shoulder = rig.joints["left_shoulder"]
+    far = shoulder + 1.5 * H * (L + u) / np.sqrt(2)
+    bound = np.linalg.norm(far - shoulder) - np.linalg.norm(start["left_hand"] - shoulder)
+    return [("hand up", "left_hand", start["left_hand"] + np.linspace(0.05, 0.30, 6)[:, None] * H / 1.8 * u,
+             "step", LEGS, None),
+            ("hand far", "left_hand", [far], "converge", LEGS, bound),
+            ("foot", "left_foot", [start["left_foot"] + 0.05 * H * (f + u)], "converge",
+             [p for p in LEGS if p.startswith("right")] + ARMS + ["chest", "head"], None),
+            ("head", "head", [start["head"] + 0.05 * H * (f - u)], "converge", LEGS, None)]
 
 
 def main():
     meshes = {"biped": biped().mesh}
     if SMPL.exists():
         meshes["SMPL"] = Mesh.load(SMPL)
-    print("| mesh | drag | mode | error % H | ms per drag | still max % H | still p99 % H | strain max | p99.9 |")
-    print("|---|---|---|---|---|---|---|---|---|")
+    print(f"Targets: error <= {TARGETS['error']:g} % H when reachable (else reached false, no farther than a "
+          f"straight limb's bound), still <= {TARGETS['still']:g} % H.\n")
+    print("| mesh | drag | mode | reached | error % H | still max % H | still p99 % H | ms per drag | strain max "
+          "| p99.9 | targets held |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for name, mesh in meshes.items():
         rig = rig_humanoid(mesh)
         d = Deformer(mesh, rig.handles)
-        f, u, H = rig.frame.front, rig.frame.up, rig.frame.height
-        arms = [f"right_{p}" for p in ("upper_arm", "forearm", "hand")]
-        cases = [("hand up", "left_hand", np.linspace(0.05, 0.30, 6)[:, None] * H / 1.8 * u, "step", LEGS),
-                 ("foot", "left_foot", [0.05 * H * (f + u)], "converge",
-                  [p for p in LEGS if p.startswith("right")] + arms + ["chest", "head"]),
-                 ("head", "head", [0.05 * H * (f - u)], "converge", LEGS)]
-        for label, handle, offsets, mode, still in cases:
-            error, ms, moved, p99, strain, strain_p = drag(mesh, rig, d, handle, offsets, mode, still)
-            print(f"| {name} | {label} | {mode} | {error:.2f} | {ms:.1f} | {moved:.4f} | {p99:.4f} | {strain:.2f} "
-                  f"| {strain_p:.2f} |")
-
-
+        H = rig.frame.height
+        for label, handle, targets, mode, still, bound in cases(mesh, rig):
+            r, error, ms, moved, p99, strain, strain_p = drag(mesh, rig, d, handle, targets, mode, still)
+            if bound is None:
+                held = missed({"error": error, "still": moved})
+            else:   # unreachable: must say so and come no farther than the bound
+                held = missed({"still": moved}) if not r.reached and error <= 100 * bound / H + TARGETS["error"] \
+                    else "no: reach"
+            print(f"| {name} | {label} | {mode} | {r.reached} | {error:.2f} | {moved:.4f} | {p99:.4f} | {ms:.1f} "
+                  f"| {strain:.2f} | {strain_p:.2f} | {held} |")
 
 
 # -- interactive refinement (issue 28 item 3) ---------------------------------------------------
@@ -107,8 +148,7 @@ def smpl_drags(mesh, frames=15):
     out = {}
     for label, handle, offset in (("SMPL hand up (drag)", "left_hand", 0.30 * H / 1.8 * u),
                                   ("SMPL foot forward (drag)", "left_foot", 0.05 * H * (f + u))):
-        h = next(h for h in rig.handles if h.name == handle)
-        v = int(h.vertices[h.weights.argmax()])
+        v = rigid_vertex(rig, handle)
         chain = chain_poses(rig.posing.chains, [handle])
         weights, moving, held, seconds = {}, [], [], []
         steps = np.linspace(1 / frames, 1, frames)
@@ -190,10 +230,12 @@ def live_main():
     print(f"\nInteractive refinement: {HELD} re-sends of the last target after the drag; budget "
           f"{REFINE_BUDGET_MS:g} ms unless stated. Strain and folds: the worst moving frame; ms: median (max) "
           "of the moving frames' deforms; x bare: their median ratio to the same frame's bare solve; "
-          "E/E30: ARAP energy over a cold refine=30 solve's, after the 1st / last re-send.\n")
+          "E/E30: ARAP energy over a cold refine=30 solve's, after the 1st / last re-send. Targets: strain "
+          f"<= {TARGETS['strain']:g} and {TARGETS['folded']} folded in every frame, E/E30 last <= "
+          f"{TARGETS['E/E30']:g}, x bare <= {TARGETS['x bare']:g}.\n")
     print("| drag | vertices | refine | strain max | frames <= 0.3 | folded | ms per update | x bare | search ms "
-          "| E/E30 1st | E/E30 last | held iterations | converged |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+          "| E/E30 1st | E/E30 last | held iterations | converged | targets held |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for label, (d, moving, held, search_ms) in drags.items():
         runs = [("cold 30 (reference)", cold_drag(d, moving))]
         runs += [(refine if refine == 0 or budget == REFINE_BUDGET_MS else f"auto, {budget:g} ms",
@@ -202,11 +244,14 @@ def live_main():
                                         ("auto", 3 * REFINE_BUDGET_MS))]
         for name, r in runs:
             within = sum(s <= STRAIN_LIMIT for s in r["strain"])
+            ratio = np.median(r["ms"] / r["bare"])
             held_cells = (f"{r['ratio'][0]:.3f} | {r['ratio'][-1]:.3f} | {' '.join(map(str, r['iterations']))} "
                           f"| {r['converged']}" if "ratio" in r else "| | |")
+            verdict = missed({"strain": max(r["strain"]), "folded": max(r["folded"]), "E/E30": r["ratio"][-1],
+                              "x bare": ratio}) if "ratio" in r else "(reference)"
             print(f"| {label} | {d.mesh.n_vertices} | {name} | {max(r['strain']):.2f} | {within}/{len(moving)} "
                   f"| {max(r['folded'])} | {np.median(r['ms']):.1f} ({r['ms'].max():.1f}) "
-                  f"| {np.median(r['ms'] / r['bare']):.1f} | {search_ms:.1f} | {held_cells} |")
+                  f"| {ratio:.1f} | {search_ms:.1f} | {held_cells} | {verdict} |")
 
 
 if __name__ == "__main__":
