@@ -114,7 +114,8 @@ for ext in ("usda", "pc2", "glb"):
 def test_starting_the_cli_loads_neither_the_engine_library_nor_scipy_open3d_or_dask():
     modules = loaded_after("import clients.cli")
     assert {m.split(".")[0] for m in modules} & {"scipy", "open3d", "dask", "distributed", "numba"} == set()
-    assert {m for m in modules if m.startswith("engine.")} <= {"engine.wire", "engine.wire.codec", "engine.errors"}
+    assert {m for m in modules if m.startswith("engine.")} <= {"engine.wire", "engine.wire.codec", "engine.wire.commands",
+                                                              "engine.wire.declare", "engine.errors"}
 
 
 @pytest.mark.parametrize("name", ["Mesh", "Handle", "Deformer", "PoseLibrary", "DragSearch", "Constraint",

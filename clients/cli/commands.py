@@ -8,6 +8,7 @@ import json
 import os
 import sys
 
+from clients.cli.options import declare, sent
 from clients.cli.progress import JobProgress
 
 
@@ -23,7 +24,7 @@ def call(client, opts):
 
 
 def load(client, opts):
-    r = client.load(opts.mesh, opts.path, pose=opts.pose)
+    r = client.load(opts.mesh, opts.path, **sent(opts))
     return r, f"{r['mesh']}: {r['vertices']} vertices, {r['faces']} faces"
 
 
@@ -43,9 +44,7 @@ def select(client, opts):
 
 def paint(client, opts):
     at = int(opts.at) if opts.at.lstrip("-").isdigit() else floats(opts.at, 3, "--at")
-    given = {"value": opts.value, "falloff": opts.falloff, "mode": opts.mode}
-    r = client.call("handle.paint", mesh=opts.mesh, handle=opts.handle, at=at, radius=opts.radius,
-                    **{k: v for k, v in given.items() if v is not None})
+    r = client.call("handle.paint", mesh=opts.mesh, handle=opts.handle, at=at, **sent(opts))
     w = r["weights"]
     return r, f"{opts.mesh}: handle '{opts.handle}' has {r['vertices']} vertices, rigidity {w['min']:.3g}..{w['max']:.3g}"
 
@@ -59,8 +58,8 @@ def pose(client, opts):
         rotate = {"axis": [ax, ay, az], "angle": angle}
         if opts.center:
             rotate["center"] = floats(opts.center, 3, "--center")
-    translate = floats(opts.translate, 3, "--translate") if opts.translate else None
-    r = client.pose_step(opts.mesh, opts.pose, opts.handles.split(","), rotate=rotate, translate=translate)
+    step = {**sent(opts), **({"rotate": rotate} if rotate else {})}
+    r = client.call("pose.step", mesh=opts.mesh, pose=opts.pose, **step)
     return r, f"{opts.mesh}: pose '{opts.pose}' updated"
 
 
@@ -69,40 +68,27 @@ def blend(client, opts):
     for pair in opts.weights:
         name, sep, value = pair.partition("=")
         weights[name] = floats(value, 1, f"weight of '{name}'")[0] if sep else 1.0
-    given = {"order": opts.order.split(",") if opts.order else None, "refine": opts.refine, "volume": opts.volume or None}
-    r = client.call("pose.blend", mesh=opts.mesh, weights=weights, **{k: v for k, v in given.items() if v is not None})
+    r = client.call("pose.blend", mesh=opts.mesh, weights=weights, **sent(opts))
     return r, f"{opts.mesh}: deformed to {', '.join(f'{k}={v:g}' for k, v in weights.items())}"
 
 
 def drag(client, opts):
     bounds = ("default" if not opts.bounds   # the engine's: [0, 1], or a rigged humanoid's joint ranges
               else None if opts.bounds.lower() == "none" else floats(opts.bounds, 2, "--bounds"))
-    extra = {"poses": opts.poses.split(",") if opts.poses else None, "chain": False if opts.no_chain else None}
     r = client.drag(opts.mesh, [{"handle": opts.handle, "vertex": opts.vertex,
-                                 "target": floats(opts.target, 3, "target")}], mode=opts.mode, bounds=bounds,
-                    budget_ms=opts.budget_ms, **{k: v for k, v in extra.items() if v is not None})
+                                 "target": floats(opts.target, 3, "target")}], bounds=bounds, **sent(opts))
     weights = ", ".join(f"{k}={r['weights'][k]:.3f}" for k in r.get("moved", r["weights"]))
     return r, f"{opts.mesh}: error {r['error']:.4g}{'' if r.get('reached') else ' (not reached)'}; {weights}"
 
 
 def walk(client, opts):
-    given = {"left_foot": opts.left, "right_foot": opts.right, "steps": opts.steps,
-             "step_length": opts.step_length, "slope_deg": opts.slope, "root": opts.root, "fps": opts.fps,
-             "cadence": opts.cadence, "mode": opts.mode,
-             "handles": opts.handles.split(",") if opts.handles else None,
-             "direction": floats(opts.direction, 3, "--direction") if opts.direction else None,
-             "up": floats(opts.up, 3, "--up") if opts.up else None, "in_place": opts.in_place or None,
-             "refine": opts.refine, "volume": opts.volume or None}
-    job = client.call("walk", mesh=opts.mesh, **{k: v for k, v in given.items() if v is not None})["job"]
+    job = client.call("walk", mesh=opts.mesh, **sent(opts))["job"]
     return motion_job(client, job)
 
 
 def retarget(client, opts):
-    given = {"take": opts.take, "in_place": opts.in_place or None, "fps": opts.fps, "start": opts.start,
-             "end": opts.end, "refine": opts.refine, "volume": opts.volume or None,
-             "map": _key_values(opts.map.split(",")) if opts.map else None}
-    job = client.call("motion.retarget", mesh=opts.mesh, clip=opts.clip,
-                      **{k: v for k, v in given.items() if v is not None})["job"]
+    given = {"map": _key_values(opts.map.split(","))} if opts.map else {}
+    job = client.call("motion.retarget", mesh=opts.mesh, clip=opts.clip, **sent(opts), **given)["job"]
     return motion_job(client, job, (("knee_correlation", "knee correlation with the clip", ""),))
 
 
@@ -131,15 +117,11 @@ def render(client, opts):
     outputs = {kind: opts.out}
     if opts.contact_sheet:
         outputs["contact_sheet"] = opts.contact_sheet
-    args = {"outputs": outputs, "camera": opts.camera, "size": [width, height], "follow": opts.follow,
-            "turntable": opts.turntable, "handles": not opts.no_handles}
+    args = {"outputs": outputs, "size": [width, height], **sent(opts)}
     if opts.target.lower().endswith((".json", ".toml")):
         args["scene"] = opts.target  # rendered from the file: the engine's meshes stay as they are
     else:
         args["mesh"] = opts.target
-    for key in ("fps", "job"):
-        if getattr(opts, key) is not None:
-            args[key] = getattr(opts, key)
     job = client.call("render", **args)["job"]
     r = follow(client, job)
     return r, (f"job {job}: {r['frames']} frame(s) at {r['size'][0]}x{r['size'][1]}: "
@@ -147,14 +129,13 @@ def render(client, opts):
 
 
 def export(client, opts):
-    given = {"format": opts.format, "start_frame": opts.start_frame, "loop": opts.loop or None}
-    r = client.call("export", job=opts.job, path=opts.path, **{k: v for k, v in given.items() if v is not None})
+    r = client.call("export", job=opts.job, path=opts.path, **sent(opts))
     more = f" (+{len(r['paths']) - 3} more)" if len(r["paths"]) > 3 else ""
     return r, f"{r['frames']} frames at {r['fps']:g} fps -> {', '.join(r['paths'][:3])}{more}"
 
 
 def save(client, opts):
-    r = client.save_scene(opts.path, opts.meshes.split(",") if opts.meshes else None)
+    r = client.call("scene.save", path=opts.path, **sent(opts))
     return r, f"wrote {r['path']} ({', '.join(r['meshes'])})"
 
 
@@ -202,11 +183,8 @@ def review(client, opts):
 
 
 def rig(client, opts):
-    given = {"up": floats(opts.up, 3, "--up") if opts.up else None,
-             "front": floats(opts.front, 3, "--front") if opts.front else None, "apply": not opts.dry_run,
-             "use_skin": not opts.no_skin}
-    r = client.call("rig.humanoid", mesh=opts.mesh, **{k: v for k, v in given.items() if v is not None})
-    verb = "proposed" if opts.dry_run else "stored"
+    r = client.call("rig.humanoid", mesh=opts.mesh, **sent(opts))
+    verb = "stored" if opts.apply else "proposed"
     return r, (f"{opts.mesh}: {verb} {len(r['handles'])} handles ({', '.join(r['handles'])}) and poses "
                f"{', '.join(r['poses'])} from its {r['source']} joints; height {r['height']:.3g}; "
                f"walk it with `rigless walk {opts.mesh}`")
@@ -236,8 +214,7 @@ def _call_args(p):
 def _load_args(p):
     p.add_argument("mesh")
     p.add_argument("path")
-    p.add_argument("--pose", choices=("bind", "node"), default="bind",
-                   help="where a skinned glTF/VRM/FBX character is placed: its bind pose, or the file's node pose")
+    declare(p, "mesh.load", "pose")
 
 
 def _select_args(p):
@@ -253,26 +230,21 @@ def _paint_args(p):
     p.add_argument("mesh")
     p.add_argument("handle", help="the handle painted (created if new)")
     p.add_argument("--at", required=True, metavar="VERTEX|X,Y,Z", help="brush centre: a vertex id or a point")
-    p.add_argument("--radius", type=float, required=True, help="geodesic radius, mesh units")
-    p.add_argument("--value", type=float, help="rigidity painted, 0..1 (default 1)")
-    p.add_argument("--falloff", choices=("constant", "linear", "smooth"), help="default smooth")
-    p.add_argument("--mode", choices=("set", "scale", "add"), help="default set")
+    declare(p, "handle.paint", "radius", "value", "falloff", "mode")
 
 
 def _pose_args(p):
     p.add_argument("mesh")
     p.add_argument("pose")
-    p.add_argument("--handles", required=True, help="comma-separated handle names")
-    p.add_argument("--rotate", metavar="AX,AY,AZ,DEGREES")
-    p.add_argument("--center", metavar="X,Y,Z")
-    p.add_argument("--translate", metavar="X,Y,Z")
+    declare(p, "pose.step", "handles", "translate")
+    p.add_argument("--rotate", metavar="AX,AY,AZ,DEGREES", help="a rotation of the handles, degrees")
+    p.add_argument("--center", metavar="X,Y,Z", help="the rotation's centre (default the handles' centre)")
 
 
 def _blend_args(p):
     p.add_argument("mesh")
     p.add_argument("weights", nargs="+", metavar="pose=weight")
-    p.add_argument("--order", help="comma-separated blend order (default the library's)")
-    _quality_args(p)
+    declare(p, "pose.blend", "order", "refine", "volume")
 
 
 def _drag_args(p):
@@ -280,52 +252,24 @@ def _drag_args(p):
     p.add_argument("handle")
     p.add_argument("vertex", type=int)
     p.add_argument("target", metavar="X,Y,Z")
-    p.add_argument("--mode", choices=("step", "converge", "settle"), default="settle",
-                   help="settle (default): passes until nothing improves or --budget-ms runs out")
+    declare(p, "drag", "mode", "budget_ms", "poses", "chain", defaults={"mode": "settle"})
     p.add_argument("--bounds", metavar="LO,HI",
                    help="pose weight bounds (default 0,1, or a rigged humanoid's joint ranges), or 'none' "
                         "for the unbounded search")
-    p.add_argument("--budget-ms", type=float, help="time budget of settle, milliseconds (default 50)")
-    p.add_argument("--poses", metavar="P1,P2", help="only these poses may change (default: on a mesh rigged by "
-                                                    "'rig humanoid', the dragged handle's chain)")
-    p.add_argument("--no-chain", action="store_true", help="search every pose, not the dragged handle's chain")
 
 
 def _walk_args(p):
     p.add_argument("mesh")
-    p.add_argument("--left", help="left foot handle (default: the mesh's stored walk settings)")
-    p.add_argument("--right", help="right foot handle (default: the mesh's stored walk settings)")
-    p.add_argument("--root", help="pelvis/root handle that carries the body")
-    p.add_argument("--handles", help="comma-separated handles the walk drives (default all)")
-    p.add_argument("--mode", choices=("direct", "pose"),
-                   help="direct or pose (through example poses); default: the mesh's stored walk settings, else direct")
-    p.add_argument("--steps", type=int, help="number of steps (default 4)")
-    p.add_argument("--step-length", type=float, help="stride in mesh units (default 0.45 leg lengths)")
-    p.add_argument("--slope", type=float, help="ground slope in degrees, positive downhill (default 0)")
-    p.add_argument("--fps", type=float, help="frames per second (default 24)")
-    p.add_argument("--cadence", type=float, help="steps per second (default 1.8)")
-    p.add_argument("--direction", metavar="X,Y,Z",
-                   help="walking direction (default: the mesh's stored walk settings, else +z)")
-    p.add_argument("--up", metavar="X,Y,Z", help="up axis (default: the mesh's stored walk settings, else +y)")
-    p.add_argument("--in-place", action="store_true", help="a cycle that loops, root travel removed")
-    _quality_args(p)
+    p.description = (p.description or "") + "\n\nOptions left out come from the mesh's stored walk settings, then the defaults."
+    declare(p, "walk", "left_foot", "right_foot", "root", "handles", "mode", "steps", "step_length", "slope_deg", "fps",
+            "cadence", "direction", "up", "in_place", "refine", "volume")
 
 
 def _retarget_args(p):
     p.add_argument("mesh", help="a mesh rigged with `rigless rig humanoid`")
     p.add_argument("clip", help="a .bvh, .glb, .gltf or .vrm file in the workspace")
-    p.add_argument("--take", help="the glTF animation to play (default the file's first)")
     p.add_argument("--map", metavar="CLIP=RIG,...", help="clip joints given to rig joints, overriding the name conventions")
-    p.add_argument("--in-place", action="store_true", help="remove the root's travel across the ground")
-    p.add_argument("--fps", type=float, help="frames per second (default 24)")
-    p.add_argument("--start", type=float, help="first second of the take to play (default 0)")
-    p.add_argument("--end", type=float, help="last second of the take to play (default its end)")
-    _quality_args(p)
-
-
-def _quality_args(p):
-    p.add_argument("--refine", type=int, help="refinement iterations per frame (jobs default 2, deforms 0)")
-    p.add_argument("--volume", action="store_true", help="keep the enclosed volume (closed meshes)")
+    declare(p, "motion.retarget", "take", "in_place", "fps", "start", "end", "refine", "volume")
 
 
 def _render_args(p):
@@ -333,28 +277,20 @@ def _render_args(p):
                    help="a mesh name, or a scene file (.json/.toml) whose first mesh is rendered at rest")
     p.add_argument("--out", required=True,
                    help="output path in the workspace: .mp4 video, .png still, or a folder (no extension) for PNGs")
-    p.add_argument("--camera", default="three-quarter", choices=("front", "side", "three-quarter", "top"))
-    p.add_argument("--size", default="640x480", metavar="WxH")
-    p.add_argument("--fps", type=float, help="video frame rate (default: the job's, else the engine's 24)")
-    p.add_argument("--job", help="render every frame of this finished animate/walk job")
+    p.add_argument("--size", default="640x480", metavar="WxH", help="image size, pixels (default 640x480)")
     p.add_argument("--contact-sheet", metavar="PNG", help="also write a grid of frames")
-    p.add_argument("--follow", action="store_true", help="camera follows the mesh (walks)")
-    p.add_argument("--turntable", action="store_true", help="orbit the camera once over the frames")
-    p.add_argument("--no-handles", action="store_true", help="plain grey: no rigidity colours on the handles")
+    declare(p, "render", "camera", "fps", "job", "follow", "turntable", "handles")
 
 
 def _export_args(p):
     p.add_argument("job")
     p.add_argument("path", help="output path in the workspace; its extension picks the format")
-    p.add_argument("--format", help="usda, usdc, pc2, glb, gltf, obj, ply (adds the extension)")
-    p.add_argument("--start-frame", type=int, help="number of the first frame (default 1)")
-    p.add_argument("--loop", action="store_true",
-                   help="glTF: the clip plays back into its first frame (for in-place walk cycles)")
+    declare(p, "export", "format", "start_frame", "loop")
 
 
 def _save_args(p):
     p.add_argument("path")
-    p.add_argument("--meshes", help="comma-separated mesh names (default all)")
+    declare(p, "scene.save", "meshes")
 
 
 def _scene_args(p):
@@ -378,11 +314,7 @@ def _review_args(p):
 def _rig_args(p):
     p.add_argument("kind", choices=("humanoid",), help="what to rig")
     p.add_argument("mesh")
-    p.add_argument("--up", metavar="X,Y,Z", help="the character's up axis (default: detected)")
-    p.add_argument("--front", metavar="X,Y,Z", help="the direction it faces (default: detected)")
-    p.add_argument("--dry-run", action="store_true", help="report the proposal without storing it")
-    p.add_argument("--no-skin", action="store_true",
-                   help="place the joints from the geometry even if the file's skin names them")
+    declare(p, "rig.humanoid", "up", "front", "apply", "use_skin")
 
 
 def _undo_args(p):

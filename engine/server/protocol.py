@@ -2,7 +2,10 @@
 
 The array codec itself lives in :mod:`engine.wire.codec` so clients and engine share one
 implementation; this module turns decoding failures into :class:`engine.errors.ArgumentError`
-codes and gives command handlers checked arguments (``args.array("vertices", (None, 3))``).
+codes and gives command handlers checked arguments: :meth:`Args.read` reads a request through
+its command's declaration (:mod:`engine.wire.commands`), after which a handler takes
+``args["fps"]`` converted and in range; the typed accessors (``args.array("vertices", (None, 3))``)
+check what nests inside the declared maps and lists.
 """
 
 import numpy as np
@@ -71,10 +74,43 @@ class Args:
     --------
     >>> Args({"mesh": "arm", "radius": 2}).number("radius", positive=True)
     2.0
+    >>> from engine.wire.commands import COMMANDS
+    >>> args = Args.read(COMMANDS["mesh.get"], {"mesh": "arm"})
+    >>> args["mesh"], args["deformed"]
+    ('arm', True)
     """
 
-    def __init__(self, values):
+    def __init__(self, values, declared=None):
         self.values = values
+        self.declared = declared
+
+    @classmethod
+    def read(cls, command, values):
+        """``values`` read through ``command`` (an :class:`engine.wire.declare.Command`): every
+        declared argument checked and converted (arrays decoded, numbers in range, choices
+        met), defaults filled in; undeclared keys are kept as they came."""
+        raw = cls(values)
+        read = dict(values)
+        for arg in command.args:
+            if values.get(arg.name) is None:
+                if arg.required:
+                    raise ArgumentError(f"missing argument '{arg.name}'", code="missing_argument")
+                if arg.default is not None:
+                    read[arg.name] = arg.default
+                continue
+            try:
+                read[arg.name] = _READERS[arg.type](raw, arg)
+            except ArgumentError as error:
+                if error.code == "bad_argument":  # a wrong type or value: the argument's own code
+                    error.code = arg.code
+                raise
+        return cls(read, command)
+
+    def __getitem__(self, key):
+        """The declared argument ``key`` as read (``None`` if left out with no default)."""
+        if self.declared is None or all(a.name != key for a in self.declared.args):
+            raise KeyError(f"'{key}' is not a declared argument of this command")
+        return self.values.get(key)
 
     def __contains__(self, key):
         return self.values.get(key) is not None
@@ -154,6 +190,42 @@ class Args:
         """The nested map ``key`` as :class:`Args`."""
         value = self.map(key, default)
         return Args(value) if isinstance(value, dict) else value
+
+
+def _checked_choice(raw, arg):
+    value = raw._typed(arg.name, None, str, "a non-empty string", ok=bool)
+    if arg.choices and value not in arg.choices:
+        raise ArgumentError(f"'{arg.name}' must be one of {', '.join(arg.choices)}, got {checks.show(value)}",
+                            code=arg.code)
+    return value
+
+
+def _checked_number(raw, arg):
+    value = checks.scalar(raw.values[arg.name], f"'{arg.name}'", ArgumentError, arg.code, positive=arg.positive,
+                          minimum=arg.minimum, maximum=arg.maximum, integer=arg.type == "int")
+    return int(value) if arg.type == "int" else value
+
+
+def _checked_array(raw, arg):
+    """A declared array; its own ``code`` for a bad shape or for lists that are no array (an
+    array map the codec refuses keeps the codec's code)."""
+    value = raw.values[arg.name]
+    try:
+        ids = arg.type == "ids"
+        return as_array(value, arg.name, arg.shape or ((None,) if ids else None), integer=ids)
+    except ArgumentError as error:
+        if not isinstance(value, dict) and arg.code != "bad_argument":
+            error.code = arg.code
+        raise
+
+
+#: How :meth:`Args.read` checks each declared type (``engine.wire.declare.TYPES``).
+_READERS = {
+    "str": _checked_choice, "bool": lambda raw, arg: raw.bool(arg.name), "int": _checked_number,
+    "number": _checked_number, "names": lambda raw, arg: raw.names(arg.name), "map": lambda raw, arg: raw.map(arg.name),
+    "list": lambda raw, arg: raw.list(arg.name), "array": _checked_array, "ids": _checked_array,
+    "arrays": lambda raw, arg: raw.array_map(arg.name), "any": lambda raw, arg: raw.values[arg.name],
+}
 
 
 def as_array(value, what, shape=None, integer=False):

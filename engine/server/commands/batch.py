@@ -18,11 +18,8 @@ from engine.server.filelimits import checked_file
 @command("batch")
 def run(ctx, args):
     """``path`` (job file), ``out?``, ``scheduler?`` (``tcp://host:8786``), ``workers?``."""
-    job = batch.load_job(checked_file(ctx.workspace.resolve(args.str("path")), ctx.limits.max_file_bytes),
-                         ctx.workspace)
-    out = ctx.workspace.resolve(args.str("out")) if "out" in args else None
-    scheduler = args.str("scheduler", None)
-    workers = args.number("workers", None, integer=True, positive=True, maximum=256)
+    job = batch.load_job(checked_file(ctx.workspace.resolve(args["path"]), ctx.limits.max_file_bytes), ctx.workspace)
+    out = ctx.workspace.resolve(args["out"]) if "out" in args else None
     tasks = batch.plan(job, out)
     if len(tasks) > ctx.limits.max_tasks:
         raise BatchError(f"the job has {len(tasks)} tasks; the limit is {ctx.limits.max_tasks}", code="job_too_large")
@@ -34,7 +31,7 @@ def run(ctx, args):
             progress(done / total, message=f"{done}/{total} tasks ({record['scene']}/{record['key']}: "
                                            f"{record['status']})")
 
-        result = batch.run_batch(job, out, scheduler, workers, progress=report, cancelled=cancelled)
+        result = batch.run_batch(job, out, args["scheduler"], args["workers"], progress=report, cancelled=cancelled)
         return result.to_dict()
 
     return {"job": ctx.jobs.submit("batch", work).id}

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from engine.core import checks
-from engine.core.motion.animation import DEFAULT_FPS, Track, frame_refine, prepare
+from engine.core.motion.animation import Track, frame_refine, prepare
 from engine.core.deformation.deformer import Deformer, WarmStart
 from engine.core.export import export
 from engine.core.files import staging
@@ -29,20 +29,20 @@ from engine.server.commands.table import command
 from engine.server.filelimits import CheckedReads
 from engine.server.protocol import Args
 from engine.wire.codec import decode_arrays
+from engine.wire.commands import MOTION_ARGS, WALK_ARGS
 
 
 @command("animate")
 def animate(ctx, args):
     """Deform a sequence of frames: transform maps, pose-weight maps, or constraint tracks."""
-    entry = ctx.state.entry(args.str("mesh"))
-    fps = args.number("fps", DEFAULT_FPS, positive=True, maximum=ctx.limits.max_fps)
+    entry, fps = ctx.state.entry(args["mesh"]), args["fps"]
     if "tracks" in args:
         return {"job": _track_job(ctx, entry, args, fps).id}
     if "frames" in args:
-        frames = [Args({"t": f}).array_map("t") for f in args.list("frames")]
+        frames = [Args({"t": f}).array_map("t") for f in args["frames"]]
     elif "weights" in args:
         lib = entry.library()
-        frames = [lib.blend(checked_weights(Args({"w": w}).map("w"))) for w in args.list("weights")]
+        frames = [lib.blend(checked_weights(Args({"w": w}).map("w"))) for w in args["weights"]]
     else:
         raise ArgumentError("animate needs 'frames' (transform maps), 'weights' (pose-weight maps) "
                             "or 'tracks' (constraints on paths)", code="missing_argument")
@@ -71,7 +71,7 @@ def animate(ctx, args):
 def _track_job(ctx, entry, args, fps):
     """``tracks: [{handle, vertex, path: {points (k,3), kind?, ease?}, start?, end?}]``, ``duration``."""
     tracks = []
-    for k, spec in enumerate(args.list("tracks")):
+    for k, spec in enumerate(args["tracks"]):
         track = Args(spec) if isinstance(spec, dict) else None
         if track is None:
             raise ArgumentError(f"tracks[{k}] must be a map {{handle, vertex, path, start?, end?}}")
@@ -82,10 +82,9 @@ def _track_job(ctx, entry, args, fps):
                             track.number("start", 0.0), track.number("end", 1.0)))
     if not tracks:
         raise ArgumentError("animate needs at least one track", code="animation_no_tracks")
-    duration = args.number("duration", max(t.end for t in tracks), positive=True)
+    duration = args["duration"] or max(t.end for t in tracks)
     ctx.limits.check_job(duration * fps + 1, entry.mesh.n_vertices, 4)
-    mode = args.str("mode", "pose")
-    energy = args.map("energy", None)
+    mode, energy = args["mode"], args["energy"]
     deformer = entry.deformer()
     shape = quality(entry.settings, args, job=True, deformer=deformer)
     run = prepare(deformer, tracks, duration, fps, mode=mode,
@@ -106,7 +105,7 @@ def _track_job(ctx, entry, args, fps):
 def walk(ctx, args):
     """A walk cycle: any argument of :func:`engine.core.motion.gait.walk`; the mesh's stored walk
     settings (``settings.walk`` of its scene) fill in what the request does not give."""
-    entry = ctx.state.entry(args.str("mesh"))
+    entry = ctx.state.entry(args["mesh"])
     given = {k: v for k, v in decode_arrays(args.values).items() if k not in ("mesh", "precision") and v is not None}
     stored = dict(entry.settings.get("walk", {}))
     if given.get("in_place"):  # a cycle in place asked for: the stored route and slope do not apply
@@ -145,23 +144,15 @@ def walk(ctx, args):
 
 #: Walk settings an in-place cycle cannot have (see :func:`engine.core.motion.gait.checked_in_place`).
 IN_PLACE_CONFLICTS = ("path", "ground", "slope_deg")
-#: Gait arguments (of :func:`engine.core.motion.gait.walk` and plugin motions) checked before a job is
-#: queued: name -> (error code, bounds for :func:`engine.core.checks.scalar`). ``steps``/``hops``
-#: are also bounded by ``Limits.max_steps`` and ``fps`` by ``Limits.max_fps``; the lengths of
-#: :data:`GAIT_LENGTHS` by the mesh's size. The open ends of the walk's own ranges (``stance``
-#: below 1, ``slope_deg`` within 60 degrees) are met to within :data:`_OPEN`.
-_OPEN = 1e-9
-GAIT_NUMBERS = {
-    "steps": ("walk_bad_steps", {"integer": True, "minimum": 1}),
-    "hops": ("walk_bad_steps", {"integer": True, "minimum": 1}),
-    "cadence": ("walk_bad_cadence", {"positive": True}), "rate": ("walk_bad_cadence", {"positive": True}),
-    "fps": ("animation_bad_timing", {"positive": True}),
-    "step_length": ("walk_bad_gait", {"positive": True}), "hop_length": ("walk_bad_gait", {"positive": True}),
-    "lift": ("walk_bad_gait", {"minimum": 0}), "hang": ("walk_bad_gait", {"minimum": 0}),
-    "stance": ("walk_bad_stance", {"minimum": 0.5, "maximum": 1 - _OPEN}), "air": ("walk_bad_stance", {}),
-    "slope_deg": ("walk_bad_slope", {"minimum": -60 + _OPEN, "maximum": 60 - _OPEN}),
-    "leg_length": ("walk_bad_gait", {"positive": True}), "crouch": ("walk_bad_gait", {"minimum": 0}),
-}
+#: Gait numbers (of :func:`engine.core.motion.gait.walk` and plugin motions) checked before a job is
+#: queued, as their declarations say (:data:`engine.wire.commands.WALK_ARGS`, ``MOTION_ARGS``):
+#: name -> (error code, bounds for :func:`engine.core.checks.scalar`). Stored walk settings and a
+#: plugin motion's options are checked by them too; ``steps``/``hops`` are also bounded by
+#: ``Limits.max_steps``, ``fps`` by ``Limits.max_fps`` and the lengths of :data:`GAIT_LENGTHS` by
+#: the mesh's size.
+GAIT_NUMBERS = {a.name: (a.code, {"integer": a.type == "int", "positive": a.positive, "minimum": a.minimum,
+                                  "maximum": a.maximum})
+                for a in WALK_ARGS + MOTION_ARGS if a.type in ("int", "number")}
 #: Gait lengths (mesh units) bounded by the mesh's size: at most this many bounding-box
 #: diagonals (a crouch below half the leg, which is shorter than the diagonal).
 GAIT_LENGTHS = {"step_length": 10.0, "hop_length": 10.0, "lift": 10.0, "hang": 10.0, "leg_length": 10.0,
@@ -186,8 +177,9 @@ def checked_gait(limits, options, fn, n_vertices, handles=None, size=None):
         maxima.update({key: factor * size for key, factor in GAIT_LENGTHS.items()})
     for key, (code, bounds) in GAIT_NUMBERS.items():
         if options.get(key) is not None:
+            upper = [m for m in (bounds["maximum"], maxima.get(key)) if m is not None]
             options[key] = checks.scalar(options[key], f"'{key}'", ArgumentError, code,
-                                         **{"maximum": maxima.get(key), **bounds})
+                                         **{**bounds, "maximum": min(upper, default=None)})
     for key in ("direction", "up"):
         if options.get(key) is not None:
             options[key] = checks.vector(options[key], f"'{key}'", ArgumentError, "walk_bad_direction")
@@ -242,8 +234,6 @@ def _defaults(fn):
     return {name: p.default for name, p in inspect.signature(fn).parameters.items() if p.default is not p.empty}
 
 
-#: Largest ``start_frame`` magnitude an export takes (frame numbers are stored as float32 or int32).
-MAX_START = 1 << 24
 #: Output kinds of ``render`` and the file extension each must have (``""``: a folder).
 RENDER_OUTPUTS = {"png": ".png", "png_sequence": "", "mp4": ".mp4", "contact_sheet": ".png"}
 #: Renderer options a request may pass through unchanged (see :mod:`engine.render.review`).
@@ -265,7 +255,7 @@ def render(ctx, args):
     mesh, handles, deformer, library, last, settings = _render_subject(ctx, args)
     job_fps = None
     if "job" in args:
-        job, source = _finished_frames(ctx, args.str("job"))
+        job, source = _finished_frames(ctx, args["job"])
         frames, job_fps = source["vertices"], source.get("fps")
         if frames.shape[1] != mesh.n_vertices:
             raise ArgumentError(f"job '{job.id}' animates '{job.mesh.name}' ({frames.shape[1]} vertices), not "
@@ -274,11 +264,11 @@ def render(ctx, args):
     elif "weights" in args:
         deformer = deformer()
         shape = quality(settings, args, job=True, deformer=deformer)
-        frames = deformer.deform(library().blend(checked_weights(args.map("weights"))),
+        frames = deformer.deform(library().blend(checked_weights(args["weights"])),
                                    refine=frame_refine(0, shape["refine"]), volume=shape["volume"])
     else:
         frames = mesh.vertices if last is None else last
-    outputs = args.map("outputs")
+    outputs = args["outputs"]
     unknown = [kind for kind in outputs if kind not in RENDER_OUTPUTS]
     if unknown:
         raise ArgumentError(f"outputs has unknown kinds {unknown}; they are {list(RENDER_OUTPUTS)}",
@@ -292,12 +282,12 @@ def render(ctx, args):
             want = f"end in {RENDER_OUTPUTS[kind]}" if RENDER_OUTPUTS[kind] else "be a folder (no extension)"
             raise ArgumentError(f"outputs.{kind} must {want}, got {path!r}", code="render_bad_spec")
         resolved[kind] = str(ctx.workspace.resolve(path))
-    spec = {k: decode_arrays(args.values[k]) for k in RENDER_OPTIONS if k in args}
+    spec = {k: decode_arrays(args.values[k]) for k in RENDER_OPTIONS if k in args}  # as sent: checked below
     spec.update(faces=mesh.faces, vertices=frames, outputs=resolved)
     spec.setdefault("scene_name", mesh.name)
     if job_fps is not None:
         spec.setdefault("fps", job_fps)  # a 24 fps walk plays at 24 fps unless told otherwise
-    if args.bool("handles", True):
+    if args["handles"]:
         spec["handles"] = [{"name": h.name, "vertices": h.vertices, "weights": h.weights} for h in handles]
     check_options(spec)
 
@@ -313,13 +303,13 @@ def _render_subject(ctx, args):
     """``(mesh, handles, deformer(), library(), last deformed or None, settings)`` of a render: a
     scene file's mesh (read on its own) or one of the engine's meshes."""
     if "scene" not in args:
-        entry = ctx.state.entry(args.str("mesh"))
+        entry = ctx.state.entry(args["mesh"])
         return entry.mesh, list(entry.handles.values()), entry.deformer, entry.library, entry.last, entry.settings
-    meshes = read_scene(args.str("scene"), CheckedReads(ctx.workspace, ctx.limits))
-    name = args.str("mesh", meshes[0].name if meshes else None)
+    meshes = read_scene(args["scene"], CheckedReads(ctx.workspace, ctx.limits))
+    name = args["mesh"] or (meshes[0].name if meshes else None)
     found = next((m for m in meshes if m.name == name), None)
     if found is None:
-        raise RiglessError(f"scene '{args.str('scene')}' has no mesh '{name}'; it has {[m.name for m in meshes]}",
+        raise RiglessError(f"scene '{args['scene']}' has no mesh '{name}'; it has {[m.name for m in meshes]}",
                            code="unknown_mesh")
     deformer = lambda: Deformer(found.mesh, found.handles, pin_unconstrained=found.pin_unconstrained)  # noqa: E731
     return found.mesh, found.handles, deformer, found.library, None, found.settings
@@ -328,19 +318,16 @@ def _render_subject(ctx, args):
 @command("export")
 def export_job(ctx, args):
     """Write a finished animate/walk job's frames to ``path`` (format by extension, or ``format``)."""
-    job, result = _finished_frames(ctx, args.str("job"))
-    path = args.str("path")
+    job, result = _finished_frames(ctx, args["job"])
+    path = args["path"]
     if "format" in args:
-        ext = "." + args.str("format").lower().lstrip(".")
+        ext = "." + args["format"].lower().lstrip(".")
         path = path if path.lower().endswith(ext) else path + ext
     target = ctx.workspace.resolve(path)
     if target.is_dir():
         raise RiglessError(f"'{path}' is a folder: export needs a file path (the extension picks the format)",
                            code="path_not_a_file")
-    options = ({"start_frame": args.number("start_frame", integer=True, minimum=-MAX_START, maximum=MAX_START)}
-               if "start_frame" in args else {})
-    if "loop" in args:
-        options["loop"] = args.bool("loop")
+    options = {k: args[k] for k in ("start_frame", "loop") if k in args}
     mesh = job.mesh
     with staging() as folder:  # writers take paths; the files then go in through the workspace
         written = export(folder / target.name, mesh.faces, result["vertices"], result["fps"],
@@ -364,20 +351,20 @@ def _finished_frames(ctx, job_id):
 
 @command("job.status")
 def job_status(ctx, args):
-    return ctx.jobs.get(args.str("job")).status()
+    return ctx.jobs.get(args["job"]).status()
 
 
 @command("job.result")
 def job_result(ctx, args):
-    result = ctx.jobs.result(args.str("job"))
-    if args.bool("vertices", True):
+    result = ctx.jobs.result(args["job"])
+    if args["vertices"]:
         return result
     return {k: v for k, v in result.items() if k != "vertices"}
 
 
 @command("job.cancel")
 def job_cancel(ctx, args):
-    job = ctx.jobs.cancel(args.str("job"))
+    job = ctx.jobs.cancel(args["job"])
     return {"job": job.id, "state": job.state}
 
 

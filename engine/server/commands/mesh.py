@@ -13,26 +13,24 @@ from engine.server.state import mesh_op
 
 @command("mesh.load", mutates=True)
 def mesh_load(ctx, args):
-    name, path = args.str("mesh"), ctx.workspace.resolve(args.str("path"))
+    name, path = args["mesh"], ctx.workspace.resolve(args["path"])
     checked_mesh_file(path, ctx.limits.max_file_bytes, ctx.limits.max_vertices, ctx.workspace.resolve)
-    mesh = Mesh.load(path, name=name, pose=args.str("pose", "bind"))
+    mesh = Mesh.load(path, name=name, pose=args["pose"])
     _check_vertices(ctx, mesh.vertices)
     return _put_mesh(ctx, args, name, mesh, source=ctx.workspace.relative(path))
 
 
 @command("mesh.upload", mutates=True)
 def mesh_upload(ctx, args):
-    name = args.str("mesh")
-    vertices = args.array("vertices", (None, 3))
-    _check_vertices(ctx, vertices)   # before the faces are read
-    faces = args.array("faces", (None, 3), integer=True)
-    return _put_mesh(ctx, args, name, Mesh(vertices, faces, name=name))
+    name, vertices = args["mesh"], args["vertices"]
+    _check_vertices(ctx, vertices)
+    return _put_mesh(ctx, args, name, Mesh(vertices, args["faces"], name=name))
 
 
 @command("mesh.get")
 def mesh_get(ctx, args):
-    entry = ctx.state.entry(args.str("mesh"))
-    deformed = args.bool("deformed", True) and entry.last is not None
+    entry = ctx.state.entry(args["mesh"])
+    deformed = args["deformed"] and entry.last is not None
     return {"vertices": entry.last if deformed else entry.mesh.vertices, "faces": entry.mesh.faces}
 
 
@@ -46,34 +44,34 @@ def mesh_list(ctx, args):
 
 @command("mesh.delete", mutates=True)
 def mesh_delete(ctx, args):
-    name = args.str("mesh")
+    name = args["mesh"]
     ctx.state.commit({"op": "mesh.delete", "mesh": name})
     return {"mesh": name}
 
 
 @command("handle.set", mutates=True)
 def handle_set(ctx, args):
-    entry = ctx.state.entry(args.str("mesh"))
-    name = args.str("handle")
-    ids = args.array("vertices", (None,), integer=True)
+    entry = ctx.state.entry(args["mesh"])
+    name = args["handle"]
+    ids = args["vertices"]
     spec = {"name": name, "vertices": ids.tolist()}
     if "weights" in args:
-        spec["weights"] = args.array("weights", (len(ids),)).tolist()
+        spec["weights"] = args.array("weights", (len(ids),)).tolist()  # as many as the vertices
     if "center" in args:
-        spec["center"] = args.array("center", (3,)).tolist()
+        spec["center"] = args["center"].tolist()
     _check_ids(ids, entry.mesh.n_vertices, "vertices")
-    ctx.state.commit({"op": "handle.put", "mesh": args.str("mesh"), "handle": spec})
+    ctx.state.commit({"op": "handle.put", "mesh": args["mesh"], "handle": spec})
     return {"handle": name, "vertices": len(ids)}
 
 
 @command("handle.select")
 def handle_select(ctx, args):
-    return {"vertices": select(ctx.state.entry(args.str("mesh")).mesh, args)}
+    return {"vertices": select(ctx.state.entry(args["mesh"]).mesh, args)}
 
 
 @command("handle.list")
 def handle_list(ctx, args):
-    entry = ctx.state.entry(args.str("mesh"))
+    entry = ctx.state.entry(args["mesh"])
     centers = entry.centers
     return {"handles": [{"handle": name, "vertices": len(h.vertices), "center": centers[name]}
                         for name, h in entry.handles.items()]}
@@ -82,25 +80,25 @@ def handle_list(ctx, args):
 @command("handle.get")
 def handle_get(ctx, args):
     """One handle whole: its vertex ids, rigidity weights and rest rotation centre."""
-    entry = ctx.state.entry(args.str("mesh"))
-    name = args.str("handle")
+    entry = ctx.state.entry(args["mesh"])
+    name = args["handle"]
     handle = entry.handles.get(name)
     if handle is None:
-        raise HandleError(f"mesh '{args.str('mesh')}' has no handle '{name}'", code="unknown_handle")
+        raise HandleError(f"mesh '{args['mesh']}' has no handle '{name}'", code="unknown_handle")
     return {"handle": name, "vertices": handle.vertices, "weights": handle.weights, "center": entry.centers[name]}
 
 
 @command("handle.delete", mutates=True)
 def handle_delete(ctx, args):
-    name = args.str("handle")
-    ctx.state.commit({"op": "handle.delete", "mesh": args.str("mesh"), "handle": name})
+    name = args["handle"]
+    ctx.state.commit({"op": "handle.delete", "mesh": args["mesh"], "handle": name})
     return {"handle": name}
 
 
 @command("deform")
 def deform(ctx, args):
-    entry = ctx.state.entry(args.str("mesh"))
-    transforms = args.array_map("transforms")
+    entry = ctx.state.entry(args["mesh"])
+    transforms = args["transforms"]
     P, done = live_deform(entry, transforms, interactive(entry, args))
     entry.last = checks.finite_positions(P, "the deformed mesh")
     return {"vertices": entry.last, "quality": done}
@@ -128,20 +126,19 @@ def rule_of(args):
 @command("handle.paint", mutates=True)
 def handle_paint(ctx, args):
     """One rigidity brush stroke on a handle (created if new); see :func:`engine.core.rigging.brush.paint`."""
-    entry = ctx.state.entry(args.str("mesh"))
-    name = args.str("handle")
-    at = args.raw("at")
+    entry = ctx.state.entry(args["mesh"])
+    name = args["handle"]
+    at = args["at"]
     at = int(args.number("at", integer=True)) if isinstance(at, (int, float)) else args.array("at", (3,))
-    painted = brush.paint(entry.mesh, entry.handles.get(name, name), at, args.number("radius"),
-                          value=args.number("value", 1.0), falloff=args.str("falloff", "smooth"),
-                          mode=args.str("mode", "set"), geodesics=entry.geodesics())
-    ctx.state.commit({"op": "handle.put", "mesh": args.str("mesh"), "handle": painted.to_dict()})
+    painted = brush.paint(entry.mesh, entry.handles.get(name, name), at, args["radius"], value=args["value"],
+                          falloff=args["falloff"], mode=args["mode"], geodesics=entry.geodesics())
+    ctx.state.commit({"op": "handle.put", "mesh": args["mesh"], "handle": painted.to_dict()})
     return {"handle": name, "vertices": len(painted.vertices),
             "weights": {"min": float(painted.weights.min()), "max": float(painted.weights.max())}}
 
 
 def _put_mesh(ctx, args, name, mesh, source=None):
-    op = mesh_op(name, mesh, source, args.bool("pin_unconstrained", False))
+    op = mesh_op(name, mesh, source, args["pin_unconstrained"])
     ctx.state.commit(op)
     return {"mesh": name, "vertices": mesh.n_vertices, "faces": len(mesh.faces),
             "report": mesh.report.to_dict()}

@@ -8,7 +8,6 @@ file, take, range or map fails at once with its ``clip_*`` code; the job only de
 
 import numpy as np
 
-from engine.core.motion.animation import DEFAULT_FPS
 from engine.core.rigging.bodyframe import BodyFrame
 from engine.core.motion.clips import read_clip
 from engine.core.rigging.humanoid import HumanoidRig, rig_humanoid
@@ -28,17 +27,16 @@ def motion_retarget(ctx, args):
     """Retarget a clip (``clip``: a workspace ``.bvh``, ``.glb``, ``.gltf`` or ``.vrm``) onto ``mesh``:
     :func:`engine.core.motion.retarget.retarget` with ``take``, ``map``, ``in_place``, ``fps``, ``start``,
     ``end``, ``refine`` and ``volume``."""
-    entry = ctx.state.entry(args.str("mesh"))
-    path = checked_file(ctx.workspace.resolve(args.str("clip")), ctx.limits.max_file_bytes)
-    fps = args.number("fps", DEFAULT_FPS, positive=True, maximum=ctx.limits.max_fps)
-    start, end = args.number("start", None, minimum=0), args.number("end", None, positive=True)
-    clip = read_clip(path, take=args.str("take", None))
+    entry = ctx.state.entry(args["mesh"])
+    path = checked_file(ctx.workspace.resolve(args["clip"]), ctx.limits.max_file_bytes)
+    fps, start, end = args["fps"], args["start"], args["end"]
+    clip = read_clip(path, take=args["take"])
     duration = (clip.duration if end is None else end) - (0.0 if start is None else start)
     ctx.limits.check_job(int(max(duration, 0.0) * fps) + 2, entry.mesh.n_vertices, 4)
     deformer = entry.deformer()
     shape = quality(entry.settings, args, job=True, deformer=deformer)
-    run = prepare(deformer, _rig(entry), clip, in_place=args.bool("in_place", False), fps=fps, start=start, end=end,
-                  map=args.map("map", None), **shape)
+    run = prepare(deformer, _rig(entry), clip, in_place=args["in_place"], fps=fps, start=start, end=end,
+                  map=args["map"], **shape)
 
     def work(progress, cancelled):
         result = run(progress, cancelled)

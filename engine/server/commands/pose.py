@@ -9,35 +9,31 @@ import numpy as np
 
 from engine.core import checks
 from engine.core.rigging import humanoid, posingposes
-from engine.core.poses.posespace import (DEFAULT_BOUNDS, ENERGY_TERMS, MODES, SETTLE_BUDGET_MS, Constraint, DragSearch,
-                                   chain_poses)
+from engine.core.poses.posespace import DEFAULT_BOUNDS, ENERGY_TERMS, Constraint, DragSearch, chain_poses
 from engine.errors import ArgumentError
 from engine.server.commands.quality import interactive, live_deform
 from engine.server.commands.table import command
 from engine.server.protocol import Args
 
-#: Longest time budget a ``settle`` drag may ask for, milliseconds (it runs on the request loop).
-MAX_BUDGET_MS = 1000.0
-
 
 @command("pose.create", mutates=True)
 def pose_create(ctx, args):
-    name = args.str("pose")
+    name = args["pose"]
     _commit(ctx, args, "pose.create", pose=name)
-    return {"pose": name, "poses": ctx.state.entry(args.str("mesh")).library().names}
+    return {"pose": name, "poses": ctx.state.entry(args["mesh"]).library().names}
 
 
 @command("pose.step", mutates=True)
 def pose_step(ctx, args):
-    name = args.str("pose")
-    step = {"handles": args.names("handles")}
+    name = args["pose"]
+    step = {"handles": args["handles"]}
     if "rotate" in args:
         spec = args.sub("rotate")
         step["rotate"] = {"axis": spec.array("axis", (3,)).tolist(), "angle": spec.number("angle")}
         if "center" in spec:
             step["rotate"]["center"] = spec.array("center", (3,)).tolist()
     if "translate" in args:
-        step["translate"] = args.array("translate", (3,)).tolist()
+        step["translate"] = args["translate"].tolist()
     if len(step) == 1:
         raise ArgumentError("pose.step needs 'rotate', 'translate' or both", code="missing_argument")
     _commit(ctx, args, "pose.step", pose=name, **step)
@@ -51,7 +47,7 @@ def pose_undo(ctx, args):
 
 @command("pose.list")
 def pose_list(ctx, args):
-    return {"poses": ctx.state.entry(args.str("mesh")).library().names}
+    return {"poses": ctx.state.entry(args["mesh"]).library().names}
 
 
 @command("pose.delete", mutates=True)
@@ -61,17 +57,15 @@ def pose_delete(ctx, args):
 
 def _edit(ctx, args, method):
     """Commit ``pose.<method>`` (``PoseLibrary.<method>(pose)``) on the named pose."""
-    name = args.str("pose")
+    name = args["pose"]
     _commit(ctx, args, f"pose.{method}", pose=name)
     return {"pose": name}
 
 
 @command("pose.blend")
 def pose_blend(ctx, args):
-    entry = ctx.state.entry(args.str("mesh"))
-    weights = checked_weights(args.map("weights"))
-    order = args.names("order", None)
-    transforms = entry.library().blend(weights, order=order)
+    entry = ctx.state.entry(args["mesh"])
+    transforms = entry.library().blend(checked_weights(args["weights"]), order=args["order"])
     P, done = live_deform(entry, transforms, interactive(entry, args))
     entry.last = checks.finite_positions(P, "the blended mesh")
     return {"vertices": entry.last, "quality": done}
@@ -79,26 +73,22 @@ def pose_blend(ctx, args):
 
 @command("drag")
 def drag(ctx, args):
-    entry = ctx.state.entry(args.str("mesh"))
+    entry = ctx.state.entry(args["mesh"])
     lib = entry.library()
     constraints = [_constraint(c, entry.mesh.n_vertices, k)
-                   for k, c in enumerate(args.list("constraints"))]
+                   for k, c in enumerate(args["constraints"])]
     if not constraints:
         raise ArgumentError("drag needs at least one constraint", code="bad_argument")
-    energy, extra_terms = _energy(ctx, args.map("energy")) if "energy" in args else (None, None)
-    mode = args.str("mode", "step")
-    if mode not in MODES:
-        raise ArgumentError(f"mode must be one of {list(MODES)}, got {mode!r}")
-    order = args.names("order", None)
+    energy, extra_terms = _energy(ctx, args["energy"]) if "energy" in args else (None, None)
+    mode = args["mode"]
     poses = _chain(args, lib, [c.handle for c in constraints])
     posing_bounds = posingposes.drag_bounds(lib.names)   # a rigged humanoid's joint ranges
     bounds = search_bounds(args) if "bounds" in args or not posing_bounds else posing_bounds
-    budget = args.number("budget_ms", SETTLE_BUDGET_MS, positive=True, maximum=MAX_BUDGET_MS)
     shape = interactive(entry, args)   # checked before the search changes any weight
     if entry.search is None or entry.search[0] is not lib:
         entry.search = (lib, DragSearch(lib, entry.mesh.vertices, entry.handles))
-    result = entry.search[1].solve(constraints, energy=energy, mode=mode, start=entry.weights, order=order,
-                                   extra_terms=extra_terms, bounds=bounds, budget_ms=budget, poses=poses)
+    result = entry.search[1].solve(constraints, energy=energy, mode=mode, start=entry.weights, order=args["order"],
+                                   extra_terms=extra_terms, bounds=bounds, budget_ms=args["budget_ms"], poses=poses)
     entry.weights = dict(result.weights)
     P, done = live_deform(entry, lib.blend(entry.weights, order=result.order), shape, settle=mode == "settle")
     entry.last = checks.finite_positions(P, "the dragged mesh")
@@ -113,8 +103,8 @@ def _chain(args, lib, handles):
     ``rig.humanoid`` posing poses (:func:`engine.core.rigging.posingposes.drag_chains`, found by name,
     so they survive scenes and edits); None: every pose."""
     if "poses" in args:
-        return args.list("poses")
-    return chain_poses(posingposes.drag_chains(lib.names), handles) if args.bool("chain", True) else None
+        return args["poses"]
+    return chain_poses(posingposes.drag_chains(lib.names), handles) if args["chain"] else None
 
 
 def search_bounds(args):
@@ -139,14 +129,13 @@ def rig_humanoid(ctx, args):
     unless ``use_skin`` is false, with any ``joints`` given) and (``apply``, the default) store
     them: handles by name, the poses into the library (same-named ones replaced), and the
     pose-mode walk options as the mesh's walk settings."""
-    name = args.str("mesh")
+    name = args["mesh"]
     entry = ctx.state.entry(name)
-    rig = humanoid.rig_humanoid(entry.mesh, args.array("up", (3,), None), args.array("front", (3,), None),
-                                args.map("amplitudes", None), joints=args.array_map("joints", None),
-                                use_skin=args.bool("use_skin", True))
+    rig = humanoid.rig_humanoid(entry.mesh, args["up"], args["front"], args["amplitudes"], joints=args["joints"],
+                                use_skin=args["use_skin"])
     walk = {k: v.tolist() if isinstance(v, np.ndarray) else v for k, v in rig.walk_options().items()}
     walk["joints"] = {k: v.tolist() for k, v in rig.joints.items()}
-    if args.bool("apply", True):
+    if args["apply"]:
         for handle in rig.handles:
             ctx.state.commit({"op": "handle.put", "mesh": name, "handle": handle.to_dict()})
         lib = ctx.state.entry(name).library().copy()  # all the poses land in one op, or none
@@ -161,7 +150,7 @@ def rig_humanoid(ctx, args):
     described = rig.to_dict()
     return {"handles": [h.name for h in rig.handles], "poses": [p["name"] for p in rig.poses], "sets": rig.sets,
             "joints": described["joints"], "up": described["up"], "front": described["front"],
-            "height": described["height"], "walk": walk, "applied": args.bool("apply", True),
+            "height": described["height"], "walk": walk, "applied": args["apply"],
             "source": rig.source}
 
 
@@ -197,4 +186,4 @@ def checked_weights(values):
 
 def _commit(ctx, args, op, **change):
     """Commit the pose edit ``op`` on the request's mesh."""
-    ctx.state.commit({"op": op, "mesh": args.str("mesh"), **change})
+    ctx.state.commit({"op": op, "mesh": args["mesh"], **change})

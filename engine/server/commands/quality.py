@@ -22,11 +22,10 @@ from engine.errors import ArgumentError, DeformError
 INTERACTIVE_REFINE = "auto"
 #: Warm-started refinement iterations per frame of a job unless told otherwise.
 JOB_REFINE = OFFLINE_REFINE
-#: Time an ``"auto"`` request's deform (solve and iterations) aims at unless told otherwise,
+#: Time an ``"auto"`` request's deform (solve and iterations) aims at unless told otherwise
+#: (the declared default of ``refine_budget_ms``, at most 1000 ms as it runs on the request loop),
 #: ms: SMPL (7k vertices) then takes 1 to 2 iterations, within 3 bare solves (bench/posing.py).
 REFINE_BUDGET_MS = 10.0
-#: Longest budget a request may ask for, ms (it runs on the request loop).
-MAX_REFINE_BUDGET_MS = 1000.0
 #: Most iterations one ``"auto"`` request takes, whatever its budget.
 MAX_AUTO_ITERATIONS = 30
 #: An ``"auto"`` refinement whose last iteration lowered its energy by less than this fraction
@@ -81,23 +80,14 @@ def quality(settings, args, job, deformer=None, mesh=None, bare=None):
     return {"refine": refine, "volume": options["volume"]}
 
 
-def refine_budget(args):
-    """The ``refine_budget_ms`` of an interactive request (ms), checked (``bad_refine_budget``)."""
-    value = args.values.get("refine_budget_ms")
-    if value is None:
-        return REFINE_BUDGET_MS
-    return checks.scalar(value, "'refine_budget_ms'", ArgumentError, "bad_refine_budget", positive=True,
-                         maximum=MAX_REFINE_BUDGET_MS)
-
-
 def interactive(entry, args):
     """:func:`quality` of an interactive request on the mesh ``entry``
-    (:class:`engine.server.state.MeshEntry`) with its ``budget_ms`` (:func:`refine_budget`)."""
+    (:class:`engine.server.state.MeshEntry`) with its ``refine_budget_ms`` as ``budget_ms``."""
     live = live_refinement(entry)
     if live.bare is None:
         live.bare = without_normal(entry.mesh)
     return {**quality(entry.settings, args, job=False, mesh=entry.mesh, bare=live.bare),
-            "budget_ms": refine_budget(args)}
+            "budget_ms": args["refine_budget_ms"]}
 
 
 def live_deform(entry, transforms, shape, settle=False):

@@ -14,8 +14,6 @@ import numpy as np
 from engine.errors import ArgumentError
 from engine.server.commands.table import command
 
-#: Review statuses; ``"none"`` clears the status.
-STATUSES = ("approved", "needs_work")
 #: Longest note, characters, and most notes kept on one job.
 MAX_NOTE, MAX_NOTES = 4096, 1000
 #: Result fields copied into a review record: a version's quality figures.
@@ -26,15 +24,12 @@ FIGURES = ("frames", "fps", "max_strain", "strained", "knee_flexion", "knee_corr
 @command("job.note", mutates=True)
 def job_note(ctx, args):
     """Add a note to a job and/or set its review status; the job's review record."""
-    job_id = args.str("job")
-    text, status = args.values.get("text"), args.values.get("status")
+    job_id, text, status = args["job"], args["text"], args["status"]
     if text is None and status is None:
         raise ArgumentError("job.note needs 'text' (a note) or 'status' (approved, needs_work or none)",
                             code="missing_argument")
-    if text is not None and not (isinstance(text, str) and text.strip() and len(text) <= MAX_NOTE):
+    if text is not None and not (text.strip() and len(text) <= MAX_NOTE):
         raise ArgumentError(f"'text' must be a non-empty string of at most {MAX_NOTE} characters")
-    if status is not None and status not in STATUSES + ("none",):
-        raise ArgumentError(f"'status' must be one of {', '.join(STATUSES)} or none, got {status!r}")
     review = ctx.state.reviews.get(job_id)
     if review is None:
         job = ctx.jobs.get(job_id)  # unknown_job for an id that was never reviewed nor is known

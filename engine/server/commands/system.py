@@ -43,16 +43,16 @@ def shutdown(ctx, args):
 
 @command("scene.save")
 def scene_save(ctx, args):
-    names = args.names("meshes", None)
+    names = args["meshes"]
     for name in names or []:
         ctx.state.entry(name)
-    path = scenes.save(ctx.state, args.str("path"), ctx.workspace, names)
+    path = scenes.save(ctx.state, args["path"], ctx.workspace, names)
     return {"path": ctx.workspace.relative(path), "meshes": names or list(ctx.state.meshes)}
 
 
 @command("scene.load", mutates=True)
 def scene_load(ctx, args):
-    path = args.str("path")
+    path = args["path"]
     return {"path": path, "meshes": scenes.load(ctx.state, path, CheckedReads(ctx.workspace, ctx.limits))}
 
 
@@ -70,8 +70,8 @@ def plugin_reload(ctx, args):
 @command("motion")
 def motion(ctx, args):
     """A plugin motion generator as a job: ``mesh``, ``generator`` and the generator's options."""
-    entry = ctx.state.entry(args.str("mesh"))
-    name = args.str("generator")
+    entry = ctx.state.entry(args["mesh"])
+    name = args["generator"]
     owner, generator = ctx.plugins.motion(name)
     given = {k: v for k, v in decode_arrays(args.values).items()
              if k not in ("mesh", "generator", "precision") and v is not None}
@@ -95,9 +95,9 @@ def motion(ctx, args):
 @command("plugin.select")
 def plugin_select(ctx, args):
     """Vertex ids from a plugin selection tool: ``mesh``, ``tool`` and the tool's parameters."""
-    name = args.str("tool")
+    name = args["tool"]
     owner, tool = ctx.plugins.selection(name)
-    view = EngineView(ctx).mesh(args.str("mesh"))
+    view = EngineView(ctx).mesh(args["mesh"])
     params = {k: v for k, v in decode_arrays(args.values).items() if k not in ("mesh", "tool", "precision")}
     checks.bind(tool, f"selection '{name}'", (view,), params)
     ids = np.asarray(run_isolated(lambda: tool(view, **params), owner, f"selection '{name}'",

@@ -5,10 +5,14 @@ A handler is ``handler(ctx, args) -> dict`` where ``ctx`` is the engine's
 it returns the reply's ``result`` map or raises a :class:`engine.errors.RiglessError`.
 :func:`command` only marks a function; a :class:`CommandTable` collects the marked
 functions of the modules it is given (:meth:`CommandTable.add_module`), and the plugin host
-adds and removes plugin commands on the table it was handed.
+adds and removes plugin commands on the table it was handed. A command declared in
+:mod:`engine.wire.commands` has its request read through the declaration before its handler
+runs (:meth:`engine.server.protocol.Args.read`), so the handler takes ``args[name]`` checked.
 """
 
 from engine.errors import RiglessError
+from engine.server.protocol import Args
+from engine.wire.commands import COMMANDS
 
 
 def command(name, mutates=False):
@@ -25,25 +29,31 @@ class CommandTable:
     def __init__(self):
         self.handlers = {}
         self.mutating = set()
+        self.declared = {}
 
-    def add(self, name, handler, mutates=False):
-        """Add (or replace) the handler for ``name``."""
+    def add(self, name, handler, mutates=False, declared=None):
+        """Add (or replace) the handler for ``name``, whose requests are read through
+        ``declared`` (an :class:`engine.wire.declare.Command`) when it is given."""
         if not isinstance(name, str) or not name:
             raise RiglessError("a command needs a non-empty string name", code="plugin_invalid")
         self.handlers[name] = handler
         self.mutating.discard(name)
+        self.declared.pop(name, None)
         if mutates:
             self.mutating.add(name)
+        if declared is not None:
+            self.declared[name] = declared
 
     def add_module(self, module):
         """Add every handler of ``module`` marked with :func:`command`."""
         for handler in vars(module).values():
             if callable(handler) and hasattr(handler, "command_name"):
-                self.add(handler.command_name, handler, handler.mutates)
+                self.add(handler.command_name, handler, handler.mutates, COMMANDS.get(handler.command_name))
 
     def remove(self, name):
         self.handlers.pop(name, None)
         self.mutating.discard(name)
+        self.declared.pop(name, None)
 
     def names(self):
         return sorted(self.handlers)
@@ -56,4 +66,5 @@ class CommandTable:
         handler = self.handlers.get(cmd)
         if handler is None:
             raise RiglessError(f"unknown command '{cmd}'; see `ping` for the list", code="unknown_command")
-        return handler(ctx, args)
+        declared = self.declared.get(cmd)
+        return handler(ctx, args if declared is None else Args.read(declared, args.values))
