@@ -187,15 +187,20 @@ def test_unknown_posing_amplitudes_are_refused(body):
 
 def test_a_foot_drag_turns_the_ankle_before_the_hip_and_leaves_the_other_leg(body):
     """A foot 5 % of the height forward and up: the hip turns a few degrees and the ankle the
-    rest, so the crotch, whose free zone the other thigh shares, hardly moves (the fold took
-    the hip 38 degrees: SMPL's other inner thigh moved 4.9 % of the height)."""
-    frame = body.rig.frame
+    rest, so the other leg stays off the midline, and the crotch's midline, which the thighs'
+    free zone shares, moves little (the fold took the hip 38 degrees: SMPL's crotch and the
+    other inner thigh moved up to 4.9 % of the height)."""
+    frame, V = body.rig.frame, body.mesh.vertices
     v = body.vertex("left_foot", -frame.up)
-    r = body.drag("left_foot", v, body.mesh.vertices[v] + 0.05 * body.height * (frame.front + frame.up))
+    r = body.drag("left_foot", v, V[v] + 0.05 * body.height * (frame.front + frame.up))
     assert r.reached and r.weights["left_leg_fold"] == 0 and abs(r.weights["left_thigh_flexion"]) < 0.1
     P = Deformer(body.mesh, body.rig.handles).deform(body.maps(r))
     leg = np.concatenate([body.rig.parts[h] for h in _limb("right", LEG)])
-    assert np.linalg.norm(P[leg] - body.mesh.vertices[leg], axis=1).max() <= 0.01 * body.height
+    moved = np.linalg.norm(P[leg] - V[leg], axis=1)
+    edge = np.linalg.norm(V[body.mesh.edges[:, 0]] - V[body.mesh.edges[:, 1]], axis=1).mean()
+    middle = 0.5 * (body.rig.joints["left_hip"] + body.rig.joints["right_hip"])
+    off = np.abs((V[leg] - middle) @ frame.left) > 0.5 * edge
+    assert moved[off].max() <= STILL * body.height and moved.max() <= 0.01 * body.height
 
 
 def test_a_foot_drag_past_the_ankles_range_leaves_its_bound_for_the_fold(body):
