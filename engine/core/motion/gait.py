@@ -442,7 +442,8 @@ class _GroundFrame:
         self.up, self.forward = up, forward          # unit (3,), from checked_layout
         V = deformer.mesh.vertices
         self.foot_vertices = [sole_vertex(V, by_name[name], self.up) for name in (left_foot, right_foot)]
-        self.toe_vertices = [_toe_vertex(V, by_name[name], self.forward) for name in (left_foot, right_foot)]
+        self.toe_vertices = [_toe_vertex(V, by_name[name], self.forward, sole)
+                             for name, sole in zip((left_foot, right_foot), self.foot_vertices)]
         self.toe_offsets = V[self.toe_vertices] - V[self.foot_vertices]   # (2,3) sole to toe
         feet = V[self.foot_vertices]
         self.base = feet.mean(axis=0)            # rest midpoint between the soles
@@ -587,7 +588,10 @@ def _rocker_vertex(V, handle, up, forward):
     return int(bottom[np.argmax(V[bottom] @ forward)])
 
 
-def _toe_vertex(V, handle, forward):
-    """The constrained vertex of ``handle`` furthest along ``forward``: the tip of the foot."""
-    active = handle.vertices[handle.weights > 0]
-    return int(active[np.argmax(V[active] @ forward)])
+def _toe_vertex(V, handle, forward, sole):
+    """The vertex of ``handle`` at full weight farthest from its ``sole`` vertex along
+    ``forward``, ahead or behind: the tip of the foot, or the heel where the sole vertex lies
+    under the toes (a low-poly foot whose handle is mostly its toe block: Saxon's tip is 0.001
+    of the height ahead of it, beside it, so a drag of the two left the foot's pitch free)."""
+    rigid = handle.vertices[handle.weights == handle.weights.max()]
+    return int(rigid[np.argmax(np.abs((V[rigid] - V[sole]) @ forward))])

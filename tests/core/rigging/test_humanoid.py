@@ -114,8 +114,8 @@ def test_handle_rims_are_tapered_so_bends_spread_into_them(character, rig, rigge
         assert h.weights.min() > 0 and h.weights.max() == 1 and (h.weights < 1).any(), h.name
         if h.name.endswith("_foot"):   # what a walk plants stays rigid
             weight = dict(zip(h.vertices.tolist(), h.weights))
-            assert weight[sole_vertex(mesh.vertices, h, rig.frame.up)] == 1, h.name
-            assert weight[_toe_vertex(mesh.vertices, h, rig.frame.front)] == 1, h.name
+            sole = sole_vertex(mesh.vertices, h, rig.frame.up)
+            assert weight[sole] == 1 and weight[_toe_vertex(mesh.vertices, h, rig.frame.front, sole)] == 1, h.name
     d, lib = rigged
     clip = walk(d, **{**rig.walk_options(), "library": lib, "steps": 2}, refine=2)
     assert not clip.strained and clip.max_strain < 0.3 and clip.max_foot_slide <= 1e-3

@@ -364,3 +364,19 @@ def test_a_robots_unweighted_segments_each_go_whole_to_one_part():
     for shell in np.unique(mesh.component_labels[loose]):
         assert len(np.unique(part[mesh.component_labels == shell])) == 1, shell
     assert np.isin(mesh.parts["FootL_1"], rig.parts["left_foot"]).all()
+
+
+@pytest.mark.parametrize("name", ["Saxon.glb", "Adventurer.glb", "Michelle.glb"])
+def test_a_walks_two_points_of_each_foot_hold_its_pitch(name):
+    """Pose mode drags each foot by its sole vertex and one more; unless they lie apart along
+    the walking direction the foot's pitch is free. Saxon's foot handle is mostly its toe
+    block: its tip was 0.001 of the height ahead of the sole vertex (beside it), its heel is
+    0.08 behind."""
+    from engine.core.deformation.deformer import Deformer
+    from engine.core.motion.gait import _GroundFrame
+
+    mesh = _real(name)
+    rig = rig_humanoid(mesh)
+    up, front = rig.frame.up, rig.frame.front
+    feet = _GroundFrame(Deformer(mesh, rig.handles), "left_foot", "right_foot", up, front, "pelvis")
+    assert (np.abs(feet.toe_offsets @ front) >= 0.03 * rig.frame.height).all()
