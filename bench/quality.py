@@ -26,7 +26,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from bench.quality_scenes import NAMES, bend, fraction, scene, tube_mesh  # noqa: E402
-from engine.core import quality  # noqa: E402
+from engine.core.deformation import quality  # noqa: E402
 from engine.core.deformation.deformer import Deformer  # noqa: E402
 from engine.core.rigging.handles import Handle  # noqa: E402
 

@@ -45,7 +45,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from engine import Deformer, Mesh, read_clip, retarget, rig_humanoid  # noqa: E402
-from engine.core import walkmetrics  # noqa: E402
+from engine.core.motion import walkmetrics  # noqa: E402
 from engine.core.motion.clips import joint_map, takes  # noqa: E402
 from engine.core.geometry.sections import Slicer  # noqa: E402
 from engine.core.deformation.skinning import clip_matrices, dual_quaternion, linear_blend  # noqa: E402

@@ -20,7 +20,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from bench.quality_scenes import scene  # noqa: E402
-from engine.core import quality  # noqa: E402
+from engine.core.deformation import quality  # noqa: E402
 from engine.core.deformation.deformer import Deformer  # noqa: E402
 
 

@@ -28,7 +28,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from engine.core import walkmetrics  # noqa: E402
+from engine.core.motion import walkmetrics  # noqa: E402
 from engine.core.rigging.characters import biped  # noqa: E402
 from engine.core.deformation.deformer import Deformer  # noqa: E402
 from engine.core.motion.gait import walk  # noqa: E402
