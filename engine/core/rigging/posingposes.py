@@ -39,8 +39,12 @@ The leg (thigh, shin, foot):
 - ``<side>_leg_fold``: the foot drawn straight up towards the hip, the knee bending back.
 
 The trunk: ``spine_bend`` (forward), ``spine_side_bend`` (towards the left) and ``spine_twist``
-(the front turned towards the left) move the chest, the head and both arms about the spine
-joint; ``neck_bend``, ``neck_side_bend`` and ``head_turn`` move the head about the neck.
+(the front turned towards the left) move the chest, the head and both arms, about the spine
+joint but for the side bend, which leans over the hips (about the pelvis joint, their
+midpoint): a hand lifted past its arm's reach then takes more of the way from the lean and
+less from the shoulder (SMPL hand raised 30 cm: armpit strain 0.32 -> 0.27 with the tiers
+below; alone, the side bend strains the waist about alike per centimetre the shoulder moves);
+``neck_bend``, ``neck_side_bend`` and ``head_turn`` move the head about the neck.
 """
 
 from dataclasses import dataclass
@@ -66,11 +70,12 @@ SPINE = ("spine_bend", "spine_side_bend", "spine_twist")
 NECK = ("neck_bend", "neck_side_bend", "head_turn")
 #: The tiers of a drag of an arm's handles, by kind of pose: the joints that carry the hand
 #: around; those that turn it about the arm's axes, bend the wrist or fold the arm; the
-#: shoulder's shrug, with the spine's poses. A least-squares step takes whichever joints move
-#: the hand most per unit of weight, so the fold, which bends the elbow a long way, comes
-#: second (first, a hand raised 30 cm was folded 120 degrees at the elbow rather than raised:
-#: biped edge strain 1.54 -> 0.83) and the shrug, which strains the shoulder most, last (SMPL
-#: hand raised 30 cm, strain 0.90 -> 0.60).
+#: shoulder's shrug (:func:`drag_chains` puts the spine's poses before it). A least-squares
+#: step takes whichever joints move the hand most per unit of weight, so the fold, which bends
+#: the elbow a long way, comes second (first, a hand raised 30 cm was folded 120 degrees at the
+#: elbow rather than raised: biped edge strain 1.54 -> 0.83) and the shrug, which strains the
+#: shoulder most, last (SMPL hand raised 30 cm, strain 0.90 -> 0.60; after the spine rather
+#: than with it: the shrug and the shoulder's abduction stretch the same armpit edges).
 ARM_TIERS = (("shoulder_flexion", "shoulder_abduction", "elbow_flexion"),
              ("shoulder_rotation", "forearm_twist", "wrist_flexion", "arm_fold"), ("shoulder_elevation",))
 #: The same for a leg's handles (the pelvis, the root, stays: no spine). The ankle comes with
@@ -131,7 +136,7 @@ def posing_poses(joints, frame, amplitudes=None):
     upper = [f"{side}_{p}" for side in SIDES for p in ARM]
     poses = [_pose("spine_bend", [_rotate(["chest", "head"] + upper, left, amp["spine_bend"], joints["spine"])]),
              _pose("spine_side_bend", [_rotate(["chest", "head"] + upper, -front, amp["spine_side_bend"],
-                                               joints["spine"])]),
+                                               joints["pelvis"])]),
              _pose("spine_twist", [_rotate(["chest", "head"] + upper, up, amp["spine_twist"], joints["spine"])]),
              _pose("neck_bend", [_rotate(["head"], left, amp["neck_bend"], joints["neck"])]),
              _pose("neck_side_bend", [_rotate(["head"], -front, amp["neck_side_bend"], joints["neck"])]),
@@ -146,8 +151,8 @@ def drag_chains(names):
     """The chains of the posing poses among ``names`` (a library's): which a drag of each
     handle may change, in tiers for :meth:`engine.core.poses.posespace.DragSearch.solve`'s ``poses``.
 
-    A hand, forearm or upper arm gets its arm's :data:`ARM_TIERS`, the spine's poses joining
-    the last; a foot, shin or thigh its leg's :data:`LEG_TIERS`; the head the neck's poses,
+    A hand, forearm or upper arm gets its arm's :data:`ARM_TIERS`, the spine's poses a tier
+    of their own before the last; a foot, shin or thigh its leg's :data:`LEG_TIERS`; the head the neck's poses,
     then the spine's; the chest the spine's. The pelvis, the root, has no chain, nor has a
     handle none of whose poses is in ``names``.
 
@@ -165,7 +170,7 @@ def drag_chains(names):
     chains = {"chest": [spine], "head": [tier(NECK), spine]}
     for side in SIDES:
         arm = [tier(kinds, side) for kinds in ARM_TIERS]
-        arm[-1] += spine
+        arm[-1:-1] = [spine]
         chains.update({f"{side}_{p}": arm for p in ARM})
         chains.update({f"{side}_{p}": [tier(kinds, side) for kinds in LEG_TIERS] for p in LEG})
     chains = {h: [t for t in tiers if t] for h, tiers in chains.items()}
