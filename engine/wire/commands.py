@@ -22,7 +22,9 @@ REFINE = Arg("refine", "any", "refinement iterations per deform (0: the paper's 
              "`\"auto\"`: as many as fit `refine_budget_ms`; default `\"auto\"` for interactive commands, 2 per "
              "frame for jobs, unless the mesh's `settings.deform` says otherwise; `bad_refine` past 500",
              shows='integer 0..500 \\| "auto"')
-REFINE_BUDGET = Arg("refine_budget_ms", "number", "the time an `\"auto\"` refinement aims at, ms",
+REFINE_BUDGET = Arg("refine_budget_ms", "number", "the time an `\"auto\"` refinement aims at, ms; a target "
+                    "that moved since the mesh's last request gets at most 2.5 bare solves of it (one iteration "
+                    "or more), the same target sent again or a `settle` drag all of it",
                     default=10.0, positive=True, maximum=1000, code="bad_refine_budget")
 VOLUME = Arg("volume", "bool", "keep the enclosed volume (closed meshes); default false unless the mesh's "
              "`settings.deform` says otherwise")

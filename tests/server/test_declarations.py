@@ -13,7 +13,7 @@ from engine.core.deformation.deformer import MAX_REFINE
 from engine.errors import ArgumentError
 from engine.render.review import CAMERAS
 from engine.server.commands import builtin_commands
-from engine.server.commands.quality import REFINE_BUDGET_MS
+from engine.server.commands.quality import MOVING_SOLVES, REFINE_BUDGET_MS
 from engine.server.context import MAX_FPS, MAX_STEPS
 from engine.server.protocol import Args
 from engine.wire.commands import COMMANDS, WALK_ARGS, with_tables
@@ -91,6 +91,7 @@ def test_declared_defaults_and_ranges_are_the_engines_own():
     drag, deform = COMMANDS["drag"], COMMANDS["deform"]
     assert drag.arg("budget_ms").default == SETTLE_BUDGET_MS and drag.arg("mode").choices == MODES
     assert deform.arg("refine_budget_ms").default == REFINE_BUDGET_MS
+    assert f"at most {MOVING_SOLVES:g} bare solves" in deform.arg("refine_budget_ms").help
     assert f"..{MAX_REFINE}" in deform.arg("refine").shows
     assert COMMANDS["animate"].arg("fps").default == COMMANDS["motion.retarget"].arg("fps").default == DEFAULT_FPS
     assert set(COMMANDS["render"].arg("camera").choices) == set(CAMERAS)

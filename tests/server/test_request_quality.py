@@ -8,7 +8,7 @@ from engine.core.deformation.deformer import Deformer
 from engine.core.rigging.handles import Handle
 from engine.core.geometry.mesh import Mesh
 from engine.errors import ArgumentError, DeformError, RiglessError
-from engine.server.commands.quality import JOB_REFINE, quality
+from engine.server.commands.quality import JOB_REFINE, MOVING_SOLVES, quality
 from engine.server.protocol import Args
 from tests.helpers import grid, local_context
 
@@ -186,5 +186,9 @@ def test_auto_iterations_follow_the_budget_at_the_measured_cost(ctx):
         assert deform(ctx, bent(angle), refine_budget_ms=1e-3)["quality"]["iterations"] == 1   # at least one
     live = ctx.state.entry("limb").live
     budget = 40 * live.per_iteration * 1e3   # ms: about 40 iterations' worth, capped at 30
+    moving = MOVING_SOLVES * live.solve_seconds / live.per_iteration   # iterations a moving target gets
+    assert moving < 4
     done = deform(ctx, bent(60), refine_budget_ms=budget)["quality"]
-    assert 5 <= done["iterations"] <= 30
+    assert 1 <= done["iterations"] <= max(1, int(moving) + 1)
+    held = deform(ctx, bent(60), refine_budget_ms=budget)["quality"]   # the same target again: converging
+    assert 5 <= held["iterations"] <= 30

@@ -143,7 +143,8 @@ class Deformer:
     last_stats : dict
         Of the last :meth:`deform`: ``system``, ``refine``, ``warm``, ``iterations``, ``seconds``, and
         when refined ``energy`` (the refinement energy, non-increasing) and ``rejected``
-        (Anderson steps undone); ``volume_offset`` (mesh units) with ``volume=True``.
+        (Anderson steps undone), and when refined from a cold start ``solve_seconds`` (its
+        bare solve's); ``volume_offset`` (mesh units) with ``volume=True``.
 
     Examples
     --------
@@ -371,9 +372,13 @@ class Deformer:
                 P += (P1 - P0) + (smooth - s1) - (s1 - s0)
                 extrapolate(q0, q1, quats)
         else:
+            solving = time.perf_counter()
             quats = self._blend.quaternions(stacked)
             P = self._solve(stacked, "blend", smooth, quats)
+            solved = time.perf_counter() - solving
         stats = refiner.run(P, quats, targets, iterations, cold=not warm)
+        if not warm:
+            stats["solve_seconds"] = solved   # the cold start's bare solve
         history.frames = history.frames[-1:] + [(P, quats)]
         history.smooth = history.smooth[-1:] + [smooth]
         return P, {"refine": iterations, "warm": warm, **stats}

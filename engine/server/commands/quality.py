@@ -24,8 +24,14 @@ INTERACTIVE_REFINE = "auto"
 JOB_REFINE = OFFLINE_REFINE
 #: Time an ``"auto"`` request's deform (solve and iterations) aims at unless told otherwise
 #: (the declared default of ``refine_budget_ms``, at most 1000 ms as it runs on the request loop),
-#: ms: SMPL (7k vertices) then takes 1 to 2 iterations, within 3 bare solves (bench/posing.py).
+#: ms; a target on the move gets at most :data:`MOVING_SOLVES` bare solves of it.
 REFINE_BUDGET_MS = 10.0
+#: A moving target's ``"auto"`` request aims at this many times the mesh's bare solve (its
+#: first, cold request's), at least one iteration: one warm iteration a frame tracks a drag as
+#: well as five (SMPL hand raised 30 cm: every frame's strain 0.27 either way, E/E30 1.002
+#: against 1.000 once held) at 1.8 bare solves against 6.9 (bench/posing.py --live); the held
+#: target (sent again, or ``settle``) gets the whole budget to converge.
+MOVING_SOLVES = 2.5
 #: Most iterations one ``"auto"`` request takes, whatever its budget.
 MAX_AUTO_ITERATIONS = 30
 #: An ``"auto"`` refinement whose last iteration lowered its energy by less than this fraction
@@ -113,7 +119,8 @@ class LiveRefinement:
     """The interactive refinement of one mesh: where its next ``"auto"`` request starts.
 
     Each ``"auto"`` request runs as many warm-started iterations of the refinement as its
-    budget fits, at the per-iteration cost measured on the requests before it. A request
+    budget fits, at the per-iteration cost measured on the requests before it (a moving
+    target's budget at most :data:`MOVING_SOLVES` bare solves). A request
     whose handle transforms differ from the last one's starts from the last result
     extrapolated from the two before (:class:`engine.core.deformation.deformer.WarmStart`: a drag in motion
     is tracked); the same transforms sent again, a ``settle`` drag, or the second request,
@@ -135,12 +142,14 @@ class LiveRefinement:
     converged : bool
     per_iteration : float or None
         Measured seconds of a request divided by its iterations (an average over requests).
+    solve_seconds : float or None
+        The mesh's bare solve, measured on the last cold request.
     bare : (k,) int array or None
         The mesh's vertices without a normal (:func:`without_normal`), found once.
     """
 
     def __init__(self):
-        self.per_iteration = self.bare = None
+        self.per_iteration = self.solve_seconds = self.bare = None
         self.reset()
 
     def reset(self):
@@ -196,6 +205,9 @@ class LiveRefinement:
             # frame alone would start the free vertices where they were, the handles jumping)
             history.frames, history.smooth = history.frames[-1:] * 2, history.smooth[-1:] * 2
         deformer.prepare_refinement()   # built once, outside the measured cost
+        moving = started and not (same or settle)
+        if moving and self.solve_seconds is not None:
+            budget_ms = min(budget_ms, 1e3 * MOVING_SOLVES * self.solve_seconds)
         iterations = 1 if self.per_iteration is None else int(
             np.clip(1e-3 * budget_ms // self.per_iteration, 1, MAX_AUTO_ITERATIONS))
         try:   # a bad result must not become the next request's start
@@ -209,6 +221,8 @@ class LiveRefinement:
             self.reset()
             raise
         stats = history.stats
+        if "solve_seconds" in stats:
+            self.solve_seconds = stats["solve_seconds"]
         cost = stats["seconds"] / max(stats["iterations"], 1)
         self.per_iteration = cost if self.per_iteration is None else 0.5 * (self.per_iteration + cost)
         energies = ([self.energy] if started and (same or settle) else []) + list(stats["energy"])
