@@ -3,7 +3,6 @@ normals at the frame rate, faceVarying UVs, the mesh prim named after the mesh."
 
 import numpy as np
 import pytest
-import trimesh
 
 from engine.core.geometry.corners import vertex_normals
 from engine.core.export import START_FRAME, export
@@ -15,15 +14,11 @@ FPS = 24.0
 
 
 @pytest.fixture(scope="module")
-def animation():
-    """A closed icosphere ``(m,3)`` faces and ``(5,n,3)`` frames of a wobbling, turning, drifting ball."""
-    sphere = trimesh.creation.icosphere(subdivisions=2, radius=0.3)
-    V, F = np.asarray(sphere.vertices), np.asarray(sphere.faces, dtype=np.int64)
-    t = np.arange(5)[:, None, None]
+def animation(wobbling_ball):
+    """The exporters' ball (``conftest.py``), turned a quarter about z in its last frame."""
+    F, frames = wobbling_ball
     turn = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
-    frames = V * (1.0 + 0.1 * np.sin(t + 3.0 * V[:, 1:2])) + t * np.array([0.0, 0.05, 0.1])
-    frames[-1] = frames[-1] @ turn.T
-    return F, frames
+    return F, np.concatenate([frames[:-1], frames[-1:] @ turn.T])
 
 
 def usd_problems(path):
