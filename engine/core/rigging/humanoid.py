@@ -52,10 +52,12 @@ _LIMB_BONES = {"thigh": [("hip", "knee")], "shin": [("knee", "ankle")],
 #: The handle keeps the part's vertices whose parameter along its first bone (0 at the
 #: centre joint, 1 at the next) is inside the band, and whose distance from the centre
 #: joint is at least ``clearance`` (a fraction of the height).
-#: The free zones at hip and knee are wide (the thigh handle keeps 0.45..0.62 of the thigh,
-#: the shin's starts at 0.40): a bend spread over a longer zone compresses the inner side
-#: less (refined pose walks, biped: strain 0.28 -> 0.24).
-_LIMB_HANDLES = {"thigh": ("hip", (0.45, 0.62), 0.0), "shin": ("knee", (0.40, 0.70), 0.0),
+#: The free zones at hip, knee and ankle are wide (the thigh handle keeps 0.45..0.62 of the
+#: thigh, the shin's 0.35..0.60 of the shin): a bend spread over a longer zone compresses the
+#: inner side less (refined pose walks, biped: strain 0.28 -> 0.24; the shin's 0.40..0.70
+#: before, the ankle's zone short: RobotExpressive 0.31 -> 0.22, Knight 0.39 -> 0.32,
+#: Adventurer 0.33 -> 0.31, the others within 0.005).
+_LIMB_HANDLES = {"thigh": ("hip", (0.45, 0.62), 0.0), "shin": ("knee", (0.35, 0.60), 0.0),
                  "foot": ("ankle", None, 0.05), "upper_arm": ("shoulder", (0.45, 0.78), 0.0),
                  "forearm": ("elbow", (0.25, 0.80), 0.0), "hand": ("wrist", None, 0.025)}
 #: The upper arm's band when the walk holds the arms lowered (``arms_down``): from 0.6 of the

@@ -42,15 +42,17 @@ ARM = ("upper_arm", "forearm", "hand")
 #: crushes the armpit, whose short free zone between chest and upper arm folds by more than
 #: the Laplacian can take: armpit strain held at rest, refined, over the T-posed characters
 #: (Ely, Knight, Mannequin, Michelle, RobotExpressive, Saxon, SMPL), worst of them 0.80 at 50
-#: degrees (Mannequin's), 0.35 at 60 (Ely's); SMPL's 0.25 -> 0.19.
-HANG_DEG = 60.0
+#: degrees (Mannequin's), 0.35 at 60 (Ely's); SMPL's 0.25 -> 0.19. Walking, Ely's shoulder
+#: with the arm swing: 0.41 at 60, 0.32 at 65, 0.29 at 70 (the others' worst edges elsewhere).
+HANG_DEG = 70.0
 #: The held arms turn about a point this fraction of the upper arm's length below the shoulder
 #: joint (square to the arm, on its underside): the armpit, whose free zone to the chest is
 #: short, then moves less and the top of the shoulder, with a long zone to the neck, stretches
 #: more (worst armpit strain held, as for :data:`HANG_DEG`: 0.56 about the joint, 0.35 at 0.1).
 PIVOT_BELOW = 0.1
-#: Arms further than this from hanging (degrees) get an ``arms_down`` pose (T-poses).
-LOWER_FROM_DEG = 60.0
+#: Arms further than this from hanging (degrees) get an ``arms_down`` pose (T-poses); never
+#: below :data:`HANG_DEG`, so the pose only lowers arms.
+LOWER_FROM_DEG = HANG_DEG
 #: Elbow bend of the held arms, degrees.
 ELBOW_BEND_DEG = 15.0
 #: Default amplitudes, degrees.
