@@ -279,6 +279,8 @@ class Deformer:
                 if refine > 0:
                     history.frames[-1] = (P, history.frames[-1][1])
             self._follow(P)
+            if self._shells.pieces is not None:
+                self._shells.pieces.apply(P)
         stats["system"] = self.system
         stats["seconds"] = time.perf_counter() - start
         self.last_stats = history.stats = stats   # a WarmStart's own: jobs may share the deformer

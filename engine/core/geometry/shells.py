@@ -26,6 +26,16 @@ Binding
     determined when the anchors are few, coincident or collinear). Both maps are exact under a
     rigid motion of the solved surface.
 
+Pieces
+    A small shell that is solved without a handle of its own (glued to one that has: an
+    armour plate, a buckle, a robot's segment) would be stretched by the free zone it is
+    glued in, its own edges far shorter than the zone's. Each one whose bounding-box
+    diagonal is under ``PIECE_EXTENT`` of the mesh's moves rigidly instead, by the rotation
+    that best maps its rest shape onto its solved positions (Kabsch about their centroids,
+    its glued vertices weighing ``GLUED_FIT``); where that fit would lift a glued vertex more
+    than ``PIECE_SLACK`` of the diagonal off its solved place (a bend too sharp for a rigid
+    piece to stay on), the piece goes only that far towards its fit.
+
 ``pin=True`` keeps the earlier explicit choice: shells without a handle stay at rest and are
 not glued to anything. Unreferenced vertices are always held at rest.
 """
@@ -49,6 +59,16 @@ GLUE = 8.0
 LAYER_EXTENT = 0.25
 #: ... and its median distance to the solved surface under this fraction of its extent.
 LAYER_OFFSET = 0.05
+#: A carried shell (solved through glue, without a handle) whose bounding-box diagonal is under
+#: this fraction of the mesh's moves rigidly (:class:`Pieces`): Madara's hip plates, glued in
+#: the free zone of the hip, stretched 1.05 as it bent; rigid, the gap to the body they touch
+#: grows by at most 0.4 % of the height (RobotExpressive's segments).
+PIECE_EXTENT = 0.1
+#: Weight of a piece's glued vertices in its rigid fit, against 1 for the others.
+GLUED_FIT = 10.0
+#: How far a piece's fit may move its glued vertices off their solved places, fraction of
+#: the mesh's diagonal (:class:`Pieces`).
+PIECE_SLACK = 0.004
 #: Candidate triangles (nearest centroids) examined per nearest-point query.
 _CANDIDATES = 8
 
@@ -80,6 +100,8 @@ class Shells:
         group without a handle (bound afterwards unless ``pin``).
     binding : Binding or None
         How the held groups follow (``None`` with ``pin`` or when every group has a handle).
+    pieces : Pieces or None
+        The small carried shells, moved rigidly (``None`` when there are none).
     free_groups : int
         Groups without a handle (bound, or pinned with ``pin``).
 
@@ -107,6 +129,10 @@ class Shells:
         solved = (np.bincount(group, weights=constrained, minlength=group.max() + 1)[group] > 0) & referenced
         self.held = ~solved
         self.carried = np.flatnonzero(solved & ~handled)
+        glued = np.zeros(n, dtype=bool)
+        glued[glue.ravel()] = True
+        self.pieces = Pieces.small(V, self.carried, shell[self.carried], glued[self.carried],
+                                   PIECE_EXTENT * mesh.bbox_diagonal, PIECE_SLACK * mesh.bbox_diagonal)
         loose = self.held & referenced
         self.free_groups = len(np.unique(group[loose]))
         self.binding = None
@@ -124,6 +150,68 @@ class Shells:
             surface = F[solved[F].all(axis=1)]
             self.binding = Binding(V, surface, bound, np.unique(group[bound], return_inverse=True)[1],
                                    mesh.bbox_diagonal)
+
+
+class Pieces:
+    """Shells moved rigidly onto their solved positions (module docstring).
+
+    Parameters
+    ----------
+    V : (n,3) float array
+        Rest positions.
+    vertices : (p,) int array
+        The pieces' vertices.
+    groups : (p,) int array
+        Their piece, ``0 .. G-1``.
+    weights : (p,) float array
+        Each vertex's weight in the fit: the glued ones count :data:`GLUED_FIT` times more, so
+        a piece stays on where it touches the body.
+    slack : float
+        How far (mesh units) the fit may move a glued vertex off its solved place: a piece
+        whose fit would move one farther (a collar glued to a neck that bends) goes that
+        share of the way from its solved shape to the fitted one.
+    """
+
+    def __init__(self, V, vertices, groups, weights, slack):
+        self.vertices, self._g, self._slack = vertices, groups, slack
+        self._glued = weights > 1.0
+        self._sum = sp.csr_matrix((weights, (groups, np.arange(len(groups)))), shape=(groups.max() + 1, len(groups)))
+        self._mean = sp.diags(1.0 / np.bincount(groups, weights=weights)) @ self._sum   # weighted centroids
+        self._rest = V[vertices] - (self._mean @ V[vertices])[groups]     # v - centroid
+
+    @classmethod
+    def small(cls, V, carried, shells, glued, extent, slack):
+        """The pieces among the ``carried (c,)`` vertices of ``shells (c,)`` whose bounding-box
+        diagonal is under ``extent`` (mesh units), or ``None``; ``glued (c,)`` flags those
+        with a glue edge; ``slack`` as for the class."""
+        if not len(carried):
+            return None
+        labels, groups = np.unique(shells, return_inverse=True)
+        lo = np.full((len(labels), 3), np.inf)
+        hi = np.full((len(labels), 3), -np.inf)
+        np.minimum.at(lo, groups, V[carried])
+        np.maximum.at(hi, groups, V[carried])
+        small = np.linalg.norm(hi - lo, axis=1) < extent
+        keep = small[groups]
+        if not keep.any():
+            return None
+        return cls(V, carried[keep], np.unique(groups[keep], return_inverse=True)[1],
+                   np.where(glued[keep], GLUED_FIT, 1.0), slack)
+
+    def apply(self, P):
+        """Replace the pieces' rows of ``P`` ``(n,3)`` by their rest shapes best fitted to them, in place."""
+        moved = P[self.vertices]
+        centre = self._mean @ moved
+        H = (self._sum @ np.einsum("bi,bj->bij", self._rest, moved - centre[self._g]).reshape(-1, 9)).reshape(-1, 3, 3)
+        U, _, Vt = np.linalg.svd(H)
+        Vt[:, 2] *= np.where(np.linalg.det(U) * np.linalg.det(Vt) < 0, -1.0, 1.0)[:, None]  # no reflection
+        R = np.swapaxes(Vt, 1, 2) @ np.swapaxes(U, 1, 2)               # Kabsch: V U^T
+        fitted = np.einsum("bij,bj->bi", R[self._g], self._rest) + centre[self._g]
+        off = np.zeros(len(centre))
+        np.maximum.at(off, self._g[self._glued], np.linalg.norm(fitted - moved, axis=1)[self._glued])
+        share = np.minimum(1.0, self._slack / np.maximum(off, 1e-300))[self._g, None]
+        P[self.vertices] = moved + share * (fitted - moved)
+        return P
 
 
 class Binding:

@@ -241,7 +241,8 @@ def rig_humanoid(mesh, up=None, front=None, amplitudes=None, joints=None, use_sk
         joints = {**joints, **given}
         parts, params = segment(mesh.vertices, joints, mesh.faces, mesh.component_labels)
     poses, hold = walk_poses(joints, frame, amplitudes)
-    handles = propose_handles(mesh.vertices, joints, parts, params, frame, mesh.edges, lowered="arms_down" in hold)
+    handles = propose_handles(mesh.vertices, joints, parts, params, frame, mesh.edges, lowered="arms_down" in hold,
+                              shells=mesh.component_labels)
     posing = posing_poses(joints, frame)
     source = "user" if given else "skin" if skinned is not None else "geometry"
     return HumanoidRig(frame, joints, parts, handles, poses + posing.poses, hold, source, posing)
@@ -378,7 +379,7 @@ def _props_ride(V, F, shell, label, reach):
         label[shell == k] = label[body[j[np.argmin(d)]]]
 
 
-def propose_handles(V, joints, parts, params, frame, edges=None, lowered=False):
+def propose_handles(V, joints, parts, params, frame, edges=None, lowered=False, shells=None):
     """Handles as part cores clear of the joints (see :data:`_TRUNK_HANDLES`, :data:`_LIMB_HANDLES`)
     and at least :data:`HANDLE_GAP` apart.
 
@@ -389,7 +390,8 @@ def propose_handles(V, joints, parts, params, frame, edges=None, lowered=False):
     edges are longer than the gap (Saxon's crotch, Knight's toes: 3 to 6 % of the height) such
     an edge is stretched by whatever the two handles do, so each handle drops its ends of them
     unless that leaves it empty. ``lowered`` arms (held down through a walk) get the upper-arm
-    band :data:`LOWERED_UPPER_ARM`.
+    band :data:`LOWERED_UPPER_ARM`. With the vertices' ``shells (n,)`` labels, rims are tapered
+    within each shell (:func:`tapered`).
     """
     cores = _cores(V, joints, parts, params, frame, lowered)
     names = list(cores)
@@ -405,7 +407,7 @@ def propose_handles(V, joints, parts, params, frame, edges=None, lowered=False):
         kept[name] = ids[keep]
     if edges is not None:
         kept = _unjoined(kept, edges, len(V))
-    return [_handle(name, kept[name], cores[name][1], V, TAPER * frame.height) for name in names]
+    return [_handle(name, kept[name], cores[name][1], V, TAPER * frame.height, shells) for name in names]
 
 
 def _unjoined(kept, edges, n):
@@ -421,14 +423,28 @@ def _unjoined(kept, edges, n):
     return {name: ids if ends[ids].all() else ids[~ends[ids]] for name, ids in kept.items()}
 
 
-def tapered(V, ids, width):
+def tapered(V, ids, width, shells=None):
     """``(k,)`` weights of the handle ``ids (k,)``: ``min(1, d / w)`` with ``d`` each vertex's
     distance (mesh units) to the nearest vertex outside the handle and ``w`` the smaller of
-    ``width`` and half the largest ``d``, so a thin handle keeps a rigid core."""
+    ``width`` and half the largest ``d``, so a thin handle keeps a rigid core.
+
+    With ``shells (n,)`` (each vertex's shell label) a shell the handle holds whole stays
+    rigid: an armour plate or a button lying on a limb is not the limb's rim (Madara's hip
+    plates, wholly in the thigh handles, took weights from the skin beneath them and
+    stretched 1.05 as the hip bent)."""
     outside = np.ones(len(V), dtype=bool)
     outside[ids] = False
     if not outside.any():
         return np.ones(len(ids))
+    d = _outside_distance(V, ids, outside)
+    weights = np.minimum(1.0, d / min(width, 0.5 * d.max()))
+    if shells is not None:
+        weights[~np.isin(shells[ids], shells[outside])] = 1.0
+    return weights
+
+
+def _outside_distance(V, ids, outside):
+    """``(k,)`` distance from each vertex ``ids (k,)`` to the nearest vertex flagged ``outside (n,)``."""
     # a tree of the outside vertices near the handle only (its box grown by ``reach``): exact
     # whenever every distance found is within ``reach``, else the whole outside is searched
     P = V[ids]
@@ -438,7 +454,7 @@ def tapered(V, ids, width):
     d = cKDTree(V[near]).query(P)[0] if near.any() else np.full(len(P), np.inf)
     if d.max() > reach:
         d = cKDTree(V[outside]).query(P)[0]
-    return np.minimum(1.0, d / min(width, 0.5 * d.max()))
+    return d
 
 
 def _other_distance(P, label):
@@ -492,8 +508,8 @@ def _nearest_band(t, low, high):
     return np.abs(t - nearest) <= 0.5 * (high - low)
 
 
-def _handle(name, ids, centre, V, taper):
+def _handle(name, ids, centre, V, taper, shells=None):
     if not len(ids):
         raise RigError(f"handle '{name}' would have no vertex: the body part is too small "
                        "or a joint was misplaced", code="rig_empty_handle", handle=name)
-    return Handle(name, ids, weights=tapered(V, ids, taper), center=centre)
+    return Handle(name, ids, weights=tapered(V, ids, taper, shells), center=centre)

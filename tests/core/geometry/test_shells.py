@@ -114,6 +114,36 @@ def test_shells_without_handles_follow_a_bend_and_touching_ones_stay_together(dr
         assert glue_growth(d, P) <= 0.015 * np.ptp(V[:, 2])
 
 
+def test_a_small_plate_glued_in_a_bending_zone_moves_rigidly_and_stays_on():
+    """A plate touching the body where it bends, without a handle: solved through its glue,
+    then fitted rigidly (:class:`engine.core.geometry.shells.Pieces`), so its own short edges
+    keep their lengths while it rides the bend; where the bend is too sharp for a rigid plate
+    to stay on (60 degrees over its length), it goes as far towards rigid as keeps it on."""
+    from engine.core.geometry.shells import PIECE_SLACK
+
+    body = tube(0.1, 1.0, 16, 20)
+    plate = shifted(tube(0.03, 0.06, 12, 3), (0.125, 0.0, 0.0))   # its inner side on the body
+    mesh, (_, plate_ids) = combined((body.vertices, body.faces), plate)
+    z = mesh.vertices[:, 2]
+    in_body = np.arange(mesh.n_vertices) < len(body.vertices)
+    handles = [Handle("base", np.flatnonzero(in_body & (z < -0.35))),
+               Handle("tip", np.flatnonzero(in_body & (z > 0.3)), center=(0, 0, 0.1))]
+    d = Deformer(mesh, handles)
+    assert np.array_equal(np.sort(d.shells.pieces.vertices), plate_ids)
+    np.testing.assert_allclose(d.deform({}), mesh.vertices, atol=1e-9)
+    V = mesh.vertices
+    E = mesh.edges[np.isin(mesh.edges[:, 0], plate_ids)]
+    rest = np.linalg.norm(V[E[:, 0]] - V[E[:, 1]], axis=1)
+    for angle, rigid in ((30, True), (60, False)):
+        bend = {"tip": Transform(axis=(0, 1, 0), angle=angle, center=(0, 0, 0.1)).matrix()}
+        for refine in (0, 2):   # the paper's solve alone leaves the plate too bent to fit
+            P = d.deform(bend, refine=refine)
+            assert np.abs(P[plate_ids] - V[plate_ids]).max() > 0.01                    # it rode the bend
+            assert glue_growth(d, P) <= PIECE_SLACK * mesh.bbox_diagonal
+        strain = np.abs(np.linalg.norm(P[E[:, 0]] - P[E[:, 1]], axis=1) / rest - 1).max()
+        assert strain <= 1e-9 if rigid else strain < 0.2    # refined, without the fit: 0.10 at 30, 0.24 at 60
+
+
 def glue_growth(d, P):
     """The largest growth of a glue edge's length (the distance of touching shells), mesh units."""
     g, V = d.shells.glue, d.mesh.vertices

@@ -121,6 +121,24 @@ def test_handle_rims_are_tapered_so_bends_spread_into_them(character, rig, rigge
     assert not clip.strained and clip.max_strain < 0.3 and clip.max_foot_slide <= 1e-3
 
 
+def test_a_shell_a_handle_holds_whole_is_rigid_not_a_rim():
+    """A plate lying on a limb inside its handle: its vertices are nearest the skin beneath,
+    outside the handle, but the plate is no rim of the limb (Madara's hip plates)."""
+    from engine.core.rigging.humanoid import tapered
+
+    limb = tube(0.1, 1.0, 16, 20)
+    plate = tube(0.03, 0.06, 12, 3).vertices + (0.13, 0.0, 0.16)   # 0.03 from the rim's edge
+    V = np.vstack([limb.vertices, plate])
+    shells = np.repeat([0, 1], [len(limb.vertices), len(plate)])
+    ids = np.flatnonzero((V[:, 2] > 0.1) & ((shells == 1) | (V[:, 2] < 0.35)))
+    alone = tapered(V, ids, 0.05)
+    held = tapered(V, ids, 0.05, shells)
+    on_plate = shells[ids] == 1
+    assert (alone[on_plate] < 1).any() and (held[on_plate] == 1).all()
+    np.testing.assert_array_equal(held[~on_plate], alone[~on_plate])   # the limb's own rim as before
+    assert (held[~on_plate] < 1).any()
+
+
 def test_poses_are_plain_editable_data(rig, rigged):
     d, lib = rigged
     json.dumps(rig.to_dict())
