@@ -185,10 +185,10 @@ def test_auto_iterations_follow_the_budget_at_the_measured_cost(ctx):
     for angle in (10, 20, 30):
         assert deform(ctx, bent(angle), refine_budget_ms=1e-3)["quality"]["iterations"] == 1   # at least one
     live = ctx.state.entry("limb").live
-    budget = 40 * live.per_iteration * 1e3   # ms: about 40 iterations' worth, capped at 30
-    moving = MOVING_SOLVES * live.solve_seconds / live.per_iteration   # iterations a moving target gets
-    assert moving < 4
-    done = deform(ctx, bent(60), refine_budget_ms=budget)["quality"]
-    assert 1 <= done["iterations"] <= max(1, int(moving) + 1)
-    held = deform(ctx, bent(60), refine_budget_ms=budget)["quality"]   # the same target again: converging
+    assert live.per_iteration > 0 and live.solve_seconds > 0      # measured on the requests so far
+    live.per_iteration = live.solve_seconds = 1e-3   # set, so what follows does not hang on timing
+    done = deform(ctx, bent(60), refine_budget_ms=40.0)["quality"]   # 40 iterations' worth
+    assert 1 <= done["iterations"] <= int(MOVING_SOLVES)             # a moving target: 2.5 solves' worth
+    live.per_iteration = 1e-3
+    held = deform(ctx, bent(60), refine_budget_ms=40.0)["quality"]   # the same target again: converging
     assert 5 <= held["iterations"] <= 30

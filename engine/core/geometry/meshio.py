@@ -16,6 +16,9 @@ import os
 from typing import NamedTuple
 
 import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
 
 from engine.core.geometry import fbxread, gltfread
 from engine.core.geometry.rows import unique_rows
@@ -27,6 +30,10 @@ FORMATS = (".obj", ".ply", ".off", ".stl", ".glb", ".gltf", ".vrm", ".fbx")
 #: Formats whose readers split a vertex per face corner; a PLY file is welded too when it
 #: carries UVs or normals (its vertices were split for them when it was written).
 _WELDED_FORMATS = (".obj", ".stl", ".glb", ".gltf", ".vrm")
+#: Vertices of those formats closer than this fraction of the largest coordinate (a few float32
+#: roundings) are welded too: Paladin's skinned seam left one pair 1e-8 apart, an edge whose
+#: length is rounding noise, stretched 6.7 times by any bend.
+NEAR_WELD = 1e-6
 #: Where a skinned mesh is placed: its bind pose or the file's node pose.
 POSES = ("bind", "node")
 
@@ -89,7 +96,7 @@ def read(path, pose="bind"):
     names = _part_ids(parts) if len(parts) > 1 or (parts and parts[0][0]) else {}
     welded = 0
     if len(vertices) and (ext in _WELDED_FORMATS or uv is not None or normals is not None):
-        vertices, faces, keep, new_id = _weld_identical(vertices, faces)
+        vertices, faces, keep, new_id = _weld(vertices, faces)
         welded = len(new_id) - len(keep)
         if welded:
             skin = None if skin is None else skin.taken(keep)
@@ -234,8 +241,9 @@ def _joined(parts):
     return V, F, uv, normals
 
 
-def _weld_identical(vertices, faces):
-    """Merge vertices with identical positions.
+def _weld(vertices, faces):
+    """Merge vertices with identical positions, then those within :data:`NEAR_WELD` of the
+    largest coordinate of each other (each cluster into its first vertex).
 
     Returns
     -------
@@ -251,7 +259,19 @@ def _weld_identical(vertices, faces):
     rank = np.empty_like(order)
     rank[order] = np.arange(len(order))
     new_id = rank[inverse]
-    return vertices[first[order]], new_id[faces], first[order], new_id
+    keep = first[order]
+    V = vertices[keep]
+    finite = np.isfinite(V).all()   # else the mesh's own check refuses it
+    near = cKDTree(V).query_pairs(NEAR_WELD * float(np.abs(V).max()), output_type="ndarray") if finite else []
+    if len(near):
+        graph = sp.csr_matrix((np.ones(len(near)), (near[:, 0], near[:, 1])), shape=(len(V), len(V)))
+        cluster = connected_components(graph, directed=False)[1]
+        representative = np.full(cluster.max() + 1, len(V))
+        np.minimum.at(representative, cluster, np.arange(len(V)))    # each cluster's first vertex
+        survivors = np.unique(representative)
+        rank = np.searchsorted(survivors, representative[cluster])  # order kept
+        keep, new_id, V = keep[survivors], rank[new_id], V[survivors]
+    return V, new_id[faces], keep, new_id
 
 
 def _exact_text(keyword, rows):

@@ -119,6 +119,18 @@ def test_obj_normals_are_kept_per_corner_so_hard_edges_survive(tmp_path):
     np.testing.assert_array_equal(mesh.uv[1], [[1, 0], [1, 1], [0, 1]])
 
 
+def test_vertices_a_rounding_apart_are_welded_and_a_thousandth_apart_are_not(tmp_path):
+    """A seam whose two sides were rounded differently (1e-9 apart: Paladin's skinned seam) is
+    one vertex, not an edge of rounding noise that any bend stretches many times over."""
+    path = tmp_path / "seam.obj"
+    path.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nv 1 1 0\nv 1.000000001 0 0\nv 0 1.001 0\n"
+                    "f 1 2 3\nf 5 4 6\n")
+    mesh = Mesh.load(path)
+    assert mesh.n_vertices == 5 and mesh.report.vertices_welded == 1
+    np.testing.assert_array_equal(mesh.faces, [[0, 1, 2], [1, 3, 4]])
+    np.testing.assert_allclose(mesh.vertices[4], [0, 1.001, 0])
+
+
 def test_ply_vertex_normals_are_kept_at_unit_length():
     mesh = Mesh.load(shared_mesh_path("horse.ply"))
     assert mesh.uv is None and mesh.report.vertices_welded == 0
