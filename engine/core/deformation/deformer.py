@@ -373,6 +373,8 @@ class Deformer:
                 # (the smoothed mesh's second difference): feet planting or lifting turn at once
                 P += (P1 - P0) + (smooth - s1) - (s1 - s0)
                 extrapolate(q0, q1, quats)
+            else:   # one frame: moved by the smoothed mesh's change, or the handles jump alone
+                P += smooth - history.smooth[-1]
         else:
             solving = time.perf_counter()
             quats = self._blend.quaternions(stacked)

@@ -242,3 +242,23 @@ def test_every_solver_backend_gives_the_dense_result(backend):
     local = to_local(L @ V, reference_frames(rest_smooth, F, rest_smooth))
     expected = np.linalg.solve(A, L.T @ to_global(local, reference_frames(smooth, F, rest_smooth)) + wc)
     assert np.abs(d.deform(transforms) - expected).max() <= 1e-8 * mesh.bbox_diagonal
+
+
+def test_a_warm_frame_after_one_frame_starts_where_the_handles_moved_it():
+    """The second frame of a clip has one frame to start from: that result moved by the
+    smoothed mesh's change, not left where it was while the handles jump (SMPL retargeting a
+    BVH whose first frame is a T-pose: that frame's strain 0.57, now 0.36)."""
+    from engine.core.deformation.deformer import WarmStart
+    from engine.core.poses.transforms import Transform
+
+    t = tube(0.1, 1.0, 16, 20)
+    mesh = Mesh(t.vertices, t.faces)
+    z = mesh.vertices[:, 2]
+    d = Deformer(mesh, [Handle("base", np.flatnonzero(z < -0.35)),
+                        Handle("tip", np.flatnonzero(z > 0.3), center=(0, 0, 0.1))])
+    bend = {"tip": Transform(axis=(0, 1, 0), angle=60, center=(0, 0, 0.1), translation=(0.2, 0, 0)).matrix()}
+    converged = d.deform(bend, refine=60)
+    clip = WarmStart()
+    d.deform({}, refine=30, warm=clip)                 # the first frame, at rest
+    second = d.deform(bend, refine=2, warm=clip)
+    assert np.abs(second - converged).max() < 0.02     # of a 1.0-tall tube; 0.044 left where it was
