@@ -81,6 +81,10 @@ from engine.core.deformation.volume import VolumeKeeper
 CARRIERS = ("smooth", "blend")
 #: Most refinement iterations one deform may ask for (a cold deform converges in about 30).
 MAX_REFINE = 500
+#: A warm start repeats the detail's last step unless it is over this many times the step
+#: before (:class:`WarmStart`): repeating a jump overshoots (Mannequin retargeting a BVH walk
+#: whose first frame is a T-pose: the third frame's strain 0.84 at the hands, 0.40 without).
+JUMP = 3.0
 RIGIDITY = ("paint", "calibrated")
 #: The default ``max_factor_bytes``: keeps a whole build at 2M vertices under 4 GB (the
 #: least-squares factor fits up to about 1.2M vertices on a regular mesh).
@@ -269,7 +273,7 @@ class Deformer:
             stats = {"refine": refine, "warm": False, "iterations": 0}
             history = warm if isinstance(warm, WarmStart) else self._warm
             if warm is False:
-                history.frames, history.smooth = [], []  # a cold refined call starts the deformer's own history
+                history.frames, history.smooth, history.step = [], [], None  # a cold refined call starts the deformer's own history
             if refine > 0:
                 P, stats = self._refined(stacked, refine, history)
             else:
@@ -366,15 +370,18 @@ class Deformer:
         warm = bool(history.frames)
         if warm:
             P, quats = (np.array(x) for x in history.frames[-1])
+            P += smooth - history.smooth[-1]   # the last result moved by the smoothed mesh's change
             if len(history.frames) == 2:
+                # and by the detail's last step again (so feet planting or lifting turn at
+                # once), unless that step jumped: over JUMP times the one before it
                 (P0, q0), (P1, q1) = history.frames
                 s0, s1 = history.smooth
-                # the last step again, corrected by how the handles' own motion changed since
-                # (the smoothed mesh's second difference): feet planting or lifting turn at once
-                P += (P1 - P0) + (smooth - s1) - (s1 - s0)
-                extrapolate(q0, q1, quats)
-            else:   # one frame: moved by the smoothed mesh's change, or the handles jump alone
-                P += smooth - history.smooth[-1]
+                step = (P1 - s1) - (P0 - s0)
+                size = float(np.abs(step).max())
+                if history.step is not None and size <= JUMP * history.step:
+                    P += step
+                    extrapolate(q0, q1, quats)
+                history.step = size
         else:
             solving = time.perf_counter()
             quats = self._blend.quaternions(stacked)
@@ -445,13 +452,15 @@ class WarmStart:
     """The last two refined results ``(positions (n,3), quaternions (n,4))`` of one animation
     and their smoothed meshes (``(n,3)``, without the pinned part), where its next
     :meth:`Deformer.deform` with ``warm`` starts: extrapolated, with the change in the
-    smoothed mesh's step as a correction. ``stats`` is the ``last_stats`` of the last
+    smoothed mesh's step as a correction; a step over :data:`JUMP` times the one before it
+    (a clip's T-posed first frame to its second) is not repeated. ``stats`` is the ``last_stats`` of the last
     :meth:`Deformer.deform` that used it (another thread's deform may have replaced the
     deformer's own since)."""
 
     def __init__(self):
         self.frames = []
         self.smooth = []
+        self.step = None   # the size of the detail's last extrapolated step, mesh units
         self.stats = {}
 
 

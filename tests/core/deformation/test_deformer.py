@@ -262,3 +262,4 @@ def test_a_warm_frame_after_one_frame_starts_where_the_handles_moved_it():
     d.deform({}, refine=30, warm=clip)                 # the first frame, at rest
     second = d.deform(bend, refine=2, warm=clip)
     assert np.abs(second - converged).max() < 0.02     # of a 1.0-tall tube; 0.044 left where it was
+

@@ -161,6 +161,19 @@ def test_the_bvh_walk_on_the_smpl_man_reads_as_the_clip():
     assert r.max_folded_faces < 20
 
 
+@pytest.mark.parametrize("name, bound", [("human-smpl-man.obj", 0.45), ("Mannequin.glb", 0.5)])
+def test_the_frames_after_a_clips_rest_frame_do_not_spike(name, bound):
+    """walk.bvh's first frame is its rest pose, its second the walk: a jump. The frame after
+    it starts from the rest result moved by the handles (not left where it was: SMPL's strain
+    0.57), and the one after that does not repeat the jump (the Mannequin's hands: 0.84)."""
+    from engine.core.motion.walkmetrics import edge_strain
+
+    mesh = Mesh.load(shared_mesh_path(name) if name.endswith(".obj") else shared_character_path(name))
+    rig = rig_humanoid(mesh)
+    r = retarget(Deformer(mesh, rig.handles), rig, read_clip(shared(MOTION, "walk.bvh")), fps=24, end=0.5)
+    assert edge_strain(mesh, r.vertices[1:4]).max() < bound
+
+
 def test_a_mixamo_gltf_dance_reads_as_the_clip_on_the_biped(rigged):
     deformer, rig = rigged
     clip = read_clip(shared_character_path("Michelle.glb"), take="dance-01", fps=12)   # rest: the nodes' TRS
