@@ -117,14 +117,18 @@ class Client:
 
     def events(self, topics=("",), timeout=None):
         """Iterate ``(topic, payload)`` events; stops after ``timeout`` seconds without one."""
+        self._listen(topics)
+        while self._sub.poll(None if timeout is None else timeout * 1000):
+            topic, payload = self._sub.recv_multipart()
+            yield topic.decode(), decode_arrays(unpack(payload))
+
+    def _listen(self, topics):
+        """Subscribe to ``topics`` (prefixes), keeping the events already received."""
         if self._sub is None:
             self._sub = self._connect(zmq.SUB, self.events_endpoint)
         for topic in set(topics) - self._topics:
             self._sub.setsockopt(zmq.SUBSCRIBE, topic.encode())
             self._topics.add(topic)
-        while self._sub.poll(None if timeout is None else timeout * 1000):
-            topic, payload = self._sub.recv_multipart()
-            yield topic.decode(), decode_arrays(unpack(payload))
 
     def subscribe(self, topics=("",)):
         """Start receiving ``topics`` now (so a following job's early events are not missed)."""
@@ -138,12 +142,22 @@ class Client:
         """
         deadline = None if timeout is None else time.monotonic() + timeout
         topic = f"job.{job}"
-        self.subscribe([topic])
+        self._listen([topic])   # not subscribe(): that drops what an earlier subscription holds
         status = self.call("job.status", job=job)
+        if status["state"] in FINISHED and on_progress is not None:
+            # it finished before this look: the events already sent (to an earlier subscription)
+            # still go to on_progress, the last of them its end
+            for name, event in self.events([topic], timeout=poll):
+                if name == topic:
+                    on_progress(event)
+                    if event["state"] in FINISHED:
+                        break
         while status["state"] not in FINISHED:
             if deadline is not None and time.monotonic() > deadline:
                 raise ClientTimeout(f"job {job} did not finish within {timeout:g} s")
-            for _, event in self.events([topic], timeout=poll):
+            for name, event in self.events([topic], timeout=poll):
+                if name != topic:   # another job's, through a wider subscription
+                    continue
                 status = event
                 if on_progress is not None:
                     on_progress(status)

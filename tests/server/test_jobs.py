@@ -86,6 +86,19 @@ def test_animate_job_reports_progress_events_and_its_result(client, animated):
     assert client.job_status(job)["progress"] == 1.0
 
 
+def test_waiting_on_a_job_that_already_finished_still_shows_its_progress(client, animated):
+    """A fast job can end before ``wait`` looks (a loaded CI machine): the events the client's
+    subscription already holds still reach ``on_progress``, the last its end."""
+    client.subscribe(["job."])
+    time.sleep(0.2)  # let the subscription reach the engine before the job starts
+    job = client.animate("anim", [{"right": lift(z)} for z in np.linspace(0, 0.2, 5)], refine=0)
+    while client.job_status(job)["state"] != "done":
+        time.sleep(0.01)
+    seen = []
+    assert client.wait(job, on_progress=seen.append, timeout=30)["state"] == "done"
+    assert seen and seen[-1]["state"] == "done" and all(e["job"] == job for e in seen)
+
+
 def test_ping_answers_while_a_job_runs_and_cancel_stops_it(client, animated):
     job = client.animate("anim", [{"right": lift(z)} for z in np.linspace(0, 1, 20000)])
     latencies = []
