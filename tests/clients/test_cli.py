@@ -69,6 +69,31 @@ def test_pose_blend_drag_undo_and_delete(cli, client):
     assert cli("delete", "mesh", "g")[0] == 0 and "g" not in [m["mesh"] for m in client.meshes()]
 
 
+def test_a_hand_dragged_on_a_rigged_humanoid_moves_its_arm_alone(cli, engine, client):
+    """`rigless drag` on a mesh `rigless rig humanoid` rigged: the hand reaches, through the
+    arm's and the spine's posing poses only, the legs still."""
+    from engine.core.geometry.mesh import Mesh
+    from engine.core.rigging.characters import biped
+    from engine.core.rigging.humanoid import rig_humanoid
+
+    mesh = biped().mesh
+    mesh.save(engine.workspace / "poser.obj")
+    assert cli("load", "poser", "poser.obj")[0] == 0
+    assert cli("rig", "humanoid", "poser")[0] == 0
+    V, F = client.get("poser", deformed=False, precision="f8")
+    hand = next(h for h in rig_humanoid(Mesh(V, F)).handles if h.name == "left_hand")   # the engine's
+    v = int(hand.vertices[hand.weights >= 1][0])
+    target = V[v] + [0.0, 0.0, 0.1]
+    code, out, err = cli("drag", "poser", "left_hand", str(v), ",".join(map(str, target)), "--mode", "converge", "--json")
+    assert code == 0, err
+    r = json.loads(out)
+    assert r["reached"] and r["error"] <= 0.01 * np.ptp(V[:, 1])
+    assert r["moved"] and all(p.startswith(("left_", "spine_")) for p in r["moved"])
+    assert not any(p.endswith(("hip_flexion", "knee_flexion", "knee_bend", "thigh_flexion")) for p in r["moved"])
+    legs = V[:, 1] < 0.75
+    assert np.abs(np.asarray(r["vertices"])[legs] - V[legs]).max() <= 0.001 * np.ptp(V[:, 1])
+
+
 def test_errors_are_one_line_with_the_code(cli):
     code, _, err = cli("call", "mesh.get", "mesh=nope")
     assert code == 1 and err.strip().startswith("rigless: unknown_mesh:") and len(err.strip().splitlines()) == 1
