@@ -1,7 +1,7 @@
 """Every built-in protocol command, declared once (see :mod:`engine.wire.declare`).
 
 The engine reads requests through these declarations, ``docs/protocol.md``'s argument tables
-are generated from them (``python -m engine.wire.commands --write docs/protocol.md``;
+are generated from them (``scripts/protocol_tables.py --write docs/protocol.md``;
 ``tests/server/test_declarations.py`` holds the file to them), and the CLI's options come
 from them. Plugins declare their own commands' arguments themselves. Defaults that are
 engine constants (the drag's settle budget, the refinement limits) are checked against the
@@ -283,23 +283,3 @@ def with_tables(document):
     before, rest = document.split(BEGIN, 1)
     return f"{before}{BEGIN}\n\n{tables()}\n{END}{rest.split(END, 1)[1]}"
 
-
-def main(argv):
-    """``python -m engine.wire.commands`` prints the tables; ``--write FILE`` puts them into FILE."""
-    if argv[:1] == ["--write"] and len(argv) == 2:
-        with open(argv[1], encoding="utf-8") as f:
-            text = with_tables(f.read())
-        with open(argv[1], "w", encoding="utf-8") as f:
-            f.write(text)
-        return 0
-    if argv:
-        print("usage: python -m engine.wire.commands [--write docs/protocol.md]")
-        return 2
-    print(tables(), end="")
-    return 0
-
-
-if __name__ == "__main__":
-    import sys
-
-    sys.exit(main(sys.argv[1:]))

@@ -29,7 +29,7 @@ def test_every_built_in_command_is_declared_once_and_documented():
 
 def test_the_protocol_documents_argument_tables_are_the_generated_ones():
     text = PROTOCOL.read_text()
-    assert with_tables(text) == text, "run: python -m engine.wire.commands --write docs/protocol.md"
+    assert with_tables(text) == text, "run: python scripts/protocol_tables.py --write docs/protocol.md"
     for command in COMMANDS.values():
         for arg in command.args:
             assert f"| `{arg.name}` | {arg.shown_type()} | {arg.shown_default()} | {arg.help} |" in text
