@@ -175,7 +175,7 @@ class Pieces:
     def __init__(self, V, vertices, groups, weights, slack):
         self.vertices, self._g, self._slack = vertices, groups, slack
         self._glued = weights > 1.0
-        self._sum = sp.csr_matrix((weights, (groups, np.arange(len(groups)))), shape=(groups.max() + 1, len(groups)))
+        self._sum = _group_sum(groups, weights)
         self._mean = sp.diags(1.0 / np.bincount(groups, weights=weights)) @ self._sum   # weighted centroids
         self._rest = V[vertices] - (self._mean @ V[vertices])[groups]     # v - centroid
 
@@ -186,13 +186,8 @@ class Pieces:
         with a glue edge; ``slack`` as for the class."""
         if not len(carried):
             return None
-        labels, groups = np.unique(shells, return_inverse=True)
-        lo = np.full((len(labels), 3), np.inf)
-        hi = np.full((len(labels), 3), -np.inf)
-        np.minimum.at(lo, groups, V[carried])
-        np.maximum.at(hi, groups, V[carried])
-        small = np.linalg.norm(hi - lo, axis=1) < extent
-        keep = small[groups]
+        groups = np.unique(shells, return_inverse=True)[1]
+        keep = (_diagonals(V[carried], groups) < extent)[groups]
         if not keep.any():
             return None
         return cls(V, carried[keep], np.unique(groups[keep], return_inverse=True)[1],
@@ -202,10 +197,7 @@ class Pieces:
         """Replace the pieces' rows of ``P`` ``(n,3)`` by their rest shapes best fitted to them, in place."""
         moved = P[self.vertices]
         centre = self._mean @ moved
-        H = (self._sum @ np.einsum("bi,bj->bij", self._rest, moved - centre[self._g]).reshape(-1, 9)).reshape(-1, 3, 3)
-        U, _, Vt = np.linalg.svd(H)
-        Vt[:, 2] *= np.where(np.linalg.det(U) * np.linalg.det(Vt) < 0, -1.0, 1.0)[:, None]  # no reflection
-        R = np.swapaxes(Vt, 1, 2) @ np.swapaxes(U, 1, 2)               # Kabsch: V U^T
+        R = _rotations(self._sum, np.einsum("bi,bj->bij", self._rest, moved - centre[self._g]))
         fitted = np.einsum("bij,bj->bi", R[self._g], self._rest) + centre[self._g]
         off = np.zeros(len(centre))
         np.maximum.at(off, self._g[self._glued], np.linalg.norm(fitted - moved, axis=1)[self._glued])
@@ -245,11 +237,7 @@ class Binding:
         frames = triangle_frames(V, self._corners)
         self._offset = np.einsum("bdk,bd->bk", frames, V[vertices] - anchors)   # F^T (v - a)
         size = np.bincount(groups)
-        lo = np.full((len(size), 3), np.inf)
-        hi = np.full((len(size), 3), -np.inf)
-        np.minimum.at(lo, groups, V[vertices])
-        np.maximum.at(hi, groups, V[vertices])
-        extent = np.linalg.norm(hi - lo, axis=1)
+        extent = _diagonals(V[vertices], groups)
         offset = distance[np.lexsort((distance, groups))[np.cumsum(size) - size + (size - 1) // 2]]  # medians
         self.layers = (extent > LAYER_EXTENT * diagonal) & (offset < LAYER_OFFSET * extent)
         rigid = ~self.layers[groups]
@@ -257,7 +245,7 @@ class Binding:
         self._layer_rows, self._rigid_rows = vertices[self._layer], vertices[self._rigid]   # rows of P written
         self._layer_offset = self._offset[self._layer]
         self._g = g = groups[self._rigid]
-        self._sum = sp.csr_matrix((np.ones(len(g)), (g, np.arange(len(g)))), shape=(len(size), len(g)))
+        self._sum = _group_sum(g, np.ones(len(g)), len(size))
         self._mean = sp.diags(1.0 / size) @ self._sum
         rest = anchors[self._rigid]
         centre = self._mean @ rest
@@ -276,14 +264,34 @@ class Binding:
         moved = anchors[self._rigid]
         centre = self._mean @ moved
         centres = centre[self._g]
-        H = (np.einsum("bi,bj->bij", self._rest_spread, moved - centres)
-             + self._frame_weight * np.einsum("bik,bjk->bij", self._rest_frames, frames[self._rigid]))
-        H = (self._sum @ H.reshape(-1, 9)).reshape(-1, 3, 3)
-        U, _, Vt = np.linalg.svd(H)
-        Vt[:, 2] *= np.where(np.linalg.det(U) * np.linalg.det(Vt) < 0, -1.0, 1.0)[:, None]  # no reflection
-        R = np.swapaxes(Vt, 1, 2) @ np.swapaxes(U, 1, 2)               # Kabsch: V U^T
+        R = _rotations(self._sum, np.einsum("bi,bj->bij", self._rest_spread, moved - centres)
+                       + self._frame_weight * np.einsum("bik,bjk->bij", self._rest_frames, frames[self._rigid]))
         P[self._rigid_rows] = np.einsum("bij,bj->bi", R[self._g], self._rest_relative) + centres
         return P
+
+
+def _group_sum(groups, weights, count=None):
+    """``(G,p)`` sparse: row ``g`` sums the ``weights``-weighted rows of group ``g`` of ``groups (p,)``."""
+    count = groups.max() + 1 if count is None else count
+    return sp.csr_matrix((weights, (groups, np.arange(len(groups)))), shape=(count, len(groups)))
+
+
+def _diagonals(points, groups):
+    """``(G,)`` the bounding-box diagonal of each group ``0 .. G-1`` of ``points (p,3)``."""
+    count = groups.max() + 1
+    lo, hi = np.full((count, 3), np.inf), np.full((count, 3), -np.inf)
+    np.minimum.at(lo, groups, points)
+    np.maximum.at(hi, groups, points)
+    return np.linalg.norm(hi - lo, axis=1)
+
+
+def _rotations(group_sum, products):
+    """``(G,3,3)`` Kabsch rotations ``V U^T`` (no reflection) of the per-group sums, by
+    ``group_sum (G,p)``, of the cross-covariance terms ``products (p,3,3)``."""
+    H = (group_sum @ products.reshape(-1, 9)).reshape(-1, 3, 3)
+    U, _, Vt = np.linalg.svd(H)
+    Vt[:, 2] *= np.where(np.linalg.det(U) * np.linalg.det(Vt) < 0, -1.0, 1.0)[:, None]
+    return np.swapaxes(Vt, 1, 2) @ np.swapaxes(U, 1, 2)
 
 
 def touching_pairs(mesh, referenced):
