@@ -37,12 +37,10 @@ from pathlib import Path
 from urllib.parse import parse_qs, urlsplit
 
 from clients.python.client import Client, RemoteError
+from engine.wire.commands import REVIEW_FIGURES
 
 #: Job kinds that have frames to review.
 KINDS = ("animate", "walk", "motion", "retarget")
-#: Quality figures shown per job, when its result has them.
-FIGURES = ("frames", "fps", "max_strain", "strained", "knee_flexion", "knee_correlation", "max_foot_slide",
-           "max_foot_error", "max_folded_faces", "loop_error", "warning", "warnings", "quality", "take")
 STATIC = Path(__file__).with_name("static")
 #: Where ``scripts/setup.sh`` installs the page's npm packages (``three``; ``playwright-core`` for tests).
 ASSETS = Path(__file__).resolve().parents[2] / "out" / "review"
@@ -129,7 +127,7 @@ class Review:
                         raise
                     status = {**status, "evicted": True}
                 else:
-                    self.figures[job] = {k: result[k] for k in FIGURES if k in result}
+                    self.figures[job] = {k: result[k] for k in REVIEW_FIGURES if k in result}
             review = reviews.pop(job, None)
             entry = {"job": job, "kind": status["kind"], "known": True, "evicted": bool(status.get("evicted")),
                      "mesh": status.get("mesh"), "figures": self.figures.get(job, review and review["figures"]),

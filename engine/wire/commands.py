@@ -14,6 +14,9 @@ MESH = Arg("mesh", "str", "the mesh's name", default=REQUIRED)
 HANDLE = Arg("handle", "str", "the handle's name", default=REQUIRED)
 POSE = Arg("pose", "str", "the pose's name", default=REQUIRED)
 JOB = Arg("job", "str", "the job's id", default=REQUIRED)
+#: Result fields a review record (``job.note``, ``job.reviews``) copies from its job, and the review page shows.
+REVIEW_FIGURES = ("frames", "fps", "max_strain", "strained", "knee_flexion", "knee_correlation", "max_foot_slide",
+                  "max_foot_error", "max_folded_faces", "loop_error", "warning", "warnings", "quality", "take")
 PATH = Arg("path", "str", "a path inside the workspace", default=REQUIRED)
 PIN = Arg("pin_unconstrained", "bool", "hold shells without a handle at rest instead of letting them follow the "
           "surface they sit on", default=False)

@@ -282,9 +282,9 @@ class Deformer:
                 P, stats["volume_offset"] = self._volume_keeper().correct(P)
                 if refine > 0:
                     history.frames[-1] = (P, history.frames[-1][1])
-            self._follow(P)
-            if self._shells.pieces is not None:
+            if self._shells.pieces is not None:   # before the binding, which may anchor on them
                 self._shells.pieces.apply(P)
+            self._follow(P)
         stats["system"] = self.system
         stats["seconds"] = time.perf_counter() - start
         self.last_stats = history.stats = stats   # a WarmStart's own: jobs may share the deformer

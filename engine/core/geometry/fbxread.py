@@ -66,8 +66,8 @@ def read(path, pose="bind"):
     parts, rows, offset = [], [], 0
     for model, V, F, uv, N, bones in geometries:
         if bones:
-            V, N, W, placed = _placed_skin(V, F, N, bones, world, parent, pose)
-            for (bone, *_), bind in zip(bones, placed):
+            V, N, W, bind_matrices = _placed_skin(V, F, N, bones, world, parent, pose)
+            for (bone, *_), bind in zip(bones, bind_matrices):
                 if bone not in columns:  # a bone of several meshes: its first mesh's bind matrix
                     columns[bone] = len(names)
                     names.append(bone)

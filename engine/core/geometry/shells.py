@@ -121,7 +121,8 @@ class Shells:
         if pin:
             glue = glue[handled[glue].all(axis=1)]
         self.glue = glue
-        self.degree = np.diff(mesh.adjacency.indptr) + GLUE * np.bincount(glue.ravel(), minlength=n)
+        glued = np.bincount(glue.ravel(), minlength=n)   # glue edges per vertex
+        self.degree = np.diff(mesh.adjacency.indptr) + GLUE * glued
         group = shell
         if len(glue):
             G = sp.csr_matrix((np.ones(len(glue)), (glue[:, 0], glue[:, 1])), shape=(n, n))
@@ -129,9 +130,7 @@ class Shells:
         solved = (np.bincount(group, weights=constrained, minlength=group.max() + 1)[group] > 0) & referenced
         self.held = ~solved
         self.carried = np.flatnonzero(solved & ~handled)
-        glued = np.zeros(n, dtype=bool)
-        glued[glue.ravel()] = True
-        self.pieces = Pieces.small(V, self.carried, shell[self.carried], glued[self.carried],
+        self.pieces = Pieces.small(V, self.carried, shell[self.carried], glued[self.carried] > 0,
                                    PIECE_EXTENT * mesh.bbox_diagonal, PIECE_SLACK * mesh.bbox_diagonal)
         loose = self.held & referenced
         self.free_groups = len(np.unique(group[loose]))
@@ -163,18 +162,18 @@ class Pieces:
         The pieces' vertices.
     groups : (p,) int array
         Their piece, ``0 .. G-1``.
-    weights : (p,) float array
-        Each vertex's weight in the fit: the glued ones count :data:`GLUED_FIT` times more, so
-        a piece stays on where it touches the body.
+    glued : (p,) bool array
+        Vertices with a glue edge: they count :data:`GLUED_FIT` times more in the fit, so a
+        piece stays on where it touches the body.
     slack : float
         How far (mesh units) the fit may move a glued vertex off its solved place: a piece
         whose fit would move one farther (a collar glued to a neck that bends) goes that
         share of the way from its solved shape to the fitted one.
     """
 
-    def __init__(self, V, vertices, groups, weights, slack):
-        self.vertices, self._g, self._slack = vertices, groups, slack
-        self._glued = weights > 1.0
+    def __init__(self, V, vertices, groups, glued, slack):
+        self.vertices, self._g, self._slack, self._glued = vertices, groups, slack, glued
+        weights = np.where(glued, GLUED_FIT, 1.0)
         self._sum = _group_sum(groups, weights)
         self._mean = sp.diags(1.0 / np.bincount(groups, weights=weights)) @ self._sum   # weighted centroids
         self._rest = V[vertices] - (self._mean @ V[vertices])[groups]     # v - centroid
@@ -190,8 +189,7 @@ class Pieces:
         keep = (_diagonals(V[carried], groups) < extent)[groups]
         if not keep.any():
             return None
-        return cls(V, carried[keep], np.unique(groups[keep], return_inverse=True)[1],
-                   np.where(glued[keep], GLUED_FIT, 1.0), slack)
+        return cls(V, carried[keep], np.unique(groups[keep], return_inverse=True)[1], glued[keep], slack)
 
     def apply(self, P):
         """Replace the pieces' rows of ``P`` ``(n,3)`` by their rest shapes best fitted to them, in place."""

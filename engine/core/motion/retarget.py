@@ -262,7 +262,7 @@ class _Plan:
         self.joints = joints
         positions = self._forward(pelvis, D)
         feet = self._held_feet(D, positions)
-        pelvis = pelvis - np.outer(self._drop(positions, feet, joints, up), up)
+        pelvis = pelvis - np.outer(self._drop(positions, feet, up), up)
         for f, (side, (R_foot, ankle, held)) in enumerate(zip(SIDES, feet)):
             self._reach(side, D, pelvis, R_foot, ankle, held, self.contact[:, f])
         positions = self._forward(pelvis, D)
@@ -373,14 +373,14 @@ class _Plan:
             out.append((R, ankle, held))
         return out
 
-    def _drop(self, positions, feet, joints, up):
+    def _drop(self, positions, feet, up):
         """``(N,)`` how far the pelvis must come down for every planted leg to reach its ankle.
         A released foot easing back is not planted: it may stop short of its target instead of
         pulling the body down, and with it the other leg's knee and hip (SMPL, Poser walk: the
         landing leg's hip flexed 10 degrees more, 0.39 strain at the buttock)."""
         drop = np.zeros(len(feet[0][1]))
         for side, (_, ankle, _), held in zip(SIDES, feet, self.contact.T):
-            reach = REACH * _leg_lengths(joints, side).sum()
+            reach = REACH * _leg_lengths(self.joints, side).sum()
             v = ankle - positions[f"{side}_thigh"]
             along = v @ up
             need = along * along - (np.einsum("ni,ni->n", v, v) - reach * reach)

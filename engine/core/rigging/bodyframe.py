@@ -81,9 +81,10 @@ def big_loops(section, height):
     return np.flatnonzero(big_mask(section, height))
 
 
-def big_mask(section, height):
-    """``(k,)`` bool over a section's loops: the ones :func:`big_loops` keeps."""
-    return (section.lengths >= SMALL_LOOP * height) & (section.areas > 0)
+def big_mask(section, height, small=SMALL_LOOP):
+    """``(k,)`` bool over a section's loops: the outer ones at least ``small`` of ``height``
+    long (by default those :func:`big_loops` keeps)."""
+    return (section.lengths >= small * height) & (section.areas > 0)
 
 
 def leg_pair(section, height):
@@ -100,15 +101,10 @@ def leg_pair(section, height):
     return big[:2]
 
 
-def two_legged(section, height):
-    """Whether a section shows a pair of legs (:func:`leg_pair`)."""
-    return leg_pair(section, height) is not None
-
-
 def leg_run(slicer, axis, low, extent):
     """Fraction of ``extent`` from the low end along ``axis`` over which sections stay two-legged."""
     offsets = low + extent * np.arange(SCORE_STEP, 0.7, SCORE_STEP)
-    flags = [two_legged(s, extent) for s in slicer.sections(axis, offsets)]
+    flags = [leg_pair(s, extent) is not None for s in slicer.sections(axis, offsets)]
     first = next((i for i, f in enumerate(flags[:5]) if f), None)
     if first is None:
         return 0.0

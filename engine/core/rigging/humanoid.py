@@ -315,11 +315,11 @@ def _bones():
     return out
 
 
-def segment(V, joints, F=None, shells=None):
+def segment(V, joints, F, shells):
     """Split the vertices by nearest bone segment; a part that no vertex is nearest to (a short
     bone on a coarse mesh) takes the vertex nearest its first bone's middle.
 
-    With the faces ``F (m,3)`` and each vertex's shell ``shells (n,)`` (``mesh.component_labels``),
+    With the faces ``F (m,3)`` and each vertex's shell ``shells (n,)`` (``mesh.component_labels``)
     a prop rides with the part it is held by: a separate shell with :data:`PROP_SHARE` of its
     vertices farther than :data:`PROP_REACH` of the height from every bone (from the head's,
     :data:`HEAD_REACH` of its length if more) such as a spear, a staff or a shield goes whole
@@ -345,12 +345,11 @@ def segment(V, joints, F=None, shells=None):
     names = list(dict.fromkeys(part for part, _, _ in bones))
     first = {part: next(i for i, (p, _, _) in enumerate(bones) if p == part) for part in names}
     label = np.array([names.index(part) for part, _, _ in bones])[nearest]
-    if F is not None and shells is not None:
-        height = np.linalg.norm(joints["head_top"] - 0.5 * (joints["left_heel"] + joints["right_heel"]))
-        allowed = np.full(len(bones), PROP_REACH * height)
-        head = [k for k, (part, _, _) in enumerate(bones) if part == "head"]
-        allowed[head] = np.maximum(allowed[head], HEAD_REACH * np.linalg.norm(AB[head], axis=1))
-        _props_ride(V, F, shells, label, (distance / allowed).min(axis=1))
+    height = np.linalg.norm(joints["head_top"] - 0.5 * (joints["left_heel"] + joints["right_heel"]))
+    allowed = np.full(len(bones), PROP_REACH * height)
+    head = [k for k, (part, _, _) in enumerate(bones) if part == "head"]
+    allowed[head] = np.maximum(allowed[head], HEAD_REACH * np.linalg.norm(AB[head], axis=1))
+    _props_ride(V, F, shells, label, (distance / allowed).min(axis=1))
     for k, part in enumerate(names):
         if not (label == k).any():      # a coarse mesh may have no vertex nearest a short bone
             label[np.argmin(np.linalg.norm(V - 0.5 * (A[first[part]] + B[first[part]]), axis=1))] = k
@@ -379,19 +378,19 @@ def _props_ride(V, F, shell, label, reach):
         label[shell == k] = label[body[j[np.argmin(d)]]]
 
 
-def propose_handles(V, joints, parts, params, frame, edges=None, lowered=False, shells=None):
+def propose_handles(V, joints, parts, params, frame, edges, shells, lowered=False):
     """Handles as part cores clear of the joints (see :data:`_TRUNK_HANDLES`, :data:`_LIMB_HANDLES`)
     and at least :data:`HANDLE_GAP` apart.
 
     A low-poly mesh may have no vertex in a core's band: the core is then the ring of its part
     nearest the band (:func:`_nearest_band`); and where the gap would leave a core empty, it
     keeps its vertices at least :data:`COARSE_KEEP` of its farthest distance from the other
-    cores. With the mesh's ``edges (e,2)``, no edge joins two handles either: on a mesh whose
+    cores. No edge of the mesh's ``edges (e,2)`` joins two handles either: on a mesh whose
     edges are longer than the gap (Saxon's crotch, Knight's toes: 3 to 6 % of the height) such
     an edge is stretched by whatever the two handles do, so each handle drops its ends of them
     unless that leaves it empty. ``lowered`` arms (held down through a walk) get the upper-arm
-    band :data:`LOWERED_UPPER_ARM`. With the vertices' ``shells (n,)`` labels, rims are tapered
-    within each shell (:func:`tapered`).
+    band :data:`LOWERED_UPPER_ARM`. A shell of the vertices' ``shells (n,)`` labels that a handle
+    holds whole is rigid in it (:func:`tapered`).
     """
     cores = _cores(V, joints, parts, params, frame, lowered)
     names = list(cores)
@@ -405,8 +404,7 @@ def propose_handles(V, joints, parts, params, frame, edges=None, lowered=False, 
         if mine.any() and not keep.any():
             keep = mine & (apart >= COARSE_KEEP * apart[mine].max())
         kept[name] = ids[keep]
-    if edges is not None:
-        kept = _unjoined(kept, edges, len(V))
+    kept = _unjoined(kept, edges, len(V))
     return [_handle(name, kept[name], cores[name][1], V, TAPER * frame.height, shells) for name in names]
 
 
@@ -508,7 +506,7 @@ def _nearest_band(t, low, high):
     return np.abs(t - nearest) <= 0.5 * (high - low)
 
 
-def _handle(name, ids, centre, V, taper, shells=None):
+def _handle(name, ids, centre, V, taper, shells):
     if not len(ids):
         raise RigError(f"handle '{name}' would have no vertex: the body part is too small "
                        "or a joint was misplaced", code="rig_empty_handle", handle=name)

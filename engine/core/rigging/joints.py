@@ -340,7 +340,7 @@ def _along(slicer, tip, axis, s, H):
     sections whose nearest loop is more than 8 % of the height from the line (the trunk)."""
     centres, lengths, off = [], [], []
     for sec in slicer.sections(axis, tip @ axis - s):
-        keep = (sec.lengths >= 0.01 * H) & (sec.areas > 0)
+        keep = big_mask(sec, H, small=0.01)
         c, ln = sec.centroids[keep], sec.lengths[keep]
         rel = c - tip
         dist = np.linalg.norm(rel - np.outer(rel @ axis, axis), axis=1)

@@ -117,9 +117,8 @@ def walk(ctx, args):
         raise ArgumentError(f"a walk needs {' and '.join(missing)}: name the foot handles (rigless walk "
                             "--left/--right), or store walk settings first (rig.humanoid does)",
                             code="missing_argument")
-    checked_gait(ctx.limits, options, walk_cycle, entry.mesh.n_vertices, handles=entry.handles,
-                 size=entry.mesh.bbox_diagonal)
-    _checked_leg(entry, {**_defaults(walk_cycle), **{k: v for k, v in options.items() if v is not None}})
+    _checked_leg(entry, checked_gait(ctx.limits, options, walk_cycle, entry.mesh.n_vertices, handles=entry.handles,
+                                     size=entry.mesh.bbox_diagonal))
     deformer = entry.deformer()
     options.update(quality(entry.settings, args, job=True, deformer=deformer))
     if options.get("mode") == "pose" or options.get("hold"):
@@ -170,7 +169,8 @@ def checked_gait(limits, options, fn, n_vertices, handles=None, size=None):
     handles must be among them and the axes usable (:func:`engine.core.motion.gait.checked_layout`);
     an in-place walk needs even ``steps``. The frame count is at
     most ``(steps + 1) / cadence * fps + 1`` (a foot schedule never outlasts one step period per
-    step and one more), which with ``n_vertices`` goes to :meth:`Limits.check_job`.
+    step and one more), which with ``n_vertices`` goes to :meth:`Limits.check_job`. Returns the
+    options given over ``fn``'s defaults (those not ``None``).
     """
     maxima = {"steps": limits.max_steps, "hops": limits.max_steps, "fps": limits.max_fps}
     if size:
@@ -210,6 +210,7 @@ def checked_gait(limits, options, fn, n_vertices, handles=None, size=None):
     count, per_second = given.get("steps", given.get("hops")), given.get("cadence", given.get("rate"))
     if count is not None and per_second is not None and given.get("fps") is not None:
         limits.check_job((count + 1) / per_second * given["fps"] + 2, n_vertices, 4)
+    return given
 
 
 def _checked_leg(entry, given):

@@ -15,7 +15,7 @@ from engine.core.rigging.joints import SIDES
 from engine.core.motion.retarget import prepare
 from engine.server.commands.quality import quality
 from engine.server.commands.table import command
-from engine.server.filelimits import checked_file
+from engine.server.filelimits import CheckedReads
 
 #: Rest joints a retarget reads from the stored walk settings.
 STORED_JOINTS = ("pelvis", "spine", "neck", "head_top") + tuple(
@@ -28,7 +28,7 @@ def motion_retarget(ctx, args):
     :func:`engine.core.motion.retarget.retarget` with ``take``, ``map``, ``in_place``, ``fps``, ``start``,
     ``end``, ``refine`` and ``volume``."""
     entry = ctx.state.entry(args["mesh"])
-    path = checked_file(ctx.workspace.resolve(args["clip"]), ctx.limits.max_file_bytes)
+    path = CheckedReads(ctx.workspace, ctx.limits).resolve(args["clip"])   # a glTF clip's buffers too
     fps, start, end = args["fps"], args["start"], args["end"]
     clip = read_clip(path, take=args["take"])
     duration = (clip.duration if end is None else end) - (0.0 if start is None else start)

@@ -83,7 +83,7 @@ def drag(ctx, args):
     mode = args["mode"]
     poses = _chain(args, lib, [c.handle for c in constraints])
     posing_bounds = posingposes.drag_bounds(lib.names)   # a rigged humanoid's joint ranges
-    bounds = search_bounds(args) if "bounds" in args or not posing_bounds else posing_bounds
+    bounds = search_bounds(args) if "bounds" in args.values or not posing_bounds else posing_bounds   # null: unbounded
     shape = interactive(entry, args)   # checked before the search changes any weight
     if entry.search is None or entry.search[0] is not lib:
         entry.search = (lib, DragSearch(lib, entry.mesh.vertices, entry.handles))

@@ -13,12 +13,10 @@ import numpy as np
 
 from engine.errors import ArgumentError
 from engine.server.commands.table import command
+from engine.wire.commands import REVIEW_FIGURES
 
 #: Longest note, characters, and most notes kept on one job.
 MAX_NOTE, MAX_NOTES = 4096, 1000
-#: Result fields copied into a review record: a version's quality figures.
-FIGURES = ("frames", "fps", "max_strain", "strained", "knee_flexion", "knee_correlation", "max_foot_slide",
-           "max_foot_error", "max_folded_faces", "loop_error", "warning", "warnings", "quality", "take")
 
 
 @command("job.note", mutates=True)
@@ -56,7 +54,7 @@ def job_reviews(ctx, args):
 def _figures(job):
     """The quality figures of ``job``'s result (plain numbers), ``{}`` while it has none."""
     result = job.result if job.state == "done" and job.result is not None else {}
-    return {k: _plain(result[k]) for k in FIGURES if k in result}
+    return {k: _plain(result[k]) for k in REVIEW_FIGURES if k in result}
 
 
 def _plain(value):
