@@ -246,6 +246,12 @@ def test_a_hand_drag_on_a_rigged_humanoid_moves_only_its_chain(client):
     assert by_client["reached"] and min(by_client["weights"].values()) < 0   # a joint turned the other way
     legs = V[:, 1] < 0.75
     assert np.abs(np.asarray(r["vertices"])[legs] - V[legs]).max() <= 0.001 * 1.78
+    far = (V[v] + [0, 3.0, 0]).tolist()   # out of reach: the joints go to their ends
+    ranged = client.call("drag", mesh="poser", mode="converge", constraints=[{"handle": "left_hand", "vertex": v, "target": far}])
+    unbounded = client.call("drag", mesh="poser", mode="converge", bounds=None,
+                            constraints=[{"handle": "left_hand", "vertex": v, "target": far}])
+    assert not ranged["reached"] and max(map(abs, ranged["weights"].values())) <= 2.0       # within the joint ranges
+    assert max(map(abs, unbounded["weights"].values())) > 2.0                              # null: the paper's search
     free = client.call("drag", mesh="poser", chain=False, mode="step",
                        constraints=[{"handle": "left_hand", "vertex": v, "target": V[v].tolist()}])
     assert "left_hip_flexion" in free["moved"]   # the walk's pose swings the arm too
