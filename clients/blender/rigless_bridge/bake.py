@@ -153,7 +153,7 @@ class JobBake:
             return None
         if self.state == "landing":
             self._land()
-        elif not self.waiting and self.state not in self.FINISHED:
+        elif not self.waiting:
             self.waiting = True
             if self.job is None:
                 channel.request(self.command, self._started, mesh=self.obj_name, **self.args)

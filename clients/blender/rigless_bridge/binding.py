@@ -56,13 +56,15 @@ def chosen_groups(obj):
     return weights, handles, empty
 
 
-def upload(session, obj, pin_unconstrained=False):
-    """Upload ``obj``'s rest shape as engine mesh ``obj.name`` (no handles yet) and record its topology.
+def upload(session, obj, pin_unconstrained=False, V=None):
+    """Upload ``obj``'s rest shape (``V (n,3)``, read from it unless given) as engine mesh
+    ``obj.name`` (no handles yet) and record its topology.
 
     The timeout grows with the mesh (:func:`health.upload_timeout`). Returns the engine's report.
     """
     check_single_user(obj)
-    V, F = results.rest_positions(obj), meshdata.triangles(obj.data)
+    V = results.rest_positions(obj) if V is None else V
+    F = meshdata.triangles(obj.data)
     report = session.call("mesh.upload", timeout=health.upload_timeout(session.timeout, len(V), len(F)),
                           mesh=obj.name, vertices=V, faces=F, pin_unconstrained=pin_unconstrained)
     results.live_key(obj)
@@ -82,8 +84,8 @@ def send_mesh(session, obj, pin_unconstrained=False):
     weights, handles, empty = chosen_groups(obj)
     if not handles:
         raise ValueError(f"the handle groups of '{obj.name}' have no weighted vertices: {', '.join(empty)}")
-    report = upload(session, obj, pin_unconstrained)
     V = results.rest_positions(obj)
+    report = upload(session, obj, pin_unconstrained, V)
     for name in handles:
         ids, w = weights[name]
         empty_object = empties.handle_empty(obj, name)

@@ -122,7 +122,7 @@ class Channel:
         self._pinger = _socket(endpoint, curve)
         self._ids = itertools.count(1)
         self._pending = {}
-        self._ping = None  # (id, sent) of the ping without an answer yet
+        self._ping = None  # the id of the ping without an answer yet (sent at _pinged)
         self._pinged = 0.0
         #: ``time.monotonic()`` when the engine was last found gone (or stuck), else None, and why.
         self.lost_at, self.lost = None, None
@@ -163,18 +163,18 @@ class Channel:
         now = time.monotonic()
         while self._pinger.poll(0):
             reply = codec.unpack(self._pinger.recv())
-            if self._ping is None or reply.get("id") != self._ping[0]:
+            if self._ping is None or reply.get("id") != self._ping:
                 continue  # an answer that came after the engine was given up
             self._ping = None
             if not reply.get("ok"):  # engine_unresponsive: the gateway is there, the engine is stuck
                 return self._lose(now, health.stuck_message(self.endpoint, (reply.get("error") or {}).get("message")))
             self.health = reply["result"].get("engine", {})
-        if self._ping is not None and now - self._ping[1] > LOST_AFTER:
+        if self._ping is not None and now - self._pinged > LOST_AFTER:
             self._lose(now, health.lost_message(self.endpoint, LOST_AFTER))
         elif self._ping is None and now - self._pinged >= PING_EVERY:
             request_id = next(self._ids)
             self._pinger.send(codec.pack({"id": request_id, "cmd": "ping"}), zmq.NOBLOCK)
-            self._ping, self._pinged = (request_id, now), now
+            self._ping, self._pinged = request_id, now
 
     def _lose(self, now, message):
         self._ping, self.lost_at, self.lost = None, now, message
