@@ -106,14 +106,20 @@ class Analysis:
         most = np.iinfo(np.int64).max if limit is None else int(limit / BYTES_PER_NONZERO)
         self.nonzeros = int(_factor_nonzeros(A.indptr, A.indices, order.astype(np.int64), most))
         self.bytes = BYTES_PER_NONZERO * self.nonzeros
-        if self._symbolic is not None and self.nonzeros > SIMPLICIAL_NONZEROS:
-            self._symbolic = analyze(A, mode="supernodal")
+        # a large factor is supernodal: analysed again when first factorised, not here (a
+        # budget check or another backend would throw that second ordering away)
+        self._supernodal = self._symbolic is not None and self.nonzeros > SIMPLICIAL_NONZEROS
 
     def factorize(self, A):
         """Factor of ``A`` ``(n,n)``, SPD with the analysed pattern (CHOLMOD skips the ordering)."""
         if self._symbolic is None or self.backend not in (None, "cholmod"):
             return factorize(A, self.backend)
-        return Factor("cholmod", self._symbolic.cholesky(sp.csc_matrix(A, dtype=np.float64)))
+        A = sp.csc_matrix(A, dtype=np.float64)
+        if self._supernodal:
+            from sksparse.cholmod import analyze
+
+            self._symbolic, self._supernodal = analyze(A, mode="supernodal"), False
+        return Factor("cholmod", self._symbolic.cholesky(A))
 
 
 @njit(cache=True)
