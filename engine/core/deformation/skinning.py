@@ -21,6 +21,8 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.spatial.transform import Rotation
 
+from engine.core.geometry.skin import skinned
+
 
 def linear_blend(V, weights, matrices):
     """Linear blend skinning of rest positions.
@@ -39,12 +41,10 @@ def linear_blend(V, weights, matrices):
     (n,3) or (N,n,3) float64 array
     """
     M = np.asarray(matrices, dtype=np.float64)
-    if M.ndim == 4:
-        return np.stack([linear_blend(V, weights, m) for m in M])
     W = sp.csr_matrix(weights)
-    A = np.asarray(W @ M[:, :3, :].reshape(len(M), 12)).reshape(-1, 3, 4)   # (n,3,4) blended
-    A[:, :, :3] += (1.0 - np.asarray(W.sum(axis=1)).ravel())[:, None, None] * np.eye(3)   # unweighted stay
-    return np.einsum("nij,nj->ni", A[:, :, :3], V) + A[:, :, 3]
+    stay = (1.0 - np.asarray(W.sum(axis=1)).ravel())[:, None] * V   # the unweighted share stays put
+    frames = [skinned(V, W, m)[0] + stay for m in (M if M.ndim == 4 else M[None])]
+    return np.stack(frames) if M.ndim == 4 else frames[0]
 
 
 def dual_quaternions(matrices):
