@@ -193,7 +193,7 @@ class Args:
 
 
 def _checked_choice(raw, arg):
-    value = raw._typed(arg.name, None, str, "a non-empty string", ok=bool)
+    value = raw.str(arg.name)
     if arg.choices and value not in arg.choices:
         raise ArgumentError(f"'{arg.name}' must be one of {', '.join(arg.choices)}, got {checks.show(value)}",
                             code=arg.code)
@@ -201,9 +201,8 @@ def _checked_choice(raw, arg):
 
 
 def _checked_number(raw, arg):
-    value = checks.scalar(raw.values[arg.name], f"'{arg.name}'", ArgumentError, arg.code, positive=arg.positive,
-                          minimum=arg.minimum, maximum=arg.maximum, integer=arg.type == "int")
-    return int(value) if arg.type == "int" else value
+    return raw.number(arg.name, positive=arg.positive, integer=arg.type == "int", minimum=arg.minimum,
+                      maximum=arg.maximum)
 
 
 def _checked_array(raw, arg):
