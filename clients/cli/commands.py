@@ -8,7 +8,7 @@ import json
 import os
 import sys
 
-from clients.cli.options import declare, sent
+from clients.cli.options import declare, floats, json_or_text, sent
 from clients.cli.progress import JobProgress
 
 
@@ -386,23 +386,8 @@ def _key_values(pairs):
         key, sep, value = pair.partition("=")
         if not sep or not key:
             raise SystemExit(f"rigless: arguments are key=value, got '{pair}'")
-        try:
-            args[key] = json.loads(value)
-        except ValueError:
-            args[key] = value  # a bare word is a string
+        args[key] = json_or_text(value)   # a bare word is a string
     return args
-
-
-def floats(text, count, what):
-    """``count`` comma-separated numbers from ``text``, or exit with a message naming ``what``."""
-    try:
-        values = [float(v) for v in text.split(",")]
-    except ValueError:
-        values = []
-    if len(values) != count:
-        wanted = "a number" if count == 1 else f"{count} comma-separated numbers"
-        raise SystemExit(f"rigless: {what} needs {wanted}, got '{text}'")
-    return values
 
 
 def as_json(result):

@@ -74,18 +74,28 @@ def _value(arg, text):
     """The protocol value of a parsed option: arrays and names from comma-separated text,
     ``any`` as JSON when it parses (``2``, ``[0, 1]``) and as a string otherwise."""
     if arg.type == "array":
-        try:
-            values = [float(v) for v in text.split(",")]
-        except ValueError:
-            values = []
-        if len(values) != arg.shape[0]:
-            raise SystemExit(f"rigless: {flag(arg)} needs {arg.shape[0]} comma-separated numbers, got '{text}'")
-        return values
+        return floats(text, arg.shape[0], flag(arg))
     if arg.type in ("names", "list"):
         return [name for name in text.split(",") if name]
-    if arg.type == "any":
-        try:
-            return json.loads(text)
-        except ValueError:
-            return text
-    return text
+    return json_or_text(text) if arg.type == "any" else text
+
+
+def json_or_text(text):
+    """``text`` as JSON when it parses (``2``, ``[0, 1]``, ``true``), else the text itself."""
+    try:
+        return json.loads(text)
+    except ValueError:
+        return text
+
+
+def floats(text, count, what):
+    """``count`` comma-separated numbers from ``text``, or exit with a message naming ``what``."""
+    try:
+        values = [float(v) for v in text.split(",")]
+    except ValueError:
+        values = []
+    if len(values) != count:
+        wanted = "a number" if count == 1 else f"{count} comma-separated numbers"
+        raise SystemExit(f"rigless: {what} needs {wanted}, got '{text}'")
+    return values
+
