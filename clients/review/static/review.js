@@ -16,12 +16,15 @@ async function api(path, body) {
     options.body = JSON.stringify(body);
   }
   const reply = await fetch(`/api/${path}`, options);
-  if (!reply.ok) {
-    let error = { code: String(reply.status), message: reply.statusText };
-    try { error = (await reply.json()).error; } catch (_) { /* not JSON */ }
-    throw Object.assign(new Error(`${error.code}: ${error.message}`), error);
-  }
+  if (!reply.ok) throw await replyError(reply);
   return reply.json();
+}
+
+// The engine's coded error of a failed reply (its JSON body), else the HTTP status.
+async function replyError(reply) {
+  let error = { code: String(reply.status), message: reply.statusText };
+  try { error = (await reply.json()).error; } catch (_) { /* not JSON */ }
+  return Object.assign(new Error(`${error.code}: ${error.message}`), error);
 }
 
 // A clip's glTF bytes: the download the page's head started for the newest one, else a new one.
@@ -29,11 +32,7 @@ async function fetchClip(job) {
   const early = window.early?.clips[job];
   if (early) delete window.early.clips[job];
   const reply = await (early || fetch(`/api/clip/${job}.glb?token=${token}`));
-  if (!reply.ok) {
-    let error = { code: String(reply.status), message: reply.statusText };
-    try { error = (await reply.json()).error; } catch (_) { /* not JSON */ }
-    throw Object.assign(new Error(`${error.code}: ${error.message}`), error);
-  }
+  if (!reply.ok) throw await replyError(reply);
   return reply.arrayBuffer();
 }
 
