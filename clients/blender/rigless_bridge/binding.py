@@ -107,18 +107,9 @@ def add_empties(obj, size=0.1):
     for name in handles:
         if empties.handle_empty(obj, name) is not None:
             continue
-        empty = bpy.data.objects.new(f"{obj.name}.{name}", None)
-        empty.empty_display_type = "SPHERE"
-        empty.empty_display_size = size
-        for collection in obj.users_collection:
-            collection.objects.link(empty)
-        empty.parent = obj
-        empty.matrix_parent_inverse.identity()
-        empty.location = meshdata.weighted_centroid(V, *weights[name]).tolist()
-        made.append((name, empty))
-    bpy.context.view_layer.update()  # matrix_world of the new empties
-    for name, empty in made:
-        empties.bind(obj, empty, name)
+        made.append((name, empties.new(obj, f"{obj.name}.{name}", meshdata.weighted_centroid(V, *weights[name]),
+                                       "SPHERE", size)))
+    empties.bind_new(obj, made)
     return [empty for _, empty in made]
 
 

@@ -38,6 +38,27 @@ def bind(obj, empty, handle):
         empty[REST] = rig.rest_local(matrix(obj.matrix_world), matrix(empty.matrix_world)).ravel().tolist()
 
 
+def new(obj, name, location, display, size):
+    """A new empty ``name`` parented to ``obj`` at ``location (3,)`` (object space), shown as
+    ``display`` of ``size``, in ``obj``'s collections."""
+    empty = bpy.data.objects.new(name, None)
+    empty.empty_display_type = display
+    empty.empty_display_size = size
+    for collection in obj.users_collection:
+        collection.objects.link(empty)
+    empty.parent = obj
+    empty.matrix_parent_inverse.identity()
+    empty.location = [float(x) for x in location]
+    return empty
+
+
+def bind_new(obj, made):
+    """Bind each new empty of ``made`` ``[(handle, empty)]`` where it is now placed."""
+    bpy.context.view_layer.update()  # matrix_world of the new empties
+    for handle, empty in made:
+        bind(obj, empty, handle)
+
+
 def rest(empty):
     """``(4,4)`` rest matrix of a bound empty in its mesh object's space."""
     return np.asarray(empty[REST], dtype=np.float64).reshape(4, 4)

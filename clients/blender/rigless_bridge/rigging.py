@@ -72,10 +72,8 @@ def accept(session, obj):
     made = []
     for name in current["handles"]:
         if empties.handle_empty(obj, name) is None:
-            made.append((name, _empty(obj, f"{obj.name}.{name}", centers[name], "SPHERE")))
-    bpy.context.view_layer.update()
-    for name, empty in made:
-        empties.bind(obj, empty, name)
+            made.append((name, empties.new(obj, f"{obj.name}.{name}", centers[name], "SPHERE", _empty_size(obj))))
+    empties.bind_new(obj, made)
     obj[RIG] = json.dumps({**current, "state": "accepted"})
     return len(made)
 
@@ -103,18 +101,10 @@ def _joint_empties(obj, joints):
     for old in joint_empties(obj):
         bpy.data.objects.remove(old)
     for name, position in joints.items():
-        empty = _empty(obj, f"{obj.name}.joint.{name}", position, "PLAIN_AXES")
+        empty = empties.new(obj, f"{obj.name}.joint.{name}", position, "PLAIN_AXES", _empty_size(obj))
         empty[JOINT], empty["rigless_mesh"] = name, obj.name
 
 
-def _empty(obj, name, location, display):
-    """A new empty parented to ``obj`` at ``location (3,)`` (object space), in ``obj``'s collections."""
-    empty = bpy.data.objects.new(name, None)
-    empty.empty_display_type = display
-    empty.empty_display_size = 0.03 * max(obj.dimensions) / max(max(obj.scale), 1e-9)
-    for collection in obj.users_collection:
-        collection.objects.link(empty)
-    empty.parent = obj
-    empty.matrix_parent_inverse.identity()
-    empty.location = [float(x) for x in location]
-    return empty
+def _empty_size(obj):
+    """Display size of the rig's empties: 3 % of ``obj``'s largest dimension, in its own space."""
+    return 0.03 * max(obj.dimensions) / max(max(obj.scale), 1e-9)
