@@ -59,12 +59,7 @@ def _curve_points(curve):
         evaluated.to_mesh_clear()
     if len(P) < 2:
         raise ValueError(f"the walk path '{curve.name}' has fewer than 2 points")
-    return to_world(matrix(curve.matrix_world), P)
-
-
-def to_world(W, P):
-    """``(k,3)`` points of an object of world matrix ``W (4,4)`` in world space."""
-    return P @ W[:3, :3].T + W[:3, 3]
+    return rig.to_world(matrix(curve.matrix_world), P)
 
 
 def _timeline(scene, read):

@@ -68,15 +68,14 @@ def object_walk_axes(mesh_world, up, direction, step_length):
         World units; object units differ when the object is scaled.
     """
     L = np.asarray(mesh_world, float)[:3, :3]
-    out = {"step_length": float(step_length)}
+    out = {}
     for name, world in (("up", up), ("direction", direction)):
         world = np.asarray(world, float)
         if not np.linalg.norm(world) > 0:
             raise ValueError(f"the walk's {name} axis must not be zero")
         local = np.linalg.solve(L, world / np.linalg.norm(world))
         out[name] = (local / np.linalg.norm(local)).tolist()
-        if name == "direction":
-            out["step_length"] *= float(np.linalg.norm(local))  # world length -> object length
+    out["step_length"] = object_length(mesh_world, direction, step_length)   # world length -> object length
     return out
 
 
@@ -87,11 +86,14 @@ def object_length(mesh_world, axis, length):
     return float(length) * float(np.linalg.norm(np.linalg.solve(L, axis / np.linalg.norm(axis))))
 
 
+def to_world(W, P):
+    """``(k,3)`` points ``P`` of an object of world matrix ``W (4,4)`` in world space."""
+    return np.asarray(P, float).reshape(-1, 3) @ W[:3, :3].T + W[:3, 3]
+
+
 def to_object(mesh_world, points):
     """``(k,3)`` world points in the mesh object's space."""
-    P = np.asarray(points, float).reshape(-1, 3)
-    W = np.linalg.inv(np.asarray(mesh_world, float))
-    return P @ W[:3, :3].T + W[:3, 3]
+    return to_world(np.linalg.inv(np.asarray(mesh_world, float)), points)
 
 
 def parse_hold(text):
