@@ -273,7 +273,6 @@ class DragSearch:
                 return kernels.energy(*arrays, ids, w, *problem)
 
         polish = POLISH_ITERATIONS[mode] if chain else 0
-        allowed = np.zeros(len(order), dtype=bool)
         passes = evaluations = 0
         t_start, best, searched = t.copy(), None, np.zeros(len(order), dtype=bool)
         for tier in tiers:
@@ -282,9 +281,8 @@ class DragSearch:
             # a pass of their own before all are searched together
             stuck = searched & ((t <= lo_all) | (t >= hi_all)) & (t != t_start)
             t[:] = np.where(stuck, t_start, t)
-            joining = free & ~allowed & (np.isin(order, tier) if tier is not None else True)
-            allowed |= joining
-            searched = free & allowed
+            joining = free & ~searched & (np.isin(order, tier) if tier is not None else True)
+            searched = searched | joining   # a new array: a kept best holds the last one
             t[:] = np.clip(t, *_held(searched, lo_all, hi_all, t))
             E = energy(t)
             if stuck.any() and joining.any():
