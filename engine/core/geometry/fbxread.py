@@ -24,7 +24,7 @@ from typing import NamedTuple
 import numpy as np
 import scipy.sparse as sp
 
-from engine.core.geometry.skin import Skin, placed, root_joint, skinned, unit_normals
+from engine.core.geometry.skin import Skin, placed, root_joint, root_placement, skinned, unit_normals
 
 _SCALARS = {b"Y": "<i2", b"C": "<u1", b"I": "<i4", b"F": "<f4", b"D": "<f8", b"L": "<i8"}
 _ARRAYS = {b"f": "<f4", b"d": "<f8", b"l": "<i8", b"i": "<i4", b"b": "<u1"}
@@ -96,13 +96,13 @@ def _placed_skin(V, F, N, bones, world, parent, pose):
     ibm = np.stack([b[3] for b in bones])
     J = np.stack([world[b[0]] for b in bones])
     inside = {b[0]: k for k, b in enumerate(bones)}
-    root = root_joint([inside.get(parent.get(b[0]), -1) for b in bones])
-    S = J[root] @ ibm[root]
-    W = _weights([b[1:3] for b in bones], len(V), root)
-    matrices = J @ ibm if pose == "node" else np.broadcast_to(S, ibm.shape)
+    parents = [inside.get(parent.get(b[0]), -1) for b in bones]
+    node, bind, binds = root_placement(J, ibm, parents)
+    W = _weights([b[1:3] for b in bones], len(V), root_joint(parents))
+    matrices = node if pose == "node" else bind
     if N is not None:  # per corner, moved by its vertex's blend
         N = skinned(V[F.ravel()], W[F.ravel()], matrices, N.reshape(-1, 3))[1].reshape(-1, 3, 3)
-    return skinned(V, W, matrices)[0], N, W, S @ np.linalg.inv(ibm)
+    return skinned(V, W, matrices)[0], N, W, binds
 
 
 def _fans(corners):

@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 import scipy.sparse as sp
 
-from engine.core.geometry.skin import Skin, placed, root_joint, skinned, unit_normals
+from engine.core.geometry.skin import Skin, placed, root_placement, skinned, unit_normals
 from engine.errors import MeshError
 
 #: Required extensions whose data these readers cannot decode (compressed geometry).
@@ -221,10 +221,9 @@ class _UnionJoints:
                if "inverseBindMatrices" in skin else np.eye(4)[None].repeat(len(ids), 0))
         node = np.stack([self.world.get(j, np.eye(4)) for j in ids])
         inside = {j: k for k, j in enumerate(ids)}
-        root = root_joint([inside.get(self._parent.get(j), -1) for j in ids])
-        S = node[root] @ IBM[root]
-        columns = np.array([self._add(j, S @ np.linalg.inv(ibm)) for j, ibm in zip(ids, IBM)], dtype=np.int64)
-        return node @ IBM, np.broadcast_to(S, IBM.shape), columns
+        node, bind, binds = root_placement(node, IBM, [inside.get(self._parent.get(j), -1) for j in ids])
+        columns = np.array([self._add(j, b) for j, b in zip(ids, binds)], dtype=np.int64)
+        return node, bind, columns
 
     def of_skin(self, skin_id, pose):
         """``(matrices (k,4,4), columns (k,))``: the skinning matrix of each joint of skin

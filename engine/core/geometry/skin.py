@@ -153,6 +153,24 @@ def unit_normals(N):
     return N / np.where(length > 0, length, 1.0)
 
 
+def root_placement(joints, inverse_binds, parents):
+    """How a skin is placed, as the glTF spec places it (by its joints, the root joint where the
+    node pose puts it): ``(node (k,4,4), bind (k,4,4), binds (k,4,4))`` the skinning matrices of
+    the node pose and of the bind pose, and each joint's placed bind matrix.
+
+    Parameters
+    ----------
+    joints : (k,4,4) float array
+        The joints' world matrices in the node pose.
+    inverse_binds : (k,4,4) float array
+    parents : (k,) int array
+        Each joint's parent joint, ``-1`` for a root (:func:`root_joint`).
+    """
+    root = root_joint(parents)
+    S = joints[root] @ inverse_binds[root]
+    return joints @ inverse_binds, np.broadcast_to(S, inverse_binds.shape), S @ np.linalg.inv(inverse_binds)
+
+
 def root_joint(parents):
     """The root joint (parent ``-1``) with the most joints below it: the hips, not an IK pole.
 
