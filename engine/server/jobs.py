@@ -1,24 +1,30 @@
 """Long work as jobs on worker threads, so requests keep being answered while they run.
 
 A job is a function ``work(progress, cancelled) -> dict``: it reports with
-``progress(fraction, frame=None, message=None)`` and polls ``cancelled()`` (a
-:class:`threading.Event`'s ``is_set``) to stop early. Its state goes
-``queued -> running -> done | failed | cancelled``; every change and (throttled) progress is
-published on the ``job.<id>`` topic.
+``progress(fraction, frame=None, message=None)`` and polls ``cancelled()`` to stop early. Its
+state goes ``queued -> running -> done | failed | cancelled``; every change and (throttled)
+progress is published on the ``job.<id>`` topic.
 
-``job.cancel`` sets the event; work that has not stopped by itself :data:`INTERRUPT_AFTER`
-seconds later is interrupted (an :class:`~engine.errors.Interrupted` raised in its thread at
-the next Python bytecode). Work still running :data:`KILL_AFTER` seconds after the cancel
-(a single call into compiled code that does not return) is *killed*: the job ends
-``cancelled`` with a message saying so, a warning goes out on ``log``, its worker slot and
-its place among the active jobs are freed, and its thread is abandoned (counted in
-:meth:`Jobs.health` until it ends; Python cannot stop a thread inside compiled code). Compiled
-code that holds the interpreter lock (CHOLMOD's factorization) holds up the kill's timer too,
-until it returns. A job
-that ends cancelled or failed drops its work and result at once. Finished results are kept
-by count, total bytes and age (``Limits.max_job_results``, ``max_result_bytes``,
-``result_seconds``), the oldest going first and the newest always kept;
-an evicted job keeps its status (``"evicted": true``) but its result is gone (``job_evicted``).
+A *forked* job (``submit(..., forked=True)``: the deformation jobs, ``animate``, ``walk`` and
+``motion.retarget``) runs its work in a child process forked when it gets its slot
+(:mod:`engine.server.forked`): ``job.cancel`` tells the child, and a child still running
+0.25 s later (in a loop that does not look at the flag, or a call into compiled code that
+does not return) is killed with SIGKILL, which loses nothing since the child's work changes
+nothing in the engine: the job ends ``cancelled`` with a message saying so, a warning goes out
+on ``log``, and its slot and its place among the active jobs are freed. A child that dies
+(the kernel's out-of-memory killer) fails its job with ``job_worker_died``, not the engine.
+
+Other jobs (renders, whose frames come from a render worker process already, batches, plugin
+jobs) run on the thread: ``job.cancel`` sets an event; work that has not stopped by itself
+:data:`INTERRUPT_AFTER` seconds later is interrupted (an :class:`~engine.errors.Interrupted`
+raised in its thread at the next Python bytecode), and work still running :data:`KILL_AFTER`
+seconds after the cancel is killed as above, except that its thread is abandoned (counted in
+:meth:`Jobs.health` until it ends; Python cannot stop a thread inside compiled code).
+
+A job that ends cancelled or failed drops its work and result at once. Finished results are
+kept by count, total bytes and age (``Limits.max_job_results``, ``max_result_bytes``,
+``result_seconds``), the oldest going first and the newest always kept; an evicted job keeps
+its status (``"evicted": true``) but its result is gone (``job_evicted``).
 """
 
 import logging
@@ -30,6 +36,7 @@ import numpy as np
 from engine.errors import Cancelled, Interrupted, RiglessError
 from engine.pluginhost.isolation import interrupt
 from engine.server.context import Limits
+from engine.server.forked import run_forked
 
 log = logging.getLogger(__name__)
 
@@ -39,14 +46,15 @@ _ACTIVE = ("queued", "running")
 PROGRESS_INTERVAL = 0.05
 #: Finished jobs whose status is remembered (their results are evicted sooner).
 KEEP_STATUS = 1000
-#: Seconds after ``job.cancel`` at which work that has not stopped is interrupted, and killed.
+#: Seconds after ``job.cancel`` at which a thread's work that has not stopped is interrupted, and
+#: killed (a forked job's child is killed at ``engine.server.forked.KILL_AFTER``).
 INTERRUPT_AFTER, KILL_AFTER = 0.25, 1.0
 
 
 class Job:
     """One unit of long work; read its fields through :meth:`status`."""
 
-    def __init__(self, kind, work, mesh=None):
+    def __init__(self, kind, work, mesh=None, forked=False):
         self.id = uuid.uuid4().hex[:12]
         self.kind = kind
         self.mesh = mesh  # the Mesh an animation job deforms (faces, UVs, name), for export
@@ -65,6 +73,7 @@ class Job:
         self.working = False  # inside work(): the only time an interrupt may be sent
         self.slot = False     # holds one of the workers' slots
         self.thread = None
+        self.forked = forked  # its work runs in a forked child (engine.server.forked)
         self._work = work
 
     def status(self):
@@ -115,18 +124,20 @@ class Jobs:
         self._slot_free = threading.Condition()
         self._abandoned = []  # threads of killed jobs
 
-    def submit(self, kind, work, mesh=None):
+    def submit(self, kind, work, mesh=None, forked=False):
         """Queue ``work`` as a job of ``kind`` and return the :class:`Job` at once.
 
         The :class:`~engine.core.geometry.mesh.Mesh` of an animation job is kept with it, so its frames
-        can be exported later with the mesh's faces, UVs and name.
+        can be exported later with the mesh's faces, UVs and name. ``forked`` work runs in a
+        child process (:mod:`engine.server.forked`), which is what lets a stuck job be killed;
+        it must return plain data (pickled back) and change nothing in the engine.
         """
         with self._lock:
             active = sum(j.state in _ACTIVE for j in self._jobs.values())
             if active >= self.limits.max_jobs:
                 raise RiglessError(f"{active} jobs are already queued or running (limit {self.limits.max_jobs}); "
                                    "wait for one to finish or cancel one", code="too_many_jobs")
-            job = Job(kind, work, mesh)
+            job = Job(kind, work, mesh, forked)
             self._jobs[job.id] = job
         self._announce(job)
         self._start(job)
@@ -172,7 +183,7 @@ class Jobs:
             queued = job.state == "queued"
         if queued:  # its thread, once it gets a slot, sees the event and leaves it cancelled
             self._finish(job, "cancelled")
-        elif job.state == "running":
+        elif job.state == "running" and not job.forked:   # a forked job's thread kills its child itself
             for delay, action in ((INTERRUPT_AFTER, self._interrupt), (KILL_AFTER, self._kill)):
                 timer = threading.Timer(delay, action, (job,))
                 timer.daemon = True
@@ -267,7 +278,7 @@ class Jobs:
             self._slot_free.notify_all()
 
     def _work(self, job):
-        """Run the job's work; ``(state, result, error)``."""
+        """Run the job's work; ``(state, result, error[, message])``."""
         last = [0.0]
 
         def progress(fraction, frame=None, message=None):
@@ -278,6 +289,11 @@ class Jobs:
                 last[0] = now
                 self._announce(job)
 
+        if job.forked:
+            state, result, error, message = run_forked(job._work, progress, job.cancel_event)
+            if message is not None:
+                log.warning("job %s (%s): %s", job.id, job.kind, message)
+            return state, result, error, message
         try:
             job.working = True
             try:

@@ -15,14 +15,8 @@ Examples
 [1.0]
 """
 
-import os
-
 import numpy as np
-from numba import config, njit, prange
-
-if not {"NUMBA_THREADING_LAYER", "NUMBA_THREADING_LAYER_PRIORITY"} & set(os.environ):
-    # OpenMP first: Debian 12's TBB is older than numba wants, and trying it prints a warning
-    config.THREADING_LAYER_PRIORITY = ["omp", "workqueue", "tbb"]
+from numba import njit
 
 #: Barycentric slack: a ray through a shared edge or vertex hits one of its triangles despite rounding.
 _EDGE = 1e-9
@@ -109,9 +103,11 @@ def _hit(V, F, f, o, d):
     return t if t > 0.0 else np.inf
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True)
 def _cast(V, F, lo, size, dims, start, items, origins, directions, out):
-    for r in prange(len(origins)):
+    """Serial: the parallel kernel was no faster on 43k rays (42 ms either way), and its OpenMP
+    thread pool would not survive the engine's fork of a job (:mod:`engine.server.forked`)."""
+    for r in range(len(origins)):
         o, d = origins[r], directions[r]
         # clip the ray to the grid's box: [t0, t1]
         t0, t1 = 0.0, np.inf

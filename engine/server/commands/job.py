@@ -65,7 +65,7 @@ def animate(ctx, args):
             progress((k + 1) / len(frames), frame=k, message=f"frame {k + 1}/{len(frames)}")
         return {"frames": len(frames), "fps": fps, "vertices": out, "quality": shape}
 
-    return {"job": ctx.jobs.submit("animate", work, entry.mesh).id}
+    return {"job": ctx.jobs.submit("animate", work, entry.mesh, forked=True).id}
 
 
 def _track_job(ctx, entry, args, fps):
@@ -98,7 +98,7 @@ def _track_job(ctx, entry, args, fps):
         return {"frames": result.frames, "fps": fps, "vertices": result.vertices,
                 "errors": result.errors, "weights": result.weights, "quality": shape}
 
-    return ctx.jobs.submit("animate", work, entry.mesh)
+    return ctx.jobs.submit("animate", work, entry.mesh, forked=True)
 
 
 @command("walk")
@@ -138,7 +138,7 @@ def walk(ctx, args):
                 "strained": bool(result.strained), "warning": warning,
                 "quality": {k: options[k] for k in ("refine", "volume")}, **result.facts()}
 
-    return {"job": ctx.jobs.submit("walk", work, entry.mesh).id}
+    return {"job": ctx.jobs.submit("walk", work, entry.mesh, forked=True).id}
 
 
 #: Walk settings an in-place cycle cannot have (see :func:`engine.core.motion.gait.checked_in_place`).

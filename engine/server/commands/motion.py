@@ -47,7 +47,7 @@ def motion_retarget(ctx, args):
                 "strained": bool(result.strained), "warning": warning, "quality": shape, "take": clip.take,
                 "mapping": result.mapping, **result.facts()}
 
-    return {"job": ctx.jobs.submit("retarget", work, entry.mesh).id}
+    return {"job": ctx.jobs.submit("retarget", work, entry.mesh, forked=True).id}
 
 
 def _rig(entry):
