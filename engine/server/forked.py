@@ -47,7 +47,8 @@ def run_forked(work, progress, cancel_event, kill_after=KILL_AFTER):
     without a word, such as killed by the kernel for memory) or ``"cancelled"``; ``message`` is
     set when the child had to be killed. ``progress`` is called here, in the caller's thread,
     with what the child reported; ``cancel_event`` (a :class:`threading.Event`) is watched
-    every :data:`POLL_SECONDS`.
+    every :data:`POLL_SECONDS`. None when no child could be forked: the caller runs the work
+    itself.
     """
     context = multiprocessing.get_context("fork")
     ours, theirs = context.Pipe()
@@ -55,10 +56,10 @@ def run_forked(work, progress, cancel_event, kill_after=KILL_AFTER):
     try:
         with _compiler_lock():
             child.start()
-    except OSError as exc:   # no memory or processes left for a fork
+    except OSError as exc:   # no memory or processes left for a fork (a strict overcommit policy)
+        log.warning("could not fork a job's worker process (%s): the job runs on its thread", exc)
         ours.close()
-        return "failed", None, {"code": "job_worker_died", "message": f"the job's worker process could not "
-                                                                      f"start: {exc}"}, None
+        return None
     finally:
         theirs.close()
     cancelled_at = None

@@ -12,7 +12,8 @@ A *forked* job (``submit(..., forked=True)``: the deformation jobs, ``animate``,
 does not return) is killed with SIGKILL, which loses nothing since the child's work changes
 nothing in the engine: the job ends ``cancelled`` with a message saying so, a warning goes out
 on ``log``, and its slot and its place among the active jobs are freed. A child that dies
-(the kernel's out-of-memory killer) fails its job with ``job_worker_died``, not the engine.
+(the kernel's out-of-memory killer) fails its job with ``job_worker_died``, not the engine;
+when no child can be forked, the work runs on the thread as below.
 
 Other jobs (renders, whose frames come from a render worker process already, batches, plugin
 jobs) run on the thread: ``job.cancel`` sets an event; work that has not stopped by itself
@@ -289,11 +290,12 @@ class Jobs:
                 last[0] = now
                 self._announce(job)
 
-        if job.forked:
-            state, result, error, message = run_forked(job._work, progress, job.cancel_event)
-            if message is not None:
-                log.warning("job %s (%s): %s", job.id, job.kind, message)
-            return state, result, error, message
+        outcome = run_forked(job._work, progress, job.cancel_event) if job.forked else None
+        if outcome is not None:
+            if outcome[3] is not None:   # killed
+                log.warning("job %s (%s): %s", job.id, job.kind, outcome[3])
+            return outcome
+        job.forked = False   # could not fork: a cancel now works as on any thread job
         try:
             job.working = True
             try:

@@ -122,3 +122,21 @@ def test_an_engine_walk_runs_forked_and_leaves_the_engines_deformer_as_it_was(tm
     assert wait_until(lambda: job.state not in ("queued", "running"), 60)
     assert job.state == "done" and job.result["vertices"].shape[1:] == (len(V), 3)
     assert deformer.last_stats is None or "refine" not in deformer.last_stats   # refined in the child only
+
+
+def test_a_job_that_cannot_fork_runs_on_its_thread(monkeypatch):
+    import engine.server.forked as forked
+    real = multiprocessing.get_context("fork")
+
+    class NoFork:
+        Pipe = staticmethod(real.Pipe)
+
+        class Process(real.Process):
+            def start(self):
+                raise OSError(12, "Cannot allocate memory")
+
+    monkeypatch.setattr(forked.multiprocessing, "get_context", lambda method: NoFork)
+    jobs, _ = recording_jobs()
+    job = jobs.submit("walk", lambda progress, cancelled: {"pid": os.getpid()}, forked=True)
+    assert wait_until(lambda: job.state == "done", 10)
+    assert job.result == {"pid": os.getpid()} and not job.forked
