@@ -4,7 +4,7 @@ elbow bend and forearm twist, played three ways on the same mesh.
 - LBS, linear blend skinning with the file's own weights (:func:`engine.core.deformation.skinning.linear_blend`);
 - DQS, dual quaternion skinning with the same weights (:func:`engine.core.deformation.skinning.dual_quaternion`);
 - rigless, ``engine.retarget`` through the humanoid handles (it sees the clip's joints only), and
-  on a closed mesh once more with ``volume=True`` ("rigless, volume kept").
+  once more with ``volume=True`` ("rigless, volume kept").
 
 Skinning matrices come from the clip's own joints by name (:func:`engine.core.deformation.skinning.clip_matrices`).
 Per clip and method:
@@ -12,7 +12,8 @@ Per clip and method:
 - stretch: ``max(r, 1/r)`` of every edge and frame (``r`` its length over its rest length), mean
   and 99.9th percentile;
 - volume: the largest ``|V(t)/V0 - 1|`` over the clip (signed volume by the divergence theorem,
-  summed over all faces, so over the shells);
+  summed over all faces, so over the shells, with an open mesh's boundary loops capped by fans
+  to their means, :class:`engine.core.deformation.volume.Caps`: what ``volume=True`` keeps);
 - elbow, knee: the area of the section by the plane through the joint along the bisector of its
   two bones (perpendicular to the limb at the bend) at the clip's deepest bend, over the rest
   section's; twist: the section through the elbow perpendicular to the forearm at the clip's
@@ -21,7 +22,6 @@ Per clip and method:
   joints are the rig's, carried onto each surface by its nearest vertices; the largest loop
   centred within half the shorter bone of the joint counts (not a strap or buckle beside it);
 - fps: frames a second of the method alone (rigless: the whole ``retarget`` call, planning included).
-  Volumes of an open mesh (the table's header says) depend on the origin: read them as indicative.
 
 The synthetic clips (on the Mannequin unless ``--no-synthetic``) start from its node pose: ``bend`` turns
 the left elbow 0-150 degrees about the axis that folds the forearm forward, ``twist`` the left
@@ -49,6 +49,7 @@ from engine.core.motion import walkmetrics  # noqa: E402
 from engine.core.motion.clips import joint_map, takes  # noqa: E402
 from engine.core.geometry.sections import Slicer  # noqa: E402
 from engine.core.deformation.skinning import clip_matrices, dual_quaternion, linear_blend  # noqa: E402
+from engine.core.deformation.volume import Caps  # noqa: E402
 from engine.errors import RiglessError  # noqa: E402
 
 CHARACTERS = ROOT.parent / "shared" / "characters"
@@ -75,9 +76,9 @@ def stretch(mesh, frames):
 
 
 def volumes(faces, frames):
-    """``(N,)`` signed volumes (divergence theorem) of ``frames (N,n,3)``."""
-    a, b, c = (frames[:, faces[:, i]].astype(np.float64) for i in range(3))
-    return np.einsum("nfi,nfi->n", a, np.cross(b, c)) / 6.0
+    """``(N,)`` signed volumes of ``frames (N,n,3)``, holes capped (:class:`Caps`)."""
+    caps = Caps(faces, frames.shape[1])
+    return np.array([caps.volume(P) for P in frames])
 
 
 def section_area(P, faces, point, normal, radius):
@@ -201,8 +202,6 @@ def measure(mesh, rig, deformer, clip, refine):
         frames[method] = skinner(mesh.vertices, skin.weights, M)
         seconds[method] = time.perf_counter() - start
     for method, volume in (("rigless", False), ("rigless, volume kept", True)):
-        if volume and mesh.report.boundary_edges:   # volume keeping needs a closed mesh
-            continue
         start = time.perf_counter()
         r = retarget(deformer, rig, clip, fps=clip.fps, refine=refine, volume=volume)
         seconds[method] = time.perf_counter() - start
@@ -321,10 +320,13 @@ def summary(results, failures):
             verdict = "not measured" if not measured else "holds" if not lost else "fails on " + "; ".join(lost)
             print(f"- {method} beats {other} on {', '.join(figures)} on every clip: {verdict} "
                   f"({len(measured)} clips, {tied} figures tied or not measured)")
-    large = [(c, t, g["rigless"]["fps"]) for c, t, n, g in results if n >= 14000 and g["rigless"]["frames"] >= 24]
-    slow = [x for x in large if x[2] < TARGET_FPS]
-    print(f"- rigless >= {TARGET_FPS:g} frames/s on the ~15k-vertex characters (clips of 24 frames or more): "
-          f"{'not measured' if not large else 'holds' if not slow else 'fails'} ({', '.join(f'{c} {t} {f:.0f}' for c, t, f in large)})")
+    for method in ("rigless", "rigless, volume kept"):
+        large = [(c, t, g[method]["fps"]) for c, t, n, g in results
+                 if method in g and n >= 14000 and g[method]["frames"] >= 24]
+        slow = [x for x in large if x[2] < TARGET_FPS]
+        print(f"- {method} >= {TARGET_FPS:g} frames/s on the ~15k-vertex characters (clips of 24 frames or more): "
+              f"{'not measured' if not large else 'holds' if not slow else 'fails'} "
+              f"({', '.join(f'{c} {t} {f:.0f}' for c, t, f in large)})")
     if failures:
         print("- not measured: " + "; ".join(failures))
 

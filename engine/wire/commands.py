@@ -29,7 +29,7 @@ REFINE_BUDGET = Arg("refine_budget_ms", "number", "the time an `\"auto\"` refine
                     "that moved since the mesh's last request gets at most 2.5 bare solves of it (one iteration "
                     "or more), the same target sent again or a `settle` drag all of it",
                     default=10.0, positive=True, maximum=1000, code="bad_refine_budget")
-VOLUME = Arg("volume", "bool", "keep the enclosed volume (closed meshes); default false unless the mesh's "
+VOLUME = Arg("volume", "bool", "keep the enclosed volume (an open mesh's holes capped); default false unless the mesh's "
              "`settings.deform` says otherwise")
 BOUNDS = Arg("bounds", "any", "pose weight bounds: `[lo, hi]` for every pose, `null` for the paper's unbounded "
              "search, or `{pose: [lo, hi] or null}` for the named poses (the others `[0, 1]`); default `[0, 1]`, "

@@ -98,7 +98,7 @@ class RiglessSettings(bpy.types.PropertyGroup):
                                          "for jobs) reaches ARAP-level shapes at about three solves a frame; 0 is "
                                          "the paper's one solve, as live editing shows")
     bake_volume: BoolProperty(name="Keep volume", default=False,
-                              description="Keep each baked frame's enclosed volume (closed meshes)")
+                              description="Keep each baked frame's enclosed volume (holes capped)")
     bake_to: EnumProperty(name="Bake to", items=[
         ("MESH_CACHE", "Mesh Cache", "A PC2 file played by a Mesh Cache modifier"),
         ("SHAPE_KEYS", "Shape keys", "One shape key per frame, keyed on its frame")], default="MESH_CACHE")

@@ -22,7 +22,8 @@ Beyond the paper (issue 19), ``deform(transforms, refine=k, volume=...)``:
   from the previous refined call, extrapolated from the last two (corrected by the change in
   the handles' motion), which is what animations want: one or two iterations per frame then
   track the converged pose.
-- ``volume=True`` restores the enclosed volume of a closed mesh (:mod:`engine.core.deformation.volume`).
+- ``volume=True`` restores the enclosed volume (an open mesh's boundary loops capped,
+  :mod:`engine.core.deformation.volume`).
 - ``rigidity="calibrated"`` (the default) makes a painted weight ``w`` mean that fraction of
   rigidity at any resolution (:mod:`engine.core.deformation.rigidity`); ``"paint"`` is the paper's raw
   constraint weights. The refined path always calibrates.
@@ -254,7 +255,7 @@ class Deformer:
             rotation-blend solve; iterations stop early once the energy stalls. About 30
             converge a cold deform; 1 or 2 per frame suffice with ``warm``.
         volume : bool
-            Restore the rest enclosed volume (closed meshes only, :mod:`engine.core.deformation.volume`).
+            Restore the rest enclosed volume (an open mesh's holes capped, :mod:`engine.core.deformation.volume`).
         warm : bool or WarmStart
             With ``refine``, start from the previous refined call, extrapolated from the
             last two, instead of from scratch: the animation path. ``True`` uses the

@@ -1,4 +1,4 @@
-"""Keep the enclosed volume of a closed mesh: a localised normal offset scaled by a 1-D solve.
+"""Keep the enclosed volume of a mesh: a localised normal offset scaled by a 1-D solve.
 
 After a deformation ``P`` the correction is ``P + s * phi_i * n_i``: ``n_i`` the unit vertex
 normals of ``P`` and ``phi_i`` where the surface lost area (or gained it, when the volume
@@ -9,14 +9,19 @@ linear estimate restores the rest volume exactly. Folds (skin compressed at a jo
 area too, and pushing them out can turn faces over: a correction that flips a face is
 redone with the localised share cut to a quarter, then with a uniform offset. Cost: sparse
 products and vectorised passes over the faces, no solve.
+
+An open mesh (a character with a neck hole, shells cut at the sleeves) encloses the volume of
+its :class:`Caps`: each boundary loop closed by a fan to the mean of its vertices, a virtual
+vertex that moves with them, so the volume is the same wherever the mesh stands and the
+cubic stays exact.
 """
 
 import numpy as np
+import scipy.sparse as sp
 from numba import njit
+from scipy.sparse.csgraph import connected_components
 
-from engine.errors import ArgumentError
 from engine.core.deformation.frames import vertex_normals
-from engine.core.deformation.quality import signed_volume
 from engine.core.deformation.thickness import Diffusion
 
 #: Share of the mean offset weight that every movable vertex gets regardless of area change.
@@ -25,6 +30,13 @@ _FLOOR = 0.5
 _PASSES = 40
 #: Localised shares tried in turn until no face turns over.
 _SHARES = (1.0, 0.25, 0.0)
+#: Most the correction may change an edge's length by, over its rest length: where the offsets
+#: of an edge's two ends differ by more (a crease or a seam of millimetre edges, whose sides'
+#: normals differ), both ends' offsets are cut. Uncut, Michelle's dance kept its volume with
+#: 99.9th-percentile stretch 3.5; cut at a quarter, 1.6.
+_REACH = 0.25
+#: Solves of the offset scale with the vertices past their reach held at it.
+_CLAMPS = 4
 
 
 class VolumeKeeper:
@@ -33,51 +45,108 @@ class VolumeKeeper:
     Parameters
     ----------
     mesh : engine.core.geometry.mesh.Mesh
-        Must be closed (no boundary edges).
+        Closed, or closed by its :class:`Caps`.
     mobility : (n,) float array in [0, 1]
         How far each vertex may move for the volume: 0 rigid, 1 free.
     radius : float
         Length over which the area change is spread (mesh units), by diffusion
         (:class:`engine.core.deformation.thickness.Diffusion`, at most 40 passes).
-
-    Raises
-    ------
-    ArgumentError
-        ``volume_open_mesh`` for a mesh with boundary edges.
     """
 
     def __init__(self, mesh, mobility, radius):
-        if mesh.report.boundary_edges:
-            raise ArgumentError(f"volume=True needs a closed mesh; this one has "
-                                f"{mesh.report.boundary_edges} boundary edges", code="volume_open_mesh")
         self.faces = np.ascontiguousarray(mesh.faces, dtype=np.int64)
         self.n_vertices = mesh.n_vertices
-        self.rest_volume = signed_volume(mesh.vertices, mesh.faces)
+        self.caps = Caps(self.faces, mesh.n_vertices)
+        self.rest_volume = self.caps.volume(mesh.vertices)
         self.rest_area = _vertex_areas(mesh.vertices, self.faces, mesh.n_vertices)
         self.mobility = np.asarray(mobility, dtype=np.float64)
+        self.edges = np.ascontiguousarray(mesh.edges.T)
+        self.reach = _REACH * np.linalg.norm(mesh.vertices[self.edges[0]] - mesh.vertices[self.edges[1]], axis=1)
         self._spread = Diffusion(mesh, radius, _PASSES)
 
     def correct(self, P):
         """``P`` ``(n,3)`` moved along its normals so the enclosed volume is the rest volume.
+
+        The offsets of an edge's two ends differ by at most :data:`_REACH` times its rest
+        length: where they would differ more, both are cut and the offset scale is solved
+        again, at most :data:`_CLAMPS` times.
 
         Returns
         -------
         (n,3) float array, and the offset scale ``s`` (mesh units) that was applied.
         """
         P = np.ascontiguousarray(P, dtype=np.float64)
-        volume = _volume(P, self.faces)
+        volume = self.caps.volume(P)
         sign = 1.0 if volume < self.rest_volume else -1.0
         area = _vertex_areas(P, self.faces, len(P))
         change = self._spread(np.maximum(sign * (1.0 - area / self.rest_area), 0.0))
         floor = _FLOOR * max(change.mean(), 1e-3)
         normals = vertex_normals(P, self.faces, self.n_vertices)
+        closed = self.caps.closed(P)
         for share in _SHARES:
             D = (self.mobility * (floor + share * change))[:, None] * normals
-            s = _cubic_root(_coefficients(P, D, self.faces), self.rest_volume - volume)
+            for _ in range(_CLAMPS):
+                s = _cubic_root(_coefficients(closed, self.caps.closed(D), self.caps.faces), self.rest_volume - volume)
+                apart = abs(s) * np.linalg.norm(D[self.edges[0]] - D[self.edges[1]], axis=1)
+                over = apart > self.reach
+                if not over.any():
+                    break
+                cut = np.ones(len(D))
+                for end in self.edges:
+                    np.minimum.at(cut, end[over], self.reach[over] / apart[over])
+                D *= cut[:, None]
+            else:
+                s = _cubic_root(_coefficients(closed, self.caps.closed(D), self.caps.faces), self.rest_volume - volume)
             out = P + s * D
             if not _turns_over(P, out, self.faces):
                 break
         return out, s
+
+
+class Caps:
+    """The boundary loops of a mesh closed by fans to virtual vertices, one per loop at the mean
+    of its vertices (nothing for a closed mesh).
+
+    Parameters
+    ----------
+    faces : (m,3) int array
+    n_vertices : int
+
+    Attributes
+    ----------
+    faces : (m + b, 3) int array
+        The mesh's faces, then a cap triangle ``(j, i, n + loop)`` against every boundary edge
+        ``(i, j)`` of a face, so the caps take the mesh's orientation.
+    loops : int
+        Boundary loops (connected boundary edges; a pinched loop counts once).
+    """
+
+    def __init__(self, faces, n_vertices):
+        F = np.asarray(faces, dtype=np.int64)
+        halves = F[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
+        low, high = np.minimum(halves[:, 0], halves[:, 1]), np.maximum(halves[:, 0], halves[:, 1])
+        key = low * n_vertices + high
+        _, inverse, counts = np.unique(key, return_inverse=True, return_counts=True)
+        edges = halves[counts[inverse] == 1]
+        graph = sp.coo_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(n_vertices, n_vertices))
+        _, label = connected_components(graph, directed=False)
+        on_loop = np.unique(edges)
+        loops, loop_of = np.unique(label[on_loop], return_inverse=True)
+        self.loops = len(loops)
+        self._mean = sp.csr_matrix((np.ones(len(on_loop)), (loop_of, on_loop)), shape=(self.loops, n_vertices))
+        self._mean = sp.diags(1.0 / np.maximum(np.asarray(self._mean.sum(axis=1)).ravel(), 1.0)) @ self._mean
+        loop_index = np.full(n_vertices, -1, dtype=np.int64)
+        loop_index[on_loop] = loop_of
+        caps = np.column_stack([edges[:, 1], edges[:, 0], n_vertices + loop_index[edges[:, 0]]])
+        self.faces = np.ascontiguousarray(np.vstack([F, caps]))
+
+    def closed(self, P):
+        """``P`` ``(n,3)`` with the loops' virtual vertices after it, ``(n + loops, 3)``."""
+        return np.ascontiguousarray(np.vstack([P, self._mean @ P])) if self.loops else P
+
+    def volume(self, P):
+        """Signed volume enclosed by the mesh at ``P`` ``(n,3)`` and its caps (mesh units cubed)."""
+        return _volume(self.closed(np.ascontiguousarray(P, dtype=np.float64)), self.faces)
 
 
 def _cubic_root(coefficients, target):
@@ -98,7 +167,8 @@ def _det(ax, ay, az, bx, by, bz, cx, cy, cz):
 
 @njit(cache=True)
 def _volume(P, F):
-    """Enclosed signed volume (as :func:`engine.core.deformation.quality.signed_volume`, compiled)."""
+    """Enclosed signed volume of faces ``F`` (as :func:`engine.core.deformation.quality.signed_volume`,
+    compiled)."""
     total = 0.0
     for f in range(len(F)):
         a, b, c = F[f, 0], F[f, 1], F[f, 2]

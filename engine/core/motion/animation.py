@@ -180,7 +180,7 @@ class Driver:
         frame warm-started from the last two; the first frame, cold, gets :data:`COLD_REFINE`.
         0 is the paper's method.
     volume : bool
-        Keep every frame's enclosed volume (closed meshes).
+        Keep every frame's enclosed volume (an open mesh's holes capped).
     """
 
     def __init__(self, deformer, handles, vertices, mode, library, search, riders=None, hold=None, refine=0,

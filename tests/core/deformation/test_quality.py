@@ -6,16 +6,18 @@ bench/quality.py.
 
 import numpy as np
 import pytest
+from scipy.spatial import ConvexHull
 
 from bench.quality_scenes import bend, fraction, scene, tube_mesh, tube_scene
 from engine.core.deformation import quality
 from engine.core.deformation.deformer import Deformer, WarmStart
+from engine.core.deformation.volume import Caps
 from engine.errors import ArgumentError
 from engine.core.rigging.handles import Handle
 from engine.core.geometry.mesh import Mesh
 from engine.core.poses.rotations import extract_rotation, extrapolate, matrix_to_quat, quat_to_matrix
 from engine.core.geometry.shapes import tube
-from engine.core.poses.transforms import Transform
+from engine.core.poses.transforms import Transform, rotation_matrix
 from tests.helpers import shared_mesh_path
 
 
@@ -176,12 +178,37 @@ def test_volume_is_restored_without_inflating_elsewhere(bent):
         assert d.last_stats["volume_offset"] > 0
 
 
-def test_volume_needs_a_closed_mesh():
+def test_an_open_mesh_encloses_the_volume_of_its_caps_wherever_it_stands():
+    V = np.array([[x, y, z] for x in (0.0, 1.0) for y in (0.0, 1.0) for z in (0.0, 1.0)])
+    F = ConvexHull(V).simplices
+    F = np.array([f if np.dot(np.cross(V[f[1]] - V[f[0]], V[f[2]] - V[f[0]]), V[f].mean(0) - 0.5) > 0
+                  else f[::-1] for f in F])
+    top = [k for k, f in enumerate(F) if (V[f, 2] == 1.0).all()]
+    open_box = np.delete(F, top, axis=0)   # a unit box without its lid
+    caps = Caps(open_box, len(V))
+    assert caps.loops == 1 and len(caps.faces) == len(open_box) + 4
+    for shift in ([0, 0, 0], [5.0, -3.0, 2.0]):
+        assert caps.volume(V + shift) == pytest.approx(1.0)
+    assert quality.signed_volume(V + [5.0, -3.0, 2.0], open_box) != pytest.approx(1.0)   # uncapped: not a volume
+    assert Caps(F, len(V)).loops == 0 and Caps(F, len(V)).volume(V) == pytest.approx(1.0)
+
+
+def test_volume_is_kept_on_an_open_mesh():
     mesh = Mesh.load(shared_mesh_path("hand-smpl-lowres.obj"))
-    d = Deformer(mesh, [Handle("a", np.arange(10))])
-    with pytest.raises(ArgumentError) as err:
-        d.deform({}, volume=True)
-    assert err.value.code == "volume_open_mesh"
+    assert mesh.report.boundary_edges
+    V = mesh.vertices
+    up = V[:, 1] > np.quantile(V[:, 1], 0.9)
+    d = Deformer(mesh, [Handle("base", np.flatnonzero(V[:, 1] < np.quantile(V[:, 1], 0.1))),
+                        Handle("tip", np.flatnonzero(up))])
+    M = np.eye(4)
+    M[:3, :3] = rotation_matrix([0.0, 0.0, 1.0], np.radians(40))
+    M[:3, 3] = V[up].mean(0) - M[:3, :3] @ V[up].mean(0) + [0.0, -0.2 * np.ptp(V[:, 1]), 0.0]
+    caps = Caps(mesh.faces, mesh.n_vertices)
+    rest = caps.volume(V)
+    squashed = d.deform({"tip": M}, refine=2)
+    kept = d.deform({"tip": M}, refine=2, volume=True)
+    assert abs(caps.volume(squashed) / rest - 1) > 1e-3
+    assert caps.volume(kept) / rest == pytest.approx(1.0, abs=1e-6)
 
 
 # -- semi-rigid weights -----------------------------------------------------------------------
