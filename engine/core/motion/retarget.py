@@ -90,8 +90,13 @@ MIN_CONTACT = 0.1
 #: Seconds over which a released foot eases from where it was held back onto the clip's path.
 RELEASE = 0.15
 #: A held leg is straightened to at most this fraction of its length (a fully straight leg
-#: has no knee plane).
+#: has no knee plane), or to its rest straightness where that is more, up to
+#: :data:`STRAIGHTEST`: held at 0.998, the Mannequin's straight rest legs bent their knees 7
+#: degrees in every stance, and its rest pose played as a clip stretched the legs' edges
+#: (mean stretch 1.0029 against its skinning's 1.0023 on an elbow bend; 1.0019 against 1.0000
+#: before the elbow moves).
 REACH = 0.998
+STRAIGHTEST = 0.9999
 #: Passes of the held legs' inverse kinematics (their bones' arcs change with the bend).
 IK_PASSES = 6
 #: A held leg shorter than its foot by more than this fraction of its length is reported.
@@ -235,7 +240,7 @@ class _Plan:
         N = clip.frames
         D, A = {}, {}
         for name, (a, b, parent, sources) in HANDLES.items():
-            A[name] = self._alignment(name, a, b, parent, A, joints, k, Xr, G_rest)
+            A[name] = self._alignment(name, a, b, parent, A, joints, k, Xr, G_rest, up)
             source = next((s for s in sources if s in k), None)
             if source is None:
                 D[name] = D[parent] if parent else np.broadcast_to(np.eye(3), (N, 3, 3))
@@ -258,6 +263,7 @@ class _Plan:
         height = rest_ankle + self.scale * (root @ u - ground)
         pelvis = joints["pelvis"] + travel + np.outer(height - joints["pelvis"] @ up, up)
         self.contact = _contacts(ankles, u, clip_leg, clip.fps)
+        self.straightness = {s: _straightness(joints, s) for s in SIDES}
         # forward kinematics on the character's joints, then the held feet and their legs
         self.joints = joints
         positions = self._forward(pelvis, D)
@@ -277,14 +283,20 @@ class _Plan:
             self.maps[:, i, :3, 3] = positions[name] - D[name] @ centre
 
     @staticmethod
-    def _alignment(name, a, b, parent, A, joints, k, Xr, G_rest):
+    def _alignment(name, a, b, parent, A, joints, k, Xr, G_rest, up):
         """The rest alignment ``A`` of one handle's bone: trunk handles none, a limb the least
         rotation from the character's rest bone onto the clip's (its parent's where the clip
-        lacks either end)."""
+        lacks either end). A foot turns about ``up`` only: both stand flat at rest, and the
+        clip's toe joint (a skeleton's ball of the foot) lies lower and nearer than the rig's
+        toe tip, so the whole bone would tip the foot toes down (Ely's own take: feet moved
+        8 % of her height, where her skinning moves them 0.1 %)."""
         if name in _TRUNK:
             return np.eye(3)
         if a in k and b in k and b in joints:
-            return _between((joints[b] - joints[a])[None], (G_rest @ (Xr[k[b]] - Xr[k[a]]))[None])[0]
+            ours, theirs = joints[b] - joints[a], G_rest @ (Xr[k[b]] - Xr[k[a]])
+            if name.endswith("_foot"):
+                ours, theirs = ours - (ours @ up) * up, theirs - (theirs @ up) * up
+            return _between(ours[None], theirs[None])[0]
         return A[parent] if parent not in _TRUNK else np.eye(3)
 
     @staticmethod
@@ -380,7 +392,7 @@ class _Plan:
         landing leg's hip flexed 10 degrees more, 0.39 strain at the buttock)."""
         drop = np.zeros(len(feet[0][1]))
         for side, (_, ankle, _), held in zip(SIDES, feet, self.contact.T):
-            reach = REACH * _leg_lengths(self.joints, side).sum()
+            reach = self.straightness[side] * _leg_lengths(self.joints, side).sum()
             v = ankle - positions[f"{side}_thigh"]
             along = v @ up
             need = along * along - (np.einsum("ni,ni->n", v, v) - reach * reach)
@@ -402,7 +414,8 @@ class _Plan:
         for _ in range(IK_PASSES):
             hip = pelvis + self._bone(thigh, D)
             upper, lower = self._bone(shin, D), self._bone(foot, D)
-            knee, tip = self._two_bones(hip, upper, lower, ankle, D[thigh] @ self._leg_front(side))
+            knee, tip = self._two_bones(hip, upper, lower, ankle, D[thigh] @ self._leg_front(side),
+                                        self.straightness[side])
             turn_thigh = _between(upper, knee - hip)
             turn_shin = _between(np.einsum("nij,nj->ni", turn_thigh, lower), tip - knee)
             D[thigh] = np.where(h, turn_thigh @ D[thigh], D[thigh])
@@ -418,15 +431,15 @@ class _Plan:
         return self.joints[f"{side}_toe"] - self.joints[f"{side}_ankle"]
 
     @staticmethod
-    def _two_bones(hip, upper, lower, target, front):
+    def _two_bones(hip, upper, lower, target, front, reach):
         """``(knee, tip)`` each ``(N,3)``: a chain from ``hip (N,3)`` of the lengths of ``upper``
-        and ``lower (N,3)`` reaching ``target (N,3)`` (straightened to at most :data:`REACH` of
+        and ``lower (N,3)`` reaching ``target (N,3)`` (straightened to at most ``reach`` of
         its length), its knee in the plane of the current one (``hip + upper``), or towards
         ``front (N,3)`` where that is straight or bent backwards (knees only flex: an arc's
         shift of the hip by a few millimetres would otherwise tip a straight leg backwards)."""
         L1, L2 = np.linalg.norm(upper, axis=1), np.linalg.norm(lower, axis=1)
         v = target - hip
-        d = np.clip(np.linalg.norm(v, axis=1), np.abs(L1 - L2) + 1e-9 * (L1 + L2), REACH * (L1 + L2))
+        d = np.clip(np.linalg.norm(v, axis=1), np.abs(L1 - L2) + 1e-9 * (L1 + L2), reach * (L1 + L2))
         axis = v / np.maximum(np.linalg.norm(v, axis=1, keepdims=True), 1e-12)
 
         def across(x):
@@ -538,6 +551,15 @@ def _soft_limit(x, limit):
 
 def _unit(v):
     return v / np.linalg.norm(v)
+
+
+def _straightness(joints, side):
+    """The most a held leg on one side is straightened, as a fraction of its length:
+    :data:`REACH`, or the rest leg's own straightness (hip-ankle distance over thigh plus
+    shin) up to :data:`STRAIGHTEST` where that is more."""
+    hip, ankle = joints[f"{side}_hip"], joints[f"{side}_ankle"]
+    rest = np.linalg.norm(ankle - hip) / _leg_lengths(joints, side).sum()
+    return float(np.clip(rest, REACH, STRAIGHTEST))
 
 
 def _leg_lengths(joints, side):

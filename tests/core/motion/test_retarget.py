@@ -1,6 +1,7 @@
 """Retargeting (issue 29): clips played on a rigged character through its handles, feet held in contact."""
 
 import threading
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -172,6 +173,24 @@ def test_the_frames_after_a_clips_rest_frame_do_not_spike(name, bound):
     rig = rig_humanoid(mesh)
     r = retarget(Deformer(mesh, rig.handles), rig, read_clip(shared(MOTION, "walk.bvh")), fps=24, end=0.5)
     assert edge_strain(mesh, r.vertices[1:4]).max() < bound
+
+
+@pytest.mark.parametrize("name", ["Mannequin.glb", "Ely.glb"])
+def test_a_clip_holding_the_characters_own_rest_pose_leaves_it_at_rest(name):
+    """The character's own skeleton standing in its bind pose moves nothing: the feet are not
+    tipped onto the clip's toe joint (the ball of the foot; Ely's feet moved 8 % of her
+    height) and straight rest legs are not bent by the held feet (the Mannequin's knees, 1.4 %).
+    What is left is the Mannequin's hands, 0.5 %: its hip joints lie 0.77 degrees off the
+    across axis of its rig, and the clip's arms are turned relative to its hips."""
+    path = shared_character_path(name)
+    mesh = Mesh.load(path)
+    rig = rig_humanoid(mesh)
+    clip = read_clip(path)
+    still = replace(clip, positions=np.repeat(clip.rest_positions[None], 6, axis=0),
+                    rotations=np.repeat(clip.rest_rotations[None], 6, axis=0))
+    r = retarget(Deformer(mesh, rig.handles), rig, still, fps=clip.fps, refine=2)
+    moved = np.linalg.norm(r.vertices - mesh.vertices, axis=2).max()
+    assert moved < 0.006 * rig.frame.height
 
 
 def test_a_mixamo_gltf_dance_reads_as_the_clip_on_the_biped(rigged):
