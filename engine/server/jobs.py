@@ -37,7 +37,7 @@ import numpy as np
 from engine.errors import Cancelled, Interrupted, RiglessError
 from engine.pluginhost.isolation import interrupt
 from engine.server.context import Limits
-from engine.server.forked import run_forked
+from engine.server.forked import run_forked, single_threaded
 
 log = logging.getLogger(__name__)
 
@@ -124,6 +124,7 @@ class Jobs:
         self._running = 0     # slots taken
         self._slot_free = threading.Condition()
         self._abandoned = []  # threads of killed jobs
+        single_threaded()     # no BLAS thread busy at a fork (engine.server.forked)
 
     def submit(self, kind, work, mesh=None, forked=False):
         """Queue ``work`` as a job of ``kind`` and return the :class:`Job` at once.
@@ -258,6 +259,9 @@ class Jobs:
             self._finish(job, *self._work(job))
         except Interrupted:  # landed after the work returned, before the job was finished
             self._finish(job, "cancelled")
+        except Exception as exc:  # a failure of the job machinery itself: the job ends and frees its slot
+            log.exception("job %s (%s): its thread failed", job.id, job.kind)
+            self._finish(job, "failed", error={"code": "internal_error", "message": f"{type(exc).__name__}: {exc}"})
 
     def _take_slot(self, job):
         """Wait for a free worker slot and mark ``job`` running; False if it was cancelled first."""
@@ -290,7 +294,7 @@ class Jobs:
                 last[0] = now
                 self._announce(job)
 
-        outcome = run_forked(job._work, progress, job.cancel_event) if job.forked else None
+        outcome = run_forked(job._work, progress, job.cancel_event, f"job {job.id} ({job.kind})") if job.forked else None
         if outcome is not None:
             if outcome[3] is not None:   # killed
                 log.warning("job %s (%s): %s", job.id, job.kind, outcome[3])

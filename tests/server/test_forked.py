@@ -126,17 +126,37 @@ def test_an_engine_walk_runs_forked_and_leaves_the_engines_deformer_as_it_was(tm
 
 def test_a_job_that_cannot_fork_runs_on_its_thread(monkeypatch):
     import engine.server.forked as forked
-    real = multiprocessing.get_context("fork")
 
-    class NoFork:
-        Pipe = staticmethod(real.Pipe)
+    def no_fork():
+        raise OSError(12, "Cannot allocate memory")
 
-        class Process(real.Process):
-            def start(self):
-                raise OSError(12, "Cannot allocate memory")
-
-    monkeypatch.setattr(forked.multiprocessing, "get_context", lambda method: NoFork)
+    monkeypatch.setattr(forked.os, "fork", no_fork)
     jobs, _ = recording_jobs()
     job = jobs.submit("walk", lambda progress, cancelled: {"pid": os.getpid()}, forked=True)
     assert wait_until(lambda: job.state == "done", 10)
     assert job.result == {"pid": os.getpid()} and not job.forked
+
+
+def test_many_forked_jobs_at_once_all_end_and_free_their_slots():
+    """Each fork's child is reaped by its own thread only (multiprocessing's registry reaped
+    other threads' children, whose jobs then stayed running with their slots held)."""
+    jobs = Jobs(lambda topic, payload: None, Limits(max_jobs=200), workers=4)
+    submitted = [jobs.submit("walk", lambda progress, cancelled: {"ok": True}, forked=True) for _ in range(120)]
+    assert wait_until(lambda: all(j.state == "done" for j in submitted), 60)
+    assert jobs.health()["running"] == 0
+
+
+def test_forked_jobs_start_while_another_thread_multiplies_matrices():
+    """OpenBLAS joins its threads before a fork; a product keeping them busy on another thread
+    froze the whole engine at the next forked job, unless BLAS runs on one thread."""
+    jobs, _ = recording_jobs()
+    A = np.random.default_rng(0).random((400, 400))
+    stop = threading.Event()
+    busy = threading.Thread(target=lambda: [A @ A for _ in iter(stop.is_set, True)], daemon=True)
+    busy.start()
+    try:
+        for _ in range(30):
+            job = jobs.submit("walk", lambda progress, cancelled: {"ok": True}, forked=True)
+            assert wait_until(lambda: job.state == "done", 10)
+    finally:
+        stop.set()
