@@ -30,11 +30,13 @@ _FLOOR = 0.5
 _PASSES = 40
 #: Localised shares tried in turn until no face turns over.
 _SHARES = (1.0, 0.25, 0.0)
-#: Most the correction may change an edge's length by, over its rest length: where the offsets
-#: of an edge's two ends differ by more (a crease or a seam of millimetre edges, whose sides'
+#: Most the correction may change a short edge's length by, over its rest length: where the
+#: offsets of its two ends differ by more (a crease or a seam of millimetre edges, whose sides'
 #: normals differ), both ends' offsets are cut. Uncut, Michelle's dance kept its volume with
-#: 99.9th-percentile stretch 3.5; cut at a quarter, 1.6.
-_REACH = 0.25
+#: 99.9th-percentile stretch 3.5; cut, 1.9. Edges are short under :data:`_SHORT` of the median
+#: edge: cutting every edge spread a bent tube's correction badly (a 180-degree bend's strain
+#: 0.94 -> 1.58; 1.00 with short edges only), and a regular mesh has none.
+_REACH, _SHORT = 0.25, 0.5
 #: Solves of the offset scale with the vertices past their reach held at it.
 _CLAMPS = 4
 
@@ -60,16 +62,18 @@ class VolumeKeeper:
         self.rest_volume = self.caps.volume(mesh.vertices)
         self.rest_area = _vertex_areas(mesh.vertices, self.faces, mesh.n_vertices)
         self.mobility = np.asarray(mobility, dtype=np.float64)
-        self.edges = np.ascontiguousarray(mesh.edges.T)
-        self.reach = _REACH * np.linalg.norm(mesh.vertices[self.edges[0]] - mesh.vertices[self.edges[1]], axis=1)
+        length = np.linalg.norm(mesh.vertices[mesh.edges[:, 0]] - mesh.vertices[mesh.edges[:, 1]], axis=1)
+        short = length < _SHORT * np.median(length) if len(length) else np.zeros(0, dtype=bool)
+        self.edges = np.ascontiguousarray(mesh.edges[short].T)   # the only ones whose change is limited
+        self.reach = _REACH * length[short]
         self._spread = Diffusion(mesh, radius, _PASSES)
 
     def correct(self, P):
         """``P`` ``(n,3)`` moved along its normals so the enclosed volume is the rest volume.
 
-        The offsets of an edge's two ends differ by at most :data:`_REACH` times its rest
-        length: where they would differ more, both are cut and the offset scale is solved
-        again, at most :data:`_CLAMPS` times.
+        The offsets of a short edge's two ends (under :data:`_SHORT` of the median edge)
+        differ by at most :data:`_REACH` times its rest length: where they would differ more,
+        both are cut and the offset scale is solved again, at most :data:`_CLAMPS` times.
 
         Returns
         -------
