@@ -37,7 +37,7 @@ _SHARES = (1.0, 0.25, 0.0)
 #: edge: cutting every edge spread a bent tube's correction badly (a 180-degree bend's strain
 #: 0.94 -> 1.58; 1.00 with short edges only), and a regular mesh has none.
 _REACH, _SHORT = 0.25, 0.5
-#: Solves of the offset scale with the vertices past their reach held at it.
+#: Times at most the offsets are cut and their scale solved again.
 _CLAMPS = 4
 
 
@@ -87,10 +87,14 @@ class VolumeKeeper:
         floor = _FLOOR * max(change.mean(), 1e-3)
         normals = vertex_normals(P, self.faces, self.n_vertices)
         closed = self.caps.closed(P)
+
+        def scale(D):
+            return _cubic_root(_coefficients(closed, self.caps.closed(D), self.caps.faces), self.rest_volume - volume)
+
         for share in _SHARES:
             D = (self.mobility * (floor + share * change))[:, None] * normals
+            s = scale(D)
             for _ in range(_CLAMPS):
-                s = _cubic_root(_coefficients(closed, self.caps.closed(D), self.caps.faces), self.rest_volume - volume)
                 apart = abs(s) * np.linalg.norm(D[self.edges[0]] - D[self.edges[1]], axis=1)
                 over = apart > self.reach
                 if not over.any():
@@ -99,8 +103,7 @@ class VolumeKeeper:
                 for end in self.edges:
                     np.minimum.at(cut, end[over], self.reach[over] / apart[over])
                 D *= cut[:, None]
-            else:
-                s = _cubic_root(_coefficients(closed, self.caps.closed(D), self.caps.faces), self.rest_volume - volume)
+                s = scale(D)
             out = P + s * D
             if not _turns_over(P, out, self.faces):
                 break
