@@ -1,6 +1,7 @@
 """Test helpers: where the shared meshes live, a real engine subprocess, small meshes, DMAT files."""
 
 import importlib.util
+import os
 import signal
 import socket
 import subprocess
@@ -57,7 +58,8 @@ class EngineProcess:
 
     def _start(self, timeout):
         self.log = open(self.workspace / f"engine-{time.monotonic_ns()}.log", "w")
-        self.proc = subprocess.Popen(self.command(), cwd=REPO, stdout=self.log, stderr=subprocess.STDOUT)
+        env = {**os.environ, "PYTHONFAULTHANDLER": "1"}   # a hung start shows every thread's stack (below)
+        self.proc = subprocess.Popen(self.command(), cwd=REPO, stdout=self.log, stderr=subprocess.STDOUT, env=env)
         deadline = time.monotonic() + timeout
         with self.client(timeout=0.5) as c:
             while True:
@@ -65,7 +67,10 @@ class EngineProcess:
                     c.ping()
                     return self
                 except RemoteError:
-                    if self.proc.poll() is not None or time.monotonic() > deadline:
+                    if self.proc.poll() is None and time.monotonic() > deadline:
+                        self.proc.send_signal(signal.SIGABRT)   # faulthandler writes the stacks to the log
+                        self.proc.wait(10)
+                    if self.proc.poll() is not None:
                         raise RuntimeError(f"engine did not start: {self.read_log()}")
 
     def client(self, **kw):

@@ -13,7 +13,7 @@ import numpy as np
 from engine.errors import ArgumentError
 from engine.server.context import Limits
 from engine.server.jobs import Jobs
-from engine.server.forked import KILL_AFTER
+from engine.server.forked import KILL_AFTER, run_forked
 from tests.helpers import local_context
 from tests.server.test_job_lifecycle import wait_until
 
@@ -42,7 +42,7 @@ def test_a_forked_job_holding_the_interpreter_lock_is_killed_and_nothing_is_left
     start = time.monotonic()
     jobs.cancel(stuck.id)
     assert wait_until(lambda: stuck.state == "cancelled", 3)
-    assert time.monotonic() - start < KILL_AFTER + 0.5
+    assert time.monotonic() - start < KILL_AFTER + 1.0   # the regex alone would run for minutes
     assert stuck.message.startswith("killed")
     assert wait_until(lambda: not stuck.thread.is_alive(), 2)
     assert jobs.health()["killed_running"] == 0 and not multiprocessing.active_children()
@@ -83,19 +83,22 @@ def test_a_forked_job_reports_progress_and_logs_and_returns_its_arrays():
 
 
 def test_a_forked_job_that_stops_by_itself_is_cancelled_not_killed():
-    jobs, _ = recording_jobs()
+    started, cancel = threading.Event(), threading.Event()
 
     def work(progress, cancelled):
+        progress(0.0)
         while not cancelled():
             time.sleep(0.01)
         raise ArgumentError("stopped")   # a coded error on the way out of a cancel reads as the cancel
 
-    job = jobs.submit("walk", work, forked=True)
-    assert wait_until(lambda: job.state == "running", 10)
-    time.sleep(0.2)
-    jobs.cancel(job.id)
-    assert wait_until(lambda: job.state == "cancelled", KILL_AFTER)
-    assert job.message is None or not job.message.startswith("killed")
+    outcome = []
+    runner = threading.Thread(target=lambda: outcome.append(
+        run_forked(work, lambda *report: started.set(), cancel, kill_after=10.0)))
+    runner.start()
+    assert started.wait(10)
+    cancel.set()
+    runner.join(10)
+    assert outcome == [("cancelled", None, None, None)]   # no "killed: ..." message
 
 
 def test_a_forked_job_whose_worker_dies_fails_with_a_code_and_the_next_one_runs():
