@@ -22,6 +22,7 @@ from numba import njit
 from scipy.sparse.csgraph import connected_components
 
 from engine.core.deformation.frames import vertex_normals
+from engine.core.geometry.rows import unique_rows
 from engine.core.deformation.thickness import Diffusion
 
 #: Share of the mean offset weight that every movable vertex gets regardless of area change.
@@ -131,9 +132,7 @@ class Caps:
     def __init__(self, faces, n_vertices):
         F = np.asarray(faces, dtype=np.int64)
         halves = F[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
-        low, high = np.minimum(halves[:, 0], halves[:, 1]), np.maximum(halves[:, 0], halves[:, 1])
-        key = low * n_vertices + high
-        _, inverse, counts = np.unique(key, return_inverse=True, return_counts=True)
+        _, inverse, counts = unique_rows(np.sort(halves, axis=1))   # as Mesh counts edge uses
         edges = halves[counts[inverse] == 1]
         graph = sp.coo_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(n_vertices, n_vertices))
         _, label = connected_components(graph, directed=False)

@@ -10,15 +10,21 @@ from tests.core.limb import Y, library
 from tests.helpers import apply
 
 
-def test_known_weights_are_recovered_and_the_target_reached(limb):
+def end_drag(limb, weights, order=None):
+    """``(library, search, vertex, target)``: the limb's pose library, a drag search on it, the
+    end handle's first vertex and where the blend of ``weights`` (in ``order``) puts it."""
     mesh, handles, d = limb
     lib = library(d)
+    v = int(handles[2].vertices[0])
+    target = apply(lib.blend(weights, order)["end"], mesh.vertices[v][None])[0]
+    return lib, DragSearch(lib, mesh.vertices, handles), v, target
+
+
+def test_known_weights_are_recovered_and_the_target_reached(limb):
+    mesh = limb[0]
     truth = {"bend": 0.35, "lift": 0.8}
     order = ["bend", "lift"]
-    M = lib.blend(truth, order)
-    v = int(handles[2].vertices[0])
-    target = apply(M["end"], mesh.vertices[v][None])[0]
-    search = DragSearch(lib, mesh.vertices, handles)
+    lib, search, v, target = end_drag(limb, truth, order)
     result = search.solve([Constraint("end", target, vertex=v)], energy={}, mode="converge", order=order)
     assert result.reached and result.error <= 1e-3 * mesh.bbox_diagonal
     assert result.weights == pytest.approx(truth, abs=1e-3)
@@ -53,13 +59,10 @@ def test_an_unreachable_target_gives_the_nearest_reachable_point_and_says_so(lim
 
 
 def test_per_pose_bounds_hold_each_named_pose_and_leave_the_others_at_the_default(limb):
-    mesh, handles, d = limb
-    lib = library(d)
+    mesh, handles, _ = limb
     truth = {"bend": 0.35, "lift": 0.8}
-    M = lib.blend(truth, ["bend", "lift"])
-    v = int(handles[2].vertices[0])
-    target = [Constraint("end", apply(M["end"], mesh.vertices[v][None])[0], vertex=v)]
-    search = DragSearch(lib, mesh.vertices, handles)
+    lib, search, v, point = end_drag(limb, truth, ["bend", "lift"])
+    target = [Constraint("end", point, vertex=v)]
     capped = search.solve(target, energy={}, mode="converge", order=["bend", "lift"],
                           bounds={"lift": (0.0, 0.5), "no_such_pose": (0.0, 0.1)})
     assert capped.weights["lift"] <= 0.5 + 1e-12 and 0.0 <= capped.weights["bend"] <= 1.0
@@ -113,11 +116,7 @@ def test_a_pose_that_moves_no_constrained_handle_keeps_its_weight_whatever_the_e
 
 
 def test_one_pass_mode_improves_and_warm_starts_continue(limb):
-    mesh, handles, d = limb
-    lib = library(d)
-    v = int(handles[2].vertices[0])
-    target = apply(lib.blend({"bend": 0.77, "lift": 0.4})["end"], mesh.vertices[v][None])[0]
-    search = DragSearch(lib, mesh.vertices, handles)
+    lib, search, v, target = end_drag(limb, {"bend": 0.77, "lift": 0.4})
     c = [Constraint("end", target, vertex=v)]
     first = search.solve(c, energy={}, mode="step")
     second = search.solve(c, energy={}, mode="step", start=first.weights, order=first.order)
@@ -232,11 +231,8 @@ def test_settle_reaches_the_converge_error_within_its_budget(smpl):
 
 
 def test_a_chain_drag_changes_only_its_poses_and_widens_tier_by_tier(limb):
-    mesh, handles, d = limb
-    lib = library(d)
-    v = int(handles[2].vertices[0])
-    target = apply(lib.blend({"bend": 0.35, "lift": 0.8})["end"], mesh.vertices[v][None])[0]
-    search = DragSearch(lib, mesh.vertices, handles)
+    mesh = limb[0]
+    lib, search, v, target = end_drag(limb, {"bend": 0.35, "lift": 0.8})
     held = search.solve([Constraint("end", target, vertex=v)], mode="converge", poses=["bend"], start={"lift": 0.1})
     assert held.moved == ["bend"] and held.weights["lift"] == 0.1 and not held.reached
     widened = search.solve([Constraint("end", target, vertex=v)], mode="step", poses=[["bend"], ["lift"]])
