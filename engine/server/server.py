@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import zmq
+from zmq.utils.monitor import recv_monitor_message
 
 import engine
 from engine.core.files import Workspace
@@ -137,9 +138,11 @@ class Server:
         folder = tempfile.mkdtemp(prefix="rigless-link-")  # mode 0700: only this user can connect
         addresses = {name: f"ipc://{folder}/{name}" for name in ("to_engine", "from_engine")}
         inbox, outbox = link_socket(self.context, zmq.PULL), link_socket(self.context, zmq.PUSH)
+        monitor = None
         try:
             for socket, name in ((inbox, "to_engine"), (outbox, "from_engine")):
                 socket.bind(addresses[name])
+            monitor = outbox.get_monitor_socket(zmq.EVENT_ACCEPTED)   # before the gateway can connect
             spec = {**addresses, "endpoint": config.endpoint, "events": config.events, "parent": os.getpid(),
                     "max_message": config.limits.max_message, "max_backlog": config.limits.max_backlog_bytes,
                     "curve_secret": config.curve_secret,
@@ -149,28 +152,46 @@ class Server:
             process = subprocess.Popen([sys.executable, "-m", "engine.server.gateway"], stdin=subprocess.PIPE, env=env)
             process.stdin.write(json.dumps(spec).encode())
             process.stdin.close()
-            self._await_gateway(inbox, process)
+            self._await_gateway(inbox, outbox, monitor, process)
         except BaseException:
-            inbox.close(0)
-            outbox.close(0)
+            for socket in (monitor, inbox, outbox):
+                if socket is not None:
+                    socket.close(0)
             self.context.term()
             raise
         finally:
-            shutil.rmtree(folder, ignore_errors=True)  # both ends are connected: the names are not needed
+            shutil.rmtree(folder, ignore_errors=True)  # both links are up (or failed): the names are not needed
         return inbox, outbox, process
 
-    def _await_gateway(self, inbox, process):
-        waited = 0.0
-        while not inbox.poll(POLL_SECONDS * 1000):
-            waited += POLL_SECONDS
-            if process.poll() is not None or waited > GATEWAY_START:
-                process.kill()
-                raise RiglessError("the gateway process did not start", code="gateway_failed")
-        message = inbox.recv_multipart()
-        if message[0] == FAILED:
-            process.wait(10)
-            raise RiglessError(message[1].decode(), code="gateway_failed")
-        assert message[0] == READY, message
+    def _await_gateway(self, inbox, outbox, monitor, process):
+        """Wait for the gateway's ``READY`` on ``inbox`` and for its connection to ``outbox``
+        (``monitor``, its accept events, which this closes):
+        ``connect`` is asynchronous, and a ``READY`` sent before the gateway had reached the
+        outbox's address, removed once this returns, left the engine's replies and heartbeats
+        with no peer (a test engine in about 1 in 20 starts under load)."""
+        poller = zmq.Poller()
+        poller.register(inbox, zmq.POLLIN)
+        poller.register(monitor, zmq.POLLIN)
+        try:
+            accepted = ready = False
+            deadline = time.monotonic() + GATEWAY_START
+            while not (accepted and ready):
+                events = dict(poller.poll(POLL_SECONDS * 1000))
+                if monitor in events:
+                    accepted |= recv_monitor_message(monitor)["event"] == zmq.EVENT_ACCEPTED
+                if inbox in events:
+                    message = inbox.recv_multipart()
+                    if message[0] == FAILED:
+                        process.wait(10)
+                        raise RiglessError(message[1].decode(), code="gateway_failed")
+                    assert message[0] == READY, message
+                    ready = True
+                if not (accepted and ready) and (process.poll() is not None or time.monotonic() > deadline):
+                    process.kill()
+                    raise RiglessError("the gateway process did not start", code="gateway_failed")
+        finally:
+            outbox.disable_monitor()
+            monitor.close(0)
 
     def run(self):
         """Serve until ``shutdown`` or a signal; returns after a clean snapshot."""

@@ -231,3 +231,44 @@ def test_files_over_max_file_bytes_are_refused_unread(tmp_path):
     with pytest.raises(RiglessError) as error:
         ctx.call("mesh.load", {"mesh": "big", "path": "big.obj"})
     assert error.value.code == "file_too_large" and error.value.details["limit"] == 1 << 20
+
+
+def test_the_engine_waits_for_the_gateway_to_reach_its_outbox_not_only_for_ready(tmp_path):
+    """``connect`` is asynchronous: a gateway may send ``READY`` before its link from the engine
+    is up, and the link's address is removed once the engine stops waiting."""
+    from engine.server.gateway import READY, link_socket
+
+    context = zmq.Context()
+    inbox, outbox = link_socket(context, zmq.PULL), link_socket(context, zmq.PUSH)
+    inbox.bind(f"ipc://{tmp_path}/to_engine")
+    outbox.bind(f"ipc://{tmp_path}/from_engine")
+    monitor = outbox.get_monitor_socket(zmq.EVENT_ACCEPTED)
+    gateway_ctx = zmq.Context()
+    late = link_socket(gateway_ctx, zmq.PULL)
+
+    def gateway():
+        ready = link_socket(gateway_ctx, zmq.PUSH)
+        ready.connect(f"ipc://{tmp_path}/to_engine")
+        ready.send(READY)
+        time.sleep(0.5)                                   # the other link comes up later
+        late.connect(f"ipc://{tmp_path}/from_engine")
+        ready.close(2000)
+
+    class Alive:
+        def poll(self):
+            return None
+
+    thread = threading.Thread(target=gateway)
+    start = time.monotonic()
+    thread.start()
+    try:
+        Server._await_gateway(None, inbox, outbox, monitor, Alive())
+        assert time.monotonic() - start >= 0.5
+        outbox.send(b"heartbeat")
+        assert late.poll(2000) and late.recv() == b"heartbeat"
+    finally:
+        thread.join()
+        for socket in (inbox, outbox, late):
+            socket.close(0)
+        context.term()
+        gateway_ctx.term()
