@@ -160,7 +160,8 @@ def test_the_api_wants_the_token_and_a_loopback_host(review):
 
     assert base.startswith("http://127.0.0.1:") and len(token) >= 20
     assert status("api/overview") == 403
-    assert status("api/overview?token=" + token[:-1] + "x") == 403
+    wrong = token[:-1] + ("y" if token.endswith("x") else "x")
+    assert status("api/overview?token=" + wrong) == 403
     assert status("api/overview", {"X-Rigless-Token": token}) == 200
     assert status("api/overview", {"X-Rigless-Token": token, "Host": "evil.example:80"}) == 403
     assert status("vendor/three/../../../etc/passwd") == 404
