@@ -187,7 +187,8 @@ def rig(client, opts):
     verb = "stored" if opts.apply else "proposed"
     return r, (f"{opts.mesh}: {verb} {len(r['handles'])} handles ({', '.join(r['handles'])}) and poses "
                f"{', '.join(r['poses'])} from its {r['source']} joints; height {r['height']:.3g}; "
-               f"walk it with `rigless walk {opts.mesh}`")
+               f"walk it with `rigless walk {opts.mesh}`"
+               + "".join(f"\n  guessed: {line}" for line in r.get("notes", [])))
 
 
 def undo(client, opts):

@@ -101,6 +101,19 @@ def test_errors_are_one_line_with_the_code(cli):
         cli("render", "m", "--out", "x.gif")
 
 
+def test_rig_prints_what_it_guessed(cli, engine):
+    from engine.core.geometry.mesh import Mesh
+    from engine.core.rigging.characters import biped
+
+    c = biped()
+    armless = ~np.isin(np.arange(c.mesh.n_vertices), np.concatenate([c.regions["left_arm"], c.regions["right_arm"]]))
+    faces = c.mesh.faces[armless[c.mesh.faces].all(axis=1)]
+    Mesh(c.mesh.vertices, faces).save(engine.workspace / "armless.obj")     # loading drops the arms' vertices
+    assert cli("load", "armless", "armless.obj")[0] == 0
+    code, out, _ = cli("rig", "humanoid", "armless")
+    assert code == 0 and out.count("\n  guessed: no free") == 2 and "hangs by proportion" in out
+
+
 def test_rig_and_walk_a_humanoid_print_the_job_and_its_quality_figures(cli, engine):
     from engine.core.rigging.characters import biped
 

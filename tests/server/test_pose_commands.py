@@ -213,6 +213,7 @@ def test_rig_humanoid_stores_handles_poses_and_walk_settings_then_walk_uses_them
     proposal = client.call("rig.humanoid", mesh="man", apply=False)
     assert not proposal["applied"] and client.call("handle.list", mesh="man")["handles"] == []
     r = client.call("rig.humanoid", mesh="man")
+    assert r["notes"] == [] and r["source"] == "geometry"          # everything it needed showed
     assert {"left_foot", "right_foot", "pelvis", "left_shin", "right_thigh", "head", "left_hand"} <= set(r["handles"])
     assert {h["handle"] for h in client.call("handle.list", mesh="man")["handles"]} == set(r["handles"])
     assert set(r["poses"]) <= set(client.poses("man")) and r["walk"]["mode"] == "pose"

@@ -261,8 +261,10 @@ class RIGLESS_OT_rig_humanoid(_MeshOperator, bpy.types.Operator):
         obj, s = context.active_object, _settings(context)
         session.current.stop_live()
         result = rigging.rig_humanoid(session.current, obj, _hints(s), s.pin_unconstrained)
+        guessed = "".join(f"; guessed: {line}" for line in result.get("notes", []))
         return self.done(f"rig of '{obj.name}' proposed ({result['source']}): {len(result['handles'])} handles, "
-                         f"{len(result['joints'])} joints; Accept Rig, or rig again with hints")
+                         f"{len(result['joints'])} joints; Accept Rig, or rig again with hints{guessed}",
+                         "WARNING" if guessed else "INFO")
 
 
 class RIGLESS_OT_rig_accept(_SentMeshOperator, bpy.types.Operator):

@@ -13,10 +13,16 @@ perpendicular to it and to up, signed so that the soles reach further forward th
 ankles above them; a detected front within :data:`SNAP_DEG` of a coordinate axis is snapped
 onto it (meshes are usually modelled axis-aligned, and shins are rarely exactly symmetric).
 Left is ``up x front`` (the character's left when it faces front).
+
+A robe or dress to the floor shows no legs on any axis: the character is then taken to stand
+as glTF has it (:data:`CONVENTION_UP`, :data:`CONVENTION_FRONT`; Blender's, Maya's and most
+other exporters write OBJ and FBX so too), provided the mesh is tall on that axis; the front
+faces :data:`CONVENTION_FRONT` whenever the shins do not show (feet peeping from under a hem
+are too short to tell).
 Every threshold is a fraction of the height, so any unit works.
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -48,6 +54,12 @@ TIE = 0.02
 TRUNK_HALF_WIDTH = 0.15
 #: The feet: what lies this fraction of the height above the floor.
 FEET = 0.05
+#: Up and front when no axis shows legs: glTF's (+Y up, facing +Z).
+CONVENTION_UP, CONVENTION_FRONT = np.array([0.0, 1.0, 0.0]), np.array([0.0, 0.0, 1.0])
+#: ... taken only if the mesh's extent along that up is at least this many times its width and
+#: depth (between the quantiles of :data:`EXTENT_TAIL`): a robed figure is taller than wide, a
+#: T-pose in a robe nearly as wide (arm span about the height), a lying one much less.
+CONVENTION_TALL = 0.9
 
 
 @dataclass
@@ -73,6 +85,18 @@ class BodyFrame:
         """Points ``(k,3)`` (or ``(3,)``) from body coordinates ``q`` as returned by :meth:`coords`."""
         q = np.asarray(q, dtype=np.float64)
         return (q[..., :1] * self.left + (q[..., 1:2] + self.floor) * self.up + q[..., 2:3] * self.front)
+
+
+@dataclass
+class Guesses:
+    """What the rig took by convention or proportion where the mesh did not show it.
+
+    ``lines``: one sentence each, for the user; ``hanging_arms``: the sides (``"left"``,
+    ``"right"``) whose arm shows no free sections and hangs by proportion.
+    """
+
+    lines: list = field(default_factory=list)
+    hanging_arms: set = field(default_factory=set)
 
 
 def big_loops(section, height):
@@ -122,8 +146,10 @@ def given_front(front, up):
     return front / np.linalg.norm(front)
 
 
-def detect_up(slicer):
-    """The up axis ``(3,)`` of the mesh in ``slicer``: the candidate with the longest leg run.
+def detect_up(slicer, guesses=None):
+    """The up axis ``(3,)`` of the mesh in ``slicer``: the candidate with the longest leg run,
+    else (no legs to see) :data:`CONVENTION_UP` if the mesh is tall on it, with a line in
+    ``guesses`` (a :class:`Guesses`, optional) saying so.
 
     Raises
     ------
@@ -140,12 +166,18 @@ def detect_up(slicer):
                      for a, e, d in zip(candidates, extents, spans)])
     score = runs.max()
     best = candidates[np.flatnonzero(runs >= score - TIE)[0]] if score > 0 else None
-    if best is None or score < MIN_LEG_RUN:
-        raise RigError(
-            "no upright pair of legs found: sliced along every candidate axis, no end shows two "
-            f"separate legs over {MIN_LEG_RUN:.0%} of the height (best {score:.0%}); pass up= if the "
-            "character stands on a tilted axis, up= and front= if a robe to the floor hides its legs", code="rig_not_humanoid", leg_run=round(score, 3))
-    return best
+    if score >= MIN_LEG_RUN:
+        return best
+    if spans[1] >= CONVENTION_TALL * max(spans[0], spans[2]):     # a robe to the floor, standing on +Y
+        if guesses is not None:
+            guesses.lines.append(f"no pair of legs on any axis (best run {score:.0%} of the height): standing on +Y, "
+                         "as glTF has it; pass up= and front= if it does not")
+        return CONVENTION_UP
+    raise RigError(
+        "no upright pair of legs found: sliced along every candidate axis, no end shows two "
+        f"separate legs over {MIN_LEG_RUN:.0%} of the height (best {score:.0%}), and the mesh is not "
+        "tall on +Y; pass up= if the character stands on a tilted axis, up= and front= if a robe "
+        "to the floor hides its legs", code="rig_not_humanoid", leg_run=round(score, 3))
 
 
 def leg_sections(slicer, up, floor, height, at):
@@ -158,8 +190,14 @@ def leg_sections(slicer, up, floor, height, at):
     return s.centroids[pair]
 
 
-def detect_front(slicer, up, floor, height):
-    """The front ``(3,)``: across the shins and up, signed so the feet point forward."""
+def detect_front(slicer, up, floor, height, guesses=None):
+    """The front ``(3,)``: across the shins and up, signed so the feet point forward; with no
+    shins to see (a robe to the floor), :data:`CONVENTION_FRONT` made perpendicular to up (if
+    up is not near it), with a line in ``guesses`` (a :class:`Guesses`, optional)."""
+    if leg_pair(slicer.section(up, floor + 0.15 * height), height) is None and abs(CONVENTION_FRONT @ up) < 0.5:
+        if guesses is not None:
+            guesses.lines.append("no shins to show the feet's direction: facing +Z, as glTF has it; pass front= if not")
+        return given_front(CONVENTION_FRONT, up)
     shins = leg_sections(slicer, up, floor, height, 0.15)
     ankles = leg_sections(slicer, up, floor, height, 0.08)
     across = shins[0] - shins[1]
@@ -182,7 +220,7 @@ def snapped(axis, degrees, normal=None):
     return near if fits and near @ axis > np.cos(np.radians(degrees)) else axis
 
 
-def detect_frame(slicer, up=None, front=None):
+def detect_frame(slicer, up=None, front=None, guesses=None):
     """The :class:`BodyFrame` of the upright humanoid in ``slicer``.
 
     Parameters
@@ -191,6 +229,8 @@ def detect_frame(slicer, up=None, front=None):
         Built on the mesh's vertices and faces.
     up, front : (3,) array_like, optional
         Given axes; ``front`` is made perpendicular to ``up``. Detected when omitted.
+    guesses : Guesses, optional
+        Gets a line for each axis taken by convention (:data:`CONVENTION_UP`, :data:`CONVENTION_FRONT`).
 
     Raises
     ------
@@ -198,11 +238,11 @@ def detect_frame(slicer, up=None, front=None):
         ``rig_not_humanoid`` (no legs found), ``rig_bad_axis`` (a given axis is zero, not
         finite, or front parallel to up).
     """
-    up = detect_up(slicer) if up is None else checks.unit_vector(up, "up", RigError, "rig_bad_axis")
+    up = detect_up(slicer, guesses) if up is None else checks.unit_vector(up, "up", RigError, "rig_bad_axis")
     h = slicer.V @ up
     floor, height = float(h.min()), float(np.ptp(h))
     if front is None:
-        front = detect_front(slicer, up, floor, height)
+        front = detect_front(slicer, up, floor, height, guesses)
     else:
         front = given_front(front, up)
     left = np.cross(up, front)

@@ -21,13 +21,13 @@ the found ones.
 The result is plain handles and poses: a starting point users can repaint, edit or extend.
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.spatial import cKDTree
 
 from engine.core import checks
-from engine.core.rigging.bodyframe import detect_frame
+from engine.core.rigging.bodyframe import Guesses, detect_frame
 from engine.core.rigging.handles import Handle
 from engine.core.rigging.joints import SIDES, detect_joints
 from engine.core.geometry.mesh import edge_uses
@@ -145,6 +145,9 @@ class HumanoidRig:
         ``"user"`` (some or all given).
     posing : engine.core.rigging.posingposes.PosingSet
         The posing poses' names, their drag chains per handle and weight bounds.
+    notes : list of str
+        The guesses made where the mesh did not show: up and front by glTF's convention (no
+        legs on any axis: a robe to the floor), an arm hanging by proportion (none free).
     """
 
     frame: object
@@ -155,6 +158,7 @@ class HumanoidRig:
     hold: dict
     source: str = "geometry"
     posing: object = None
+    notes: list = field(default_factory=list)
 
     @property
     def sets(self):
@@ -194,7 +198,7 @@ class HumanoidRig:
                 "joints": {k: v.tolist() for k, v in self.joints.items()},
                 "handles": [h.to_dict() for h in self.handles], "poses": self.poses, "hold": self.hold,
                 "source": self.source, "sets": self.sets,
-                "posing": self.posing.to_dict() if self.posing else None}
+                "posing": self.posing.to_dict() if self.posing else None, "notes": list(self.notes)}
 
 
 def rig_humanoid(mesh, up=None, front=None, amplitudes=None, joints=None, use_skin=True):
@@ -226,26 +230,28 @@ def rig_humanoid(mesh, up=None, front=None, amplitudes=None, joints=None, use_sk
     Raises
     ------
     engine.errors.RigError
-        ``rig_not_humanoid``, ``rig_no_arms``, ``rig_bad_axis`` (see :mod:`engine.core.rigging.bodyframe`
+        ``rig_not_humanoid``, ``rig_bad_axis`` (see :mod:`engine.core.rigging.bodyframe`
         and :mod:`engine.core.rigging.joints`), ``rig_bad_joints`` (an unknown joint name or a point
         that is not 3 finite numbers), or ``rig_empty_handle`` if a handle would get no vertex.
     """
-    given = _given_joints(joints)
+    given, guesses = _given_joints(joints), Guesses()
     skinned = (skin_rig(mesh.vertices, mesh.skin, up, front, mesh.component_labels, mesh.parts)
                if use_skin else None)
     if skinned is not None:
         frame, joints = skinned.frame, {**skinned.joints, **given}
         parts, params = skinned.parts, _along_first_bones(mesh.vertices, joints, skinned.parts)
     else:
-        frame, joints = _placed(mesh, given, up, front)
+        frame, joints = _placed(mesh, given, up, front, guesses)
         joints = {**joints, **given}
         parts, params = segment(mesh.vertices, joints, mesh.faces, mesh.component_labels)
+    if guesses.hanging_arms:                        # fused to the body: a swing would tear it
+        amplitudes = {"arm_swing": 0.0, **(amplitudes or {})}
     poses, hold = walk_poses(joints, frame, amplitudes)
     handles = propose_handles(mesh.vertices, joints, parts, params, frame, mesh.edges, lowered="arms_down" in hold,
                               shells=mesh.component_labels)
     posing = posing_poses(joints, frame)
     source = "user" if given else "skin" if skinned is not None else "geometry"
-    return HumanoidRig(frame, joints, parts, handles, poses + posing.poses, hold, source, posing)
+    return HumanoidRig(frame, joints, parts, handles, poses + posing.poses, hold, source, posing, guesses.lines)
 
 
 def _given_joints(joints):
@@ -257,11 +263,11 @@ def _given_joints(joints):
     return {name: checks.vector(p, f"joint '{name}'", RigError, "rig_bad_joints") for name, p in (joints or {}).items()}
 
 
-def _placed(mesh, given, up, front):
-    """``(frame, joints)`` from the geometry (:func:`place_joints`), or from the given joints
-    when they are all there (front signed by the toes)."""
+def _placed(mesh, given, up, front, guesses):
+    """``(frame, joints)`` from the geometry (:func:`place_joints`, what it guessed into ``guesses``),
+    or from the given joints when they are all there (front signed by the toes)."""
     if set(given) != set(JOINT_NAMES):
-        return place_joints(mesh, up, front)
+        return place_joints(mesh, up, front, guesses)
     forward = sum(given[f"{side}_toe"] - given[f"{side}_ankle"] for side in SIDES)
     return body_frame(mesh.vertices, given, forward, up, front), dict(given)
 
@@ -275,8 +281,10 @@ def _along_first_bones(V, joints, parts):
             for part, ids in parts.items()}
 
 
-def place_joints(mesh, up=None, front=None):
-    """The body frame and joints of ``mesh`` from plane sections (see :func:`rig_humanoid`).
+def place_joints(mesh, up=None, front=None, guesses=None):
+    """The body frame and joints of ``mesh`` from plane sections (see :func:`rig_humanoid`);
+    ``guesses`` (a :class:`~engine.core.rigging.bodyframe.Guesses`, optional) gets what was taken
+    where the mesh did not show it (axes by convention, arms by proportion).
 
     A mesh that is one closed manifold shell is sliced as it is; any other mesh, or one whose
     own sections show no humanoid, is sliced through its :func:`~engine.core.geometry.proxy.proxy_surface`
@@ -292,13 +300,21 @@ def place_joints(mesh, up=None, front=None):
     if _one_closed_shell(mesh):
         slicer = Slicer(mesh.vertices, mesh.faces)
         try:
-            frame = detect_frame(slicer, up, front)
-            return frame, detect_joints(slicer, frame)
+            return _frame_and_joints(slicer, up, front, guesses)
         except RigError:
             pass
-    slicer = Slicer(*proxy_surface(mesh.vertices, mesh.faces))
-    frame = detect_frame(slicer, up, front)
-    return frame, detect_joints(slicer, frame)
+    return _frame_and_joints(Slicer(*proxy_surface(mesh.vertices, mesh.faces)), up, front, guesses)
+
+
+def _frame_and_joints(slicer, up, front, guesses):
+    """:func:`place_joints` on one surface; ``guesses`` gets this surface's only if it succeeds."""
+    found = Guesses()
+    frame = detect_frame(slicer, up, front, found)
+    joints = detect_joints(slicer, frame, found)
+    if guesses is not None:
+        guesses.lines.extend(found.lines)
+        guesses.hanging_arms |= found.hanging_arms
+    return frame, joints
 
 
 def _one_closed_shell(mesh):

@@ -11,7 +11,8 @@ to the section centroids, from the fingertip (the mesh's extreme point on that s
 first aimed at where an adult's shoulder is and, if its sections lose that line, at the armpit
 a sweep from the fingertip finds: the shoulder is one arm radius inside the plane where the
 arm's section merges into the trunk's (the armpit), the wrist the thinnest section within 5 %
-of the arm's length of where proportions put it.
+of the arm's length of where proportions put it. An arm whose sections never come free of the
+body (fused to it or to a robe, or missing) hangs straight down from where an adult's shoulder is.
 
 Joint heights along the limbs use adult proportions (Winter, *Biomechanics and Motor Control
 of Human Movement*): ankle centre at 4.3 % of the height, knee at 52 % of the way from ankle
@@ -47,8 +48,11 @@ CROTCH_HEIGHT = 0.47
 #: their height, so a merge lower down is a sculpted robe's hem over the feet.
 MIN_CROTCH = 0.2
 #: Hip, knee and ankle joints this fraction of the height out from the midline when a robe to
-#: the floor shows no legs (an adult's hip joints are a tenth of the height apart).
+#: the floor shows no legs (an adult's hip joints are a tenth of the height apart) ...
 LEG_SPREAD = 0.05
+#: ... the midline and the legs' depth those of the trunk's widest loop at this fraction of the
+#: height (the chest, below T-posed arms).
+ROBE_TRUNK = 0.7
 #: The neck is the thinnest trunk section between these fractions of the height (an adult's) ...
 NECK = (0.80, 0.95)
 #: ... or from this fraction of the height above the shoulder joints, if that is lower (a chibi's
@@ -79,15 +83,21 @@ SWEEP_JUMP = 0.08
 ARM_MERGE = 2.0
 #: ... over at least this many sections, else the side has no free arm.
 MIN_SWEEP = 3
+#: An arm with no free sections (fused to the body or a robe, or missing) hangs straight down
+#: from :data:`SHOULDER`: upper arm, forearm and hand these fractions of the height long.
+HANGING_ARM = (0.186, 0.146, 0.108)
 
 
-def detect_joints(slicer, frame):
+def detect_joints(slicer, frame, guesses=None):
     """Joint positions of the humanoid in ``slicer`` standing in ``frame``.
 
     Parameters
     ----------
     slicer : engine.core.geometry.sections.Slicer
     frame : engine.core.rigging.bodyframe.BodyFrame
+    guesses : engine.core.rigging.bodyframe.Guesses, optional
+        Gets each arm that shows no free sections and so hangs by proportion
+        (:data:`HANGING_ARM`) inside the body or robe it is fused to.
 
     Returns
     -------
@@ -99,8 +109,7 @@ def detect_joints(slicer, frame):
     Raises
     ------
     engine.errors.RigError
-        ``rig_not_humanoid`` when the legs never merge into a trunk; ``rig_no_arms`` when an
-        arm's section never meets the trunk (arms fused to the body, or no arms).
+        ``rig_not_humanoid`` when the legs never merge into a trunk.
     """
     legs = _Legs(slicer, frame)
     joints = legs.joints()
@@ -109,7 +118,14 @@ def detect_joints(slicer, frame):
     pelvis_h = float(frame.coords(joints["left_hip"])[0, 1] + frame.coords(joints["right_hip"])[0, 1]) / 2
     joints["pelvis"] = 0.5 * (joints["left_hip"] + joints["right_hip"])
     for side, sign in SIDES.items():
-        arm = _arm(slicer, frame, legs, sign, 0.3 * H)
+        try:
+            arm = _arm(slicer, frame, legs, sign, 0.3 * H)
+        except _NoFreeArm as err:
+            arm = _hanging_arm(frame, trunk, legs.mid, sign)
+            if guesses is not None:
+                guesses.hanging_arms.add(side)
+                guesses.lines.append(f"no free {side} arm ({err}): it hangs by proportion beside "
+                                     "the trunk and does not swing")
         joints.update({f"{side}_{k}": v for k, v in arm.items()})
     shoulders = min(frame.coords(joints[f"{side}_shoulder"])[0, 1] for side in SIDES)
     neck_h = trunk.neck(min(NECK[0] * H, shoulders + NECK_ABOVE_SHOULDER * H), NECK[1] * H)
@@ -128,8 +144,12 @@ class _Legs:
         H = frame.height
         shins = self.slicer.section(frame.up, frame.floor + 0.15 * H)
         pair = leg_pair(shins, H)
-        legs = shins.centroids[big_loops(shins, H) if pair is None else pair]
-        self.mid = float(np.mean(frame.coords(legs)[:, 0]))
+        chest = self.slicer.section(frame.up, frame.floor + ROBE_TRUNK * H)
+        big = big_loops(chest, H)
+        centre = chest.centroids[big[np.argmax(chest.lengths[big])]] if len(big) else self.slicer.V.mean(axis=0)
+        self.mid, self.depth = frame.coords(centre)[0, [0, 2]]     # a robe's: its trunk's widest loop
+        if pair is not None:
+            self.mid = float(np.mean(frame.coords(shins.centroids[pair])[:, 0]))
         levels = H * np.arange(0.1, 0.7, 0.005)
         sections = [self._big(s, trunk_only=True, lengths=True)
                     for s in self.slicer.sections(frame.up, frame.floor + levels)]
@@ -171,11 +191,10 @@ class _Legs:
     def leg(self, sign, h):
         """Body coordinates ``(3,)`` of the leg section on side ``sign`` at height ``h``, or at the
         last height showing both legs if ``h`` is above it (legs inside a robe); with no legs to
-        see at all, :data:`LEG_SPREAD` out from the midline, as deep as the robe there."""
+        see at all, :data:`LEG_SPREAD` out from the midline, as deep as the trunk at :data:`ROBE_TRUNK`
+        (the robe's own sections may take in what it carries or leans on)."""
         if self.top is None:
-            q = self.loops(h)
-            robe = q[np.argmin(np.abs(q[:, 0] - self.mid))] if len(q) else np.zeros(3)
-            return np.array([self.mid + sign * LEG_SPREAD * self.frame.height, h, robe[2]])
+            return np.array([self.mid + sign * LEG_SPREAD * self.frame.height, h, self.depth])
         q = self.loops(min(h, self.top), trunk_only=True)
         q = q[sign * (q[:, 0] - self.mid) > 0]
         if not len(q):
@@ -254,14 +273,14 @@ def _arm(slicer, frame, legs, sign, above):
     q = frame.coords(slicer.V)
     side = (sign * (q[:, 0] - legs.mid) > 0) & (q[:, 1] > above)
     if not side.any():
-        raise _no_arm("no arm found above the knees")
+        raise _NoFreeArm("no arm found above the knees")
     tip = slicer.V[np.flatnonzero(side)[np.argmax(sign * q[side, 0])]]
     guess = frame.point([legs.mid + sign * SHOULDER[0] * H, SHOULDER[1] * H, 0.0])
     guess -= ((guess - tip) @ frame.front) * frame.front
     out = sign * (frame.left @ tip - legs.mid)
     try:
         return _arm_from(slicer, frame, tip, guess, out)
-    except RigError:
+    except _NoFreeArm:
         return _arm_from(slicer, frame, tip, _armpit(slicer, frame, sign, tip, legs.mid), out)
 
 
@@ -278,22 +297,22 @@ def _arm_from(slicer, frame, tip, inner, out):
         centres, lengths, off = _along(slicer, tip, axis, s if last else s[band], H)
         fit = (band if last else True) & ~off
         if fit.sum() < 3:
-            raise _no_arm("an arm's sections lose it halfway from the fingertip")
+            raise _NoFreeArm("an arm's sections lose it halfway from the fingertip")
         c = centres[fit]
         axis = np.linalg.svd(c - c.mean(axis=0), full_matrices=False)[2][0]
         axis = axis if axis @ (tip - c.mean(axis=0)) > 0 else -axis
         tip_line = c.mean(axis=0) + ((tip - c.mean(axis=0)) @ axis) * axis
     mid_arm = lengths[(s > 0.3 * reach) & (s < 0.6 * reach) & ~off]
     if not len(mid_arm):
-        raise _no_arm("an arm's sections leave its line halfway from the fingertip")
+        raise _NoFreeArm("an arm's sections leave its line halfway from the fingertip")
     base = np.median(mid_arm[mid_arm <= ARM_SPREAD * mid_arm.min()])
     merged = np.flatnonzero((s > 0.5 * reach) & ((lengths > 1.8 * base) | off))
     if not len(merged):
-        raise _no_arm("an arm's section never meets the trunk")
+        raise _NoFreeArm("an arm's section never meets the trunk")
     length = s[merged[0]] + base / (2 * np.pi)       # the joint is an arm radius inside the armpit
     shoulder = tip_line - length * axis
     if out - (tip - shoulder) @ frame.left * np.sign(out) < MIN_SHOULDER * H:
-        raise _no_arm("an arm's sections run on past the trunk's side")
+        raise _NoFreeArm("an arm's sections run on past the trunk's side")
     distal = np.abs(s - HAND_ALONG * length) < 0.05 * length
     k = np.flatnonzero(distal)[np.argmin(lengths[distal])]
     wrist = centres[k]
@@ -324,14 +343,23 @@ def _armpit(slicer, frame, sign, tip, mid):
         last = c[k]
         lengths.append(ln[k])
     if len(lengths) < MIN_SWEEP:
-        raise _no_arm("no arm reaches out from the trunk on one side")
+        raise _NoFreeArm("no arm reaches out from the trunk on one side")
     return last
 
 
-def _no_arm(why):
-    """The ``rig_no_arms`` error: ``why``, and what helps."""
-    return RigError(f"{why}: are the arms away from the body, and up and front right? pass up= and "
-                    "front=, or every joint with joints=", code="rig_no_arms")
+class _NoFreeArm(Exception):
+    """Why an arm's sections show no free arm; :func:`detect_joints` then hangs it by proportion."""
+
+
+
+def _hanging_arm(frame, trunk, mid, sign):
+    """An arm hanging straight down from :data:`SHOULDER` (``mid`` the midline's left
+    coordinate, the shoulder as deep as the trunk there), its segments :data:`HANGING_ARM`."""
+    H = frame.height
+    depth = trunk.loops([SHOULDER[1] * H])[0][0, 2]
+    drops = np.cumsum(HANGING_ARM) * H
+    points = [frame.point([mid + sign * SHOULDER[0] * H, SHOULDER[1] * H - drop, depth]) for drop in (0.0, *drops)]
+    return dict(zip(("shoulder", "elbow", "wrist", "fingertip"), points))
 
 
 def _along(slicer, tip, axis, s, H):

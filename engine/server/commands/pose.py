@@ -151,7 +151,7 @@ def rig_humanoid(ctx, args):
     return {"handles": [h.name for h in rig.handles], "poses": [p["name"] for p in rig.poses], "sets": rig.sets,
             "joints": described["joints"], "up": described["up"], "front": described["front"],
             "height": described["height"], "walk": walk, "applied": args["apply"],
-            "source": rig.source}
+            "source": rig.source, "notes": rig.notes}
 
 
 def _energy(ctx, spec):

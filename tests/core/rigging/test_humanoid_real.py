@@ -186,16 +186,41 @@ def test_legs_inside_a_robe_get_the_crotch_from_proportions(character):
         assert np.linalg.norm(rig.joints[f"{side}_knee"] - character.joints[f"{side}_knee"]) < 0.05
 
 
-def test_a_robe_to_the_floor_needs_up_and_front_and_then_places_the_legs_by_proportion(character):
+def test_a_robe_to_the_floor_stands_on_y_facing_z_says_so_and_places_the_legs_by_proportion(character):
     mesh = with_robe(character, hem=0.0)
-    with pytest.raises(RigError) as err:
-        rig_humanoid(mesh)
-    assert err.value.code == "rig_not_humanoid" and "up= and front=" in str(err.value)
-    rig = rig_humanoid(mesh, up=(0, 1, 0), front=(0, 0, 1))
+    rig = rig_humanoid(mesh)
+    np.testing.assert_allclose(rig.frame.up, (0, 1, 0))
+    np.testing.assert_allclose(rig.frame.front, (0, 0, 1))
+    assert len(rig.notes) == 2 and "+Y" in rig.notes[0] and "+Z" in rig.notes[1]
     assert_plausible(rig)
     assert_every_part_has_a_handle(mesh, rig)
     for name in ("left_hip", "right_knee", "left_ankle", "right_shoulder"):
         assert np.linalg.norm(rig.joints[name] - character.joints[name]) < 0.05, name
+    told = rig_humanoid(mesh, up=(0, 1, 0), front=(0, 0, 1))
+    assert told.notes == [] and all(np.allclose(told.joints[k], rig.joints[k]) for k in rig.joints)
+
+
+def test_a_robe_to_the_floor_lying_down_is_refused_with_the_hint(character):
+    robed = with_robe(character, hem=0.0)
+    with pytest.raises(RigError) as err:
+        rig_humanoid(Mesh(robed.vertices[:, [1, 0, 2]], robed.faces))
+    assert err.value.code == "rig_not_humanoid" and "up= and front=" in str(err.value)
+
+
+def test_arms_fused_to_the_body_hang_by_proportion_and_do_not_swing(character):
+    V, regions = character.mesh.vertices, character.regions
+    arms = np.isin(np.arange(len(V)), np.concatenate([regions[f"{s}_arm"] for s in ("left", "right")]))
+    mesh = _cut(character.mesh, ~arms)
+    rig = rig_humanoid(mesh)
+    assert sum("arm" in line for line in rig.notes) == 2, rig.notes
+    assert_plausible(rig)
+    H = rig.frame.height
+    for side in ("left", "right"):
+        shoulder, wrist = (rig.frame.coords(rig.joints[f"{side}_{j}"])[0] for j in ("shoulder", "wrist"))
+        assert abs(shoulder[0] - wrist[0]) < 1e-9 and wrist[1] < shoulder[1] - 0.3 * H     # hanging straight
+    walk_steps = [step for pose in rig.poses if pose["name"] in rig.sets["walk"] for step in pose["steps"]]
+    assert walk_steps and not any("arm" in h for step in walk_steps for h in step["handles"])
+    assert any("arm" in h for step in rig_humanoid(character.mesh).poses[0]["steps"] for h in step["handles"])
 
 
 def test_legs_inside_an_open_dress_to_the_floor_are_still_seen(character):
@@ -215,13 +240,12 @@ def _cut(mesh, keep):
     return Mesh(mesh.vertices[keep], (np.cumsum(keep) - 1)[mesh.faces[faces]])
 
 
-@pytest.mark.parametrize("case", ["left half", "no arms", "lying, told y is up", "flattened", "tube", "triangle"])
+@pytest.mark.parametrize("case", ["left half", "lying, told y is up", "flattened", "tube", "triangle"])
 def test_what_is_not_an_upright_humanoid_gets_a_coded_error_never_a_crash(character, case):
     V, regions = character.mesh.vertices, character.regions
     arms = np.isin(np.arange(len(V)), np.concatenate([regions[f"{s}_arm"] for s in ("left", "right")]))
     mesh, kwargs = {
         "left half": (_cut(character.mesh, V[:, 0] > 0.02), {}),
-        "no arms": (_cut(character.mesh, ~arms), {}),
         "lying, told y is up": (Mesh(V[:, [1, 0, 2]], character.mesh.faces), {"up": (0, 1, 0), "front": (0, 0, 1)}),
         "flattened": (Mesh(V * (1, 1e-3, 1), character.mesh.faces), {}),
         "tube": (tube(), {"up": (0, 0, 1)}),
