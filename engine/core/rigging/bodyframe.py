@@ -10,7 +10,7 @@ height; a coordinate axis wins over a principal axis within :data:`TIE` of its s
 
 Front: the feet point forward. The left-right axis joins the two shin sections; front is
 perpendicular to it and to up, signed so that the soles reach further forward than the
-ankles above them; a detected front within :data:`SNAP_DEG` of a coordinate axis is snapped
+ankles and the shins above them; a detected front within :data:`SNAP_DEG` of a coordinate axis is snapped
 onto it (meshes are usually modelled axis-aligned, and shins are rarely exactly symmetric).
 Left is ``up x front`` (the character's left when it faces front).
 
@@ -199,16 +199,25 @@ def detect_front(slicer, up, floor, height, guesses=None):
             guesses.lines.append("no shins to show the feet's direction: facing +Z, as glTF has it; pass front= if not")
         return given_front(CONVENTION_FRONT, up)
     shins = leg_sections(slicer, up, floor, height, 0.15)
-    ankles = leg_sections(slicer, up, floor, height, 0.08)
     across = shins[0] - shins[1]
     across -= (across @ up) * up
     front = np.cross(across, up)
     front /= np.linalg.norm(front)
     V = slicer.V
     sole = V[V @ up < floor + 0.03 * height]
-    side = np.argmin(np.linalg.norm(sole[:, None, :] - ankles[None], axis=2), axis=1)
-    reach = [(sole[side == k] @ front).mean() - ankles[k] @ front for k in range(2) if (side == k).any()]
-    return snapped(front if np.mean(reach) > 0 else -front, SNAP_DEG, normal=up)
+    ankles = slicer.section(up, floor + 0.08 * height)
+    pair = leg_pair(ankles, height)
+    levels = [shins] if pair is None else [shins, ankles.centroids[pair]]   # feet together at the ankles
+    reach = sum(_reach(sole, legs, front) for legs in levels)
+    return snapped(front if reach > 0 else -front, SNAP_DEG, normal=up)
+
+
+def _reach(sole, legs, front):
+    """How far along ``front (3,)`` the ``sole (k,3)`` points reach beyond the leg sections'
+    centroids ``legs (2,3)`` above them, each sole point taken by its nearer leg, mean of the two
+    legs (a box shoe's sole reaches no further than its ankle's section, but beyond the shin's)."""
+    side = np.argmin(np.linalg.norm(sole[:, None, :] - legs[None], axis=2), axis=1)
+    return float(np.mean([(sole[side == k] @ front).mean() - legs[k] @ front for k in range(2) if (side == k).any()]))
 
 
 def snapped(axis, degrees, normal=None):

@@ -14,6 +14,10 @@
    :func:`engine.core.rigging.posingposes.posing_poses` the joint poses an artist poses with, each with
    the chain of poses a drag of each handle may change.
 
+A leg built of three rigid pieces, thigh, shin and shoe as separate shells (a low-poly game
+character's), gets its knee and ankle where the pieces overlap and each piece whole as its
+handle (:mod:`engine.core.rigging.segments`).
+
 A mesh whose file skin names a humanoid's joints (:mod:`engine.core.rigging.skinrig`) takes its frame,
 joints and parts from the skin instead of steps 1 to 3, and joints the user gives replace
 the found ones.
@@ -36,6 +40,7 @@ from engine.core.geometry.proxy import proxy_surface, surface_samples
 from engine.core.geometry.sections import Slicer
 from engine.core.rigging.skinrig import JOINT_NAMES, body_frame, skin_rig
 from engine.core.rigging.posingposes import posing_poses
+from engine.core.rigging.segments import rigid_leg_pieces
 from engine.core.rigging.walkposes import walk_poses
 from engine.errors import RigError
 
@@ -239,16 +244,18 @@ def rig_humanoid(mesh, up=None, front=None, amplitudes=None, joints=None, use_sk
                if use_skin else None)
     if skinned is not None:
         frame, joints = skinned.frame, {**skinned.joints, **given}
-        parts, params = skinned.parts, _along_first_bones(mesh.vertices, joints, skinned.parts)
+        parts, params, rigid = skinned.parts, _along_first_bones(mesh.vertices, joints, skinned.parts), {}
     else:
         frame, joints = _placed(mesh, given, up, front, guesses)
+        parts, _ = segment(mesh.vertices, {**joints, **given}, mesh.faces, mesh.component_labels)
+        joints, parts, rigid = rigid_leg_pieces(mesh.vertices, joints, parts, mesh.component_labels, frame.up)
         joints = {**joints, **given}
-        parts, params = segment(mesh.vertices, joints, mesh.faces, mesh.component_labels)
+        params = _along_first_bones(mesh.vertices, joints, parts)
     if guesses.hanging_arms:                        # fused to the body: a swing would tear it
         amplitudes = {"arm_swing": 0.0, **(amplitudes or {})}
     poses, hold = walk_poses(joints, frame, amplitudes)
     handles = propose_handles(mesh.vertices, joints, parts, params, frame, mesh.edges, lowered="arms_down" in hold,
-                              shells=mesh.component_labels)
+                              shells=mesh.component_labels, rigid=rigid)
     posing = posing_poses(joints, frame)
     source = "user" if given else "skin" if skinned is not None else "geometry"
     return HumanoidRig(frame, joints, parts, handles, poses + posing.poses, hold, source, posing, guesses.lines)
@@ -394,7 +401,7 @@ def _props_ride(V, F, shell, label, reach):
         label[shell == k] = label[body[j[np.argmin(d)]]]
 
 
-def propose_handles(V, joints, parts, params, frame, edges, shells, lowered=False):
+def propose_handles(V, joints, parts, params, frame, edges, shells, lowered=False, rigid=None):
     """Handles as part cores clear of the joints (see :data:`_TRUNK_HANDLES`, :data:`_LIMB_HANDLES`)
     and at least :data:`HANDLE_GAP` apart.
 
@@ -406,9 +413,13 @@ def propose_handles(V, joints, parts, params, frame, edges, shells, lowered=Fals
     an edge is stretched by whatever the two handles do, so each handle drops its ends of them
     unless that leaves it empty. ``lowered`` arms (held down through a walk) get the upper-arm
     band :data:`LOWERED_UPPER_ARM`. A shell of the vertices' ``shells (n,)`` labels that a handle
-    holds whole is rigid in it (:func:`tapered`).
+    holds whole is rigid in it (:func:`tapered`). ``rigid`` (part -> vertex ids, the pieces of
+    :func:`~engine.core.rigging.segments.rigid_leg_pieces`) are those parts' handles whole;
+    the other handles keep the gap from them.
     """
+    rigid = rigid or {}
     cores = _cores(V, joints, parts, params, frame, lowered)
+    cores.update({name: (ids, cores[name][1]) for name, ids in rigid.items()})
     names = list(cores)
     ids = np.concatenate([cores[name][0] for name in names])
     label = np.repeat(np.arange(len(names)), [len(cores[name][0]) for name in names])
@@ -416,7 +427,7 @@ def propose_handles(V, joints, parts, params, frame, edges, shells, lowered=Fals
     kept = {}
     for k, name in enumerate(names):
         mine = label == k
-        keep = mine & (apart >= HANDLE_GAP * frame.height)
+        keep = mine if name in rigid else mine & (apart >= HANDLE_GAP * frame.height)
         if mine.any() and not keep.any():
             keep = mine & (apart >= COARSE_KEEP * apart[mine].max())
         kept[name] = ids[keep]

@@ -1,0 +1,78 @@
+"""Legs built of rigid pieces: a low-poly game character's thigh, shin and shoe as three shells.
+
+Such a leg (Kenney's, KayKit-style) is three boxes that overlap where a joint is; the joints
+that proportions place (:mod:`engine.core.rigging.joints`) land inside the boxes, and handles
+that are bands along the bones hold a vertex or two of a 16-vertex box, which the walk then
+bends in its middle. Here, per side, when exactly three shells make up the leg (each with
+:data:`OWN_SHARE` of its vertices in that side's thigh, shin and foot parts, together
+:data:`COVER` of those parts, stacked top to bottom, none longer than :data:`MAX_SPAN`), the knee and the ankle move to the
+middle of the height the pieces overlap over, each piece goes whole to its part, and that
+part's handle is the whole piece, rigid: the walk turns the pieces about the joints between
+them, as the game animates them.
+"""
+
+import numpy as np
+
+from engine.core.rigging.joints import SIDES
+
+#: A shell is a piece of a leg when most of its vertices lie in the side's leg parts and this
+#: share in them or the pelvis (a thigh piece's top may lie nearer the bone between the hips) ...
+OWN_SHARE = 0.75
+#: ... and the leg's three pieces hold this share of those parts' vertices.
+COVER = 0.7
+#: No piece spans more than this share of the hip's height: a thigh or a shin spans about half,
+#: a trouser leg over a sock and a shoe, stacked as well, nearly all of it.
+MAX_SPAN = 0.7
+#: The leg's parts, top to bottom, and the joint between each two.
+LEG = ("thigh", "shin", "foot")
+BETWEEN = ("knee", "ankle")
+
+
+def rigid_leg_pieces(V, joints, parts, shells, up):
+    """Find three-piece legs and set their joints and parts to the pieces.
+
+    Parameters
+    ----------
+    V : (n,3) float array
+    joints : dict of str to (3,) array
+        Rest joints; knees and ankles of three-piece legs are moved (a new dict is returned).
+    parts : dict of str to (k,) int array
+        Part -> vertex ids, a partition; pieces move whole into their parts (a new dict).
+    shells : (n,) int array
+        Each vertex's shell (``mesh.component_labels``).
+    up : (3,) unit array
+
+    Returns
+    -------
+    joints, parts : dict, dict
+    rigid : dict of str to (k,) int array
+        Part -> the vertex ids of its piece, for the parts of three-piece legs (else empty).
+    """
+    joints, parts, rigid = dict(joints), dict(parts), {}
+    counts = np.bincount(shells)
+    h = V @ up
+    for side in SIDES:
+        names = [f"{side}_{p}" for p in LEG]
+        leg = np.concatenate([parts[n] for n in names])
+        own = np.bincount(shells[leg], minlength=len(counts))
+        hips = own + np.bincount(shells[parts["pelvis"]], minlength=len(counts))
+        pieces = np.flatnonzero((own > 0.5 * counts) & (hips >= OWN_SHARE * counts))
+        if len(pieces) != len(LEG) or own[pieces].sum() < COVER * len(leg):
+            continue
+        spans = np.array([[h[shells == p].min(), h[shells == p].max()] for p in pieces])
+        order = np.argsort(-spans[:, 1])
+        pieces, spans = pieces[order], spans[order]
+        leg_height = joints[f"{side}_hip"] @ up - h.min()
+        stacked = np.all(np.diff(spans[:, 0]) < 0) and np.all(np.diff(spans[:, 1]) < 0)
+        if not stacked or np.ptp(spans, axis=1).max() > MAX_SPAN * leg_height:
+            continue                                   # not pieces: a trouser leg over a sock and a shoe
+        for joint, upper, lower in zip(BETWEEN, spans[:-1], spans[1:]):
+            height = 0.5 * (upper[0] + lower[1])       # the middle of their overlap (or gap)
+            name = f"{side}_{joint}"
+            joints[name] = joints[name] + (height - joints[name] @ up) * up
+        for name, piece in zip(names, pieces):
+            ids = np.flatnonzero(shells == piece)
+            parts = {n: v[shells[v] != piece] for n, v in parts.items()}
+            parts[name] = np.union1d(parts[name], ids)
+            rigid[name] = ids
+    return joints, parts, rigid
