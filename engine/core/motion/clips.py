@@ -15,7 +15,8 @@ not place) with the skin reader's normaliser (:func:`engine.core.rigging.skinrig
 VRM, CMU/3ds Max, Poser, Blender ``.L``/``.R``, Kenney ``leg-left``; a sided ``shoulder`` is the
 clavicle where the side also has an upper arm, a sided ``leg`` the shin where it also has a
 thigh). Of several joints of one kind and side the one nearest the root counts, except that
-the spine's nearest joint is ``spine`` and its farthest ``chest``. The tables are in
+the spine's nearest joint is ``spine`` and its farthest ``chest``; with no hips-like name, the
+joint both thighs hang from is the ``pelvis``. The tables are in
 ``docs/retarget.md``.
 """
 
@@ -213,6 +214,9 @@ def joint_map(clip, map=None):
             found[f"{side}_{KIND_JOINTS[kind]}" if side else KIND_JOINTS[kind]] = names[nearest]
     if found.get("spine") == found.get("chest"):
         found.pop("spine", None)
+    hips = [names.index(found[f"{side}_hip"]) for side in ("left", "right") if f"{side}_hip" in found]
+    if "pelvis" not in found and len(hips) == 2 and clip.parents[hips[0]] == clip.parents[hips[1]] >= 0:
+        found["pelvis"] = names[clip.parents[hips[0]]]          # what both legs hang from (Kenney's "root")
     for clip_joint, rig_joint in (map or {}).items():
         if clip_joint not in names:
             raise ClipError(f"map names clip joint '{clip_joint}', which the clip lacks; its joints are "

@@ -33,7 +33,7 @@ eases back onto the clip's over :data:`RELEASE` seconds. Every frame then deform
 (:meth:`engine.core.deformation.deformer.Deformer.deform`, warm-started refinement).
 """
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy.ndimage import minimum_filter1d
@@ -68,9 +68,13 @@ REQUIRED_HANDLES = ("pelvis",) + tuple(f"{side}_{part}" for side in SIDES for pa
 #: moves a hanging arm off the clip: Michelle's idle, hands off her own skinning by 0.15 of her
 #: height at 30, 0.27 at 50.
 ARM_HANG_DEG = 40.0
-#: Share of the strain limit a zone's bend may take (the rest left to its twist and to its
-#: neighbours' pull): a zone bends at most ``BEND_SHARE * STRAIN_LIMIT * length / radius``.
-BEND_SHARE = 0.85
+#: Share of the strain limit a zone's bend may take: a zone bends at most ``BEND_SHARE *
+#: STRAIN_LIMIT * length / radius`` (softly, :func:`_soft_limit`). At 0.85 the CMU walks'
+#: deep knees (up to 130 degrees) came out at half the clip's and their correlation with the
+#: clip's at 0.77-0.79; at 1.0 it is 0.81-0.95 on the four BVH clips on SMPL and the Mannequin,
+#: their largest strain within -0.24..+0.03 of what it was (1.3: correlation 0.87-0.97, the
+#: Mannequin's walk strain 0.47 -> 0.89).
+BEND_SHARE = 1.0
 #: A zone's twist limit over its bend limit: shear stretches diagonal edges by half the shear,
 #: so 2 in theory; measured (SMPL, 60 degrees, thigh and forearm) the twist strains 1.2 to 1.3
 #: times the theory.
@@ -186,13 +190,18 @@ def prepare(deformer, rig, clip, in_place=False, fps=None, start=None, end=None,
         raise ArgumentError(f"a retarget needs the humanoid handles {missing}; the mesh has {sorted(names)} "
                             "(rig it first: rig_humanoid / rig.humanoid)", code="unknown_handle")
     mapping = joint_map(clip, map)
+    named = clip.names
+    clip = clip.resampled(DEFAULT_FPS if fps is None else fps, start, end)
+    clip, mapping, rigid = _rigid_legs(clip, mapping, rig)
     lacking = [j for j in REQUIRED_JOINTS if j not in mapping]
     if lacking:
-        raise ClipError(f"the clip's joints {clip.names} give no {lacking}: name them with "
+        raise ClipError(f"the clip's joints {named} give no {lacking}: name them with "
                         "map={clip joint: rig joint}", code="clip_unmapped")
-    clip = clip.resampled(DEFAULT_FPS if fps is None else fps, start, end)
     by_name = {h.name: h for h in deformer.handles}
     plan = _Plan(rig, clip, mapping, bool(in_place), _zones(by_name, deformer.mesh.vertices, rig.joints))
+    if rigid:
+        plan.warnings.append("the clip's legs are single bones (no knee or ankle joint): each leg turns "
+                             "whole about its hip, the knees straight")
     soles = [sole_vertex(deformer.mesh.vertices, by_name[f"{side}_foot"], rig.frame.up) for side in SIDES]
     driven = [h for h in HANDLES if h in names]
     columns = [plan.order.index(h) for h in driven]   # each driven handle's column of plan.maps
@@ -217,6 +226,43 @@ def prepare(deformer, rig, clip, in_place=False, fps=None, start=None, end=None,
         return _assessed(result, deformer.mesh, rig, clip, mapping)
 
     return run
+
+
+def _rigid_legs(clip, mapping, rig):
+    """``(clip, mapping, rigid)``: a clip whose legs are single bones from the hip (Kenney's
+    ``leg-left``: a hip, no knee or ankle joint) with a knee and an ankle joint added to each,
+    riding on the hip bone straight below it, at the heights above the floor (the clip's rest
+    height 0, where game characters are modelled standing, or its lowest joint if lower) that
+    the rig's own knee and ankle have over its hip; ``rigid`` whether they were added. Other
+    clips are returned as they are."""
+    legs = [f"{side}_{j}" for side in SIDES for j in ("knee", "ankle")]
+    if any(j in mapping for j in legs) or not all(f"{side}_hip" in mapping for side in SIDES):
+        return clip, mapping, False
+    u = clip.up / np.linalg.norm(clip.up)
+    floor = min(0.0, float((clip.rest_positions @ u).min()))
+    names, parents = list(clip.names), list(clip.parents)
+    X, R, Xr, Rr = clip.positions, clip.rotations, clip.rest_positions, clip.rest_rotations
+    added = []                                                    # (name, parent, hip, rest position)
+    mapping = dict(mapping)
+    for side in SIDES:
+        hip = names.index(mapping[f"{side}_hip"])
+        rig_hip = rig.joints[f"{side}_hip"] @ rig.frame.up - rig.frame.floor
+        parent = hip
+        for joint in ("knee", "ankle"):
+            share = (rig.joints[f"{side}_{joint}"] @ rig.frame.up - rig.frame.floor) / rig_hip
+            rest = Xr[hip] - u * (1.0 - share) * (Xr[hip] @ u - floor)
+            name = f"{names[hip]}:{joint}"
+            added.append((name, parent, hip, rest))
+            parent = len(names) + len(added) - 1
+            mapping[f"{side}_{joint}"] = name
+    turn = R[:, [h for _, _, h, _ in added]] @ np.swapaxes(Rr[[h for _, _, h, _ in added]], 1, 2)[None]
+    offsets = np.array([rest - Xr[h] for _, _, h, rest in added])
+    positions = X[:, [h for _, _, h, _ in added]] + np.einsum("nkij,kj->nki", turn, offsets)
+    return replace(clip, names=names + [a[0] for a in added], parents=np.append(parents, [a[1] for a in added]),
+                   positions=np.concatenate([X, positions], axis=1),
+                   rotations=np.concatenate([R, R[:, [a[2] for a in added]]], axis=1),
+                   rest_positions=np.vstack([Xr, [a[3] for a in added]]),
+                   rest_rotations=np.concatenate([Rr, Rr[[a[2] for a in added]]])), mapping, True
 
 
 class _Plan:
@@ -386,13 +432,17 @@ class _Plan:
         return out
 
     def _drop(self, positions, feet, up):
-        """``(N,)`` how far the pelvis must come down for every planted leg to reach its ankle.
-        A released foot easing back is not planted: it may stop short of its target instead of
+        """``(N,)`` how far the pelvis must come down for every planted leg to reach its ankle
+        as bent as the clip's knee makes it (its forward kinematics' hip-to-ankle distance, at
+        most the straightness of :data:`REACH`): a stance on bent knees stays on bent knees
+        instead of straightening under a higher pelvis (CMU 131_01, SMPL: knee correlation with
+        the clip's 0.77 -> 0.79, the Poser walk's 0.86 -> 0.94). A released foot easing back is not planted: it may stop short of its target instead of
         pulling the body down, and with it the other leg's knee and hip (SMPL, Poser walk: the
         landing leg's hip flexed 10 degrees more, 0.39 strain at the buttock)."""
         drop = np.zeros(len(feet[0][1]))
         for side, (_, ankle, _), held in zip(SIDES, feet, self.contact.T):
-            reach = self.straightness[side] * _leg_lengths(self.joints, side).sum()
+            bent = np.linalg.norm(positions[f"{side}_foot"] - positions[f"{side}_thigh"], axis=1)
+            reach = np.minimum(self.straightness[side] * _leg_lengths(self.joints, side).sum(), bent)
             v = ankle - positions[f"{side}_thigh"]
             along = v @ up
             need = along * along - (np.einsum("ni,ni->n", v, v) - reach * reach)

@@ -157,7 +157,7 @@ def test_clavicles_and_whole_legs_are_read_from_what_else_the_side_has():
     cmu = joint_map(_clip(["Hips", "LeftShoulder", "LeftElbow", "LeftWrist"]))
     assert cmu["left_shoulder"] == "LeftShoulder"
     kenney = joint_map(_clip(["root", "leg-left", "leg-right", "torso", "arm-left", "head"], [-1, 0, 0, 0, 3, 3]))
-    assert kenney == {"chest": "torso", "head": "head", "left_hip": "leg-left", "left_shoulder": "arm-left",
+    assert kenney == {"pelvis": "root", "chest": "torso", "head": "head", "left_hip": "leg-left", "left_shoulder": "arm-left",
                       "right_hip": "leg-right"}
 
 

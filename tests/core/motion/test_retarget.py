@@ -162,6 +162,39 @@ def test_the_bvh_walk_on_the_smpl_man_reads_as_the_clip():
     assert r.max_folded_faces < 20
 
 
+def test_a_clip_whose_legs_are_single_bones_swings_them_whole_from_what_they_hang_from(rigged, tmp_path):
+    """Kenney's skeleton: a root on the floor, one bone per leg, a torso and a head."""
+    deformer, rig = rigged
+    kenney = {"root": (None, (0.0, 0.0, 0.0)), "leg-left": ("root", (0.1, 0.95, 0.0)),
+              "leg-right": ("root", (-0.1, 0.95, 0.0)), "torso": ("root", (0.0, 0.95, 0.0)),
+              "head": ("torso", (0.0, 0.6, 0.0))}
+    frames = [{"root": (0.0, 0.0, 0.02 * f), "leg-left": (20.0 * np.sin(f / 3), 0, 0),
+               "leg-right": (-20.0 * np.sin(f / 3), 0, 0)} for f in range(13)]
+    clip = read_clip(write_bvh(tmp_path / "kenney.bvh", frames, skeleton=kenney))
+    r = retarget(deformer, rig, clip, fps=24, refine=0)
+    assert r.mapping["pelvis"] == "root" and r.mapping["left_hip"] == "leg-left"
+    assert r.mapping["left_knee"] == "leg-left:knee" and any("single bones" in w for w in r.warnings)
+    rest = deformer.mesh.vertices
+    swing = handle_bend(rig, rest, r.vertices, "pelvis", "left_thigh")
+    assert swing.max() > 15                                             # the leg swings ...
+    knee = handle_bend(rig, rest, r.vertices, "left_thigh", "left_shin")
+    assert np.ptp(knee) < 0.5 and knee.max() < rest_flexion(rig, "left") + 0.5      # ... whole, straight
+
+
+def test_a_cmu_walk_on_bent_knees_keeps_them_bent_in_stance_and_reads_as_the_clip():
+    """CMU 131_01 (start, walk, stop) stands and walks on knees bent 35-40 degrees: the held
+    feet lower the pelvis to that bend instead of straightening the legs under it."""
+    mesh = Mesh.load(shared_mesh_path("human-smpl-man.obj"))
+    rig = rig_humanoid(mesh)
+    r = retarget(Deformer(mesh, rig.handles), rig, read_clip(shared(MOTION, "cmu_131_01_start_walk_stop.bvh")),
+                 fps=12, refine=0)
+    assert r.knee_correlation >= 0.8
+    for f in range(2):
+        stance = r.stance[:, f]
+        assert np.median(r.knee_angles[stance, f]) >= 0.5 * np.median(r.clip_knee_angles[stance, f])
+    assert r.max_foot_slide <= 1e-3 * rig.frame.height / 1.8
+
+
 @pytest.mark.parametrize("name, bound", [("human-smpl-man.obj", 0.45), ("Mannequin.glb", 0.5)])
 def test_the_frames_after_a_clips_rest_frame_do_not_spike(name, bound):
     """walk.bvh's first frame is its rest pose, its second the walk: a jump. The frame after
