@@ -40,7 +40,7 @@ from engine.core.geometry.proxy import proxy_surface, surface_samples
 from engine.core.geometry.sections import Slicer
 from engine.core.rigging.skinrig import JOINT_NAMES, body_frame, skin_rig
 from engine.core.rigging.posingposes import posing_poses
-from engine.core.rigging.segments import rigid_leg_pieces
+from engine.core.rigging.segments import rigid_leg_pieces, skinned_pieces
 from engine.core.rigging.walkposes import walk_poses
 from engine.errors import RigError
 
@@ -247,9 +247,15 @@ def rig_humanoid(mesh, up=None, front=None, amplitudes=None, joints=None, use_sk
         parts, params, rigid = skinned.parts, _along_first_bones(mesh.vertices, joints, skinned.parts), {}
     else:
         frame, joints = _placed(mesh, given, up, front, guesses)
-        parts, _ = segment(mesh.vertices, {**joints, **given}, mesh.faces, mesh.component_labels)
-        joints, parts, rigid = rigid_leg_pieces(mesh.vertices, joints, parts, mesh.component_labels, frame.up)
+        shells = mesh.component_labels
+        pieces = skinned_pieces(mesh.skin, shells)
+        parts, _ = segment(mesh.vertices, {**joints, **given}, mesh.faces, shells, pieces)
+        joints, parts, rigid = rigid_leg_pieces(mesh.vertices, joints, parts, shells, frame.up)
         joints = {**joints, **given}
+        held = np.isin(shells, pieces)
+        for name, ids in parts.items():
+            if held[ids].any():
+                rigid[name] = np.union1d(rigid.get(name, np.zeros(0, dtype=np.int64)), ids[held[ids]])
         params = _along_first_bones(mesh.vertices, joints, parts)
     if guesses.hanging_arms:                        # fused to the body: a swing would tear it
         amplitudes = {"arm_swing": 0.0, **(amplitudes or {})}
@@ -338,7 +344,7 @@ def _bones():
     return out
 
 
-def segment(V, joints, F, shells):
+def segment(V, joints, F, shells, pieces=()):
     """Split the vertices by nearest bone segment; a part that no vertex is nearest to (a short
     bone on a coarse mesh) takes the vertex nearest its first bone's middle.
 
@@ -347,7 +353,8 @@ def segment(V, joints, F, shells):
     vertices farther than :data:`PROP_REACH` of the height from every bone (from the head's,
     :data:`HEAD_REACH` of its length if more) such as a spear, a staff or a shield goes whole
     to the part of the body vertex nearest to its surface (a coat, whose flaps alone reach
-    that far, is split by bones like the body).
+    that far, is split by bones like the body). The shells labelled ``pieces`` go whole to the
+    part most of their vertices are nearest to.
 
     Returns
     -------
@@ -373,6 +380,9 @@ def segment(V, joints, F, shells):
     head = [k for k, (part, _, _) in enumerate(bones) if part == "head"]
     allowed[head] = np.maximum(allowed[head], HEAD_REACH * np.linalg.norm(AB[head], axis=1))
     _props_ride(V, F, shells, label, (distance / allowed).min(axis=1))
+    for k in pieces:
+        mine = shells == k
+        label[mine] = np.argmax(np.bincount(label[mine]))
     for k, part in enumerate(names):
         if not (label == k).any():      # a coarse mesh may have no vertex nearest a short bone
             label[np.argmin(np.linalg.norm(V - 0.5 * (A[first[part]] + B[first[part]]), axis=1))] = k
@@ -413,13 +423,15 @@ def propose_handles(V, joints, parts, params, frame, edges, shells, lowered=Fals
     an edge is stretched by whatever the two handles do, so each handle drops its ends of them
     unless that leaves it empty. ``lowered`` arms (held down through a walk) get the upper-arm
     band :data:`LOWERED_UPPER_ARM`. A shell of the vertices' ``shells (n,)`` labels that a handle
-    holds whole is rigid in it (:func:`tapered`). ``rigid`` (part -> vertex ids, the pieces of
-    :func:`~engine.core.rigging.segments.rigid_leg_pieces`) are those parts' handles whole;
-    the other handles keep the gap from them.
+    holds whole is rigid in it (:func:`tapered`). ``rigid`` (part -> vertex ids: the pieces of
+    :mod:`engine.core.rigging.segments`) join those parts' handles whole, gap or joining edges
+    or not; the other handles keep the gap from them.
     """
     rigid = rigid or {}
     cores = _cores(V, joints, parts, params, frame, lowered)
-    cores.update({name: (ids, cores[name][1]) for name, ids in rigid.items()})
+    cores.update({name: (np.union1d(cores[name][0], ids), cores[name][1]) for name, ids in rigid.items()})
+    whole = np.zeros(len(V), dtype=bool)
+    whole[np.concatenate([np.zeros(0, dtype=np.int64), *rigid.values()])] = True
     names = list(cores)
     ids = np.concatenate([cores[name][0] for name in names])
     label = np.repeat(np.arange(len(names)), [len(cores[name][0]) for name in names])
@@ -427,24 +439,26 @@ def propose_handles(V, joints, parts, params, frame, edges, shells, lowered=Fals
     kept = {}
     for k, name in enumerate(names):
         mine = label == k
-        keep = mine if name in rigid else mine & (apart >= HANDLE_GAP * frame.height)
+        keep = mine & ((apart >= HANDLE_GAP * frame.height) | whole[ids])
         if mine.any() and not keep.any():
             keep = mine & (apart >= COARSE_KEEP * apart[mine].max())
         kept[name] = ids[keep]
-    kept = _unjoined(kept, edges, len(V))
+    kept = _unjoined(kept, edges, whole)
     return [_handle(name, kept[name], cores[name][1], V, TAPER * frame.height, shells) for name in names]
 
 
-def _unjoined(kept, edges, n):
+def _unjoined(kept, edges, whole):
     """``kept`` (handle -> vertex ids) without the ends of edges ``(e,2)`` that join two handles,
-    a handle keeping them all when it would otherwise be left empty (``n`` vertices)."""
-    label = np.full(n, -1)
+    a handle keeping them all when it would otherwise be left empty, and every vertex flagged
+    ``whole (n,)`` (a rigid piece's) kept."""
+    label = np.full(len(whole), -1)
     for k, ids in enumerate(kept.values()):
         label[ids] = k
     a, b = label[edges[:, 0]], label[edges[:, 1]]
     joined = (a >= 0) & (b >= 0) & (a != b)
-    ends = np.zeros(n, dtype=bool)
+    ends = np.zeros(len(whole), dtype=bool)
     ends[edges[joined].ravel()] = True
+    ends &= ~whole
     return {name: ids if ends[ids].all() else ids[~ends[ids]] for name, ids in kept.items()}
 
 

@@ -8,7 +8,10 @@ bends in its middle. Here, per side, when exactly three shells make up the leg (
 :data:`COVER` of those parts, stacked top to bottom, none longer than :data:`MAX_SPAN`), the knee and the ankle move to the
 middle of the height the pieces overlap over, each piece goes whole to its part, and that
 part's handle is the whole piece, rigid: the walk turns the pieces about the joints between
-them, as the game animates them.
+them, as the game animates them. The file's skin says the same of every piece, legs or not,
+when it weights each piece wholly to one joint (:func:`skinned_pieces`): such a piece goes
+whole to the part holding most of it and rides rigidly in that part's handle, as skinning
+would move it, instead of being split between two handles and torn.
 """
 
 import numpy as np
@@ -23,9 +26,26 @@ COVER = 0.7
 #: No piece spans more than this share of the hip's height: a thigh or a shin spans about half,
 #: a trouser leg over a sock and a shoe, stacked as well, nearly all of it.
 MAX_SPAN = 0.7
+#: A vertex is skinned rigidly when one joint carries at least this share of its weight.
+RIGID_WEIGHT = 0.99
 #: The leg's parts, top to bottom, and the joint between each two.
 LEG = ("thigh", "shin", "foot")
 BETWEEN = ("knee", "ankle")
+
+
+def skinned_pieces(skin, shells):
+    """``(k,)`` labels of the shells the file skins rigidly, each to one joint (every vertex's
+    largest weight :data:`RIGID_WEIGHT` or more, on the same joint): a segmented character's
+    boxes, a robot's plates. None of them is the body (half the vertices or more); a mesh
+    with no skin has none."""
+    if skin is None:
+        return np.zeros(0, dtype=np.int64)
+    joint = skin.dominant()
+    rigid = (joint >= 0) & (np.asarray(skin.weights.max(axis=1).todense()).ravel() >= RIGID_WEIGHT)
+    counts = np.bincount(shells)
+    joints_per_shell = np.bincount(np.unique(np.stack([shells, joint]), axis=1)[0], minlength=len(counts))
+    loose = np.bincount(shells, weights=~rigid, minlength=len(counts)) > 0
+    return np.flatnonzero((joints_per_shell == 1) & ~loose & (counts < 0.5 * len(shells)))
 
 
 def rigid_leg_pieces(V, joints, parts, shells, up):

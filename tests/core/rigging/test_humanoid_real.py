@@ -366,14 +366,41 @@ def test_a_skins_pelvis_handle_is_a_band_above_its_hips(name):
 @pytest.mark.parametrize("name", ["Knight.glb", "Saxon.glb", "Kenney_female_a.glb"])
 def test_no_mesh_edge_of_a_low_poly_character_joins_two_handles(name):
     """Edges longer than the handles' gap (3 to 12 % of the height) would be stretched by
-    whatever their two handles do."""
+    whatever their two handles do. The one exception: a part that no vertex was nearest to
+    (Kenney's forearm, inside an arm of one rigid box) takes a single vertex of a piece."""
     mesh = _real(name)
     rig = rig_humanoid(mesh)
     label = np.full(mesh.n_vertices, -1)
     for k, h in enumerate(rig.handles):
         label[h.vertices] = k
+    single = np.array([len(h.vertices) == 1 for h in rig.handles] + [False])
     a, b = label[mesh.edges[:, 0]], label[mesh.edges[:, 1]]
-    assert not ((a >= 0) & (b >= 0) & (a != b)).any()
+    joined = (a >= 0) & (b >= 0) & (a != b)
+    assert not (joined & ~single[a] & ~single[b]).any()
+
+
+def test_a_segmented_characters_rigidly_skinned_pieces_ride_whole_in_one_handle_each():
+    """Kenney's skin weights each of its 30 boxes wholly to one of 7 joints, none of them a
+    knee or an elbow (so the rig comes from the geometry): every box goes whole into one
+    handle, rigid (but a vertex a part with no vertex of its own takes), and a walk bends none
+    of them (0.34 strain when the boxes were split between handles)."""
+    from engine.core.deformation.deformer import Deformer
+    from engine.core.motion.gait import walk
+
+    mesh = _real("Kenney_female_a.glb")
+    rig = rig_humanoid(mesh)
+    assert rig.source == "geometry"
+    shells = mesh.component_labels
+    owner = np.full(mesh.n_vertices, -1)
+    for k, h in enumerate(rig.handles):
+        owner[h.vertices[h.weights >= 1]] = k
+    for shell in np.unique(shells):
+        held = owner[shells == shell]
+        assert (held >= 0).all(), shell                     # every box rigid in a handle ...
+        assert np.bincount(held).max() >= len(held) - 1, shell   # ... one (a bone no vertex was nearest takes one)
+    d = Deformer(mesh, rig.handles)
+    clip = walk(d, steps=2, refine=2, **{**rig.walk_options(), "library": rig.library(d.centers)})
+    assert clip.max_strain <= 0.1 and clip.max_foot_slide <= 0.005 * rig.frame.height
 
 
 def test_a_robots_unweighted_segments_each_go_whole_to_one_part():
