@@ -8,10 +8,11 @@ bends in its middle. Here, per side, when exactly three shells make up the leg (
 :data:`COVER` of those parts, stacked top to bottom, none longer than :data:`MAX_SPAN`), the knee and the ankle move to the
 middle of the height the pieces overlap over, each piece goes whole to its part, and that
 part's handle is the whole piece, rigid: the walk turns the pieces about the joints between
-them, as the game animates them. The file's skin says the same of every piece, legs or not,
-when it weights each piece wholly to one joint (:func:`skinned_pieces`): such a piece goes
-whole to the part holding most of it and rides rigidly in that part's handle, as skinning
-would move it, instead of being split between two handles and torn.
+them, as the game animates them. A skin whose names give no humanoid (Kenney's seven joints,
+no knee) still says the same of every piece, legs or not, when it weights each piece wholly
+to one joint (:func:`skinned_pieces`): the geometry's rig puts such a piece whole into the part
+holding most of it and rides it rigidly in that part's handle, as skinning would move it,
+instead of splitting it between two handles and tearing it.
 """
 
 import numpy as np
