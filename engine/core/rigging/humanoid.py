@@ -97,6 +97,11 @@ HEAD_REACH = 0.5
 #: Sample spacing on a prop's surface, fraction of the longest extent, when finding what holds
 #: it: the nearest body vertex to a sample this close to the grip is the hand's.
 CONTACT = 0.02
+#: A limb's core leaves out another shell's vertices farther from its bone than this many
+#: times the limb's radius, the given percentile of the core's distances (:func:`_loose`):
+#: the limb's own surface lies within about twice its thinnest fifth.
+LOOSE_REACH = 2.0
+LIMB_RADIUS_PERCENTILE = 20
 #: Least distance between two handles, fraction of the height: where parts touch away from
 #: a joint (the inner thighs at the crotch, the upper arm and the chest at the armpit), two
 #: handles would otherwise share edges and tear them apart as they move in opposite ways.
@@ -428,7 +433,7 @@ def propose_handles(V, joints, parts, params, frame, edges, shells, lowered=Fals
     or not; the other handles keep the gap from them.
     """
     rigid = rigid or {}
-    cores = _cores(V, joints, parts, params, frame, lowered)
+    cores = _cores(V, joints, parts, params, frame, shells, lowered)
     cores.update({name: (np.union1d(cores[name][0], ids), cores[name][1]) for name, ids in rigid.items()})
     whole = np.zeros(len(V), dtype=bool)
     whole[np.concatenate([np.zeros(0, dtype=np.int64), *rigid.values()])] = True
@@ -507,10 +512,11 @@ def _other_distance(P, label):
     return apart
 
 
-def _cores(V, joints, parts, params, frame, lowered=False):
+def _cores(V, joints, parts, params, frame, shells, lowered=False):
     """``{handle name: (vertex ids, rotation centre)}`` before the handles are set apart; a core
     whose band holds no vertex (a coarse mesh) keeps its part's vertices nearest the band's
-    middle (:func:`_nearest_band`), one with no band its whole part."""
+    middle (:func:`_nearest_band`), one with no band its whole part. A limb's core leaves out
+    what hangs loose around it (:func:`_loose`)."""
     height = frame.height
     h = V @ frame.up
     cores = {}
@@ -535,8 +541,32 @@ def _cores(V, joints, parts, params, frame, lowered=False):
                 keep &= (t >= band[0]) & (t <= band[1])
                 if len(t) and not keep.any():
                     keep = _nearest_band(t, *band)
-            cores[name] = ids[keep if keep.any() else slice(None)], joints[f"{side}_{centre}"]
+            ids = ids[keep if keep.any() else slice(None)]
+            loose = _loose(V, ids, parts[name], shells, [(joints[f"{side}_{a}"], joints[f"{side}_{b}"])
+                                                         for a, b in _LIMB_BONES[part]])
+            cores[name] = ids[~loose if not loose.all() else slice(None)], joints[f"{side}_{centre}"]
     return cores
+
+
+def _loose(V, ids, part, shells, bones):
+    """``(k,)`` bool over a limb core's vertices ``ids (k,)``: those of another shell than the
+    one holding most of the limb's ``part`` that lie farther from its ``bones`` (``[(a (3,),
+    b (3,))]`` segments) than :data:`LOOSE_REACH` times the limb's own radius (the
+    :data:`LIMB_RADIUS_PERCENTILE` of the core's distances). A dress's hem beside the feet, a
+    robe's skirt round the shins, or a wide sleeve is then no part of the limb's rigid core: the
+    limbs move inside it, and the Laplacian and its glue carry it (a walk of the biped in an
+    open dress to the floor: strain 2.02 -> 0.22)."""
+    distance = np.min([_to_segment(V[ids], a, b) for a, b in bones], axis=0)
+    own = np.argmax(np.bincount(shells[part]))
+    radius = np.percentile(distance, LIMB_RADIUS_PERCENTILE)
+    return (shells[ids] != own) & (distance > LOOSE_REACH * radius)
+
+
+def _to_segment(P, a, b):
+    """``(k,)`` distance from each point of ``P (k,3)`` to the segment from ``a`` to ``b`` ``(3,)``."""
+    ab = b - a
+    t = np.clip((P - a) @ ab / max(float(ab @ ab), 1e-300), 0.0, 1.0)
+    return np.linalg.norm(P - (a + t[:, None] * ab), axis=1)
 
 
 def _nearest_band(t, low, high):

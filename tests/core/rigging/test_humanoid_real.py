@@ -234,6 +234,23 @@ def test_legs_inside_an_open_dress_to_the_floor_are_still_seen(character):
         assert np.linalg.norm(rig.joints[name] - character.joints[name]) < 0.05, name
 
 
+def test_a_dress_to_the_floor_is_no_part_of_the_leg_handles_and_walks_untorn(character):
+    """Its hem lies beside the feet and its skirt round the shins: in the limbs' rigid cores
+    it tore between the legs as they parted (strain 2.0)."""
+    from engine.core.deformation.deformer import Deformer
+    from engine.core.motion.gait import walk
+
+    mesh = with_dress(character)
+    rig = rig_humanoid(mesh)
+    dress = mesh.component_labels == mesh.component_labels[-1]
+    for h in rig.handles:
+        if h.name.endswith(("thigh", "shin", "foot")):
+            assert not dress[h.vertices].any(), h.name
+    d = Deformer(mesh, rig.handles)
+    clip = walk(d, steps=2, refine=2, **{**rig.walk_options(), "library": rig.library(d.centers)})
+    assert clip.max_strain <= 0.3 and clip.knee_flexion >= 30
+
+
 def _cut(mesh, keep):
     """The faces of ``mesh`` whose vertices are all kept, vertices renumbered."""
     faces = keep[mesh.faces].all(axis=1)
