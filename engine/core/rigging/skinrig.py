@@ -52,8 +52,9 @@ from engine.errors import RigError
 KINDS = {
     **dict.fromkeys(("hips", "hip", "pelvis"), "hips"),
     **dict.fromkeys(("spine", "abdomen", "torso", "chest", "upperchest", "waist", "belly", "stomach",
-                     "lowerback", "upperback"), "spine"),
-    "neck": "neck", "head": "head", "skull": "head",
+                     "lowerback", "upperback", "abdomenlower", "abdomenupper", "chestlower", "chestupper"),
+                    "spine"),
+    **dict.fromkeys(("neck", "necklower", "neckupper"), "neck"), "head": "head", "skull": "head",
     **dict.fromkeys(("eye", "eyes", "eyeball", "jaw", "hair", "tongue", "teeth", "tooth", "brow", "eyebrow",
                      "ear", "nose", "lip", "lips", "mouth", "chin", "cheek", "eyelid", "lid", "face",
                      "forehead"), "face"),
@@ -73,6 +74,9 @@ FINGERS = ("thumb", "index", "middle", "ring", "pinky", "pinkie", "little", "fin
 #: Words of helper joints, never a rig bone: chain ends, IK and pole targets, controls, twists.
 NOT_BONES = {"end", "nub", "tip", "top", "ik", "fk", "pole", "target", "control", "ctrl", "twist", "roll",
              "helper", "socket", "offset"}
+#: Words that qualify a bone without changing its kind, dropped (DAZ Genesis's deforming
+#: halves: ``lThighBend``, ``lShldrBend``, ``lForearmBend``; their ``Twist`` halves are helpers).
+QUALIFIERS = {"bend"}
 #: Tool prefixes dropped from the front of a name (with any digits among them: ``Bip01``).
 PREFIXES = {"mixamorig", "armature", "bip", "biped", "valve", "def", "org", "mch", "rig", "skeleton", "j",
             "jnt", "joint", "bn", "character", "root"}
@@ -152,6 +156,7 @@ def bone_kind(name):
     (('thigh', 'left'), ('upper_arm', 'left'), ('spine', None))
     """
     words = [w.lower() for w in _WORDS.findall(name.rsplit(":", 1)[-1])]
+    words = [w for w in words if w not in QUALIFIERS] or words
     while len(words) > 1 and (words[0] in PREFIXES or words[0].isdigit()):
         words.pop(0)
     sides = {SIDE_WORDS[w] for w in words if w in SIDE_WORDS}

@@ -140,6 +140,13 @@ CONVENTIONS = {
               "lHand"],
     "blender": ["pelvis", "spine", "chest", "neck", "head", "thigh.L", "shin.L", "foot.L", "toe.L", "upper_arm.L",
                 "forearm.L", "hand.L"],
+    "daz": ["hip", "abdomenLower", "chestUpper", "neckLower", "head", "lThighBend", "lShin", "lFoot", "lToe",
+            "lShldrBend", "lForearmBend", "lHand"],
+    "3dsmax biped": ["Bip01 Pelvis", "Bip01 Spine", "Bip01 Spine2", "Bip01 Neck", "Bip01 Head", "Bip01 L Thigh",
+                     "Bip01 L Calf", "Bip01 L Foot", "Bip01 L Toe0", "Bip01 L UpperArm", "Bip01 L Forearm",
+                     "Bip01 L Hand"],
+    "unreal": ["pelvis", "spine_01", "spine_03", "neck_01", "head", "thigh_l", "calf_l", "foot_l", "ball_l",
+               "upperarm_l", "lowerarm_l", "hand_l"],
 }
 RIG = ["pelvis", "spine", "chest", "neck", "head", "left_hip", "left_knee", "left_ankle", "left_toe",
        "left_shoulder", "left_elbow", "left_wrist"]
