@@ -249,6 +249,8 @@ def bone_kinds(skin):
     """``(kinds (k,) object, sides (k,) object)`` per skin joint, ambiguous words resolved.
 
     A VRM humanoid map's bone names classify the joints it names; the others go by their own.
+    A spine chain named only ``spine`` (Rigify's ``DEF-spine`` to ``DEF-spine.006``) is read
+    from what hangs from it (:func:`_spine_chain`).
     """
     named = {joint: bone for bone, joint in skin.humanoid.items()}
     kinds, sides = zip(*(bone_kind(named.get(n, n)) for n in skin.joint_names))
@@ -258,7 +260,38 @@ def bone_kinds(skin):
         has = set(kinds[mine])
         kinds[mine & (kinds == "shoulder")] = "clavicle" if "upper_arm" in has else "upper_arm"
         kinds[mine & (kinds == "leg")] = "shin" if "thigh" in has else "thigh"
+    _spine_chain(kinds, np.asarray(skin.parents))
     return kinds, sides
+
+
+def _spine_chain(kinds, parents):
+    """Name, in place in ``kinds (k,)``, the trunk of a skeleton whose trunk joints are all
+    ``spine`` (no hips, neck or head by name): the spine joint the thighs hang from is the
+    hips, those after the joint the clavicles (else the upper arms) hang from are the neck,
+    and the last of the chain the head (Rigify: ``spine`` the hips, ``spine.004`` and
+    ``spine.005`` the neck, ``spine.006`` the head)."""
+    if {"hips", "neck", "head"} & set(kinds):
+        return
+    spine = kinds == "spine"
+
+    def spine_parent(kind):
+        ids = np.flatnonzero(kinds == kind)
+        found = [parents[i] for i in ids if parents[i] >= 0 and spine[parents[i]]]
+        return found[0] if found else None
+
+    hips, chest = spine_parent("thigh"), spine_parent("clavicle")
+    chest = spine_parent("upper_arm") if chest is None else chest
+    if hips is None or chest is None:
+        return
+    chain = [chest]                                          # the chest, then the joints above it
+    while True:
+        above = np.flatnonzero(spine & (parents == chain[-1]))
+        if not len(above):
+            break
+        chain.append(int(above[0]))
+    kinds[hips] = "hips"
+    if len(chain) >= 3:
+        kinds[chain[1:-1]], kinds[chain[-1]] = "neck", "head"
 
 
 def joint_depths(parents):

@@ -158,6 +158,20 @@ def test_each_naming_convention_maps_onto_the_rig_joints(convention):
     assert joint_map(_clip(names)) == dict(zip(RIG, names))
 
 
+def test_a_spine_chain_named_only_spine_is_read_from_what_hangs_from_it():
+    """Rigify's deform bones: DEF-spine (the hips, the thighs hang from it) to DEF-spine.006
+    (the head); the clavicles hang from DEF-spine.003, the chest; the neck follows it."""
+    names = [f"DEF-spine{'' if k == 0 else f'.{k:03d}'}" for k in range(7)] + [
+        "DEF-thigh.L", "DEF-shin.L", "DEF-foot.L", "DEF-toe.L", "DEF-shoulder.L", "DEF-upper_arm.L",
+        "DEF-forearm.L", "DEF-hand.L"]
+    parents = [-1, 0, 1, 2, 3, 4, 5, 0, 7, 8, 9, 3, 11, 12, 13]
+    found = joint_map(_clip(names, parents))
+    assert {j: found[j] for j in ("pelvis", "spine", "chest", "neck", "head")} == {
+        "pelvis": "DEF-spine", "spine": "DEF-spine.001", "chest": "DEF-spine.003", "neck": "DEF-spine.004",
+        "head": "DEF-spine.006"}
+    assert found["left_hip"] == "DEF-thigh.L" and found["left_shoulder"] == "DEF-upper_arm.L"
+
+
 def test_clavicles_and_whole_legs_are_read_from_what_else_the_side_has():
     mixamo = joint_map(_clip(["Hips", "LeftShoulder", "LeftArm", "LeftForeArm"]))
     assert mixamo["left_shoulder"] == "LeftArm"                 # its LeftShoulder is the clavicle
