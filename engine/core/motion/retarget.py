@@ -234,7 +234,8 @@ def _rigid_legs(clip, mapping, rig):
     riding on the hip bone straight below it, at the heights above the floor (the clip's rest
     height 0, where game characters are modelled standing, or its lowest joint if lower) that
     the rig's own knee and ankle have over its hip; ``rigid`` whether they were added. Other
-    clips are returned as they are."""
+    clips are returned as they are, and so is one whose hips rest on its floor (a BVH's rest
+    root at the origin with nothing below it: no leg length to read)."""
     legs = [f"{side}_{j}" for side in SIDES for j in ("knee", "ankle")]
     if any(j in mapping for j in legs) or not all(f"{side}_hip" in mapping for side in SIDES):
         return clip, mapping, False
@@ -246,6 +247,8 @@ def _rigid_legs(clip, mapping, rig):
     mapping = dict(mapping)
     for side in SIDES:
         hip = names.index(mapping[f"{side}_hip"])
+        if Xr[hip] @ u - floor <= 1e-6 * max(np.ptp(clip.positions @ u), 1e-12):
+            return clip, mapping, False            # no floor below the hips to hang the legs to
         rig_hip = rig.joints[f"{side}_hip"] @ rig.frame.up - rig.frame.floor
         parent = hip
         for joint in ("knee", "ankle"):

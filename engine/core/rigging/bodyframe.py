@@ -16,9 +16,10 @@ Left is ``up x front`` (the character's left when it faces front).
 
 A robe or dress to the floor shows no legs on any axis: the character is then taken to stand
 as glTF has it (:data:`CONVENTION_UP`, :data:`CONVENTION_FRONT`; Blender's, Maya's and most
-other exporters write OBJ and FBX so too), provided the mesh is tall on that axis; the front
-faces :data:`CONVENTION_FRONT` whenever the shins do not show (feet peeping from under a hem
-are too short to tell).
+other exporters write OBJ and FBX so too), provided the mesh is tall on that axis and narrows to
+a head at its top (:func:`has_head`); the front faces :data:`CONVENTION_FRONT` whenever the
+shins do not show (feet peeping from under a hem are too short to tell), unless up lies near
++Z, which then needs ``front=``.
 Every threshold is a fraction of the height, so any unit works.
 """
 
@@ -58,8 +59,11 @@ FEET = 0.05
 CONVENTION_UP, CONVENTION_FRONT = np.array([0.0, 1.0, 0.0]), np.array([0.0, 0.0, 1.0])
 #: ... taken only if the mesh's extent along that up is at least this many times its width and
 #: depth (between the quantiles of :data:`EXTENT_TAIL`): a robed figure is taller than wide, a
-#: T-pose in a robe nearly as wide (arm span about the height), a lying one much less.
+#: T-pose in a robe nearly as wide (arm span about the height), a lying one much less ...
 CONVENTION_TALL = 0.9
+#: ... and it has a head (:func:`has_head`): in its top 40 % (a chibi's head is a third of its
+#: height) its girth widens again by this share above a neck.
+HEAD_TOP, HEAD_WIDER = 0.4, 0.1
 
 
 @dataclass
@@ -168,16 +172,29 @@ def detect_up(slicer, guesses=None):
     best = candidates[np.flatnonzero(runs >= score - TIE)[0]] if score > 0 else None
     if score >= MIN_LEG_RUN:
         return best
-    if spans[1] >= CONVENTION_TALL * max(spans[0], spans[2]):     # a robe to the floor, standing on +Y
-        if guesses is not None:
-            guesses.lines.append(f"no pair of legs on any axis (best run {score:.0%} of the height): standing on +Y, "
-                         "as glTF has it; pass up= and front= if it does not")
+    if spans[1] >= CONVENTION_TALL * max(spans[0], spans[2]) and has_head(slicer, CONVENTION_UP):
+        if guesses is not None:                                     # a robe to the floor, standing on +Y
+            guesses.lines.append(f"no pair of legs on any axis (best run {score:.0%} of the height): "
+                                 "standing on +Y, as glTF has it; pass up= and front= if it does not")
         return CONVENTION_UP
     raise RigError(
         "no upright pair of legs found: sliced along every candidate axis, no end shows two "
         f"separate legs over {MIN_LEG_RUN:.0%} of the height (best {score:.0%}), and the mesh is not "
         "tall on +Y; pass up= if the character stands on a tilted axis, up= and front= if a robe "
         "to the floor hides its legs", code="rig_not_humanoid", leg_run=round(score, 3))
+
+
+def has_head(slicer, up):
+    """Whether the mesh in ``slicer`` has a head at its top along ``up (3,)``: going up through
+    its top :data:`HEAD_TOP`, the longest section loop widens again by :data:`HEAD_WIDER` over
+    the narrowest below it (a head above a neck; a blob, a sphere, a box or a tube only narrows
+    or keeps its girth)."""
+    h = slicer.V @ up
+    floor, height = float(h.min()), float(np.ptp(h))
+    levels = floor + height * np.linspace(1 - HEAD_TOP, 0.98, 16)
+    girth = np.array([s.lengths.max() if len(s.lengths) else 0.0 for s in slicer.sections(up, levels)])
+    narrowest = np.minimum.accumulate(girth)
+    return bool((girth[1:] > (1 + HEAD_WIDER) * narrowest[:-1]).any())
 
 
 def leg_sections(slicer, up, floor, height, at):
@@ -194,7 +211,10 @@ def detect_front(slicer, up, floor, height, guesses=None):
     """The front ``(3,)``: across the shins and up, signed so the feet point forward; with no
     shins to see (a robe to the floor), :data:`CONVENTION_FRONT` made perpendicular to up (if
     up is not near it), with a line in ``guesses`` (a :class:`Guesses`, optional)."""
-    if leg_pair(slicer.section(up, floor + 0.15 * height), height) is None and abs(CONVENTION_FRONT @ up) < 0.5:
+    if leg_pair(slicer.section(up, floor + 0.15 * height), height) is None:
+        if abs(CONVENTION_FRONT @ up) >= 0.5:
+            raise RigError("no shins show the feet's direction, and +Z (glTF's front) lies along up: pass front= "
+                           "(and up= if that is not up)", code="rig_not_humanoid")
         if guesses is not None:
             guesses.lines.append("no shins to show the feet's direction: facing +Z, as glTF has it; pass front= if not")
         return given_front(CONVENTION_FRONT, up)

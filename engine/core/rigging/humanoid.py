@@ -255,8 +255,8 @@ def rig_humanoid(mesh, up=None, front=None, amplitudes=None, joints=None, use_sk
         shells = mesh.component_labels
         pieces = skinned_pieces(mesh.skin, shells)
         parts, _ = segment(mesh.vertices, {**joints, **given}, mesh.faces, shells, pieces)
-        joints, parts, rigid = rigid_leg_pieces(mesh.vertices, joints, parts, shells, frame.up)
-        joints = {**joints, **given}
+        joints, parts, rigid = rigid_leg_pieces(mesh.vertices, {**joints, **given}, parts, shells, frame.up)
+        joints = {**joints, **given}                    # given knees and ankles over the pieces' overlaps
         held = np.isin(shells, pieces)
         for name, ids in parts.items():
             if held[ids].any():
@@ -556,6 +556,8 @@ def _loose(V, ids, part, shells, bones):
     robe's skirt round the shins, or a wide sleeve is then no part of the limb's rigid core: the
     limbs move inside it, and the Laplacian and its glue carry it (a walk of the biped in an
     open dress to the floor: strain 2.02 -> 0.22)."""
+    if not len(ids) or not len(part):
+        return np.zeros(len(ids), dtype=bool)
     distance = np.min([_to_segment(V[ids], a, b) for a, b in bones], axis=0)
     own = np.argmax(np.bincount(shells[part]))
     radius = np.percentile(distance, LIMB_RADIUS_PERCENTILE)

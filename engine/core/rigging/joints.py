@@ -23,7 +23,7 @@ sections' centroids just below it (or, in a robe, at the last height showing bot
 
 import numpy as np
 
-from engine.core.rigging.bodyframe import TRUNK_HALF_WIDTH, big_loops, big_mask, leg_pair
+from engine.core.rigging.bodyframe import LEG_SIMILAR, TRUNK_HALF_WIDTH, big_loops, big_mask, has_head, leg_pair
 from engine.errors import RigError
 
 SIDES = {"left": 1.0, "right": -1.0}
@@ -83,6 +83,8 @@ SWEEP_JUMP = 0.08
 ARM_MERGE = 2.0
 #: ... over at least this many sections, else the side has no free arm.
 MIN_SWEEP = 3
+#: A trunk more than this many times the height around lies along the ground (:func:`_lying_trunk`).
+LYING_GIRTH = 2.0
 #: An arm with no free sections (fused to the body or a robe, or missing) hangs straight down
 #: from :data:`SHOULDER`: upper arm, forearm and hand these fractions of the height long.
 HANGING_ARM = (0.186, 0.146, 0.108)
@@ -109,7 +111,9 @@ def detect_joints(slicer, frame, guesses=None):
     Raises
     ------
     engine.errors.RigError
-        ``rig_not_humanoid`` when the legs never merge into a trunk.
+        ``rig_not_humanoid`` when the legs never merge into a trunk; ``rig_no_arms`` when an
+        arm shows no free sections and no head tops the trunk, or the trunk lies along the
+        ground (a four-legged animal's).
     """
     legs = _Legs(slicer, frame)
     joints = legs.joints()
@@ -121,11 +125,14 @@ def detect_joints(slicer, frame, guesses=None):
         try:
             arm = _arm(slicer, frame, legs, sign, 0.3 * H)
         except _NoFreeArm as err:
+            if not has_head(slicer, frame.up) or _lying_trunk(trunk, frame):   # no humanoid's arms to hang
+                raise RigError(f"{err}: are the arms away from the body, and up and front right? pass up= and "
+                               "front=, or every joint with joints=", code="rig_no_arms") from None
             arm = _hanging_arm(frame, trunk, legs.mid, sign)
             if guesses is not None:
                 guesses.hanging_arms.add(side)
                 guesses.lines.append(f"no free {side} arm ({err}): it hangs by proportion beside "
-                                     "the trunk and does not swing")
+                                     "the trunk, and the walk swings neither arm")
         joints.update({f"{side}_{k}": v for k, v in arm.items()})
     shoulders = min(frame.coords(joints[f"{side}_shoulder"])[0, 1] for side in SIDES)
     neck_h = trunk.neck(min(NECK[0] * H, shoulders + NECK_ABOVE_SHOULDER * H), NECK[1] * H)
@@ -143,6 +150,10 @@ class _Legs:
         self.slicer, self.frame = slicer, frame
         H = frame.height
         shins = self.slicer.section(frame.up, frame.floor + 0.15 * H)
+        big = big_loops(shins, H)
+        if len(big) >= 4 and shins.lengths[big[3]] >= LEG_SIMILAR * shins.lengths[big[0]]:
+            raise RigError(f"{len(big)} legs stand on the floor: a humanoid has two (pass every joint with "
+                           "joints= to rig it anyway)", code="rig_not_humanoid")
         pair = leg_pair(shins, H)
         chest = self.slicer.section(frame.up, frame.floor + ROBE_TRUNK * H)
         big = big_loops(chest, H)
@@ -350,6 +361,12 @@ def _armpit(slicer, frame, sign, tip, mid):
 class _NoFreeArm(Exception):
     """Why an arm's sections show no free arm; :func:`detect_joints` then hangs it by proportion."""
 
+
+def _lying_trunk(trunk, frame):
+    """Whether the trunk lies along the ground: its loop at some of 0.5, 0.6, 0.7 of the height
+    is more than :data:`LYING_GIRTH` times the height around (a cow's and an elephant's body:
+    2.5 to 3.4; a robed figure's, with the cart it pushes, 1.3; a chibi's 1.7)."""
+    return bool((trunk.loops(frame.height * np.array([0.5, 0.6, 0.7]))[1] > LYING_GIRTH * frame.height).any())
 
 
 def _hanging_arm(frame, trunk, mid, sign):

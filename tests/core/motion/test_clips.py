@@ -172,6 +172,13 @@ def test_a_spine_chain_named_only_spine_is_read_from_what_hangs_from_it():
     assert found["left_hip"] == "DEF-thigh.L" and found["left_shoulder"] == "DEF-upper_arm.L"
 
 
+def test_the_joint_the_thighs_hang_from_is_the_pelvis_only_if_nothing_else_has_it():
+    kenney = joint_map(_clip(["root", "leg-left", "leg-right", "torso", "head"], [-1, 0, 0, 0, 3]))
+    assert kenney["pelvis"] == "root"
+    spine = joint_map(_clip(["Spine", "LeftUpLeg", "RightUpLeg", "Spine1", "Neck", "Head"], [-1, 0, 0, 0, 3, 4]))
+    assert "pelvis" not in spine and spine["spine"] == "Spine"        # one clip joint, one rig joint
+
+
 def test_clavicles_and_whole_legs_are_read_from_what_else_the_side_has():
     mixamo = joint_map(_clip(["Hips", "LeftShoulder", "LeftArm", "LeftForeArm"]))
     assert mixamo["left_shoulder"] == "LeftArm"                 # its LeftShoulder is the clavicle

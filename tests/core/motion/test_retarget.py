@@ -181,6 +181,18 @@ def test_a_clip_whose_legs_are_single_bones_swings_them_whole_from_what_they_han
     assert np.ptp(knee) < 0.5 and knee.max() < rest_flexion(rig, "left") + 0.5      # ... whole, straight
 
 
+def test_single_bone_legs_with_nothing_below_the_hips_are_unmapped_not_zero_long(rigged, tmp_path):
+    """A BVH rests its root at the origin: single-bone legs there give no floor, so no leg length."""
+    deformer, rig = rigged
+    skeleton = {"Hips": (None, (0.0, 0.95, 0.0)), "LeftUpLeg": ("Hips", (0.1, -0.05, 0.0)),
+                "RightUpLeg": ("Hips", (-0.1, -0.05, 0.0)), "Spine": ("Hips", (0.0, 0.1, 0.0)),
+                "Head": ("Spine", (0.0, 0.5, 0.0))}
+    frames = [{"root": (0.0, 0.95, 0.02 * f), "LeftUpLeg": (20.0 * np.sin(f / 3), 0, 0)} for f in range(6)]
+    with pytest.raises(ClipError) as err:
+        retarget(deformer, rig, read_clip(write_bvh(tmp_path / "hips.bvh", frames, skeleton=skeleton)), refine=0)
+    assert err.value.code == "clip_unmapped"
+
+
 def test_a_cmu_walk_on_bent_knees_keeps_them_bent_in_stance_and_reads_as_the_clip():
     """CMU 131_01 (start, walk, stop) stands and walks on knees bent 35-40 degrees: the held
     feet lower the pelvis to that bend instead of straightening the legs under it."""

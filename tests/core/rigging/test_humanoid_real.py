@@ -12,7 +12,7 @@ from engine.core.geometry.sections import Slicer
 from engine.core.geometry.shapes import tube
 from engine.core.poses.transforms import rotation_matrix
 from engine.errors import RigError
-from tests.helpers import shared_character_path
+from tests.helpers import shared_character_path, shared_mesh_path
 
 PARTS = ["pelvis", "chest", "head"] + [f"{s}_{p}" for s in ("left", "right")
                                        for p in ("thigh", "shin", "foot", "upper_arm", "forearm", "hand")]
@@ -251,13 +251,31 @@ def test_a_dress_to_the_floor_is_no_part_of_the_leg_handles_and_walks_untorn(cha
     assert clip.max_strain <= 0.3 and clip.knee_flexion >= 30
 
 
+def _sphere(n=300):
+    """A unit sphere of ``n`` Fibonacci points, hulled."""
+    k = np.arange(n) + 0.5
+    phi, theta = np.arccos(1 - 2 * k / n), np.pi * (1 + 5 ** 0.5) * k
+    P = np.stack([np.cos(theta) * np.sin(phi), np.cos(phi), np.sin(theta) * np.sin(phi)], axis=1)
+    return Mesh(P, ConvexHull(P).simplices.astype(np.int64))
+
+
+@pytest.mark.parametrize("name", ["cow.off", "elephant.obj"])
+def test_four_legged_animals_are_refused_not_given_hanging_arms(name):
+    """Their arms fail as a humanoid's fused arms do, but no head tops a standing trunk: the
+    trunk lies along the ground (2.5 to 3.4 times the height around)."""
+    mesh = Mesh.load(shared_mesh_path(name))
+    with pytest.raises(RigError) as err:
+        rig_humanoid(mesh)
+    assert err.value.code == "rig_no_arms" and "joints=" in str(err.value)
+
+
 def _cut(mesh, keep):
     """The faces of ``mesh`` whose vertices are all kept, vertices renumbered."""
     faces = keep[mesh.faces].all(axis=1)
     return Mesh(mesh.vertices[keep], (np.cumsum(keep) - 1)[mesh.faces[faces]])
 
 
-@pytest.mark.parametrize("case", ["left half", "lying, told y is up", "flattened", "tube", "triangle"])
+@pytest.mark.parametrize("case", ["left half", "lying, told y is up", "flattened", "tube", "triangle", "sphere"])
 def test_what_is_not_an_upright_humanoid_gets_a_coded_error_never_a_crash(character, case):
     V, regions = character.mesh.vertices, character.regions
     arms = np.isin(np.arange(len(V)), np.concatenate([regions[f"{s}_arm"] for s in ("left", "right")]))
@@ -267,6 +285,7 @@ def test_what_is_not_an_upright_humanoid_gets_a_coded_error_never_a_crash(charac
         "flattened": (Mesh(V * (1, 1e-3, 1), character.mesh.faces), {}),
         "tube": (tube(), {"up": (0, 0, 1)}),
         "triangle": (Mesh(np.eye(3), np.array([[0, 1, 2]])), {}),
+        "sphere": (_sphere(), {}),       # as tall on +Y as it is wide, but no head: no robed figure
     }[case]
     with pytest.raises(RigError) as err:
         rig_humanoid(mesh, **kwargs)
