@@ -412,7 +412,8 @@ def _props_ride(V, F, shell, label, reach):
     tree = cKDTree(V[body])
     spacing = CONTACT * float(np.ptp(V, axis=0).max())
     for k in props:
-        d, j = tree.query(surface_samples(V, F[shell[F[:, 0]] == k], spacing))
+        samples = surface_samples(V, F[shell[F[:, 0]] == k], spacing)
+        d, j = tree.query(samples if len(samples) else V[shell == k])      # a lone vertex has no surface
         label[shell == k] = label[body[j[np.argmin(d)]]]
 
 

@@ -251,6 +251,14 @@ def test_a_dress_to_the_floor_is_no_part_of_the_leg_handles_and_walks_untorn(cha
     assert clip.max_strain <= 0.3 and clip.knee_flexion >= 30
 
 
+def test_a_stray_vertex_far_from_the_body_is_a_prop_with_no_surface_and_rigs(character):
+    """An upload keeps unreferenced vertices: one far off is a shell of its own, a 'prop' with
+    no faces to sample (it crashed the prop's ride)."""
+    V = np.vstack([character.mesh.vertices, [[1.5, 1.0, 0.0]]])
+    rig = rig_humanoid(Mesh(V, character.mesh.faces))
+    assert sum(len(ids) for ids in rig.parts.values()) == len(V)
+
+
 def _sphere(n=300):
     """A unit sphere of ``n`` Fibonacci points, hulled."""
     k = np.arange(n) + 0.5
