@@ -96,11 +96,18 @@ class Guesses:
     """What the rig took by convention or proportion where the mesh did not show it.
 
     ``lines``: one sentence each, for the user; ``hanging_arms``: the sides (``"left"``,
-    ``"right"``) whose arm shows no free sections and hangs by proportion.
+    ``"right"``) whose arm shows no free sections and hangs by proportion; ``robed_legs``:
+    whether a robe or skirt hides where the legs join, the crotch placed by proportion.
     """
 
     lines: list = field(default_factory=list)
     hanging_arms: set = field(default_factory=set)
+    robed_legs: bool = False
+
+    def parts(self):
+        """The limb parts whose joints were guessed inside the body or a robe."""
+        legs = [f"{side}_{p}" for side in ("left", "right") for p in ("thigh", "shin", "foot")] if self.robed_legs else []
+        return set(legs) | {f"{side}_{p}" for side in self.hanging_arms for p in ("upper_arm", "forearm", "hand")}
 
 
 def big_loops(section, height):

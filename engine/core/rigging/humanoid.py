@@ -99,9 +99,13 @@ HEAD_REACH = 0.5
 CONTACT = 0.02
 #: A limb's core leaves out another shell's vertices farther from its bone than this many
 #: times the limb's radius, the given percentile of the core's distances (:func:`_loose`):
-#: the limb's own surface lies within about twice its thinnest fifth.
+#: the limb's own surface lies within about twice its thinnest fifth ...
 LOOSE_REACH = 2.0
 LIMB_RADIUS_PERCENTILE = 20
+#: ... and, on a limb whose joints were guessed inside a robe or the body, its own shell's
+#: beyond this many: such a limb's bone runs through surface that is not the limb's own (a
+#: real limb's spread fingers or ankles lie that far from its bone too, so it keeps them).
+OWN_LOOSE_REACH = 4.0
 #: Least distance between two handles, fraction of the height: where parts touch away from
 #: a joint (the inner thighs at the crotch, the upper arm and the chest at the armpit), two
 #: handles would otherwise share edges and tear them apart as they move in opposite ways.
@@ -266,7 +270,7 @@ def rig_humanoid(mesh, up=None, front=None, amplitudes=None, joints=None, use_sk
         amplitudes = {"arm_swing": 0.0, **(amplitudes or {})}
     poses, hold = walk_poses(joints, frame, amplitudes)
     handles = propose_handles(mesh.vertices, joints, parts, params, frame, mesh.edges, lowered="arms_down" in hold,
-                              shells=mesh.component_labels, rigid=rigid)
+                              shells=mesh.component_labels, rigid=rigid, guessed=guesses.parts())
     posing = posing_poses(joints, frame)
     source = "user" if given else "skin" if skinned is not None else "geometry"
     return HumanoidRig(frame, joints, parts, handles, poses + posing.poses, hold, source, posing, guesses.lines)
@@ -332,6 +336,7 @@ def _frame_and_joints(slicer, up, front, guesses):
     if guesses is not None:
         guesses.lines.extend(found.lines)
         guesses.hanging_arms |= found.hanging_arms
+        guesses.robed_legs |= found.robed_legs
     return frame, joints
 
 
@@ -417,7 +422,7 @@ def _props_ride(V, F, shell, label, reach):
         label[shell == k] = label[body[j[np.argmin(d)]]]
 
 
-def propose_handles(V, joints, parts, params, frame, edges, shells, lowered=False, rigid=None):
+def propose_handles(V, joints, parts, params, frame, edges, shells, lowered=False, rigid=None, guessed=()):
     """Handles as part cores clear of the joints (see :data:`_TRUNK_HANDLES`, :data:`_LIMB_HANDLES`)
     and at least :data:`HANDLE_GAP` apart.
 
@@ -434,7 +439,7 @@ def propose_handles(V, joints, parts, params, frame, edges, shells, lowered=Fals
     or not; the other handles keep the gap from them.
     """
     rigid = rigid or {}
-    cores = _cores(V, joints, parts, params, frame, shells, lowered)
+    cores = _cores(V, joints, parts, params, frame, shells, lowered, guessed)
     cores.update({name: (np.union1d(cores[name][0], ids), cores[name][1]) for name, ids in rigid.items()})
     whole = np.zeros(len(V), dtype=bool)
     whole[np.concatenate([np.zeros(0, dtype=np.int64), *rigid.values()])] = True
@@ -513,7 +518,7 @@ def _other_distance(P, label):
     return apart
 
 
-def _cores(V, joints, parts, params, frame, shells, lowered=False):
+def _cores(V, joints, parts, params, frame, shells, lowered=False, guessed=()):
     """``{handle name: (vertex ids, rotation centre)}`` before the handles are set apart; a core
     whose band holds no vertex (a coarse mesh) keeps its part's vertices nearest the band's
     middle (:func:`_nearest_band`), one with no band its whole part. A limb's core leaves out
@@ -544,25 +549,28 @@ def _cores(V, joints, parts, params, frame, shells, lowered=False):
                     keep = _nearest_band(t, *band)
             ids = ids[keep if keep.any() else slice(None)]
             loose = _loose(V, ids, parts[name], shells, [(joints[f"{side}_{a}"], joints[f"{side}_{b}"])
-                                                         for a, b in _LIMB_BONES[part]])
+                                                         for a, b in _LIMB_BONES[part]], name in guessed)
             cores[name] = ids[~loose if not loose.all() else slice(None)], joints[f"{side}_{centre}"]
     return cores
 
 
-def _loose(V, ids, part, shells, bones):
-    """``(k,)`` bool over a limb core's vertices ``ids (k,)``: those of another shell than the
-    one holding most of the limb's ``part`` that lie farther from its ``bones`` (``[(a (3,),
-    b (3,))]`` segments) than :data:`LOOSE_REACH` times the limb's own radius (the
-    :data:`LIMB_RADIUS_PERCENTILE` of the core's distances). A dress's hem beside the feet, a
-    robe's skirt round the shins, or a wide sleeve is then no part of the limb's rigid core: the
+def _loose(V, ids, part, shells, bones, guessed):
+    """``(k,)`` bool over a limb core's vertices ``ids (k,)``: those farther from its ``bones``
+    (``[(a (3,), b (3,))]`` segments) than :data:`LOOSE_REACH` times the limb's own radius (the
+    :data:`LIMB_RADIUS_PERCENTILE` of the core's distances) on another shell than the one
+    holding most of the limb's ``part``, or, if the limb was ``guessed`` (legs placed by
+    proportion in a robe, an arm hanging fused to it), :data:`OWN_LOOSE_REACH` times on that
+    one. A dress's
+    hem beside the feet, a robe's skirt round the shins, a wide sleeve, or the robe and the cart
+    of a one-shell sculpt far from the legs inside is then no part of the limb's rigid core: the
     limbs move inside it, and the Laplacian and its glue carry it (a walk of the biped in an
-    open dress to the floor: strain 2.02 -> 0.22)."""
+    open dress to the floor: strain 2.02 -> 0.22; Farmer 2.52 -> 2.07, its knee 24 -> 38)."""
     if not len(ids) or not len(part):
         return np.zeros(len(ids), dtype=bool)
     distance = np.min([_to_segment(V[ids], a, b) for a, b in bones], axis=0)
     own = np.argmax(np.bincount(shells[part]))
-    radius = np.percentile(distance, LIMB_RADIUS_PERCENTILE)
-    return (shells[ids] != own) & (distance > LOOSE_REACH * radius)
+    reach = np.where(shells[ids] != own, LOOSE_REACH, OWN_LOOSE_REACH if guessed else np.inf)
+    return distance > reach * np.percentile(distance, LIMB_RADIUS_PERCENTILE)
 
 
 def _to_segment(P, a, b):

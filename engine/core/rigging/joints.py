@@ -117,6 +117,8 @@ def detect_joints(slicer, frame, guesses=None):
     """
     legs = _Legs(slicer, frame)
     joints = legs.joints()
+    if guesses is not None and legs.robed:
+        guesses.robed_legs = True
     H = frame.height
     trunk = _Trunk(slicer, frame, legs.mid)
     pelvis_h = float(frame.coords(joints["left_hip"])[0, 1] + frame.coords(joints["right_hip"])[0, 1]) / 2
@@ -170,7 +172,7 @@ class _Legs:
             raise RigError("no pair of legs that ends in a trunk below 70% of the height; pass up= if "
                            "the character does not stand on it", code="rig_not_humanoid")
         if end == 0:                                    # a robe to the floor: no legs to see
-            self.top, self.crotch = None, CROTCH_HEIGHT * H
+            self.top, self.crotch, self.robed = None, CROTCH_HEIGHT * H, True
             return
         self.top = levels[end - 1]                      # the last level showing both legs
         legs = sections[end - 1][1].sum()
@@ -181,9 +183,9 @@ class _Legs:
             for _ in range(10):
                 m = 0.5 * (lo + hi)
                 lo, hi = (m, hi) if len(self.loops(m, trunk_only=True)) == 2 else (lo, m)
-            self.crotch = 0.5 * (lo + hi)
+            self.crotch, self.robed = 0.5 * (lo + hi), False
         else:                                           # a robe or skirt hides where the legs join
-            self.crotch = max(self.top, CROTCH_HEIGHT * H)
+            self.crotch, self.robed = max(self.top, CROTCH_HEIGHT * H), True
 
     def loops(self, h, trunk_only=False):
         """Body coordinates ``(k,3)`` of the big loop centroids at height ``h`` (mesh units)."""

@@ -251,6 +251,21 @@ def test_a_dress_to_the_floor_is_no_part_of_the_leg_handles_and_walks_untorn(cha
     assert clip.max_strain <= 0.3 and clip.knee_flexion >= 30
 
 
+def test_a_robed_sculpt_pushing_a_cart_rigs_with_no_hint_and_its_legs_bend_inside_the_robe():
+    """Farmer: one shell, a robe to the floor fused with the arms and the cart. Its legs stand on
+    +Y by glTF's convention, its arms hang, and the limb handles leave the robe's and the cart's
+    far surface out (the cart in the thighs' cores tore it: strain 2.5, knee 24 degrees)."""
+    from engine.core.deformation.deformer import Deformer
+    from engine.core.motion.gait import walk
+
+    mesh = _real("Farmer.glb")
+    rig = rig_humanoid(mesh)
+    assert len(rig.notes) == 4 and rig.source == "geometry"
+    d = Deformer(mesh, rig.handles)
+    clip = walk(d, steps=4, refine=2, **{**rig.walk_options(), "library": rig.library(d.centers)})
+    assert clip.knee_flexion >= 30 and clip.max_foot_slide <= 0.005 * rig.frame.height
+
+
 def test_a_stray_vertex_far_from_the_body_is_a_prop_with_no_surface_and_rigs(character):
     """An upload keeps unreferenced vertices: one far off is a shell of its own, a 'prop' with
     no faces to sample (it crashed the prop's ride)."""
