@@ -266,9 +266,7 @@ def rig_humanoid(mesh, up=None, front=None, amplitudes=None, joints=None, use_sk
             if held[ids].any():
                 rigid[name] = np.union1d(rigid.get(name, np.zeros(0, dtype=np.int64)), ids[held[ids]])
         params = _along_first_bones(mesh.vertices, joints, parts)
-    if guesses.hanging_arms:                        # fused to the body: a swing would tear it
-        amplitudes = {"arm_swing": 0.0, **(amplitudes or {})}
-    poses, hold = walk_poses(joints, frame, amplitudes)
+    poses, hold = walk_poses(joints, frame, amplitudes, still=guesses.hanging_arms)   # a fused arm's swing would tear it
     handles = propose_handles(mesh.vertices, joints, parts, params, frame, mesh.edges, lowered="arms_down" in hold,
                               shells=mesh.component_labels, rigid=rigid, guessed=guesses.parts())
     posing = posing_poses(joints, frame)

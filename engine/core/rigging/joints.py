@@ -134,7 +134,7 @@ def detect_joints(slicer, frame, guesses=None):
             if guesses is not None:
                 guesses.hanging_arms.add(side)
                 guesses.lines.append(f"no free {side} arm ({err}): it hangs by proportion beside "
-                                     "the trunk, and the walk swings neither arm")
+                                     "the trunk and does not swing in the walk")
         joints.update({f"{side}_{k}": v for k, v in arm.items()})
     shoulders = min(frame.coords(joints[f"{side}_shoulder"])[0, 1] for side in SIDES)
     neck_h = trunk.neck(min(NECK[0] * H, shoulders + NECK_ABOVE_SHOULDER * H), NECK[1] * H)

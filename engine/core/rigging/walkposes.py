@@ -59,7 +59,7 @@ ELBOW_BEND_DEG = 15.0
 AMPLITUDES = {"hip_flexion": 30.0, "knee_flexion": 60.0, "ankle_plantarflexion": 30.0, "arm_swing": 20.0}
 
 
-def walk_poses(joints, frame, amplitudes=None):
+def walk_poses(joints, frame, amplitudes=None, still=()):
     """Example poses for walking and, when the arms need lowering, the held ``arms_down``.
 
     Parameters
@@ -70,6 +70,8 @@ def walk_poses(joints, frame, amplitudes=None):
     amplitudes : dict, optional
         Overrides of :data:`AMPLITUDES` (degrees); ``arm_swing=0`` leaves the arms out of the
         hip poses. Unknown names raise ``ArgumentError`` (``rig_bad_amplitudes``).
+    still : collection of str
+        Sides (``"left"``, ``"right"``) whose arm does not swing (one fused to the body).
 
     Returns
     -------
@@ -88,7 +90,8 @@ def walk_poses(joints, frame, amplitudes=None):
         swing = 0.5 * amp["arm_swing"]   # each hip pose swings the arms half the way
         level = [_rotate(leg[2:], left, amp["hip_flexion"], ankle)]
         poses.append(_pose(f"{side}_hip_flexion", [_rotate(leg, -left, amp["hip_flexion"], hip)] + level
-                           + _swing(joints, other, swing, left) + _swing(joints, side, -swing, left)))
+                           + _swing(joints, other, 0.0 if other in still else swing, left)
+                           + _swing(joints, side, 0.0 if side in still else -swing, left)))
         thigh, shin = (np.linalg.norm(joints[f"{side}_{a}"] - joints[f"{side}_{b}"])
                        for a, b in (("hip", "knee"), ("knee", "ankle")))
         hip_deg = 0.5 * amp["knee_flexion"]

@@ -221,6 +221,11 @@ def test_arms_fused_to_the_body_hang_by_proportion_and_do_not_swing(character):
     walk_steps = [step for pose in rig.poses if pose["name"] in rig.sets["walk"] for step in pose["steps"]]
     assert walk_steps and not any("arm" in h for step in walk_steps for h in step["handles"])
     assert any("arm" in h for step in rig_humanoid(character.mesh).poses[0]["steps"] for h in step["handles"])
+    one = rig_humanoid(_cut(character.mesh, ~np.isin(np.arange(len(V)), regions["left_arm"])))
+    assert len(one.notes) == 1 and "left arm" in one.notes[0]
+    swung = {h for pose in one.poses if pose["name"] in one.sets["walk"] for step in pose["steps"]
+             for h in step["handles"] if "arm" in h}
+    assert swung and all(h.startswith("right_") for h in swung)        # the free arm still swings
 
 
 def test_legs_inside_an_open_dress_to_the_floor_are_still_seen(character):
