@@ -241,9 +241,8 @@ def _rigid_legs(clip, mapping, rig):
         return clip, mapping, False
     u = clip.up / np.linalg.norm(clip.up)
     floor = min(0.0, float((clip.rest_positions @ u).min()))
-    names, parents = list(clip.names), list(clip.parents)
-    X, R, Xr, Rr = clip.positions, clip.rotations, clip.rest_positions, clip.rest_rotations
-    added = []                                                    # (name, parent, hip, rest position)
+    Xr = clip.rest_positions
+    names, parents, hips, rests = list(clip.names), list(clip.parents), [], []
     mapping = dict(mapping)
     for side in SIDES:
         hip = names.index(mapping[f"{side}_hip"])
@@ -253,19 +252,18 @@ def _rigid_legs(clip, mapping, rig):
         parent = hip
         for joint in ("knee", "ankle"):
             share = (rig.joints[f"{side}_{joint}"] @ rig.frame.up - rig.frame.floor) / rig_hip
-            rest = Xr[hip] - u * (1.0 - share) * (Xr[hip] @ u - floor)
-            name = f"{names[hip]}:{joint}"
-            added.append((name, parent, hip, rest))
-            parent = len(names) + len(added) - 1
-            mapping[f"{side}_{joint}"] = name
-    turn = R[:, [h for _, _, h, _ in added]] @ np.swapaxes(Rr[[h for _, _, h, _ in added]], 1, 2)[None]
-    offsets = np.array([rest - Xr[h] for _, _, h, rest in added])
-    positions = X[:, [h for _, _, h, _ in added]] + np.einsum("nkij,kj->nki", turn, offsets)
-    return replace(clip, names=names + [a[0] for a in added], parents=np.append(parents, [a[1] for a in added]),
-                   positions=np.concatenate([X, positions], axis=1),
-                   rotations=np.concatenate([R, R[:, [a[2] for a in added]]], axis=1),
-                   rest_positions=np.vstack([Xr, [a[3] for a in added]]),
-                   rest_rotations=np.concatenate([Rr, Rr[[a[2] for a in added]]])), mapping, True
+            rests.append(Xr[hip] - u * (1.0 - share) * (Xr[hip] @ u - floor))
+            hips.append(hip)
+            mapping[f"{side}_{joint}"] = f"{names[hip]}:{joint}"
+            names.append(mapping[f"{side}_{joint}"])
+            parents.append(parent)
+            parent = len(names) - 1
+    R, Rr = clip.rotations[:, hips], clip.rest_rotations[hips]
+    turn = R @ np.swapaxes(Rr, 1, 2)[None]                        # each hip's rotation from rest
+    positions = clip.positions[:, hips] + np.einsum("nkij,kj->nki", turn, np.array(rests) - Xr[hips])
+    return replace(clip, names=names, parents=np.array(parents), positions=np.concatenate([clip.positions, positions], axis=1),
+                   rotations=np.concatenate([clip.rotations, R], axis=1), rest_positions=np.vstack([Xr, rests]),
+                   rest_rotations=np.concatenate([clip.rest_rotations, Rr])), mapping, True
 
 
 class _Plan:
@@ -439,7 +437,8 @@ class _Plan:
         as bent as the clip's knee makes it (its forward kinematics' hip-to-ankle distance, at
         most the straightness of :data:`REACH`): a stance on bent knees stays on bent knees
         instead of straightening under a higher pelvis (CMU 131_01, SMPL: knee correlation with
-        the clip's 0.77 -> 0.79, the Poser walk's 0.86 -> 0.94). A released foot easing back is not planted: it may stop short of its target instead of
+        the clip's 0.77 -> 0.79, the Poser walk's 0.86 -> 0.94). A released foot easing back is
+        not planted: it may stop short of its target instead of
         pulling the body down, and with it the other leg's knee and hip (SMPL, Poser walk: the
         landing leg's hip flexed 10 degrees more, 0.39 strain at the buttock)."""
         drop = np.zeros(len(feet[0][1]))

@@ -104,6 +104,12 @@ class Guesses:
     hanging_arms: set = field(default_factory=set)
     robed_legs: bool = False
 
+    def add(self, other):
+        """Take in another :class:`Guesses`' lines and flags."""
+        self.lines.extend(other.lines)
+        self.hanging_arms |= other.hanging_arms
+        self.robed_legs |= other.robed_legs
+
     def parts(self):
         """The limb parts whose joints were guessed inside the body or a robe."""
         legs = [f"{side}_{p}" for side in ("left", "right") for p in ("thigh", "shin", "foot")] if self.robed_legs else []

@@ -40,7 +40,7 @@ from engine.core.geometry.proxy import proxy_surface, surface_samples
 from engine.core.geometry.sections import Slicer
 from engine.core.rigging.skinrig import JOINT_NAMES, body_frame, skin_rig
 from engine.core.rigging.posingposes import posing_poses
-from engine.core.rigging.segments import rigid_leg_pieces, skinned_pieces
+from engine.core.rigging.segments import held_whole, rigid_leg_pieces, skinned_pieces
 from engine.core.rigging.walkposes import walk_poses
 from engine.errors import RigError
 
@@ -259,12 +259,9 @@ def rig_humanoid(mesh, up=None, front=None, amplitudes=None, joints=None, use_sk
         shells = mesh.component_labels
         pieces = skinned_pieces(mesh.skin, shells)
         parts, _ = segment(mesh.vertices, {**joints, **given}, mesh.faces, shells, pieces)
-        joints, parts, rigid = rigid_leg_pieces(mesh.vertices, {**joints, **given}, parts, shells, frame.up)
+        joints, parts, legs = rigid_leg_pieces(mesh.vertices, {**joints, **given}, parts, shells, frame.up)
         joints = {**joints, **given}                    # given knees and ankles over the pieces' overlaps
-        held = np.isin(shells, pieces)
-        for name, ids in parts.items():
-            if held[ids].any():
-                rigid[name] = np.union1d(rigid.get(name, np.zeros(0, dtype=np.int64)), ids[held[ids]])
+        rigid = held_whole(parts, shells, np.union1d(pieces, legs))
         params = _along_first_bones(mesh.vertices, joints, parts)
     poses, hold = walk_poses(joints, frame, amplitudes, still=guesses.hanging_arms)   # a fused arm's swing would tear it
     handles = propose_handles(mesh.vertices, joints, parts, params, frame, mesh.edges, lowered="arms_down" in hold,
@@ -332,9 +329,7 @@ def _frame_and_joints(slicer, up, front, guesses):
     frame = detect_frame(slicer, up, front, found)
     joints = detect_joints(slicer, frame, found)
     if guesses is not None:
-        guesses.lines.extend(found.lines)
-        guesses.hanging_arms |= found.hanging_arms
-        guesses.robed_legs |= found.robed_legs
+        guesses.add(found)
     return frame, joints
 
 
@@ -558,11 +553,11 @@ def _loose(V, ids, part, shells, bones, guessed):
     :data:`LIMB_RADIUS_PERCENTILE` of the core's distances) on another shell than the one
     holding most of the limb's ``part``, or, if the limb was ``guessed`` (legs placed by
     proportion in a robe, an arm hanging fused to it), :data:`OWN_LOOSE_REACH` times on that
-    one. A dress's
-    hem beside the feet, a robe's skirt round the shins, a wide sleeve, or the robe and the cart
-    of a one-shell sculpt far from the legs inside is then no part of the limb's rigid core: the
-    limbs move inside it, and the Laplacian and its glue carry it (a walk of the biped in an
-    open dress to the floor: strain 2.02 -> 0.22; Farmer 2.52 -> 2.07, its knee 24 -> 38)."""
+    one. A dress's hem beside the feet, a robe's skirt round the shins, a wide sleeve, or the
+    robe and the cart of a one-shell sculpt far from the legs inside is then no part of the
+    limb's rigid core: the limbs move inside it, and the Laplacian and its glue carry it (a walk
+    of the biped in an open dress to the floor: strain 2.02 -> 0.22; Farmer 2.52 -> 2.07, its
+    knee 24 -> 38)."""
     if not len(ids) or not len(part):
         return np.zeros(len(ids), dtype=bool)
     distance = np.min([_to_segment(V[ids], a, b) for a, b in bones], axis=0)

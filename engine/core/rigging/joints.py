@@ -23,7 +23,7 @@ sections' centroids just below it (or, in a robe, at the last height showing bot
 
 import numpy as np
 
-from engine.core.rigging.bodyframe import LEG_SIMILAR, TRUNK_HALF_WIDTH, big_loops, big_mask, has_head, leg_pair
+from engine.core.rigging.bodyframe import TRUNK_HALF_WIDTH, big_loops, big_mask, has_head, leg_pair
 from engine.errors import RigError
 
 SIDES = {"left": 1.0, "right": -1.0}
@@ -152,10 +152,6 @@ class _Legs:
         self.slicer, self.frame = slicer, frame
         H = frame.height
         shins = self.slicer.section(frame.up, frame.floor + 0.15 * H)
-        big = big_loops(shins, H)
-        if len(big) >= 4 and shins.lengths[big[3]] >= LEG_SIMILAR * shins.lengths[big[0]]:
-            raise RigError(f"{len(big)} legs stand on the floor: a humanoid has two (pass every joint with "
-                           "joints= to rig it anyway)", code="rig_not_humanoid")
         pair = leg_pair(shins, H)
         chest = self.slicer.section(frame.up, frame.floor + ROBE_TRUNK * H)
         big = big_loops(chest, H)

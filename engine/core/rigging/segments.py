@@ -4,9 +4,10 @@ Such a leg (Kenney's, KayKit-style) is three boxes that overlap where a joint is
 that proportions place (:mod:`engine.core.rigging.joints`) land inside the boxes, and handles
 that are bands along the bones hold a vertex or two of a 16-vertex box, which the walk then
 bends in its middle. Here, per side, when exactly three shells make up the leg (each with
-:data:`OWN_SHARE` of its vertices in that side's thigh, shin and foot parts, together
-:data:`COVER` of those parts, stacked top to bottom, none longer than :data:`MAX_SPAN`), the knee and the ankle move to the
-middle of the height the pieces overlap over, each piece goes whole to its part, and that
+most of its vertices in that side's thigh, shin and foot parts and :data:`OWN_SHARE` in them
+or the pelvis, together :data:`COVER` of those parts, stacked top to bottom, none longer than
+:data:`MAX_SPAN`), the knee and the ankle move to the middle of the height the pieces overlap
+over, each piece goes whole to its part, and that
 part's handle is the whole piece, rigid: the walk turns the pieces about the joints between
 them, as the game animates them. A skin whose names give no humanoid (Kenney's seven joints,
 no knee) still says the same of every piece, legs or not, when it weights each piece wholly
@@ -66,10 +67,10 @@ def rigid_leg_pieces(V, joints, parts, shells, up):
     Returns
     -------
     joints, parts : dict, dict
-    rigid : dict of str to (k,) int array
-        Part -> the vertex ids of its piece, for the parts of three-piece legs (else empty).
+    pieces : (k,) int array
+        The shell labels of the three-piece legs' pieces (see :func:`held_whole`).
     """
-    joints, parts, rigid = dict(joints), dict(parts), {}
+    joints, parts, found = dict(joints), dict(parts), []
     counts = np.bincount(shells)
     h = V @ up
     for side in SIDES:
@@ -92,8 +93,14 @@ def rigid_leg_pieces(V, joints, parts, shells, up):
             name = f"{side}_{joint}"
             joints[name] = joints[name] + (height - joints[name] @ up) * up
         for name, piece in zip(names, pieces):
-            ids = np.flatnonzero(shells == piece)
             parts = {n: v[shells[v] != piece] for n, v in parts.items()}
-            parts[name] = np.union1d(parts[name], ids)
-            rigid[name] = ids
-    return joints, parts, rigid
+            parts[name] = np.union1d(parts[name], np.flatnonzero(shells == piece))
+        found.extend(pieces)
+    return joints, parts, np.array(found, dtype=np.int64)
+
+
+def held_whole(parts, shells, pieces):
+    """``{part: (k,) vertex ids}``: each part's vertices on the shells labelled ``pieces``, which
+    its handle holds whole (:func:`engine.core.rigging.humanoid.propose_handles`'s ``rigid``)."""
+    held = np.isin(shells, pieces)
+    return {name: ids[held[ids]] for name, ids in parts.items() if held[ids].any()}

@@ -90,8 +90,7 @@ def walk_poses(joints, frame, amplitudes=None, still=()):
         swing = 0.5 * amp["arm_swing"]   # each hip pose swings the arms half the way
         level = [_rotate(leg[2:], left, amp["hip_flexion"], ankle)]
         poses.append(_pose(f"{side}_hip_flexion", [_rotate(leg, -left, amp["hip_flexion"], hip)] + level
-                           + _swing(joints, other, 0.0 if other in still else swing, left)
-                           + _swing(joints, side, 0.0 if side in still else -swing, left)))
+                           + _swing(joints, other, swing, left, still) + _swing(joints, side, -swing, left, still)))
         thigh, shin = (np.linalg.norm(joints[f"{side}_{a}"] - joints[f"{side}_{b}"])
                        for a, b in (("hip", "knee"), ("knee", "ankle")))
         hip_deg = 0.5 * amp["knee_flexion"]
@@ -125,9 +124,10 @@ def _arms_down(joints, frame):
     return _pose("arms_down", steps)
 
 
-def _swing(joints, side, angle, left):
-    """Steps swinging one arm forward by ``angle`` degrees (backward if negative) about the shoulder."""
-    if angle == 0:
+def _swing(joints, side, angle, left, still=()):
+    """Steps swinging one arm forward by ``angle`` degrees (backward if negative) about the
+    shoulder; none for a side in ``still``."""
+    if angle == 0 or side in still:
         return []
     arm = [f"{side}_{p}" for p in ARM]
     return [_rotate(arm, -left, angle, joints[f"{side}_shoulder"])]
