@@ -8,7 +8,8 @@
    splits the body into parts (a prop's far end goes with the part holding it); each handle
    is the core of its part, a band along the bone that stays clear of both joints, so the
    Laplacian bends the free zones between handles, and every two handles keep
-   :data:`HANDLE_GAP` apart where parts touch (crotch, armpits); their rims are painted
+   :data:`HANDLE_GAP` apart (:data:`UNJOINED_GAP` where parts that share no joint touch: the
+   crotch); their rims are painted
    semi-rigid (:data:`TAPER`) so bends spread into them;
 4. :func:`engine.core.rigging.walkposes.walk_poses` sculpts the example poses a walk needs, and
    :func:`engine.core.rigging.posingposes.posing_poses` the joint poses an artist poses with, each with
@@ -110,6 +111,13 @@ OWN_LOOSE_REACH = 4.0
 #: a joint (the inner thighs at the crotch, the upper arm and the chest at the armpit), two
 #: handles would otherwise share edges and tear them apart as they move in opposite ways.
 HANDLE_GAP = 0.03
+#: ... and between two parts that share no joint (the two thighs, a hand and a thigh, an upper
+#: arm and the pelvis): the crotch's short edges between the thighs then bend over a wider
+#: zone (4-step walks: Mannequin 0.31 -> 0.27, Michelle 0.304 -> 0.293, Madara 0.83 -> 0.70,
+#: FAUST 0.28 -> 0.25). Not between a part and the next along a limb, whose free zone its
+#: bands set: 0.05 there too emptied the SMPL hand down to its fingertips (hop retarget
+#: 0.50 -> 0.79).
+UNJOINED_GAP = 0.05
 #: On a mesh too coarse for :data:`HANDLE_GAP` (a 480-vertex body), the share of a core's largest
 #: distance from the other cores its vertices must keep: the half of the core farthest away.
 COARSE_KEEP = 0.5
@@ -147,7 +155,8 @@ class HumanoidRig:
         Body part -> vertex ids; the parts partition the vertices.
     handles : list of engine.core.rigging.handles.Handle
         ``pelvis``, ``chest``, ``head`` and per side ``{side}_{thigh,shin,foot,upper_arm,
-        forearm,hand}``, centres at their proximal joints; disjoint, :data:`HANDLE_GAP` apart,
+        forearm,hand}``, centres at their proximal joints; disjoint, :data:`HANDLE_GAP` apart
+        (:data:`UNJOINED_GAP` if their parts share no joint),
         weights tapered over their rims (:func:`tapered`).
     poses : list of dict
         Example poses in the API step format: the walk's (:func:`engine.core.rigging.walkposes.walk_poses`),
@@ -417,7 +426,7 @@ def _props_ride(V, F, shell, label, reach):
 
 def propose_handles(V, joints, parts, params, frame, edges, shells, lowered=False, rigid=None, guessed=()):
     """Handles as part cores clear of the joints (see :data:`_TRUNK_HANDLES`, :data:`_LIMB_HANDLES`)
-    and at least :data:`HANDLE_GAP` apart.
+    and at least :data:`HANDLE_GAP` apart, :data:`UNJOINED_GAP` where their parts share no joint.
 
     A low-poly mesh may have no vertex in a core's band: the core is then the ring of its part
     nearest the band (:func:`_nearest_band`); and where the gap would leave a core empty, it
@@ -439,11 +448,13 @@ def propose_handles(V, joints, parts, params, frame, edges, shells, lowered=Fals
     names = list(cores)
     ids = np.concatenate([cores[name][0] for name in names])
     label = np.repeat(np.arange(len(names)), [len(cores[name][0]) for name in names])
-    apart = _other_distance(V[ids], label)
+    joined = _sharing_a_joint(names)
+    apart = np.minimum(_other_distance(V[ids], label, ~np.eye(len(names), dtype=bool)) / HANDLE_GAP,
+                       _other_distance(V[ids], label, ~joined) / UNJOINED_GAP) / frame.height
     kept = {}
     for k, name in enumerate(names):
         mine = label == k
-        keep = mine & ((apart >= HANDLE_GAP * frame.height) | whole[ids])
+        keep = mine & ((apart >= 1.0) | whole[ids])
         if mine.any() and not keep.any():
             keep = mine & (apart >= COARSE_KEEP * apart[mine].max())
         kept[name] = ids[keep]
@@ -500,14 +511,25 @@ def _outside_distance(V, ids, outside):
     return d
 
 
-def _other_distance(P, label):
-    """``(k,)`` distance from each point of ``P (k,3)`` to the nearest point with another label
-    (one tree per label's complement, so memory stays linear in the points; inf if none)."""
+def _sharing_a_joint(names):
+    """``(p,p)`` bool: which of the parts ``names`` have a joint in common in their bones
+    (:func:`_bones`; a part shares its own)."""
+    joints = {name: set() for name in names}
+    for part, a, b in _bones():
+        if part in joints:
+            joints[part] |= {a, b}
+    return np.array([[bool(joints[p] & joints[q]) for q in names] for p in names])
+
+
+def _other_distance(P, label, others):
+    """``(k,)`` distance from each point of ``P (k,3)`` to the nearest point whose label is one
+    of its own label's ``others`` (``(p,p)`` bool over the labels ``0..p-1``; one tree per
+    label, so memory stays linear in the points; inf if none)."""
     apart = np.full(len(P), np.inf)
     for k in np.unique(label):
-        mine = label == k
-        if not mine.all():
-            apart[mine] = cKDTree(P[~mine]).query(P[mine])[0]
+        mine, theirs = label == k, others[k][label]
+        if theirs.any():
+            apart[mine] = cKDTree(P[theirs]).query(P[mine])[0]
     return apart
 
 

@@ -81,7 +81,7 @@ def _handle_gaps(mesh, handles):
     for k, h in enumerate(handles):
         label[h.vertices] = k
     ids = np.flatnonzero(label >= 0)
-    d, j = cKDTree(mesh.vertices[ids]).query(mesh.vertices[ids], k=64)
+    d, j = cKDTree(mesh.vertices[ids]).query(mesh.vertices[ids], k=min(64, len(ids)))
     other = label[ids][j] != label[ids][:, None]
     return d[other].min() / np.ptp(mesh.vertices[:, 1])
 
@@ -98,6 +98,18 @@ def test_handles_of_touching_parts_are_kept_apart(character, rig, smpl):
         for k, h in enumerate(handles):
             label[h.vertices] = k
         assert not ((label[a] >= 0) & (label[b] >= 0) & (label[a] != label[b])).any()
+
+
+def test_thigh_handles_keep_the_wider_gap_of_parts_that_share_no_joint(smpl):
+    """The two thighs share no joint: their handles keep UNJOINED_GAP apart at the crotch,
+    while a thigh and its shin, which meet at the knee, keep only HANDLE_GAP."""
+    from engine.core.rigging.humanoid import HANDLE_GAP, UNJOINED_GAP
+
+    handles = {h.name: h for h in rig_humanoid(smpl).handles}
+    thighs = [handles["left_thigh"], handles["right_thigh"]]
+    assert _handle_gaps(smpl, thighs) >= 0.99 * UNJOINED_GAP
+    assert _handle_gaps(smpl, [handles["left_thigh"], handles["left_shin"]]) >= 0.99 * HANDLE_GAP
+    assert _handle_gaps(smpl, [handles["left_forearm"], handles["left_hand"]]) < UNJOINED_GAP
 
 
 def test_handle_rims_are_tapered_so_bends_spread_into_them(character, rig, rigged):
