@@ -86,6 +86,15 @@ MAX_REFINE = 500
 #: before (:class:`WarmStart`): repeating a jump overshoots (Mannequin retargeting a BVH walk
 #: whose first frame is a T-pose: the third frame's strain 0.84 at the hands, 0.40 without).
 JUMP = 3.0
+#: A warm-started frame whose largest edge strain ``|l / l_rest - 1|`` rose by more than this
+#: over the frame before is solved again from scratch with :data:`RESTART_REFINE` iterations,
+#: and the lower-energy result is kept (:meth:`Deformer._refined`): two iterations from the
+#: last frame can settle in a fold that a cold solve does not reach (Mannequin retargeting
+#: CMU 131's start-walk-stop: the tiny edges behind a swinging ankle collapsed to 7 % for
+#: 13 frames, strain 0.93, where a cold solve of the same frame gives 0.07 there).
+RESTART_RISE = 0.05
+#: Iterations of such a restart, as many as a cold deform takes to converge.
+RESTART_REFINE = 30
 RIGIDITY = ("paint", "calibrated")
 #: The default ``max_factor_bytes``: keeps a whole build at 2M vertices under 4 GB (the
 #: least-squares factor fits up to about 1.2M vertices on a regular mesh).
@@ -216,6 +225,7 @@ class Deformer:
             self._fixed_detail = self._factor.solve(self._system.detail(self._delta))
         self._refiner = self._volume = self._inner = None
         self._warm = WarmStart()     # the history of deform(..., warm=True)
+        self._edge_ends = self._rest_lengths = None   # for _largest_strain, on first use
         self.last_stats = {}
         self.precompute_seconds = time.perf_counter() - start
         log.info("deformer for %s: %d vertices, %d handles, %s, %s (%.2f GB factor), %.3f s", mesh.name or "mesh",
@@ -273,8 +283,8 @@ class Deformer:
                                    maximum=MAX_REFINE)
             stats = {"refine": refine, "warm": False, "iterations": 0}
             history = warm if isinstance(warm, WarmStart) else self._warm
-            if warm is False:
-                history.frames, history.smooth, history.step = [], [], None  # a cold refined call starts the deformer's own history
+            if warm is False:   # a cold refined call starts the deformer's own history
+                history.frames, history.smooth, history.step, history.strain = [], [], None, None
             if refine > 0:
                 P, stats = self._refined(stacked, refine, history)
             else:
@@ -383,17 +393,42 @@ class Deformer:
                     P += step
                     extrapolate(q0, q1, quats)
                 history.step = size
+            stats = refiner.run(P, quats, targets, iterations)
+            strain = self._largest_strain(P) if history.restart else None
+            if strain is not None and history.strain is not None and strain > history.strain + RESTART_RISE:
+                P2, quats2, stats2 = self._cold_refined(stacked, smooth, targets, RESTART_REFINE)
+                if stats2["energy"][-1] < stats["energy"][-1]:
+                    P, quats, stats, strain = P2, quats2, {**stats2, "restarted": True}, self._largest_strain(P2)
+                    history.frames, history.smooth, history.step = [], [], None
         else:
-            solving = time.perf_counter()
-            quats = self._blend.quaternions(stacked)
-            P = self._solve(stacked, "blend", smooth, quats)
-            solved = time.perf_counter() - solving
-        stats = refiner.run(P, quats, targets, iterations, cold=not warm)
-        if not warm:
-            stats["solve_seconds"] = solved   # the cold start's bare solve
+            P, quats, stats = self._cold_refined(stacked, smooth, targets, iterations)
+            strain = self._largest_strain(P) if history.restart else None
+        history.strain = strain
         history.frames = history.frames[-1:] + [(P, quats)]
         history.smooth = history.smooth[-1:] + [smooth]
         return P, {"refine": iterations, "warm": warm, **stats}
+
+    def _cold_refined(self, stacked, smooth, targets, iterations):
+        """``(P (n,3), quats (n,4), stats)`` refined from the rotation-blend solve, not a warm start."""
+        solving = time.perf_counter()
+        quats = self._blend.quaternions(stacked)
+        P = self._solve(stacked, "blend", smooth, quats)
+        solved = time.perf_counter() - solving
+        stats = self._refiner.run(P, quats, targets, iterations, cold=True)
+        return P, quats, {**stats, "solve_seconds": solved}   # the cold start's bare solve
+
+    def _largest_strain(self, P):
+        """The largest ``|l / l_rest - 1|`` over the mesh's edges at positions ``P (n,3)``."""
+        if self._edge_ends is None:
+            self._edge_ends = tuple(np.ascontiguousarray(ends) for ends in self.mesh.edges.T)
+            a, b = self._edge_ends
+            self._rest_lengths = np.maximum(np.linalg.norm(self.mesh.vertices[a] - self.mesh.vertices[b], axis=1),
+                                            1e-12)
+        a, b = self._edge_ends
+        if not len(a):
+            return 0.0
+        return float(np.abs(np.linalg.norm(np.take(P, a, axis=0) - np.take(P, b, axis=0), axis=1)
+                            / self._rest_lengths - 1.0).max())
 
     def _volume_keeper(self):
         if self._volume is None:
@@ -454,14 +489,19 @@ class WarmStart:
     and their smoothed meshes (``(n,3)``, without the pinned part), where its next
     :meth:`Deformer.deform` with ``warm`` starts: extrapolated, with the change in the
     smoothed mesh's step as a correction; a step over :data:`JUMP` times the one before it
-    (a clip's T-posed first frame to its second) is not repeated. ``stats`` is the ``last_stats`` of the last
+    (a clip's T-posed first frame to its second) is not repeated. With ``restart`` (a clip's
+    frames, not a drag's requests, whose strain rises as the user pulls), a frame whose largest
+    edge strain rose by over :data:`RESTART_RISE` is solved again cold (``stats["restarted"]``
+    when that one was kept). ``stats`` is the ``last_stats`` of the last
     :meth:`Deformer.deform` that used it (another thread's deform may have replaced the
     deformer's own since)."""
 
-    def __init__(self):
+    def __init__(self, restart=False):
+        self.restart = restart
         self.frames = []
         self.smooth = []
         self.step = None   # the size of the detail's last extrapolated step, mesh units
+        self.strain = None  # the last frame's largest edge strain (RESTART_RISE)
         self.stats = {}
 
 

@@ -231,7 +231,7 @@ class Driver:
         weights_log = [] if self.mode == "pose" else None
         roots = np.tile(np.eye(4), (N, 1, 1)) if roots is None else roots
         weights, order = {}, self.order
-        warm = WarmStart()
+        warm = WarmStart(restart=True)
         if periodic and self.mode == "pose":
             for f in range(N - 1):   # frame N-1 repeats frame 0: start frame 0 as N-1 will start
                 check_cancel(cancel, f"cancelled while searching the cycle, at frame {f} of {N}")

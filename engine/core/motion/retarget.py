@@ -209,7 +209,7 @@ def prepare(deformer, rig, clip, in_place=False, fps=None, start=None, end=None,
     def run(progress=None, cancel=None):
         N, n = clip.frames, deformer.mesh.n_vertices
         frames = np.empty((N, n, 3), dtype=np.float32)
-        warm = WarmStart()
+        warm = WarmStart(restart=True)
         for f in range(N):
             check_cancel(cancel, f"cancelled at frame {f} of {N}")
             transforms = dict(zip(driven, plan.maps[f, columns]))

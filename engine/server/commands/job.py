@@ -56,7 +56,7 @@ def animate(ctx, args):
 
     def work(progress, cancelled):
         out = np.empty((len(frames), deformer.mesh.n_vertices, 3))
-        warm = WarmStart()
+        warm = WarmStart(restart=True)
         for k, transforms in enumerate(frames):
             if cancelled():
                 raise Cancelled(f"cancelled at frame {k} of {len(frames)}")

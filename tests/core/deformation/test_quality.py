@@ -264,3 +264,24 @@ def test_a_warm_start_does_not_overshoot_when_the_motion_stops():
         converged = d.deform({"top": T}, refine=60, warm=False)
         errors.append(np.sqrt(((P - converged) ** 2).sum(axis=1).mean()))
     assert max(errors[9:]) <= 1.5 * errors[8], [round(e * 1e3, 2) for e in errors]
+
+
+@pytest.mark.parametrize("restart", [False, True])
+def test_a_clip_frame_whose_strain_jumps_is_solved_again_cold(bent, restart):
+    """A clip's warm start (``WarmStart(restart=True)``) re-solves a frame cold when its
+    largest edge strain rises by more than RESTART_RISE over the frame before, and keeps the
+    lower-energy result; a drag's (``restart=False``) never does."""
+    sc, d = bent
+    warm = WarmStart(restart=restart)
+    for f in (1, 2):   # the first frame cold and converged, as a clip's (frame_refine)
+        d.deform({"top": fraction(sc.transforms["top"], f / 48)}, refine=30 if f == 1 else 1, warm=warm)
+        assert "restarted" not in d.last_stats
+    P = d.deform(sc.transforms, refine=1, warm=warm)   # 4 degrees to 90 in one frame
+    cold = d.deform(sc.transforms, refine=30)
+    energy = quality.report(sc.mesh.vertices, sc.mesh.faces, P)["arap_per_area"]
+    converged = quality.report(sc.mesh.vertices, sc.mesh.faces, cold)["arap_per_area"]
+    if restart:
+        assert warm.stats.get("restarted") and energy <= 1.01 * converged
+        assert len(warm.frames) == 1   # the next frame starts from the restart, no extrapolation
+    else:
+        assert "restarted" not in warm.stats and energy > 1.05 * converged
