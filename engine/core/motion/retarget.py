@@ -75,6 +75,14 @@ ARM_HANG_DEG = 40.0
 #: their largest strain within -0.24..+0.03 of what it was (1.3: correlation 0.87-0.97, the
 #: Mannequin's walk strain 0.47 -> 0.89).
 BEND_SHARE = 1.0
+#: ... but for the zones in :data:`BEND_SHARES` (handle part -> share). The hip's and the
+#: shoulder's zones are no free tubes: the hip's meets the crotch and the other thigh, the
+#: shoulder's the armpit and the chest, and the elbow's carries the arm's swing on top, so they
+#: carry less than the tube's arc (the four BVH clips, 2026-12-24: SMPL's largest strain
+#: 0.42/0.45/0.57/0.54 -> 0.35/0.40/0.45/0.47, the Mannequin's 0.36/0.40/0.59/0.57 ->
+#: 0.37/0.35/0.56/0.56, knee correlations unchanged within 0.01 or up; the skinned clips'
+#: distance from their LBS 1-3 % more).
+BEND_SHARES = {"thigh": 0.7, "upper_arm": 0.7, "forearm": 0.7}
 #: A zone's twist limit over its bend limit: shear stretches diagonal edges by half the shear,
 #: so 2 in theory; measured (SMPL, 60 degrees, thigh and forearm) the twist strains 1.2 to 1.3
 #: times the theory.
@@ -518,12 +526,13 @@ class _Zone:
     u_p: np.ndarray
     u_c: np.ndarray
     radius: float
+    share: float = BEND_SHARE
 
     @property
     def bend_limit(self):
         """Radians an arc of this zone may bend with its outer side stretched by
-        :data:`BEND_SHARE` of the strain limit."""
-        return BEND_SHARE * walkmetrics.STRAIN_LIMIT * (self.l1 + self.l2) / self.radius
+        ``share`` of the strain limit (:data:`BEND_SHARE`, :data:`BEND_SHARES`)."""
+        return self.share * walkmetrics.STRAIN_LIMIT * (self.l1 + self.l2) / self.radius
 
     @property
     def twist_limit(self):
@@ -552,7 +561,8 @@ def _zones(handles, V, joints):
         l2 = np.min(core @ u_c)
         if l1 > 0 and l2 > 0:
             radius = np.linalg.norm(core - np.outer(core @ u_c, u_c), axis=1).max()
-            zones[name] = _Zone(float(l1), float(l2), u_p, u_c, float(radius))
+            share = BEND_SHARES.get(name.split("_", 1)[-1], BEND_SHARE)   # left_upper_arm -> upper_arm
+            zones[name] = _Zone(float(l1), float(l2), u_p, u_c, float(radius), share)
     return zones
 
 

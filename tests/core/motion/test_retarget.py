@@ -286,3 +286,19 @@ def test_a_limited_rotation_bends_and_twists_within_its_limits_about_their_own_a
     rest_twist = (swing_only.inv() * Rotation.from_matrix(out)).as_rotvec()
     assert rest_twist == pytest.approx([0.0, 0.2, 0.0], abs=1e-9)  # below half its limit: kept
     assert np.allclose(_limited(np.eye(3)[None], axis, 0.6, 0.9), np.eye(3))
+
+
+def test_hip_and_arm_zones_bend_a_smaller_share_of_the_strain_limit_than_the_knee(rigged):
+    """The hip's and shoulder's zones meet the crotch and the armpit: they bend at most their
+    BEND_SHARES of what a free tube of their size would, the knee's its whole BEND_SHARE."""
+    from engine.core.motion import walkmetrics
+    from engine.core.motion.retarget import BEND_SHARE, BEND_SHARES, _zones
+
+    deformer, rig = rigged
+    zones = _zones({h.name: h for h in deformer.handles}, deformer.mesh.vertices, rig.joints)
+    for name in ("left_thigh", "right_forearm", "left_shin"):   # a T-posed upper arm meets the chest at a corner
+        zone = zones[name]
+        share = BEND_SHARES.get(name.split("_", 1)[1], BEND_SHARE)
+        tube = walkmetrics.STRAIN_LIMIT * (zone.l1 + zone.l2) / zone.radius
+        assert zone.bend_limit == pytest.approx(share * tube)
+    assert zones["left_thigh"].share < zones["left_shin"].share == BEND_SHARE
