@@ -77,12 +77,13 @@ ARM_HANG_DEG = 40.0
 BEND_SHARE = 1.0
 #: ... but for the zones in :data:`BEND_SHARES` (handle part -> share). The hip's and the
 #: shoulder's zones are no free tubes: the hip's meets the crotch and the other thigh, the
-#: shoulder's the armpit and the chest, and the elbow's carries the arm's swing on top, so they
-#: carry less than the tube's arc (the four BVH clips, 2026-12-24: SMPL's largest strain
-#: 0.42/0.45/0.57/0.54 -> 0.35/0.40/0.45/0.47, the Mannequin's 0.36/0.40/0.59/0.57 ->
-#: 0.37/0.35/0.56/0.56, knee correlations unchanged within 0.01 or up; the skinned clips'
-#: distance from their LBS 1-3 % more).
-BEND_SHARES = {"thigh": 0.7, "upper_arm": 0.7, "forearm": 0.7}
+#: shoulder's the armpit and the chest, so they carry less than the tube's arc (the four BVH
+#: clips, 2026-12-24: SMPL's largest strain 0.42/0.45/0.57/0.54 -> 0.35/0.40/0.45/0.47, the
+#: Mannequin's 0.36/0.40/0.59/0.57 -> 0.37/0.40/0.56/0.56, knee correlations unchanged within
+#: 0.01 or up; the skinned clips' distance from their LBS 1-3 % more). The elbow's at 0.7 as
+#: well took the Mannequin's run to 0.35, but its synthetic 150-degree bend to 55 degrees on
+#: the surface instead of 69.
+BEND_SHARES = {"thigh": 0.7, "upper_arm": 0.7}
 #: A zone's twist limit over its bend limit: shear stretches diagonal edges by half the shear,
 #: so 2 in theory; measured (SMPL, 60 degrees, thigh and forearm) the twist strains 1.2 to 1.3
 #: times the theory.

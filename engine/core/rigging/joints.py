@@ -85,6 +85,8 @@ ARM_MERGE = 2.0
 MIN_SWEEP = 3
 #: A trunk more than this many times the height around lies along the ground (:func:`_lying_trunk`).
 LYING_GIRTH = 2.0
+#: ... or whose centre drifts more than this fraction of the height from its waist to its chest.
+LYING_DRIFT = 0.3
 #: An arm with no free sections (fused to the body or a robe, or missing) hangs straight down
 #: from :data:`SHOULDER`: upper arm, forearm and hand these fractions of the height long.
 HANGING_ARM = (0.186, 0.146, 0.108)
@@ -111,7 +113,8 @@ def detect_joints(slicer, frame, guesses=None):
     Raises
     ------
     engine.errors.RigError
-        ``rig_not_humanoid`` when the legs never merge into a trunk; ``rig_no_arms`` when an
+        ``rig_not_humanoid`` when the legs never merge into a trunk, or robed legs (placed by
+        proportion) carry a trunk that lies along the ground; ``rig_no_arms`` when an
         arm shows no free sections and no head tops the trunk, or the trunk lies along the
         ground (a four-legged animal's).
     """
@@ -121,6 +124,10 @@ def detect_joints(slicer, frame, guesses=None):
         guesses.robed_legs = True
     H = frame.height
     trunk = _Trunk(slicer, frame, legs.mid)
+    if legs.robed and _lying_trunk(trunk, frame):
+        raise RigError("no legs show, and what stands on +Y is no upright trunk (it drifts or spreads "
+                       "like an animal's body): pass up= and front=, or every joint with joints=",
+                       code="rig_not_humanoid")
     pelvis_h = float(frame.coords(joints["left_hip"])[0, 1] + frame.coords(joints["right_hip"])[0, 1]) / 2
     joints["pelvis"] = 0.5 * (joints["left_hip"] + joints["right_hip"])
     for side, sign in SIDES.items():
@@ -363,8 +370,13 @@ class _NoFreeArm(Exception):
 def _lying_trunk(trunk, frame):
     """Whether the trunk lies along the ground: its loop at some of 0.5, 0.6, 0.7 of the height
     is more than :data:`LYING_GIRTH` times the height around (a cow's and an elephant's body:
-    2.5 to 3.4; a robed figure's, with the cart it pushes, 1.3; a chibi's 1.7)."""
-    return bool((trunk.loops(frame.height * np.array([0.5, 0.6, 0.7]))[1] > LYING_GIRTH * frame.height).any())
+    2.5 to 3.4; a robed figure's, with the cart it pushes, 1.3; a chibi's 1.7), or its loops'
+    centres from 0.5 to 0.8 of the height drift more than :data:`LYING_DRIFT` of it sideways
+    or back to front (a horse taken upright along a slanted axis, from its rump to its neck:
+    0.8; standing humans, robed, chibi or with arms fused to the body: 0.1 at most)."""
+    centres, girths = trunk.loops(frame.height * np.array([0.5, 0.6, 0.7, 0.8]))
+    drift = float(np.ptp(centres[:, [0, 2]], axis=0).max())
+    return bool((girths[:3] > LYING_GIRTH * frame.height).any() or drift > LYING_DRIFT * frame.height)
 
 
 def _hanging_arm(frame, trunk, mid, sign):

@@ -290,7 +290,8 @@ def test_a_limited_rotation_bends_and_twists_within_its_limits_about_their_own_a
 
 def test_hip_and_arm_zones_bend_a_smaller_share_of_the_strain_limit_than_the_knee(rigged):
     """The hip's and shoulder's zones meet the crotch and the armpit: they bend at most their
-    BEND_SHARES of what a free tube of their size would, the knee's its whole BEND_SHARE."""
+    BEND_SHARES of what a free tube of their size would, the knee's and the elbow's their whole
+    BEND_SHARE."""
     from engine.core.motion import walkmetrics
     from engine.core.motion.retarget import BEND_SHARE, BEND_SHARES, _zones
 
