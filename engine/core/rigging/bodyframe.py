@@ -1,7 +1,8 @@
 """Which way is up and which way is front on an upright humanoid mesh, found by slicing.
 
-Up: the candidate axes are the mesh's coordinate axes and its principal axes, both signs,
-among those along which the mesh extends at least :data:`MIN_EXTENT` of its longest extent
+Up: the candidate axes are the mesh's coordinate axes and its principal axes (within
+:data:`MAX_TILT_DEG` of a coordinate axis), both signs, among those along which the mesh
+extends at least :data:`MIN_EXTENT` of its longest extent
 (a body's depth never qualifies). Sliced across an axis from its low end, a standing
 humanoid shows two similar loops (the legs, :func:`leg_pair`; a staff planted beside them
 may show too) for a long stretch before they merge at the crotch; a T-pose's arm span or a head-down body does not. The axis with the longest such
@@ -47,6 +48,11 @@ MIN_EXTENT = 0.6
 EXTENT_TAIL = 0.02
 #: A detected axis this close to a coordinate axis (degrees) is snapped onto it.
 SNAP_DEG = 3.0
+#: A principal axis tilted more than this from every coordinate axis (degrees) is no candidate:
+#: a scan stands a few degrees off, but a four-legged animal shows a pair of legs along a
+#: slanted axis (a horse's hind legs at 32 degrees, Spot the cow's at 43); a character that
+#: really stands so needs ``up=``.
+MAX_TILT_DEG = 25.0
 #: Leg-run margin within which an exact coordinate axis is preferred to a principal axis.
 TIE = 0.02
 #: The trunk and head stand within this fraction of the height of the midline (the middle of
@@ -175,6 +181,7 @@ def detect_up(slicer, guesses=None):
     """
     V = slicer.V
     _, _, axes = np.linalg.svd(V - V.mean(axis=0), full_matrices=False)
+    axes = axes[np.abs(axes).max(axis=1) >= np.cos(np.radians(MAX_TILT_DEG))]
     candidates = np.vstack([np.eye(3), -np.eye(3), axes, -axes])
     along = V @ candidates.T
     extents = np.ptp(along, axis=0)

@@ -114,7 +114,7 @@ def detect_joints(slicer, frame, guesses=None):
     ------
     engine.errors.RigError
         ``rig_not_humanoid`` when the legs never merge into a trunk, or robed legs (placed by
-        proportion) carry a trunk that lies along the ground; ``rig_no_arms`` when an
+        proportion) carry a trunk that drifts like an animal's body; ``rig_no_arms`` when an
         arm shows no free sections and no head tops the trunk, or the trunk lies along the
         ground (a four-legged animal's).
     """
@@ -124,7 +124,7 @@ def detect_joints(slicer, frame, guesses=None):
         guesses.robed_legs = True
     H = frame.height
     trunk = _Trunk(slicer, frame, legs.mid)
-    if legs.robed and _lying_trunk(trunk, frame):
+    if legs.robed and _drifting_trunk(trunk, frame):
         raise RigError("no legs show, and what stands on +Y is no upright trunk (it drifts or spreads "
                        "like an animal's body): pass up= and front=, or every joint with joints=",
                        code="rig_not_humanoid")
@@ -370,13 +370,19 @@ class _NoFreeArm(Exception):
 def _lying_trunk(trunk, frame):
     """Whether the trunk lies along the ground: its loop at some of 0.5, 0.6, 0.7 of the height
     is more than :data:`LYING_GIRTH` times the height around (a cow's and an elephant's body:
-    2.5 to 3.4; a robed figure's, with the cart it pushes, 1.3; a chibi's 1.7), or its loops'
-    centres from 0.5 to 0.8 of the height drift more than :data:`LYING_DRIFT` of it sideways
-    or back to front (a horse taken upright along a slanted axis, from its rump to its neck:
-    0.8; standing humans, robed, chibi or with arms fused to the body: 0.1 at most)."""
-    centres, girths = trunk.loops(frame.height * np.array([0.5, 0.6, 0.7, 0.8]))
-    drift = float(np.ptp(centres[:, [0, 2]], axis=0).max())
-    return bool((girths[:3] > LYING_GIRTH * frame.height).any() or drift > LYING_DRIFT * frame.height)
+    2.5 to 3.4; a robed figure's, with the cart it pushes, 1.3; a chibi's 1.7 to 2.0), or it
+    drifts (:func:`_drifting_trunk`)."""
+    girths = trunk.loops(frame.height * np.array([0.5, 0.6, 0.7]))[1]
+    return bool((girths > LYING_GIRTH * frame.height).any()) or _drifting_trunk(trunk, frame)
+
+
+def _drifting_trunk(trunk, frame):
+    """Whether the trunk's loops' centres from 0.5 to 0.8 of the height drift more than
+    :data:`LYING_DRIFT` of it sideways or back to front: a horse taken upright along a slanted
+    axis, from its rump to its neck (0.8), Spot the cow taken as a robe on +Y (0.37); standing
+    humans, robed, chibi, segmented or with arms fused to the body drift 0.1 at most."""
+    centres = trunk.loops(frame.height * np.array([0.5, 0.6, 0.7, 0.8]))[0]
+    return float(np.ptp(centres[:, [0, 2]], axis=0).max()) > LYING_DRIFT * frame.height
 
 
 def _hanging_arm(frame, trunk, mid, sign):

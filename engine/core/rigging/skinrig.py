@@ -62,7 +62,7 @@ KINDS = {
     "shoulder": "shoulder",
     **dict.fromkeys(("arm", "upperarm", "uparm", "shldr", "humerus"), "upper_arm"),
     **dict.fromkeys(("forearm", "lowerarm", "loarm", "elbow"), "forearm"),
-    **dict.fromkeys(("hand", "wrist", "palm"), "hand"),
+    **dict.fromkeys(("hand", "wrist", "palm", "fist"), "hand"),
     **dict.fromkeys(("upleg", "upperleg", "thigh", "femur"), "thigh"),
     "leg": "leg",
     **dict.fromkeys(("lowerleg", "loleg", "shin", "calf", "knee"), "shin"),
@@ -97,6 +97,9 @@ SNAP_DEG = 5.0
 #: Required joints must lie within the vertices' box grown by this fraction of its diagonal
 #: (a skin bound in another space than its mesh is not read).
 BOX_MARGIN = 0.1
+#: A foot that its skin gives no vertex takes its shin's up to this fraction of the leg above
+#: the ankle (an adult's shoe rises about 0.1 of the leg above the floor).
+FOOT_FILL = 0.1
 #: Limb bones between the rig's joints at bone heads: part -> (joint, joint).
 _LIMB_BONES = {"thigh": ("hip", "knee"), "shin": ("knee", "ankle"), "upper_arm": ("shoulder", "elbow"),
                "forearm": ("elbow", "wrist")}
@@ -232,11 +235,25 @@ def skin_rig(V, skin, up=None, front=None, shells=None, pieces=None):
         count = np.bincount(shells[rigid])
         h[rigid] = (np.bincount(shells[rigid], weights=h[rigid]) / np.maximum(count, 1))[shells[rigid]]
     label[trunk] = np.where(h[trunk] < joints["spine"] @ frame.up, 0, 1)
+    _fill_feet(V @ frame.up, label, joints, frame)
     parts = {name: np.flatnonzero(label == k) for k, name in enumerate(PARTS)}
     joints.update(_extremes(V, parts, weighted, joints, frame))
     frame = replace(frame, height=float(joints["head_top"] @ frame.up - frame.floor))
     return SkinRig(frame, {k: joints[k] for k in JOINT_NAMES}, parts,
                    {name: skin.joint_names[j] for name, j in bones.items()}, swapped)
+
+
+def _fill_feet(h, label, joints, frame):
+    """Give a foot that no vertex is weighted to (a skin whose shin bone carries the shoe and
+    whose foot bone starts at the floor: Quaternius' characters) its shin's vertices lower than
+    :data:`FOOT_FILL` of the leg above its ankle, in place in ``label (n,)``; ``h (n,)`` are the
+    vertices' heights along ``frame.up``."""
+    for side in SIDES:
+        foot, shin = PARTS.index(f"{side}_foot"), PARTS.index(f"{side}_shin")
+        if (label == foot).any():
+            continue
+        ankle, hip = joints[f"{side}_ankle"] @ frame.up, joints[f"{side}_hip"] @ frame.up
+        label[(label == shin) & (h <= ankle + FOOT_FILL * (hip - frame.floor))] = foot
 
 
 def _mirrored(name):

@@ -287,15 +287,18 @@ def _sphere(n=300):
     return Mesh(P, ConvexHull(P).simplices.astype(np.int64))
 
 
-@pytest.mark.parametrize("name", ["cow.off", "elephant.obj", "spot.obj"])
-def test_four_legged_animals_are_refused_not_given_hanging_arms(name):
-    """No axis shows them two legs, and no upright trunk stands on +Y as a robed figure's would:
-    it lies along the ground (2.5 to 3.4 times the height around) or drifts from the rump to the
-    neck (Spot the cow's, 0.37 of the height; a robed farmer's 0.06)."""
+@pytest.mark.parametrize("name, code", [("cow.off", "rig_no_arms"), ("elephant.obj", "rig_not_humanoid"),
+                                        ("spot.obj", "rig_not_humanoid")])
+def test_four_legged_animals_are_refused_not_given_hanging_arms(name, code):
+    """The cow's arms fail as a humanoid's fused arms do, but no head tops a standing trunk: the
+    trunk lies along the ground (2.5 to 3.4 times the height around). The elephant and Spot the
+    cow, taken as robes standing on +Y (no pair of legs on any axis within 25 degrees of a
+    coordinate axis), are refused before: their trunks drift from the rump to the neck (Spot's
+    0.37 of the height; a robed farmer's 0.06)."""
     mesh = Mesh.load(shared_mesh_path(name))
     with pytest.raises(RigError) as err:
         rig_humanoid(mesh)
-    assert err.value.code == "rig_not_humanoid" and "joints=" in str(err.value)
+    assert err.value.code == code and "joints=" in str(err.value)
 
 
 def _cut(mesh, keep):

@@ -44,6 +44,8 @@ NAMES = [
     ("UpperArmL", ("upper_arm", "left")), ("LowerLegR", ("shin", "right")), ("Palm2L", ("hand", "left")),
     ("Torso_1", ("spine", None)), ("UpperLeg.L", ("thigh", "left")), ("Collar.R", ("clavicle", "right")),
     ("MiddleHand.L", ("finger", "left")), ("Pelvis", ("hips", None)),
+    # Quaternius
+    ("LowerArm.R", ("forearm", "right")), ("Fist.L", ("hand", "left")), ("Abdomen", ("spine", None)),
     # helpers and no bone at all
     ("IKLegPole.L", (None, None)), ("FootControl.R", (None, None)), ("PoleTargetL", (None, None)),
     ("Foot.L_end", (None, None)), ("Bone", (None, None)), ("root", (None, None)), ("Sword", (None, None)),
@@ -144,6 +146,30 @@ def test_a_mixamo_skinned_biped_rigs_from_its_skin_joints(character, skin):
     assert rig.source == "skin" and rig.to_dict()["source"] == "skin"
     for name, p in _expected(character).items():
         np.testing.assert_allclose(rig.joints[name], p, atol=1e-12, err_msg=name)
+
+
+def test_a_foot_its_skin_weights_nothing_to_takes_its_shins_lowest_vertices(character, skin):
+    """Quaternius' skins give the shoe to the shin bone: the foot then takes the shin's
+    vertices up to FOOT_FILL of the leg above the ankle, and the rig has a foot handle."""
+    from engine.core.rigging.skinrig import FOOT_FILL
+
+    order = list(skin.joint_names)
+    W = skin.weights.tolil()
+    for s in ("Left", "Right"):
+        foot, toe, shin = (order.index(f"mixamorig:{s}{n}") for n in ("Foot", "ToeBase", "Leg"))
+        for column in (foot, toe):
+            rows = W[:, column].nonzero()[0]
+            W[rows, shin] = 1.0
+            W[rows, column] = 0.0
+    shod = Skin(skin.joint_names, skin.parents, skin.bind, skin.node, W.tocsr(), skin.humanoid)
+    V = character.mesh.vertices
+    found = skin_rig(V, shod)
+    for side in ("left", "right"):
+        foot = found.parts[f"{side}_foot"]
+        ankle, hip = found.joints[f"{side}_ankle"][1], found.joints[f"{side}_hip"][1]
+        assert len(foot) and (V[foot, 1] <= ankle + FOOT_FILL * (hip - V[:, 1].min()) + 1e-12).all()
+    rig = rig_humanoid(_skinned(character, shod))
+    assert rig.source == "skin" and len(next(h for h in rig.handles if h.name == "left_foot").vertices)
 
 
 def test_a_vrm_humanoid_map_names_bones_whatever_the_joints_are_called(character, skin):
