@@ -93,6 +93,11 @@ JUMP = 3.0
 #: CMU 131's start-walk-stop: the tiny edges behind a swinging ankle collapsed to 7 % for
 #: 13 frames, strain 0.93, where a cold solve of the same frame gives 0.07 there).
 RESTART_RISE = 0.05
+#: Restarts a clip may take, per warm frame (and one more): a clip strained all along jitters by
+#: more than the rise from frame to frame, and solving each such frame again cold cost 5x the
+#: time (a Bandai-Namco walk on the Mannequin: 55 restarts in 156 frames, 16 frames a second);
+#: CMU 131's folds take about one in 13 frames.
+RESTART_SHARE = 0.1
 #: Iterations of such a restart, as many as a cold deform takes to converge.
 RESTART_REFINE = 30
 RIGIDITY = ("paint", "calibrated")
@@ -285,6 +290,7 @@ class Deformer:
             history = warm if isinstance(warm, WarmStart) else self._warm
             if warm is False:   # a cold refined call starts the deformer's own history
                 history.frames, history.smooth, history.step, history.strain = [], [], None, None
+                history.warm_frames = history.restarts = 0
             if refine > 0:
                 P, stats = self._refined(stacked, refine, history)
             else:
@@ -395,7 +401,10 @@ class Deformer:
                 history.step = size
             stats = refiner.run(P, quats, targets, iterations)
             strain = self._largest_strain(P) if history.restart else None
-            if strain is not None and history.strain is not None and strain > history.strain + RESTART_RISE:
+            history.warm_frames += 1
+            if strain is not None and history.strain is not None and strain > history.strain + RESTART_RISE \
+                    and history.restarts < 1 + RESTART_SHARE * history.warm_frames:
+                history.restarts += 1
                 P2, quats2, stats2 = self._cold_refined(stacked, smooth, targets, RESTART_REFINE)
                 if stats2["energy"][-1] < stats["energy"][-1]:
                     P, quats, stats, strain = P2, quats2, {**stats2, "restarted": True}, self._largest_strain(P2)
@@ -425,10 +434,8 @@ class Deformer:
             self._rest_lengths = np.maximum(np.linalg.norm(self.mesh.vertices[a] - self.mesh.vertices[b], axis=1),
                                             1e-12)
         a, b = self._edge_ends
-        if not len(a):
-            return 0.0
-        return float(np.abs(np.linalg.norm(np.take(P, a, axis=0) - np.take(P, b, axis=0), axis=1)
-                            / self._rest_lengths - 1.0).max())
+        strains = np.abs(np.linalg.norm(np.take(P, a, axis=0) - np.take(P, b, axis=0), axis=1) / self._rest_lengths - 1.0)
+        return float(strains.max(initial=0.0))
 
     def _volume_keeper(self):
         if self._volume is None:
@@ -502,6 +509,7 @@ class WarmStart:
         self.smooth = []
         self.step = None   # the size of the detail's last extrapolated step, mesh units
         self.strain = None  # the last frame's largest edge strain (RESTART_RISE)
+        self.warm_frames = self.restarts = 0   # for the restarts' budget (RESTART_SHARE)
         self.stats = {}
 
 

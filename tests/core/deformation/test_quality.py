@@ -285,3 +285,18 @@ def test_a_clip_frame_whose_strain_jumps_is_solved_again_cold(bent, restart):
         assert len(warm.frames) == 1   # the next frame starts from the restart, no extrapolation
     else:
         assert "restarted" not in warm.stats and energy > 1.05 * converged
+
+
+def test_restarts_are_budgeted_on_a_clip_that_jumps_all_along(bent):
+    """A clip whose strain rises by more than RESTART_RISE every other frame is not solved
+    cold every other frame: at most one restart plus RESTART_SHARE of its warm frames."""
+    from engine.core.deformation.deformer import RESTART_SHARE
+
+    sc, d = bent
+    warm = WarmStart(restart=True)
+    d.deform({"top": fraction(sc.transforms["top"], 1 / 48)}, refine=30, warm=warm)
+    restarted = 0
+    for f in range(20):
+        d.deform(sc.transforms if f % 2 == 0 else {"top": fraction(sc.transforms["top"], 1 / 48)}, refine=1, warm=warm)
+        restarted += bool(warm.stats.get("restarted"))
+    assert 1 <= restarted <= 1 + RESTART_SHARE * 20 < 10   # 10 frames rise
