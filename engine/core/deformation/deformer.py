@@ -230,7 +230,7 @@ class Deformer:
             self._fixed_detail = self._factor.solve(self._system.detail(self._delta))
         self._refiner = self._volume = self._inner = None
         self._warm = WarmStart()     # the history of deform(..., warm=True)
-        self._edge_ends = self._rest_lengths = None   # for _largest_strain, on first use
+        self._edges = None   # (a, b, rest lengths) of _largest_strain, on first use
         self.last_stats = {}
         self.precompute_seconds = time.perf_counter() - start
         log.info("deformer for %s: %d vertices, %d handles, %s, %s (%.2f GB factor), %.3f s", mesh.name or "mesh",
@@ -289,8 +289,7 @@ class Deformer:
             stats = {"refine": refine, "warm": False, "iterations": 0}
             history = warm if isinstance(warm, WarmStart) else self._warm
             if warm is False:   # a cold refined call starts the deformer's own history
-                history.frames, history.smooth, history.step, history.strain = [], [], None, None
-                history.warm_frames = history.restarts = 0
+                history.clear()
             if refine > 0:
                 P, stats = self._refined(stacked, refine, history)
             else:
@@ -406,13 +405,18 @@ class Deformer:
                     and history.restarts < 1 + RESTART_SHARE * history.warm_frames:
                 history.restarts += 1
                 P2, quats2, stats2 = self._cold_refined(stacked, smooth, targets, RESTART_REFINE)
-                if stats2["energy"][-1] < stats["energy"][-1]:
-                    P, quats, stats, strain = P2, quats2, {**stats2, "restarted": True}, self._largest_strain(P2)
-                    history.frames, history.smooth, history.step = [], [], None
+                kept = refiner.energy(P2, quats2, targets) < refiner.energy(P, quats, targets)
+                stats["restart_tried"] = True
+                if kept:
+                    P, quats, strain = P2, quats2, self._largest_strain(P2)
+                    stats = {**stats2, "restart_tried": True, "restarted": True}
+                    iterations, warm = RESTART_REFINE, False
+                    history.clear(keep_budget=True)
         else:
             P, quats, stats = self._cold_refined(stacked, smooth, targets, iterations)
             strain = self._largest_strain(P) if history.restart else None
-        history.strain = strain
+        if strain is not None and np.isfinite(strain):
+            history.strain = strain
         history.frames = history.frames[-1:] + [(P, quats)]
         history.smooth = history.smooth[-1:] + [smooth]
         return P, {"refine": iterations, "warm": warm, **stats}
@@ -428,13 +432,11 @@ class Deformer:
 
     def _largest_strain(self, P):
         """The largest ``|l / l_rest - 1|`` over the mesh's edges at positions ``P (n,3)``."""
-        if self._edge_ends is None:
-            self._edge_ends = tuple(np.ascontiguousarray(ends) for ends in self.mesh.edges.T)
-            a, b = self._edge_ends
-            self._rest_lengths = np.maximum(np.linalg.norm(self.mesh.vertices[a] - self.mesh.vertices[b], axis=1),
-                                            1e-12)
-        a, b = self._edge_ends
-        strains = np.abs(np.linalg.norm(np.take(P, a, axis=0) - np.take(P, b, axis=0), axis=1) / self._rest_lengths - 1.0)
+        if self._edges is None:   # built whole, then set once: threads may share the deformer
+            a, b = (np.ascontiguousarray(ends) for ends in self.mesh.edges.T)
+            self._edges = a, b, np.maximum(np.linalg.norm(self.mesh.vertices[a] - self.mesh.vertices[b], axis=1), 1e-12)
+        a, b, rest = self._edges
+        strains = np.abs(np.linalg.norm(np.take(P, a, axis=0) - np.take(P, b, axis=0), axis=1) / rest - 1.0)
         return float(strains.max(initial=0.0))
 
     def _volume_keeper(self):
@@ -498,19 +500,26 @@ class WarmStart:
     smoothed mesh's step as a correction; a step over :data:`JUMP` times the one before it
     (a clip's T-posed first frame to its second) is not repeated. With ``restart`` (a clip's
     frames, not a drag's requests, whose strain rises as the user pulls), a frame whose largest
-    edge strain rose by over :data:`RESTART_RISE` is solved again cold (``stats["restarted"]``
-    when that one was kept). ``stats`` is the ``last_stats`` of the last
+    edge strain rose by over :data:`RESTART_RISE` is solved again cold (``stats["restart_tried"]``;
+    ``stats["restarted"]``, ``warm`` false and ``refine`` :data:`RESTART_REFINE` when that one
+    was kept). ``stats`` is the ``last_stats`` of the last
     :meth:`Deformer.deform` that used it (another thread's deform may have replaced the
     deformer's own since)."""
 
     def __init__(self, restart=False):
         self.restart = restart
+        self.stats = {}
+        self.clear()
+
+    def clear(self, keep_budget=False):
+        """Forget the frames (the next deform starts cold); ``keep_budget`` keeps the count of
+        warm frames and restarts, as a restart does within one clip."""
         self.frames = []
         self.smooth = []
-        self.step = None   # the size of the detail's last extrapolated step, mesh units
+        self.step = None    # the size of the detail's last extrapolated step, mesh units
         self.strain = None  # the last frame's largest edge strain (RESTART_RISE)
-        self.warm_frames = self.restarts = 0   # for the restarts' budget (RESTART_SHARE)
-        self.stats = {}
+        if not keep_budget:
+            self.warm_frames = self.restarts = 0   # for the restarts' budget (RESTART_SHARE)
 
 
 @lru_cache(maxsize=1)

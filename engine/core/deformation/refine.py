@@ -107,6 +107,12 @@ class Refiner:
         return _local(P, indptr, indices, weights, lap, self._rest, self._delta, self._lam,
                       quats, rhs, steps)
 
+    def energy(self, P, quats, targets):
+        """``E`` at ``P`` ``(n,3)`` with its best rotations from the guesses ``quats`` ``(n,4)``
+        (neither changed): to compare two refined results, whose last global step ``run`` does
+        not evaluate."""
+        return self._energy(P, quats.copy(), np.empty_like(P), targets)
+
     def run(self, P, quats, targets, iterations, cold=False, tol=1e-8):
         """Refine ``P`` ``(n,3)`` in place by at most ``iterations`` global steps.
 

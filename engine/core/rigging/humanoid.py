@@ -431,7 +431,7 @@ def propose_handles(V, joints, parts, params, frame, edges, shells, lowered=Fals
     A low-poly mesh may have no vertex in a core's band: the core is then the ring of its part
     nearest the band (:func:`_nearest_band`); and where the gap would leave a core empty, it
     keeps its vertices at least :data:`COARSE_KEEP` of its farthest distance from the other
-    cores. No edge of the mesh's ``edges (e,2)`` joins two handles either: on a mesh whose
+    cores (each distance over the gap it must keep from that core). No edge of the mesh's ``edges (e,2)`` joins two handles either: on a mesh whose
     edges are longer than the gap (Saxon's crotch, Knight's toes: 3 to 6 % of the height) such
     an edge is stretched by whatever the two handles do, so each handle drops its ends of them
     unless that leaves it empty. ``lowered`` arms (held down through a walk) get the upper-arm

@@ -125,8 +125,9 @@ def detect_joints(slicer, frame, guesses=None):
     H = frame.height
     trunk = _Trunk(slicer, frame, legs.mid)
     if legs.robed and _drifting_trunk(trunk, frame):
-        raise RigError("no legs show, and what stands on +Y is no upright trunk (it drifts or spreads "
-                       "like an animal's body): pass up= and front=, or every joint with joints=",
+        raise RigError(f"no pair of legs shows, and what stands on up {np.round(frame.up, 3).tolist()} is no "
+                       "upright trunk (it drifts like an animal's body from waist to chest): pass up= and "
+                       "front= if that is not the character's up, or every joint with joints=",
                        code="rig_not_humanoid")
     pelvis_h = float(frame.coords(joints["left_hip"])[0, 1] + frame.coords(joints["right_hip"])[0, 1]) / 2
     joints["pelvis"] = 0.5 * (joints["left_hip"] + joints["right_hip"])
@@ -381,7 +382,10 @@ def _drifting_trunk(trunk, frame):
     :data:`LYING_DRIFT` of it sideways or back to front: a horse taken upright along a slanted
     axis, from its rump to its neck (0.8), Spot the cow taken as a robe on +Y (0.37); standing
     humans, robed, chibi, segmented or with arms fused to the body drift 0.1 at most."""
-    centres = trunk.loops(frame.height * np.array([0.5, 0.6, 0.7, 0.8]))[0]
+    try:
+        centres = trunk.loops(frame.height * np.array([0.5, 0.6, 0.7, 0.8]))[0]
+    except RigError:    # no trunk loop at some height: nothing to drift
+        return False
     return float(np.ptp(centres[:, [0, 2]], axis=0).max()) > LYING_DRIFT * frame.height
 
 

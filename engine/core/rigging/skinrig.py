@@ -97,8 +97,9 @@ SNAP_DEG = 5.0
 #: Required joints must lie within the vertices' box grown by this fraction of its diagonal
 #: (a skin bound in another space than its mesh is not read).
 BOX_MARGIN = 0.1
-#: A foot that its skin gives no vertex takes its shin's up to this fraction of the leg above
-#: the ankle (an adult's shoe rises about 0.1 of the leg above the floor).
+#: A foot that its skin gives no vertex takes its shin's vertices up to this fraction of the
+#: hip-to-ankle height above the ankle (a shoe's collar, where such a skin's foot bone starts
+#: at the floor, rises about 0.1 of the leg).
 FOOT_FILL = 0.1
 #: Limb bones between the rig's joints at bone heads: part -> (joint, joint).
 _LIMB_BONES = {"thigh": ("hip", "knee"), "shin": ("knee", "ankle"), "upper_arm": ("shoulder", "elbow"),
@@ -222,6 +223,7 @@ def skin_rig(V, skin, up=None, front=None, shells=None, pieces=None):
     if shells is not None:
         shells = np.asarray(shells)
         rigid = _rigid_pieces_whole(V, label, weighted, shells, _named(len(V), pieces or {}))
+    _fill_feet(V, label, joints, rigid)
     reach = sum((V[label == PARTS.index(f"{side}_foot")] - joints[f"{side}_ankle"]).sum(axis=0) for side in SIDES)
     frame = body_frame(V, joints, reach, up, front)
     swapped = bool((joints["left_hip"] - joints["right_hip"]) @ frame.left < 0)
@@ -235,7 +237,6 @@ def skin_rig(V, skin, up=None, front=None, shells=None, pieces=None):
         count = np.bincount(shells[rigid])
         h[rigid] = (np.bincount(shells[rigid], weights=h[rigid]) / np.maximum(count, 1))[shells[rigid]]
     label[trunk] = np.where(h[trunk] < joints["spine"] @ frame.up, 0, 1)
-    _fill_feet(V @ frame.up, label, joints, frame)
     parts = {name: np.flatnonzero(label == k) for k, name in enumerate(PARTS)}
     joints.update(_extremes(V, parts, weighted, joints, frame))
     frame = replace(frame, height=float(joints["head_top"] @ frame.up - frame.floor))
@@ -243,17 +244,22 @@ def skin_rig(V, skin, up=None, front=None, shells=None, pieces=None):
                    {name: skin.joint_names[j] for name, j in bones.items()}, swapped)
 
 
-def _fill_feet(h, label, joints, frame):
+def _fill_feet(V, label, joints, rigid):
     """Give a foot that no vertex is weighted to (a skin whose shin bone carries the shoe and
     whose foot bone starts at the floor: Quaternius' characters) its shin's vertices lower than
-    :data:`FOOT_FILL` of the leg above its ankle, in place in ``label (n,)``; ``h (n,)`` are the
-    vertices' heights along ``frame.up``."""
+    :data:`FOOT_FILL` of the leg above its ankle, in place in ``label (n,)``, before the feet
+    sign the body's front. Heights run along the legs (hips' middle minus ankles' middle); a
+    rigid piece (``rigid (n,)``) stays whole with the shin."""
+    hips = 0.5 * (joints["left_hip"] + joints["right_hip"])
+    up = hips - 0.5 * (joints["left_ankle"] + joints["right_ankle"])
+    up /= max(float(np.linalg.norm(up)), 1e-300)
+    h = V @ up
     for side in SIDES:
         foot, shin = PARTS.index(f"{side}_foot"), PARTS.index(f"{side}_shin")
         if (label == foot).any():
             continue
-        ankle, hip = joints[f"{side}_ankle"] @ frame.up, joints[f"{side}_hip"] @ frame.up
-        label[(label == shin) & (h <= ankle + FOOT_FILL * (hip - frame.floor))] = foot
+        ankle = joints[f"{side}_ankle"] @ up
+        label[(label == shin) & ~rigid & (h <= ankle + FOOT_FILL * (hips @ up - ankle))] = foot
 
 
 def _mirrored(name):

@@ -199,7 +199,7 @@ class LiveRefinement:
                                     "warm": True, "energy": self.energy, "seconds": 0.0}
         history = self.warm
         if not started:
-            history.frames, history.smooth, history.step = [], [], None
+            history.clear()
         elif same or settle or len(history.frames) < 2:
             # no step to extrapolate: the last result moved by the smoothed mesh's change (one
             # frame alone would start the free vertices where they were, the handles jumping)

@@ -299,4 +299,4 @@ def test_restarts_are_budgeted_on_a_clip_that_jumps_all_along(bent):
     for f in range(20):
         d.deform(sc.transforms if f % 2 == 0 else {"top": fraction(sc.transforms["top"], 1 / 48)}, refine=1, warm=warm)
         restarted += bool(warm.stats.get("restarted"))
-    assert 1 <= restarted <= 1 + RESTART_SHARE * 20 < 10   # 10 frames rise
+    assert 1 <= restarted <= 1 + RESTART_SHARE * 20 < 10   # unbudgeted, every frame restarts

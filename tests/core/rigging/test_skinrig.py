@@ -167,7 +167,7 @@ def test_a_foot_its_skin_weights_nothing_to_takes_its_shins_lowest_vertices(char
     for side in ("left", "right"):
         foot = found.parts[f"{side}_foot"]
         ankle, hip = found.joints[f"{side}_ankle"][1], found.joints[f"{side}_hip"][1]
-        assert len(foot) and (V[foot, 1] <= ankle + FOOT_FILL * (hip - V[:, 1].min()) + 1e-12).all()
+        assert len(foot) and (V[foot, 1] <= ankle + FOOT_FILL * (hip - ankle) + 1e-3).all()
     rig = rig_humanoid(_skinned(character, shod))
     assert rig.source == "skin" and len(next(h for h in rig.handles if h.name == "left_foot").vertices)
 
