@@ -303,3 +303,18 @@ def test_hip_and_arm_zones_bend_a_smaller_share_of_the_strain_limit_than_the_kne
         tube = walkmetrics.STRAIN_LIMIT * (zone.l1 + zone.l2) / zone.radius
         assert zone.bend_limit == pytest.approx(share * tube)
     assert zones["left_thigh"].share < zones["left_shin"].share == BEND_SHARE
+
+
+def test_an_a_posed_characters_upper_arm_zone_bends_its_share():
+    """The Mannequin's A-posed arm runs on from the chest: its shoulder zone exists and bends at
+    most BEND_SHARES["upper_arm"] of the tube's arc, its elbow the whole BEND_SHARE."""
+    from engine.core.motion import walkmetrics
+    from engine.core.motion.retarget import BEND_SHARE, BEND_SHARES, _zones
+
+    mesh = Mesh.load(shared_character_path("Mannequin.glb"))
+    rig = rig_humanoid(mesh)
+    zones = _zones({h.name: h for h in rig.handles}, mesh.vertices, rig.joints)
+    for name, share in (("left_upper_arm", BEND_SHARES["upper_arm"]), ("right_forearm", BEND_SHARE)):
+        zone = zones[name]
+        assert zone.bend_limit == pytest.approx(share * walkmetrics.STRAIN_LIMIT * (zone.l1 + zone.l2) / zone.radius)
+    assert BEND_SHARES["upper_arm"] < BEND_SHARE

@@ -279,3 +279,30 @@ def test_front_parallel_to_up_is_refused(character):
     with pytest.raises(RigError) as err:
         rig_humanoid(character.mesh, up=(0, 1, 0), front=(0, 2, 0))
     assert err.value.code == "rig_bad_axis"
+
+
+def _armless_leaning(character, lean):
+    """The biped without its arms, everything above the pelvis sheared forward by ``lean``
+    times its height above it (0: upright)."""
+    V, F = character.mesh.vertices.copy(), character.mesh.faces
+    arm = np.zeros(len(V), dtype=bool)
+    for side in ("left", "right"):
+        for part in ("upper_arm", "forearm", "hand"):
+            arm[character.regions[f"{side}_{part}"]] = True
+    faces = F[~arm[F].any(axis=1)]
+    used = np.unique(faces)
+    renumber = np.full(len(V), -1)
+    renumber[used] = np.arange(len(used))
+    above = V[:, 1] > character.joints["pelvis"][1]
+    V[above, 2] += lean * (V[above, 1] - character.joints["pelvis"][1])
+    return Mesh(V[used], renumber[faces])
+
+
+def test_a_trunk_leaning_like_an_animals_gets_no_hanging_arms(character):
+    """With no arms to find, an upright trunk gets arms hanging by proportion; one whose centre
+    drifts more than LYING_DRIFT of the height from waist to chest (a body leaning 63 degrees
+    forward over its legs, as a dinosaur's or a kangaroo's) is no humanoid's."""
+    assert rig_humanoid(_armless_leaning(character, 0.0)).notes
+    with pytest.raises(RigError) as err:
+        rig_humanoid(_armless_leaning(character, 2.0))
+    assert err.value.code == "rig_no_arms"
