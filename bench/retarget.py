@@ -49,6 +49,7 @@ from engine.core.motion import walkmetrics  # noqa: E402
 from engine.core.motion.clips import joint_map, takes  # noqa: E402
 from engine.core.geometry.sections import Slicer  # noqa: E402
 from engine.core.deformation.skinning import clip_matrices, dual_quaternion, linear_blend  # noqa: E402
+from engine.core.deformation.quality import EdgeLengths  # noqa: E402
 from engine.core.deformation.volume import Caps  # noqa: E402
 from engine.errors import RiglessError  # noqa: E402
 
@@ -68,9 +69,8 @@ TIES = {"mean": 5e-4, "p99.9": 5e-3, "volume": 5e-4, "section": 5e-3}
 
 def stretch(mesh, frames):
     """Mean and 99.9th percentile of ``max(r, 1/r)`` over all edges and frames."""
-    a, b = (np.ascontiguousarray(e) for e in mesh.edges.T)
-    rest = np.maximum(np.linalg.norm(mesh.vertices[a] - mesh.vertices[b], axis=1), 1e-12)
-    r = np.stack([np.linalg.norm(P[a] - P[b], axis=1) / rest for P in frames])
+    edges = EdgeLengths(mesh)
+    r = np.stack([edges.lengths(P) / edges.rest for P in frames])
     s = np.maximum(r, 1.0 / np.maximum(r, 1e-12))
     return float(s.mean()), float(np.percentile(s, 99.9))
 

@@ -71,6 +71,7 @@ from engine.errors import ArgumentError, DeformError, HandleError
 from engine.core.deformation.frames import FrameBuilder, to_local
 from engine.core.deformation.laplacian import laplacian as build_laplacian
 from engine.core.deformation.linsolve import Analysis
+from engine.core.deformation.quality import EdgeLengths
 from engine.core.geometry.mesh import Mesh
 from engine.core.deformation.refine import Refiner
 from engine.core.deformation.rigidity import calibrated
@@ -230,7 +231,7 @@ class Deformer:
             self._fixed_detail = self._factor.solve(self._system.detail(self._delta))
         self._refiner = self._volume = self._inner = None
         self._warm = WarmStart()     # the history of deform(..., warm=True)
-        self._edges = None   # (a, b, rest lengths) of _largest_strain, on first use
+        self._edges = None   # the EdgeLengths of _largest_strain, on first use
         self.last_stats = {}
         self.precompute_seconds = time.perf_counter() - start
         log.info("deformer for %s: %d vertices, %d handles, %s, %s (%.2f GB factor), %.3f s", mesh.name or "mesh",
@@ -405,13 +406,11 @@ class Deformer:
                     and history.restarts < 1 + RESTART_SHARE * history.warm_frames:
                 history.restarts += 1
                 P2, quats2, stats2 = self._cold_refined(stacked, smooth, targets, RESTART_REFINE)
-                kept = refiner.energy(P2, quats2, targets) < refiner.energy(P, quats, targets)
-                stats["restart_tried"] = True
-                if kept:
-                    P, quats, strain = P2, quats2, self._largest_strain(P2)
-                    stats = {**stats2, "restart_tried": True, "restarted": True}
+                if refiner.energy(P2, quats2, targets) < refiner.energy(P, quats, targets):
+                    P, quats, stats, strain = P2, quats2, {**stats2, "restarted": True}, self._largest_strain(P2)
                     iterations, warm = RESTART_REFINE, False
                     history.clear(keep_budget=True)
+                stats["restart_tried"] = True
         else:
             P, quats, stats = self._cold_refined(stacked, smooth, targets, iterations)
             strain = self._largest_strain(P) if history.restart else None
@@ -433,11 +432,8 @@ class Deformer:
     def _largest_strain(self, P):
         """The largest ``|l / l_rest - 1|`` over the mesh's edges at positions ``P (n,3)``."""
         if self._edges is None:   # built whole, then set once: threads may share the deformer
-            a, b = (np.ascontiguousarray(ends) for ends in self.mesh.edges.T)
-            self._edges = a, b, np.maximum(np.linalg.norm(self.mesh.vertices[a] - self.mesh.vertices[b], axis=1), 1e-12)
-        a, b, rest = self._edges
-        strains = np.abs(np.linalg.norm(np.take(P, a, axis=0) - np.take(P, b, axis=0), axis=1) / rest - 1.0)
-        return float(strains.max(initial=0.0))
+            self._edges = EdgeLengths(self.mesh)
+        return float(self._edges.strains(P).max(initial=0.0))
 
     def _volume_keeper(self):
         if self._volume is None:

@@ -24,6 +24,23 @@ Degenerate face
 import numpy as np
 
 
+class EdgeLengths:
+    """A mesh's edges gathered fast: contiguous end ids ``a``, ``b`` ``(e,)`` (strided fancy
+    indexing is several times slower) and rest lengths ``rest (e,)`` (at least 1e-12)."""
+
+    def __init__(self, mesh):
+        self.a, self.b = (np.ascontiguousarray(ends) for ends in mesh.edges.T)
+        self.rest = np.maximum(self.lengths(mesh.vertices), 1e-12)
+
+    def lengths(self, P):
+        """``(e,)`` edge lengths at positions ``P (n,3)``."""
+        return np.linalg.norm(np.take(P, self.a, axis=0) - np.take(P, self.b, axis=0), axis=1)
+
+    def strains(self, P):
+        """``(e,)`` relative length changes ``|l / l_rest - 1|`` at positions ``P (n,3)``."""
+        return np.abs(self.lengths(P) / self.rest - 1.0)
+
+
 def cotangent_weights(V, F):
     """Symmetric edge weights ``(cot a + cot b) / 2`` as a dict-free triple.
 

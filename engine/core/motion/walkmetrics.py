@@ -7,6 +7,8 @@ does whatever drove it (direct or pose mode, any handles).
 import numpy as np
 import scipy.sparse as sp
 
+from engine.core.deformation.quality import EdgeLengths
+
 #: A clip whose largest relative edge-length change exceeds this is flagged.
 STRAIN_LIMIT = 0.3
 #: Vertices nearest a joint that carry it from frame to frame.
@@ -16,13 +18,8 @@ JOINT_RING = 24
 def edge_strain(mesh, frames, percentile=100.0):
     """``(N,)`` per frame of ``frames (N,n,3)``, the ``percentile`` (default the largest) of
     its edges' relative length changes ``|l / l_rest - 1|`` from ``mesh``'s rest shape."""
-    a, b = (np.ascontiguousarray(ends) for ends in mesh.edges.T)   # contiguous ids gather fast
-
-    def lengths(P):
-        return np.linalg.norm(np.take(P, a, axis=0) - np.take(P, b, axis=0), axis=1)
-
-    rest = np.maximum(lengths(mesh.vertices), 1e-12)
-    return np.array([np.percentile(np.abs(lengths(P) / rest - 1.0), percentile) for P in frames])
+    edges = EdgeLengths(mesh)
+    return np.array([np.percentile(edges.strains(P), percentile) for P in frames])
 
 
 def folded_faces(mesh, frames):

@@ -131,11 +131,14 @@ def detect_joints(slicer, frame, guesses=None):
                        code="rig_not_humanoid")
     pelvis_h = float(frame.coords(joints["left_hip"])[0, 1] + frame.coords(joints["right_hip"])[0, 1]) / 2
     joints["pelvis"] = 0.5 * (joints["left_hip"] + joints["right_hip"])
+    humanoid = None     # whether arms may hang here: asked once, for the first arm not free
     for side, sign in SIDES.items():
         try:
             arm = _arm(slicer, frame, legs, sign, 0.3 * H)
         except _NoFreeArm as err:
-            if not has_head(slicer, frame.up) or _lying_trunk(trunk, frame):   # no humanoid's arms to hang
+            if humanoid is None:
+                humanoid = has_head(slicer, frame.up) and not _lying_trunk(trunk, frame)
+            if not humanoid:   # no humanoid's arms to hang
                 raise RigError(f"{err}: are the arms away from the body, and up and front right? pass up= and "
                                "front=, or every joint with joints=", code="rig_no_arms") from None
             arm = _hanging_arm(frame, trunk, legs.mid, sign)
