@@ -20,12 +20,14 @@ shape and every searched pose acts on top of them.
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from engine.core import checks
 from engine.core.deformation.deformer import MAX_REFINE, WarmStart
 from engine.core.motion.paths import Path
 from engine.core.poses.library import PoseLibrary
 from engine.core.poses.posespace import DEFAULT_BOUNDS, DEFAULT_ENERGY, Constraint, DragSearch
+from engine.core.poses.transforms import rotation_between
 from engine.errors import ArgumentError, Cancelled
 
 MODES = ("pose", "direct")
@@ -217,8 +219,15 @@ class Driver:
             self.search = DragSearch(searched, deformer.mesh.vertices, deformer.handles, step=search.step,
                                      bounds=search.bounds)
 
-    def run(self, times, fps, targets, rotations, roots, progress, cancel, periodic=False):
+    def run(self, times, fps, targets, rotations, roots, progress, cancel, periodic=False, snap=None):
         """Deform every frame; ``targets (N,c,3)``, ``rotations (N,c,3,3)`` or None, ``roots (N,4,4)`` or None.
+
+        ``snap (N,c)`` in [0, 1], pose mode: after each frame's search every constrained handle
+        moves that share (its constraints' mean) of the least rigid correction putting its
+        constraints on their targets (:func:`snapped`). Walks snap planted feet wholly, so
+        they stay on their marks even where the leg's poses cannot reach them (a box leg with
+        no knee: the free zones above the foot take up the rest), and swinging feet less as
+        they rise.
 
         ``periodic``: the clip is a cycle whose last frame repeats its first, so pose mode first
         searches the cycle once without deforming and starts from the weights that pass ends
@@ -236,12 +245,13 @@ class Driver:
             for f in range(N - 1):   # frame N-1 repeats frame 0: start frame 0 as N-1 will start
                 check_cancel(cancel, f"cancelled while searching the cycle, at frame {f} of {N}")
                 _, weights, order = self._pose(targets[f], roots[f], weights, order)
+        snap = np.zeros(targets.shape[:2]) if snap is None else snap
         for f in range(N):
             check_cancel(cancel, f"cancelled at frame {f} of {N}")
             if self.mode == "direct":
                 transforms = self._direct(targets[f], None if rotations is None else rotations[f], roots[f])
             else:
-                transforms, weights, order = self._pose(targets[f], roots[f], weights, order)
+                transforms, weights, order = self._pose(targets[f], roots[f], weights, order, snap[f])
                 weights_log.append(weights)
             # a cycle refines every frame to convergence, cold, so its last frame leads back to
             # its first exactly; a clip warm-starts each frame from the two before it
@@ -262,7 +272,7 @@ class Driver:
             transforms[name] = M
         return transforms
 
-    def _pose(self, targets, root, weights, order):
+    def _pose(self, targets, root, weights, order, snap=None):
         inverse = np.linalg.inv(root)
         local = targets @ inverse[:3, :3].T + inverse[:3, 3]
         constraints = [Constraint(h, x, vertex=int(v)) for h, v, x in zip(self.handles, self.vertices, local)]
@@ -272,7 +282,30 @@ class Driver:
         blended = self.library.blend({**r.weights, **self.hold}, r.order + list(self.hold))
         moved = list(dict.fromkeys(self.handles + self.riders))
         transforms = {name: root @ blended.get(name, np.eye(4)) for name in moved}
+        for name in dict.fromkeys(self.handles if snap is not None else ()):
+            mine = [i for i, h in enumerate(self.handles) if h == name]
+            if snap[mine].mean() > 0:
+                transforms[name] = snapped(transforms[name], self.rest_points[mine], targets[mine], snap[mine].mean())
         return transforms, r.weights, r.order
+
+
+def snapped(transform, rest, targets, share=1.0):
+    """``(4,4)``: ``transform`` followed by ``share`` (in [0, 1]) of the least rigid
+    correction that takes the transformed ``rest (k,3)`` points onto ``targets (k,3)``: the
+    rotation, about their mean, turning the first point's offset to the last onto the
+    targets' (none for one point), then the translation of their mean. Exact at share 1 for
+    one or two points, and for more that keep their shape; a share turns by that fraction of
+    the angle and moves that fraction of the way (the fractional transform of eq. 4)."""
+    moved = rest @ transform[:3, :3].T + transform[:3, 3]
+    R = np.eye(3)
+    if len(rest) > 1 and np.linalg.norm(moved[-1] - moved[0]) > 0 and np.linalg.norm(targets[-1] - targets[0]) > 0:
+        R = rotation_between((moved[-1] - moved[0])[None], (targets[-1] - targets[0])[None])[0]
+    R = Rotation.from_rotvec(share * Rotation.from_matrix(R).as_rotvec()).as_matrix()
+    centre = moved.mean(axis=0)
+    correction = np.eye(4)
+    correction[:3, :3] = R
+    correction[:3, 3] = centre + share * (targets.mean(axis=0) - centre) - R @ centre
+    return correction @ transform
 
 
 def check_cancel(cancel, message):

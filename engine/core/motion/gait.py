@@ -32,8 +32,7 @@ WALK_SEARCH = SearchSettings(energy={"sum": 1e-9, "last": 1e-6}, passes=40,
 #: A swinging foot's progress along its stride is ``smoothstep(u ** SWING_LAG)`` at swing
 #: phase ``u``: it rises while still behind or under the body and travels fastest late in the
 #: swing, so the hip flexes less while the knee is bent (refined SMPL walk with heel-off:
-#: crotch strain 0.29 at 1.3, 0.26 at 1.7, 0.25 at 2.2); its clearance rises as ``sin(pi u)``
-#: and comes down as its square, so the foot lands softly, with no downward speed.
+#: crotch strain 0.29 at 1.3, 0.26 at 1.7, 0.25 at 2.2); its clearance is :func:`clearance`.
 SWING_LAG = 2.2
 #: How the legs reach the ground as the stride opens. Each leg is the straight line from the
 #: hip (the root's centre) to the ankle (the foot handle's centre) at rest. The body sinks as
@@ -287,10 +286,20 @@ def gait(deformer, left_foot, right_foot, schedule, lift=None, slope_deg=0.0, fp
     riders = [h for h in driven + ([root] if root else []) if h not in (left_foot, right_foot)]
     driver = Driver(deformer, feet, vertices, mode, library, search, riders=riders, hold=hold, refine=refine,
                     volume=volume)
-    anim = driver.run(times, fps, targets, rotations, roots, progress, cancel, periodic=in_place)
+    snap = 1.0 - clearance(lifts)                               # planted feet wholly, rising ones less
+    anim = driver.run(times, fps, targets, rotations, roots, progress, cancel, periodic=in_place,
+                      snap=np.tile(snap, (1, len(feet) // 2)))
     check_cancel(cancel, "cancelled before the clip was measured")
     return _assessed(Walk(**vars(anim), stance=planted, leg_length=leg, in_place=bool(in_place)),
                      deformer.mesh, frame.up, joints)
+
+
+def clearance(lift_phase):
+    """A swinging foot's clearance, fraction of the lift, at swing phase ``lift_phase`` in
+    [0, 1] (0 when planted): it rises as ``sin(pi u)`` and comes down as its square, so the
+    foot lands softly, with no downward speed."""
+    arch = np.sin(np.pi * np.asarray(lift_phase))
+    return np.where(lift_phase > 0.5, arch * arch, arch)
 
 
 def checked_steps(steps, in_place=False):
@@ -498,9 +507,7 @@ class _GroundFrame:
         ahead = level + 1e-3 * np.einsum("nij,j->ni", heading, self.forward) * self.leg_length
         grade = (height(ahead) - height(level)) / (1e-3 * self.leg_length)
         pitch = np.array([rotation_matrix(a, -np.arctan(g)) for a, g in zip(lateral, grade)])
-        arch = np.sin(np.pi * lift_phase)
-        clearance = lift * np.where(lift_phase > 0.5, arch * arch, arch)
-        return level + np.outer(rise + clearance, self.up), pitch @ heading
+        return level + np.outer(rise + lift * clearance(lift_phase), self.up), pitch @ heading
 
     def drop(self, foot, behind):
         """``(N,)`` how much lower than at rest the hip must be for one straight leg to reach its

@@ -45,6 +45,7 @@ from engine.core.motion.animation import DEFAULT_FPS, OFFLINE_REFINE, check_canc
 from engine.core.motion.clips import REQUIRED_JOINTS, joint_map
 from engine.core.deformation.deformer import MAX_REFINE, WarmStart
 from engine.core.motion.gait import Walk, sole_vertex
+from engine.core.poses.transforms import rotation_between
 from engine.core.rigging.joints import SIDES
 from engine.errors import ArgumentError, ClipError
 
@@ -352,7 +353,7 @@ class _Plan:
             ours, theirs = joints[b] - joints[a], G_rest @ (Xr[k[b]] - Xr[k[a]])
             if name.endswith("_foot"):
                 ours, theirs = ours - (ours @ up) * up, theirs - (theirs @ up) * up
-            return _between(ours[None], theirs[None])[0]
+            return rotation_between(ours[None], theirs[None])[0]
         return A[parent] if parent not in _TRUNK else np.eye(3)
 
     @staticmethod
@@ -477,8 +478,8 @@ class _Plan:
             upper, lower = self._bone(shin, D), self._bone(foot, D)
             knee, tip = self._two_bones(hip, upper, lower, ankle, D[thigh] @ self._leg_front(side),
                                         self.straightness[side])
-            turn_thigh = _between(upper, knee - hip)
-            turn_shin = _between(np.einsum("nij,nj->ni", turn_thigh, lower), tip - knee)
+            turn_thigh = rotation_between(upper, knee - hip)
+            turn_shin = rotation_between(np.einsum("nij,nj->ni", turn_thigh, lower), tip - knee)
             D[thigh] = np.where(h, turn_thigh @ D[thigh], D[thigh])
             D[shin] = np.where(h, turn_shin @ turn_thigh @ D[shin], D[shin])
         end = pelvis + self._bone(thigh, D) + self._bone(shin, D) + self._bone(foot, D)
@@ -594,7 +595,7 @@ def _limited(R, axis, bend, twist):
     limited to ``bend`` radians and their twist about it to ``twist`` (:func:`_soft_limit`),
     each about its own axis: ``R = swing twist``."""
     moved = R @ axis
-    swing = _between(np.broadcast_to(axis, moved.shape), moved)
+    swing = rotation_between(np.broadcast_to(axis, moved.shape), moved)
     turn = Rotation.from_matrix(np.swapaxes(swing, 1, 2) @ R).as_rotvec() @ axis    # about the axis
     angle = np.arccos(np.clip(moved @ axis, -1.0, 1.0))
     swing_vec = Rotation.from_matrix(swing).as_rotvec()
@@ -637,22 +638,6 @@ def _body_axes(across, up):
     left = across - (across @ up) * up
     left /= np.linalg.norm(left)
     return np.stack([left, up, np.cross(left, up)], axis=1)
-
-
-def _between(a, b):
-    """``(N,3,3)`` least rotations taking directions ``a (N,3)`` onto ``b (N,3)``."""
-    a = a / np.linalg.norm(a, axis=1, keepdims=True)
-    b = b / np.linalg.norm(b, axis=1, keepdims=True)
-    axis = np.cross(a, b)
-    sin, cos = np.linalg.norm(axis, axis=1), np.einsum("ni,ni->n", a, b)
-    opposite = (sin < 1e-9) & (cos < 0)       # half a turn about any axis across a
-    if opposite.any():
-        other = np.where(np.abs(a[:, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
-        axis[opposite] = np.cross(a, other)[opposite]
-        sin[opposite] = np.linalg.norm(axis[opposite], axis=1)
-    angle = np.arctan2(sin, cos)
-    unit = axis / np.maximum(sin, 1e-300)[:, None]
-    return Rotation.from_rotvec(unit * angle[:, None]).as_matrix()
 
 
 def _contacts(ankles, up, leg, fps):

@@ -7,6 +7,7 @@ radians inside.
 """
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from engine.core import checks
 from engine.errors import PoseError
@@ -83,3 +84,19 @@ def rotation_matrix(axis, angle):
 def _vector(value, what):
     """``value`` as a finite 3-vector; ``None`` is the zero vector."""
     return np.zeros(3) if value is None else checks.vector(value, what, PoseError, "pose_bad_transform")
+
+
+def rotation_between(a, b):
+    """``(N,3,3)`` least rotations taking directions ``a (N,3)`` onto ``b (N,3)``."""
+    a = a / np.linalg.norm(a, axis=1, keepdims=True)
+    b = b / np.linalg.norm(b, axis=1, keepdims=True)
+    axis = np.cross(a, b)
+    sin, cos = np.linalg.norm(axis, axis=1), np.einsum("ni,ni->n", a, b)
+    opposite = (sin < 1e-9) & (cos < 0)       # half a turn about any axis across a
+    if opposite.any():
+        other = np.where(np.abs(a[:, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
+        axis[opposite] = np.cross(a, other)[opposite]
+        sin[opposite] = np.linalg.norm(axis[opposite], axis=1)
+    angle = np.arctan2(sin, cos)
+    unit = axis / np.maximum(sin, 1e-300)[:, None]
+    return Rotation.from_rotvec(unit * angle[:, None]).as_matrix()

@@ -3,7 +3,7 @@ import threading
 import numpy as np
 import pytest
 
-from engine.core.motion.animation import Track, animate
+from engine.core.motion.animation import Track, animate, snapped
 from engine.core.motion.gait import walk
 from engine.errors import Cancelled
 from engine.core.rigging.characters import biped
@@ -14,6 +14,7 @@ from engine.core.rigging.handles import Handle
 from engine.core.geometry.mesh import Mesh
 from engine.core.motion.paths import Path
 from engine.core.poses.library import PoseLibrary
+from engine.core.poses.transforms import rotation_matrix
 from tests.helpers import shared_mesh_path
 
 
@@ -192,3 +193,21 @@ def test_heel_off_on_a_slope_is_a_rotation_about_the_toe(walker):
     rocker = lambda R, t: R @ frame.toe_rockers[0] + t           # noqa: E731  the toe stays where it was
     for i in range(3):
         np.testing.assert_allclose(rocker(rotations[i], targets[i]), rocker(downhill[i], sole[i]), atol=1e-12)
+
+
+def test_a_snap_puts_two_constraints_on_their_targets_and_a_share_goes_part_way():
+    """The correction after a pose search: sole and toe of a foot land on their targets; half a
+    share turns half the angle and moves the mean half the way."""
+    rest = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 0.2]])
+    blend = np.eye(4)
+    blend[:3, 3] = [0.1, 0.0, 0.0]
+    turn = rotation_matrix(np.array([1.0, 0.0, 0.0]), np.radians(-30.0))
+    targets = rest @ turn.T + [0.0, 0.05, 0.3]
+    T = snapped(blend, rest, targets)
+    np.testing.assert_allclose(rest @ T[:3, :3].T + T[:3, 3], targets, atol=1e-12)
+    half = snapped(blend, rest, targets, 0.5)
+    moved = rest @ half[:3, :3].T + half[:3, 3]
+    np.testing.assert_allclose(moved.mean(axis=0), 0.5 * (targets.mean(axis=0) + (rest + [0.1, 0, 0]).mean(axis=0)), atol=1e-12)
+    angle = np.degrees(np.arccos(np.clip(np.trace(half[:3, :3]) * 0.5 - 0.5, -1, 1)))
+    assert angle == pytest.approx(15.0, abs=1e-9)
+    np.testing.assert_allclose(snapped(blend, rest, targets, 0.0), blend, atol=1e-12)

@@ -306,3 +306,19 @@ def test_a_trunk_leaning_like_an_animals_gets_no_hanging_arms(character):
     with pytest.raises(RigError) as err:
         rig_humanoid(_armless_leaning(character, 2.0))
     assert err.value.code == "rig_no_arms"
+
+
+def test_planted_feet_stay_on_their_marks_where_the_legs_poses_cannot_reach(rig, rigged):
+    """Knees and ankles held straight (a box leg has no knee): the search alone leaves the
+    planted foot off its mark as the body passes over it (0.3 % of the height); the walk
+    snaps it back."""
+    d, lib = rigged
+    options = rig.walk_options()
+    for side in ("left", "right"):
+        for kind in ("knee_flexion", "ankle_plantarflexion"):
+            options["bounds"][f"{side}_{kind}"] = [0.0, 0.0]
+    clip = walk(d, library=lib, steps=2, **options)
+    height = rig.frame.height
+    assert clip.max_foot_slide <= 1e-4 * height
+    swing_error = np.linalg.norm(clip.points[:, :2] - clip.targets[:, :2], axis=2)[~clip.stance]
+    assert swing_error.max() > 1e-3 * height          # the legs really cannot reach
