@@ -187,3 +187,15 @@ def test_a_motion_whose_defaults_are_none_is_checked_like_one_that_leaves_them_o
     with pytest.raises(RiglessError) as error:
         checked_gait(Limits(), {**options, "slope_deg": 5.0}, shuffle, 100, handles=["l", "r"])
     assert error.value.code == "walk_in_place_conflict"
+
+
+def test_a_walk_request_over_stored_settings_drops_what_it_overrules():
+    """A cycle in place drops the stored route and slope; a lift asked for drops the stored
+    knee aim (which would lower it), unless the request aims too."""
+    from engine.server.commands.job import over_stored
+
+    stored = {"lift": 0.1, "swing_knee": 35.0, "path": [[0, 0, 0], [0, 0, 1]], "slope_deg": 5.0, "steps": 4}
+    assert over_stored(stored, {}) == stored
+    assert over_stored(stored, {"in_place": True}) == {"lift": 0.1, "swing_knee": 35.0, "steps": 4, "in_place": True}
+    assert over_stored(stored, {"lift": 0.2}) == {"lift": 0.2, "path": stored["path"], "slope_deg": 5.0, "steps": 4}
+    assert over_stored(stored, {"lift": 0.2, "swing_knee": 30.0})["swing_knee"] == 30.0

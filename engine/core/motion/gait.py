@@ -43,6 +43,8 @@ SWING_LAG = 2.2
 #: rest, and the thighs open no wider than the stride needs (refined SMPL walk: thighs at
 #: double support +23/-2 degrees instead of +27/-14, crotch strain 0.29 -> 0.21 there).
 HEEL_OFF_MAX = np.radians(25.0)
+#: A walk aiming its knees (``swing_knee``) lowers its lift at most to this share of it.
+MIN_LIFT_SHARE = 0.5
 #: Rest joints a walk needs to report knee flexion.
 LEG_JOINTS = tuple(f"{side}_{joint}" for side in ("left", "right") for joint in ("hip", "knee", "ankle"))
 
@@ -118,7 +120,7 @@ def walk(deformer, left_foot, right_foot, steps=4, step_length=None, slope_deg=0
          lift=None, stance=0.6, fps=DEFAULT_FPS, direction=(0.0, 0.0, 1.0), up=(0.0, 1.0, 0.0),
          ground=None, path=None, root=None, mode="direct", library=None, energy=None,
          progress=None, cancel=None, *, handles=None, in_place=False, hold=None, joints=None,
-         leg_length=None, crouch=0.0, bounds=DEFAULT_BOUNDS, refine=0, volume=False):
+         leg_length=None, crouch=0.0, bounds=DEFAULT_BOUNDS, refine=0, volume=False, swing_knee=None):
     """Walk a biped: alternate foot tracks on a ground, and deform every frame.
 
     Parameters
@@ -138,6 +140,11 @@ def walk(deformer, left_foot, right_foot, steps=4, step_length=None, slope_deg=0
         Steps per second.
     lift : float, optional
         Foot clearance at mid-swing, mesh units; default 0.1 leg lengths.
+    swing_knee : float, optional
+        Degrees, with ``joints``: a walk whose knee bends more than this at its first
+        mid-swing, on the deformed surface, has its lift lowered so it bends about this much (a knee bent further than a walk needs compresses the back of the
+        knee and the front of the ankle: refined walks with the rig's 35, Adventurer 0.31 ->
+        0.29, Ybot 0.31 -> 0.28); it is never raised.
     stance : float in [0.5, 1)
         Fraction of a foot's gait cycle spent planted.
     fps : float
@@ -215,13 +222,14 @@ def walk(deformer, left_foot, right_foot, steps=4, step_length=None, slope_deg=0
 
     return gait(deformer, left_foot, right_foot, schedule, lift, slope_deg, fps, direction, up, ground, path,
                 root, mode, library, energy, progress, cancel, handles=handles, in_place=in_place, hold=hold,
-                joints=joints, leg_length=leg_length, crouch=crouch, bounds=bounds, refine=refine, volume=volume)
+                joints=joints, leg_length=leg_length, crouch=crouch, bounds=bounds, refine=refine, volume=volume,
+                swing_knee=swing_knee)
 
 
 def gait(deformer, left_foot, right_foot, schedule, lift=None, slope_deg=0.0, fps=DEFAULT_FPS,
          direction=(0.0, 0.0, 1.0), up=(0.0, 1.0, 0.0), ground=None, path=None, root=None, mode="direct",
          library=None, energy=None, progress=None, cancel=None, *, handles=None, in_place=False, hold=None,
-         joints=None, leg_length=None, crouch=0.0, bounds=DEFAULT_BOUNDS, refine=0, volume=False):
+         joints=None, leg_length=None, crouch=0.0, bounds=DEFAULT_BOUNDS, refine=0, volume=False, swing_knee=None):
     """Feet moved over a ground by a foot schedule, deformed every frame: :func:`walk`'s machinery
     for any gait (runs, hops: see the shipped ``gaits`` plugin).
 
@@ -232,7 +240,7 @@ def gait(deformer, left_foot, right_foot, schedule, lift=None, slope_deg=0.0, fp
     lift : float, optional
         Foot clearance at mid-swing, mesh units; default 0.1 leg lengths.
     deformer, left_foot, right_foot, slope_deg, fps, direction, up, ground, path, root, mode,
-    library, energy, progress, cancel, handles, in_place, hold, joints, leg_length, crouch
+    library, energy, progress, cancel, handles, in_place, hold, joints, leg_length, crouch, swing_knee
         As for :func:`walk`; ``in_place`` needs a periodic schedule (e.g. :meth:`FootSchedule.cycle`).
 
     Returns
@@ -259,7 +267,6 @@ def gait(deformer, left_foot, right_foot, schedule, lift=None, slope_deg=0.0, fp
     times = frame_times(plan.duration, fps)
 
     N = len(times)
-    targets, rotations = np.empty((N, 2, 3)), np.empty((N, 2, 3, 3))
     planted = np.empty((N, 2), dtype=bool)
     s_feet, lifts = np.empty((N, 2)), np.empty((N, 2))
     for foot in range(2):
@@ -271,27 +278,55 @@ def gait(deformer, left_foot, right_foot, schedule, lift=None, slope_deg=0.0, fp
     behind = s_body[:, None] - s_feet                        # (N,2) each foot behind the body
     drops = np.stack([frame.drop(foot, behind[:, foot]) for foot in range(2)], axis=1)
     sink = np.where(behind <= 0, drops, 0.0).max(axis=1)     # the body reaches the feet ahead of it
-    for foot in range(2):
-        targets[:, foot], rotations[:, foot] = frame.foot_targets(foot, s_feet[:, foot], lifts[:, foot],
-                                                                  route, height, lift)
-        heel_off = np.where(behind[:, foot] > 0, np.maximum(drops[:, foot] - sink, 0.0), 0.0)
-        targets[:, foot], rotations[:, foot] = frame.heel_off(foot, targets[:, foot], rotations[:, foot], heel_off)
+
+    def tracks(lift):
+        """Targets ``(N,c,3)`` and orientations ``(N,c,3,3)`` of the feet's constraints for a lift."""
+        targets, rotations = np.empty((N, 2, 3)), np.empty((N, 2, 3, 3))
+        for foot in range(2):
+            targets[:, foot], rotations[:, foot] = frame.foot_targets(foot, s_feet[:, foot], lifts[:, foot],
+                                                                      route, height, lift)
+            heel_off = np.where(behind[:, foot] > 0, np.maximum(drops[:, foot] - sink, 0.0), 0.0)
+            targets[:, foot], rotations[:, foot] = frame.heel_off(foot, targets[:, foot], rotations[:, foot],
+                                                                  heel_off)
+        if mode == "pose":  # the toes too, so that the search keeps each foot's orientation
+            toes = np.einsum("nfij,fj->nfi", rotations, frame.toe_offsets) + targets
+            targets, rotations = np.concatenate([targets, toes], axis=1), np.concatenate([rotations] * 2, axis=1)
+        return targets, rotations
+
     roots = frame.root_maps(s_body, sink, route, height, plan.bounce(times) - crouch)
     feet, vertices = [left_foot, right_foot], list(frame.foot_vertices)
-    if mode == "pose":  # the toes too, so that the search keeps each foot's orientation
-        toes = np.einsum("nfij,fj->nfi", rotations, frame.toe_offsets) + targets
-        targets, rotations = np.concatenate([targets, toes], axis=1), np.concatenate([rotations] * 2, axis=1)
+    if mode == "pose":
         feet, vertices = feet * 2, vertices + list(frame.toe_vertices)
     search = replace(WALK_SEARCH, bounds=bounds, **({} if energy is None else {"energy": energy}))
     riders = [h for h in driven + ([root] if root else []) if h not in (left_foot, right_foot)]
     driver = Driver(deformer, feet, vertices, mode, library, search, riders=riders, hold=hold, refine=refine,
                     volume=volume)
-    snap = 1.0 - clearance(lifts)                               # planted feet wholly, rising ones less
-    anim = driver.run(times, fps, targets, rotations, roots, progress, cancel, periodic=in_place,
-                      snap=np.tile(snap, (1, len(feet) // 2)))
+    snap = np.tile(1.0 - clearance(lifts), (1, len(feet) // 2))   # planted feet wholly, rising ones less
+    if swing_knee is not None and joints is not None:
+        lift = _lowered_lift(driver, tracks, lift, swing_knee, times, fps, roots, snap, planted, joints, cancel)
+    anim = driver.run(times, fps, *tracks(lift), roots, progress, cancel, periodic=in_place, snap=snap)
     check_cancel(cancel, "cancelled before the clip was measured")
     return _assessed(Walk(**vars(anim), stance=planted, leg_length=leg, in_place=bool(in_place)),
                      deformer.mesh, frame.up, joints)
+
+
+def _lowered_lift(driver, tracks, lift, swing_knee, times, fps, roots, snap, planted, joints, cancel):
+    """The lift (mesh units) at which the left knee bends about ``swing_knee`` degrees at its
+    first mid-swing, on the deformed surface (:func:`walkmetrics.knee_angles`), if it bends
+    more at ``lift``; else ``lift``. The walk is run up to that frame once; the knee's bend
+    grows about as the square root of the lift, so one step lands near the aim, and the lift
+    is never lowered below :data:`MIN_LIFT_SHARE` of itself."""
+    mids = walkmetrics.mid_swing_frames(planted[:, 0])
+    if not len(mids):
+        return lift
+    end = mids[0] + 1
+    targets, rotations = tracks(lift)
+    probe = driver.run(times[:end], fps, targets[:end], rotations[:end], roots[:end], None, cancel, snap=snap[:end])
+    knee = walkmetrics.knee_angles(driver.deformer.mesh.vertices, probe.vertices[-1:],
+                                   *(joints[f"left_{j}"] for j in ("hip", "knee", "ankle")))[0]
+    if not knee > swing_knee:
+        return lift
+    return lift * max(MIN_LIFT_SHARE, (swing_knee / knee) ** 2)
 
 
 def clearance(lift_phase):

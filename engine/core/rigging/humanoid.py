@@ -134,6 +134,11 @@ CROUCH = 0.015
 #: How high a swinging foot rises, fraction of the leg (``walk_options``; the gait's own
 #: default is 0.1): knees still flex about 40 degrees at mid-swing, and compress less behind.
 SWING_LIFT = 0.08
+#: The knee flexion (degrees, on the surface, at the first mid-swing) above which a walk
+#: lowers its lift (``swing_knee`` of :func:`engine.core.motion.gait.walk`): later swings bend
+#: 2-4 degrees more, so the knees keep over 30 degrees, and the back of the knee and the front
+#: of the ankle compress less (4-step walks: Adventurer 0.31 -> 0.29, Ybot 0.31 -> 0.28).
+SWING_KNEE = 35.0
 #: Pose weight bounds of the rig's walks, per kind of pose: hip extension and dorsiflexion are
 #: negative weights of the flexion poses, and the search may overshoot an example up to twice;
 #: knees only flex (a negative knee weight is the hyperextended branch past the straight leg,
@@ -204,13 +209,14 @@ class HumanoidRig:
 
         The body is carried :data:`CROUCH` of :attr:`leg_length` lower than at rest, so the
         planted knee never straightens (it keeps 10 to 20 degrees, as in human stance), and
-        swinging feet rise :data:`SWING_LIFT` of it.
+        swinging feet rise :data:`SWING_LIFT` of it, less where that bends the knee more
+        than :data:`SWING_KNEE` (drop ``swing_knee`` to walk at a lift of your own).
         """
         return {"left_foot": "left_foot", "right_foot": "right_foot", "root": "pelvis",
                 "up": self.frame.up.tolist(), "direction": self.frame.front.tolist(),
                 "joints": self.joints, "hold": dict(self.hold), "mode": "pose",
                 "leg_length": self.leg_length, "crouch": CROUCH * self.leg_length,
-                "lift": SWING_LIFT * self.leg_length,
+                "lift": SWING_LIFT * self.leg_length, "swing_knee": SWING_KNEE,
                 "bounds": {**{f"{side}_{kind}": list(pair) for side in SIDES for kind, pair in WALK_BOUNDS.items()},
                            **{name: [0.0, 0.0] for name in self.sets["posing"]}}}   # posing poses stay at rest
 

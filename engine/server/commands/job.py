@@ -107,10 +107,7 @@ def walk(ctx, args):
     settings (``settings.walk`` of its scene) fill in what the request does not give."""
     entry = ctx.state.entry(args["mesh"])
     given = {k: v for k, v in decode_arrays(args.values).items() if k not in ("mesh", "precision") and v is not None}
-    stored = dict(entry.settings.get("walk", {}))
-    if given.get("in_place"):  # a cycle in place asked for: the stored route and slope do not apply
-        stored = {k: v for k, v in stored.items() if k not in IN_PLACE_CONFLICTS}
-    options = checks.options({**stored, **given}, walk_cycle,
+    options = checks.options(over_stored(entry.settings.get("walk", {}), given), walk_cycle,
                              exclude={"deformer", "ground", "library", "progress", "cancel"})
     missing = [foot for foot in ("left_foot", "right_foot") if options.get(foot) is None]
     if missing:
@@ -143,6 +140,14 @@ def walk(ctx, args):
 
 #: Walk settings an in-place cycle cannot have (see :func:`engine.core.motion.gait.checked_in_place`).
 IN_PLACE_CONFLICTS = ("path", "ground", "slope_deg")
+
+
+def over_stored(stored, given):
+    """A walk request's options ``given`` over the mesh's ``stored`` walk settings: a cycle in
+    place drops the stored :data:`IN_PLACE_CONFLICTS`, and a lift asked for the stored
+    ``swing_knee`` (which would lower it), unless the request gives them too."""
+    dropped = set(IN_PLACE_CONFLICTS if given.get("in_place") else ()) | ({"swing_knee"} if "lift" in given else set())
+    return {**{k: v for k, v in stored.items() if k not in dropped}, **given}
 #: Gait numbers (of :func:`engine.core.motion.gait.walk` and plugin motions) checked before a job is
 #: queued, as their declarations say (:data:`engine.wire.commands.WALK_ARGS`, ``MOTION_ARGS``):
 #: name -> (error code, bounds for :func:`engine.core.checks.scalar`). Stored walk settings and a

@@ -322,3 +322,19 @@ def test_planted_feet_stay_on_their_marks_where_the_legs_poses_cannot_reach(rig,
     assert clip.max_foot_slide <= 1e-4 * height
     swing_error = np.linalg.norm(clip.points[:, :2] - clip.targets[:, :2], axis=2)[~clip.stance]
     assert swing_error.max() > 1e-3 * height          # the legs really cannot reach
+
+
+def test_a_walk_aiming_its_knees_lowers_its_lift_only_where_they_bend_more(rig, rigged):
+    """``swing_knee``: the biped's first swing bends the knee about 33 degrees at the rig's
+    lift; aimed at 26 the lift comes down and the knee lands near 26, aimed above its bend the
+    walk is the one without an aim."""
+    d, lib = rigged
+    options = {**rig.walk_options(), "library": lib, "steps": 2}
+    free = walk(d, **{**options, "swing_knee": None})
+    first = free.knee_flexions[0]
+    assert first > 30
+    aimed = walk(d, **{**options, "swing_knee": 26.0})
+    assert aimed.knee_flexions[0] == pytest.approx(26.0, abs=3.0)
+    assert aimed.max_foot_slide <= 1e-3 and (aimed.knee_flexions < free.knee_flexions).all()
+    above = walk(d, **{**options, "swing_knee": first + 5})
+    np.testing.assert_array_equal(above.vertices, free.vertices)
