@@ -257,6 +257,8 @@ def gait(deformer, left_foot, right_foot, schedule, lift=None, slope_deg=0.0, fp
         frame.leg_length = checks.scalar(leg_length, "leg_length", ArgumentError, "walk_bad_gait", positive=True)
     leg = frame.leg_length
     crouch = checks.scalar(crouch, "crouch", ArgumentError, "walk_bad_gait", minimum=0.0, maximum=0.5 * leg)
+    if swing_knee is not None:
+        swing_knee = checks.scalar(swing_knee, "swing_knee", ArgumentError, "walk_bad_gait", minimum=0.0, maximum=180.0)
     driven = [h.name for h in deformer.handles] if handles is None else list(handles)
     plan = schedule(leg)
     lift = 0.1 * leg if lift is None else float(lift)

@@ -168,6 +168,8 @@ def test_walk_reports_progress_and_can_be_cancelled(walker):
     ({"in_place": True, "slope_deg": 5.0}, "walk_in_place_conflict"),
     ({"crouch": -0.1}, "walk_bad_gait"),
     ({"leg_length": 0.0}, "walk_bad_gait"),
+    ({"swing_knee": float("nan")}, "walk_bad_gait"),
+    ({"swing_knee": -5.0}, "walk_bad_gait"),
     ({"joints": {"left_hip": [0, 0, 0]}}, "walk_bad_joints"),
     ({"hold": {"arms_down": 1.0}}, "pose_library_empty"),
     ({"handles": ["tail"]}, "unknown_handle"),
