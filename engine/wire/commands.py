@@ -186,7 +186,7 @@ WALK_ARGS = (
         code="walk_bad_gait"),
     Arg("crouch", "number", "how far the pelvis sinks, mesh units (default 0)", minimum=0, code="walk_bad_gait"),
     Arg("swing_knee", "number", "with `joints`: lower the lift where the first swing bends the knee more than "
-        "this, degrees (rig.humanoid stores 35; a request's `lift` drops the stored one)", minimum=0, maximum=180,
+        "this, degrees (rig.humanoid stores 37; a request's `lift` drops the stored one)", minimum=0, maximum=180,
         code="walk_bad_gait"),
     BOUNDS,
 )

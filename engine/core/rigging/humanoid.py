@@ -135,10 +135,11 @@ CROUCH = 0.015
 #: default is 0.1): knees still flex about 40 degrees at mid-swing, and compress less behind.
 SWING_LIFT = 0.08
 #: The knee flexion (degrees, on the surface, at the first mid-swing) above which a walk
-#: lowers its lift (``swing_knee`` of :func:`engine.core.motion.gait.walk`): later swings bend
-#: 2-4 degrees more, so the knees keep over 30 degrees, and the back of the knee and the front
-#: of the ankle compress less (4-step walks: Adventurer 0.31 -> 0.29, Ybot 0.31 -> 0.28).
-SWING_KNEE = 35.0
+#: lowers its lift (``swing_knee`` of :func:`engine.core.motion.gait.walk`), so the back of
+#: the knee and the front of the ankle compress less (refined 4-step walks: Adventurer 0.31 ->
+#: 0.30, Ybot 0.31 -> 0.25). Later swings bend 0-3 degrees more; at 35 the biped's cycle in
+#: place bent 34 at one swing, under the 35 of ``bench/walk.py``'s target (now 36-37).
+SWING_KNEE = 37.0
 #: Pose weight bounds of the rig's walks, per kind of pose: hip extension and dorsiflexion are
 #: negative weights of the flexion poses, and the search may overshoot an example up to twice;
 #: knees only flex (a negative knee weight is the hyperextended branch past the straight leg,
