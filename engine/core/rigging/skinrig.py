@@ -61,11 +61,11 @@ KINDS = {
     **dict.fromkeys(("clavicle", "collar", "collarbone"), "clavicle"),
     "shoulder": "shoulder",
     **dict.fromkeys(("arm", "upperarm", "uparm", "shldr", "humerus"), "upper_arm"),
-    **dict.fromkeys(("forearm", "lowerarm", "loarm", "elbow"), "forearm"),
+    **dict.fromkeys(("forearm", "lowerarm", "lowarm", "loarm", "elbow"), "forearm"),
     **dict.fromkeys(("hand", "wrist", "palm", "fist"), "hand"),
     **dict.fromkeys(("upleg", "upperleg", "thigh", "femur"), "thigh"),
     "leg": "leg",
-    **dict.fromkeys(("lowerleg", "loleg", "shin", "calf", "knee"), "shin"),
+    **dict.fromkeys(("lowerleg", "lowleg", "loleg", "shin", "shank", "tibia", "calf", "knee"), "shin"),
     **dict.fromkeys(("foot", "ankle"), "foot"),
     **dict.fromkeys(("toe", "toes", "toebase", "ball"), "toe"),
 }
