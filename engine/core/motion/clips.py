@@ -159,8 +159,10 @@ def read_clip(path, take=None, fps=None, start=None, end=None):
     path = Path(path)
     suffix = path.suffix.lower()
     if suffix not in BVH_SUFFIXES + GLTF_SUFFIXES:
+        hint = (": FBX motion (Mixamo's downloads) reads once converted, e.g. in Blender File > Import > FBX, "
+                "then File > Export > glTF 2.0 with Animation on" if suffix == ".fbx" else "")
         raise ClipError(f"cannot read a motion clip from '{path.name}': use one of "
-                        f"{list(BVH_SUFFIXES + GLTF_SUFFIXES)}", code="clip_format_unsupported")
+                        f"{list(BVH_SUFFIXES + GLTF_SUFFIXES)}{hint}", code="clip_format_unsupported")
     if not path.is_file():
         raise ClipError(f"no clip file '{path}'", code="clip_file_not_found")
     if suffix in BVH_SUFFIXES:

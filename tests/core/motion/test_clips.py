@@ -116,6 +116,8 @@ def test_unreadable_clips_and_bad_ranges_raise_coded_errors(tmp_path, name, take
     with pytest.raises(ClipError) as e:
         read_clip(tmp_path / name, take=take, start=start, end=end)
     assert e.value.code == code
+    if name.endswith(".fbx"):      # Mixamo ships its motion as FBX: the message says how to convert it
+        assert "Export > glTF" in str(e.value)
 
 
 def _clip(names, parents=None):
