@@ -12,7 +12,9 @@ inverse bind matrices carry the armature's 100x scale (RobotExpressive's bind jo
 6 cm, its node joints 3 m). When a file's node pose is its bind pose every ``J_j IBM_j`` is
 ``S`` and both poses give the same mesh. Unskinned primitives keep their node transforms;
 in the bind pose one below a joint moves with that joint to its bind matrix (a robot's rigid
-forearm stays on its skinned hand). Morph targets are ignored; sparse accessors are applied.
+forearm stays on its skinned hand). Morph targets are ignored; sparse accessors are applied;
+Draco-compressed primitives (``KHR_draco_mesh_compression``) are decoded with DracoPy, and
+meshopt-compressed buffers are refused.
 
 A ``.vrm`` is a glb whose ``VRMC_vrm`` (1.0) or ``VRM`` (0.x) extension maps humanoid bones
 to nodes; the map lands in :attr:`engine.core.geometry.skin.Skin.humanoid`.
@@ -32,8 +34,10 @@ import scipy.sparse as sp
 from engine.core.geometry.skin import Skin, placed, root_placement, skinned, unit_normals
 from engine.errors import MeshError
 
-#: Required extensions whose data these readers cannot decode (compressed geometry).
-_UNDECODABLE = ("KHR_draco_mesh_compression", "EXT_meshopt_compression")
+#: Required extensions whose data these readers cannot decode (meshopt-compressed buffers).
+_UNDECODABLE = ("EXT_meshopt_compression",)
+#: Draco-compressed primitives, decoded with DracoPy.
+_DRACO = "KHR_draco_mesh_compression"
 _DTYPES = {5120: "<i1", 5121: "<u1", 5122: "<i2", 5123: "<u2", 5125: "<u4", 5126: "<f4"}
 _WIDTHS = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT4": 16}
 #: Primitive modes read: triangles, triangle strip, triangle fan.
@@ -60,15 +64,15 @@ def read(path, pose="bind"):
     Raises
     ------
     MeshError
-        ``mesh_format_unsupported`` for compressed geometry (Draco, meshopt).
+        ``mesh_format_unsupported`` for meshopt-compressed buffers.
     """
     doc = Document(Path(path))
     gltf = doc.gltf
     compressed = sorted(set(gltf.get("extensionsRequired", [])) & set(_UNDECODABLE))
     if compressed:
         raise MeshError(f"'{Path(path).name}' holds compressed geometry ({', '.join(compressed)}): export it "
-                        "again without compression (Blender: File > Export > glTF, Compression off)",
-                        code="mesh_format_unsupported")
+                        "again without compression (Blender: File > Export > glTF, Compression off; "
+                        "gltf-transform: copy without --meshopt)", code="mesh_format_unsupported")
     world = doc.world_matrices()
     joints = _UnionJoints(doc, world)
     parts, rows = [], []
@@ -127,11 +131,15 @@ class Document:
             self._buffers[i] = data
         return self._buffers[i]
 
-    def accessor(self, i):
-        """Accessor ``i`` as ``(count, width) float64``, or int64 for unnormalised integers."""
+    def accessor(self, i, decoded=None):
+        """Accessor ``i`` as ``(count, width) float64``, or int64 for unnormalised integers;
+        ``decoded`` its values as a Draco primitive's decoder gave them (the accessor then
+        only types them)."""
         acc = self.gltf["accessors"][i]
         dtype, width, count = np.dtype(_DTYPES[acc["componentType"]]), _WIDTHS[acc["type"]], acc["count"]
-        if "bufferView" in acc:
+        if decoded is not None:
+            out = np.asarray(decoded).reshape(-1, width).astype(dtype)
+        elif "bufferView" in acc:
             out = self._view(acc["bufferView"], acc.get("byteOffset", 0), count, dtype, width).copy()
         else:
             out = np.zeros((count, width), dtype=dtype)
@@ -181,16 +189,20 @@ class Document:
         """``(V, F, uv, normals, skin_rows)`` of one primitive; ``skin_rows`` is ``(rows, cols, weights)``
         of its vertices over the union joints, or ``None``."""
         attrs = prim["attributes"]
-        V = self.accessor(attrs["POSITION"])
-        F = _triangles(self.accessor(prim["indices"])[:, 0] if "indices" in prim else np.arange(len(V)),
-                       prim.get("mode", 4))
-        uv = None if "TEXCOORD_0" not in attrs else self.accessor(attrs["TEXCOORD_0"])[F] * (1.0, -1.0) + (0.0, 1.0)
-        N = None if "NORMAL" not in attrs else self.accessor(attrs["NORMAL"])
+        decoded = self._draco(prim)
+
+        def read(name):
+            return self.accessor(prim["indices"] if name == "indices" else attrs[name], decoded.get(name))
+
+        V = read("POSITION")
+        F = _triangles(read("indices")[:, 0] if "indices" in prim else np.arange(len(V)), prim.get("mode", 4))
+        uv = None if "TEXCOORD_0" not in attrs else read("TEXCOORD_0")[F] * (1.0, -1.0) + (0.0, 1.0)
+        N = None if "NORMAL" not in attrs else read("NORMAL")
         skin_rows = None
         if "skin" in node and "JOINTS_0" in attrs and "WEIGHTS_0" in attrs:
             sets = [k for k in ("0", "1") if f"JOINTS_{k}" in attrs and f"WEIGHTS_{k}" in attrs]
-            J = np.concatenate([self.accessor(attrs[f"JOINTS_{k}"]) for k in sets], axis=1)
-            W = _normalised(np.concatenate([self.accessor(attrs[f"WEIGHTS_{k}"]) for k in sets], axis=1))
+            J = np.concatenate([read(f"JOINTS_{k}") for k in sets], axis=1)
+            W = _normalised(np.concatenate([read(f"WEIGHTS_{k}") for k in sets], axis=1))
             matrices, columns = joints.of_skin(node["skin"], pose)
             n, c = W.shape
             rows = np.repeat(np.arange(n), c)
@@ -201,6 +213,33 @@ class Document:
         if N is not None:
             N = unit_normals(N)[F]
         return V, F, uv, N, skin_rows
+
+
+    def _draco(self, prim):
+        """``{attribute name or "indices": values}`` of a Draco-compressed primitive (the
+        ``KHR_draco_mesh_compression`` extension: one buffer view holds the compressed mesh,
+        each attribute its unique id), ``{}`` for a plain one."""
+        ext = prim.get("extensions", {}).get(_DRACO)
+        if ext is None:
+            return {}
+        try:
+            import DracoPy  # I/O stays at the edge
+        except ImportError:
+            raise MeshError(f"'{self.path.name}' holds Draco-compressed geometry and DracoPy is not installed: "
+                            "pip install DracoPy", code="mesh_format_unsupported") from None
+        view = self.gltf["bufferViews"][ext["bufferView"]]
+        start = view.get("byteOffset", 0)
+        try:
+            mesh = DracoPy.decode(bytes(self.buffer(view["buffer"])[start:start + view["byteLength"]]))
+        except Exception as err:   # DracoPy raises its own failures, not ValueError
+            raise MeshError(f"'{self.path.name}': a Draco-compressed primitive does not decode ({err})",
+                            code="mesh_parse_error") from None
+        out = {"indices": np.asarray(mesh.faces).ravel()}
+        for name, unique_id in ext.get("attributes", {}).items():
+            attribute = mesh.get_attribute_by_unique_id(unique_id)
+            if attribute is not None:
+                out[name] = attribute["data"]
+        return out
 
 
 class _UnionJoints:

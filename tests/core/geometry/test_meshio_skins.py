@@ -232,15 +232,73 @@ def test_without_pyufbx_an_fbx_is_unsupported_with_a_way_to_convert_it(monkeypat
     assert err.value.code == "mesh_format_unsupported" and "Export > glTF" in err.value.message
 
 
-def test_compressed_gltf_geometry_is_unsupported_with_how_to_export_it(tmp_path):
+def test_meshopt_compressed_gltf_is_unsupported_with_how_to_export_it(tmp_path):
     import json
 
-    gltf = {"asset": {"version": "2.0"}, "extensionsUsed": ["KHR_draco_mesh_compression"],
-            "extensionsRequired": ["KHR_draco_mesh_compression"], "nodes": [], "scenes": [{"nodes": []}]}
+    gltf = {"asset": {"version": "2.0"}, "extensionsUsed": ["EXT_meshopt_compression"],
+            "extensionsRequired": ["EXT_meshopt_compression"], "nodes": [], "scenes": [{"nodes": []}]}
     (tmp_path / "d.gltf").write_text(json.dumps(gltf))
     with pytest.raises(MeshError) as err:
         Mesh.load(tmp_path / "d.gltf")
     assert err.value.code == "mesh_format_unsupported" and "without compression" in err.value.message
+
+
+def draco_glb(path, V, F, joints, weights):
+    """A glb of one skinned primitive compressed with Draco (``KHR_draco_mesh_compression``):
+    positions, joints and weights as Draco attributes, two joints at the origin and ``(0,1,0)``."""
+    import json
+    import struct
+
+    import DracoPy
+
+    blob = DracoPy.encode(V, F, quantization_bits=16, generic_attributes={10: joints.astype(np.float32),
+                                                                         11: weights.astype(np.float32)})
+    position = next(a["unique_id"] for a in DracoPy.decode(blob).attributes if a["attribute_type"] == 0)
+    ids = {"POSITION": position, "JOINTS_0": 10, "WEIGHTS_0": 11}
+    ibm = np.stack([np.eye(4), np.eye(4)])
+    ibm[1, 3, 1] = -1.0                                      # column-major: the second joint at y = 1
+    data = blob + b"\0" * (-len(blob) % 4)
+    ibm_at = len(data)
+    data += ibm.astype("<f4").tobytes()
+    n = len(V)
+    gltf = {"asset": {"version": "2.0"}, "extensionsUsed": ["KHR_draco_mesh_compression"],
+            "extensionsRequired": ["KHR_draco_mesh_compression"], "scenes": [{"nodes": [0, 1]}],
+            "nodes": [{"mesh": 0, "skin": 0}, {"name": "root", "children": [2]}, {"name": "tip", "translation": [0, 1, 0]}],
+            "skins": [{"joints": [1, 2], "inverseBindMatrices": 4}],
+            "meshes": [{"primitives": [{"attributes": {"POSITION": 0, "JOINTS_0": 1, "WEIGHTS_0": 2}, "indices": 3,
+                                        "extensions": {"KHR_draco_mesh_compression": {"bufferView": 0,
+                                                                                      "attributes": ids}}}]}],
+            "buffers": [{"byteLength": len(data)}],
+            "bufferViews": [{"buffer": 0, "byteLength": len(blob)}, {"buffer": 0, "byteOffset": ibm_at, "byteLength": 128}],
+            "accessors": [{"componentType": 5126, "count": n, "type": "VEC3", "min": V.min(0).tolist(), "max": V.max(0).tolist()},
+                          {"componentType": 5121, "count": n, "type": "VEC4"},
+                          {"componentType": 5126, "count": n, "type": "VEC4"},
+                          {"componentType": 5125, "count": 3 * len(F), "type": "SCALAR"},
+                          {"bufferView": 1, "componentType": 5126, "count": 2, "type": "MAT4"}]}
+    text = json.dumps(gltf).encode()
+    text += b" " * (-len(text) % 4)
+    body = struct.pack("<I4s", len(text), b"JSON") + text + struct.pack("<I4s", len(data), b"BIN\0") + data
+    path.write_bytes(struct.pack("<4sII", b"glTF", 2, 12 + len(body)) + body)
+
+
+def test_a_draco_compressed_skinned_glb_reads_its_geometry_and_skin(tmp_path):
+    """Draco is what web pipelines (gltf-transform, glTF-Pipeline) compress with: the primitive
+    decodes to the mesh it was made of, within the quantisation, with its skin weights."""
+    from engine.core.geometry.shapes import tube
+
+    limb = tube(0.1, 1.0, 12, 10)
+    V = limb.vertices[:, [0, 2, 1]] + [0.0, 0.5, 0.0]          # standing on y, 0 to 1
+    upper = (V[:, 1] > 0.5).astype(float)
+    joints = np.stack([np.zeros(len(V)), np.ones(len(V)), np.zeros(len(V)), np.zeros(len(V))], axis=1)
+    weights = np.stack([1 - upper, upper, np.zeros(len(V)), np.zeros(len(V))], axis=1)
+    draco_glb(tmp_path / "limb.glb", V, limb.faces, joints, weights)
+    mesh = Mesh.load(tmp_path / "limb.glb")
+    assert mesh.n_vertices == len(V) and len(mesh.faces) == len(limb.faces)
+    offsets = np.abs(mesh.vertices[:, None] - V[None]).max(axis=2)
+    assert offsets.min(axis=1).max() < 1e-4                  # every vertex where it was, 16-bit quantised
+    assert mesh.skin.joint_names == ["root", "tip"]
+    dominant = np.asarray(mesh.skin.weights.argmax(axis=1)).ravel()
+    np.testing.assert_array_equal(dominant, upper[offsets.argmin(axis=1)].astype(int))
 
 
 @pytest.mark.parametrize("nodes", [[{"children": [0]}], [{"children": [1]}, {"children": [0]}, {}],
@@ -267,3 +325,13 @@ def test_corrupt_binary_files_are_coded_errors(tmp_path):
                 Mesh.load(tmp_path / name)
             except MeshError as err:  # anything else (a traceback, a hang) fails the test
                 assert err.code.startswith("mesh_") and err.message
+
+
+def test_without_dracopy_a_draco_glb_is_unsupported_with_what_to_install(tmp_path, monkeypatch):
+    import sys
+
+    draco_glb(tmp_path / "limb.glb", np.eye(3), np.array([[0, 1, 2]]), np.zeros((3, 4)), np.eye(4)[[0, 0, 0]])
+    monkeypatch.setitem(sys.modules, "DracoPy", None)   # import DracoPy now raises ImportError
+    with pytest.raises(MeshError) as err:
+        Mesh.load(tmp_path / "limb.glb")
+    assert err.value.code == "mesh_format_unsupported" and "pip install DracoPy" in err.value.message
