@@ -52,3 +52,21 @@ def test_a_retarget_job_plays_the_clip_and_exports_like_a_walk(client, rigged):
                                          ({"clip": "bend.bvh", "mesh": "bare"}, "no_handles")])
 def test_bad_clips_and_unrigged_meshes_are_refused_before_a_job(client, rigged, extra, code):
     assert error_code(client.call, "motion.retarget", **{"mesh": "man", **extra}) == code
+
+
+def test_a_rig_whose_arms_hang_fused_carries_them_with_the_chest_in_a_retarget(client, engine):
+    """rig.humanoid on a body without free arms stores ``settings.rig.still_arms``; the retarget
+    job reads them there and says the arms ride with the chest."""
+    from engine.core.rigging.characters import biped
+    from tests.core.rigging.test_humanoid_real import _cut
+
+    c = biped()
+    arms = np.isin(np.arange(c.mesh.n_vertices), np.concatenate([c.regions[f"{s}_arm"] for s in ("left", "right")]))
+    armless = _cut(c.mesh, ~arms)
+    client.upload("armless", armless.vertices, armless.faces)
+    assert client.call("rig.humanoid", mesh="armless")["still_arms"] == ["left", "right"]
+    write_bvh(engine.workspace / "wave.bvh", [{"LeftArm": (50.0 * f / 6, 0.0, 0.0)} for f in range(7)])
+    job = client.call("motion.retarget", mesh="armless", clip="wave.bvh", refine=0)["job"]
+    assert client.wait(job, timeout=120)["state"] == "done"
+    warnings = client.job_result(job, vertices=False)["warnings"]
+    assert any("left and right arms hang fused" in w for w in warnings), warnings

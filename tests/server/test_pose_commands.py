@@ -214,6 +214,7 @@ def test_rig_humanoid_stores_handles_poses_and_walk_settings_then_walk_uses_them
     assert not proposal["applied"] and client.call("handle.list", mesh="man")["handles"] == []
     r = client.call("rig.humanoid", mesh="man")
     assert r["notes"] == [] and r["source"] == "geometry"          # everything it needed showed
+    assert r["still_arms"] == []                                   # both arms free: the clips turn them
     assert {"left_foot", "right_foot", "pelvis", "left_shin", "right_thigh", "head", "left_hand"} <= set(r["handles"])
     assert {h["handle"] for h in client.call("handle.list", mesh="man")["handles"]} == set(r["handles"])
     assert set(r["poses"]) <= set(client.poses("man")) and r["walk"]["mode"] == "pose"

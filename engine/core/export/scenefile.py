@@ -24,9 +24,10 @@ FORMAT = 1
 #: Deepest nesting of lists and tables a scene file may have (a scene needs about 8).
 MAX_NESTING = 64
 #: Per-mesh settings a scene may carry, as plain maps: ``deform`` (quality options of
-#: :meth:`engine.core.deformation.deformer.Deformer.deform`) and ``walk`` (arguments of
-#: :func:`engine.core.motion.gait.walk`, feet and route included).
-SETTINGS = ("deform", "walk")
+#: :meth:`engine.core.deformation.deformer.Deformer.deform`), ``walk`` (arguments of
+#: :func:`engine.core.motion.gait.walk`, feet and route included) and ``rig`` (what
+#: ``rig.humanoid`` found besides: ``still_arms``, the sides whose arm hangs fused).
+SETTINGS = ("deform", "walk", "rig")
 
 
 @dataclass

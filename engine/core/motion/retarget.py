@@ -61,6 +61,8 @@ _LIMBS = {"thigh": ("hip", "knee", "pelvis", "hip"), "shin": ("knee", "ankle", "
 HANDLES = {**_TRUNK, **{f"{side}_{part}": (f"{side}_{a}", f"{side}_{b}", parent if parent in _TRUNK else f"{side}_{parent}",
                                            (f"{side}_{joint}",))
                         for side in SIDES for part, (a, b, parent, joint) in _LIMBS.items()}}
+#: An arm's handles, shoulder to hand.
+ARM_PARTS = ("upper_arm", "forearm", "hand")
 #: Handles a deformer must have for a retarget: the root and the legs.
 REQUIRED_HANDLES = ("pelvis",) + tuple(f"{side}_{part}" for side in SIDES for part in ("thigh", "shin", "foot"))
 #: Least angle of an upper arm from hanging straight down, degrees: closer in, the Laplacian
@@ -296,18 +298,24 @@ class _Plan:
         # rotations: each handle's D(t) (N,3,3)
         N = clip.frames
         D, A = {}, {}
+        still = {f"{side}_{part}" for side in rig.still_arms for part in ARM_PARTS}
         for name, (a, b, parent, sources) in HANDLES.items():
             A[name] = self._alignment(name, a, b, parent, A, joints, k, Xr, G_rest, up)
-            source = next((s for s in sources if s in k), None)
+            source = None if name in still else next((s for s in sources if s in k), None)
             if source is None:
                 D[name] = D[parent] if parent else np.broadcast_to(np.eye(3), (N, 3, 3))
                 continue
             j = k[source]
             relative = clip.rotations[:, j] @ clip.rest_rotations[j].T
             D[name] = G_move @ relative @ G_rest.T @ A[name]
-        riders = [name for name, (_, _, _, sources) in HANDLES.items() if not any(s in k for s in sources)]
+        riders = [name for name, (_, _, _, sources) in HANDLES.items()
+                  if name not in still and not any(s in k for s in sources)]
         self._limit_bends(D)
-        self._spread_arms(D, joints, frame)
+        self._spread_arms(D, joints, frame, [side for side in SIDES if f"{side}_upper_arm" not in still])
+        if still:
+            sides = sorted(rig.still_arms)
+            self.warnings.append(f"the {' and '.join(sides)} arm{'s hang' if len(sides) > 1 else ' hangs'} fused to "
+                                 "the body (rig.humanoid found no free arm there): carried with the chest")
         if riders:
             self.warnings.append(f"the clip has no joint for the handles {riders}: they turn with their parents")
         # the root: travel scaled by the legs, height above the clip's ground
@@ -357,13 +365,14 @@ class _Plan:
         return A[parent] if parent not in _TRUNK else np.eye(3)
 
     @staticmethod
-    def _spread_arms(D, joints, frame):
-        """Keep each upper arm (in place in ``D``, the forearm and hand with it) at least
-        :data:`ARM_HANG_DEG` from hanging down, turning it out about the chest's front."""
+    def _spread_arms(D, joints, frame, sides):
+        """Keep each upper arm of ``sides`` (in place in ``D``, the forearm and hand with it) at
+        least :data:`ARM_HANG_DEG` from hanging down, turning it out about the chest's front."""
         down = -np.asarray(frame.up, dtype=np.float64)
         floor = np.cos(np.radians(ARM_HANG_DEG))
-        for side, sign in SIDES.items():
-            arm = [f"{side}_{p}" for p in ("upper_arm", "forearm", "hand")]
+        for side in sides:
+            sign = SIDES[side]
+            arm = [f"{side}_{p}" for p in ARM_PARTS]
             d = D[arm[0]] @ (joints[f"{side}_elbow"] - joints[f"{side}_shoulder"])
             d /= np.linalg.norm(d, axis=1, keepdims=True)
             chest_down = D["chest"] @ down

@@ -177,6 +177,10 @@ class HumanoidRig:
     notes : list of str
         The guesses made where the mesh did not show: up and front by glTF's convention (no
         legs on any axis: a robe to the floor), an arm hanging by proportion (none free).
+    still_arms : tuple of str
+        The sides (``"left"``, ``"right"``) whose arm hangs by proportion, fused to the body or
+        a robe: walks do not swing it and retargets carry it with the chest (moved, it would
+        tear what it is fused to).
     """
 
     frame: object
@@ -188,6 +192,7 @@ class HumanoidRig:
     source: str = "geometry"
     posing: object = None
     notes: list = field(default_factory=list)
+    still_arms: tuple = ()
 
     @property
     def sets(self):
@@ -228,7 +233,8 @@ class HumanoidRig:
                 "joints": {k: v.tolist() for k, v in self.joints.items()},
                 "handles": [h.to_dict() for h in self.handles], "poses": self.poses, "hold": self.hold,
                 "source": self.source, "sets": self.sets,
-                "posing": self.posing.to_dict() if self.posing else None, "notes": list(self.notes)}
+                "posing": self.posing.to_dict() if self.posing else None, "notes": list(self.notes),
+                "still_arms": list(self.still_arms)}
 
 
 def rig_humanoid(mesh, up=None, front=None, amplitudes=None, joints=None, use_skin=True):
@@ -284,7 +290,8 @@ def rig_humanoid(mesh, up=None, front=None, amplitudes=None, joints=None, use_sk
                               shells=mesh.component_labels, rigid=rigid, guessed=guesses.parts())
     posing = posing_poses(joints, frame)
     source = "user" if given else "skin" if skinned is not None else "geometry"
-    return HumanoidRig(frame, joints, parts, handles, poses + posing.poses, hold, source, posing, guesses.lines)
+    return HumanoidRig(frame, joints, parts, handles, poses + posing.poses, hold, source, posing, guesses.lines,
+                       tuple(sorted(guesses.hanging_arms)))
 
 
 def _given_joints(joints):

@@ -61,4 +61,7 @@ def _rig(entry):
     front = np.asarray(stored["direction"], dtype=np.float64)
     heights = entry.mesh.vertices @ up
     frame = BodyFrame(up, front, np.cross(up, front), float(heights.min()), float(np.ptp(heights)))
-    return HumanoidRig(frame, {k: np.asarray(v, dtype=np.float64) for k, v in joints.items()}, {}, [], [], {})
+    stored_still = entry.settings.get("rig", {}).get("still_arms") or ()
+    still = tuple(side for side in SIDES if isinstance(stored_still, (list, tuple)) and side in stored_still)
+    return HumanoidRig(frame, {k: np.asarray(v, dtype=np.float64) for k, v in joints.items()}, {}, [], [], {},
+                       still_arms=still)

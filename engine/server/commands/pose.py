@@ -146,12 +146,13 @@ def rig_humanoid(ctx, args):
             for step in pose["steps"]:
                 lib.step(pose["name"], step["handles"], rotate=step.get("rotate"), translate=step.get("translate"))
         ctx.state.commit({"op": "poses.put", "mesh": name, "library": lib.to_dict()})
-        ctx.state.commit({"op": "settings.put", "mesh": name, "settings": {"walk": walk}})
+        ctx.state.commit({"op": "settings.put", "mesh": name,
+                          "settings": {"walk": walk, "rig": {"still_arms": list(rig.still_arms)}}})
     described = rig.to_dict()
     return {"handles": [h.name for h in rig.handles], "poses": [p["name"] for p in rig.poses], "sets": rig.sets,
             "joints": described["joints"], "up": described["up"], "front": described["front"],
             "height": described["height"], "walk": walk, "applied": args["apply"],
-            "source": rig.source, "notes": rig.notes}
+            "source": rig.source, "notes": rig.notes, "still_arms": list(rig.still_arms)}
 
 
 def _energy(ctx, spec):

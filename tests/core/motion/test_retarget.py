@@ -318,3 +318,20 @@ def test_an_a_posed_characters_upper_arm_zone_bends_its_share():
         zone = zones[name]
         assert zone.bend_limit == pytest.approx(share * walkmetrics.STRAIN_LIMIT * (zone.l1 + zone.l2) / zone.radius)
     assert BEND_SHARES["upper_arm"] < BEND_SHARE
+
+
+def test_an_arm_fused_to_the_body_is_carried_with_the_chest_not_turned_by_the_clip(rigged, tmp_path):
+    """``rig.still_arms``: an arm found by proportion inside the body (none free) would tear what
+    it is fused to if the clip turned it; it rides with the chest, the free arm follows the clip."""
+    d, rig = rigged
+    raise_arms = [{f"{s}Arm": (50.0 * f / 12, 0.0, 0.0) for s in ("Left", "Right")} for f in range(13)]   # forward
+    clip = read_clip(write_bvh(tmp_path / "arms.bvh", raise_arms))
+    free = retarget(d, rig, clip, fps=24)
+    fused = retarget(d, replace(rig, still_arms=("left",)), clip, fps=24)
+    rest = d.mesh.vertices
+    for r in (free, fused):
+        assert handle_bend(rig, rest, r.vertices, "chest", "right_upper_arm")[-1] > 30
+    assert handle_bend(rig, rest, free.vertices, "chest", "left_upper_arm")[-1] > 30
+    assert handle_bend(rig, rest, fused.vertices, "chest", "left_upper_arm").max() < 2
+    assert any("left arm hangs fused" in w for w in fused.warnings)
+    assert not any("fused" in w for w in free.warnings)
