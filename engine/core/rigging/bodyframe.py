@@ -192,16 +192,18 @@ def detect_up(slicer, guesses=None):
     best = candidates[np.flatnonzero(runs >= score - TIE)[0]] if score > 0 else None
     if score >= MIN_LEG_RUN:
         return best
-    if spans[1] >= CONVENTION_TALL * max(spans[0], spans[2]) and has_head(slicer, CONVENTION_UP):
+    tall = spans[1] >= CONVENTION_TALL * max(spans[0], spans[2])
+    if tall and has_head(slicer, CONVENTION_UP):
         if guesses is not None:                                     # a robe to the floor, standing on +Y
             guesses.lines.append(f"no pair of legs on any axis (best run {score:.0%} of the height): "
                                  "standing on +Y, as glTF has it; pass up= and front= if it does not")
         return CONVENTION_UP
+    why = "no head tops it on +Y (its girth never widens again above a neck)" if tall else "the mesh is not tall on +Y"
     raise RigError(
         "no upright pair of legs found: sliced along every candidate axis, no end shows two "
-        f"separate legs over {MIN_LEG_RUN:.0%} of the height (best {score:.0%}), and the mesh is not "
-        "tall on +Y; pass up= if the character stands on a tilted axis, up= and front= if a robe "
-        "to the floor hides its legs", code="rig_not_humanoid", leg_run=round(score, 3))
+        f"separate legs over {MIN_LEG_RUN:.0%} of the height (best {score:.0%}), and {why}; pass up= if "
+        "the character stands on a tilted axis, up= and front= if a robe to the floor hides its legs, "
+        "or every joint with joints=", code="rig_not_humanoid", leg_run=round(score, 3))
 
 
 def has_head(slicer, up):

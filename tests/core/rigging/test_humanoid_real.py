@@ -323,6 +323,8 @@ def test_what_is_not_an_upright_humanoid_gets_a_coded_error_never_a_crash(charac
         rig_humanoid(mesh, **kwargs)
     assert err.value.code in {"rig_not_humanoid", "rig_no_arms"}
     assert "up=" in str(err.value)
+    if case == "sphere":     # it is as tall as +Y needs: the message says what else is missing
+        assert "no head tops it" in str(err.value)
 
 
 def test_section_loops_carry_signed_areas_holes_negative():
