@@ -185,9 +185,9 @@ WALK_ARGS = (
     Arg("leg_length", "number", "leg length, mesh units (default measured from the feet and root)", positive=True,
         code="walk_bad_gait"),
     Arg("crouch", "number", "how far the pelvis sinks, mesh units (default 0)", minimum=0, code="walk_bad_gait"),
-    Arg("swing_knee", "number", "with `joints`: lower the lift where the first swing bends the knee more than "
-        "this, degrees (rig.humanoid stores 37; a request's `lift` drops the stored one)", minimum=0, maximum=180,
-        code="walk_bad_gait"),
+    Arg("swing_knee", "number", "with `joints`: the knee flexion (degrees) the first swing aims at: the lift is lowered "
+        "where the knee bends more, raised where it bends much less and the strain allows (rig.humanoid stores 37; a "
+        "request's `lift` drops the stored one)", minimum=0, maximum=180, code="walk_bad_gait"),
     BOUNDS,
 )
 #: Numbers a plugin motion (``motion``) may take besides the walk's, checked the same way.

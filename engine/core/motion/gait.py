@@ -43,8 +43,16 @@ SWING_LAG = 2.2
 #: rest, and the thighs open no wider than the stride needs (refined SMPL walk: thighs at
 #: double support +23/-2 degrees instead of +27/-14, crotch strain 0.29 -> 0.21 there).
 HEEL_OFF_MAX = np.radians(25.0)
-#: A walk aiming its knees (``swing_knee``) lowers its lift at most to this share of it.
+#: A walk aiming its knees (``swing_knee``) lowers its lift at most to this share of it ...
 MIN_LIFT_SHARE = 0.5
+#: ... and, for a knee bent over :data:`RAISE_MARGIN_DEG` less than the aim, raises it at most
+#: to this share, where that keeps within the strain limit and :data:`RAISE_SLACK` of the
+#: strain before (4-step walks: Quaternius' Cyberpunk knee 27 -> 42 degrees, strain 0.27 ->
+#: 0.22; Kenney 17 -> 21; a raise kept only within the limit took a box-legged figure, over
+#: it already, from 0.35 to 0.44).
+MAX_LIFT_SHARE = 2.0
+RAISE_MARGIN_DEG = 5.0
+RAISE_SLACK = 0.02
 #: Rest joints a walk needs to report knee flexion.
 LEG_JOINTS = tuple(f"{side}_{joint}" for side in ("left", "right") for joint in ("hip", "knee", "ankle"))
 
@@ -141,10 +149,11 @@ def walk(deformer, left_foot, right_foot, steps=4, step_length=None, slope_deg=0
     lift : float, optional
         Foot clearance at mid-swing, mesh units; default 0.1 leg lengths.
     swing_knee : float, optional
-        Degrees, with ``joints``: a walk whose knee bends more than this at its first
-        mid-swing, on the deformed surface, has its lift lowered so it bends about this much (a knee bent further than a walk needs compresses the back of the
-        knee and the front of the ankle: refined walks with the rig's 35, Adventurer 0.31 ->
-        0.29, Ybot 0.31 -> 0.28); it is never raised.
+        Degrees, with ``joints``: the knee flexion a walk aims at, at its first mid-swing on
+        the deformed surface. A knee bent further has its lift lowered so it bends about this
+        much (a knee bent further than a walk needs compresses the back of the knee and the
+        front of the ankle: refined walks with the rig's 37, Adventurer 0.31 -> 0.30, Ybot 0.31
+        -> 0.25); one bent much less has it raised where the strain allows (:func:`_aimed_lift`).
     stance : float in [0.5, 1)
         Fraction of a foot's gait cycle spent planted.
     fps : float
@@ -305,30 +314,46 @@ def gait(deformer, left_foot, right_foot, schedule, lift=None, slope_deg=0.0, fp
                     volume=volume)
     snap = np.tile(1.0 - clearance(lifts), (1, len(feet) // 2))   # planted feet wholly, rising ones less
     if swing_knee is not None and joints is not None:
-        lift = _lowered_lift(driver, tracks, lift, swing_knee, times, fps, roots, snap, planted, joints, cancel)
+        lift = _aimed_lift(driver, tracks, lift, swing_knee, times, fps, roots, snap, planted, joints, cancel)
     anim = driver.run(times, fps, *tracks(lift), roots, progress, cancel, periodic=in_place, snap=snap)
     check_cancel(cancel, "cancelled before the clip was measured")
     return _assessed(Walk(**vars(anim), stance=planted, leg_length=leg, in_place=bool(in_place)),
                      deformer.mesh, frame.up, joints)
 
 
-def _lowered_lift(driver, tracks, lift, swing_knee, times, fps, roots, snap, planted, joints, cancel):
+def _aimed_lift(driver, tracks, lift, swing_knee, times, fps, roots, snap, planted, joints, cancel):
     """The lift (mesh units) at which the left knee bends about ``swing_knee`` degrees at its
-    first mid-swing, on the deformed surface (:func:`walkmetrics.knee_angles`), if it bends
-    more at ``lift``; else ``lift``. The walk is run up to that frame once; the knee's bend
-    grows about as the square root of the lift, so one step lands near the aim, and the lift
-    is never lowered below :data:`MIN_LIFT_SHARE` of itself."""
+    first mid-swing, on the deformed surface (:func:`walkmetrics.knee_angles`).
+
+    The walk is run up to that frame (a probe); the knee's bend grows about as the square root
+    of the lift, so one step lands near the aim. A knee bent further than the aim gets a lift
+    down to :data:`MIN_LIFT_SHARE` of ``lift``. One bent :data:`RAISE_MARGIN_DEG` less gets a
+    lift up to :data:`MAX_LIFT_SHARE` of it, kept only if a second probe stays within the
+    strain limit and :data:`RAISE_SLACK` of the first probe's strain (a coarse knee whose back
+    would fold keeps its lift; a probe sees the first swing only)."""
     mids = walkmetrics.mid_swing_frames(planted[:, 0])
     if not len(mids):
         return lift
     end = mids[0] + 1
-    targets, rotations = tracks(lift)
-    probe = driver.run(times[:end], fps, targets[:end], rotations[:end], roots[:end], None, cancel, snap=snap[:end])
-    knee = walkmetrics.knee_angles(driver.deformer.mesh.vertices, probe.vertices[-1:],
-                                   *(joints[f"left_{j}"] for j in ("hip", "knee", "ankle")))[0]
-    if not knee > swing_knee:
+    mesh = driver.deformer.mesh
+
+    def probe(height):
+        targets, rotations = tracks(height)
+        clip = driver.run(times[:end], fps, targets[:end], rotations[:end], roots[:end], None, cancel, snap=snap[:end])
+        knee = walkmetrics.knee_angles(mesh.vertices, clip.vertices[-1:],
+                                       *(joints[f"left_{j}"] for j in ("hip", "knee", "ankle")))[0]
+        return knee, float(walkmetrics.edge_strain(mesh, clip.vertices).max())
+
+    knee, strain = probe(lift)
+    if not np.isfinite(knee) or knee <= 0:
         return lift
-    return lift * max(MIN_LIFT_SHARE, (swing_knee / knee) ** 2)
+    aimed = lift * float(np.clip((swing_knee / knee) ** 2, MIN_LIFT_SHARE, MAX_LIFT_SHARE))
+    if aimed <= lift:
+        return aimed
+    if knee >= swing_knee - RAISE_MARGIN_DEG:
+        return lift
+    _, raised = probe(aimed)
+    return aimed if raised <= min(walkmetrics.STRAIN_LIMIT, strain + RAISE_SLACK) else lift
 
 
 def clearance(lift_phase):

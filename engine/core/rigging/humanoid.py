@@ -134,11 +134,12 @@ CROUCH = 0.015
 #: How high a swinging foot rises, fraction of the leg (``walk_options``; the gait's own
 #: default is 0.1): knees still flex about 40 degrees at mid-swing, and compress less behind.
 SWING_LIFT = 0.08
-#: The knee flexion (degrees, on the surface, at the first mid-swing) above which a walk
-#: lowers its lift (``swing_knee`` of :func:`engine.core.motion.gait.walk`), so the back of
-#: the knee and the front of the ankle compress less (refined 4-step walks: Adventurer 0.31 ->
-#: 0.30, Ybot 0.31 -> 0.25). Later swings bend 0-3 degrees more; at 35 the biped's cycle in
-#: place bent 34 at one swing, under the 35 of ``bench/walk.py``'s target (now 36-37).
+#: The knee flexion (degrees, on the surface, at the first mid-swing) a walk aims at
+#: (``swing_knee`` of :func:`engine.core.motion.gait.walk`): above it the lift comes down, so
+#: the back of the knee and the front of the ankle compress less (refined 4-step walks:
+#: Adventurer 0.31 -> 0.30, Ybot 0.31 -> 0.25), well below it the lift rises where the strain
+#: allows. Later swings bend 0-3 degrees more; at 35 the biped's cycle in place bent 34 at one
+#: swing, under the 35 of ``bench/walk.py``'s target (now 36-37).
 SWING_KNEE = 37.0
 #: Pose weight bounds of the rig's walks, per kind of pose: hip extension and dorsiflexion are
 #: negative weights of the flexion poses, and the search may overshoot an example up to twice;
@@ -216,7 +217,8 @@ class HumanoidRig:
         The body is carried :data:`CROUCH` of :attr:`leg_length` lower than at rest, so the
         planted knee never straightens (it keeps 10 to 20 degrees, as in human stance), and
         swinging feet rise :data:`SWING_LIFT` of it, less where that bends the knee more
-        than :data:`SWING_KNEE` (drop ``swing_knee`` to walk at a lift of your own).
+        than :data:`SWING_KNEE`, more where it bends much less and the strain allows (drop
+        ``swing_knee`` to walk at a lift of your own).
         """
         return {"left_foot": "left_foot", "right_foot": "right_foot", "root": "pelvis",
                 "up": self.frame.up.tolist(), "direction": self.frame.front.tolist(),

@@ -9,6 +9,7 @@ from engine.core.motion import walkmetrics
 from engine.core.rigging.characters import biped
 from engine.core.deformation.deformer import Deformer
 from engine.core.export import export
+from engine.core.motion import gait
 from engine.core.motion.gait import walk
 from engine.core.rigging.humanoid import rig_humanoid
 from engine.core.geometry.mesh import Mesh
@@ -324,10 +325,11 @@ def test_planted_feet_stay_on_their_marks_where_the_legs_poses_cannot_reach(rig,
     assert swing_error.max() > 1e-3 * height          # the legs really cannot reach
 
 
-def test_a_walk_aiming_its_knees_lowers_its_lift_only_where_they_bend_more(rig, rigged):
+def test_a_walk_aiming_its_knees_lowers_or_raises_its_lift(rig, rigged, monkeypatch):
     """``swing_knee``: the biped's first swing bends the knee about 33 degrees at the rig's
-    lift; aimed at 26 the lift comes down and the knee lands near 26, aimed above its bend the
-    walk is the one without an aim."""
+    lift; aimed at 26 the lift comes down and the knee lands near 26, aimed a little above its
+    bend the walk is the one without an aim, and aimed far above it the lift rises (the biped's
+    strain allows it)."""
     d, lib = rigged
     options = {**rig.walk_options(), "library": lib, "steps": 2}
     free = walk(d, **{**options, "swing_knee": None})
@@ -338,3 +340,12 @@ def test_a_walk_aiming_its_knees_lowers_its_lift_only_where_they_bend_more(rig, 
     assert aimed.max_foot_slide <= 1e-3 and (aimed.knee_flexions < free.knee_flexions).all()
     above = walk(d, **{**options, "swing_knee": first + 5})
     np.testing.assert_array_equal(above.vertices, free.vertices)
+    # aimed 8 degrees higher, refined: the raised probe's strain rises 0.03 (0.22 -> 0.25), more
+    # than RAISE_SLACK allows, so the lift stays; with a slack of 0.1 it rises
+    refined = {**options, "refine": 2}
+    base = walk(d, **{**refined, "swing_knee": None})
+    aim = base.knee_flexions[0] + 8
+    assert walk(d, **{**refined, "swing_knee": aim}).knee_flexions[0] == base.knee_flexions[0]
+    monkeypatch.setattr(gait, "RAISE_SLACK", 0.1)
+    raised = walk(d, **{**refined, "swing_knee": aim})
+    assert raised.knee_flexions[0] > base.knee_flexions[0] + 3 and raised.max_strain <= 0.3
