@@ -191,7 +191,7 @@ def test_a_motion_whose_defaults_are_none_is_checked_like_one_that_leaves_them_o
 
 def test_a_walk_request_over_stored_settings_drops_what_it_overrules():
     """A cycle in place drops the stored route and slope; a lift asked for drops the stored
-    knee aim (which would lower it), unless the request aims too."""
+    knee aim (which would lower or raise it), unless the request aims too."""
     from engine.server.commands.job import over_stored
 
     stored = {"lift": 0.1, "swing_knee": 35.0, "path": [[0, 0, 0], [0, 0, 1]], "slope_deg": 5.0, "steps": 4}

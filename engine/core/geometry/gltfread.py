@@ -191,18 +191,21 @@ class Document:
         attrs = prim["attributes"]
         decoded = self._draco(prim)
 
-        def read(name):
+        def values(name):
             return self.accessor(prim["indices"] if name == "indices" else attrs[name], decoded.get(name))
 
-        V = read("POSITION")
-        F = _triangles(read("indices")[:, 0] if "indices" in prim else np.arange(len(V)), prim.get("mode", 4))
-        uv = None if "TEXCOORD_0" not in attrs else read("TEXCOORD_0")[F] * (1.0, -1.0) + (0.0, 1.0)
-        N = None if "NORMAL" not in attrs else read("NORMAL")
+        V = values("POSITION")
+        if decoded:        # a Draco primitive's triangles are its decoder's, indices accessor or not
+            F = decoded["indices"].reshape(-1, 3)
+        else:
+            F = _triangles(values("indices")[:, 0] if "indices" in prim else np.arange(len(V)), prim.get("mode", 4))
+        uv = None if "TEXCOORD_0" not in attrs else values("TEXCOORD_0")[F] * (1.0, -1.0) + (0.0, 1.0)
+        N = None if "NORMAL" not in attrs else values("NORMAL")
         skin_rows = None
         if "skin" in node and "JOINTS_0" in attrs and "WEIGHTS_0" in attrs:
             sets = [k for k in ("0", "1") if f"JOINTS_{k}" in attrs and f"WEIGHTS_{k}" in attrs]
-            J = np.concatenate([read(f"JOINTS_{k}") for k in sets], axis=1)
-            W = _normalised(np.concatenate([read(f"WEIGHTS_{k}") for k in sets], axis=1))
+            J = np.concatenate([values(f"JOINTS_{k}") for k in sets], axis=1)
+            W = _normalised(np.concatenate([values(f"WEIGHTS_{k}") for k in sets], axis=1))
             matrices, columns = joints.of_skin(node["skin"], pose)
             n, c = W.shape
             rows = np.repeat(np.arange(n), c)
@@ -213,7 +216,6 @@ class Document:
         if N is not None:
             N = unit_normals(N)[F]
         return V, F, uv, N, skin_rows
-
 
     def _draco(self, prim):
         """``{attribute name or "indices": values}`` of a Draco-compressed primitive (the
@@ -234,11 +236,18 @@ class Document:
         except Exception as err:   # DracoPy raises its own failures, not ValueError
             raise MeshError(f"'{self.path.name}': a Draco-compressed primitive does not decode ({err})",
                             code="mesh_parse_error") from None
-        out = {"indices": np.asarray(mesh.faces).ravel()}
+        out = {"indices": np.asarray(mesh.faces, dtype=np.int64).ravel()}
+        count = len(np.asarray(mesh.points))
         for name, unique_id in ext.get("attributes", {}).items():
             attribute = mesh.get_attribute_by_unique_id(unique_id)
-            if attribute is not None:
-                out[name] = attribute["data"]
+            data = None if attribute is None else np.asarray(attribute["data"])
+            if data is None or len(data) != count:
+                raise MeshError(f"'{self.path.name}': a Draco-compressed primitive has no attribute {unique_id} "
+                                f"for its {name} (or not one per point)", code="mesh_parse_error")
+            out[name] = data
+        if len(out["indices"]) % 3 or (len(out["indices"]) and out["indices"].max() >= count):
+            raise MeshError(f"'{self.path.name}': a Draco-compressed primitive's triangles name missing points",
+                            code="mesh_parse_error")
         return out
 
 

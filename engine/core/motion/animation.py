@@ -294,8 +294,9 @@ def snapped(transform, rest, targets, share=1.0):
     correction that takes the transformed ``rest (k,3)`` points onto ``targets (k,3)``: the
     rotation, about their mean, turning the first point's offset to the last onto the
     targets' (none for one point), then the translation of their mean. Exact at share 1 for
-    one or two points, and for more that keep their shape; a share turns by that fraction of
-    the angle and moves that fraction of the way (the fractional transform of eq. 4)."""
+    one point, and for two or more whose targets keep their shape (a rigid foot's sole and toe
+    at their rest distance); a share turns by that fraction of the angle and moves that
+    fraction of the way (the fractional transform of eq. 4)."""
     moved = rest @ transform[:3, :3].T + transform[:3, 3]
     R = np.eye(3)
     if len(rest) > 1 and np.linalg.norm(moved[-1] - moved[0]) > 0 and np.linalg.norm(targets[-1] - targets[0]) > 0:

@@ -268,6 +268,9 @@ def gait(deformer, left_foot, right_foot, schedule, lift=None, slope_deg=0.0, fp
     crouch = checks.scalar(crouch, "crouch", ArgumentError, "walk_bad_gait", minimum=0.0, maximum=0.5 * leg)
     if swing_knee is not None:
         swing_knee = checks.scalar(swing_knee, "swing_knee", ArgumentError, "walk_bad_gait", minimum=0.0, maximum=180.0)
+        if joints is None:
+            raise ArgumentError("swing_knee needs joints (the rest hips, knees and ankles) to measure the knee",
+                                code="walk_bad_gait")
     driven = [h.name for h in deformer.handles] if handles is None else list(handles)
     plan = schedule(leg)
     lift = 0.1 * leg if lift is None else float(lift)
@@ -330,7 +333,9 @@ def _aimed_lift(driver, tracks, lift, swing_knee, times, fps, roots, snap, plant
     down to :data:`MIN_LIFT_SHARE` of ``lift``. One bent :data:`RAISE_MARGIN_DEG` less gets a
     lift up to :data:`MAX_LIFT_SHARE` of it, kept only if a second probe stays within the
     strain limit and :data:`RAISE_SLACK` of the first probe's strain (a coarse knee whose back
-    would fold keeps its lift; a probe sees the first swing only)."""
+    would fold keeps its lift; a probe sees the first swing only). A probe starts cold, as a
+    clip does, also for a cycle in place (whose run starts from the weights its cycle ends
+    with), and reports no progress."""
     mids = walkmetrics.mid_swing_frames(planted[:, 0])
     if not len(mids):
         return lift
@@ -360,8 +365,9 @@ def clearance(lift_phase):
     """A swinging foot's clearance, fraction of the lift, at swing phase ``lift_phase`` in
     [0, 1] (0 when planted): it rises as ``sin(pi u)`` and comes down as its square, so the
     foot lands softly, with no downward speed."""
-    arch = np.sin(np.pi * np.asarray(lift_phase))
-    return np.where(lift_phase > 0.5, arch * arch, arch)
+    u = np.asarray(lift_phase, dtype=np.float64)
+    arch = np.sin(np.pi * u)
+    return np.where(u > 0.5, arch * arch, arch)
 
 
 def checked_steps(steps, in_place=False):

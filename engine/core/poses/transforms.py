@@ -92,11 +92,12 @@ def rotation_between(a, b):
     b = b / np.linalg.norm(b, axis=1, keepdims=True)
     axis = np.cross(a, b)
     sin, cos = np.linalg.norm(axis, axis=1), np.einsum("ni,ni->n", a, b)
+    angle = np.arctan2(sin, cos)
+    unit = axis / np.maximum(sin, 1e-300)[:, None]
     opposite = (sin < 1e-9) & (cos < 0)       # half a turn about any axis across a
     if opposite.any():
         other = np.where(np.abs(a[:, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
-        axis[opposite] = np.cross(a, other)[opposite]
-        sin[opposite] = np.linalg.norm(axis[opposite], axis=1)
-    angle = np.arctan2(sin, cos)
-    unit = axis / np.maximum(sin, 1e-300)[:, None]
+        across = np.cross(a, other)[opposite]
+        unit[opposite] = across / np.linalg.norm(across, axis=1, keepdims=True)
+        angle[opposite] = np.pi
     return Rotation.from_rotvec(unit * angle[:, None]).as_matrix()

@@ -145,9 +145,11 @@ IN_PLACE_CONFLICTS = ("path", "ground", "slope_deg")
 def over_stored(stored, given):
     """A walk request's options ``given`` over the mesh's ``stored`` walk settings: a cycle in
     place drops the stored :data:`IN_PLACE_CONFLICTS`, and a lift asked for the stored
-    ``swing_knee`` (which would lower it), unless the request gives them too."""
+    ``swing_knee`` (which would lower or raise it), unless the request gives them too."""
     dropped = set(IN_PLACE_CONFLICTS if given.get("in_place") else ()) | ({"swing_knee"} if "lift" in given else set())
     return {**{k: v for k, v in stored.items() if k not in dropped}, **given}
+
+
 #: Gait numbers (of :func:`engine.core.motion.gait.walk` and plugin motions) checked before a job is
 #: queued, as their declarations say (:data:`engine.wire.commands.WALK_ARGS`, ``MOTION_ARGS``):
 #: name -> (error code, bounds for :func:`engine.core.checks.scalar`). Stored walk settings and a

@@ -243,7 +243,7 @@ def test_meshopt_compressed_gltf_is_unsupported_with_how_to_export_it(tmp_path):
     assert err.value.code == "mesh_format_unsupported" and "without compression" in err.value.message
 
 
-def draco_glb(path, V, F, joints, weights):
+def draco_glb(path, V, F, joints, weights, ids=None):
     """A glb of one skinned primitive compressed with Draco (``KHR_draco_mesh_compression``):
     positions, joints and weights as Draco attributes, two joints at the origin and ``(0,1,0)``."""
     import json
@@ -254,7 +254,7 @@ def draco_glb(path, V, F, joints, weights):
     blob = DracoPy.encode(V, F, quantization_bits=16, generic_attributes={10: joints.astype(np.float32),
                                                                          11: weights.astype(np.float32)})
     position = next(a["unique_id"] for a in DracoPy.decode(blob).attributes if a["attribute_type"] == 0)
-    ids = {"POSITION": position, "JOINTS_0": 10, "WEIGHTS_0": 11}
+    ids = {"POSITION": position, "JOINTS_0": 10, "WEIGHTS_0": 11, **(ids or {})}
     ibm = np.stack([np.eye(4), np.eye(4)])
     ibm[1, 3, 1] = -1.0                                      # column-major: the second joint at y = 1
     data = blob + b"\0" * (-len(blob) % 4)
@@ -299,6 +299,10 @@ def test_a_draco_compressed_skinned_glb_reads_its_geometry_and_skin(tmp_path):
     assert mesh.skin.joint_names == ["root", "tip"]
     dominant = np.asarray(mesh.skin.weights.argmax(axis=1)).ravel()
     np.testing.assert_array_equal(dominant, upper[offsets.argmin(axis=1)].astype(int))
+    draco_glb(tmp_path / "lost.glb", V, limb.faces, joints, weights, ids={"WEIGHTS_0": 99})   # no such attribute
+    with pytest.raises(MeshError) as err:
+        Mesh.load(tmp_path / "lost.glb")
+    assert err.value.code == "mesh_parse_error" and "WEIGHTS_0" in err.value.message
 
 
 @pytest.mark.parametrize("nodes", [[{"children": [0]}], [{"children": [1]}, {"children": [0]}, {}],

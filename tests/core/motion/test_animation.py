@@ -170,6 +170,7 @@ def test_walk_reports_progress_and_can_be_cancelled(walker):
     ({"leg_length": 0.0}, "walk_bad_gait"),
     ({"swing_knee": float("nan")}, "walk_bad_gait"),
     ({"swing_knee": -5.0}, "walk_bad_gait"),
+    ({"swing_knee": 30.0}, "walk_bad_gait"),          # no joints to measure the knee with
     ({"joints": {"left_hip": [0, 0, 0]}}, "walk_bad_joints"),
     ({"hold": {"arms_down": 1.0}}, "pose_library_empty"),
     ({"handles": ["tail"]}, "unknown_handle"),
@@ -213,3 +214,13 @@ def test_a_snap_puts_two_constraints_on_their_targets_and_a_share_goes_part_way(
     angle = np.degrees(np.arccos(np.clip(np.trace(half[:3, :3]) * 0.5 - 0.5, -1, 1)))
     assert angle == pytest.approx(15.0, abs=1e-9)
     np.testing.assert_allclose(snapped(blend, rest, targets, 0.0), blend, atol=1e-12)
+
+
+def test_a_rotation_between_opposite_directions_is_half_a_turn():
+    from engine.core.poses.transforms import rotation_between
+
+    a = np.array([[1.0, 0.0, 0.0], [0.6, 0.8, 0.0], [0.0, 0.0, 2.0]])
+    R = rotation_between(a, -a)
+    moved = np.einsum("nij,nj->ni", R, a)
+    np.testing.assert_allclose(moved, -a, atol=1e-12)
+    np.testing.assert_allclose(np.linalg.det(R), 1.0, atol=1e-12)

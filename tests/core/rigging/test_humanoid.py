@@ -338,7 +338,7 @@ def test_a_walk_aiming_its_knees_lowers_or_raises_its_lift(rig, rigged, monkeypa
     aimed = walk(d, **{**options, "swing_knee": 26.0})
     assert aimed.knee_flexions[0] == pytest.approx(26.0, abs=3.0)
     assert aimed.max_foot_slide <= 1e-3 and (aimed.knee_flexions < free.knee_flexions).all()
-    above = walk(d, **{**options, "swing_knee": first + 5})
+    above = walk(d, **{**options, "swing_knee": first + 4})
     np.testing.assert_array_equal(above.vertices, free.vertices)
     # aimed 8 degrees higher, refined: the raised probe's strain rises 0.03 (0.22 -> 0.25), more
     # than RAISE_SLACK allows, so the lift stays; with a slack of 0.1 it rises
