@@ -317,14 +317,15 @@ def gait(deformer, left_foot, right_foot, schedule, lift=None, slope_deg=0.0, fp
                     volume=volume)
     snap = np.tile(1.0 - clearance(lifts), (1, len(feet) // 2))   # planted feet wholly, rising ones less
     if swing_knee is not None and joints is not None:
-        lift = _aimed_lift(driver, tracks, lift, swing_knee, times, fps, roots, snap, planted, joints, cancel)
+        lift = _aimed_lift(driver, tracks, lift, swing_knee, times, fps, roots, snap, planted, joints, cancel,
+                           progress)
     anim = driver.run(times, fps, *tracks(lift), roots, progress, cancel, periodic=in_place, snap=snap)
     check_cancel(cancel, "cancelled before the clip was measured")
     return _assessed(Walk(**vars(anim), stance=planted, leg_length=leg, in_place=bool(in_place)),
                      deformer.mesh, frame.up, joints)
 
 
-def _aimed_lift(driver, tracks, lift, swing_knee, times, fps, roots, snap, planted, joints, cancel):
+def _aimed_lift(driver, tracks, lift, swing_knee, times, fps, roots, snap, planted, joints, cancel, progress=None):
     """The lift (mesh units) at which the left knee bends about ``swing_knee`` degrees at its
     first mid-swing, on the deformed surface (:func:`walkmetrics.knee_angles`).
 
@@ -335,16 +336,20 @@ def _aimed_lift(driver, tracks, lift, swing_knee, times, fps, roots, snap, plant
     strain limit and :data:`RAISE_SLACK` of the first probe's strain (a coarse knee whose back
     would fold keeps its lift; a probe sees the first swing only). A probe starts cold, as a
     clip does, also for a cycle in place (whose run starts from the weights its cycle ends
-    with), and reports no progress."""
+    with); its frames go to ``progress`` at fraction 0, the walk's own frames not begun."""
     mids = walkmetrics.mid_swing_frames(planted[:, 0])
     if not len(mids):
         return lift
     end = mids[0] + 1
     mesh = driver.deformer.mesh
 
+    def report(fraction, frame, message):
+        progress(0.0, frame, f"aiming the knees, {message} of the first swing")
+
     def probe(height):
         targets, rotations = tracks(height)
-        clip = driver.run(times[:end], fps, targets[:end], rotations[:end], roots[:end], None, cancel, snap=snap[:end])
+        clip = driver.run(times[:end], fps, targets[:end], rotations[:end], roots[:end],
+                          None if progress is None else report, cancel, snap=snap[:end])
         knee = walkmetrics.knee_angles(mesh.vertices, clip.vertices[-1:],
                                        *(joints[f"left_{j}"] for j in ("hip", "knee", "ankle")))[0]
         return knee, float(walkmetrics.edge_strain(mesh, clip.vertices).max())

@@ -335,8 +335,11 @@ def test_a_walk_aiming_its_knees_lowers_or_raises_its_lift(rig, rigged, monkeypa
     free = walk(d, **{**options, "swing_knee": None})
     first = free.knee_flexions[0]
     assert first > 30
-    aimed = walk(d, **{**options, "swing_knee": 26.0})
+    seen = []
+    aimed = walk(d, **{**options, "swing_knee": 26.0}, progress=lambda f, k, m: seen.append((f, m)))
     assert aimed.knee_flexions[0] == pytest.approx(26.0, abs=3.0)
+    probing = [f for f, m in seen if m.startswith("aiming the knees")]
+    assert probing and set(probing) == {0.0} and seen[-1][0] == 1.0     # the probe reported, at 0
     assert aimed.max_foot_slide <= 1e-3 and (aimed.knee_flexions < free.knee_flexions).all()
     above = walk(d, **{**options, "swing_knee": first + 4})
     np.testing.assert_array_equal(above.vertices, free.vertices)
