@@ -212,6 +212,8 @@ class Driver:
             if v not in set(by_name[name].vertices.tolist()):
                 raise ArgumentError(f"vertex {v} is not in handle '{name}'", code="constraint_vertex_not_in_handle")
         self.rest_points = deformer.mesh.vertices[self.vertices]
+        self._constraints_of = {name: [i for i, h in enumerate(self.handles) if h == name]
+                                for name in dict.fromkeys(self.handles)}   # a handle's constraints, for snapping
         self.search = self.order = None
         if mode == "pose":
             searched = _without(library, self.hold)
@@ -282,10 +284,10 @@ class Driver:
         blended = self.library.blend({**r.weights, **self.hold}, r.order + list(self.hold))
         moved = list(dict.fromkeys(self.handles + self.riders))
         transforms = {name: root @ blended.get(name, np.eye(4)) for name in moved}
-        for name in dict.fromkeys(self.handles if snap is not None else ()):
-            mine = [i for i, h in enumerate(self.handles) if h == name]
-            if snap[mine].mean() > 0:
-                transforms[name] = snapped(transforms[name], self.rest_points[mine], targets[mine], snap[mine].mean())
+        for name, mine in (self._constraints_of.items() if snap is not None else ()):
+            share = snap[mine].mean()
+            if share > 0:
+                transforms[name] = snapped(transforms[name], self.rest_points[mine], targets[mine], share)
         return transforms, r.weights, r.order
 
 

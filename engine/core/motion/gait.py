@@ -316,43 +316,43 @@ def gait(deformer, left_foot, right_foot, schedule, lift=None, slope_deg=0.0, fp
     driver = Driver(deformer, feet, vertices, mode, library, search, riders=riders, hold=hold, refine=refine,
                     volume=volume)
     snap = np.tile(1.0 - clearance(lifts), (1, len(feet) // 2))   # planted feet wholly, rising ones less
-    if swing_knee is not None and joints is not None:
-        lift = _aimed_lift(driver, tracks, lift, swing_knee, times, fps, roots, snap, planted, joints, cancel,
-                           progress)
+    mids = walkmetrics.mid_swing_frames(planted[:, 0])
+    if swing_knee is not None and len(mids):
+        end = mids[0] + 1
+
+        def report(fraction, f, message):
+            progress(0.0, f, f"aiming the knees, {message} of the first swing")
+
+        def first_swing(height):
+            """The walk's frames ``(end,n,3)`` at lift ``height``, up to its first mid-swing."""
+            targets, rotations = tracks(height)
+            return driver.run(times[:end], fps, targets[:end], rotations[:end], roots[:end],
+                              None if progress is None else report, cancel, snap=snap[:end]).vertices
+
+        lift = _aimed_lift(first_swing, lift, swing_knee, deformer.mesh, joints)
     anim = driver.run(times, fps, *tracks(lift), roots, progress, cancel, periodic=in_place, snap=snap)
     check_cancel(cancel, "cancelled before the clip was measured")
     return _assessed(Walk(**vars(anim), stance=planted, leg_length=leg, in_place=bool(in_place)),
                      deformer.mesh, frame.up, joints)
 
 
-def _aimed_lift(driver, tracks, lift, swing_knee, times, fps, roots, snap, planted, joints, cancel, progress=None):
+def _aimed_lift(first_swing, lift, swing_knee, mesh, joints):
     """The lift (mesh units) at which the left knee bends about ``swing_knee`` degrees at its
-    first mid-swing, on the deformed surface (:func:`walkmetrics.knee_angles`).
+    first mid-swing, on the deformed surface (:func:`walkmetrics.knee_angles`) of ``mesh``.
 
-    The walk is run up to that frame (a probe); the knee's bend grows about as the square root
-    of the lift, so one step lands near the aim. A knee bent further than the aim gets a lift
-    down to :data:`MIN_LIFT_SHARE` of ``lift``. One bent :data:`RAISE_MARGIN_DEG` less gets a
-    lift up to :data:`MAX_LIFT_SHARE` of it, kept only if a second probe stays within the
-    strain limit and :data:`RAISE_SLACK` of the first probe's strain (a coarse knee whose back
-    would fold keeps its lift; a probe sees the first swing only). A probe starts cold, as a
-    clip does, also for a cycle in place (whose run starts from the weights its cycle ends
-    with); its frames go to ``progress`` at fraction 0, the walk's own frames not begun."""
-    mids = walkmetrics.mid_swing_frames(planted[:, 0])
-    if not len(mids):
-        return lift
-    end = mids[0] + 1
-    mesh = driver.deformer.mesh
-
-    def report(fraction, frame, message):
-        progress(0.0, frame, f"aiming the knees, {message} of the first swing")
-
+    ``first_swing(lift)`` runs the walk up to that frame (a probe); the knee's bend grows about
+    as the square root of the lift, so one step lands near the aim. A knee bent further than
+    the aim gets a lift down to :data:`MIN_LIFT_SHARE` of ``lift``. One bent
+    :data:`RAISE_MARGIN_DEG` less gets a lift up to :data:`MAX_LIFT_SHARE` of it, kept only if
+    a second probe stays within the strain limit and :data:`RAISE_SLACK` of the first probe's
+    strain (a coarse knee whose back would fold keeps its lift; a probe sees the first swing
+    only). A probe starts cold, as a clip does, also for a cycle in place (whose run starts
+    from the weights its cycle ends with); its frames go to the walk's progress at fraction 0."""
     def probe(height):
-        targets, rotations = tracks(height)
-        clip = driver.run(times[:end], fps, targets[:end], rotations[:end], roots[:end],
-                          None if progress is None else report, cancel, snap=snap[:end])
-        knee = walkmetrics.knee_angles(mesh.vertices, clip.vertices[-1:],
+        frames = first_swing(height)
+        knee = walkmetrics.knee_angles(mesh.vertices, frames[-1:],
                                        *(joints[f"left_{j}"] for j in ("hip", "knee", "ankle")))[0]
-        return knee, float(walkmetrics.edge_strain(mesh, clip.vertices).max())
+        return knee, float(walkmetrics.edge_strain(mesh, frames).max())
 
     knee, strain = probe(lift)
     if not np.isfinite(knee) or knee <= 0:

@@ -311,7 +311,7 @@ class _Plan:
         riders = [name for name, (_, _, _, sources) in HANDLES.items()
                   if name not in still and not any(s in k for s in sources)]
         self._limit_bends(D)
-        self._spread_arms(D, joints, frame, [side for side in SIDES if f"{side}_upper_arm" not in still])
+        self._spread_arms(D, joints, frame, [side for side in SIDES if side not in rig.still_arms])
         if still:
             sides = sorted(rig.still_arms)
             self.warnings.append(f"the {' and '.join(sides)} arm{'s hang' if len(sides) > 1 else ' hangs'} fused to "
