@@ -8,9 +8,10 @@ cd "$(dirname "$0")/.."
 # CHOLMOD; Open3D (import, and offscreen rendering on the CPU through Vulkan/llvmpipe);
 # the X11/GL client libraries bpy (Blender as a module, for the bridge tests) links against;
 # Chromium, the browser the review page's tests drive headless (tests/clients/test_review.py), and
-# Node.js with npm where the machine has none, for the page's three.js.
+# Node.js with npm where the machine has none, for the page's three.js; g++ and the Python
+# headers, which the FBX and meshopt readers (pyufbx, meshoptimizer) build with.
 PACKAGES="libsuitesparse-dev libusb-1.0-0 libgomp1 libvulkan1 mesa-vulkan-drivers \
-libx11-6 libxrender1 libxfixes3 libxi6 libxkbcommon0 libxext6 libsm6 libgl1 chromium"
+libx11-6 libxrender1 libxfixes3 libxi6 libxkbcommon0 libxext6 libsm6 libgl1 chromium g++ python3-dev"
 command -v node >/dev/null && command -v npm >/dev/null || PACKAGES="$PACKAGES nodejs npm"
 missing=""
 for p in $PACKAGES; do
@@ -56,7 +57,13 @@ extras="test"
 if dpkg-query -W -f='${Status}' libsuitesparse-dev 2>/dev/null | grep -q "install ok installed"; then
     extras="test,cholmod"
 fi
-bash scripts/install.sh .venv -e ".[$extras]"
+# The readers that build from source (FBX, meshopt-compressed glTF) come along where a C++
+# compiler is; without one, or if they fail to build, those files are refused with what to do.
+if command -v g++ >/dev/null && bash scripts/install.sh .venv -e ".[$extras,fbx,meshopt]"; then
+    extras="$extras,fbx,meshopt"
+else
+    bash scripts/install.sh .venv -e ".[$extras]"
+fi
 echo "setup: .venv ready (extras: $extras); compiling the numba kernels and the bytecode once"
 # Bytecode for site-packages, beside the kernels' compilation: the suite's concurrent processes
 # would otherwise each compile what they import (26 s of CPU against 16 s for all of it here).

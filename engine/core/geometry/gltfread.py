@@ -14,7 +14,8 @@ inverse bind matrices carry the armature's 100x scale (RobotExpressive's bind jo
 in the bind pose one below a joint moves with that joint to its bind matrix (a robot's rigid
 forearm stays on its skinned hand). Morph targets are ignored; sparse accessors are applied;
 Draco-compressed primitives (``KHR_draco_mesh_compression``) are decoded with DracoPy, and
-meshopt-compressed buffers are refused.
+meshopt-compressed buffer views (``EXT_meshopt_compression``, gltf-transform's default) with
+meshoptimizer (the optional ``meshopt`` extra: it builds from source).
 
 A ``.vrm`` is a glb whose ``VRMC_vrm`` (1.0) or ``VRM`` (0.x) extension maps humanoid bones
 to nodes; the map lands in :attr:`engine.core.geometry.skin.Skin.humanoid`.
@@ -34,10 +35,10 @@ import scipy.sparse as sp
 from engine.core.geometry.skin import Skin, placed, root_placement, skinned, unit_normals
 from engine.errors import MeshError
 
-#: Required extensions whose data these readers cannot decode (meshopt-compressed buffers).
-_UNDECODABLE = ("EXT_meshopt_compression",)
 #: Draco-compressed primitives, decoded with DracoPy.
 _DRACO = "KHR_draco_mesh_compression"
+#: Meshopt-compressed buffer views, decoded with meshoptimizer.
+_MESHOPT = "EXT_meshopt_compression"
 _DTYPES = {5120: "<i1", 5121: "<u1", 5122: "<i2", 5123: "<u2", 5125: "<u4", 5126: "<f4"}
 _WIDTHS = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT4": 16}
 #: Primitive modes read: triangles, triangle strip, triangle fan.
@@ -64,15 +65,11 @@ def read(path, pose="bind"):
     Raises
     ------
     MeshError
-        ``mesh_format_unsupported`` for meshopt-compressed buffers.
+        ``mesh_format_unsupported`` for compressed geometry whose decoder is not installed,
+        ``mesh_parse_error`` for compressed data that does not decode.
     """
     doc = Document(Path(path))
     gltf = doc.gltf
-    compressed = sorted(set(gltf.get("extensionsRequired", [])) & set(_UNDECODABLE))
-    if compressed:
-        raise MeshError(f"'{Path(path).name}' holds compressed geometry ({', '.join(compressed)}): export it "
-                        "again without compression (Blender: File > Export > glTF, Compression off; "
-                        "gltf-transform: copy without --meshopt)", code="mesh_format_unsupported")
     world = doc.world_matrices()
     joints = _UnionJoints(doc, world)
     parts, rows = [], []
@@ -103,7 +100,7 @@ class Document:
     """The JSON, buffers, accessors, node matrices and primitives of a ``.gltf`` or glb file."""
 
     def __init__(self, path):
-        self.path, self._buffers, self._blob = path, {}, None
+        self.path, self._buffers, self._blob, self._decoded = path, {}, None, {}
         data = path.read_bytes()
         if data[:4] == b"glTF":  # glb: a 12-byte header, then (length, type, bytes) chunks
             chunks, at = {}, 12
@@ -159,8 +156,22 @@ class Document:
     def _view(self, view_id, offset, count, dtype, width):
         view = self.gltf["bufferViews"][view_id]
         stride = view.get("byteStride") or dtype.itemsize * width
-        return np.ndarray((count, width), dtype=dtype, buffer=self.buffer(view["buffer"]),
-                          offset=view.get("byteOffset", 0) + offset, strides=(stride, dtype.itemsize))
+        data, start = self._view_bytes(view_id)
+        return np.ndarray((count, width), dtype=dtype, buffer=data, offset=start + offset,
+                          strides=(stride, dtype.itemsize))
+
+    def _view_bytes(self, view_id):
+        """``(bytes, offset)`` where buffer view ``view_id`` starts: in its buffer, or in its
+        meshopt-decoded bytes (decoded once)."""
+        view = self.gltf["bufferViews"][view_id]
+        ext = view.get("extensions", {}).get(_MESHOPT)
+        if ext is None:
+            return self.buffer(view["buffer"]), view.get("byteOffset", 0)
+        if view_id not in self._decoded:
+            start = ext.get("byteOffset", 0)
+            self._decoded[view_id] = _meshopt_decoded(self.buffer(ext["buffer"])[start:start + ext["byteLength"]],
+                                                      ext, self.path.name)
+        return self._decoded[view_id], 0
 
     def parents(self):
         """``{node id: parent node id}`` of every node that has a parent."""
@@ -249,6 +260,33 @@ class Document:
             raise MeshError(f"'{self.path.name}': a Draco-compressed primitive's triangles name missing points",
                             code="mesh_parse_error")
         return out
+
+
+def _meshopt_decoded(data, ext, file_name):
+    """The bytes of a buffer view compressed as ``EXT_meshopt_compression`` describes it
+    (``ext``: ``count`` elements of ``byteStride`` bytes, ``mode`` ``ATTRIBUTES``, ``TRIANGLES``
+    or ``INDICES``, ``filter`` ``NONE``, ``OCTAHEDRAL``, ``QUATERNION`` or ``EXPONENTIAL``)."""
+    try:
+        import meshoptimizer  # I/O stays at the edge
+    except ImportError:
+        raise MeshError(f"'{file_name}' holds meshopt-compressed geometry and meshoptimizer is not installed: "
+                        "pip install 'rigless[meshopt]' (it builds with a C++ compiler), or export it again "
+                        "without compression (gltf-transform copy)", code="mesh_format_unsupported") from None
+    count, stride, mode = int(ext["count"]), int(ext["byteStride"]), ext.get("mode", "ATTRIBUTES")
+    filters = {"NONE": None, "OCTAHEDRAL": meshoptimizer.decode_filter_oct,
+               "QUATERNION": meshoptimizer.decode_filter_quat, "EXPONENTIAL": meshoptimizer.decode_filter_exp}
+    try:
+        if mode == "ATTRIBUTES":
+            out = meshoptimizer.decode_vertex_buffer(count, stride, bytes(data)).view(np.uint8).reshape(-1)
+            unfilter = filters[ext.get("filter", "NONE")]
+            return (out if unfilter is None else unfilter(out, count, stride)).tobytes()
+        decode = {"TRIANGLES": meshoptimizer.decode_index_buffer, "INDICES": meshoptimizer.decode_index_sequence}[mode]
+        # decoded as 4-byte indices whatever their width (the encoding does not depend on it;
+        # the bindings size their output for 4), then written at the view's width
+        return decode(count, 4, bytes(data)).astype(f"<u{stride}").tobytes()
+    except (KeyError, ValueError, RuntimeError, TypeError) as err:
+        raise MeshError(f"'{file_name}': a meshopt-compressed buffer view does not decode ({err})",
+                        code="mesh_parse_error") from None
 
 
 class _UnionJoints:

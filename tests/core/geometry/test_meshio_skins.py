@@ -232,15 +232,82 @@ def test_without_pyufbx_an_fbx_is_unsupported_with_a_way_to_convert_it(monkeypat
     assert err.value.code == "mesh_format_unsupported" and "Export > glTF" in err.value.message
 
 
-def test_meshopt_compressed_gltf_is_unsupported_with_how_to_export_it(tmp_path):
+def meshopt_gltf(path, V, F, joints, corrupt=False):
+    """A ``.gltf`` of one primitive whose positions, joints and uint16 triangles are meshopt-
+    compressed buffer views (``EXT_meshopt_compression``, as gltf-transform writes them: the
+    compressed bytes in one buffer, a fallback buffer without data)."""
+    import base64
     import json
 
+    import meshoptimizer
+
+    streams = [(meshoptimizer.encode_vertex_buffer(V.astype("<f4"), len(V), 12), len(V), 12, "ATTRIBUTES"),
+               (meshoptimizer.encode_vertex_buffer(joints.astype("<u1"), len(V), 4), len(V), 4, "ATTRIBUTES"),
+               (meshoptimizer.encode_index_buffer(F.ravel().astype("<u4"), F.size, len(V)), F.size, 2, "TRIANGLES")]
+    data, views = b"", []
+    for blob, count, stride, mode in streams:
+        if corrupt:
+            blob = blob[:len(blob) // 2]
+        views.append({"buffer": 1, "byteOffset": 0, "byteLength": count * stride, "extensions": {
+            "EXT_meshopt_compression": {"buffer": 0, "byteOffset": len(data), "byteLength": len(blob),
+                                        "byteStride": stride, "count": count, "mode": mode}}})
+        if mode == "ATTRIBUTES":
+            views[-1]["byteStride"] = stride
+        data += blob + b"\0" * (-len(blob) % 4)
     gltf = {"asset": {"version": "2.0"}, "extensionsUsed": ["EXT_meshopt_compression"],
-            "extensionsRequired": ["EXT_meshopt_compression"], "nodes": [], "scenes": [{"nodes": []}]}
+            "extensionsRequired": ["EXT_meshopt_compression"], "scenes": [{"nodes": [0]}],
+            "nodes": [{"mesh": 0}], "meshes": [{"primitives": [{"attributes": {"POSITION": 0, "JOINTS_0": 1},
+                                                                "indices": 2}]}],
+            "buffers": [{"byteLength": len(data), "uri": "data:application/octet-stream;base64,"
+                         + base64.b64encode(data).decode()},
+                        {"byteLength": sum(v["byteLength"] for v in views),
+                         "extensions": {"EXT_meshopt_compression": {"fallback": True}}}],
+            "bufferViews": views,
+            "accessors": [{"bufferView": 0, "componentType": 5126, "count": len(V), "type": "VEC3"},
+                          {"bufferView": 1, "componentType": 5121, "count": len(V), "type": "VEC4"},
+                          {"bufferView": 2, "componentType": 5123, "count": F.size, "type": "SCALAR"}]}
+    path.write_text(json.dumps(gltf))
+
+
+def test_a_meshopt_compressed_gltf_reads_as_it_was_made(tmp_path):
+    """gltf-transform's ``optimize`` compresses with meshopt by default: the buffer views decode
+    to the exact positions and triangles (16-bit indices written back at their width); data
+cut short is a parse error."""
+    pytest.importorskip("meshoptimizer")
+    from engine.core.geometry.shapes import tube
+
+    limb = tube(0.1, 1.0, 12, 10)
+    joints = np.zeros((limb.n_vertices, 4))
+    meshopt_gltf(tmp_path / "limb.gltf", limb.vertices, limb.faces, joints)
+    mesh = Mesh.load(tmp_path / "limb.gltf")
+    np.testing.assert_allclose(mesh.vertices, limb.vertices.astype("<f4"), atol=1e-6)
+    def turned(F):      # the index codec may start a triangle at another corner, same winding
+        return np.take_along_axis(F, (F.argmin(axis=1)[:, None] + np.arange(3)) % 3, axis=1)
+
+    np.testing.assert_array_equal(turned(mesh.faces), turned(limb.faces))
+    meshopt_gltf(tmp_path / "cut.gltf", limb.vertices, limb.faces, joints, corrupt=True)
+    with pytest.raises(MeshError) as err:
+        Mesh.load(tmp_path / "cut.gltf")
+    assert err.value.code == "mesh_parse_error" and "meshopt" in err.value.message
+
+
+def test_without_meshoptimizer_a_meshopt_gltf_is_unsupported_with_what_to_install(tmp_path, monkeypatch):
+    import json
+    import sys
+
+    gltf = {"asset": {"version": "2.0"}, "extensionsRequired": ["EXT_meshopt_compression"],
+            "scenes": [{"nodes": [0]}], "nodes": [{"mesh": 0}],
+            "meshes": [{"primitives": [{"attributes": {"POSITION": 0}}]}],
+            "buffers": [{"byteLength": 4, "uri": "data:application/octet-stream;base64,AAAAAA=="}],
+            "bufferViews": [{"buffer": 0, "byteLength": 36, "byteStride": 12, "extensions": {
+                "EXT_meshopt_compression": {"buffer": 0, "byteLength": 4, "byteStride": 12, "count": 3,
+                                            "mode": "ATTRIBUTES"}}}],
+            "accessors": [{"bufferView": 0, "componentType": 5126, "count": 3, "type": "VEC3"}]}
     (tmp_path / "d.gltf").write_text(json.dumps(gltf))
+    monkeypatch.setitem(sys.modules, "meshoptimizer", None)   # import meshoptimizer now raises ImportError
     with pytest.raises(MeshError) as err:
         Mesh.load(tmp_path / "d.gltf")
-    assert err.value.code == "mesh_format_unsupported" and "without compression" in err.value.message
+    assert err.value.code == "mesh_format_unsupported" and "rigless[meshopt]" in err.value.message
 
 
 def draco_glb(path, V, F, joints, weights, ids=None):
