@@ -39,6 +39,8 @@ from engine.errors import MeshError
 _DRACO = "KHR_draco_mesh_compression"
 #: Meshopt-compressed buffer views, decoded with meshoptimizer.
 _MESHOPT = "EXT_meshopt_compression"
+#: The glb chunk types (JSON, binary buffer).
+_CHUNK_TYPES = (b"JSON", b"BIN\0")
 _DTYPES = {5120: "<i1", 5121: "<u1", 5122: "<i2", 5123: "<u2", 5125: "<u4", 5126: "<f4"}
 _WIDTHS = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT4": 16}
 #: Primitive modes read: triangles, triangle strip, triangle fan.
@@ -107,7 +109,12 @@ class Document:
             while at + 8 <= len(data):
                 length, kind = struct.unpack_from("<I4s", data, at)
                 chunks.setdefault(kind, data[at + 8: at + 8 + length])
-                at += 8 + length + (-length % 4)
+                at += 8 + length
+                # chunks are padded to 4 bytes; some writers leave the padding out (as
+                # three.js reads them, step by the stated length where no chunk starts after it)
+                if data[at + (-length % 4) + 4: at + (-length % 4) + 8] in _CHUNK_TYPES \
+                        or data[at + 4: at + 8] not in _CHUNK_TYPES:
+                    at += -length % 4
             data, self._blob = chunks[b"JSON"], chunks.get(b"BIN\0")
         self.gltf = json.loads(data)
         if not isinstance(self.gltf, dict):
@@ -121,6 +128,8 @@ class Document:
             uri = self.gltf["buffers"][i].get("uri")
             if uri is None:
                 data = self._blob
+                if data is None:   # numpy would read uninitialised memory for a missing buffer
+                    raise ValueError(f"buffer {i} has no uri and the file no binary chunk")
             elif uri.startswith("data:"):
                 data = base64.b64decode(uri.split(",", 1)[1])
             else:

@@ -67,7 +67,7 @@ KINDS = {
     "leg": "leg",
     **dict.fromkeys(("lowerleg", "lowleg", "loleg", "shin", "shank", "tibia", "calf", "knee"), "shin"),
     **dict.fromkeys(("foot", "ankle"), "foot"),
-    **dict.fromkeys(("toe", "toes", "toebase", "ball"), "toe"),
+    **dict.fromkeys(("toe", "toes", "toebase", "ball", "forefoot"), "toe"),
 }
 #: Bone words that start a finger's name (after an optional ``hand``: ``LeftHandIndex1``).
 FINGERS = ("thumb", "index", "middle", "ring", "pinky", "pinkie", "little", "finger", "digit")

@@ -291,6 +291,28 @@ cut short is a parse error."""
     assert err.value.code == "mesh_parse_error" and "meshopt" in err.value.message
 
 
+def test_a_glb_whose_json_chunk_is_not_padded_reads_as_viewers_read_it(tmp_path):
+    """Some writers leave out the JSON chunk's padding to 4 bytes (an Open Source Avatars VRM:
+    the binary chunk read one byte off gave singular inverse bind matrices): the binary chunk
+    is found where its header is, padded or not."""
+    import json
+    import struct
+
+    V = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]], dtype="<f4")
+    gltf = {"asset": {"version": "2.0"}, "scenes": [{"nodes": [0]}], "nodes": [{"mesh": 0}],
+            "meshes": [{"primitives": [{"attributes": {"POSITION": 0}}]}], "buffers": [{"byteLength": 36}],
+            "bufferViews": [{"buffer": 0, "byteLength": 36}],
+            "accessors": [{"bufferView": 0, "componentType": 5126, "count": 3, "type": "VEC3"}]}
+    text = json.dumps(gltf).encode()
+    for pad in range(4):
+        body = text + b" " * pad
+        for padded in (True, False):
+            json_chunk = body + b" " * (-len(body) % 4 if padded else 0)
+            chunks = struct.pack("<I4s", len(body), b"JSON") + json_chunk + struct.pack("<I4s", 36, b"BIN\0") + V.tobytes()
+            (tmp_path / "t.glb").write_bytes(struct.pack("<4sII", b"glTF", 2, 12 + len(chunks)) + chunks)
+            np.testing.assert_array_equal(Mesh.load(tmp_path / "t.glb").vertices, V)
+
+
 def test_without_meshoptimizer_a_meshopt_gltf_is_unsupported_with_what_to_install(tmp_path, monkeypatch):
     import json
     import sys

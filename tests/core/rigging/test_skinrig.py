@@ -49,6 +49,8 @@ NAMES = [
     # BVH exporters' Up/Low limbs (Olympe's sprint and ballet clips), anatomical words
     ("LeftUpLeg", ("thigh", "left")), ("RightLowLeg", ("shin", "right")), ("LeftUpArm", ("upper_arm", "left")),
     ("RightLowArm", ("forearm", "right")), ("l_tibia", ("shin", "left")), ("ShankR", ("shin", "right")),
+    # Axis Neuron (Perception Neuron) BVH
+    ("LeftForeFoot", ("toe", "left")), ("RightForeFoot", ("toe", "right")),
     # helpers and no bone at all
     ("IKLegPole.L", (None, None)), ("FootControl.R", (None, None)), ("PoleTargetL", (None, None)),
     ("Foot.L_end", (None, None)), ("Bone", (None, None)), ("root", (None, None)), ("Sword", (None, None)),
