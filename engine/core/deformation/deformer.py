@@ -307,6 +307,15 @@ class Deformer:
         self.last_stats = history.stats = stats   # a WarmStart's own: jobs may share the deformer
         return P
 
+    def warm_start(self, positions, quaternions, transforms, restart=False):
+        """A :class:`WarmStart` whose last frame is ``positions (n,3)`` with the refinement's
+        ``quaternions (n,4)`` (a :attr:`WarmStart.last`), deformed by ``transforms``: a clip's
+        frames solved again from one kept earlier start warm, not cold."""
+        history = WarmStart(restart)
+        history.frames = [(np.asarray(positions, dtype=np.float64), np.asarray(quaternions, dtype=np.float64))]
+        history.smooth = [self._basis @ self.stack(transforms)]
+        return history
+
     def prepare_refinement(self):
         """Build the refinement (second factorisation, inner diameters) now, not on first use.
 
@@ -506,6 +515,11 @@ class WarmStart:
         self.restart = restart
         self.stats = {}
         self.clear()
+
+    @property
+    def last(self):
+        """``(positions (n,3), quaternions (n,4))`` of the last refined frame, or ``None``."""
+        return self.frames[-1] if self.frames else None
 
     def clear(self, keep_budget=False):
         """Forget the frames (the next deform starts cold); ``keep_budget`` keeps the count of

@@ -24,6 +24,11 @@ handle bends and twists relative to its parent at most what its zone carries wit
 limit (``length / radius`` of the zone's arc, :meth:`_Zone.bend_limit`), softly, so the limited
 joint still rises and falls with the clip's.
 
+The tube's limits are a model: after a clip is solved, a handle whose zone (the edges nearest
+its joint) strains over the limit in some frames keeps less of its turn there, smoothly
+(:data:`EASE_PASSES`, :func:`_eases`; at least :data:`EASE_LEAST` of it, knees never: the
+clip's knee bend is what a walk reads as), and those frames are solved again.
+
 Feet in contact are held: a foot is in contact while the clip's ankle is within
 :data:`CONTACT_HEIGHT` leg lengths of the clip's ground there and moves slower than
 :data:`CONTACT_SPEED` leg lengths a second. While it is, the foot handle keeps the transform
@@ -44,6 +49,7 @@ from engine.core.motion import walkmetrics
 from engine.core.motion.animation import DEFAULT_FPS, OFFLINE_REFINE, check_cancel, frame_refine
 from engine.core.motion.clips import REQUIRED_JOINTS, joint_map
 from engine.core.deformation.deformer import MAX_REFINE, WarmStart
+from engine.core.deformation.quality import EdgeLengths
 from engine.core.motion.gait import Walk, sole_vertex
 from engine.core.poses.transforms import rotation_between
 from engine.core.rigging.joints import SIDES
@@ -87,6 +93,29 @@ BEND_SHARE = 1.0
 #: well took the Mannequin's run to 0.35, but its synthetic 150-degree bend to 55 degrees on
 #: the surface instead of 69.
 BEND_SHARES = {"thigh": 0.7, "upper_arm": 0.7}
+#: A clip played through the handles is measured, and where the edges about a handle's joint
+#: strain over the limit in a frame, the handle keeps less of its turn from its parent there
+#: (:func:`_eases`) and those frames are solved again, each from its own last result, at most
+#: this many times; the least strained run is kept. The zones' bend limits come from a tube's
+#: arc, and the surface strains more where its handles' soft rims meet the free zone (the
+#: elbow's outside stretched 1.35-1.41 at half its limit in the BVH walks). 2026-12-24, the
+#: four BVH clips: SMPL 0.353/0.399/0.450/0.467 -> 0.300/0.302/0.450/0.360, the Mannequin
+#: 0.366/0.395/0.556/0.556 -> 0.307/0.305/0.498/0.422, knee correlations within 0.025; a third
+#: and fourth pass brought 0.309/0.305/0.450/0.330 and 0.303/0.312/0.479/0.408 but cost
+#: Michelle's dance (strained all along) its 24 frames a second.
+EASE_PASSES = 2
+#: An eased handle keeps the share of its turn that would bring its zone to this fraction of
+#: the strain limit, if the strain grew as the turn ...
+EASE_TARGET = 0.95
+#: ... but at least this share, over all passes.
+EASE_LEAST = 0.5
+#: Refinement iterations of a frame solved again (from its own earlier result, close by).
+EASE_REFINE = 1
+#: Share of a retarget's progress its first pass reports; the easing passes report the rest.
+FIRST_PASS_SHARE = 0.8
+#: Handles never eased: knees keep the clip's bend (eased too, the crouching CMU clips' knee
+#: correlation fell to 0.79-0.80).
+UNEASED = ("shin",)
 #: A zone's twist limit over its bend limit: shear stretches diagonal edges by half the shear,
 #: so 2 in theory; measured (SMPL, 60 degrees, thigh and forearm) the twist strains 1.2 to 1.3
 #: times the theory.
@@ -218,26 +247,114 @@ def prepare(deformer, rig, clip, in_place=False, fps=None, start=None, end=None,
     driven = [h for h in HANDLES if h in names]
     columns = [plan.order.index(h) for h in driven]   # each driven handle's column of plan.maps
 
+    zone_strains = _ZoneStrains(deformer.mesh, rig.joints, driven)
+
+    def solve(plan, frames, rotations, todo, report, cancel, before=None):
+        """Deform the frames flagged ``todo (N,)`` into ``frames (N,n,3)`` by ``plan``, from
+        the clip's start cold and warm-started from each frame before (the refinement's
+        quaternions go to ``rotations (N,n,4)``); given the plan ``before`` they were solved
+        by, each frame starts from its own earlier result instead (``frames``, ``rotations``)."""
+        warm = WarmStart(restart=True)
+        for f in np.flatnonzero(todo):
+            check_cancel(cancel, f"cancelled at frame {f} of {clip.frames}")
+            if before is not None and refine:
+                warm = deformer.warm_start(frames[f], rotations[f], dict(zip(driven, before.maps[f, columns])), restart=True)
+            transforms = dict(zip(driven, plan.maps[f, columns]))
+            iterations = frame_refine(f, refine, cold=f == 0) if before is None else min(refine, EASE_REFINE)
+            frames[f] = deformer.deform(transforms, refine=iterations, volume=volume, warm=warm)
+            if refine:
+                rotations[f] = warm.last[1]
+            report(f)
+
     def run(progress=None, cancel=None):
         N, n = clip.frames, deformer.mesh.n_vertices
         frames = np.empty((N, n, 3), dtype=np.float32)
-        warm = WarmStart(restart=True)
-        for f in range(N):
-            check_cancel(cancel, f"cancelled at frame {f} of {N}")
-            transforms = dict(zip(driven, plan.maps[f, columns]))
-            frames[f] = deformer.deform(transforms, refine=frame_refine(f, refine), volume=volume, warm=warm)
+        rotations = np.empty((N, n, 4) if refine else (0, n, 4), dtype=np.float32)
+
+        def first(f):
             if progress is not None:
-                progress((f + 1) / N, f, f"frame {f + 1}/{N}")
+                progress(FIRST_PASS_SHARE * (f + 1) / N, f, f"frame {f + 1}/{N}")
+
+        solve(plan, frames, rotations, np.ones(N, dtype=bool), first, cancel)
+        best, eases, previous = (plan, frames), {}, plan
+        strains = zone_strains(frames)
+        worst = strains.max()
+        for k in range(EASE_PASSES):
+            more = _eases(strains, zone_strains.names)
+            if not more:
+                break
+            eases = {name: np.maximum(eases.get(name, 1.0) * more.get(name, 1.0), EASE_LEAST)
+                     for name in set(eases) | set(more)}
+            eased = _Plan(rig, clip, mapping, bool(in_place), plan.zones, eases)
+            todo = np.any([share < 1.0 for share in more.values()], axis=0)   # elsewhere the plan is as before
+            frames = frames.copy()
+            done = np.cumsum(todo)
+
+            def again(f, k=k, done=done, total=int(todo.sum())):
+                if progress is not None:
+                    share = FIRST_PASS_SHARE + (1 - FIRST_PASS_SHARE) * (k + done[f] / total) / EASE_PASSES
+                    progress(share, f, f"easing strained joints, pass {k + 1}: frame {done[f]}/{total}")
+
+            solve(eased, frames, rotations, todo, again, cancel, before=previous)
+            strains = zone_strains(frames)
+            if strains.max() < worst:
+                best, worst = (eased, frames), strains.max()
+            previous = eased
+        plan_used, frames = best
+        if progress is not None:
+            progress(1.0, N - 1, f"{N} frames")
         rest = deformer.mesh.vertices[soles]
-        feet = [plan.order.index(f"{side}_foot") for side in SIDES]
-        M = plan.maps[:, feet]
+        feet = [plan_used.order.index(f"{side}_foot") for side in SIDES]
+        M = plan_used.maps[:, feet]
         targets = np.einsum("nfij,fj->nfi", M[..., :3, :3], rest) + M[..., :3, 3]
         result = Retargeted(frames, clip.fps, clip.times, targets, frames[:, soles].astype(np.float64), "direct",
-                            handles=driven, stance=plan.contact, leg_length=rig.leg_length, scale=plan.scale,
-                            mapping=mapping, warnings=list(plan.warnings))
+                            handles=driven, stance=plan_used.contact, leg_length=rig.leg_length,
+                            scale=plan_used.scale, mapping=mapping, warnings=list(plan_used.warnings))
         return _assessed(result, deformer.mesh, rig, clip, mapping)
 
     return run
+
+
+class _ZoneStrains:
+    """Per frame, the largest edge strain about each driven handle's joint (the edges whose
+    middle lies nearest it at rest; handles with a parent, not :data:`UNEASED`), and over
+    all edges."""
+
+    def __init__(self, mesh, joints, driven):
+        self.names = [h for h in driven if HANDLES[h][2] is not None and h.split("_", 1)[-1] not in UNEASED]
+        P = np.array([joints[HANDLES[h][0]] for h in self.names])
+        mid = 0.5 * (mesh.vertices[mesh.edges[:, 0]] + mesh.vertices[mesh.edges[:, 1]])
+        near = np.argmin(((mid[:, None] - P[None]) ** 2).sum(axis=2), axis=1)
+        self.order = np.argsort(near, kind="stable")
+        self.starts = np.searchsorted(near[self.order], np.arange(len(self.names)))
+        self.empty = np.bincount(near, minlength=len(self.names)) == 0
+        self.edges = EdgeLengths(mesh)
+
+    def __call__(self, frames):
+        """``(N, h + 1)``: per frame of ``frames (N,n,3)`` each handle's largest strain (0 for
+        one with no edge), then the largest of all."""
+        out = np.zeros((len(frames), len(self.names) + 1))
+        for f, P in enumerate(frames):
+            strain = self.edges.strains(P)
+            out[f, -1] = strain.max()
+            out[f, :-1] = np.where(self.empty, 0.0, np.maximum.reduceat(strain[self.order], np.minimum(self.starts, len(strain) - 1)))
+        return out
+
+
+def _eases(strains, names):
+    """``{handle: (N,) share}``: how much of its turn from its parent each handle of ``names``
+    keeps, frame by frame, where its zone's strain (``strains (N, h + 1)`` of
+    :class:`_ZoneStrains`) goes over the limit: :data:`EASE_TARGET` of the limit over the
+    strain (at least :data:`EASE_LEAST`), its lowest within two frames either side, then
+    averaged over five frames, so an eased joint neither pops in nor out."""
+    out = {}
+    for k, name in enumerate(names):
+        worst = strains[:, k]
+        if (worst > walkmetrics.STRAIN_LIMIT).any():
+            share = np.clip(EASE_TARGET * walkmetrics.STRAIN_LIMIT / np.maximum(worst, 1e-12), EASE_LEAST, 1.0)
+            share = minimum_filter1d(share, 5, mode="nearest")
+            out[name] = np.convolve(np.pad(share, 2, mode="edge"), np.ones(5) / 5, mode="valid")
+    return out
 
 
 def _rigid_legs(clip, mapping, rig):
@@ -282,7 +399,7 @@ class _Plan:
     """Every frame's handle maps ``maps (N,h,4,4)`` (handles in ``order``) and foot contacts
     ``contact (N,2)`` for one clip on one character (see the module docstring)."""
 
-    def __init__(self, rig, clip, mapping, in_place, zones):
+    def __init__(self, rig, clip, mapping, in_place, zones, eases=None):
         self.order, self.fps, self.zones = list(HANDLES), clip.fps, zones
         self.warnings = []
         joints, frame = rig.joints, rig.frame
@@ -310,7 +427,7 @@ class _Plan:
             D[name] = G_move @ relative @ G_rest.T @ A[name]
         riders = [name for name, (_, _, _, sources) in HANDLES.items()
                   if name not in still and not any(s in k for s in sources)]
-        self._limit_bends(D)
+        self._limit_bends(D, eases or {})
         self._spread_arms(D, joints, frame, [side for side in SIDES if side not in rig.still_arms])
         if still:
             sides = sorted(rig.still_arms)
@@ -388,7 +505,7 @@ class _Plan:
             for name in arm:
                 D[name] = spread @ D[name]
 
-    def _limit_bends(self, D):
+    def _limit_bends(self, D, eases):
         """Bend and twist every zoned handle (in place in ``D``) at most what its free zone can
         carry, its descendants turning with it: the swing of its bone relative to its parent
         softly to :meth:`_Zone.bend_limit`, its twist about the bone to :meth:`_Zone.twist_limit`
@@ -402,6 +519,8 @@ class _Plan:
             zone = self.zones.get(name)
             if zone is not None:
                 relative = _limited(relative, zone.u_c, zone.bend_limit, zone.twist_limit)
+            if name in eases:
+                relative = Rotation.from_rotvec(Rotation.from_matrix(relative).as_rotvec() * eases[name][:, None]).as_matrix()
             limited[name] = limited[parent] @ relative
         D.update(limited)
 

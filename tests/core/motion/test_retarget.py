@@ -12,7 +12,9 @@ from engine.core.motion.clips import read_clip
 from engine.core.deformation.deformer import Deformer
 from engine.core.rigging.humanoid import rig_humanoid
 from engine.core.geometry.mesh import Mesh
-from engine.core.motion.retarget import _arc_offset, _limited, _soft_limit, retarget
+import engine.core.motion.retarget as retargeting
+from engine.core.motion.retarget import EASE_LEAST, _arc_offset, _eases, _limited, _soft_limit, retarget
+from engine.core.motion.walkmetrics import STRAIN_LIMIT
 from engine.errors import ArgumentError, Cancelled, ClipError
 from tests.core.motion.test_clips import MOTION, SKELETON, shared, write_bvh
 from tests.helpers import shared_character_path, shared_mesh_path
@@ -139,11 +141,44 @@ def test_a_clip_without_legs_or_a_mesh_without_the_rig_is_refused_before_any_fra
     assert e.value.code == "unknown_handle"
 
 
+def test_a_joint_strained_over_the_limit_is_eased_there_and_only_there():
+    """Each handle keeps less of its turn where its zone strains over the limit, within two
+    frames of it (then averaged over five), never below EASE_LEAST; a zone within it is left
+    alone."""
+    strains = np.full((30, 3), 0.1)
+    strains[12:15, 0] = 2.0 * STRAIN_LIMIT                     # handle "a" strained at frames 12-14
+    strains[:, 1] = 0.9 * STRAIN_LIMIT                         # "b" never over the limit
+    eases = _eases(strains, ["a", "b"])
+    assert set(eases) == {"a"}
+    share = eases["a"]
+    assert np.all(share[:6] == 1.0) and np.all(share[21:] == 1.0)    # untouched far from it
+    assert share[13] == pytest.approx(max(EASE_LEAST, 0.95 / 2.0))    # the limit's share of the strain
+    assert np.all(share >= EASE_LEAST) and np.all(np.diff(share[:13]) <= 0) and np.all(np.diff(share[14:]) >= 0)
+
+
+def test_an_elbow_bent_past_what_its_zone_carries_is_eased_within_the_strain_limit(rigged, tmp_path, monkeypatch):
+    """The biped's forearm folded 130 degrees: the tube's bend limit alone leaves the surface
+    strained far over the limit; easing takes a third of that off, the elbow still bending with
+    the clip (it keeps at least EASE_LEAST of its turn: fidelity over the last of the strain)."""
+    deformer, rig = rigged
+    folded = [{"LeftForeArm": (0.0, -130.0 * min(1.0, f / 6), 0.0)} for f in range(13)]
+    clip = read_clip(write_bvh(tmp_path / "fold.bvh", folded))
+    eased = retarget(deformer, rig, clip, fps=24, refine=2)
+    monkeypatch.setattr(retargeting, "EASE_PASSES", 0)
+    plain = retarget(deformer, rig, clip, fps=24, refine=2)
+    assert plain.max_strain > 1.5 * STRAIN_LIMIT and eased.max_strain < 0.7 * plain.max_strain
+    rest = deformer.mesh.vertices
+    bend, unbent = (handle_bend(rig, rest, r.vertices, "left_upper_arm", "left_forearm") for r in (eased, plain))
+    assert np.all(np.diff(bend[:7]) > 0)                               # rising as the clip folds it
+    assert bend[-1] >= EASE_LEAST * unbent[-1] - 1.0
+
+
 def test_progress_counts_frames_and_cancel_stops_the_retarget(rigged, clips):
     deformer, rig = rigged
     seen = []
     retarget(deformer, rig, clips["bend"], fps=12, refine=0, progress=lambda x, f, m: seen.append((x, f)))
-    assert seen[-1] == (1.0, 6) and len(seen) == 7
+    assert [f for _, f in seen[:7]] == list(range(7)) and seen[-1] == (1.0, 6)   # every frame, then done
+    assert all(a[0] <= b[0] for a, b in zip(seen, seen[1:]))                    # never backwards
     stop = threading.Event()
     stop.set()
     with pytest.raises(Cancelled):
