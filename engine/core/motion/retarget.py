@@ -286,7 +286,8 @@ def prepare(deformer, rig, clip, in_place=False, fps=None, start=None, end=None,
             eases = {name: np.maximum(eases.get(name, 1.0) * more.get(name, 1.0), EASE_LEAST)
                      for name in set(eases) | set(more)}
             eased = _Plan(rig, clip, mapping, bool(in_place), plan.zones, eases)
-            todo = np.any([share < 1.0 for share in more.values()], axis=0)   # elsewhere the plan is as before
+            # every frame whose handles moved (an eased contact's start moves its held foot throughout)
+            todo = np.abs(eased.maps - previous.maps).max(axis=(1, 2, 3)) > 1e-9 * rig.frame.height
             frames = frames.copy()
             done = np.cumsum(todo)
 

@@ -190,8 +190,8 @@ def test_the_bvh_walk_on_the_smpl_man_reads_as_the_clip():
     clip = read_clip(shared(MOTION, "walk.bvh"))
     rig = rig_humanoid(mesh)
     # the file's first frame is its rest pose (every channel zero): start after it
-    r = retarget(Deformer(mesh, rig.handles), rig, clip, fps=12, start=0.05, end=2.4)
-    assert r.knee_correlation >= 0.8
+    r = retarget(Deformer(mesh, rig.handles), rig, clip, fps=24, start=0.05)
+    assert r.knee_correlation >= 0.8 and r.max_strain < 0.33   # its strained hips and elbows eased
     assert 0.2 < r.stance.mean() < 0.8                                     # feet take turns on the ground
     assert r.max_foot_slide <= 1e-3 * rig.frame.height / 1.8
     assert r.max_folded_faces < 20
