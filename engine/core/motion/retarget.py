@@ -91,22 +91,24 @@ BEND_SHARE = 1.0
 #: Mannequin's 0.36/0.40/0.59/0.57 -> 0.37/0.40/0.56/0.56, knee correlations unchanged within
 #: 0.01 or up; the skinned clips' distance from their LBS 1-3 % more). The elbow's at 0.7 as
 #: well took the Mannequin's run to 0.35, but its synthetic 150-degree bend to 55 degrees on
-#: the surface instead of 69.
-BEND_SHARES = {"thigh": 0.7, "upper_arm": 0.7}
+#: the surface instead of 69. The knee's at 0.9, since strained joints are eased but knees
+#: (:data:`EASE_PASSES`): the runs' knees 0.306/0.305 -> 0.299/0.296, the walks 0.290/0.298
+#: -> 0.290/0.295, the crouched CMU clips' knee correlation 0.84-0.86 -> 0.81-0.84.
+BEND_SHARES = {"thigh": 0.7, "upper_arm": 0.7, "shin": 0.9}
 #: A clip played through the handles is measured, and where the edges about a handle's joint
 #: strain over the limit in a frame, the handle keeps less of its turn from its parent there
 #: (:func:`_eases`) and those frames are solved again, each from its own last result, at most
 #: this many times; the least strained run is kept. The zones' bend limits come from a tube's
 #: arc, and the surface strains more where its handles' soft rims meet the free zone (the
 #: elbow's outside stretched 1.35-1.41 at half its limit in the BVH walks). 2026-12-24, the
-#: four BVH clips: SMPL 0.353/0.399/0.450/0.467 -> 0.300/0.302/0.450/0.360, the Mannequin
-#: 0.366/0.395/0.556/0.556 -> 0.307/0.305/0.498/0.422, knee correlations within 0.025; a third
-#: and fourth pass brought 0.309/0.305/0.450/0.330 and 0.303/0.312/0.479/0.408 but cost
-#: Michelle's dance (strained all along) its 24 frames a second.
+#: four BVH clips (walk, run, CMU 131_01 and 131_03): SMPL 0.353/0.399/0.450/0.467 ->
+#: 0.290/0.299/0.463/0.361, the Mannequin 0.366/0.395/0.556/0.556 -> 0.295/0.296/0.460/0.421
+#: (with the knee's bend share 0.9), knee correlations 0.81-0.94; a third and fourth pass
+#: took Michelle's dance (strained all along) under 24 frames a second.
 EASE_PASSES = 2
 #: An eased handle keeps the share of its turn that would bring its zone to this fraction of
-#: the strain limit, if the strain grew as the turn ...
-EASE_TARGET = 0.95
+#: the strain limit, if the strain grew as the turn (0.95 left the walks at 0.300 and 0.307) ...
+EASE_TARGET = 0.9
 #: ... but at least this share, over all passes.
 EASE_LEAST = 0.5
 #: Refinement iterations of a frame solved again (from its own earlier result, close by).

@@ -191,7 +191,7 @@ def test_the_bvh_walk_on_the_smpl_man_reads_as_the_clip():
     rig = rig_humanoid(mesh)
     # the file's first frame is its rest pose (every channel zero): start after it
     r = retarget(Deformer(mesh, rig.handles), rig, clip, fps=24, start=0.05)
-    assert r.knee_correlation >= 0.8 and r.max_strain < 0.33   # its strained hips and elbows eased
+    assert r.knee_correlation >= 0.8 and r.max_strain < 0.33   # its strained hips and elbows eased (0.35 before)
     assert 0.2 < r.stance.mean() < 0.8                                     # feet take turns on the ground
     assert r.max_foot_slide <= 1e-3 * rig.frame.height / 1.8
     assert r.max_folded_faces < 20
@@ -325,8 +325,8 @@ def test_a_limited_rotation_bends_and_twists_within_its_limits_about_their_own_a
 
 def test_hip_and_arm_zones_bend_a_smaller_share_of_the_strain_limit_than_the_knee(rigged):
     """The hip's and shoulder's zones meet the crotch and the armpit: they bend at most their
-    BEND_SHARES of what a free tube of their size would, the knee's and the elbow's their whole
-    BEND_SHARE."""
+    BEND_SHARES of what a free tube of their size would, the knee less than its tube (it is
+    never eased), the elbow its whole BEND_SHARE."""
     from engine.core.motion import walkmetrics
     from engine.core.motion.retarget import BEND_SHARE, BEND_SHARES, _zones
 
@@ -337,7 +337,7 @@ def test_hip_and_arm_zones_bend_a_smaller_share_of_the_strain_limit_than_the_kne
         share = BEND_SHARES.get(name.split("_", 1)[1], BEND_SHARE)
         tube = walkmetrics.STRAIN_LIMIT * (zone.l1 + zone.l2) / zone.radius
         assert zone.bend_limit == pytest.approx(share * tube)
-    assert zones["left_thigh"].share < zones["left_shin"].share == BEND_SHARE
+    assert zones["left_thigh"].share < zones["left_shin"].share < zones["right_forearm"].share == BEND_SHARE
 
 
 def test_an_a_posed_characters_upper_arm_zone_bends_its_share():
