@@ -260,7 +260,8 @@ def prepare(deformer, rig, clip, in_place=False, fps=None, start=None, end=None,
         for f in np.flatnonzero(todo):
             check_cancel(cancel, f"cancelled at frame {f} of {clip.frames}")
             if before is not None and refine:
-                warm = deformer.warm_start(frames[f], rotations[f], dict(zip(driven, before.maps[f, columns])), restart=True)
+                earlier = dict(zip(driven, before.maps[f, columns]))
+                warm = deformer.warm_start(frames[f], rotations[f], earlier, restart=True)
             transforms = dict(zip(driven, plan.maps[f, columns]))
             iterations = frame_refine(f, refine, cold=f == 0) if before is None else min(refine, EASE_REFINE)
             frames[f] = deformer.deform(transforms, refine=iterations, volume=volume, warm=warm)
@@ -340,7 +341,8 @@ class _ZoneStrains:
         for f, P in enumerate(frames):
             strain = self.edges.strains(P)
             out[f, -1] = strain.max()
-            out[f, :-1] = np.where(self.empty, 0.0, np.maximum.reduceat(strain[self.order], np.minimum(self.starts, len(strain) - 1)))
+            largest = np.maximum.reduceat(strain[self.order], np.minimum(self.starts, len(strain) - 1))
+            out[f, :-1] = np.where(self.empty, 0.0, largest)
         return out
 
 
@@ -512,7 +514,8 @@ class _Plan:
         """Bend and twist every zoned handle (in place in ``D``) at most what its free zone can
         carry, its descendants turning with it: the swing of its bone relative to its parent
         softly to :meth:`_Zone.bend_limit`, its twist about the bone to :meth:`_Zone.twist_limit`
-        (:func:`_soft_limit`: unchanged below half the limit, slowly rising beyond)."""
+        (:func:`_soft_limit`: unchanged below half the limit, slowly rising beyond); a handle of
+        ``eases`` (handle -> ``(N,)`` share, :func:`_eases`) keeps that share of its turn."""
         limited = {}
         for name, (_, _, parent, _) in HANDLES.items():
             if parent is None:
@@ -522,8 +525,9 @@ class _Plan:
             zone = self.zones.get(name)
             if zone is not None:
                 relative = _limited(relative, zone.u_c, zone.bend_limit, zone.twist_limit)
-            if name in eases:
-                relative = Rotation.from_rotvec(Rotation.from_matrix(relative).as_rotvec() * eases[name][:, None]).as_matrix()
+            if name in eases:   # keep that share of the turn (rotation vector scaled)
+                turn = Rotation.from_matrix(relative).as_rotvec() * eases[name][:, None]
+                relative = Rotation.from_rotvec(turn).as_matrix()
             limited[name] = limited[parent] @ relative
         D.update(limited)
 
