@@ -118,6 +118,9 @@ FIRST_PASS_SHARE = 0.8
 #: Handles never eased: knees keep the clip's bend (eased too, the crouching CMU clips' knee
 #: correlation fell to 0.79-0.80).
 UNEASED = ("shin",)
+#: A foot's rest bone (ankle to toe) whose level part is under this share of it points down,
+#: not forward, and does not align the foot (:meth:`_Plan._alignment`).
+FLAT_FOOT = 0.25
 #: A zone's twist limit over its bend limit: shear stretches diagonal edges by half the shear,
 #: so 2 in theory; measured (SMPL, 60 degrees, thigh and forearm) the twist strains 1.2 to 1.3
 #: times the theory.
@@ -476,13 +479,18 @@ class _Plan:
         lacks either end). A foot turns about ``up`` only: both stand flat at rest, and the
         clip's toe joint (a skeleton's ball of the foot) lies lower and nearer than the rig's
         toe tip, so the whole bone would tip the foot toes down (Ely's own take: feet moved
-        8 % of her height, where her skinning moves them 0.1 %)."""
+        8 % of her height, where her skinning moves them 0.1 %). A foot bone that runs more
+        down than forward (its level part under :data:`FLAT_FOOT` of it) gives no facing: none."""
         if name in _TRUNK:
             return np.eye(3)
         if a in k and b in k and b in joints:
             ours, theirs = joints[b] - joints[a], G_rest @ (Xr[k[b]] - Xr[k[a]])
             if name.endswith("_foot"):
-                ours, theirs = ours - (ours @ up) * up, theirs - (theirs @ up) * up
+                level = [v - (v @ up) * up for v in (ours, theirs)]
+                flatness = [np.linalg.norm(w) / max(np.linalg.norm(v), 1e-300) for v, w in zip((ours, theirs), level)]
+                if min(flatness) < FLAT_FOOT:
+                    return np.eye(3)     # a toe joint below its ankle (Axis Neuron's ForeFoot) says no facing
+                ours, theirs = level
             return rotation_between(ours[None], theirs[None])[0]
         return A[parent] if parent not in _TRUNK else np.eye(3)
 

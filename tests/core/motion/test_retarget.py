@@ -173,6 +173,22 @@ def test_an_elbow_bent_past_what_its_zone_carries_is_eased_within_the_strain_lim
     assert bend[-1] >= EASE_LEAST * unbent[-1] - 1.0
 
 
+def test_a_clip_whose_toe_joints_hang_below_its_ankles_plays_with_its_feet_level(rigged, tmp_path):
+    """Axis Neuron's rest pose puts ``ForeFoot`` straight below the foot joint: the toe bone
+    gives no facing to align the foot by (its level part is nothing), so the foot keeps its
+    own; the clip plays (it gave non-finite foot transforms)."""
+    deformer, rig = rigged
+    skeleton = {**SKELETON, **{f"{side}ToeBase": (f"{side}Foot", (0.0, -0.06, 0.0)) for side in ("Left", "Right")}}
+    frames = [{"LeftUpLeg": (-20.0 * f / 6, 0.0, 0.0)} for f in range(7)]
+    r = retarget(deformer, rig, read_clip(write_bvh(tmp_path / "down.bvh", frames, skeleton=skeleton)), fps=24)
+    assert np.isfinite(r.vertices).all() and r.max_strain < 0.5
+    foot = [h for h in deformer.handles if h.name == "right_foot"][0].vertices
+    up = np.asarray(rig.frame.up)
+    heights = r.vertices[:, foot] @ up - (deformer.mesh.vertices[foot] @ up)[None]
+    assert np.ptp(heights, axis=1).max() < 0.005 * rig.frame.height     # the standing foot level, not tipped
+    assert np.ptp(r.vertices[:, foot], axis=0).max() < 0.001 * rig.frame.height   # and still
+
+
 def test_progress_counts_frames_and_cancel_stops_the_retarget(rigged, clips):
     deformer, rig = rigged
     seen = []
