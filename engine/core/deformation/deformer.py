@@ -313,7 +313,8 @@ class Deformer:
         frames solved again from one kept earlier start warm, not cold."""
         history = WarmStart(restart)
         history.frames = [(np.asarray(positions, dtype=np.float64), np.asarray(quaternions, dtype=np.float64))]
-        history.smooth = [self._basis @ self.stack(transforms)]
+        with self._blas.limit(limits=1, user_api="blas"):
+            history.smooth = [self._basis @ self.stack(transforms)]
         return history
 
     def prepare_refinement(self):

@@ -179,7 +179,7 @@ class Document:
         if view_id not in self._decoded:
             start = ext.get("byteOffset", 0)
             self._decoded[view_id] = _meshopt_decoded(self.buffer(ext["buffer"])[start:start + ext["byteLength"]],
-                                                      ext, self.path.name)
+                                                      ext, self.path.name, view.get("byteLength"))
         return self._decoded[view_id], 0
 
     def parents(self):
@@ -271,10 +271,27 @@ class Document:
         return out
 
 
-def _meshopt_decoded(data, ext, file_name):
+def _meshopt_problem(count, stride, mode, filter_name, view_length):
+    """What breaks the ``EXT_meshopt_compression`` rules for one buffer view, or ``None``."""
+    strides = {("ATTRIBUTES", "NONE"): range(4, 257, 4), ("ATTRIBUTES", "EXPONENTIAL"): range(4, 257, 4),
+               ("ATTRIBUTES", "OCTAHEDRAL"): (4, 8), ("ATTRIBUTES", "QUATERNION"): (8,),
+               ("TRIANGLES", "NONE"): (2, 4), ("INDICES", "NONE"): (2, 4)}.get((mode, filter_name))
+    if strides is None:
+        return f"mode {mode!r} with filter {filter_name!r}"
+    if stride not in strides:
+        return f"byteStride {stride} for {mode} with filter {filter_name}"
+    if count < 0 or (mode == "TRIANGLES" and count % 3):
+        return f"count {count} for {mode}"
+    if view_length != count * stride:
+        return f"the view's byteLength {view_length} is not count x byteStride ({count} x {stride})"
+    return None
+
+
+def _meshopt_decoded(data, ext, file_name, view_length):
     """The bytes of a buffer view compressed as ``EXT_meshopt_compression`` describes it
     (``ext``: ``count`` elements of ``byteStride`` bytes, ``mode`` ``ATTRIBUTES``, ``TRIANGLES``
-    or ``INDICES``, ``filter`` ``NONE``, ``OCTAHEDRAL``, ``QUATERNION`` or ``EXPONENTIAL``)."""
+    or ``INDICES``, ``filter`` ``NONE``, ``OCTAHEDRAL``, ``QUATERNION`` or ``EXPONENTIAL``;
+    ``view_length`` the view's own ``byteLength``), checked against the extension's rules."""
     try:
         import meshoptimizer  # I/O stays at the edge
     except ImportError:
@@ -284,6 +301,10 @@ def _meshopt_decoded(data, ext, file_name):
     count, stride, mode = int(ext["count"]), int(ext["byteStride"]), ext.get("mode", "ATTRIBUTES")
     filters = {"NONE": None, "OCTAHEDRAL": meshoptimizer.decode_filter_oct,
                "QUATERNION": meshoptimizer.decode_filter_quat, "EXPONENTIAL": meshoptimizer.decode_filter_exp}
+    problem = _meshopt_problem(count, stride, mode, ext.get("filter", "NONE"), view_length)
+    if problem:   # the decoders trust these (a wrong stride writes past their output)
+        raise MeshError(f"'{file_name}': a meshopt-compressed buffer view is malformed ({problem})",
+                        code="mesh_parse_error")
     try:
         if mode == "ATTRIBUTES":
             out = meshoptimizer.decode_vertex_buffer(count, stride, bytes(data)).view(np.uint8).reshape(-1)

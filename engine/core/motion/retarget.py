@@ -42,6 +42,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy.ndimage import minimum_filter1d
+from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
 from engine.core import checks
@@ -113,6 +114,10 @@ EASE_TARGET = 0.9
 EASE_LEAST = 0.5
 #: Refinement iterations of a frame solved again (from its own earlier result, close by).
 EASE_REFINE = 1
+#: Bytes a retarget job holds per vertex coordinate and frame, at most: its frames (float32),
+#: the frames each easing pass solves again as they were (to go back to the least strained
+#: run), and the refinement's quaternions (half floats, 4 a vertex).
+JOB_BYTES_PER_COORDINATE = 4 * (1 + EASE_PASSES) + 2 * 4 / 3
 #: Share of a retarget's progress its first pass reports; the easing passes report the rest.
 FIRST_PASS_SHARE = 0.8
 #: Handles never eased: knees keep the clip's bend (eased too, the crouching CMU clips' knee
@@ -245,8 +250,9 @@ def prepare(deformer, rig, clip, in_place=False, fps=None, start=None, end=None,
                         "map={clip joint: rig joint}", code="clip_unmapped")
     by_name = {h.name: h for h in deformer.handles}
     plan = _Plan(rig, clip, mapping, bool(in_place), _zones(by_name, deformer.mesh.vertices, rig.joints))
+    notes = []   # the clip's own warnings, for whichever plan is played
     if rigid:
-        plan.warnings.append("the clip's legs are single bones (no knee or ankle joint): each leg turns "
+        notes.append("the clip's legs are single bones (no knee or ankle joint): each leg turns "
                              "whole about its hip, the knees straight")
     soles = [sole_vertex(deformer.mesh.vertices, by_name[f"{side}_foot"], rig.frame.up) for side in SIDES]
     driven = [h for h in HANDLES if h in names]
@@ -275,16 +281,18 @@ def prepare(deformer, rig, clip, in_place=False, fps=None, start=None, end=None,
     def run(progress=None, cancel=None):
         N, n = clip.frames, deformer.mesh.n_vertices
         frames = np.empty((N, n, 3), dtype=np.float32)
-        rotations = np.empty((N, n, 4) if refine else (0, n, 4), dtype=np.float32)
+        # the refinement's quaternions, a warm start for frames solved again (half floats: a start)
+        rotations = np.empty((N, n, 4) if refine else (0, n, 4), dtype=np.float16)
 
         def first(f):
             if progress is not None:
                 progress(FIRST_PASS_SHARE * (f + 1) / N, f, f"frame {f + 1}/{N}")
 
         solve(plan, frames, rotations, np.ones(N, dtype=bool), first, cancel)
-        best, eases, previous = (plan, frames), {}, plan
+        current, eases = plan, {}
         strains = zone_strains(frames)
-        worst = strains.max()
+        runs = [(plan, strains[:, -1].max())]    # every pass's plan and largest strain
+        undo = []                                # per pass: the frames it solved again, as they were
         for k in range(EASE_PASSES):
             more = _eases(strains, zone_strains.names)
             if not more:
@@ -293,8 +301,8 @@ def prepare(deformer, rig, clip, in_place=False, fps=None, start=None, end=None,
                      for name in set(eases) | set(more)}
             eased = _Plan(rig, clip, mapping, bool(in_place), plan.zones, eases)
             # every frame whose handles moved (an eased contact's start moves its held foot throughout)
-            todo = np.abs(eased.maps - previous.maps).max(axis=(1, 2, 3)) > 1e-9 * rig.frame.height
-            frames = frames.copy()
+            todo = np.abs(eased.maps - current.maps).max(axis=(1, 2, 3)) > 1e-9 * rig.frame.height
+            undo.append((todo, frames[todo]))    # a copy: boolean indexing
             done = np.cumsum(todo)
 
             def again(f, k=k, done=done, total=int(todo.sum())):
@@ -302,12 +310,13 @@ def prepare(deformer, rig, clip, in_place=False, fps=None, start=None, end=None,
                     share = FIRST_PASS_SHARE + (1 - FIRST_PASS_SHARE) * (k + done[f] / total) / EASE_PASSES
                     progress(share, f, f"easing strained joints, pass {k + 1}: frame {done[f]}/{total}")
 
-            solve(eased, frames, rotations, todo, again, cancel, before=previous)
-            strains = zone_strains(frames)
-            if strains.max() < worst:
-                best, worst = (eased, frames), strains.max()
-            previous = eased
-        plan_used, frames = best
+            solve(eased, frames, rotations, todo, again, cancel, before=current)
+            current, strains = eased, zone_strains(frames)
+            runs.append((eased, strains[:, -1].max()))
+        best = int(np.argmin([worst for _, worst in runs]))
+        for todo, was in reversed(undo[best:]):   # back to the least strained run
+            frames[todo] = was
+        plan_used = runs[best][0]
         if progress is not None:
             progress(1.0, N - 1, f"{N} frames")
         rest = deformer.mesh.vertices[soles]
@@ -316,36 +325,43 @@ def prepare(deformer, rig, clip, in_place=False, fps=None, start=None, end=None,
         targets = np.einsum("nfij,fj->nfi", M[..., :3, :3], rest) + M[..., :3, 3]
         result = Retargeted(frames, clip.fps, clip.times, targets, frames[:, soles].astype(np.float64), "direct",
                             handles=driven, stance=plan_used.contact, leg_length=rig.leg_length,
-                            scale=plan_used.scale, mapping=mapping, warnings=list(plan_used.warnings))
+                            scale=plan_used.scale, mapping=mapping, warnings=plan_used.warnings + notes)
         return _assessed(result, deformer.mesh, rig, clip, mapping)
 
     return run
 
 
 class _ZoneStrains:
-    """Per frame, the largest edge strain about each driven handle's joint (the edges whose
-    middle lies nearest it at rest; handles with a parent, not :data:`UNEASED`), and over
-    all edges."""
+    """Per frame, the largest edge strain about each handle that may be eased (``names``:
+    driven, with a parent), and over all edges. An edge belongs to the handle whose proximal
+    joint is nearest its middle at rest, or, where that handle is never eased
+    (:data:`UNEASED`: the shin), to its child (the foot: easing the ankle relieved the
+    Mannequin's running knees, 0.311 -> 0.296, easing the thigh did not, 0.311)."""
 
     def __init__(self, mesh, joints, driven):
-        self.names = [h for h in driven if HANDLES[h][2] is not None and h.split("_", 1)[-1] not in UNEASED]
-        P = np.array([joints[HANDLES[h][0]] for h in self.names])
+        sites = [h for h in driven if HANDLES[h][2] is not None]
+        self.names = [h for h in sites if h.split("_", 1)[-1] not in UNEASED]
+        child = {HANDLES[h][2]: h for h in sites}
+        owner = np.array([self.names.index(h if h in self.names else child.get(h)) if
+                          (h in self.names or child.get(h) in self.names) else -1 for h in sites])
         mid = 0.5 * (mesh.vertices[mesh.edges[:, 0]] + mesh.vertices[mesh.edges[:, 1]])
-        near = np.argmin(((mid[:, None] - P[None]) ** 2).sum(axis=2), axis=1)
-        self.order = np.argsort(near, kind="stable")
-        self.starts = np.searchsorted(near[self.order], np.arange(len(self.names)))
-        self.empty = np.bincount(near, minlength=len(self.names)) == 0
+        near = owner[cKDTree(np.array([joints[HANDLES[h][0]] for h in sites])).query(mid)[1]]
+        owned = np.flatnonzero(near >= 0)
+        self.order = owned[np.argsort(near[owned], kind="stable")]
+        counts = np.bincount(near[owned], minlength=len(self.names))
+        self.columns = np.flatnonzero(counts > 0)          # names with edges
+        self.starts = np.concatenate([[0], np.cumsum(counts)[:-1]])[self.columns]
         self.edges = EdgeLengths(mesh)
 
     def __call__(self, frames):
-        """``(N, h + 1)``: per frame of ``frames (N,n,3)`` each handle's largest strain (0 for
-        one with no edge), then the largest of all."""
+        """``(N, h + 1)``: per frame of ``frames (N,n,3)`` each of ``names``' largest strain (0
+        for one with no edge), then the largest of all."""
         out = np.zeros((len(frames), len(self.names) + 1))
         for f, P in enumerate(frames):
             strain = self.edges.strains(P)
             out[f, -1] = strain.max()
-            largest = np.maximum.reduceat(strain[self.order], np.minimum(self.starts, len(strain) - 1))
-            out[f, :-1] = np.where(self.empty, 0.0, largest)
+            if len(self.order):
+                out[f, self.columns] = np.maximum.reduceat(strain[self.order], self.starts)
         return out
 
 

@@ -12,7 +12,7 @@ from engine.core.rigging.bodyframe import BodyFrame
 from engine.core.motion.clips import read_clip
 from engine.core.rigging.humanoid import HumanoidRig, rig_humanoid
 from engine.core.rigging.joints import SIDES
-from engine.core.motion.retarget import prepare
+from engine.core.motion.retarget import JOB_BYTES_PER_COORDINATE, prepare
 from engine.server.commands.quality import quality
 from engine.server.commands.table import command
 from engine.server.filelimits import CheckedReads
@@ -32,7 +32,7 @@ def motion_retarget(ctx, args):
     fps, start, end = args["fps"], args["start"], args["end"]
     clip = read_clip(path, take=args["take"])
     duration = (clip.duration if end is None else end) - (0.0 if start is None else start)
-    ctx.limits.check_job(int(max(duration, 0.0) * fps) + 2, entry.mesh.n_vertices, 4)
+    ctx.limits.check_job(int(max(duration, 0.0) * fps) + 2, entry.mesh.n_vertices, JOB_BYTES_PER_COORDINATE)
     deformer = entry.deformer()
     shape = quality(entry.settings, args, job=True, deformer=deformer)
     run = prepare(deformer, _rig(entry), clip, in_place=args["in_place"], fps=fps, start=start, end=end,

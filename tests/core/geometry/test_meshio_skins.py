@@ -313,19 +313,42 @@ def test_a_glb_whose_json_chunk_is_not_padded_reads_as_viewers_read_it(tmp_path)
             np.testing.assert_array_equal(Mesh.load(tmp_path / "t.glb").vertices, V)
 
 
-def test_without_meshoptimizer_a_meshopt_gltf_is_unsupported_with_what_to_install(tmp_path, monkeypatch):
+def one_view_meshopt_gltf(path, view_length=36, **ext):
+    """A ``.gltf`` of one triangle whose positions are a meshopt view of ``view_length`` bytes
+    described by ``ext`` (over the defaults), its compressed bytes four zeros."""
     import json
-    import sys
 
+    ext = {"buffer": 0, "byteLength": 4, "byteStride": 12, "count": 3, "mode": "ATTRIBUTES", **ext}
     gltf = {"asset": {"version": "2.0"}, "extensionsRequired": ["EXT_meshopt_compression"],
             "scenes": [{"nodes": [0]}], "nodes": [{"mesh": 0}],
             "meshes": [{"primitives": [{"attributes": {"POSITION": 0}}]}],
             "buffers": [{"byteLength": 4, "uri": "data:application/octet-stream;base64,AAAAAA=="}],
-            "bufferViews": [{"buffer": 0, "byteLength": 36, "byteStride": 12, "extensions": {
-                "EXT_meshopt_compression": {"buffer": 0, "byteLength": 4, "byteStride": 12, "count": 3,
-                                            "mode": "ATTRIBUTES"}}}],
+            "bufferViews": [{"buffer": 0, "byteLength": view_length, "byteStride": 12,
+                             "extensions": {"EXT_meshopt_compression": ext}}],
             "accessors": [{"bufferView": 0, "componentType": 5126, "count": 3, "type": "VEC3"}]}
-    (tmp_path / "d.gltf").write_text(json.dumps(gltf))
+    path.write_text(json.dumps(gltf))
+
+
+@pytest.mark.parametrize("ext", [{"byteStride": 4, "count": 9, "filter": "QUATERNION"},   # quaternions are 8 bytes
+                                 {"mode": "TRIANGLES", "byteStride": 4, "count": 8, "view_length": 32},  # no triangles
+                                 {"mode": "INDICES", "byteStride": 8, "count": 4, "view_length": 32},
+                                 {"byteStride": 10, "count": 3, "view_length": 30},         # not a multiple of 4
+                                 {"count": 4},                                             # 48 bytes for a 36-byte view
+                                 {"filter": "SHINY"}])
+def test_a_malformed_meshopt_view_is_a_parse_error_before_it_is_decoded(tmp_path, ext):
+    """The decoders trust the stride, count and filter (a quaternion filter at stride 4 writes
+    past its output): a view that breaks the extension's rules is refused first."""
+    pytest.importorskip("meshoptimizer")
+    one_view_meshopt_gltf(tmp_path / "bad.gltf", **ext)
+    with pytest.raises(MeshError) as err:
+        Mesh.load(tmp_path / "bad.gltf")
+    assert err.value.code == "mesh_parse_error" and "malformed" in err.value.message
+
+
+def test_without_meshoptimizer_a_meshopt_gltf_is_unsupported_with_what_to_install(tmp_path, monkeypatch):
+    import sys
+
+    one_view_meshopt_gltf(tmp_path / "d.gltf")
     monkeypatch.setitem(sys.modules, "meshoptimizer", None)   # import meshoptimizer now raises ImportError
     with pytest.raises(MeshError) as err:
         Mesh.load(tmp_path / "d.gltf")

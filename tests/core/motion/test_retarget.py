@@ -13,7 +13,7 @@ from engine.core.deformation.deformer import Deformer
 from engine.core.rigging.humanoid import rig_humanoid
 from engine.core.geometry.mesh import Mesh
 import engine.core.motion.retarget as retargeting
-from engine.core.motion.retarget import EASE_LEAST, _arc_offset, _eases, _limited, _soft_limit, retarget
+from engine.core.motion.retarget import EASE_LEAST, _arc_offset, _eases, _limited, _soft_limit, _ZoneStrains, retarget
 from engine.core.motion.walkmetrics import STRAIN_LIMIT
 from engine.errors import ArgumentError, Cancelled, ClipError
 from tests.core.motion.test_clips import MOTION, SKELETON, shared, write_bvh
@@ -154,6 +154,27 @@ def test_a_joint_strained_over_the_limit_is_eased_there_and_only_there():
     assert np.all(share[:6] == 1.0) and np.all(share[21:] == 1.0)    # untouched far from it
     assert share[13] == pytest.approx(max(EASE_LEAST, 0.95 / 2.0))    # the limit's share of the strain
     assert np.all(share >= EASE_LEAST) and np.all(np.diff(share[:13]) <= 0) and np.all(np.diff(share[14:]) >= 0)
+
+
+def test_zone_strains_take_each_edge_to_the_handle_of_its_nearest_joint_and_a_knees_to_the_foot():
+    """A leg of five edges down the y axis: the hip's edge the thigh's, the knee's the foot's
+    (the shin is never eased), the ankle's the foot's; the elbow, far from every edge, has none
+    (reads 0, and its emptiness takes no edge from the others)."""
+    from types import SimpleNamespace
+
+    V = np.array([[0.0, y, 0.0] for y in (1.0, 0.9, 0.55, 0.45, 0.1, 0.0)])
+    mesh = SimpleNamespace(vertices=V, edges=np.array([[k, k + 1] for k in range(5)]))
+    joints = {"pelvis": np.array([0.0, 1.2, 0.0]), "left_hip": np.array([0.0, 0.95, 0.0]),
+              "left_knee": np.array([0.0, 0.5, 0.0]), "left_ankle": np.array([0.0, 0.05, 0.0]),
+              "left_elbow": np.array([5.0, 5.0, 5.0]), "left_shoulder": np.array([4.0, 5.0, 5.0])}
+    zones = _ZoneStrains(mesh, joints, ["pelvis", "left_thigh", "left_shin", "left_foot", "left_forearm"])
+    assert zones.names == ["left_thigh", "left_foot", "left_forearm"]
+    for edge, column in ((0, 0), (2, 1), (4, 1)):
+        P = V.copy()
+        P[edge + 1:] += [0.0, -0.5 * np.linalg.norm(V[edge] - V[edge + 1]), 0.0]   # that edge 1.5 long
+        strains = zones(P[None])[0]
+        assert strains[column] == pytest.approx(0.5) and strains[-1] == pytest.approx(0.5)
+        assert np.count_nonzero(strains[:-1] > 1e-9) == 1 and strains[2] == 0.0
 
 
 def test_an_elbow_bent_past_what_its_zone_carries_is_eased_within_the_strain_limit(rigged, tmp_path, monkeypatch):
