@@ -39,6 +39,10 @@ from engine.errors import MeshError
 _DRACO = "KHR_draco_mesh_compression"
 #: Meshopt-compressed buffer views, decoded with meshoptimizer.
 _MESHOPT = "EXT_meshopt_compression"
+#: The byte strides ``EXT_meshopt_compression`` allows per (mode, filter); any other pair is invalid.
+_MESHOPT_STRIDES = {("ATTRIBUTES", "NONE"): range(4, 257, 4), ("ATTRIBUTES", "EXPONENTIAL"): range(4, 257, 4),
+                    ("ATTRIBUTES", "OCTAHEDRAL"): (4, 8), ("ATTRIBUTES", "QUATERNION"): (8,),
+                    ("TRIANGLES", "NONE"): (2, 4), ("INDICES", "NONE"): (2, 4)}
 #: The glb chunk types (JSON, binary buffer).
 _CHUNK_TYPES = (b"JSON", b"BIN\0")
 _DTYPES = {5120: "<i1", 5121: "<u1", 5122: "<i2", 5123: "<u2", 5125: "<u4", 5126: "<f4"}
@@ -273,9 +277,7 @@ class Document:
 
 def _meshopt_problem(count, stride, mode, filter_name, view_length):
     """What breaks the ``EXT_meshopt_compression`` rules for one buffer view, or ``None``."""
-    strides = {("ATTRIBUTES", "NONE"): range(4, 257, 4), ("ATTRIBUTES", "EXPONENTIAL"): range(4, 257, 4),
-               ("ATTRIBUTES", "OCTAHEDRAL"): (4, 8), ("ATTRIBUTES", "QUATERNION"): (8,),
-               ("TRIANGLES", "NONE"): (2, 4), ("INDICES", "NONE"): (2, 4)}.get((mode, filter_name))
+    strides = _MESHOPT_STRIDES.get((mode, filter_name))
     if strides is None:
         return f"mode {mode!r} with filter {filter_name!r}"
     if stride not in strides:
@@ -299,16 +301,16 @@ def _meshopt_decoded(data, ext, file_name, view_length):
                         "pip install 'rigless[meshopt]' (it builds with a C++ compiler), or export it again "
                         "without compression (gltf-transform copy)", code="mesh_format_unsupported") from None
     count, stride, mode = int(ext["count"]), int(ext["byteStride"]), ext.get("mode", "ATTRIBUTES")
-    filters = {"NONE": None, "OCTAHEDRAL": meshoptimizer.decode_filter_oct,
-               "QUATERNION": meshoptimizer.decode_filter_quat, "EXPONENTIAL": meshoptimizer.decode_filter_exp}
-    problem = _meshopt_problem(count, stride, mode, ext.get("filter", "NONE"), view_length)
+    filter_name = ext.get("filter", "NONE")
+    problem = _meshopt_problem(count, stride, mode, filter_name, view_length)
     if problem:   # the decoders trust these (a wrong stride writes past their output)
         raise MeshError(f"'{file_name}': a meshopt-compressed buffer view is malformed ({problem})",
                         code="mesh_parse_error")
     try:
         if mode == "ATTRIBUTES":
             out = meshoptimizer.decode_vertex_buffer(count, stride, bytes(data)).view(np.uint8).reshape(-1)
-            unfilter = filters[ext.get("filter", "NONE")]
+            unfilter = {"NONE": None, "OCTAHEDRAL": meshoptimizer.decode_filter_oct, "QUATERNION":
+                        meshoptimizer.decode_filter_quat, "EXPONENTIAL": meshoptimizer.decode_filter_exp}[filter_name]
             return (out if unfilter is None else unfilter(out, count, stride)).tobytes()
         decode = {"TRIANGLES": meshoptimizer.decode_index_buffer, "INDICES": meshoptimizer.decode_index_sequence}[mode]
         # decoded as 4-byte indices whatever their width (the encoding does not depend on it;

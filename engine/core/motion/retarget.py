@@ -311,7 +311,8 @@ def prepare(deformer, rig, clip, in_place=False, fps=None, start=None, end=None,
                     progress(share, f, f"easing strained joints, pass {k + 1}: frame {done[f]}/{total}")
 
             solve(eased, frames, rotations, todo, again, cancel, before=current)
-            current, strains = eased, zone_strains(frames)
+            current, strains = eased, strains.copy()
+            strains[todo] = zone_strains(frames[todo])     # the other frames are as they were
             runs.append((eased, strains[:, -1].max()))
         best = int(np.argmin([worst for _, worst in runs]))
         for todo, was in reversed(undo[best:]):   # back to the least strained run
@@ -342,8 +343,8 @@ class _ZoneStrains:
         sites = [h for h in driven if HANDLES[h][2] is not None]
         self.names = [h for h in sites if h.split("_", 1)[-1] not in UNEASED]
         child = {HANDLES[h][2]: h for h in sites}
-        owner = np.array([self.names.index(h if h in self.names else child.get(h)) if
-                          (h in self.names or child.get(h) in self.names) else -1 for h in sites])
+        owners = [h if h in self.names else child.get(h) for h in sites]
+        owner = np.array([self.names.index(h) if h in self.names else -1 for h in owners])
         mid = 0.5 * (mesh.vertices[mesh.edges[:, 0]] + mesh.vertices[mesh.edges[:, 1]])
         near = owner[cKDTree(np.array([joints[HANDLES[h][0]] for h in sites])).query(mid)[1]]
         owned = np.flatnonzero(near >= 0)
