@@ -23,6 +23,7 @@ from typing import NamedTuple
 
 import numpy as np
 import scipy.sparse as sp
+from scipy.spatial.transform import Rotation
 
 from engine.core.geometry.skin import Skin, placed, root_joint, root_placement, skinned, unit_normals
 
@@ -58,6 +59,7 @@ def read(path, pose="bind"):
     scene = ufbx.load_file(str(path))
     try:
         world = {n.name: np.asarray(n.node_to_world, dtype=np.float64).T for n in scene.nodes}
+        geometric = {n.name: _geometric(n.geometry_transform) for n in scene.nodes}
         parent = {n.name: (n.parent.name if n.parent is not None and not n.parent.is_root else None)
                   for n in scene.nodes}
     finally:
@@ -65,6 +67,7 @@ def read(path, pose="bind"):
     names, columns, binds = [], {}, []
     parts, rows, offset = [], [], 0
     for model, V, F, uv, N, bones in geometries:
+        V, N = placed(V, geometric.get(model, np.eye(4)), N)     # the model's geometric offset
         if bones:
             V, N, W, bind_matrices = _placed_skin(V, F, N, bones, world, parent, pose)
             for (bone, *_), bind in zip(bones, bind_matrices):
@@ -88,6 +91,17 @@ def read(path, pose="bind"):
         skin = Skin(names, parents, np.stack(binds), np.stack([world[name] for name in names]),
                     sp.csr_matrix((w, (r, c)), shape=(offset, len(names))), pose=pose)
     return parts, skin
+
+
+def _geometric(transform):
+    """``(4,4)`` a node's geometric transform (FBX's GeometricTranslation, Rotation and Scaling,
+    which move its geometry only, before skinning or the node's own matrix): translation x
+    rotation x scale from ufbx's parts (its ``to_matrix`` gives the identity in pyufbx 0.0.7)."""
+    t, q, k = transform.translation, transform.rotation, transform.scale
+    M = np.eye(4)
+    M[:3, :3] = Rotation.from_quat([q.x, q.y, q.z, q.w]).as_matrix() * np.array([k.x, k.y, k.z])
+    M[:3, 3] = [t.x, t.y, t.z]
+    return M
 
 
 def _placed_skin(V, F, N, bones, world, parent, pose):

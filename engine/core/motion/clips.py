@@ -156,15 +156,7 @@ def read_clip(path, take=None, fps=None, start=None, end=None):
         ``clip_file_not_found``, ``clip_format_unsupported``, ``clip_parse_error``,
         ``clip_unknown_take`` (with the file's takes in the message), ``clip_bad_range``.
     """
-    path = Path(path)
-    suffix = path.suffix.lower()
-    if suffix not in BVH_SUFFIXES + GLTF_SUFFIXES:
-        hint = (": FBX motion (Mixamo's downloads) reads once converted, e.g. in Blender File > Import > FBX, "
-                "then File > Export > glTF 2.0 with Animation on" if suffix == ".fbx" else "")
-        raise ClipError(f"cannot read a motion clip from '{path.name}': use one of "
-                        f"{list(BVH_SUFFIXES + GLTF_SUFFIXES)}{hint}", code="clip_format_unsupported")
-    if not path.is_file():
-        raise ClipError(f"no clip file '{path}'", code="clip_file_not_found")
+    path, suffix = _clip_file(path)
     if suffix in BVH_SUFFIXES:
         if take not in (None, path.stem):
             raise ClipError(f"a BVH file has one take, '{path.stem}', not '{take}'", code="clip_unknown_take")
@@ -175,11 +167,27 @@ def read_clip(path, take=None, fps=None, start=None, end=None):
 
 
 def takes(path):
-    """The names of the takes in a clip file: a glTF file's animations in order, a BVH's stem."""
-    path = Path(path)
-    if path.suffix.lower() in BVH_SUFFIXES:
+    """The names of the takes in a clip file: a glTF file's animations in order, a BVH's stem.
+    Raises :class:`engine.errors.ClipError` as :func:`read_clip` does for the file."""
+    path, suffix = _clip_file(path)
+    if suffix in BVH_SUFFIXES:
         return [path.stem]
     return [name for name, _ in _gltf_animations(_document(path).gltf)]
+
+
+def _clip_file(path):
+    """``(path, suffix)`` of a clip file :func:`read_clip` reads; else ``clip_format_unsupported``
+    (FBX with how to convert it) or ``clip_file_not_found``."""
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix not in BVH_SUFFIXES + GLTF_SUFFIXES:
+        hint = (": FBX motion (Mixamo's downloads) reads once converted, e.g. in Blender File > Import > FBX, "
+                "then File > Export > glTF 2.0 with Animation on" if suffix == ".fbx" else "")
+        raise ClipError(f"cannot read a motion clip from '{path.name}': use one of "
+                        f"{list(BVH_SUFFIXES + GLTF_SUFFIXES)}{hint}", code="clip_format_unsupported")
+    if not path.is_file():
+        raise ClipError(f"no clip file '{path}'", code="clip_file_not_found")
+    return path, suffix
 
 
 def joint_map(clip, map=None):
@@ -207,8 +215,11 @@ def joint_map(clip, map=None):
     kinds, sides = skinrig.bone_kinds(Skin(names, clip.parents, None, None, None, dict(clip.humanoid)))
     depth = skinrig.joint_depths(clip.parents)
     found = {}
+    apart = _apart_pairs(clip, kinds, sides)
     for kind, side in sorted(set(zip(kinds, sides)) - {(None, None)}, key=str):
-        ids = np.flatnonzero((kinds == kind) & (sides == side))
+        ids = np.flatnonzero((kinds == kind) & (sides == side) & apart)
+        if not len(ids):
+            continue
         nearest = int(ids[np.argmin(depth[ids])])
         if kind == "spine":
             found["spine"], found["chest"] = names[nearest], names[int(ids[np.argmax(depth[ids])])]
@@ -230,6 +241,26 @@ def joint_map(clip, map=None):
         found = {r: c for r, c in found.items() if c != clip_joint}
         found[rig_joint] = clip_joint
     return {joint: found[joint] for joint in RIG_JOINTS if joint in found}
+
+
+def _apart_pairs(clip, kinds, sides):
+    """``(J,)`` bool: joints that may stand for their kind. A sided joint that rests where a
+    joint of its kind on the other side rests is left out when its side has another of that
+    kind that does not (MakeHuman's MHX ``__UpLeg_L`` and ``__UpLeg_R``, helpers on the
+    midline above the real ``UpLeg_L`` and ``UpLeg_R``): a pair with no width gives no left
+    and right."""
+    X = clip.rest_positions
+    size = max(float(np.ptp(X, axis=0).max()), 1e-300)
+    sided = np.flatnonzero(sides != None)   # noqa: E711 (an object array)
+    together = np.zeros(len(X), dtype=bool)
+    for j in sided:
+        others = sided[(kinds[sided] == kinds[j]) & (sides[sided] != sides[j])]
+        together[j] = len(others) > 0 and np.linalg.norm(X[others] - X[j], axis=1).min() < 1e-6 * size
+    keep = np.ones(len(X), dtype=bool)
+    for j in np.flatnonzero(together):
+        group = (kinds == kinds[j]) & (sides == sides[j])
+        keep[j] = not (group & ~together).any()
+    return keep
 
 
 def _read_bvh(path):

@@ -15,7 +15,8 @@ handles: ``A = I``). A handle whose joint the clip lacks turns with its parent. 
 are composed down the chain from the pelvis on the character's own rest joints (forward
 kinematics: each joint hangs from its parent's by the parent's rotation), so the character
 keeps its bone lengths; the pelvis travels as the clip's root, scaled by the ratio of the legs
-(hip to ankle at rest), its height taken above the clip's ground. A handle does not turn
+(hip to ankle at rest), its height taken above the clip's ground, but over a step's stance only
+as far as the character's own legs carry it (:meth:`_Plan._stepped`). A handle does not turn
 about its joint alone: the free zone between it and its parent (from one rigid core to the
 other, :func:`_zones`) bends as a circular arc of its rest length (:func:`_arc_offset`), as the
 Laplacian's surface would; two pieces folding about the joint bring the cores closer and crush
@@ -41,7 +42,7 @@ eases back onto the clip's over :data:`RELEASE` seconds. Every frame then deform
 from dataclasses import dataclass, field, replace
 
 import numpy as np
-from scipy.ndimage import minimum_filter1d
+from scipy.ndimage import minimum_filter1d, uniform_filter1d
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
@@ -140,6 +141,13 @@ CONTACT_HEIGHT = 0.06
 CONTACT_SPEED = 0.6
 #: Seconds either side of a frame over which the lower ankle's lowest height is its ground.
 GROUND_WINDOW = 0.5
+#: A contact over which the clip's root travels farther than this share of its leg is a step's
+#: stance, and the body travels over it as far as the character's legs carry it (the BVH walks'
+#: stances 0.59-0.69, CMU 131's 0.41-0.87; Michelle's dance sways 0.18 above shuffling feet).
+PASS_OVER = 0.3
+#: Seconds either side of a frame over which the body's speed between stances is matched to
+#: its legs' stride.
+STEP_WINDOW = 0.5
 #: Contacts shorter than this (seconds) are not held.
 MIN_CONTACT = 0.1
 #: Seconds over which a released foot eases from where it was held back onto the clip's path.
@@ -248,6 +256,7 @@ def prepare(deformer, rig, clip, in_place=False, fps=None, start=None, end=None,
     if lacking:
         raise ClipError(f"the clip's joints {named} give no {lacking}: name them with "
                         "map={clip joint: rig joint}", code="clip_unmapped")
+    _check_hips(clip, mapping)
     by_name = {h.name: h for h in deformer.handles}
     plan = _Plan(rig, clip, mapping, bool(in_place), _zones(by_name, deformer.mesh.vertices, rig.joints))
     notes = []   # the clip's own warnings, for whichever plan is played
@@ -330,6 +339,20 @@ def prepare(deformer, rig, clip, in_place=False, fps=None, start=None, end=None,
         return _assessed(result, deformer.mesh, rig, clip, mapping)
 
     return run
+
+
+def _check_hips(clip, mapping):
+    """Raise ``clip_bad_map`` when the joints mapped to the hips give no width across the body,
+    at rest or at the first frame (what faces the clip onto the character)."""
+    left, right = (clip.names.index(mapping[f"{side}_hip"]) for side in SIDES)
+    u = clip.up / np.linalg.norm(clip.up)
+    size = max(float(np.ptp(clip.rest_positions, axis=0).max()), 1e-300)
+    for X, when in ((clip.rest_positions, "at rest"), (clip.positions[0], "at the first frame")):
+        across = X[left] - X[right]
+        if not np.all(np.isfinite(X[[left, right]])) or np.linalg.norm(across - (across @ u) * u) < 1e-6 * size:
+            raise ClipError(f"the clip's hips '{mapping['left_hip']}' and '{mapping['right_hip']}' lie at one "
+                            f"place {when}, so they give no left and right: map the thigh joints with "
+                            "map={clip joint: 'left_hip' / 'right_hip'}", code="clip_bad_map")
 
 
 class _ZoneStrains:
@@ -468,11 +491,14 @@ class _Plan:
         travel -= np.outer(travel @ up, up)
         rest_ankle = np.mean([joints[f"{s}_ankle"] @ up for s in SIDES])
         height = rest_ankle + self.scale * (root @ u - ground)
-        pelvis = joints["pelvis"] + travel + np.outer(height - joints["pelvis"] @ up, up)
         self.contact = _contacts(ankles, u, clip_leg, clip.fps)
         self.straightness = {s: _straightness(joints, s) for s in SIDES}
-        # forward kinematics on the character's joints, then the held feet and their legs
         self.joints = joints
+        standing = joints["pelvis"] + np.outer(height - joints["pelvis"] @ up, up)
+        passing = _passed_over(self.contact, root, u, clip_leg)
+        travel = self._stepped(travel, self._forward(standing, D), up, passing)
+        pelvis = standing + travel
+        # forward kinematics on the character's joints, then the held feet and their legs
         positions = self._forward(pelvis, D)
         feet = self._held_feet(D, positions)
         pelvis = pelvis - np.outer(self._drop(positions, feet, up), up)
@@ -556,6 +582,32 @@ class _Plan:
             limited[name] = limited[parent] @ relative
         D.update(limited)
 
+    def _stepped(self, travel, positions, up, passing):
+        """``(N,3)`` the pelvis' travel over the ground: from a frame to the next while a foot
+        stays in a contact that the body passes over (``passing (N,2)``), as far as the
+        character's own leg carries the body over it (the foot's forward-kinematics step
+        relative to the pelvis, ``positions`` of a pelvis that stays put; averaged over such
+        feet); elsewhere the clip's scaled ``travel (N,3)``, at the speed the legs kept within
+        :data:`STEP_WINDOW` seconds. Limited bends and eased joints shorten the stride: at the
+        clip's own travel the body left its held foot behind (CMU 131_01 on SMPL: by 0.43 legs
+        over one stance; the pelvis came down 0.55 m to reach it, 0.46 strain). Feet the body
+        does not pass over (a dance's sway above shuffling feet) leave the clip's travel as it is."""
+        steps = np.diff(travel, axis=0)                                    # (N-1,3)
+        planted = passing[1:] & passing[:-1]                               # (N-1,2)
+        count = planted.sum(axis=1)
+        used = count > 0
+        if not used.any():
+            return travel
+        feet = np.stack([positions[f"{side}_foot"] for side in SIDES], axis=1)   # (N,2,3)
+        carried = -np.diff(feet - np.einsum("nf,i->nfi", feet @ up, up), axis=0)  # (N-1,2,3)
+        carried = np.einsum("nf,nfi->ni", planted, carried) / np.maximum(count, 1)[:, None]
+        width = 2 * int(round(STEP_WINDOW * self.fps)) + 1
+        clip_way, legs_way = (uniform_filter1d(x * used, width, mode="constant")
+                              for x in (np.einsum("ni,ni->n", steps, steps), np.einsum("ni,ni->n", carried, steps)))
+        speed = np.clip(np.divide(legs_way, clip_way, out=np.ones_like(clip_way), where=clip_way > 0), 0.0, 1.0)
+        steps = np.where(used[:, None], carried, steps * speed[:, None])
+        return np.concatenate([np.zeros((1, 3)), np.cumsum(steps, axis=0)])
+
     def _forward(self, pelvis, D):
         """``{handle: (N,3)}`` proximal joint positions: each hangs from its parent's handle."""
         positions = {"pelvis": pelvis}
@@ -610,7 +662,10 @@ class _Plan:
         the clip's 0.77 -> 0.79, the Poser walk's 0.86 -> 0.94). A released foot easing back is
         not planted: it may stop short of its target instead of
         pulling the body down, and with it the other leg's knee and hip (SMPL, Poser walk: the
-        landing leg's hip flexed 10 degrees more, 0.39 strain at the buttock)."""
+        landing leg's hip flexed 10 degrees more, 0.39 strain at the buttock); the drop a
+        contact ended with eases out over its release instead (the Mannequin's Poser walk: the
+        pelvis rose 0.09 legs in one frame, and the solve warm-started across it strained 0.43
+        where it converges at 0.34)."""
         drop = np.zeros(len(feet[0][1]))
         for side, (_, ankle, _), held in zip(SIDES, feet, self.contact.T):
             bent = np.linalg.norm(positions[f"{side}_foot"] - positions[f"{side}_thigh"], axis=1)
@@ -619,7 +674,11 @@ class _Plan:
             along = v @ up
             need = along * along - (np.einsum("ni,ni->n", v, v) - reach * reach)
             lower = np.where(need >= 0, -along - np.sqrt(np.maximum(need, 0.0)), -along)
-            drop = np.maximum(drop, np.where(held, np.maximum(lower, 0.0), 0.0))
+            planted = np.where(held, np.maximum(lower, 0.0), 0.0)
+            for _, b in _runs(held):      # the body rises back over the release, not at once
+                ease = np.arange(b, min(b + int(round(RELEASE * self.fps)), len(drop)))
+                planted[ease] = planted[b - 1] * (1.0 - (ease - b + 1) / (len(ease) + 1))
+            drop = np.maximum(drop, planted)
         return drop
 
     def _reach(self, side, D, pelvis, R_foot, ankle, held, planted):
@@ -819,6 +878,19 @@ def _contacts(ankles, up, leg, fps):
     return contact
 
 
+def _passed_over(contact, root, up, leg):
+    """``(N,2)`` bool: the frames of each contact of ``contact (N,2)`` over which the clip's
+    ``root (N,3)`` travels, across the ground ``up``, farther than :data:`PASS_OVER` of the
+    clip's ``leg`` from where it was when the contact began: a step's stance, not a dance's
+    sway above its feet."""
+    out = np.zeros_like(contact)
+    for f in range(2):
+        for a, b in _runs(contact[:, f]):
+            moved = root[a:b] - root[a]
+            out[a:b, f] = np.linalg.norm(moved - np.outer(moved @ up, up), axis=1).max() > PASS_OVER * leg
+    return out
+
+
 def _runs(flags):
     """``[(start, stop)]`` of each run of true values in ``flags (N,)`` (stop exclusive)."""
     edges = np.diff(np.r_[0, np.asarray(flags, dtype=np.int8), 0])
@@ -827,7 +899,10 @@ def _runs(flags):
 
 def _assessed(result, mesh, rig, clip, mapping):
     """``result`` with strain, folded faces and knee angles (surface and clip) measured."""
-    result.max_strain = float(walkmetrics.edge_strain(mesh, result.vertices).max())
+    edges = EdgeLengths(mesh)
+    worst = [(float(strain.max()), int(strain.argmax())) for strain in map(edges.strains, result.vertices)]
+    frame = int(np.argmax([w for w, _ in worst]))
+    result.max_strain = worst[frame][0]
     result.strained = result.max_strain > walkmetrics.STRAIN_LIMIT
     result.max_folded_faces = int(walkmetrics.folded_faces(mesh, result.vertices).max())
     joints = rig.joints
@@ -840,8 +915,13 @@ def _assessed(result, mesh, rig, clip, mapping):
                     for f in range(2) if np.ptp(result.clip_knee_angles[:, f]) > 1.0 and np.ptp(result.knee_angles[:, f]) > 0]
     result.knee_correlation = float(min(correlations)) if correlations else None
     if result.strained:
+        e = worst[frame][1]
+        middle = 0.5 * (mesh.vertices[edges.a[e]] + mesh.vertices[edges.b[e]])
+        near = min(joints, key=lambda j: np.linalg.norm(joints[j] - middle)).replace("_", " ")
         result.warnings.append(f"strained: edges stretch by up to {result.max_strain:.0%} "
-                               f"(limit {walkmetrics.STRAIN_LIMIT:.0%}); check the handles")
+                               f"(limit {walkmetrics.STRAIN_LIMIT:.0%}), most at {result.times[frame]:.2f} s by the "
+                               f"{near}: the clip turns the joints there further than the surface about them "
+                               "stretches within the limit (play less of it with start=/end=, or accept the look)")
     return result
 
 

@@ -272,6 +272,8 @@ def bone_kinds(skin):
     """``(kinds (k,) object, sides (k,) object)`` per skin joint, ambiguous words resolved.
 
     A VRM humanoid map's bone names classify the joints it names; the others go by their own.
+    A side with a forearm but no hand by name takes the unnamed joints hanging from its
+    forearm for its hand, and a skeleton with no hips by name the joint both thighs hang from.
     A spine chain named only ``spine`` (Rigify's ``DEF-spine`` to ``DEF-spine.006``) is read
     from what hangs from it (:func:`_spine_chain`).
     """
@@ -283,7 +285,18 @@ def bone_kinds(skin):
         has = set(kinds[mine])
         kinds[mine & (kinds == "shoulder")] = "clavicle" if "upper_arm" in has else "upper_arm"
         kinds[mine & (kinds == "leg")] = "shin" if "thigh" in has else "thigh"
-    _spine_chain(kinds, np.asarray(skin.parents))
+    parents = np.asarray(skin.parents)
+    for side in SIDES:
+        if "hand" not in set(kinds[sides == side]):
+            # no hand by name: the unnamed joints hanging from the forearm are its hand
+            # (Quaternius' mech: PalmP.L, PalmI.L, ... one per finger, from LowerArm.L)
+            forearms = np.flatnonzero((kinds == "forearm") & (sides == side))
+            palms = np.isin(parents, forearms) & (kinds == None)   # noqa: E711 (an object array)
+            kinds[palms], sides[palms] = "hand", side
+    _spine_chain(kinds, parents)
+    thighs = parents[kinds == "thigh"]
+    if "hips" not in set(kinds) and len(thighs) == 2 and thighs[0] == thighs[1] >= 0 and kinds[thighs[0]] is None:
+        kinds[thighs[0]] = "hips"      # what both thighs hang from (Quaternius' mech: Body)
     return kinds, sides
 
 

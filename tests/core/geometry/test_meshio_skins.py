@@ -451,3 +451,17 @@ def test_without_dracopy_a_draco_glb_is_unsupported_with_what_to_install(tmp_pat
     with pytest.raises(MeshError) as err:
         Mesh.load(tmp_path / "limb.glb")
     assert err.value.code == "mesh_format_unsupported" and "pip install DracoPy" in err.value.message
+
+
+def test_an_fbx_models_geometric_transform_scales_turns_then_moves_its_geometry():
+    """FBX's GeometricTranslation/Rotation/Scaling move a model's geometry only (3ds Max's
+    object offset: threejs' ArcherRi01 body is scaled 1.1 and raised 0.18 by it); ufbx gives
+    them as parts, and the reader composes translation x rotation x scale."""
+    from types import SimpleNamespace as parts
+
+    from engine.core.geometry.fbxread import _geometric
+
+    quarter = np.sin(np.pi / 4)                   # 90 degrees about z
+    M = _geometric(parts(translation=parts(x=0.0, y=0.2, z=0.0), rotation=parts(x=0.0, y=0.0, z=quarter, w=quarter),
+                         scale=parts(x=1.1, y=2.0, z=1.0)))
+    np.testing.assert_allclose(M @ [1.0, 1.0, 0.0, 1.0], [-2.0, 1.3, 0.0, 1.0], atol=1e-12)

@@ -1,5 +1,7 @@
 """Motion clips (issue 29): BVH and glTF animations read into world joint motion, joints named after the rig's."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
@@ -258,3 +260,26 @@ def test_gltf_cubic_spline_and_step_channels_sample_as_the_spec_says(tmp_path):
     turned = np.degrees(Rotation.from_matrix(clip.rotations[:, 1]).magnitude())
     assert np.allclose(turned, [0, 0, 90, 90, 90], atol=1e-4)                 # STEP holds each key
     assert np.allclose(clip.rest_positions, [(0, 1, 0), (0.1, 1, 0)]) and np.allclose(clip.rest_rotations, np.eye(3))
+
+
+@pytest.mark.parametrize("name, code", [("clip.fbx", "clip_format_unsupported"), ("missing.glb", "clip_file_not_found")])
+def test_listing_the_takes_of_a_file_it_cannot_read_is_coded_as_reading_it_is(tmp_path, name, code):
+    (tmp_path / "clip.fbx").write_bytes(b"Kaydara FBX Binary  \x00")
+    with pytest.raises(ClipError) as e:
+        takes(tmp_path / name)
+    assert e.value.code == code
+
+
+def test_helper_joints_resting_on_the_midline_do_not_stand_for_the_hips():
+    """MakeHuman's MHX skeleton: ``__UpLeg_L`` and ``__UpLeg_R`` both rest on the midline below
+    the root, the real thighs ``UpLeg_L`` and ``UpLeg_R`` hang from them; with no width between
+    them a pair gives no left and right (the hips' axis was zero, and the retarget NaN)."""
+    names = ["Root", "__UpLeg_L", "UpLeg_L", "LoLeg_L", "__UpLeg_R", "UpLeg_R", "LoLeg_R"]
+    rest = np.array([[0, 1, 0], [0, 0.95, 0], [0.1, 0.95, 0], [0.1, 0.5, 0], [0, 0.95, 0], [-0.1, 0.95, 0], [-0.1, 0.5, 0]],
+                    dtype=float)
+    clip = replace(_clip(names, [-1, 0, 1, 2, 0, 4, 5]), rest_positions=rest)
+    found = joint_map(clip)
+    assert found["left_hip"] == "UpLeg_L" and found["right_hip"] == "UpLeg_R"
+    assert found["left_knee"] == "LoLeg_L"
+    together = replace(clip, rest_positions=np.zeros_like(rest))     # nothing apart: kept as named
+    assert joint_map(together)["left_hip"] == "__UpLeg_L"

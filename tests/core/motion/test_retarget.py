@@ -1,5 +1,6 @@
 """Retargeting (issue 29): clips played on a rigged character through its handles, feet held in contact."""
 
+import re
 import threading
 from dataclasses import replace
 
@@ -316,6 +317,8 @@ def test_a_mixamo_gltf_dance_reads_as_the_clip_on_the_biped(rigged):
     r = retarget(deformer, rig, clip, fps=12, end=5.0, refine=0)
     assert r.mapping["left_shoulder"] == "mixamorig:LeftArm" and r.frames == 61
     assert r.knee_correlation >= 0.8
+    strained = [w for w in r.warnings if w.startswith("strained")]    # where and when, for the user
+    assert r.strained and len(strained) == 1 and re.search(r"most at \d+\.\d\d s by the (left |right )?\w+", strained[0])
     assert r.max_foot_slide <= 1e-3 * rig.frame.height / 1.8
 
 
@@ -407,3 +410,29 @@ def test_an_arm_fused_to_the_body_is_carried_with_the_chest_not_turned_by_the_cl
     assert handle_bend(rig, rest, fused.vertices, "chest", "left_upper_arm").max() < 2
     assert any("left arm hangs fused" in w for w in fused.warnings)
     assert not any("fused" in w for w in free.warnings)
+
+
+def test_a_body_gliding_past_its_planted_feet_is_held_back_not_dropped(rigged, tmp_path):
+    """A clip whose root travels over feet held in contact farther than the legs reach (the
+    stride its limited bends give is shorter than the clip's): the pelvis stays within the
+    legs' reach of the held feet, at its height, and travels less than the clip's root, where
+    it used to come down towards the ground to reach them."""
+    deformer, rig = rigged
+    slow = [{"root": (0.0, 0.95, 0.3 * f / 48)} for f in range(49)]      # 0.18 legs a second: in contact
+    clip = read_clip(write_bvh(tmp_path / "slow.bvh", slow))
+    r = retarget(deformer, rig, clip, fps=24, refine=0)
+    assert r.stance.all() and r.max_foot_slide <= 1e-3 * rig.frame.height / 1.8
+    up, front = rig.frame.up, rig.frame.front
+    heights = r.vertices.mean(axis=1) @ up
+    assert np.ptp(heights) < 0.005 * rig.frame.height
+    travel = (r.vertices[-1] - r.vertices[0]).mean(axis=0) @ front
+    assert travel < 0.5 * 0.3 * r.scale
+
+
+def test_hips_with_no_width_between_them_are_a_coded_map_error_not_a_nan(rigged, tmp_path):
+    deformer, rig = rigged
+    narrow = {k: ((p, (0.0, -0.05, 0.0)) if k.endswith("UpLeg") else (p, o)) for k, (p, o) in SKELETON.items()}
+    clip = read_clip(write_bvh(tmp_path / "narrow.bvh", [{}] * 3, skeleton=narrow))
+    with pytest.raises(ClipError) as e:
+        retarget(deformer, rig, clip)
+    assert e.value.code == "clip_bad_map" and "LeftUpLeg" in e.value.message

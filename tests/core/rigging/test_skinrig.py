@@ -153,6 +153,23 @@ def test_a_mixamo_skinned_biped_rigs_from_its_skin_joints(character, skin):
         np.testing.assert_allclose(rig.joints[name], p, atol=1e-12, err_msg=name)
 
 
+#: Quaternius' mech names: no hips by name (the thighs hang from ``Body``), no hand by name
+#: (a palm joint per finger hangs from the forearm).
+MECH = {"Hips": "Body", "Spine": "Torso", "Spine1": "Torso1", "Spine2": "Chest", "HeadTop_End": "Head_end",
+        **{f"{s}{part}": f"{mech}.{s[0]}" for s in ("Left", "Right") for part, mech in (
+            ("Shoulder", "Shoulder"), ("Arm", "UpperArm"), ("ForeArm", "LowerArm"), ("Hand", "PalmI"),
+            ("HandIndex1", "Index1"), ("UpLeg", "UpperLeg"), ("Leg", "LowerLeg"), ("Foot", "Foot"), ("ToeBase", "Toe"))}}
+
+
+def test_a_skin_with_no_hips_or_hands_by_name_takes_them_from_what_hangs_where(character):
+    mech = _skin(character, names=lambda n: MECH.get(n, n))
+    found = skin_rig(character.mesh.vertices, mech)
+    assert found is not None and found.bones["left_wrist"] == "PalmI.L"
+    for name, p in _expected(character).items():
+        np.testing.assert_allclose(found.joints[name], p, atol=1e-12, err_msg=name)
+    assert rig_humanoid(_skinned(character, mech)).source == "skin"
+
+
 def test_a_foot_its_skin_weights_nothing_to_takes_its_shins_lowest_vertices(character, skin):
     """Quaternius' skins give the shoe to the shin bone: the foot then takes the shin's
     vertices up to FOOT_FILL of the leg above the ankle, and the rig has a foot handle."""
