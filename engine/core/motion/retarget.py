@@ -8,7 +8,8 @@ after a rest alignment ``A`` of the handle's bone::
     D(t) = G_t Q(t) Q_rest^T G_rest^T A
 
 ``G_rest`` and ``G_t`` take the clip's axes to the character's: up onto ``rig.frame.up``, the
-clip's facing (across its hips, at rest and at the first frame) onto ``rig.frame.front``; ``A``
+clip's facing (across its hips, at rest and at the first frame) onto ``rig.frame.front`` (a
+rest pose lying on its side takes its up from its spine, :func:`_rest_up`); ``A``
 is the least rotation taking the character's rest bone (proximal to distal joint) onto the
 clip's rest bone, so a clip whose rest pose has the arms down lowers a T-pose's arms (trunk
 handles: ``A = I``). A handle whose joint the clip lacks turns with its parent. The rotations
@@ -342,17 +343,34 @@ def prepare(deformer, rig, clip, in_place=False, fps=None, start=None, end=None,
 
 
 def _check_hips(clip, mapping):
-    """Raise ``clip_bad_map`` when the joints mapped to the hips give no width across the body,
-    at rest or at the first frame (what faces the clip onto the character)."""
+    """Raise ``clip_bad_map`` when the joints mapped to the hips give no width across the body:
+    at rest, or across the ground at the first frame (what faces the clip onto the character)."""
     left, right = (clip.names.index(mapping[f"{side}_hip"]) for side in SIDES)
     u = clip.up / np.linalg.norm(clip.up)
     size = max(float(np.ptp(clip.rest_positions, axis=0).max()), 1e-300)
-    for X, when in ((clip.rest_positions, "at rest"), (clip.positions[0], "at the first frame")):
-        across = X[left] - X[right]
-        if not np.all(np.isfinite(X[[left, right]])) or np.linalg.norm(across - (across @ u) * u) < 1e-6 * size:
+    at_rest = clip.rest_positions[left] - clip.rest_positions[right]
+    first = clip.positions[0, left] - clip.positions[0, right]
+    for across, when in ((at_rest, "at rest"), (first - (first @ u) * u, "across the ground at the first frame")):
+        if not np.all(np.isfinite(across)) or np.linalg.norm(across) < 1e-6 * size:
             raise ClipError(f"the clip's hips '{mapping['left_hip']}' and '{mapping['right_hip']}' lie at one "
                             f"place {when}, so they give no left and right: map the thigh joints with "
                             "map={clip joint: 'left_hip' / 'right_hip'}", code="clip_bad_map")
+
+
+def _rest_up(Xr, k, up):
+    """``(3,)`` the up of a clip's rest pose ``Xr (J,3)`` (rig joint -> index ``k``): the clip's
+    ``up``, unless its rest hips' axis runs more along it than across the ground (a rest pose
+    lying on its side: Bandai's BVH, spine along +x), then from the pelvis towards the highest
+    trunk joint the clip maps (neck, chest, spine or head)."""
+    across = Xr[k["left_hip"]] - Xr[k["right_hip"]]
+    if abs(across @ up) <= np.linalg.norm(across - (across @ up) * up):
+        return up
+    trunk = next((j for j in ("neck", "chest", "spine", "head") if j in k), None)
+    if trunk is None:
+        return up
+    spine = Xr[k[trunk]] - 0.5 * (Xr[k["left_hip"]] + Xr[k["right_hip"]])
+    spine = spine - (spine @ across) / (across @ across) * across
+    return spine / np.linalg.norm(spine) if np.linalg.norm(spine) > 0 else up
 
 
 class _ZoneStrains:
@@ -456,7 +474,7 @@ class _Plan:
         X, Xr = clip.positions, clip.rest_positions
         k = {j: clip.names.index(c) for j, c in mapping.items()}
         u = clip.up / np.linalg.norm(clip.up)
-        G_rest = C @ _body_axes(Xr[k["left_hip"]] - Xr[k["right_hip"]], u).T
+        G_rest = C @ _body_axes(Xr[k["left_hip"]] - Xr[k["right_hip"]], _rest_up(Xr, k, u)).T
         G_move = C @ _body_axes(X[0, k["left_hip"]] - X[0, k["right_hip"]], u).T
         clip_leg = float(np.mean([np.linalg.norm(Xr[k[f"{s}_hip"]] - Xr[k[f"{s}_ankle"]]) for s in SIDES]))
         self.scale = rig.leg_length / clip_leg

@@ -436,3 +436,16 @@ def test_hips_with_no_width_between_them_are_a_coded_map_error_not_a_nan(rigged,
     with pytest.raises(ClipError) as e:
         retarget(deformer, rig, clip)
     assert e.value.code == "clip_bad_map" and "LeftUpLeg" in e.value.message
+
+
+def test_a_clip_whose_rest_pose_lies_on_its_side_plays_upright(rigged, tmp_path):
+    """Bandai's BVH rests with its spine along +x and stands up by its root's rotation: the rest
+    hips' axis runs along up, so the rest pose's own up is its spine's, not the clip's."""
+    deformer, rig = rigged
+    turn = Rotation.from_euler("z", -90.0, degrees=True)        # y (up) -> +x: lying on its side
+    lying = {k: (p, tuple(turn.apply(o))) for k, (p, o) in SKELETON.items()}
+    clip = read_clip(write_bvh(tmp_path / "lying.bvh", [{"Hips": (0.0, 0.0, 90.0)}] * 6, skeleton=lying))
+    upright = read_clip(write_bvh(tmp_path / "upright.bvh", [{}] * 6))
+    r, s = (retarget(deformer, rig, c, fps=24, refine=2) for c in (clip, upright))
+    assert np.isfinite(r.vertices).all()
+    assert np.linalg.norm(r.vertices - s.vertices, axis=2).max() < 1e-3 * rig.frame.height
