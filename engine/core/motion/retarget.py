@@ -357,20 +357,25 @@ def _check_hips(clip, mapping):
                             "map={clip joint: 'left_hip' / 'right_hip'}", code="clip_bad_map")
 
 
-def _rest_up(Xr, k, up):
+def _rest_up(Xr, k, up, names):
     """``(3,)`` the up of a clip's rest pose ``Xr (J,3)`` (rig joint -> index ``k``): the clip's
     ``up``, unless its rest hips' axis runs more along it than across the ground (a rest pose
-    lying on its side: Bandai's BVH, spine along +x), then from the pelvis towards the highest
-    trunk joint the clip maps (neck, chest, spine or head)."""
+    lying on its side: Bandai's BVH, spine along +x), then from the pelvis towards the first
+    trunk joint the clip maps of neck, chest, spine and head, across the hips' axis. Raises
+    ``clip_bad_map`` for a lying rest pose with no such joint off that axis (``names``: the
+    clip's joint names, for the message)."""
     across = Xr[k["left_hip"]] - Xr[k["right_hip"]]
     if abs(across @ up) <= np.linalg.norm(across - (across @ up) * up):
         return up
-    trunk = next((j for j in ("neck", "chest", "spine", "head") if j in k), None)
-    if trunk is None:
-        return up
-    spine = Xr[k[trunk]] - 0.5 * (Xr[k["left_hip"]] + Xr[k["right_hip"]])
-    spine = spine - (spine @ across) / (across @ across) * across
-    return spine / np.linalg.norm(spine) if np.linalg.norm(spine) > 0 else up
+    for trunk in ("neck", "chest", "spine", "head"):
+        if trunk in k:
+            spine = Xr[k[trunk]] - 0.5 * (Xr[k["left_hip"]] + Xr[k["right_hip"]])
+            spine = spine - (spine @ across) / (across @ across) * across
+            if np.linalg.norm(spine) > 1e-6 * np.linalg.norm(across):
+                return spine / np.linalg.norm(spine)
+    raise ClipError(f"the clip's rest pose has its hips '{names[k['left_hip']]}' and '{names[k['right_hip']]}' "
+                    "one above the other and no trunk joint off their axis, so it gives no up: map a neck, "
+                    "chest or spine joint with map={clip joint: 'neck'}", code="clip_bad_map")
 
 
 class _ZoneStrains:
@@ -463,7 +468,10 @@ def _rigid_legs(clip, mapping, rig):
 
 class _Plan:
     """Every frame's handle maps ``maps (N,h,4,4)`` (handles in ``order``) and foot contacts
-    ``contact (N,2)`` for one clip on one character (see the module docstring)."""
+    ``contact (N,2)`` for one clip on one character (see the module docstring). An eased plan
+    finds its own travel (:meth:`_stepped`): easing a leg over a few frames moves every later
+    frame's pelvis, and those frames are solved again; keeping the first plan's travel instead
+    took the Poser walk to 0.307 / 0.358 strain (SMPL / Mannequin, 0.295 / 0.294)."""
 
     def __init__(self, rig, clip, mapping, in_place, zones, eases=None):
         self.order, self.fps, self.zones = list(HANDLES), clip.fps, zones
@@ -474,7 +482,7 @@ class _Plan:
         X, Xr = clip.positions, clip.rest_positions
         k = {j: clip.names.index(c) for j, c in mapping.items()}
         u = clip.up / np.linalg.norm(clip.up)
-        G_rest = C @ _body_axes(Xr[k["left_hip"]] - Xr[k["right_hip"]], _rest_up(Xr, k, u)).T
+        G_rest = C @ _body_axes(Xr[k["left_hip"]] - Xr[k["right_hip"]], _rest_up(Xr, k, u, clip.names)).T
         G_move = C @ _body_axes(X[0, k["left_hip"]] - X[0, k["right_hip"]], u).T
         clip_leg = float(np.mean([np.linalg.norm(Xr[k[f"{s}_hip"]] - Xr[k[f"{s}_ankle"]]) for s in SIDES]))
         self.scale = rig.leg_length / clip_leg
@@ -695,7 +703,7 @@ class _Plan:
             planted = np.where(held, np.maximum(lower, 0.0), 0.0)
             for _, b in _runs(held):      # the body rises back over the release, not at once
                 ease = np.arange(b, min(b + int(round(RELEASE * self.fps)), len(drop)))
-                planted[ease] = planted[b - 1] * (1.0 - (ease - b + 1) / (len(ease) + 1))
+                planted[ease] = np.maximum(planted[ease], planted[b - 1] * (1.0 - (ease - b + 1) / (len(ease) + 1)))
             drop = np.maximum(drop, planted)
         return drop
 

@@ -449,3 +449,42 @@ def test_a_clip_whose_rest_pose_lies_on_its_side_plays_upright(rigged, tmp_path)
     r, s = (retarget(deformer, rig, c, fps=24, refine=2) for c in (clip, upright))
     assert np.isfinite(r.vertices).all()
     assert np.linalg.norm(r.vertices - s.vertices, axis=2).max() < 1e-3 * rig.frame.height
+
+
+def test_a_rest_pose_lying_on_its_side_with_no_trunk_joint_is_a_coded_map_error(rigged, tmp_path):
+    deformer, rig = rigged
+    turn = Rotation.from_euler("z", -90.0, degrees=True)
+    legs = {k: (p, tuple(turn.apply(o))) for k, (p, o) in SKELETON.items() if k == "Hips" or "Leg" in k or "Foot" in k}
+    clip = read_clip(write_bvh(tmp_path / "lying_legs.bvh", [{"Hips": (0.0, 0.0, 90.0)}] * 4, skeleton=legs))
+    with pytest.raises(ClipError) as e:
+        retarget(deformer, rig, clip)
+    assert e.value.code == "clip_bad_map" and "no up" in e.value.message
+
+
+def test_a_foot_landing_again_within_its_release_keeps_the_drop_its_new_contact_needs(rigged):
+    """The pelvis comes down for a held leg bent as the clip's knee makes it, and after a contact
+    that drop eases out over the release; a foot that lands again within it gets at least the
+    drop its new contact needs (the ease used to overwrite it, the leg then short of its foot)."""
+    from types import SimpleNamespace
+
+    from engine.core.motion.retarget import _Plan
+
+    _, rig = rigged
+    N, gap, up = 12, 5, np.array([0.0, 1.0, 0.0])
+    hip = np.tile([0.0, 1.0, 0.0], (N, 1))
+    bent = hip - np.outer(0.45 - 0.02 * np.arange(N), up)          # the clip's knee bends on
+    positions = {f"{s}_{p}": x for s in ("left", "right") for p, x in (("thigh", hip), ("foot", bent))}
+    held = np.tile([0.0, 0.3, 0.0], (N, 1))                          # 0.7 below the hip
+    feet = [(None, held, None)] * 2
+
+    def drop(contact):
+        plan = SimpleNamespace(contact=contact, straightness={"left": 0.998, "right": 0.998}, joints=rig.joints, fps=24.0)
+        return _Plan._drop(plan, positions, feet, up)
+
+    always = np.zeros((N, 2), dtype=bool)
+    always[:, 0] = True
+    lifted = always.copy()
+    lifted[gap, 0] = False
+    need, got = drop(always), drop(lifted)
+    assert (need > 0.2).all()
+    assert (got[gap + 1:] >= need[gap + 1:] - 1e-12).all() and 0 < got[gap] < need[gap]
