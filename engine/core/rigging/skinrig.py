@@ -19,7 +19,7 @@ them). The joints a skin lacks come from the vertices each part's bones dominate
 and heel are the foot's extreme points forward and back, the fingertip the hand's vertex
 farthest from the wrist, the head top the head's highest vertex above the neck.
 
-Up runs from the ankles to the neck, snapped onto a coordinate axis within :data:`SNAP_DEG`
+Up runs from the ankles to the neck, snapped onto a coordinate axis within :data:`SKIN_SNAP_DEG`
 (not made perpendicular to the hips: an artist's hips may sit a few degrees askew, as
 Knight's do); front is perpendicular to up and to the hips' left-right axis, signed so the
 feet reach forward of the ankles (also snapped). A file whose ``left`` joints then lie on the
@@ -92,8 +92,12 @@ ROLES = {"hips": (None, "trunk"), "spine": (None, "trunk"), "neck": ("neck", "he
          "thigh": ("hip", "thigh"), "shin": ("knee", "shin"), "foot": ("ankle", "foot"), "toe": (None, "foot")}
 #: Kinds a skin must have per side to rig a humanoid, besides hips and a neck or head.
 REQUIRED = ("thigh", "shin", "foot", "upper_arm", "forearm", "hand")
-#: An up or front axis this close to a coordinate axis (degrees) is snapped onto it.
+#: An up or front axis this close to a coordinate axis (degrees) is snapped onto it ...
 SNAP_DEG = 5.0
+#: ... and a skin's up from this close: the file's tool declares its axes, and a
+#: rest pose may lean on them (three.js' hunched Warrior: neck over the ankles 19 degrees off +Y,
+#: which tilted its walk's floor).
+SKIN_SNAP_DEG = 25.0
 #: Required joints must lie within the vertices' box grown by this fraction of its diagonal
 #: (a skin bound in another space than its mesh is not read).
 BOX_MARGIN = 0.1
@@ -225,7 +229,7 @@ def skin_rig(V, skin, up=None, front=None, shells=None, pieces=None):
         rigid = _rigid_pieces_whole(V, label, weighted, shells, _named(len(V), pieces or {}))
     _fill_feet(V, label, joints, rigid)
     reach = sum((V[label == PARTS.index(f"{side}_foot")] - joints[f"{side}_ankle"]).sum(axis=0) for side in SIDES)
-    frame = body_frame(V, joints, reach, up, front)
+    frame = body_frame(V, joints, reach, up, front, snap=SKIN_SNAP_DEG)
     swapped = bool((joints["left_hip"] - joints["right_hip"]) @ frame.left < 0)
     if swapped:
         bones, joints = ({_mirrored(k): v for k, v in d.items()} for d in (bones, joints))
@@ -364,7 +368,7 @@ def _inside(V, P):
     return bool(((P >= lo - margin) & (P <= hi + margin)).all())
 
 
-def body_frame(V, joints, forward, up=None, front=None):
+def body_frame(V, joints, forward, up=None, front=None, snap=SNAP_DEG):
     """The :class:`BodyFrame` of a humanoid from its joints (see the module docstring).
 
     Parameters
@@ -379,6 +383,8 @@ def body_frame(V, joints, forward, up=None, front=None):
         Any vector with a positive component along the front (the feet's reach past the ankles).
     up, front : (3,) array_like, optional
         Given axes, used instead (``front`` made perpendicular to ``up``).
+    snap : float
+        Degrees within which the found up is snapped onto a coordinate axis (front: :data:`SNAP_DEG`).
 
     Raises
     ------
@@ -395,7 +401,7 @@ def body_frame(V, joints, forward, up=None, front=None):
         up = joints["neck"] - 0.5 * (joints["left_ankle"] + joints["right_ankle"])
         if np.linalg.norm(up) <= tiny:
             raise RigError("the neck joint is at the ankles' midpoint", code="rig_bad_joints")
-        up = snapped(up / np.linalg.norm(up), SNAP_DEG)
+        up = snapped(up / np.linalg.norm(up), snap)
     else:
         up = checks.unit_vector(up, "up", RigError, "rig_bad_axis")
     if front is None:

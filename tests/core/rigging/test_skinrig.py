@@ -333,3 +333,15 @@ def test_use_skin_false_places_the_joints_from_the_geometry(character, skin):
     rig = rig_humanoid(_skinned(character, skin), use_skin=False)
     assert rig.source == "geometry"
     assert np.linalg.norm(rig.joints["left_knee"] - character.joints["left_knee"]) > 1e-6
+
+
+@pytest.mark.parametrize("deg, snapped", [(15.0, True), (35.0, False)])
+def test_a_skinned_rest_pose_leaning_up_to_25_degrees_stands_on_the_files_up(character, skin, deg, snapped):
+    """A skin's up (ankles to neck) snaps onto the file's axis within ``SKIN_SNAP_DEG``: a
+    hunched warrior's neck sits 19 degrees off +Y over its ankles, and its walk's floor tilted."""
+    R = rotation_matrix(np.array([1.0, 0.0, 0.0]), np.radians(deg))
+    rig = rig_humanoid(_skinned(character, skin, R))
+    if snapped:
+        np.testing.assert_allclose(rig.frame.up, [0.0, 1.0, 0.0], atol=1e-12)
+    else:          # the body's own up (the biped's neck sits a fraction of a degree off its ankles)
+        assert np.degrees(np.arccos(rig.frame.up @ R @ [0.0, 1.0, 0.0])) < 1.0
