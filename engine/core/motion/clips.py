@@ -227,10 +227,6 @@ def joint_map(clip, map=None):
             found[f"{side}_{KIND_JOINTS[kind]}" if side else KIND_JOINTS[kind]] = names[nearest]
     if found.get("spine") == found.get("chest"):
         found.pop("spine", None)
-    hips = [names.index(found[f"{side}_hip"]) for side in ("left", "right") if f"{side}_hip" in found]
-    below = clip.parents[hips[0]] if len(hips) == 2 and clip.parents[hips[0]] == clip.parents[hips[1]] else -1
-    if "pelvis" not in found and below >= 0 and names[below] not in found.values():
-        found["pelvis"] = names[below]                          # what both legs hang from (Kenney's "root")
     for clip_joint, rig_joint in (map or {}).items():
         if clip_joint not in names:
             raise ClipError(f"map names clip joint '{clip_joint}', which the clip lacks; its joints are "

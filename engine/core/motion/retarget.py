@@ -301,7 +301,7 @@ def prepare(deformer, rig, clip, in_place=False, fps=None, start=None, end=None,
         solve(plan, frames, rotations, np.ones(N, dtype=bool), first, cancel)
         current, eases = plan, {}
         strains = zone_strains(frames)
-        runs = [(plan, strains[:, -1].max())]    # every pass's plan and largest strain
+        runs = [(plan, strains)]    # every pass's plan and strains
         undo = []                                # per pass: the frames it solved again, as they were
         for k in range(EASE_PASSES):
             more = _eases(strains, zone_strains.names)
@@ -323,11 +323,11 @@ def prepare(deformer, rig, clip, in_place=False, fps=None, start=None, end=None,
             solve(eased, frames, rotations, todo, again, cancel, before=current)
             current, strains = eased, strains.copy()
             strains[todo] = zone_strains(frames[todo])     # the other frames are as they were
-            runs.append((eased, strains[:, -1].max()))
-        best = int(np.argmin([worst for _, worst in runs]))
+            runs.append((eased, strains))
+        best = int(np.argmin([measured[:, -1].max() for _, measured in runs]))
         for todo, was in reversed(undo[best:]):   # back to the least strained run
             frames[todo] = was
-        plan_used = runs[best][0]
+        plan_used, measured = runs[best]
         if progress is not None:
             progress(1.0, N - 1, f"{N} frames")
         rest = deformer.mesh.vertices[soles]
@@ -337,7 +337,7 @@ def prepare(deformer, rig, clip, in_place=False, fps=None, start=None, end=None,
         result = Retargeted(frames, clip.fps, clip.times, targets, frames[:, soles].astype(np.float64), "direct",
                             handles=driven, stance=plan_used.contact, leg_length=rig.leg_length,
                             scale=plan_used.scale, mapping=mapping, warnings=plan_used.warnings + notes)
-        return _assessed(result, deformer.mesh, rig, clip, mapping)
+        return _assessed(result, deformer.mesh, rig, clip, mapping, measured[:, -1])
 
     return run
 
@@ -669,9 +669,8 @@ class _Plan:
             for a, b in _runs(self.contact[:, f]):
                 R[a:b], ankle[a:b] = R[a], ankle[a]
                 held[a:b] = True
-                ease = np.arange(b, min(b + int(round(RELEASE * self.fps)), len(R)))
+                ease, w = _release(b, len(R), self.fps)
                 if len(ease):
-                    w = 1.0 - (ease - b + 1) / (len(ease) + 1)                     # (e,) from ~1 to ~0
                     fk = D[f"{side}_foot"][ease]
                     back = Rotation.from_matrix(np.swapaxes(fk, 1, 2) @ R[a]).as_rotvec() * w[:, None]
                     R[ease] = fk @ Rotation.from_rotvec(back).as_matrix()
@@ -702,8 +701,8 @@ class _Plan:
             lower = np.where(need >= 0, -along - np.sqrt(np.maximum(need, 0.0)), -along)
             planted = np.where(held, np.maximum(lower, 0.0), 0.0)
             for _, b in _runs(held):      # the body rises back over the release, not at once
-                ease = np.arange(b, min(b + int(round(RELEASE * self.fps)), len(drop)))
-                planted[ease] = np.maximum(planted[ease], planted[b - 1] * (1.0 - (ease - b + 1) / (len(ease) + 1)))
+                ease, w = _release(b, len(drop), self.fps)
+                planted[ease] = np.maximum(planted[ease], planted[b - 1] * w)
             drop = np.maximum(drop, planted)
         return drop
 
@@ -917,18 +916,25 @@ def _passed_over(contact, root, up, leg):
     return out
 
 
+def _release(end, frames, fps):
+    """``(ease (e,), w (e,))``: the frames from a contact's ``end`` (exclusive stop) over
+    :data:`RELEASE` seconds at ``fps``, within ``frames``, and how much of the held state each
+    keeps (from about 1 down to about 0)."""
+    ease = np.arange(end, min(end + int(round(RELEASE * fps)), frames))
+    return ease, 1.0 - (ease - end + 1) / (len(ease) + 1)
+
+
 def _runs(flags):
     """``[(start, stop)]`` of each run of true values in ``flags (N,)`` (stop exclusive)."""
     edges = np.diff(np.r_[0, np.asarray(flags, dtype=np.int8), 0])
     return list(zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)))
 
 
-def _assessed(result, mesh, rig, clip, mapping):
-    """``result`` with strain, folded faces and knee angles (surface and clip) measured."""
-    edges = EdgeLengths(mesh)
-    worst = [(float(strain.max()), int(strain.argmax())) for strain in map(edges.strains, result.vertices)]
-    frame = int(np.argmax([w for w, _ in worst]))
-    result.max_strain = worst[frame][0]
+def _assessed(result, mesh, rig, clip, mapping, strains):
+    """``result`` with strain (``strains (N,)``: each frame's largest, as the easing measured
+    them), folded faces and knee angles (surface and clip) measured."""
+    frame = int(np.argmax(strains))
+    result.max_strain = float(strains[frame])
     result.strained = result.max_strain > walkmetrics.STRAIN_LIMIT
     result.max_folded_faces = int(walkmetrics.folded_faces(mesh, result.vertices).max())
     joints = rig.joints
@@ -941,7 +947,8 @@ def _assessed(result, mesh, rig, clip, mapping):
                     for f in range(2) if np.ptp(result.clip_knee_angles[:, f]) > 1.0 and np.ptp(result.knee_angles[:, f]) > 0]
     result.knee_correlation = float(min(correlations)) if correlations else None
     if result.strained:
-        e = worst[frame][1]
+        edges = EdgeLengths(mesh)
+        e = int(np.argmax(edges.strains(result.vertices[frame])))
         middle = 0.5 * (mesh.vertices[edges.a[e]] + mesh.vertices[edges.b[e]])
         near = min(joints, key=lambda j: np.linalg.norm(joints[j] - middle)).replace("_", " ")
         result.warnings.append(f"strained: edges stretch by up to {result.max_strain:.0%} "

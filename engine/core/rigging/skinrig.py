@@ -298,9 +298,12 @@ def bone_kinds(skin):
             palms = np.isin(parents, forearms) & (kinds == None)   # noqa: E711 (an object array)
             kinds[palms], sides[palms] = "hand", side
     _spine_chain(kinds, parents)
-    thighs = parents[kinds == "thigh"]
-    if "hips" not in set(kinds) and len(thighs) == 2 and thighs[0] == thighs[1] >= 0 and kinds[thighs[0]] is None:
-        kinds[thighs[0]] = "hips"      # what both thighs hang from (Quaternius' mech: Body)
+    depth = joint_depths(parents)
+    thighs = [ids[np.argmin(depth[ids])] for ids in (np.flatnonzero((kinds == "thigh") & (sides == side)) for side in SIDES)
+              if len(ids)]
+    below = {int(parents[t]) for t in thighs}
+    if "hips" not in set(kinds) and len(thighs) == 2 and len(below) == 1 and min(below) >= 0 and kinds[min(below)] is None:
+        kinds[min(below)] = "hips"     # what both thighs hang from (Kenney's root, Quaternius' mech's Body)
     return kinds, sides
 
 
