@@ -23,9 +23,21 @@ needs_fbx = pytest.mark.skipif(importlib.util.find_spec("ufbx") is None,
 
 
 def free_port():
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+    return free_ports(1)[0]
+
+
+def free_ports(count):
+    """``count`` distinct free TCP ports: every socket stays bound until all are picked (one
+    closed before the next is asked for may come back again: an engine's endpoint and events
+    were once given the same port)."""
+    sockets = [socket.socket() for _ in range(count)]
+    try:
+        for s in sockets:
+            s.bind(("127.0.0.1", 0))
+        return [s.getsockname()[1] for s in sockets]
+    finally:
+        for s in sockets:
+            s.close()
 
 
 class EngineProcess:
@@ -37,8 +49,7 @@ class EngineProcess:
         self.proc = None
 
     def pick_ports(self):
-        self.endpoint = f"tcp://127.0.0.1:{free_port()}"
-        self.events = f"tcp://127.0.0.1:{free_port()}"
+        self.endpoint, self.events = (f"tcp://127.0.0.1:{port}" for port in free_ports(2))
 
     def command(self):
         cmd = [sys.executable, "-m", "clients.cli", "serve", "--endpoint", self.endpoint,

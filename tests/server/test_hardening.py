@@ -16,7 +16,7 @@ from engine.server.jobs import Jobs
 from engine.server.protocol import decode_request
 from engine.server.server import Config, Server
 from engine.wire.codec import pack, unpack
-from tests.helpers import EngineProcess, free_port, grid, local_context
+from tests.helpers import EngineProcess, free_ports, grid, local_context
 from tests.server.test_job_lifecycle import wait_until
 
 
@@ -24,8 +24,8 @@ from tests.server.test_job_lifecycle import wait_until
 def server(tmp_path):
     """An engine in this process (its gateway a subprocess), with a command ``die`` that raises
     ``SystemExit``; yields ``(server, client)``."""
-    config = Config(endpoint=f"tcp://127.0.0.1:{free_port()}", events=f"tcp://127.0.0.1:{free_port()}",
-                    workspace=str(tmp_path))
+    endpoint, events = (f"tcp://127.0.0.1:{port}" for port in free_ports(2))
+    config = Config(endpoint=endpoint, events=events, workspace=str(tmp_path))
     server = Server(config)
 
     def die(ctx, args):
