@@ -10,7 +10,7 @@ Columns, per character:
 - ``load``, ``rig``, ``deformer`` (build) and ``first`` (a first refined frame, which builds
   the refinement) seconds, and their sum; target <= 2 s for a 25k-vertex character;
 - the walk: ``strain`` (largest edge strain, target <= 0.3), ``knee`` (largest knee flexion at
-  mid-swing, degrees, target >= 30), ``slide`` (stance-foot slide, % of the height, target <=
+  mid-swing, degrees, from the thigh's and shin's turns, target >= 30), ``slide`` (stance-foot slide, % of the height, target <=
   0.5);
 - ``behind``: shells whose centroid travels less than 0.7x the median vertex travel (target 0);
   ``gap``: largest growth of the distance between shells that touched at rest (within 0.5 % of

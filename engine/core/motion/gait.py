@@ -329,16 +329,16 @@ def gait(deformer, left_foot, right_foot, schedule, lift=None, slope_deg=0.0, fp
             return driver.run(times[:end], fps, targets[:end], rotations[:end], roots[:end],
                               None if progress is None else report, cancel, snap=snap[:end]).vertices
 
-        lift = _aimed_lift(first_swing, lift, swing_knee, deformer.mesh, joints)
+        lift = _aimed_lift(first_swing, lift, swing_knee, deformer, joints)
     anim = driver.run(times, fps, *tracks(lift), roots, progress, cancel, periodic=in_place, snap=snap)
     check_cancel(cancel, "cancelled before the clip was measured")
     return _assessed(Walk(**vars(anim), stance=planted, leg_length=leg, in_place=bool(in_place)),
-                     deformer.mesh, frame.up, joints)
+                     deformer, frame.up, joints)
 
 
-def _aimed_lift(first_swing, lift, swing_knee, mesh, joints):
+def _aimed_lift(first_swing, lift, swing_knee, deformer, joints):
     """The lift (mesh units) at which the left knee bends about ``swing_knee`` degrees at its
-    first mid-swing, on the deformed surface (:func:`walkmetrics.knee_angles`) of ``mesh``.
+    first mid-swing, on the deformed surface (:func:`walkmetrics.leg_knee_angles`) of ``deformer``'s mesh.
 
     ``first_swing(lift)`` runs the walk up to that frame (a probe); the knee's bend grows about
     as the square root of the lift, so one step lands near the aim. A knee bent further than
@@ -348,10 +348,11 @@ def _aimed_lift(first_swing, lift, swing_knee, mesh, joints):
     strain (a coarse knee whose back would fold keeps its lift; a probe sees the first swing
     only). A probe starts cold, as a clip does, also for a cycle in place (whose run starts
     from the weights its cycle ends with); its frames go to the walk's progress at fraction 0."""
+    mesh = deformer.mesh
+
     def probe(height):
         frames = first_swing(height)
-        knee = walkmetrics.knee_angles(mesh.vertices, frames[-1:],
-                                       *(joints[f"left_{j}"] for j in ("hip", "knee", "ankle")))[0]
+        knee = walkmetrics.leg_knee_angles(mesh.vertices, frames[-1:], joints, "left", deformer.handles)[0]
         return knee, float(walkmetrics.edge_strain(mesh, frames).max())
 
     knee, strain = probe(lift)
@@ -427,8 +428,10 @@ def _checked_joints(joints):
             for name in LEG_JOINTS}
 
 
-def _assessed(clip, mesh, up, joints):
-    """``clip`` with its plausibility measured; an in-place clip loses its closing frame."""
+def _assessed(clip, deformer, up, joints):
+    """``clip`` with its plausibility measured on ``deformer``'s mesh (knees by its thigh and
+    shin handles, where it has them); an in-place clip loses its closing frame."""
+    mesh = deformer.mesh
     if clip.in_place:
         clip.loop_error = float(np.linalg.norm(clip.vertices[-1] - clip.vertices[0], axis=1).max()
                                 / np.ptp(mesh.vertices @ up))
@@ -439,7 +442,8 @@ def _assessed(clip, mesh, up, joints):
     clip.strained = clip.max_strain > walkmetrics.STRAIN_LIMIT
     clip.max_folded_faces = int(walkmetrics.folded_faces(mesh, clip.vertices).max())
     if joints is not None:
-        clip.knee_flexions = walkmetrics.knee_flexion_at_mid_swing(mesh.vertices, clip.vertices, joints, clip.stance)
+        clip.knee_flexions = walkmetrics.knee_flexion_at_mid_swing(mesh.vertices, clip.vertices, joints, clip.stance,
+                                                                   deformer.handles)
         clip.knee_flexion = float(clip.knee_flexions.max()) if len(clip.knee_flexions) else None
     return clip
 

@@ -938,8 +938,7 @@ def _assessed(result, mesh, rig, clip, mapping, strains):
     result.strained = result.max_strain > walkmetrics.STRAIN_LIMIT
     result.max_folded_faces = int(walkmetrics.folded_faces(mesh, result.vertices).max())
     joints = rig.joints
-    result.knee_angles = np.stack([walkmetrics.knee_angles(mesh.vertices, result.vertices,
-                                                           *(joints[f"{s}_{j}"] for j in ("hip", "knee", "ankle")))
+    result.knee_angles = np.stack([walkmetrics.leg_knee_angles(mesh.vertices, result.vertices, joints, s, rig.handles)
                                    for s in SIDES], axis=1)
     result.clip_knee_angles = np.stack([_clip_knee(clip, mapping, s) for s in SIDES], axis=1)
     result.knee_flexion = float(result.knee_angles.max())

@@ -1,7 +1,8 @@
 """How plausible a deformed clip is: edge strain, folded faces and knee flexion, from vertices alone.
 
 Every measure reads only rest and deformed positions, so it judges what the surface really
-does whatever drove it (direct or pose mode, any handles).
+does whatever drove it (direct or pose mode, any handles); handles only say which vertices
+mark a leg's segments.
 """
 
 import numpy as np
@@ -44,31 +45,56 @@ def folded_faces(mesh, frames):
     return np.array([int((folded(P) & ~at_rest).sum()) for P in frames], dtype=np.int64)
 
 
+def rigid_fits(rest, frames, ids):
+    """``(N,3,3)`` rotations and ``(N,3)`` centroids: per frame of ``frames (N,n,3)``, the rigid
+    map that best takes the rest vertices ``ids (k,)`` to their deformed positions (Kabsch),
+    as ``x -> R (x - rest centroid) + centroid``."""
+    X = rest[ids] - rest[ids].mean(axis=0)
+    moved = frames[:, ids]
+    centroids = moved.mean(axis=1)
+    U, _, Wt = np.linalg.svd(np.einsum("ri,nrj->nij", X, moved - centroids[:, None]))
+    U[:, :, 2] *= np.sign(np.linalg.det(U @ Wt))[:, None]
+    return np.transpose(U @ Wt, (0, 2, 1)), centroids
+
+
 def carried_points(rest, frames, points, ring=JOINT_RING):
     """``(N,k,3)``: rest ``points (k,3)`` carried by the best rigid fit of their nearest vertices.
 
     Each point follows the ``ring`` rest vertices nearest it: per frame the rigid map that
-    best takes those vertices to their deformed positions (Kabsch) moves the point.
+    best takes those vertices to their deformed positions (:func:`rigid_fits`) moves the point.
     """
     points = np.atleast_2d(points)
     near = np.argsort(np.linalg.norm(rest[None] - points[:, None], axis=2), axis=1)[:, :ring]
     out = np.empty((len(frames), len(points), 3))
     for k, ids in enumerate(near):
-        X = rest[ids] - rest[ids].mean(axis=0)
-        Y = frames[:, ids] - frames[:, ids].mean(axis=1, keepdims=True)
-        U, _, Wt = np.linalg.svd(np.einsum("ri,nrj->nij", X, Y))
-        d = np.sign(np.linalg.det(U @ Wt))
-        U[:, :, 2] *= d[:, None]
-        R = np.transpose(U @ Wt, (0, 2, 1))
-        out[:, k] = frames[:, ids].mean(axis=1) + np.einsum("nij,j->ni", R, points[k] - rest[ids].mean(axis=0))
+        R, centroids = rigid_fits(rest, frames, ids)
+        out[:, k] = centroids + R @ (points[k] - rest[ids].mean(axis=0))
     return out
 
 
-def knee_angles(rest, frames, hip, knee, ankle):
-    """``(N,)`` knee flexion in degrees relative to rest: hip, knee and ankle ``(3,)`` carried
-    by :func:`carried_points`; 0 for a leg as straight as at rest."""
-    P = carried_points(rest, frames, np.array([hip, knee, ankle]))
-    return flexion(P[:, 0], P[:, 1], P[:, 2]) - flexion(hip, knee, ankle)
+def bone_markers(rest, a, b, ring=JOINT_RING):
+    """``(ring,)`` ids of the rest vertices nearest the middle of the bone from ``a`` to ``b`` ``(3,)``:
+    the markers that carry the bone when no rig names its segment's vertices."""
+    return np.argsort(np.linalg.norm(rest - 0.5 * (np.asarray(a) + np.asarray(b)), axis=1))[:ring]
+
+
+def knee_angles(rest, frames, hip, knee, ankle, thigh=None, shin=None):
+    """``(N,)`` knee flexion in degrees relative to rest, from the segments' turns.
+
+    The thigh's bone (``hip -> knee``, rest points ``(3,)``) turns with the best rigid fit of
+    its markers ``thigh (k,)`` (vertex ids: a rig's thigh handle; default
+    :func:`bone_markers`), the shin's (``knee -> ankle``) with ``shin``'s; the flexion is the
+    angle between the two turned bones, as joint angles are read from segment frames in
+    motion capture. Markers on the segments, not at the joints, read the bend the limbs show:
+    rings at the joints straddle both segments and under-read it (Saxon's low-poly legs 22
+    degrees where the thigh and shin turn 32 apart). 0 for a leg as straight as at rest.
+    """
+    hip, knee, ankle = (np.asarray(p, dtype=np.float64) for p in (hip, knee, ankle))
+    thigh = bone_markers(rest, hip, knee) if thigh is None else np.asarray(thigh)
+    shin = bone_markers(rest, knee, ankle) if shin is None else np.asarray(shin)
+    upper = rigid_fits(rest, frames, thigh)[0] @ (knee - hip)
+    lower = rigid_fits(rest, frames, shin)[0] @ (ankle - knee)
+    return flexion(-upper, 0.0, lower) - flexion(hip, knee, ankle)
 
 
 def flexion(hip, knee, ankle):
@@ -86,7 +112,17 @@ def mid_swing_frames(planted):
     return (starts + ends - 1) // 2
 
 
-def knee_flexion_at_mid_swing(rest, frames, joints, stance):
+def leg_knee_angles(rest, frames, joints, side, handles=()):
+    """``(N,)`` :func:`knee_angles` of the ``side`` ("left"/"right") leg: its joints are
+    ``joints["<side>_{hip,knee,ankle}"]``, its markers the vertices of the handles named
+    ``<side>_thigh`` and ``<side>_shin`` among ``handles`` (a humanoid rig's; else
+    :func:`bone_markers`)."""
+    named = {h.name: np.asarray(h.vertices) for h in handles}
+    return knee_angles(rest, frames, *(joints[f"{side}_{j}"] for j in ("hip", "knee", "ankle")),
+                       thigh=named.get(f"{side}_thigh"), shin=named.get(f"{side}_shin"))
+
+
+def knee_flexion_at_mid_swing(rest, frames, joints, stance, handles=()):
     """``(s,)`` knee flexion (degrees) of the swinging leg at the middle of each swing ``s``.
 
     Parameters
@@ -97,13 +133,14 @@ def knee_flexion_at_mid_swing(rest, frames, joints, stance):
         With ``{left,right}_{hip,knee,ankle}`` rest points.
     stance : (N,2) bool array
         Planted flags of the (left, right) feet.
+    handles : sequence of Handle
+        The segments' markers (:func:`leg_knee_angles`).
     """
     out = []
     for foot, side in enumerate(("left", "right")):
         mids = mid_swing_frames(stance[:, foot])
         if len(mids):
-            angles = knee_angles(rest, frames[mids], *(joints[f"{side}_{j}"] for j in ("hip", "knee", "ankle")))
-            out.extend(angles.tolist())
+            out.extend(leg_knee_angles(rest, frames[mids], joints, side, handles).tolist())
     return np.array(out)
 
 

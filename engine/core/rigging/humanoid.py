@@ -138,8 +138,9 @@ SWING_LIFT = 0.08
 #: (``swing_knee`` of :func:`engine.core.motion.gait.walk`): above it the lift comes down, so
 #: the back of the knee and the front of the ankle compress less (refined 4-step walks:
 #: Adventurer 0.31 -> 0.30, Ybot 0.31 -> 0.25), well below it the lift rises where the strain
-#: allows. Later swings bend 0-3 degrees more; at 35 the biped's cycle in place bent 34 at one
-#: swing, under the 35 of ``bench/walk.py``'s target (now 36-37).
+#: allows. Later swings bend 0-3 degrees more. Read from the thigh's and shin's turns
+#: (:func:`engine.core.motion.walkmetrics.knee_angles`) since 2026-12-24: the walks bend 4-5
+#: degrees less than when rings at the joints read it, and strain less (Mannequin 0.28 -> 0.23).
 SWING_KNEE = 37.0
 #: Pose weight bounds of the rig's walks, per kind of pose: hip extension and dorsiflexion are
 #: negative weights of the flexion poses, and the search may overshoot an example up to twice;

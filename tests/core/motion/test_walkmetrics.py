@@ -50,6 +50,26 @@ def test_carried_points_follow_a_rigid_motion_exactly():
     assert walkmetrics.knee_angles(mesh.vertices, moved[None], hip, knee, ankle)[0] == pytest.approx(0, abs=1e-6)
 
 
+def _box_leg(n=4):
+    """A leg of two boxes, thigh over shin, meeting at the knee (origin); ``n`` vertices a side."""
+    side = np.linspace(-0.05, 0.05, n)
+    box = np.stack(np.meshgrid(side, side, np.linspace(0.0, 0.4, 3 * n)), axis=-1).reshape(-1, 3)
+    return np.concatenate([box, box * (1, 1, -1)]), np.arange(len(box)), len(box) + np.arange(len(box))
+
+
+@pytest.mark.parametrize("bend", [20.0, 65.0])
+def test_knee_angles_read_the_turn_between_thigh_and_shin(bend):
+    rest, thigh, shin = _box_leg()
+    bent = rest.copy()
+    bent[shin] = rest[shin] @ rotation_matrix(np.array([1.0, 0.0, 0.0]), np.radians(bend)).T
+    frames = rigidly_moved(np.stack([rest, bent]))
+    hip, knee, ankle = np.array([0, 0, 0.4]), np.zeros(3), np.array([0, 0, -0.4])
+    named = walkmetrics.knee_angles(rest, frames, hip, knee, ankle, thigh=thigh, shin=shin)
+    np.testing.assert_allclose(named, [0.0, bend], atol=1e-4)
+    by_bones = walkmetrics.knee_angles(rest, frames, hip, knee, ankle)     # markers at the bones' middles
+    np.testing.assert_allclose(by_bones, [0.0, bend], atol=1e-4)
+
+
 def test_mid_swing_frames_are_the_middles_of_unplanted_runs():
     planted = np.array([1, 0, 0, 0, 1, 1, 0, 0, 1], dtype=bool)
     assert walkmetrics.mid_swing_frames(planted).tolist() == [2, 6]

@@ -326,18 +326,18 @@ def test_planted_feet_stay_on_their_marks_where_the_legs_poses_cannot_reach(rig,
 
 
 def test_a_walk_aiming_its_knees_lowers_or_raises_its_lift(rig, rigged, monkeypatch):
-    """``swing_knee``: the biped's first swing bends the knee about 33 degrees at the rig's
-    lift; aimed at 26 the lift comes down and the knee lands near 26, aimed a little above its
+    """``swing_knee``: the biped's first swing bends the knee about 45 degrees at the rig's
+    lift; aimed at 38 the lift comes down and the knee lands near 38, aimed a little above its
     bend the walk is the one without an aim, and aimed far above it the lift rises (the biped's
     strain allows it)."""
     d, lib = rigged
     options = {**rig.walk_options(), "library": lib, "steps": 2}
     free = walk(d, **{**options, "swing_knee": None})
     first = free.knee_flexions[0]
-    assert first > 30
+    assert first > 42
     seen = []
-    aimed = walk(d, **{**options, "swing_knee": 26.0}, progress=lambda f, k, m: seen.append((f, m)))
-    assert aimed.knee_flexions[0] == pytest.approx(26.0, abs=3.0)
+    aimed = walk(d, **{**options, "swing_knee": 38.0}, progress=lambda f, k, m: seen.append((f, m)))
+    assert aimed.knee_flexions[0] == pytest.approx(38.0, abs=3.0)
     probing = [f for f, m in seen if m.startswith("aiming the knees")]
     assert probing and set(probing) == {0.0} and seen[-1][0] == 1.0     # the probe reported, at 0
     assert aimed.max_foot_slide <= 1e-3 and (aimed.knee_flexions < free.knee_flexions).all()
