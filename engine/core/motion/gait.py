@@ -53,6 +53,11 @@ MIN_LIFT_SHARE = 0.5
 MAX_LIFT_SHARE = 2.0
 RAISE_MARGIN_DEG = 5.0
 RAISE_SLACK = 0.02
+#: A walk whose first swing strains over the limit at its lift trades knee bend for strain:
+#: its lift comes down until the knee bends this much (degrees, a degree over the 30 a walk
+#: should show), where a probe there strains less (4-step walks: the 480-vertex Knight 0.32 ->
+#: 0.29 at the back of its one-ring knee, knee 36 -> 32; Madara 0.78 -> 0.65).
+STRAINED_KNEE_DEG = 31.0
 #: Rest joints a walk needs to report knee flexion.
 LEG_JOINTS = tuple(f"{side}_{joint}" for side in ("left", "right") for joint in ("hip", "knee", "ankle"))
 
@@ -346,7 +351,8 @@ def _aimed_lift(first_swing, lift, swing_knee, deformer, joints):
     :data:`RAISE_MARGIN_DEG` less gets a lift up to :data:`MAX_LIFT_SHARE` of it, kept only if
     a second probe stays within the strain limit and :data:`RAISE_SLACK` of the first probe's
     strain (a coarse knee whose back would fold keeps its lift; a probe sees the first swing
-    only). A probe starts cold, as a clip does, also for a cycle in place (whose run starts
+    only). A first probe over the strain limit lowers the lift further, to bend the knee
+    :data:`STRAINED_KNEE_DEG`, where a probe there strains less. A probe starts cold, as a clip does, also for a cycle in place (whose run starts
     from the weights its cycle ends with); its frames go to the walk's progress at fraction 0."""
     mesh = deformer.mesh
 
@@ -358,13 +364,20 @@ def _aimed_lift(first_swing, lift, swing_knee, deformer, joints):
     knee, strain = probe(lift)
     if not np.isfinite(knee) or knee <= 0:
         return lift
-    aimed = lift * float(np.clip((swing_knee / knee) ** 2, MIN_LIFT_SHARE, MAX_LIFT_SHARE))
-    if aimed <= lift:
+
+    def bending(degrees):
+        return lift * float(np.clip((degrees / knee) ** 2, MIN_LIFT_SHARE, MAX_LIFT_SHARE))
+
+    aimed = bending(swing_knee)
+    if aimed > lift and knee < swing_knee - RAISE_MARGIN_DEG:
+        _, raised = probe(aimed)
+        return aimed if raised <= min(walkmetrics.STRAIN_LIMIT, strain + RAISE_SLACK) else lift
+    aimed = min(aimed, lift)
+    least = bending(min(STRAINED_KNEE_DEG, swing_knee))
+    if strain <= walkmetrics.STRAIN_LIMIT or least >= aimed:
         return aimed
-    if knee >= swing_knee - RAISE_MARGIN_DEG:
-        return lift
-    _, raised = probe(aimed)
-    return aimed if raised <= min(walkmetrics.STRAIN_LIMIT, strain + RAISE_SLACK) else lift
+    _, lowered = probe(least)
+    return least if lowered < strain else aimed
 
 
 def clearance(lift_phase):

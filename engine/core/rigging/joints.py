@@ -22,6 +22,8 @@ sections' centroids just below it (or, in a robe, at the last height showing bot
 """
 
 import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.csgraph import connected_components
 
 from engine.core.rigging.bodyframe import TRUNK_HALF_WIDTH, big_loops, big_mask, has_head, leg_pair
 from engine.errors import RigError
@@ -31,6 +33,11 @@ SIDES = {"left": 1.0, "right": -1.0}
 ANKLE_HEIGHT = 0.043
 KNEE_ALONG = 0.52
 HIP_ABOVE_CROTCH = 0.03
+#: A foot is what stands on the floor (the lowest 6 % of the height) on its side, as far as it
+#: joins, within that band, a patch passing this close under the ankle (fraction of the height,
+#: along the floor): a cart's wheel or a prop beside the feet on the same side is no heel.
+FLOOR_BAND = 0.06
+FOOT_UNDER_ANKLE = 0.05
 ELBOW_ALONG = 0.56
 HAND_ALONG = 0.245
 #: Spine and chest joints, fractions of the way from the pelvis up to the neck.
@@ -235,13 +242,32 @@ class _Legs:
                 c = self.leg(sign, sample)
                 out[f"{side}_{name}"] = f.point([c[0], h, c[2]])
             ankle = f.coords(out[f"{side}_ankle"])[0]
-            foot = q[(q[:, 1] < 0.06 * H) & (sign * (q[:, 0] - self.mid) > 0)]
-            if not len(foot):
-                raise RigError(f"nothing stands on the floor on the {side}: is the character upright "
-                               "on the up axis? pass up= and front=", code="rig_not_humanoid")
+            foot = q[self._foot(q, sign, ankle)]
             out[f"{side}_toe"] = f.point(foot[np.argmax(foot[:, 2])] * (1, 0, 1) + (0, ankle[1] * 0.5, 0))
             out[f"{side}_heel"] = f.point(foot[np.argmin(foot[:, 2])] * (1, 0, 1) + (0, ankle[1] * 0.5, 0))
         return out
+
+
+    def _foot(self, q, sign, ankle):
+        """Ids of the vertices of the foot on side ``sign`` (body coordinates ``q (n,3)``, the
+        ankle's ``(3,)``): the floor band's patches (joined by edges within it) on that side that
+        pass within :data:`FOOT_UNDER_ANKLE` of the ankle along the floor, else the nearest one."""
+        H = self.frame.height
+        band = np.flatnonzero((q[:, 1] < FLOOR_BAND * H) & (sign * (q[:, 0] - self.mid) > 0))
+        if not len(band):
+            raise RigError(f"nothing stands on the floor on the {'left' if sign > 0 else 'right'}: is the "
+                           "character upright on the up axis? pass up= and front=", code="rig_not_humanoid")
+        local = np.full(len(q), -1)
+        local[band] = np.arange(len(band))
+        a, b = local[self.slicer.a], local[self.slicer.b]
+        inside = (a >= 0) & (b >= 0)
+        graph = sp.coo_matrix((np.ones(inside.sum()), (a[inside], b[inside])), shape=(len(band),) * 2)
+        _, patch = connected_components(graph, directed=False)
+        away = np.hypot(q[band, 0] - ankle[0], q[band, 2] - ankle[2])
+        nearest = np.full(patch.max() + 1, np.inf)
+        np.minimum.at(nearest, patch, away)
+        keep = nearest <= max(FOOT_UNDER_ANKLE * H, nearest.min())
+        return band[keep[patch]]
 
 
 class _Trunk:

@@ -182,7 +182,8 @@ def test_unknown_pose_amplitudes_are_refused(character):
 def test_pose_walk_bends_the_knees_and_keeps_the_feet_planted(rig, rigged):
     d, lib = rigged
     clip = walk(d, library=lib, steps=2, **rig.walk_options())
-    assert clip.knee_flexion >= 34 and (clip.knee_flexions >= 30).all()
+    # unrefined, the first swing strains over the limit: the knee trades down to STRAINED_KNEE_DEG
+    assert clip.knee_flexion >= 32 and (clip.knee_flexions >= 30).all()
     assert clip.max_foot_slide <= 1e-3
     assert clip.max_folded_faces == 0
     assert clip.strained == (clip.max_strain > 0.3)
@@ -325,6 +326,21 @@ def test_planted_feet_stay_on_their_marks_where_the_legs_poses_cannot_reach(rig,
     assert swing_error.max() > 1e-3 * height          # the legs really cannot reach
 
 
+def test_a_walk_strained_at_its_first_swing_trades_knee_bend_for_strain(rig, rigged, monkeypatch):
+    """Unrefined, the biped's first swing strains 0.37, over the limit: the lift comes down
+    until the knee bends ``STRAINED_KNEE_DEG``, kept because it strains less there. Under a
+    limit it meets, the walk bends its knee as aimed."""
+    d, lib = rigged
+    options = {**rig.walk_options(), "library": lib, "steps": 2}
+    traded = walk(d, **options)
+    monkeypatch.setattr(walkmetrics, "STRAIN_LIMIT", 1.0)
+    aimed = walk(d, **options)
+    assert aimed.knee_flexions[0] == pytest.approx(options["swing_knee"], abs=3.0)
+    assert traded.knee_flexions[0] == pytest.approx(gait.STRAINED_KNEE_DEG, abs=3.0)
+    assert traded.knee_flexions[0] < aimed.knee_flexions[0] - 3 and traded.max_strain < aimed.max_strain
+    assert traded.max_foot_slide <= 1e-3
+
+
 def test_a_walk_aiming_its_knees_lowers_or_raises_its_lift(rig, rigged, monkeypatch):
     """``swing_knee``: the biped's first swing bends the knee about 45 degrees at the rig's
     lift; aimed at 38 the lift comes down and the knee lands near 38, aimed a little above its
@@ -332,6 +348,8 @@ def test_a_walk_aiming_its_knees_lowers_or_raises_its_lift(rig, rigged, monkeypa
     strain allows it)."""
     d, lib = rigged
     options = {**rig.walk_options(), "library": lib, "steps": 2}
+    limit = walkmetrics.STRAIN_LIMIT
+    monkeypatch.setattr(walkmetrics, "STRAIN_LIMIT", 1.0)     # unrefined walks strain more
     free = walk(d, **{**options, "swing_knee": None})
     first = free.knee_flexions[0]
     assert first > 42
@@ -345,6 +363,7 @@ def test_a_walk_aiming_its_knees_lowers_or_raises_its_lift(rig, rigged, monkeypa
     np.testing.assert_array_equal(above.vertices, free.vertices)
     # aimed 8 degrees higher, refined: the raised probe's strain rises 0.03 (0.22 -> 0.25), more
     # than RAISE_SLACK allows, so the lift stays; with a slack of 0.1 it rises
+    monkeypatch.setattr(walkmetrics, "STRAIN_LIMIT", limit)
     refined = {**options, "refine": 2}
     base = walk(d, **{**refined, "swing_knee": None})
     aim = base.knee_flexions[0] + 8

@@ -259,13 +259,18 @@ def test_a_dress_to_the_floor_is_no_part_of_the_leg_handles_and_walks_untorn(cha
 def test_a_robed_sculpt_pushing_a_cart_rigs_with_no_hint_and_its_legs_bend_inside_the_robe():
     """Farmer: one shell, a robe to the floor fused with the arms and the cart. Its legs stand on
     +Y by glTF's convention, its arms hang, and the limb handles leave the robe's and the cart's
-    far surface out (the cart in the thighs' cores tore it: strain 2.5, knee 24 degrees)."""
+    far surface out (the cart in the thighs' cores tore it: strain 2.5, knee 24 degrees); its
+    heels and toes are the feet's own patches of the floor."""
     from engine.core.deformation.deformer import Deformer
     from engine.core.motion.gait import walk
 
     mesh = _real("Farmer.glb")
     rig = rig_humanoid(mesh)
     assert len(rig.notes) == 4 and rig.source == "geometry"
+    for side in ("left", "right"):      # the cart's wheel on the floor behind is no heel (0.46 H away)
+        for end in ("heel", "toe"):
+            along = rig.joints[f"{side}_{end}"] - rig.joints[f"{side}_ankle"]
+            assert np.linalg.norm(along - (along @ rig.frame.up) * rig.frame.up) < 0.25 * rig.frame.height
     d = Deformer(mesh, rig.handles)
     clip = walk(d, steps=4, refine=2, **{**rig.walk_options(), "library": rig.library(d.centers)})
     assert clip.knee_flexion >= 30 and clip.max_foot_slide <= 0.005 * rig.frame.height
