@@ -106,8 +106,12 @@ class Clip:
         Raises
         ------
         engine.errors.ClipError
-            ``clip_bad_range`` for a non-positive ``fps`` or a range outside the clip or empty.
+            ``clip_bad_range`` for a non-positive ``fps`` or a range outside the clip or empty;
+            ``clip_too_short`` for a clip of one frame.
         """
+        if self.frames < 2:
+            raise ClipError(f"take '{self.take}' holds a single frame: a pose, not a motion (a clip needs two "
+                            "frames or more)", code="clip_too_short")
         fps = self.fps if fps is None else float(fps)
         start = 0.0 if start is None else float(start)
         end = self.duration if end is None else float(end)
@@ -265,6 +269,7 @@ def _read_bvh(path):
         warnings.simplefilter("ignore", PendingDeprecationWarning)
         import bvhio
 
+    _check_bvh_layout(path)
     try:
         bvh = bvhio.readAsBvh(str(path))
     except (SyntaxError, ValueError, IndexError) as e:
@@ -284,8 +289,16 @@ def _read_bvh(path):
     local_t = np.array([[list(key.Position) for key in j.Keyframes] for j in joints]).transpose(1, 0, 2)
     local_q = np.array([[[key.Rotation.x, key.Rotation.y, key.Rotation.z, key.Rotation.w] for key in j.Keyframes]
                         for j in joints]).transpose(1, 0, 2)
-    local_r = Rotation.from_quat(local_q.reshape(-1, 4)).as_matrix().reshape(N, len(joints), 3, 3)
     offsets = np.array([list(j.Offset) for j in joints], dtype=np.float64)
+    for values, what in ((offsets[None, :, None], "an OFFSET"), (local_t, "a position channel"),
+                         (local_q, "a rotation channel")):
+        bad = ~np.isfinite(values).all(axis=-1)
+        if bad.any():
+            frame, joint = np.argwhere(bad)[0]
+            where = "" if values is offsets[None, :, None] else f"frame {frame + 1}, "
+            raise ClipError(f"'{path.name}' holds a value that is not a number (nan or inf) in {what}: "
+                            f"{where}joint '{joints[joint].Name}'", code="clip_parse_error")
+    local_r = Rotation.from_quat(local_q.reshape(-1, 4)).as_matrix().reshape(N, len(joints), 3, 3)
     positions, rotations = _forward(np.asarray(parents), local_t, local_r)
     rest_positions, rest_rotations = _forward(np.asarray(parents), offsets[None],
                                               np.broadcast_to(np.eye(3), (1, len(joints), 3, 3)))
@@ -294,6 +307,36 @@ def _read_bvh(path):
         fps = float(round(fps))
     return Clip([j.Name for j in joints], np.asarray(parents, dtype=np.int64), fps,
                 positions, rotations, rest_positions[0], rest_rotations[0], np.array([0.0, 1.0, 0.0]), path.stem)
+
+
+def _check_bvh_layout(path):
+    """Raise ``clip_parse_error`` unless ``path`` has a HIERARCHY whose braces close, a MOTION
+    section with ``Frames:`` and ``Frame Time:``, and at least as many rows as it promises: the
+    reader waits forever for the lines of a file cut short."""
+    try:
+        lines = [line.split() for line in Path(path).read_text().splitlines()]
+    except (UnicodeDecodeError, OSError) as e:
+        raise ClipError(f"cannot read '{path.name}' as BVH text: {e}", code="clip_parse_error")
+    lines = [tokens for tokens in lines if tokens]
+    motion = next((k for k, tokens in enumerate(lines) if tokens == ["MOTION"]), None)
+    if motion is None:
+        raise ClipError(f"'{path.name}' has no MOTION section: is it a BVH file, and whole?", code="clip_parse_error")
+    braces = [t for tokens in lines[:motion] for t in tokens if t in ("{", "}")]
+    if not braces or braces.count("{") != braces.count("}"):
+        raise ClipError(f"'{path.name}': its HIERARCHY opens {braces.count('{')} blocks and closes "
+                        f"{braces.count('}')}", code="clip_parse_error")
+    header = lines[motion + 1:motion + 3]
+    if len(header) < 2 or header[0][:1] != ["Frames:"] or header[1][:2] != ["Frame", "Time:"]:
+        raise ClipError(f"'{path.name}': MOTION must start with 'Frames: N' and 'Frame Time: T'",
+                        code="clip_parse_error")
+    try:
+        promised = int(header[0][1])
+    except (IndexError, ValueError):
+        raise ClipError(f"'{path.name}': 'Frames:' needs a whole number", code="clip_parse_error")
+    rows = len(lines) - motion - 3
+    if rows < promised:
+        raise ClipError(f"'{path.name}' is cut short: it promises {promised} frames and holds {rows} "
+                        f"(re-export it, or set 'Frames: {rows}')", code="clip_parse_error")
 
 
 def _forward(parents, translations, rotations):

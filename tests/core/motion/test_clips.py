@@ -110,9 +110,11 @@ def test_resampling_interpolates_between_frames_and_keeps_a_range(tmp_path):
 @pytest.mark.parametrize("name, take, start, end, code", [
     ("missing.bvh", None, None, None, "clip_file_not_found"), ("clip.fbx", None, None, None, "clip_format_unsupported"),
     ("clip.bvh", "other", None, None, "clip_unknown_take"), ("clip.bvh", None, 0.5, 0.2, "clip_bad_range"),
-    ("clip.bvh", None, None, 9.0, "clip_bad_range"), ("broken.bvh", None, None, None, "clip_parse_error")])
+    ("clip.bvh", None, None, 9.0, "clip_bad_range"), ("broken.bvh", None, None, None, "clip_parse_error"),
+    ("pose.bvh", None, None, None, "clip_too_short")])
 def test_unreadable_clips_and_bad_ranges_raise_coded_errors(tmp_path, name, take, start, end, code):
     write_bvh(tmp_path / "clip.bvh", [{}] * 25)
+    write_bvh(tmp_path / "pose.bvh", [{}])
     (tmp_path / "clip.fbx").write_bytes(b"x")
     (tmp_path / "broken.bvh").write_text("HIERARCHY\nROOT Hips\n{\n  OFFSET 0 0\n")
     with pytest.raises(ClipError) as e:
@@ -120,6 +122,28 @@ def test_unreadable_clips_and_bad_ranges_raise_coded_errors(tmp_path, name, take
     assert e.value.code == code
     if name.endswith(".fbx"):      # Mixamo ships its motion as FBX: the message says how to convert it
         assert "Export > glTF" in str(e.value)
+
+
+def _cut(text, keep):
+    """``text`` with its lines from ``keep`` (a predicate of line number and line) on dropped."""
+    lines = text.splitlines()
+    return "\n".join(line for k, line in enumerate(lines) if keep(k, line, lines)) + "\n"
+
+
+@pytest.mark.timeout(20)   # the reader waited forever for the lines of a file cut short
+@pytest.mark.parametrize("damage, message", [
+    (lambda text: _cut(text, lambda k, line, lines: k < len(lines) // 3), "no MOTION section"),
+    (lambda text: _cut(text, lambda k, line, lines: k < len(lines) - 10), "promises 25 frames and holds 15"),
+    (lambda text: text.replace("}\nMOTION", "MOTION"), "opens"),
+    (lambda text: text.replace("Frames: 25", "Frames: many"), "whole number"),
+    (lambda text: text[:text.rindex("\n", 0, -1)] + "\n" + "nan " * 60 + "\n", "not a number (nan or inf) in a position channel: frame 25"),
+    (lambda text: text.replace("0.000000 0.000000 0.000000\n", "0.000000 inf 0.000000\n", 1), "rotation channel: frame 1")])
+def test_a_bvh_cut_short_or_holding_nan_gives_a_coded_error_at_once(tmp_path, damage, message):
+    path = write_bvh(tmp_path / "clip.bvh", [{}] * 25)
+    path.write_text(damage(path.read_text()))
+    with pytest.raises(ClipError) as e:
+        read_clip(path)
+    assert e.value.code == "clip_parse_error" and message in str(e.value)
 
 
 def _clip(names, parents=None):
