@@ -14,6 +14,8 @@ from engine.core.deformation.quality import EdgeLengths
 STRAIN_LIMIT = 0.3
 #: Vertices nearest a joint that carry it from frame to frame.
 JOINT_RING = 24
+#: A segment's markers fix its turn when their second spread is at least this share of the first.
+SPAN = 0.05
 
 
 def edge_strain(mesh, frames, percentile=100.0):
@@ -115,11 +117,21 @@ def mid_swing_frames(planted):
 def leg_knee_angles(rest, frames, joints, side, handles=()):
     """``(N,)`` :func:`knee_angles` of the ``side`` ("left"/"right") leg: its joints are
     ``joints["<side>_{hip,knee,ankle}"]``, its markers the vertices of the handles named
-    ``<side>_thigh`` and ``<side>_shin`` among ``handles`` (a humanoid rig's; else
-    :func:`bone_markers`)."""
+    ``<side>_thigh`` and ``<side>_shin`` among ``handles`` (a humanoid rig's), where they fix a
+    rigid fit (else :func:`bone_markers`)."""
     named = {h.name: np.asarray(h.vertices) for h in handles}
+    thigh, shin = (named.get(f"{side}_{part}") for part in ("thigh", "shin"))
     return knee_angles(rest, frames, *(joints[f"{side}_{j}"] for j in ("hip", "knee", "ankle")),
-                       thigh=named.get(f"{side}_thigh"), shin=named.get(f"{side}_shin"))
+                       thigh=thigh if _spans(rest, thigh) else None, shin=shin if _spans(rest, shin) else None)
+
+
+def _spans(rest, ids):
+    """Whether the rest vertices ``ids`` fix a rigid fit: spread over a plane, not along a line
+    (a low-poly limb's handle may hold one or two vertices: a turn about their line is free)."""
+    if ids is None or len(ids) < 3:
+        return False
+    spread = np.linalg.svd(rest[ids] - rest[ids].mean(axis=0), compute_uv=False)
+    return bool(spread[1] >= SPAN * spread[0])
 
 
 def knee_flexion_at_mid_swing(rest, frames, joints, stance, handles=()):

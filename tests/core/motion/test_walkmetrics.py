@@ -7,6 +7,7 @@ from engine.core.motion import walkmetrics
 from engine.core.geometry.mesh import Mesh
 from engine.core.geometry.shapes import tube
 from engine.core.poses.transforms import rotation_matrix
+from engine.core.rigging.handles import Handle
 from tests.helpers import grid
 
 
@@ -68,6 +69,23 @@ def test_knee_angles_read_the_turn_between_thigh_and_shin(bend):
     np.testing.assert_allclose(named, [0.0, bend], atol=1e-4)
     by_bones = walkmetrics.knee_angles(rest, frames, hip, knee, ankle)     # markers at the bones' middles
     np.testing.assert_allclose(by_bones, [0.0, bend], atol=1e-4)
+
+
+def test_a_leg_handle_along_a_line_gives_way_to_the_bones_markers():
+    """A low-poly thigh handle of two vertices leaves a turn about their line free, and a fit
+    to them alone misreads the knee: it is then read from the vertices at the bone's middle."""
+    rest, thigh, shin = _box_leg()
+    bent = rest.copy()
+    bent[shin] = rest[shin] @ rotation_matrix(np.array([1.0, 0.0, 0.0]), np.radians(40.0)).T
+    moved = rigidly_moved(bent[None], angle=1.1)
+    side = rest[thigh]
+    pair = thigh[[np.argmin(np.abs(side[:, 2] - 0.2) + side[:, 0] + side[:, 1]),
+                  np.argmin(np.abs(side[:, 2] - 0.2) - side[:, 0] + side[:, 1])]]   # across the thigh
+    joints = {"left_hip": np.array([0, 0, 0.4]), "left_knee": np.zeros(3), "left_ankle": np.array([0, 0, -0.4])}
+    handles = [Handle("left_thigh", pair), Handle("left_shin", shin)]
+    assert walkmetrics.leg_knee_angles(rest, moved, joints, "left", handles)[0] == pytest.approx(40.0, abs=1e-3)
+    alone = walkmetrics.knee_angles(rest, moved, *joints.values(), thigh=pair, shin=shin)[0]
+    assert abs(alone - 40.0) > 1.0
 
 
 def test_mid_swing_frames_are_the_middles_of_unplanted_runs():
