@@ -155,7 +155,8 @@ def unit_normals(N):
 
 def root_placement(joints, inverse_binds, parents):
     """How a skin is placed, as the glTF spec places it (by its joints, the root joint where the
-    node pose puts it): ``(node (k,4,4), bind (k,4,4), binds (k,4,4))`` the skinning matrices of
+    node pose puts it, or the joint with most below it of those whose ``J IBM`` scale as most
+    do, :data:`SCALE_AGREEMENT`): ``(node (k,4,4), bind (k,4,4), binds (k,4,4))`` the skinning matrices of
     the node pose and of the bind pose, and each joint's placed bind matrix.
 
     Parameters
@@ -166,9 +167,33 @@ def root_placement(joints, inverse_binds, parents):
     parents : (k,) int array
         Each joint's parent joint, ``-1`` for a root (:func:`root_joint`).
     """
+    skinning = joints @ inverse_binds
+    scale = np.cbrt(np.abs(np.linalg.det(skinning[:, :3, :3])))
+    agrees = np.abs(scale / np.median(scale) - 1.0) < SCALE_AGREEMENT
     root = root_joint(parents)
-    S = joints[root] @ inverse_binds[root]
-    return joints @ inverse_binds, np.broadcast_to(S, inverse_binds.shape), S @ np.linalg.inv(inverse_binds)
+    if not agrees[root]:    # a helper root whose inverse bind matrix skips the armature's scale
+        below = joints_below(parents)
+        root = int(np.flatnonzero(agrees)[np.argmax(below[agrees])])
+    S = skinning[root]
+    return skinning, np.broadcast_to(S, inverse_binds.shape), S @ np.linalg.inv(inverse_binds)
+
+
+#: Joints whose skinning matrices ``J IBM`` scale alike within this share place a skin alike: a
+#: pose moves joints rigidly, so one that scales otherwise is a helper (Sketchfab's
+#: ``_rootJoint`` over a Mixamo armature: 0.015 against the bones' 1.5, the mesh 100x small).
+SCALE_AGREEMENT = 0.01
+
+
+def joints_below(parents):
+    """``(k,)`` how many joints hang below each joint of ``parents (k,)`` (``-1`` for a root)."""
+    parents = np.asarray(parents, dtype=np.int64)
+    below = np.zeros(len(parents), dtype=np.int64)
+    for j in range(len(parents)):  # walk each joint up its chain (k is tens of joints)
+        p = parents[j]
+        while p >= 0:
+            below[p] += 1
+            p = parents[p]
+    return below
 
 
 def root_joint(parents):
@@ -180,11 +205,5 @@ def root_joint(parents):
         Each joint's parent joint, ``-1`` for a root.
     """
     parents = np.asarray(parents, dtype=np.int64)
-    below = np.zeros(len(parents), dtype=np.int64)
-    for j in range(len(parents)):  # walk each joint up its chain (k is tens of joints)
-        p = parents[j]
-        while p >= 0:
-            below[p] += 1
-            p = parents[p]
     roots = np.flatnonzero(parents < 0)
-    return int(roots[np.argmax(below[roots])])
+    return int(roots[np.argmax(joints_below(parents)[roots])])

@@ -77,6 +77,22 @@ def test_skin_weights_sum_to_one_on_every_skinned_vertex_after_welding(name):
     assert skinned.sum() == mesh.n_vertices - sum(len(mesh.parts[p]) for p in unskinned)
 
 
+def test_a_helper_root_joint_whose_inverse_bind_skips_the_armatures_scale_does_not_place_the_skin():
+    """Sketchfab wraps a Mixamo armature (scaled 0.01, inverse bind matrices carrying the 100)
+    in a ``_rootJoint`` whose inverse bind matrix is the identity: placed by it, the bind pose
+    came out 100x small. The skin is placed by the joints that scale alike."""
+    from engine.core.geometry.skin import root_placement
+
+    armature = np.diag([0.01, 0.01, 0.01, 1.0])
+    bones = np.stack([np.eye(4)] * 3)
+    bones[:, :3, 3] = [[0, 0, 0], [0, 90, 0], [0, 140, 0]]          # hips, spine, head: centimetres
+    joints = np.concatenate([[armature], armature @ bones])
+    inverse_binds = np.concatenate([[np.eye(4)], np.linalg.inv(armature @ bones)])
+    node, bind, _ = root_placement(joints, inverse_binds, [-1, 0, 1, 2])
+    np.testing.assert_allclose(bind[0], np.eye(4), atol=1e-12)       # metres, as the bones place it
+    np.testing.assert_allclose(bind[1:], node[1:], atol=1e-12)       # posed at bind: both poses agree
+
+
 def test_two_skins_over_one_skeleton_merge_into_one_skin():
     mesh = Mesh.load(shared_character_path("Kenney_female_a.glb"))
     assert sorted(mesh.parts) == ["body-mesh", "head-mesh"]
