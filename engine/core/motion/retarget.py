@@ -9,7 +9,8 @@ after a rest alignment ``A`` of the handle's bone::
 
 ``G_rest`` and ``G_t`` take the clip's axes to the character's: up onto ``rig.frame.up``, the
 clip's facing (across its hips, at rest and at the first frame) onto ``rig.frame.front`` (a
-rest pose lying on its side takes its up from its spine, :func:`_rest_up`); ``A``
+rest pose lying on its side takes its up from its spine, :func:`_rest_up`; a Z-up clip stands
+on its spine's axis, :func:`_standing_up`); ``A``
 is the least rotation taking the character's rest bone (proximal to distal joint) onto the
 clip's rest bone, so a clip whose rest pose has the arms down lowers a T-pose's arms (trunk
 handles: ``A = I``). A handle whose joint the clip lacks turns with its parent. The rotations
@@ -252,6 +253,7 @@ def prepare(deformer, rig, clip, in_place=False, fps=None, start=None, end=None,
     mapping = joint_map(clip, map)
     named = clip.names
     clip = clip.resampled(DEFAULT_FPS if fps is None else fps, start, end)
+    clip = replace(clip, up=_standing_up(clip, mapping))
     clip, mapping, rigid = _rigid_legs(clip, mapping, rig)
     lacking = [j for j in REQUIRED_JOINTS if j not in mapping]
     if lacking:
@@ -357,25 +359,55 @@ def _check_hips(clip, mapping):
                             "map={clip joint: 'left_hip' / 'right_hip'}", code="clip_bad_map")
 
 
+def _standing_up(clip, mapping):
+    """``(3,)`` the up the clip stands on: its own (a BVH's +Y), unless its spine leans over
+    :data:`LYING_SPINE_DEG` from it both at rest and on average over the frames (a Z-up export:
+    the body stands along +z); then the coordinate axis nearest that average spine. A crawl keeps
+    its up (its rest pose stands), and so does a rest pose lying on its side over a standing
+    motion (:func:`_rest_up`). The spine runs from between the hips to the first trunk joint
+    ``mapping`` names of neck, chest, spine and head."""
+    up = clip.up / np.linalg.norm(clip.up)
+    trunk = next((mapping[j] for j in ("neck", "chest", "spine", "head") if j in mapping), None)
+    if trunk is None or not all(f"{side}_hip" in mapping for side in SIDES):
+        return up
+    ids = [clip.names.index(mapping[f"{side}_hip"]) for side in SIDES]
+    t = clip.names.index(trunk)
+    leaning = np.cos(np.radians(LYING_SPINE_DEG))
+    rest = clip.rest_positions[t] - clip.rest_positions[ids].mean(axis=0)
+    moving = clip.positions[:, t] - clip.positions[:, ids].mean(axis=1)
+    moving = (moving / np.maximum(np.linalg.norm(moving, axis=1, keepdims=True), 1e-300)).mean(axis=0)
+    if rest @ up >= leaning * np.linalg.norm(rest) or moving @ up >= leaning * np.linalg.norm(moving):
+        return up
+    axis = int(np.argmax(np.abs(moving)))
+    return np.eye(3)[axis] * np.sign(moving[axis])
+
+
 def _rest_up(Xr, k, up, names):
     """``(3,)`` the up of a clip's rest pose ``Xr (J,3)`` (rig joint -> index ``k``): the clip's
-    ``up``, unless its rest hips' axis runs more along it than across the ground (a rest pose
-    lying on its side: Bandai's BVH, spine along +x), then from the pelvis towards the first
-    trunk joint the clip maps of neck, chest, spine and head, across the hips' axis. Raises
-    ``clip_bad_map`` for a lying rest pose with no such joint off that axis (``names``: the
-    clip's joint names, for the message)."""
+    ``up``, unless the rest pose lies: its hips' axis runs more along ``up`` than across the
+    ground (on its side: Bandai's BVH, spine along +x), or its spine leans over
+    :data:`LYING_SPINE_DEG` from ``up`` (on its back: a Z-up export, spine along +z). Then the
+    up runs from the pelvis towards the first trunk joint the clip maps of neck, chest, spine
+    and head, across the hips' axis. Raises ``clip_bad_map`` for hips one above the other with no
+    such joint off their axis (``names``: the clip's joint names, for the message)."""
     across = Xr[k["left_hip"]] - Xr[k["right_hip"]]
-    if abs(across @ up) <= np.linalg.norm(across - (across @ up) * up):
-        return up
+    on_side = abs(across @ up) > np.linalg.norm(across - (across @ up) * up)
     for trunk in ("neck", "chest", "spine", "head"):
         if trunk in k:
             spine = Xr[k[trunk]] - 0.5 * (Xr[k["left_hip"]] + Xr[k["right_hip"]])
             spine = spine - (spine @ across) / (across @ across) * across
             if np.linalg.norm(spine) > 1e-6 * np.linalg.norm(across):
-                return spine / np.linalg.norm(spine)
-    raise ClipError(f"the clip's rest pose has its hips '{names[k['left_hip']]}' and '{names[k['right_hip']]}' "
-                    "one above the other and no trunk joint off their axis, so it gives no up: map a neck, "
-                    "chest or spine joint with map={clip joint: 'neck'}", code="clip_bad_map")
+                spine = spine / np.linalg.norm(spine)
+                return spine if on_side or spine @ up < np.cos(np.radians(LYING_SPINE_DEG)) else up
+    if on_side:
+        raise ClipError(f"the clip's rest pose has its hips '{names[k['left_hip']]}' and '{names[k['right_hip']]}' "
+                        "one above the other and no trunk joint off their axis, so it gives no up: map a neck, "
+                        "chest or spine joint with map={clip joint: 'neck'}", code="clip_bad_map")
+    return up
+
+
+#: A clip's rest spine leaning further than this from its up (degrees) lies: its up is the spine's.
+LYING_SPINE_DEG = 45.0
 
 
 class _ZoneStrains:

@@ -451,6 +451,23 @@ def test_a_clip_whose_rest_pose_lies_on_its_side_plays_upright(rigged, tmp_path)
     assert np.linalg.norm(r.vertices - s.vertices, axis=2).max() < 1e-3 * rig.frame.height
 
 
+def test_a_z_up_clip_plays_standing_on_the_characters_floor(rigged, tmp_path):
+    """A Z-up export (its rest pose and its motion stand along +z; a BVH says nothing of its
+    axes) walked the character into the floor: it plays as its Y-up twin does."""
+    deformer, rig = rigged
+    turn = Rotation.from_euler("x", 90.0, degrees=True)          # y (up) -> +z
+    standing_on_z = {k: (p, tuple(turn.apply(o))) for k, (p, o) in SKELETON.items()}
+    steps = [{"root": (0.0, 0.95, 0.3 * f / 12), "LeftUpLeg": (-20.0 * np.sin(f / 2), 0, 0),
+              "LeftLeg": (30.0 * (1 - np.cos(f / 2)), 0, 0)} for f in range(13)]
+    z_steps = [{**f, "root": tuple(turn.apply(f["root"]))} for f in steps]
+    y_clip = read_clip(write_bvh(tmp_path / "y.bvh", steps))
+    z_clip = read_clip(write_bvh(tmp_path / "z.bvh", z_steps, skeleton=standing_on_z))
+    np.testing.assert_allclose(z_clip.positions, turn.apply(y_clip.positions.reshape(-1, 3)).reshape(
+        y_clip.positions.shape), atol=1e-6)
+    y, z = (retarget(deformer, rig, c, fps=24, refine=0) for c in (y_clip, z_clip))
+    assert np.linalg.norm(y.vertices - z.vertices, axis=2).max() < 1e-3 * rig.frame.height
+
+
 def test_a_rest_pose_lying_on_its_side_with_no_trunk_joint_is_a_coded_map_error(rigged, tmp_path):
     deformer, rig = rigged
     turn = Rotation.from_euler("z", -90.0, degrees=True)
