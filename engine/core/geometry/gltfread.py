@@ -102,13 +102,29 @@ def read(path, pose="bind"):
     return parts, skin
 
 
+def _check_glb_length(data):
+    """Raise ``ValueError`` unless the glb ``data`` is as long as its header says."""
+    if len(data) < 12:
+        raise ValueError(f"the file is cut short: {len(data)} bytes, under a glb header's 12")
+    if b"\xef\xbf\xbd" in data[:24]:
+        raise ValueError("its header holds text replacement characters: a binary file saved or sent "
+                         "as text (git without LFS, a text editor); fetch the original bytes")
+    stated = struct.unpack_from("<I", data, 8)[0]
+    if stated > len(data):
+        raise ValueError(f"the file is cut short: its header says {stated} bytes and it holds {len(data)} "
+                         "(download or export it again)")
+
+
 class Document:
     """The JSON, buffers, accessors, node matrices and primitives of a ``.gltf`` or glb file."""
 
     def __init__(self, path):
         self.path, self._buffers, self._blob, self._decoded = path, {}, None, {}
         data = path.read_bytes()
+        if not data.strip():
+            raise ValueError("the file is empty")
         if data[:4] == b"glTF":  # glb: a 12-byte header, then (length, type, bytes) chunks
+            _check_glb_length(data)
             chunks, at = {}, 12
             while at + 8 <= len(data):
                 length, kind = struct.unpack_from("<I4s", data, at)
@@ -119,6 +135,8 @@ class Document:
                 if data[at + (-length % 4) + 4: at + (-length % 4) + 8] in _CHUNK_TYPES \
                         or data[at + 4: at + 8] not in _CHUNK_TYPES:
                     at += -length % 4
+            if b"JSON" not in chunks:
+                raise ValueError("it holds no JSON chunk: the file is damaged")
             data, self._blob = chunks[b"JSON"], chunks.get(b"BIN\0")
         self.gltf = json.loads(data)
         if not isinstance(self.gltf, dict):

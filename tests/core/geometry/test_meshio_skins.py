@@ -459,6 +459,17 @@ def test_corrupt_binary_files_are_coded_errors(tmp_path):
                 assert err.code.startswith("mesh_") and err.message
 
 
+@pytest.mark.parametrize("damage, says", [(lambda data: data[:len(data) // 2], "cut short"),
+                                           (lambda data: b"", "empty"),
+                                           (lambda data: data[:8] + "\ufffd".encode() * 2 + data[14:], "as text")])
+def test_a_glb_cut_short_empty_or_saved_as_text_says_so(tmp_path, damage, says):
+    path = tmp_path / "damaged.glb"
+    path.write_bytes(damage(shared_character_path("Saxon.glb").read_bytes()))
+    with pytest.raises(MeshError) as err:
+        Mesh.load(path)
+    assert err.value.code == "mesh_parse_error" and says in err.value.message
+
+
 def test_without_dracopy_a_draco_glb_is_unsupported_with_what_to_install(tmp_path, monkeypatch):
     import sys
 
