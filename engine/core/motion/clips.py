@@ -284,18 +284,18 @@ def _read_bvh(path):
         joints.append(joint)
         stack.extend((child, me) for child in reversed(joint.Children))
     N = len(bvh.Root.Keyframes)
-    if N == 0 or not bvh.FrameTime > 0:
+    if N == 0 or not 0 < bvh.FrameTime < np.inf:
         raise ClipError(f"'{path.name}' has no frames or no frame time", code="clip_parse_error")
     local_t = np.array([[list(key.Position) for key in j.Keyframes] for j in joints]).transpose(1, 0, 2)
     local_q = np.array([[[key.Rotation.x, key.Rotation.y, key.Rotation.z, key.Rotation.w] for key in j.Keyframes]
                         for j in joints]).transpose(1, 0, 2)
     offsets = np.array([list(j.Offset) for j in joints], dtype=np.float64)
-    for values, what in ((offsets[None, :, None], "an OFFSET"), (local_t, "a position channel"),
+    for values, what in ((offsets[None], "an OFFSET"), (local_t, "a position channel"),
                          (local_q, "a rotation channel")):
         bad = ~np.isfinite(values).all(axis=-1)
         if bad.any():
             frame, joint = np.argwhere(bad)[0]
-            where = "" if values is offsets[None, :, None] else f"frame {frame + 1}, "
+            where = "" if what == "an OFFSET" else f"frame {frame + 1}, "
             raise ClipError(f"'{path.name}' holds a value that is not a number (nan or inf) in {what}: "
                             f"{where}joint '{joints[joint].Name}'", code="clip_parse_error")
     local_r = Rotation.from_quat(local_q.reshape(-1, 4)).as_matrix().reshape(N, len(joints), 3, 3)

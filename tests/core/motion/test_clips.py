@@ -146,6 +146,41 @@ def test_a_bvh_cut_short_or_holding_nan_gives_a_coded_error_at_once(tmp_path, da
     assert e.value.code == "clip_parse_error" and message in str(e.value)
 
 
+@pytest.mark.timeout(60)
+def test_a_mangled_bvh_reads_or_gives_a_coded_error(tmp_path):
+    """Lines dropped, doubled, swapped or cut and tokens replaced (a brace, a keyword, nan, 1e400):
+    every file reads or raises ``ClipError``, none hangs or leaks another exception (an OFFSET
+    of nan unpacked wrongly, a frame time of 1e400 gave zero frames a second)."""
+    import random
+
+    lines = write_bvh(tmp_path / "clip.bvh", [{"LeftLeg": (5.0 * f, 0.0, 0.0)} for f in range(8)]).read_text().splitlines()
+    rng, outcomes = random.Random(7), set()
+    for k in range(300):
+        mangled = list(lines)
+        i, j = rng.randrange(len(mangled)), rng.randrange(len(mangled))
+        op = k % 5
+        if op == 0:
+            del mangled[i]
+        elif op == 1:
+            mangled.insert(i, mangled[i])
+        elif op == 2:
+            mangled[i], mangled[j] = mangled[j], mangled[i]
+        elif op == 3:
+            mangled = mangled[:i]
+        else:
+            tokens = mangled[i].split() or [""]
+            tokens[rng.randrange(len(tokens))] = rng.choice(["{", "}", "JOINT", "End", "MOTION", "nan", "1e400", "x", ""])
+            mangled[i] = " ".join(tokens)
+        path = tmp_path / f"mangled{k}.bvh"
+        path.write_text("\n".join(mangled) + "\n")
+        try:
+            read_clip(path)
+            outcomes.add("read")
+        except ClipError as e:
+            outcomes.add(e.code)
+    assert {"read", "clip_parse_error"} <= outcomes
+
+
 def _clip(names, parents=None):
     k = len(names)
     parents = np.arange(-1, k - 1) if parents is None else np.asarray(parents)
