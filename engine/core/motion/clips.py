@@ -164,10 +164,22 @@ def read_clip(path, take=None, fps=None, start=None, end=None):
     if suffix in BVH_SUFFIXES:
         if take not in (None, path.stem):
             raise ClipError(f"a BVH file has one take, '{path.stem}', not '{take}'", code="clip_unknown_take")
-        clip = _read_bvh(path)
+        clip = _parsed(path, "BVH", _read_bvh, path)
     else:
-        clip = _read_gltf(path, take, GLTF_FPS if fps is None else float(fps))
+        clip = _parsed(path, "glTF", _read_gltf, path, take, GLTF_FPS if fps is None else float(fps))
     return clip.resampled(fps, start, end)
+
+
+def _parsed(path, kind, read, *args):
+    """``read(*args)``, any failure but a :class:`ClipError` of its own being the user's file's:
+    ``clip_parse_error`` (a malformed file breaks a reader in ways no check foresees)."""
+    try:
+        return read(*args)
+    except ClipError:
+        raise
+    except Exception as e:
+        raise ClipError(f"cannot parse '{Path(path).name}' as {kind}: {type(e).__name__}: {e}",
+                        code="clip_parse_error") from e
 
 
 def takes(path):
@@ -176,7 +188,7 @@ def takes(path):
     path, suffix = _clip_file(path)
     if suffix in BVH_SUFFIXES:
         return [path.stem]
-    return [name for name, _ in _gltf_animations(_document(path).gltf)]
+    return _parsed(path, "glTF", lambda: [name for name, _ in _gltf_animations(_document(path).gltf)])
 
 
 def _clip_file(path):

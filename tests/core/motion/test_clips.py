@@ -181,6 +181,51 @@ def test_a_mangled_bvh_reads_or_gives_a_coded_error(tmp_path):
     assert {"read", "clip_parse_error"} <= outcomes
 
 
+@pytest.mark.timeout(120)
+def test_a_gltf_with_mangled_animation_json_reads_or_gives_a_coded_error(tmp_path):
+    """Accessors, buffer views, samplers, channels and nodes of Saxon's glb given wrong values
+    (a string, -1, 0, 1e9, nan) or dropped: its takes and first take read or raise
+    ``ClipError`` (a KeyError or an IndexError from a reader left the engine an internal_error)."""
+    import json
+    import random
+    import struct
+
+    data = shared_character_path("Saxon.glb").read_bytes()
+    size = struct.unpack_from("<I", data, 12)[0]
+    document = json.loads(data[20:20 + size])
+    binary = data[28 + size:28 + size + struct.unpack_from("<I", data, 20 + size)[0]]
+    fields = [(key, i, name) for key in ("accessors", "bufferViews", "animations", "nodes")
+              for i, item in enumerate(document[key]) for name in item]
+    rng, outcomes = random.Random(11), set()
+    for k in range(120):
+        mangled = json.loads(json.dumps(document))
+        key, i, name = rng.choice(fields)
+        if k % 2 and key == "animations":
+            part = rng.choice(["samplers", "channels"])
+            item = rng.choice(mangled[key][i][part])
+            name = rng.choice(list(item))
+        else:
+            item = mangled[key][i]
+        choice = rng.choice(["x", -1, 0, 10 ** 9, float("nan"), None])
+        if choice is None:
+            del item[name]
+        else:
+            item[name] = choice
+        text = json.dumps(mangled).encode()
+        text += b" " * (-len(text) % 4)
+        path = tmp_path / f"mangled{k}.glb"
+        path.write_bytes(b"glTF" + struct.pack("<II", 2, 28 + len(text) + len(binary)) +
+                         struct.pack("<I4s", len(text), b"JSON") + text +
+                         struct.pack("<I4s", len(binary), b"BIN\0") + binary)
+        try:
+            names = takes(path)
+            read_clip(path, take=names[0] if names else None)
+            outcomes.add("read")
+        except ClipError as e:
+            outcomes.add(e.code)
+    assert {"read", "clip_parse_error"} <= outcomes
+
+
 def _clip(names, parents=None):
     k = len(names)
     parents = np.arange(-1, k - 1) if parents is None else np.asarray(parents)
