@@ -12,7 +12,8 @@ inverse bind matrices carry the armature's 100x scale (RobotExpressive's bind jo
 6 cm, its node joints 3 m). When a file's node pose is its bind pose every ``J_j IBM_j`` is
 ``S`` and both poses give the same mesh. Unskinned primitives keep their node transforms;
 in the bind pose one below a joint moves with that joint to its bind matrix (a robot's rigid
-forearm stays on its skinned hand). Morph targets are ignored; sparse accessors are applied;
+forearm stays on its skinned hand). Morph targets take their default weights (the node's, else
+the mesh's), as viewers show a file before it plays; sparse accessors are applied;
 Draco-compressed primitives (``KHR_draco_mesh_compression``) are decoded with DracoPy, and
 meshopt-compressed buffer views (``EXT_meshopt_compression``, gltf-transform's default) with
 meshoptimizer (the optional ``meshopt`` extra: it builds from source).
@@ -237,12 +238,13 @@ class Document:
             return self.accessor(prim["indices"] if name == "indices" else attrs[name], decoded.get(name))
 
         V = values("POSITION")
+        N = None if "NORMAL" not in attrs else values("NORMAL")
+        V, N = self._morphed(prim, node, V, N)
         if decoded:        # a Draco primitive's triangles are its decoder's, indices accessor or not
             F = decoded["indices"].reshape(-1, 3)
         else:
             F = _triangles(values("indices")[:, 0] if "indices" in prim else np.arange(len(V)), prim.get("mode", 4))
         uv = None if "TEXCOORD_0" not in attrs else values("TEXCOORD_0")[F] * (1.0, -1.0) + (0.0, 1.0)
-        N = None if "NORMAL" not in attrs else values("NORMAL")
         skin_rows = None
         if "skin" in node and "JOINTS_0" in attrs and "WEIGHTS_0" in attrs:
             sets = [k for k in ("0", "1") if f"JOINTS_{k}" in attrs and f"WEIGHTS_{k}" in attrs]
@@ -258,6 +260,20 @@ class Document:
         if N is not None:
             N = unit_normals(N)[F]
         return V, F, uv, N, skin_rows
+
+    def _morphed(self, prim, node, V, N):
+        """Positions ``V (k,3)`` and normals ``N (k,3)`` (or None) of a primitive with its morph
+        targets at their default weights (the node's ``weights``, else its mesh's), as viewers
+        show it before any animation: ``V + sum_i w_i dV_i``."""
+        targets = prim.get("targets") or []
+        weights = node.get("weights", self.gltf["meshes"][node["mesh"]].get("weights")) or []
+        for target, w in zip(targets, weights):
+            if w:
+                if "POSITION" in target:
+                    V = V + float(w) * self.accessor(target["POSITION"])
+                if N is not None and "NORMAL" in target:
+                    N = N + float(w) * self.accessor(target["NORMAL"])
+        return V, N
 
     def _draco(self, prim):
         """``{attribute name or "indices": values}`` of a Draco-compressed primitive (the

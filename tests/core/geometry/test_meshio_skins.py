@@ -199,6 +199,55 @@ def test_a_gltf_with_an_external_buffer_reads_like_its_glb(tmp_path):
         np.testing.assert_array_equal(Mesh.load(tmp_path / name).vertices, glb.vertices)
 
 
+def _with_json(source, target, change):
+    """Copy the glb ``source`` to ``target`` with ``change(gltf dict)`` applied to its JSON."""
+    import json
+    import struct
+
+    data = source.read_bytes()
+    size = struct.unpack_from("<I", data, 12)[0]
+    gltf = json.loads(data[20:20 + size])
+    change(gltf)
+    text = json.dumps(gltf).encode()
+    text += b" " * (-len(text) % 4)
+    rest = data[20 + size:]
+    target.write_bytes(b"glTF" + struct.pack("<II", 2, 20 + len(text) + len(rest)) +
+                       struct.pack("<I4s", len(text), b"JSON") + text + rest)
+    return target
+
+
+def test_morph_targets_take_their_default_weights_as_viewers_show_them(tmp_path):
+    """A clip exported as morph targets (one a frame, default weights 0) reads as its first
+    frame; with a default weight of 1 on a frame's target (the mesh's ``weights``, or the
+    node's, which win) it reads as that frame."""
+    from engine.core.export import export
+    from engine.core.geometry.shapes import tube
+
+    mesh = tube()
+    lift = np.outer(mesh.vertices[:, 2].clip(0), (0.0, 0.1, 0.0))      # the top half rises, frame by frame
+    frames = np.stack([mesh.vertices + k * lift for k in range(3)])
+    clip = tmp_path / "clip.glb"
+    export(clip, mesh.faces, frames, 24.0)
+
+    def top(path):
+        return Mesh.load(path).vertices.max(axis=0)
+
+    def weights(mesh_weights, node_weights=None):
+        def change(gltf):
+            for m in gltf["meshes"]:
+                m["weights"] = mesh_weights
+            for n in gltf["nodes"]:
+                if "mesh" in n and node_weights is not None:
+                    n["weights"] = node_weights
+        return change
+
+    np.testing.assert_allclose(top(clip), frames[0].max(axis=0), atol=1e-5)
+    last = _with_json(clip, tmp_path / "last.glb", weights([0.0, 0.0, 1.0]))
+    np.testing.assert_allclose(top(last), frames[2].max(axis=0), atol=1e-5)
+    middle = _with_json(clip, tmp_path / "middle.glb", weights([0.0, 0.0, 1.0], [0.0, 1.0, 0.0]))
+    np.testing.assert_allclose(top(middle), frames[1].max(axis=0), atol=1e-5)
+
+
 def test_glb_export_keeps_the_loaded_extents(tmp_path):
     from engine.core.export import export
 
