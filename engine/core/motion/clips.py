@@ -317,8 +317,42 @@ def _read_bvh(path):
     fps = 1.0 / bvh.FrameTime
     if abs(fps - round(fps)) < 1e-2:  # frame times are written to a few digits: .0083333 is 120 Hz
         fps = float(round(fps))
-    return Clip([j.Name for j in joints], np.asarray(parents, dtype=np.int64), fps,
+    clip = Clip([j.Name for j in joints], np.asarray(parents, dtype=np.int64), fps,
                 positions, rotations, rest_positions[0], rest_rotations[0], np.array([0.0, 1.0, 0.0]), path.stem)
+    return replace(clip, up=standing_up(clip))
+
+
+#: A BVH whose spine leans further than this from +Y (degrees), at rest and over its frames, lies:
+#: it stands on another axis (:func:`standing_up`).
+LYING_SPINE_DEG = 45.0
+
+
+def standing_up(clip):
+    """``(3,)`` the up a BVH ``clip`` stands on. A BVH says nothing of its axes and most are
+    +Y up; one whose spine leans over :data:`LYING_SPINE_DEG` from +Y both at rest and on
+    average over its frames (a Z-up export, standing along +z) stands on the coordinate axis
+    nearest that average spine. A crawl keeps +Y (its rest pose stands), and so does a rest
+    pose lying on its side over a standing motion (Bandai's). The spine runs from between the
+    hips to the first trunk joint :func:`joint_map` finds of neck, chest, spine and head; a
+    clip it cannot map keeps +Y."""
+    up = clip.up / np.linalg.norm(clip.up)
+    try:
+        mapping = joint_map(clip)
+    except ClipError:
+        return up
+    trunk = next((mapping[j] for j in ("neck", "chest", "spine", "head") if j in mapping), None)
+    if trunk is None or not all(f"{side}_hip" in mapping for side in ("left", "right")):
+        return up
+    hips = [clip.names.index(mapping[f"{side}_hip"]) for side in ("left", "right")]
+    t = clip.names.index(trunk)
+    leaning = np.cos(np.radians(LYING_SPINE_DEG))
+    rest = clip.rest_positions[t] - clip.rest_positions[hips].mean(axis=0)
+    moving = clip.positions[:, t] - clip.positions[:, hips].mean(axis=1)
+    moving = (moving / np.maximum(np.linalg.norm(moving, axis=1, keepdims=True), 1e-300)).mean(axis=0)
+    if rest @ up >= leaning * np.linalg.norm(rest) or moving @ up >= leaning * np.linalg.norm(moving):
+        return up
+    axis = int(np.argmax(np.abs(moving)))
+    return np.eye(3)[axis] * np.sign(moving[axis])
 
 
 def _check_bvh_layout(path):

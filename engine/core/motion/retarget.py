@@ -9,8 +9,8 @@ after a rest alignment ``A`` of the handle's bone::
 
 ``G_rest`` and ``G_t`` take the clip's axes to the character's: up onto ``rig.frame.up``, the
 clip's facing (across its hips, at rest and at the first frame) onto ``rig.frame.front`` (a
-rest pose lying on its side takes its up from its spine, :func:`_rest_up`; a Z-up clip stands
-on its spine's axis, :func:`_standing_up`); ``A``
+rest pose lying on its side takes its up from its spine, :func:`_rest_up`; a Z-up BVH stands
+on its spine's axis, :func:`engine.core.motion.clips.standing_up`); ``A``
 is the least rotation taking the character's rest bone (proximal to distal joint) onto the
 clip's rest bone, so a clip whose rest pose has the arms down lowers a T-pose's arms (trunk
 handles: ``A = I``). A handle whose joint the clip lacks turns with its parent. The rotations
@@ -117,6 +117,11 @@ EASE_TARGET = 0.9
 EASE_LEAST = 0.5
 #: Refinement iterations of a frame solved again (from its own earlier result, close by).
 EASE_REFINE = 1
+#: Refinement iterations a frame whose strain spikes gets again, from its own result.
+SETTLE_REFINE = 4
+#: A frame's strain spikes when it is over the limit and this much over the lower of the
+#: frames either side of it.
+SPIKE = 0.05
 #: Bytes a retarget job holds per vertex coordinate and frame, at most: its frames (float32),
 #: the frames each easing pass solves again as they were (to go back to the least strained
 #: run), and the refinement's quaternions (half floats, 4 a vertex).
@@ -253,7 +258,6 @@ def prepare(deformer, rig, clip, in_place=False, fps=None, start=None, end=None,
     mapping = joint_map(clip, map)
     named = clip.names
     clip = clip.resampled(DEFAULT_FPS if fps is None else fps, start, end)
-    clip = replace(clip, up=_standing_up(clip, mapping))
     clip, mapping, rigid = _rigid_legs(clip, mapping, rig)
     lacking = [j for j in REQUIRED_JOINTS if j not in mapping]
     if lacking:
@@ -272,11 +276,12 @@ def prepare(deformer, rig, clip, in_place=False, fps=None, start=None, end=None,
 
     zone_strains = _ZoneStrains(deformer.mesh, rig.joints, driven)
 
-    def solve(plan, frames, rotations, todo, report, cancel, before=None):
+    def solve(plan, frames, rotations, todo, report, cancel, before=None, again=None):
         """Deform the frames flagged ``todo (N,)`` into ``frames (N,n,3)`` by ``plan``, from
         the clip's start cold and warm-started from each frame before (the refinement's
         quaternions go to ``rotations (N,n,4)``); given the plan ``before`` they were solved
-        by, each frame starts from its own earlier result instead (``frames``, ``rotations``)."""
+        by, each frame starts from its own earlier result instead (``frames``, ``rotations``)
+        and refines ``again`` iterations."""
         warm = WarmStart(restart=True)
         for f in np.flatnonzero(todo):
             check_cancel(cancel, f"cancelled at frame {f} of {clip.frames}")
@@ -284,11 +289,31 @@ def prepare(deformer, rig, clip, in_place=False, fps=None, start=None, end=None,
                 earlier = dict(zip(driven, before.maps[f, columns]))
                 warm = deformer.warm_start(frames[f], rotations[f], earlier, restart=True)
             transforms = dict(zip(driven, plan.maps[f, columns]))
-            iterations = frame_refine(f, refine, cold=f == 0) if before is None else min(refine, EASE_REFINE)
+            iterations = frame_refine(f, refine, cold=f == 0) if before is None else again
             frames[f] = deformer.deform(transforms, refine=iterations, volume=volume, warm=warm)
             if refine:
                 rotations[f] = warm.last[1]
             report(f)
+
+    def settle(plan, frames, rotations, strains, progress, cancel):
+        """``strains`` after each frame whose strain spikes over the limit (:func:`_spikes`)
+        is refined :data:`SETTLE_REFINE` more iterations from its own result, kept where it
+        strains less: a warm start's few iterations do not always settle a frame that moves
+        fast (Michelle's swinging heel in the Poser walk: 0.74 at two a frame, 0.29 at six)."""
+        spiking = np.flatnonzero(_spikes(strains[:, -1]))
+        strains = strains.copy()
+        for done, f in enumerate(spiking):
+            if progress is not None:
+                progress(FIRST_PASS_SHARE, f, f"settling strained frames: {done + 1}/{len(spiking)}")
+            was, turned = frames[f].copy(), rotations[f].copy()
+            solve(plan, frames, rotations, np.arange(len(frames)) == f, lambda f: None, cancel,
+                  before=plan, again=SETTLE_REFINE)
+            settled = zone_strains(frames[f:f + 1])[0]
+            if settled[-1] < strains[f, -1]:
+                strains[f] = settled
+            else:
+                frames[f], rotations[f] = was, turned
+        return strains
 
     def run(progress=None, cancel=None):
         N, n = clip.frames, deformer.mesh.n_vertices
@@ -303,6 +328,8 @@ def prepare(deformer, rig, clip, in_place=False, fps=None, start=None, end=None,
         solve(plan, frames, rotations, np.ones(N, dtype=bool), first, cancel)
         current, eases = plan, {}
         strains = zone_strains(frames)
+        if refine:
+            strains = settle(plan, frames, rotations, strains, progress, cancel)
         runs = [(plan, strains)]    # every pass's plan and strains
         undo = []                                # per pass: the frames it solved again, as they were
         for k in range(EASE_PASSES):
@@ -317,12 +344,12 @@ def prepare(deformer, rig, clip, in_place=False, fps=None, start=None, end=None,
             undo.append((todo, frames[todo]))    # a copy: boolean indexing
             done = np.cumsum(todo)
 
-            def again(f, k=k, done=done, total=int(todo.sum())):
+            def eased_progress(f, k=k, done=done, total=int(todo.sum())):
                 if progress is not None:
                     share = FIRST_PASS_SHARE + (1 - FIRST_PASS_SHARE) * (k + done[f] / total) / EASE_PASSES
                     progress(share, f, f"easing strained joints, pass {k + 1}: frame {done[f]}/{total}")
 
-            solve(eased, frames, rotations, todo, again, cancel, before=current)
+            solve(eased, frames, rotations, todo, eased_progress, cancel, before=current, again=min(refine, EASE_REFINE))
             current, strains = eased, strains.copy()
             strains[todo] = zone_strains(frames[todo])     # the other frames are as they were
             runs.append((eased, strains))
@@ -359,55 +386,25 @@ def _check_hips(clip, mapping):
                             "map={clip joint: 'left_hip' / 'right_hip'}", code="clip_bad_map")
 
 
-def _standing_up(clip, mapping):
-    """``(3,)`` the up the clip stands on: its own (a BVH's +Y), unless its spine leans over
-    :data:`LYING_SPINE_DEG` from it both at rest and on average over the frames (a Z-up export:
-    the body stands along +z); then the coordinate axis nearest that average spine. A crawl keeps
-    its up (its rest pose stands), and so does a rest pose lying on its side over a standing
-    motion (:func:`_rest_up`). The spine runs from between the hips to the first trunk joint
-    ``mapping`` names of neck, chest, spine and head."""
-    up = clip.up / np.linalg.norm(clip.up)
-    trunk = next((mapping[j] for j in ("neck", "chest", "spine", "head") if j in mapping), None)
-    if trunk is None or not all(f"{side}_hip" in mapping for side in SIDES):
-        return up
-    ids = [clip.names.index(mapping[f"{side}_hip"]) for side in SIDES]
-    t = clip.names.index(trunk)
-    leaning = np.cos(np.radians(LYING_SPINE_DEG))
-    rest = clip.rest_positions[t] - clip.rest_positions[ids].mean(axis=0)
-    moving = clip.positions[:, t] - clip.positions[:, ids].mean(axis=1)
-    moving = (moving / np.maximum(np.linalg.norm(moving, axis=1, keepdims=True), 1e-300)).mean(axis=0)
-    if rest @ up >= leaning * np.linalg.norm(rest) or moving @ up >= leaning * np.linalg.norm(moving):
-        return up
-    axis = int(np.argmax(np.abs(moving)))
-    return np.eye(3)[axis] * np.sign(moving[axis])
-
-
 def _rest_up(Xr, k, up, names):
     """``(3,)`` the up of a clip's rest pose ``Xr (J,3)`` (rig joint -> index ``k``): the clip's
-    ``up``, unless the rest pose lies: its hips' axis runs more along ``up`` than across the
-    ground (on its side: Bandai's BVH, spine along +x), or its spine leans over
-    :data:`LYING_SPINE_DEG` from ``up`` (on its back: a Z-up export, spine along +z). Then the
-    up runs from the pelvis towards the first trunk joint the clip maps of neck, chest, spine
-    and head, across the hips' axis. Raises ``clip_bad_map`` for hips one above the other with no
-    such joint off their axis (``names``: the clip's joint names, for the message)."""
+    ``up``, unless its rest hips' axis runs more along it than across the ground (a rest pose
+    lying on its side: Bandai's BVH, spine along +x), then from the pelvis towards the first
+    trunk joint the clip maps of neck, chest, spine and head, across the hips' axis. Raises
+    ``clip_bad_map`` for a lying rest pose with no such joint off that axis (``names``: the
+    clip's joint names, for the message)."""
     across = Xr[k["left_hip"]] - Xr[k["right_hip"]]
-    on_side = abs(across @ up) > np.linalg.norm(across - (across @ up) * up)
+    if abs(across @ up) <= np.linalg.norm(across - (across @ up) * up):
+        return up
     for trunk in ("neck", "chest", "spine", "head"):
         if trunk in k:
             spine = Xr[k[trunk]] - 0.5 * (Xr[k["left_hip"]] + Xr[k["right_hip"]])
             spine = spine - (spine @ across) / (across @ across) * across
             if np.linalg.norm(spine) > 1e-6 * np.linalg.norm(across):
-                spine = spine / np.linalg.norm(spine)
-                return spine if on_side or spine @ up < np.cos(np.radians(LYING_SPINE_DEG)) else up
-    if on_side:
-        raise ClipError(f"the clip's rest pose has its hips '{names[k['left_hip']]}' and '{names[k['right_hip']]}' "
-                        "one above the other and no trunk joint off their axis, so it gives no up: map a neck, "
-                        "chest or spine joint with map={clip joint: 'neck'}", code="clip_bad_map")
-    return up
-
-
-#: A clip's rest spine leaning further than this from its up (degrees) lies: its up is the spine's.
-LYING_SPINE_DEG = 45.0
+                return spine / np.linalg.norm(spine)
+    raise ClipError(f"the clip's rest pose has its hips '{names[k['left_hip']]}' and '{names[k['right_hip']]}' "
+                    "one above the other and no trunk joint off their axis, so it gives no up: map a neck, "
+                    "chest or spine joint with map={clip joint: 'neck'}", code="clip_bad_map")
 
 
 class _ZoneStrains:
@@ -954,6 +951,13 @@ def _release(end, frames, fps):
     keeps (from about 1 down to about 0)."""
     ease = np.arange(end, min(end + int(round(RELEASE * fps)), frames))
     return ease, 1.0 - (ease - end + 1) / (len(ease) + 1)
+
+
+def _spikes(strains):
+    """``(N,)`` bool: frames of ``strains (N,)`` over the strain limit and :data:`SPIKE` over
+    the lower of their two neighbours (the first and last frame: their one neighbour)."""
+    padded = np.r_[strains[:1], strains, strains[-1:]]
+    return (strains > walkmetrics.STRAIN_LIMIT) & (strains > np.minimum(padded[:-2], padded[2:]) + SPIKE)
 
 
 def _runs(flags):

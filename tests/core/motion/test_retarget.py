@@ -235,6 +235,36 @@ def test_the_bvh_walk_on_the_smpl_man_reads_as_the_clip():
     assert r.max_folded_faces < 20
 
 
+def test_kenneys_own_gltf_walk_plays_on_kenney():
+    """Kenney's glTF walk (single-bone legs under a short torso, +Y by the glTF spec) plays on
+    the character it came with: its boxes ride whole, so no edge strains. (Taking a clip's up
+    from its spine, meant for Z-up BVH files, laid this one on its side: only BVH does it.)"""
+    path = shared_character_path("Kenney_female_a.glb")
+    mesh = Mesh.load(path)
+    rig = rig_humanoid(mesh)
+    r = retarget(Deformer(mesh, rig.handles), rig, read_clip(path, take="walk"), fps=24)
+    assert r.max_strain < 0.05 and np.isfinite(r.vertices).all()
+
+
+def test_spikes_are_strained_frames_well_over_a_neighbour():
+    strains = np.array([0.5, 0.2, 0.25, 0.45, 0.31, 0.32, 0.6, 0.58, 0.4])
+    assert retargeting._spikes(strains).tolist() == [True, False, False, True, False, False, True, True, False]
+
+
+def test_a_frame_whose_strain_spikes_is_settled_by_more_iterations(monkeypatch):
+    """Michelle's swinging heel in the Poser walk spikes to 0.74 at the jobs' two iterations a
+    frame (0.29 at six): frames that spike over their neighbours are refined again from their
+    own result, and keep it only where it strains less."""
+    mesh = Mesh.load(shared_character_path("Michelle.glb"))
+    rig = rig_humanoid(mesh)
+    deformer, clip = Deformer(mesh, rig.handles), read_clip(shared(MOTION, "walk.bvh"))
+    settled = retarget(deformer, rig, clip, fps=24, end=1.4)
+    monkeypatch.setattr(retargeting, "_spikes", lambda strains: np.zeros(len(strains), dtype=bool))
+    unsettled = retarget(deformer, rig, clip, fps=24, end=1.4)
+    assert settled.max_strain < unsettled.max_strain - 0.1
+    assert np.isclose(settled.knee_correlation, unsettled.knee_correlation, atol=0.02)
+
+
 def test_a_clip_whose_legs_are_single_bones_swings_them_whole_from_what_they_hang_from(rigged, tmp_path):
     """Kenney's skeleton: a root on the floor, one bone per leg, a torso and a head."""
     deformer, rig = rigged
