@@ -299,7 +299,9 @@ def prepare(deformer, rig, clip, in_place=False, fps=None, start=None, end=None,
         """``strains`` after each frame whose strain spikes over the limit (:func:`_spikes`)
         is refined :data:`SETTLE_REFINE` more iterations from its own result, kept where it
         strains less: a warm start's few iterations do not always settle a frame that moves
-        fast (Michelle's swinging heel in the Poser walk: 0.74 at two a frame, 0.29 at six)."""
+        fast (Michelle's swinging heel in the Poser walk: 0.74 at two a frame, 0.29 at six).
+        Run on the kept run, after the easing: settled before it, the strains it eases by
+        changed its choices (an outside clip's knee correlation 0.87 -> 0.70)."""
         spiking = np.flatnonzero(_spikes(strains[:, -1]))
         strains = strains.copy()
         for done, f in enumerate(spiking):
@@ -328,8 +330,6 @@ def prepare(deformer, rig, clip, in_place=False, fps=None, start=None, end=None,
         solve(plan, frames, rotations, np.ones(N, dtype=bool), first, cancel)
         current, eases = plan, {}
         strains = zone_strains(frames)
-        if refine:
-            strains = settle(plan, frames, rotations, strains, progress, cancel)
         runs = [(plan, strains)]    # every pass's plan and strains
         undo = []                                # per pass: the frames it solved again, as they were
         for k in range(EASE_PASSES):
@@ -357,6 +357,8 @@ def prepare(deformer, rig, clip, in_place=False, fps=None, start=None, end=None,
         for todo, was in reversed(undo[best:]):   # back to the least strained run
             frames[todo] = was
         plan_used, measured = runs[best]
+        if refine:    # after the easing, so its choices stay the strains' of two iterations a frame
+            measured = settle(plan_used, frames, rotations, measured, progress, cancel)
         if progress is not None:
             progress(1.0, N - 1, f"{N} frames")
         rest = deformer.mesh.vertices[soles]
