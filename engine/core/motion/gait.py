@@ -343,7 +343,8 @@ def gait(deformer, left_foot, right_foot, schedule, lift=None, slope_deg=0.0, fp
 
 def _aimed_lift(first_swing, lift, swing_knee, deformer, joints):
     """The lift (mesh units) at which the left knee bends about ``swing_knee`` degrees at its
-    first mid-swing, on the deformed surface (:func:`walkmetrics.leg_knee_angles`) of ``deformer``'s mesh.
+    first mid-swing, on the deformed surface of ``deformer``'s mesh
+    (:func:`walkmetrics.leg_knee_angles`).
 
     ``first_swing(lift)`` runs the walk up to that frame (a probe); the knee's bend grows about
     as the square root of the lift, so one step lands near the aim. A knee bent further than
@@ -352,8 +353,9 @@ def _aimed_lift(first_swing, lift, swing_knee, deformer, joints):
     a second probe stays within the strain limit and :data:`RAISE_SLACK` of the first probe's
     strain (a coarse knee whose back would fold keeps its lift; a probe sees the first swing
     only). A first probe over the strain limit lowers the lift further, to bend the knee
-    :data:`STRAINED_KNEE_DEG`, where a probe there strains less. A probe starts cold, as a clip does, also for a cycle in place (whose run starts
-    from the weights its cycle ends with); its frames go to the walk's progress at fraction 0."""
+    :data:`STRAINED_KNEE_DEG`, where a probe there strains less. A probe starts cold, as a
+    clip does, also for a cycle in place (whose run starts from the weights its cycle ends
+    with); its frames go to the walk's progress at fraction 0."""
     mesh = deformer.mesh
 
     def probe(height):

@@ -349,7 +349,8 @@ def prepare(deformer, rig, clip, in_place=False, fps=None, start=None, end=None,
                     share = FIRST_PASS_SHARE + (1 - FIRST_PASS_SHARE) * (k + done[f] / total) / EASE_PASSES
                     progress(share, f, f"easing strained joints, pass {k + 1}: frame {done[f]}/{total}")
 
-            solve(eased, frames, rotations, todo, eased_progress, cancel, before=current, again=min(refine, EASE_REFINE))
+            solve(eased, frames, rotations, todo, eased_progress, cancel, before=current,
+                  again=min(refine, EASE_REFINE))
             current, strains = eased, strains.copy()
             strains[todo] = zone_strains(frames[todo])     # the other frames are as they were
             runs.append((eased, strains))
