@@ -29,6 +29,7 @@ from scipy.spatial.transform import Rotation
 
 from engine.core.rigging import skinrig
 from engine.core.geometry.skin import Skin
+from engine.core.poses.rotations import nearest_rotations
 from engine.errors import ClipError
 
 #: File suffixes :func:`read_clip` reads.
@@ -325,6 +326,8 @@ def _read_bvh(path):
 #: A BVH whose spine leans further than this from +Y (degrees), at rest and over its frames, lies:
 #: it stands on another axis (:func:`standing_up`).
 LYING_SPINE_DEG = 45.0
+#: Rig joints a clip's spine runs to from between its hips, the first one it maps.
+TRUNK_JOINTS = ("neck", "chest", "spine", "head")
 
 
 def standing_up(clip):
@@ -340,7 +343,7 @@ def standing_up(clip):
         mapping = joint_map(clip)
     except ClipError:
         return up
-    trunk = next((mapping[j] for j in ("neck", "chest", "spine", "head") if j in mapping), None)
+    trunk = next((mapping[j] for j in TRUNK_JOINTS if j in mapping), None)
     if trunk is None or not all(f"{side}_hip" in mapping for side in ("left", "right")):
         return up
     hips = [clip.names.index(mapping[f"{side}_hip"]) for side in ("left", "right")]
@@ -469,8 +472,8 @@ def _read_gltf(path, take, fps):
     rest_positions, rest_rotations = _forward(parents, rest[None, :, :3, 3], rest[None, :, :3, :3])
     joint_names = [doc.node_name(node) for node in order]
     humanoid = {bone: joint_names[index[node]] for bone, node in humanoid_bones(gltf).items() if node in index}
-    return Clip(joint_names, parents, fps, positions, _orthonormal(rotations), rest_positions[0],
-                _orthonormal(rest_rotations[0]), np.array([0.0, 1.0, 0.0]), take, humanoid)
+    return Clip(joint_names, parents, fps, positions, nearest_rotations(rotations), rest_positions[0],
+                nearest_rotations(rest_rotations[0]), np.array([0.0, 1.0, 0.0]), take, humanoid)
 
 
 def _sample(keys, values, interpolation, times, rotation):
@@ -505,9 +508,3 @@ def _short_way(a, b):
     return np.where(np.sum(a * b, axis=-1, keepdims=True) < 0, -b, b)
 
 
-def _orthonormal(R):
-    """The nearest rotations to ``R (...,3,3)`` (node scale divided out)."""
-    U, _, Vt = np.linalg.svd(R)
-    d = np.sign(np.linalg.det(U @ Vt))
-    U[..., :, 2] *= d[..., None]
-    return U @ Vt

@@ -51,7 +51,7 @@ from scipy.spatial.transform import Rotation
 from engine.core import checks
 from engine.core.motion import walkmetrics
 from engine.core.motion.animation import DEFAULT_FPS, OFFLINE_REFINE, check_cancel, frame_refine
-from engine.core.motion.clips import REQUIRED_JOINTS, joint_map
+from engine.core.motion.clips import REQUIRED_JOINTS, TRUNK_JOINTS, joint_map
 from engine.core.deformation.deformer import MAX_REFINE, WarmStart
 from engine.core.deformation.quality import EdgeLengths
 from engine.core.motion.gait import Walk, sole_vertex
@@ -308,7 +308,7 @@ def prepare(deformer, rig, clip, in_place=False, fps=None, start=None, end=None,
             if progress is not None:
                 progress(FIRST_PASS_SHARE, f, f"settling strained frames: {done + 1}/{len(spiking)}")
             was, turned = frames[f].copy(), rotations[f].copy()
-            solve(plan, frames, rotations, np.arange(len(frames)) == f, lambda f: None, cancel,
+            solve(plan, frames, rotations, np.arange(len(frames)) == f, lambda _: None, cancel,
                   before=plan, again=SETTLE_REFINE)
             settled = zone_strains(frames[f:f + 1])[0]
             if settled[-1] < strains[f, -1]:
@@ -369,7 +369,7 @@ def prepare(deformer, rig, clip, in_place=False, fps=None, start=None, end=None,
         result = Retargeted(frames, clip.fps, clip.times, targets, frames[:, soles].astype(np.float64), "direct",
                             handles=driven, stance=plan_used.contact, leg_length=rig.leg_length,
                             scale=plan_used.scale, mapping=mapping, warnings=plan_used.warnings + notes)
-        return _assessed(result, deformer.mesh, rig, clip, mapping, measured[:, -1])
+        return _assessed(result, deformer.mesh, rig, clip, mapping, measured[:, -1], zone_strains.edges)
 
     return run
 
@@ -399,7 +399,7 @@ def _rest_up(Xr, k, up, names):
     across = Xr[k["left_hip"]] - Xr[k["right_hip"]]
     if abs(across @ up) <= np.linalg.norm(across - (across @ up) * up):
         return up
-    for trunk in ("neck", "chest", "spine", "head"):
+    for trunk in TRUNK_JOINTS:
         if trunk in k:
             spine = Xr[k[trunk]] - 0.5 * (Xr[k["left_hip"]] + Xr[k["right_hip"]])
             spine = spine - (spine @ across) / (across @ across) * across
@@ -969,9 +969,10 @@ def _runs(flags):
     return list(zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)))
 
 
-def _assessed(result, mesh, rig, clip, mapping, strains):
+def _assessed(result, mesh, rig, clip, mapping, strains, edges):
     """``result`` with strain (``strains (N,)``: each frame's largest, as the easing measured
-    them), folded faces and knee angles (surface and clip) measured."""
+    them over the mesh's ``edges``, its :class:`EdgeLengths`), folded faces and knee angles
+    (surface and clip) measured."""
     frame = int(np.argmax(strains))
     result.max_strain = float(strains[frame])
     result.strained = result.max_strain > walkmetrics.STRAIN_LIMIT
@@ -985,7 +986,6 @@ def _assessed(result, mesh, rig, clip, mapping, strains):
                     for f in range(2) if np.ptp(result.clip_knee_angles[:, f]) > 1.0 and np.ptp(result.knee_angles[:, f]) > 0]
     result.knee_correlation = float(min(correlations)) if correlations else None
     if result.strained:
-        edges = EdgeLengths(mesh)
         e = int(np.argmax(edges.strains(result.vertices[frame])))
         middle = 0.5 * (mesh.vertices[edges.a[e]] + mesh.vertices[edges.b[e]])
         near = min(joints, key=lambda j: np.linalg.norm(joints[j] - middle)).replace("_", " ")

@@ -9,6 +9,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from engine.core.deformation.quality import EdgeLengths
+from engine.core.poses.rotations import nearest_rotations
 
 #: A clip whose largest relative edge-length change exceeds this is flagged.
 STRAIN_LIMIT = 0.3
@@ -54,9 +55,8 @@ def rigid_fits(rest, frames, ids):
     X = rest[ids] - rest[ids].mean(axis=0)
     moved = frames[:, ids]
     centroids = moved.mean(axis=1)
-    U, _, Wt = np.linalg.svd(np.einsum("ri,nrj->nij", X, moved - centroids[:, None]))
-    U[:, :, 2] *= np.sign(np.linalg.det(U @ Wt))[:, None]
-    return np.transpose(U @ Wt, (0, 2, 1)), centroids
+    covariance = np.einsum("ri,nrj->nji", X, moved - centroids[:, None])     # moved x rest^T
+    return nearest_rotations(covariance), centroids
 
 
 def carried_points(rest, frames, points, ring=JOINT_RING):

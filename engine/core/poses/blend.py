@@ -14,7 +14,7 @@ state is the identity everywhere, so rest differential coordinates need no frame
 import numpy as np
 from numba import njit
 
-from engine.core.poses.rotations import matrix_to_quat, quat_to_matrix
+from engine.core.poses.rotations import matrix_to_quat, nearest_rotations, quat_to_matrix
 
 
 class RotationBlend:
@@ -35,7 +35,7 @@ class RotationBlend:
         """Blended unit quaternions ``(n,4)`` for the ``(4H,3)`` transform stack of a deformer."""
         H = self.weights.shape[1]
         blocks = stacked.reshape(H, 4, 3)[:, :3, :].transpose(0, 2, 1)  # M_h[:3,:3]
-        q = self.weights @ matrix_to_quat(_orthonormal(blocks))
+        q = self.weights @ matrix_to_quat(nearest_rotations(blocks))   # handles may carry scale or shear
         q[:, 0] += self.rest
         q /= np.maximum(np.linalg.norm(q, axis=1, keepdims=True), 1e-300)
         return q
@@ -45,14 +45,6 @@ class RotationBlend:
         out = np.empty_like(vectors)
         _rotate(np.ascontiguousarray(vectors), quats, out)
         return out
-
-
-def _orthonormal(M):
-    """Nearest rotations ``(H,3,3)`` of the linear parts (handles may carry scale or shear)."""
-    U, _, Vt = np.linalg.svd(M)
-    d = np.sign(np.linalg.det(U @ Vt))
-    U[:, :, 2] *= d[:, None]
-    return U @ Vt
 
 
 @njit(cache=True)

@@ -1,4 +1,5 @@
-"""Per-vertex rotations as unit quaternions ``(w, x, y, z)``: extraction and conversion.
+"""Per-vertex rotations as unit quaternions ``(w, x, y, z)``: extraction and conversion, and the
+nearest rotations to matrices (an SVD's polar factor) where no guess is at hand.
 
 The extraction is Mueller et al. (2016), "A robust method to extract the rotational part of
 deformations": starting from a guess ``q``, repeatedly turn ``R(q)`` about
@@ -71,6 +72,15 @@ def extract_rotation(A, q, steps):
 def _trace(r, A):
     return (r[0] * A[0, 0] + r[1] * A[0, 1] + r[2] * A[0, 2] + r[3] * A[1, 0] + r[4] * A[1, 1]
             + r[5] * A[1, 2] + r[6] * A[2, 0] + r[7] * A[2, 1] + r[8] * A[2, 2])
+
+
+def nearest_rotations(M):
+    """The nearest rotations ``(...,3,3)`` to the matrices ``M (...,3,3)`` (their polar factor,
+    no reflection): a linear part with scale or shear made a rotation, a Kabsch fit's
+    cross-covariance turned into its rotation."""
+    U, _, Vt = np.linalg.svd(M)
+    U[..., :, 2] *= np.sign(np.linalg.det(U @ Vt))[..., None]
+    return U @ Vt
 
 
 def matrix_to_quat(R):

@@ -247,7 +247,6 @@ class _Legs:
             out[f"{side}_heel"] = f.point(foot[np.argmin(foot[:, 2])] * (1, 0, 1) + (0, ankle[1] * 0.5, 0))
         return out
 
-
     def _foot(self, q, sign, ankle):
         """Ids of the vertices of the foot on side ``sign`` (body coordinates ``q (n,3)``, the
         ankle's ``(3,)``): the floor band's patches (joined by edges within it) on that side that
