@@ -67,8 +67,12 @@ PIECE_EXTENT = 0.1
 #: Weight of a piece's glued vertices in its rigid fit, against 1 for the others.
 GLUED_FIT = 10.0
 #: How far a piece's fit may move its glued vertices off their solved places, fraction of
-#: the mesh's diagonal (:class:`Pieces`).
-PIECE_SLACK = 0.004
+#: the mesh's diagonal (:class:`Pieces`). At 0.004 Madara's belt knots, glued where the hip
+#: bends, went only part way to their fits and stretched 1.65 (4-step walk strain 0.65 -> 0.46
+#: at 0.005, with :func:`engine.core.rigging.humanoid.propose_handles` leaving such pieces out
+#: of its handles; the gaps to the body they touch grow by 0.6 % of the height); at 0.006 the
+#: robot's segments, bent by coarse handles, part 1.6 % of its height from their neighbours.
+PIECE_SLACK = 0.005
 #: Candidate triangles (nearest centroids) examined per nearest-point query.
 _CANDIDATES = 8
 
@@ -186,7 +190,7 @@ class Pieces:
         if not len(carried):
             return None
         groups = np.unique(shells, return_inverse=True)[1]
-        keep = (_diagonals(V[carried], groups) < extent)[groups]
+        keep = (group_diagonals(V[carried], groups) < extent)[groups]
         if not keep.any():
             return None
         return cls(V, carried[keep], np.unique(groups[keep], return_inverse=True)[1], glued[keep], slack)
@@ -235,7 +239,7 @@ class Binding:
         frames = triangle_frames(V, self._corners)
         self._offset = np.einsum("bdk,bd->bk", frames, V[vertices] - anchors)   # F^T (v - a)
         size = np.bincount(groups)
-        extent = _diagonals(V[vertices], groups)
+        extent = group_diagonals(V[vertices], groups)
         offset = distance[np.lexsort((distance, groups))[np.cumsum(size) - size + (size - 1) // 2]]  # medians
         self.layers = (extent > LAYER_EXTENT * diagonal) & (offset < LAYER_OFFSET * extent)
         rigid = ~self.layers[groups]
@@ -274,7 +278,7 @@ def _group_sum(groups, weights, count=None):
     return sp.csr_matrix((weights, (groups, np.arange(len(groups)))), shape=(count, len(groups)))
 
 
-def _diagonals(points, groups):
+def group_diagonals(points, groups):
     """``(G,)`` the bounding-box diagonal of each group ``0 .. G-1`` of ``points (p,3)``."""
     count = groups.max() + 1
     lo, hi = np.full((count, 3), np.inf), np.full((count, 3), -np.inf)

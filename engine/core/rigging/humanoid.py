@@ -36,6 +36,7 @@ from engine.core.rigging.bodyframe import Guesses, detect_frame
 from engine.core.rigging.handles import Handle
 from engine.core.rigging.joints import SIDES, detect_joints
 from engine.core.geometry.mesh import edge_uses
+from engine.core.geometry.shells import PIECE_EXTENT, group_diagonals
 from engine.core.poses.library import PoseLibrary
 from engine.core.geometry.proxy import proxy_surface, surface_samples
 from engine.core.geometry.sections import Slicer
@@ -455,7 +456,8 @@ def propose_handles(V, joints, parts, params, frame, edges, shells, lowered=Fals
     band :data:`LOWERED_UPPER_ARM`. A shell of the vertices' ``shells (n,)`` labels that a handle
     holds whole is rigid in it (:func:`tapered`). ``rigid`` (part -> vertex ids: the pieces of
     :mod:`engine.core.rigging.segments`) join those parts' handles whole, gap or joining edges
-    or not; the other handles keep the gap from them.
+    or not; the other handles keep the gap from them. A small shell a handle would hold only in
+    part is left out of it, to ride whole as a rigid piece (:func:`_without_split_pieces`).
     """
     rigid = rigid or {}
     cores = _cores(V, joints, parts, params, frame, shells, lowered, guessed)
@@ -475,7 +477,7 @@ def propose_handles(V, joints, parts, params, frame, edges, shells, lowered=Fals
         if mine.any() and not keep.any():
             keep = mine & (apart >= COARSE_KEEP * apart[mine].max())
         kept[name] = ids[keep]
-    kept = _unjoined(kept, edges, whole)
+    kept = _without_split_pieces(_unjoined(kept, edges, whole), V, shells, whole)
     return [_handle(name, kept[name], cores[name][1], V, TAPER * frame.height, shells) for name in names]
 
 
@@ -492,6 +494,24 @@ def _unjoined(kept, edges, whole):
     ends[edges[joined].ravel()] = True
     ends &= ~whole
     return {name: ids if ends[ids].all() else ids[~ends[ids]] for name, ids in kept.items()}
+
+
+def _without_split_pieces(kept, V, shells, whole):
+    """``kept`` (handle -> vertex ids) without the vertices of small shells (bounding-box diagonal
+    under :data:`engine.core.geometry.shells.PIECE_EXTENT` of the mesh's) that a handle holds only
+    in part, unless that leaves it empty or they are flagged ``whole (n,)``: such a shell (a belt
+    knot, a button) is then carried whole as a rigid piece (:class:`engine.core.geometry.shells.Pieces`),
+    where the handle's border would split it and tear its free half (Madara's belt knots, half in
+    the pelvis handle, stretched 1.65 as the hip bent; 4-step walk strain 0.65 -> 0.46 with
+    :data:`engine.core.geometry.shells.PIECE_SLACK` at 0.005)."""
+    counts = np.bincount(shells)
+    small = group_diagonals(V, shells) < PIECE_EXTENT * float(np.linalg.norm(np.ptp(V, axis=0)))
+    trimmed = {}
+    for name, ids in kept.items():
+        held = np.bincount(shells[ids], minlength=len(counts))
+        split = (small & (held > 0) & (held < counts))[shells[ids]] & ~whole[ids]
+        trimmed[name] = ids if split.all() else ids[~split]
+    return trimmed
 
 
 def tapered(V, ids, width, shells=None):

@@ -152,6 +152,32 @@ def test_a_shell_a_handle_holds_whole_is_rigid_not_a_rim():
     assert (held[~on_plate] < 1).any()
 
 
+def test_a_small_shell_across_a_handles_border_rides_whole_as_a_rigid_piece(character, rig):
+    """A knot sunk into the thigh where its handle ends: the handle would hold part of it and
+    the free zone stretch the rest (Madara's belt knots); it is left out and moves rigidly."""
+    from engine.core.deformation.quality import EdgeLengths
+
+    body, H = character.mesh, rig.frame.height
+    thigh = np.zeros(body.n_vertices, dtype=bool)
+    thigh[next(h for h in rig.handles if h.name == "left_thigh").vertices] = True
+    e = body.edges
+    border = np.unique(e[thigh[e[:, 0]] & ~thigh[e[:, 1]], 0])
+    at = body.vertices[border[np.argmax(body.vertices[border] @ rig.frame.front)]]
+    knot = tube(0.02 * H, 0.04 * H, 8, 4)
+    mesh = Mesh(np.vstack([body.vertices, knot.vertices + at]), np.vstack([body.faces, knot.faces + body.n_vertices]))
+    knotted = rig_humanoid(mesh)
+    on_knot = np.arange(body.n_vertices, mesh.n_vertices)
+    held = [np.isin(on_knot, h.vertices).sum() for h in knotted.handles]
+    assert set(held) <= {0, len(on_knot)}, held
+    d = Deformer(mesh, knotted.handles)
+    clip = walk(d, steps=2, refine=2, **{**knotted.walk_options(), "library": knotted.library(d.centers)})
+    edges = EdgeLengths(mesh)
+    knot_edges = np.isin(edges.a, on_knot)
+    assert max(edges.strains(P)[knot_edges].max() for P in clip.vertices) < 1e-3
+    travel = np.linalg.norm(clip.vertices[-1] - clip.vertices[0], axis=1)
+    assert travel[on_knot].mean() > 0.7 * np.median(travel)
+
+
 def test_poses_are_plain_editable_data(rig, rigged):
     d, lib = rigged
     json.dumps(rig.to_dict())
