@@ -6,7 +6,10 @@ its inverse bind matrix. That is the *node pose* (``pose="node"``, what viewers 
 *bind pose* (``pose="bind"``) skins with every joint at its bind matrix ``B_j = IBM_j^-1``,
 which leaves the file's positions ``v`` as they are (``J_j IBM_j = I``), and then places them
 where the node pose puts the skeleton's root joint (the root with the most joints below it):
-``S = J_root IBM_root``. A least-squares fit of the bind joints onto the node-pose joints
+``S = J_root IBM_root``; a node pose that is a frame of an animation (most ``J_j IBM_j`` differ
+from ``S``: Blender writes the current frame into the bones) places it by the skinned node
+instead, when that is of the root's scale and leans less than 45 degrees from it
+(:func:`engine.core.geometry.skin.root_placement`). A least-squares fit of the bind joints onto the node-pose joints
 fails on real files: Blender and FBX exports often keep the vertices in metres while the
 inverse bind matrices carry the armature's 100x scale (RobotExpressive's bind joints span
 6 cm, its node joints 3 m). When a file's node pose is its bind pose every ``J_j IBM_j`` is
@@ -78,7 +81,7 @@ def read(path, pose="bind"):
     doc = Document(Path(path))
     gltf = doc.gltf
     world = doc.world_matrices()
-    joints = _UnionJoints(doc, world)
+    joints = UnionJoints(doc, world)
     parts, rows = [], []
     offset = 0
     for node_id in world:
@@ -355,7 +358,7 @@ def _meshopt_decoded(data, ext, file_name, view_length):
                         code="mesh_parse_error") from None
 
 
-class _UnionJoints:
+class UnionJoints:
     """The joints of every skin of a file, merged by node index, and each skin's placement."""
 
     def __init__(self, doc, world):
@@ -364,18 +367,28 @@ class _UnionJoints:
         self._column = {}  # node id -> union joint
         self._bind = []  # union joint -> placed bind matrix (4,4), from the first skin naming it
         self._parent = doc.parents()
-        self._skins = [self._read_skin(skin) for skin in doc.gltf["skins"]]
+        self._skins = [self._read_skin(k, skin) for k, skin in enumerate(doc.gltf["skins"])]
 
-    def _read_skin(self, skin):
+    def _read_skin(self, index, skin):
         """``(node-pose matrices (k,4,4), bind-pose matrices (k,4,4), union columns (k,))`` of a skin."""
         ids = skin["joints"]
         IBM = (self.doc.accessor(skin["inverseBindMatrices"]).reshape(-1, 4, 4).transpose(0, 2, 1)
                if "inverseBindMatrices" in skin else np.eye(4)[None].repeat(len(ids), 0))
         node = np.stack([self.world.get(j, np.eye(4)) for j in ids])
         inside = {j: k for k, j in enumerate(ids)}
-        node, bind, binds = root_placement(node, IBM, [inside.get(self._parent.get(j), -1) for j in ids])
+        node, bind, binds = root_placement(node, IBM, [inside.get(self._parent.get(j), -1) for j in ids],
+                                           self._skinned_node_place(index))
         columns = np.array([self._add(j, b) for j, b in zip(ids, binds)], dtype=np.int64)
         return node, bind, columns
+
+    def _skinned_node_place(self, index):
+        """The world matrix ``(4,4)`` of the mesh nodes using skin ``index``, or None if none does
+        or they are placed apart (one skin over two meshes at two places)."""
+        users = [self.world[i] for i, node in enumerate(self.doc.gltf["nodes"])
+                 if node.get("skin") == index and "mesh" in node and i in self.world]
+        if not users or any(np.abs(M - users[0]).max() > 1e-6 * np.abs(users[0]).max() for M in users):
+            return None
+        return users[0]
 
     def of_skin(self, skin_id, pose):
         """``(matrices (k,4,4), columns (k,))``: the skinning matrix of each joint of skin
@@ -392,6 +405,13 @@ class _UnionJoints:
         if pose == "node" or joint is None:
             return self.world[node_id]
         return self._bind[self._column[joint]] @ np.linalg.solve(self.world[joint], self.world[node_id])
+
+    def bind_world(self, node_id):
+        """The (4,4) world matrix of node ``node_id`` in the bind pose: a joint's placed bind
+        matrix, any other node's :meth:`placement`."""
+        if node_id in self._column:
+            return self._bind[self._column[node_id]]
+        return self.placement(node_id, "bind")
 
     def _add(self, node_id, bind):
         if node_id not in self._column:

@@ -153,11 +153,18 @@ def unit_normals(N):
     return N / np.where(length > 0, length, 1.0)
 
 
-def root_placement(joints, inverse_binds, parents):
+def root_placement(joints, inverse_binds, parents, node_place=None):
     """How a skin is placed, as the glTF spec places it (by its joints, the root joint where the
     node pose puts it, or the joint with most below it of those whose ``J IBM`` scale as most
     do, :data:`SCALE_AGREEMENT`): ``(node (k,4,4), bind (k,4,4), binds (k,4,4))`` the skinning matrices of
     the node pose and of the bind pose, and each joint's placed bind matrix.
+
+    A node pose that is a frame of an animation (fewer than :data:`BIND_AGREEMENT` of the joints'
+    ``J IBM`` equal the root's: Blender writes the current frame into the bones) would place the
+    bind pose by the root's animated turn, lean and drop (six Mixamo characters exported from
+    Blender stood 5-24 degrees off upright, 5-9 % of their height below the floor); the bind
+    pose then goes where ``node_place`` puts it, when given and near (:func:`_near`): the
+    skinned node's world matrix, where three.js's ``skeleton.pose()`` and Blender show it.
 
     Parameters
     ----------
@@ -166,6 +173,8 @@ def root_placement(joints, inverse_binds, parents):
     inverse_binds : (k,4,4) float array
     parents : (k,) int array
         Each joint's parent joint, ``-1`` for a root (:func:`root_joint`).
+    node_place : (4,4) float array, optional
+        The skinned node's world matrix.
     """
     skinning = joints @ inverse_binds
     scale = np.cbrt(np.abs(np.linalg.det(skinning[:, :3, :3])))
@@ -175,7 +184,35 @@ def root_placement(joints, inverse_binds, parents):
         below = joints_below(parents)
         root = int(np.flatnonzero(agrees)[np.argmax(below[agrees])])
     S = skinning[root]
+    if node_place is not None and _posed(skinning, S) and _near(node_place, S):
+        S = node_place
     return skinning, np.broadcast_to(S, inverse_binds.shape), S @ np.linalg.inv(inverse_binds)
+
+
+def _posed(skinning, S):
+    """Whether fewer than :data:`BIND_AGREEMENT` of the skinning matrices ``(k,4,4)`` equal ``S``
+    (to 1e-4 of its largest entry): a node pose that is not the bind pose."""
+    same = np.abs(skinning - S).max(axis=(1, 2)) <= 1e-4 * np.abs(S).max()
+    return same.mean() < BIND_AGREEMENT
+
+
+def _near(node_place, S):
+    """Whether the placement ``node_place (4,4)`` scales as ``S (4,4)`` does (within
+    :data:`SCALE_AGREEMENT`) and stands the mesh up within :data:`LEAN_DEG` of it: a root's
+    animated lean, not a node carrying another axis convention (a Rigify export's mesh node
+    lies 90 degrees from its armature)."""
+    scales = [np.cbrt(abs(np.linalg.det(M[:3, :3]))) for M in (node_place, S)]
+    if abs(scales[0] / scales[1] - 1.0) >= SCALE_AGREEMENT:
+        return False
+    ups = [np.linalg.solve(M[:3, :3], [0.0, 1.0, 0.0]) for M in (node_place, S)]   # mesh-space up of each
+    cosine = ups[0] @ ups[1] / (np.linalg.norm(ups[0]) * np.linalg.norm(ups[1]))
+    return cosine > np.cos(np.radians(LEAN_DEG))
+
+
+#: A node pose is the bind pose when this share of the joints' skinning matrices equal the root's.
+BIND_AGREEMENT = 0.5
+#: The most an animated root leans a bind pose placed by it off the skinned node's placement, degrees.
+LEAN_DEG = 45.0
 
 
 #: Joints whose skinning matrices ``J IBM`` scale alike within this share place a skin alike: a

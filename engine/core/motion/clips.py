@@ -6,7 +6,10 @@ pose the rotations are relative to. BVH files are read with ``bvhio`` (its parse
 conversion; the world placement is one forward-kinematics pass here, ``world_j = world_parent
 T(offset_j) R_j``, the BVH rule); glTF/VRM animations by sampling each node's translation,
 rotation and scale channels (``LINEAR``, ``STEP`` or ``CUBICSPLINE``) at the clip's rate, the
-rest pose being the nodes' own TRS.
+rest pose being the file's bind pose as :mod:`engine.core.geometry.gltfread` places it (the
+skins' joints at their bind matrices, the nodes' own TRS elsewhere), the pose the character was
+skinned in and loads in: Blender writes an animation's current frame into the nodes, and
+rotations relative to that frame played a walk backwards on its own character.
 
 Joint names follow many conventions; :func:`joint_map` matches them to the rig's joints
 (:mod:`engine.core.rigging.joints`: ``pelvis``, ``spine``, ``chest``, ``neck``, ``{left,right}_{hip,
@@ -425,7 +428,7 @@ def _gltf_animations(gltf):
 
 def _read_gltf(path, take, fps):
     """The ``take`` animation of a glTF file sampled at ``fps`` (see the module docstring)."""
-    from engine.core.geometry.gltfread import humanoid_bones, local_matrix
+    from engine.core.geometry.gltfread import UnionJoints, humanoid_bones, local_matrix
 
     doc = _document(path)
     gltf = doc.gltf
@@ -469,11 +472,12 @@ def _read_gltf(path, take, fps):
         else:
             R[:, k] = Rotation.from_quat(sampled).as_matrix()
     positions, rotations = _forward(parents, T, R * S[:, :, None, :])
-    rest_positions, rest_rotations = _forward(parents, rest[None, :, :3, 3], rest[None, :, :3, :3])
+    bind = UnionJoints(doc, doc.world_matrices())
+    rest_world = np.stack([bind.bind_world(node) for node in order])    # a skin's joints at bind
     joint_names = [doc.node_name(node) for node in order]
     humanoid = {bone: joint_names[index[node]] for bone, node in humanoid_bones(gltf).items() if node in index}
-    return Clip(joint_names, parents, fps, positions, nearest_rotations(rotations), rest_positions[0],
-                nearest_rotations(rest_rotations[0]), np.array([0.0, 1.0, 0.0]), take, humanoid)
+    return Clip(joint_names, parents, fps, positions, nearest_rotations(rotations), rest_world[:, :3, 3],
+                nearest_rotations(rest_world[:, :3, :3]), np.array([0.0, 1.0, 0.0]), take, humanoid)
 
 
 def _sample(keys, values, interpolation, times, rotation):

@@ -33,8 +33,8 @@ its joint) strains over the limit in some frames keeps less of its turn there, s
 clip's knee bend is what a walk reads as), and those frames are solved again.
 
 Feet in contact are held: a foot is in contact while the clip's ankle is within
-:data:`CONTACT_HEIGHT` leg lengths of the clip's ground there and moves slower than
-:data:`CONTACT_SPEED` leg lengths a second. While it is, the foot handle keeps the transform
+:data:`~engine.core.motion.footing.CONTACT_HEIGHT` leg lengths of the clip's ground there and moves slower than
+:data:`~engine.core.motion.footing.CONTACT_SPEED` leg lengths a second. While it is, the foot handle keeps the transform
 it had when the contact began, the leg reaches it by two-bone inverse kinematics in the knee's
 own plane (the pelvis lowered where a straight leg would not reach), and on release the foot
 eases back onto the clip's over :data:`RELEASE` seconds. Every frame then deforms in direct mode
@@ -49,7 +49,7 @@ from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
 from engine.core import checks
-from engine.core.motion import walkmetrics
+from engine.core.motion import footing, walkmetrics
 from engine.core.motion.animation import DEFAULT_FPS, OFFLINE_REFINE, check_cancel, frame_refine
 from engine.core.motion.clips import REQUIRED_JOINTS, TRUNK_JOINTS, joint_map
 from engine.core.deformation.deformer import MAX_REFINE, WarmStart
@@ -141,22 +141,9 @@ TWIST_REACH = 1.5
 #: A handle whose bone turns off its parent's by more than this at rest (degrees; a foot off
 #: the shin) meets it at a corner, not along a tube: it turns about its joint, with no arc.
 ZONE_TURN_DEG = 45.0
-#: A foot is in contact while its ankle is this close to the clip's ground (fraction of the
-#: clip's leg) ...
-CONTACT_HEIGHT = 0.06
-#: ... and slower than this (leg lengths per second).
-CONTACT_SPEED = 0.6
-#: Seconds either side of a frame over which the lower ankle's lowest height is its ground.
-GROUND_WINDOW = 0.5
-#: A contact over which the clip's root travels farther than this share of its leg is a step's
-#: stance, and the body travels over it as far as the character's legs carry it (the BVH walks'
-#: stances 0.59-0.69, CMU 131's 0.41-0.87; Michelle's dance sways 0.18 above shuffling feet).
-PASS_OVER = 0.3
 #: Seconds either side of a frame over which the body's speed between stances is matched to
 #: its legs' stride.
 STEP_WINDOW = 0.5
-#: Contacts shorter than this (seconds) are not held.
-MIN_CONTACT = 0.1
 #: Seconds over which a released foot eases from where it was held back onto the clip's path.
 RELEASE = 0.15
 #: A held leg is straightened to at most this fraction of its length (a fully straight leg
@@ -264,9 +251,9 @@ def prepare(deformer, rig, clip, in_place=False, fps=None, start=None, end=None,
         raise ClipError(f"the clip's joints {named} give no {lacking}: name them with "
                         "map={clip joint: rig joint}", code="clip_unmapped")
     _check_hips(clip, mapping)
+    clip, notes = _off_the_treadmill(clip, mapping)       # the clip's own warnings, for whichever plan is played
     by_name = {h.name: h for h in deformer.handles}
     plan = _Plan(rig, clip, mapping, bool(in_place), _zones(by_name, deformer.mesh.vertices, rig.joints))
-    notes = []   # the clip's own warnings, for whichever plan is played
     if rigid:
         notes.append("the clip's legs are single bones (no knee or ankle joint): each leg turns "
                              "whole about its hip, the knees straight")
@@ -372,6 +359,26 @@ def prepare(deformer, rig, clip, in_place=False, fps=None, start=None, end=None,
         return _assessed(result, deformer.mesh, rig, clip, mapping, measured[:, -1], zone_strains.edges)
 
     return run
+
+
+def _off_the_treadmill(clip, mapping):
+    """``(clip, notes)``: an in-place take (:func:`engine.core.motion.footing.treadmill`) moved
+    along as its planted feet carry it, so they are held, with a note that says so; any other
+    clip as it is."""
+    k = {j: clip.names.index(c) for j, c in mapping.items()}
+    X = clip.positions
+    ankles = np.stack([X[:, k[f"{s}_ankle"]] for s in SIDES], axis=1)
+    root = 0.5 * (X[:, k["left_hip"]] + X[:, k["right_hip"]])
+    up = clip.up / np.linalg.norm(clip.up)
+    leg = float(np.mean([np.linalg.norm(clip.rest_positions[k[f"{s}_hip"]] - clip.rest_positions[k[f"{s}_ankle"]])
+                         for s in SIDES]))
+    travel = footing.treadmill(ankles, root, up, leg, clip.fps)
+    if travel is None:
+        return clip, []
+    speed = np.linalg.norm(travel[-1] - travel[0]) / max(clip.duration, 1e-300) / leg
+    return replace(clip, positions=X + travel[:, None, :]), [
+        f"the clip walks in place (its feet slide back {speed:.2f} legs a second as they touch the ground): it "
+        "travels as its feet carry it, so that they can be held; in_place=True keeps the body in place"]
 
 
 def _check_hips(clip, mapping):
@@ -549,11 +556,14 @@ class _Plan:
         travel -= np.outer(travel @ up, up)
         rest_ankle = np.mean([joints[f"{s}_ankle"] @ up for s in SIDES])
         height = rest_ankle + self.scale * (root @ u - ground)
-        self.contact = _contacts(ankles, u, clip_leg, clip.fps)
+        self.contact = footing.contacts(ankles, u, clip_leg, clip.fps)
+        if not self.contact.any():
+            self.warnings.append("no foot is planted anywhere in the clip (none is both near its ground and "
+                                 "slow): the feet follow the clip, nothing is held, and max_foot_slide measures none")
         self.straightness = {s: _straightness(joints, s) for s in SIDES}
         self.joints = joints
         standing = joints["pelvis"] + np.outer(height - joints["pelvis"] @ up, up)
-        passing = _passed_over(self.contact, root, u, clip_leg)
+        passing = footing.passed_over(self.contact, root, u, clip_leg)
         travel = self._stepped(travel, self._forward(standing, D), up, passing)
         pelvis = standing + travel
         # forward kinematics on the character's joints, then the held feet and their legs
@@ -698,7 +708,7 @@ class _Plan:
         for f, side in enumerate(SIDES):
             R, ankle = D[f"{side}_foot"].copy(), positions[f"{side}_foot"].copy()
             held = np.zeros(len(R), dtype=bool)
-            for a, b in _runs(self.contact[:, f]):
+            for a, b in footing.runs(self.contact[:, f]):
                 R[a:b], ankle[a:b] = R[a], ankle[a]
                 held[a:b] = True
                 ease, w = _release(b, len(R), self.fps)
@@ -732,7 +742,7 @@ class _Plan:
             need = along * along - (np.einsum("ni,ni->n", v, v) - reach * reach)
             lower = np.where(need >= 0, -along - np.sqrt(np.maximum(need, 0.0)), -along)
             planted = np.where(held, np.maximum(lower, 0.0), 0.0)
-            for _, b in _runs(held):      # the body rises back over the release, not at once
+            for _, b in footing.runs(held):      # the body rises back over the release, not at once
                 ease, w = _release(b, len(drop), self.fps)
                 planted[ease] = np.maximum(planted[ease], planted[b - 1] * w)
             drop = np.maximum(drop, planted)
@@ -916,38 +926,6 @@ def _body_axes(across, up):
     return np.stack([left, up, np.cross(left, up)], axis=1)
 
 
-def _contacts(ankles, up, leg, fps):
-    """``(N,2)`` bool: each ankle of ``ankles (N,2,3)`` near the ground and slow (see the module
-    docstring); runs shorter than :data:`MIN_CONTACT` dropped. The ground is the lower ankle's
-    lowest height within :data:`GROUND_WINDOW` seconds, so a capture whose floor drifts (the
-    Poser walk's rises 0.08 legs in 2.4 s) keeps its later steps."""
-    heights = ankles @ up
-    window = max(int(round(GROUND_WINDOW * fps)), 1)
-    ground = minimum_filter1d(heights.min(axis=1), 2 * window + 1, mode="nearest")
-    low = (heights - ground[:, None]) < CONTACT_HEIGHT * leg
-    speed = np.linalg.norm(np.gradient(ankles, axis=0), axis=2) * fps if len(ankles) > 1 else np.zeros(low.shape)
-    contact = low & (speed < CONTACT_SPEED * leg)
-    shortest = MIN_CONTACT * fps
-    for f in range(2):
-        for a, b in _runs(contact[:, f]):
-            if b - a < shortest:
-                contact[a:b, f] = False
-    return contact
-
-
-def _passed_over(contact, root, up, leg):
-    """``(N,2)`` bool: the frames of each contact of ``contact (N,2)`` over which the clip's
-    ``root (N,3)`` travels, across the ground ``up``, farther than :data:`PASS_OVER` of the
-    clip's ``leg`` from where it was when the contact began: a step's stance, not a dance's
-    sway above its feet."""
-    out = np.zeros_like(contact)
-    for f in range(2):
-        for a, b in _runs(contact[:, f]):
-            moved = root[a:b] - root[a]
-            out[a:b, f] = np.linalg.norm(moved - np.outer(moved @ up, up), axis=1).max() > PASS_OVER * leg
-    return out
-
-
 def _release(end, frames, fps):
     """``(ease (e,), w (e,))``: the frames from a contact's ``end`` (exclusive stop) over
     :data:`RELEASE` seconds at ``fps``, within ``frames``, and how much of the held state each
@@ -961,12 +939,6 @@ def _spikes(strains):
     the lower of their two neighbours (the first and last frame: their one neighbour)."""
     padded = np.r_[strains[:1], strains, strains[-1:]]
     return (strains > walkmetrics.STRAIN_LIMIT) & (strains > np.minimum(padded[:-2], padded[2:]) + SPIKE)
-
-
-def _runs(flags):
-    """``[(start, stop)]`` of each run of true values in ``flags (N,)`` (stop exclusive)."""
-    edges = np.diff(np.r_[0, np.asarray(flags, dtype=np.int8), 0])
-    return list(zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)))
 
 
 def _assessed(result, mesh, rig, clip, mapping, strains, edges):

@@ -93,6 +93,55 @@ def test_a_helper_root_joint_whose_inverse_bind_skips_the_armatures_scale_does_n
     np.testing.assert_allclose(bind[1:], node[1:], atol=1e-12)       # posed at bind: both poses agree
 
 
+def test_a_node_pose_that_is_an_animation_frame_leaves_the_bind_pose_upright(tmp_path):
+    """Blender writes the current frame into the bones: a root joint turned, leaned and dropped by
+    an animation placed the bind pose with it (Mixamo characters 5-24 degrees off upright, below
+    the floor). The bind pose then goes where the skinned node puts it."""
+    import pygltflib
+    from scipy.spatial.transform import Rotation
+
+    source = shared_character_path("Saxon.glb")
+    gltf = pygltflib.GLTF2().load(str(source))
+    joints = gltf.skins[0].joints
+    parent = {c: i for i, n in enumerate(gltf.nodes) for c in n.children or []}
+    root = next(j for j in joints if parent.get(j) not in joints)
+    node = gltf.nodes[root]
+    turn = Rotation.from_euler("xy", [20, 50], degrees=True)
+    node.rotation = (turn * Rotation.from_quat(node.rotation or [0, 0, 0, 1])).as_quat().tolist()
+    node.translation = (np.asarray(node.translation or [0, 0, 0]) - [0, 0.3, 0]).tolist()
+    posed = tmp_path / "posed.glb"
+    gltf.save_binary(str(posed))
+    upright, frame = Mesh.load(source), Mesh.load(posed)
+    np.testing.assert_allclose(frame.vertices, upright.vertices, atol=1e-5 * height(upright))
+    assert not np.allclose(Mesh.load(posed, pose="node").vertices, upright.vertices, atol=0.01 * height(upright))
+
+
+def test_a_skinned_node_of_another_scale_or_axis_does_not_place_the_bind_pose():
+    """Only a node of the root's scale, standing the mesh up within LEAN_DEG of it, places the
+    bind pose of an animated node pose: a Rigify export's mesh node lies 90 degrees from its
+    armature, a Mixamo one under Blender's armature is 100x small."""
+    from scipy.spatial.transform import Rotation
+    from engine.core.geometry.skin import root_placement
+
+    bones = np.stack([np.eye(4)] * 3)
+    bones[:, :3, 3] = [[0, 1, 0], [0, 1.5, 0], [0, 1.7, 0]]
+    inverse_binds = np.linalg.inv(bones)
+    animated = np.eye(4)
+    animated[:3, :3] = Rotation.from_euler("x", 15, degrees=True).as_matrix()
+    bend = np.eye(4)
+    bend[:3, :3] = Rotation.from_euler("z", 30, degrees=True).as_matrix()
+    joints = animated @ bones
+    joints[1] = joints[1] @ bend                                   # the spine bends, the head with it
+    joints[2] = joints[1] @ np.linalg.inv(bones[1]) @ bones[2]
+    lying, small = np.eye(4), np.diag([0.01, 0.01, 0.01, 1.0])
+    lying[:3, :3] = Rotation.from_euler("x", 90, degrees=True).as_matrix()
+    for node_place, placed_by in ((np.eye(4), np.eye(4)), (lying, animated), (small, animated)):
+        _, bind, _ = root_placement(joints, inverse_binds, [-1, 0, 1], node_place)
+        np.testing.assert_allclose(bind[0], placed_by, atol=1e-12)
+    _, bind, _ = root_placement(bones, inverse_binds, [-1, 0, 1], lying)     # a node pose at bind
+    np.testing.assert_allclose(bind[0], np.eye(4), atol=1e-12)
+
+
 def test_two_skins_over_one_skeleton_merge_into_one_skin():
     mesh = Mesh.load(shared_character_path("Kenney_female_a.glb"))
     assert sorted(mesh.parts) == ["body-mesh", "head-mesh"]

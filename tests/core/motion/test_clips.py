@@ -354,6 +354,27 @@ def write_gltf(path):
     return path
 
 
+def test_a_gltf_clips_rest_pose_is_its_skins_bind_pose_not_the_frame_its_nodes_hold(tmp_path):
+    """Blender writes an animation's current frame into the nodes: rotations relative to that
+    frame played the Knight's own walk off its T-pose. The rest is the skin's bind pose, where the
+    character loads (``Mesh.load``'s placed bind matrices), also for a frame turned at the root."""
+    import pygltflib
+    from engine.core.geometry.mesh import Mesh
+
+    source = shared_character_path("Knight.glb")
+    gltf = pygltflib.GLTF2().load(str(source))
+    joints = gltf.skins[0].joints
+    parent = {c: i for i, n in enumerate(gltf.nodes) for c in n.children or []}
+    root = next(j for j in joints if parent.get(j) not in joints)
+    gltf.nodes[root].rotation = Rotation.from_euler("y", 40, degrees=True).as_quat().tolist()
+    posed = tmp_path / "posed.glb"
+    gltf.save_binary(str(posed))
+    for path in (source, posed):
+        clip, skin = read_clip(path), Mesh.load(path).skin
+        at = [clip.names.index(name) for name in skin.joint_names]
+        np.testing.assert_allclose(clip.rest_positions[at], skin.joints, atol=1e-4 * np.ptp(skin.joints))
+
+
 def test_gltf_cubic_spline_and_step_channels_sample_as_the_spec_says(tmp_path):
     clip = read_clip(write_gltf(tmp_path / "two.gltf"), fps=4)
     assert clip.take == "move" and clip.frames == 5 and clip.names == ["Hips", "LeftUpLeg"]

@@ -246,6 +246,34 @@ def test_kenneys_own_gltf_walk_plays_on_kenney():
     assert r.max_strain < 0.05 and np.isfinite(r.vertices).all()
 
 
+def test_an_in_place_game_walk_travels_as_its_feet_carry_it_and_they_are_held():
+    """The Knight's own walk is a game's in-place take: its hips stay put and each planted foot
+    slides back under them, so no foot was ever held. It now travels as its feet carry it, they
+    are held while planted, and in_place=True keeps the body where it was."""
+    path = shared_character_path("Knight.glb")
+    mesh = Mesh.load(path)
+    rig = rig_humanoid(mesh)
+    d = Deformer(mesh, rig.handles)
+    clip = read_clip(path, take="HumanArmature|Walking")
+    r = retarget(d, rig, clip, fps=24)
+    assert any("walks in place" in w for w in r.warnings)
+    assert r.stance.any(axis=1).mean() > 0.5 and r.max_foot_slide <= 1e-3 * rig.frame.height
+    travel = np.linalg.norm(r.vertices[-1].mean(axis=0) - r.vertices[0].mean(axis=0))
+    assert travel > rig.leg_length and r.knee_correlation > 0.8
+    kept = retarget(d, rig, clip, fps=24, in_place=True)
+    assert np.linalg.norm(kept.vertices[-1].mean(axis=0) - kept.vertices[0].mean(axis=0)) < 0.2 * rig.leg_length
+
+
+def test_a_clip_whose_feet_never_plant_says_so():
+    """The Knight's in-place run lands for two frames at a time, its ankles still rolling over
+    the ground: nothing is held, and a max_foot_slide of 0 would look perfect without a word."""
+    path = shared_character_path("Knight.glb")
+    mesh = Mesh.load(path)
+    rig = rig_humanoid(mesh)
+    r = retarget(Deformer(mesh, rig.handles), rig, read_clip(path, take="HumanArmature|Run"), fps=24)
+    assert not r.stance.any() and any("no foot is planted" in w for w in r.warnings)
+
+
 def test_spikes_are_strained_frames_well_over_a_neighbour():
     strains = np.array([0.5, 0.2, 0.25, 0.45, 0.31, 0.32, 0.6, 0.58, 0.4])
     assert retargeting._spikes(strains).tolist() == [True, False, False, True, False, False, True, True, False]
