@@ -119,14 +119,16 @@ def clip_matrices(skin, clip):
     """``(N,k,4,4)`` skinning matrices of ``skin``'s joints for the frames of a clip of the same file.
 
     A skin joint follows the clip joint of its name; its motion relative to the clip's rest
-    (the file's node pose), ``D_j(t)``, is carried onto the skin's node pose:
-    ``M_j(t) = D_j(t) N_j B_j^-1``. A skin joint the clip lacks moves with its nearest
+    (the file's bind pose, :mod:`engine.core.motion.clips`), ``D_j(t)``, moves the mesh from
+    the bind pose: ``M_j(t) = D_j(t) B_j R_j^-1``, with ``R_j`` the skin's
+    :attr:`~engine.core.geometry.skin.Skin.rest` (``B_j`` for a mesh loaded in its bind pose, the
+    node pose's matrix for one loaded in it). A skin joint the clip lacks moves with its nearest
     ancestor that it has (rigidly; at rest when none).
 
     Parameters
     ----------
     skin : engine.core.geometry.skin.Skin
-        Its ``joint_names``, ``parents``, ``node`` and ``bind`` matrices, in the clip's space.
+        Its ``joint_names``, ``parents``, ``bind`` and ``rest`` matrices, in the clip's space.
     clip : engine.core.motion.clips.Clip
         ``N`` frames of world rotations and positions per named joint.
     """
@@ -145,4 +147,4 @@ def clip_matrices(skin, clip):
     delta[:, has, :3, :3] = R
     translation = delta[:, :, :3, 3]                                                  # a view
     translation[:, has] = clip.positions[:, ids] - np.einsum("nkij,kj->nki", R, clip.rest_positions[ids])
-    return delta @ (skin.node @ np.linalg.inv(skin.bind))[None]
+    return delta @ (skin.bind @ np.linalg.inv(skin.rest))[None]

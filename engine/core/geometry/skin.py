@@ -184,16 +184,20 @@ def root_placement(joints, inverse_binds, parents, node_place=None):
         below = joints_below(parents)
         root = int(np.flatnonzero(agrees)[np.argmax(below[agrees])])
     S = skinning[root]
-    if node_place is not None and _posed(skinning, S) and _near(node_place, S):
+    if node_place is not None and _posed(skinning, S) and _near(node_place, S) and not _same(node_place, S):
         S = node_place
     return skinning, np.broadcast_to(S, inverse_binds.shape), S @ np.linalg.inv(inverse_binds)
 
 
+def _same(A, B):
+    """Whether the ``(4,4)`` matrices agree to 1e-5 of ``B``'s largest entry (a file's rounding)."""
+    return bool(np.abs(A - B).max() <= 1e-5 * np.abs(B).max())
+
+
 def _posed(skinning, S):
     """Whether fewer than :data:`BIND_AGREEMENT` of the skinning matrices ``(k,4,4)`` equal ``S``
-    (to 1e-4 of its largest entry): a node pose that is not the bind pose."""
-    same = np.abs(skinning - S).max(axis=(1, 2)) <= 1e-4 * np.abs(S).max()
-    return same.mean() < BIND_AGREEMENT
+    (:func:`_same`): a node pose that is not the bind pose."""
+    return np.mean([_same(M, S) for M in skinning]) < BIND_AGREEMENT
 
 
 def _near(node_place, S):

@@ -78,20 +78,23 @@ def test_dqs_keeps_a_half_turn_twist_section_where_lbs_collapses_it():
 
 
 def test_clip_matrices_carry_each_joint_motion_and_a_missing_joint_follows_its_parent():
+    """A clip's rest is its file's bind pose: a mesh loaded in it moves by the clip's motion alone,
+    one loaded in the node pose is taken back to the bind pose first."""
     bind = np.stack([np.eye(4), _rigid([0, 0, 0], [0, 1, 0]), _rigid([0, 0, 0], [0, 2, 0])])
     node = np.stack([_rigid([0, 0, 0.2], [0, 0, 0]), _rigid([0, 0, 0.2], [0, 1, 0]), _rigid([0, 0, 0.2], [0, 2, 0])])
-    skin = Skin(["root", "arm", "hand"], np.array([-1, 0, 1]), bind, node, sp.csr_matrix(np.eye(3)))
-    rest_R = node[:2, :3, :3]
-    rest_P = node[:2, :3, 3]
+    rest_R = bind[:2, :3, :3]
+    rest_P = bind[:2, :3, 3]
     turn = Rotation.from_rotvec([0, 0, 0.5]).as_matrix()
     rotations = np.stack([rest_R, np.stack([rest_R[0], turn @ rest_R[1]])])        # frame 1: the arm turns
     positions = np.stack([rest_P, rest_P])
     clip = Clip(["root", "arm"], np.array([-1, 0]), 24.0, positions, rotations, rest_P, rest_R, np.array([0, 1, 0.0]))
-    M = clip_matrices(skin, clip)
-    assert np.allclose(M[0], node @ np.linalg.inv(bind))                           # at rest: the node pose
     about_arm = np.eye(4)
     about_arm[:3, :3] = turn
     about_arm[:3, 3] = rest_P[1] - turn @ rest_P[1]
-    assert np.allclose(M[1, 1], about_arm @ node[1] @ np.linalg.inv(bind[1]))
-    assert np.allclose(M[1, 2], about_arm @ node[2] @ np.linalg.inv(bind[2]))      # the hand rides the arm
-    assert np.allclose(M[1, 0], M[0, 0])
+    for pose, rest in (("bind", bind), ("node", node)):
+        skin = Skin(["root", "arm", "hand"], np.array([-1, 0, 1]), bind, node, sp.csr_matrix(np.eye(3)), pose=pose)
+        M = clip_matrices(skin, clip)
+        assert np.allclose(M[0], bind @ np.linalg.inv(rest))                       # at rest: the bind pose
+        assert np.allclose(M[1, 1], about_arm @ bind[1] @ np.linalg.inv(rest[1]))
+        assert np.allclose(M[1, 2], about_arm @ bind[2] @ np.linalg.inv(rest[2]))   # the hand rides the arm
+        assert np.allclose(M[1, 0], M[0, 0])
