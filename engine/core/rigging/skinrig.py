@@ -60,12 +60,13 @@ KINDS = {
                      "forehead"), "face"),
     **dict.fromkeys(("clavicle", "collar", "collarbone"), "clavicle"),
     "shoulder": "shoulder",
-    **dict.fromkeys(("arm", "upperarm", "uparm", "shldr", "humerus"), "upper_arm"),
-    **dict.fromkeys(("forearm", "lowerarm", "lowarm", "loarm", "elbow"), "forearm"),
+    **dict.fromkeys(("arm", "upperarm", "armupper", "uparm", "shldr", "humerus"), "upper_arm"),
+    **dict.fromkeys(("forearm", "lowerarm", "armlower", "lowarm", "loarm", "elbow"), "forearm"),
     **dict.fromkeys(("hand", "wrist", "palm", "fist"), "hand"),
-    **dict.fromkeys(("upleg", "upperleg", "thigh", "femur"), "thigh"),
+    **dict.fromkeys(("upleg", "upperleg", "legupper", "thigh", "femur"), "thigh"),
     "leg": "leg",
-    **dict.fromkeys(("lowerleg", "lowleg", "loleg", "shin", "shank", "tibia", "calf", "knee"), "shin"),
+    **dict.fromkeys(("lowerleg", "leglower", "lowleg", "loleg", "shin", "shank", "tibia", "calf", "knee"),
+                    "shin"),
     **dict.fromkeys(("foot", "ankle"), "foot"),
     **dict.fromkeys(("toe", "toes", "toebase", "ball", "forefoot"), "toe"),
 }
@@ -80,6 +81,9 @@ QUALIFIERS = {"bend"}
 #: Tool prefixes dropped from the front of a name (with any digits among them: ``Bip01``).
 PREFIXES = {"mixamorig", "armature", "bip", "biped", "valve", "def", "org", "mch", "rig", "skeleton", "j",
             "jnt", "joint", "bn", "character", "root"}
+#: Of those, the ones only a rigging tool writes: whatever comes before one is a further prefix
+#: (a Blender action's name, ``idle_Bip01_L_Thigh``, as ``idle_mixamorig:LeftUpLeg``'s before its colon).
+TOOL_PREFIXES = {"mixamorig", "bip", "biped", "valve", "def", "org", "mch"}
 SIDE_WORDS = {"left": "left", "l": "left", "lf": "left", "lft": "left",
               "right": "right", "r": "right", "rt": "right", "rgt": "right"}
 #: Kinds of bone with a side; the others lie on the midline (``face`` may have either).
@@ -165,6 +169,8 @@ def bone_kind(name):
     """
     words = [w.lower() for w in _WORDS.findall(name.rsplit(":", 1)[-1])]
     words = [w for w in words if w not in QUALIFIERS] or words
+    tool = [i for i, w in enumerate(words[:-1]) if w in TOOL_PREFIXES]
+    words = words[tool[0]:] if tool else words
     while len(words) > 1 and (words[0] in PREFIXES or words[0].isdigit()):
         words.pop(0)
     sides = {SIDE_WORDS[w] for w in words if w in SIDE_WORDS}
@@ -277,7 +283,8 @@ def bone_kinds(skin):
 
     A VRM humanoid map's bone names classify the joints it names; the others go by their own.
     A side with a forearm but no hand by name takes the unnamed joints hanging from its
-    forearm for its hand, and a skeleton with no hips by name the joint both thighs hang from.
+    forearm for its hand, one with a shin but no foot the one unnamed joint hanging from its
+    shin for its foot, and a skeleton with no hips by name the joint both thighs hang from.
     A spine chain named only ``spine`` (Rigify's ``DEF-spine`` to ``DEF-spine.006``) is read
     from what hangs from it (:func:`_spine_chain`).
     """
@@ -297,6 +304,13 @@ def bone_kinds(skin):
             forearms = np.flatnonzero((kinds == "forearm") & (sides == side))
             palms = np.isin(parents, forearms) & (kinds == None)   # noqa: E711 (an object array)
             kinds[palms], sides[palms] = "hand", side
+        if "foot" not in set(kinds[sides == side]):
+            # no foot by name: the unnamed joint hanging from the shin is its foot (an r3f game's
+            # skin spells it ``foor.L``)
+            shins = np.flatnonzero((kinds == "shin") & (sides == side))
+            below = np.flatnonzero(np.isin(parents, shins) & (kinds == None))   # noqa: E711 (an object array)
+            if len(below) == 1:
+                kinds[below], sides[below] = "foot", side
     _spine_chain(kinds, parents)
     depth = joint_depths(parents)
     thighs = [ids[np.argmin(depth[ids])] for ids in (np.flatnonzero((kinds == "thigh") & (sides == side)) for side in SIDES)

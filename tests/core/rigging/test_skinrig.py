@@ -51,6 +51,9 @@ NAMES = [
     ("RightLowArm", ("forearm", "right")), ("l_tibia", ("shin", "left")), ("ShankR", ("shin", "right")),
     # Axis Neuron (Perception Neuron) BVH
     ("LeftForeFoot", ("toe", "left")), ("RightForeFoot", ("toe", "right")),
+    # limb words in the other order (an r3f game's skin), a Blender action's name before a tool's
+    ("leg_upper.L", ("thigh", "left")), ("arm_upper.R", ("upper_arm", "right")), ("leg_lower.L", ("shin", "left")),
+    ("idle_Bip01_L_Thigh", ("thigh", "left")), ("running_Bip01_Spine1", ("spine", None)),
     # helpers and no bone at all
     ("IKLegPole.L", (None, None)), ("FootControl.R", (None, None)), ("PoleTargetL", (None, None)),
     ("Foot.L_end", (None, None)), ("Bone", (None, None)), ("root", (None, None)), ("Sword", (None, None)),
