@@ -142,7 +142,11 @@ class Document:
             if b"JSON" not in chunks:
                 raise ValueError("it holds no JSON chunk: the file is damaged")
             data, self._blob = chunks[b"JSON"], chunks.get(b"BIN\0")
-        self.gltf = json.loads(data)
+        try:
+            self.gltf = json.loads(data)
+        except json.JSONDecodeError as err:   # an RTF, HTML or other text saved under a glTF name
+            raise ValueError(f"the file is not glTF JSON ({err}): it starts with {bytes(data.lstrip()[:12])!r} "
+                             "(saved by a word processor or a web page? export the .gltf or .glb again)") from None
         if not isinstance(self.gltf, dict):
             raise ValueError("the glTF JSON is not an object")
         for key in ("nodes", "meshes", "skins", "accessors", "bufferViews", "buffers", "scenes"):

@@ -146,8 +146,10 @@ def detect_joints(slicer, frame, guesses=None):
             if humanoid is None:
                 humanoid = has_head(slicer, frame.up) and not _lying_trunk(trunk, frame)
             if not humanoid:   # no humanoid's arms to hang
-                raise RigError(f"{err}: are the arms away from the body, and up and front right? pass up= and "
-                               "front=, or every joint with joints=", code="rig_no_arms") from None
+                raise RigError(f"{err}, and no head stands atop an upright trunk for arms to hang from: "
+                               "a four-legged animal or another non-humanoid is refused; for a humanoid, are the "
+                               "arms away from the body, and up and front right? pass up= and front=, or every "
+                               "joint with joints=", code="rig_no_arms") from None
             arm = _hanging_arm(frame, trunk, legs.mid, sign)
             if guesses is not None:
                 guesses.hanging_arms.add(side)

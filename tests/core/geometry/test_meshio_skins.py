@@ -568,6 +568,16 @@ def test_a_glb_cut_short_empty_or_saved_as_text_says_so(tmp_path, damage, says):
     assert err.value.code == "mesh_parse_error" and says in err.value.message
 
 
+def test_a_gltf_that_is_no_json_says_what_it_starts_with(tmp_path):
+    """A .gltf saved by a word processor (a public CesiumMan, RTF) said only 'Expecting property
+    name enclosed in double quotes'."""
+    path = tmp_path / "CesiumMan.gltf"
+    path.write_text(r"{\rtf1\ansi\deff0 {\fonttbl {\f0 Courier;}} {\f0 {\pard \"asset\" \par}}}")
+    with pytest.raises(MeshError) as err:
+        Mesh.load(path)
+    assert err.value.code == "mesh_parse_error" and "not glTF JSON" in err.value.message and "rtf1" in err.value.message
+
+
 def test_without_dracopy_a_draco_glb_is_unsupported_with_what_to_install(tmp_path, monkeypatch):
     import sys
 

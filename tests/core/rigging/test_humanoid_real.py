@@ -304,6 +304,8 @@ def test_four_legged_animals_are_refused_not_given_hanging_arms(name, code):
     with pytest.raises(RigError) as err:
         rig_humanoid(mesh)
     assert err.value.code == code and "joints=" in str(err.value)
+    if code == "rig_no_arms":   # it says first that such a body is refused, not only how to fix arms
+        assert "four-legged animal" in str(err.value)
 
 
 def _cut(mesh, keep):
