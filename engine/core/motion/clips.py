@@ -111,7 +111,7 @@ class Clip:
         ------
         engine.errors.ClipError
             ``clip_bad_range`` for a non-positive ``fps`` or a range outside the clip or empty;
-            ``clip_too_short`` for a clip of one frame.
+            ``clip_too_short`` for a clip of one frame, or a range shorter than one frame at ``fps``.
         """
         if self.frames < 2:
             raise ClipError(f"take '{self.take}' holds a single frame: a pose, not a motion (a clip needs two "
@@ -127,6 +127,10 @@ class Clip:
         if fps == self.fps and start == 0 and end >= self.duration - 1e-9:
             return self
         times = start + np.arange(int(np.floor((end - start) * fps + 1e-9)) + 1) / fps
+        if len(times) < 2:
+            raise ClipError(f"take '{self.take}' from {start:.3f} to {end:.3f} s is shorter than one frame at {fps:g} "
+                            "frames a second: it would play as a single pose (ask for a higher fps, or a longer "
+                            "range)", code="clip_too_short")
         u = np.clip(times * self.fps, 0, self.frames - 1)
         i = np.minimum(np.floor(u).astype(np.int64), self.frames - 2) if self.frames > 1 else np.zeros(len(u), int)
         j = np.minimum(i + 1, self.frames - 1)

@@ -111,7 +111,7 @@ def test_resampling_interpolates_between_frames_and_keeps_a_range(tmp_path):
     ("missing.bvh", None, None, None, "clip_file_not_found"), ("clip.fbx", None, None, None, "clip_format_unsupported"),
     ("clip.bvh", "other", None, None, "clip_unknown_take"), ("clip.bvh", None, 0.5, 0.2, "clip_bad_range"),
     ("clip.bvh", None, None, 9.0, "clip_bad_range"), ("broken.bvh", None, None, None, "clip_parse_error"),
-    ("pose.bvh", None, None, None, "clip_too_short")])
+    ("pose.bvh", None, None, None, "clip_too_short"), ("clip.bvh", None, 0.0, 0.01, "clip_too_short")])
 def test_unreadable_clips_and_bad_ranges_raise_coded_errors(tmp_path, name, take, start, end, code):
     write_bvh(tmp_path / "clip.bvh", [{}] * 25)
     write_bvh(tmp_path / "pose.bvh", [{}])
