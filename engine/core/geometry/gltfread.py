@@ -8,10 +8,10 @@ which leaves the file's positions ``v`` as they are (``J_j IBM_j = I``), and the
 where the node pose puts the skeleton's root joint (the root with the most joints below it):
 ``S = J_root IBM_root``; a node pose that is a frame of an animation (most ``J_j IBM_j`` differ
 from ``S``: Blender writes the current frame into the bones) places it by the skinned node
-instead, when that is of the root's scale and leans less than 45 degrees from it
-(:func:`engine.core.geometry.skin.root_placement`). A least-squares fit of the bind joints onto the node-pose joints
-fails on real files: Blender and FBX exports often keep the vertices in metres while the
-inverse bind matrices carry the armature's 100x scale (RobotExpressive's bind joints span
+instead, when that is of the root's scale and leans less than 45 degrees from it, else where
+the file's positions are, when they are (:func:`engine.core.geometry.skin.root_placement`).
+A least-squares fit of the bind joints onto the node-pose joints fails on real files: Blender
+and FBX exports often keep the vertices in metres while the inverse bind matrices carry the armature's 100x scale (RobotExpressive's bind joints span
 6 cm, its node joints 3 m). When a file's node pose is its bind pose every ``J_j IBM_j`` is
 ``S`` and both poses give the same mesh. Unskinned primitives keep their node transforms;
 in the bind pose one below a joint moves with that joint to its bind matrix (a robot's rigid

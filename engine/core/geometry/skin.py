@@ -164,7 +164,9 @@ def root_placement(joints, inverse_binds, parents, node_place=None):
     bind pose by the root's animated turn, lean and drop (six Mixamo characters exported from
     Blender stood 5-24 degrees off upright, 5-9 % of their height below the floor); the bind
     pose then goes where ``node_place`` puts it, when given and near (:func:`_near`): the
-    skinned node's world matrix, where three.js's ``skeleton.pose()`` and Blender show it.
+    skinned node's world matrix, where three.js's ``skeleton.pose()`` and Blender show it; else,
+    if they are near, at the file's own positions (a Blender export whose skinned node carries the
+    armature's 0.01 and whose vertices are already in metres, upright).
 
     Parameters
     ----------
@@ -184,8 +186,10 @@ def root_placement(joints, inverse_binds, parents, node_place=None):
         below = joints_below(parents)
         root = int(np.flatnonzero(agrees)[np.argmax(below[agrees])])
     S = skinning[root]
-    if node_place is not None and _posed(skinning, S) and _near(node_place, S) and not _same(node_place, S):
-        S = node_place
+    if node_place is not None and _posed(skinning, S):
+        near = [M for M in (node_place, np.eye(4)) if _near(M, S)]
+        if near and not _same(near[0], S):
+            S = near[0]
     return skinning, np.broadcast_to(S, inverse_binds.shape), S @ np.linalg.inv(inverse_binds)
 
 

@@ -117,28 +117,38 @@ def test_a_node_pose_that_is_an_animation_frame_leaves_the_bind_pose_upright(tmp
 
 
 def test_a_skinned_node_of_another_scale_or_axis_does_not_place_the_bind_pose():
-    """Only a node of the root's scale, standing the mesh up within LEAN_DEG of it, places the
-    bind pose of an animated node pose: a Rigify export's mesh node lies 90 degrees from its
-    armature, a Mixamo one under Blender's armature is 100x small."""
+    """Only a placement of the root's scale, standing the mesh up within LEAN_DEG of it, places
+    the bind pose of an animated node pose: the skinned node's, else the file's own positions
+    (a Rigify export's mesh node lies 90 degrees from its armature, a Mixamo one under Blender's
+    armature is 100x small); with neither near, the animated root places it."""
     from scipy.spatial.transform import Rotation
     from engine.core.geometry.skin import root_placement
 
-    bones = np.stack([np.eye(4)] * 3)
-    bones[:, :3, 3] = [[0, 1, 0], [0, 1.5, 0], [0, 1.7, 0]]
-    inverse_binds = np.linalg.inv(bones)
-    animated = np.eye(4)
-    animated[:3, :3] = Rotation.from_euler("x", 15, degrees=True).as_matrix()
-    bend = np.eye(4)
-    bend[:3, :3] = Rotation.from_euler("z", 30, degrees=True).as_matrix()
-    joints = animated @ bones
-    joints[1] = joints[1] @ bend                                   # the spine bends, the head with it
-    joints[2] = joints[1] @ np.linalg.inv(bones[1]) @ bones[2]
+    def skeleton(unit):
+        bones = np.stack([np.eye(4)] * 3)
+        bones[:, :3, 3] = unit * np.array([[0, 1, 0], [0, 1.5, 0], [0, 1.7, 0]])
+        animated = np.diag([unit, unit, unit, 1.0])
+        animated[:3, :3] = unit * Rotation.from_euler("x", 15, degrees=True).as_matrix()
+        bend = np.eye(4)
+        bend[:3, :3] = Rotation.from_euler("z", 30, degrees=True).as_matrix()
+        joints = animated @ np.linalg.inv(np.diag([unit, unit, unit, 1.0])) @ bones
+        joints[1] = joints[1] @ bend                                   # the spine bends, the head with it
+        joints[2] = joints[1] @ np.linalg.inv(bones[1]) @ bones[2]
+        return bones, np.linalg.inv(np.diag([unit, unit, unit, 1.0])) @ bones, joints, animated
+
     lying, small = np.eye(4), np.diag([0.01, 0.01, 0.01, 1.0])
     lying[:3, :3] = Rotation.from_euler("x", 90, degrees=True).as_matrix()
-    for node_place, placed_by in ((np.eye(4), np.eye(4)), (lying, animated), (small, animated)):
+    bones, raw, joints, animated = skeleton(1.0)
+    inverse_binds = np.linalg.inv(raw)
+    for node_place, placed_by in ((np.eye(4), np.eye(4)), (lying, np.eye(4)), (small, np.eye(4))):
         _, bind, _ = root_placement(joints, inverse_binds, [-1, 0, 1], node_place)
         np.testing.assert_allclose(bind[0], placed_by, atol=1e-12)
-    _, bind, _ = root_placement(bones, inverse_binds, [-1, 0, 1], lying)     # a node pose at bind
+    bones, raw, joints, animated = skeleton(100.0)                 # a skeleton in centimetres
+    lying_cm = lying.copy()
+    lying_cm[:3, :3] *= 100.0
+    _, bind, _ = root_placement(joints, np.linalg.inv(raw), [-1, 0, 1], lying_cm)
+    np.testing.assert_allclose(bind[0], animated, atol=1e-9)
+    _, bind, _ = root_placement(bones, np.linalg.inv(bones), [-1, 0, 1], lying)     # a node pose at bind
     np.testing.assert_allclose(bind[0], np.eye(4), atol=1e-12)
 
 
