@@ -144,6 +144,9 @@ ZONE_TURN_DEG = 45.0
 #: Seconds either side of a frame over which the body's speed between stances is matched to
 #: its legs' stride.
 STEP_WINDOW = 0.5
+#: A clip whose root rotation turns its hips and spine this much (median, degrees) from where its
+#: joints put them gives the pelvis the turn of its hips' and spine's frame instead.
+PELVIS_SPIN_DEG = 30.0
 #: Seconds over which a released foot eases from where it was held back onto the clip's path.
 RELEASE = 0.15
 #: A held leg is straightened to at most this fraction of its length (a fully straight leg
@@ -537,6 +540,8 @@ class _Plan:
                 continue
             j = k[source]
             relative = clip.rotations[:, j] @ clip.rest_rotations[j].T
+            if name == "pelvis":
+                relative = self._pelvis_turn(clip, k, relative)
             D[name] = G_move @ relative @ G_rest.T @ A[name]
         riders = [name for name, (_, _, _, sources) in HANDLES.items()
                   if name not in still and not any(s in k for s in sources)]
@@ -582,6 +587,30 @@ class _Plan:
             centre = joints[HANDLES[name][0]]
             self.maps[:, i, :3, :3] = D[name]
             self.maps[:, i, :3, 3] = positions[name] - D[name] @ centre
+
+    def _pelvis_turn(self, clip, k, relative):
+        """``(N,3,3)`` the pelvis' turn from rest: the clip's root rotation ``relative``, or, where
+        that turns its hips and spine elsewhere than they go (by a median over
+        :data:`PELVIS_SPIN_DEG`: a video-estimated clip's root spun 90 degrees above hip joints
+        at its own place, which undo it), the turn of the frame its hips and spine span."""
+        trunk = next((t for t in ("neck", "chest", "spine") if t in k), None)
+        if trunk is None:
+            return relative
+
+        def frames(X):
+            unit = lambda v: v / np.linalg.norm(v, axis=-1, keepdims=True)   # noqa: E731
+            left = unit(X[..., k["left_hip"], :] - X[..., k["right_hip"], :])
+            rise = X[..., k[trunk], :] - 0.5 * (X[..., k["left_hip"], :] + X[..., k["right_hip"], :])
+            up = unit(rise - np.sum(rise * left, axis=-1, keepdims=True) * left)
+            return np.stack([left, up, np.cross(left, up)], axis=-1)
+
+        spanned = frames(clip.positions) @ frames(clip.rest_positions).T
+        apart = Rotation.from_matrix(np.swapaxes(relative, 1, 2) @ spanned).magnitude()
+        if np.degrees(np.median(apart)) <= PELVIS_SPIN_DEG:
+            return relative
+        self.warnings.append(f"the clip's root rotation turns its hips {np.degrees(np.median(apart)):.0f} degrees "
+                             "from where its hip joints go: the pelvis turns as its hips and spine do")
+        return spanned
 
     @staticmethod
     def _alignment(name, a, b, parent, A, joints, k, Xr, G_rest, up):

@@ -274,6 +274,22 @@ def test_a_clip_whose_feet_never_plant_says_so():
     assert not r.stance.any() and any("no foot is planted" in w for w in r.warnings)
 
 
+def test_a_root_rotation_its_hips_do_not_follow_leaves_the_pelvis_where_its_hips_go(rigged):
+    """A video-estimated BVH spins its root 90 degrees above hip joints of its own (offset 0)
+    that undo it: the pelvis turned with the root, the hips rose and the held feet floated a
+    fifth of the height above the floor. The pelvis turns as the clip's hips and spine do."""
+    d, rig = rigged
+    clip = read_clip(shared(MOTION, "walk.bvh"), end=1.0)
+    hips = clip.names.index("Hip")
+    spun = clip.rotations.copy()
+    spun[:, hips] = Rotation.from_euler("z", 90, degrees=True).as_matrix() @ spun[:, hips]
+    plain = retarget(d, rig, clip, fps=24)
+    turned = retarget(d, rig, replace(clip, rotations=spun), fps=24)
+    assert any("root rotation" in w for w in turned.warnings) and not any("root rotation" in w for w in plain.warnings)
+    gap = np.linalg.norm(turned.vertices - plain.vertices, axis=2).max() / rig.frame.height
+    assert gap < 0.05 and turned.max_strain < plain.max_strain + 0.05
+
+
 def test_spikes_are_strained_frames_well_over_a_neighbour():
     strains = np.array([0.5, 0.2, 0.25, 0.45, 0.31, 0.32, 0.6, 0.58, 0.4])
     assert retargeting._spikes(strains).tolist() == [True, False, False, True, False, False, True, True, False]
