@@ -598,13 +598,21 @@ class _Plan:
             return relative
 
         def frames(X):
-            unit = lambda v: v / np.linalg.norm(v, axis=-1, keepdims=True)   # noqa: E731
-            left = unit(X[..., k["left_hip"], :] - X[..., k["right_hip"], :])
+            """``(...,3,3)`` columns left, up, front of the hips and spine, None where they span none."""
+            across = X[..., k["left_hip"], :] - X[..., k["right_hip"], :]
             rise = X[..., k[trunk], :] - 0.5 * (X[..., k["left_hip"], :] + X[..., k["right_hip"], :])
-            up = unit(rise - np.sum(rise * left, axis=-1, keepdims=True) * left)
+            left = across / np.maximum(np.linalg.norm(across, axis=-1, keepdims=True), 1e-300)
+            rise = rise - np.sum(rise * left, axis=-1, keepdims=True) * left
+            size = np.linalg.norm(across, axis=-1).min(), np.linalg.norm(rise, axis=-1).min()
+            if min(size) <= 1e-6 * float(np.ptp(clip.rest_positions, axis=0).max()):
+                return None
+            up = rise / np.linalg.norm(rise, axis=-1, keepdims=True)
             return np.stack([left, up, np.cross(left, up)], axis=-1)
 
-        spanned = frames(clip.positions) @ frames(clip.rest_positions).T
+        now, rest = frames(clip.positions), frames(clip.rest_positions)
+        if now is None or rest is None:     # hips at one place, or a trunk joint between them
+            return relative
+        spanned = now @ rest.T
         apart = Rotation.from_matrix(np.swapaxes(relative, 1, 2) @ spanned).magnitude()
         if np.degrees(np.median(apart)) <= PELVIS_SPIN_DEG:
             return relative
