@@ -254,7 +254,7 @@ def prepare(deformer, rig, clip, in_place=False, fps=None, start=None, end=None,
         raise ClipError(f"the clip's joints {named} give no {lacking}: name them with "
                         "map={clip joint: rig joint}", code="clip_unmapped")
     _check_hips(clip, mapping)
-    clip, notes = _off_the_treadmill(clip, mapping)       # the clip's own warnings, for whichever plan is played
+    clip, notes = _off_the_treadmill(clip, mapping, in_place)       # the clip's own warnings, for whichever plan is played
     by_name = {h.name: h for h in deformer.handles}
     plan = _Plan(rig, clip, mapping, bool(in_place), _zones(by_name, deformer.mesh.vertices, rig.joints))
     if rigid:
@@ -364,7 +364,7 @@ def prepare(deformer, rig, clip, in_place=False, fps=None, start=None, end=None,
     return run
 
 
-def _off_the_treadmill(clip, mapping):
+def _off_the_treadmill(clip, mapping, in_place):
     """``(clip, notes)``: an in-place take (:func:`engine.core.motion.footing.treadmill`) moved
     along as its planted feet carry it, so they are held, with a note that says so; any other
     clip as it is."""
@@ -373,15 +373,25 @@ def _off_the_treadmill(clip, mapping):
     ankles = np.stack([X[:, k[f"{s}_ankle"]] for s in SIDES], axis=1)
     root = 0.5 * (X[:, k["left_hip"]] + X[:, k["right_hip"]])
     up = clip.up / np.linalg.norm(clip.up)
-    leg = float(np.mean([np.linalg.norm(clip.rest_positions[k[f"{s}_hip"]] - clip.rest_positions[k[f"{s}_ankle"]])
-                         for s in SIDES]))
+    leg = clip_leg(clip, k)
     travel = footing.treadmill(ankles, root, up, leg, clip.fps)
     if travel is None:
         return clip, []
     speed = np.linalg.norm(travel[-1] - travel[0]) / max(clip.duration, 1e-300) / leg
+    kept = "the body is kept in place" if in_place else "in_place=True keeps the body in place"
     return replace(clip, positions=X + travel[:, None, :]), [
         f"the clip walks in place (its feet slide back {speed:.2f} legs a second as they touch the ground): it "
-        "travels as its feet carry it, so that they can be held; in_place=True keeps the body in place"]
+        f"travels as its feet carry it, so that they can be held; {kept}"]
+
+
+def clip_leg(clip, k):
+    """The clip's leg length (its units): hip to knee plus knee to ankle at rest, the mean of
+    both sides (``k``: rig joint -> clip joint index). Summed bone by bone, so a rest pose with a
+    bent knee (an animation-only glTF rests in a frame of its dance) measures the whole leg: the
+    straight hip-to-ankle line gave a Y Bot's dance 1.49 times its size, 18-36 cm above the floor."""
+    X = clip.rest_positions
+    return float(np.mean([np.linalg.norm(X[k[f"{s}_hip"]] - X[k[f"{s}_knee"]]) +
+                          np.linalg.norm(X[k[f"{s}_knee"]] - X[k[f"{s}_ankle"]]) for s in SIDES]))
 
 
 def _check_hips(clip, mapping):
@@ -526,8 +536,8 @@ class _Plan:
         u = clip.up / np.linalg.norm(clip.up)
         G_rest = C @ _body_axes(Xr[k["left_hip"]] - Xr[k["right_hip"]], _rest_up(Xr, k, u, clip.names)).T
         G_move = C @ _body_axes(X[0, k["left_hip"]] - X[0, k["right_hip"]], u).T
-        clip_leg = float(np.mean([np.linalg.norm(Xr[k[f"{s}_hip"]] - Xr[k[f"{s}_ankle"]]) for s in SIDES]))
-        self.scale = rig.leg_length / clip_leg
+        leg = clip_leg(clip, k)
+        self.scale = rig.leg_length / leg
         # rotations: each handle's D(t) (N,3,3)
         N = clip.frames
         D, A = {}, {}
@@ -561,14 +571,14 @@ class _Plan:
         travel -= np.outer(travel @ up, up)
         rest_ankle = np.mean([joints[f"{s}_ankle"] @ up for s in SIDES])
         height = rest_ankle + self.scale * (root @ u - ground)
-        self.contact = footing.contacts(ankles, u, clip_leg, clip.fps)
+        self.contact = footing.contacts(ankles, u, leg, clip.fps)
         if not self.contact.any():
             self.warnings.append("no foot is planted anywhere in the clip (none is both near its ground and "
                                  "slow): the feet follow the clip, nothing is held, and max_foot_slide measures none")
         self.straightness = {s: _straightness(joints, s) for s in SIDES}
         self.joints = joints
         standing = joints["pelvis"] + np.outer(height - joints["pelvis"] @ up, up)
-        passing = footing.passed_over(self.contact, root, u, clip_leg)
+        passing = footing.passed_over(self.contact, root, u, leg)
         travel = self._stepped(travel, self._forward(standing, D), up, passing)
         pelvis = standing + travel
         # forward kinematics on the character's joints, then the held feet and their legs

@@ -290,6 +290,33 @@ def test_a_root_rotation_its_hips_do_not_follow_leaves_the_pelvis_where_its_hips
     assert gap < 0.05 and turned.max_strain < plain.max_strain + 0.05
 
 
+def test_a_clip_resting_on_a_bent_knee_is_scaled_by_its_whole_leg(rigged):
+    """An animation-only glTF rests in a frame of its dance, one knee folded: its straight
+    hip-to-ankle line made a Y Bot's dance 1.49 times its size, 18-36 cm above the floor. The
+    scale sums the bones, so it is the straight-legged clip's."""
+    d, rig = rigged
+    clip = read_clip(shared(MOTION, "walk.bvh"), end=1.0)
+    X = clip.rest_positions.copy()
+    mapping = retargeting.joint_map(clip)
+    knee, ankle = (clip.names.index(mapping[j]) for j in ("left_knee", "left_ankle"))
+    below = [j for j in range(len(clip.names)) if _descends(clip.parents, j, knee) and j != knee]
+    fold = Rotation.from_euler("x", 70, degrees=True).as_matrix()
+    X[below] = X[knee] + (X[below] - X[knee]) @ fold.T
+    bent = replace(clip, rest_positions=X)
+    straight_scale = retarget(d, rig, clip, fps=12).scale
+    hip = clip.names.index(mapping["left_hip"])
+    assert np.linalg.norm(X[ankle] - X[hip]) < 0.9 * np.linalg.norm(clip.rest_positions[ankle] - clip.rest_positions[hip])
+    assert retarget(d, rig, bent, fps=12).scale == pytest.approx(straight_scale, rel=1e-9)
+
+
+def _descends(parents, j, ancestor):
+    while j >= 0:
+        if j == ancestor:
+            return True
+        j = parents[j]
+    return False
+
+
 def test_spikes_are_strained_frames_well_over_a_neighbour():
     strains = np.array([0.5, 0.2, 0.25, 0.45, 0.31, 0.32, 0.6, 0.58, 0.4])
     assert retargeting._spikes(strains).tolist() == [True, False, False, True, False, False, True, True, False]
