@@ -20,6 +20,7 @@ Examples
 ['.glb', '.gltf', '.obj', '.pc2', '.ply', '.usd', '.usda', '.usdc']
 """
 
+import inspect
 from pathlib import Path
 
 from engine.core import checks
@@ -70,6 +71,21 @@ def export(path, faces, frames_vertices, fps, exporters=None, **options):
     if ext not in table:
         raise ExportError(f"cannot export '{Path(path).name}': supported extensions are "
                           f"{', '.join(sorted(table))}", code="export_format_unsupported")
+    takes = _options(table[ext])
+    for name in options if takes is not None else ():
+        if isinstance(name, str) and name not in takes:
+            where = sorted(e for e, writer in table.items() if name in (_options(writer) or ()))
+            raise ExportError(f"'{name}' is no option of the {ext} writer (it takes {sorted(takes) or 'none'})"
+                              + (f"; {', '.join(where)} take it" if where else ""), code="export_bad_option")
     checks.bind(table[ext], f"the {ext} writer", (path, faces, frames_vertices, fps), options, error=ExportError,
                 code="export_bad_option")
     return table[ext](path, faces, frames_vertices, fps, **options)
+
+
+def _options(writer):
+    """The keyword options a writer takes, its parameters after ``path, faces, frames, fps``; None
+    for one that takes any (``**options``)."""
+    parameters = list(inspect.signature(writer).parameters.values())
+    if any(p.kind is inspect.Parameter.VAR_KEYWORD for p in parameters):
+        return None
+    return {p.name for p in parameters[4:]}

@@ -126,8 +126,11 @@ SPIKE = 0.05
 #: the frames each easing pass solves again as they were (to go back to the least strained
 #: run), and the refinement's quaternions (half floats, 4 a vertex).
 JOB_BYTES_PER_COORDINATE = 4 * (1 + EASE_PASSES) + 2 * 4 / 3
-#: Share of a retarget's progress its first pass reports; the easing passes report the rest.
+#: Share of a retarget's progress its first pass reports ...
 FIRST_PASS_SHARE = 0.8
+#: ... the easing passes up to this share, and the settling of spiking frames the rest (the
+#: progress only rises: the settling had reported the first pass's share after the easing).
+SETTLE_SHARE = 0.95
 #: Handles never eased: knees keep the clip's bend (eased too, the crouching CMU clips' knee
 #: correlation fell to 0.79-0.80).
 UNEASED = ("shin",)
@@ -296,7 +299,8 @@ def prepare(deformer, rig, clip, in_place=False, fps=None, start=None, end=None,
         strains = strains.copy()
         for done, f in enumerate(spiking):
             if progress is not None:
-                progress(FIRST_PASS_SHARE, f, f"settling strained frames: {done + 1}/{len(spiking)}")
+                progress(SETTLE_SHARE + (1 - SETTLE_SHARE) * done / len(spiking), f,
+                         f"settling strained frames: {done + 1}/{len(spiking)}")
             was, turned = frames[f].copy(), rotations[f].copy()
             solve(plan, frames, rotations, np.arange(len(frames)) == f, lambda _: None, cancel,
                   before=plan, again=SETTLE_REFINE)
@@ -336,7 +340,7 @@ def prepare(deformer, rig, clip, in_place=False, fps=None, start=None, end=None,
 
             def eased_progress(f, k=k, done=done, total=int(todo.sum())):
                 if progress is not None:
-                    share = FIRST_PASS_SHARE + (1 - FIRST_PASS_SHARE) * (k + done[f] / total) / EASE_PASSES
+                    share = FIRST_PASS_SHARE + (SETTLE_SHARE - FIRST_PASS_SHARE) * (k + done[f] / total) / EASE_PASSES
                     progress(share, f, f"easing strained joints, pass {k + 1}: frame {done[f]}/{total}")
 
             solve(eased, frames, rotations, todo, eased_progress, cancel, before=current,

@@ -112,6 +112,7 @@ def test_an_option_the_writer_does_not_take_is_a_coded_error(tmp_path, animation
     with pytest.raises(ExportError) as err:
         export(tmp_path / "walk.pc2", F, frames, FPS, loop=True)
     assert err.value.code == "export_bad_option" and "loop" in err.value.message
+    assert ".glb, .gltf take it" in err.value.message and "unexpected keyword" not in err.value.message
     assert not list(tmp_path.iterdir())
 
 

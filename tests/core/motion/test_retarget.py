@@ -217,6 +217,11 @@ def test_progress_counts_frames_and_cancel_stops_the_retarget(rigged, clips):
     retarget(deformer, rig, clips["bend"], fps=12, refine=0, progress=lambda x, f, m: seen.append((x, f)))
     assert [f for _, f in seen[:7]] == list(range(7)) and seen[-1] == (1.0, 6)   # every frame, then done
     assert all(a[0] <= b[0] for a, b in zip(seen, seen[1:]))                    # never backwards
+    settling = []
+    with pytest.MonkeyPatch.context() as patch:    # frames that spike are settled last: still forwards
+        patch.setattr(retargeting, "_spikes", lambda strains: np.arange(len(strains)) % 3 == 1)
+        retarget(deformer, rig, clips["bend"], fps=12, refine=1, progress=lambda x, f, m: settling.append((x, m)))
+    assert any("settling" in m for _, m in settling) and all(a[0] <= b[0] for a, b in zip(settling, settling[1:]))
     stop = threading.Event()
     stop.set()
     with pytest.raises(Cancelled):
