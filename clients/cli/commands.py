@@ -154,7 +154,8 @@ def listing(client, opts):
     rows = {"meshes": lambda m: f"{m['mesh']}: {m['vertices']} vertices, handles {', '.join(m['handles']) or '-'}, "
                                 f"poses {', '.join(m['poses']) or '-'}",
             "handles": lambda h: f"{h['handle']}: {h['vertices']} vertices",
-            "poses": str, "jobs": lambda j: f"{j['job']} {j['kind']} {j['state']} {j['progress']:.0%}{_review(j)}"}[opts.what]
+            "poses": str, "jobs": lambda j: f"{j['job']} {j['kind']} {j['state']} {j['progress']:.0%}"
+                                                 f"{' (result evicted)' if j.get('evicted') else ''}{_review(j)}"}[opts.what]
     if opts.what == "jobs":  # reviewed jobs the engine no longer holds (after a restart) keep their notes
         known = {j["job"] for j in r["jobs"]}
         r["jobs"] += [{"job": v["job"], "kind": v["kind"], "state": "gone", "progress": 1.0,

@@ -150,7 +150,8 @@ class Jobs:
         self.evict()
         job = self._jobs.get(job_id) if isinstance(job_id, str) else None
         if job is None:
-            raise RiglessError(f"no job '{job_id}' (the status of the last {KEEP_STATUS} finished jobs is kept)",
+            raise RiglessError(f"no job '{job_id}': jobs live in this engine's memory only, so one from before a "
+                               f"restart is gone, and of finished jobs the status of the last {KEEP_STATUS} is kept",
                                code="unknown_job")
         return job
 

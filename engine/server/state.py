@@ -85,8 +85,8 @@ class MeshEntry:
     def deformer(self):
         """The deformer for the current handle layout, built on first use after a change."""
         if not self.handles:
-            raise HandleError(f"mesh '{self.mesh.name}' has no handles: add one with handle.set",
-                              code="no_handles")
+            raise HandleError(f"mesh '{self.mesh.name}' has no handles: add one with handle.set, or rig a "
+                              "humanoid with rig.humanoid (`rigless rig humanoid MESH`)", code="no_handles")
         if self._deformer is None:
             self._deformer = Deformer(self.mesh, list(self.handles.values()),
                                       pin_unconstrained=self.pin_unconstrained)

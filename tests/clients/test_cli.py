@@ -168,3 +168,19 @@ def test_render_no_handles_turns_the_rigidity_colours_off():
         with pytest.raises(RuntimeError, match="sent"):
             opts.run(client, opts)
         assert client.sent[0] == "render" and client.sent[1]["handles"] is colours
+
+
+def test_list_jobs_says_which_results_were_evicted():
+    """A finished job whose result the engine dropped (``max_job_results``) listed as plain
+    'done 100%', so a user found out only on export."""
+    from types import SimpleNamespace
+
+    from clients.cli.commands import listing
+
+    jobs = [{"job": "a1", "kind": "walk", "state": "done", "progress": 1.0, "evicted": True},
+            {"job": "b2", "kind": "walk", "state": "done", "progress": 1.0, "evicted": False}]
+    replies = {"job.list": {"jobs": jobs}, "job.reviews": {"reviews": []}}
+    client = SimpleNamespace(call=lambda command, **args: replies[command])
+    _, text = listing(client, SimpleNamespace(what="jobs", mesh=None))
+    first, second = text.splitlines()
+    assert first.endswith("(result evicted)") and "evicted" not in second
