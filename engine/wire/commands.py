@@ -221,7 +221,8 @@ JOBS = (
             "images and video, as a job.", (
         Arg("mesh", "str", "the mesh (with `scene`: the scene's mesh of that name, default its first)"),
         Arg("scene", "str", "a scene file rendered on its own (the engine's meshes are untouched)"),
-        Arg("job", "str", "a finished animate/walk/motion job of the mesh: every frame"),
+        Arg("job", "str", "a finished animate/walk/motion job of the mesh: every frame, on the mesh it animated "
+            "(also once that mesh is replaced)"),
         Arg("weights", "map", "a pose blend to render", shows="{pose: t}"),
         Arg("outputs", "map", "workspace paths ending in `.png`, a folder, `.mp4`, `.png`", default=REQUIRED,
             shows="{png?, png_sequence?, mp4?, contact_sheet?}"),

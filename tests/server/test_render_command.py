@@ -43,6 +43,19 @@ def test_render_a_still_and_an_animation_job(engine, client, grid_mesh):
     assert info.value.code == "render_bad_spec"
 
 
+def test_a_job_renders_on_the_mesh_it_animated_after_that_mesh_is_replaced(engine, client, grid_mesh):
+    """Export writes a finished job with the mesh it animated, but render took the engine's mesh of
+    that name: once replaced, the job could not be rendered, with a message naming the mesh twice."""
+    from tests.helpers import grid
+
+    name, _, _ = grid_mesh
+    anim = client.call("animate", mesh=name, frames=[{"right": np.eye(4).tolist()}] * 3, fps=12)["job"]
+    assert client.wait(anim, timeout=60)["state"] == "done"
+    client.upload(name, *grid(5))                                   # the name now holds another mesh
+    job = client.call("render", mesh=name, job=anim, size=[160, 120], outputs={"png": "renders/replaced.png"})["job"]
+    assert client.wait(job, timeout=180)["state"] == "done" and client.job_result(job)["frames"] == 3
+
+
 def test_render_refuses_bad_requests_before_queuing(client, grid_mesh):
     name = grid_mesh[0]
     assert error_code(client.call, "render", mesh=name, outputs={}) == "render_no_outputs"

@@ -260,22 +260,20 @@ def render(ctx, args):
     renderer options as in :mod:`engine.render.review`. A scene is read on its own: the
     engine's meshes are left as they are.
     """
-    mesh, handles, deformer, library, last, settings = _render_subject(ctx, args)
     job_fps = None
-    if "job" in args:
+    if "job" in args:   # the job's frames on the mesh it animated, as export writes them
         job, source = _finished_frames(ctx, args["job"])
         frames, job_fps = source["vertices"], source.get("fps")
-        if frames.shape[1] != mesh.n_vertices:
-            raise ArgumentError(f"job '{job.id}' animates '{job.mesh.name}' ({frames.shape[1]} vertices), not "
-                                f"'{mesh.name}' ({mesh.n_vertices}): render it with mesh={job.mesh.name!r}",
-                                code="render_bad_spec")
-    elif "weights" in args:
-        deformer = deformer()
-        shape = quality(settings, args, job=True, deformer=deformer)
-        frames = deformer.deform(library().blend(checked_weights(args["weights"])),
-                                   refine=frame_refine(0, shape["refine"]), volume=shape["volume"])
+        mesh, handles = _job_subject(ctx, args, job)
     else:
-        frames = mesh.vertices if last is None else last
+        mesh, handles, deformer, library, last, settings = _render_subject(ctx, args)
+        if "weights" in args:
+            deformer = deformer()
+            shape = quality(settings, args, job=True, deformer=deformer)
+            frames = deformer.deform(library().blend(checked_weights(args["weights"])),
+                                     refine=frame_refine(0, shape["refine"]), volume=shape["volume"])
+        else:
+            frames = mesh.vertices if last is None else last
     outputs = args["outputs"]
     unknown = [kind for kind in outputs if kind not in RENDER_OUTPUTS]
     if unknown:
@@ -305,6 +303,19 @@ def render(ctx, args):
         return result
 
     return {"job": ctx.jobs.submit("render", work).id}
+
+
+def _job_subject(ctx, args, job):
+    """``(mesh, handles)`` a finished ``job`` renders on: the mesh it animated, with the handles
+    of the engine's mesh of that name while it is still that mesh (replaced or deleted since the
+    job ran: no handles to shade; the frames are the job's either way)."""
+    if "scene" in args:
+        raise ArgumentError("render a job's frames with mesh= (or nothing), not scene=", code="render_bad_spec")
+    if args["mesh"] is not None and args["mesh"] != job.mesh.name:
+        raise ArgumentError(f"job '{job.id}' animates '{job.mesh.name}', not '{args['mesh']}': render it with "
+                            f"mesh={job.mesh.name!r}, or no mesh", code="render_bad_spec")
+    entry = ctx.state.meshes.get(job.mesh.name)
+    return job.mesh, list(entry.handles.values()) if entry is not None and entry.mesh is job.mesh else []
 
 
 def _render_subject(ctx, args):
