@@ -351,7 +351,7 @@ SUBCOMMANDS = [
      "rigless retarget man walk.bvh --start 0.05 --in-place", _retarget_args),
     ("render", render, "render a mesh, a scene file or an animation job to MP4/PNG (a job, with a progress bar)",
      "rigless render man --job 3f2a --out review.mp4 --camera three-quarter --size 1280x720", _render_args),
-    ("export", export, "write a finished animate/walk job to USD, PC2, glTF or OBJ/PLY sequences",
+    ("export", export, "write a finished animate/walk/motion job to USD, PC2, glTF or OBJ/PLY sequences",
      "rigless export 3f2a out/walk.usdc --start-frame 1001", _export_args),
     ("save", save, "write the engine's meshes, handles and poses to a scene file", "rigless save scenes/arm.json",
      _save_args),

@@ -45,7 +45,7 @@ def _option(arg, default):
     if arg.type == "bool":
         off = arg.default is True  # a flag that turns an engine default off, e.g. --no-handles
         return {"action": "store_false" if off else "store_true", "default": True if off else None,
-                "help": f"{arg.help} (the flag turns this off)" if off else arg.help}
+                "help": f"{arg.help} (on by default; this flag turns it off)" if off else arg.help}
     option = {"help": arg.help + shown, "default": default, "required": arg.required}
     if arg.type in ("int", "number"):
         option["type"] = int if arg.type == "int" else float

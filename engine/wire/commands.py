@@ -238,7 +238,7 @@ JOBS = (
             "sequences (or a plugin's format).", (
         Arg("job", "str", "a finished animate, walk or motion job", default=REQUIRED),
         Arg("path", "str", "the output, inside the workspace; its extension picks the writer", default=REQUIRED),
-        Arg("format", "str", "usda, usdc, pc2, glb, gltf, obj, ply or a plugin's: used and appended"),
+        Arg("format", "str", "usd, usda, usdc, pc2, glb, gltf, obj, ply or a plugin's: used and appended"),
         Arg("start_frame", "int", "number of the first frame (every format; default 1)", minimum=-(1 << 24),
             maximum=1 << 24),
         Arg("loop", "bool", "glTF: the clip plays back into its first frame (in-place cycles)"))),
