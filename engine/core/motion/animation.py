@@ -261,8 +261,9 @@ class Driver:
                                      warm=False if periodic else warm)
             frames[f] = P
             points[f] = P[self.vertices]
-            if progress is not None:
-                progress((f + 1) / N, f, f"frame {f + 1}/{N}")
+            if progress is not None:   # a cycle's last frame closes it: the clip keeps N - 1
+                shown = N - 1 if periodic else N
+                progress((f + 1) / N, f, f"frame {f + 1}/{shown}" if f < shown else "closing the cycle")
         return Animation(frames, fps, times, targets, points, self.mode, weights_log, self.handles)
 
     def _direct(self, targets, rotations, root):

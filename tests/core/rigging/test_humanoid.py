@@ -245,8 +245,11 @@ def test_a_trailing_foot_rolls_onto_its_toe_before_it_swings(rig, rigged):
 
 def test_in_place_walk_loops(rig, rigged, tmp_path):
     d, lib = rigged
-    clip = walk(d, library=lib, steps=2, in_place=True, **rig.walk_options())
+    said = []
+    clip = walk(d, library=lib, steps=2, in_place=True, **rig.walk_options(),
+                progress=lambda fraction, f, message: said.append(message))
     assert clip.loop_error <= 1e-4
+    assert said[-1] == "closing the cycle" and said[-2] == f"frame {clip.frames}/{clip.frames}"   # as it holds
     span = np.ptp(clip.vertices[:, :, 2].mean(axis=1))
     assert span < 0.05, "the body's travel is removed"
     assert clip.looped.shape == (clip.frames + 1,) + clip.vertices.shape[1:]
