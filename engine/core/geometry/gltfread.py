@@ -11,12 +11,13 @@ from ``S``: Blender writes the current frame into the bones) places it by the sk
 instead, when that is of the root's scale and leans less than 45 degrees from it, else where
 the file's positions are, when they are (:func:`engine.core.geometry.skin.root_placement`).
 A least-squares fit of the bind joints onto the node-pose joints fails on real files: Blender
-and FBX exports often keep the vertices in metres while the inverse bind matrices carry the armature's 100x scale (RobotExpressive's bind joints span
-6 cm, its node joints 3 m). When a file's node pose is its bind pose every ``J_j IBM_j`` is
-``S`` and both poses give the same mesh. Unskinned primitives keep their node transforms;
-in the bind pose one below a joint moves with that joint to its bind matrix (a robot's rigid
-forearm stays on its skinned hand). Morph targets take their default weights (the node's, else
-the mesh's), as viewers show a file before it plays; sparse accessors are applied;
+and FBX exports often keep the vertices in metres while the inverse bind matrices carry the
+armature's 100x scale (RobotExpressive's bind joints span 6 cm, its node joints 3 m). When a
+file's node pose is its bind pose every ``J_j IBM_j`` is ``S`` and both poses give the same
+mesh. Unskinned primitives keep their node transforms; in the bind pose one below a joint
+moves with that joint to its bind matrix (a robot's rigid forearm stays on its skinned hand).
+Morph targets take their default weights (the node's, else the mesh's), as viewers show a file
+before it plays; sparse accessors are applied;
 Draco-compressed primitives (``KHR_draco_mesh_compression``) are decoded with DracoPy, and
 meshopt-compressed buffer views (``EXT_meshopt_compression``, gltf-transform's default) with
 meshoptimizer (the optional ``meshopt`` extra: it builds from source).

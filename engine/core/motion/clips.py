@@ -446,7 +446,8 @@ def _read_gltf(path, take, fps):
         raise ClipError(f"'{path.name}' has no animation '{take}'; it has {names}", code="clip_unknown_take")
     animation = animations[names.index(take)][1]
     nodes = gltf["nodes"]
-    order = list(doc.world_matrices())            # every node of the scene, parents first
+    world = doc.world_matrices()
+    order = list(world)                           # every node of the scene, parents first
     index = {node: k for k, node in enumerate(order)}
     parent_of = doc.parents()
     parents = np.array([index.get(parent_of.get(node), -1) for node in order], dtype=np.int64)
@@ -476,7 +477,7 @@ def _read_gltf(path, take, fps):
         else:
             R[:, k] = Rotation.from_quat(sampled).as_matrix()
     positions, rotations = _forward(parents, T, R * S[:, :, None, :])
-    bind = UnionJoints(doc, doc.world_matrices())
+    bind = UnionJoints(doc, world)
     rest_world = np.stack([bind.bind_world(node) for node in order])    # a skin's joints at bind
     joint_names = [doc.node_name(node) for node in order]
     humanoid = {bone: joint_names[index[node]] for bone, node in humanoid_bones(gltf).items() if node in index}

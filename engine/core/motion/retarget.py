@@ -33,11 +33,12 @@ its joint) strains over the limit in some frames keeps less of its turn there, s
 clip's knee bend is what a walk reads as), and those frames are solved again.
 
 Feet in contact are held: a foot is in contact while the clip's ankle is within
-:data:`~engine.core.motion.footing.CONTACT_HEIGHT` leg lengths of the clip's ground there and moves slower than
-:data:`~engine.core.motion.footing.CONTACT_SPEED` leg lengths a second. While it is, the foot handle keeps the transform
-it had when the contact began, the leg reaches it by two-bone inverse kinematics in the knee's
-own plane (the pelvis lowered where a straight leg would not reach), and on release the foot
-eases back onto the clip's over :data:`RELEASE` seconds. Every frame then deforms in direct mode
+:data:`~engine.core.motion.footing.CONTACT_HEIGHT` leg lengths of the clip's ground there and
+moves slower than :data:`~engine.core.motion.footing.CONTACT_SPEED` leg lengths a second. While
+it is, the foot handle keeps the transform it had when the contact began, the leg reaches it by
+two-bone inverse kinematics in the knee's own plane (the pelvis lowered where a straight leg
+would not reach), and on release the foot eases back onto the clip's over :data:`RELEASE`
+seconds. Every frame then deforms in direct mode
 (:meth:`engine.core.deformation.deformer.Deformer.deform`, warm-started refinement).
 """
 
@@ -257,7 +258,7 @@ def prepare(deformer, rig, clip, in_place=False, fps=None, start=None, end=None,
         raise ClipError(f"the clip's joints {named} give no {lacking}: name them with "
                         "map={clip joint: rig joint}", code="clip_unmapped")
     _check_hips(clip, mapping)
-    clip, notes = _off_the_treadmill(clip, mapping, in_place)       # the clip's own warnings, for whichever plan is played
+    clip, notes = _off_the_treadmill(clip, mapping, in_place)   # the clip's own warnings, for any plan
     by_name = {h.name: h for h in deformer.handles}
     plan = _Plan(rig, clip, mapping, bool(in_place), _zones(by_name, deformer.mesh.vertices, rig.joints))
     if rigid:
@@ -374,8 +375,7 @@ def _off_the_treadmill(clip, mapping, in_place):
     clip as it is."""
     k = {j: clip.names.index(c) for j, c in mapping.items()}
     X = clip.positions
-    ankles = np.stack([X[:, k[f"{s}_ankle"]] for s in SIDES], axis=1)
-    root = 0.5 * (X[:, k["left_hip"]] + X[:, k["right_hip"]])
+    root, ankles = _root_and_ankles(X, k)
     up = clip.up / np.linalg.norm(clip.up)
     leg = clip_leg(clip, k)
     travel = footing.treadmill(ankles, root, up, leg, clip.fps)
@@ -386,6 +386,13 @@ def _off_the_treadmill(clip, mapping, in_place):
     return replace(clip, positions=X + travel[:, None, :]), [
         f"the clip walks in place (its feet slide back {speed:.2f} legs a second as they touch the ground): it "
         f"travels as its feet carry it, so that they can be held; {kept}"]
+
+
+def _root_and_ankles(X, k):
+    """``(root (N,3), ankles (N,2,3))`` of the clip's positions ``X (N,J,3)`` (rig joint ->
+    index ``k``): the root between the hips, the ankles left then right."""
+    root = 0.5 * (X[:, k["left_hip"]] + X[:, k["right_hip"]])
+    return root, np.stack([X[:, k[f"{s}_ankle"]] for s in SIDES], axis=1)
 
 
 def clip_leg(clip, k):
@@ -568,8 +575,7 @@ class _Plan:
         if riders:
             self.warnings.append(f"the clip has no joint for the handles {riders}: they turn with their parents")
         # the root: travel scaled by the legs, height above the clip's ground
-        root = 0.5 * (X[:, k["left_hip"]] + X[:, k["right_hip"]])        # where the rig's pelvis joint is
-        ankles = np.stack([X[:, k[f"{s}_ankle"]] for s in SIDES], axis=1)         # (N,2,3)
+        root, ankles = _root_and_ankles(X, k)         # root where the rig's pelvis joint is
         ground = float(np.percentile((ankles @ u).min(axis=1), 5))
         travel = (root - root[0]) @ G_move.T * self.scale
         travel -= np.outer(travel @ up, up)
@@ -607,7 +613,7 @@ class _Plan:
         that turns its hips and spine elsewhere than they go (by a median over
         :data:`PELVIS_SPIN_DEG`: a video-estimated clip's root spun 90 degrees above hip joints
         at its own place, which undo it), the turn of the frame its hips and spine span."""
-        trunk = next((t for t in ("neck", "chest", "spine") if t in k), None)
+        trunk = next((t for t in TRUNK_JOINTS if t in k), None)
         if trunk is None:
             return relative
 

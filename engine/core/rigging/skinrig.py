@@ -86,6 +86,10 @@ PREFIXES = {"mixamorig", "armature", "bip", "biped", "valve", "def", "org", "mch
 TOOL_PREFIXES = {"mixamorig", "bip", "biped", "valve", "def", "org", "mch"}
 SIDE_WORDS = {"left": "left", "l": "left", "lf": "left", "lft": "left",
               "right": "right", "r": "right", "rt": "right", "rgt": "right"}
+#: A side lacking a ``kind`` by name takes the unnamed joints hanging from its ``above`` (only
+#: when there is ``one``): Quaternius' mech's hand is PalmP.L, PalmI.L, ... one per finger, from
+#: LowerArm.L; an r3f game's skin spells its foot ``foor.L``.
+_UNNAMED_BELOW = (("hand", "forearm", False), ("foot", "shin", True))
 #: Kinds of bone with a side; the others lie on the midline (``face`` may have either).
 SIDED = {"clavicle", "shoulder", "upper_arm", "forearm", "hand", "finger", "thigh", "leg", "shin", "foot", "toe"}
 #: Kind -> ``(rig joint at the bone's head or None, rig part of its vertices)``; ``trunk`` is
@@ -298,19 +302,12 @@ def bone_kinds(skin):
         kinds[mine & (kinds == "leg")] = "shin" if "thigh" in has else "thigh"
     parents = np.asarray(skin.parents)
     for side in SIDES:
-        if "hand" not in set(kinds[sides == side]):
-            # no hand by name: the unnamed joints hanging from the forearm are its hand
-            # (Quaternius' mech: PalmP.L, PalmI.L, ... one per finger, from LowerArm.L)
-            forearms = np.flatnonzero((kinds == "forearm") & (sides == side))
-            palms = np.isin(parents, forearms) & (kinds == None)   # noqa: E711 (an object array)
-            kinds[palms], sides[palms] = "hand", side
-        if "foot" not in set(kinds[sides == side]):
-            # no foot by name: the unnamed joint hanging from the shin is its foot (an r3f game's
-            # skin spells it ``foor.L``)
-            shins = np.flatnonzero((kinds == "shin") & (sides == side))
-            below = np.flatnonzero(np.isin(parents, shins) & (kinds == None))   # noqa: E711 (an object array)
-            if len(below) == 1:
-                kinds[below], sides[below] = "foot", side
+        for kind, above, one in _UNNAMED_BELOW:
+            if kind not in set(kinds[sides == side]):
+                holders = np.flatnonzero((kinds == above) & (sides == side))
+                below = np.isin(parents, holders) & (kinds == None)   # noqa: E711 (an object array)
+                if not one or below.sum() == 1:
+                    kinds[below], sides[below] = kind, side
     _spine_chain(kinds, parents)
     depth = joint_depths(parents)
     thighs = [ids[np.argmin(depth[ids])] for ids in (np.flatnonzero((kinds == "thigh") & (sides == side)) for side in SIDES)
