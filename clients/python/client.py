@@ -194,13 +194,16 @@ class Client:
     def delete_mesh(self, mesh):
         return self.call("mesh.delete", mesh=mesh)
 
-    def set_handle(self, mesh, handle, vertices, weights=None, center=None):
-        """Set handle ``handle`` to vertex ids ``(k,)`` (sent as a binary array, like ``weights``)."""
+    def set_handle(self, mesh, handle, vertices, weights=None, center=None, parent=None):
+        """Set handle ``handle`` to vertex ids ``(k,)`` (sent as a binary array, like ``weights``),
+        hanging from the handle named ``parent`` if given."""
         args = {"mesh": mesh, "handle": handle, "vertices": _binary(vertices)}
         if weights is not None:
             args["weights"] = _binary(weights)
         if center is not None:
             args["center"] = center
+        if parent is not None:
+            args["parent"] = parent
         return self.call("handle.set", **args)
 
     def select(self, mesh, **rule):

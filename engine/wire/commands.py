@@ -76,7 +76,9 @@ HANDLES = (
     Command("handle.set", "Create or replace a handle from vertex ids.", (
         MESH, HANDLE, Arg("vertices", "ids", "the handle's vertices", default=REQUIRED),
         Arg("weights", "array", "rigidity per vertex, 0..1 (default 1)", shape=(None,)),
-        Arg("center", "array", "the rotation centre at rest (default the vertices' centroid)", shape=(3,)))),
+        Arg("center", "array", "the rotation centre at rest (default the vertices' centroid)", shape=(3,)),
+        Arg("parent", "str", "the handle it hangs from: a shell that a handle of such a chain holds alone "
+            "is glued only to shells its parent or children hold (see Meshes)"))),
     Command("handle.select", "The vertex ids one selection rule picks (pass them to `handle.set`); rules nest "
             "through `of` and are the maps scene files use (`docs/scenes.md`).", (
         MESH,

@@ -97,10 +97,12 @@ def test_handles_set_list_and_delete(client, grid_mesh):
     listed = {h["handle"]: h for h in client.handles(name)}
     assert set(listed) == {"left", "right"}
     np.testing.assert_allclose(listed["left"]["center"], V[V[:, 0] < 1e-9].mean(axis=0), atol=1e-6)
-    client.set_handle(name, "mid", [27, 28], weights=[1, 0.5], center=[0.5, 0.5, 0])
+    client.set_handle(name, "mid", [27, 28], weights=[1, 0.5], center=[0.5, 0.5, 0], parent="left")
     assert client.handles(name)[-1] == {"handle": "mid", "vertices": 2, "center": pytest.approx([0.5, 0.5, 0])}
     whole = client.call("handle.get", mesh=name, handle="mid")
-    assert list(whole["vertices"]) == [27, 28] and list(whole["weights"]) == [1.0, 0.5]
+    assert list(whole["vertices"]) == [27, 28] and list(whole["weights"]) == [1.0, 0.5] and whole["parent"] == "left"
+    assert client.call("handle.get", mesh=name, handle="left")["parent"] is None
+    assert error_code(client.set_handle, name, "mid", [27, 28], parent="mid") == "handle_bad_parent"
     np.testing.assert_allclose(whole["center"], [0.5, 0.5, 0])
     client.delete_handle(name, "mid")
     assert error_code(client.call, "handle.get", mesh=name, handle="mid") == "unknown_handle"

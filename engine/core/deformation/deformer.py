@@ -196,7 +196,7 @@ class Deformer:
         self.centers = {h.name: h.center_in(V) for h in self.handles}
 
         self._constraints = c = Constraints(self.handles, V)
-        self._shells = shells = Shells(mesh, c.weight2 > 0, pin_unconstrained)
+        self._shells = shells = Shells(mesh, c.weight2 > 0, pin_unconstrained, *_kinship(self.handles, n))
         self._L = L = build_laplacian(mesh, laplacian, shells.glue)
         pinned = shells.held.astype(np.float64)
         self._rigid = c.rigid | (pinned > 0)
@@ -560,6 +560,27 @@ def checked_matrix(M, name="transform"):
         raise DeformError(f"{name}: the last row of a transform must be (0, 0, 0, 1), got {M[3].tolist()}",
                           code="transform_not_affine")
     return M
+
+
+def _kinship(handles, n_vertices):
+    """``(owner (n,), related (h,h))`` for :class:`engine.core.geometry.shells.Shells`: each
+    vertex's handle (the last one listing it with a weight above zero, ``-1`` for none), and
+    which handles may glue: any two unless both belong to a chain of parents
+    (:attr:`engine.core.rigging.handles.Handle.parent`) and neither is the other's parent;
+    ``(None, None)`` when no handle names a parent."""
+    names = {h.name: k for k, h in enumerate(handles)}
+    parent = np.array([names.get(h.parent, -1) for h in handles], dtype=np.int64)
+    if not (parent >= 0).any():
+        return None, None
+    in_chain = parent >= 0
+    in_chain[parent[parent >= 0]] = True
+    k = np.arange(len(handles))
+    related = ~(in_chain[:, None] & in_chain[None, :])
+    related |= (parent[:, None] == k[None, :]) | (parent[None, :] == k[:, None]) | (k[:, None] == k[None, :])
+    owner = np.full(n_vertices, -1, dtype=np.int64)
+    for j, h in enumerate(handles):
+        owner[h.vertices[h.weights > 0]] = j
+    return owner, related
 
 
 def _handle_index(handles, n_vertices):

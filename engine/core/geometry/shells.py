@@ -87,6 +87,10 @@ class Shells:
         Vertices in some handle (any weight above zero).
     pin : bool
         Hold shells without a handle at rest, unglued, instead of binding them.
+    owner : (n,) int array, optional
+        Each vertex's handle (``-1`` for none), with ``related (h,h)`` bool: which handles a
+        shell held by one handle alone may be glued to (:func:`unrelated_glue`).
+    related : (h,h) bool array, optional
 
     Attributes
     ----------
@@ -115,13 +119,15 @@ class Shells:
         ``unconstrained_component`` when no shell has a handle (and ``pin`` is off).
     """
 
-    def __init__(self, mesh, constrained, pin=False):
+    def __init__(self, mesh, constrained, pin=False, owner=None, related=None):
         V, F, n = mesh.vertices, mesh.faces, mesh.n_vertices
         shell = mesh.component_labels
         referenced = np.zeros(n, dtype=bool)
         referenced[F.ravel()] = True
         handled = np.bincount(shell, weights=constrained, minlength=shell.max() + 1)[shell] > 0
         glue = touching_pairs(mesh, referenced)
+        if owner is not None and len(glue):
+            glue = glue[~unrelated_glue(glue, shell, owner, related)]
         if pin:
             glue = glue[handled[glue].all(axis=1)]
         self.glue = glue
@@ -294,6 +300,25 @@ def _rotations(group_sum, products):
     U, _, Vt = np.linalg.svd(H)
     Vt[:, 2] *= np.where(np.linalg.det(U) * np.linalg.det(Vt) < 0, -1.0, 1.0)[:, None]
     return np.swapaxes(Vt, 1, 2) @ np.swapaxes(U, 1, 2)
+
+
+def unrelated_glue(glue, shell, owner, related):
+    """``(g,)`` bool over the glue edges ``(g,2)``: those joining two shells of ``shell (n,)``
+    that are each held by one handle alone (``owner (n,)``, each vertex's handle or ``-1``),
+    two handles that ``related (h,h)`` says are no kin (the two feet of a segmented
+    character, side by side at rest: glued, the free toes of each were pulled to the other
+    as they parted, strain 2.5)."""
+    count = shell.max() + 1
+    held = owner >= 0
+    pairs = np.unique(np.stack([shell[held], owner[held]]), axis=1)      # (2,k) shell, handle
+    holders = np.bincount(pairs[0], minlength=count)
+    alone = np.full(count, -1)
+    alone[pairs[0]] = np.where(holders[pairs[0]] == 1, pairs[1], -1)
+    a, b = alone[shell[glue[:, 0]]], alone[shell[glue[:, 1]]]
+    both = (a >= 0) & (b >= 0)
+    out = np.zeros(len(glue), dtype=bool)
+    out[both] = ~related[a[both], b[both]]
+    return out
 
 
 def touching_pairs(mesh, referenced):

@@ -169,7 +169,7 @@ def paint(mesh, handle, at, radius, value=1.0, falloff="smooth", mode="set", geo
     if not len(keep):
         raise SelectionError(f"the stroke leaves handle '{name}' without vertices",
                              code="paint_empty_handle")
-    return Handle(name, keep, w[keep], None if isinstance(handle, str) else handle.center)
+    return Handle(name, keep, w[keep], *((None, None) if isinstance(handle, str) else (handle.center, handle.parent)))
 
 
 # -- rotation centres -----------------------------------------------------------------------

@@ -20,6 +20,12 @@ class Handle:
         1, 2/3, 1/3, 0 across a handle). 0 leaves a vertex free. Default all 1.
     center : (3,) array_like of float, optional
         Rotation centre in rest space; default the centroid of the handle's vertices.
+    parent : str, optional
+        The handle this one hangs from (a shin's thigh). Handles named in such a chain are
+        one body's parts: a shell that one of them holds alone is glued only to shells held
+        by its parent or its children, so two segments that merely touch at rest (a segmented
+        character's feet side by side, its knees) do not pull each other apart as they move
+        (:class:`engine.core.geometry.shells.Shells`). Default none: glued to whatever touches.
 
     Examples
     --------
@@ -28,10 +34,12 @@ class Handle:
     array([1., 1., 1.])
     """
 
-    def __init__(self, name, vertices, weights=None, center=None):
+    def __init__(self, name, vertices, weights=None, center=None, parent=None):
         if not isinstance(name, str) or not name:
             raise HandleError("a handle needs a non-empty string name", code="handle_bad_name")
-        self.name = name
+        if parent is not None and (not isinstance(parent, str) or not parent or parent == name):
+            raise HandleError(f"handle '{name}': parent must be another handle's name", code="handle_bad_parent")
+        self.name, self.parent = name, parent
         self.vertices = _checked_ids(name, vertices)
         self.weights = _checked_weights(name, weights, len(self.vertices))
         self.center = None if center is None else checks.vector(center, f"handle '{name}': center", HandleError, "handle_bad_center")
@@ -53,11 +61,13 @@ class Handle:
         out = {"name": self.name, "vertices": self.vertices.tolist(), "weights": self.weights.tolist()}
         if self.center is not None:
             out["center"] = self.center.tolist()
+        if self.parent is not None:
+            out["parent"] = self.parent
         return out
 
     @classmethod
     def from_dict(cls, data):
-        return cls(data["name"], data["vertices"], data.get("weights"), data.get("center"))
+        return cls(data["name"], data["vertices"], data.get("weights"), data.get("center"), data.get("parent"))
 
     def __repr__(self):
         return f"Handle({self.name!r}, {len(self.vertices)} vertices)"

@@ -55,6 +55,10 @@ _LIMB_BONES = {"thigh": [("hip", "knee")], "shin": [("knee", "ankle")],
                "foot": [("ankle", "toe"), ("heel", "toe")],
                "upper_arm": [("shoulder", "elbow")], "forearm": [("elbow", "wrist")],
                "hand": [("wrist", "fingertip")]}
+#: Each handle's parent part (:attr:`engine.core.rigging.handles.Handle.parent`), a limb's on
+#: its own side.
+PARENTS = {"pelvis": None, "chest": "pelvis", "head": "chest", "thigh": "pelvis", "shin": "thigh",
+           "foot": "shin", "upper_arm": "chest", "forearm": "upper_arm", "hand": "forearm"}
 #: Limb handles: ``part -> (rotation centre, band of the bone parameter or None, clearance)``.
 #: The handle keeps the part's vertices whose parameter along its first bone (0 at the
 #: centre joint, 1 at the next) is inside the band, and whose distance from the centre
@@ -469,7 +473,7 @@ def propose_handles(V, joints, parts, params, frame, edges, shells, lowered=Fals
     label = np.repeat(np.arange(len(names)), [len(cores[name][0]) for name in names])
     joined = _sharing_a_joint(names)
     apart = np.minimum(_other_distance(V[ids], label, ~np.eye(len(names), dtype=bool)) / HANDLE_GAP,
-                       _other_distance(V[ids], label, ~joined) / UNJOINED_GAP) / frame.height
+                       _other_distance(V[ids], label, ~joined, _alone(shells[ids], label)) / UNJOINED_GAP) / frame.height
     kept = {}
     for k, name in enumerate(names):
         mine = label == k
@@ -558,15 +562,29 @@ def _sharing_a_joint(names):
     return np.array([[bool(joints[p] & joints[q]) for q in names] for p in names])
 
 
-def _other_distance(P, label, others):
+def _alone(shells, label):
+    """``(k,)`` bool over core points on ``shells (k,)`` with core ``label (k,)``: those on a
+    shell that no other core has a point on (a segment: a segmented character's foot)."""
+    pairs = np.unique(np.stack([shells, label]), axis=1)
+    holders = np.bincount(pairs[0], minlength=shells.max() + 1)
+    return holders[shells] == 1
+
+
+def _other_distance(P, label, others, alone=None):
     """``(k,)`` distance from each point of ``P (k,3)`` to the nearest point whose label is one
     of its own label's ``others`` (``(p,p)`` bool over the labels ``0..p-1``; one tree per
-    label, so memory stays linear in the points; inf if none)."""
+    label, so memory stays linear in the points; inf if none). Points flagged ``alone (k,)``
+    (:func:`_alone`) do not see each other: two segments side by side share no edge to tear,
+    and the deformer glues them only if their handles are kin (the segmented dummy's feet,
+    0.01 of its height apart, kept 58 vertices of 138 in their handles instead of 29)."""
+    alone = np.zeros(len(P), dtype=bool) if alone is None else alone
     apart = np.full(len(P), np.inf)
     for k in np.unique(label):
-        mine, theirs = label == k, others[k][label]
-        if theirs.any():
-            apart[mine] = cKDTree(P[theirs]).query(P[mine])[0]
+        own = label == k
+        for mine, unseen in (own & alone, alone), (own & ~alone, np.zeros_like(alone)):
+            theirs = others[k][label] & ~unseen
+            if mine.any() and theirs.any():
+                apart[mine] = cKDTree(P[theirs]).query(P[mine])[0]
     return apart
 
 
@@ -644,4 +662,11 @@ def _handle(name, ids, centre, V, taper, shells):
     if not len(ids):
         raise RigError(f"handle '{name}' would have no vertex: the body part is too small "
                        "or a joint was misplaced", code="rig_empty_handle", handle=name)
-    return Handle(name, ids, weights=tapered(V, ids, taper, shells), center=centre)
+    return Handle(name, ids, weights=tapered(V, ids, taper, shells), center=centre, parent=_parent(name))
+
+
+def _parent(name):
+    """The handle that the rig's handle ``name`` hangs from (:data:`PARENTS`), ``None`` for the pelvis."""
+    side, _, part = name.partition("_") if name.startswith(tuple(SIDES)) else ("", "", name)
+    parent = PARENTS[part]
+    return None if parent is None else parent if parent in _TRUNK_HANDLES else f"{side}_{parent}"

@@ -59,6 +59,8 @@ def handle_set(ctx, args):
         spec["weights"] = args.array("weights", (len(ids),)).tolist()  # as many as the vertices
     if "center" in args:
         spec["center"] = args["center"].tolist()
+    if "parent" in args:
+        spec["parent"] = args["parent"]
     _check_ids(ids, entry.mesh.n_vertices, "vertices")
     ctx.state.commit({"op": "handle.put", "mesh": args["mesh"], "handle": spec})
     return {"handle": name, "vertices": len(ids)}
@@ -79,13 +81,14 @@ def handle_list(ctx, args):
 
 @command("handle.get")
 def handle_get(ctx, args):
-    """One handle whole: its vertex ids, rigidity weights and rest rotation centre."""
+    """One handle whole: its vertex ids, rigidity weights, rest rotation centre and parent (or ``None``)."""
     entry = ctx.state.entry(args["mesh"])
     name = args["handle"]
     handle = entry.handles.get(name)
     if handle is None:
         raise HandleError(f"mesh '{args['mesh']}' has no handle '{name}'", code="unknown_handle")
-    return {"handle": name, "vertices": handle.vertices, "weights": handle.weights, "center": entry.centers[name]}
+    return {"handle": name, "vertices": handle.vertices, "weights": handle.weights, "center": entry.centers[name],
+            "parent": handle.parent}
 
 
 @command("handle.delete", mutates=True)

@@ -114,6 +114,39 @@ def test_shells_without_handles_follow_a_bend_and_touching_ones_stay_together(dr
         assert glue_growth(d, P) <= 0.015 * np.ptp(V[:, 2])
 
 
+def legs_side_by_side():
+    """Two closed tubes 0.002 apart along a line (a segmented character's legs together, touching
+    but not welded) and a third clear above them (the pelvis), the mesh and each shell's vertices."""
+    leg = tube(0.1, 1.0, 16, 20)
+    return combined(shifted(leg, (-0.101, 0, 0)), shifted(leg, (0.101, 0, 0)),
+                    shifted(tube(0.2, 0.2, 16, 2), (0, 0, 0.8)))
+
+
+@pytest.mark.parametrize("kin", [False, True])
+def test_segments_touching_side_by_side_part_when_their_handles_are_no_kin(kin):
+    """Glued, the free lower half of the leg that stays is dragged after the one that steps;
+    when both leg handles hang from the pelvis (``parent``), a shell held by one handle alone
+    is glued only to its kin's shells: the legs part, each rigid."""
+    mesh, (left, right, pelvis) = legs_side_by_side()
+    z = mesh.vertices[:, 2]
+    parent = "pelvis" if kin else None
+    handles = [Handle("pelvis", pelvis), Handle("left", left[z[left] > 0.15], parent=parent),
+               Handle("right", right[z[right] > 0.15], parent=parent)]
+    d = Deformer(mesh, handles)
+    shell = mesh.component_labels
+    assert len(np.unique(shell[[left[0], right[0], pelvis[0]]])) == 3
+    glued = shell[d.shells.glue]
+    assert len(glued) == 0 if kin else (glued[:, 0] != glued[:, 1]).all() and len(glued) >= 10
+    step = Transform(translation=(0.0, 0.3, 0.0)).matrix()
+    P = d.deform({"left": step})
+    V = mesh.vertices
+    dragged = np.abs(P[right] - V[right]).max()
+    if kin:
+        assert dragged <= 1e-9 and np.abs(P[left] - apply(step, V[left])).max() <= 1e-9
+    else:
+        assert dragged >= 0.01
+
+
 def test_a_small_plate_glued_in_a_bending_zone_moves_rigidly_and_stays_on():
     """A plate touching the body where it bends, without a handle: solved through its glue,
     then fitted rigidly (:class:`engine.core.geometry.shells.Pieces`), so its own short edges

@@ -16,11 +16,12 @@ def test_weights_default_to_rigid_and_the_centre_to_the_centroid():
 
 
 def test_plain_data_round_trips():
-    h = Handle("hand", [5, 3, 8], weights=[1.0, 0.5, 0.0], center=(0.1, 0.2, 0.3))
+    h = Handle("hand", [5, 3, 8], weights=[1.0, 0.5, 0.0], center=(0.1, 0.2, 0.3), parent="forearm")
     back = Handle.from_dict(h.to_dict())
-    assert back.name == "hand" and back.vertices.tolist() == [5, 3, 8]
+    assert back.name == "hand" and back.vertices.tolist() == [5, 3, 8] and back.parent == "forearm"
     np.testing.assert_array_equal(back.weights, h.weights)
     np.testing.assert_array_equal(back.center, h.center)
+    assert "parent" not in Handle("h", [0]).to_dict() and Handle.from_dict({"name": "h", "vertices": [0]}).parent is None
 
 
 def test_ids_are_checked_against_the_mesh_size():
@@ -37,6 +38,9 @@ def test_ids_are_checked_against_the_mesh_size():
     ({"vertices": [0, 1], "weights": [1.0, 1.5]}, "handle_bad_weights"),
     ({"vertices": [0, 1], "weights": [1.0]}, "handle_bad_weights"),
     ({"vertices": [0, 1], "center": [0, np.nan, 0]}, "handle_bad_center"),
+    ({"vertices": [0, 1], "parent": "h"}, "handle_bad_parent"),
+    ({"vertices": [0, 1], "parent": ""}, "handle_bad_parent"),
+    ({"vertices": [0, 1], "parent": 3}, "handle_bad_parent"),
 ])
 def test_bad_handles_raise_coded_errors(kwargs, code):
     with pytest.raises(HandleError) as err:

@@ -113,6 +113,35 @@ def test_thigh_handles_keep_the_wider_gap_of_parts_that_share_no_joint(smpl):
     assert _handle_gaps(smpl, [handles["left_forearm"], handles["left_hand"]]) < UNJOINED_GAP
 
 
+def test_segments_side_by_side_keep_no_gap_between_unjoined_handles():
+    """Two parts that share no joint, each on its own shell (a segmented character's feet 0.01
+    of the height apart), see no gap between them; on one shell (the crotch) they keep it."""
+    from engine.core.rigging.humanoid import _alone, _other_distance
+
+    P = np.array([[0.0, 0, 0], [0.01, 0, 0], [1.0, 0, 0], [1.01, 0, 0]])
+    label = np.array([0, 1, 0, 1])
+    others = ~np.eye(2, dtype=bool)
+    apart_shells = np.array([0, 1, 2, 2])      # the first pair on two shells, the second on one
+    alone = _alone(apart_shells, label)
+    assert alone.tolist() == [True, True, False, False]
+    np.testing.assert_allclose(_other_distance(P, label, others, alone), [1.01, 0.99, 0.01, 0.01])
+    np.testing.assert_allclose(_other_distance(P, label, others), [0.01, 0.01, 0.01, 0.01])
+
+
+def test_the_rigs_handles_hang_from_their_parents_up_to_the_pelvis(rig):
+    """Each handle names the one it hangs from (``Handle.parent``), so the deformer glues a
+    segment only to its kin's: a foot's chain runs shin, thigh, pelvis; a hand's up to the chest."""
+    handles = {h.name: h for h in rig.handles}
+    assert handles["pelvis"].parent is None
+    for name, h in handles.items():
+        at = h
+        for _ in range(len(handles)):
+            at = handles[at.parent] if at.parent is not None else at
+        assert at.name == "pelvis", name
+    assert handles["left_foot"].parent == "left_shin" and handles["right_hand"].parent == "right_forearm"
+    assert handles["left_upper_arm"].parent == "chest" and handles["head"].parent == "chest"
+
+
 def test_handle_rims_are_tapered_so_bends_spread_into_them(character, rig, rigged):
     from engine.core.motion.gait import sole_vertex, _toe_vertex
     from engine.core.rigging.humanoid import TAPER
