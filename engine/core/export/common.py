@@ -20,6 +20,17 @@ def frame_path(path, frame, digits):
     return path.with_name(f"{path.stem}_{frame:0{digits}d}{path.suffix}")
 
 
+def checked_sequence_start(start_frame):
+    """``start_frame`` as an int, or ``export_bad_start_frame`` if it is negative: a sequence's
+    files are read in name order (by importers and ``ls``), where ``_-001`` sorts before ``_-005``."""
+    if start_frame < 0:
+        raise ExportError(f"a file sequence cannot start at frame {start_frame}: its files are read in name "
+                          "order, where negative numbers sort backwards (-1 before -5); start at 0 or later, "
+                          "or export USD, glTF or PC2, which keep negative frames",
+                          code="export_bad_start_frame", start_frame=int(start_frame))
+    return int(start_frame)
+
+
 def checked_frames(faces, frames_vertices, fps):
     """``(F (m,3) int64, frames (N,n,3) float64, fps float)``, or a coded :class:`ExportError`."""
     try:

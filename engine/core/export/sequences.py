@@ -3,7 +3,7 @@
 import numpy as np
 
 from engine.core.geometry.corners import vertex_normals
-from engine.core.export.common import START_FRAME, checked_frames, checked_uv, frame_path
+from engine.core.export.common import START_FRAME, checked_frames, checked_sequence_start, checked_uv, frame_path
 from engine.core.geometry.meshio import obj_corners, obj_points, ply_bytes
 
 
@@ -21,7 +21,8 @@ def export_obj_sequence(path, faces, frames_vertices, fps, start_frame=START_FRA
         As for :func:`engine.core.export.export`; ``path`` is a name pattern (the frame number
         goes before the extension), and ``fps`` only goes into a comment (OBJ has no timing).
     start_frame : int
-        Number of the first file (default :data:`~engine.core.export.common.START_FRAME`).
+        Number of the first file (default :data:`~engine.core.export.common.START_FRAME`), 0 or
+        more (``export_bad_start_frame`` otherwise: negative numbers sort backwards by name).
     digits : int
         Zero padding of the frame number.
     uv : (m,3,2) array_like of float, optional
@@ -34,6 +35,7 @@ def export_obj_sequence(path, faces, frames_vertices, fps, start_frame=START_FRA
     list of pathlib.Path
     """
     F, frames, fps = checked_frames(faces, frames_vertices, fps)
+    start_frame = checked_sequence_start(start_frame)
     uv = checked_uv(uv, F)
     corners = obj_corners(F, uv, vertex_normals=True)  # the same in every frame
     written = []
@@ -56,6 +58,7 @@ def export_ply_sequence(path, faces, frames_vertices, fps, start_frame=START_FRA
     glTF for UVs. ``fps`` is recorded in a header comment. Returns the list of files written.
     """
     F, frames, fps = checked_frames(faces, frames_vertices, fps)
+    start_frame = checked_sequence_start(start_frame)
     checked_uv(uv, F)
     written = []
     for k, V in enumerate(frames):

@@ -81,6 +81,16 @@ def test_mesh_sequence_numbering_follows_the_options(tmp_path, animation):
     assert [p.name for p in written] == ["a_000000.obj", "a_000001.obj"]
 
 
+@pytest.mark.parametrize("exporter, ext", [(export_obj_sequence, ".obj"), (export_ply_sequence, ".ply")])
+def test_a_mesh_sequence_from_a_negative_frame_is_refused_before_any_file(tmp_path, animation, exporter, ext):
+    """Read in name order, ``_-001`` would come before ``_-005``: refused, nothing written."""
+    F, frames = animation
+    with pytest.raises(ExportError) as err:
+        exporter(tmp_path / f"walk{ext}", F, frames, FPS, start_frame=-5)
+    assert err.value.code == "export_bad_start_frame" and "name order" in str(err.value)
+    assert not list(tmp_path.iterdir())
+
+
 def test_pc2_header_and_samples_parse_with_numpy(tmp_path, animation):
     F, frames = animation
     (path,) = export_pc2(tmp_path / "walk.pc2", F, frames, FPS, start_frame=10.0)
