@@ -55,6 +55,10 @@ _LIMB_BONES = {"thigh": [("hip", "knee")], "shin": [("knee", "ankle")],
                "foot": [("ankle", "toe"), ("heel", "toe")],
                "upper_arm": [("shoulder", "elbow")], "forearm": [("elbow", "wrist")],
                "hand": [("wrist", "fingertip")]}
+#: How far the neck may lie from the pelvis across the up axis, fraction of the height: a
+#: standing humanoid's within 0.08 (a hunched warrior's 0.16); a chicken's is 0.27 in front,
+#: a cyclist's seated on the bike's saddle 0.27 (both walked, at strains 0.2 and 3.7).
+HEAD_OVER_HIPS = 0.2
 #: Each handle's parent part (:attr:`engine.core.rigging.handles.Handle.parent`), a limb's on
 #: its own side.
 PARENTS = {"pelvis": None, "chest": "pelvis", "head": "chest", "thigh": "pelvis", "shin": "thigh",
@@ -275,7 +279,8 @@ def rig_humanoid(mesh, up=None, front=None, amplitudes=None, joints=None, use_sk
     ------
     engine.errors.RigError
         ``rig_not_humanoid``, ``rig_bad_axis`` (see :mod:`engine.core.rigging.bodyframe`
-        and :mod:`engine.core.rigging.joints`), ``rig_bad_joints`` (an unknown joint name or a point
+        and :mod:`engine.core.rigging.joints`; ``rig_not_humanoid`` too when the found neck
+        lies more than :data:`HEAD_OVER_HIPS` of the height off the pelvis across up), ``rig_bad_joints`` (an unknown joint name or a point
         that is not 3 finite numbers), or ``rig_empty_handle`` if a handle would get no vertex.
     """
     given, guesses = _given_joints(joints), Guesses()
@@ -293,6 +298,8 @@ def rig_humanoid(mesh, up=None, front=None, amplitudes=None, joints=None, use_sk
         joints = {**joints, **given}                    # given knees and ankles over the pieces' overlaps
         rigid = held_whole(parts, shells, np.union1d(pieces, legs))
         params = _along_first_bones(mesh.vertices, joints, parts)
+    if not given:
+        _check_upright(joints, frame)
     poses, hold = walk_poses(joints, frame, amplitudes, still=guesses.hanging_arms)   # a fused arm's swing would tear it
     handles = propose_handles(mesh.vertices, joints, parts, params, frame, mesh.edges, lowered="arms_down" in hold,
                               shells=mesh.component_labels, rigid=rigid, guessed=guesses.parts())
@@ -300,6 +307,19 @@ def rig_humanoid(mesh, up=None, front=None, amplitudes=None, joints=None, use_sk
     source = "user" if given else "skin" if skinned is not None else "geometry"
     return HumanoidRig(frame, joints, parts, handles, poses + posing.poses, hold, source, posing, guesses.lines,
                        tuple(sorted(guesses.hanging_arms)))
+
+
+def _check_upright(joints, frame):
+    """Raise ``rig_not_humanoid`` unless the neck stands over the pelvis: within
+    :data:`HEAD_OVER_HIPS` of the height of it, level (across ``frame.up``)."""
+    lean = joints["neck"] - joints["pelvis"]
+    level = float(np.linalg.norm(lean - (lean @ frame.up) * frame.up)) / frame.height
+    if level > HEAD_OVER_HIPS:
+        raise RigError(f"the neck lies {level:.2f} of the height off the pelvis across up "
+                       f"{np.round(frame.up, 3).tolist()}, not over it (a standing humanoid's within "
+                       f"{HEAD_OVER_HIPS}): a bird, a four-legged animal, or a character seated or crouching at "
+                       "rest is refused; pass up= and front= if they are wrong, or every joint with joints=",
+                       code="rig_not_humanoid", lean=round(level, 3))
 
 
 def _given_joints(joints):

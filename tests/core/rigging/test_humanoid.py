@@ -368,6 +368,21 @@ def test_a_trunk_leaning_like_an_animals_gets_no_hanging_arms(character):
     assert err.value.code == "rig_no_arms"
 
 
+def test_a_body_whose_neck_is_not_over_its_hips_is_refused_unless_its_joints_are_given(character, rig):
+    """Everything above the pelvis sheared forward 45 degrees (a bird's body, a rider seated on a
+    bike: both were walked, the rider at strain 3.7): refused with the reason; leaned half as far
+    (a hunched warrior) it still rigs, and with every joint given nothing is checked."""
+    V, up = character.mesh.vertices, rig.frame.up
+    def sheared(k):
+        return V + np.maximum(V @ up - rig.joints["pelvis"] @ up, 0.0)[:, None] * k * rig.frame.front
+    with pytest.raises(RigError) as err:
+        rig_humanoid(Mesh(sheared(1.0), character.mesh.faces))
+    assert err.value.code == "rig_not_humanoid" and "off the pelvis" in str(err.value)
+    assert rig_humanoid(Mesh(sheared(0.3), character.mesh.faces)).source == "geometry"
+    moved = {name: p + max(p @ up - rig.joints["pelvis"] @ up, 0.0) * rig.frame.front for name, p in rig.joints.items()}
+    assert rig_humanoid(Mesh(sheared(1.0), character.mesh.faces), joints=moved).source == "user"
+
+
 def test_planted_feet_stay_on_their_marks_where_the_legs_poses_cannot_reach(rig, rigged):
     """Knees and ankles held straight (a box leg has no knee): the search alone leaves the
     planted foot off its mark as the body passes over it (0.3 % of the height); the walk
