@@ -26,6 +26,9 @@ from engine.errors import ArgumentError, DeformError
 #: Largest coordinate magnitude of a mesh or a deformed mesh: far beyond any scene, far within
 #: what a deformation's products and a reply's float32 hold.
 MAX_COORDINATE = 1e12
+#: Most frames per second a clip is made or resampled at (the protocol's limit too): a typo of
+#: 1e9 would otherwise ask for gigabytes of frames.
+MAX_FPS = 1000.0
 
 
 def array(value, what, shape=None, error=ArgumentError, code=None):

@@ -201,7 +201,7 @@ MOTION_ARGS = (
     Arg("air", "number", "the part of a hop in the air", code="walk_bad_stance"),
 )
 
-FPS = Arg("fps", "number", "frames per second", default=24.0, positive=True, maximum=1000)
+FPS = Arg("fps", "number", "frames per second", default=24.0, positive=True, maximum=1000, code="animation_bad_timing")
 JOBS = (
     Command("animate", "Deform a sequence of frames as a job: one of `frames`, `weights` or `tracks`.", (
         MESH, Arg("frames", "list", "a transform map per frame", shows="[{handle: (4,4)}]"),

@@ -68,7 +68,7 @@ def test_walk_arguments_are_bounded_before_the_job_is_accepted(ctx, extra, code)
     ({"tracks": [{"handle": "right", "vertex": 7, "path": {"points": [[1, 0, 0], [1, 1, 0]]}}], "duration": 1e9},
      "job_too_large"),
     ({"tracks": [], "duration": 1}, "animation_no_tracks"),
-    ({"frames": [{}], "fps": 1e9}, "bad_argument"),
+    ({"frames": [{}], "fps": 1e9}, "animation_bad_timing"),
 ])
 def test_animate_arguments_are_bounded_before_the_job_is_accepted(ctx, args, code):
     assert code_of(ctx.call, "animate", {"mesh": "g", **args}) == code

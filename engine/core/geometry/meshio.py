@@ -71,7 +71,8 @@ def read(path, pose="bind"):
     Raises
     ------
     MeshError
-        ``mesh_format_unsupported``, ``mesh_file_not_found`` or ``mesh_parse_error``.
+        ``mesh_format_unsupported``, ``mesh_file_not_found``, ``mesh_parse_error``, or
+        ``mesh_empty`` for a glTF/VRM/FBX scene with no mesh (an animation-only file).
     ArgumentError
         ``bad_argument`` for an unknown ``pose``.
     """
@@ -93,6 +94,11 @@ def read(path, pose="bind"):
     except Exception as exc:  # any other reader failure is a parse error for the user
         raise MeshError(f"cannot parse '{path}' as {ext[1:].upper()}: {exc}",
                         code="mesh_parse_error") from exc
+    if not len(vertices) and ext in (".glb", ".gltf", ".vrm", ".fbx"):
+        raise MeshError(f"'{path}' holds no mesh to load, only a scene without geometry (an animation-only "
+                        "export: a skeleton and its motion); load the character it animates instead, and play "
+                        "this motion with `retarget` (glTF directly; an FBX converted to glb in Blender: "
+                        "File > Import > FBX, then File > Export > glTF)", code="mesh_empty")
     names = _part_ids(parts) if len(parts) > 1 or (parts and parts[0][0]) else {}
     welded = 0
     if len(vertices) and (ext in _WELDED_FORMATS or uv is not None or normals is not None):

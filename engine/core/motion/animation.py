@@ -348,6 +348,7 @@ def frame_refine(frame, refine, cold=False):
 
 
 def frame_times(duration, fps):
-    if not np.isfinite(duration) or duration <= 0 or not np.isfinite(fps) or fps <= 0:
-        raise ArgumentError("duration and fps must be positive", code="animation_bad_timing")
+    if not np.isfinite(duration) or duration <= 0 or not np.isfinite(fps) or not 0 < fps <= checks.MAX_FPS:
+        raise ArgumentError(f"duration and fps must be positive, fps at most {checks.MAX_FPS:g}; got {duration} "
+                            f"and {fps}", code="animation_bad_timing")
     return np.arange(int(round(duration * fps)) + 1) / fps

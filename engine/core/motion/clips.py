@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from engine.core.checks import MAX_FPS
 from engine.core.rigging import skinrig
 from engine.core.geometry.skin import Skin
 from engine.core.poses.rotations import nearest_rotations
@@ -110,7 +111,7 @@ class Clip:
         Raises
         ------
         engine.errors.ClipError
-            ``clip_bad_range`` for a non-positive ``fps`` or a range outside the clip or empty;
+            ``clip_bad_range`` for an ``fps`` not in ``(0, MAX_FPS]`` or a range outside the clip or empty;
             ``clip_too_short`` for a clip of one frame, or a range shorter than one frame at ``fps``.
         """
         if self.frames < 2:
@@ -119,8 +120,8 @@ class Clip:
         fps = self.fps if fps is None else float(fps)
         start = 0.0 if start is None else float(start)
         end = self.duration if end is None else float(end)
-        if not (np.isfinite(fps) and fps > 0):
-            raise ClipError(f"fps must be positive, got {fps}", code="clip_bad_range")
+        if not (np.isfinite(fps) and 0 < fps <= MAX_FPS):
+            raise ClipError(f"fps must be positive and at most {MAX_FPS:g}, got {fps}", code="clip_bad_range")
         if not (np.isfinite(start) and np.isfinite(end) and 0 <= start < end <= self.duration + 1e-9):
             raise ClipError(f"start and end must satisfy 0 <= start < end <= {self.duration:.3f} s "
                             f"(the clip's length), got {start} and {end}", code="clip_bad_range")

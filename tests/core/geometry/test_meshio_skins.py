@@ -610,3 +610,16 @@ def test_an_fbx_models_geometric_transform_scales_turns_then_moves_its_geometry(
     M = _geometric(parts(translation=parts(x=0.0, y=0.2, z=0.0), rotation=parts(x=0.0, y=0.0, z=quarter, w=quarter),
                          scale=parts(x=1.1, y=2.0, z=1.0)))
     np.testing.assert_allclose(M @ [1.0, 1.0, 0.0, 1.0], [-2.0, 1.3, 0.0, 1.0], atol=1e-12)
+
+
+def test_an_animation_only_gltf_says_it_holds_no_mesh_and_what_to_do(tmp_path):
+    """A skeleton and its motion with no geometry (Mixamo's animation-only downloads) said only
+    'the mesh has no vertices'."""
+    import json
+
+    path = tmp_path / "walk.gltf"
+    path.write_text(json.dumps({"asset": {"version": "2.0"}, "scene": 0, "scenes": [{"nodes": [0]}],
+                                "nodes": [{"name": "Hips", "children": [1]}, {"name": "LeftUpLeg", "translation": [0.1, -0.1, 0]}]}))
+    with pytest.raises(MeshError) as err:
+        Mesh.load(path)
+    assert err.value.code == "mesh_empty" and "animation-only" in err.value.message and "retarget" in err.value.message

@@ -158,6 +158,7 @@ def test_walk_reports_progress_and_can_be_cancelled(walker):
     ({"steps": 0}, "walk_bad_steps"),
     ({"stance": 0.3}, "walk_bad_stance"),
     ({"cadence": 0}, "walk_bad_cadence"),
+    ({"fps": 1e9}, "animation_bad_timing"),           # not gigabytes of frames
     ({"slope_deg": float("nan")}, "walk_bad_slope"),
     ({"step_length": -1}, "walk_bad_gait"),
     ({"direction": (0, 1, 0)}, "walk_bad_direction"),

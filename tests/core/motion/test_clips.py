@@ -124,6 +124,15 @@ def test_unreadable_clips_and_bad_ranges_raise_coded_errors(tmp_path, name, take
         assert "Export > glTF" in str(e.value)
 
 
+@pytest.mark.parametrize("fps", [0.0, -5.0, float("nan"), 1001.0, 1e9])
+def test_a_resampling_rate_outside_what_any_job_takes_is_refused_not_allocated(tmp_path, fps):
+    """fps 1e9 asked the library for 212 GiB of frames (a MemoryError); the protocol stops at 1000."""
+    write_bvh(tmp_path / "clip.bvh", [{}] * 25)
+    with pytest.raises(ClipError) as e:
+        read_clip(tmp_path / "clip.bvh", fps=fps)
+    assert e.value.code == "clip_bad_range" and "at most 1000" in str(e.value)
+
+
 def _cut(text, keep):
     """``text`` with its lines from ``keep`` (a predicate of line number and line) on dropped."""
     lines = text.splitlines()
