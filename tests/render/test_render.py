@@ -156,7 +156,9 @@ def test_cancel_stops_the_worker_with_render_cancelled(bent_tube):
 
 
 def test_an_output_that_fails_mid_job_fails_it_at_once_and_stops_the_worker(bent_tube, tmp_path, monkeypatch):
-    """The caller stops reading frames, so the worker is killed, not given 5 s to finish them."""
+    """The caller stops reading frames, so the worker is killed, not given 5 s to finish them
+    (2000 frames, more than 5 s of work: a worker waited for would take the whole 5 s; killed,
+    it is gone in well under 4 s even on a machine as busy as a CI run beside benchmarks)."""
     from engine.render import review
 
     faces, _, frames = bent_tube
@@ -171,10 +173,10 @@ def test_an_output_that_fails_mid_job_fails_it_at_once_and_stops_the_worker(bent
 
     monkeypatch.setattr(review._Outputs, "add", disk_full_at_frame_2)
     with pytest.raises(RenderError) as failure:
-        render_job({"faces": faces, "vertices": np.repeat(frames[:1], 200, axis=0), "size": [160, 120],
+        render_job({"faces": faces, "vertices": np.repeat(frames[:1], 2000, axis=0), "size": [160, 120],
                     "up": "z", "outputs": {"png_sequence": tmp_path / "frames"}})
     assert failure.value.code == "render_output_failed"
-    assert time.monotonic() - failed[0] < 2.0, "the worker was waited for (up to 5 s), not killed"
+    assert time.monotonic() - failed[0] < 4.0, "the worker was waited for (up to 5 s), not killed"
     assert not _render_workers()
 
 

@@ -151,6 +151,11 @@ STEP_WINDOW = 0.5
 #: A clip whose root rotation turns its hips and spine this much (median, degrees) from where its
 #: joints put them gives the pelvis the turn of its hips' and spine's frame instead.
 PELVIS_SPIN_DEG = 30.0
+#: A frame in which some handle turns more than this (degrees) from the frame before starts
+#: cold: a warm start carries the last frame's detail, and across such a jump (a CMU capture's
+#: T-posed first frame to its walk, 160 degrees at the hand) its few iterations left folds that
+#: every later frame inherited (an outside CMU walk on the Mannequin: strain 0.78 warm, 0.29 cold).
+COLD_TURN_DEG = 60.0
 #: Seconds over which a released foot eases from where it was held back onto the clip's path.
 RELEASE = 0.15
 #: A held leg is straightened to at most this fraction of its length (a fully straight leg
@@ -272,18 +277,22 @@ def prepare(deformer, rig, clip, in_place=False, fps=None, start=None, end=None,
 
     def solve(plan, frames, rotations, todo, report, cancel, before=None, again=None):
         """Deform the frames flagged ``todo (N,)`` into ``frames (N,n,3)`` by ``plan``, from
-        the clip's start cold and warm-started from each frame before (the refinement's
+        the clip's start cold (and any frame a handle turns :data:`COLD_TURN_DEG` into) and
+        warm-started from each frame before (the refinement's
         quaternions go to ``rotations (N,n,4)``); given the plan ``before`` they were solved
         by, each frame starts from its own earlier result instead (``frames``, ``rotations``)
         and refines ``again`` iterations."""
         warm = WarmStart(restart=True)
+        jumps = _turns(plan.maps[:, columns]) > COLD_TURN_DEG
         for f in np.flatnonzero(todo):
             check_cancel(cancel, f"cancelled at frame {f} of {clip.frames}")
             if before is not None and refine:
                 earlier = dict(zip(driven, before.maps[f, columns]))
                 warm = deformer.warm_start(frames[f], rotations[f], earlier, restart=True)
+            elif jumps[f]:
+                warm.clear(keep_budget=True)
             transforms = dict(zip(driven, plan.maps[f, columns]))
-            iterations = frame_refine(f, refine, cold=f == 0) if before is None else again
+            iterations = frame_refine(f, refine, cold=f == 0 or jumps[f]) if before is None else again
             frames[f] = deformer.deform(transforms, refine=iterations, volume=volume, warm=warm)
             if refine:
                 rotations[f] = warm.last[1]
@@ -367,6 +376,15 @@ def prepare(deformer, rig, clip, in_place=False, fps=None, start=None, end=None,
         return _assessed(result, deformer.mesh, rig, clip, mapping, measured[:, -1], zone_strains.edges)
 
     return run
+
+
+def _turns(maps):
+    """``(N,)`` degrees: the most that any handle of ``maps (N,h,4,4)`` turns from the frame
+    before (0 for the first)."""
+    R = maps[:, :, :3, :3]
+    relative = np.einsum("nhji,nhjk->nhik", R[:-1], R[1:])      # R_{f-1}^T R_f
+    cosine = np.clip((np.trace(relative, axis1=2, axis2=3) - 1.0) / 2.0, -1.0, 1.0)
+    return np.r_[0.0, np.degrees(np.arccos(cosine)).max(axis=1)] if len(maps) > 1 else np.zeros(len(maps))
 
 
 def _off_the_treadmill(clip, mapping, in_place):

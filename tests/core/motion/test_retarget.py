@@ -399,6 +399,25 @@ def test_the_frames_after_a_clips_rest_frame_do_not_spike(name, bound):
     assert edge_strain(mesh, r.vertices[1:4]).max() < bound
 
 
+def test_a_frame_a_handle_turns_far_into_starts_cold(rigged, tmp_path, monkeypatch):
+    """A capture's T-posed first frame, then its walk: the second frame turns the arms 70 degrees
+    at once. It is solved cold, with the cold iterations (a warm start's two left a fold every
+    later frame inherited: an outside CMU walk strained 0.78, cold 0.29); the frames after it,
+    which turn little, warm."""
+    from engine.core.motion.animation import COLD_REFINE
+
+    frames = [{}] + [{"LeftArm": (0.0, 0.0, 70.0 - f), "RightArm": (0.0, 0.0, -70.0 + f)} for f in range(6)]
+    clip = read_clip(write_bvh(tmp_path / "tpose_first.bvh", frames))
+    deformer, rig = rigged
+    asked = []
+    deform = deformer.deform
+    monkeypatch.setattr(deformer, "deform", lambda transforms, refine=0, **kw: asked.append(refine) or
+                        deform(transforms, refine=refine, **kw))
+    retarget(deformer, rig, clip, refine=2)
+    assert asked[:4] == [COLD_REFINE, COLD_REFINE, 2, 2]
+    assert retargeting._turns(np.tile(np.eye(4), (3, 2, 1, 1))).tolist() == [0.0, 0.0, 0.0]
+
+
 @pytest.mark.parametrize("name", ["Mannequin.glb", "Ely.glb"])
 def test_a_clip_holding_the_characters_own_rest_pose_leaves_it_at_rest(name):
     """The character's own skeleton standing in its bind pose moves nothing: the feet are not
