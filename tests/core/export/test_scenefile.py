@@ -17,7 +17,7 @@ def scene(tmp_path):
     mesh = tube(radius=0.1, height=1.0, resolution=12, split=6)
     V = mesh.vertices
     bottom = Handle("bottom", np.flatnonzero(V[:, 2] < -0.4), weights=None)
-    top = Handle("top", np.flatnonzero(V[:, 2] > 0.4), center=(0.0, 0.0, 0.5))
+    top = Handle("top", np.flatnonzero(V[:, 2] > 0.4), center=(0.0, 0.0, 0.5), parent="bottom")
     poses = {"poses": [{"name": "lift", "steps": [{"handles": ["top"], "transform": {
         "axis": [0.0, 0.0, 1.0], "angle": 0.0, "center": [0.0, 0.0, 0.5], "translation": [0.1, 0.0, 0.0]}}]}]}
     rule = {"box": {"min": [-1, -1, -1], "max": [1, 1, -0.4]}}
@@ -33,7 +33,7 @@ def test_write_then_read_is_exact_and_keeps_rules_poses_and_settings(scene, tmp_
     (back,) = read_scene("a/t.json", ws)
     np.testing.assert_array_equal(back.mesh.vertices, original.mesh.vertices)
     for a, b in zip(back.handles, original.handles):
-        assert a.name == b.name and a.vertices.tolist() == b.vertices.tolist()
+        assert a.name == b.name and a.vertices.tolist() == b.vertices.tolist() and a.parent == b.parent
     assert back.rules == original.rules and back.poses == original.poses and back.settings == original.settings
     assert back.library().names == ["lift"]
 
@@ -46,6 +46,8 @@ def test_write_then_read_is_exact_and_keeps_rules_poses_and_settings(scene, tmp_
                   "handles": [{"name": "h", "vertices": [7]}]}]}, "handle_vertex_out_of_range"),
     ({"meshes": [{"name": "m", "vertices": [[0, 0, 0], [1, 0, 0], [0, 1, 0]], "faces": [[0, 1, 2]],
                   "settings": {"colour": {}}}]}, "scene_invalid"),
+    ({"meshes": [{"name": "m", "vertices": [[0, 0, 0], [1, 0, 0], [0, 1, 0]], "faces": [[0, 1, 2]],
+                  "handles": [{"name": "h", "vertices": [0], "parent": "h"}]}]}, "handle_bad_parent"),
 ])
 def test_bad_scenes_are_coded_errors(tmp_path, change, code):
     (tmp_path / "bad.json").write_text(json.dumps({"rigless_scene": 1, "meshes": [], **change}))
