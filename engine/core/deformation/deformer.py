@@ -126,7 +126,9 @@ class Deformer:
         A shell (connected component) without any handle vertex cannot be solved on its own.
         By default shells that touch are glued into one surface and every group of shells
         still without a handle follows the nearest solved surface (:mod:`engine.core.geometry.shells`);
-        ``True`` pins shells without a handle at rest, unglued, instead. A mesh with no
+        ``True`` pins shells without a handle at rest, unglued, instead. Handles that name
+        their parents (:attr:`engine.core.rigging.handles.Handle.parent`) keep two segments
+        held by handles that are no kin from being glued. A mesh with no
         handle at all raises ``unconstrained_component`` unless pinned. Unreferenced
         (isolated) vertices are always pinned at rest.
     solver : {"cholmod", "cholespy", "scipy"}, optional

@@ -13,6 +13,9 @@ Glue
     take glue edges as edges worth ``GLUE`` ordinary ones, so touching shells are one surface
     to every solve (a shoe and its leg, a shirt and the torso, the segments of a robot). Rest
     differential coordinates include the glue, so the rest pose and rigid motions stay exact.
+    Two shells each held by one handle alone are not glued when both handles belong to a chain
+    of parents and neither is the other's parent (:func:`unrelated_glue`): a segmented
+    character's feet side by side touch without being joined.
 Binding
     A *group* (shells joined by glue, or one shell) without any handle vertex cannot be
     solved. It is held at rest in the linear system and then bound to the nearest solved
