@@ -154,7 +154,7 @@ PELVIS_SPIN_DEG = 30.0
 #: A frame in which some handle turns more than this (degrees) from the frame before starts
 #: cold: a warm start carries the last frame's detail, and across such a jump (a CMU capture's
 #: T-posed first frame to its walk, 160 degrees at the hand) its few iterations left folds that
-#: every later frame inherited (an outside CMU walk on the Mannequin: strain 0.78 warm, 0.29 cold).
+#: every later frame inherited (an outside CMU walk on the Mannequin: strain 0.78, 0.30 with that frame cold).
 COLD_TURN_DEG = 60.0
 #: Seconds over which a released foot eases from where it was held back onto the clip's path.
 RELEASE = 0.15

@@ -402,7 +402,7 @@ def test_the_frames_after_a_clips_rest_frame_do_not_spike(name, bound):
 def test_a_frame_a_handle_turns_far_into_starts_cold(rigged, tmp_path, monkeypatch):
     """A capture's T-posed first frame, then its walk: the second frame turns the arms 70 degrees
     at once. It is solved cold, with the cold iterations (a warm start's two left a fold every
-    later frame inherited: an outside CMU walk strained 0.78, cold 0.29); the frames after it,
+    later frame inherited: an outside CMU walk strained 0.78, 0.30 with it cold); the frames after it,
     which turn little, warm."""
     from engine.core.motion.animation import COLD_REFINE
 
