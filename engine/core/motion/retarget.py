@@ -111,6 +111,11 @@ BEND_SHARES = {"thigh": 0.7, "upper_arm": 0.7, "shin": 0.9}
 #: (with the knee's bend share 0.9), knee correlations 0.81-0.94; a third and fourth pass
 #: took Michelle's dance (strained all along) under 24 frames a second.
 EASE_PASSES = 2
+#: A pass that leaves the clip more than this many times as strained as the best run before it
+#: ends the easing, its further passes easing from there: Michelle's dance strains 0.51 played,
+#: 0.96 and 0.91 eased (its job 1.5 times as long for nothing), where her Poser walk's first
+#: 1.4 s go 0.85, 0.86, then 0.74 (settled 0.50), and the shared clips' passes each strain less.
+EASE_DIVERGED = 1.25
 #: An eased handle keeps the share of its turn that would bring its zone to this fraction of
 #: the strain limit, if the strain grew as the turn (0.95 left the walks at 0.300 and 0.307) ...
 EASE_TARGET = 0.9
@@ -358,6 +363,8 @@ def prepare(deformer, rig, clip, in_place=False, fps=None, start=None, end=None,
             current, strains = eased, strains.copy()
             strains[todo] = zone_strains(frames[todo])     # the other frames are as they were
             runs.append((eased, strains))
+            if strains[:, -1].max() > EASE_DIVERGED * min(measured[:, -1].max() for _, measured in runs[:-1]):
+                break      # easing made it far worse, and a further pass would ease from there
         best = int(np.argmin([measured[:, -1].max() for _, measured in runs]))
         for todo, was in reversed(undo[best:]):   # back to the least strained run
             frames[todo] = was

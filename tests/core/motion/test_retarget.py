@@ -399,6 +399,28 @@ def test_the_frames_after_a_clips_rest_frame_do_not_spike(name, bound):
     assert edge_strain(mesh, r.vertices[1:4]).max() < bound
 
 
+def test_an_easing_pass_that_strains_more_ends_the_easing(rigged, tmp_path, monkeypatch):
+    """Michelle's dance strains 0.51 played and 0.96, then 0.91, eased: the second pass, from
+    the worse first, cost a third of the job's time for nothing. Measured worse after a pass,
+    the easing stops there, and the least strained run (the first) is what plays."""
+    deformer, rig = rigged
+    measure = retargeting._ZoneStrains.__call__
+    calls = []
+
+    def worse_each_time(self, frames):
+        strains = measure(self, frames)
+        calls.append(len(frames))
+        strains[:, -1] = 0.5 + 0.2 * (len(calls) > 1)     # 0.5 played, 0.7 eased
+        strains[:, self.names.index("left_forearm")] = strains[:, -1]   # the elbow's zone over the limit
+        return strains
+
+    monkeypatch.setattr(retargeting._ZoneStrains, "__call__", worse_each_time)
+    frames = [{"LeftForeArm": (0.0, 0.0, 9.0 * f)} for f in range(13)]        # the left elbow bends to 108
+    retarget(deformer, rig, read_clip(write_bvh(tmp_path / "elbow.bvh", frames)), refine=2)
+    passes = [n for n in calls if n > 1]          # the settling after them measures a frame at a time
+    assert len(passes) == 2, "the played clip and one easing pass, not a second from the worse"
+
+
 def test_a_frame_a_handle_turns_far_into_starts_cold(rigged, tmp_path, monkeypatch):
     """A capture's T-posed first frame, then its walk: the second frame turns the arms 70 degrees
     at once. It is solved cold, with the cold iterations (a warm start's two left a fold every
