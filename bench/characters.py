@@ -8,7 +8,8 @@ Columns, per character:
   own coordinates (``as the file``);
 - ``shells`` (connected components after welding) and the rig's ``source`` (skin, geometry);
 - ``load``, ``rig``, ``deformer`` (build) and ``first`` (a first refined frame, which builds
-  the refinement) seconds, and their sum; target <= 2 s for a 25k-vertex character;
+  the refinement) seconds, and their sum, medians of ``--repeat`` set-ups in one process (the
+  first pays the imports' and caches' warm-up); target <= 2 s for a 25k-vertex character;
 - the walk: ``strain`` (largest edge strain, target <= 0.3), ``knee`` (largest knee flexion at
   mid-swing, degrees, from the thigh's and shin's turns, target >= 30), ``slide`` (stance-foot slide, % of the height, target <=
   0.5);
@@ -20,7 +21,7 @@ Columns, per character:
 
 A character that fails prints its error code and message in place of the figures.
 
-Usage: .venv/bin/python bench/characters.py [--only NAME[,NAME]] [--refine 2] [--steps 4]
+Usage: .venv/bin/python bench/characters.py [--only NAME[,NAME]] [--refine 2] [--steps 4] [--repeat 5]
 """
 
 import argparse
@@ -50,9 +51,11 @@ COLUMNS = ("character", "vertices", "shells", "source", "height", "viewer", "loa
            "first s", "total s", "strain", "knee", "slide %", "behind", "gap %", "export %")
 
 
-def measure(path, steps, refine):
-    """One row of the table for the character file ``path``."""
-    row = {"character": path.name}
+def set_up(path, refine):
+    """Load, rig, build the deformer and solve a first refined frame of ``path``.
+
+    Returns ``(mesh, rig, deformer, seconds)``, ``seconds`` the four stages' wall times.
+    """
     t0 = time.perf_counter()
     mesh = Mesh.load(path)
     t1 = time.perf_counter()
@@ -61,7 +64,18 @@ def measure(path, steps, refine):
     deformer = Deformer(mesh, rig.handles)
     t3 = time.perf_counter()
     deformer.deform({}, refine=refine)   # the first frame builds the refinement
-    first_frame = time.perf_counter() - t3
+    t4 = time.perf_counter()
+    return mesh, rig, deformer, np.diff([t0, t1, t2, t3, t4])
+
+
+def measure(path, steps, refine, repeat):
+    """One row of the table for the character file ``path``; its times are medians of ``repeat`` set-ups."""
+    row = {"character": path.name}
+    times = []
+    for _ in range(repeat):
+        mesh, rig, deformer, seconds = set_up(path, refine)
+        times.append(seconds)
+    load, rigging, building, first_frame = np.median(times, axis=0)
     options = {**rig.walk_options(), "library": rig.library(deformer.centers)}
     clip = walk(deformer, steps=steps, refine=refine, **options)
     height = rig.frame.height
@@ -71,8 +85,8 @@ def measure(path, steps, refine):
     row.update({"vertices": mesh.n_vertices, "shells": mesh.n_components, "source": getattr(rig, "source", "-"),
                 "height": f"{height:.3g}",
                 "viewer": "as the file" if viewer is None else f"{viewer:.3g} ({height / viewer:.2f}x)",
-                "load s": f"{t1 - t0:.2f}", "rig s": f"{t2 - t1:.2f}", "deformer s": f"{t3 - t2:.2f}",
-                "first s": f"{first_frame:.2f}", "total s": f"{t3 - t0 + first_frame:.2f}",
+                "load s": f"{load:.2f}", "rig s": f"{rigging:.2f}", "deformer s": f"{building:.2f}",
+                "first s": f"{first_frame:.2f}", "total s": f"{load + rigging + building + first_frame:.2f}",
                 "strain": f"{clip.max_strain:.2f}",
                 "knee": "-" if clip.knee_flexion is None else f"{clip.knee_flexion:.0f}",
                 "slide %": f"{100 * clip.max_foot_slide / height:.2f}", "behind": str(behind),
@@ -96,6 +110,7 @@ def main():
     parser.add_argument("--only", help="comma-separated file names (default: every character)")
     parser.add_argument("--steps", type=int, default=4)
     parser.add_argument("--refine", type=int, default=2, help="refinement iterations a frame (jobs use 2)")
+    parser.add_argument("--repeat", type=int, default=5, help="set-ups timed per character (the median is printed)")
     args = parser.parse_args()
     if not FOLDER.is_dir():
         sys.exit(f"no characters at {FOLDER}: put ../shared beside the repo")
@@ -105,7 +120,7 @@ def main():
     print("| " + " | ".join(COLUMNS) + " |\n|" + "---|" * len(COLUMNS), flush=True)
     for path in files:
         try:
-            row = measure(path, args.steps, args.refine)
+            row = measure(path, args.steps, args.refine, max(1, args.repeat))
         except RiglessError as exc:
             row = {"character": path.name, "vertices": f"{exc.code}: {exc}"}
         print("| " + " | ".join(str(row.get(c, "")) for c in COLUMNS) + " |", flush=True)

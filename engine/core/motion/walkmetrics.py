@@ -102,8 +102,9 @@ def knee_angles(rest, frames, hip, knee, ankle, thigh=None, shin=None):
 def flexion(hip, knee, ankle):
     """``(...)`` how far the legs ``hip, knee, ankle (...,3)`` bend at the knee, degrees: 0 straight."""
     a, b = hip - knee, ankle - knee
-    cos = np.sum(a * b, axis=-1) / (np.linalg.norm(a, axis=-1) * np.linalg.norm(b, axis=-1))
-    return 180.0 - np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
+    # atan2 of the sine and cosine keeps the digits a near-straight leg's arccos would lose
+    angle = np.arctan2(np.linalg.norm(np.cross(a, b), axis=-1), np.sum(a * b, axis=-1))
+    return 180.0 - np.degrees(angle)
 
 
 def mid_swing_frames(planted):
