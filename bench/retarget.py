@@ -21,7 +21,8 @@ Per clip and method:
   are not measured);
   joints are the rig's, carried onto each surface by its nearest vertices; the largest loop
   centred within half the shorter bone of the joint counts (not a strap or buckle beside it);
-- fps: frames a second of the method alone (rigless: the whole ``retarget`` call, planning included).
+- fps: frames a second of the method alone (rigless: the whole ``retarget`` call, planning
+  included), the median of ``--repeat`` runs.
 
 The synthetic clips (on the Mannequin unless ``--no-synthetic``) start from its node pose: ``bend`` turns
 the left elbow 0-150 degrees about the axis that folds the forearm forward, ``twist`` the left
@@ -29,7 +30,7 @@ forearm 0-180 degrees about its own bone, over 48 frames. Every clip's table is 
 older comparison with LBS: distance of the retarget from the skinned surface and knee correlation.
 
 Usage: .venv/bin/python bench/retarget.py [--characters Michelle.glb,Mannequin.glb] [--takes dance-01,Idle]
-       [--fps 24] [--end 2] [--refine 2] [--no-synthetic]
+       [--fps 24] [--end 2] [--refine 2] [--no-synthetic] [--repeat 3]
 """
 
 import argparse
@@ -191,22 +192,26 @@ def synthetic(clip, rig, kind, frames=48):
     return replace(clip, positions=positions, rotations=rotations, take=f"synthetic {kind} {total:g} deg")
 
 
-def measure(mesh, rig, deformer, clip, refine):
+def measure(mesh, rig, deformer, clip, refine, repeat=1):
     """Every figure of every method on one clip (already at the output rate), the picked joints
-    and frames, the plain retarget and the LBS frames."""
+    and frames, the plain retarget and the LBS frames; each method's time is the median of
+    ``repeat`` runs (the results are the same each run)."""
     skin = mesh.skin
     M = clip_matrices(skin, clip)
-    frames, seconds = {}, {}
-    for method, skinner in (("LBS", linear_blend), ("DQS", dual_quaternion)):
-        start = time.perf_counter()
-        frames[method] = skinner(mesh.vertices, skin.weights, M)
-        seconds[method] = time.perf_counter() - start
+    runs = {"LBS": lambda: linear_blend(mesh.vertices, skin.weights, M),
+            "DQS": lambda: dual_quaternion(mesh.vertices, skin.weights, M)}
     for method, volume in (("rigless", False), ("rigless, volume kept", True)):
-        start = time.perf_counter()
-        r = retarget(deformer, rig, clip, fps=clip.fps, refine=refine, volume=volume)
-        seconds[method] = time.perf_counter() - start
-        frames[method] = r.vertices
-        plain = r if not volume else plain
+        runs[method] = lambda volume=volume: retarget(deformer, rig, clip, fps=clip.fps, refine=refine, volume=volume)
+    results, seconds = {}, {}
+    for method, run in runs.items():
+        times = []
+        for _ in range(repeat):
+            start = time.perf_counter()
+            results[method] = run()
+            times.append(time.perf_counter() - start)
+        seconds[method] = float(np.median(times))
+    plain = results["rigless"]
+    frames = {method: getattr(r, "vertices", r) for method, r in results.items()}
     v0 = volumes(mesh.faces, mesh.vertices[None])[0]
     figures = {}
     for method, P in frames.items():
@@ -265,6 +270,7 @@ def main():
     parser.add_argument("--end", type=float, default=2.0, help="seconds of each take (default 2)")
     parser.add_argument("--refine", type=int, default=2)
     parser.add_argument("--no-synthetic", action="store_true", help="skip the Mannequin's bend and twist")
+    parser.add_argument("--repeat", type=int, default=3, help="runs of each method timed (the median is printed)")
     args = parser.parse_args()
     results, failures = [], []
     for character in args.characters.split(","):
@@ -294,7 +300,7 @@ def main():
             failures.append(f"{character}: no animation")
         for clip in clips:
             try:
-                figures, picks, r, lbs = measure(mesh, rig, deformer, clip, args.refine)
+                figures, picks, r, lbs = measure(mesh, rig, deformer, clip, args.refine, max(1, args.repeat))
             except RiglessError as error:   # a clip the retarget refuses (no knees, say)
                 failures.append(f"{character} {clip.take}: {error}")
                 print(f"\n{character}, {clip.take}: failed ({error})")
