@@ -86,7 +86,7 @@ class VolumeKeeper:
         area = _vertex_areas(P, self.faces, len(P))
         change = self._spread(np.maximum(sign * (1.0 - area / self.rest_area), 0.0))
         floor = _FLOOR * max(change.mean(), 1e-3)
-        normals = vertex_normals(P, self.faces, self.n_vertices)
+        normals = self._spread(vertex_normals(P, self.faces, self.n_vertices))
         closed = self.caps.closed(P)
 
         def scale(D):
