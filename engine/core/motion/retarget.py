@@ -38,7 +38,9 @@ moves slower than :data:`~engine.core.motion.footing.CONTACT_SPEED` leg lengths 
 it is, the foot handle keeps the transform it had when the contact began, the leg reaches it by
 two-bone inverse kinematics in the knee's own plane (the pelvis lowered where a straight leg
 would not reach), and on release the foot eases back onto the clip's over :data:`RELEASE`
-seconds. Every frame then deforms in direct mode
+seconds. The whole body rises so that the feet's undersides stand on the character's floor
+(:meth:`_Plan._lift`), and a foot off the ground that still sinks under it turns to clear it
+(:meth:`_Plan._clear`). Every frame then deforms in direct mode
 (:meth:`engine.core.deformation.deformer.Deformer.deform`, warm-started refinement).
 """
 
@@ -173,6 +175,10 @@ REACH = 0.998
 STRAIGHTEST = 0.9999
 #: Passes of the held legs' inverse kinematics (their bones' arcs change with the bend).
 IK_PASSES = 6
+#: Share of a foot's height, from its lowest point, that counts as its underside (:func:`_undersides`).
+UNDERSIDE = 0.3
+#: Degrees a foot off the ground may turn about its own left axis to clear the floor (:meth:`_Plan._cleared`).
+FOOT_TURN_MOST = 15
 #: A held leg shorter than its foot by more than this fraction of its length is reported.
 UNREACHED = 0.01
 
@@ -270,7 +276,8 @@ def prepare(deformer, rig, clip, in_place=False, fps=None, start=None, end=None,
     _check_hips(clip, mapping)
     clip, notes = _off_the_treadmill(clip, mapping, in_place)   # the clip's own warnings, for any plan
     by_name = {h.name: h for h in deformer.handles}
-    plan = _Plan(rig, clip, mapping, bool(in_place), _zones(by_name, deformer.mesh.vertices, rig.joints))
+    plan = _Plan(rig, clip, mapping, bool(in_place), _zones(by_name, deformer.mesh.vertices, rig.joints),
+                 _undersides(by_name, deformer.mesh.vertices, rig.frame.up))
     if rigid:
         notes.append("the clip's legs are single bones (no knee or ankle joint): each leg turns "
                              "whole about its hip, the knees straight")
@@ -347,7 +354,7 @@ def prepare(deformer, rig, clip, in_place=False, fps=None, start=None, end=None,
                 break
             eases = {name: np.maximum(eases.get(name, 1.0) * more.get(name, 1.0), EASE_LEAST)
                      for name in set(eases) | set(more)}
-            eased = _Plan(rig, clip, mapping, bool(in_place), plan.zones, eases)
+            eased = _Plan(rig, clip, mapping, bool(in_place), plan.zones, plan.undersides, eases)
             # every frame whose handles moved (an eased contact's start moves its held foot throughout)
             todo = np.abs(eased.maps - current.maps).max(axis=(1, 2, 3)) > 1e-9 * rig.frame.height
             undo.append((todo, frames[todo]))    # a copy: boolean indexing
@@ -383,6 +390,17 @@ def prepare(deformer, rig, clip, in_place=False, fps=None, start=None, end=None,
         return _assessed(result, deformer.mesh, rig, clip, mapping, measured[:, -1], zone_strains.edges)
 
     return run
+
+
+def _undersides(handles, vertices, up):
+    """``{side: (k,3)}`` rest points of each foot handle's underside: its vertices within
+    :data:`UNDERSIDE` of the foot's height of its lowest, where a turned foot touches the floor."""
+    out = {}
+    for side in SIDES:
+        P = vertices[handles[f"{side}_foot"].vertices]
+        h = P @ up
+        out[side] = P[h <= h.min() + UNDERSIDE * max(np.ptp(h), 1e-300)]
+    return out
 
 
 def _turns(maps):
@@ -561,8 +579,8 @@ class _Plan:
     frame's pelvis, and those frames are solved again; keeping the first plan's travel instead
     took the Poser walk to 0.307 / 0.358 strain (SMPL / Mannequin, 0.295 / 0.294)."""
 
-    def __init__(self, rig, clip, mapping, in_place, zones, eases=None):
-        self.order, self.fps, self.zones = list(HANDLES), clip.fps, zones
+    def __init__(self, rig, clip, mapping, in_place, zones, undersides, eases=None):
+        self.order, self.fps, self.zones, self.undersides = list(HANDLES), clip.fps, zones, undersides
         self.warnings = []
         joints, frame = rig.joints, rig.frame
         up = np.asarray(frame.up, dtype=np.float64)
@@ -611,15 +629,19 @@ class _Plan:
             self.warnings.append("no foot is planted anywhere in the clip (none is both near its ground and "
                                  "slow): the feet follow the clip, nothing is held, and max_foot_slide measures none")
         self.straightness = {s: _straightness(joints, s) for s in SIDES}
-        self.joints = joints
+        self.joints, self.left = joints, np.asarray(frame.left, dtype=np.float64)
         standing = joints["pelvis"] + np.outer(height - joints["pelvis"] @ up, up)
         passing = footing.passed_over(self.contact, root, u, leg)
         travel = self._stepped(travel, self._forward(standing, D), up, passing)
         pelvis = standing + travel
         # forward kinematics on the character's joints, then the held feet and their legs
         positions = self._forward(pelvis, D)
+        lift = self._lift(positions, D, joints, up) * up
+        pelvis = pelvis + lift
+        positions = {name: p + lift for name, p in positions.items()}
         feet = self._held_feet(D, positions)
         pelvis = pelvis - np.outer(self._drop(positions, feet, up), up)
+        self._clear(D, feet, self._forward(pelvis, D), up)
         for f, (side, (R_foot, ankle, held)) in enumerate(zip(SIDES, feet)):
             self._reach(side, D, pelvis, R_foot, ankle, held, self.contact[:, f])
         positions = self._forward(pelvis, D)
@@ -783,6 +805,22 @@ class _Plan:
         relative = np.swapaxes(D[HANDLES[name][2]], 1, 2) @ D[name]
         return _arc_offset(relative, zone.l1, zone.l2, zone.u_p, zone.u_c)
 
+    def _lift(self, positions, D, joints, up):
+        """How far the whole body rises (down where negative, mesh units) so that over the frames
+        with a foot in contact the lower foot's underside, turned as the clip turns it, stands on
+        the floor (the median of those frames): the character's feet, longer below the ankle than
+        the clip's, sank under it (the Poser walk, SMPL: the soles 4.9 % of the height under the
+        floor in stance, 0.8 % now). One height for the clip: a frame's own would bend held knees
+        where it falls within a contact (CMU 131_03, SMPL: knee correlation 0.85 -> 0.67)."""
+        sink = np.full(len(self.contact), -np.inf)    # how far the lowest point is under its rest height
+        for side in SIDES:
+            points = self.undersides[side] - joints[f"{side}_ankle"]          # (k,3) from the ankle
+            turned = np.einsum("nji,j,ki->nk", D[f"{side}_foot"], up, points)
+            lowest = positions[f"{side}_foot"] @ up + turned.min(axis=1)
+            sink = np.maximum(sink, (self.undersides[side] @ up).min() - lowest)
+        held = self.contact.any(axis=1)
+        return float(np.median(sink[held])) if held.any() else max(float(np.median(sink)), 0.0)
+
     def _held_feet(self, D, positions):
         """Per foot ``(rotation (N,3,3), ankle (N,3), held (N,) bool)``: the foot's target, the
         clip's except where held (in contact, then easing back over :data:`RELEASE`)."""
@@ -802,6 +840,34 @@ class _Plan:
                     held[ease] = True
             out.append((R, ankle, held))
         return out
+
+    def _clear(self, D, feet, positions, up):
+        """Turn each foot off the ground (in place in ``D``, and in its held target ``feet`` as
+        :meth:`_held_feet` gives them while it eases back) that its forward kinematics
+        ``positions`` sink into the floor about its own left axis, by the least whole degree, at
+        most :data:`FOOT_TURN_MOST`, that clears it (or sinks it least): toes that drag through
+        the floor on a swing rise, a heel that strikes under it levels; the leg is left as the
+        clip bends it (bending the knee to lift the foot strained the hips: CMU 131_01, SMPL,
+        0.37 -> 0.70)."""
+        steps = np.arange(1, FOOT_TURN_MOST + 1)
+        angles = np.radians(np.concatenate([[0], np.stack([steps, -steps], axis=1).ravel()]))  # by size
+        touch = 1e-6 * float(np.ptp(np.stack(list(self.joints.values())) @ up))    # rounding, not sinking
+        for f, (side, (R, ankle, held)) in enumerate(zip(SIDES, feet)):
+            name = f"{side}_foot"
+            R = np.where(held[:, None, None], R, D[name])
+            ankle = np.where(held[:, None], ankle, positions[name])
+            points = self.undersides[side] - self.joints[f"{side}_ankle"]          # (k,3) from the ankle
+            axes = np.einsum("nij,j->ni", R, self.left)
+            turns = Rotation.from_rotvec((axes[:, None, :] * angles[None, :, None]).reshape(-1, 3)).as_matrix()
+            turned = turns.reshape(len(R), len(angles), 3, 3) @ R[:, None]           # (N,a,3,3)
+            lowest = (ankle @ up)[:, None] + np.einsum("ki,naji,j->nak", points, turned, up).min(axis=2)
+            under = (self.undersides[side] @ up).min() - lowest                    # (N,a)
+            clear = under <= touch
+            best = np.where(clear.any(axis=1), clear.argmax(axis=1), under.argmin(axis=1))
+            free = ~self.contact[:, f] & (best > 0)
+            R = turned[np.arange(len(R)), best]
+            D[name] = np.where((free & ~held)[:, None, None], R, D[name])
+            feet[f][0][free & held] = R[free & held]
 
     def _drop(self, positions, feet, up):
         """``(N,)`` how far the pelvis must come down for every planted leg to reach its ankle

@@ -238,6 +238,11 @@ def test_the_bvh_walk_on_the_smpl_man_reads_as_the_clip():
     assert 0.2 < r.stance.mean() < 0.8                                     # feet take turns on the ground
     assert r.max_foot_slide <= 1e-3 * rig.frame.height / 1.8
     assert r.max_folded_faces < 20
+    # the soles stand on the floor the character stands on at rest (they sank 4.9 % of the height
+    # under it, 7.6 % at worst; now 0.8 %, 2.8 %), and no swinging toe drags far through it
+    up = np.asarray(rig.frame.up)
+    lowest = ((r.vertices @ up).min(axis=1) - (mesh.vertices @ up).min()) / rig.frame.height
+    assert abs(np.median(lowest[r.stance.any(axis=1)])) < 0.015 and lowest.min() > -0.04
 
 
 def test_kenneys_own_gltf_walk_plays_on_kenney():
