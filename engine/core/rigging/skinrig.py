@@ -6,7 +6,8 @@ differently, so each name is normalised (:func:`bone_kind`): the part after the 
 (``mixamorig:LeftUpLeg``) is split into words at separators and case changes (``UpperArmL``
 -> upper, arm, L), leading tool prefixes are dropped (``mixamorig_``, ``Armature_``, ``DEF-``,
 ``Bip01``, ``J_Bip_``), the side is read from a ``left``/``l``/``right``/``r`` word wherever it
-stands (``LeftArm``, ``thigh.L``, ``L_hand``, ``lShin``, ``leg-left``, ``hand_r``), and the
+stands (``LeftArm``, ``thigh.L``, ``L_hand``, ``lShin``, ``leg-left``, ``hand_r``, or glued to an
+all-lowercase name, CMU's ``lfemur``), and the
 remaining words are looked up in :data:`KINDS`. A VRM file's humanoid map names its bones
 outright; those names go through the same lookup. Words such as ``end``, ``ik`` or ``twist``
 (:data:`NOT_BONES`) mark helpers, which are no joint of the rig.
@@ -51,17 +52,17 @@ from engine.errors import RigError
 #: ``hip`` is the thigh (``LeftHip``), an unsided one the hips (Poser's ``hip``).
 KINDS = {
     **dict.fromkeys(("hips", "hip", "pelvis"), "hips"),
-    **dict.fromkeys(("spine", "abdomen", "torso", "chest", "upperchest", "waist", "belly", "stomach",
+    **dict.fromkeys(("spine", "abdomen", "torso", "chest", "upperchest", "waist", "belly", "stomach", "thorax",
                      "lowerback", "upperback", "abdomenlower", "abdomenupper", "chestlower", "chestupper"),
                     "spine"),
-    **dict.fromkeys(("neck", "necklower", "neckupper"), "neck"), "head": "head", "skull": "head",
+    **dict.fromkeys(("neck", "necklower", "neckupper", "lowerneck", "upperneck"), "neck"), "head": "head", "skull": "head",
     **dict.fromkeys(("eye", "eyes", "eyeball", "jaw", "hair", "tongue", "teeth", "tooth", "brow", "eyebrow",
                      "ear", "nose", "lip", "lips", "mouth", "chin", "cheek", "eyelid", "lid", "face",
                      "forehead"), "face"),
     **dict.fromkeys(("clavicle", "collar", "collarbone"), "clavicle"),
     "shoulder": "shoulder",
     **dict.fromkeys(("arm", "upperarm", "armupper", "uparm", "shldr", "humerus"), "upper_arm"),
-    **dict.fromkeys(("forearm", "lowerarm", "armlower", "lowarm", "loarm", "elbow"), "forearm"),
+    **dict.fromkeys(("forearm", "lowerarm", "armlower", "lowarm", "loarm", "elbow", "radius", "ulna"), "forearm"),
     **dict.fromkeys(("hand", "wrist", "palm", "fist"), "hand"),
     **dict.fromkeys(("upleg", "upperleg", "legupper", "thigh", "femur"), "thigh"),
     "leg": "leg",
@@ -84,6 +85,9 @@ PREFIXES = {"mixamorig", "armature", "bip", "biped", "valve", "def", "org", "mch
 #: Of those, the ones only a rigging tool writes: whatever comes before one is a further prefix
 #: (a Blender action's name, ``idle_Bip01_L_Thigh``, as ``idle_mixamorig:LeftUpLeg``'s before its colon).
 TOOL_PREFIXES = {"mixamorig", "bip", "biped", "valve", "def", "org", "mch"}
+#: A side glued to the front of an all-lowercase name (the CMU ASF skeleton's ``lfemur``,
+#: ``rtibia``, ``lhumerus``, ``rradius``), read only where the rest names a sided bone.
+GLUED_SIDES = {"l": "left", "r": "right"}
 SIDE_WORDS = {"left": "left", "l": "left", "lf": "left", "lft": "left",
               "right": "right", "r": "right", "rt": "right", "rgt": "right"}
 #: A side lacking a ``kind`` by name takes the unnamed joints hanging from its ``above`` (only
@@ -182,13 +186,20 @@ def bone_kind(name):
         return None, None
     side = sides.pop() if sides else None
     stem = "".join(w for w in words if w not in SIDE_WORDS and not w.isdigit())
-    finger = stem[4:] if stem.startswith("hand") else stem
-    kind = "finger" if finger.startswith(FINGERS) else KINDS.get(stem)
+    kind = _stem_kind(stem)
+    if kind is None and side is None and stem[:1] in GLUED_SIDES and _stem_kind(stem[1:]) in SIDED:
+        kind, side = _stem_kind(stem[1:]), GLUED_SIDES[stem[0]]     # CMU's ASF names: lfemur, rhumerus
     if kind == "hips" and side is not None:
         kind = "thigh"
     if kind is None or (kind != "face" and (kind in SIDED) != (side is not None)):
         return None, None
     return kind, side
+
+
+def _stem_kind(stem):
+    """The kind of bone a name's words, joined without their side, name (or None)."""
+    finger = stem[4:] if stem.startswith("hand") else stem
+    return "finger" if finger.startswith(FINGERS) else KINDS.get(stem)
 
 
 def skin_rig(V, skin, up=None, front=None, shells=None, pieces=None):
@@ -312,10 +323,21 @@ def bone_kinds(skin):
     depth = joint_depths(parents)
     thighs = [ids[np.argmin(depth[ids])] for ids in (np.flatnonzero((kinds == "thigh") & (sides == side)) for side in SIDES)
               if len(ids)]
-    below = {int(parents[t]) for t in thighs}
-    if "hips" not in set(kinds) and len(thighs) == 2 and len(below) == 1 and min(below) >= 0 and kinds[min(below)] is None:
-        kinds[min(below)] = "hips"     # what both thighs hang from (Kenney's root, Quaternius' mech's Body)
+    if "hips" not in set(kinds) and len(thighs) == 2:
+        chains = [_unnamed_above(t, parents, kinds) for t in thighs]
+        common = [j for j in chains[0] if j in chains[1]]
+        if common:   # what both thighs hang from (Kenney's root, Quaternius' mech's Body, CMU's root
+            kinds[common[0]] = "hips"      # through its unnamed lhipjoint and rhipjoint)
     return kinds, sides
+
+
+def _unnamed_above(joint, parents, kinds):
+    """The joints above ``joint``, nearest first, while they name no bone."""
+    out, j = [], int(parents[joint])
+    while j >= 0 and kinds[j] is None:
+        out.append(j)
+        j = int(parents[j])
+    return out
 
 
 def _spine_chain(kinds, parents):

@@ -289,6 +289,22 @@ def test_a_spine_chain_named_only_spine_is_read_from_what_hangs_from_it():
     assert found["left_hip"] == "DEF-thigh.L" and found["left_shoulder"] == "DEF-upper_arm.L"
 
 
+def test_the_cmu_asf_skeletons_glued_sides_and_hip_joints_map():
+    """CMU's ASF names, as amc2bvh keeps them: the side glued to the bone (``lfemur``), the
+    thighs hanging from unnamed ``lhipjoint``/``rhipjoint`` under the ``root``."""
+    names = ["root", "lhipjoint", "lfemur", "ltibia", "lfoot", "ltoes", "rhipjoint", "rfemur", "rtibia", "rfoot",
+             "lowerback", "upperback", "thorax", "lowerneck", "upperneck", "head", "lclavicle", "lhumerus",
+             "lradius", "lwrist", "lhand", "rclavicle", "rhumerus", "rradius", "rwrist"]
+    parents = [-1, 0, 1, 2, 3, 4, 0, 6, 7, 8, 0, 10, 11, 12, 13, 14, 12, 16, 17, 18, 19, 12, 21, 22, 23]
+    found = joint_map(_clip(names, parents))
+    assert {j: found[j] for j in ("pelvis", "left_hip", "left_knee", "left_ankle", "left_toe", "right_hip",
+                                  "left_shoulder", "left_elbow", "left_wrist", "right_elbow", "neck", "head")} == {
+        "pelvis": "root", "left_hip": "lfemur", "left_knee": "ltibia", "left_ankle": "lfoot", "left_toe": "ltoes",
+        "right_hip": "rfemur", "left_shoulder": "lhumerus", "left_elbow": "lradius", "left_wrist": "lwrist",
+        "right_elbow": "rradius", "neck": "lowerneck", "head": "head"}
+    assert found["spine"] == "lowerback" and found["chest"] == "thorax"
+
+
 def test_the_joint_the_thighs_hang_from_is_the_pelvis_only_if_nothing_else_has_it():
     kenney = joint_map(_clip(["root", "leg-left", "leg-right", "torso", "head"], [-1, 0, 0, 0, 3]))
     assert kenney["pelvis"] == "root"
