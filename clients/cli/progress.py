@@ -20,13 +20,18 @@ class JobProgress:
     def __init__(self, stream=None):
         stream = stream or sys.stderr
         terminal = stream.isatty()
+        self.shown = None      # the last (description, fraction) drawn: a repeat is not drawn again
         self.bar = tqdm(total=1.0, file=stream, bar_format=TERMINAL if terminal else PLAIN,
                         ascii=None if terminal else ".#", dynamic_ncols=terminal,
                         mininterval=0.1 if terminal else 0.0)
 
     def __call__(self, status):
-        self.bar.set_description_str(status.get("message") or status["state"], refresh=False)
-        self.bar.n = min(max(float(status.get("progress", 0.0)), 0.0), 1.0)
+        shown = status.get("message") or status["state"], min(max(float(status.get("progress", 0.0)), 0.0), 1.0)
+        if shown == self.shown:     # a job's last message comes again with its done state
+            return
+        self.shown = shown
+        self.bar.set_description_str(shown[0], refresh=False)
+        self.bar.n = shown[1]
         self.bar.refresh()
 
     def close(self):

@@ -39,3 +39,11 @@ def test_a_terminal_gets_a_bar_with_elapsed_and_remaining_time():
 def test_progress_outside_0_1_is_clamped():
     lines = shown(io.StringIO(), [{"state": "running", "progress": 1.7}, {"state": "running", "progress": -1}])
     assert "100%" in lines.split("\r")[-3] and "  0%" in lines.split("\r")[-1]
+
+
+def test_a_message_repeated_by_the_done_state_is_written_once():
+    warning = "strained: edges stretch by up to 30.4% (limit 30%)"
+    text = shown(io.StringIO(), [{"state": "running", "progress": 0.5, "message": "frame 12/24"},
+                                 {"state": "running", "progress": 1.0, "message": warning},
+                                 {"state": "done", "progress": 1.0, "message": warning}])
+    assert text.count(warning) == 2      # drawn once, and tqdm's closing line (3 before)

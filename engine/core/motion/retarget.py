@@ -1109,7 +1109,7 @@ def _assessed(result, mesh, rig, clip, mapping, strains, edges):
         e = int(np.argmax(edges.strains(result.vertices[frame])))
         middle = 0.5 * (mesh.vertices[edges.a[e]] + mesh.vertices[edges.b[e]])
         near = min(joints, key=lambda j: np.linalg.norm(joints[j] - middle)).replace("_", " ")
-        result.warnings.append(f"strained: edges stretch by up to {result.max_strain:.0%} "
+        result.warnings.append(f"strained: edges stretch by up to {result.max_strain:.1%} "
                                f"(limit {walkmetrics.STRAIN_LIMIT:.0%}), most at {result.times[frame]:.2f} s by the "
                                f"{near}: the clip turns the joints there further than the surface about them "
                                "stretches within the limit (play less of it with start=/end=, or accept the look)")

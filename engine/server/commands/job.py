@@ -128,7 +128,7 @@ def walk(ctx, args):
         checks.finite_positions(result.vertices, "the walk's frames")
         warning = None
         if result.strained:  # said on the job's topic too: the done event carries this message
-            warning = (f"strained: edges stretch by up to {result.max_strain:.0%} (limit {STRAIN_LIMIT:.0%}); "
+            warning = (f"strained: edges stretch by up to {result.max_strain:.1%} (limit {STRAIN_LIMIT:.0%}); "
                        "check the handles and poses")
             progress(1.0, message=warning)
         return {"frames": int(result.frames), "fps": float(result.fps), "vertices": result.vertices,
