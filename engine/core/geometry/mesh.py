@@ -89,6 +89,8 @@ class Mesh:
         Named parts of the file (primitives, objects) as vertex ids.
     drop_unreferenced : bool
         Drop vertices no kept face uses (skin and parts follow); the report keeps their ids.
+    file_up : (3,) array_like of float, optional
+        The up axis the mesh's file format declares (glTF's +Y); ``None`` where none is known.
 
     Attributes
     ----------
@@ -97,6 +99,7 @@ class Mesh:
     skin : engine.core.geometry.skin.Skin or None
     parts : dict of str to (k,) int64 array
         ``{}`` without parts.
+    file_up : (3,) float64 array or None
 
     Raises
     ------
@@ -112,8 +115,9 @@ class Mesh:
     """
 
     def __init__(self, vertices, faces, name=None, report=None, uv=None, corner_normals=None, skin=None,
-                 parts=None, drop_unreferenced=False):
+                 parts=None, drop_unreferenced=False, file_up=None):
         self.name = name
+        self.file_up = None if file_up is None else np.asarray(file_up, dtype=np.float64)
         self.report = report or MeshReport()
         self.vertices = _checked_vertices(vertices)
         F = _checked_faces(faces, len(self.vertices))
@@ -153,7 +157,7 @@ class Mesh:
         stem = os.path.splitext(os.path.basename(os.fspath(path)))[0]
         return cls(found.vertices, found.faces, name=name or stem, report=MeshReport(vertices_welded=found.welded),
                    uv=found.uv, corner_normals=found.corner_normals, skin=found.skin, parts=found.parts,
-                   drop_unreferenced=True)
+                   drop_unreferenced=True, file_up=found.up)
 
     def save(self, path, vertices=None):
         """Write the mesh (or the same faces with other ``vertices`` ``(n,3)``) to ``path``.

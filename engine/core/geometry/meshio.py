@@ -34,6 +34,9 @@ _WELDED_FORMATS = (".obj", ".stl", ".glb", ".gltf", ".vrm")
 #: roundings) are welded too: Paladin's skinned seam left one pair 1e-8 apart, an edge whose
 #: length is rounding noise, stretched 6.7 times by any bend.
 NEAR_WELD = 1e-6
+#: The up axis a format's specification declares, by extension: glTF 2.0 (and VRM, a glb) is
+#: +Y up. OBJ, PLY, OFF and STL declare none; FBX's own axes are read into its coordinates.
+DECLARED_UP = dict.fromkeys((".glb", ".gltf", ".vrm"), (0.0, 1.0, 0.0))
 #: Where a skinned mesh is placed: its bind pose or the file's node pose.
 POSES = ("bind", "node")
 
@@ -48,6 +51,7 @@ class MeshFile(NamedTuple):
     welded: int  #: how many vertices welding merged
     parts: dict  #: part name -> (k,) int64 vertex ids; {} for a file of one unnamed part
     skin: Skin | None  #: joints and (n,k) weights of a skinned file
+    up: tuple | None = None  #: (3,) the up axis the format declares (glTF's +Y), None where it declares none
 
 
 def read(path, pose="bind"):
@@ -66,7 +70,8 @@ def read(path, pose="bind"):
     MeshFile
         ``uv`` and ``corner_normals`` are ``None`` unless every part of the file has them.
         UVs follow the OBJ/USD convention (``v`` up from the bottom; glTF's are flipped on
-        reading). Normals are scaled to unit length. Units and axes are the file's.
+        reading). Normals are scaled to unit length. Units and axes are the file's; ``up`` the
+        axis its format declares up (:data:`DECLARED_UP`).
 
     Raises
     ------
@@ -107,7 +112,7 @@ def read(path, pose="bind"):
         if welded:
             skin = None if skin is None else skin.taken(keep)
             names = {name: np.unique(new_id[ids]) for name, ids in names.items()}
-    return MeshFile(vertices, faces, uv, normals, welded, names, skin)
+    return MeshFile(vertices, faces, uv, normals, welded, names, skin, DECLARED_UP.get(ext))
 
 
 def _reader(ext):

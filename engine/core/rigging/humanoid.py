@@ -59,6 +59,9 @@ _LIMB_BONES = {"thigh": [("hip", "knee")], "shin": [("knee", "ankle")],
 #: standing humanoid's within 0.08 (a hunched warrior's 0.16); a chicken's is 0.27 in front,
 #: a cyclist's seated on the bike's saddle 0.27 (both walked, at strains 0.2 and 3.7).
 HEAD_OVER_HIPS = 0.2
+#: Degrees the found up may lie off the up a mesh's file declares (a scan stands a few off;
+#: the slicer's own tilt limit is 25).
+FILE_UP_DEG = 30.0
 #: Each handle's parent part (:attr:`engine.core.rigging.handles.Handle.parent`), a limb's on
 #: its own side.
 PARENTS = {"pelvis": None, "chest": "pelvis", "head": "chest", "thigh": "pelvis", "shin": "thigh",
@@ -280,7 +283,9 @@ def rig_humanoid(mesh, up=None, front=None, amplitudes=None, joints=None, use_sk
     engine.errors.RigError
         ``rig_not_humanoid``, ``rig_bad_axis`` (see :mod:`engine.core.rigging.bodyframe`
         and :mod:`engine.core.rigging.joints`; ``rig_not_humanoid`` too when the found neck
-        lies more than :data:`HEAD_OVER_HIPS` of the height off the pelvis across up), ``rig_bad_joints`` (an unknown joint name or a point
+        lies more than :data:`HEAD_OVER_HIPS` of the height off the pelvis across up, or, with no
+        ``up`` given, the legs found stand more than :data:`FILE_UP_DEG` off the up the mesh's
+        file declares, ``mesh.file_up``), ``rig_bad_joints`` (an unknown joint name or a point
         that is not 3 finite numbers), or ``rig_empty_handle`` if a handle would get no vertex.
     """
     given, guesses = _given_joints(joints), Guesses()
@@ -335,9 +340,27 @@ def _placed(mesh, given, up, front, guesses):
     """``(frame, joints)`` from the geometry (:func:`place_joints`, what it guessed into ``guesses``),
     or from the given joints when they are all there (front signed by the toes)."""
     if set(given) != set(JOINT_NAMES):
-        return place_joints(mesh, up, front, guesses)
+        frame, joints = place_joints(mesh, up, front, guesses)
+        if up is None:
+            _check_file_up(mesh, frame)
+        return frame, joints
     forward = sum(given[f"{side}_toe"] - given[f"{side}_ankle"] for side in SIDES)
     return body_frame(mesh.vertices, given, forward, up, front), dict(given)
+
+
+def _check_file_up(mesh, frame):
+    """Raise ``rig_not_humanoid`` where the legs stand on another axis than the up the mesh's
+    file declares (``mesh.file_up``, glTF's +Y), by more than :data:`FILE_UP_DEG`: a glTF
+    character stands on +Y as every viewer shows it, and a pair of legs along another axis is
+    a four-legged animal's along its body, or thighs of a figure seated or lying at rest."""
+    if mesh.file_up is None:
+        return
+    off = float(np.degrees(np.arccos(np.clip(frame.up @ mesh.file_up, -1.0, 1.0))))
+    if off > FILE_UP_DEG:
+        raise RigError(f"the only upright pair of legs found stands on {np.round(frame.up, 3).tolist()}, "
+                       f"{off:.0f} degrees off the {np.round(mesh.file_up, 3).tolist()} up its file declares: "
+                       "a four-legged animal, or a character seated or lying at rest, is refused; pass up= "
+                       "(and front=) if it does stand on that axis", code="rig_not_humanoid", file_up_off=round(off, 1))
 
 
 def _along_first_bones(V, joints, parts):

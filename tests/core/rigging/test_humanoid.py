@@ -444,3 +444,20 @@ def test_a_walk_aiming_its_knees_lowers_or_raises_its_lift(rig, rigged, monkeypa
     monkeypatch.setattr(gait, "RAISE_SLACK", 0.1)
     raised = walk(d, **{**refined, "swing_knee": aim})
     assert raised.knee_flexions[0] > base.knee_flexions[0] + 3 and raised.max_strain <= 0.3
+
+
+def test_legs_standing_off_the_up_a_gltf_declares_are_refused_unless_up_is_given(character, tmp_path):
+    """A glTF stands on +Y: a pair of legs found on another axis is a horse's along its body or a
+    seated driver's thighs (both were rigged and walked). The same mesh from an OBJ, which
+    declares no up, rigs standing on +Z; the glTF does too with that up given."""
+    V = character.mesh.vertices @ rotation_matrix([1.0, 0.0, 0.0], np.pi / 2).T      # +Y -> +Z
+    lying = Mesh(V, character.mesh.faces)
+    lying.save(tmp_path / "lying.glb")
+    lying.save(tmp_path / "lying.obj")
+    glb = Mesh.load(tmp_path / "lying.glb")
+    assert glb.file_up.tolist() == [0.0, 1.0, 0.0] and Mesh.load(tmp_path / "lying.obj").file_up is None
+    with pytest.raises(RigError) as err:
+        rig_humanoid(glb)
+    assert err.value.code == "rig_not_humanoid" and "declares" in str(err.value) and "up=" in str(err.value)
+    assert np.allclose(rig_humanoid(Mesh.load(tmp_path / "lying.obj")).frame.up, [0, 0, 1])
+    assert np.allclose(rig_humanoid(glb, up=(0, 0, 1)).frame.up, [0, 0, 1])
