@@ -175,6 +175,11 @@ REACH = 0.998
 STRAIGHTEST = 0.9999
 #: Passes of the held legs' inverse kinematics (their bones' arcs change with the bend).
 IK_PASSES = 6
+#: A clip whose trunk, in the share :data:`UPRIGHT_SHARE` of its frames where it stands
+#: straightest, lies more than :data:`UPRIGHT_DEG` degrees off its up is no humanoid's
+#: (:func:`_check_upright`; humanoid clips' reach 0.2-20 degrees there, a death's and a roll's too).
+UPRIGHT_DEG = 50.0
+UPRIGHT_SHARE = 0.05
 #: Share of a foot's height, from its lowest point, that counts as its underside (:func:`_undersides`).
 UNDERSIDE = 0.3
 #: Degrees a foot off the ground may turn about its own left axis to clear the floor (:meth:`_Plan._cleared`).
@@ -253,7 +258,8 @@ def prepare(deformer, rig, clip, in_place=False, fps=None, start=None, end=None,
     Raises
     ------
     engine.errors.ClipError
-        ``clip_unmapped`` when the clip lacks the root or a leg joint; ``clip_bad_map``,
+        ``clip_unmapped`` when the clip lacks the root or a leg joint; ``clip_not_humanoid``
+        when its trunk never stands (:func:`_check_upright`); ``clip_bad_map``,
         ``clip_bad_range`` as for :func:`engine.core.motion.clips.joint_map` and
         :meth:`engine.core.motion.clips.Clip.resampled`.
     engine.errors.ArgumentError
@@ -274,6 +280,7 @@ def prepare(deformer, rig, clip, in_place=False, fps=None, start=None, end=None,
         raise ClipError(f"the clip's joints {named} give no {lacking}: name them with "
                         "map={clip joint: rig joint}", code="clip_unmapped")
     _check_hips(clip, mapping)
+    _check_upright(clip, mapping)
     clip, notes = _off_the_treadmill(clip, mapping, in_place)   # the clip's own warnings, for any plan
     by_name = {h.name: h for h in deformer.handles}
     plan = _Plan(rig, clip, mapping, bool(in_place), _zones(by_name, deformer.mesh.vertices, rig.joints),
@@ -461,6 +468,28 @@ def _check_hips(clip, mapping):
             raise ClipError(f"the clip's hips '{mapping['left_hip']}' and '{mapping['right_hip']}' lie at one "
                             f"place {when}, so they give no left and right: map the thigh joints with "
                             "map={clip joint: 'left_hip' / 'right_hip'}", code="clip_bad_map")
+
+
+def _check_upright(clip, mapping):
+    """Raise ``clip_not_humanoid`` when the clip's trunk (hips to the first of its neck, head,
+    chest and spine joints) never stands within :data:`UPRIGHT_DEG` of its up: in the
+    :data:`UPRIGHT_SHARE` of its frames where it stands straightest it still lies further over,
+    as a bird's, a four-legged animal's or a crawl's does (a bird's fly loop played at knee
+    correlation -0.19). A humanoid's death or roll starts upright and plays."""
+    trunk = next((t for t in ("neck", "head", "chest", "spine") if t in mapping), None)
+    if trunk is None:
+        return
+    k = {j: clip.names.index(mapping[j]) for j in ("left_hip", "right_hip", trunk)}
+    u = clip.up / np.linalg.norm(clip.up)
+    rise = clip.positions[:, k[trunk]] - 0.5 * (clip.positions[:, k["left_hip"]] + clip.positions[:, k["right_hip"]])
+    cos = (rise @ u) / np.maximum(np.linalg.norm(rise, axis=1), 1e-300)
+    tilt = float(np.percentile(np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))), 100 * UPRIGHT_SHARE))
+    if tilt > UPRIGHT_DEG:
+        raise ClipError(f"the clip's trunk (hips to '{mapping[trunk]}') lies {tilt:.0f} degrees or more off its up "
+                        f"{np.round(u, 3).tolist()} in all but {UPRIGHT_SHARE:.0%} of the frames played: a bird's, a "
+                        "four-legged animal's or a crawl's motion, not a standing humanoid's, which a retarget "
+                        "plays; play a range where it stands with start=/end=", code="clip_not_humanoid",
+                        tilt=round(tilt, 1))
 
 
 def _rest_up(Xr, k, up, names):

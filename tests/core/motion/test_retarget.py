@@ -142,6 +142,18 @@ def test_a_clip_without_legs_or_a_mesh_without_the_rig_is_refused_before_any_fra
     assert e.value.code == "unknown_handle"
 
 
+def test_a_clip_whose_trunk_never_stands_is_refused_but_a_fall_plays(rigged, tmp_path):
+    """A body lying forward in every frame (a bird's, a crawl's) is no standing humanoid's
+    motion; one that stands for a few frames and then falls over (a death) is."""
+    deformer, rig = rigged
+    lying = read_clip(write_bvh(tmp_path / "lying.bvh", [{"Hips": (80.0, 0.0, 0.0)}] * 20))
+    with pytest.raises(ClipError) as e:
+        retarget(deformer, rig, lying)
+    assert e.value.code == "clip_not_humanoid" and "start=/end=" in e.value.message
+    falls = [{"Hips": (min(80.0, 8.0 * f), 0.0, 0.0)} for f in range(20)]     # upright for its first frames
+    assert callable(retargeting.prepare(deformer, rig, read_clip(write_bvh(tmp_path / "fall.bvh", falls)), fps=24))
+
+
 def test_a_joint_strained_over_the_limit_is_eased_there_and_only_there():
     """Each handle keeps less of its turn where its zone strains over the limit, within two
     frames of it (then averaged over five), never below EASE_LEAST; a zone within it is left
