@@ -40,7 +40,7 @@ from engine.core.geometry.shells import PIECE_EXTENT, group_diagonals
 from engine.core.poses.library import PoseLibrary
 from engine.core.geometry.proxy import proxy_surface, surface_samples
 from engine.core.geometry.sections import Slicer
-from engine.core.rigging.skinrig import JOINT_NAMES, body_frame, skin_rig
+from engine.core.rigging.skinrig import JOINT_NAMES, PARTS, body_frame, skin_rig
 from engine.core.rigging.posingposes import posing_poses
 from engine.core.rigging.segments import held_whole, rigid_leg_pieces, skinned_pieces
 from engine.core.rigging.walkposes import walk_poses
@@ -293,7 +293,8 @@ def rig_humanoid(mesh, up=None, front=None, amplitudes=None, joints=None, use_sk
                if use_skin else None)
     if skinned is not None:
         frame, joints = skinned.frame, {**skinned.joints, **given}
-        parts, params, rigid = skinned.parts, _along_first_bones(mesh.vertices, joints, skinned.parts), {}
+        parts, rigid = _skin_parts(mesh, skinned.parts, joints, guesses), {}
+        params = _along_first_bones(mesh.vertices, joints, parts)
     else:
         frame, joints = _placed(mesh, given, up, front, guesses)
         shells = mesh.component_labels
@@ -312,6 +313,21 @@ def rig_humanoid(mesh, up=None, front=None, amplitudes=None, joints=None, use_sk
     source = "user" if given else "skin" if skinned is not None else "geometry"
     return HumanoidRig(frame, joints, parts, handles, poses + posing.poses, hold, source, posing, guesses.lines,
                        tuple(sorted(guesses.hanging_arms)))
+
+
+def _skin_parts(mesh, parts, joints, guesses):
+    """The skin's ``parts``, or, where it leaves a part empty (a long dress weighted to its own
+    bones hides the shins, and a VRM chibi was refused with ``rig_empty_handle``), every part
+    segmented from the geometry about the skin's ``joints`` (:func:`segment`), said in
+    ``guesses``: a limb inside the dress then holds the cloth round it, as a robe's legs do."""
+    empty = [name for name in PARTS if not len(parts.get(name, ()))]
+    if not empty:
+        return parts
+    shells = mesh.component_labels
+    found, _ = segment(mesh.vertices, joints, mesh.faces, shells, skinned_pieces(mesh.skin, shells))
+    guesses.lines.append(f"the skin weights no vertex to the {', '.join(p.replace('_', ' ') for p in empty)} "
+                         "(a dress or robe over it?): every part taken from the geometry about the skin's joints")
+    return found
 
 
 def _check_upright(joints, frame):

@@ -197,6 +197,24 @@ def test_a_foot_its_skin_weights_nothing_to_takes_its_shins_lowest_vertices(char
     assert rig.source == "skin" and len(next(h for h in rig.handles if h.name == "left_foot").vertices)
 
 
+def test_a_part_its_skin_weights_nothing_to_is_taken_from_the_geometry_about_the_skins_joints(character, skin):
+    """A long dress weighted to its own bones leaves the skin's shins empty (a VRM chibi was
+    refused with rig_empty_handle 'left_shin'): the parts then come from the geometry about the
+    skin's joints, said in the notes, and the shin handle lies between the knee and the ankle."""
+    order = list(skin.joint_names)
+    W = skin.weights.tolil()
+    shin, thigh = order.index("mixamorig:LeftLeg"), order.index("mixamorig:LeftUpLeg")
+    rows = W[:, shin].nonzero()[0]
+    W[rows, thigh] = 1.0
+    W[rows, shin] = 0.0
+    dressed = Skin(skin.joint_names, skin.parents, skin.bind, skin.node, W.tocsr(), skin.humanoid)
+    assert not len(skin_rig(character.mesh.vertices, dressed).parts["left_shin"])
+    rig = rig_humanoid(_skinned(character, dressed))
+    assert rig.source == "skin" and any("left shin" in line for line in rig.notes)
+    held = character.mesh.vertices[next(h for h in rig.handles if h.name == "left_shin").vertices, 1]
+    assert len(held) and (held < rig.joints["left_knee"][1]).all() and (held > rig.joints["left_ankle"][1]).all()
+
+
 def test_a_vrm_humanoid_map_names_bones_whatever_the_joints_are_called(character, skin):
     vrm = {"Hips": "hips", "Spine": "spine", "Spine1": "chest", "Spine2": "upperChest", "Neck": "neck",
            "Head": "head"}
