@@ -720,7 +720,9 @@ def _nearest_band(t, low, high):
 def _handle(name, ids, centre, V, taper, shells):
     if not len(ids):
         raise RigError(f"handle '{name}' would have no vertex: the body part is too small "
-                       "or a joint was misplaced", code="rig_empty_handle", handle=name)
+                       "or a joint was misplaced; place the joints about it with joints={name: (x, y, z)} "
+                       "(rig.joints lists the found ones), or rig from the geometry with use_skin=False "
+                       "if the file's skin gave them", code="rig_empty_handle", handle=name)
     return Handle(name, ids, weights=tapered(V, ids, taper, shells), center=centre, parent=_parent(name))
 
 
