@@ -17,7 +17,8 @@ knee,ankle,toe,shoulder,elbow,wrist}``, plus ``head``, the head's own pivot, whi
 not place) with the skin reader's normaliser (:func:`engine.core.rigging.skinrig.bone_kind`: Mixamo,
 VRM, CMU/3ds Max, Poser, Blender ``.L``/``.R``, Kenney ``leg-left``; a sided ``shoulder`` is the
 clavicle where the side also has an upper arm, a sided ``leg`` the shin where it also has a
-thigh). Of several joints of one kind and side the one nearest the root counts, except that
+thigh). Of several joints of one kind and side the one nearest the root counts (of those as
+near, one that turns against its parent over one that only rides with it), except that
 the spine's nearest joint is ``spine`` and its farthest ``chest``; with no hips-like name, the
 joint both thighs hang from is the ``pelvis``. The tables are in
 ``docs/retarget.md``.
@@ -241,10 +242,14 @@ def joint_map(clip, map=None):
     depth = skinrig.joint_depths(clip.parents)
     found = {}
     apart = _apart_pairs(clip, kinds, sides)
+    riding = _riding(clip)
     for kind, side in sorted(set(zip(kinds, sides)) - {(None, None)}, key=str):
         ids = np.flatnonzero((kinds == kind) & (sides == side) & apart)
         if not len(ids):
             continue
+        ids = ids[depth[ids] == depth[ids].min()] if kind != "spine" else ids
+        if (~riding[ids]).any():
+            ids = ids[~riding[ids]]
         nearest = int(ids[np.argmin(depth[ids])])
         if kind == "spine":
             found["spine"], found["chest"] = names[nearest], names[int(ids[np.argmax(depth[ids])])]
@@ -262,6 +267,28 @@ def joint_map(clip, map=None):
         found = {r: c for r, c in found.items() if c != clip_joint}
         found[rig_joint] = clip_joint
     return {joint: found[joint] for joint in RIG_JOINTS if joint in found}
+
+
+#: A joint whose rotation relative to its parent's varies by less than this (degrees, about: the
+#: largest change of a matrix entry, in radians) over a clip rides with its parent.
+RIDING_DEG = 0.5
+
+
+def _riding(clip):
+    """``(J,)`` bool: joints that turn with their parent in every frame (within
+    :data:`RIDING_DEG`), helpers that stand for no joint of their own where a sibling of their
+    kind does turn (RobotExpressive's ``LegL``, a twin of its thigh beside the real knee
+    ``LowerLegL``: mapped to the knee, it kept the knee straight through a run). A clip of one
+    frame, whose motion says nothing, has none."""
+    parents = np.asarray(clip.parents)
+    out = np.zeros(len(parents), dtype=bool)
+    if clip.frames < 2:
+        return out
+    child = np.flatnonzero(parents >= 0)
+    R = clip.rotations
+    relative = np.swapaxes(R[:, parents[child]], -1, -2) @ R[:, child]        # (N,c,3,3) in the parent
+    out[child] = np.ptp(relative.reshape(len(R), len(child), 9), axis=0).max(axis=1) <= np.radians(RIDING_DEG)
+    return out
 
 
 def _apart_pairs(clip, kinds, sides):

@@ -289,6 +289,22 @@ def test_a_spine_chain_named_only_spine_is_read_from_what_hangs_from_it():
     assert found["left_hip"] == "DEF-thigh.L" and found["left_shoulder"] == "DEF-upper_arm.L"
 
 
+def test_a_twin_that_only_rides_with_its_parent_gives_way_to_the_joint_that_turns(tmp_path):
+    """RobotExpressive's thigh has two children of the shin's kind, a helper ``LegL`` that turns
+    with it and the real knee ``LowerLegL``: the helper, listed first, kept every knee mapped to
+    it straight (knee correlation -0.65 on its run). The joint that turns is the knee."""
+    skeleton = {}
+    for name, value in SKELETON.items():
+        if name == "LeftLeg":
+            skeleton["LeftLowerLeg"] = ("LeftUpLeg", (0.0, -0.2, 0.0))       # the twin, first
+        skeleton[name] = value
+    frames = [{"LeftUpLeg": (-20.0 * f, 0.0, 0.0), "LeftLeg": (30.0 * f, 0.0, 0.0)} for f in range(4)]
+    clip = read_clip(write_bvh(tmp_path / "twin.bvh", frames, skeleton=skeleton))
+    assert joint_map(clip)["left_knee"] == "LeftLeg"
+    still = read_clip(write_bvh(tmp_path / "still.bvh", [{}] * 2, skeleton=skeleton))
+    assert joint_map(still)["left_knee"] == "LeftLowerLeg"          # no motion to tell: the first
+
+
 def test_the_cmu_asf_skeletons_glued_sides_and_hip_joints_map():
     """CMU's ASF names, as amc2bvh keeps them: the side glued to the bone (``lfemur``), the
     thighs hanging from unnamed ``lhipjoint``/``rhipjoint`` under the ``root``."""
