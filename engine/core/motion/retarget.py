@@ -40,14 +40,15 @@ two-bone inverse kinematics in the knee's own plane (the pelvis lowered where a 
 would not reach), and on release the foot eases back onto the clip's over :data:`RELEASE`
 seconds. The whole body rises so that the feet's undersides stand on the character's floor
 (:meth:`_Plan._lift`), and a foot off the ground that still sinks under it turns to clear it
-(:meth:`_Plan._clear`). Every frame then deforms in direct mode
+(:meth:`_Plan._clear`); a body laid on the ground (a roll, a fall) rises above it
+(:meth:`_Plan._above_floor`). Every frame then deforms in direct mode
 (:meth:`engine.core.deformation.deformer.Deformer.deform`, warm-started refinement).
 """
 
 from dataclasses import dataclass, field, replace
 
 import numpy as np
-from scipy.ndimage import minimum_filter1d, uniform_filter1d
+from scipy.ndimage import maximum_filter1d, minimum_filter1d, uniform_filter1d
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
@@ -184,6 +185,11 @@ UPRIGHT_SHARE = 0.05
 UNDERSIDE = 0.3
 #: Degrees a foot off the ground may turn about its own left axis to clear the floor (:meth:`_Plan._cleared`).
 FOOT_TURN_MOST = 15
+#: Points of each handle (at most this many, every so many of its vertices) that find its lowest
+#: in a frame, and the seconds either side over which the body's rise above the floor is spread
+#: (:meth:`_Plan._above_floor`).
+BODY_POINTS = 200
+RAISE_SECONDS = 0.1
 #: A held leg shorter than its foot by more than this fraction of its length is reported.
 UNREACHED = 0.01
 
@@ -284,7 +290,7 @@ def prepare(deformer, rig, clip, in_place=False, fps=None, start=None, end=None,
     clip, notes = _off_the_treadmill(clip, mapping, in_place)   # the clip's own warnings, for any plan
     by_name = {h.name: h for h in deformer.handles}
     plan = _Plan(rig, clip, mapping, bool(in_place), _zones(by_name, deformer.mesh.vertices, rig.joints),
-                 _undersides(by_name, deformer.mesh.vertices, rig.frame.up))
+                 _undersides(by_name, deformer.mesh.vertices, rig.frame.up), _body_points(by_name, deformer.mesh.vertices))
     if rigid:
         notes.append("the clip's legs are single bones (no knee or ankle joint): each leg turns "
                              "whole about its hip, the knees straight")
@@ -361,7 +367,7 @@ def prepare(deformer, rig, clip, in_place=False, fps=None, start=None, end=None,
                 break
             eases = {name: np.maximum(eases.get(name, 1.0) * more.get(name, 1.0), EASE_LEAST)
                      for name in set(eases) | set(more)}
-            eased = _Plan(rig, clip, mapping, bool(in_place), plan.zones, plan.undersides, eases)
+            eased = _Plan(rig, clip, mapping, bool(in_place), plan.zones, plan.undersides, plan.body, eases)
             # every frame whose handles moved (an eased contact's start moves its held foot throughout)
             todo = np.abs(eased.maps - current.maps).max(axis=(1, 2, 3)) > 1e-9 * rig.frame.height
             undo.append((todo, frames[todo]))    # a copy: boolean indexing
@@ -408,6 +414,13 @@ def _undersides(handles, vertices, up):
         h = P @ up
         out[side] = P[h <= h.min() + UNDERSIDE * max(np.ptp(h), 1e-300)]
     return out
+
+
+def _body_points(handles, vertices):
+    """``{handle: (k,3)}`` rest points of every driven handle but the feet (whose undersides
+    :func:`_undersides` gives), at most about :data:`BODY_POINTS` of each."""
+    return {name: vertices[h.vertices[::max(1, len(h.vertices) // BODY_POINTS)]]
+            for name, h in handles.items() if name in HANDLES and not name.endswith("_foot")}
 
 
 def _turns(maps):
@@ -608,8 +621,8 @@ class _Plan:
     frame's pelvis, and those frames are solved again; keeping the first plan's travel instead
     took the Poser walk to 0.307 / 0.358 strain (SMPL / Mannequin, 0.295 / 0.294)."""
 
-    def __init__(self, rig, clip, mapping, in_place, zones, undersides, eases=None):
-        self.order, self.fps, self.zones, self.undersides = list(HANDLES), clip.fps, zones, undersides
+    def __init__(self, rig, clip, mapping, in_place, zones, undersides, body, eases=None):
+        self.order, self.fps, self.zones, self.undersides, self.body = list(HANDLES), clip.fps, zones, undersides, body
         self.warnings = []
         joints, frame = rig.joints, rig.frame
         up = np.asarray(frame.up, dtype=np.float64)
@@ -683,6 +696,29 @@ class _Plan:
             centre = joints[HANDLES[name][0]]
             self.maps[:, i, :3, :3] = D[name]
             self.maps[:, i, :3, 3] = positions[name] - D[name] @ centre
+        self._above_floor(up, frame.floor, frame.height)
+
+    def _above_floor(self, up, floor, height):
+        """Raise every frame's handles (in place in ``maps``) so that none but the feet reaches under
+        the character's ``floor`` (mesh units along ``up``), the rise spread over
+        :data:`RAISE_SECONDS` either side so that it comes and goes smoothly: a clip that rolls,
+        falls or lies on the ground (the Knight's roll on the Knight: its shoulder 25 % of its
+        ``height`` under the floor) lays a body thicker than its own. Feet keep their own floor
+        (:meth:`_lift`, :meth:`_clear`), so a walk is not raised."""
+        lowest = np.full(len(self.maps), np.inf)
+        for i, name in enumerate(self.order):
+            if name in self.body:
+                R, t = self.maps[:, i, :3, :3], self.maps[:, i, :3, 3]
+                lowest = np.minimum(lowest, np.einsum("j,nji,ki->nk", up, R, self.body[name]).min(axis=1) + t @ up)
+        need = np.maximum(floor - lowest, 0.0)
+        if not need.any():
+            return
+        width = 2 * max(int(round(RAISE_SECONDS * self.fps)), 1) + 1
+        need = uniform_filter1d(maximum_filter1d(need, width, mode="nearest"), width, mode="nearest")
+        self.maps[:, :, :3, 3] += need[:, None, None] * up
+        if need.max() > 0.01 * height:
+            self.warnings.append(f"the body rises up to {need.max() / height:.1%} of its height where the clip lays it "
+                                 "under the floor (a roll, a fall, a body lying down thicker than the clip's)")
 
     def _pelvis_turn(self, clip, k, relative):
         """``(N,3,3)`` the pelvis' turn from rest: the clip's root rotation ``relative``, or, where

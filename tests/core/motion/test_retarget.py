@@ -255,6 +255,21 @@ def test_the_bvh_walk_on_the_smpl_man_reads_as_the_clip():
     up = np.asarray(rig.frame.up)
     lowest = ((r.vertices @ up).min(axis=1) - (mesh.vertices @ up).min()) / rig.frame.height
     assert abs(np.median(lowest[r.stance.any(axis=1)])) < 0.015 and lowest.min() > -0.04
+    assert not any("rises" in w for w in r.warnings)                # nothing but the feet reaches the floor
+
+
+def test_a_roll_keeps_the_body_above_the_floor():
+    """The Knight's own roll laid its shoulder 25 % of its height under the floor (a body
+    thicker than the clip's, on the ground): every frame's handles now rise above it, smoothly."""
+    path = shared_character_path("Knight.glb")
+    mesh = Mesh.load(path)
+    rig = rig_humanoid(mesh)
+    r = retarget(Deformer(mesh, rig.handles), rig, read_clip(path, take="HumanArmature|Roll"), fps=24)
+    up = np.asarray(rig.frame.up)
+    lowest = ((r.vertices @ up).min(axis=1) - (mesh.vertices @ up).min()) / rig.frame.height
+    assert lowest.min() > -0.12 and any("rises" in w for w in r.warnings)
+    rise = np.diff(np.median(r.vertices @ up, axis=1)) / rig.frame.height
+    assert np.abs(rise).max() < 0.2                                   # no frame jumps up
 
 
 def test_kenneys_own_gltf_walk_plays_on_kenney():
