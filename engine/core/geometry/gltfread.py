@@ -9,7 +9,9 @@ where the node pose puts the skeleton's root joint (the root with the most joint
 ``S = J_root IBM_root``; a node pose that is a frame of an animation (most ``J_j IBM_j`` differ
 from ``S``: Blender writes the current frame into the bones) places it by the skinned node
 instead, when that is of the root's scale and leans less than 45 degrees from it, else where
-the file's positions are, when they are (:func:`engine.core.geometry.skin.root_placement`).
+the file's positions are, when they are; a root that lies (a frame of a crawl) gives way to the
+first of the two that is of its scale and stands the skeleton up on +Y
+(:func:`engine.core.geometry.skin.root_placement`).
 A least-squares fit of the bind joints onto the node-pose joints fails on real files: Blender
 and FBX exports often keep the vertices in metres while the inverse bind matrices carry the
 armature's 100x scale (RobotExpressive's bind joints span 6 cm, its node joints 3 m). When a

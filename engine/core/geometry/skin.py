@@ -166,7 +166,11 @@ def root_placement(joints, inverse_binds, parents, node_place=None):
     pose then goes where ``node_place`` puts it, when given and near (:func:`_near`): the
     skinned node's world matrix, where three.js's ``skeleton.pose()`` and Blender show it; else,
     if they are near, at the file's own positions (a Blender export whose skinned node carries the
-    armature's 0.01 and whose vertices are already in metres, upright).
+    armature's 0.01 and whose vertices are already in metres, upright). Where neither is near
+    because the root lies (its joints' mean lies more than :data:`LEAN_DEG` off glTF's +Y above it,
+    :func:`_upright`: a Mixamo zombie exported in a frame of its crawl stood its T-pose on its
+    back), the first of them of the root's scale that stands the skeleton up places it (a Rigify
+    mesh node lying 90 degrees from an upright root still does not).
 
     Parameters
     ----------
@@ -188,8 +192,12 @@ def root_placement(joints, inverse_binds, parents, node_place=None):
     S = skinning[root]
     if node_place is not None and _posed(skinning, S):
         near = [M for M in (node_place, np.eye(4)) if _near(M, S)]
+        standing = np.cos(np.radians(LEAN_DEG))
         if near and not _same(near[0], S):
             S = near[0]
+        elif not near and _upright(S, inverse_binds, root) < standing:
+            up = [M for M in (node_place, np.eye(4)) if _scaled_as(M, S) and _upright(M, inverse_binds, root) >= standing]
+            S = up[0] if up else S
     return skinning, np.broadcast_to(S, inverse_binds.shape), S @ np.linalg.inv(inverse_binds)
 
 
@@ -204,13 +212,26 @@ def _posed(skinning, S):
     return np.mean([_same(M, S) for M in skinning]) < BIND_AGREEMENT
 
 
+def _scaled_as(M, S):
+    """Whether the placement ``M (4,4)`` scales as ``S (4,4)`` does, within :data:`SCALE_AGREEMENT`."""
+    scales = [np.cbrt(abs(np.linalg.det(A[:3, :3]))) for A in (M, S)]
+    return abs(scales[0] / scales[1] - 1.0) < SCALE_AGREEMENT
+
+
+def _upright(M, inverse_binds, root):
+    """The cosine between glTF's up (+Y) and the mean of the bind-pose joints, placed by ``M (4,4)``,
+    less the ``root`` joint's (a humanoid's spine, arms and head rise above its hips)."""
+    P = (M @ np.linalg.inv(inverse_binds))[:, :3, 3]
+    rise = P.mean(axis=0) - P[root]
+    return float(rise[1] / max(np.linalg.norm(rise), 1e-300))
+
+
 def _near(node_place, S):
-    """Whether the placement ``node_place (4,4)`` scales as ``S (4,4)`` does (within
-    :data:`SCALE_AGREEMENT`) and stands the mesh up within :data:`LEAN_DEG` of it: a root's
-    animated lean, not a node carrying another axis convention (a Rigify export's mesh node
-    lies 90 degrees from its armature)."""
-    scales = [np.cbrt(abs(np.linalg.det(M[:3, :3]))) for M in (node_place, S)]
-    if abs(scales[0] / scales[1] - 1.0) >= SCALE_AGREEMENT:
+    """Whether the placement ``node_place (4,4)`` scales as ``S (4,4)`` does (:func:`_scaled_as`)
+    and stands the mesh up within :data:`LEAN_DEG` of it: a root's animated lean, not a node
+    carrying another axis convention (a Rigify export's mesh node lies 90 degrees from its
+    armature)."""
+    if not _scaled_as(node_place, S):
         return False
     ups = [np.linalg.solve(M[:3, :3], [0.0, 1.0, 0.0]) for M in (node_place, S)]   # mesh-space up of each
     cosine = ups[0] @ ups[1] / (np.linalg.norm(ups[0]) * np.linalg.norm(ups[1]))

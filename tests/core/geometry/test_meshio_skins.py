@@ -116,6 +116,32 @@ def test_a_node_pose_that_is_an_animation_frame_leaves_the_bind_pose_upright(tmp
     assert not np.allclose(Mesh.load(posed, pose="node").vertices, upright.vertices, atol=0.01 * height(upright))
 
 
+def test_a_node_pose_lying_in_a_frame_of_a_crawl_leaves_the_bind_pose_standing(tmp_path):
+    """A Mixamo zombie exported from Blender in a frame of its crawl: the root lies 90 degrees
+    off its armature and every joint is turned. Neither the skinned node (the armature's 0.01)
+    nor the file's positions lean within 45 degrees of that root, and the T-pose stood on its
+    back; the file's positions, of the root's scale, stand it up and now place it."""
+    import pygltflib
+    from scipy.spatial.transform import Rotation
+
+    source = shared_character_path("Mannequin.glb")
+    gltf = pygltflib.GLTF2().load(str(source))
+    joints = gltf.skins[0].joints
+    parent = {c: i for i, n in enumerate(gltf.nodes) for c in n.children or []}
+    root = next(j for j in joints if parent.get(j) not in joints)
+    for j in joints:
+        node = gltf.nodes[j]
+        turn = Rotation.from_euler("x", 90, degrees=True) if j == root else Rotation.identity()
+        node.rotation = (turn * Rotation.from_quat(node.rotation or [0, 0, 0, 1])
+                         * Rotation.from_euler("z", 0 if j == root else 12, degrees=True)).as_quat().tolist()
+    lying = tmp_path / "crawl.glb"
+    gltf.save_binary(str(lying))
+    upright = Mesh.load(source)
+    np.testing.assert_allclose(Mesh.load(lying).vertices, upright.vertices, atol=1e-5 * height(upright))
+    node = np.ptp(Mesh.load(lying, pose="node").vertices, axis=0)
+    assert node[1] < 0.5 * node[2]                                  # the node pose does lie: viewers show it so
+
+
 def test_a_skinned_node_of_another_scale_or_axis_does_not_place_the_bind_pose():
     """Only a placement of the root's scale, standing the mesh up within LEAN_DEG of it, places
     the bind pose of an animated node pose: the skinned node's, else the file's own positions
