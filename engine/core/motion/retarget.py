@@ -178,12 +178,12 @@ STRAIGHTEST = 0.9999
 IK_PASSES = 6
 #: A clip whose trunk, in the share :data:`UPRIGHT_SHARE` of its frames where it stands
 #: straightest, lies more than :data:`UPRIGHT_DEG` degrees off its up is no humanoid's
-#: (:func:`_check_upright`; humanoid clips' reach 0.2-20 degrees there, a death's and a roll's too).
+#: (:func:`_check_upright`; humanoid clips reach 1-20 degrees there, a death and a roll too).
 UPRIGHT_DEG = 50.0
 UPRIGHT_SHARE = 0.05
 #: Share of a foot's height, from its lowest point, that counts as its underside (:func:`_undersides`).
 UNDERSIDE = 0.3
-#: Degrees a foot off the ground may turn about its own left axis to clear the floor (:meth:`_Plan._cleared`).
+#: Degrees a foot off the ground may turn about its own left axis to clear the floor (:meth:`_Plan._clear`).
 FOOT_TURN_MOST = 15
 #: Points of each handle (at most this many, every so many of its vertices) that find its lowest
 #: in a frame, and the seconds either side over which the body's rise above the floor is spread
