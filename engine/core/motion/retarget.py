@@ -186,8 +186,8 @@ UNDERSIDE = 0.3
 #: Degrees a foot off the ground may turn about its own left axis to clear the floor (:meth:`_Plan._clear`).
 FOOT_TURN_MOST = 15
 #: Points of each handle (at most this many, every so many of its vertices) that find its lowest
-#: in a frame, and the seconds either side over which the body's rise above the floor is spread
-#: (:meth:`_Plan._above_floor`).
+#: in a frame, and the seconds either side over which a rise of the body is spread
+#: (:meth:`_Plan._above_floor`, :meth:`_Plan._lift`).
 BODY_POINTS = 200
 RAISE_SECONDS = 0.1
 #: A held leg shorter than its foot by more than this fraction of its length is reported.
@@ -678,7 +678,7 @@ class _Plan:
         pelvis = standing + travel
         # forward kinematics on the character's joints, then the held feet and their legs
         positions = self._forward(pelvis, D)
-        lift = self._lift(positions, D, joints, up) * up
+        lift = np.outer(self._lift(positions, D, joints, up), up)
         pelvis = pelvis + lift
         positions = {name: p + lift for name, p in positions.items()}
         feet = self._held_feet(D, positions)
@@ -871,20 +871,34 @@ class _Plan:
         return _arc_offset(relative, zone.l1, zone.l2, zone.u_p, zone.u_c)
 
     def _lift(self, positions, D, joints, up):
-        """How far the whole body rises (down where negative, mesh units) so that over the frames
-        with a foot in contact the lower foot's underside, turned as the clip turns it, stands on
-        the floor (the median of those frames): the character's feet, longer below the ankle than
-        the clip's, sank under it (the Poser walk, SMPL: the soles 4.9 % of the height under the
-        floor in stance, 0.8 % now). One height for the clip: a frame's own would bend held knees
-        where it falls within a contact (CMU 131_03, SMPL: knee correlation 0.85 -> 0.67)."""
-        sink = np.full(len(self.contact), -np.inf)    # how far the lowest point is under its rest height
+        """``(N,)`` how far the whole body rises in each frame (down where negative, mesh units)
+        so that each foot stands on the floor as it will be held: through each contact, the
+        sink of the foot's underside under its rest height at the contact's first frame (the
+        larger of two feet's where contacts overlap), interpolated between contacts and spread over
+        :data:`RAISE_SECONDS` either side, and at least the median over the contact frames of the
+        lower foot's sink. The character's feet, longer below the ankle than the clip's, sank
+        under the floor (the Poser walk on SMPL: 4.9 % of the height in a median stance frame),
+        and its legs, bent less than the clip's where a zone limits them, pushed the held feet
+        of CMU 131_01's crouch 18 % under it (now 3 %; strain 0.37 -> 0.35). A rise that changes
+        frame by frame within a contact bent the held knee off the clip's (131_03: knee
+        correlation 0.85 -> 0.67); the median alone left the crouch under the floor."""
+        sinks = {}                                     # how far each foot's lowest point is under its rest height
         for side in SIDES:
             points = self.undersides[side] - joints[f"{side}_ankle"]          # (k,3) from the ankle
             turned = np.einsum("nji,j,ki->nk", D[f"{side}_foot"], up, points)
-            lowest = positions[f"{side}_foot"] @ up + turned.min(axis=1)
-            sink = np.maximum(sink, (self.undersides[side] @ up).min() - lowest)
+            sinks[side] = (self.undersides[side] @ up).min() - (positions[f"{side}_foot"] @ up + turned.min(axis=1))
+        sink = np.maximum(*sinks.values())
         held = self.contact.any(axis=1)
-        return float(np.median(sink[held])) if held.any() else max(float(np.median(sink)), 0.0)
+        if not held.any():
+            return np.full(len(sink), max(float(np.median(sink)), 0.0))
+        rise = np.full(len(sink), np.nan)
+        for f, side in enumerate(SIDES):
+            for a, b in footing.runs(self.contact[:, f]):        # the foot as it will be held
+                rise[a:b] = np.fmax(rise[a:b], sinks[side][a])
+        known = np.flatnonzero(~np.isnan(rise))
+        rise = np.interp(np.arange(len(rise)), known, rise[known])
+        width = 2 * max(int(round(RAISE_SECONDS * self.fps)), 1) + 1
+        return np.maximum(uniform_filter1d(rise, width, mode="nearest"), np.median(sink[held]))
 
     def _held_feet(self, D, positions):
         """Per foot ``(rotation (N,3,3), ankle (N,3), held (N,) bool)``: the foot's target, the

@@ -251,11 +251,25 @@ def test_the_bvh_walk_on_the_smpl_man_reads_as_the_clip():
     assert r.max_foot_slide <= 1e-3 * rig.frame.height / 1.8
     assert r.max_folded_faces < 20
     # the soles stand on the floor the character stands on at rest (they sank 4.9 % of the height
-    # under it, 7.6 % at worst; now 0.8 %, 2.8 %), and no swinging toe drags far through it
+    # under it, 7.6 % at worst; now 0.1 % over, 0.5 % under), and no swinging toe drags through it
     up = np.asarray(rig.frame.up)
     lowest = ((r.vertices @ up).min(axis=1) - (mesh.vertices @ up).min()) / rig.frame.height
-    assert abs(np.median(lowest[r.stance.any(axis=1)])) < 0.015 and lowest.min() > -0.04
+    assert abs(np.median(lowest[r.stance.any(axis=1)])) < 0.01 and lowest.min() > -0.02
     assert not any("rises" in w for w in r.warnings)                # nothing but the feet reaches the floor
+
+
+def test_a_crouch_on_bent_knees_keeps_its_held_feet_on_the_floor():
+    """CMU 131_01 crouches from 2.8 s: SMPL's legs, bent less than the clip's where their zones
+    limit them, pushed the held feet 15.6 % of the height under the floor when the body rose by
+    one height for the clip. Each contact now rises as its foot will be held."""
+    mesh = Mesh.load(shared_mesh_path("human-smpl-man.obj"))
+    rig = rig_humanoid(mesh)
+    r = retarget(Deformer(mesh, rig.handles), rig, read_clip(shared(MOTION, "cmu_131_01_start_walk_stop.bvh")),
+                 fps=24, start=2.0, end=4.5)
+    up = np.asarray(rig.frame.up)
+    lowest = ((r.vertices @ up).min(axis=1) - (mesh.vertices @ up).min()) / rig.frame.height
+    assert r.stance.any(axis=1).mean() > 0.5 and lowest.min() > -0.04
+    assert r.knee_correlation >= 0.9 and r.max_foot_slide <= 1e-3 * rig.frame.height / 1.8
 
 
 def test_a_roll_keeps_the_body_above_the_floor():
