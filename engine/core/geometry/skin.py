@@ -190,15 +190,16 @@ def root_placement(joints, inverse_binds, parents, node_place=None):
         below = joints_below(parents)
         root = int(np.flatnonzero(agrees)[np.argmax(below[agrees])])
     S = skinning[root]
+    binds = np.linalg.inv(inverse_binds)
     if node_place is not None and _posed(skinning, S):
         near = [M for M in (node_place, np.eye(4)) if _near(M, S)]
         standing = np.cos(np.radians(LEAN_DEG))
         if near and not _same(near[0], S):
             S = near[0]
-        elif not near and _upright(S, inverse_binds, root) < standing:
-            up = [M for M in (node_place, np.eye(4)) if _scaled_as(M, S) and _upright(M, inverse_binds, root) >= standing]
+        elif not near and _upright(S, binds, root) < standing:
+            up = [M for M in (node_place, np.eye(4)) if _scaled_as(M, S) and _upright(M, binds, root) >= standing]
             S = up[0] if up else S
-    return skinning, np.broadcast_to(S, inverse_binds.shape), S @ np.linalg.inv(inverse_binds)
+    return skinning, np.broadcast_to(S, inverse_binds.shape), S @ binds
 
 
 def _same(A, B):
@@ -218,10 +219,11 @@ def _scaled_as(M, S):
     return abs(scales[0] / scales[1] - 1.0) < SCALE_AGREEMENT
 
 
-def _upright(M, inverse_binds, root):
-    """The cosine between glTF's up (+Y) and the mean of the bind-pose joints, placed by ``M (4,4)``,
-    less the ``root`` joint's (a humanoid's spine, arms and head rise above its hips)."""
-    P = (M @ np.linalg.inv(inverse_binds))[:, :3, 3]
+def _upright(M, binds, root):
+    """The cosine between glTF's up (+Y) and the mean of the bind-pose joints ``binds (k,4,4)``
+    (the inverse bind matrices' inverses), placed by ``M (4,4)``, less the ``root`` joint's (a
+    humanoid's spine, arms and head rise above its hips)."""
+    P = (M @ binds)[:, :3, 3]
     rise = P.mean(axis=0) - P[root]
     return float(rise[1] / max(np.linalg.norm(rise), 1e-300))
 

@@ -290,7 +290,8 @@ def prepare(deformer, rig, clip, in_place=False, fps=None, start=None, end=None,
     clip, notes = _off_the_treadmill(clip, mapping, in_place)   # the clip's own warnings, for any plan
     by_name = {h.name: h for h in deformer.handles}
     plan = _Plan(rig, clip, mapping, bool(in_place), _zones(by_name, deformer.mesh.vertices, rig.joints),
-                 _undersides(by_name, deformer.mesh.vertices, rig.frame.up), _body_points(by_name, deformer.mesh.vertices))
+                 _undersides(by_name, deformer.mesh.vertices, rig.frame.up, rig.joints),
+                 _body_points(by_name, deformer.mesh.vertices))
     if rigid:
         notes.append("the clip's legs are single bones (no knee or ankle joint): each leg turns "
                              "whole about its hip, the knees straight")
@@ -405,15 +406,27 @@ def prepare(deformer, rig, clip, in_place=False, fps=None, start=None, end=None,
     return run
 
 
-def _undersides(handles, vertices, up):
-    """``{side: (k,3)}`` rest points of each foot handle's underside: its vertices within
-    :data:`UNDERSIDE` of the foot's height of its lowest, where a turned foot touches the floor."""
+def _undersides(handles, vertices, up, joints):
+    """``{side: (points (k,3), rest)}``: each foot handle's underside (its vertices within
+    :data:`UNDERSIDE` of the foot's height of its lowest, where a turned foot touches the floor)
+    from the ankle joint, and the height its lowest stands at in the rest pose."""
     out = {}
     for side in SIDES:
         P = vertices[handles[f"{side}_foot"].vertices]
         h = P @ up
-        out[side] = P[h <= h.min() + UNDERSIDE * max(np.ptp(h), 1e-300)]
+        out[side] = P[h <= h.min() + UNDERSIDE * max(np.ptp(h), 1e-300)] - joints[f"{side}_ankle"], float(h.min())
     return out
+
+
+def _lowest(R, origin, points, up):
+    """``(...)`` height along ``up (3,)`` of the lowest of ``points (k,3)`` turned by
+    ``R (...,3,3)`` and moved by ``origin (...,3)``."""
+    return origin @ up + (points @ np.swapaxes(R, -1, -2) @ up).min(axis=-1)
+
+
+def _spread_width(fps):
+    """Frames of a window of :data:`RAISE_SECONDS` either side of a frame, at ``fps``."""
+    return 2 * max(int(round(RAISE_SECONDS * fps)), 1) + 1
 
 
 def _body_points(handles, vertices):
@@ -678,12 +691,12 @@ class _Plan:
         pelvis = standing + travel
         # forward kinematics on the character's joints, then the held feet and their legs
         positions = self._forward(pelvis, D)
-        lift = np.outer(self._lift(positions, D, joints, up), up)
+        lift = np.outer(self._lift(positions, D, up), up)
         pelvis = pelvis + lift
         positions = {name: p + lift for name, p in positions.items()}
         feet = self._held_feet(D, positions)
         pelvis = pelvis - np.outer(self._drop(positions, feet, up), up)
-        self._clear(D, feet, self._forward(pelvis, D), up)
+        self._clear(D, feet, self._forward(pelvis, D), up, frame.height)
         for f, (side, (R_foot, ankle, held)) in enumerate(zip(SIDES, feet)):
             self._reach(side, D, pelvis, R_foot, ankle, held, self.contact[:, f])
         positions = self._forward(pelvis, D)
@@ -705,15 +718,12 @@ class _Plan:
         falls or lies on the ground (the Knight's roll on the Knight: its shoulder 25 % of its
         ``height`` under the floor) lays a body thicker than its own. Feet keep their own floor
         (:meth:`_lift`, :meth:`_clear`), so a walk is not raised."""
-        lowest = np.full(len(self.maps), np.inf)
-        for i, name in enumerate(self.order):
-            if name in self.body:
-                R, t = self.maps[:, i, :3, :3], self.maps[:, i, :3, 3]
-                lowest = np.minimum(lowest, np.einsum("j,nji,ki->nk", up, R, self.body[name]).min(axis=1) + t @ up)
+        lowest = np.min([_lowest(self.maps[:, i, :3, :3], self.maps[:, i, :3, 3], self.body[name], up)
+                         for i, name in enumerate(self.order) if name in self.body], axis=0)
         need = np.maximum(floor - lowest, 0.0)
         if not need.any():
             return
-        width = 2 * max(int(round(RAISE_SECONDS * self.fps)), 1) + 1
+        width = _spread_width(self.fps)
         need = uniform_filter1d(maximum_filter1d(need, width, mode="nearest"), width, mode="nearest")
         self.maps[:, :, :3, 3] += need[:, None, None] * up
         if need.max() > 0.01 * height:
@@ -870,7 +880,7 @@ class _Plan:
         relative = np.swapaxes(D[HANDLES[name][2]], 1, 2) @ D[name]
         return _arc_offset(relative, zone.l1, zone.l2, zone.u_p, zone.u_c)
 
-    def _lift(self, positions, D, joints, up):
+    def _lift(self, positions, D, up):
         """``(N,)`` how far the whole body rises in each frame (down where negative, mesh units)
         so that each foot stands on the floor as it will be held: through each contact, the
         sink of the foot's underside under its rest height at the contact's first frame (the
@@ -882,11 +892,8 @@ class _Plan:
         of CMU 131_01's crouch 18 % under it (now 3 %; strain 0.37 -> 0.35). A rise that changes
         frame by frame within a contact bent the held knee off the clip's (131_03: knee
         correlation 0.85 -> 0.67); the median alone left the crouch under the floor."""
-        sinks = {}                                     # how far each foot's lowest point is under its rest height
-        for side in SIDES:
-            points = self.undersides[side] - joints[f"{side}_ankle"]          # (k,3) from the ankle
-            turned = np.einsum("nji,j,ki->nk", D[f"{side}_foot"], up, points)
-            sinks[side] = (self.undersides[side] @ up).min() - (positions[f"{side}_foot"] @ up + turned.min(axis=1))
+        sinks = {side: rest - _lowest(D[f"{side}_foot"], positions[f"{side}_foot"], points, up)
+                 for side, (points, rest) in self.undersides.items()}   # each foot's lowest under its rest height
         sink = np.maximum(*sinks.values())
         held = self.contact.any(axis=1)
         if not held.any():
@@ -897,8 +904,7 @@ class _Plan:
                 rise[a:b] = np.fmax(rise[a:b], sinks[side][a])
         known = np.flatnonzero(~np.isnan(rise))
         rise = np.interp(np.arange(len(rise)), known, rise[known])
-        width = 2 * max(int(round(RAISE_SECONDS * self.fps)), 1) + 1
-        return np.maximum(uniform_filter1d(rise, width, mode="nearest"), np.median(sink[held]))
+        return np.maximum(uniform_filter1d(rise, _spread_width(self.fps), mode="nearest"), np.median(sink[held]))
 
     def _held_feet(self, D, positions):
         """Per foot ``(rotation (N,3,3), ankle (N,3), held (N,) bool)``: the foot's target, the
@@ -920,27 +926,26 @@ class _Plan:
             out.append((R, ankle, held))
         return out
 
-    def _clear(self, D, feet, positions, up):
+    def _clear(self, D, feet, positions, up, height):
         """Turn each foot off the ground (in place in ``D``, and in its held target ``feet`` as
         :meth:`_held_feet` gives them while it eases back) that its forward kinematics
         ``positions`` sink into the floor about its own left axis, by the least whole degree, at
         most :data:`FOOT_TURN_MOST`, that clears it (or sinks it least): toes that drag through
         the floor on a swing rise, a heel that strikes under it levels; the leg is left as the
         clip bends it (bending the knee to lift the foot strained the hips: CMU 131_01, SMPL,
-        0.37 -> 0.70)."""
+        0.37 -> 0.70). Within ``1e-6 * height`` of the floor counts as on it (rounding)."""
         steps = np.arange(1, FOOT_TURN_MOST + 1)
         angles = np.radians(np.concatenate([[0], np.stack([steps, -steps], axis=1).ravel()]))  # by size
-        touch = 1e-6 * float(np.ptp(np.stack(list(self.joints.values())) @ up))    # rounding, not sinking
+        touch = 1e-6 * height                          # rounding, not sinking
         for f, (side, (R, ankle, held)) in enumerate(zip(SIDES, feet)):
             name = f"{side}_foot"
             R = np.where(held[:, None, None], R, D[name])
             ankle = np.where(held[:, None], ankle, positions[name])
-            points = self.undersides[side] - self.joints[f"{side}_ankle"]          # (k,3) from the ankle
+            points, rest = self.undersides[side]
             axes = np.einsum("nij,j->ni", R, self.left)
             turns = Rotation.from_rotvec((axes[:, None, :] * angles[None, :, None]).reshape(-1, 3)).as_matrix()
             turned = turns.reshape(len(R), len(angles), 3, 3) @ R[:, None]           # (N,a,3,3)
-            lowest = (ankle @ up)[:, None] + np.einsum("ki,naji,j->nak", points, turned, up).min(axis=2)
-            under = (self.undersides[side] @ up).min() - lowest                    # (N,a)
+            under = rest - _lowest(turned, ankle[:, None], points, up)             # (N,a)
             clear = under <= touch
             best = np.where(clear.any(axis=1), clear.argmax(axis=1), under.argmin(axis=1))
             free = ~self.contact[:, f] & (best > 0)
