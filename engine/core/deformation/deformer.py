@@ -548,6 +548,9 @@ def _choice(value, options, what):
     return value
 
 
+_AFFINE_ROW = np.array([0.0, 0.0, 0.0, 1.0])
+
+
 def checked_matrix(M, name="transform"):
     """``M`` as a ``(4,4)`` float64 affine matrix, or a coded :class:`DeformError`."""
     try:
@@ -558,7 +561,7 @@ def checked_matrix(M, name="transform"):
         raise DeformError(f"{name}: transform must be 4x4, got shape {M.shape}", code="bad_transform")
     if not np.isfinite(M).all():
         raise DeformError(f"{name}: transform has NaN or infinite entries", code="transform_non_finite")
-    if not np.allclose(M[3], (0, 0, 0, 1), atol=1e-9):
+    if np.abs(M[3] - _AFFINE_ROW).max() > 1e-9:   # np.allclose costs 30 us a call
         raise DeformError(f"{name}: the last row of a transform must be (0, 0, 0, 1), got {M[3].tolist()}",
                           code="transform_not_affine")
     return M

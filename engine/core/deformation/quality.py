@@ -22,6 +22,7 @@ Degenerate face
 """
 
 import numpy as np
+from numba import njit
 
 
 class EdgeLengths:
@@ -34,11 +35,23 @@ class EdgeLengths:
 
     def lengths(self, P):
         """``(e,)`` edge lengths at positions ``P (n,3)``."""
-        return np.linalg.norm(np.take(P, self.a, axis=0) - np.take(P, self.b, axis=0), axis=1)
+        return _lengths(np.ascontiguousarray(P), self.a, self.b)
 
     def strains(self, P):
         """``(e,)`` relative length changes ``|l / l_rest - 1|`` at positions ``P (n,3)``."""
         return np.abs(self.lengths(P) / self.rest - 1.0)
+
+
+@njit(cache=True)
+def _lengths(P, a, b):
+    """``(e,)`` distances between ``P[a]`` and ``P[b]`` (float64 whatever ``P``'s float type):
+    one pass, over ten times faster than numpy's gathers and norm at 43k edges."""
+    out = np.empty(len(a))
+    for k in range(len(a)):
+        i, j = a[k], b[k]
+        dx, dy, dz = float(P[i, 0]) - P[j, 0], float(P[i, 1]) - P[j, 1], float(P[i, 2]) - P[j, 2]
+        out[k] = np.sqrt(dx * dx + dy * dy + dz * dz)
+    return out
 
 
 def cotangent_weights(V, F):

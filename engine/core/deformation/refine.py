@@ -198,7 +198,8 @@ def _local(P, indptr, indices, weights, lap, rest, delta, lam, quats, rhs, steps
         a, b = indptr[i], indptr[i + 1]
         if a == b:
             continue
-        S[:] = 0.0
+        # the covariance in scalars: LLVM keeps them in registers (an array it must store)
+        s00 = s01 = s02 = s10 = s11 = s12 = s20 = s21 = s22 = 0.0
         lx = ly = lz = 0.0
         squares = 0.0
         px, py, pz = P[i, 0], P[i, 1], P[i, 2]
@@ -211,44 +212,41 @@ def _local(P, indptr, indices, weights, lap, rest, delta, lam, quats, rhs, steps
             ly += lap[k] * dy
             lz += lap[k] * dz
             cx, cy, cz = c * dx, c * dy, c * dz
-            _add_outer(S, cx, cy, cz, ex, ey, ez)
+            s00 += cx * ex
+            s01 += cx * ey
+            s02 += cx * ez
+            s10 += cy * ex
+            s11 += cy * ey
+            s12 += cy * ez
+            s20 += cz * ex
+            s21 += cz * ey
+            s22 += cz * ez
             squares += cx * dx + cy * dy + cz * dz + c * (ex * ex + ey * ey + ez * ez)
         li = lam[i]
         gx, gy, gz = delta[i, 0], delta[i, 1], delta[i, 2]
         ux, uy, uz = li * lx, li * ly, li * lz
-        _add_outer(S, ux, uy, uz, gx, gy, gz)
+        S[0, 0], S[0, 1], S[0, 2] = s00 + ux * gx, s01 + ux * gy, s02 + ux * gz
+        S[1, 0], S[1, 1], S[1, 2] = s10 + uy * gx, s11 + uy * gy, s12 + uy * gz
+        S[2, 0], S[2, 1], S[2, 2] = s20 + uz * gx, s21 + uz * gy, s22 + uz * gz
         squares += ux * lx + uy * ly + uz * lz + li * (gx * gx + gy * gy + gz * gz)
         energy += squares - 2.0 * extract_rotation(S, quats[i], steps)
         r = quat_to_matrix(quats[i, 0], quats[i, 1], quats[i, 2], quats[i, 3])
         ux, uy, uz = _turned(r, li, gx, gy, gz)
-        rhs[i, 0] -= ux
-        rhs[i, 1] -= uy
-        rhs[i, 2] -= uz
+        ox, oy, oz = -ux, -uy, -uz       # row i's sum, written once
         for k in range(a, b):
             j = indices[k]
             c, m = weights[k], lap[k]
             tx, ty, tz = _turned(r, c, rest[k, 0], rest[k, 1], rest[k, 2])
-            rhs[i, 0] -= tx
-            rhs[i, 1] -= ty
-            rhs[i, 2] -= tz
+            ox -= tx
+            oy -= ty
+            oz -= tz
             rhs[j, 0] += tx + m * ux
             rhs[j, 1] += ty + m * uy
             rhs[j, 2] += tz + m * uz
+        rhs[i, 0] += ox
+        rhs[i, 1] += oy
+        rhs[i, 2] += oz
     return energy
-
-
-@njit(cache=True, inline="always")
-def _add_outer(S, ax, ay, az, bx, by, bz):
-    """``S += a b^T`` for the ``(3,3)`` covariance ``S``."""
-    S[0, 0] += ax * bx
-    S[0, 1] += ax * by
-    S[0, 2] += ax * bz
-    S[1, 0] += ay * bx
-    S[1, 1] += ay * by
-    S[1, 2] += ay * bz
-    S[2, 0] += az * bx
-    S[2, 1] += az * by
-    S[2, 2] += az * bz
 
 
 @njit(cache=True, inline="always")
