@@ -17,7 +17,10 @@ and FBX exports often keep the vertices in metres while the inverse bind matrice
 armature's 100x scale (RobotExpressive's bind joints span 6 cm, its node joints 3 m). When a
 file's node pose is its bind pose every ``J_j IBM_j`` is ``S`` and both poses give the same
 mesh. Unskinned primitives keep their node transforms; in the bind pose one below a joint
-moves with that joint to its bind matrix (a robot's rigid forearm stays on its skinned hand).
+moves with that joint to its bind matrix (a robot's rigid forearm stays on its skinned hand),
+and in the skin its vertices weigh 1 on that joint, as engines carry a mesh parented to a bone
+(RobotExpressive's upper arms and thighs are such meshes: unweighted, the rig left 34 of an
+upper arm's 42 vertices free, and a retarget stretched them by 90 %).
 Morph targets take their default weights (the node's, else the mesh's), as viewers show a file
 before it plays; sparse accessors are applied;
 Draco-compressed primitives (``KHR_draco_mesh_compression``) are decoded with DracoPy, and
@@ -102,6 +105,9 @@ def read(path, pose="bind"):
                 name = f"{name}/{k}"
             V, F, uv, N, skin_rows = doc.primitive(prim, node, joints.placement(node_id, pose), joints, pose)
             parts.append((name, V, F, uv, N))
+            carrier = joints.carrier(node_id)
+            if skin_rows is None and carrier is not None:    # rides rigidly with its joint
+                skin_rows = (np.arange(len(V)), np.full(len(V), carrier), np.ones(len(V)))
             if skin_rows is not None:
                 rows.append((skin_rows[0] + offset, skin_rows[1], skin_rows[2]))
             offset += len(V)
@@ -406,12 +412,21 @@ class UnionJoints:
     def placement(self, node_id, pose):
         """The (4,4) matrix of an unskinned node in ``pose``: its world matrix, moved in the bind
         pose with its nearest joint ancestor (a robot's rigid forearm follows its bone)."""
-        joint = node_id
-        while pose == "bind" and joint is not None and joint not in self._column:
-            joint = self._parent.get(joint)
+        joint = self._carrying_node(node_id)
         if pose == "node" or joint is None:
             return self.world[node_id]
         return self._bind[self._column[joint]] @ np.linalg.solve(self.world[joint], self.world[node_id])
+
+    def carrier(self, node_id):
+        """The union joint of node ``node_id``'s nearest joint ancestor (itself included), or ``None``."""
+        joint = self._carrying_node(node_id)
+        return None if joint is None else self._column[joint]
+
+    def _carrying_node(self, node_id):
+        joint = node_id
+        while joint is not None and joint not in self._column:
+            joint = self._parent.get(joint)
+        return joint
 
     def bind_world(self, node_id):
         """The (4,4) world matrix of node ``node_id`` in the bind pose: a joint's placed bind

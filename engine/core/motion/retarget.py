@@ -289,7 +289,7 @@ def prepare(deformer, rig, clip, in_place=False, fps=None, start=None, end=None,
     _check_upright(clip, mapping)
     clip, notes = _off_the_treadmill(clip, mapping, in_place)   # the clip's own warnings, for any plan
     by_name = {h.name: h for h in deformer.handles}
-    plan = _Plan(rig, clip, mapping, bool(in_place), _zones(by_name, deformer.mesh.vertices, rig.joints),
+    plan = _Plan(rig, clip, mapping, bool(in_place), _zones(by_name, deformer.mesh, rig.joints),
                  _undersides(by_name, deformer.mesh.vertices, rig.frame.up, rig.joints),
                  _body_points(by_name, deformer.mesh.vertices))
     if rigid:
@@ -1061,15 +1061,21 @@ class _Zone:
         return TWIST_REACH * self.bend_limit
 
 
-def _zones(handles, V, joints):
+def _zones(handles, mesh, joints):
     """``{handle: _Zone}``: the free zone between each driven handle and its parent (see
-    :class:`_Zone`). ``u_p`` is the parent's bone where it ends at the joint
+    :class:`_Zone`) on ``mesh``. ``u_p`` is the parent's bone where it ends at the joint
     (else, as for a thigh on the pelvis, the handle's own), ``u_c`` the handle's own bone. A
     zone is a bent tube only where the two run on: a child turning off by more than
-    :data:`ZONE_TURN_DEG` at rest (a foot off the shin) has none, and turns about its joint."""
+    :data:`ZONE_TURN_DEG` at rest (a foot off the shin) has none, and turns about its joint;
+    nor has a child whose rigid core shares no shell with its parent's (a robot's forearm
+    piece beside its upper arm's: no surface runs between them to stretch, and a tube's limit
+    held RobotExpressive's 60-degree elbow to 19)."""
+    V, shell = mesh.vertices, mesh.component_labels
     zones = {}
     for name, (a, b, parent, _) in HANDLES.items():
         if parent is None or name not in handles or parent not in handles or b not in joints:
+            continue
+        if not np.intersect1d(shell[_core_ids(handles[name])], shell[_core_ids(handles[parent])]).size:
             continue
         pa, pb = HANDLES[parent][:2]
         u_c = _unit(joints[b] - joints[a])
@@ -1087,9 +1093,14 @@ def _zones(handles, V, joints):
 
 
 def _core(handle, V):
-    """``(k,3)`` rest positions of a handle's rigid vertices (weight 1; all of them if none is)."""
+    """``(k,3)`` rest positions of a handle's rigid vertices (:func:`_core_ids`)."""
+    return V[_core_ids(handle)]
+
+
+def _core_ids(handle):
+    """``(k,)`` ids of a handle's rigid vertices (weight 1; all of them if none is)."""
     rigid = handle.weights >= 1.0
-    return V[handle.vertices[rigid] if rigid.any() else handle.vertices]
+    return handle.vertices[rigid] if rigid.any() else handle.vertices
 
 
 def _arc_offset(R, l1, l2, u_p, u_c):

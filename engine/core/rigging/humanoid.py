@@ -21,7 +21,8 @@ handle (:mod:`engine.core.rigging.segments`).
 
 A mesh whose file skin names a humanoid's joints (:mod:`engine.core.rigging.skinrig`) takes its frame,
 joints and parts from the skin instead of steps 1 to 3, and joints the user gives replace
-the found ones.
+the found ones; what the skin carries rigidly (a shell on one joint, or by one part alone up
+to its joint: a robot's plates) joins its part's handle whole (:func:`_skin_held`).
 
 The result is plain handles and poses: a starting point users can repaint, edit or extend.
 """
@@ -294,6 +295,7 @@ def rig_humanoid(mesh, up=None, front=None, amplitudes=None, joints=None, use_sk
     if skinned is not None:
         frame, joints = skinned.frame, {**skinned.joints, **given}
         parts, rigid = _skin_parts(mesh, skinned.parts, joints, guesses), {}
+        held = _skin_held(mesh, parts, skinned.held)
         params = _along_first_bones(mesh.vertices, joints, parts)
     else:
         frame, joints = _placed(mesh, given, up, front, guesses)
@@ -302,17 +304,33 @@ def rig_humanoid(mesh, up=None, front=None, amplitudes=None, joints=None, use_sk
         parts, _ = segment(mesh.vertices, {**joints, **given}, mesh.faces, shells, pieces)
         joints, parts, legs = rigid_leg_pieces(mesh.vertices, {**joints, **given}, parts, shells, frame.up)
         joints = {**joints, **given}                    # given knees and ankles over the pieces' overlaps
-        rigid = held_whole(parts, shells, np.union1d(pieces, legs))
+        rigid, held = held_whole(parts, shells, np.union1d(pieces, legs)), {}
         params = _along_first_bones(mesh.vertices, joints, parts)
     if not given:
         _check_upright(joints, frame)
     poses, hold = walk_poses(joints, frame, amplitudes, still=guesses.hanging_arms)   # a fused arm's swing would tear it
     handles = propose_handles(mesh.vertices, joints, parts, params, frame, mesh.edges, lowered="arms_down" in hold,
-                              shells=mesh.component_labels, rigid=rigid, guessed=guesses.parts())
+                              shells=mesh.component_labels, rigid=rigid, guessed=guesses.parts(), held=held)
     posing = posing_poses(joints, frame)
     source = "user" if given else "skin" if skinned is not None else "geometry"
     return HumanoidRig(frame, joints, parts, handles, poses + posing.poses, hold, source, posing, guesses.lines,
                        tuple(sorted(guesses.hanging_arms)))
+
+
+def _skin_held(mesh, parts, held):
+    """Part -> the vertex ids its handle holds rigid, joined after the gaps are kept
+    (:func:`propose_handles`' ``held``): the shells the skin carries wholly by one joint of the
+    part (:func:`engine.core.rigging.segments.skinned_pieces`: a robot's plate, an eye) and the
+    vertices the skin rig found ``held`` (:func:`engine.core.rigging.skinrig.skin_rig`) that
+    are still in the part (``parts`` may have come from the geometry, :func:`_skin_parts`)."""
+    shells = mesh.component_labels
+    pieces = held_whole(parts, shells, skinned_pieces(mesh.skin, shells))
+    out = {}
+    for name, ids in parts.items():
+        kept = np.union1d(pieces.get(name, ids[:0]), np.intersect1d(held.get(name, ids[:0]), ids))
+        if len(kept):
+            out[name] = kept
+    return out
 
 
 def _skin_parts(mesh, parts, joints, guesses):
@@ -505,7 +523,7 @@ def _props_ride(V, F, shell, label, reach):
         label[shell == k] = label[body[j[np.argmin(d)]]]
 
 
-def propose_handles(V, joints, parts, params, frame, edges, shells, lowered=False, rigid=None, guessed=()):
+def propose_handles(V, joints, parts, params, frame, edges, shells, lowered=False, rigid=None, guessed=(), held=None):
     """Handles as part cores clear of the joints (see :data:`_TRUNK_HANDLES`, :data:`_LIMB_HANDLES`)
     and at least :data:`HANDLE_GAP` apart, :data:`UNJOINED_GAP` where their parts share no joint.
 
@@ -519,8 +537,12 @@ def propose_handles(V, joints, parts, params, frame, edges, shells, lowered=Fals
     band :data:`LOWERED_UPPER_ARM`. A shell of the vertices' ``shells (n,)`` labels that a handle
     holds whole is rigid in it (:func:`tapered`). ``rigid`` (part -> vertex ids: the pieces of
     :mod:`engine.core.rigging.segments`) join those parts' handles whole, gap or joining edges
-    or not; the other handles keep the gap from them. A small shell a handle would hold only in
-    part is left out of it, to ride whole as a rigid piece (:func:`_without_split_pieces`).
+    or not; the other handles keep the gap from them. ``held`` (part -> vertex ids: what the
+    skin carries by that part alone, :func:`engine.core.rigging.skinrig.skin_rig`) joins those
+    handles rigid after the gaps are kept: it lies on shells of its own, and the gap kept from
+    an armband skinned to Ely's forearm, reaching to her shoulder, took a third of her head
+    handle. A small shell a handle would hold only in part is left out of it, to ride whole as
+    a rigid piece (:func:`_without_split_pieces`).
     """
     rigid = rigid or {}
     cores = _cores(V, joints, parts, params, frame, shells, lowered, guessed)
@@ -540,8 +562,11 @@ def propose_handles(V, joints, parts, params, frame, edges, shells, lowered=Fals
         if mine.any() and not keep.any():
             keep = mine & (apart >= COARSE_KEEP * apart[mine].max())
         kept[name] = ids[keep]
+    for name, ids in (held or {}).items():
+        kept[name] = np.union1d(kept[name], ids)
+        whole[ids] = True
     kept = _without_split_pieces(_unjoined(kept, edges, whole), V, shells, whole)
-    return [_handle(name, kept[name], cores[name][1], V, TAPER * frame.height, shells) for name in names]
+    return [_handle(name, kept[name], cores[name][1], V, TAPER * frame.height, shells, whole) for name in names]
 
 
 def _unjoined(kept, edges, whole):
@@ -717,13 +742,16 @@ def _nearest_band(t, low, high):
     return np.abs(t - nearest) <= 0.5 * (high - low)
 
 
-def _handle(name, ids, centre, V, taper, shells):
+def _handle(name, ids, centre, V, taper, shells, whole):
+    """The rig's handle ``name`` over ``ids``, tapered (:func:`tapered`) but rigid on the
+    vertices flagged ``whole (n,)``."""
     if not len(ids):
         raise RigError(f"handle '{name}' would have no vertex: the body part is too small "
                        "or a joint was misplaced; place the joints about it with joints={name: (x, y, z)} "
                        "(rig.joints lists the found ones), or rig from the geometry with use_skin=False "
                        "if the file's skin gave them", code="rig_empty_handle", handle=name)
-    return Handle(name, ids, weights=tapered(V, ids, taper, shells), center=centre, parent=_parent(name))
+    weights = np.where(whole[ids], 1.0, tapered(V, ids, taper, shells))
+    return Handle(name, ids, weights=weights, center=centre, parent=_parent(name))
 
 
 def _parent(name):

@@ -35,7 +35,7 @@ chest, the neck and face to the head, fingers to their hand and toes to their fo
 """
 
 import re
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -43,6 +43,7 @@ from scipy.spatial import cKDTree
 from engine.core import checks
 from engine.core.rigging.bodyframe import BodyFrame, given_front, snapped
 from engine.core.rigging.joints import CHEST_ALONG, SIDES, SPINE_ALONG
+from engine.core.rigging.segments import RIGID_WEIGHT
 from engine.errors import RigError
 
 #: Normalised bone words -> kind of bone. ``shoulder`` is the clavicle where the side also
@@ -125,6 +126,18 @@ BONE_SAMPLES = 9
 _WORDS = re.compile(r"[A-Z]+(?![a-z])|[A-Z]?[a-z]+|\d+")
 PARTS = ["pelvis", "chest", "head"] + [f"{side}_{part}" for side in SIDES
                                        for part in ("thigh", "shin", "foot", "upper_arm", "forearm", "hand")]
+#: The part each limb part and the head hangs from (the skin's joints have one trunk).
+_PARENT_PART = {"head": "trunk", "thigh": "trunk", "shin": "thigh", "foot": "shin", "upper_arm": "trunk",
+                "forearm": "upper_arm", "hand": "forearm"}
+#: Each limb part's and the head's bone, from its joint with the parent (a limb's on its side).
+_BONES = {"head": ("neck", "head_top"), "thigh": ("hip", "knee"), "shin": ("knee", "ankle"),
+          "foot": ("ankle", "toe"), "upper_arm": ("shoulder", "elbow"), "forearm": ("elbow", "wrist"),
+          "hand": ("wrist", "fingertip")}
+#: A shell reaching back from a part's joint over its parent by more than this share of the
+#: part's bone is no piece of the part (:func:`_held_by_skin`): Ely's armbands, skinned to the
+#: forearm alone, run up to the shoulder (held, they pulled the upper arm: stretch 1.007 ->
+#: 1.022 at p99.9 in her own take); RobotExpressive's forearm pieces reach 0.14 behind the elbow.
+REACH_BACK = 0.25
 #: The rig's joint names, as :func:`engine.core.rigging.joints.detect_joints` returns them.
 JOINT_NAMES = ["pelvis", "spine", "chest", "neck", "head_top"] + [
     f"{side}_{j}" for side in SIDES
@@ -147,6 +160,8 @@ class SkinRig:
         ankle, shoulder, elbow, wrist; the neck).
     swapped : bool
         Whether the file's ``left`` joints were on the character's right.
+    held : dict of str to (k,) int64 array
+        Part -> the vertices its handle holds whatever its bands (:func:`_held_by_skin`).
     """
 
     frame: BodyFrame
@@ -154,6 +169,7 @@ class SkinRig:
     parts: dict
     bones: dict
     swapped: bool
+    held: dict = field(default_factory=dict)
 
 
 def bone_kind(name):
@@ -243,7 +259,8 @@ def skin_rig(V, skin, up=None, front=None, shells=None, pieces=None):
     if bones is None or not _inside(V, J[list(bones.values())]):
         return None
     joints = {name: J[j] for name, j in bones.items()}
-    label, weighted = _labels(V, J, skin, kinds, sides, bones)
+    joint_part = _joint_parts(skin, kinds, sides)
+    label, weighted = _labels(V, J, skin, joint_part, bones)
     rigid = np.zeros(len(V), dtype=bool)
     if shells is not None:
         shells = np.asarray(shells)
@@ -254,7 +271,8 @@ def skin_rig(V, skin, up=None, front=None, shells=None, pieces=None):
     swapped = bool((joints["left_hip"] - joints["right_hip"]) @ frame.left < 0)
     if swapped:
         bones, joints = ({_mirrored(k): v for k, v in d.items()} for d in (bones, joints))
-        label = np.array([PARTS.index(_mirrored(p)) for p in PARTS] + [len(PARTS)])[label]
+        mirror = np.array([PARTS.index(_mirrored(p)) for p in PARTS] + [len(PARTS)])
+        label, joint_part = mirror[label], np.where(joint_part >= 0, mirror[joint_part], -1)
     joints.update(_trunk(J[np.isin(kinds, ("hips", "spine"))], joints, frame))
     trunk = label == len(PARTS)
     h = V @ frame.up
@@ -265,8 +283,54 @@ def skin_rig(V, skin, up=None, front=None, shells=None, pieces=None):
     parts = {name: np.flatnonzero(label == k) for k, name in enumerate(PARTS)}
     joints.update(_extremes(V, parts, weighted, joints, frame))
     frame = replace(frame, height=float(joints["head_top"] @ frame.up - frame.floor))
+    held = {} if shells is None else _held_by_skin(V, skin, label, joint_part, shells, joints)
     return SkinRig(frame, {k: joints[k] for k in JOINT_NAMES}, parts,
-                   {name: skin.joint_names[j] for name, j in bones.items()}, swapped)
+                   {name: skin.joint_names[j] for name, j in bones.items()}, swapped, held)
+
+
+def _held_by_skin(V, skin, label, joint_part, shells, joints):
+    """``{part: (k,) vertex ids}``: the vertices of ``V (n,3)`` in each limb or head part
+    (``label (n,)``, as :func:`_labels`, the trunk's split) that the skin carries by that part's
+    joints alone (:data:`engine.core.rigging.segments.RIGID_WEIGHT` of their weight; ``joint_part
+    (k,)`` each joint's part) on a shell of ``shells (n,)`` that no joint of the part's parent
+    weighs and that reaches back over the parent at most :data:`REACH_BACK` of the part's bone
+    (:data:`_BONES`, between ``joints``): the shell does not run across the joint to the
+    parent, so nothing there bends.
+
+    Such a shell's end at the joint (a robot's forearm piece at its elbow, a kneepad) moves as
+    the part, where a band clear of the joint would leave it free, and glue to the neighbouring
+    piece would pull it (RobotExpressive's dance: the elbow's free end stretched by 69 %)."""
+    W = skin.weights.tocoo()
+    trunk = len(PARTS)
+    own = np.where(label <= PARTS.index("chest"), trunk, label)     # the skin's joints have one trunk
+    total = np.bincount(W.row, weights=W.data, minlength=len(label))
+    carried = np.bincount(W.row, weights=W.data * (joint_part[W.col] == own[W.row]), minlength=len(label))
+    parent = np.full(trunk + 1, -1)
+    for k, (side, kind) in enumerate(map(_side_kind, PARTS)):
+        up = _PARENT_PART.get(kind)
+        if up is not None:
+            parent[k] = trunk if up == "trunk" else PARTS.index(f"{side}_{up}")
+    present = np.zeros((shells.max() + 1, trunk + 1), dtype=bool)    # shell x part weighted on it
+    weighs = (W.data > 1.0 - RIGID_WEIGHT) & (joint_part[W.col] >= 0)
+    present[shells[W.row[weighs]], joint_part[W.col[weighs]]] = True
+    up = parent[label]
+    held = (total > 0) & (carried >= RIGID_WEIGHT * total) & (up >= 0) & ~present[shells, np.maximum(up, 0)]
+    out = {}
+    for k in np.unique(label[held]):
+        side, kind = _side_kind(PARTS[k])
+        a, b = (joints[f"{side}_{j}" if side else j] for j in _BONES[kind])
+        mine = np.flatnonzero(label == k)
+        back = np.zeros(shells.max() + 1)     # how far each shell reaches back over the parent
+        np.maximum.at(back, shells[mine], (a - V[mine]) @ (b - a) / float((b - a) @ (b - a)))
+        ids = mine[held[mine] & (back[shells[mine]] <= REACH_BACK)]
+        if len(ids):
+            out[PARTS[k]] = ids
+    return out
+
+
+def _side_kind(part):
+    """``("left", "forearm")`` for the part ``"left_forearm"``, ``("", "head")`` for ``"head"``."""
+    return tuple(part.partition("_")[::2]) if part.startswith(tuple(SIDES)) else ("", part)
 
 
 def _fill_feet(V, label, joints, rigid):
@@ -453,8 +517,9 @@ def body_frame(V, joints, forward, up=None, front=None, snap=SNAP_DEG):
     return BodyFrame(up, front, np.cross(up, front), float(h.min()), float(top - h.min()))
 
 
-def _labels(V, J, skin, kinds, sides, bones):
-    """``(n,)`` int per vertex of ``V (n,3)`` (joints ``J (k,3)``): its part's index in :data:`PARTS`, ``len(PARTS)`` for the trunk;
+def _labels(V, J, skin, part, bones):
+    """``(n,)`` int per vertex of ``V (n,3)`` (joints ``J (k,3)``, their parts ``part (k,)``,
+    :func:`_joint_parts`): its part's index in :data:`PARTS`, ``len(PARTS)`` for the trunk;
     and ``(n,)`` bool, whether the skin's weights decided it.
 
     A vertex takes its dominant joint's part; a vertex without weights (a prop, or a rigid
@@ -463,7 +528,6 @@ def _labels(V, J, skin, kinds, sides, bones):
     child's and the parent's, and the limbs' from joint to joint (their chains may be broken
     by IK targets), each sampled at :data:`BONE_SAMPLES` points.
     """
-    part = _joint_parts(skin, kinds, sides)
     dominant = skin.dominant()
     label = np.where(dominant >= 0, part[np.maximum(dominant, 0)], -1)
     weighted = label >= 0
@@ -520,7 +584,9 @@ def _joint_parts(skin, kinds, sides):
     """``(k,)`` int per skin joint: its part's index (as :func:`_labels`), ``-1`` for none.
 
     A joint that is no rig bone takes the part of its nearest recognised ancestor; fingers and
-    toes take their hand's or foot's, so a file's mislabelled thumb stays on its own hand.
+    toes take their hand's or foot's, so a file's mislabelled thumb stays on its own hand: the
+    hand or foot of the side their ancestor is on, when that is a forearm or a shin
+    (RobotExpressive's thumbs hang from the forearm bone).
     """
     own = np.array([-1 if k is None else _part_index(k, s) for k, s in zip(kinds, sides)])
     parents = np.asarray(skin.parents)
@@ -531,6 +597,11 @@ def _joint_parts(skin, kinds, sides):
         climb = (part < 0) & (p >= 0)
         part[climb] = base[p[climb]]
         p = np.where(climb, parents[np.maximum(p, 0)], -1)
+    ends = np.arange(len(PARTS) + 1)     # forearm -> hand, shin -> foot
+    for side in SIDES:
+        for limb, end in (("forearm", "hand"), ("shin", "foot")):
+            ends[PARTS.index(f"{side}_{limb}")] = PARTS.index(f"{side}_{end}")
+    part[inherit & (part >= 0)] = ends[part[inherit & (part >= 0)]]
     return np.where(part >= 0, part, own)
 
 
@@ -570,3 +641,4 @@ def _extremes(V, parts, weighted, joints, frame):
         hand = points(f"{side}_hand", wrist, skinned=True)
         out[f"{side}_fingertip"] = hand[np.argmax(np.linalg.norm(hand - wrist, axis=1))]
     return out
+

@@ -649,3 +649,57 @@ def test_an_animation_only_gltf_says_it_holds_no_mesh_and_what_to_do(tmp_path):
     with pytest.raises(MeshError) as err:
         Mesh.load(path)
     assert err.value.code == "mesh_empty" and "animation-only" in err.value.message and "retarget" in err.value.message
+
+
+def _bone_piece_gltf(path):
+    """A ``.gltf`` of a skinned triangle on joints ``root`` and ``tip`` (1 above it) and an
+    unskinned triangle ``piece`` whose node hangs from ``tip``, as a robot's plate hangs from its bone."""
+    import base64
+    import json
+
+    skinned = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]], dtype="<f4")
+    piece = np.array([[0.2, 0, 0], [0.3, 0, 0], [0.2, 0.1, 0]], dtype="<f4")
+    joints = np.zeros((3, 4), dtype=np.uint8)
+    weights = np.tile(np.array([1, 0, 0, 0], dtype="<f4"), (3, 1))
+    ibm = np.stack([np.eye(4), np.eye(4)]).astype("<f4")
+    ibm[1, 3, 1] = -1.0                                       # column-major: the tip at y = 1
+    blobs = [skinned.tobytes(), joints.tobytes(), weights.tobytes(), piece.tobytes(), ibm.tobytes()]
+    offsets = np.cumsum([0] + [len(b) for b in blobs])
+    gltf = {"asset": {"version": "2.0"}, "scenes": [{"nodes": [0, 1]}],
+            "nodes": [{"mesh": 0, "skin": 0}, {"name": "root", "children": [2]},
+                      {"name": "tip", "translation": [0, 1, 0], "children": [3]}, {"name": "piece", "mesh": 1}],
+            "skins": [{"joints": [1, 2], "inverseBindMatrices": 4}],
+            "meshes": [{"primitives": [{"attributes": {"POSITION": 0, "JOINTS_0": 1, "WEIGHTS_0": 2}}]},
+                       {"primitives": [{"attributes": {"POSITION": 3}}]}],
+            "buffers": [{"byteLength": int(offsets[-1]),
+                         "uri": "data:application/octet-stream;base64," + base64.b64encode(b"".join(blobs)).decode()}],
+            "bufferViews": [{"buffer": 0, "byteOffset": int(o), "byteLength": len(b)} for o, b in zip(offsets, blobs)],
+            "accessors": [{"bufferView": 0, "componentType": 5126, "count": 3, "type": "VEC3",
+                           "min": [0, 0, 0], "max": [1, 1, 0]},
+                          {"bufferView": 1, "componentType": 5121, "count": 3, "type": "VEC4"},
+                          {"bufferView": 2, "componentType": 5126, "count": 3, "type": "VEC4"},
+                          {"bufferView": 3, "componentType": 5126, "count": 3, "type": "VEC3",
+                           "min": [0.2, 0, 0], "max": [0.3, 0.1, 0]},
+                          {"bufferView": 4, "componentType": 5126, "count": 2, "type": "MAT4"}]}
+    path.write_text(json.dumps(gltf))
+    return path
+
+
+@pytest.mark.parametrize("pose", ["bind", "node"])
+def test_an_unskinned_mesh_hanging_from_a_joint_weighs_wholly_on_that_joint(tmp_path, pose):
+    """Engines carry a mesh parented to a bone with the bone (RobotExpressive's upper arms and
+    thighs): its vertices weigh 1 on that joint, so skinning and the rig move it as the file does."""
+    mesh = Mesh.load(_bone_piece_gltf(tmp_path / "plate.gltf"), pose=pose)
+    piece, tip = mesh.parts["piece"], mesh.skin.joint_names.index("tip")
+    np.testing.assert_allclose(mesh.vertices[piece, 1], [1.0, 1.0, 1.1], atol=1e-6)   # placed below tip
+    W = mesh.skin.weights.toarray()
+    np.testing.assert_array_equal(W[piece], np.eye(2)[[tip] * 3])
+    assert (W[np.setdiff1d(np.arange(mesh.n_vertices), piece)].argmax(axis=1) == mesh.skin.joint_names.index("root")).all()
+
+
+def test_robot_plates_hanging_from_its_bones_weigh_on_them():
+    mesh = Mesh.load(shared_character_path("RobotExpressive.glb"))
+    names = mesh.skin.joint_names
+    for part, bone in (("ArmL", "UpperArmL"), ("LegR", "UpperLegR"), ("LowerLegL_1", "LowerLegL")):
+        W = mesh.skin.weights[mesh.parts[part]]
+        assert np.allclose(W[:, names.index(bone)].toarray(), 1.0), part

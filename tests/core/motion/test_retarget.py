@@ -564,7 +564,7 @@ def test_hip_and_arm_zones_bend_a_smaller_share_of_the_strain_limit_than_the_kne
     from engine.core.motion.retarget import BEND_SHARE, BEND_SHARES, _zones
 
     deformer, rig = rigged
-    zones = _zones({h.name: h for h in deformer.handles}, deformer.mesh.vertices, rig.joints)
+    zones = _zones({h.name: h for h in deformer.handles}, deformer.mesh, rig.joints)
     for name in ("left_thigh", "right_forearm", "left_shin"):   # a T-posed upper arm meets the chest at a corner
         zone = zones[name]
         share = BEND_SHARES.get(name.split("_", 1)[1], BEND_SHARE)
@@ -581,7 +581,7 @@ def test_an_a_posed_characters_upper_arm_zone_bends_its_share():
 
     mesh = Mesh.load(shared_character_path("Mannequin.glb"))
     rig = rig_humanoid(mesh)
-    zones = _zones({h.name: h for h in rig.handles}, mesh.vertices, rig.joints)
+    zones = _zones({h.name: h for h in rig.handles}, mesh, rig.joints)
     for name, share in (("left_upper_arm", BEND_SHARES["upper_arm"]), ("right_forearm", BEND_SHARE)):
         zone = zones[name]
         assert zone.bend_limit == pytest.approx(share * walkmetrics.STRAIN_LIMIT * (zone.l1 + zone.l2) / zone.radius)
@@ -698,3 +698,25 @@ def test_a_foot_landing_again_within_its_release_keeps_the_drop_its_new_contact_
     need, got = drop(always), drop(lifted)
     assert (need > 0.2).all()
     assert (got[gap + 1:] >= need[gap + 1:] - 1e-12).all() and 0 < got[gap] < need[gap]
+
+
+def test_a_robots_forearm_piece_turns_at_the_elbow_as_its_own_skinning_turns_it():
+    """RobotExpressive's upper arm and forearm are separate pieces: no surface runs between their
+    cores, so the elbow has no zone to limit (its tube's limit held the dance's 84-degree elbow to
+    19 degrees) and the forearm turns as far as the file's own skinning turns it, within the limit."""
+    from engine.core.deformation.skinning import clip_matrices, linear_blend
+    from engine.core.motion.retarget import _zones
+
+    path = shared_character_path("RobotExpressive.glb")
+    mesh = Mesh.load(path)
+    rig = rig_humanoid(mesh)
+    zones = _zones({h.name: h for h in rig.handles}, mesh, rig.joints)
+    assert "left_forearm" not in zones and "right_forearm" not in zones
+    clip = read_clip(path, take="Dance").resampled(24, 0.0, 2.0)
+    result = retarget(Deformer(mesh, rig.handles), rig, clip, fps=24)
+    skinned = linear_blend(mesh.vertices, mesh.skin.weights, clip_matrices(mesh.skin, clip))
+    for side in ("left", "right"):
+        ours, theirs = (handle_bend(rig, mesh.vertices, P, f"{side}_upper_arm", f"{side}_forearm")
+                        for P in (result.vertices, skinned))
+        assert theirs.max() > 60 and np.abs(ours - theirs).max() < 10, side
+    assert result.max_strain <= STRAIN_LIMIT

@@ -366,3 +366,66 @@ def test_a_skinned_rest_pose_leaning_up_to_25_degrees_stands_on_the_files_up(cha
         np.testing.assert_allclose(rig.frame.up, [0.0, 1.0, 0.0], atol=1e-12)
     else:          # the body's own up (the biped's neck sits a fraction of a degree off its ankles)
         assert np.degrees(np.arccos(rig.frame.up @ R @ [0.0, 1.0, 0.0])) < 1.0
+
+
+def _gloved(character, skin, elbow_weight=0.0):
+    """The biped skinned by ``skin`` wearing a glove: a second shell over its left forearm and
+    hand (their faces copied 3 % out from the bones), weighted as the skin weights the skin
+    beneath it, the glove's elbow end (within 0.3 of the forearm from the elbow) ``elbow_weight``
+    on the upper arm; and the glove's vertex ids."""
+    V, F, J = character.mesh.vertices, character.mesh.faces, character.joints
+    regions = np.union1d(character.regions["left_forearm"], character.regions["left_hand"])
+    faces = F[np.isin(F, regions).all(axis=1)]
+    ids = np.unique(faces)
+    elbow, wrist = J["left_elbow"], J["left_wrist"]
+    axis = (wrist - elbow) / np.linalg.norm(wrist - elbow)
+    along = (V[ids] - elbow) @ axis
+    out = V[ids] - elbow - np.outer(along, axis)
+    glove = V[ids] + 0.03 * out / np.maximum(np.linalg.norm(out, axis=1, keepdims=True), 1e-9)
+    new = len(V) + np.arange(len(ids))
+    remap = np.zeros(len(V), dtype=np.int64)
+    remap[ids] = new
+    W = sp.vstack([skin.weights, skin.weights[ids]]).tolil()
+    near = new[along < 0.3 * np.linalg.norm(wrist - elbow)]
+    upper = skin.joint_names.index("mixamorig:LeftArm")
+    if elbow_weight:
+        W[near, :] = W[near, :] * (1.0 - elbow_weight)
+        W[near, upper] = elbow_weight
+    worn = Skin(skin.joint_names, skin.parents, skin.bind, skin.node, W.tocsr(), skin.humanoid)
+    mesh = Mesh(np.vstack([V, glove]), np.vstack([F, remap[faces]]), name="gloved", skin=worn)
+    return mesh, new, near
+
+
+def test_a_shell_that_does_not_reach_its_parts_parent_is_held_by_its_part_up_to_the_joint(character, skin):
+    """A glove weighted to the forearm and the hand, none of it to the upper arm, has nothing
+    to bend at the elbow: the forearm handle holds every vertex the skin carries by the forearm
+    alone, rigidly, its elbow end too (RobotExpressive's forearm piece, left free there and glued
+    to the upper arm's plate, stretched 69 % in its dance). A glove whose elbow end the skin
+    blends with the upper arm is a sleeve that bends there: its end stays free."""
+    mesh, glove, near = _gloved(character, skin)
+    rig = rig_humanoid(mesh)
+    forearm = next(h for h in rig.handles if h.name == "left_forearm")
+    weight = np.zeros(mesh.n_vertices)
+    weight[forearm.vertices] = forearm.weights
+    carried = glove[mesh.skin.dominant()[glove] == mesh.skin.joint_names.index("mixamorig:LeftForeArm")]
+    assert len(carried) and (weight[carried] == 1.0).all()
+    hand = next(h for h in rig.handles if h.name == "left_hand")
+    assert not np.isin(carried, hand.vertices).any()
+
+    mesh, glove, near = _gloved(character, skin, elbow_weight=0.5)
+    forearm = next(h for h in rig_humanoid(mesh).handles if h.name == "left_forearm")
+    weight = np.zeros(mesh.n_vertices)
+    weight[forearm.vertices] = forearm.weights
+    assert (weight[near] < 1.0).any()
+
+
+def test_fingers_hanging_from_the_forearm_belong_to_the_hand(character, skin):
+    """RobotExpressive's thumbs hang from its forearm bone: they go to the hand of that side,
+    not to the forearm, which the wrist would then bend away from them."""
+    order = list(skin.joint_names)
+    parents = skin.parents.copy()
+    parents[order.index("mixamorig:LeftHandIndex1")] = order.index("mixamorig:LeftForeArm")
+    moved = Skin(skin.joint_names, parents, skin.bind, skin.node, skin.weights, skin.humanoid)
+    found = skin_rig(character.mesh.vertices, moved)
+    finger = np.flatnonzero(skin.dominant() == order.index("mixamorig:LeftHandIndex1"))
+    assert len(finger) and np.isin(finger, found.parts["left_hand"]).all()
