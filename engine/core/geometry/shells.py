@@ -45,6 +45,7 @@ not glued to anything. Unreferenced vertices are always held at rest.
 
 import numpy as np
 import scipy.sparse as sp
+from numba import njit
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
@@ -379,40 +380,83 @@ def nearest_points(V, F, points):
     """
     k = min(_CANDIDATES, len(F))
     candidates = cKDTree(V[F].mean(axis=1)).query(points, k=k)[1].reshape(len(points), k)
-    triangles = candidates.ravel()
-    repeated = np.repeat(points, k, axis=0)
-    bary = closest_on_triangles(repeated, *(V[F[triangles, c]] for c in range(3)))
-    distance = np.linalg.norm(repeated - np.einsum("ik,ikd->id", bary, V[F[triangles]]), axis=1).reshape(-1, k)
-    best = np.argmin(distance, axis=1)
-    rows = np.arange(len(points)) * k + best
-    return distance[np.arange(len(points)), best], triangles[rows], bary[rows]
+    return _nearest_of(np.ascontiguousarray(points, dtype=np.float64), np.ascontiguousarray(V, dtype=np.float64),
+                       np.ascontiguousarray(F, dtype=np.int64), np.ascontiguousarray(candidates, dtype=np.int64))
+
+
+@njit(cache=True)
+def _nearest_of(points, V, F, candidates):
+    """``(distance (k,), triangle (k,), bary (k,3))``: for each point the nearest of its
+    ``candidates (k,c)`` triangles (rows of ``F``), compiled: the array version took 0.42 s of
+    the Y Bot's 1.2 s deformer build (95 shells)."""
+    k = len(points)
+    distance = np.empty(k)
+    triangle = np.empty(k, dtype=np.int64)
+    bary = np.empty((k, 3))
+    for i in range(k):
+        p = points[i]
+        distance[i] = np.inf
+        for t in candidates[i]:
+            a, b, c = V[F[t, 0]], V[F[t, 1]], V[F[t, 2]]
+            u, v, w = _closest_bary(p, a, b, c)
+            dx = p[0] - (u * a[0] + v * b[0] + w * c[0])
+            dy = p[1] - (u * a[1] + v * b[1] + w * c[1])
+            dz = p[2] - (u * a[2] + v * b[2] + w * c[2])
+            d = np.sqrt(dx * dx + dy * dy + dz * dz)
+            if d < distance[i]:
+                distance[i], triangle[i] = d, t
+                bary[i, 0], bary[i, 1], bary[i, 2] = u, v, w
+    return distance, triangle, bary
 
 
 def closest_on_triangles(P, A, B, C):
     """Barycentric coordinates ``(k,3)`` of the points of triangles ``(A, B, C)`` (each
-    ``(k,3)``) closest to ``P`` ``(k,3)``, by the Voronoi regions of corners, edges and face
-    (Ericson, *Real-Time Collision Detection*, 5.1.5)."""
-    ab, ac = B - A, C - A
-    d1, d2 = _dot(ab, P - A), _dot(ac, P - A)
-    d3, d4 = _dot(ab, P - B), _dot(ac, P - B)
-    d5, d6 = _dot(ab, P - C), _dot(ac, P - C)
-    va, vb, vc = d3 * d6 - d5 * d4, d5 * d2 - d1 * d6, d1 * d4 - d3 * d2
+    ``(k,3)``) closest to ``P`` ``(k,3)`` (:func:`_closest_bary`)."""
+    return _closest_all(*(np.ascontiguousarray(X, dtype=np.float64) for X in (P, A, B, C)))
+
+
+@njit(cache=True)
+def _closest_all(P, A, B, C):
+    out = np.empty((len(P), 3))
+    for i in range(len(P)):
+        out[i, 0], out[i, 1], out[i, 2] = _closest_bary(P[i], A[i], B[i], C[i])
+    return out
+
+
+@njit(cache=True, inline="always")
+def _closest_bary(p, a, b, c):
+    """Barycentric coordinates of the point of triangle ``(a, b, c)`` closest to ``p`` (each
+    ``(3,)``), by the Voronoi regions of corners, edges and face (Ericson, *Real-Time Collision
+    Detection*, 5.1.5); a degenerate triangle gives a corner or an edge's point."""
+    ab0, ab1, ab2 = b[0] - a[0], b[1] - a[1], b[2] - a[2]
+    ac0, ac1, ac2 = c[0] - a[0], c[1] - a[1], c[2] - a[2]
+    d1 = ab0 * (p[0] - a[0]) + ab1 * (p[1] - a[1]) + ab2 * (p[2] - a[2])
+    d2 = ac0 * (p[0] - a[0]) + ac1 * (p[1] - a[1]) + ac2 * (p[2] - a[2])
+    if d1 <= 0.0 and d2 <= 0.0:
+        return 1.0, 0.0, 0.0
+    d3 = ab0 * (p[0] - b[0]) + ab1 * (p[1] - b[1]) + ab2 * (p[2] - b[2])
+    d4 = ac0 * (p[0] - b[0]) + ac1 * (p[1] - b[1]) + ac2 * (p[2] - b[2])
+    if d3 >= 0.0 and d4 <= d3:
+        return 0.0, 1.0, 0.0
+    d5 = ab0 * (p[0] - c[0]) + ab1 * (p[1] - c[1]) + ab2 * (p[2] - c[2])
+    d6 = ac0 * (p[0] - c[0]) + ac1 * (p[1] - c[1]) + ac2 * (p[2] - c[2])
+    if d6 >= 0.0 and d5 <= d6:
+        return 0.0, 0.0, 1.0
+    vc = d1 * d4 - d3 * d2
+    if vc <= 0.0 and d1 >= 0.0 and d3 <= 0.0:
+        t = d1 / _nonzero(d1 - d3)
+        return 1.0 - t, t, 0.0
+    vb = d5 * d2 - d1 * d6
+    if vb <= 0.0 and d2 >= 0.0 and d6 <= 0.0:
+        t = d2 / _nonzero(d2 - d6)
+        return 1.0 - t, 0.0, t
+    va = d3 * d6 - d5 * d4
+    if va <= 0.0 and d4 >= d3 and d5 >= d6:
+        t = (d4 - d3) / _nonzero((d4 - d3) + (d5 - d6))
+        return 0.0, 1.0 - t, t
     total = _nonzero(va + vb + vc)
     v, w = vb / total, vc / total
-    bary = np.stack([1.0 - v - w, v, w], axis=1)
-    zero = np.zeros_like(v)
-    t = d1 / _nonzero(d1 - d3)
-    regions = [((vc <= 0) & (d1 >= 0) & (d3 <= 0), np.stack([1 - t, t, zero], axis=1))]    # edge AB
-    t = d2 / _nonzero(d2 - d6)
-    regions.append(((vb <= 0) & (d2 >= 0) & (d6 <= 0), np.stack([1 - t, zero, t], axis=1)))  # edge AC
-    t = (d4 - d3) / _nonzero((d4 - d3) + (d5 - d6))
-    regions.append(((va <= 0) & (d4 >= d3) & (d5 >= d6), np.stack([zero, 1 - t, t], axis=1)))  # edge BC
-    for mask, values in regions:
-        bary[mask] = values[mask]
-    bary[(d1 <= 0) & (d2 <= 0)] = (1.0, 0.0, 0.0)
-    bary[(d3 >= 0) & (d4 <= d3)] = (0.0, 1.0, 0.0)
-    bary[(d6 >= 0) & (d5 <= d6)] = (0.0, 0.0, 1.0)
-    return bary
+    return 1.0 - v - w, v, w
 
 
 def triangle_frames(P, corners):
@@ -433,9 +477,6 @@ def _unit(x):
     return x / np.maximum(np.linalg.norm(x, axis=1, keepdims=True), 1e-300)
 
 
+@njit(cache=True, inline="always")
 def _nonzero(x):
-    return np.where(np.abs(x) > 1e-300, x, 1e-300)
-
-
-def _dot(a, b):
-    return np.einsum("ij,ij->i", a, b)
+    return x if abs(x) > 1e-300 else 1e-300
