@@ -409,20 +409,6 @@ def _nearest_of(points, V, F, candidates):
     return distance, triangle, bary
 
 
-def closest_on_triangles(P, A, B, C):
-    """Barycentric coordinates ``(k,3)`` of the points of triangles ``(A, B, C)`` (each
-    ``(k,3)``) closest to ``P`` ``(k,3)`` (:func:`_closest_bary`)."""
-    return _closest_all(*(np.ascontiguousarray(X, dtype=np.float64) for X in (P, A, B, C)))
-
-
-@njit(cache=True)
-def _closest_all(P, A, B, C):
-    out = np.empty((len(P), 3))
-    for i in range(len(P)):
-        out[i, 0], out[i, 1], out[i, 2] = _closest_bary(P[i], A[i], B[i], C[i])
-    return out
-
-
 @njit(cache=True, inline="always")
 def _closest_bary(p, a, b, c):
     """Barycentric coordinates of the point of triangle ``(a, b, c)`` closest to ``p`` (each

@@ -11,7 +11,7 @@ from engine.core.motion.gait import walk
 from engine.core.rigging.handles import Handle
 from engine.core.geometry.mesh import Mesh
 from engine.core.geometry.shapes import tube
-from engine.core.geometry.shells import closest_on_triangles
+from engine.core.geometry.shells import nearest_points
 from engine.core.poses.transforms import Transform
 from engine.errors import DeformError
 from tests.helpers import apply, shared_character_path
@@ -227,9 +227,14 @@ def test_degenerate_duplicate_non_manifold_and_open_shells_deform_without_nan(ca
 def test_closest_points_on_triangles_beat_a_dense_sampling():
     rng = np.random.default_rng(3)
     A, B, C, P = (rng.normal(size=(500, 3)) for _ in range(4))
-    bary = closest_on_triangles(P, A, B, C)
+    found, bary = np.empty(500), np.empty((500, 3))
+    for i in range(500):      # one triangle each: its nearest point is the one examined
+        distance, triangle, near = nearest_points(np.stack([A[i], B[i], C[i]]), np.array([[0, 1, 2]]), P[i:i + 1])
+        found[i], bary[i] = distance[0], near[0]
+        assert triangle[0] == 0
     assert (bary >= -1e-12).all() and np.allclose(bary.sum(axis=1), 1.0)
-    found = np.linalg.norm(P - (bary[:, :1] * A + bary[:, 1:2] * B + bary[:, 2:] * C), axis=1)
+    on = bary[:, :1] * A + bary[:, 1:2] * B + bary[:, 2:] * C
+    np.testing.assert_allclose(found, np.linalg.norm(P - on, axis=1))
     samples = rng.dirichlet([1, 1, 1], size=3000)
     X = samples @ np.stack([A, B, C], axis=1)               # (500, 3000, 3)
     assert (found <= np.linalg.norm(X - P[:, None], axis=2).min(axis=1) + 1e-12).all()
