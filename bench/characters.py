@@ -15,7 +15,9 @@ Columns, per character:
   0.5);
 - ``behind``: shells whose centroid travels less than 0.7x the median vertex travel (target 0);
   ``gap``: largest growth of the distance between shells that touched at rest (within 0.5 % of
-  the height), % of the height (target <= 1.5);
+  the height), % of the height (target <= 1.5), and ``plates``: the same over the pairs of
+  vertices that two handles both hold rigid (a robot's plates on two bones, which part as their
+  skinning parts them; ``-`` for none), ``gap`` then over the pairs the deformer moves;
 - ``export``: largest relative difference between the extents of the walk's first frame and
   of the exported glb read back, % (target <= 1).
 
@@ -48,7 +50,7 @@ TOUCHING = 0.005
 #: A shell whose centroid travels less than this fraction of the median vertex travel is left behind.
 FOLLOWS = 0.7
 COLUMNS = ("character", "vertices", "shells", "source", "height", "viewer", "load s", "rig s", "deformer s",
-           "first s", "total s", "strain", "knee", "slide %", "behind", "gap %", "export %")
+           "first s", "total s", "strain", "knee", "slide %", "behind", "gap %", "plates %", "export %")
 
 
 def set_up(path, refine):
@@ -81,6 +83,10 @@ def measure(path, steps, refine, repeat):
     height = rig.frame.height
     viewer = VIEWER_HEIGHT.get(path.name)
     pairs = walkmetrics.contact_pairs(mesh, TOUCHING * height)
+    rigid = np.full(mesh.n_vertices, -1)
+    for k, handle in enumerate(rig.handles):
+        rigid[handle.vertices[handle.weights >= 1.0]] = k
+    plates = (rigid[pairs] >= 0).all(axis=1) & (rigid[pairs[:, 0]] != rigid[pairs[:, 1]])
     behind = int((walkmetrics.shell_travel(mesh, clip.vertices) < FOLLOWS).sum())
     row.update({"vertices": mesh.n_vertices, "shells": mesh.n_components, "source": getattr(rig, "source", "-"),
                 "height": f"{height:.3g}",
@@ -90,7 +96,9 @@ def measure(path, steps, refine, repeat):
                 "strain": f"{clip.max_strain:.2f}",
                 "knee": "-" if clip.knee_flexion is None else f"{clip.knee_flexion:.0f}",
                 "slide %": f"{100 * clip.max_foot_slide / height:.2f}", "behind": str(behind),
-                "gap %": f"{100 * walkmetrics.contact_gap(mesh, clip.vertices, pairs) / height:.2f}",
+                "gap %": f"{100 * walkmetrics.contact_gap(mesh, clip.vertices, pairs[~plates]) / height:.2f}",
+                "plates %": f"{100 * walkmetrics.contact_gap(mesh, clip.vertices, pairs[plates]) / height:.2f}"
+                if plates.any() else "-",
                 "export %": f"{100 * _export_error(mesh, clip):.2f}"})
     return row
 

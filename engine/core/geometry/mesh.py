@@ -203,6 +203,15 @@ class Mesh:
         """Connected component of each vertex, ``(n,) int``; isolated vertices get their own."""
         return connected_components(self.adjacency, directed=False)[1]
 
+    @cached_property
+    def touching(self):
+        """Glue edges ``(g,2)`` between the shells that touch at rest, computed once
+        (:func:`engine.core.geometry.shells.touching_pairs` over the vertices faces use)."""
+        from engine.core.geometry.shells import touching_pairs   # shells builds on meshes
+        referenced = np.zeros(self.n_vertices, dtype=bool)
+        referenced[self.faces.ravel()] = True
+        return touching_pairs(self, referenced)
+
     @property
     def n_components(self):
         return int(self.component_labels.max()) + 1 if self.n_vertices else 0

@@ -129,7 +129,7 @@ class Shells:
         referenced = np.zeros(n, dtype=bool)
         referenced[F.ravel()] = True
         handled = np.bincount(shell, weights=constrained, minlength=shell.max() + 1)[shell] > 0
-        glue = touching_pairs(mesh, referenced)
+        glue = mesh.touching
         if owner is not None and len(glue):
             glue = glue[~unrelated_glue(glue, shell, owner, related)]
         if pin:

@@ -48,7 +48,9 @@ seconds. The whole body rises so that the feet's undersides stand on the charact
 from dataclasses import dataclass, field, replace
 
 import numpy as np
+import scipy.sparse as sp
 from scipy.ndimage import maximum_filter1d, minimum_filter1d, uniform_filter1d
+from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
@@ -289,7 +291,7 @@ def prepare(deformer, rig, clip, in_place=False, fps=None, start=None, end=None,
     _check_upright(clip, mapping)
     clip, notes = _off_the_treadmill(clip, mapping, in_place)   # the clip's own warnings, for any plan
     by_name = {h.name: h for h in deformer.handles}
-    plan = _Plan(rig, clip, mapping, bool(in_place), _zones(by_name, deformer.mesh, rig.joints),
+    plan = _Plan(rig, clip, mapping, bool(in_place), _zones(by_name, deformer.mesh, rig.joints, deformer.shells.glue),
                  _undersides(by_name, deformer.mesh.vertices, rig.frame.up, rig.joints),
                  _body_points(by_name, deformer.mesh.vertices))
     if rigid:
@@ -1061,21 +1063,23 @@ class _Zone:
         return TWIST_REACH * self.bend_limit
 
 
-def _zones(handles, mesh, joints):
+def _zones(handles, mesh, joints, glue=None):
     """``{handle: _Zone}``: the free zone between each driven handle and its parent (see
     :class:`_Zone`) on ``mesh``. ``u_p`` is the parent's bone where it ends at the joint
     (else, as for a thigh on the pelvis, the handle's own), ``u_c`` the handle's own bone. A
     zone is a bent tube only where the two run on: a child turning off by more than
     :data:`ZONE_TURN_DEG` at rest (a foot off the shin) has none, and turns about its joint;
-    nor has a child whose rigid core shares no shell with its parent's (a robot's forearm
-    piece beside its upper arm's: no surface runs between them to stretch, and a tube's limit
-    held RobotExpressive's 60-degree elbow to 19)."""
-    V, shell = mesh.vertices, mesh.component_labels
+    nor has a child whose rigid core no free surface joins to its parent's
+    (:func:`_joined_cores`, through the mesh's edges and the deformer's ``glue (g,2)``): a
+    robot's forearm piece beside its upper arm's has nothing between them to stretch, and a
+    tube's limit held RobotExpressive's 84-degree elbow to 19."""
+    V = mesh.vertices
+    joined = _joined_cores(handles, mesh, np.zeros((0, 2), dtype=np.int64) if glue is None else glue)
     zones = {}
     for name, (a, b, parent, _) in HANDLES.items():
         if parent is None or name not in handles or parent not in handles or b not in joints:
             continue
-        if not np.intersect1d(shell[_core_ids(handles[name])], shell[_core_ids(handles[parent])]).size:
+        if (name, parent) not in joined:
             continue
         pa, pb = HANDLES[parent][:2]
         u_c = _unit(joints[b] - joints[a])
@@ -1090,6 +1094,33 @@ def _zones(handles, mesh, joints):
             share = BEND_SHARES.get(name.split("_", 1)[-1], BEND_SHARE)   # left_upper_arm -> upper_arm
             zones[name] = _Zone(float(l1), float(l2), u_p, u_c, float(radius), share)
     return zones
+
+
+def _joined_cores(handles, mesh, glue):
+    """``{(a, b)}`` (both orders) of the handles (name -> handle) whose rigid cores
+    (:func:`_core_ids`) a surface joins: a mesh edge from one to the other, or a connected piece
+    of free vertices (in no core; joined by edges and ``glue (g,2)``) that both touch by mesh
+    edges. A core only glued to the free surface (a robot's rigid thigh piece against its
+    pelvis) is no tube's end: it turns about its joint."""
+    core = np.full(mesh.n_vertices, -1)
+    names = list(handles)
+    for k, name in enumerate(names):
+        core[_core_ids(handles[name])] = k
+    E = np.vstack([mesh.edges, glue])
+    free = core < 0
+    inner = E[free[E].all(axis=1)]
+    piece = connected_components(sp.csr_matrix((np.ones(len(inner)), (inner[:, 0], inner[:, 1])),
+                                                shape=(mesh.n_vertices,) * 2), directed=False)[1]
+    rim = mesh.edges[free[mesh.edges[:, 0]] != free[mesh.edges[:, 1]]]
+    rim = np.where(free[rim[:, :1]], rim[:, ::-1], rim)          # (core vertex, free vertex)
+    touching = np.unique(np.stack([core[rim[:, 0]], piece[rim[:, 1]]], axis=1), axis=0)
+    joined = set()
+    for p in np.unique(touching[:, 1]):
+        around = touching[touching[:, 1] == p, 0]
+        joined |= {(names[a], names[b]) for a in around for b in around if a != b}
+    direct = mesh.edges[(core[mesh.edges] >= 0).all(axis=1)]
+    joined |= {(names[a], names[b]) for a, b in core[direct] if a != b}
+    return joined | {(b, a) for a, b in joined}
 
 
 def _core(handle, V):

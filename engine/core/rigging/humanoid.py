@@ -295,8 +295,8 @@ def rig_humanoid(mesh, up=None, front=None, amplitudes=None, joints=None, use_sk
     if skinned is not None:
         frame, joints = skinned.frame, {**skinned.joints, **given}
         parts, rigid = _skin_parts(mesh, skinned.parts, joints, guesses), {}
-        held = _skin_held(mesh, parts, skinned.held)
         params = _along_first_bones(mesh.vertices, joints, parts)
+        held = _skin_held(mesh, parts, params, skinned.held)
     else:
         frame, joints = _placed(mesh, given, up, front, guesses)
         shells = mesh.component_labels
@@ -317,20 +317,56 @@ def rig_humanoid(mesh, up=None, front=None, amplitudes=None, joints=None, use_sk
                        tuple(sorted(guesses.hanging_arms)))
 
 
-def _skin_held(mesh, parts, held):
+def _skin_held(mesh, parts, params, held):
     """Part -> the vertex ids its handle holds rigid, joined after the gaps are kept
     (:func:`propose_handles`' ``held``): the shells the skin carries wholly by one joint of the
     part (:func:`engine.core.rigging.segments.skinned_pieces`: a robot's plate, an eye) and the
-    vertices the skin rig found ``held`` (:func:`engine.core.rigging.skinrig.skin_rig`) that
-    are still in the part (``parts`` may have come from the geometry, :func:`_skin_parts`)."""
+    vertices the skin rig found ``held`` (:func:`engine.core.rigging.skinrig.skin_rig`) that are
+    still in the part (``parts`` may have come from the geometry, :func:`_skin_parts`) and, on a
+    shell that runs on into the child part, not past the handle's band (``params``: each part's
+    vertices along its first bone, :data:`_LIMB_HANDLES`), so the far joint still bends clear of
+    it (a boot skinned to the shin and the foot, held by the shin down to the ankle, creased
+    there: a Quaternius king's walk 0.37 -> 0.52); but no shell that rests on a surface that
+    deforms (:func:`_off_the_surface`)."""
     shells = mesh.component_labels
     pieces = held_whole(parts, shells, skinned_pieces(mesh.skin, shells))
+    child = {parent: kind for kind, parent in PARENTS.items()}
     out = {}
     for name, ids in parts.items():
-        kept = np.union1d(pieces.get(name, ids[:0]), np.intersect1d(held.get(name, ids[:0]), ids))
+        side, _, kind = name.partition("_")
+        band = _LIMB_HANDLES.get(kind, (None, None))[1]
+        inside = ids
+        if band is not None and kind in child:   # on a shell running on into the child part
+            on = np.isin(shells[ids], shells[parts[f"{side}_{child[kind]}"]])
+            inside = ids[~on | (params[name] <= band[1])]
+        kept = np.union1d(pieces.get(name, ids[:0]), np.intersect1d(held.get(name, ids[:0]), inside))
         if len(kept):
             out[name] = kept
-    return out
+    return _off_the_surface(out, shells, mesh.touching)
+
+
+def _off_the_surface(held, shells, glue):
+    """``held`` (part -> vertex ids) without the shells of ``shells (n,)`` whose held vertices
+    are glued at rest (``glue (g,2)``) more to other shells' vertices that nothing holds than to
+    held ones: such a shell rests on a surface that deforms, and follows it by the glue (shoulder pads
+    skinned to the clavicles and held by the chest pinned the skin of the shoulders they rest on
+    as the arms swung, a Quaternius king's walk 0.37 -> 0.90; an alien's helmet held by the head
+    pinned its shoulders, 0.30 -> 0.51), until none does. Pieces glued mostly to held pieces
+    stay held: a robot's plates (let go at a single free contact, a cascade freed the left arm of
+    RobotExpressive but not the right)."""
+    across = glue[shells[glue[:, 0]] != shells[glue[:, 1]]]
+    ends = np.vstack([across, across[:, ::-1]])           # (vertex, its partner on another shell)
+    count = shells.max() + 1
+    while True:       # a shell let go frees the vertices glued to it: its neighbours may rest on it
+        mask = np.zeros(len(shells), dtype=bool)
+        mask[np.concatenate([np.zeros(0, dtype=np.int64), *held.values()])] = True
+        mine = ends[mask[ends[:, 0]]]
+        free = np.bincount(shells[mine[:, 0]], weights=~mask[mine[:, 1]], minlength=count)
+        fixed = np.bincount(shells[mine[:, 0]], weights=mask[mine[:, 1]], minlength=count)
+        resting = np.flatnonzero(free > fixed)
+        if not len(resting):
+            return held
+        held = {name: kept for name, ids in held.items() if len(kept := ids[~np.isin(shells[ids], resting)])}
 
 
 def _skin_parts(mesh, parts, joints, guesses):
@@ -562,11 +598,13 @@ def propose_handles(V, joints, parts, params, frame, edges, shells, lowered=Fals
         if mine.any() and not keep.any():
             keep = mine & (apart >= COARSE_KEEP * apart[mine].max())
         kept[name] = ids[keep]
+    firm = np.zeros(len(V), dtype=bool)
     for name, ids in (held or {}).items():
         kept[name] = np.union1d(kept[name], ids)
-        whole[ids] = True
+        firm[ids] = True
+    whole |= firm
     kept = _without_split_pieces(_unjoined(kept, edges, whole), V, shells, whole)
-    return [_handle(name, kept[name], cores[name][1], V, TAPER * frame.height, shells, whole) for name in names]
+    return [_handle(name, kept[name], cores[name][1], V, TAPER * frame.height, shells, firm) for name in names]
 
 
 def _unjoined(kept, edges, whole):
@@ -742,15 +780,15 @@ def _nearest_band(t, low, high):
     return np.abs(t - nearest) <= 0.5 * (high - low)
 
 
-def _handle(name, ids, centre, V, taper, shells, whole):
+def _handle(name, ids, centre, V, taper, shells, firm):
     """The rig's handle ``name`` over ``ids``, tapered (:func:`tapered`) but rigid on the
-    vertices flagged ``whole (n,)``."""
+    vertices flagged ``firm (n,)`` (what the skin carries rigidly)."""
     if not len(ids):
         raise RigError(f"handle '{name}' would have no vertex: the body part is too small "
                        "or a joint was misplaced; place the joints about it with joints={name: (x, y, z)} "
                        "(rig.joints lists the found ones), or rig from the geometry with use_skin=False "
                        "if the file's skin gave them", code="rig_empty_handle", handle=name)
-    weights = np.where(whole[ids], 1.0, tapered(V, ids, taper, shells))
+    weights = np.where(firm[ids], 1.0, tapered(V, ids, taper, shells))
     return Handle(name, ids, weights=weights, center=centre, parent=_parent(name))
 
 

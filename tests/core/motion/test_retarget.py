@@ -705,18 +705,45 @@ def test_a_robots_forearm_piece_turns_at_the_elbow_as_its_own_skinning_turns_it(
     cores, so the elbow has no zone to limit (its tube's limit held the dance's 84-degree elbow to
     19 degrees) and the forearm turns as far as the file's own skinning turns it, within the limit."""
     from engine.core.deformation.skinning import clip_matrices, linear_blend
+    from engine.core.motion import walkmetrics
     from engine.core.motion.retarget import _zones
 
     path = shared_character_path("RobotExpressive.glb")
     mesh = Mesh.load(path)
     rig = rig_humanoid(mesh)
-    zones = _zones({h.name: h for h in rig.handles}, mesh, rig.joints)
+    deformer = Deformer(mesh, rig.handles)
+    zones = _zones({h.name: h for h in rig.handles}, mesh, rig.joints, deformer.shells.glue)
     assert "left_forearm" not in zones and "right_forearm" not in zones
     clip = read_clip(path, take="Dance").resampled(24, 0.0, 2.0)
-    result = retarget(Deformer(mesh, rig.handles), rig, clip, fps=24)
+    result = retarget(deformer, rig, clip, fps=24)
     skinned = linear_blend(mesh.vertices, mesh.skin.weights, clip_matrices(mesh.skin, clip))
     for side in ("left", "right"):
-        ours, theirs = (handle_bend(rig, mesh.vertices, P, f"{side}_upper_arm", f"{side}_forearm")
+        chain = np.array([rig.joints[f"{side}_{j}"] for j in ("shoulder", "elbow", "wrist")])
+        ours, theirs = (_elbow_bend(walkmetrics.carried_points(mesh.vertices, np.asarray(P, dtype=np.float64), chain))
                         for P in (result.vertices, skinned))
         assert theirs.max() > 60 and np.abs(ours - theirs).max() < 10, side
     assert result.max_strain <= STRAIN_LIMIT
+
+
+def _elbow_bend(p):
+    """``(N,)`` degrees from straight at ``p[:, 1]`` of the carried chains ``p (N,3,3)``."""
+    u, v = p[:, 0] - p[:, 1], p[:, 2] - p[:, 1]
+    cos = np.einsum("ni,ni->n", u, v) / (np.linalg.norm(u, axis=1) * np.linalg.norm(v, axis=1))
+    return 180.0 - np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
+
+
+def test_cores_are_joined_by_free_surface_they_touch_by_edges_not_by_glue_alone():
+    """Two strips glued by free vertices make one surface between their cores (a head shell
+    glued to its neck: a tube's zone); a core only glued to the free surface (a robot's rigid
+    thigh piece against its pelvis) turns about its joint."""
+    from engine.core.motion.retarget import _joined_cores
+    from engine.core.rigging.handles import Handle
+
+    strip = np.array([[0, 1, 2], [1, 3, 2]])
+    V = np.array([[x, y, 0.0] for x in (0.0, 1.0) for y in (0.0, 1.0)])
+    mesh = Mesh(np.vstack([V, V + (3.0, 0.0, 0.0)]), np.vstack([strip, strip + 4]))
+    glue = np.array([[3, 4]])
+    ends = {"a": Handle("a", [0]), "b": Handle("b", [7])}
+    assert ("a", "b") in _joined_cores(ends, mesh, glue)
+    whole = {"a": Handle("a", [0]), "b": Handle("b", [4, 5, 6, 7])}
+    assert ("a", "b") not in _joined_cores(whole, mesh, glue)

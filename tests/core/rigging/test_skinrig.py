@@ -398,17 +398,21 @@ def _gloved(character, skin, elbow_weight=0.0):
 
 def test_a_shell_that_does_not_reach_its_parts_parent_is_held_by_its_part_up_to_the_joint(character, skin):
     """A glove weighted to the forearm and the hand, none of it to the upper arm, has nothing
-    to bend at the elbow: the forearm handle holds every vertex the skin carries by the forearm
-    alone, rigidly, its elbow end too (RobotExpressive's forearm piece, left free there and glued
-    to the upper arm's plate, stretched 69 % in its dance). A glove whose elbow end the skin
-    blends with the upper arm is a sleeve that bends there: its end stays free."""
+    to bend at the elbow: the forearm handle holds what the skin carries by the forearm alone,
+    rigidly, from its elbow end (RobotExpressive's forearm piece, left free there and glued to
+    the upper arm's plate, stretched 69 % in its dance) to the end of the handle's band. A glove
+    whose elbow end the skin blends with the upper arm is a sleeve that bends there: its end
+    stays free."""
     mesh, glove, near = _gloved(character, skin)
     rig = rig_humanoid(mesh)
     forearm = next(h for h in rig.handles if h.name == "left_forearm")
     weight = np.zeros(mesh.n_vertices)
     weight[forearm.vertices] = forearm.weights
     carried = glove[mesh.skin.dominant()[glove] == mesh.skin.joint_names.index("mixamorig:LeftForeArm")]
-    assert len(carried) and (weight[carried] == 1.0).all()
+    elbow, wrist = rig.joints["left_elbow"], rig.joints["left_wrist"]
+    along = (mesh.vertices[carried] - elbow) @ (wrist - elbow) / ((wrist - elbow) @ (wrist - elbow))
+    assert (along < 0.25).any() and (weight[carried[along < 0.75]] == 1.0).all()   # from the elbow on
+    assert (weight[carried[along > 0.85]] < 1.0).all()       # the wrist still bends clear of its band
     hand = next(h for h in rig.handles if h.name == "left_hand")
     assert not np.isin(carried, hand.vertices).any()
 
@@ -429,3 +433,18 @@ def test_fingers_hanging_from_the_forearm_belong_to_the_hand(character, skin):
     found = skin_rig(character.mesh.vertices, moved)
     finger = np.flatnonzero(skin.dominant() == order.index("mixamorig:LeftHandIndex1"))
     assert len(finger) and np.isin(finger, found.parts["left_hand"]).all()
+
+
+def test_a_held_piece_resting_on_a_surface_that_deforms_is_let_go_and_one_among_held_pieces_kept():
+    """A shoulder pad held by the chest and glued mostly to free skin would pin it: let go, it
+    follows the skin by the glue. A plate glued mostly to held plates stays held; letting one go
+    frees its contacts, so a plate resting on it is let go in turn."""
+    from engine.core.rigging.humanoid import _off_the_surface
+
+    shells = np.repeat([0, 1, 2], 3)            # the body (free), then two pieces
+    pad = {"chest": np.array([3, 4, 5])}
+    assert _off_the_surface(pad, shells, np.array([[3, 0], [4, 1]])) == {}
+    plates = {"left_upper_arm": np.array([3, 4, 5]), "left_forearm": np.array([6, 7, 8])}
+    kept = _off_the_surface(plates, shells, np.array([[5, 6], [4, 7], [3, 0]]))
+    assert sorted(kept) == sorted(plates)
+    assert _off_the_surface(plates, shells, np.array([[3, 0], [4, 1], [5, 6]])) == {}
