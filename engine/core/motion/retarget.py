@@ -1099,9 +1099,10 @@ def _zones(handles, mesh, joints, glue=None):
 def _joined_cores(handles, mesh, glue):
     """``{(a, b)}`` (both orders) of the handles (name -> handle) whose rigid cores
     (:func:`_core_ids`) a surface joins: a mesh edge from one to the other, or a connected piece
-    of free vertices (in no core; joined by edges and ``glue (g,2)``) that both touch by mesh
-    edges. A core only glued to the free surface (a robot's rigid thigh piece against its
-    pelvis) is no tube's end: it turns about its joint."""
+    of free vertices (in no core; joined by edges and ``glue (g,2)``) that both touch, by an
+    edge or glue (a knee cover glued to a thigh piece and a shin piece bends as a tube). Glue
+    from one core to the other joins nothing: two rigid pieces turn about their joint. Touched
+    by mesh edges only, a Quaternius runner's knee cover lost its zone and stretched 0.81."""
     core = np.full(mesh.n_vertices, -1)
     names = list(handles)
     for k, name in enumerate(names):
@@ -1111,7 +1112,7 @@ def _joined_cores(handles, mesh, glue):
     inner = E[free[E].all(axis=1)]
     piece = connected_components(sp.csr_matrix((np.ones(len(inner)), (inner[:, 0], inner[:, 1])),
                                                 shape=(mesh.n_vertices,) * 2), directed=False)[1]
-    rim = mesh.edges[free[mesh.edges[:, 0]] != free[mesh.edges[:, 1]]]
+    rim = E[free[E[:, 0]] != free[E[:, 1]]]
     rim = np.where(free[rim[:, :1]], rim[:, ::-1], rim)          # (core vertex, free vertex)
     touching = np.unique(np.stack([core[rim[:, 0]], piece[rim[:, 1]]], axis=1), axis=0)
     joined = set()

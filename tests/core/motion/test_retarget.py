@@ -732,10 +732,10 @@ def _elbow_bend(p):
     return 180.0 - np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
 
 
-def test_cores_are_joined_by_free_surface_they_touch_by_edges_not_by_glue_alone():
+def test_cores_are_joined_by_free_surface_not_by_glue_from_core_to_core():
     """Two strips glued by free vertices make one surface between their cores (a head shell
-    glued to its neck: a tube's zone); a core only glued to the free surface (a robot's rigid
-    thigh piece against its pelvis) turns about its joint."""
+    glued to its neck, a knee cover glued to a thigh and a shin: a tube's zone); two rigid
+    pieces glued core to core (a robot's upper arm and forearm) turn about their joint."""
     from engine.core.motion.retarget import _joined_cores
     from engine.core.rigging.handles import Handle
 
@@ -745,5 +745,7 @@ def test_cores_are_joined_by_free_surface_they_touch_by_edges_not_by_glue_alone(
     glue = np.array([[3, 4]])
     ends = {"a": Handle("a", [0]), "b": Handle("b", [7])}
     assert ("a", "b") in _joined_cores(ends, mesh, glue)
-    whole = {"a": Handle("a", [0]), "b": Handle("b", [4, 5, 6, 7])}
-    assert ("a", "b") not in _joined_cores(whole, mesh, glue)
+    assert ("a", "b") in _joined_cores({"a": Handle("a", [0]), "b": Handle("b", [4, 5, 6, 7])}, mesh, glue)
+    pieces = {"a": Handle("a", [0, 1, 2, 3]), "b": Handle("b", [4, 5, 6, 7])}
+    assert ("a", "b") not in _joined_cores(pieces, mesh, glue)
+    assert ("a", "b") not in _joined_cores({"a": Handle("a", [0]), "b": Handle("b", [7])}, mesh, glue[:0])
