@@ -41,7 +41,7 @@ from engine.core.geometry.shells import PIECE_EXTENT, group_diagonals
 from engine.core.poses.library import PoseLibrary
 from engine.core.geometry.proxy import proxy_surface, surface_samples
 from engine.core.geometry.sections import Slicer
-from engine.core.rigging.skinrig import JOINT_NAMES, PARTS, body_frame, skin_rig
+from engine.core.rigging.skinrig import JOINT_NAMES, PARENTS, PARTS, body_frame, side_and_kind, skin_rig
 from engine.core.rigging.posingposes import posing_poses
 from engine.core.rigging.segments import held_whole, rigid_leg_pieces, skinned_pieces
 from engine.core.rigging.walkposes import walk_poses
@@ -63,10 +63,6 @@ HEAD_OVER_HIPS = 0.2
 #: Degrees the found up may lie off the up a mesh's file declares (a scan stands a few off;
 #: the slicer's own tilt limit is 25).
 FILE_UP_DEG = 30.0
-#: Each handle's parent part (:attr:`engine.core.rigging.handles.Handle.parent`), a limb's on
-#: its own side.
-PARENTS = {"pelvis": None, "chest": "pelvis", "head": "chest", "thigh": "pelvis", "shin": "thigh",
-           "foot": "shin", "upper_arm": "chest", "forearm": "upper_arm", "hand": "forearm"}
 #: Limb handles: ``part -> (rotation centre, band of the bone parameter or None, clearance)``.
 #: The handle keeps the part's vertices whose parameter along its first bone (0 at the
 #: centre joint, 1 at the next) is inside the band, and whose distance from the centre
@@ -333,7 +329,7 @@ def _skin_held(mesh, parts, params, held):
     child = {parent: kind for kind, parent in PARENTS.items()}
     out = {}
     for name, ids in parts.items():
-        side, _, kind = name.partition("_")
+        side, kind = side_and_kind(name)
         band = _LIMB_HANDLES.get(kind, (None, None))[1]
         inside = ids
         if band is not None and kind in child:   # on a shell running on into the child part
@@ -794,6 +790,6 @@ def _handle(name, ids, centre, V, taper, shells, firm):
 
 def _parent(name):
     """The handle that the rig's handle ``name`` hangs from (:data:`PARENTS`), ``None`` for the pelvis."""
-    side, _, part = name.partition("_") if name.startswith(tuple(SIDES)) else ("", "", name)
+    side, part = side_and_kind(name)
     parent = PARENTS[part]
     return None if parent is None else parent if parent in _TRUNK_HANDLES else f"{side}_{parent}"

@@ -126,13 +126,12 @@ BONE_SAMPLES = 9
 _WORDS = re.compile(r"[A-Z]+(?![a-z])|[A-Z]?[a-z]+|\d+")
 PARTS = ["pelvis", "chest", "head"] + [f"{side}_{part}" for side in SIDES
                                        for part in ("thigh", "shin", "foot", "upper_arm", "forearm", "hand")]
-#: The part each limb part and the head hangs from (the skin's joints have one trunk).
-_PARENT_PART = {"head": "trunk", "thigh": "trunk", "shin": "thigh", "foot": "shin", "upper_arm": "trunk",
-                "forearm": "upper_arm", "hand": "forearm"}
+#: Each part's parent part (:attr:`engine.core.rigging.handles.Handle.parent` of the rig's
+#: handles), a limb's on its own side.
+PARENTS = {"pelvis": None, "chest": "pelvis", "head": "chest", "thigh": "pelvis", "shin": "thigh",
+           "foot": "shin", "upper_arm": "chest", "forearm": "upper_arm", "hand": "forearm"}
 #: Each limb part's and the head's bone, from its joint with the parent (a limb's on its side).
-_BONES = {"head": ("neck", "head_top"), "thigh": ("hip", "knee"), "shin": ("knee", "ankle"),
-          "foot": ("ankle", "toe"), "upper_arm": ("shoulder", "elbow"), "forearm": ("elbow", "wrist"),
-          "hand": ("wrist", "fingertip")}
+_BONES = {**_LIMB_BONES, "head": ("neck", "head_top"), "foot": ("ankle", "toe"), "hand": ("wrist", "fingertip")}
 #: A shell reaching back from a part's joint over its parent by more than this share of the
 #: part's bone is no piece of the part (:func:`_held_by_skin`): Ely's armbands, skinned to the
 #: forearm alone, run up to the shoulder (held, they pulled the upper arm: stretch 1.007 ->
@@ -306,10 +305,10 @@ def _held_by_skin(V, skin, label, joint_part, shells, joints):
     total = np.bincount(W.row, weights=W.data, minlength=len(label))
     carried = np.bincount(W.row, weights=W.data * (joint_part[W.col] == own[W.row]), minlength=len(label))
     parent = np.full(trunk + 1, -1)
-    for k, (side, kind) in enumerate(map(_side_kind, PARTS)):
-        up = _PARENT_PART.get(kind)
-        if up is not None:
-            parent[k] = trunk if up == "trunk" else PARTS.index(f"{side}_{up}")
+    for k, (side, kind) in enumerate(map(side_and_kind, PARTS)):
+        if kind in _BONES:     # a limb part or the head (the trunk's parts are one trunk here)
+            up = PARENTS[kind]
+            parent[k] = trunk if up in ("pelvis", "chest") else PARTS.index(f"{side}_{up}")
     present = np.zeros((shells.max() + 1, trunk + 1), dtype=bool)    # shell x part weighted on it
     weighs = (W.data > 1.0 - RIGID_WEIGHT) & (joint_part[W.col] >= 0)
     present[shells[W.row[weighs]], joint_part[W.col[weighs]]] = True
@@ -317,7 +316,7 @@ def _held_by_skin(V, skin, label, joint_part, shells, joints):
     held = (total > 0) & (carried >= RIGID_WEIGHT * total) & (up >= 0) & ~present[shells, np.maximum(up, 0)]
     out = {}
     for k in np.unique(label[held]):
-        side, kind = _side_kind(PARTS[k])
+        side, kind = side_and_kind(PARTS[k])
         a, b = (joints[f"{side}_{j}" if side else j] for j in _BONES[kind])
         mine = np.flatnonzero(label == k)
         back = np.zeros(shells.max() + 1)     # how far each shell reaches back over the parent
@@ -328,7 +327,7 @@ def _held_by_skin(V, skin, label, joint_part, shells, joints):
     return out
 
 
-def _side_kind(part):
+def side_and_kind(part):
     """``("left", "forearm")`` for the part ``"left_forearm"``, ``("", "head")`` for ``"head"``."""
     return tuple(part.partition("_")[::2]) if part.startswith(tuple(SIDES)) else ("", part)
 
@@ -641,4 +640,3 @@ def _extremes(V, parts, weighted, joints, frame):
         hand = points(f"{side}_hand", wrist, skinned=True)
         out[f"{side}_fingertip"] = hand[np.argmax(np.linalg.norm(hand - wrist, axis=1))]
     return out
-
