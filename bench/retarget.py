@@ -3,8 +3,8 @@ elbow bend and forearm twist, played three ways on the same mesh.
 
 - LBS, linear blend skinning with the file's own weights (:func:`engine.core.deformation.skinning.linear_blend`);
 - DQS, dual quaternion skinning with the same weights (:func:`engine.core.deformation.skinning.dual_quaternion`);
-- rigless, ``engine.retarget`` through the humanoid handles (it sees the clip's joints only), and
-  once more with ``volume=True`` ("rigless, volume kept").
+- rigless, ``engine.retarget`` through the humanoid handles (it sees the clip's joints only), by
+  default (the volume kept), and once more with ``volume=False`` ("rigless, volume free").
 
 Skinning matrices come from the clip's own joints by name (:func:`engine.core.deformation.skinning.clip_matrices`).
 Per clip and method:
@@ -200,7 +200,7 @@ def measure(mesh, rig, deformer, clip, refine, repeat=1):
     M = clip_matrices(skin, clip)
     runs = {"LBS": lambda: linear_blend(mesh.vertices, skin.weights, M),
             "DQS": lambda: dual_quaternion(mesh.vertices, skin.weights, M)}
-    for method, volume in (("rigless", False), ("rigless, volume kept", True)):
+    for method, volume in (("rigless", True), ("rigless, volume free", False)):
         runs[method] = lambda volume=volume: retarget(deformer, rig, clip, fps=clip.fps, refine=refine, volume=volume)
     results, seconds = {}, {}
     for method, run in runs.items():
@@ -313,7 +313,7 @@ def main():
 def summary(results, failures):
     """Which targets hold over all measured clips (``results``: character, take, vertices, figures)."""
     print("\n## Targets")
-    for method in ("rigless", "rigless, volume kept"):
+    for method in ("rigless", "rigless, volume free"):
         against = {"LBS": FIGURES, "DQS": ("volume",)}
         for other, figures in against.items():
             lost, tied = [], 0
@@ -326,7 +326,7 @@ def summary(results, failures):
             verdict = "not measured" if not measured else "holds" if not lost else "fails on " + "; ".join(lost)
             print(f"- {method} beats {other} on {', '.join(figures)} on every clip: {verdict} "
                   f"({len(measured)} clips, {tied} figures tied or not measured)")
-    for method in ("rigless", "rigless, volume kept"):
+    for method in ("rigless", "rigless, volume free"):
         large = [(c, t, g[method]["fps"]) for c, t, n, g in results
                  if method in g and n >= 14000 and g[method]["frames"] >= 24]
         slow = [x for x in large if x[2] < TARGET_FPS]

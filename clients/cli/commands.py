@@ -271,7 +271,8 @@ def _retarget_args(p):
     p.add_argument("mesh", help="a mesh rigged with `rigless rig humanoid`")
     p.add_argument("clip", help="a .bvh, .glb, .gltf or .vrm file in the workspace")
     p.add_argument("--map", metavar="CLIP=RIG,...", help="clip joints given to rig joints, overriding the name conventions")
-    declare(p, "motion.retarget", "take", "in_place", "fps", "start", "end", "refine", "volume")
+    declare(p, "motion.retarget", "take", "in_place", "fps", "start", "end", "refine", "volume",
+            negatable=("volume",))
 
 
 def _render_args(p):

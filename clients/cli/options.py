@@ -16,6 +16,7 @@ Examples
 {'steps': 2, 'direction': [1.0, 0.0, 0.0]}
 """
 
+import argparse
 import json
 
 from engine.wire.commands import COMMANDS
@@ -29,13 +30,18 @@ def flag(arg):
     return arg.flag or "--" + arg.name.replace("_", "-")
 
 
-def declare(parser, command, *names, defaults=None):
+def declare(parser, command, *names, defaults=None, negatable=()):
     """Add options for the declared arguments ``names`` of protocol ``command`` to ``parser``;
-    ``defaults`` gives the CLI's own defaults where they differ from the engine's."""
+    ``defaults`` gives the CLI's own defaults where they differ from the engine's, and the
+    flags named in ``negatable`` come with a ``--no-`` twin (``--volume`` / ``--no-volume``:
+    neither given, the engine's default or the mesh's stored setting applies)."""
     defaults = defaults or {}
     for name in names:
         arg = COMMANDS[command].arg(name)
-        parser.add_argument(flag(arg), dest=name, **_option(arg, defaults.get(name)))
+        option = _option(arg, defaults.get(name))
+        if name in negatable:
+            option["action"] = argparse.BooleanOptionalAction
+        parser.add_argument(flag(arg), dest=name, **option)
     parser.set_defaults(_sent=(parser.get_default("_sent") or ()) + tuple((command, n) for n in names))
 
 

@@ -261,7 +261,9 @@ MOTION_CLIPS = (
         Arg("in_place", "bool", "remove the root's travel across the ground", default=False),
         FPS, Arg("start", "number", "first second of the take (default 0)", minimum=0),
         Arg("end", "number", "last second of the take (default its end)", positive=True),
-        REFINE, VOLUME)),
+        REFINE, Arg("volume", "bool", "keep the enclosed volume (an open mesh's holes capped), each frame "
+                    "corrected after the motion is solved; default true unless the mesh's `settings.deform` "
+                    "says otherwise"))),
 )
 
 REVIEWS = (

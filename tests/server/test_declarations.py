@@ -128,7 +128,8 @@ def test_the_cli_options_are_the_declared_ones():
             if (owners[0], action.dest) in CLI_OWN:
                 continue
             assert (owners[0], action.dest) in pairs, f"rigless {name} {action.option_strings}: not from the declaration"
-            assert action.option_strings == [flag(arg)] and action.help.startswith(arg.help), (name, action.dest)
+            negated = [] if len(action.option_strings) == 1 else ["--no-" + flag(arg)[2:]]   # --volume/--no-volume
+            assert action.option_strings == [flag(arg)] + negated and action.help.startswith(arg.help), (name, action.dest)
             assert tuple(action.choices or ()) == arg.choices or arg.type == "bool", (name, action.dest)
             generated += 1
     assert generated > 40

@@ -34,7 +34,7 @@ def test_a_retarget_job_plays_the_clip_and_exports_like_a_walk(client, rigged):
     assert result["frames"] == 7 and result["fps"] == 12.0 and result["take"] == "bend"
     assert np.asarray(result["vertices"]).shape == (7, rigged.n_vertices, 3)
     assert result["mapping"]["left_knee"] == "LeftLeg" and result["knee_correlation"] > 0.9
-    assert result["max_foot_slide"] < 1e-3 and result["quality"] == {"refine": 0, "volume": False}
+    assert result["max_foot_slide"] < 1e-3 and result["quality"] == {"refine": 0, "volume": True}
     assert (result["warning"] is not None) == bool(result["warnings"])
     exported = client.call("export", job=job, path="bend.pc2")
     assert exported["frames"] == 7 and exported["paths"] == ["bend.pc2"]

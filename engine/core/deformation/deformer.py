@@ -301,13 +301,31 @@ class Deformer:
                 P, stats["volume_offset"] = self._volume_keeper().correct(P)
                 if refine > 0:
                     history.frames[-1] = (P, history.frames[-1][1])
-            if self._shells.pieces is not None:   # before the binding, which may anchor on them
-                self._shells.pieces.apply(P)
-            self._follow(P)
+            self._carry(P)
         stats["system"] = self.system
         stats["seconds"] = time.perf_counter() - start
         self.last_stats = history.stats = stats   # a WarmStart's own: jobs may share the deformer
         return P
+
+    def keep_volume(self, positions):
+        """``positions (n,3)`` of a deform moved along their normals so the mesh encloses its
+        rest volume (as ``deform(..., volume=True)`` does, :mod:`engine.core.deformation.volume`),
+        the rigid pieces and the shells that follow carried again: a clip's frames chosen
+        without the volume keeper, kept after.
+
+        Returns
+        -------
+        (n,3) float64 array, and the offset scale applied (mesh units)."""
+        with self._blas.limit(limits=1, user_api="blas"):
+            P, offset = self._volume_keeper().correct(positions)
+            return self._carry(P), offset
+
+    def _carry(self, P):
+        """``P (n,3)`` with the rigid pieces and then the shells without a handle moved as
+        the solved surface carries them, in place."""
+        if self._shells.pieces is not None:   # before the binding, which may anchor on them
+            self._shells.pieces.apply(P)
+        return self._follow(P)
 
     def warm_start(self, positions, quaternions, transforms, restart=False):
         """A :class:`WarmStart` whose last frame is ``positions (n,3)`` with the refinement's

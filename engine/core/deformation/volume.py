@@ -5,10 +5,11 @@ normals of ``P`` and ``phi_i`` where the surface lost area (or gained it, when t
 grew), diffused over the neighbours, scaled by each vertex's mobility (0 on rigid handle
 vertices, ``1 - w`` on semi-rigid ones) and floored so a loss without area change still has
 somewhere to go. The enclosed volume is a cubic polynomial in ``s``; its root nearest the
-linear estimate restores the rest volume exactly. Folds (skin compressed at a joint) lose
-area too, and pushing them out can turn faces over: a correction that flips a face is
-redone with the localised share cut to a quarter, then with a uniform offset. Cost: sparse
-products and vectorised passes over the faces, no solve.
+linear estimate restores the rest volume exactly. No edge is stretched or compressed past a
+cap, and no face turned over (folds, skin compressed at a joint, lose area too, and pushing
+them out can turn faces over): the offsets are cut where they would be, and the scale solved
+again. Cost: one diffusion (sparse products) and compiled passes over the faces and edges, no
+solve.
 
 An open mesh (a character with a neck hole, shells cut at the sleeves) encloses the volume of
 its :class:`Caps`: each boundary loop closed by a fan to the mean of its vertices, a virtual
@@ -22,6 +23,7 @@ from numba import njit
 from scipy.sparse.csgraph import connected_components
 
 from engine.core.deformation.frames import vertex_normals
+from engine.core.deformation.quality import EdgeLengths
 from engine.core.geometry.rows import unique_rows
 from engine.core.deformation.thickness import Diffusion
 
@@ -29,17 +31,22 @@ from engine.core.deformation.thickness import Diffusion
 _FLOOR = 0.5
 #: Diffusion passes per correction at most (each is one sparse product over the mesh).
 _PASSES = 40
-#: Localised shares tried in turn until no face turns over.
-_SHARES = (1.0, 0.25, 0.0)
-#: Most the correction may change a short edge's length by, over its rest length: where the
-#: offsets of its two ends differ by more (a crease or a seam of millimetre edges, whose sides'
-#: normals differ), both ends' offsets are cut. Uncut, Michelle's dance kept its volume with
-#: 99.9th-percentile stretch 3.5; cut, 1.9. Edges are short under :data:`_SHORT` of the median
-#: edge: cutting every edge spread a bent tube's correction badly (a 180-degree bend's strain
-#: 0.94 -> 1.58; 1.00 with short edges only), and a regular mesh has none.
-_REACH, _SHORT = 0.25, 0.5
-#: Times at most the offsets are cut and their scale solved again.
-_CLAMPS = 4
+#: Most strain (``|l / l_rest - 1|``) the correction may take an edge to, unless it was
+#: strained more before (then it may not strain it further): where an edge would go past it,
+#: both ends' offsets are cut and the offset scale solved again. Pushed out along their normals,
+#: the millimetre edges of a crease or seam (whose sides' normals differ) and a tube thinner than
+#: the offset stretch fastest: a Mannequin's run, its strain 0.29 solved, kept its volume at
+#: 0.76 (at a 2 mm edge by the ankle) with only the short edges' offset differences limited.
+_STRAIN_CAP = 0.25
+#: Times at most the offsets are cut and their scale solved again. Should an edge still go past
+#: its cap after the last, the offsets are cut twice more without solving again, then those of
+#: the ends of any edge still past it are stilled, so the cap always holds (the volume then
+#: comes out a little off the rest volume, unless solving once more keeps within the caps).
+_CLAMPS = 6
+#: Share of its way to the cap that a cut edge is brought: cut to the cap itself, the scale
+#: solved again took it straight back over, and a hand bent 40 degrees kept its volume within
+#: 6e-5 after four cuts; cut to 0.8 of the way, exactly.
+_HEADROOM = 0.8
 
 
 class VolumeKeeper:
@@ -63,18 +70,15 @@ class VolumeKeeper:
         self.rest_volume = self.caps.volume(mesh.vertices)
         self.rest_area = _vertex_areas(mesh.vertices, self.faces, mesh.n_vertices)
         self.mobility = np.asarray(mobility, dtype=np.float64)
-        length = np.linalg.norm(mesh.vertices[mesh.edges[:, 0]] - mesh.vertices[mesh.edges[:, 1]], axis=1)
-        short = length < _SHORT * np.median(length) if len(length) else np.zeros(0, dtype=bool)
-        self.edges = np.ascontiguousarray(mesh.edges[short].T)   # the only ones whose change is limited
-        self.reach = _REACH * length[short]
+        self.edges = EdgeLengths(mesh)
         self._spread = Diffusion(mesh, radius, _PASSES)
 
     def correct(self, P):
         """``P`` ``(n,3)`` moved along its normals so the enclosed volume is the rest volume.
 
-        The offsets of a short edge's two ends (under :data:`_SHORT` of the median edge)
-        differ by at most :data:`_REACH` times its rest length: where they would differ more,
-        both are cut and the offset scale is solved again, at most :data:`_CLAMPS` times.
+        No edge is taken past :data:`_STRAIN_CAP` (or past its strain in ``P``, where that
+        is more): where one would be, both ends' offsets are cut and the offset scale is solved
+        again, at most :data:`_CLAMPS` times, then cut without solving again until none is.
 
         Returns
         -------
@@ -84,31 +88,34 @@ class VolumeKeeper:
         volume = self.caps.volume(P)
         sign = 1.0 if volume < self.rest_volume else -1.0
         area = _vertex_areas(P, self.faces, len(P))
-        change = self._spread(np.maximum(sign * (1.0 - area / self.rest_area), 0.0))
+        lost = np.maximum(sign * (1.0 - area / self.rest_area), 0.0)
+        spread = self._spread(np.column_stack([vertex_normals(P, self.faces, self.n_vertices), lost]))
+        normals, change = spread[:, :3], spread[:, 3]   # one diffusion for both: one sweep a pass
         floor = _FLOOR * max(change.mean(), 1e-3)
-        normals = self._spread(vertex_normals(P, self.faces, self.n_vertices))
         closed = self.caps.closed(P)
+        edges = self.edges
+        allowed = np.maximum(edges.strains(P), _STRAIN_CAP)
 
         def scale(D):
             return _cubic_root(_coefficients(closed, self.caps.closed(D), self.caps.faces), self.rest_volume - volume)
 
-        for share in _SHARES:
-            D = (self.mobility * (floor + share * change))[:, None] * normals
+        def cut(D, s, reach):
+            over = _cut(P, D, s, edges.a, edges.b, edges.rest, allowed, reach)
+            return _still_turned(P, D, s, self.faces) or over
+
+        D = (self.mobility * (floor + change))[:, None] * normals
+        s = scale(D)
+        for _ in range(_CLAMPS):
+            if not cut(D, s, _HEADROOM):
+                return P + s * D, s
             s = scale(D)
-            for _ in range(_CLAMPS):
-                apart = abs(s) * np.linalg.norm(D[self.edges[0]] - D[self.edges[1]], axis=1)
-                over = apart > self.reach
-                if not over.any():
-                    break
-                cut = np.ones(len(D))
-                for end in self.edges:
-                    np.minimum.at(cut, end[over], self.reach[over] / apart[over])
-                D *= cut[:, None]
-                s = scale(D)
-            out = P + s * D
-            if not _turns_over(P, out, self.faces):
-                break
-        return out, s
+        passes = 0
+        while cut(D, s, 1.0 if passes < 2 else 0.0):   # a pass that stills stills one more vertex at least
+            passes += 1
+        again = scale(D)
+        if not cut(D.copy(), again, 1.0):   # the scale solved once more keeps within the caps
+            s = again
+        return P + s * D, s
 
 
 class Caps:
@@ -201,19 +208,53 @@ def _coefficients(P, D, F):
 
 
 @njit(cache=True)
-def _turns_over(P, Q, F):
-    """Whether any face of ``Q`` points against the same face of ``P``."""
+def _cut(P, D, s, a, b, rest, allowed, reach):
+    """Cut the offsets ``D (n,3)``, in place, where an edge ``(a, b)`` (``(e,)`` each) of
+    ``P + s D`` strains past ``allowed (e,)`` (over its ``rest (e,)`` length): both its ends
+    are scaled by ``reach`` times the share of its strain change that would keep it within (a
+    vertex by the least such share of its edges; ``reach`` 0 stills them). Returns whether
+    any edge was past it."""
+    cut = np.ones(len(D))
+    over = False
+    for e in range(len(a)):
+        i, j = a[e], b[e]
+        ux, uy, uz = P[i, 0] - P[j, 0], P[i, 1] - P[j, 1], P[i, 2] - P[j, 2]
+        vx, vy, vz = ux + s * (D[i, 0] - D[j, 0]), uy + s * (D[i, 1] - D[j, 1]), uz + s * (D[i, 2] - D[j, 2])
+        after = abs(np.sqrt(vx * vx + vy * vy + vz * vz) / rest[e] - 1.0)
+        if after > allowed[e] * (1.0 + 1e-9):
+            over = True
+            before = abs(np.sqrt(ux * ux + uy * uy + uz * uz) / rest[e] - 1.0)
+            share = max(reach * (allowed[e] - before) / (after - before), 0.0)
+            cut[i] = min(cut[i], share)
+            cut[j] = min(cut[j], share)
+    if over:
+        for i in range(len(D)):
+            D[i, 0] *= cut[i]
+            D[i, 1] *= cut[i]
+            D[i, 2] *= cut[i]
+    return over
+
+
+@njit(cache=True)
+def _still_turned(P, D, s, F):
+    """Zero the offsets ``D (n,3)``, in place, at the corners of every face of ``F (m,3)``
+    that ``P + s D`` turns against (or flattens) from ``P (n,3)``; a face flat in ``P`` is
+    left alone. Returns whether any face was turned."""
+    turned = False
     for f in range(len(F)):
         a, b, c = F[f, 0], F[f, 1], F[f, 2]
         ux, uy, uz = P[b, 0] - P[a, 0], P[b, 1] - P[a, 1], P[b, 2] - P[a, 2]
         vx, vy, vz = P[c, 0] - P[a, 0], P[c, 1] - P[a, 1], P[c, 2] - P[a, 2]
-        sx, sy, sz = Q[b, 0] - Q[a, 0], Q[b, 1] - Q[a, 1], Q[b, 2] - Q[a, 2]
-        tx, ty, tz = Q[c, 0] - Q[a, 0], Q[c, 1] - Q[a, 1], Q[c, 2] - Q[a, 2]
-        dot = ((uy * vz - uz * vy) * (sy * tz - sz * ty) + (uz * vx - ux * vz) * (sz * tx - sx * tz)
-               + (ux * vy - uy * vx) * (sx * ty - sy * tx))
-        if dot <= 0.0:
-            return True
-    return False
+        nx, ny, nz = uy * vz - uz * vy, uz * vx - ux * vz, ux * vy - uy * vx
+        if nx * nx + ny * ny + nz * nz == 0.0:
+            continue
+        ux, uy, uz = ux + s * (D[b, 0] - D[a, 0]), uy + s * (D[b, 1] - D[a, 1]), uz + s * (D[b, 2] - D[a, 2])
+        vx, vy, vz = vx + s * (D[c, 0] - D[a, 0]), vy + s * (D[c, 1] - D[a, 1]), vz + s * (D[c, 2] - D[a, 2])
+        if nx * (uy * vz - uz * vy) + ny * (uz * vx - ux * vz) + nz * (ux * vy - uy * vx) <= 0.0:
+            turned = True
+            for v in (a, b, c):
+                D[v, 0] = D[v, 1] = D[v, 2] = 0.0
+    return turned
 
 
 @njit(cache=True)

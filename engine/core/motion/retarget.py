@@ -139,9 +139,11 @@ SPIKE = 0.05
 JOB_BYTES_PER_COORDINATE = 4 * (1 + EASE_PASSES) + 2 * 4 / 3
 #: Share of a retarget's progress its first pass reports ...
 FIRST_PASS_SHARE = 0.8
-#: ... the easing passes up to this share, and the settling of spiking frames the rest (the
-#: progress only rises: the settling had reported the first pass's share after the easing).
+#: ... the easing passes up to this share, the settling of spiking frames up to the next (the
+#: progress only rises: the settling had reported the first pass's share after the easing) ...
 SETTLE_SHARE = 0.95
+#: ... and keeping the volume the rest.
+VOLUME_SHARE = 0.98
 #: Handles never eased: knees keep the clip's bend (eased too, the crouching CMU clips' knee
 #: correlation fell to 0.79-0.80).
 UNEASED = ("shin",)
@@ -224,7 +226,7 @@ class Retargeted(Walk):
 
 
 def retarget(deformer, rig, clip, in_place=False, fps=None, start=None, end=None, refine=OFFLINE_REFINE,
-             volume=False, map=None, progress=None, cancel=None):
+             volume=True, map=None, progress=None, cancel=None):
     """Play a motion clip on a character through its humanoid handles.
 
     Parameters
@@ -242,8 +244,15 @@ def retarget(deformer, rig, clip, in_place=False, fps=None, start=None, end=None
     fps, start, end : float, optional
         Output rate (default :data:`~engine.core.motion.animation.DEFAULT_FPS`) and the part of the clip
         to play, seconds (:meth:`engine.core.motion.clips.Clip.resampled`).
-    refine, volume
-        Deformation quality of every frame, as for :class:`engine.core.motion.animation.Driver`.
+    refine : int
+        Refinement iterations of every frame, as for :class:`engine.core.motion.animation.Driver`.
+    volume : bool
+        Keep the enclosed volume (an open mesh's holes capped; on by default, unlike a walk's):
+        the frames are solved, eased and settled without it, then each is moved along its
+        normals to the rest volume (:meth:`engine.core.deformation.deformer.Deformer.keep_volume`),
+        so it costs one correction a frame and no solve. Kept inside every solve instead, as
+        a walk keeps it, Michelle's dance played at 10 frames a second against 19 and
+        stretched more (p99.9 1.437 against 1.400).
     map : dict of str to str, optional
         ``{clip joint: rig joint}`` overrides of the name conventions
         (:func:`engine.core.motion.clips.joint_map`).
@@ -259,7 +268,7 @@ def retarget(deformer, rig, clip, in_place=False, fps=None, start=None, end=None
 
 
 def prepare(deformer, rig, clip, in_place=False, fps=None, start=None, end=None, refine=OFFLINE_REFINE,
-            volume=False, map=None):
+            volume=True, map=None):
     """Check everything and plan every frame's handle transforms as :func:`retarget` would, then
     return ``run(progress, cancel) -> Retargeted`` (the deforming part).
 
@@ -321,7 +330,7 @@ def prepare(deformer, rig, clip, in_place=False, fps=None, start=None, end=None,
                 warm.clear(keep_budget=True)
             transforms = dict(zip(driven, plan.maps[f, columns]))
             iterations = frame_refine(f, refine, cold=f == 0 or jumps[f]) if before is None else again
-            frames[f] = deformer.deform(transforms, refine=iterations, volume=volume, warm=warm)
+            frames[f] = deformer.deform(transforms, refine=iterations, warm=warm)
             if refine:
                 rotations[f] = warm.last[1]
             report(f)
@@ -337,7 +346,7 @@ def prepare(deformer, rig, clip, in_place=False, fps=None, start=None, end=None,
         strains = strains.copy()
         for done, f in enumerate(spiking):
             if progress is not None:
-                progress(SETTLE_SHARE + (1 - SETTLE_SHARE) * done / len(spiking), f,
+                progress(SETTLE_SHARE + (VOLUME_SHARE - SETTLE_SHARE) * done / len(spiking), f,
                          f"settling strained frames: {done + 1}/{len(spiking)}")
             was, turned = frames[f].copy(), rotations[f].copy()
             solve(plan, frames, rotations, np.arange(len(frames)) == f, lambda _: None, cancel,
@@ -394,6 +403,13 @@ def prepare(deformer, rig, clip, in_place=False, fps=None, start=None, end=None,
         plan_used, measured = runs[best]
         if refine:    # after the easing, so its choices stay the strains' of two iterations a frame
             measured = settle(plan_used, frames, rotations, measured, progress, cancel)
+        if volume:
+            for f in range(N):
+                check_cancel(cancel, f"cancelled keeping the volume of frame {f} of {N}")
+                if progress is not None:
+                    progress(VOLUME_SHARE + (1 - VOLUME_SHARE) * f / N, f, f"keeping the volume: frame {f + 1}/{N}")
+                frames[f] = deformer.keep_volume(frames[f])[0]
+            measured = zone_strains(frames)
         if progress is not None:
             progress(1.0, N - 1, f"{N} frames")
         rest = deformer.mesh.vertices[soles]
@@ -406,6 +422,7 @@ def prepare(deformer, rig, clip, in_place=False, fps=None, start=None, end=None,
         return _assessed(result, deformer.mesh, rig, clip, mapping, measured[:, -1], zone_strains.edges)
 
     return run
+
 
 
 def _undersides(handles, vertices, up, joints):

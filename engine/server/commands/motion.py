@@ -34,7 +34,7 @@ def motion_retarget(ctx, args):
     duration = (clip.duration if end is None else end) - (0.0 if start is None else start)
     ctx.limits.check_job(int(max(duration, 0.0) * fps) + 2, entry.mesh.n_vertices, JOB_BYTES_PER_COORDINATE)
     deformer = entry.deformer()
-    shape = quality(entry.settings, args, job=True, deformer=deformer)
+    shape = quality(entry.settings, args, job=True, deformer=deformer, volume=True)
     run = prepare(deformer, _rig(entry), clip, in_place=args["in_place"], fps=fps, start=start, end=end,
                   map=args["map"], **shape)
 

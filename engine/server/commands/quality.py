@@ -39,8 +39,9 @@ MAX_AUTO_ITERATIONS = 30
 CONVERGED = 1e-4
 
 
-def quality(settings, args, job, deformer=None, mesh=None, bare=None):
-    """``{"refine", "volume"}`` for a request ``args`` (a job or not) on a mesh with ``settings``.
+def quality(settings, args, job, deformer=None, mesh=None, bare=None, volume=False):
+    """``{"refine", "volume"}`` for a request ``args`` (a job or not) on a mesh with ``settings``;
+    ``volume`` is the command's own default (a retarget keeps the volume unless told not to).
 
     ``refine`` is an integer, or ``"auto"`` for an interactive request (a job's ``"auto"`` is
     :data:`JOB_REFINE`). A ``deformer`` over its factor budget (``Deformer.over_budget``:
@@ -58,7 +59,7 @@ def quality(settings, args, job, deformer=None, mesh=None, bare=None):
     """
     stored = settings.get("deform", {})
     given = {k: args.values[k] for k in ("refine", "volume") if args.values.get(k) is not None}
-    options = {"refine": INTERACTIVE_REFINE if not job else JOB_REFINE, "volume": False, **stored, **given}
+    options = {"refine": INTERACTIVE_REFINE if not job else JOB_REFINE, "volume": volume, **stored, **given}
     refine = options["refine"]
     if refine == "auto":
         refine = JOB_REFINE if job else "auto"

@@ -11,7 +11,9 @@ from scipy.spatial import ConvexHull
 from bench.quality_scenes import bend, fraction, scene, tube_mesh, tube_scene
 from engine.core.deformation import quality
 from engine.core.deformation.deformer import Deformer, WarmStart
-from engine.core.deformation.volume import Caps
+from engine.core.deformation import volume as volume_module
+from engine.core.deformation.quality import EdgeLengths
+from engine.core.deformation.volume import Caps, VolumeKeeper
 from engine.errors import ArgumentError
 from engine.core.rigging.handles import Handle
 from engine.core.geometry.mesh import Mesh
@@ -208,7 +210,40 @@ def test_volume_is_kept_on_an_open_mesh():
     squashed = d.deform({"tip": M}, refine=2)
     kept = d.deform({"tip": M}, refine=2, volume=True)
     assert abs(caps.volume(squashed) / rest - 1) > 1e-3
-    assert caps.volume(kept) / rest == pytest.approx(1.0, abs=1e-6)
+    assert caps.volume(kept) / rest == pytest.approx(1.0, abs=1e-4)   # within what the strain cap lets it take
+    edges = EdgeLengths(mesh)
+    before, after = edges.strains(squashed), edges.strains(kept)
+    assert np.all(after <= np.maximum(before, volume_module._STRAIN_CAP) + 1e-9)
+
+
+def test_the_volume_correction_strains_no_edge_past_its_cap(bent, monkeypatch):
+    """Pushed out along its normals where it lost area, a tube bent hard would stretch at the
+    inside of the bend: the correction is cut there, and puts the volume back elsewhere."""
+    sc, d = bent
+    P = d.deform(sc.transforms, refine=2)
+    edges = EdgeLengths(sc.mesh)
+    local = VolumeKeeper(sc.mesh, d._volume_keeper().mobility, 1e-6)   # no spreading: all at the bend
+    cap = float(np.quantile(edges.strains(P), 0.99))
+    monkeypatch.setattr(volume_module, "_STRAIN_CAP", cap)
+    kept, offset = local.correct(P)
+    assert offset > 0 and local.caps.volume(kept) / local.rest_volume == pytest.approx(1.0, abs=1e-4)
+    assert np.all(edges.strains(kept) <= np.maximum(edges.strains(P), cap) + 1e-9)
+    monkeypatch.setattr(volume_module, "_STRAIN_CAP", np.inf)
+    uncapped, _ = local.correct(P)
+    assert np.any(edges.strains(uncapped) > np.maximum(edges.strains(P), cap) + 1e-3)
+
+
+def test_offsets_that_turn_a_face_over_are_stilled_at_its_corners():
+    P = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0], [5, 0, 0], [6, 0, 0], [5, 1, 0], [9, 0, 0], [9, 0, 0], [9, 1, 0]])
+    F = np.array([[0, 1, 2], [3, 4, 5], [6, 7, 8]])     # the last one flat
+    D = np.zeros((9, 3))
+    D[0] = [2.0, 2.0, 0.0]          # through the far edge: the first face turns over
+    D[3] = [0.1, 0.1, 0.0]          # the second one only shrinks
+    D[6] = [0.0, 0.0, 1.0]
+    stilled = D.copy()
+    assert volume_module._still_turned(P, stilled, 1.0, F)
+    assert not stilled[:3].any() and np.array_equal(stilled[3:], D[3:])
+    assert not volume_module._still_turned(P, stilled, 1.0, F)
 
 
 # -- semi-rigid weights -----------------------------------------------------------------------

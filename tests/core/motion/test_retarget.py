@@ -11,6 +11,7 @@ from scipy.spatial.transform import Rotation
 from engine.core.rigging.characters import biped
 from engine.core.motion.clips import read_clip
 from engine.core.deformation.deformer import Deformer
+from engine.core.deformation.volume import _STRAIN_CAP, Caps
 from engine.core.rigging.humanoid import rig_humanoid
 from engine.core.geometry.mesh import Mesh
 import engine.core.motion.retarget as retargeting
@@ -380,11 +381,29 @@ def test_a_frame_whose_strain_spikes_is_settled_by_more_iterations(monkeypatch):
     mesh = Mesh.load(shared_character_path("Michelle.glb"))
     rig = rig_humanoid(mesh)
     deformer, clip = Deformer(mesh, rig.handles), read_clip(shared(MOTION, "walk.bvh"))
-    settled = retarget(deformer, rig, clip, fps=24, end=1.4)
+    settled = retarget(deformer, rig, clip, fps=24, end=1.4, volume=False)
     monkeypatch.setattr(retargeting, "_spikes", lambda strains: np.zeros(len(strains), dtype=bool))
-    unsettled = retarget(deformer, rig, clip, fps=24, end=1.4)
+    unsettled = retarget(deformer, rig, clip, fps=24, end=1.4, volume=False)
     assert settled.max_strain < unsettled.max_strain - 0.1
     assert np.isclose(settled.knee_correlation, unsettled.knee_correlation, atol=0.02)
+
+
+def test_a_retarget_keeps_the_volume_by_default_and_strains_no_more(rigged, tmp_path):
+    """Frames solved, eased and settled, then each moved along its normals to the rest volume:
+    no edge strains past the correction's cap or its strain before."""
+    deformer, rig = rigged
+    frames = [{"LeftForeArm": (0.0, 0.0, 9.0 * f), "LeftLeg": (8.0 * f, 0.0, 0.0)} for f in range(13)]
+    clip = read_clip(write_bvh(tmp_path / "bends.bvh", frames))
+    kept, loose = (retarget(deformer, rig, clip, refine=2, volume=v) for v in (True, False))
+    caps = Caps(deformer.mesh.faces, deformer.mesh.n_vertices)
+    rest = caps.volume(deformer.mesh.vertices)
+
+    def change(result):
+        return max(abs(caps.volume(P.astype(np.float64)) / rest - 1.0) for P in result.vertices)
+
+    assert change(loose) > 1e-3 and change(kept) < 1e-4
+    assert kept.max_strain <= max(loose.max_strain, _STRAIN_CAP) + 1e-6
+    assert np.abs(kept.vertices - loose.vertices).max() > 1e-4 * rig.frame.height
 
 
 def test_a_clip_whose_legs_are_single_bones_swings_them_whole_from_what_they_hang_from(rigged, tmp_path):
@@ -462,7 +481,7 @@ def test_an_easing_pass_that_strains_more_ends_the_easing(rigged, tmp_path, monk
 
     monkeypatch.setattr(retargeting._ZoneStrains, "__call__", worse_each_time)
     frames = [{"LeftForeArm": (0.0, 0.0, 9.0 * f)} for f in range(13)]        # the left elbow bends to 108
-    retarget(deformer, rig, read_clip(write_bvh(tmp_path / "elbow.bvh", frames)), refine=2)
+    retarget(deformer, rig, read_clip(write_bvh(tmp_path / "elbow.bvh", frames)), refine=2, volume=False)
     passes = [n for n in calls if n > 1]          # the settling after them measures a frame at a time
     assert len(passes) == 2, "the played clip and one easing pass, not a second from the worse"
 
