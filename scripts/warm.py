@@ -12,9 +12,10 @@ import time
 
 import numpy as np
 
-from engine import Constraint, Deformer, DragSearch, Handle, Mesh, PoseLibrary, biped, rig_humanoid, walk
+from engine import Constraint, DragSearch, Handle, PoseLibrary, walk
 from engine.core.deformation import quality
 from engine.core.geometry.shapes import tube
+from engine.server.warmup import workload
 
 
 def search_kernels():
@@ -30,14 +31,6 @@ def search_kernels():
         [Constraint("tip", mesh.vertices[v] + (0.0, 0.1, 0.0), vertex=v)], mode="converge")
 
 
-def _with_a_touching_shell(mesh):
-    """``mesh`` with a copy of its first face lifted off it by a thousandth of its size: a
-    second shell that touches the first, so the deformer glues them."""
-    lifted = mesh.vertices[mesh.faces[0]] + 1e-3 * np.ptp(mesh.vertices, axis=0).max() * np.array([0.0, 0.0, 1.0])
-    faces = np.vstack([mesh.faces, mesh.n_vertices + np.arange(3)[None]])
-    return Mesh(np.vstack([mesh.vertices, lifted]), faces)
-
-
 def main():
     start = time.perf_counter()
     if sys.argv[1:] == ["--search"]:
@@ -45,14 +38,9 @@ def main():
         return
     child = subprocess.Popen([sys.executable, __file__, "--search"])
     try:
-        mesh = biped().mesh
-        rig = rig_humanoid(mesh)
-        deformer = Deformer(mesh, rig.handles)
-        library = rig.library(deformer.centers)
-        P = deformer.deform(library.blend({"left_knee_flexion": 0.5}), refine=2, volume=True)
-        quality.report(mesh.vertices, mesh.faces, P)
-        deformer.deform(library.blend({"left_knee_flexion": 0.5}))   # the paper's frames, refine 0
-        Deformer(_with_a_touching_shell(mesh), rig.handles)            # the glue between shells
+        deformer, rig, library = workload()   # what an engine loads as it starts (engine.server.warmup)
+        quality.report(deformer.mesh.vertices, deformer.mesh.faces,
+                       deformer.deform(library.blend({"left_knee_flexion": 0.5}), refine=2))
     except BaseException:
         child.kill()
         raise

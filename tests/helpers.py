@@ -43,8 +43,11 @@ def free_ports(count):
 class EngineProcess:
     """``rigless serve`` in a subprocess; ``client()`` connects to it."""
 
-    def __init__(self, workspace, state=None, extra=()):
-        self.workspace, self.state, self.extra = Path(workspace), state, list(extra)
+    def __init__(self, workspace, state=None, extra=(), warm_up=False):
+        """``warm_up``: let the engine load its readers and kernels at start (off in the tests,
+        whose many engines would each spend a second of CPU on it)."""
+        self.workspace, self.state = Path(workspace), state
+        self.extra = list(extra) + ([] if warm_up else ["--no-warm-up"])
         self.pick_ports()
         self.proc = None
 

@@ -44,6 +44,8 @@ def parser(name):
                    help="seconds a finished job's result is kept")
     p.add_argument("--curve-secret", help="server .key_secret from `rigless keys` (needed off loopback)")
     p.add_argument("--curve-clients", help="directory of admitted client .key files")
+    p.add_argument("--no-warm-up", dest="warm_up", action="store_false",
+                   help="do not load the mesh readers and compiled kernels at start (the first requests then do)")
     return p
 
 
@@ -66,4 +68,4 @@ def main(name, argv):
                     max_result_bytes=opts.max_result_bytes, result_seconds=opts.result_seconds)
     return serve(Config(endpoint=opts.endpoint, events=opts.events, state=opts.state, workspace=opts.workspace,
                         plugins=opts.plugins, limits=limits, curve_secret=opts.curve_secret,
-                        curve_clients=opts.curve_clients)), None
+                        curve_clients=opts.curve_clients, warm_up=opts.warm_up)), None

@@ -46,6 +46,7 @@ from engine.server.protocol import Args
 from engine.server.requests import answer, error_reply
 from engine.server.security import Curve, check_binds
 from engine.server.state import State
+from engine.server.warmup import WarmUp
 from engine.wire import DEFAULT_ENDPOINT, DEFAULT_EVENTS
 
 log = logging.getLogger(__name__)
@@ -73,6 +74,7 @@ class Config:
     workers: int = 2
     curve_secret: str = None
     curve_clients: str = None
+    warm_up: bool = True   # load the readers and kernels a first request reaches, on a thread (engine.server.warmup)
 
 
 class _EventLogHandler(logging.Handler):
@@ -124,6 +126,7 @@ class Server:
             message = (f"state: {tail['bytes']} byte(s) of the journal at offset {tail['offset']} were set aside "
                        f"({tail['reason']}), see {tail['moved_to']}")
             log.error("%s", message, extra={"event": {"recovery": tail}, "sticky": True})
+        self.warm_up = WarmUp(config.warm_up)
         self._requests = queue.SimpleQueue()
         self._current = None   # time.monotonic() when the request being answered began
         self._envelope = None  # the connection awaiting that request's reply
@@ -258,12 +261,14 @@ class Server:
     def health(self):
         """The engine's health: ``requests`` (``idle``, ``busy`` or ``dead``), ``busy_seconds``
         (how long the current request has run), ``queued`` (requests waiting for it),
-        ``restarts`` (of the request loop) and ``jobs`` (:meth:`engine.server.jobs.Jobs.health`)."""
+        ``restarts`` (of the request loop), ``jobs`` (:meth:`engine.server.jobs.Jobs.health`) and
+        ``warm_up`` (:attr:`engine.server.warmup.WarmUp.state`)."""
         started = self._current
         alive = self._worker.is_alive()
         return {"requests": "dead" if not alive else "idle" if started is None else "busy",
                 "busy_seconds": 0.0 if started is None else time.monotonic() - started,
-                "queued": self._requests.qsize(), "restarts": self._restarts, "jobs": self.ctx.jobs.health()}
+                "queued": self._requests.qsize(), "restarts": self._restarts, "jobs": self.ctx.jobs.health(),
+                "warm_up": self.warm_up.state}
 
     def _cancel(self, job_id):
         """``job.cancel`` answered by the gateway: stop the job (gone already is fine)."""

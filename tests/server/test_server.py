@@ -274,3 +274,26 @@ def test_slow_requests_run_off_the_request_loop_and_ping_never_waits(engine):
         worker.join()
     assert len(latencies) > 50
     assert max(latencies) < 0.1, f"slowest ping {max(latencies) * 1e3:.0f} ms of {len(latencies)}"
+
+
+def test_an_engine_warms_up_as_it_starts_and_answers_meanwhile(tmp_path, client):
+    """The readers and kernels a first load, rig and deform reach are loaded on a thread at start
+    (the tests' engines skip it: ``off``); requests are answered while it runs."""
+    import time
+
+    from tests.helpers import EngineProcess
+
+    assert client.ping()["engine"]["warm_up"] == "off"
+    process = EngineProcess(tmp_path, warm_up=True).start()
+    try:
+        with process.client(timeout=30) as c:
+            V, F = grid(5)
+            assert c.upload("m", V, F)["vertices"] == 25
+            deadline = time.monotonic() + 120
+            while c.ping()["engine"]["warm_up"] == "running" and time.monotonic() < deadline:
+                time.sleep(0.2)
+            assert c.ping()["engine"]["warm_up"] == "done"
+            assert c.call("mesh.list")["meshes"][0]["mesh"] == "m"
+    finally:
+        process.stop()
+    assert "warmed up in" in "".join(path.read_text() for path in tmp_path.glob("engine-*.log"))
