@@ -18,16 +18,17 @@ sys.path[:0] = [str(ROOT), str(ROOT / "bench"), str(ROOT / "tests")]
 
 from clients.python.client import Client, RemoteError  # noqa: E402
 from engine.wire.codec import pack, unpack  # noqa: E402
-from conftest import free_port  # noqa: E402
+from tests.helpers import free_ports  # noqa: E402
 from deform import SHARED, edit, edit_handles  # noqa: E402
 from engine.core.deformation.deformer import Deformer  # noqa: E402
 from engine.core.geometry.mesh import Mesh  # noqa: E402
 
 
-def start_engine(workspace):
-    endpoint, events = f"tcp://127.0.0.1:{free_port()}", f"tcp://127.0.0.1:{free_port()}"
+def start_engine(workspace, extra=()):
+    """``(process, client)`` of a ``rigless serve`` on free ports, with ``extra`` options."""
+    endpoint, events = (f"tcp://127.0.0.1:{port}" for port in free_ports(2))
     proc = subprocess.Popen([sys.executable, "-m", "clients.cli", "serve", "--endpoint", endpoint,
-                             "--events", events, "--workspace", str(workspace)],
+                             "--events", events, "--workspace", str(workspace), *extra],
                             cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     client = Client(endpoint, events, timeout=120)
     for _ in range(200):
