@@ -238,7 +238,8 @@ def joint_map(clip, map=None):
         ``clip_bad_map`` for an override naming a joint the clip lacks or no rig joint.
     """
     names = list(clip.names)
-    kinds, sides = skinrig.bone_kinds(Skin(names, clip.parents, None, None, None, dict(clip.humanoid)))
+    kinds, sides = skinrig.bone_kinds(Skin(names, clip.parents, None, None, None, dict(clip.humanoid)),
+                                      clip.rest_positions)
     depth = skinrig.joint_depths(clip.parents)
     found = {}
     apart = _apart_pairs(clip, kinds, sides)

@@ -356,13 +356,16 @@ def _mirrored(name):
     return {"left": f"right_{rest}", "right": f"left_{rest}"}.get(side, name)
 
 
-def bone_kinds(skin):
-    """``(kinds (k,) object, sides (k,) object)`` per skin joint, ambiguous words resolved.
+def bone_kinds(skin, heads=None):
+    """``(kinds (k,) object, sides (k,) object)`` per skin joint, ambiguous words resolved;
+    ``heads (k,3)``: the joints' positions (default the skin's rest joints).
 
     A VRM humanoid map's bone names classify the joints it names; the others go by their own.
     A side with a forearm but no hand by name takes the unnamed joints hanging from its
-    forearm for its hand, one with a shin but no foot the one unnamed joint hanging from its
-    shin for its foot, and a skeleton with no hips by name the joint both thighs hang from.
+    forearm for its hand (or, with fingers hanging from the forearm itself, the finger nearest
+    the forearm's line: Quaternius' space-pack astronaut has no hand bone), one with a shin but
+    no foot the one unnamed joint hanging from its shin for its foot, and a skeleton with no
+    hips by name the joint both thighs hang from.
     A spine chain named only ``spine`` (Rigify's ``DEF-spine`` to ``DEF-spine.006``) is read
     from what hangs from it (:func:`_spine_chain`).
     """
@@ -382,6 +385,7 @@ def bone_kinds(skin):
                 below = np.isin(parents, holders) & (kinds == None)   # noqa: E711 (an object array)
                 if not one or below.sum() == 1:
                     kinds[below], sides[below] = kind, side
+        _finger_for_hand(skin.rest[:, :3, 3] if heads is None else heads, parents, kinds, sides == side)
     _spine_chain(kinds, parents)
     depth = joint_depths(parents)
     thighs = [ids[np.argmin(depth[ids])] for ids in (np.flatnonzero((kinds == "thigh") & (sides == side)) for side in SIDES)
@@ -392,6 +396,24 @@ def bone_kinds(skin):
         if common:   # what both thighs hang from (Kenney's root, Quaternius' mech's Body, CMU's root
             kinds[common[0]] = "hips"      # through its unnamed lhipjoint and rhipjoint)
     return kinds, sides
+
+
+def _finger_for_hand(J, parents, kinds, mine):
+    """Name ``hand``, in place in ``kinds (k,)``, the finger joint hanging from a forearm of
+    the side ``mine (k,)`` whose head lies nearest the forearm's line (upper arm's head through
+    the elbow, of joints at ``J (k,3)``), when the side has no hand."""
+    if "hand" in set(kinds[mine]):
+        return
+    forearms = np.flatnonzero((kinds == "forearm") & mine & (parents >= 0))
+    roots = np.flatnonzero(np.isin(parents, forearms) & (kinds == "finger") & mine)
+    if not len(roots):
+        return
+    elbow = J[parents[roots]]
+    along = elbow - J[parents[parents[roots]]]
+    along /= np.maximum(np.linalg.norm(along, axis=1, keepdims=True), 1e-300)
+    out = J[roots] - elbow
+    off = np.linalg.norm(out - np.sum(out * along, axis=1, keepdims=True) * along, axis=1)
+    kinds[roots[np.argmin(off)]] = "hand"
 
 
 def _unnamed_above(joint, parents, kinds):

@@ -173,6 +173,16 @@ def test_a_skin_with_no_hips_or_hands_by_name_takes_them_from_what_hangs_where(c
     assert rig_humanoid(_skinned(character, mech)).source == "skin"
 
 
+def test_a_skin_whose_fingers_hang_from_the_forearm_takes_the_one_in_line_for_the_hand(character):
+    """No hand bone (Quaternius' space-pack astronaut): the fingers hang from the forearm, and the
+    one whose head lies on the forearm's line heads the hand."""
+    handless = _skin(character, names=lambda n: f"mixamorig:{n.replace('Hand', 'HandMiddle1') if n.endswith('Hand') else n}")
+    found = skin_rig(character.mesh.vertices, handless)
+    assert found is not None and found.bones["left_wrist"] == "mixamorig:LeftHandMiddle1"
+    np.testing.assert_allclose(found.joints["right_wrist"], character.joints["right_wrist"], atol=1e-12)
+    assert rig_humanoid(_skinned(character, handless)).source == "skin"
+
+
 def test_a_foot_its_skin_weights_nothing_to_takes_its_shins_lowest_vertices(character, skin):
     """Quaternius' skins give the shoe to the shin bone: the foot then takes the shin's
     vertices up to FOOT_FILL of the leg above the ankle, and the rig has a foot handle."""
