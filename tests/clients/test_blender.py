@@ -610,7 +610,9 @@ def test_retarget_bakes_a_bvh_take_from_the_engines_workspace(session, client):
     assert log["clip_takes"] == ["bend"]
     retarget = log["retarget"]
     assert retarget["args"]["clip"] == "bend.bvh" and retarget["args"]["take"] == "bend"  # workspace-relative
+    assert retarget["args"]["volume"] is True        # the retarget's own default, not the other bakes' False
     result = client.job_result(retarget["job"])
+    assert result["quality"]["volume"] is True
     assert result["take"] == "bend" and result["frames"] == len(session["retarget_played"])
     np.testing.assert_allclose(session["retarget_played"], result["vertices"], atol=1e-5)
     report, _ = log["retarget_outside"]

@@ -198,7 +198,7 @@ class _BakeOperator(_SentMeshOperator):
         obj, s = context.active_object, _settings(context)
         binding.check_bound(obj)
         session.current.stop_live()
-        args = {**args, "refine": s.bake_refine, "volume": s.bake_volume}
+        args = {"refine": s.bake_refine, "volume": s.bake_volume, **args}   # a command's own settings first
         runner = bake.JobBake(obj, command, args, s.bake_to, caches.cache_dir(s), frame_start=context.scene.frame_start)
         session.current.bakes = [b for b in session.current.bakes if b.state not in bake.JobBake.FINISHED]
         session.current.bakes.append(runner)
@@ -245,7 +245,7 @@ class RIGLESS_OT_bake_retarget(_BakeOperator, bpy.types.Operator):
         if not s.clip:
             raise ValueError("pick a motion clip (BVH, glTF or VRM) first")
         clip = clips.engine_path(bpy.path.abspath(s.clip), bpy.path.abspath(workspace) if workspace else "")
-        args = {"clip": clip, "in_place": s.clip_in_place, "fps": bake.fps(context.scene)}
+        args = {"clip": clip, "in_place": s.clip_in_place, "fps": bake.fps(context.scene), "volume": s.clip_volume}
         if s.take:
             args["take"] = s.take
         return self.start(context, "motion.retarget", args)

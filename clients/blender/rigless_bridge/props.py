@@ -93,6 +93,9 @@ class RiglessSettings(bpy.types.PropertyGroup):
                          description="The clip's take (a glTF animation's name); empty: the first")
     clip_in_place: BoolProperty(name="In place", default=False,
                                 description="Retarget: remove the root's travel across the ground")
+    clip_volume: BoolProperty(name="Keep clip volume", default=True,
+                              description="Retarget: keep each frame's enclosed volume (holes capped), as the "
+                                          "engine does by default; off, the volume changes as the motion moves it")
     bake_refine: IntProperty(name="Bake quality", default=2, min=0, max=30,
                              description="Refinement iterations per baked frame: 2 (default, the engine's own "
                                          "for jobs) reaches ARAP-level shapes at about three solves a frame; 0 is "

@@ -134,7 +134,7 @@ class RIGLESS_PT_panel(bpy.types.Panel):
         if s.walk_axes == "SET":
             box.prop(s, "up")
             box.prop(s, "direction")
-        for name in ("clip", "take", "clip_in_place"):
+        for name in ("clip", "take", "clip_in_place", "clip_volume"):
             box.prop(s, name)
         _bake_entries(box)
         for job in session.current.bakes[-3:]:
