@@ -111,12 +111,16 @@ class Jobs:
         Called once a job is done, failed or cancelled (the engine's ``after_job`` plugin hooks).
     on_forget : callable(list of str), optional
         Called with the ids of finished jobs whose status is no longer kept.
+    before_fork : callable(), optional
+        Called before a forked job's child is forked, to wait until no other engine thread is
+        busy importing (the engine's warm-up, :meth:`engine.server.warmup.WarmUp.wait`).
     """
 
-    def __init__(self, publish, limits=None, workers=2, on_finish=None, on_forget=None):
+    def __init__(self, publish, limits=None, workers=2, on_finish=None, on_forget=None, before_fork=None):
         self.publish = publish
         self.on_finish = on_finish
         self.on_forget = on_forget
+        self.before_fork = before_fork
         self.limits = limits or Limits()
         self._jobs = {}
         self._lock = threading.Lock()
@@ -295,6 +299,8 @@ class Jobs:
                 last[0] = now
                 self._announce(job)
 
+        if job.forked and self.before_fork is not None:
+            self.before_fork()
         outcome = run_forked(job._work, progress, job.cancel_event, f"job {job.id} ({job.kind})") if job.forked else None
         if outcome is not None:
             if outcome[3] is not None:   # killed

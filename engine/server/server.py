@@ -116,7 +116,8 @@ class Server:
         self.commands = builtin_commands()
         self.plugins = Registry(self.commands, _directories(config.plugins), publish=self.outbox.publish)
         jobs = Jobs(self.outbox.publish, config.limits, config.workers, on_finish=self._after_job,
-                    on_forget=lambda ids: self.outbox.meta({"forget": ids}))
+                    on_forget=lambda ids: self.outbox.meta({"forget": ids}), before_fork=lambda: self.warm_up.wait())
+        self.warm_up = WarmUp(config.warm_up)   # after Jobs, which puts BLAS on one thread for the forks
         self.ctx = Context(state=state, jobs=jobs, workspace=Workspace(config.workspace),
                            publish=self.outbox.publish, commands=self.commands, plugins=self.plugins,
                            limits=config.limits, health=self.health)
@@ -126,7 +127,6 @@ class Server:
             message = (f"state: {tail['bytes']} byte(s) of the journal at offset {tail['offset']} were set aside "
                        f"({tail['reason']}), see {tail['moved_to']}")
             log.error("%s", message, extra={"event": {"recovery": tail}, "sticky": True})
-        self.warm_up = WarmUp(config.warm_up)
         self._requests = queue.SimpleQueue()
         self._current = None   # time.monotonic() when the request being answered began
         self._envelope = None  # the connection awaiting that request's reply

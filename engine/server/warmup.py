@@ -6,8 +6,9 @@ imports (trimesh's alone about half a second) and the numba kernels, loaded from
 caches that ``scripts/warm.py`` filled at set-up. On a 24k-vertex character (FinalBaseMesh)
 load, rig, deformer and first frame took 2.0-2.3 s in a new process and 1.3-1.4 s in one that
 had done it before. :func:`workload` reaches them on the generated biped, with a second shell
-glued on. Requests are answered meanwhile (the thread shares the interpreter with them), and a
-forked job waits for no import to be half done as it always does
+glued on. Requests are answered meanwhile (the thread shares the interpreter with them); a
+forked job's child is forked once the warm-up is over (:meth:`WarmUp.wait`), since a module
+the warm-up was importing at the fork would stay locked in the child for ever
 (:mod:`engine.server.forked`).
 """
 
@@ -23,6 +24,10 @@ from engine.core.rigging.characters import biped
 from engine.core.rigging.humanoid import rig_humanoid
 
 log = logging.getLogger(__name__)
+
+#: Most a forked job waits for the warm-up, seconds (it takes 1.5-2 s here; one stuck past this
+#: no longer holds jobs back).
+WAIT_SECONDS = 60.0
 
 
 class WarmUp:
@@ -40,20 +45,28 @@ class WarmUp:
     def __init__(self, enabled):
         self.state = "running" if enabled else "off"
         self.seconds = None
+        self._over = threading.Event()
         if enabled:
             threading.Thread(target=self._run, name="warm-up", daemon=True).start()
+        else:
+            self._over.set()
+
+    def wait(self, timeout=WAIT_SECONDS):
+        """Wait until the warm-up is over (done or failed), at most ``timeout`` seconds."""
+        self._over.wait(timeout)
 
     def _run(self):
         start = time.perf_counter()
         try:
             workload()
+            self.seconds = time.perf_counter() - start
+            self.state = "done"
+            log.info("warmed up in %.1f s", self.seconds)
         except Exception:
             self.state = "failed"
             log.exception("warm-up failed: the first requests load what it would have")
-            return
-        self.seconds = time.perf_counter() - start
-        self.state = "done"
-        log.info("warmed up in %.1f s", self.seconds)
+        finally:
+            self._over.set()
 
 
 def workload():

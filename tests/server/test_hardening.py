@@ -25,7 +25,7 @@ def server(tmp_path):
     """An engine in this process (its gateway a subprocess), with a command ``die`` that raises
     ``SystemExit``; yields ``(server, client)``."""
     endpoint, events = (f"tcp://127.0.0.1:{port}" for port in free_ports(2))
-    config = Config(endpoint=endpoint, events=events, workspace=str(tmp_path))
+    config = Config(endpoint=endpoint, events=events, workspace=str(tmp_path), warm_up=False)
     server = Server(config)
 
     def die(ctx, args):

@@ -289,6 +289,10 @@ def test_an_engine_warms_up_as_it_starts_and_answers_meanwhile(tmp_path, client)
         with process.client(timeout=30) as c:
             V, F = grid(5)
             assert c.upload("m", V, F)["vertices"] == 25
+            c.set_handle("m", "left", np.flatnonzero(V[:, 0] < 1e-9))
+            c.set_handle("m", "right", np.flatnonzero(V[:, 0] > 1 - 1e-9))
+            job = c.animate("m", [{"right": lift(z)} for z in (0.0, 0.1, 0.2)], fps=30, refine=2)   # forked
+            assert c.wait(job, timeout=120)["state"] == "done"
             deadline = time.monotonic() + 120
             while c.ping()["engine"]["warm_up"] == "running" and time.monotonic() < deadline:
                 time.sleep(0.2)

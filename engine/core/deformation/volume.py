@@ -6,9 +6,10 @@ grew), diffused over the neighbours, scaled by each vertex's mobility (0 on rigi
 vertices, ``1 - w`` on semi-rigid ones) and floored so a loss without area change still has
 somewhere to go. The enclosed volume is a cubic polynomial in ``s``; its root nearest the
 linear estimate restores the rest volume exactly. No edge is stretched or compressed past a
-cap, and no face turned over (folds, skin compressed at a joint, lose area too, and pushing
-them out can turn faces over): the offsets are cut where they would be, and the scale solved
-again. Cost: one diffusion (sparse products) and compiled passes over the faces and edges, no
+cap (nor past its strain before the correction, where that is more), and no face turned over
+(folds, skin compressed at a joint, lose area too, and pushing them out can turn faces over):
+the offsets are cut where they would be, and the scale solved again; where the cuts leave too
+little to move, the volume comes out short of the rest volume rather than the cap broken. Cost: one diffusion (sparse products) and compiled passes over the faces and edges, no
 solve.
 
 An open mesh (a character with a neck hole, shells cut at the sleeves) encloses the volume of
@@ -88,7 +89,8 @@ class VolumeKeeper:
         volume = self.caps.volume(P)
         sign = 1.0 if volume < self.rest_volume else -1.0
         area = _vertex_areas(P, self.faces, len(P))
-        lost = np.maximum(sign * (1.0 - area / self.rest_area), 0.0)
+        used = self.rest_area > 0   # an unreferenced vertex has no area to lose
+        lost = np.where(used, np.maximum(sign * (1.0 - area / np.where(used, self.rest_area, 1.0)), 0.0), 0.0)
         spread = self._spread(np.column_stack([vertex_normals(P, self.faces, self.n_vertices), lost]))
         normals, change = spread[:, :3], spread[:, 3]   # one diffusion for both: one sweep a pass
         floor = _FLOOR * max(change.mean(), 1e-3)

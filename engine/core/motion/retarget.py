@@ -252,7 +252,7 @@ def retarget(deformer, rig, clip, in_place=False, fps=None, start=None, end=None
         normals to the rest volume (:meth:`engine.core.deformation.deformer.Deformer.keep_volume`),
         so it costs one correction a frame and no solve. Kept inside every solve instead, as
         a walk keeps it, Michelle's dance played at 10 frames a second against 19 and
-        stretched more (p99.9 1.437 against 1.400).
+        stretched more (p99.9 1.437 against 1.400; two runs side by side on the 2 cores).
     map : dict of str to str, optional
         ``{clip joint: rig joint}`` overrides of the name conventions
         (:func:`engine.core.motion.clips.joint_map`).
@@ -422,7 +422,6 @@ def prepare(deformer, rig, clip, in_place=False, fps=None, start=None, end=None,
         return _assessed(result, deformer.mesh, rig, clip, mapping, measured[:, -1], zone_strains.edges)
 
     return run
-
 
 
 def _undersides(handles, vertices, up, joints):

@@ -400,16 +400,16 @@ def bone_kinds(skin, heads=None):
 
 def _finger_for_hand(J, parents, kinds, mine):
     """Name ``hand``, in place in ``kinds (k,)``, the finger joint hanging from a forearm of
-    the side ``mine (k,)`` whose head lies nearest the forearm's line (upper arm's head through
-    the elbow, of joints at ``J (k,3)``), when the side has no hand."""
+    the side ``mine (k,)`` whose head lies nearest the forearm's line (from the elbow to the
+    mean of those fingers' heads, of joints at ``J (k,3)``), when the side has no hand."""
     if "hand" in set(kinds[mine]):
         return
-    forearms = np.flatnonzero((kinds == "forearm") & mine & (parents >= 0))
+    forearms = np.flatnonzero((kinds == "forearm") & mine)
     roots = np.flatnonzero(np.isin(parents, forearms) & (kinds == "finger") & mine)
     if not len(roots):
         return
     elbow = J[parents[roots]]
-    along = elbow - J[parents[parents[roots]]]
+    along = J[roots].mean(axis=0) - elbow
     along /= np.maximum(np.linalg.norm(along, axis=1, keepdims=True), 1e-300)
     out = J[roots] - elbow
     off = np.linalg.norm(out - np.sum(out * along, axis=1, keepdims=True) * along, axis=1)

@@ -222,7 +222,7 @@ def test_the_volume_correction_strains_no_edge_past_its_cap(bent, monkeypatch):
     sc, d = bent
     P = d.deform(sc.transforms, refine=2)
     edges = EdgeLengths(sc.mesh)
-    local = VolumeKeeper(sc.mesh, d._volume_keeper().mobility, 1e-6)   # no spreading: all at the bend
+    local = VolumeKeeper(sc.mesh, d._volume_keeper().mobility, 1e-6)   # one averaging pass: most at the bend
     cap = float(np.quantile(edges.strains(P), 0.99))
     monkeypatch.setattr(volume_module, "_STRAIN_CAP", cap)
     kept, offset = local.correct(P)
@@ -231,6 +231,16 @@ def test_the_volume_correction_strains_no_edge_past_its_cap(bent, monkeypatch):
     monkeypatch.setattr(volume_module, "_STRAIN_CAP", np.inf)
     uncapped, _ = local.correct(P)
     assert np.any(edges.strains(uncapped) > np.maximum(edges.strains(P), cap) + 1e-3)
+
+
+def test_the_volume_is_kept_on_a_mesh_with_an_unreferenced_vertex(bent):
+    """A vertex no face uses has no area to lose (it had made every offset NaN)."""
+    sc, _ = bent
+    loose = Mesh(np.vstack([sc.mesh.vertices, [[9.0, 9.0, 9.0]]]), sc.mesh.faces)
+    d = Deformer(loose, sc.handles)
+    kept = d.deform(sc.transforms, refine=2, volume=True)
+    caps = Caps(loose.faces, loose.n_vertices)
+    assert np.isfinite(kept).all() and caps.volume(kept) / caps.volume(loose.vertices) == pytest.approx(1.0, abs=1e-4)
 
 
 def test_offsets_that_turn_a_face_over_are_stilled_at_its_corners():

@@ -394,7 +394,7 @@ def test_a_retarget_keeps_the_volume_by_default_and_strains_no_more(rigged, tmp_
     deformer, rig = rigged
     frames = [{"LeftForeArm": (0.0, 0.0, 9.0 * f), "LeftLeg": (8.0 * f, 0.0, 0.0)} for f in range(13)]
     clip = read_clip(write_bvh(tmp_path / "bends.bvh", frames))
-    kept, loose = (retarget(deformer, rig, clip, refine=2, volume=v) for v in (True, False))
+    kept, loose = retarget(deformer, rig, clip, refine=2), retarget(deformer, rig, clip, refine=2, volume=False)
     caps = Caps(deformer.mesh.faces, deformer.mesh.n_vertices)
     rest = caps.volume(deformer.mesh.vertices)
 
