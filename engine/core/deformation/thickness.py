@@ -14,6 +14,7 @@ and the ARAP-energy measure reward there.
 
 import numpy as np
 import scipy.sparse as sp
+from numba import njit
 
 from engine.core.deformation.frames import vertex_normals
 from engine.core.geometry.raycast import first_hits
@@ -75,6 +76,38 @@ class Diffusion:
         self.passes = int(min(np.ceil((radius / edge) ** 2), limit))
 
     def __call__(self, x):
+        """``x`` ``(n,)`` or ``(n,k)`` after :attr:`passes` averagings; up to :data:`BLOCK`
+        columns go through one sweep of the matrix a pass (:func:`_average_block`)."""
+        x = np.asarray(x)
+        if x.ndim == 2 and 1 < x.shape[1] <= BLOCK and self.passes:
+            A = self.average
+            block = np.zeros((len(x), BLOCK))
+            block[:, :x.shape[1]] = x
+            return _average_block(A.indptr, A.indices, A.data, block, self.passes)[:, :x.shape[1]]
         for _ in range(self.passes):
             x = self.average @ x
         return x
+
+
+#: Columns :class:`Diffusion` averages in one compiled sweep a pass (a vertex's normal and one
+#: more value): 2.6 ms for 17 passes at 14k vertices, against 4.1 ms through scipy's product.
+BLOCK = 4
+
+
+@njit(cache=True)
+def _average_block(indptr, indices, data, X, passes):
+    """``A^passes X`` for the CSR matrix ``A`` (``indptr``, ``indices``, ``data``) and ``X
+    (n, BLOCK)``, each row's four sums kept in scalars."""
+    src, dst = X.copy(), np.empty_like(X)
+    for _ in range(passes):
+        for i in range(len(src)):
+            s0 = s1 = s2 = s3 = 0.0
+            for p in range(indptr[i], indptr[i + 1]):
+                j, w = indices[p], data[p]
+                s0 += w * src[j, 0]
+                s1 += w * src[j, 1]
+                s2 += w * src[j, 2]
+                s3 += w * src[j, 3]
+            dst[i, 0], dst[i, 1], dst[i, 2], dst[i, 3] = s0, s1, s2, s3
+        src, dst = dst, src
+    return src

@@ -73,6 +73,16 @@ class VolumeKeeper:
         self.mobility = np.asarray(mobility, dtype=np.float64)
         self.edges = EdgeLengths(mesh)
         self._spread = Diffusion(mesh, radius, _PASSES)
+        # Where every corner is rigid the offsets stay 0: the scale's cubic, the strain caps and
+        # the turned faces need only the faces and edges that touch a movable vertex (a third
+        # of a skinned character's faces: its handles hold the rest).
+        movable = self.caps.closed(self.mobility[:, None])[:, 0] > 0   # a cap's centre moves with its loop
+        self._cap_faces = np.ascontiguousarray(self.caps.faces[movable[self.caps.faces].any(axis=1)])
+        self._faces = np.ascontiguousarray(self.faces[movable[self.faces].any(axis=1)])
+        moving = movable[self.edges.a] | movable[self.edges.b]
+        self._edges = np.flatnonzero(moving)
+        self._a, self._b = (np.ascontiguousarray(end[moving]) for end in (self.edges.a, self.edges.b))
+        self._rest = np.ascontiguousarray(self.edges.rest[moving])
 
     def correct(self, P):
         """``P`` ``(n,3)`` moved along its normals so the enclosed volume is the rest volume.
@@ -95,15 +105,14 @@ class VolumeKeeper:
         normals, change = spread[:, :3], spread[:, 3]   # one diffusion for both: one sweep a pass
         floor = _FLOOR * max(change.mean(), 1e-3)
         closed = self.caps.closed(P)
-        edges = self.edges
-        allowed = np.maximum(edges.strains(P), _STRAIN_CAP)
+        allowed = np.maximum(self.edges.strains(P)[self._edges], _STRAIN_CAP)
 
         def scale(D):
-            return _cubic_root(_coefficients(closed, self.caps.closed(D), self.caps.faces), self.rest_volume - volume)
+            return _cubic_root(_coefficients(closed, self.caps.closed(D), self._cap_faces), self.rest_volume - volume)
 
         def cut(D, s, reach):
-            over = _cut(P, D, s, edges.a, edges.b, edges.rest, allowed, reach)
-            return _still_turned(P, D, s, self.faces) or over
+            over = _cut(P, D, s, self._a, self._b, self._rest, allowed, reach)
+            return _still_turned(P, D, s, self._faces) or over
 
         D = (self.mobility * (floor + change))[:, None] * normals
         s = scale(D)

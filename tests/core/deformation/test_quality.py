@@ -243,6 +243,20 @@ def test_the_volume_is_kept_on_a_mesh_with_an_unreferenced_vertex(bent):
     assert np.isfinite(kept).all() and caps.volume(kept) / caps.volume(loose.vertices) == pytest.approx(1.0, abs=1e-4)
 
 
+@pytest.mark.parametrize("columns", [None, 2, 3, 4, 5])
+def test_a_diffusion_averages_every_column_as_the_sparse_product_does(small_tube, columns):
+    """Up to four columns go through one compiled sweep a pass; the result is the product's."""
+    from engine.core.deformation.thickness import Diffusion
+
+    spread = Diffusion(small_tube, 0.3)
+    assert spread.passes > 1
+    x = np.random.default_rng(0).random(small_tube.n_vertices if columns is None else (small_tube.n_vertices, columns))
+    expected = x
+    for _ in range(spread.passes):
+        expected = spread.average @ expected
+    np.testing.assert_allclose(spread(x), expected, rtol=0, atol=1e-14)
+
+
 def test_offsets_that_turn_a_face_over_are_stilled_at_its_corners():
     P = np.array([[0.0, 0, 0], [1, 0, 0], [0, 1, 0], [5, 0, 0], [6, 0, 0], [5, 1, 0], [9, 0, 0], [9, 0, 0], [9, 1, 0]])
     F = np.array([[0, 1, 2], [3, 4, 5], [6, 7, 8]])     # the last one flat
