@@ -9,6 +9,7 @@ import os
 import sys
 
 from clients.cli.options import declare, floats, json_or_text, sent
+from engine.wire.commands import COMMANDS
 from clients.cli.progress import JobProgress
 
 
@@ -19,7 +20,7 @@ class JobFailed(Exception):
 # -- subcommands -------------------------------------------------------------------------
 
 def call(client, opts):
-    result = client.call(opts.cmd, **_key_values(opts.args))
+    result = client.call(opts.cmd, **_key_values(opts.args, opts.cmd))
     return result, json.dumps(result, default=_summary, indent=1)
 
 
@@ -383,13 +384,18 @@ def follow(client, job):
     return client.job_result(job, vertices=False)
 
 
-def _key_values(pairs):
+def _key_values(pairs, command=None):
+    """``{key: value}`` of ``key=value`` words, values as JSON (a bare word is a string); an
+    argument that ``command``'s declaration types as a string keeps its text as it is, so a job
+    id of digits alone (``job=451325323077``) is not sent as a number."""
+    declared = {a.name: a.type for a in COMMANDS[command].args} if command in COMMANDS else {}
     args = {}
     for pair in pairs:
         key, sep, value = pair.partition("=")
         if not sep or not key:
             raise SystemExit(f"rigless: arguments are key=value, got '{pair}'")
-        args[key] = json_or_text(value)   # a bare word is a string
+        parsed = json_or_text(value)
+        args[key] = value if declared.get(key) == "str" and not isinstance(parsed, str) else parsed
     return args
 
 

@@ -184,3 +184,15 @@ def test_list_jobs_says_which_results_were_evicted():
     _, text = listing(client, SimpleNamespace(what="jobs", mesh=None))
     first, second = text.splitlines()
     assert first.endswith("(result evicted)") and "evicted" not in second
+
+
+def test_call_keeps_a_declared_string_argument_as_text():
+    """A job id is hex: one of digits alone (``451325323077``) parsed as JSON went out as a number
+    and was refused (``'job' must be a non-empty string``)."""
+    from clients.cli.commands import _key_values
+
+    assert _key_values(["job=451325323077", "vertices=false"], "job.result") == {"job": "451325323077",
+                                                                                "vertices": False}
+    assert _key_values(["mesh=12", "refine=2"], "deform") == {"mesh": "12", "refine": 2}
+    assert _key_values(['mesh="a b"'], "deform") == {"mesh": "a b"}
+    assert _key_values(["x=12"], "plugin.own") == {"x": 12}    # undeclared: JSON as before
