@@ -6,7 +6,7 @@ mark a leg's segments.
 """
 
 import numpy as np
-import scipy.sparse as sp
+from numba import njit
 
 from engine.core.deformation.quality import EdgeLengths
 from engine.core.poses.rotations import nearest_rotations
@@ -33,19 +33,39 @@ def folded_faces(mesh, frames):
     (each the area-weighted mean of its faces' normals): turned inside out. Faces already
     folded so at rest (creases, tiny slivers of a scan) are not counted.
     """
-    F = mesh.faces
+    F = np.ascontiguousarray(mesh.faces, dtype=np.int64)
+    at_rest = _folded(np.ascontiguousarray(mesh.vertices, dtype=np.float64), F, mesh.n_vertices)
+    return np.array([int((_folded(np.ascontiguousarray(P), F, mesh.n_vertices) & ~at_rest).sum()) for P in frames],
+                    dtype=np.int64)
+
+
+@njit(cache=True)
+def _folded(P, F, n):
+    """``(m,)`` bool: faces ``F (m,3)`` of ``P (n,3)`` (any float type) whose normal points
+    against the sum of their corners' area-weighted vertex normals; one pass for the face
+    normals, one for the vertices', one for the test (ten times numpy's gathers and products)."""
     m = len(F)
-    corners = [np.ascontiguousarray(F[:, k]) for k in range(3)]   # contiguous ids gather fast
-    incidence = sp.csr_matrix((np.ones(3 * m), (F.ravel(), np.repeat(np.arange(m), 3))),
-                              shape=(mesh.n_vertices, m))           # face normals -> vertex normals
-
-    def folded(P):
-        a, b, c = (np.take(P, ids, axis=0).astype(np.float64) for ids in corners)
-        n = np.cross(b - a, c - a)
-        return np.einsum("ij,ij->i", n, incidence.T @ (incidence @ n)) < 0
-
-    at_rest = folded(mesh.vertices)
-    return np.array([int((folded(P) & ~at_rest).sum()) for P in frames], dtype=np.int64)
+    N = np.empty((m, 3))
+    V = np.zeros((n, 3))
+    for f in range(m):
+        a, b, c = F[f, 0], F[f, 1], F[f, 2]
+        ux, uy, uz = float(P[b, 0]) - P[a, 0], float(P[b, 1]) - P[a, 1], float(P[b, 2]) - P[a, 2]
+        vx, vy, vz = float(P[c, 0]) - P[a, 0], float(P[c, 1]) - P[a, 1], float(P[c, 2]) - P[a, 2]
+        N[f, 0], N[f, 1], N[f, 2] = uy * vz - uz * vy, uz * vx - ux * vz, ux * vy - uy * vx
+        for v in (a, b, c):
+            V[v, 0] += N[f, 0]
+            V[v, 1] += N[f, 1]
+            V[v, 2] += N[f, 2]
+    out = np.empty(m, dtype=np.bool_)
+    for f in range(m):
+        sx = sy = sz = 0.0
+        for k in range(3):
+            v = F[f, k]
+            sx += V[v, 0]
+            sy += V[v, 1]
+            sz += V[v, 2]
+        out[f] = N[f, 0] * sx + N[f, 1] * sy + N[f, 2] * sz < 0.0
+    return out
 
 
 def rigid_fits(rest, frames, ids):
