@@ -19,10 +19,9 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path[:0] = [str(ROOT), str(ROOT / "bench"), str(ROOT / "tests")]
 
-from clients.python.client import RemoteError  # noqa: E402
-from server import start_engine  # noqa: E402
+from server import start_engine, stop_engine  # noqa: E402
+from tests.helpers import SHARED_CHARACTERS  # noqa: E402
 
-CHARACTERS = ROOT.parent / "shared" / "characters"
 STAGES = ("load", "rig", "first deform")
 
 
@@ -41,11 +40,7 @@ def first_character(workspace, name, warm_up):
         stamps.append(time.perf_counter())
         vertices = client.call("mesh.list")["meshes"][0]["vertices"]
     finally:
-        try:
-            client.shutdown()
-        except RemoteError:
-            pass
-        proc.wait(30)
+        stop_engine(proc, client)
     return np.diff(stamps), vertices
 
 
@@ -54,7 +49,7 @@ def main():
     parser.add_argument("--character", default="FinalBaseMesh.obj", help="a file of ../shared/characters")
     parser.add_argument("--runs", type=int, default=3)
     opts = parser.parse_args()
-    source = CHARACTERS / opts.character
+    source = SHARED_CHARACTERS / opts.character
     if not source.exists():
         sys.exit(f"{source} not found: the shared characters live beside the repository")
     with tempfile.TemporaryDirectory() as workspace:

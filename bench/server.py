@@ -40,6 +40,15 @@ def start_engine(workspace, extra=()):
     raise RuntimeError("engine did not start")
 
 
+def stop_engine(proc, client):
+    """Shut the engine of :func:`start_engine` down and wait for its process."""
+    try:
+        client.shutdown()
+    except RemoteError:
+        pass
+    proc.wait(30)
+
+
 def timed(call, repeat):
     """Median seconds of ``repeat`` calls."""
     times = []
@@ -110,11 +119,7 @@ def main():
         client.job_cancel(job)
         busy_ms = np.array(busy) * 1e3
     finally:
-        try:
-            client.shutdown()
-        except RemoteError:
-            pass
-        proc.wait(30)
+        stop_engine(proc, client)
 
     n = mesh.n_vertices
     print(f"\n### Engine server ({opts.mesh}: {n} vertices, {len(mesh.faces)} faces, "

@@ -33,6 +33,12 @@ class EdgeLengths:
         self.a, self.b = (np.ascontiguousarray(ends) for ends in mesh.edges.T)
         self.rest = np.maximum(self.lengths(mesh.vertices), 1e-12)
 
+    def among(self, keep):
+        """These edges where ``keep (e,)`` bool is set, as an :class:`EdgeLengths` of their own."""
+        out = object.__new__(EdgeLengths)
+        out.a, out.b, out.rest = (np.ascontiguousarray(x[keep]) for x in (self.a, self.b, self.rest))
+        return out
+
     def lengths(self, P):
         """``(e,)`` edge lengths at positions ``P (n,3)``."""
         return _lengths(np.ascontiguousarray(P), self.a, self.b)

@@ -9,8 +9,8 @@ linear estimate restores the rest volume exactly. No edge is stretched or compre
 cap (nor past its strain before the correction, where that is more), and no face turned over
 (folds, skin compressed at a joint, lose area too, and pushing them out can turn faces over):
 the offsets are cut where they would be, and the scale solved again; where the cuts leave too
-little to move, the volume comes out short of the rest volume rather than the cap broken. Cost: one diffusion (sparse products) and compiled passes over the faces and edges, no
-solve.
+little to move, the volume comes out short of the rest volume rather than the cap broken.
+Cost: one diffusion and compiled passes over the faces and edges, no solve.
 
 An open mesh (a character with a neck hole, shells cut at the sleeves) encloses the volume of
 its :class:`Caps`: each boundary loop closed by a fan to the mean of its vertices, a virtual
@@ -71,7 +71,6 @@ class VolumeKeeper:
         self.rest_volume = self.caps.volume(mesh.vertices)
         self.rest_area = _vertex_areas(mesh.vertices, self.faces, mesh.n_vertices)
         self.mobility = np.asarray(mobility, dtype=np.float64)
-        self.edges = EdgeLengths(mesh)
         self._spread = Diffusion(mesh, radius, _PASSES)
         # Where every corner is rigid the offsets stay 0: the scale's cubic, the strain caps and
         # the turned faces need only the faces and edges that touch a movable vertex (a third
@@ -79,10 +78,8 @@ class VolumeKeeper:
         movable = self.caps.closed(self.mobility[:, None])[:, 0] > 0   # a cap's centre moves with its loop
         self._cap_faces = np.ascontiguousarray(self.caps.faces[movable[self.caps.faces].any(axis=1)])
         self._faces = np.ascontiguousarray(self.faces[movable[self.faces].any(axis=1)])
-        moving = movable[self.edges.a] | movable[self.edges.b]
-        self._edges = np.flatnonzero(moving)
-        self._a, self._b = (np.ascontiguousarray(end[moving]) for end in (self.edges.a, self.edges.b))
-        self._rest = np.ascontiguousarray(self.edges.rest[moving])
+        edges = EdgeLengths(mesh)
+        self._edges = edges.among(movable[edges.a] | movable[edges.b])
 
     def correct(self, P):
         """``P`` ``(n,3)`` moved along its normals so the enclosed volume is the rest volume.
@@ -105,13 +102,14 @@ class VolumeKeeper:
         normals, change = spread[:, :3], spread[:, 3]   # one diffusion for both: one sweep a pass
         floor = _FLOOR * max(change.mean(), 1e-3)
         closed = self.caps.closed(P)
-        allowed = np.maximum(self.edges.strains(P)[self._edges], _STRAIN_CAP)
+        edges = self._edges
+        allowed = np.maximum(edges.strains(P), _STRAIN_CAP)
 
         def scale(D):
             return _cubic_root(_coefficients(closed, self.caps.closed(D), self._cap_faces), self.rest_volume - volume)
 
         def cut(D, s, reach):
-            over = _cut(P, D, s, self._a, self._b, self._rest, allowed, reach)
+            over = _cut(P, D, s, edges.a, edges.b, edges.rest, allowed, reach)
             return _still_turned(P, D, s, self._faces) or over
 
         D = (self.mobility * (floor + change))[:, None] * normals
