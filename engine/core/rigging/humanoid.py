@@ -43,7 +43,7 @@ from engine.core.geometry.proxy import proxy_surface, surface_samples
 from engine.core.geometry.sections import Slicer
 from engine.core.rigging.skinrig import JOINT_NAMES, PARENTS, PARTS, body_frame, side_and_kind, skin_rig
 from engine.core.rigging.posingposes import posing_poses
-from engine.core.rigging.segments import held_whole, rigid_leg_pieces, skinned_pieces
+from engine.core.rigging.segments import blended_pieces, held_whole, rigid_leg_pieces, skinned_pieces
 from engine.core.rigging.walkposes import walk_poses
 from engine.errors import RigError
 
@@ -306,7 +306,8 @@ def rig_humanoid(mesh, up=None, front=None, amplitudes=None, joints=None, use_sk
         _check_upright(joints, frame)
     poses, hold = walk_poses(joints, frame, amplitudes, still=guesses.hanging_arms)   # a fused arm's swing would tear it
     handles = propose_handles(mesh.vertices, joints, parts, params, frame, mesh.edges, lowered="arms_down" in hold,
-                              shells=mesh.component_labels, rigid=rigid, guessed=guesses.parts(), held=held)
+                              shells=mesh.component_labels, rigid=rigid, guessed=guesses.parts(), held=held,
+                              blended=blended_pieces(mesh.skin, mesh.component_labels))
     posing = posing_poses(joints, frame)
     source = "user" if given else "skin" if skinned is not None else "geometry"
     return HumanoidRig(frame, joints, parts, handles, poses + posing.poses, hold, source, posing, guesses.lines,
@@ -555,7 +556,8 @@ def _props_ride(V, F, shell, label, reach):
         label[shell == k] = label[body[j[np.argmin(d)]]]
 
 
-def propose_handles(V, joints, parts, params, frame, edges, shells, lowered=False, rigid=None, guessed=(), held=None):
+def propose_handles(V, joints, parts, params, frame, edges, shells, lowered=False, rigid=None, guessed=(), held=None,
+                    blended=()):
     """Handles as part cores clear of the joints (see :data:`_TRUNK_HANDLES`, :data:`_LIMB_HANDLES`)
     and at least :data:`HANDLE_GAP` apart, :data:`UNJOINED_GAP` where their parts share no joint.
 
@@ -574,7 +576,8 @@ def propose_handles(V, joints, parts, params, frame, edges, shells, lowered=Fals
     handles rigid after the gaps are kept: it lies on shells of its own, and the gap kept from
     an armband skinned to Ely's forearm, reaching to her shoulder, took a third of her head
     handle. A small shell a handle would hold only in part is left out of it, to ride whole as
-    a rigid piece (:func:`_without_split_pieces`).
+    a rigid piece, and so is one of the ``blended`` shells (labels, skinned uniformly over two
+    joints) (:func:`_without_split_pieces`).
     """
     rigid = rigid or {}
     cores = _cores(V, joints, parts, params, frame, shells, lowered, guessed)
@@ -599,7 +602,7 @@ def propose_handles(V, joints, parts, params, frame, edges, shells, lowered=Fals
         kept[name] = np.union1d(kept[name], ids)
         firm[ids] = True
     whole |= firm
-    kept = _without_split_pieces(_unjoined(kept, edges, whole), V, shells, whole)
+    kept = _without_split_pieces(_unjoined(kept, edges, whole), V, shells, whole, blended)
     return [_handle(name, kept[name], cores[name][1], V, TAPER * frame.height, shells, firm) for name in names]
 
 
@@ -618,21 +621,28 @@ def _unjoined(kept, edges, whole):
     return {name: ids if ends[ids].all() else ids[~ends[ids]] for name, ids in kept.items()}
 
 
-def _without_split_pieces(kept, V, shells, whole):
+def _without_split_pieces(kept, V, shells, whole, blended=()):
     """``kept`` (handle -> vertex ids) without the vertices of small shells (bounding-box diagonal
-    under :data:`engine.core.geometry.shells.PIECE_EXTENT` of the mesh's) that a handle holds only
-    in part, unless that leaves it empty or they are flagged ``whole (n,)``: such a shell (a belt
-    knot, a button) is then carried whole as a rigid piece (:class:`engine.core.geometry.shells.Pieces`),
-    where the handle's border would split it and tear its free half (Madara's belt knots, half in
-    the pelvis handle, stretched 1.65 as the hip bent; 4-step walk strain 0.65 -> 0.46 with
-    :data:`engine.core.geometry.shells.PIECE_SLACK` at 0.005)."""
+    under :data:`engine.core.geometry.shells.PIECE_EXTENT` of the mesh's) and of ``blended``
+    shells (labels: :func:`engine.core.rigging.segments.blended_pieces`) that a handle holds only
+    in part, unless they are flagged ``whole (n,)``: such a shell (a belt knot, a button, a
+    mech's joint ball) is then carried whole (small, as a rigid piece:
+    :class:`engine.core.geometry.shells.Pieces`), where the handle's border would split it and
+    tear its free half (Madara's belt knots, half in the pelvis handle, stretched 1.65 as the hip
+    bent; 4-step walk strain 0.65 -> 0.46 with :data:`engine.core.geometry.shells.PIECE_SLACK`
+    at 0.005; a Quaternius mech's shoulder ball, half in the chest handle, 0.58 -> 0.27). A
+    handle left empty keeps its blended shells, then its small ones too."""
     counts = np.bincount(shells)
     small = group_diagonals(V, shells) < PIECE_EXTENT * float(np.linalg.norm(np.ptp(V, axis=0)))
+    even = np.zeros(len(counts), dtype=bool)
+    even[np.asarray(blended, dtype=np.int64)] = True
     trimmed = {}
     for name, ids in kept.items():
         held = np.bincount(shells[ids], minlength=len(counts))
-        split = (small & (held > 0) & (held < counts))[shells[ids]] & ~whole[ids]
-        trimmed[name] = ids if split.all() else ids[~split]
+        split = ((held > 0) & (held < counts))[shells[ids]] & ~whole[ids]
+        tiny, uniform = split & small[shells[ids]], split & even[shells[ids]]
+        trimmed[name] = next(ids[keep] for keep in (~(tiny | uniform), ~tiny, np.ones(len(ids), dtype=bool))
+                             if keep.any())
     return trimmed
 
 

@@ -30,6 +30,8 @@ COVER = 0.7
 MAX_SPAN = 0.7
 #: A vertex is skinned rigidly when one joint carries at least this share of its weight.
 RIGID_WEIGHT = 0.99
+#: A shell is skinned uniformly when each joint's weight varies over it by at most this much.
+BLEND_SPREAD = 0.02
 #: The leg's parts, top to bottom, and the joint between each two.
 LEG = ("thigh", "shin", "foot")
 BETWEEN = ("knee", "ankle")
@@ -48,6 +50,35 @@ def skinned_pieces(skin, shells):
     joints_per_shell = np.bincount(np.unique(np.stack([shells, joint]), axis=1)[0], minlength=len(counts))
     loose = np.bincount(shells, weights=~rigid, minlength=len(counts)) > 0
     return np.flatnonzero((joints_per_shell == 1) & ~loose & (counts < 0.5 * len(shells)))
+
+
+def blended_pieces(skin, shells):
+    """``(k,)`` labels of the shells the file skins uniformly over two or more joints: every
+    vertex has the same weights (within :data:`BLEND_SPREAD`), none of them
+    :data:`RIGID_WEIGHT` (those are :func:`skinned_pieces`). Skinning moves such a shell by one
+    blended transform, whole: a mech's shoulder ball carried half by the clavicle and half by
+    the upper arm. None of them is the body (half the vertices or more)."""
+    if skin is None:
+        return np.zeros(0, dtype=np.int64)
+    W = skin.weights.tocoo()
+    count = shells.max() + 1
+    sizes = np.bincount(shells, minlength=count)
+    cells = shells[W.row] * skin.weights.shape[1] + W.col        # (shell, joint) of each weight
+    key, at = np.unique(cells, return_inverse=True)
+    mean = np.bincount(at, weights=W.data) / sizes[key // skin.weights.shape[1]]
+    lo = np.full(len(key), np.inf)
+    hi = np.full(len(key), -np.inf)
+    np.minimum.at(lo, at, W.data)
+    np.maximum.at(hi, at, W.data)
+    shell = key // skin.weights.shape[1]
+    listed = np.bincount(at, minlength=len(key))            # a weight missing on a vertex is a 0
+    lo = np.where(listed < sizes[shell], 0.0, lo)
+    even = np.ones(count, dtype=bool)
+    np.logical_and.at(even, shell, (hi - lo <= BLEND_SPREAD))
+    top = np.zeros(count)
+    np.maximum.at(top, shell, mean)
+    total = np.bincount(shell, weights=mean, minlength=count)
+    return np.flatnonzero(even & (top < RIGID_WEIGHT) & (total > 0.5) & (sizes < 0.5 * len(shells)) & (sizes > 0))
 
 
 def rigid_leg_pieces(V, joints, parts, shells, up):

@@ -458,3 +458,54 @@ def test_a_held_piece_resting_on_a_surface_that_deforms_is_let_go_and_one_among_
     kept = _off_the_surface(plates, shells, np.array([[5, 6], [4, 7], [3, 0]]))
     assert sorted(kept) == sorted(plates)
     assert _off_the_surface(plates, shells, np.array([[3, 0], [4, 1], [5, 6]])) == {}
+
+
+def test_shells_skinned_uniformly_over_two_joints_are_blended_pieces():
+    """Skinning moves a shell whose every vertex has the same weights by one blended
+    transform, whole; one weighted wholly to one joint is a rigidly skinned piece instead,
+    and a shell whose weights vary, or that has none, is neither."""
+    from engine.core.rigging.segments import blended_pieces
+
+    shells = np.repeat([0, 1, 2, 3, 4], [20, 3, 3, 3, 3])     # the body, then four small shells
+    rows = {1: [(0, 0.5), (1, 0.5)], 2: [(0, 1.0)], 4: [(0, 0.7), (2, 0.3)]}
+    W = sp.lil_matrix((len(shells), 3))
+    W[:20, 0] = 1.0
+    for shell, weights in rows.items():
+        for joint, w in weights:
+            W[shells == shell, joint] = w
+    W[np.flatnonzero(shells == 4)[0], 2] = 0.2                 # one vertex of shell 4 weighs otherwise
+    W[np.flatnonzero(shells == 4)[0], 0] = 0.8
+    skin = Skin(["a", "b", "c"], np.array([-1, 0, 1]), np.tile(np.eye(4), (3, 1, 1)), np.tile(np.eye(4), (3, 1, 1)),
+                W.tocsr(), {})
+    assert blended_pieces(skin, shells).tolist() == [1]
+    assert blended_pieces(None, shells).tolist() == []
+
+
+def test_a_joint_ball_skinned_half_to_each_bone_is_never_split_between_handles(character, skin):
+    """A mech's joint ball, a shell around the elbow weighted 0.5 to the upper arm and 0.5 to
+    the forearm: the upper arm's handle held part of it, the forearm turned the rest and the
+    ball stretched (a Quaternius mech's shoulder ball, half in the chest handle: walk 0.27 ->
+    0.58). It is no part of a handle now, and rides whole; weighted unevenly (a sleeve), the
+    two handles hold their ends of it."""
+    V, F = character.mesh.vertices, character.mesh.faces
+    centre = character.joints["left_elbow"]
+    u, v = np.meshgrid(np.linspace(0.2, np.pi - 0.2, 8), np.linspace(0, 2 * np.pi, 12, endpoint=False))
+    ball = centre + 0.1 * np.stack([np.sin(u) * np.cos(v), np.cos(u), np.sin(u) * np.sin(v)], axis=-1).reshape(-1, 3)
+    from scipy.spatial import ConvexHull
+    faces = ConvexHull(ball).simplices + len(V)
+    ids = len(V) + np.arange(len(ball))
+    order = list(skin.joint_names)
+    upper, lower = order.index("mixamorig:LeftArm"), order.index("mixamorig:LeftForeArm")
+
+    def rigged(share):
+        W = sp.vstack([skin.weights, sp.csr_matrix((len(ball), len(order)))]).tolil()
+        W[ids, upper] = 1.0 - share
+        W[ids, lower] = share
+        worn = Skin(skin.joint_names, skin.parents, skin.bind, skin.node, W.tocsr(), skin.humanoid)
+        mesh = Mesh(np.vstack([V, ball]), np.vstack([F, faces]), name="ball", skin=worn)
+        return rig_humanoid(mesh)
+
+    held = [np.isin(ids, h.vertices).sum() for h in rigged(np.full(len(ball), 0.5)).handles]
+    assert all(count in (0, len(ball)) for count in held)
+    uneven = rigged(np.clip((ball[:, 0] - centre[0]) / 0.2 + 0.5, 0, 1))     # towards the hand, more to it
+    assert any(0 < np.isin(ids, h.vertices).sum() < len(ball) for h in uneven.handles)
