@@ -78,6 +78,7 @@ from engine.core.deformation.rigidity import calibrated
 from engine.core.poses.rotations import extrapolate
 from engine.core.geometry.shells import Shells
 from engine.core.deformation.thickness import inner_diameter, solidity as solidity_field
+from engine.core.deformation.strainlimit import StrainLimiter
 from engine.core.deformation.volume import VolumeKeeper
 
 CARRIERS = ("smooth", "blend")
@@ -231,7 +232,7 @@ class Deformer:
             self._local = to_local(self._delta, self._frames.frames(rest_smooth))
         else:
             self._fixed_detail = self._factor.solve(self._system.detail(self._delta))
-        self._refiner = self._volume = self._inner = None
+        self._refiner = self._volume = self._inner = self._limiter = None
         self._warm = WarmStart()     # the history of deform(..., warm=True)
         self._edges = None   # the EdgeLengths of _largest_strain, on first use
         self.last_stats = {}
@@ -319,6 +320,22 @@ class Deformer:
         with self._blas.limit(limits=1, user_api="blas"):
             P, offset = self._volume_keeper().correct(positions)
             return self._carry(P), offset
+
+    def limit_strain(self, positions, limit):
+        """``positions (n,3)`` of a deform with the few edges left past ``limit`` (largest
+        ``|l / l_rest - 1|``) brought within it by small moves of the free vertices about
+        them (:mod:`engine.core.deformation.strainlimit`), the rigid pieces and the shells that
+        follow carried again; unchanged where that would not lower the largest strain
+        invisibly.
+
+        Returns
+        -------
+        (n,3) float64 array, and whether it was changed."""
+        if self._limiter is None or self._limiter.limit != limit:
+            mobility = np.where(self._rigid, 0.0, 1.0 - self._constraints.paint)
+            self._limiter = StrainLimiter(self.mesh, mobility, limit)
+        P, moved = self._limiter.apply(positions)
+        return (self._carry(P) if moved else P), moved
 
     def _carry(self, P):
         """``P (n,3)`` with the rigid pieces and then the shells without a handle moved as

@@ -319,6 +319,20 @@ def check_cancel(cancel, message):
         raise Cancelled(message)
 
 
+def strain_limited(deformer, frames, limit, cancel=None):
+    """``frames (N,n,3)`` of ``deformer``'s mesh with each frame's few edges left past the
+    strain ``limit`` brought within it by small moves about them, in place
+    (:meth:`engine.core.deformation.deformer.Deformer.limit_strain`; frames it would change
+    visibly stay as solved); returns ``(N,)`` bool, the frames changed."""
+    changed = np.zeros(len(frames), dtype=bool)
+    for f, P in enumerate(frames):
+        check_cancel(cancel, f"cancelled limiting the strain of frame {f} of {len(frames)}")
+        limited, changed[f] = deformer.limit_strain(P, limit)
+        if changed[f]:
+            frames[f] = limited
+    return changed
+
+
 def _checked_hold(library, hold):
     """``hold`` as checked weights of poses in ``library`` (``{}`` when none)."""
     if not hold:

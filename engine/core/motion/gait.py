@@ -13,7 +13,8 @@ import numpy as np
 
 from engine.core import checks
 from engine.core.motion import walkmetrics
-from engine.core.motion.animation import DEFAULT_FPS, Animation, Driver, SearchSettings, check_cancel, frame_times
+from engine.core.motion.animation import (DEFAULT_FPS, Animation, Driver, SearchSettings, check_cancel, frame_times,
+                                          strain_limited)
 from engine.core.poses.posespace import DEFAULT_BOUNDS
 from engine.core.motion.paths import Path
 from engine.core.poses.transforms import rotation_matrix
@@ -211,6 +212,8 @@ def walk(deformer, left_foot, right_foot, steps=4, step_length=None, slope_deg=0
     refine, volume
         Deformation quality of every frame (:class:`engine.core.motion.animation.Driver`): warm-started
         refinement iterations per frame and volume keeping; 0 and False are the paper's method.
+        Refined, a frame a few edges leave past the strain limit is strain-limited last
+        (:func:`engine.core.motion.animation.strain_limited`).
 
     Returns
     -------
@@ -336,6 +339,8 @@ def gait(deformer, left_foot, right_foot, schedule, lift=None, slope_deg=0.0, fp
 
         lift = _aimed_lift(first_swing, lift, swing_knee, deformer, joints)
     anim = driver.run(times, fps, *tracks(lift), roots, progress, cancel, periodic=in_place, snap=snap)
+    if refine:
+        strain_limited(deformer, anim.vertices, walkmetrics.STRAIN_LIMIT, cancel)
     check_cancel(cancel, "cancelled before the clip was measured")
     return _assessed(Walk(**vars(anim), stance=planted, leg_length=leg, in_place=bool(in_place)),
                      deformer, frame.up, joints)

@@ -42,7 +42,9 @@ seconds. The whole body rises so that the feet's undersides stand on the charact
 (:meth:`_Plan._lift`), and a foot off the ground that still sinks under it turns to clear it
 (:meth:`_Plan._clear`); a body laid on the ground (a roll, a fall) rises above it
 (:meth:`_Plan._above_floor`). Every frame then deforms in direct mode
-(:meth:`engine.core.deformation.deformer.Deformer.deform`, warm-started refinement).
+(:meth:`engine.core.deformation.deformer.Deformer.deform`, warm-started refinement); the volume
+is kept after, the strain limited first (:meth:`~engine.core.deformation.deformer.Deformer.limit_strain`,
+:meth:`~engine.core.deformation.deformer.Deformer.keep_volume`).
 """
 
 from dataclasses import dataclass, field, replace
@@ -56,7 +58,7 @@ from scipy.spatial.transform import Rotation
 
 from engine.core import checks
 from engine.core.motion import footing, walkmetrics
-from engine.core.motion.animation import DEFAULT_FPS, OFFLINE_REFINE, check_cancel, frame_refine
+from engine.core.motion.animation import DEFAULT_FPS, OFFLINE_REFINE, check_cancel, frame_refine, strain_limited
 from engine.core.motion.clips import REQUIRED_JOINTS, TRUNK_JOINTS, joint_map
 from engine.core.deformation.deformer import MAX_REFINE, WarmStart
 from engine.core.deformation.quality import EdgeLengths
@@ -245,7 +247,10 @@ def retarget(deformer, rig, clip, in_place=False, fps=None, start=None, end=None
         Output rate (default :data:`~engine.core.motion.animation.DEFAULT_FPS`) and the part of the clip
         to play, seconds (:meth:`engine.core.motion.clips.Clip.resampled`).
     refine : int
-        Refinement iterations of every frame, as for :class:`engine.core.motion.animation.Driver`.
+        Refinement iterations of every frame, as for :class:`engine.core.motion.animation.Driver`;
+        refined, a frame a few edges leave past the strain limit is strain-limited before the
+        volume is kept (:func:`engine.core.motion.animation.strain_limited`; the volume keeper
+        takes no edge past the limit again).
     volume : bool
         Keep the enclosed volume (an open mesh's holes capped; on by default, unlike a walk's):
         the frames are solved, eased and settled without it, then each is moved along its
@@ -403,6 +408,10 @@ def prepare(deformer, rig, clip, in_place=False, fps=None, start=None, end=None,
         plan_used, measured = runs[best]
         if refine:    # after the easing, so its choices stay the strains' of two iterations a frame
             measured = settle(plan_used, frames, rotations, measured, progress, cancel)
+        if refine:    # before the volume, which takes no edge past the limit again
+            changed = strain_limited(deformer, frames, walkmetrics.STRAIN_LIMIT, cancel)
+            if changed.any() and not volume:
+                measured[changed] = zone_strains(frames[changed])
         if volume:
             for f in range(N):
                 check_cancel(cancel, f"cancelled keeping the volume of frame {f} of {N}")

@@ -191,6 +191,11 @@ def test_zone_strains_take_each_edge_to_the_handle_of_its_nearest_joint_and_a_kn
         assert np.count_nonzero(strains[:-1] > 1e-9) == 1 and strains[2] == 0.0
 
 
+def _unlimited(deformer, frames, limit, cancel=None):
+    """``strain_limited`` changing no frame."""
+    return np.zeros(len(frames), dtype=bool)
+
+
 def test_an_elbow_bent_past_what_its_zone_carries_is_eased_within_the_strain_limit(rigged, tmp_path, monkeypatch):
     """The biped's forearm folded 130 degrees: the tube's bend limit alone leaves the surface
     strained far over the limit; easing takes a third of that off, the elbow still bending with
@@ -198,6 +203,7 @@ def test_an_elbow_bent_past_what_its_zone_carries_is_eased_within_the_strain_lim
     deformer, rig = rigged
     folded = [{"LeftForeArm": (0.0, -130.0 * min(1.0, f / 6), 0.0)} for f in range(13)]
     clip = read_clip(write_bvh(tmp_path / "fold.bvh", folded))
+    monkeypatch.setattr(retargeting, "strain_limited", _unlimited)       # the easing alone
     eased = retarget(deformer, rig, clip, fps=24, refine=2)
     monkeypatch.setattr(retargeting, "EASE_PASSES", 0)
     plain = retarget(deformer, rig, clip, fps=24, refine=2)
@@ -206,6 +212,27 @@ def test_an_elbow_bent_past_what_its_zone_carries_is_eased_within_the_strain_lim
     bend, unbent = (handle_bend(rig, rest, r.vertices, "left_upper_arm", "left_forearm") for r in (eased, plain))
     assert np.all(np.diff(bend[:7]) > 0)                               # rising as the clip folds it
     assert bend[-1] >= EASE_LEAST * unbent[-1] - 1.0
+
+
+def test_a_fold_left_over_the_limit_is_brought_within_it_by_small_moves_last(rigged, tmp_path, monkeypatch):
+    """The 130-degree fold played without easing strains the elbow far over the limit; a few
+    of its edges carry most of it, so the strain limiter (last, after the volume) brings them
+    within it by moves under MOST_MOVE of the diagonal, the elbow bent as much."""
+    from engine.core.deformation.strainlimit import MOST_MOVE
+
+    deformer, rig = rigged
+    folded = [{"LeftForeArm": (0.0, -130.0 * min(1.0, f / 6), 0.0)} for f in range(13)]
+    clip = read_clip(write_bvh(tmp_path / "fold.bvh", folded))
+    monkeypatch.setattr(retargeting, "EASE_PASSES", 0)
+    limited = retarget(deformer, rig, clip, fps=24, refine=2)
+    monkeypatch.setattr(retargeting, "strain_limited", _unlimited)
+    raw = retarget(deformer, rig, clip, fps=24, refine=2)
+    assert raw.max_strain > 1.3 * STRAIN_LIMIT and limited.max_strain <= STRAIN_LIMIT
+    assert not any(w.startswith("strained") for w in limited.warnings)
+    assert np.linalg.norm(limited.vertices - raw.vertices, axis=2).max() <= MOST_MOVE * deformer.mesh.bbox_diagonal
+    rest = deformer.mesh.vertices
+    bends = [handle_bend(rig, rest, r.vertices, "left_upper_arm", "left_forearm") for r in (limited, raw)]
+    np.testing.assert_allclose(bends[0], bends[1], atol=1.0)
 
 
 def test_a_clip_whose_toe_joints_hang_below_its_ankles_plays_with_its_feet_level(rigged, tmp_path):
@@ -480,6 +507,7 @@ def test_an_easing_pass_that_strains_more_ends_the_easing(rigged, tmp_path, monk
         return strains
 
     monkeypatch.setattr(retargeting._ZoneStrains, "__call__", worse_each_time)
+    monkeypatch.setattr(retargeting, "strain_limited", _unlimited)       # measures no frame again
     frames = [{"LeftForeArm": (0.0, 0.0, 9.0 * f)} for f in range(13)]        # the left elbow bends to 108
     retarget(deformer, rig, read_clip(write_bvh(tmp_path / "elbow.bvh", frames)), refine=2, volume=False)
     passes = [n for n in calls if n > 1]          # the settling after them measures a frame at a time

@@ -251,6 +251,22 @@ def test_pose_walk_bends_the_knees_and_keeps_the_feet_planted(rig, rigged):
     assert facts["knee_flexion"] == clip.knee_flexion and facts["loop_error"] is None
 
 
+def test_a_refined_walk_is_strain_limited_with_its_feet_still_planted(rig, rigged, monkeypatch):
+    """Under a limit lower than its strain, a refined walk's frames are brought within it by
+    small moves, its feet held where they were."""
+    from engine.core.motion import gait, walkmetrics
+
+    d, lib = rigged
+    monkeypatch.setattr(gait, "strain_limited", lambda deformer, frames, limit, cancel=None: None)
+    raw = walk(d, library=lib, steps=2, refine=2, **rig.walk_options())
+    monkeypatch.undo()
+    monkeypatch.setattr(walkmetrics, "STRAIN_LIMIT", 0.8 * raw.max_strain)
+    limited = walk(d, library=lib, steps=2, refine=2, **rig.walk_options())
+    assert limited.max_strain <= walkmetrics.STRAIN_LIMIT < raw.max_strain and not limited.strained
+    assert limited.max_foot_slide <= 1e-3 and limited.max_folded_faces == 0
+    assert np.abs(limited.vertices - raw.vertices).max() <= 0.01 * d.mesh.bbox_diagonal
+
+
 def test_a_trailing_foot_rolls_onto_its_toe_before_it_swings(rig, rigged):
     """Heel-off: the leg of a foot left behind reaches it by the foot's roll, not by the body
     sinking; the front of the sole stays on the ground."""

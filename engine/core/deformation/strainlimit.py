@@ -1,0 +1,152 @@
+"""Strain limiting: a deformed frame's few edges stretched or squeezed past a limit, brought
+within it by moving the free vertices about them a little.
+
+A solve minimises an energy over the whole surface, so it may leave a handful of short edges
+past the limit where the stretch gathers (the front of a knee folded 90 degrees, a skirt's
+panel between the thighs) while the edges beside them have room. Each edge over the limit is
+projected back to it, moving its two ends along it in proportion to their mobility (Provot
+1995's strain limiting, as position-based dynamics runs it: Gauss-Seidel sweeps over the
+edges about the strained ones), until none is over or the sweeps run out.
+
+The frame is kept only when that helps and shows no more than a touch: its largest strain
+falls, no face about the moved vertices turns over, and none moves farther than
+:data:`MOST_MOVE` of the mesh's diagonal. A strain that the surface's shape imposes (a robe's
+hem spanning two striding feet) would take a visible move, and the frame is left as solved.
+"""
+
+import numpy as np
+from numba import njit
+
+from engine.core.deformation.quality import EdgeLengths
+
+#: Rings of vertices about the strained edges whose edges the sweeps cover.
+RINGS = 8
+#: Sweeps over those edges at most.
+SWEEPS = 300
+#: Farthest a vertex may move, fraction of the mesh's bounding-box diagonal (a CMU crouch's
+#: knee on the Mannequin: 0.0006 of its height; Madara's skirt panels up to 0.005).
+MOST_MOVE = 0.01
+#: Edges are brought to this share of the limit, so rounding leaves none over it.
+AIM = 0.98
+
+
+class StrainLimiter:
+    """Strain limiting on one mesh.
+
+    Parameters
+    ----------
+    mesh : engine.core.geometry.mesh.Mesh
+    mobility : (n,) float array
+        How freely each vertex moves, 0 (held) to 1 (free): a handle's rigid vertices stay.
+    limit : float
+        The largest ``|l / l_rest - 1|`` allowed.
+    """
+
+    def __init__(self, mesh, mobility, limit):
+        self.mesh, self.limit = mesh, float(limit)
+        self.edges = EdgeLengths(mesh)
+        self.mobility = np.ascontiguousarray(mobility, dtype=np.float64)
+        adjacency = mesh.adjacency
+        self._neighbours = (adjacency.indptr, adjacency.indices)
+        self._faces = np.ascontiguousarray(mesh.faces, dtype=np.int64)
+        self._reach = MOST_MOVE * mesh.bbox_diagonal
+
+    def apply(self, P):
+        """``(P', moved)``: ``P (n,3)`` with its strains limited, as a new float64 array, and
+        whether it was changed (``P`` itself, as float64, when nothing was over the limit or
+        the limited frame was not kept)."""
+        P = np.array(P, dtype=np.float64)
+        strains = self.edges.strains(P)
+        worst = float(strains.max(initial=0.0))
+        if worst <= self.limit:
+            return P, False
+        over = strains > self.limit
+        region = _grown(np.concatenate([self.edges.a[over], self.edges.b[over]]), *self._neighbours,
+                        self.mesh.n_vertices, RINGS)
+        local = region[self.edges.a] | region[self.edges.b]
+        a, b, rest = self.edges.a[local], self.edges.b[local], self.edges.rest[local]
+        weight = np.where(region, self.mobility, 0.0)      # nothing outside the region moves
+        Q = P.copy()
+        _project(Q, a, b, rest, weight, AIM * self.limit, self.limit, SWEEPS)
+        outside = float(strains[~local].max(initial=0.0))  # edges the sweeps left alone
+        lower = max(outside, float(np.abs(self.edges.among(local).lengths(Q) / rest - 1.0).max())) < worst
+        near = np.linalg.norm(Q[region] - P[region], axis=1).max() <= self._reach
+        if not (lower and near) or _turned_over(P, Q, self._faces, region):
+            return P, False
+        return Q, True
+
+
+@njit(cache=True)
+def _grown(seeds, indptr, indices, n, rings):
+    """``(n,)`` bool: the vertices ``seeds`` and those within ``rings`` edges of them (the
+    mesh's adjacency ``indptr``, ``indices``), breadth first."""
+    inside = np.zeros(n, dtype=np.bool_)
+    front = np.unique(seeds)
+    inside[front] = True
+    for _ in range(rings):
+        count = 0
+        grown = np.empty(indptr[-1], dtype=np.int64)
+        for v in front:
+            for k in range(indptr[v], indptr[v + 1]):
+                u = indices[k]
+                if not inside[u]:
+                    inside[u] = True
+                    grown[count] = u
+                    count += 1
+        front = grown[:count]
+    return inside
+
+
+@njit(cache=True)
+def _turned_over(P, Q, F, region):
+    """Whether a face ``F (m,3)`` with a corner in ``region (n,)`` points against itself from
+    ``P (n,3)`` to ``Q (n,3)`` (normals with a negative dot product)."""
+    for f in range(len(F)):
+        i, j, k = F[f, 0], F[f, 1], F[f, 2]
+        if not (region[i] or region[j] or region[k]):
+            continue
+        ax, ay, az = _normal(P, i, j, k)
+        bx, by, bz = _normal(Q, i, j, k)
+        if ax * bx + ay * by + az * bz < 0.0:
+            return True
+    return False
+
+
+@njit(cache=True, inline="always")
+def _normal(X, i, j, k):
+    """The (unnormalised) normal of the face ``i, j, k`` of ``X (n,3)``."""
+    ux, uy, uz = X[j, 0] - X[i, 0], X[j, 1] - X[i, 1], X[j, 2] - X[i, 2]
+    vx, vy, vz = X[k, 0] - X[i, 0], X[k, 1] - X[i, 1], X[k, 2] - X[i, 2]
+    return uy * vz - uz * vy, uz * vx - ux * vz, ux * vy - uy * vx
+
+
+@njit(cache=True)
+def _project(P, a, b, rest, weight, aim, limit, sweeps):
+    """Bring each edge ``a[k]-b[k]`` of ``P (n,3)`` (in place) within ``1 +- aim`` times its
+    ``rest`` length by moving its ends along it in proportion to their ``weight``, sweep after
+    sweep until a sweep meets none past ``limit`` (of those that can move) or ``sweeps`` are
+    done; returns the sweeps run."""
+    lo, hi = 1.0 - aim, 1.0 + aim
+    for sweep in range(sweeps):
+        worst = 0.0
+        for k in range(len(a)):
+            i, j = a[k], b[k]
+            wi, wj = weight[i], weight[j]
+            if wi + wj <= 0.0:
+                continue
+            dx, dy, dz = P[j, 0] - P[i, 0], P[j, 1] - P[i, 1], P[j, 2] - P[i, 2]
+            length = np.sqrt(dx * dx + dy * dy + dz * dz)
+            worst = max(worst, abs(length / rest[k] - 1.0))
+            target = min(max(length, lo * rest[k]), hi * rest[k])
+            if target == length or length == 0.0:
+                continue
+            c = (length - target) / (length * (wi + wj))
+            P[i, 0] += wi * c * dx
+            P[i, 1] += wi * c * dy
+            P[i, 2] += wi * c * dz
+            P[j, 0] -= wj * c * dx
+            P[j, 1] -= wj * c * dy
+            P[j, 2] -= wj * c * dz
+        if worst <= limit:
+            return sweep
+    return sweeps
