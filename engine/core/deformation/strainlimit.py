@@ -6,7 +6,7 @@ past the limit where the stretch gathers (the front of a knee folded 90 degrees,
 panel between the thighs) while the edges beside them have room. Each edge over the limit is
 projected back to it, moving its two ends along it in proportion to their mobility (Provot
 1995's strain limiting, as position-based dynamics runs it: Gauss-Seidel sweeps over the
-edges about the strained ones), until none is over or the sweeps run out.
+edges about the strained ones), until a sweep finds none over or the sweeps run out.
 
 The frame is kept only when that helps and shows no more than a touch: its largest strain
 falls, no face about the moved vertices turns over, and none moves farther than
@@ -23,8 +23,9 @@ from engine.core.deformation.quality import EdgeLengths
 RINGS = 8
 #: Sweeps over those edges at most.
 SWEEPS = 300
-#: Farthest a vertex may move, fraction of the mesh's bounding-box diagonal (a CMU crouch's
-#: knee on the Mannequin: 0.0006 of its height; Madara's skirt panels up to 0.005).
+#: Farthest a vertex may move, fraction of the mesh's bounding-box diagonal (the moves, in
+#: heights: a CMU crouch's knee on the Mannequin 0.0005, Madara's skirt panels up to 0.005,
+#: Michelle's dance 0.012; the robed Farmer's hem would take 0.09).
 MOST_MOVE = 0.01
 #: Edges are brought to this share of the limit, so rounding leaves none over it.
 AIM = 0.98
@@ -64,12 +65,12 @@ class StrainLimiter:
         region = _grown(np.concatenate([self.edges.a[over], self.edges.b[over]]), *self._neighbours,
                         self.mesh.n_vertices, RINGS)
         local = region[self.edges.a] | region[self.edges.b]
-        a, b, rest = self.edges.a[local], self.edges.b[local], self.edges.rest[local]
+        near_edges = self.edges.among(local)
         weight = np.where(region, self.mobility, 0.0)      # nothing outside the region moves
         Q = P.copy()
-        _project(Q, a, b, rest, weight, AIM * self.limit, self.limit, SWEEPS)
+        _project(Q, near_edges.a, near_edges.b, near_edges.rest, weight, AIM * self.limit, self.limit, SWEEPS)
         outside = float(strains[~local].max(initial=0.0))  # edges the sweeps left alone
-        lower = max(outside, float(np.abs(self.edges.among(local).lengths(Q) / rest - 1.0).max())) < worst
+        lower = max(outside, float(near_edges.strains(Q).max())) < worst
         near = np.linalg.norm(Q[region] - P[region], axis=1).max() <= self._reach
         if not (lower and near) or _turned_over(P, Q, self._faces, region):
             return P, False
