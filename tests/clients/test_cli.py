@@ -143,6 +143,27 @@ def test_rig_and_walk_a_humanoid_print_the_job_and_its_quality_figures(cli, engi
     assert code == 1 and "walk_bad_direction" in err and "along up" in err
 
 
+def test_retarget_a_bvh_clip_prints_the_job_and_its_knee_correlation(cli, engine):
+    """`rigless retarget MESH CLIP --in-place --fps N`: the job id first, then its frames at the
+    asked rate and its quality figures with the knee's correlation with the clip."""
+    from engine.core.rigging.characters import biped
+    from tests.core.motion.test_clips import write_bvh
+
+    biped().mesh.save(engine.workspace / "biped.obj")
+    knees = [{"LeftUpLeg": (-30.0 * f / 8, 0.0, 0.0), "LeftLeg": (60.0 * f / 8, 0.0, 0.0)} for f in range(9)]
+    write_bvh(engine.workspace / "knee.bvh", knees)
+    assert cli("load", "walker", "biped.obj")[0] == 0 and cli("rig", "humanoid", "walker")[0] == 0
+    code, out, err = cli("retarget", "walker", "knee.bvh", "--in-place", "--fps", "12", "--refine", "0")
+    assert code == 0, err
+    job = err.splitlines()[0].split()[1]
+    assert out.startswith(f"job {job}: ") and "frames at 12 fps" in out and ", knee correlation with the clip " in out
+    code, result, err = cli("call", "job.result", f"job={job}", "vertices=false", "--json")
+    r = json.loads(result)
+    assert code == 0 and r["fps"] == 12 and r["frames"] == 5 and r["knee_correlation"] > 0.9
+    code, _, err = cli("retarget", "walker", "missing.bvh")
+    assert code == 1 and "clip_file_not_found" in err and "Traceback" not in err
+
+
 def test_a_reader_that_leaves_early_gets_no_traceback(engine):
     import subprocess
     import sys
