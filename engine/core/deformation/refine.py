@@ -83,6 +83,7 @@ class Refiner:
         self.fixed = np.flatnonzero(rigid)
         self.history = history
         self.soft = np.zeros(n)
+        self._soft = np.zeros(0, dtype=np.int64)   # the vertices with a soft constraint
         self._Qfc = Q[self.free][:, self.fixed].tocsr()
         self._Qff = Q[self.free][:, self.free].tocsc()
         self._analysis = Analysis(self._Qff, solver, limit=max_factor_bytes)
@@ -98,6 +99,7 @@ class Refiner:
     def set_soft(self, omega2):
         """Soft constraints ``omega_i^2`` ``(n,)`` (0 on rigid vertices); refactors once."""
         self.soft = np.asarray(omega2, dtype=np.float64)
+        self._soft = np.flatnonzero(self.soft)
         self._factor = self._analysis.factorize((self._Qff + sp.diags(self.soft[self.free])).tocsc())
 
     def local(self, P, quats, rhs, steps=_STEPS):
@@ -140,7 +142,9 @@ class Refiner:
         """
         free = self.free
         P[self.fixed] = targets[self.fixed]
-        base = self.soft[free, None] * targets[free] - self._Qfc @ targets[self.fixed]
+        base = -(self._Qfc @ targets[self.fixed])
+        if len(self._soft):
+            base += self.soft[free, None] * targets[free]
         rhs = np.empty_like(P)
         energy = self._energy(P, quats, rhs, targets, _COLD_STEPS if cold else _STEPS)
         energies, rejected = [energy], 0
@@ -172,7 +176,8 @@ class Refiner:
 
     def _energy(self, P, quats, rhs, targets, steps=_STEPS):
         e = self.local(P, quats, rhs, steps)
-        return e + float(self.soft @ ((P - targets) ** 2).sum(axis=1))
+        soft = self._soft       # most vertices have none: a retarget's frames, every one
+        return e + float(self.soft[soft] @ ((P[soft] - targets[soft]) ** 2).sum(axis=1))
 
 
 def _anderson(xs, gs):
