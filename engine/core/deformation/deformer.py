@@ -331,10 +331,11 @@ class Deformer:
         Returns
         -------
         (n,3) float64 array, and whether it was changed."""
-        if self._limiter is None or self._limiter.limit != limit:
-            mobility = np.where(self._rigid, 0.0, 1.0 - self._constraints.paint)
-            self._limiter = StrainLimiter(self.mesh, mobility, limit)
-        P, moved = self._limiter.apply(positions)
+        limiter = self._limiter     # one read: threads may share the deformer
+        if limiter is None or limiter.limit != limit:
+            limiter = StrainLimiter(self.mesh, np.where(self._rigid, 0.0, 1.0 - self._constraints.paint), limit)
+            self._limiter = limiter
+        P, moved = limiter.apply(positions)
         return (self._carry(P) if moved else P), moved
 
     def _carry(self, P):

@@ -62,6 +62,8 @@ class StrainLimiter:
         if worst <= self.limit:
             return P, False
         over = strains > self.limit
+        if not over.any():           # a non-finite frame: nothing to limit
+            return P, False
         region = _grown(np.concatenate([self.edges.a[over], self.edges.b[over]]), *self._neighbours,
                         self.mesh.n_vertices, RINGS)
         local = region[self.edges.a] | region[self.edges.b]

@@ -62,12 +62,20 @@ def test_a_frame_that_would_move_a_vertex_past_the_reach_is_left_as_solved(mesh)
     """Free vertices, but the whole tube stretched 40 % along its axis: limiting it would move its
     ends by far more than MOST_MOVE of the diagonal."""
     P = mesh.vertices * (1.0, 1.0, 1.4)
+    assert 0.1 * 0.5 > MOST_MOVE * mesh.bbox_diagonal    # the least move back within the limit
     Q, moved = StrainLimiter(mesh, np.ones(mesh.n_vertices), LIMIT).apply(P)
     assert not moved
-    assert 0.1 * 0.5 > MOST_MOVE * mesh.bbox_diagonal    # the move it would take, over the reach
+    np.testing.assert_array_equal(Q, P)
 
 
-def test_the_deformer_limits_a_solved_frame_and_carries_its_pieces(mesh):
+def test_a_frame_with_non_finite_positions_comes_back_as_it_is(mesh):
+    P = mesh.vertices.copy()
+    P[5] = np.nan
+    Q, moved = StrainLimiter(mesh, np.ones(mesh.n_vertices), LIMIT).apply(P)
+    assert not moved and np.isnan(Q[5]).all()
+
+
+def test_the_deformer_limits_a_solved_frame_its_held_vertices_kept(mesh):
     """Deformer.limit_strain on a deform's result: the bumped vertex's edges come within the limit."""
     from engine.core.deformation.deformer import Deformer
     from engine.core.rigging.handles import Handle

@@ -216,8 +216,8 @@ def test_an_elbow_bent_past_what_its_zone_carries_is_eased_within_the_strain_lim
 
 def test_a_fold_left_over_the_limit_is_brought_within_it_by_small_moves_last(rigged, tmp_path, monkeypatch):
     """The 130-degree fold played without easing strains the elbow far over the limit; a few
-    of its edges carry most of it, so the strain limiter (last, after the volume) brings them
-    within it by moves under MOST_MOVE of the diagonal, the elbow bent as much."""
+    of its edges carry most of it, so the strain limiter (after the settling, before the volume)
+    brings them within it by moves under MOST_MOVE of the diagonal, the elbow bent as much."""
     from engine.core.deformation.strainlimit import MOST_MOVE
 
     deformer, rig = rigged

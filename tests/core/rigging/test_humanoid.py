@@ -252,19 +252,20 @@ def test_pose_walk_bends_the_knees_and_keeps_the_feet_planted(rig, rigged):
 
 
 def test_a_refined_walk_is_strain_limited_with_its_feet_still_planted(rig, rigged, monkeypatch):
-    """Under a limit lower than its strain, a refined walk's frames are brought within it by
-    small moves, its feet held where they were."""
-    from engine.core.motion import gait, walkmetrics
+    """Limited at a limit lower than its strain, a refined walk's frames come within it by small
+    moves, the same gait otherwise, its feet held where they were."""
+    from engine.core.motion import animation, gait
 
     d, lib = rigged
-    monkeypatch.setattr(gait, "strain_limited", lambda deformer, frames, limit, cancel=None: None)
+    monkeypatch.setattr(gait, "strain_limited", lambda deformer, frames, limit, cancel=None: np.zeros(len(frames), bool))
     raw = walk(d, library=lib, steps=2, refine=2, **rig.walk_options())
-    monkeypatch.undo()
-    monkeypatch.setattr(walkmetrics, "STRAIN_LIMIT", 0.8 * raw.max_strain)
+    lower = 0.8 * raw.max_strain
+    monkeypatch.setattr(gait, "strain_limited",
+                        lambda deformer, frames, limit, cancel=None: animation.strain_limited(deformer, frames, lower, cancel))
     limited = walk(d, library=lib, steps=2, refine=2, **rig.walk_options())
-    assert limited.max_strain <= walkmetrics.STRAIN_LIMIT < raw.max_strain and not limited.strained
-    assert limited.max_foot_slide <= 1e-3 and limited.max_folded_faces == 0
+    assert limited.max_strain <= lower < raw.max_strain
     assert np.abs(limited.vertices - raw.vertices).max() <= 0.01 * d.mesh.bbox_diagonal
+    assert limited.max_foot_slide <= 1e-3 and limited.max_folded_faces == 0
 
 
 def test_a_trailing_foot_rolls_onto_its_toe_before_it_swings(rig, rigged):

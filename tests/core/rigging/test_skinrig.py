@@ -466,8 +466,8 @@ def test_shells_skinned_uniformly_over_two_joints_are_blended_pieces():
     and a shell whose weights vary, or that has none, is neither."""
     from engine.core.rigging.segments import blended_pieces
 
-    shells = np.repeat([0, 1, 2, 3, 4], [20, 3, 3, 3, 3])     # the body, then four small shells
-    rows = {1: [(0, 0.5), (1, 0.5)], 2: [(0, 1.0)], 4: [(0, 0.7), (2, 0.3)]}
+    shells = np.repeat([0, 1, 2, 3, 4, 5], [20, 3, 3, 3, 3, 3])     # the body, then five small shells
+    rows = {1: [(0, 0.5), (1, 0.5)], 2: [(0, 1.0)], 4: [(0, 0.7), (2, 0.3)], 5: [(0, 0.5), (1, 0.5)]}
     W = sp.lil_matrix((len(shells), 3))
     W[:20, 0] = 1.0
     for shell, weights in rows.items():
@@ -475,6 +475,8 @@ def test_shells_skinned_uniformly_over_two_joints_are_blended_pieces():
             W[shells == shell, joint] = w
     W[np.flatnonzero(shells == 4)[0], 2] = 0.2                 # one vertex of shell 4 weighs otherwise
     W[np.flatnonzero(shells == 4)[0], 0] = 0.8
+    W[np.flatnonzero(shells == 5)[0], 1] = 0.0                 # shell 5: one vertex lacks joint 1's weight
+    W[np.flatnonzero(shells == 5)[0], 2] = 0.5
     skin = Skin(["a", "b", "c"], np.array([-1, 0, 1]), np.tile(np.eye(4), (3, 1, 1)), np.tile(np.eye(4), (3, 1, 1)),
                 W.tocsr(), {})
     assert blended_pieces(skin, shells).tolist() == [1]
