@@ -234,7 +234,7 @@ class Deformer:
             self._fixed_detail = self._factor.solve(self._system.detail(self._delta))
         self._refiner = self._volume = self._inner = self._limiter = None
         self._warm = WarmStart()     # the history of deform(..., warm=True)
-        self._edges = None   # the EdgeLengths of _largest_strain, on first use
+        self._edges = None   # the mesh's EdgeLengths (_edge_lengths), on first use
         self.last_stats = {}
         self.precompute_seconds = time.perf_counter() - start
         log.info("deformer for %s: %d vertices, %d handles, %s, %s (%.2f GB factor), %.3f s", mesh.name or "mesh",
@@ -333,7 +333,7 @@ class Deformer:
         (n,3) float64 array, and whether it was changed."""
         limiter = self._limiter     # one read: threads may share the deformer
         if limiter is None or limiter.limit != limit:
-            limiter = StrainLimiter(self.mesh, np.where(self._rigid, 0.0, 1.0 - self._constraints.paint), limit)
+            limiter = StrainLimiter(self.mesh, self._mobility(), limit, self._edge_lengths())
             self._limiter = limiter
         P, moved = limiter.apply(positions)
         return (self._carry(P) if moved else P), moved
@@ -479,14 +479,22 @@ class Deformer:
 
     def _largest_strain(self, P):
         """The largest ``|l / l_rest - 1|`` over the mesh's edges at positions ``P (n,3)``."""
+        return float(self._edge_lengths().strains(P).max(initial=0.0))
+
+    def _edge_lengths(self):
+        """The mesh's :class:`EdgeLengths`, built on first use."""
         if self._edges is None:   # built whole, then set once: threads may share the deformer
             self._edges = EdgeLengths(self.mesh)
-        return float(self._edges.strains(P).max(initial=0.0))
+        return self._edges
+
+    def _mobility(self):
+        """``(n,)`` how freely each vertex may move after a solve: 0 on rigid vertices, ``1 - w``
+        on painted ones (the volume keeper's and the strain limiter's)."""
+        return np.where(self._rigid, 0.0, 1.0 - self._constraints.paint)
 
     def _volume_keeper(self):
         if self._volume is None:
-            mobility = np.where(self._rigid, 0.0, 1.0 - self._constraints.paint)
-            self._volume = VolumeKeeper(self.mesh, mobility, 0.5 * np.median(self._diameter()))
+            self._volume = VolumeKeeper(self.mesh, self._mobility(), 0.5 * np.median(self._diameter()))
         return self._volume
 
     def _diameter(self):

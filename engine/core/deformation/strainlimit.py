@@ -41,11 +41,13 @@ class StrainLimiter:
         How freely each vertex moves, 0 (held) to 1 (free): a handle's rigid vertices stay.
     limit : float
         The largest ``|l / l_rest - 1|`` allowed.
+    edges : engine.core.deformation.quality.EdgeLengths, optional
+        The mesh's edges, if the caller has them already.
     """
 
-    def __init__(self, mesh, mobility, limit):
+    def __init__(self, mesh, mobility, limit, edges=None):
         self.mesh, self.limit = mesh, float(limit)
-        self.edges = EdgeLengths(mesh)
+        self.edges = EdgeLengths(mesh) if edges is None else edges
         self.mobility = np.ascontiguousarray(mobility, dtype=np.float64)
         adjacency = mesh.adjacency
         self._neighbours = (adjacency.indptr, adjacency.indices)
@@ -58,12 +60,10 @@ class StrainLimiter:
         the limited frame was not kept)."""
         P = np.array(P, dtype=np.float64)
         strains = self.edges.strains(P)
-        worst = float(strains.max(initial=0.0))
-        if worst <= self.limit:
-            return P, False
         over = strains > self.limit
-        if not over.any():           # a non-finite frame: nothing to limit
+        if not over.any():           # within the limit (or non-finite): nothing to limit
             return P, False
+        worst = float(strains.max())
         region = _grown(np.concatenate([self.edges.a[over], self.edges.b[over]]), *self._neighbours,
                         self.mesh.n_vertices, RINGS)
         local = region[self.edges.a] | region[self.edges.b]

@@ -319,13 +319,15 @@ def check_cancel(cancel, message):
         raise Cancelled(message)
 
 
-def strain_limited(deformer, frames, limit, cancel=None):
+def strain_limited(deformer, frames, limit, cancel=None, worst=None):
     """``frames (N,n,3)`` of ``deformer``'s mesh with each frame's few edges left past the
     strain ``limit`` brought within it by small moves about them, in place
     (:meth:`engine.core.deformation.deformer.Deformer.limit_strain`; frames it would change
-    visibly stay as solved); returns ``(N,)`` bool, the frames changed."""
+    visibly stay as solved); returns ``(N,)`` bool, the frames changed. ``worst (N,)``, each
+    frame's largest strain where the caller measured it, spares the frames within the limit."""
     changed = np.zeros(len(frames), dtype=bool)
-    for f, P in enumerate(frames):
+    for f in range(len(frames)) if worst is None else np.flatnonzero(np.asarray(worst) > limit):
+        P = frames[f]
         check_cancel(cancel, f"cancelled limiting the strain of frame {f} of {len(frames)}")
         limited, changed[f] = deformer.limit_strain(P, limit)
         if changed[f]:

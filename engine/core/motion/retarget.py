@@ -408,8 +408,8 @@ def prepare(deformer, rig, clip, in_place=False, fps=None, start=None, end=None,
         plan_used, measured = runs[best]
         if refine:    # after the easing, so its choices stay the strains' of two iterations a frame
             measured = settle(plan_used, frames, rotations, measured, progress, cancel)
-        if refine:    # before the volume, which takes no edge past the limit again
-            changed = strain_limited(deformer, frames, walkmetrics.STRAIN_LIMIT, cancel)
+            # then the strain limited, before the volume, which takes no edge past the limit again
+            changed = strain_limited(deformer, frames, walkmetrics.STRAIN_LIMIT, cancel, worst=measured[:, -1])
             if changed.any() and not volume:
                 measured[changed] = zone_strains(frames[changed])
         if volume:

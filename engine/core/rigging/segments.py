@@ -61,16 +61,15 @@ def blended_pieces(skin, shells):
     if skin is None:
         return np.zeros(0, dtype=np.int64)
     W = skin.weights.tocoo()
-    count = shells.max() + 1
+    count, joints = shells.max() + 1, skin.weights.shape[1]
     sizes = np.bincount(shells, minlength=count)
-    cells = shells[W.row] * skin.weights.shape[1] + W.col        # (shell, joint) of each weight
-    key, at = np.unique(cells, return_inverse=True)
-    mean = np.bincount(at, weights=W.data) / sizes[key // skin.weights.shape[1]]
+    key, at = np.unique(shells[W.row] * joints + W.col, return_inverse=True)   # each weight's (shell, joint)
+    shell = key // joints
+    mean = np.bincount(at, weights=W.data) / sizes[shell]
     lo = np.full(len(key), np.inf)
     hi = np.full(len(key), -np.inf)
     np.minimum.at(lo, at, W.data)
     np.maximum.at(hi, at, W.data)
-    shell = key // skin.weights.shape[1]
     listed = np.bincount(at, minlength=len(key))            # a weight missing on a vertex is a 0
     lo = np.where(listed < sizes[shell], 0.0, lo)
     even = np.ones(count, dtype=bool)

@@ -191,7 +191,7 @@ def test_zone_strains_take_each_edge_to_the_handle_of_its_nearest_joint_and_a_kn
         assert np.count_nonzero(strains[:-1] > 1e-9) == 1 and strains[2] == 0.0
 
 
-def _unlimited(deformer, frames, limit, cancel=None):
+def _unlimited(deformer, frames, limit, cancel=None, worst=None):
     """``strain_limited`` changing no frame."""
     return np.zeros(len(frames), dtype=bool)
 
