@@ -32,6 +32,12 @@ eyes, a weapon, twist bones) lend their vertices to the nearest recognised joint
 parent chain, and a vertex without weights goes to the nearest bone. The trunk's vertices
 go to the pelvis below the spine joint and to the chest above it; clavicles belong to the
 chest, the neck and face to the head, fingers to their hand and toes to their foot.
+
+Some joints are read from where they hang rather than by name (:func:`bone_kinds`): a skeleton
+with no hips by name has its hips where both thighs hang from, one whose trunk above the
+chest is unnamed (Blender's default ``Bone.001``, ...) its neck and head in the chain above the
+joint the clavicles hang from, and a thigh joint above the one the shin hangs from is a hip
+bone of the pelvis.
 """
 
 import re
@@ -96,10 +102,10 @@ SIDE_WORDS = {"left": "left", "l": "left", "lf": "left", "lft": "left",
 #: LowerArm.L; an r3f game's skin spells its foot ``foor.L``.
 _UNNAMED_BELOW = (("hand", "forearm", False), ("foot", "shin", True))
 #: Kinds of bone with a side; the others lie on the midline (``face`` may have either).
-SIDED = {"clavicle", "shoulder", "upper_arm", "forearm", "hand", "finger", "thigh", "leg", "shin", "foot", "toe"}
+SIDED = {"clavicle", "hip_bone", "shoulder", "upper_arm", "forearm", "hand", "finger", "thigh", "leg", "shin", "foot", "toe"}
 #: Kind -> ``(rig joint at the bone's head or None, rig part of its vertices)``; ``trunk`` is
 #: the pelvis or the chest by height.
-ROLES = {"hips": (None, "trunk"), "spine": (None, "trunk"), "neck": ("neck", "head"), "head": (None, "head"),
+ROLES = {"hips": (None, "trunk"), "hip_bone": (None, "trunk"), "spine": (None, "trunk"), "neck": ("neck", "head"), "head": (None, "head"),
          "face": (None, "head"), "clavicle": (None, "chest"), "upper_arm": ("shoulder", "upper_arm"),
          "forearm": ("elbow", "forearm"), "hand": ("wrist", "hand"), "finger": (None, "hand"),
          "thigh": ("hip", "thigh"), "shin": ("knee", "shin"), "foot": ("ankle", "foot"), "toe": (None, "foot")}
@@ -190,12 +196,7 @@ def bone_kind(name):
     >>> bone_kind("mixamorig:LeftUpLeg"), bone_kind("UpperArmL"), bone_kind("Spine2")
     (('thigh', 'left'), ('upper_arm', 'left'), ('spine', None))
     """
-    words = [w.lower() for w in _WORDS.findall(name.rsplit(":", 1)[-1])]
-    words = [w for w in words if w not in QUALIFIERS] or words
-    tool = [i for i, w in enumerate(words[:-1]) if w in TOOL_PREFIXES]
-    words = words[tool[0]:] if tool else words
-    while len(words) > 1 and (words[0] in PREFIXES or words[0].isdigit()):
-        words.pop(0)
+    words = _words(name)
     sides = {SIDE_WORDS[w] for w in words if w in SIDE_WORDS}
     if len(sides) > 1 or NOT_BONES & set(words):
         return None, None
@@ -209,6 +210,22 @@ def bone_kind(name):
     if kind is None or (kind != "face" and (kind in SIDED) != (side is not None)):
         return None, None
     return kind, side
+
+
+def _words(name):
+    """A joint name's lowercase words after its last ``:``, qualifiers and tool prefixes dropped."""
+    words = [w.lower() for w in _WORDS.findall(name.rsplit(":", 1)[-1])]
+    words = [w for w in words if w not in QUALIFIERS] or words
+    tool = [i for i, w in enumerate(words[:-1]) if w in TOOL_PREFIXES]
+    words = words[tool[0]:] if tool else words
+    while len(words) > 1 and (words[0] in PREFIXES or words[0].isdigit()):
+        words.pop(0)
+    return words
+
+
+def is_helper(name):
+    """Whether a joint's name marks a helper (:data:`NOT_BONES`: a chain end, an IK target)."""
+    return bool(NOT_BONES & set(_words(name)))
 
 
 def _stem_kind(stem):
@@ -395,7 +412,54 @@ def bone_kinds(skin, heads=None):
         common = [j for j in chains[0] if j in chains[1]]
         if common:   # what both thighs hang from (Kenney's root, Quaternius' mech's Body, CMU's root
             kinds[common[0]] = "hips"      # through its unnamed lhipjoint and rhipjoint)
+    _unnamed_neck(kinds, parents, np.array([is_helper(n) for n in skin.joint_names], dtype=bool))
+    _hip_bones(kinds, sides, parents)
     return kinds, sides
+
+
+def _unnamed_neck(kinds, parents, helpers):
+    """Name, in place in ``kinds (k,)``, the trunk of a skeleton with no neck or head by name
+    whose joints above the chest are unnamed (Blender's default ``Bone``, ``Bone.001``, ...):
+    the joint the clavicles (else the upper arms) hang from is the chest; the chain of
+    unnamed joints above it, one child each (``helpers (k,)`` bool skipped), is the neck,
+    its last the head; the unnamed joints from the hips up to the chest are the spine."""
+    if {"neck", "head"} & set(kinds):
+        return
+    unnamed = (kinds == None) & ~helpers   # noqa: E711 (an object array)
+    holders = [parents[i] for kind in ("clavicle", "upper_arm") for i in np.flatnonzero(kinds == kind)
+               if parents[i] >= 0]
+    if not holders:
+        return
+    chest = holders[0]
+    chain = []
+    while True:
+        above = np.flatnonzero(unnamed & (parents == (chain[-1] if chain else chest)))
+        if len(above) != 1:
+            break
+        chain.append(int(above[0]))
+    if not chain:
+        return
+    kinds[chain[:-1]], kinds[chain[-1]] = "neck", "head"
+    spine = ([chest] if unnamed[chest] else []) + _unnamed_above(chest, parents, kinds)
+    if spine and parents[spine[-1]] >= 0 and kinds[parents[spine[-1]]] == "hips":
+        kinds[spine] = "spine"
+
+
+def _hip_bones(kinds, sides, parents):
+    """Name ``hip_bone``, in place in ``kinds (k,)``, a side's thigh joints above the thigh its
+    shin hangs from (a robed wizard's ``Thigh.L`` from the hips to ``UpperLeg.L``): the rig's
+    thigh is the leg's upper bone, and a bone above it turns with the pelvis."""
+    for side in SIDES:
+        thighs = np.flatnonzero((kinds == "thigh") & (sides == side))
+        shins = np.flatnonzero((kinds == "shin") & (sides == side))
+        if len(thighs) < 2 or not len(shins):
+            continue
+        line, j = [], int(parents[shins[0]])
+        while j >= 0:
+            line.append(j)
+            j = int(parents[j])
+        above = [j for j in line if kinds[j] == "thigh"]
+        kinds[above[1:]] = "hip_bone"
 
 
 def _finger_for_hand(J, parents, kinds, mine):

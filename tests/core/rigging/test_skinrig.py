@@ -173,6 +173,60 @@ def test_a_skin_with_no_hips_or_hands_by_name_takes_them_from_what_hangs_where(c
     assert rig_humanoid(_skinned(character, mech)).source == "skin"
 
 
+#: Blender's default bone names for the trunk (an artist who named only the limbs).
+DEFAULT_TRUNK = {"Hips": "Bone", "Spine": "Bone.001", "Spine1": "Bone.002", "Spine2": "Bone.003", "Neck": "Bone.004",
+                 "Head": "Bone.005", "HeadTop_End": "Bone.005_end"}
+
+
+def test_a_trunk_left_with_blenders_default_names_is_read_from_what_hangs_where(character):
+    """No hips, neck or head by name: the joint the thighs hang from is the hips, the unnamed
+    chain above the one the clavicles hang from the neck, its last the head (the helper at its
+    end is none), and the unnamed joints between the spine."""
+    from engine.core.rigging.skinrig import bone_kinds
+
+    unnamed = _skin(character, names=lambda n: DEFAULT_TRUNK.get(n, f"mixamorig:{n}"))
+    kinds, _ = bone_kinds(unnamed)
+    assert dict(zip(unnamed.joint_names, kinds[:7])) == {
+        "Bone": "hips", "Bone.001": "spine", "Bone.002": "spine", "Bone.003": "spine", "Bone.004": "neck",
+        "Bone.005": "head", "Bone.005_end": None}
+    found = skin_rig(character.mesh.vertices, unnamed)
+    assert found is not None and found.bones["neck"] == "Bone.004"
+    np.testing.assert_allclose(found.joints["neck"], character.joints["neck"], atol=1e-12)
+    for name, p in _expected(character).items():
+        np.testing.assert_allclose(found.joints[name], p, atol=1e-12, err_msg=name)
+    assert rig_humanoid(_skinned(character, unnamed)).source == "skin"
+
+
+def test_a_thigh_bone_above_the_one_the_shin_hangs_from_turns_with_the_pelvis(character, skin):
+    """A robed character's legs hang from a ``Thigh.L`` bone under the hips, above its
+    ``UpperLeg.L``: the hip is the head of the bone the shin hangs from, and the vertices of
+    the bone above go to the pelvis."""
+    from engine.core.rigging.skinrig import bone_kinds
+
+    order = list(skin.joint_names)
+    parents, bind, W = skin.parents.copy(), skin.bind.copy(), skin.weights.tolil()
+    names = [n.replace("mixamorig:LeftUpLeg", "UpperLeg.L").replace("mixamorig:LeftLeg", "LowerLeg.L") for n in order]
+    upper, hips = order.index("mixamorig:LeftUpLeg"), order.index("mixamorig:Hips")
+    V = character.mesh.vertices
+    top = np.flatnonzero(np.asarray(W[:, upper].todense()).ravel() > 0)
+    top = top[V[top, 1] > character.joints["left_hip"][1] - 0.02]    # the thigh's top, now the hip bone's
+    W.resize(len(V), len(order) + 1)
+    W[top, len(order)], W[top, upper] = 1.0, 0.0
+    bone = np.eye(4)
+    bone[:3, 3] = character.joints["left_hip"] + (0, 0.08, 0)
+    parents = np.append(parents, hips)
+    parents[upper] = len(order)
+    bind = np.concatenate([bind, bone[None]])
+    robed = Skin(names + ["Thigh.L"], parents, bind, bind.copy(), W.tocsr(), skin.humanoid)
+    kinds, sides = bone_kinds(robed)
+    assert kinds[-1] == "hip_bone" and sides[-1] == "left" and kinds[upper] == "thigh"
+    found = skin_rig(V, robed)
+    assert found.bones["left_hip"] == "UpperLeg.L"
+    np.testing.assert_allclose(found.joints["left_hip"], character.joints["left_hip"], atol=1e-12)
+    assert np.isin(top, found.parts["pelvis"]).all()
+    assert rig_humanoid(_skinned(character, robed)).source == "skin"
+
+
 def test_a_skin_whose_fingers_hang_from_the_forearm_takes_the_one_in_line_for_the_hand(character):
     """No hand bone (Quaternius' space-pack astronaut): the fingers hang from the forearm, and the
     one whose head lies on the forearm's line heads the hand."""
