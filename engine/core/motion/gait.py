@@ -47,10 +47,12 @@ HEEL_OFF_MAX = np.radians(25.0)
 #: A walk aiming its knees (``swing_knee``) lowers its lift at most to this share of it ...
 MIN_LIFT_SHARE = 0.5
 #: ... and, for a knee bent over :data:`RAISE_MARGIN_DEG` less than the aim, raises it at most
-#: to this share, where that keeps within the strain limit and :data:`RAISE_SLACK` of the
-#: strain before (4-step walks: Quaternius' Cyberpunk knee 27 -> 42 degrees, strain 0.27 ->
-#: 0.22; Kenney 17 -> 21; a raise kept only within the limit took a box-legged figure, over
-#: it already, from 0.35 to 0.44).
+#: to this share, where that keeps within the strain limit and, unrefined, :data:`RAISE_SLACK`
+#: of the strain before (4-step walks: Quaternius' Cyberpunk knee 27 -> 42 degrees, strain 0.27
+#: -> 0.22; Kenney 17 -> 21; a raise kept only within the limit took a box-legged figure, over
+#: it already, from 0.35 to 0.44). A refined walk's probes are strain-limited as the walk is,
+#: and their limit alone bounds the raise (outside the corpus, a Quaternius goblin's knee 26 ->
+#: 37 degrees at 0.30, a platformer's 18 -> 28; Saxon 33 -> 39, the Knight 32 -> 36).
 MAX_LIFT_SHARE = 2.0
 RAISE_MARGIN_DEG = 5.0
 RAISE_SLACK = 0.02
@@ -334,10 +336,13 @@ def gait(deformer, left_foot, right_foot, schedule, lift=None, slope_deg=0.0, fp
         def first_swing(height):
             """The walk's frames ``(end,n,3)`` at lift ``height``, up to its first mid-swing."""
             targets, rotations = tracks(height)
-            return driver.run(times[:end], fps, targets[:end], rotations[:end], roots[:end],
-                              None if progress is None else report, cancel, snap=snap[:end]).vertices
+            frames = driver.run(times[:end], fps, targets[:end], rotations[:end], roots[:end],
+                                None if progress is None else report, cancel, snap=snap[:end]).vertices
+            if refine:   # judged as the walk will be
+                strain_limited(deformer, frames, walkmetrics.STRAIN_LIMIT, cancel)
+            return frames
 
-        lift = _aimed_lift(first_swing, lift, swing_knee, deformer, joints)
+        lift = _aimed_lift(first_swing, lift, swing_knee, deformer, joints, limited=bool(refine))
     anim = driver.run(times, fps, *tracks(lift), roots, progress, cancel, periodic=in_place, snap=snap)
     if refine:
         if strain_limited(deformer, anim.vertices, walkmetrics.STRAIN_LIMIT, cancel).any():
@@ -347,7 +352,7 @@ def gait(deformer, left_foot, right_foot, schedule, lift=None, slope_deg=0.0, fp
                      deformer, frame.up, joints)
 
 
-def _aimed_lift(first_swing, lift, swing_knee, deformer, joints):
+def _aimed_lift(first_swing, lift, swing_knee, deformer, joints, limited=False):
     """The lift (mesh units) at which the left knee bends about ``swing_knee`` degrees at its
     first mid-swing, on the deformed surface of ``deformer``'s mesh
     (:func:`walkmetrics.leg_knee_angles`).
@@ -356,12 +361,14 @@ def _aimed_lift(first_swing, lift, swing_knee, deformer, joints):
     as the square root of the lift, so one step lands near the aim. A knee bent further than
     the aim gets a lift down to :data:`MIN_LIFT_SHARE` of ``lift``. One bent
     :data:`RAISE_MARGIN_DEG` less gets a lift up to :data:`MAX_LIFT_SHARE` of it, kept only if
-    a second probe stays within the strain limit and :data:`RAISE_SLACK` of the first probe's
+    a second probe stays within the strain limit and, unless ``limited`` (the probes'
+    frames strain-limited, as a refined walk's are), :data:`RAISE_SLACK` of the first probe's
     strain (a coarse knee whose back would fold keeps its lift; a probe sees the first swing
     only). A first probe over the strain limit lowers the lift further, to bend the knee
     :data:`STRAINED_KNEE_DEG`, where a probe there strains less. A probe starts cold, as a
     clip does, also for a cycle in place (whose run starts from the weights its cycle ends
-    with); its frames go to the walk's progress at fraction 0."""
+    with), and is strain-limited as a refined walk is; its frames go to the walk's progress at
+    fraction 0."""
     mesh = deformer.mesh
 
     def probe(height):
@@ -379,7 +386,8 @@ def _aimed_lift(first_swing, lift, swing_knee, deformer, joints):
     aimed = bending(swing_knee)
     if aimed > lift and knee < swing_knee - RAISE_MARGIN_DEG:
         _, raised = probe(aimed)
-        return aimed if raised <= min(walkmetrics.STRAIN_LIMIT, strain + RAISE_SLACK) else lift
+        ceiling = walkmetrics.STRAIN_LIMIT if limited else min(walkmetrics.STRAIN_LIMIT, strain + RAISE_SLACK)
+        return aimed if raised <= ceiling else lift
     aimed = min(aimed, lift)
     least = bending(min(STRAINED_KNEE_DEG, swing_knee))
     if strain <= walkmetrics.STRAIN_LIMIT or least >= aimed:

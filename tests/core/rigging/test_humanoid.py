@@ -451,16 +451,21 @@ def test_a_walk_aiming_its_knees_lowers_or_raises_its_lift(rig, rigged, monkeypa
     assert aimed.max_foot_slide <= 1e-3 and (aimed.knee_flexions < free.knee_flexions).all()
     above = walk(d, **{**options, "swing_knee": first + 4})
     np.testing.assert_array_equal(above.vertices, free.vertices)
-    # aimed 8 degrees higher, refined: the raised probe's strain rises 0.03 (0.22 -> 0.25), more
-    # than RAISE_SLACK allows, so the lift stays; with a slack of 0.1 it rises
-    monkeypatch.setattr(walkmetrics, "STRAIN_LIMIT", limit)
+    # aimed 8 degrees higher, unrefined: the raised probe's strain rises 0.08 (0.51 -> 0.58), more
+    # than RAISE_SLACK allows, so the lift stays; with a slack of 1 it rises
+    assert walk(d, **{**options, "swing_knee": first + 8}).knee_flexions[0] == first
+    slack = gait.RAISE_SLACK
+    monkeypatch.setattr(gait, "RAISE_SLACK", 1.0)
+    assert walk(d, **{**options, "swing_knee": first + 8}).knee_flexions[0] > first + 3
+    monkeypatch.setattr(gait, "RAISE_SLACK", slack)
+    # refined, the probes are strain-limited as the walk is, and a raise within the limit is kept:
+    # under a limit of 0.25 the raised probe strains 0.26 as solved, within it once limited
+    assert limit == 0.3
+    monkeypatch.setattr(walkmetrics, "STRAIN_LIMIT", 0.25)
     refined = {**options, "refine": 2}
     base = walk(d, **{**refined, "swing_knee": None})
-    aim = base.knee_flexions[0] + 8
-    assert walk(d, **{**refined, "swing_knee": aim}).knee_flexions[0] == base.knee_flexions[0]
-    monkeypatch.setattr(gait, "RAISE_SLACK", 0.1)
-    raised = walk(d, **{**refined, "swing_knee": aim})
-    assert raised.knee_flexions[0] > base.knee_flexions[0] + 3 and raised.max_strain <= 0.3
+    raised = walk(d, **{**refined, "swing_knee": base.knee_flexions[0] + 8})
+    assert raised.knee_flexions[0] > base.knee_flexions[0] + 3 and raised.max_strain <= 0.25
 
 
 def test_legs_standing_off_the_up_a_gltf_declares_are_refused_unless_up_is_given(character, tmp_path):
