@@ -52,8 +52,11 @@ MIN_LIFT_SHARE = 0.5
 #: -> 0.22; Kenney 17 -> 21; a raise kept only within the limit took a box-legged figure, over
 #: it already, from 0.35 to 0.44). A refined walk's probes are strain-limited as the walk is,
 #: and their limit alone bounds the raise (outside the corpus, a Quaternius goblin's knee 26 ->
-#: 37 degrees at 0.30, a platformer's 18 -> 28; Saxon 33 -> 39, the Knight 32 -> 36).
-MAX_LIFT_SHARE = 2.0
+#: 37 degrees at 0.30, a platformer's 18 -> 28; Saxon 33 -> 39, the Knight 32 -> 36). The
+#: share is 3: a chibi's stubby legs bend their knees little for their lift (the platformer's,
+#: a seventh of its height, 28 degrees at twice its lift, 36 at three times; no corpus walk
+#: raises its lift that far).
+MAX_LIFT_SHARE = 3.0
 RAISE_MARGIN_DEG = 5.0
 RAISE_SLACK = 0.02
 #: A walk whose first swing strains over the limit at its lift trades knee bend for strain:
