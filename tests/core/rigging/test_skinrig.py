@@ -565,3 +565,69 @@ def test_a_joint_ball_skinned_half_to_each_bone_is_never_split_between_handles(c
     assert all(count in (0, len(ball)) for count in held)
     uneven = rigged(np.clip((ball[:, 0] - centre[0]) / 0.2 + 0.5, 0, 1))     # towards the hand, more to it
     assert any(0 < np.isin(ids, h.vertices).sum() < len(ball) for h in uneven.handles)
+
+
+def _plated(character, skin, regions):
+    """The biped skinned by ``skin`` wearing a plate over each of its ``regions`` (their faces
+    copied 3 % out from the bones, weighted wholly to the region's joint, as a robot's plates);
+    and each plate's vertex ids."""
+    V, F = character.mesh.vertices, character.mesh.faces
+    joint = {"left_thigh": "LeftUpLeg", "left_shin": "LeftLeg", "left_upper_arm": "LeftArm", "left_forearm": "LeftForeArm"}
+    ends = {"left_thigh": ("hip", "knee"), "left_shin": ("knee", "ankle"), "left_upper_arm": ("shoulder", "elbow"),
+            "left_forearm": ("elbow", "wrist")}
+    points, faces, columns, plates, n = [V], [F], [], {}, len(V)
+    for region in regions:
+        inside = F[np.isin(F, character.regions[region]).all(axis=1)]
+        ids = np.unique(inside)
+        a, b = (character.joints[f"left_{j}"] for j in ends[region])
+        axis = (b - a) / np.linalg.norm(b - a)
+        out = V[ids] - a - np.outer((V[ids] - a) @ axis, axis)
+        points.append(V[ids] + 0.03 * out / np.maximum(np.linalg.norm(out, axis=1, keepdims=True), 1e-9))
+        remap = np.zeros(len(V), dtype=np.int64)
+        remap[ids] = n + np.arange(len(ids))
+        faces.append(remap[inside])
+        plates[region] = n + np.arange(len(ids))
+        columns.append(np.full(len(ids), skin.joint_names.index(f"mixamorig:{joint[region]}")))
+        n += len(ids)
+    rows, cols = np.arange(len(V), n), np.concatenate(columns)
+    W = sp.vstack([skin.weights, sp.csr_matrix((np.ones(len(rows)), (rows - len(V), cols)),
+                                               shape=(len(rows), len(skin.joint_names)))]).tocsr()
+    worn = Skin(skin.joint_names, skin.parents, skin.bind, skin.node, W, skin.humanoid)
+    return Mesh(np.vstack(points), np.vstack(faces), name="plated", skin=worn), plates
+
+
+def _weights(rig, n):
+    weight = np.zeros(n)
+    for h in rig.handles:
+        weight[h.vertices] = h.weights
+    return weight
+
+
+def test_plates_on_the_two_sides_of_a_leg_joint_bend_at_their_rims_and_an_arms_do_not(character, skin, monkeypatch):
+    """A robot's thigh and shin plates, each carried by its bone alone, are held rigid but within
+    LEG_PLATE_BAND of the height of each other, where their weights rise from 0 at the other
+    plate: the glue keeps them together as the knee bends. The arm's plates, which the forearm
+    also twists, are weighted as without the rule."""
+    from scipy.spatial import cKDTree
+
+    import engine.core.rigging.humanoid as humanoid
+
+    mesh, plates = _plated(character, skin, ("left_thigh", "left_shin", "left_upper_arm", "left_forearm"))
+    rig = rig_humanoid(mesh)
+    weight = _weights(rig, mesh.n_vertices)
+    V, band = mesh.vertices, humanoid.LEG_PLATE_BAND * rig.frame.height
+    for mine, other in (("left_shin", "left_thigh"), ("left_thigh", "left_shin")):
+        held = next(h for h in rig.handles if h.name == mine).vertices
+        ids = np.intersect1d(plates[mine], held)
+        assert len(ids) > 0.5 * len(plates[mine])
+        others = np.intersect1d(plates[other], next(h for h in rig.handles if h.name == other).vertices)
+        d = cKDTree(V[others]).query(V[ids])[0]
+        assert (d < 0.5 * band).any() and (d > band).any()
+        np.testing.assert_allclose(weight[ids], np.minimum(d / band, 1.0), atol=1e-12)
+    monkeypatch.setattr(humanoid, "_LEG_JOINT_HANDLES", ())
+    rigid = _weights(rig_humanoid(mesh), mesh.n_vertices)
+    legs = np.concatenate([plates["left_thigh"], plates["left_shin"]])
+    assert (rigid[legs[weight[legs] > 0]] == 1.0).all()       # held rigid without the rule
+    arms = np.concatenate([plates["left_upper_arm"], plates["left_forearm"]])
+    np.testing.assert_array_equal(weight[arms], rigid[arms])
+    np.testing.assert_array_equal(weight[:len(character.mesh.vertices)], rigid[:len(character.mesh.vertices)])
