@@ -137,8 +137,9 @@ SETTLE_REFINE = 4
 SPIKE = 0.05
 #: Bytes a retarget job holds per vertex coordinate and frame, at most: its frames (float32),
 #: the frames each easing pass solves again as they were (to go back to the least strained
-#: run), and the refinement's quaternions (half floats, 4 a vertex).
-JOB_BYTES_PER_COORDINATE = 4 * (1 + EASE_PASSES) + 2 * 4 / 3
+#: run), and the refinement's quaternions (float32, 4 a vertex: half floats took 1 ms a frame
+#: to convert, a quarter of their entries being subnormal in half precision).
+JOB_BYTES_PER_COORDINATE = 4 * (1 + EASE_PASSES) + 4 * 4 / 3
 #: Share of a retarget's progress its first pass reports ...
 FIRST_PASS_SHARE = 0.8
 #: ... the easing passes up to this share, the settling of spiking frames up to the next (the
@@ -366,8 +367,8 @@ def prepare(deformer, rig, clip, in_place=False, fps=None, start=None, end=None,
     def run(progress=None, cancel=None):
         N, n = clip.frames, deformer.mesh.n_vertices
         frames = np.empty((N, n, 3), dtype=np.float32)
-        # the refinement's quaternions, a warm start for frames solved again (half floats: a start)
-        rotations = np.empty((N, n, 4) if refine else (0, n, 4), dtype=np.float16)
+        # the refinement's quaternions, a warm start for frames solved again (single floats: a start)
+        rotations = np.empty((N, n, 4) if refine else (0, n, 4), dtype=np.float32)
 
         def first(f):
             if progress is not None:
@@ -1126,12 +1127,17 @@ def _joined_cores(handles, mesh, glue):
     (:func:`_core_ids`) a surface joins: a mesh edge from one to the other, or a connected piece
     of free vertices (in no core; joined by edges and ``glue (g,2)``) that both touch, by an
     edge or glue (a knee cover glued to a thigh piece and a shin piece bends as a tube). Glue
-    from one core to the other joins nothing: two rigid pieces turn about their joint. Touched
-    by mesh edges only, a Quaternius runner's knee cover lost its zone and stretched 0.81."""
-    core = np.full(mesh.n_vertices, -1)
+    from one handle to another joins nothing, from core to core or rim to rim: two pieces
+    turn about their joint (a robot's knee plates, whose rims bend to stay together,
+    :data:`engine.core.rigging.humanoid.KNEE_PLATE_BAND`; as a zone, their tube's limit held a
+    Quaternius mech's 73-degree running knee to 48). Touched by mesh edges only, a Quaternius
+    runner's knee cover lost its zone and stretched 0.81."""
+    core, held = np.full(mesh.n_vertices, -1), np.full(mesh.n_vertices, -1)
     names = list(handles)
     for k, name in enumerate(names):
         core[_core_ids(handles[name])] = k
+        held[handles[name].vertices] = k
+    glue = glue[(held[glue] < 0).any(axis=1) | (held[glue[:, 0]] == held[glue[:, 1]])]
     E = np.vstack([mesh.edges, glue])
     free = core < 0
     inner = E[free[E].all(axis=1)]

@@ -138,17 +138,15 @@ COARSE_KEEP = 0.5
 #: shoes 0.33 -> 0.30), a rigid pelvis the groin (Adventurer's 0.34 -> 0.31), and the feet's
 #: sole and toe vertices, far from the ankle, keep weight 1, so planted feet still do not slide.
 TAPER = 0.03
-#: Plates the skin carries rigidly on the two sides of a leg's joint (a robot's thigh and shin
-#: plates, touching about 3 % of the height from the knee; the Y Bot's pelvis and thighs, shins
-#: and feet) bend within this fraction of the height of each other, weights rising from 0 at
-#: the other plate, so that the glue keeps them together as the joint bends: rigid, they part
-#: by 2 % of the height at a walk's 35-degree knee. Only on the legs, whose joints a walk
-#: bends: an elbow's plates also twist with the forearm, and bending rims there wrung like a
-#: candy wrapper (the robot's own dance retargeted: elbow section 0.92 and twist 0.93, against
-#: its skinning's 1.00 and 0.99).
-LEG_PLATE_BAND = 0.06
-#: The handles on the two sides of each of a leg's joints (a side's, after ``{side}_``).
-_LEG_JOINT_HANDLES = (("pelvis", "thigh"), ("thigh", "shin"), ("shin", "foot"))
+#: Plates the skin carries rigidly on the two sides of a knee (a robot's thigh and shin plates,
+#: touching about 3 % of the height from the joint) bend within this fraction of the height of
+#: each other, weights rising from 0 at the other plate, so that the glue keeps them together
+#: as the knee bends: rigid, they part by 2 % of the height at a walk's 35 degrees (the robot's
+#: walk: 2.15 -> 0.79 %). Only at the knee, a hinge: an elbow's plates also twist with the
+#: forearm, and bending rims there wrung like a candy wrapper (the robot's own dance
+#: retargeted: elbow section 0.92 and twist 0.93, against its skinning's 1.00 and 0.99), and
+#: a hip's, glued to the pelvis's, tore as a Quaternius mech's run turned the thigh (3.5).
+KNEE_PLATE_BAND = 0.06
 #: How much lower than at rest a walk carries the body, fraction of the leg (``walk_options``).
 CROUCH = 0.015
 #: How high a swinging foot rises, fraction of the leg (``walk_options``; the gait's own
@@ -614,26 +612,24 @@ def propose_handles(V, joints, parts, params, frame, edges, shells, lowered=Fals
         firm[ids] = True
     whole |= firm
     kept = _without_split_pieces(_unjoined(kept, edges, whole), V, shells, whole, blended)
-    rims = _leg_plate_rims(kept, firm, V, LEG_PLATE_BAND * frame.height)
+    rims = _knee_plate_rims(kept, firm, V, KNEE_PLATE_BAND * frame.height)
     return [_handle(name, kept[name], cores[name][1], V, TAPER * frame.height, shells, firm, rims) for name in names]
 
 
-def _leg_plate_rims(kept, firm, V, band):
-    """``(n,)`` weights of what the skin carries rigidly (``firm (n,)`` bool): 1, but for two
-    handles' (``kept``: handle -> vertex ids) on the two sides of a leg's joint
-    (:data:`_LEG_JOINT_HANDLES`) within ``band`` (mesh units) of each other, ``d / band`` at
-    distance ``d`` from the other's (:data:`LEG_PLATE_BAND`)."""
+def _knee_plate_rims(kept, firm, V, band):
+    """``(n,)`` weights of what the skin carries rigidly (``firm (n,)`` bool): 1, but for a
+    thigh's and a shin's (``kept``: handle -> vertex ids) within ``band`` (mesh units) of each
+    other, ``d / band`` at distance ``d`` from the other's (:data:`KNEE_PLATE_BAND`)."""
     weights = np.ones(len(firm))
     none = np.zeros(0, dtype=np.int64)
     for side in SIDES:
-        for upper, lower in _LEG_JOINT_HANDLES:
-            a, b = (kept.get(name if name == "pelvis" else f"{side}_{name}", none) for name in (upper, lower))
-            a, b = a[firm[a]], b[firm[b]]
-            if not (len(a) and len(b)):
-                continue
-            for mine, other in ((a, b), (b, a)):
-                d = cKDTree(V[other]).query(V[mine], distance_upper_bound=band)[0]
-                weights[mine] = np.minimum(weights[mine], np.minimum(d / band, 1.0))
+        thigh, shin = (kept.get(f"{side}_{part}", none) for part in ("thigh", "shin"))
+        thigh, shin = thigh[firm[thigh]], shin[firm[shin]]
+        if not (len(thigh) and len(shin)):
+            continue
+        for mine, other in ((thigh, shin), (shin, thigh)):
+            d = cKDTree(V[other]).query(V[mine], distance_upper_bound=band)[0]
+            weights[mine] = np.minimum(weights[mine], np.minimum(d / band, 1.0))
     return weights
 
 
@@ -820,7 +816,7 @@ def _nearest_band(t, low, high):
 def _handle(name, ids, centre, V, taper, shells, firm, rims):
     """The rig's handle ``name`` over ``ids``, tapered (:func:`tapered`) but on the vertices
     flagged ``firm (n,)`` (what the skin carries rigidly) weighted ``rims (n,)`` (1, less at the
-    rims of a leg's plates: :func:`_leg_plate_rims`)."""
+    rims of a knee's plates: :func:`_knee_plate_rims`)."""
     if not len(ids):
         raise RigError(f"handle '{name}' would have no vertex: the body part is too small "
                        "or a joint was misplaced; place the joints about it with joints={name: (x, y, z)} "

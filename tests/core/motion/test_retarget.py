@@ -782,7 +782,8 @@ def _elbow_bend(p):
 def test_cores_are_joined_by_free_surface_not_by_glue_from_core_to_core():
     """Two strips glued by free vertices make one surface between their cores (a head shell
     glued to its neck, a knee cover glued to a thigh and a shin: a tube's zone); two rigid
-    pieces glued core to core (a robot's upper arm and forearm) turn about their joint."""
+    pieces glued core to core (a robot's upper arm and forearm), or rim to rim, turn about
+    their joint."""
     from engine.core.motion.retarget import _joined_cores
     from engine.core.rigging.handles import Handle
 
@@ -796,3 +797,6 @@ def test_cores_are_joined_by_free_surface_not_by_glue_from_core_to_core():
     pieces = {"a": Handle("a", [0, 1, 2, 3]), "b": Handle("b", [4, 5, 6, 7])}
     assert ("a", "b") not in _joined_cores(pieces, mesh, glue)
     assert ("a", "b") not in _joined_cores({"a": Handle("a", [0]), "b": Handle("b", [7])}, mesh, glue[:0])
+    # two pieces whose glued rims bend (a robot's knee plates): glue from one handle to the other
+    rims = {"a": Handle("a", [0, 1, 2, 3], weights=[1, 1, 1, 0.5]), "b": Handle("b", [4, 5, 6, 7], weights=[0.5, 1, 1, 1])}
+    assert ("a", "b") not in _joined_cores(rims, mesh, glue)

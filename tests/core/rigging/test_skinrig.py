@@ -603,9 +603,9 @@ def _weights(rig, n):
     return weight
 
 
-def test_plates_on_the_two_sides_of_a_leg_joint_bend_at_their_rims_and_an_arms_do_not(character, skin, monkeypatch):
+def test_plates_on_the_two_sides_of_a_knee_bend_at_their_rims_and_an_arms_do_not(character, skin, monkeypatch):
     """A robot's thigh and shin plates, each carried by its bone alone, are held rigid but within
-    LEG_PLATE_BAND of the height of each other, where their weights rise from 0 at the other
+    KNEE_PLATE_BAND of the height of each other, where their weights rise from 0 at the other
     plate: the glue keeps them together as the knee bends. The arm's plates, which the forearm
     also twists, are weighted as without the rule."""
     from scipy.spatial import cKDTree
@@ -615,7 +615,7 @@ def test_plates_on_the_two_sides_of_a_leg_joint_bend_at_their_rims_and_an_arms_d
     mesh, plates = _plated(character, skin, ("left_thigh", "left_shin", "left_upper_arm", "left_forearm"))
     rig = rig_humanoid(mesh)
     weight = _weights(rig, mesh.n_vertices)
-    V, band = mesh.vertices, humanoid.LEG_PLATE_BAND * rig.frame.height
+    V, band = mesh.vertices, humanoid.KNEE_PLATE_BAND * rig.frame.height
     for mine, other in (("left_shin", "left_thigh"), ("left_thigh", "left_shin")):
         held = next(h for h in rig.handles if h.name == mine).vertices
         ids = np.intersect1d(plates[mine], held)
@@ -624,7 +624,7 @@ def test_plates_on_the_two_sides_of_a_leg_joint_bend_at_their_rims_and_an_arms_d
         d = cKDTree(V[others]).query(V[ids])[0]
         assert (d < 0.5 * band).any() and (d > band).any()
         np.testing.assert_allclose(weight[ids], np.minimum(d / band, 1.0), atol=1e-12)
-    monkeypatch.setattr(humanoid, "_LEG_JOINT_HANDLES", ())
+    monkeypatch.setattr(humanoid, "_knee_plate_rims", lambda kept, firm, V, band: np.ones(len(firm)))
     rigid = _weights(rig_humanoid(mesh), mesh.n_vertices)
     legs = np.concatenate([plates["left_thigh"], plates["left_shin"]])
     assert (rigid[legs[weight[legs] > 0]] == 1.0).all()       # held rigid without the rule
