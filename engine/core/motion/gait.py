@@ -370,8 +370,9 @@ def _aimed_lift(first_swing, lift, swing_knee, deformer, joints, limited=False):
     only). A first probe over the strain limit lowers the lift further, to bend the knee
     :data:`STRAINED_KNEE_DEG`, where a probe there strains less. A probe starts cold, as a
     clip does, also for a cycle in place (whose run starts from the weights its cycle ends
-    with), and is strain-limited as a refined walk is; its frames go to the walk's progress at
-    fraction 0."""
+    with), and for a refined walk is strain-limited as the walk will be, so that the first
+    probe is over the limit only where the limiter leaves a frame as solved; its frames go to
+    the walk's progress at fraction 0."""
     mesh = deformer.mesh
 
     def probe(height):

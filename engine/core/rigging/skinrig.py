@@ -36,8 +36,8 @@ chest, the neck and face to the head, fingers to their hand and toes to their fo
 Some joints are read from where they hang rather than by name (:func:`bone_kinds`): a skeleton
 with no hips by name has its hips where both thighs hang from, one whose trunk above the
 chest is unnamed (Blender's default ``Bone.001``, ...) its neck and head in the chain above the
-joint the clavicles hang from, and a thigh joint above the one the shin hangs from is a hip
-bone of the pelvis.
+joint the clavicles hang from, and a thigh joint above the one the shin hangs from, named as
+another bone, is a hip bone of the pelvis.
 """
 
 import re
@@ -201,7 +201,7 @@ def bone_kind(name):
     if len(sides) > 1 or NOT_BONES & set(words):
         return None, None
     side = sides.pop() if sides else None
-    stem = "".join(w for w in words if w not in SIDE_WORDS and not w.isdigit())
+    stem = _stem(words)
     kind = _stem_kind(stem)
     if kind is None and side is None and stem[:1] in GLUED_SIDES and _stem_kind(stem[1:]) in SIDED:
         kind, side = _stem_kind(stem[1:]), GLUED_SIDES[stem[0]]     # CMU's ASF names: lfemur, rhumerus
@@ -221,6 +221,12 @@ def _words(name):
     while len(words) > 1 and (words[0] in PREFIXES or words[0].isdigit()):
         words.pop(0)
     return words
+
+
+def _stem(words):
+    """A name's words (:func:`_words`) joined without their side and numbers: its bone, whichever
+    segment (Rigify's ``DEF-thigh.L`` and ``DEF-thigh.L.001``: ``thigh``)."""
+    return "".join(w for w in words if w not in SIDE_WORDS and not w.isdigit())
 
 
 def is_helper(name):
@@ -413,16 +419,19 @@ def bone_kinds(skin, heads=None):
         if common:   # what both thighs hang from (Kenney's root, Quaternius' mech's Body, CMU's root
             kinds[common[0]] = "hips"      # through its unnamed lhipjoint and rhipjoint)
     _unnamed_neck(kinds, parents, np.array([is_helper(n) for n in skin.joint_names], dtype=bool))
-    _hip_bones(kinds, sides, parents)
+    _hip_bones(kinds, sides, parents, [_stem(_words(named.get(n, n))) for n in skin.joint_names])
     return kinds, sides
 
 
 def _unnamed_neck(kinds, parents, helpers):
     """Name, in place in ``kinds (k,)``, the trunk of a skeleton with no neck or head by name
     whose joints above the chest are unnamed (Blender's default ``Bone``, ``Bone.001``, ...):
-    the joint the clavicles (else the upper arms) hang from is the chest; the chain of
-    unnamed joints above it, one child each (``helpers (k,)`` bool skipped), is the neck,
-    its last the head; the unnamed joints from the hips up to the chest are the spine."""
+    the joint the clavicles (else the upper arms) hang from is the chest; of the chain of
+    unnamed joints above it, one child each (``helpers (k,)`` bool skipped), the first is the
+    neck and the second the head (the first the head, when alone; a hat's or a ponytail's
+    bone above the head is none of them); the unnamed joints from the hips up to the chest are
+    the spine. (Clavicles hanging from an unnamed neck, as a Biped-like skeleton's, make that
+    neck the chest: the head joint is then the neck.)"""
     if {"neck", "head"} & set(kinds):
         return
     unnamed = (kinds == None) & ~helpers   # noqa: E711 (an object array)
@@ -439,27 +448,33 @@ def _unnamed_neck(kinds, parents, helpers):
         chain.append(int(above[0]))
     if not chain:
         return
-    kinds[chain[:-1]], kinds[chain[-1]] = "neck", "head"
+    if len(chain) > 1:
+        kinds[chain[0]] = "neck"
+    kinds[chain[min(1, len(chain) - 1)]] = "head"
     spine = ([chest] if unnamed[chest] else []) + _unnamed_above(chest, parents, kinds)
     if spine and parents[spine[-1]] >= 0 and kinds[parents[spine[-1]]] == "hips":
         kinds[spine] = "spine"
 
 
-def _hip_bones(kinds, sides, parents):
+def _hip_bones(kinds, sides, parents, stems):
     """Name ``hip_bone``, in place in ``kinds (k,)``, a side's thigh joints above the thigh its
-    shin hangs from (a robed wizard's ``Thigh.L`` from the hips to ``UpperLeg.L``): the rig's
-    thigh is the leg's upper bone, and a bone above it turns with the pelvis."""
+    shin hangs from that another bone's name names (``stems (k,)``, :func:`_stem`): a robed
+    wizard's ``Thigh.L`` from the hips to its ``UpperLeg.L``, MakeHuman's ``pelvis.L`` over its
+    ``upperleg01.L`` and ``upperleg02.L``. The rig's thigh is the leg's upper bone, and a bone
+    above it turns with the pelvis; segments of one bone (Rigify's ``DEF-thigh.L`` and
+    ``DEF-thigh.L.001``) stay the thigh."""
+    depth = joint_depths(parents)
     for side in SIDES:
         thighs = np.flatnonzero((kinds == "thigh") & (sides == side))
         shins = np.flatnonzero((kinds == "shin") & (sides == side))
         if len(thighs) < 2 or not len(shins):
             continue
-        line, j = [], int(parents[shins[0]])
+        line, j = [], int(parents[shins[np.argmin(depth[shins])]])
         while j >= 0:
             line.append(j)
             j = int(parents[j])
         above = [j for j in line if kinds[j] == "thigh"]
-        kinds[above[1:]] = "hip_bone"
+        kinds[[j for j in above[1:] if stems[j] != stems[above[0]]]] = "hip_bone"
 
 
 def _finger_for_hand(J, parents, kinds, mine):

@@ -447,5 +447,5 @@ def test_helper_joints_resting_on_the_midline_do_not_stand_for_the_hips():
     found = joint_map(clip)
     assert found["left_hip"] == "UpLeg_L" and found["right_hip"] == "UpLeg_R"
     assert found["left_knee"] == "LoLeg_L"
-    together = replace(clip, rest_positions=np.zeros_like(rest))     # nothing apart: kept as named,
-    assert joint_map(together)["left_hip"] == "UpLeg_L"   # the hip the thigh the shin hangs from
+    together = replace(clip, rest_positions=np.zeros_like(rest))     # nothing apart: kept as named
+    assert joint_map(together)["left_hip"] == "__UpLeg_L"

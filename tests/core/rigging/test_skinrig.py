@@ -631,3 +631,36 @@ def test_plates_on_the_two_sides_of_a_knee_bend_at_their_rims_and_an_arms_do_not
     arms = np.concatenate([plates["left_upper_arm"], plates["left_forearm"]])
     np.testing.assert_array_equal(weight[arms], rigid[arms])
     np.testing.assert_array_equal(weight[:len(character.mesh.vertices)], rigid[:len(character.mesh.vertices)])
+
+
+@pytest.mark.parametrize("chain, hip", [
+    (["DEF-thigh.L", "DEF-thigh.L.001"], "DEF-thigh.L"),               # Rigify: two segments of one thigh
+    (["pelvis.L", "upperleg01.L", "upperleg02.L"], "upperleg01.L"),     # MakeHuman: a hip bone over them
+    (["Thigh.L", "UpperLeg.L"], "UpperLeg.L"),                         # a robed wizard's
+])
+def test_a_thigh_bone_above_the_leg_is_a_hip_bone_but_segments_of_the_thigh_are_not(chain, hip):
+    from engine.core.rigging.skinrig import _bones, bone_kinds
+
+    names = ["Hips", "Spine", "Neck", "Head", "LeftArm", "LeftForeArm", "LeftHand"] + chain + ["LeftLeg", "LeftFoot"]
+    parents = [-1, 0, 1, 2, 1, 4, 5] + [0] + list(range(7, 7 + len(chain) - 1)) + [6 + len(chain), 7 + len(chain)]
+    mirrored = [n.replace("Left", "Right").replace(".L", ".R") for n in names[4:]]
+    names, parents = names + mirrored, parents + [p if p < 4 else p + len(names) - 4 for p in parents[4:]]
+    skin = Skin(names, np.array(parents), np.tile(np.eye(4), (len(names), 1, 1)), np.tile(np.eye(4), (len(names), 1, 1)),
+                sp.csr_matrix((1, len(names))), {})
+    kinds, sides = bone_kinds(skin)
+    assert names[_bones(skin, kinds, sides)["left_hip"]] == hip
+    assert [k for n, k in zip(names, kinds) if n in chain] == ["hip_bone" if names.index(n) < names.index(hip) else "thigh"
+                                                             for n in chain]
+
+
+def test_an_unnamed_bone_above_an_unnamed_head_is_not_the_head(character):
+    """A hat's or a ponytail's bone left ``Bone.006`` on the head is no part of the neck: the
+    head stays the second joint above the chest."""
+    from engine.core.rigging.skinrig import bone_kinds
+
+    unnamed = _skin(character, names=lambda n: DEFAULT_TRUNK.get(n, f"mixamorig:{n}"))
+    hat = Skin(unnamed.joint_names + ["Bone.006"], np.append(unnamed.parents, unnamed.joint_names.index("Bone.005")),
+               np.concatenate([unnamed.bind, unnamed.bind[-1:]]), np.concatenate([unnamed.node, unnamed.node[-1:]]),
+               sp.hstack([unnamed.weights, sp.csr_matrix((unnamed.weights.shape[0], 1))]).tocsr(), {})
+    kinds, _ = bone_kinds(hat)
+    assert dict(zip(hat.joint_names, kinds))["Bone.005"] == "head" and kinds[-1] is None
