@@ -18,6 +18,7 @@ import numpy as np
 from numba import njit
 
 from engine.core.deformation.quality import EdgeLengths
+from engine.core.geometry.mesh import within_rings
 
 #: Rings of vertices about the strained edges whose edges the sweeps cover.
 RINGS = 8
@@ -49,8 +50,6 @@ class StrainLimiter:
         self.mesh, self.limit = mesh, float(limit)
         self.edges = EdgeLengths(mesh) if edges is None else edges
         self.mobility = np.ascontiguousarray(mobility, dtype=np.float64)
-        adjacency = mesh.adjacency
-        self._neighbours = (adjacency.indptr, adjacency.indices)
         self._faces = np.ascontiguousarray(mesh.faces, dtype=np.int64)
         self._reach = MOST_MOVE * mesh.bbox_diagonal
 
@@ -64,8 +63,8 @@ class StrainLimiter:
         if not over.any():           # within the limit (or non-finite): nothing to limit
             return P, False
         worst = float(strains.max())
-        region = _grown(np.concatenate([self.edges.a[over], self.edges.b[over]]), *self._neighbours,
-                        self.mesh.n_vertices, RINGS)
+        region = within_rings(self.mesh.adjacency, np.unique(np.concatenate([self.edges.a[over], self.edges.b[over]])),
+                              RINGS)
         local = region[self.edges.a] | region[self.edges.b]
         near_edges = self.edges.among(local)
         weight = np.where(region, self.mobility, 0.0)      # nothing outside the region moves
@@ -77,27 +76,6 @@ class StrainLimiter:
         if not (lower and near) or _turned_over(P, Q, self._faces, region):
             return P, False
         return Q, True
-
-
-@njit(cache=True)
-def _grown(seeds, indptr, indices, n, rings):
-    """``(n,)`` bool: the vertices ``seeds`` and those within ``rings`` edges of them (the
-    mesh's adjacency ``indptr``, ``indices``), breadth first."""
-    inside = np.zeros(n, dtype=np.bool_)
-    front = np.unique(seeds)
-    inside[front] = True
-    for _ in range(rings):
-        count = 0
-        grown = np.empty(indptr[-1], dtype=np.int64)
-        for v in front:
-            for k in range(indptr[v], indptr[v + 1]):
-                u = indices[k]
-                if not inside[u]:
-                    inside[u] = True
-                    grown[count] = u
-                    count += 1
-        front = grown[:count]
-    return inside
 
 
 @njit(cache=True)

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.sparse.csgraph import connected_components
+from scipy.sparse.csgraph import connected_components, dijkstra
 
 from engine.core import checks
 from engine.core.geometry import meshio
@@ -323,6 +323,16 @@ def _checked_faces(faces, n):
         raise MeshError(f"face {row} refers to vertex {int(F[row][bad[row]][0])}, "
                         f"but the mesh has {n} vertices", code="mesh_index_out_of_range")
     return F
+
+
+def within_rings(adjacency, seeds, rings):
+    """``(n,)`` bool: the vertices ``seeds (k,)`` and every one within ``rings`` edges of them on
+    the graph ``adjacency (n,n)``, by one breadth-first search from all seeds at once, cut off
+    at ``rings``."""
+    if not len(seeds):
+        return np.zeros(adjacency.shape[0], dtype=bool)
+    hops = dijkstra(adjacency, unweighted=True, indices=seeds, min_only=True, limit=float(rings))
+    return np.isfinite(hops)
 
 
 def edge_uses(F):

@@ -347,9 +347,8 @@ def gait(deformer, left_foot, right_foot, schedule, lift=None, slope_deg=0.0, fp
 
         lift = _aimed_lift(first_swing, lift, swing_knee, deformer, joints, limited=bool(refine))
     anim = driver.run(times, fps, *tracks(lift), roots, progress, cancel, periodic=in_place, snap=snap)
-    if refine:
-        if strain_limited(deformer, anim.vertices, walkmetrics.STRAIN_LIMIT, cancel).any():
-            anim.points = anim.vertices[:, driver.vertices].astype(anim.points.dtype)   # as limited
+    if refine and strain_limited(deformer, anim.vertices, walkmetrics.STRAIN_LIMIT, cancel).any():
+        anim.points = anim.vertices[:, driver.vertices].astype(anim.points.dtype)   # as limited
     check_cancel(cancel, "cancelled before the clip was measured")
     return _assessed(Walk(**vars(anim), stance=planted, leg_length=leg, in_place=bool(in_place)),
                      deformer, frame.up, joints)

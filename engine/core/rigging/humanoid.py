@@ -621,9 +621,8 @@ def _knee_plate_rims(kept, firm, V, band):
     thigh's and a shin's (``kept``: handle -> vertex ids) within ``band`` (mesh units) of each
     other, ``d / band`` at distance ``d`` from the other's (:data:`KNEE_PLATE_BAND`)."""
     weights = np.ones(len(firm))
-    none = np.zeros(0, dtype=np.int64)
     for side in SIDES:
-        thigh, shin = (kept.get(f"{side}_{part}", none) for part in ("thigh", "shin"))
+        thigh, shin = (kept[f"{side}_{part}"] for part in ("thigh", "shin"))
         thigh, shin = thigh[firm[thigh]], shin[firm[shin]]
         if not (len(thigh) and len(shin)):
             continue

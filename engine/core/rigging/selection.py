@@ -19,9 +19,10 @@ visible_only?}}``, ``{"component": seed}`` or ``{"component": {seed, within?}}``
 import inspect
 
 import numpy as np
-from scipy.sparse.csgraph import connected_components, dijkstra
+from scipy.sparse.csgraph import connected_components
 
 from engine.core import checks
+from engine.core.geometry.mesh import within_rings
 from engine.errors import SelectionError
 
 # -- set algebra ----------------------------------------------------------------------------
@@ -312,8 +313,7 @@ def grow(mesh, ids, rings=1):
     rings = _rings(rings)
     if not len(seeds) or rings == 0:
         return seeds
-    hops = dijkstra(mesh.adjacency, unweighted=True, indices=seeds, min_only=True, limit=float(rings))
-    return _where(np.isfinite(hops))
+    return _where(within_rings(mesh.adjacency, seeds, rings))
 
 
 def shrink(mesh, ids, rings=1):

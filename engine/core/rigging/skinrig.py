@@ -196,7 +196,11 @@ def bone_kind(name):
     >>> bone_kind("mixamorig:LeftUpLeg"), bone_kind("UpperArmL"), bone_kind("Spine2")
     (('thigh', 'left'), ('upper_arm', 'left'), ('spine', None))
     """
-    words = _words(name)
+    return _kind_of(_words(name))
+
+
+def _kind_of(words):
+    """:func:`bone_kind` of a name's words (:func:`_words`)."""
     sides = {SIDE_WORDS[w] for w in words if w in SIDE_WORDS}
     if len(sides) > 1 or NOT_BONES & set(words):
         return None, None
@@ -227,11 +231,6 @@ def _stem(words):
     """A name's words (:func:`_words`) joined without their side and numbers: its bone, whichever
     segment (Rigify's ``DEF-thigh.L`` and ``DEF-thigh.L.001``: ``thigh``)."""
     return "".join(w for w in words if w not in SIDE_WORDS and not w.isdigit())
-
-
-def is_helper(name):
-    """Whether a joint's name marks a helper (:data:`NOT_BONES`: a chain end, an IK target)."""
-    return bool(NOT_BONES & set(_words(name)))
 
 
 def _stem_kind(stem):
@@ -393,7 +392,8 @@ def bone_kinds(skin, heads=None):
     from what hangs from it (:func:`_spine_chain`).
     """
     named = {joint: bone for bone, joint in skin.humanoid.items()}
-    kinds, sides = zip(*(bone_kind(named.get(n, n)) for n in skin.joint_names))
+    words = [_words(named.get(n, n)) for n in skin.joint_names]
+    kinds, sides = zip(*(_kind_of(w) for w in words))
     kinds, sides = np.array(kinds, dtype=object), np.array(sides, dtype=object)
     for side in SIDES:
         mine = sides == side
@@ -418,8 +418,8 @@ def bone_kinds(skin, heads=None):
         common = [j for j in chains[0] if j in chains[1]]
         if common:   # what both thighs hang from (Kenney's root, Quaternius' mech's Body, CMU's root
             kinds[common[0]] = "hips"      # through its unnamed lhipjoint and rhipjoint)
-    _unnamed_neck(kinds, parents, np.array([is_helper(n) for n in skin.joint_names], dtype=bool))
-    _hip_bones(kinds, sides, parents, [_stem(_words(named.get(n, n))) for n in skin.joint_names])
+    _unnamed_neck(kinds, parents, np.array([bool(NOT_BONES & set(w)) for w in words], dtype=bool))
+    _hip_bones(kinds, sides, parents, [_stem(w) for w in words])
     return kinds, sides
 
 
