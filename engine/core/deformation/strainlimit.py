@@ -26,7 +26,7 @@ RINGS = 8
 SWEEPS = 300
 #: Farthest a vertex may move, fraction of the mesh's bounding-box diagonal (the moves, in
 #: heights: a CMU crouch's knee on the Mannequin 0.0005, Madara's skirt panels up to 0.005,
-#: Michelle's dance 0.012; the robed Farmer's hem would take 0.09).
+#: Michelle's dance 0.012; the robed Farmer's hem would take 0.04 and still strain over 1).
 MOST_MOVE = 0.01
 #: Edges are brought to this share of the limit, so rounding leaves none over it.
 AIM = 0.98

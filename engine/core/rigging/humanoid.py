@@ -116,6 +116,12 @@ LIMB_RADIUS_PERCENTILE = 20
 #: beyond this many: such a limb's bone runs through surface that is not the limb's own (a
 #: real limb's spread fingers or ankles lie that far from its bone too, so it keeps them).
 OWN_LOOSE_REACH = 4.0
+#: ... and none of its vertices farther than this fraction of the height from its bones (a
+#: robe's surface beside the thighs lies within 0.12, Madara's; a sculpted robe's train or
+#: a cart held in a fused hand half the height away is no limb), but for its nearest ones
+#: (within :data:`NEAREST_SLACK` times the nearest distance) where none is that close.
+GUESSED_REACH = 0.12
+NEAREST_SLACK = 1.25
 #: Least distance between two handles, fraction of the height: where parts touch away from
 #: a joint (the inner thighs at the crotch, the upper arm and the chest at the armpit), two
 #: handles would otherwise share edges and tear them apart as they move in opposite ways.
@@ -773,28 +779,36 @@ def _cores(V, joints, parts, params, frame, shells, lowered=False, guessed=()):
                     keep = _nearest_band(t, *band)
             ids = ids[keep if keep.any() else slice(None)]
             loose = _loose(V, ids, parts[name], shells, [(joints[f"{side}_{a}"], joints[f"{side}_{b}"])
-                                                         for a, b in _LIMB_BONES[part]], name in guessed)
+                                                         for a, b in _LIMB_BONES[part]],
+                           GUESSED_REACH * height if name in guessed else None)
             cores[name] = ids[~loose if not loose.all() else slice(None)], joints[f"{side}_{centre}"]
     return cores
 
 
-def _loose(V, ids, part, shells, bones, guessed):
+def _loose(V, ids, part, shells, bones, guessed_reach=None):
     """``(k,)`` bool over a limb core's vertices ``ids (k,)``: those farther from its ``bones``
     (``[(a (3,), b (3,))]`` segments) than :data:`LOOSE_REACH` times the limb's own radius (the
     :data:`LIMB_RADIUS_PERCENTILE` of the core's distances) on another shell than the one
-    holding most of the limb's ``part``, or, if the limb was ``guessed`` (legs placed by
-    proportion in a robe, an arm hanging fused to it), :data:`OWN_LOOSE_REACH` times on that
-    one. A dress's hem beside the feet, a robe's skirt round the shins, a wide sleeve, or the
+    holding most of the limb's ``part``, or, if the limb was guessed (legs placed by
+    proportion in a robe, an arm hanging fused to it: ``guessed_reach`` given, mesh units),
+    :data:`OWN_LOOSE_REACH` times on that one, and any farther than ``guessed_reach`` but
+    the nearest (:data:`GUESSED_REACH`). A dress's hem beside the feet, a robe's skirt round the shins, a wide sleeve, or the
     robe and the cart of a one-shell sculpt far from the legs inside is then no part of the
     limb's rigid core: the limbs move inside it, and the Laplacian and its glue carry it (a walk
     of the biped in an open dress to the floor: strain 2.02 -> 0.22; Farmer 2.52 -> 2.07, its
-    knee 24 -> 38)."""
+    knee 24 -> 38; with :data:`GUESSED_REACH`, its train out of the feet's handles and its cart
+    out of the thighs', 2.00 -> 1.00)."""
     if not len(ids) or not len(part):
         return np.zeros(len(ids), dtype=bool)
     distance = np.min([_to_segment(V[ids], a, b) for a, b in bones], axis=0)
     own = np.argmax(np.bincount(shells[part]))
+    guessed = guessed_reach is not None
     reach = np.where(shells[ids] != own, LOOSE_REACH, OWN_LOOSE_REACH if guessed else np.inf)
-    return distance > reach * np.percentile(distance, LIMB_RADIUS_PERCENTILE)
+    loose = distance > reach * np.percentile(distance, LIMB_RADIUS_PERCENTILE)
+    if guessed:
+        far = distance > guessed_reach
+        loose |= far if not (loose | far).all() else distance > NEAREST_SLACK * distance.min()
+    return loose
 
 
 def _to_segment(P, a, b):

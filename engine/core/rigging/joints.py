@@ -38,6 +38,10 @@ HIP_ABOVE_CROTCH = 0.03
 #: along the floor): a cart's wheel or a prop beside the feet on the same side is no heel.
 FLOOR_BAND = 0.06
 FOOT_UNDER_ANKLE = 0.05
+#: ... and, in a robe that reaches the floor (whose hem or train may join that patch), no
+#: farther from the ankle along the floor than an adult's toes and heel, fractions of the
+#: height ahead of it and behind it (foot length 0.15: Drillis and Contini's tables).
+ROBED_TOE, ROBED_HEEL = 0.12, 0.05
 ELBOW_ALONG = 0.56
 HAND_ALONG = 0.245
 #: Spine and chest joints, fractions of the way from the pelvis up to the neck.
@@ -245,8 +249,11 @@ class _Legs:
                 out[f"{side}_{name}"] = f.point([c[0], h, c[2]])
             ankle = f.coords(out[f"{side}_ankle"])[0]
             foot = q[self._foot(q, sign, ankle)]
-            out[f"{side}_toe"] = f.point(foot[np.argmax(foot[:, 2])] * (1, 0, 1) + (0, ankle[1] * 0.5, 0))
-            out[f"{side}_heel"] = f.point(foot[np.argmin(foot[:, 2])] * (1, 0, 1) + (0, ankle[1] * 0.5, 0))
+            toe, heel = foot[np.argmax(foot[:, 2])], foot[np.argmin(foot[:, 2])]
+            if self.robed:
+                toe, heel = (_reined(p, ankle, reach * H) for p, reach in ((toe, ROBED_TOE), (heel, ROBED_HEEL)))
+            out[f"{side}_toe"] = f.point(toe * (1, 0, 1) + (0, ankle[1] * 0.5, 0))
+            out[f"{side}_heel"] = f.point(heel * (1, 0, 1) + (0, ankle[1] * 0.5, 0))
         return out
 
     def _foot(self, q, sign, ankle):
@@ -269,6 +276,18 @@ class _Legs:
         np.minimum.at(nearest, patch, away)
         keep = nearest <= max(FOOT_UNDER_ANKLE * H, nearest.min())
         return band[keep[patch]]
+
+
+def _reined(point, ankle, reach):
+    """Body coordinates ``point (3,)`` brought along the floor within ``reach`` (mesh units) of
+    ``ankle (3,)``."""
+    along = point[[0, 2]] - ankle[[0, 2]]
+    length = float(np.hypot(*along))
+    if length <= reach:
+        return point
+    out = point.copy()
+    out[[0, 2]] = ankle[[0, 2]] + along * (reach / length)
+    return out
 
 
 class _Trunk:

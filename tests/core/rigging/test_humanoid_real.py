@@ -85,6 +85,16 @@ def with_robe(c, hem=0.40):
     return joined((c.mesh.vertices, c.mesh.faces), hull(np.vstack(rings)))
 
 
+def with_train(c, length=0.9):
+    """The biped in a solid robe to the floor whose train lies on the floor behind it, ``length``
+    metres from the heels: one shell, its floor patch running from the toes to the train's end."""
+    t = np.linspace(0, 2 * np.pi, 48, endpoint=False)
+    rings = [np.stack([rx * np.cos(t), np.full(48, h), rz * np.sin(t)], axis=1)
+             for h, rx, rz in ((0.98, 0.19, 0.13), (0.0, 0.30, 0.20))]
+    end = np.array([[x, y, -length] for x in (-0.2, 0.2) for y in (0.0, 0.03)])
+    return joined((c.mesh.vertices, c.mesh.faces), hull(np.vstack([*rings, end])))
+
+
 def with_dress(c):
     """The biped in a single-layer dress, an open tube from the waist to the floor."""
     t = np.linspace(0, 2 * np.pi, 48, endpoint=False)
@@ -200,6 +210,28 @@ def test_a_robe_to_the_floor_stands_on_y_facing_z_says_so_and_places_the_legs_by
     assert told.notes == [] and all(np.allclose(told.joints[k], rig.joints[k]) for k in rig.joints)
 
 
+def test_a_robes_train_on_the_floor_is_no_heel_and_no_part_of_the_leg_handles(character):
+    """The train joins the feet's patch of the floor: the heels come from an adult's foot behind
+    the ankle (the train's end was the heel, 0.5 of the height behind it, and the feet's handles
+    held the train), and no limb handle reaches past :data:`GUESSED_REACH` from its bones."""
+    from engine.core.rigging import humanoid, joints
+
+    mesh = with_train(character)
+    rig = rig_humanoid(mesh)
+    H, J = rig.frame.height, rig.joints
+    for side in ("left", "right"):
+        for end, reach in (("heel", joints.ROBED_HEEL), ("toe", joints.ROBED_TOE)):
+            along = J[f"{side}_{end}"] - J[f"{side}_ankle"]
+            assert np.linalg.norm(along - (along @ rig.frame.up) * rig.frame.up) <= reach * H + 1e-9, (side, end)
+    assert (rig.frame.coords(J["left_heel"])[0, 2] - rig.frame.coords(J["left_ankle"])[0, 2]) < -0.01 * H
+    for h in rig.handles:
+        side, part = h.name.split("_", 1) if "_" in h.name else (None, h.name)
+        if part in humanoid._LIMB_BONES:
+            d = np.min([humanoid._to_segment(mesh.vertices[h.vertices], J[f"{side}_{a}"], J[f"{side}_{b}"])
+                        for a, b in humanoid._LIMB_BONES[part]], axis=0)
+            assert d.max() <= humanoid.GUESSED_REACH * H + 1e-9, h.name
+
+
 def test_a_robe_to_the_floor_lying_down_is_refused_with_the_hint(character):
     robed = with_robe(character, hem=0.0)
     with pytest.raises(RigError) as err:
@@ -259,8 +291,12 @@ def test_a_dress_to_the_floor_is_no_part_of_the_leg_handles_and_walks_untorn(cha
 def test_a_robed_sculpt_pushing_a_cart_rigs_with_no_hint_and_its_legs_bend_inside_the_robe():
     """Farmer: one shell, a robe to the floor fused with the arms and the cart. Its legs stand on
     +Y by glTF's convention, its arms hang, and the limb handles leave the robe's and the cart's
-    far surface out (the cart in the thighs' cores tore it: strain 2.5, knee 24 degrees); its
-    heels and toes are the feet's own patches of the floor."""
+    far surface out (the cart in the thighs' cores tore it: strain 2.5, knee 24 degrees), none
+    holding anything farther than :data:`GUESSED_REACH` from its bones (the cart's and the
+    train's surface, half the height away, in the thighs' and feet's handles: strain 2.0; 1.0
+    without, its hem between the striding feet still over the 0.3 target); its heels and toes
+    are the feet's own patches of the floor."""
+    from engine.core.rigging.humanoid import _LIMB_BONES, GUESSED_REACH, _to_segment
     from engine.core.deformation.deformer import Deformer
     from engine.core.motion.gait import walk
 
@@ -271,9 +307,16 @@ def test_a_robed_sculpt_pushing_a_cart_rigs_with_no_hint_and_its_legs_bend_insid
         for end in ("heel", "toe"):
             along = rig.joints[f"{side}_{end}"] - rig.joints[f"{side}_ankle"]
             assert np.linalg.norm(along - (along @ rig.frame.up) * rig.frame.up) < 0.25 * rig.frame.height
+    for h in rig.handles:
+        side, part = h.name.split("_", 1) if "_" in h.name else (None, h.name)
+        if part in _LIMB_BONES:
+            d = np.min([_to_segment(mesh.vertices[h.vertices], rig.joints[f"{side}_{a}"], rig.joints[f"{side}_{b}"])
+                        for a, b in _LIMB_BONES[part]], axis=0)
+            assert d.max() <= GUESSED_REACH * rig.frame.height or len(h.vertices) <= 4, h.name
     d = Deformer(mesh, rig.handles)
     clip = walk(d, steps=4, refine=2, **{**rig.walk_options(), "library": rig.library(d.centers)})
     assert clip.knee_flexion >= 30 and clip.max_foot_slide <= 0.005 * rig.frame.height
+    assert clip.max_strain < 1.2
 
 
 def test_a_stray_vertex_far_from_the_body_is_a_prop_with_no_surface_and_rigs(character):
