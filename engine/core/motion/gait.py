@@ -7,7 +7,7 @@ measured for plausibility (:mod:`engine.core.motion.walkmetrics`); an in-place w
 periodic cycle on a treadmill.
 """
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -64,6 +64,10 @@ RAISE_SLACK = 0.02
 #: should show), where a probe there strains less (4-step walks: the 480-vertex Knight 0.32 ->
 #: 0.29 at the back of its one-ring knee, knee 36 -> 32; Madara 0.78 -> 0.65).
 STRAINED_KNEE_DEG = 31.0
+#: A walk aimed at a swing knee (``swing_knee``) whose knees bend less than this (degrees) at
+#: every mid-swing says so in its warnings: its legs swing stiff (a digitigrade mech's, whose
+#: legs bend another way than its knee poses, walked at 0 degrees with nothing said).
+STIFF_KNEE_DEG = 10.0
 #: Rest joints a walk needs to report knee flexion.
 LEG_JOINTS = tuple(f"{side}_{joint}" for side in ("left", "right") for joint in ("hip", "knee", "ankle"))
 
@@ -87,7 +91,8 @@ class Walk(Animation):
     mid-swing and ``knee_flexion`` their maximum, degrees (``None`` unless ``joints`` were
     given). ``in_place`` clips are one periodic cycle: the frame after the last is the first,
     and ``loop_error`` is the largest distance between the first frame and that next one, as
-    a fraction of the character's height.
+    a fraction of the character's height. ``warnings``: what a user should check (knees that
+    barely bend, :data:`STIFF_KNEE_DEG`).
     """
 
     stance: np.ndarray = None
@@ -99,6 +104,7 @@ class Walk(Animation):
     knee_flexions: np.ndarray = None
     in_place: bool = False
     loop_error: float = None
+    warnings: list = field(default_factory=list)
 
     @property
     def max_foot_slide(self):
@@ -129,10 +135,10 @@ class Walk(Animation):
     def facts(self):
         """The clip's gait facts as plain numbers (``None`` where not measured), for job results:
         ``max_foot_slide``, ``max_foot_error``, ``max_strain``, ``max_folded_faces``,
-        ``knee_flexion``, ``loop_error``."""
+        ``knee_flexion``, ``loop_error``, ``warnings`` (list of str)."""
         return {"max_foot_slide": self.max_foot_slide, "max_foot_error": self.max_foot_error,
                 "max_strain": self.max_strain, "max_folded_faces": self.max_folded_faces,
-                "knee_flexion": self.knee_flexion, "loop_error": self.loop_error}
+                "knee_flexion": self.knee_flexion, "loop_error": self.loop_error, "warnings": list(self.warnings)}
 
 
 def walk(deformer, left_foot, right_foot, steps=4, step_length=None, slope_deg=0.0, cadence=1.8,
@@ -351,7 +357,7 @@ def gait(deformer, left_foot, right_foot, schedule, lift=None, slope_deg=0.0, fp
         anim.points = anim.vertices[:, driver.vertices].astype(anim.points.dtype)   # as limited
     check_cancel(cancel, "cancelled before the clip was measured")
     return _assessed(Walk(**vars(anim), stance=planted, leg_length=leg, in_place=bool(in_place)),
-                     deformer, frame.up, joints)
+                     deformer, frame.up, joints, swing_knee)
 
 
 def _aimed_lift(first_swing, lift, swing_knee, deformer, joints, limited=False):
@@ -460,9 +466,10 @@ def _checked_joints(joints):
             for name in LEG_JOINTS}
 
 
-def _assessed(clip, deformer, up, joints):
+def _assessed(clip, deformer, up, joints, swing_knee=None):
     """``clip`` with its plausibility measured on ``deformer``'s mesh (knees by its thigh and
-    shin handles, where it has them); an in-place clip loses its closing frame."""
+    shin handles, where it has them; a warning where they bend under :data:`STIFF_KNEE_DEG`
+    though ``swing_knee`` degrees were aimed at); an in-place clip loses its closing frame."""
     mesh = deformer.mesh
     if clip.in_place:
         clip.loop_error = float(np.linalg.norm(clip.vertices[-1] - clip.vertices[0], axis=1).max()
@@ -477,6 +484,10 @@ def _assessed(clip, deformer, up, joints):
         clip.knee_flexions = walkmetrics.knee_flexion_at_mid_swing(mesh.vertices, clip.vertices, joints, clip.stance,
                                                                    deformer.handles)
         clip.knee_flexion = float(clip.knee_flexions.max()) if len(clip.knee_flexions) else None
+        if swing_knee is not None and clip.knee_flexion is not None and clip.knee_flexion < STIFF_KNEE_DEG:
+            clip.warnings.append(f"the knees barely bend ({max(clip.knee_flexion, 0.0):.0f} degrees at mid-swing, aimed at "
+                                 f"{swing_knee:.0f}): the legs may bend another way than the knee poses (a "
+                                 "digitigrade leg) or the knee joints be misplaced; check rig.joints, or pass a lift")
     return clip
 
 

@@ -47,7 +47,7 @@ is kept after, the strain limited first (:meth:`~engine.core.deformation.deforme
 :meth:`~engine.core.deformation.deformer.Deformer.keep_volume`).
 """
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 import scipy.sparse as sp
@@ -220,12 +220,10 @@ class Retargeted(Walk):
     knee_angles: np.ndarray = None
     clip_knee_angles: np.ndarray = None
     knee_correlation: float = None
-    warnings: list = field(default_factory=list)
 
     def facts(self):
-        """:meth:`Walk.facts` plus ``knee_correlation``, ``scale`` and ``warnings`` (list of str)."""
-        return {**super().facts(), "knee_correlation": self.knee_correlation, "scale": self.scale,
-                "warnings": list(self.warnings)}
+        """:meth:`Walk.facts` plus ``knee_correlation`` and ``scale``."""
+        return {**super().facts(), "knee_correlation": self.knee_correlation, "scale": self.scale}
 
 
 def retarget(deformer, rig, clip, in_place=False, fps=None, start=None, end=None, refine=OFFLINE_REFINE,

@@ -126,14 +126,14 @@ def walk(ctx, args):
     def work(progress, cancelled):
         result = walk_cycle(deformer, progress=progress, cancel=cancelled, **options)
         checks.finite_positions(result.vertices, "the walk's frames")
-        warning = None
-        if result.strained:  # said on the job's topic too: the done event carries this message
-            warning = (f"strained: edges stretch by up to {result.max_strain:.1%} (limit {STRAIN_LIMIT:.0%}); "
-                       "check the handles and poses")
+        said = ([f"strained: edges stretch by up to {result.max_strain:.1%} (limit {STRAIN_LIMIT:.0%}); "
+                 "check the handles and poses"] if result.strained else []) + result.warnings
+        warning = "; ".join(said) or None
+        if warning:  # said on the job's topic too: the done event carries this message
             progress(1.0, message=warning)
         return {"frames": int(result.frames), "fps": float(result.fps), "vertices": result.vertices,
                 "strained": bool(result.strained), "warning": warning,
-                "quality": {k: options[k] for k in ("refine", "volume")}, **result.facts()}
+                "quality": {k: options[k] for k in ("refine", "volume")}, **result.facts(), "warnings": said}
 
     return {"job": ctx.jobs.submit("walk", work, entry.mesh, forked=True).id}
 

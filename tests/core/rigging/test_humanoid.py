@@ -249,6 +249,18 @@ def test_pose_walk_bends_the_knees_and_keeps_the_feet_planted(rig, rigged):
     facts = clip.facts()
     json.dumps(facts)
     assert facts["knee_flexion"] == clip.knee_flexion and facts["loop_error"] is None
+    assert clip.warnings == [] and facts["warnings"] == []
+
+
+def test_a_walk_whose_knees_do_not_bend_says_so(character):
+    """Knee poses that do not bend the knee (here of amplitude 0; a digitigrade mech's legs,
+    bending another way, walked at 0 degrees with nothing said) leave the legs stiff."""
+    rig = rig_humanoid(character.mesh, amplitudes={"knee_flexion": 0.0})
+    d = Deformer(character.mesh, rig.handles)
+    clip = walk(d, library=rig.library(d.centers), steps=2, **rig.walk_options())
+    assert clip.knee_flexion < gait.STIFF_KNEE_DEG
+    assert len(clip.warnings) == 1 and "knees barely bend" in clip.warnings[0]
+    assert clip.facts()["warnings"] == clip.warnings
 
 
 def test_a_refined_walk_is_strain_limited_with_its_feet_still_planted(rig, rigged, monkeypatch):
