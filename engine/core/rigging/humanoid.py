@@ -807,7 +807,9 @@ def _loose(V, ids, part, shells, bones, guessed_reach=None):
     loose = distance > reach * np.percentile(distance, LIMB_RADIUS_PERCENTILE)
     if guessed:
         far = distance > guessed_reach
-        loose |= far if not (loose | far).all() else distance > NEAREST_SLACK * distance.min()
+        if (loose | far).all():          # nothing that close: its nearest
+            far = distance > NEAREST_SLACK * distance.min()
+        loose |= far
     return loose
 
 

@@ -419,7 +419,7 @@ def bone_kinds(skin, heads=None):
         if common:   # what both thighs hang from (Kenney's root, Quaternius' mech's Body, CMU's root
             kinds[common[0]] = "hips"      # through its unnamed lhipjoint and rhipjoint)
     _unnamed_neck(kinds, parents, np.array([bool(NOT_BONES & set(w)) for w in words], dtype=bool))
-    _hip_bones(kinds, sides, parents, [_stem(w) for w in words])
+    _hip_bones(kinds, sides, parents, depth, [_stem(w) for w in words])
     return kinds, sides
 
 
@@ -456,14 +456,14 @@ def _unnamed_neck(kinds, parents, helpers):
         kinds[spine] = "spine"
 
 
-def _hip_bones(kinds, sides, parents, stems):
+def _hip_bones(kinds, sides, parents, depth, stems):
     """Name ``hip_bone``, in place in ``kinds (k,)``, a side's thigh joints above the thigh its
-    shin hangs from that another bone's name names (``stems (k,)``, :func:`_stem`): a robed
+    shallowest shin (``depth (k,)``: :func:`joint_depths`) hangs from that another bone's name
+    names (``stems (k,)``, :func:`_stem`): a robed
     wizard's ``Thigh.L`` from the hips to its ``UpperLeg.L``, MakeHuman's ``pelvis.L`` over its
     ``upperleg01.L`` and ``upperleg02.L``. The rig's thigh is the leg's upper bone, and a bone
     above it turns with the pelvis; segments of one bone (Rigify's ``DEF-thigh.L`` and
     ``DEF-thigh.L.001``) stay the thigh."""
-    depth = joint_depths(parents)
     for side in SIDES:
         thighs = np.flatnonzero((kinds == "thigh") & (sides == side))
         shins = np.flatnonzero((kinds == "shin") & (sides == side))

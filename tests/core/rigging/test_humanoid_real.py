@@ -79,20 +79,21 @@ def with_robe(c, hem=0.40):
     """The biped in a solid robe (a closed shell) flaring from the waist to ``hem`` metres above
     the floor: the legs show only below the hem. (A single-layer open robe is thinner than the
     proxy's cells and leaves the legs inside it to be seen.)"""
+    return joined((c.mesh.vertices, c.mesh.faces), hull(_robe_rings(hem)))
+
+
+def _robe_rings(hem):
+    """``(96,3)`` a robe's rings at the waist and at ``hem`` metres above the floor."""
     t = np.linspace(0, 2 * np.pi, 48, endpoint=False)
-    rings = [np.stack([rx * np.cos(t), np.full(48, h), rz * np.sin(t)], axis=1)
-             for h, rx, rz in ((0.98, 0.19, 0.13), (hem, 0.30, 0.20))]
-    return joined((c.mesh.vertices, c.mesh.faces), hull(np.vstack(rings)))
+    return np.vstack([np.stack([rx * np.cos(t), np.full(48, h), rz * np.sin(t)], axis=1)
+                      for h, rx, rz in ((0.98, 0.19, 0.13), (hem, 0.30, 0.20))])
 
 
 def with_train(c, length=0.9):
     """The biped in a solid robe to the floor whose train lies on the floor behind it, ``length``
     metres from the heels: one shell, its floor patch running from the toes to the train's end."""
-    t = np.linspace(0, 2 * np.pi, 48, endpoint=False)
-    rings = [np.stack([rx * np.cos(t), np.full(48, h), rz * np.sin(t)], axis=1)
-             for h, rx, rz in ((0.98, 0.19, 0.13), (0.0, 0.30, 0.20))]
     end = np.array([[x, y, -length] for x in (-0.2, 0.2) for y in (0.0, 0.03)])
-    return joined((c.mesh.vertices, c.mesh.faces), hull(np.vstack([*rings, end])))
+    return joined((c.mesh.vertices, c.mesh.faces), hull(np.vstack([_robe_rings(0.0), end])))
 
 
 def with_dress(c):
@@ -105,6 +106,19 @@ def with_dress(c):
     a, b = i * 48 + k, i * 48 + (k + 1) % 48
     F = np.concatenate([np.stack([a, a + 48, b], -1), np.stack([b, a + 48, b + 48], -1)]).reshape(-1, 3)
     return joined((c.mesh.vertices, c.mesh.faces), (P.reshape(-1, 3), F))
+
+
+def _limb_handle_distances(mesh, rig):
+    """``[(handle, (k,) distances of its vertices to its limb's bones)]`` over the rig's limb handles."""
+    from engine.core.rigging.humanoid import _LIMB_BONES, _to_segment
+
+    out = []
+    for h in rig.handles:
+        side, part = h.name.split("_", 1) if "_" in h.name else (None, h.name)
+        if part in _LIMB_BONES:
+            out.append((h, np.min([_to_segment(mesh.vertices[h.vertices], rig.joints[f"{side}_{a}"],
+                                               rig.joints[f"{side}_{b}"]) for a, b in _LIMB_BONES[part]], axis=0)))
+    return out
 
 
 def assert_plausible(rig):
@@ -224,12 +238,8 @@ def test_a_robes_train_on_the_floor_is_no_heel_and_no_part_of_the_leg_handles(ch
             along = J[f"{side}_{end}"] - J[f"{side}_ankle"]
             assert np.linalg.norm(along - (along @ rig.frame.up) * rig.frame.up) <= reach * H + 1e-9, (side, end)
     assert (rig.frame.coords(J["left_heel"])[0, 2] - rig.frame.coords(J["left_ankle"])[0, 2]) < -0.01 * H
-    for h in rig.handles:
-        side, part = h.name.split("_", 1) if "_" in h.name else (None, h.name)
-        if part in humanoid._LIMB_BONES:
-            d = np.min([humanoid._to_segment(mesh.vertices[h.vertices], J[f"{side}_{a}"], J[f"{side}_{b}"])
-                        for a, b in humanoid._LIMB_BONES[part]], axis=0)
-            assert d.max() <= humanoid.GUESSED_REACH * H + 1e-9, h.name
+    for h, d in _limb_handle_distances(mesh, rig):
+        assert d.max() <= humanoid.GUESSED_REACH * H + 1e-9, h.name
 
 
 def test_a_robe_to_the_floor_lying_down_is_refused_with_the_hint(character):
@@ -296,7 +306,7 @@ def test_a_robed_sculpt_pushing_a_cart_rigs_with_no_hint_and_its_legs_bend_insid
     train's surface, half the height away, in the thighs' and feet's handles: strain 2.0; 1.0
     without, its hem between the striding feet still over the 0.3 target); its heels and toes
     are the feet's own patches of the floor."""
-    from engine.core.rigging.humanoid import _LIMB_BONES, GUESSED_REACH, _to_segment
+    from engine.core.rigging.humanoid import GUESSED_REACH
     from engine.core.deformation.deformer import Deformer
     from engine.core.motion.gait import walk
 
@@ -307,12 +317,8 @@ def test_a_robed_sculpt_pushing_a_cart_rigs_with_no_hint_and_its_legs_bend_insid
         for end in ("heel", "toe"):
             along = rig.joints[f"{side}_{end}"] - rig.joints[f"{side}_ankle"]
             assert np.linalg.norm(along - (along @ rig.frame.up) * rig.frame.up) < 0.25 * rig.frame.height
-    for h in rig.handles:
-        side, part = h.name.split("_", 1) if "_" in h.name else (None, h.name)
-        if part in _LIMB_BONES:
-            d = np.min([_to_segment(mesh.vertices[h.vertices], rig.joints[f"{side}_{a}"], rig.joints[f"{side}_{b}"])
-                        for a, b in _LIMB_BONES[part]], axis=0)
-            assert d.max() <= GUESSED_REACH * rig.frame.height or len(h.vertices) <= 4, h.name
+    for h, d in _limb_handle_distances(mesh, rig):
+        assert d.max() <= GUESSED_REACH * rig.frame.height or len(h.vertices) <= 4, h.name
     d = Deformer(mesh, rig.handles)
     clip = walk(d, steps=4, refine=2, **{**rig.walk_options(), "library": rig.library(d.centers)})
     assert clip.knee_flexion >= 30 and clip.max_foot_slide <= 0.005 * rig.frame.height
