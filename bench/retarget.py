@@ -22,7 +22,10 @@ Per clip and method:
   joints are the rig's, carried onto each surface by its nearest vertices; the largest loop
   centred within half the shorter bone of the joint counts (not a strap or buckle beside it);
 - fps: frames a second of the method alone (rigless: the whole ``retarget`` call, planning
-  included), the median of ``--repeat`` runs.
+  included), the median of ``--repeat`` runs; then, in brackets, the same by the process's CPU
+  time (``time.process_time``, every thread of it): what the method costs, whatever else the
+  shared machine runs meanwhile (a wall-clock rate falls by a third or more whenever another
+  process takes the core it runs on).
 
 The synthetic clips (on the Mannequin unless ``--no-synthetic``) start from its node pose: ``bend`` turns
 the left elbow 0-150 degrees about the axis that folds the forearm forward, ``twist`` the left
@@ -202,20 +205,22 @@ def measure(mesh, rig, deformer, clip, refine, repeat=1):
             "DQS": lambda: dual_quaternion(mesh.vertices, skin.weights, M)}
     for method, volume in (("rigless", True), ("rigless, volume free", False)):
         runs[method] = lambda volume=volume: retarget(deformer, rig, clip, fps=clip.fps, refine=refine, volume=volume)
-    results, seconds = {}, {}
+    results, seconds, cpu = {}, {}, {}
     for method, run in runs.items():
-        times = []
+        times, cpu_times = [], []
         for _ in range(repeat):
-            start = time.perf_counter()
+            start, cpu_start = time.perf_counter(), time.process_time()
             results[method] = run()
             times.append(time.perf_counter() - start)
-        seconds[method] = float(np.median(times))
+            cpu_times.append(time.process_time() - cpu_start)
+        seconds[method], cpu[method] = float(np.median(times)), float(np.median(cpu_times))
     plain = results["rigless"]
     frames = {method: getattr(r, "vertices", r) for method, r in results.items()}
     v0 = volumes(mesh.faces, mesh.vertices[None])[0]
     figures = {}
     for method, P in frames.items():
         figures[method] = {"stretch": stretch(mesh, P), "fps": len(P) / seconds[method], "frames": len(P),
+                           "cpu fps": len(P) / max(cpu[method], 1e-9),
                            "volume": float(np.max(np.abs(volumes(mesh.faces, P) / v0 - 1.0)))}
     cuts, bends, picks = sections(mesh, rig, clip, joint_map(clip), frames)
     for method in frames:
@@ -246,13 +251,13 @@ def table(mesh, height, name, clip, figures, picks, r, lbs):
     angles = {f: (f"{p[2]:.0f} deg at frame {p[1]}" if p else "-") for f, p in picks.items()}
     print(f"\n{name}, {clip.take}: {clip.frames} frames; deepest elbow {angles['elbow']}, knee {angles['knee']}; "
           f"largest forearm twist {angles['twist']} (sections: surface / rest, the surface's bend in brackets)")
-    print("| method | stretch mean / p99.9 | volume change | elbow section | knee section | twist section | fps |")
+    print("| method | stretch mean / p99.9 | volume change | elbow section | knee section | twist section | fps (CPU) |")
     print("|---|---|---|---|---|---|---|")
     for method, g in figures.items():
         cells = [(f"{g[f]:.2f}" + (f" ({g['bends'][f]:.0f} deg)" if f in g["bends"] else "")) if f in g else "-"
                  for f in ("elbow", "knee", "twist")]
         print(f"| {method} | {g['stretch'][0]:.4f} / {g['stretch'][1]:.3f} | {100 * g['volume']:.2f} % | "
-              f"{' | '.join(cells)} | {g['fps']:.0f} |")
+              f"{' | '.join(cells)} | {g['fps']:.0f} ({g['cpu fps']:.0f}) |")
     distance = np.linalg.norm(r.vertices - lbs, axis=2) / height
     corr = "-" if r.knee_correlation is None else f"{r.knee_correlation:.3f}"
     strain = [(walkmetrics.edge_strain(mesh, P).max(), walkmetrics.edge_strain(mesh, P, 99.9).max())
@@ -327,12 +332,13 @@ def summary(results, failures):
             print(f"- {method} beats {other} on {', '.join(figures)} on every clip: {verdict} "
                   f"({len(measured)} clips, {tied} figures tied or not measured)")
     for method in ("rigless", "rigless, volume free"):
-        large = [(c, t, g[method]["fps"]) for c, t, n, g in results
+        large = [(c, t, g[method]["fps"], g[method]["cpu fps"]) for c, t, n, g in results
                  if method in g and n >= 14000 and g[method]["frames"] >= 24]
-        slow = [x for x in large if x[2] < TARGET_FPS]
-        print(f"- {method} >= {TARGET_FPS:g} frames/s on the ~15k-vertex characters (clips of 24 frames or more): "
-              f"{'not measured' if not large else 'holds' if not slow else 'fails'} "
-              f"({', '.join(f'{c} {t} {f:.0f}' for c, t, f in large)})")
+        for rate, by in ((2, "by the clock"), (3, "by CPU time")):
+            slow = [x for x in large if x[rate] < TARGET_FPS]
+            print(f"- {method} >= {TARGET_FPS:g} frames/s on the ~15k-vertex characters (clips of 24 frames or "
+                  f"more), {by}: {'not measured' if not large else 'holds' if not slow else 'fails'} "
+                  f"({', '.join(f'{x[0]} {x[1]} {x[rate]:.0f}' for x in large)})")
     if failures:
         print("- not measured: " + "; ".join(failures))
 

@@ -1127,7 +1127,7 @@ def _joined_cores(handles, mesh, glue):
     edge or glue (a knee cover glued to a thigh piece and a shin piece bends as a tube). Glue
     from one handle to another joins nothing, from core to core or rim to rim: two pieces
     turn about their joint (a robot's knee plates, whose rims bend to stay together,
-    :data:`engine.core.rigging.humanoid.KNEE_PLATE_BAND`; as a zone, their tube's limit held a
+    :data:`engine.core.rigging.humanoid.PLATE_BAND`; as a zone, their tube's limit held a
     Quaternius mech's 73-degree running knee to 48). Touched by mesh edges only, a Quaternius
     runner's knee cover lost its zone and stretched 0.81."""
     core, held = np.full(mesh.n_vertices, -1), np.full(mesh.n_vertices, -1)

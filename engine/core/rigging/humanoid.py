@@ -144,15 +144,24 @@ COARSE_KEEP = 0.5
 #: shoes 0.33 -> 0.30), a rigid pelvis the groin (Adventurer's 0.34 -> 0.31), and the feet's
 #: sole and toe vertices, far from the ankle, keep weight 1, so planted feet still do not slide.
 TAPER = 0.03
-#: Plates the skin carries rigidly on the two sides of a knee (a robot's thigh and shin plates,
-#: touching about 3 % of the height from the joint) bend within this fraction of the height of
-#: each other, weights rising from 0 at the other plate, so that the glue keeps them together
-#: as the knee bends: rigid, they part by 2 % of the height at a walk's 35 degrees (the robot's
-#: walk: 2.15 -> 0.79 %). Only at the knee, a hinge: an elbow's plates also twist with the
-#: forearm, and bending rims there wrung like a candy wrapper (the robot's own dance
-#: retargeted: elbow section 0.92 and twist 0.93, against its skinning's 1.00 and 0.99), and
-#: a hip's, glued to the pelvis's, tore as a Quaternius mech's run turned the thigh (3.5).
-KNEE_PLATE_BAND = 0.06
+#: Plates the skin carries rigidly on the two sides of a leg joint (a robot's thigh and shin
+#: plates, touching about 3 % of the height from the knee) bend within this fraction of the
+#: height of each other, weights rising from 0 at the other plate, so that the glue keeps them
+#: together as the joint turns: rigid, they part by 2 % of the height at a walk's 35 degrees
+#: (the robot's walk: 2.15 -> 0.79 %; the Y Bot's pelvis and thigh plates 1.70 %, its shin
+#: and foot plates 1.52 %, both -> 0.58 % with the hips and ankles rimmed too).
+PLATE_BAND = 0.06
+#: The joints whose plates bend at their rims, ``(parent part, child part, rims)``: both plates
+#: at the knee, a hinge; only the parent's at the hip and the ankle, which turn every way: a
+#: thigh plate's rim, glued to the pelvis's, tore as a Quaternius mech's run swung the thigh
+#: 70 degrees (3.5; 0.29 with the pelvis's rim alone). Not at the arms: an elbow's plates also
+#: twist with the forearm, and bending rims there wrung like a candy wrapper (the robot's own
+#: dance retargeted: elbow section 0.92 and twist 0.93, against its skinning's 1.00 and 0.99).
+PLATE_RIMS = (("thigh", "shin", "both"), ("pelvis", "thigh", "parent"), ("shin", "foot", "parent"))
+#: A plate's rim bends only where its edges are fine enough to bend over the band: their median
+#: length at most this share of it. Across a coarse plate's rim one edge went from weight 0.17
+#: to 0.86, and a digitigrade mech's shin plate stretched 0.67 there as its ankle turned.
+RIM_EDGE_SHARE = 0.5
 #: How much lower than at rest a walk carries the body, fraction of the leg (``walk_options``).
 CROUCH = 0.015
 #: How high a swinging foot rises, fraction of the leg (``walk_options``; the gait's own
@@ -618,23 +627,32 @@ def propose_handles(V, joints, parts, params, frame, edges, shells, lowered=Fals
         firm[ids] = True
     whole |= firm
     kept = _without_split_pieces(_unjoined(kept, edges, whole), V, shells, whole, blended)
-    rims = _knee_plate_rims(kept, firm, V, KNEE_PLATE_BAND * frame.height)
+    rims = _plate_rims(kept, firm, V, edges, PLATE_BAND * frame.height)
     return [_handle(name, kept[name], cores[name][1], V, TAPER * frame.height, shells, firm, rims) for name in names]
 
 
-def _knee_plate_rims(kept, firm, V, band):
-    """``(n,)`` weights of what the skin carries rigidly (``firm (n,)`` bool): 1, but for a
-    thigh's and a shin's (``kept``: handle -> vertex ids) within ``band`` (mesh units) of each
-    other, ``d / band`` at distance ``d`` from the other's (:data:`KNEE_PLATE_BAND`)."""
+def _plate_rims(kept, firm, V, edges, band):
+    """``(n,)`` weights of what the skin carries rigidly (``firm (n,)`` bool): 1, but on the
+    rims of the plates of a leg joint (:data:`PLATE_RIMS`; ``kept``: handle -> vertex ids):
+    ``d / band`` at distance ``d`` from the other plate, up to ``band`` (mesh units,
+    :data:`PLATE_BAND`), where the rim's ``edges (e,2)`` are fine enough
+    (:data:`RIM_EDGE_SHARE`)."""
     weights = np.ones(len(firm))
-    for side in SIDES:
-        thigh, shin = (kept[f"{side}_{part}"] for part in ("thigh", "shin"))
-        thigh, shin = thigh[firm[thigh]], shin[firm[shin]]
-        if not (len(thigh) and len(shin)):
-            continue
-        for mine, other in ((thigh, shin), (shin, thigh)):
-            d = cKDTree(V[other]).query(V[mine], distance_upper_bound=band)[0]
-            weights[mine] = np.minimum(weights[mine], np.minimum(d / band, 1.0))
+    length = np.linalg.norm(V[edges[:, 0]] - V[edges[:, 1]], axis=1)
+    for parent, child, rims in PLATE_RIMS:
+        for side in SIDES:
+            plates = [kept[part if part == "pelvis" else f"{side}_{part}"] for part in (parent, child)]
+            plates = [ids[firm[ids]] for ids in plates]
+            if not all(len(ids) for ids in plates):
+                continue
+            pairs = [(plates[0], plates[1])] + ([(plates[1], plates[0])] if rims == "both" else [])
+            for mine, other in pairs:
+                d = cKDTree(V[other]).query(V[mine], distance_upper_bound=band)[0]
+                rim, plate = np.zeros(len(V), dtype=bool), np.zeros(len(V), dtype=bool)
+                rim[mine[d < band]], plate[mine] = True, True
+                crossing = rim[edges].any(axis=1) & plate[edges].all(axis=1)
+                if crossing.any() and np.median(length[crossing]) <= RIM_EDGE_SHARE * band:
+                    weights[mine] = np.minimum(weights[mine], np.minimum(d / band, 1.0))
     return weights
 
 
@@ -831,7 +849,7 @@ def _nearest_band(t, low, high):
 def _handle(name, ids, centre, V, taper, shells, firm, rims):
     """The rig's handle ``name`` over ``ids``, tapered (:func:`tapered`) but on the vertices
     flagged ``firm (n,)`` (what the skin carries rigidly) weighted ``rims (n,)`` (1, less at the
-    rims of a knee's plates: :func:`_knee_plate_rims`)."""
+    rims of a leg joint's plates: :func:`_plate_rims`)."""
     if not len(ids):
         raise RigError(f"handle '{name}' would have no vertex: the body part is too small "
                        "or a joint was misplaced; place the joints about it with joints={name: (x, y, z)} "

@@ -475,6 +475,27 @@ def test_real_characters_walk_within_issue_27s_targets(name):
     assert (walkmetrics.shell_travel(mesh, clip.vertices) >= 0.7).all()
 
 
+@pytest.mark.parametrize("name", ["RobotExpressive.glb", "Ybot.fbx"])
+def test_a_robots_plates_stay_together_through_a_walk(name):
+    """Plates the skin carries rigidly on two bones (a robot's thigh and shin, its pelvis and
+    thighs, its shins and feet) that touch at rest stay within 1.5 % of the height of each other
+    through a 4-step walk, as bench/characters.py measures them (the Y Bot's hips parted by
+    1.70 % with the knees' rims alone), and the walk keeps its strain within 0.3."""
+    from engine.core.motion import walkmetrics
+    from engine.core.deformation.deformer import Deformer
+    from engine.core.motion.gait import walk
+
+    mesh = _real(name)
+    rig = rig_humanoid(mesh)
+    d = Deformer(mesh, rig.handles)
+    clip = walk(d, steps=4, refine=2, library=rig.library(d.centers), **rig.walk_options())
+    height = rig.frame.height
+    pairs = walkmetrics.contact_pairs(mesh, 0.005 * height)
+    assert len(pairs)
+    assert walkmetrics.contact_gap(mesh, clip.vertices, pairs) <= 0.015 * height
+    assert clip.max_strain <= 0.3
+
+
 @pytest.mark.parametrize("name", ["Adventurer.glb", "Michelle.glb", "Mannequin.glb"])
 def test_a_skins_pelvis_handle_is_a_band_above_its_hips(name):
     """A skin's hips sit at the femur heads, higher than sections place them: the pelvis band,

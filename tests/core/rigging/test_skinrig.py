@@ -572,14 +572,16 @@ def _plated(character, skin, regions):
     copied 3 % out from the bones, weighted wholly to the region's joint, as a robot's plates);
     and each plate's vertex ids."""
     V, F = character.mesh.vertices, character.mesh.faces
-    joint = {"left_thigh": "LeftUpLeg", "left_shin": "LeftLeg", "left_upper_arm": "LeftArm", "left_forearm": "LeftForeArm"}
-    ends = {"left_thigh": ("hip", "knee"), "left_shin": ("knee", "ankle"), "left_upper_arm": ("shoulder", "elbow"),
-            "left_forearm": ("elbow", "wrist")}
+    joint = {"pelvis": "Hips", "left_thigh": "LeftUpLeg", "left_shin": "LeftLeg", "left_foot": "LeftFoot",
+             "left_upper_arm": "LeftArm", "left_forearm": "LeftForeArm"}
+    ends = {"pelvis": ("pelvis", "neck"), "left_thigh": ("left_hip", "left_knee"), "left_shin": ("left_knee", "left_ankle"),
+            "left_foot": ("left_ankle", "left_toe"), "left_upper_arm": ("left_shoulder", "left_elbow"),
+            "left_forearm": ("left_elbow", "left_wrist")}
     points, faces, columns, plates, n = [V], [F], [], {}, len(V)
     for region in regions:
         inside = F[np.isin(F, character.regions[region]).all(axis=1)]
         ids = np.unique(inside)
-        a, b = (character.joints[f"left_{j}"] for j in ends[region])
+        a, b = (character.joints[j] for j in ends[region])
         axis = (b - a) / np.linalg.norm(b - a)
         out = V[ids] - a - np.outer((V[ids] - a) @ axis, axis)
         points.append(V[ids] + 0.03 * out / np.maximum(np.linalg.norm(out, axis=1, keepdims=True), 1e-9))
@@ -603,9 +605,14 @@ def _weights(rig, n):
     return weight
 
 
+def _held_plate(rig, plates, name):
+    """The vertices of the plate ``name`` that its own handle holds."""
+    return np.intersect1d(plates[name], next(h for h in rig.handles if h.name == name).vertices)
+
+
 def test_plates_on_the_two_sides_of_a_knee_bend_at_their_rims_and_an_arms_do_not(character, skin, monkeypatch):
     """A robot's thigh and shin plates, each carried by its bone alone, are held rigid but within
-    KNEE_PLATE_BAND of the height of each other, where their weights rise from 0 at the other
+    PLATE_BAND of the height of each other, where their weights rise from 0 at the other
     plate: the glue keeps them together as the knee bends. The arm's plates, which the forearm
     also twists, are weighted as without the rule."""
     from scipy.spatial import cKDTree
@@ -615,22 +622,80 @@ def test_plates_on_the_two_sides_of_a_knee_bend_at_their_rims_and_an_arms_do_not
     mesh, plates = _plated(character, skin, ("left_thigh", "left_shin", "left_upper_arm", "left_forearm"))
     rig = rig_humanoid(mesh)
     weight = _weights(rig, mesh.n_vertices)
-    V, band = mesh.vertices, humanoid.KNEE_PLATE_BAND * rig.frame.height
+    V, band = mesh.vertices, humanoid.PLATE_BAND * rig.frame.height
     for mine, other in (("left_shin", "left_thigh"), ("left_thigh", "left_shin")):
-        held = next(h for h in rig.handles if h.name == mine).vertices
-        ids = np.intersect1d(plates[mine], held)
+        ids = _held_plate(rig, plates, mine)
         assert len(ids) > 0.5 * len(plates[mine])
-        others = np.intersect1d(plates[other], next(h for h in rig.handles if h.name == other).vertices)
-        d = cKDTree(V[others]).query(V[ids])[0]
+        d = cKDTree(V[_held_plate(rig, plates, other)]).query(V[ids])[0]
         assert (d < 0.5 * band).any() and (d > band).any()
         np.testing.assert_allclose(weight[ids], np.minimum(d / band, 1.0), atol=1e-12)
-    monkeypatch.setattr(humanoid, "_knee_plate_rims", lambda kept, firm, V, band: np.ones(len(firm)))
+    monkeypatch.setattr(humanoid, "_plate_rims", lambda kept, firm, V, edges, band: np.ones(len(firm)))
     rigid = _weights(rig_humanoid(mesh), mesh.n_vertices)
     legs = np.concatenate([plates["left_thigh"], plates["left_shin"]])
     assert (rigid[legs[weight[legs] > 0]] == 1.0).all()       # held rigid without the rule
     arms = np.concatenate([plates["left_upper_arm"], plates["left_forearm"]])
     np.testing.assert_array_equal(weight[arms], rigid[arms])
     np.testing.assert_array_equal(weight[:len(character.mesh.vertices)], rigid[:len(character.mesh.vertices)])
+
+
+def _leg_strips(spacing):
+    """``(kept, V, edges)``: flat plates down a left leg, pelvis to foot, each a grid of
+    ``spacing`` (mesh units) 0.1 wide, 0.01 apart, as ``kept`` handle -> vertex ids (the right
+    leg's empty)."""
+    spans = {"pelvis": (0.9, 1.0), "left_thigh": (0.5, 0.89), "left_shin": (0.1, 0.49), "left_foot": (0.0, 0.09)}
+    points, faces, kept, n = [], [], {}, 0
+    for name, (low, high) in spans.items():
+        x, y = np.meshgrid(np.linspace(0, 0.1, int(round(0.1 / spacing)) + 1),
+                           np.linspace(low, high, max(int(round((high - low) / spacing)), 1) + 1))
+        rows, cols = x.shape
+        k = np.arange(rows * cols).reshape(rows, cols)
+        quads = np.stack([k[:-1, :-1], k[:-1, 1:], k[1:, 1:], k[1:, :-1]], axis=-1).reshape(-1, 4)
+        faces.append(n + np.vstack([quads[:, [0, 1, 2]], quads[:, [0, 2, 3]]]))
+        points.append(np.column_stack([x.ravel(), y.ravel(), np.zeros(x.size)]))
+        kept[name] = n + np.arange(x.size)
+        n += x.size
+    kept.update({f"right_{part}": np.zeros(0, dtype=np.int64) for part in ("thigh", "shin", "foot")})
+    V = np.vstack(points)
+    return kept, V, Mesh(V, np.vstack(faces)).edges
+
+
+def test_at_a_hip_and_an_ankle_only_the_parents_plate_bends_at_its_rim():
+    """Within the band of each other, the pelvis's plate bends by the thigh's, the thigh's and the
+    shin's by each other (the knee) and the shin's by the foot's, weights ``d / band``; the thigh's
+    plate stays rigid by the pelvis (glued to the pelvis's, a bending thigh rim tore as a mech's
+    run swung the thigh) and the foot's stays rigid whole."""
+    from engine.core.rigging.humanoid import _plate_rims
+
+    kept, V, edges = _leg_strips(0.01)
+    band = 0.06
+    weight = _plate_rims(kept, np.ones(len(V), dtype=bool), V, edges, band)
+    y = V[:, 1]
+
+    def rising(ids, start):
+        np.testing.assert_allclose(weight[ids], np.minimum(np.abs(y[ids] - start) / band, 1.0), atol=1e-12)
+
+    rising(kept["pelvis"], 0.89)
+    thigh = kept["left_thigh"]
+    np.testing.assert_array_equal(weight[thigh[y[thigh] > 0.6]], 1.0)      # by the pelvis: rigid
+    rising(thigh[y[thigh] <= 0.6], 0.49)
+    shin = kept["left_shin"]
+    np.testing.assert_allclose(weight[shin], np.minimum(np.minimum(y[shin] - 0.09, 0.5 - y[shin]) / band, 1.0),
+                               atol=1e-12)
+    np.testing.assert_array_equal(weight[kept["left_foot"]], 1.0)
+    loose = np.ones(len(V), dtype=bool)
+    loose[kept["pelvis"]] = False            # what the skin does not carry rigidly is not rimmed
+    np.testing.assert_array_equal(_plate_rims(kept, loose, V, edges, band)[kept["left_thigh"]][y[thigh] > 0.6], 1.0)
+
+
+def test_a_plate_too_coarse_for_its_rim_stays_rigid():
+    """A rim whose edges are longer than RIM_EDGE_SHARE of the band does not bend: across it, one
+    edge would take the whole bend."""
+    from engine.core.rigging.humanoid import RIM_EDGE_SHARE, _plate_rims
+
+    band = 0.06
+    for spacing, bends in ((0.4 * RIM_EDGE_SHARE * band, True), (2.5 * RIM_EDGE_SHARE * band, False)):
+        kept, V, edges = _leg_strips(spacing)
+        assert (_plate_rims(kept, np.ones(len(V), dtype=bool), V, edges, band) < 1.0).any() == bends, spacing
 
 
 @pytest.mark.parametrize("chain, hip", [
