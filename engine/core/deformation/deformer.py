@@ -100,6 +100,13 @@ RESTART_RISE = 0.05
 #: time (a Bandai-Namco walk on the Mannequin: 55 restarts in 156 frames, 16 frames a second);
 #: CMU 131's folds take about one in 13 frames.
 RESTART_SHARE = 0.1
+#: ... but a warm frame that tears an edge (strain over this: twice its rest length) where the
+#: frame before did not is solved again cold whatever the budget: an outside SWAT's trousers,
+#: glued to its body, settled in folds that took its budget early in a walk, then tore at the
+#: crotch (2.6) for 7 frames (4-step walk 2.21 -> 0.296 after the strain limit, 11 restarts in
+#: 58 frames instead of 7, the walk 1.15 -> 1.24 s). A clip strained past it all along keeps
+#: its budget.
+TORN = 1.0
 #: Iterations of such a restart, as many as a cold deform takes to converge.
 RESTART_REFINE = 30
 RIGIDITY = ("paint", "calibrated")
@@ -451,7 +458,7 @@ class Deformer:
             strain = self._largest_strain(P) if history.restart else None
             history.warm_frames += 1
             if strain is not None and history.strain is not None and strain > history.strain + RESTART_RISE \
-                    and history.restarts < 1 + RESTART_SHARE * history.warm_frames:
+                    and (history.restarts < 1 + RESTART_SHARE * history.warm_frames or strain > TORN >= history.strain):
                 history.restarts += 1
                 P2, quats2, stats2 = self._cold_refined(stacked, smooth, targets, RESTART_REFINE)
                 if refiner.energy(P2, quats2, targets) < refiner.energy(P, quats, targets):
@@ -552,9 +559,10 @@ class WarmStart:
     smoothed mesh's step as a correction; a step over :data:`JUMP` times the one before it
     (a clip's T-posed first frame to its second) is not repeated. With ``restart`` (a clip's
     frames, not a drag's requests, whose strain rises as the user pulls), a frame whose largest
-    edge strain rose by over :data:`RESTART_RISE` is solved again cold (``stats["restart_tried"]``;
-    ``stats["restarted"]``, ``warm`` false and ``refine`` :data:`RESTART_REFINE` when that one
-    was kept). ``stats`` is the ``last_stats`` of the last
+    edge strain rose by over :data:`RESTART_RISE` is solved again cold, as often as
+    :data:`RESTART_SHARE` allows and always where it starts to tear (:data:`TORN`)
+    (``stats["restart_tried"]``; ``stats["restarted"]``, ``warm`` false and ``refine``
+    :data:`RESTART_REFINE` when that one was kept). ``stats`` is the ``last_stats`` of the last
     :meth:`Deformer.deform` that used it (another thread's deform may have replaced the
     deformer's own since)."""
 

@@ -346,6 +346,23 @@ def test_a_clip_frame_whose_strain_jumps_is_solved_again_cold(bent, restart):
         assert "restarted" not in warm.stats and energy > 1.05 * converged
 
 
+@pytest.mark.parametrize("torn, restarts", [(0.5, True), (0.7, False)])
+def test_a_frame_that_tears_is_solved_again_cold_past_the_budget(bent, monkeypatch, torn, restarts):
+    """With the restarts' budget spent, a warm frame whose strain rises is still solved again
+    cold where it starts to tear an edge (over TORN, the frame before under it; the 90-degree
+    jump of the bent tube strains 0.6), and is not where it does not."""
+    import engine.core.deformation.deformer as deformer
+
+    monkeypatch.setattr(deformer, "TORN", torn)
+    sc, d = bent
+    warm = WarmStart(restart=True)
+    d.deform({"top": fraction(sc.transforms["top"], 1 / 48)}, refine=30, warm=warm)
+    warm.restarts = 10 ** 6     # far past 1 + RESTART_SHARE of its warm frames
+    P = d.deform(sc.transforms, refine=1, warm=warm)
+    assert bool(warm.stats.get("restarted")) == restarts
+    assert (d._largest_strain(P) < 0.5) == restarts
+
+
 def test_restarts_are_budgeted_on_a_clip_that_jumps_all_along(bent):
     """A clip whose strain rises by more than RESTART_RISE every other frame is not solved
     cold every other frame: at most one restart plus RESTART_SHARE of its warm frames."""

@@ -404,7 +404,11 @@ def test_spikes_are_strained_frames_well_over_a_neighbour():
 def test_a_frame_whose_strain_spikes_is_settled_by_more_iterations(monkeypatch):
     """Michelle's swinging heel in the Poser walk spikes to 0.74 at the jobs' two iterations a
     frame (0.29 at six): frames that spike over their neighbours are refined again from their
-    own result, and keep it only where it strains less."""
+    own result, and keep it only where it strains less. (The spike starts as a tear, which a
+    cold restart now mends first: TORN is lifted here to see the settling alone.)"""
+    import engine.core.deformation.deformer as deforming
+
+    monkeypatch.setattr(deforming, "TORN", np.inf)
     mesh = Mesh.load(shared_character_path("Michelle.glb"))
     rig = rig_humanoid(mesh)
     deformer, clip = Deformer(mesh, rig.handles), read_clip(shared(MOTION, "walk.bvh"))
