@@ -650,8 +650,8 @@ def _plate_rims(kept, firm, V, edges, band):
                 d = cKDTree(V[other]).query(V[mine], distance_upper_bound=band)[0]
                 rim, plate = np.zeros(len(V), dtype=bool), np.zeros(len(V), dtype=bool)
                 rim[mine[d < band]], plate[mine] = True, True
-                crossing = rim[edges].any(axis=1) & plate[edges].all(axis=1)
-                if crossing.any() and np.median(length[crossing]) <= RIM_EDGE_SHARE * band:
+                rim_edges = rim[edges].any(axis=1) & plate[edges].all(axis=1)
+                if rim_edges.any() and np.median(length[rim_edges]) <= RIM_EDGE_SHARE * band:
                     weights[mine] = np.minimum(weights[mine], np.minimum(d / band, 1.0))
     return weights
 
