@@ -81,6 +81,11 @@ class Refiner:
         Q = (L.T @ sp.diags(self._lam) @ L + 2.0 * K).tocsr()
         self.free = np.flatnonzero(~np.asarray(rigid, dtype=bool))
         self.fixed = np.flatnonzero(rigid)
+        # a rigid vertex whose spokes all end on rigid vertices adds only to rigid rows of the
+        # global step's right-hand side, and its terms of E are fixed by the targets: the local
+        # step skips it (a skinned character's handle cores, a quarter of its vertices)
+        free_neighbour = sp.csr_matrix((np.ones_like(C.data), C.indices, C.indptr), shape=(n, n)) @ (~np.asarray(rigid, dtype=bool))
+        self._active = np.flatnonzero(~np.asarray(rigid, dtype=bool) | (free_neighbour > 0))
         self.history = history
         self.soft = np.zeros(n)
         self._soft = np.zeros(0, dtype=np.int64)   # the vertices with a soft constraint
@@ -104,10 +109,13 @@ class Refiner:
 
     def local(self, P, quats, rhs, steps=_STEPS):
         """Local step at ``P`` ``(n,3)``: updates ``quats`` ``(n,4)``, writes the global step's
-        ``rhs`` ``(n,3)`` and returns ``E(P, R)`` without the soft-constraint term."""
+        ``rhs`` ``(n,3)`` (its rows of free vertices; the rigid rows are not used) and returns
+        ``E(P, R)`` without the soft-constraint term and without the terms of rigid vertices
+        whose spokes all end on rigid vertices, which the targets fix (their rotations are not
+        updated)."""
         indptr, indices, weights, lap = self._spokes
         return _local(P, indptr, indices, weights, lap, self._rest, self._delta, self._lam,
-                      quats, rhs, steps)
+                      quats, rhs, steps, self._active)
 
     def energy(self, P, quats, targets):
         """``E`` at ``P`` ``(n,3)`` with its best rotations from the guesses ``quats`` ``(n,4)``
@@ -190,16 +198,17 @@ def _anderson(xs, gs):
 
 
 @njit(cache=True)
-def _local(P, indptr, indices, weights, lap, rest, delta, lam, quats, rhs, steps):
-    """Every vertex's rotation and the global right-hand side, in one pass.
+def _local(P, indptr, indices, weights, lap, rest, delta, lam, quats, rhs, steps, active):
+    """The rotations of the ``active`` vertices and the global right-hand side, in one pass.
 
     Writes ``rhs`` = ``L^T (Lam R delta) + b(R)``, with ARAP's
-    ``b_i = sum_j c_ij (R_i + R_j) (v_i - v_j)``, and returns ``E(P, R)``.
+    ``b_i = sum_j c_ij (R_i + R_j) (v_i - v_j)``, summed over the active vertices' terms, and
+    returns their part of ``E(P, R)``.
     """
     rhs[:] = 0.0
     S = np.empty((3, 3))
     energy = 0.0
-    for i in range(len(P)):
+    for i in active:
         a, b = indptr[i], indptr[i + 1]
         if a == b:
             continue

@@ -132,6 +132,34 @@ def test_refinement_energy_never_increases_and_stops_when_it_stalls(bent):
     assert stats["iterations"] < 200 and energy[-1] < 0.8 * energy[0]
 
 
+def test_the_local_step_skips_rigid_vertices_whose_spokes_are_all_rigid_and_the_result_is_the_same(bent):
+    """A handle's core (rigid, every spoke to a rigid vertex) writes only rigid rows of the
+    global step's right-hand side: the local step leaves it out, and a refined deform, cold and
+    then warm, is the same to the bit as with every vertex visited."""
+    sc, d = bent
+    refiner = d.prepare_refinement()
+    indptr, indices = refiner._spokes[:2]
+    rigid = np.zeros(sc.mesh.n_vertices, dtype=bool)
+    rigid[refiner.fixed] = True
+    ring_rigid = np.array([rigid[indices[indptr[i]:indptr[i + 1]]].all() for i in range(len(rigid))])
+    skipped = np.setdiff1d(np.arange(len(rigid)), refiner._active)
+    assert len(skipped) and np.array_equal(skipped, np.flatnonzero(rigid & ring_rigid))
+
+    def clip():
+        warm = WarmStart(restart=True)
+        return [d.deform({"top": fraction(sc.transforms["top"], f / 8)}, refine=30 if f == 1 else 2, warm=warm)
+                for f in range(1, 9)]
+
+    skipping = clip()
+    refiner._active = np.arange(sc.mesh.n_vertices)
+    try:
+        every = clip()
+    finally:
+        refiner._active = np.setdiff1d(np.arange(len(rigid)), skipped)
+    for a, b in zip(skipping, every):
+        np.testing.assert_array_equal(a, b)
+
+
 def test_tube_bent_90_stays_round_and_bends_evenly(bent):
     sc, d = bent
     paper = tube_metrics(sc, d.deform(sc.transforms))
