@@ -69,8 +69,9 @@ class Diffusion:
     passes, at most ``limit``."""
 
     def __init__(self, mesh, radius, limit=_MAX_PASSES):
-        A = mesh.adjacency + sp.eye(mesh.n_vertices)
-        self.average = (sp.diags(1.0 / np.asarray(A.sum(axis=1)).ravel()) @ A).tocsr()
+        A = (mesh.adjacency + sp.eye(mesh.n_vertices)).tocsr()   # ones: a row's weights are equal
+        self._ring = (A.indptr, A.indices, 1.0 / np.asarray(A.sum(axis=1)).ravel())
+        self.average = (sp.diags(self._ring[2]) @ A).tocsr()
         E = mesh.edges
         edge = np.linalg.norm(mesh.vertices[E[:, 0]] - mesh.vertices[E[:, 1]], axis=1).mean()
         self.passes = int(min(np.ceil((radius / edge) ** 2), limit))
@@ -80,34 +81,37 @@ class Diffusion:
         columns go through one sweep of the matrix a pass (:func:`_average_block`)."""
         x = np.asarray(x)
         if x.ndim == 2 and 1 < x.shape[1] <= BLOCK and self.passes:
-            A = self.average
             block = np.zeros((len(x), BLOCK))
             block[:, :x.shape[1]] = x
-            return _average_block(A.indptr, A.indices, A.data, block, self.passes)[:, :x.shape[1]]
+            return _average_block(*self._ring, block, self.passes)[:, :x.shape[1]]
         for _ in range(self.passes):
             x = self.average @ x
         return x
 
 
 #: Columns :class:`Diffusion` averages in one compiled sweep a pass (a vertex's normal and one
-#: more value): 2.6 ms for 17 passes at 14k vertices, against 4.1 ms through scipy's product.
+#: more value): 2.2 ms for 17 passes at 14k vertices, against 3.7 ms through scipy's product
+#: (2.6 ms with a weight read for every entry; in a retarget, whose solves evict it from the
+#: caches, 2.2 against 4.6 ms).
 BLOCK = 4
 
 
 @njit(cache=True)
-def _average_block(indptr, indices, data, X, passes):
-    """``A^passes X`` for the CSR matrix ``A`` (``indptr``, ``indices``, ``data``) and ``X
-    (n, BLOCK)``, each row's four sums kept in scalars."""
+def _average_block(indptr, indices, scale, X, passes):
+    """``A^passes X`` for ``X (n, BLOCK)`` and ``A`` the CSR pattern (``indptr``, ``indices``)
+    whose row ``i`` weighs each of its entries ``scale[i]``: a ring's mean, summed first and
+    scaled once, each row's four sums kept in scalars."""
     src, dst = X.copy(), np.empty_like(X)
     for _ in range(passes):
         for i in range(len(src)):
             s0 = s1 = s2 = s3 = 0.0
             for p in range(indptr[i], indptr[i + 1]):
-                j, w = indices[p], data[p]
-                s0 += w * src[j, 0]
-                s1 += w * src[j, 1]
-                s2 += w * src[j, 2]
-                s3 += w * src[j, 3]
-            dst[i, 0], dst[i, 1], dst[i, 2], dst[i, 3] = s0, s1, s2, s3
+                j = indices[p]
+                s0 += src[j, 0]
+                s1 += src[j, 1]
+                s2 += src[j, 2]
+                s3 += src[j, 3]
+            w = scale[i]
+            dst[i, 0], dst[i, 1], dst[i, 2], dst[i, 3] = w * s0, w * s1, w * s2, w * s3
         src, dst = dst, src
     return src
