@@ -638,6 +638,7 @@ def _plate_rims(kept, firm, V, edges, band):
     :data:`PLATE_BAND`), where the rim's ``edges (e,2)`` are fine enough
     (:data:`RIM_EDGE_SHARE`)."""
     weights = np.ones(len(firm))
+    edges = edges[firm[edges].all(axis=1)]       # a rim's edges lie on its plate
     length = np.linalg.norm(V[edges[:, 0]] - V[edges[:, 1]], axis=1)
     for parent, child, rims in PLATE_RIMS:
         for side in SIDES:
