@@ -1,4 +1,4 @@
-"""A clean stand-in for a character's surface: one closed, evenly dense shell, for slicing.
+"""A clean stand-in for a character's surface: closed, evenly dense shells, for slicing.
 
 Real characters are rarely one closed surface: eyes, teeth, hair cards, clothing layers and
 separate shoes are shells of their own, game bodies are built of segments, and low-poly meshes
@@ -7,9 +7,11 @@ loops. The proxy is what the union of all shells encloses: samples of every face
 the cells, mark a voxel grid of :data:`VOXELS` cells along the longest extent (shells that touch
 or overlap, a shoe on a leg, clothing on a body, become one wall), the inside is filled (eyes and
 teeth vanish into the head; a wall with open cuts is sealed first by a small dilation), the
-largest connected piece is kept (stray hair cards and floating props go), and marching cubes
+largest connected piece is kept (stray hair cards and floating props go; when what goes lay far
+off and set the grid's extent, the grid is drawn again over the piece alone), and marching cubes
 over the smoothed grid turns it back into one closed surface (closed a cell or two first if
-its pieces touched too thinly to stay one shell).
+its pieces touched too thinly to stay one shell; a segmented robot's arm or leg that still
+falls apart stays as a closed shell of its own, and only bubbles of a few vertices go).
 
 The grid is centred on the bounding box's centre, so a quarter turn about a coordinate axis or
 a change of unit gives the same proxy turned or scaled.
@@ -45,12 +47,17 @@ FILLED = 1.5
 #: Dilations tried, in cells, to seal such a wall before filling it (and eroded off again):
 #: three close an open shoulder where an arm was cut off (10 cm across).
 SEAL = 3
-#: Share of the proxy's vertices its largest shell must hold: smoothing can leave a bubble of a
-#: few vertices inside a thick part (dropped), but pieces that touched only along a cell's edge
-#: (a segmented robot's limbs) fall apart under it ...
-MAIN_SHELL = 0.9
-#: ... and are joined by closing the grid by up to this many cells first.
+#: Share of the proxy's vertices under which a shell of its own is a bubble: smoothing can leave
+#: a few vertices inside a thick part (dropped), but pieces that touched only along a cell's edge
+#: (a segmented robot's limbs: a leg 5 %, an arm 10 %) fall apart under it ...
+BUBBLE = 0.01
+#: ... and are joined by closing the grid by up to this many cells first; pieces still apart
+#: then stay, each a shell of the proxy.
 BRIDGE = 2
+#: When the largest piece spans less than this share of the faces' longest extent, something
+#: far off (a stray card, a light, a prop set aside) set the cells: the grid is drawn again
+#: over the faces within the piece's box, so a stray shell never coarsens the body's cells.
+BODY_SHARE = 0.8
 #: Empty cells around the marked ones, so the sealing and the smoothed surface stay inside the grid.
 PAD = max(SEAL, BRIDGE) + 2
 
@@ -70,10 +77,35 @@ def proxy_surface(V, F):
     P : (p,3) float64 array
         Proxy vertices, same unit and frame as ``V``.
     T : (t,3) int64 array
-        Proxy triangles: one closed, consistently oriented shell.
+        Proxy triangles: closed, consistently oriented shells, nearly always one.
     """
-    V = np.asarray(V, dtype=np.float64)
-    lo, hi = V.min(axis=0), V.max(axis=0)
+    V, F = np.asarray(V, dtype=np.float64), np.asarray(F, dtype=np.int64)
+    grid, origin, cell = _solid(V, F)
+    marked = np.argwhere(grid)
+    lo, hi = origin + (marked.min(axis=0) - PAD) * cell, origin + (marked.max(axis=0) + PAD) * cell
+    inside = ((V[F] >= lo) & (V[F] <= hi)).all(axis=(1, 2))
+    if (hi - lo).max() < BODY_SHARE * VOXELS * cell and inside.any():   # a stray shell far off set the cells
+        grid, origin, cell = _solid(V, F[inside])
+    for r in range(BRIDGE + 1):
+        solid = ndimage.binary_closing(grid, iterations=r) if r else grid
+        field = ndimage.gaussian_filter(solid.astype(np.float32), SMOOTH)
+        if not field.min() < LEVEL < field.max():   # a flat or a scattered mesh encloses nothing
+            raise RigError("the mesh encloses no volume that could be a body (flat, or a few scattered "
+                           "points): rig a closed humanoid, or give its joints", code="rig_not_humanoid")
+        P, T, _, _ = marching_cubes(field, LEVEL, allow_degenerate=False)
+        keep, joined = _big_shells(T, len(P))
+        if joined:
+            break
+    index = np.cumsum(keep) - 1
+    return origin + P[keep].astype(np.float64) * cell, index[T[keep[T[:, 0]]]].astype(np.int64)
+
+
+def _solid(V, F):
+    """The largest piece of what the faces ``F (m,3)`` over ``V (n,3)`` enclose, on a grid of
+    :data:`VOXELS` cells along their longest extent: ``(grid, origin, cell)``, ``grid`` 3-d bool,
+    ``origin (3,)`` the first cell's centre and ``cell`` its size (mesh units)."""
+    used = V[np.unique(F)]
+    lo, hi = used.min(axis=0), used.max(axis=0)
     cell = (hi - lo).max() / VOXELS
     shape = np.ceil((hi - lo) / cell).astype(int) + 1 + 2 * PAD
     origin = 0.5 * (lo + hi) - 0.5 * (shape - 1) * cell      # cell centres symmetric about the centre
@@ -85,18 +117,7 @@ def proxy_surface(V, F):
     label, count = ndimage.label(grid)
     if count > 1:
         grid = label == 1 + np.argmax(np.bincount(label.ravel())[1:])
-    for r in range(BRIDGE + 1):
-        solid = ndimage.binary_closing(grid, iterations=r) if r else grid
-        field = ndimage.gaussian_filter(solid.astype(np.float32), SMOOTH)
-        if not field.min() < LEVEL < field.max():   # a flat or a scattered mesh encloses nothing
-            raise RigError("the mesh encloses no volume that could be a body (flat, or a few scattered "
-                           "points): rig a closed humanoid, or give its joints", code="rig_not_humanoid")
-        P, T, _, _ = marching_cubes(field, LEVEL, allow_degenerate=False)
-        keep, share = _largest_shell(T, len(P))
-        if share >= MAIN_SHELL:
-            break
-    index = np.cumsum(keep) - 1
-    return origin + P[keep].astype(np.float64) * cell, index[T[keep[T[:, 0]]]].astype(np.int64)
+    return grid, origin, cell
 
 
 def _filled(wall):
@@ -112,13 +133,15 @@ def _filled(wall):
     return solid
 
 
-def _largest_shell(T, n):
-    """Which of the ``n`` vertices of triangles ``T (t,3)`` make up its largest shell, ``(n,)``
-    bool, and that shell's share of the vertices."""
+def _big_shells(T, n):
+    """Which of the ``n`` vertices of triangles ``T (t,3)`` lie on its largest shell or on shells
+    over :data:`BUBBLE` of them, ``(n,)`` bool, and whether that is one shell."""
     graph = sp.coo_matrix((np.ones(2 * len(T)), (T[:, [0, 1]].ravel(), T[:, [1, 2]].ravel())), shape=(n, n))
     _, label = connected_components(graph, directed=False)
     counts = np.bincount(label)
-    return label == np.argmax(counts), counts.max() / n
+    big = counts > BUBBLE * n
+    big[np.argmax(counts)] = True
+    return big[label], big.sum() == 1
 
 
 def surface_samples(V, F, cell):

@@ -27,7 +27,7 @@ to its joint: a robot's plates) joins its part's handle whole (:func:`_skin_held
 The result is plain handles and poses: a starting point users can repaint, edit or extend.
 """
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -36,7 +36,7 @@ from engine.core import checks
 from engine.core.rigging.bodyframe import Guesses, detect_frame
 from engine.core.rigging.handles import Handle
 from engine.core.rigging.joints import SIDES, detect_joints
-from engine.core.geometry.mesh import edge_uses
+from engine.core.geometry.mesh import Mesh, edge_uses
 from engine.core.geometry.shells import PIECE_EXTENT, group_diagonals
 from engine.core.poses.library import PoseLibrary
 from engine.core.geometry.proxy import proxy_surface, surface_samples
@@ -63,6 +63,10 @@ HEAD_OVER_HIPS = 0.2
 #: Degrees the found up may lie off the up a mesh's file declares (a scan stands a few off;
 #: the slicer's own tilt limit is 25).
 FILE_UP_DEG = 30.0
+#: A shell whose bounding box lies over this fraction of the body shell's diagonal from the
+#: body's (a light card, a prop set down beside the character) is a stray: a closed body is
+#: sliced without it (eyes in the head, shoes on the feet and props in the hands are near).
+STRAY_GAP = 0.1
 #: Limb handles: ``part -> (rotation centre, band of the bone parameter or None, clearance)``.
 #: The handle keeps the part's vertices whose parameter along its first bone (0 at the
 #: centre joint, 1 at the next) is inside the band, and whose distance from the centre
@@ -309,6 +313,8 @@ def rig_humanoid(mesh, up=None, front=None, amplitudes=None, joints=None, use_sk
         file declares, ``mesh.file_up``), ``rig_bad_joints`` (an unknown joint name or a point
         that is not 3 finite numbers), or ``rig_empty_handle`` if a handle would get no vertex.
     """
+    if mesh.report.unreferenced_vertices:   # an upload keeps them: loose points take no part in the rig
+        return _with_loose_points(mesh, rig_humanoid(_referenced(mesh), up, front, amplitudes, joints, use_skin))
     given, guesses = _given_joints(joints), Guesses()
     skinned = (skin_rig(mesh.vertices, mesh.skin, up, front, mesh.component_labels, mesh.parts)
                if use_skin else None)
@@ -336,6 +342,26 @@ def rig_humanoid(mesh, up=None, front=None, amplitudes=None, joints=None, use_sk
     source = "user" if given else "skin" if skinned is not None else "geometry"
     return HumanoidRig(frame, joints, parts, handles, poses + posing.poses, hold, source, posing, guesses.lines,
                        tuple(sorted(guesses.hanging_arms)))
+
+
+def _referenced(mesh):
+    """``mesh`` without the vertices no face uses (its skin and parts follow)."""
+    return Mesh(mesh.vertices, mesh.faces, name=mesh.name, skin=mesh.skin, parts=mesh.parts,
+                drop_unreferenced=True, file_up=mesh.file_up)
+
+
+def _with_loose_points(mesh, rig):
+    """``rig`` of :func:`_referenced` ``(mesh)`` in ``mesh``'s vertex ids: each vertex no face
+    uses joins the part of the nearest one a face uses, and no handle."""
+    used = np.unique(mesh.faces)
+    loose = np.setdiff1d(np.arange(mesh.n_vertices), used)
+    part = np.empty(mesh.n_vertices, dtype=np.int64)
+    for k, ids in enumerate(rig.parts.values()):
+        part[used[ids]] = k
+    part[loose] = part[used[cKDTree(mesh.vertices[used]).query(mesh.vertices[loose])[1]]]
+    parts = {name: np.flatnonzero(part == k) for k, name in enumerate(rig.parts)}
+    handles = [Handle(h.name, used[h.vertices], h.weights, h.center, h.parent) for h in rig.handles]
+    return replace(rig, parts=parts, handles=handles)
 
 
 def _skin_held(mesh, parts, params, held):
@@ -468,8 +494,10 @@ def place_joints(mesh, up=None, front=None, guesses=None):
     ``guesses`` (a :class:`~engine.core.rigging.bodyframe.Guesses`, optional) gets what was taken
     where the mesh did not show it (axes by convention, arms by proportion).
 
-    A mesh that is one closed manifold shell is sliced as it is; any other mesh, or one whose
-    own sections show no humanoid, is sliced through its :func:`~engine.core.geometry.proxy.proxy_surface`
+    A mesh that is one closed manifold shell is sliced as it is, and so is such a shell that
+    other shells lie far from (:func:`_closed_body`: strays such as a light card or a prop set
+    aside, and unused vertices, take no part); any other mesh, or one whose own sections show
+    no humanoid, is sliced through its :func:`~engine.core.geometry.proxy.proxy_surface`
     (all shells merged into one closed surface). The proxy is the fallback, not the rule: its
     union also fuses parts that only touch, such as pressed-together thighs, which sections of
     the clean surface keep apart.
@@ -479,10 +507,10 @@ def place_joints(mesh, up=None, front=None, guesses=None):
     frame : engine.core.rigging.bodyframe.BodyFrame
     joints : dict of str to (3,) float64 array
     """
-    if _one_closed_shell(mesh):
-        slicer = Slicer(mesh.vertices, mesh.faces)
+    body = _closed_body(mesh)
+    if body is not None:
         try:
-            return _frame_and_joints(slicer, up, front, guesses)
+            return _frame_and_joints(Slicer(*body), up, front, guesses)
         except RigError:
             pass
     return _frame_and_joints(Slicer(*proxy_surface(mesh.vertices, mesh.faces)), up, front, guesses)
@@ -498,9 +526,27 @@ def _frame_and_joints(slicer, up, front, guesses):
     return frame, joints
 
 
-def _one_closed_shell(mesh):
-    """Whether every edge of ``mesh`` has two faces and its faces form one connected shell."""
-    return mesh.n_components == 1 and bool((edge_uses(mesh.faces)[1] == 2).all())
+def _closed_body(mesh):
+    """``(V (k,3), F (m,3))`` of the shell of ``mesh`` with the most faces, its vertices alone,
+    if that shell is closed and manifold (every edge on two faces) and every other shell's
+    bounding box lies over :data:`STRAY_GAP` of its diagonal from its own; else None."""
+    shell = mesh.component_labels[mesh.faces[:, 0]]
+    mine = shell == np.argmax(np.bincount(shell))
+    F = mesh.faces[mine]
+    if not (edge_uses(F)[1] == 2).all():
+        return None
+    used, F = np.unique(F, return_inverse=True)
+    V = mesh.vertices[used]
+    if not mine.all():
+        corners = mesh.vertices[mesh.faces[~mine]]                     # (o,3,3): the other faces
+        others = np.unique(shell[~mine], return_inverse=True)[1]
+        lo, hi = np.full((others.max() + 1, 3), np.inf), np.full((others.max() + 1, 3), -np.inf)
+        np.minimum.at(lo, others, corners.min(axis=1))
+        np.maximum.at(hi, others, corners.max(axis=1))
+        apart = np.maximum(lo - V.max(axis=0), V.min(axis=0) - hi).max(axis=1)
+        if (apart <= STRAY_GAP * np.linalg.norm(np.ptp(V, axis=0))).any():
+            return None
+    return V, F.reshape(-1, 3)
 
 
 def _bones():
@@ -692,8 +738,7 @@ def _without_split_pieces(kept, V, shells, whole, blended=()):
         held = np.bincount(shells[ids], minlength=len(counts))
         split = ((held > 0) & (held < counts))[shells[ids]] & ~whole[ids]
         tiny, uniform = split & small[shells[ids]], split & even[shells[ids]]
-        trimmed[name] = next(ids[keep] for keep in (~(tiny | uniform), ~tiny, np.ones(len(ids), dtype=bool))
-                             if keep.any())
+        trimmed[name] = next((ids[keep] for keep in (~(tiny | uniform), ~tiny) if keep.any()), ids)
     return trimmed
 
 

@@ -6,7 +6,7 @@ import pytest
 from scipy.spatial import ConvexHull
 
 from engine.core.rigging.characters import biped
-from engine.core.rigging.humanoid import rig_humanoid
+from engine.core.rigging.humanoid import _closed_body, rig_humanoid
 from engine.core.geometry.mesh import Mesh
 from engine.core.geometry.sections import Slicer
 from engine.core.geometry.shapes import tube
@@ -195,6 +195,18 @@ def test_a_decimated_low_poly_copy_gets_a_handle_for_every_part(character):
     rig = rig_humanoid(mesh)
     assert_plausible(rig)
     assert_every_part_has_a_handle(mesh, rig)
+
+
+def test_a_many_shell_robe_decimated_to_a_few_hundred_vertices_is_refused_with_a_code():
+    """Madara (64 shells) cut to 530 vertices leaves a thigh's handle nothing but pieces of
+    small shells: a StopIteration escaped where ``rig_empty_handle`` names the part."""
+    o3d = pytest.importorskip("open3d")
+    mesh = _real("Madara_Uchiha.obj")
+    m = o3d.geometry.TriangleMesh(o3d.utility.Vector3dVector(mesh.vertices), o3d.utility.Vector3iVector(mesh.faces))
+    low = m.simplify_quadric_decimation(target_number_of_triangles=600).remove_unreferenced_vertices()
+    with pytest.raises(RigError) as err:
+        rig_humanoid(Mesh(np.asarray(low.vertices), np.asarray(low.triangles)))
+    assert err.value.code == "rig_empty_handle" and "joints=" in str(err.value)
 
 
 def test_legs_inside_a_robe_get_the_crotch_from_proportions(character):
@@ -424,6 +436,63 @@ def test_the_proxy_path_works_in_any_unit_and_orientation(character):
     np.testing.assert_allclose(other.frame.up, R @ [0, 1, 0], atol=1e-9)
     for name in ("left_knee", "right_hip", "left_shoulder", "right_elbow", "neck"):
         assert np.linalg.norm(other.joints[name] - 100.0 * R @ rig.joints[name]) < 0.5, name   # 5 mm
+
+
+def test_a_stray_shell_far_off_leaves_the_proxys_cells_and_the_joints_as_they_were(character):
+    """A card five heights to the side (a light, a prop set aside) stretched the voxel grid five
+    times: the legs merged in cells of 4 cm and the character was refused as no humanoid."""
+    mesh = with_eyes_and_shoes(character)
+    card = np.array([[5.0, 0.6, -0.4], [5.0, 0.6, 0.4], [5.0, 1.4, 0.4], [5.0, 1.4, -0.4]])
+    rig = rig_humanoid(mesh)
+    strayed = rig_humanoid(joined((mesh.vertices, mesh.faces), (card, np.array([[0, 1, 2], [0, 2, 3]]))))
+    np.testing.assert_allclose(strayed.frame.up, rig.frame.up, atol=1e-9)
+    for name in ("left_knee", "right_hip", "left_shoulder", "right_elbow", "neck"):
+        assert np.linalg.norm(strayed.joints[name] - rig.joints[name]) < 1e-6, name
+
+
+def test_a_closed_body_with_a_stray_shell_far_off_is_still_sliced_as_it_is(character):
+    """One closed shell and a card beside it went to the proxy, whose union fuses what only
+    touches: the Mannequin's hips came 6 % of its height lower and its knees did not bend."""
+    card = (np.array([[1.0, 0.6, -0.4], [1.0, 0.6, 0.4], [1.0, 1.4, 0.4], [1.0, 1.4, -0.4]]), np.array([[0, 1, 2], [0, 2, 3]]))
+    strayed = rig_humanoid(joined((character.mesh.vertices, character.mesh.faces), card))
+    bare = rig_humanoid(character.mesh)
+    for name in bare.joints:
+        assert np.linalg.norm(strayed.joints[name] - bare.joints[name]) < 1e-9, name
+    near = (card[0] + [-0.7, 0, 0], card[1])                # beside the hand: no stray, the proxy's
+    assert _closed_body(joined((character.mesh.vertices, character.mesh.faces), near)) is None
+
+
+def test_vertices_no_face_uses_make_no_shells_of_their_own_for_the_rig():
+    """An upload keeps them: a hundred inside a segmented chibi's box were a hundred one-point
+    shells, so its legs no longer counted three pieces each (walk strain 0.94, knee 22)."""
+    mesh = _real("Kenney_female_a.glb")
+    loose = mesh.vertices.min(axis=0) + np.random.default_rng(4).random((100, 3)) * np.ptp(mesh.vertices, axis=0)
+    padded = Mesh(np.vstack([mesh.vertices, loose]), mesh.faces)
+    rig, bare = rig_humanoid(padded), rig_humanoid(Mesh(mesh.vertices, mesh.faces))
+    for name in bare.joints:
+        np.testing.assert_array_equal(rig.joints[name], bare.joints[name], err_msg=name)
+    for h, b in zip(rig.handles, bare.handles):
+        assert h.name == b.name and np.array_equal(h.vertices, b.vertices)
+    assert sum(len(ids) for ids in rig.parts.values()) == padded.n_vertices
+
+
+def test_a_segmented_robots_limbs_that_fall_apart_in_the_proxy_stay_in_it():
+    """RobotExpressive's geometry (62 shells) merges into a body, two arms and, at some cell
+    sizes, a leg of their own (5-10 % of the proxy each): kept, not dropped as bubbles, so its
+    T-pose's arm span and both legs are sliced; a box beside its hand, which coarsened the cells
+    so that a leg fell off, rigs too."""
+    from engine.core.geometry.proxy import proxy_surface
+
+    mesh = _real("RobotExpressive.glb")
+    P, _ = proxy_surface(mesh.vertices, mesh.faces)
+    np.testing.assert_allclose(np.ptp(P, axis=0), np.ptp(mesh.vertices, axis=0), rtol=0.05)
+    rig = rig_humanoid(mesh, use_skin=False)
+    box = (rig.joints["right_fingertip"] + 0.5 * (rig.joints["right_fingertip"] - rig.joints["right_wrist"])
+           + 0.14 * np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)]))
+    held = rig_humanoid(joined((mesh.vertices, mesh.faces), hull(box)), use_skin=False)
+    assert_plausible(held)
+    for name in ("left_knee", "right_knee", "left_ankle", "right_ankle"):
+        assert np.linalg.norm(held.joints[name] - rig.joints[name]) < 0.02 * rig.frame.height, name
 
 
 def test_a_scan_with_arms_down_gets_its_joints_at_a_bodys_proportions():
