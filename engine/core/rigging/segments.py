@@ -6,10 +6,10 @@ that are bands along the bones hold a vertex or two of a 16-vertex box, which th
 bends in its middle. Here, per side, when exactly three shells make up the leg (each with
 most of its vertices in that side's thigh, shin and foot parts and :data:`OWN_SHARE` in them
 or the pelvis, together :data:`COVER` of those parts, stacked top to bottom, none longer than
-:data:`MAX_SPAN`), the knee and the ankle move to the middle of the height the pieces overlap
-over, each piece goes whole to its part, and that
-part's handle is the whole piece, rigid: the walk turns the pieces about the joints between
-them, as the game animates them. A skin whose names give no humanoid (Kenney's seven joints,
+:data:`MAX_SPAN`; rivets and buckles on them, shells under :data:`BOLT` of the leg, not
+counted), the knee and the ankle move to the middle of the height the pieces overlap over,
+each piece goes whole to its part, and that part's handle is the whole piece, rigid: the walk
+turns the pieces about the joints between them, as the game animates them. A skin whose names give no humanoid (Kenney's seven joints,
 no knee) still says the same of every piece, legs or not, when it weights each piece wholly
 to one joint (:func:`skinned_pieces`): the geometry's rig puts such a piece whole into the part
 holding most of it and rides it rigidly in that part's handle, as skinning would move it,
@@ -18,13 +18,17 @@ instead of splitting it between two handles and tearing it.
 
 import numpy as np
 
+from engine.core.geometry.shells import group_diagonals
 from engine.core.rigging.joints import SIDES
 
 #: A shell is a piece of a leg when most of its vertices lie in the side's leg parts and this
 #: share in them or the pelvis (a thigh piece's top may lie nearer the bone between the hips) ...
 OWN_SHARE = 0.75
-#: ... and the leg's three pieces hold this share of those parts' vertices.
+#: ... and the leg's three pieces hold this share of those parts' vertices ...
 COVER = 0.7
+#: ... not counting shells whose bounding-box diagonal is under this share of the leg parts'
+#: (a rivet, a buckle, a bolt on a piece: they ride on it).
+BOLT = 0.1
 #: No piece spans more than this share of the hip's height: a thigh or a shin spans about half,
 #: a trouser leg over a sock and a shoe, stacked as well, nearly all of it.
 MAX_SPAN = 0.7
@@ -108,8 +112,9 @@ def rigid_leg_pieces(V, joints, parts, shells, up):
         leg = np.concatenate([parts[n] for n in names])
         own = np.bincount(shells[leg], minlength=len(counts))
         hips = own + np.bincount(shells[parts["pelvis"]], minlength=len(counts))
-        pieces = np.flatnonzero((own > 0.5 * counts) & (hips >= OWN_SHARE * counts))
-        if len(pieces) != len(LEG) or own[pieces].sum() < COVER * len(leg):
+        small = group_diagonals(V, shells) < BOLT * np.linalg.norm(np.ptp(V[leg], axis=0))
+        pieces = np.flatnonzero((own > 0.5 * counts) & (hips >= OWN_SHARE * counts) & ~small)
+        if len(pieces) != len(LEG) or own[pieces].sum() < COVER * (~small[shells[leg]]).sum():
             continue
         spans = np.array([[h[shells == p].min(), h[shells == p].max()] for p in pieces])
         order = np.argsort(-spans[:, 1])

@@ -84,3 +84,22 @@ def test_a_walk_turns_the_pieces_rigidly_about_the_joints(blocky):
         rest = np.linalg.norm(V[ids][:, None] - V[ids][None], axis=2)
         moved = np.linalg.norm(clip.vertices[:, ids][:, :, None] - clip.vertices[:, ids][:, None], axis=3)
         assert np.abs(moved - rest).max() < 1e-5, name
+
+
+def test_rivets_on_the_pieces_leave_the_legs_pieces_and_their_joints(blocky):
+    """Small shells on a leg's boxes (rivets, buckles) counted as more pieces than three, and
+    their vertices as leg not covered by pieces: the boxes were bent by band handles (a chibi
+    with 50 tiny studs walked at strain 1.28)."""
+    studs = [box(np.subtract(c, 0.006), np.add(c, 0.006)) for c in ([0.09, 0.2, 0.062], [-0.09, 0.1, 0.052], [0.09, 0.06, 0.102],
+                                                   [-0.15, 0.22, 0.0], [0.16, 0.08, 0.0], [-0.04, 0.15, 0.052])]
+    pieces = [(blocky.vertices, blocky.faces)] + studs
+    offsets = np.cumsum([0] + [len(P) for P, _ in pieces])
+    studded = Mesh(np.vstack([P for P, _ in pieces]), np.vstack([F + k for (_, F), k in zip(pieces, offsets)]))
+    rig, bare = rig_humanoid(studded), rig_humanoid(blocky)
+    for side in ("left", "right"):
+        for joint in ("knee", "ankle"):
+            np.testing.assert_allclose(rig.joints[f"{side}_{joint}"][1], bare.joints[f"{side}_{joint}"][1], atol=1e-9)
+        for part in ("thigh", "shin", "foot"):
+            name = f"{side}_{part}"
+            held = next(h for h in rig.handles if h.name == name)
+            assert set(next(h for h in bare.handles if h.name == name).vertices) <= set(held.vertices), name
