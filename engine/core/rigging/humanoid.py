@@ -868,7 +868,8 @@ def _loose(V, ids, part, shells, bones, guessed_reach=None):
     own = np.argmax(np.bincount(shells[part]))
     guessed = guessed_reach is not None
     reach = np.where(shells[ids] != own, LOOSE_REACH, OWN_LOOSE_REACH if guessed else np.inf)
-    loose = distance > reach * np.percentile(distance, LIMB_RADIUS_PERCENTILE)
+    radius = np.percentile(distance, LIMB_RADIUS_PERCENTILE)      # 0 on a core lying on its bone
+    loose = distance > np.multiply(reach, radius, out=np.full(len(ids), np.inf), where=np.isfinite(reach))
     if guessed:
         far = distance > guessed_reach
         if (loose | far).all():          # nothing that close: its nearest

@@ -80,6 +80,10 @@ SHOULDER = (0.11, 0.81)
 #: A shoulder is at least this fraction of the height out from the midline (an adult's 0.11,
 #: a chibi's 0.1); one found nearer missed where the arm met the trunk.
 MIN_SHOULDER = 0.05
+#: An arm reaches at least this fraction of the height from its shoulder to its fingertip (an
+#: adult's 0.44, a chibi's 0.26, a robe's sleeve 0.22); a shorter reach is a spike on an
+#: elbow or a shoulder pad jutting out past an arm held down (libigl's knight: 0.05).
+MIN_ARM = 0.12
 #: The arm's own perimeter is the median of its sections' between 30 and 60 % of the way from
 #: the fingertip that are at most this many times the thinnest there: an arm's vary less (wrist
 #: to biceps), a shield or a sleeve's flare on the forearm is left out.
@@ -379,6 +383,8 @@ def _arm_from(slicer, frame, tip, inner, out):
     shoulder = tip_line - length * axis
     if out - (tip - shoulder) @ frame.left * np.sign(out) < MIN_SHOULDER * H:
         raise _NoFreeArm("an arm's sections run on past the trunk's side")
+    if np.linalg.norm(tip - shoulder) < MIN_ARM * H:
+        raise _NoFreeArm("what reaches out on that side is too short for an arm (a spike or a pad)")
     distal = np.abs(s - HAND_ALONG * length) < 0.05 * length
     k = np.flatnonzero(distal)[np.argmin(lengths[distal])]
     wrist = centres[k]

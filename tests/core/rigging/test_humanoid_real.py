@@ -197,6 +197,23 @@ def test_a_decimated_low_poly_copy_gets_a_handle_for_every_part(character):
     assert_every_part_has_a_handle(mesh, rig)
 
 
+def test_a_low_poly_knight_whose_elbow_spikes_jut_past_its_lowered_arms_rigs_them_hanging():
+    """libigl's 502-vertex knight: the side's extreme points are spikes on its elbows, which
+    were taken for arms 5 % of the height long (a forearm handle got no vertex, then a
+    StopIteration escaped): too short for arms, they hang by proportion, and the knight walks."""
+    from engine.core.deformation.deformer import Deformer
+    from engine.core.motion.gait import walk
+
+    mesh = Mesh.load(shared_mesh_path("decimated-knight.off"))
+    rig = rig_humanoid(mesh)
+    assert rig.still_arms == ("left", "right") and all("too short for an arm" in n for n in rig.notes)
+    assert_plausible(rig)
+    assert_every_part_has_a_handle(mesh, rig)
+    d = Deformer(mesh, rig.handles)
+    clip = walk(d, steps=2, refine=2, **{**rig.walk_options(), "library": rig.library(d.centers)})
+    assert clip.knee_flexion >= 30 and clip.max_foot_slide <= 0.005 * rig.frame.height
+
+
 def test_a_many_shell_robe_decimated_to_a_few_hundred_vertices_is_refused_with_a_code():
     """Madara (64 shells) cut to 530 vertices leaves a thigh's handle nothing but pieces of
     small shells: a StopIteration escaped where ``rig_empty_handle`` names the part."""
