@@ -31,7 +31,7 @@ from bench.deform import interleaved_ms  # noqa: E402
 from engine import rig_humanoid  # noqa: E402
 from engine.core.rigging.bodyframe import detect_frame  # noqa: E402
 from engine.core.rigging.characters import biped  # noqa: E402
-from engine.core.rigging.humanoid import _one_closed_shell  # noqa: E402
+from engine.core.rigging.humanoid import _closed_body  # noqa: E402
 from engine.core.rigging.joints import detect_joints  # noqa: E402
 from engine.core.geometry.mesh import Mesh  # noqa: E402
 from engine.core.geometry.sections import Slicer  # noqa: E402
@@ -61,9 +61,10 @@ def sections_table(runs):
 
 def own_sections_hold(mesh):
     """Whether the rig slices the mesh's own surface (see ``humanoid.place_joints``)."""
-    if not _one_closed_shell(mesh):
+    body = _closed_body(mesh)
+    if body is None:
         return False
-    slicer = Slicer(mesh.vertices, mesh.faces)
+    slicer = Slicer(*body)
     try:
         detect_joints(slicer, detect_frame(slicer))
     except RigError:
