@@ -65,8 +65,13 @@ HEAD_OVER_HIPS = 0.2
 FILE_UP_DEG = 30.0
 #: A shell whose bounding box lies over this fraction of the body shell's diagonal from the
 #: body's (a light card, a prop set down beside the character) is a stray: a closed body is
-#: sliced without it (eyes in the head, shoes on the feet and props in the hands are near).
+#: sliced without it ...
 STRAY_GAP = 0.1
+#: ... and without a shell whose bounding-box diagonal is under this fraction of the body's (an
+#: eye, teeth, a button, a stud: SMPL with an eye of its own went to the proxy, whose union
+#: of the pressed thighs put its hips 8 % of the height low); shoes, clothes, hair and props
+#: are larger, and the proxy takes them in.
+SMALL_SHELL = 0.1
 #: Limb handles: ``part -> (rotation centre, band of the bone parameter or None, clearance)``.
 #: The handle keeps the part's vertices whose parameter along its first bone (0 at the
 #: centre joint, 1 at the next) is inside the band, and whose distance from the centre
@@ -494,9 +499,9 @@ def place_joints(mesh, up=None, front=None, guesses=None):
     ``guesses`` (a :class:`~engine.core.rigging.bodyframe.Guesses`, optional) gets what was taken
     where the mesh did not show it (axes by convention, arms by proportion).
 
-    A mesh that is one closed manifold shell is sliced as it is, and so is such a shell that
-    other shells lie far from (:func:`_closed_body`: strays such as a light card or a prop set
-    aside, and unused vertices, take no part); any other mesh, or one whose own sections show
+    A mesh that is one closed manifold shell is sliced as it is, and so is such a shell with
+    others far from it or small (:func:`_closed_body`: strays such as a light card or a prop set
+    aside, eyes and teeth, and unused vertices take no part); any other mesh, or one whose own sections show
     no humanoid, is sliced through its :func:`~engine.core.geometry.proxy.proxy_surface`
     (all shells merged into one closed surface). The proxy is the fallback, not the rule: its
     union also fuses parts that only touch, such as pressed-together thighs, which sections of
@@ -529,7 +534,8 @@ def _frame_and_joints(slicer, up, front, guesses):
 def _closed_body(mesh):
     """``(V (k,3), F (m,3))`` of the shell of ``mesh`` with the most faces, its vertices alone,
     if that shell is closed and manifold (every edge on two faces) and every other shell's
-    bounding box lies over :data:`STRAY_GAP` of its diagonal from its own; else None."""
+    bounding box lies over :data:`STRAY_GAP` of its diagonal from its own or is under
+    :data:`SMALL_SHELL` of it across; else None."""
     shell = mesh.component_labels[mesh.faces[:, 0]]
     mine = shell == np.argmax(np.bincount(shell))
     F = mesh.faces[mine]
@@ -544,7 +550,8 @@ def _closed_body(mesh):
         np.minimum.at(lo, others, corners.min(axis=1))
         np.maximum.at(hi, others, corners.max(axis=1))
         apart = np.maximum(lo - V.max(axis=0), V.min(axis=0) - hi).max(axis=1)
-        if (apart <= STRAY_GAP * np.linalg.norm(np.ptp(V, axis=0))).any():
+        size = np.linalg.norm(np.ptp(V, axis=0))
+        if ((apart <= STRAY_GAP * size) & (np.linalg.norm(hi - lo, axis=1) >= SMALL_SHELL * size)).any():
             return None
     return V, F.reshape(-1, 3)
 
@@ -607,13 +614,14 @@ def segment(V, joints, F, shells, pieces=()):
 
 def _props_ride(V, F, shell, label, reach):
     """Relabel in place (``label (n,)``) the vertices of props, whole shells of ``shell (n,)``
-    (see :func:`segment`); ``reach
-    (n,)`` is each vertex's distance to its nearest bone, as a fraction of that bone's reach
-    (:data:`PROP_REACH`, :data:`HEAD_REACH`)."""
+    under half the vertices (see :func:`segment`; a one-shell sculpt pushing a cart, with its
+    eyes apart, rode whole on an eye); ``reach (n,)`` is each vertex's distance to its nearest
+    bone, as a fraction of that bone's reach (:data:`PROP_REACH`, :data:`HEAD_REACH`)."""
     far = reach > 1.0
     if not far.any():
         return
-    props = np.flatnonzero(np.bincount(shell, weights=far) >= PROP_SHARE * np.bincount(shell))
+    counts = np.bincount(shell)
+    props = np.flatnonzero((np.bincount(shell, weights=far) >= PROP_SHARE * counts) & (counts < 0.5 * len(shell)))
     held = np.isin(shell, props)
     if held.all():
         return

@@ -479,6 +479,28 @@ def test_a_closed_body_with_a_stray_shell_far_off_is_still_sliced_as_it_is(chara
     assert _closed_body(joined((character.mesh.vertices, character.mesh.faces), near)) is None
 
 
+def test_a_closed_body_with_eyes_of_its_own_is_still_sliced_as_it_is(character):
+    """Small shells (eyes, teeth, studs) sent a closed body to the proxy: SMPL's hips came 8 %
+    of its height low there. Shoes are no small shells: they still go to the proxy."""
+    eyes = [ellipsoid(np.array([x, 1.68, 0.09]), 0.018) for x in (0.035, -0.035)]
+    rig = rig_humanoid(joined((character.mesh.vertices, character.mesh.faces), *eyes))
+    bare = rig_humanoid(character.mesh)
+    for name in bare.joints:
+        assert np.linalg.norm(rig.joints[name] - bare.joints[name]) < 1e-9, name
+    assert _closed_body(with_eyes_and_shoes(character)) is None
+
+
+def test_a_one_shell_sculpt_pushing_a_cart_is_no_prop_of_its_own_eye():
+    """Farmer is one shell whose cart lies far from every bone, as a held prop's does: with an
+    eye of its own it rode whole on the eye, every handle but the head's one vertex."""
+    mesh = _real("Farmer.glb")
+    bare = rig_humanoid(mesh)
+    head = bare.joints["neck"] + 0.6 * (bare.joints["head_top"] - bare.joints["neck"])
+    rig = rig_humanoid(joined((mesh.vertices, mesh.faces), ellipsoid(head, 0.02 * bare.frame.height)))
+    for h, b in zip(rig.handles, bare.handles):
+        assert h.name == b.name and set(b.vertices) <= set(h.vertices), h.name
+
+
 def test_vertices_no_face_uses_make_no_shells_of_their_own_for_the_rig():
     """An upload keeps them: a hundred inside a segmented chibi's box were a hundred one-point
     shells, so its legs no longer counted three pieces each (walk strain 0.94, knee 22)."""
