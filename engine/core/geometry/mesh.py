@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.sparse.csgraph import connected_components, dijkstra
+from scipy.sparse.csgraph import breadth_first_order, connected_components, dijkstra
 
 from engine.core import checks
 from engine.core.geometry import meshio
@@ -37,6 +37,7 @@ class MeshReport:
 
     degenerate_faces_dropped: int = 0
     duplicate_faces_dropped: int = 0
+    faces_turned: int = 0
     vertices_welded: int = 0
     unreferenced_vertices: list = field(default_factory=list)
     unreferenced_vertices_dropped: int = 0
@@ -50,11 +51,13 @@ class MeshReport:
         """The report as a plain dict (unreferenced vertices as a count).
 
         ``components`` counts connected shells; ``non_manifold_edges`` edges with more than
-        two faces; ``skin_joints`` the joints of the file's skin (0 without one).
+        two faces; ``faces_turned`` faces wound against their neighbours, turned over to
+        match; ``skin_joints`` the joints of the file's skin (0 without one).
         """
         return {
             "degenerate_faces_dropped": self.degenerate_faces_dropped,
             "duplicate_faces_dropped": self.duplicate_faces_dropped,
+            "faces_turned": self.faces_turned,
             "vertices_welded": self.vertices_welded,
             "unreferenced_vertices": len(self.unreferenced_vertices),
             "unreferenced_vertices_dropped": self.unreferenced_vertices_dropped,
@@ -126,8 +129,14 @@ class Mesh:
         self.skin = _checked_skin(skin, len(self.vertices))
         self.parts = _checked_parts(parts, len(self.vertices))
         kept = self._kept_faces(F)
-        self.faces = np.ascontiguousarray(F[kept])
-        self.uv, self.corner_normals = (None if c is None else np.ascontiguousarray(c[kept]) for c in corners)
+        turned = faces_to_turn(F[kept])
+        self.faces = np.ascontiguousarray(np.where(turned[:, None], F[kept][:, ::-1], F[kept]))
+        self.uv, self.corner_normals = (None if c is None else np.ascontiguousarray(np.where(turned[:, None, None], c[kept][:, ::-1], c[kept]))
+                                        for c in corners)
+        self.report.faces_turned = int(turned.sum())
+        if turned.any():
+            log.warning("%s: turned %d face(s) over to the winding of their neighbours, e.g. face %d",
+                        self.name or "mesh", int(turned.sum()), int(kept[np.flatnonzero(turned)[0]]))
         self._find_unreferenced(drop_unreferenced)
         self._report_topology()
 
@@ -341,6 +350,36 @@ def edge_uses(F):
     half = np.sort(np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1)
     first, _, counts = unique_rows(half)
     return half[first], counts
+
+
+def faces_to_turn(F):
+    """``(m,) bool``: the faces of ``F (m,3)`` to turn over so that the two faces of every edge
+    they share with no other run it in opposite directions, each connected piece keeping the
+    winding of its first face (an upload's flipped triangles; a non-orientable piece keeps
+    some edges unmatched)."""
+    F = np.asarray(F, dtype=np.int64)
+    m = len(F)
+    half = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
+    _, edge, counts = unique_rows(np.sort(half, axis=1))
+    pairs = np.flatnonzero(counts[edge] == 2)
+    pairs = pairs[np.argsort(edge[pairs], kind="stable")].reshape(-1, 2)      # an edge's two half-edges
+    same = half[pairs[:, 0], 0] == half[pairs[:, 1], 0]                        # run alike: one must turn
+    turned = np.zeros(m, dtype=bool)
+    if not same.any():
+        return turned
+    faces = pairs % m
+    graph = sp.coo_matrix((same + 1.0, (faces[:, 0], faces[:, 1])), shape=(m, m)).tocsr()
+    graph = graph.maximum(graph.T)                     # 2: turn one of the two, 1: keep both
+    seen = np.zeros(m, dtype=bool)
+    for root in range(m):
+        if seen[root]:
+            continue
+        order, parent = breadth_first_order(graph, root, directed=False)
+        seen[order] = True
+        flips = np.asarray(graph[parent[order[1:]], order[1:]]).ravel() == 2.0
+        for node, up, flip in zip(order[1:], parent[order[1:]], flips):
+            turned[node] = turned[up] != flip
+    return turned
 
 
 def _checked_skin(skin, n):

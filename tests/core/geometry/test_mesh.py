@@ -44,11 +44,29 @@ def test_degenerate_and_duplicate_faces_are_dropped_with_a_warning(caplog):
     F = [[0, 1, 2], [2, 1, 0], [1, 2, 3], [0, 0, 1], [0, 3, 4]]  # dup (reversed), repeated index, zero area
     with caplog.at_level(logging.WARNING):
         mesh = Mesh(V, F)
-    assert mesh.faces.tolist() == [[0, 1, 2], [1, 2, 3]]
-    assert mesh.report.duplicate_faces_dropped == 1
+    assert mesh.faces.tolist() == [[0, 1, 2], [3, 2, 1]]              # the second turned to match the first
+    assert mesh.report.duplicate_faces_dropped == 1 and mesh.report.faces_turned == 1
     assert mesh.report.degenerate_faces_dropped == 2
     assert "degenerate" in caplog.text and "duplicate" in caplog.text
     assert mesh.report.unreferenced_vertices == [4]
+
+
+def test_faces_wound_against_their_neighbours_are_turned_over_to_match_with_their_corners():
+    """An upload's flipped triangles (1 % of the knight's): each piece keeps its first face's
+    winding, so the file's own comes back; corner attributes turn with their faces, and a mesh
+    wound inside out as a whole is left so."""
+    knight = Mesh.load(shared_mesh_path("decimated-knight.off"))
+    flipped = np.random.default_rng(5).random(len(knight.faces)) < 0.01
+    flipped[0] = False
+    F = np.where(flipped[:, None], knight.faces[:, ::-1], knight.faces)
+    uv = np.random.default_rng(6).random((len(F), 3, 2))
+    mesh = Mesh(knight.vertices, F, uv=uv)
+    np.testing.assert_array_equal(mesh.faces, knight.faces)
+    np.testing.assert_array_equal(mesh.uv[flipped], uv[flipped][:, ::-1])
+    np.testing.assert_array_equal(mesh.uv[~flipped], uv[~flipped])
+    assert mesh.report.faces_turned == flipped.sum() > 0 and mesh.report.to_dict()["faces_turned"] == flipped.sum()
+    inside_out = Mesh(knight.vertices, knight.faces[:, ::-1])
+    assert inside_out.report.faces_turned == 0
 
 
 def test_components_are_known():
