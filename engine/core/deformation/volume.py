@@ -155,6 +155,7 @@ class Caps:
         on_loop = np.unique(edges)
         loops, loop_of = np.unique(label[on_loop], return_inverse=True)
         self.loops = len(loops)
+        self._on_loop, self._loop_of = on_loop, loop_of
         self._mean = sp.csr_matrix((np.ones(len(on_loop)), (loop_of, on_loop)), shape=(self.loops, n_vertices))
         self._mean = sp.diags(1.0 / np.maximum(np.asarray(self._mean.sum(axis=1)).ravel(), 1.0)) @ self._mean
         loop_index = np.full(n_vertices, -1, dtype=np.int64)
@@ -165,6 +166,13 @@ class Caps:
     def closed(self, P):
         """``P`` ``(n,3)`` with the loops' virtual vertices after it, ``(n + loops, 3)``."""
         return np.ascontiguousarray(np.vstack([P, self._mean @ P])) if self.loops else P
+
+    def loop_sizes(self, P):
+        """``(loops,)`` the bounding-box diagonal of each loop's vertices at ``P (n,3)`` (mesh units)."""
+        lo, hi = np.full((self.loops, 3), np.inf), np.full((self.loops, 3), -np.inf)
+        np.minimum.at(lo, self._loop_of, P[self._on_loop])
+        np.maximum.at(hi, self._loop_of, P[self._on_loop])
+        return np.linalg.norm(hi - lo, axis=1)
 
     def volume(self, P):
         """Signed volume enclosed by the mesh at ``P`` ``(n,3)`` and its caps (mesh units cubed)."""

@@ -36,6 +36,7 @@ from engine.core import checks
 from engine.core.rigging.bodyframe import Guesses, detect_frame
 from engine.core.rigging.handles import Handle
 from engine.core.rigging.joints import SIDES, detect_joints
+from engine.core.deformation.volume import Caps
 from engine.core.geometry.mesh import Mesh, edge_uses
 from engine.core.geometry.shells import PIECE_EXTENT, group_diagonals
 from engine.core.poses.library import PoseLibrary
@@ -72,6 +73,10 @@ STRAY_GAP = 0.1
 #: of the pressed thighs put its hips 8 % of the height low); shoes, clothes, hair and props
 #: are larger, and the proxy takes them in.
 SMALL_SHELL = 0.1
+#: A body shell's holes whose loops span under this fraction of its diagonal (an open neck or
+#: cuff, a scan's missing patches) are capped by fans for its sections; a wider opening (a
+#: robe's hem, a cut-away body) sends the mesh to the proxy.
+SMALL_HOLE = 0.15
 #: Limb handles: ``part -> (rotation centre, band of the bone parameter or None, clearance)``.
 #: The handle keeps the part's vertices whose parameter along its first bone (0 at the
 #: centre joint, 1 at the next) is inside the band, and whose distance from the centre
@@ -532,17 +537,25 @@ def _frame_and_joints(slicer, up, front, guesses):
 
 
 def _closed_body(mesh):
-    """``(V (k,3), F (m,3))`` of the shell of ``mesh`` with the most faces, its vertices alone,
-    if that shell is closed and manifold (every edge on two faces) and every other shell's
+    """``(V (k,3), F (m,3))`` of the shell of ``mesh`` with the most faces, its vertices alone
+    and its holes capped, if that shell is manifold (no edge on three faces), its holes span
+    under :data:`SMALL_HOLE` of its diagonal, and every other shell's
     bounding box lies over :data:`STRAY_GAP` of its diagonal from its own or is under
     :data:`SMALL_SHELL` of it across; else None."""
     shell = mesh.component_labels[mesh.faces[:, 0]]
     mine = shell == np.argmax(np.bincount(shell))
-    F = mesh.faces[mine]
-    if not (edge_uses(F)[1] == 2).all():
+    used, F = np.unique(mesh.faces[mine], return_inverse=True)
+    V, F = mesh.vertices[used], F.reshape(-1, 3)
+    uses = edge_uses(F)[1]
+    if (uses > 2).any():
         return None
-    used, F = np.unique(F, return_inverse=True)
-    V = mesh.vertices[used]
+    if (uses == 1).any():                               # holes: small ones are capped
+        caps = Caps(F, len(V))
+        if (caps.loop_sizes(V) >= SMALL_HOLE * np.linalg.norm(np.ptp(V, axis=0))).any():
+            return None
+        V, F = caps.closed(V), caps.faces
+        if (edge_uses(F)[1] != 2).any():                 # a pinched hole's fan is no closed surface
+            return None
     if not mine.all():
         corners = mesh.vertices[mesh.faces[~mine]]                     # (o,3,3): the other faces
         others = np.unique(shell[~mine], return_inverse=True)[1]
@@ -553,7 +566,7 @@ def _closed_body(mesh):
         size = np.linalg.norm(np.ptp(V, axis=0))
         if ((apart <= STRAY_GAP * size) & (np.linalg.norm(hi - lo, axis=1) >= SMALL_SHELL * size)).any():
             return None
-    return V, F.reshape(-1, 3)
+    return V, F
 
 
 def _bones():

@@ -490,6 +490,20 @@ def test_a_closed_body_with_eyes_of_its_own_is_still_sliced_as_it_is(character):
     assert _closed_body(with_eyes_and_shoes(character)) is None
 
 
+def test_a_body_with_a_small_hole_is_capped_and_sliced_as_it_is(character):
+    """A scan's missing patch or an open neck made the body open, and the proxy's union of
+    the pressed thighs placed the hips low; capped, the joints are the closed body's."""
+    V, F = character.mesh.vertices, character.mesh.faces
+    crown = V[F].mean(axis=1)[:, 1] > V[:, 1].max() - 0.02        # a patch on top of the head
+    holed = Mesh(V, F[~crown])
+    assert holed.report.boundary_edges > 0 and _closed_body(holed) is not None
+    rig, bare = rig_humanoid(holed), rig_humanoid(character.mesh)
+    for name in ("left_hip", "right_knee", "pelvis", "left_shoulder", "neck"):
+        assert np.linalg.norm(rig.joints[name] - bare.joints[name]) < 0.005, name
+    cut = Mesh(V, F[np.abs(V[F].mean(axis=1)[:, 0]) > 0.02])        # cut down the middle: no small hole
+    assert _closed_body(cut) is None
+
+
 def test_a_one_shell_sculpt_pushing_a_cart_is_no_prop_of_its_own_eye():
     """Farmer is one shell whose cart lies far from every bone, as a held prop's does: with an
     eye of its own it rode whole on the eye, every handle but the head's one vertex."""
