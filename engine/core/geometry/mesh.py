@@ -376,8 +376,11 @@ def faces_to_turn(F):
             continue
         order, parent = breadth_first_order(graph, root, directed=False)
         seen[order] = True
-        flips = np.asarray(graph[parent[order[1:]], order[1:]]).ravel() == 2.0
-        for node, up, flip in zip(order[1:], parent[order[1:]], flips):
+        rest = order[1:]
+        if not len(rest):                              # a face alone keeps its winding
+            continue
+        flips = np.asarray(graph[parent[rest], rest]).ravel() == 2.0
+        for node, up, flip in zip(rest, parent[rest], flips):
             turned[node] = turned[up] != flip
     return turned
 

@@ -67,6 +67,8 @@ def test_faces_wound_against_their_neighbours_are_turned_over_to_match_with_thei
     assert mesh.report.faces_turned == flipped.sum() > 0 and mesh.report.to_dict()["faces_turned"] == flipped.sum()
     inside_out = Mesh(knight.vertices, knight.faces[:, ::-1])
     assert inside_out.report.faces_turned == 0
+    lone = Mesh(np.vstack([knight.vertices, TRIANGLE]), np.vstack([F, [[502, 503, 504]]]))   # a face of its own
+    np.testing.assert_array_equal(lone.faces, np.vstack([knight.faces, [[502, 503, 504]]]))
 
 
 def test_components_are_known():
