@@ -26,6 +26,7 @@ from scipy.sparse.csgraph import connected_components
 from engine.core.deformation.frames import vertex_normals
 from engine.core.deformation.quality import EdgeLengths
 from engine.core.geometry.rows import unique_rows
+from engine.core.geometry.shells import group_diagonals
 from engine.core.deformation.thickness import Diffusion
 
 #: Share of the mean offset weight that every movable vertex gets regardless of area change.
@@ -169,10 +170,7 @@ class Caps:
 
     def loop_sizes(self, P):
         """``(loops,)`` the bounding-box diagonal of each loop's vertices at ``P (n,3)`` (mesh units)."""
-        lo, hi = np.full((self.loops, 3), np.inf), np.full((self.loops, 3), -np.inf)
-        np.minimum.at(lo, self._loop_of, P[self._on_loop])
-        np.maximum.at(hi, self._loop_of, P[self._on_loop])
-        return np.linalg.norm(hi - lo, axis=1)
+        return group_diagonals(P[self._on_loop], self._loop_of)
 
     def volume(self, P):
         """Signed volume enclosed by the mesh at ``P`` ``(n,3)`` and its caps (mesh units cubed)."""

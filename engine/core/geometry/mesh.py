@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.sparse.csgraph import breadth_first_order, connected_components, dijkstra
+from scipy.sparse.csgraph import connected_components, dijkstra
 
 from engine.core import checks
 from engine.core.geometry import meshio
@@ -130,9 +130,9 @@ class Mesh:
         self.parts = _checked_parts(parts, len(self.vertices))
         kept = self._kept_faces(F)
         turned = faces_to_turn(F[kept])
-        self.faces = np.ascontiguousarray(np.where(turned[:, None], F[kept][:, ::-1], F[kept]))
-        self.uv, self.corner_normals = (None if c is None else np.ascontiguousarray(np.where(turned[:, None, None], c[kept][:, ::-1], c[kept]))
-                                        for c in corners)
+        self.faces, self.uv, self.corner_normals = (
+            None if c is None else np.ascontiguousarray(np.where(turned.reshape(-1, *[1] * (c.ndim - 1)), c[kept][:, ::-1], c[kept]))
+            for c in (F, *corners))
         self.report.faces_turned = int(turned.sum())
         if turned.any():
             log.warning("%s: turned %d face(s) over to the winding of their neighbours, e.g. face %d",
@@ -355,8 +355,13 @@ def edge_uses(F):
 def faces_to_turn(F):
     """``(m,) bool``: the faces of ``F (m,3)`` to turn over so that the two faces of every edge
     they share with no other run it in opposite directions, each connected piece keeping the
-    winding of its first face (an upload's flipped triangles; a non-orientable piece keeps
-    some edges unmatched)."""
+    winding of its first face (an upload's flipped triangles); a piece that cannot be so wound
+    (a Moebius strip) is left as it is.
+
+    Solved on the double cover of the faces' graph: node ``f`` is face ``f`` as given, node
+    ``m + f`` it turned over; two faces that agree join as given to as given (and turned to
+    turned), two that disagree as given to turned. A face is turned when its turned node is
+    connected to its piece's first face as given."""
     F = np.asarray(F, dtype=np.int64)
     m = len(F)
     half = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
@@ -364,25 +369,15 @@ def faces_to_turn(F):
     pairs = np.flatnonzero(counts[edge] == 2)
     pairs = pairs[np.argsort(edge[pairs], kind="stable")].reshape(-1, 2)      # an edge's two half-edges
     same = half[pairs[:, 0], 0] == half[pairs[:, 1], 0]                        # run alike: one must turn
-    turned = np.zeros(m, dtype=bool)
     if not same.any():
-        return turned
-    faces = pairs % m
-    graph = sp.coo_matrix((same + 1.0, (faces[:, 0], faces[:, 1])), shape=(m, m)).tocsr()
-    graph = graph.maximum(graph.T)                     # 2: turn one of the two, 1: keep both
-    seen = np.zeros(m, dtype=bool)
-    for root in range(m):
-        if seen[root]:
-            continue
-        order, parent = breadth_first_order(graph, root, directed=False)
-        seen[order] = True
-        rest = order[1:]
-        if not len(rest):                              # a face alone keeps its winding
-            continue
-        flips = np.asarray(graph[parent[rest], rest]).ravel() == 2.0
-        for node, up, flip in zip(rest, parent[rest], flips):
-            turned[node] = turned[up] != flip
-    return turned
+        return np.zeros(m, dtype=bool)
+    a, b = pairs[:, 0] % m, pairs[:, 1] % m
+    piece = connected_components(sp.coo_matrix((np.ones(len(a)), (a, b)), shape=(m, m)), directed=False)[1]
+    cover = sp.coo_matrix((np.ones(2 * len(a)), (np.concatenate([a, a + m]), np.concatenate([b + m * same, b + m * ~same]))),
+                          shape=(2 * m, 2 * m))
+    label = connected_components(cover, directed=False)[1]
+    first = np.unique(piece, return_index=True)[1][piece]                     # each face's piece's first face
+    return (label[m + np.arange(m)] == label[first]) & (label[np.arange(m)] != label[first])
 
 
 def _checked_skin(skin, n):

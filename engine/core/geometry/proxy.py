@@ -83,9 +83,10 @@ def proxy_surface(V, F):
     grid, origin, cell = _solid(V, F)
     marked = np.argwhere(grid)
     lo, hi = origin + (marked.min(axis=0) - PAD) * cell, origin + (marked.max(axis=0) + PAD) * cell
-    inside = ((V[F] >= lo) & (V[F] <= hi)).all(axis=(1, 2))
-    if (hi - lo).max() < BODY_SHARE * VOXELS * cell and inside.any():   # a stray shell far off set the cells
-        grid, origin, cell = _solid(V, F[inside])
+    if (hi - lo).max() < BODY_SHARE * VOXELS * cell:   # a stray shell far off set the cells
+        inside = ((V[F] >= lo) & (V[F] <= hi)).all(axis=(1, 2))
+        if inside.any():
+            grid, origin, cell = _solid(V, F[inside])
     for r in range(BRIDGE + 1):
         solid = ndimage.binary_closing(grid, iterations=r) if r else grid
         field = ndimage.gaussian_filter(solid.astype(np.float32), SMOOTH)

@@ -288,12 +288,18 @@ def _group_sum(groups, weights, count=None):
     return sp.csr_matrix((weights, (groups, np.arange(len(groups)))), shape=(count, len(groups)))
 
 
-def group_diagonals(points, groups):
-    """``(G,)`` the bounding-box diagonal of each group ``0 .. G-1`` of ``points (p,3)``."""
+def group_boxes(points, groups):
+    """``(lo (G,3), hi (G,3))``: the bounding box of each group ``0 .. G-1`` of ``points (p,3)``."""
     count = groups.max() + 1
     lo, hi = np.full((count, 3), np.inf), np.full((count, 3), -np.inf)
     np.minimum.at(lo, groups, points)
     np.maximum.at(hi, groups, points)
+    return lo, hi
+
+
+def group_diagonals(points, groups):
+    """``(G,)`` the bounding-box diagonal of each group ``0 .. G-1`` of ``points (p,3)``."""
+    lo, hi = group_boxes(points, groups)
     return np.linalg.norm(hi - lo, axis=1)
 
 

@@ -38,7 +38,7 @@ from engine.core.rigging.handles import Handle
 from engine.core.rigging.joints import SIDES, detect_joints
 from engine.core.deformation.volume import Caps
 from engine.core.geometry.mesh import Mesh, edge_uses
-from engine.core.geometry.shells import PIECE_EXTENT, group_diagonals
+from engine.core.geometry.shells import PIECE_EXTENT, group_boxes, group_diagonals
 from engine.core.poses.library import PoseLibrary
 from engine.core.geometry.proxy import proxy_surface, surface_samples
 from engine.core.geometry.sections import Slicer
@@ -546,24 +546,21 @@ def _closed_body(mesh):
     mine = shell == np.argmax(np.bincount(shell))
     used, F = np.unique(mesh.faces[mine], return_inverse=True)
     V, F = mesh.vertices[used], F.reshape(-1, 3)
+    size = np.linalg.norm(np.ptp(V, axis=0))
     uses = edge_uses(F)[1]
     if (uses > 2).any():
         return None
     if (uses == 1).any():                               # holes: small ones are capped
         caps = Caps(F, len(V))
-        if (caps.loop_sizes(V) >= SMALL_HOLE * np.linalg.norm(np.ptp(V, axis=0))).any():
+        if (caps.loop_sizes(V) >= SMALL_HOLE * size).any():
             return None
         V, F = caps.closed(V), caps.faces
         if (edge_uses(F)[1] != 2).any():                 # a pinched hole's fan is no closed surface
             return None
     if not mine.all():
-        corners = mesh.vertices[mesh.faces[~mine]]                     # (o,3,3): the other faces
-        others = np.unique(shell[~mine], return_inverse=True)[1]
-        lo, hi = np.full((others.max() + 1, 3), np.inf), np.full((others.max() + 1, 3), -np.inf)
-        np.minimum.at(lo, others, corners.min(axis=1))
-        np.maximum.at(hi, others, corners.max(axis=1))
+        others = np.unique(shell[~mine], return_inverse=True)[1]       # the other faces' shells
+        lo, hi = group_boxes(mesh.vertices[mesh.faces[~mine]].reshape(-1, 3), np.repeat(others, 3))
         apart = np.maximum(lo - V.max(axis=0), V.min(axis=0) - hi).max(axis=1)
-        size = np.linalg.norm(np.ptp(V, axis=0))
         if ((apart <= STRAY_GAP * size) & (np.linalg.norm(hi - lo, axis=1) >= SMALL_SHELL * size)).any():
             return None
     return V, F

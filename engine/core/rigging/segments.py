@@ -106,13 +106,14 @@ def rigid_leg_pieces(V, joints, parts, shells, up):
     """
     joints, parts, found = dict(joints), dict(parts), []
     counts = np.bincount(shells)
+    diagonals = group_diagonals(V, shells)
     h = V @ up
     for side in SIDES:
         names = [f"{side}_{p}" for p in LEG]
         leg = np.concatenate([parts[n] for n in names])
         own = np.bincount(shells[leg], minlength=len(counts))
         hips = own + np.bincount(shells[parts["pelvis"]], minlength=len(counts))
-        small = group_diagonals(V, shells) < BOLT * np.linalg.norm(np.ptp(V[leg], axis=0))
+        small = diagonals < BOLT * np.linalg.norm(np.ptp(V[leg], axis=0))
         pieces = np.flatnonzero((own > 0.5 * counts) & (hips >= OWN_SHARE * counts) & ~small)
         if len(pieces) != len(LEG) or own[pieces].sum() < COVER * (~small[shells[leg]]).sum():
             continue
