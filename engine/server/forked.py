@@ -22,7 +22,9 @@ or a thread another engine thread held at the fork:
   run on one thread (``OMP_THREAD_LIMIT=1``, set here before CHOLMOD is first loaded) and the
   ray caster is serial; OpenBLAS joins its threads before a fork, which never returns while
   another thread's product keeps them busy, so :func:`single_threaded` puts BLAS on one
-  thread for the whole engine (the per-frame products are single-threaded anyway).
+  thread for the whole engine (the per-frame products are single-threaded anyway);
+- the worker thread that takes a retarget's second half (:mod:`engine.core.deformation.cores`)
+  is the process's own: a child starts its own, with locks of its own.
 
 The child is forked with :func:`os.fork` and reaped with :func:`os.waitpid` here, not through
 :mod:`multiprocessing`'s process registry, whose every ``start()`` reaps other threads'

@@ -70,7 +70,7 @@ def to_global(local, frames):
 # -- compiled kernels: one pass over the faces, one over the vertices -------------------------
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _normals(P, F, n):
     N = np.zeros((n, 3))
     for f in range(len(F)):
@@ -95,7 +95,7 @@ def _normals(P, F, n):
     return N
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _pick_neighbours(V, F, N):
     """Each vertex's neighbour ``(n,) int64`` with the longest edge part tangent to the unit
     normals ``N``; ties go to the first edge met (face order, then corner), and isolated
@@ -116,7 +116,7 @@ def _pick_neighbours(V, F, N):
     return neighbour
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _frame(P, N, neighbour, i):
     """``(t, b, n)`` of vertex ``i`` as nine scalars, given the unit normals ``N``."""
     nx, ny, nz = N[i, 0], N[i, 1], N[i, 2]
@@ -129,7 +129,7 @@ def _frame(P, N, neighbour, i):
     return tx, ty, tz, ny * tz - nz * ty, nz * tx - nx * tz, nx * ty - ny * tx, nx, ny, nz
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _frames(P, F, neighbour, out):
     N = _normals(P, F, len(P))
     for i in range(len(P)):
@@ -139,7 +139,7 @@ def _frames(P, F, neighbour, out):
         out[2, i, 0], out[2, i, 1], out[2, i, 2] = nx, ny, nz
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _rotate(local, P, F, neighbour, out):
     N = _normals(P, F, len(P))
     for i in range(len(P)):

@@ -27,6 +27,7 @@ import numpy as np
 import scipy.sparse as sp
 from numba import njit
 
+from engine.core.deformation.cores import both
 from engine.core.deformation.linsolve import Analysis
 from engine.core.deformation.quality import cotangent_weights
 from engine.core.poses.rotations import extract_rotation, quat_to_matrix
@@ -85,7 +86,11 @@ class Refiner:
         # global step's right-hand side, and its terms of E are fixed by the targets: the local
         # step skips it (a skinned character's handle cores, a quarter of its vertices)
         free_neighbour = sp.csr_matrix((np.ones_like(C.data), C.indices, C.indptr), shape=(n, n)) @ (~np.asarray(rigid, dtype=bool))
-        self._active = np.flatnonzero(~np.asarray(rigid, dtype=bool) | (free_neighbour > 0))
+        active = np.flatnonzero(~np.asarray(rigid, dtype=bool) | (free_neighbour > 0))
+        # the local step's two halves (:mod:`engine.core.deformation.cores`), cut at half its spokes
+        spokes = np.cumsum(np.diff(C.indptr)[active])
+        cut = int(np.searchsorted(spokes, spokes[-1] / 2)) if len(active) else 0
+        self._halves = (active[:cut], active[cut:])
         self.history = history
         self.soft = np.zeros(n)
         self._soft = np.zeros(0, dtype=np.int64)   # the vertices with a soft constraint
@@ -113,9 +118,12 @@ class Refiner:
         ``E(P, R)`` without the soft-constraint term and without the terms of rigid vertices
         whose spokes all end on rigid vertices, which the targets fix (their rotations are not
         updated)."""
-        indptr, indices, weights, lap = self._spokes
-        return _local(P, indptr, indices, weights, lap, self._rest, self._delta, self._lam,
-                      quats, rhs, steps, self._active)
+        args = (P, *self._spokes, self._rest, self._delta, self._lam, quats)
+        other = np.empty_like(rhs)   # the second half's sums: its spokes end on the first's rows too
+        first, second = both(lambda: _local(*args, rhs, steps, self._halves[0]),
+                             lambda: _local(*args, other, steps, self._halves[1]))
+        rhs += other
+        return first + second
 
     def energy(self, P, quats, targets):
         """``E`` at ``P`` ``(n,3)`` with its best rotations from the guesses ``quats`` ``(n,4)``
@@ -197,7 +205,7 @@ def _anderson(xs, gs):
     return gs[-1] - (dG @ theta).reshape(gs[-1].shape)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _local(P, indptr, indices, weights, lap, rest, delta, lam, quats, rhs, steps, active):
     """The rotations of the ``active`` vertices and the global right-hand side, in one pass.
 

@@ -96,7 +96,7 @@ class Diffusion:
 BLOCK = 4
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _average_block(indptr, indices, scale, X, passes):
     """``A^passes X`` for ``X (n, BLOCK)`` and ``A`` the CSR pattern (``indptr``, ``indices``)
     whose row ``i`` weighs each of its entries ``scale[i]``: a ring's mean, summed first and

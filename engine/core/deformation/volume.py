@@ -193,7 +193,7 @@ def _det(ax, ay, az, bx, by, bz, cx, cy, cz):
     return ax * (by * cz - bz * cy) + ay * (bz * cx - bx * cz) + az * (bx * cy - by * cx)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _volume(P, F):
     """Enclosed signed volume of faces ``F`` (as :func:`engine.core.deformation.quality.signed_volume`,
     compiled)."""
@@ -204,7 +204,7 @@ def _volume(P, F):
     return total / 6.0
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _coefficients(P, D, F):
     """``(c1, c2, c3)`` with ``V(P + s D) = V(P) + c1 s + c2 s^2 + c3 s^3``."""
     c1 = c2 = c3 = 0.0
@@ -222,7 +222,7 @@ def _coefficients(P, D, F):
     return c1 / 6.0, c2 / 6.0, c3 / 6.0
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _cut(P, D, s, a, b, rest, allowed, reach):
     """Cut the offsets ``D (n,3)``, in place, where an edge ``(a, b)`` (``(e,)`` each) of
     ``P + s D`` strains past ``allowed (e,)`` (over its ``rest (e,)`` length): both its ends
@@ -250,7 +250,7 @@ def _cut(P, D, s, a, b, rest, allowed, reach):
     return over
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _still_turned(P, D, s, F):
     """Zero the offsets ``D (n,3)``, in place, at the corners of every face of ``F (m,3)``
     that ``P + s D`` turns against (or flattens) from ``P (n,3)``; a face flat in ``P`` is
@@ -272,7 +272,7 @@ def _still_turned(P, D, s, F):
     return turned
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _vertex_areas(P, F, n):
     """A third of the area of every incident face, summed per vertex, ``(n,)``."""
     out = np.zeros(n)

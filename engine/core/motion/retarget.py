@@ -61,6 +61,7 @@ from engine.core.motion import footing, walkmetrics
 from engine.core.motion.animation import DEFAULT_FPS, OFFLINE_REFINE, check_cancel, frame_refine, strain_limited
 from engine.core.motion.clips import REQUIRED_JOINTS, TRUNK_JOINTS, joint_map
 from engine.core.deformation.deformer import MAX_REFINE, WarmStart
+from engine.core.deformation.cores import both
 from engine.core.deformation.quality import EdgeLengths
 from engine.core.motion.gait import Walk, sole_vertex
 from engine.core.poses.transforms import rotation_between
@@ -323,21 +324,37 @@ def prepare(deformer, rig, clip, in_place=False, fps=None, start=None, end=None,
         quaternions go to ``rotations (N,n,4)``); given the plan ``before`` they were solved
         by, each frame starts from its own earlier result instead (``frames``, ``rotations``)
         and refines ``again`` iterations."""
+        chosen = np.flatnonzero(todo)
+        if before is not None:   # each frame from its own result: independent, on two cores
+            both(lambda: again_from(before, plan, frames, rotations, chosen[0::2], again, report, cancel),
+                 lambda: again_from(before, plan, frames, rotations, chosen[1::2], again, None, cancel))
+            return
         warm = WarmStart(restart=True)
         jumps = _turns(plan.maps[:, columns]) > COLD_TURN_DEG
-        for f in np.flatnonzero(todo):
+        for f in chosen:
             check_cancel(cancel, f"cancelled at frame {f} of {clip.frames}")
-            if before is not None and refine:
-                earlier = dict(zip(driven, before.maps[f, columns]))
-                warm = deformer.warm_start(frames[f], rotations[f], earlier, restart=True)
-            elif jumps[f]:
+            if jumps[f]:
                 warm.clear(keep_budget=True)
             transforms = dict(zip(driven, plan.maps[f, columns]))
-            iterations = frame_refine(f, refine, cold=f == 0 or jumps[f]) if before is None else again
-            frames[f] = deformer.deform(transforms, refine=iterations, warm=warm)
+            frames[f] = deformer.deform(transforms, refine=frame_refine(f, refine, cold=f == 0 or jumps[f]), warm=warm)
             if refine:
                 rotations[f] = warm.last[1]
             report(f)
+
+    def again_from(before, plan, frames, rotations, chosen, again, report, cancel):
+        """The frames ``chosen`` of ``frames`` solved by ``plan``, each warm from its own result
+        (and ``rotations``) as the plan ``before`` had them, ``again`` iterations."""
+        warm = WarmStart(restart=True)
+        for f in chosen:
+            check_cancel(cancel, f"cancelled at frame {f} of {clip.frames}")
+            if refine:
+                warm = deformer.warm_start(frames[f], rotations[f], dict(zip(driven, before.maps[f, columns])),
+                                           restart=True)
+            frames[f] = deformer.deform(dict(zip(driven, plan.maps[f, columns])), refine=again, warm=warm)
+            if refine:
+                rotations[f] = warm.last[1]
+            if report is not None:
+                report(f)
 
     def settle(plan, frames, rotations, strains, progress, cancel):
         """``strains`` after each frame whose strain spikes over the limit (:func:`_spikes`)
@@ -412,11 +429,11 @@ def prepare(deformer, rig, clip, in_place=False, fps=None, start=None, end=None,
             if changed.any() and not volume:
                 measured[changed] = zone_strains(frames[changed])
         if volume:
-            for f in range(N):
-                check_cancel(cancel, f"cancelled keeping the volume of frame {f} of {N}")
+            def kept(f):
                 if progress is not None:
-                    progress(VOLUME_SHARE + (1 - VOLUME_SHARE) * f / N, f, f"keeping the volume: frame {f + 1}/{N}")
-                frames[f] = deformer.keep_volume(frames[f])[0]
+                    progress(VOLUME_SHARE + (1 - VOLUME_SHARE) * (f + 1) / N, f, f"keeping the volume: frame {f + 1}/{N}")
+
+            deformer.keep_volumes(frames, lambda: check_cancel(cancel, "cancelled keeping the volume"), kept)
             measured = zone_strains(frames)
         if progress is not None:
             progress(1.0, N - 1, f"{N} frames")

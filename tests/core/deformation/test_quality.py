@@ -142,7 +142,8 @@ def test_the_local_step_skips_rigid_vertices_whose_spokes_are_all_rigid_and_the_
     rigid = np.zeros(sc.mesh.n_vertices, dtype=bool)
     rigid[refiner.fixed] = True
     ring_rigid = np.array([rigid[indices[indptr[i]:indptr[i + 1]]].all() for i in range(len(rigid))])
-    skipped = np.setdiff1d(np.arange(len(rigid)), refiner._active)
+    halves = refiner._halves
+    skipped = np.setdiff1d(np.arange(len(rigid)), np.concatenate(halves))
     assert len(skipped) and np.array_equal(skipped, np.flatnonzero(rigid & ring_rigid))
 
     def clip():
@@ -151,11 +152,12 @@ def test_the_local_step_skips_rigid_vertices_whose_spokes_are_all_rigid_and_the_
                 for f in range(1, 9)]
 
     skipping = clip()
-    refiner._active = np.arange(sc.mesh.n_vertices)
+    cut = halves[1][0]       # every vertex, cut where the halves are: each row sums in the same order
+    refiner._halves = (np.arange(cut), np.arange(cut, sc.mesh.n_vertices))
     try:
         every = clip()
     finally:
-        refiner._active = np.setdiff1d(np.arange(len(rigid)), skipped)
+        refiner._halves = halves
     for a, b in zip(skipping, every):
         np.testing.assert_array_equal(a, b)
 

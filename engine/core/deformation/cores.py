@@ -1,0 +1,62 @@
+"""Two halves of one piece of work on two of the machine's cores.
+
+The halves run compiled kernels that release the GIL (``@njit(nogil=True)``), so a second
+Python thread runs beside the caller's. Work is always cut in the same two halves, whatever
+the machine, so results do not depend on its cores.
+
+One worker thread takes one half at a time. A caller that finds it busy (another job's half,
+or a half that itself splits its work: an eased frame's local steps) runs both halves
+itself, so nobody ever waits for the worker but for its own half, and a half running on the
+worker never waits at all. With one core every half runs in its caller's thread.
+
+The worker is the process's own: a forked job (:mod:`engine.server.forked`) keeps no thread
+of its parent, so its first split starts a new one.
+"""
+
+import os
+import threading
+from concurrent.futures import ThreadPoolExecutor
+
+_state = {"pool": None, "pid": None, "free": None}
+_lock = threading.Lock()
+
+
+def both(first, second):
+    """``(first(), second())``: ``second`` on the worker thread when the process has two
+    cores or more and the worker is free, ``first`` meanwhile in the caller's."""
+    pool, free = _worker()
+    if pool is None or not free.acquire(blocking=False):
+        return first(), second()
+
+    def held():
+        try:
+            return second()
+        finally:
+            free.release()
+
+    later = pool.submit(held)
+    return first(), later.result()
+
+
+def _worker():
+    """The process's worker pool (one thread) and the lock a half holds while on it, or
+    ``(None, None)`` on one core."""
+    pid = os.getpid()
+    if _state["pid"] != pid:
+        with _lock:
+            if _state["pid"] != pid:
+                many = len(os.sched_getaffinity(0)) > 1
+                _state["pool"] = ThreadPoolExecutor(1, thread_name_prefix="rigless-half") if many else None
+                _state["free"] = threading.Lock()
+                _state["pid"] = pid
+    return _state["pool"], _state["free"]
+
+
+def _after_fork():
+    """A forked child's locks are new: another of the parent's threads may have held them."""
+    global _lock
+    _lock = threading.Lock()
+    _state["pid"] = None
+
+
+os.register_at_fork(after_in_child=_after_fork)
