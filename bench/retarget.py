@@ -4,7 +4,9 @@ elbow bend and forearm twist, played three ways on the same mesh.
 - LBS, linear blend skinning with the file's own weights (:func:`engine.core.deformation.skinning.linear_blend`);
 - DQS, dual quaternion skinning with the same weights (:func:`engine.core.deformation.skinning.dual_quaternion`);
 - rigless, ``engine.retarget`` through the humanoid handles (it sees the clip's joints only), by
-  default (the volume kept), and once more with ``volume=False`` ("rigless, volume free").
+  default (the volume kept), once more with ``volume=False`` ("rigless, volume free") and once
+  with every split of its work in one thread ("rigless, one core",
+  :func:`engine.core.deformation.cores.one_core`: the same frames, the baseline of its frame rate).
 
 Skinning matrices come from the clip's own joints by name (:func:`engine.core.deformation.skinning.clip_matrices`).
 Per clip and method:
@@ -23,9 +25,10 @@ Per clip and method:
   centred within half the shorter bone of the joint counts (not a strap or buckle beside it);
 - fps: frames a second of the method alone (rigless: the whole ``retarget`` call, planning
   included), the median of ``--repeat`` runs; then, in brackets, the same by the process's CPU
-  time (``time.process_time``, every thread of it): what the method costs, whatever else the
-  shared machine runs meanwhile (a wall-clock rate falls by a third or more whenever another
-  process takes the core it runs on).
+  time (``time.process_time``, every thread of it): what the method costs the machine, whatever
+  else it runs meanwhile (a wall-clock rate falls by a third or more whenever another process
+  takes a core). A retarget splits its work over two cores, so its CPU rate is below its clock
+  rate; the summary gives the clock rate against one core's.
 
 The synthetic clips (on the Mannequin unless ``--no-synthetic``) start from its node pose: ``bend`` turns
 the left elbow 0-150 degrees about the axis that folds the forearm forward, ``twist`` the left
@@ -49,6 +52,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from engine import Deformer, Mesh, read_clip, retarget, rig_humanoid  # noqa: E402
+from engine.core.deformation import cores  # noqa: E402
 from engine.core.motion import walkmetrics  # noqa: E402
 from engine.core.motion.clips import joint_map, takes  # noqa: E402
 from engine.core.geometry.sections import Slicer  # noqa: E402
@@ -205,6 +209,12 @@ def measure(mesh, rig, deformer, clip, refine, repeat=1):
             "DQS": lambda: dual_quaternion(mesh.vertices, skin.weights, M)}
     for method, volume in (("rigless", True), ("rigless, volume free", False)):
         runs[method] = lambda volume=volume: retarget(deformer, rig, clip, fps=clip.fps, refine=refine, volume=volume)
+
+    def one_core():
+        with cores.one_core():
+            return retarget(deformer, rig, clip, fps=clip.fps, refine=refine)
+
+    runs["rigless, one core"] = one_core
     results, seconds, cpu = {}, {}, {}
     for method, run in runs.items():
         times, cpu_times = [], []
@@ -331,14 +341,17 @@ def summary(results, failures):
             verdict = "not measured" if not measured else "holds" if not lost else "fails on " + "; ".join(lost)
             print(f"- {method} beats {other} on {', '.join(figures)} on every clip: {verdict} "
                   f"({len(measured)} clips, {tied} figures tied or not measured)")
-    for method in ("rigless", "rigless, volume free"):
-        large = [(c, t, g[method]["fps"], g[method]["cpu fps"]) for c, t, n, g in results
+    for method in ("rigless", "rigless, volume free", "rigless, one core"):
+        large = [(c, t, g[method]["fps"]) for c, t, n, g in results
                  if method in g and n >= 14000 and g[method]["frames"] >= 24]
-        for rate, by in ((2, "by the clock"), (3, "by CPU time")):
-            slow = [x for x in large if x[rate] < TARGET_FPS]
-            print(f"- {method} >= {TARGET_FPS:g} frames/s on the ~15k-vertex characters (clips of 24 frames or "
-                  f"more), {by}: {'not measured' if not large else 'holds' if not slow else 'fails'} "
-                  f"({', '.join(f'{x[0]} {x[1]} {x[rate]:.0f}' for x in large)})")
+        slow = [x for x in large if x[2] < TARGET_FPS]
+        print(f"- {method} >= {TARGET_FPS:g} frames/s on the ~15k-vertex characters (clips of 24 frames or "
+              f"more), by the clock: {'not measured' if not large else 'holds' if not slow else 'fails'} "
+              f"({', '.join(f'{x[0]} {x[1]} {x[2]:.0f}' for x in large)})")
+    large = [(c, t, g["rigless"]["fps"] / g["rigless, one core"]["fps"]) for c, t, n, g in results
+             if n >= 14000 and g["rigless"]["frames"] >= 24]
+    if large:
+        print(f"- rigless on two cores against one (the same frames): {', '.join(f'{c} {t} {x:.2f}x' for c, t, x in large)}")
     if failures:
         print("- not measured: " + "; ".join(failures))
 

@@ -15,17 +15,21 @@ of its parent, so its first split starts a new one.
 
 import os
 import threading
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import ThreadPoolExecutor, wait
+from contextlib import contextmanager
 
-_state = {"pool": None, "pid": None, "free": None}
+_state = {"pool": None, "pid": None, "free": None, "one core": 0}
 _lock = threading.Lock()
 
 
 def both(first, second):
     """``(first(), second())``: ``second`` on the worker thread when the process has two
-    cores or more and the worker is free, ``first`` meanwhile in the caller's."""
+    cores or more and the worker is free, ``first`` meanwhile in the caller's. A ``second``
+    the worker has not started by the time ``first`` is done runs in the caller's thread (the
+    worker was not given a core meanwhile). An error in ``first`` is raised once ``second``
+    is done."""
     pool, free = _worker()
-    if pool is None or not free.acquire(blocking=False):
+    if pool is None or _state["one core"] or not free.acquire(blocking=False):
         return first(), second()
 
     def held():
@@ -35,7 +39,63 @@ def both(first, second):
             free.release()
 
     later = pool.submit(held)
-    return first(), later.result()
+    try:
+        result = first()
+    except BaseException:
+        if later.cancel():
+            free.release()
+        else:
+            wait([later])
+        raise
+    if later.cancel():
+        free.release()
+        return result, second()
+    return result, later.result()
+
+
+def each(items, work, done=None):
+    """``work(item)`` for every one of ``items``, the caller's thread and the worker's each
+    taking the next as it is free (the items must not depend on one another); ``done(count)``
+    in the caller's thread after each item it finished, ``count`` the items finished by
+    both. The first error stops both threads taking more, and is raised."""
+    items = list(items)
+    lock = threading.Lock()
+    state = {"next": 0, "finished": 0}
+
+    def take(finished):
+        with lock:
+            state["finished"] += finished
+            k = state["next"]
+            state["next"] = min(k + 1, len(items))
+            return k, state["finished"]
+
+    def run(report):
+        k, _ = take(0)
+        try:
+            while k < len(items):
+                work(items[k])
+                k, count = take(1)
+                if report is not None:
+                    report(count)
+        except BaseException:
+            with lock:
+                state["next"] = len(items)
+            raise
+
+    both(lambda: run(done), lambda: run(None))
+
+
+@contextmanager
+def one_core():
+    """Within it, every split in the process runs both halves in its caller's thread: a
+    benchmark's baseline, or a core kept free for something else."""
+    with _lock:
+        _state["one core"] += 1
+    try:
+        yield
+    finally:
+        with _lock:
+            _state["one core"] -= 1
 
 
 def _worker():

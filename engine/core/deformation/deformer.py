@@ -65,7 +65,7 @@ from threadpoolctl import ThreadpoolController
 
 from engine.core import checks
 from engine.core.deformation import systems
-from engine.core.deformation.cores import both
+from engine.core.deformation.cores import each
 from engine.core.poses.blend import RotationBlend
 from engine.core.poses.constraints import Constraints
 from engine.errors import ArgumentError, DeformError, HandleError
@@ -331,22 +331,18 @@ class Deformer:
 
     def keep_volumes(self, frames, check=None, done=None):
         """Every frame of ``frames (N,n,3)`` kept at the rest volume as :meth:`keep_volume`
-        keeps one, in place, on two cores (:mod:`engine.core.deformation.cores`): the even
-        frames in this thread, the odd ones beside it. ``check()`` runs before every frame in
-        both (a cancel check may raise), ``done(f)`` after each even frame, in this thread only
-        (progress)."""
+        keeps one, in place, two at a time on two cores (:func:`engine.core.deformation.cores.each`).
+        ``check()`` runs before every frame (a cancel check may raise), ``done(count)`` in this
+        thread as frames are done (progress)."""
         keeper = self._volume_keeper()   # built once, before two threads would build it
 
-        def keep(indices, after):
-            for f in indices:
-                if check is not None:
-                    check()
-                frames[f] = self._carry(keeper.correct(frames[f])[0])
-                if after is not None:
-                    after(f)
+        def keep(f):
+            if check is not None:
+                check()
+            frames[f] = self._carry(keeper.correct(frames[f])[0])
 
         with self._blas.limit(limits=1, user_api="blas"):
-            both(lambda: keep(range(0, len(frames), 2), done), lambda: keep(range(1, len(frames), 2), None))
+            each(range(len(frames)), keep, done)
 
     def limit_strain(self, positions, limit):
         """``positions (n,3)`` of a deform with the few edges left past ``limit`` (largest

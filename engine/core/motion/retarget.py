@@ -61,7 +61,7 @@ from engine.core.motion import footing, walkmetrics
 from engine.core.motion.animation import DEFAULT_FPS, OFFLINE_REFINE, check_cancel, frame_refine, strain_limited
 from engine.core.motion.clips import REQUIRED_JOINTS, TRUNK_JOINTS, joint_map
 from engine.core.deformation.deformer import MAX_REFINE, WarmStart
-from engine.core.deformation.cores import both
+from engine.core.deformation.cores import each
 from engine.core.deformation.quality import EdgeLengths
 from engine.core.motion.gait import Walk, sole_vertex
 from engine.core.poses.transforms import rotation_between
@@ -317,21 +317,14 @@ def prepare(deformer, rig, clip, in_place=False, fps=None, start=None, end=None,
 
     zone_strains = _ZoneStrains(deformer.mesh, rig.joints, driven)
 
-    def solve(plan, frames, rotations, todo, report, cancel, before=None, again=None):
-        """Deform the frames flagged ``todo (N,)`` into ``frames (N,n,3)`` by ``plan``, from
-        the clip's start cold (and any frame a handle turns :data:`COLD_TURN_DEG` into) and
-        warm-started from each frame before (the refinement's
-        quaternions go to ``rotations (N,n,4)``); given the plan ``before`` they were solved
-        by, each frame starts from its own earlier result instead (``frames``, ``rotations``)
-        and refines ``again`` iterations."""
-        chosen = np.flatnonzero(todo)
-        if before is not None:   # each frame from its own result: independent, on two cores
-            both(lambda: again_from(before, plan, frames, rotations, chosen[0::2], again, report, cancel),
-                 lambda: again_from(before, plan, frames, rotations, chosen[1::2], again, None, cancel))
-            return
+    def solve(frames, rotations, report, cancel):
+        """Deform every frame into ``frames (N,n,3)`` by ``plan``, from the clip's start cold
+        (and any frame a handle turns :data:`COLD_TURN_DEG` into) and warm-started from each
+        frame before (the refinement's quaternions go to ``rotations (N,n,4)``); ``report(f)``
+        after frame ``f``."""
         warm = WarmStart(restart=True)
         jumps = _turns(plan.maps[:, columns]) > COLD_TURN_DEG
-        for f in chosen:
+        for f in range(clip.frames):
             check_cancel(cancel, f"cancelled at frame {f} of {clip.frames}")
             if jumps[f]:
                 warm.clear(keep_budget=True)
@@ -341,20 +334,22 @@ def prepare(deformer, rig, clip, in_place=False, fps=None, start=None, end=None,
                 rotations[f] = warm.last[1]
             report(f)
 
-    def again_from(before, plan, frames, rotations, chosen, again, report, cancel):
-        """The frames ``chosen`` of ``frames`` solved by ``plan``, each warm from its own result
-        (and ``rotations``) as the plan ``before`` had them, ``again`` iterations."""
-        warm = WarmStart(restart=True)
-        for f in chosen:
+    def solve_again(plan, before, frames, rotations, chosen, again, report, cancel):
+        """The frames ``chosen`` of ``frames`` solved by ``plan`` again, each warm from its own
+        result (and ``rotations``) as the plan ``before`` had them, ``again`` iterations: they
+        are independent, so they go two at a time on two cores (:func:`engine.core.deformation.cores.each`);
+        ``report(count)`` as they are done."""
+        def one(f):
             check_cancel(cancel, f"cancelled at frame {f} of {clip.frames}")
+            warm = WarmStart(restart=True)
             if refine:
                 warm = deformer.warm_start(frames[f], rotations[f], dict(zip(driven, before.maps[f, columns])),
                                            restart=True)
             frames[f] = deformer.deform(dict(zip(driven, plan.maps[f, columns])), refine=again, warm=warm)
             if refine:
                 rotations[f] = warm.last[1]
-            if report is not None:
-                report(f)
+
+        each(chosen, one, report)
 
     def settle(plan, frames, rotations, strains, progress, cancel):
         """``strains`` after each frame whose strain spikes over the limit (:func:`_spikes`)
@@ -370,8 +365,7 @@ def prepare(deformer, rig, clip, in_place=False, fps=None, start=None, end=None,
                 progress(SETTLE_SHARE + (VOLUME_SHARE - SETTLE_SHARE) * done / len(spiking), f,
                          f"settling strained frames: {done + 1}/{len(spiking)}")
             was, turned = frames[f].copy(), rotations[f].copy()
-            solve(plan, frames, rotations, np.arange(len(frames)) == f, lambda _: None, cancel,
-                  before=plan, again=SETTLE_REFINE)
+            solve_again(plan, plan, frames, rotations, [f], SETTLE_REFINE, None, cancel)
             settled = zone_strains(frames[f:f + 1])[0]
             if settled[-1] < strains[f, -1]:
                 strains[f] = settled
@@ -389,7 +383,7 @@ def prepare(deformer, rig, clip, in_place=False, fps=None, start=None, end=None,
             if progress is not None:
                 progress(FIRST_PASS_SHARE * (f + 1) / N, f, f"frame {f + 1}/{N}")
 
-        solve(plan, frames, rotations, np.ones(N, dtype=bool), first, cancel)
+        solve(frames, rotations, first, cancel)
         current, eases = plan, {}
         strains = zone_strains(frames)
         runs = [(plan, strains)]    # every pass's plan and strains
@@ -404,15 +398,15 @@ def prepare(deformer, rig, clip, in_place=False, fps=None, start=None, end=None,
             # every frame whose handles moved (an eased contact's start moves its held foot throughout)
             todo = np.abs(eased.maps - current.maps).max(axis=(1, 2, 3)) > 1e-9 * rig.frame.height
             undo.append((todo, frames[todo]))    # a copy: boolean indexing
-            done = np.cumsum(todo)
+            chosen = np.flatnonzero(todo)
 
-            def eased_progress(f, k=k, done=done, total=int(todo.sum())):
+            def eased_progress(count, k=k, chosen=chosen):
                 if progress is not None:
-                    share = FIRST_PASS_SHARE + (SETTLE_SHARE - FIRST_PASS_SHARE) * (k + done[f] / total) / EASE_PASSES
-                    progress(share, f, f"easing strained joints, pass {k + 1}: frame {done[f]}/{total}")
+                    share = FIRST_PASS_SHARE + (SETTLE_SHARE - FIRST_PASS_SHARE) * (k + count / len(chosen)) / EASE_PASSES
+                    progress(share, int(chosen[count - 1]), f"easing strained joints, pass {k + 1}: "
+                                                            f"frame {count}/{len(chosen)}")
 
-            solve(eased, frames, rotations, todo, eased_progress, cancel, before=current,
-                  again=min(refine, EASE_REFINE))
+            solve_again(eased, current, frames, rotations, chosen, min(refine, EASE_REFINE), eased_progress, cancel)
             current, strains = eased, strains.copy()
             strains[todo] = zone_strains(frames[todo])     # the other frames are as they were
             runs.append((eased, strains))
@@ -429,9 +423,10 @@ def prepare(deformer, rig, clip, in_place=False, fps=None, start=None, end=None,
             if changed.any() and not volume:
                 measured[changed] = zone_strains(frames[changed])
         if volume:
-            def kept(f):
+            def kept(count):
                 if progress is not None:
-                    progress(VOLUME_SHARE + (1 - VOLUME_SHARE) * (f + 1) / N, f, f"keeping the volume: frame {f + 1}/{N}")
+                    progress(VOLUME_SHARE + (1 - VOLUME_SHARE) * count / N, count - 1,
+                             f"keeping the volume: frame {count}/{N}")
 
             deformer.keep_volumes(frames, lambda: check_cancel(cancel, "cancelled keeping the volume"), kept)
             measured = zone_strains(frames)

@@ -20,14 +20,31 @@ def bent():
     return sc, Deformer(sc.mesh, sc.handles)
 
 
-def one_core(monkeypatch):
-    monkeypatch.setattr(cores, "_worker", lambda: (None, None))
+def slow_ident():
+    time.sleep(0.05)     # long enough for the worker to start the other half
+    return threading.get_ident()
+
+
+TWO_CORES = len(os.sched_getaffinity(0)) > 1
 
 
 def test_both_halves_run_and_the_second_on_another_thread():
-    threads = cores.both(threading.get_ident, threading.get_ident)
+    threads = cores.both(slow_ident, threading.get_ident)
     assert threads[0] == threading.get_ident()
-    assert threads[1] != threads[0] or len(os.sched_getaffinity(0)) == 1
+    assert (threads[1] != threads[0]) == TWO_CORES
+
+
+def test_a_split_while_the_worker_is_busy_runs_both_halves_in_the_callers_thread():
+    def busy():
+        time.sleep(0.2)
+
+    occupied = threading.Thread(target=lambda: cores.both(slow_ident, busy))   # the worker sleeps 0.2 s
+    occupied.start()
+    time.sleep(0.1)
+    pool, free = cores._worker()
+    if pool is not None:    # the worker is busy: a split now runs both halves here
+        assert cores.both(threading.get_ident, threading.get_ident) == (threading.get_ident(),) * 2
+    occupied.join()
 
 
 def test_a_half_that_splits_again_runs_both_of_its_halves_itself():
@@ -50,11 +67,42 @@ def test_an_error_in_the_second_half_reaches_the_caller_and_frees_the_worker():
         raise ValueError("half")
 
     with pytest.raises(ValueError, match="half"):
-        cores.both(lambda: None, fails)
-    assert cores.both(lambda: 1, threading.get_ident)[1] != threading.get_ident() or len(os.sched_getaffinity(0)) == 1
+        cores.both(slow_ident, fails)
+    with pytest.raises(ValueError, match="half"):
+        cores.both(lambda: None, fails)          # not started yet: run in the caller's thread
+    assert (cores.both(slow_ident, threading.get_ident)[1] != threading.get_ident()) == TWO_CORES
 
 
-def test_the_local_step_is_the_same_on_one_core_and_on_two(bent, monkeypatch):
+def test_each_item_is_worked_once_by_one_of_the_two_threads():
+    worked, lock = [], threading.Lock()
+
+    def work(item):
+        time.sleep(0.002)
+        with lock:
+            worked.append((item, threading.get_ident()))
+
+    counts = []
+    cores.each(range(40), work, counts.append)
+    assert sorted(item for item, _ in worked) == list(range(40))
+    assert counts == sorted(set(counts)) and counts[-1] <= 40
+    assert len({thread for _, thread in worked}) == (2 if TWO_CORES else 1)
+
+
+def test_each_stops_taking_items_at_the_first_error():
+    worked = []
+
+    def work(item):
+        if item == 3:
+            raise ValueError("item 3")
+        time.sleep(0.002)
+        worked.append(item)
+
+    with pytest.raises(ValueError, match="item 3"):
+        cores.each(range(200), work)
+    assert len(worked) < 20
+
+
+def test_the_local_step_is_the_same_on_one_core_and_on_two(bent):
     sc, d = bent
     refiner = d.prepare_refinement()
     assert min(len(h) for h in refiner._halves) > 0.3 * sum(len(h) for h in refiner._halves)
@@ -62,9 +110,10 @@ def test_the_local_step_is_the_same_on_one_core_and_on_two(bent, monkeypatch):
     quats = np.tile([1.0, 0.0, 0.0, 0.0], (len(P), 1))
     rhs2, q2 = np.empty_like(P), quats.copy()
     e2 = refiner.local(P, q2, rhs2)
-    one_core(monkeypatch)
     rhs1, q1 = np.empty_like(P), quats.copy()
-    e1 = refiner.local(P, q1, rhs1)
+    with cores.one_core():
+        assert cores.both(threading.get_ident, threading.get_ident) == (threading.get_ident(),) * 2
+        e1 = refiner.local(P, q1, rhs1)
     assert e1 == e2 and np.array_equal(rhs1, rhs2) and np.array_equal(q1, q2)
     assert not np.array_equal(q1, quats)      # the rotations were fitted
 
@@ -75,7 +124,8 @@ def test_keep_volumes_keeps_every_frame_as_keep_volume_does(bent):
     one_by_one = np.stack([d.keep_volume(P)[0] for P in frames])
     seen = []
     d.keep_volumes(frames, done=seen.append)
-    assert np.array_equal(frames, one_by_one) and seen == [0, 2, 4]
+    assert np.array_equal(frames, one_by_one)
+    assert seen and seen == sorted(set(seen)) and 1 <= seen[0] and seen[-1] <= len(frames)
 
 
 def test_keep_volumes_stops_when_its_check_raises(bent):

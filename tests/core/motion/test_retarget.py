@@ -804,3 +804,24 @@ def test_cores_are_joined_by_free_surface_not_by_glue_from_core_to_core():
     # two pieces whose glued rims bend (a robot's knee plates): glue from one handle to the other
     rims = {"a": Handle("a", [0, 1, 2, 3], weights=[1, 1, 1, 0.5]), "b": Handle("b", [4, 5, 6, 7], weights=[0.5, 1, 1, 1])}
     assert ("a", "b") not in _joined_cores(rims, mesh, glue)
+
+
+def test_a_retarget_on_two_cores_gives_the_frames_of_one(rigged, tmp_path, monkeypatch):
+    """The eased frames (each solved again from its own result), the local steps and the
+    volume pass are split between two threads (engine.core.deformation.cores): the same frames
+    to the bit as with every half in the caller's thread."""
+    from engine.core.deformation import cores
+
+    deformer, rig = rigged
+    frames = [{"LeftUpLeg": (-7.0 * f, 0.0, 0.0), "LeftLeg": (14.0 * f, 0.0, 0.0), "LeftForeArm": (0.0, 0.0, 12.0 * f)}
+              for f in range(13)]
+    clip = read_clip(write_bvh(tmp_path / "deep.bvh", frames))
+    again = []
+    start = deformer.warm_start
+    monkeypatch.setattr(deformer, "warm_start", lambda *a, **k: again.append(1) or start(*a, **k))
+    two = retarget(deformer, rig, clip, refine=2)
+    assert again, "no frame was solved again from its own result: the clip tests only the first pass"
+    with cores.one_core():
+        one = retarget(deformer, rig, clip, refine=2)
+    np.testing.assert_array_equal(two.vertices, one.vertices)
+    assert two.max_strain == one.max_strain
