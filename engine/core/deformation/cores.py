@@ -18,6 +18,12 @@ import threading
 from concurrent.futures import ThreadPoolExecutor, wait
 from contextlib import contextmanager
 
+#: Vertices under which a mesh's work stays in one thread: the handing over, and two threads
+#: taking turns at the Python between kernels, cost more than the second core gives (a retarget
+#: of a 480-vertex knight 188 -> 158 frames a second split, of a 1816-vertex robot 326 either way,
+#: of Ely's 4437 vertices 13 -> 15).
+LEAST_VERTICES = 2000
+
 _state = {"pool": None, "pid": None, "free": None, "one core": 0}
 _lock = threading.Lock()
 
@@ -53,11 +59,12 @@ def both(first, second):
     return result, later.result()
 
 
-def each(items, work, done=None):
+def each(items, work, done=None, split=True):
     """``work(item)`` for every one of ``items``, the caller's thread and the worker's each
     taking the next as it is free (the items must not depend on one another); ``done(count)``
     in the caller's thread after each item it finished, ``count`` the items finished by
-    both. The first error stops both threads taking more, and is raised."""
+    both. The first error stops both threads taking more, and is raised. ``split=False``
+    works them all in the caller's thread."""
     items = list(items)
     lock = threading.Lock()
     state = {"next": 0, "finished": 0}
@@ -82,7 +89,10 @@ def each(items, work, done=None):
                 state["next"] = len(items)
             raise
 
-    both(lambda: run(done), lambda: run(None))
+    if split:
+        both(lambda: run(done), lambda: run(None))
+    else:
+        run(done)
 
 
 @contextmanager

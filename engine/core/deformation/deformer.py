@@ -65,7 +65,7 @@ from threadpoolctl import ThreadpoolController
 
 from engine.core import checks
 from engine.core.deformation import systems
-from engine.core.deformation.cores import each
+from engine.core.deformation.cores import LEAST_VERTICES, each
 from engine.core.poses.blend import RotationBlend
 from engine.core.poses.constraints import Constraints
 from engine.errors import ArgumentError, DeformError, HandleError
@@ -342,7 +342,7 @@ class Deformer:
             frames[f] = self._carry(keeper.correct(frames[f])[0])
 
         with self._blas.limit(limits=1, user_api="blas"):
-            each(range(len(frames)), keep, done)
+            each(range(len(frames)), keep, done, split=self.mesh.n_vertices >= LEAST_VERTICES)
 
     def limit_strain(self, positions, limit):
         """``positions (n,3)`` of a deform with the few edges left past ``limit`` (largest

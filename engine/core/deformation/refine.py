@@ -27,7 +27,7 @@ import numpy as np
 import scipy.sparse as sp
 from numba import njit
 
-from engine.core.deformation.cores import both
+from engine.core.deformation.cores import LEAST_VERTICES, both
 from engine.core.deformation.linsolve import Analysis
 from engine.core.deformation.quality import cotangent_weights
 from engine.core.poses.rotations import extract_rotation, quat_to_matrix
@@ -87,9 +87,10 @@ class Refiner:
         # step skips it (a skinned character's handle cores, a quarter of its vertices)
         free_neighbour = sp.csr_matrix((np.ones_like(C.data), C.indices, C.indptr), shape=(n, n)) @ (~np.asarray(rigid, dtype=bool))
         active = np.flatnonzero(~np.asarray(rigid, dtype=bool) | (free_neighbour > 0))
-        # the local step's two halves (:mod:`engine.core.deformation.cores`), cut at half its spokes
+        # the local step's two halves (:mod:`engine.core.deformation.cores`), cut at half its
+        # spokes; a small mesh's in one
         spokes = np.cumsum(np.diff(C.indptr)[active])
-        cut = int(np.searchsorted(spokes, spokes[-1] / 2)) if len(active) else 0
+        cut = int(np.searchsorted(spokes, spokes[-1] / 2)) if n >= LEAST_VERTICES and len(active) else len(active)
         self._halves = (active[:cut], active[cut:])
         self.history = history
         self.soft = np.zeros(n)
@@ -119,6 +120,8 @@ class Refiner:
         whose spokes all end on rigid vertices, which the targets fix (their rotations are not
         updated)."""
         args = (P, *self._spokes, self._rest, self._delta, self._lam, quats)
+        if not len(self._halves[1]):
+            return _local(*args, rhs, steps, self._halves[0])
         other = np.empty_like(rhs)   # the second half's sums: its spokes end on the first's rows too
         first, second = both(lambda: _local(*args, rhs, steps, self._halves[0]),
                              lambda: _local(*args, other, steps, self._halves[1]))

@@ -164,3 +164,10 @@ def test_a_forked_child_splits_work_with_a_worker_of_its_own():
         os.waitpid(pid, 0)
         pytest.fail("the forked child's split never ended")
     assert os.WIFEXITED(status) and os.WEXITSTATUS(status) == 0
+
+
+def test_a_small_mesh_keeps_its_local_step_in_one_thread():
+    sc = tube_scene("tube90", tube_mesh(600), bend(90.0))
+    assert sc.mesh.n_vertices < cores.LEAST_VERTICES
+    refiner = Deformer(sc.mesh, sc.handles).prepare_refinement()
+    assert len(refiner._halves[0]) and not len(refiner._halves[1])
