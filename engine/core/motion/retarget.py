@@ -341,10 +341,8 @@ def prepare(deformer, rig, clip, in_place=False, fps=None, start=None, end=None,
         ``report(count)`` as they are done."""
         def one(f):
             check_cancel(cancel, f"cancelled at frame {f} of {clip.frames}")
-            warm = WarmStart(restart=True)
-            if refine:
-                warm = deformer.warm_start(frames[f], rotations[f], dict(zip(driven, before.maps[f, columns])),
-                                           restart=True)
+            warm = deformer.warm_start(frames[f], rotations[f], dict(zip(driven, before.maps[f, columns])),
+                                       restart=True) if refine else WarmStart(restart=True)
             frames[f] = deformer.deform(dict(zip(driven, plan.maps[f, columns])), refine=again, warm=warm)
             if refine:
                 rotations[f] = warm.last[1]
