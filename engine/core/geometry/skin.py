@@ -66,10 +66,16 @@ class Skin:
 
     def dominant(self):
         """``(n,)`` int64: each vertex's joint of largest weight, ``-1`` where it has none."""
-        W = self.weights.tocsr()
+        W = self.weights.tocsr(copy=True)
+        W.sum_duplicates()
+        counts = np.diff(W.indptr)
+        # each row's entries by value, largest first (ties: lowest joint), the rows in order:
+        # a row's first is then at its own start (scipy's argmax loops over the rows in Python,
+        # 0.18 s for the Y Bot's 28k vertices)
+        order = np.lexsort((W.indices, -W.data, np.repeat(np.arange(W.shape[0]), counts)))
         out = np.full(W.shape[0], -1, dtype=np.int64)
-        rows = np.flatnonzero(np.diff(W.indptr))
-        out[rows] = np.asarray(W[rows].argmax(axis=1)).ravel()
+        rows = counts > 0
+        out[rows] = W.indices[order[W.indptr[:-1][rows]]]
         return out
 
     def to_dict(self):

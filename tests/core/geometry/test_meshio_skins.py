@@ -703,3 +703,19 @@ def test_robot_plates_hanging_from_its_bones_weigh_on_them():
     for part, bone in (("ArmL", "UpperArmL"), ("LegR", "UpperLegR"), ("LowerLegL_1", "LowerLegL")):
         W = mesh.skin.weights[mesh.parts[part]]
         assert np.allclose(W[:, names.index(bone)].toarray(), 1.0), part
+
+
+def test_each_vertex_dominant_joint_is_its_largest_weight_the_lowest_joint_on_a_tie():
+    import scipy.sparse as sp
+
+    from engine.core.geometry.skin import Skin
+
+    rng = np.random.default_rng(3)
+    dense = np.where(rng.random((300, 9)) < 0.3, rng.integers(1, 4, (300, 9)) / 4.0, 0.0)   # many ties
+    dense[:5] = 0.0                                                                           # no weight
+    weights = sp.csr_matrix(dense)
+    eye = np.tile(np.eye(4), (9, 1, 1))
+    dominant = Skin([f"j{k}" for k in range(9)], np.full(9, -1), eye, eye, weights).dominant()
+    expected = np.where(dense.any(axis=1), dense.argmax(axis=1), -1)
+    np.testing.assert_array_equal(dominant, expected)
+    assert (dominant[:5] == -1).all() and len(set(dominant[5:])) > 1
