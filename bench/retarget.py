@@ -24,11 +24,12 @@ Per clip and method:
   joints are the rig's, carried onto each surface by its nearest vertices; the largest loop
   centred within half the shorter bone of the joint counts (not a strap or buckle beside it);
 - fps: frames a second of the method alone (rigless: the whole ``retarget`` call, planning
-  included), the median of ``--repeat`` runs; then, in brackets, the same by the process's CPU
-  time (``time.process_time``, every thread of it): what the method costs the machine, whatever
-  else it runs meanwhile (a wall-clock rate falls by a third or more whenever another process
-  takes a core). A retarget splits its work over two cores, so its CPU rate is below its clock
-  rate; the summary gives the clock rate against one core's.
+  included), the median of ``--repeat`` runs (the methods run in turn, every other round
+  backwards, so the shared machine's drift falls on all of them alike); then, in brackets, the
+  same by the process's CPU time (``time.process_time``, every thread of it): what the method
+  costs the machine, whatever else it runs meanwhile (a wall-clock rate falls by a third or
+  more whenever another process takes a core). A retarget splits its work over two cores, so
+  its CPU rate is below its clock rate; the summary gives the clock rate against one core's.
 
 The synthetic clips (on the Mannequin unless ``--no-synthetic``) start from its node pose: ``bend`` turns
 the left elbow 0-150 degrees about the axis that folds the forearm forward, ``twist`` the left
@@ -215,15 +216,15 @@ def measure(mesh, rig, deformer, clip, refine, repeat=1):
             return retarget(deformer, rig, clip, fps=clip.fps, refine=refine)
 
     runs["rigless, one core"] = one_core
-    results, seconds, cpu = {}, {}, {}
-    for method, run in runs.items():
-        times, cpu_times = [], []
-        for _ in range(repeat):
+    results, times, cpu_times = {}, {method: [] for method in runs}, {method: [] for method in runs}
+    for k in range(repeat):   # the methods in turn, every other round backwards: the machine's drift is shared
+        for method in list(runs) if k % 2 == 0 else list(runs)[::-1]:
             start, cpu_start = time.perf_counter(), time.process_time()
-            results[method] = run()
-            times.append(time.perf_counter() - start)
-            cpu_times.append(time.process_time() - cpu_start)
-        seconds[method], cpu[method] = float(np.median(times)), float(np.median(cpu_times))
+            results[method] = runs[method]()
+            times[method].append(time.perf_counter() - start)
+            cpu_times[method].append(time.process_time() - cpu_start)
+    seconds = {method: float(np.median(t)) for method, t in times.items()}
+    cpu = {method: float(np.median(t)) for method, t in cpu_times.items()}
     plain = results["rigless"]
     frames = {method: getattr(r, "vertices", r) for method, r in results.items()}
     v0 = volumes(mesh.faces, mesh.vertices[None])[0]
