@@ -63,8 +63,8 @@ def each(items, work, done=None, split=True):
     """``work(item)`` for every one of ``items``, the caller's thread and the worker's each
     taking the next as it is free (the items must not depend on one another); ``done(count)``
     in the caller's thread after each item it finished, ``count`` the items finished by
-    both. The first error stops both threads taking more, and is raised. ``split=False``
-    works them all in the caller's thread."""
+    both. The first error (or an interrupt) stops both threads taking more, and is raised.
+    ``split=False`` works them all in the caller's thread."""
     items = list(items)
     lock = threading.Lock()
     state = {"next": 0, "finished": 0}
@@ -84,7 +84,7 @@ def each(items, work, done=None, split=True):
                 k, count = take(1)
                 if report is not None:
                     report(count)
-        except BaseException:
+        except BaseException:   # an error, or Ctrl-C in the caller's work
             with lock:
                 state["next"] = len(items)
             raise

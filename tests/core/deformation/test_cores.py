@@ -171,3 +171,21 @@ def test_a_small_mesh_keeps_its_local_step_in_one_thread():
     assert sc.mesh.n_vertices < cores.LEAST_VERTICES
     refiner = Deformer(sc.mesh, sc.handles).prepare_refinement()
     assert len(refiner._halves[0]) and not len(refiner._halves[1])
+
+
+def test_an_interrupt_in_the_callers_work_stops_the_worker_taking_more():
+    """Ctrl-C comes to the caller's thread, in its own item: the worker must not go on through
+    every item left (the process would wait for it at exit)."""
+    worked, lock = [], threading.Lock()
+
+    def work(item):
+        with lock:
+            worked.append(item)
+        if threading.current_thread() is threading.main_thread() and len(worked) > 3:
+            raise KeyboardInterrupt
+        time.sleep(0.005)
+
+    with pytest.raises(KeyboardInterrupt):
+        cores.each(range(400), work)
+    time.sleep(0.1)
+    assert len(worked) < 50
