@@ -211,9 +211,9 @@ def measure(mesh, rig, deformer, clip, refine, repeat=1):
     for method, volume in (("rigless", True), ("rigless, volume free", False)):
         runs[method] = lambda volume=volume: retarget(deformer, rig, clip, fps=clip.fps, refine=refine, volume=volume)
 
-    def one_core():
+    def one_core(plain=runs["rigless"]):
         with cores.one_core():
-            return retarget(deformer, rig, clip, fps=clip.fps, refine=refine)
+            return plain()
 
     runs["rigless, one core"] = one_core
     results, times, cpu_times = {}, {method: [] for method in runs}, {method: [] for method in runs}
@@ -342,17 +342,16 @@ def summary(results, failures):
             verdict = "not measured" if not measured else "holds" if not lost else "fails on " + "; ".join(lost)
             print(f"- {method} beats {other} on {', '.join(figures)} on every clip: {verdict} "
                   f"({len(measured)} clips, {tied} figures tied or not measured)")
+    large = [(c, t, g) for c, t, n, g in results if n >= 14000 and g["rigless"]["frames"] >= 24]
     for method in ("rigless", "rigless, volume free", "rigless, one core"):
-        large = [(c, t, g[method]["fps"]) for c, t, n, g in results
-                 if method in g and n >= 14000 and g[method]["frames"] >= 24]
-        slow = [x for x in large if x[2] < TARGET_FPS]
+        rates = [g[method]["fps"] for _, _, g in large]
+        verdict = "not measured" if not large else "holds" if min(rates) >= TARGET_FPS else "fails"
+        listed = ", ".join(f"{c} {t} {rate:.0f}" for (c, t, _), rate in zip(large, rates))
         print(f"- {method} >= {TARGET_FPS:g} frames/s on the ~15k-vertex characters (clips of 24 frames or "
-              f"more), by the clock: {'not measured' if not large else 'holds' if not slow else 'fails'} "
-              f"({', '.join(f'{x[0]} {x[1]} {x[2]:.0f}' for x in large)})")
-    large = [(c, t, g["rigless"]["fps"] / g["rigless, one core"]["fps"]) for c, t, n, g in results
-             if n >= 14000 and g["rigless"]["frames"] >= 24]
+              f"more), by the clock: {verdict} ({listed})")
     if large:
-        print(f"- rigless on two cores against one (the same frames): {', '.join(f'{c} {t} {x:.2f}x' for c, t, x in large)}")
+        print("- rigless on two cores against one (the same frames): "
+              + ", ".join(f"{c} {t} {g['rigless']['fps'] / g['rigless, one core']['fps']:.2f}x" for c, t, g in large))
     if failures:
         print("- not measured: " + "; ".join(failures))
 

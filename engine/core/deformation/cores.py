@@ -123,10 +123,10 @@ def _worker():
 
 
 def _after_fork():
-    """A forked child's locks are new: another of the parent's threads may have held them."""
+    """A forked child's lock is new: another of the parent's threads may have held it (its
+    worker and the worker's lock are new too, :func:`_worker` seeing another pid)."""
     global _lock
     _lock = threading.Lock()
-    _state["pid"] = None
 
 
 os.register_at_fork(after_in_child=_after_fork)

@@ -334,15 +334,14 @@ class Deformer:
         keeps one, in place, two at a time on two cores (:func:`engine.core.deformation.cores.each`).
         ``check()`` runs before every frame (a cancel check may raise), ``done(count)`` in this
         thread as frames are done (progress)."""
-        keeper = self._volume_keeper()   # built once, before two threads would build it
+        self._volume_keeper()   # built now, before two threads would each build it
 
         def keep(f):
             if check is not None:
                 check()
-            frames[f] = self._carry(keeper.correct(frames[f])[0])
+            frames[f] = self.keep_volume(frames[f])[0]
 
-        with self._blas.limit(limits=1, user_api="blas"):
-            each(range(len(frames)), keep, done, split=self.mesh.n_vertices >= LEAST_VERTICES)
+        each(range(len(frames)), keep, done, split=self.mesh.n_vertices >= LEAST_VERTICES)
 
     def limit_strain(self, positions, limit):
         """``positions (n,3)`` of a deform with the few edges left past ``limit`` (largest

@@ -130,9 +130,8 @@ class Mesh:
         self.parts = _checked_parts(parts, len(self.vertices))
         kept = self._kept_faces(F)
         turned = faces_to_turn(F[kept])
-        self.faces, self.uv, self.corner_normals = (
-            None if c is None else np.ascontiguousarray(np.where(turned.reshape(-1, *[1] * (c.ndim - 1)), c[kept][:, ::-1], c[kept]))
-            for c in (F, *corners))
+        self.faces, self.uv, self.corner_normals = (None if c is None else _turned_corners(c[kept], turned)
+                                                    for c in (F, *corners))
         self.report.faces_turned = int(turned.sum())
         if turned.any():
             log.warning("%s: turned %d face(s) over to the winding of their neighbours, e.g. face %d",
@@ -378,6 +377,13 @@ def faces_to_turn(F):
     label = connected_components(cover, directed=False)[1]
     first = np.unique(piece, return_index=True)[1][piece]                     # each face's piece's first face
     return (label[m + np.arange(m)] == label[first]) & (label[np.arange(m)] != label[first])
+
+
+def _turned_corners(values, turned):
+    """Per-corner ``values (m,3,...)`` with the corners of the faces flagged ``turned (m,)``
+    reversed, contiguous."""
+    flag = turned.reshape(-1, *[1] * (values.ndim - 1))
+    return np.ascontiguousarray(np.where(flag, values[:, ::-1], values))
 
 
 def _checked_skin(skin, n):
