@@ -16,11 +16,12 @@ onto it (meshes are usually modelled axis-aligned, and shins are rarely exactly 
 Left is ``up x front`` (the character's left when it faces front).
 
 A robe or dress to the floor shows no legs on any axis: the character is then taken to stand
-as glTF has it (:data:`CONVENTION_UP`, :data:`CONVENTION_FRONT`; Blender's, Maya's and most
-other exporters write OBJ and FBX so too), provided the mesh is tall on that axis and narrows to
-a head at its top (:func:`has_head`); the front faces :data:`CONVENTION_FRONT` whenever the
-shins do not show (feet peeping from under a hem are too short to tell), unless up lies near
-+Z, which then needs ``front=``.
+as a convention has it (:data:`CONVENTIONS`): glTF's +Y up facing +Z (Blender's, Maya's and
+most other exporters write OBJ and FBX so too), else Blender's and 3ds Max's own +Z up facing
+-Y (a scan or sculpt saved in a Z-up scene), the first on whose up the mesh is tall and narrows
+to a head at its top (:func:`has_head`). Whenever the shins do not show (feet peeping from
+under a hem are too short to tell), the front is that of the convention whose up lies nearest
+(a given ``up`` too); an up across both needs ``front=``.
 Every threshold is a fraction of the height, so any unit works.
 """
 
@@ -61,9 +62,11 @@ TIE = 0.02
 TRUNK_HALF_WIDTH = 0.15
 #: The feet: what lies this fraction of the height above the floor.
 FEET = 0.05
-#: Up and front when no axis shows legs: glTF's (+Y up, facing +Z).
-CONVENTION_UP, CONVENTION_FRONT = np.array([0.0, 1.0, 0.0]), np.array([0.0, 0.0, 1.0])
-#: ... taken only if the mesh's extent along that up is at least this many times its width and
+#: Up and front when no axis shows legs, ``(name, up, front)`` in the order tried: glTF's (+Y
+#: up, facing +Z), then Blender's and 3ds Max's (+Z up, facing -Y).
+CONVENTIONS = (("glTF", np.array([0.0, 1.0, 0.0]), np.array([0.0, 0.0, 1.0])),
+               ("Blender", np.array([0.0, 0.0, 1.0]), np.array([0.0, -1.0, 0.0])))
+#: ... each taken only if the mesh's extent along its up is at least this many times its width and
 #: depth (between the quantiles of :data:`EXTENT_TAIL`): a robed figure is taller than wide, a
 #: T-pose in a robe nearly as wide (arm span about the height), a lying one much less ...
 CONVENTION_TALL = 0.9
@@ -171,8 +174,8 @@ def given_front(front, up):
 
 def detect_up(slicer, guesses=None):
     """The up axis ``(3,)`` of the mesh in ``slicer``: the candidate with the longest leg run,
-    else (no legs to see) :data:`CONVENTION_UP` if the mesh is tall on it, with a line in
-    ``guesses`` (a :class:`Guesses`, optional) saying so.
+    else (no legs to see) the up of the first of :data:`CONVENTIONS` on which the mesh is tall
+    and has a head, with a line in ``guesses`` (a :class:`Guesses`, optional) saying so.
 
     Raises
     ------
@@ -192,18 +195,30 @@ def detect_up(slicer, guesses=None):
     best = candidates[np.flatnonzero(runs >= score - TIE)[0]] if score > 0 else None
     if score >= MIN_LEG_RUN:
         return best
-    tall = spans[1] >= CONVENTION_TALL * max(spans[0], spans[2])
-    if tall and has_head(slicer, CONVENTION_UP):
-        if guesses is not None:                                     # a robe to the floor, standing on +Y
-            guesses.lines.append(f"no pair of legs on any axis (best run {score:.0%} of the height): "
-                                 "standing on +Y, as glTF has it; pass up= and front= if it does not")
-        return CONVENTION_UP
-    why = "no head tops it on +Y (its girth never widens again above a neck)" if tall else "the mesh is not tall on +Y"
+    tall = []
+    for name, up, _ in CONVENTIONS:                                 # a robe to the floor
+        k = int(np.argmax(up))
+        if spans[k] >= CONVENTION_TALL * np.delete(spans[:3], k).max():
+            tall.append(_axis_name(up))
+            if has_head(slicer, up):
+                if guesses is not None:
+                    guesses.lines.append(f"no pair of legs on any axis (best run {score:.0%} of the height): "
+                                         f"standing on {_axis_name(up)}, as {name} has it; pass up= and front= "
+                                         "if it does not")
+                return up
+    why = (f"no head tops it on {' or '.join(tall)} (its girth never widens again above a neck)" if tall else
+           f"the mesh is tall on neither {' nor '.join(_axis_name(up) for _, up, _ in CONVENTIONS)}")
     raise RigError(
         "no upright pair of legs found: sliced along every candidate axis, no end shows two "
         f"separate legs over {MIN_LEG_RUN:.0%} of the height (best {score:.0%}), and {why}; pass up= if "
         "the character stands on a tilted axis, up= and front= if a robe to the floor hides its legs, "
         "or every joint with joints=", code="rig_not_humanoid", leg_run=round(score, 3))
+
+
+def _axis_name(axis):
+    """``"+Y"``, ``"-Y"``...: the name of the coordinate axis ``axis (3,)`` lies along."""
+    k = int(np.argmax(np.abs(axis)))
+    return ("+" if axis[k] > 0 else "-") + "XYZ"[k]
 
 
 def has_head(slicer, up):
@@ -231,15 +246,18 @@ def leg_sections(slicer, up, floor, height, at):
 
 def detect_front(slicer, up, floor, height, guesses=None):
     """The front ``(3,)``: across the shins and up, signed so the feet point forward; with no
-    shins to see (a robe to the floor), :data:`CONVENTION_FRONT` made perpendicular to up (if
-    up is not near it), with a line in ``guesses`` (a :class:`Guesses`, optional)."""
+    shins to see (a robe to the floor), the front of the convention whose up lies nearest up
+    (:data:`CONVENTIONS`) made perpendicular to it (if up is not near that front), with a line in
+    ``guesses`` (a :class:`Guesses`, optional)."""
     if leg_pair(slicer.section(up, floor + 0.15 * height), height) is None:
-        if abs(CONVENTION_FRONT @ up) >= 0.5:
-            raise RigError("no shins show the feet's direction, and +Z (glTF's front) lies along up: pass front= "
-                           "(and up= if that is not up)", code="rig_not_humanoid")
+        name, _, front = max(CONVENTIONS, key=lambda c: float(c[1] @ up))
+        if abs(front @ up) >= 0.5:
+            raise RigError(f"no shins show the feet's direction, and {_axis_name(front)} ({name}'s front) lies "
+                           "along up: pass front= (and up= if that is not up)", code="rig_not_humanoid")
         if guesses is not None:
-            guesses.lines.append("no shins to show the feet's direction: facing +Z, as glTF has it; pass front= if not")
-        return given_front(CONVENTION_FRONT, up)
+            guesses.lines.append(f"no shins to show the feet's direction: facing {_axis_name(front)}, as {name} "
+                                 "has it; pass front= if not")
+        return given_front(front, up)
     shins = leg_sections(slicer, up, floor, height, 0.15)
     across = shins[0] - shins[1]
     across -= (across @ up) * up
@@ -281,7 +299,7 @@ def detect_frame(slicer, up=None, front=None, guesses=None):
     up, front : (3,) array_like, optional
         Given axes; ``front`` is made perpendicular to ``up``. Detected when omitted.
     guesses : Guesses, optional
-        Gets a line for each axis taken by convention (:data:`CONVENTION_UP`, :data:`CONVENTION_FRONT`).
+        Gets a line for each axis taken by convention (:data:`CONVENTIONS`).
 
     Raises
     ------

@@ -253,6 +253,24 @@ def test_a_robe_to_the_floor_stands_on_y_facing_z_says_so_and_places_the_legs_by
     assert told.notes == [] and all(np.allclose(told.joints[k], rig.joints[k]) for k in rig.joints)
 
 
+def test_a_robe_to_the_floor_saved_z_up_stands_on_z_facing_minus_y_as_blender_has_it(character):
+    """A sculpt saved in a Z-up scene (Blender's, 3ds Max's) shows no legs either: it stands on
+    +Z facing -Y, the joints those of the Y-up robe turned so, and the notes name the convention;
+    an up given along +Z takes that front too."""
+    R = rotation_matrix(np.array([1.0, 0, 0]), np.pi / 2)        # +Y -> +Z, +Z -> -Y
+    robed = with_robe(character, hem=0.0)
+    upright = rig_humanoid(robed)
+    mesh = Mesh(robed.vertices @ R.T, robed.faces)
+    rig = rig_humanoid(mesh)
+    np.testing.assert_allclose(rig.frame.up, (0, 0, 1), atol=1e-12)
+    np.testing.assert_allclose(rig.frame.front, (0, -1, 0), atol=1e-12)
+    assert len(rig.notes) == 2 and "+Z, as Blender" in rig.notes[0] and "-Y, as Blender" in rig.notes[1]
+    for name in ("left_hip", "right_knee", "left_ankle", "right_shoulder"):
+        np.testing.assert_allclose(rig.joints[name], R @ upright.joints[name], atol=1e-4 * rig.frame.height)
+    told = rig_humanoid(mesh, up=(0, 0, 1))
+    np.testing.assert_allclose(told.frame.front, (0, -1, 0), atol=1e-12)
+
+
 def test_a_robes_train_on_the_floor_is_no_heel_and_no_part_of_the_leg_handles(character):
     """The train joins the feet's patch of the floor: the heels come from an adult's foot behind
     the ankle (the train's end was the heel, 0.5 of the height behind it, and the feet's handles
