@@ -246,11 +246,11 @@ def leg_sections(slicer, up, floor, height, at):
 
 def detect_front(slicer, up, floor, height, guesses=None):
     """The front ``(3,)``: across the shins and up, signed so the feet point forward; with no
-    shins to see (a robe to the floor), the front of the convention whose up lies nearest up
-    (:data:`CONVENTIONS`) made perpendicular to it (if up is not near that front), with a line in
+    shins to see (a robe to the floor), the front of the convention whose up lies nearest the
+    line of up (:data:`CONVENTIONS`; glTF's for +Y or -Y) made perpendicular to it (if up is not near that front), with a line in
     ``guesses`` (a :class:`Guesses`, optional)."""
     if leg_pair(slicer.section(up, floor + 0.15 * height), height) is None:
-        name, _, front = max(CONVENTIONS, key=lambda c: float(c[1] @ up))
+        name, _, front = max(CONVENTIONS, key=lambda c: abs(float(c[1] @ up)))
         if abs(front @ up) >= 0.5:
             raise RigError(f"no shins show the feet's direction, and {_axis_name(front)} ({name}'s front) lies "
                            "along up: pass front= (and up= if that is not up)", code="rig_not_humanoid")
