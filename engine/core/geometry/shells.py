@@ -22,7 +22,7 @@ Binding
     surface: each of its vertices ``v`` has its nearest point ``a`` there (a triangle and
     barycentrics) and its offset in that triangle's frame ``F`` (unit edge, normal x edge,
     unit normal, as columns). A large layer lying close to that surface (clothing: extent over
-    ``LAYER_EXTENT`` of the diagonal, median offset under ``LAYER_OFFSET`` of its extent)
+    ``LAYER_EXTENT`` of the solved surface's diagonal, median offset under ``LAYER_OFFSET`` of its extent)
     follows it vertex by vertex, ``p = a' + F' F^T (v - a)``. Any other group (eyes, teeth, a
     helmet, a shield) moves rigidly: by the rotation that best maps its anchor points ``a``
     and their triangle frames to the deformed ones (Kabsch; the frame term keeps the rotation
@@ -33,7 +33,7 @@ Pieces
     A small shell that is solved without a handle of its own (glued to one that has: an
     armour plate, a buckle, a robot's segment) would be stretched by the free zone it is
     glued in, its own edges far shorter than the zone's. Each one whose bounding-box
-    diagonal is under ``PIECE_EXTENT`` of the mesh's moves rigidly instead, by the rotation
+    diagonal is under ``PIECE_EXTENT`` of the solved surface's moves rigidly instead, by the rotation
     that best maps its rest shape onto its solved positions (Kabsch about their centroids,
     its glued vertices weighing ``GLUED_FIT``); where that fit would lift a glued vertex more
     than ``PIECE_SLACK`` of the diagonal off its solved place (a bend too sharp for a rigid
@@ -59,19 +59,20 @@ TOUCH_MAX = 0.01
 #: spoke weights): 1 let a robe panel of Madara glued at a few vertices drift 9% of the
 #: height from the body in a 40 degree bend of a free waist, 4 halves that, 8 keeps it at 3%.
 GLUE = 8.0
-#: A group is a layer (bound per vertex) when its extent is over this fraction of the diagonal ...
+#: A group is a layer (bound per vertex) when its extent is over this fraction of the solved
+#: surface's diagonal (:func:`body_diagonal`) ...
 LAYER_EXTENT = 0.25
 #: ... and its median distance to the solved surface under this fraction of its extent.
 LAYER_OFFSET = 0.05
 #: A carried shell (solved through glue, without a handle) whose bounding-box diagonal is under
-#: this fraction of the mesh's moves rigidly (:class:`Pieces`): Madara's hip plates, glued in
+#: this fraction of the solved surface's moves rigidly (:class:`Pieces`): Madara's hip plates, glued in
 #: the free zone of the hip, stretched 1.05 as it bent; rigid, the gap to the body they touch
 #: grows by at most 0.4 % of the height (RobotExpressive's segments).
 PIECE_EXTENT = 0.1
 #: Weight of a piece's glued vertices in its rigid fit, against 1 for the others.
 GLUED_FIT = 10.0
 #: How far a piece's fit may move its glued vertices off their solved places, fraction of
-#: the mesh's diagonal (:class:`Pieces`). At 0.004 Madara's belt knots, glued where the hip
+#: the solved surface's diagonal (:class:`Pieces`). At 0.004 Madara's belt knots, glued where the hip
 #: bends, went only part way to their fits and stretched 1.65 (4-step walk strain 0.65 -> 0.46
 #: at 0.005, with :func:`engine.core.rigging.humanoid.propose_handles` leaving such pieces out
 #: of its handles; the gaps to the body they touch grow by 0.6 % of the height); at 0.006 the
@@ -144,8 +145,9 @@ class Shells:
         solved = (np.bincount(group, weights=constrained, minlength=group.max() + 1)[group] > 0) & referenced
         self.held = ~solved
         self.carried = np.flatnonzero(solved & ~handled)
+        size = body_diagonal(V, solved, mesh.bbox_diagonal)
         self.pieces = Pieces.small(V, self.carried, shell[self.carried], glued[self.carried] > 0,
-                                   PIECE_EXTENT * mesh.bbox_diagonal, PIECE_SLACK * mesh.bbox_diagonal)
+                                   PIECE_EXTENT * size, PIECE_SLACK * size)
         loose = self.held & referenced
         self.free_groups = len(np.unique(group[loose]))
         self.binding = None
@@ -161,8 +163,7 @@ class Shells:
         if not pin:
             bound = np.flatnonzero(loose)
             surface = F[solved[F].all(axis=1)]
-            self.binding = Binding(V, surface, bound, np.unique(group[bound], return_inverse=True)[1],
-                                   mesh.bbox_diagonal)
+            self.binding = Binding(V, surface, bound, np.unique(group[bound], return_inverse=True)[1], size)
 
 
 class Pieces:
@@ -232,7 +233,7 @@ class Binding:
     groups : (b,) int array
         Their group, ``0 .. G-1``.
     diagonal : float
-        The mesh's bounding-box diagonal, mesh units.
+        The solved surface's bounding-box diagonal (:func:`body_diagonal`), mesh units.
 
     Attributes
     ----------
@@ -295,6 +296,15 @@ def group_boxes(points, groups):
     np.minimum.at(lo, groups, points)
     np.maximum.at(hi, groups, points)
     return lo, hi
+
+
+def body_diagonal(V, solved, whole):
+    """The bounding-box diagonal of the solved vertices (``solved (n,) bool`` over ``V (n,3)``),
+    mesh units, or ``whole`` (the mesh's) if none is: the scale of what counts as a small piece
+    or a layer, so that a loose card or stray shell far off, which widens the mesh's box, does
+    not make the body's own clothing small pieces (Ely with a card five heights away: the
+    walk's strain 0.30 -> 0.72 by the mesh's diagonal)."""
+    return float(np.linalg.norm(np.ptp(V[solved], axis=0))) if solved.any() else whole
 
 
 def group_diagonals(points, groups):

@@ -95,6 +95,22 @@ def test_the_sleeve_is_bound_as_a_layer_the_eye_rigidly_and_the_shoe_is_glued(dr
     assert np.isin(shells.glue, ranges[2]).any() and np.array_equal(shells.carried, ranges[2])
 
 
+def test_a_card_far_off_leaves_a_sleeve_a_layer_and_an_eye_rigid():
+    """What is a layer or a small piece is a share of the solved surface's size: a loose card
+    twenty body lengths away, which widens the mesh's box twenty times, changes neither (the
+    sleeve 0.03 off the body, beyond the glue's reach of half its edges either way)."""
+    body = tube(0.1, 1.0, 16, 20)
+    sleeve = open_tube(0.13, 0.6, 20, 12)
+    card = np.array([[20.0, 0, 0], [20, 1, 0], [20, 1, 1], [20, 0, 1]]), np.array([[0, 1, 2], [0, 2, 3]])
+    parts = [(body.vertices, body.faces), shifted(tube(0.02, 0.04, 8, 2), (0.2, 0.0, 0.4)), sleeve]
+    z = body.vertices[:, 2]
+    handles = [Handle("base", np.flatnonzero(z < -0.35)), Handle("tip", np.flatnonzero(z > 0.3))]
+    for mesh, ranges in (combined(*parts), combined(*parts, card)):
+        binding = Deformer(mesh, handles).shells.binding
+        layers = [bool(binding.layers[binding.groups[binding.vertices == ids[0]][0]]) for ids in ranges[1:]]
+        assert layers[:2] == [False, True] and not any(layers[2:]), mesh.bbox_diagonal
+
+
 def test_shells_without_handles_follow_a_bend_and_touching_ones_stay_together(dressed):
     mesh, handles, ranges = dressed
     d = Deformer(mesh, handles)
