@@ -28,6 +28,11 @@ _state = {"pool": None, "pid": None, "free": None, "one core": 0}
 _lock = threading.Lock()
 
 
+def worth_splitting(vertices):
+    """Whether the work on a mesh of ``vertices`` goes on two cores (:data:`LEAST_VERTICES`)."""
+    return vertices >= LEAST_VERTICES
+
+
 def both(first, second):
     """``(first(), second())``: ``second`` on the worker thread when the process has two
     cores or more and the worker is free, ``first`` meanwhile in the caller's. A ``second``

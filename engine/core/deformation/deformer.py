@@ -65,7 +65,7 @@ from threadpoolctl import ThreadpoolController
 
 from engine.core import checks
 from engine.core.deformation import systems
-from engine.core.deformation.cores import LEAST_VERTICES, each
+from engine.core.deformation.cores import each, worth_splitting
 from engine.core.poses.blend import RotationBlend
 from engine.core.poses.constraints import Constraints
 from engine.errors import ArgumentError, DeformError, HandleError
@@ -341,7 +341,7 @@ class Deformer:
                 check()
             frames[f] = self.keep_volume(frames[f])[0]
 
-        each(range(len(frames)), keep, done, split=self.mesh.n_vertices >= LEAST_VERTICES)
+        each(range(len(frames)), keep, done, split=worth_splitting(self.mesh.n_vertices))
 
     def limit_strain(self, positions, limit):
         """``positions (n,3)`` of a deform with the few edges left past ``limit`` (largest

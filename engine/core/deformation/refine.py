@@ -27,7 +27,7 @@ import numpy as np
 import scipy.sparse as sp
 from numba import njit
 
-from engine.core.deformation.cores import LEAST_VERTICES, both
+from engine.core.deformation.cores import both, worth_splitting
 from engine.core.deformation.linsolve import Analysis
 from engine.core.deformation.quality import cotangent_weights
 from engine.core.poses.rotations import extract_rotation, quat_to_matrix
@@ -90,7 +90,7 @@ class Refiner:
         # the local step's two halves (:mod:`engine.core.deformation.cores`), cut at half its
         # spokes; a small mesh's in one
         spokes = np.cumsum(np.diff(C.indptr)[active])
-        cut = int(np.searchsorted(spokes, spokes[-1] / 2)) if n >= LEAST_VERTICES and len(active) else len(active)
+        cut = int(np.searchsorted(spokes, spokes[-1] / 2)) if worth_splitting(n) and len(active) else len(active)
         self._halves = (active[:cut], active[cut:])
         self.history = history
         self.soft = np.zeros(n)

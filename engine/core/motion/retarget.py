@@ -61,7 +61,7 @@ from engine.core.motion import footing, walkmetrics
 from engine.core.motion.animation import DEFAULT_FPS, OFFLINE_REFINE, check_cancel, frame_refine, strain_limited
 from engine.core.motion.clips import REQUIRED_JOINTS, TRUNK_JOINTS, joint_map
 from engine.core.deformation.deformer import MAX_REFINE, WarmStart
-from engine.core.deformation.cores import LEAST_VERTICES, each
+from engine.core.deformation.cores import each, worth_splitting
 from engine.core.deformation.quality import EdgeLengths
 from engine.core.motion.gait import Walk, sole_vertex
 from engine.core.poses.transforms import rotation_between
@@ -347,7 +347,7 @@ def prepare(deformer, rig, clip, in_place=False, fps=None, start=None, end=None,
             if refine:
                 rotations[f] = warm.last[1]
 
-        each(chosen, one, report, split=deformer.mesh.n_vertices >= LEAST_VERTICES)
+        each(chosen, one, report, split=worth_splitting(deformer.mesh.n_vertices))
 
     def settle(plan, frames, rotations, strains, progress, cancel):
         """``strains`` after each frame whose strain spikes over the limit (:func:`_spikes`)
